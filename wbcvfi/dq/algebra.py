@@ -13,6 +13,10 @@ import numpy as np
 
 from wbcvfi.errors import NotUnitError, ShapeError
 from wbcvfi.dq.quaternion import (
+    _IM,
+    _IP,
+    _SM,
+    _SP,
     C4,
     haminus4,
     hamiplus4,
@@ -38,6 +42,25 @@ C8 = np.block([[C4, np.zeros((4, 4))], [np.zeros((4, 4)), C4]])
 
 E_ = np.array([0.0, 0, 0, 0, 1, 0, 0, 0])
 """The dual unit eps as a DQ."""
+
+_CONJ8 = np.diag(C8).copy()
+
+
+def _block8(idx4: np.ndarray, sign4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index/sign tables of H8 = [[H(P), 0], [H(D), H(P)]] so that H8(h) = h[idx] * sign."""
+    idx = np.zeros((8, 8), dtype=int)
+    sign = np.zeros((8, 8))
+    idx[:4, :4] = idx4
+    idx[4:, 4:] = idx4
+    idx[4:, :4] = idx4 + 4
+    sign[:4, :4] = sign4
+    sign[4:, 4:] = sign4
+    sign[4:, :4] = sign4
+    return idx, sign
+
+
+_IP8, _SP8 = _block8(_IP, _SP)
+_IM8, _SM8 = _block8(_IM, _SM)
 
 
 def as_dq(h: Any, name: str = "dual quaternion") -> np.ndarray:
@@ -89,16 +112,15 @@ def Im(h: np.ndarray) -> np.ndarray:
 
 
 def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """DQ product a b = a_P b_P + eps (a_P b_D + a_D b_P)."""
+    """DQ product a b = a_P b_P + eps (a_P b_D + a_D b_P): vec8(ab) = H+8(a) vec8(b) (A.17)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    return dq(qmul(a[..., :4], b[..., :4]), qmul(a[..., :4], b[..., 4:]) + qmul(a[..., 4:], b[..., :4]))
+    return (a[..., _IP8] * _SP8 @ b[..., None])[..., 0]
 
 
 def conj(h: np.ndarray) -> np.ndarray:
     """Conjugate h* = h_P* + eps h_D* (A.16)."""
-    h = np.asarray(h, dtype=float)
-    return dq(qconj(h[..., :4]), qconj(h[..., 4:]))
+    return np.asarray(h, dtype=float) * _CONJ8
 
 
 def norm(h: np.ndarray) -> np.ndarray:
@@ -157,24 +179,12 @@ def check_unit(h: Any, name: str = "pose", *, tol: float = 1e-8) -> np.ndarray:
 
 def hamiplus8(h: np.ndarray) -> np.ndarray:
     """H+8(h) (A.17), shape (..., 8, 8): vec8(h b) = H+8(h) vec8(b)."""
-    h = np.asarray(h, dtype=float)
-    a = hamiplus4(h[..., :4])
-    out = np.zeros(h.shape[:-1] + (8, 8))
-    out[..., :4, :4] = a
-    out[..., 4:, 4:] = a
-    out[..., 4:, :4] = hamiplus4(h[..., 4:])
-    return out
+    return np.asarray(h, dtype=float)[..., _IP8] * _SP8
 
 
 def haminus8(h: np.ndarray) -> np.ndarray:
     """H-8(h) (A.17), shape (..., 8, 8): vec8(a h) = H-8(h) vec8(a)."""
-    h = np.asarray(h, dtype=float)
-    a = haminus4(h[..., :4])
-    out = np.zeros(h.shape[:-1] + (8, 8))
-    out[..., :4, :4] = a
-    out[..., 4:, 4:] = a
-    out[..., 4:, :4] = haminus4(h[..., 4:])
-    return out
+    return np.asarray(h, dtype=float)[..., _IM8] * _SM8
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

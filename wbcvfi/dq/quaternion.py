@@ -43,27 +43,24 @@ def as_quat(h: np.ndarray, name: str = "quaternion") -> np.ndarray:
     return a
 
 
+# H+4(h)[i, j] = _SP[i, j] * h[_IP[i, j]] and H-4(h)[i, j] = _SM[i, j] * h[_IM[i, j]] (A.5)
+_IP = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
+_SP = np.array([[1.0, -1, -1, -1], [1, 1, -1, 1], [1, 1, 1, -1], [1, -1, 1, 1]])
+_IM = _IP
+_SM = np.array([[1.0, -1, -1, -1], [1, 1, 1, -1], [1, -1, 1, 1], [1, 1, -1, 1]])
+_CONJ4 = np.array([1.0, -1, -1, -1])
+
+
 def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a b of quaternions (..., 4)."""
-    a0, a1, a2, a3 = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
-    b0, b1, b2, b3 = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
-    return np.stack(
-        [
-            a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
-        ],
-        axis=-1,
-    )
+    """Hamilton product a b of quaternions (..., 4): vec4(ab) = H+4(a) vec4(b) (A.6)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    return (a[..., _IP] * _SP @ b[..., None])[..., 0]
 
 
 def qconj(h: np.ndarray) -> np.ndarray:
     """Conjugate h* = Re(h) - Im(h) (A.2)."""
-    h = np.asarray(h, dtype=float)
-    out = -h
-    out[..., 0] = h[..., 0]
-    return out
+    return np.asarray(h, dtype=float) * _CONJ4
 
 
 def qnorm(h: np.ndarray) -> np.ndarray:
@@ -85,30 +82,12 @@ def qnormalize(h: np.ndarray) -> np.ndarray:
 
 def hamiplus4(h: np.ndarray) -> np.ndarray:
     """Hamilton operator H+4(h) (A.5), shape (..., 4, 4): vec4(h b) = H+4(h) vec4(b)."""
-    h0, h1, h2, h3 = np.moveaxis(np.asarray(h, dtype=float), -1, 0)
-    return np.stack(
-        [
-            np.stack([h0, -h1, -h2, -h3], -1),
-            np.stack([h1, h0, -h3, h2], -1),
-            np.stack([h2, h3, h0, -h1], -1),
-            np.stack([h3, -h2, h1, h0], -1),
-        ],
-        axis=-2,
-    )
+    return np.asarray(h, dtype=float)[..., _IP] * _SP
 
 
 def haminus4(h: np.ndarray) -> np.ndarray:
     """Hamilton operator H-4(h) (A.5), shape (..., 4, 4): vec4(a h) = H-4(h) vec4(a)."""
-    h0, h1, h2, h3 = np.moveaxis(np.asarray(h, dtype=float), -1, 0)
-    return np.stack(
-        [
-            np.stack([h0, -h1, -h2, -h3], -1),
-            np.stack([h1, h0, h3, -h2], -1),
-            np.stack([h2, -h3, h0, h1], -1),
-            np.stack([h3, h2, -h1, h0], -1),
-        ],
-        axis=-2,
-    )
+    return np.asarray(h, dtype=float)[..., _IM] * _SM
 
 
 def qcross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -179,39 +158,45 @@ def quat_to_matrix(r: np.ndarray) -> np.ndarray:
     )
 
 
+def _shepperd_map() -> np.ndarray:
+    """Constant (16, 10) map from [vec(R), 1] to K = 4 q q^T (row-major), so that K is linear in R."""
+    A = np.zeros((4, 4, 10))
+    one = 9
+    r = lambda i, j: 3 * i + j  # noqa: E731
+    diag = [(+1, +1, +1), (+1, -1, -1), (-1, +1, -1), (-1, -1, +1)]
+    for k, (a, b, c) in enumerate(diag):
+        A[k, k, one] = 1.0
+        A[k, k, r(0, 0)], A[k, k, r(1, 1)], A[k, k, r(2, 2)] = a, b, c
+    off = {(0, 1): [(r(2, 1), 1), (r(1, 2), -1)], (0, 2): [(r(0, 2), 1), (r(2, 0), -1)],
+           (0, 3): [(r(1, 0), 1), (r(0, 1), -1)], (1, 2): [(r(0, 1), 1), (r(1, 0), 1)],
+           (1, 3): [(r(0, 2), 1), (r(2, 0), 1)], (2, 3): [(r(1, 2), 1), (r(2, 1), 1)]}
+    for (i, j), terms in off.items():
+        for idx, sgn in terms:
+            A[i, j, idx] = A[j, i, idx] = sgn
+    return A.reshape(16, 10)
+
+
+_SHEPPERD = _shepperd_map()
+
+
 def quat_from_matrix(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (..., 4) with non-negative real part from a rotation matrix (..., 3, 3).
 
-    Shepperd's method, vectorised: of the four algebraically equivalent formulas, each
-    sample uses the one with the largest pivot (numerically stable for every rotation).
+    Shepperd's method, vectorised: K = 4 q q^T is linear in R; each sample takes the column of
+    K with the largest diagonal pivot, which is numerically stable for every rotation.
     """
     R = np.asarray(R, dtype=float)
     if R.shape[-2:] != (3, 3):
         raise ShapeError(f"rotation matrix must have shape (..., 3, 3), got {R.shape}")
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    tr = m00 + m11 + m22
-    piv = np.stack([tr, m00, m11, m22], axis=-1)
-    k = np.argmax(piv, axis=-1)
-    cands = np.empty(R.shape[:-2] + (4, 4))
-    s0 = np.sqrt(np.maximum(1.0 + tr, 1e-300)) * 2
-    cands[..., 0, :] = np.stack(
-        [0.25 * s0, (R[..., 2, 1] - R[..., 1, 2]) / s0, (R[..., 0, 2] - R[..., 2, 0]) / s0, (R[..., 1, 0] - R[..., 0, 1]) / s0], -1
-    )
-    s1 = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 1e-300)) * 2
-    cands[..., 1, :] = np.stack(
-        [(R[..., 2, 1] - R[..., 1, 2]) / s1, 0.25 * s1, (R[..., 0, 1] + R[..., 1, 0]) / s1, (R[..., 0, 2] + R[..., 2, 0]) / s1], -1
-    )
-    s2 = np.sqrt(np.maximum(1.0 - m00 + m11 - m22, 1e-300)) * 2
-    cands[..., 2, :] = np.stack(
-        [(R[..., 0, 2] - R[..., 2, 0]) / s2, (R[..., 0, 1] + R[..., 1, 0]) / s2, 0.25 * s2, (R[..., 1, 2] + R[..., 2, 1]) / s2], -1
-    )
-    s3 = np.sqrt(np.maximum(1.0 - m00 - m11 + m22, 1e-300)) * 2
-    cands[..., 3, :] = np.stack(
-        [(R[..., 1, 0] - R[..., 0, 1]) / s3, (R[..., 0, 2] + R[..., 2, 0]) / s3, (R[..., 1, 2] + R[..., 2, 1]) / s3, 0.25 * s3], -1
-    )
-    q = np.take_along_axis(cands, k[..., None, None], axis=-2)[..., 0, :]
-    q = q * np.where(q[..., :1] < 0, -1.0, 1.0)
-    return qnormalize(q)
+    batch = R.shape[:-2]
+    flat = np.concatenate([R.reshape(batch + (9,)), np.ones(batch + (1,))], axis=-1)
+    K = (flat @ _SHEPPERD.T).reshape(batch + (4, 4))
+    diag = np.diagonal(K, axis1=-2, axis2=-1)
+    k = np.argmax(diag, axis=-1)
+    col = np.take_along_axis(K, k[..., None, None], axis=-1)[..., 0]
+    piv = np.take_along_axis(diag, k[..., None], axis=-1)
+    q = col / (2.0 * np.sqrt(piv))
+    return q * np.where(q[..., :1] < 0, -1.0, 1.0)
 
 
 def qrotate(r: np.ndarray, v: np.ndarray) -> np.ndarray:
