@@ -23,7 +23,7 @@ from typing import Any, Union
 import numpy as np
 import pinocchio as pin
 
-from wbcvfi.errors import ShapeError
+from wbcvfi.errors import ConfigError, ShapeError
 from wbcvfi.robots.build import (
     JointLimits,
     ModelBuilder,
@@ -180,7 +180,7 @@ def robot_from_dh_file(path: str | Path) -> Robot:
 
     spec = yaml.safe_load(Path(path).read_text())
     if not isinstance(spec, dict) or "rows" not in spec:
-        raise ValueError(f"{path}: a DH file needs a 'rows' list of [theta_offset, d, a, alpha]")
+        raise ConfigError(f"{path}: a DH file needs a 'rows' list of [theta_offset, d, a, alpha]")
     kwargs = {k: spec[k] for k in ("convention", "joint_types", "inertias", "position_limits",
                                    "velocity_limits", "effort_limits") if k in spec}
     for key in ("base", "tool"):

@@ -90,7 +90,7 @@ class Robot:
     @property
     def joint_names(self) -> list[str]:
         """Names of the movable joints, in model order (the universe joint is excluded)."""
-        return [str(n) for n, j in zip(self.model.names, self.model.joints) if j.nv > 0]
+        return [str(n) for n in list(self.model.names)[1:]]
 
     @property
     def frame_names(self) -> list[str]:

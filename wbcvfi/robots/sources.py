@@ -81,7 +81,7 @@ def load_urdf(relative: str, *, free_flyer: bool = False) -> tuple[pin.Model, pi
 def srdf_configurations(model: pin.Model, srdf: Path) -> dict[str, np.ndarray]:
     """SRDF group states of ``model`` (full model), name -> configuration (nq,)."""
     pin.loadReferenceConfigurations(model, str(srdf), False)
-    return {str(name): np.array(q, dtype=float) for name, q in model.referenceConfigurations.items()}
+    return {str(item.key()): np.array(item.data(), dtype=float) for item in model.referenceConfigurations}
 
 
 def joint_ids(model: pin.Model, names: Iterable[str], *, where: str = "") -> list[int]:

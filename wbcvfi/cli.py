@@ -1,0 +1,155 @@
+"""Command line interface: ``wbcvfi SUBCOMMAND ...``.
+
+Each subcommand is one ``register_*(subparsers)`` function that adds its parser and sets
+``handler`` (a function ``Namespace -> exit code``); add new ones to :data:`SUBCOMMANDS`.
+User errors (:class:`wbcvfi.errors.WbcvfiError`) are printed on stderr with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from wbcvfi.errors import WbcvfiError
+
+Subparsers = Any  # argparse._SubParsersAction (private type)
+_UNBOUNDED = 1e300
+
+
+# ------------------------------------------------------------------------------------ helpers
+def _parse_option(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` -> (key, value); VALUE is a Python literal when it parses as one."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        value = ast.literal_eval(raw)
+    except (ValueError, SyntaxError):
+        value = raw
+    return key, value
+
+
+def _fmt(values: np.ndarray | float) -> str:
+    """Compact text for a limit value or vector (``inf`` where unbounded)."""
+    arr = np.atleast_1d(np.asarray(values, dtype=float))
+    arr = np.where(arr > _UNBOUNDED, np.inf, np.where(arr < -_UNBOUNDED, -np.inf, arr))
+    if np.all(np.isinf(arr)):
+        return "unbounded"
+    text = [f"{x:.4g}" for x in arr]
+    return text[0] if len(text) == 1 else "[" + ", ".join(text) + "]"
+
+
+def _table(rows: Sequence[Sequence[str]], header: Sequence[str]) -> str:
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+    lines = ["  ".join(str(c).ljust(w) for c, w in zip(r, widths)).rstrip() for r in [header, *rows]]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join("  " + line for line in lines)
+
+
+# --------------------------------------------------------------------------- wbcvfi robots
+def register_robots(subparsers: Subparsers) -> None:
+    """``wbcvfi robots``: the catalogue with sizes."""
+    parser = subparsers.add_parser("robots", help="list the robot catalogue with DOF")
+    parser.set_defaults(handler=cmd_robots)
+
+
+def cmd_robots(args: argparse.Namespace) -> int:
+    """Print the catalogue: name, nq, nv, constraints, DOF, description."""
+    from wbcvfi.robots import catalogue
+
+    rows = [(name, str(e.nq), str(e.nv), str(e.n_constraints), str(e.dof), e.description)
+            for name, e in catalogue().items()]
+    print("Robots (load with wbcvfi.robots.load_robot(NAME); details: wbcvfi info NAME)")
+    print(_table(rows, ("name", "nq", "nv", "constraints", "DOF", "description")))
+    return 0
+
+
+# ----------------------------------------------------------------------------- wbcvfi info
+def register_info(subparsers: Subparsers) -> None:
+    """``wbcvfi info ROBOT``: joints, limits, frames, geometry."""
+    parser = subparsers.add_parser("info", help="joints with limits, frames, collision geometry of a robot")
+    parser.add_argument("robot", help="catalogue name (see `wbcvfi robots`)")
+    parser.add_argument("-o", "--option", action="append", type=_parse_option, default=[], metavar="KEY=VALUE",
+                        help="robot option, e.g. -o n=10 for the chain (repeatable)")
+    parser.add_argument("--pairs", action="store_true", help="also list the active collision pairs")
+    parser.set_defaults(handler=cmd_info)
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    """Print a robot's summary, joints with limits, key frames, frames and collision geometry."""
+    from wbcvfi.robots import load_robot
+
+    robot = load_robot(args.robot, **dict(args.option))
+    model = robot.model
+    print(f"{robot.name}: {robot.description}")
+    print(f"  source: {robot.source}")
+    print(f"  nq = {robot.nq}, nv = {robot.nv}, velocity constraints = {robot.n_constraints}, DOF = {robot.dof}")
+    print(f"  q0 = {_fmt(robot.q0)}")
+
+    print(f"\nJoints ({len(robot.joint_names)} movable; limits: position rad|m, velocity rad/s|m/s, effort N m|N)")
+    rows = []
+    for name in robot.joint_names:
+        j = model.joints[robot.joint_id(name)]
+        qs, vs = slice(j.idx_q, j.idx_q + j.nq), slice(j.idx_v, j.idx_v + j.nv)
+        rows.append((name, j.shortname().replace("JointModel", ""), str(j.idx_q), str(j.idx_v),
+                     _fmt(robot.lower[qs]), _fmt(robot.upper[qs]), _fmt(robot.velocity_limit[vs]),
+                     _fmt(robot.effort_limit[vs])))
+    print(_table(rows, ("joint", "type", "idx_q", "idx_v", "lower", "upper", "velocity", "effort")))
+
+    print("\nKey frames")
+    print(_table([(role, frame) for role, frame in robot.key_frames.items()], ("role", "frame")))
+
+    print(f"\nFrames ({model.nframes})")
+    rows = [(f.name, str(f.type).split(".")[-1], model.names[f.parentJoint]) for f in model.frames]
+    print(_table(rows, ("frame", "type", "parent joint")))
+
+    geoms = robot.collision_model.geometryObjects
+    print(f"\nCollision geometries ({len(geoms)}; {robot.visual_model.ngeoms} visual)")
+    rows = [(g.name, model.frames[g.parentFrame].name, type(g.geometry).__name__) for g in geoms]
+    print(_table(rows, ("geometry", "parent frame", "shape")))
+    pairs = robot.collision_pair_names()
+    print(f"\nActive collision pairs: {len(pairs)}")
+    if args.pairs:
+        print(_table(pairs, ("geometry A", "geometry B")))
+    return 0
+
+
+# ------------------------------------------------------------------------------------ main
+#: Subcommand registrars, in help order. Add ``register_<name>`` functions here.
+SUBCOMMANDS: list[Callable[[Subparsers], None]] = [register_robots, register_info]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every subcommand of :data:`SUBCOMMANDS`."""
+    parser = argparse.ArgumentParser(
+        prog="wbcvfi", description="Whole-body control with vector field inequalities and DQ dynamics.")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for register in SUBCOMMANDS:
+        register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``wbcvfi`` console script; returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse reports usage errors (code 2) and --help (code 0)
+        return int(exc.code or 0)
+    if getattr(args, "handler", None) is None:
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args.handler(args))
+    except WbcvfiError as exc:
+        print(f"wbcvfi: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
