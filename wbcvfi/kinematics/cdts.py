@@ -1,0 +1,103 @@
+"""Cooperative dual task-space (CDTS, Adorno 2011; thesis §4.5.1 and §6.1.3).
+
+For two end-effector poses x1, x2 (unit DQs) with pose Jacobians J1, J2 (8 x n):
+
+- relative pose  x_r = x2* x1 (frame 1 seen from frame 2),
+  J_rel = H+8(x2*) J1 + H-8(x1) C8 J2;
+- absolute pose  x_a = x2 x_r^(1/2) (a frame "between" both end-effectors),
+  J_abs = H-8(x_r^(1/2)) J2 + H+8(x2) J_half,
+
+where x_r^(1/2) = exp(log(x_r) / 2) (Def. A.23): its rotation is r_r^(1/2) and its translation p_r / 2,
+so J_half follows from the Jacobians of the quaternion log and exp below. Both Jacobians are
+tested against finite differences. Equality constraints (4.58)-(4.59) use J_rel q_dot = 0 and the
+rotation rows of J_abs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wbcvfi.dq import algebra as dqa
+from wbcvfi.dq.quaternion import haminus4, hamiplus4, qlog_unit
+from wbcvfi.kinematics.jacobians import rotation_jacobian, translation_jacobian
+
+__all__ = [
+    "relative_pose",
+    "relative_pose_jacobian",
+    "absolute_pose",
+    "absolute_pose_jacobian",
+    "quaternion_log_jacobian",
+    "quaternion_exp_jacobian",
+]
+
+
+def relative_pose(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """x_r = x2* x1 (..., 8)."""
+    return dqa.mul(dqa.conj(x2), x1)
+
+
+def relative_pose_jacobian(x1: np.ndarray, J1: np.ndarray, x2: np.ndarray, J2: np.ndarray) -> np.ndarray:
+    """J_rel (..., 8, n): vec8(x_r_dot) = J_rel q_dot."""
+    return dqa.hamiplus8(dqa.conj(x2)) @ J1 + dqa.haminus8(x1) @ (dqa.C8 @ J2)
+
+
+def absolute_pose(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """x_a = x2 x_r^(1/2) (..., 8)."""
+    return dqa.mul(x2, dqa.pow(relative_pose(x1, x2), 0.5))
+
+
+def quaternion_log_jacobian(r: np.ndarray) -> np.ndarray:
+    """d vec4(log r) / d vec4(r) (..., 4, 4) for a unit quaternion r (log r = theta u, theta = atan2(|v|, w)).
+
+    Derived from log r = v theta(w, s) / s with s = |v|: d/dv = (theta/s) I + (w s - theta)/s^3 v v^T,
+    d/dw = -v (using |r| = 1); a series is used for s < 1e-6 (both terms stay finite).
+    """
+    r = np.asarray(r, dtype=float)
+    w, v = r[..., 0], r[..., 1:]
+    s = np.linalg.norm(v, axis=-1)
+    theta = np.arctan2(s, w)
+    small = s < 1e-6
+    s_safe = np.where(small, 1.0, s)
+    a = np.where(small, 1.0 / np.where(np.abs(w) > 0, w, 1.0), theta / s_safe)  # theta / s
+    b = np.where(small, -2.0 / 3.0, (w * s - theta) / s_safe**3)  # (w s - theta) / s^3
+    out = np.zeros(r.shape[:-1] + (4, 4))
+    out[..., 1:, 0] = -v
+    out[..., 1:, 1:] = a[..., None, None] * np.eye(3) + b[..., None, None] * v[..., :, None] * v[..., None, :]
+    return out
+
+
+def quaternion_exp_jacobian(g: np.ndarray) -> np.ndarray:
+    """d vec4(exp g) / d vec4(g) (..., 4, 4) for a pure quaternion g = theta u (exp g = cos theta + u sin theta)."""
+    g = np.asarray(g, dtype=float)
+    wv = g[..., 1:]
+    th = np.linalg.norm(wv, axis=-1)
+    small = th < 1e-6
+    t_safe = np.where(small, 1.0, th)
+    sinc = np.where(small, 1.0 - th**2 / 6.0, np.sin(th) / t_safe)
+    dsinc = np.where(small, -1.0 / 3.0, (th * np.cos(th) - np.sin(th)) / t_safe**3)  # d(sinc)/dth / th
+    out = np.zeros(g.shape[:-1] + (4, 4))
+    out[..., 0, 1:] = -sinc[..., None] * wv  # d cos(th) = -sin(th) w^T / th
+    out[..., 1:, 1:] = sinc[..., None, None] * np.eye(3) + dsinc[..., None, None] * wv[..., :, None] * wv[..., None, :]
+    return out
+
+
+def _half_pose_jacobian(xr: np.ndarray, J_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x_r^(1/2) and its Jacobian from x_r and J_rel."""
+    r = xr[..., :4]
+    g = 0.5 * qlog_unit(r)
+    J_rot_half = quaternion_exp_jacobian(g) @ (0.5 * quaternion_log_jacobian(r)) @ rotation_jacobian(J_r)
+    J_p_half = 0.5 * translation_jacobian(xr, J_r)
+    xh = dqa.pow(xr, 0.5)
+    rh = xh[..., :4]
+    ph = dqa.translation(xh)
+    # x = r + eps (1/2) p r  =>  J_D = (1/2) (H-4(r) J_p + H+4(p) J_r)
+    J_dual = 0.5 * (haminus4(rh) @ J_p_half + hamiplus4(ph) @ J_rot_half)
+    return xh, np.concatenate([J_rot_half, J_dual], axis=-2)
+
+
+def absolute_pose_jacobian(x1: np.ndarray, J1: np.ndarray, x2: np.ndarray, J2: np.ndarray) -> np.ndarray:
+    """J_abs (..., 8, n): vec8(x_a_dot) = J_abs q_dot."""
+    xr = relative_pose(x1, x2)
+    J_r = relative_pose_jacobian(x1, J1, x2, J2)
+    xh, J_h = _half_pose_jacobian(xr, J_r)
+    return dqa.haminus8(xh) @ J2 + dqa.hamiplus8(x2) @ J_h
