@@ -1,0 +1,241 @@
+"""QP controllers of thesis §3.1 on :class:`~wbcvfi.control.qp.QPSolver` (ProxQP by default).
+
+Each controller separates ``build`` (assemble the :class:`~wbcvfi.control.qp.QPProblem` of one control
+step, so users can inspect it) from ``solve`` (solve it and return the command), and ``step`` does both.
+
+- :class:`VelocityController` (3.1): u = argmin ||J q̇ + ρ + η e||² + λ² ||q̇||²  s.t.  W q̇ ≤ w, box, A q̇ = b.
+- :class:`AccelerationController` (3.3): u = argmin ||J q̈ + J̇ q̇ + ρ̇ + k_d ė + k_p e||² + λ² ||q̈||²
+  s.t. W q̈ ≤ w, γ_l ≤ q̈ ≤ γ_u (3.4), A q̈ = b, with ė = J q̇ + ρ.
+- :class:`HierarchicalController` (3.5)-(3.6): level 1 as (3.3); level 2 minimises ||q̈ + α q̇||² under
+  J q̈ = J u₁ and the same constraints, which damps the joint velocities in the task's null space.
+- :class:`TorqueController` (3.7): τ = n + M a, a from one of the above and (M, n) from a dynamics model.
+
+Inequality rows come in blocks with attributes ``A`` (k, n), ``b`` (k,), ``names`` and ``safety``
+(the VFI rows of :mod:`wbcvfi.vfi.rows` have this shape): they are stacked as W u ≤ w, never dropped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from wbcvfi.control.qp import QPProblem, QPResult, QPSolver
+from wbcvfi.control.tasks import TaskTerms
+from wbcvfi.errors import NonFiniteError, ShapeError
+
+__all__ = [
+    "Rows",
+    "Equality",
+    "VelocityController",
+    "AccelerationController",
+    "HierarchicalController",
+    "TorqueController",
+    "DynamicsModel",
+    "PinocchioDynamics",
+    "stack_rows",
+]
+
+
+@dataclass
+class Rows:
+    """Inequality rows A u ≤ b with names and safety flags (safety rows are never relaxed silently)."""
+
+    A: np.ndarray
+    b: np.ndarray
+    names: list[str] = field(default_factory=list)
+    safety: np.ndarray | None = None
+
+
+@dataclass
+class Equality:
+    """Equality rows A u = b (fixed contact J_c q̇ = 0, sliding contact J_π q̇ = 0, CDTS J_rel q̇ = 0)."""
+
+    A: np.ndarray
+    b: np.ndarray
+    name: str = "equality"
+
+
+def stack_rows(blocks: Sequence[Any], n: int) -> tuple[np.ndarray, np.ndarray, list[str], np.ndarray]:
+    """Stack row blocks into (W (k, n), w (k,), names, safety (k,)); checks shapes and finiteness."""
+    Ws, ws, names, safety = [], [], [], []
+    for blk in blocks:
+        A = np.atleast_2d(np.asarray(blk.A, dtype=float))
+        b = np.atleast_1d(np.asarray(blk.b, dtype=float))
+        k = A.shape[0]
+        nm = list(getattr(blk, "names", None) or [f"row{len(names) + i}" for i in range(k)])
+        if A.shape != (k, n) or b.shape != (k,) or len(nm) != k:
+            raise ShapeError(f"constraint rows {nm[:3]}...: A must be ({k}, {n}) and b ({k},); got {A.shape}, {b.shape}")
+        bad = ~(np.isfinite(A).all(axis=1) & ~np.isnan(b))
+        if bad.any():
+            raise NonFiniteError(f"constraint rows contain NaN/inf: {[nm[i] for i in np.flatnonzero(bad)]}")
+        s = getattr(blk, "safety", None)
+        s = np.ones(k, bool) if s is None else np.broadcast_to(np.asarray(s, bool), (k,))
+        Ws.append(A)
+        ws.append(b)
+        names += nm
+        safety.append(s)
+    if not Ws:
+        return np.zeros((0, n)), np.zeros(0), [], np.zeros(0, bool)
+    return np.vstack(Ws), np.concatenate(ws), names, np.concatenate(safety)
+
+
+def _stack_eq(eqs: Sequence[Equality], n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    if not eqs:
+        return None, None
+    A = np.vstack([np.atleast_2d(np.asarray(e.A, float)) for e in eqs])
+    b = np.concatenate([np.atleast_1d(np.asarray(e.b, float)) for e in eqs])
+    if A.shape[1] != n or A.shape[0] != b.shape[0]:
+        raise ShapeError(f"equality constraints {[e.name for e in eqs]}: A must be (m, {n}) with b (m,)")
+    return A, b
+
+
+class _QPController:
+    """Common parts: one QPSolver per controller, the quadratic cost of a task, the command check."""
+
+    def __init__(self, n: int, *, damping: float, backend: str = "proxqp", relax: Any = None, **solver_options: Any) -> None:
+        if damping < 0:
+            raise ShapeError(f"damping must be >= 0, got {damping}")
+        self.n = int(n)
+        self.damping = float(damping)
+        self.solver = QPSolver(self.n, backend=backend, relax=relax, **solver_options)
+        self.last_result: QPResult | None = None
+
+    def _problem(
+        self, J: np.ndarray, r: np.ndarray, rows: Sequence[Any], eqs: Sequence[Equality], lower: Any, upper: Any,
+        *, extra_H: np.ndarray | None = None, extra_g: np.ndarray | None = None,
+    ) -> QPProblem:
+        """min ||J u + r||² + λ² ||u||² (+ extra) as ½ uᵀ H u + gᵀ u with H = 2(JᵀJ + λ² I), g = 2 Jᵀ r."""
+        if J.shape[1] != self.n:
+            raise ShapeError(f"task Jacobian has {J.shape[1]} columns, controller has {self.n} variables")
+        H = 2.0 * (J.T @ J + self.damping**2 * np.eye(self.n))
+        g = 2.0 * J.T @ r
+        if extra_H is not None:
+            H = H + extra_H
+            g = g + extra_g
+        W, w, names, safety = stack_rows(rows, self.n)
+        A, b = _stack_eq(eqs, self.n)
+        lb = None if lower is None else np.broadcast_to(np.asarray(lower, float), (self.n,)).copy()
+        ub = None if upper is None else np.broadcast_to(np.asarray(upper, float), (self.n,)).copy()
+        if lb is not None and ub is None:
+            ub = np.full(self.n, np.inf)
+        if ub is not None and lb is None:
+            lb = np.full(self.n, -np.inf)
+        return QPProblem(
+            H=H, g=g, C=W if len(w) else None, u=w if len(w) else None, A=A, b=b, lb=lb, ub=ub,
+            names=names or None, safety=safety if len(w) else None,
+        )
+
+    def solve(self, problem: QPProblem) -> np.ndarray:
+        """Solve a built problem; returns the command u (n,), never NaN (raises instead)."""
+        res = self.solver.solve(problem)
+        self.last_result = res
+        if not np.all(np.isfinite(res.x)):
+            raise NonFiniteError(f"{type(self).__name__}: QP returned a non-finite command")
+        return res.x
+
+
+class VelocityController(_QPController):
+    """Velocity QP (3.1); the command is q̇ (n,) [rad/s, m/s]. ``eta`` [1/s] is the convergence rate η."""
+
+    def __init__(self, n: int, *, eta: float, damping: float = 0.01, **options: Any) -> None:
+        super().__init__(n, damping=damping, **options)
+        if eta <= 0:
+            raise ShapeError(f"eta must be > 0, got {eta}")
+        self.eta = float(eta)
+
+    def build(self, task: TaskTerms, *, rows: Sequence[Any] = (), equalities: Sequence[Equality] = (),
+              lower: Any = None, upper: Any = None) -> QPProblem:
+        return self._problem(task.J, task.rho + self.eta * task.e, rows, equalities, lower, upper)
+
+    def step(self, task: TaskTerms, **constraints: Any) -> np.ndarray:
+        return self.solve(self.build(task, **constraints))
+
+
+class AccelerationController(_QPController):
+    """Acceleration QP (3.3); the command is q̈ (n,) [rad/s²]. Gains k_p [1/s²], k_d [1/s], k_d² > 4 k_p."""
+
+    def __init__(self, n: int, *, kp: float, kd: float, damping: float = 0.01, **options: Any) -> None:
+        super().__init__(n, damping=damping, **options)
+        if kp <= 0 or kd <= 0:
+            raise ShapeError(f"kp and kd must be > 0, got {kp}, {kd}")
+        self.kp, self.kd = float(kp), float(kd)
+
+    def task_residual(self, task: TaskTerms, v: np.ndarray) -> np.ndarray:
+        """β = J̇ q̇ + ρ̇ + k_d ė + k_p e, so that the cost is ||J q̈ + β||²."""
+        return task.need_second_order() + task.rho_dot + self.kd * task.error_rate(v) + self.kp * task.e
+
+    def build(self, task: TaskTerms, v: np.ndarray, *, rows: Sequence[Any] = (), equalities: Sequence[Equality] = (),
+              lower: Any = None, upper: Any = None) -> QPProblem:
+        return self._problem(task.J, self.task_residual(task, v), rows, equalities, lower, upper)
+
+    def step(self, task: TaskTerms, v: np.ndarray, **constraints: Any) -> np.ndarray:
+        return self.solve(self.build(task, v, **constraints))
+
+
+class HierarchicalController(AccelerationController):
+    """Two-level acceleration control (3.5)-(3.6); ``alpha`` [1/s] damps the null-space joint velocities."""
+
+    def __init__(self, n: int, *, kp: float, kd: float, alpha: float = 1.0, damping: float = 0.01, **options: Any) -> None:
+        super().__init__(n, kp=kp, kd=kd, damping=damping, **options)
+        self.alpha = float(alpha)
+        self.level2 = QPSolver(self.n, backend=self.solver.backend, relax=self.solver.relax)
+
+    def build_level2(self, task: TaskTerms, v: np.ndarray, u1: np.ndarray, *, rows: Sequence[Any] = (),
+                     equalities: Sequence[Equality] = (), lower: Any = None, upper: Any = None) -> QPProblem:
+        """min ||q̈ + α q̇||² s.t. J q̈ = J u₁ and the level-1 constraints (3.6)."""
+        keep = Equality(task.J, task.J @ u1, name=f"{task.name} (level 1)")
+        saved, self.damping = self.damping, 0.0
+        try:
+            eye = np.eye(self.n)
+            return self._problem(eye, self.alpha * v, rows, [*equalities, keep], lower, upper)
+        finally:
+            self.damping = saved
+
+    def step(self, task: TaskTerms, v: np.ndarray, **constraints: Any) -> np.ndarray:
+        u1 = self.solve(self.build(task, v, **constraints))
+        res = self.level2.solve(self.build_level2(task, v, u1, **constraints))
+        if not np.all(np.isfinite(res.x)):
+            raise NonFiniteError("HierarchicalController: level-2 QP returned a non-finite command")
+        self.last_result = res
+        return res.x
+
+
+class DynamicsModel(Protocol):
+    """(M, n) at (q, v): M q̈ + n = τ."""
+
+    def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+class PinocchioDynamics:
+    """M from CRBA and n = C q̇ + g from RNEA(q, v, 0) (Pinocchio's reference implementation)."""
+
+    def __init__(self, model: Any) -> None:
+        import pinocchio as pin
+
+        self._pin, self.model, self.data = pin, model, model.createData()
+
+    def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        pin = self._pin
+        M = pin.crba(self.model, self.data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        return M, pin.rnea(self.model, self.data, q, v, np.zeros(self.model.nv)).copy()
+
+
+class TorqueController:
+    """τ = n + M a (3.7) with a from an acceleration-level controller and (M, n) from ``dynamics``."""
+
+    def __init__(self, inner: AccelerationController, dynamics: DynamicsModel) -> None:
+        self.inner, self.dynamics = inner, dynamics
+        self.last_acceleration: np.ndarray | None = None
+
+    def step(self, task: TaskTerms, q: np.ndarray, v: np.ndarray, **constraints: Any) -> np.ndarray:
+        a = self.inner.step(task, v, **constraints)
+        M, nle = self.dynamics.mass_and_bias(q, v)
+        tau = nle + M @ a
+        if not np.all(np.isfinite(tau)):
+            raise NonFiniteError("TorqueController: non-finite torque (check the dynamics model)")
+        self.last_acceleration = a
+        return tau
