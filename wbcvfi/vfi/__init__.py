@@ -1,5 +1,18 @@
-"""VFI layer: distance functions, environment primitives, first/second-order VFI rows."""
+"""VFI layer: distance functions, environment primitives, first/second-order VFI rows (thesis ch. 3-4).
 
-from wbcvfi.vfi.types import DistanceTerms, concatenate
+Data flow: kinematics -> :mod:`~wbcvfi.vfi.distances` (robot primitives vs. :mod:`~wbcvfi.vfi.obstacles`)
+-> :class:`~wbcvfi.vfi.types.DistanceTerms` -> :mod:`~wbcvfi.vfi.rows` (A u <= b) -> QP.
+"""
 
-__all__ = ["DistanceTerms", "concatenate"]
+from wbcvfi.vfi.distances import DistancePair, RobotPrimitive, SUPPORTED_PAIRS, distance_terms
+from wbcvfi.vfi.obstacles import (
+    Obstacle, PrimitiveState, SinusoidalLinearObstacle, StaticObstacle, TrajectoryObstacle,
+    line_state, plane_state, point_state,
+)
+from wbcvfi.vfi.types import DistanceTerms, Jet, concatenate
+
+__all__ = [
+    "DistancePair", "DistanceTerms", "Jet", "Obstacle", "PrimitiveState", "RobotPrimitive",
+    "SUPPORTED_PAIRS", "SinusoidalLinearObstacle", "StaticObstacle", "TrajectoryObstacle",
+    "concatenate", "distance_terms", "line_state", "plane_state", "point_state",
+]

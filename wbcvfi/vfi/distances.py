@@ -1,0 +1,345 @@
+"""Distance functions between a robot primitive and another primitive, with Jacobians, residuals
+and second-order terms (thesis §3.2 Table 3.1, (3.8)-(3.9), (4.4)-(4.5), (4.20)-(4.23)).
+
+For a distance d(r(q), w(t)) between a robot primitive r (Jacobian J_r: vec(ṙ) = J_r q̇) and a
+primitive w moving with ẇ, ẅ:
+
+    ḋ = J q̇ + ζ,          d̈ = J q̈ + J̇ q̇ + ζ̇,
+
+J̇ and ζ̇ being the total time derivatives of J and ζ (the split used in (4.5)-(4.6)).
+
+Distances (units: m for signed distances, m² for squared ones):
+
+- point–point   D = ||p − p_s||²                                   (4.20), J and ζ as in (4.21)
+- point–line    D = ||p × l − m||²              (DQ Robotics; line l + ε m, ||l|| = 1)
+- line–line     D = (<l1, m2> + <m1, l2>)² / ||l1 × l2||² (skew lines: the dual part of the DQ dot
+                product over the norm of the primary part of the DQ cross product), and for (nearly)
+                parallel lines, ||l1 × l2|| <= ``parallel_tol``, D = ||l1 × m2 + m1 × l2||² (the dual part
+                of the DQ cross product, exact for parallel lines). The true line–line distance is
+                discontinuous at parallel directions; the switch is a choice (DQ Robotics switches at
+                exactly parallel), and the default tolerance 1e-6 (on sin φ) keeps the skew formula,
+                which is exact, wherever it is numerically meaningful.
+- point–plane   d = <p, n> − d_π (signed, positive on the side the normal points to) (3.8)-(3.9)
+- line–point, plane–point: the same functions with the robot holding the line / plane.
+
+Each pair has DQ-Robotics-style named functions (``r`` robot primitive, ``w`` the other, both in DQ
+form: points (..., 4), lines/planes (..., 8); ``J_r`` (..., 4|8, n); all batched over leading axes):
+
+    <pair>(r, w)                                      value (...)
+    <pair>_jacobian(J_r, r, w)                        J (..., n)
+    <pair>_residual(r, w, w_dot)                      ζ (...)
+    <pair>_jacobian_derivative(J_r, J_r_dot, r, w, w_dot, q_dot)   J̇ (..., n)
+    <pair>_residual_derivative(J_r, r, w, w_dot, w_ddot, q_dot)    ζ̇ (...)
+    <pair>_terms(r, J_r, w, w_dot=None, w_ddot=None, *, J_r_dot=None, q_dot=None, names=None) -> DistanceTerms
+
+with <pair> one of ``point_to_point_squared_distance``, ``point_to_line_squared_distance``,
+``line_to_point_squared_distance``, ``line_to_line_squared_distance``, ``point_to_plane_distance``,
+``plane_to_point_distance``. All terms are computed by forward-mode propagation
+(:class:`wbcvfi.vfi.types.Jet`) of the formulas above, so J̇ and ζ̇ are exact product-rule derivatives.
+
+:func:`distance_terms` evaluates many pairs for a :class:`wbcvfi.kinematics.Kinematics` in one pass.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from wbcvfi.dq.algebra import translation
+from wbcvfi.dq.primitives import line_from_pose, plane_from_pose
+from wbcvfi.errors import ShapeError, UnknownNameError
+from wbcvfi.kinematics.jacobians import (
+    line_jacobian, line_jacobian_derivative, plane_jacobian, plane_jacobian_derivative,
+    translation_jacobian, translation_jacobian_derivative,
+)
+from wbcvfi.vfi.obstacles import KINDS, Obstacle, PrimitiveState
+from wbcvfi.vfi.types import DistanceTerms, Jet
+
+DEFAULT_PARALLEL_TOL = 1e-6
+"""Lines with ||l1 × l2|| (= sin of their angle) at or below this are treated as parallel."""
+
+
+# ------------------------------------------------------------------------------------ core (on jets)
+def _point_point(P: Jet, S: Jet) -> Jet:
+    e = P - S
+    return e.inner(e)
+
+
+def _point_line(P: Jet, L: Jet) -> Jet:
+    e = P.cross(L.part(0, 4)) - L.part(4, 8)
+    return e.inner(e)
+
+
+def _line_line(L1: Jet, L2: Jet, parallel_tol: float = DEFAULT_PARALLEL_TOL) -> Jet:
+    l1, m1, l2, m2 = L1.part(0, 4), L1.part(4, 8), L2.part(0, 4), L2.part(4, 8)
+    c = l1.cross(l2)
+    c2 = c.inner(c)
+    skew = c2.val[..., 0] > parallel_tol**2
+    s = l1.inner(m2) + m1.inner(l2)
+    safe_c2 = c2.where(skew, Jet.time(np.ones(c2.val.shape)))  # 1 where parallel: no division by ~0
+    skew_d = (s * s) * safe_c2.reciprocal()
+    e = l1.cross(m2) + m1.cross(l2)
+    return skew_d.where(skew, e.inner(e))
+
+
+def _point_plane(P: Jet, Pi: Jet) -> Jet:
+    return P.inner(Pi.part(0, 4)) - Pi.part(4, 5)
+
+
+# (robot kind, other kind) -> (core, swap): core(a, b) takes (point, line)/(point, plane) in that order
+_PAIRS: dict[tuple[str, str], tuple[Callable[..., Jet], bool]] = {
+    ("point", "point"): (_point_point, False),
+    ("point", "line"): (_point_line, False),
+    ("line", "point"): (_point_line, True),
+    ("line", "line"): (_line_line, False),
+    ("point", "plane"): (_point_plane, False),
+    ("plane", "point"): (_point_plane, True),
+}
+SUPPORTED_PAIRS = tuple(f"{a}-{b}" for a, b in _PAIRS)
+"""Robot-primitive/other-primitive kinds with a distance function."""
+
+
+def _pair(kr: str, kw: str) -> tuple[Callable[..., Jet], bool]:
+    try:
+        return _PAIRS[(kr, kw)]
+    except KeyError:
+        raise UnknownNameError("primitive pair", f"{kr}-{kw}", SUPPORTED_PAIRS) from None
+
+
+def _evaluate(kr: str, kw: str, R: Jet, W: Jet, **opts: Any) -> Jet:
+    core, swap = _pair(kr, kw)
+    return core(W, R, **opts) if swap else core(R, W, **opts)
+
+
+# ------------------------------------------------------------------------------ named functions
+def _arr(name: str, a: Any, m: int, *, matrix: bool = False) -> np.ndarray:
+    a = np.asarray(a, dtype=float)
+    ok = a.ndim >= (2 if matrix else 1) and a.shape[-2 if matrix else -1] == m
+    if not ok:
+        raise ShapeError(f"{name} must have shape (..., {m}{', n' if matrix else ''}), got {a.shape}")
+    return a
+
+
+def _leaves(kr: str, kw: str, r: Any, w: Any, J_r: Any = None, w_dot: Any = None, w_ddot: Any = None,
+            J_r_dot: Any = None, q_dot: Any = None) -> tuple[Jet, Jet]:
+    mr, mw = KINDS[kr], KINDS[kw]
+    r = _arr("robot primitive", r, mr)
+    w = _arr("other primitive", w, mw)
+    if J_r is None:
+        J_r = np.zeros(r.shape + (1,))
+    J_r = _arr("robot primitive Jacobian", J_r, mr, matrix=True)
+    n = J_r.shape[-1]
+    if q_dot is not None:
+        q_dot = np.asarray(q_dot, dtype=float)
+        if q_dot.shape[-1:] != (n,):
+            raise ShapeError(f"q_dot must have shape (..., {n}), got {q_dot.shape}")
+        J_r_dot = np.zeros(J_r.shape) if J_r_dot is None else _arr("robot primitive Jacobian derivative", J_r_dot, mr, matrix=True)
+    R = Jet.robot(r, J_r, J_dot=J_r_dot, q_dot=q_dot)
+    W = Jet.time(w, None if w_dot is None else _arr("w_dot", w_dot, mw), None if w_ddot is None else _arr("w_ddot", w_ddot, mw))
+    return R, W
+
+
+def _family(kr: str, kw: str, name: str, doc: str) -> tuple[Callable[..., Any], ...]:
+    """The six named functions of one primitive pair (see the module docstring)."""
+
+    def value(r: Any, w: Any, **opts: Any) -> np.ndarray:
+        return _evaluate(kr, kw, *_leaves(kr, kw, r, w), **opts).val[..., 0]
+
+    def jacobian(J_r: Any, r: Any, w: Any, **opts: Any) -> np.ndarray:
+        return _evaluate(kr, kw, *_leaves(kr, kw, r, w, J_r), **opts).jacobian()[..., 0, :]
+
+    def residual(r: Any, w: Any, w_dot: Any, **opts: Any) -> np.ndarray:
+        return _evaluate(kr, kw, *_leaves(kr, kw, r, w, None, w_dot), **opts).z[..., 0]
+
+    def jacobian_derivative(J_r: Any, J_r_dot: Any, r: Any, w: Any, w_dot: Any, q_dot: Any, **opts: Any) -> np.ndarray:
+        jet = _evaluate(kr, kw, *_leaves(kr, kw, r, w, J_r, w_dot, None, J_r_dot, q_dot), **opts)
+        return jet.jacobian_derivative()[..., 0, :]
+
+    def residual_derivative(J_r: Any, r: Any, w: Any, w_dot: Any, w_ddot: Any, q_dot: Any, **opts: Any) -> np.ndarray:
+        return _evaluate(kr, kw, *_leaves(kr, kw, r, w, J_r, w_dot, w_ddot, None, q_dot), **opts).zd[..., 0]
+
+    def terms(r: Any, J_r: Any, w: Any, w_dot: Any = None, w_ddot: Any = None, *, J_r_dot: Any = None,
+              q_dot: Any = None, names: Sequence[str] | None = None, **opts: Any) -> DistanceTerms:
+        R, W = _leaves(kr, kw, r, w, J_r, w_dot, w_ddot, J_r_dot if q_dot is not None else None, q_dot)
+        return _evaluate(kr, kw, R, W, **opts).terms(names, q_dot)
+
+    parts = {"": (value, "value (...)"), "_jacobian": (jacobian, "Jacobian J (..., n)"),
+             "_residual": (residual, "residual ζ (...) of ḋ = J q̇ + ζ"),
+             "_jacobian_derivative": (jacobian_derivative, "time derivative J̇ (..., n) of the Jacobian"),
+             "_residual_derivative": (residual_derivative, "time derivative ζ̇ (...) of the residual"),
+             "_terms": (terms, "all terms at once as DistanceTerms (leading axes flattened to rows)")}
+    out = []
+    for suffix, (f, what) in parts.items():
+        f.__name__ = f.__qualname__ = name + suffix
+        f.__doc__ = f"{doc}: {what}."
+        out.append(f)
+    return tuple(out)
+
+
+_LL = "Line–line squared distance [m²] (keyword ``parallel_tol``, default 1e-6)"
+(point_to_point_squared_distance, point_to_point_squared_distance_jacobian,
+ point_to_point_squared_distance_residual, point_to_point_squared_distance_jacobian_derivative,
+ point_to_point_squared_distance_residual_derivative, point_to_point_squared_distance_terms) = _family(
+    "point", "point", "point_to_point_squared_distance", "Point–point squared distance ||p − p_s||² [m²] (4.20)-(4.21)")
+(point_to_line_squared_distance, point_to_line_squared_distance_jacobian,
+ point_to_line_squared_distance_residual, point_to_line_squared_distance_jacobian_derivative,
+ point_to_line_squared_distance_residual_derivative, point_to_line_squared_distance_terms) = _family(
+    "point", "line", "point_to_line_squared_distance", "Robot point to line squared distance ||p × l − m||² [m²]")
+(line_to_point_squared_distance, line_to_point_squared_distance_jacobian,
+ line_to_point_squared_distance_residual, line_to_point_squared_distance_jacobian_derivative,
+ line_to_point_squared_distance_residual_derivative, line_to_point_squared_distance_terms) = _family(
+    "line", "point", "line_to_point_squared_distance", "Robot line to point squared distance ||p × l − m||² [m²]")
+(line_to_line_squared_distance, line_to_line_squared_distance_jacobian,
+ line_to_line_squared_distance_residual, line_to_line_squared_distance_jacobian_derivative,
+ line_to_line_squared_distance_residual_derivative, line_to_line_squared_distance_terms) = _family(
+    "line", "line", "line_to_line_squared_distance", _LL)
+(point_to_plane_distance, point_to_plane_distance_jacobian,
+ point_to_plane_distance_residual, point_to_plane_distance_jacobian_derivative,
+ point_to_plane_distance_residual_derivative, point_to_plane_distance_terms) = _family(
+    "point", "plane", "point_to_plane_distance", "Robot point to plane signed distance <p, n> − d_π [m] (3.8)-(3.9)")
+(plane_to_point_distance, plane_to_point_distance_jacobian,
+ plane_to_point_distance_residual, plane_to_point_distance_jacobian_derivative,
+ plane_to_point_distance_residual_derivative, plane_to_point_distance_terms) = _family(
+    "plane", "point", "plane_to_point_distance", "Robot plane to point signed distance <p_s, n> − d_π [m]")
+
+
+# ------------------------------------------------------------------------- kinematics-level helper
+@dataclass(frozen=True)
+class RobotPrimitive:
+    """A primitive rigidly attached to a robot frame.
+
+    ``kind``: "point" (the site origin), "line" (through the site origin along ``axis``) or "plane"
+    (through the site origin, normal ``axis``); ``frame``: frame name/id or a kinematics ``Site``;
+    ``offset``: translation (3,) [m], unit DQ (8,) or ``pinocchio.SE3`` in that frame.
+    """
+
+    kind: str
+    frame: Any
+    offset: Any = None
+    axis: str = "z"
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise UnknownNameError("primitive kind", self.kind, KINDS)
+        if self.axis not in ("x", "y", "z"):
+            raise UnknownNameError("axis", self.axis, ("x", "y", "z"))
+
+    def key(self) -> tuple:
+        """Hashable identity (for sharing one kinematics evaluation between pairs)."""
+        off = None if self.offset is None else np.asarray(getattr(self.offset, "homogeneous", self.offset)).tobytes()
+        return (self.kind, self.frame, off, self.axis)
+
+
+Other = RobotPrimitive | Obstacle | PrimitiveState
+
+
+@dataclass(frozen=True)
+class DistancePair:
+    """One distance row: ``robot`` primitive against ``other`` (an obstacle, a state snapshot, or another
+    robot primitive for self-collision, whose motion then enters J instead of ζ)."""
+
+    name: str
+    robot: RobotPrimitive
+    other: Other
+
+    @property
+    def kinds(self) -> tuple[str, str]:
+        return self.robot.kind, self.other.kind
+
+
+_PRIM = {"point": (lambda x, a: translation(x), lambda x, J, a: translation_jacobian(x, J),
+                   lambda x, J, xd, Jd, a: translation_jacobian_derivative(x, J, xd, Jd)),
+         "line": (line_from_pose, line_jacobian, line_jacobian_derivative),
+         "plane": (plane_from_pose, plane_jacobian, plane_jacobian_derivative)}
+
+
+def _robot_table(kin: Any, prims: list[RobotPrimitive], second_order: bool) -> dict[str, tuple[Jet, dict]]:
+    """One kinematics call for all sites; one Jet per kind holding every robot primitive of that kind."""
+    sites = [kin.site(p.frame, p.offset) for p in prims]
+    if second_order:
+        x, J, xd, Jd = kin.pose_jacobian_derivatives(sites)
+    else:
+        x, J = kin.pose_jacobians(sites)
+    tables: dict[str, tuple[Jet, dict]] = {}
+    for kind, (fval, fjac, fjd) in _PRIM.items():
+        idx = [i for i, p in enumerate(prims) if p.kind == kind]
+        if not idx:
+            continue
+        m = KINDS[kind]
+        val = np.zeros((len(idx), m))
+        Jm = np.zeros((len(idx), m, kin.nv))
+        Jdm = np.zeros((len(idx), m, kin.nv)) if second_order else None
+        for axis in sorted({prims[i].axis for i in idx}):
+            sel = np.array([j for j, i in enumerate(idx) if prims[i].axis == axis])
+            rows = np.array(idx)[sel]
+            val[sel] = fval(x[rows], axis)
+            Jm[sel] = fjac(x[rows], J[rows], axis)
+            if second_order:
+                Jdm[sel] = fjd(x[rows], J[rows], xd[rows], Jd[rows], axis)
+        jet = Jet.robot(val, Jm, J_dot=Jdm, q_dot=kin.v if second_order else None)
+        tables[kind] = (jet, {prims[i].key(): j for j, i in enumerate(idx)})
+    return tables
+
+
+def _concat(jets: list[Jet], n: int) -> Jet:
+    """Concatenate jets along the first axis, broadcasting the Jacobian column axis to n."""
+    def cat(field: str, jac: bool) -> np.ndarray:
+        arrs = [getattr(j, field) for j in jets]
+        if jac:
+            arrs = [np.broadcast_to(a, a.shape[:-2] + (n, a.shape[-1])) for a in arrs]
+        return np.concatenate(arrs, axis=0)
+    so = all(j.second_order for j in jets)
+    return Jet(cat("val", False), cat("J", True), cat("z", False),
+               *((cat("dot", False), cat("Jd", True), cat("zd", False)) if so else (None, None, None)))
+
+
+def distance_terms(kin: Any, pairs: Sequence[DistancePair], *, t: float = 0.0, second_order: bool = False,
+                   parallel_tol: float = DEFAULT_PARALLEL_TOL) -> DistanceTerms:
+    """DistanceTerms of all ``pairs`` (rows in the given order) for an updated ``Kinematics``.
+
+    One kinematics evaluation for all robot primitives, one state query per obstacle at time ``t`` [s],
+    and one batched distance evaluation per pair kind. ``second_order=True`` needs ``kin.update(q, v)``
+    and fills ``Jdot_qdot`` and ``zeta_dot``.
+    """
+    pairs = list(pairs)
+    if not pairs:
+        raise ShapeError("distance_terms needs at least one DistancePair")
+    if second_order and kin.v is None:
+        raise ShapeError("second_order=True needs joint velocities: call kin.update(q, v) first")
+    for p in pairs:
+        _pair(*p.kinds)
+    prims: dict[tuple, RobotPrimitive] = {}
+    for p in pairs:
+        for r in (p.robot, p.other):
+            if isinstance(r, RobotPrimitive):
+                prims.setdefault(r.key(), r)
+    tables = _robot_table(kin, list(prims.values()), second_order)
+    n = kin.nv
+    d, J, z = np.zeros(len(pairs)), np.zeros((len(pairs), n)), np.zeros(len(pairs))
+    jdqd, zd = (np.zeros(len(pairs)), np.zeros(len(pairs))) if second_order else (None, None)
+    groups: dict[tuple[str, str], list[int]] = {}
+    for i, p in enumerate(pairs):
+        groups.setdefault(p.kinds, []).append(i)
+    for (kr, kw), rows in groups.items():
+        R = tables[kr][0].take(np.array([tables[kr][1][pairs[i].robot.key()] for i in rows]))
+        others = []
+        for i in rows:
+            o = pairs[i].other
+            if isinstance(o, RobotPrimitive):
+                others.append(tables[kw][0].take(np.array([tables[kw][1][o.key()]])))
+            else:
+                s = o.state(t)
+                if s.kind != kw or s.value.shape != (KINDS[kw],):
+                    raise ShapeError(f"pair {pairs[i].name!r}: obstacle state must be one {kw} ({KINDS[kw]},), "
+                                     f"got a {s.kind} {s.value.shape}")
+                others.append(Jet.time(s.value[None], s.dot[None], s.ddot[None]))
+        jet = _evaluate(kr, kw, R, _concat(others, n), **({"parallel_tol": parallel_tol} if kr == kw == "line" else {}))
+        tr = jet.terms(None, kin.v if second_order else None)
+        rows_a = np.array(rows)
+        d[rows_a], J[rows_a], z[rows_a] = tr.d, tr.J, tr.zeta
+        if second_order:
+            jdqd[rows_a], zd[rows_a] = tr.Jdot_qdot, tr.zeta_dot
+    return DistanceTerms(d, J, z, jdqd, zd, [p.name for p in pairs])
