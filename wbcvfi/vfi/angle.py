@@ -100,15 +100,15 @@ def site_directions(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """World directions l = r k r* (k, 4) of ``axis`` of each site, direction Jacobians (k, 4, n),
     and (with ``second_order``) their time derivatives (k, 4, n) at the last ``kin.update(q, v)``."""
+    if axis not in AXES:
+        raise ShapeError(f"unknown axis {axis!r}; valid choices: x, y, z")
+    k = AXES[axis]
     if second_order:
         x, J, xd, Jd = kin.pose_jacobian_derivatives(list(sites))
         J_dot = line_jacobian_derivative(x, J, xd, Jd, axis)[:, :4, :]
     else:
         x, J = kin.pose_jacobians(list(sites))
         J_dot = None
-    k = AXES[axis] if axis in AXES else None
-    if k is None:
-        raise ShapeError(f"unknown axis {axis!r}; valid choices: x, y, z")
     r = x[:, :4]
     l_dir = qmul(qmul(r, k), qconj(r))
     return l_dir, line_jacobian(x, J, axis)[:, :4, :], J_dot
