@@ -13,7 +13,6 @@ from wbcvfi.control.controllers import (
     Equality,
     HierarchicalController,
     PinocchioDynamics,
-    Rows,
     TorqueController,
     VelocityController,
 )
@@ -21,6 +20,7 @@ from wbcvfi.control.tasks import position_task
 from wbcvfi.errors import NonFiniteError, ShapeError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import load_robot
+from wbcvfi.vfi.rows import VFIRows as Rows
 from wbcvfi.sim import TorquePlant, VelocityPlant
 
 
@@ -46,7 +46,7 @@ def test_velocity_qp_with_rows_matches_quadprog(ur5):
     W = rng.standard_normal((4, 6))
     w = -0.05 * np.ones(4)
     ctrl = VelocityController(6, eta=2.0, damping=0.05)
-    prob = ctrl.build(task, rows=[Rows(W, w, ["a", "b", "c", "d"])], lower=-np.ones(6), upper=np.ones(6))
+    prob = ctrl.build(task, rows=[Rows(W, w, ["a", "b", "c", "d"], np.ones(4, bool))], lower=-np.ones(6), upper=np.ones(6))
     u = ctrl.solve(prob)
     G = 2 * (task.J.T @ task.J + 0.05**2 * np.eye(6))
     a = -2 * task.J.T @ (2.0 * task.e)
@@ -127,9 +127,9 @@ def test_bad_inputs(ur5):
     task = position_task(kin, "tool0", [0.3, 0.2, 0.5])
     ctrl = VelocityController(6, eta=1.0)
     with pytest.raises(NonFiniteError, match="bad"):
-        ctrl.build(task, rows=[Rows(np.full((1, 6), np.nan), np.zeros(1), ["bad"])])
+        ctrl.build(task, rows=[Rows(np.full((1, 6), np.nan), np.zeros(1), ["bad"], np.ones(1, bool))])
     with pytest.raises(ShapeError):
-        ctrl.build(task, rows=[Rows(np.zeros((1, 5)), np.zeros(1), ["short"])])
+        ctrl.build(task, rows=[Rows(np.zeros((1, 5)), np.zeros(1), ["short"], np.ones(1, bool))])
     with pytest.raises(ShapeError):
         VelocityController(6, eta=0.0)
     with pytest.raises(ShapeError, match="NaN"):

@@ -10,14 +10,14 @@ step, so users can inspect it) from ``solve`` (solve it and return the command),
   J q̈ = J u₁ and the same constraints, which damps the joint velocities in the task's null space.
 - :class:`TorqueController` (3.7): τ = n + M a, a from one of the above and (M, n) from a dynamics model.
 
-Inequality rows come in blocks with attributes ``A`` (k, n), ``b`` (k,), ``names`` and ``safety``
-(the VFI rows of :mod:`wbcvfi.vfi.rows` have this shape): they are stacked as W u ≤ w, never dropped.
+Inequality rows come in blocks of :class:`~wbcvfi.vfi.rows.VFIRows` (or anything with ``A`` (k, n),
+``b`` (k,), ``names`` and ``safety``): they are stacked as W u ≤ w, never dropped.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -27,7 +27,6 @@ from wbcvfi.control.tasks import TaskTerms
 from wbcvfi.errors import NonFiniteError, ShapeError
 
 __all__ = [
-    "Rows",
     "Equality",
     "VelocityController",
     "AccelerationController",
@@ -37,16 +36,6 @@ __all__ = [
     "PinocchioDynamics",
     "stack_rows",
 ]
-
-
-@dataclass
-class Rows:
-    """Inequality rows A u ≤ b with names and safety flags (safety rows are never relaxed silently)."""
-
-    A: np.ndarray
-    b: np.ndarray
-    names: list[str] = field(default_factory=list)
-    safety: np.ndarray | None = None
 
 
 @dataclass
