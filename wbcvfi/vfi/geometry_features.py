@@ -1,0 +1,269 @@
+"""Local contact features of coal shapes and the second-order (normal-rate) term of a distance.
+
+Second-order model
+------------------
+Let p1, p2 be coal's witness points and n the unit normal from body 1 to body 2, so that
+p2 − p1 = d n (d the signed distance, negative in penetration). Each witness point lies on a
+*feature* of its shape, written as a *core* swept by a radius ρ ≥ 0:
+
+=================  =============================  ======  ==============================
+shape / situation  core (body-fixed affine set)   ρ       tangent space T (dimension m)
+=================  =============================  ======  ==============================
+sphere             its centre (point)              r       {} (m = 0)
+capsule, interior  its axis (line)                 r       axis (m = 1)
+capsule, end cap   segment end point               r       {} (m = 0)
+polytope vertex    the vertex                      0       {} (m = 0)
+polytope edge      the edge's line                 0       edge direction (m = 1)
+polytope face      the face's plane                0       face plane (m = 2)
+halfspace, plane   the plane                       0       the plane (m = 2)
+cylinder side      its axis (line)                 r       axis (m = 1)
+cylinder cap       the cap's plane                 0       cap plane (m = 2)
+anything else      unknown (cylinder rim, cone, ellipsoid, mesh)
+=================  =============================  ======  ==============================
+
+with core points c1 = p1 − ρ1 n, c2 = p2 + ρ2 n and w = c2 − c1 = D n, D = d + ρ1 + ρ2.
+Polytopes (boxes, convex hulls) are classified from the set of vertices that attain the
+support value in the witness direction (within ``tol`` m).
+
+As long as the features persist, the cores' closest points slide on their cores:
+ċ_i = V_i(c_i) + T_i σ_i, with V_i the velocity field of body i. Differentiating the
+optimality conditions T_iᵀ w = 0 (T_i rotates with body i) gives, with G = [T1, T2],
+τ = [−σ1; σ2], u = V2(c2) − V1(c1):
+
+    GᵀG τ = −Gᵀu − [(ω1 × T1)ᵀ w; (ω2 × T2)ᵀ w],     ẇ = u + G τ   (minimum-norm τ),
+
+and, since ḋ = nᵀu identically,
+
+    d̈ = nᵀ(A2(c2) − A1(c1)) + κ,     κ = ṅᵀu + nᵀ(ω2 × T2σ2 − ω1 × T1σ1),
+
+with A_i the material accelerations (J q̈ + J̇ q̇ for a robot body), ṅ = ω_f × n when body f
+contributes a face (exact for any D), else ṅ = (I − n nᵀ) ẇ / D.
+
+This is exact for sphere/capsule/halfspace pairs and for polytopes away from feature switches
+(vertex ↔ edge ↔ face); at a switch d̈ is not defined (d is only piecewise smooth), and the
+value of the current feature is returned. For *unknown* features κ = 0: the witness points are
+treated as attached to their bodies and the normal's rotation is neglected.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+
+__all__ = ["Features", "LocalShape", "local_shape", "plane_bases", "curvature_terms"]
+
+#: Support-set tolerance (m) for classifying polytope features.
+DEFAULT_FEATURE_TOL = 1e-7
+_ANGLE_TOL = 1e-6  # rad, for cylinder side / cap classification
+
+
+@dataclass
+class Features:
+    """Local features of m witness points (one side of m pairs), in the world frame.
+
+    Attributes:
+        kind: m kind names: "centre", "line", "end", "vertex", "edge", "face", "plane", "unknown".
+        core: (m, 3) core points c [m] (witness point moved by ρ against the outward normal).
+        rho: (m,) sweep radii ρ [m].
+        T: (m, 3, 2) orthonormal tangent bases of the cores, zero-padded to 2 columns.
+        face: (m,) True where the core is a plane (its normal is body-fixed).
+        known: (m,) False where the second-order model cannot describe the feature.
+    """
+
+    kind: list[str]
+    core: np.ndarray
+    rho: np.ndarray
+    T: np.ndarray
+    face: np.ndarray
+    known: np.ndarray
+
+    @classmethod
+    def unknown(cls, P: np.ndarray) -> Features:
+        """m unknown features at the witness points P (m, 3) (attached-point model)."""
+        m = len(P)
+        return cls(["unknown"] * m, np.array(P, dtype=float), np.zeros(m), np.zeros((m, 3, 2)),
+                   np.zeros(m, bool), np.zeros(m, bool))
+
+    def set(self, i: int, kind: str, core: np.ndarray, rho: float = 0.0, T: np.ndarray | None = None,
+            face: bool = False) -> None:
+        """Overwrite feature i (``T``: (3, k) tangent columns, k <= 2)."""
+        self.kind[i], self.core[i], self.rho[i], self.face[i], self.known[i] = kind, core, rho, face, True
+        self.T[i] = 0.0
+        if T is not None:
+            self.T[i, :, : T.shape[1]] = T
+
+
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis (broadcasting), without np.cross's overhead."""
+    a, b = np.broadcast_arrays(a, b)
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def plane_bases(normals: np.ndarray) -> np.ndarray:
+    """Orthonormal bases (m, 3, 2) of the planes orthogonal to unit ``normals`` (m, 3)."""
+    a = np.zeros_like(normals)
+    use_x = np.abs(normals[:, 0]) < 0.9
+    a[use_x, 0] = 1.0
+    a[~use_x, 1] = 1.0
+    t1 = _cross3(normals, a)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    return np.stack([t1, _cross3(normals, t1)], axis=2)
+
+
+class LocalShape:
+    """Feature classifier of one coal geometry (built once; :meth:`features` per query).
+
+    ``features(R, t, P, S)`` takes the geometry's world pose (R (3, 3), t (3,)), m witness points
+    P (m, 3) on it and the outward directions S (m, 3) in which they are extreme (+n for body 1,
+    −n for body 2). The base class knows no features (attached-point model).
+    """
+
+    def __init__(self, tol: float = DEFAULT_FEATURE_TOL) -> None:
+        self.tol = tol
+
+    def features(self, R: np.ndarray, t: np.ndarray, P: np.ndarray, S: np.ndarray) -> Features:
+        return Features.unknown(P)
+
+
+class _Sphere(LocalShape):
+    def __init__(self, radius: float, tol: float) -> None:
+        super().__init__(tol)
+        self.radius = radius
+
+    def features(self, R, t, P, S):  # noqa: D102
+        m = len(P)
+        return Features(["centre"] * m, np.tile(np.asarray(t, dtype=float), (m, 1)), np.full(m, self.radius),
+                        np.zeros((m, 3, 2)), np.zeros(m, bool), np.ones(m, bool))
+
+
+class _Swept(LocalShape):
+    """Capsule (swept segment; ``flat=False``) or cylinder (``flat=True``) along local z."""
+
+    def __init__(self, radius: float, half_length: float, flat: bool, tol: float) -> None:
+        super().__init__(tol)
+        self.radius, self.hl, self.flat = radius, half_length, flat
+
+    def features(self, R, t, P, S):  # noqa: D102
+        out = Features.unknown(P)
+        axis = R[:, 2:3]
+        s_ax = S @ R[:, 2]
+        for i in range(len(P)):
+            if self.flat:  # cylinder: side (line), cap (face) or rim (unknown)
+                if abs(s_ax[i]) < _ANGLE_TOL:
+                    out.set(i, "line", P[i] - self.radius * S[i], self.radius, axis)
+                elif abs(s_ax[i]) > 1.0 - 0.5 * _ANGLE_TOL**2:
+                    out.set(i, "face", P[i], 0.0, plane_bases(S[i : i + 1])[0], face=True)
+                continue
+            c = P[i] - self.radius * S[i]
+            z = float(R[:, 2] @ (c - t))
+            if abs(z) < self.hl - self.tol:
+                out.set(i, "line", c, self.radius, axis)
+            else:
+                out.set(i, "end", t + np.copysign(self.hl, z) * R[:, 2], self.radius)
+        return out
+
+
+class _Polytope(LocalShape):
+    def __init__(self, vertices: np.ndarray, tol: float) -> None:
+        super().__init__(tol)
+        self.vertices = np.ascontiguousarray(vertices, dtype=float)
+
+    def features(self, R, t, P, S):  # noqa: D102
+        H = self.vertices @ (R.T @ S.T)  # (N, m) support values
+        top = H.argmax(axis=0)
+        near = H > H[top, np.arange(len(P))] - self.tol
+        count = near.sum(axis=0)
+        out = Features.unknown(P)
+        out.known[:] = True
+        out.kind = ["vertex"] * len(P)
+        single = count == 1
+        out.core[single] = self.vertices[top[single]] @ R.T + t
+        for i in np.flatnonzero(~single):
+            E = self.vertices[near[:, i]]
+            E = E[1:] - E[0]
+            lengths = np.sqrt(np.einsum("ij,ij->i", E, E))
+            e = E[lengths.argmax()] / lengths.max()
+            off_line = _cross3(E, e)
+            if np.einsum("ij,ij->i", off_line, off_line).max() < self.tol**2:  # collinear: an edge
+                out.set(i, "edge", P[i], 0.0, (R @ e)[:, None])
+            else:
+                out.set(i, "face", P[i], 0.0, plane_bases(S[i : i + 1])[0], face=True)
+        return out
+
+
+class _Flat(LocalShape):
+    def features(self, R, t, P, S):  # noqa: D102
+        m = len(P)
+        return Features(["plane"] * m, np.array(P, dtype=float), np.zeros(m), plane_bases(S),
+                        np.ones(m, bool), np.ones(m, bool))
+
+
+def _box_corners(half: np.ndarray) -> np.ndarray:
+    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=float)
+    return signs * half
+
+
+def local_shape(geometry: coal.CollisionGeometry, tol: float = DEFAULT_FEATURE_TOL) -> LocalShape:
+    """The :class:`LocalShape` classifier of a coal geometry (unknown kinds: attached model)."""
+    if isinstance(geometry, coal.Sphere):
+        return _Sphere(float(geometry.radius), tol)
+    if isinstance(geometry, coal.Capsule):
+        return _Swept(float(geometry.radius), float(geometry.halfLength), False, tol)
+    if isinstance(geometry, coal.Cylinder):
+        return _Swept(float(geometry.radius), float(geometry.halfLength), True, tol)
+    if isinstance(geometry, coal.Box):
+        return _Polytope(_box_corners(np.asarray(geometry.halfSide, dtype=float)), tol)
+    if isinstance(geometry, coal.ConvexBase):
+        return _Polytope(np.asarray(geometry.points(), dtype=float), tol)
+    if isinstance(geometry, (coal.Halfspace, coal.Plane)):
+        return _Flat(tol)
+    return LocalShape(tol)
+
+
+def curvature_terms(
+    n: np.ndarray,
+    D: np.ndarray,
+    u: np.ndarray,
+    omega1: np.ndarray,
+    omega2: np.ndarray,
+    T1: np.ndarray,
+    T2: np.ndarray,
+    face1: np.ndarray,
+    face2: np.ndarray,
+    known: np.ndarray,
+    d_min: float = 1e-9,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Batched κ (k,) [m/s²] and ṅ (k, 3) [1/s] of the module docstring.
+
+    Args:
+        n: (k, 3) unit normals from body 1 to body 2.
+        D: (k,) core distances d + ρ1 + ρ2 [m] (w = D n).
+        u: (k, 3) relative velocity V2(c2) − V1(c1) of the body-fixed core points [m/s].
+        omega1, omega2: (k, 3) world angular velocities [rad/s].
+        T1, T2: (k, 3, 2) zero-padded tangent bases of the cores.
+        face1, face2: (k,) bool, the core of that side is a plane.
+        known: (k,) bool, both features are modelled (else κ = 0, ṅ = 0).
+        d_min: |D| below which ṅ is set to 0 when no face is involved (m).
+    """
+    w = D[:, None] * n
+    G = np.concatenate([T1, T2], axis=2)  # (k, 3, 4)
+    # (omega x t)^T w = omega^T (t x w), for every tangent column t
+    rot1 = np.einsum("ki,kji->kj", omega1, _cross3(np.swapaxes(T1, 1, 2), w[:, None, :]))
+    rot2 = np.einsum("ki,kji->kj", omega2, _cross3(np.swapaxes(T2, 1, 2), w[:, None, :]))
+    b = -np.einsum("kij,ki->kj", G, u) - np.concatenate([rot1, rot2], axis=1)
+    M = np.einsum("kij,kil->kjl", G, G)
+    tau = np.einsum("kjl,kl->kj", np.linalg.pinv(M, rcond=1e-10), b)
+    w_dot = u + np.einsum("kij,kj->ki", G, tau)
+    slide1 = np.einsum("kij,kj->ki", T1, tau[:, :2])  # = -T1 sigma1
+    slide2 = np.einsum("kij,kj->ki", T2, tau[:, 2:])  # = T2 sigma2
+    P_wdot = w_dot - np.sum(n * w_dot, axis=1, keepdims=True) * n
+    safe = np.abs(D) > d_min
+    n_dot = np.where(safe[:, None], P_wdot / np.where(safe, D, 1.0)[:, None], 0.0)
+    n_dot = np.where(face2[:, None], _cross3(omega2, n), n_dot)
+    n_dot = np.where(face1[:, None], _cross3(omega1, n), n_dot)
+    kappa = np.sum(n_dot * u, axis=1) + np.sum(n * (_cross3(omega2, slide2) + _cross3(omega1, slide1)), axis=1)
+    return np.where(known, kappa, 0.0), np.where(known[:, None], n_dot, 0.0)

@@ -1,0 +1,386 @@
+"""Coal-backed distance pairs: :class:`CollisionPairs` and its :meth:`~CollisionPairs.distance_terms`.
+
+Distance and derivatives of one pair (body 1, body 2) with coal's witness points p1, p2 and
+unit normal n from 1 to 2 (p2 − p1 = d n, d the signed distance in m):
+
+- first order: ḋ = nᵀ(J_c2 − J_c1) q̇ + ζ, with J_c the translation Jacobian of the body-fixed
+  point at the core point c (witness point moved by the sweep radius along n, see
+  :mod:`wbcvfi.vfi.geometry_features`; nᵀ J_c = nᵀ J_p) and ζ = nᵀ(v_env2 − v_env1) the
+  environment's velocity term. This treats the witness points as attached to their bodies
+  (Danskin / envelope theorem): exact wherever d is differentiable — smooth strictly convex
+  shapes, and polytopes whenever the closest features are unique (it fails only where the
+  minimising pair is not unique, e.g. exactly parallel faces under rotation).
+- second order: d̈ = J q̈ + J̇q̇ + ζ̇ with J̇q̇ = nᵀ(J̇_c2 − J̇_c1) q̇ + κ and
+  ζ̇ = nᵀ(a_env2 − a_env1); κ is the normal-rate/sliding term of
+  :func:`~wbcvfi.vfi.geometry_features.curvature_terms` (``second_order="curvature"``, exact
+  for sphere/capsule/halfspace pairs and polytopes between feature switches) or 0
+  (``second_order="attached"``: normal rotation and witness sliding neglected). κ mixes robot
+  and environment velocities; only the sum J̇q̇ + ζ̇ is meaningful.
+
+Robot meshes are replaced by their convex hulls (cached) for distances: a hull contains its
+mesh, so hull distances are conservative (≤ mesh distance) and cost ~1 µs instead of ~300 µs.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import pinocchio as pin
+
+from wbcvfi.dq import algebra as dqa
+from wbcvfi.dq.quaternion import qconj, qmul
+from wbcvfi.errors import ShapeError, WbcvfiError
+from wbcvfi.kinematics import Kinematics, Site, translation_jacobian, translation_jacobian_derivative
+from wbcvfi.robots.robot import Robot
+from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, Features, curvature_terms, local_shape
+from wbcvfi.vfi.geometry_names import (
+    GeometryIndex,
+    PairRequest,
+    resolve_environment_pairs,
+    resolve_self_pairs,
+)
+from wbcvfi.vfi.geometry_shapes import EnvironmentShape, convex_hull
+from wbcvfi.vfi.types import DistanceTerms
+
+__all__ = ["CollisionPairs", "PairExcludedWarning", "Witnesses", "row_name"]
+
+
+class PairExcludedWarning(UserWarning):
+    """Requested pairs were excluded (inactive in the collision model, or colliding at q0)."""
+
+
+def row_name(geom1: str, geom2: str) -> str:
+    """Row name of a coal pair: ``coal:<geom1>|<geom2>``."""
+    return f"coal:{geom1}|{geom2}"
+
+
+@dataclass(frozen=True)
+class Witnesses:
+    """Witness points p1, p2 (k, 3) [m] and unit normals n (k, 3) (from 1 to 2) of the last query."""
+
+    p1: np.ndarray
+    p2: np.ndarray
+    n: np.ndarray
+    d: np.ndarray
+
+
+def _self_requests(spec: Any) -> tuple[bool, list[PairRequest]]:
+    if spec is None:
+        return False, []
+    if isinstance(spec, str):
+        if spec != "all":
+            raise WbcvfiError(f"self_pairs must be 'all', None or a list of (names, names); got {spec!r}")
+        return True, []
+    return False, list(spec)
+
+
+class CollisionPairs:
+    """Distances between robot geometries and environment shapes, built once per scene.
+
+    Args:
+        robot: the robot (its ``collision_model`` holds the SRDF-filtered active pairs).
+        self_pairs: ``"all"`` (every active pair), ``None`` (none), or a list of
+            (names, names) requests (see :mod:`wbcvfi.vfi.geometry_names`).
+        environment: environment shapes.
+        environment_pairs: ``"all"`` (every geometry on a moving joint vs every shape; the
+            default when ``environment`` is given), ``None``, or (robot names, shape names) requests.
+        hulls: replace robot meshes by their convex hulls (strongly recommended; meshes cost
+            ~300 µs a pair and give no penetration depth).
+        second_order: ``"curvature"`` or ``"attached"`` (see the module docstring).
+        exclude_reference_collisions: drop robot–robot pairs whose (hull) geometries intersect at
+            ``robot.q0`` — with a :class:`PairExcludedWarning` naming them; otherwise keep them.
+        gjk_tolerance: coal GJK/EPA tolerance (m).
+        feature_tol: support-set tolerance (m) of the polytope feature classification.
+
+    Attributes:
+        pairs: (geometry 1, geometry 2) names in row order (environment shapes are always 2nd).
+        names: row names ``coal:<geom1>|<geom2>``.
+        excluded: (geom 1, geom 2) -> reason, for pairs that were requested but not kept.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        self_pairs: str | Sequence[PairRequest] | None = None,
+        environment: Iterable[EnvironmentShape] = (),
+        environment_pairs: str | Sequence[PairRequest] | None = None,
+        *,
+        hulls: bool = True,
+        second_order: Literal["curvature", "attached"] = "curvature",
+        exclude_reference_collisions: bool = True,
+        gjk_tolerance: float = 1e-9,
+        feature_tol: float = DEFAULT_FEATURE_TOL,
+    ) -> None:
+        if second_order not in ("curvature", "attached"):
+            raise WbcvfiError(f"second_order must be 'curvature' or 'attached', got {second_order!r}")
+        self.robot, self.second_order, self.hulls = robot, second_order, hulls
+        self.environment = list(environment)
+        self._tol, self._feature_tol = gjk_tolerance, feature_tol
+        self._scratch: pin.Data | None = None
+        cm = robot.collision_model
+        objs = list(cm.geometryObjects)
+        self._robot_geoms = {g.name: g for g in objs}
+        env_names = [s.name for s in self.environment]
+        clash = sorted(set(env_names) & set(self._robot_geoms)) + sorted(
+            {n for n in env_names if env_names.count(n) > 1})
+        if clash:
+            raise WbcvfiError(f"environment shape names must be unique and differ from robot geometries: {clash}")
+        where = f"robot {robot.name!r}"
+        self._index = GeometryIndex([g.name for g in objs], [robot.model.frames[g.parentFrame].name for g in objs],
+                                    "robot geometry or link", where)
+        joint_of = {g.name: int(g.parentJoint) for g in objs}
+        all_self, requests = _self_requests(self_pairs)
+        active = robot.collision_pair_names()
+        sel = resolve_self_pairs(self._index, requests, active, joint_of)
+        if all_self:
+            for a, b in active:
+                sel.add(a, b)
+        self.excluded: dict[tuple[str, str], str] = dict(sel.excluded)
+        self_list = sel.pairs
+        if exclude_reference_collisions and self_list:
+            self_list = self._drop_reference_collisions(self_list)
+        env_list = self._environment_pairs(environment_pairs, joint_of)
+        if self.excluded:
+            shown = "; ".join(f"{a}|{b}: {why}" for (a, b), why in list(self.excluded.items())[:20])
+            more = f" (and {len(self.excluded) - 20} more)" if len(self.excluded) > 20 else ""
+            warnings.warn(f"CollisionPairs: {len(self.excluded)} requested pair(s) excluded: {shown}{more}",
+                          PairExcludedWarning, stacklevel=2)
+        self.pairs: list[tuple[str, str]] = self_list + env_list
+        self.names = [row_name(a, b) for a, b in self.pairs]
+        self._build(len(self_list))
+
+    # -------------------------------------------------------------------------------- setup
+    def _environment_pairs(self, spec: Any, joint_of: dict[str, int]) -> list[tuple[str, str]]:
+        if not self.environment:
+            if spec not in (None, "all", []):
+                raise WbcvfiError("environment_pairs given but no environment shapes")
+            return []
+        if spec is None or spec == "all":
+            moving = [g for g, j in joint_of.items() if j != 0]
+            return [(g, s.name) for g in moving for s in self.environment]
+        env_index = GeometryIndex([s.name for s in self.environment], [s.name for s in self.environment],
+                                  "environment shape")
+        return resolve_environment_pairs(self._index, env_index, spec).pairs
+
+    def _distance_geometry(self, name: str) -> Any:
+        g = self._robot_geoms[name].geometry
+        return convex_hull(g) if self.hulls else g
+
+    def _drop_reference_collisions(self, pairs: list[tuple[str, str]]) -> list[tuple[str, str]]:
+        """Exclude robot pairs whose distance geometries intersect at q0 (reported in ``excluded``)."""
+        probe = _PairModel(self.robot, {n: self._distance_geometry(n) for p in pairs for n in p}, [], pairs, self._tol)
+        data = self.robot.model.createData()
+        pin.forwardKinematics(self.robot.model, data, self.robot.q0)
+        d = probe.compute(data)[0]
+        keep = []
+        for (a, b), dist in zip(pairs, d):
+            if dist > 0:
+                keep.append((a, b))
+            else:
+                self.excluded[(a, b)] = f"intersecting at q0 ({'hull' if self.hulls else 'mesh'} distance {dist:.4g} m)"
+        return keep
+
+    def _build(self, n_self: int) -> None:
+        geoms = {n: self._distance_geometry(n) for p in self.pairs for n in p if n in self._robot_geoms}
+        self._model = _PairModel(self.robot, geoms, self.environment, self.pairs, self._tol)
+        self._n_self = n_self
+        m = self._model
+        self._groups = []  # (side, geometry id, pair rows, LocalShape): one batched classification each
+        for side in (0, 1):
+            for gid in np.unique(m.pair_geoms[:, side]):
+                rows = np.flatnonzero(m.pair_geoms[:, side] == gid)
+                self._groups.append((side, int(gid), rows, local_shape(m.gm.geometryObjects[int(gid)].geometry,
+                                                                        self._feature_tol)))
+        env_pos = {s.name: i for i, s in enumerate(self.environment)}
+        self._env_of_pair = np.array([env_pos.get(b, -1) for _, b in self.pairs], dtype=int)
+        self._joint = np.array([[m.joint(a), m.joint(b)] for a, b in self.pairs], dtype=int).reshape(-1, 2)
+        self.last: Witnesses | None = None
+        self.last_features: list[tuple[str, str]] = []
+
+    # -------------------------------------------------------------------------------- queries
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def distances(self, kin: Kinematics | np.ndarray, t: float = 0.0) -> np.ndarray:
+        """Signed distances (k,) [m] at the kinematics' configuration (or at q (nq,)) and time t."""
+        data = self._data(kin)
+        d, p1, n = self._model.compute(data, t)
+        self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
+        return d
+
+    def distance_terms(self, kin: Kinematics, t: float = 0.0, second_order: bool | None = None) -> DistanceTerms:
+        """:class:`DistanceTerms` of all pairs at the last ``kin.update(q, v)`` and time ``t`` (s).
+
+        ``second_order`` (default: whether ``kin`` has velocities) adds J̇q̇ and ζ̇.
+        """
+        if not isinstance(kin, Kinematics):
+            raise ShapeError("distance_terms needs a wbcvfi.kinematics.Kinematics updated at q (and v)")
+        if second_order is None:
+            second_order = kin.v is not None
+        if second_order and kin.v is None:
+            raise WbcvfiError("second-order distance terms need joint velocities: call kin.update(q, v)")
+        nv, k = kin.nv, len(self.pairs)
+        if k == 0:
+            z = np.zeros(0)
+            return DistanceTerms(z, np.zeros((0, nv)), z, z if second_order else None, z if second_order else None, [])
+        d = self.distances(kin, t)
+        w = self.last
+        feats = self._features(w) if second_order and self.second_order == "curvature" else None
+        c1, c2 = (w.p1, w.p2) if feats is None else (feats["c1"], feats["c2"])
+        cores = np.stack([c1, c2], axis=1)  # (k, 2, 3)
+        robot = self._joint > 0
+        J = np.zeros((k, 2, 3, nv))
+        v_pts, a_pts, omega = np.zeros((k, 2, 3)), np.zeros((k, 2, 3)), np.zeros((k, 2, 3))
+        if robot.any():
+            sites = self._sites(kin, cores[robot], self._joint[robot])
+            if second_order:
+                x, Jx, xd, Jxd = kin.pose_jacobian_derivatives(sites)
+                J[robot] = translation_jacobian(x, Jx)[:, 1:, :]
+                a_pts[robot] = translation_jacobian_derivative(x, Jx, xd, Jxd)[:, 1:, :] @ kin.v
+                v_pts[robot] = J[robot] @ kin.v
+                omega[robot] = kin.site_twists(sites)[:, 1:4]
+            else:
+                x, Jx = kin.pose_jacobians(sites)
+                J[robot] = translation_jacobian(x, Jx)[:, 1:, :]
+        env_v, env_a = self._environment_motion(t, c2, omega, second_order)
+        n = w.n
+        Jd = np.einsum("ki,kin->kn", n, J[:, 1] - J[:, 0])
+        zeta = np.sum(n * env_v, axis=1)
+        if not second_order:
+            return DistanceTerms(d, Jd, zeta, names=self.names)
+        acc = np.sum(n * (a_pts[:, 1] - a_pts[:, 0]), axis=1)
+        zeta_dot = np.sum(n * env_a, axis=1)
+        if feats is not None:
+            u = v_pts[:, 1] + env_v - v_pts[:, 0]
+            kappa, _ = curvature_terms(n, feats["D"], u, omega[:, 0], omega[:, 1], feats["T1"], feats["T2"],
+                                       feats["face1"], feats["face2"], feats["known"])
+            acc = acc + kappa
+            self.last_features = feats["kinds"]
+        return DistanceTerms(d, Jd, zeta, acc, zeta_dot, self.names)
+
+    # ------------------------------------------------------------------------------ helpers
+    def _data(self, kin: Kinematics | np.ndarray) -> pin.Data:
+        if isinstance(kin, Kinematics):
+            if kin.q is None:
+                raise WbcvfiError("Kinematics.update(q) must be called before a distance query")
+            if kin.model.nq != self.robot.nq:
+                raise ShapeError(f"kinematics model has nq={kin.model.nq}, robot {self.robot.name!r} has {self.robot.nq}")
+            return kin.data
+        q = np.asarray(kin, dtype=float)
+        if q.shape != (self.robot.nq,):
+            raise ShapeError(f"q must have shape ({self.robot.nq},), got {q.shape}")
+        if self._scratch is None:
+            self._scratch = self.robot.model.createData()
+        pin.forwardKinematics(self.robot.model, self._scratch, q)
+        return self._scratch
+
+    def _sites(self, kin: Kinematics, points: np.ndarray, joints: np.ndarray) -> list[Site]:
+        """Body-fixed sites at world ``points`` (s, 3) on ``joints`` (s,)."""
+        X = kin.joint_poses()[joints]
+        r = X[:, :4]
+        rel = np.zeros((len(points), 4))
+        rel[:, 1:] = points
+        rel = rel - dqa.translation(X)
+        local = qmul(qmul(qconj(r), rel), r)[:, 1:]
+        placements = dqa.from_translation(local)
+        return [Site("coal-witness", int(j), placements[i]) for i, j in enumerate(joints)]
+
+    def _environment_motion(self, t: float, points: np.ndarray, omega: np.ndarray,
+                            second_order: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Velocities/accelerations (k, 3) of the environment side's material points; fills ω."""
+        k = len(points)
+        v, a = np.zeros((k, 3)), np.zeros((k, 3))
+        for e, shape in enumerate(self.environment):
+            rows = np.flatnonzero(self._env_of_pair == e)
+            if rows.size == 0 or not shape.moving:
+                continue
+            v[rows], a[rows], om = shape.motion(t, points[rows])
+            omega[rows, 1] = om
+        return v, a
+
+    def _features(self, w: Witnesses) -> dict[str, Any]:
+        """Local features of both sides of every pair (see :mod:`wbcvfi.vfi.geometry_features`)."""
+        k = len(self.pairs)
+        R, p = self._model.placements()
+        sides = [Features.unknown(w.p1), Features.unknown(w.p2)]
+        dirs = (w.n, -w.n)
+        for side, gid, rows, shape in self._groups:
+            f = shape.features(R[gid], p[gid], (w.p1, w.p2)[side][rows], dirs[side][rows])
+            dst = sides[side]
+            dst.core[rows], dst.rho[rows], dst.T[rows] = f.core, f.rho, f.T
+            dst.face[rows], dst.known[rows] = f.face, f.known
+            for r, kind in zip(rows, f.kind):
+                dst.kind[r] = kind
+        f1, f2 = sides
+        return {"c1": f1.core, "c2": f2.core, "T1": f1.T, "T2": f2.T, "D": w.d + f1.rho + f2.rho,
+                "face1": f1.face, "face2": f2.face, "known": f1.known & f2.known,
+                "kinds": list(zip(f1.kind, f2.kind)) if k else []}
+
+
+class _PairModel:
+    """A pinocchio GeometryModel with exactly the distance geometries and pairs of a scene."""
+
+    def __init__(self, robot: Robot, robot_geoms: dict[str, Any], environment: Sequence[EnvironmentShape],
+                 pairs: Sequence[tuple[str, str]], tol: float) -> None:
+        self.robot = robot
+        self.gm = pin.GeometryModel()
+        self._index: dict[str, int] = {}
+        self._joint: dict[str, int] = {}
+        for name, geometry in robot_geoms.items():
+            src = robot.collision_model.geometryObjects[robot.collision_model.getGeometryId(name)]
+            self._add(name, int(src.parentJoint), int(src.parentFrame), src.placement, geometry)
+        self._moving: list[tuple[int, EnvironmentShape]] = []
+        for shape in environment:
+            gid = self._add(shape.name, 0, 0, shape.placement(0.0), shape.geometry)
+            if shape.moving:
+                self._moving.append((gid, shape))
+        ids = [(self._index[a], self._index[b]) for a, b in pairs]
+        for i1, i2 in ids:
+            self.gm.addCollisionPair(pin.CollisionPair(i1, i2))
+        stored = [(int(p.first), int(p.second)) for p in self.gm.collisionPairs]
+        if stored != ids:
+            raise WbcvfiError("pinocchio reordered the collision pairs; cannot keep body order")
+        self.pair_geoms = np.array(ids, dtype=int).reshape(-1, 2)
+        self.gd = pin.GeometryData(self.gm)
+        for req in self.gd.distanceRequests:
+            req.gjk_tolerance = tol
+            req.epa_tolerance = tol
+            req.enable_signed_distance = True
+        self._results = list(self.gd.distanceResults)
+        self._oMg = list(self.gd.oMg)
+        self._objects = list(self.gm.geometryObjects)
+
+    def _add(self, name: str, joint: int, frame: int, placement: pin.SE3, geometry: Any) -> int:
+        gid = self.gm.addGeometryObject(pin.GeometryObject(name, joint, frame, placement, geometry))
+        self._index[name] = int(gid)
+        self._joint[name] = joint
+        return int(gid)
+
+    def joint(self, name: str) -> int:
+        return self._joint[name]
+
+    def geometry(self, name: str) -> Any:
+        return self.gm.geometryObjects[self._index[name]].geometry
+
+    def compute(self, data: pin.Data, t: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Signed distances (k,), witness points on body 1 (k, 3) and normals (k, 3)."""
+        for gid, shape in self._moving:
+            self._objects[gid].placement = shape.placement(t)
+        pin.updateGeometryPlacements(self.robot.model, data, self.gm, self.gd)
+        pin.computeDistances(self.gm, self.gd)
+        k = len(self._results)
+        d, p1, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
+        for i, r in enumerate(self._results):
+            d[i] = r.min_distance
+            p1[i] = r.getNearestPoint1()
+            n[i] = r.normal
+        return d, p1, n
+
+    def placements(self) -> tuple[np.ndarray, np.ndarray]:
+        """World rotations (g, 3, 3) and translations (g, 3) of all geometries at the last compute."""
+        H = np.array([M.homogeneous for M in self._oMg])
+        return H[:, :3, :3], H[:, :3, 3]
