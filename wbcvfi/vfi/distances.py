@@ -285,15 +285,10 @@ def _robot_table(kin: Any, prims: list[RobotPrimitive], second_order: bool) -> d
 
 
 def _concat(jets: list[Jet], n: int) -> Jet:
-    """Concatenate jets along the first axis, broadcasting the Jacobian column axis to n."""
-    def cat(field: str, jac: bool) -> np.ndarray:
-        arrs = [getattr(j, field) for j in jets]
-        if jac:
-            arrs = [np.broadcast_to(a, a.shape[:-2] + (n, a.shape[-1])) for a in arrs]
-        return np.concatenate(arrs, axis=0)
+    """Concatenate jets along the first axis (time-only jets are zero-padded to n Jacobian columns)."""
     so = all(j.second_order for j in jets)
-    return Jet(cat("val", False), cat("J", True), cat("z", False),
-               *((cat("dot", False), cat("Jd", True), cat("zd", False)) if so else (None, None, None)))
+    jets = [(j.padded(n) if so else j.padded(n).first()) for j in jets]
+    return Jet(np.concatenate([j.S for j in jets], axis=0), n, so)
 
 
 def distance_terms(kin: Any, pairs: Sequence[DistancePair], *, t: float = 0.0, second_order: bool = False,
@@ -324,22 +319,24 @@ def distance_terms(kin: Any, pairs: Sequence[DistancePair], *, t: float = 0.0, s
     for i, p in enumerate(pairs):
         groups.setdefault(p.kinds, []).append(i)
     for (kr, kw), rows in groups.items():
-        R = tables[kr][0].take(np.array([tables[kr][1][pairs[i].robot.key()] for i in rows]))
-        others = []
-        for i in rows:
-            o = pairs[i].other
-            if isinstance(o, RobotPrimitive):
-                others.append(tables[kw][0].take(np.array([tables[kw][1][o.key()]])))
-            else:
-                s = o.state(t)
+        env = [i for i in rows if not isinstance(pairs[i].other, RobotPrimitive)]
+        rob = [i for i in rows if isinstance(pairs[i].other, RobotPrimitive)]
+        parts = []
+        if env:
+            states = [pairs[i].other.state(t) for i in env]
+            for i, s in zip(env, states):
                 if s.kind != kw or s.value.shape != (KINDS[kw],):
                     raise ShapeError(f"pair {pairs[i].name!r}: obstacle state must be one {kw} ({KINDS[kw]},), "
                                      f"got a {s.kind} {s.value.shape}")
-                others.append(Jet.time(s.value[None], s.dot[None], s.ddot[None]))
-        jet = _evaluate(kr, kw, R, _concat(others, n), **({"parallel_tol": parallel_tol} if kr == kw == "line" else {}))
+            parts.append(Jet.time(*(np.stack([getattr(s, f) for s in states]) for f in ("value", "dot", "ddot"))))
+        if rob:
+            parts.append(tables[kw][0].take(np.array([tables[kw][1][pairs[i].other.key()] for i in rob])))
+        order = np.array(env + rob)
+        R = tables[kr][0].take(np.array([tables[kr][1][pairs[i].robot.key()] for i in order]))
+        W = parts[0] if len(parts) == 1 else _concat(parts, n)
+        jet = _evaluate(kr, kw, R, W, **({"parallel_tol": parallel_tol} if kr == kw == "line" else {}))
         tr = jet.terms(None, kin.v if second_order else None)
-        rows_a = np.array(rows)
-        d[rows_a], J[rows_a], z[rows_a] = tr.d, tr.J, tr.zeta
+        d[order], J[order], z[order] = tr.d, tr.J, tr.zeta
         if second_order:
-            jdqd[rows_a], zd[rows_a] = tr.Jdot_qdot, tr.zeta_dot
+            jdqd[order], zd[order] = tr.Jdot_qdot, tr.zeta_dot
     return DistanceTerms(d, J, z, jdqd, zd, [p.name for p in pairs])

@@ -77,8 +77,8 @@ class SafeDistance:
 
 @dataclass
 class VFIRows:
-    """Rows A u ≤ b: ``A`` (k, n), ``b`` (k,), ``names``, ``safety`` (k,) bool (collision rows), ``order``
-    (1: u = q̇, 2: u = q̈) and ``side`` (k,) of "outside"/"inside"."""
+    """Rows A u ≤ b: ``A`` (k, n), ``b`` (k,), ``names``, ``safety`` (k,) bool (collision rows; default all
+    True), ``order`` (1: u = q̇, 2: u = q̈) and ``side`` (k,) of "outside"/"inside" (default "outside")."""
 
     A: np.ndarray
     b: np.ndarray
@@ -86,6 +86,20 @@ class VFIRows:
     safety: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     order: int = 1
     side: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        A = np.atleast_2d(np.asarray(self.A, dtype=float))
+        b = np.atleast_1d(np.asarray(self.b, dtype=float))
+        k = b.shape[0]
+        if A.ndim != 2 or b.ndim != 1 or A.shape[0] != k:
+            raise ShapeError(f"VFIRows: A must be (k, n) and b (k,), got {A.shape} and {b.shape}")
+        names = list(self.names) if len(self.names) else [f"row{i}" for i in range(k)]
+        safety = np.ones(k, bool) if np.size(self.safety) == 0 and k else np.asarray(self.safety, dtype=bool)
+        side = list(self.side) if len(self.side) else ["outside"] * k
+        if len(names) != k or safety.shape != (k,) or len(side) != k:
+            raise ShapeError(f"VFIRows: names, safety and side need {k} entries, got {len(names)}, "
+                             f"{safety.shape}, {len(side)}")
+        self.A, self.b, self.names, self.safety, self.side = A, b, names, safety, side
 
     @property
     def k(self) -> int:
@@ -206,8 +220,9 @@ def first_order_rows(terms: DistanceTerms, *, eta: Any, d_safe: Any = 0.0, side:
     """
     sd, sides, sign, saf = _common(terms, d_safe, side, safety)
     eta = _per_row("eta", eta, terms.k, terms.names)
-    A, b = first_order_constraint(terms.d, terms.J, terms.zeta, eta=eta, d_safe=sd.value, d_safe_dot=sd.dot,
-                                  sign=sign, use_residual=use_residual)
+    with np.errstate(all="ignore"):  # non-finite results are reported by _finish, naming the rows
+        A, b = first_order_constraint(terms.d, terms.J, terms.zeta, eta=eta, d_safe=sd.value, d_safe_dot=sd.dot,
+                                      sign=sign, use_residual=use_residual)
     return _finish(terms, A, b, saf, 1, sides)
 
 
@@ -231,7 +246,8 @@ def second_order_rows(terms: DistanceTerms, q_dot: Any, *, eta_d: Any, eta_p: An
     _check_rows(terms.names, Jdot_qdot=terms.Jdot_qdot, zeta_dot=terms.zeta_dot)
     eta_d = _per_row("eta_d", eta_d, terms.k, terms.names)
     eta_p = _per_row("eta_p", eta_p, terms.k, terms.names)
-    A, b = second_order_constraint(terms.d, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot, q_dot,
-                                   eta_d=eta_d, eta_p=eta_p, d_safe=sd.value, d_safe_dot=sd.dot,
-                                   d_safe_ddot=sd.ddot, sign=sign, use_residual=use_residual)
+    with np.errstate(all="ignore"):
+        A, b = second_order_constraint(terms.d, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot, q_dot,
+                                       eta_d=eta_d, eta_p=eta_p, d_safe=sd.value, d_safe_dot=sd.dot,
+                                       d_safe_ddot=sd.ddot, sign=sign, use_residual=use_residual)
     return _finish(terms, A, b, saf, 2, sides)

@@ -143,20 +143,16 @@ def concatenate(parts: Sequence[DistanceTerms]) -> DistanceTerms:
 # Jet: forward-mode propagation of (value, Jacobian, residual) and their time derivatives.
 # ---------------------------------------------------------------------------------------------
 
-_I1 = np.array([2, 3, 1])
-_I2 = np.array([3, 1, 2])
-
-
 def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """3-D cross product of pure quaternions (..., 4) -> (..., 4), real parts ignored (set to 0)."""
-    shape = np.broadcast_shapes(a.shape, b.shape)
-    out = np.zeros(shape)
-    out[..., 1:] = a[..., _I1] * b[..., _I2] - a[..., _I2] * b[..., _I1]
-    return out
+    ax, ay, az = a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz = b[..., 1], b[..., 2], b[..., 3]
+    x = ay * bz - az * by
+    return np.stack([np.zeros_like(x), x, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
 
 
 def _inner(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.sum(a * b, axis=-1, keepdims=True)
+    return (a * b).sum(axis=-1, keepdims=True)
 
 
 def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -167,22 +163,21 @@ class Jet:
     """A batch of vector quantities X(q, t) (..., m) with their first and second time derivatives split
     as in the thesis: Ẋ = J q̇ + z and Ẍ = J q̈ + J̇ q̇ + ż.
 
-    Fields (component axis last; the Jacobian keeps the n columns on the axis *before* the components):
+    Everything lives in one array ("slab") ``S`` (..., R, m), component axis last, rows
 
-    - ``val`` (..., m); ``J`` (..., n, m) (J[..., j, :] = ∂X/∂q_j; n may be 1 for "no q-dependence");
-    - ``z`` (..., m) the residual; for second order also
-    - ``dot`` (..., m) = Ẋ (needs q̇ at the leaves), ``Jd`` (..., n, m) = J̇ and ``zd`` (..., m) = ż.
+    - first order  (R = 2 + n):  val, z, J[0..n)            (J[..., j, :] = ∂X/∂q_j)
+    - second order (R = 4 + 2n): val, z, dot, zd, J[0..n), Jd[0..n)   (dot = Ẋ, zd = ż, Jd = J̇)
 
-    Products follow the product rule, so J̇ and ż come out as the *total* time derivatives of J and z,
-    which is the split of d̈ used by (4.5)-(4.6) and (4.23). Everything broadcasts over leading axes.
+    exposed as the views ``val``, ``z``, ``J`` (..., n, m), ``dot``, ``zd``, ``Jd``. A product B(X, Y) of
+    bilinear B is one gather of the operand rows, one call of B and one summation matmul (the product
+    rule), so J̇ and ż come out as the *total* time derivatives of J and z — the split of d̈ used by
+    (4.5)-(4.6) and (4.23). Time-only jets may have n = 0; they are zero-padded when combined.
     """
 
-    __slots__ = ("val", "J", "z", "dot", "Jd", "zd")
+    __slots__ = ("S", "n", "second_order")
 
-    def __init__(self, val: np.ndarray, J: np.ndarray, z: np.ndarray,
-                 dot: np.ndarray | None = None, Jd: np.ndarray | None = None, zd: np.ndarray | None = None) -> None:
-        self.val, self.J, self.z = val, J, z
-        self.dot, self.Jd, self.zd = dot, Jd, zd
+    def __init__(self, S: np.ndarray, n: int, second_order: bool) -> None:
+        self.S, self.n, self.second_order = S, int(n), bool(second_order)
 
     # ----------------------------------------------------------------- constructors
     @classmethod
@@ -194,33 +189,69 @@ class Jet:
         """
         val = np.asarray(val, dtype=float)
         Jt = np.swapaxes(np.asarray(J, dtype=float), -1, -2)
-        z = np.zeros(val.shape)
-        if J_dot is None or q_dot is None:
-            return cls(val, Jt, z)
-        qd = np.asarray(q_dot, dtype=float)
-        dot = np.einsum("...nm,...n->...m", Jt, qd)
-        return cls(val, Jt, z, dot, np.swapaxes(np.asarray(J_dot, dtype=float), -1, -2), z)
+        lead = np.broadcast_shapes(val.shape[:-1], Jt.shape[:-2])
+        m, n = val.shape[-1], Jt.shape[-2]
+        so = J_dot is not None and q_dot is not None
+        S = np.zeros(lead + ((4 + 2 * n) if so else (2 + n), m))
+        S[..., 0, :] = val
+        if so:
+            S[..., 2, :] = np.einsum("...nm,...n->...m", Jt, np.asarray(q_dot, dtype=float))
+            S[..., 4:4 + n, :] = Jt
+            S[..., 4 + n:, :] = np.swapaxes(np.asarray(J_dot, dtype=float), -1, -2)
+        else:
+            S[..., 2:, :] = Jt
+        return cls(S, n, so)
 
     @classmethod
     def time(cls, val: np.ndarray, dot: np.ndarray | None = None, ddot: np.ndarray | None = None) -> Jet:
-        """Leaf that depends on time only (an environment primitive): J = 0, z = val_dot, ż = val_ddot."""
+        """Leaf that depends on time only (an environment primitive): J = 0, z = ẋ, ż = ẍ (n = 0)."""
         val = np.asarray(val, dtype=float)
-        zero = np.zeros(val.shape)
-        d = zero if dot is None else np.broadcast_to(np.asarray(dot, dtype=float), val.shape)
-        J0 = np.zeros(val.shape[:-1] + (1, val.shape[-1]))
-        dd = zero if ddot is None else np.broadcast_to(np.asarray(ddot, dtype=float), val.shape)
-        return cls(val, J0, d, d, J0, dd)
+        S = np.zeros(val.shape[:-1] + (4, val.shape[-1]))
+        S[..., 0, :] = val
+        if dot is not None:
+            S[..., 1, :] = S[..., 2, :] = dot
+        if ddot is not None:
+            S[..., 3, :] = ddot
+        return cls(S, 0, True)
 
-    # --------------------------------------------------------------------- algebra
+    # ------------------------------------------------------------------------ views
     @property
-    def second_order(self) -> bool:
-        """True if Ẋ, J̇ and ż are carried."""
-        return self.dot is not None and self.Jd is not None and self.zd is not None
+    def _j0(self) -> int:
+        return 4 if self.second_order else 2
 
-    def _map(self, f) -> Jet:  # noqa: ANN001 - a linear map applied to every field
-        so = self.second_order
-        return Jet(f(self.val), f(self.J), f(self.z), *(
-            (f(self.dot), f(self.Jd), f(self.zd)) if so else (None, None, None)))
+    val = property(lambda self: self.S[..., 0, :], doc="value (..., m)")
+    z = property(lambda self: self.S[..., 1, :], doc="residual z (..., m)")
+    J = property(lambda self: self.S[..., self._j0:self._j0 + self.n, :], doc="Jacobian (..., n, m)")
+    dot = property(lambda self: self.S[..., 2, :] if self.second_order else None, doc="Ẋ (..., m)")
+    zd = property(lambda self: self.S[..., 3, :] if self.second_order else None, doc="ż (..., m)")
+    Jd = property(lambda self: self.S[..., 4 + self.n:, :] if self.second_order else None, doc="J̇ (..., n, m)")
+
+    # ---------------------------------------------------------------------- algebra
+    def first(self) -> Jet:
+        """The first-order part (val, z, J)."""
+        if not self.second_order:
+            return self
+        return Jet(self.S[..., np.r_[0, 1, 4:4 + self.n], :], self.n, False)
+
+    def padded(self, n: int) -> Jet:
+        """Zero Jacobian columns appended up to n (only from n = 0 or n itself)."""
+        if n == self.n:
+            return self
+        if self.n != 0:
+            raise ShapeError(f"cannot combine jets with {self.n} and {n} Jacobian columns")
+        S = self.S
+        extra = (2 * n) if self.second_order else n
+        return Jet(np.concatenate([S, np.zeros(S.shape[:-2] + (extra, S.shape[-1]))], axis=-2), n, self.second_order)
+
+    def _match(self, other: Jet) -> tuple[Jet, Jet]:
+        n = max(self.n, other.n)
+        X, Y = self.padded(n), other.padded(n)
+        if X.second_order != Y.second_order:
+            X, Y = X.first(), Y.first()
+        return X, Y
+
+    def _map(self, f) -> Jet:  # noqa: ANN001 - a map applied to the slab
+        return Jet(f(self.S), self.n, self.second_order)
 
     def part(self, start: int, stop: int) -> Jet:
         """Components start:stop (e.g. P/D parts of a DQ)."""
@@ -234,26 +265,19 @@ class Jet:
         return self._map(np.negative)
 
     def __add__(self, other: Jet) -> Jet:
-        so = self.second_order and other.second_order
-        return Jet(self.val + other.val, self.J + other.J, self.z + other.z, *(
-            (self.dot + other.dot, self.Jd + other.Jd, self.zd + other.zd) if so else (None, None, None)))
+        X, Y = self._match(other)
+        return Jet(X.S + Y.S, X.n, X.second_order)
 
     def __sub__(self, other: Jet) -> Jet:
-        return self + (-other)
+        X, Y = self._match(other)
+        return Jet(X.S - Y.S, X.n, X.second_order)
 
     def bilinear(self, other: Jet, B) -> Jet:  # noqa: ANN001 - B(a, b) bilinear, broadcasting
         """Z = B(X, Y) by the product rule (also for J̇ and ż)."""
-        X, Y = self, other
-        Yv, Xv = Y.val[..., None, :], X.val[..., None, :]
-        val = B(X.val, Y.val)
-        J = B(X.J, Yv) + B(Xv, Y.J)
-        z = B(X.z, Y.val) + B(X.val, Y.z)
-        if not (X.second_order and Y.second_order):
-            return Jet(val, J, z)
-        dot = B(X.dot, Y.val) + B(X.val, Y.dot)
-        Jd = B(X.Jd, Yv) + B(X.J, Y.dot[..., None, :]) + B(X.dot[..., None, :], Y.J) + B(Xv, Y.Jd)
-        zd = B(X.zd, Y.val) + B(X.z, Y.dot) + B(X.dot, Y.z) + B(X.val, Y.zd)
-        return Jet(val, J, z, dot, Jd, zd)
+        X, Y = self._match(other)
+        li, ri, Sum = _product_rule(X.n, X.second_order)
+        P = B(X.S[..., li, :], Y.S[..., ri, :])
+        return Jet(Sum @ P, X.n, X.second_order)
 
     def cross(self, other: Jet) -> Jet:
         """3-D cross product of pure-quaternion jets (..., 4)."""
@@ -269,13 +293,13 @@ class Jet:
     def apply(self, f, f1, f2) -> Jet:  # noqa: ANN001 - elementwise f with derivatives f1 = f', f2 = f''
         """Elementwise scalar function by the chain rule (J̇ = f'' Ẋ J + f' J̇_X, ż = f'' Ẋ z + f' ż_X)."""
         x = self.val
-        g1 = f1(x)
-        val, J, z = f(x), g1[..., None, :] * self.J, g1 * self.z
-        if not self.second_order:
-            return Jet(val, J, z)
-        g2d = f2(x) * self.dot
-        return Jet(val, J, z, g1 * self.dot, g2d[..., None, :] * self.J + g1[..., None, :] * self.Jd,
-                   g2d * self.z + g1 * self.zd)
+        out = f1(x)[..., None, :] * self.S
+        out[..., 0, :] = f(x)
+        if self.second_order:
+            g2d = f2(x) * self.dot
+            out[..., 3, :] += g2d * self.z
+            out[..., 4 + self.n:, :] += g2d[..., None, :] * self.J
+        return Jet(out, self.n, self.second_order)
 
     def reciprocal(self) -> Jet:
         """1 / X elementwise."""
@@ -283,21 +307,17 @@ class Jet:
 
     def where(self, mask: np.ndarray, other: Jet) -> Jet:
         """Elementwise select: self where ``mask`` (leading shape) else ``other``."""
-        m = np.asarray(mask)[..., None]
-        mJ = m[..., None]
-        so = self.second_order and other.second_order
-        return Jet(np.where(m, self.val, other.val), np.where(mJ, self.J, other.J), np.where(m, self.z, other.z),
-                   *((np.where(m, self.dot, other.dot), np.where(mJ, self.Jd, other.Jd),
-                      np.where(m, self.zd, other.zd)) if so else (None, None, None)))
+        X, Y = self._match(other)
+        return Jet(np.where(np.asarray(mask)[..., None, None], X.S, Y.S), X.n, X.second_order)
 
-    # --------------------------------------------------------------------- output
+    # ----------------------------------------------------------------------- output
     def jacobian(self) -> np.ndarray:
         """J in the DQ Robotics layout (..., m, n)."""
         return np.swapaxes(self.J, -1, -2)
 
     def jacobian_derivative(self) -> np.ndarray:
         """J̇ in the DQ Robotics layout (..., m, n) (second order only)."""
-        if self.Jd is None:
+        if not self.second_order:
             raise ShapeError("this Jet carries no second-order terms")
         return np.swapaxes(self.Jd, -1, -2)
 
@@ -306,16 +326,40 @@ class Jet:
 
         ``q_dot`` (n,) (or one row per jet, (..., n)) forms J̇ q̇ when second-order terms are present.
         """
-        if self.val.shape[-1] != 1:
-            raise ShapeError(f"terms() needs scalar jets (..., 1), got components {self.val.shape[-1]}")
-        k = int(np.prod(self.val.shape[:-1], dtype=int))
-        full = self.val.shape[:-1] + self.J.shape[-2:-1]
-        J = np.broadcast_to(self.J[..., 0], full).reshape(k, -1)
+        if self.S.shape[-1] != 1:
+            raise ShapeError(f"terms() needs scalar jets (..., 1), got components {self.S.shape[-1]}")
+        S = self.S[..., 0].reshape(-1, self.S.shape[-2])
+        k, j0, n = S.shape[0], self._j0, self.n
         jdqd = zd = None
         if self.second_order and q_dot is not None:
-            Jd = np.broadcast_to(self.Jd[..., 0], full).reshape(k, -1)
             qd = np.asarray(q_dot, dtype=float)
+            Jd = S[:, 4 + n:]
             jdqd = Jd @ qd if qd.ndim == 1 else np.sum(Jd * qd.reshape(k, -1), axis=-1)
-            zd = self.zd[..., 0].reshape(-1)
-        return DistanceTerms(self.val[..., 0].reshape(-1), J, self.z[..., 0].reshape(-1), jdqd, zd,
-                             list(names) if names else [])
+            zd = S[:, 3]
+        return DistanceTerms(S[:, 0], S[:, j0:j0 + n], S[:, 1], jdqd, zd, list(names) if names else [])
+
+
+_RULES: dict[tuple[int, bool], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _product_rule(n: int, second_order: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row gathers (left, right) and the 0/1 summation matrix of the product rule for slabs of width n."""
+    key = (n, second_order)
+    if key not in _RULES:
+        if second_order:
+            J, Jd = range(4, 4 + n), range(4 + n, 4 + 2 * n)
+            terms = [(0, 0, 0), (1, 0, 1), (0, 1, 1), (2, 0, 2), (0, 2, 2),
+                     (3, 0, 3), (1, 2, 3), (2, 1, 3), (0, 3, 3)]
+            for j, jd in zip(J, Jd):
+                terms += [(j, 0, j), (0, j, j), (jd, 0, jd), (j, 2, jd), (2, j, jd), (0, jd, jd)]
+            R = 4 + 2 * n
+        else:
+            terms = [(0, 0, 0), (1, 0, 1), (0, 1, 1)]
+            for j in range(2, 2 + n):
+                terms += [(j, 0, j), (0, j, j)]
+            R = 2 + n
+        li, ri, out = (np.array(c) for c in zip(*terms))
+        Sum = np.zeros((R, len(terms)))
+        Sum[out, np.arange(len(terms))] = 1.0
+        _RULES[key] = (li, ri, Sum)
+    return _RULES[key]
