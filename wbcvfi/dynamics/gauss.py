@@ -1,0 +1,145 @@
+"""Euler-Lagrange model from Gauss's principle of least constraint in DQ algebra (DQGP, Algorithm 5.1).
+
+For every body i (a frame at its centre of mass, see :mod:`wbcvfi.dynamics.bodies`):
+
+- pose x_i (unit DQ) and body-frame twist Jacobian J_i = J_xi (5.2), rows [omega; v] in the CoM
+  frame, and its time derivative J_i_dot (5.61), from the batched DQ kinematics;
+- constrained acceleration a_i = J_i q_dd + J_i_dot q_d (5.3); Gauss's function
+  G = sum_i 1/2 (a_i - a_u,i)^T Psi_i (a_i - a_u,i) (5.1), Psi_i = blkdiag(I_i, m_i I3) (5.6);
+- its optimality condition gives M q_dd + C q_d = tau (5.14) with
+
+      M = sum_i J_i^T Psi_i J_i                                    (5.15)
+      C = sum_i J_i^T (S(omega_i, Psi_i) J_i + Psi_i J_i_dot)      (5.16)
+      g = -sum_i J_v,i^T vec3(Ad(r_i*) f_i),  f_i = m_i g_world    (5.19), g = -tau_g
+      tau = M q_dd + C q_d + g                                     (5.20)
+
+  with S(omega, Psi) = blkdiag(-S(I omega), m S(omega)) (5.13) and J_v,i the last three rows
+  of J_i; Ad(r_i*) f rotates the world force into the CoM frame (taken from the primary block
+  of the inverse adjoint Ad(x_i*) that the twist Jacobian already needs).
+
+No Pinocchio dynamics or Jacobian routine is called: Pinocchio only supplies the model
+(placements, axes, inertias, gravity). All entry points take one sample (n,) or a batch (N, n)
+and evaluate batches chunk-wise in vectorised numpy (no loop over samples).
+Units: q in rad / m, q_d in rad/s / m/s, q_dd in rad/s^2 / m/s^2, tau in N m / N.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from wbcvfi.dynamics._batching import DEFAULT_CHUNK, as_batch, chunked, unbatch
+from wbcvfi.dynamics.bodies import BodyInertias, s_omega_psi
+from wbcvfi.kinematics.batch import BatchKinematics, inverse_adjoint6
+
+__all__ = ["DQGP", "DynamicsTerms", "assemble_terms"]
+
+
+@dataclass
+class DynamicsTerms:
+    """M (..., n, n), C (..., n, n), g (..., n) and, when accelerations were given, tau (..., n)."""
+
+    M: np.ndarray
+    C: np.ndarray
+    g: np.ndarray
+    tau: np.ndarray | None = None
+
+
+def assemble_terms(JJ: np.ndarray, V: np.ndarray, weight_body: np.ndarray, bodies: BodyInertias,
+                   v: np.ndarray, a: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """M, C, g (and tau if ``a`` is given) of (5.15), (5.16), (5.19), (5.20) from per-body data.
+
+    JJ (N, nb, 6, 2n) = [J_i | J_i_dot] body-frame twist Jacobians and derivatives; V (N, nb, 6) body
+    twists; weight_body (N, nb, 3) = m_i R_i^T g [N], the weight in each CoM frame; v, a (N, n).
+    One batched product J^T [Psi J | Psi J_dot + S(omega, Psi) J | s_g] gives M, C and g together,
+    with the gravity wrench column s_g = [0; -m R^T g] (so g = -tau_g).
+    """
+    N, nb, _, n2 = JJ.shape
+    n = n2 // 2
+    J = JJ[..., :n]
+    P = np.empty((N, nb, 6, n2 + 1))
+    P[..., :n2] = bodies.psi @ JJ
+    P[..., n:n2] += s_omega_psi(V[..., :3], bodies.inertia, bodies.mass) @ J  # (5.13), (5.16)
+    P[..., :3, n2] = 0.0
+    P[..., 3:, n2] = -weight_body  # (5.19)
+    MCg = np.swapaxes(J.reshape(N, nb * 6, n), -1, -2) @ P.reshape(N, nb * 6, n2 + 1)
+    M, C, g = MCg[..., :n], MCg[..., n:n2], MCg[..., n2]
+    if a is None:
+        return M, C, g
+    tau = (MCg @ np.concatenate([a, v, np.ones((N, 1))], axis=-1)[..., None])[..., 0]  # (5.20)
+    return M, C, g, tau
+
+
+class DQGP:
+    """DQGP dynamics of a fixed-base ``pinocchio.Model`` (chains and trees, revolute / prismatic).
+
+    >>> dyn = DQGP(model)
+    >>> terms = dyn.terms(q, v, a)         # M, C, g, tau; q, v, a of shape (n,) or (N, n)
+    >>> qdd = dyn.forward_dynamics(q, v, tau)   # (6.6)
+    """
+
+    def __init__(self, model: pin.Model, *, chunk: int = DEFAULT_CHUNK) -> None:
+        self.model = model
+        self.kin = BatchKinematics(model)
+        self.bodies = BodyInertias.from_model(model)
+        self.n = self.kin.nv
+        self.chunk = int(chunk)
+        self._table = self.kin.site_table(self.bodies.sites)
+        # m_i g_world as a column, rotated into each CoM frame by the inverse adjoint's primary block
+        self._weight = (self.bodies.mass[:, None] * self.bodies.gravity)[:, :, None]  # (nb, 3, 1)
+
+    # ----------------------------------------------------------------- core
+    def _body_terms(self, q: np.ndarray, v: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        """adc, J (N, nb, 6, n) and, with v, V (N, nb, 6) and J_dot, for one chunk."""
+        st = self.kin.motion(q, v)
+        x = self.kin.site_poses(st, self._table)
+        adc = inverse_adjoint6(x)
+        if v is None:
+            return adc, (adc @ np.swapaxes(st.Xi, -1, -2)[:, None]) * self._table.mask
+        J, V, J_dot = self.kin.body_jacobians(adc, st, self._table, v)
+        return adc, J, V, J_dot
+
+    def _gravity(self, adc: np.ndarray, J: np.ndarray) -> np.ndarray:
+        f = (adc[..., :3, :3] @ self._weight)[..., 0]  # (N, nb, 3): m_i R_i^T g
+        return -np.einsum("nbkj,nbk->nj", J[..., 3:, :], f)
+
+    def _mass(self, J: np.ndarray) -> np.ndarray:
+        N, nb, _, n = J.shape
+        Jf = J.reshape(N, nb * 6, n)
+        return np.swapaxes(Jf, -1, -2) @ (self.bodies.psi @ J).reshape(N, nb * 6, n)
+
+    def _terms_chunk(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        st = self.kin.motion(q, v)
+        adc = inverse_adjoint6(self.kin.site_poses(st, self._table))
+        JJ, V = self.kin.stacked_body_jacobians(adc, st, self._table, v)
+        weight_body = (adc[..., :3, :3] @ self._weight)[..., 0]  # m_i R_i^T g (N, nb, 3)
+        return assemble_terms(JJ, V, weight_body, self.bodies, v, a)
+
+    # ------------------------------------------------------------- public API
+    def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None = None) -> DynamicsTerms:
+        """M (5.15), C (5.16), g (5.19) and, if ``a`` is given, tau (5.20); batched over samples."""
+        (q, v, a), single = as_batch([("q", q, self.kin.nq), ("v", v, self.n), ("a", a, self.n)])
+        out = unbatch(chunked(self._terms_chunk, [q, v, a], self.chunk), single)
+        return DynamicsTerms(*out) if a is not None else DynamicsTerms(*out, tau=None)
+
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """tau = M q_dd + C q_d + g (5.20), shape (n,) or (N, n)."""
+        return self.terms(q, v, a).tau  # type: ignore[return-value]
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) (5.15), shape (n, n) or (N, n, n)."""
+        (q,), single = as_batch([("q", q, self.kin.nq)])
+        return unbatch(chunked(lambda qq: (self._mass(self._body_terms(qq, None)[1]),), [q], self.chunk), single)[0]
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """g(q) = -tau_g (5.19), shape (n,) or (N, n)."""
+        (q,), single = as_batch([("q", q, self.kin.nq)])
+        return unbatch(chunked(lambda qq: (self._gravity(*self._body_terms(qq, None)),), [q], self.chunk), single)[0]
+
+    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """q_dd = M^-1 (tau - C q_d - g) (6.6), shape (n,) or (N, n)."""
+        t = self.terms(q, v)
+        rhs = np.asarray(tau, dtype=float) - (t.C @ np.asarray(v, dtype=float)[..., None])[..., 0] - t.g
+        return np.linalg.solve(t.M, rhs[..., None])[..., 0]
