@@ -17,9 +17,9 @@ import pinocchio as pin
 import pytest
 
 from wbcvfi.dq import algebra as dqa
+from wbcvfi.dq.primitives import line_from_pose
 from wbcvfi.errors import ShapeError, UnknownNameError
-from wbcvfi.kinematics import Kinematics, line_jacobian, line_jacobian_derivative, translation_jacobian
-from wbcvfi.kinematics import translation_jacobian_derivative
+from wbcvfi.kinematics import Kinematics, line_jacobian, line_jacobian_derivative
 from wbcvfi.vfi import distances as D
 from wbcvfi.vfi.distances import DistancePair, RobotPrimitive, distance_terms
 from wbcvfi.vfi.obstacles import (
@@ -239,7 +239,6 @@ def test_named_functions_jacobians_fd() -> None:
     def robot_line(q: np.ndarray, with_dot: bool = False):  # noqa: ANN202
         kin.update(q, v)
         x, J, xd, Jd = kin.pose_jacobian_derivatives([site])
-        from wbcvfi.dq.primitives import line_from_pose
         out = (line_from_pose(x[0]), line_jacobian(x[0], J[0]))
         return out + (line_jacobian_derivative(x[0], J[0], xd[0], Jd[0]),) if with_dot else out
 

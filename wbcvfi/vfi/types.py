@@ -10,6 +10,10 @@ distance, line-angle distance, joint-limit cone, ...) is delivered downstream as
 ``zeta`` collects everything in ḋ that does not depend on q̇ (moving obstacles, time-varying
 references); ``Jdot_qdot`` is the product J̇ q̇ and ``zeta_dot`` the total time derivative of ζ
 along the trajectory. Units are those of the distance (m, m², rad, ...) per s or s².
+
+:class:`Jet` is the forward-mode machinery that produces such terms: it carries a quantity with its
+Jacobian, residual and their time derivatives through sums, bilinear products (cross, inner,
+elementwise) and scalar functions; :meth:`Jet.terms` turns scalar jets into :class:`DistanceTerms`.
 """
 
 from __future__ import annotations
