@@ -1,0 +1,47 @@
+"""Visualisation: self-contained meshcat replays, live meshcat sessions, matplotlib figures.
+
+- :mod:`wbcvfi.viz.replay`: ``write_replay_html(path, robot, {case: (t, q)}, obstacles=...)``
+  and ``write_run_replay(RUN_DIR)``: one offline HTML page animating every case.
+- :mod:`wbcvfi.viz.live`: ``LiveSession(robot, cases=...)`` (a meshcat server on localhost,
+  ``display(q, case)``, ``update_obstacle``, ``close``) and ``view_run(RUN_DIR, speed=, loop=)``.
+- :mod:`wbcvfi.viz.figures`: ``plot_timeseries``, ``plot_panels``, ``plot_bars``, ``save_figure``.
+- :mod:`wbcvfi.viz.meshcat_scene`: the scene tree both viewers share, environment-object specs.
+
+Names are imported lazily, so ``import wbcvfi.viz.figures`` does not load meshcat or Pinocchio.
+Cases are coloured by position with :data:`CASE_COLORS` everywhere (plots and 3D scenes).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: Case colours shared by figures and 3D scenes (matplotlib's "tab10" cycle), by case order.
+CASE_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
+               "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+
+
+def case_color(index: int) -> str:
+    """Hex colour (``"#rrggbb"``) of the ``index``-th case."""
+    return CASE_COLORS[index % len(CASE_COLORS)]
+
+
+_EXPORTS = {
+    "replay": ["ReplayInfo", "RunData", "load_run", "replay_html", "write_replay_html", "write_run_replay"],
+    "live": ["LiveSession", "MeshcatServerError", "PlaybackStats", "play", "view_run"],
+    "figures": ["Panel", "case_colors", "new_figure", "plot_bars", "plot_panels", "plot_timeseries",
+                "save_figure"],
+    "meshcat_scene": ["EnvObject", "env_object", "pose_matrix"],
+}
+_WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
+__all__ = ["CASE_COLORS", "case_color", *_WHERE]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(importlib.import_module(f"wbcvfi.viz.{_WHERE[name]}"), name)
+    raise AttributeError(f"module 'wbcvfi.viz' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -1,0 +1,402 @@
+"""Self-contained ``replay.html`` files: meshcat static HTML with an animation of every case.
+
+Layout (documented choice): each case of an experiment is its own robot instance, laid side
+by side along the world y axis (``layout="side_by_side"``, spacing from the motion's extent)
+with its own copy of the environment and its name floating above it; ``layout="overlay"``
+puts all cases at the origin instead. Cases are tinted with the figure colours
+(:data:`~wbcvfi.viz.meshcat_scene.CASE_COLORS`) and can be hidden one by one in the viewer
+("Open Controls -> Scene -> wbcvfi -> <case>"); "Animations" has play / pause / reset and a
+time slider. All clips share one time line (shorter cases hold their last pose).
+
+The page needs no network and no server: the meshcat viewer JS is inlined and every scene
+command is embedded once (meshes once per case, never per frame); frames are subsampled to
+``fps`` (default 30) and only moving joints and moving obstacles are animated.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import meshcat
+import numpy as np
+import umsgpack
+from meshcat.animation import Animation, AnimationClip, AnimationTrack
+from meshcat.servers.tree import SceneTree, find_node, walk
+
+from wbcvfi import dq
+from wbcvfi.errors import ConfigError
+from wbcvfi.robots import Robot, load_robot
+from wbcvfi.viz.meshcat_scene import (GeometryKind, Layout, SceneCase, build_scene, case_color, env_object,
+                                      mesh_bytes)
+
+GeometryChoice = Literal["auto", "visual", "collision"]
+Trajectories = Mapping[str, tuple[np.ndarray, np.ndarray]]
+
+#: meshcat's viewer files (``main.min.js`` is inlined in every page).
+VIEWER_ROOT = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist")
+#: ``geometry="auto"`` uses visual meshes unless their embedded size (base64, all cases) exceeds this.
+MAX_MESH_BYTES = 12_000_000
+
+
+class RecordingWindow:
+    """Stand-in for meshcat's ``ViewerWindow`` that records the scene instead of sending it.
+
+    Commands are kept in a scene tree with the same semantics as ``meshcat-server`` (last
+    object / transform / animation per path, properties accumulated) and :meth:`get_scene`
+    renders the same self-contained page as the server's ``get_scene`` (what
+    ``Visualizer.static_html()`` returns): the viewer JS inlined, every command embedded as a
+    base64 msgpack blob. Differences: no server is needed, floats are packed in single
+    precision (halves animation data) and the blobs are decoded synchronously, in order.
+    """
+
+    def __init__(self, float_precision: Literal["single", "double"] = "single") -> None:
+        self.tree = SceneTree()
+        self.float_precision = float_precision
+        self.web_url = None
+
+    def send(self, command: Any) -> None:
+        """Record one meshcat command (``SetObject``, ``SetTransform``, ...)."""
+        data = command.lower()
+        path = [p for p in data["path"].split("/") if p]
+        blob = umsgpack.packb(data, force_float_precision=self.float_precision)
+        kind = data["type"]
+        if kind == "delete":
+            parent = find_node(self.tree, path[:-1]) if path else None
+            if parent is None:
+                self.tree = SceneTree()
+            else:
+                parent.pop(path[-1], None)
+            return
+        node = find_node(self.tree, path)
+        if kind == "set_object":
+            node.object, node.properties = blob, []
+        elif kind == "set_transform":
+            node.transform = blob
+        elif kind == "set_property":
+            node.properties.append(blob)
+        elif kind == "set_animation":
+            node.animation = blob
+        else:
+            raise ValueError(f"unsupported meshcat command {kind!r}")
+
+    def blobs(self) -> list[bytes]:
+        """The recorded commands, in the order the server would replay them."""
+        out: list[bytes] = []
+        for node in walk(self.tree):
+            out += [node.object] if node.object is not None else []
+            out += node.properties
+            out += [node.transform] if node.transform is not None else []
+            out += [node.animation] if node.animation is not None else []
+        return out
+
+    def get_scene(self, *, title: str = "wbcvfi replay", overlay_html: str = "",
+                  camera_target: Sequence[float] = (0.0, 0.0, 0.0)) -> str:
+        """The self-contained HTML page of the recorded scene (no network, no server).
+
+        ``overlay_html`` is shown over the top-left corner; the orbit camera looks at
+        ``camera_target`` (world, m).
+        """
+        with open(os.path.join(VIEWER_ROOT, "main.min.js"), encoding="utf-8") as f:
+            viewer_js = f.read()
+        commands = ",\n".join(f'"{base64.b64encode(b).decode("ascii")}"' for b in self.blobs())
+        x, y, z = (float(v) for v in camera_target)
+        return _HTML.format(title=_escape(title), viewer_js=viewer_js, commands=commands,
+                            overlay=overlay_html, target=f"{x!r}, {z!r}, {-y!r}")
+
+
+def recording_visualizer() -> meshcat.Visualizer:
+    """A meshcat ``Visualizer`` writing into a :class:`RecordingWindow` (see ``.window``)."""
+    return meshcat.Visualizer(window=RecordingWindow())
+
+
+def _escape(text: str) -> str:
+    return str(text).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+_HTML = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>{title}</title>
+<style>
+  body {{ margin: 0; }}
+  #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+  #wbcvfi-overlay {{ position: absolute; left: 8px; top: 8px; font: 13px sans-serif;
+    background: rgba(255,255,255,0.8); padding: 6px 10px; border-radius: 4px; }}
+</style></head>
+<body>
+<div id="meshcat-pane"></div>
+{overlay}
+<script>
+{viewer_js}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+var wbcvfi_commands = [
+{commands}
+];
+for (const c of wbcvfi_commands) {{
+  viewer.handle_command_bytearray(Uint8Array.from(atob(c), ch => ch.charCodeAt(0)));
+}}
+viewer.controls.target.set({target});  // camera frame is y-up: (x, z, -y)
+viewer.controls.update();
+viewer.set_dirty();
+</script>
+</body>
+</html>
+"""
+
+
+
+def recording_visualizer() -> meshcat.Visualizer:
+    """A meshcat ``Visualizer`` writing into a :class:`RecordingWindow` (see ``.window``)."""
+    return meshcat.Visualizer(window=RecordingWindow())
+
+
+# -------------------------------------------------------------------------------- animation
+def frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
+    """Sorted unique indices of the samples of ``t`` nearest to a 1/``fps`` grid (last included)."""
+    t = np.asarray(t, dtype=float).reshape(-1)
+    if t.size == 0 or not fps > 0:
+        raise ConfigError(f"need a non-empty time vector and fps > 0 (got {t.size} samples, fps={fps})")
+    grid = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * fps + 1e-9)) + 1) / fps
+    right = np.clip(np.searchsorted(t, grid), 0, t.size - 1)
+    left = np.clip(right - 1, 0, t.size - 1)
+    nearest = np.where(np.abs(t[left] - grid) <= np.abs(t[right] - grid), left, right)
+    return np.unique(np.append(nearest, t.size - 1))
+
+
+def _key_samples(t: np.ndarray, t0: float, t_end: float, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Keyframe times (s, from ``t0``) and sample indices; padded to hold poses over [t0, t_end]."""
+    idx = frame_indices(t, fps)
+    times = t[idx] - t0
+    if times[0] > 1e-12:
+        times, idx = np.insert(times, 0, 0.0), np.insert(idx, 0, idx[0])
+    if times[-1] < t_end - t0 - 1e-12:
+        times, idx = np.append(times, t_end - t0), np.append(idx, idx[-1])
+    return times, idx
+
+
+def _add_clip(anim: Animation, vis: meshcat.Visualizer, times: np.ndarray, poses: np.ndarray, fps: float) -> None:
+    """Animate node ``vis`` through ``poses`` (K, 4, 4) at ``times`` (s); nothing if it does not move."""
+    if np.allclose(poses, poses[0], atol=1e-9):
+        return
+    quat = dq.quat_from_matrix(poses[:, :3, :3])[:, [1, 2, 3, 0]]  # three.js order x, y, z, w
+    flips = np.cumprod(np.r_[1.0, np.sign(np.einsum("ij,ij->i", quat[1:], quat[:-1]) + 1e-300)])
+    quat *= flips[:, None]  # continuous sign
+    frames = (times * fps).tolist()
+    anim.clips[vis.path] = AnimationClip(tracks={
+        "position": AnimationTrack("position", "vector3", frames, poses[:, :3, 3].tolist()),
+        "quaternion": AnimationTrack("quaternion", "quaternion", list(frames), quat.tolist())}, fps=fps)
+
+
+def add_animation(vis: meshcat.Visualizer, scene: Sequence[SceneCase], trajectories: Trajectories, *,
+                  fps: float = 30.0, loop: bool = True) -> dict[str, int]:
+    """One meshcat animation of every case (robots and moving obstacles); keyframes per case."""
+    t0 = min(float(t[0]) for t, _ in trajectories.values())
+    t_end = max(float(t[-1]) for t, _ in trajectories.values())
+    anim = Animation(default_framerate=fps)
+    frames = {}
+    for case in scene:
+        t, q = trajectories[case.name]
+        times, idx = _key_samples(t, t0, t_end, fps)
+        node = case.robot
+        poses = np.array([node.joint_poses(q[i]) for i in idx])  # (K, n_joints, 4, 4)
+        for k, j in enumerate(node.joint_ids):
+            _add_clip(anim, node.vis[node.joint_paths[j]], times, poses[:, k], fps)
+        for obj in case.env.values():
+            if obj.times is not None:
+                _add_clip(anim, case.vis["env"][obj.name], times, obj.pose_at(times + t0), fps)
+        frames[case.name] = len(times)
+    vis.set_animation(anim, play=True, repetitions=math.inf if loop else 1)
+    return frames
+
+
+# ---------------------------------------------------------------------------------- replays
+@dataclass(frozen=True)
+class ReplayInfo:
+    """What :func:`write_replay_html` produced: file, size (bytes), choices made, keyframes per case."""
+
+    path: Path | None
+    size_bytes: int
+    geometry: GeometryKind
+    layout: Layout
+    fps: float
+    duration: float
+    frames: dict[str, int] = field(default_factory=dict)
+
+
+def choose_geometry(robot: Robot, n_cases: int, geometry: GeometryChoice = "auto",
+                    max_mesh_bytes: int = MAX_MESH_BYTES) -> GeometryKind:
+    """``"auto"``: visual meshes unless embedding them for ``n_cases`` exceeds ``max_mesh_bytes``."""
+    if geometry != "auto":
+        return geometry
+    return "visual" if mesh_bytes(robot, "visual") * 4 / 3 * n_cases <= max_mesh_bytes else "collision"
+
+
+def _check_trajectories(robot: Robot, trajectories: Trajectories) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    if not trajectories:
+        raise ConfigError("a replay needs at least one case trajectory")
+    out = {}
+    for name, (t, q) in trajectories.items():
+        t = np.asarray(t, dtype=float).reshape(-1)
+        q = np.asarray(q, dtype=float).reshape(len(t), -1) if np.size(q) else np.zeros((0, robot.nq))
+        if len(t) == 0 or q.shape != (len(t), robot.nq):
+            raise ConfigError(f"case {name!r}: need t (T,) and q (T, {robot.nq}) with T >= 1, "
+                              f"got t {np.shape(t)} and q {np.shape(q)}")
+        if np.any(np.diff(t) < 0) or not np.all(np.isfinite(q)):
+            raise ConfigError(f"case {name!r}: t must be non-decreasing and q finite")
+        out[str(name)] = (t, q)
+    return out
+
+
+def _legend(title: str, cases: Sequence[str], geometry: str, duration: float) -> str:
+    items = "".join(f'<div><span style="display:inline-block;width:12px;height:12px;margin-right:6px;'
+                    f'background:{case_color(i)}"></span>{_escape(c)}</div>' for i, c in enumerate(cases))
+    return (f'<div id="wbcvfi-overlay"><b>{_escape(title)}</b> ({duration:.2f} s, {geometry} geometry){items}'
+            '<div style="color:#555">Open Controls: Animations (play, time), Scene/wbcvfi (toggle cases)</div></div>')
+
+
+def replay_html(robot: Robot, trajectories: Trajectories, *,
+                obstacles: Sequence[Any] | Mapping[str, Sequence[Any]] | None = None, fps: float = 30.0,
+                geometry: GeometryChoice = "auto", layout: Layout = "side_by_side", spacing: float | None = None,
+                loop: bool = True, title: str = "wbcvfi replay",
+                max_mesh_bytes: int = MAX_MESH_BYTES) -> tuple[str, ReplayInfo]:
+    """The replay page (HTML text) and its :class:`ReplayInfo`; arguments as :func:`write_replay_html`."""
+    trajs = _check_trajectories(robot, trajectories)
+    kind = choose_geometry(robot, len(trajs), geometry, max_mesh_bytes)
+    vis = recording_visualizer()
+    drawn = build_scene(vis, robot, list(trajs), configurations={c: q for c, (_, q) in trajs.items()},
+                        obstacles=obstacles, geometry=kind, layout=layout, spacing=spacing)
+    frames = add_animation(vis, drawn.cases, trajs, fps=fps, loop=loop)
+    duration = max(float(t[-1]) for t, _ in trajs.values()) - min(float(t[0]) for t, _ in trajs.values())
+    html = vis.window.get_scene(title=title, overlay_html=_legend(title, list(trajs), kind, duration),
+                                camera_target=drawn.target)
+    return html, ReplayInfo(None, len(html.encode("utf-8")), kind, layout, float(fps), duration, frames)
+
+
+def write_replay_html(path: str | os.PathLike[str], robot: Robot, trajectories: Trajectories,
+                      **options: Any) -> ReplayInfo:
+    """Write a self-contained replay page of every case of an experiment.
+
+    Args:
+        path: output file (parent directories are created).
+        robot: the robot of every case.
+        trajectories: case name -> ``(t (T,) in s, q (T, nq))``.
+        obstacles: environment-object specs (:mod:`wbcvfi.viz.meshcat_scene`), one list for every
+            case or case -> list; trajectories in the specs are animated.
+        fps: keyframe rate (default 30; samples are picked, not interpolated; the viewer
+            interpolates between keyframes).
+        geometry: ``"visual"``, ``"collision"`` or ``"auto"`` (visual unless the meshes of all
+            cases would exceed ``max_mesh_bytes``, then collision).
+        layout: ``"side_by_side"`` (default) or ``"overlay"``; ``spacing`` in m (default: from
+            the motion's extent).
+        loop: repeat the animation forever (default) or play once and hold the last pose.
+        title: page title and legend heading.
+    """
+    html, info = replay_html(robot, trajectories, **options)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(html, encoding="utf-8")
+    return ReplayInfo(out, out.stat().st_size, info.geometry, info.layout, info.fps, info.duration, info.frames)
+
+
+# ------------------------------------------------------------------------------ run folders
+@dataclass
+class RunData:
+    """A finished run as read by :func:`load_run`."""
+
+    run_dir: Path
+    experiment: str
+    robot: Robot | str
+    robot_options: dict[str, Any]
+    trajectories: dict[str, tuple[np.ndarray, np.ndarray]]
+    obstacles: dict[str, list[dict[str, Any]]]
+
+    def get_robot(self) -> Robot:
+        """The run's robot (loaded from the catalogue when only its name is known)."""
+        if isinstance(self.robot, str):
+            self.robot = load_robot(self.robot, **self.robot_options)
+        return self.robot
+
+
+def load_run(run_dir: str | os.PathLike[str], *, robot: Robot | str | None = None) -> RunData:
+    """Read what a replay needs from a run directory. Minimal format::
+
+        RUN_DIR/timeseries.npz   "<case>/t" (T,) s and "<case>/q" (T, nq) for every case
+                                 (or bare "t" and "q" for a single case); optional
+                                 "<case>/obstacles/<name>": pose trajectory (T, 3|7|8) or
+                                 (T, 4, 4) sampled at "<case>/t" (or at "<case>/obstacles/<name>/t")
+        RUN_DIR/metrics.json     {"experiment": str, "robot": "ur5" | {"name": "chain", "options": {"n": 10}},
+                                  "cases": {CASE: ...} (optional, gives the order),
+                                  "obstacles": [spec, ...] or {CASE: [spec, ...]} (optional),
+                                  "dt": float (optional, used when "<case>/t" is missing)}
+
+    Obstacle specs are the dicts of :mod:`wbcvfi.viz.meshcat_scene` (static pose in the spec;
+    trajectories from the npz); npz obstacles without a spec are drawn as small spheres.
+    ``robot`` overrides (or replaces a missing) ``metrics.json`` "robot".
+    """
+    run_dir = Path(run_dir)
+    npz_path, metrics_path = run_dir / "timeseries.npz", run_dir / "metrics.json"
+    if not npz_path.is_file():
+        raise ConfigError(f"{npz_path} not found: a run directory needs timeseries.npz with "
+                          "'<case>/t' and '<case>/q' arrays (see wbcvfi.viz.replay.load_run)")
+    metrics = json.loads(metrics_path.read_text(encoding="utf-8")) if metrics_path.is_file() else {}
+    with np.load(npz_path, allow_pickle=False) as npz:
+        arrays = {k: np.asarray(npz[k]) for k in npz.files}
+    robot_spec = robot if robot is not None else metrics.get("robot")
+    if robot_spec is None:
+        raise ConfigError(f"{metrics_path} has no 'robot' (a catalogue name or {{'name', 'options'}}); pass robot=")
+    options: dict[str, Any] = {}
+    if isinstance(robot_spec, Mapping):
+        robot_spec, options = str(robot_spec["name"]), dict(robot_spec.get("options") or {})
+    experiment = str(metrics.get("experiment", run_dir.name))
+    if "q" in arrays:  # single unnamed case
+        arrays = {f"{experiment}/{k}": v for k, v in arrays.items()}
+    found = [k[:-2] for k in arrays if k.endswith("/q") and "/obstacles/" not in k]
+    order = [c for c in metrics.get("cases", {}) if c in found] + [c for c in found if c not in metrics.get("cases", {})]
+    if not order:
+        raise ConfigError(f"{npz_path} has no '<case>/q' array (keys: {sorted(arrays)})")
+    trajectories = {c: (_case_time(arrays, metrics, c), arrays[f"{c}/q"]) for c in order}
+    specs = metrics.get("obstacles") or []
+    obstacles = {c: _case_obstacles(arrays, specs.get(c, []) if isinstance(specs, Mapping) else specs, c,
+                                    trajectories[c][0]) for c in order}
+    return RunData(run_dir, experiment, robot_spec, options, trajectories, obstacles)
+
+
+def _case_time(arrays: Mapping[str, np.ndarray], metrics: Mapping[str, Any], case: str) -> np.ndarray:
+    if f"{case}/t" in arrays:
+        return np.asarray(arrays[f"{case}/t"], dtype=float).reshape(-1)
+    if "dt" in metrics:
+        return float(metrics["dt"]) * np.arange(len(arrays[f"{case}/q"]))
+    raise ConfigError(f"timeseries.npz has no '{case}/t' and metrics.json no 'dt'")
+
+
+def _case_obstacles(arrays: Mapping[str, np.ndarray], specs: Sequence[Mapping[str, Any]], case: str,
+                    t: np.ndarray) -> list[dict[str, Any]]:
+    prefix = f"{case}/obstacles/"
+    moving = [k[len(prefix):] for k in arrays if k.startswith(prefix) and not k.endswith("/t")]
+    out = [dict(s) for s in specs]
+    named = {env_object(s, i).name: s for i, s in enumerate(out)}
+    for name in moving:
+        spec = named.get(name)
+        if spec is None:
+            spec = {"name": name, "type": "sphere", "size": 0.03}
+            out.append(spec)
+        spec["trajectory"] = {"t": arrays.get(f"{prefix}{name}/t", t), "pose": arrays[prefix + name]}
+    return out
+
+
+def write_run_replay(run_dir: str | os.PathLike[str], path: str | os.PathLike[str] | None = None,
+                     **options: Any) -> ReplayInfo:
+    """``RUN_DIR/replay.html`` (or ``path``) from a run directory (format: :func:`load_run`)."""
+    run = load_run(run_dir, robot=options.pop("robot", None))
+    options.setdefault("title", run.experiment)
+    options.setdefault("obstacles", run.obstacles)
+    return write_replay_html(Path(run_dir) / "replay.html" if path is None else path, run.get_robot(),
+                             run.trajectories, **options)
