@@ -119,13 +119,18 @@ class FloatingBaseDQGP:
         theta_d, x_p_dot = zd[:, :n], zd[:, n:]
         st = self.kin.motion(theta, theta_d)
         adc = inverse_adjoint6(self.kin.site_poses(st, self._table))  # Ad6(y_i*) (N, nb, 6, 6)
-        JJp, Vrel = self.kin.stacked_body_jacobians(adc, st, self._table, theta_d)
+        JDp = self.kin.adjoint_axes(adc, st, self._table)  # [J^p | D^p], J^p_dot = D^p - ad(V_rel) J^p
         Hp = 2.0 * dqa.hamiplus8(dqa.conj(x_p))[:, None, _TWIST, :]  # 2 I6 H+8(x_p*) (N, 1, 6, 8)
         Hp_dot = 2.0 * dqa.hamiplus8(dqa.conj(x_p_dot))[:, None, _TWIST, :]
         B = adc @ Hp  # (N, nb, 6, 8)
-        B_dot = adc @ Hp_dot - ad6(Vrel) @ B
-        JJ = np.concatenate([JJp[..., :n], B, JJp[..., n:], B_dot], axis=-1)  # [J | J_dot]
-        V = Vrel + (B @ x_p_dot[:, None, :, None])[..., 0]
+        # J_dot = [D^p - ad(V_rel) J^p, adc Hp_dot - ad(V_rel) B] = [D^p, adc Hp_dot] - ad(V_rel) J, and
+        # ad(V) J = ad(V_rel) J + ad(Ad(y*) xi_p) J: the second part is added to D so that
+        # J_dot = D - ad(V) J with the full body twist V, as assemble_terms expects
+        J = np.concatenate([JDp[..., :n], B], axis=-1)
+        V = (J @ zd[:, None, :, None])[..., 0]
+        Vbase = V - (JDp[..., :n] @ theta_d[:, None, :, None])[..., 0]
+        D = np.concatenate([JDp[..., n:], adc @ Hp_dot], axis=-1) + ad6(Vbase) @ J
+        JJ = np.concatenate([J, D], axis=-1)
         # world weight rotated into the pelvis frame, then into each CoM frame
         r = x_p[:, :4]
         g_pelvis = qmul(qmul(qconj(r), np.concatenate([[0.0], self.bodies.gravity])), r)[:, 1:]  # (N, 3)

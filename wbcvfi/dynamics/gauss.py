@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from wbcvfi.dynamics._batching import DEFAULT_CHUNK, as_batch, chunked, unbatch
-from wbcvfi.dynamics.bodies import BodyInertias, s_omega_psi
+from wbcvfi.dynamics.bodies import BodyInertias, skew
 from wbcvfi.kinematics.batch import BatchKinematics, inverse_adjoint6
 
 __all__ = ["DQGP", "DynamicsTerms", "assemble_terms"]
@@ -47,21 +47,31 @@ class DynamicsTerms:
     tau: np.ndarray | None = None
 
 
-def assemble_terms(JJ: np.ndarray, V: np.ndarray, weight_body: np.ndarray, bodies: BodyInertias,
+def assemble_terms(JD: np.ndarray, V: np.ndarray, weight_body: np.ndarray, bodies: BodyInertias,
                    v: np.ndarray, a: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """M, C, g (and tau if ``a`` is given) of (5.15), (5.16), (5.19), (5.20) from per-body data.
 
-    JJ (N, nb, 6, 2n) = [J_i | J_i_dot] body-frame twist Jacobians and derivatives; V (N, nb, 6) body
-    twists; weight_body (N, nb, 3) = m_i R_i^T g [N], the weight in each CoM frame; v, a (N, n).
-    One batched product J^T [Psi J | Psi J_dot + S(omega, Psi) J | s_g] gives M, C and g together,
-    with the gravity wrench column s_g = [0; -m R^T g] (so g = -tau_g).
+    JD (N, nb, 6, 2n) = [J_i | D_i] with J_i the body-frame twist Jacobians and D_i = Ad(x_i*) Xi_dot,
+    so that J_i_dot = D_i - ad(V_i) J_i; V (N, nb, 6) body twists [omega; v]; weight_body (N, nb, 3)
+    = m_i R_i^T g [N], the weight in each CoM frame; v, a (N, n).
+
+    With J_dot = D - ad(V) J, (5.16) becomes C = sum_i J^T (Psi D + G J), G = S(omega, Psi) - Psi ad(V)
+    = [[-S(I omega) - I S(omega), 0], [-m S(v), 0]], which acts on the angular rows J_w only. One
+    batched product J^T [Psi J | Psi D + G J | s_g] then gives M, C and g together, with the
+    gravity wrench column s_g = [0; -m R^T g] (so g = -tau_g).
     """
-    N, nb, _, n2 = JJ.shape
+    N, nb, _, n2 = JD.shape
     n = n2 // 2
-    J = JJ[..., :n]
+    J = JD[..., :n]
+    I, m = bodies.inertia, bodies.mass[:, None, None]
+    w, lin = V[..., :3], V[..., 3:]
     P = np.empty((N, nb, 6, n2 + 1))
-    P[..., :n2] = bodies.psi @ JJ
-    P[..., n:n2] += s_omega_psi(V[..., :3], bodies.inertia, bodies.mass) @ J  # (5.13), (5.16)
+    P[..., :3, :n2] = I @ JD[..., :3, :]  # Psi = blkdiag(I, m I3) (5.6)
+    P[..., 3:, :n2] = m * JD[..., 3:, :]
+    G = np.empty((N, nb, 6, 3))
+    G[..., :3, :] = -(skew((I @ w[..., None])[..., 0]) + I @ skew(w))
+    G[..., 3:, :] = -m * skew(lin)
+    P[..., n:n2] += G @ J[..., :3, :]
     P[..., :3, n2] = 0.0
     P[..., 3:, n2] = -weight_body  # (5.19)
     MCg = np.swapaxes(J.reshape(N, nb * 6, n), -1, -2) @ P.reshape(N, nb * 6, n2 + 1)
@@ -113,9 +123,10 @@ class DQGP:
     def _terms_chunk(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
         st = self.kin.motion(q, v)
         adc = inverse_adjoint6(self.kin.site_poses(st, self._table))
-        JJ, V = self.kin.stacked_body_jacobians(adc, st, self._table, v)
+        JD = self.kin.adjoint_axes(adc, st, self._table)
+        V = (JD[..., :self.n] @ v[:, None, :, None])[..., 0]
         weight_body = (adc[..., :3, :3] @ self._weight)[..., 0]  # m_i R_i^T g (N, nb, 3)
-        return assemble_terms(JJ, V, weight_body, self.bodies, v, a)
+        return assemble_terms(JD, V, weight_body, self.bodies, v, a)
 
     # ------------------------------------------------------------- public API
     def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None = None) -> DynamicsTerms:

@@ -79,29 +79,58 @@ def _adjoint_tensor(conjugate: bool) -> np.ndarray:
     return np.ascontiguousarray(np.swapaxes(T, -1, -2).reshape(64, 36))
 
 
-_AD = _adjoint_tensor(False)
-_AD_CONJ = _adjoint_tensor(True)
+def _primary_outer_tensor(T64: np.ndarray) -> np.ndarray:
+    """Rewrite a symmetric quadratic form in x (64 rows, x_k x_l) on the 32 products P(x)_k x_l.
+
+    Every entry of Ad(x) is bilinear in (P(x), x): primary block P P, dual block P D (no D D terms).
+    """
+    T = T64.reshape(8, 8, -1)
+    if np.abs(T[4:, 4:]).max() > 1e-15:
+        raise AssertionError("quadratic form has dual-dual terms")
+    out = T[:4].copy()  # r_k x_l for l < 4: both (k, l) and (l, k) appear among the 32 products
+    out[:, 4:] += np.swapaxes(T[4:, :4], 0, 1)  # r_k d_l collects (k, l) and (l, k)
+    return np.ascontiguousarray(out.reshape(32, -1))
+
+
+_AD = _primary_outer_tensor(_adjoint_tensor(False))  # (32, 36)
+_AD_CONJ = _primary_outer_tensor(_adjoint_tensor(True))
 
 
 def _outer(x: np.ndarray) -> np.ndarray:
-    """x (x) x flattened: (..., 64)."""
-    return (x[..., :, None] * x[..., None, :]).reshape(x.shape[:-1] + (64,))
+    """P(x) (x) x flattened: (..., 32), the products the adjoint tensors act on."""
+    return (x[..., :4, None] * x[..., None, :]).reshape(x.shape[:-1] + (32,))
 
 
 def inverse_adjoint6(x: np.ndarray) -> np.ndarray:
     """6x6 matrices (..., 6, 6) of h -> Ad(x*) h = x* h x on pure DQs (vec6 = [primary; dual])."""
-    return (_outer(x) @ _AD_CONJ).reshape(x.shape[:-1] + (6, 6))
+    return (_outer(x).reshape(-1, 32) @ _AD_CONJ).reshape(x.shape[:-1] + (6, 6))
 
 
 _I1 = np.array([1, 2, 0])
 _I2 = np.array([2, 0, 1])
 
 
+def _cross_tensor() -> np.ndarray:
+    """E (6, 36): (a x b)_r = E[r] . vec(a b^T) for vec6 twists, from the DQ product of basis elements."""
+    B = np.zeros((6, 8))
+    B[np.arange(6), _TWIST] = 1.0
+    c = 0.5 * (dqa.mul(B[:, None, :], B[None, :, :]) - dqa.mul(B[None, :, :], B[:, None, :]))  # (6, 6, 8)
+    return np.ascontiguousarray(np.moveaxis(c[..., _TWIST], -1, 0).reshape(6, 36))
+
+
+_CROSS_E = _cross_tensor()
+
+
 def motion_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """DQ cross product a x b = (ab - ba)/2 of pure DQs stored as vec6 along axis -2.
 
     a, b (..., 6, m): rows [omega; v]; result [w_a x w_b; w_a x v_b + v_a x w_b] (..., 6, m).
+    Small arrays use the bilinear form E vec(a b^T) (two numpy calls); large ones the index form.
     """
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    if np.prod(shape) <= 512:
+        ab = (a[..., :, None, :] * b[..., None, :, :]).reshape(shape[:-2] + (36, shape[-1]))
+        return _CROSS_E @ ab
     wa, va, wb, vb = a[..., :3, :], a[..., 3:, :], b[..., :3, :], b[..., 3:, :]
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     wa1, wa2 = wa[..., _I1, :], wa[..., _I2, :]
@@ -196,8 +225,8 @@ class BatchKinematics:
                 if j >= first:
                     mask[i, self._dof[j]] = 1.0
         self._joint_mask = mask  # (nj, n): DOF k moves joint frame i
-        # world axes: Xi_k = reshape(outer(X_joint(k)) @ AD, (6, 6)) @ xi_loc_k  ->  one (64, 6) tensor per DOF
-        self._xi_tensor = np.einsum("kab,nb->nka", _AD.reshape(64, 6, 6), self._xi_loc)
+        # world axes: Xi_k = reshape(outer(X_joint(k)) @ AD, (6, 6)) @ xi_loc_k  ->  one (32, 6) tensor per DOF
+        self._xi_tensor = np.einsum("kab,nb->nka", _AD.reshape(32, 6, 6), self._xi_loc)
         self._site_tables: dict[tuple, _SiteTable] = {}
         self._com_sites = com_sites(model) if first == 1 else [s for s in com_sites(model)]
 
@@ -241,24 +270,29 @@ class BatchKinematics:
             self._qidx[c] = jm.idx_q - self._q_off
             self._unbounded[c] = jm.nq == 2
         self._K = K
+        # right-multiplication matrices [H-8(A)^T | H-8(B)^T] (8, 16) of the loop method
+        self._HK = np.ascontiguousarray(np.concatenate([np.swapaxes(dqa.haminus8(K[:, 0]), -1, -2),
+                                                        np.swapaxes(dqa.haminus8(K[:, 1]), -1, -2)], axis=-1))
         self._all_revolute = bool(self._revolute.all()) and not self._unbounded.any()
+        self._direct_angles = not self._unbounded.any() and np.array_equal(self._qidx, np.arange(self.nq))
         self._dof_joint = np.array([i for i in self._movable])  # DOF k belongs to joint _dof_joint[k]
         order = np.argsort([self._dof[i] for i in self._movable])
         if not np.array_equal(order, np.arange(n)):
             raise WbcvfiError("joint velocity indices are not in joint order; unsupported model layout")
 
     def _setup_doubling(self) -> None:
-        """Index pairs of the pointer-doubling rounds: R[upd] <- R[anc[upd]] R[upd]."""
+        """Ancestor maps of the pointer-doubling rounds, R[j] <- R[anc[j]] R[j] for all j at once.
+
+        Fixed frames (world, floating root) map to slot 0, which holds the identity, so frames whose
+        product is complete are multiplied by 1 and stay unchanged.
+        """
         anc = self.parents.copy()
         for f in self._fixed:
-            anc[f] = f
-        self._rounds: list[tuple[np.ndarray, np.ndarray]] = []
-        while True:
-            upd = np.array([j for j in self._movable if anc[j] not in self._fixed], dtype=int)
-            if upd.size == 0:
-                break
-            self._rounds.append((upd, anc[upd].copy()))
-            anc[upd] = anc[anc[upd]]
+            anc[f] = 0
+        self._rounds: list[np.ndarray] = []
+        while any(anc[j] not in self._fixed for j in self._movable):
+            self._rounds.append(anc.copy())
+            anc = np.where(np.isin(anc, list(self._fixed)), 0, anc[anc])
 
     # --------------------------------------------------------------- helpers
     def _batch(self, a: np.ndarray, size: int, name: str) -> tuple[np.ndarray, bool]:
@@ -310,7 +344,12 @@ class BatchKinematics:
     # ------------------------------------------------------------ kinematics
     def local_transforms(self, q: np.ndarray) -> np.ndarray:
         """X_placement_i X_joint(q_i) for every movable joint: (N, n, 8)."""
-        theta = q[:, self._qidx]
+        c0, c1 = self._coefficients(q)
+        return c0[..., None] * self._K[:, 0] + c1[..., None] * self._K[:, 1]
+
+    def _coefficients(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(c0, c1) (N, n) with X_placement X_joint(q) = c0 A + c1 B: (cos q/2, sin q/2) or (1, q)."""
+        theta = q if self._direct_angles else q[:, self._qidx]
         if self._unbounded.any():
             u = self._qidx[self._unbounded]
             theta[:, self._unbounded] = np.arctan2(q[:, u + 1], q[:, u])
@@ -321,7 +360,7 @@ class BatchKinematics:
             h = 0.5 * theta
             c0 = np.where(self._revolute, np.cos(h), 1.0)
             c1 = np.where(self._revolute, np.sin(h), theta)
-        return c0[..., None] * self._K[:, 0] + c1[..., None] * self._K[:, 1]
+        return c0, c1
 
     def joint_poses(self, q: np.ndarray, method: str = "auto") -> np.ndarray:
         """World (or root-relative) poses of all joint frames, (N, njoints, 8) or (njoints, 8).
@@ -342,11 +381,16 @@ class BatchKinematics:
             method = "doubling" if N < _SMALL_BATCH else "loop"
         if method == "doubling":
             X[:, self._movable] = L
-            for upd, anc in self._rounds:
-                X[:, upd] = dqa.mul(X[:, anc], X[:, upd])
+            Hp = dqa.hamiplus8(X)  # H+8(R_j); H+8(a b) = H+8(a) H+8(b) and H+8(x) e_0 = x
+            for anc in self._rounds:
+                Hp = Hp[:, anc] @ Hp
+            X = Hp[..., :, 0]
         elif method == "loop":
+            # x_parent (c0 A + c1 B) = c0 H-8(A) x_parent + c1 H-8(B) x_parent: one GEMM per joint
+            c0, c1 = self._coefficients(q)
             for c, i in enumerate(self._movable):
-                X[:, i] = dqa.mul(X[:, self.parents[i]], L[:, c])
+                P = X[:, self.parents[i]] @ self._HK[c]
+                X[:, i] = c0[:, c, None] * P[:, :8] + c1[:, c, None] * P[:, 8:]
         else:
             raise UnknownNameError("method", method, ["auto", "loop", "doubling"], where="BatchKinematics.joint_poses")
         return X
@@ -355,7 +399,11 @@ class BatchKinematics:
         """Joint poses, world DOF axes and (with v) world joint-frame twists; batched arrays (N, ...)."""
         q, _ = self._batch(q, self.nq, "q")
         X = self._joint_poses(q, method)
-        Xi = (_outer(X[:, self._dof_joint])[:, :, None, :] @ self._xi_tensor)[:, :, 0, :]  # (N, n, 6)
+        O = _outer(X[:, self._dof_joint])  # (N, n, 32)
+        if O.shape[0] < _SMALL_BATCH:
+            Xi = (O[:, :, None, :] @ self._xi_tensor)[:, :, 0, :]  # (N, n, 6)
+        else:
+            Xi = np.swapaxes(np.swapaxes(O, 0, 1) @ self._xi_tensor, 0, 1)
         T = None
         if v is not None:
             v, _ = self._batch(v, self.nv, "v")
@@ -365,7 +413,10 @@ class BatchKinematics:
         return MotionState(X, Xi, T)
 
     def _site_poses(self, st: MotionState, tab: _SiteTable) -> np.ndarray:
-        return (tab.right @ st.X[:, tab.joint, :, None])[..., 0]
+        Xj = st.X[:, tab.joint]
+        if Xj.shape[0] < _SMALL_BATCH:
+            return (tab.right @ Xj[..., None])[..., 0]
+        return np.swapaxes(np.swapaxes(Xj, 0, 1) @ np.swapaxes(tab.right, -1, -2), 0, 1)
 
     def poses(self, q: np.ndarray, sites: Sequence[Site | str | int] | None = None) -> np.ndarray:
         """Site poses (N, k, 8) (default sites: body CoMs)."""
@@ -448,12 +499,17 @@ class BatchKinematics:
         (W_k - V_s) x J_xi[:, k] of the module docstring, since Ad preserves the cross product).
         """
         n = self.nv
+        JD = self.adjoint_axes(adc, st, tab)
+        V = JD[..., :n] @ v[:, None, :, None]  # (N, k, 6, 1)
+        JD[..., n:] -= ad6(V[..., 0]) @ JD[..., :n]
+        return JD, V[..., 0]
+
+    def adjoint_axes(self, adc: np.ndarray, st: MotionState, tab: _SiteTable) -> np.ndarray:
+        """[J_xi | Ad(x_s*) Xi_dot] (N, k, 6, 2n), masked: the twist Jacobian and the part of its
+        derivative due to the motion of the axes (J_xi_dot = second block - ad(V_s) J_xi)."""
         XiT = np.swapaxes(st.Xi, -1, -2)  # (N, 6, n)
         Xi_dot = motion_cross(np.swapaxes(st.T[:, self._dof_joint], -1, -2), XiT)
-        JJ = (adc @ np.concatenate([XiT, Xi_dot], axis=-1)[:, None]) * tab.mask2
-        V = JJ[..., :n] @ v[:, None, :, None]  # (N, k, 6, 1)
-        JJ[..., n:] -= ad6(V[..., 0]) @ JJ[..., :n]
-        return JJ, V[..., 0]
+        return (adc @ np.concatenate([XiT, Xi_dot], axis=-1)[:, None]) * tab.mask2
 
     def site_table(self, sites: Sequence[Site | str | int] | None = None) -> _SiteTable:
         """Precomputed per-site tables (for the dynamics' fast path)."""
