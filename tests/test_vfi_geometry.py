@@ -120,7 +120,7 @@ def test_sphere_sphere_closed_form(ur5_ball):
     pairs = geo.CollisionPairs(robot, environment=[ball], environment_pairs=[("tool_ball", "ball")])
     assert pairs.names == ["coal:tool_ball|ball"]
     for seed in range(5):
-        q, v, a = _rng_state(robot, seed, 0.6)
+        q, v, _ = _rng_state(robot, seed, 0.6)
         c1, c2 = _ball_centre(robot, q), np.array([0.35, 0.25, 0.45])
         dist = np.linalg.norm(c2 - c1)
         n = (c2 - c1) / dist
@@ -384,3 +384,50 @@ def test_distance_terms_require_velocities_for_second_order(ur5):
     kin.update(ur5.q0, np.zeros(ur5.nv))
     T = pairs.distance_terms(kin)
     assert T.has_second_order and np.allclose(T.Jdot_qdot, 0.0) and np.allclose(T.zeta, 0.0)
+
+
+def test_point_obstacle_pose_gives_analytic_motion(ur5):
+    """A shape carried by a wbcvfi.vfi.obstacles point obstacle (§4.1 motion) matches the FD path."""
+    from wbcvfi.vfi.obstacles import SinusoidalLinearObstacle
+
+    obstacle = SinusoidalLinearObstacle((0.23, 0.24, 0.8), axis=(0.0, 1.0, 0.0))
+    analytic = geo.CollisionPairs(ur5, environment=[geo.sphere("obs", 0.1, obstacle)])
+    by_fd = geo.CollisionPairs(ur5, environment=[geo.sphere("obs", 0.1, lambda t: obstacle.position(t)[0])])
+    q, v, a = _rng_state(ur5, 3)
+    kin = Kinematics(ur5.model).update(q, v)
+    A, F = analytic.distance_terms(kin, t=0.8), by_fd.distance_terms(kin, t=0.8)
+    np.testing.assert_allclose(A.d, F.d, atol=1e-12)
+    np.testing.assert_allclose(A.zeta, F.zeta, atol=1e-9)
+    np.testing.assert_allclose(A.zeta_dot + A.Jdot_qdot, F.zeta_dot + F.Jdot_qdot, atol=1e-6)
+    _assert_second_order(analytic, ur5, q, v, a, t=0.8)
+
+
+def test_penetration_signed_distance_derivatives(ur5):
+    """Hull vs sphere/box overlapping the elbow: negative distances (coal EPA) with exact derivatives."""
+    data = ur5.model.createData()
+    pin.forwardKinematics(ur5.model, data, ur5.q0)
+    elbow = data.oMi[3].translation
+    env = [geo.sphere("ball", 0.1, elbow + np.array([0.0, 0.08, 0.0])),
+           geo.box("crate", [0.1, 0.1, 0.1], elbow + np.array([0.0, 0.0, 0.09]))]
+    pairs = geo.CollisionPairs(ur5, environment=env,
+                               environment_pairs=[(["forearm_link", "upper_arm_link"], ["ball", "crate"])])
+    for seed in range(3):
+        q, v, a = _rng_state(ur5, seed, 0.02)
+        assert (pairs.distances(q) < 0).sum() >= 3
+        _assert_first_order(pairs, ur5, q, v)
+        _assert_second_order(pairs, ur5, q, v, a)
+
+
+
+def test_cylinder_side_and_cap_second_order(ur5_ball):
+    """Robot sphere vs environment cylinders (side: line core with radius; cap: face)."""
+    robot = ur5_ball
+    c = _ball_centre(robot, robot.q0)
+    post = geo.cylinder("post", 0.04, 0.6, c + np.array([0.15, 0.05, 0.0]))  # vertical, beside the ball
+    disk = geo.cylinder("disk", 0.3, 0.02, c - np.array([0.02, 0.01, 0.2]))  # flat, below the ball
+    pairs = geo.CollisionPairs(robot, environment=[post, disk], environment_pairs=[("tool_ball", ["post", "disk"])])
+    for seed in range(3):
+        q, v, a = _rng_state(robot, seed, 0.05)
+        _assert_first_order(pairs, robot, q, v)
+        _assert_second_order(pairs, robot, q, v, a)
+        assert pairs.last_features == [("centre", "line"), ("centre", "face")]

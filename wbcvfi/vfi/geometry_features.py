@@ -37,7 +37,8 @@ and, since ḋ = nᵀu identically,
     d̈ = nᵀ(A2(c2) − A1(c1)) + κ,     κ = ṅᵀu + nᵀ(ω2 × T2σ2 − ω1 × T1σ1),
 
 with A_i the material accelerations (J q̈ + J̇ q̇ for a robot body), ṅ = ω_f × n when body f
-contributes a face (exact for any D), else ṅ = (I − n nᵀ) ẇ / D.
+contributes a face (exact for any D), else ṅ = (I − n nᵀ) ẇ / D (set to 0 when |D| < 1e-9 m:
+vertex/edge contact at zero distance, where n itself is undefined).
 
 This is exact for sphere/capsule/halfspace pairs and for polytopes away from feature switches
 (vertex ↔ edge ↔ face); at a switch d̈ is not defined (d is only piecewise smooth), and the
@@ -47,12 +48,13 @@ treated as attached to their bodies and the normal's rotation is neglected.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import coal
 import numpy as np
 
-__all__ = ["Features", "LocalShape", "local_shape", "plane_bases", "curvature_terms"]
+__all__ = ["Features", "LocalShape", "PairFeatures", "PolytopeBatch", "curvature_terms", "local_shape", "plane_bases"]
 
 #: Support-set tolerance (m) for classifying polytope features.
 DEFAULT_FEATURE_TOL = 1e-7
@@ -97,7 +99,6 @@ class Features:
 
 def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product over the last axis (broadcasting), without np.cross's overhead."""
-    a, b = np.broadcast_arrays(a, b)
     return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
                      a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
@@ -134,7 +135,7 @@ class _Sphere(LocalShape):
         super().__init__(tol)
         self.radius = radius
 
-    def features(self, R, t, P, S):  # noqa: D102
+    def features(self, R, t, P, S):
         m = len(P)
         return Features(["centre"] * m, np.tile(np.asarray(t, dtype=float), (m, 1)), np.full(m, self.radius),
                         np.zeros((m, 3, 2)), np.zeros(m, bool), np.ones(m, bool))
@@ -147,7 +148,7 @@ class _Swept(LocalShape):
         super().__init__(tol)
         self.radius, self.hl, self.flat = radius, half_length, flat
 
-    def features(self, R, t, P, S):  # noqa: D102
+    def features(self, R, t, P, S):
         out = Features.unknown(P)
         axis = R[:, 2:3]
         s_ax = S @ R[:, 2]
@@ -167,36 +168,84 @@ class _Swept(LocalShape):
         return out
 
 
+def _first_per_segment(mask: np.ndarray, seg: np.ndarray, nseg: int) -> np.ndarray:
+    """Index of the first True of ``mask`` in each segment (``seg``: sorted segment ids; every
+    segment must contain a True)."""
+    hits = np.flatnonzero(mask)
+    first = hits[np.r_[True, seg[hits][1:] != seg[hits][:-1]]]
+    if len(first) != nseg:
+        raise AssertionError("segment without a hit")
+    return first
+
+
+class PolytopeBatch:
+    """Feature classification of m witness points on polytopes, vectorised over all of them.
+
+    Built once from the local vertex arrays (N_i, 3) of the m sides (one per pair side; a geometry
+    shared by several pairs is repeated). :meth:`features` classifies every side in a fixed number
+    of numpy calls: support values h = V_i · (R_iᵀ s_i), the support set {h > max h − tol}, and for
+    sets of 2+ vertices the collinearity test (edge) or not (face).
+    """
+
+    def __init__(self, vertices: list[np.ndarray], tol: float = DEFAULT_FEATURE_TOL) -> None:
+        self.m, self.tol = len(vertices), tol
+        sizes = np.array([len(v) for v in vertices], dtype=int)
+        self.V = np.concatenate([np.asarray(v, dtype=float) for v in vertices]) if vertices else np.zeros((0, 3))
+        self.seg = np.repeat(np.arange(self.m), sizes)
+        self.starts = np.r_[0, np.cumsum(sizes)[:-1]] if self.m else np.zeros(0, int)
+
+    def features(self, R: np.ndarray, t: np.ndarray, P: np.ndarray, S: np.ndarray) -> Features:
+        """Features of the m sides: poses R (m, 3, 3), t (m, 3), witnesses P (m, 3), directions S (m, 3)."""
+        m, seg, V = self.m, self.seg, self.V
+        s_loc = np.einsum("kji,kj->ki", R, S)  # R^T s
+        h = np.einsum("ij,ij->i", V, s_loc[seg])
+        hmax = np.maximum.reduceat(h, self.starts)
+        top = _first_per_segment(h >= hmax[seg], seg, m)
+        near = h > (hmax - self.tol)[seg]
+        multi = np.add.reduceat(near.astype(np.int64), self.starts) > 1
+        core = np.einsum("kij,kj->ki", R, V[top]) + t  # vertex rows; others get the witness point
+        T = np.zeros((m, 3, 2))
+        face = np.zeros(m, bool)
+        kind = ["vertex"] * m
+        if multi.any():
+            rows = np.flatnonzero(multi)
+            core[rows] = P[rows]
+            idx = np.flatnonzero(near & multi[seg])  # support-set entries of the multi rows
+            r_of = seg[idx]
+            change = np.r_[False, r_of[1:] != r_of[:-1]]
+            local = np.cumsum(change)  # 0..len(rows)-1 per entry
+            starts = np.flatnonzero(np.r_[True, change[1:]])
+            E = V[idx] - V[idx[starts]][local]  # from the set's first vertex
+            sq = np.einsum("ij,ij->i", E, E)
+            sqmax = np.maximum.reduceat(sq, starts)
+            longest = _first_per_segment(sq >= sqmax[local], local, len(rows))
+            e = E[longest] / np.sqrt(np.maximum(sqmax, 1e-300))[:, None]
+            off = np.maximum.reduceat(sq - np.einsum("ij,ij->i", E, e[local]) ** 2, starts)
+            is_edge = off < self.tol**2
+            T[rows[is_edge], :, 0] = np.einsum("kij,kj->ki", R[rows[is_edge]], e[is_edge])
+            face[rows[~is_edge]] = True
+            if face.any():
+                T[face] = plane_bases(S[face])
+            for r, edge in zip(rows, is_edge):
+                kind[r] = "edge" if edge else "face"
+        return Features(kind, core, np.zeros(m), T, face, np.ones(m, bool))
+
+
 class _Polytope(LocalShape):
+    """A single polytope (box corners or hull points); batched by :class:`PolytopeBatch`."""
+
     def __init__(self, vertices: np.ndarray, tol: float) -> None:
         super().__init__(tol)
         self.vertices = np.ascontiguousarray(vertices, dtype=float)
 
-    def features(self, R, t, P, S):  # noqa: D102
-        H = self.vertices @ (R.T @ S.T)  # (N, m) support values
-        top = H.argmax(axis=0)
-        near = H > H[top, np.arange(len(P))] - self.tol
-        count = near.sum(axis=0)
-        out = Features.unknown(P)
-        out.known[:] = True
-        out.kind = ["vertex"] * len(P)
-        single = count == 1
-        out.core[single] = self.vertices[top[single]] @ R.T + t
-        for i in np.flatnonzero(~single):
-            E = self.vertices[near[:, i]]
-            E = E[1:] - E[0]
-            lengths = np.sqrt(np.einsum("ij,ij->i", E, E))
-            e = E[lengths.argmax()] / lengths.max()
-            off_line = _cross3(E, e)
-            if np.einsum("ij,ij->i", off_line, off_line).max() < self.tol**2:  # collinear: an edge
-                out.set(i, "edge", P[i], 0.0, (R @ e)[:, None])
-            else:
-                out.set(i, "face", P[i], 0.0, plane_bases(S[i : i + 1])[0], face=True)
-        return out
+    def features(self, R, t, P, S):
+        m = len(P)
+        batch = PolytopeBatch([self.vertices] * m, self.tol)
+        return batch.features(np.broadcast_to(R, (m, 3, 3)), np.broadcast_to(t, (m, 3)), P, S)
 
 
 class _Flat(LocalShape):
-    def features(self, R, t, P, S):  # noqa: D102
+    def features(self, R, t, P, S):
         m = len(P)
         return Features(["plane"] * m, np.array(P, dtype=float), np.zeros(m), plane_bases(S),
                         np.ones(m, bool), np.ones(m, bool))
@@ -222,6 +271,64 @@ def local_shape(geometry: coal.CollisionGeometry, tol: float = DEFAULT_FEATURE_T
     if isinstance(geometry, (coal.Halfspace, coal.Plane)):
         return _Flat(tol)
     return LocalShape(tol)
+
+
+class PairFeatures:
+    """Features of both sides of k pairs, classified with as few numpy calls as possible.
+
+    Args:
+        geometries: coal geometry of every geometry id used by the pairs.
+        pair_geoms: (k, 2) geometry ids of (body 1, body 2) of each pair.
+        tol: polytope support-set tolerance (m).
+
+    All polytope sides go through one :class:`PolytopeBatch`; other shapes are classified per
+    (side, geometry) group.
+    """
+
+    def __init__(self, geometries: Sequence[coal.CollisionGeometry], pair_geoms: np.ndarray,
+                 tol: float = DEFAULT_FEATURE_TOL) -> None:
+        shapes = [local_shape(g, tol) for g in geometries]
+        self.k = len(pair_geoms)
+        self.pair_geoms = np.asarray(pair_geoms, dtype=int).reshape(-1, 2)
+        poly = [(side, row) for side in (0, 1) for row in range(self.k)
+                if isinstance(shapes[self.pair_geoms[row, side]], _Polytope)]
+        self._poly_side = np.array([s for s, _ in poly], dtype=int)
+        self._poly_row = np.array([r for _, r in poly], dtype=int)
+        self._poly = PolytopeBatch([shapes[self.pair_geoms[r, s]].vertices for s, r in poly], tol)
+        self._groups = []  # (side, geometry id, rows, LocalShape) of the non-polytope shapes
+        for side in (0, 1):
+            for gid in np.unique(self.pair_geoms[:, side]):
+                if not isinstance(shapes[gid], _Polytope):
+                    rows = np.flatnonzero(self.pair_geoms[:, side] == gid)
+                    self._groups.append((side, int(gid), rows, shapes[gid]))
+
+    def features(self, R: np.ndarray, t: np.ndarray, p1: np.ndarray, p2: np.ndarray,
+                 n: np.ndarray) -> tuple[Features, Features]:
+        """Features of sides 1 and 2 given all geometry poses R (g, 3, 3), t (g, 3), witness points
+        p1, p2 (k, 3) and normals n (k, 3)."""
+        P, S = (p1, p2), (n, -n)
+        sides = [Features.unknown(p1), Features.unknown(p2)]
+        if self._poly.m:
+            sd, rw = self._poly_side, self._poly_row
+            gid = self.pair_geoms[rw, sd]
+            Pp = np.where((sd == 0)[:, None], p1[rw], p2[rw])
+            Sp = np.where((sd == 0)[:, None], n[rw], -n[rw])
+            f = self._poly.features(R[gid], t[gid], Pp, Sp)
+            for side in (0, 1):
+                sel = np.flatnonzero(sd == side)
+                _scatter(sides[side], rw[sel], f, sel)
+        for side, gid, rows, shape in self._groups:
+            f = shape.features(R[gid], t[gid], P[side][rows], S[side][rows])
+            _scatter(sides[side], rows, f, np.arange(len(rows)))
+        return sides[0], sides[1]
+
+
+def _scatter(dst: Features, rows: np.ndarray, src: Features, sel: np.ndarray) -> None:
+    """dst[rows] = src[sel] for every field."""
+    dst.core[rows], dst.rho[rows], dst.T[rows] = src.core[sel], src.rho[sel], src.T[sel]
+    dst.face[rows], dst.known[rows] = src.face[sel], src.known[sel]
+    for r, i in zip(rows, sel):
+        dst.kind[r] = src.kind[i]
 
 
 def curvature_terms(

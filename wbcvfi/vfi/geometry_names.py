@@ -16,13 +16,13 @@ from __future__ import annotations
 import fnmatch
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any
 
 from wbcvfi.errors import UnknownNameError, WbcvfiError
 
-__all__ = ["NameSpec", "PairRequest", "InactivePairError", "GeometryIndex", "Resolution"]
+__all__ = ["GeometryIndex", "InactivePairError", "NameSpec", "PairRequest", "Resolution"]
 
-NameSpec = Union[str, Sequence[str]]
+NameSpec = str | Sequence[str]
 PairRequest = tuple[NameSpec, NameSpec]
 _GLOB = set("*?[")
 

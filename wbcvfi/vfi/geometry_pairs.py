@@ -18,7 +18,15 @@ unit normal n from 1 to 2 (p2 − p1 = d n, d the signed distance in m):
   and environment velocities; only the sum J̇q̇ + ζ̇ is meaningful.
 
 Robot meshes are replaced by their convex hulls (cached) for distances: a hull contains its
-mesh, so hull distances are conservative (≤ mesh distance) and cost ~1 µs instead of ~300 µs.
+mesh, so hull distances are conservative (≤ mesh distance). Measured here (benchmarks/
+bench_geometry.py, a loaded 2-core machine): coal.distance ~5 µs a hull pair from Python vs
+~300–450 µs a mesh pair; a full ``distance_terms`` for Talos' 45 arm–torso pairs ~1.1 ms first
+order, ~3.7 ms second order with κ (≈ 1.6 ms with the attached model).
+
+Accuracy: with ``gjk_tolerance`` 1e-9 the separated distances are exact to ~1e-15 m for
+polytope/sphere pairs (FD checks at h = 1e-6 agree to ~1e-10 relative); in penetration coal's
+EPA is accurate to ~1e-10 m only, so FD checks there need h ≳ 1e-5. Penetration depth is a
+failure state for a VFI anyway; its Jacobian is still nᵀ(J_c2 − J_c1).
 """
 
 from __future__ import annotations
@@ -36,7 +44,7 @@ from wbcvfi.dq.quaternion import qconj, qmul
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics, Site, translation_jacobian, translation_jacobian_derivative
 from wbcvfi.robots.robot import Robot
-from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, Features, curvature_terms, local_shape
+from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures, curvature_terms
 from wbcvfi.vfi.geometry_names import (
     GeometryIndex,
     PairRequest,
@@ -189,12 +197,7 @@ class CollisionPairs:
         self._model = _PairModel(self.robot, geoms, self.environment, self.pairs, self._tol)
         self._n_self = n_self
         m = self._model
-        self._groups = []  # (side, geometry id, pair rows, LocalShape): one batched classification each
-        for side in (0, 1):
-            for gid in np.unique(m.pair_geoms[:, side]):
-                rows = np.flatnonzero(m.pair_geoms[:, side] == gid)
-                self._groups.append((side, int(gid), rows, local_shape(m.gm.geometryObjects[int(gid)].geometry,
-                                                                        self._feature_tol)))
+        self._features_of = PairFeatures([o.geometry for o in m.gm.geometryObjects], m.pair_geoms, self._feature_tol)
         env_pos = {s.name: i for i, s in enumerate(self.environment)}
         self._env_of_pair = np.array([env_pos.get(b, -1) for _, b in self.pairs], dtype=int)
         self._joint = np.array([[m.joint(a), m.joint(b)] for a, b in self.pairs], dtype=int).reshape(-1, 2)
@@ -304,21 +307,11 @@ class CollisionPairs:
 
     def _features(self, w: Witnesses) -> dict[str, Any]:
         """Local features of both sides of every pair (see :mod:`wbcvfi.vfi.geometry_features`)."""
-        k = len(self.pairs)
         R, p = self._model.placements()
-        sides = [Features.unknown(w.p1), Features.unknown(w.p2)]
-        dirs = (w.n, -w.n)
-        for side, gid, rows, shape in self._groups:
-            f = shape.features(R[gid], p[gid], (w.p1, w.p2)[side][rows], dirs[side][rows])
-            dst = sides[side]
-            dst.core[rows], dst.rho[rows], dst.T[rows] = f.core, f.rho, f.T
-            dst.face[rows], dst.known[rows] = f.face, f.known
-            for r, kind in zip(rows, f.kind):
-                dst.kind[r] = kind
-        f1, f2 = sides
+        f1, f2 = self._features_of.features(R, p, w.p1, w.p2, w.n)
         return {"c1": f1.core, "c2": f2.core, "T1": f1.T, "T2": f2.T, "D": w.d + f1.rho + f2.rho,
                 "face1": f1.face, "face2": f2.face, "known": f1.known & f2.known,
-                "kinds": list(zip(f1.kind, f2.kind)) if k else []}
+                "kinds": list(zip(f1.kind, f2.kind))}
 
 
 class _PairModel:
@@ -349,6 +342,7 @@ class _PairModel:
         for req in self.gd.distanceRequests:
             req.gjk_tolerance = tol
             req.epa_tolerance = tol
+            req.epa_max_iterations = max(int(req.epa_max_iterations), 512)
             req.enable_signed_distance = True
         self._results = list(self.gd.distanceResults)
         self._oMg = list(self.gd.oMg)

@@ -5,8 +5,9 @@ used for distance queries (convex: sphere, capsule, box, cylinder, halfspace, pl
 convex hull of a mesh), the exact geometry used for collision checks (the mesh itself for a
 mesh), and a pose that is either static or a function of time ``t`` (s).
 
-Velocities and accelerations of a moving shape are obtained by central finite differences of
-its pose function with step ``fd_step`` (default 1e-4 s: truncation error ~ h² |x⁽⁴⁾| / 12,
+Velocities and accelerations of a moving shape are taken analytically from a point obstacle of
+:mod:`wbcvfi.vfi.obstacles` (translation only), or else obtained by central finite differences
+of its pose function with step ``fd_step`` (default 1e-4 s: truncation error ~ h² |x⁽⁴⁾| / 12,
 round-off ~ 1e-16 |x| / h², i.e. about 1e-8 m/s² for motions of order 1 m and 1 s).
 
 Units: m, s, rad. Poses map shape-local coordinates to world coordinates.
@@ -17,7 +18,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any
 
 import coal
 import numpy as np
@@ -27,13 +28,24 @@ from wbcvfi.dq import algebra as dqa
 from wbcvfi.errors import ShapeError, UnknownNameError
 
 __all__ = [
-    "PoseLike", "EnvironmentShape", "as_se3", "sphere", "capsule", "box", "cylinder", "halfspace",
-    "plane", "mesh", "shape_from_spec", "convex_hull", "SHAPE_TYPES",
+    "SHAPE_TYPES",
+    "EnvironmentShape",
+    "PoseLike",
+    "as_se3",
+    "box",
+    "capsule",
+    "convex_hull",
+    "cylinder",
+    "halfspace",
+    "mesh",
+    "plane",
+    "shape_from_spec",
+    "sphere",
 ]
 
 #: A pose: ``pinocchio.SE3``, a 4x4 homogeneous matrix, a translation (3,) [m], a unit DQ (8,),
 #: or a tuple (R (3, 3), p (3,)).
-PoseLike = Union[pin.SE3, np.ndarray, Sequence[float], tuple]
+PoseLike = pin.SE3 | np.ndarray | Sequence[float] | tuple
 
 #: Default finite-difference step (s) for the velocity/acceleration of moving shapes.
 DEFAULT_FD_STEP = 1e-4
@@ -96,7 +108,9 @@ class EnvironmentShape:
     Attributes:
         name: unique name (row names are ``coal:<robot geometry>|<name>``).
         geometry: convex coal geometry used for distances.
-        pose: a :data:`PoseLike` (static) or a callable ``t -> PoseLike`` (moving).
+        pose: a :data:`PoseLike` (static), a callable ``t -> PoseLike`` (moving; derivatives by
+            finite differences), or a point obstacle of :mod:`wbcvfi.vfi.obstacles` (anything with
+            ``state(t)`` returning a point state: pure translation with its analytic derivatives).
         collision_geometry: geometry for :func:`~wbcvfi.vfi.geometry.check_collisions`
             (``None``: same as ``geometry``; the mesh itself for :func:`mesh`).
         fd_step: finite-difference step (s) for the motion of a moving shape.
@@ -121,13 +135,21 @@ class EnvironmentShape:
 
     @property
     def moving(self) -> bool:
-        """True if the pose is a function of time."""
-        return callable(self.pose)
+        """True if the pose is a function of time (a callable, or a point obstacle with ``state(t)``)."""
+        return callable(self.pose) or hasattr(self.pose, "state")
+
+    def _point_state(self, t: float) -> Any:
+        st = self.pose.state(float(t))
+        if getattr(st, "kind", None) != "point":
+            raise ShapeError(f"shape {self.name!r}: an obstacle pose must be a point obstacle, got {st!r}")
+        return st
 
     def placement(self, t: float = 0.0) -> pin.SE3:
         """World pose of the shape at time ``t`` (s)."""
         if self._static is not None:
             return self._static
+        if hasattr(self.pose, "state"):
+            return pin.SE3(np.eye(3), np.asarray(self._point_state(t).value, dtype=float)[1:4])
         return as_se3(self.pose(float(t)))
 
     def motion(self, t: float, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -141,6 +163,10 @@ class EnvironmentShape:
         if not self.moving:
             z = np.zeros_like(points)
             return z, z.copy(), np.zeros(3)
+        if hasattr(self.pose, "state"):  # translating point obstacle: analytic derivatives
+            st = self._point_state(t)
+            ones = np.ones((len(points), 1))
+            return ones * np.asarray(st.dot)[1:4], ones * np.asarray(st.ddot)[1:4], np.zeros(3)
         h = self.fd_step
         M0, Mm, Mp = (self.placement(t + s) for s in (0.0, -h, h))
         R0, p0 = np.asarray(M0.rotation), np.asarray(M0.translation)
