@@ -1,9 +1,11 @@
 """Inertial parameters of the bodies of a Pinocchio model, the generalized inertia tensor Psi_i (5.6)
 and the matrix S(omega, Psi) of (5.13).
 
-Each body i is represented by a frame at its centre of mass with axes parallel to its joint frame
-(the CoM sites of :mod:`wbcvfi.kinematics.batch`); its inertia tensor I_i [kg m^2] is the rotational
-inertia about the CoM expressed in that frame (``model.inertias[i].inertia``), so Psi_i is constant.
+Each body i is represented by a frame at its centre of mass, fixed to the body, in which its inertia
+tensor I_i [kg m^2] about the CoM is constant, so Psi_i is constant. By default the frame's axes are
+the principal axes of inertia (I_i diagonal, eigenvalues ascending, right-handed), which the thesis'
+derivation allows (any body-fixed CoM frame) and which makes Psi_i diagonal and the products with it
+cheap; ``principal=False`` keeps the joint frame's axes (the CoM sites of :mod:`wbcvfi.kinematics.batch`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from wbcvfi.dq import algebra as dqa
 from wbcvfi.kinematics.batch import com_sites
 from wbcvfi.kinematics.model import Site
 
@@ -73,12 +76,23 @@ class BodyInertias:
     gravity: np.ndarray
 
     @classmethod
-    def from_model(cls, model: pin.Model) -> "BodyInertias":
-        """Collect the inertias of all bodies with non-zero mass."""
+    def from_model(cls, model: pin.Model, *, principal: bool = True) -> "BodyInertias":
+        """Collect the inertias of all bodies with non-zero mass (CoM frames on principal axes by default)."""
         sites = com_sites(model)
         mass = np.array([model.inertias[s.joint].mass for s in sites])
         inertia = np.array([np.asarray(model.inertias[s.joint].inertia) for s in sites]).reshape(-1, 3, 3)
+        if principal:
+            lam, U = np.linalg.eigh(inertia)
+            U[:, :, 2] *= np.sign(np.linalg.det(U))[:, None]  # right-handed
+            sites = [Site(s.name, s.joint, dqa.mul(s.placement, dqa.from_matrix(Uk))) for s, Uk in zip(sites, U)]
+            inertia = lam[:, :, None] * np.eye(3)
         return cls(sites, mass, inertia, generalized_inertia(inertia, mass), np.array(model.gravity.linear, dtype=float))
+
+    @property
+    def psi_diagonal(self) -> np.ndarray | None:
+        """diag(Psi_i) (nb, 6, 1) when every Psi_i is diagonal, else None."""
+        d = np.diagonal(self.psi, axis1=-2, axis2=-1)
+        return d[:, :, None].copy() if np.allclose(self.psi, d[:, :, None] * np.eye(6), atol=0.0) else None
 
     @property
     def joints(self) -> np.ndarray:

@@ -47,6 +47,25 @@ class DynamicsTerms:
     tau: np.ndarray | None = None
 
 
+# S(a)_ij = _SKEW_SIGN_ij a_k with k = _SKEW_K_ij (k = the index other than i, j; 0 on the diagonal)
+_SKEW_K = np.array([[0, 2, 1], [2, 0, 0], [1, 0, 0]])
+_SKEW_SIGN = np.array([[0.0, -1, 1], [1, 0, -1], [-1, 1, 0]])
+_G_INDEX = np.concatenate([_SKEW_K, _SKEW_K + 3]).ravel()  # rows of G read omega (top) and v (bottom)
+
+
+def _g_coefficients(bodies: BodyInertias) -> np.ndarray:
+    """Coefficients (nb, 6, 3) of G = S(omega, Psi) - Psi ad(V) for diagonal I = diag(lam):
+    top G_ij = -sign_ij (lam_k + lam_i) omega_k, bottom G_ij = -m sign_ij v_k (see assemble_terms)."""
+    cached = getattr(bodies, "_g_coef", None)
+    if cached is None:
+        lam = np.diagonal(bodies.inertia, axis1=-2, axis2=-1)  # (nb, 3)
+        top = -_SKEW_SIGN * (lam[:, _SKEW_K] + lam[:, :, None])
+        bottom = -bodies.mass[:, None, None] * _SKEW_SIGN
+        cached = np.concatenate([top, bottom], axis=1)
+        object.__setattr__(bodies, "_g_coef", cached)
+    return cached
+
+
 def assemble_terms(JD: np.ndarray, V: np.ndarray, weight_body: np.ndarray, bodies: BodyInertias,
                    v: np.ndarray, a: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """M, C, g (and tau if ``a`` is given) of (5.15), (5.16), (5.19), (5.20) from per-body data.
@@ -66,12 +85,20 @@ def assemble_terms(JD: np.ndarray, V: np.ndarray, weight_body: np.ndarray, bodie
     I, m = bodies.inertia, bodies.mass[:, None, None]
     w, lin = V[..., :3], V[..., 3:]
     P = np.empty((N, nb, 6, n2 + 1))
-    P[..., :3, :n2] = I @ JD[..., :3, :]  # Psi = blkdiag(I, m I3) (5.6)
-    P[..., 3:, :n2] = m * JD[..., 3:, :]
-    G = np.empty((N, nb, 6, 3))
-    G[..., :3, :] = -(skew((I @ w[..., None])[..., 0]) + I @ skew(w))
-    G[..., 3:, :] = -m * skew(lin)
-    P[..., n:n2] += G @ J[..., :3, :]
+    psi_d = bodies.psi_diagonal
+    if psi_d is not None:  # principal-axis CoM frames: Psi = diag(...)
+        P[..., :n2] = psi_d * JD
+    else:  # Psi = blkdiag(I, m I3) (5.6)
+        P[..., :3, :n2] = I @ JD[..., :3, :]
+        P[..., 3:, :n2] = m * JD[..., 3:, :]
+    if psi_d is not None:  # G = coefficient table * V[index table]: one gather, one product
+        G = np.take(V, _G_INDEX, axis=-1).reshape(N, nb, 6, 3) * _g_coefficients(bodies)
+    else:
+        G = np.empty((N, nb, 6, 3))
+        G[..., :3, :] = -(skew((I @ w[..., None])[..., 0]) + I @ skew(w))
+        G[..., 3:, :] = -m * skew(lin)
+    Jw = J[..., :3, :]
+    P[..., n:n2] += G[..., 0:1] * Jw[..., 0:1, :] + G[..., 1:2] * Jw[..., 1:2, :] + G[..., 2:3] * Jw[..., 2:3, :]
     P[..., :3, n2] = 0.0
     P[..., 3:, n2] = -weight_body  # (5.19)
     MCg = np.swapaxes(J.reshape(N, nb * 6, n), -1, -2) @ P.reshape(N, nb * 6, n2 + 1)
@@ -99,6 +126,16 @@ class DQGP:
         self._table = self.kin.site_table(self.bodies.sites)
         # m_i g_world as a column, rotated into each CoM frame by the inverse adjoint's primary block
         self._weight = (self.bodies.mass[:, None] * self.bodies.gravity)[:, :, None]  # (nb, 3, 1)
+        # R^T g is linear in the 36 entries of Ad6(x*): one GEMM for all bodies and samples
+        self._g_map = np.zeros((36, 3))
+        for r in range(3):
+            for c in range(3):
+                self._g_map[6 * r + c, r] = self.bodies.gravity[c]
+
+    def _weight_in_bodies(self, adc: np.ndarray) -> np.ndarray:
+        """m_i R_i^T g (N, nb, 3) [N] from the inverse adjoints (primary block = R_i^T)."""
+        N, nb = adc.shape[:2]
+        return (adc.reshape(N * nb, 36) @ self._g_map).reshape(N, nb, 3) * self.bodies.mass[:, None]
 
     # ----------------------------------------------------------------- core
     def _body_terms(self, q: np.ndarray, v: np.ndarray | None) -> tuple[np.ndarray, ...]:
@@ -112,7 +149,7 @@ class DQGP:
         return adc, J, V, J_dot
 
     def _gravity(self, adc: np.ndarray, J: np.ndarray) -> np.ndarray:
-        f = (adc[..., :3, :3] @ self._weight)[..., 0]  # (N, nb, 3): m_i R_i^T g
+        f = self._weight_in_bodies(adc)  # (N, nb, 3): m_i R_i^T g
         return -np.einsum("nbkj,nbk->nj", J[..., 3:, :], f)
 
     def _mass(self, J: np.ndarray) -> np.ndarray:
@@ -124,8 +161,9 @@ class DQGP:
         st = self.kin.motion(q, v)
         adc = inverse_adjoint6(self.kin.site_poses(st, self._table))
         JD = self.kin.adjoint_axes(adc, st, self._table)
-        V = (JD[..., :self.n] @ v[:, None, :, None])[..., 0]
-        weight_body = (adc[..., :3, :3] @ self._weight)[..., 0]  # m_i R_i^T g (N, nb, 3)
+        N, nb = JD.shape[:2]
+        V = (JD[..., :self.n].reshape(N, nb * 6, self.n) @ v[:, :, None]).reshape(N, nb, 6)
+        weight_body = self._weight_in_bodies(adc)
         return assemble_terms(JD, V, weight_body, self.bodies, v, a)
 
     # ------------------------------------------------------------- public API

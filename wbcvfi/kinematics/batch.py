@@ -409,7 +409,9 @@ class BatchKinematics:
             v, _ = self._batch(v, self.nv, "v")
             if v.shape[0] != q.shape[0]:
                 raise ShapeError(f"q and v must hold the same number of samples, got {q.shape[0]} and {v.shape[0]}")
-            T = self._joint_mask @ (Xi * v[:, :, None])  # (N, nj, 6)
+            N = q.shape[0]
+            Xv = np.swapaxes(Xi * v[:, :, None], 0, 1).reshape(self.nv, N * 6)
+            T = np.swapaxes((self._joint_mask @ Xv).reshape(self.njoints, N, 6), 0, 1)  # (N, nj, 6)
         return MotionState(X, Xi, T)
 
     def _site_poses(self, st: MotionState, tab: _SiteTable) -> np.ndarray:
@@ -509,7 +511,9 @@ class BatchKinematics:
         derivative due to the motion of the axes (J_xi_dot = second block - ad(V_s) J_xi)."""
         XiT = np.swapaxes(st.Xi, -1, -2)  # (N, 6, n)
         Xi_dot = motion_cross(np.swapaxes(st.T[:, self._dof_joint], -1, -2), XiT)
-        return (adc @ np.concatenate([XiT, Xi_dot], axis=-1)[:, None]) * tab.mask2
+        N, k = adc.shape[:2]
+        JD = adc.reshape(N, k * 6, 6) @ np.concatenate([XiT, Xi_dot], axis=-1)  # one product per sample
+        return JD.reshape(N, k, 6, -1) * tab.mask2
 
     def site_table(self, sites: Sequence[Site | str | int] | None = None) -> _SiteTable:
         """Precomputed per-site tables (for the dynamics' fast path)."""
