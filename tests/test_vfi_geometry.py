@@ -431,3 +431,19 @@ def test_cylinder_side_and_cap_second_order(ur5_ball):
         _assert_first_order(pairs, robot, q, v)
         _assert_second_order(pairs, robot, q, v, a)
         assert pairs.last_features == [("centre", "line"), ("centre", "face")]
+
+
+def test_moving_environment_split_matches_static_scene(ur5):
+    """J and J̇q̇ of a moving scene equal those of the same scene frozen at t; the motion is in ζ, ζ̇."""
+    moving = geo.CollisionPairs(ur5, environment=[geo.sphere("o", 0.1, _obstacle_pose),
+                                                  geo.box("s", [0.1, 0.2, 0.15], _spinning_box_pose)])
+    t = 0.9
+    frozen = geo.CollisionPairs(ur5, environment=[geo.sphere("o", 0.1, _obstacle_pose(t)),
+                                                  geo.box("s", [0.1, 0.2, 0.15], _spinning_box_pose(t))])
+    q, v, _ = _rng_state(ur5, 4)
+    kin = Kinematics(ur5.model).update(q, v)
+    M, F = moving.distance_terms(kin, t=t), frozen.distance_terms(kin)
+    np.testing.assert_allclose(M.d, F.d, atol=1e-12)
+    np.testing.assert_allclose(M.J, F.J, atol=1e-12)
+    np.testing.assert_allclose(M.Jdot_qdot, F.Jdot_qdot, atol=1e-10)
+    assert np.allclose(F.zeta, 0) and np.allclose(F.zeta_dot, 0) and np.abs(M.zeta_dot).max() > 1e-3

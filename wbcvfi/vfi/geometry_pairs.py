@@ -11,11 +11,13 @@ unit normal n from 1 to 2 (p2 − p1 = d n, d the signed distance in m):
   shapes, and polytopes whenever the closest features are unique (it fails only where the
   minimising pair is not unique, e.g. exactly parallel faces under rotation).
 - second order: d̈ = J q̈ + J̇q̇ + ζ̇ with J̇q̇ = nᵀ(J̇_c2 − J̇_c1) q̇ + κ and
-  ζ̇ = nᵀ(a_env2 − a_env1); κ is the normal-rate/sliding term of
+  ζ̇ = nᵀ(a_env2 − a_env1) + κ_env; κ is the normal-rate/sliding term of
   :func:`~wbcvfi.vfi.geometry_features.curvature_terms` (``second_order="curvature"``, exact
   for sphere/capsule/halfspace pairs and polytopes between feature switches) or 0
-  (``second_order="attached"``: normal rotation and witness sliding neglected). κ mixes robot
-  and environment velocities; only the sum J̇q̇ + ζ̇ is meaningful.
+  (``second_order="attached"``: normal rotation and witness sliding neglected). κ is quadratic
+  in the relative velocity; the split is κ = κ_static + κ_env with κ_static computed as if the
+  environment stood still at its current pose, so that J, J̇q̇ are exactly those of a static
+  scene and ζ, ζ̇ (zero for a static scene) carry everything the environment's motion adds.
 
 Robot meshes are replaced by their convex hulls (cached) for distances: a hull contains its
 mesh, so hull distances are conservative (≤ mesh distance). Measured here (benchmarks/
@@ -34,6 +36,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Literal
 
 import numpy as np
@@ -108,6 +111,9 @@ class CollisionPairs:
         pairs: (geometry 1, geometry 2) names in row order (environment shapes are always 2nd).
         names: row names ``coal:<geom1>|<geom2>``.
         excluded: (geom 1, geom 2) -> reason, for pairs that were requested but not kept.
+        n_self: rows [0, n_self) are robot–robot pairs, the others robot–environment.
+        last: :class:`Witnesses` of the last query; last_features: (kind 1, kind 2) per row of the
+            last second-order call with ``second_order="curvature"``.
     """
 
     def __init__(
@@ -195,9 +201,10 @@ class CollisionPairs:
     def _build(self, n_self: int) -> None:
         geoms = {n: self._distance_geometry(n) for p in self.pairs for n in p if n in self._robot_geoms}
         self._model = _PairModel(self.robot, geoms, self.environment, self.pairs, self._tol)
-        self._n_self = n_self
+        self.n_self = n_self  # rows [0, n_self) are robot-robot pairs, the rest robot-environment
         m = self._model
         self._features_of = PairFeatures([o.geometry for o in m.gm.geometryObjects], m.pair_geoms, self._feature_tol)
+        self._moving_env = any(s.moving for s in self.environment)
         env_pos = {s.name: i for i, s in enumerate(self.environment)}
         self._env_of_pair = np.array([env_pos.get(b, -1) for _, b in self.pairs], dtype=int)
         self._joint = np.array([[m.joint(a), m.joint(b)] for a, b in self.pairs], dtype=int).reshape(-1, 2)
@@ -249,7 +256,7 @@ class CollisionPairs:
             else:
                 x, Jx = kin.pose_jacobians(sites)
                 J[robot] = translation_jacobian(x, Jx)[:, 1:, :]
-        env_v, env_a = self._environment_motion(t, c2, omega, second_order)
+        env_v, env_a = self._environment_motion(t, c2, omega)
         n = w.n
         Jd = np.einsum("ki,kin->kn", n, J[:, 1] - J[:, 0])
         zeta = np.sum(n * env_v, axis=1)
@@ -258,10 +265,15 @@ class CollisionPairs:
         acc = np.sum(n * (a_pts[:, 1] - a_pts[:, 0]), axis=1)
         zeta_dot = np.sum(n * env_a, axis=1)
         if feats is not None:
-            u = v_pts[:, 1] + env_v - v_pts[:, 0]
-            kappa, _ = curvature_terms(n, feats["D"], u, omega[:, 0], omega[:, 1], feats["T1"], feats["T2"],
-                                       feats["face1"], feats["face2"], feats["known"])
-            acc = acc + kappa
+            kappa = partial(curvature_terms, n, feats["D"], T1=feats["T1"], T2=feats["T2"], face1=feats["face1"],
+                            face2=feats["face2"], known=feats["known"])
+            u_robot = v_pts[:, 1] - v_pts[:, 0]
+            omega_robot = omega.copy()
+            omega_robot[self._env_of_pair >= 0, 1] = 0.0  # environment side at rest
+            k_static = kappa(u_robot, omega_robot[:, 0], omega_robot[:, 1])[0]
+            acc = acc + k_static
+            if self._moving_env:  # the part of κ due to the environment's motion is a residual
+                zeta_dot = zeta_dot + kappa(u_robot + env_v, omega[:, 0], omega[:, 1])[0] - k_static
             self.last_features = feats["kinds"]
         return DistanceTerms(d, Jd, zeta, acc, zeta_dot, self.names)
 
@@ -292,8 +304,7 @@ class CollisionPairs:
         placements = dqa.from_translation(local)
         return [Site("coal-witness", int(j), placements[i]) for i, j in enumerate(joints)]
 
-    def _environment_motion(self, t: float, points: np.ndarray, omega: np.ndarray,
-                            second_order: bool) -> tuple[np.ndarray, np.ndarray]:
+    def _environment_motion(self, t: float, points: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Velocities/accelerations (k, 3) of the environment side's material points; fills ω."""
         k = len(points)
         v, a = np.zeros((k, 3)), np.zeros((k, 3))
