@@ -27,7 +27,7 @@ def as_batch(arrays: Sequence[tuple[str, np.ndarray | None, int]]) -> tuple[list
         a = np.asarray(a, dtype=float)
         if a.ndim not in (1, 2) or a.shape[-1] != size:
             raise ShapeError(f"{name} must have shape ({size},) or (N, {size}), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ShapeError(f"{name} contains NaN or inf")
         dims.add(a.ndim)
         a2 = a[None] if a.ndim == 1 else a

@@ -88,11 +88,15 @@ class BodyInertias:
             inertia = lam[:, :, None] * np.eye(3)
         return cls(sites, mass, inertia, generalized_inertia(inertia, mass), np.array(model.gravity.linear, dtype=float))
 
+    def __post_init__(self) -> None:
+        d = np.diagonal(self.psi, axis1=-2, axis2=-1)
+        diag = d[:, :, None].copy() if np.array_equal(self.psi, d[:, :, None] * np.eye(6)) else None
+        object.__setattr__(self, "_psi_diagonal", diag)
+
     @property
     def psi_diagonal(self) -> np.ndarray | None:
         """diag(Psi_i) (nb, 6, 1) when every Psi_i is diagonal, else None."""
-        d = np.diagonal(self.psi, axis1=-2, axis2=-1)
-        return d[:, :, None].copy() if np.allclose(self.psi, d[:, :, None] * np.eye(6), atol=0.0) else None
+        return self._psi_diagonal  # type: ignore[attr-defined]
 
     @property
     def joints(self) -> np.ndarray:

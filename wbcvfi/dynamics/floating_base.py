@@ -148,7 +148,7 @@ class FloatingBaseDQGP:
     def augmented(self, M: np.ndarray, Q: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """M~ = M + alpha A^T A, Q~ = Q + alpha A^T b (module docstring), alpha = trace(M) / (n + 8)."""
         alpha = np.trace(M, axis1=-2, axis2=-1)[..., None, None] / self.size
-        At = np.swapaxes(A, -1, -2)
+        At = A.swapaxes(-1, -2)
         return M + alpha * (At @ A), Q + alpha[..., 0] * (At @ b[..., None])[..., 0]
 
     def forward_dynamics(self, z: np.ndarray, zd: np.ndarray, tau: np.ndarray) -> np.ndarray:

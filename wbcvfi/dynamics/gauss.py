@@ -92,7 +92,7 @@ def assemble_terms(JD: np.ndarray, V: np.ndarray, weight_body: np.ndarray, bodie
         P[..., :3, :n2] = I @ JD[..., :3, :]
         P[..., 3:, :n2] = m * JD[..., 3:, :]
     if psi_d is not None:  # G = coefficient table * V[index table]: one gather, one product
-        G = np.take(V, _G_INDEX, axis=-1).reshape(N, nb, 6, 3) * _g_coefficients(bodies)
+        G = V.take(_G_INDEX, axis=-1).reshape(N, nb, 6, 3) * _g_coefficients(bodies)
     else:
         G = np.empty((N, nb, 6, 3))
         G[..., :3, :] = -(skew((I @ w[..., None])[..., 0]) + I @ skew(w))
@@ -101,7 +101,7 @@ def assemble_terms(JD: np.ndarray, V: np.ndarray, weight_body: np.ndarray, bodie
     P[..., n:n2] += G[..., 0:1] * Jw[..., 0:1, :] + G[..., 1:2] * Jw[..., 1:2, :] + G[..., 2:3] * Jw[..., 2:3, :]
     P[..., :3, n2] = 0.0
     P[..., 3:, n2] = -weight_body  # (5.19)
-    MCg = np.swapaxes(J.reshape(N, nb * 6, n), -1, -2) @ P.reshape(N, nb * 6, n2 + 1)
+    MCg = (J.reshape(N, nb * 6, n)).swapaxes(-1, -2) @ P.reshape(N, nb * 6, n2 + 1)
     M, C, g = MCg[..., :n], MCg[..., n:n2], MCg[..., n2]
     if a is None:
         return M, C, g
@@ -144,7 +144,7 @@ class DQGP:
         x = self.kin.site_poses(st, self._table)
         adc = inverse_adjoint6(x)
         if v is None:
-            return adc, (adc @ np.swapaxes(st.Xi, -1, -2)[:, None]) * self._table.mask
+            return adc, (adc @ st.Xi.swapaxes(-1, -2)[:, None]) * self._table.mask
         J, V, J_dot = self.kin.body_jacobians(adc, st, self._table, v)
         return adc, J, V, J_dot
 
@@ -155,7 +155,7 @@ class DQGP:
     def _mass(self, J: np.ndarray) -> np.ndarray:
         N, nb, _, n = J.shape
         Jf = J.reshape(N, nb * 6, n)
-        return np.swapaxes(Jf, -1, -2) @ (self.bodies.psi @ J).reshape(N, nb * 6, n)
+        return Jf.swapaxes(-1, -2) @ (self.bodies.psi @ J).reshape(N, nb * 6, n)
 
     def _terms_chunk(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
         st = self.kin.motion(q, v)

@@ -40,6 +40,7 @@ root joint frame and q, v are the remaining joint coordinates (used by the float
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -76,7 +77,7 @@ def _adjoint_tensor(conjugate: bool) -> np.ndarray:
         ab = dqa.mul(dqa.mul(a, h), dqa.conj(b))
         ba = dqa.mul(dqa.mul(b, h), dqa.conj(a))
     T = 0.5 * (ab + ba)[..., _TWIST]  # (8, 8, 6 inputs, 6 outputs)
-    return np.ascontiguousarray(np.swapaxes(T, -1, -2).reshape(64, 36))
+    return np.ascontiguousarray(T.swapaxes(-1, -2).reshape(64, 36))
 
 
 def _primary_outer_tensor(T64: np.ndarray) -> np.ndarray:
@@ -88,7 +89,7 @@ def _primary_outer_tensor(T64: np.ndarray) -> np.ndarray:
     if np.abs(T[4:, 4:]).max() > 1e-15:
         raise AssertionError("quadratic form has dual-dual terms")
     out = T[:4].copy()  # r_k x_l for l < 4: both (k, l) and (l, k) appear among the 32 products
-    out[:, 4:] += np.swapaxes(T[4:, :4], 0, 1)  # r_k d_l collects (k, l) and (l, k)
+    out[:, 4:] += T[4:, :4].swapaxes(0, 1)  # r_k d_l collects (k, l) and (l, k)
     return np.ascontiguousarray(out.reshape(32, -1))
 
 
@@ -128,7 +129,7 @@ def motion_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     Small arrays use the bilinear form E vec(a b^T) (two numpy calls); large ones the index form.
     """
     shape = np.broadcast_shapes(a.shape, b.shape)
-    if np.prod(shape) <= 512:
+    if math.prod(shape) <= 512:
         ab = (a[..., :, None, :] * b[..., None, :, :]).reshape(shape[:-2] + (36, shape[-1]))
         return _CROSS_E @ ab
     wa, va, wb, vb = a[..., :3, :], a[..., 3:, :], b[..., :3, :], b[..., 3:, :]
@@ -271,8 +272,8 @@ class BatchKinematics:
             self._unbounded[c] = jm.nq == 2
         self._K = K
         # right-multiplication matrices [H-8(A)^T | H-8(B)^T] (8, 16) of the loop method
-        self._HK = np.ascontiguousarray(np.concatenate([np.swapaxes(dqa.haminus8(K[:, 0]), -1, -2),
-                                                        np.swapaxes(dqa.haminus8(K[:, 1]), -1, -2)], axis=-1))
+        self._HK = np.ascontiguousarray(np.concatenate([(dqa.haminus8(K[:, 0])).swapaxes(-1, -2),
+                                                        (dqa.haminus8(K[:, 1])).swapaxes(-1, -2)], axis=-1))
         self._all_revolute = bool(self._revolute.all()) and not self._unbounded.any()
         self._direct_angles = not self._unbounded.any() and np.array_equal(self._qidx, np.arange(self.nq))
         self._dof_joint = np.array([i for i in self._movable])  # DOF k belongs to joint _dof_joint[k]
@@ -403,22 +404,22 @@ class BatchKinematics:
         if O.shape[0] < _SMALL_BATCH:
             Xi = (O[:, :, None, :] @ self._xi_tensor)[:, :, 0, :]  # (N, n, 6)
         else:
-            Xi = np.swapaxes(np.swapaxes(O, 0, 1) @ self._xi_tensor, 0, 1)
+            Xi = (np.swapaxes(O, 0, 1) @ self._xi_tensor).swapaxes(0, 1)
         T = None
         if v is not None:
             v, _ = self._batch(v, self.nv, "v")
             if v.shape[0] != q.shape[0]:
                 raise ShapeError(f"q and v must hold the same number of samples, got {q.shape[0]} and {v.shape[0]}")
             N = q.shape[0]
-            Xv = np.swapaxes(Xi * v[:, :, None], 0, 1).reshape(self.nv, N * 6)
-            T = np.swapaxes((self._joint_mask @ Xv).reshape(self.njoints, N, 6), 0, 1)  # (N, nj, 6)
+            Xv = (Xi * v[:, :, None]).swapaxes(0, 1).reshape(self.nv, N * 6)
+            T = ((self._joint_mask @ Xv).reshape(self.njoints, N, 6)).swapaxes(0, 1)  # (N, nj, 6)
         return MotionState(X, Xi, T)
 
     def _site_poses(self, st: MotionState, tab: _SiteTable) -> np.ndarray:
         Xj = st.X[:, tab.joint]
         if Xj.shape[0] < _SMALL_BATCH:
             return (tab.right @ Xj[..., None])[..., 0]
-        return np.swapaxes(np.swapaxes(Xj, 0, 1) @ np.swapaxes(tab.right, -1, -2), 0, 1)
+        return (np.swapaxes(Xj, 0, 1) @ np.swapaxes(tab.right, -1, -2)).swapaxes(0, 1)
 
     def poses(self, q: np.ndarray, sites: Sequence[Site | str | int] | None = None) -> np.ndarray:
         """Site poses (N, k, 8) (default sites: body CoMs)."""
@@ -439,7 +440,7 @@ class BatchKinematics:
         return (x[0], J[0]) if single else (x, J)
 
     def _pose_jacobian(self, x: np.ndarray, Xi: np.ndarray, tab: _SiteTable) -> np.ndarray:
-        return 0.5 * (dqa.haminus8(x)[..., _TWIST] @ np.swapaxes(Xi, -1, -2)[:, None]) * tab.mask
+        return 0.5 * (dqa.haminus8(x)[..., _TWIST] @ Xi.swapaxes(-1, -2)[:, None]) * tab.mask
 
     def pose_jacobian_derivatives(self, q: np.ndarray, v: np.ndarray,
                                   sites: Sequence[Site | str | int] | None = None
@@ -449,8 +450,8 @@ class BatchKinematics:
         st = self.motion(q, v)
         tab = self._table(self.sites(sites))
         x = self._site_poses(st, tab)
-        XiT = np.swapaxes(st.Xi, -1, -2)[:, None]  # (N, 1, 6, n)
-        Xi_dot = motion_cross(np.swapaxes(st.T[:, self._dof_joint], -1, -2), XiT[:, 0])[:, None]
+        XiT = st.Xi.swapaxes(-1, -2)[:, None]  # (N, 1, 6, n)
+        Xi_dot = motion_cross(st.T[:, self._dof_joint].swapaxes(-1, -2), XiT[:, 0])[:, None]
         x_dot = 0.5 * dqa.mul(_embed(st.T[:, tab.joint]), x)
         J = 0.5 * (dqa.haminus8(x)[..., _TWIST] @ XiT) * tab.mask
         J_dot = 0.5 * (dqa.haminus8(x_dot)[..., _TWIST] @ XiT + dqa.haminus8(x)[..., _TWIST] @ Xi_dot) * tab.mask
@@ -469,7 +470,7 @@ class BatchKinematics:
         return (x[0], J[0]) if single else (x, J)
 
     def _twist_jacobian(self, adc: np.ndarray, Xi: np.ndarray, tab: _SiteTable) -> np.ndarray:
-        return (adc @ np.swapaxes(Xi, -1, -2)[:, None]) * tab.mask
+        return (adc @ Xi.swapaxes(-1, -2)[:, None]) * tab.mask
 
     def twist_jacobian_derivatives(self, q: np.ndarray, v: np.ndarray,
                                    sites: Sequence[Site | str | int] | None = None
@@ -509,8 +510,8 @@ class BatchKinematics:
     def adjoint_axes(self, adc: np.ndarray, st: MotionState, tab: _SiteTable) -> np.ndarray:
         """[J_xi | Ad(x_s*) Xi_dot] (N, k, 6, 2n), masked: the twist Jacobian and the part of its
         derivative due to the motion of the axes (J_xi_dot = second block - ad(V_s) J_xi)."""
-        XiT = np.swapaxes(st.Xi, -1, -2)  # (N, 6, n)
-        Xi_dot = motion_cross(np.swapaxes(st.T[:, self._dof_joint], -1, -2), XiT)
+        XiT = st.Xi.swapaxes(-1, -2)  # (N, 6, n)
+        Xi_dot = motion_cross(st.T[:, self._dof_joint].swapaxes(-1, -2), XiT)
         N, k = adc.shape[:2]
         JD = adc.reshape(N, k * 6, 6) @ np.concatenate([XiT, Xi_dot], axis=-1)  # one product per sample
         return JD.reshape(N, k, 6, -1) * tab.mask2
