@@ -1,0 +1,108 @@
+"""Benchmark of the DQGP dynamics on the Panda (7 DOF) next to Pinocchio, timed in the same run.
+
+Measures (wall time, after warm-up, numpy's BLAS on one thread):
+
+- DQGP single-shot: M, C, g and tau of one state per call (median, p90 over ``calls`` calls);
+- DQGP batched: the same for ``batch`` states in one call, per sample (median, p90 over ``repeats``);
+- Pinocchio through Python: rnea, crba, computeCoriolisMatrix, aba (median, p90);
+- the 10,000-sample accuracy report (DQGP batched + RNEA baseline + single-shot timing + figures),
+  total wall time.
+
+Targets of the issue on this 2-core machine: single-shot <= 50 us, batched <= 5 us per sample,
+accuracy report <= 5 s. The JSON records the targets and whether each was met.
+
+Usage: ``wbcvfi bench dynamics [--out FILE]`` or ``python benchmarks/bench_dynamics.py [FILE]``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from wbcvfi.dynamics import DQGP
+from wbcvfi.reports._common import single_threaded_blas, time_calls
+from wbcvfi.reports.accuracy import random_states, run_accuracy
+from wbcvfi.robots import load_robot
+
+TARGETS_US = {"dqgp_single_median": 50.0, "dqgp_batched_per_sample_median": 5.0}
+TARGET_REPORT_S = 5.0
+
+
+def _summary(t: np.ndarray) -> dict[str, float]:
+    return {"median": float(np.median(t)), "p90": float(np.percentile(t, 90))}
+
+
+def run(out: str | os.PathLike | None = None, *, calls: int = 2000, batch: int = 10000, repeats: int = 7,
+        report: bool = True) -> dict:
+    """Run the benchmark, print a summary, write JSON to ``out`` (if given) and return the dict."""
+    robot = load_robot("panda")
+    m, d = robot.model, robot.model.createData()
+    q, v, a = random_states(robot, batch, seed=0, acc_range=10.0)
+    res: dict = {"robot": "panda", "nv": m.nv, "calls": calls, "batch": batch, "repeats": repeats,
+                 "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None}
+    with single_threaded_blas() as single:
+        dyn = DQGP(m)
+        k = iter(range(10**9))
+        res["dqgp_single_us"] = _summary(time_calls(lambda: dyn.terms(*(x[next(k) % batch] for x in (q, v, a))),
+                                                   calls, warmup=200))
+        dyn.terms(q[:512], v[:512], a[:512])
+        per = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            dyn.terms(q, v, a)
+            per.append((time.perf_counter() - t0) / batch * 1e6)
+        res["dqgp_batched_per_sample_us"] = _summary(np.array(per))
+        q0, v0, a0 = q[0], v[0], a[0]
+        res["pinocchio_us"] = {
+            "rnea": _summary(time_calls(lambda: pin.rnea(m, d, q0, v0, a0), calls, warmup=200)),
+            "crba": _summary(time_calls(lambda: pin.crba(m, d, q0), calls, warmup=200)),
+            "coriolis_matrix": _summary(time_calls(lambda: pin.computeCoriolisMatrix(m, d, q0, v0), calls, warmup=200)),
+            "aba": _summary(time_calls(lambda: pin.aba(m, d, q0, v0, a0), calls, warmup=200)),
+        }
+    res["blas_single_threaded"] = bool(single)
+    if report:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            acc = run_accuracy(robot="panda", samples=10000, seed=0, out=tmp, verbose=False)
+            res["accuracy_report_s"] = time.perf_counter() - t0
+            res["accuracy_report_max_abs_error"] = acc["max_abs_error"]
+    single_med = res["dqgp_single_us"]["median"]
+    batch_med = res["dqgp_batched_per_sample_us"]["median"]
+    rnea_med = res["pinocchio_us"]["rnea"]["median"]
+    res["ratios"] = {"dqgp_single_over_rnea": single_med / rnea_med, "dqgp_batched_over_rnea": batch_med / rnea_med}
+    res["targets"] = {
+        "dqgp_single_median_us": {"target": TARGETS_US["dqgp_single_median"], "measured": single_med,
+                                  "met": single_med <= TARGETS_US["dqgp_single_median"]},
+        "dqgp_batched_per_sample_median_us": {"target": TARGETS_US["dqgp_batched_per_sample_median"],
+                                              "measured": batch_med,
+                                              "met": batch_med <= TARGETS_US["dqgp_batched_per_sample_median"]},
+    }
+    if report:
+        res["targets"]["accuracy_report_s"] = {"target": TARGET_REPORT_S, "measured": res["accuracy_report_s"],
+                                               "met": res["accuracy_report_s"] <= TARGET_REPORT_S}
+    lines = [
+        f"DQGP panda (load average {res['load_average']}, BLAS single-threaded: {res['blas_single_threaded']})",
+        f"  single-shot M,C,g,tau : median {single_med:8.1f} us  p90 {res['dqgp_single_us']['p90']:8.1f} us",
+        f"  batched, per sample   : median {batch_med:8.2f} us  p90 {res['dqgp_batched_per_sample_us']['p90']:8.2f} us",
+    ] + [f"  pinocchio {k:16s}: median {s['median']:8.2f} us  p90 {s['p90']:8.2f} us" for k, s in res["pinocchio_us"].items()]
+    if report:
+        lines.append(f"  accuracy report (10,000 samples): {res['accuracy_report_s']:.2f} s")
+    lines += [f"  target {k}: {t['measured']:.2f} vs {t['target']} -> {'met' if t['met'] else 'MISSED'}"
+              for k, t in res["targets"].items()]
+    print("\n".join(lines))
+    if out is not None:
+        path = Path(out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(res, indent=2) + "\n")
+    return res
+
+
+if __name__ == "__main__":
+    run(sys.argv[1] if len(sys.argv) > 1 else None)
