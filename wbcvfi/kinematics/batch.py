@@ -229,7 +229,7 @@ class BatchKinematics:
         # world axes: Xi_k = reshape(outer(X_joint(k)) @ AD, (6, 6)) @ xi_loc_k  ->  one (32, 6) tensor per DOF
         self._xi_tensor = np.einsum("kab,nb->nka", _AD.reshape(32, 6, 6), self._xi_loc)
         self._site_tables: dict[tuple, _SiteTable] = {}
-        self._com_sites = com_sites(model) if first == 1 else [s for s in com_sites(model)]
+        self._com_sites = com_sites(model)
 
     # ------------------------------------------------------------------ setup
     def _setup_joints(self) -> None:
