@@ -119,9 +119,121 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------- wbcvfi run
+def register_run(subparsers: Subparsers) -> None:
+    """``wbcvfi run EXPERIMENT.yaml``: every case, metrics, figures, replay."""
+    parser = subparsers.add_parser("run", help="run an experiment file (all its cases) and write its outputs")
+    parser.add_argument("config", help="experiment YAML file (see experiments/)")
+    parser.add_argument("--out", help="output directory (default runs/<experiment>/)")
+    parser.add_argument("--case", action="append", help="run only this case (repeatable)")
+    parser.add_argument("--view", action="store_true", help="stream the run live to a meshcat viewer")
+    parser.add_argument("--no-replay", action="store_true", help="skip replay.html")
+    parser.add_argument("--no-figures", action="store_true", help="skip the figures")
+    parser.set_defaults(handler=cmd_run)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run the experiment and print a one-line summary per case."""
+    from wbcvfi.runner import run_experiment
+
+    metrics = run_experiment(args.config, out=args.out, cases=args.case, view=args.view,
+                             figures=not args.no_figures, replay=not args.no_replay)
+    out = args.out or f"runs/{metrics['experiment']}"
+    for name, m in metrics["cases"].items():
+        worst = max(m["max_violation"].items(), key=lambda kv: kv[1], default=("-", 0.0))
+        print(f"{name:>20}: collided={m['collided']!s:5}  task error={m['task_error_final']:.3g}  "
+              f"effort={m['control_effort']:.4g}  worst violation={worst[1]:.3g} ({worst[0]})  "
+              f"step={m['step_time_us']['median']:.0f} us")
+    print(f"outputs in {out}/ (metrics.json, timeseries.npz, summary.md, *.png, replay.html)")
+    return 0
+
+
+def register_view(subparsers: Subparsers) -> None:
+    """``wbcvfi view RUN_DIR``: replay a finished run in a live meshcat viewer."""
+    parser = subparsers.add_parser("view", help="replay a run directory in a live meshcat viewer")
+    parser.add_argument("run_dir", help="directory written by `wbcvfi run`")
+    parser.add_argument("--speed", type=float, default=1.0, help="playback speed factor")
+    parser.add_argument("--loop", action="store_true", help="replay until interrupted")
+    parser.set_defaults(handler=cmd_view)
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from wbcvfi.viz.live import view_run
+
+    view_run(args.run_dir, speed=args.speed, loop=args.loop)
+    return 0
+
+
+# ------------------------------------------------------------------ wbcvfi accuracy / validate-sim / bench
+def register_accuracy(subparsers: Subparsers) -> None:
+    """``wbcvfi accuracy``: DQGP torques against RNEA (§6.3.1)."""
+    parser = subparsers.add_parser("accuracy", help="DQGP vs RNEA accuracy report (thesis §6.3.1)")
+    parser.add_argument("--robot", default="panda")
+    parser.add_argument("--samples", type=int, default=10000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="runs/accuracy")
+    parser.set_defaults(handler=cmd_accuracy)
+
+
+def cmd_accuracy(args: argparse.Namespace) -> int:
+    from wbcvfi.reports.accuracy import run_accuracy
+
+    run_accuracy(robot=args.robot, samples=args.samples, seed=args.seed, out=args.out)
+    print(f"report in {args.out}/ (report.md, report.json, figures)")
+    return 0
+
+
+def register_validate_sim(subparsers: Subparsers) -> None:
+    """``wbcvfi validate-sim``: Table 6.4 reproduction."""
+    parser = subparsers.add_parser("validate-sim", help="DQGP accelerations vs a Pinocchio simulation (Table 6.4)")
+    parser.add_argument("--out", default="runs/validate_sim")
+    parser.set_defaults(handler=cmd_validate_sim)
+
+
+def cmd_validate_sim(args: argparse.Namespace) -> int:
+    from wbcvfi.reports.validate_sim import run_validate_sim
+
+    run_validate_sim(out=args.out)
+    print(f"report in {args.out}/ (report.md, report.json, figures)")
+    return 0
+
+
+BENCHMARKS = {"qp": "bench_qp", "dynamics": "bench_dynamics", "geometry": "bench_geometry", "control": "bench_control"}
+
+
+def register_bench(subparsers: Subparsers) -> None:
+    """``wbcvfi bench NAME``: a benchmark script of benchmarks/ (medians next to a baseline)."""
+    parser = subparsers.add_parser("bench", help="run a benchmark (prints and writes JSON medians)")
+    parser.add_argument("name", help=f"one of: {', '.join(BENCHMARKS)}")
+    parser.add_argument("--out", help="JSON output path (default runs/bench/NAME.json)")
+    parser.set_defaults(handler=cmd_bench)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    import importlib.util
+    from pathlib import Path
+
+    from wbcvfi.errors import UnknownNameError
+
+    if args.name not in BENCHMARKS:
+        raise UnknownNameError("benchmark", args.name, BENCHMARKS)
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / f"{BENCHMARKS[args.name]}.py"
+    if not path.is_file():
+        raise WbcvfiError(f"benchmark script not found: {path} (benchmarks/ ships with the source tree)")
+    spec = importlib.util.spec_from_file_location(BENCHMARKS[args.name], path)
+    mod = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(mod)
+    mod.run(out=args.out or f"runs/bench/{args.name}.json")
+    return 0
+
+
 # ------------------------------------------------------------------------------------ main
 #: Subcommand registrars, in help order. Add ``register_<name>`` functions here.
-SUBCOMMANDS: list[Callable[[Subparsers], None]] = [register_robots, register_info]
+SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
+    register_robots, register_info, register_run, register_view, register_accuracy, register_validate_sim,
+    register_bench,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:

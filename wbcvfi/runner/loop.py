@@ -1,0 +1,173 @@
+"""The control loop of one case: kinematics -> task and VFI rows -> QP -> command -> plant -> log.
+
+Velocity control integrates q with the commanded q̇; torque control runs Pinocchio's forward dynamics
+(ABA), so a controller built on any dynamics model is checked against an independent plant. coal
+checks the real collision geometry (robot vs environment, robot vs itself) at every step.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from wbcvfi.control.controllers import AccelerationController, PinocchioDynamics, TorqueController, VelocityController
+from wbcvfi.runner.scene import Scene, build_scene
+from wbcvfi.sim import Recorder, TorquePlant, VelocityPlant
+from wbcvfi.vfi.joint_limits import acceleration_bounds
+
+__all__ = ["CaseResult", "run_case"]
+
+
+@dataclass
+class CaseResult:
+    """Logged signals (T, ...) of a case, its metrics, and what the plots need to know."""
+
+    case: str
+    label: str
+    signals: dict[str, np.ndarray]
+    metrics: dict[str, Any]
+    row_names: list[str]
+    row_units: dict[str, str]
+    row_bounds: dict[str, float]
+    collisions: list[tuple[float, str, str]] = field(default_factory=list)
+
+
+def _controller(cfg: dict[str, Any], scene: Scene) -> tuple[Any, str]:
+    c = cfg["controller"]
+    n = scene.robot.nv
+    relax = None
+    if c.get("relax"):
+        from wbcvfi.control.slack import SlackOptions
+
+        relax = SlackOptions(weight=c["relax"]["weight"], relax_safety=c["relax"]["safety"])
+    opts = {"backend": c["backend"], "relax": relax}
+    if c["type"] == "velocity":
+        return VelocityController(n, eta=c["eta"], damping=c["damping"], **opts), "velocity"
+    if c["dynamics"] == "dqgp":
+        from wbcvfi.dynamics import DQGPDynamics  # the DQ model, checked against the Pinocchio plant
+
+        dyn: Any = DQGPDynamics(scene.robot.model)
+    else:
+        dyn = PinocchioDynamics(scene.robot.model)
+    inner = AccelerationController(n, kp=c["kp"], kd=c["kd"], damping=c["damping"], **opts)
+    return TorqueController(inner, dyn), "torque"
+
+
+def _progress(case: str, k: int, n: int, t0: float, stream: Any) -> None:
+    if stream is None:
+        return
+    el = time.perf_counter() - t0
+    eta = el / max(k, 1) * (n - k)
+    stream.write(f"\r  [{case}] step {k}/{n} ({100.0 * k / n:5.1f} %), {el:5.1f} s elapsed, ~{eta:4.1f} s left ")
+    stream.flush()
+
+
+def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callable[..., None] | None = None) -> CaseResult:
+    """Simulate one expanded case configuration; returns logs and metrics (see DESIGN.md)."""
+    from wbcvfi.vfi.geometry import CollisionChecker
+
+    scene = build_scene(cfg)
+    robot, kin = scene.robot, scene.kin
+    dt, duration = cfg["time"]["dt"], cfg["time"]["duration"]
+    steps = int(round(duration / dt))
+    ctrl, mode = _controller(cfg, scene)
+    plant = VelocityPlant(robot, scene.q0, dt=dt) if mode == "velocity" else TorquePlant(robot, scene.q0, dt=dt)
+    defaults = {k: cfg["controller"].get(k) for k in ("vfi_eta", "vfi_eta_d", "vfi_eta_p")}
+    enforced = set(cfg["enforced"])
+    coll = cfg.get("collision") or {"self": True, "environment": True}
+    checker = CollisionChecker(robot, scene.shapes if coll["environment"] else (),
+                               self_collision=coll["self"])
+    rec = Recorder()
+    relaxed: dict[str, int] = {}
+    collisions: list[tuple[float, str, str]] = []
+    units: dict[str, str] = {}
+    bounds: dict[str, float] = {}
+    step_us = np.zeros(steps)
+    t_start = time.perf_counter()
+    every = max(1, steps // 50)
+    for k in range(steps):
+        s = plant.state
+        t = s.t
+        tic = time.perf_counter()
+        v = s.v if mode == "torque" else None
+        kin.update(s.q, v)
+        task = scene.task(kin, t, mode == "torque")
+        all_terms = [c.evaluate(kin, t, mode == "torque") for c in scene.constraints]
+        rows = [c.rows(terms, v, defaults) for c, terms in zip(scene.constraints, all_terms) if c.name in enforced]
+        lo, hi = _box(cfg["controller"], robot, s, task, mode)
+        if mode == "velocity":
+            u = ctrl.step(task, rows=rows, lower=lo, upper=hi)
+            res = ctrl.last_result
+        else:
+            u = ctrl.step(task, s.q, s.v, rows=rows, lower=lo, upper=hi)
+            res = ctrl.inner.last_result
+        for nm in (res.relaxed if res is not None else {}):
+            relaxed[nm] = relaxed.get(nm, 0) + 1
+        step_us[k] = (time.perf_counter() - tic) * 1e6
+        mons = [c.monitor(terms, s.q) for c, terms in zip(scene.constraints, all_terms)]
+        rowvals = {}
+        for mon in mons:
+            for i, nm in enumerate(mon.names):
+                rowvals[f"row:{nm}"] = mon.value[i]
+                rowvals[f"viol:{nm}"] = mon.violation[i]
+                units[nm] = mon.unit
+                bounds[nm] = float(mon.bound[i])
+        hits = checker.check(kin, t) if len(checker) else []
+        for h in hits:
+            collisions.append((t, h.geom1, h.geom2))
+        acc = ctrl.last_acceleration if mode == "torque" else (u - s.v) / dt
+        rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=task.e, collided=float(bool(hits)), **rowvals)
+        if on_step is not None:
+            on_step(t, s.q, scene)
+        plant.step(u)
+        if k % every == 0:
+            _progress(cfg["case"], k, steps, t_start, progress)
+    _progress(cfg["case"], steps, steps, t_start, progress)
+    if progress is not None:
+        progress.write("\n")
+    sig = rec.arrays()
+    names = list(units)
+    metrics = _metrics(sig, names, step_us, dt)
+    metrics["relaxed_steps"] = relaxed
+    return CaseResult(cfg["case"], cfg["label"], sig, metrics, names, units, bounds, collisions)
+
+
+def _box(c: dict[str, Any], robot: Any, s: Any, task: Any, mode: str) -> tuple[Any, Any]:
+    """Box bounds of the command: joint-limit velocities, velocity/acceleration limits, (3.4)."""
+    lo = np.full(robot.nv, -np.inf)
+    hi = np.full(robot.nv, np.inf)
+    if mode == "velocity":
+        if c.get("joint_velocity_gain"):
+            from wbcvfi.vfi.joint_limits import velocity_bounds
+
+            l2, h2 = velocity_bounds(robot.model, s.q, gain=c["joint_velocity_gain"])
+            lo, hi = np.maximum(lo, l2), np.minimum(hi, h2)
+        if c.get("velocity_limit"):
+            lo, hi = np.maximum(lo, -c["velocity_limit"]), np.minimum(hi, c["velocity_limit"])
+    else:
+        if c.get("acceleration_bounds") is not None:  # (3.4) with g = ||e||^2 of the task error (README)
+            l2, h2 = acceleration_bounds(s.v, task.e, k=c["acceleration_bounds"])
+            lo, hi = np.maximum(lo, l2), np.minimum(hi, h2)
+        if c.get("acceleration_limit"):
+            lo, hi = np.maximum(lo, -c["acceleration_limit"]), np.minimum(hi, c["acceleration_limit"])
+    if np.all(np.isinf(lo)) and np.all(np.isinf(hi)):
+        return None, None
+    return lo, hi
+
+
+def _metrics(sig: dict[str, np.ndarray], names: list[str], step_us: np.ndarray, dt: float) -> dict[str, Any]:
+    u = sig["u"]
+    return {
+        "steps": int(u.shape[0]),
+        "collided": bool(sig["collided"].any()),
+        "first_collision_time": float(sig["t"][np.argmax(sig["collided"] > 0)]) if sig["collided"].any() else None,
+        "min_distance": {nm: float(sig[f"row:{nm}"].min()) for nm in names},
+        "max_violation": {nm: float(sig[f"viol:{nm}"].max()) for nm in names},
+        "task_error_final": float(np.linalg.norm(sig["e"][-1])),
+        "control_effort": float(np.linalg.norm(u, axis=1).sum() * dt),
+        "step_time_us": {"median": float(np.median(step_us)), "p90": float(np.percentile(step_us, 90))},
+    }
