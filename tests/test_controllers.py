@@ -134,3 +134,13 @@ def test_bad_inputs(ur5):
         VelocityController(6, eta=0.0)
     with pytest.raises(ShapeError, match="NaN"):
         position_task(kin, "tool0", [np.nan, 0, 0])
+
+
+def test_dqgp_dynamics_adapter_matches_pinocchio(ur5):
+    from wbcvfi.control.controllers import DQGPDynamics
+
+    rng = np.random.default_rng(4)
+    q, v = ur5.random_configuration(rng), rng.standard_normal(6)
+    M1, n1 = DQGPDynamics(ur5.model).mass_and_bias(q, v)
+    M2, n2 = PinocchioDynamics(ur5.model).mass_and_bias(q, v)
+    assert np.allclose(M1, M2, atol=1e-10) and np.allclose(n1, n2, atol=1e-10)

@@ -198,6 +198,21 @@ def cmd_validate_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def register_cost(subparsers: Subparsers) -> None:
+    """``wbcvfi cost``: operation counts of Tables 5.2-5.4 and the scaling benchmark over chains."""
+    parser = subparsers.add_parser("cost", help="DQGP cost model (Tables 5.2-5.4) and scaling over chains n = 2..50")
+    parser.add_argument("--out", default="runs/cost")
+    parser.set_defaults(handler=cmd_cost)
+
+
+def cmd_cost(args: argparse.Namespace) -> int:
+    from wbcvfi.reports.cost import run_cost
+
+    run_cost(out=args.out)
+    print(f"report in {args.out}/ (report.md, report.json, figures)")
+    return 0
+
+
 BENCHMARKS = {"qp": "bench_qp", "dynamics": "bench_dynamics", "geometry": "bench_geometry", "control": "bench_control"}
 
 
@@ -232,7 +247,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 #: Subcommand registrars, in help order. Add ``register_<name>`` functions here.
 SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     register_robots, register_info, register_run, register_view, register_accuracy, register_validate_sim,
-    register_bench,
+    register_cost, register_bench,
 ]
 
 

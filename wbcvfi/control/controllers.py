@@ -34,6 +34,7 @@ __all__ = [
     "TorqueController",
     "DynamicsModel",
     "PinocchioDynamics",
+    "DQGPDynamics",
     "stack_rows",
 ]
 
@@ -211,6 +212,22 @@ class PinocchioDynamics:
         M = pin.crba(self.model, self.data, q)
         M = np.triu(M) + np.triu(M, 1).T
         return M, pin.rnea(self.model, self.data, q, v, np.zeros(self.model.nv)).copy()
+
+
+class DQGPDynamics:
+    """(M, n = C q̇ + g) from the DQ Gauss's-principle model (Algorithm 5.1, :class:`wbcvfi.dynamics.DQGP`).
+
+    Used by torque controllers to run on the DQ dynamics while the plant stays Pinocchio's ABA.
+    """
+
+    def __init__(self, model: Any) -> None:
+        from wbcvfi.dynamics import DQGP
+
+        self.model, self._dq = model, DQGP(model)
+
+    def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        terms = self._dq.terms(q, v)
+        return terms.M, terms.C @ v + terms.g
 
 
 class TorqueController:

@@ -14,7 +14,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from wbcvfi.control.controllers import AccelerationController, PinocchioDynamics, TorqueController, VelocityController
+from wbcvfi.control.controllers import (
+    AccelerationController,
+    DQGPDynamics,
+    PinocchioDynamics,
+    TorqueController,
+    VelocityController,
+)
 from wbcvfi.runner.scene import Scene, build_scene
 from wbcvfi.sim import Recorder, TorquePlant, VelocityPlant
 from wbcvfi.vfi.joint_limits import acceleration_bounds
@@ -47,9 +53,7 @@ def _controller(cfg: dict[str, Any], scene: Scene) -> tuple[Any, str]:
     opts = {"backend": c["backend"], "relax": relax}
     if c["type"] == "velocity":
         return VelocityController(n, eta=c["eta"], damping=c["damping"], **opts), "velocity"
-    if c["dynamics"] == "dqgp":
-        from wbcvfi.dynamics import DQGPDynamics  # the DQ model, checked against the Pinocchio plant
-
+    if c["dynamics"] == "dqgp":  # the DQ model, run against the Pinocchio plant
         dyn: Any = DQGPDynamics(scene.robot.model)
     else:
         dyn = PinocchioDynamics(scene.robot.model)
