@@ -346,11 +346,24 @@ def add_label(vis: meshcat.Visualizer, text: str, position: Sequence[float], *, 
 
 
 def set_camera(vis: meshcat.Visualizer, position: Sequence[float], fov: float = CAMERA_FOV) -> None:
-    """Put the default camera at world ``position`` (it looks at the world origin); ``fov`` in deg."""
+    """Put the default camera at ``position`` (meshcat world, m); it orbits the origin. ``fov`` in deg."""
     x, y, z = (float(v) for v in position)
     camera = vis["/Cameras/default/rotated/<object>"]
-    camera.set_property("position", [x, z, -y])
+    camera.set_property("position", [x, z, -y])  # the camera frame is y-up
     camera.set_property("fov", float(fov))
+
+
+def center_view(vis: meshcat.Visualizer, target: Sequence[float]) -> None:
+    """Make ``target`` (scene coordinates) the point the camera orbits.
+
+    meshcat 0.3.2 has no command for the orbit target (always the origin), so the wbcvfi
+    scene, meshcat's grid and axes are shifted by ``-target`` instead; plain meshcat commands,
+    hence the same in live viewers and static pages.
+    """
+    shift = np.eye(4)
+    shift[:3, 3] = -np.asarray(target, dtype=float)
+    for node in (SCENE_ROOT, "/Grid", "/Axes"):
+        vis[node].set_transform(shift)
 
 
 def set_background(vis: meshcat.Visualizer, top: Sequence[float] = (0.98, 0.98, 0.98),
@@ -404,7 +417,7 @@ def camera_view(points: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np
     """Camera position and target (world) that see ``points`` repeated at every offset."""
     lo, hi = points.min(axis=0), points.max(axis=0)
     target = np.array([0.0, 0.0, 0.5 * (lo[2] + hi[2])])
-    radius = float(max(0.4, 0.5 * np.linalg.norm(hi - lo)))
+    radius = 0.5 * float(np.linalg.norm(hi - lo)) + 0.3  # meshes reach beyond the joint origins
     half_width = float(np.max(np.abs(offsets[:, 1]))) + radius
     half_view = np.tan(np.radians(CAMERA_FOV) / 2)  # vertical; the page is wider than high
     distance = max(1.2 * radius / half_view, 0.8 * half_width / half_view)
@@ -430,9 +443,7 @@ def build_scene(vis: meshcat.Visualizer, robot: Robot, cases: Sequence[str], *,
 
     ``configurations``: case -> configurations (N, nq) the robot will visit (used to size the
     layout; the first one is displayed), default ``robot.q0``. ``obstacles``: one list of
-    environment-object specs for every case, or case -> list. Sets camera and background (the
-    camera target needs :meth:`RecordingWindow.get_scene`'s ``camera_target``: meshcat 0.3.2
-    has no command for it, so the live viewer looks at the origin).
+    environment-object specs for every case, or case -> list. Sets camera and background.
     """
     configurations = configurations or {}
     qs = {c: np.atleast_2d(configurations.get(c, robot.q0)) for c in cases}
@@ -452,6 +463,7 @@ def build_scene(vis: meshcat.Visualizer, robot: Robot, cases: Sequence[str], *,
         if labels and layout == "side_by_side":
             add_label(root["label"], name, [0.0, 0.0, float(points[:, 2].max()) + 0.3], facing=cam - target)
         out.append(SceneCase(name, root, node, {o.name: o for o in envs[name]}, offsets[i]))
-    set_camera(vis, cam)
+    center_view(vis, target)
+    set_camera(vis, cam - target)
     set_background(vis)
     return Scene(out, cam, target)

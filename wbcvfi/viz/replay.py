@@ -6,7 +6,8 @@ with its own copy of the environment and its name floating above it; ``layout="o
 puts all cases at the origin instead. Cases are tinted with the figure colours
 (:data:`~wbcvfi.viz.meshcat_scene.CASE_COLORS`) and can be hidden one by one in the viewer
 ("Open Controls -> Scene -> wbcvfi -> <case>"); "Animations" has play / pause / reset and a
-time slider. All clips share one time line (shorter cases hold their last pose).
+time slider. All clips share one time line (shorter cases hold their last pose);
+``replay.html?t=1.5`` opens the page paused at t = 1.5 s.
 
 The page needs no network and no server: the meshcat viewer JS is inlined and every scene
 command is embedded once (meshes once per case, never per frame); frames are subsampled to
@@ -87,28 +88,24 @@ class RecordingWindow:
             raise ValueError(f"unsupported meshcat command {kind!r}")
 
     def blobs(self) -> list[bytes]:
-        """The recorded commands, in the order the server would replay them."""
+        """The recorded commands in server order, except animations last (their clock starts
+        when they load, so they must not run while the meshes are still being decoded)."""
         out: list[bytes] = []
         for node in walk(self.tree):
             out += [node.object] if node.object is not None else []
             out += node.properties
             out += [node.transform] if node.transform is not None else []
-            out += [node.animation] if node.animation is not None else []
-        return out
+        return out + [node.animation for node in walk(self.tree) if node.animation is not None]
 
-    def get_scene(self, *, title: str = "wbcvfi replay", overlay_html: str = "",
-                  camera_target: Sequence[float] = (0.0, 0.0, 0.0)) -> str:
+    def get_scene(self, *, title: str = "wbcvfi replay", overlay_html: str = "") -> str:
         """The self-contained HTML page of the recorded scene (no network, no server).
 
-        ``overlay_html`` is shown over the top-left corner; the orbit camera looks at
-        ``camera_target`` (world, m).
+        ``overlay_html`` is shown over the top-left corner of the viewer.
         """
         with open(os.path.join(VIEWER_ROOT, "main.min.js"), encoding="utf-8") as f:
             viewer_js = f.read()
         commands = ",\n".join(f'"{base64.b64encode(b).decode("ascii")}"' for b in self.blobs())
-        x, y, z = (float(v) for v in camera_target)
-        return _HTML.format(title=_escape(title), viewer_js=viewer_js, commands=commands,
-                            overlay=overlay_html, target=f"{x!r}, {z!r}, {-y!r}")
+        return _HTML.format(title=_escape(title), viewer_js=viewer_js, commands=commands, overlay=overlay_html)
 
 
 def recording_visualizer() -> meshcat.Visualizer:
@@ -143,9 +140,13 @@ var wbcvfi_commands = [
 for (const c of wbcvfi_commands) {{
   viewer.handle_command_bytearray(Uint8Array.from(atob(c), ch => ch.charCodeAt(0)));
 }}
-viewer.controls.target.set({target});  // camera frame is y-up: (x, z, -y)
-viewer.controls.update();
-viewer.set_dirty();
+// replay.html?t=1.5 opens paused at 1.5 s (links to a moment; deterministic screenshots)
+var wbcvfi_t = new URLSearchParams(window.location.search).get("t");
+if (wbcvfi_t !== null && viewer.animator.actions.length > 0) {{
+  viewer.animator.pause();
+  viewer.animator.seek(parseFloat(wbcvfi_t));
+  viewer.animator.display_progress(parseFloat(wbcvfi_t));
+}}
 </script>
 </body>
 </html>
@@ -275,8 +276,7 @@ def replay_html(robot: Robot, trajectories: Trajectories, *,
                         obstacles=obstacles, geometry=kind, layout=layout, spacing=spacing)
     frames = add_animation(vis, drawn.cases, trajs, fps=fps, loop=loop)
     duration = max(float(t[-1]) for t, _ in trajs.values()) - min(float(t[0]) for t, _ in trajs.values())
-    html = vis.window.get_scene(title=title, overlay_html=_legend(title, list(trajs), kind, duration),
-                                camera_target=drawn.target)
+    html = vis.window.get_scene(title=title, overlay_html=_legend(title, list(trajs), kind, duration))
     return html, ReplayInfo(None, len(html.encode("utf-8")), kind, layout, float(fps), duration, frames)
 
 

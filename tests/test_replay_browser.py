@@ -1,0 +1,149 @@
+"""Render replay pages (and the live viewer) in real headless Chromium and check the pictures.
+
+Approach: every check compares a screenshot of a page with a screenshot of the *same* page
+with the wbcvfi scene removed (same viewer, background, camera and legend: the "blank"). The
+blank must not be uniform (WebGL drew the background gradient and grid), the scene must
+change enough pixels, the case colours must show up on the expected side (cases are laid out
+along +y, which is screen right), and two moments of the animation must differ.
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import os
+import re
+import shutil
+import signal
+import subprocess
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+import pytest
+import umsgpack
+
+from wbcvfi.robots import load_robot
+from wbcvfi.viz import CASE_COLORS
+from wbcvfi.viz.replay import write_replay_html
+
+
+def _find_chromium() -> str | None:
+    for name in ("chromium", "chromium-browser"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return "/usr/bin/chromium" if os.access("/usr/bin/chromium", os.X_OK) else None
+
+
+CHROMIUM = _find_chromium()
+pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no Chromium browser found (chromium on PATH or "
+                                "/usr/bin/chromium); install it with `apt-get install chromium` (.ci/run does)")
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--hide-scrollbars", "--mute-audio"]
+SIZE = (960, 600)
+CHANGED = 0.08  # a pixel "changed" when a channel moved by more than this (0..1)
+
+
+def screenshot(url: str, out: Path, *, budget_ms: int = 2500) -> np.ndarray:
+    """RGB image (H, W, 3) in [0, 1] of ``url`` after ``budget_ms`` of virtual time.
+
+    Budgets much shorter than the page's load time can make headless Chromium hang.
+    """
+    cmd = [CHROMIUM, *FLAGS, f"--user-data-dir={out.parent / ('profile-' + out.stem)}", f"--screenshot={out}",
+           f"--window-size={SIZE[0]},{SIZE[1]}", f"--virtual-time-budget={budget_ms}", url]
+    log = out.with_suffix(".log")
+    with open(log, "wb") as err:  # not a pipe: Chromium's helper processes may outlive it
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                                start_new_session=True)
+        try:
+            code = proc.wait(timeout=90)
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)  # our browser's own process group only
+            proc.wait()
+    assert out.is_file(), f"Chromium wrote no screenshot (exit {code}): {log.read_text(errors='replace')[-1500:]}"
+    return matplotlib.image.imread(out)[..., :3].astype(float)
+
+
+def without_scene(html: str) -> str:
+    """The same page with every wbcvfi scene command removed (viewer, camera, legend stay)."""
+    def keep(match: re.Match[str]) -> str:
+        command = umsgpack.unpackb(base64.b64decode(match.group(1)))
+        dropped = command["type"] == "set_animation" or command["path"].startswith("/meshcat/wbcvfi")
+        return '""' if dropped else match.group(0)
+
+    head, sep, rest = html.partition("var wbcvfi_commands = [")
+    block, end, tail = rest.partition("];")
+    block = re.sub(r'"([A-Za-z0-9+/=]+)"', keep, block)
+    return head + sep + block + end + tail.replace("for (const c of wbcvfi_commands) {",
+                                                   "for (const c of wbcvfi_commands.filter(Boolean)) {")
+
+
+def distinct_colors(image: np.ndarray) -> int:
+    return len(np.unique((image * 255).astype(np.uint8).reshape(-1, 3), axis=0))
+
+
+def color_mask(image: np.ndarray, hex_color: str, tol: float = 0.22) -> np.ndarray:
+    """Pixels whose hue is close to ``hex_color`` (the shaded robot tint; brightness ignored)."""
+    target = np.array([int(hex_color[i:i + 2], 16) for i in (1, 3, 5)]) / 255.0
+    norm = lambda x: x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-6)  # noqa: E731
+    chroma = image - image.mean(axis=-1, keepdims=True)
+    wanted = target - target.mean()
+    return (np.sum(norm(chroma) * norm(wanted), axis=-1) > 1 - tol) & (np.linalg.norm(chroma, axis=-1) > 0.08)
+
+
+@pytest.fixture(scope="module")
+def pages(tmp_path_factory):
+    robot = load_robot("ur5")
+    t = np.linspace(0.0, 2.0, 201)
+    wave = np.sin(np.pi * t)[:, None] * np.array([1.2, -0.6, 0.9, 0.5, 0.8, 0.0])
+    trajs = {"no_vfi": (t, robot.q0 + wave), "sovfi": (t, robot.q0 - wave)}
+    obstacles = [{"name": "ball", "type": "sphere", "size": 0.07, "color": [0.55, 0.2, 0.7],
+                  "trajectory": {"t": t, "pose": np.c_[0.35 + 0 * t, 0.2 - 0.1 * t, 0.6 + 0 * t]}}]
+    folder = tmp_path_factory.mktemp("browser")
+    info = write_replay_html(folder / "replay.html", robot, trajs, obstacles=obstacles, loop=False)
+    (folder / "blank.html").write_text(without_scene(info.path.read_text(encoding="utf-8")), encoding="utf-8")
+    return folder, info
+
+
+def test_replay_renders_the_robots(pages):
+    folder, info = pages
+    blank = screenshot((folder / "blank.html").as_uri(), folder / "blank.png")
+    shot = screenshot(info.path.as_uri(), folder / "replay.png")
+    assert blank.shape == shot.shape == (SIZE[1], SIZE[0], 3)
+    assert distinct_colors(blank) > 30, "blank viewer page is uniform: WebGL did not render in Chromium"
+    changed = np.abs(shot - blank).max(axis=-1) > CHANGED
+    assert changed.mean() > 0.02, f"only {changed.mean():.2%} of the pixels show the scene"
+    assert distinct_colors(shot) > distinct_colors(blank) + 300
+    half = SIZE[0] // 2
+    for i, side in enumerate((slice(0, half), slice(half, None))):  # case 0 left, case 1 right
+        mine = (color_mask(shot, CASE_COLORS[i]) & changed)[:, side].sum()
+        other = (color_mask(shot, CASE_COLORS[1 - i]) & changed)[:, side].sum()
+        assert mine > 1500 and mine > 5 * other, f"case {i}: {mine} own-colour vs {other} other-colour pixels"
+
+
+def test_replay_animation_moves(pages):
+    folder, info = pages
+    early = screenshot(info.path.as_uri() + "?t=0.5", folder / "early.png")  # the page pauses at ?t=
+    late = screenshot(info.path.as_uri() + "?t=1.5", folder / "late.png")
+    moved = np.abs(early - late).max(axis=-1) > CHANGED
+    assert moved.mean() > 0.005, f"animation frames look the same ({moved.mean():.3%} pixels differ)"
+    again = screenshot(info.path.as_uri() + "?t=0.5", folder / "again.png")
+    assert (np.abs(early - again).max(axis=-1) > CHANGED).mean() < 0.001  # seeking is deterministic
+
+
+def test_live_viewer_renders_in_chromium(tmp_path):
+    from wbcvfi.viz.live import LiveSession, MeshcatServerError
+
+    robot = load_robot("ur5")
+    try:
+        session = LiveSession(robot, cases=["live"], geometry="collision", quiet=True, timeout=30)
+    except MeshcatServerError as exc:
+        pytest.skip(f"meshcat-server could not start here: {exc}")
+    with session:
+        session.display(robot.q0 + 0.3, force=True)
+        shot = screenshot(session.url, tmp_path / "live.png")
+    robot_pixels = color_mask(shot, CASE_COLORS[0]).sum()
+    assert robot_pixels > 3000, f"the live viewer shows only {robot_pixels} robot-coloured pixels"
