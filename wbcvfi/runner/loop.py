@@ -40,6 +40,8 @@ class CaseResult:
     row_units: dict[str, str]
     row_bounds: dict[str, float]
     collisions: list[tuple[float, str, str]] = field(default_factory=list)
+    groups: dict[str, list[str]] = field(default_factory=dict)  # constraint name -> its row names
+    mode: str = "velocity"
 
 
 def _controller(cfg: dict[str, Any], scene: Scene) -> tuple[Any, str]:
@@ -61,13 +63,29 @@ def _controller(cfg: dict[str, Any], scene: Scene) -> tuple[Any, str]:
     return TorqueController(inner, dyn), "torque"
 
 
-def _progress(case: str, k: int, n: int, t0: float, stream: Any) -> None:
-    if stream is None:
-        return
-    el = time.perf_counter() - t0
-    eta = el / max(k, 1) * (n - k)
-    stream.write(f"\r  [{case}] step {k}/{n} ({100.0 * k / n:5.1f} %), {el:5.1f} s elapsed, ~{eta:4.1f} s left ")
-    stream.flush()
+class _Progress:
+    """One status line per case: rewritten in place on a terminal, a line every ~2 s otherwise."""
+
+    def __init__(self, case: str, steps: int, stream: Any) -> None:
+        self.case, self.steps, self.stream = case, steps, stream
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.t0 = self.last = time.perf_counter()
+
+    def update(self, k: int, *, final: bool = False) -> None:
+        if self.stream is None:
+            return
+        now = time.perf_counter()
+        if not final and now - self.last < (0.2 if self.tty else 2.0):
+            return
+        self.last = now
+        el = now - self.t0
+        left = el / max(k, 1) * (self.steps - k)
+        text = f"  [{self.case}] step {k}/{self.steps} ({100.0 * k / max(self.steps, 1):5.1f} %), {el:5.1f} s elapsed"
+        text += f", ~{left:4.1f} s left" if not final else ", done"
+        self.stream.write(("\r" + text + " ") if self.tty else text + "\n")
+        if final and self.tty:
+            self.stream.write("\n")
+        self.stream.flush()
 
 
 def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callable[..., None] | None = None) -> CaseResult:
@@ -87,12 +105,12 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                                self_collision=coll["self"])
     rec = Recorder()
     relaxed: dict[str, int] = {}
+    groups: dict[str, list[str]] = {}
     collisions: list[tuple[float, str, str]] = []
     units: dict[str, str] = {}
     bounds: dict[str, float] = {}
     step_us = np.zeros(steps)
-    t_start = time.perf_counter()
-    every = max(1, steps // 50)
+    bar = _Progress(cfg["case"], steps, progress)
     for k in range(steps):
         s = plant.state
         t = s.t
@@ -113,10 +131,13 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             relaxed[nm] = relaxed.get(nm, 0) + 1
         step_us[k] = (time.perf_counter() - tic) * 1e6
         mons = [c.monitor(terms, s.q) for c, terms in zip(scene.constraints, all_terms)]
+        if k == 0:
+            groups = {c.name: list(mon.names) for c, mon in zip(scene.constraints, mons)}
         rowvals = {}
         for mon in mons:
             for i, nm in enumerate(mon.names):
                 rowvals[f"row:{nm}"] = mon.value[i]
+                rowvals[f"dist:{nm}"] = mon.distance[i]
                 rowvals[f"viol:{nm}"] = mon.violation[i]
                 units[nm] = mon.unit
                 bounds[nm] = float(mon.bound[i])
@@ -124,20 +145,20 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
         for h in hits:
             collisions.append((t, h.geom1, h.geom2))
         acc = ctrl.last_acceleration if mode == "torque" else (u - s.v) / dt
-        rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=task.e, collided=float(bool(hits)), **rowvals)
+        obs = {f"obstacles/{n}": o.position(t)[0] for n, (o, spec) in scene.obstacles.items()
+               if spec.get("shape") and hasattr(o, "position")}
+        rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=task.e, collided=float(bool(hits)), **rowvals, **obs)
         if on_step is not None:
             on_step(t, s.q, scene)
         plant.step(u)
-        if k % every == 0:
-            _progress(cfg["case"], k, steps, t_start, progress)
-    _progress(cfg["case"], steps, steps, t_start, progress)
-    if progress is not None:
-        progress.write("\n")
+        bar.update(k + 1)
+    bar.update(steps, final=True)
     sig = rec.arrays()
     names = list(units)
     metrics = _metrics(sig, names, step_us, dt)
     metrics["relaxed_steps"] = relaxed
-    return CaseResult(cfg["case"], cfg["label"], sig, metrics, names, units, bounds, collisions)
+    return CaseResult(cfg["case"], cfg["label"], sig, metrics, names, units, bounds, collisions,
+                      groups, mode)
 
 
 def _box(c: dict[str, Any], robot: Any, s: Any, task: Any, mode: str) -> tuple[Any, Any]:
@@ -169,7 +190,7 @@ def _metrics(sig: dict[str, np.ndarray], names: list[str], step_us: np.ndarray, 
         "steps": int(u.shape[0]),
         "collided": bool(sig["collided"].any()),
         "first_collision_time": float(sig["t"][np.argmax(sig["collided"] > 0)]) if sig["collided"].any() else None,
-        "min_distance": {nm: float(sig[f"row:{nm}"].min()) for nm in names},
+        "min_distance": {nm: float(sig[f"dist:{nm}"].min()) for nm in names},
         "max_violation": {nm: float(sig[f"viol:{nm}"].max()) for nm in names},
         "task_error_final": float(np.linalg.norm(sig["e"][-1])),
         "control_effort": float(np.linalg.norm(u, axis=1).sum() * dt),

@@ -87,6 +87,8 @@ def write_outputs(cfg: dict[str, Any], expanded: dict[str, dict[str, Any]], resu
         "rows": {nm: {"unit": u, "bound": results[next(iter(results))].row_bounds.get(nm)}
                  for nm, u in next(iter(results.values())).row_units.items()} if results else {},
         "enforced": {name: expanded[name]["enforced"] for name in results},
+        "obstacles": _obstacle_specs(cfg),
+        "dt": cfg["time"]["dt"],
     }
     Recorder.save_npz(str(out_dir / "timeseries.npz"), {name: r.signals for name, r in results.items()})
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
@@ -96,7 +98,7 @@ def write_outputs(cfg: dict[str, Any], expanded: dict[str, dict[str, Any]], resu
         metrics["figures"] = [str(p.name) for p in experiment_figures(cfg, results, out_dir)]
     (out_dir / "summary.md").write_text(_summary(metrics))
     if replay:
-        _replay(cfg, expanded, results, out_dir)
+        _replay(cfg, out_dir)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics
 
@@ -118,24 +120,25 @@ def _summary(metrics: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _replay(cfg: dict[str, Any], expanded: dict[str, dict[str, Any]], results: dict[str, CaseResult], out_dir: Path) -> None:
-    from wbcvfi.robots import load_robot
-    from wbcvfi.viz.replay import write_replay_html
-
-    robot = load_robot(cfg["robot"])
-    trajectories = {name: (r.signals["t"], r.signals["q"]) for name, r in results.items()}
-    obstacles = []
-    t = next(iter(results.values())).signals["t"]
+def _obstacle_specs(cfg: dict[str, Any]) -> list[dict[str, Any]]:
+    """Drawing specs (wbcvfi.viz.meshcat_scene) of the obstacles with a shape; moving ones are in the npz."""
+    specs = []
     for name, spec in (cfg.get("obstacles") or {}).items():
         shape = spec.get("shape")
         if not shape:
             continue
-        from wbcvfi.runner.scene import _obstacle
-
-        obs = _obstacle(name, spec)
+        d: dict[str, Any] = {"name": name, "type": shape["type"]}
+        if shape["type"] == "sphere":
+            d["radius"] = shape["radius"]
+        elif shape["type"] == "box":
+            d["size"] = shape["size"]
         if spec["motion"]["type"] == "static":
-            pos = np.tile(np.asarray(spec["motion"]["position"], float), (len(t), 1))
-        else:
-            pos = np.stack([obs.position(tt)[0] for tt in t])
-        obstacles.append({"name": name, **shape, "t": t, "positions": pos})
-    write_replay_html(out_dir / "replay.html", robot, trajectories, obstacles=obstacles)
+            d["position"] = spec["motion"]["position"]
+        specs.append(d)
+    return specs
+
+
+def _replay(cfg: dict[str, Any], out_dir: Path) -> None:
+    from wbcvfi.viz.replay import write_run_replay
+
+    write_run_replay(out_dir, title=cfg["experiment"])

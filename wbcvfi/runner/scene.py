@@ -40,13 +40,21 @@ __all__ = ["Scene", "Constraint", "Monitor", "build_scene", "environment_shapes"
 
 @dataclass
 class Monitor:
-    """Physical values of a constraint's rows: ``value`` (k,), ``bound`` (k,), ``violation`` (k,), ``unit``."""
+    """Physical values of a constraint's rows (k,): ``value`` (what is plotted: a distance [m], the tilt
+    angle [rad], a joint's clearance to its nearest limit [rad]), its ``bound``, the ``violation`` (how far
+    past the bound, >= 0) and the ``distance`` reported as min_distance: the distance itself for distance
+    rows, the angular clearance phi_safe - phi for cones, the clearance to the nearest limit for joints."""
 
     names: list[str]
     value: np.ndarray
     bound: np.ndarray
     violation: np.ndarray
     unit: str
+    distance: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.distance is None:
+            self.distance = self.value
 
 
 @dataclass
@@ -186,7 +194,7 @@ def _tilt_constraint(name: str, c: dict[str, Any], kin: Kinematics) -> Constrain
     def monitor(terms: DistanceTerms, q: np.ndarray) -> Monitor:
         f = (2.0 - 2.0 * np.cos(phi_safe)) - terms.d  # f = 2 - 2 cos(phi) (4.29)
         phi = np.arccos(np.clip(1.0 - f / 2.0, -1.0, 1.0))
-        return Monitor([name], phi, np.array([phi_safe]), np.maximum(0.0, phi - phi_safe), "rad")
+        return Monitor([name], phi, np.array([phi_safe]), np.maximum(0.0, phi - phi_safe), "rad", phi_safe - phi)
 
     return Constraint(name, "tilt_cone", c, evaluate, monitor, 0.0, "outside")
 
