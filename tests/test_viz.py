@@ -169,7 +169,10 @@ def test_env_object_specs():
     np.testing.assert_allclose(moving.pose_at(0.5)[:3, 3], 0)  # sample and hold
     np.testing.assert_allclose(moving.pose_at(5.0)[:3, 3], [1, 0, 0])
     assert env_object({"type": "box", "size": 0.2}).size.tolist() == [0.2] * 3
-    for bad in ({"type": "torus"}, {"type": "box", "size": [1, 2]}, {"pose": [1, 2]}):
+    flat = env_object({"name": "o", "type": "sphere", "radius": 0.1, "t": [0, 1], "positions": [[0, 0, 0], [1, 0, 0]]})
+    assert flat.size.tolist() == [0.1] and flat.poses.shape == (2, 4, 4)  # the runner's flat form
+    for bad in ({"type": "torus"}, {"type": "box", "size": [1, 2]}, {"pose": [1, 2]}, {"pose": np.zeros((5, 3))},
+                {"trajectory": {"pose": [[0, 0, 0]]}}, {"t": [0, 1], "positions": [[0, 0, 0]]}):
         with pytest.raises(ConfigError):
             env_object(bad)
 
@@ -236,6 +239,11 @@ def test_live_session_serves_the_viewer_and_accepts_display(ur5, live):
     np.testing.assert_allclose(_transform(commands, f"/{CASES[1]}/robot/{joint}"), data.oMi[4].homogeneous,
                                atol=1e-9)
     np.testing.assert_allclose(_transform(commands, f"/{CASES[0]}/env/ball")[:3, 3], [0.3, 0.2, 0.9])
+    live.set_obstacle("wall", {"type": "box", "size": [0.05, 1.0, 1.0]}, [1.0, 0.0, 0.5])
+    live.set_obstacle("wall", {"type": "box", "size": [0.05, 1.0, 1.0]}, [1.2, 0.0, 0.5], case=CASES[0])
+    commands = _commands_of_server_html(live.static_html())
+    np.testing.assert_allclose(_transform(commands, f"/{CASES[0]}/env/wall")[:3, 3], [1.2, 0.0, 0.5])
+    np.testing.assert_allclose(_transform(commands, f"/{CASES[1]}/env/wall")[:3, 3], [1.0, 0.0, 0.5])
     with pytest.raises(UnknownNameError):
         live.display(q, "nope")
     with pytest.raises(UnknownNameError):
@@ -245,7 +253,8 @@ def test_live_session_serves_the_viewer_and_accepts_display(ur5, live):
 def test_second_session_connects_to_running_server(ur5, live):
     from wbcvfi.viz.live import LiveSession
 
-    with LiveSession(ur5, cases=["other"], zmq_url=live.zmq_url, geometry="collision", quiet=True) as other:
+    with LiveSession(ur5, cases=["other"], zmq_url=live.zmq_url, geometry="collision", quiet=True,
+                     clear=False) as other:
         assert not other.started_server and other.url == live.url
         assert other.display(ur5.q0, force=True)
     assert live.server_process.poll() is None  # closing a client leaves the server running

@@ -14,7 +14,11 @@ Cases are coloured by position with :data:`CASE_COLORS` everywhere (plots and 3D
 from __future__ import annotations
 
 import importlib
+import warnings
 from typing import Any
+
+# meshcat 0.3.2 imports zmq.eventloop.ioloop, deprecated since pyzmq 17 (harmless, not ours to fix)
+warnings.filterwarnings("ignore", message="zmq.eventloop.ioloop is deprecated", category=DeprecationWarning)
 
 #: Case colours shared by figures and 3D scenes (matplotlib's "tab10" cycle), by case order.
 CASE_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",

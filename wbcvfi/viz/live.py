@@ -24,14 +24,13 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import meshcat
 import numpy as np
 import zmq
-from meshcat.visualizer import ViewerWindow
 
 from wbcvfi.errors import UnknownNameError, WbcvfiError
 from wbcvfi.robots import Robot
-from wbcvfi.viz.meshcat_scene import GeometryKind, Layout, build_scene, env_objects, pose_matrix
+from wbcvfi.viz.meshcat_scene import (SCENE_ROOT, GeometryKind, Layout, add_env_object, build_scene, env_object,
+                                      env_objects, meshcat, pose_matrix)
 from wbcvfi.viz.replay import load_run
 
 #: How long a ZMQ request to the server may take before it counts as dead (ms).
@@ -90,10 +89,13 @@ def stop_process(proc: subprocess.Popen[bytes], timeout: float = 5.0) -> None:
             proc.wait(timeout)
 
 
-class _Window(ViewerWindow):
+class _Window(meshcat.visualizer.ViewerWindow):
     """meshcat's window whose ZMQ requests time out instead of hanging on a dead server."""
 
     def connect_zmq(self) -> None:
+        old = getattr(self, "zmq_socket", None)
+        if old is not None:  # meshcat reconnects once after asking the URL; do not leak sockets
+            old.close(linger=0)
         super().connect_zmq()
         self.zmq_socket.setsockopt(zmq.RCVTIMEO, REQUEST_TIMEOUT_MS)
         self.zmq_socket.setsockopt(zmq.LINGER, 0)
@@ -110,6 +112,7 @@ class LiveSession:
         zmq_url: connect to this running server instead of starting one.
         geometry, layout, spacing: as in :func:`wbcvfi.viz.replay.write_replay_html`.
         max_fps: :meth:`display` drops updates that come faster than this (per case).
+        clear: first delete what earlier sessions drew on the server (``/meshcat/wbcvfi``).
         timeout: seconds to wait for a started server.
         quiet: do not print the viewer URL.
     """
@@ -117,7 +120,7 @@ class LiveSession:
     def __init__(self, robot: Robot, *, cases: Sequence[str] = ("robot",),
                  obstacles: Sequence[Any] | Mapping[str, Sequence[Any]] | None = None, zmq_url: str | None = None,
                  geometry: GeometryKind = "visual", layout: Layout = "side_by_side", spacing: float | None = None,
-                 max_fps: float = 30.0, timeout: float = 20.0, quiet: bool = False) -> None:
+                 max_fps: float = 30.0, clear: bool = True, timeout: float = 20.0, quiet: bool = False) -> None:
         self.robot = robot
         self.max_fps = float(max_fps)
         self._proc: subprocess.Popen[bytes] | None = None
@@ -129,6 +132,8 @@ class LiveSession:
             with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
                 self.vis = meshcat.Visualizer(window=_Window(zmq_url, False, []))
             self.url: str = self.vis.url()
+            if clear:
+                self._call(self.vis[SCENE_ROOT].delete)
             self.scene = self._call(build_scene, self.vis, robot, list(cases), obstacles=obstacles,
                                     geometry=geometry, layout=layout, spacing=spacing)
         except BaseException:
@@ -190,6 +195,27 @@ class LiveSession:
         T = pose_matrix(pose)
         for c in targets:
             self._call(c.vis["env"][name].set_transform, T)
+
+    def set_obstacle(self, name: str, shape: Mapping[str, Any], pose: Any = None, case: str | None = None) -> None:
+        """Draw environment object ``name`` (spec ``shape`` at ``pose``) or move it if already drawn.
+
+        ``shape``: an environment-object spec without name (e.g. ``{"type": "sphere", "radius": 0.1}``);
+        it is (re)drawn only when it changes, so calling this every frame is cheap.
+        ``case=None``: in every case.
+        """
+        spec = {**shape, "name": name}
+        if pose is not None:
+            spec.pop("trajectory", None)
+            spec["pose"] = pose
+        obj = env_object(spec)
+        for c in list(self.cases.values()) if case is None else [self._case(case)]:
+            old = c.env.get(obj.name)
+            if (old is not None and old.kind == obj.kind and np.array_equal(old.size, obj.size)
+                    and np.array_equal(old.color, obj.color)):
+                self._call(c.vis["env"][obj.name].set_transform, obj.pose)
+            else:
+                self._call(add_env_object, c.vis["env"], obj)
+            c.env[obj.name] = obj
 
     def wait_for_browser(self, timeout: float | None = None) -> bool:
         """Block until a browser shows the scene (``timeout`` s, None = forever); True if one did."""

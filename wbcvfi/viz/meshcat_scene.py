@@ -17,7 +17,10 @@ Environment objects are plain dicts (see :func:`env_object`)::
 
     {"name": "obstacle", "type": "sphere", "size": 0.05, "pose": [x, y, z],
      "trajectory": {"t": (T,), "pose": (T, 3 | 7 | 8) or (T, 4, 4)},   # optional
-     "color": [r, g, b] or [r, g, b, a]}                                  # optional
+     "color": [r, g, b] or [r, g, b, a], "opacity": 0.5}                  # optional
+
+Tolerated too: ``"radius"`` for a sphere's size, ``"kind"`` for ``"type"``, ``"position"``
+for ``"pose"``, and a flat trajectory ``{"t": (T,), "positions" | "poses": ...}``.
 
 Poses may be a position (3,), ``[x, y, z, qx, qy, qz, qw]`` (Pinocchio XYZQUAT), a unit dual
 quaternion (8,) (the thesis convention, :mod:`wbcvfi.dq`) or a 4x4 homogeneous matrix.
@@ -28,6 +31,7 @@ or given by ``"normal"`` and ``"offset"`` d = <p, n> as a DQ plane n + eps d).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -39,7 +43,7 @@ import pinocchio as pin
 import umsgpack
 
 from wbcvfi import dq
-from wbcvfi.errors import ConfigError
+from wbcvfi.errors import ConfigError, check_shape
 from wbcvfi.robots import Robot
 from wbcvfi.viz import case_color
 
@@ -96,23 +100,6 @@ class IndexedMesh(mg.Geometry):
                                         "array": umsgpack.Ext(_EXT_FLOAT32, self.vertices.tobytes())}},
             "index": {"itemSize": 1, "type": index_type, "normalized": False,
                       "array": umsgpack.Ext(index_code, self.faces.tobytes())}}}
-
-    @property
-    def nbytes(self) -> int:
-        """Raw size of the vertex and index buffers (bytes)."""
-        return int(self.vertices.nbytes + self.faces.nbytes)
-
-
-class PlaneGeometry(mg.Geometry):
-    """three.js ``PlaneGeometry`` (in the local xy plane, facing +z)."""
-
-    def __init__(self, width: float, height: float) -> None:
-        super().__init__()
-        self.width, self.height = float(width), float(height)
-
-    def lower(self, object_data: Any) -> dict[str, Any]:
-        """three.js JSON of the geometry."""
-        return {"uuid": self.uuid, "type": "PlaneGeometry", "width": self.width, "height": self.height}
 
 
 def geometry_model(robot: Robot, geometry: GeometryKind) -> pin.GeometryModel:
@@ -190,6 +177,7 @@ class RobotNode:
         for obj in self.geometry_model.geometryObjects:
             geom = meshcat_geometry(obj)
             if geom is None:
+                warnings.warn(f"{obj.name}: geometry {type(obj.geometry).__name__} is not drawn", stacklevel=2)
                 continue
             rgba = np.array(obj.meshColor, dtype=float)
             if self.color is not None:
@@ -200,7 +188,9 @@ class RobotNode:
 
     def joint_poses(self, q: np.ndarray) -> np.ndarray:
         """World poses (in the case frame) of the joint nodes at ``q``, shape (n_joints, 4, 4)."""
-        pin.forwardKinematics(self.robot.model, self._data, np.asarray(q, dtype=float))
+        q = np.asarray(q, dtype=float)
+        check_shape("q", q, (self.robot.nq,))
+        pin.forwardKinematics(self.robot.model, self._data, q)
         return np.array([self._data.oMi[j].homogeneous for j in self.joint_ids])
 
     def display(self, q: np.ndarray) -> None:
@@ -292,19 +282,35 @@ def env_object(spec: Mapping[str, Any] | EnvObject, index: int = 0) -> EnvObject
         color[:len(c)] = c
     if "opacity" in spec:
         color[3] = float(spec["opacity"])
-    if kind == "plane" and "normal" in spec and "pose" not in spec:
-        pose = _plane_pose(np.asarray(spec["normal"], dtype=float), float(spec.get("offset", 0.0)))
+    obj = EnvObject(name, kind, size, color, np.eye(4))  # type: ignore[arg-type]
+    trajectory = _trajectory(spec, f"{kind} {name!r}")
+    if trajectory is not None:
+        obj.times, obj.poses = trajectory
+        obj.pose = obj.poses[0]
+    elif kind == "plane" and "normal" in spec and "pose" not in spec:
+        obj.pose = _plane_pose(np.asarray(spec["normal"], dtype=float), float(spec.get("offset", 0.0)))
     else:
-        pose = pose_matrix(spec.get("pose", spec.get("position", np.zeros(3))))
-    obj = EnvObject(name, kind, size, color, pose)  # type: ignore[arg-type]
-    traj = spec.get("trajectory")
-    if traj is not None:
-        poses = pose_matrix(traj.get("pose", traj.get("position")))
-        times = np.asarray(traj["t"], dtype=float).reshape(-1)
-        if len(times) != len(poses):
-            raise ConfigError(f"{kind} {name!r}: trajectory has {len(times)} times but {len(poses)} poses")
-        obj.times, obj.poses, obj.pose = times, poses, poses[0]
+        obj.pose = pose_matrix(spec.get("pose", spec.get("position", np.zeros(3))))
+        if obj.pose.shape != (4, 4):
+            raise ConfigError(f"{kind} {name!r}: a static pose must be a single pose, got shape {obj.pose.shape}")
     return obj
+
+
+def _trajectory(spec: Mapping[str, Any], label: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """(times (T,), poses (T, 4, 4)) from ``spec["trajectory"]`` or top-level ``"t"`` + poses."""
+    traj = spec.get("trajectory")
+    if traj is None and "t" in spec:
+        traj = spec  # tolerated flat form: {"t": (T,), "positions" | "poses" | "pose" | "position": ...}
+    if traj is None:
+        return None
+    key = next((k for k in ("pose", "poses", "position", "positions") if k in traj), None)
+    if "t" not in traj or key is None:
+        raise ConfigError(f"{label}: a trajectory needs 't' and 'pose' (or 'position')")
+    times = np.asarray(traj["t"], dtype=float).reshape(-1)
+    poses = pose_matrix(traj[key]).reshape(-1, 4, 4)
+    if len(times) != len(poses) or len(times) == 0:
+        raise ConfigError(f"{label}: trajectory has {len(times)} times but {len(poses)} poses")
+    return times, poses
 
 
 def _plane_pose(normal: np.ndarray, offset: float) -> np.ndarray:
@@ -333,7 +339,7 @@ def add_env_object(vis: meshcat.Visualizer, obj: EnvObject) -> None:
 # --------------------------------------------------------------------------- labels, camera
 def add_label(vis: meshcat.Visualizer, text: str, position: Sequence[float], *, facing: Sequence[float] = (1, 0, 0),
               width: float = 0.6) -> None:
-    """A text label (canvas texture on a vertical plane) at ``position``, facing ``facing``."""
+    """A text label (canvas texture on a thin vertical panel) at ``position``, facing ``facing``."""
     texture = mg.GenericTexture({"type": "_text", "text": str(text), "font_size": 48, "font_face": "sans-serif"})
     material = mg.MeshBasicMaterial(map=texture, transparent=True, side=2)
     c = np.array([facing[0], facing[1], 0.0])
@@ -341,7 +347,7 @@ def add_label(vis: meshcat.Visualizer, text: str, position: Sequence[float], *, 
     T = np.eye(4)
     T[:3, :3] = np.column_stack([[-c[1], c[0], 0.0], [0, 0, 1.0], c])
     T[:3, 3] = position
-    vis.set_object(PlaneGeometry(width, width), material)
+    vis.set_object(mg.Box([width, width, 1e-4]), material)
     vis.set_transform(T)
 
 
