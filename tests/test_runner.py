@@ -1,0 +1,141 @@
+"""Experiment runner: configuration errors name file, key path and choices; a short run writes the
+output contract of DESIGN.md; the physics of the outcomes is checked against independent
+quantities (Pinocchio frame placements for the monitored distances, the obstacle's closed-form path)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yaml
+
+from wbcvfi.cli import main
+from wbcvfi.errors import ConfigError, UnknownNameError
+from wbcvfi.robots import load_robot
+from wbcvfi.runner import expand_cases, load_experiment, run_case, run_experiment
+
+ROOT = Path(__file__).resolve().parents[1]
+EXPERIMENTS = sorted((ROOT / "experiments").glob("*.yaml"))
+
+
+def _write(tmp_path: Path, cfg: dict, name: str = "exp.yaml") -> Path:
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return p
+
+
+def _short(path: Path, duration: float, tmp_path: Path) -> Path:
+    cfg = yaml.safe_load(path.read_text())
+    cfg["time"]["duration"] = duration
+    return _write(tmp_path, cfg, path.name)
+
+
+@pytest.mark.parametrize("path", EXPERIMENTS, ids=[p.stem for p in EXPERIMENTS])
+def test_shipped_experiments_validate(path):
+    cfg = load_experiment(path)
+    cases = expand_cases(cfg, file=str(path))
+    assert cases and all(c["enforced"] is not None for c in cases.values())
+
+
+def test_config_errors_name_file_key_and_choices(tmp_path):
+    base = yaml.safe_load((ROOT / "experiments" / "sovfi_dynamic_obstacle.yaml").read_text())
+    bad = dict(base, controler={"type": "torque"})
+    with pytest.raises(ConfigError) as err:
+        load_experiment(_write(tmp_path, bad))
+    assert "exp.yaml" in str(err.value) and "controler" in str(err.value) and "valid keys" in str(err.value)
+
+    bad = json.loads(json.dumps(base))
+    bad["controller"]["type"] = "magic"
+    with pytest.raises(ConfigError, match=r"controller\.type.*valid choices: torque, velocity"):
+        load_experiment(_write(tmp_path, bad))
+
+    bad = json.loads(json.dumps(base))
+    bad["constraints"]["ee_ball"]["d_safe"] = "far"
+    with pytest.raises(ConfigError, match=r"constraints\.ee_ball\.d_safe: expected a number"):
+        load_experiment(_write(tmp_path, bad))
+
+    bad = json.loads(json.dumps(base))
+    del bad["task"]["target"]
+    with pytest.raises(ConfigError, match=r"task\.target: missing required key"):
+        load_experiment(_write(tmp_path, bad))
+
+    bad = json.loads(json.dumps(base))
+    bad["cases"]["sovfi"] = {"set": {"constraints.ee_ball.gain": 3}}
+    with pytest.raises(ConfigError, match=r"cases\.sovfi.*unknown key 'gain'"):
+        expand_cases(load_experiment(_write(tmp_path, bad)))
+
+    bad = json.loads(json.dumps(base))
+    bad["cases"]["sovfi"] = {"constraints": ["ee_bal"]}
+    with pytest.raises(ConfigError, match="ee_bal.*valid choices"):
+        expand_cases(load_experiment(_write(tmp_path, bad)))
+
+
+def test_unknown_frame_and_obstacle_are_named(tmp_path):
+    base = yaml.safe_load((ROOT / "experiments" / "sovfi_dynamic_obstacle.yaml").read_text())
+    bad = json.loads(json.dumps(base))
+    bad["task"]["frame"] = "tool9"
+    case = next(iter(expand_cases(load_experiment(_write(tmp_path, bad))).values()))
+    with pytest.raises(UnknownNameError, match="tool9.*tool0"):
+        run_case(case, progress=None)
+    bad = json.loads(json.dumps(base))
+    bad["constraints"]["ee_ball"]["obstacle"] = "balloon"
+    case = next(iter(expand_cases(load_experiment(_write(tmp_path, bad))).values()))
+    with pytest.raises(UnknownNameError, match="balloon.*ball"):
+        run_case(case, progress=None)
+
+
+def test_cli_reports_config_errors_without_traceback(tmp_path, capsys):
+    p = _write(tmp_path, {"experiment": "x"})
+    assert main(["run", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "missing required key" in err and "Traceback" not in err
+
+
+def test_short_run_writes_the_output_contract(tmp_path):
+    path = _short(ROOT / "experiments" / "sovfi_dynamic_obstacle.yaml", 0.1, tmp_path)
+    out = tmp_path / "run"
+    metrics = run_experiment(path, out=out, progress=None)
+    for f in ("metrics.json", "timeseries.npz", "replay.html", "distances.png", "task.png", "summary.md"):
+        assert (out / f).is_file(), f
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["experiment"] == "sovfi_dynamic_obstacle"
+    assert list(m["cases"]) == ["no_vfi", "static_assumption", "sovfi"]
+    for case in m["cases"].values():
+        assert case["steps"] == 50
+        assert isinstance(case["collided"], bool)
+        assert set(case["min_distance"]) == set(case["max_violation"]) and "ee_ball" in case["min_distance"]
+        assert all(v >= 0 for v in case["max_violation"].values())
+        assert {"median", "p90"} <= set(case["step_time_us"])
+        assert case["task_error_final"] >= 0 and case["control_effort"] > 0
+    assert m == json.loads(json.dumps(metrics))  # what is returned is what is written
+
+    # the monitored distance is the real one: recompute it from Pinocchio placements and the path
+    z = np.load(out / "timeseries.npz")
+    ur5 = load_robot("ur5")
+    d = ur5.model.createData()
+    fid = ur5.model.getFrameId("tool0")
+    t, q = z["sovfi/t"], z["sovfi/q"]
+    for k in (0, len(t) // 2, len(t) - 1):
+        pin.framesForwardKinematics(ur5.model, d, q[k])
+        s = 0.2 * np.sin(0.6 * t[k]) ** 2 + 0.1 * t[k]
+        ball = np.array([0.23, 0.24, 0.8 - s])
+        assert np.isclose(z["sovfi/row:ee_ball"][k], np.linalg.norm(d.oMf[fid].translation - ball), atol=1e-9)
+    # metrics agree with the logged time series
+    assert np.isclose(m["cases"]["sovfi"]["min_distance"]["ee_ball"], z["sovfi/row:ee_ball"].min())
+    effort = np.linalg.norm(z["sovfi/u"], axis=1).sum() * 0.002
+    assert np.isclose(m["cases"]["sovfi"]["control_effort"], effort)
+
+
+def test_velocity_run_case_selection(tmp_path):
+    path = _short(ROOT / "experiments" / "cup_on_table_velocity.yaml", 0.2, tmp_path)
+    metrics = run_experiment(path, out=tmp_path / "cup", cases=["cqp"], figures=False, replay=False, progress=None)
+    assert list(metrics["cases"]) == ["cqp"]
+    rows = metrics["cases"]["cqp"]["max_violation"]
+    for name in ["tilt", "plane_1", "plane_2", "plane_3", "plane_4", "torso_arm"]:
+        assert name in rows
+    assert sum(k.startswith("joint_limit_") for k in rows) == 9
+    with pytest.raises(UnknownNameError, match="cqp"):
+        run_experiment(path, out=tmp_path / "cup", cases=["cpq"], progress=None)
