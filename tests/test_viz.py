@@ -282,6 +282,16 @@ def test_view_run_replays_at_real_time_speed(ur5, live, tmp_path):
         view_run(run, cases=["nope"], session=live)
 
 
+def test_live_session_reports_a_missing_server():
+    from wbcvfi.viz.live import LiveSession, MeshcatServerError
+
+    with socket.socket() as sock:  # a free port nobody serves
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    with pytest.raises(MeshcatServerError, match="no meshcat server"):
+        LiveSession(load_robot("chain", n=3), zmq_url=f"tcp://127.0.0.1:{port}", request_timeout=0.3, quiet=True)
+
+
 def test_live_session_close_stops_its_server(ur5):
     from wbcvfi.viz.live import LiveSession, MeshcatServerError
 
@@ -294,6 +304,8 @@ def test_live_session_close_stops_its_server(ur5):
     session.close()
     session.close()  # idempotent
     assert proc.poll() is not None
+    with pytest.raises(MeshcatServerError, match="closed"):
+        session.display(np.zeros(3), force=True)
     time.sleep(0.2)
     with pytest.raises(OSError):
         socket.create_connection(("127.0.0.1", port), timeout=2).close()

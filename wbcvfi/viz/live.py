@@ -33,8 +33,8 @@ from wbcvfi.viz.meshcat_scene import (SCENE_ROOT, GeometryKind, Layout, add_env_
                                       env_objects, meshcat, pose_matrix)
 from wbcvfi.viz.replay import load_run
 
-#: How long a ZMQ request to the server may take before it counts as dead (ms).
-REQUEST_TIMEOUT_MS = 10_000
+#: How long a ZMQ request to the server may take before it counts as dead (s).
+REQUEST_TIMEOUT = 10.0
 
 
 class MeshcatServerError(WbcvfiError, RuntimeError):
@@ -92,12 +92,17 @@ def stop_process(proc: subprocess.Popen[bytes], timeout: float = 5.0) -> None:
 class _Window(meshcat.visualizer.ViewerWindow):
     """meshcat's window whose ZMQ requests time out instead of hanging on a dead server."""
 
+    def __init__(self, zmq_url: str, timeout: float) -> None:
+        self.timeout_ms = int(1000 * timeout)
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
+            super().__init__(zmq_url, False, [])
+
     def connect_zmq(self) -> None:
         old = getattr(self, "zmq_socket", None)
         if old is not None:  # meshcat reconnects once after asking the URL; do not leak sockets
             old.close(linger=0)
         super().connect_zmq()
-        self.zmq_socket.setsockopt(zmq.RCVTIMEO, REQUEST_TIMEOUT_MS)
+        self.zmq_socket.setsockopt(zmq.RCVTIMEO, self.timeout_ms)
         self.zmq_socket.setsockopt(zmq.LINGER, 0)
 
 
@@ -114,14 +119,19 @@ class LiveSession:
         max_fps: :meth:`display` drops updates that come faster than this (per case).
         clear: first delete what earlier sessions drew on the server (``/meshcat/wbcvfi``).
         timeout: seconds to wait for a started server.
+        request_timeout: seconds a server may take to answer a request before
+            :class:`MeshcatServerError` is raised.
         quiet: do not print the viewer URL.
     """
 
     def __init__(self, robot: Robot, *, cases: Sequence[str] = ("robot",),
                  obstacles: Sequence[Any] | Mapping[str, Sequence[Any]] | None = None, zmq_url: str | None = None,
                  geometry: GeometryKind = "visual", layout: Layout = "side_by_side", spacing: float | None = None,
-                 max_fps: float = 30.0, clear: bool = True, timeout: float = 20.0, quiet: bool = False) -> None:
+                 max_fps: float = 30.0, clear: bool = True, timeout: float = 20.0,
+                 request_timeout: float = REQUEST_TIMEOUT, quiet: bool = False) -> None:
         self.robot = robot
+        self.request_timeout = float(request_timeout)
+        self.vis: meshcat.Visualizer | None = None
         self.max_fps = float(max_fps)
         self._proc: subprocess.Popen[bytes] | None = None
         if zmq_url is None:
@@ -129,8 +139,10 @@ class LiveSession:
             atexit.register(self.close)
         self.zmq_url = zmq_url
         try:
-            with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
-                self.vis = meshcat.Visualizer(window=_Window(zmq_url, False, []))
+            try:
+                self.vis = meshcat.Visualizer(window=_Window(zmq_url, self.request_timeout))
+            except zmq.Again as exc:
+                raise MeshcatServerError(f"no meshcat server answers at {zmq_url}") from exc
             self.url: str = self.vis.url()
             if clear:
                 self._call(self.vis[SCENE_ROOT].delete)
@@ -155,12 +167,14 @@ class LiveSession:
         return self._proc
 
     def _call(self, fn: Any, *args: Any, **kwargs: Any) -> Any:
+        if self.vis is None:
+            raise MeshcatServerError("this live session is closed")
         try:
             return fn(*args, **kwargs)
         except zmq.Again as exc:
             self.vis.window.connect_zmq()  # a REQ socket is unusable after a timeout
             raise MeshcatServerError(f"meshcat server at {self.zmq_url} did not answer "
-                                     f"within {REQUEST_TIMEOUT_MS / 1000:g} s") from exc
+                                     f"within {self.request_timeout:g} s") from exc
 
     def _case(self, case: str | None) -> Any:
         name = next(iter(self.cases)) if case is None else case
@@ -219,11 +233,13 @@ class LiveSession:
 
     def wait_for_browser(self, timeout: float | None = None) -> bool:
         """Block until a browser shows the scene (``timeout`` s, None = forever); True if one did."""
+        if self.vis is None:
+            raise MeshcatServerError("this live session is closed")
         sock = self.vis.window.zmq_socket
         sock.setsockopt(zmq.RCVTIMEO, -1 if timeout is None else int(1000 * timeout))
         try:
             self.vis.wait()
-            sock.setsockopt(zmq.RCVTIMEO, REQUEST_TIMEOUT_MS)
+            sock.setsockopt(zmq.RCVTIMEO, int(1000 * self.request_timeout))
             return True
         except zmq.Again:
             self.vis.window.connect_zmq()
@@ -235,7 +251,7 @@ class LiveSession:
 
     def close(self) -> None:
         """Disconnect, and stop the server if this session started it (idempotent)."""
-        vis = getattr(self, "vis", None)
+        vis = self.vis
         if vis is not None:
             vis.window.zmq_socket.close(linger=0)
             self.vis = None
@@ -298,14 +314,16 @@ def play(session: LiveSession, trajectories: Mapping[str, tuple[np.ndarray, np.n
 
 def view_run(run_dir: str | os.PathLike[str], *, speed: float = 1.0, loop: bool = False,
              cases: Sequence[str] | None = None, zmq_url: str | None = None, geometry: GeometryKind = "visual",
-             robot: Robot | str | None = None, wait_for_browser: bool = False, hold: bool = False,
+             robot: Robot | str | None = None, wait_for_browser: bool | None = None, hold: bool | None = None,
              session: LiveSession | None = None, max_fps: float = 30.0) -> PlaybackStats:
     """Replay a finished run (``RUN_DIR/timeseries.npz`` + ``metrics.json``) in a live viewer.
 
     The run-directory format is described in :func:`wbcvfi.viz.replay.load_run`. A server is
     started (and stopped at the end) unless ``zmq_url`` or an open ``session`` is given.
-    ``wait_for_browser``: start playing once a browser shows the scene; ``hold``: keep the
-    viewer up after playing until Ctrl-C (both for the command line). Ctrl-C ends quietly.
+    ``wait_for_browser``: start playing once a browser shows the scene (default: unless a
+    ``session`` is given); ``hold``: after playing, keep the server this call started until
+    Ctrl-C (default: when it started one). So ``view_run(RUN_DIR)`` suits the command line
+    and ``view_run(RUN_DIR, session=s)`` returns when done. Ctrl-C ends quietly.
     """
     run = load_run(run_dir, robot=robot)
     names = list(run.trajectories) if cases is None else list(cases)
@@ -314,6 +332,8 @@ def view_run(run_dir: str | os.PathLike[str], *, speed: float = 1.0, loop: bool 
             raise UnknownNameError("case", name, run.trajectories, where=f"run {run.run_dir}")
     trajectories = {c: run.trajectories[c] for c in names}
     own = session is None
+    wait_for_browser = own if wait_for_browser is None else wait_for_browser
+    hold = (own and zmq_url is None) if hold is None else hold
     if session is None:
         session = LiveSession(run.get_robot(), cases=names, obstacles={c: run.obstacles.get(c, []) for c in names},
                               zmq_url=zmq_url, geometry=geometry, max_fps=max_fps)
@@ -323,6 +343,8 @@ def view_run(run_dir: str | os.PathLike[str], *, speed: float = 1.0, loop: bool 
             print("waiting for a browser to open the viewer ...", flush=True)
             session.wait_for_browser()
         stats = play(session, trajectories, obstacles=run.obstacles, speed=speed, loop=loop)
+        if hold:
+            print(f"replay done ({stats.sim_time:.2f} s); the viewer stays at {session.url} until Ctrl-C", flush=True)
         while hold:
             time.sleep(0.5)
     except KeyboardInterrupt:
