@@ -153,12 +153,6 @@ if (wbcvfi_t !== null && viewer.animator.actions.length > 0) {{
 """
 
 
-
-def recording_visualizer() -> meshcat.Visualizer:
-    """A meshcat ``Visualizer`` writing into a :class:`RecordingWindow` (see ``.window``)."""
-    return meshcat.Visualizer(window=RecordingWindow())
-
-
 # -------------------------------------------------------------------------------- animation
 def frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
     """Sorted unique indices of the samples of ``t`` nearest to a 1/``fps`` grid (last included)."""
