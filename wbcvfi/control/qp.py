@@ -23,6 +23,7 @@ one-sided row has a multiplier of the wrong sign. Infeasible problems raise
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -30,6 +31,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from wbcvfi.control.slack import SlackOptions, recover
 from wbcvfi.errors import NonFiniteError, QPError, ShapeError
 
 __all__ = ["QPProblem", "QPResult", "QPSolver", "Backend"]
@@ -38,48 +40,36 @@ Backend = Literal["proxqp", "quadprog"]
 _INF = np.inf
 
 
-def _matrix(name: str, value: Any, rows: int | None, cols: int) -> np.ndarray:
-    """Return ``value`` as a C-contiguous float64 array of shape (rows, cols); finite entries only."""
+def _array(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndarray:
+    """``value`` as a C-contiguous float64 array of ``shape`` (None: any size) or ShapeError."""
     a = np.ascontiguousarray(value, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != cols or (rows is not None and a.shape[0] != rows):
-        want = f"({'m' if rows is None else rows}, {cols})"
-        raise ShapeError(f"QPProblem.{name} must have shape {want}, got {a.shape}")
-    if not np.isfinite(a).all():
-        raise NonFiniteError(f"QPProblem.{name} contains NaN or inf")
+    if a.ndim != len(shape) or any(w is not None and w != s for s, w in zip(a.shape, shape)):
+        want = ", ".join("m" if w is None else str(w) for w in shape)
+        raise ShapeError(f"QPProblem.{name} must have shape ({want}), got {a.shape}")
     return a
 
 
-def _vector(name: str, value: Any, size: int, *, fill: float | None = None, inf_ok: int = 0) -> np.ndarray:
-    """Return ``value`` as a float64 vector of ``size``. ``None`` gives ``fill`` (if allowed).
-
-    ``inf_ok``: 0 all entries finite; -1 ``-inf`` allowed (lower bounds); +1 ``+inf`` allowed.
-    """
+def _bounds(name: str, value: Any, size: int, fill: float, out: np.ndarray) -> None:
+    """Copy the bound vector ``value`` (None: ``fill``) into ``out`` after a shape check."""
     if value is None:
-        if fill is None:
-            raise ShapeError(f"QPProblem.{name} is required")
-        return np.full(size, fill)
-    a = np.ascontiguousarray(value, dtype=np.float64)
-    if a.shape != (size,):
-        raise ShapeError(f"QPProblem.{name} must have shape ({size},), got {a.shape}")
-    if np.isnan(a).any():
-        raise NonFiniteError(f"QPProblem.{name} contains NaN at index {np.flatnonzero(np.isnan(a)).tolist()}")
-    bad = ~np.isfinite(a) & ((a > 0) if inf_ok < 0 else (a < 0) if inf_ok > 0 else True)
-    if bad.any():
-        allowed = {0: "no inf", -1: "only -inf", 1: "only +inf"}[inf_ok]
-        raise NonFiniteError(f"QPProblem.{name} allows {allowed}; bad entries at {np.flatnonzero(bad).tolist()}")
-    return a
+        out[:] = fill
+    else:
+        out[:] = _array(name, value, (size,))
 
 
 @dataclass(eq=False)
 class QPProblem:
-    """minimize ½ xᵀHx + gᵀx  s.t.  A x = b,  l ≤ C x ≤ u,  lb ≤ x ≤ ub  (arrays are validated).
+    """minimize ½ xᵀHx + gᵀx  s.t.  A x = b,  l ≤ C x ≤ u,  lb ≤ x ≤ ub  (validated on construction).
 
-    ``C`` None means no inequality rows; ``l``/``u`` None mean -inf/+inf (one-sided rows).
+    ``C`` None: no inequality rows; ``l``/``u`` None: -inf/+inf (one-sided rows).
     ``A``/``b`` None: no equality. ``lb``/``ub`` None: no box (or ∓inf for the missing side).
-    ``names``: one str per inequality row (default ``row0, row1, ...``), unique.
-    ``safety``: one bool per inequality row: collision/VFI rows that must never be relaxed
-    silently (see :class:`~wbcvfi.control.slack.SlackOptions`).
-    ``H`` must be symmetric (checked) and positive semidefinite (positive definite for quadprog).
+    ``names``: one unique str per inequality row (default ``row0, row1, ...``, see :meth:`row_names`).
+    ``safety``: one bool per inequality row: collision/VFI rows that are never relaxed silently
+    (see :class:`~wbcvfi.control.slack.SlackOptions`); default all False.
+    ``H`` must be symmetric (checked) and positive semidefinite (definite for quadprog).
+    NaN anywhere, or inf in H, g, C, A, b, raises NonFiniteError; l = +inf or u = -inf too.
+    After construction the arrays are float64 and ``l, lb`` / ``u, ub`` are views of
+    ``lower = [l; lb]`` / ``upper = [u; ub]``.
     """
 
     H: np.ndarray
@@ -94,33 +84,46 @@ class QPProblem:
     names: Sequence[str] | None = None
     safety: Sequence[bool] | np.ndarray | None = None
     has_box: bool = field(init=False)
+    lower: np.ndarray = field(init=False, repr=False)
+    upper: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        H = np.ascontiguousarray(self.H, dtype=np.float64)
-        if H.ndim != 2 or H.shape[0] != H.shape[1]:
-            raise ShapeError(f"QPProblem.H must be a square matrix, got shape {H.shape}")
+        H = self.H = _array("H", self.H, (None, None))
         n = H.shape[0]
-        self.H = _matrix("H", H, n, n)
-        if np.abs(H - H.T).max(initial=0.0) > 1e-9 * (1.0 + np.abs(H).max(initial=0.0)):
+        if H.shape != (n, n):
+            raise ShapeError(f"QPProblem.H must be square, got shape {H.shape}")
+        self.g = _array("g", self.g, (n,))
+        self.C = np.zeros((0, n)) if self.C is None else _array("C", self.C, (None, n))
+        self.A = np.zeros((0, n)) if self.A is None else _array("A", self.A, (None, n))
+        m, p = self.C.shape[0], self.A.shape[0]
+        self.b = np.zeros(0) if self.b is None and p == 0 else _array("b", self.b, (p,))
+        if not np.isfinite(H.sum() + self.g.sum() + self.C.sum() + self.A.sum() + self.b.sum()):
+            for name in ("H", "g", "C", "A", "b"):
+                bad = ~np.isfinite(getattr(self, name))
+                if bad.any():
+                    raise NonFiniteError(f"QPProblem.{name} contains NaN or inf at {np.argwhere(bad).tolist()[:10]}")
+        if np.abs(H - H.T).max(initial=0.0) > 1e-9 * (1.0 + abs(H.trace())):
             raise ShapeError("QPProblem.H must be symmetric")
-        self.g = _vector("g", self.g, n)
-        self.C = _matrix("C", np.zeros((0, n)) if self.C is None else self.C, None, n)
-        m = self.C.shape[0]
-        self.l = _vector("l", self.l, m, fill=-_INF, inf_ok=-1)
-        self.u = _vector("u", self.u, m, fill=_INF, inf_ok=1)
-        self.A = _matrix("A", np.zeros((0, n)) if self.A is None else self.A, None, n)
-        self.b = _vector("b", self.b, self.A.shape[0], fill=0.0 if self.A.shape[0] == 0 else None)
         self.has_box = self.lb is not None or self.ub is not None
-        self.lb = _vector("lb", self.lb, n, fill=-_INF, inf_ok=-1)
-        self.ub = _vector("ub", self.ub, n, fill=_INF, inf_ok=1)
-        if self.names is None:
-            self.names = [f"row{i}" for i in range(m)]
-        elif len(self.names) != m or len(set(self.names)) != m:
+        lower, upper = np.empty(m + n), np.empty(m + n)
+        _bounds("l", self.l, m, -np.inf, lower[:m])
+        _bounds("lb", self.lb, n, -np.inf, lower[m:])
+        _bounds("u", self.u, m, np.inf, upper[:m])
+        _bounds("ub", self.ub, n, np.inf, upper[m:])
+        if not ((lower < np.inf).all() and (upper > -np.inf).all()):  # catches NaN too
+            sides = (("l", lower[:m], np.inf), ("lb", lower[m:], np.inf), ("u", upper[:m], -np.inf), ("ub", upper[m:], -np.inf))
+            for name, v, big in sides:
+                for bad, what in ((np.isnan(v), "contains NaN"), (v == big, f"is {big} (an impossible bound)")):
+                    if bad.any():
+                        raise NonFiniteError(f"QPProblem.{name} {what} at index {np.flatnonzero(bad).tolist()}")
+        self.lower, self.upper = lower, upper
+        self.l, self.lb, self.u, self.ub = lower[:m], lower[m:], upper[:m], upper[m:]
+        if self.names is not None and (len(self.names) != m or len(set(self.names)) != m):
             raise ShapeError(f"QPProblem.names must be {m} unique strings (one per row of C), got {list(self.names)}")
-        safety = np.zeros(m, dtype=bool) if self.safety is None else np.asarray(self.safety, dtype=bool)
-        if safety.shape != (m,):
-            raise ShapeError(f"QPProblem.safety must have shape ({m},), got {safety.shape}")
-        self.safety = safety
+        if self.safety is not None:
+            self.safety = np.asarray(self.safety, dtype=bool)
+            if self.safety.shape != (m,):
+                raise ShapeError(f"QPProblem.safety must have shape ({m},), got {self.safety.shape}")
 
     @property
     def n(self) -> int:
@@ -137,19 +140,22 @@ class QPProblem:
         """Number of inequality rows (rows of C)."""
         return self.C.shape[0]  # type: ignore[union-attr]
 
+    def row_names(self) -> list[str]:
+        """Names of the inequality rows (``names`` or row0, row1, ...)."""
+        return list(self.names) if self.names is not None else [f"row{i}" for i in range(self.n_in)]
+
+    def safety_mask(self) -> np.ndarray:
+        """Boolean mask of the safety rows."""
+        return self.safety if self.safety is not None else np.zeros(self.n_in, dtype=bool)  # type: ignore[return-value]
+
     def objective(self, x: np.ndarray) -> float:
         """½ xᵀHx + gᵀx."""
-        return float(0.5 * x @ self.H @ x + self.g @ x)
+        return float(x @ (0.5 * (self.H @ x) + self.g))
 
     def row_violation(self, x: np.ndarray) -> np.ndarray:
         """Per inequality row: max(l - Cx, Cx - u, 0) (units of the row)."""
         cx = self.C @ x  # type: ignore[operator]
         return np.maximum(np.maximum(self.l - cx, cx - self.u), 0.0)  # type: ignore[operator]
-
-    def conflicting_bounds(self) -> list[str]:
-        """Names of rows with l > u and ``x[i]`` of box entries with lb > ub (trivially infeasible)."""
-        rows = [self.names[i] for i in np.flatnonzero(self.l > self.u)]  # type: ignore[index,operator]
-        return rows + [f"x[{i}]" for i in np.flatnonzero(self.lb > self.ub)]  # type: ignore[operator]
 
 
 @dataclass
@@ -179,7 +185,10 @@ class QPResult:
 
 @dataclass
 class _Raw:
-    """Backend answer before checks; ``status`` in SOLVED, PRIMAL_INFEASIBLE, MAX_ITER_REACHED, ..."""
+    """Backend answer before checks; ``status`` in SOLVED, PRIMAL_INFEASIBLE, MAX_ITER_REACHED, ...
+
+    ``objective`` None: compute it from x.
+    """
 
     x: np.ndarray
     y: np.ndarray
@@ -188,120 +197,176 @@ class _Raw:
     status: str
     iterations: int
     resolved: bool = False
+    objective: float | None = None
 
 
 class _Backend(Protocol):
     def solve(self, p: QPProblem) -> _Raw: ...
 
 
-def _bad_signs(p: QPProblem, z: np.ndarray, z_box: np.ndarray, tol: float) -> bool:
-    """True if a multiplier pushes against a bound that does not exist (e.g. z < -tol, l = -inf)."""
-    bad_rows = ((z < -tol) & (p.l == -_INF)) | ((z > tol) & (p.u == _INF))  # type: ignore[operator]
-    bad_box = ((z_box < -tol) & (p.lb == -_INF)) | ((z_box > tol) & (p.ub == _INF))  # type: ignore[operator]
-    return bool(bad_rows.any() or bad_box.any())
+def _bad_signs(p: QPProblem, z: np.ndarray, tol: float) -> bool:
+    """True if a multiplier of [rows; box] pushes against a bound that does not exist (z < -tol, l = -inf)."""
+    return bool(np.count_nonzero((z < -tol) & (p.lower == -_INF)) or np.count_nonzero((z > tol) & (p.upper == _INF)))
 
 
 class _ProxQP:
-    """One ``proxsuite.proxqp.dense.QP`` re-used step to step (native box constraints)."""
+    """One ``proxsuite.proxqp.dense.QP`` re-used step to step (native box constraints).
 
-    def __init__(self, settings: dict[str, Any], sign_tol: float) -> None:
+    ``update`` + ``solve`` warm-started with COLD_START_WITH_PREVIOUS_RESULT; the guard replaces
+    the object by a fresh one (``init``, NO_INITIAL_GUESS) when the answer is not SOLVED or a
+    multiplier has an impossible sign; a fresh object is also made when the dimensions change.
+    """
+
+    def __init__(self, settings: dict[str, Any], *, sign_tol: float, update_preconditioner: bool) -> None:
         from proxsuite import proxqp
 
         self._proxqp = proxqp
         self._settings = settings
         self._sign_tol = sign_tol
+        self._update_preconditioner = update_preconditioner
         self._qp: Any = None
         self._dims: tuple[int, int, int] = (-1, -1, -1)
 
-    def _args(self, p: QPProblem) -> tuple[Any, ...]:
+    @staticmethod
+    def _args(p: QPProblem) -> tuple[Any, ...]:
         eq = (p.A, p.b) if p.n_eq else (None, None)
         ineq = (p.C, p.l, p.u) if p.n_in else (None, None, None)
         return (p.H, p.g, *eq, *ineq, p.lb, p.ub)
 
+    def _fresh(self, p: QPProblem) -> None:
+        self._qp = self._proxqp.dense.QP(p.n, p.n_eq, p.n_in, True)
+        for key, value in self._settings.items():
+            setattr(self._qp.settings, key, value)
+        self._qp.settings.initial_guess = self._proxqp.InitialGuess.NO_INITIAL_GUESS
+        self._qp.init(*self._args(p))
+        self._dims = (p.n, p.n_eq, p.n_in)
+        self._qp.solve()
+
     def solve(self, p: QPProblem) -> _Raw:
-        guess = self._proxqp.InitialGuess
-        if self._dims != (p.n, p.n_eq, p.n_in):
-            self._qp = self._proxqp.dense.QP(p.n, p.n_eq, p.n_in, True)
-            for key, value in self._settings.items():
-                setattr(self._qp.settings, key, value)
-            self._qp.settings.initial_guess = guess.NO_INITIAL_GUESS
-            self._qp.init(*self._args(p))
-            self._dims = (p.n, p.n_eq, p.n_in)
+        fresh = self._dims != (p.n, p.n_eq, p.n_in)
+        if fresh:
+            self._fresh(p)
         else:
-            self._qp.update(*self._args(p))
-        qp, resolved = self._qp, False
-        qp.solve()
-        iterations = qp.results.info.iter
-        if not self._good(p):
-            qp.settings.initial_guess = guess.NO_INITIAL_GUESS
-            qp.solve()
-            iterations += qp.results.info.iter
-            resolved = True
-        qp.settings.initial_guess = guess.COLD_START_WITH_PREVIOUS_RESULT
-        r = qp.results
+            self._qp.update(*self._args(p), update_preconditioner=self._update_preconditioner)
+            self._qp.solve()
+        iterations = self._qp.results.info.iter
+        resolved = not fresh and not self._good(p)
+        if resolved:
+            self._fresh(p)
+            iterations += self._qp.results.info.iter
+        self._qp.settings.initial_guess = self._proxqp.InitialGuess.COLD_START_WITH_PREVIOUS_RESULT
+        r = self._qp.results
+        z = r.z.copy()
         status = r.info.status.name.removeprefix("PROXQP_")
-        z = r.z
-        return _Raw(r.x.copy(), r.y.copy(), z[: p.n_in].copy(), z[p.n_in:].copy(), status, iterations, resolved)
+        return _Raw(r.x.copy(), r.y.copy(), z[: p.n_in], z[p.n_in:], status, iterations, resolved, r.info.objValue)
 
     def _good(self, p: QPProblem) -> bool:
         r = self._qp.results
-        if r.info.status != self._proxqp.QPSolverOutput.PROXQP_SOLVED:
-            return False
-        return not _bad_signs(p, r.z[: p.n_in], r.z[p.n_in:], self._sign_tol)
+        return r.info.status == self._proxqp.QPSolverOutput.PROXQP_SOLVED and not _bad_signs(p, r.z, self._sign_tol)
 
 
 class _Quadprog:
-    """quadprog.solve_qp (Goldfarb–Idnani, needs H positive definite): min ½xᵀGx - aᵀx, Cᵀx ≥ b."""
+    """quadprog.solve_qp (Goldfarb–Idnani, needs H positive definite): min ½xᵀGx - aᵀx, Nᵀx ≥ r.
+
+    The rows of M = [A; C; I] with bounds lo = [b; l; lb], hi = [b; u; ub] become equalities
+    (lo = hi), ``M_k x ≥ lo_k`` and ``-M_k x ≥ -hi_k``; quadprog's Hx + g = Nᵀλ maps back to
+    ProxQP's Hx + g + Mᵀ[y; z; z_box] = 0.
+    """
 
     def __init__(self) -> None:
         try:
             import quadprog
-        except ImportError as exc:  # pragma: no cover - depends on the environment
+        except ImportError as exc:
             raise ImportError(
                 "backend='quadprog' needs the optional package quadprog: pip install 'wbcvfi[test]' or pip install quadprog"
             ) from exc
         self._solve_qp = quadprog.solve_qp
 
+    @staticmethod
+    def rows(p: QPProblem) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray]:
+        """quadprog rows N x ≥ r (first meq equalities), their rows of M and signs: (N, r, meq, idx, sign)."""
+        lo = np.concatenate([p.b, p.lower])
+        hi = np.concatenate([p.b, p.upper])
+        eq = lo == hi
+        upper = (hi < _INF) & ~eq
+        idx = np.concatenate([np.flatnonzero(eq), np.flatnonzero((lo > -_INF) & ~eq), np.flatnonzero(upper)])
+        sign = np.ones(idx.size)
+        sign[idx.size - np.count_nonzero(upper):] = -1.0
+        N = np.vstack([p.A, p.C, np.eye(p.n)])[idx] * sign[:, None]  # type: ignore[list-item]
+        return N, np.where(sign > 0, lo[idx], -hi[idx]), int(np.count_nonzero(eq)), idx, sign
+
     def solve(self, p: QPProblem) -> _Raw:
-        C, l, u, n, m = p.C, p.l, p.u, p.n, p.n_in
-        eq = np.flatnonzero(l == u)  # two-sided rows with l = u are equalities
-        up = np.flatnonzero((u < _INF) & (l != u))
-        lo = np.flatnonzero((l > -_INF) & (l != u))
-        bup = np.flatnonzero(p.ub < _INF)  # type: ignore[operator]
-        blo = np.flatnonzero(p.lb > -_INF)  # type: ignore[operator]
-        eye = np.eye(n)
-        normals = np.vstack([p.A, C[eq], -C[up], C[lo], eye[blo], -eye[bup]])  # type: ignore[index]
-        rhs = np.concatenate([p.b, l[eq], -u[up], l[lo], p.lb[blo], -p.ub[bup]])  # type: ignore[index]
-        meq = p.n_eq + eq.size
+        N, r, meq, idx, sign = self.rows(p)
+        raw = self._attempt(p, N, r, meq, idx, sign, None, r)
+        if raw.status != "SOLVED":  # Goldfarb–Idnani fails on dependent/duplicated active rows:
+            keep = _independent_rows(N, r, meq)  # drop redundant rows, then break ties by ~1e-12
+            tie = np.where(np.arange(len(r)) < meq, 0.0, 1e-12 * (1 + np.abs(r)) * (1 + np.arange(len(r)) % 7))
+            for rhs in (r, r - tie):
+                raw = self._attempt(p, N, r, meq, idx, sign, keep, rhs)
+                if raw.status == "SOLVED":
+                    break
+        return raw
+
+    def _attempt(self, p: QPProblem, N: np.ndarray, r: np.ndarray, meq: int, idx: np.ndarray, sign: np.ndarray,
+                 keep: np.ndarray | None, rhs: np.ndarray) -> _Raw:
+        """Solve with the rows ``keep`` (None: all) and right-hand sides ``rhs``; check every row against r."""
+        rows = np.arange(len(r)) if keep is None else keep
         try:
-            x, _, _, its, lam, _ = self._solve_qp(p.H, -p.g, normals.T.copy(), rhs, meq)
+            args = (N[rows].T.copy(), rhs[rows], int(np.count_nonzero(rows < meq))) if rows.size else (None, None, 0)
+            x, f, _, its, lam, _ = self._solve_qp(p.H, -p.g, *args)
         except ValueError as exc:
-            if "inconsistent" in str(exc):
-                return _Raw(np.full(n, np.nan), np.zeros(p.n_eq), np.zeros(m), np.zeros(n), "PRIMAL_INFEASIBLE", 0)
-            raise QPError(f"quadprog failed: {exc}", p, "ERROR") from exc
-        # Hx + g = Σ lam_k normal_k  ->  proxqp convention Hx + g + Aᵀy + Cᵀz + z_box = 0
-        k = np.cumsum([p.n_eq, eq.size, up.size, lo.size, blo.size])
-        y = -lam[: k[0]]
-        z = np.zeros(m)
-        z[eq] -= lam[k[0]: k[1]]
-        z[up] += lam[k[1]: k[2]]
-        z[lo] -= lam[k[2]: k[3]]
-        z_box = np.zeros(n)
-        z_box[blo] -= lam[k[3]: k[4]]
-        z_box[bup] += lam[k[4]:]
-        return _Raw(x, y, z, z_box, "SOLVED", int(its[0]))
+            if "inconsistent" not in str(exc):
+                raise QPError(f"quadprog failed: {exc}", p, "ERROR") from exc
+            x, f, its, lam, status = np.full(p.n, np.nan), np.nan, [0], np.zeros(rows.size), "PRIMAL_INFEASIBLE"
+        else:
+            status = "SOLVED"
+            if keep is not None:  # rows left out or shifted must hold too
+                gap, tol = N @ x - r, 1e-9 * (1 + np.abs(r))
+                if not ((gap >= -tol).all() and (np.abs(gap[:meq]) <= tol[:meq]).all()):
+                    status = "PRIMAL_INFEASIBLE"
+        mult = -np.bincount(idx[rows], weights=sign[rows] * lam, minlength=p.n_eq + p.n_in + p.n)
+        y, z, z_box = np.split(mult, [p.n_eq, p.n_eq + p.n_in])
+        return _Raw(x, y, z, z_box, status, int(its[0]), objective=float(f))
+
+
+def _independent_rows(N: np.ndarray, r: np.ndarray, meq: int, tol: float = 1e-10) -> np.ndarray:
+    """Indices of the rows of ``N x ≥ r`` (first ``meq`` equalities) without redundant copies.
+
+    Equalities: a greedily chosen linearly independent subset. Inequalities: of rows with the
+    same direction only the tightest; zero rows are dropped (their feasibility is checked later).
+    """
+    norms = np.linalg.norm(N, axis=1)
+    keep: list[int] = []
+    basis = np.zeros((0, N.shape[1]))
+    for i in range(meq):
+        resid = N[i] - basis.T @ (basis @ N[i]) if basis.size else N[i]
+        if np.linalg.norm(resid) > tol * max(norms[i], 1.0):
+            keep.append(i)
+            basis = np.vstack([basis, resid / np.linalg.norm(resid)])
+    ineq = np.flatnonzero(norms[meq:] > tol) + meq
+    unit = np.round(N[ineq] / norms[ineq, None], 9)
+    _, group = np.unique(unit, axis=0, return_inverse=True)
+    tight = r[ineq] / norms[ineq]
+    for gid in np.unique(group):
+        members = ineq[group.ravel() == gid]
+        keep.append(int(members[np.argmax(tight[group.ravel() == gid])]))
+    return np.array(sorted(keep), dtype=int)
 
 
 class QPSolver:
-    """Solver for a sequence of QPs of fixed dimensions (n, n_eq, n_in), one per control step.
+    """Solver for a sequence of QPs of dimensions (n, n_eq, n_in), one per control step.
 
-    Keyword-only options (ProxQP backend; defaults measured in tests/test_qp.py):
-    ``eps_abs`` absolute residual tolerance, ``eps_duality_gap_abs`` duality-gap tolerance,
-    ``default_rho`` proximal parameter, ``max_iter`` iteration cap per attempt, ``sign_tol``
-    threshold of the multiplier-sign guard, ``settings`` extra ``proxqp`` settings (name → value).
-    ``box``: the problems may carry lb/ub (False: a problem with a box is rejected).
-    ``relax``: slack relaxation of infeasible problems (None: raise InfeasibleQPError).
-    Dimensions other than those given are accepted: the backend is re-initialised.
+    Other dimensions are accepted (the backend is re-initialised). Keyword-only options; the
+    ProxQP defaults are those verified in tests/test_qp.py (quadprog ignores them):
+    one ``dense.QP`` with native box constraints (backend Automatic); each step
+    ``update(..., update_preconditioner=True)`` + ``solve`` from COLD_START_WITH_PREVIOUS_RESULT;
+    ``eps_abs`` 1e-10, eps_rel 0, duality-gap check with ``eps_duality_gap_abs`` 1e-9 (rel 0),
+    eps_primal_inf 1e-14, ``default_rho`` 1e-4, ``max_iter`` 200 and ``max_iter_in`` 50 per
+    attempt; ``settings``: other proxqp settings (name → value). Guard: if the status is not
+    SOLVED or a multiplier exceeds ``sign_tol`` on a missing bound side, a fresh object solves
+    from NO_INITIAL_GUESS. Still not solved: :func:`wbcvfi.control.slack.recover` relaxes
+    (``relax``) or tells infeasibility (InfeasibleQPError) from a solver failure (QPError).
+    ``box=False``: problems with lb/ub are rejected.
     """
 
     def __init__(
@@ -312,16 +377,16 @@ class QPSolver:
         *,
         backend: Backend = "proxqp",
         box: bool = True,
-        eps_abs: float = 1e-9,
+        eps_abs: float = 1e-10,
         eps_duality_gap_abs: float = 1e-9,
         default_rho: float = 1e-4,
-        max_iter: int = 1000,
+        max_iter: int = 200,
+        max_iter_in: int = 50,
         sign_tol: float = 1e-9,
+        update_preconditioner: bool = True,
         settings: dict[str, Any] | None = None,
-        relax: Any = None,
+        relax: SlackOptions | None = None,
     ) -> None:
-        from wbcvfi.control.slack import SlackOptions
-
         if backend not in ("proxqp", "quadprog"):
             raise ValueError(f"unknown QP backend {backend!r}; valid choices: proxqp, quadprog")
         if relax is not None and not isinstance(relax, SlackOptions):
@@ -331,44 +396,64 @@ class QPSolver:
         self._proxqp_settings: dict[str, Any] = dict(
             eps_abs=eps_abs, eps_rel=0.0, check_duality_gap=True, eps_duality_gap_abs=eps_duality_gap_abs,
             eps_duality_gap_rel=0.0, eps_primal_inf=1e-14, default_rho=default_rho, max_iter=max_iter,
+            max_iter_in=max_iter_in,
         )
         self._proxqp_settings.update(settings or {})
         self._sign_tol = sign_tol
+        self._update_preconditioner = update_preconditioner
         self._backend = self._new_backend()
         self._helpers: dict[str, _Backend] = {}  # relaxed / phase-1 problems, created on demand
 
-    def _new_backend(self) -> _Backend:
+    @property
+    def proxqp_settings(self) -> dict[str, Any]:
+        """The ProxQP settings of the nominal solves (a copy; initial_guess is managed per solve)."""
+        return dict(self._proxqp_settings)
+
+    def _new_backend(self, **overrides: Any) -> _Backend:
         if self.backend == "quadprog":
             return _Quadprog()
-        return _ProxQP(self._proxqp_settings, self._sign_tol)
+        settings = {**self._proxqp_settings, **overrides}
+        return _ProxQP(settings, sign_tol=self._sign_tol, update_preconditioner=self._update_preconditioner)
 
-    def helper(self, key: str) -> _Backend:
-        """A second backend of the same kind for derived problems (slack relaxation, phase 1)."""
+    def helper(self, key: str, *, scale: float = 1.0) -> _Backend:
+        """A second backend of the same kind for derived problems (slack relaxation, phase 1).
+
+        ``scale``: the objective of those problems is multiplied by it; ProxQP's proximal
+        parameter ``default_rho`` is scaled alike (else the scaled QP stalls), infeasibility
+        detection is off (eps_primal_inf 0) since these problems are feasible by construction,
+        ``max_iter`` is 10 times larger (nearly infeasible problems need hundreds of iterations)
+        and eps_abs is at least 1e-9 (1e-10 makes ProxQP fail on some of them).
+        """
         if key not in self._helpers:
-            self._helpers[key] = self._new_backend()
+            base = self._proxqp_settings
+            self._helpers[key] = self._new_backend(
+                default_rho=base["default_rho"] * scale, eps_primal_inf=0.0, max_iter=10 * base["max_iter"],
+                eps_abs=max(base["eps_abs"], 1e-9),
+            )
         return self._helpers[key]
 
     def solve(self, problem: QPProblem) -> QPResult:
         """Solve ``problem``; raise InfeasibleQPError / QPError / NonFiniteError instead of bad answers."""
-        from wbcvfi.control import slack
-
         if not isinstance(problem, QPProblem):
             raise ShapeError(f"QPSolver.solve expects a QPProblem, got {type(problem).__name__}")
         if problem.has_box and not self.box:
             raise ShapeError("problem has box bounds lb/ub but the solver was built with box=False")
         t0 = time.perf_counter()
-        raw = None if problem.conflicting_bounds() else self._backend.solve(problem)
+        raw = None if np.count_nonzero(problem.lower > problem.upper) else self._backend.solve(problem)
         if raw is not None and raw.status == "SOLVED":
             return self._result(problem, raw, t0, {})
-        return slack.recover(self, problem, raw, t0)
+        return recover(self, problem, raw, t0)
 
     def _result(self, p: QPProblem, raw: _Raw, t0: float, relaxed: dict[str, float], iterations: int = 0) -> QPResult:
         """Check a SOLVED backend answer and wrap it (called by :mod:`wbcvfi.control.slack` too)."""
-        if not (np.isfinite(raw.x).all() and np.isfinite(raw.z).all() and np.isfinite(raw.z_box).all()):
-            raise NonFiniteError(f"QP backend {self.backend} returned non-finite x or multipliers (status {raw.status})")
+        if not math.isfinite(raw.x @ raw.x + raw.z @ raw.z + raw.z_box @ raw.z_box + raw.y @ raw.y):  # (or > 1e154)
+            err = NonFiniteError(f"QP backend {self.backend} returned non-finite x or multipliers (status {raw.status})")
+            err.problem = p  # type: ignore[attr-defined]
+            raise err
         return QPResult(
             x=raw.x, status=raw.status, iterations=raw.iterations + iterations, y=raw.y, z=raw.z,
-            z_box=raw.z_box if p.has_box else None, objective=p.objective(raw.x),
+            z_box=raw.z_box if p.has_box else None,
+            objective=p.objective(raw.x) if raw.objective is None else raw.objective,
             solve_time_us=(time.perf_counter() - t0) * 1e6, backend=self.backend, resolved=raw.resolved,
             relaxed=relaxed,
         )
