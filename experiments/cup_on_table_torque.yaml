@@ -49,4 +49,6 @@ constraints:
     d_safe: 0.005
 cases:
   qp: {label: "QP (no constraints)", constraints: none}
-  cqp: {label: "CQP (all constraints)", set: {controller.acceleration_bounds: 20.0}}
+  cqp:
+    label: "CQP (all constraints)"
+    set: {controller.acceleration_bounds: 20.0, controller.acceleration_bounds_g: norm}

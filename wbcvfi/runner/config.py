@@ -128,6 +128,8 @@ CONTROLLER = Variant({
         "kp": Field(POS), "kd": Field(POS), "damping": Field(NONNEG, 0.01),
         "vfi_eta_d": Field(NONNEG, 2.0), "vfi_eta_p": Field(POS, 1.0),
         "acceleration_bounds": Field(NONNEG, None, doc="k of the velocity-damping bounds (3.4); null: none"),
+        "acceleration_bounds_g": Field(str, "squared_norm", choices=("squared_norm", "norm"),
+                                       doc="g of (3.4) on the task error: ||e||^2 (thesis example) or ||e||"),
         "acceleration_limit": Field(POS, None, doc="box |q_ddot| <= limit [rad/s^2] (actuator capacity)"),
         "relax": Field(RELAX, None, doc="slack relaxation of infeasible QPs (null: raise)"),
         "dynamics": Field(str, "pinocchio", choices=("pinocchio", "dqgp")),

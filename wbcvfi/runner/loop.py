@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -21,6 +22,7 @@ from wbcvfi.control.controllers import (
     TorqueController,
     VelocityController,
 )
+from wbcvfi.control.slack import SafetyRelaxationWarning
 from wbcvfi.runner.scene import Scene, build_scene
 from wbcvfi.sim import Recorder, TorquePlant, VelocityPlant
 from wbcvfi.vfi.joint_limits import acceleration_bounds
@@ -111,47 +113,49 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     bounds: dict[str, float] = {}
     step_us = np.zeros(steps)
     bar = _Progress(cfg["case"], steps, progress)
-    for k in range(steps):
-        s = plant.state
-        t = s.t
-        tic = time.perf_counter()
-        v = s.v if mode == "torque" else None
-        kin.update(s.q, v)
-        task = scene.task(kin, t, mode == "torque")
-        all_terms = [c.evaluate(kin, t, mode == "torque") for c in scene.constraints]
-        rows = [c.rows(terms, v, defaults) for c, terms in zip(scene.constraints, all_terms) if c.name in enforced]
-        lo, hi = _box(cfg["controller"], robot, s, task, mode)
-        if mode == "velocity":
-            u = ctrl.step(task, rows=rows, lower=lo, upper=hi)
-            res = ctrl.last_result
-        else:
-            u = ctrl.step(task, s.q, s.v, rows=rows, lower=lo, upper=hi)
-            res = ctrl.inner.last_result
-        for nm in (res.relaxed if res is not None else {}):
-            relaxed[nm] = relaxed.get(nm, 0) + 1
-        step_us[k] = (time.perf_counter() - tic) * 1e6
-        mons = [c.monitor(terms, s.q) for c, terms in zip(scene.constraints, all_terms)]
-        if k == 0:
-            groups = {c.name: list(mon.names) for c, mon in zip(scene.constraints, mons)}
-        rowvals = {}
-        for mon in mons:
-            for i, nm in enumerate(mon.names):
-                rowvals[f"row:{nm}"] = mon.value[i]
-                rowvals[f"dist:{nm}"] = mon.distance[i]
-                rowvals[f"viol:{nm}"] = mon.violation[i]
-                units[nm] = mon.unit
-                bounds[nm] = float(mon.bound[i])
-        hits = checker.check(kin, t) if len(checker) else []
-        for h in hits:
-            collisions.append((t, h.geom1, h.geom2))
-        acc = ctrl.last_acceleration if mode == "torque" else (u - s.v) / dt
-        obs = {f"obstacles/{n}": o.position(t)[0] for n, (o, spec) in scene.obstacles.items()
-               if spec.get("shape") and hasattr(o, "position")}
-        rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=task.e, collided=float(bool(hits)), **rowvals, **obs)
-        if on_step is not None:
-            on_step(t, s.q, scene)
-        plant.step(u)
-        bar.update(k + 1)
+    with warnings.catch_warnings():  # relaxed safety rows are counted in metrics["relaxed_steps"]
+        warnings.simplefilter("ignore", SafetyRelaxationWarning)
+        for k in range(steps):
+            s = plant.state
+            t = s.t
+            tic = time.perf_counter()
+            v = s.v if mode == "torque" else None
+            kin.update(s.q, v)
+            task = scene.task(kin, t, mode == "torque")
+            all_terms = [c.evaluate(kin, t, mode == "torque") for c in scene.constraints]
+            rows = [c.rows(terms, v, defaults) for c, terms in zip(scene.constraints, all_terms) if c.name in enforced]
+            lo, hi = _box(cfg["controller"], robot, s, task, mode)
+            if mode == "velocity":
+                u = ctrl.step(task, rows=rows, lower=lo, upper=hi)
+                res = ctrl.last_result
+            else:
+                u = ctrl.step(task, s.q, s.v, rows=rows, lower=lo, upper=hi)
+                res = ctrl.inner.last_result
+            for nm in (res.relaxed if res is not None else {}):
+                relaxed[nm] = relaxed.get(nm, 0) + 1
+            step_us[k] = (time.perf_counter() - tic) * 1e6
+            mons = [c.monitor(terms, s.q) for c, terms in zip(scene.constraints, all_terms)]
+            if k == 0:
+                groups = {c.name: list(mon.names) for c, mon in zip(scene.constraints, mons)}
+            rowvals = {}
+            for mon in mons:
+                for i, nm in enumerate(mon.names):
+                    rowvals[f"row:{nm}"] = mon.value[i]
+                    rowvals[f"dist:{nm}"] = mon.distance[i]
+                    rowvals[f"viol:{nm}"] = mon.violation[i]
+                    units[nm] = mon.unit
+                    bounds[nm] = float(mon.bound[i])
+            hits = checker.check(kin, t) if len(checker) else []
+            for h in hits:
+                collisions.append((t, h.geom1, h.geom2))
+            acc = ctrl.last_acceleration if mode == "torque" else (u - s.v) / dt
+            obs = {f"obstacles/{n}": o.position(t)[0] for n, (o, spec) in scene.obstacles.items()
+                   if spec.get("shape") and hasattr(o, "position")}
+            rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=task.e, collided=float(bool(hits)), **rowvals, **obs)
+            if on_step is not None:
+                on_step(t, s.q, scene)
+            plant.step(u)
+            bar.update(k + 1)
     bar.update(steps, final=True)
     sig = rec.arrays()
     names = list(units)
@@ -175,7 +179,8 @@ def _box(c: dict[str, Any], robot: Any, s: Any, task: Any, mode: str) -> tuple[A
             lo, hi = np.maximum(lo, -c["velocity_limit"]), np.minimum(hi, c["velocity_limit"])
     else:
         if c.get("acceleration_bounds") is not None:  # (3.4) with g = ||e||^2 of the task error (README)
-            l2, h2 = acceleration_bounds(s.v, task.e, k=c["acceleration_bounds"])
+            g = (lambda e: float(np.linalg.norm(e))) if c.get("acceleration_bounds_g") == "norm" else None
+            l2, h2 = acceleration_bounds(s.v, task.e, k=c["acceleration_bounds"], g=g)
             lo, hi = np.maximum(lo, l2), np.minimum(hi, h2)
         if c.get("acceleration_limit"):
             lo, hi = np.maximum(lo, -c["acceleration_limit"]), np.minimum(hi, c["acceleration_limit"])

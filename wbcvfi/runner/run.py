@@ -45,8 +45,7 @@ def run_experiment(
         from wbcvfi.viz.live import LiveSession
         from wbcvfi.robots import load_robot
 
-        live = LiveSession(load_robot(cfg["robot"]))
-        print(f"meshcat viewer: {live.url}", file=progress or sys.stdout)
+        live = LiveSession(load_robot(cfg["robot"]))  # prints its URL
     results: dict[str, CaseResult] = {}
     try:
         for name, case_cfg in expanded.items():
