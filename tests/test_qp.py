@@ -349,3 +349,32 @@ def test_no_warning_and_no_relaxation_on_feasible_problems() -> None:
         warnings.simplefilter("error")
         for p in control_qp_sequence(rng, 9, 15, 50, jumps=5):
             assert solver.solve(p).relaxed == {}
+
+
+def test_fallback_backend_answers_when_the_first_fails(monkeypatch):
+    """A ProxQP failure (forced) is answered by quadprog, marked and counted; the answer is the optimum."""
+    import wbcvfi.control.qp as qpmod
+    from wbcvfi.errors import QPError
+
+    rng = np.random.default_rng(7)
+    J = rng.standard_normal((3, 6))
+    p = qpmod.QPProblem(H=2 * (J.T @ J + 1e-2 * np.eye(6)), g=rng.standard_normal(6), C=rng.standard_normal((4, 6)),
+                        u=np.ones(4), names=[f"r{i}" for i in range(4)])
+    ref = qpmod.QPSolver(6, n_in=4, backend="quadprog").solve(p).x
+    solver = qpmod.QPSolver(6, n_in=4, fallback="quadprog")
+    failed = solver._backend.solve(p)
+    failed.status = "MAX_ITER_REACHED"
+    monkeypatch.setattr(solver._backend, "solve", lambda prob: failed)
+
+    def fail(*args):
+        raise QPError("forced failure", args[1], "MAX_ITER_REACHED")
+
+    monkeypatch.setattr(qpmod, "recover", fail)
+    res = solver.solve(p)
+    assert res.backend.startswith("quadprog (fallback")
+    assert solver.fallback_count == 1
+    assert np.allclose(res.x, ref, atol=1e-9)
+    plain = qpmod.QPSolver(6, n_in=4)
+    monkeypatch.setattr(plain._backend, "solve", lambda prob: failed)
+    with pytest.raises(QPError, match="forced"):
+        plain.solve(p)

@@ -366,7 +366,10 @@ class QPSolver:
     SOLVED or a multiplier exceeds ``sign_tol`` on a missing bound side, a fresh object solves
     from NO_INITIAL_GUESS. Still not solved: :func:`wbcvfi.control.slack.recover` relaxes
     (``relax``) or tells infeasibility (InfeasibleQPError) from a solver failure (QPError).
-    ``box=False``: problems with lb/ub are rejected.
+    ``box=False``: problems with lb/ub are rejected. ``fallback``: a second backend that gets one
+    chance when the first raises QPError (a solver failure, or a relaxed problem it could not
+    solve); its answers are marked in ``QPResult.backend`` and counted in :attr:`fallback_count`;
+    if it fails too, the first error is raised.
     """
 
     def __init__(
@@ -386,7 +389,10 @@ class QPSolver:
         update_preconditioner: bool = True,
         settings: dict[str, Any] | None = None,
         relax: SlackOptions | None = None,
+        fallback: Backend | None = None,
     ) -> None:
+        if fallback not in (None, "proxqp", "quadprog") or fallback == backend:
+            raise ValueError(f"fallback must be None or a backend other than {backend!r}, got {fallback!r}")
         if backend not in ("proxqp", "quadprog"):
             raise ValueError(f"unknown QP backend {backend!r}; valid choices: proxqp, quadprog")
         if relax is not None and not isinstance(relax, SlackOptions):
@@ -403,6 +409,9 @@ class QPSolver:
         self._update_preconditioner = update_preconditioner
         self._backend = self._new_backend()
         self._helpers: dict[str, _Backend] = {}  # relaxed / phase-1 problems, created on demand
+        self.fallback = fallback
+        self._fallback: QPSolver | None = None
+        self.fallback_count = 0  # solves answered by the fallback backend
 
     @property
     def proxqp_settings(self) -> dict[str, Any]:
@@ -442,7 +451,21 @@ class QPSolver:
         raw = None if np.count_nonzero(problem.lower > problem.upper) else self._backend.solve(problem)
         if raw is not None and raw.status == "SOLVED":
             return self._result(problem, raw, t0, {})
-        return recover(self, problem, raw, t0)
+        if self.fallback is None:
+            return recover(self, problem, raw, t0)
+        try:
+            return recover(self, problem, raw, t0)
+        except QPError as first:  # the other backend gets one chance; if it fails too, the first error stands
+            if self._fallback is None:
+                self._fallback = QPSolver(self.n, self.n_eq, self.n_in, backend=self.fallback, box=self.box,
+                                          relax=self.relax)
+            try:
+                res = self._fallback.solve(problem)
+            except QPError:
+                raise first from None
+            self.fallback_count += 1
+            res.backend = f"{self.fallback} (fallback after {self.backend}: {first.status})"
+            return res
 
     def _result(self, p: QPProblem, raw: _Raw, t0: float, relaxed: dict[str, float], iterations: int = 0) -> QPResult:
         """Check a SOLVED backend answer and wrap it (called by :mod:`wbcvfi.control.slack` too)."""

@@ -123,7 +123,8 @@ CONTROLLER = Variant({
         "vfi_eta": Field(POS, 1.0), "joint_velocity_gain": Field(POS, None, doc="position-limit box gain [1/s]"),
         "velocity_limit": Field(POS, None, doc="box |q_dot| <= limit [rad/s]"),
         "relax": Field(RELAX, None, doc="slack relaxation of infeasible QPs (null: raise)"),
-        "backend": Field(str, "proxqp", choices=("proxqp", "quadprog"))}),
+        "backend": Field(str, "proxqp", choices=("proxqp", "quadprog")),
+        "fallback": Field(bool, True, doc="let the other QP backend answer when the first fails (counted)")}),
     "torque": Record({
         "kp": Field(POS), "kd": Field(POS), "damping": Field(NONNEG, 0.01),
         "vfi_eta_d": Field(NONNEG, 2.0), "vfi_eta_p": Field(POS, 1.0),
@@ -133,7 +134,8 @@ CONTROLLER = Variant({
         "acceleration_limit": Field(POS, None, doc="box |q_ddot| <= limit [rad/s^2] (actuator capacity)"),
         "relax": Field(RELAX, None, doc="slack relaxation of infeasible QPs (null: raise)"),
         "dynamics": Field(str, "pinocchio", choices=("pinocchio", "dqgp")),
-        "backend": Field(str, "proxqp", choices=("proxqp", "quadprog"))}),
+        "backend": Field(str, "proxqp", choices=("proxqp", "quadprog")),
+        "fallback": Field(bool, True, doc="let the other QP backend answer when the first fails (counted)")}),
 }, key="type")
 
 CASE = Record({

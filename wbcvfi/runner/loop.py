@@ -54,7 +54,8 @@ def _controller(cfg: dict[str, Any], scene: Scene) -> tuple[Any, str]:
         from wbcvfi.control.slack import SlackOptions
 
         relax = SlackOptions(weight=c["relax"]["weight"], relax_safety=c["relax"]["safety"])
-    opts = {"backend": c["backend"], "relax": relax}
+    other = "quadprog" if c["backend"] == "proxqp" else "proxqp"
+    opts = {"backend": c["backend"], "relax": relax, "fallback": other if c["fallback"] else None}
     if c["type"] == "velocity":
         return VelocityController(n, eta=c["eta"], damping=c["damping"], **opts), "velocity"
     if c["dynamics"] == "dqgp":  # the DQ model, run against the Pinocchio plant
@@ -161,6 +162,8 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     names = list(units)
     metrics = _metrics(sig, names, step_us, dt)
     metrics["relaxed_steps"] = relaxed
+    qp = ctrl.solver if mode == "velocity" else ctrl.inner.solver
+    metrics["qp"] = {"backend": qp.backend, "fallback": qp.fallback, "fallback_steps": qp.fallback_count}
     return CaseResult(cfg["case"], cfg["label"], sig, metrics, names, units, bounds, collisions,
                       groups, mode)
 
