@@ -144,3 +144,35 @@ def test_dqgp_dynamics_adapter_matches_pinocchio(ur5):
     M1, n1 = DQGPDynamics(ur5.model).mass_and_bias(q, v)
     M2, n2 = PinocchioDynamics(ur5.model).mass_and_bias(q, v)
     assert np.allclose(M1, M2, atol=1e-10) and np.allclose(n1, n2, atol=1e-10)
+
+
+def test_cdts_relative_pose_held_as_equality_while_absolute_frame_moves():
+    """Velocity QP on talos_bimanual: move the CDTS absolute frame, keep J_rel q_dot = 0 (§6.1.3)."""
+    import wbcvfi.dq as dq
+    from wbcvfi.control.tasks import TaskTerms
+    from wbcvfi.kinematics import translation_jacobian
+    from wbcvfi.kinematics.cdts import absolute_pose, absolute_pose_jacobian, relative_pose, relative_pose_jacobian
+
+    robot = load_robot("talos_bimanual")
+    frames = ["gripper_left_base_link", "gripper_right_base_link"]
+    kin = Kinematics(robot.model)
+    plant = VelocityPlant(robot, robot.q0, dt=1e-3)
+    ctrl = VelocityController(robot.nv, eta=2.0, damping=1e-3)
+    kin.update(robot.q0)
+    x, _ = kin.pose_jacobians(frames)
+    xr0 = relative_pose(x[0], x[1])
+    target = dq.translation(absolute_pose(x[0], x[1]))[1:] + np.array([0.05, 0.0, 0.03])
+    for _ in range(1000):  # 1 s at eta = 2: 86 % of the way (e^-2 left)
+        kin.update(plant.state.q)
+        x, J = kin.pose_jacobians(frames)
+        xa = absolute_pose(x[0], x[1])
+        Ja = absolute_pose_jacobian(x[0], J[0], x[1], J[1])
+        task = TaskTerms(dq.translation(xa)[1:] - target, translation_jacobian(xa, Ja)[1:], name="absolute position")
+        Jr = relative_pose_jacobian(x[0], J[0], x[1], J[1])
+        plant.step(ctrl.step(task, equalities=[Equality(Jr, np.zeros(8), "relative pose")]))
+    kin.update(plant.state.q)
+    x, _ = kin.pose_jacobians(frames)
+    moved = np.linalg.norm(dq.translation(absolute_pose(x[0], x[1]))[1:] - (target - [0.05, 0.0, 0.03]))
+    assert moved > 0.045  # the absolute frame went most of the way to the target (0.058 m away)
+    drift = min(np.abs(relative_pose(x[0], x[1]) - xr0).max(), np.abs(relative_pose(x[0], x[1]) + xr0).max())
+    assert drift < 1e-4  # the relative pose is held (Euler integration drift only, O(dt) per step squared)

@@ -139,3 +139,16 @@ def test_velocity_run_case_selection(tmp_path):
     assert sum(k.startswith("joint_limit_") for k in rows) == 9
     with pytest.raises(UnknownNameError, match="cqp"):
         run_experiment(path, out=tmp_path / "cup", cases=["cpq"], progress=None)
+
+
+def test_lemma_4_1_warns_naming_the_row(tmp_path):
+    from wbcvfi.vfi.lemma import LemmaWarning
+
+    cfg = yaml.safe_load((ROOT / "experiments" / "sovfi_dynamic_obstacle.yaml").read_text())
+    cfg["time"]["duration"] = 0.01
+    cfg["constraints"]["ee_ball"].update(eta_d=1.0, eta_p=4.0)  # eta_d^2 - 4 eta_p < 0
+    case = expand_cases(load_experiment(_write(tmp_path, cfg)))["sovfi"]
+    with pytest.warns(LemmaWarning, match="ee_ball"):
+        res = run_case(case, progress=None)
+    assert res.metrics["lemma_4_1_ok"]["ee_ball"] is False
+    assert res.metrics["lemma_4_1_ok"]["coal:forearm_link_0|ball"] is True

@@ -109,6 +109,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     rec = Recorder()
     relaxed: dict[str, int] = {}
     groups: dict[str, list[str]] = {}
+    lemma: dict[str, bool] = {}
     collisions: list[tuple[float, str, str]] = []
     units: dict[str, str] = {}
     bounds: dict[str, float] = {}
@@ -125,6 +126,11 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             task = scene.task(kin, t, mode == "torque")
             all_terms = [c.evaluate(kin, t, mode == "torque") for c in scene.constraints]
             rows = [c.rows(terms, v, defaults) for c, terms in zip(scene.constraints, all_terms) if c.name in enforced]
+            if k == 0 and mode == "torque":  # Lemma 4.1 at the initial state, for the enforced second-order rows
+                for c, terms in zip(scene.constraints, all_terms):
+                    if c.name in enforced and terms.k:
+                        chk = c.lemma(terms, s.v, defaults)
+                        lemma.update({nm: bool(ok) for nm, ok in zip(chk.names, chk.ok)})
             lo, hi = _box(cfg["controller"], robot, s, task, mode)
             if mode == "velocity":
                 u = ctrl.step(task, rows=rows, lower=lo, upper=hi)
@@ -162,6 +168,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     names = list(units)
     metrics = _metrics(sig, names, step_us, dt)
     metrics["relaxed_steps"] = relaxed
+    metrics["lemma_4_1_ok"] = lemma
     qp = ctrl.solver if mode == "velocity" else ctrl.inner.solver
     metrics["qp"] = {"backend": qp.backend, "fallback": qp.fallback, "fallback_steps": qp.fallback_count}
     return CaseResult(cfg["case"], cfg["label"], sig, metrics, names, units, bounds, collisions,

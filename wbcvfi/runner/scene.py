@@ -69,6 +69,20 @@ class Constraint:
     d_safe: Any = 0.0  # in the units of the distance function (squared for squared distances)
     side: str = "outside"
 
+    def gains(self, defaults: dict[str, float]) -> tuple[float, float]:
+        """(eta_d, eta_p) of the second-order rows: the constraint's own or the controller's defaults."""
+        c = self.cfg
+        return (c["eta_d"] if c["eta_d"] is not None else defaults["vfi_eta_d"],
+                c["eta_p"] if c["eta_p"] is not None else defaults["vfi_eta_p"])
+
+    def lemma(self, terms: DistanceTerms, v: np.ndarray, defaults: dict[str, float]) -> Any:
+        """Lemma 4.1 at the initial state (warns, naming the row, when its conditions fail)."""
+        from wbcvfi.vfi.lemma import check_terms
+
+        eta_d, eta_p = self.gains(defaults)
+        return check_terms(terms, v, eta_d=eta_d, eta_p=eta_p, d_safe=self.d_safe, side=self.side,
+                           use_residual=self.cfg["use_residual"])
+
     def rows(self, terms: DistanceTerms, v: np.ndarray | None, defaults: dict[str, float]) -> VFIRows:
         """VFI rows: first order (v is None) or second order (torque control)."""
         c = self.cfg
@@ -76,8 +90,7 @@ class Constraint:
         if v is None:
             eta = c["eta"] if c["eta"] is not None else defaults["vfi_eta"]
             return first_order_rows(terms, eta=eta, **common)
-        eta_d = c["eta_d"] if c["eta_d"] is not None else defaults["vfi_eta_d"]
-        eta_p = c["eta_p"] if c["eta_p"] is not None else defaults["vfi_eta_p"]
+        eta_d, eta_p = self.gains(defaults)
         return second_order_rows(terms, v, eta_d=eta_d, eta_p=eta_p, **common)
 
 
