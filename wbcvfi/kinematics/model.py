@@ -14,12 +14,22 @@ in DQ algebra from the joints' world-frame motion axes (no ``pinocchio.getFrameJ
   twist of the joint frame), which gives J_x_dot = 1/2 H-8(x_s_dot) Xi + 1/2 H-8(x_s) Xi_dot.
 
 Everything is batched over sites: one call computes the poses and Jacobians of many frames.
+
+Speed (a control step calls this a few times with ~10-20 sites): when every joint is a 1-DOF revolute or
+prismatic joint with a constant axis, the joint poses come from the DQ product of the local factors
+x_placement_i exp(q_i xi_i / 2) = c_i A_i + s_i B_i (c, s = cos, sin of q_i/2, or 1, q_i), taken over the
+tree by pointer doubling on the Hamilton matrices H+8 (ceil(log2(depth)) batched products); other models
+read Pinocchio's joint placements (Shepperd's quaternion). Both give the pose with a non-negative real part.
+The world axes xi_k = Ad(x_joint) xi_k^loc are one contraction of the outer product x (x) x with a constant
+tensor, and the per-site constants (joint index, H-8 of the site placement, support mask) are cached per
+site list, so a query is a handful of batched numpy calls.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Any, Sequence, Union
+from typing import Any, NamedTuple, Sequence, Union
 
 import numpy as np
 import pinocchio as pin
@@ -44,6 +54,86 @@ SiteSpec = Union[str, int, Site]
 
 _CROSS_I1 = np.array([2, 3, 1, 6, 7, 5])
 _CROSS_I2 = np.array([3, 1, 2, 7, 5, 6])
+_IP8, _SP8, _IM8, _SM8 = dqa._IP8, dqa._SP8, dqa._IM8, dqa._SM8
+_HSP8 = 0.5 * _SP8  # 1/2 H+8 (exact: scaling by a power of two)
+_TABLE_CACHE = 256  # site tables kept per Kinematics (the cache is cleared when full)
+
+
+def _cross6_tensor() -> np.ndarray:
+    """E (64, 8): _cross6(a, b) = vec(a b^T) @ E (only the imaginary parts of a and b enter)."""
+    E = np.zeros((8, 8, 8))
+    eye = np.eye(8)
+    for a in (1, 2, 3, 5, 6, 7):
+        for b in (1, 2, 3, 5, 6, 7):
+            E[a, b] = _cross6(eye[a], eye[b])
+    return E.reshape(64, 8)
+
+
+def _adjoint_tensor(h: np.ndarray) -> np.ndarray:
+    """T (64, 8) with vec8(x h x*) = vec(x x^T) @ T (the quadratic form B(e_a, e_b) = e_a h e_b*)."""
+    eye = np.eye(8)
+    return dqa.mul(dqa.mul(eye[:, None, :], h), dqa.conj(eye[None, :, :])).reshape(64, 8)
+
+
+def _gather_tables(fn: Any, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """(idx, sign) with fn(a) = a[..., idx] * sign for a linear map fn whose entries are signed components."""
+    eye = np.eye(m)
+    cols = np.stack([fn(eye[c]) for c in range(m)], axis=-1)  # (..., m): coefficient of a_c in each entry
+    if (np.count_nonzero(cols, axis=-1) > 1).any():
+        raise AssertionError("not a signed gather")
+    idx = np.argmax(np.abs(cols), axis=-1)
+    return idx, np.take_along_axis(cols, idx[..., None], axis=-1)[..., 0]
+
+
+# Primitives of a site s on joint j (value quadratic in the joint pose x_j, one contraction per site):
+#   point p = translation(x_j P_s), line L = (x_j P_s) k (x_j P_s)* (Plücker line along axis k),
+#   direction l = primary part of L (depends on P(x_j) only).
+# Jacobian rows (one per DOF k, world axis xi_k = omega_k + eps v_k):
+#   point: omega_k x p + v_k,   direction: omega_k x l,   line: xi_k x L (DQ cross product),
+# all linear in the primitive: value @ C, with C built once per update from the cross-product matrices S8(xi_k).
+def _polarised(Q: Any, m_in: int) -> np.ndarray:
+    """T (m_in, m_in, m) with Q(x) = sum_ab x_a x_b T[a, b] for a quadratic map Q of x (m_in,)."""
+    eye = np.eye(m_in)
+    U = eye[:, None, :] + eye[None, :, :]
+    W = eye[:, None, :] - eye[None, :, :]
+    return 0.25 * (Q(U) - Q(W))
+
+
+def _primary_outer(T: np.ndarray) -> np.ndarray:
+    """A symmetric quadratic form T (8, 8, m) without dual-dual terms on the 32 products P(x)_a x_b: (32, m)."""
+    if np.abs(T[4:, 4:]).max() > 1e-14:
+        raise AssertionError("quadratic form has dual-dual terms")
+    out = T[:4].copy()
+    out[:, 4:] += np.swapaxes(T[4:, :4], 0, 1)
+    return out.reshape(32, -1)
+
+
+class _PrimTable(NamedTuple):
+    """Constants of one primitive query: the sites (kept alive), joint indices, per-site quadratic forms
+    (k, 32, m) on P(x_j) (x) x_j (or (k, 16, 4) on P(x_j) (x) P(x_j) for directions), DOF masks (k, n, 1)."""
+
+    sites: tuple
+    joints: np.ndarray
+    tensor: np.ndarray
+    mask: np.ndarray
+    mask2: np.ndarray  # (k, 2n, 1): the mask twice, for [rows; rows_dot]
+
+
+_S8_IDX, _S8_SGN = _gather_tables(dqa.crossmatrix8, 8)
+# C[b, k, a] = S8(xi_k)[a, b], gathered from the rows [Xi; Xi_dot] transposed: xi^T[_C8_IDX] * _C8_SGN
+_C8_IDX, _C8_SGN = _S8_IDX.T.copy(), _S8_SGN.T.copy()
+_C4_IDX, _C4_SGN = _C8_IDX[:4, :4].copy(), _C8_SGN[:4, :4].copy()
+
+
+class _SiteTable(NamedTuple):
+    """Constants of one site list: the sites (kept alive: the cache key is their ids), joint indices,
+    H-8 of the placements (vec8(x_joint p) = right @ vec8(x_joint)), half the support mask."""
+
+    sites: tuple
+    resolved: list
+    joints: np.ndarray
+    right: np.ndarray
+    hmask: np.ndarray
 
 
 def _cross6(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -81,12 +171,21 @@ class Kinematics:
                 jm = model.joints[j]
                 self._mask[i, jm.idx_v : jm.idx_v + jm.nv] = 1.0
         self._site_cache: dict[Any, Site] = {}
+        self._tables: dict[tuple, _SiteTable] = {}
+        self._com_sites: list[Site] | None = None
         self.q: np.ndarray | None = None
         self.v: np.ndarray | None = None
         self._X = dqa.identity((nj,))
         self._Xi = np.zeros((model.nv, 8))
+        self._XiT = np.zeros((8, model.nv))
+        self._XiS = np.zeros((2 * model.nv, 8))  # [Xi; Xi_dot]
+        self._XX = self._XiS.T  # [Xi^T | Xi_dot^T]
         self._Xi_dot: np.ndarray | None = None
         self._T: np.ndarray | None = None
+        self._cross: dict[int, np.ndarray] = {}  # cross-product tables of the axes, per update, on first use
+        self._adj = np.ascontiguousarray(np.stack([_adjoint_tensor(h) for h in self._xi_local])) if model.nv else None
+        self._cross_E = _cross6_tensor()
+        self._setup_dq_fk()
 
     # ------------------------------------------------------------------ setup
     def _local_axes(self) -> None:
@@ -110,6 +209,78 @@ class Kinematics:
                 self._dof_joint[k] = i
                 self._xi_local[k, 1:4] = S[3:6, c]
                 self._xi_local[k, 5:8] = S[0:3, c]
+
+    def _setup_dq_fk(self) -> None:
+        """Tables of the DQ forward kinematics (``self._fk`` None: read Pinocchio's joint placements).
+
+        Used when every joint 1..njoints-1 is a 1-DOF revolute or prismatic joint with a constant axis; the
+        result is checked against Pinocchio at two random configurations.
+        """
+        m = self.model
+        self._fk = None
+        nj = m.njoints
+        if nj < 2 or m.nv == 0:
+            return
+        A = np.zeros((nj - 1, 8))
+        B = np.zeros((nj - 1, 8))
+        qidx = np.zeros(nj - 1, dtype=int)
+        prismatic = np.zeros(nj - 1, dtype=bool)
+        for i in range(1, nj):
+            jm = m.joints[i]
+            if jm.nq != 1 or jm.nv != 1:
+                return
+            xi = self._xi_local[jm.idx_v]
+            ang, lin = xi[1:4], xi[5:8]
+            P = dqa.from_se3(m.jointPlacements[i])
+            if np.linalg.norm(lin) == 0.0 and abs(np.linalg.norm(ang) - 1.0) < 1e-12:
+                u = np.zeros(8)
+                u[1:4] = ang  # exp(q xi / 2) = cos(q/2) + sin(q/2) u
+            elif np.linalg.norm(ang) == 0.0 and abs(np.linalg.norm(lin) - 1.0) < 1e-12:
+                u = np.zeros(8)
+                u[5:8] = 0.5 * lin  # exp(q xi / 2) = 1 + eps (q/2) u
+                prismatic[i - 1] = True
+            else:
+                return
+            A[i - 1], B[i - 1] = P, dqa.mul(P, u)
+            qidx[i - 1] = jm.idx_q
+        anc = np.array([int(p) for p in m.parents])
+        anc[0] = 0
+        rounds = []
+        while np.any(anc[1:] != 0):
+            rounds.append(anc.copy())
+            anc = np.where(anc == 0, 0, anc[anc])
+        HAB = np.stack([dqa.hamiplus8(A), dqa.hamiplus8(B)], axis=1).reshape(nj - 1, 2, 64)
+        Hp = np.zeros((nj, 8, 8))
+        Hp[0] = np.eye(8)
+        self._fk = (np.ascontiguousarray(HAB), qidx, None if np.array_equal(qidx, np.arange(nj - 1)) else qidx,
+                    np.flatnonzero(prismatic) if prismatic.any() else None, rounds, Hp, np.zeros((nj - 1, 1, 2)))
+        d = m.createData()
+        rng = np.random.default_rng(12345)  # a local generator: the global random state is left alone
+        for _ in range(2):
+            q = rng.uniform(-2.0, 2.0, m.nq)  # 1-DOF joints only here: any vector is a configuration
+            pin.forwardKinematics(m, d, q)
+            ref = np.array([M.homogeneous for M in d.oMi])
+            ref = dqa.from_matrix(ref[:, :3, :3], ref[:, :3, 3])
+            if not np.allclose(self._dq_joint_poses(q), ref, atol=1e-9):
+                self._fk = None
+                return
+
+    def _dq_joint_poses(self, q: np.ndarray) -> np.ndarray:
+        """World poses (njoints, 8) of the joint frames by the DQ product of the local factors."""
+        HAB, _, qidx, prismatic, rounds, Hp, cs = self._fk
+        theta = q if qidx is None else q[qidx]
+        h = theta * 0.5
+        np.cos(h, out=cs[:, 0, 0])
+        np.sin(h, out=cs[:, 0, 1])
+        if prismatic is not None:
+            cs[prismatic, 0, 0] = 1.0
+            cs[prismatic, 0, 1] = theta[prismatic]
+        np.matmul(cs, HAB, out=Hp[1:].reshape(-1, 1, 64))  # H+8(c A + s B) = c H+8(A) + s H+8(B)
+        H = Hp
+        for anc in rounds:  # H+8(a b) = H+8(a) H+8(b): products over ancestors by pointer doubling
+            H = H.take(anc, axis=0) @ H
+        X = H[:, :, 0]  # H+8(x) e_0 = x
+        return X * np.copysign(1.0, X[:, :1])  # non-negative real part (as quat_from_matrix)
 
     def site(self, frame: SiteSpec, offset: Any = None) -> Site:
         """Resolve a frame name / id (or a :class:`Site`) with an optional offset into a :class:`Site`.
@@ -153,20 +324,36 @@ class Kinematics:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.model.nq,):
             raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
-        if not np.all(np.isfinite(q)):
+        if not math.isfinite(np.vdot(q, q)) and not np.all(np.isfinite(q)):  # (vdot: one call, no warnings; exact if it overflows)
             raise ShapeError("q contains NaN or inf")
-        pin.forwardKinematics(self.model, self.data, q)
-        H = np.array([M.homogeneous for M in self.data.oMi])
-        X = self._X = dqa.from_matrix(H[:, :3, :3], H[:, :3, 3])
-        self._Xi = dqa.Ad(X[self._dof_joint], self._xi_local)
+        pin.forwardKinematics(self.model, self.data, q)  # keeps self.data (oMi) current for other users
+        if self._fk is not None:
+            X = self._X = self._dq_joint_poses(q)
+        else:
+            H = np.array([M.homogeneous for M in self.data.oMi])
+            X = self._X = dqa.from_matrix(H[:, :3, :3], H[:, :3, 3])
+        nv = self.nv
+        if nv:
+            Xd = X.take(self._dof_joint, axis=0)
+            # Ad(x) xi_loc = x xi_loc x*: quadratic in x, one contraction per DOF
+            self._Xi = (((Xd[:, :, None] * Xd[:, None, :]).reshape(nv, 1, 64)) @ self._adj)[:, 0, :]
+        else:
+            self._Xi = np.zeros((0, 8))
+        XiS = self._XiS = np.empty((2 * nv, 8))  # [Xi; Xi_dot] (Xi_dot filled with v)
+        XiS[:nv] = self._Xi
+        self._XX = XiS.T
+        self._XiT = self._Xi.T
         self.q = q
+        self._cross = {}
         if v is not None:
             v = np.asarray(v, dtype=float)
             if v.shape != (self.nv,):
                 raise ShapeError(f"v must have shape ({self.nv},), got {v.shape}")
             self.v = v
-            self._T = self._mask @ (self._Xi * v[:, None])  # world twist of each joint frame
-            self._Xi_dot = _cross6(self._T[self._dof_joint], self._Xi)
+            T = self._T = self._mask @ (self._Xi * v[:, None])  # world twist of each joint frame
+            Td = T.take(self._dof_joint, axis=0)
+            self._Xi_dot = ((Td[:, :, None] * self._Xi[:, None, :]).reshape(nv, 64)) @ self._cross_E
+            XiS[nv:] = self._Xi_dot
         else:
             self.v = None
             self._T = None
@@ -182,11 +369,123 @@ class Kinematics:
             return [self.site(sites)], True
         return [self.site(s) for s in sites], False
 
+    def _table(self, sites: SiteSpec | Sequence[SiteSpec]) -> tuple[_SiteTable, bool]:
+        """Cached constants of a site list (keyed by the ids of its entries, which the table keeps alive)."""
+        single = isinstance(sites, (str, int, np.integer, Site))
+        items = (sites,) if single else tuple(sites)
+        key = tuple(map(id, items))
+        tab = self._tables.get(key)
+        if tab is None:
+            ss = [self.site(s) for s in items]
+            joints = np.array([s.joint for s in ss], dtype=np.intp)
+            right = dqa.haminus8(np.stack([s.placement for s in ss])) if ss else np.zeros((0, 8, 8))
+            tab = _SiteTable(items, ss, joints, np.ascontiguousarray(right), 0.5 * self._mask[joints][:, None, :])
+            if len(self._tables) >= _TABLE_CACHE:
+                self._tables.clear()
+            self._tables[key] = tab
+        return tab, single
+
+    def _prim_table(self, sites: Sequence[SiteSpec], kind: str, axis: str) -> _PrimTable:
+        items = tuple(sites)
+        key = (kind, axis) + tuple(map(id, items))
+        tab = self._tables.get(key)  # type: ignore[assignment]
+        if tab is None:
+            from wbcvfi.dq.primitives import AXES
+
+            if kind not in ("point", "line", "direction"):
+                raise UnknownNameError("primitive kind", kind, ("point", "line", "direction"))
+            if kind != "point" and axis not in AXES:
+                raise UnknownNameError("axis", axis, ("x", "y", "z"))
+            ss = [self.site(x) for x in items]
+            joints = np.array([x.joint for x in ss], dtype=np.intp)
+            kdq = dqa.dq(AXES.get(axis, AXES["z"]), np.zeros(4))
+            forms = []
+            for x in ss:
+                Hm = dqa.haminus8(x.placement)  # x_j P_s = H-8(P_s) x_j
+
+                def Q(y: np.ndarray, Hm: np.ndarray = Hm) -> np.ndarray:
+                    xs = (Hm @ y[..., None])[..., 0]
+                    if kind == "point":
+                        return dqa.translation(xs)
+                    L = dqa.mul(dqa.mul(xs, kdq), dqa.conj(xs))
+                    return L if kind == "line" else L[..., :4]
+
+                T = _primary_outer(_polarised(Q, 8))
+                forms.append(T.reshape(4, 8, -1)[:, :4].reshape(16, -1) if kind == "direction" else T)
+            m = 8 if kind == "line" else 4
+            tensor = np.ascontiguousarray(np.stack(forms)) if forms else np.zeros((0, 16 if kind == "direction" else 32, m))
+            mask = np.ascontiguousarray(self._mask[joints][:, :, None])
+            tab = _PrimTable(items, joints, tensor, mask, np.concatenate([mask, mask], axis=1))
+            if len(self._tables) >= _TABLE_CACHE:
+                self._tables.clear()
+            self._tables[key] = tab  # type: ignore[assignment]
+        return tab
+
+    def _cross_table(self, m: int) -> np.ndarray:
+        """C (m, 2n*m) (m = 8, or 4 for the primary block) over the rows [Xi; Xi_dot] (just Xi without v):
+        (h @ C)[(k, a)] = (xi_k x h)_a. Computed once per update, on first use."""
+        C = self._cross.get(m)
+        if C is None:
+            XiT = (self._XiS if self._Xi_dot is not None else self._Xi).T
+            idx, sgn = (_C8_IDX, _C8_SGN) if m == 8 else (_C4_IDX, _C4_SGN)
+            C = self._cross[m] = np.ascontiguousarray((XiT[idx] * sgn[:, :, None]).transpose(0, 2, 1)).reshape(m, -1)
+        return C
+
+    def primitive_rows(
+        self, sites: Sequence[SiteSpec], kind: str = "point", axis: str = "z", *, second_order: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """World primitives of the sites and their Jacobians in the row layout, straight from the world axes.
+
+        ``kind``: "point" (the site origin p, pure quaternion (k, 4)), "line" (the Plücker line
+        L = x k x* = l + eps p x l along ``axis``, (k, 8)) or "direction" (its direction l = r k r*, (k, 4)).
+        Returns ``(value (k, m), rows (k, n, m), dot (k, m), rows_dot (k, n, m))`` with
+        ``rows[s, j] = d value_s / d q_j`` (the transpose of the DQ Robotics layout, the layout of
+        :class:`~wbcvfi.vfi.types.Jet`), ``dot`` = J q_dot and ``rows_dot`` the total time derivative of
+        ``rows`` (second order only, else None). Row j is xi_j x L (DQ cross product) for a line,
+        omega_j x l for a direction and omega_j x p + v_j for a point, xi_j = omega_j + eps v_j the world
+        axis of DOF j (zero for DOFs that do not move the site); the derivative uses
+        xi_j_dot = T_joint(j) x xi_j. Equal, up to rounding, to ``translation_jacobian`` /
+        ``line_jacobian`` (and their derivatives) of :meth:`pose_jacobians`.
+        """
+        if second_order:
+            self._need_v()
+        tab = self._prim_table(sites, kind, axis)
+        n, k = self.nv, len(tab.joints)
+        m = 8 if kind == "line" else 4
+        if k == 0:
+            z = np.zeros((0, m))
+            return z, np.zeros((0, n, m)), (z if second_order else None), (np.zeros((0, n, m)) if second_order else None)
+        Xj = self._X.take(tab.joints, axis=0)
+        P = Xj[:, :4, None]
+        O = (P * (Xj[:, None, :4] if kind == "direction" else Xj[:, None, :])).reshape(k, 1, -1)
+        val = (O @ tab.tensor)[:, 0, :]
+        C = self._cross_table(m)
+        if not second_order:
+            R = (val @ C[:, : n * m]).reshape(k, n, m)
+            if kind == "point":
+                R += self._Xi[:, 4:]
+            R *= tab.mask
+            return val, R, None, None
+        R = (val @ C).reshape(k, 2 * n, m)
+        if kind == "point":
+            R += self._XiS[:, 4:]
+        R *= tab.mask2
+        J = R[:, :n]
+        dot = self.v @ J
+        Rd = (dot @ C[:, : n * m]).reshape(k, n, m)
+        Rd *= tab.mask
+        Jd = R[:, n:]
+        Jd += Rd
+        return val, J, dot, Jd
+
+    def _site_poses(self, tab: _SiteTable) -> np.ndarray:
+        return (tab.right @ self._X.take(tab.joints, axis=0)[:, :, None])[:, :, 0]
+
     # ------------------------------------------------------------------ poses
     def poses(self, sites: SiteSpec | Sequence[SiteSpec]) -> np.ndarray:
         """Unit DQ poses (k, 8) of the sites (or (8,) for a single site)."""
-        ss, single = self._sites(sites)
-        x = dqa.mul(self._X[[s.joint for s in ss]], np.stack([s.placement for s in ss]))
+        tab, single = self._table(sites)
+        x = self._site_poses(tab)
         return x[0] if single else x
 
     def joint_poses(self) -> np.ndarray:
@@ -199,10 +498,9 @@ class Kinematics:
 
     def pose_jacobians(self, sites: SiteSpec | Sequence[SiteSpec]) -> tuple[np.ndarray, np.ndarray]:
         """Poses x (k, 8) and pose Jacobians J_x (k, 8, nv): vec8(x_dot) = J_x v."""
-        ss, single = self._sites(sites)
-        joints = [s.joint for s in ss]
-        x = dqa.mul(self._X[joints], np.stack([s.placement for s in ss]))
-        J = 0.5 * (dqa.haminus8(x) @ self._Xi.T) * self._mask[joints][:, None, :]
+        tab, single = self._table(sites)
+        x = self._site_poses(tab)
+        J = ((x[:, _IM8] * _SM8) @ self._XiT) * tab.hmask
         return (x[0], J[0]) if single else (x, J)
 
     def pose_jacobian_derivatives(
@@ -210,13 +508,13 @@ class Kinematics:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """x (k, 8), J_x (k, 8, nv), x_dot (k, 8) and J_x_dot (k, 8, nv) at the last update(q, v)."""
         self._need_v()
-        ss, single = self._sites(sites)
-        joints = [s.joint for s in ss]
-        x = dqa.mul(self._X[joints], np.stack([s.placement for s in ss]))
-        mask = self._mask[joints][:, None, :]
-        x_dot = 0.5 * dqa.mul(self._T[joints], x)
-        J = 0.5 * (dqa.haminus8(x) @ self._Xi.T) * mask
-        J_dot = 0.5 * (dqa.haminus8(x_dot) @ self._Xi.T + dqa.haminus8(x) @ self._Xi_dot.T) * mask
+        tab, single = self._table(sites)
+        x = self._site_poses(tab)
+        x_dot = ((self._T[tab.joints][:, _IP8] * _HSP8) @ x[:, :, None])[:, :, 0]  # 1/2 T x
+        nv = self.nv
+        R = (x[:, _IM8] * _SM8) @ self._XX  # H-8(x) [Xi | Xi_dot]
+        J = R[:, :, :nv] * tab.hmask
+        J_dot = ((x_dot[:, _IM8] * _SM8) @ self._XiT + R[:, :, nv:]) * tab.hmask
         if single:
             return x[0], J[0], x_dot[0], J_dot[0]
         return x, J, x_dot, J_dot
@@ -224,18 +522,20 @@ class Kinematics:
     def site_twists(self, sites: SiteSpec | Sequence[SiteSpec]) -> np.ndarray:
         """World-frame twists (k, 8) of the sites' joint frames (xi = omega + eps (p_dot + p x omega))."""
         self._need_v()
-        ss, single = self._sites(sites)
-        T = self._T[[s.joint for s in ss]]
+        tab, single = self._table(sites)
+        T = self._T[tab.joints]
         return T[0] if single else T
 
     # --------------------------------------------------------- centre of mass
     def body_com_sites(self) -> list[Site]:
         """One site per body at its centre of mass (axes parallel to the joint frame)."""
-        out = []
-        for i in range(1, self.model.njoints):
-            lever = np.asarray(self.model.inertias[i].lever)
-            out.append(Site(f"com:{self.model.names[i]}", i, dqa.from_translation(lever)))
-        return out
+        if self._com_sites is None:
+            out = []
+            for i in range(1, self.model.njoints):
+                lever = np.asarray(self.model.inertias[i].lever)
+                out.append(Site(f"com:{self.model.names[i]}", i, dqa.from_translation(lever)))
+            self._com_sites = out
+        return list(self._com_sites)  # the same Site objects each time (their site table is cached)
 
     def com(self) -> np.ndarray:
         """Centre of mass of the whole model (3,) [m] at the last update."""
