@@ -36,9 +36,8 @@ from typing import Any
 import numpy as np
 
 from wbcvfi.dq.primitives import AXES
-from wbcvfi.dq.quaternion import qconj, qmul
 from wbcvfi.errors import ShapeError
-from wbcvfi.kinematics import Kinematics, Site, SiteSpec, line_jacobian, line_jacobian_derivative
+from wbcvfi.kinematics import Kinematics, Site, SiteSpec
 from wbcvfi.vfi.types import DistanceTerms
 
 __all__ = [
@@ -102,16 +101,8 @@ def site_directions(
     and (with ``second_order``) their time derivatives (k, 4, n) at the last ``kin.update(q, v)``."""
     if axis not in AXES:
         raise ShapeError(f"unknown axis {axis!r}; valid choices: x, y, z")
-    k = AXES[axis]
-    if second_order:
-        x, J, xd, Jd = kin.pose_jacobian_derivatives(list(sites))
-        J_dot = line_jacobian_derivative(x, J, xd, Jd, axis)[:, :4, :]
-    else:
-        x, J = kin.pose_jacobians(list(sites))
-        J_dot = None
-    r = x[:, :4]
-    l_dir = qmul(qmul(r, k), qconj(r))
-    return l_dir, line_jacobian(x, J, axis)[:, :4, :], J_dot
+    l_dir, rows, _, rows_dot = kin.primitive_rows(list(sites), "direction", axis, second_order=second_order)
+    return l_dir, rows.swapaxes(1, 2), None if rows_dot is None else rows_dot.swapaxes(1, 2)
 
 
 def _batch(a: np.ndarray | None, ndim: int) -> np.ndarray | None:
@@ -181,6 +172,74 @@ def line_angle_terms(
     return DistanceTerms(f, J, zeta, Jdq, zd, names)
 
 
+_BOUNDS: dict[float, float] = {}
+_REFERENCES: dict[tuple, np.ndarray] = {}
+
+
+def _cone_bound_cached(phi_safe: float) -> float:
+    """cone_bound of a scalar half-angle, cached by value."""
+    key = float(phi_safe)
+    b = _BOUNDS.get(key)
+    if b is None:
+        b = float(cone_bound(key))
+        if len(_BOUNDS) > 1024:
+            _BOUNDS.clear()
+        _BOUNDS[key] = b
+    return b
+
+
+def _reference_direction(reference: Any) -> np.ndarray:
+    """as_direction(reference), cached for tuples (e.g. the default vertical)."""
+    if isinstance(reference, tuple):
+        try:
+            key = tuple(float(x) for x in reference)
+        except (TypeError, ValueError):
+            return as_direction(reference, "reference")
+        a = _REFERENCES.get(key)
+        if a is None:
+            a = as_direction(reference, "reference")
+            if len(_REFERENCES) > 1024:
+                _REFERENCES.clear()
+            _REFERENCES[key] = a
+        return a
+    return as_direction(reference, "reference")
+
+
+def _angle_arrays(
+    a: np.ndarray, Ja: np.ndarray, b: np.ndarray, *, Jb: np.ndarray | None = None, bd: np.ndarray | None = None,
+    bdd: np.ndarray | None = None, qdot: np.ndarray | None = None, adot: np.ndarray | None = None,
+    Ja_dot: np.ndarray | None = None, bdot: np.ndarray | None = None, Jb_dot: np.ndarray | None = None,
+    sign: float = 1.0, offset: Any = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """The arrays of :func:`line_angle_terms` from unit directions in the row layout (no checks).
+
+    a (k, 4), Ja (k, n, 4) rows; b (k, 4) or (4,), Jb rows of a robot-attached reference; bd, bdd exogenous
+    rates; second order with qdot, adot = J_a q̇, Ja_dot (and bdot = J_b q̇, Jb_dot). Returns
+    (offset + sign f, sign J, sign ζ, sign J̇q̇, sign ζ̇) (ζ None without bd; second order None without qdot).
+    """
+    diff = a - b
+    Jrel = Ja if Jb is None else Ja - Jb
+    f = np.einsum("ki,ki->k", diff, diff)
+    J = (Jrel @ diff[:, :, None])[:, :, 0]
+    J *= 2.0 * sign
+    zeta = None if bd is None else (-2.0 * sign) * np.einsum("ki,ki->k", diff, np.broadcast_to(bd, a.shape))
+    Jdq = zd = None
+    if qdot is not None:
+        w = adot if bdot is None else adot - bdot  # (J_a - J_ref) q̇
+        acc = qdot @ (Ja_dot if Jb_dot is None else Ja_dot - Jb_dot)  # (J̇_a - J̇_ref) q̇
+        rate = w if bd is None else w - bd
+        Jdq = (2.0 * sign) * (np.einsum("ki,ki->k", rate, w) + np.einsum("ki,ki->k", diff, acc))
+        zd = np.zeros(f.shape)
+        if bd is not None:
+            zd += (-2.0 * sign) * np.einsum("ki,ki->k", rate, np.broadcast_to(bd, a.shape))
+        if bdd is not None:
+            zd += (-2.0 * sign) * np.einsum("ki,ki->k", diff, np.broadcast_to(bdd, a.shape))
+    d = f if sign == 1.0 else -f
+    if offset is not None:
+        d = offset + d
+    return d, J, zeta, Jdq, zd
+
+
 def _is_site(ref: Any) -> bool:
     return isinstance(ref, (str, int, np.integer, Site))
 
@@ -205,25 +264,33 @@ def line_angle(
     ``second_order`` needs ``kin.update(q, v)``. One row, named ``name`` (default
     ``line_angle_<site>``).
     """
-    sites: list[SiteSpec] = [site]
-    on_robot = _is_site(reference)
-    if on_robot:
-        if reference_dot is not None or reference_ddot is not None:
-            raise ShapeError("reference_dot/reference_ddot apply to a world direction, not to a robot site")
-        sites.append(reference)
-    l_dir, J_dir, J_dot = site_directions(kin, sites[:1], axis=axis, second_order=second_order)
-    J_ref = J_ref_dot = None
-    if on_robot:
-        l_ref, J_ref, J_ref_dot = site_directions(kin, sites[1:], axis=reference_axis, second_order=second_order)
-    else:
-        l_ref = as_direction(reference, "reference")
-    dot = None if reference_dot is None else _pure(reference_dot)
-    ddot = None if reference_ddot is None else _pure(reference_ddot)
     label = name or f"line_angle_{kin.site(site).name}"
-    return line_angle_terms(
-        l_dir, J_dir, l_ref, J_ref=J_ref, l_ref_dot=dot, l_ref_ddot=ddot,
-        qdot=kin.v if second_order else None, J_l_dot=J_dot, J_ref_dot=J_ref_dot, names=[label],
-    )
+    return DistanceTerms(*_line_angle_arrays(kin, site, reference, axis, reference_axis, reference_dot,
+                                             reference_ddot, second_order, 1.0, None), [label])
+
+
+def _line_angle_arrays(kin: Kinematics, site: SiteSpec, reference: Any, axis: str, reference_axis: str,
+                       reference_dot: Any, reference_ddot: Any, second_order: bool, sign: float,
+                       offset: Any) -> tuple:
+    """Arrays of :func:`line_angle` (times ``sign``, plus ``offset``): directions from
+    :meth:`Kinematics.primitive_rows` (unit by construction), the reference checked by :func:`as_direction`."""
+    if axis not in AXES:
+        raise ShapeError(f"unknown axis {axis!r}; valid choices: x, y, z")
+    on_robot = _is_site(reference)
+    if on_robot and (reference_dot is not None or reference_ddot is not None):
+        raise ShapeError("reference_dot/reference_ddot apply to a world direction, not to a robot site")
+    a, Ja, adot, Ja_dot = kin.primitive_rows([site], "direction", axis, second_order=second_order)
+    Jb = bdot = Jb_dot = bd = bdd = None
+    if on_robot:
+        if reference_axis not in AXES:
+            raise ShapeError(f"unknown axis {reference_axis!r}; valid choices: x, y, z")
+        b, Jb, bdot, Jb_dot = kin.primitive_rows([reference], "direction", reference_axis, second_order=second_order)
+    else:
+        b = _reference_direction(reference)
+        bd = None if reference_dot is None else _pure(reference_dot)
+        bdd = None if reference_ddot is None else _pure(reference_ddot)
+    return _angle_arrays(a, Ja, b, Jb=Jb, bd=bd, bdd=bdd, qdot=kin.v if second_order else None, adot=adot,
+                         Ja_dot=Ja_dot, bdot=bdot, Jb_dot=Jb_dot, sign=sign, offset=offset)
 
 
 def upper_margin(terms: DistanceTerms, bound: float | np.ndarray, *, names: Sequence[str] | None = None) -> DistanceTerms:
@@ -257,11 +324,10 @@ def tilt_cone(
     vertical (the cup-on-table experiment, φ_safe = 0.1 rad); it may also be a robot site, see
     :func:`line_angle`. The keep-away VFI on the margin, ḋ ≥ -η d, is (4.33); d̈ ≥ -η₁ ḋ - η₂ d is (4.34).
     """
-    f = line_angle(
-        kin, site, reference, axis=axis, reference_dot=reference_dot, reference_ddot=reference_ddot,
-        second_order=second_order,
-    )
-    return upper_margin(f, cone_bound(phi_safe), names=[name or f"tilt_cone_{kin.site(site).name}"])
+    bound = _cone_bound_cached(phi_safe) if np.ndim(phi_safe) == 0 else cone_bound(phi_safe)
+    arrays = _line_angle_arrays(kin, site, reference, axis, "z", reference_dot, reference_ddot, second_order,
+                                -1.0, bound)  # the margin bound - f with all terms negated (upper_margin)
+    return DistanceTerms(*arrays, [name or f"tilt_cone_{kin.site(site).name}"])
 
 
 def _pure(v: Any) -> np.ndarray:

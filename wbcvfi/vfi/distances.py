@@ -42,6 +42,7 @@ with <pair> one of ``point_to_point_squared_distance``, ``point_to_line_squared_
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -256,34 +257,6 @@ _PRIM = {"point": (lambda x, a: translation(x), lambda x, J, a: translation_jaco
          "plane": (plane_from_pose, plane_jacobian, plane_jacobian_derivative)}
 
 
-def _robot_table(kin: Any, prims: list[RobotPrimitive], second_order: bool) -> dict[str, tuple[Jet, dict]]:
-    """One kinematics call for all sites; one Jet per kind holding every robot primitive of that kind."""
-    sites = [kin.site(p.frame, p.offset) for p in prims]
-    if second_order:
-        x, J, xd, Jd = kin.pose_jacobian_derivatives(sites)
-    else:
-        x, J = kin.pose_jacobians(sites)
-    tables: dict[str, tuple[Jet, dict]] = {}
-    for kind, (fval, fjac, fjd) in _PRIM.items():
-        idx = [i for i, p in enumerate(prims) if p.kind == kind]
-        if not idx:
-            continue
-        m = KINDS[kind]
-        val = np.zeros((len(idx), m))
-        Jm = np.zeros((len(idx), m, kin.nv))
-        Jdm = np.zeros((len(idx), m, kin.nv)) if second_order else None
-        for axis in sorted({prims[i].axis for i in idx}):
-            sel = np.array([j for j, i in enumerate(idx) if prims[i].axis == axis])
-            rows = np.array(idx)[sel]
-            val[sel] = fval(x[rows], axis)
-            Jm[sel] = fjac(x[rows], J[rows], axis)
-            if second_order:
-                Jdm[sel] = fjd(x[rows], J[rows], xd[rows], Jd[rows], axis)
-        jet = Jet.robot(val, Jm, J_dot=Jdm, q_dot=kin.v if second_order else None)
-        tables[kind] = (jet, {prims[i].key(): j for j, i in enumerate(idx)})
-    return tables
-
-
 def _concat(jets: list[Jet], n: int) -> Jet:
     """Concatenate jets along the first axis (time-only jets are zero-padded to n Jacobian columns)."""
     so = all(j.second_order for j in jets)
@@ -291,19 +264,45 @@ def _concat(jets: list[Jet], n: int) -> Jet:
     return Jet(np.concatenate([j.S for j in jets], axis=0), n, so)
 
 
-def distance_terms(kin: Any, pairs: Sequence[DistancePair], *, t: float = 0.0, second_order: bool = False,
-                   parallel_tol: float = DEFAULT_PARALLEL_TOL) -> DistanceTerms:
-    """DistanceTerms of all ``pairs`` (rows in the given order) for an updated ``Kinematics``.
+# ----------------------------------------------------------------------------------- cached plans
+# distance_terms is called once per control step with the same pairs: everything that depends only on the
+# pairs (primitive grouping, sites, gather indices, row order, names) is prepared once per (kinematics,
+# pairs list) and kept in a small cache (keyed by the ids of the pairs, which the plan keeps alive).
+@dataclass
+class _KindTable:
+    kind: str
+    groups: list  # [(axis, sites, positions in the kind table)] (points and lines: one call per axis)
+    prims: list  # the RobotPrimitive of each position (planes: for the pose-based path)
+    perm: np.ndarray | None  # order of the concatenated axis groups -> table positions (None: identity)
+    keys: dict  # primitive key -> position
 
-    One kinematics evaluation for all robot primitives, one state query per obstacle at time ``t`` [s],
-    and one batched distance evaluation per pair kind. ``second_order=True`` needs ``kin.update(q, v)``
-    and fills ``Jdot_qdot`` and ``zeta_dot``.
-    """
-    pairs = list(pairs)
-    if not pairs:
-        raise ShapeError("distance_terms needs at least one DistancePair")
-    if second_order and kin.v is None:
-        raise ShapeError("second_order=True needs joint velocities: call kin.update(q, v) first")
+
+@dataclass
+class _Group:
+    kinds: tuple[str, str]
+    env: list  # obstacles of the environment pairs of this group (in order)
+    env_names: list
+    R_idx: np.ndarray  # positions of the robot primitives in the table of kr (order: env pairs, robot pairs)
+    W_idx: np.ndarray | None  # positions of the other robot primitives in the table of kw (robot pairs)
+    rows: list  # output rows of the group, in the group's order
+    last_states: tuple = ()  # environment states of the cached environment jet
+    env_jet: Any = None
+
+
+@dataclass
+class _Plan:
+    pairs: tuple
+    names: list
+    tables: dict
+    groups: list
+    perm: np.ndarray | None  # concatenated group rows -> output rows (None: identity)
+
+
+_PLANS: "weakref.WeakKeyDictionary[Any, dict[tuple, _Plan]]" = weakref.WeakKeyDictionary()
+_PLAN_CACHE = 64
+
+
+def _make_plan(kin: Any, pairs: tuple) -> _Plan:
     for p in pairs:
         _pair(*p.kinds)
     prims: dict[tuple, RobotPrimitive] = {}
@@ -311,32 +310,132 @@ def distance_terms(kin: Any, pairs: Sequence[DistancePair], *, t: float = 0.0, s
         for r in (p.robot, p.other):
             if isinstance(r, RobotPrimitive):
                 prims.setdefault(r.key(), r)
-    tables = _robot_table(kin, list(prims.values()), second_order)
-    n = kin.nv
-    d, J, z = np.zeros(len(pairs)), np.zeros((len(pairs), n)), np.zeros(len(pairs))
-    jdqd, zd = (np.zeros(len(pairs)), np.zeros(len(pairs))) if second_order else (None, None)
-    groups: dict[tuple[str, str], list[int]] = {}
+    tables: dict[str, _KindTable] = {}
+    for kind in _PRIM:
+        plist = [(k, r) for k, r in prims.items() if r.kind == kind]
+        if not plist:
+            continue
+        groups, order = [], []
+        for axis in sorted({r.axis for _, r in plist}):
+            pos = [i for i, (_, r) in enumerate(plist) if r.axis == axis]
+            groups.append((axis, [kin.site(plist[i][1].frame, plist[i][1].offset) for i in pos], np.array(pos)))
+            order += pos
+        perm = None if order == list(range(len(plist))) else np.argsort(order)
+        tables[kind] = _KindTable(kind, groups, [r for _, r in plist], perm, {k: i for i, (k, _) in enumerate(plist)})
+    by_kind: dict[tuple[str, str], list[int]] = {}
     for i, p in enumerate(pairs):
-        groups.setdefault(p.kinds, []).append(i)
-    for (kr, kw), rows in groups.items():
+        by_kind.setdefault(p.kinds, []).append(i)
+    groups, out_order = [], []
+    for (kr, kw), rows in by_kind.items():
         env = [i for i in rows if not isinstance(pairs[i].other, RobotPrimitive)]
         rob = [i for i in rows if isinstance(pairs[i].other, RobotPrimitive)]
-        parts = []
-        if env:
-            states = [pairs[i].other.state(t) for i in env]
-            for i, s in zip(env, states):
-                if s.kind != kw or s.value.shape != (KINDS[kw],):
-                    raise ShapeError(f"pair {pairs[i].name!r}: obstacle state must be one {kw} ({KINDS[kw]},), "
-                                     f"got a {s.kind} {s.value.shape}")
-            parts.append(Jet.time(*(np.stack([getattr(s, f) for s in states]) for f in ("value", "dot", "ddot"))))
-        if rob:
-            parts.append(tables[kw][0].take(np.array([tables[kw][1][pairs[i].other.key()] for i in rob])))
-        order = np.array(env + rob)
-        R = tables[kr][0].take(np.array([tables[kr][1][pairs[i].robot.key()] for i in order]))
-        W = parts[0] if len(parts) == 1 else _concat(parts, n)
-        jet = _evaluate(kr, kw, R, W, **({"parallel_tol": parallel_tol} if kr == kw == "line" else {}))
-        tr = jet.terms(None, kin.v if second_order else None)
-        d[order], J[order], z[order] = tr.d, tr.J, tr.zeta
+        order = env + rob
+        R_idx = np.array([tables[kr].keys[pairs[i].robot.key()] for i in order], dtype=np.intp)
+        W_idx = np.array([tables[kw].keys[pairs[i].other.key()] for i in rob], dtype=np.intp) if rob else None
+        groups.append(_Group((kr, kw), [pairs[i].other for i in env], [pairs[i].name for i in env], R_idx, W_idx, order))
+        out_order += order
+    perm = None if out_order == list(range(len(pairs))) else np.argsort(out_order)
+    return _Plan(pairs, [p.name for p in pairs], tables, groups, perm)
+
+
+def _plan(kin: Any, pairs: Sequence[DistancePair], second_order: bool) -> _Plan:
+    items = tuple(pairs)
+    key = (second_order,) + tuple(map(id, items))
+    try:
+        cache = _PLANS[kin]
+    except (KeyError, TypeError):
+        cache = {}
+        try:
+            _PLANS[kin] = cache
+        except TypeError:  # not weak-referenceable: no caching
+            return _make_plan(kin, items)
+    plan = cache.get(key)
+    if plan is None:
+        if len(cache) >= _PLAN_CACHE:
+            cache.clear()
+        plan = cache[key] = _make_plan(kin, items)
+    return plan
+
+
+def _kind_jet(kin: Any, tab: _KindTable, second_order: bool) -> Jet:
+    """One Jet holding every robot primitive of one kind (positions of the table)."""
+    if tab.kind == "plane":  # from the poses (plane_jacobian and its derivative)
+        sites = [s for _, ss, _ in tab.groups for s in ss]
         if second_order:
-            jdqd[order], zd[order] = tr.Jdot_qdot, tr.zeta_dot
-    return DistanceTerms(d, J, z, jdqd, zd, [p.name for p in pairs])
+            x, J, xd, Jd = kin.pose_jacobian_derivatives(sites)
+        else:
+            x, J = kin.pose_jacobians(sites)
+        fval, fjac, fjd = _PRIM["plane"]
+        parts, start = [], 0
+        for axis, ss, _ in tab.groups:
+            sl = slice(start, start + len(ss))
+            start += len(ss)
+            parts.append(Jet.robot(fval(x[sl], axis), fjac(x[sl], J[sl], axis),
+                                   J_dot=fjd(x[sl], J[sl], xd[sl], Jd[sl], axis) if second_order else None,
+                                   q_dot=kin.v if second_order else None))
+    else:  # points and lines straight from the world axes (one batched call per axis)
+        prim = "point" if tab.kind == "point" else "line"
+        parts = [Jet.from_rows(*(a for a in kin.primitive_rows(ss, prim, axis, second_order=second_order) if a is not None))
+                 for axis, ss, _ in tab.groups]
+    if len(parts) == 1:
+        return parts[0]
+    jet = Jet(np.concatenate([j.S for j in parts], axis=0), parts[0].n, parts[0].second_order)
+    return jet if tab.perm is None else jet.take(tab.perm)
+
+
+def _env_jet(g: _Group, t: float, n: int, second_order: bool) -> Jet | None:
+    """Environment primitives of a group at time t, zero-padded to n columns (cached while the states
+    are the same objects, e.g. static obstacles)."""
+    if not g.env:
+        return None
+    states = tuple(o.state(t) for o in g.env)
+    if g.env_jet is not None and len(states) == len(g.last_states) and all(a is b for a, b in zip(states, g.last_states)):
+        return g.env_jet
+    kw = g.kinds[1]
+    for name, st in zip(g.env_names, states):
+        if st.kind != kw or st.value.shape != (KINDS[kw],):
+            raise ShapeError(f"pair {name!r}: obstacle state must be one {kw} ({KINDS[kw]},), "
+                             f"got a {st.kind} {st.value.shape}")
+    W = Jet.time(*(np.stack([getattr(st, f) for st in states]) for f in ("value", "dot", "ddot"))).padded(n)
+    if not second_order:
+        W = W.first()
+    g.last_states, g.env_jet = states, W
+    return W
+
+
+def distance_terms(kin: Any, pairs: Sequence[DistancePair], *, t: float = 0.0, second_order: bool = False,
+                   parallel_tol: float = DEFAULT_PARALLEL_TOL) -> DistanceTerms:
+    """DistanceTerms of all ``pairs`` (rows in the given order) for an updated ``Kinematics``.
+
+    One kinematics evaluation per primitive kind for all robot primitives, one state query per obstacle at
+    time ``t`` [s], and one batched distance evaluation per pair kind. ``second_order=True`` needs
+    ``kin.update(q, v)`` and fills ``Jdot_qdot`` and ``zeta_dot``. What depends only on the pairs is
+    prepared once per (kinematics, pairs) and cached.
+    """
+    if not len(pairs):
+        raise ShapeError("distance_terms needs at least one DistancePair")
+    if second_order and kin.v is None:
+        raise ShapeError("second_order=True needs joint velocities: call kin.update(q, v) first")
+    plan = _plan(kin, pairs, second_order)
+    n = kin.nv
+    jets = {kind: _kind_jet(kin, tab, second_order) for kind, tab in plan.tables.items()}
+    slabs = []
+    for g in plan.groups:
+        kr, kw = g.kinds
+        R = jets[kr].take(g.R_idx)
+        W_env = _env_jet(g, t, n, second_order)
+        W_rob = None if g.W_idx is None else jets[kw].take(g.W_idx)
+        if W_env is None:
+            W = W_rob
+        elif W_rob is None:
+            W = W_env
+        else:
+            W = _concat([W_env, W_rob], n)
+        jet = _evaluate(kr, kw, R, W, **({"parallel_tol": parallel_tol} if kr == kw == "line" else {}))
+        slabs.append(jet.S[..., 0])
+    S = slabs[0] if len(slabs) == 1 else np.concatenate(slabs, axis=0)
+    if plan.perm is not None:
+        S = S.take(plan.perm, axis=0)
+    if second_order:
+        return DistanceTerms(S[:, 0], S[:, 4:4 + n], S[:, 1], S[:, 4 + n:] @ kin.v, S[:, 3], plan.names)
+    return DistanceTerms(S[:, 0], S[:, 2:2 + n], S[:, 1], None, None, plan.names)

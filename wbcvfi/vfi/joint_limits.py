@@ -43,7 +43,7 @@ import pinocchio as pin
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.errors import ShapeError, UnknownNameError
 from wbcvfi.kinematics import Kinematics, Site
-from wbcvfi.vfi.angle import cone_bound, line_angle_terms, site_directions, upper_margin
+from wbcvfi.vfi.angle import _angle_arrays, cone_bound
 from wbcvfi.vfi.types import DistanceTerms
 
 __all__ = [
@@ -145,12 +145,33 @@ def joint_limit_cones(
     if not cones:
         return DistanceTerms(np.zeros(0), np.zeros((0, kin.nv)), names=[])
     k = len(cones)
-    l, J, Jd = site_directions(kin, [c.child for c in cones] + [c.reference for c in cones], second_order=second_order)
-    f = line_angle_terms(
-        l[:k], J[:k], l[k:], J_ref=J[k:], qdot=kin.v if second_order else None,
-        J_l_dot=None if Jd is None else Jd[:k], J_ref_dot=None if Jd is None else Jd[k:],
-    )
-    return upper_margin(f, cone_bound([c.phi_safe for c in cones]), names=[f"joint_limit_{c.joint}" for c in cones])
+    sites, bound, names = _cone_constants(cones)
+    # one batched evaluation: the child directions (rows :k) and the reference directions (rows k:)
+    l, R, dot, R_dot = kin.primitive_rows(sites, "direction", "z", second_order=second_order)
+    d, J, _, Jdq, zd = _angle_arrays(
+        l[:k], R[:k], l[k:], Jb=R[k:], qdot=kin.v if second_order else None,
+        adot=None if dot is None else dot[:k], Ja_dot=None if R_dot is None else R_dot[:k],
+        bdot=None if dot is None else dot[k:], Jb_dot=None if R_dot is None else R_dot[k:],
+        sign=-1.0, offset=bound,
+    )  # the margins f_safe - f with all terms negated (upper_margin of line_angle_terms)
+    return DistanceTerms(d, J, None, Jdq, zd, names)
+
+
+_CONES: dict[tuple, tuple[tuple, list[Site], np.ndarray, list[str]]] = {}
+
+
+def _cone_constants(cones: Sequence[JointCone]) -> tuple[list[Site], np.ndarray, list[str]]:
+    """Sites (children, then references), bounds f_safe and row names of a cone list (cached by identity)."""
+    key = tuple(map(id, cones))
+    hit = _CONES.get(key)
+    if hit is None:
+        items = tuple(cones)
+        sites = [c.child for c in items] + [c.reference for c in items]
+        hit = (items, sites, cone_bound([c.phi_safe for c in items]), [f"joint_limit_{c.joint}" for c in items])
+        if len(_CONES) > 256:
+            _CONES.clear()
+        _CONES[key] = hit
+    return hit[1], hit[2], hit[3]
 
 
 # ------------------------------------------------------------------------------------ plain bounds

@@ -29,6 +29,7 @@ result raise :class:`~wbcvfi.errors.NonFiniteError` naming the rows.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -136,6 +137,8 @@ def first_order_constraint(d: Any, J: Any, zeta: Any, *, eta: Any, d_safe: Any =
     sign = np.asarray(sign, float)
     zeta_safe = (zeta - d_safe_dot) if use_residual else 0.0
     beta = np.asarray(eta, float) * (d - d_safe) + zeta_safe
+    if sign.ndim == 0:  # one side for every row
+        return (-sign) * J, sign * beta
     return -sign[..., None] * J, sign * beta
 
 
@@ -153,14 +156,25 @@ def second_order_constraint(d: Any, J: Any, zeta: Any, Jdot_qdot: Any, zeta_dot:
     beta_res = 0.0
     if use_residual:
         beta_res = (np.asarray(zeta_dot, float) - d_safe_ddot) + eta_d * (np.asarray(zeta, float) - d_safe_dot)
+    if sign.ndim == 0:  # one side for every row
+        return (-sign) * J, sign * (beta_d + beta_res)
     return -sign[..., None] * J, sign * (beta_d + beta_res)
 
 
 # ------------------------------------------------------------------------------ DistanceTerms level
-def _per_row(name: str, value: Any, k: int, names: list[str]) -> np.ndarray:
+def _per_row(name: str, value: Any, k: int, names: list[str]) -> np.ndarray | float:
+    """A scalar (returned as a float: it broadcasts in the formulas) or a (k,) array, checked finite."""
+    if type(value) is float or type(value) is int:
+        if math.isfinite(value):
+            return float(value)
+        value = float(value)
     a = np.asarray(value, dtype=float)
     if a.ndim > 1 or (a.ndim == 1 and a.shape != (k,)):
         raise ShapeError(f"{name} must be a scalar or have shape ({k},) (one per row), got {a.shape}")
+    if a.ndim == 0 and math.isfinite(a):
+        return float(a)
+    if a.ndim == 1 and math.isfinite(np.vdot(a, a)):
+        return a
     a = np.broadcast_to(a, (k,))
     bad = ~np.isfinite(a)
     if bad.any():
@@ -168,14 +182,28 @@ def _per_row(name: str, value: Any, k: int, names: list[str]) -> np.ndarray:
     return a
 
 
-def _sides(side: str | Sequence[str], k: int) -> tuple[list[str], np.ndarray]:
-    sides = [side] * k if isinstance(side, str) else list(side)
+def _sides(side: str | Sequence[str], k: int) -> tuple[list[str], np.ndarray | float]:
+    """Row sides and their signs σ (a float when all rows share one side)."""
+    if isinstance(side, str):
+        if side not in SIDES:
+            raise ShapeError(f"side must be 'outside' or 'inside', got {side!r}")
+        return [side] * k, SIDES[side]
+    sides = list(side)
     if len(sides) != k:
         raise ShapeError(f"side must be one string or {k} strings, got {len(sides)}")
     for s in sides:
         if s not in SIDES:
             raise ShapeError(f"side must be 'outside' or 'inside', got {s!r}")
     return sides, np.array([SIDES[s] for s in sides])
+
+
+def _finite(*arrays: np.ndarray | None) -> bool:
+    """True if every entry is finite: one ``vdot`` per array (no floating-point warnings; the exact test if a
+    sum of squares overflows)."""
+    for a in arrays:
+        if a is not None and not math.isfinite(np.vdot(a, a)) and not np.isfinite(a).all():
+            return False
+    return True
 
 
 def _check_rows(names: list[str], **arrays: np.ndarray) -> None:
@@ -189,15 +217,18 @@ def _check_rows(names: list[str], **arrays: np.ndarray) -> None:
             raise NonFiniteError(f"VFI row(s) {bad}: {what} contains NaN or inf")
 
 
-def _common(terms: DistanceTerms, d_safe: Any, side: Any, safety: Any) -> tuple[SafeDistance, list[str], np.ndarray, np.ndarray]:
+def _common(terms: DistanceTerms, d_safe: Any, side: Any, safety: Any) -> tuple[SafeDistance, list[str], Any, np.ndarray]:
     if not isinstance(terms, DistanceTerms):
         raise ShapeError(f"expected DistanceTerms, got {type(terms).__name__}")
     k, names = terms.k, terms.names
-    _check_rows(names, d=terms.d, J=terms.J, zeta=terms.zeta)
+    if not _finite(terms.d, terms.J, terms.zeta):
+        _check_rows(names, d=terms.d, J=terms.J, zeta=terms.zeta)
     sd = d_safe if isinstance(d_safe, SafeDistance) else SafeDistance(d_safe)
     sd = SafeDistance(*(_per_row(f"d_safe{s}", getattr(sd, a), k, names)
                         for s, a in (("", "value"), ("_dot", "dot"), ("_ddot", "ddot"))))
     sides, sign = _sides(side, k)
+    if safety is True or safety is False:
+        return sd, sides, sign, np.full(k, safety)
     saf = np.asarray(safety, dtype=bool)
     if saf.ndim > 1 or (saf.ndim == 1 and saf.shape != (k,)):
         raise ShapeError(f"safety must be a bool or have shape ({k},), got {saf.shape}")
@@ -206,7 +237,8 @@ def _common(terms: DistanceTerms, d_safe: Any, side: Any, safety: Any) -> tuple[
 
 def _finish(terms: DistanceTerms, A: np.ndarray, b: np.ndarray, safety: np.ndarray, order: int,
             sides: list[str]) -> VFIRows:
-    _check_rows(terms.names, A=A, b=b)
+    if not _finite(A, b):
+        _check_rows(terms.names, A=A, b=b)
     return VFIRows(A, b, list(terms.names), safety, order, sides)
 
 
@@ -241,9 +273,10 @@ def second_order_rows(terms: DistanceTerms, q_dot: Any, *, eta_d: Any, eta_p: An
     q_dot = np.asarray(q_dot, dtype=float)
     if q_dot.shape != (terms.n,):
         raise ShapeError(f"q_dot must have shape ({terms.n},), got {q_dot.shape}")
-    if not np.isfinite(q_dot).all():
+    if not _finite(q_dot):
         raise NonFiniteError(f"q_dot contains NaN or inf (rows {terms.names})")
-    _check_rows(terms.names, Jdot_qdot=terms.Jdot_qdot, zeta_dot=terms.zeta_dot)
+    if not _finite(terms.Jdot_qdot, terms.zeta_dot):
+        _check_rows(terms.names, Jdot_qdot=terms.Jdot_qdot, zeta_dot=terms.zeta_dot)
     eta_d = _per_row("eta_d", eta_d, terms.k, terms.names)
     eta_p = _per_row("eta_p", eta_p, terms.k, terms.names)
     with np.errstate(all="ignore"):

@@ -30,6 +30,8 @@ __all__ = ["DistanceTerms", "Jet", "concatenate"]
 
 def _vec(name: str, value: object, k: int) -> np.ndarray:
     a = np.asarray(value, dtype=float)
+    if a.shape == (k,):
+        return a
     if a.ndim == 0:
         a = np.full(k, float(a))
     if a.shape != (k,):
@@ -78,10 +80,16 @@ class DistanceTerms:
             self.zeta_dot = np.zeros(k) if self.zeta_dot is None else _vec("zeta_dot", self.zeta_dot, k)
         elif self.zeta_dot is not None:
             self.zeta_dot = _vec("zeta_dot", self.zeta_dot, k)
-        names = list(self.names) if self.names else [f"d{i}" for i in range(k)]
+        names = self.names
+        if not names:
+            names = [f"d{i}" for i in range(k)]
+        elif type(names) is not list or not all(type(x) is str for x in names):
+            names = [str(x) for x in names]
+        else:
+            names = list(names)
         if len(names) != k:
             raise ShapeError(f"DistanceTerms.names has {len(names)} entries for {k} rows")
-        self.names = [str(s) for s in names]
+        self.names = names
 
     @property
     def k(self) -> int:
@@ -147,12 +155,21 @@ def concatenate(parts: Sequence[DistanceTerms]) -> DistanceTerms:
 # Jet: forward-mode propagation of (value, Jacobian, residual) and their time derivatives.
 # ---------------------------------------------------------------------------------------------
 
+def _cross_tensor3() -> np.ndarray:
+    E = np.zeros((4, 4, 4))
+    for i, j, k in ((1, 2, 3), (2, 3, 1), (3, 1, 2)):
+        E[i, j, k], E[j, i, k] = 1.0, -1.0
+    return E.reshape(16, 4)
+
+
+_CROSS_E3 = _cross_tensor3()  # (a x b) = vec(a b^T) @ E (imaginary parts only)
+
+
 def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """3-D cross product of pure quaternions (..., 4) -> (..., 4), real parts ignored (set to 0)."""
-    ax, ay, az = a[..., 1], a[..., 2], a[..., 3]
-    bx, by, bz = b[..., 1], b[..., 2], b[..., 3]
-    x = ay * bz - az * by
-    return np.stack([np.zeros_like(x), x, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
+    ab = a[..., :, None] * b[..., None, :]
+    lead = ab.shape[:-2]
+    return (ab.reshape(-1, 16) @ _CROSS_E3).reshape(lead + (4,))
 
 
 def _inner(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -207,6 +224,27 @@ class Jet:
         return cls(S, n, so)
 
     @classmethod
+    def from_rows(cls, val: np.ndarray, rows: np.ndarray, dot: np.ndarray | None = None,
+                  rows_dot: np.ndarray | None = None) -> Jet:
+        """Leaf moved by the robot only, from the row layout: val (k, m), rows (k, n, m) (rows[:, j] = ∂X/∂q_j),
+        and for second order dot = J q̇ (k, m) and rows_dot = J̇ (k, n, m) (as given by
+        :meth:`wbcvfi.kinematics.Kinematics.primitive_rows`); z = ż = 0."""
+        k, n, m = rows.shape
+        so = rows_dot is not None
+        S = np.empty((k, (4 + 2 * n) if so else (2 + n), m))
+        S[:, 0] = val
+        if so:
+            S[:, 1] = 0.0
+            S[:, 2] = dot
+            S[:, 3] = 0.0
+            S[:, 4:4 + n] = rows
+            S[:, 4 + n:] = rows_dot
+        else:
+            S[:, 1] = 0.0
+            S[:, 2:] = rows
+        return cls(S, n, so)
+
+    @classmethod
     def time(cls, val: np.ndarray, dot: np.ndarray | None = None, ddot: np.ndarray | None = None) -> Jet:
         """Leaf that depends on time only (an environment primitive): J = 0, z = ẋ, ż = ẍ (n = 0)."""
         val = np.asarray(val, dtype=float)
@@ -235,7 +273,7 @@ class Jet:
         """The first-order part (val, z, J)."""
         if not self.second_order:
             return self
-        return Jet(self.S[..., np.r_[0, 1, 4:4 + self.n], :], self.n, False)
+        return Jet(self.S.take(_first_rows(self.n), axis=-2), self.n, False)
 
     def padded(self, n: int) -> Jet:
         """Zero Jacobian columns appended up to n (only from n = 0 or n itself)."""
@@ -280,7 +318,7 @@ class Jet:
         """Z = B(X, Y) by the product rule (also for J̇ and ż)."""
         X, Y = self._match(other)
         li, ri, Sum = _product_rule(X.n, X.second_order)
-        P = B(X.S[..., li, :], Y.S[..., ri, :])
+        P = B(X.S.take(li, axis=-2), Y.S.take(ri, axis=-2))
         return Jet(Sum @ P, X.n, X.second_order)
 
     def cross(self, other: Jet) -> Jet:
@@ -344,6 +382,14 @@ class Jet:
 
 
 _RULES: dict[tuple[int, bool], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+_FIRST: dict[int, np.ndarray] = {}
+
+
+def _first_rows(n: int) -> np.ndarray:
+    """Rows val, z, J of a second-order slab of width n."""
+    if n not in _FIRST:
+        _FIRST[n] = np.r_[0, 1, 4:4 + n]
+    return _FIRST[n]
 
 
 def _product_rule(n: int, second_order: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
