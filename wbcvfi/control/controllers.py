@@ -16,6 +16,7 @@ Inequality rows come in blocks of :class:`~wbcvfi.vfi.rows.VFIRows` (or anything
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -58,9 +59,11 @@ def stack_rows(blocks: Sequence[Any], n: int) -> tuple[np.ndarray, np.ndarray, l
         nm = list(getattr(blk, "names", None) or [f"row{len(names) + i}" for i in range(k)])
         if A.shape != (k, n) or b.shape != (k,) or len(nm) != k:
             raise ShapeError(f"constraint rows {nm[:3]}...: A must be ({k}, {n}) and b ({k},); got {A.shape}, {b.shape}")
-        bad = ~(np.isfinite(A).all(axis=1) & ~np.isnan(b))
-        if bad.any():
-            raise NonFiniteError(f"constraint rows contain NaN/inf: {[nm[i] for i in np.flatnonzero(bad)]}")
+        # one reduction each; the exact test only when it fails (A: finite, b: not NaN, ±inf allowed)
+        if not (math.isfinite(np.vdot(A, A)) and not math.isnan(np.vdot(b, b))):  # (vdot: no FP warnings)
+            bad = ~(np.isfinite(A).all(axis=1) & ~np.isnan(b))
+            if bad.any():
+                raise NonFiniteError(f"constraint rows contain NaN/inf: {[nm[i] for i in np.flatnonzero(bad)]}")
         s = getattr(blk, "safety", None)
         s = np.ones(k, bool) if s is None else np.broadcast_to(np.asarray(s, bool), (k,))
         Ws.append(A)
@@ -69,6 +72,8 @@ def stack_rows(blocks: Sequence[Any], n: int) -> tuple[np.ndarray, np.ndarray, l
         safety.append(s)
     if not Ws:
         return np.zeros((0, n)), np.zeros(0), [], np.zeros(0, bool)
+    if len(Ws) == 1:  # (copies, as the stacked arrays of several blocks are)
+        return Ws[0].copy(), ws[0].copy(), names, np.array(safety[0], dtype=bool)
     return np.vstack(Ws), np.concatenate(ws), names, np.concatenate(safety)
 
 
@@ -92,6 +97,8 @@ class _QPController:
         self.damping = float(damping)
         self.solver = QPSolver(self.n, backend=backend, relax=relax, **solver_options)
         self.last_result: QPResult | None = None
+        self._damping_key: float | None = None
+        self._damping_eye = np.zeros((self.n, self.n))
 
     def _problem(
         self, J: np.ndarray, r: np.ndarray, rows: Sequence[Any], eqs: Sequence[Equality], lower: Any, upper: Any,
@@ -100,8 +107,10 @@ class _QPController:
         """min ||J u + r||² + λ² ||u||² (+ extra) as ½ uᵀ H u + gᵀ u with H = 2(JᵀJ + λ² I), g = 2 Jᵀ r."""
         if J.shape[1] != self.n:
             raise ShapeError(f"task Jacobian has {J.shape[1]} columns, controller has {self.n} variables")
-        H = 2.0 * (J.T @ J + self.damping**2 * np.eye(self.n))
-        g = 2.0 * J.T @ r
+        if self._damping_key != self.damping:  # λ² I, cached (damping may be changed between steps)
+            self._damping_key, self._damping_eye = self.damping, self.damping**2 * np.eye(self.n)
+        H = 2.0 * (J.T @ J + self._damping_eye)
+        g = J.T @ (2.0 * r)  # = 2 Jᵀ r (scaling by 2 is exact)
         if extra_H is not None:
             H = H + extra_H
             g = g + extra_g
@@ -122,7 +131,7 @@ class _QPController:
         """Solve a built problem; returns the command u (n,), never NaN (raises instead)."""
         res = self.solver.solve(problem)
         self.last_result = res
-        if not np.all(np.isfinite(res.x)):
+        if not math.isfinite(np.vdot(res.x, res.x)) and not np.all(np.isfinite(res.x)):
             raise NonFiniteError(f"{type(self).__name__}: QP returned a non-finite command")
         return res.x
 
@@ -206,12 +215,14 @@ class PinocchioDynamics:
         import pinocchio as pin
 
         self._pin, self.model, self.data = pin, model, model.createData()
+        self._zero = np.zeros(model.nv)
+        self._lower = np.tril_indices(model.nv, -1)
 
     def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         pin = self._pin
-        M = pin.crba(self.model, self.data, q)
-        M = np.triu(M) + np.triu(M, 1).T
-        return M, pin.rnea(self.model, self.data, q, v, np.zeros(self.model.nv)).copy()
+        M = np.array(pin.crba(self.model, self.data, q))  # upper triangle filled: mirror it
+        M[self._lower] = M.T[self._lower]
+        return M, pin.rnea(self.model, self.data, q, v, self._zero).copy()
 
 
 class DQGPDynamics:

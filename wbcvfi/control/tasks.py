@@ -7,6 +7,7 @@ at second order, ë = J q̈ + J̇ q̇ + ρ̇. The velocity QP (3.1) drives ė = 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,9 +39,10 @@ class TaskTerms:
         if self.Jdot_qdot is not None:
             self.Jdot_qdot = np.asarray(self.Jdot_qdot, dtype=float).reshape(m)
         self.rho_dot = np.zeros(m) if self.rho_dot is None else np.asarray(self.rho_dot, dtype=float).reshape(m)
-        for k, a in (("e", self.e), ("J", self.J), ("rho", self.rho)):
-            if not np.all(np.isfinite(a)):
-                raise ShapeError(f"task {self.name!r}: {k} contains NaN or inf")
+        if not math.isfinite(np.vdot(self.e, self.e) + np.vdot(self.J, self.J) + np.vdot(self.rho, self.rho)):  # exact if not
+            for k, a in (("e", self.e), ("J", self.J), ("rho", self.rho)):
+                if not np.all(np.isfinite(a)):
+                    raise ShapeError(f"task {self.name!r}: {k} contains NaN or inf")
 
     @property
     def n(self) -> int:
