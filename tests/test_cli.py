@@ -51,3 +51,25 @@ def test_unknown_option_and_usage_errors(capsys):
     assert main([]) == 2
     assert main(["nonsense"]) == 2
     assert main(["--help"]) == 0
+
+
+def test_later_subcommands_name_bad_input(tmp_path, capsys):
+    from wbcvfi.cli import main
+
+    assert main(["bench", "nope"]) == 2
+    assert "valid choices: control, dynamics, geometry, qp" in capsys.readouterr().err
+    assert main(["view", str(tmp_path / "missing")]) == 2
+    assert "timeseries.npz" in capsys.readouterr().err
+    assert main(["run", str(tmp_path / "missing.yaml")]) == 2
+    assert "not found" in capsys.readouterr().err
+
+
+def test_accuracy_subcommand_writes_its_report(tmp_path, capsys):
+    import json
+
+    from wbcvfi.cli import main
+
+    assert main(["accuracy", "--robot", "ur5", "--samples", "40", "--out", str(tmp_path)]) == 0
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["robot"] == "ur5" and rep["samples"] == 40 and len(rep["joints"]) == 6
+    assert all(j["max_abs_error"] < 1e-9 for j in rep["joints"])  # DQGP vs RNEA

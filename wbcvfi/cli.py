@@ -201,50 +201,35 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------ wbcvfi accuracy / validate-sim / bench
-def register_accuracy(subparsers: Subparsers) -> None:
-    """``wbcvfi accuracy``: DQGP torques against RNEA (§6.3.1)."""
-    parser = subparsers.add_parser("accuracy", help="DQGP vs RNEA accuracy report (thesis §6.3.1)")
-    parser.add_argument("--robot", default="panda")
-    parser.add_argument("--samples", type=int, default=10000)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="runs/accuracy")
-    parser.set_defaults(handler=cmd_accuracy)
+#: DQGP reports: command -> (help, module, function, default output folder).
+REPORTS = {
+    "accuracy": ("DQGP vs RNEA accuracy report (thesis §6.3.1)", "wbcvfi.reports.accuracy", "run_accuracy", "runs/accuracy"),
+    "validate-sim": ("DQGP accelerations vs a Pinocchio simulation (Table 6.4)", "wbcvfi.reports.validate_sim",
+                     "run_validate_sim", "runs/validate_sim"),
+    "cost": ("DQGP cost model (Tables 5.2-5.4) and scaling over chains n = 2..50", "wbcvfi.reports.cost", "run_cost",
+             "runs/cost"),
+}
 
 
-def cmd_accuracy(args: argparse.Namespace) -> int:
-    from wbcvfi.reports.accuracy import run_accuracy
-
-    run_accuracy(robot=args.robot, samples=args.samples, seed=args.seed, out=args.out)
-    print(f"report in {args.out}/ (report.md, report.json, figures)")
-    return 0
-
-
-def register_validate_sim(subparsers: Subparsers) -> None:
-    """``wbcvfi validate-sim``: Table 6.4 reproduction."""
-    parser = subparsers.add_parser("validate-sim", help="DQGP accelerations vs a Pinocchio simulation (Table 6.4)")
-    parser.add_argument("--out", default="runs/validate_sim")
-    parser.set_defaults(handler=cmd_validate_sim)
+def register_reports(subparsers: Subparsers) -> None:
+    """``wbcvfi accuracy [--robot R] [--samples N] [--seed S]``, ``wbcvfi validate-sim``, ``wbcvfi cost``."""
+    for name, (text, _, _, out) in REPORTS.items():
+        parser = subparsers.add_parser(name, help=text)
+        if name == "accuracy":
+            parser.add_argument("--robot", default="panda")
+            parser.add_argument("--samples", type=int, default=10000)
+            parser.add_argument("--seed", type=int, default=0)
+        parser.add_argument("--out", default=out)
+        parser.set_defaults(handler=cmd_report, report=name)
 
 
-def cmd_validate_sim(args: argparse.Namespace) -> int:
-    from wbcvfi.reports.validate_sim import run_validate_sim
+def cmd_report(args: argparse.Namespace) -> int:
+    """Run one of :data:`REPORTS` (report.md, report.json and figures in --out)."""
+    import importlib
 
-    run_validate_sim(out=args.out)
-    print(f"report in {args.out}/ (report.md, report.json, figures)")
-    return 0
-
-
-def register_cost(subparsers: Subparsers) -> None:
-    """``wbcvfi cost``: operation counts of Tables 5.2-5.4 and the scaling benchmark over chains."""
-    parser = subparsers.add_parser("cost", help="DQGP cost model (Tables 5.2-5.4) and scaling over chains n = 2..50")
-    parser.add_argument("--out", default="runs/cost")
-    parser.set_defaults(handler=cmd_cost)
-
-
-def cmd_cost(args: argparse.Namespace) -> int:
-    from wbcvfi.reports.cost import run_cost
-
-    run_cost(out=args.out)
+    _, module, func, _ = REPORTS[args.report]
+    options = {k: getattr(args, k) for k in ("robot", "samples", "seed") if hasattr(args, k)}
+    getattr(importlib.import_module(module), func)(out=args.out, **options)
     print(f"report in {args.out}/ (report.md, report.json, figures)")
     return 0
 
@@ -282,8 +267,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------------ main
 #: Subcommand registrars, in help order. Add ``register_<name>`` functions here.
 SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
-    register_robots, register_info, register_run, register_reproduce, register_view, register_accuracy, register_validate_sim,
-    register_cost, register_bench,
+    register_robots, register_info, register_run, register_reproduce, register_view, register_reports, register_bench,
 ]
 
 
