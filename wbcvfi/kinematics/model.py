@@ -108,21 +108,48 @@ def _primary_outer(T: np.ndarray) -> np.ndarray:
     return out.reshape(32, -1)
 
 
-class _PrimTable(NamedTuple):
-    """Constants of one primitive query: the sites (kept alive), joint indices, per-site quadratic forms
-    (k, 32, m) on P(x_j) (x) x_j (or (k, 16, 4) on P(x_j) (x) P(x_j) for directions), DOF masks (k, n, 1)."""
+class _Batch(NamedTuple):
+    """Constants of a batch of sites evaluated together (one query, or every query of the last step): joint
+    indices (K,), quadratic forms (K, 32, 9) of the primitives (points and directions padded to 8 components)
+    on the 32 products P(x_j) (x) x_j, DOF masks (K, n, 1) and (K, 2n, 1), the point flags (K,) (a 1 in
+    component 8 adds the axis velocity v_k; None: no points) and the rows of each query."""
 
-    sites: tuple
     joints: np.ndarray
     tensor: np.ndarray
     mask: np.ndarray
-    mask2: np.ndarray  # (k, 2n, 1): the mask twice, for [rows; rows_dot]
+    mask2: np.ndarray
+    point: Any
+    index: dict  # query key -> (start, stop, m)
+
+
+class _PrimTable(NamedTuple):
+    """One primitive query (sites kept alive: the key holds their ids) and its batch constants."""
+
+    key: tuple
+    sites: tuple
+    kind: str
+    batch: _Batch
+
+
+def _concat_batches(tabs: Sequence[_PrimTable]) -> _Batch:
+    bs = [t.batch for t in tabs]
+    index, start = {}, 0
+    for t in tabs:
+        k = len(t.batch.joints)
+        index[t.key] = (start, start + k, 8 if t.kind == "line" else 4)
+        start += k
+    kinds = {t.kind for t in tabs}
+    point = None if "point" not in kinds else np.concatenate([np.full(len(t.batch.joints), float(t.kind == "point")) for t in tabs])
+    return _Batch(np.concatenate([b.joints for b in bs]), np.ascontiguousarray(np.concatenate([b.tensor for b in bs])),
+                  np.concatenate([b.mask for b in bs]), np.concatenate([b.mask2 for b in bs]), point, index)
+
+
+_FUSE_MAX_SITES = 512  # a step's queries are evaluated together up to this many sites
 
 
 _S8_IDX, _S8_SGN = _gather_tables(dqa.crossmatrix8, 8)
 # C[b, k, a] = S8(xi_k)[a, b], gathered from the rows [Xi; Xi_dot] transposed: xi^T[_C8_IDX] * _C8_SGN
 _C8_IDX, _C8_SGN = _S8_IDX.T.copy(), _S8_SGN.T.copy()
-_C4_IDX, _C4_SGN = _C8_IDX[:4, :4].copy(), _C8_SGN[:4, :4].copy()
 
 
 class _SiteTable(NamedTuple):
@@ -175,7 +202,8 @@ class Kinematics:
         self._com_sites: list[Site] | None = None
         self.q: np.ndarray | None = None
         self.v: np.ndarray | None = None
-        self._X = dqa.identity((nj,))
+        self._X: np.ndarray | None = dqa.identity((nj,))
+        self._X_any = self._X
         self._Xi = np.zeros((model.nv, 8))
         self._XiT = np.zeros((8, model.nv))
         self._XiS = np.zeros((2 * model.nv, 8))  # [Xi; Xi_dot]
@@ -183,6 +211,11 @@ class Kinematics:
         self._Xi_dot: np.ndarray | None = None
         self._T: np.ndarray | None = None
         self._cross: dict[int, np.ndarray] = {}  # cross-product tables of the axes, per update, on first use
+        self._used: dict[tuple, Any] = {}  # primitive queries since the last update (key -> (table, 2nd order))
+        self._expected: dict[tuple, Any] = {}  # those of the step before: evaluated in one batch
+        self._fused: Any = None
+        self._batches: dict[tuple, _Batch] = {}
+        self._cross_idx: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._adj = np.ascontiguousarray(np.stack([_adjoint_tensor(h) for h in self._xi_local])) if model.nv else None
         self._cross_E = _cross6_tensor()
         self._setup_dq_fk()
@@ -261,7 +294,8 @@ class Kinematics:
             pin.forwardKinematics(m, d, q)
             ref = np.array([M.homogeneous for M in d.oMi])
             ref = dqa.from_matrix(ref[:, :3, :3], ref[:, :3, 3])
-            if not np.allclose(self._dq_joint_poses(q), ref, atol=1e-9):
+            X = self._dq_joint_poses(q)
+            if not np.allclose(X * np.copysign(1.0, X[:, :1]), ref, atol=1e-9):
                 self._fk = None
                 return
 
@@ -279,8 +313,7 @@ class Kinematics:
         H = Hp
         for anc in rounds:  # H+8(a b) = H+8(a) H+8(b): products over ancestors by pointer doubling
             H = H.take(anc, axis=0) @ H
-        X = H[:, :, 0]  # H+8(x) e_0 = x
-        return X * np.copysign(1.0, X[:, :1])  # non-negative real part (as quat_from_matrix)
+        return H[:, :, 0]  # H+8(x) e_0 = x (either sign: see _poses)
 
     def site(self, frame: SiteSpec, offset: Any = None) -> Site:
         """Resolve a frame name / id (or a :class:`Site`) with an optional offset into a :class:`Site`.
@@ -328,10 +361,13 @@ class Kinematics:
             raise ShapeError("q contains NaN or inf")
         pin.forwardKinematics(self.model, self.data, q)  # keeps self.data (oMi) current for other users
         if self._fk is not None:
-            X = self._X = self._dq_joint_poses(q)
+            # the products give x or -x; the sign is fixed (non-negative real part) only where poses are read:
+            # the world axes and the primitives are quadratic in x
+            X = self._X_any = self._dq_joint_poses(q)
+            self._X = None
         else:
             H = np.array([M.homogeneous for M in self.data.oMi])
-            X = self._X = dqa.from_matrix(H[:, :3, :3], H[:, :3, 3])
+            X = self._X = self._X_any = dqa.from_matrix(H[:, :3, :3], H[:, :3, 3])
         nv = self.nv
         if nv:
             Xd = X.take(self._dof_joint, axis=0)
@@ -345,6 +381,7 @@ class Kinematics:
         self._XiT = self._Xi.T
         self.q = q
         self._cross = {}
+        self._expected, self._used, self._fused = self._used, {}, None
         if v is not None:
             v = np.asarray(v, dtype=float)
             if v.shape != (self.nv,):
@@ -405,31 +442,71 @@ class Kinematics:
 
                 def Q(y: np.ndarray, Hm: np.ndarray = Hm) -> np.ndarray:
                     xs = (Hm @ y[..., None])[..., 0]
+                    out = np.zeros(xs.shape[:-1] + (9,))  # component 8: the constant of a point (set later)
                     if kind == "point":
-                        return dqa.translation(xs)
-                    L = dqa.mul(dqa.mul(xs, kdq), dqa.conj(xs))
-                    return L if kind == "line" else L[..., :4]
+                        out[..., :4] = dqa.translation(xs)
+                    else:
+                        L = dqa.mul(dqa.mul(xs, kdq), dqa.conj(xs))
+                        out[..., : 8 if kind == "line" else 4] = L[..., : 8 if kind == "line" else 4]
+                    return out
 
-                T = _primary_outer(_polarised(Q, 8))
-                forms.append(T.reshape(4, 8, -1)[:, :4].reshape(16, -1) if kind == "direction" else T)
-            m = 8 if kind == "line" else 4
-            tensor = np.ascontiguousarray(np.stack(forms)) if forms else np.zeros((0, 16 if kind == "direction" else 32, m))
+                forms.append(_primary_outer(_polarised(Q, 8)))
+            tensor = np.ascontiguousarray(np.stack(forms)) if forms else np.zeros((0, 32, 9))
             mask = np.ascontiguousarray(self._mask[joints][:, :, None])
-            tab = _PrimTable(items, joints, tensor, mask, np.concatenate([mask, mask], axis=1))
+            point = np.ones(len(ss)) if kind == "point" else None
+            batch = _Batch(joints, tensor, mask, np.concatenate([mask, mask], axis=1), point, {key: (0, len(ss), 8 if kind == "line" else 4)})
+            tab = _PrimTable(key, items, kind, batch)
             if len(self._tables) >= _TABLE_CACHE:
                 self._tables.clear()
             self._tables[key] = tab  # type: ignore[assignment]
         return tab
 
-    def _cross_table(self, m: int) -> np.ndarray:
-        """C (m, 2n*m) (m = 8, or 4 for the primary block) over the rows [Xi; Xi_dot] (just Xi without v):
-        (h @ C)[(k, a)] = (xi_k x h)_a. Computed once per update, on first use."""
-        C = self._cross.get(m)
+    def _cross_table(self) -> np.ndarray:
+        """C (9, r*8) over the rows xi_k of [Xi; Xi_dot] (r = 2n; r = n without v): (h @ C[:8])[(k, a)] =
+        (xi_k x h)_a, and row 8 holds [v_k, 0] (the term of a point, whose value carries a 1 there). One
+        gather from the axes, once per update, on first use."""
+        C = self._cross.get(9)
         if C is None:
-            XiT = (self._XiS if self._Xi_dot is not None else self._Xi).T
-            idx, sgn = (_C8_IDX, _C8_SGN) if m == 8 else (_C4_IDX, _C4_SGN)
-            C = self._cross[m] = np.ascontiguousarray((XiT[idx] * sgn[:, :, None]).transpose(0, 2, 1)).reshape(m, -1)
+            so = self._Xi_dot is not None
+            rows = self._XiS if so else self._Xi
+            idx, sgn = self._cross_index(len(rows))
+            C = self._cross[9] = rows.ravel().take(idx) * sgn
         return C
+
+    def _cross_index(self, r: int) -> tuple[np.ndarray, np.ndarray]:
+        """Flat gather indices and signs (9, r*8) of :meth:`_cross_table` for r axis rows."""
+        tab = self._cross_idx.get(r)
+        if tab is None:
+            k = np.arange(r)[None, :, None] * 8
+            idx = np.zeros((9, r, 8), dtype=np.intp)
+            sgn = np.zeros((9, r, 8))
+            idx[:8] = k + _C8_IDX[:, None, :]  # C[b, k, a] = S8(xi_k)[a, b] = sign[a, b] xi_k[idx[a, b]]
+            sgn[:8] = _C8_SGN[:, None, :]
+            idx[8, :, :4] = (k + 4 + np.arange(4)[None, None, :])[0]
+            sgn[8, :, :4] = 1.0
+            tab = self._cross_idx[r] = (idx.reshape(9, -1), sgn.reshape(9, -1))
+        return tab
+
+    def _evaluate_batch(self, b: _Batch, second_order: bool) -> tuple:
+        """(value (K, 8), rows (K, n, 8), dot, rows_dot) of a batch."""
+        n, K = self.nv, len(b.joints)
+        Xj = self._X_any.take(b.joints, axis=0)
+        val = ((Xj[:, :4, None] * Xj[:, None, :]).reshape(K, 1, 32) @ b.tensor)[:, 0, :]  # (K, 9)
+        if b.point is not None:
+            val[:, 8] = b.point  # 1 for points: + v_k
+        C = self._cross_table()
+        if not second_order:
+            R = (val @ C[:, : n * 8]).reshape(K, n, 8)
+            R *= b.mask
+            return val[:, :8], R, None, None
+        R = (val @ C).reshape(K, 2 * n, 8)
+        R *= b.mask2
+        val = val[:, :8]
+        dot = self.v @ R[:, :n]
+        Rd = (dot @ C[:8, : n * 8]).reshape(K, n, 8)
+        Rd *= b.mask
+        R[:, n:] += Rd
+        return val, R[:, :n], dot, R[:, n:]
 
     def primitive_rows(
         self, sites: Sequence[SiteSpec], kind: str = "point", axis: str = "z", *, second_order: bool = False
@@ -446,40 +523,64 @@ class Kinematics:
         axis of DOF j (zero for DOFs that do not move the site); the derivative uses
         xi_j_dot = T_joint(j) x xi_j. Equal, up to rounding, to ``translation_jacobian`` /
         ``line_jacobian`` (and their derivatives) of :meth:`pose_jacobians`.
+
+        Batching across calls: the queries made after one :meth:`update` are remembered, and at the next
+        update the first of them evaluates all of them in one batch; the others are then slices of it. The
+        returned arrays may be views of that batch: do not modify them in place.
         """
         if second_order:
             self._need_v()
         tab = self._prim_table(sites, kind, axis)
-        n, k = self.nv, len(tab.joints)
+        key = tab.key
+        prev = self._used.get(key)
+        self._used[key] = (tab, second_order or (prev is not None and prev[1]))
         m = 8 if kind == "line" else 4
-        if k == 0:
+        res, (a, b, _) = None, tab.batch.index[key]
+        if b == 0:
+            n = self.nv
             z = np.zeros((0, m))
             return z, np.zeros((0, n, m)), (z if second_order else None), (np.zeros((0, n, m)) if second_order else None)
-        Xj = self._X.take(tab.joints, axis=0)
-        P = Xj[:, :4, None]
-        O = (P * (Xj[:, None, :4] if kind == "direction" else Xj[:, None, :])).reshape(k, 1, -1)
-        val = (O @ tab.tensor)[:, 0, :]
-        C = self._cross_table(m)
+        fused = self._fused
+        if fused is None:  # first query after the update: evaluate the queries of the last step together
+            fused = self._fused = self._fuse() if key in self._expected else False
+        if fused and key in fused[0].index and (fused[1] or not second_order):
+            res = fused[2]
+            a, b, _ = fused[0].index[key]
+        else:
+            res = self._evaluate_batch(tab.batch, second_order)
+        val, R, dot, Rd = res
         if not second_order:
-            R = (val @ C[:, : n * m]).reshape(k, n, m)
-            if kind == "point":
-                R += self._Xi[:, 4:]
-            R *= tab.mask
-            return val, R, None, None
-        R = (val @ C).reshape(k, 2 * n, m)
-        if kind == "point":
-            R += self._XiS[:, 4:]
-        R *= tab.mask2
-        J = R[:, :n]
-        dot = self.v @ J
-        Rd = (dot @ C[:, : n * m]).reshape(k, n, m)
-        Rd *= tab.mask
-        Jd = R[:, n:]
-        Jd += Rd
-        return val, J, dot, Jd
+            return val[a:b, :m], R[a:b, :, :m], None, None
+        return val[a:b, :m], R[a:b, :, :m], dot[a:b, :m], Rd[a:b, :, :m]
+
+    def _fuse(self) -> Any:
+        """Evaluate every query of the last step in one batch: (batch, second order, results), or False."""
+        exp = self._expected
+        if len(exp) < 2:
+            return False
+        keys = tuple(exp)
+        batch = self._batches.get(keys)
+        if batch is None:
+            tabs = [t for t, _ in exp.values()]
+            if sum(len(t.batch.joints) for t in tabs) > _FUSE_MAX_SITES:
+                return False
+            batch = _concat_batches(tabs)
+            if len(self._batches) >= 16:
+                self._batches.clear()
+            self._batches[keys] = batch
+        so = self.v is not None and any(s for _, s in exp.values())
+        return batch, so, self._evaluate_batch(batch, so)
+
+    def _poses(self) -> np.ndarray:
+        """Joint poses with a non-negative real part (as quat_from_matrix gives them), made on first use."""
+        X = self._X
+        if X is None:
+            Xa = self._X_any
+            X = self._X = Xa * np.copysign(1.0, Xa[:, :1])
+        return X
 
     def _site_poses(self, tab: _SiteTable) -> np.ndarray:
-        return (tab.right @ self._X.take(tab.joints, axis=0)[:, :, None])[:, :, 0]
+        return (tab.right @ self._poses().take(tab.joints, axis=0)[:, :, None])[:, :, 0]
 
     # ------------------------------------------------------------------ poses
     def poses(self, sites: SiteSpec | Sequence[SiteSpec]) -> np.ndarray:
@@ -490,7 +591,7 @@ class Kinematics:
 
     def joint_poses(self) -> np.ndarray:
         """World poses (njoints, 8) of all joint frames at the last update (index 0: the world)."""
-        return self._X.copy()
+        return self._poses().copy()
 
     def motion_axes(self) -> np.ndarray:
         """World-frame motion axes xi_k (nv, 8) of all DOFs (pure DQs, [omega; v at the origin])."""

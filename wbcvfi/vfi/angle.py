@@ -38,7 +38,7 @@ import numpy as np
 from wbcvfi.dq.primitives import AXES
 from wbcvfi.errors import ShapeError
 from wbcvfi.kinematics import Kinematics, Site, SiteSpec
-from wbcvfi.vfi.types import DistanceTerms
+from wbcvfi.vfi.types import DistanceTerms, matvec, vecdot
 
 __all__ = [
     "as_direction",
@@ -102,7 +102,8 @@ def site_directions(
     if axis not in AXES:
         raise ShapeError(f"unknown axis {axis!r}; valid choices: x, y, z")
     l_dir, rows, _, rows_dot = kin.primitive_rows(list(sites), "direction", axis, second_order=second_order)
-    return l_dir, rows.swapaxes(1, 2), None if rows_dot is None else rows_dot.swapaxes(1, 2)
+    out = lambda a: None if a is None else np.ascontiguousarray(a.swapaxes(1, 2))  # noqa: E731 - fresh arrays
+    return np.array(l_dir), out(rows), out(rows_dot)
 
 
 def _batch(a: np.ndarray | None, ndim: int) -> np.ndarray | None:
@@ -219,21 +220,21 @@ def _angle_arrays(
     """
     diff = a - b
     Jrel = Ja if Jb is None else Ja - Jb
-    f = np.einsum("ki,ki->k", diff, diff)
-    J = (Jrel @ diff[:, :, None])[:, :, 0]
+    f = vecdot(diff, diff)
+    J = matvec(Jrel, diff)
     J *= 2.0 * sign
-    zeta = None if bd is None else (-2.0 * sign) * np.einsum("ki,ki->k", diff, np.broadcast_to(bd, a.shape))
+    zeta = None if bd is None else (-2.0 * sign) * vecdot(diff, bd)
     Jdq = zd = None
     if qdot is not None:
         w = adot if bdot is None else adot - bdot  # (J_a - J_ref) q̇
         acc = qdot @ (Ja_dot if Jb_dot is None else Ja_dot - Jb_dot)  # (J̇_a - J̇_ref) q̇
         rate = w if bd is None else w - bd
-        Jdq = (2.0 * sign) * (np.einsum("ki,ki->k", rate, w) + np.einsum("ki,ki->k", diff, acc))
+        Jdq = (2.0 * sign) * (vecdot(rate, w) + vecdot(diff, acc))
         zd = np.zeros(f.shape)
         if bd is not None:
-            zd += (-2.0 * sign) * np.einsum("ki,ki->k", rate, np.broadcast_to(bd, a.shape))
+            zd += (-2.0 * sign) * vecdot(rate, bd)
         if bdd is not None:
-            zd += (-2.0 * sign) * np.einsum("ki,ki->k", diff, np.broadcast_to(bdd, a.shape))
+            zd += (-2.0 * sign) * vecdot(diff, bdd)
     d = f if sign == 1.0 else -f
     if offset is not None:
         d = offset + d

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from wbcvfi.errors import NonFiniteError, ShapeError
-from wbcvfi.vfi.types import DistanceTerms
+from wbcvfi.vfi.types import DistanceTerms, vecdot
 
 __all__ = [
     "SafeDistance",
@@ -151,7 +151,7 @@ def second_order_constraint(d: Any, J: Any, zeta: Any, Jdot_qdot: Any, zeta_dot:
     """
     d, J = np.asarray(d, float), np.asarray(J, float)
     eta_d, eta_p, sign = np.asarray(eta_d, float), np.asarray(eta_p, float), np.asarray(sign, float)
-    Jqd = np.sum(J * np.asarray(q_dot, float), axis=-1)
+    Jqd = vecdot(J, np.asarray(q_dot, float))
     beta_d = eta_d * Jqd + np.asarray(Jdot_qdot, float) + eta_p * (d - d_safe)
     beta_res = 0.0
     if use_residual:

@@ -172,8 +172,14 @@ def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (ab.reshape(-1, 16) @ _CROSS_E3).reshape(lead + (4,))
 
 
+#: Inner product over the last axis (np.vecdot on numpy >= 2, one call; einsum before).
+vecdot = getattr(np, "vecdot", None) or (lambda a, b: np.einsum("...i,...i->...", a, b))
+#: Matrix-vector product over the last two axes (np.matvec on numpy >= 2.2).
+matvec = getattr(np, "matvec", None) or (lambda A, x: (A @ np.asarray(x)[..., None])[..., 0])
+
+
 def _inner(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return (a * b).sum(axis=-1, keepdims=True)
+    return vecdot(a, b)[..., None]
 
 
 def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
