@@ -1,0 +1,355 @@
+"""Benchmark of one full control step: kinematics, all VFI rows, a verified QP solve (thesis §6.1).
+
+Scene: the cup-on-table setup of §6.1.1-6.1.2 on ``talos_upper_body`` (torso 2 + left arm 7 = 9 DOF),
+built with the public APIs the experiment runner uses:
+
+- task: signed distance of the point ``gripper_left_base_link`` + [-0.12, 0, 0] to the table plane
+  z = 0.75 (normal +z), driven to 0 (:func:`~wbcvfi.vfi.distance_terms` + :func:`~wbcvfi.control.tasks.distance_task`);
+- the 15 constraint rows of §6.1: 1 tilt cone (x-axis of the gripper within φ_safe = 0.1 rad of the
+  vertical), 4 lateral point-plane rows (x = 0.30 / 0.55, y = 0.18 / 0.42, d_safe 0.01 m), the
+  torso-arm point-line squared distance (gripper point vs the z-axis line of ``torso_2_link``,
+  d_safe 0.07 m squared), 9 joint-limit cones; first-order rows (η = 1) for the velocity QP,
+  second-order rows (η_d = 1.5, η_p = 0.3) for the torque QP. The 5 distance rows and the task share one
+  :func:`~wbcvfi.vfi.distance_terms` call, the cones one :func:`~wbcvfi.vfi.joint_limits.joint_limit_cones`
+  call, and the 15 rows go through one ``first_order_rows`` / ``second_order_rows`` call;
+- controllers: ``VelocityController(9, eta=0.36, damping=0.01)`` and
+  ``TorqueController(AccelerationController(9, kp=0.3, kd=1.5, damping=0.01), PinocchioDynamics)``,
+  ProxQP (the default backend) and quadprog.
+
+The closed loop runs on the library's plants (velocity: integrated q̇; torque: Pinocchio ABA), so the
+QP is warm-started like in a run. After ``warmup`` steps, ``steps`` steps are timed: the full step
+(kinematics -> rows -> QP [-> M, n and τ]) and its split (kinematics = ``Kinematics.update``; rows =
+distance terms, task, cones and VFI rows; QP = ``build`` + ``solve``; dynamics = ``mass_and_bias`` and
+τ = n + M a). Every timed ProxQP answer is checked against quadprog on the same problem (outside the timed
+region): the largest |Δu| is reported. numpy's BLAS runs single-threaded in the timed loops (its threads
+only add synchronisation on these small products, and on a loaded 2-core machine they made every step
+2-3x slower); one extra velocity run with the default BLAS threads shows that effect.
+
+Baselines in the same process: Pinocchio ``computeJointJacobians`` + ``getFrameJacobian`` for the 15 row
+frames (the gripper for the tilt, plane and torso-arm rows, each cone joint's frame), its second-order
+counterpart (``computeJointJacobiansTimeVariation`` + ``getFrameJacobianTimeVariation``), quadprog alone and
+the bare ProxQP loop (``update`` + ``solve``, same settings, no checks) on the benchmark's own QPs.
+
+    wbcvfi bench control [--out runs/bench/control.json]
+    python benchmarks/bench_control.py [--out ...] [--steps 600] [--warmup 200]
+
+JSON: ``{"machine": {...}, "controllers": {NAME: {"step_time_us": {"median", "p90"}, "split_us":
+{part: {"median", "p90"}}, "max_abs_du_vs_quadprog": float, "meets_target": bool, ...}}, "baselines":
+{...}, "target_us": 90}`` (all times in µs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DEFAULT_OUT = Path("runs/bench/control.json")
+TARGET_US = 90.0
+Q_INIT = np.array([0.0, 0.0, -0.292, 0.534, -0.26, -1.186, 0.454, -0.25, -0.477])
+HAND = "gripper_left_base_link"
+HAND_OFFSET = np.array([-0.12, 0.0, 0.0])
+TABLE_Z = 0.75
+LATERAL = (  # (name, point on the plane, normal): the hand stays on the positive side
+    ("plane_x_min", (0.30, 0.0, 0.0), (1.0, 0.0, 0.0)),
+    ("plane_x_max", (0.55, 0.0, 0.0), (-1.0, 0.0, 0.0)),
+    ("plane_y_min", (0.0, 0.18, 0.0), (0.0, 1.0, 0.0)),
+    ("plane_y_max", (0.0, 0.42, 0.0), (0.0, -1.0, 0.0)),
+)
+D_SAFE_PLANE = 0.01
+D_SAFE_TORSO = 0.07
+PHI_SAFE = 0.1
+ETA_VFI, ETA_D, ETA_P = 1.0, 1.5, 0.3
+
+
+class Scene:
+    """The robot, kinematics, distance pairs, cones, safe distances and controllers of the benchmark."""
+
+    def __init__(self, backend: str = "proxqp") -> None:
+        from wbcvfi.control.controllers import (
+            AccelerationController, PinocchioDynamics, TorqueController, VelocityController,
+        )
+        from wbcvfi.kinematics import Kinematics
+        from wbcvfi.robots import load_robot
+        from wbcvfi.vfi import DistancePair, RobotPrimitive, SafeDistance, StaticObstacle, plane_state
+        from wbcvfi.vfi.joint_limits import joint_cone_sites
+
+        self.robot = load_robot("talos_upper_body")
+        self.model = self.robot.model
+        self.kin = Kinematics(self.model)
+        hand = RobotPrimitive("point", HAND, HAND_OFFSET)
+        table = StaticObstacle("plane", plane_state([0.0, 0.0, TABLE_Z], [0.0, 0.0, 1.0]).value)
+        # one batch: the task pair first, then the 4 lateral planes and the torso-arm line
+        self.pairs = [DistancePair("task", hand, table)]
+        self.pairs += [DistancePair(n, hand, StaticObstacle("plane", plane_state(p, nrm).value)) for n, p, nrm in LATERAL]
+        self.pairs.append(DistancePair("torso_arm", RobotPrimitive("point", HAND),
+                                       RobotPrimitive("line", "torso_2_link", axis="z")))
+        self.cones = joint_cone_sites(self.model)  # precomputed once
+        if len(self.cones) != 9:
+            raise RuntimeError(f"expected 9 joint-limit cones, got {len(self.cones)}")
+        # rows in the order: tilt cone, 4 planes, torso-arm, 9 cones; per-row safe distances
+        torso = SafeDistance(D_SAFE_TORSO).squared()
+        k = 1 + len(LATERAL) + 1 + len(self.cones)
+        val, dot, ddot = np.zeros(k), np.zeros(k), np.zeros(k)
+        val[1:5] = D_SAFE_PLANE
+        val[5], dot[5], ddot[5] = float(torso.value), float(torso.dot), float(torso.ddot)
+        self.d_safe = SafeDistance(val, dot, ddot)
+        self.velocity = VelocityController(9, eta=0.36, damping=0.01, backend=backend)
+        self.torque = TorqueController(AccelerationController(9, kp=0.3, kd=1.5, damping=0.01, backend=backend),
+                                       PinocchioDynamics(self.model))
+
+    # ------------------------------------------------------------------------------ one step
+    def terms(self, second_order: bool) -> tuple[Any, Any]:
+        """(task, constraint DistanceTerms (15 rows)) at the last kinematics update."""
+        from wbcvfi.control.tasks import distance_task
+        from wbcvfi.vfi import concatenate, distance_terms
+        from wbcvfi.vfi.angle import tilt_cone
+        from wbcvfi.vfi.joint_limits import joint_limit_cones
+
+        kin = self.kin
+        dist = distance_terms(kin, self.pairs, second_order=second_order)
+        task = distance_task(dist.select([0]), 0.0, name="task")
+        tilt = tilt_cone(kin, HAND, phi_safe=PHI_SAFE, axis="x", second_order=second_order, name="tilt_cone")
+        cones = joint_limit_cones(kin, cones=self.cones, second_order=second_order)
+        return task, concatenate([tilt, dist.select(range(1, 6)), cones])
+
+    def rows(self, terms: Any, v: np.ndarray | None) -> Any:
+        from wbcvfi.vfi import first_order_rows, second_order_rows
+
+        if v is None:
+            return first_order_rows(terms, eta=ETA_VFI, d_safe=self.d_safe)
+        return second_order_rows(terms, v, eta_d=ETA_D, eta_p=ETA_P, d_safe=self.d_safe)
+
+
+def _stats(a: np.ndarray) -> dict[str, float]:
+    return {"median": float(np.median(a)), "p90": float(np.percentile(a, 90))}
+
+
+def _loop(scene: Scene, mode: str, warmup: int, steps: int, dt: float, check: bool) -> dict[str, Any]:
+    """Closed loop of ``warmup + steps`` steps; per timed step the wall times [µs] of each part."""
+    from wbcvfi.control.qp import QPSolver
+    from wbcvfi.sim import TorquePlant, VelocityPlant
+
+    kin = scene.kin
+    plant = VelocityPlant(scene.robot, Q_INIT, dt=dt) if mode == "velocity" else TorquePlant(scene.robot, Q_INIT, dt=dt)
+    ref = QPSolver(9, backend="quadprog") if check else None
+    parts = ["kinematics", "rows", "qp", "qp_build", "qp_solve"] + ([] if mode == "velocity" else ["dynamics"])
+    T = {p: np.zeros(steps) for p in ["total", *parts]}
+    problems, du, active, resolved = [], 0.0, 0, 0
+    inner = scene.velocity if mode == "velocity" else scene.torque.inner
+    dyn = scene.torque.dynamics
+    pc = time.perf_counter
+    for k in range(warmup + steps):
+        s = plant.state
+        q, v = s.q, s.v
+        t0 = pc()
+        if mode == "velocity":
+            kin.update(q)
+            t1 = pc()
+            task, terms = scene.terms(False)
+            rows = scene.rows(terms, None)
+            t2 = pc()
+            prob = inner.build(task, rows=[rows])
+            t3 = pc()
+            u = x = inner.solve(prob)
+            t4 = t5 = pc()
+        else:  # TorqueController.step, opened up to time its parts
+            kin.update(q, v)
+            t1 = pc()
+            task, terms = scene.terms(True)
+            rows = scene.rows(terms, v)
+            t2 = pc()
+            prob = inner.build(task, v, rows=[rows])
+            t3 = pc()
+            x = inner.solve(prob)
+            t4 = pc()
+            M, nle = dyn.mass_and_bias(q, v)
+            u = nle + M @ x
+            t5 = pc()
+        if k >= warmup:
+            i = k - warmup
+            for p, t in zip(T, (t5 - t0, t1 - t0, t2 - t1, t4 - t2, t3 - t2, t4 - t3, t5 - t4)):
+                T[p][i] = t * 1e6
+            problems.append(prob)
+            res = inner.last_result
+            active += int(np.count_nonzero(np.abs(res.z) > 1e-9))
+            resolved += int(res.resolved)
+            if ref is not None:
+                du = max(du, float(np.abs(x - ref.solve(prob).x).max()))
+        plant.step(u)
+    out: dict[str, Any] = {"step_time_us": _stats(T["total"]), "split_us": {p: _stats(T[p]) for p in parts}}
+    if check:
+        out["max_abs_du_vs_quadprog"] = du
+    out["mean_active_rows"] = active / steps
+    out["resolved_steps"] = resolved
+    out["final_q"] = plant.state.q.tolist()
+    out["_problems"] = problems
+    return out
+
+
+def _time_calls(fn: Callable[[], Any], reps: int, warmup: int = 50) -> np.ndarray:
+    for _ in range(warmup):
+        fn()
+    t = np.empty(reps)
+    pc = time.perf_counter
+    for i in range(reps):
+        t0 = pc()
+        fn()
+        t[i] = (pc() - t0) * 1e6
+    return t
+
+
+def _cycle(problems: list[Any], fn: Callable[[Any], Any]) -> Callable[[], Any]:
+    state = {"i": 0}
+
+    def call() -> Any:
+        p = problems[state["i"] % len(problems)]
+        state["i"] += 1
+        return fn(p)
+    return call
+
+
+def _baselines(scene: Scene, problems: dict[str, list[Any]], reps: int) -> dict[str, Any]:
+    """Pinocchio Jacobians of the row frames, quadprog alone and bare ProxQP on the benchmark's QPs."""
+    import pinocchio as pin
+    import quadprog
+    from proxsuite import proxqp
+
+    model, data = scene.model, scene.model.createData()
+    # one frame per row: the gripper (tilt, 4 planes, torso-arm), the joint's own frame for each cone
+    fids = [model.getFrameId(HAND)] * 6 + [model.getFrameId(c.joint) for c in scene.cones]
+    q, v = Q_INIT.copy(), np.full(model.nv, 0.1)
+    LWA = pin.LOCAL_WORLD_ALIGNED
+
+    def jac() -> None:
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        for f in fids:
+            pin.getFrameJacobian(model, data, f, LWA)
+
+    def jac_dot() -> None:
+        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        pin.updateFramePlacements(model, data)
+        for f in fids:
+            pin.getFrameJacobian(model, data, f, LWA)
+            pin.getFrameJacobianTimeVariation(model, data, f, LWA)
+
+    def quadprog_solve(p: Any) -> Any:  # rows C x <= u as -C x >= -u (no box in these problems)
+        return quadprog.solve_qp(p.H, -p.g, -p.C.T.copy(), -p.u, 0)
+
+    out: dict[str, Any] = {
+        "frames": [model.frames[f].name for f in fids],
+        "pinocchio_jacobians_15_frames_us": _stats(_time_calls(jac, reps)),
+        "pinocchio_jacobians_and_derivatives_15_frames_us": _stats(_time_calls(jac_dot, reps)),
+    }
+    settings = scene.velocity.solver.proxqp_settings
+    for name, probs in problems.items():
+        out[f"quadprog_alone_{name}_us"] = _stats(_time_calls(_cycle(probs, quadprog_solve), reps))
+        p0 = probs[0]
+        qp = proxqp.dense.QP(p0.n, 0, p0.n_in, False)
+        for key, value in settings.items():
+            setattr(qp.settings, key, value)
+        qp.init(p0.H, p0.g, None, None, p0.C, p0.l, p0.u)
+        qp.solve()
+        qp.settings.initial_guess = proxqp.InitialGuess.COLD_START_WITH_PREVIOUS_RESULT
+
+        def raw(p: Any, qp: Any = qp) -> None:
+            qp.update(p.H, p.g, None, None, p.C, p.l, p.u, update_preconditioner=True)
+            qp.solve()
+        out[f"proxqp_bare_{name}_us"] = _stats(_time_calls(_cycle(probs, raw), reps))
+    return out
+
+
+def _machine() -> dict[str, Any]:
+    import pinocchio as pin
+
+    load = list(os.getloadavg()) if hasattr(os, "getloadavg") else []
+    return {"python": platform.python_version(), "numpy": np.__version__, "pinocchio": pin.__version__,
+            "cpus": os.cpu_count(), "loadavg_start": load, "platform": platform.platform()}
+
+
+def run(out: str | Path | None = None, *, steps: int = 600, warmup: int = 200, dt: float = 0.01,
+        check: bool = True, quiet: bool = False) -> dict[str, Any]:
+    """Run the benchmark, print a table and write JSON to ``out`` (default runs/bench/control.json)."""
+    from wbcvfi.reports._common import single_threaded_blas
+
+    result: dict[str, Any] = {"benchmark": "control", "robot": "talos_upper_body", "rows": 15, "target_us": TARGET_US,
+                              "steps": steps, "warmup": warmup, "dt": dt, "machine": _machine(), "controllers": {}}
+    problems: dict[str, list[Any]] = {}
+    with single_threaded_blas() as single:
+        result["blas_single_threaded"] = bool(single)
+        for backend in ("proxqp", "quadprog"):
+            scene = Scene(backend)
+            for mode in ("velocity", "torque"):
+                r = _loop(scene, mode, warmup, steps, dt, check and backend == "proxqp")
+                if backend == "proxqp":
+                    problems[mode] = r["_problems"]
+                del r["_problems"]
+                r["backend"] = backend
+                r["meets_target"] = r["step_time_us"]["median"] <= TARGET_US
+                result["controllers"][f"{mode}/{backend}"] = r
+        result["baselines"] = _baselines(Scene(), problems, max(steps, 500))
+    if single:  # the same velocity loop with numpy's default BLAS threads
+        r = _loop(Scene("proxqp"), "velocity", warmup // 2, max(steps // 3, 100), dt, False)
+        result["velocity_proxqp_default_blas_threads"] = {"step_time_us": r["step_time_us"], "split_us": r["split_us"]}
+    result["machine"]["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else []
+    if not quiet:
+        _print(result)
+    path = Path(out) if out is not None else DEFAULT_OUT
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=2) + "\n")
+    if not quiet:
+        print(f"wrote {path}")
+    return result
+
+
+def _print(r: dict[str, Any]) -> None:
+    m = r["machine"]
+    fmt = lambda xs: ", ".join(f"{x:.2f}" for x in xs)  # noqa: E731
+    print(f"control step, {r['robot']}, task + {r['rows']} rows: median / p90 over {r['steps']} steps after "
+          f"{r['warmup']} warm-up steps [us]; load average {fmt(m['loadavg_start'])} -> {fmt(m['loadavg_end'])}, "
+          f"{m['cpus']} CPUs, BLAS single-threaded: {r['blas_single_threaded']}")
+    head = (f"  {'controller':<18} {'median':>7} {'p90':>7}  | {'kinem.':>6} {'rows':>6} {'QP':>6} "
+            f"({'build':>5} {'solve':>5}) {'M,n,tau':>7} | {'max|du| vs quadprog':>19}  {'<= 90?':>6}")
+    print(head)
+    print("  " + "-" * (len(head) - 2))
+    for name, c in r["controllers"].items():
+        s = {k: v["median"] for k, v in c["split_us"].items()}
+        dyn = f"{s['dynamics']:7.1f}" if "dynamics" in s else f"{'-':>7}"
+        du = f"{c['max_abs_du_vs_quadprog']:19.1e}" if "max_abs_du_vs_quadprog" in c else f"{'-':>19}"
+        print(f"  {name:<18} {c['step_time_us']['median']:7.1f} {c['step_time_us']['p90']:7.1f}  | {s['kinematics']:6.1f} "
+              f"{s['rows']:6.1f} {s['qp']:6.1f} ({s['qp_build']:5.1f} {s['qp_solve']:5.1f}) {dyn} | {du}  "
+              f"{'yes' if c['meets_target'] else 'no':>6}")
+    if "velocity_proxqp_default_blas_threads" in r:
+        t = r["velocity_proxqp_default_blas_threads"]["step_time_us"]
+        print(f"  velocity/proxqp with numpy's default BLAS threads: median {t['median']:.1f}, p90 {t['p90']:.1f}")
+    b = r["baselines"]
+    st = lambda key: f"{b[key]['median']:.1f} (p90 {b[key]['p90']:.1f})"  # noqa: E731
+    print("  baselines, same process [us]:")
+    print(f"    Pinocchio computeJointJacobians + 15 getFrameJacobian        {st('pinocchio_jacobians_15_frames_us')}")
+    print(f"    Pinocchio ...TimeVariation + 15 (J, J_dot)                   {st('pinocchio_jacobians_and_derivatives_15_frames_us')}")
+    for mode in ("velocity", "torque"):
+        if f"quadprog_alone_{mode}_us" in b:
+            print(f"    {mode} QPs: quadprog alone {st(f'quadprog_alone_{mode}_us')}, "
+                  f"bare ProxQP update+solve {st(f'proxqp_bare_{mode}_us')}")
+    print(f"  target: median <= {r['target_us']:.0f} us per controller")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(DEFAULT_OUT), help="JSON output path (default %(default)s)")
+    ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--warmup", type=int, default=200)
+    args = ap.parse_args()
+    run(args.out, steps=args.steps, warmup=args.warmup)
+
+
+if __name__ == "__main__":
+    main()
