@@ -34,14 +34,16 @@ constraints:
     type: coal
     environment_pairs: [[upper_arm_link, ball], [forearm_link, ball], [wrist_1_link, ball], [wrist_2_link, ball]]
     d_safe: 0.03
+    influence: 0.15
     eta_d: 8.0
     eta_p: 4.0
   self_collision:  # the arm's active self pairs (SRDF-filtered), real geometry
     type: coal
     self_pairs: all
     d_safe: 0.01
-    eta_d: 8.0
-    eta_p: 4.0
+    influence: 0.05  # rows are active within 5 cm of d_safe
+    eta_d: 20.0    # stiffer than ee_ball: the curvature term J_dot q_dot of link pairs is large when the
+    eta_p: 50.0    # arm moves fast, and eta_p * d_tilde must exceed it for the row to stay feasible
 cases:
   no_vfi: {label: "I: no VFI", constraints: none}
   static_assumption:

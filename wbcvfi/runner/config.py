@@ -65,13 +65,20 @@ def _constraint(fields: dict[str, Field]) -> Record:
     return Record({**fields, **_gains()})
 
 
+INFLUENCE = Field(POS, None, doc="rows farther than this past d_safe [m] are inactive (b = +inf) that step; null: always")
+
+
+def _distance(fields: dict[str, Field]) -> Record:
+    return _constraint({**fields, "influence": INFLUENCE})
+
+
 CONSTRAINT = Variant({
-    "point_point": _constraint({"robot": Field(ROBOT_POINT), "obstacle": Field(str), "d_safe": Field(NONNEG), "side": SIDE}),
-    "point_plane": _constraint({
+    "point_point": _distance({"robot": Field(ROBOT_POINT), "obstacle": Field(str), "d_safe": Field(NONNEG), "side": SIDE}),
+    "point_plane": _distance({
         "robot": Field(ROBOT_POINT),
         "plane": Field((dict, str), doc="{point, normal} or an obstacle name"),
         "d_safe": Field(REAL, 0.0), "side": SIDE}),
-    "point_line": _constraint({
+    "point_line": _distance({
         "robot": Field(ROBOT_POINT),
         "line": Field((dict, str), doc="{frame, axis} (a robot line), {point, direction} or an obstacle name"),
         "d_safe": Field(NONNEG), "side": SIDE}),
@@ -79,7 +86,7 @@ CONSTRAINT = Variant({
         "frame": Field(str), "axis": Field(str, "z", choices=("x", "y", "z")),
         "reference": Field(Vector(3), [0.0, 0.0, 1.0]), "phi_safe": Field(POS, doc="maximum tilt [rad]")}),
     "joint_limit_cones": _constraint({"joints": Field(ListOf(str), None, doc="default: every revolute joint")}),
-    "coal": _constraint({
+    "coal": _distance({
         "environment_pairs": Field(ListOf(ListOf(str)), None, doc="[[robot geometry/link/pattern, obstacle], ...]"),
         "self_pairs": Field((str, list), None, doc="all, or [[geometry/link A, geometry/link B], ...]"),
         "d_safe": Field(NONNEG, doc="safe distance between the real (hull) geometries [m]"), "side": SIDE}),

@@ -125,7 +125,9 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             kin.update(s.q, v)
             task = scene.task(kin, t, mode == "torque")
             all_terms = [c.evaluate(kin, t, mode == "torque") for c in scene.constraints]
-            rows = [c.rows(terms, v, defaults) for c, terms in zip(scene.constraints, all_terms) if c.name in enforced]
+            mons = [c.monitor(terms, s.q) for c, terms in zip(scene.constraints, all_terms)]
+            rows = [c.rows(terms, v, defaults, mon) for c, terms, mon in zip(scene.constraints, all_terms, mons)
+                    if c.name in enforced]
             if k == 0 and mode == "torque":  # Lemma 4.1 at the initial state, for the enforced second-order rows
                 for c, terms in zip(scene.constraints, all_terms):
                     if c.name in enforced and terms.k:
@@ -141,7 +143,6 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             for nm in (res.relaxed if res is not None else {}):
                 relaxed[nm] = relaxed.get(nm, 0) + 1
             step_us[k] = (time.perf_counter() - tic) * 1e6
-            mons = [c.monitor(terms, s.q) for c, terms in zip(scene.constraints, all_terms)]
             if k == 0:
                 groups = {c.name: list(mon.names) for c, mon in zip(scene.constraints, mons)}
             rowvals = {}

@@ -83,15 +83,29 @@ class Constraint:
         return check_terms(terms, v, eta_d=eta_d, eta_p=eta_p, d_safe=self.d_safe, side=self.side,
                            use_residual=self.cfg["use_residual"])
 
-    def rows(self, terms: DistanceTerms, v: np.ndarray | None, defaults: dict[str, float]) -> VFIRows:
-        """VFI rows: first order (v is None) or second order (torque control)."""
+    def rows(self, terms: DistanceTerms, v: np.ndarray | None, defaults: dict[str, float],
+             monitor: Monitor | None = None) -> VFIRows:
+        """VFI rows: first order (v is None) or second order (torque control).
+
+        With an ``influence`` distance [m] and the step's ``monitor``, rows whose physical margin past
+        d_safe exceeds it get b = +inf (inactive, still present and monitored): far pairs, whose small
+        Jacobian would otherwise have to cancel large curvature terms J̇q̇, do not over-constrain the QP.
+        """
         c = self.cfg
         common = dict(d_safe=self.d_safe, side=self.side, use_residual=c["use_residual"], safety=c["safety"])
         if v is None:
             eta = c["eta"] if c["eta"] is not None else defaults["vfi_eta"]
-            return first_order_rows(terms, eta=eta, **common)
-        eta_d, eta_p = self.gains(defaults)
-        return second_order_rows(terms, v, eta_d=eta_d, eta_p=eta_p, **common)
+            rows = first_order_rows(terms, eta=eta, **common)
+        else:
+            eta_d, eta_p = self.gains(defaults)
+            rows = second_order_rows(terms, v, eta_d=eta_d, eta_p=eta_p, **common)
+        influence = c.get("influence")
+        if influence is not None and monitor is not None:
+            sign = 1.0 if self.side == "outside" else -1.0
+            far = sign * (monitor.value - monitor.bound) > influence
+            if far.any():
+                rows.b = np.where(far, np.inf, rows.b)
+        return rows
 
 
 @dataclass
