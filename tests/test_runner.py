@@ -152,3 +152,24 @@ def test_lemma_4_1_warns_naming_the_row(tmp_path):
         res = run_case(case, progress=None)
     assert res.metrics["lemma_4_1_ok"]["ee_ball"] is False
     assert res.metrics["lemma_4_1_ok"]["coal:forearm_link_0|ball"] is True
+
+
+def test_influence_distance_deactivates_far_rows_only(tmp_path):
+    from wbcvfi.runner.scene import build_scene
+
+    cfg = yaml.safe_load((ROOT / "experiments" / "cup_on_table_velocity.yaml").read_text())
+    cfg["constraints"]["plane_1"]["influence"] = 0.05  # the hand starts 0.10 m from plane_1 (0.09 past d_safe)
+    cfg["constraints"]["plane_3"]["influence"] = 0.5
+    case = expand_cases(load_experiment(_write(tmp_path, cfg)))["cqp"]
+    scene = build_scene(case)
+    scene.kin.update(scene.q0)
+    cons = {c.name: c for c in scene.constraints}
+    rows = {}
+    for name in ("plane_1", "plane_3"):
+        terms = cons[name].evaluate(scene.kin, 0.0, False)
+        mon = cons[name].monitor(terms, scene.q0)
+        rows[name] = cons[name].rows(terms, None, {"vfi_eta": 1.0}, mon)
+    assert np.isclose(cons["plane_1"].monitor(cons["plane_1"].evaluate(scene.kin, 0.0, False), scene.q0).value[0],
+                      0.10, atol=1e-3)
+    assert np.isinf(rows["plane_1"].b).all() and len(rows["plane_1"].names) == 1  # present, inactive
+    assert np.isfinite(rows["plane_3"].b).all()
