@@ -65,7 +65,10 @@ def stack_rows(blocks: Sequence[Any], n: int) -> tuple[np.ndarray, np.ndarray, l
             if bad.any():
                 raise NonFiniteError(f"constraint rows contain NaN/inf: {[nm[i] for i in np.flatnonzero(bad)]}")
         s = getattr(blk, "safety", None)
-        s = np.ones(k, bool) if s is None else np.broadcast_to(np.asarray(s, bool), (k,))
+        if s is None:
+            s = np.ones(k, bool)
+        elif not (isinstance(s, np.ndarray) and s.dtype == bool and s.shape == (k,)):
+            s = np.broadcast_to(np.asarray(s, bool), (k,))
         Ws.append(A)
         ws.append(b)
         names += nm

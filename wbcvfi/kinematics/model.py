@@ -111,7 +111,7 @@ def _primary_outer(T: np.ndarray) -> np.ndarray:
 class _Batch(NamedTuple):
     """Constants of a batch of sites evaluated together (one query, or every query of the last step): joint
     indices (K,), quadratic forms (K, 32, 9) of the primitives (points and directions padded to 8 components)
-    on the 32 products P(x_j) (x) x_j, DOF masks (K, n, 1) and (K, 2n, 1), the point flags (K,) (a 1 in
+    on the 32 products P(x_j) (x) x_j, DOF masks (K, n, 8) and (K, 2n, 8), the point flags (K,) (a 1 in
     component 8 adds the axis velocity v_k; None: no points) and the rows of each query."""
 
     joints: np.ndarray
@@ -145,6 +145,14 @@ def _concat_batches(tabs: Sequence[_PrimTable]) -> _Batch:
 
 
 _FUSE_MAX_SITES = 512  # a step's queries are evaluated together up to this many sites
+_FIRST_ROWS: dict[int, np.ndarray] = {}
+
+
+def _first_rows(n: int) -> np.ndarray:
+    """Rows value, 0, rows of a second-order slab of width n."""
+    if n not in _FIRST_ROWS:
+        _FIRST_ROWS[n] = np.r_[0, 1, 4:4 + n]
+    return _FIRST_ROWS[n]
 
 
 _S8_IDX, _S8_SGN = _gather_tables(dqa.crossmatrix8, 8)
@@ -452,7 +460,8 @@ class Kinematics:
 
                 forms.append(_primary_outer(_polarised(Q, 8)))
             tensor = np.ascontiguousarray(np.stack(forms)) if forms else np.zeros((0, 32, 9))
-            mask = np.ascontiguousarray(self._mask[joints][:, :, None])
+            # masks broadcast to all 8 components (in-place products on slab views are much faster so)
+            mask = np.ascontiguousarray(np.broadcast_to(self._mask[joints][:, :, None], (len(ss), self.nv, 8)))
             point = np.ones(len(ss)) if kind == "point" else None
             batch = _Batch(joints, tensor, mask, np.concatenate([mask, mask], axis=1), point, {key: (0, len(ss), 8 if kind == "line" else 4)})
             tab = _PrimTable(key, items, kind, batch)
@@ -487,26 +496,56 @@ class Kinematics:
             tab = self._cross_idx[r] = (idx.reshape(9, -1), sgn.reshape(9, -1))
         return tab
 
-    def _evaluate_batch(self, b: _Batch, second_order: bool) -> tuple:
-        """(value (K, 8), rows (K, n, 8), dot, rows_dot) of a batch."""
+    def _evaluate_batch(self, b: _Batch, second_order: bool) -> np.ndarray:
+        """The batch's primitives as one slab (K, R, 8) in the layout of :class:`~wbcvfi.vfi.types.Jet`:
+        rows [value, 0, rows...] (R = 2 + n) or [value, 0, dot, 0, rows..., rows_dot...] (R = 4 + 2n)."""
         n, K = self.nv, len(b.joints)
         Xj = self._X_any.take(b.joints, axis=0)
         val = ((Xj[:, :4, None] * Xj[:, None, :]).reshape(K, 1, 32) @ b.tensor)[:, 0, :]  # (K, 9)
         if b.point is not None:
             val[:, 8] = b.point  # 1 for points: + v_k
         C = self._cross_table()
+        j0 = 4 if second_order else 2
+        S = np.empty((K, j0 + (2 * n if second_order else n), 8))
+        S[:, 0] = val[:, :8]
+        S[:, 1] = 0.0
+        R = S[:, j0:]
+        np.matmul(val, C if second_order else C[:, : n * 8], out=R.reshape(K, -1))
         if not second_order:
-            R = (val @ C[:, : n * 8]).reshape(K, n, 8)
             R *= b.mask
-            return val[:, :8], R, None, None
-        R = (val @ C).reshape(K, 2 * n, 8)
+            return S
         R *= b.mask2
-        val = val[:, :8]
-        dot = self.v @ R[:, :n]
-        Rd = (dot @ C[:8, : n * 8]).reshape(K, n, 8)
+        J = S[:, 4:4 + n]
+        np.matmul(self.v, J, out=S[:, 2])  # dot = J q_dot
+        S[:, 3] = 0.0
+        Rd = (S[:, 2] @ C[:8, : n * 8]).reshape(K, n, 8)
         Rd *= b.mask
-        R[:, n:] += Rd
-        return val, R[:, :n], dot, R[:, n:]
+        S[:, 4 + n:] += Rd
+        return S
+
+    def _primitive_slab(self, sites: Sequence[SiteSpec], kind: str, axis: str, second_order: bool) -> np.ndarray:
+        """The slab (k, R, m) of a primitive query (a view of the step's batch when it is one): see
+        :meth:`primitive_rows` and :class:`~wbcvfi.vfi.types.Jet`. Do not modify it."""
+        if second_order:
+            self._need_v()
+        tab = self._prim_table(sites, kind, axis)
+        key = tab.key
+        prev = self._used.get(key)
+        self._used[key] = (tab, second_order or (prev is not None and prev[1]))
+        a, b, m = tab.batch.index[key]
+        if b == 0:
+            return np.zeros((0, (4 + 2 * self.nv) if second_order else (2 + self.nv), m))
+        fused = self._fused
+        if fused is None:  # first query after the update: evaluate the queries of the last step together
+            fused = self._fused = self._fuse() if key in self._expected else False
+        if fused and key in fused[0].index and (fused[1] or not second_order):
+            a, b, _ = fused[0].index[key]
+            S = fused[2]
+            if fused[1] and not second_order:  # first-order rows of a second-order slab
+                S = S[:, _first_rows(self.nv)]
+        else:
+            S = self._evaluate_batch(tab.batch, second_order)
+        return S[a:b, :, :m]
 
     def primitive_rows(
         self, sites: Sequence[SiteSpec], kind: str = "point", axis: str = "z", *, second_order: bool = False
@@ -528,30 +567,11 @@ class Kinematics:
         update the first of them evaluates all of them in one batch; the others are then slices of it. The
         returned arrays may be views of that batch: do not modify them in place.
         """
-        if second_order:
-            self._need_v()
-        tab = self._prim_table(sites, kind, axis)
-        key = tab.key
-        prev = self._used.get(key)
-        self._used[key] = (tab, second_order or (prev is not None and prev[1]))
-        m = 8 if kind == "line" else 4
-        res, (a, b, _) = None, tab.batch.index[key]
-        if b == 0:
-            n = self.nv
-            z = np.zeros((0, m))
-            return z, np.zeros((0, n, m)), (z if second_order else None), (np.zeros((0, n, m)) if second_order else None)
-        fused = self._fused
-        if fused is None:  # first query after the update: evaluate the queries of the last step together
-            fused = self._fused = self._fuse() if key in self._expected else False
-        if fused and key in fused[0].index and (fused[1] or not second_order):
-            res = fused[2]
-            a, b, _ = fused[0].index[key]
-        else:
-            res = self._evaluate_batch(tab.batch, second_order)
-        val, R, dot, Rd = res
+        n = self.nv
+        S = self._primitive_slab(sites, kind, axis, second_order)
         if not second_order:
-            return val[a:b, :m], R[a:b, :, :m], None, None
-        return val[a:b, :m], R[a:b, :, :m], dot[a:b, :m], Rd[a:b, :, :m]
+            return S[:, 0], S[:, 2:2 + n], None, None
+        return S[:, 0], S[:, 4:4 + n], S[:, 2], S[:, 4 + n:]
 
     def _fuse(self) -> Any:
         """Evaluate every query of the last step in one batch: (batch, second order, results), or False."""

@@ -235,9 +235,10 @@ def _angle_arrays(
             zd += (-2.0 * sign) * vecdot(rate, bd)
         if bdd is not None:
             zd += (-2.0 * sign) * vecdot(diff, bdd)
-    d = f if sign == 1.0 else -f
-    if offset is not None:
-        d = offset + d
+    if offset is None:
+        d = f if sign == 1.0 else -f
+    else:
+        d = offset + f if sign == 1.0 else offset - f  # (offset - f == offset + (-f) exactly)
     return d, J, zeta, Jdq, zd
 
 

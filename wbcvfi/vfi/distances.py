@@ -375,8 +375,12 @@ def _kind_jet(kin: Any, tab: _KindTable, second_order: bool) -> Jet:
                                    q_dot=kin.v if second_order else None))
     else:  # points and lines straight from the world axes (one batched call per axis)
         prim = "point" if tab.kind == "point" else "line"
-        parts = [Jet.from_rows(*(a for a in kin.primitive_rows(ss, prim, axis, second_order=second_order) if a is not None))
-                 for axis, ss, _ in tab.groups]
+        slab = getattr(kin, "_primitive_slab", None)
+        if slab is not None:  # the slab itself (a view of the step's batch; Jet never writes into it)
+            parts = [Jet(slab(ss, prim, axis, second_order), kin.nv, second_order) for axis, ss, _ in tab.groups]
+        else:
+            parts = [Jet.from_rows(*(a for a in kin.primitive_rows(ss, prim, axis, second_order=second_order)
+                                     if a is not None)) for axis, ss, _ in tab.groups]
     if len(parts) == 1:
         return parts[0]
     jet = Jet(np.concatenate([j.S for j in parts], axis=0), parts[0].n, parts[0].second_order)
