@@ -112,10 +112,16 @@ class DistanceTerms:
 
     def select(self, idx: Sequence[int] | np.ndarray) -> DistanceTerms:
         """Rows ``idx`` as a new :class:`DistanceTerms`."""
+        k = self.k
+        if isinstance(idx, range) and idx.step == 1 and 0 <= idx.start <= idx.stop <= k:  # a block of rows
+            sl = slice(idx.start, idx.stop)
+            cp = lambda a: None if a is None else a[sl].copy()  # noqa: E731 - fresh arrays, as fancy indexing gives
+            return DistanceTerms(cp(self.d), cp(self.J), cp(self.zeta), cp(self.Jdot_qdot), cp(self.zeta_dot),
+                                 self.names[sl])
         idx = np.asarray(idx, dtype=int)
         opt = lambda a: None if a is None else a[idx]  # noqa: E731
         return DistanceTerms(self.d[idx], self.J[idx], self.zeta[idx], opt(self.Jdot_qdot),
-                             opt(self.zeta_dot), [self.names[i] for i in idx])
+                             opt(self.zeta_dot), [self.names[i] for i in idx.tolist()])
 
     @classmethod
     def concatenate(cls, parts: Sequence[DistanceTerms]) -> DistanceTerms:
