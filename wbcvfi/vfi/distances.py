@@ -414,7 +414,8 @@ def distance_terms(kin: Any, pairs: Sequence[DistancePair], *, t: float = 0.0, s
     One kinematics evaluation per primitive kind for all robot primitives, one state query per obstacle at
     time ``t`` [s], and one batched distance evaluation per pair kind. ``second_order=True`` needs
     ``kin.update(q, v)`` and fills ``Jdot_qdot`` and ``zeta_dot``. What depends only on the pairs is
-    prepared once per (kinematics, pairs) and cached.
+    prepared once per (kinematics, pairs) and cached; obstacle states are values (a :class:`PrimitiveState`
+    returned again as the same object, as by :class:`StaticObstacle`, is not re-read).
     """
     if not len(pairs):
         raise ShapeError("distance_terms needs at least one DistancePair")
