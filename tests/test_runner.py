@@ -77,13 +77,13 @@ def test_unknown_frame_and_obstacle_are_named(tmp_path):
     base = yaml.safe_load((ROOT / "experiments" / "sovfi_dynamic_obstacle.yaml").read_text())
     bad = json.loads(json.dumps(base))
     bad["task"]["frame"] = "tool9"
-    case = next(iter(expand_cases(load_experiment(_write(tmp_path, bad))).values()))
-    with pytest.raises(UnknownNameError, match="tool9.*tool0"):
+    case = next(iter(expand_cases(load_experiment(_write(tmp_path, bad)), file="exp.yaml").values()))
+    with pytest.raises(ConfigError, match=r"exp\.yaml: task: unknown frame 'tool9'.*tool0"):
         run_case(case, progress=None)
     bad = json.loads(json.dumps(base))
     bad["constraints"]["ee_ball"]["obstacle"] = "balloon"
-    case = next(iter(expand_cases(load_experiment(_write(tmp_path, bad))).values()))
-    with pytest.raises(UnknownNameError, match="balloon.*ball"):
+    case = next(iter(expand_cases(load_experiment(_write(tmp_path, bad)), file="exp.yaml").values()))
+    with pytest.raises(ConfigError, match=r"exp\.yaml: constraints\.ee_ball: unknown obstacle 'balloon'.*ball"):
         run_case(case, progress=None)
 
 

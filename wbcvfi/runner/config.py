@@ -204,6 +204,7 @@ def expand_cases(cfg: dict[str, Any], *, file: str = "<config>") -> dict[str, di
         c = validate({**c, "cases": {case: {}}}, EXPERIMENT_SCHEMA, file=f"{file} (case {case})")
         c.pop("cases")
         c["case"] = case
+        c["source_file"] = file
         c["label"] = spec.get("label") or case
         c["enforced"] = enforced
         out[case] = c

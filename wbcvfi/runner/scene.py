@@ -297,11 +297,24 @@ def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict) -> Callable[[K
 
 def build_scene(cfg: dict[str, Any]) -> Scene:
     """Robot, kinematics, initial q, obstacles, task and constraints of one expanded case config."""
-    robot = load_robot(cfg["robot"])
+    file = cfg.get("source_file", "<config>")
+
+    def at(where: str, build: Callable[[], Any]) -> Any:
+        """Build one part; a bad name inside it becomes a ConfigError naming the file and key path."""
+        try:
+            return build()
+        except UnknownNameError as exc:
+            raise ConfigError(f"{file}: {where}: {exc}") from None
+        except ConfigError as exc:  # already names its key path
+            raise ConfigError(f"{file}: {exc}") from None
+
+    robot = at("robot", lambda: load_robot(cfg["robot"]))
     kin = Kinematics(robot.model)
-    q0 = _initial_q(robot, cfg.get("initial"), "initial")
-    obstacles = {n: (_obstacle(n, o), o) for n, o in (cfg.get("obstacles") or {}).items()}
-    task = _task(cfg["task"], kin, obstacles)
+    q0 = at("initial", lambda: _initial_q(robot, cfg.get("initial"), "initial"))
+    obstacles = {n: (at(f"obstacles.{n}", lambda n=n, o=o: _obstacle(n, o)), o)
+                 for n, o in (cfg.get("obstacles") or {}).items()}
+    task = at("task", lambda: _task(cfg["task"], kin, obstacles))
     shapes = environment_shapes(obstacles)
-    cons = [_constraint(n, c, kin, obstacles, robot, shapes) for n, c in (cfg.get("constraints") or {}).items()]
+    cons = [at(f"constraints.{n}", lambda n=n, c=c: _constraint(n, c, kin, obstacles, robot, shapes))
+            for n, c in (cfg.get("constraints") or {}).items()]
     return Scene(robot, kin, q0, obstacles, task, cons, shapes)
