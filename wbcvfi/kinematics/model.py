@@ -36,6 +36,26 @@ import pinocchio as pin
 
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.errors import ShapeError, UnknownNameError, WbcvfiError
+from wbcvfi.kinematics.forward import DQJointPoses
+from wbcvfi.kinematics._tables import (  # noqa: F401 (tables and helpers of the fast path)
+    _Batch,
+    _C8_IDX,
+    _C8_SGN,
+    _FUSE_MAX_SITES,
+    _HSP8,
+    _IM8,
+    _IP8,
+    _PrimTable,
+    _SM8,
+    _SiteTable,
+    _TABLE_CACHE,
+    _adjoint_tensor,
+    _concat_batches,
+    _cross6_tensor,
+    _first_rows,
+    _polarised,
+    _primary_outer,
+)
 
 __all__ = ["Site", "Kinematics", "SiteSpec"]
 
@@ -50,137 +70,6 @@ class Site:
 
 
 SiteSpec = Union[str, int, Site]
-
-
-_CROSS_I1 = np.array([2, 3, 1, 6, 7, 5])
-_CROSS_I2 = np.array([3, 1, 2, 7, 5, 6])
-_IP8, _SP8, _IM8, _SM8 = dqa._IP8, dqa._SP8, dqa._IM8, dqa._SM8
-_HSP8 = 0.5 * _SP8  # 1/2 H+8 (exact: scaling by a power of two)
-_TABLE_CACHE = 256  # site tables kept per Kinematics (the cache is cleared when full)
-
-
-def _cross6_tensor() -> np.ndarray:
-    """E (64, 8): _cross6(a, b) = vec(a b^T) @ E (only the imaginary parts of a and b enter)."""
-    E = np.zeros((8, 8, 8))
-    eye = np.eye(8)
-    for a in (1, 2, 3, 5, 6, 7):
-        for b in (1, 2, 3, 5, 6, 7):
-            E[a, b] = _cross6(eye[a], eye[b])
-    return E.reshape(64, 8)
-
-
-def _adjoint_tensor(h: np.ndarray) -> np.ndarray:
-    """T (64, 8) with vec8(x h x*) = vec(x x^T) @ T (the quadratic form B(e_a, e_b) = e_a h e_b*)."""
-    eye = np.eye(8)
-    return dqa.mul(dqa.mul(eye[:, None, :], h), dqa.conj(eye[None, :, :])).reshape(64, 8)
-
-
-def _gather_tables(fn: Any, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """(idx, sign) with fn(a) = a[..., idx] * sign for a linear map fn whose entries are signed components."""
-    eye = np.eye(m)
-    cols = np.stack([fn(eye[c]) for c in range(m)], axis=-1)  # (..., m): coefficient of a_c in each entry
-    if (np.count_nonzero(cols, axis=-1) > 1).any():
-        raise AssertionError("not a signed gather")
-    idx = np.argmax(np.abs(cols), axis=-1)
-    return idx, np.take_along_axis(cols, idx[..., None], axis=-1)[..., 0]
-
-
-# Primitives of a site s on joint j (value quadratic in the joint pose x_j, one contraction per site):
-#   point p = translation(x_j P_s), line L = (x_j P_s) k (x_j P_s)* (Plücker line along axis k),
-#   direction l = primary part of L (depends on P(x_j) only).
-# Jacobian rows (one per DOF k, world axis xi_k = omega_k + eps v_k):
-#   point: omega_k x p + v_k,   direction: omega_k x l,   line: xi_k x L (DQ cross product),
-# all linear in the primitive: value @ C, with C built once per update from the cross-product matrices S8(xi_k).
-def _polarised(Q: Any, m_in: int) -> np.ndarray:
-    """T (m_in, m_in, m) with Q(x) = sum_ab x_a x_b T[a, b] for a quadratic map Q of x (m_in,)."""
-    eye = np.eye(m_in)
-    U = eye[:, None, :] + eye[None, :, :]
-    W = eye[:, None, :] - eye[None, :, :]
-    return 0.25 * (Q(U) - Q(W))
-
-
-def _primary_outer(T: np.ndarray) -> np.ndarray:
-    """A symmetric quadratic form T (8, 8, m) without dual-dual terms on the 32 products P(x)_a x_b: (32, m)."""
-    if np.abs(T[4:, 4:]).max() > 1e-14:
-        raise AssertionError("quadratic form has dual-dual terms")
-    out = T[:4].copy()
-    out[:, 4:] += np.swapaxes(T[4:, :4], 0, 1)
-    return out.reshape(32, -1)
-
-
-class _Batch(NamedTuple):
-    """Constants of a batch of sites evaluated together (one query, or every query of the last step): joint
-    indices (K,), quadratic forms (K, 32, 9) of the primitives (points and directions padded to 8 components)
-    on the 32 products P(x_j) (x) x_j, DOF masks (K, n, 8) and (K, 2n, 8), the point flags (K,) (a 1 in
-    component 8 adds the axis velocity v_k; None: no points) and the rows of each query."""
-
-    joints: np.ndarray
-    tensor: np.ndarray
-    mask: np.ndarray
-    mask2: np.ndarray
-    point: Any
-    index: dict  # query key -> (start, stop, m)
-
-
-class _PrimTable(NamedTuple):
-    """One primitive query (sites kept alive: the key holds their ids) and its batch constants."""
-
-    key: tuple
-    sites: tuple
-    kind: str
-    batch: _Batch
-
-
-def _concat_batches(tabs: Sequence[_PrimTable]) -> _Batch:
-    bs = [t.batch for t in tabs]
-    index, start = {}, 0
-    for t in tabs:
-        k = len(t.batch.joints)
-        index[t.key] = (start, start + k, 8 if t.kind == "line" else 4)
-        start += k
-    kinds = {t.kind for t in tabs}
-    point = None if "point" not in kinds else np.concatenate([np.full(len(t.batch.joints), float(t.kind == "point")) for t in tabs])
-    return _Batch(np.concatenate([b.joints for b in bs]), np.ascontiguousarray(np.concatenate([b.tensor for b in bs])),
-                  np.concatenate([b.mask for b in bs]), np.concatenate([b.mask2 for b in bs]), point, index)
-
-
-_FUSE_MAX_SITES = 512  # a step's queries are evaluated together up to this many sites
-_FIRST_ROWS: dict[int, np.ndarray] = {}
-
-
-def _first_rows(n: int) -> np.ndarray:
-    """Rows value, 0, rows of a second-order slab of width n."""
-    if n not in _FIRST_ROWS:
-        _FIRST_ROWS[n] = np.r_[0, 1, 4:4 + n]
-    return _FIRST_ROWS[n]
-
-
-_S8_IDX, _S8_SGN = _gather_tables(dqa.crossmatrix8, 8)
-# C[b, k, a] = S8(xi_k)[a, b], gathered from the rows [Xi; Xi_dot] transposed: xi^T[_C8_IDX] * _C8_SGN
-_C8_IDX, _C8_SGN = _S8_IDX.T.copy(), _S8_SGN.T.copy()
-
-
-class _SiteTable(NamedTuple):
-    """Constants of one site list: the sites (kept alive: the cache key is their ids), joint indices,
-    H-8 of the placements (vec8(x_joint p) = right @ vec8(x_joint)), half the support mask."""
-
-    sites: tuple
-    resolved: list
-    joints: np.ndarray
-    right: np.ndarray
-    hmask: np.ndarray
-
-
-def _cross6(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """DQ cross product of pure DQs (..., 8): omega_a x omega_b + eps (omega_a x v_b + v_a x omega_b)."""
-    # index form of the 3-D cross product, per block: (u x w)_i = u_{i+1} w_{i+2} - u_{i+2} w_{i+1}
-    i1, i2 = _CROSS_I1, _CROSS_I2
-    ap, bp = a[..., i1], b[..., i2]
-    am, bm = a[..., i2], b[..., i1]
-    out = np.zeros(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 1:4] = ap[..., :3] * bp[..., :3] - am[..., :3] * bm[..., :3]
-    out[..., 5:8] = (ap[..., :3] * bp[..., 3:] - am[..., :3] * bm[..., 3:]) + (ap[..., 3:] * bp[..., :3] - am[..., 3:] * bm[..., :3])
-    return out
 
 
 class Kinematics:
@@ -226,7 +115,7 @@ class Kinematics:
         self._cross_idx: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._adj = np.ascontiguousarray(np.stack([_adjoint_tensor(h) for h in self._xi_local])) if model.nv else None
         self._cross_E = _cross6_tensor()
-        self._setup_dq_fk()
+        self._fk = DQJointPoses.build(model, self._xi_local)
 
     # ------------------------------------------------------------------ setup
     def _local_axes(self) -> None:
@@ -250,78 +139,6 @@ class Kinematics:
                 self._dof_joint[k] = i
                 self._xi_local[k, 1:4] = S[3:6, c]
                 self._xi_local[k, 5:8] = S[0:3, c]
-
-    def _setup_dq_fk(self) -> None:
-        """Tables of the DQ forward kinematics (``self._fk`` None: read Pinocchio's joint placements).
-
-        Used when every joint 1..njoints-1 is a 1-DOF revolute or prismatic joint with a constant axis; the
-        result is checked against Pinocchio at two random configurations.
-        """
-        m = self.model
-        self._fk = None
-        nj = m.njoints
-        if nj < 2 or m.nv == 0:
-            return
-        A = np.zeros((nj - 1, 8))
-        B = np.zeros((nj - 1, 8))
-        qidx = np.zeros(nj - 1, dtype=int)
-        prismatic = np.zeros(nj - 1, dtype=bool)
-        for i in range(1, nj):
-            jm = m.joints[i]
-            if jm.nq != 1 or jm.nv != 1:
-                return
-            xi = self._xi_local[jm.idx_v]
-            ang, lin = xi[1:4], xi[5:8]
-            P = dqa.from_se3(m.jointPlacements[i])
-            if np.linalg.norm(lin) == 0.0 and abs(np.linalg.norm(ang) - 1.0) < 1e-12:
-                u = np.zeros(8)
-                u[1:4] = ang  # exp(q xi / 2) = cos(q/2) + sin(q/2) u
-            elif np.linalg.norm(ang) == 0.0 and abs(np.linalg.norm(lin) - 1.0) < 1e-12:
-                u = np.zeros(8)
-                u[5:8] = 0.5 * lin  # exp(q xi / 2) = 1 + eps (q/2) u
-                prismatic[i - 1] = True
-            else:
-                return
-            A[i - 1], B[i - 1] = P, dqa.mul(P, u)
-            qidx[i - 1] = jm.idx_q
-        anc = np.array([int(p) for p in m.parents])
-        anc[0] = 0
-        rounds = []
-        while np.any(anc[1:] != 0):
-            rounds.append(anc.copy())
-            anc = np.where(anc == 0, 0, anc[anc])
-        HAB = np.stack([dqa.hamiplus8(A), dqa.hamiplus8(B)], axis=1).reshape(nj - 1, 2, 64)
-        Hp = np.zeros((nj, 8, 8))
-        Hp[0] = np.eye(8)
-        self._fk = (np.ascontiguousarray(HAB), qidx, None if np.array_equal(qidx, np.arange(nj - 1)) else qidx,
-                    np.flatnonzero(prismatic) if prismatic.any() else None, rounds, Hp, np.zeros((nj - 1, 1, 2)))
-        d = m.createData()
-        rng = np.random.default_rng(12345)  # a local generator: the global random state is left alone
-        for _ in range(2):
-            q = rng.uniform(-2.0, 2.0, m.nq)  # 1-DOF joints only here: any vector is a configuration
-            pin.forwardKinematics(m, d, q)
-            ref = np.array([M.homogeneous for M in d.oMi])
-            ref = dqa.from_matrix(ref[:, :3, :3], ref[:, :3, 3])
-            X = self._dq_joint_poses(q)
-            if not np.allclose(X * np.copysign(1.0, X[:, :1]), ref, atol=1e-9):
-                self._fk = None
-                return
-
-    def _dq_joint_poses(self, q: np.ndarray) -> np.ndarray:
-        """World poses (njoints, 8) of the joint frames by the DQ product of the local factors."""
-        HAB, _, qidx, prismatic, rounds, Hp, cs = self._fk
-        theta = q if qidx is None else q[qidx]
-        h = theta * 0.5
-        np.cos(h, out=cs[:, 0, 0])
-        np.sin(h, out=cs[:, 0, 1])
-        if prismatic is not None:
-            cs[prismatic, 0, 0] = 1.0
-            cs[prismatic, 0, 1] = theta[prismatic]
-        np.matmul(cs, HAB, out=Hp[1:].reshape(-1, 1, 64))  # H+8(c A + s B) = c H+8(A) + s H+8(B)
-        H = Hp
-        for anc in rounds:  # H+8(a b) = H+8(a) H+8(b): products over ancestors by pointer doubling
-            H = H.take(anc, axis=0) @ H
-        return H[:, :, 0]  # H+8(x) e_0 = x (either sign: see _poses)
 
     def site(self, frame: SiteSpec, offset: Any = None) -> Site:
         """Resolve a frame name / id (or a :class:`Site`) with an optional offset into a :class:`Site`.
@@ -371,7 +188,7 @@ class Kinematics:
         if self._fk is not None:
             # the products give x or -x; the sign is fixed (non-negative real part) only where poses are read:
             # the world axes and the primitives are quadratic in x
-            X = self._X_any = self._dq_joint_poses(q)
+            X = self._X_any = self._fk(q)
             self._X = None
         else:
             H = np.array([M.homogeneous for M in self.data.oMi])
