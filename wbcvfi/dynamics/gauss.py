@@ -18,13 +18,23 @@ For every body i (a frame at its centre of mass, see :mod:`wbcvfi.dynamics.bodie
   of the inverse adjoint Ad(x_i*) that the twist Jacobian already needs).
 
 No Pinocchio dynamics or Jacobian routine is called: Pinocchio only supplies the model
-(placements, axes, inertias, gravity). All entry points take one sample (n,) or a batch (N, n)
-and evaluate batches chunk-wise in vectorised numpy (no loop over samples).
+(placements, axes, inertias, gravity). All entry points take one sample (n,) or a batch (N, n).
+
+Evaluation routes (same equations, results equal to rounding; tests check each against Pinocchio):
+
+- one sample: :mod:`wbcvfi.dynamics.gauss_single` (world-frame adjoints, tree product by pointer
+  doubling, about 20 numpy calls);
+- a batch: :mod:`wbcvfi.dynamics.gauss_batched` (recursion of the body-frame Jacobian columns over the
+  tree, one GEMM per joint for all samples, sample axis innermost), chunk-wise;
+- :func:`assemble_terms` and ``DQGP._reference_terms``: the direct form on stacked per-body arrays
+  (used by the floating-base model, and kept as an independent cross-check in the tests).
+
 Units: q in rad / m, q_d in rad/s / m/s, q_dd in rad/s^2 / m/s^2, tau in N m / N.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +42,8 @@ import pinocchio as pin
 
 from wbcvfi.dynamics._batching import DEFAULT_CHUNK, as_batch, chunked, unbatch
 from wbcvfi.dynamics.bodies import BodyInertias, skew
+from wbcvfi.dynamics.gauss_batched import BatchedDQGP
+from wbcvfi.dynamics.gauss_single import SingleSampleDQGP
 from wbcvfi.kinematics.batch import BatchKinematics, inverse_adjoint6
 
 __all__ = ["DQGP", "DynamicsTerms", "assemble_terms"]
@@ -109,12 +121,21 @@ def assemble_terms(JD: np.ndarray, V: np.ndarray, weight_body: np.ndarray, bodie
     return M, C, g, tau
 
 
+_SINGLE_BELOW = 3
+"""Batches of fewer samples are evaluated sample by sample on the single-sample route."""
+_CHUNK_ELEMENTS = 1 << 21
+"""Upper bound on the elements of one (6, bodies, chunk, n + 1) work array of the batched route."""
+
+
 class DQGP:
     """DQGP dynamics of a fixed-base ``pinocchio.Model`` (chains and trees, revolute / prismatic).
 
     >>> dyn = DQGP(model)
     >>> terms = dyn.terms(q, v, a)         # M, C, g, tau; q, v, a of shape (n,) or (N, n)
     >>> qdd = dyn.forward_dynamics(q, v, tau)   # (6.6)
+
+    ``chunk``: most samples per vectorised block of the batched route (fewer for large models, so
+    that the work arrays stay within a few MB).
     """
 
     def __init__(self, model: pin.Model, *, chunk: int = DEFAULT_CHUNK) -> None:
@@ -124,53 +145,24 @@ class DQGP:
         self.n = self.kin.nv
         self.chunk = int(chunk)
         self._table = self.kin.site_table(self.bodies.sites)
-        # m_i g_world as a column, rotated into each CoM frame by the inverse adjoint's primary block
-        self._weight = (self.bodies.mass[:, None] * self.bodies.gravity)[:, :, None]  # (nb, 3, 1)
         # R^T g is linear in the 36 entries of Ad6(x*): one GEMM for all bodies and samples
         self._g_map = np.zeros((36, 3))
         for r in range(3):
             for c in range(3):
                 self._g_map[6 * r + c, r] = self.bodies.gravity[c]
-
-    def _weight_in_bodies(self, adc: np.ndarray) -> np.ndarray:
-        """m_i R_i^T g (N, nb, 3) [N] from the inverse adjoints (primary block = R_i^T)."""
-        N, nb = adc.shape[:2]
-        return (adc.reshape(N * nb, 36) @ self._g_map).reshape(N, nb, 3) * self.bodies.mass[:, None]
-
-    # ----------------------------------------------------------------- core
-    def _body_terms(self, q: np.ndarray, v: np.ndarray | None) -> tuple[np.ndarray, ...]:
-        """adc, J (N, nb, 6, n) and, with v, V (N, nb, 6) and J_dot, for one chunk."""
-        st = self.kin.motion(q, v)
-        x = self.kin.site_poses(st, self._table)
-        adc = inverse_adjoint6(x)
-        if v is None:
-            return adc, (adc @ st.Xi.swapaxes(-1, -2)[:, None]) * self._table.mask
-        J, V, J_dot = self.kin.body_jacobians(adc, st, self._table, v)
-        return adc, J, V, J_dot
-
-    def _gravity(self, adc: np.ndarray, J: np.ndarray) -> np.ndarray:
-        f = self._weight_in_bodies(adc)  # (N, nb, 3): m_i R_i^T g
-        return -np.einsum("nbkj,nbk->nj", J[..., 3:, :], f)
-
-    def _mass(self, J: np.ndarray) -> np.ndarray:
-        N, nb, _, n = J.shape
-        Jf = J.reshape(N, nb * 6, n)
-        return Jf.swapaxes(-1, -2) @ (self.bodies.psi @ J).reshape(N, nb * 6, n)
-
-    def _terms_chunk(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
-        st = self.kin.motion(q, v)
-        adc = inverse_adjoint6(self.kin.site_poses(st, self._table))
-        JD = self.kin.adjoint_axes(adc, st, self._table)
-        N, nb = JD.shape[:2]
-        V = (JD[..., :self.n].reshape(N, nb * 6, self.n) @ v[:, :, None]).reshape(N, nb, 6)
-        weight_body = self._weight_in_bodies(adc)
-        return assemble_terms(JD, V, weight_body, self.bodies, v, a)
+        self._single = SingleSampleDQGP(self.kin, self.bodies)
+        self._batched = BatchedDQGP(self.kin, self.bodies)
+        per_sample = 6 * len(self.bodies.sites) * (self.n + 1)
+        self._chunk_cap = max(8, _CHUNK_ELEMENTS // max(per_sample, 1))
 
     # ------------------------------------------------------------- public API
     def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None = None) -> DynamicsTerms:
         """M (5.15), C (5.16), g (5.19) and, if ``a`` is given, tau (5.20); batched over samples."""
+        one = self._one_sample(q, v, a)
+        if one is not None:
+            return DynamicsTerms(*self._single.terms(*one))
         (q, v, a), single = as_batch([("q", q, self.kin.nq), ("v", v, self.n), ("a", a, self.n)])
-        out = unbatch(chunked(self._terms_chunk, [q, v, a], self.chunk), single)
+        out = unbatch(self._evaluate(q, v, a), single)
         return DynamicsTerms(*out) if a is not None else DynamicsTerms(*out, tau=None)
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -180,15 +172,62 @@ class DQGP:
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q) (5.15), shape (n, n) or (N, n, n)."""
         (q,), single = as_batch([("q", q, self.kin.nq)])
-        return unbatch(chunked(lambda qq: (self._mass(self._body_terms(qq, None)[1]),), [q], self.chunk), single)[0]
+        return unbatch(self._evaluate(q, np.zeros((q.shape[0], self.n)), None), single)[0]
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """g(q) = -tau_g (5.19), shape (n,) or (N, n)."""
         (q,), single = as_batch([("q", q, self.kin.nq)])
-        return unbatch(chunked(lambda qq: (self._gravity(*self._body_terms(qq, None)),), [q], self.chunk), single)[0]
+        return unbatch(self._evaluate(q, np.zeros((q.shape[0], self.n)), None), single)[2]
 
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q_dd = M^-1 (tau - C q_d - g) (6.6), shape (n,) or (N, n)."""
         t = self.terms(q, v)
         rhs = np.asarray(tau, dtype=float) - (t.C @ np.asarray(v, dtype=float)[..., None])[..., 0] - t.g
         return np.linalg.solve(t.M, rhs[..., None])[..., 0]
+
+    # ---------------------------------------------------------------- routes
+    def _one_sample(self, q, v, a) -> tuple[np.ndarray, ...] | None:
+        """(q, v, a) as float64 arrays if they are one finite sample, else None (the batch route then
+        validates them and raises the errors of :func:`as_batch`)."""
+        if not (isinstance(q, np.ndarray) and isinstance(v, np.ndarray) and q.ndim == 1 and v.ndim == 1
+                and q.shape[0] == self.kin.nq and v.shape[0] == self.n):
+            return None
+        if a is not None and not (isinstance(a, np.ndarray) and a.shape == (self.n,)):
+            return None
+        if q.dtype != np.float64 or v.dtype != np.float64 or (a is not None and a.dtype != np.float64):
+            q, v = q.astype(float), v.astype(float)
+            a = None if a is None else a.astype(float)
+        values = q.tolist() + v.tolist() + ([] if a is None else a.tolist())
+        if not math.isfinite(sum(values)):  # a NaN / inf, or only an overflow of the sum: check exactly
+            if not all(np.isfinite(x).all() for x in (q, v, a) if x is not None):
+                return None
+        return q, v, a
+
+    def _evaluate(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        """M, C, g (and tau) for validated batches (N, ·)."""
+        N = q.shape[0]
+        if 0 < N < _SINGLE_BELOW:
+            parts = [self._single.terms(q[k], v[k], None if a is None else a[k]) for k in range(N)]
+            return tuple(np.stack(p) for p in zip(*parts))
+        return self._batched.terms(q, v, a, max(1, min(self.chunk, self._chunk_cap)))
+
+    # --------------------------------------------------- reference (direct) form
+    def _weight_in_bodies(self, adc: np.ndarray) -> np.ndarray:
+        """m_i R_i^T g (N, nb, 3) [N] from the inverse adjoints (primary block = R_i^T)."""
+        N, nb = adc.shape[:2]
+        return (adc.reshape(N * nb, 36) @ self._g_map).reshape(N, nb, 3) * self.bodies.mass[:, None]
+
+    def _reference_chunk(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        st = self.kin.motion(q, v)
+        adc = inverse_adjoint6(self.kin.site_poses(st, self._table))
+        JD = self.kin.adjoint_axes(adc, st, self._table)
+        N, nb = JD.shape[:2]
+        V = (JD[..., :self.n].reshape(N, nb * 6, self.n) @ v[:, :, None]).reshape(N, nb, 6)
+        weight_body = self._weight_in_bodies(adc)
+        return assemble_terms(JD, V, weight_body, self.bodies, v, a)
+
+    def _reference_terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None = None) -> DynamicsTerms:
+        """M, C, g (, tau) by the direct form :func:`assemble_terms` on stacked per-body arrays (batches)."""
+        (q, v, a), single = as_batch([("q", q, self.kin.nq), ("v", v, self.n), ("a", a, self.n)])
+        out = unbatch(chunked(self._reference_chunk, [q, v, a], self.chunk), single)
+        return DynamicsTerms(*out) if a is not None else DynamicsTerms(*out, tau=None)

@@ -1,0 +1,169 @@
+"""Single-sample DQGP (Algorithm 5.1): M, C, g and tau of one state in ~20 numpy calls.
+
+Same equations as :mod:`wbcvfi.dynamics.gauss` (5.15)-(5.20); the arrangement is chosen for one
+state, where every numpy call costs a few microseconds whatever its size:
+
+1. Tree product in adjoint form. With the joint-axis frames of :mod:`wbcvfi.kinematics.batch_factors`,
+   Ad(L'_i*) = C0 + cos(theta) C1 + sin(theta) C2 (or theta instead of cos for prismatic joints), so one
+   product F @ Cb with F = [1, cos theta, sin theta] gives every local factor (slot 0: the world,
+   identity). Pointer doubling over the ancestors (ceil(log2 depth) rounds of one stacked 6x6 product)
+   gives H_i = Ad(X'_i*) = Ad(L'_i*) Ad(X'_par*) for every joint frame.
+2. World DOF axes Xi_k = Ad(X'_k) e_k = Pi H_k^T Pi e_k: entries of H (one gather), plus the direction
+   of gamma = [0; -g] (gravity as a base acceleration, scaled later), as the columns of W.
+3. Site Jacobians JD = blockdiag(Ad(p'_s*)) (H_site W): columns Ad(x_s*) Xi_k (the body-frame twist
+   Jacobian (5.2) before the support mask) and Ad(x_s*) gamma. One broadcast product with a constant
+   table then gives the masked J, Psi J (M and g columns) and six coefficient-scaled copies of J.
+4. Velocity terms in the body frames: J_dot[:, k] = -U_k x J[:, k] with U_k = sum_{l strict descendant
+   of k} J[:, l] q_d_l, and V = J q_d, both from one product J @ [Strict q_d | 1 q_d]. Then
+   P_C = S(omega, Psi) J + Psi J_dot (5.16) has entries that are sums of exactly 6 products
+   coef * (row of U or V) * (row of J) (cross products of 3-vectors): the products come from two
+   gathers, the coefficients sit in the scaled copies of J, and the sum over the 6 terms is carried
+   out by the final product C = sum_t (coef_t J)^T (L_t R_t).
+
+Everything is exact algebra on the same quantities as the batched route; results agree with it and
+with Pinocchio to rounding (tests). Inputs are one sample: q (nq,), q_d (n,), q_dd (n,) or None.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wbcvfi.dynamics.bodies import BodyInertias
+from wbcvfi.kinematics.batch import BatchKinematics
+from wbcvfi.kinematics.batch_factors import SWAP, JointFactors
+
+__all__ = ["SingleSampleDQGP"]
+
+_R1 = (1, 2, 0)
+_R2 = (2, 0, 1)
+_TERMS = 6
+
+
+def _term_table() -> dict[int, list]:
+    """Terms of P_C row r as (U/V row c, 0 = U or 1 = V, J row, (coefficient kind, index), sign).
+
+    top_i = -lam_i (U_w x J_w)_i - ((lam V_w) x J_w)_i,
+    bot_i = m [(V_w - U_w) x J_v - U_v x J_w]_i,  (a x b)_i = a_i1 b_i2 - a_i2 b_i1.
+    """
+    T: dict[int, list] = {}
+    for i in range(3):
+        i1, i2 = _R1[i], _R2[i]
+        T[i] = [(i1, 0, i2, ("lam", i), -1), (i2, 0, i1, ("lam", i), +1),
+                (i1, 1, i2, ("lam", i1), -1), (i2, 1, i1, ("lam", i2), +1)]
+        T[3 + i] = [(i1, 1, 3 + i2, ("m", 0), +1), (i2, 1, 3 + i1, ("m", 0), -1),
+                    (i1, 0, 3 + i2, ("m", 0), -1), (i2, 0, 3 + i1, ("m", 0), +1),
+                    (3 + i1, 0, i2, ("m", 0), -1), (3 + i2, 0, i1, ("m", 0), +1)]
+    return T
+
+
+class SingleSampleDQGP:
+    """Constants and the single-sample evaluation of M, C, g, tau (module docstring)."""
+
+    def __init__(self, kin: BatchKinematics, bodies: BodyInertias) -> None:
+        if bodies.psi_diagonal is None:
+            raise ValueError("SingleSampleDQGP needs principal-axis CoM frames (diagonal Psi)")
+        F = JointFactors(kin, bodies.sites)
+        self.factors = F
+        n = F.n
+        nb = len(bodies.sites)
+        w = n + 1  # columns: DOFs 0..n-1, gravity n
+        self.n, self.nb, self.w = n, nb, w
+        # 1. local factors for slots 0 (world) .. n, and the doubling rounds
+        Cb = np.zeros((2 * n + 1, n + 1, 36))
+        Cb[0, 0] = np.eye(6).ravel()
+        Cb[0, 1:] = F.coefficients[:, 0].reshape(n, 36)
+        Cb[1 + np.arange(n), 1 + np.arange(n)] = F.coefficients[:, 1].reshape(n, 36)
+        Cb[1 + n + np.arange(n), 1 + np.arange(n)] = F.coefficients[:, 2].reshape(n, 36)
+        self._Cb = Cb.reshape(2 * n + 1, (n + 1) * 36)
+        anc = np.concatenate([[0], F.parent + 1])
+        self._rounds: list[np.ndarray] = []
+        while (anc[1:] != 0).any():
+            self._rounds.append(anc.copy())
+            anc = anc[anc]
+        self._revolute = F.revolute
+        self._all_revolute = bool(F.revolute.all())
+        # 2. W rows: Pi Xi_k = H_k[SWAP[row_k], SWAP[:]], gravity direction from the identity slot
+        g = np.asarray(bodies.gravity, dtype=float)
+        gnorm = float(np.linalg.norm(g))
+        ax = int(np.argmax(np.abs(g))) if gnorm > 0 else 0
+        aligned = gnorm == 0.0 or np.count_nonzero(g) == 1
+        self._gscale = float(-g[ax]) if aligned else 1.0  # gamma = [0; -g] = gscale e_(3+ax)
+        idx = np.zeros((w, 6), dtype=np.intp)
+        idx[:n] = (1 + np.arange(n))[:, None] * 36 + SWAP[F.axis_row][:, None] * 6 + SWAP[None, :]
+        idx[n] = (3 + ax) * 6 + np.arange(6)
+        self._w_idx = idx if aligned else idx[:n]
+        self._gamma = None if aligned else np.concatenate([-g, np.zeros(3)])  # Pi gamma
+        # 3. sites
+        sj = F.site_joint + 1
+        self._site_slice = bool(np.array_equal(sj, np.arange(1, n + 1)))
+        self._site_slots = sj
+        BD = np.zeros((nb, 6, nb, 6))
+        BD[np.arange(nb), :, np.arange(nb), :] = F.site_adjoint
+        self._BD = BD.reshape(nb * 6, nb * 6)
+        jm = kin._joint_mask[F.joints]  # (n, n): [k, l] = 1 if DOF l supports the frame of DOF k
+        mask = np.zeros((nb, w))
+        mask[:, :n] = jm[F.site_joint]
+        lam = np.diagonal(bodies.inertia, axis1=-2, axis2=-1)
+        mass = bodies.mass
+        psi = np.concatenate([lam, np.repeat(mass[:, None], 3, axis=1)], axis=1)  # (nb, 6)
+        # 4. term tables: rows ordered (term j, body s, row r)
+        L = np.zeros((_TERMS, nb, 6), dtype=np.intp)
+        R = np.zeros((_TERMS, nb, 6), dtype=np.intp)
+        coef = np.zeros((_TERMS, nb, 6))
+        for r, terms in _term_table().items():
+            for j, (c, uv, rr, (kind, ci), sign) in enumerate(terms):
+                L[j, :, r] = (np.arange(nb) * 6 + c) * 2 + uv
+                R[j, :, r] = np.arange(nb) * 6 + rr
+                coef[j, :, r] = sign * (lam[:, ci] if kind == "lam" else mass)
+        self._L, self._R = L.ravel(), R.ravel()
+        variants = np.zeros((2 + _TERMS, nb, 6, w))
+        variants[0] = mask[:, None, :]
+        variants[1:1 + _TERMS] = coef[..., None] * mask[None, :, None, :]
+        variants[1 + _TERMS] = psi[:, :, None] * mask[:, None, :]
+        variants[1 + _TERMS, :, :, n] = psi * self._gscale
+        self._variants = variants.reshape(2 + _TERMS, nb * 6, w)
+        # A = J @ (SO * q_d) = [U | V]: U_k = sum_{l strict descendant of k} J_l q_d_l, V = J q_d (every
+        # column); row n (the gravity column of J, masked to 0) is unused. SO3 @ q_d gives SO * q_d.
+        SO = np.zeros((w, 2 * w))
+        SO[:n, :n] = jm - np.eye(n)
+        SO[:n, w:w + n] = 1.0
+        SO3 = np.zeros((w, 2 * w, n))
+        SO3[np.arange(n), :, np.arange(n)] = SO[:n]
+        self._SO3 = SO3.reshape(w * 2 * w, n)
+        self._one = np.ones(1)
+
+    def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        """(M (n, n), C (n, n), g (n,)) and tau (n,) if ``a`` is given; q (nq,), v, a (n,) float arrays."""
+        n, nb, w = self.n, self.nb, self.w
+        theta = q if self.factors._direct else self.factors.angles(q[None])[0]
+        F = np.empty(2 * n + 1)
+        F[0] = 1.0
+        if self._all_revolute:
+            np.cos(theta, out=F[1:n + 1])
+        else:
+            F[1:n + 1] = np.where(self._revolute, np.cos(theta), theta)
+        np.sin(theta, out=F[n + 1:])  # prismatic: multiplies C2 = 0
+        H = np.dot(F, self._Cb).reshape(n + 1, 6, 6)
+        for anc in self._rounds:
+            H = H @ H.take(anc, axis=0)
+        if self._gamma is None:
+            WT = H.take(self._w_idx)
+        else:
+            WT = np.empty((w, 6))
+            H.take(self._w_idx, out=WT[:n])
+            WT[n] = self._gamma
+        Hs = H[1:] if self._site_slice else H.take(self._site_slots, axis=0)
+        Y = np.dot(Hs.reshape(nb * 6, 6), WT.T)
+        V = np.dot(self._BD, Y) * self._variants  # (2 + T, nb*6, w): J, coef_t J, Psi J
+        J = V[0]
+        A = np.dot(J, np.dot(self._SO3, v).reshape(w, 2 * w))
+        prod = A.reshape(nb * 12, w).take(self._L, axis=0)
+        prod *= J.take(self._R, axis=0)
+        C = np.dot(V[1:1 + _TERMS].reshape(_TERMS * nb * 6, w).T, prod)
+        Mg = np.dot(J.T, V[1 + _TERMS])
+        if a is None:
+            return Mg[:n, :n], C[:n, :n], Mg[:n, n]
+        # column n of C is 0 (J's gravity column is masked), so C[:n] @ [q_d, *] = C q_d
+        z = np.concatenate((v, a, self._one))
+        tau = np.dot(C[:n], z[:w]) + np.dot(Mg[:n], z[n:])
+        return Mg[:n, :n], C[:n, :n], Mg[:n, n], tau
