@@ -46,24 +46,36 @@ SIZE = (960, 600)
 CHANGED = 0.08  # a pixel "changed" when a channel moved by more than this (0..1)
 
 
-def screenshot(url: str, out: Path, *, budget_ms: int = 2500) -> np.ndarray:
+def screenshot(url: str, out: Path, *, budget_ms: int = 2500, attempts: int = 2, timeout: float = 150.0) -> np.ndarray:
     """RGB image (H, W, 3) in [0, 1] of ``url`` after ``budget_ms`` of virtual time.
 
-    Budgets much shorter than the page's load time can make headless Chromium hang.
+    Budgets much shorter than the page's load time can make headless Chromium hang. Software WebGL
+    rendering of a replay takes 6-35 s here on a quiet machine and much longer when the cores are
+    busy, so a run that does not finish within ``timeout`` s is killed and retried with a fresh
+    profile, up to ``attempts`` times (the image checks are unchanged).
     """
-    cmd = [CHROMIUM, *FLAGS, f"--user-data-dir={out.parent / ('profile-' + out.stem)}", f"--screenshot={out}",
-           f"--window-size={SIZE[0]},{SIZE[1]}", f"--virtual-time-budget={budget_ms}", url]
     log = out.with_suffix(".log")
-    with open(log, "wb") as err:  # not a pipe: Chromium's helper processes may outlive it
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                start_new_session=True)
-        try:
-            code = proc.wait(timeout=90)
-        finally:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)  # our browser's own process group only
-            proc.wait()
-    assert out.is_file(), f"Chromium wrote no screenshot (exit {code}): {log.read_text(errors='replace')[-1500:]}"
+    code: int | None = None
+    for attempt in range(attempts):
+        out.unlink(missing_ok=True)
+        profile = out.parent / f"profile-{out.stem}-{attempt}"
+        cmd = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}",
+               f"--window-size={SIZE[0]},{SIZE[1]}", f"--virtual-time-budget={budget_ms}", url]
+        with open(log, "wb") as err:  # not a pipe: Chromium's helper processes may outlive it
+            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                                    start_new_session=True)
+            try:
+                code = proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                code = None
+            finally:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(proc.pid, signal.SIGKILL)  # our browser's own process group only
+                proc.wait()
+        if code is not None and out.is_file():
+            break
+    assert out.is_file(), (f"Chromium wrote no screenshot in {attempts} attempts (last exit {code}): "
+                           f"{log.read_text(errors='replace')[-1500:]}")
     return matplotlib.image.imread(out)[..., :3].astype(float)
 
 
