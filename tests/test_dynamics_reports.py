@@ -92,3 +92,21 @@ def test_benchmark_runs_and_writes_json(tmp_path):
     assert saved["dqgp_single_us"]["median"] > 0 and saved["dqgp_batched_per_sample_us"]["p90"] > 0
     assert set(saved["pinocchio_us"]) == {"rnea", "crba", "coriolis_matrix", "aba"}
     assert set(res["targets"]) == {"dqgp_single_median_us", "dqgp_batched_per_sample_median_us"}
+
+
+def test_random_states_vectorised_draws_equal_the_per_sample_draws():
+    """The accuracy report's vectorised sampling consumes the generator exactly like the loop."""
+    from wbcvfi.reports.accuracy import _uniform_configurations, random_states
+    from wbcvfi.robots import load_robot
+
+    for name, expect in (("panda", True), ("mobile_diffdrive_ur5", None)):
+        robot = load_robot(name)
+        q, v, a = random_states(robot, 50, 3, 10.0)
+        rng = np.random.default_rng(3)
+        q_ref = np.stack([robot.random_configuration(rng) for _ in range(50)])
+        vmax = np.where(np.isfinite(robot.velocity_limit) & (robot.velocity_limit > 0), robot.velocity_limit, 1.0)
+        v_ref = rng.uniform(-vmax, vmax, size=(50, robot.nv))
+        a_ref = rng.uniform(-10.0, 10.0, size=(50, robot.nv))
+        assert np.array_equal(q, q_ref) and np.array_equal(v, v_ref) and np.array_equal(a, a_ref), name
+        if expect is not None:
+            assert _uniform_configurations(robot) is expect

@@ -12,6 +12,9 @@ error relative to the joint's RMS torque — nothing is dropped from the (6.5) s
 
 Timing per sample [us]: DQGP single-shot (M, C, g and tau of one state per call; on the first
 ``timing_samples`` states), DQGP batched (total time of the batched call / samples) and RNEA.
+
+Wall time: ``wall_s`` covers the whole report (robot loading, sampling, all computations, figures,
+files); ``compute_s`` the part before the figures (matplotlib is imported only then).
 """
 
 from __future__ import annotations
@@ -30,10 +33,32 @@ from wbcvfi.robots import load_robot
 __all__ = ["run_accuracy", "random_states"]
 
 
+_MANIFOLD_JOINTS = ("JointModelFreeFlyer", "JointModelSpherical", "JointModelPlanar")
+
+
+def _uniform_configurations(robot) -> bool:
+    """True when ``robot.random_configuration(rng)`` is exactly one ``rng.uniform(lower, upper)`` draw:
+    every joint is a plain 1-DOF joint (no quaternion / unit-complex coordinates to re-draw) and every
+    position limit is finite (no unbounded-range substitution)."""
+    for joint in robot.model.joints[1:]:
+        kind = joint.shortname()
+        if kind in _MANIFOLD_JOINTS or kind.startswith("JointModelRUB"):
+            return False
+    lo, hi = np.asarray(robot.lower), np.asarray(robot.upper)
+    return bool(np.all(np.abs(lo) < 1e300) and np.all(np.abs(hi) < 1e300))
+
+
 def random_states(robot, samples: int, seed: int, acc_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(q, q_d, q_dd) arrays (samples, n) within the robot's position and velocity limits."""
+    """(q, q_d, q_dd) arrays (samples, n) within the robot's position and velocity limits.
+
+    The configurations are those of ``samples`` successive ``robot.random_configuration(rng)`` calls;
+    when each call is a single uniform draw (see :func:`_uniform_configurations`) they are drawn in
+    one vectorised call, which consumes the generator identically (same numbers, same order)."""
     rng = np.random.default_rng(seed)
-    q = np.stack([robot.random_configuration(rng) for _ in range(samples)])
+    if _uniform_configurations(robot):
+        q = rng.uniform(robot.lower, robot.upper, size=(samples, robot.nq))
+    else:
+        q = np.stack([robot.random_configuration(rng) for _ in range(samples)])
     vmax = np.where(np.isfinite(robot.velocity_limit) & (robot.velocity_limit > 0), robot.velocity_limit, 1.0)
     v = rng.uniform(-vmax, vmax, size=(samples, robot.nv))
     a = rng.uniform(-acc_range, acc_range, size=(samples, robot.nv))
@@ -123,7 +148,8 @@ def _markdown(res: dict) -> str:
         f"| DQGP batched ({res['samples']} samples in one call) | {t['dqgp_batched']['per_sample']:.2f} |",
         f"| RNEA (pinocchio, per call) | {t['rnea']['mean']:.2f} ± {t['rnea']['std']:.2f} (median {t['rnea']['median']:.2f}) |",
         "",
-        f"Wall time of the whole report: {res['wall_s']:.2f} s. BLAS single-threaded: {res['blas_single_threaded']}.",
+        f"Wall time of the whole report: {res['wall_s']:.2f} s ({res['compute_s']:.2f} s before the figures). "
+        f"BLAS single-threaded: {res['blas_single_threaded']}.",
         "",
         "![error](fig6_20_error.png) ![time](fig6_21_time.png)",
         "",
@@ -176,6 +202,7 @@ def run_accuracy(robot: str = "panda", samples: int = 10000, seed: int = 0, out:
     names = [str(n) for n in list(model.names)[1:]]
     times = {"dqgp": {**stats(t_dq), "count": nt}, "dqgp_batched": {"per_sample": batched},
              "rnea": {**stats(t_rnea * 1e6), "count": len(q)}}
+    compute_s = time.perf_counter() - t_start
     res = {
         "robot": robot, "samples": int(samples), "seed": int(seed), "acc_range": acc_range,
         "near_zero_threshold": near_zero, "joints": _joint_stats(tau, ref, names, near_zero),
@@ -184,6 +211,7 @@ def run_accuracy(robot: str = "panda", samples: int = 10000, seed: int = 0, out:
     }
     if figures:
         res["figures"] = _figures(outdir, res["joints"], times)
+    res["compute_s"] = compute_s
     res["wall_s"] = time.perf_counter() - t_start
     (outdir / "report.md").write_text(_markdown(res))
     return write_json(outdir / "report.json", res)
