@@ -6,10 +6,15 @@ Measures (wall time, after warm-up, numpy's BLAS on one thread):
 - DQGP batched: the same for ``batch`` states in one call, per sample (median, p90 over ``repeats``);
 - Pinocchio through Python: rnea, crba, computeCoriolisMatrix, aba (median, p90);
 - the 10,000-sample accuracy report (DQGP batched + RNEA baseline + single-shot timing + figures),
-  total wall time.
+  total wall time, and the part before the figures;
+- with ``reference=True``: the direct form the routes replaced (``DQGP._reference_terms``, the
+  previous implementation), single-shot and batched, for a before/after comparison in one process.
 
-Targets of the issue on this 2-core machine: single-shot <= 50 us, batched <= 5 us per sample,
-accuracy report <= 5 s. The JSON records the targets and whether each was met.
+The single-shot and Pinocchio timings are taken in ``rounds`` interleaved blocks (DQGP, rnea, crba,
+... , DQGP, rnea, ...) so that a change of machine load affects all of them alike; the statistics
+pool the blocks. Targets of the issue on this 2-core machine: single-shot <= 50 us, batched <= 5 us
+per sample, accuracy report <= 5 s. The JSON records the targets, whether each was met, and the
+load average before and after.
 
 Usage: ``wbcvfi bench dynamics [--out FILE]`` or ``python benchmarks/bench_dynamics.py [FILE]``.
 """
@@ -39,40 +44,68 @@ def _summary(t: np.ndarray) -> dict[str, float]:
     return {"median": float(np.median(t)), "p90": float(np.percentile(t, 90))}
 
 
+def _load() -> float | None:
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+
+
+def _batched(fn, q, v, a, repeats: int) -> np.ndarray:
+    """Per-sample time [us] of ``repeats`` batched calls (after one warm-up call on 512 states)."""
+    fn(q[:512], v[:512], a[:512])
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn(q, v, a)
+        out.append((time.perf_counter() - t0) / len(q) * 1e6)
+    return np.array(out)
+
+
 def run(out: str | os.PathLike | None = None, *, calls: int = 2000, batch: int = 10000, repeats: int = 7,
-        report: bool = True) -> dict:
+        report: bool = True, rounds: int = 5, reference: bool = True) -> dict:
     """Run the benchmark, print a summary, write JSON to ``out`` (if given) and return the dict."""
     robot = load_robot("panda")
     m, d = robot.model, robot.model.createData()
     q, v, a = random_states(robot, batch, seed=0, acc_range=10.0)
     res: dict = {"robot": "panda", "nv": m.nv, "calls": calls, "batch": batch, "repeats": repeats,
-                 "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None}
+                 "rounds": rounds, "load_average": _load()}
     with single_threaded_blas() as single:
         dyn = DQGP(m)
         k = iter(range(10**9))
-        res["dqgp_single_us"] = _summary(time_calls(lambda: dyn.terms(*(x[next(k) % batch] for x in (q, v, a))),
-                                                   calls, warmup=200))
-        dyn.terms(q[:512], v[:512], a[:512])
-        per = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            dyn.terms(q, v, a)
-            per.append((time.perf_counter() - t0) / batch * 1e6)
-        res["dqgp_batched_per_sample_us"] = _summary(np.array(per))
         q0, v0, a0 = q[0], v[0], a[0]
-        res["pinocchio_us"] = {
-            "rnea": _summary(time_calls(lambda: pin.rnea(m, d, q0, v0, a0), calls, warmup=200)),
-            "crba": _summary(time_calls(lambda: pin.crba(m, d, q0), calls, warmup=200)),
-            "coriolis_matrix": _summary(time_calls(lambda: pin.computeCoriolisMatrix(m, d, q0, v0), calls, warmup=200)),
-            "aba": _summary(time_calls(lambda: pin.aba(m, d, q0, v0, a0), calls, warmup=200)),
+        timed = {
+            "dqgp": lambda: dyn.terms(*(x[next(k) % batch] for x in (q, v, a))),
+            "rnea": lambda: pin.rnea(m, d, q0, v0, a0),
+            "crba": lambda: pin.crba(m, d, q0),
+            "coriolis_matrix": lambda: pin.computeCoriolisMatrix(m, d, q0, v0),
+            "aba": lambda: pin.aba(m, d, q0, v0, a0),
         }
+        samples: dict[str, list[np.ndarray]] = {name: [] for name in timed}
+        per_round = max(1, calls // rounds)
+        for fn in timed.values():  # warm-up of every timed call
+            time_calls(fn, 1, warmup=200)
+        for _ in range(rounds):
+            for name, fn in timed.items():
+                samples[name].append(time_calls(fn, per_round, warmup=5))
+        res["dqgp_single_us"] = _summary(np.concatenate(samples["dqgp"]))
+        res["dqgp_batched_per_sample_us"] = _summary(_batched(dyn.terms, q, v, a, repeats))
+        res["pinocchio_us"] = {name: _summary(np.concatenate(samples[name])) for name in timed if name != "dqgp"}
+        if reference:
+            k2 = iter(range(10**9))
+            ref_single = time_calls(lambda: dyn._reference_terms(*(x[next(k2) % batch] for x in (q, v, a))),
+                                    max(50, calls // 4), warmup=20)
+            res["reference_us"] = {
+                "single": _summary(ref_single),
+                "batched_per_sample": _summary(_batched(dyn._reference_terms, q, v, a, max(2, repeats // 2))),
+                "note": "DQGP._reference_terms: the direct form (stacked per-body arrays) used before the routes",
+            }
     res["blas_single_threaded"] = bool(single)
     if report:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             acc = run_accuracy(robot="panda", samples=10000, seed=0, out=tmp, verbose=False)
             res["accuracy_report_s"] = time.perf_counter() - t0
+            res["accuracy_report_compute_s"] = acc.get("compute_s")
             res["accuracy_report_max_abs_error"] = acc["max_abs_error"]
+    res["load_average_after"] = _load()
     single_med = res["dqgp_single_us"]["median"]
     batch_med = res["dqgp_batched_per_sample_us"]["median"]
     rnea_med = res["pinocchio_us"]["rnea"]["median"]
@@ -88,12 +121,18 @@ def run(out: str | os.PathLike | None = None, *, calls: int = 2000, batch: int =
         res["targets"]["accuracy_report_s"] = {"target": TARGET_REPORT_S, "measured": res["accuracy_report_s"],
                                                "met": res["accuracy_report_s"] <= TARGET_REPORT_S}
     lines = [
-        f"DQGP panda (load average {res['load_average']}, BLAS single-threaded: {res['blas_single_threaded']})",
+        f"DQGP panda (load average {res['load_average']} -> {res['load_average_after']}, "
+        f"BLAS single-threaded: {res['blas_single_threaded']})",
         f"  single-shot M,C,g,tau : median {single_med:8.1f} us  p90 {res['dqgp_single_us']['p90']:8.1f} us",
         f"  batched, per sample   : median {batch_med:8.2f} us  p90 {res['dqgp_batched_per_sample_us']['p90']:8.2f} us",
     ] + [f"  pinocchio {k:16s}: median {s['median']:8.2f} us  p90 {s['p90']:8.2f} us" for k, s in res["pinocchio_us"].items()]
+    if reference:
+        r = res["reference_us"]
+        lines.append(f"  reference (previous) : single {r['single']['median']:8.1f} us, "
+                     f"batched {r['batched_per_sample']['median']:6.2f} us/sample")
     if report:
-        lines.append(f"  accuracy report (10,000 samples): {res['accuracy_report_s']:.2f} s")
+        lines.append(f"  accuracy report (10,000 samples): {res['accuracy_report_s']:.2f} s "
+                     f"({res['accuracy_report_compute_s']:.2f} s before the figures)")
     lines += [f"  target {k}: {t['measured']:.2f} vs {t['target']} -> {'met' if t['met'] else 'MISSED'}"
               for k, t in res["targets"].items()]
     print("\n".join(lines))
