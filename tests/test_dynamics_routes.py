@@ -131,3 +131,19 @@ def test_single_sample_inputs_are_validated_like_batches():
         assert dyn.terms(q[0], v[0], big).tau.shape == (m.nv,)
     empty = dyn.terms(np.zeros((0, m.nq)), np.zeros((0, m.nv)), np.zeros((0, m.nv)))
     assert empty.M.shape == (0, m.nv, m.nv) and empty.tau.shape == (0, m.nv)
+
+
+@pytest.mark.parametrize("gravity", [[0.0, 0.0, -9.81], [1.5, -2.0, -9.3], [0.0, 0.0, 0.0], [0.0, 9.81, 0.0]])
+def test_routes_with_any_gravity_vector(gravity):
+    """g along an axis, tilted, zero: the single-sample route's two gravity-column forms and the batched one."""
+    m, r = get_robot("ur5")
+    m = m.copy()
+    m.gravity.linear = np.array(gravity)
+    dyn = DQGP(m)
+    q, v, a = _states(m, r, 2 * _SINGLE_BELOW + 2, seed=7)
+    tau, M, g, Cv = pin_reference(m, q, v, a)
+    t = dyn.terms(q, v, a)
+    assert _close(t.tau, tau) and _close(t.g, g)
+    for k in range(2):
+        s = dyn.terms(q[k], v[k], a[k])
+        assert _close(s.tau, tau[k]) and _close(s.g, g[k]) and _close(s.M, M[k])

@@ -121,6 +121,7 @@ def assemble_terms(JD: np.ndarray, V: np.ndarray, weight_body: np.ndarray, bodie
     return M, C, g, tau
 
 
+_F64 = np.dtype(np.float64)
 _SINGLE_BELOW = 3
 """Batches of fewer samples are evaluated sample by sample on the single-sample route."""
 _CHUNK_ELEMENTS = 1 << 21
@@ -151,6 +152,8 @@ class DQGP:
             for c in range(3):
                 self._g_map[6 * r + c, r] = self.bodies.gravity[c]
         self._single = SingleSampleDQGP(self.kin, self.bodies)
+        self._q_shape, self._v_shape = (self.kin.nq,), (self.n,)
+        self._direct_angles = bool(self._single.factors._direct)
         self._batched = BatchedDQGP(self.kin, self.bodies)
         per_sample = 6 * len(self.bodies.sites) * (self.n + 1)
         self._chunk_cap = max(8, _CHUNK_ELEMENTS // max(per_sample, 1))
@@ -158,6 +161,13 @@ class DQGP:
     # ------------------------------------------------------------- public API
     def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None = None) -> DynamicsTerms:
         """M (5.15), C (5.16), g (5.19) and, if ``a`` is given, tau (5.20); batched over samples."""
+        # one float64 sample of the right shapes, all finite: straight to the single-sample route
+        if (type(q) is np.ndarray and type(v) is np.ndarray and q.shape == self._q_shape
+                and v.shape == self._v_shape and q.dtype is _F64 and v.dtype is _F64
+                and (a is None or (type(a) is np.ndarray and a.shape == self._v_shape and a.dtype is _F64))
+                and self._direct_angles):
+            if math.isfinite(sum(q.tolist()) + sum(v.tolist()) + (0.0 if a is None else sum(a.tolist()))):
+                return DynamicsTerms(*self._single.terms(q, v, a))
         one = self._one_sample(q, v, a)
         if one is not None:
             return DynamicsTerms(*self._single.terms(*one))

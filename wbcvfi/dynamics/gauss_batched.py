@@ -77,8 +77,8 @@ class BatchedDQGP:
         jm = kin._joint_mask[F.joints]  # (n, n): [l, k] = 1 if DOF k supports the frame of DOF l
         SU = np.zeros((w, w))  # U[:, k] = sum_l Jv[:, l] SU[l, k]: l strict descendant of k
         SU[1:, 1:] = jm - np.eye(n)
+        SU[1:, 0] = 1.0  # the gravity column collects every DOF: U[:, 0] = J q_d = V (its outputs are unused)
         self._SU = SU
-        self._ones = np.ones((w, w))
 
     def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None, chunk: int) -> tuple[np.ndarray, ...]:
         """(M (N, n, n), C (N, n, n), g (N, n)) and tau (N, n) if ``a`` is given."""
@@ -142,7 +142,7 @@ class BatchedDQGP:
         vz[:, 1:] = v
         Jv = (J * vz).reshape(-1, w)
         U = np.dot(Jv, self._SU).reshape(6, nb, N, w)
-        Vw = np.dot(Jv[:3 * nb * N], self._ones).reshape(3, nb, N, w)  # omega in every column
+        Vw = np.repeat(U[:3, :, :, :1], w, axis=3)  # omega (= U[:3, :, :, 0]) in every column
         PM = np.multiply(J, self._psi6)
         PC = np.empty((6, nb, N, w))
         LV = self._lam3 * Vw

@@ -14,11 +14,16 @@ state, where every numpy call costs a few microseconds whatever its size:
    Jacobian (5.2) before the support mask) and Ad(x_s*) gamma. One broadcast product with a constant
    table then gives the masked J, Psi J (M and g columns) and six coefficient-scaled copies of J.
 4. Velocity terms in the body frames: J_dot[:, k] = -U_k x J[:, k] with U_k = sum_{l strict descendant
-   of k} J[:, l] q_d_l, and V = J q_d, both from one product J @ [Strict q_d | 1 q_d]. Then
-   P_C = S(omega, Psi) J + Psi J_dot (5.16) has entries that are sums of exactly 6 products
-   coef * (row of U or V) * (row of J) (cross products of 3-vectors): the products come from two
-   gathers, the coefficients sit in the scaled copies of J, and the sum over the 6 terms is carried
+   of k} J[:, l] q_d_l, V = J q_d and D = V - U, all from one product J @ [Strict q_d | 1 q_d | (1 - Strict) q_d].
+   Then P_C = S(omega, Psi) J + Psi J_dot (5.16) has entries that are sums of exactly 4 products
+   coef * (row of U, V or D) * (row of J) (cross products of 3-vectors): the products come from two
+   gathers, the coefficients sit in the scaled copies of J, and the sum over the 4 terms is carried
    out by the final product C = sum_t (coef_t J)^T (L_t R_t).
+
+For models above ``_SMALL_MODEL`` DOFs the constant-size tricks stop paying (they are O(n^3) in work):
+the site transforms become one stacked 6x6 product, U a suffix sum over the depth-first columns (J is
+masked, so the sum only runs over the support path), and the four terms are summed explicitly before
+a single product J^T [Psi J | P_C].
 
 Everything is exact algebra on the same quantities as the batched route; results agree with it and
 with Pinocchio to rounding (tests). Inputs are one sample: q (nq,), q_d (n,), q_dd (n,) or None.
@@ -36,23 +41,24 @@ __all__ = ["SingleSampleDQGP"]
 
 _R1 = (1, 2, 0)
 _R2 = (2, 0, 1)
-_TERMS = 6
+_TERMS = 4
+_SMALL_MODEL = 18  # DOFs up to which the O(n^3) shortcuts (block-diagonal GEMM, SO3, term tiles) pay off (measured)
+_U, _V, _D = 0, 1, 2  # column blocks of A = J @ [Strict q_d | 1 q_d | (1 - Strict) q_d]
 
 
 def _term_table() -> dict[int, list]:
-    """Terms of P_C row r as (U/V row c, 0 = U or 1 = V, J row, (coefficient kind, index), sign).
+    """Terms of P_C row r as (A row c, block U / V / D, J row, (coefficient kind, index), sign).
 
     top_i = -lam_i (U_w x J_w)_i - ((lam V_w) x J_w)_i,
-    bot_i = m [(V_w - U_w) x J_v - U_v x J_w]_i,  (a x b)_i = a_i1 b_i2 - a_i2 b_i1.
+    bot_i = m [D_w x J_v - U_v x J_w]_i with D = V - U,  (a x b)_i = a_i1 b_i2 - a_i2 b_i1.
     """
     T: dict[int, list] = {}
     for i in range(3):
         i1, i2 = _R1[i], _R2[i]
-        T[i] = [(i1, 0, i2, ("lam", i), -1), (i2, 0, i1, ("lam", i), +1),
-                (i1, 1, i2, ("lam", i1), -1), (i2, 1, i1, ("lam", i2), +1)]
-        T[3 + i] = [(i1, 1, 3 + i2, ("m", 0), +1), (i2, 1, 3 + i1, ("m", 0), -1),
-                    (i1, 0, 3 + i2, ("m", 0), -1), (i2, 0, 3 + i1, ("m", 0), +1),
-                    (3 + i1, 0, i2, ("m", 0), -1), (3 + i2, 0, i1, ("m", 0), +1)]
+        T[i] = [(i1, _U, i2, ("lam", i), -1), (i2, _U, i1, ("lam", i), +1),
+                (i1, _V, i2, ("lam", i1), -1), (i2, _V, i1, ("lam", i2), +1)]
+        T[3 + i] = [(i1, _D, 3 + i2, ("m", 0), +1), (i2, _D, 3 + i1, ("m", 0), -1),
+                    (3 + i1, _U, i2, ("m", 0), -1), (3 + i2, _U, i1, ("m", 0), +1)]
     return T
 
 
@@ -82,7 +88,9 @@ class SingleSampleDQGP:
             anc = anc[anc]
         self._revolute = F.revolute
         self._all_revolute = bool(F.revolute.all())
-        # 2. W rows: Pi Xi_k = H_k[SWAP[row_k], SWAP[:]], gravity direction from the identity slot
+        # 2. W rows: Xi_k = Ad(X'_k) e_row = Pi H_k^T Pi e_row, i.e. H_k[SWAP[row_k], SWAP[:]]; the gravity
+        #    row gamma^T = [0, -g] (a base acceleration) is a scaled row of the identity slot when g is
+        #    along an axis (the scale goes into the Psi-copy of J), else a constant row
         g = np.asarray(bodies.gravity, dtype=float)
         gnorm = float(np.linalg.norm(g))
         ax = int(np.argmax(np.abs(g))) if gnorm > 0 else 0
@@ -92,14 +100,17 @@ class SingleSampleDQGP:
         idx[:n] = (1 + np.arange(n))[:, None] * 36 + SWAP[F.axis_row][:, None] * 6 + SWAP[None, :]
         idx[n] = (3 + ax) * 6 + np.arange(6)
         self._w_idx = idx if aligned else idx[:n]
-        self._gamma = None if aligned else np.concatenate([-g, np.zeros(3)])  # Pi gamma
+        self._gamma = None if aligned else np.concatenate([np.zeros(3), -g])
         # 3. sites
         sj = F.site_joint + 1
         self._site_slice = bool(np.array_equal(sj, np.arange(1, n + 1)))
         self._site_slots = sj
+        # small models: one GEMM with blockdiag(Ad(p'_s*)); large ones: a stacked product (O(nb) not O(nb^2))
+        self._small = n <= _SMALL_MODEL
         BD = np.zeros((nb, 6, nb, 6))
         BD[np.arange(nb), :, np.arange(nb), :] = F.site_adjoint
-        self._BD = BD.reshape(nb * 6, nb * 6)
+        self._BD = BD.reshape(nb * 6, nb * 6) if self._small else None
+        self._Adp = F.site_adjoint
         jm = kin._joint_mask[F.joints]  # (n, n): [k, l] = 1 if DOF l supports the frame of DOF k
         mask = np.zeros((nb, w))
         mask[:, :n] = jm[F.site_joint]
@@ -112,7 +123,7 @@ class SingleSampleDQGP:
         coef = np.zeros((_TERMS, nb, 6))
         for r, terms in _term_table().items():
             for j, (c, uv, rr, (kind, ci), sign) in enumerate(terms):
-                L[j, :, r] = (np.arange(nb) * 6 + c) * 2 + uv
+                L[j, :, r] = (np.arange(nb) * 6 + c) * 3 + uv
                 R[j, :, r] = np.arange(nb) * 6 + rr
                 coef[j, :, r] = sign * (lam[:, ci] if kind == "lam" else mass)
         self._L, self._R = L.ravel(), R.ravel()
@@ -122,28 +133,35 @@ class SingleSampleDQGP:
         variants[1 + _TERMS] = psi[:, :, None] * mask[:, None, :]
         variants[1 + _TERMS, :, :, n] = psi * self._gscale
         self._variants = variants.reshape(2 + _TERMS, nb * 6, w)
-        # A = J @ (SO * q_d) = [U | V]: U_k = sum_{l strict descendant of k} J_l q_d_l, V = J q_d (every
-        # column); row n (the gravity column of J, masked to 0) is unused. SO3 @ q_d gives SO * q_d.
-        SO = np.zeros((w, 2 * w))
+        if not self._small:  # large models: only J and Psi J; the term sum is formed explicitly
+            self._variants = np.ascontiguousarray(self._variants[[0, 1 + _TERMS]])
+            self._coef = np.ascontiguousarray(np.repeat(coef.reshape(_TERMS, nb * 6, 1), w, axis=2))
+        # A = J @ (SO * q_d) = [U | V | D]: U_k = sum_{l strict descendant of k} J_l q_d_l, V = J q_d (every
+        # column), D = V - U; row n (the gravity column of J, masked to 0) is unused. SO3 @ q_d = SO * q_d.
+        SO = np.zeros((w, 3 * w))
         SO[:n, :n] = jm - np.eye(n)
         SO[:n, w:w + n] = 1.0
-        SO3 = np.zeros((w, 2 * w, n))
-        SO3[np.arange(n), :, np.arange(n)] = SO[:n]
-        self._SO3 = SO3.reshape(w * 2 * w, n)
-        self._one = np.ones(1)
+        SO[:n, 2 * w:2 * w + n] = 1.0 - (jm - np.eye(n))
+        if self._small:
+            SO3 = np.zeros((w, 3 * w, n))
+            SO3[np.arange(n), :, np.arange(n)] = SO[:n]
+            self._SO3 = SO3.reshape(w * 3 * w, n)
+        # per-call buffer template [1, cos theta (n), sin theta (n) | a (n), 1 | v (n), 0]
+        self._buf = np.zeros(4 * n + 3)
+        self._buf[0] = 1.0
+        self._buf[3 * n + 1] = 1.0
 
     def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
         """(M (n, n), C (n, n), g (n,)) and tau (n,) if ``a`` is given; q (nq,), v, a (n,) float arrays."""
         n, nb, w = self.n, self.nb, self.w
         theta = q if self.factors._direct else self.factors.angles(q[None])[0]
-        F = np.empty(2 * n + 1)
-        F[0] = 1.0
+        B = self._buf.copy()
         if self._all_revolute:
-            np.cos(theta, out=F[1:n + 1])
+            np.cos(theta, out=B[1:n + 1])
         else:
-            F[1:n + 1] = np.where(self._revolute, np.cos(theta), theta)
-        np.sin(theta, out=F[n + 1:])  # prismatic: multiplies C2 = 0
-        H = np.dot(F, self._Cb).reshape(n + 1, 6, 6)
+            B[1:n + 1] = np.where(self._revolute, np.cos(theta), theta)
+        np.sin(theta, out=B[n + 1:2 * n + 1])  # prismatic: multiplies C2 = 0
+        H = np.dot(B[:2 * n + 1], self._Cb).reshape(n + 1, 6, 6)
         for anc in self._rounds:
             H = H @ H.take(anc, axis=0)
         if self._gamma is None:
@@ -154,16 +172,35 @@ class SingleSampleDQGP:
             WT[n] = self._gamma
         Hs = H[1:] if self._site_slice else H.take(self._site_slots, axis=0)
         Y = np.dot(Hs.reshape(nb * 6, 6), WT.T)
-        V = np.dot(self._BD, Y) * self._variants  # (2 + T, nb*6, w): J, coef_t J, Psi J
+        if self._small:
+            JD = np.dot(self._BD, Y)
+        else:
+            JD = np.matmul(self._Adp, Y.reshape(nb, 6, w)).reshape(nb * 6, w)
+        V = JD * self._variants  # (2 + T, nb*6, w): J, coef_t J, Psi J
         J = V[0]
-        A = np.dot(J, np.dot(self._SO3, v).reshape(w, 2 * w))
-        prod = A.reshape(nb * 12, w).take(self._L, axis=0)
+        if self._small:
+            A = np.dot(J, np.dot(self._SO3, v).reshape(w, 3 * w))
+        else:  # U as a suffix sum over the depth-first columns (J is masked): O(n^2) instead of O(n^3)
+            Jv = J[:, :n] * v
+            S = np.cumsum(Jv[:, ::-1], axis=1)[:, ::-1]  # S[:, k] = sum_{l >= k} Jv[:, l]
+            A = np.zeros((nb * 6, 3, w))
+            np.subtract(S, Jv, out=A[:, _U, :n])
+            A[:, _V, :n] = S[:, :1]
+            np.subtract(A[:, _V, :n], A[:, _U, :n], out=A[:, _D, :n])
+        prod = A.reshape(nb * 18, w).take(self._L, axis=0)
         prod *= J.take(self._R, axis=0)
-        C = np.dot(V[1:1 + _TERMS].reshape(_TERMS * nb * 6, w).T, prod)
-        Mg = np.dot(J.T, V[1 + _TERMS])
+        if self._small:  # sum over the 4 terms inside the product with the coefficient-scaled copies of J
+            C = np.dot(V[1:1 + _TERMS].reshape(_TERMS * nb * 6, w).T, prod)
+            Mg = np.dot(J.T, V[1 + _TERMS])
+        else:
+            prod *= self._coef.reshape(_TERMS * nb * 6, w)
+            P = np.concatenate([V[1], prod.reshape(_TERMS, nb * 6, w).sum(axis=0)], axis=1)
+            MgC = np.dot(J.T, P)
+            Mg, C = MgC[:, :w], MgC[:, w:]
         if a is None:
             return Mg[:n, :n], C[:n, :n], Mg[:n, n]
-        # column n of C is 0 (J's gravity column is masked), so C[:n] @ [q_d, *] = C q_d
-        z = np.concatenate((v, a, self._one))
-        tau = np.dot(C[:n], z[:w]) + np.dot(Mg[:n], z[n:])
+        # column n of C is 0 (J's gravity column is masked), so C[:n] @ [q_d, 0] = C q_d
+        B[2 * n + 1:3 * n + 1] = a
+        B[3 * n + 2:4 * n + 2] = v
+        tau = np.dot(C[:n], B[3 * n + 2:]) + np.dot(Mg[:n], B[2 * n + 1:3 * n + 2])
         return Mg[:n, :n], C[:n, :n], Mg[:n, n], tau
