@@ -3,16 +3,18 @@
 Same equations as :mod:`wbcvfi.dynamics.gauss` (5.15)-(5.20); the arrangement is chosen for one
 state, where every numpy call costs a few microseconds whatever its size:
 
-1. Tree product in adjoint form. With the joint-axis frames of :mod:`wbcvfi.kinematics.batch_factors`,
-   Ad(L'_i*) = C0 + cos(theta) C1 + sin(theta) C2 (or theta instead of cos for prismatic joints), so one
-   product F @ Cb with F = [1, cos theta, sin theta] gives every local factor (slot 0: the world,
-   identity). Pointer doubling over the ancestors (ceil(log2 depth) rounds of one stacked 6x6 product)
-   gives H_i = Ad(X'_i*) = Ad(L'_i*) Ad(X'_par*) for every joint frame.
-2. World DOF axes Xi_k = Ad(X'_k) e_k = Pi H_k^T Pi e_k: entries of H (one gather), plus the direction
-   of gamma = [0; -g] (gravity as a base acceleration, scaled later), as the columns of W.
-3. Site Jacobians JD = blockdiag(Ad(p'_s*)) (H_site W): columns Ad(x_s*) Xi_k (the body-frame twist
-   Jacobian (5.2) before the support mask) and Ad(x_s*) gamma. One broadcast product with a constant
-   table then gives the masked J, Psi J (M and g columns) and six coefficient-scaled copies of J.
+1. Tree product in adjoint form, on "site frames": frame i is the CoM frame x_s = X'_i p'_s of the body
+   on joint i (the joint-axis frame X'_i of :mod:`wbcvfi.kinematics.batch_factors` if it has no body),
+   so x_i = x_par (p'_par* L'_i p'_i). With Ad(L'_i*) = C0 + cos(theta) C1 + sin(theta) C2 (theta instead
+   of cos for prismatic joints), one product F @ Cb with F = [1, cos theta, sin theta] gives every local
+   factor Ad(p'_i*) Ad(L'_i*) Ad(p'_par) (slot 0: the world, identity), and pointer doubling over the
+   ancestors (ceil(log2 depth) rounds of one stacked 6x6 product) gives H_i = Ad(x_i*) for every frame.
+2. World DOF axes Xi_k = Ad(X'_k) e_k = Ad(x_k) Ad(p'_k*) e_k = Pi H_k^T Pi xi_k: one product of a constant
+   (w, 6 (n + 1)) table with the rows of H and one column permutation give the rows Xi_k^T of W^T, and the
+   row of gamma = [0; -g] (gravity as a base acceleration) from the identity slot.
+3. Site Jacobians JD = H_sites W: columns Ad(x_s*) Xi_k (the body-frame twist Jacobian (5.2) before the
+   support mask) and Ad(x_s*) gamma. One broadcast product with a constant table then gives the
+   masked J, Psi J (M and g columns) and four coefficient-scaled copies of J.
 4. Velocity terms in the body frames: J_dot[:, k] = -U_k x J[:, k] with U_k = sum_{l strict descendant
    of k} J[:, l] q_d_l, V = J q_d and D = V - U, all from one product J @ [Strict q_d | 1 q_d | (1 - Strict) q_d].
    Then P_C = S(omega, Psi) J + Psi J_dot (5.16) has entries that are sums of exactly 4 products
@@ -20,10 +22,11 @@ state, where every numpy call costs a few microseconds whatever its size:
    gathers, the coefficients sit in the scaled copies of J, and the sum over the 4 terms is carried
    out by the final product C = sum_t (coef_t J)^T (L_t R_t).
 
+The results are written as [C^T; M | g] into one array, so tau is one more matrix-vector product.
+
 For models above ``_SMALL_MODEL`` DOFs the constant-size tricks stop paying (they are O(n^3) in work):
-the site transforms become one stacked 6x6 product, U a suffix sum over the depth-first columns (J is
-masked, so the sum only runs over the support path), and the four terms are summed explicitly before
-a single product J^T [Psi J | P_C].
+U becomes a suffix sum over the depth-first columns (J is masked, so the sum only runs over the
+support path), and the four terms are summed explicitly before a single product J^T [Psi J | P_C].
 
 Everything is exact algebra on the same quantities as the batched route; results agree with it and
 with Pinocchio to rounding (tests). Inputs are one sample: q (nq,), q_d (n,), q_dd (n,) or None.
@@ -35,7 +38,7 @@ import numpy as np
 
 from wbcvfi.dynamics.bodies import BodyInertias
 from wbcvfi.kinematics.batch import BatchKinematics
-from wbcvfi.kinematics.batch_factors import SWAP, JointFactors
+from wbcvfi.kinematics.batch_factors import SWAP, JointFactors, swap_transpose
 
 __all__ = ["SingleSampleDQGP"]
 
@@ -74,12 +77,16 @@ class SingleSampleDQGP:
         nb = len(bodies.sites)
         w = n + 1  # columns: DOFs 0..n-1, gravity n
         self.n, self.nb, self.w = n, nb, w
-        # 1. local factors for slots 0 (world) .. n, and the doubling rounds
+        # 1. local factors Ad(p'_i*) Ad(L'_i*) Ad(p'_par) of the site frames, slots 0 (world) .. n
+        Pc = np.repeat(np.eye(6)[None], n, axis=0)  # Ad(p'_i*), identity for joints without a body
+        Pc[F.site_joint] = F.site_adjoint
+        Pp = np.array([swap_transpose(Pc[p]) if p >= 0 else np.eye(6) for p in F.parent])  # Ad(p'_par)
+        coef3 = Pc[:, None] @ F.coefficients @ Pp[:, None]  # (n, 3, 6, 6)
         Cb = np.zeros((2 * n + 1, n + 1, 36))
         Cb[0, 0] = np.eye(6).ravel()
-        Cb[0, 1:] = F.coefficients[:, 0].reshape(n, 36)
-        Cb[1 + np.arange(n), 1 + np.arange(n)] = F.coefficients[:, 1].reshape(n, 36)
-        Cb[1 + n + np.arange(n), 1 + np.arange(n)] = F.coefficients[:, 2].reshape(n, 36)
+        Cb[0, 1:] = coef3[:, 0].reshape(n, 36)
+        Cb[1 + np.arange(n), 1 + np.arange(n)] = coef3[:, 1].reshape(n, 36)
+        Cb[1 + n + np.arange(n), 1 + np.arange(n)] = coef3[:, 2].reshape(n, 36)
         self._Cb = Cb.reshape(2 * n + 1, (n + 1) * 36)
         anc = np.concatenate([[0], F.parent + 1])
         self._rounds: list[np.ndarray] = []
@@ -88,29 +95,20 @@ class SingleSampleDQGP:
             anc = anc[anc]
         self._revolute = F.revolute
         self._all_revolute = bool(F.revolute.all())
-        # 2. W rows: Xi_k = Ad(X'_k) e_row = Pi H_k^T Pi e_row, i.e. H_k[SWAP[row_k], SWAP[:]]; the gravity
-        #    row gamma^T = [0, -g] (a base acceleration) is a scaled row of the identity slot when g is
-        #    along an axis (the scale goes into the Psi-copy of J), else a constant row
+        # 2. W^T rows: Xi_k^T = (eta_k^T H_k)[SWAP] with eta_k = Pi Ad(p'_k*) e_row_k, and gamma^T from the
+        #    identity slot: W^T = (E @ H_flat)[:, SWAP] with a constant E
         g = np.asarray(bodies.gravity, dtype=float)
-        gnorm = float(np.linalg.norm(g))
-        ax = int(np.argmax(np.abs(g))) if gnorm > 0 else 0
-        aligned = gnorm == 0.0 or np.count_nonzero(g) == 1
-        self._gscale = float(-g[ax]) if aligned else 1.0  # gamma = [0; -g] = gscale e_(3+ax)
-        idx = np.zeros((w, 6), dtype=np.intp)
-        idx[:n] = (1 + np.arange(n))[:, None] * 36 + SWAP[F.axis_row][:, None] * 6 + SWAP[None, :]
-        idx[n] = (3 + ax) * 6 + np.arange(6)
-        self._w_idx = idx if aligned else idx[:n]
-        self._gamma = None if aligned else np.concatenate([np.zeros(3), -g])
-        # 3. sites
+        gamma = np.concatenate([np.zeros(3), -g])  # [0; -g]
+        E = np.zeros((w, n + 1, 6))
+        xi = Pc[np.arange(n), :, F.axis_row]  # Ad(p'_k*) e_row (n, 6)
+        E[np.arange(n), 1 + np.arange(n)] = xi[:, SWAP]
+        E[n, 0] = gamma[SWAP]
+        self._E = E.reshape(w, (n + 1) * 6)
+        # 3. sites: the frames of their joints
         sj = F.site_joint + 1
         self._site_slice = bool(np.array_equal(sj, np.arange(1, n + 1)))
         self._site_slots = sj
-        # small models: one GEMM with blockdiag(Ad(p'_s*)); large ones: a stacked product (O(nb) not O(nb^2))
         self._small = n <= _SMALL_MODEL
-        BD = np.zeros((nb, 6, nb, 6))
-        BD[np.arange(nb), :, np.arange(nb), :] = F.site_adjoint
-        self._BD = BD.reshape(nb * 6, nb * 6) if self._small else None
-        self._Adp = F.site_adjoint
         jm = kin._joint_mask[F.joints]  # (n, n): [k, l] = 1 if DOF l supports the frame of DOF k
         mask = np.zeros((nb, w))
         mask[:, :n] = jm[F.site_joint]
@@ -131,7 +129,7 @@ class SingleSampleDQGP:
         variants[0] = mask[:, None, :]
         variants[1:1 + _TERMS] = coef[..., None] * mask[None, :, None, :]
         variants[1 + _TERMS] = psi[:, :, None] * mask[:, None, :]
-        variants[1 + _TERMS, :, :, n] = psi * self._gscale
+        variants[1 + _TERMS, :, :, n] = psi
         self._variants = variants.reshape(2 + _TERMS, nb * 6, w)
         if not self._small:  # large models: only J and Psi J; the term sum is formed explicitly
             self._variants = np.ascontiguousarray(self._variants[[0, 1 + _TERMS]])
@@ -146,10 +144,10 @@ class SingleSampleDQGP:
             SO3 = np.zeros((w, 3 * w, n))
             SO3[np.arange(n), :, np.arange(n)] = SO[:n]
             self._SO3 = SO3.reshape(w * 3 * w, n)
-        # per-call buffer template [1, cos theta (n), sin theta (n) | a (n), 1 | v (n), 0]
+        # per-call buffer template [1, cos theta (n), sin theta (n) | v (n), 0 | a (n), 1]
         self._buf = np.zeros(4 * n + 3)
         self._buf[0] = 1.0
-        self._buf[3 * n + 1] = 1.0
+        self._buf[4 * n + 2] = 1.0
 
     def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
         """(M (n, n), C (n, n), g (n,)) and tau (n,) if ``a`` is given; q (nq,), v, a (n,) float arrays."""
@@ -164,19 +162,9 @@ class SingleSampleDQGP:
         H = np.dot(B[:2 * n + 1], self._Cb).reshape(n + 1, 6, 6)
         for anc in self._rounds:
             H = H @ H.take(anc, axis=0)
-        if self._gamma is None:
-            WT = H.take(self._w_idx)
-        else:
-            WT = np.empty((w, 6))
-            H.take(self._w_idx, out=WT[:n])
-            WT[n] = self._gamma
+        WT = np.dot(self._E, H.reshape((n + 1) * 6, 6)).take(SWAP, axis=1)  # rows Xi_k^T, gamma^T
         Hs = H[1:] if self._site_slice else H.take(self._site_slots, axis=0)
-        Y = np.dot(Hs.reshape(nb * 6, 6), WT.T)
-        if self._small:
-            JD = np.dot(self._BD, Y)
-        else:
-            JD = np.matmul(self._Adp, Y.reshape(nb, 6, w)).reshape(nb * 6, w)
-        V = JD * self._variants  # (2 + T, nb*6, w): J, coef_t J, Psi J
+        V = np.dot(Hs.reshape(nb * 6, 6), WT.T) * self._variants  # (2 + T, nb*6, w): J, coef_t J, Psi J
         J = V[0]
         if self._small:
             A = np.dot(J, np.dot(self._SO3, v).reshape(w, 3 * w))
@@ -189,18 +177,21 @@ class SingleSampleDQGP:
             np.subtract(A[:, _V, :n], A[:, _U, :n], out=A[:, _D, :n])
         prod = A.reshape(nb * 18, w).take(self._L, axis=0)
         prod *= J.take(self._R, axis=0)
-        if self._small:  # sum over the 4 terms inside the product with the coefficient-scaled copies of J
-            C = np.dot(V[1:1 + _TERMS].reshape(_TERMS * nb * 6, w).T, prod)
-            Mg = np.dot(J.T, V[1 + _TERMS])
+        # X = [C^T; (M | g)^T]: C^T = prod^T (coef J) (the sum over the 4 terms inside the product), M | g
+        # rows from (Psi J)^T J; then tau = X^T [q_d, 0, q_dd, 1] (column n of C is 0: J's gravity
+        # column is masked)
+        X = np.empty((2 * w, w))
+        if self._small:
+            np.dot(prod.T, V[1:1 + _TERMS].reshape(_TERMS * nb * 6, w), out=X[:w])
+            np.dot(V[1 + _TERMS].T, J, out=X[w:])
         else:
             prod *= self._coef.reshape(_TERMS * nb * 6, w)
-            P = np.concatenate([V[1], prod.reshape(_TERMS, nb * 6, w).sum(axis=0)], axis=1)
-            MgC = np.dot(J.T, P)
-            Mg, C = MgC[:, :w], MgC[:, w:]
+            np.dot(prod.reshape(_TERMS, nb * 6, w).sum(axis=0).T, J, out=X[:w])
+            np.dot(V[1].T, J, out=X[w:])
+        M, C, g = X[w:w + n, :n], X[:n, :n].T, X[w + n, :n]
         if a is None:
-            return Mg[:n, :n], C[:n, :n], Mg[:n, n]
-        # column n of C is 0 (J's gravity column is masked), so C[:n] @ [q_d, 0] = C q_d
-        B[2 * n + 1:3 * n + 1] = a
-        B[3 * n + 2:4 * n + 2] = v
-        tau = np.dot(C[:n], B[3 * n + 2:]) + np.dot(Mg[:n], B[2 * n + 1:3 * n + 2])
-        return Mg[:n, :n], C[:n, :n], Mg[:n, n], tau
+            return M, C, g
+        B[2 * n + 1:3 * n + 1] = v
+        B[3 * n + 2:4 * n + 2] = a
+        tau = np.dot(X.T[:n], B[2 * n + 1:])
+        return M, C, g, tau
