@@ -17,9 +17,10 @@ Jacobian is a BLAS matrix (unit column stride, leading dimension N w) without an
    J_s = Ad(p'_s*) K_i (one GEMM each). Columns of DOFs that do not support a body stay exactly zero
    (the support mask), so they carry no cost in the algebra below.
 2. Velocity terms in the body frames: J_dot[:, k] = -U_k x J[:, k], U_k = sum over strict descendants
-   l of k of J[:, l] q_d_l, a product with a constant 0/1 matrix over the columns; the body angular
-   velocity omega (the first rows of V = J q_d) comes from a product with a matrix of ones, which
-   also repeats it over the columns.
+   l of k of J[:, l] q_d_l, one product of (J q_d per column) with a constant 0/1 matrix over the
+   columns. That matrix also sums every DOF into the gravity column, whose U is therefore the body
+   twist V = J q_d (the gravity column's own velocity terms are never used); its angular part omega
+   is repeated over the columns.
    P_C = S(omega, Psi) J + Psi J_dot (5.13), (5.16) from explicit 3-vector cross products:
    top = -lam (U_w x J_w) - (lam omega) x J_w,  bottom = m [(omega - U_w) x J_v - U_v x J_w].
 3. M | g = J^T Psi J (with the gravity column) and C = J^T P_C: one small BLAS product per sample
