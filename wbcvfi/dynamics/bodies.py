@@ -102,3 +102,17 @@ class BodyInertias:
     def joints(self) -> np.ndarray:
         """Joint id of each body (nb,)."""
         return np.array([s.joint for s in self.sites], dtype=int)
+
+
+class FixedBaseRoute:
+    """What every dynamics route of a fixed-base model starts from: the model, its batched DQ kinematics,
+    the bodies' CoM sites and inertias, the DOF ``n`` and the samples per vectorised block ``chunk``."""
+
+    def __init__(self, model: pin.Model, *, chunk: int) -> None:
+        from wbcvfi.kinematics.batch import BatchKinematics
+
+        self.model = model
+        self.kin = BatchKinematics(model)
+        self.bodies = BodyInertias.from_model(model)
+        self.n = self.kin.nv
+        self.chunk = int(chunk)

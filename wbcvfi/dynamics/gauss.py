@@ -41,10 +41,10 @@ import numpy as np
 import pinocchio as pin
 
 from wbcvfi.dynamics._batching import DEFAULT_CHUNK, as_batch, chunked, unbatch
-from wbcvfi.dynamics.bodies import BodyInertias, skew
+from wbcvfi.dynamics.bodies import BodyInertias, FixedBaseRoute, skew
 from wbcvfi.dynamics.gauss_batched import BatchedDQGP
 from wbcvfi.dynamics.gauss_single import SingleSampleDQGP
-from wbcvfi.kinematics.batch import BatchKinematics, inverse_adjoint6
+from wbcvfi.kinematics.batch import inverse_adjoint6
 
 __all__ = ["DQGP", "DynamicsTerms", "assemble_terms"]
 
@@ -128,7 +128,7 @@ _CHUNK_ELEMENTS = 1 << 21
 """Upper bound on the elements of one (6, bodies, chunk, n + 1) work array of the batched route."""
 
 
-class DQGP:
+class DQGP(FixedBaseRoute):
     """DQGP dynamics of a fixed-base ``pinocchio.Model`` (chains and trees, revolute / prismatic).
 
     >>> dyn = DQGP(model)
@@ -140,11 +140,7 @@ class DQGP:
     """
 
     def __init__(self, model: pin.Model, *, chunk: int = DEFAULT_CHUNK) -> None:
-        self.model = model
-        self.kin = BatchKinematics(model)
-        self.bodies = BodyInertias.from_model(model)
-        self.n = self.kin.nv
-        self.chunk = int(chunk)
+        super().__init__(model, chunk=chunk)
         self._table = self.kin.site_table(self.bodies.sites)
         # R^T g is linear in the 36 entries of Ad6(x*): one GEMM for all bodies and samples
         self._g_map = np.zeros((36, 3))

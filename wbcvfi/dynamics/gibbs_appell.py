@@ -34,23 +34,18 @@ import pinocchio as pin
 
 from wbcvfi.dq.quaternion import hamiplus4, qconj
 from wbcvfi.dynamics._batching import DEFAULT_CHUNK, as_batch, chunked, unbatch
-from wbcvfi.dynamics.bodies import BodyInertias, skew
+from wbcvfi.dynamics.bodies import FixedBaseRoute, skew
 from wbcvfi.dynamics.gauss import DynamicsTerms
-from wbcvfi.kinematics.batch import BatchKinematics
 from wbcvfi.kinematics.jacobians import translation_jacobian, translation_jacobian_derivative
 
 __all__ = ["GibbsAppell"]
 
 
-class GibbsAppell:
+class GibbsAppell(FixedBaseRoute):
     """Gibbs-Appell dynamics of a fixed-base model: :meth:`gibbs_function` and :meth:`terms`."""
 
     def __init__(self, model: pin.Model, *, chunk: int = DEFAULT_CHUNK) -> None:
-        self.model = model
-        self.kin = BatchKinematics(model)
-        self.bodies = BodyInertias.from_model(model)
-        self.n = self.kin.nv
-        self.chunk = int(chunk)
+        super().__init__(model, chunk=chunk)
 
     def _jacobians(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
         """J_t, J_t_dot (N, nb, 3, n) in the world frame; J_w, J_w_dot (N, nb, 3, n) in the body frame."""

@@ -29,9 +29,8 @@ import pinocchio as pin
 
 from wbcvfi.dq.quaternion import qconj, qmul
 from wbcvfi.dynamics._batching import DEFAULT_CHUNK, as_batch, chunked, unbatch
-from wbcvfi.dynamics.bodies import BodyInertias
+from wbcvfi.dynamics.bodies import FixedBaseRoute
 from wbcvfi.dynamics.gauss import DynamicsTerms
-from wbcvfi.kinematics.batch import BatchKinematics
 from wbcvfi.kinematics.jacobians import twist_jacobian, twist_jacobian_derivative
 
 __all__ = ["Kane"]
@@ -42,15 +41,11 @@ def _cross_cols(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.swapaxes(np.cross(np.swapaxes(a, -1, -2), np.swapaxes(b, -1, -2)), -1, -2)
 
 
-class Kane:
+class Kane(FixedBaseRoute):
     """Kane's method for a fixed-base model: generalized inertia / active forces and M, C, g, tau."""
 
     def __init__(self, model: pin.Model, *, chunk: int = DEFAULT_CHUNK) -> None:
-        self.model = model
-        self.kin = BatchKinematics(model)
-        self.bodies = BodyInertias.from_model(model)
-        self.n = self.kin.nv
-        self.chunk = int(chunk)
+        super().__init__(model, chunk=chunk)
 
     def _partial_velocities(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
         """CoM poses x (N, nb, 8), partial velocities J (N, nb, 6, n) and their derivatives."""
