@@ -98,21 +98,30 @@ def line_jacobian(x: np.ndarray, J_x: np.ndarray, axis: str = "z") -> np.ndarray
     return np.concatenate([J_l, J_m], axis=-2)
 
 
+def _axis_terms_derivative(
+    x: np.ndarray, J_x: np.ndarray, x_dot: np.ndarray, J_x_dot: np.ndarray, axis: str
+) -> tuple[np.ndarray, ...]:
+    """Shared part of the line and plane Jacobian derivatives: the frame axis u = r k r* and origin p,
+    their rates (recovered from x_dot: p_dot = 2(D(x_dot) P(x)* + D(x) P(x_dot)*)), the Jacobians J_u, J_t
+    and their time derivatives."""
+    k = _axis_quat(axis)
+    r, r_dot = x[..., :4], x_dot[..., :4]
+    p = translation(x)
+    p_dot = 2.0 * (qmul(x_dot[..., 4:], qconj(r)) + qmul(x[..., 4:], qconj(r_dot)))
+    u = qmul(qmul(r, k), qconj(r))
+    u_dot = qmul(qmul(r_dot, k), qconj(r)) + qmul(qmul(r, k), qconj(r_dot))
+    J_u = _direction_jacobian(r, J_x[..., :4, :], k)
+    J_u_dot = _direction_jacobian_derivative(r, J_x[..., :4, :], r_dot, J_x_dot[..., :4, :], k)
+    J_t = translation_jacobian(x, J_x)
+    J_t_dot = translation_jacobian_derivative(x, J_x, x_dot, J_x_dot)
+    return p, p_dot, u, u_dot, J_u, J_u_dot, J_t, J_t_dot
+
+
 def line_jacobian_derivative(
     x: np.ndarray, J_x: np.ndarray, x_dot: np.ndarray, J_x_dot: np.ndarray, axis: str = "z"
 ) -> np.ndarray:
     """Time derivative of :func:`line_jacobian`."""
-    k = _axis_quat(axis)
-    r, r_dot = x[..., :4], x_dot[..., :4]
-    p = translation(x)
-    l_dir = qmul(qmul(r, k), qconj(r))
-    J_l = _direction_jacobian(r, J_x[..., :4, :], k)
-    J_l_dot = _direction_jacobian_derivative(r, J_x[..., :4, :], r_dot, J_x_dot[..., :4, :], k)
-    J_t = translation_jacobian(x, J_x)
-    J_t_dot = translation_jacobian_derivative(x, J_x, x_dot, J_x_dot)
-    # l_dot and p_dot need q_dot; they are recovered from x_dot: p_dot = 2(D(xd) P(x)* + D(x) P(xd)*)
-    p_dot = 2.0 * (qmul(x_dot[..., 4:], qconj(r)) + qmul(x[..., 4:], qconj(r_dot)))
-    l_dot = qmul(qmul(r_dot, k), qconj(r)) + qmul(qmul(r, k), qconj(r_dot))
+    p, p_dot, l_dir, l_dot, J_l, J_l_dot, J_t, J_t_dot = _axis_terms_derivative(x, J_x, x_dot, J_x_dot, axis)
     ST = np.swapaxes(crossmatrix4(l_dir), -1, -2)
     ST_dot = np.swapaxes(crossmatrix4(l_dot), -1, -2)
     J_m_dot = ST_dot @ J_t + ST @ J_t_dot + crossmatrix4(p_dot) @ J_l + crossmatrix4(p) @ J_l_dot
@@ -141,16 +150,7 @@ def plane_jacobian_derivative(
     x: np.ndarray, J_x: np.ndarray, x_dot: np.ndarray, J_x_dot: np.ndarray, axis: str = "z"
 ) -> np.ndarray:
     """Time derivative of :func:`plane_jacobian`."""
-    k = _axis_quat(axis)
-    r, r_dot = x[..., :4], x_dot[..., :4]
-    p = translation(x)
-    p_dot = 2.0 * (qmul(x_dot[..., 4:], qconj(r)) + qmul(x[..., 4:], qconj(r_dot)))
-    n = qmul(qmul(r, k), qconj(r))
-    n_dot = qmul(qmul(r_dot, k), qconj(r)) + qmul(qmul(r, k), qconj(r_dot))
-    J_n = _direction_jacobian(r, J_x[..., :4, :], k)
-    J_n_dot = _direction_jacobian_derivative(r, J_x[..., :4, :], r_dot, J_x_dot[..., :4, :], k)
-    J_t = translation_jacobian(x, J_x)
-    J_t_dot = translation_jacobian_derivative(x, J_x, x_dot, J_x_dot)
+    p, p_dot, n, n_dot, J_n, J_n_dot, J_t, J_t_dot = _axis_terms_derivative(x, J_x, x_dot, J_x_dot, axis)
     J_d_dot = n_dot[..., None, :] @ J_t + n[..., None, :] @ J_t_dot + p_dot[..., None, :] @ J_n + p[..., None, :] @ J_n_dot
     out = np.zeros(J_x.shape)
     out[..., :4, :] = J_n_dot
