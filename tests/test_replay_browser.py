@@ -1,6 +1,6 @@
 """Render replay pages (and the live viewer) in real headless Chromium and check the pictures.
 
-Approach: every check compares a screenshot of a page with a screenshot of the *same* page
+Chromium is driven over the DevTools protocol (tests/chromium.py). Approach: every check compares a screenshot of a page with a screenshot of the *same* page
 with the wbcvfi scene removed (same viewer, background, camera and legend: the "blank"). The
 blank must not be uniform (WebGL drew the background gradient and grid), the scene must
 change enough pixels, the case colours must show up on the expected side (cases are laid out
@@ -10,72 +10,36 @@ along +y, which is screen right), and two moments of the animation must differ.
 from __future__ import annotations
 
 import base64
-import contextlib
-import os
 import re
-import shutil
-import signal
-import subprocess
 from pathlib import Path
 
 import matplotlib.image
 import numpy as np
 import pytest
 import umsgpack
+from chromium import Chromium, find_chromium
 
 from wbcvfi.robots import load_robot
 from wbcvfi.viz import CASE_COLORS
 from wbcvfi.viz.replay import write_replay_html
 
 
-def _find_chromium() -> str | None:
-    for name in ("chromium", "chromium-browser"):
-        found = shutil.which(name)
-        if found:
-            return found
-    return "/usr/bin/chromium" if os.access("/usr/bin/chromium", os.X_OK) else None
-
-
-CHROMIUM = _find_chromium()
+CHROMIUM = find_chromium()
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no Chromium browser found (chromium on PATH or "
                                 "/usr/bin/chromium); install it with `apt-get install chromium` (.ci/run does)")
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--hide-scrollbars", "--mute-audio"]
 SIZE = (960, 600)
 CHANGED = 0.08  # a pixel "changed" when a channel moved by more than this (0..1)
 
 
-def screenshot(url: str, out: Path, *, budget_ms: int = 2500, attempts: int = 2, timeout: float = 150.0) -> np.ndarray:
-    """RGB image (H, W, 3) in [0, 1] of ``url`` after ``budget_ms`` of virtual time.
+@pytest.fixture(scope="module")
+def browser():
+    with Chromium(CHROMIUM) as running:
+        yield running
 
-    Budgets much shorter than the page's load time can make headless Chromium hang. Software WebGL
-    rendering of a replay takes 6-35 s here on a quiet machine and much longer when the cores are
-    busy, so a run that does not finish within ``timeout`` s is killed and retried with a fresh
-    profile, up to ``attempts`` times (the image checks are unchanged).
-    """
-    log = out.with_suffix(".log")
-    code: int | None = None
-    for attempt in range(attempts):
-        out.unlink(missing_ok=True)
-        profile = out.parent / f"profile-{out.stem}-{attempt}"
-        cmd = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}",
-               f"--window-size={SIZE[0]},{SIZE[1]}", f"--virtual-time-budget={budget_ms}", url]
-        with open(log, "wb") as err:  # not a pipe: Chromium's helper processes may outlive it
-            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                    start_new_session=True)
-            try:
-                code = proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                code = None
-            finally:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, signal.SIGKILL)  # our browser's own process group only
-                proc.wait()
-        if code is not None and out.is_file():
-            break
-    assert out.is_file(), (f"Chromium wrote no screenshot in {attempts} attempts (last exit {code}): "
-                           f"{log.read_text(errors='replace')[-1500:]}")
+
+def screenshot(browser: Chromium, url: str, out: Path) -> np.ndarray:
+    """RGB image (H, W, 3) in [0, 1] of ``url`` once it has loaded and drawn a few frames."""
+    browser.screenshot(url, out, size=SIZE)
     return matplotlib.image.imread(out)[..., :3].astype(float)
 
 
@@ -120,10 +84,10 @@ def pages(tmp_path_factory):
     return folder, info
 
 
-def test_replay_renders_the_robots(pages):
+def test_replay_renders_the_robots(browser, pages):
     folder, info = pages
-    blank = screenshot((folder / "blank.html").as_uri(), folder / "blank.png")
-    shot = screenshot(info.path.as_uri(), folder / "replay.png")
+    blank = screenshot(browser, (folder / "blank.html").as_uri(), folder / "blank.png")
+    shot = screenshot(browser, info.path.as_uri(), folder / "replay.png")
     assert blank.shape == shot.shape == (SIZE[1], SIZE[0], 3)
     assert distinct_colors(blank) > 30, "blank viewer page is uniform: WebGL did not render in Chromium"
     changed = np.abs(shot - blank).max(axis=-1) > CHANGED
@@ -136,17 +100,17 @@ def test_replay_renders_the_robots(pages):
         assert mine > 1500 and mine > 5 * other, f"case {i}: {mine} own-colour vs {other} other-colour pixels"
 
 
-def test_replay_animation_moves(pages):
+def test_replay_animation_moves(browser, pages):
     folder, info = pages
-    early = screenshot(info.path.as_uri() + "?t=0.5", folder / "early.png")  # the page pauses at ?t=
-    late = screenshot(info.path.as_uri() + "?t=1.5", folder / "late.png")
+    early = screenshot(browser, info.path.as_uri() + "?t=0.5", folder / "early.png")  # the page pauses at ?t=
+    late = screenshot(browser, info.path.as_uri() + "?t=1.5", folder / "late.png")
     moved = np.abs(early - late).max(axis=-1) > CHANGED
     assert moved.mean() > 0.005, f"animation frames look the same ({moved.mean():.3%} pixels differ)"
-    again = screenshot(info.path.as_uri() + "?t=0.5", folder / "again.png")
+    again = screenshot(browser, info.path.as_uri() + "?t=0.5", folder / "again.png")
     assert (np.abs(early - again).max(axis=-1) > CHANGED).mean() < 0.001  # seeking is deterministic
 
 
-def test_live_viewer_renders_in_chromium(tmp_path):
+def test_live_viewer_renders_in_chromium(browser, tmp_path):
     from wbcvfi.viz.live import LiveSession, MeshcatServerError
 
     robot = load_robot("ur5")
@@ -156,6 +120,6 @@ def test_live_viewer_renders_in_chromium(tmp_path):
         pytest.skip(f"meshcat-server could not start here: {exc}")
     with session:
         session.display(robot.q0 + 0.3, force=True)
-        shot = screenshot(session.url, tmp_path / "live.png")
+        shot = screenshot(browser, session.url, tmp_path / "live.png")
     robot_pixels = color_mask(shot, CASE_COLORS[0]).sum()
     assert robot_pixels > 3000, f"the live viewer shows only {robot_pixels} robot-coloured pixels"

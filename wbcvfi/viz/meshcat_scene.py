@@ -341,7 +341,7 @@ def add_label(vis: meshcat.Visualizer, text: str, position: Sequence[float], *, 
               width: float = 0.6) -> None:
     """A text label (canvas texture on a thin vertical panel) at ``position``, facing ``facing``."""
     texture = mg.GenericTexture({"type": "_text", "text": str(text), "font_size": 48, "font_face": "sans-serif"})
-    material = mg.MeshBasicMaterial(map=texture, transparent=True, side=2)
+    material = mg.MeshBasicMaterial(map=texture, transparent=True, side=0)  # front faces only
     c = np.array([facing[0], facing[1], 0.0])
     c /= np.linalg.norm(c)
     T = np.eye(4)
