@@ -22,10 +22,13 @@ No Pinocchio dynamics or Jacobian routine is called: Pinocchio only supplies the
 
 Evaluation routes (same equations, results equal to rounding; tests check each against Pinocchio):
 
-- one sample: :mod:`wbcvfi.dynamics.gauss_single` (world-frame adjoints, tree product by pointer
-  doubling, about 20 numpy calls);
-- a batch: :mod:`wbcvfi.dynamics.gauss_batched` (recursion of the body-frame Jacobian columns over the
-  tree, one GEMM per joint for all samples, sample axis innermost), chunk-wise;
+- ``route="compiled"`` (the default): :mod:`wbcvfi.dynamics.gauss_compiled`, numba kernels (plain loops
+  over joints, support paths and bodies; compiled on first use and cached) for one sample and for
+  batches;
+- ``route="numpy"``: one sample by :mod:`wbcvfi.dynamics.gauss_single` (world-frame adjoints, tree
+  product by pointer doubling, about 20 numpy calls), a batch by :mod:`wbcvfi.dynamics.gauss_batched`
+  (recursion of the body-frame Jacobian columns over the tree, one GEMM per joint for all samples,
+  sample axis innermost), chunk-wise;
 - :func:`assemble_terms` and ``DQGP._reference_terms``: the direct form on stacked per-body arrays
   (used by the floating-base model, and kept as an independent cross-check in the tests).
 
@@ -43,10 +46,15 @@ import pinocchio as pin
 from wbcvfi.dynamics._batching import DEFAULT_CHUNK, as_batch, chunked, unbatch
 from wbcvfi.dynamics.bodies import BodyInertias, FixedBaseRoute, skew
 from wbcvfi.dynamics.gauss_batched import BatchedDQGP
+from wbcvfi.dynamics.gauss_compiled import CompiledDQGP, c_array
 from wbcvfi.dynamics.gauss_single import SingleSampleDQGP
+from wbcvfi.errors import UnknownNameError
 from wbcvfi.kinematics.batch import inverse_adjoint6
 
-__all__ = ["DQGP", "DynamicsTerms", "assemble_terms"]
+__all__ = ["DQGP", "DynamicsTerms", "ROUTES", "assemble_terms"]
+
+ROUTES = ("compiled", "numpy")
+"""Evaluation routes of :class:`DQGP` (module docstring)."""
 
 
 @dataclass
@@ -135,12 +143,16 @@ class DQGP(FixedBaseRoute):
     >>> terms = dyn.terms(q, v, a)         # M, C, g, tau; q, v, a of shape (n,) or (N, n)
     >>> qdd = dyn.forward_dynamics(q, v, tau)   # (6.6)
 
-    ``chunk``: most samples per vectorised block of the batched route (fewer for large models, so
-    that the work arrays stay within a few MB).
+    ``route``: ``"compiled"`` (numba kernels, the default) or ``"numpy"`` (see the module docstring).
+    ``chunk``: most samples per vectorised block of the numpy batched route (fewer for large models,
+    so that the work arrays stay within a few MB).
     """
 
-    def __init__(self, model: pin.Model, *, chunk: int = DEFAULT_CHUNK) -> None:
+    def __init__(self, model: pin.Model, *, chunk: int = DEFAULT_CHUNK, route: str = "compiled") -> None:
+        if route not in ROUTES:
+            raise UnknownNameError("route", route, ROUTES, where="DQGP")
         super().__init__(model, chunk=chunk)
+        self.route = route
         self._table = self.kin.site_table(self.bodies.sites)
         # R^T g is linear in the 36 entries of Ad6(x*): one GEMM for all bodies and samples
         self._g_map = np.zeros((36, 3))
@@ -153,20 +165,23 @@ class DQGP(FixedBaseRoute):
         self._batched = BatchedDQGP(self.kin, self.bodies)
         per_sample = 6 * len(self.bodies.sites) * (self.n + 1)
         self._chunk_cap = max(8, _CHUNK_ELEMENTS // max(per_sample, 1))
+        self._compiled = CompiledDQGP(self._single.factors, self.bodies) if route == "compiled" else None
+        self._one = self._single if self._compiled is None else self._compiled  # the single-sample evaluator
+        self._fast_one = self._direct_angles or self._compiled is not None  # q needs no conversion to angles
 
     # ------------------------------------------------------------- public API
     def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None = None) -> DynamicsTerms:
         """M (5.15), C (5.16), g (5.19) and, if ``a`` is given, tau (5.20); batched over samples."""
-        # one float64 sample of the right shapes, all finite: straight to the single-sample route
+        # one float64 C-contiguous sample of the right shapes, all finite: straight to the single-sample route
         if (type(q) is np.ndarray and type(v) is np.ndarray and q.shape == self._q_shape
                 and v.shape == self._v_shape and q.dtype is _F64 and v.dtype is _F64
                 and (a is None or (type(a) is np.ndarray and a.shape == self._v_shape and a.dtype is _F64))
-                and self._direct_angles):
+                and self._fast_one and q.flags.carray and v.flags.carray and (a is None or a.flags.carray)):
             if math.isfinite(sum(q.tolist()) + sum(v.tolist()) + (0.0 if a is None else sum(a.tolist()))):
-                return DynamicsTerms(*self._single.terms(q, v, a))
+                return DynamicsTerms(*self._one.terms(q, v, a))
         one = self._one_sample(q, v, a)
         if one is not None:
-            return DynamicsTerms(*self._single.terms(*one))
+            return DynamicsTerms(*self._one.terms(*one))
         (q, v, a), single = as_batch([("q", q, self.kin.nq), ("v", v, self.n), ("a", a, self.n)])
         out = unbatch(self._evaluate(q, v, a), single)
         return DynamicsTerms(*out) if a is not None else DynamicsTerms(*out, tau=None)
@@ -200,9 +215,8 @@ class DQGP(FixedBaseRoute):
             return None
         if a is not None and not (isinstance(a, np.ndarray) and a.shape == (self.n,)):
             return None
-        if q.dtype != np.float64 or v.dtype != np.float64 or (a is not None and a.dtype != np.float64):
-            q, v = q.astype(float), v.astype(float)
-            a = None if a is None else a.astype(float)
+        q, v = c_array(q), c_array(v)  # float64, C-contiguous, writeable (one compiled specialisation)
+        a = None if a is None else c_array(a)
         values = q.tolist() + v.tolist() + ([] if a is None else a.tolist())
         if not math.isfinite(sum(values)):  # a NaN / inf, or only an overflow of the sum: check exactly
             if not all(np.isfinite(x).all() for x in (q, v, a) if x is not None):
@@ -211,6 +225,8 @@ class DQGP(FixedBaseRoute):
 
     def _evaluate(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
         """M, C, g (and tau) for validated batches (N, ·)."""
+        if self._compiled is not None:
+            return self._compiled.batch(q, v, a)
         N = q.shape[0]
         if 0 < N < _SINGLE_BELOW:
             parts = [self._single.terms(q[k], v[k], None if a is None else a[k]) for k in range(N)]
