@@ -1,5 +1,6 @@
-"""The DQGP evaluation routes (single-sample, batched, reference direct form) against Pinocchio and
-against each other, the joint-axis-frame factors they share, and the single-sample input handling."""
+"""The DQGP evaluation routes (compiled and numpy, each single-sample and batched; the reference direct
+form) against Pinocchio and against each other, the joint-axis-frame factors they share, and the
+single-sample input handling."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 
 import wbcvfi.dq as dq
 from wbcvfi.dynamics import DQGP
-from wbcvfi.dynamics.gauss import _SINGLE_BELOW
+from wbcvfi.dynamics.gauss import _SINGLE_BELOW, ROUTES
 from wbcvfi.errors import ShapeError
 from wbcvfi.kinematics.batch import BatchKinematics, com_sites
 from wbcvfi.kinematics.batch_factors import JointFactors, swap_transpose
@@ -36,13 +37,15 @@ def _states(m: pin.Model, robot, count: int, seed: int = 0):
     return q, rng.normal(size=(count, m.nv)), rng.normal(size=(count, m.nv))
 
 
-@pytest.fixture(scope="module", params=NAMES)
+@pytest.fixture(scope="module", params=[(name, route) for route in ROUTES for name in NAMES],
+                ids=lambda p: f"{p[0]}-{p[1]}")
 def case(request):
-    m, r = _model(request.param)
-    dyn = DQGP(m, chunk=8)
-    count = 3 if request.param == "chain50" else 2 * _SINGLE_BELOW + 11  # several chunks of 8
+    name, route = request.param
+    m, r = _model(name)
+    dyn = DQGP(m, chunk=8, route=route)
+    count = 3 if name == "chain50" else 2 * _SINGLE_BELOW + 11  # several chunks of 8
     q, v, a = _states(m, r, count)
-    return request.param, m, dyn, (q, v, a), tuple(pin_reference(m, q, v, a))
+    return f"{name} ({route})", m, dyn, (q, v, a), tuple(pin_reference(m, q, v, a))
 
 
 def test_batched_route_matches_pinocchio_and_reference_form(case):
@@ -104,9 +107,10 @@ def test_joint_axis_frames_reproduce_the_site_poses_and_local_adjoints(name):
     assert np.allclose(F.site_adjoint, swap_transpose(swap_transpose(F.site_adjoint)))
 
 
-def test_single_sample_inputs_are_validated_like_batches():
+@pytest.mark.parametrize("route", ROUTES)
+def test_single_sample_inputs_are_validated_like_batches(route):
     m, r = get_robot("panda")
-    dyn = DQGP(m)
+    dyn = DQGP(m, route=route)
     q, v, a = _states(m, r, 1)
     ref = dyn.terms(q, v, a)
     t = dyn.terms(list(q[0]), v[0].tolist(), a[0])  # sequences
@@ -133,13 +137,15 @@ def test_single_sample_inputs_are_validated_like_batches():
     assert empty.M.shape == (0, m.nv, m.nv) and empty.tau.shape == (0, m.nv)
 
 
+@pytest.mark.parametrize("route", ROUTES)
 @pytest.mark.parametrize("gravity", [[0.0, 0.0, -9.81], [1.5, -2.0, -9.3], [0.0, 0.0, 0.0], [0.0, 9.81, 0.0]])
-def test_routes_with_any_gravity_vector(gravity):
-    """g along an axis, tilted, zero: the single-sample route's two gravity-column forms and the batched one."""
+def test_routes_with_any_gravity_vector(gravity, route):
+    """g along an axis, tilted, zero: the single-sample routes (the numpy one has two gravity-column
+    forms) and the batched ones."""
     m, r = get_robot("ur5")
     m = m.copy()
     m.gravity.linear = np.array(gravity)
-    dyn = DQGP(m)
+    dyn = DQGP(m, route=route)
     q, v, a = _states(m, r, 2 * _SINGLE_BELOW + 2, seed=7)
     tau, M, g, Cv = pin_reference(m, q, v, a)
     t = dyn.terms(q, v, a)
