@@ -1,0 +1,309 @@
+"""Compiled (numba) distance and angle rows of a fixed scene: one kinematics pass, all rows, one call.
+
+A :class:`RowProgram` is built once from the same objects as the numpy path
+(:class:`~wbcvfi.vfi.DistancePair`, tilt cones, :class:`~wbcvfi.vfi.joint_limits.JointCone`) and then
+evaluates, at each (q, q̇, t), every row's distance d, Jacobian J_d, rate ḋ = J_d q̇ + ζ and second
+derivative at q̈ = 0, d̈₀ = J̇_d q̇ + ζ̇ (so that d̈ = J_d q̈ + d̈₀), by forward-mode differentiation on
+*jets* (value, rate, second derivative, Jacobian) of the primitives that
+:mod:`wbcvfi.kinematics.compiled` returns. The distance functions are the polynomial forms of the numpy
+path (thesis §3.2, §4.2):
+
+    point–point   ||p₁ − p₂||²            (squared, m²)
+    point–line    ||p × l − m||²          (squared, m²; Plücker line l + ε m, m = p_l × l)
+    point–plane   <p, n> − d_π            (signed, m; plane n + ε d_π)
+    line angle    f = ||l_a − l_b||² = 2 − 2 cos φ   (4.26)–(4.30), dimensionless
+
+and each row is ``offset + sign · f`` (sign −1 and offset f_safe give the cone margins f_safe − f).
+The product rule on jets, (ab)˙ = ȧb + aḃ, (ab)¨₀ = ä₀b + 2ȧḃ + ab̈₀, ∂(ab)/∂q̇ = J_a b + a J_b,
+carries every term; environment primitives enter with their time derivatives (giving ζ and ζ̇)
+and a zero Jacobian.
+
+With ``v = None`` (velocity control) the rate is the residual ζ alone. Robot primitives: points,
+lines (through the site origin along an axis) and planes (normal along an axis); line–line pairs are
+not compiled (use :func:`~wbcvfi.vfi.distance_terms`). Tests compare every row with the numpy path and
+with central finite differences.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numba
+import numpy as np
+
+from wbcvfi.errors import ShapeError, WbcvfiError
+from wbcvfi.kinematics import Kinematics
+from wbcvfi.kinematics.compiled import CompiledSites, forward_pass, site_jets
+from wbcvfi.vfi.angle import cone_bound
+from wbcvfi.vfi.distances import DistancePair, RobotPrimitive
+from wbcvfi.vfi.obstacles import Obstacle, PrimitiveState, StaticObstacle
+from wbcvfi.vfi.types import DistanceTerms
+
+__all__ = ["RowProgram", "row_jets"]
+
+_JIT = {"cache": True, "nogil": True}
+# operand sources: a robot site primitive (or two), or a slot of the world array
+_SITE, _LINE, _PLANE, _WORLD = 0, 1, 2, 3
+# row kinds
+_PP, _PL, _PPI, _ANGLE = 0, 1, 2, 3
+_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+
+
+# ------------------------------------------------------------------------------------------ jet kernels
+@numba.njit(inline="always", **_JIT)
+def _acc_mul(a, b, scale, out):  # noqa: ANN001, ANN202 - out += scale * (a b) on scalar jets (W,)
+    a0, a1, a2, b0, b1, b2 = a[0], a[1], a[2], b[0], b[1], b[2]
+    out[0] += scale * a0 * b0
+    out[1] += scale * (a1 * b0 + a0 * b1)
+    out[2] += scale * (a2 * b0 + 2.0 * a1 * b1 + a0 * b2)
+    for c in range(3, out.shape[0]):
+        out[c] += scale * (a[c] * b0 + a0 * b[c])
+
+
+@numba.njit(**_JIT)
+def _cross_into(A, B, out):  # noqa: ANN001, ANN202 - out (3, W) = A x B on vector jets (3, W)
+    out[:, :] = 0.0
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        _acc_mul(A[j], B[k], 1.0, out[i])
+        _acc_mul(A[k], B[j], -1.0, out[i])
+
+
+@numba.njit(**_JIT)
+def _sq_into(E, out):  # noqa: ANN001, ANN202 - out (W,) = <E, E>
+    for i in range(3):
+        _acc_mul(E[i], E[i], 1.0, out)
+
+
+@numba.njit(**_JIT)
+def _operands(jets, world, op_src, op_a, op_b, ops):  # noqa: ANN001, ANN202
+    """Operand jets ops (O, 2, 3, W): [point] / [direction] / [l, m] of a line / [n, (d, 0, 0)] of a plane."""
+    tmp = np.empty((3, jets.shape[2]))
+    for o in range(op_src.shape[0]):
+        ops[o, :, :, :] = 0.0
+        src = op_src[o]
+        if src == _SITE:
+            ops[o, 0] = jets[op_a[o]]
+        elif src == _WORLD:
+            w = op_a[o]
+            for s in range(2):
+                for c in range(3):
+                    for t in range(3):
+                        ops[o, s, c, t] = world[w, s, c, t]
+        else:  # robot line (l, p x l) or plane (n, <p, n>) through the site origin p = jets[op_a]
+            P, L = jets[op_a[o]], jets[op_b[o]]
+            ops[o, 0] = L
+            if src == _LINE:
+                _cross_into(P, L, tmp)
+                ops[o, 1] = tmp
+            else:
+                for c in range(3):
+                    _acc_mul(P[c], L[c], 1.0, ops[o, 1, 0])
+
+
+@numba.njit(**_JIT)
+def _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out):  # noqa: ANN001, ANN202
+    """Row jets out (R, W): offset + sign * f(a, b) for each row."""
+    W = ops.shape[3]
+    E = np.empty((3, W))
+    f = np.empty(W)
+    for r in range(row_kind.shape[0]):
+        A, B = ops[row_a[r]], ops[row_b[r]]
+        f[:] = 0.0
+        kind = row_kind[r]
+        if kind == _PP or kind == _ANGLE:  # ||a - b||^2 (points, or unit directions)
+            for i in range(3):
+                for c in range(W):
+                    E[i, c] = A[0, i, c] - B[0, i, c]
+            _sq_into(E, f)
+        elif kind == _PL:  # ||p x l - m||^2
+            _cross_into(A[0], B[0], E)
+            for i in range(3):
+                for c in range(W):
+                    E[i, c] -= B[1, i, c]
+            _sq_into(E, f)
+        else:  # <p, n> - d
+            for c in range(3):
+                _acc_mul(A[0, c], B[0, c], 1.0, f)
+            for c in range(W):
+                f[c] -= B[1, 0, c]
+        sign = row_sign[r]
+        for c in range(W):
+            out[r, c] = sign * f[c]
+        out[r, 0] += row_offset[r]
+
+
+@numba.njit(**_JIT)
+def row_jets(q, v, kin_tables, site_tables, world, op_tables, row_tables, scratch, out):  # noqa: ANN001, ANN201
+    """One call: forward pass, site jets, operand jets and row jets out (R, 3 + n) at (q, v)."""
+    parent, A, B, prismatic, qidx, vidx, xi_local, support = kin_tables
+    site_joint, site_placement, site_kind, site_axis = site_tables
+    X, axes, T, Tdot, jets, ops = scratch
+    forward_pass(q, v, parent, A, B, prismatic, qidx, vidx, xi_local, X, axes, T, Tdot)
+    site_jets(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, site_axis, jets)
+    op_src, op_a, op_b = op_tables
+    _operands(jets, world, op_src, op_a, op_b, ops)
+    row_kind, row_a, row_b, row_sign, row_offset = row_tables
+    _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out)
+
+
+# ------------------------------------------------------------------------------------------ the program
+def _world_slot(state: PrimitiveState) -> np.ndarray:
+    """(2, 3, 3) operand of a world primitive state: [vector part 1, part 2] x xyz x (value, rate, acc)."""
+    out = np.zeros((2, 3, 3))
+    for t, a in enumerate((state.value, state.dot, state.ddot)):
+        a = np.asarray(a, dtype=float)
+        if state.kind == "point":
+            out[0, :, t] = a[1:4]
+        elif state.kind == "line":
+            out[0, :, t], out[1, :, t] = a[1:4], a[5:8]
+        else:  # plane n + eps d
+            out[0, :, t], out[1, 0, t] = a[1:4], a[4]
+    return out
+
+
+class RowProgram:
+    """Distance, tilt-cone and joint-cone rows of one scene, evaluated by one compiled call.
+
+    Add rows in the order they should appear (:meth:`add_pairs`, :meth:`add_tilt_cone`,
+    :meth:`add_joint_cones`), then call :meth:`jets` / :meth:`terms` at each step. ``kin`` supplies the
+    model and resolves frame names into sites; its own ``update`` is not used.
+    """
+
+    def __init__(self, kin: Kinematics) -> None:
+        self.kin, self.model, self.n = kin, kin.model, kin.nv
+        self._sites: list[Any] = []
+        self._site_kind: list[str] = []
+        self._site_axis: list[Any] = []
+        self._site_index: dict[tuple, int] = {}
+        self._ops: list[tuple[int, int, int]] = []
+        self._op_index: dict[tuple, int] = {}
+        self._world: list[Any] = []  # Obstacle / PrimitiveState per world slot
+        self._rows: list[tuple[int, int, int, float, float]] = []
+        self.names: list[str] = []
+        self._compiled: tuple | None = None
+
+    # -------------------------------------------------------------------------- building
+    def _site(self, frame: Any, offset: Any, kind: str, axis: str | None) -> int:
+        site = self.kin.site(frame, offset)
+        key = (site.joint, site.placement.tobytes(), kind, axis)
+        if key not in self._site_index:
+            self._site_index[key] = len(self._sites)
+            self._sites.append(site)
+            self._site_kind.append(kind)
+            self._site_axis.append(None if axis is None else _AXES[axis])
+        return self._site_index[key]
+
+    def _operand(self, src: int, a: int, b: int = -1) -> int:
+        key = (src, a, b)
+        if key not in self._op_index:
+            self._op_index[key] = len(self._ops)
+            self._ops.append(key)
+        return self._op_index[key]
+
+    def _robot(self, prim: RobotPrimitive) -> int:
+        p = self._site(prim.frame, prim.offset, "point", None)
+        if prim.kind == "point":
+            return self._operand(_SITE, p)
+        d = self._site(prim.frame, prim.offset, "direction", prim.axis)
+        return self._operand(_LINE if prim.kind == "line" else _PLANE, p, d)
+
+    def _world_operand(self, other: Obstacle | PrimitiveState) -> int:
+        self._world.append(other)
+        return self._operand(_WORLD, len(self._world) - 1)
+
+    def _add(self, kind: int, a: int, b: int, sign: float, offset: float, name: str) -> None:
+        self._rows.append((kind, a, b, float(sign), float(offset)))
+        self.names.append(name)
+        self._compiled = None
+
+    def add_pairs(self, pairs: Sequence[DistancePair]) -> RowProgram:
+        """Distance rows of ``pairs`` (point–point, point–line, point–plane, either order)."""
+        kinds = {("point", "point"): _PP, ("point", "line"): _PL, ("point", "plane"): _PPI}
+        for pair in pairs:
+            kr, kw = pair.kinds
+            swap = (kw, kr) in kinds and (kr, kw) not in kinds
+            if (kr, kw) not in kinds and not swap:
+                raise WbcvfiError(f"pair {pair.name!r}: {kr}-{kw} distances are not compiled; valid choices: "
+                                  "point-point, point-line, line-point, point-plane, plane-point "
+                                  "(use wbcvfi.vfi.distance_terms for the others)")
+            a = self._robot(pair.robot)
+            b = self._robot(pair.other) if isinstance(pair.other, RobotPrimitive) else self._world_operand(pair.other)
+            self._add(kinds[(kw, kr) if swap else (kr, kw)], b if swap else a, a if swap else b, 1.0, 0.0, pair.name)
+        return self
+
+    def add_tilt_cone(self, frame: Any, *, phi_safe: float, axis: str = "z", reference: Any = (0.0, 0.0, 1.0),
+                      name: str | None = None) -> RowProgram:
+        """Margin f_safe − ||l − l_ref||² of a cone φ ≤ φ_safe [rad] about a fixed world direction (§4.2)."""
+        ref = np.asarray(reference, dtype=float)
+        if ref.shape != (3,) or abs(np.linalg.norm(ref) - 1.0) > 1e-9:
+            raise ShapeError(f"tilt cone reference must be a unit 3-vector, got {reference}")
+        a = self._operand(_SITE, self._site(frame, None, "direction", axis))
+        b = self._world_operand(PrimitiveState("point", np.r_[0.0, ref]))  # a fixed vector: same layout
+        self._add(_ANGLE, a, b, -1.0, float(cone_bound(phi_safe)),
+                  name or f"tilt_cone_{self.kin.site(frame).name}")
+        return self
+
+    def add_joint_cones(self, cones: Sequence[Any]) -> RowProgram:
+        """Joint-limit cone margins (Fig. 4.6) of :func:`~wbcvfi.vfi.joint_limits.joint_cone_sites` cones."""
+        for c in cones:
+            a = self._operand(_SITE, self._site(c.child, None, "direction", "z"))
+            b = self._operand(_SITE, self._site(c.reference, None, "direction", "z"))
+            self._add(_ANGLE, a, b, -1.0, float(cone_bound(c.phi_safe)), f"joint_limit_{c.joint}")
+        return self
+
+    # -------------------------------------------------------------------------- evaluation
+    @property
+    def k(self) -> int:
+        return len(self._rows)
+
+    def _compile(self) -> tuple:
+        if not self._rows:
+            raise ShapeError("RowProgram has no rows: add pairs, tilt cones or joint cones first")
+        cs = CompiledSites(self.model, self._sites, self._site_kind, self._site_axis)
+        kin_tables = (cs.parent, cs.A, cs.B, cs.prismatic, cs.qidx, cs.vidx, cs.xi_local, cs.support)
+        site_tables = (cs.site_joint, cs.site_placement, cs.site_kind, cs.site_axis)
+        ops = np.array(self._ops, dtype=np.int64).reshape(-1, 3)
+        op_tables = (ops[:, 0].copy(), ops[:, 1].copy(), ops[:, 2].copy())
+        rows = self._rows
+        row_tables = (np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows], np.int64),
+                      np.array([r[2] for r in rows], np.int64), np.array([r[3] for r in rows]),
+                      np.array([r[4] for r in rows]))
+        W = 3 + self.n
+        scratch = (cs.X, cs.axes, cs.T, cs.Tdot, cs.jets, np.zeros((len(self._ops), 2, 3, W)))
+        world = np.zeros((max(len(self._world), 1), 2, 3, 3))
+        static = [isinstance(w, (PrimitiveState, StaticObstacle)) for w in self._world]
+        for i, w in enumerate(self._world):
+            if static[i]:
+                world[i] = _world_slot(w if isinstance(w, PrimitiveState) else w.state(0.0))
+        moving = [i for i, s in enumerate(static) if not s]
+        self._compiled = (kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, np.zeros((len(rows), W)))
+        self._zero_v = np.zeros(self.n)
+        return self._compiled
+
+    def jets(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
+        """Row jets (k, 3 + n) at (q, v, t): [d, ḋ, d̈₀, J_d]; ``v = None`` gives ḋ = ζ (the array is reused)."""
+        c = self._compiled or self._compile()
+        kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, out = c
+        for i in moving:
+            world[i] = _world_slot(self._world[i].state(t))
+        row_jets(q, self._zero_v if v is None else v, kin_tables, site_tables, world, op_tables, row_tables,
+                 scratch, out)
+        return out
+
+    def terms(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> DistanceTerms:
+        """The rows as :class:`~wbcvfi.vfi.DistanceTerms` (with J̇ q̇ and ζ̇ as one sum in ``Jdot_qdot``
+        and ``zeta_dot = 0`` when ``v`` is given: only their sum enters the rows and tasks)."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.model.nq,) or not np.all(np.isfinite(q)):
+            raise ShapeError(f"q must be a finite array of shape ({self.model.nq},), got {q.shape}")
+        if v is not None:
+            v = np.asarray(v, dtype=float)
+            if v.shape != (self.n,) or not np.all(np.isfinite(v)):
+                raise ShapeError(f"v must be a finite array of shape ({self.n},), got {v.shape}")
+        S = self.jets(q, v, t).copy()
+        J = S[:, 3:]
+        if v is None:
+            return DistanceTerms(S[:, 0], J, S[:, 1], names=list(self.names))
+        return DistanceTerms(S[:, 0], J, S[:, 1] - J @ v, S[:, 2], np.zeros(self.k), list(self.names))
