@@ -214,6 +214,8 @@ class RowProgram:
         return self._operand(_WORLD, len(self._world) - 1)
 
     def _add(self, kind: int, a: int, b: int, sign: float, offset: float, name: str) -> None:
+        if name in self.names:
+            raise ShapeError(f"RowProgram: row name {name!r} is used twice (rows need unique names)")
         self._rows.append((kind, a, b, float(sign), float(offset)))
         self.names.append(name)
         self._compiled = None
