@@ -167,7 +167,6 @@ class DQGP(FixedBaseRoute):
         self._chunk_cap = max(8, _CHUNK_ELEMENTS // max(per_sample, 1))
         self._compiled = CompiledDQGP(self._single.factors, self.bodies) if route == "compiled" else None
         self._one = self._single if self._compiled is None else self._compiled  # the single-sample evaluator
-        self._fast_one = self._direct_angles or self._compiled is not None  # q needs no conversion to angles
 
     # ------------------------------------------------------------- public API
     def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None = None) -> DynamicsTerms:
@@ -176,9 +175,14 @@ class DQGP(FixedBaseRoute):
         if (type(q) is np.ndarray and type(v) is np.ndarray and q.shape == self._q_shape
                 and v.shape == self._v_shape and q.dtype is _F64 and v.dtype is _F64
                 and (a is None or (type(a) is np.ndarray and a.shape == self._v_shape and a.dtype is _F64))
-                and self._fast_one and q.flags.carray and v.flags.carray and (a is None or a.flags.carray)):
-            if math.isfinite(sum(q.tolist()) + sum(v.tolist()) + (0.0 if a is None else sum(a.tolist()))):
-                return DynamicsTerms(*self._one.terms(q, v, a))
+                and q.flags.carray and v.flags.carray and (a is None or a.flags.carray)):
+            if self._compiled is not None:
+                out = self._compiled.terms(q, v, a)  # None if an input is not finite (then: errors below)
+                if out is not None:
+                    return DynamicsTerms(*out)
+            elif self._direct_angles and math.isfinite(
+                    sum(q.tolist()) + sum(v.tolist()) + (0.0 if a is None else sum(a.tolist()))):
+                return DynamicsTerms(*self._single.terms(q, v, a))
         one = self._one_sample(q, v, a)
         if one is not None:
             return DynamicsTerms(*self._one.terms(*one))

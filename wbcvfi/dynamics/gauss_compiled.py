@@ -178,9 +178,15 @@ def _unpack(ints, floats):
 
 @numba.njit(cache=True)
 def _terms_one(q, v, a, has_a, ints, floats, X):
-    """One state into the zeroed X (2 n + 2, n) = [M; C; g; tau]."""
+    """One state into X (2 n + 2, n) = [M; C; g; tau]; False (X untouched) if q, v or a is not finite."""
+    for x in (q, v, a):
+        for i in range(x.shape[0]):
+            if not math.isfinite(x[i]):
+                return False
     n = ints[0]
+    X[:] = 0.0
     _sample(q, v, a, has_a, *_unpack(ints, floats), X[:n], X[n:2 * n], X[2 * n], X[2 * n + 1])
+    return True
 
 
 @numba.njit(cache=True)
@@ -232,7 +238,7 @@ class CompiledDQGP:
         gamma = np.concatenate([np.zeros(3), -np.asarray(bodies.gravity, dtype=float)])  # [0; -g]
         self._floats = np.concatenate([self._block_lower(F.constant).ravel(), self._block_lower(F.site_adjoint).ravel(),
                                        psi.ravel(), gamma])
-        self._out = np.zeros((2 * n + 2, n))
+        self._out_shape = (2 * n + 2, n)
 
     @staticmethod
     def _block_lower(A: np.ndarray) -> np.ndarray:
@@ -242,15 +248,16 @@ class CompiledDQGP:
             raise ValueError("CompiledDQGP: expected adjoints [[R, 0], [P, R]]")
         return A
 
-    def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
-        """One state: (M (n, n), C (n, n), g (n,)) and tau (n,) if ``a`` is given; q (nq,), v, a (n,) as
-        :func:`c_array` gives them (views of one (2 n + 2, n) array are returned)."""
+    def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...] | None:
+        """One state: (M (n, n), C (n, n), g (n,)) and tau (n,) if ``a`` is given, as views of one
+        (2 n + 2, n) array; None if an input is not finite. q (nq,), v, a (n,) as :func:`c_array` gives
+        them, of the right sizes (the kernel does not check them)."""
         n = self.n
-        X = self._out.copy()
+        X = np.empty(self._out_shape)
+        if not _terms_one(q, v, v if a is None else a, a is not None, self._ints, self._floats, X):
+            return None
         if a is None:
-            _terms_one(q, v, v, False, self._ints, self._floats, X)
             return X[:n], X[n:2 * n], X[2 * n]
-        _terms_one(q, v, a, True, self._ints, self._floats, X)
         return X[:n], X[n:2 * n], X[2 * n], X[2 * n + 1]
 
     def batch(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
