@@ -12,16 +12,22 @@ built with the public APIs the experiment runner uses:
   second-order rows (η_d = 1.5, η_p = 0.3) for the torque QP. The 5 distance rows and the task share one
   :func:`~wbcvfi.vfi.distance_terms` call, the cones one :func:`~wbcvfi.vfi.joint_limits.joint_limit_cones`
   call, and the 15 rows go through one ``first_order_rows`` / ``second_order_rows`` call;
-- controllers: ``VelocityController(9, eta=0.36, damping=0.01)`` and
+- controllers: the compiled path (:class:`~wbcvfi.vfi.compiled.RowProgram` with the task row first +
+  :class:`~wbcvfi.control.compiled.CompiledController`: one compiled kinematics-and-rows kernel, the compiled
+  dual active-set QP, every answer KKT-checked in the step), and, as the baseline in the same run, the numpy
+  path ``VelocityController(9, eta=0.36, damping=0.01)`` and
   ``TorqueController(AccelerationController(9, kp=0.3, kd=1.5, damping=0.01), PinocchioDynamics)``,
   ProxQP (the default backend) and quadprog.
 
 The closed loop runs on the library's plants (velocity: integrated q̇; torque: Pinocchio ABA), so the
 QP is warm-started like in a run. After ``warmup`` steps, ``steps`` steps are timed: the full step
-(kinematics -> rows -> QP [-> M, n and τ]) and its split (kinematics = ``Kinematics.update``; rows =
-distance terms, task, cones and VFI rows; QP = ``build`` + ``solve``; dynamics = ``mass_and_bias`` and
-τ = n + M a). Every timed ProxQP answer is checked against quadprog on the same problem (outside the timed
-region): the largest |Δu| is reported. numpy's BLAS runs single-threaded in the timed loops (its threads
+(kinematics -> rows -> QP [-> M, n and τ]) and its split (numpy path: kinematics = ``Kinematics.update``;
+rows = distance terms, task, cones and VFI rows; QP = ``build`` + ``solve``; compiled path: kinematics =
+the forward-pass and site-jet kernels, rows = the rest of ``RowProgram.jets``, QP = the rest of
+``CompiledController.step`` (assembly, solve, KKT check and the Python around them), each re-run on the
+same state outside the timed step; dynamics = ``mass_and_bias`` and τ = n + M a). Every timed ProxQP and
+compiled answer is checked against quadprog on the same problem (outside the timed region): the largest
+|Δu| is reported, and for the compiled path the largest KKT residual and the fallback count. numpy's BLAS runs single-threaded in the timed loops (its threads
 only add synchronisation on these small products, and on a loaded 2-core machine they made every step
 2-3x slower); one extra velocity run with the default BLAS threads shows that effect.
 
@@ -73,6 +79,7 @@ class Scene:
     """The robot, kinematics, distance pairs, cones, safe distances and controllers of the benchmark."""
 
     def __init__(self, backend: str = "proxqp") -> None:
+        from wbcvfi.control.compiled import CompiledController
         from wbcvfi.control.controllers import (
             AccelerationController, PinocchioDynamics, TorqueController, VelocityController,
         )
@@ -101,9 +108,22 @@ class Scene:
         val[1:5] = D_SAFE_PLANE
         val[5], dot[5], ddot[5] = float(torso.value), float(torso.dot), float(torso.ddot)
         self.d_safe = SafeDistance(val, dot, ddot)
+        self.program = self.compiled_program()
+        self.fast_velocity = CompiledController.velocity(self.program, eta=0.36, row_eta=ETA_VFI, d_safe=self.d_safe,
+                                                         damping=0.01)
+        self.fast_torque = CompiledController.acceleration(self.program, kp=0.3, kd=1.5, eta_d=ETA_D, eta_p=ETA_P,
+                                                           d_safe=self.d_safe, damping=0.01)
         self.velocity = VelocityController(9, eta=0.36, damping=0.01, backend=backend)
         self.torque = TorqueController(AccelerationController(9, kp=0.3, kd=1.5, damping=0.01, backend=backend),
                                        PinocchioDynamics(self.model))
+
+    def compiled_program(self) -> Any:
+        """The same task + 15 rows as one :class:`~wbcvfi.vfi.compiled.RowProgram` (task row first)."""
+        from wbcvfi.vfi.compiled import RowProgram
+
+        prog = RowProgram(self.kin).add_pairs(self.pairs[:1])
+        prog.add_tilt_cone(HAND, phi_safe=PHI_SAFE, axis="x", name="tilt_cone")
+        return prog.add_pairs(self.pairs[1:]).add_joint_cones(self.cones)
 
     # ------------------------------------------------------------------------------ one step
     def terms(self, second_order: bool) -> tuple[Any, Any]:
@@ -191,6 +211,67 @@ def _loop(scene: Scene, mode: str, warmup: int, steps: int, dt: float, check: bo
     out["resolved_steps"] = resolved
     out["final_q"] = plant.state.q.tolist()
     out["_problems"] = problems
+    return out
+
+
+def _loop_compiled(scene: Scene, mode: str, warmup: int, steps: int, dt: float, check: bool) -> dict[str, Any]:
+    """Closed loop on the compiled path: ``CompiledController.step`` (kinematics, rows, QP, KKT check in
+    compiled code) [+ Pinocchio M, n and τ]. The split re-runs the kinematics kernels and the row jets on the
+    same state outside the timed step; every answer is checked against quadprog on the step's QPProblem."""
+    from wbcvfi.control.qp import QPSolver
+    from wbcvfi.kinematics.compiled import forward_pass, site_jets
+    from wbcvfi.sim import TorquePlant, VelocityPlant
+
+    plant = VelocityPlant(scene.robot, Q_INIT, dt=dt) if mode == "velocity" else TorquePlant(scene.robot, Q_INIT, dt=dt)
+    ctrl = scene.fast_velocity if mode == "velocity" else scene.fast_torque
+    prog, dyn = scene.program, scene.torque.dynamics
+    kin_tables, site_tables, _, _, _, scratch, _, _ = prog._compiled or prog._compile()
+    ref = QPSolver(9, backend="quadprog") if check else None
+    parts = ["kinematics", "rows", "qp"] + ([] if mode == "velocity" else ["dynamics"])
+    T = {p: np.zeros(steps) for p in ["total", "step", "jets", *parts]}
+    du, kkt, active = 0.0, 0.0, 0
+    fallbacks0 = ctrl.fallback_count
+    pc = time.perf_counter
+    for k in range(warmup + steps):
+        s = plant.state
+        q, v = s.q, s.v
+        t0 = pc()
+        if mode == "velocity":
+            u = x = ctrl.step(q)
+            t1 = t2 = pc()
+        else:
+            x = ctrl.step(q, v)
+            t1 = pc()
+            M, nle = dyn.mass_and_bias(q, v)
+            u = nle + M @ x
+            t2 = pc()
+        if k >= warmup:
+            i = k - warmup
+            vv = None if mode == "velocity" else v
+            t3 = pc()
+            forward_pass(q, prog._zero_v if vv is None else vv, *kin_tables[:7], *scratch[:4])
+            site_jets(*scratch[:4], kin_tables[7], *site_tables, scratch[4])
+            t4 = pc()
+            prog.jets(q, vv)
+            t5 = pc()
+            T["total"][i], T["step"][i] = (t2 - t0) * 1e6, (t1 - t0) * 1e6
+            T["kinematics"][i], T["jets"][i] = (t4 - t3) * 1e6, (t5 - t4) * 1e6
+            T["rows"][i] = T["jets"][i] - T["kinematics"][i]
+            T["qp"][i] = T["step"][i] - T["jets"][i]
+            if mode != "velocity":
+                T["dynamics"][i] = (t2 - t1) * 1e6
+            kkt = max(kkt, ctrl.last_kkt)
+            active += int(np.count_nonzero(ctrl.last_multipliers > 1e-12))
+            if ref is not None:
+                du = max(du, float(np.abs(x - ref.solve(ctrl.problem()).x).max()))
+        plant.step(u)
+    out: dict[str, Any] = {"step_time_us": _stats(T["total"]), "split_us": {p: _stats(T[p]) for p in parts}}
+    if check:
+        out["max_abs_du_vs_quadprog"] = du
+    out["max_kkt_residual"] = kkt
+    out["fallbacks"] = ctrl.fallback_count - fallbacks0
+    out["mean_active_rows"] = active / steps
+    out["final_q"] = plant.state.q.tolist()
     return out
 
 
@@ -285,6 +366,12 @@ def run(out: str | Path | None = None, *, steps: int = 600, warmup: int = 200, d
     problems: dict[str, list[Any]] = {}
     with single_threaded_blas() as single:
         result["blas_single_threaded"] = bool(single)
+        compiled_scene = Scene()
+        for mode in ("velocity", "torque"):
+            r = _loop_compiled(compiled_scene, mode, warmup, steps, dt, check)
+            r["backend"] = "compiled (numba rows + active-set QP, KKT-checked)"
+            r["meets_target"] = r["step_time_us"]["median"] <= TARGET_US
+            result["controllers"][f"{mode}/compiled"] = r
         for backend in ("proxqp", "quadprog"):
             scene = Scene(backend)
             for mode in ("velocity", "torque"):
@@ -324,9 +411,14 @@ def _print(r: dict[str, Any]) -> None:
         s = {k: v["median"] for k, v in c["split_us"].items()}
         dyn = f"{s['dynamics']:7.1f}" if "dynamics" in s else f"{'-':>7}"
         du = f"{c['max_abs_du_vs_quadprog']:19.1e}" if "max_abs_du_vs_quadprog" in c else f"{'-':>19}"
+        build = f"({s['qp_build']:5.1f} {s['qp_solve']:5.1f})" if "qp_build" in s else f"({'fused':>11})"
         print(f"  {name:<18} {c['step_time_us']['median']:7.1f} {c['step_time_us']['p90']:7.1f}  | {s['kinematics']:6.1f} "
-              f"{s['rows']:6.1f} {s['qp']:6.1f} ({s['qp_build']:5.1f} {s['qp_solve']:5.1f}) {dyn} | {du}  "
+              f"{s['rows']:6.1f} {s['qp']:6.1f} {build} {dyn} | {du}  "
               f"{'yes' if c['meets_target'] else 'no':>6}")
+    for name, c in r["controllers"].items():
+        if "max_kkt_residual" in c:
+            print(f"  {name}: max KKT residual {c['max_kkt_residual']:.1e}, fallbacks {c['fallbacks']}, "
+                  f"mean active rows {c['mean_active_rows']:.2f}")
     if "velocity_proxqp_default_blas_threads" in r:
         t = r["velocity_proxqp_default_blas_threads"]["step_time_us"]
         print(f"  velocity/proxqp with numpy's default BLAS threads: median {t['median']:.1f}, p90 {t['p90']:.1f}")

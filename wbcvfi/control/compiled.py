@@ -175,6 +175,7 @@ class CompiledController:
         self.H, self.g = np.zeros((self.n, self.n)), np.zeros(self.n)
         self.Cq, self.bq = np.zeros((self.n, k)), np.zeros(k)
         self._ws = QPWorkspace(self.n, k)
+        self._q_shape, self._v_shape = (program.model.nq,), (self.n,)
         self.fallback_count = 0
         self.last_multipliers = np.zeros(k)
         self.last_kkt, self.last_iterations = 0.0, 0
@@ -203,6 +204,7 @@ class CompiledController:
         jets = self.program.jets(q, v if self.order == 2 else None, t)
         if not assemble(jets, self.m, self.target, self.order, self.task_gains, self.lam2, self.gain1, self.gain2,
                         self.ds, self.sign, self.H, self.g, self.Cq, self.bq):
+            self._checked(q, v)  # names q or v if they are not finite
             bad = [self.program.names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
             raise NonFiniteError(f"CompiledController: rows {bad} are NaN/inf at this state")
 
@@ -229,18 +231,20 @@ class CompiledController:
 
     def step(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
         """The command u (n,) (q̇ for order 1, q̈ for order 2) at the state (q, v), time t [s]."""
-        q, v = self._checked(q, v)
-        if self.solver == "quadprog":
-            return self._step_quadprog(q, v, t)
+        if not (type(q) is np.ndarray and q.shape == self._q_shape and q.dtype == np.float64) or not (
+                v is None or (type(v) is np.ndarray and v.shape == self._v_shape and v.dtype == np.float64)):
+            q, v = self._checked(q, v)  # (NaN/inf are caught below, from the rows)
         if self.order == 2 and v is None:
             raise ShapeError("the acceleration QP needs the joint velocities v")
+        if self.solver == "quadprog":
+            return self._step_quadprog(q, v, t)
         jets = self.program.jets(q, v if self.order == 2 else None, t)
         ws = self._ws
         finite, status, self.last_iterations, self.last_kkt = assemble_and_solve(
             jets, self.m, self.target, self.order, self.task_gains, self.lam2, self.gain1, self.gain2, self.ds,
             self.sign, self.H, self.g, self.Cq, self.bq, ws.x, ws.lam, ws.work, self.max_iter)
         if not finite:
-            self._assemble(q, v, t)  # raises NonFiniteError naming the rows
+            self._assemble(q, v, t)  # raises ShapeError naming q / v, or NonFiniteError naming the rows
         if status != SOLVED or not self.last_kkt <= self.kkt_tol:
             return self._fallback()
         self.last_multipliers, self.last_backend = ws.lam.copy(), "active_set"

@@ -219,12 +219,14 @@ class PinocchioDynamics:
 
         self._pin, self.model, self.data = pin, model, model.createData()
         self._zero = np.zeros(model.nv)
-        self._lower = np.tril_indices(model.nv, -1)
+        n = model.nv
+        lower = np.tril_indices(n, -1)  # flat indices of the strict lower triangle and of its mirror image
+        self._lower, self._upper = np.ravel_multi_index(lower, (n, n)), np.ravel_multi_index(lower[::-1], (n, n))
 
     def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         pin = self._pin
-        M = np.array(pin.crba(self.model, self.data, q))  # upper triangle filled: mirror it
-        M[self._lower] = M.T[self._lower]
+        M = np.array(pin.crba(self.model, self.data, q), order="C")  # upper triangle filled: mirror it
+        np.put(M, self._lower, M.take(self._upper))
         return M, pin.rnea(self.model, self.data, q, v, self._zero).copy()
 
 
