@@ -331,3 +331,26 @@ class _NaNPoint:
         class S:
             kind, value, dot, ddot = "point", np.array([0.0, np.nan, 0.0, 0.0]), np.zeros(4), np.zeros(4)
         return S()
+
+
+def test_control_benchmark_runs_and_writes_json(tmp_path) -> None:
+    """`wbcvfi bench control` on a few steps: JSON with the contract's keys; answers checked (no timing asserted)."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("bench_control", Path(__file__).parents[1] / "benchmarks" / "bench_control.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "control.json"
+    bench.run(out, steps=12, warmup=4, quiet=True)
+    data = json.loads(out.read_text())
+    assert set(data["controllers"]) >= {"velocity/compiled", "torque/compiled", "velocity/proxqp", "torque/proxqp"}
+    for name, c in data["controllers"].items():
+        assert c["step_time_us"]["median"] > 0 and c["step_time_us"]["p90"] >= c["step_time_us"]["median"]
+        assert {"kinematics", "rows", "qp"} <= set(c["split_us"])
+        if "max_abs_du_vs_quadprog" in c:
+            assert c["max_abs_du_vs_quadprog"] < 1e-6, name
+    fast = data["controllers"]["torque/compiled"]
+    assert fast["fallbacks"] == 0 and fast["max_kkt_residual"] < 1e-8 and "dynamics" in fast["split_us"]
+    assert data["target_us"] == 90
