@@ -19,8 +19,8 @@ The first call of each route (the kernels' compilation, or their loading from nu
 before any timing and reported as ``first_call_s``. The single-shot and Pinocchio timings are taken
 in ``rounds`` interleaved blocks (DQGP, DQGP numpy, rnea, crba, ... , DQGP, DQGP numpy, rnea, ...),
 and the batched calls of the two routes alternate, so that a change of machine load affects all of
-them alike; the statistics pool the blocks. Targets of the issue on this 2-core machine: single-shot <= 50 us, batched <= 5 us
-per sample, accuracy report <= 5 s. The JSON records the targets, whether each was met, and the
+them alike; the statistics pool the blocks. Targets of the issue on this 2-core machine: single-shot
+<= 50 us, batched <= 5 us per sample, accuracy report <= 5 s. The JSON records the targets, whether each was met, and the
 load average before and after.
 
 Usage: ``wbcvfi bench dynamics [--out FILE]`` or ``python benchmarks/bench_dynamics.py [FILE]``.
@@ -81,7 +81,8 @@ def run(out: str | os.PathLike | None = None, *, calls: int = 2000, batch: int =
         dyn, dyn_np = DQGP(m), DQGP(m, route="numpy")
         res["route"] = dyn.route
         res["first_call_s"] = {}
-        for name, fn in (("single", lambda: dyn.terms(q[0], v[0], a[0])), ("batched", lambda: dyn.terms(q[:4], v[:4], a[:4]))):
+        first = {"single": lambda: dyn.terms(q[0], v[0], a[0]), "batched": lambda: dyn.terms(q[:4], v[:4], a[:4])}
+        for name, fn in first.items():
             t0 = time.perf_counter()  # compilation, or loading the kernels from numba's cache
             fn()
             res["first_call_s"][name] = time.perf_counter() - t0

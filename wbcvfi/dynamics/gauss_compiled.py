@@ -27,7 +27,9 @@ The constant tables (:class:`CompiledDQGP`) are built once per model in Python f
 :class:`~wbcvfi.kinematics.batch_factors.JointFactors` (DQ algebra on the model's joint placements,
 axes and CoM placements) and :class:`~wbcvfi.dynamics.bodies.BodyInertias`. No Pinocchio routine is
 called. The kernels are compiled on first use (``cache=True``: later processes load them from the
-numba cache). Inputs: q (nq,) or (N, nq), q_d, q_dd (n,) or (N, n), C-contiguous float64.
+numba cache). Inputs: q (nq,) or (N, nq) (angles of unbounded joints from (cos, sin)), q_d, q_dd (n,)
+or (N, n), C-contiguous writeable float64 (:func:`c_array`), so that one specialisation is compiled;
+the single-state kernel also checks that they are finite (the caller then raises).
 """
 
 from __future__ import annotations
@@ -52,7 +54,8 @@ def _apply_adjoint(A, y, out):
     y0, y1, y2, y3, y4, y5 = y[0], y[1], y[2], y[3], y[4], y[5]
     for r in range(3):
         out[r] = A[r, 0] * y0 + A[r, 1] * y1 + A[r, 2] * y2
-        out[3 + r] = A[3 + r, 0] * y0 + A[3 + r, 1] * y1 + A[3 + r, 2] * y2 + A[3 + r, 3] * y3 + A[3 + r, 4] * y4 + A[3 + r, 5] * y5
+        out[3 + r] = (A[3 + r, 0] * y0 + A[3 + r, 1] * y1 + A[3 + r, 2] * y2
+                      + A[3 + r, 3] * y3 + A[3 + r, 4] * y4 + A[3 + r, 5] * y5)
 
 
 @numba.njit(cache=True)
@@ -158,7 +161,12 @@ def _sample(q, v, a, has_a, joints, path_start, path_cols, site_joint, AdA, Adp,
 
 @numba.njit(cache=True)
 def _unpack(ints, floats):
-    """The constant tables from their two packed arrays (layout: :meth:`CompiledDQGP._pack`)."""
+    """The constant tables from their two packed arrays, and the work arrays of one sample.
+
+    ints = [n, nb, width | joints (n, 5) | path_start (n + 1) | path_cols | site_joint (nb)],
+    floats = [Ad(A'_c*) (n, 6, 6) | Ad(p'_s*) (nb, 6, 6) | diag(Psi_s) (nb, 6) | gamma (6)]
+    (two arrays instead of eight: numba's dispatch costs ~0.2 us per argument).
+    """
     n, nb, width = ints[0], ints[1], ints[2]
     o = 3
     joints = ints[o:o + 5 * n].reshape(n, 5)
