@@ -152,23 +152,34 @@ def _stats(a: np.ndarray) -> dict[str, float]:
     return {"median": float(np.median(a)), "p90": float(np.percentile(a, 90))}
 
 
-def _loop(scene: Scene, mode: str, warmup: int, steps: int, dt: float, check: bool) -> dict[str, Any]:
-    """Closed loop of ``warmup + steps`` steps; per timed step the wall times [µs] of each part."""
+def _plant_and_reference(scene: Scene, mode: str, dt: float, check: bool) -> tuple[Any, Any]:
+    """The plant of ``mode`` at Q_INIT and the quadprog solver that checks the timed answers (or None)."""
     from wbcvfi.control.qp import QPSolver
     from wbcvfi.sim import TorquePlant, VelocityPlant
 
-    kin = scene.kin
     plant = VelocityPlant(scene.robot, Q_INIT, dt=dt) if mode == "velocity" else TorquePlant(scene.robot, Q_INIT, dt=dt)
-    ref = QPSolver(9, backend="quadprog") if check else None
+    return plant, (QPSolver(9, backend="quadprog") if check else None)
+
+
+def _states(plant: Any, n: int) -> Any:
+    """(k, q, v) of the plant's state before each of ``n`` steps (the caller steps the plant)."""
+    for k in range(n):
+        s = plant.state
+        yield k, s.q, s.v
+
+
+def _loop(scene: Scene, mode: str, warmup: int, steps: int, dt: float, check: bool) -> dict[str, Any]:
+    """Closed loop of ``warmup + steps`` steps; per timed step the wall times [µs] of each part."""
+
+    kin = scene.kin
+    plant, ref = _plant_and_reference(scene, mode, dt, check)
     parts = ["kinematics", "rows", "qp", "qp_build", "qp_solve"] + ([] if mode == "velocity" else ["dynamics"])
     T = {p: np.zeros(steps) for p in ["total", *parts]}
     problems, du, active, resolved = [], 0.0, 0, 0
     inner = scene.velocity if mode == "velocity" else scene.torque.inner
     dyn = scene.torque.dynamics
     pc = time.perf_counter
-    for k in range(warmup + steps):
-        s = plant.state
-        q, v = s.q, s.v
+    for k, q, v in _states(plant, warmup + steps):
         t0 = pc()
         if mode == "velocity":
             kin.update(q)
@@ -218,23 +229,18 @@ def _loop_compiled(scene: Scene, mode: str, warmup: int, steps: int, dt: float, 
     """Closed loop on the compiled path: ``CompiledController.step`` (kinematics, rows, QP, KKT check in
     compiled code) [+ Pinocchio M, n and τ]. The split re-runs the kinematics kernels and the row jets on the
     same state outside the timed step; every answer is checked against quadprog on the step's QPProblem."""
-    from wbcvfi.control.qp import QPSolver
     from wbcvfi.kinematics.compiled import forward_pass, site_jets
-    from wbcvfi.sim import TorquePlant, VelocityPlant
 
-    plant = VelocityPlant(scene.robot, Q_INIT, dt=dt) if mode == "velocity" else TorquePlant(scene.robot, Q_INIT, dt=dt)
+    plant, ref = _plant_and_reference(scene, mode, dt, check)
     ctrl = scene.fast_velocity if mode == "velocity" else scene.fast_torque
     prog, dyn = scene.program, scene.torque.dynamics
     kin_tables, site_tables, _, _, _, scratch, _, _ = prog._compiled or prog._compile()
-    ref = QPSolver(9, backend="quadprog") if check else None
     parts = ["kinematics", "rows", "qp"] + ([] if mode == "velocity" else ["dynamics"])
     T = {p: np.zeros(steps) for p in ["total", "step", "jets", *parts]}
     du, kkt, active = 0.0, 0.0, 0
     fallbacks0 = ctrl.fallback_count
     pc = time.perf_counter
-    for k in range(warmup + steps):
-        s = plant.state
-        q, v = s.q, s.v
+    for k, q, v in _states(plant, warmup + steps):
         t0 = pc()
         if mode == "velocity":
             u = x = ctrl.step(q)

@@ -69,6 +69,15 @@ def _cho_solve(L, n, b, out):  # noqa: ANN001, ANN202 - out = (L Lᵀ)⁻¹ b
 
 
 @numba.njit(**_JIT)
+def _push(active, u, BN, q, p, up, y):  # noqa: ANN001, ANN202 - constraint p joins the active set (slot q)
+    active[q] = p
+    u[q] = up
+    for i in range(y.shape[0]):
+        BN[i, q] = y[i]
+    return q + 1
+
+
+@numba.njit(**_JIT)
 def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN201
     """Solve min ½xᵀHx + gᵀx s.t. Cqᵀx ≥ bq; writes x (n,) and multipliers lam (k,) (Hx + g = Cq lam).
 
@@ -171,11 +180,7 @@ def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN20
                 u[a] -= t * r[a]
             up += t
             if full and t2 <= t1:  # p joins the active set
-                active[q] = p
-                u[q] = up
-                for i in range(n):
-                    BN[i, q] = y[i]
-                q += 1
+                q = _push(active, u, BN, q, p, up, y)
                 break
             # the blocking constraint leaves the active set (shift the later ones down)
             for a in range(blocking, q - 1):
@@ -189,11 +194,7 @@ def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN20
                 sp += Cq[i, p] * x[i]
             if sp >= 0.0:  # satisfied after a partial step (rounding at a tie): keep it active if it carries force
                 if up > 0.0 and q < n:
-                    active[q] = p
-                    u[q] = up
-                    for i in range(n):
-                        BN[i, q] = y[i]
-                    q += 1
+                    q = _push(active, u, BN, q, p, up, y)
                 break
         for c in range(k):
             lam[c] = 0.0
