@@ -161,6 +161,12 @@ def _plant_and_reference(scene: Scene, mode: str, dt: float, check: bool) -> tup
     return plant, (QPSolver(9, backend="quadprog") if check else None)
 
 
+def _torque(dyn: Any, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """τ = n + M a (3.7) with (M, n) from ``dyn``."""
+    M, nle = dyn.mass_and_bias(q, v)
+    return nle + M @ a
+
+
 def _states(plant: Any, n: int) -> Any:
     """(k, q, v) of the plant's state before each of ``n`` steps (the caller steps the plant)."""
     for k in range(n):
@@ -201,8 +207,7 @@ def _loop(scene: Scene, mode: str, warmup: int, steps: int, dt: float, check: bo
             t3 = pc()
             x = inner.solve(prob)
             t4 = pc()
-            M, nle = dyn.mass_and_bias(q, v)
-            u = nle + M @ x
+            u = _torque(dyn, q, v, x)
             t5 = pc()
         if k >= warmup:
             i = k - warmup
@@ -248,8 +253,7 @@ def _loop_compiled(scene: Scene, mode: str, warmup: int, steps: int, dt: float, 
         else:
             x = ctrl.step(q, v)
             t1 = pc()
-            M, nle = dyn.mass_and_bias(q, v)
-            u = nle + M @ x
+            u = _torque(dyn, q, v, x)
             t2 = pc()
         if k >= warmup:
             i = k - warmup
