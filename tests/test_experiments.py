@@ -2,7 +2,8 @@
 
 §4.1: without a VFI the falling ball hits the arm; with the full SOVFI the safe sphere holds and nothing
 collides. §6.1: both QP and CQP bring the cup to the table; only CQP keeps every constraint; QP
-tilts the cup past phi_safe; in torque control the CQP joints stop when the task is done.
+tilts the cup past phi_safe; in torque control the CQP joints stop when the task is done. §6.1.3: with
+the hands' relative pose held (CDTS), both bring the held object down, only CQP keeps its tilt cone.
 """
 
 from __future__ import annotations
@@ -12,6 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import pinocchio as pin
+
+from wbcvfi.robots import load_robot
 from wbcvfi.runner import run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,3 +77,34 @@ def test_cup_torque_joints_stop_with_the_task(cup_torque):
     assert np.all(np.abs(v_cqp) <= 2.0 * g_final + 1e-6), (np.abs(v_cqp).max(), g_final)
     # without them the joints keep moving in the task's null space after the hand has stopped
     assert np.linalg.norm(v_qp) > 3.0 * np.linalg.norm(v_cqp)
+
+
+@pytest.fixture(scope="module")
+def bimanual(tmp_path_factory):
+    return _run("bimanual_cdts", tmp_path_factory)
+
+
+def test_bimanual_cdts_outcomes(bimanual):
+    """§6.1.3: both cases bring the held object to the table with the relative pose held; only CQP keeps
+    the tilt cone of the absolute frame. The relative pose is checked with Pinocchio's placements."""
+    qp, cqp = bimanual["cases"]["qp"], bimanual["cases"]["cqp"]
+    assert qp["task_error_final"] < 5e-3 and cqp["task_error_final"] < 5e-3
+    assert max(cqp["max_violation"].values()) <= TOL and not cqp["collided"]
+    assert qp["max_violation"]["tilt"] > 0.05  # QP tilts the object past phi_safe = 0.3 rad
+    robot = load_robot("talos_bimanual")
+    m, d = robot.model, robot.model.createData()
+    z = np.load(bimanual["_out"] / "timeseries.npz")
+    flip = pin.SE3(pin.exp3(np.array([0.0, 0.0, np.pi])), np.zeros(3))  # the config's right-gripper site
+
+    def relative(q):
+        pin.framesForwardKinematics(m, d, q)
+        left = d.oMf[m.getFrameId("gripper_left_base_link")]
+        right = d.oMf[m.getFrameId("gripper_right_base_link")] * flip
+        return right.inverse() * left
+
+    for case in ("qp", "cqp"):
+        q = z[f"{case}/q"]
+        assert np.linalg.norm(q[-1] - q[0]) > 0.1  # the arms did move
+        drift = pin.log6(relative(q[0]).inverse() * relative(q[-1])).vector
+        assert np.abs(drift).max() < 1e-4, (case, drift)  # the hands kept their relative pose
+        assert bimanual["cases"][case]["cdts_relative_drift"]["translation_m"] < 1e-4

@@ -73,6 +73,38 @@ def test_config_errors_name_file_key_and_choices(tmp_path):
         expand_cases(load_experiment(_write(tmp_path, bad)))
 
 
+def test_cdts_config_errors(tmp_path):
+    from wbcvfi.runner.scene import build_scene
+
+    base = yaml.safe_load((ROOT / "experiments" / "bimanual_cdts.yaml").read_text())
+
+    def scene_of(cfg):
+        path = _write(tmp_path, cfg)
+        return build_scene(next(iter(expand_cases(load_experiment(path), file=str(path)).values())))
+
+    assert scene_of(base).cdts is not None and len(scene_of(base).equalities) == 1
+    bad = json.loads(json.dumps(base))
+    del bad["cdts"]
+    with pytest.raises(ConfigError, match=r"exp\.yaml.*task\.frame: frame 'cdts_absolute' needs a top-level 'cdts"):
+        scene_of(bad)
+    bad = json.loads(json.dumps(base))
+    bad["controller"] = {"type": "torque", "kp": 1.0, "kd": 2.0}
+    with pytest.raises(ConfigError, match="velocity control only"):
+        scene_of(bad)
+    bad = json.loads(json.dumps(base))
+    bad["cdts"]["frames"] = ["gripper_left_base_link", "gripper_right_base_link", "torso_2_link"]
+    with pytest.raises(ConfigError, match="exactly two frames"):
+        scene_of(bad)
+    bad = json.loads(json.dumps(base))
+    bad["cdts"]["frames"][1]["frame"] = "gripper_rigth_base_link"
+    with pytest.raises(ConfigError, match=r"cdts: unknown frame 'gripper_rigth_base_link'.*valid choices"):
+        scene_of(bad)
+    bad = json.loads(json.dumps(base))
+    bad["equalities"]["hold_grasp"]["type"] = "hold"
+    with pytest.raises(ConfigError, match=r"equalities\.hold_grasp\.type: unknown type 'hold'; valid choices: cdts_relative_pose"):
+        load_experiment(_write(tmp_path, bad))
+
+
 def test_unknown_frame_and_obstacle_are_named(tmp_path):
     base = yaml.safe_load((ROOT / "experiments" / "sovfi_dynamic_obstacle.yaml").read_text())
     bad = json.loads(json.dumps(base))

@@ -15,13 +15,18 @@ rotation rows of J_abs.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.quaternion import haminus4, hamiplus4, qlog_unit
-from wbcvfi.kinematics.jacobians import rotation_jacobian, translation_jacobian
+from wbcvfi.errors import ShapeError
+from wbcvfi.kinematics.jacobians import rotation_jacobian, translation_jacobian, twist_jacobian
 
 __all__ = [
+    "CooperativeFrames",
     "relative_pose",
     "relative_pose_jacobian",
     "absolute_pose",
@@ -101,3 +106,28 @@ def absolute_pose_jacobian(x1: np.ndarray, J1: np.ndarray, x2: np.ndarray, J2: n
     J_r = relative_pose_jacobian(x1, J1, x2, J2)
     xh, J_h = _half_pose_jacobian(xr, J_r)
     return dqa.haminus8(xh) @ J2 + dqa.hamiplus8(x2) @ J_h
+
+
+class CooperativeFrames:
+    """The CDTS frames of two sites of a :class:`~wbcvfi.kinematics.Kinematics`, refreshed by :meth:`update`.
+
+    After ``update()`` (call it after ``kin.update(q)``): ``x_abs``, ``J_abs`` (absolute pose and Jacobian),
+    ``x_rel``, ``J_rel`` (relative pose x2* x1 and Jacobian), first order only.
+    """
+
+    def __init__(self, kin: Any, frames: Sequence[Any]) -> None:
+        if len(frames) != 2:
+            raise ShapeError(f"CDTS needs exactly two frames, got {list(frames)}")
+        self.kin = kin
+        self.sites = [kin.site(f) for f in frames]  # unknown frames fail here, naming the valid ones
+        self.names = [str(f) for f in frames]
+
+    def update(self) -> "CooperativeFrames":
+        (x1, x2), (J1, J2) = self.kin.pose_jacobians(self.sites)
+        self.x_rel, self.J_rel = relative_pose(x1, x2), relative_pose_jacobian(x1, J1, x2, J2)
+        self.x_abs, self.J_abs = absolute_pose(x1, x2), absolute_pose_jacobian(x1, J1, x2, J2)
+        return self
+
+    def relative_twist_jacobian(self) -> np.ndarray:
+        """J (6, n) of the relative twist [omega; v] (5.2): J q_dot = 0 holds the relative pose (x_r_dot = 0)."""
+        return twist_jacobian(self.x_rel, self.J_rel)

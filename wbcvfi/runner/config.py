@@ -83,7 +83,8 @@ CONSTRAINT = Variant({
         "line": Field((dict, str), doc="{frame, axis} (a robot line), {point, direction} or an obstacle name"),
         "d_safe": Field(NONNEG), "side": SIDE}),
     "tilt_cone": _constraint({
-        "frame": Field(str), "axis": Field(str, "z", choices=("x", "y", "z")),
+        "frame": Field(str, doc="frame name, or cdts_absolute (the CDTS absolute frame)"),
+        "axis": Field(str, "z", choices=("x", "y", "z")),
         "reference": Field(Vector(3), [0.0, 0.0, 1.0]), "phi_safe": Field(POS, doc="maximum tilt [rad]")}),
     "joint_limit_cones": _constraint({"joints": Field(ListOf(str), None, doc="default: every revolute joint")}),
     "coal": _distance({
@@ -112,10 +113,11 @@ OBSTACLE = Record({
     "normal": Field(Vector(3), [0.0, 0.0, 1.0], doc="normal of a plane obstacle"),
 })
 
+TASK_FRAME = Field(str, doc="frame name, or cdts_absolute (the CDTS absolute frame)")
 TASK = Variant({
-    "position": Record({"frame": Field(str), "offset": Field(Vector(3), None), "target": Field(Vector(3))}),
+    "position": Record({"frame": TASK_FRAME, "offset": Field(Vector(3), None), "target": Field(Vector(3))}),
     "point_plane": Record({
-        "frame": Field(str), "offset": Field(Vector(3), None),
+        "frame": TASK_FRAME, "offset": Field(Vector(3), None),
         "plane": Field((dict, str), doc="{point, normal} or an obstacle name"), "distance": Field(REAL, 0.0)}),
 })
 
@@ -145,6 +147,15 @@ CONTROLLER = Variant({
         "fallback": Field(bool, True, doc="let the other QP backend answer when the first fails (counted)")}),
 }, key="type")
 
+CDTS = Record({
+    "frames": Field(ListOf((str, dict), min_items=2),
+                    doc="[F1, F2]: frame names or {frame, offset, rotation: {axis, angle}}; x_rel = x2* x1"),
+})
+
+EQUALITY = Variant({
+    "cdts_relative_pose": Record({}),
+})
+
 CASE = Record({
     "label": Field(str, None),
     "constraints": Field((str, list), "all", doc="all, none, or a list of constraint names to enforce"),
@@ -162,6 +173,8 @@ EXPERIMENT_SCHEMA = Record({
     "task": Field(TASK),
     "obstacles": Field(MapOf(OBSTACLE), None),
     "constraints": Field(MapOf(CONSTRAINT), None),
+    "cdts": Field(CDTS, None, doc="cooperative dual task space of two frames (§4.5.1)"),
+    "equalities": Field(MapOf(EQUALITY), None, doc="equality rows held in every case (e.g. cdts_relative_pose)"),
     "collision": Field(Record({"self": Field(bool, True), "environment": Field(bool, True)}), None),
     "cases": Field(MapOf(CASE, min_items=1)),
     "figures": Field(Record({"joints": Field(ListOf(str), None)}, open=True), None),

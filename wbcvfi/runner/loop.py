@@ -23,6 +23,7 @@ from wbcvfi.control.controllers import (
     VelocityController,
 )
 from wbcvfi.control.slack import SafetyRelaxationWarning
+from wbcvfi.runner.cdts import relative_pose_drift
 from wbcvfi.runner.scene import Scene, build_scene
 from wbcvfi.sim import Recorder, TorquePlant, VelocityPlant
 from wbcvfi.vfi.joint_limits import acceleration_bounds
@@ -134,11 +135,12 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                         chk = c.lemma(terms, s.v, defaults)
                         lemma.update({nm: bool(ok) for nm, ok in zip(chk.names, chk.ok)})
             lo, hi = _box(cfg["controller"], robot, s, task, mode)
+            eqs = [make(kin) for make in scene.equalities]
             if mode == "velocity":
-                u = ctrl.step(task, rows=rows, lower=lo, upper=hi)
+                u = ctrl.step(task, rows=rows, equalities=eqs, lower=lo, upper=hi)
                 res = ctrl.last_result
             else:
-                u = ctrl.step(task, s.q, s.v, rows=rows, lower=lo, upper=hi)
+                u = ctrl.step(task, s.q, s.v, rows=rows, equalities=eqs, lower=lo, upper=hi)
                 res = ctrl.inner.last_result
             for nm in (res.relaxed if res is not None else {}):
                 relaxed[nm] = relaxed.get(nm, 0) + 1
@@ -159,6 +161,10 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             acc = ctrl.last_acceleration if mode == "torque" else (u - s.v) / dt
             obs = {f"obstacles/{n}": o.position(t)[0] for n, (o, spec) in scene.obstacles.items()
                    if spec.get("shape") and hasattr(o, "position")}
+            if scene.cdts is not None:  # drift of the CDTS relative pose from its initial value
+                x_rel = scene.cdts.update().x_rel
+                x_rel0 = x_rel.copy() if k == 0 else x_rel0
+                obs["cdts_drift_m"], obs["cdts_drift_rad"] = relative_pose_drift(x_rel, x_rel0)
             rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=task.e, collided=float(bool(hits)), **rowvals, **obs)
             if on_step is not None:
                 on_step(t, s.q, scene)
@@ -169,6 +175,9 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     names = list(units)
     metrics = _metrics(sig, names, step_us, dt)
     metrics["relaxed_steps"] = relaxed
+    if scene.cdts is not None:
+        metrics["cdts_relative_drift"] = {"translation_m": float(sig["cdts_drift_m"].max()),
+                                          "rotation_rad": float(sig["cdts_drift_rad"].max())}
     metrics["lemma_4_1_ok"] = lemma
     qp = ctrl.solver if mode == "velocity" else ctrl.inner.solver
     metrics["qp"] = {"backend": qp.backend, "fallback": qp.fallback, "fallback_steps": qp.fallback_count}

@@ -110,6 +110,12 @@ def _summary(metrics: dict[str, Any]) -> str:
     for name, m in cases.items():
         lines.append(f"| {name} | {m['collided']} | {m['task_error_final']:.4g} | {m['control_effort']:.4g} | "
                      f"{m['step_time_us']['median']:.0f} |")
+    if any("cdts_relative_drift" in m for m in cases.values()):
+        lines += ["", "Largest drift of the CDTS relative pose from its initial value (held by the equality):", "",
+                  "| case | translation (m) | rotation (rad) |", "|---|---|---|"]
+        for name, m in cases.items():
+            d = m.get("cdts_relative_drift") or {}
+            lines.append(f"| {name} | {d.get('translation_m', float('nan')):.3g} | {d.get('rotation_rad', float('nan')):.3g} |")
     rows = list(metrics.get("rows", {}))
     if rows:
         lines += ["", "Maximum violation per row (m or rad; 0 = never past its bound):", "",

@@ -17,6 +17,7 @@ from wbcvfi.control.tasks import TaskTerms, distance_task, position_task
 from wbcvfi.errors import ConfigError, UnknownNameError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import Robot, load_robot
+from wbcvfi.runner import cdts
 from wbcvfi.vfi import (
     DistancePair,
     DistanceTerms,
@@ -117,6 +118,8 @@ class Scene:
     task: Callable[[Kinematics, float, bool], TaskTerms]
     constraints: list[Constraint] = field(default_factory=list)
     shapes: list[Any] = field(default_factory=list)  # coal shapes of the obstacles that have a ``shape``
+    cdts: Any = None  # CooperativeFrames of the config's ``cdts`` entry, if any
+    equalities: list[Callable[[Kinematics], Any]] = field(default_factory=list)  # kin -> Equality, per step
 
 
 def environment_shapes(obstacles: dict[str, tuple[Obstacle, dict[str, Any]]]) -> list[Any]:
@@ -210,13 +213,17 @@ def _distance_constraint(name: str, c: dict[str, Any], kin: Kinematics, other: A
     return Constraint(name, c["type"], c, evaluate, monitor, sd, c["side"])
 
 
-def _tilt_constraint(name: str, c: dict[str, Any], kin: Kinematics) -> Constraint:
-    kin.site(c["frame"])
+def _tilt_constraint(name: str, c: dict[str, Any], kin: Kinematics, coop: Any) -> Constraint:
     phi_safe = float(c["phi_safe"])
+    if c["frame"] == cdts.ABSOLUTE:  # the CDTS absolute frame (§6.1.3)
+        def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
+            return cdts.absolute_tilt_terms(coop, c["axis"], c["reference"], phi_safe, second_order, name)
+    else:
+        kin.site(c["frame"])
 
-    def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
-        return tilt_cone(kin, c["frame"], phi_safe=phi_safe, axis=c["axis"], reference=c["reference"],
-                         second_order=second_order, name=name)
+        def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
+            return tilt_cone(kin, c["frame"], phi_safe=phi_safe, axis=c["axis"], reference=c["reference"],
+                             second_order=second_order, name=name)
 
     def monitor(terms: DistanceTerms, q: np.ndarray) -> Monitor:
         f = (2.0 - 2.0 * np.cos(phi_safe)) - terms.d  # f = 2 - 2 cos(phi) (4.29)
@@ -267,7 +274,8 @@ def _coal_constraint(name: str, c: dict[str, Any], robot: Robot, shapes: list[An
     return Constraint(name, "coal", c, evaluate, monitor, d_safe, c["side"])
 
 
-def _constraint(name: str, c: dict[str, Any], kin: Kinematics, obstacles: dict, robot: Robot, shapes: list[Any]) -> Constraint:
+def _constraint(name: str, c: dict[str, Any], kin: Kinematics, obstacles: dict, robot: Robot, shapes: list[Any],
+                coop: Any = None) -> Constraint:
     where = f"constraints.{name}"
     kind = c["type"]
     if kind == "coal":
@@ -279,11 +287,19 @@ def _constraint(name: str, c: dict[str, Any], kin: Kinematics, obstacles: dict, 
     if kind == "point_line":
         return _distance_constraint(name, c, kin, _other(c["line"], "line", obstacles, where), True)
     if kind == "tilt_cone":
-        return _tilt_constraint(name, c, kin)
+        return _tilt_constraint(name, c, kin, coop)
     return _joint_constraint(name, c, kin)
 
 
-def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict) -> Callable[[Kinematics, float, bool], TaskTerms]:
+def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = None) -> Callable[[Kinematics, float, bool], TaskTerms]:
+    if spec["frame"] == cdts.ABSOLUTE:  # the CDTS absolute frame (§6.1.3)
+        if spec["type"] == "position":
+            target = np.asarray(spec["target"], dtype=float)
+            return lambda kin, t, so: cdts.absolute_position_task(coop, spec["offset"], target, so)
+        plane = _other(spec["plane"], "plane", obstacles, "task.plane")
+        dist = float(spec["distance"])
+        return lambda kin, t, so: distance_task(cdts.absolute_plane_terms(coop, spec["offset"], plane, t, so, "task"),
+                                                dist, name="task")
     kin.site(spec["frame"])
     if spec["type"] == "position":
         site = kin.site(spec["frame"], spec["offset"])
@@ -313,8 +329,15 @@ def build_scene(cfg: dict[str, Any]) -> Scene:
     q0 = at("initial", lambda: _initial_q(robot, cfg.get("initial"), "initial"))
     obstacles = {n: (at(f"obstacles.{n}", lambda n=n, o=o: _obstacle(n, o)), o)
                  for n, o in (cfg.get("obstacles") or {}).items()}
-    task = at("task", lambda: _task(cfg["task"], kin, obstacles))
+    coop = at("cdts", lambda: cdts.cooperative_frames(cfg.get("cdts"), kin))
+    at("cdts", lambda: cdts.check_config(cfg, coop))
+    task = at("task", lambda: _task(cfg["task"], kin, obstacles, coop))
     shapes = environment_shapes(obstacles)
-    cons = [at(f"constraints.{n}", lambda n=n, c=c: _constraint(n, c, kin, obstacles, robot, shapes))
+    cons = [at(f"constraints.{n}", lambda n=n, c=c: _constraint(n, c, kin, obstacles, robot, shapes, coop))
             for n, c in (cfg.get("constraints") or {}).items()]
-    return Scene(robot, kin, q0, obstacles, task, cons, shapes)
+    eqs = []
+    for n in (cfg.get("equalities") or {}):
+        if coop is None:
+            raise ConfigError(f"{file}: equalities.{n}: a cdts_relative_pose equality needs a top-level 'cdts' entry")
+        eqs.append(lambda kin, n=n: cdts.relative_pose_equality(coop, n))
+    return Scene(robot, kin, q0, obstacles, task, cons, shapes, coop, eqs)
