@@ -84,17 +84,12 @@ def bimanual(tmp_path_factory):
     return _run("bimanual_cdts", tmp_path_factory)
 
 
-def test_bimanual_cdts_outcomes(bimanual):
-    """§6.1.3: both cases bring the held object to the table with the relative pose held; only CQP keeps
-    the tilt cone of the absolute frame. The relative pose is checked with Pinocchio's placements."""
-    qp, cqp = bimanual["cases"]["qp"], bimanual["cases"]["cqp"]
-    assert qp["task_error_final"] < 5e-3 and cqp["task_error_final"] < 5e-3
-    assert max(cqp["max_violation"].values()) <= TOL and not cqp["collided"]
-    assert qp["max_violation"]["tilt"] > 0.05  # QP tilts the object past phi_safe = 0.3 rad
-    robot = load_robot("talos_bimanual")
+def _relative_pose_drift(robot_name: str, q_start: np.ndarray, q_end: np.ndarray) -> np.ndarray:
+    """log6 of the change of the hands' relative pose between two configurations, from Pinocchio's placements
+    (the right-gripper site of the configs is turned by pi about its z axis)."""
+    robot = load_robot(robot_name)
     m, d = robot.model, robot.model.createData()
-    z = np.load(bimanual["_out"] / "timeseries.npz")
-    flip = pin.SE3(pin.exp3(np.array([0.0, 0.0, np.pi])), np.zeros(3))  # the config's right-gripper site
+    flip = pin.SE3(pin.exp3(np.array([0.0, 0.0, np.pi])), np.zeros(3))
 
     def relative(q):
         pin.framesForwardKinematics(m, d, q)
@@ -102,9 +97,46 @@ def test_bimanual_cdts_outcomes(bimanual):
         right = d.oMf[m.getFrameId("gripper_right_base_link")] * flip
         return right.inverse() * left
 
+    return pin.log6(relative(q_start).inverse() * relative(q_end)).vector
+
+
+def test_bimanual_cdts_outcomes(bimanual):
+    """§6.1.3: both cases bring the held object to the table with the relative pose held; only CQP keeps
+    the tilt cone of the absolute frame. The relative pose is checked with Pinocchio's placements."""
+    qp, cqp = bimanual["cases"]["qp"], bimanual["cases"]["cqp"]
+    assert qp["task_error_final"] < 5e-3 and cqp["task_error_final"] < 5e-3
+    assert max(cqp["max_violation"].values()) <= TOL and not cqp["collided"]
+    assert qp["max_violation"]["tilt"] > 0.05  # QP tilts the object past phi_safe = 0.3 rad
+    z = np.load(bimanual["_out"] / "timeseries.npz")
     for case in ("qp", "cqp"):
         q = z[f"{case}/q"]
         assert np.linalg.norm(q[-1] - q[0]) > 0.1  # the arms did move
-        drift = pin.log6(relative(q[0]).inverse() * relative(q[-1])).vector
+        drift = _relative_pose_drift("talos_bimanual", q[0], q[-1])
         assert np.abs(drift).max() < 1e-4, (case, drift)  # the hands kept their relative pose
         assert bimanual["cases"][case]["cdts_relative_drift"]["translation_m"] < 1e-4
+        assert bimanual["cases"][case]["equality_residual"]["hold_grasp"] < 1e-8
+
+
+@pytest.fixture(scope="module")
+def mobile(tmp_path_factory):
+    return _run("mobile_bimanual", tmp_path_factory)
+
+
+def test_mobile_bimanual_outcomes(mobile):
+    """§6.1.3, nonholonomic base: both cases bring the absolute frame to the target zone by driving and turning
+    the base without lateral slip (checked from the recorded base trajectory) and with the ball held; only CQP
+    keeps every row."""
+    qp, cqp = mobile["cases"]["qp"], mobile["cases"]["cqp"]
+    assert qp["task_error_final"] < 5e-3 and cqp["task_error_final"] < 5e-3
+    assert max(cqp["max_violation"].values()) <= TOL and not cqp["collided"]
+    assert qp["max_violation"]["tilt"] > 0.05
+    z = np.load(mobile["_out"] / "timeseries.npz")
+    for case in ("qp", "cqp"):
+        q, t = z[f"{case}/q"], z[f"{case}/t"]
+        base_rate = np.diff(q[:, :3], axis=0) / np.diff(t)[:, None]  # the plant integrates q_dot: exact rates
+        yaw = q[:-1, 2]
+        lateral = -np.sin(yaw) * base_rate[:, 0] + np.cos(yaw) * base_rate[:, 1]
+        forward = np.cos(yaw) * base_rate[:, 0] + np.sin(yaw) * base_rate[:, 1]
+        assert np.abs(lateral).max() < 1e-8 and np.abs(forward).max() > 0.2  # drives, never slips sideways
+        assert q[-1, 0] > 1.0 and abs(q[-1, 2]) > 0.2  # went forward and turned
+        assert np.abs(_relative_pose_drift("mobile_diffdrive_talos_bimanual", q[0], q[-1])).max() < 5e-4

@@ -19,6 +19,7 @@ EXPECTED_SIZES = {  # name: (nq, nv, constraint rows)
     "talos": (35, 34, 0),
     "mobile_holonomic_ur5": (9, 9, 0),
     "mobile_diffdrive_ur5": (9, 9, 1),
+    "mobile_diffdrive_talos_bimanual": (19, 19, 1),
     "chain": (50, 50, 0),
 }
 SRDF = {
@@ -28,6 +29,7 @@ SRDF = {
     "talos_upper_body": "talos_data/srdf/talos.srdf",
     "talos_bimanual": "talos_data/srdf/talos.srdf",
     "talos": "talos_data/srdf/talos.srdf",
+    "mobile_diffdrive_talos_bimanual": "talos_data/srdf/talos.srdf",
 }
 TALOS_ARM = {side: [f"arm_{side}_{i}_joint" for i in range(1, 8)] for side in ("left", "right")}
 
@@ -148,7 +150,7 @@ def test_panda_fingers_locked_and_geometry_reduced(robots):
 
 
 def test_mobile_base_structure(robots):
-    for name in ("mobile_holonomic_ur5", "mobile_diffdrive_ur5"):
+    for name in ("mobile_holonomic_ur5", "mobile_diffdrive_ur5", "mobile_diffdrive_talos_bimanual"):
         robot = robots[name]
         assert robot.joint_names[:3] == ["base_x_joint", "base_y_joint", "base_yaw_joint"]
         kinds = [robot.model.joints[i].shortname() for i in (1, 2, 3)]
@@ -158,6 +160,23 @@ def test_mobile_base_structure(robots):
         assert any(type(g.geometry).__name__ == "Box" and g.name.startswith("mobile_base")
                    for g in robot.collision_model.geometryObjects)
     assert robots["mobile_holonomic_ur5"].constraint_matrix(np.zeros(9)).shape == (0, 9)
+
+
+def test_mobile_talos_stands_on_the_chassis(robots):
+    robot = robots["mobile_diffdrive_talos_bimanual"]
+    m, d = robot.model, robot.model.createData()
+    assert robot.joint_names[3:] == robot.joint_names[3:5] + TALOS_ARM["left"] + TALOS_ARM["right"]
+    pin.framesForwardKinematics(m, d, robot.q0)
+    top = 0.25 + 0.15  # chassis centre height + half its height (m)
+    for side in ("left", "right"):  # the soles (ankle frames 0.107 m above them) on the chassis top
+        ankle = d.oMf[m.getFrameId(f"leg_{side}_6_link")].translation
+        assert ankle[2] == pytest.approx(top + 0.107, abs=2e-3)
+        assert abs(ankle[0]) < 0.35 and abs(ankle[1]) < 0.25  # inside the 0.7 x 0.5 m footprint
+    links = _pair_links(robot)
+    assert frozenset(("mobile_base_link", "arm_left_7_link")) in links  # the hands can hit the base
+    assert not any("mobile_base_link" in p and any(n.startswith("leg_") for n in p) for p in links)
+    gd = pin.GeometryData(robot.collision_model)
+    assert not pin.computeCollisions(m, d, robot.collision_model, gd, robot.q0, True)
 
 
 def test_diffdrive_rolling_constraint():

@@ -45,6 +45,8 @@ _BUILDERS: dict[str, tuple[Callable[..., Robot], CatalogueEntry]] = {
                              CatalogueEntry("UR5 on a holonomic base (x, y, yaw)", 9, 9)),
     "mobile_diffdrive_ur5": (mobile.mobile_diffdrive_ur5,
                              CatalogueEntry("UR5 on a differential-drive base (rolling constraint)", 9, 9, 1)),
+    "mobile_diffdrive_talos_bimanual": (mobile.mobile_diffdrive_talos_bimanual,
+                                        CatalogueEntry("Talos torso + both arms on a differential-drive base", 19, 19, 1)),
     "chain": (chain.build_chain, CatalogueEntry("N-DOF serial chain built in code (option n, default 50)", 50, 50)),
 }
 

@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from wbcvfi.errors import check_shape
 from wbcvfi.robots.build import JointLimits, ModelBuilder
-from wbcvfi.robots.erd import UR5_KEY_FRAMES, UR5_Q0, UR5_SRDF, UR5_URDF, ur5_parts
+from wbcvfi.robots.erd import TALOS_SRDF, UR5_KEY_FRAMES, UR5_Q0, UR5_SRDF, UR5_URDF, ur5_parts
 from wbcvfi.robots.robot import Robot
 from wbcvfi.robots.sources import erd_file, setup_collision_pairs
 
@@ -62,8 +62,8 @@ class RollingConstraint:
         return a_dot
 
 
-def _base_builder() -> tuple[ModelBuilder, int]:
-    """The planar base alone; returns the builder and the index of the UR5 mounting frame."""
+def _base_builder(mount_at: np.ndarray = MOUNT) -> tuple[ModelBuilder, int]:
+    """The planar base alone; returns the builder and the index of the mounting frame (at ``mount_at``, m)."""
     b = ModelBuilder("mobile_base")
     jx = b.add_joint("base_x_joint", pin.JointModelPX(), pin.SE3.Identity(), TRANSLATION_LIMITS)
     jy = b.add_joint("base_y_joint", pin.JointModelPY(), pin.SE3.Identity(), TRANSLATION_LIMITS, parent=jx)
@@ -71,28 +71,41 @@ def _base_builder() -> tuple[ModelBuilder, int]:
     center = pin.SE3(np.eye(3), np.array([0.0, 0.0, BASE_CENTER_HEIGHT]))
     chassis = b.add_body("mobile_base_link", jyaw, pin.Inertia.FromBox(BASE_MASS, *BASE_SIZE), center)
     b.add_geometry("mobile_base_link_box", chassis, coal.Box(*BASE_SIZE), pin.SE3.Identity(), BASE_COLOR)
-    mount = b.add_frame("ur5_mount", jyaw, pin.SE3(np.eye(3), MOUNT))
+    mount = b.add_frame("ur5_mount" if mount_at is MOUNT else "top_mount", jyaw, pin.SE3(np.eye(3), np.asarray(mount_at)))
     return b, mount
 
 
-def _mobile_ur5(name: str, description: str, nonholonomic: bool) -> Robot:
-    base, mount = _base_builder()
-    arm, arm_collision, arm_visual = ur5_parts()
+def _mobile(name: str, description: str, nonholonomic: bool, top: Robot | tuple, mount_at: np.ndarray,
+            extra_disabled: list[tuple[str, str]], key_frames: dict[str, str], q0: np.ndarray,
+            references: dict[str, np.ndarray] | None = None, source: str = "") -> Robot:
+    """A robot (``top``: a Robot, or (model, collision, visual)) bolted on the planar base at ``mount_at``
+    (chassis frame, m); with ``nonholonomic`` the rolling constraint (5.48) is attached."""
+    base, mount = _base_builder(mount_at)
+    parts = (top.model, top.collision_model, top.visual_model) if isinstance(top, Robot) else top
+    arm, arm_collision, arm_visual = parts
     model, collision = pin.appendModel(base.model, arm, base.collision, arm_collision, mount, pin.SE3.Identity())
     _, visual = pin.appendModel(base.model, arm, base.visual, arm_visual, mount, pin.SE3.Identity())
     model.name = name
-    setup_collision_pairs(model, collision, erd_file(UR5_SRDF),
-                          extra_disabled=[("mobile_base_link", "base_link"), ("mobile_base_link", "shoulder_link")])
+    srdf = erd_file(TALOS_SRDF) if isinstance(top, Robot) else erd_file(UR5_SRDF)
+    setup_collision_pairs(model, collision, srdf, extra_disabled=extra_disabled)
     constraint = None
     if nonholonomic:
         x, y, yaw = (model.joints[model.getJointId(n)] for n in ("base_x_joint", "base_y_joint", "base_yaw_joint"))
         constraint = RollingConstraint(x.idx_v, y.idx_v, yaw.idx_v, yaw.idx_q, model.nv)
-    key_frames = {**UR5_KEY_FRAMES, "base": "mobile_base_link", "arm_base": UR5_KEY_FRAMES["base"], "mount": "ur5_mount"}
     return Robot(
         name=name, model=model, collision_model=collision, visual_model=visual,
-        q0=np.concatenate([np.zeros(3), UR5_Q0]), description=description, key_frames=key_frames,
-        constraint=constraint, source=f"built in code + {erd_file(UR5_URDF)}",
+        q0=np.concatenate([np.zeros(3), q0]), description=description, key_frames=key_frames,
+        constraint=constraint, source=source,
+        **({"reference_configurations": {k: np.concatenate([np.zeros(3), q]) for k, q in references.items()}}
+           if references else {}),
     )
+
+
+def _mobile_ur5(name: str, description: str, nonholonomic: bool) -> Robot:
+    key_frames = {**UR5_KEY_FRAMES, "base": "mobile_base_link", "arm_base": UR5_KEY_FRAMES["base"], "mount": "ur5_mount"}
+    return _mobile(name, description, nonholonomic, ur5_parts(), MOUNT,
+                   [("mobile_base_link", "base_link"), ("mobile_base_link", "shoulder_link")], key_frames, UR5_Q0,
+                   source=f"built in code + {erd_file(UR5_URDF)}")
 
 
 def mobile_holonomic_ur5() -> Robot:
@@ -104,3 +117,20 @@ def mobile_diffdrive_ur5() -> Robot:
     """UR5 on a differential-drive base: nq = nv = 9 with one rolling constraint (8 DOF)."""
     return _mobile_ur5("mobile_diffdrive_ur5",
                        "UR5 on a differential-drive base (x, y, yaw + no-slip constraint), 9 coords, 8 DOF", True)
+
+
+TALOS_MOUNT = np.array([-0.05, 0.0, BASE_CENTER_HEIGHT + 0.5 * BASE_SIZE[2]])  # soles on the chassis top (m)
+
+
+def mobile_diffdrive_talos_bimanual() -> Robot:
+    """Talos torso + both arms (legs locked, standing on the chassis) on a differential-drive base:
+    nq = nv = 3 + 16 = 19 with one rolling constraint (18 DOF); the mobile bimanual setup of §6.1.3."""
+    from wbcvfi.robots.erd import TALOS_KEY_FRAMES, TALOS_URDF, talos_bimanual
+
+    top = talos_bimanual()
+    feet = [f.name for f in top.model.frames if f.name.startswith(("leg_", "base_link"))]
+    key_frames = {**TALOS_KEY_FRAMES, "base": "mobile_base_link", "mount": "top_mount"}
+    return _mobile("mobile_diffdrive_talos_bimanual",
+                   "Talos torso + both arms on a differential-drive base (x, y, yaw + no-slip), 19 coords, 18 DOF",
+                   True, top, TALOS_MOUNT, [("mobile_base_link", f) for f in feet], key_frames, top.q0,
+                   references=top.reference_configurations, source=f"built in code + {erd_file(TALOS_URDF)}")

@@ -154,6 +154,7 @@ CDTS = Record({
 
 EQUALITY = Variant({
     "cdts_relative_pose": Record({}),
+    "rolling": Record({}),  # the robot's nonholonomic constraint A(q) q_dot = 0 (differential drive, (5.48))
 })
 
 CASE = Record({

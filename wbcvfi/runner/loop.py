@@ -142,6 +142,8 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             else:
                 u = ctrl.step(task, s.q, s.v, rows=rows, equalities=eqs, lower=lo, upper=hi)
                 res = ctrl.inner.last_result
+            command = u if mode == "velocity" else ctrl.last_acceleration  # the QP variable of the equalities
+            eq_res = {f"eq:{e.name}": float(np.abs(e.A @ command - e.b).max()) for e in eqs}
             for nm in (res.relaxed if res is not None else {}):
                 relaxed[nm] = relaxed.get(nm, 0) + 1
             step_us[k] = (time.perf_counter() - tic) * 1e6
@@ -165,7 +167,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                 x_rel = scene.cdts.update().x_rel
                 x_rel0 = x_rel.copy() if k == 0 else x_rel0
                 obs["cdts_drift_m"], obs["cdts_drift_rad"] = relative_pose_drift(x_rel, x_rel0)
-            rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=task.e, collided=float(bool(hits)), **rowvals, **obs)
+            rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=task.e, collided=float(bool(hits)), **rowvals, **obs, **eq_res)
             if on_step is not None:
                 on_step(t, s.q, scene)
             plant.step(u)
@@ -175,6 +177,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     names = list(units)
     metrics = _metrics(sig, names, step_us, dt)
     metrics["relaxed_steps"] = relaxed
+    metrics["equality_residual"] = {k[3:]: float(sig[k].max()) for k in sig if k.startswith("eq:")}
     if scene.cdts is not None:
         metrics["cdts_relative_drift"] = {"translation_m": float(sig["cdts_drift_m"].max()),
                                           "rotation_rad": float(sig["cdts_drift_rad"].max())}

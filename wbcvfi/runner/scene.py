@@ -13,6 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from wbcvfi.control.controllers import Equality
 from wbcvfi.control.tasks import TaskTerms, distance_task, position_task
 from wbcvfi.errors import ConfigError, UnknownNameError
 from wbcvfi.kinematics import Kinematics
@@ -335,9 +336,19 @@ def build_scene(cfg: dict[str, Any]) -> Scene:
     shapes = environment_shapes(obstacles)
     cons = [at(f"constraints.{n}", lambda n=n, c=c: _constraint(n, c, kin, obstacles, robot, shapes, coop))
             for n, c in (cfg.get("constraints") or {}).items()]
-    eqs = []
-    for n in (cfg.get("equalities") or {}):
-        if coop is None:
-            raise ConfigError(f"{file}: equalities.{n}: a cdts_relative_pose equality needs a top-level 'cdts' entry")
-        eqs.append(lambda kin, n=n: cdts.relative_pose_equality(coop, n))
+    eqs = [at(f"equalities.{n}", lambda n=n, e=e: _equality(n, e, robot, coop))
+           for n, e in (cfg.get("equalities") or {}).items()]
     return Scene(robot, kin, q0, obstacles, task, cons, shapes, coop, eqs)
+
+
+def _equality(name: str, spec: dict[str, Any], robot: Robot, coop: Any) -> Callable[[Kinematics], Equality]:
+    """kin -> the equality rows of one step: the CDTS relative pose held, or the robot's rolling constraint."""
+    if spec["type"] == "cdts_relative_pose":
+        if coop is None:
+            raise ConfigError(f"equalities.{name}: a cdts_relative_pose equality needs a top-level 'cdts' entry")
+        return lambda kin: cdts.relative_pose_equality(coop, name)
+    if robot.constraint is None:
+        raise ConfigError(f"equalities.{name}: robot {robot.name!r} has no rolling constraint "
+                          "(robots with one: mobile_diffdrive_ur5, mobile_diffdrive_talos_bimanual)")
+    A = robot.constraint.matrix
+    return lambda kin: Equality(A(kin.q), np.zeros(A(kin.q).shape[0]), name)
