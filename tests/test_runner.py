@@ -105,6 +105,44 @@ def test_cdts_config_errors(tmp_path):
         load_experiment(_write(tmp_path, bad))
 
 
+def test_phase_config_errors(tmp_path):
+    from wbcvfi.runner.loop import run_case
+    from wbcvfi.runner.scene import build_scene
+
+    base = yaml.safe_load((ROOT / "experiments" / "multicontact_table.yaml").read_text())
+
+    def cases_of(cfg):
+        path = _write(tmp_path, cfg)
+        return expand_cases(load_experiment(path), file=str(path))
+
+    assert [c["phase_order"] for c in cases_of(base).values()][2] == ["contact", "maximize_area", "try_task"]
+    bad = json.loads(json.dumps(base))
+    bad["cases"]["task_only"]["phases"] = ["try_taks"]
+    with pytest.raises(ConfigError, match=r"cases\.task_only\.phases: unknown phase.*try_taks.*valid choices: contact"):
+        cases_of(bad)
+    bad = json.loads(json.dumps(base))
+    bad["task"] = {"type": "support_area"}
+    with pytest.raises(ConfigError, match="either a task or phases"):
+        cases_of(bad)
+    bad = json.loads(json.dumps(base))
+    del bad["support"]
+    with pytest.raises(ConfigError, match="support_area task needs a top-level 'support"):
+        build_scene(next(iter(cases_of(bad).values())))
+    bad = json.loads(json.dumps(base))
+    bad["phases"]["try_task_alone"]["equalities"] = ["left_foot", "left_hand"]
+    with pytest.raises(ConfigError, match=r"phases\.try_task_alone\.equalities: unknown name.*left_hand.*valid choices"):
+        run_case(next(iter(cases_of(bad).values())), progress=None)
+    bad = json.loads(json.dumps(base))
+    bad["phases"]["try_task"]["contacts"] = ["right_hand"]
+    bad["cases"] = {"c": {"phases": ["try_task"]}}
+    with pytest.raises(ConfigError, match=r"unknown support contact.*right_hand.*valid choices: left_hand"):
+        run_case(next(iter(cases_of(bad).values())), progress=None)
+    bad = json.loads(json.dumps(base))
+    bad["equalities"]["left_foot"]["frame"] = "left_sol_link"
+    with pytest.raises(ConfigError, match=r"equalities\.left_foot.*unknown frame 'left_sol_link'"):
+        build_scene(next(iter(cases_of(bad).values())))
+
+
 def test_unknown_frame_and_obstacle_are_named(tmp_path):
     base = yaml.safe_load((ROOT / "experiments" / "sovfi_dynamic_obstacle.yaml").read_text())
     bad = json.loads(json.dumps(base))

@@ -140,8 +140,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                              figures=not args.no_figures, replay=not args.no_replay)
     out = args.out or f"runs/{metrics['experiment']}"
     for name, m in metrics["cases"].items():
-        worst = max(m["max_violation"].items(), key=lambda kv: kv[1], default=("-", 0.0))
-        print(f"{name:>20}: collided={m['collided']!s:5}  task error={m['task_error_final']:.3g}  "
+        viol = m.get("max_violation_enforced", m["max_violation"])  # phases: rows count while enforced
+        worst = max(viol.items(), key=lambda kv: kv[1], default=("-", 0.0))
+        done = f"  task done={m['task_done']!s:5}" if "task_done" in m else ""
+        print(f"{name:>20}: collided={m['collided']!s:5}{done}  task error={m['task_error_final']:.3g}  "
               f"effort={m['control_effort']:.4g}  worst violation={worst[1]:.3g} ({worst[0]})  "
               f"step={m['step_time_us']['median']:.0f} us")
         if m.get("relaxed_steps"):

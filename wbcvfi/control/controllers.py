@@ -140,12 +140,14 @@ class _QPController:
 
 
 class VelocityController(_QPController):
-    """Velocity QP (3.1); the command is q̇ (n,) [rad/s, m/s]. ``eta`` [1/s] is the convergence rate η."""
+    """Velocity QP (3.1); the command is q̇ (n,) [rad/s, m/s]. ``eta`` [1/s] is the convergence rate η:
+    ė = −η e; a negative η makes the error grow exponentially, which §6.2.2 uses to maximise a quantity
+    (the support-polygon area, its growth then limited by the constraints)."""
 
     def __init__(self, n: int, *, eta: float, damping: float = 0.01, **options: Any) -> None:
         super().__init__(n, damping=damping, **options)
-        if eta <= 0:
-            raise ShapeError(f"eta must be > 0, got {eta}")
+        if not (math.isfinite(eta) and eta != 0):
+            raise ShapeError(f"eta must be a finite non-zero rate [1/s] (> 0 converges, < 0 maximises), got {eta}")
         self.eta = float(eta)
 
     def build(self, task: TaskTerms, *, rows: Sequence[Any] = (), equalities: Sequence[Equality] = (),

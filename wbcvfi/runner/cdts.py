@@ -67,7 +67,8 @@ def cooperative_frames(spec: dict[str, Any] | None, kin: Kinematics) -> Cooperat
 
 def check_config(cfg: dict[str, Any], coop: CooperativeFrames | None) -> None:
     """Where the config names ``cdts_absolute``: a ``cdts`` entry must exist and control be velocity-level."""
-    users = ["task.frame"] if cfg["task"]["frame"] == ABSOLUTE else []
+    tasks = {"task": cfg.get("task"), **{f"phases.{n}.task": p["task"] for n, p in (cfg.get("phases") or {}).items()}}
+    users = [f"{where}.frame" for where, t in tasks.items() if t is not None and t.get("frame") == ABSOLUTE]
     users += [f"constraints.{n}.frame" for n, c in (cfg.get("constraints") or {}).items() if c.get("frame") == ABSOLUTE]
     for where in users:
         if coop is None:

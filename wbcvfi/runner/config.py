@@ -87,6 +87,7 @@ CONSTRAINT = Variant({
         "axis": Field(str, "z", choices=("x", "y", "z")),
         "reference": Field(Vector(3), [0.0, 0.0, 1.0]), "phi_safe": Field(POS, doc="maximum tilt [rad]")}),
     "joint_limit_cones": _constraint({"joints": Field(ListOf(str), None, doc="default: every revolute joint")}),
+    "com_support": _constraint({"margin": Field(NONNEG, 0.0, doc="the polygon shrunk by this [m] (4.62)")}),
     "coal": _distance({
         "environment_pairs": Field(ListOf(ListOf(str)), None, doc="[[robot geometry/link/pattern, obstacle], ...]"),
         "self_pairs": Field((str, list), None, doc="all, or [[geometry/link A, geometry/link B], ...]"),
@@ -111,6 +112,7 @@ OBSTACLE = Record({
     "shape": Field(SHAPE, None, doc="shape for collision checking and drawing"),
     "kind": Field(str, "point", choices=("point", "plane")),
     "normal": Field(Vector(3), [0.0, 0.0, 1.0], doc="normal of a plane obstacle"),
+    "collision": Field(bool, True, doc="false: drawn but not collision-checked (an object the robot is to touch)"),
 })
 
 TASK_FRAME = Field(str, doc="frame name, or cdts_absolute (the CDTS absolute frame)")
@@ -119,6 +121,14 @@ TASK = Variant({
     "point_plane": Record({
         "frame": TASK_FRAME, "offset": Field(Vector(3), None),
         "plane": Field((dict, str), doc="{point, normal} or an obstacle name"), "distance": Field(REAL, 0.0)}),
+    "point_point": Record({
+        "frame": Field(str), "offset": Field(Vector(3), None), "obstacle": Field(str, doc="a point obstacle"),
+        "distance": Field(NONNEG, 0.0, doc="target distance [m] (e.g. the radii of hand and ball)")}),
+    "plane_plane": Record({
+        "frame": Field(str), "axis": Field(str, "z", choices=("x", "y", "z")),
+        "offset": Field(Vector(3), None, doc="the hand plane passes through this point of the frame [m]"),
+        "plane": Field((dict, str), doc="{point, normal} or a plane obstacle name (the contact surface)")}),
+    "support_area": Record({}),  # the area of the top-level support polygon (4.41); maximised with eta < 0
 })
 
 RELAX = Record({
@@ -155,10 +165,32 @@ CDTS = Record({
 EQUALITY = Variant({
     "cdts_relative_pose": Record({}),
     "rolling": Record({}),  # the robot's nonholonomic constraint A(q) q_dot = 0 (differential drive, (5.48))
+    "fixed_frame": Record({"frame": Field(str)}),  # twist of the frame zero (stationary foot, fixed contact)
+    "sliding_plane": Record({"frame": Field(str), "axis": Field(str, "z", choices=("x", "y", "z"))}),  # (4.61)
+})
+
+SUPPORT = Record({
+    "feet": Field(ListOf(str, min_items=1), doc="sole frames (held by equalities)"),
+    "foot_size": Field(Vector(2), doc="sole [length, width] [m]"),
+    "contacts": Field(MapOf(str), None, doc="name -> frame of contacts a phase may add to the polygon"),
+})
+
+PHASE = Record({
+    "task": Field(TASK),
+    "eta": Field(REAL, None, doc="task gain of this phase [1/s] (< 0 maximises, e.g. the SP area)"),
+    "damping": Field(NONNEG, None),
+    "constraints": Field((str, list), "all", doc="all, none or the constraint names enforced in this phase"),
+    "equalities": Field((str, list), "all", doc="all, none or the equality names held in this phase"),
+    "contacts": Field(ListOf(str), None, doc="support-polygon contacts active in this phase"),
+    "until_error": Field(POS, None, doc="the phase succeeds when ||e|| <= this (null: runs max_duration)"),
+    "max_duration": Field(POS, doc="the phase fails (and the case stops) after this time [s]"),
+    "stall": Field(Record({"window": Field(POS), "tolerance": Field(NONNEG)}), None,
+                   doc="fail early when ||e|| fell by less than tolerance over the last window [s]"),
 })
 
 CASE = Record({
     "label": Field(str, None),
+    "phases": Field(ListOf(str), None, doc="the phases run in order (experiments with phases)"),
     "constraints": Field((str, list), "all", doc="all, none, or a list of constraint names to enforce"),
     "set": Field(dict, None, doc="overrides: dotted key path -> value"),
 })
@@ -171,10 +203,12 @@ EXPERIMENT_SCHEMA = Record({
     "initial": Field(Record({"q": Field((str, list), "q0"), "joints": Field(dict, None)}), None),
     "time": Field(Record({"dt": Field(POS), "duration": Field(POS)})),
     "controller": Field(CONTROLLER),
-    "task": Field(TASK),
+    "task": Field(TASK, None, doc="the task (or give phases)"),
     "obstacles": Field(MapOf(OBSTACLE), None),
     "constraints": Field(MapOf(CONSTRAINT), None),
     "cdts": Field(CDTS, None, doc="cooperative dual task space of two frames (§4.5.1)"),
+    "support": Field(SUPPORT, None, doc="support polygon: feet soles and contacts (§4.4, §4.5.2)"),
+    "phases": Field(MapOf(PHASE), None, doc="steps of a multi-contact task (Table 6.2), run per case in order"),
     "equalities": Field(MapOf(EQUALITY), None, doc="equality rows held in every case (e.g. cdts_relative_pose)"),
     "collision": Field(Record({"self": Field(bool, True), "environment": Field(bool, True)}), None),
     "cases": Field(MapOf(CASE, min_items=1)),
@@ -192,6 +226,25 @@ def _set_path(cfg: dict[str, Any], dotted: str, value: Any, *, where: str) -> No
     if keys[-1] not in node:
         raise ConfigError(f"{where}: set: {dotted!r}: unknown key {keys[-1]!r}; valid keys: {', '.join(sorted(node))}")
     node[keys[-1]] = value
+
+
+def _phase_order(cfg: dict[str, Any], spec: dict[str, Any], where: str) -> list[str] | None:
+    """The phases a case runs (None: a single-task experiment); checks task/phases are given consistently."""
+    phases = cfg.get("phases") or {}
+    order = spec.get("phases")
+    if not phases:
+        if order:
+            raise ConfigError(f"{where}.phases: the experiment defines no phases")
+        if cfg.get("task") is None:
+            raise ConfigError(f"{where}: give a task (or phases)")
+        return None
+    if cfg.get("task") is not None:
+        raise ConfigError(f"{where}: give either a task or phases, not both")
+    order = list(phases) if order is None else list(order)
+    bad = [p for p in order if p not in phases]
+    if bad or not order:
+        raise ConfigError(f"{where}.phases: unknown phase(s) {bad}; valid choices: {', '.join(phases)}")
+    return order
 
 
 def expand_cases(cfg: dict[str, Any], *, file: str = "<config>") -> dict[str, dict[str, Any]]:
@@ -217,6 +270,7 @@ def expand_cases(cfg: dict[str, Any], *, file: str = "<config>") -> dict[str, di
             raise ConfigError(f"{where}.constraints: expected all, none or a list of names, got {keep!r}")
         c = validate({**c, "cases": {case: {}}}, EXPERIMENT_SCHEMA, file=f"{file} (case {case})")
         c.pop("cases")
+        c["phase_order"] = _phase_order(c, spec, where)
         c["case"] = case
         c["source_file"] = file
         c["label"] = spec.get("label") or case

@@ -50,7 +50,13 @@ def _task_panels(results: dict[str, CaseResult]) -> list[Panel]:
     lab = _labels(results)
     mode = next(iter(results.values())).mode
     norm = lambda key: {lab[n]: np.linalg.norm(r.signals[key], axis=1) for n, r in results.items()}  # noqa: E731
-    panels = [Panel(norm("e"), "task error ‖e‖ [m]", title="task error")]
+    first = next(iter(results.values()))
+    phased = "phases" in first.metrics
+    panels = [Panel(norm("e"), "task error ‖e‖ (unit of each phase's task)" if phased else "task error ‖e‖ [m]",
+                    title="task error (per phase)" if phased else "task error")]
+    if "support_area" in first.signals:
+        panels.append(Panel({lab[n]: r.signals["support_area"] for n, r in results.items()}, "area [m²]",
+                            title="support polygon area (4.41)"))
     if mode == "torque":
         panels.append(Panel(norm("u"), "‖τ‖ [N m]", title="control input (torque)"))
         panels.append(Panel(norm("a"), "‖q̈‖ [rad/s²]", title="joint accelerations"))
@@ -81,7 +87,7 @@ def _joints_figure(cfg: dict[str, Any], results: dict[str, CaseResult], path: Pa
         series = {lab[n]: r.signals["q"][:, iq] for n, r in results.items()}
         lo, hi = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
         lims = [x for x in (lo, hi) if np.isfinite(x) and abs(x) < 1e10]
-        plot_timeseries(ax, next(iter(results.values())).signals["t"], series, ylabel="q [rad]",
+        plot_timeseries(ax, {lab[n]: r.signals["t"] for n, r in results.items()}, series, ylabel="q [rad]",
                         limit=lims or None, title=jn, legend=ax is axes.flat[0])
     for ax in list(axes.flat)[len(joints):]:
         ax.set_visible(False)

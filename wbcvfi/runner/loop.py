@@ -24,6 +24,7 @@ from wbcvfi.control.controllers import (
 )
 from wbcvfi.control.slack import SafetyRelaxationWarning
 from wbcvfi.runner.cdts import relative_pose_drift
+from wbcvfi.runner.phases import Schedule
 from wbcvfi.runner.scene import Scene, build_scene
 from wbcvfi.sim import Recorder, TorquePlant, VelocityPlant
 from wbcvfi.vfi.joint_limits import acceleration_bounds
@@ -98,14 +99,17 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
 
     scene = build_scene(cfg)
     robot, kin = scene.robot, scene.kin
-    dt, duration = cfg["time"]["dt"], cfg["time"]["duration"]
-    steps = int(round(duration / dt))
+    dt = cfg["time"]["dt"]
+    schedule = Schedule(cfg, scene)
+    steps = schedule.max_steps(dt)
     ctrl, mode = _controller(cfg, scene)
+    schedule.begin(scene, ctrl)
     plant = VelocityPlant(robot, scene.q0, dt=dt) if mode == "velocity" else TorquePlant(robot, scene.q0, dt=dt)
     defaults = {k: cfg["controller"].get(k) for k in ("vfi_eta", "vfi_eta_d", "vfi_eta_p")}
-    enforced = set(cfg["enforced"])
     coll = cfg.get("collision") or {"self": True, "environment": True}
-    checker = CollisionChecker(robot, scene.shapes if coll["environment"] else (),
+    touched = {n for n, (_, spec) in scene.obstacles.items() if not spec.get("collision", True)}
+    checked = [sh for sh in scene.shapes if getattr(sh, "name", None) not in touched]  # objects to touch: not checked
+    checker = CollisionChecker(robot, checked if coll["environment"] else (),
                                self_collision=coll["self"])
     rec = Recorder()
     relaxed: dict[str, int] = {}
@@ -114,7 +118,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     collisions: list[tuple[float, str, str]] = []
     units: dict[str, str] = {}
     bounds: dict[str, float] = {}
-    step_us = np.zeros(steps)
+    step_us = []
     bar = _Progress(cfg["case"], steps, progress)
     with warnings.catch_warnings():  # relaxed safety rows are counted in metrics["relaxed_steps"]
         warnings.simplefilter("ignore", SafetyRelaxationWarning)
@@ -124,18 +128,19 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             tic = time.perf_counter()
             v = s.v if mode == "torque" else None
             kin.update(s.q, v)
-            task = scene.task(kin, t, mode == "torque")
+            phase = schedule.phase
+            task = phase.task(kin, t, mode == "torque")
             all_terms = [c.evaluate(kin, t, mode == "torque") for c in scene.constraints]
             mons = [c.monitor(terms, s.q) for c, terms in zip(scene.constraints, all_terms)]
             rows = [c.rows(terms, v, defaults, mon) for c, terms, mon in zip(scene.constraints, all_terms, mons)
-                    if c.name in enforced]
+                    if c.name in phase.enforced]
             if k == 0 and mode == "torque":  # Lemma 4.1 at the initial state, for the enforced second-order rows
                 for c, terms in zip(scene.constraints, all_terms):
-                    if c.name in enforced and terms.k:
+                    if c.name in phase.enforced and terms.k:
                         chk = c.lemma(terms, s.v, defaults)
                         lemma.update({nm: bool(ok) for nm, ok in zip(chk.names, chk.ok)})
             lo, hi = _box(cfg["controller"], robot, s, task, mode)
-            eqs = [make(kin) for make in scene.equalities]
+            eqs = [scene.equalities[i](kin) for i in phase.equalities]
             if mode == "velocity":
                 u = ctrl.step(task, rows=rows, equalities=eqs, lower=lo, upper=hi)
                 res = ctrl.last_result
@@ -143,18 +148,21 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                 u = ctrl.step(task, s.q, s.v, rows=rows, equalities=eqs, lower=lo, upper=hi)
                 res = ctrl.inner.last_result
             command = u if mode == "velocity" else ctrl.last_acceleration  # the QP variable of the equalities
-            eq_res = {f"eq:{e.name}": float(np.abs(e.A @ command - e.b).max()) for e in eqs}
+            held = {e.name: float(np.abs(e.A @ command - e.b).max()) for e in eqs}
+            eq_res = {f"eq:{n}": held.get(n, 0.0) for n in scene.equality_names}  # 0: not held in this phase
             for nm in (res.relaxed if res is not None else {}):
                 relaxed[nm] = relaxed.get(nm, 0) + 1
-            step_us[k] = (time.perf_counter() - tic) * 1e6
+            step_us.append((time.perf_counter() - tic) * 1e6)
             if k == 0:
                 groups = {c.name: list(mon.names) for c, mon in zip(scene.constraints, mons)}
             rowvals = {}
-            for mon in mons:
+            for c, mon in zip(scene.constraints, mons):
+                on = c.name in phase.enforced
                 for i, nm in enumerate(mon.names):
                     rowvals[f"row:{nm}"] = mon.value[i]
                     rowvals[f"dist:{nm}"] = mon.distance[i]
                     rowvals[f"viol:{nm}"] = mon.violation[i]
+                    rowvals[f"von:{nm}"] = mon.violation[i] if on else 0.0  # while enforced
                     units[nm] = mon.unit
                     bounds[nm] = float(mon.bound[i])
             hits = checker.check(kin, t) if len(checker) else []
@@ -167,15 +175,32 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                 x_rel = scene.cdts.update().x_rel
                 x_rel0 = x_rel.copy() if k == 0 else x_rel0
                 obs["cdts_drift_m"], obs["cdts_drift_rad"] = relative_pose_drift(x_rel, x_rel0)
-            rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=task.e, collided=float(bool(hits)), **rowvals, **obs, **eq_res)
+            e_rec = np.array([np.linalg.norm(task.e)]) if schedule.phased else task.e  # phases: tasks differ in size
+            if scene.support is not None:
+                obs["support_area"] = scene.support.area()
+            rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=e_rec, phase=float(schedule.index), collided=float(bool(hits)),
+                       **rowvals, **obs, **eq_res)
             if on_step is not None:
                 on_step(t, s.q, scene)
             plant.step(u)
             bar.update(k + 1)
-    bar.update(steps, final=True)
+            running, new_phase = schedule.after_step(plant.state.t, float(np.linalg.norm(task.e)), dt)
+            if new_phase:
+                schedule.begin(scene, ctrl)
+            if not running:
+                break
+    bar.update(k + 1, final=True)
     sig = rec.arrays()
     names = list(units)
-    metrics = _metrics(sig, names, step_us, dt)
+    metrics = _metrics(sig, names, np.asarray(step_us), dt)
+    first: dict[str, float] = {}
+    for t_hit, g1, g2 in collisions:
+        first.setdefault(f"{g1} | {g2}", float(t_hit))
+    metrics["collision_pairs"] = dict(list(first.items())[:20])  # the first 20 colliding pairs, first time [s]
+    if schedule.phased:
+        metrics["max_violation_enforced"] = {nm: float(sig[f"von:{nm}"].max()) for nm in names}
+        metrics["phases"] = schedule.outcomes
+        metrics["task_done"] = schedule.succeeded
     metrics["relaxed_steps"] = relaxed
     metrics["equality_residual"] = {k[3:]: float(sig[k].max()) for k in sig if k.startswith("eq:")}
     if scene.cdts is not None:

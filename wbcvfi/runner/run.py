@@ -116,12 +116,21 @@ def _summary(metrics: dict[str, Any]) -> str:
         for name, m in cases.items():
             d = m.get("cdts_relative_drift") or {}
             lines.append(f"| {name} | {d.get('translation_m', float('nan')):.3g} | {d.get('rotation_rad', float('nan')):.3g} |")
+    if any("phases" in m for m in cases.values()):
+        lines += ["", "Phases (outcome: reached its goal, done = ran its time, stalled / failed = the case stopped there):", "",
+                  "| case | phases | task done |", "|---|---|---|"]
+        for name, m in cases.items():
+            steps = ", ".join(f"{p['name']} {p['outcome']} at {p['end']:.2f} s (‖e‖ {p['task_error_final']:.3g})"
+                              for p in m.get("phases", []))
+            lines.append(f"| {name} | {steps} | {m.get('task_done')} |")
     rows = list(metrics.get("rows", {}))
+    key = "max_violation_enforced" if all("max_violation_enforced" in m for m in cases.values()) else "max_violation"
     if rows:
-        lines += ["", "Maximum violation per row (m or rad; 0 = never past its bound):", "",
+        what = "while enforced (phases)" if key == "max_violation_enforced" else "(m or rad; 0 = never past its bound)"
+        lines += ["", f"Maximum violation per row {what}:", "",
                   "| row | " + " | ".join(cases) + " |", "|---|" + "---|" * len(cases)]
         for r in rows:
-            lines.append(f"| {r} | " + " | ".join(f"{cases[c]['max_violation'][r]:.3g}" for c in cases) + " |")
+            lines.append(f"| {r} | " + " | ".join(f"{cases[c][key][r]:.3g}" for c in cases) + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -18,7 +18,7 @@ from wbcvfi.control.tasks import TaskTerms, distance_task, position_task
 from wbcvfi.errors import ConfigError, UnknownNameError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import Robot, load_robot
-from wbcvfi.runner import cdts
+from wbcvfi.runner import cdts, contacts
 from wbcvfi.vfi import (
     DistancePair,
     DistanceTerms,
@@ -121,6 +121,9 @@ class Scene:
     shapes: list[Any] = field(default_factory=list)  # coal shapes of the obstacles that have a ``shape``
     cdts: Any = None  # CooperativeFrames of the config's ``cdts`` entry, if any
     equalities: list[Callable[[Kinematics], Any]] = field(default_factory=list)  # kin -> Equality, per step
+    equality_names: list[str] = field(default_factory=list)
+    support: Any = None  # SupportPolygon of the config's ``support`` entry, if any
+    phase_tasks: dict[str, Callable[[Kinematics, float, bool], TaskTerms]] = field(default_factory=dict)
 
 
 def environment_shapes(obstacles: dict[str, tuple[Obstacle, dict[str, Any]]]) -> list[Any]:
@@ -275,10 +278,29 @@ def _coal_constraint(name: str, c: dict[str, Any], robot: Robot, shapes: list[An
     return Constraint(name, "coal", c, evaluate, monitor, d_safe, c["side"])
 
 
+def _com_constraint(name: str, c: dict[str, Any], support: Any) -> Constraint:
+    if support is None:
+        raise ConfigError(f"constraints.{name}: a com_support constraint needs a top-level 'support' entry")
+    margin = float(c["margin"])
+
+    def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
+        if second_order:
+            raise ConfigError(f"constraints.{name}: com_support rows are first order (velocity control) only")
+        return support.com_terms(margin, name)
+
+    def monitor(terms: DistanceTerms, q: np.ndarray) -> Monitor:
+        d = np.array([terms.d.min()])  # the CoM projection's clearance to the shrunk polygon [m]
+        return Monitor([name], d, np.zeros(1), np.maximum(0.0, -d), "m")
+
+    return Constraint(name, "com_support", c, evaluate, monitor, 0.0, "outside")
+
+
 def _constraint(name: str, c: dict[str, Any], kin: Kinematics, obstacles: dict, robot: Robot, shapes: list[Any],
-                coop: Any = None) -> Constraint:
+                coop: Any = None, support: Any = None) -> Constraint:
     where = f"constraints.{name}"
     kind = c["type"]
+    if kind == "com_support":
+        return _com_constraint(name, c, support)
     if kind == "coal":
         return _coal_constraint(name, c, robot, shapes)
     if kind == "point_point":
@@ -292,7 +314,12 @@ def _constraint(name: str, c: dict[str, Any], kin: Kinematics, obstacles: dict, 
     return _joint_constraint(name, c, kin)
 
 
-def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = None) -> Callable[[Kinematics, float, bool], TaskTerms]:
+def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = None,
+          support: Any = None) -> Callable[[Kinematics, float, bool], TaskTerms]:
+    if spec["type"] == "support_area":
+        if support is None:
+            raise ConfigError("task: a support_area task needs a top-level 'support: {feet, foot_size}' entry")
+        return lambda kin, t, so: support.area_task()
     if spec["frame"] == cdts.ABSOLUTE:  # the CDTS absolute frame (§6.1.3)
         if spec["type"] == "position":
             target = np.asarray(spec["target"], dtype=float)
@@ -302,6 +329,16 @@ def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = No
         return lambda kin, t, so: distance_task(cdts.absolute_plane_terms(coop, spec["offset"], plane, t, so, "task"),
                                                 dist, name="task")
     kin.site(spec["frame"])
+    if spec["type"] == "point_point":
+        ball = _other(spec["obstacle"], "point", obstacles, "task.obstacle")
+        pair = [DistancePair("task", RobotPrimitive("point", spec["frame"], spec["offset"]), ball)]
+        target = float(spec["distance"])
+        return lambda kin, t, so: distance_task(contacts.euclidean(distance_terms(kin, pair, t=t, second_order=so),
+                                                                   kin.v if so else None), target, name="task")
+    if spec["type"] == "plane_plane":
+        surface = _other(spec["plane"], "plane", obstacles, "task.plane")
+        hand = kin.site(spec["frame"], spec["offset"])
+        return lambda kin, t, so: contacts.plane_task_terms(kin, hand, spec["axis"], surface.state(t).value)
     if spec["type"] == "position":
         site = kin.site(spec["frame"], spec["offset"])
         target = np.asarray(spec["target"], dtype=float)
@@ -332,17 +369,30 @@ def build_scene(cfg: dict[str, Any]) -> Scene:
                  for n, o in (cfg.get("obstacles") or {}).items()}
     coop = at("cdts", lambda: cdts.cooperative_frames(cfg.get("cdts"), kin))
     at("cdts", lambda: cdts.check_config(cfg, coop))
-    task = at("task", lambda: _task(cfg["task"], kin, obstacles, coop))
+    sup = cfg.get("support")
+    support = at("support", lambda: None if not sup else contacts.SupportPolygon(
+        kin, sup["feet"], sup["foot_size"], sup.get("contacts")))
+    task = None if cfg.get("task") is None else at("task", lambda: _task(cfg["task"], kin, obstacles, coop, support))
+    phase_tasks = {n: at(f"phases.{n}.task", lambda p=p: _task(p["task"], kin, obstacles, coop, support))
+                   for n, p in (cfg.get("phases") or {}).items()}
     shapes = environment_shapes(obstacles)
-    cons = [at(f"constraints.{n}", lambda n=n, c=c: _constraint(n, c, kin, obstacles, robot, shapes, coop))
+    cons = [at(f"constraints.{n}", lambda n=n, c=c: _constraint(n, c, kin, obstacles, robot, shapes, coop, support))
             for n, c in (cfg.get("constraints") or {}).items()]
-    eqs = [at(f"equalities.{n}", lambda n=n, e=e: _equality(n, e, robot, coop))
+    eqs = [at(f"equalities.{n}", lambda n=n, e=e: _equality(n, e, robot, coop, kin))
            for n, e in (cfg.get("equalities") or {}).items()]
-    return Scene(robot, kin, q0, obstacles, task, cons, shapes, coop, eqs)
+    return Scene(robot, kin, q0, obstacles, task, cons, shapes, coop, eqs, list(cfg.get("equalities") or {}),
+                 support, phase_tasks)
 
 
-def _equality(name: str, spec: dict[str, Any], robot: Robot, coop: Any) -> Callable[[Kinematics], Equality]:
-    """kin -> the equality rows of one step: the CDTS relative pose held, or the robot's rolling constraint."""
+def _equality(name: str, spec: dict[str, Any], robot: Robot, coop: Any, kin: Kinematics) -> Callable[[Kinematics], Equality]:
+    """kin -> the equality rows of one step: the CDTS relative pose held, the robot's rolling constraint,
+    a frame held fixed (4.58)-(4.60) or a plane held with sliding allowed (4.61)."""
+    if spec["type"] == "fixed_frame":
+        kin.site(spec["frame"])  # unknown frames fail here
+        return lambda kin: contacts.fixed_frame_equality(kin, spec["frame"], name)
+    if spec["type"] == "sliding_plane":
+        kin.site(spec["frame"])
+        return lambda kin: contacts.sliding_plane_equality(kin, spec["frame"], spec["axis"], name)
     if spec["type"] == "cdts_relative_pose":
         if coop is None:
             raise ConfigError(f"equalities.{name}: a cdts_relative_pose equality needs a top-level 'cdts' entry")
