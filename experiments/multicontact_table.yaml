@@ -17,10 +17,11 @@ controller:
   damping: 0.05
   vfi_eta: 1.0
   backend: proxqp
+  relax: {weight: 1000.0}   # an infeasible step relaxes the target-region rows (not safety rows), reported
 obstacles:
   table: {kind: plane, motion: {type: static, position: [0.45, 0.4, 0.65]}, normal: [0, 0, 1]}
   table_top: {motion: {type: static, position: [0.55, 0.45, 0.625]}, shape: {type: box, size: [0.4, 0.5, 0.05]}}
-  ball: {motion: {type: static, position: [1.45, -0.1, 0.9]}, shape: {type: sphere, radius: 0.04}, collision: false}
+  ball: {motion: {type: static, position: [1.49, -0.1, 0.9]}, shape: {type: sphere, radius: 0.04}, collision: false}
 support:
   feet: [left_sole_link, right_sole_link]
   foot_size: [0.2, 0.12]
@@ -28,14 +29,14 @@ support:
 equalities:
   left_foot: {type: fixed_frame, frame: left_sole_link}
   right_foot: {type: fixed_frame, frame: right_sole_link}
-  hand_fixed: {type: fixed_frame, frame: gripper_left_base_link}      # (4.60)
+  hand_fixed: {type: fixed_frame, frame: gripper_left_base_link, hold: phase}   # (4.60), where the hand is
   hand_sliding: {type: sliding_plane, frame: gripper_left_base_link, axis: z}   # (4.61)
 constraints:
   com: {type: com_support, margin: 0.02}
-  region_1: {type: point_plane, robot: {frame: gripper_left_base_link, offset: [0, 0, -0.16]}, plane: {point: [0.35, 0, 0], normal: [1, 0, 0]}, d_safe: 0.0}
-  region_2: {type: point_plane, robot: {frame: gripper_left_base_link, offset: [0, 0, -0.16]}, plane: {point: [0.7, 0, 0], normal: [-1, 0, 0]}, d_safe: 0.0}
-  region_3: {type: point_plane, robot: {frame: gripper_left_base_link, offset: [0, 0, -0.16]}, plane: {point: [0, 0.25, 0], normal: [0, 1, 0]}, d_safe: 0.0}
-  region_4: {type: point_plane, robot: {frame: gripper_left_base_link, offset: [0, 0, -0.16]}, plane: {point: [0, 0.65, 0], normal: [0, -1, 0]}, d_safe: 0.0}
+  region_1: {type: point_plane, safety: false, robot: {frame: gripper_left_base_link, offset: [0, 0, -0.16]}, plane: {point: [0.35, 0, 0], normal: [1, 0, 0]}, d_safe: 0.0}
+  region_2: {type: point_plane, safety: false, robot: {frame: gripper_left_base_link, offset: [0, 0, -0.16]}, plane: {point: [0.7, 0, 0], normal: [-1, 0, 0]}, d_safe: 0.0}
+  region_3: {type: point_plane, safety: false, robot: {frame: gripper_left_base_link, offset: [0, 0, -0.16]}, plane: {point: [0, 0.25, 0], normal: [0, 1, 0]}, d_safe: 0.0}
+  region_4: {type: point_plane, safety: false, robot: {frame: gripper_left_base_link, offset: [0, 0, -0.16]}, plane: {point: [0, 0.65, 0], normal: [0, -1, 0]}, d_safe: 0.0}
   hand_table: {type: point_plane, robot: {frame: gripper_left_base_link, offset: [0, 0, -0.16]}, plane: table, d_safe: 0.0}
   torso_right_arm:
     type: point_line
@@ -46,7 +47,8 @@ constraints:
   legs:     # real geometry: legs apart and off the table, arms off the pelvis
     type: coal
     environment_pairs: [["leg_*", table_top]]
-    self_pairs: [["leg_left_*", "leg_right_*"], ["arm_*_[3-7]_link", base_link], ["arm_*_[2-7]_link", torso_2_link], ["arm_*_[4-7]_link", torso_1_link], ["gripper_*", base_link], ["gripper_*", "torso_*"]]
+    self_pairs: [["leg_left_*", "leg_right_*"], ["arm_*_[3-7]_link", base_link], ["arm_*_[2-7]_link", torso_2_link], ["arm_*_[4-7]_link", torso_1_link], ["gripper_*", base_link], ["gripper_*", "torso_*"],
+                 ["arm_*_[3-7]_link", "leg_*_[3-4]_link"], ["gripper_*_base_link", "leg_*_[3-4]_link"]]
     d_safe: 0.01
 phases:
   contact:        # Step I
@@ -66,7 +68,8 @@ phases:
     equalities: [left_foot, right_foot, hand_sliding]
     max_duration: 5.0
   try_task:       # Step III, the hand contact held
-    task: {type: point_point, frame: gripper_right_base_link, offset: [0, 0, -0.12], obstacle: ball, distance: 0.04}
+    goal: true
+    task: {type: point_point, frame: gripper_right_base_link, offset: [0, 0, -0.16], obstacle: ball, distance: 0.04}
     eta: 1.0
     damping: 0.08
     contacts: [left_hand]
@@ -76,7 +79,8 @@ phases:
     stall: {window: 2.0, tolerance: 0.001}   # less than 1 mm of progress in 2 s: the attempt failed
     max_duration: 15.0
   try_task_alone: # Step III without a hand contact (the robot tries straight away)
-    task: {type: point_point, frame: gripper_right_base_link, offset: [0, 0, -0.12], obstacle: ball, distance: 0.04}
+    goal: true
+    task: {type: point_point, frame: gripper_right_base_link, offset: [0, 0, -0.16], obstacle: ball, distance: 0.04}
     eta: 1.0
     damping: 0.08
     constraints: [com, torso_right_arm, joint_limit, legs]
@@ -84,7 +88,29 @@ phases:
     until_error: 0.002
     stall: {window: 2.0, tolerance: 0.001}
     max_duration: 15.0
+  try_task_sliding:  # state 4 of Fig. 4.13: the hand contact relaxed to sliding (4.61) while trying
+    goal: true
+    task: {type: point_point, frame: gripper_right_base_link, offset: [0, 0, -0.16], obstacle: ball, distance: 0.04}
+    eta: 1.0
+    damping: 0.08
+    contacts: [left_hand]
+    constraints: [com, region_1, region_2, region_3, region_4, torso_right_arm, joint_limit, legs]
+    equalities: [left_foot, right_foot, hand_sliding]
+    until_error: 0.002
+    stall: {window: 2.0, tolerance: 0.001}
+    max_duration: 15.0
+  reset:          # between attempts of the strategy: back to the initial posture, feet held
+    task: {type: posture, q: initial}
+    eta: 1.0
+    damping: 0.05
+    constraints: [com, torso_right_arm, joint_limit, legs]
+    equalities: [left_foot, right_foot]
+    until_error: 0.02
+    max_duration: 10.0
 cases:
   task_only: {label: "try the task", phases: [try_task_alone]}
   contact_task: {label: "contact, then the task", phases: [contact, try_task]}
   contact_area_task: {label: "contact, area, then the task", phases: [contact, maximize_area, try_task]}
+  strategy:       # the state machine of Fig. 4.13: each failed attempt moves to the next state
+    label: "strategy of Fig. 4.13"
+    phases: [try_task_alone, reset, contact, try_task, maximize_area, try_task, try_task_sliding]

@@ -148,14 +148,18 @@ def multicontact(tmp_path_factory):
 
 
 def test_multicontact_table_outcomes(multicontact):
-    """§6.2, Fig. 6.15: the right hand reaches the ball only after the left hand's contact *and* the SP-area
-    maximisation; the feet, the hand contact and the CoM are checked with Pinocchio's placements."""
+    """§6.2, Fig. 6.15 and Fig. 4.13: the right hand reaches the ball only after the left hand's contact *and*
+    the SP-area maximisation, also when the state machine finds that sequence by itself; the feet, the hand
+    contact and the CoM are checked with Pinocchio's placements."""
+    import yaml
+
     cases = multicontact["cases"]
-    alone, contact, full = cases["task_only"], cases["contact_task"], cases["contact_area_task"]
-    assert [p["outcome"] for p in alone["phases"]] == ["stalled"] and alone["task_error_final"] > 0.05
-    assert [p["outcome"] for p in contact["phases"]] == ["reached", "stalled"] and contact["task_error_final"] > 0.01
-    assert [p["outcome"] for p in full["phases"]] == ["reached", "done", "reached"] and full["task_done"]
-    assert not (alone["task_done"] or contact["task_done"])
+    outcomes = {name: [p["outcome"] for p in m["phases"]] for name, m in cases.items()}
+    assert outcomes == {"task_only": ["stalled"], "contact_task": ["reached", "failed"],
+                        "contact_area_task": ["reached", "done", "reached"],
+                        "strategy": ["stalled", "reached", "reached", "failed", "done", "reached"]}
+    assert [m["task_done"] for m in cases.values()] == [False, False, True, True]
+    assert cases["task_only"]["task_error_final"] > 0.05 and cases["contact_task"]["task_error_final"] > 0.01
     for m in cases.values():
         assert not m["collided"], m["collision_pairs"]
         assert m["max_violation_enforced"]["com"] <= TOL  # the CoM projection stayed in the support polygon
@@ -167,25 +171,25 @@ def test_multicontact_table_outcomes(multicontact):
         pin.framesForwardKinematics(model, data, q)
         return data.oMf[model.getFrameId(frame)].copy()
 
-    for case in cases:
-        q, phase = z[f"{case}/q"], z[f"{case}/phase"]
+    def change(q0, q1, frame):
+        return np.abs(pin.log6(placement(q0, frame).inverse() * placement(q1, frame)).vector).max()
+
+    for case, m in cases.items():
+        q, t = z[f"{case}/q"], z[f"{case}/t"]
         for sole in ("left_sole_link", "right_sole_link"):  # stationary feet (4.58)-(4.59)
-            drift = pin.log6(placement(q[0], sole).inverse() * placement(q[-1], sole)).vector
-            assert np.abs(drift).max() < 2e-3, (case, sole, drift)
-        if case != "task_only":  # the hand contact is held fixed while the right hand reaches (4.60)
-            third = np.flatnonzero(phase == phase.max())
-            hand = pin.log6(placement(q[third[0]], "gripper_left_base_link").inverse()
-                            * placement(q[-1], "gripper_left_base_link")).vector
-            assert np.abs(hand).max() < 2e-3, (case, hand)
-            end_contact = np.flatnonzero(phase == 0)[-1]  # at the contact: inside the region, on the table
-            for row in ("region_1", "region_2", "region_3", "region_4", "hand_table"):
-                assert z[f"{case}/viol:{row}"][end_contact] <= TOL, (case, row)
+            assert change(q[0], q[-1], sole) < 2e-3, (case, sole)
+        for p in m["phases"]:
+            steps = np.flatnonzero((t >= p["start"] - 1e-9) & (t < p["end"] - 1e-9))
+            if p["name"] == "try_task":  # the hand contact is held fixed while the right hand reaches (4.60)
+                assert change(q[steps[0]], q[steps[-1]], "gripper_left_base_link") < 2e-3, case
+            if p["name"] == "contact":  # at the contact: inside the target region, on the table
+                for row in ("region_1", "region_2", "region_3", "region_4", "hand_table"):
+                    assert z[f"{case}/viol:{row}"][steps[-1]] <= TOL, (case, row)
     area = z["contact_area_task/support_area"]
     phase = z["contact_area_task/phase"]
     assert area[phase == 1][-1] > 1.3 * area[phase == 1][0]  # step II enlarged the polygon
-    import yaml
-
     spec = yaml.safe_load((ROOT / "experiments" / "multicontact_table.yaml").read_text())
     ball = np.array(spec["obstacles"]["ball"]["motion"]["position"])
-    reach = placement(z["contact_area_task/q"][-1], "gripper_right_base_link").act(np.array([0.0, 0.0, -0.16]))
-    assert np.linalg.norm(reach - ball) < 0.04 + 0.003  # the hand touches the ball (radius 0.04 m)
+    for case in ("contact_area_task", "strategy"):
+        reach = placement(z[f"{case}/q"][-1], "gripper_right_base_link").act(np.array([0.0, 0.0, -0.16]))
+        assert np.linalg.norm(reach - ball) < 0.04 + 0.003  # the hand touches the ball (radius 0.04 m)

@@ -129,6 +129,7 @@ TASK = Variant({
         "offset": Field(Vector(3), None, doc="the hand plane passes through this point of the frame [m]"),
         "plane": Field((dict, str), doc="{point, normal} or a plane obstacle name (the contact surface)")}),
     "support_area": Record({}),  # the area of the top-level support polygon (4.41); maximised with eta < 0
+    "posture": Record({"q": Field((str, list), "initial", doc="initial, a reference configuration name or a list")}),
 })
 
 RELAX = Record({
@@ -165,7 +166,10 @@ CDTS = Record({
 EQUALITY = Variant({
     "cdts_relative_pose": Record({}),
     "rolling": Record({}),  # the robot's nonholonomic constraint A(q) q_dot = 0 (differential drive, (5.48))
-    "fixed_frame": Record({"frame": Field(str)}),  # twist of the frame zero (stationary foot, fixed contact)
+    "fixed_frame": Record({  # the frame held at its pose (stationary foot, fixed contact)
+        "frame": Field(str),
+        "hold": Field(str, "initial", choices=("initial", "phase"), doc="pose held: at the run's start or each phase's"),
+        "gain": Field(NONNEG, 1.0, doc="drift correction [1/s] (0: J q_dot = 0 only)")}),
     "sliding_plane": Record({"frame": Field(str), "axis": Field(str, "z", choices=("x", "y", "z"))}),  # (4.61)
 })
 
@@ -184,6 +188,7 @@ PHASE = Record({
     "contacts": Field(ListOf(str), None, doc="support-polygon contacts active in this phase"),
     "until_error": Field(POS, None, doc="the phase succeeds when ||e|| <= this (null: runs max_duration)"),
     "max_duration": Field(POS, doc="the phase fails (and the case stops) after this time [s]"),
+    "goal": Field(bool, False, doc="the main task (Fig. 4.13 TT): reached ends the case, failed moves to the next phase"),
     "stall": Field(Record({"window": Field(POS), "tolerance": Field(NONNEG)}), None,
                    doc="fail early when ||e|| fell by less than tolerance over the last window [s]"),
 })

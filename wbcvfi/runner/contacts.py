@@ -8,8 +8,9 @@ as a task, CoM constraints against it, the plane-plane contact task and the cont
   :mod:`wbcvfi.vfi.support_polygon`); driven with η < 0 the area grows exponentially (§6.2.2).
 - ``com_support`` constraint: the CoM ground projection kept inside the polygon shrunk by ``margin``
   (4.62): one point-to-plane row per hull edge (the hull is rebuilt every step: "the point-to-plane
-  constraints are updated according to the multi-contact configuration"); monitored as the smallest
-  signed distance to the edges [m].
+  constraints are updated according to the multi-contact configuration"), each edge's plane moving with
+  its contact vertices (their motion enters the row's Jacobian: a sliding hand moves its edges; the
+  thesis's (4.62) treats the planes as fixed); monitored as the smallest signed distance to the edges [m].
 - ``plane_plane`` task: π̃ = π(q) − π_d (4.55)–(4.56), compact rows [n; d].
 - equalities: ``fixed_frame`` (J_ξ q̇ = 0, the frame's twist, (4.58)–(4.60): stationary feet, a fixed
   hand contact) and ``sliding_plane`` (J_π q̇ = 0, (4.61): the hand's plane held, sliding allowed),
@@ -27,15 +28,15 @@ from wbcvfi.control.controllers import Equality
 from wbcvfi.control.tasks import TaskTerms
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.primitives import plane_from_pose
+from wbcvfi.dq.quaternion import qlog_unit
 from wbcvfi.errors import ConfigError
 from wbcvfi.kinematics import Kinematics
-from wbcvfi.kinematics.jacobians import twist_jacobian
-from wbcvfi.vfi.com import com_plane_distances, support_planes
+from wbcvfi.kinematics.jacobians import translation_jacobian, twist_jacobian
 from wbcvfi.vfi.plane_task import plane_task
 from wbcvfi.vfi.support_polygon import support_polygon_area
 from wbcvfi.vfi.types import DistanceTerms
 
-__all__ = ["SupportPolygon", "euclidean", "fixed_frame_equality", "sliding_plane_equality", "plane_task_terms"]
+__all__ = ["HeldFrame", "SupportPolygon", "euclidean", "fixed_frame_equality", "sliding_plane_equality", "plane_task_terms"]
 
 
 def _hull(points: np.ndarray) -> np.ndarray:
@@ -112,9 +113,36 @@ class SupportPolygon:
         return TaskTerms(terms.d, terms.J, name=name)
 
     def com_terms(self, margin: float, name: str) -> DistanceTerms:
-        """Signed distances [m] of the CoM projection to the hull edges shrunk by ``margin`` (≥ 0 inside)."""
-        planes = support_planes(self.points(), margin=margin)
-        return com_plane_distances(self.kin, planes, names=[f"{name}[{i}]" for i in range(len(planes))])
+        """Signed distances [m] of the CoM ground projection c to the hull edges, shrunk by ``margin``
+        (≥ 0 inside), with the edges' own motion in the Jacobian (4.62) (a sliding hand moves its edges).
+
+        Edge a → b (counter-clockwise), e = b − a, w = c − a, L = ||e||:  d = (e × w) / L − margin,
+        ∂d/∂c = n = S e / L (inward normal), ∂d/∂b = ((w_y, −w_x) − (d + margin) e / L) / L, ∂d/∂a = −∂d/∂b − n,
+        J_d = ∂d/∂c J_c,xy + ∂d/∂a J_a,xy + ∂d/∂b J_b,xy (fixed corners: J = 0).
+        """
+        verts = self.vertices()
+        m, n = len(verts), self.kin.nv
+        P, J = np.zeros((m, 2)), np.zeros((m, 2, n))
+        sites = [i for i, v in enumerate(verts) if hasattr(v, "placement")]
+        for i in set(range(m)) - set(sites):
+            P[i] = np.asarray(verts[i], dtype=float)[:2]
+        if sites:
+            x, Jx = self.kin.pose_jacobians([verts[i] for i in sites])
+            P[sites] = dqa.translation(x)[:, 1:3]
+            J[sites] = translation_jacobian(x, Jx)[:, 1:3, :]
+        com, Jc = self.kin.com_jacobian()
+        c, Jc = com[:2], Jc[:2]
+        a, b = P, np.roll(P, -1, axis=0)
+        Ja, Jb = J, np.roll(J, -1, axis=0)
+        e, w = b - a, c[None, :] - a
+        L = np.linalg.norm(e, axis=1)
+        cross = e[:, 0] * w[:, 1] - e[:, 1] * w[:, 0]
+        d = cross / L
+        nrm = np.column_stack([-e[:, 1], e[:, 0]]) / L[:, None]
+        db = (np.column_stack([w[:, 1], -w[:, 0]]) - d[:, None] * e / L[:, None]) / L[:, None]
+        da = -db - nrm
+        Jd = nrm @ Jc + np.einsum("ki,kin->kn", da, Ja) + np.einsum("ki,kin->kn", db, Jb)
+        return DistanceTerms(d - margin, Jd, np.zeros(m), names=[f"{name}[{i}]" for i in range(m)])
 
 
 def euclidean(terms: DistanceTerms, q_dot: np.ndarray | None = None) -> DistanceTerms:
@@ -137,10 +165,39 @@ def plane_task_terms(kin: Kinematics, frame: Any, axis: str, target: np.ndarray,
     return TaskTerms(t.d, t.J, name=name)
 
 
-def fixed_frame_equality(kin: Kinematics, frame: str, name: str) -> Equality:
-    """J_ξ q̇ = 0 (6 rows): the frame's twist is zero (stationary foot (4.58)–(4.59), fixed contact (4.60))."""
+def fixed_frame_equality(kin: Kinematics, frame: str, name: str, reference: np.ndarray | None = None,
+                         gain: float = 0.0) -> Equality:
+    """J_ξ q̇ = b (6 rows): the frame's body twist [ω; v] is zero (stationary foot (4.58)–(4.59), fixed contact
+    (4.60)), with b = −gain [φ; Rᵀ(p − p_ref)] pulling it back to ``reference`` (a unit DQ) so that the drift of
+    the integration does not accumulate (φ: rotation vector of r_ref* r; gain [1/s])."""
     x, J = kin.pose_jacobians(frame)
-    return Equality(twist_jacobian(x, J), np.zeros(6), name)
+    b = np.zeros(6)
+    if reference is not None and gain > 0:
+        err = dqa.mul(dqa.conj(reference), x)  # the pose error, seen from the reference frame
+        phi = 2.0 * qlog_unit(err[:4] * np.sign(err[0] if err[0] != 0 else 1.0))[1:]
+        p_err = dqa.translation(x)[1:] - dqa.translation(reference)[1:]
+        R = dqa.to_matrix(x)[:3, :3]
+        b = -gain * np.concatenate([phi, R.T @ p_err])
+    return Equality(twist_jacobian(x, J), b, name)
+
+
+class HeldFrame:
+    """``fixed_frame`` equality of a config: the frame held at its pose when the hold began (``hold``:
+    "initial", the first step of the run, e.g. the feet; or "phase", the start of each phase that holds it,
+    e.g. a hand contact made in an earlier phase), drift corrected with ``gain`` [1/s]."""
+
+    def __init__(self, frame: str, name: str, hold: str = "initial", gain: float = 1.0) -> None:
+        self.frame, self.name, self.hold, self.gain = frame, name, hold, float(gain)
+        self.reference: np.ndarray | None = None
+
+    def phase_started(self) -> None:
+        if self.hold == "phase":
+            self.reference = None
+
+    def __call__(self, kin: Kinematics) -> Equality:
+        if self.reference is None:
+            self.reference = np.asarray(kin.poses(self.frame), dtype=float).copy()
+        return fixed_frame_equality(kin, self.frame, self.name, self.reference, self.gain)
 
 
 def sliding_plane_equality(kin: Kinematics, frame: str, axis: str, name: str) -> Equality:

@@ -5,7 +5,10 @@ A phase has its own task, task gain η and damping λ (Table 6.2: η = 0.9 / −
 error norm drops to ``until_error`` (then the next phase starts from the state reached) and *fails*
 after ``max_duration`` without that, or when ``stall`` is given and ||e|| fell by less than its
 ``tolerance`` over its ``window`` [s] (the robot stopped making progress: the fail event of Fig. 4.13);
-either ends the case: the robot could not do that step. A phase
+either ends the case: the robot could not do that step. A ``goal`` phase is the main task (TT of
+Fig. 4.13): reaching it ends the case (task done), failing it moves on to the next phase, so a case
+listing [TT, contact, TT, maximise area, TT, relax contact & TT] runs the state machine of Fig. 4.13
+(at most four attempts). A phase
 without ``until_error`` runs for ``max_duration`` and is then done. An experiment without phases is
 one phase with the experiment's task and duration, so single-task runs are unchanged.
 """
@@ -31,6 +34,7 @@ class Phase:
     contacts: list[str] = field(default_factory=list)
     stall_window: float | None = None  # [s]
     stall_tolerance: float = 0.0  # least decrease of ||e|| over the window
+    goal: bool = False  # the main task (Fig. 4.13's TT): reached ends the case, failed moves on
 
 
 def _subset(choice: Any, names: list[str], where: str) -> list[str]:
@@ -73,7 +77,7 @@ class Schedule:
                     [scene.equality_names.index(e) for e in eqs], p["max_duration"], p["until_error"], p["eta"],
                     p["damping"], list(p["contacts"] or []),
                     None if not p.get("stall") else p["stall"]["window"],
-                    0.0 if not p.get("stall") else p["stall"]["tolerance"]))
+                    0.0 if not p.get("stall") else p["stall"]["tolerance"], bool(p.get("goal"))))
                 if p["contacts"] and scene.support is None:
                     from wbcvfi.errors import ConfigError
 
@@ -94,6 +98,8 @@ class Schedule:
         p = self.phase
         if scene.support is not None:
             scene.support.activate(p.contacts)
+        for i in p.equalities:  # a hold that starts with the phase takes the pose of now
+            getattr(scene.equalities[i], "phase_started", lambda: None)()
         target = getattr(ctrl, "inner", ctrl)
         if p.eta is not None:
             target.eta = float(p.eta)
@@ -118,8 +124,9 @@ class Schedule:
         outcome = "reached" if reached else ("stalled" if stalled else ("done" if p.until_error is None else "failed"))
         self.outcomes.append({"name": p.name, "start": self.t_start, "end": t_next, "outcome": outcome,
                               "task_error_final": float(error_norm)})
-        if outcome in ("failed", "stalled") or self.index + 1 == len(self.phases):
-            return False, False
+        failed = outcome in ("failed", "stalled")
+        if (p.goal and not failed) or (failed and not p.goal) or self.index + 1 == len(self.phases):
+            return False, False  # the goal reached (task done), or a step failed, or nothing left to try
         self.index += 1
         self.t_start = t_next
         self._history = []
@@ -127,5 +134,8 @@ class Schedule:
 
     @property
     def succeeded(self) -> bool:
-        """Every phase of the case ran to its end (reached or done)."""
+        """The goal phase was reached (with goal phases), else every phase ran to its end (reached or done)."""
+        goals = [o for o, p in zip(self.outcomes, self.phases) if p.goal]
+        if any(p.goal for p in self.phases):
+            return any(o["outcome"] == "reached" for o in goals)
         return len(self.outcomes) == len(self.phases) and all(o["outcome"] in ("reached", "done") for o in self.outcomes)

@@ -314,8 +314,31 @@ def _constraint(name: str, c: dict[str, Any], kin: Kinematics, obstacles: dict, 
     return _joint_constraint(name, c, kin)
 
 
+def _posture_task(spec: dict[str, Any], kin: Kinematics, q0: np.ndarray) -> Callable[[Kinematics, float, bool], TaskTerms]:
+    """Joint-space task e = q_j − q_ref,j over the 1-DOF joints (a free-flyer base follows), J = selection [rad]."""
+    m = kin.model
+    joints = [j for j in range(1, m.njoints) if m.joints[j].nq == 1 and m.joints[j].nv == 1]
+    iq = np.array([m.joints[j].idx_q for j in joints])
+    iv = np.array([m.joints[j].idx_v for j in joints])
+    ref = spec["q"]
+    if isinstance(ref, str) and ref == "initial":
+        target = q0[iq].copy()
+    else:
+        target = np.asarray(ref if not isinstance(ref, str) else None, dtype=float) if not isinstance(ref, str) else None
+        if target is None:
+            raise ConfigError(f"task.q: use 'initial' or a list of {m.nq} values, got {ref!r}")
+        if target.shape != (m.nq,):
+            raise ConfigError(f"task.q: expected {m.nq} values, got {target.shape[0]}")
+        target = target[iq]
+    S = np.zeros((len(iq), m.nv))
+    S[np.arange(len(iq)), iv] = 1.0
+    return lambda kin, t, so: TaskTerms(kin.q[iq] - target, S, name="posture")
+
+
 def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = None,
-          support: Any = None) -> Callable[[Kinematics, float, bool], TaskTerms]:
+          support: Any = None, q0: np.ndarray | None = None) -> Callable[[Kinematics, float, bool], TaskTerms]:
+    if spec["type"] == "posture":
+        return _posture_task(spec, kin, q0)
     if spec["type"] == "support_area":
         if support is None:
             raise ConfigError("task: a support_area task needs a top-level 'support: {feet, foot_size}' entry")
@@ -372,8 +395,8 @@ def build_scene(cfg: dict[str, Any]) -> Scene:
     sup = cfg.get("support")
     support = at("support", lambda: None if not sup else contacts.SupportPolygon(
         kin, sup["feet"], sup["foot_size"], sup.get("contacts")))
-    task = None if cfg.get("task") is None else at("task", lambda: _task(cfg["task"], kin, obstacles, coop, support))
-    phase_tasks = {n: at(f"phases.{n}.task", lambda p=p: _task(p["task"], kin, obstacles, coop, support))
+    task = None if cfg.get("task") is None else at("task", lambda: _task(cfg["task"], kin, obstacles, coop, support, q0))
+    phase_tasks = {n: at(f"phases.{n}.task", lambda p=p: _task(p["task"], kin, obstacles, coop, support, q0))
                    for n, p in (cfg.get("phases") or {}).items()}
     shapes = environment_shapes(obstacles)
     cons = [at(f"constraints.{n}", lambda n=n, c=c: _constraint(n, c, kin, obstacles, robot, shapes, coop, support))
@@ -389,7 +412,7 @@ def _equality(name: str, spec: dict[str, Any], robot: Robot, coop: Any, kin: Kin
     a frame held fixed (4.58)-(4.60) or a plane held with sliding allowed (4.61)."""
     if spec["type"] == "fixed_frame":
         kin.site(spec["frame"])  # unknown frames fail here
-        return lambda kin: contacts.fixed_frame_equality(kin, spec["frame"], name)
+        return contacts.HeldFrame(spec["frame"], name, spec["hold"], spec["gain"])
     if spec["type"] == "sliding_plane":
         kin.site(spec["frame"])
         return lambda kin: contacts.sliding_plane_equality(kin, spec["frame"], spec["axis"], name)
