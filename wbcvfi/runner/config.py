@@ -129,7 +129,7 @@ TASK = Variant({
         "offset": Field(Vector(3), None, doc="the hand plane passes through this point of the frame [m]"),
         "plane": Field((dict, str), doc="{point, normal} or a plane obstacle name (the contact surface)")}),
     "support_area": Record({}),  # the area of the top-level support polygon (4.41); maximised with eta < 0
-    "posture": Record({"q": Field((str, list), "initial", doc="initial, a reference configuration name or a list")}),
+    "posture": Record({"q": Field((str, list), "initial", doc="initial (the run's first configuration) or a list (nq)")}),
 })
 
 RELAX = Record({

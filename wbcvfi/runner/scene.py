@@ -321,15 +321,15 @@ def _posture_task(spec: dict[str, Any], kin: Kinematics, q0: np.ndarray) -> Call
     iq = np.array([m.joints[j].idx_q for j in joints])
     iv = np.array([m.joints[j].idx_v for j in joints])
     ref = spec["q"]
-    if isinstance(ref, str) and ref == "initial":
+    if isinstance(ref, str):
+        if ref != "initial":
+            raise ConfigError(f"task.q: use 'initial' or a list of {m.nq} values, got {ref!r}")
         target = q0[iq].copy()
     else:
-        target = np.asarray(ref if not isinstance(ref, str) else None, dtype=float) if not isinstance(ref, str) else None
-        if target is None:
-            raise ConfigError(f"task.q: use 'initial' or a list of {m.nq} values, got {ref!r}")
-        if target.shape != (m.nq,):
-            raise ConfigError(f"task.q: expected {m.nq} values, got {target.shape[0]}")
-        target = target[iq]
+        full = np.asarray(ref, dtype=float)
+        if full.shape != (m.nq,):
+            raise ConfigError(f"task.q: expected {m.nq} values, got {full.shape[0]}")
+        target = full[iq]
     S = np.zeros((len(iq), m.nv))
     S[np.arange(len(iq)), iv] = 1.0
     return lambda kin, t, so: TaskTerms(kin.q[iq] - target, S, name="posture")
