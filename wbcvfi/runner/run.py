@@ -117,7 +117,7 @@ def _summary(metrics: dict[str, Any]) -> str:
             d = m.get("cdts_relative_drift") or {}
             lines.append(f"| {name} | {d.get('translation_m', float('nan')):.3g} | {d.get('rotation_rad', float('nan')):.3g} |")
     if any("phases" in m for m in cases.values()):
-        lines += ["", "Phases (outcome: reached its goal, done = ran its time, stalled / failed = the case stopped there):", "",
+        lines += ["", "Phases (reached: its goal met; done: ran its time; stalled / failed: no success — a failed goal phase moves on to the next phase, any other ends the case):", "",
                   "| case | phases | task done |", "|---|---|---|"]
         for name, m in cases.items():
             steps = ", ".join(f"{p['name']} {p['outcome']} at {p['end']:.2f} s (‖e‖ {p['task_error_final']:.3g})"
