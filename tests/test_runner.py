@@ -138,6 +138,10 @@ def test_phase_config_errors(tmp_path):
     with pytest.raises(ConfigError, match=r"unknown support contact.*right_hand.*valid choices: left_hand"):
         run_case(next(iter(cases_of(bad).values())), progress=None)
     bad = json.loads(json.dumps(base))
+    bad["controller"] = {"type": "torque", "kp": 1.0, "kd": 2.0}
+    with pytest.raises(ConfigError, match=r"phases\.try_task_alone\.eta: a task gain eta is a velocity-controller"):
+        run_case(next(iter(cases_of(bad).values())), progress=None)
+    bad = json.loads(json.dumps(base))
     bad["equalities"]["left_foot"]["frame"] = "left_sol_link"
     with pytest.raises(ConfigError, match=r"equalities\.left_foot.*unknown frame 'left_sol_link'"):
         build_scene(next(iter(cases_of(bad).values())))

@@ -70,6 +70,11 @@ class Schedule:
             for name in cfg["phase_order"]:
                 p = cfg["phases"][name]
                 where = f"{file}: phases.{name}"
+                if p["eta"] is not None and cfg["controller"]["type"] != "velocity":
+                    from wbcvfi.errors import ConfigError
+
+                    raise ConfigError(f"{where}.eta: a task gain eta is a velocity-controller setting "
+                                      f"(controller.type is {cfg['controller']['type']}; use its kp, kd)")
                 kept = _subset(p["constraints"], constraint_names, f"{where}.constraints")
                 eqs = _subset(p["equalities"], scene.equality_names, f"{where}.equalities")
                 self.phases.append(Phase(
