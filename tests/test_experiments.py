@@ -22,10 +22,10 @@ ROOT = Path(__file__).resolve().parents[1]
 TOL = 1e-3  # discretisation tolerance on a violation (m or rad)
 
 
-def _run(name: str, tmp_path_factory) -> dict:
+def _run(name: str, tmp_path_factory, cases: list[str] | None = None) -> dict:
     out = tmp_path_factory.mktemp(name)
     metrics = run_experiment(ROOT / "experiments" / f"{name}.yaml", out=out, figures=False, replay=False,
-                             progress=None)
+                             progress=None, **({"cases": cases} if cases else {}))
     metrics["_out"] = out
     return metrics
 
@@ -193,3 +193,32 @@ def test_multicontact_table_outcomes(multicontact):
     for case in ("contact_area_task", "strategy"):
         reach = placement(z[f"{case}/q"][-1], "gripper_right_base_link").act(np.array([0.0, 0.0, -0.16]))
         assert np.linalg.norm(reach - ball) < 0.04 + 0.003  # the hand touches the ball (radius 0.04 m)
+
+
+@pytest.fixture(scope="module")
+def wall(tmp_path_factory):  # the state machine case is covered by the table experiment
+    return _run("multicontact_wall", tmp_path_factory,
+                ["task_only", "contact_task", "contact_area_task", "contact_area_sliding_task"])
+
+
+def test_multicontact_wall_outcomes(wall):
+    """§6.2, Fig. 6.17-6.18: with a wall contact the hand reaches the ball; maximising the SP area first makes
+    it fail, and relaxing the contact to sliding (4.61) recovers."""
+    cases = wall["cases"]
+    done = {name: m["task_done"] for name, m in cases.items()}
+    assert done == {"task_only": False, "contact_task": True, "contact_area_task": False,
+                    "contact_area_sliding_task": True}
+    assert cases["task_only"]["task_error_final"] > 0.004 and cases["contact_area_task"]["task_error_final"] > 0.004
+    robot = load_robot("talos")
+    model, data = robot.model, robot.model.createData()
+    z = np.load(wall["_out"] / "timeseries.npz")
+    for name, m in cases.items():
+        assert not m["collided"], m["collision_pairs"]
+        assert m["max_violation_enforced"]["com"] <= TOL
+        q = z[f"{name}/q"]
+        for sole in ("left_sole_link", "right_sole_link"):
+            poses = []
+            for qq in (q[0], q[-1]):
+                pin.framesForwardKinematics(model, data, qq)
+                poses.append(data.oMf[model.getFrameId(sole)].copy())
+            assert np.abs(pin.log6(poses[0].inverse() * poses[1]).vector).max() < 2e-3, (name, sole)
