@@ -11,6 +11,7 @@ cheap; ``principal=False`` keeps the joint frame's axes (the CoM sites of :mod:`
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -116,3 +117,18 @@ class FixedBaseRoute:
         self.bodies = BodyInertias.from_model(model)
         self.n = self.kin.nv
         self.chunk = int(chunk)
+
+    @staticmethod
+    def with_torque(M: np.ndarray, C: np.ndarray, g: np.ndarray, v: np.ndarray,
+                    a: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        """(M, C, g) and, when accelerations ``a`` are given, τ = M a + C v + g (5.20) appended."""
+        if a is None:
+            return M, C, g
+        return M, C, g, (M @ a[..., None] + C @ v[..., None])[..., 0] + g
+
+    def batched(self, fn: Any, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        """``fn(q, v, a)`` of (N, ·) blocks over a sample (n,) or a batch (N, n), chunk-wise; shapes as given."""
+        from wbcvfi.dynamics._batching import as_batch, chunked, unbatch
+
+        (q, v, a), single = as_batch([("q", q, self.kin.nq), ("v", v, self.n), ("a", a, self.n)])
+        return unbatch(chunked(fn, [q, v, a], self.chunk), single)

@@ -33,7 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 from wbcvfi.dq.quaternion import hamiplus4, qconj
-from wbcvfi.dynamics._batching import DEFAULT_CHUNK, as_batch, chunked, unbatch
+from wbcvfi.dynamics._batching import DEFAULT_CHUNK
 from wbcvfi.dynamics.bodies import FixedBaseRoute, skew
 from wbcvfi.dynamics.gauss import DynamicsTerms
 from wbcvfi.kinematics.jacobians import translation_jacobian, translation_jacobian_derivative
@@ -72,8 +72,7 @@ class GibbsAppell(FixedBaseRoute):
 
     def gibbs_function(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """The Gibbs function S(q, q_d, q_dd) (5.24) [J/s^2 = kg m^2/s^4], shape () or (N,)."""
-        (q, v, a), single = as_batch([("q", q, self.kin.nq), ("v", v, self.n), ("a", a, self.n)])
-        return unbatch(chunked(self._gibbs_chunk, [q, v, a], self.chunk), single)[0]
+        return self.batched(self._gibbs_chunk, q, v, a)[0]
 
     def _terms_chunk(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...]:
         J_t, J_t_dot, J_w, J_w_dot = self._jacobians(q, v)
@@ -84,16 +83,11 @@ class GibbsAppell(FixedBaseRoute):
         s = b.inertia @ (J_w @ v[:, None, :, None])  # I omega (N, nb, 3, 1)
         C = np.sum(m * (J_tT @ J_t_dot) + J_wT @ (b.inertia @ J_w_dot - skew(s[..., 0]) @ J_w), axis=1)
         g = -np.sum(J_tT @ (b.mass[:, None] * b.gravity)[..., None], axis=1)[..., 0]
-        if a is None:
-            return M, C, g
-        tau = (M @ a[..., None] + C @ v[..., None])[..., 0] + g
-        return M, C, g, tau
+        return self.with_torque(M, C, g, v, a)
 
     def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None = None) -> DynamicsTerms:
         """M (Hessian of S), C (5.26), g = -tau_g (5.28) and, with ``a``, tau (5.29)."""
-        (q, v, a), single = as_batch([("q", q, self.kin.nq), ("v", v, self.n), ("a", a, self.n)])
-        out = unbatch(chunked(self._terms_chunk, [q, v, a], self.chunk), single)
-        return DynamicsTerms(*out)
+        return DynamicsTerms(*self.batched(self._terms_chunk, q, v, a))
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """tau = dS/dq_dd + g (5.25)-(5.29), shape (n,) or (N, n)."""

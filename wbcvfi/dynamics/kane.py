@@ -28,7 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from wbcvfi.dq.quaternion import qconj, qmul
-from wbcvfi.dynamics._batching import DEFAULT_CHUNK, as_batch, chunked, unbatch
+from wbcvfi.dynamics._batching import DEFAULT_CHUNK
 from wbcvfi.dynamics.bodies import FixedBaseRoute
 from wbcvfi.dynamics.gauss import DynamicsTerms
 from wbcvfi.kinematics.jacobians import twist_jacobian, twist_jacobian_derivative
@@ -88,8 +88,7 @@ class Kane(FixedBaseRoute):
 
     def generalized_forces(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Generalized inertia forces F* (5.35) and active gravity forces F, each (n,) or (N, n)."""
-        (q, v, a), single = as_batch([("q", q, self.kin.nq), ("v", v, self.n), ("a", a, self.n)])
-        return unbatch(chunked(self._forces_chunk, [q, v, a], self.chunk), single)  # type: ignore[return-value]
+        return self.batched(self._forces_chunk, q, v, a)  # type: ignore[return-value]
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """tau = -(F* + F) from Kane's equations F + F* + tau = 0 (5.30)."""
@@ -107,12 +106,8 @@ class Kane(FixedBaseRoute):
         vel_terms[..., 3:, :] += b.mass[:, None, None] * _cross_cols(omega, J[..., 3:, :])
         C = self._project(J, vel_terms)
         g = -self._active_gravity(x, J)
-        if a is None:
-            return M, C, g
-        tau = (M @ a[..., None] + C @ v[..., None])[..., 0] + g
-        return M, C, g, tau
+        return self.with_torque(M, C, g, v, a)
 
     def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None = None) -> DynamicsTerms:
         """M, C (5.36), g = -F and, with ``a``, tau (5.37)."""
-        (q, v, a), single = as_batch([("q", q, self.kin.nq), ("v", v, self.n), ("a", a, self.n)])
-        return DynamicsTerms(*unbatch(chunked(self._terms_chunk, [q, v, a], self.chunk), single))
+        return DynamicsTerms(*self.batched(self._terms_chunk, q, v, a))
