@@ -47,7 +47,6 @@ JSON: ``{"machine": {...}, "controllers": {NAME: {"step_time_us": {"median", "p9
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -369,7 +368,7 @@ def _machine() -> dict[str, Any]:
 def run(out: str | Path | None = None, *, steps: int = 600, warmup: int = 200, dt: float = 0.01,
         check: bool = True, quiet: bool = False) -> dict[str, Any]:
     """Run the benchmark, print a table and write JSON to ``out`` (default runs/bench/control.json)."""
-    from wbcvfi.reports._common import single_threaded_blas
+    from wbcvfi.reports._common import save_report, single_threaded_blas
 
     result: dict[str, Any] = {"benchmark": "control", "robot": "talos_upper_body", "rows": 15, "target_us": TARGET_US,
                               "steps": steps, "warmup": warmup, "dt": dt, "machine": _machine(), "controllers": {}}
@@ -399,11 +398,7 @@ def run(out: str | Path | None = None, *, steps: int = 600, warmup: int = 200, d
     result["machine"]["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else []
     if not quiet:
         _print(result)
-    path = Path(out) if out is not None else DEFAULT_OUT
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=2) + "\n")
-    if not quiet:
-        print(f"wrote {path}")
+    save_report(result, out, DEFAULT_OUT, quiet=quiet)
     return result
 
 

@@ -18,7 +18,6 @@ Prints and writes JSON (all times in µs, after a warm-up):
 from __future__ import annotations
 
 import argparse
-import json
 import time
 import warnings
 from collections.abc import Callable
@@ -30,6 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from wbcvfi.kinematics import Kinematics
+from wbcvfi.reports._common import save_report
 from wbcvfi.robots import Robot, load_robot
 from wbcvfi.vfi import geometry as geo
 
@@ -143,10 +143,7 @@ def run(out: str | Path | None = None, *, steps: int = 300, repeats: int = 30, s
     report["check_collisions"] = {"pairs": len(checker), **_stats(_time_calls(lambda i: checker.check(qs[i % steps]),
                                                                                steps, warmup=20))}
     print(f"talos check_collisions ({len(checker)} mesh pairs): median {report['check_collisions']['median']:.0f} us")
-    path = Path(out) if out is not None else DEFAULT_OUT
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(report, indent=2))
-    print(f"wrote {path}")
+    save_report(report, out, DEFAULT_OUT)
     return report
 
 

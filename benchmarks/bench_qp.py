@@ -16,7 +16,6 @@ proxqp_bare / quadprog_bare (the library call alone, same data); see :func:`run`
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from collections.abc import Callable
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from wbcvfi.control.qp import QPProblem, QPSolver
+from wbcvfi.reports._common import save_report
 
 SIZES: tuple[tuple[int, int], ...] = ((9, 15), (18, 30))
 DEFAULT_OUT = Path("runs/bench/qp.json")
@@ -209,10 +209,7 @@ def run(out: str | Path | None = None, *, steps: int = 2000, seed: int = 0) -> d
         report[f"{n}x{m}"] = entry
         cells = (f"{b} median {v['median']:.1f} us p90 {v['p90']:.1f} us" for b, v in entry.items())
         print(f"{n:2d} x {m:2d}: " + ", ".join(cells))
-    path = Path(out) if out is not None else DEFAULT_OUT
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(report, indent=2))
-    print(f"wrote {path}")
+    save_report(report, out, DEFAULT_OUT)
     return report
 
 

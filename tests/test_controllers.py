@@ -4,7 +4,6 @@ quadprog on the same cost, closed-loop exponential error decay, and Pinocchio's 
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 import pytest
 import quadprog
 

@@ -26,7 +26,6 @@ No NaN or inf leaves :meth:`CompiledController.step` (NonFiniteError names the r
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import Any
 
 import numba

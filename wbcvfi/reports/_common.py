@@ -67,6 +67,16 @@ class Status:
         print(msg, file=self.stream, flush=True)
 
 
+def save_report(data: dict, out: str | os.PathLike | None, default: str | os.PathLike, *, quiet: bool = False) -> Path:
+    """Write a benchmark's JSON to ``out`` (``default`` if None), creating the folder; prints the path."""
+    path = Path(out) if out is not None else Path(default)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, data)
+    if not quiet:
+        print(f"wrote {path}")
+    return path
+
+
 def time_calls(fn: Callable[[], Any], count: int, warmup: int = 20) -> np.ndarray:
     """Wall time of ``count`` calls of ``fn`` [us], after ``warmup`` untimed calls."""
     for _ in range(warmup):

@@ -119,6 +119,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     units: dict[str, str] = {}
     bounds: dict[str, float] = {}
     step_us = []
+    x_rel0 = None  # the CDTS relative pose at the first step
     bar = _Progress(cfg["case"], steps, progress)
     with warnings.catch_warnings():  # relaxed safety rows are counted in metrics["relaxed_steps"]
         warnings.simplefilter("ignore", SafetyRelaxationWarning)
@@ -173,7 +174,8 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                    if spec.get("shape") and hasattr(o, "position")}
             if scene.cdts is not None:  # drift of the CDTS relative pose from its initial value
                 x_rel = scene.cdts.update().x_rel
-                x_rel0 = x_rel.copy() if k == 0 else x_rel0
+                if x_rel0 is None:
+                    x_rel0 = x_rel.copy()
                 obs["cdts_drift_m"], obs["cdts_drift_rad"] = relative_pose_drift(x_rel, x_rel0)
             e_rec = np.array([np.linalg.norm(task.e)]) if schedule.phased else task.e  # phases: tasks differ in size
             if scene.support is not None:
