@@ -1,5 +1,8 @@
 """The reference experiments give the outcomes the thesis reports (full runs, no figures or replay).
 
+The tests of one experiment share a module fixture and an ``xdist_group``, so that pytest-xdist
+(``-n 2 --dist loadgroup`` in pyproject.toml) runs each experiment once, in one worker.
+
 §4.1: without a VFI the falling ball hits the arm; with the full SOVFI the safe sphere holds and nothing
 collides. §6.1: both QP and CQP bring the cup to the table; only CQP keeps every constraint; QP
 tilts the cup past phi_safe; in torque control the CQP joints stop when the task is done. §6.1.3: with
@@ -45,6 +48,7 @@ def cup_torque(tmp_path_factory):
     return _run("cup_on_table_torque", tmp_path_factory)
 
 
+@pytest.mark.xdist_group("sovfi")  # the tests of one experiment run in one worker
 def test_sovfi_moving_obstacle_outcomes(sovfi):
     cases = sovfi["cases"]
     assert list(cases) == ["no_vfi", "static_assumption", "sovfi"]
@@ -58,9 +62,7 @@ def test_sovfi_moving_obstacle_outcomes(sovfi):
     assert cases["static_assumption"]["max_violation"]["ee_ball"] > TOL
 
 
-@pytest.mark.parametrize("fixture", ["cup_velocity", "cup_torque"])
-def test_cup_on_table_outcomes(fixture, request):
-    m = request.getfixturevalue(fixture)
+def _cup_outcomes(m: dict) -> None:
     qp, cqp = m["cases"]["qp"], m["cases"]["cqp"]
     assert qp["task_error_final"] < 5e-3 and cqp["task_error_final"] < 5e-3  # both reach the table
     assert max(cqp["max_violation"].values()) <= TOL  # CQP keeps every row
@@ -69,6 +71,17 @@ def test_cup_on_table_outcomes(fixture, request):
     assert cqp["control_effort"] > qp["control_effort"]  # Table 6.1: constraints cost effort
 
 
+@pytest.mark.xdist_group("cup_velocity")
+def test_cup_on_table_velocity_outcomes(cup_velocity):
+    _cup_outcomes(cup_velocity)
+
+
+@pytest.mark.xdist_group("cup_torque")
+def test_cup_on_table_torque_outcomes(cup_torque):
+    _cup_outcomes(cup_torque)
+
+
+@pytest.mark.xdist_group("cup_torque")
 def test_cup_torque_joints_stop_with_the_task(cup_torque):
     z = np.load(cup_torque["_out"] / "timeseries.npz")
     v_cqp, v_qp = z["cqp/v"][-1], z["qp/v"][-1]
@@ -100,6 +113,7 @@ def _relative_pose_drift(robot_name: str, q_start: np.ndarray, q_end: np.ndarray
     return pin.log6(relative(q_start).inverse() * relative(q_end)).vector
 
 
+@pytest.mark.xdist_group("bimanual")  # the tests of one experiment run in one worker
 def test_bimanual_cdts_outcomes(bimanual):
     """§6.1.3: both cases bring the held object to the table with the relative pose held; only CQP keeps
     the tilt cone of the absolute frame. The relative pose is checked with Pinocchio's placements."""
@@ -122,6 +136,7 @@ def mobile(tmp_path_factory):
     return _run("mobile_bimanual", tmp_path_factory)
 
 
+@pytest.mark.xdist_group("mobile")  # the tests of one experiment run in one worker
 def test_mobile_bimanual_outcomes(mobile):
     """§6.1.3, nonholonomic base: both cases bring the absolute frame to the target zone by driving and turning
     the base without lateral slip (checked from the recorded base trajectory) and with the ball held; only CQP
@@ -147,6 +162,7 @@ def multicontact(tmp_path_factory):
     return _run("multicontact_table", tmp_path_factory)
 
 
+@pytest.mark.xdist_group("multicontact_table")  # the tests of one experiment run in one worker
 def test_multicontact_table_outcomes(multicontact):
     """§6.2, Fig. 6.15 and Fig. 4.13: the right hand reaches the ball only after the left hand's contact *and*
     the SP-area maximisation, also when the state machine finds that sequence by itself; the feet, the hand
@@ -201,6 +217,7 @@ def wall(tmp_path_factory):  # the state machine case is covered by the table ex
                 ["task_only", "contact_task", "contact_area_task", "contact_area_sliding_task"])
 
 
+@pytest.mark.xdist_group("multicontact_wall")  # the tests of one experiment run in one worker
 def test_multicontact_wall_outcomes(wall):
     """§6.2, Fig. 6.17-6.18: with a wall contact the hand reaches the ball; maximising the SP area first makes
     it fail, and relaxing the contact to sliding (4.61) recovers."""
