@@ -284,18 +284,6 @@ def _loop_compiled(scene: Scene, mode: str, warmup: int, steps: int, dt: float, 
     return out
 
 
-def _time_calls(fn: Callable[[], Any], reps: int, warmup: int = 50) -> np.ndarray:
-    for _ in range(warmup):
-        fn()
-    t = np.empty(reps)
-    pc = time.perf_counter
-    for i in range(reps):
-        t0 = pc()
-        fn()
-        t[i] = (pc() - t0) * 1e6
-    return t
-
-
 def _cycle(problems: list[Any], fn: Callable[[Any], Any]) -> Callable[[], Any]:
     state = {"i": 0}
 
@@ -311,6 +299,11 @@ def _baselines(scene: Scene, problems: dict[str, list[Any]], reps: int) -> dict[
     import pinocchio as pin
     import quadprog
     from proxsuite import proxqp
+
+    from wbcvfi.reports._common import time_calls
+
+    def timed(fn: Callable[[], Any]) -> dict[str, float]:
+        return _stats(time_calls(fn, reps, warmup=50))
 
     model, data = scene.model, scene.model.createData()
     # one frame per row: the gripper (tilt, 4 planes, torso-arm), the joint's own frame for each cone
@@ -336,12 +329,12 @@ def _baselines(scene: Scene, problems: dict[str, list[Any]], reps: int) -> dict[
 
     out: dict[str, Any] = {
         "frames": [model.frames[f].name for f in fids],
-        "pinocchio_jacobians_15_frames_us": _stats(_time_calls(jac, reps)),
-        "pinocchio_jacobians_and_derivatives_15_frames_us": _stats(_time_calls(jac_dot, reps)),
+        "pinocchio_jacobians_15_frames_us": timed(jac),
+        "pinocchio_jacobians_and_derivatives_15_frames_us": timed(jac_dot),
     }
     settings = scene.velocity.solver.proxqp_settings
     for name, probs in problems.items():
-        out[f"quadprog_alone_{name}_us"] = _stats(_time_calls(_cycle(probs, quadprog_solve), reps))
+        out[f"quadprog_alone_{name}_us"] = timed(_cycle(probs, quadprog_solve))
         p0 = probs[0]
         qp = proxqp.dense.QP(p0.n, 0, p0.n_in, False)
         for key, value in settings.items():
@@ -353,7 +346,7 @@ def _baselines(scene: Scene, problems: dict[str, list[Any]], reps: int) -> dict[
         def raw(p: Any, qp: Any = qp) -> None:
             qp.update(p.H, p.g, None, None, p.C, p.l, p.u, update_preconditioner=True)
             qp.solve()
-        out[f"proxqp_bare_{name}_us"] = _stats(_time_calls(_cycle(probs, raw), reps))
+        out[f"proxqp_bare_{name}_us"] = timed(_cycle(probs, raw))
     return out
 
 

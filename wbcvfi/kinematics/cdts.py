@@ -123,6 +123,11 @@ class CooperativeFrames:
         self.names = [str(f) for f in frames]
 
     def update(self) -> "CooperativeFrames":
+        """Recompute from the last ``kin.update`` (once per configuration: later calls reuse the result)."""
+        q = self.kin.q
+        if q is not None and getattr(self, "_q", None) is not None and np.array_equal(q, self._q):
+            return self
+        self._q = None if q is None else np.array(q, copy=True)
         (x1, x2), (J1, J2) = self.kin.pose_jacobians(self.sites)
         self.x_rel, self.J_rel = relative_pose(x1, x2), relative_pose_jacobian(x1, J1, x2, J2)
         self.x_abs, self.J_abs = absolute_pose(x1, x2), absolute_pose_jacobian(x1, J1, x2, J2)
