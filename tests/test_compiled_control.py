@@ -335,13 +335,9 @@ class _NaNPoint:
 
 def test_control_benchmark_runs_and_writes_json(tmp_path) -> None:
     """`wbcvfi bench control` on a few steps: JSON with the contract's keys; answers checked (no timing asserted)."""
-    import importlib.util
     import json
-    from pathlib import Path
 
-    spec = importlib.util.spec_from_file_location("bench_control", Path(__file__).parents[1] / "benchmarks" / "bench_control.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    from wbcvfi.benchmarks import control as bench
     out = tmp_path / "control.json"
     bench.run(out, steps=12, warmup=4, quiet=True)
     data = json.loads(out.read_text())

@@ -3,7 +3,6 @@ and the dynamics benchmark, on small settings."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -84,9 +83,8 @@ def test_cmc_against_its_expanded_two_waveform_form():
 
 
 def test_benchmark_runs_and_writes_json(tmp_path):
-    spec = importlib.util.spec_from_file_location("bench_dynamics", ROOT / "benchmarks" / "bench_dynamics.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    from wbcvfi.benchmarks import dynamics as mod
+
     res = mod.run(out=tmp_path / "b.json", calls=20, batch=64, repeats=2, report=False)
     saved = json.loads((tmp_path / "b.json").read_text())
     assert saved["dqgp_single_us"]["median"] > 0 and saved["dqgp_batched_per_sample_us"]["p90"] > 0

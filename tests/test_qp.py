@@ -11,10 +11,8 @@ KKT of  min ½xᵀHx + gᵀx  s.t.  Ax = b, l ≤ Cx ≤ u, lb ≤ x ≤ ub  wit
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,11 +24,8 @@ from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
 
 pytest.importorskip("quadprog")
 
-_spec = importlib.util.spec_from_file_location("bench_qp", Path(__file__).parents[1] / "benchmarks" / "bench_qp.py")
-assert _spec is not None and _spec.loader is not None
-bench_qp = importlib.util.module_from_spec(_spec)
-sys.modules["bench_qp"] = bench_qp
-_spec.loader.exec_module(bench_qp)
+from wbcvfi.benchmarks import qp as bench_qp  # noqa: E402
+
 control_qp_sequence = bench_qp.control_qp_sequence
 
 DX_TOL = 1e-6  # |x_proxqp - x_quadprog|_inf / max(1, |x|_inf)

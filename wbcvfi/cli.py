@@ -237,33 +237,27 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-BENCHMARKS = {"qp": "bench_qp", "dynamics": "bench_dynamics", "geometry": "bench_geometry", "control": "bench_control"}
-
-
 def register_bench(subparsers: Subparsers) -> None:
-    """``wbcvfi bench NAME``: a benchmark script of benchmarks/ (medians next to a baseline)."""
-    parser = subparsers.add_parser("bench", help="run a benchmark (prints and writes JSON medians)")
+    """``wbcvfi bench NAME [OPTIONS]``: a benchmark of :mod:`wbcvfi.benchmarks` (medians next to a baseline)."""
+    from wbcvfi.benchmarks import BENCHMARKS
+
+    parser = subparsers.add_parser(
+        "bench", help="run a benchmark (prints and writes JSON medians)",
+        description="Benchmarks: " + "; ".join(f"{k}: {v}" for k, v in BENCHMARKS.items())
+        + ". Options after NAME go to the benchmark (e.g. --out FILE, default runs/bench/NAME.json; "
+        "wbcvfi bench NAME --help lists them).")
     parser.add_argument("name", help=f"one of: {', '.join(BENCHMARKS)}")
-    parser.add_argument("--out", help="JSON output path (default runs/bench/NAME.json)")
+    parser.add_argument("options", nargs=argparse.REMAINDER, help="the benchmark's options (--out FILE, ...)")
     parser.set_defaults(handler=cmd_bench)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    import importlib.util
-    from pathlib import Path
+    from wbcvfi.benchmarks import run_benchmark
 
-    from wbcvfi.errors import UnknownNameError
-
-    if args.name not in BENCHMARKS:
-        raise UnknownNameError("benchmark", args.name, BENCHMARKS)
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / f"{BENCHMARKS[args.name]}.py"
-    if not path.is_file():
-        raise WbcvfiError(f"benchmark script not found: {path} (benchmarks/ ships with the source tree)")
-    spec = importlib.util.spec_from_file_location(BENCHMARKS[args.name], path)
-    mod = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(mod)
-    mod.run(out=args.out or f"runs/bench/{args.name}.json")
+    try:
+        run_benchmark(args.name, args.options)
+    except SystemExit as exc:  # the benchmark's own argparse: a usage error (2) or --help (0)
+        return int(exc.code or 0)
     return 0
 
 

@@ -6,7 +6,7 @@ joint-limit-like rows and a velocity box, with some rows active at the optimum; 
 vary slowly from step to step with occasional abrupt jumps (new scene or new target).
 The generators here are also used by tests/test_qp.py.
 
-    python benchmarks/bench_qp.py [--out runs/bench/qp.json] [--steps 2000]
+    python -m wbcvfi.benchmarks.qp [--out runs/bench/qp.json] [--steps 2000]
 
 Prints and writes JSON {"9x15": {name: {"median", "p90", ... [µs]}}, "18x30": ...} for name in
 proxqp / quadprog (through :class:`~wbcvfi.control.qp.QPSolver`, checks included) and
@@ -213,8 +213,9 @@ def run(out: str | Path | None = None, *, steps: int = 2000, seed: int = 0) -> d
     return report
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None, prog: str | None = None) -> None:
+    """Command line: ``--out FILE`` and the settings of :func:`run`."""
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="JSON output path (default %(default)s)")
     parser.add_argument("--steps", type=int, default=2000, help="problems per sequence (default %(default)s)")
     parser.add_argument("--seed", type=int, default=0)

@@ -1,7 +1,7 @@
 """Benchmark of the coal-backed distance pairs: mesh vs convex-hull distance per pair, and the
 full :meth:`wbcvfi.vfi.geometry.CollisionPairs.distance_terms` call for Talos' arm–torso pairs.
 
-    python benchmarks/bench_geometry.py [--out runs/bench/geometry.json] [--steps 300]
+    python -m wbcvfi.benchmarks.geometry [--out runs/bench/geometry.json] [--steps 300]
 
 Prints and writes JSON (all times in µs, after a warm-up):
 
@@ -147,8 +147,9 @@ def run(out: str | Path | None = None, *, steps: int = 300, repeats: int = 30, s
     return report
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None, prog: str | None = None) -> None:
+    """Command line: ``--out FILE`` and the settings of :func:`run`."""
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="JSON output path (default %(default)s)")
     parser.add_argument("--steps", type=int, default=300, help="trajectory steps per variant (default %(default)s)")
     parser.add_argument("--repeats", type=int, default=30, help="timed calls per pair (default %(default)s)")

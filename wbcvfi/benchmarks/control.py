@@ -37,7 +37,7 @@ counterpart (``computeJointJacobiansTimeVariation`` + ``getFrameJacobianTimeVari
 the bare ProxQP loop (``update`` + ``solve``, same settings, no checks) on the benchmark's own QPs.
 
     wbcvfi bench control [--out runs/bench/control.json]
-    python benchmarks/bench_control.py [--out ...] [--steps 600] [--warmup 200]
+    python -m wbcvfi.benchmarks.control [--out ...] [--steps 600] [--warmup 200]
 
 JSON: ``{"machine": {...}, "controllers": {NAME: {"step_time_us": {"median", "p90"}, "split_us":
 {part: {"median", "p90"}}, "max_abs_du_vs_quadprog": float, "meets_target": bool, ...}}, "baselines":
@@ -432,12 +432,13 @@ def _print(r: dict[str, Any]) -> None:
     print(f"  target: median <= {r['target_us']:.0f} us per controller")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None, prog: str | None = None) -> None:
+    """Command line: ``--out FILE``, ``--steps N``, ``--warmup N``."""
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(DEFAULT_OUT), help="JSON output path (default %(default)s)")
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--warmup", type=int, default=200)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     run(args.out, steps=args.steps, warmup=args.warmup)
 
 

@@ -23,14 +23,14 @@ them alike; the statistics pool the blocks. Targets of the issue on this 2-core 
 <= 50 us, batched <= 5 us per sample, accuracy report <= 5 s. The JSON records the targets, whether each was met, and the
 load average before and after.
 
-Usage: ``wbcvfi bench dynamics [--out FILE]`` or ``python benchmarks/bench_dynamics.py [FILE]``.
+Usage: ``wbcvfi bench dynamics [--out FILE] [--calls N] [--batch N] [--no-report]`` or
+``python -m wbcvfi.benchmarks.dynamics [...]``.
 """
 
 from __future__ import annotations
 
-import json
+import argparse
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -39,12 +39,13 @@ import numpy as np
 import pinocchio as pin
 
 from wbcvfi.dynamics import DQGP
-from wbcvfi.reports._common import single_threaded_blas, time_calls
+from wbcvfi.reports._common import save_report, single_threaded_blas, time_calls
 from wbcvfi.reports.accuracy import random_states, run_accuracy
 from wbcvfi.robots import load_robot
 
 TARGETS_US = {"dqgp_single_median": 50.0, "dqgp_batched_per_sample_median": 5.0}
 TARGET_REPORT_S = 5.0
+DEFAULT_OUT = Path("runs/bench/dynamics.json")
 
 
 def _summary(t: np.ndarray) -> dict[str, float]:
@@ -169,11 +170,23 @@ def run(out: str | os.PathLike | None = None, *, calls: int = 2000, batch: int =
               for k, t in res["targets"].items()]
     print("\n".join(lines))
     if out is not None:
-        path = Path(out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(res, indent=2) + "\n")
+        save_report(res, out, DEFAULT_OUT)
     return res
 
 
+def main(argv: list[str] | None = None, prog: str | None = None) -> None:
+    """Command line: ``--out FILE`` (default runs/bench/dynamics.json) and the settings of :func:`run`."""
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=str(DEFAULT_OUT), help="JSON output path (default %(default)s)")
+    parser.add_argument("--calls", type=int, default=2000, help="single-shot calls per function (default %(default)s)")
+    parser.add_argument("--batch", type=int, default=10000, help="states per batched call (default %(default)s)")
+    parser.add_argument("--repeats", type=int, default=7, help="batched calls per route (default %(default)s)")
+    parser.add_argument("--no-report", action="store_true", help="skip the timed 10,000-sample accuracy report")
+    parser.add_argument("--no-reference", action="store_true", help="skip the direct-form reference timings")
+    args = parser.parse_args(argv)
+    run(args.out, calls=args.calls, batch=args.batch, repeats=args.repeats, report=not args.no_report,
+        reference=not args.no_reference)
+
+
 if __name__ == "__main__":
-    run(sys.argv[1] if len(sys.argv) > 1 else None)
+    main()
