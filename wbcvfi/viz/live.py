@@ -15,6 +15,8 @@ import contextlib
 import io
 import os
 import queue
+import select
+import signal
 import subprocess
 import sys
 import tempfile
@@ -29,6 +31,7 @@ import zmq
 
 from wbcvfi.errors import UnknownNameError, WbcvfiError
 from wbcvfi.robots import Robot
+from wbcvfi.viz.meshcat_server import DEFAULT_HOST
 from wbcvfi.viz.meshcat_scene import (SCENE_ROOT, GeometryKind, Layout, add_env_object, build_scene, env_object,
                                       env_objects, meshcat, pose_matrix)
 from wbcvfi.viz.replay import load_run
@@ -41,14 +44,17 @@ class MeshcatServerError(WbcvfiError, RuntimeError):
     """The meshcat server could not be started or stopped answering."""
 
 
-def start_meshcat_server(timeout: float = 20.0) -> tuple[subprocess.Popen[bytes], str, str]:
-    """Start ``meshcat-server`` on localhost; returns (process, zmq_url, web_url).
+def start_meshcat_server(timeout: float = 20.0, host: str = DEFAULT_HOST) -> tuple[subprocess.Popen[bytes], str, str]:
+    """Start a meshcat server (:mod:`wbcvfi.viz.meshcat_server`) on ``host``; returns (process, zmq_url, web_url).
 
-    Raises :class:`MeshcatServerError` (with the server's stderr) when it does not report both
-    URLs within ``timeout`` seconds.
+    Both ports bind to ``host`` (default 127.0.0.1; "0.0.0.0" for every interface). Raises
+    :class:`MeshcatServerError` (with the server's stderr) when it does not report both URLs
+    within ``timeout`` seconds.
     """
     log = tempfile.TemporaryFile()
-    proc = subprocess.Popen([sys.executable, "-u", "-m", "meshcat.servers.zmqserver"], stdin=subprocess.DEVNULL,
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "wbcvfi.viz.meshcat_server", "--host", host,
+                             "--parent", str(os.getpid())],  # the server also ends when this process dies
+                            stdin=subprocess.DEVNULL,
                             stdout=subprocess.PIPE, stderr=log, start_new_session=True)
     lines: queue.Queue[str | None] = queue.Queue()
 
@@ -118,6 +124,9 @@ class LiveSession:
         geometry, layout, spacing: as in :func:`wbcvfi.viz.replay.write_replay_html`.
         max_fps: :meth:`display` drops updates that come faster than this (per case).
         clear: first delete what earlier sessions drew on the server (``/meshcat/wbcvfi``).
+        labels: the text floating above each case's robot (case -> text; default the case name).
+        host: address a started server binds its ZMQ and web ports to (default 127.0.0.1,
+            this machine only; "0.0.0.0" for every interface).
         timeout: seconds to wait for a started server.
         request_timeout: seconds a server may take to answer a request before
             :class:`MeshcatServerError` is raised.
@@ -127,16 +136,19 @@ class LiveSession:
     def __init__(self, robot: Robot, *, cases: Sequence[str] = ("robot",),
                  obstacles: Sequence[Any] | Mapping[str, Sequence[Any]] | None = None, zmq_url: str | None = None,
                  geometry: GeometryKind = "visual", layout: Layout = "side_by_side", spacing: float | None = None,
-                 max_fps: float = 30.0, clear: bool = True, timeout: float = 20.0,
-                 request_timeout: float = REQUEST_TIMEOUT, quiet: bool = False) -> None:
+                 max_fps: float = 30.0, clear: bool = True, labels: Mapping[str, str] | None = None,
+                 host: str = DEFAULT_HOST, timeout: float = 20.0, request_timeout: float = REQUEST_TIMEOUT,
+                 quiet: bool = False) -> None:
         self.robot = robot
         self.request_timeout = float(request_timeout)
         self.vis: meshcat.Visualizer | None = None
         self.max_fps = float(max_fps)
         self._proc: subprocess.Popen[bytes] | None = None
+        self._old_sigterm: Any = None
         if zmq_url is None:
-            self._proc, zmq_url, _ = start_meshcat_server(timeout)
+            self._proc, zmq_url, _ = start_meshcat_server(timeout, host)
             atexit.register(self.close)
+            self._catch_sigterm()
         self.zmq_url = zmq_url
         try:
             try:
@@ -147,7 +159,8 @@ class LiveSession:
             if clear:
                 self._call(self.vis[SCENE_ROOT].delete)
             self.scene = self._call(build_scene, self.vis, robot, list(cases), obstacles=obstacles,
-                                    geometry=geometry, layout=layout, spacing=spacing)
+                                    geometry=geometry, layout=layout, spacing=spacing,
+                                    labels=True if labels is None else labels)
         except BaseException:
             self.close()
             raise
@@ -155,6 +168,18 @@ class LiveSession:
         self._last: dict[str, float] = {}
         if not quiet:
             print(f"meshcat viewer: {self.url}", flush=True)
+
+    def _catch_sigterm(self) -> None:
+        """SIGTERM raises SystemExit (so ``finally`` blocks and :meth:`close` run) while this session is open."""
+        if threading.current_thread() is not threading.main_thread():
+            return
+        if signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, None):
+            return  # someone else handles it
+
+        def on_sigterm(signum: int, frame: Any) -> None:
+            raise SystemExit(128 + signum)
+
+        self._old_sigterm = signal.signal(signal.SIGTERM, on_sigterm)
 
     @property
     def started_server(self) -> bool:
@@ -239,11 +264,46 @@ class LiveSession:
         sock.setsockopt(zmq.RCVTIMEO, -1 if timeout is None else int(1000 * timeout))
         try:
             self.vis.wait()
-            sock.setsockopt(zmq.RCVTIMEO, int(1000 * self.request_timeout))
-            return True
         except zmq.Again:
             self.vis.window.connect_zmq()
             return False
+        sock.setsockopt(zmq.RCVTIMEO, int(1000 * self.request_timeout))
+        if not self.started_server:
+            # meshcat's own server answers "wait" outside its ZMQ stream handler and then never reads
+            # the next request of this socket (wbcvfi.viz.meshcat_server, fix 1); a new socket is read.
+            self.vis.window.connect_zmq()
+        return True
+
+    def wait_for_browser_or_enter(self, stream: Any = sys.stdout) -> str:
+        """Wait for a browser when stdin is a terminal (Enter skips the wait); returns what ended it.
+
+        ``"browser"``, ``"enter"``, or ``"no-tty"`` (stdin is not a terminal: no wait, a message says so).
+        """
+        if not _stdin_is_tty():
+            print(f"stdin is not a terminal: not waiting for a browser (viewer at {self.url})", file=stream, flush=True)
+            return "no-tty"
+        print(f"open {self.url} in a browser; the run starts when it shows the scene (Enter: start now)",
+              file=stream, flush=True)
+        while not self.wait_for_browser(timeout=0.25):
+            if select.select([sys.stdin], [], [], 0)[0]:
+                sys.stdin.readline()
+                return "enter"
+        return "browser"
+
+    def hold(self, stream: Any = sys.stdout) -> bool:
+        """Keep the viewer up until Enter or Ctrl-C when stdin is a terminal; True if it waited.
+
+        Without a terminal nothing could end the wait, so it returns at once (with a message).
+        """
+        if not _stdin_is_tty():
+            print("stdin is not a terminal: closing the viewer now", file=stream, flush=True)
+            return False
+        print(f"the viewer stays at {self.url}; press Enter or Ctrl-C to close it", file=stream, flush=True)
+        try:
+            sys.stdin.readline()
+        except KeyboardInterrupt:
+            pass
+        return True
 
     def static_html(self) -> str:
         """The server's self-contained snapshot of the current scene (meshcat's ``static_html``)."""
@@ -259,12 +319,22 @@ class LiveSession:
             stop_process(self._proc)
             self._proc = None
             atexit.unregister(self.close)
+        if self._old_sigterm is not None and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, self._old_sigterm)
+            self._old_sigterm = None
 
     def __enter__(self) -> LiveSession:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _stdin_is_tty() -> bool:
+    try:
+        return sys.stdin is not None and sys.stdin.isatty()
+    except (AttributeError, ValueError):
+        return False
 
 
 # --------------------------------------------------------------------------------- playback

@@ -444,12 +444,13 @@ def build_scene(vis: meshcat.Visualizer, robot: Robot, cases: Sequence[str], *,
                 configurations: Mapping[str, np.ndarray] | None = None,
                 obstacles: Sequence[Any] | Mapping[str, Sequence[Any]] | None = None,
                 geometry: GeometryKind = "visual", layout: Layout = "side_by_side",
-                spacing: float | None = None, labels: bool = True) -> Scene:
+                spacing: float | None = None, labels: bool | Mapping[str, str] = True) -> Scene:
     """Draw one robot instance per case (plus its environment objects) under ``/meshcat/wbcvfi``.
 
     ``configurations``: case -> configurations (N, nq) the robot will visit (used to size the
     layout; the first one is displayed), default ``robot.q0``. ``obstacles``: one list of
-    environment-object specs for every case, or case -> list. Sets camera and background.
+    environment-object specs for every case, or case -> list. ``labels``: draw the case names
+    above the robots (side by side only), or case -> label text. Sets camera and background.
     """
     configurations = configurations or {}
     qs = {c: np.atleast_2d(configurations.get(c, robot.q0)) for c in cases}
@@ -467,7 +468,8 @@ def build_scene(vis: meshcat.Visualizer, robot: Robot, cases: Sequence[str], *,
         for obj in envs[name]:
             add_env_object(root["env"], obj)
         if labels and layout == "side_by_side":
-            add_label(root["label"], name, [0.0, 0.0, float(points[:, 2].max()) + 0.3], facing=cam - target)
+            text = labels.get(name, name) if isinstance(labels, Mapping) else name
+            add_label(root["label"], text, [0.0, 0.0, float(points[:, 2].max()) + 0.3], facing=cam - target)
         out.append(SceneCase(name, root, node, {o.name: o for o in envs[name]}, offsets[i]))
     center_view(vis, target)
     set_camera(vis, cam - target)
