@@ -3,16 +3,23 @@ where there is a finite set, the valid choices — never a traceback from deep i
 
 Schemas are plain data: a :class:`Record` (mapping of known keys to :class:`Field`), a
 :class:`Variant` (a record chosen by its ``type`` key), :class:`ListOf` and :class:`MapOf`.
+The same objects give the JSON Schema (draft 2020-12) of ``wbcvfi schema`` (:func:`to_json_schema`),
+so the reference an editor validates with is the one the runner validates with.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from wbcvfi.errors import ConfigError
 
-__all__ = ["Field", "Record", "Variant", "ListOf", "MapOf", "Number", "Vector", "validate", "MISSING"]
+__all__ = ["Field", "Record", "Variant", "ListOf", "MapOf", "Either", "Number", "Vector", "validate", "to_json_schema",
+           "MISSING"]
+
+#: Tolerance on the norm of a unit vector (``Vector(unit=True)``): |‖v‖ − 1| <= UNIT_TOL.
+UNIT_TOL = 1e-3
 
 
 class _Missing:
@@ -25,19 +32,22 @@ MISSING: Any = _Missing()
 
 @dataclass(frozen=True)
 class Number:
-    """A real number (int or float, not bool) with optional bounds."""
+    """A finite real number (int or float, not bool) with optional bounds; NaN is never accepted,
+    ±inf only where ``allow_inf`` says so."""
 
     minimum: float | None = None
     maximum: float | None = None
     exclusive_minimum: bool = False
     integer: bool = False
+    allow_inf: bool = False
 
 
 @dataclass(frozen=True)
 class Vector:
-    """A list of ``size`` numbers (any size if None)."""
+    """A list of ``size`` finite numbers (any size if None); ``unit``: its norm must be 1 (± :data:`UNIT_TOL`)."""
 
     size: int | None = None
+    unit: bool = False
 
 
 @dataclass(frozen=True)
@@ -49,6 +59,7 @@ class Field:
     choices: tuple[Any, ...] | None = None
     doc: str = ""
     check: Callable[[Any], str | None] | None = None  # returns an error text or None
+    unit: str = ""  # SI unit of a number or vector ("m", "rad/s", "1" for dimensionless)
 
 
 @dataclass(frozen=True)
@@ -80,6 +91,40 @@ class MapOf:
     min_items: int = 0
 
 
+@dataclass(frozen=True)
+class Either:
+    """One of several kinds (e.g. an obstacle name or an inline plane record), chosen by the value's
+    Python type, or by ``pick(value) -> index`` where two options take the same type."""
+
+    options: tuple[Any, ...]
+    pick: Callable[[Any], int] | None = None
+
+
+def _accepts(kind: Any, value: Any) -> bool:
+    """Whether ``value`` has the Python type that ``kind`` reads (its content is checked later)."""
+    if isinstance(kind, (Record, Variant, MapOf)):
+        return isinstance(value, dict)
+    if isinstance(kind, (ListOf, Vector)):
+        return isinstance(value, list)
+    if isinstance(kind, Number):
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind is Any:
+        return True
+    types = kind if isinstance(kind, tuple) else (kind,)
+    return isinstance(value, types) and (bool in types or not isinstance(value, bool))
+
+
+def _kind_name(kind: Any) -> str:
+    if isinstance(kind, (Record, Variant, MapOf)):
+        return "a mapping"
+    if isinstance(kind, (ListOf, Vector)):
+        return "a list"
+    if isinstance(kind, Number):
+        return "a number"
+    types = kind if isinstance(kind, tuple) else (kind,)
+    return " or ".join(_type_name(t()) for t in types)
+
+
 @dataclass
 class _Ctx:
     file: str
@@ -103,6 +148,14 @@ def _check(kind: Any, value: Any, path: str, ctx: _Ctx) -> Any:
         return _record(kind, value, path, ctx)
     if isinstance(kind, Variant):
         return _variant(kind, value, path, ctx)
+    if isinstance(kind, Either):
+        if kind.pick is not None:
+            return _check(kind.options[kind.pick(value)], value, path, ctx)
+        for option in kind.options:
+            if _accepts(option, value):
+                return _check(option, value, path, ctx)
+        ctx.fail(path, f"expected {' or '.join(_kind_name(o) for o in kind.options)}, got {_type_name(value)} {value!r}")
+        return value
     if isinstance(kind, ListOf):
         if not isinstance(value, list):
             ctx.fail(path, f"expected a list, got {_type_name(value)}")
@@ -126,6 +179,9 @@ def _check(kind: Any, value: Any, path: str, ctx: _Ctx) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             ctx.fail(path, f"expected a number, got {_type_name(value)} {value!r}")
             return value
+        if math.isnan(value) or (math.isinf(value) and not kind.allow_inf):
+            ctx.fail(path, f"expected a finite number, got {value!r}")
+            return value
         if kind.integer and not float(value).is_integer():
             ctx.fail(path, f"expected an integer, got {value!r}")
         lo = kind.minimum
@@ -138,8 +194,18 @@ def _check(kind: Any, value: Any, path: str, ctx: _Ctx) -> Any:
         ok = isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
         if not ok or (kind.size is not None and len(value) != kind.size):
             want = f"a list of {kind.size} numbers" if kind.size else "a list of numbers"
-            ctx.fail(path, f"expected {want}, got {value!r}")
+            got = f"{len(value)} items {value!r}" if isinstance(value, list) else f"{_type_name(value)} {value!r}"
+            ctx.fail(path, f"expected {want}, got {got}")
             return value
+        if not all(math.isfinite(v) for v in value):
+            ctx.fail(path, f"expected finite numbers, got {value!r}")
+            return value
+        if kind.unit:
+            norm = math.sqrt(sum(float(v) ** 2 for v in value))
+            if abs(norm - 1.0) > UNIT_TOL:
+                hint = f"; normalised: [{', '.join(f'{v / norm:.6g}' for v in value)}]" if norm > 0 else ""
+                ctx.fail(path, f"expected a unit vector (norm 1), got {value!r} of norm {norm:.6g}{hint}")
+                return value
         return [float(v) for v in value]
     if kind is Any:
         return value
@@ -210,4 +276,113 @@ def validate(data: Any, schema: Any, *, file: str = "<config>") -> Any:
     out = _check(schema, data, "", ctx)
     if ctx.errors:
         raise ConfigError("invalid experiment configuration:\n  " + "\n  ".join(ctx.errors))
+    return out
+
+
+# ------------------------------------------------------------------------------ JSON Schema
+_JSON_TYPES = {str: "string", bool: "boolean", int: "integer", float: "number", dict: "object", list: "array",
+               type(None): "null"}
+
+
+def _json_kind(kind: Any) -> dict[str, Any]:
+    """The JSON Schema (2020-12) of one kind (without the field's own description/default)."""
+    if isinstance(kind, Record):
+        props = {name: _json_field(f) for name, f in kind.fields.items()}
+        out: dict[str, Any] = {"type": "object", "properties": props}
+        req = [name for name, f in kind.fields.items() if f.default is MISSING]
+        if req:
+            out["required"] = req
+        if not kind.open:
+            out["additionalProperties"] = False
+        return out
+    if isinstance(kind, Variant):
+        return _json_variant(kind)
+    if isinstance(kind, Either):
+        return {"anyOf": [_json_kind(o) for o in kind.options]}
+    if isinstance(kind, ListOf):
+        out = {"type": "array", "items": _json_kind(kind.item)}
+        if kind.min_items:
+            out["minItems"] = kind.min_items
+        return out
+    if isinstance(kind, MapOf):
+        out = {"type": "object", "additionalProperties": _json_kind(kind.item)}
+        if kind.min_items:
+            out["minProperties"] = kind.min_items
+        return out
+    if isinstance(kind, Number):
+        out = {"type": "integer" if kind.integer else "number"}
+        if kind.minimum is not None:
+            out["exclusiveMinimum" if kind.exclusive_minimum else "minimum"] = kind.minimum
+        if kind.maximum is not None:
+            out["maximum"] = kind.maximum
+        return out
+    if isinstance(kind, Vector):
+        out = {"type": "array", "items": {"type": "number"}}
+        if kind.size is not None:
+            out["minItems"] = out["maxItems"] = kind.size
+        return out
+    if kind is Any:
+        return {}
+    if isinstance(kind, tuple):
+        return {"type": [_JSON_TYPES[k] for k in kind]}
+    return {"type": _JSON_TYPES[kind]}
+
+
+def _json_variant(var: Variant) -> dict[str, Any]:
+    """One ``if``/``then`` per option on the selector key (so an editor reports the option's own keys)."""
+    branches = []
+    for name, rec in var.options.items():
+        then = _json_kind(rec)
+        then["properties"] = {var.key: {"const": name}, **then["properties"]}
+        cond: dict[str, Any] = {"properties": {var.key: {"const": name}}, "required": [var.key]}
+        if name == var.default:  # the selector may be left out for the default option
+            cond = {"anyOf": [cond, {"not": {"required": [var.key]}}]}
+        branches.append({"if": cond, "then": then})
+    sel: dict[str, Any] = {"enum": sorted(var.options), "description": f"selects the kind; one of {', '.join(sorted(var.options))}"}
+    if var.default is not None:
+        sel["default"] = var.default
+    out: dict[str, Any] = {"type": "object", "properties": {var.key: sel}, "allOf": branches}
+    if var.default is None:
+        out["required"] = [var.key]
+    return out
+
+
+def _describe(f: Field) -> str:
+    """The field's documentation line: text, unit, unit-vector and finiteness notes."""
+    text = f.doc
+    if f.unit and f"[{f.unit}]" not in text:
+        text = f"{text} [{f.unit}]".strip()
+    if isinstance(f.kind, Vector) and f.kind.unit:
+        text += f" (a unit vector: norm 1 within {UNIT_TOL:g}, not normalised for you)"
+    if isinstance(f.kind, Number) and f.kind.allow_inf:
+        text += " (.inf allowed)"
+    return text
+
+
+def _json_field(f: Field) -> dict[str, Any]:
+    out = _json_kind(f.kind)
+    if f.choices is not None:
+        out["enum"] = list(f.choices)
+    if f.default is None:  # optional: null or absent means "not given"
+        out = {"anyOf": [out, {"type": "null"}]}
+    desc = _describe(f)
+    if desc:
+        out["description"] = desc
+    if f.unit:
+        out["x-unit"] = f.unit
+    if f.default is not MISSING and not callable(f.default):
+        out["default"] = f.default
+    return out
+
+
+def to_json_schema(schema: Any, *, title: str = "", description: str = "") -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of ``schema``: types, ranges, choices, defaults, units (``x-unit``)
+    and each key's documentation (``description``). NaN and inf cannot be written in JSON, so the
+    finiteness checks of :class:`Number` have no JSON counterpart (the runner still applies them)."""
+    out: dict[str, Any] = {"$schema": "https://json-schema.org/draft/2020-12/schema"}
+    if title:
+        out["title"] = title
+    if description:
+        out["description"] = description
+    out.update(_json_kind(schema))
     return out
