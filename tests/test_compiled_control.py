@@ -88,9 +88,10 @@ def test_site_jets_match_pinocchio(name: str) -> None:
 
 
 def test_compiled_sites_reject_unsupported_models() -> None:
-    talos = load_robot("talos")
-    with pytest.raises(WbcvfiError, match="FreeFlyer"):
-        CompiledSites(talos.model, [], [])
+    zyx = pin.Model()  # free-flyer and multi-DOF joints are supported (tests/test_compiled_kinematics_joints.py)
+    zyx.addJoint(0, pin.JointModelSphericalZYX(), pin.SE3.Identity(), "zyx")
+    with pytest.raises(WbcvfiError, match="SphericalZYX, which is not supported"):
+        CompiledSites(zyx, [], [])
     ur5 = load_robot("ur5")
     kin = Kinematics(ur5.model)
     with pytest.raises(ShapeError, match="valid choices: direction, point"):

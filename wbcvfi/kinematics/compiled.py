@@ -1,29 +1,51 @@
 """Compiled (numba) DQ kinematics of sites: points and directions with their Jacobians and rates, one pass.
 
 The same DQ algebra as :mod:`wbcvfi.kinematics.model`, written as scalar loops and compiled once per
-process (cached on disk), for the hot path of a control step:
+process (cached on disk), for the hot path of a control step. Pinocchio supplies only the model (joint
+placements, motion subspaces, parents, inertias); no Pinocchio kinematics runs in the compiled path.
 
-- joint poses x_i = x_parent(i) (c_i A_i + s_i B_i): the local factor x_placement exp(q_i xi_i / 2) is
-  linear in (c, s) = (cos q_i/2, sin q_i/2) for a revolute joint, (1, q_i) for a prismatic one (App. A);
-- world DOF axes xi_k = Ad(x_i) xi_k^loc = x_i xi_k^loc x_i* (A.11), pure DQs [omega; v];
-- world twists of the joint frames T_i = T_parent + xi_i q_d_i and, with q_dd = 0, their rates
-  T0_dot_i = T0_dot_parent + (T_parent x xi_i) q_d_i (the axes move with their frame: xi_dot = T x xi,
-  the DQ cross product of pure DQs, (a b - b a)/2);
-- for a site s on joint j with local pose P_s, x_s = x_j P_s, and
+**Joint poses.** x_i = x_parent(i) P_i M_i(q) with P_i the joint placement and M_i(q) the joint's local
+motion as a unit DQ, M = r + eps 1/2 p r (rotation quaternion r, translation p [m]) (App. A):
 
-      point p = vec3(2 D(x_s) P(x_s)*):  dp/dq_d_k = omega_k x p + v_k,   p_dot = omega x p + v,
-                                          p_ddot|q_dd=0 = omega_dot x p + omega x p_dot + v_dot,
-      direction l = P(x_s) a P(x_s)*:    dl/dq_d_k = omega_k x l,         l_dot = omega x l,
-                                          l_ddot|q_dd=0 = omega_dot x l + omega x l_dot,
+- revolute (RX/RY/RZ, unaligned; any constant unit axis u): M = exp(q xi / 2) = c + s u,
+  (c, s) = (cos q/2, sin q/2); revolute unbounded (RUB*, q = (cos th, sin th), th = atan2(sin, cos));
+- prismatic (PX/PY/PZ, unaligned; axis w): M = 1 + eps (q/2) w;
+- helical (HX/HY/HZ, unaligned; pitch h [m/rad]): M = (c + s u)(1 + eps (q/2) h u);
+  for these 1-DOF joints the factor P_i M_i = c A0 + s A1 + q (c A2 + s A3) is linear in a constant
+  basis (revolute: c, s; prismatic: c = 1, s = 0), so one joint costs one DQ product;
+- free-flyer: q = (p, quaternion x y z w) (Pinocchio's order), r = (w, x, y, z)/||.||;
+- planar: q = (x, y, cos th, sin th): p = (x, y, 0), r = cos th/2 + sin th/2 k;
+- spherical: q = quaternion (x y z w), p = 0; translation: q = p (3), r = 1.
 
-  with (omega, v) = T_j and (omega_dot, v_dot) = T0_dot_j, columns k of the DOFs that move joint j only.
+The quaternions of q are normalised here. Joints whose motion subspace depends on q (SphericalZYX,
+Universal, Ellipsoid), composite and mimic joints raise :class:`~wbcvfi.errors.WbcvfiError` — use
+:class:`~wbcvfi.kinematics.Kinematics` for them.
 
-Every primitive leaves as a *jet* (3, 3 + n): column 0 the value, 1 its rate (J q_d), 2 its second
-derivative at q_dd = 0 (J_dot q_d), 3: the Jacobian J (3, n). Units: m, m/s, m/s^2 for points; 1, 1/s,
-1/s^2 for directions. Only models whose joints are all 1-DOF revolute or prismatic with constant axes
-are supported (fixed-base arms, chains, trees); others raise :class:`~wbcvfi.errors.WbcvfiError` —
-use :class:`~wbcvfi.kinematics.Kinematics` for them. Tests hold the jets against Pinocchio's frame
-Jacobians and classical accelerations and against central finite differences.
+**Axes, twists, rates.** For DOF k of joint i with constant local motion-subspace column S_k (Pinocchio's
+[v; omega] stored as the pure DQ [omega; v]), the world axis is xi_k = Ad(x_i) S_k = x_i S_k x_i* (A.11).
+The world (spatial) twists of the joint frames are T_i = T_parent + Delta_i, Delta_i = sum_k xi_k v_k, and
+with v_dot = 0 their rates are T0_dot_i = T0_dot_parent + T_parent x Delta_i, because the axes move with
+their frame, xi_k_dot = T_i x xi_k, and Delta_i x Delta_i = 0 (x is the cross product of twists,
+[w1; u1] x [w2; u2] = [w1 x w2; w1 x u2 + u1 x w2], i.e. (a b - b a)/2 of pure DQs). For a free-flyer
+(or planar, spherical) joint v is Pinocchio's local-frame velocity, so "q_dd = 0" means v_dot = 0 and
+the q(t) of the rates is q(t) = integrate(q, v t).
+
+**Sites.** For a site s on joint j with local pose P_s, x_s = x_j P_s, and
+
+      point p = vec3(2 D(x_s) P(x_s)*):  dp/dv_k = omega_k x p + v_k,    p_dot = omega x p + v,
+                                          p_ddot|v_dot=0 = omega_dot x p + omega x p_dot + v_dot,
+      direction l = P(x_s) a P(x_s)*:    dl/dv_k = omega_k x l,          l_dot = omega x l,
+                                          l_ddot|v_dot=0 = omega_dot x l + omega x l_dot,
+
+with (omega, v) = T_j and (omega_dot, v_dot) = T0_dot_j, over the columns k of every DOF of every joint
+that supports joint j (``support``).
+
+Every primitive leaves as a *jet* (3, 3 + nv): column 0 the value, 1 its rate (J v), 2 its second
+derivative at v_dot = 0 (J_dot v), 3: the Jacobian J (3, nv). Units: m, m/s, m/s^2 for points; 1, 1/s,
+1/s^2 for directions. :func:`com_sites` gives one point site per body at its centre of mass, so the
+centre-of-mass jet is the mass-weighted mean of their jets (:func:`com_jet`). Tests hold the jets
+against Pinocchio's frame placements, Jacobians and classical accelerations, its centre of mass and
+its Jacobian, and against central finite differences along q(t) = integrate(q, v t).
 """
 
 from __future__ import annotations
@@ -38,9 +60,11 @@ from wbcvfi.dq import algebra as dqa
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics.model import Site
 
-__all__ = ["CompiledSites", "POINT", "DIRECTION"]
+__all__ = ["CompiledSites", "POINT", "DIRECTION", "com_jet", "com_sites"]
 
 POINT, DIRECTION = 0, 1
+# joint types of the ``jtype`` table: 1-DOF screws (local factor linear in a constant basis), then multi-DOF
+REVOLUTE, PRISMATIC, HELICAL, REVOLUTE_UNBOUNDED, FREE_FLYER, PLANAR, SPHERICAL, TRANSLATION = range(8)
 _JIT = {"cache": True, "nogil": True, "fastmath": False}
 
 
@@ -81,43 +105,86 @@ def _cross(a0, a1, a2, b0, b1, b2):  # noqa: ANN001, ANN202 - 3-D cross product
 
 
 # ------------------------------------------------------------------------------------------ kernels
+@numba.njit(inline="always", **_JIT)
+def _pose(r0, r1, r2, r3, p0, p1, p2, out):  # noqa: ANN001, ANN202 - out = r + eps 1/2 p r (unit r)
+    d = _qmul(0.0, 0.5 * p0, 0.5 * p1, 0.5 * p2, r0, r1, r2, r3)
+    out[0], out[1], out[2], out[3] = r0, r1, r2, r3
+    out[4], out[5], out[6], out[7] = d[0], d[1], d[2], d[3]
+
+
 @numba.njit(**_JIT)
-def forward_pass(q, v, parent, A, B, prismatic, qidx, vidx, xi_local, X, axes, T, Tdot):  # noqa: ANN001, ANN201
-    """Joint poses X (nj, 8), world axes (nv, 6), twists T (nj, 6) and rates T0_dot (nj, 6) (q_dd = 0)."""
+def _multi_dof_factor(jt, q, i, out):  # noqa: ANN001, ANN202
+    """Local motion M(q) (8,) of a free-flyer, planar, spherical or translation joint with q at index i."""
+    if jt == TRANSLATION:
+        _pose(1.0, 0.0, 0.0, 0.0, q[i], q[i + 1], q[i + 2], out)
+    elif jt == PLANAR:
+        h = 0.5 * np.arctan2(q[i + 3], q[i + 2])
+        _pose(np.cos(h), 0.0, 0.0, np.sin(h), q[i], q[i + 1], 0.0, out)
+    else:  # free-flyer (p, x y z w) or spherical (x y z w)
+        j = i + 3 if jt == FREE_FLYER else i
+        n = 1.0 / np.sqrt(q[j] ** 2 + q[j + 1] ** 2 + q[j + 2] ** 2 + q[j + 3] ** 2)
+        r0, r1, r2, r3 = q[j + 3] * n, q[j] * n, q[j + 1] * n, q[j + 2] * n
+        if jt == FREE_FLYER:
+            _pose(r0, r1, r2, r3, q[i], q[i + 1], q[i + 2], out)
+        else:
+            _pose(r0, r1, r2, r3, 0.0, 0.0, 0.0, out)
+
+
+@numba.njit(**_JIT)
+def forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot):  # noqa: ANN001, ANN201
+    """Joint poses X (nj, 8), world axes (nv, 6), twists T (nj, 6) and rates T0_dot (nj, 6) (v_dot = 0).
+
+    ``basis`` (nj, 4, 8): for 1-DOF joints the factor P_i M_i(q) = c b0 + s b1 + q (c b2 + s b3); for the
+    others b0 = P_i. ``S_local`` (nv, 8): the local motion-subspace columns as pure DQs [omega; v].
+    """
     nj = parent.shape[0]
     X[0, :] = 0.0
     X[0, 0] = 1.0
     T[0, :] = 0.0
     Tdot[0, :] = 0.0
     F = np.empty(8)
+    M = np.empty(8)
     tmp = np.empty((3, 8))
+    D = np.empty(6)
     for i in range(1, nj):
-        th = q[qidx[i]]
-        if prismatic[i]:
-            c, s = 1.0, th
-        else:
+        jt = jtype[i]
+        b = basis[i]
+        if jt == PRISMATIC:
+            th = q[qidx[i]]
+            for m in range(8):
+                F[m] = b[0, m] + th * b[2, m]
+        elif jt <= REVOLUTE_UNBOUNDED:
+            iq = qidx[i]
+            th = np.arctan2(q[iq + 1], q[iq]) if jt == REVOLUTE_UNBOUNDED else q[iq]
             c, s = np.cos(0.5 * th), np.sin(0.5 * th)
-        for m in range(8):
-            F[m] = c * A[i, m] + s * B[i, m]
-        _dqmul(X[parent[i]], F, X[i])
-        k = vidx[i]
-        _adjoint(X[i], xi_local[i], tmp, axes[k])
+            if jt == HELICAL:
+                for m in range(8):
+                    F[m] = c * b[0, m] + s * b[1, m] + th * (c * b[2, m] + s * b[3, m])
+            else:
+                for m in range(8):
+                    F[m] = c * b[0, m] + s * b[1, m]
+        else:
+            _multi_dof_factor(jt, q, qidx[i], M)
+            _dqmul(b[0], M, F)
         p = parent[i]
-        qd = v[k]
+        _dqmul(X[p], F, X[i])
+        D[:] = 0.0
+        for k in range(vidx[i], vidx[i] + jnv[i]):
+            _adjoint(X[i], S_local[k], tmp, axes[k])
+            for m in range(6):
+                D[m] += axes[k, m] * v[k]
         w0, w1, w2 = T[p, 0], T[p, 1], T[p, 2]
-        u0, u1, u2 = T[p, 3], T[p, 4], T[p, 5]
-        a = axes[k]
-        c0, c1, c2 = _cross(w0, w1, w2, a[0], a[1], a[2])
-        e0, e1, e2 = _cross(w0, w1, w2, a[3], a[4], a[5])
-        f0, f1, f2 = _cross(u0, u1, u2, a[0], a[1], a[2])
+        c0, c1, c2 = _cross(w0, w1, w2, D[0], D[1], D[2])
+        e0, e1, e2 = _cross(w0, w1, w2, D[3], D[4], D[5])
+        f0, f1, f2 = _cross(T[p, 3], T[p, 4], T[p, 5], D[0], D[1], D[2])
         for m in range(6):
-            T[i, m] = T[p, m] + a[m] * qd
-        Tdot[i, 0] = Tdot[p, 0] + c0 * qd
-        Tdot[i, 1] = Tdot[p, 1] + c1 * qd
-        Tdot[i, 2] = Tdot[p, 2] + c2 * qd
-        Tdot[i, 3] = Tdot[p, 3] + (e0 + f0) * qd
-        Tdot[i, 4] = Tdot[p, 4] + (e1 + f1) * qd
-        Tdot[i, 5] = Tdot[p, 5] + (e2 + f2) * qd
+            T[i, m] = T[p, m] + D[m]
+        Tdot[i, 0] = Tdot[p, 0] + c0
+        Tdot[i, 1] = Tdot[p, 1] + c1
+        Tdot[i, 2] = Tdot[p, 2] + c2
+        Tdot[i, 3] = Tdot[p, 3] + e0 + f0
+        Tdot[i, 4] = Tdot[p, 4] + e1 + f1
+        Tdot[i, 5] = Tdot[p, 5] + e2 + f2
 
 
 @numba.njit(**_JIT)
@@ -161,13 +228,77 @@ def site_jets(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, 
 
 
 # ------------------------------------------------------------------------------------------ tables
+_SCREWS = {"RX": REVOLUTE, "RY": REVOLUTE, "RZ": REVOLUTE, "RevoluteUnaligned": REVOLUTE,
+           "PX": PRISMATIC, "PY": PRISMATIC, "PZ": PRISMATIC, "PrismaticUnaligned": PRISMATIC,
+           "HX": HELICAL, "HY": HELICAL, "HZ": HELICAL, "HelicalUnaligned": HELICAL,
+           "RUBX": REVOLUTE_UNBOUNDED, "RUBY": REVOLUTE_UNBOUNDED, "RUBZ": REVOLUTE_UNBOUNDED,
+           "RevoluteUnboundedUnaligned": REVOLUTE_UNBOUNDED}
+_MULTI = {"FreeFlyer": FREE_FLYER, "Planar": PLANAR, "Spherical": SPHERICAL, "Translation": TRANSLATION}
+# (nq, nv) of each type, checked against the model
+_SHAPE = {REVOLUTE: (1, 1), PRISMATIC: (1, 1), HELICAL: (1, 1), REVOLUTE_UNBOUNDED: (2, 1), FREE_FLYER: (7, 6),
+          PLANAR: (4, 3), SPHERICAL: (4, 3), TRANSLATION: (3, 3)}
+
+
+def _joint_type(model: pin.Model, i: int) -> int:
+    short = model.joints[i].shortname()
+    jt = {**_SCREWS, **_MULTI}.get(short.removeprefix("JointModel"))
+    jm = model.joints[i]
+    if jt is None or _SHAPE[jt] != (jm.nq, jm.nv):
+        valid = ", ".join(sorted(f"JointModel{k}" for k in {**_SCREWS, **_MULTI}))
+        raise WbcvfiError(f"compiled kinematics: joint {model.names[i]!r} is {short}, which is not supported "
+                          f"(a configuration-dependent motion subspace, composite or mimic joint); valid "
+                          f"choices: {valid} (use wbcvfi.kinematics.Kinematics for the others)")
+    return jt
+
+
+def _motion_subspaces(model: pin.Model) -> list[np.ndarray]:
+    """Local motion subspaces S_i (6, nv_i) [v; omega] of every joint, checked constant in q."""
+    data = model.createData()
+    out: list[np.ndarray] = []
+    for trial in range(2):
+        q = pin.neutral(model) if trial == 0 else pin.randomConfiguration(model, -np.ones(model.nq),
+                                                                        np.ones(model.nq))
+        pin.forwardKinematics(model, data, q)
+        Ss = [np.zeros((6, 0))] + [np.array(data.joints[i].S).reshape(6, -1) for i in range(1, model.njoints)]
+        if trial == 0:
+            out = Ss
+        for i in range(1, model.njoints):
+            if not np.allclose(Ss[i], out[i], atol=1e-12):
+                raise WbcvfiError(f"compiled kinematics: joint {model.names[i]!r} ({model.joints[i].shortname()}) "
+                                  "has a configuration-dependent motion subspace (use wbcvfi.kinematics.Kinematics)")
+    return out
+
+
+def _screw_basis(name: str, S: np.ndarray, P: np.ndarray, jt: int) -> np.ndarray:
+    """Basis (4, 8) of P M(q) = c b0 + s b1 + q (c b2 + s b3) for a 1-DOF screw S = [w; u] (6,)."""
+    lin, ang = S[:3], S[3:]
+    if jt == PRISMATIC:
+        ok, u, h = np.linalg.norm(ang) < 1e-14 and np.linalg.norm(lin) > 1e-12, np.zeros(3), 0.0
+    else:
+        h = float(lin @ ang)
+        ok = abs(np.linalg.norm(ang) - 1.0) < 1e-12 and np.allclose(lin, h * ang, atol=1e-12)
+        ok = ok and (jt == HELICAL or abs(h) < 1e-14)
+        u = ang
+    if not ok:
+        raise WbcvfiError(f"compiled kinematics: joint {name!r} has the motion subspace {S.tolist()}, which is "
+                          "not a rotation about, translation along or screw on a constant axis")
+    w = lin if jt == PRISMATIC else h * u
+    b = np.zeros((4, 8))
+    b[0] = P
+    b[1] = dqa.mul(P, np.r_[0.0, u, 0.0, 0.0, 0.0, 0.0])
+    b[2] = dqa.mul(P, np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 0.5 * w])  # eps w/2
+    b[3] = dqa.mul(P, np.r_[0.0, 0.0, 0.0, 0.0, -0.5 * h, 0.0, 0.0, 0.0])  # eps (-h/2): (w/2) u = -h/2
+    return b
+
+
 class CompiledSites:
     """Jets of a fixed list of site primitives of ``model``, one compiled pass per call.
 
     ``sites`` are :class:`~wbcvfi.kinematics.Site` objects (e.g. from ``Kinematics.site(frame, offset)``)
     and ``kinds`` are ``"point"`` or ``"direction"`` with ``axes`` the unit direction (3,) in the site
     frame for directions (ignored for points). :meth:`__call__` returns the jets (S, 3, 3 + nv); the
-    array is reused by the next call.
+    array is reused by the next call. ``kin_tables`` holds the joint tables in the order of
+    :func:`forward_pass`'s arguments after (q, v); ``support[j, k]`` is True if DOF k moves joint j.
     """
 
     def __init__(self, model: pin.Model, sites: Sequence[Site], kinds: Sequence[str],
@@ -178,19 +309,30 @@ class CompiledSites:
         if len(sites) != len(kinds):
             raise ShapeError(f"{len(sites)} sites but {len(kinds)} kinds")
         self.parent = np.array([max(int(p), 0) for p in model.parents], dtype=np.int64)
-        self.A, self.B = np.zeros((nj, 8)), np.zeros((nj, 8))
-        self.prismatic = np.zeros(nj, dtype=np.bool_)
+        self.jtype = np.zeros(nj, dtype=np.int64)
         self.qidx, self.vidx = np.zeros(nj, dtype=np.int64), np.zeros(nj, dtype=np.int64)
-        self.xi_local = np.zeros((nj, 8))
-        data = model.createData()
-        pin.forwardKinematics(model, data, pin.neutral(model))
+        self.jnv = np.zeros(nj, dtype=np.int64)
+        self.basis = np.zeros((nj, 4, 8))
+        self.S_local = np.zeros((self.nv, 8))
+        jtypes = [_joint_type(model, i) for i in range(1, nj)]
+        subspaces = _motion_subspaces(model)
         for i in range(1, nj):
-            self._joint_factor(model, data, i)
+            jm, jt, S = model.joints[i], jtypes[i - 1], subspaces[i]
+            self.jtype[i], self.qidx[i], self.vidx[i], self.jnv[i] = jt, jm.idx_q, jm.idx_v, jm.nv
+            P = dqa.from_se3(model.jointPlacements[i])
+            if jt <= REVOLUTE_UNBOUNDED:
+                self.basis[i] = _screw_basis(model.names[i], S[:, 0], P, jt)
+            else:
+                self.basis[i, 0] = P
+            for c in range(jm.nv):
+                self.S_local[jm.idx_v + c, 1:4] = S[3:, c]
+                self.S_local[jm.idx_v + c, 5:8] = S[:3, c]
+        self.kin_tables = (self.parent, self.jtype, self.qidx, self.vidx, self.jnv, self.basis, self.S_local)
         self.support = np.zeros((nj, self.nv), dtype=np.bool_)
         for i in range(1, nj):
             for j in model.supports[i]:
                 if j > 0:
-                    self.support[i, model.joints[j].idx_v] = True
+                    self.support[i, model.joints[j].idx_v : model.joints[j].idx_v + model.joints[j].nv] = True
         valid = {"point": POINT, "direction": DIRECTION}
         bad = [k for k in kinds if k not in valid]
         if bad:
@@ -212,34 +354,12 @@ class CompiledSites:
         self.jets = np.zeros((len(sites), 3, 3 + self.nv))
         self._zero_v = np.zeros(self.nv)
 
-    def _joint_factor(self, model: pin.Model, data: pin.Data, i: int) -> None:
-        jm = model.joints[i]
-        if jm.nq != 1 or jm.nv != 1:
-            raise WbcvfiError(f"compiled kinematics needs 1-DOF revolute or prismatic joints; joint "
-                              f"{model.names[i]!r} is {jm.shortname()} (use wbcvfi.kinematics.Kinematics)")
-        S = np.array(data.joints[i].S).reshape(6)
-        lin, ang = S[:3], S[3:]
-        u = np.zeros(8)
-        if np.linalg.norm(lin) < 1e-14 and abs(np.linalg.norm(ang) - 1.0) < 1e-12:
-            u[1:4] = ang  # exp(q xi / 2) = cos(q/2) + sin(q/2) u
-        elif np.linalg.norm(ang) < 1e-14 and abs(np.linalg.norm(lin) - 1.0) < 1e-12:
-            u[5:8] = 0.5 * lin  # exp(q xi / 2) = 1 + eps (q/2) lin
-            self.prismatic[i] = True
-        else:
-            raise WbcvfiError(f"compiled kinematics: joint {model.names[i]!r} ({jm.shortname()}) is neither "
-                              "a pure rotation nor a pure translation about a unit axis")
-        P = dqa.from_se3(model.jointPlacements[i])
-        self.A[i], self.B[i] = P, dqa.mul(P, u)
-        self.qidx[i], self.vidx[i] = jm.idx_q, jm.idx_v
-        self.xi_local[i, 1:4], self.xi_local[i, 5:8] = ang, lin
-
     def forward(self, q: np.ndarray, v: np.ndarray | None = None) -> None:
         """Joint poses, world axes and twists at (q, v) (v = None: zero velocity)."""
-        forward_pass(q, self._zero_v if v is None else v, self.parent, self.A, self.B, self.prismatic,
-                     self.qidx, self.vidx, self.xi_local, self.X, self.axes, self.T, self.Tdot)
+        forward_pass(q, self._zero_v if v is None else v, *self.kin_tables, self.X, self.axes, self.T, self.Tdot)
 
     def __call__(self, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
-        """Jets (S, 3, 3 + nv) at (q, v): value, rate, second derivative at q_dd = 0, Jacobian."""
+        """Jets (S, 3, 3 + nv) at (q, v): value, rate, second derivative at v_dot = 0, Jacobian."""
         q = np.asarray(q, dtype=float)
         if q.shape != (self.model.nq,):
             raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
@@ -251,3 +371,36 @@ class CompiledSites:
         site_jets(self.X, self.axes, self.T, self.Tdot, self.support, self.site_joint, self.site_placement,
                   self.site_kind, self.site_axis, self.jets)
         return self.jets
+
+
+# ------------------------------------------------------------------------------------------ centre of mass
+def com_sites(model: pin.Model) -> tuple[list[Site], np.ndarray]:
+    """One point site per body with mass at its centre of mass, and the masses (k,) [kg].
+
+    Body i's site sits on joint i at the lever c_i of ``model.inertias[i]`` (the universe's inertia,
+    joint 0, counts too when it has mass, as in ``pinocchio.centerOfMass``). With the point jets
+    j_i (3, 3 + nv) of these sites (kind ``"point"``), the centre of mass c = sum m_i p_i / sum m_i
+    has the jet :func:`com_jet` (value [m], rate, second derivative at v_dot = 0, Jacobian).
+    """
+    sites, masses = [], []
+    for i in range(model.njoints):
+        inertia = model.inertias[i]
+        if inertia.mass > 0.0:
+            sites.append(Site(f"com:{model.names[i]}", i, dqa.from_translation(np.asarray(inertia.lever))))
+            masses.append(float(inertia.mass))
+    if not sites:
+        raise WbcvfiError("com_sites: the model has no body with a positive mass")
+    return sites, np.array(masses)
+
+
+def com_jet(jets: np.ndarray, masses: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Centre-of-mass jet (3, 3 + nv) = sum_i m_i jets[i] / sum_i m_i from the point jets (k, 3, 3 + nv)
+    of :func:`com_sites` (the jet is linear in the body points, so every column is the weighted mean)."""
+    w = np.asarray(masses, dtype=float)
+    if jets.ndim != 3 or jets.shape[0] != w.shape[0]:
+        raise ShapeError(f"com_jet: {w.shape[0]} masses for jets of shape {jets.shape}")
+    res = np.tensordot(w / w.sum(), jets, axes=1)
+    if out is None:
+        return res
+    out[...] = res
+    return out

@@ -137,10 +137,10 @@ def _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out):  # noqa: ANN0
 @numba.njit(**_JIT)
 def row_jets(q, v, kin_tables, site_tables, world, op_tables, row_tables, scratch, out):  # noqa: ANN001, ANN201
     """One call: forward pass, site jets, operand jets and row jets out (R, 3 + n) at (q, v)."""
-    parent, A, B, prismatic, qidx, vidx, xi_local, support = kin_tables
+    parent, jtype, qidx, vidx, jnv, basis, S_local, support = kin_tables
     site_joint, site_placement, site_kind, site_axis = site_tables
     X, axes, T, Tdot, jets, ops = scratch
-    forward_pass(q, v, parent, A, B, prismatic, qidx, vidx, xi_local, X, axes, T, Tdot)
+    forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot)
     site_jets(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, site_axis, jets)
     op_src, op_a, op_b = op_tables
     _operands(jets, world, op_src, op_a, op_b, ops)
@@ -264,7 +264,7 @@ class RowProgram:
         if not self._rows:
             raise ShapeError("RowProgram has no rows: add pairs, tilt cones or joint cones first")
         cs = CompiledSites(self.model, self._sites, self._site_kind, self._site_axis)
-        kin_tables = (cs.parent, cs.A, cs.B, cs.prismatic, cs.qidx, cs.vidx, cs.xi_local, cs.support)
+        kin_tables = (*cs.kin_tables, cs.support)
         site_tables = (cs.site_joint, cs.site_placement, cs.site_kind, cs.site_axis)
         ops = np.array(self._ops, dtype=np.int64).reshape(-1, 3)
         op_tables = (ops[:, 0].copy(), ops[:, 1].copy(), ops[:, 2].copy())
