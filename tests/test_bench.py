@@ -28,6 +28,8 @@ def test_every_benchmark_is_a_package_module_with_run_and_main(name: str) -> Non
 
 def test_unknown_benchmark_names_the_choices() -> None:
     with pytest.raises(UnknownNameError, match="valid choices: control, dynamics, geometry, qp"):
+        load_benchmark("nope")
+    with pytest.raises(UnknownNameError, match="did you mean 'qp'\\? valid choices: qp, control, dynamics, geometry"):
         load_benchmark("qpp")
 
 

@@ -6,6 +6,7 @@ choices, lists them.
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Iterable
 from typing import Any
 
@@ -20,19 +21,40 @@ class UnknownNameError(WbcvfiError, KeyError):
     Attributes: ``kind`` (e.g. ``"frame"``), ``name`` (what was asked), ``choices`` (valid names).
     """
 
+    #: At most this many valid choices are listed (the close matches first).
+    SHOWN = 20
+
     def __init__(self, kind: str, name: Any, choices: Iterable[str], *, where: str = "") -> None:
         self.kind = kind
         self.name = name
         self.choices = sorted(str(c) for c in choices)
-        shown = ", ".join(self.choices[:60])
-        if len(self.choices) > 60:
-            shown += f", ... ({len(self.choices)} in all)"
+        self.close = close_matches(str(name), self.choices)
         loc = f" in {where}" if where else ""
-        self.message = f"unknown {kind} {name!r}{loc}; valid choices: {shown}"
+        guess = f"did you mean {' or '.join(repr(c) for c in self.close[:3])}? " if self.close else ""
+        if len(self.choices) <= self.SHOWN:
+            shown = "valid choices: " + ", ".join(self.close + [c for c in self.choices if c not in self.close])
+        elif self.close:
+            shown = f"valid choices ({len(self.choices)} in all), the closest: " + ", ".join(self.close) + ", ..."
+        else:
+            shown = "valid choices: " + ", ".join(self.choices[: self.SHOWN]) + f", ... ({len(self.choices)} in all)"
+        self.message = f"unknown {kind} {name!r}{loc}; {guess}{shown}"
         super().__init__(self.message)
 
     def __str__(self) -> str:  # KeyError would otherwise quote the message
         return self.message
+
+
+def close_matches(name: str, choices: Iterable[str], n: int = 5) -> list[str]:
+    """The choices closest to ``name`` (difflib's ratio >= 0.6, case-insensitive; a case-insensitive
+    equal name first, then names that contain it), best first, at most ``n``."""
+    choices = list(choices)
+    low = {c.lower(): c for c in choices}
+    key = name.lower()
+    out = [low[key]] if key in low else []
+    out += [low[c] for c in difflib.get_close_matches(key, list(low), n=n, cutoff=0.6)]
+    if len(key) >= 3:
+        out += sorted((c for c in choices if key in c.lower()), key=len)
+    return list(dict.fromkeys(out))[:n]
 
 
 class ShapeError(WbcvfiError, ValueError):
