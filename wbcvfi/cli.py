@@ -294,10 +294,46 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- wbcvfi sweep
+def register_sweep(subparsers: Subparsers) -> None:
+    """``wbcvfi sweep SWEEP.yaml``: a Monte-Carlo sweep of an experiment on Dask, then report.md."""
+    parser = subparsers.add_parser("sweep", help="run a Monte-Carlo sweep of an experiment on Dask (report.md)")
+    parser.add_argument("config", help="sweep YAML file (see experiments/sweeps/)")
+    parser.add_argument("--out", help="results directory (default runs/sweeps/<sweep>/)")
+    parser.add_argument("--workers", type=int, help="worker processes of the embedded LocalCluster (default: one per core)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
+    parser.add_argument("--resume", action="store_true", help="run only the samples not yet recorded in --out")
+    parser.add_argument("--samples", type=int, help="override the sweep's sample count (per grid point)")
+    parser.set_defaults(handler=cmd_sweep)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run the sweep; print the rates per case. Ctrl-C keeps what finished (exit 130, --resume goes on)."""
+    from wbcvfi.sweep import run, summarise
+    from wbcvfi.sweep.spec import load_sweep
+
+    spec = load_sweep(args.config)
+    if args.samples is not None:
+        spec = spec.with_samples(args.samples)
+    if args.workers is not None and args.workers < 1:
+        raise WbcvfiError(f"--workers must be >= 1, got {args.workers}")
+    try:
+        df = run(spec, out=args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume)
+    except KeyboardInterrupt:
+        print("\ninterrupted: finished samples are recorded; rerun with --resume to run the rest", file=sys.stderr)
+        return 130
+    for case, c in summarise(df, spec)["cases"].items():
+        rates = "  ".join(f"{k}={c[k]['k']}/{c[k]['n']}" for k in ("violation", "collision", "relaxed") if k in c)
+        print(f"{case:>20}: ran={c['ran']} error={c['error']} failed={c['failed']}  {rates}")
+    print(f"outputs in {args.out or f'runs/sweeps/{spec.name}'}/ (results.jsonl, results.parquet, report.md, *.png)")
+    return 0
+
+
 # ------------------------------------------------------------------------------------ main
 #: Subcommand registrars, in help order. Add ``register_<name>`` functions here.
 SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     register_robots, register_info, register_check, register_run, register_reproduce, register_view, register_reports, register_bench,
+    register_sweep,
 ]
 
 
