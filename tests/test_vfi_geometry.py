@@ -90,7 +90,7 @@ def _traj(q, v, a):
 def _assert_first_order(pairs, robot, q, v, t=0.0, rel=1e-6):
     """ḋ = J q̇ + ζ against central differences of coal's distance along (q + v s, t + s)."""
     kin = Kinematics(robot.model).update(q, v)
-    terms = pairs.distance_terms(kin, t=t, second_order=False)
+    terms = pairs.distance_terms(kin, t=t, second_order=False).select(range(len(pairs)))  # the witness rows
     fd = (pairs.distances(q + H1 * v, t + H1) - pairs.distances(q - H1 * v, t - H1)) / (2 * H1)
     mine = terms.d_dot(v)
     err = np.abs(fd - mine)
@@ -102,7 +102,7 @@ def _assert_first_order(pairs, robot, q, v, t=0.0, rel=1e-6):
 def _assert_second_order(pairs, robot, q, v, a, t=0.0, atol=2e-6, rel=1e-5):
     """d̈ = J q̈ + J̇q̇ + ζ̇ against second differences of coal's distance along (q(t), t)."""
     kin = Kinematics(robot.model).update(q, v)
-    terms = pairs.distance_terms(kin, t=t)
+    terms = pairs.distance_terms(kin, t=t).select(range(len(pairs)))  # the witness rows
     qt = _traj(q, v, a)
     fd = (pairs.distances(qt(H2), t + H2) - 2 * pairs.distances(qt(0.0), t)
           + pairs.distances(qt(-H2), t - H2)) / H2**2
@@ -166,7 +166,7 @@ def test_witness_points_and_row_names(ur5):
     np.testing.assert_allclose(w.p2 - w.p1, d[:, None] * w.n, atol=1e-8)
     np.testing.assert_allclose(np.linalg.norm(w.n, axis=1), 1.0, atol=1e-12)
     assert all(name.startswith("coal:") and "|" in name for name in pairs.names)
-    assert pairs.names[-1] == "coal:ee_link_0|ball"
+    assert pairs.names[len(pairs) - 1] == "coal:ee_link_0|ball"  # witness rows first, then the contact rows
     T = pairs.distance_terms(Kinematics(ur5.model).update(ur5.q0))
     assert isinstance(T, DistanceTerms) and T.names == pairs.names and not T.has_second_order
 
@@ -246,7 +246,7 @@ def test_moving_environment_residuals(ur5):
     for t in (0.3, 1.7):
         q, v, a = _rng_state(ur5, int(10 * t))
         kin = Kinematics(ur5.model).update(q, v)
-        T = pairs.distance_terms(kin, t=t)
+        T = pairs.distance_terms(kin, t=t).select(range(len(pairs)))  # the witness rows
         # ζ alone: FD in t at fixed q
         fd_t = (pairs.distances(q, t + H1) - pairs.distances(q, t - H1)) / (2 * H1)
         np.testing.assert_allclose(T.zeta, fd_t, atol=1e-8, rtol=1e-6)

@@ -58,6 +58,17 @@ __all__ = ["Features", "LocalShape", "PairFeatures", "PolytopeBatch", "curvature
 
 #: Support-set tolerance (m) for classifying polytope features.
 DEFAULT_FEATURE_TOL = 1e-7
+#: Angular tolerance (rad) of the polytope feature classification: a vertex at distance r (m) from
+#: the extreme vertex joins the support set when its support value is within
+#: ``tol + DEFAULT_NORMAL_TOL * r`` of the maximum. Measured on UR5 hull pairs (300 random states):
+#: the smallest angle between the extreme vertex and another one is either < 1e-12 (exactly
+#: coplanar), 1e-7–1e-6 (hull facets of float32 mesh vertices: coplanar up to rounding) or above
+#: ~3e-6 (real geometry); coal warm-started from the previous query (``gjk_cache``) adds normal errors
+#: of 1e-6–4e-5 rad, which split a face into a single "vertex" far from the witness point (issue 9 §2).
+DEFAULT_NORMAL_TOL = 2e-6
+#: A feature whose core lies farther than this (m) from coal's witness point is inconsistent with
+#: it; such a side falls back to the attached-point ("unknown") model.
+_CORE_TOL = 1e-6
 _ANGLE_TOL = 1e-6  # rad, for cylinder side / cap classification
 
 
@@ -183,33 +194,51 @@ class PolytopeBatch:
 
     Built once from the local vertex arrays (N_i, 3) of the m sides (one per pair side; a geometry
     shared by several pairs is repeated). :meth:`features` classifies every side in a fixed number
-    of numpy calls: support values h = V_i · (R_iᵀ s_i), the support set {h > max h − tol}, and for
-    sets of 2+ vertices the collinearity test (edge) or not (face).
+    of numpy calls: support values h = V_i · (R_iᵀ s_i), the support set
+    {h ≥ max h − (tol + normal_tol · r)} with r the distance (m) of a vertex from the extreme one
+    (so that an error of ``normal_tol`` rad in the direction s cannot split a face or an edge), and
+    for sets of 2+ vertices the collinearity test (edge, same scaled tolerance) or not (face).
+
+    Consistency with the witness point: a "vertex" must coincide with it and an "edge" line pass
+    through it (within 1e-6 m plus the scaled tolerance); otherwise the side is "unknown" (the
+    attached-point model, exact at first order). So the result depends on coal's normal only
+    through features that are within ``normal_tol`` of a switch, never on a 1e-7 m coincidence.
     """
 
-    def __init__(self, vertices: list[np.ndarray], tol: float = DEFAULT_FEATURE_TOL) -> None:
-        self.m, self.tol = len(vertices), tol
+    def __init__(self, vertices: list[np.ndarray], tol: float = DEFAULT_FEATURE_TOL,
+                 normal_tol: float = DEFAULT_NORMAL_TOL) -> None:
+        self.m, self.tol, self.normal_tol = len(vertices), tol, normal_tol
         sizes = np.array([len(v) for v in vertices], dtype=int)
         self.V = np.concatenate([np.asarray(v, dtype=float) for v in vertices]) if vertices else np.zeros((0, 3))
         self.seg = np.repeat(np.arange(self.m), sizes)
         self.starts = np.r_[0, np.cumsum(sizes)[:-1]] if self.m else np.zeros(0, int)
 
-    def features(self, R: np.ndarray, t: np.ndarray, P: np.ndarray, S: np.ndarray) -> Features:
-        """Features of the m sides: poses R (m, 3, 3), t (m, 3), witnesses P (m, 3), directions S (m, 3)."""
-        m, seg, V = self.m, self.seg, self.V
+    def support_sets(self, R: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Extreme vertex index (m,), support mask (N,) and support values h (N,) [m] for directions S (m, 3)."""
+        seg, V = self.seg, self.V
         s_loc = np.einsum("kji,kj->ki", R, S)  # R^T s
         h = np.einsum("ij,ij->i", V, s_loc[seg])
         hmax = np.maximum.reduceat(h, self.starts)
-        top = _first_per_segment(h >= hmax[seg], seg, m)
-        near = h > (hmax - self.tol)[seg]
+        top = _first_per_segment(h >= hmax[seg], seg, self.m)
+        lever = np.sqrt(np.einsum("ij,ij->i", V - V[top][seg], V - V[top][seg]))
+        near = h >= hmax[seg] - self.tol - self.normal_tol * lever
+        return top, near, h
+
+    def features(self, R: np.ndarray, t: np.ndarray, P: np.ndarray, S: np.ndarray) -> Features:
+        """Features of the m sides: poses R (m, 3, 3), t (m, 3), witnesses P (m, 3), directions S (m, 3)."""
+        m, seg, V = self.m, self.seg, self.V
+        top, near, _ = self.support_sets(R, S)
         multi = np.add.reduceat(near.astype(np.int64), self.starts) > 1
         core = np.einsum("kij,kj->ki", R, V[top]) + t  # vertex rows; others get the witness point
         T = np.zeros((m, 3, 2))
         face = np.zeros(m, bool)
+        known = np.ones(m, bool)
         kind = ["vertex"] * m
+        known[np.sum((core - P) ** 2, axis=1) > _CORE_TOL**2] = False  # coal's point is not on that vertex
         if multi.any():
             rows = np.flatnonzero(multi)
             core[rows] = P[rows]
+            known[rows] = True
             idx = np.flatnonzero(near & multi[seg])  # support-set entries of the multi rows
             r_of = seg[idx]
             change = np.r_[False, r_of[1:] != r_of[:-1]]
@@ -221,14 +250,25 @@ class PolytopeBatch:
             longest = _first_per_segment(sq >= sqmax[local], local, len(rows))
             e = E[longest] / np.sqrt(np.maximum(sqmax, 1e-300))[:, None]
             off = np.maximum.reduceat(sq - np.einsum("ij,ij->i", E, e[local]) ** 2, starts)
-            is_edge = off < self.tol**2
-            T[rows[is_edge], :, 0] = np.einsum("kij,kj->ki", R[rows[is_edge]], e[is_edge])
+            band = self.tol + self.normal_tol * np.sqrt(sqmax)
+            is_edge = off < band**2
+            er = rows[is_edge]
+            T[er, :, 0] = np.einsum("kij,kj->ki", R[er], e[is_edge])
+            # the edge's line must pass through coal's witness point
+            w = P[er] - (np.einsum("kij,kj->ki", R[er], V[idx[starts]][is_edge]) + t[er])
+            perp = w - np.einsum("ki,ki->k", w, T[er, :, 0])[:, None] * T[er, :, 0]
+            known[er[np.sum(perp**2, axis=1) > (_CORE_TOL + band[is_edge]) ** 2]] = False
             face[rows[~is_edge]] = True
             if face.any():
                 T[face] = plane_bases(S[face])
             for r, edge in zip(rows, is_edge):
                 kind[r] = "edge" if edge else "face"
-        return Features(kind, core, np.zeros(m), T, face, np.ones(m, bool))
+        if not known.all():
+            bad = np.flatnonzero(~known)
+            core[bad], T[bad], face[bad] = P[bad], 0.0, False
+            for r in bad:
+                kind[r] = "unknown"
+        return Features(kind, core, np.zeros(m), T, face, known)
 
 
 class _Polytope(LocalShape):

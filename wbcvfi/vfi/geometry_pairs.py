@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any, Literal
 
+import coal
 import numpy as np
 import pinocchio as pin
 
@@ -54,10 +55,16 @@ from wbcvfi.vfi.geometry_names import (
     resolve_environment_pairs,
     resolve_self_pairs,
 )
+from wbcvfi.vfi.geometry_rows import BroadPhase, ContactRows
 from wbcvfi.vfi.geometry_shapes import EnvironmentShape, convex_hull
 from wbcvfi.vfi.types import DistanceTerms
 
-__all__ = ["CollisionPairs", "PairExcludedWarning", "Witnesses", "row_name"]
+__all__ = ["CollisionPairs", "DEFAULT_CONTACT_ROWS", "PairExcludedWarning", "Witnesses", "row_name"]
+
+#: Extra vertex-vs-plane rows per eligible pair (issue 9 §2).
+DEFAULT_CONTACT_ROWS = 3
+#: d offset (m) of an unused contact row (J = 0): it can never bind, and never reads below the pair's d.
+_UNUSED_ROW_OFFSET = 1.0
 
 
 class PairExcludedWarning(UserWarning):
@@ -106,10 +113,21 @@ class CollisionPairs:
             ``robot.q0`` — with a :class:`PairExcludedWarning` naming them; otherwise keep them.
         gjk_tolerance: coal GJK/EPA tolerance (m).
         feature_tol: support-set tolerance (m) of the polytope feature classification.
+        contact_rows: extra vertex-vs-plane rows per eligible pair (see the module docstring; 0: one
+            witness row per pair, the behaviour before issue 9).
+        contact_margin: support-gap window (m) of the contact-row candidates.
+        contact_within: pairs farther than this (m) leave their contact rows inactive.
+        active_within: default broad-phase threshold (m) of :meth:`distance_terms` (None: query every pair).
+        gjk_cache: warm-start coal's GJK from the previous query (faster by ~1 µs a pair, but the
+            result then depends on the call history: coal's normal moves by up to ~4e-5 rad).
 
     Attributes:
         pairs: (geometry 1, geometry 2) names in row order (environment shapes are always 2nd).
-        names: row names ``coal:<geom1>|<geom2>``.
+        names: row names: ``coal:<geom1>|<geom2>`` for the k pairs (rows [0, k), pair order), then
+            ``coal:<geom1>|<geom2>#j`` (j = 1..contact_rows) for every eligible pair (fixed over time).
+        row_pair: (rows,) pair index of every row.
+        last_active: (rows,) bool, rows of the last :meth:`distance_terms` call that carry an exact
+            row (False: skipped by the broad phase or an unused contact row; J = 0 there).
         excluded: (geom 1, geom 2) -> reason, for pairs that were requested but not kept.
         n_self: rows [0, n_self) are robot–robot pairs, the others robot–environment.
         last: :class:`Witnesses` of the last query; last_features: (kind 1, kind 2) per row of the
@@ -128,12 +146,21 @@ class CollisionPairs:
         exclude_reference_collisions: bool = True,
         gjk_tolerance: float = 1e-9,
         feature_tol: float = DEFAULT_FEATURE_TOL,
+        contact_rows: int = DEFAULT_CONTACT_ROWS,
+        contact_margin: float = 0.01,
+        contact_within: float = 0.1,
+        active_within: float | None = None,
+        gjk_cache: bool = False,
     ) -> None:
         if second_order not in ("curvature", "attached"):
             raise WbcvfiError(f"second_order must be 'curvature' or 'attached', got {second_order!r}")
         self.robot, self.second_order, self.hulls = robot, second_order, hulls
         self.environment = list(environment)
-        self._tol, self._feature_tol = gjk_tolerance, feature_tol
+        self._tol, self._feature_tol, self._gjk_cache = gjk_tolerance, feature_tol, gjk_cache
+        if contact_rows < 0 or not (contact_margin >= 0 and contact_within >= 0):
+            raise WbcvfiError("contact_rows, contact_margin and contact_within must be >= 0")
+        self.contact_rows, self.contact_margin, self.contact_within = int(contact_rows), contact_margin, contact_within
+        self.active_within = active_within
         self._scratch: pin.Data | None = None
         cm = robot.collision_model
         objs = list(cm.geometryObjects)
@@ -164,7 +191,6 @@ class CollisionPairs:
             warnings.warn(f"CollisionPairs: {len(self.excluded)} requested pair(s) excluded: {shown}{more}",
                           PairExcludedWarning, stacklevel=2)
         self.pairs: list[tuple[str, str]] = self_list + env_list
-        self.names = [row_name(a, b) for a, b in self.pairs]
         self._build(len(self_list))
 
     # -------------------------------------------------------------------------------- setup
@@ -186,7 +212,8 @@ class CollisionPairs:
 
     def _drop_reference_collisions(self, pairs: list[tuple[str, str]]) -> list[tuple[str, str]]:
         """Exclude robot pairs whose distance geometries intersect at q0 (reported in ``excluded``)."""
-        probe = _PairModel(self.robot, {n: self._distance_geometry(n) for p in pairs for n in p}, [], pairs, self._tol)
+        probe = _PairModel(self.robot, {n: self._distance_geometry(n) for p in pairs for n in p}, [], pairs, self._tol,
+                           self._gjk_cache)
         data = self.robot.model.createData()
         pin.forwardKinematics(self.robot.model, data, self.robot.q0)
         d = probe.compute(data)[0]
@@ -200,16 +227,26 @@ class CollisionPairs:
 
     def _build(self, n_self: int) -> None:
         geoms = {n: self._distance_geometry(n) for p in self.pairs for n in p if n in self._robot_geoms}
-        self._model = _PairModel(self.robot, geoms, self.environment, self.pairs, self._tol)
+        self._model = _PairModel(self.robot, geoms, self.environment, self.pairs, self._tol, self._gjk_cache)
         self.n_self = n_self  # rows [0, n_self) are robot-robot pairs, the rest robot-environment
         m = self._model
-        self._features_of = PairFeatures([o.geometry for o in m.gm.geometryObjects], m.pair_geoms, self._feature_tol)
+        shapes = [o.geometry for o in m.gm.geometryObjects]
+        self._features_of = PairFeatures(shapes, m.pair_geoms, self._feature_tol)
+        self._broad = BroadPhase(shapes, m.pair_geoms)
+        self._contact = ContactRows(shapes, m.pair_geoms, self.contact_rows, self.contact_margin, self._feature_tol)
         self._moving_env = any(s.moving for s in self.environment)
         env_pos = {s.name: i for i, s in enumerate(self.environment)}
         self._env_of_pair = np.array([env_pos.get(b, -1) for _, b in self.pairs], dtype=int)
         self._joint = np.array([[m.joint(a), m.joint(b)] for a, b in self.pairs], dtype=int).reshape(-1, 2)
+        k, E = len(self.pairs), self.contact_rows
+        eligible = np.flatnonzero(self._contact.eligible)
+        self.row_pair = np.r_[np.arange(k), np.repeat(eligible, E)].astype(int)
+        self._slot_of = {int(i): k + E * j for j, i in enumerate(eligible)}  # first contact row of pair i
+        self.names = [row_name(a, b) for a, b in self.pairs] + [
+            f"{row_name(*self.pairs[i])}#{j}" for i in eligible for j in range(1, E + 1)]
         self.last: Witnesses | None = None
         self.last_features: list[tuple[str, str]] = []
+        self.last_active = np.ones(len(self.names), bool)
 
     # -------------------------------------------------------------------------------- queries
     def __len__(self) -> int:
@@ -222,10 +259,21 @@ class CollisionPairs:
         self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
         return d
 
-    def distance_terms(self, kin: Kinematics, t: float = 0.0, second_order: bool | None = None) -> DistanceTerms:
-        """:class:`DistanceTerms` of all pairs at the last ``kin.update(q, v)`` and time ``t`` (s).
+    @property
+    def n_rows(self) -> int:
+        """Number of rows of :meth:`distance_terms` (pairs plus contact rows; fixed)."""
+        return len(self.names)
+
+    def distance_terms(self, kin: Kinematics, t: float = 0.0, second_order: bool | None = None,
+                       active_within: float | None = None) -> DistanceTerms:
+        """:class:`DistanceTerms` of all rows at the last ``kin.update(q, v)`` and time ``t`` (s).
 
         ``second_order`` (default: whether ``kin`` has velocities) adds J̇q̇ and ζ̇.
+        ``active_within`` (m; default the constructor's, None: off) is the broad-phase threshold,
+        normally d_safe + the influence distance: a pair whose bounding-sphere lower bound exceeds
+        it is not queried; its row gets d = that lower bound (≤ the true distance, > the threshold)
+        and J = 0, ζ = 0, J̇q̇ = 0, and its contact rows are unused. :attr:`last_active` flags the
+        rows that were computed exactly.
         """
         if not isinstance(kin, Kinematics):
             raise ShapeError("distance_terms needs a wbcvfi.kinematics.Kinematics updated at q (and v)")
@@ -233,20 +281,46 @@ class CollisionPairs:
             second_order = kin.v is not None
         if second_order and kin.v is None:
             raise WbcvfiError("second-order distance terms need joint velocities: call kin.update(q, v)")
-        nv, k = kin.nv, len(self.pairs)
+        nv, k, nr = kin.nv, len(self.pairs), len(self.names)
         if k == 0:
             z = np.zeros(0)
             return DistanceTerms(z, np.zeros((0, nv)), z, z if second_order else None, z if second_order else None, [])
-        d = self.distances(kin, t)
-        w = self.last
-        feats = self._features(w) if second_order and self.second_order == "curvature" else None
+        within = self.active_within if active_within is None else active_within
+        data = self._data(kin)
+        m = self._model
+        m.update(data, t)
+        R, pos = m.placements()
+        active = None
+        if within is not None:
+            lb = self._broad.lower_bounds(R, pos)
+            active = ~(lb > within)
+        d, p1, n = m.compute(data, t, active, placed=True)
+        if active is not None and not active.all():
+            self._fill_skipped(~active, lb, R, pos, d, p1, n)
+        w = self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
+        feats = self._features(w, R, pos) if second_order and self.second_order == "curvature" else None
         c1, c2 = (w.p1, w.p2) if feats is None else (feats["c1"], feats["c2"])
-        cores = np.stack([c1, c2], axis=1)  # (k, 2, 3)
-        robot = self._joint > 0
-        J = np.zeros((k, 2, 3, nv))
-        v_pts, a_pts, omega = np.zeros((k, 2, 3)), np.zeros((k, 2, 3)), np.zeros((k, 2, 3))
+        # rows: the k witness rows, then the contact rows (unused ones stay inactive)
+        ok = np.r_[np.ones(k, bool) if active is None else active, np.zeros(nr - k, bool)]
+        P = np.zeros((nr, 2, 3))
+        P[:k, 0], P[:k, 1] = c1, c2
+        d_row = np.r_[d, d[self.row_pair[k:]] + _UNUSED_ROW_OFFSET]
+        plane_side = np.full(nr, -1)
+        for i, first in self._slot_of.items():
+            if (active is not None and not active[i]) or not d[i] < self.contact_within:
+                continue
+            for j, vr in enumerate(self._contact.select(i, R, pos, w.p1[i], w.p2[i], n[i])):
+                r = first + j
+                P[r] = vr.point
+                d_row[r], plane_side[r], ok[r] = d[i] + vr.gap, 1 - vr.vertex_side, True
+        self.last_active = ok
+        pair = self.row_pair
+        n_row, joints = n[pair], self._joint[pair]
+        robot = (joints > 0) & ok[:, None]
+        J = np.zeros((nr, 2, 3, nv))
+        v_pts, a_pts, omega = np.zeros((nr, 2, 3)), np.zeros((nr, 2, 3)), np.zeros((nr, 2, 3))
         if robot.any():
-            sites = self._sites(kin, cores[robot], self._joint[robot])
+            sites = self._sites(kin, P[robot], joints[robot])
             if second_order:
                 x, Jx, xd, Jxd = kin.pose_jacobian_derivatives(sites)
                 J[robot] = translation_jacobian(x, Jx)[:, 1:, :]
@@ -256,26 +330,47 @@ class CollisionPairs:
             else:
                 x, Jx = kin.pose_jacobians(sites)
                 J[robot] = translation_jacobian(x, Jx)[:, 1:, :]
-        env_v, env_a = self._environment_motion(t, c2, omega)
-        n = w.n
-        Jd = np.einsum("ki,kin->kn", n, J[:, 1] - J[:, 0])
-        zeta = np.sum(n * env_v, axis=1)
+        env_v, env_a = self._environment_motion(t, P[:, 1], omega, np.where(ok, self._env_of_pair[pair], -1))
+        Jd = np.einsum("ki,kin->kn", n_row, J[:, 1] - J[:, 0])
+        zeta = np.sum(n_row * env_v, axis=1)
         if not second_order:
-            return DistanceTerms(d, Jd, zeta, names=self.names)
-        acc = np.sum(n * (a_pts[:, 1] - a_pts[:, 0]), axis=1)
-        zeta_dot = np.sum(n * env_a, axis=1)
+            return DistanceTerms(d_row, Jd, zeta, names=self.names)
+        acc = np.sum(n_row * (a_pts[:, 1] - a_pts[:, 0]), axis=1)
+        zeta_dot = np.sum(n_row * env_a, axis=1)
+        u_robot = v_pts[:, 1] - v_pts[:, 0]
+        omega_robot = omega.copy()
+        omega_robot[self._env_of_pair[pair] >= 0, 1] = 0.0  # environment side at rest
         if feats is not None:
             kappa = partial(curvature_terms, n, feats["D"], T1=feats["T1"], T2=feats["T2"], face1=feats["face1"],
                             face2=feats["face2"], known=feats["known"])
-            u_robot = v_pts[:, 1] - v_pts[:, 0]
-            omega_robot = omega.copy()
-            omega_robot[self._env_of_pair >= 0, 1] = 0.0  # environment side at rest
-            k_static = kappa(u_robot, omega_robot[:, 0], omega_robot[:, 1])[0]
-            acc = acc + k_static
+            k_static = kappa(u_robot[:k], omega_robot[:k, 0], omega_robot[:k, 1])[0]
+            acc[:k] += k_static
             if self._moving_env:  # the part of κ due to the environment's motion is a residual
-                zeta_dot = zeta_dot + kappa(u_robot + env_v, omega[:, 0], omega[:, 1])[0] - k_static
+                zeta_dot[:k] += kappa(u_robot[:k] + env_v[:k], omega[:k, 0], omega[:k, 1])[0] - k_static
             self.last_features = feats["kinds"]
-        return DistanceTerms(d, Jd, zeta, acc, zeta_dot, self.names)
+        # contact rows: d̈_v = nᵀ(A2 − A1) + 2 (ω_B × n)ᵀ (V2 − V1) at the vertex (geometry_rows)
+        cr = np.flatnonzero(plane_side >= 0)
+        if cr.size:
+            om_b = omega_robot[cr, plane_side[cr]]
+            k_static = 2.0 * np.sum(np.cross(om_b, n_row[cr]) * u_robot[cr], axis=1)
+            acc[cr] += k_static
+            if self._moving_env:
+                k_full = 2.0 * np.sum(np.cross(omega[cr, plane_side[cr]], n_row[cr]) * (u_robot[cr] + env_v[cr]), axis=1)
+                zeta_dot[cr] += k_full - k_static
+        inactive = ~ok
+        acc[inactive], zeta_dot[inactive] = 0.0, 0.0
+        return DistanceTerms(d_row, Jd, zeta, acc, zeta_dot, self.names)
+
+    def _fill_skipped(self, skip: np.ndarray, lb: np.ndarray, R: np.ndarray, pos: np.ndarray, d: np.ndarray,
+                      p1: np.ndarray, n: np.ndarray) -> None:
+        """Witnesses of broad-phase-skipped pairs: d = lower bound, n along the sphere centres."""
+        g = self._model.pair_geoms[skip]
+        c = np.einsum("gij,gj->gi", R, self._broad.centre) + pos
+        u = c[g[:, 1]] - c[g[:, 0]]
+        u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
+        d[skip] = lb[skip]
+        n[skip] = u
+        p1[skip] = c[g[:, 0]] + self._broad.radius[g[:, 0], None] * u
 
     # ------------------------------------------------------------------------------ helpers
     def _data(self, kin: Kinematics | np.ndarray) -> pin.Data:
@@ -304,21 +399,22 @@ class CollisionPairs:
         placements = dqa.from_translation(local)
         return [Site("coal-witness", int(j), placements[i]) for i, j in enumerate(joints)]
 
-    def _environment_motion(self, t: float, points: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Velocities/accelerations (k, 3) of the environment side's material points; fills ω."""
+    def _environment_motion(self, t: float, points: np.ndarray, omega: np.ndarray,
+                            env_of_row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Velocities/accelerations (rows, 3) of the environment side's material points at ``points``
+        (environment index per row in ``env_of_row``, −1: none); fills ω of side 2."""
         k = len(points)
         v, a = np.zeros((k, 3)), np.zeros((k, 3))
         for e, shape in enumerate(self.environment):
-            rows = np.flatnonzero(self._env_of_pair == e)
+            rows = np.flatnonzero(env_of_row == e)
             if rows.size == 0 or not shape.moving:
                 continue
             v[rows], a[rows], om = shape.motion(t, points[rows])
             omega[rows, 1] = om
         return v, a
 
-    def _features(self, w: Witnesses) -> dict[str, Any]:
+    def _features(self, w: Witnesses, R: np.ndarray, p: np.ndarray) -> dict[str, Any]:
         """Local features of both sides of every pair (see :mod:`wbcvfi.vfi.geometry_features`)."""
-        R, p = self._model.placements()
         f1, f2 = self._features_of.features(R, p, w.p1, w.p2, w.n)
         return {"c1": f1.core, "c2": f2.core, "T1": f1.T, "T2": f2.T, "D": w.d + f1.rho + f2.rho,
                 "face1": f1.face, "face2": f2.face, "known": f1.known & f2.known,
@@ -329,7 +425,7 @@ class _PairModel:
     """A pinocchio GeometryModel with exactly the distance geometries and pairs of a scene."""
 
     def __init__(self, robot: Robot, robot_geoms: dict[str, Any], environment: Sequence[EnvironmentShape],
-                 pairs: Sequence[tuple[str, str]], tol: float) -> None:
+                 pairs: Sequence[tuple[str, str]], tol: float, gjk_cache: bool = False) -> None:
         self.robot = robot
         self.gm = pin.GeometryModel()
         self._index: dict[str, int] = {}
@@ -355,7 +451,15 @@ class _PairModel:
             req.epa_tolerance = tol
             req.epa_max_iterations = max(int(req.epa_max_iterations), 512)
             req.enable_signed_distance = True
+            # no warm start: every query starts afresh, so a result never depends on the previous query
+            req.gjk_initial_guess = coal.GJKInitialGuess.CachedGuess if gjk_cache else coal.GJKInitialGuess.DefaultGuess
+            with warnings.catch_warnings():  # (deprecated alias, still honoured by pinocchio's copies)
+                warnings.simplefilter("ignore", DeprecationWarning)
+                req.enable_cached_gjk_guess = gjk_cache
         self._results = list(self.gd.distanceResults)
+        self._ngeom = len(self.gm.geometryObjects)
+        self._upper = np.sort(self.pair_geoms, axis=1)  # (i < j) entries of the activation matrix
+        self._all_active = True
         self._oMg = list(self.gd.oMg)
         self._objects = list(self.gm.geometryObjects)
 
@@ -371,19 +475,41 @@ class _PairModel:
     def geometry(self, name: str) -> Any:
         return self.gm.geometryObjects[self._index[name]].geometry
 
-    def compute(self, data: pin.Data, t: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Signed distances (k,), witness points on body 1 (k, 3) and normals (k, 3)."""
+    def update(self, data: pin.Data, t: float = 0.0) -> None:
+        """Geometry placements at the kinematics' configuration and time t."""
         for gid, shape in self._moving:
             self._objects[gid].placement = shape.placement(t)
         pin.updateGeometryPlacements(self.robot.model, data, self.gm, self.gd)
+
+    def compute(self, data: pin.Data, t: float = 0.0, active: np.ndarray | None = None,
+                placed: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Signed distances (k,), witness points on body 1 (k, 3) and normals (k, 3) of the ``active``
+        pairs (default all; the other entries are left uninitialised). ``placed``: update() was called."""
+        if not placed:
+            self.update(data, t)
+        if active is None:
+            if not self._all_active:
+                self._activate(np.ones(len(self._results), bool))
+            rows: Any = range(len(self._results))
+        else:
+            self._activate(active)
+            rows = np.flatnonzero(active).tolist()
         pin.computeDistances(self.gm, self.gd)
         k = len(self._results)
         d, p1, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
-        for i, r in enumerate(self._results):
+        results = self._results
+        for i in rows:
+            r = results[i]
             d[i] = r.min_distance
             p1[i] = r.getNearestPoint1()
             n[i] = r.normal
         return d, p1, n
+
+    def _activate(self, active: np.ndarray) -> None:
+        M = np.zeros((self._ngeom, self._ngeom), bool)
+        M[self._upper[active, 0], self._upper[active, 1]] = True
+        self.gd.setActiveCollisionPairs(self.gm, M, True)
+        self._all_active = bool(active.all())
 
     def placements(self) -> tuple[np.ndarray, np.ndarray]:
         """World rotations (g, 3, 3) and translations (g, 3) of all geometries at the last compute."""
