@@ -51,6 +51,30 @@ def _table(rows: Sequence[Sequence[str]], header: Sequence[str]) -> str:
     return "\n".join("  " + line for line in lines)
 
 
+def _load_robot_with_options(name: str, options: dict[str, Any]) -> Any:
+    """``load_robot(name, **options)``; a rejected option value (``-o n=-1``) becomes a clear error."""
+    from wbcvfi.robots import load_robot
+
+    try:
+        return load_robot(name, **options)
+    except WbcvfiError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise WbcvfiError(f"robot {name!r}: invalid option ({', '.join(f'-o {k}={v!r}' for k, v in options.items())}): "
+                          f"{exc}") from None
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer (>= 1), got {value}")
+    return value
+
+
 # --------------------------------------------------------------------------- wbcvfi robots
 def register_robots(subparsers: Subparsers) -> None:
     """``wbcvfi robots``: the catalogue with sizes."""
@@ -76,15 +100,44 @@ def register_info(subparsers: Subparsers) -> None:
     parser.add_argument("robot", help="catalogue name (see `wbcvfi robots`)")
     parser.add_argument("-o", "--option", action="append", type=_parse_option, default=[], metavar="KEY=VALUE",
                         help="robot option, e.g. -o n=10 for the chain (repeatable)")
-    parser.add_argument("--pairs", action="store_true", help="also list the active collision pairs")
+    parser.add_argument("--frames", nargs="?", const="*", metavar="FILTER",
+                        help="each frame's pose at q0: position [m] and its x/y/z axes in the world frame; "
+                        "FILTER: a glob (tool*) or a substring (gripper), case-insensitive")
+    parser.add_argument("--pairs", nargs="?", const="*", metavar="FILTER",
+                        help="list the active collision pairs (FILTER as for --frames, on either geometry)")
+    parser.add_argument("--count", type=int, default=50, metavar="N",
+                        help="list at most N frames / pairs with --frames / --pairs (default %(default)s; 0: all)")
     parser.set_defaults(handler=cmd_info)
+
+
+def _matches(pattern: str, *names: str) -> bool:
+    """Case-insensitive glob (when ``pattern`` has * ? [) or substring match of any of ``names``."""
+    import fnmatch
+
+    p = pattern.lower()
+    if any(ch in p for ch in "*?["):
+        return any(fnmatch.fnmatchcase(n.lower(), p) for n in names)
+    return any(p in n.lower() for n in names)
+
+
+def _listed(kind: str, rows: list[tuple[str, ...]], names: list[str], pattern: str, count: int,
+            header: Sequence[str]) -> str:
+    """Table of the rows matching ``pattern`` (at most ``count``), or a "did you mean" line."""
+    from wbcvfi.errors import close_matches
+
+    if not rows:
+        close = close_matches(pattern.strip("*?"), names)
+        return f"  no {kind} matches {pattern!r}" + (f"; did you mean {', '.join(close)}?" if close else "")
+    more = len(rows) - count if count > 0 else 0
+    text = _table(rows[:count] if more > 0 else rows, header)
+    return text + (f"\n  ... {more} more (narrow the filter or use --count 0)" if more > 0 else "")
 
 
 def cmd_info(args: argparse.Namespace) -> int:
     """Print a robot's summary, joints with limits, key frames, frames and collision geometry."""
     from wbcvfi.robots import load_robot
 
-    robot = load_robot(args.robot, **dict(args.option))
+    robot = _load_robot_with_options(args.robot, dict(args.option))
     model = robot.model
     print(f"{robot.name}: {robot.description}")
     print(f"  source: {robot.source}")
@@ -106,7 +159,20 @@ def cmd_info(args: argparse.Namespace) -> int:
 
     print(f"\nFrames ({model.nframes})")
     rows = [(f.name, str(f.type).split(".")[-1], model.names[f.parentJoint]) for f in model.frames]
-    print(_table(rows, ("frame", "type", "parent joint")))
+    if args.frames is None:
+        print(_table(rows, ("frame", "type", "parent joint")))
+    else:
+        import pinocchio as pin
+
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, robot.q0)
+        vec = lambda a: "[" + ", ".join(f"{x:+.3f}".replace("-0.000", "+0.000") for x in a) + "]"  # noqa: E731
+        posed = [(*row, vec(data.oMf[i].translation), *(vec(data.oMf[i].rotation[:, k]) for k in range(3)))
+                 for i, row in enumerate(rows) if _matches(args.frames, row[0])]
+        print(f"  pose at q0 in the world frame (position [m]; x, y, z: the frame's unit axes)"
+              + (f"; filter {args.frames!r}: {len(posed)} frame(s)" if args.frames != "*" else ""))
+        print(_listed("frame", posed, [r[0] for r in rows], args.frames, args.count,
+                      ("frame", "type", "parent joint", "position", "x axis", "y axis", "z axis")))
 
     geoms = robot.collision_model.geometryObjects
     print(f"\nCollision geometries ({len(geoms)}; {robot.visual_model.ngeoms} visual)")
@@ -114,8 +180,11 @@ def cmd_info(args: argparse.Namespace) -> int:
     print(_table(rows, ("geometry", "parent frame", "shape")))
     pairs = robot.collision_pair_names()
     print(f"\nActive collision pairs: {len(pairs)}")
-    if args.pairs:
-        print(_table(pairs, ("geometry A", "geometry B")))
+    if args.pairs is not None:
+        chosen = [tuple(p) for p in pairs if _matches(args.pairs, p[0], p[1], f"{p[0]}|{p[1]}", f"{p[1]}|{p[0]}")]
+        if args.pairs != "*":
+            print(f"  filter {args.pairs!r}: {len(chosen)} pair(s)")
+        print(_listed("pair", chosen, [g.name for g in geoms], args.pairs, args.count, ("geometry A", "geometry B")))
     return 0
 
 
@@ -140,15 +209,19 @@ def cmd_run(args: argparse.Namespace) -> int:
                              figures=not args.no_figures, replay=not args.no_replay)
     out = args.out or f"runs/{metrics['experiment']}"
     for name, m in metrics["cases"].items():
-        viol = m.get("max_violation_enforced", m["max_violation"])  # phases: rows count while enforced
+        # violations the run caused (beyond those of the initial state); phases: rows count while enforced
+        viol = m.get("caused_violation_enforced", m.get("caused_violation", m["max_violation"]))
         worst = max(viol.items(), key=lambda kv: kv[1], default=("-", 0.0))
         done = f"  task done={m['task_done']!s:5}" if "task_done" in m else ""
         print(f"{name:>20}: collided={m['collided']!s:5}{done}  task error={m['task_error_final']:.3g}  "
               f"effort={m['control_effort']:.4g}  worst violation={worst[1]:.3g} ({worst[0]})  "
               f"step={m['step_time_us']['median']:.0f} us")
+        initial = {k: v for k, v in m.get("initial_violation", {}).items() if v > 0}
+        if initial:
+            print(f"{'':>22}violated at t = 0 (initial state): " + ", ".join(f"{k}: {v:.3g}" for k, v in initial.items()))
         if m.get("relaxed_steps"):
             print(f"{'':>22}relaxed rows (steps): " + ", ".join(f"{k}: {v}" for k, v in m["relaxed_steps"].items()))
-    print(f"outputs in {out}/ (metrics.json, timeseries.npz, summary.md, *.png, replay.html)")
+    print(f"outputs in {out}/ ({', '.join(metrics.get('files', []))})")
     return 0
 
 
@@ -181,6 +254,34 @@ def cmd_check(args: argparse.Namespace) -> int:
     rows = 10**9 if args.all_rows else 12
     print(json.dumps(report, indent=2) if args.json else format_report(report, config=not args.no_config, max_rows=rows))
     return 1 if args.strict and problems(report) else 0
+
+
+def register_schema(subparsers: Subparsers) -> None:
+    """``wbcvfi schema``: the experiment-file schema as JSON Schema (draft 2020-12)."""
+    parser = subparsers.add_parser(
+        "schema", help="print the experiment-file schema as JSON Schema (for editors)",
+        description="Prints the JSON Schema (draft 2020-12) of experiment files, generated from the schema the "
+        "runner validates with: every key's type, unit (x-unit), default, range and choices. Point an editor at "
+        "it, e.g. for the YAML language server: '# yaml-language-server: $schema=wbcvfi-experiment.schema.json'.")
+    parser.add_argument("-o", "--output", help="write it to this file instead of standard output")
+    parser.set_defaults(handler=cmd_schema)
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    import json
+
+    from wbcvfi.runner.config import experiment_json_schema
+
+    text = json.dumps(experiment_json_schema(), indent=2) + "\n"
+    if args.output:
+        try:
+            with open(args.output, "w", encoding="utf-8") as fh:
+                fh.write(text)
+        except OSError as exc:
+            raise WbcvfiError(f"schema --output {args.output}: {exc.strerror or exc}") from None
+    else:
+        sys.stdout.write(text)
+    return 0
 
 
 #: Experiments whose figures are kept in figures/ (regenerated by ``wbcvfi reproduce``).
@@ -230,7 +331,10 @@ def register_view(subparsers: Subparsers) -> None:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
+    from wbcvfi.runner.outputs import check_run_dir
     from wbcvfi.viz.live import view_run
+
+    check_run_dir(args.run_dir)  # a missing, corrupt or incomplete run is a clear error
 
     view_run(args.run_dir, speed=args.speed, loop=args.loop, host=args.host)
     return 0
@@ -253,10 +357,25 @@ def register_reports(subparsers: Subparsers) -> None:
         parser = subparsers.add_parser(name, help=text)
         if name == "accuracy":
             parser.add_argument("--robot", default="panda")
-            parser.add_argument("--samples", type=int, default=10000)
+            parser.add_argument("--samples", type=_positive_int, default=10000)
             parser.add_argument("--seed", type=int, default=0)
         parser.add_argument("--out", default=out)
         parser.set_defaults(handler=cmd_report, report=name)
+
+
+def _check_sampled_robot(name: str) -> None:
+    """The accuracy report samples q_dot within the velocity limits: every joint needs a bounded one."""
+    from wbcvfi.robots import load_robot
+
+    robot = load_robot(name)
+    model = robot.model
+    bad = [model.names[j] for j in range(1, model.njoints) if model.joints[j].nv
+           and not np.all(np.abs(robot.velocity_limit[model.joints[j].idx_v:model.joints[j].idx_v + model.joints[j].nv])
+                          < _UNBOUNDED)]
+    if bad:
+        raise WbcvfiError(f"accuracy --robot {name}: joint(s) {', '.join(bad)} have no velocity limit (e.g. a floating "
+                          "base), and the report samples joint velocities within the limits; choose a fixed-base robot "
+                          "(see wbcvfi robots, e.g. panda, ur5)")
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -265,6 +384,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     _, module, func, _ = REPORTS[args.report]
     options = {k: getattr(args, k) for k in ("robot", "samples", "seed") if hasattr(args, k)}
+    if args.report == "accuracy":
+        _check_sampled_robot(args.robot)
     getattr(importlib.import_module(module), func)(out=args.out, **options)
     print(f"report in {args.out}/ (report.md, report.json, figures)")
     return 0
@@ -332,7 +453,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------------ main
 #: Subcommand registrars, in help order. Add ``register_<name>`` functions here.
 SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
-    register_robots, register_info, register_check, register_run, register_reproduce, register_view, register_reports, register_bench,
+    register_robots, register_info, register_check, register_schema, register_run, register_reproduce, register_view, register_reports, register_bench,
     register_sweep,
 ]
 
@@ -362,6 +483,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except WbcvfiError as exc:
         print(f"wbcvfi: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: one line, the shell's code for SIGINT; a run writes no partial output
+        print("wbcvfi: interrupted (Ctrl-C)", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -1,4 +1,8 @@
-"""``wbcvfi run``: every case of an experiment file, then metrics.json, timeseries.npz, figures, replay.html."""
+"""``wbcvfi run``: every case of an experiment file, then metrics.json, timeseries.npz, figures, replay.html.
+
+The output folder is checked before anything runs and written atomically (:mod:`wbcvfi.runner.outputs`):
+a temporary sibling folder is filled and renamed into place, replacing an older run only then.
+"""
 
 from __future__ import annotations
 
@@ -10,8 +14,9 @@ from typing import Any
 import numpy as np
 
 from wbcvfi.errors import UnknownNameError
-from wbcvfi.runner.config import expand_cases, load_experiment
+from wbcvfi.runner.config import check_against_robot, expand_cases, load_experiment
 from wbcvfi.runner.loop import CaseResult, run_case
+from wbcvfi.runner.outputs import OutputStaging, check_output_dir, split_violations
 from wbcvfi.sim import Recorder
 
 __all__ = ["run_experiment", "write_outputs"]
@@ -30,6 +35,8 @@ def run_experiment(
     """Run the cases of an experiment (all, or those named) and write the outputs to ``out``.
 
     ``out`` defaults to ``runs/<experiment>/``. Returns the metrics dictionary (as written to metrics.json).
+    Every check (configuration, robot names and limits, output folder) runs before the first step; an
+    error or interruption before the outputs are complete leaves ``out`` as it was.
     """
     cfg = load_experiment(path)
     expanded = expand_cases(cfg, file=str(path))
@@ -38,8 +45,9 @@ def run_experiment(
         if bad:
             raise UnknownNameError("case", bad[0], expanded, where=str(path))
         expanded = {c: expanded[c] for c in cases}
+    check_against_robot(expanded, file=str(path))
     out_dir = Path(out) if out is not None else Path("runs") / cfg["experiment"]
-    out_dir.mkdir(parents=True, exist_ok=True)
+    check_output_dir(out_dir)  # nothing is written there until write_outputs renames a complete run into place
     live = None
     if view:
         from wbcvfi.viz.live import LiveSession
@@ -76,29 +84,52 @@ def _live_hook(live: Any, dt: float) -> Any:
 
 def write_outputs(cfg: dict[str, Any], expanded: dict[str, dict[str, Any]], results: dict[str, CaseResult],
                   out_dir: Path, *, figures: bool = True, replay: bool = True) -> dict[str, Any]:
-    """metrics.json, timeseries.npz, figures and replay.html of finished cases."""
-    metrics = {
+    """metrics.json, timeseries.npz, summary.md, figures and replay.html of finished cases, written atomically.
+
+    The files go into a temporary sibling of ``out_dir`` that is renamed into place when all are written
+    (an older run there is replaced only then, never mixed). metrics.json carries ``"complete": true``
+    and ``"files"`` (what was written). Per case, beside ``max_violation``: ``initial_violation`` (each
+    row's violation at t = 0, from the initial state) and ``caused_violation`` (the worst beyond it, see
+    :func:`~wbcvfi.runner.outputs.split_violations`; ``caused_violation_enforced`` with phases).
+    """
+    cases = {}
+    for name, r in results.items():
+        m = dict(r.metrics)
+        rows = list(m.get("max_violation", {}))
+        split = split_violations(r.signals, rows)
+        m["initial_violation"], m["caused_violation"] = split["initial"], split["caused"]
+        if "max_violation_enforced" in m:
+            m["caused_violation_enforced"] = split_violations(r.signals, rows, key="von")["caused"]
+        cases[name] = m
+    metrics: dict[str, Any] = {
         "experiment": cfg["experiment"],
+        "complete": False,  # true only in the final metrics.json of a fully written run
         "robot": cfg["robot"],
         "description": cfg.get("description", ""),
         "config": str(cfg.get("_file", "")),
-        "cases": {name: r.metrics for name, r in results.items()},
+        "cases": cases,
         "rows": {nm: {"unit": u, "bound": results[next(iter(results))].row_bounds.get(nm)}
                  for nm, u in next(iter(results.values())).row_units.items()} if results else {},
         "enforced": {name: expanded[name]["enforced"] for name in results},
         "obstacles": _obstacle_specs(cfg),
         "dt": cfg["time"]["dt"],
     }
-    Recorder.save_npz(str(out_dir / "timeseries.npz"), {name: r.signals for name, r in results.items()})
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    if figures:
-        from wbcvfi.runner.figures import experiment_figures
+    with OutputStaging(out_dir) as staging:
+        d = staging.path
+        assert d is not None
+        Recorder.save_npz(str(d / "timeseries.npz"), {name: r.signals for name, r in results.items()})
+        (d / "metrics.json").write_text(json.dumps(metrics, indent=2))  # the replay reads it
+        if figures:
+            from wbcvfi.runner.figures import experiment_figures
 
-        metrics["figures"] = [str(p.name) for p in experiment_figures(cfg, results, out_dir)]
-    (out_dir / "summary.md").write_text(_summary(metrics))
-    if replay:
-        _replay(cfg, out_dir)
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+            metrics["figures"] = [str(p.name) for p in experiment_figures(cfg, results, d)]
+        (d / "summary.md").write_text(_summary(metrics))
+        if replay:
+            _replay(cfg, d)
+        metrics["files"] = sorted({p.name for p in d.iterdir() if p.is_file()} | {"metrics.json"})
+        metrics["complete"] = True
+        (d / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        staging.commit()
     return metrics
 
 
@@ -124,13 +155,21 @@ def _summary(metrics: dict[str, Any]) -> str:
                               for p in m.get("phases", []))
             lines.append(f"| {name} | {steps} | {m.get('task_done')} |")
     rows = list(metrics.get("rows", {}))
-    key = "max_violation_enforced" if all("max_violation_enforced" in m for m in cases.values()) else "max_violation"
+    phased = all("caused_violation_enforced" in m for m in cases.values())
+    key = "caused_violation_enforced" if phased else "caused_violation"
     if rows:
-        what = "while enforced (phases)" if key == "max_violation_enforced" else "(m or rad; 0 = never past its bound)"
-        lines += ["", f"Maximum violation per row {what}:", "",
+        what = " while enforced (phases)" if phased else ""
+        lines += ["", f"Worst violation per row caused by the run{what} (m or rad; 0 = never past its bound "
+                  "beyond what the initial state already had). A violation present at t = 0 comes from the "
+                  "initial configuration, not the controller: it is given as 't = 0: value' and counts as caused "
+                  "only where the row got worse, or once it had cleared:", "",
                   "| row | " + " | ".join(cases) + " |", "|---|" + "---|" * len(cases)]
         for r in rows:
-            lines.append(f"| {r} | " + " | ".join(f"{cases[c][key][r]:.3g}" for c in cases) + " |")
+            cells = []
+            for c in cases:
+                v0 = cases[c].get("initial_violation", {}).get(r, 0.0)
+                cells.append(f"{cases[c][key][r]:.3g}" + (f" (t = 0: {v0:.3g})" if v0 > 0 else ""))
+            lines.append(f"| {r} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
