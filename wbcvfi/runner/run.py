@@ -48,35 +48,54 @@ def run_experiment(
     check_against_robot(expanded, file=str(path))
     out_dir = Path(out) if out is not None else Path("runs") / cfg["experiment"]
     check_output_dir(out_dir)  # nothing is written there until write_outputs renames a complete run into place
-    live = None
-    if view:
-        from wbcvfi.viz.live import LiveSession
-        from wbcvfi.robots import load_robot
-
-        live = LiveSession(load_robot(cfg["robot"]))  # prints its URL
+    live = _start_live(cfg, list(expanded)) if view else None  # the viewer server ends on every exit path
     results: dict[str, CaseResult] = {}
     try:
         for name, case_cfg in expanded.items():
             hook = None
             if live is not None:
-                hook = _live_hook(live, case_cfg["time"]["dt"])
+                hook = _live_hook(live, case_cfg["time"]["dt"], name)
             results[name] = run_case(case_cfg, progress=progress, on_step=hook)
+        metrics = write_outputs(cfg, expanded, results, out_dir, figures=figures, replay=replay)
+        if live is not None:
+            live.hold()  # until Enter or Ctrl-C (no wait without a terminal)
     finally:
         if live is not None:
             live.close()
-    return write_outputs(cfg, expanded, results, out_dir, figures=figures, replay=replay)
+    return metrics
 
 
-def _live_hook(live: Any, dt: float) -> Any:
+def _start_live(cfg: dict[str, Any], cases: list[str]) -> Any:
+    """A live viewer of every case (side by side, the environment drawn, each labelled "robot: case").
+
+    Waits for a browser when stdin is a terminal (Enter starts without one).
+    """
+    from wbcvfi.robots import load_robot
+    from wbcvfi.viz.elements import environment_specs
+    from wbcvfi.viz.live import LiveSession
+
+    live = LiveSession(load_robot(cfg["robot"]), cases=cases, obstacles=environment_specs(cfg),
+                       labels={c: f"{cfg['robot']}: {c}" for c in cases})  # prints its URL
+    try:
+        live.wait_for_browser_or_enter()
+    except BaseException:
+        live.close()
+        raise
+    return live
+
+
+def _live_hook(live: Any, dt: float, case: str) -> Any:
+    """``run_case`` step hook streaming ``case``'s configuration and moving obstacles at <= 30 Hz."""
     every = max(1, int(round(1.0 / 30.0 / dt)))
     state = {"k": 0}
 
     def hook(t: float, q: np.ndarray, scene: Any) -> None:
         if state["k"] % every == 0:
-            live.display(q)
+            live.display(q, case)
+            drawn = live.cases[case].env
             for name, (obs, spec) in scene.obstacles.items():
-                if spec.get("shape") and hasattr(obs, "position"):
-                    live.set_obstacle(name, spec["shape"], obs.position(t)[0])
+                if name in drawn and hasattr(obs, "position") and spec["motion"]["type"] != "static":
+                    live.update_obstacle(name, np.asarray(obs.position(t)[0], dtype=float), case)
         state["k"] += 1
 
     return hook

@@ -256,22 +256,44 @@ class LiveSession:
                 self._call(add_env_object, c.vis["env"], obj)
             c.env[obj.name] = obj
 
+    def browsers(self) -> int | None:
+        """How many browsers show the scene now; None when the server cannot tell (meshcat's own)."""
+        answer = self._call(self._request, b"browsers")
+        return int(answer) if answer.isdigit() else None
+
+    def _request(self, message: bytes) -> str:
+        assert self.vis is not None
+        self.vis.window.zmq_socket.send(message)
+        return self.vis.window.zmq_socket.recv().decode("utf-8", "replace")
+
     def wait_for_browser(self, timeout: float | None = None) -> bool:
-        """Block until a browser shows the scene (``timeout`` s, None = forever); True if one did."""
+        """Block until a browser shows the scene (``timeout`` s, None = forever); True if one did.
+
+        With the server of :mod:`wbcvfi.viz.meshcat_server` this polls its ``browsers`` count, so
+        giving up leaves the server usable. meshcat's own server only has the blocking ``wait``:
+        there a timeout leaves that server unable to answer until a browser connects.
+        """
         if self.vis is None:
             raise MeshcatServerError("this live session is closed")
+        deadline = None if timeout is None else time.monotonic() + timeout
+        count = self.browsers()
+        if count is not None:
+            while count == 0:
+                if deadline is not None and time.monotonic() >= deadline:
+                    return False
+                time.sleep(0.05)
+                count = self.browsers()
+            return True
         sock = self.vis.window.zmq_socket
         sock.setsockopt(zmq.RCVTIMEO, -1 if timeout is None else int(1000 * timeout))
         try:
             self.vis.wait()
         except zmq.Again:
-            self.vis.window.connect_zmq()
+            self.vis.window.connect_zmq()  # a new socket, with the request timeout
             return False
-        sock.setsockopt(zmq.RCVTIMEO, int(1000 * self.request_timeout))
-        if not self.started_server:
-            # meshcat's own server answers "wait" outside its ZMQ stream handler and then never reads
-            # the next request of this socket (wbcvfi.viz.meshcat_server, fix 1); a new socket is read.
-            self.vis.window.connect_zmq()
+        # meshcat's own server answers "wait" outside its ZMQ stream handler and then never reads the
+        # next request of this socket (wbcvfi.viz.meshcat_server, fix 1); a new socket is read.
+        self.vis.window.connect_zmq()
         return True
 
     def wait_for_browser_or_enter(self, stream: Any = sys.stdout) -> str:
@@ -333,7 +355,7 @@ class LiveSession:
 def _stdin_is_tty() -> bool:
     try:
         return sys.stdin is not None and sys.stdin.isatty()
-    except (AttributeError, ValueError):
+    except (AttributeError, ValueError, OSError):  # closed, or replaced (pytest's capture)
         return False
 
 
@@ -385,7 +407,7 @@ def play(session: LiveSession, trajectories: Mapping[str, tuple[np.ndarray, np.n
 def view_run(run_dir: str | os.PathLike[str], *, speed: float = 1.0, loop: bool = False,
              cases: Sequence[str] | None = None, zmq_url: str | None = None, geometry: GeometryKind = "visual",
              robot: Robot | str | None = None, wait_for_browser: bool | None = None, hold: bool | None = None,
-             session: LiveSession | None = None, max_fps: float = 30.0) -> PlaybackStats:
+             session: LiveSession | None = None, max_fps: float = 30.0, host: str = DEFAULT_HOST) -> PlaybackStats:
     """Replay a finished run (``RUN_DIR/timeseries.npz`` + ``metrics.json``) in a live viewer.
 
     The run-directory format is described in :func:`wbcvfi.viz.replay.load_run`. A server is
@@ -393,7 +415,9 @@ def view_run(run_dir: str | os.PathLike[str], *, speed: float = 1.0, loop: bool 
     ``wait_for_browser``: start playing once a browser shows the scene (default: unless a
     ``session`` is given); ``hold``: after playing, keep the server this call started until
     Ctrl-C (default: when it started one). So ``view_run(RUN_DIR)`` suits the command line
-    and ``view_run(RUN_DIR, session=s)`` returns when done. Ctrl-C ends quietly.
+    and ``view_run(RUN_DIR, session=s)`` returns when done. Ctrl-C ends quietly; the server this
+    call started ends on every exit path (Ctrl-C, SIGTERM, an error). ``host``: the address a
+    started server binds to (default 127.0.0.1).
     """
     run = load_run(run_dir, robot=robot)
     names = list(run.trajectories) if cases is None else list(cases)
@@ -406,7 +430,7 @@ def view_run(run_dir: str | os.PathLike[str], *, speed: float = 1.0, loop: bool 
     hold = (own and zmq_url is None) if hold is None else hold
     if session is None:
         session = LiveSession(run.get_robot(), cases=names, obstacles={c: run.obstacles.get(c, []) for c in names},
-                              zmq_url=zmq_url, geometry=geometry, max_fps=max_fps)
+                              zmq_url=zmq_url, geometry=geometry, max_fps=max_fps, host=host)
     stats = PlaybackStats(0, 0.0, 0.0)
     try:
         if wait_for_browser:

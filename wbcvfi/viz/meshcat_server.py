@@ -12,6 +12,10 @@ this wrapper fixes, and is otherwise the same server (same commands, same viewer
 2. **The web port listens on every interface** (``app.listen(port)`` with no address). Here it
    listens on ``--host`` (default 127.0.0.1), like the ZMQ port.
 
+One command is added: ``browsers`` answers at once with the number of connected browsers
+(meshcat's ``wait`` cannot be given up: a REP socket cannot read another request until it has
+answered, so a client that stops waiting leaves the server stuck until a browser comes).
+
 The server prints ``zmq_url=...`` and ``web_url=...`` on stdout, like meshcat's, and ends on
 SIGTERM, SIGINT or SIGHUP.
 """
@@ -43,6 +47,12 @@ class Bridge(ZMQWebSocketBridge):
 
         app.listen = listen_on_host
         return app
+
+    def handle_zmq(self, frames: list[bytes]) -> None:
+        if frames[0] == b"browsers":  # extra command: how many browsers are connected (answers at once)
+            self.zmq_socket.send(str(len(self.websocket_pool)).encode("ascii"))
+        else:
+            super().handle_zmq(frames)
 
     def wait_for_websockets(self) -> None:
         if self.websocket_pool:
