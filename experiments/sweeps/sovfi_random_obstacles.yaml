@@ -39,5 +39,6 @@ parameters:
   constraints.arm_ball.eta_d: {dist: derived, expr: "constraints.ee_ball.eta_d"}
 report:
   tolerance: 0.001          # [m]: the discretisation tolerance (Euler steps of dt = 2 ms)
+  margin: [ee_ball, arm_ball]   # the margin to the ball (violations count on every row, self-collision too)
   speed_of: ball
   gains: [constraints.ee_ball.eta_p, constraints.ee_ball.eta_d, constraints.ee_ball.d_safe]

@@ -113,10 +113,11 @@ def run(spec: SweepSpec | str | Path, client: Any = None, *, out: str | Path | N
     if samples is not None:
         spec = spec.with_samples(samples)
     out_dir = Path(out) if out is not None else Path("runs") / "sweeps" / spec.name
+    resolved = [spec.resolve(i) for i in range(spec.total)]  # every sample validated before anything is written
     store = ResultStore(out_dir, spec, resume=resume)
     done = store.recorded()
-    todo = [i for i in range(spec.total) if i not in done]
-    payloads = [payload(spec, spec.resolve(i)) for i in todo]  # every sample validated before any is submitted
+    payloads = [payload(spec, s) for s in resolved if s.index not in done]
+    todo = [p["index"] for p in payloads]
     _say(progress, f"sweep {spec.name}: {spec.total} samples x {len(spec.cases)} cases ({', '.join(spec.cases)}); "
                    f"{len(done)} already recorded, {len(todo)} to run; results in {out_dir}/")
     cluster = own = None
@@ -140,7 +141,8 @@ def run(spec: SweepSpec | str | Path, client: Any = None, *, out: str | Path | N
             cluster.close()
     from wbcvfi.sweep.report import derive
 
-    df = derive(store.frame(), spec)
+    df = store.frame()
+    df = derive(df[df["sample"] < spec.total].reset_index(drop=True), spec)  # a resumed run with fewer samples
     if len(df):
         store.export_parquet(df)
     if report and len(df):

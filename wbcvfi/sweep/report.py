@@ -46,13 +46,16 @@ def _columns(df: pd.DataFrame, prefix: str, names: list[str] | None) -> list[str
 
 
 def derive(df: pd.DataFrame, spec: SweepSpec) -> pd.DataFrame:
-    """Add ``margin`` [m], ``violation`` [m or rad] and ``violated`` (> tolerance) over the reported constraints."""
+    """Add ``margin`` [m], ``violation`` and ``initial_violation`` (at t = 0) [m or rad] and ``violated``
+    (violation > tolerance), each over the reported constraints."""
     names = spec.report.get("constraints")
     out = df.copy()
-    margins = _columns(out, "margin:", names)
+    margins = _columns(out, "margin:", spec.report.get("margin") or names)
     viols = _columns(out, "max_violation:", names)
     out["margin"] = out[margins].astype(float).min(axis=1, skipna=True) if margins else np.nan
     out["violation"] = out[viols].astype(float).max(axis=1, skipna=True) if viols else np.nan
+    starts = _columns(out, "initial_violation:", names)
+    out["initial_violation"] = out[starts].astype(float).max(axis=1, skipna=True) if starts else np.nan
     ok = out["status"] == "ok"
     out["violated"] = (out["violation"] > spec.report["tolerance"]).where(ok, None)
     return out
@@ -85,6 +88,7 @@ def summarise(df: pd.DataFrame, spec: SweepSpec) -> dict[str, Any]:
             c["violation"] = _rate(ok["violated"])
             c["collision"] = _rate(ok["collided"])
             c["relaxed"] = _rate(ok["relaxed_steps"] > 0)
+            c["unsafe_at_start"] = _rate(ok["initial_violation"] > spec.report["tolerance"])
             c["lemma_broken"] = _rate(ok["lemma_ok"] == False) if ok["lemma_ok"].notna().any() else None  # noqa: E712
             c["margin_m"] = {"min": float(ok["margin"].min()), **_pct(ok["margin"], (1, 5, 50))}
             c["violation_max"] = float(ok["violation"].max())
@@ -239,11 +243,12 @@ def _markdown(s: dict[str, Any], spec: SweepSpec, figures: list[str]) -> str:
          f"Sweep file `{spec.file}`, base experiment `{spec.base_file}`, seed {spec.seed}: "
          f"{s['samples_recorded']} of {s['samples_total']} samples recorded, cases {', '.join(spec.cases)}.", "",
          f"## Rates (95 % Wilson intervals; violation: a row past its bound by more than {tol:g} m or rad)", "",
-         "| case | ran | violation > tol | collision | relaxed steps | Lemma 4.1 broken at t=0 | error | failed |",
-         "|---|---|---|---|---|---|---|---|"]
+         "| case | ran | violation > tol | collision | relaxed steps | violated at t=0 | Lemma 4.1 broken at t=0 | error | failed |",
+         "|---|---|---|---|---|---|---|---|---|"]
     for case, c in s["cases"].items():
         L.append(f"| {case} | {c['ran']} | {_fmt_rate(c.get('violation'))} | {_fmt_rate(c.get('collision'))} | "
-                 f"{_fmt_rate(c.get('relaxed'))} | {_fmt_rate(c.get('lemma_broken'))} | {c['error']} | {c['failed']} |")
+                 f"{_fmt_rate(c.get('relaxed'))} | {_fmt_rate(c.get('unsafe_at_start'))} | "
+                 f"{_fmt_rate(c.get('lemma_broken'))} | {c['error']} | {c['failed']} |")
     L += ["", "## Safety margin min(d − d_safe) [mm] and largest violation", "",
           "| case | min | p1 | p5 | median | largest violation [mm] |", "|---|---|---|---|---|---|"]
     for case, c in s["cases"].items():

@@ -72,7 +72,9 @@ HEATMAP = Record({
 
 REPORT = Record({
     "tolerance": Field(NONNEG, 1e-3, doc="a row violated by more than this counts [m or rad] (discretisation)"),
-    "constraints": Field(ListOf(str), None, doc="constraints whose rows count for violations and margins (default: all)"),
+    "constraints": Field(ListOf(str), None, doc="constraints whose rows count for violations (default: all)"),
+    "margin": Field(ListOf(str), None, doc="distance constraints whose margin min(d - d_safe) is reported "
+                                           "(default: report.constraints)"),
     "speed_of": Field(str, None, doc="obstacle whose peak speed the margin is plotted against"),
     "gains": Field(ListOf(str), None, doc="dotted keys (parameters) the margin is plotted against"),
     "heatmap": Field(HEATMAP, None, doc="violation-rate map over two grid parameters"),
@@ -174,8 +176,8 @@ class Dist:
         if a["log"]:
             if a["low"] <= 0 or a["high"] <= 0:
                 raise ConfigError(f"{self.where}: a log grid needs low, high > 0")
-            return [float(x) for x in np.geomspace(a["low"], a["high"], a["num"])]
-        return [float(x) for x in np.linspace(a["low"], a["high"], a["num"])]
+            return [float(f"{x:.12g}") for x in np.geomspace(a["low"], a["high"], a["num"])]
+        return [float(f"{x:.12g}") for x in np.linspace(a["low"], a["high"], a["num"])]
 
     def draw(self, rng: np.random.Generator) -> Any:
         """A random value (float or list of floats, or a choice's value as written)."""
@@ -368,9 +370,10 @@ def _has(cfg: dict[str, Any], key: str) -> bool:
 def _check_report(report: dict[str, Any], params: dict[str, Dist], vars_: dict[str, Dist], base: dict[str, Any],
                   cases: list[str], p: Path) -> None:
     names = list(base.get("constraints") or {})
-    bad = [c for c in report["constraints"] or [] if c not in names]
-    if bad:
-        raise ConfigError(f"{p}: report.constraints: unknown constraint(s) {bad}; valid choices: {', '.join(names)}")
+    for key in ("constraints", "margin"):
+        bad = [c for c in report[key] or [] if c not in names]
+        if bad:
+            raise ConfigError(f"{p}: report.{key}: unknown constraint(s) {bad}; valid choices: {', '.join(names)}")
     obstacles = list(base.get("obstacles") or {})
     if report["speed_of"] is not None and report["speed_of"] not in obstacles:
         raise ConfigError(f"{p}: report.speed_of: unknown obstacle {report['speed_of']!r}; valid choices: "

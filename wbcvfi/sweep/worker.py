@@ -3,7 +3,8 @@
 A row holds the sample's index, seed and drawn values (``p:KEY`` for parameters, ``v:NAME`` for
 vars), the outcome (``status`` ok / error / failed, ``error``), the metrics of ``wbcvfi run``
 (README "metrics.json") reduced per constraint — ``margin:C`` = min over C's distance rows of
-(min d − d_safe) [m] (outside rows of distance constraints only), ``max_violation:C`` [m or rad] —,
+(min d − d_safe) [m] (outside rows of distance constraints only), ``max_violation:C`` [m or rad] and
+``initial_violation:C`` (at t = 0, before any control) —,
 the peak speed of each moving obstacle ``speed:O`` [m/s] over the run's time steps, step times
 [µs] and which worker ran it. Nothing here writes a file, draws a figure or opens a viewer.
 """
@@ -68,6 +69,8 @@ def case_row(result: Any, cfg: dict[str, Any]) -> dict[str, Any]:
         spec = constraints.get(name, {})
         viol = [m["max_violation"][r] for r in rows if r in m["max_violation"]]
         row[f"max_violation:{name}"] = float(max(viol)) if viol else 0.0
+        start = [float(result.signals[f"viol:{r}"][0]) for r in rows if f"viol:{r}" in result.signals]
+        row[f"initial_violation:{name}"] = max(start) if start else None  # at t = 0: not the controller's doing
         if spec.get("type") in DISTANCE_TYPES and spec.get("side", "outside") == "outside":
             margins = [m["min_distance"][r] - result.row_bounds[r] for r in rows if r in m["min_distance"]]
             row[f"margin:{name}"] = float(min(margins)) if margins else None
