@@ -142,43 +142,46 @@ def forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, 
     X[0, 0] = 1.0
     T[0, :] = 0.0
     Tdot[0, :] = 0.0
-    F = np.empty(8)
-    M = np.empty(8)
-    tmp = np.empty((3, 8))
-    D = np.empty(6)
+    W = np.empty((5, 8))  # rows 0-2: adjoint scratch, 3: the factor P_i M_i, 4: M_i of a multi-DOF joint
+    F, M, tmp = W[3], W[4], W[:3]
     for i in range(1, nj):
         jt = jtype[i]
-        b = basis[i]
         if jt == PRISMATIC:
             th = q[qidx[i]]
             for m in range(8):
-                F[m] = b[0, m] + th * b[2, m]
+                F[m] = basis[i, 0, m] + th * basis[i, 2, m]
         elif jt <= REVOLUTE_UNBOUNDED:
             iq = qidx[i]
             th = np.arctan2(q[iq + 1], q[iq]) if jt == REVOLUTE_UNBOUNDED else q[iq]
             c, s = np.cos(0.5 * th), np.sin(0.5 * th)
             if jt == HELICAL:
                 for m in range(8):
-                    F[m] = c * b[0, m] + s * b[1, m] + th * (c * b[2, m] + s * b[3, m])
+                    F[m] = c * basis[i, 0, m] + s * basis[i, 1, m] + th * (c * basis[i, 2, m] + s * basis[i, 3, m])
             else:
                 for m in range(8):
-                    F[m] = c * b[0, m] + s * b[1, m]
+                    F[m] = c * basis[i, 0, m] + s * basis[i, 1, m]
         else:
             _multi_dof_factor(jt, q, qidx[i], M)
-            _dqmul(b[0], M, F)
+            _dqmul(basis[i, 0], M, F)
         p = parent[i]
         _dqmul(X[p], F, X[i])
-        D[:] = 0.0
-        for k in range(vidx[i], vidx[i] + jnv[i]):
-            _adjoint(X[i], S_local[k], tmp, axes[k])
-            for m in range(6):
-                D[m] += axes[k, m] * v[k]
+        k = vidx[i]  # Delta_i = sum_k xi_k v_k
+        a = axes[k]
+        _adjoint(X[i], S_local[k], tmp, a)
+        vk = v[k]
+        d0, d1, d2, d3, d4, d5 = a[0] * vk, a[1] * vk, a[2] * vk, a[3] * vk, a[4] * vk, a[5] * vk
+        for k in range(vidx[i] + 1, vidx[i] + jnv[i]):
+            a = axes[k]
+            _adjoint(X[i], S_local[k], tmp, a)
+            vk = v[k]
+            d0, d1, d2 = d0 + a[0] * vk, d1 + a[1] * vk, d2 + a[2] * vk
+            d3, d4, d5 = d3 + a[3] * vk, d4 + a[4] * vk, d5 + a[5] * vk
         w0, w1, w2 = T[p, 0], T[p, 1], T[p, 2]
-        c0, c1, c2 = _cross(w0, w1, w2, D[0], D[1], D[2])
-        e0, e1, e2 = _cross(w0, w1, w2, D[3], D[4], D[5])
-        f0, f1, f2 = _cross(T[p, 3], T[p, 4], T[p, 5], D[0], D[1], D[2])
-        for m in range(6):
-            T[i, m] = T[p, m] + D[m]
+        c0, c1, c2 = _cross(w0, w1, w2, d0, d1, d2)
+        e0, e1, e2 = _cross(w0, w1, w2, d3, d4, d5)
+        f0, f1, f2 = _cross(T[p, 3], T[p, 4], T[p, 5], d0, d1, d2)
+        T[i, 0], T[i, 1], T[i, 2] = T[p, 0] + d0, T[p, 1] + d1, T[p, 2] + d2
+        T[i, 3], T[i, 4], T[i, 5] = T[p, 3] + d3, T[p, 4] + d4, T[p, 5] + d5
         Tdot[i, 0] = Tdot[p, 0] + c0
         Tdot[i, 1] = Tdot[p, 1] + c1
         Tdot[i, 2] = Tdot[p, 2] + c2
