@@ -21,7 +21,6 @@ controller:
   vfi_eta_d: 1.5
   vfi_eta_p: 0.3
   dynamics: pinocchio
-  backend: proxqp
 task:
   type: point_plane
   frame: gripper_left_base_link

@@ -16,7 +16,6 @@ controller:
   eta: 0.36
   damping: 0.01
   vfi_eta: 1.0
-  backend: proxqp
 task:
   type: point_plane
   frame: gripper_left_base_link

@@ -16,7 +16,6 @@ controller:
   eta: 1.0
   damping: 0.05
   vfi_eta: 1.0
-  backend: proxqp
   relax: {weight: 1000.0}   # an infeasible step relaxes the target-region rows (not safety rows), reported
 obstacles:
   table: {kind: plane, motion: {type: static, position: [0.45, 0.4, 0.65]}, normal: [0, 0, 1]}

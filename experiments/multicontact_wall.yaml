@@ -14,7 +14,6 @@ controller:
   eta: 1.0
   damping: 0.05
   vfi_eta: 1.0
-  backend: proxqp
   relax: {weight: 1000.0}   # an infeasible step relaxes the target-region rows (not safety rows), reported
 obstacles:
   wall: {kind: plane, motion: {type: static, position: [0.6, 0.4, 1.0]}, normal: [-1, 0, 0]}

@@ -15,7 +15,6 @@ controller:
   damping: 0.01
   dynamics: pinocchio
   acceleration_limit: 30.0   # actuator capacity [rad/s^2]
-  backend: proxqp
   relax: {weight: 1.0e6, safety: true}   # when the VFI cannot hold, relax it and report it
 task: {type: position, frame: tool0, target: [0.12, 0.33, 0.45]}
 obstacles:

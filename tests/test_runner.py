@@ -229,6 +229,7 @@ def test_lemma_4_1_warns_naming_the_row(tmp_path):
 
 
 def test_influence_distance_deactivates_far_rows_only(tmp_path):
+    from wbcvfi.runner.loop import _controller
     from wbcvfi.runner.scene import build_scene
 
     cfg = yaml.safe_load((ROOT / "experiments" / "cup_on_table_velocity.yaml").read_text())
@@ -236,14 +237,10 @@ def test_influence_distance_deactivates_far_rows_only(tmp_path):
     cfg["constraints"]["plane_3"]["influence"] = 0.5
     case = expand_cases(load_experiment(_write(tmp_path, cfg)))["cqp"]
     scene = build_scene(case)
-    scene.kin.update(scene.q0)
-    cons = {c.name: c for c in scene.constraints}
-    rows = {}
-    for name in ("plane_1", "plane_3"):
-        terms = cons[name].evaluate(scene.kin, 0.0, False)
-        mon = cons[name].monitor(terms, scene.q0)
-        rows[name] = cons[name].rows(terms, None, {"vfi_eta": 1.0}, mon)
-    assert np.isclose(cons["plane_1"].monitor(cons["plane_1"].evaluate(scene.kin, 0.0, False), scene.q0).value[0],
-                      0.10, atol=1e-3)
-    assert np.isinf(rows["plane_1"].b).all() and len(rows["plane_1"].names) == 1  # present, inactive
-    assert np.isfinite(rows["plane_3"].b).all()
+    ctrl, _ = _controller(case, scene)
+    p = ctrl.build(scene.q0)
+    mons = {m.names[0]: m for m in ctrl.last_monitors}
+    assert np.isclose(mons["plane_1"].value[0], 0.10, atol=1e-3)
+    i1, i3 = p.names.index("plane_1"), p.names.index("plane_3")
+    assert np.isinf(p.u[i1]) and not np.any(p.C[i1])  # present, inactive
+    assert np.isfinite(p.u[i3]) and np.any(p.C[i3])

@@ -15,14 +15,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from wbcvfi.control.controllers import (
-    AccelerationController,
-    DQGPDynamics,
-    PinocchioDynamics,
-    TorqueController,
-    VelocityController,
-)
 from wbcvfi.control.slack import SafetyRelaxationWarning
+from wbcvfi.engine import Controller
+from wbcvfi.vfi.types import DistanceTerms
 from wbcvfi.runner.cdts import relative_pose_drift
 from wbcvfi.runner.phases import Schedule
 from wbcvfi.runner.scene import Scene, build_scene
@@ -48,24 +43,37 @@ class CaseResult:
     mode: str = "velocity"
 
 
-def _controller(cfg: dict[str, Any], scene: Scene) -> tuple[Any, str]:
+def _controller(cfg: dict[str, Any], scene: Scene) -> tuple[Controller, str]:
+    """The engine controller of a case: every phase's task, every constraint (enforced per phase), the
+    equalities, the joint limits (held unless ``limits: none``), the box bounds of the config."""
+    from wbcvfi.engine import JointLimits
+
     c = cfg["controller"]
-    n = scene.robot.nv
     relax = None
     if c.get("relax"):
         from wbcvfi.control.slack import SlackOptions
 
         relax = SlackOptions(weight=c["relax"]["weight"], relax_safety=c["relax"]["safety"])
-    other = "quadprog" if c["backend"] == "proxqp" else "proxqp"
-    opts = {"backend": c["backend"], "relax": relax, "fallback": other if c["fallback"] else None}
-    if c["type"] == "velocity":
-        return VelocityController(n, eta=c["eta"], damping=c["damping"], **opts), "velocity"
-    if c["dynamics"] == "dqgp":  # the DQ model, run against the Pinocchio plant
-        dyn: Any = DQGPDynamics(scene.robot.model)
+    mode = "velocity" if c["type"] == "velocity" else "torque"
+    limits: Any = "none" if c.get("limits") == "none" else JointLimits(gain=c.get("joint_velocity_gain") or 5.0)
+    tasks = [t for t in [scene.task, *scene.phase_tasks.values()] if t is not None]
+    common = dict(mode=mode, tasks=tasks, constraints=scene.constraints, equalities=scene.equalities,
+                  equality_names=scene.equality_names, damping=c["damping"], limits=limits, backend=c["backend"],
+                  fallback=c["fallback"], relax=relax, kinematics=scene.kin)
+    if mode == "velocity":
+        ctrl = Controller(scene.robot, eta=c["eta"], vfi_eta=c["vfi_eta"], velocity_limit=c.get("velocity_limit"),
+                          **common)
     else:
-        dyn = PinocchioDynamics(scene.robot.model)
-    inner = AccelerationController(n, kp=c["kp"], kd=c["kd"], damping=c["damping"], **opts)
-    return TorqueController(inner, dyn), "torque"
+        lower = upper = None
+        if c.get("acceleration_bounds") is not None:  # (3.4) on the task error e (README)
+            k34 = c["acceleration_bounds"]
+            g = (lambda e: float(np.linalg.norm(e))) if c.get("acceleration_bounds_g") == "norm" else None
+            lower = lambda q, v, e: acceleration_bounds(v, e, k=k34, g=g)[0]  # noqa: E731
+            upper = lambda q, v, e: acceleration_bounds(v, e, k=k34, g=g)[1]  # noqa: E731
+        ctrl = Controller(scene.robot, kp=c["kp"], kd=c["kd"], vfi_eta_d=c["vfi_eta_d"], vfi_eta_p=c["vfi_eta_p"],
+                          dynamics=c["dynamics"], acceleration_limit=c.get("acceleration_limit"), lower=lower,
+                          upper=upper, **common)
+    return ctrl, mode
 
 
 class _Progress:
@@ -126,34 +134,25 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
         for k in range(steps):
             s = plant.state
             t = s.t
-            tic = time.perf_counter()
-            v = s.v if mode == "torque" else None
-            kin.update(s.q, v)
             phase = schedule.phase
-            task = phase.task(kin, t, mode == "torque")
-            all_terms = [c.evaluate(kin, t, mode == "torque") for c in scene.constraints]
-            mons = [c.monitor(terms, s.q) for c, terms in zip(scene.constraints, all_terms)]
-            rows = [c.rows(terms, v, defaults, mon) for c, terms, mon in zip(scene.constraints, all_terms, mons)
-                    if c.name in phase.enforced]
-            if k == 0 and mode == "torque":  # Lemma 4.1 at the initial state, for the enforced second-order rows
-                for c, terms in zip(scene.constraints, all_terms):
-                    if c.name in phase.enforced and terms.k:
-                        chk = c.lemma(terms, s.v, defaults)
-                        lemma.update({nm: bool(ok) for nm, ok in zip(chk.names, chk.ok)})
-            lo, hi = _box(cfg["controller"], robot, s, task, mode)
-            eqs = [scene.equalities[i](kin) for i in phase.equalities]
-            if mode == "velocity":
-                u = ctrl.step(task, rows=rows, equalities=eqs, lower=lo, upper=hi)
-                res = ctrl.last_result
-            else:
-                u = ctrl.step(task, s.q, s.v, rows=rows, equalities=eqs, lower=lo, upper=hi)
-                res = ctrl.inner.last_result
-            command = u if mode == "velocity" else ctrl.last_acceleration  # the QP variable of the equalities
-            held = {e.name: float(np.abs(e.A @ command - e.b).max()) for e in eqs}
-            eq_res = {f"eq:{n}": held.get(n, 0.0) for n in scene.equality_names}  # 0: not held in this phase
-            for nm in (res.relaxed if res is not None else {}):
-                relaxed[nm] = relaxed.get(nm, 0) + 1
+            if phase.task is not ctrl.task:
+                ctrl.set_task(phase.task)
+            ctrl.enforced = phase.enforced
+            ctrl.active_equalities = phase.equalities
+            v = s.v if mode == "torque" else None
+            tic = time.perf_counter()
+            u = ctrl.step(s.q, v, t)
             step_us.append((time.perf_counter() - tic) * 1e6)
+            if not ctrl.updated_kinematics:  # the outputs below read the kinematics at this state
+                kin.update(s.q, v)
+            mons = ctrl.last_monitors
+            if k == 0 and mode == "torque":  # Lemma 4.1 at the initial state, for the enforced second-order rows
+                lemma.update(_lemma(ctrl, scene, s.v))
+            command = u if mode == "velocity" else ctrl.last_acceleration  # the QP variable of the equalities
+            held = {e.name: float(np.abs(e.A @ command - e.b).max()) for e in ctrl.last_equalities}
+            eq_res = {f"eq:{n}": held.get(n, 0.0) for n in scene.equality_names}  # 0: not held in this phase
+            for nm in ctrl.qp.last_relaxed:
+                relaxed[nm] = relaxed.get(nm, 0) + 1
             if k == 0:
                 groups = {c.name: list(mon.names) for c, mon in zip(scene.constraints, mons)}
             rowvals = {}
@@ -166,6 +165,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                     rowvals[f"von:{nm}"] = mon.violation[i] if on else 0.0  # while enforced
                     units[nm] = mon.unit
                     bounds[nm] = float(mon.bound[i])
+            task_e = ctrl.last_task_error
             hits = checker.check(kin, t) if len(checker) else []
             for h in hits:
                 collisions.append((t, h.geom1, h.geom2))
@@ -177,7 +177,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                 if x_rel0 is None:
                     x_rel0 = x_rel.copy()
                 obs["cdts_drift_m"], obs["cdts_drift_rad"] = relative_pose_drift(x_rel, x_rel0)
-            e_rec = np.array([np.linalg.norm(task.e)]) if schedule.phased else task.e  # phases: tasks differ in size
+            e_rec = np.array([np.linalg.norm(task_e)]) if schedule.phased else task_e  # phases: tasks differ in size
             if scene.support is not None:
                 obs["support_area"] = scene.support.area()
             rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=e_rec, phase=float(schedule.index), collided=float(bool(hits)),
@@ -186,7 +186,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                 on_step(t, s.q, scene)
             plant.step(u)
             bar.update(k + 1)
-            running, new_phase = schedule.after_step(plant.state.t, float(np.linalg.norm(task.e)), dt)
+            running, new_phase = schedule.after_step(plant.state.t, float(np.linalg.norm(task_e)), dt)
             if new_phase:
                 schedule.begin(scene, ctrl)
             if not running:
@@ -209,34 +209,29 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
         metrics["cdts_relative_drift"] = {"translation_m": float(sig["cdts_drift_m"].max()),
                                           "rotation_rad": float(sig["cdts_drift_rad"].max())}
     metrics["lemma_4_1_ok"] = lemma
-    qp = ctrl.solver if mode == "velocity" else ctrl.inner.solver
-    metrics["qp"] = {"backend": qp.backend, "fallback": qp.fallback, "fallback_steps": qp.fallback_count}
+    metrics["qp"] = {"backend": ctrl.qp.backend, "fallback": ctrl.qp.solver.backend if cfg["controller"]["fallback"] else None,
+                     "fallback_steps": ctrl.qp.fallback_count}
     return CaseResult(cfg["case"], cfg["label"], sig, metrics, names, units, bounds, collisions,
                       groups, mode)
 
 
-def _box(c: dict[str, Any], robot: Any, s: Any, task: Any, mode: str) -> tuple[Any, Any]:
-    """Box bounds of the command: joint-limit velocities, velocity/acceleration limits, (3.4)."""
-    lo = np.full(robot.nv, -np.inf)
-    hi = np.full(robot.nv, np.inf)
-    if mode == "velocity":
-        if c.get("joint_velocity_gain"):
-            from wbcvfi.vfi.joint_limits import velocity_bounds
+def _lemma(ctrl: Controller, scene: Scene, v: np.ndarray) -> dict[str, bool]:
+    """Lemma 4.1's sufficient conditions at the initial state for every enforced second-order row."""
+    from wbcvfi.vfi.lemma import check_terms
 
-            l2, h2 = velocity_bounds(robot.model, s.q, gain=c["joint_velocity_gain"])
-            lo, hi = np.maximum(lo, l2), np.minimum(hi, h2)
-        if c.get("velocity_limit"):
-            lo, hi = np.maximum(lo, -c["velocity_limit"]), np.minimum(hi, c["velocity_limit"])
-    else:
-        if c.get("acceleration_bounds") is not None:  # (3.4) with g = ||e||^2 of the task error (README)
-            g = (lambda e: float(np.linalg.norm(e))) if c.get("acceleration_bounds_g") == "norm" else None
-            l2, h2 = acceleration_bounds(s.v, task.e, k=c["acceleration_bounds"], g=g)
-            lo, hi = np.maximum(lo, l2), np.minimum(hi, h2)
-        if c.get("acceleration_limit"):
-            lo, hi = np.maximum(lo, -c["acceleration_limit"]), np.minimum(hi, c["acceleration_limit"])
-    if np.all(np.isinf(lo)) and np.all(np.isinf(hi)):
-        return None, None
-    return lo, hi
+    out: dict[str, bool] = {}
+    for c in scene.constraints:
+        jets = ctrl.last_row_jets.get(c.name)
+        if c.name not in ctrl.enforced or jets is None or jets.shape[0] == 0:
+            continue
+        J = jets[:, 3:]
+        names = list(ctrl.last_row_names[c.name])
+        terms = DistanceTerms(jets[:, 0], J, jets[:, 1] - J @ v, jets[:, 2], np.zeros(len(names)), names)
+        eta_d = c.eta_d if c.eta_d is not None else ctrl.defaults["vfi_eta_d"]
+        eta_p = c.eta_p if c.eta_p is not None else ctrl.defaults["vfi_eta_p"]
+        chk = check_terms(terms, v, eta_d=eta_d, eta_p=eta_p, d_safe=c.safe(), side=c.side, use_residual=True)
+        out.update({nm: bool(ok) for nm, ok in zip(chk.names, chk.ok)})
+    return out
 
 
 def _metrics(sig: dict[str, np.ndarray], names: list[str], step_us: np.ndarray, dt: float) -> dict[str, Any]:

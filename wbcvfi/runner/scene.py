@@ -1,9 +1,12 @@
 """Scene of one experiment case: robot, obstacles, task and constraints built from a validated config.
 
-Each :class:`Constraint` turns the kinematics at time t into :class:`~wbcvfi.vfi.types.DistanceTerms`,
-into VFI rows (first order for velocity control, second order for torque control), and into
-*monitored* physical quantities for the metrics: for every row its value (m or rad), its bound and
-its violation (how far past the bound, 0 if not).
+The config becomes library objects of the control engine (:mod:`wbcvfi.engine`): tasks
+(:class:`~wbcvfi.engine.PositionTask`, :class:`~wbcvfi.engine.DistanceTask`, or numpy library tasks as
+:class:`~wbcvfi.engine.ExternalTask`) and constraints (:class:`~wbcvfi.engine.DistanceConstraint`,
+:class:`~wbcvfi.engine.TiltCone`, :class:`~wbcvfi.engine.JointLimitCones`, :class:`~wbcvfi.engine.CoalConstraint`,
+:class:`~wbcvfi.engine.ExternalConstraint`), each carrying its gains, safe distance and side and reporting a
+:class:`~wbcvfi.engine.Monitor` of its physical values (value in m or rad, bound, violation) every step.
+No maths lives here.
 """
 
 from __future__ import annotations
@@ -14,7 +17,20 @@ from typing import Any, Callable
 import numpy as np
 
 from wbcvfi.control.controllers import Equality
-from wbcvfi.control.tasks import TaskTerms, distance_task, position_task
+from wbcvfi.control.tasks import TaskTerms, distance_task
+from wbcvfi.engine import (
+    CoalConstraint,
+    DistanceConstraint,
+    DistanceTask,
+    ExternalConstraint,
+    ExternalTask,
+    JointLimitCones,
+    Monitor,
+    PositionTask,
+    Task,
+    TiltCone,
+)
+from wbcvfi.engine import Constraint as EngineConstraint
 from wbcvfi.errors import ConfigError, UnknownNameError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import Robot, load_robot
@@ -24,90 +40,17 @@ from wbcvfi.vfi import (
     DistanceTerms,
     Obstacle,
     RobotPrimitive,
-    SafeDistance,
     SinusoidalLinearObstacle,
     StaticObstacle,
-    VFIRows,
     distance_terms,
-    first_order_rows,
     plane_state,
     point_state,
-    second_order_rows,
 )
-from wbcvfi.vfi.angle import tilt_cone
-from wbcvfi.vfi.joint_limits import joint_cone_sites, joint_limit_cones
+from wbcvfi.vfi.joint_limits import joint_cone_sites
 
 __all__ = ["Scene", "Constraint", "Monitor", "build_scene", "environment_shapes"]
 
-
-@dataclass
-class Monitor:
-    """Physical values of a constraint's rows (k,): ``value`` (what is plotted: a distance [m], the tilt
-    angle [rad], a joint's clearance to its nearest limit [rad]), its ``bound``, the ``violation`` (how far
-    past the bound, >= 0) and the ``distance`` reported as min_distance: the distance itself for distance
-    rows, the angular clearance phi_safe - phi for cones, the clearance to the nearest limit for joints."""
-
-    names: list[str]
-    value: np.ndarray
-    bound: np.ndarray
-    violation: np.ndarray
-    unit: str
-    distance: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        if self.distance is None:
-            self.distance = self.value
-
-
-@dataclass
-class Constraint:
-    """One named constraint of the config (it may produce several rows, e.g. joint-limit cones)."""
-
-    name: str
-    kind: str
-    cfg: dict[str, Any]
-    evaluate: Callable[[Kinematics, float, bool], DistanceTerms]
-    monitor: Callable[[DistanceTerms, np.ndarray], Monitor]
-    d_safe: Any = 0.0  # in the units of the distance function (squared for squared distances)
-    side: str = "outside"
-
-    def gains(self, defaults: dict[str, float]) -> tuple[float, float]:
-        """(eta_d, eta_p) of the second-order rows: the constraint's own or the controller's defaults."""
-        c = self.cfg
-        return (c["eta_d"] if c["eta_d"] is not None else defaults["vfi_eta_d"],
-                c["eta_p"] if c["eta_p"] is not None else defaults["vfi_eta_p"])
-
-    def lemma(self, terms: DistanceTerms, v: np.ndarray, defaults: dict[str, float]) -> Any:
-        """Lemma 4.1 at the initial state (warns, naming the row, when its conditions fail)."""
-        from wbcvfi.vfi.lemma import check_terms
-
-        eta_d, eta_p = self.gains(defaults)
-        return check_terms(terms, v, eta_d=eta_d, eta_p=eta_p, d_safe=self.d_safe, side=self.side,
-                           use_residual=self.cfg["use_residual"])
-
-    def rows(self, terms: DistanceTerms, v: np.ndarray | None, defaults: dict[str, float],
-             monitor: Monitor | None = None) -> VFIRows:
-        """VFI rows: first order (v is None) or second order (torque control).
-
-        With an ``influence`` distance [m] and the step's ``monitor``, rows whose physical margin past
-        d_safe exceeds it get b = +inf (inactive, still present and monitored): far pairs, whose small
-        Jacobian would otherwise have to cancel large curvature terms J̇q̇, do not over-constrain the QP.
-        """
-        c = self.cfg
-        common = dict(d_safe=self.d_safe, side=self.side, use_residual=c["use_residual"], safety=c["safety"])
-        if v is None:
-            eta = c["eta"] if c["eta"] is not None else defaults["vfi_eta"]
-            rows = first_order_rows(terms, eta=eta, **common)
-        else:
-            eta_d, eta_p = self.gains(defaults)
-            rows = second_order_rows(terms, v, eta_d=eta_d, eta_p=eta_p, **common)
-        influence = c.get("influence")
-        if influence is not None and monitor is not None:
-            sign = 1.0 if self.side == "outside" else -1.0
-            far = sign * (monitor.value - monitor.bound) > influence
-            if far.any():
-                rows.b = np.where(far, np.inf, rows.b)
-        return rows
+Constraint = EngineConstraint  # the runner's constraints are the engine's
 
 
 @dataclass
@@ -116,14 +59,14 @@ class Scene:
     kin: Kinematics
     q0: np.ndarray
     obstacles: dict[str, tuple[Obstacle, dict[str, Any]]]
-    task: Callable[[Kinematics, float, bool], TaskTerms]
+    task: Task | None
     constraints: list[Constraint] = field(default_factory=list)
     shapes: list[Any] = field(default_factory=list)  # coal shapes of the obstacles that have a ``shape``
     cdts: Any = None  # CooperativeFrames of the config's ``cdts`` entry, if any
     equalities: list[Callable[[Kinematics], Any]] = field(default_factory=list)  # kin -> Equality, per step
     equality_names: list[str] = field(default_factory=list)
     support: Any = None  # SupportPolygon of the config's ``support`` entry, if any
-    phase_tasks: dict[str, Callable[[Kinematics, float, bool], TaskTerms]] = field(default_factory=dict)
+    phase_tasks: dict[str, Task] = field(default_factory=dict)
 
 
 def environment_shapes(obstacles: dict[str, tuple[Obstacle, dict[str, Any]]]) -> list[Any]:
@@ -191,67 +134,45 @@ def _other(value: Any, kind: str, obstacles: dict[str, tuple[Obstacle, dict]], w
     raise ConfigError(f"{where}: expected an obstacle name or an inline {kind} ({'point, normal' if kind == 'plane' else 'point, direction or frame, axis'}), got {value!r}")
 
 
+def _options(c: dict[str, Any]) -> dict[str, Any]:
+    """The engine options of a constraint entry: side, gains (None: the controller's), residual, safety."""
+    return dict(side=c.get("side", "outside"), eta=c.get("eta"), eta_d=c.get("eta_d"), eta_p=c.get("eta_p"),
+                use_residual=c.get("use_residual", True), safety=c.get("safety", True), influence=c.get("influence"))
+
+
 def _distance_constraint(name: str, c: dict[str, Any], kin: Kinematics, other: Any, squared: bool) -> Constraint:
     frames = c["robot"]["frame"] if isinstance(c["robot"]["frame"], list) else [c["robot"]["frame"]]
     for f in frames:
         kin.site(f)  # unknown frames fail here, naming the valid ones
     pairs = [DistancePair(name, RobotPrimitive("point", f, c["robot"]["offset"]), other) for f in frames]
-    d_safe = float(c["d_safe"])
-    sd = SafeDistance(d_safe).squared() if squared else d_safe
+    return DistanceConstraint(name, pairs, d_safe=float(c["d_safe"]), **_options(c))
 
-    def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
-        terms = distance_terms(kin, pairs, t=t, second_order=second_order)
-        if len(pairs) == 1:
-            return terms
-        i = int(np.argmin(terms.d))  # closest robot point, as in the thesis' torso-arm constraint (§4.3)
-        return DistanceTerms(terms.d[i:i + 1], terms.J[i:i + 1], terms.zeta[i:i + 1],
-                             None if terms.Jdot_qdot is None else terms.Jdot_qdot[i:i + 1],
-                             None if terms.zeta_dot is None else terms.zeta_dot[i:i + 1], [name])
 
-    sign = 1.0 if c["side"] == "outside" else -1.0
+def _tilt_monitor(name: str, phi_safe: float) -> Callable[[np.ndarray, np.ndarray], Monitor]:
+    def monitor(d: np.ndarray, q: np.ndarray) -> Monitor:
+        f = (2.0 - 2.0 * np.cos(phi_safe)) - d  # f = 2 - 2 cos(phi) (4.29)
+        phi = np.arccos(np.clip(1.0 - f / 2.0, -1.0, 1.0))
+        return Monitor([name], phi, np.array([phi_safe]), np.maximum(0.0, phi - phi_safe), "rad", phi_safe - phi)
 
-    def monitor(terms: DistanceTerms, q: np.ndarray) -> Monitor:
-        val = np.sqrt(np.maximum(terms.d, 0.0)) if squared else terms.d
-        return Monitor([name], val, np.array([d_safe]), np.maximum(0.0, sign * (d_safe - val)), "m")
-
-    return Constraint(name, c["type"], c, evaluate, monitor, sd, c["side"])
+    return monitor
 
 
 def _tilt_constraint(name: str, c: dict[str, Any], kin: Kinematics, coop: Any) -> Constraint:
     phi_safe = float(c["phi_safe"])
+    opts = _options(c)
     if c["frame"] == cdts.ABSOLUTE:  # the CDTS absolute frame (§6.1.3)
         def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
             return cdts.absolute_tilt_terms(coop, c["axis"], c["reference"], phi_safe, second_order, name)
-    else:
-        kin.site(c["frame"])
 
-        def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
-            return tilt_cone(kin, c["frame"], phi_safe=phi_safe, axis=c["axis"], reference=c["reference"],
-                             second_order=second_order, name=name)
-
-    def monitor(terms: DistanceTerms, q: np.ndarray) -> Monitor:
-        f = (2.0 - 2.0 * np.cos(phi_safe)) - terms.d  # f = 2 - 2 cos(phi) (4.29)
-        phi = np.arccos(np.clip(1.0 - f / 2.0, -1.0, 1.0))
-        return Monitor([name], phi, np.array([phi_safe]), np.maximum(0.0, phi - phi_safe), "rad", phi_safe - phi)
-
-    return Constraint(name, "tilt_cone", c, evaluate, monitor, 0.0, "outside")
+        return ExternalConstraint(name, evaluate, monitor=_tilt_monitor(name, phi_safe), unit="rad", kind="tilt_cone",
+                                  **{**opts, "side": "outside"})
+    kin.site(c["frame"])
+    return TiltCone(name, c["frame"], phi_safe=phi_safe, axis=c["axis"], reference=c["reference"], **opts)
 
 
 def _joint_constraint(name: str, c: dict[str, Any], kin: Kinematics) -> Constraint:
     cones = joint_cone_sites(kin.model, joints=c["joints"])
-    lo = np.array([kin.model.lowerPositionLimit[k.idx_q] for k in cones])
-    hi = np.array([kin.model.upperPositionLimit[k.idx_q] for k in cones])
-    iq = np.array([k.idx_q for k in cones], dtype=int)
-
-    def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
-        return joint_limit_cones(kin, cones=cones, second_order=second_order)
-
-    def monitor(terms: DistanceTerms, q: np.ndarray) -> Monitor:
-        qj = q[iq]
-        margin = np.minimum(qj - lo, hi - qj)  # distance to the nearest limit [rad]
-        return Monitor(list(terms.names), margin, np.zeros(len(iq)), np.maximum(0.0, -margin), "rad")
-
-    return Constraint(name, "joint_limit_cones", c, evaluate, monitor, 0.0, "outside")
+    return JointLimitCones(name, cones, kin.model, **_options(c))
 
 
 def _coal_constraint(name: str, c: dict[str, Any], robot: Robot, shapes: list[Any]) -> Constraint:
@@ -265,17 +186,7 @@ def _coal_constraint(name: str, c: dict[str, Any], robot: Robot, shapes: list[An
         raise ConfigError(f"constraints.{name}: give environment_pairs and/or self_pairs")
     pairs = CollisionPairs(robot, self_pairs=self_pairs, environment=shapes if env_pairs else (),
                            environment_pairs=env_pairs)
-    d_safe = float(c["d_safe"])
-    sign = 1.0 if c["side"] == "outside" else -1.0
-
-    def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
-        return pairs.distance_terms(kin, t=t, second_order=second_order)
-
-    def monitor(terms: DistanceTerms, q: np.ndarray) -> Monitor:
-        k = terms.k
-        return Monitor(list(terms.names), terms.d, np.full(k, d_safe), np.maximum(0.0, sign * (d_safe - terms.d)), "m")
-
-    return Constraint(name, "coal", c, evaluate, monitor, d_safe, c["side"])
+    return CoalConstraint(name, pairs, d_safe=float(c["d_safe"]), **_options(c))
 
 
 def _com_constraint(name: str, c: dict[str, Any], support: Any) -> Constraint:
@@ -288,11 +199,11 @@ def _com_constraint(name: str, c: dict[str, Any], support: Any) -> Constraint:
             raise ConfigError(f"constraints.{name}: com_support rows are first order (velocity control) only")
         return support.com_terms(margin, name)
 
-    def monitor(terms: DistanceTerms, q: np.ndarray) -> Monitor:
-        d = np.array([terms.d.min()])  # the CoM projection's clearance to the shrunk polygon [m]
-        return Monitor([name], d, np.zeros(1), np.maximum(0.0, -d), "m")
+    def monitor(d: np.ndarray, q: np.ndarray) -> Monitor:
+        dm = np.array([d.min()])  # the CoM projection's clearance to the shrunk polygon [m]
+        return Monitor([name], dm, np.zeros(1), np.maximum(0.0, -dm), "m")
 
-    return Constraint(name, "com_support", c, evaluate, monitor, 0.0, "outside")
+    return ExternalConstraint(name, evaluate, monitor=monitor, kind="com_support", **{**_options(c), "side": "outside"})
 
 
 def _constraint(name: str, c: dict[str, Any], kin: Kinematics, obstacles: dict, robot: Robot, shapes: list[Any],
@@ -314,7 +225,7 @@ def _constraint(name: str, c: dict[str, Any], kin: Kinematics, obstacles: dict, 
     return _joint_constraint(name, c, kin)
 
 
-def _posture_task(spec: dict[str, Any], kin: Kinematics, q0: np.ndarray) -> Callable[[Kinematics, float, bool], TaskTerms]:
+def _posture_task(spec: dict[str, Any], kin: Kinematics, q0: np.ndarray) -> Task:
     """Joint-space task e = q_j − q_ref,j over the 1-DOF joints (a free-flyer base follows), J = selection [rad]."""
     m = kin.model
     joints = [j for j in range(1, m.njoints) if m.joints[j].nq == 1 and m.joints[j].nv == 1]
@@ -332,44 +243,45 @@ def _posture_task(spec: dict[str, Any], kin: Kinematics, q0: np.ndarray) -> Call
         target = full[iq]
     S = np.zeros((len(iq), m.nv))
     S[np.arange(len(iq)), iv] = 1.0
-    return lambda kin, t, so: TaskTerms(kin.q[iq] - target, S, name="posture")
+    return ExternalTask(lambda kin, t, so: TaskTerms(kin.q[iq] - target, S, np.zeros(len(iq)),
+                                                     np.zeros(len(iq)) if so else None, name="posture"),
+                        name="posture")
 
 
 def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = None,
-          support: Any = None, q0: np.ndarray | None = None) -> Callable[[Kinematics, float, bool], TaskTerms]:
+          support: Any = None, q0: np.ndarray | None = None) -> Task:
+    """The engine task of a task entry: compiled for frame points (position, point_plane), numpy otherwise."""
     if spec["type"] == "posture":
         return _posture_task(spec, kin, q0)
     if spec["type"] == "support_area":
         if support is None:
             raise ConfigError("task: a support_area task needs a top-level 'support: {feet, foot_size}' entry")
-        return lambda kin, t, so: support.area_task()
+        return ExternalTask(lambda kin, t, so: support.area_task())
     if spec["frame"] == cdts.ABSOLUTE:  # the CDTS absolute frame (§6.1.3)
         if spec["type"] == "position":
             target = np.asarray(spec["target"], dtype=float)
-            return lambda kin, t, so: cdts.absolute_position_task(coop, spec["offset"], target, so)
+            return ExternalTask(lambda kin, t, so: cdts.absolute_position_task(coop, spec["offset"], target, so))
         plane = _other(spec["plane"], "plane", obstacles, "task.plane")
         dist = float(spec["distance"])
-        return lambda kin, t, so: distance_task(cdts.absolute_plane_terms(coop, spec["offset"], plane, t, so, "task"),
-                                                dist, name="task")
+        return ExternalTask(lambda kin, t, so: distance_task(
+            cdts.absolute_plane_terms(coop, spec["offset"], plane, t, so, "task"), dist, name="task"))
     kin.site(spec["frame"])
     if spec["type"] == "point_point":
         ball = _other(spec["obstacle"], "point", obstacles, "task.obstacle")
         pair = [DistancePair("task", RobotPrimitive("point", spec["frame"], spec["offset"]), ball)]
         target = float(spec["distance"])
-        return lambda kin, t, so: distance_task(contacts.euclidean(distance_terms(kin, pair, t=t, second_order=so),
-                                                                   kin.v if so else None), target, name="task")
+        return ExternalTask(lambda kin, t, so: distance_task(
+            contacts.euclidean(distance_terms(kin, pair, t=t, second_order=so), kin.v if so else None), target,
+            name="task"))
     if spec["type"] == "plane_plane":
         surface = _other(spec["plane"], "plane", obstacles, "task.plane")
         hand = kin.site(spec["frame"], spec["offset"])
-        return lambda kin, t, so: contacts.plane_task_terms(kin, hand, spec["axis"], surface.state(t).value)
+        return ExternalTask(lambda kin, t, so: contacts.plane_task_terms(kin, hand, spec["axis"], surface.state(t).value))
     if spec["type"] == "position":
-        site = kin.site(spec["frame"], spec["offset"])
-        target = np.asarray(spec["target"], dtype=float)
-        return lambda kin, t, so: position_task(kin, site, target, second_order=so)
+        return PositionTask(spec["frame"], spec["target"], offset=spec["offset"])
     plane = _other(spec["plane"], "plane", obstacles, "task.plane")
-    pair = [DistancePair("task", RobotPrimitive("point", spec["frame"], spec["offset"]), plane)]
-    dist = float(spec["distance"])
-    return lambda kin, t, so: distance_task(distance_terms(kin, pair, t=t, second_order=so), dist, name="task")
+    pair = DistancePair("task", RobotPrimitive("point", spec["frame"], spec["offset"]), plane)
+    return DistanceTask(pair, float(spec["distance"]))
 
 
 def build_scene(cfg: dict[str, Any]) -> Scene:

@@ -46,7 +46,7 @@ _JIT = {"cache": True, "nogil": True}
 # operand sources: a robot site primitive (or two), or a slot of the world array
 _SITE, _LINE, _PLANE, _WORLD = 0, 1, 2, 3
 # row kinds
-_PP, _PL, _PPI, _ANGLE = 0, 1, 2, 3
+_PP, _PL, _PPI, _ANGLE, _COORD = 0, 1, 2, 3, 4
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
@@ -109,14 +109,18 @@ def _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out):  # noqa: ANN0
     E = np.empty((3, W))
     f = np.empty(W)
     for r in range(row_kind.shape[0]):
-        A, B = ops[row_a[r]], ops[row_b[r]]
-        f[:] = 0.0
         kind = row_kind[r]
+        A = ops[row_a[r]]
+        B = A if kind == _COORD else ops[row_b[r]]
+        f[:] = 0.0
         if kind == _PP or kind == _ANGLE:  # ||a - b||^2 (points, or unit directions)
             for i in range(3):
                 for c in range(W):
                     E[i, c] = A[0, i, c] - B[0, i, c]
             _sq_into(E, f)
+        elif kind == _COORD:  # one world coordinate of a point (row_b is the component)
+            for c in range(W):
+                f[c] = A[0, row_b[r], c]
         elif kind == _PL:  # ||p x l - m||^2
             _cross_into(A[0], B[0], E)
             for i in range(3):
@@ -180,6 +184,7 @@ class RowProgram:
         self._ops: list[tuple[int, int, int]] = []
         self._op_index: dict[tuple, int] = {}
         self._world: list[Any] = []  # Obstacle / PrimitiveState per world slot
+        self._world_static: list[bool] = []  # slot frozen at its current pose (use_residual=False)
         self._rows: list[tuple[int, int, int, float, float]] = []
         self.names: list[str] = []
         self._compiled: tuple | None = None
@@ -209,8 +214,13 @@ class RowProgram:
         d = self._site(prim.frame, prim.offset, "direction", prim.axis)
         return self._operand(_LINE if prim.kind == "line" else _PLANE, p, d)
 
-    def _world_operand(self, other: Obstacle | PrimitiveState) -> int:
+    def _world_operand(self, other: Obstacle | PrimitiveState, static: bool = False) -> int:
+        """A world slot; ``static`` freezes it at its current pose (rates 0: the residuals ζ, ζ̇ vanish)."""
+        for i, (w, st) in enumerate(zip(self._world, self._world_static)):
+            if w is other and st == static:
+                return self._operand(_WORLD, i)
         self._world.append(other)
+        self._world_static.append(bool(static))
         return self._operand(_WORLD, len(self._world) - 1)
 
     def _add(self, kind: int, a: int, b: int, sign: float, offset: float, name: str) -> None:
@@ -220,8 +230,11 @@ class RowProgram:
         self.names.append(name)
         self._compiled = None
 
-    def add_pairs(self, pairs: Sequence[DistancePair]) -> RowProgram:
-        """Distance rows of ``pairs`` (point–point, point–line, point–plane, either order)."""
+    def add_pairs(self, pairs: Sequence[DistancePair], *, use_residual: bool = True) -> RowProgram:
+        """Distance rows of ``pairs`` (point–point, point–line, point–plane, either order).
+
+        ``use_residual=False`` evaluates the environment side as if it stood still at its current pose:
+        ζ = ζ̇ = 0, the β_res = 0 of (4.6) ("obstacle assumed static", §4.1 case II)."""
         kinds = {("point", "point"): _PP, ("point", "line"): _PL, ("point", "plane"): _PPI}
         for pair in pairs:
             kr, kw = pair.kinds
@@ -231,8 +244,17 @@ class RowProgram:
                                   "point-point, point-line, line-point, point-plane, plane-point "
                                   "(use wbcvfi.vfi.distance_terms for the others)")
             a = self._robot(pair.robot)
-            b = self._robot(pair.other) if isinstance(pair.other, RobotPrimitive) else self._world_operand(pair.other)
+            b = (self._robot(pair.other) if isinstance(pair.other, RobotPrimitive)
+                 else self._world_operand(pair.other, static=not use_residual))
             self._add(kinds[(kw, kr) if swap else (kr, kw)], b if swap else a, a if swap else b, 1.0, 0.0, pair.name)
+        return self
+
+    def add_point_coordinates(self, frame: Any, offset: Any = None, *, name: str = "position") -> RowProgram:
+        """Three rows: the world coordinates x, y, z [m] of a point on ``frame`` (a position task's error
+        e = p − p_target takes them with the target as the task target)."""
+        a = self._operand(_SITE, self._site(frame, offset, "point", None))
+        for c, axis in enumerate("xyz"):
+            self._add(_COORD, a, c, 1.0, 0.0, f"{name}_{axis}")
         return self
 
     def add_tilt_cone(self, frame: Any, *, phi_safe: float, axis: str = "z", reference: Any = (0.0, 0.0, 1.0),
@@ -275,7 +297,7 @@ class RowProgram:
         W = 3 + self.n
         scratch = (cs.X, cs.axes, cs.T, cs.Tdot, cs.jets, np.zeros((len(self._ops), 2, 3, W)))
         world = np.zeros((max(len(self._world), 1), 2, 3, 3))
-        static = [isinstance(w, (PrimitiveState, StaticObstacle)) for w in self._world]
+        static = [isinstance(w, (PrimitiveState, StaticObstacle)) for w in self._world]  # (never moves)
         for i, w in enumerate(self._world):
             if static[i]:
                 world[i] = _world_slot(w if isinstance(w, PrimitiveState) else w.state(0.0))
@@ -290,6 +312,8 @@ class RowProgram:
         kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, out = c
         for i in moving:
             world[i] = _world_slot(self._world[i].state(t))
+            if self._world_static[i]:
+                world[i, :, :, 1:] = 0.0
         row_jets(q, self._zero_v if v is None else v, kin_tables, site_tables, world, op_tables, row_tables,
                  scratch, out)
         return out

@@ -1,0 +1,270 @@
+"""The control engine (wbcvfi.engine) against independent references.
+
+- Controller steps vs the numpy oracle path (Kinematics + distance_terms / tilt_cone / joint_limit_cones /
+  position_task + first_/second_order_rows + the ProxQP controllers), row by row the same formulas (4.1),
+  (4.6), (3.1), (3.3), (3.7) implemented apart, on UR5 and Talos' torso + arm, moving obstacle, use_residual
+  on and off;
+- JetQP vs quadprog and numpy KKT on random QPs with box bounds, general rows and equalities;
+- joint limits held by default (closed loops against Pinocchio's limits), no NaN out, relaxed rows named.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import quadprog
+
+from wbcvfi.control.controllers import AccelerationController, PinocchioDynamics, TorqueController, VelocityController
+from wbcvfi.control.slack import SlackOptions
+from wbcvfi.control.tasks import distance_task, position_task
+from wbcvfi.engine import (
+    Controller,
+    DistanceConstraint,
+    DistanceTask,
+    JetQP,
+    JointLimitCones,
+    JointLimits,
+    PositionTask,
+    RowParameters,
+    TiltCone,
+)
+from wbcvfi.errors import NonFiniteError, ShapeError
+from wbcvfi.kinematics import Kinematics
+from wbcvfi.robots import load_robot
+from wbcvfi.sim import TorquePlant, VelocityPlant
+from wbcvfi.vfi import (
+    DistancePair,
+    RobotPrimitive,
+    SafeDistance,
+    SinusoidalLinearObstacle,
+    StaticObstacle,
+    concatenate,
+    distance_terms,
+    plane_state,
+)
+from wbcvfi.vfi.angle import tilt_cone
+from wbcvfi.vfi.joint_limits import joint_cone_sites, joint_limit_cones
+from wbcvfi.vfi.rows import first_order_rows, second_order_rows
+
+HAND = "gripper_left_base_link"
+
+
+def _ball() -> SinusoidalLinearObstacle:
+    return SinusoidalLinearObstacle([0.23, 0.24, 0.8], a=0.1, b=0.2, omega=0.6, axis=[0.0, 0.6, 0.8])
+
+
+@pytest.mark.parametrize("use_residual", [True, False])
+def test_torque_step_matches_the_numpy_oracle_ur5(use_residual: bool) -> None:
+    ur5 = load_robot("ur5")
+    pair = [DistancePair("ee_ball", RobotPrimitive("point", "tool0"), _ball())]
+    target = np.array([0.12, 0.33, 0.45])
+    ctrl = Controller(ur5, mode="torque", task=PositionTask("tool0", target), kp=16.0, kd=8.0, limits="none",
+                      constraints=[DistanceConstraint("ee_ball", pair, d_safe=0.22, eta_d=8.0, eta_p=4.0,
+                                                      use_residual=use_residual)])
+    kin = Kinematics(ur5.model)
+    oracle = TorqueController(AccelerationController(6, kp=16.0, kd=8.0), PinocchioDynamics(ur5.model))
+    rng = np.random.default_rng(1)
+    active = 0
+    for _ in range(40):
+        q, v, t = ur5.q0 + rng.normal(0, 0.5, 6), rng.normal(0, 1.0, 6), rng.uniform(0, 3)
+        kin.update(q, v)
+        terms = distance_terms(kin, pair, t=t, second_order=True)
+        rows = second_order_rows(terms, v, eta_d=8.0, eta_p=4.0, d_safe=SafeDistance(0.22).squared(),
+                                 use_residual=use_residual)
+        task = position_task(kin, "tool0", target, second_order=True)
+        tau0 = oracle.step(task, q, v, rows=[rows])
+        tau = ctrl.step(q, v, t)
+        active += bool(np.abs(oracle.inner.last_result.z).max() > 1e-9)
+        assert np.allclose(tau, tau0, rtol=1e-6, atol=1e-6 * (1 + np.abs(tau0).max()))
+        assert np.allclose(ctrl.last_task_error, task.e, atol=1e-12)
+    assert active >= 5  # the row binds in part of the samples: the comparison covers the constraint
+
+
+def _talos_scene(kin: Kinematics) -> tuple[list, list]:
+    hand = RobotPrimitive("point", HAND, [-0.12, 0.0, 0.0])
+    table = StaticObstacle("plane", plane_state([0, 0, 0.75], [0, 0, 1]).value)
+    pairs = [
+        DistancePair("plane_x", hand, StaticObstacle("plane", plane_state([0.3, 0, 0], [1, 0, 0]).value)),
+        DistancePair("torso_arm", RobotPrimitive("point", HAND), RobotPrimitive("line", "torso_2_link", axis="z")),
+    ]
+    return [DistancePair("task", hand, table)], pairs
+
+
+def test_velocity_step_matches_the_numpy_oracle_talos() -> None:
+    robot = load_robot("talos_upper_body")
+    m = robot.model
+    kin = Kinematics(m)
+    task_pair, pairs = _talos_scene(kin)
+    cones = joint_cone_sites(m)
+    cons = [TiltCone("tilt", HAND, phi_safe=0.1, axis="x", reference=(0, 0, 1), eta=1.0),
+            DistanceConstraint("plane_x", pairs[:1], d_safe=0.01, eta=1.0),
+            DistanceConstraint("torso_arm", pairs[1:], d_safe=0.07, eta=1.0),
+            JointLimitCones("joint_limit", cones, m, eta=1.0)]
+    ctrl = Controller(robot, mode="velocity", task=DistanceTask(task_pair[0], 0.0), constraints=cons, eta=0.36,
+                      damping=0.01, limits="none")
+    oracle = VelocityController(m.nv, eta=0.36, damping=0.01)
+    rng = np.random.default_rng(3)
+    for _ in range(25):
+        q = robot.q0 + rng.normal(0, 0.3, m.nq)
+        kin.update(q)
+        dist = distance_terms(kin, pairs, second_order=False)
+        tilt = tilt_cone(kin, HAND, phi_safe=0.1, axis="x", reference=(0, 0, 1), name="tilt")
+        cone = joint_limit_cones(kin, cones=cones)
+        terms = concatenate([tilt, dist, cone])
+        ds = np.r_[0.0, 0.01, 0.07 ** 2, np.zeros(cone.k)]
+        rows = first_order_rows(terms, eta=1.0, d_safe=ds)
+        task = distance_task(distance_terms(kin, task_pair), 0.0)
+        u0 = oracle.step(task, rows=[rows])
+        u = ctrl.step(q)
+        assert np.allclose(u, u0, atol=1e-6 * (1 + np.abs(u0).max()))
+        mons = {mo.names[0]: mo for mo in ctrl.last_monitors}
+        assert np.isclose(mons["torso_arm"].value[0], np.sqrt(dist.d[1]), atol=1e-12)
+
+
+def _random_qp(rng: np.random.Generator, n: int, k: int) -> tuple:
+    Jt = rng.normal(size=(4, 3 + n))
+    jets = np.vstack([Jt, rng.normal(size=(k, 3 + n))])
+    rp = RowParameters(np.full(k, 1.0), np.zeros(k), np.zeros((3, k)), np.ones(k), np.ones(k, bool),
+                       [f"r{i}" for i in range(k)])
+    return jets, rp
+
+
+def test_jet_qp_matches_quadprog_with_box_rows_and_equalities() -> None:
+    rng = np.random.default_rng(5)
+    n, k = 7, 6
+    solved = 0
+    for trial in range(200):
+        jets, rp = _random_qp(rng, n, k)
+        qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1)
+        lo, hi = -rng.uniform(0.5, 2, n), rng.uniform(0.5, 2, n)
+        C, c = rng.normal(size=(2, n)), rng.uniform(0.0, 1.0, 2)
+        E, f = (rng.normal(size=(1, n)), rng.normal(size=1) * 0.1) if trial % 2 else (None, None)
+        try:
+            x = qp.solve(jets, 4, np.zeros(4), rp, lower=lo, upper=hi, C=C, c=c, c_names=["c0", "c1"], E=E, f=f)
+        except Exception:  # infeasible without relaxation: quadprog must agree
+            with pytest.raises(ValueError):
+                _quadprog(qp.problem())
+            continue
+        ref = _quadprog(qp.problem())
+        assert np.allclose(x, ref, atol=1e-7)
+        solved += qp.last_backend == "active_set"
+    assert solved > 150
+
+
+def _quadprog(p) -> np.ndarray:
+    """quadprog on a QPProblem (equalities first), independent of JetQP's row layout."""
+    n = p.n
+    rows, rhs = [], []
+    fin = np.isfinite(p.u)
+    rows.append(-p.C[fin])
+    rhs.append(-p.u[fin])
+    for sgn, b in ((1.0, p.lb), (-1.0, p.ub)):
+        i = np.flatnonzero(np.isfinite(b))
+        E = np.zeros((i.size, n))
+        E[np.arange(i.size), i] = sgn
+        rows.append(E)
+        rhs.append(sgn * b[i])
+    meq = p.A.shape[0]
+    Cm = np.vstack([p.A] + rows) if meq else np.vstack(rows)
+    bm = np.concatenate([p.b] + rhs) if meq else np.concatenate(rhs)
+    return quadprog.solve_qp(p.H, -p.g, Cm.T, bm, meq)[0]
+
+
+def test_infeasible_rows_are_relaxed_and_named() -> None:
+    n = 3
+    jets = np.zeros((1 + 2, 3 + n))
+    jets[0, 3:] = [1.0, 0.0, 0.0]
+    jets[0, 0] = 1.0
+    jets[1, 3:] = [1.0, 0.0, 0.0]  # d1 = 0 + q1 dt: q̇1 >= 1 (eta d̃ = -1)
+    jets[1, 0] = -1.0
+    jets[2, 3:] = [-1.0, 0.0, 0.0]  # q̇1 <= -1: contradicts the row above
+    jets[2, 0] = -1.0
+    rp = RowParameters(np.ones(2), np.zeros(2), np.zeros((3, 2)), np.ones(2), np.zeros(2, bool), ["up", "down"])
+    qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.01, relax=SlackOptions(weight=1e3))
+    x = qp.solve(jets, 1, np.zeros(1), rp)
+    assert np.all(np.isfinite(x)) and qp.fallback_count == 1
+    assert set(qp.last_relaxed) & {"up", "down"}
+
+
+def test_joint_limits_held_by_default_velocity_and_torque() -> None:
+    ur5 = load_robot("ur5")
+    m = ur5.model
+    far = PositionTask("tool0", [2.0, 0.0, 0.3])  # out of reach: the arm runs into its limits
+    q0 = ur5.q0.copy()
+    q0[0] = m.upperPositionLimit[0] - 0.2
+    for mode in ("velocity", "torque"):
+        ctrl = Controller(ur5, mode=mode, task=far, eta=5.0, kp=50.0, kd=15.0)
+        plant = VelocityPlant(ur5, q0, dt=0.01) if mode == "velocity" else TorquePlant(ur5, q0, dt=0.002)
+        vmax = np.asarray(m.velocityLimit)
+        worst_q = worst_v = 0.0
+        for _ in range(300):
+            s = plant.state
+            u = ctrl.step(s.q, s.v if mode == "torque" else None, s.t)
+            assert np.all(np.isfinite(u))
+            plant.step(u)
+            q, v = plant.state.q, plant.state.v
+            worst_q = max(worst_q, float(np.max(np.maximum(q - m.upperPositionLimit, m.lowerPositionLimit - q))))
+            worst_v = max(worst_v, float(np.max(np.abs(v) - vmax)))
+        assert worst_q <= 1e-6, (mode, worst_q)
+        assert worst_v <= 1e-6, (mode, worst_v)
+    # limits: none lets the same task drive the joints past them (so the checks above can fail)
+    ctrl = Controller(ur5, mode="velocity", task=far, eta=5.0, limits="none")
+    plant = VelocityPlant(ur5, q0, dt=0.01)
+    worst = 0.0
+    for _ in range(300):
+        plant.step(ctrl.step(plant.state.q))
+        q = plant.state.q
+        worst = max(worst, float(np.max(np.maximum(q - m.upperPositionLimit, m.lowerPositionLimit - q))),
+                    float(np.max(np.abs(plant.state.v) - np.asarray(m.velocityLimit))))
+    assert worst > 1e-3
+
+
+def test_joint_limit_gains_are_validated() -> None:
+    with pytest.raises(ShapeError, match="JointLimits.gain"):
+        JointLimits(gain=float("nan"))
+    with pytest.raises(ShapeError, match="valid choices: velocity, acceleration, torque"):
+        Controller(load_robot("ur5"), mode="speed", task=PositionTask("tool0", [0.3, 0.3, 0.3]))
+
+
+def test_bad_state_raises_and_never_returns_nan() -> None:
+    ur5 = load_robot("ur5")
+    ctrl = Controller(ur5, mode="torque", task=PositionTask("tool0", [0.3, 0.3, 0.3]))
+    with pytest.raises(ShapeError, match="NaN"):
+        ctrl.step(np.full(6, np.nan), np.zeros(6))
+    with pytest.raises(ShapeError, match="needs the joint velocities"):
+        ctrl.step(ur5.q0)
+    with pytest.raises(ShapeError, match=r"shape \(6,\)"):
+        ctrl.step(np.zeros(5), np.zeros(6))
+    p = ctrl.build(ur5.q0, np.zeros(6))
+    assert p.n == 6 and np.all(np.isfinite(p.lb)) and np.all(np.isfinite(p.ub))
+
+
+def test_closed_loop_matches_the_oracle_path() -> None:
+    """Same closed loop (torque, moving ball, limits off) on the engine and on the numpy oracle: the two
+    trajectories agree (both integrate the same ABA plant)."""
+    ur5 = load_robot("ur5")
+    pair = [DistancePair("ee_ball", RobotPrimitive("point", "tool0"), _ball())]
+    target = np.array([0.12, 0.33, 0.45])
+    ctrl = Controller(ur5, mode="torque", task=PositionTask("tool0", target), kp=16.0, kd=8.0, limits="none",
+                      constraints=[DistanceConstraint("ee_ball", pair, d_safe=0.22, eta_d=8.0, eta_p=4.0)])
+    kin = Kinematics(ur5.model)
+    oracle = TorqueController(AccelerationController(6, kp=16.0, kd=8.0), PinocchioDynamics(ur5.model))
+    p1, p2 = TorquePlant(ur5, ur5.q0, dt=0.002), TorquePlant(ur5, ur5.q0, dt=0.002)
+    for _ in range(500):
+        s = p2.state
+        kin.update(s.q, s.v)
+        rows = second_order_rows(distance_terms(kin, pair, t=s.t, second_order=True), s.v, eta_d=8.0, eta_p=4.0,
+                                 d_safe=SafeDistance(0.22).squared())
+        p2.step(oracle.step(position_task(kin, "tool0", target, second_order=True), s.q, s.v, rows=[rows]))
+        p1.step(ctrl.step(p1.state.q, p1.state.v, p1.state.t))
+    assert np.allclose(p1.state.q, p2.state.q, atol=1e-6)
+
+
+def test_non_finite_rows_are_named() -> None:
+    ur5 = load_robot("ur5")
+
+    bad = DistanceConstraint("bad_ball", [DistancePair("bad_ball", RobotPrimitive("point", "tool0"),
+                                                       SinusoidalLinearObstacle([np.nan, 0, 0]))], d_safe=0.1)
+    ctrl = Controller(ur5, mode="velocity", task=PositionTask("tool0", [0.3, 0.3, 0.3]), constraints=[bad])
+    with pytest.raises((NonFiniteError, ShapeError), match="bad_ball|NaN"):
+        ctrl.step(ur5.q0)

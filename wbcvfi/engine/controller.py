@@ -1,0 +1,333 @@
+"""``Controller``: the one control engine — tasks, constraints, equalities and bounds -> one verified QP.
+
+    ctrl = Controller(robot, mode="torque", task=PositionTask("tool0", [0.3, 0.3, 0.4]),
+                      constraints=[DistanceConstraint("ee_ball", pairs, d_safe=0.2)], kp=16.0, kd=8.0)
+    tau = ctrl.step(q, v, t)          # the command; ctrl.build(q, v, t) returns the QP for inspection
+
+Per step: one compiled call evaluates every compiled row (tasks and constraints, :mod:`wbcvfi.vfi.compiled`);
+external items (coal pairs, CoM support, CDTS frames) evaluate their numpy terms on a
+:class:`~wbcvfi.kinematics.Kinematics` updated once; every constraint reports a :class:`Monitor`; the
+enforced rows, the joint limits (:mod:`wbcvfi.engine.limits`, held unless ``limits="none"``), the box bounds
+and the equalities go to :class:`~wbcvfi.engine.qp.JetQP` (compiled active set, KKT-checked, ProxQP fallback
+with slack relaxation). Modes: ``velocity`` (3.1) returns q̇; ``acceleration`` (3.3) returns q̈; ``torque``
+(3.7) returns τ = M q̈ + n with (M, n) from ``dynamics`` ("pinocchio", "dqgp" or an object with
+``mass_and_bias(q, v)``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from wbcvfi.control.controllers import DQGPDynamics, Equality, PinocchioDynamics
+from wbcvfi.control.qp import QPProblem
+from wbcvfi.engine.items import Constraint, Monitor, Task, terms_to_jets
+from wbcvfi.engine.limits import JointLimits, merge_box
+from wbcvfi.engine.qp import JetQP, RowParameters
+from wbcvfi.errors import NonFiniteError, ShapeError
+from wbcvfi.kinematics import Kinematics
+from wbcvfi.vfi.compiled import RowProgram
+
+__all__ = ["Controller", "MODES"]
+
+MODES = ("velocity", "acceleration", "torque")
+
+
+def _dynamics(spec: Any, model: Any) -> Any:
+    if spec is None or spec == "pinocchio":
+        return PinocchioDynamics(model)
+    if spec == "dqgp":
+        return DQGPDynamics(model)
+    if hasattr(spec, "mass_and_bias"):
+        return spec
+    raise ShapeError(f"dynamics must be 'pinocchio', 'dqgp' or an object with mass_and_bias(q, v); got {spec!r}")
+
+
+class Controller:
+    """A whole-body QP controller on the compiled engine (see the module docstring).
+
+    Keyword-only options: ``eta`` [1/s] (velocity task gain), ``kp`` [1/s²], ``kd`` [1/s] (acceleration task
+    gains), ``damping`` λ, default row gains ``vfi_eta`` [1/s], ``vfi_eta_d`` [1/s], ``vfi_eta_p`` [1/s²];
+    ``limits``: a :class:`JointLimits`, "all" (default) or "none"; ``lower``/``upper``: extra box bounds on the
+    command (callables (q, v, task_error) -> array allowed, e.g. (3.4)); ``acceleration_limit`` [rad/s²];
+    ``velocity_limit`` [rad/s]; ``equalities``: callables kin -> :class:`Equality`; ``backend``
+    (active_set | proxqp | quadprog), ``fallback``, ``relax`` (SlackOptions).
+    """
+
+    def __init__(self, robot: Any, *, mode: str = "velocity", task: Task | None = None,
+                 tasks: Sequence[Task] = (), constraints: Sequence[Constraint] = (),
+                 equalities: Sequence[Callable[[Kinematics], Equality]] = (), equality_names: Sequence[str] = (),
+                 dynamics: Any = "pinocchio", eta: float = 1.0, kp: float = 1.0, kd: float = 2.0,
+                 damping: float = 0.01, vfi_eta: float = 1.0, vfi_eta_d: float = 8.0, vfi_eta_p: float = 4.0,
+                 limits: JointLimits | str = "all", acceleration_limit: float | None = None,
+                 velocity_limit: float | None = None, lower: Any = None, upper: Any = None,
+                 backend: str = "active_set", fallback: bool = True, relax: Any = None,
+                 kinematics: Kinematics | None = None) -> None:
+        if mode not in MODES:
+            raise ShapeError(f"unknown controller mode {mode!r}; valid choices: {', '.join(MODES)}")
+        self.model = getattr(robot, "model", robot)
+        self.mode, self.n = mode, self.model.nv
+        self.order = 1 if mode == "velocity" else 2
+        self.kin = kinematics if kinematics is not None else Kinematics(self.model)
+        self.program = RowProgram(self.kin)
+        self.constraints = list(constraints)
+        names = [c.name for c in self.constraints]
+        if len(set(names)) != len(names):
+            raise ShapeError(f"constraint names must be unique, got {names}")
+        all_tasks = list(tasks) + ([task] if task is not None else [])
+        self._task_rows: dict[int, list[int]] = {}
+        for t in all_tasks:
+            self._register_task(t)
+        self._rows: dict[str, list[int]] = {}
+        for c in self.constraints:
+            if c.compiled:
+                self._rows[c.name] = c.register(self.program)
+        self.task = task if task is not None else (all_tasks[0] if all_tasks else None)
+        self.enforced = set(names)
+        self.equalities, self.equality_names = list(equalities), list(equality_names)
+        self.active_equalities = list(range(len(self.equalities)))
+        self.dynamics = _dynamics(dynamics, self.model) if mode == "torque" else None
+        self.defaults = {"vfi_eta": vfi_eta, "vfi_eta_d": vfi_eta_d, "vfi_eta_p": vfi_eta_p}
+        self.limits = JointLimits() if limits == "all" else (JointLimits.none() if limits == "none" else limits)
+        if not isinstance(self.limits, JointLimits):
+            raise ShapeError(f"limits must be 'all', 'none' or a JointLimits, got {limits!r}")
+        self.acceleration_limit, self.velocity_limit = acceleration_limit, velocity_limit
+        self.lower, self.upper = lower, upper
+        gains = (eta, 0.0) if self.order == 1 else (kp, kd)
+        self.qp = JetQP(self.n, order=self.order, task_gains=gains, damping=damping, backend=backend,
+                        fallback=fallback, relax=relax)
+        self._eta, self._kp, self._kd = eta, kp, kd
+        self._params: dict[str, tuple] = {}
+        self.last_monitors: list[Monitor] = []
+        self.last_task_error = np.zeros(0)
+        self.last_acceleration: np.ndarray | None = None
+        self.last_equalities: list[Equality] = []
+        self.last_row_jets: dict[str, np.ndarray] = {}  # enforced constraint -> its QP rows' jets this step
+        self.last_row_names: dict[str, list[str]] = {}
+        self.updated_kinematics = False  # whether this step updated ``kin`` (external items need it)
+        self._has_external = any(not c.compiled for c in self.constraints) or any(not t.compiled for t in all_tasks) \
+            or bool(self.equalities)
+
+    # ------------------------------------------------------------------------------ configuration
+    def _register_task(self, t: Task) -> None:
+        if t.compiled and id(t) not in self._task_rows:
+            self._task_rows[id(t)] = t.register(self.program)
+
+    def set_task(self, task: Task) -> None:
+        """Switch the task (a compiled task must have been given at construction, in ``tasks``)."""
+        if task.compiled and id(task) not in self._task_rows:
+            raise ShapeError("Controller.set_task: give every compiled task at construction (tasks=[...])")
+        self.task = task
+        self._has_external = self._has_external or not task.compiled
+
+    @property
+    def eta(self) -> float:
+        return self._eta
+
+    @eta.setter
+    def eta(self, value: float) -> None:
+        self._eta = float(value)
+        if self.order == 1:
+            self.qp.task_gains[0] = self._eta
+
+    @property
+    def damping(self) -> float:
+        return math.sqrt(self.qp.lam2)
+
+    @damping.setter
+    def damping(self, value: float) -> None:
+        if not value >= 0:
+            raise ShapeError(f"damping must be >= 0, got {value}")
+        self.qp.lam2 = float(value) ** 2
+
+    def _row_parameters(self, c: Constraint, k: int) -> tuple:
+        key = (c.name, k)
+        if key not in self._params:
+            sd = c.safe()
+            if self.order == 1:
+                g1 = c.eta if c.eta is not None else self.defaults["vfi_eta"]
+                g2 = 0.0
+            else:
+                g1 = c.eta_d if c.eta_d is not None else self.defaults["vfi_eta_d"]
+                g2 = c.eta_p if c.eta_p is not None else self.defaults["vfi_eta_p"]
+            ds = np.array([[float(sd.value)], [float(sd.dot)], [float(sd.ddot)]]) * np.ones((3, k))
+            self._params[key] = (np.full(k, g1), np.full(k, g2), ds, np.full(k, c.sign), np.full(k, c.safety))
+        return self._params[key]
+
+    # ------------------------------------------------------------------------------ one step
+    def _evaluate(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
+        vv = v if self.order == 2 else None
+        jets = self.program.jets(q, vv, t) if self.program.k else np.zeros((0, 3 + self.n))
+        self.updated_kinematics = self._has_external
+        if self._has_external:
+            self.kin.update(q, vv)
+        task = self.task
+        if task is None:
+            raise ShapeError("Controller: no task")
+        if task.compiled:
+            tj = jets[self._task_rows[id(task)]]
+            target = task.target
+        else:
+            terms = task.evaluate(self.kin, t, self.order == 2)
+            tj = _task_jets(terms, vv)
+            target = np.zeros(terms.e.shape[0])
+        self.last_task_error = tj[:, 0] - target
+        monitors, row_jets, names, params, off = [], [], [], [], []
+        self.last_row_jets, self.last_row_names = {}, {}
+        jets0 = None
+        for c in self.constraints:
+            if c.compiled and getattr(c, "static_rows", None) is not None:  # use_residual=False (β_res = 0)
+                if vv is None:
+                    cj = jets[c.static_rows]  # ḋ at q̇ = 0 without ζ
+                else:
+                    if jets0 is None:
+                        jets0 = self.program.jets(q, None, t).copy()  # ζ and ζ_tt (d̈₀ at q̇ = 0)
+                        jets = self.program.jets(q, vv, t)
+                    cj = _without_residual(jets[self._rows[c.name]], jets[c.static_rows], jets0[self._rows[c.name]])
+            elif c.compiled:
+                cj = jets[self._rows[c.name]]
+            elif c.name not in self.enforced and c.distances is not None:  # monitored only: values, no Jacobians
+                d = c.distances(self.kin, t)
+                monitors.append(c.monitor(d, q))
+                continue
+            else:
+                cj = terms_to_jets(c.evaluate(self.kin, t, self.order == 2), vv, c.use_residual)
+            d = cj[:, 0]
+            mon = c.monitor(d, q)
+            monitors.append(mon)
+            if c.name not in self.enforced or cj.shape[0] == 0:
+                continue
+            if c.compiled and getattr(c, "pairs", None) is not None and cj.shape[0] > 1 and c.kind == "distance":
+                i = int(np.argmin(d))  # the closest robot point (§4.3)
+                cj, rnames = cj[i:i + 1], [c.name]
+            else:
+                rnames = c.qp_names(cj.shape[0], mon)
+            k = cj.shape[0]
+            self.last_row_jets[c.name], self.last_row_names[c.name] = cj, rnames
+            row_jets.append(cj)
+            names += rnames
+            params.append(self._row_parameters(c, k))
+            far = c.margin(cj[:, 0]) > c.influence if c.influence is not None else np.zeros(k, bool)
+            unused = c.unused()
+            off.append(far if unused is None else far | unused)
+        self.last_monitors = monitors
+        return tj, target, row_jets, names, params, off
+
+    def _box(self, q: np.ndarray, v: np.ndarray | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+        lo = hi = None
+        e = self.last_task_error
+        for bound, is_lo in ((self.lower, True), (self.upper, False)):
+            if bound is None:
+                continue
+            b = bound(q, v, e) if callable(bound) else bound
+            b = np.broadcast_to(np.asarray(b, float), (self.n,))
+            if is_lo:
+                lo = b.copy()
+            else:
+                hi = b.copy()
+        lim = self.velocity_limit if self.order == 1 else self.acceleration_limit
+        if self.limits.position or self.limits.velocity:
+            l2, h2 = (self.limits.velocity_box(self.model, q) if self.order == 1
+                      else self.limits.acceleration_box(self.model, q, v))
+            lo, hi = merge_box(lo, hi, l2, h2, lim)
+        elif lim is not None:
+            lo, hi = merge_box(lo, hi, np.full(self.n, -np.inf), np.full(self.n, np.inf), lim)
+        if lo is not None and hi is None:
+            hi = np.full(self.n, np.inf)
+        if hi is not None and lo is None:
+            lo = np.full(self.n, -np.inf)
+        return lo, hi
+
+    def _assemble(self, q: np.ndarray, v: np.ndarray | None, t: float) -> dict[str, Any]:
+        q, v = self._checked(q, v)
+        tj, target, row_jets, names, params, off = self._evaluate(q, v, t)
+        jets = np.vstack([tj] + row_jets) if row_jets else tj
+        if params:
+            rp = RowParameters(*(np.concatenate([p[i] for p in params], axis=1 if i == 2 else 0) for i in range(5)),
+                               names=names)
+        else:
+            rp = RowParameters(np.zeros(0), np.zeros(0), np.zeros((3, 0)), np.zeros(0), np.zeros(0, bool), names=[])
+        lo, hi = self._box(q, v)
+        C = c = cn = None
+        M = nle = None
+        if self.mode == "torque":
+            M, nle = self.dynamics.mass_and_bias(q, v)
+            if self.limits.effort:
+                C, c, cn = self.limits.effort_rows(self.model, M, nle)
+        E = f = None
+        eqs = [self.equalities[i](self.kin) for i in self.active_equalities]
+        self.last_equalities = eqs
+        if eqs:
+            E = np.vstack([np.atleast_2d(np.asarray(e.A, float)) for e in eqs])
+            f = np.concatenate([np.atleast_1d(np.asarray(e.b, float)) for e in eqs])
+        offmask = np.concatenate(off) if off else np.zeros(0, bool)
+        return dict(jets=jets, m=tj.shape[0], target=target, rows=rp, lower=lo, upper=hi, C=C, c=c, c_names=cn,
+                    E=E, f=f, off=offmask, M=M, nle=nle)
+
+    def build(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> QPProblem:
+        """Assemble the QP of the state (q, v) at time t [s] and return it (rows named) without solving."""
+        s = self._assemble(q, v, t)
+        self.qp.solve(s["jets"], s["m"], s["target"], s["rows"], lower=s["lower"], upper=s["upper"], C=s["C"],
+                      c=s["c"], c_names=s["c_names"], E=s["E"], f=s["f"], off=s["off"], solve=False)
+        return self.qp.problem()
+
+    def step(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
+        """The command at (q, v, t): q̇ (velocity), q̈ (acceleration) or τ (torque)."""
+        s = self._assemble(q, v, t)
+        u = self.qp.solve(s["jets"], s["m"], s["target"], s["rows"], lower=s["lower"], upper=s["upper"], C=s["C"],
+                          c=s["c"], c_names=s["c_names"], E=s["E"], f=s["f"], off=s["off"])
+        if not math.isfinite(float(u @ u)):
+            raise NonFiniteError("Controller: non-finite command")
+        if self.mode != "torque":
+            self.last_acceleration = u if self.mode == "acceleration" else None
+            return u
+        tau = s["nle"] + s["M"] @ u
+        if not math.isfinite(float(tau @ tau)):
+            raise NonFiniteError("Controller: non-finite torque (check the dynamics model)")
+        self.last_acceleration = u
+        return tau
+
+    def _checked(self, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray | None]:
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self.model.nq,)):
+            q = np.asarray(q, dtype=float)
+            if q.shape != (self.model.nq,):
+                raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
+        if not math.isfinite(float(q @ q)):
+            raise ShapeError("q contains NaN or inf")
+        if self.order == 2:
+            if v is None:
+                raise ShapeError(f"{self.mode} control needs the joint velocities v")
+            v = np.asarray(v, dtype=float)
+            if v.shape != (self.n,) or not math.isfinite(float(v @ v)):
+                raise ShapeError(f"v must be a finite array of shape ({self.n},), got shape {v.shape}")
+        return q, v
+
+
+def _without_residual(full: np.ndarray, frozen: np.ndarray, at_rest: np.ndarray) -> np.ndarray:
+    """Jets with β_res = 0 (4.6): ḋ = J q̇ (ḋ − ζ) and d̈₀ = J̇ q̇ with the total J̇.
+
+    For d = f(q, t): d̈₀ = q̇ᵀf_qq q̇ + 2 f_qt q̇ + f_tt (``full``), J̇ q̇ = q̇ᵀf_qq q̇ + f_qt q̇ and ζ̇ = f_qt q̇ + f_tt;
+    the environment frozen at its pose gives q̇ᵀf_qq q̇ (``frozen``) and q̇ = 0 gives ζ and f_tt (``at_rest``),
+    so J̇ q̇ = (full + frozen − f_tt) / 2."""
+    out = full.copy()
+    out[:, 1] = full[:, 1] - at_rest[:, 1]
+    out[:, 2] = 0.5 * (full[:, 2] + frozen[:, 2] - at_rest[:, 2])
+    return out
+
+
+def _task_jets(terms: Any, v: np.ndarray | None) -> np.ndarray:
+    """Jets [e, ė, ë₀, J] of TaskTerms (e = y − target already): ė = J q̇ + ρ, ë₀ = J̇ q̇ + ρ̇."""
+    m = terms.e.shape[0]
+    out = np.empty((m, 3 + terms.J.shape[1]))
+    out[:, 0] = terms.e
+    out[:, 3:] = terms.J
+    if v is None:
+        out[:, 1] = terms.rho
+        out[:, 2] = 0.0
+    else:
+        out[:, 1] = terms.J @ v + terms.rho
+        out[:, 2] = terms.need_second_order() + terms.rho_dot
+    return out

@@ -1,0 +1,307 @@
+"""Tasks and constraints of the control engine: each described once, evaluated compiled where it can be.
+
+A *compiled* item registers its rows in the controller's :class:`~wbcvfi.vfi.compiled.RowProgram` (one
+compiled call per step evaluates all of them as jets); an *external* item evaluates numpy library terms
+(:class:`~wbcvfi.vfi.DistanceTerms` / :class:`~wbcvfi.control.tasks.TaskTerms`) that the engine turns into the
+same jets. Either way the rows reach the one QP of :mod:`wbcvfi.engine.qp` with the row formulas
+(4.1)/(4.7) (first order) and (4.6)/(4.8) (second order), and each constraint reports a :class:`Monitor`
+of its physical values every step (also while it is not enforced).
+
+Compiled: :class:`DistanceConstraint` (point–point, point–line, point–plane pairs, moving obstacles,
+``use_residual``), :class:`TiltCone` (4.26)–(4.30), :class:`JointLimitCones` (Fig. 4.6), and the tasks
+:class:`PositionTask`, :class:`DistanceTask`. External: :class:`CoalConstraint` (coal's witness points and
+normals, :class:`~wbcvfi.vfi.geometry.CollisionPairs`), :class:`ExternalConstraint` (CoM support (4.62), the
+CDTS absolute frame's cone, …) and :class:`ExternalTask`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from wbcvfi.errors import ShapeError
+from wbcvfi.vfi.compiled import RowProgram
+from wbcvfi.vfi.distances import DistancePair
+from wbcvfi.vfi.rows import SIDES, SafeDistance
+from wbcvfi.vfi.types import DistanceTerms
+
+__all__ = ["Monitor", "Constraint", "DistanceConstraint", "TiltCone", "JointLimitCones", "CoalConstraint",
+           "ExternalConstraint", "Task", "PositionTask", "DistanceTask", "ExternalTask", "terms_to_jets"]
+
+
+@dataclass
+class Monitor:
+    """Physical values of a constraint's rows (k,): ``value`` (what is plotted: a distance [m], the tilt angle
+    [rad], a joint's clearance to its nearest limit [rad]), its ``bound``, the ``violation`` (how far past the
+    bound, >= 0) and the ``distance`` reported as min_distance: the distance itself for distance rows, the
+    angular clearance φ_safe − φ for cones, the clearance to the nearest limit for joints."""
+
+    names: list[str]
+    value: np.ndarray
+    bound: np.ndarray
+    violation: np.ndarray
+    unit: str
+    distance: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.distance is None:
+            self.distance = self.value
+
+
+def terms_to_jets(terms: DistanceTerms, v: np.ndarray | None, use_residual: bool = True) -> np.ndarray:
+    """Jets (k, 3 + n) [d, ḋ, d̈₀, J] of numpy terms: ḋ = J q̇ + ζ, d̈₀ = J̇ q̇ + ζ̇ (ζ, ζ̇ dropped when
+    ``use_residual`` is False; v None: velocity control, ḋ = ζ)."""
+    k, n = terms.J.shape
+    out = np.empty((k, 3 + n))
+    out[:, 0] = terms.d
+    out[:, 3:] = terms.J
+    zeta = terms.zeta if use_residual else 0.0
+    if v is None:
+        out[:, 1] = zeta
+        out[:, 2] = 0.0
+    else:
+        out[:, 1] = terms.J @ v + zeta
+        if terms.Jdot_qdot is None:
+            raise ShapeError(f"rows {terms.names[:3]}: second-order control needs J̇q̇ (second_order terms)")
+        out[:, 2] = terms.Jdot_qdot + (terms.zeta_dot if use_residual and terms.zeta_dot is not None else 0.0)
+    return out
+
+
+@dataclass
+class Constraint:
+    """Common data of a constraint: its name, safe distance (units of its rows: m² for squared distances),
+    side, gains (None: the controller's defaults), whether the residual is used, whether it is a safety
+    (collision) row, and the ``influence`` distance [m] past d_safe beyond which its rows are switched off
+    (still monitored)."""
+
+    name: str
+    d_safe: float = 0.0
+    side: str = "outside"
+    eta: float | None = None
+    eta_d: float | None = None
+    eta_p: float | None = None
+    use_residual: bool = True
+    safety: bool = True
+    influence: float | None = None
+    kind: str = "constraint"
+    compiled: bool = field(default=False, init=False)
+
+    def __post_init__(self) -> None:
+        if self.side not in SIDES:
+            raise ShapeError(f"constraint {self.name!r}: side must be one of {', '.join(SIDES)}, got {self.side!r}")
+
+    @property
+    def sign(self) -> float:
+        return float(SIDES[self.side])
+
+    def safe(self) -> SafeDistance:
+        return SafeDistance(self.d_safe)
+
+    def margin(self, d: np.ndarray) -> np.ndarray:
+        """Physical margin past d_safe [m] of row values d (for ``influence``)."""
+        return self.sign * (d - self.d_safe)
+
+    def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:  # pragma: no cover - every kind overrides
+        raise NotImplementedError
+
+    def qp_names(self, k: int, monitor: Monitor) -> list[str]:
+        """Names of this step's k QP rows (the monitored names when they match one to one)."""
+        return list(monitor.names) if len(monitor.names) == k else [f"{self.name}[{i}]" for i in range(k)]
+
+    def unused(self) -> np.ndarray | None:
+        """Rows of the last evaluation that carry no constraint this step (switched off in the QP), or None."""
+        return None
+
+
+class DistanceConstraint(Constraint):
+    """Point–point / point–line (squared, m²) or point–plane (signed, m) distance rows of ``pairs`` (§3.2, §4.2).
+
+    With several robot points (``pairs`` of one constraint) the closest one is enforced each step, as in the
+    thesis' torso–arm constraint (§4.3). ``d_safe`` is given in m; the rows use its square for squared
+    distances.
+    """
+
+    def __init__(self, name: str, pairs: Sequence[DistancePair], *, d_safe: float, **options: Any) -> None:
+        kinds = {p.kinds for p in pairs}
+        if not pairs or len(kinds) != 1:
+            raise ShapeError(f"constraint {name!r}: give one or more pairs of one kind, got {kinds or 'none'}")
+        self.squared = "plane" not in next(iter(kinds))
+        self.d_safe_m = float(d_safe)
+        super().__init__(name, d_safe=self.d_safe_m ** 2 if self.squared else self.d_safe_m, kind="distance",
+                         **options)
+        self.pairs = list(pairs)
+        self.compiled = True
+
+    def safe(self) -> SafeDistance:
+        return SafeDistance(self.d_safe_m).squared() if self.squared else SafeDistance(self.d_safe_m)
+
+    def register(self, program: RowProgram) -> list[int]:
+        """Rows in ``program``; with ``use_residual=False`` also a copy against the environment frozen at its
+        current pose (``static_rows``), from which the engine forms β_res = 0 of (4.6) exactly: ḋ = J q̇ and
+        d̈₀ = J̇ q̇ with the *total* J̇ of the thesis (it keeps the obstacle's velocity in J̇; only ζ, ζ̇ go)."""
+        start = program.k
+        renamed = [DistancePair(f"{self.name}@{i}" if len(self.pairs) > 1 else self.name, p.robot, p.other)
+                   for i, p in enumerate(self.pairs)]
+        program.add_pairs(renamed)
+        rows = list(range(start, program.k))
+        self.static_rows: list[int] | None = None
+        if not self.use_residual:
+            s0 = program.k
+            program.add_pairs([DistancePair(f"{p.name}~frozen", p.robot, p.other) for p in renamed], use_residual=False)
+            self.static_rows = list(range(s0, program.k))
+        return rows
+
+    def physical(self, d: np.ndarray) -> np.ndarray:
+        return np.sqrt(np.maximum(d, 0.0)) if self.squared else d
+
+    def margin(self, d: np.ndarray) -> np.ndarray:
+        return self.sign * (self.physical(d) - self.d_safe_m)
+
+    def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
+        val = np.array([self.physical(d).min()])
+        return Monitor([self.name], val, np.array([self.d_safe_m]), np.maximum(0.0, self.sign * (self.d_safe_m - val)), "m")
+
+
+class TiltCone(Constraint):
+    """Line-angle cone φ ≤ φ_safe [rad] of a frame axis about a fixed world direction, as the margin row
+    f_safe − f ≥ 0 with f = ||l − l_ref||² = 2 − 2 cos φ (4.26)–(4.30)."""
+
+    def __init__(self, name: str, frame: Any, *, phi_safe: float, axis: str = "z", reference: Any = (0.0, 0.0, 1.0),
+                 **options: Any) -> None:
+        options.pop("side", None)  # a margin row f_safe − f ≥ 0
+        super().__init__(name, d_safe=0.0, side="outside", kind="tilt_cone", **options)
+        self.frame, self.phi_safe, self.axis, self.reference = frame, float(phi_safe), axis, reference
+        self.compiled = True
+
+    def register(self, program: RowProgram) -> list[int]:
+        program.add_tilt_cone(self.frame, phi_safe=self.phi_safe, axis=self.axis, reference=self.reference,
+                              name=self.name)
+        return [program.k - 1]
+
+    def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
+        f = (2.0 - 2.0 * np.cos(self.phi_safe)) - d  # f = 2 − 2 cos φ (4.29)
+        phi = np.arccos(np.clip(1.0 - f / 2.0, -1.0, 1.0))
+        return Monitor([self.name], phi, np.array([self.phi_safe]), np.maximum(0.0, phi - self.phi_safe), "rad",
+                       self.phi_safe - phi)
+
+
+class JointLimitCones(Constraint):
+    """Joint-limit cones (Fig. 4.6) of :func:`~wbcvfi.vfi.joint_limits.joint_cone_sites` cones; monitored as
+    each joint's clearance to its nearest position limit [rad]."""
+
+    def __init__(self, name: str, cones: Sequence[Any], model: Any, **options: Any) -> None:
+        options.pop("side", None)  # margin rows
+        super().__init__(name, d_safe=0.0, side="outside", kind="joint_limit_cones", **options)
+        self.cones = list(cones)
+        self.iq = np.array([c.idx_q for c in self.cones], dtype=int)
+        self.lo = np.array([model.lowerPositionLimit[i] for i in self.iq])
+        self.hi = np.array([model.upperPositionLimit[i] for i in self.iq])
+        self.names = [f"joint_limit_{c.joint}" for c in self.cones]
+        self.compiled = True
+
+    def register(self, program: RowProgram) -> list[int]:
+        start = program.k
+        program.add_joint_cones(self.cones)
+        return list(range(start, program.k))
+
+    def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
+        qj = q[self.iq]
+        margin = np.minimum(qj - self.lo, self.hi - qj)
+        return Monitor(list(self.names), margin, np.zeros(len(self.iq)), np.maximum(0.0, -margin), "rad")
+
+
+class ExternalConstraint(Constraint):
+    """Rows from a numpy library function ``evaluate(kin, t, second_order) -> DistanceTerms``; ``monitor(d, q)``
+    gives the Monitor (default: the rows' values against d_safe, in ``unit``)."""
+
+    def __init__(self, name: str, evaluate: Callable[..., DistanceTerms], *, monitor: Callable[..., Monitor] | None = None,
+                 unit: str = "m", kind: str = "external", **options: Any) -> None:
+        super().__init__(name, kind=kind, **options)
+        self.evaluate, self._monitor, self.unit = evaluate, monitor, unit
+        self.distances: Callable[..., np.ndarray] | None = None  # values only (kin, t) -> d, for monitoring
+        self.names: list[str] | None = None
+
+    def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
+        if self._monitor is not None:
+            return self._monitor(d, q)
+        k = d.shape[0]
+        names = self.names if self.names is not None and len(self.names) == k else [self.name] * k
+        return Monitor(list(names), d.copy(), np.full(k, self.d_safe), np.maximum(0.0, self.sign * (self.d_safe - d)),
+                       self.unit)
+
+
+class CoalConstraint(ExternalConstraint):
+    """Signed distances [m] between real robot geometry and environment shapes or the robot itself (coal), one
+    row per pair of :class:`~wbcvfi.vfi.geometry.CollisionPairs` (its names, ``coal:<g1>|<g2>``)."""
+
+    def __init__(self, name: str, pairs: Any, *, d_safe: float, **options: Any) -> None:
+        super().__init__(name, self._terms, d_safe=d_safe, kind="coal", **options)
+        self.pairs = pairs
+        self.k_pairs = len(pairs.pairs)
+        self.names = list(pairs.names)[: self.k_pairs]  # monitored: one distance per pair
+        self.distances = lambda kin, t: pairs.distances(kin, t)
+
+    def _terms(self, kin: Any, t: float, second_order: bool) -> DistanceTerms:
+        """All rows of the pairs (witness rows, then contact rows); pairs farther than d_safe + influence
+        skip the exact query (the broad phase of CollisionPairs)."""
+        within = None if self.influence is None else self.d_safe + self.influence
+        return self.pairs.distance_terms(kin, t=t, second_order=second_order, active_within=within)
+
+    def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
+        d = d[: self.k_pairs]  # the pairs' distances (the contact rows are QP rows only)
+        return Monitor(list(self.names), d.copy(), np.full(d.shape[0], self.d_safe),
+                       np.maximum(0.0, self.sign * (self.d_safe - d)), "m")
+
+    def qp_names(self, k: int, monitor: Monitor) -> list[str]:
+        return list(self.pairs.names)
+
+    def unused(self) -> np.ndarray | None:
+        return ~np.asarray(self.pairs.last_active, bool)
+
+
+# ------------------------------------------------------------------------------------------ tasks
+@dataclass
+class Task:
+    """A task e = y − target driven to zero by the controller; ``name`` labels it."""
+
+    name: str = "task"
+    compiled: bool = field(default=False, init=False)
+
+
+class PositionTask(Task):
+    """e = p − p_target [m] of a point on ``frame`` (with ``offset`` in the frame)."""
+
+    def __init__(self, frame: Any, target: Any, *, offset: Any = None, name: str = "task") -> None:
+        super().__init__(name)
+        self.frame, self.offset = frame, offset
+        self.target = np.asarray(target, dtype=float).reshape(3)
+        self.compiled = True
+
+    def register(self, program: RowProgram) -> list[int]:
+        start = program.k
+        program.add_point_coordinates(self.frame, self.offset, name=f"{self.name}:{id(self)}")
+        return list(range(start, program.k))
+
+
+class DistanceTask(Task):
+    """e = d − target of one distance pair (point–plane signed [m]; point–point/line squared [m²])."""
+
+    def __init__(self, pair: DistancePair, target: float = 0.0, *, name: str = "task") -> None:
+        super().__init__(name)
+        self.pair, self.target = pair, np.array([float(target)])
+        self.compiled = True
+
+    def register(self, program: RowProgram) -> list[int]:
+        program.add_pairs([DistancePair(f"{self.name}:{id(self)}", self.pair.robot, self.pair.other)])
+        return [program.k - 1]
+
+
+class ExternalTask(Task):
+    """A task from a numpy function ``evaluate(kin, t, second_order) -> TaskTerms``."""
+
+    def __init__(self, evaluate: Callable[..., Any], *, name: str = "task") -> None:
+        super().__init__(name)
+        self.evaluate = evaluate

@@ -1,0 +1,114 @@
+"""Joint limits held by default: position and velocity limits as box bounds, effort limits as rows.
+
+- Velocity control: η (q_lo − q) ≤ q̇ ≤ η (q_hi − q), a first-order VFI (4.1) on each joint's distance to its
+  limits, clipped to |q̇| ≤ v_max (:func:`~wbcvfi.vfi.joint_limits.velocity_bounds`).
+- Acceleration / torque control: the second-order VFI (4.6) on the same distances,
+  −η_d q̇ − η_p (q − q_lo) ≤ q̈ ≤ −η_d q̇ + η_p (q_hi − q)
+  (:func:`~wbcvfi.vfi.joint_limits.position_acceleration_bounds`; η_d² > 4 η_p by default, Lemma 4.1, so a
+  joint brakes without overshoot), the velocity limits as a first-order VFI on v_max ∓ q̇:
+  k_v (−v_max − q̇) ≤ q̈ ≤ k_v (v_max − q̇), and the effort limits |M q̈ + n| ≤ τ_max as general rows
+  (where the URDF gives them). Within an acceleration limit |q̈| ≤ a_max the box is clipped to it; where the
+  limit rows ask for more braking than a_max allows, a_max wins (the actuators cannot do more) and the
+  violation is reported by the run's joint-limit metrics.
+
+Coordinates without finite limits (free-flyer, unbounded joints) get none.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wbcvfi.errors import ShapeError
+from wbcvfi.vfi.joint_limits import _velocity_limit, position_acceleration_bounds, velocity_bounds
+
+__all__ = ["JointLimits"]
+
+_BIG = 1e10
+
+
+@dataclass
+class JointLimits:
+    """Which joint limits a controller holds, with their gains.
+
+    ``gain`` [1/s]: first-order position-limit gain (velocity control); ``eta_d`` [1/s], ``eta_p`` [1/s²]:
+    second-order position-limit gains; ``velocity_gain`` [1/s]: how fast q̇ may approach v_max at
+    acceleration level.
+    """
+
+    position: bool = True
+    velocity: bool = True
+    effort: bool = True
+    gain: float = 5.0
+    eta_d: float = 12.0
+    eta_p: float = 25.0
+    velocity_gain: float = 50.0
+
+    def __post_init__(self) -> None:
+        for name in ("gain", "eta_d", "eta_p", "velocity_gain"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ShapeError(f"JointLimits.{name} must be a finite number > 0, got {getattr(self, name)}")
+
+    @classmethod
+    def none(cls) -> JointLimits:
+        return cls(position=False, velocity=False, effort=False)
+
+    @property
+    def any(self) -> bool:
+        return self.position or self.velocity or self.effort
+
+    def velocity_box(self, model: object, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) (nv,) on q̇ [rad/s, m/s]."""
+        nv = model.nv  # type: ignore[attr-defined]
+        lo, hi = np.full(nv, -np.inf), np.full(nv, np.inf)
+        if self.position:
+            lo, hi = velocity_bounds(model, q, gain=self.gain, use_velocity_limits=self.velocity)
+        elif self.velocity:
+            vmax = _velocity_limit(model)
+            lo, hi = -vmax, vmax
+        return _finite(lo, hi)
+
+    def acceleration_box(self, model: object, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) (nv,) on q̈ [rad/s², m/s²]."""
+        nv = model.nv  # type: ignore[attr-defined]
+        lo, hi = np.full(nv, -np.inf), np.full(nv, np.inf)
+        if self.position:
+            lo, hi = position_acceleration_bounds(model, q, v, eta1=self.eta_d, eta2=self.eta_p)
+        if self.velocity:
+            vmax = _velocity_limit(model)
+            lo = np.maximum(lo, self.velocity_gain * (-vmax - v))
+            hi = np.minimum(hi, self.velocity_gain * (vmax - v))
+        return _finite(lo, hi)
+
+    def effort_rows(self, model: object, M: np.ndarray, nle: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """Rows C q̈ ≤ c of |M q̈ + n| ≤ τ_max [N m, N] for the coordinates with a finite effort limit."""
+        tmax = np.asarray(model.effortLimit, dtype=float)  # type: ignore[attr-defined]
+        idx = np.flatnonzero(np.isfinite(tmax) & (tmax > 0) & (tmax < _BIG))
+        if not self.effort or idx.size == 0:
+            return np.zeros((0, M.shape[0])), np.zeros(0), []
+        C = np.vstack([M[idx], -M[idx]])
+        c = np.concatenate([tmax[idx] - nle[idx], tmax[idx] + nle[idx]])
+        names = [f"effort_upper:{i}" for i in idx] + [f"effort_lower:{i}" for i in idx]
+        return C, c, names
+
+
+def _finite(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lo = np.where(np.abs(lo) < _BIG, lo, -np.inf)
+    hi = np.where(np.abs(hi) < _BIG, hi, np.inf)
+    return lo, hi
+
+
+def merge_box(lo: np.ndarray | None, hi: np.ndarray | None, lo2: np.ndarray, hi2: np.ndarray,
+              a_max: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Intersect two boxes, then clip into |u| ≤ a_max; where they cross, the nearer side of a_max wins
+    and then the midpoint (lower ≤ upper always)."""
+    lo = lo2 if lo is None else np.maximum(lo, lo2)
+    hi = hi2 if hi is None else np.minimum(hi, hi2)
+    if a_max is not None:
+        lo, hi = np.clip(lo, -a_max, a_max), np.clip(hi, -a_max, a_max)
+    cross = lo > hi
+    if cross.any():
+        mid = 0.5 * (lo + hi)
+        lo, hi = np.where(cross, mid, lo), np.where(cross, mid, hi)
+    return lo, hi

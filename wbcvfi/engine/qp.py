@@ -1,0 +1,241 @@
+"""The one QP of every controller, assembled from row jets and solved in compiled code.
+
+Every task and constraint row reaches the QP as a *jet* [d, ḋ, d̈₀, J_d] (see :mod:`wbcvfi.vfi.compiled`):
+ḋ = J_d q̇ + ζ and d̈₀ = J̇_d q̇ + ζ̇ (so that d̈ = J_d q̈ + d̈₀); with q̇ = 0 (velocity control) ḋ is the
+residual ζ alone. :func:`wbcvfi.control.compiled.assemble` turns them into
+
+- the task cost (3.1) / (3.3): min ||J u + r||² + λ² ||u||², r = ζ + η e (velocity) or
+  r = d̈₀ + k_d ḋ + k_p e (acceleration), as ½ uᵀHu + gᵀu with H = 2(JᵀJ + λ²I), g = 2Jᵀr;
+- the VFI rows (4.1)/(4.7) and (4.6)/(4.8), A u ≤ b with A = −σ J_d (σ = +1 keeps d̃ = d − d_safe ≥ 0);
+
+then :class:`JetQP` adds box bounds lo ≤ u ≤ hi, general rows C u ≤ c (e.g. effort limits) and equalities
+E u = f (eliminated exactly: u = u_p + Z w with Z a null-space basis of E), and solves with the compiled
+Goldfarb–Idnani dual active-set method (:mod:`wbcvfi.control.active_set`). Every answer's KKT conditions are
+checked in compiled code; an infeasible QP, a failed check or a solver failure goes to the fallback
+:class:`~wbcvfi.control.qp.QPSolver` (ProxQP with the settings of DESIGN.md, with slack relaxation if
+configured, which reports every relaxed row by name). No NaN or inf leaves :meth:`JetQP.solve`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from wbcvfi.control.active_set import SOLVED, QPWorkspace, solve_dense_qp
+from wbcvfi.control.compiled import assemble, kkt_residual
+from wbcvfi.control.qp import QPProblem, QPSolver
+from wbcvfi.errors import NonFiniteError, ShapeError
+
+__all__ = ["JetQP", "RowParameters", "BACKENDS"]
+
+BACKENDS = ("active_set", "proxqp", "quadprog")
+
+
+@dataclass
+class RowParameters:
+    """Per-row data of the VFI rows of one step (k rows): gains, safe distance and its rates (3, k),
+    sides σ (k,), safety flags and names."""
+
+    gain1: np.ndarray  # η (first order) or η_d (second order) [1/s]
+    gain2: np.ndarray  # η_p [1/s²] (second order; unused at first order)
+    ds: np.ndarray  # (3, k): d_safe, ḋ_safe, d̈_safe in the rows' units
+    sign: np.ndarray  # +1 outside (d̃ ≥ 0), −1 inside
+    safety: np.ndarray  # bool: collision rows, never relaxed silently
+    names: list[str] = field(default_factory=list)
+
+    @property
+    def k(self) -> int:
+        return int(self.sign.shape[0])
+
+
+class JetQP:
+    """Velocity (``order=1``) or acceleration (``order=2``) QP from jets, solved and verified.
+
+    ``backend``: "active_set" (compiled, KKT-checked, the default), "proxqp" or "quadprog" (through
+    :class:`~wbcvfi.control.qp.QPSolver`). ``fallback``: with active_set, ProxQP answers what the active-set
+    method cannot (counted in :attr:`fallback_count`); with proxqp/quadprog, the other one. ``relax``: a
+    :class:`~wbcvfi.control.slack.SlackOptions` for infeasible steps (relaxed rows are named in
+    :attr:`last_relaxed`). ``task_gains``: (η, 0) or (k_p, k_d); ``damping`` λ.
+    """
+
+    def __init__(self, n: int, *, order: int, task_gains: tuple[float, float], damping: float,
+                 backend: str = "active_set", fallback: bool = True, relax: Any = None, kkt_tol: float = 1e-8,
+                 max_iter: int = 500) -> None:
+        if order not in (1, 2):
+            raise ShapeError(f"order must be 1 (velocity) or 2 (acceleration), got {order!r}")
+        if backend not in BACKENDS:
+            raise ShapeError(f"unknown QP backend {backend!r}; valid choices: {', '.join(BACKENDS)}")
+        if not damping >= 0:
+            raise ShapeError(f"damping must be >= 0, got {damping}")
+        self.n, self.order, self.backend = int(n), int(order), backend
+        self.task_gains = np.array(task_gains, dtype=float)
+        self.lam2 = float(damping) ** 2
+        self.kkt_tol, self.max_iter = float(kkt_tol), int(max_iter)
+        if backend == "active_set":
+            self.solver = QPSolver(self.n, backend="proxqp", relax=relax, fallback="quadprog" if fallback else None)
+        else:
+            other = "quadprog" if backend == "proxqp" else "proxqp"
+            self.solver = QPSolver(self.n, backend=backend, relax=relax, fallback=other if fallback else None)
+        self.H, self.g = np.zeros((self.n, self.n)), np.zeros(self.n)
+        self._buffers: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._ws: dict[tuple[int, int], QPWorkspace] = {}
+        self.fallback_count = 0
+        self.last_backend = backend
+        self.last_relaxed: dict[str, float] = {}
+        self.last_kkt, self.last_iterations = 0.0, 0
+        self.last_multipliers = np.zeros(0)
+        self._last: tuple | None = None
+
+    # ------------------------------------------------------------------------------ assembly
+    def _rows_buffers(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        if k not in self._buffers:
+            self._buffers[k] = (np.zeros((self.n, k)), np.zeros(k))
+        return self._buffers[k]
+
+    def _assemble(self, jets: np.ndarray, m: int, target: np.ndarray, rp: RowParameters) -> tuple[np.ndarray, np.ndarray]:
+        k = jets.shape[0] - m
+        if k != rp.k:
+            raise ShapeError(f"JetQP: {k} row jets but {rp.k} row parameters")
+        Cq, bq = self._rows_buffers(k)
+        if not assemble(jets, m, target, self.order, self.task_gains, self.lam2, rp.gain1, rp.gain2, rp.ds,
+                        rp.sign, self.H, self.g, Cq, bq):
+            names = [f"task[{i}]" for i in range(m)] + list(rp.names)
+            bad = [names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
+            raise NonFiniteError(f"JetQP: rows {bad} are NaN/inf at this state")
+        return Cq, bq
+
+    @staticmethod
+    def _box_rows(n: int, lower: np.ndarray | None, upper: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Box bounds as rows Cqᵀu ≥ bq (finite sides only)."""
+        cols, rhs = [], []
+        if lower is not None:
+            i = np.flatnonzero(np.isfinite(lower))
+            E = np.zeros((n, i.size))
+            E[i, np.arange(i.size)] = 1.0
+            cols.append(E)
+            rhs.append(lower[i])
+        if upper is not None:
+            i = np.flatnonzero(np.isfinite(upper))
+            E = np.zeros((n, i.size))
+            E[i, np.arange(i.size)] = -1.0
+            cols.append(E)
+            rhs.append(-upper[i])
+        if not cols:
+            return np.zeros((n, 0)), np.zeros(0)
+        return np.hstack(cols), np.concatenate(rhs)
+
+    def problem(self) -> QPProblem:
+        """The last step's QP as a :class:`QPProblem` (rows named; box, general rows and equalities included)."""
+        if self._last is None:
+            raise ShapeError("JetQP.problem: no step assembled yet")
+        H, g, Cq, bq, rp, lower, upper, C, c, cnames, E, f, off = self._last
+        rows_C = -Cq.T
+        bq = bq.copy()
+        if off is not None and off.any():
+            bq[off] = -np.inf  # switched off: no bound (u = +inf)
+        names = list(rp.names)
+        safety = list(rp.safety)
+        if C is not None and C.shape[0]:
+            rows_C = np.vstack([rows_C, C])
+            bq_u = np.concatenate([-bq, c])
+            names += list(cnames)
+            safety += [False] * C.shape[0]
+        else:
+            bq_u = -bq
+        return QPProblem(H=H.copy(), g=g.copy(), C=rows_C if rows_C.shape[0] else None,
+                         u=bq_u.copy() if rows_C.shape[0] else None, A=E, b=f,
+                         lb=None if lower is None else lower.copy(), ub=None if upper is None else upper.copy(),
+                         names=names or None, safety=np.array(safety, bool) if rows_C.shape[0] else None)
+
+    # ------------------------------------------------------------------------------ solve
+    def solve(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters, *,
+              lower: np.ndarray | None = None, upper: np.ndarray | None = None,
+              C: np.ndarray | None = None, c: np.ndarray | None = None, c_names: list[str] | None = None,
+              E: np.ndarray | None = None, f: np.ndarray | None = None, off: np.ndarray | None = None,
+              solve: bool = True) -> np.ndarray | None:
+        """The command u (n,) of one step: task rows ``jets[:m]`` (driven to ``target``), VFI rows
+        ``jets[m:]`` with ``rows``; box ``lower ≤ u ≤ upper``; general rows ``C u ≤ c`` named ``c_names``;
+        equalities ``E u = f``. Rows flagged in ``off`` are switched off (0 ≤ 1). ``solve=False`` only
+        assembles (see :meth:`problem`)."""
+        Cq, bq = self._assemble(jets, m, target, rows)
+        if off is not None and off.any():
+            Cq[:, off] = 0.0
+            bq[off] = -1.0
+        if lower is not None and upper is not None and np.any(lower > upper):
+            bad = np.flatnonzero(lower > upper)
+            raise ShapeError(f"JetQP: box bounds with lower > upper at variables {bad.tolist()}")
+        self._last = (self.H, self.g, Cq, bq, rows, lower, upper, C, c, c_names or [], E, f, off)
+        self.last_relaxed = {}
+        if not solve:
+            return None
+        if self.backend != "active_set":
+            return self._solve_problem()
+        Bq, bb = self._box_rows(self.n, lower, upper)
+        parts_C, parts_b = [Cq, Bq], [bq, bb]
+        if C is not None and C.shape[0]:
+            parts_C.append(-C.T)
+            parts_b.append(-np.asarray(c, float))
+        if sum(p.shape[1] for p in parts_C[1:]):
+            CqA, bqA = np.hstack(parts_C), np.concatenate(parts_b)
+        else:
+            CqA, bqA = Cq, bq
+        if not math.isfinite(float(bqA @ bqA)) if bqA.size else False:
+            raise NonFiniteError("JetQP: a row bound is NaN or inf")
+        H, g = self.H, self.g
+        Z = up = None
+        if E is not None and E.shape[0]:
+            up, Z = _null_space(E, f)
+            if Z.shape[1] == 0:  # the equalities fix u
+                x = up
+                if np.all(CqA.T @ x - bqA >= -1e-9 * (1 + np.abs(bqA))):
+                    self.last_backend, self.last_kkt = "active_set", 0.0
+                    return x.copy()
+                return self._fallback()
+            H, g = Z.T @ H @ Z, Z.T @ (H @ up + g)
+            bqA = bqA - CqA.T @ up
+            CqA = Z.T @ CqA
+        nn, kk = H.shape[0], CqA.shape[1]
+        key = (nn, kk)
+        ws = self._ws.get(key)
+        if ws is None:
+            ws = self._ws[key] = QPWorkspace(nn, kk)
+        H = np.ascontiguousarray(H)
+        CqA = np.ascontiguousarray(CqA)
+        status, self.last_iterations = solve_dense_qp(H, np.ascontiguousarray(g), CqA, bqA, ws.x, ws.lam, ws.work,
+                                                      self.max_iter)
+        if status != SOLVED:
+            return self._fallback()
+        self.last_kkt = kkt_residual(H, g, CqA, bqA, ws.x, ws.lam)
+        if not self.last_kkt <= self.kkt_tol:
+            return self._fallback()
+        self.last_backend = "active_set"
+        self.last_multipliers = ws.lam[: rows.k].copy()
+        x = ws.x.copy() if Z is None else up + Z @ ws.x
+        return x
+
+    def _solve_problem(self) -> np.ndarray:
+        res = self.solver.solve(self.problem())
+        self.last_relaxed = dict(res.relaxed or {})
+        self.last_backend = res.backend
+        self.last_iterations = res.iterations
+        self.last_multipliers = res.z
+        if not math.isfinite(float(res.x @ res.x)):
+            raise NonFiniteError("JetQP: the QP returned a non-finite command")
+        return res.x
+
+    def _fallback(self) -> np.ndarray:
+        self.fallback_count += 1
+        x = self._solve_problem()
+        self.last_backend = f"{self.last_backend} (fallback after active_set)"
+        return x
+
+
+def _null_space(E: np.ndarray, f: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    """u_p (least-squares solution of E u = f) and an orthonormal basis Z (n, n − rank) of ker E."""
+    U, s, Vt = np.linalg.svd(E, full_matrices=True)
+    r = int(np.sum(s > tol * max(1.0, s[0] if s.size else 0.0)))
+    up = Vt[:r].T @ ((U[:, :r].T @ f) / s[:r])
+    return up, Vt[r:].T.copy()
