@@ -72,7 +72,7 @@ def test_forward_kinematics_matches_dh_product(convention, seed):
     elif seed == 1:
         types = "P" * n
     base, tool = random_pose(rng), random_pose(rng)
-    robot = robot_from_dh(rows, convention=convention, joint_types=types, base=base, tool=tool)
+    robot = robot_from_dh(rows, convention=convention, joint_types=types, base=base, tool=tool, layout="rows")
     assert robot.nq == n and robot.joint_names == [f"joint{i}" for i in range(1, n + 1)]
     data = robot.data()
     for _ in range(5):
@@ -91,7 +91,8 @@ def test_link_frame_inertias_give_world_com_and_centroidal_inertia(convention):
     rows, types = random_problem(rng, 5)
     inertias = [random_inertia(rng) for _ in range(5)]
     base = random_pose(rng)
-    robot = robot_from_dh(rows, convention=convention, joint_types=types, inertias=inertias, base=base)
+    robot = robot_from_dh(rows, convention=convention, joint_types=types, inertias=inertias, base=base,
+                          layout="rows")  # 5 x 4: 5 joints as rows (it could also be dqrobotics' 4 columns)
     data = robot.data()
     for _ in range(4):
         q = robot.random_configuration(rng)
@@ -144,3 +145,65 @@ def test_dh_input_validation():
         robot_from_dh([[0.0, 0.1, 0.2, 0.0]], inertias=[(1.0, np.zeros(3), np.diag([1.0, 1.0, 3.0]))])
     with pytest.raises(ShapeError):
         robot_from_dh([[0.0, 0.1, 0.2, 0.0]], inertias=[None, None])
+
+
+def _tool_poses(robot, qs):
+    data = robot.data()
+    out = []
+    for q in qs:
+        pin.framesForwardKinematics(robot.model, data, q)
+        out.append(data.oMf[robot.frame_id("tool")].homogeneous.copy())
+    return out
+
+
+@pytest.mark.parametrize("convention", ["standard", "modified"])
+def test_dqrobotics_matrix_and_integer_joint_types(convention):
+    """dqrobotics' 5 x n matrix (one column per joint, type row 0/1) and joint_types=[0, 1, ...] give the
+    robot of the DH product with those parameters."""
+    rng = np.random.default_rng(21)
+    rows, _ = random_problem(rng, 4)
+    ints = [0, 1, 0, 0]
+    letters = "".join("RP"[k] for k in ints)
+    dq_matrix = np.vstack([rows.T, ints])  # 5 x 4: exactly the ambiguous shape, read as dqrobotics'
+    qs = [rng.uniform(-1, 1, 4) for _ in range(4)]
+    expected = [dh_frames(rows, letters, q, convention, np.eye(4), np.eye(4))[1] for q in qs]
+    from_matrix = robot_from_dh(dq_matrix, layout="dqrobotics", convention=convention)
+    from_ints = robot_from_dh(rows, joint_types=ints, layout="rows", convention=convention)
+    from_4xn = robot_from_dh(rows.T, joint_types=np.array(ints, float), layout="dqrobotics", convention=convention)
+    for robot in (from_matrix, from_ints, from_4xn):
+        assert robot.description.endswith(f"({letters})")
+        for got, want in zip(_tool_poses(robot, qs), expected):
+            assert np.allclose(got, want, atol=1e-10)
+
+
+def test_dh_layout_must_be_explicit_when_ambiguous():
+    square = np.random.default_rng(0).uniform(-1, 1, (4, 4))
+    with pytest.raises(ShapeError, match=r"4x4 DH matrix reads two ways.*layout='rows' or layout='dqrobotics'"):
+        robot_from_dh(square)
+    with pytest.raises(ShapeError, match="5x4"):
+        robot_from_dh(np.vstack([square, np.zeros((1, 4))]))
+    with pytest.raises(ShapeError, match=r"\(4, 6\) has dqrobotics' layout.*layout='dqrobotics'"):
+        robot_from_dh(np.zeros((4, 6)))
+    with pytest.raises(ShapeError, match=r"layout='dqrobotics' must have shape \(4, n\) or \(5, n\)"):
+        robot_from_dh(np.zeros((6, 4)), layout="dqrobotics")
+    with pytest.raises(ShapeError, match=r"layout='rows' must have shape \(n, 4\)"):
+        robot_from_dh(np.zeros((4, 6)), layout="rows")
+    with pytest.raises(ValueError, match="layout must be one of rows, dqrobotics"):
+        robot_from_dh(np.zeros((2, 4)), layout="columns")
+    # the two readings of the square matrix are different robots: neither is silently chosen
+    rows_robot = robot_from_dh(square, layout="rows")
+    dq_robot = robot_from_dh(square, layout="dqrobotics")
+    q = np.full(4, 0.3)
+    assert not np.allclose(_tool_poses(rows_robot, [q])[0], _tool_poses(dq_robot, [q])[0])
+
+
+def test_dh_joint_type_errors_name_the_joint():
+    rows = [[0.0, 0.1, 0.2, 0.0]] * 3
+    with pytest.raises(ValueError, match=r"joint_types\[1\] = 2: dqrobotics' SPHERICAL joint has no DH row"):
+        robot_from_dh(rows, joint_types=[0, 2, 0])
+    with pytest.raises(ValueError, match=r"joint_types\[2\] = 'X'"):
+        robot_from_dh(rows, joint_types=["R", "P", "X"])
+    with pytest.raises(ValueError, match="one type per joint \\(3\\), got 2"):
+        robot_from_dh(rows, joint_types=[0, 1])
+    with pytest.raises(ValueError, match=r"joint_types RRR disagree with the DH matrix's type row RPR"):
+        robot_from_dh(np.vstack([np.array(rows).T, [0, 1, 0]]), layout="dqrobotics", joint_types="RRR")

@@ -1,6 +1,15 @@
 """Build a serial robot from Denavit-Hartenberg parameters.
 
-A row is ``(theta_offset, d, a, alpha)`` (rad, m, m, rad) per joint.
+A row is ``(theta_offset, d, a, alpha)`` (rad, m, m, rad) per joint (``layout="rows"``, an (n, 4)
+array). DQ Robotics' matrices (``DQ_SerialManipulatorDH(A)``) have one *column* per joint, rows
+theta, d, a, alpha and optionally the joint type (0 revolute, 1 prismatic): pass them with
+``layout="dqrobotics"`` (4 x n or 5 x n). A 4 x 4 or 5 x 4 matrix reads both ways, so for those shapes
+the layout must be given; other shapes are checked against the layout. Joint types are ``"R"``/``"P"``
+or dqrobotics' integers 0/1 (``DQ_JointType.REVOLUTE`` / ``PRISMATIC``, formerly
+``JOINT_ROTATIONAL`` / ``JOINT_PRISMATIC``). Robotics Toolbox for Python: ``RevoluteDH(d, a, alpha,
+offset)`` is the row ``(offset, d, a, alpha)`` with ``convention="standard"``; ``RevoluteMDH`` the
+same with ``convention="modified"``; ``PrismaticDH(theta, a, alpha, offset)`` is ``(theta, offset,
+a, alpha)`` with type ``"P"``.
 
 - standard: ``T_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``; joint i moves about / along
   ``z_{i-1}``.  Pinocchio joint i sits at DH frame i-1 rotated by ``Rz(theta_offset_i)``, and
@@ -75,11 +84,61 @@ def _inertia(value: LinkInertia | None, i: int) -> pin.Inertia:
     return inertia_from_parameters(float(mass), com, np.asarray(inertia, dtype=float), what=f"link{i}")
 
 
-def _joint_types(joint_types: str | Sequence[str] | None, n: int) -> list[str]:
-    types = ["R"] * n if joint_types is None else [t.upper() for t in joint_types]
-    if len(types) != n or any(t not in ("R", "P") for t in types):
-        raise ValueError(f"joint_types must give 'R' or 'P' for each of the {n} rows, got {joint_types!r}")
+#: Accepted layouts of the DH array (see the module docstring).
+LAYOUTS = ("rows", "dqrobotics")
+#: dqrobotics' joint-type integers (DQ_JointType; DQ_SerialManipulatorDH.JOINT_ROTATIONAL = 0, JOINT_PRISMATIC = 1).
+DQROBOTICS_TYPES = {0: "R", 1: "P"}
+_DQ_OTHER = {2: "SPHERICAL", 3: "CYLINDRICAL", 4: "PLANAR", 5: "SIX_DOF", 6: "HELICAL"}
+
+
+def _joint_type(t: Any, i: int) -> str:
+    """'R' / 'P' from a letter or a dqrobotics integer (0 revolute, 1 prismatic), for joint ``i``."""
+    if isinstance(t, str):
+        if t.upper() in ("R", "P"):
+            return t.upper()
+    elif isinstance(t, (int, float, np.integer, np.floating)) and not isinstance(t, bool) and float(t).is_integer():
+        k = int(t)
+        if k in DQROBOTICS_TYPES:
+            return DQROBOTICS_TYPES[k]
+        if k in _DQ_OTHER:
+            raise ValueError(f"joint_types[{i}] = {k}: dqrobotics' {_DQ_OTHER[k]} joint has no DH row; "
+                             "DH robots take 0 (revolute) or 1 (prismatic)")
+    raise ValueError(f"joint_types[{i}] = {t!r}: give 'R' or 'P', or dqrobotics' 0 (revolute) / 1 (prismatic)")
+
+
+def _joint_types(joint_types: str | Sequence[str | int] | np.ndarray | None, n: int) -> list[str]:
+    types = ["R"] * n if joint_types is None else [_joint_type(t, i) for i, t in enumerate(joint_types)]
+    if len(types) != n:
+        raise ValueError(f"joint_types must give one type per joint ({n}), got {len(types)}: {joint_types!r}")
     return types
+
+
+def _dh_table(dh: Any, layout: str | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """(n, 4) rows (theta_offset, d, a, alpha) and the dqrobotics type row (or None) of ``dh``."""
+    m = np.asarray(dh, dtype=float)
+    rows_help = "one row (theta_offset, d, a, alpha) per joint"
+    dq_help = "dqrobotics: one column per joint, rows theta, d, a, alpha[, type]"
+    if m.ndim != 2 or m.size == 0:
+        raise ShapeError(f"dh_rows must be a 2-D array ({rows_help}; or {dq_help}), got shape {m.shape}")
+    if layout is None:
+        if m.shape[1] == 4 and m.shape[0] in (4, 5):
+            raise ShapeError(
+                f"a {m.shape[0]}x4 DH matrix reads two ways: {m.shape[0]} joints ({rows_help}) or 4 joints "
+                f"({dq_help}); pass layout='rows' or layout='dqrobotics'")
+        if m.shape[1] != 4 and m.shape[0] in (4, 5):
+            raise ShapeError(f"dh_rows of shape {m.shape} has dqrobotics' layout ({dq_help}): pass "
+                             f"layout='dqrobotics', or give {rows_help} (its transpose)")
+        layout = "rows"
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+    if layout == "rows":
+        if m.shape[1] != 4:
+            raise ShapeError(f"dh_rows with layout='rows' must have shape (n, 4) ({rows_help}), got {m.shape}")
+        return m, None
+    if m.shape[0] not in (4, 5):
+        raise ShapeError(f"a DH matrix with layout='dqrobotics' must have shape (4, n) or (5, n) ({dq_help}), "
+                         f"got {m.shape}")
+    return m[:4].T.copy(), (m[4] if m.shape[0] == 5 else None)
 
 
 def _per_joint(values: Sequence[Any] | None, n: int, what: str) -> list[Any]:
@@ -93,7 +152,8 @@ def robot_from_dh(
     dh_rows: Sequence[Sequence[float]] | np.ndarray,
     *,
     convention: str = "standard",
-    joint_types: str | Sequence[str] | None = None,
+    joint_types: str | Sequence[str | int] | np.ndarray | None = None,
+    layout: str | None = None,
     inertias: Sequence[LinkInertia | None] | None = None,
     name: str = "dh_robot",
     base: pin.SE3 | np.ndarray | None = None,
@@ -106,9 +166,14 @@ def robot_from_dh(
     """A fixed-base serial :class:`Robot` from DH rows (see the module docstring for conventions).
 
     Args:
-        dh_rows: (n, 4) rows ``(theta_offset rad, d m, a m, alpha rad)``.
-        convention: ``"standard"`` or ``"modified"`` (Craig).
-        joint_types: ``"R"`` (revolute) or ``"P"`` (prismatic) per row, e.g. ``"RRP"``; all R by default.
+        dh_rows: (n, 4) rows ``(theta_offset rad, d m, a m, alpha rad)``, or with ``layout="dqrobotics"``
+            dqrobotics' (4, n) / (5, n) matrix (rows theta, d, a, alpha[, type]; one column per joint).
+        convention: ``"standard"`` or ``"modified"`` (Craig; dqrobotics' ``DQ_SerialManipulatorMDH``).
+        joint_types: ``"R"`` (revolute) or ``"P"`` (prismatic) per joint, e.g. ``"RRP"``, or dqrobotics'
+            integers ``[0, 0, 1]`` (0 revolute, 1 prismatic); all R by default (or the 5th row of a
+            dqrobotics matrix, which must then agree with ``joint_types`` if both are given).
+        layout: ``"rows"`` or ``"dqrobotics"``; ``None`` reads an (n, 4) array as rows and asks for the
+            layout when the shape is ambiguous (4 x 4, 5 x 4) or dqrobotics-shaped.
         inertias: per link, a :class:`pinocchio.Inertia` or ``(mass kg, com (3,) m, inertia (3, 3)
             kg m^2 about the CoM)``, all in the DH link frame; ``None`` entries (or ``None``) give
             :data:`DEFAULT_INERTIA`.
@@ -116,13 +181,14 @@ def robot_from_dh(
         position_limits / velocity_limits / effort_limits: per joint; defaults :data:`DEFAULT_LIMITS`.
         link_radius: capsule radius of the link geometry (m).
     """
-    rows = np.asarray(dh_rows, dtype=float)
-    if rows.ndim != 2 or rows.shape[1] != 4 or rows.shape[0] < 1:
-        raise ShapeError(f"dh_rows must have shape (n, 4) with n >= 1, got {rows.shape}")
+    rows, type_row = _dh_table(dh_rows, layout)
     if convention not in ("standard", "modified"):
         raise ValueError(f"convention must be 'standard' or 'modified', got {convention!r}")
     n = rows.shape[0]
-    types = _joint_types(joint_types, n)
+    types = _joint_types(joint_types if joint_types is not None else type_row, n)
+    if type_row is not None and joint_types is not None and _joint_types(type_row, n) != types:
+        raise ValueError(f"joint_types {''.join(types)} disagree with the DH matrix's type row "
+                         f"{''.join(_joint_types(type_row, n))}")
     links = [_inertia(v, i + 1) for i, v in enumerate(_per_joint(inertias, n, "inertias"))]
     pos_lim = _per_joint(position_limits, n, "position_limits")
     vel_lim = _per_joint(velocity_limits, n, "velocity_limits")
@@ -172,7 +238,8 @@ def _add_link_capsules(b: ModelBuilder, link_frames: list[int], tool_in_joint: p
 
 
 def robot_from_dh_file(path: str | Path) -> Robot:
-    """A DH robot from a YAML file with keys ``rows`` and optionally ``name``, ``convention``,
+    """A DH robot from a YAML file with keys ``rows`` (one list per joint; ``layout: dqrobotics`` for
+    dqrobotics' one list per parameter) and optionally ``name``, ``convention``,
     ``joint_types``, ``position_limits``, ``velocity_limits``, ``effort_limits``, ``inertias``
     (list of ``{mass, com, inertia}``), ``base`` and ``tool`` (4x4 lists). See ``models/ur5_dh.yaml``.
     """
@@ -182,7 +249,8 @@ def robot_from_dh_file(path: str | Path) -> Robot:
     if not isinstance(spec, dict) or "rows" not in spec:
         raise ConfigError(f"{path}: a DH file needs a 'rows' list of [theta_offset, d, a, alpha]")
     kwargs = {k: spec[k] for k in ("convention", "joint_types", "inertias", "position_limits",
-                                   "velocity_limits", "effort_limits") if k in spec}
+                                   "velocity_limits", "effort_limits", "layout") if k in spec}
+    kwargs.setdefault("layout", "rows")  # a file's 'rows' are one list per joint unless it says otherwise
     for key in ("base", "tool"):
         if key in spec:
             kwargs[key] = np.asarray(spec[key], dtype=float)
