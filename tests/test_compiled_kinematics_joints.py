@@ -64,12 +64,11 @@ def _random_state(m: pin.Model, rng: np.random.Generator) -> tuple[np.ndarray, n
 
 
 def _sites(m: pin.Model, rng: np.random.Generator) -> tuple[list, list, list, list]:
-    """Points (at an offset [m] in the frame) and directions (random unit axes) on up to 8 frames spread over
+    """Points (at an offset [m] in the frame) and directions (random unit axes) on up to 14 frames spread over
     the tree; returns sites, kinds, axes and (frame id, offset) per site."""
     kin = Kinematics(m)
-    step = max(1, (m.nframes - 1) // 8)
     sites, kinds, axes, where = [], [], [], []
-    for f in list(range(1, m.nframes, step))[:8]:
+    for f in np.unique(np.linspace(1, m.nframes - 1, min(14, m.nframes - 1)).round().astype(int)).tolist():
         a, off = rng.normal(size=3), rng.uniform(-0.1, 0.1, 3)
         sites += [kin.site(f, off), kin.site(f)]
         kinds += ["point", "direction"]
@@ -119,12 +118,20 @@ def test_site_jets_match_pinocchio_on_every_joint_type(name: str) -> None:
             assert np.allclose(jets[s, :, 1], rate, atol=1e-11)
             assert np.allclose(jets[s, :, 1], J @ v, atol=1e-11)
             assert np.allclose(jets[s, :, 2], ddot, atol=1e-10)
-        # central finite differences along q(t) = integrate(q, v t)
-        h = 1e-3
-        vp, v0, vm = (_values(m, d, pin.integrate(m, q, t * v), kinds, axes, where) for t in (h, 0.0, -h))
-        assert np.allclose(jets[:, :, 0], v0, atol=1e-12)
-        assert np.allclose(jets[:, :, 1], (vp - vm) / (2 * h), atol=2e-5)
-        assert np.allclose(jets[:, :, 2], (vp - 2 * v0 + vm) / h**2, atol=2e-5)
+        # central finite differences along q(t) = integrate(q, v t), Richardson-extrapolated (error O(h^4))
+        rate, ddot = _fd(lambda t: _values(m, d, pin.integrate(m, q, t * v), kinds, axes, where))
+        assert np.allclose(jets[:, :, 1], rate, rtol=0.0, atol=1e-8)
+        assert np.allclose(jets[:, :, 2], ddot, rtol=0.0, atol=1e-7)
+
+
+def _fd(f, h: float = 2e-3) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+    """First and second time derivatives of f(t) at t = 0 by central differences, Richardson-extrapolated."""
+    def central(k: float) -> tuple[np.ndarray, np.ndarray]:
+        fp, f0, fm = f(k), f(0.0), f(-k)
+        return (fp - fm) / (2 * k), (fp - 2 * f0 + fm) / k**2
+
+    (r1, a1), (r2, a2) = central(h), central(h / 2)
+    return (4 * r2 - r1) / 3, (4 * a2 - a1) / 3
 
 
 @pytest.mark.parametrize("name", ["talos", "mobile_holonomic_ur5", "all_joints"])
@@ -143,10 +150,9 @@ def test_com_jet_matches_pinocchio(name: str) -> None:
         assert np.allclose(jet[:, 1], d.vcom[0], atol=1e-12)
         assert np.allclose(jet[:, 2], d.acom[0], atol=1e-11)
         assert np.allclose(jet[:, 3:], pin.jacobianCenterOfMass(m, d, q), atol=1e-12)
-        h = 1e-3
-        cp, c0, cm = (pin.centerOfMass(m, d, pin.integrate(m, q, t * v)) for t in (h, 0.0, -h))
-        assert np.allclose(jet[:, 1], (cp - cm) / (2 * h), atol=1e-5)
-        assert np.allclose(jet[:, 2], (cp - 2 * c0 + cm) / h**2, atol=1e-5)
+        rate, ddot = _fd(lambda t: pin.centerOfMass(m, d, pin.integrate(m, q, t * v)).copy())
+        assert np.allclose(jet[:, 1], rate, rtol=0.0, atol=1e-8)
+        assert np.allclose(jet[:, 2], ddot, rtol=0.0, atol=1e-7)
     out = np.zeros((3, 3 + m.nv))
     assert com_jet(cs(q, v), masses, out) is out
     with pytest.raises(ShapeError, match="masses"):
