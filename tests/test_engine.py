@@ -268,3 +268,34 @@ def test_non_finite_rows_are_named() -> None:
     ctrl = Controller(ur5, mode="velocity", task=PositionTask("tool0", [0.3, 0.3, 0.3]), constraints=[bad])
     with pytest.raises((NonFiniteError, ShapeError), match="bad_ball|NaN"):
         ctrl.step(ur5.q0)
+
+
+@pytest.mark.parametrize("experiment, case, steps", [("cup_on_table_velocity", "cqp", 60),
+                                                     ("sovfi_dynamic_obstacle", "sovfi", 40),
+                                                     ("cup_on_table_torque", "cqp", 40)])
+def test_shipped_experiments_engine_matches_the_numpy_oracle(experiment: str, case: str, steps: int) -> None:
+    """Along the engine's own closed loop, every command equals the numpy oracle's at the same state
+    (compiled rows vs the numpy row functions, compiled QP assembly and active set vs ProxQP)."""
+    from pathlib import Path
+
+    from wbcvfi.engine.oracle import NumpyOracle
+    from wbcvfi.runner.config import expand_cases, load_experiment
+    from wbcvfi.runner.loop import _controller
+    from wbcvfi.runner.scene import build_scene
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / f"{experiment}.yaml"
+    cfg = expand_cases(load_experiment(path), file=str(path))[case]
+    scene = build_scene(cfg)
+    ctrl, mode = _controller(cfg, scene)
+    oracle = NumpyOracle(ctrl)
+    dt = cfg["time"]["dt"]
+    plant = VelocityPlant(scene.robot, scene.q0, dt=dt) if mode == "velocity" else TorquePlant(scene.robot, scene.q0, dt=dt)
+    worst = 0.0
+    for _ in range(steps):
+        s = plant.state
+        v = s.v if mode == "torque" else None
+        u = ctrl.step(s.q, v, s.t)
+        u0 = oracle.step(s.q, v, s.t)
+        worst = max(worst, float(np.abs(u - u0).max() / (1.0 + np.abs(u0).max())))
+        plant.step(u)
+    assert worst < 1e-6, worst

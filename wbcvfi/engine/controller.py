@@ -216,9 +216,10 @@ class Controller:
         self.last_monitors = monitors
         return tj, target, row_jets, names, params, off
 
-    def _box(self, q: np.ndarray, v: np.ndarray | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    def box(self, q: np.ndarray, v: np.ndarray | None, e: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Box bounds (lower, upper) (n,) of the command at (q, v) with task error e: the user's bounds (e.g.
+        (3.4)), the joint limits (:class:`JointLimits`) and the velocity/acceleration limit; None if unbounded."""
         lo = hi = None
-        e = self.last_task_error
         for bound, is_lo in ((self.lower, True), (self.upper, False)):
             if bound is None:
                 continue
@@ -250,7 +251,7 @@ class Controller:
                                names=names)
         else:
             rp = RowParameters(np.zeros(0), np.zeros(0), np.zeros((3, 0)), np.zeros(0), np.zeros(0, bool), names=[])
-        lo, hi = self._box(q, v)
+        lo, hi = self.box(q, v, self.last_task_error)
         C = c = cn = None
         M = nle = None
         if self.mode == "torque":
