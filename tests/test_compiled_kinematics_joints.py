@@ -155,8 +155,11 @@ def test_com_jet_matches_pinocchio(name: str) -> None:
         assert np.allclose(jet[:, 2], ddot, rtol=0.0, atol=1e-7)
     out = np.zeros((3, 3 + m.nv))
     assert com_jet(cs(q, v), masses, out) is out
-    with pytest.raises(ShapeError, match="masses"):
-        com_jet(cs(q, v), masses[:-1])
+    tool = Kinematics(m).site(m.nframes - 1)  # the CoM block after another site
+    both = CompiledSites(m, [tool, *sites], ["point"] * (1 + len(sites)))
+    assert np.allclose(com_jet(both(q, v), masses, first=1), out, atol=1e-14)
+    with pytest.raises(ShapeError, match="masses from site 2"):
+        com_jet(both(q, v), masses, first=2)
 
 
 def test_unnormalised_quaternions_and_angles_give_the_same_jets() -> None:

@@ -43,9 +43,10 @@ that supports joint j (``support``).
 Every primitive leaves as a *jet* (3, 3 + nv): column 0 the value, 1 its rate (J v), 2 its second
 derivative at v_dot = 0 (J_dot v), 3: the Jacobian J (3, nv). Units: m, m/s, m/s^2 for points; 1, 1/s,
 1/s^2 for directions. :func:`com_sites` gives one point site per body at its centre of mass, so the
-centre-of-mass jet is the mass-weighted mean of their jets (:func:`com_jet`). Tests hold the jets
-against Pinocchio's frame placements, Jacobians and classical accelerations, its centre of mass and
-its Jacobian, and against central finite differences along q(t) = integrate(q, v t).
+centre-of-mass jet is the mass-weighted mean of their jets (:func:`com_jet`; in compiled code
+:func:`weighted_jet`). Tests hold the jets against Pinocchio's frame placements, Jacobians and classical
+accelerations, its centre of mass and CoM Jacobian, and against central finite differences along
+q(t) = integrate(q, v t).
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ from wbcvfi.dq import algebra as dqa
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics.model import Site
 
-__all__ = ["CompiledSites", "POINT", "DIRECTION", "com_jet", "com_sites"]
+__all__ = ["CompiledSites", "POINT", "DIRECTION", "com_jet", "com_sites", "weighted_jet"]
 
 POINT, DIRECTION = 0, 1
 # joint types of the ``jtype`` table: 1-DOF screws (local factor linear in a constant basis), then multi-DOF
@@ -396,14 +397,26 @@ def com_sites(model: pin.Model) -> tuple[list[Site], np.ndarray]:
     return sites, np.array(masses)
 
 
-def com_jet(jets: np.ndarray, masses: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Centre-of-mass jet (3, 3 + nv) = sum_i m_i jets[i] / sum_i m_i from the point jets (k, 3, 3 + nv)
-    of :func:`com_sites` (the jet is linear in the body points, so every column is the weighted mean)."""
+@numba.njit(**_JIT)
+def weighted_jet(jets, first, weights, out):  # noqa: ANN001, ANN201
+    """out (3, W) = sum_i weights[i] jets[first + i]: with weights m_i / M over :func:`com_sites`'s point
+    jets, the centre-of-mass jet (the jet is linear in the body points, so every column is that mean)."""
+    out[:, :] = 0.0
+    for i in range(weights.shape[0]):
+        w = weights[i]
+        J = jets[first + i]
+        for r in range(3):
+            for c in range(out.shape[1]):
+                out[r, c] += w * J[r, c]
+
+
+def com_jet(jets: np.ndarray, masses: np.ndarray, out: np.ndarray | None = None, first: int = 0) -> np.ndarray:
+    """Centre-of-mass jet (3, 3 + nv) = sum_i m_i jets[first + i] / sum_i m_i [m, m/s, m/s^2, m] from the
+    point jets (S, 3, 3 + nv) whose block ``first : first + len(masses)`` holds :func:`com_sites`'s sites."""
     w = np.asarray(masses, dtype=float)
-    if jets.ndim != 3 or jets.shape[0] != w.shape[0]:
-        raise ShapeError(f"com_jet: {w.shape[0]} masses for jets of shape {jets.shape}")
-    res = np.tensordot(w / w.sum(), jets, axes=1)
+    if jets.ndim != 3 or jets.shape[1] != 3 or not 0 <= first <= jets.shape[0] - w.shape[0]:
+        raise ShapeError(f"com_jet: {w.shape[0]} masses from site {first} for jets of shape {jets.shape}")
     if out is None:
-        return res
-    out[...] = res
+        out = np.empty((3, jets.shape[2]))
+    weighted_jet(jets, first, w / w.sum(), out)
     return out
