@@ -34,11 +34,32 @@ TWIST_ROWS = np.array([1, 2, 3, 5, 6, 7])
 """Rows of vec8 kept by the vec6 operator (the matrix I6 of §5.2.1)."""
 
 
+def _pose_args(fn: str, x: np.ndarray, J_x: np.ndarray, rate: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """``x`` (..., 8) and ``J_x`` (..., 8, n) as arrays, or a :class:`ShapeError` naming the wrong argument.
+
+    The order here is (pose, Jacobian); dqrobotics' ``translation_jacobian(J, x)`` and the distance helpers
+    of :mod:`wbcvfi.vfi.distances` take the Jacobian first, so swapped arguments get their own message.
+    """
+    x, J_x = np.asarray(x, dtype=float), np.asarray(J_x, dtype=float)
+    names = ("x_dot", "J_x_dot") if rate else ("x", "J_x")
+    if x.shape[-1:] == (8,) and J_x.ndim >= 2 and J_x.shape[-2] == 8:
+        return x, J_x
+    if J_x.shape[-1:] == (8,) and x.ndim == J_x.ndim + 1 and x.shape[-2] == 8:
+        raise ShapeError(
+            f"{fn}: {names[0]} has shape {x.shape} and {names[1]} {J_x.shape}: the arguments are swapped "
+            f"(dqrobotics' order is (J, x)); here the pose comes first: {fn}(x, J_x"
+            + (", x_dot, J_x_dot)" if fn.endswith("_derivative") else ")"))
+    bad = names[0] if x.shape[-1:] != (8,) else names[1]
+    want = "(..., 8), a unit DQ pose" if bad == names[0] else "(..., 8, n), its pose Jacobian"
+    raise ShapeError(f"{fn}: {bad} must have shape {want}; got {names[0]} {x.shape}, {names[1]} {J_x.shape}")
+
+
 def translation_jacobian(x: np.ndarray, J_x: np.ndarray) -> np.ndarray:
     """J_t (..., 4, n) with vec4(p_dot) = J_t q_dot, p = 2 D(x) P(x)*.
 
     J_t = 2 H-4(P(x)*) J_D + 2 H+4(D(x)) C4 J_P.
     """
+    x, J_x = _pose_args("translation_jacobian", x, J_x)
     return 2.0 * (haminus4(qconj(x[..., :4])) @ J_x[..., 4:, :] + hamiplus4(x[..., 4:]) @ (C4 @ J_x[..., :4, :]))
 
 
@@ -46,6 +67,8 @@ def translation_jacobian_derivative(
     x: np.ndarray, J_x: np.ndarray, x_dot: np.ndarray, J_x_dot: np.ndarray
 ) -> np.ndarray:
     """Time derivative of :func:`translation_jacobian` (product rule on both terms)."""
+    x, J_x = _pose_args("translation_jacobian_derivative", x, J_x)
+    x_dot, J_x_dot = _pose_args("translation_jacobian_derivative", x_dot, J_x_dot, rate=True)
     return 2.0 * (
         haminus4(qconj(x_dot[..., :4])) @ J_x[..., 4:, :]
         + haminus4(qconj(x[..., :4])) @ J_x_dot[..., 4:, :]
@@ -88,6 +111,7 @@ def line_jacobian(x: np.ndarray, J_x: np.ndarray, axis: str = "z") -> np.ndarray
 
     l = r k r*, m = p x l: J_m = S(l)^T J_t + S(p) J_rl, with S the cross matrix (A.10).
     """
+    x, J_x = _pose_args("line_jacobian", x, J_x)
     k = _axis_quat(axis)
     r = x[..., :4]
     p = translation(x)
@@ -121,6 +145,8 @@ def line_jacobian_derivative(
     x: np.ndarray, J_x: np.ndarray, x_dot: np.ndarray, J_x_dot: np.ndarray, axis: str = "z"
 ) -> np.ndarray:
     """Time derivative of :func:`line_jacobian`."""
+    x, J_x = _pose_args("line_jacobian_derivative", x, J_x)
+    x_dot, J_x_dot = _pose_args("line_jacobian_derivative", x_dot, J_x_dot, rate=True)
     p, p_dot, l_dir, l_dot, J_l, J_l_dot, J_t, J_t_dot = _axis_terms_derivative(x, J_x, x_dot, J_x_dot, axis)
     ST = np.swapaxes(crossmatrix4(l_dir), -1, -2)
     ST_dot = np.swapaxes(crossmatrix4(l_dot), -1, -2)
@@ -133,6 +159,7 @@ def plane_jacobian(x: np.ndarray, J_x: np.ndarray, axis: str = "z") -> np.ndarra
 
     n = r k r*, d = <p, n>: J_d = vec4(n)^T J_t + vec4(p)^T J_n (row 4 of the result).
     """
+    x, J_x = _pose_args("plane_jacobian", x, J_x)
     k = _axis_quat(axis)
     r = x[..., :4]
     p = translation(x)
@@ -150,6 +177,8 @@ def plane_jacobian_derivative(
     x: np.ndarray, J_x: np.ndarray, x_dot: np.ndarray, J_x_dot: np.ndarray, axis: str = "z"
 ) -> np.ndarray:
     """Time derivative of :func:`plane_jacobian`."""
+    x, J_x = _pose_args("plane_jacobian_derivative", x, J_x)
+    x_dot, J_x_dot = _pose_args("plane_jacobian_derivative", x_dot, J_x_dot, rate=True)
     p, p_dot, n, n_dot, J_n, J_n_dot, J_t, J_t_dot = _axis_terms_derivative(x, J_x, x_dot, J_x_dot, axis)
     J_d_dot = n_dot[..., None, :] @ J_t + n[..., None, :] @ J_t_dot + p_dot[..., None, :] @ J_n + p[..., None, :] @ J_n_dot
     out = np.zeros(J_x.shape)
@@ -164,10 +193,13 @@ def twist_jacobian(x: np.ndarray, J_x: np.ndarray) -> np.ndarray:
     xi^c = 2 x* x_dot, so J_xi = 2 I6 H+8(x*) J_x; rows are [omega; v] in the frame itself
     (rad/s and m/s per unit joint velocity).
     """
+    x, J_x = _pose_args("twist_jacobian", x, J_x)
     return 2.0 * (hamiplus8(conj(x)) @ J_x)[..., TWIST_ROWS, :]
 
 
 def twist_jacobian_derivative(x: np.ndarray, J_x: np.ndarray, x_dot: np.ndarray, J_x_dot: np.ndarray) -> np.ndarray:
     """Time derivative of :func:`twist_jacobian`: 2 I6 (H+8(x_dot*) J_x + H+8(x*) J_x_dot)."""
+    x, J_x = _pose_args("twist_jacobian_derivative", x, J_x)
+    x_dot, J_x_dot = _pose_args("twist_jacobian_derivative", x_dot, J_x_dot, rate=True)
     return 2.0 * (hamiplus8(conj(x_dot)) @ J_x + hamiplus8(conj(x)) @ J_x_dot)[..., TWIST_ROWS, :]
 

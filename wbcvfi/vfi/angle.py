@@ -146,7 +146,14 @@ def line_angle_terms(
     Ja = _batch(J_l, 2)
     b = np.broadcast_to(as_direction(l_ref, "l_ref"), a.shape)
     if Ja.ndim != 3 or Ja.shape[:2] != (a.shape[0], 4):
-        raise ShapeError(f"J_l must have shape ({a.shape[0]}, 4, n), got {np.shape(J_l)}")
+        single = np.ndim(l) == 1
+        want = "(4, n)" if single else f"({a.shape[0]}, 4, n)"
+        hint = ""
+        if np.shape(J_l)[-2:-1] == (8,):
+            hint = (": 8 rows is the whole line Jacobian (direction and moment, line_jacobian); the angle needs the "
+                    "direction part, its first 4 rows: J_l[..., :4, :]")
+        raise ShapeError(f"J_l must have shape {want} (l_dot = J_l q_dot for the direction l"
+                         f"{'' if single else ' of each of the ' + str(a.shape[0]) + ' lines'}), got {np.shape(J_l)}{hint}")
     Jrel = Ja if J_ref is None else Ja - np.broadcast_to(_batch(J_ref, 2), Ja.shape)
     diff = a - b
     f = np.einsum("ki,ki->k", diff, diff)

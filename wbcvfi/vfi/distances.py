@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from wbcvfi.dq.algebra import translation
+from wbcvfi.dq.algebra import check_unit, translation
 from wbcvfi.dq.primitives import line_from_pose, plane_from_pose
 from wbcvfi.errors import ShapeError, UnknownNameError
 from wbcvfi.kinematics.jacobians import (
@@ -58,6 +58,9 @@ from wbcvfi.kinematics.jacobians import (
 )
 from wbcvfi.vfi.obstacles import KINDS, Obstacle, PrimitiveState
 from wbcvfi.vfi.types import DistanceTerms, Jet
+
+UNIT_TOL = 1e-6
+"""Lines and planes given to the named distance functions must be unit DQs within this (NotUnitError)."""
 
 DEFAULT_PARALLEL_TOL = 1e-6
 """Lines with ||l1 × l2|| (= sin of their angle) at or below this are treated as parallel."""
@@ -138,6 +141,10 @@ def _leaves(kr: str, kw: str, r: Any, w: Any, J_r: Any = None, w_dot: Any = None
         if q_dot.shape[-1:] != (n,):
             raise ShapeError(f"q_dot must have shape (..., {n}), got {q_dot.shape}")
         J_r_dot = np.zeros(J_r.shape) if J_r_dot is None else _arr("robot primitive Jacobian derivative", J_r_dot, mr, matrix=True)
+    for kind, name, a in ((kr, "r", r), (kw, "w", w)):
+        if kind in ("line", "plane"):  # the formulas need ||l|| = 1 (and the Plücker <l, m> = 0) / ||n|| = 1
+            check_unit(a, f"{name} ({'robot' if name == 'r' else 'other'} {kind}, "
+                       f"{'l + eps m' if kind == 'line' else 'n + eps d'})", tol=UNIT_TOL)
     R = Jet.robot(r, J_r, J_dot=J_r_dot, q_dot=q_dot)
     W = Jet.time(w, None if w_dot is None else _arr("w_dot", w_dot, mw), None if w_ddot is None else _arr("w_ddot", w_ddot, mw))
     return R, W
