@@ -111,9 +111,11 @@ def _figures(out: Path, joints: list[dict], times: dict) -> list[str]:
     labels = ["DQGP\nsingle-shot", "DQGP\nbatched", "RNEA"]
     vals = [times["dqgp"]["mean"], times["dqgp_batched"]["per_sample"], times["rnea"]["mean"]]
     errs = [times["dqgp"]["std"], 0.0, times["rnea"]["std"]]
-    ax.bar(labels, vals, yerr=errs, capsize=4, color=["tab:blue", "tab:cyan", "tab:gray"])
-    ax.set_ylabel("time per sample [us]")
-    ax.set_yscale("log")
+    bars = ax.bar(labels, vals, yerr=errs, capsize=4, color=["tab:blue", "tab:cyan", "tab:gray"])
+    # linear bars, each labelled with its value: on log-scale bars a 2.5 µs bar next to a 100 µs one looked empty
+    ax.bar_label(bars, labels=[f"{v:.3g} µs" for v in vals], padding=3, fontsize=9)
+    ax.set_ylim(0, 1.15 * max(v + e for v, e in zip(vals, errs)))
+    ax.set_ylabel("time per sample [µs]")
     ax.set_title("Mean (s.d.) computation time (Fig. 6.21)")
     fig.tight_layout()
     fig.savefig(out / "fig6_21_time.png", dpi=120)

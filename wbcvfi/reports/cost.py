@@ -53,20 +53,35 @@ def _time_chain(n: int, calls: int, batch: int, rng: np.random.Generator) -> dic
     return out
 
 
+def _log_axes(ax, sizes: np.ndarray) -> None:
+    """Log-log axes with readable ticks: n at the measured sizes (plain integers), y at powers of ten
+    only (matplotlib's default writes "2x10^0 3x10^0 ..." on top of each other on a short log axis)."""
+    from matplotlib.ticker import FixedLocator, LogFormatterSciNotation, NullFormatter, NullLocator
+
+    ax.xaxis.set_major_locator(FixedLocator([float(n) for n in sizes]))
+    ax.xaxis.set_major_formatter(lambda value, pos: f"{value:.0f}")
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.yaxis.set_major_formatter(LogFormatterSciNotation())
+    ax.yaxis.set_minor_formatter(NullFormatter())
+    ax.grid(True, which="major", alpha=0.3)
+
+
 def _figure(outdir, sizes: np.ndarray, times: dict, ops: dict, exps: dict) -> str:
     plt = pyplot()
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4))
     styles = {"dqgp": "o-", "dqgp_batched_per_sample": "s--", "rnea": "^-", "crba": "v-"}
     for key, st in styles.items():
         ax.loglog(sizes, times[key], st, label=f"{key} (p = {exps[key]:.2f})")
+    _log_axes(ax, sizes)
     ax.set_xlabel("n (DOF)")
-    ax.set_ylabel("time per call [us]")
+    ax.set_ylabel("time per call [µs]")
     ax.set_title("measured (median)")
     ax.legend(fontsize=7)
     for name, vals in ops.items():
         bx.loglog(sizes, vals, label=name)
+    _log_axes(bx, sizes)
     bx.set_xlabel("n (DOF)")
-    bx.set_ylabel("multiplications + additions")
+    bx.set_ylabel("multiplications + additions [operations]")
     bx.set_title("operation counts (Table 5.4)")
     bx.legend(fontsize=7)
     fig.tight_layout()

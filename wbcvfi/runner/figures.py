@@ -1,14 +1,23 @@
-"""Figures of an experiment run (thesis Fig. 4.2, 6.2-6.4 style), from the logged signals.
+"""Figures of an experiment run (thesis Fig. 4.2, 6.2-6.4, 6.15, 6.18 style), from the logged signals.
 
 - ``distances.png``: one panel per constraint (joint limits aside), the monitored quantity (distance in m,
   tilt angle in rad) of every case in one plot, its bound dashed (a coal constraint shows its closest pair);
-- ``task.png``: task error norm, command norm, and for torque control joint acceleration and velocity norms;
-- ``joints.png``: joint positions of each case against their limits (dashed);
-- ``effort.png``: control effort ∫‖u‖dt per case (Table 6.1).
+- ``task.png``: task error (one panel per task unit: phases with tasks of different units get their own
+  axes), for multicontact runs the hand–ball distance (Fig. 6.15/6.18), the command and velocity norms
+  (and for torque control the joint accelerations);
+- ``joints.png`` (+ ``joints_2.png``, ... when there are more than :data:`JOINTS_PER_PAGE` coordinates):
+  every joint coordinate of each case against its limits (dashed): m for prismatic joints and the base
+  x/y(/z), rad for revolute joints and base angles;
+- ``effort.png``: control effort ∫‖u‖dt per case, in rad (velocity control) or N·m·s (torque control);
+  titled "(Table 6.1)" only for the cup-on-table experiments.
+
+Phase boundaries (multi-phase experiments) are dotted vertical lines in each case's colour.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,13 +26,25 @@ import numpy as np
 from wbcvfi.runner.loop import CaseResult
 from wbcvfi.viz.figures import Panel, new_figure, plot_bars, plot_panels, plot_timeseries, save_figure
 
-__all__ = ["experiment_figures"]
+__all__ = ["JOINTS_PER_PAGE", "experiment_figures", "joint_coordinates"]
 
 _UNITS = {"m": "distance [m]", "rad": "angle [rad]"}
+#: Joint coordinates per joints page (6 rows of 3).
+JOINTS_PER_PAGE = 18
+#: Task error unit of each task type ((4.55): the plane error mixes normal components and an offset in m).
+TASK_UNITS = {"position": "‖e‖ [m]", "point_plane": "distance error [m]", "point_point": "distance error [m]",
+              "plane_plane": "‖π̃‖ (4.55) [normal: 1, offset: m]", "support_area": "area error [m²]",
+              "posture": "‖q − q_d‖ [rad]"}
 
 
 def _labels(results: dict[str, CaseResult]) -> dict[str, str]:
     return {name: r.label for name, r in results.items()}
+
+
+def _events(results: dict[str, CaseResult]) -> dict[str, list[tuple[float, str]]]:
+    """case label -> [(start time of a phase after the first, its name)] (empty without phases)."""
+    return {r.label: [(float(p["start"]), str(p["name"])) for p in r.metrics.get("phases", [])[1:]]
+            for r in results.values()}
 
 
 def _distance_panels(results: dict[str, CaseResult]) -> list[Panel]:
@@ -46,14 +67,77 @@ def _distance_panels(results: dict[str, CaseResult]) -> list[Panel]:
     return panels
 
 
-def _task_panels(results: dict[str, CaseResult]) -> list[Panel]:
+def _phase_masks(r: CaseResult) -> list[tuple[str, np.ndarray]]:
+    """(phase name, sample mask) of each phase the case ran, from the phase start/end times."""
+    t = r.signals["t"]
+    out = []
+    for p in r.metrics.get("phases", []):
+        out.append((str(p["name"]), (t >= p["start"] - 1e-12) & (t < p["end"] - 1e-12)))
+    return out
+
+
+def _task_error_panels(cfg: dict[str, Any], results: dict[str, CaseResult]) -> list[Panel]:
+    """One task-error panel per task unit (a phase's samples go to the panel of its task's unit)."""
+    lab = _labels(results)
+    phases = cfg.get("phases") or {}
+    if not phases:
+        kind = (cfg.get("task") or {}).get("type", "position")
+        series = {lab[n]: np.linalg.norm(r.signals["e"], axis=1) for n, r in results.items()}
+        return [Panel(series, TASK_UNITS.get(kind, "‖e‖"), title=f"task error ({kind})")]
+    by_unit: dict[str, dict[str, np.ndarray]] = {}
+    kinds: dict[str, set[str]] = {}
+    for n, r in results.items():
+        e = np.linalg.norm(r.signals["e"].reshape(len(r.signals["t"]), -1), axis=1)
+        for pname, mask in _phase_masks(r):
+            kind = phases[pname]["task"]["type"]
+            unit = TASK_UNITS.get(kind, "‖e‖")
+            # every case in every panel (NaN where it has no such phase): the colours stay the cases' own
+            series = by_unit.setdefault(unit, {lab[m]: np.full(len(x.signals["t"]), np.nan) for m, x in results.items()})
+            series[lab[n]][mask] = e[mask]
+            kinds.setdefault(unit, set()).add(kind)
+    return [Panel(series, unit, title="task error (" + ", ".join(sorted(kinds[unit])) + " phases)")
+            for unit, series in by_unit.items()]
+
+
+def _hand_ball_panel(cfg: dict[str, Any], results: dict[str, CaseResult]) -> Panel | None:
+    """Distance between a point_point task's hand point and its obstacle (Fig. 6.15/6.18), over the whole run."""
+    tasks = [p["task"] for p in (cfg.get("phases") or {}).values()] + [cfg.get("task") or {}]
+    task = next((t for t in tasks if t.get("type") == "point_point"), None)
+    if task is None or not (cfg.get("phases") or {}):
+        return None
+    import pinocchio as pin
+
+    from wbcvfi.robots import load_robot
+
+    obstacle = (cfg.get("obstacles") or {}).get(task["obstacle"], {})
+    motion = obstacle.get("motion") or {}
+    if motion.get("type") != "static":
+        return None
+    robot = load_robot(cfg["robot"])
+    frame = robot.model.getFrameId(task["frame"])
+    offset = np.asarray(task.get("offset") or [0.0, 0.0, 0.0], dtype=float)
+    ball = np.asarray(motion["position"], dtype=float)
+    data = robot.model.createData()
+    series = {}
+    for r in results.values():
+        d = np.empty(len(r.signals["t"]))
+        for k, q in enumerate(r.signals["q"]):
+            pin.framesForwardKinematics(robot.model, data, q)
+            d[k] = np.linalg.norm(data.oMf[frame].act(offset) - ball)
+        series[r.label] = d
+    return Panel(series, "distance [m]", limit=float(task.get("distance", 0.0)), limit_label="contact",
+                 title=f"{task['frame']} – {task['obstacle']} distance")
+
+
+def _task_panels(cfg: dict[str, Any], results: dict[str, CaseResult]) -> list[Panel]:
     lab = _labels(results)
     mode = next(iter(results.values())).mode
     norm = lambda key: {lab[n]: np.linalg.norm(r.signals[key], axis=1) for n, r in results.items()}  # noqa: E731
     first = next(iter(results.values()))
-    phased = "phases" in first.metrics
-    panels = [Panel(norm("e"), "task error ‖e‖ (unit of each phase's task)" if phased else "task error ‖e‖ [m]",
-                    title="task error (per phase)" if phased else "task error")]
+    panels = _task_error_panels(cfg, results)
+    hand_ball = _hand_ball_panel(cfg, results)
+    if hand_ball is not None:
+        panels.append(hand_ball)
     if "support_area" in first.signals:
         panels.append(Panel({lab[n]: r.signals["support_area"] for n, r in results.items()}, "area [m²]",
                             title="support polygon area (4.41)"))
@@ -66,33 +150,92 @@ def _task_panels(results: dict[str, CaseResult]) -> list[Panel]:
     return panels
 
 
-def _joints_figure(cfg: dict[str, Any], results: dict[str, CaseResult], path: Path) -> Path | None:
+# ------------------------------------------------------------------------------------ joints
+@dataclass
+class JointCoordinate:
+    """One plotted coordinate of a joint: name, unit, value from q (T, nq), limits (finite or none)."""
+
+    name: str
+    unit: str
+    value: Callable[[np.ndarray], np.ndarray]
+    limits: list[float]
+
+
+def _quat_rpy(quat: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (rad) of quaternions (T, 4) in Pinocchio order x, y, z, w."""
+    x, y, z, w = quat.T
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
+def joint_coordinates(model: Any, names: list[str] | None = None) -> list[JointCoordinate]:
+    """The plotted coordinates of every joint (or of those named), in model order.
+
+    Revolute: angle [rad]; prismatic: position [m]; continuous (cos, sin): unwrapped angle [rad];
+    planar base: x, y [m], θ [rad]; free-flyer: x, y, z [m], roll, pitch, yaw [rad].
+    Limits: the model's position limits where finite (1-DOF joints).
+    """
+    out: list[JointCoordinate] = []
+    for j in range(1, model.njoints):
+        name, joint = model.names[j], model.joints[j]
+        if names is not None and name not in names:
+            continue
+        iq, nq, short = joint.idx_q, joint.nq, joint.shortname()
+        if nq == 1:
+            unit = "m" if "Prismatic" in short or short.startswith("JointModelP") else "rad"
+            lims = [float(x) for x in (model.lowerPositionLimit[iq], model.upperPositionLimit[iq])
+                    if np.isfinite(x) and abs(x) < 1e10]
+            out.append(JointCoordinate(name, unit, lambda q, i=iq: q[:, i], lims))
+        elif nq == 2:  # continuous revolute (cos, sin)
+            out.append(JointCoordinate(name, "rad", lambda q, i=iq: np.unwrap(np.arctan2(q[:, i + 1], q[:, i])), []))
+        elif nq == 4 and "Planar" in short:
+            out += [JointCoordinate(f"{name} x", "m", lambda q, i=iq: q[:, i], []),
+                    JointCoordinate(f"{name} y", "m", lambda q, i=iq: q[:, i + 1], []),
+                    JointCoordinate(f"{name} θ", "rad",
+                                    lambda q, i=iq: np.unwrap(np.arctan2(q[:, i + 3], q[:, i + 2])), [])]
+        elif nq == 7:  # free-flyer
+            out += [JointCoordinate(f"{name} {a}", "m", lambda q, i=iq + k: q[:, i], []) for k, a in enumerate("xyz")]
+            out += [JointCoordinate(f"{name} {a}", "rad", lambda q, i=iq, k=k: _quat_rpy(q[:, i + 3:i + 7])[:, k], [])
+                    for k, a in enumerate(("roll", "pitch", "yaw"))]
+    return out
+
+
+def _joints_figures(cfg: dict[str, Any], results: dict[str, CaseResult], path: Path) -> list[Path]:
+    """joints.png (and joints_2.png, ...): every coordinate of every joint against its limits."""
     from wbcvfi.robots import load_robot
 
     robot = load_robot(cfg["robot"])
-    model = robot.model
-    joints = [j for j in robot.joint_names if model.joints[robot.joint_id(j)].nq == 1]
     wanted = (cfg.get("figures") or {}).get("joints")
-    if wanted:
-        joints = [j for j in joints if j in wanted]
-    joints = joints[:16]
-    if not joints:
-        return None
-    ncols = 3
-    nrows = -(-len(joints) // ncols)
-    fig, axes = new_figure(nrows, ncols, width=11.0, row_height=2.0)
+    coords = joint_coordinates(robot.model, list(wanted) if wanted else None)
     lab = _labels(results)
-    for ax, jn in zip(axes.flat, joints):
-        iq = model.joints[robot.joint_id(jn)].idx_q
-        series = {lab[n]: r.signals["q"][:, iq] for n, r in results.items()}
-        lo, hi = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
-        lims = [x for x in (lo, hi) if np.isfinite(x) and abs(x) < 1e10]
-        plot_timeseries(ax, {lab[n]: r.signals["t"] for n, r in results.items()}, series, ylabel="q [rad]",
-                        limit=lims or None, title=jn, legend=ax is axes.flat[0])
-    for ax in list(axes.flat)[len(joints):]:
-        ax.set_visible(False)
-    fig.suptitle("joint positions and limits (dashed)")
-    return save_figure(fig, path)
+    times = {lab[n]: r.signals["t"] for n, r in results.items()}
+    events = _events(results)
+    pages = [coords[i:i + JOINTS_PER_PAGE] for i in range(0, len(coords), JOINTS_PER_PAGE)]
+    out = []
+    for p, page in enumerate(pages):
+        ncols = 3
+        fig, axes = new_figure(-(-len(page) // ncols), ncols, width=11.0, row_height=2.0)
+        for ax, c in zip(axes.flat, page):
+            series = {lab[n]: c.value(r.signals["q"]) for n, r in results.items()}
+            plot_timeseries(ax, times, series, ylabel=f"q [{c.unit}]", limit=c.limits or None, title=c.name,
+                            legend=ax is axes.flat[0], events=events)
+        for ax in list(axes.flat)[len(page):]:
+            ax.set_visible(False)
+        pages_note = f", page {p + 1} of {len(pages)}" if len(pages) > 1 else ""
+        fig.suptitle(f"joint positions and limits (dashed){pages_note}")
+        out.append(save_figure(fig, path if p == 0 else path.with_name(f"{path.stem}_{p + 1}{path.suffix}")))
+    return out
+
+
+def _effort_axes(cfg: dict[str, Any], results: dict[str, CaseResult], path: Path) -> Any:
+    """effort.png (saved) and its axes: ∫‖u‖dt per case with the unit of u; Table 6.1 only for the cup runs."""
+    mode = next(iter(results.values())).mode
+    unit = "∫‖τ‖ dt [N·m·s]" if mode == "torque" else "∫‖q̇‖ dt [rad]"
+    table = " (Table 6.1)" if str(cfg["experiment"]).startswith("cup_on_table") else ""
+    return plot_bars(path, {r.label: r.metrics["control_effort"] for r in results.values()},
+                     ylabel=unit, title=f"control effort{table}")
 
 
 def experiment_figures(cfg: dict[str, Any], results: dict[str, CaseResult], out_dir: Path) -> list[Path]:
@@ -101,17 +244,18 @@ def experiment_figures(cfg: dict[str, Any], results: dict[str, CaseResult], out_
         return []
     out: list[Path] = []
     t = {r.label: r.signals["t"] for r in results.values()}
+    events = _events(results)
     panels = _distance_panels(results)
     if panels:
         plot_panels(out_dir / "distances.png", t, panels, ncols=2 if len(panels) > 3 else 1,
-                    title=f"{cfg['experiment']}: constrained quantities", width=11.0 if len(panels) > 3 else 6.4)
+                    title=f"{cfg['experiment']}: constrained quantities", width=11.0 if len(panels) > 3 else 6.4,
+                    events=events)
         out.append(out_dir / "distances.png")
-    plot_panels(out_dir / "task.png", t, _task_panels(results), title=f"{cfg['experiment']}: task and inputs")
+    task = _task_panels(cfg, results)
+    plot_panels(out_dir / "task.png", t, task, ncols=2 if len(task) > 4 else 1,
+                width=11.0 if len(task) > 4 else 6.4, title=f"{cfg['experiment']}: task and inputs", events=events)
     out.append(out_dir / "task.png")
-    j = _joints_figure(cfg, results, out_dir / "joints.png")
-    if j is not None:
-        out.append(j)
-    plot_bars(out_dir / "effort.png", {r.label: r.metrics["control_effort"] for r in results.values()},
-              ylabel="∫‖u‖ dt", title="control effort (Table 6.1)")
+    out += _joints_figures(cfg, results, out_dir / "joints.png")
+    _effort_axes(cfg, results, out_dir / "effort.png")
     out.append(out_dir / "effort.png")
     return out

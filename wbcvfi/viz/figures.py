@@ -32,12 +32,16 @@ from wbcvfi.viz import CASE_COLORS, case_color
 DPI = 150
 TIME_LABEL = "time [s]"
 LIMIT_STYLE = {"color": "0.35", "linestyle": "--", "linewidth": 1.0}
+#: Phase boundaries and other events: dotted vertical lines in the case's colour.
+EVENT_STYLE = {"linestyle": ":", "linewidth": 1.2, "alpha": 0.9}
 
 Series = Union[Mapping[str, Any], np.ndarray, Sequence[float]]
 Limit = Union[float, Sequence[float], Mapping[str, float], None]
+Events = Union[Mapping[str, Sequence[tuple[float, str]]], None]  # case -> [(time [s], label)]
 Target = Union[Axes, str, "os.PathLike[str]"]
 
-__all__ = ["CASE_COLORS", "DPI", "LIMIT_STYLE", "TIME_LABEL", "Panel", "case_colors", "draw_limits",
+__all__ = ["CASE_COLORS", "DPI", "EVENT_STYLE", "LIMIT_STYLE", "TIME_LABEL", "Panel", "case_colors", "draw_events",
+           "draw_limits",
            "new_figure", "plot_bars", "plot_panels", "plot_timeseries", "save_figure"]
 
 
@@ -86,10 +90,22 @@ def draw_limits(ax: Axes, limit: Limit, label: str = "limit") -> None:
             ax.axhline(value, label=text, **LIMIT_STYLE)
 
 
+def draw_events(ax: Axes, events: Events, colors: Mapping[str, str], *, names: bool = True) -> None:
+    """Dotted vertical lines at each case's event times (e.g. phase starts), labelled at the top if ``names``."""
+    for i, (case, items) in enumerate((events or {}).items()):
+        color = colors.get(case, "0.3")
+        for time, text in items:
+            ax.axvline(time, color=color, **EVENT_STYLE)
+            if names and text:  # each case's labels a little further right: shared times stay readable
+                ax.annotate(text, (time, 1.0), xycoords=("data", "axes fraction"), xytext=(2 + 8 * i, -2),
+                            textcoords="offset points", rotation=90, va="top", ha="left", fontsize="x-small",
+                            color=color)
+
+
 def plot_timeseries(target: Target, t: Any, series: Series, *, ylabel: str, xlabel: str = TIME_LABEL,
                     limit: Limit = None, limit_label: str = "limit", title: str | None = None,
                     colors: Mapping[str, str] | None = None, component_labels: Sequence[str] | None = None,
-                    legend: bool = True, dpi: int = DPI) -> Axes:
+                    legend: bool = True, events: Events = None, event_names: bool = True, dpi: int = DPI) -> Axes:
     """Plot time series of compared cases into one axes.
 
     Args:
@@ -101,6 +117,8 @@ def plot_timeseries(target: Target, t: Any, series: Series, *, ylabel: str, xlab
         ylabel: quantity and unit, e.g. ``"distance [m]"``.
         limit: bound(s) drawn dashed: a value, several values or label -> value.
         colors: case -> colour (default :func:`case_colors` by order).
+        events: case -> [(time [s], label)], e.g. phase starts: dotted lines in the case's colour
+            (labels written at the top when ``event_names``).
 
     Returns the axes (``ax.figure`` is the figure; it is already saved when a path was given).
     """
@@ -121,6 +139,7 @@ def plot_timeseries(target: Target, t: Any, series: Series, *, ylabel: str, xlab
                 color = case_color(k)
             ax.plot(tt, y2[:, k], color=color, label=label, linewidth=1.4)
     draw_limits(ax, limit, limit_label)
+    draw_events(ax, events, colors, names=event_names)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     if title:
@@ -148,11 +167,12 @@ class Panel:
 
 def plot_panels(target: str | os.PathLike[str] | None, t: Any, panels: Sequence[Panel | Mapping[str, Any]], *,
                 title: str | None = None, ncols: int = 1, xlabel: str = TIME_LABEL, width: float = 6.4,
-                row_height: float = 2.4, dpi: int = DPI) -> Figure:
+                row_height: float = 2.4, events: Events = None, dpi: int = DPI) -> Figure:
     """Several time-series panels in one figure (shared time axis), saved to ``target`` if given.
 
     ``panels``: :class:`Panel` objects or dicts with the same keys. Only the bottom row gets the
-    time label; a legend is drawn in each panel.
+    time label; a legend is drawn in each panel. ``events`` (case -> [(time, label)]) are marked in
+    every panel, labelled in the first one.
     """
     specs = [p if isinstance(p, Panel) else Panel(**p) for p in panels]
     if not specs:
@@ -167,7 +187,7 @@ def plot_panels(target: str | os.PathLike[str] | None, t: Any, panels: Sequence[
         bottom = i + ncols >= len(specs)
         plot_timeseries(ax, t if p.t is None else p.t, p.series, ylabel=p.ylabel, limit=p.limit,
                         limit_label=p.limit_label, title=p.title, component_labels=p.component_labels,
-                        xlabel=xlabel if bottom else "")
+                        xlabel=xlabel if bottom else "", events=events, event_names=i == 0)
     if title:
         fig.suptitle(title)
     if target is not None:
