@@ -344,7 +344,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 #: DQGP reports: command -> (help, module, function, default output folder).
 REPORTS = {
     "accuracy": ("DQGP vs RNEA accuracy report (thesis §6.3.1)", "wbcvfi.reports.accuracy", "run_accuracy", "runs/accuracy"),
-    "validate-sim": ("DQGP accelerations vs a Pinocchio simulation (Table 6.4)", "wbcvfi.reports.validate_sim",
+    "validate-sim": ("DQGP accelerations vs a MuJoCo simulation (Table 6.4)", "wbcvfi.reports.validate_sim",
                      "run_validate_sim", "runs/validate_sim"),
     "cost": ("DQGP cost model (Tables 5.2-5.4) and scaling over chains n = 2..50", "wbcvfi.reports.cost", "run_cost",
              "runs/cost"),
@@ -359,6 +359,8 @@ def register_reports(subparsers: Subparsers) -> None:
             parser.add_argument("--robot", default="panda")
             parser.add_argument("--samples", type=_positive_int, default=10000)
             parser.add_argument("--seed", type=int, default=0)
+        if name == "validate-sim":
+            parser.add_argument("--duration", type=float, default=3.0, help="logged seconds per model (default 3)")
         parser.add_argument("--out", default=out)
         parser.set_defaults(handler=cmd_report, report=name)
 
@@ -383,7 +385,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     import importlib
 
     _, module, func, _ = REPORTS[args.report]
-    options = {k: getattr(args, k) for k in ("robot", "samples", "seed") if hasattr(args, k)}
+    options = {k: getattr(args, k) for k in ("robot", "samples", "seed", "duration") if hasattr(args, k)}
     if args.report == "accuracy":
         _check_sampled_robot(args.robot)
     getattr(importlib.import_module(module), func)(out=args.out, **options)

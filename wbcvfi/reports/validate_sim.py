@@ -48,6 +48,7 @@ import numpy as np
 import pinocchio as pin
 
 from wbcvfi.dynamics import DQGP, ConstrainedDQGP
+from wbcvfi.errors import ConfigError
 from wbcvfi.reports._common import Status, cmc, prepare_out, pyplot, single_threaded_blas, write_json
 from wbcvfi.robots import load_robot
 
@@ -178,8 +179,6 @@ def _validate_model(key: str, duration: float, log_dt: float, timestep: float | 
     accel = {"DQGP": dq, "Pinocchio": pinocchio_accelerations(robot, Q, V, U)}
     fd = forward_difference(butterworth(V, h, cutoff_hz, filter_order), h)
     e = int(round(edge / h))
-    if len(fd) <= 2 * e + 10:
-        raise ValueError(f"validate-sim: duration {duration} s is too short for {edge} s edges and the filter")
     inner = slice(e, len(fd) - e)
     ref = {"qacc": lambda a: (a, log["qacc"]),
            "fd": lambda a: (butterworth(a, h, cutoff_hz, filter_order)[:-2][inner], fd[inner])}
@@ -355,11 +354,14 @@ def run_validate_sim(out: str | os.PathLike = "runs/validate_sim", *, duration: 
 
     bad = [k for k in models if k not in MODELS]
     if bad:
-        raise ValueError(f"validate-sim: unknown model(s) {bad}; choose from {list(MODELS)}")
+        raise ConfigError(f"validate-sim: unknown model(s) {bad}; choose from {list(MODELS)}")
     if not duration > 0 or not cutoff_hz > 0 or not log_dt > 0:
-        raise ValueError("validate-sim: duration, log_dt and cutoff_hz must be > 0")
+        raise ConfigError("validate-sim: duration, log_dt and cutoff_hz must be > 0")
+    if duration / log_dt - 2 <= 2 * round(edge / log_dt) + 30 or edge < 0:
+        raise ConfigError(f"validate-sim: duration {duration} s is too short for edges of {edge} s at both ends "
+                          f"of the FD comparison (log period {log_dt} s); give at least {2 * edge + 32 * log_dt:.3f} s")
     if not cutoff_hz < 0.5 / log_dt:
-        raise ValueError(f"validate-sim: cutoff_hz must be below the Nyquist frequency {0.5 / log_dt} Hz")
+        raise ConfigError(f"validate-sim: cutoff_hz must be below the Nyquist frequency {0.5 / log_dt} Hz")
     outdir = prepare_out(out)
     status = Status("validate-sim", len(models)) if verbose else None
     res: dict = {"simulator": "MuJoCo", "simulator_version": mujoco.__version__, "duration_s": duration,
