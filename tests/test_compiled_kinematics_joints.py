@@ -134,7 +134,7 @@ def _fd(f, h: float = 2e-3) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
     return (4 * r2 - r1) / 3, (4 * a2 - a1) / 3
 
 
-@pytest.mark.parametrize("name", ["talos", "mobile_holonomic_ur5", "all_joints"])
+@pytest.mark.parametrize("name", ["talos", "mobile_holonomic_ur5", "ur5", "all_joints"])  # ur5: universe mass 4 kg
 def test_com_jet_matches_pinocchio(name: str) -> None:
     m = _model(name)
     d = m.createData()

@@ -381,13 +381,13 @@ class CompiledSites:
 def com_sites(model: pin.Model) -> tuple[list[Site], np.ndarray]:
     """One point site per body with mass at its centre of mass, and the masses (k,) [kg].
 
-    Body i's site sits on joint i at the lever c_i of ``model.inertias[i]`` (the universe's inertia,
-    joint 0, counts too when it has mass, as in ``pinocchio.centerOfMass``). With the point jets
-    j_i (3, 3 + nv) of these sites (kind ``"point"``), the centre of mass c = sum m_i p_i / sum m_i
-    has the jet :func:`com_jet` (value [m], rate, second derivative at v_dot = 0, Jacobian).
+    Body i's site sits on joint i at the lever c_i of ``model.inertias[i]``; as in ``pinocchio.centerOfMass``,
+    the universe's inertia (joint 0, a fixed base link) is left out. With the point jets j_i (3, 3 + nv) of
+    these sites (kind ``"point"``), the centre of mass c = sum m_i p_i / sum m_i has the jet :func:`com_jet`
+    (value [m], rate, second derivative at v_dot = 0, Jacobian).
     """
     sites, masses = [], []
-    for i in range(model.njoints):
+    for i in range(1, model.njoints):
         inertia = model.inertias[i]
         if inertia.mass > 0.0:
             sites.append(Site(f"com:{model.names[i]}", i, dqa.from_translation(np.asarray(inertia.lever))))
