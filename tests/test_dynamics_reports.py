@@ -32,16 +32,17 @@ def test_accuracy_report_small(tmp_path):
 
 
 def test_validate_sim_report_small(tmp_path):
-    res = run_validate_sim(out=tmp_path, duration=0.06, dt=1e-3, verbose=False)
+    # the simulator is MuJoCo now (issue 11): DQGP matches its qacc to round-off on the rigid holonomic
+    # model, and the FD comparison of the thesis stays close to 1 (tests/test_validate_sim_mujoco.py has more)
+    res = run_validate_sim(out=tmp_path, duration=0.3, models=("mobile_holonomic_ur5",), verbose=False)
     saved = json.loads((tmp_path / "report.json").read_text())
-    assert set(saved["models"]) == {"chain50", "mobile_holonomic_ur5", "mobile_diffdrive_ur5"}
-    for name, r in res["models"].items():
-        assert set(r["cmc"]) == {"min", "mean", "std", "max"}
-        assert r["cmc"]["min"] > 0.999, name
-        assert r["max_abs_qdd_error"] < 1e-7 * max(1.0, r["max_abs_qdd"]), name
-        assert (tmp_path / saved["figures"][name]).stat().st_size > 0
-    assert res["models"]["mobile_diffdrive_ur5"]["constrained"]
-    assert res["models"]["mobile_diffdrive_ur5"]["nv"] == 9
+    r = saved["models"]["mobile_holonomic_ur5"]
+    assert saved["simulator"] == "MuJoCo" and r["nv"] == 9 and not r["constrained"]
+    assert set(r["cmc"]["DQGP"]["qacc"]) == {"min", "mean", "std", "max"}
+    assert r["cmc"]["DQGP"]["qacc"]["min"] > 0.999999 and r["cmc"]["DQGP"]["fd"]["min"] > 0.99
+    assert 0.0 < r["max_abs_qdd_difference"]["DQGP"]["qacc"] < 1e-8 * max(1.0, r["max_abs_qacc"])
+    assert res["models"]["mobile_holonomic_ur5"]["samples"] == 300
+    assert (tmp_path / saved["figures"]["mobile_holonomic_ur5"]).stat().st_size > 0
 
 
 def test_cost_report_small(tmp_path):
