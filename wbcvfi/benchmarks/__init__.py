@@ -24,6 +24,7 @@ BENCHMARKS: dict[str, str] = {
     "dynamics": "DQGP (compiled and numpy routes) next to Pinocchio's RNEA/CRBA/ABA on the Panda",
     "geometry": "coal mesh/hull distances and the collision checker on example-robot-data models",
     "control": "one full control step (kinematics, 15 VFI rows, verified QP) on talos_upper_body",
+    "runner": "every shipped experiment's control loop on the engine, the numpy oracle timed beside it",
 }
 
 

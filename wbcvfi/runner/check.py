@@ -63,9 +63,9 @@ def _lemma_rows(c: Any, terms: Any, v: np.ndarray, defaults: dict[str, float]) -
     """Lemma 4.1 per row of one enforced second-order constraint at (q0, v): thesis and exact conditions."""
     from wbcvfi.vfi.lemma import check_terms
 
-    eta_d, eta_p = c.gains(defaults)
-    chk = check_terms(terms, v, eta_d=eta_d, eta_p=eta_p, d_safe=c.d_safe, side=c.side,
-                      use_residual=c.cfg["use_residual"], warn=False)
+    eta_d = c.eta_d if c.eta_d is not None else defaults["vfi_eta_d"]
+    eta_p = c.eta_p if c.eta_p is not None else defaults["vfi_eta_p"]
+    chk = check_terms(terms, v, eta_d=eta_d, eta_p=eta_p, d_safe=c.safe(), side=c.side, warn=False)
     failing = np.flatnonzero(~chk.ok)  # check_lemma_4_1 writes one message per failing row, in row order
     reasons = {int(i): m.split(": ", 1)[1] for i, m in zip(failing, chk.messages)}
     return [{"ok": bool(chk.ok[i]), "exact_ok": bool(chk.exact_ok[i]), "eta_d": float(chk.eta_d[i]),
@@ -98,20 +98,32 @@ def _check_case(cfg: dict[str, Any]) -> dict[str, Any]:
     first = schedule.phases[0]
     if scene.support is not None:
         scene.support.activate(first.contacts)
+    from wbcvfi.runner.loop import _controller
+    from wbcvfi.vfi.types import DistanceTerms
+
     v0 = np.zeros(scene.robot.nv)
+    engine, _ = _controller(cfg, scene)  # the run's own controller: every row evaluated as the run would
+    engine.set_task(first.task)
+    engine.enforced = {c.name for c in scene.constraints}  # evaluate every constraint's QP rows at q0
+    engine.active_equalities = first.equalities
+    engine.build(scene.q0, v0 if torque else None, 0.0)
     scene.kin.update(scene.q0, v0 if torque else None)
-    defaults = {k: ctrl.get(k) for k in ("vfi_eta", "vfi_eta_d", "vfi_eta_p")}
+    defaults = dict(engine.defaults)
     phases = [{"name": p.name, "enforced": [c.name for c in scene.constraints if c.name in p.enforced],
                "equalities": [scene.equality_names[i] for i in p.equalities], "contacts": list(p.contacts),
                "max_duration": p.max_duration, "until_error": p.until_error, "goal": p.goal}
               for p in schedule.phases]
     rows: list[dict[str, Any]] = []
-    for c in scene.constraints:
-        terms = c.evaluate(scene.kin, 0.0, torque)
-        mon = c.monitor(terms, scene.q0)
+    for c, mon in zip(scene.constraints, engine.last_monitors):
+        jets = engine.last_row_jets.get(c.name)
         enforced_in = [p.name for p in schedule.phases if c.name in p.enforced]
-        lemma = (_lemma_rows(c, terms, v0, defaults) if torque and c.name in first.enforced and terms.k
-                 else [None] * len(mon.names))
+        lemma = [None] * len(mon.names)
+        if torque and c.name in first.enforced and jets is not None and jets.shape[0] >= len(mon.names):
+            jets = jets[: len(mon.names)]  # (coal: the witness rows, one per pair, come first)
+            J = jets[:, 3:]
+            terms = DistanceTerms(jets[:, 0], J, jets[:, 1] - J @ v0, jets[:, 2], np.zeros(jets.shape[0]),
+                                  list(mon.names))
+            lemma = _lemma_rows(c, terms, v0, defaults)
         if len(lemma) != len(mon.names):  # a monitor that reduces its rows (the CoM's min): no per-row check
             lemma = [None] * len(mon.names)
         for i, nm in enumerate(mon.names):

@@ -17,6 +17,7 @@ import numpy as np
 
 from wbcvfi.control.slack import SafetyRelaxationWarning
 from wbcvfi.engine import Controller
+from wbcvfi.reports._common import single_threaded_blas
 from wbcvfi.vfi.types import DistanceTerms
 from wbcvfi.runner.cdts import relative_pose_drift
 from wbcvfi.runner.phases import Schedule
@@ -129,8 +130,8 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     step_us = []
     x_rel0 = None  # the CDTS relative pose at the first step
     bar = _Progress(cfg["case"], steps, progress)
-    with warnings.catch_warnings():  # relaxed safety rows are counted in metrics["relaxed_steps"]
-        warnings.simplefilter("ignore", SafetyRelaxationWarning)
+    with warnings.catch_warnings(), single_threaded_blas():  # relaxed safety rows: metrics["relaxed_steps"]
+        warnings.simplefilter("ignore", SafetyRelaxationWarning)  # (BLAS threads only slow these small products)
         for k in range(steps):
             s = plant.state
             t = s.t
@@ -193,6 +194,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                 break
     bar.update(k + 1, final=True)
     sig = rec.arrays()
+    sig["step_us"] = np.asarray(step_us)  # the engine's step time [µs] (timing, not a state)
     names = list(units)
     metrics = _metrics(sig, names, np.asarray(step_us), dt)
     first: dict[str, float] = {}
@@ -244,5 +246,6 @@ def _metrics(sig: dict[str, np.ndarray], names: list[str], step_us: np.ndarray, 
         "max_violation": {nm: float(sig[f"viol:{nm}"].max()) for nm in names},
         "task_error_final": float(np.linalg.norm(sig["e"][-1])),
         "control_effort": float(np.linalg.norm(u, axis=1).sum() * dt),
-        "step_time_us": {"median": float(np.median(step_us)), "p90": float(np.percentile(step_us, 90))},
+        "step_time_us": {"median": float(np.median(step_us)), "p90": float(np.percentile(step_us, 90)),
+                         "p99": float(np.percentile(step_us, 99)), "max": float(np.max(step_us))},
     }
