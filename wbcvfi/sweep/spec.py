@@ -350,6 +350,11 @@ def load_sweep(path: str | Path) -> SweepSpec:
     clash = sorted(set(vars_) & set(params))
     if clash:
         raise ConfigError(f"{p}: vars: {clash} also named as parameters")
+    for label, d in [*[(f"vars.{k}", d) for k, d in vars_.items()], *[(f"parameters.{k}", d) for k, d in params.items()]]:
+        for name in d.expr.names if d.expr is not None else []:  # names a derived value reads exist
+            if name not in vars_ and name not in params and not _has(base, name):
+                raise ConfigError(f"{p}: {label}: expr reads {name!r}: not a var, a parameter or a key of the experiment; "
+                                  f"vars: {', '.join(vars_) or '-'}; parameters: {', '.join(params)}")
     probe = copy.deepcopy(base)
     for key in params:  # each parameter names an existing key (before anything is drawn)
         set_dotted(probe, key, get_dotted(probe, key) if _has(probe, key) else 0.0, where=f"{p}: parameters")
