@@ -299,3 +299,23 @@ def test_shipped_experiments_engine_matches_the_numpy_oracle(experiment: str, ca
         worst = max(worst, float(np.abs(u - u0).max() / (1.0 + np.abs(u0).max())))
         plant.step(u)
     assert worst < 1e-6, worst
+
+
+def test_joint_limit_report_against_hand_computed_violations() -> None:
+    from wbcvfi.engine.limits import joint_limit_report
+
+    ur5 = load_robot("ur5")
+    m = ur5.model
+    T = 5
+    q = np.zeros((T, 6))
+    v = np.zeros((T, 6))
+    tau = np.zeros((T, 6))
+    q[2, 0] = m.upperPositionLimit[0] + 0.3
+    v[3, 1] = -(m.velocityLimit[1] + 0.5)
+    tau[4, 4] = m.effortLimit[4] + 2.0
+    rep = joint_limit_report(m, q, v, tau)
+    names = [m.names[j] for j in range(1, m.njoints)]
+    assert list(rep) == names
+    assert np.isclose(rep[names[0]]["position"], 0.3) and rep[names[1]]["position"] == 0.0
+    assert np.isclose(rep[names[1]]["velocity"], 0.5) and np.isclose(rep[names[4]]["effort"], 2.0)
+    assert joint_limit_report(m, q, v)[names[4]]["effort"] is None

@@ -112,3 +112,32 @@ def merge_box(lo: np.ndarray | None, hi: np.ndarray | None, lo2: np.ndarray, hi2
         mid = 0.5 * (lo + hi)
         lo, hi = np.where(cross, mid, lo), np.where(cross, mid, hi)
     return lo, hi
+
+
+def joint_limit_report(model: object, q: np.ndarray, v: np.ndarray, tau: np.ndarray | None = None) -> dict[str, dict]:
+    """Worst violation of each joint's position [rad or m], velocity [rad/s or m/s] and effort [N m or N]
+    limits over a run (q (T, nq), v (T, nv), τ (T, nv) or None), 0 when never violated; joints without a
+    finite limit of a kind report None for it. Keys: joint names (1-DOF joints; multi-DOF joints per
+    coordinate ``name[i]``)."""
+    m = model
+    lo, hi = np.asarray(m.lowerPositionLimit), np.asarray(m.upperPositionLimit)  # type: ignore[attr-defined]
+    vmax = _velocity_limit(m)
+    tmax = np.asarray(m.effortLimit, dtype=float)  # type: ignore[attr-defined]
+    out: dict[str, dict] = {}
+    for j in range(1, m.njoints):  # type: ignore[attr-defined]
+        jm = m.joints[j]  # type: ignore[attr-defined]
+        name = m.names[j]  # type: ignore[attr-defined]
+        if jm.nq == jm.nv:
+            coords = [(f"{name}[{i}]" if jm.nv > 1 else name, jm.idx_q + i, jm.idx_v + i) for i in range(jm.nv)]
+        else:  # quaternion / unbounded joints: velocities only
+            coords = [(f"{name}[{i}]" if jm.nv > 1 else name, None, jm.idx_v + i) for i in range(jm.nv)]
+        for label, iq, iv in coords:
+            entry: dict = {"position": None, "velocity": None, "effort": None}
+            if iq is not None and abs(lo[iq]) < _BIG and abs(hi[iq]) < _BIG:
+                entry["position"] = float(max(0.0, np.max(np.maximum(q[:, iq] - hi[iq], lo[iq] - q[:, iq]))))
+            if np.isfinite(vmax[iv]):
+                entry["velocity"] = float(max(0.0, np.max(np.abs(v[:, iv]) - vmax[iv])))
+            if tau is not None and np.isfinite(tmax[iv]) and 0 < tmax[iv] < _BIG:
+                entry["effort"] = float(max(0.0, np.max(np.abs(tau[:, iv]) - tmax[iv])))
+            out[label] = entry
+    return out

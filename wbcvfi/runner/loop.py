@@ -211,6 +211,11 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
         metrics["cdts_relative_drift"] = {"translation_m": float(sig["cdts_drift_m"].max()),
                                           "rotation_rad": float(sig["cdts_drift_rad"].max())}
     metrics["lemma_4_1_ok"] = lemma
+    from wbcvfi.engine.limits import joint_limit_report
+
+    metrics["joint_limits"] = {"enforced": ctrl.limits.any,
+                               "worst_violation": joint_limit_report(robot.model, sig["q"], sig["v"],
+                                                                     sig["u"] if mode == "torque" else None)}
     metrics["qp"] = {"backend": ctrl.qp.backend, "fallback": ctrl.qp.solver.backend if cfg["controller"]["fallback"] else None,
                      "fallback_steps": ctrl.qp.fallback_count}
     return CaseResult(cfg["case"], cfg["label"], sig, metrics, names, units, bounds, collisions,
