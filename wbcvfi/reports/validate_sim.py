@@ -196,6 +196,8 @@ def _validate_model(key: str, duration: float, log_dt: float, timestep: float | 
         "cmc": summ, "cmc_per_coordinate": per,
         "one_minus_cmc": {rt: {r: float(np.max(1.0 - per[rt][r])) for r in REFERENCES} for rt in ROUTES},
         "max_abs_qdd_difference": err, "max_abs_qacc": float(np.abs(log["qacc"]).max()),
+        "t_of_max_abs_qdd_difference_s": float(log["t"][np.abs(dq - log["qacc"]).max(axis=1).argmax()]),
+        "median_abs_qdd_difference": float(np.median(np.abs(dq - log["qacc"]))),
         "max_abs_dqgp_minus_pinocchio": float(np.abs(accel["DQGP"] - accel["Pinocchio"]).max()),
         "max_abs_tau_over_limit": float(np.max(np.abs(U) / m.effortLimit)),
         "saturated_fraction": float(np.mean(np.abs(U) >= m.effortLimit * (1 - 1e-12))),
@@ -207,15 +209,16 @@ def _validate_model(key: str, duration: float, log_dt: float, timestep: float | 
         res["wheels"] = {"radius_m": sim.wheels.radius, "track_m": sim.wheels.track, "mass_kg": sim.wheels.mass,
                          "friction": sim.wheels.friction, "added_forward_mass_kg": spin[0],
                          "added_yaw_inertia_kgm2": spin[1], "total_mass_kg": float(sum(i.mass for i in m.inertias))}
+        res["chassis"] = {"z_range_m": float(np.ptp(log["z"])), "max_tilt_deg": float(np.degrees(log["tilt"].max()))}
         res["lateral_slip"] = {"max_abs_m_s": float(np.abs(log["slip"]).max()),
                                "rms_m_s": float(np.sqrt(np.mean(log["slip"] ** 2))),
                                "max_forward_speed_m_s": float(forward.max())}
     labels = [str(n) for n in list(m.names)[1:]]
-    return res, (log["t"], log["qacc"], fd, dq, per["DQGP"], labels, _units(m))
+    return res, (log["t"], log["qacc"], fd, dq, per["DQGP"], labels, _units(m), e * h)
 
 
 def _figure(out: Path, name: str, times: np.ndarray, qacc: np.ndarray, fd: np.ndarray, dq: np.ndarray,
-            per: dict, labels: list[str], units: list[str]) -> str:
+            per: dict, labels: list[str], units: list[str], edge: float) -> str:
     plt = pyplot()
     order = np.argsort(per["fd"])
     picks = [order[0], order[len(order) // 2], order[-1]]  # minimum, intermediate, maximum CMC (vs filtered FD)
@@ -224,10 +227,12 @@ def _figure(out: Path, name: str, times: np.ndarray, qacc: np.ndarray, fd: np.nd
         ax.plot(times, qacc[:, j], "-", color="tab:gray", lw=2.2, label="MuJoCo qacc")
         ax.plot(times[:-2], fd[:, j], ":", color="k", lw=1.2, label="MuJoCo, filtered FD of $\\dot q$")
         ax.plot(times, dq[:, j], "-.", color="tab:blue", lw=1.2, label="DQGP (6.6)/(6.7)")
+        for span in ((times[0], times[0] + edge), (times[-3] - edge, times[-1])):
+            ax.axvspan(*span, color="0.92", zorder=0)
         ax.set_ylabel(f"$\\ddot q_{{{j + 1}}}$ [{units[j]}]")
-        ax.set_title(f"{labels[j]}: CMC vs filtered FD = {per['fd'][j]:.4f}, vs qacc = {per['qacc'][j]:.6f}", fontsize=9)
+        ax.set_title(f"{labels[j]}: CMC vs filtered FD = {per['fd'][j]:.6f}, vs qacc = {per['qacc'][j]:.6f}", fontsize=9)
     axes[0].legend(fontsize=8, loc="upper right")
-    axes[-1].set_xlabel("t [s]")
+    axes[-1].set_xlabel("t [s]  (shaded: left out of the FD comparison)")
     fig.suptitle(f"Generalized accelerations, {name}: min / intermediate / max CMC (Fig. 6.24)", fontsize=10)
     fig.tight_layout()
     fname = f"fig6_24_{name}.png"
@@ -322,11 +327,17 @@ def _explanation(res: dict) -> list[str]:
         out.append(
             "- **Wheeled base: the one real model difference.** MuJoCo enforces (5.48) by frictional contacts, "
             f"with finite stiffness and creep (lateral slip up to {sl['max_abs_m_s']:.1e} m/s at "
-            f"{sl['max_forward_speed_m_s']:.2f} m/s forward speed); the chassis bounces and pitches slightly on its "
-            f"wheels and casters (vertical dynamics the planar model lacks); the rolling wheels add "
+            f"{sl['max_forward_speed_m_s']:.2f} m/s forward speed); the chassis moves on its soft wheel and caster "
+            f"contacts (height range {r['chassis']['z_range_m']:.1e} m, tilt up to {r['chassis']['max_tilt_deg']:.2g}°: "
+            "vertical dynamics the planar model lacks); the rolling wheels add "
             f"{w['added_forward_mass_kg']:.2f} kg forward and {w['added_yaw_inertia_kgm2']:.3f} kg m² yaw inertia. "
-            f"Hence the largest acceleration difference vs qacc, {r['max_abs_qdd_difference']['DQGP']['qacc']:.2g} "
-            f"of {r['max_abs_qacc']:.3g}, and the lowest CMC vs qacc, at {_worst(r, 'DQGP', 'qacc', labels)}; "
+            f"Hence the acceleration differences vs qacc: median {r['median_abs_qdd_difference']:.1e}, largest "
+            f"{r['max_abs_qdd_difference']['DQGP']['qacc']:.2g} of {r['max_abs_qacc']:.3g} at t = "
+            f"{r['t_of_max_abs_qdd_difference_s']:.3f} s"
+            + (" (there the torque steps from the settling law to the trajectory, and the soft contacts take a "
+               "few ms to follow)" if r["t_of_max_abs_qdd_difference_s"] < 0.01 else "")
+            + ", and the lowest CMC vs qacc, at "
+            f"{_worst(r, 'DQGP', 'qacc', labels)}; "
             "still far above the thesis's 0.8860, which also carried V-REP's velocity noise.")
     gap = max(r["max_abs_dqgp_minus_pinocchio"] for r in ms.values())
     out.append(

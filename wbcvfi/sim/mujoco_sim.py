@@ -95,6 +95,11 @@ class MujocoSim:
         """One integrator step with the applied forces held."""
         self._mj.mj_step(self.mj_model, self.mj_data)
 
+    def chassis_height_tilt(self) -> tuple[float, float]:
+        """Height of the chassis origin [m] and angle between its z axis and the world's [rad]."""
+        R = self.mj_data.xmat[1].reshape(3, 3)
+        return float(self.mj_data.qpos[2]), float(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
+
     def lateral_velocity(self) -> float:
         """Lateral velocity of the chassis origin, -sin(yaw) x_d + cos(yaw) y_d [m/s] (5.48)."""
         q, v, _ = diffdrive_state(self.mj_data, self.qadr, self.dadr)
@@ -102,7 +107,8 @@ class MujocoSim:
 
 
 class SimLog(dict):
-    """Logged arrays: t (T,), q (T, nq), v (T, nv), qacc (T, nv) MuJoCo's, tau (T, nv), slip (T,)."""
+    """Logged arrays: t (T,), q (T, nq), v (T, nv), qacc (T, nv) MuJoCo's, tau (T, nv); for the wheels
+    slip (T,) lateral velocity [m/s], z (T,) chassis height [m], tilt (T,) [rad]."""
 
 
 def _check(sim: MujocoSim, t: float) -> None:
@@ -147,7 +153,7 @@ def simulate(sim: MujocoSim, torques: TorqueLaw, duration: float, q0: np.ndarray
     T = (steps + log_every - 1) // log_every
     nq, nv = sim.model.nq, sim.model.nv
     log = SimLog(t=np.arange(T) * sim.dt * log_every, q=np.empty((T, nq)), v=np.empty((T, nv)),
-                 qacc=np.empty((T, nv)), tau=np.empty((T, nv)), slip=np.zeros(T))
+                 qacc=np.empty((T, nv)), tau=np.empty((T, nv)), slip=np.zeros(T), z=np.zeros(T), tilt=np.zeros(T))
     with _control(sim, holder):
         for _ in range(int(round(settle / sim.dt))):
             sim.step()
@@ -161,6 +167,7 @@ def simulate(sim: MujocoSim, torques: TorqueLaw, duration: float, q0: np.ndarray
                 log["tau"][i] = holder["tau"]
                 if sim.wheeled:
                     log["slip"][i] = sim.lateral_velocity()
+                    log["z"][i], log["tilt"][i] = sim.chassis_height_tilt()
             sim.step()
             if k % 100 == 0:
                 _check(sim, k * sim.dt)
