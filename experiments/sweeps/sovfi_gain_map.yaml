@@ -3,7 +3,7 @@ description: >
   Where does Lemma 4.1's boundary lie against what is measured? The SOVFI gains eta_p x eta_d of
   the ball rows (ee_ball and arm_ball) run over a grid both inside (eta_d^2 > 4 eta_p) and outside the
   lemma's gain condition, each grid point in `samples` randomised UR5 moving-obstacle scenes (the
-  scenes of sovfi_random_obstacles: the ball sent through the target). The heat map is the rate of
+  scenes of sovfi_random_obstacles: the ball sent sideways through the target). The heat map is the rate of
   violations beyond the tolerance, with the lemma's boundary eta_d = 2 sqrt(eta_p) drawn over it.
 base: ../sovfi_dynamic_obstacle.yaml
 cases: [sovfi]
@@ -11,10 +11,14 @@ samples: 5                # scenes per grid point: 7 x 6 x 5 = 210 samples
 seed: 4101
 set:
   time.duration: 2.0
+  constraints.arm_ball.environment_pairs:
+    [[upper_arm_link, ball], [forearm_link, ball], [wrist_1_link, ball], [wrist_2_link, ball], [wrist_3_link, ball]]
 vars:
   r: {dist: uniform, low: 0.3, high: 0.6}
   phi: {dist: uniform, low: -3.14159, high: 3.14159}
   z: {dist: uniform, low: 0.1, high: 0.6}
+  side: {dist: choice, values: [-1.0, 1.0]}
+  tilt: {dist: uniform, low: -0.7, high: 0.7}
   dir: {dist: unit_vector}
   t_cross: {dist: uniform, low: 0.6, high: 1.5}
   approach: {dist: uniform, low: 0.45, high: 0.9}
@@ -25,7 +29,7 @@ parameters:
   constraints.arm_ball.eta_p: {dist: derived, expr: "constraints.ee_ball.eta_p"}
   constraints.arm_ball.eta_d: {dist: derived, expr: "constraints.ee_ball.eta_d"}
   task.target: {dist: derived, expr: "[r * cos(phi), r * sin(phi), z]"}
-  obstacles.ball.motion.axis: {dist: derived, expr: "unit(dir + 1.5 * unit([cos(phi), sin(phi), 1.0]))"}
+  obstacles.ball.motion.axis: {dist: derived, expr: "unit(side * [-sin(phi), cos(phi), 0.0] + [0.0, 0.0, tilt] + 0.25 * dir)"}
   obstacles.ball.motion.b: {dist: uniform, low: 0.0, high: 0.3}
   obstacles.ball.motion.omega: {dist: log_uniform, low: 0.5, high: 1.5}
   obstacles.ball.motion.a:
