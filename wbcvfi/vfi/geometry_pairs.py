@@ -62,9 +62,11 @@ from wbcvfi.vfi.types import DistanceTerms
 __all__ = ["CollisionPairs", "DEFAULT_CONTACT_ROWS", "PairExcludedWarning", "Witnesses", "row_name"]
 
 #: Extra vertex-vs-plane rows per eligible pair (issue 9 §2).
-DEFAULT_CONTACT_ROWS = 3
+DEFAULT_CONTACT_ROWS = 2
 #: d offset (m) of an unused contact row (J = 0): it can never bind, and never reads below the pair's d.
 _UNUSED_ROW_OFFSET = 1.0
+#: A contact row whose Jacobian differs from its witness row's by at most this (m/rad) is left unused.
+_SAME_ROW_TOL = 1e-6
 
 
 class PairExcludedWarning(UserWarning):
@@ -148,7 +150,7 @@ class CollisionPairs:
         feature_tol: float = DEFAULT_FEATURE_TOL,
         contact_rows: int = DEFAULT_CONTACT_ROWS,
         contact_margin: float = 0.01,
-        contact_within: float = 0.1,
+        contact_within: float = 0.05,
         active_within: float | None = None,
         gjk_cache: bool = False,
     ) -> None:
@@ -332,6 +334,12 @@ class CollisionPairs:
                 J[robot] = translation_jacobian(x, Jx)[:, 1:, :]
         env_v, env_a = self._environment_motion(t, P[:, 1], omega, np.where(ok, self._env_of_pair[pair], -1))
         Jd = np.einsum("ki,kin->kn", n_row, J[:, 1] - J[:, 0])
+        if nr > k:  # a contact row moving like its witness row adds nothing (and degrades the QP)
+            same = np.flatnonzero(ok[k:] & (np.abs(Jd[k:] - Jd[pair[k:]]).max(axis=1) <= _SAME_ROW_TOL)) + k
+            ok[same], Jd[same], d_row[same], plane_side[same] = False, 0.0, d[pair[same]] + _UNUSED_ROW_OFFSET, -1
+            J[same] = 0.0
+            v_pts[same], a_pts[same] = 0.0, 0.0
+        env_v[~ok], env_a[~ok] = 0.0, 0.0
         zeta = np.sum(n_row * env_v, axis=1)
         if not second_order:
             return DistanceTerms(d_row, Jd, zeta, names=self.names)

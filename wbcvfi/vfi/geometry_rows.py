@@ -26,12 +26,16 @@ V_i, A_i the material velocity/acceleration fields of body i at the world point 
 angular velocity of the plane's body (the velocity of v relative to body B, rotated by ω_B, enters
 twice: once through ṅ = ω_B × n and once through the change of V_B along the moving point).
 
-Candidates: side B must present a face at its witness point (its support set along ∓n within
+Vertices are the polytope's (boxes, convex hulls), or points sampled on a cylinder's rims
+(:func:`contact_vertices`). Candidates: side B must present a face at its witness point (its support set along ∓n within
 the scaled tolerance of :class:`~wbcvfi.vfi.geometry_features.PolytopeBatch` spans a plane, or B
 is a halfspace/plane); the vertices of A within ``margin`` m of A's support value whose projection
 onto the plane lies within B's face (its support set's bounding circle, widened by ``margin``).
-Out of these, up to ``extra`` rows are chosen by farthest-point sampling in the plane, starting
-from the witness point, so that they surround the contact patch. Since g_v ≥ 0, every such row is
+Of candidates that project into the same ``spacing``-sized square of the plane only the lowest is
+kept (a prism's upper rim never shadows its lower rim); out of these, up to ``extra`` rows are
+chosen by farthest-point sampling in the plane, starting from the witness point, so that they
+surround the contact patch; the sampling maximises the in-plane distance to the rows already
+chosen minus 10 times the gap (a vertex 1 mm higher must be 1 cm farther out to be preferred). Since g_v ≥ 0, every such row is
 ≥ d at the current step and the pair's minimum over its rows is coal's distance.
 """
 
@@ -45,7 +49,9 @@ import numpy as np
 
 from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, DEFAULT_NORMAL_TOL, _box_corners
 
-__all__ = ["BroadPhase", "ContactRows", "VertexRow", "bounding_sphere", "polytope_vertices"]
+_GAP_WEIGHT = 10.0  # in-plane distance (m) a vertex must gain per m of support gap to be preferred
+
+__all__ = ["BroadPhase", "ContactRows", "VertexRow", "bounding_sphere", "contact_vertices", "polytope_vertices"]
 
 
 def polytope_vertices(geometry: coal.CollisionGeometry) -> np.ndarray | None:
@@ -55,6 +61,22 @@ def polytope_vertices(geometry: coal.CollisionGeometry) -> np.ndarray | None:
     if isinstance(geometry, coal.ConvexBase):
         return np.asarray(geometry.points(), dtype=float)
     return None
+
+
+#: Points sampled on each rim of a cylinder for its contact rows (a cap against a face).
+CYLINDER_RIM_POINTS = 24
+
+
+def contact_vertices(geometry: coal.CollisionGeometry) -> np.ndarray | None:
+    """Local points (N, 3) [m] of the contact rows: polytope vertices, or for a cylinder
+    ``CYLINDER_RIM_POINTS`` points on each rim (surface points: their rows are exact point-vs-plane
+    distances, and the caps act as faces); else ``None``."""
+    if isinstance(geometry, coal.Cylinder):
+        r, hl = float(geometry.radius), float(geometry.halfLength)
+        a = np.linspace(0.0, 2 * np.pi, CYLINDER_RIM_POINTS, endpoint=False)
+        ring = np.stack([r * np.cos(a), r * np.sin(a), np.zeros_like(a)], axis=1)
+        return np.concatenate([ring + [0.0, 0.0, -hl], ring + [0.0, 0.0, hl]])
+    return polytope_vertices(geometry)
 
 
 def bounding_sphere(geometry: coal.CollisionGeometry) -> tuple[np.ndarray, float]:
@@ -71,6 +93,17 @@ def bounding_sphere(geometry: coal.CollisionGeometry) -> tuple[np.ndarray, float
         return zero, np.inf
     c = 0.5 * (V.min(axis=0) + V.max(axis=0))
     return c, float(np.sqrt(np.max(np.sum((V - c) ** 2, axis=1))) * (1.0 + 1e-12) + 1e-12)
+
+
+def _plane_basis(n: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (3, 2) of the plane orthogonal to the unit vector n."""
+    if abs(n[0]) < 0.9:  # n × e_x, then n × t1
+        t1 = np.array([0.0, n[2], -n[1]])
+    else:  # n × e_y
+        t1 = np.array([-n[2], 0.0, n[0]])
+    t1 /= np.sqrt(t1 @ t1)
+    t2 = np.array([n[1] * t1[2] - n[2] * t1[1], n[2] * t1[0] - n[0] * t1[2], n[0] * t1[1] - n[1] * t1[0]])
+    return np.stack([t1, t2], axis=1)
 
 
 class BroadPhase:
@@ -114,14 +147,15 @@ class ContactRows:
         geometries: coal geometry of every geometry id.
         pair_geoms: (k, 2) geometry ids.
         extra: rows per pair besides the witness row (0: none).
-        margin: support-gap window (m) for candidate vertices.
+        margin: support-gap window (m) for candidate vertices (``spacing`` = margin / 4).
         tol, normal_tol: the support-set tolerances of the face test (m, rad).
     """
 
     def __init__(self, geometries: Sequence[coal.CollisionGeometry], pair_geoms: np.ndarray, extra: int,
                  margin: float, tol: float = DEFAULT_FEATURE_TOL, normal_tol: float = DEFAULT_NORMAL_TOL) -> None:
         self.extra, self.margin, self.tol, self.normal_tol = int(extra), float(margin), tol, normal_tol
-        self.vertices = [polytope_vertices(g) for g in geometries]
+        self.spacing = 0.25 * self.margin
+        self.vertices = [contact_vertices(g) for g in geometries]
         self.flat = [isinstance(g, (coal.Halfspace, coal.Plane)) for g in geometries]
         self.pair_geoms = np.asarray(pair_geoms, dtype=int).reshape(-1, 2)
         #: pairs that get the extra rows: one side with vertices, the other able to present a face
@@ -137,19 +171,25 @@ class ContactRows:
         V = self.vertices[gid]
         if V is None:
             return None
-        X = V @ R.T + t
-        h = X @ s
+        h = V @ (R.T @ s)  # local support values
         top = int(np.argmax(h))
-        lever = np.linalg.norm(X - X[top], axis=1)
-        F = X[h >= h[top] - self.tol - self.normal_tol * lever]
+        rel = V - V[top]
+        lever = np.sqrt(np.einsum("ij,ij->i", rel, rel))
+        F = V[h >= h[top] - self.tol - self.normal_tol * lever]
         if len(F) < 3:
             return None
-        centre = F.mean(axis=0)
-        sv = np.linalg.svd(F - centre, compute_uv=False)
-        if sv[1] <= self.tol + self.normal_tol * sv[0]:  # collinear: an edge
+        E = F - F[0]
+        sq = np.einsum("ij,ij->i", E, E)
+        j = int(np.argmax(sq))
+        e = E[j] / np.sqrt(sq[j])
+        off = sq - (E @ e) ** 2
+        if off.max() <= (self.tol + self.normal_tol * np.sqrt(sq[j])) ** 2:  # collinear: an edge
             return None
-        Fp = (F - centre) - np.outer((F - centre) @ s, s)
-        return centre, float(np.sqrt(np.max(np.sum(Fp**2, axis=1))))
+        centre = F.mean(axis=0)
+        s_loc = R.T @ s
+        C = F - centre
+        C = C - np.outer(C @ s_loc, s_loc)
+        return R @ centre + t, float(np.sqrt(np.max(np.einsum("ij,ij->i", C, C))))
 
     def select(self, i: int, R: np.ndarray, t: np.ndarray, p1: np.ndarray, p2: np.ndarray,
                n: np.ndarray) -> list[VertexRow]:
@@ -159,22 +199,27 @@ class ContactRows:
             return []
         cand_x, cand_side, cand_gap = [], [], []
         witness = (p1, p2)
+        B = _plane_basis(n)
+        mid = 0.5 * (p1 + p2)
         for side in (0, 1):
             ga, gb = self.pair_geoms[i, side], self.pair_geoms[i, 1 - side]
             V = self.vertices[ga]
-            if V is None:
+            if V is None or not (self.flat[gb] or self.vertices[gb] is not None):
                 continue
             s_a = n if side == 0 else -n  # A's outward direction towards B
-            face = self._face(gb, R[gb], t[gb], -s_a)
-            if face is None:
-                continue
             X = V @ R[ga].T + t[ga]
             gap = s_a @ witness[side] - X @ s_a
             ok = gap <= self.margin
+            lat = (X - mid) @ B
+            ok &= np.einsum("ij,ij->i", lat, lat) > self.spacing**2  # not redundant with the witness row
+            if not ok.any():
+                continue
+            face = self._face(gb, R[gb], t[gb], -s_a)
+            if face is None:
+                continue
             if np.isfinite(face[1]):
-                rel = X - face[0]
-                lat = rel - np.outer(rel @ n, n)
-                ok &= np.sum(lat**2, axis=1) <= (face[1] + self.margin) ** 2
+                fl = lat - (face[0] - mid) @ B
+                ok &= np.einsum("ij,ij->i", fl, fl) <= (face[1] + self.margin) ** 2
             cand_x.append(X[ok])
             cand_side.append(np.full(int(ok.sum()), side))
             cand_gap.append(np.maximum(gap[ok], 0.0))
@@ -183,14 +228,21 @@ class ContactRows:
         X, sides, gaps = np.concatenate(cand_x), np.concatenate(cand_side), np.concatenate(cand_gap)
         if len(X) == 0:
             return []
-        lat = X - np.outer(X @ n, n)  # in-plane coordinates
-        ref = 0.5 * (p1 + p2)
-        dist = np.sum((lat - (ref - (ref @ n) * n)) ** 2, axis=1)
+        lat = (X - mid) @ B  # in-plane coordinates (m, 2), origin at the witness
+        # of vertices in the same spacing-sized cell of the plane, keep the lowest (smallest gap)
+        order = np.argsort(gaps, kind="stable")
+        cells = np.floor(lat[order] / self.spacing).astype(np.int64)
+        _, first = np.unique(cells[:, 0] * (1 << 31) + cells[:, 1], return_index=True)
+        keep = order[first]
+        X, sides, gaps, lat = X[keep], sides[keep], gaps[keep], lat[keep]
+        dist = np.sqrt(np.einsum("ij,ij->i", lat, lat))
         chosen: list[int] = []
         for _ in range(min(self.extra, len(X))):
-            j = int(np.argmax(dist))
-            if chosen and dist[j] <= 1e-12:
+            j = int(np.argmax(dist - _GAP_WEIGHT * gaps))
+            if dist[j] <= 1e-9:
                 break  # the rest coincide with rows already chosen
             chosen.append(j)
-            dist = np.minimum(dist, np.sum((lat - lat[j]) ** 2, axis=1))
+            dl = lat - lat[j]
+            dist = np.minimum(dist, np.sqrt(np.einsum("ij,ij->i", dl, dl)))
+        chosen.sort()  # (a deterministic slot order: by cell)
         return [VertexRow(X[j], int(sides[j]), float(gaps[j])) for j in chosen]
