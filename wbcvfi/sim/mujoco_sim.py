@@ -172,6 +172,9 @@ def simulate(sim: MujocoSim, torques: TorqueLaw, duration: float, q0: np.ndarray
             if k % 100 == 0:
                 _check(sim, k * sim.dt)
     _check(sim, duration)
+    bad = [k for k in ("q", "v", "qacc", "tau") if not np.all(np.isfinite(log[k]))]
+    if bad:
+        raise FloatingPointError(f"MuJoCo simulation: non-finite {', '.join(bad)} in the log")
     return log
 
 
