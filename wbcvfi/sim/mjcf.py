@@ -19,15 +19,19 @@ Modelling choices (each one deliberate; see also the validate-sim report):
   ``compiler inertiafromgeom="false"``: geoms never add mass; ``balanceinertia`` stays off.
 - **Joints.** Revolute about x/y/z or an unaligned axis -> ``hinge``; prismatic -> ``slide``; axis in
   the joint frame, at the body origin. No ``range`` is written, so joints are unlimited (Pinocchio's
-  forward dynamics ignores position limits too). ``armature``, ``damping``, ``frictionloss`` and
-  ``stiffness`` are 0 (they are 0 in the models; a non-zero value raises). Joints with nq != nv
-  (free flyer, spherical, continuous "unbounded" joints) are rejected with a clear error.
+  forward dynamics ignores position limits too). MJCF ``armature``, ``damping``, ``frictionloss`` and
+  ``stiffness`` stay at 0; Pinocchio's ``armature``, ``damping`` and ``friction`` are 0 in these models
+  and a non-zero value raises :class:`MjcfError`. Joints with nq != 1 or nv != 1 (free flyer,
+  spherical, continuous "unbounded" joints) are rejected with a clear error.
 - **Gravity** = ``model.gravity.linear`` (m/s^2). No other forces: no air, no joint friction.
 - **Contacts.** Fixed-base models have no geoms at all, so nothing collides. The differential drive
-  has a ground plane, two wheel cylinders and two caster spheres (below).
+  has a ground plane, two wheels and two caster spheres (below).
 - **Integrator.** ``RK4`` by default (4th order, no numerical damping; MuJoCo's ``Euler`` would make
   the finite difference of the logged velocities equal to the logged ``qacc`` by construction).
-  Time step ``timestep`` (s), 1 ms by default for the fixed-base models, 0.5 ms for the wheels.
+  Time step ``timestep`` (s): the generators default to 1 ms (fixed base) and 0.5 ms (wheels);
+  validate-sim chooses per model (``wbcvfi.reports.validate_sim.SETTINGS``: 0.25 ms for the chain).
+  Applied torques are computed by MuJoCo's control callback at every RK4 stage
+  (:mod:`wbcvfi.sim.mujoco_sim`).
 
 Differential drive (:func:`diffdrive_mjcf`, thesis (5.47)/(5.48)):
 
@@ -95,7 +99,7 @@ def _joint_xml(model: pin.Model, j: int) -> str:
     if jm.nq != 1 or jm.nv != 1:
         raise MjcfError(f"joint {model.names[j]!r} ({kind}) has nq={jm.nq}, nv={jm.nv}: only 1-DOF revolute "
                         "or prismatic joints are supported")
-    if kind.startswith("JointModelR") and "Unbounded" not in kind:
+    if kind.startswith("JointModelR"):
         typ = "hinge"
     elif kind.startswith("JointModelP"):
         typ = "slide"
