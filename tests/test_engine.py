@@ -319,3 +319,38 @@ def test_joint_limit_report_against_hand_computed_violations() -> None:
     assert np.isclose(rep[names[0]]["position"], 0.3) and rep[names[1]]["position"] == 0.0
     assert np.isclose(rep[names[1]]["velocity"], 0.5) and np.isclose(rep[names[4]]["effort"], 2.0)
     assert joint_limit_report(m, q, v)[names[4]]["effort"] is None
+
+
+@pytest.mark.parametrize("name, frame", [("ur5", "tool0"), ("talos", "gripper_left_base_link")])
+def test_world_point_jets_match_pinocchio(name: str, frame: str) -> None:
+    """RowProgram.point_jets (coal's witness points as body-fixed points) vs Pinocchio's joint Jacobian,
+    velocity and classical acceleration (free-flyer included)."""
+    import pinocchio as pin
+
+    from wbcvfi.vfi import point_state
+    from wbcvfi.vfi.compiled import RowProgram
+
+    robot = load_robot(name)
+    m = robot.model
+    d = m.createData()
+    prog = RowProgram(Kinematics(m)).add_pairs([DistancePair("x", RobotPrimitive("point", frame),
+                                                             StaticObstacle("point", point_state([0.1, 0.2, 0.3]).value))])
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        q = pin.randomConfiguration(m, np.maximum(m.lowerPositionLimit, -2), np.minimum(m.upperPositionLimit, 2))
+        v = rng.normal(size=m.nv)
+        prog.jets(q, v)
+        pin.forwardKinematics(m, d, q, v, np.zeros(m.nv))
+        pin.computeJointJacobians(m, d, q)
+        joints = np.array([m.frames[m.getFrameId(frame)].parentJoint, 1, m.njoints - 1])
+        pts = np.array([d.oMi[j].translation + d.oMi[j].rotation @ rng.normal(0, 0.1, 3) for j in joints])
+        jets = prog.point_jets(pts, joints)
+        for s, j in enumerate(joints):
+            r = pts[s] - d.oMi[j].translation
+            Jj = pin.getJointJacobian(m, d, int(j), pin.LOCAL_WORLD_ALIGNED)
+            vel = pin.getVelocity(m, d, int(j), pin.LOCAL_WORLD_ALIGNED)
+            acc = pin.getClassicalAcceleration(m, d, int(j), pin.LOCAL_WORLD_ALIGNED)
+            assert np.allclose(jets[s, :, 3:], Jj[:3] - np.cross(r, Jj[3:].T).T, atol=1e-12)
+            assert np.allclose(jets[s, :, 1], vel.linear + np.cross(vel.angular, r), atol=1e-12)
+            pdd = acc.linear + np.cross(acc.angular, r) + np.cross(vel.angular, np.cross(vel.angular, r))
+            assert np.allclose(jets[s, :, 2], pdd, atol=1e-11)

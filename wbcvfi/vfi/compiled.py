@@ -152,6 +152,35 @@ def row_jets(q, v, kin_tables, site_tables, world, op_tables, row_tables, scratc
     _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out)
 
 
+@numba.njit(**_JIT)
+def world_point_jets(axes, T, Tdot, support, joints, points, out):  # noqa: ANN001, ANN201
+    """Jets out (s, 3, 3 + n) of body-fixed points at world positions ``points`` (s, 3) [m] on ``joints`` (s,),
+    after a forward pass (the point-site formulas of :mod:`wbcvfi.kinematics.compiled` with the point given in
+    the world): dp/dq̇_k = ω_k × p + v_k, ṗ = ω × p + v, p̈|q̈=0 = ω̇ × p + ω × ṗ + v̇ with (ω, v) = T_j."""
+    n = axes.shape[0]
+    for s in range(points.shape[0]):
+        j = joints[s]
+        p0, p1, p2 = points[s, 0], points[s, 1], points[s, 2]
+        J = out[s]
+        J[:, :] = 0.0
+        J[0, 0], J[1, 0], J[2, 0] = p0, p1, p2
+        for k in range(n):
+            if support[j, k]:
+                a = axes[k]
+                J[0, 3 + k] = a[1] * p2 - a[2] * p1 + a[3]
+                J[1, 3 + k] = a[2] * p0 - a[0] * p2 + a[4]
+                J[2, 3 + k] = a[0] * p1 - a[1] * p0 + a[5]
+        w0, w1, w2 = T[j, 0], T[j, 1], T[j, 2]
+        r0 = w1 * p2 - w2 * p1 + T[j, 3]
+        r1 = w2 * p0 - w0 * p2 + T[j, 4]
+        r2 = w0 * p1 - w1 * p0 + T[j, 5]
+        J[0, 1], J[1, 1], J[2, 1] = r0, r1, r2
+        a0, a1, a2 = Tdot[j, 0], Tdot[j, 1], Tdot[j, 2]
+        J[0, 2] = a1 * p2 - a2 * p1 + w1 * r2 - w2 * r1 + Tdot[j, 3]
+        J[1, 2] = a2 * p0 - a0 * p2 + w2 * r0 - w0 * r2 + Tdot[j, 4]
+        J[2, 2] = a0 * p1 - a1 * p0 + w0 * r1 - w1 * r0 + Tdot[j, 5]
+
+
 # ------------------------------------------------------------------------------------------ the program
 def _world_slot(state: PrimitiveState) -> np.ndarray:
     """(2, 3, 3) operand of a world primitive state: [vector part 1, part 2] x xyz x (value, rate, acc)."""
@@ -316,6 +345,20 @@ class RowProgram:
                 world[i, :, :, 1:] = 0.0
         row_jets(q, self._zero_v if v is None else v, kin_tables, site_tables, world, op_tables, row_tables,
                  scratch, out)
+        return out
+
+    def point_jets(self, points: np.ndarray, joints: np.ndarray) -> np.ndarray:
+        """Jets (s, 3, 3 + n) of body-fixed points at world ``points`` (s, 3) [m] on ``joints`` (s,) at the state
+        of the last :meth:`jets` call (value, rate, second derivative at q̈ = 0, Jacobian); e.g. coal's witness
+        points. Joint 0 (the world) gives constant points."""
+        c = self._compiled or self._compile()
+        kin_tables, scratch = c[0], c[5]
+        X, axes, T, Tdot = scratch[0], scratch[1], scratch[2], scratch[3]
+        support = kin_tables[-1]
+        pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
+        jnt = np.ascontiguousarray(joints, dtype=np.int64).reshape(-1)
+        out = np.empty((pts.shape[0], 3, 3 + self.n))
+        world_point_jets(axes, T, Tdot, support, jnt, pts, out)
         return out
 
     def terms(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> DistanceTerms:
