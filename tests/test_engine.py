@@ -343,10 +343,10 @@ def test_world_point_jets_match_pinocchio(name: str, frame: str) -> None:
         pin.forwardKinematics(m, d, q, v, np.zeros(m.nv))
         pin.computeJointJacobians(m, d, q)
         joints = np.array([m.frames[m.getFrameId(frame)].parentJoint, 1, m.njoints - 1])
-        pts = np.array([d.oMi[j].translation + d.oMi[j].rotation @ rng.normal(0, 0.1, 3) for j in joints])
+        pts = np.array([d.oMi[int(j)].translation + d.oMi[int(j)].rotation @ rng.normal(0, 0.1, 3) for j in joints])
         jets = prog.point_jets(pts, joints)
         for s, j in enumerate(joints):
-            r = pts[s] - d.oMi[j].translation
+            r = pts[s] - d.oMi[int(j)].translation
             Jj = pin.getJointJacobian(m, d, int(j), pin.LOCAL_WORLD_ALIGNED)
             vel = pin.getVelocity(m, d, int(j), pin.LOCAL_WORLD_ALIGNED)
             acc = pin.getClassicalAcceleration(m, d, int(j), pin.LOCAL_WORLD_ALIGNED)
