@@ -76,6 +76,28 @@ def _dup_deep() -> str:  # a flow mapping, three levels down
         "omega: 0.6}\n")
 
 
+#: UR5 pose where the 3-row position task makes H = 2 JᵀJ (damping 0) numerically singular; there quadprog's own
+#: Cholesky test passes and it answered |x| ~ 2e16 rad/s (see test_quadprog_singular_H_never_answers_absurdly).
+SINGULAR_Q = [0.281, -0.78, 0.635, -2.9, -2.01, 0.239]
+SINGULAR = {"experiment": "singular", "robot": "ur5", "initial": {"q": SINGULAR_Q}, "time": {"dt": 0.01, "duration": 0.02},
+            "controller": {"type": "velocity", "eta": 1.0, "damping": 0.0, "backend": "quadprog", "fallback": False},
+            "task": {"type": "position", "frame": "tool0", "target": [0.4, 0.3, 0.3]}, "cases": {"c": {}}}
+
+
+def _conflicting_planes() -> str:
+    """The hand must be at x >= 0.61 m (plane_1) and at x <= 0.29 m (plane_2): the first QP is infeasible."""
+    cfg = copy.deepcopy(CUP)
+    cfg["time"]["duration"] = 0.02
+    cfg["controller"].pop("relax", None)
+    cfg["constraints"] = {
+        "plane_1": {"type": "point_plane", "robot": {"frame": "gripper_left_base_link"},
+                    "plane": {"point": [0.6, 0, 0], "normal": [1, 0, 0]}, "d_safe": 0.01},
+        "plane_2": {"type": "point_plane", "robot": {"frame": "gripper_left_base_link"},
+                    "plane": {"point": [0.3, 0, 0], "normal": [-1, 0, 0]}, "d_safe": 0.01}}
+    cfg["cases"] = {"cqp": {}}
+    return _dump(cfg)
+
+
 def _yaml_rows() -> list[tuple[str, str, list[str]]]:
     """(id, YAML text, substrings the error must contain)."""
     nan, inf = float("nan"), float("inf")
@@ -125,6 +147,8 @@ def _yaml_rows() -> list[tuple[str, str, list[str]]]:
         ("figures.joints unknown", _set("figures", {"joints": ["wrist_9_joint"]}),
          ["figures.joints", "wrist_9_joint", "valid choices", "wrist_3_joint"]),
         ("unknown controller type", _set("controller.type", "magic"), ["controller.type", "valid choices: torque, velocity"]),
+        ("quadprog with damping 0 (singular H)", _dump(SINGULAR), ["quadprog", "positive definite", "damping"]),
+        ("infeasible rows are named", _conflicting_planes(), ["QP infeasible", "plane_1", "plane_2"]),
     ]
 
 
@@ -263,3 +287,49 @@ def test_ctrl_c_exits_130_with_one_line_and_writes_nothing(tmp_path: Path) -> No
     assert lines == ["wbcvfi: interrupted (Ctrl-C)"], err
     assert "Traceback" not in err
     assert sorted(os.listdir(tmp_path)) == ["exp.yaml"]  # no output folder, no partial one
+
+
+def _singular_qp() -> "tuple[np.ndarray, np.ndarray]":
+    import pinocchio as pin
+
+    from wbcvfi.robots import load_robot
+
+    ur5 = load_robot("ur5")
+    data = ur5.model.createData()
+    fid = ur5.model.getFrameId("tool0")
+    q = np.array(SINGULAR_Q)
+    J = pin.computeFrameJacobian(ur5.model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+    pin.framesForwardKinematics(ur5.model, data, q)
+    e = data.oMf[fid].translation - np.array([0.4, 0.3, 0.3])
+    return 2.0 * J.T @ J, 2.0 * J.T @ e
+
+
+def test_quadprog_singular_H_never_answers_absurdly() -> None:
+    """quadprog itself answers this rank-3 H with |x| > 1e10; QPSolver refuses it, and its fallback answers."""
+    import quadprog
+
+    from wbcvfi.control.qp import QPProblem, QPSolver
+    from wbcvfi.errors import QPError
+
+    H, g = _singular_qp()
+    assert np.abs(quadprog.solve_qp(H, -g)[0]).max() > 1e10  # the raw library's absurd answer
+    with pytest.raises(QPError, match="positive definite.*damping"):
+        QPSolver(6, backend="quadprog").solve(QPProblem(H=H, g=g))
+    res = QPSolver(6, backend="quadprog", fallback="proxqp").solve(QPProblem(H=H, g=g))
+    assert res.backend.startswith("proxqp (fallback after quadprog")
+    assert np.abs(H @ res.x + g).max() < 1e-8 and np.abs(res.x).max() < 10.0  # stationary and bounded
+    damped = QPSolver(6, backend="quadprog").solve(QPProblem(H=H + 2e-4 * np.eye(6), g=g))  # damping 0.01
+    np.testing.assert_allclose(damped.x, np.linalg.solve(H + 2e-4 * np.eye(6), -g), atol=1e-9)
+
+
+@pytest.mark.parametrize("backend", ["proxqp", "quadprog"])
+def test_relaxation_with_an_equality(backend: str) -> None:
+    """x1 = 1 (equality) against the row x1 <= 0.5: the row is relaxed by 0.5 (closed form), x = (1, 0)."""
+    from wbcvfi.control.qp import QPProblem, QPSolver
+    from wbcvfi.control.slack import SlackOptions
+
+    p = QPProblem(H=np.eye(2), g=np.zeros(2), A=np.array([[1.0, 0.0]]), b=np.array([1.0]),
+                  C=np.array([[1.0, 0.0]]), u=np.array([0.5]), names=["q1_max"])
+    res = QPSolver(2, backend=backend, relax=SlackOptions()).solve(p)
+    np.testing.assert_allclose(res.x, [1.0, 0.0], atol=1e-8)
+    assert list(res.relaxed) == ["q1_max"] and res.relaxed["q1_max"] == pytest.approx(0.5, abs=1e-8)

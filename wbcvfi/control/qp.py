@@ -295,7 +295,26 @@ class _Quadprog:
         N = np.vstack([p.A, p.C, np.eye(p.n)])[idx] * sign[:, None]  # type: ignore[list-item]
         return N, np.where(sign > 0, lo[idx], -hi[idx]), int(np.count_nonzero(eq)), idx, sign
 
+    @staticmethod
+    def check_definite(p: QPProblem, ratio: float = 1e-12) -> None:
+        """Raise QPError unless H is numerically positive definite (quadprog's requirement).
+
+        quadprog's own Cholesky test lets numerically singular H through with pivots of rounding size
+        and then answers x of 1e15 or more (e.g. a 3-row position task on 6 joints with damping 0).
+        Here the smallest squared Cholesky pivot must exceed ``ratio`` times the largest; that never
+        rejects an H whose condition number is below 1/ratio (the squared pivots lie in [λ_min, λ_max]).
+        """
+        try:
+            pivots = np.diagonal(np.linalg.cholesky(p.H)) ** 2
+        except np.linalg.LinAlgError:
+            pivots = np.zeros(1)
+        if not pivots.min() > ratio * pivots.max():
+            raise QPError(f"quadprog needs H positive definite, but H ({p.n}x{p.n}) is numerically singular "
+                          f"(smallest/largest Cholesky pivot² {pivots.min():.3g}/{pivots.max():.3g}); add damping "
+                          "or use backend proxqp", p, "ERROR")
+
     def solve(self, p: QPProblem) -> _Raw:
+        self.check_definite(p)
         N, r, meq, idx, sign = self.rows(p)
         raw = self._attempt(p, N, r, meq, idx, sign, None, r)
         if raw.status != "SOLVED":  # Goldfarb–Idnani fails on dependent/duplicated active rows:
@@ -448,24 +467,28 @@ class QPSolver:
         if problem.has_box and not self.box:
             raise ShapeError("problem has box bounds lb/ub but the solver was built with box=False")
         t0 = time.perf_counter()
-        raw = None if np.count_nonzero(problem.lower > problem.upper) else self._backend.solve(problem)
-        if raw is not None and raw.status == "SOLVED":
-            return self._result(problem, raw, t0, {})
-        if self.fallback is None:
+        try:  # a backend error (e.g. quadprog and a singular H) or a failed recovery goes to the fallback
+            raw = None if np.count_nonzero(problem.lower > problem.upper) else self._backend.solve(problem)
+            if raw is not None and raw.status == "SOLVED":
+                return self._result(problem, raw, t0, {})
             return recover(self, problem, raw, t0)
+        except QPError as first:
+            if self.fallback is None:
+                raise
+            return self._use_fallback(problem, first)
+
+    def _use_fallback(self, problem: QPProblem, first: QPError) -> QPResult:
+        """The other backend gets one chance; if it fails too, the first error stands."""
+        if self._fallback is None:
+            self._fallback = QPSolver(self.n, self.n_eq, self.n_in, backend=self.fallback or "proxqp", box=self.box,
+                                      relax=self.relax)
         try:
-            return recover(self, problem, raw, t0)
-        except QPError as first:  # the other backend gets one chance; if it fails too, the first error stands
-            if self._fallback is None:
-                self._fallback = QPSolver(self.n, self.n_eq, self.n_in, backend=self.fallback, box=self.box,
-                                          relax=self.relax)
-            try:
-                res = self._fallback.solve(problem)
-            except QPError:
-                raise first from None
-            self.fallback_count += 1
-            res.backend = f"{self.fallback} (fallback after {self.backend}: {first.status})"
-            return res
+            res = self._fallback.solve(problem)
+        except QPError:
+            raise first from None
+        self.fallback_count += 1
+        res.backend = f"{self.fallback} (fallback after {self.backend}: {first.status})"
+        return res
 
     def _result(self, p: QPProblem, raw: _Raw, t0: float, relaxed: dict[str, float], iterations: int = 0) -> QPResult:
         """Check a SOLVED backend answer and wrap it (called by :mod:`wbcvfi.control.slack` too)."""

@@ -12,7 +12,9 @@ slack. Solved in two stages, because rows in conflict carry multipliers of size 
 ProxQP cannot resolve to 1e-9: (1) the penalty QP divided by ``weight`` (and ProxQP's rho alike)
 gives the slacks s; (2) the penalty QP itself on the rows widened by s: its own slacks stay ~0
 (they absorb the error of s), so no multiplier of size ``weight`` acts on x, which comes out as
-accurate as from a nominal solve. Only the failure path pays for this (a few ms with ProxQP).
+accurate as from a nominal solve. Should stage 2 fail (ProxQP stalls where an equality pins a
+relaxed row), the rows widened by s + 1e-7 (1 + s) are solved as a plain QP instead. Only the
+failure path pays for this (a few ms with ProxQP).
 
 Safety rows (``QPProblem.safety``: collision/VFI constraints) are relaxed only with
 ``relax_safety=True``; then a :class:`SafetyRelaxationWarning` names them and
@@ -151,6 +153,13 @@ def _two_stage(solver: QPSolver, key: str, p: QPProblem, rows: np.ndarray, opts:
         return None
     raw2, _ = _solve_penalty(solver, key + "/2", widened(p, rows, s), rows, opts, 1.0)
     raw2.iterations += raw1.iterations
+    if raw2.status != "SOLVED":  # ProxQP can stall on the penalty QP where an equality pins a relaxed row
+        # (q1 = 1 with q1 <= 0.5: MAX_ITER_REACHED); the rows widened by s (plus 1e-7 (1 + s) for the error
+        # of stage 1) then form a feasible QP without slacks, solved as it stands
+        margin = np.where(s > 1e-12, 1e-7 * (1.0 + s), 0.0)
+        raw3 = solver.helper(key + "/2w").solve(widened(p, rows, s + margin))
+        raw3.iterations += raw2.iterations
+        raw2 = raw3
     return raw2 if raw2.status == "SOLVED" else None
 
 

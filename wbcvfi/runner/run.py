@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from wbcvfi.errors import UnknownNameError
+from wbcvfi.errors import QPError, UnknownNameError
 from wbcvfi.runner.config import check_against_robot, expand_cases, load_experiment
 from wbcvfi.runner.loop import CaseResult, run_case
 from wbcvfi.runner.outputs import OutputStaging, check_output_dir, split_violations
@@ -30,14 +30,17 @@ def run_experiment(
     view: bool = False,
     figures: bool = True,
     replay: bool = True,
-    progress: Any = sys.stderr,
+    progress: Any = "stderr",
 ) -> dict[str, Any]:
     """Run the cases of an experiment (all, or those named) and write the outputs to ``out``.
 
     ``out`` defaults to ``runs/<experiment>/``. Returns the metrics dictionary (as written to metrics.json).
     Every check (configuration, robot names and limits, output folder) runs before the first step; an
     error or interruption before the outputs are complete leaves ``out`` as it was.
+    ``progress``: a text stream for the progress lines, None for none; "stderr" is ``sys.stderr`` at call time.
     """
+    if isinstance(progress, str) and progress == "stderr":
+        progress = sys.stderr
     cfg = load_experiment(path)
     expanded = expand_cases(cfg, file=str(path))
     if cases:
@@ -55,7 +58,7 @@ def run_experiment(
             hook = None
             if live is not None:
                 hook = _live_hook(live, case_cfg["time"]["dt"], name)
-            results[name] = run_case(case_cfg, progress=progress, on_step=hook)
+            results[name] = _run_one(str(path), name, case_cfg, progress, hook)
         metrics = write_outputs(cfg, expanded, results, out_dir, figures=figures, replay=replay)
         if live is not None:
             live.hold()  # until Enter or Ctrl-C (no wait without a terminal)
@@ -101,6 +104,17 @@ def _live_hook(live: Any, dt: float, case: str) -> Any:
     return hook
 
 
+def _run_one(file: str, name: str, case_cfg: dict[str, Any], progress: Any, hook: Any) -> CaseResult:
+    """``run_case``; a QP that cannot be solved is reported with the file and the case it happened in."""
+    try:
+        return run_case(case_cfg, progress=progress, on_step=hook)
+    except QPError as exc:
+        err = type(exc)(f"{file}: case {name}: {exc}", exc.problem, exc.status)
+        if hasattr(exc, "violations"):
+            err.violations = exc.violations  # type: ignore[attr-defined]
+        raise err from None
+
+
 def write_outputs(cfg: dict[str, Any], expanded: dict[str, dict[str, Any]], results: dict[str, CaseResult],
                   out_dir: Path, *, figures: bool = True, replay: bool = True) -> dict[str, Any]:
     """metrics.json, timeseries.npz, summary.md, figures and replay.html of finished cases, written atomically.
@@ -144,7 +158,7 @@ def write_outputs(cfg: dict[str, Any], expanded: dict[str, dict[str, Any]], resu
             metrics["figures"] = [str(p.name) for p in experiment_figures(cfg, results, d)]
         (d / "summary.md").write_text(_summary(metrics))
         if replay:
-            _replay(cfg, d)
+            _replay(cfg, d, expanded, results)
         metrics["files"] = sorted({p.name for p in d.iterdir() if p.is_file()} | {"metrics.json"})
         metrics["complete"] = True
         (d / "metrics.json").write_text(json.dumps(metrics, indent=2))
@@ -210,7 +224,10 @@ def _obstacle_specs(cfg: dict[str, Any]) -> list[dict[str, Any]]:
     return specs
 
 
-def _replay(cfg: dict[str, Any], out_dir: Path) -> None:
+def _replay(cfg: dict[str, Any], out_dir: Path, expanded: dict[str, dict[str, Any]] | None = None,
+            results: dict[str, CaseResult] | None = None) -> None:
+    """replay.html: the cases with their enforced constraints drawn and contacts (``CaseResult.collisions``) red."""
     from wbcvfi.viz.replay import write_run_replay
 
-    write_run_replay(out_dir, title=cfg["experiment"])
+    write_run_replay(out_dir, title=cfg["experiment"], case_configs=expanded,
+                     contacts={name: r.collisions for name, r in (results or {}).items()})
