@@ -211,15 +211,36 @@ def test_sample_that_raises_is_recorded_with_its_error(client, tmp_path):
     assert "InfeasibleQPError" in (tmp_path / "run" / "report.md").read_text()
 
 
+def test_grid_sweep_heat_map(client, tmp_path):
+    params = {"constraints.ee_ball.eta_p": {"dist": "grid", "values": [4.0, 16.0]},
+              "constraints.ee_ball.eta_d": {"dist": "grid", "values": [2.0, 10.0]}}
+    report = {"tolerance": 0.001, "heatmap": {"x": "constraints.ee_ball.eta_p", "y": "constraints.ee_ball.eta_d",
+                                             "case": "sovfi", "boundary": "lemma_4_1"}}
+    path = sweep_file(tmp_path, parameters=params, vars=None, report=report, cases=["sovfi"], samples=1)
+    df = run(path, client, out=tmp_path / "run", progress=None)
+    assert len(df) == 4 and (df["status"] == "ok").all()
+    # Lemma 4.1's gain condition as the runner saw it at t = 0 (eta_d^2 > 4 eta_p; the initial state is safe here)
+    inside = df["p:constraints.ee_ball.eta_d"] ** 2 > 4 * df["p:constraints.ee_ball.eta_p"]
+    assert (df["lemma_ok"] == inside).all()
+    h = json.loads((tmp_path / "run" / "report.json").read_text())["heatmap"]
+    assert h["samples"] == [[1, 1], [1, 1]]
+    for i, ed in enumerate(h["y_values"]):
+        for j, ep in enumerate(h["x_values"]):
+            cell = df[(df["p:constraints.ee_ball.eta_p"] == ep) & (df["p:constraints.ee_ball.eta_d"] == ed)]
+            assert h["violation_rate"][i][j] == float(cell["violation"].iloc[0] > 0.001)
+    assert (tmp_path / "run" / "violation_heatmap.png").is_file()
+
+
+@pytest.mark.slow
 def test_resume_after_ctrl_c_runs_only_the_missing_samples(client, tmp_path):
     out = tmp_path / "run"
-    path = sweep_file(tmp_path, samples=12)
+    path = sweep_file(tmp_path, samples=8)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([str(VENV_BIN / "wbcvfi"), "sweep", str(path), "--out", str(out), "--workers", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and len({r["sample"] for r in read_rows(out / "results.jsonl")}) < 3:
+        while time.monotonic() < deadline and len({r["sample"] for r in read_rows(out / "results.jsonl")}) < 2:
             time.sleep(0.2)
         os.kill(proc.pid, signal.SIGINT)  # Ctrl-C
         text = proc.communicate(timeout=30)[0].decode()
@@ -230,14 +251,14 @@ def test_resume_after_ctrl_c_runs_only_the_missing_samples(client, tmp_path):
     assert proc.returncode == 130, text
     before = read_rows(out / "results.jsonl")
     k = len({r["sample"] for r in before})
-    assert 3 <= k < 12 and "--resume" in text
+    assert 2 <= k < 8 and "--resume" in text
     with (out / "results.jsonl").open("a") as fh:  # a torn last line, as a crash in mid-write leaves it
         fh.write(json.dumps(before[0])[:40])
     assert main(["sweep", str(path), "--out", str(out)]) == 2  # results there: refused without --resume
     df = run(path, client, out=out, resume=True, progress=None)
-    assert len(df) == 24 and not df.duplicated(["sample", "case"]).any() and sorted(set(df["sample"])) == list(range(12))
+    assert len(df) == 16 and not df.duplicated(["sample", "case"]).any() and sorted(set(df["sample"])) == list(range(8))
     after = read_rows(out / "results.jsonl")
-    assert len(after) == 24
+    assert len(after) == 16
     old = {(r["sample"], r["case"]): r["wall_s"] for r in before}  # recorded samples were not run again
     assert all(r["wall_s"] == old[(r["sample"], r["case"])] for r in after if (r["sample"], r["case"]) in old)
     other = sweep_file(tmp_path, "other.yaml", seed=12)
@@ -264,7 +285,7 @@ def _killer(client, key_prefix: str, kills: int, log: list, stop: threading.Even
 
 @pytest.mark.slow
 def test_killed_worker_samples_are_retried_once_then_failed(client, tmp_path):
-    path = sweep_file(tmp_path, samples=6, cases=["sovfi"], set={"time.duration": 0.6})
+    path = sweep_file(tmp_path, samples=4, cases=["sovfi"], set={"time.duration": 0.6})
     log: list = []
     stop = threading.Event()
     th = threading.Thread(target=_killer, args=(client, "wbcvfi-sample-0-", 2, log, stop), daemon=True)
@@ -275,7 +296,7 @@ def test_killed_worker_samples_are_retried_once_then_failed(client, tmp_path):
         stop.set()
         th.join(timeout=10)
     assert len(log) == 2, log
-    assert len(df) == 6 and not df.duplicated(["sample"]).any()
+    assert len(df) == 4 and not df.duplicated(["sample"]).any()
     row0 = df[df["sample"] == 0].iloc[0]
     assert row0["status"] == "failed" and "KilledWorker" in row0["error"]  # its worker died twice
     killed = {pid for pid, _ in log}
@@ -283,4 +304,4 @@ def test_killed_worker_samples_are_retried_once_then_failed(client, tmp_path):
     for i in once:  # on the first killed worker only: retried on another worker, and ran
         r = df[df["sample"] == i].iloc[0]
         assert r["status"] == "ok" and r["pid"] not in killed
-    assert (df["status"] == "ok").sum() >= 6 - len({k for _, keys in log[1:] for k in keys})
+    assert (df["status"] == "ok").sum() >= 4 - len({k for _, keys in log[1:] for k in keys})

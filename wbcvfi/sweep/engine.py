@@ -105,6 +105,8 @@ def run(spec: SweepSpec | str | Path, client: Any = None, *, out: str | Path | N
     ``scheduler``'s address, else an embedded LocalCluster of ``workers`` processes). ``out``: the
     results directory (default ``runs/sweeps/<sweep>``), ``resume``: run only the samples not yet
     recorded there, ``samples``: override the sample count. ``report``: write report.md and figures.
+    The embedded cluster starts worker processes: call this from a script under
+    ``if __name__ == "__main__":`` (as for any multiprocessing program).
     """
     from distributed import Client
 

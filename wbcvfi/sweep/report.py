@@ -216,9 +216,9 @@ def _heat_figure(h: dict[str, Any], spec: SweepSpec, plt: Any) -> tuple[Any, str
     if spec.report["heatmap"].get("boundary") == "lemma_4_1":
         xe = np.geomspace(max(xs.min(), 1e-9) * 0.8, xs.max() * 1.2, 200) if np.all(xs > 0) else np.linspace(xs.min(), xs.max(), 200)
         if h["x"].endswith("eta_p"):  # eta_d^2 = 4 eta_p  <=>  eta_d = 2 sqrt(eta_p)
-            ax.plot(xe, 2.0 * np.sqrt(np.clip(xe, 0, None)), "b-", lw=2, label="Lemma 4.1: η_d² = 4 η_p")
+            ax.plot(xe, 2.0 * np.sqrt(np.clip(xe, 0, None)), "b-", lw=2, label="Lemma 4.1 boundary η_d² = 4 η_p (inside: above)")
         else:
-            ax.plot(xe, xe ** 2 / 4.0, "b-", lw=2, label="Lemma 4.1: η_d² = 4 η_p")
+            ax.plot(xe, xe ** 2 / 4.0, "b-", lw=2, label="Lemma 4.1 boundary η_d² = 4 η_p (inside: below)")
         ax.legend(loc="upper left")
     e1, e2 = _edges(list(xs)), _edges(list(ys))
     ax.set_xlim(e1[0], e1[-1]), ax.set_ylim(e2[0], e2[-1])
