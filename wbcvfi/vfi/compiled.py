@@ -181,6 +181,31 @@ def world_point_jets(axes, T, Tdot, support, joints, points, out):  # noqa: ANN0
         J[2, 2] = a0 * p1 - a1 * p0 + w0 * r1 - w1 * r0 + Tdot[j, 5]
 
 
+class PointKinematics:
+    """Compiled jets of body-fixed points given in the world, with the bodies' angular velocities: the hook
+    that gives :class:`~wbcvfi.vfi.geometry.CollisionPairs` its witness-point Jacobians and rates in compiled
+    code (one forward pass per state, cached)."""
+
+    def __init__(self, model: Any) -> None:
+        self.model, self.n = model, model.nv
+        self._cs = CompiledSites(model, [], [])
+        self._key: tuple | None = None
+
+    def __call__(self, q: np.ndarray, v: np.ndarray | None, points: np.ndarray,
+                 joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(jets (s, 3, 3 + n), ω (s, 3)) of the points (s, 3) on ``joints`` (s,) at (q, v) (v None: at rest)."""
+        key = (q.tobytes(), None if v is None else v.tobytes())
+        cs = self._cs
+        if key != self._key:
+            cs.forward(q, v)
+            self._key = key
+        pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
+        jnt = np.ascontiguousarray(joints, dtype=np.int64).reshape(-1)
+        out = np.empty((pts.shape[0], 3, 3 + self.n))
+        world_point_jets(cs.axes, cs.T, cs.Tdot, cs.support, jnt, pts, out)
+        return out, cs.T[jnt, :3].copy()
+
+
 # ------------------------------------------------------------------------------------------ the program
 def _world_slot(state: PrimitiveState) -> np.ndarray:
     """(2, 3, 3) operand of a world primitive state: [vector part 1, part 2] x xyz x (value, rate, acc)."""
