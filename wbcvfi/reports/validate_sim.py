@@ -28,10 +28,14 @@ dynamics on the same logged data: ABA, or the KKT ``forwardDynamics`` with the r
 Torques. The applied torques are produced during the simulation by a computed-torque tracking law
 of a smooth sinusoidal reference q_ref(t) = q_0 + sum_i a_i (1 - cos(w_i t)), two terms per
 coordinate (|a_i| in [0.5, 1] ``amplitude`` rad or m, random signs, w_i / 2 pi in [0.3, 1] Hz; the
-reference starts at rest at q_0): tau_k = RNEA(q_k, q_d,k, q_dd,ref + Kp e + Kd e_d),
-omega_n = 10 rad/s, zeta = 0.7, clipped to the model's effort limits, held over the step and logged.
-Pure open-loop torques are not used because the horizontal 50-link chain held at q_0 is unstable
-(it falls and whips within 0.2 s). The differential-drive base is driven open loop instead: a forward
+reference starts at rest at q_0): tau = RNEA(q, q_d, q_dd,ref + Kp e + Kd e_d), omega_n = 10 rad/s,
+zeta = 0.7, clipped to the model's effort limits (the defaults stay below them). MuJoCo evaluates the
+law at every RK4 stage (its control callback), so the torque is continuous in time and state; the
+logged tau_k is its value at (t_k, q_k, q_d,k). A torque held over each step instead makes the
+accelerations of the stiff 50-link chain jump within every step (up to 1.5 rad/s^2 in 0.25 ms), so
+the sampled qacc_k is not the derivative of the sampled velocities, and RK4 at 1 ms diverged. Pure
+open-loop torques are not used because the horizontal 50-link chain held at q_0 is unstable (it
+falls and whips within 0.2 s). The differential-drive base is driven open loop instead: a forward
 force F(t) along the heading and a yaw moment N(t), smooth sinusoids (``base_force`` N, ``base_moment``
 N m) starting at 0, so the base never asks for lateral motion; the arm rows of RNEA then assume zero
 base acceleration. Before logging, the wheeled base settles on its contacts for ``settle`` s with the
@@ -60,14 +64,14 @@ MODELS = {
     "mobile_diffdrive_ur5": ("mobile_diffdrive_ur5", {}, "8-DOF nonholonomic mobile manipulator (9 coordinates)"),
 }
 
-#: Per model: reference amplitude (rad or m) and MuJoCo time step (s). The 50-link chain needs a
-#: small step: its distal links are light and fast (RK4 at 1 ms diverges under this excitation, at
-#: 0.5 ms it still drifts from the 0.25 ms solution), and 0.03 rad keeps its torques within the
-#: effort limits (0.05 rad exceeds them by 15 %, and clipping them makes the chain fall). The
-#: holonomic base gets 0.1 m / rad: at 0.2 its x and y forces would exceed the 500 N limits.
+#: Per model: reference amplitude (rad or m) and MuJoCo time step (s). On the chain 0.03 rad keeps
+#: the torques within the effort limits (0.05 rad exceeds them by 15 %, and clipping them makes the
+#: chain fall); its 1 ms RK4 trajectory equals the 0.125 ms one to 3e-12 rad. The holonomic base
+#: gets 0.1 m / rad: at 0.2 its x and y forces would exceed the 500 N limits. The wheels take 0.5 ms
+#: (contact time constant 4 ms).
 SETTINGS = {
-    "chain50": {"amplitude": 0.03, "timestep": 2.5e-4},
-    "mobile_holonomic_ur5": {"amplitude": 0.1, "timestep": 5e-4},
+    "chain50": {"amplitude": 0.03, "timestep": 1e-3},
+    "mobile_holonomic_ur5": {"amplitude": 0.1, "timestep": 1e-3},
     "mobile_diffdrive_ur5": {"amplitude": 0.2, "timestep": 5e-4},
 }
 
@@ -387,7 +391,7 @@ def run_validate_sim(out: str | os.PathLike = "runs/validate_sim", *, duration: 
             if figures:
                 res["figures"][key] = _figure(outdir, key, *wave)
             if status:
-                status.update(k + 1, f"{key}: CMC min {r['cmc']['DQGP']['fd']['min']:.4f} (FD), "
+                status.update(k + 1, f"{key}: CMC min {r['cmc']['DQGP']['fd']['min']:.6f} (FD), "
                                      f"{r['cmc']['DQGP']['qacc']['min']:.6f} (qacc)")
     (outdir / "report.md").write_text(_markdown(res))
     return write_json(outdir / "report.json", res)
