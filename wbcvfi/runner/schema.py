@@ -350,10 +350,12 @@ def _json_variant(var: Variant) -> dict[str, Any]:
 def _describe(f: Field) -> str:
     """The field's documentation line: text, unit, unit-vector and finiteness notes."""
     text = f.doc
-    if f.unit and f"[{f.unit}]" not in text:
-        text = f"{text} [{f.unit}]".strip()
     if isinstance(f.kind, Vector) and f.kind.unit:
         text += f" (a unit vector: norm 1 within {UNIT_TOL:g}, not normalised for you)"
+    elif f.unit == "1":
+        text += " (dimensionless)"
+    elif f.unit and f"[{f.unit}]" not in text:
+        text = f"{text} [{f.unit}]".strip()
     if isinstance(f.kind, Number) and f.kind.allow_inf:
         text += " (.inf allowed)"
     return text
