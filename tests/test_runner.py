@@ -184,7 +184,12 @@ def test_short_run_writes_the_output_contract(tmp_path):
         assert all(v >= 0 for v in case["max_violation"].values())
         assert {"median", "p90"} <= set(case["step_time_us"])
         assert case["task_error_final"] >= 0 and case["control_effort"] > 0
+        jl = case["joint_limits"]
+        assert jl["enforced"] is True and set(jl["worst_violation"]) == {
+            "shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"}
+        assert all(w["velocity"] >= 0 and w["effort"] is not None for w in jl["worst_violation"].values())
     assert m == json.loads(json.dumps(metrics))  # what is returned is what is written
+    assert "Joint limits (no_vfi: held" in (out / "summary.md").read_text()
 
     # the monitored distance is the real one: recompute it from Pinocchio placements and the path
     z = np.load(out / "timeseries.npz")

@@ -203,7 +203,28 @@ def _summary(metrics: dict[str, Any]) -> str:
                 v0 = cases[c].get("initial_violation", {}).get(r, 0.0)
                 cells.append(f"{cases[c][key][r]:.3g}" + (f" (t = 0: {v0:.3g})" if v0 > 0 else ""))
             lines.append(f"| {r} | " + " | ".join(cells) + " |")
+    lines += _joint_limit_lines(cases)
     return "\n".join(lines) + "\n"
+
+
+def _joint_limit_lines(cases: dict[str, Any]) -> list[str]:
+    """Worst joint position / velocity / effort limit violation per joint and case (held or not)."""
+    if not any("joint_limits" in m for m in cases.values()):
+        return []
+    held = ", ".join(f"{c}: {'held' if m.get('joint_limits', {}).get('enforced') else 'not held'}"
+                     for c, m in cases.items())
+    lines = ["", f"Joint limits ({held}): worst violation per joint, position (rad or m) / velocity (rad/s or "
+             "m/s) / effort (N m or N); '-' where the model gives no limit, 0 = never past it:", "",
+             "| joint | " + " | ".join(cases) + " |", "|---|" + "---|" * len(cases)]
+    joints = list(next(m for m in cases.values() if "joint_limits" in m)["joint_limits"]["worst_violation"])
+    fmt = lambda x: "-" if x is None else f"{x:.3g}"  # noqa: E731
+    for j in joints:
+        cells = []
+        for m in cases.values():
+            w = m.get("joint_limits", {}).get("worst_violation", {}).get(j)
+            cells.append("" if w is None else " / ".join(fmt(w[k]) for k in ("position", "velocity", "effort")))
+        lines.append(f"| {j} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _obstacle_specs(cfg: dict[str, Any]) -> list[dict[str, Any]]:
