@@ -58,6 +58,10 @@ def translation_jacobian(x: np.ndarray, J_x: np.ndarray) -> np.ndarray:
     """J_t (..., 4, n) with vec4(p_dot) = J_t q_dot, p = 2 D(x) P(x)*.
 
     J_t = 2 H-4(P(x)*) J_D + 2 H+4(D(x)) C4 J_P.
+
+    The pose comes first, as everywhere in this module; dqrobotics' ``translation_jacobian(J, x)``
+    takes them the other way round, and swapped arguments raise a :class:`~wbcvfi.errors.ShapeError`
+    that says so.
     """
     x, J_x = _pose_args("translation_jacobian", x, J_x)
     return 2.0 * (haminus4(qconj(x[..., :4])) @ J_x[..., 4:, :] + hamiplus4(x[..., 4:]) @ (C4 @ J_x[..., :4, :]))
