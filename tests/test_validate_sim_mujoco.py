@@ -167,3 +167,20 @@ def test_validate_sim_bad_options_raise_before_running(tmp_path):
     with pytest.raises(ConfigError, match="too short"):
         run_validate_sim(out=tmp_path / "y", duration=0.05, verbose=False)
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_diffdrive_yaw_is_read_continuously_through_pi():
+    robot = load_robot("mobile_diffdrive_ur5")
+    sim = MujocoSim(robot, timestep=5e-4)
+    q0 = robot.q0.copy()
+    q0[2] = 3.0  # rad, just below pi
+    law = TrackingTorques(robot, 0.0, 0, base_moment=1e-9)  # open-loop base: hold() holds the arm, base rows 0
+    log = simulate(sim, lambda t, q, v: law.hold(t, q, v) + np.r_[0.0, 0.0, 40.0, np.zeros(6)], 0.6, q0,
+                   np.zeros(9), log_every=2)
+    yaw = log["q"][:, 2]
+    assert yaw[-1] > np.pi + 0.2 and np.all(np.diff(yaw) > 0)  # turning left through +pi without a jump
+    assert np.abs(np.diff(yaw)).max() < 10.0 * log["t"][1]  # |yaw rate| < 10 rad/s
+    # the free joint's quaternion really has wrapped: its heading is near -pi + (yaw - pi)
+    R = sim.mj_data.xmat[mujoco.mj_name2id(sim.mj_model, mujoco.mjtObj.mjOBJ_BODY, "chassis")].reshape(3, 3)
+    heading = np.arctan2(R[1, 0], R[0, 0])
+    assert heading < 0 and np.isclose(np.angle(np.exp(1j * (heading - sim.read()[0][2]))), 0.0, atol=1e-9)

@@ -316,6 +316,7 @@ def apply_base_wrench(mj_model, mj_data, tau_base: np.ndarray) -> None:
     as a world force (tau_x, tau_y, 0) and moment (0, 0, tau_yaw) at the chassis frame origin."""
     import mujoco
 
+    body = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, "chassis")
     force = np.array([tau_base[0], tau_base[1], 0.0])
     torque = np.array([0.0, 0.0, tau_base[2]])
-    mujoco.mj_applyFT(mj_model, mj_data, force, torque, mj_data.qpos[0:3].copy(), 1, mj_data.qfrc_applied)
+    mujoco.mj_applyFT(mj_model, mj_data, force, torque, mj_data.xpos[body].copy(), body, mj_data.qfrc_applied)

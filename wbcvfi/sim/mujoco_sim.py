@@ -97,8 +97,9 @@ class MujocoSim:
 
     def chassis_height_tilt(self) -> tuple[float, float]:
         """Height of the chassis origin [m] and angle between its z axis and the world's [rad]."""
-        R = self.mj_data.xmat[1].reshape(3, 3)
-        return float(self.mj_data.qpos[2]), float(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
+        body = self._mj.mj_name2id(self.mj_model, self._mj.mjtObj.mjOBJ_BODY, "chassis")
+        R = self.mj_data.xmat[body].reshape(3, 3)
+        return float(self.mj_data.xpos[body][2]), float(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
 
     def lateral_velocity(self) -> float:
         """Lateral velocity of the chassis origin, -sin(yaw) x_d + cos(yaw) y_d [m/s] (5.48)."""
