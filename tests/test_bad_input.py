@@ -241,6 +241,13 @@ CLI_ROWS: list[tuple[str, Callable[[Path], list[str]], list[str]]] = [
     ("accuracy --samples 0", lambda d: ["accuracy", "--samples", "0"], ["--samples", "positive integer", "0"]),
     ("accuracy --robot talos", lambda d: ["accuracy", "--robot", "talos", "--samples", "2"],
      ["--robot talos", "root_joint", "velocity limit", "fixed-base"]),
+    ("accuracy --seed -1", lambda d: ["accuracy", "--seed", "-1"], ["--seed", "integer >= 0", "-1"]),
+    ("accuracy --out into /proc", lambda d: ["accuracy", "--robot", "ur5", "--samples", "2", "--out", "/proc/wbcvfi_acc"],
+     ["No such file or directory", "/proc/wbcvfi_acc"]),
+    ("view --speed 0", lambda d: ["view", "run", "--speed", "0"], ["--speed", "number > 0"]),
+    ("empty experiment file", lambda d: (d / "exp.yaml").write_text("") or ["run", "exp.yaml"],
+     ["exp.yaml", "<top>", "expected a mapping"]),
+    ("experiment path is a folder", lambda d: (d / "exp").mkdir() or ["run", "exp"], ["exp", "a directory"]),
 ]
 
 

@@ -75,6 +75,28 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0 (e.g. a random seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (value > 0 and np.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
+    return value
+
+
 # --------------------------------------------------------------------------- wbcvfi robots
 def register_robots(subparsers: Subparsers) -> None:
     """``wbcvfi robots``: the catalogue with sizes."""
@@ -323,7 +345,7 @@ def register_view(subparsers: Subparsers) -> None:
     """``wbcvfi view RUN_DIR``: replay a finished run in a live meshcat viewer."""
     parser = subparsers.add_parser("view", help="replay a run directory in a live meshcat viewer")
     parser.add_argument("run_dir", help="directory written by `wbcvfi run`")
-    parser.add_argument("--speed", type=float, default=1.0, help="playback speed factor")
+    parser.add_argument("--speed", type=_positive_float, default=1.0, help="playback speed factor (> 0)")
     parser.add_argument("--loop", action="store_true", help="replay until interrupted")
     parser.add_argument("--host", default="127.0.0.1",
                         help="address the viewer server listens on (default 127.0.0.1; 0.0.0.0: every interface)")
@@ -358,7 +380,7 @@ def register_reports(subparsers: Subparsers) -> None:
         if name == "accuracy":
             parser.add_argument("--robot", default="panda")
             parser.add_argument("--samples", type=_positive_int, default=10000)
-            parser.add_argument("--seed", type=int, default=0)
+            parser.add_argument("--seed", type=_nonnegative_int, default=0)
         if name == "validate-sim":
             parser.add_argument("--duration", type=float, default=3.0, help="logged seconds per model (default 3)")
         parser.add_argument("--out", default=out)
@@ -484,6 +506,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.handler(args))
     except WbcvfiError as exc:
         print(f"wbcvfi: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file the command had to read or write (a folder it could not create, a full disk)
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"wbcvfi: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # Ctrl-C: one line, the shell's code for SIGINT; a run writes no partial output
         print("wbcvfi: interrupted (Ctrl-C)", file=sys.stderr)
