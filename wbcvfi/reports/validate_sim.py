@@ -262,7 +262,10 @@ def _markdown(res: dict) -> str:
         f"Simulator: MuJoCo {res['simulator_version']} (RK4), models generated from the Pinocchio models "
         "(`wbcvfi.sim.mjcf`); the differential drive on two real wheels with contact and friction and two "
         f"frictionless casters. {res['duration_s']} s of computed-torque tracking of sinusoids per model "
-        "(open-loop heading force and yaw moment on the wheeled base); states and torques read from MuJoCo. "
+        "(open-loop heading force and yaw moment on the wheeled base, applied as a wrench at the chassis origin); "
+        "states and torques read from MuJoCo, for the wheeled base x, y = free-joint position of the chassis "
+        "origin, yaw = atan2(R21, R11) of its rotation (unwrapped), rates = world linear velocity and world z "
+        "angular velocity. "
         f"FD = second-order forward difference of the velocities after a zero-phase Butterworth filter "
         f"(order {res['filter_order']}, {res['cutoff_hz']} Hz), model accelerations filtered alike. CMC: Ferrari et al. (2010).",
         "",
