@@ -234,7 +234,8 @@ def _figure(out: Path, name: str, times: np.ndarray, qacc: np.ndarray, fd: np.nd
         for span in ((times[0], times[0] + edge), (times[-3] - edge, times[-1])):
             ax.axvspan(*span, color="0.92", zorder=0)
         ax.set_ylabel(f"$\\ddot q_{{{j + 1}}}$ [{units[j]}]")
-        ax.set_title(f"{labels[j]}: CMC vs filtered FD = {per['fd'][j]:.6f}, vs qacc = {per['qacc'][j]:.6f}", fontsize=9)
+        ax.set_title(f"{labels[j]}: CMC vs filtered FD = {per['fd'][j]:.6f} (1 - CMC = {1 - per['fd'][j]:.1e}), "
+                     f"vs qacc 1 - CMC = {1 - per['qacc'][j]:.1e}", fontsize=9)
     axes[0].legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("t [s]  (shaded: left out of the FD comparison)")
     fig.suptitle(f"Generalized accelerations, {name}: min / intermediate / max CMC (Fig. 6.24)", fontsize=10)
