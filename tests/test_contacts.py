@@ -1,4 +1,4 @@
-"""Multi-contact parts of the runner (wbcvfi.runner.contacts) against independent references: scipy's convex
+"""Multi-contact parts of the runner (wbcvfi.engine.contacts) against independent references: scipy's convex
 hull, point-in-polygon by edge cross products, Pinocchio's placements and CoM, and central differences."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from scipy.spatial import ConvexHull
 
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import load_robot
-from wbcvfi.runner.contacts import HeldFrame, SupportPolygon, euclidean, sliding_plane_equality
+from wbcvfi.engine.contacts import HeldFrame, SupportPolygon, euclidean, sliding_plane_equality
 from wbcvfi.vfi import DistancePair, RobotPrimitive, StaticObstacle, distance_terms, point_state
 
 HAND = "gripper_left_fingertip_1_link"

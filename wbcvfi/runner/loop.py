@@ -19,7 +19,7 @@ from wbcvfi.control.slack import SafetyRelaxationWarning
 from wbcvfi.engine import Controller
 from wbcvfi.reports._common import single_threaded_blas
 from wbcvfi.vfi.types import DistanceTerms
-from wbcvfi.runner.cdts import relative_pose_drift
+from wbcvfi.engine.cdts import relative_pose_drift
 from wbcvfi.runner.phases import Schedule
 from wbcvfi.runner.scene import Scene, build_scene
 from wbcvfi.sim import Recorder, TorquePlant, VelocityPlant

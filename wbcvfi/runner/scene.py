@@ -34,7 +34,7 @@ from wbcvfi.engine import Constraint as EngineConstraint
 from wbcvfi.errors import ConfigError, UnknownNameError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import Robot, load_robot
-from wbcvfi.runner import cdts, contacts
+from wbcvfi.engine import cdts, contacts
 from wbcvfi.vfi import (
     DistancePair,
     DistanceTerms,
