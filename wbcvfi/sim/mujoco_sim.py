@@ -16,7 +16,7 @@ import pinocchio as pin
 
 from wbcvfi.sim.mjcf import WheelSpec, apply_base_wrench, diffdrive_mjcf, diffdrive_state, joint_maps, mjcf_from_pinocchio
 
-__all__ = ["MujocoSim", "simulate", "SimLog"]
+__all__ = ["MujocoSim", "simulate", "SimLog", "pinocchio_accelerations"]
 
 TorqueLaw = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 
