@@ -82,8 +82,9 @@ class _InterruptAfterFirstCase:
 def test_interrupted_rerun_keeps_the_earlier_run_untouched(tmp_path):
     exp = _exp(tmp_path)
     out = tmp_path / "run"
-    run_experiment(exp, out=out, progress=None)
+    run_experiment(exp, out=out, replay=False, progress=None)  # with figures: they must not be mixed or lost
     before = _snapshot(out)
+    assert any(name.endswith(".png") for name in before)
     with pytest.raises(KeyboardInterrupt):
         run_experiment(exp, out=out, figures=False, replay=False, progress=_InterruptAfterFirstCase())
     assert _snapshot(out) == before  # neither mixed nor removed
