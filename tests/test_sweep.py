@@ -1,7 +1,7 @@
 """wbcvfi sweep: sweep files, a real Dask LocalCluster (2 worker processes), the results store, resume,
 errors, a killed worker, the report.
 
-Scenes run the §4.1 experiment shortened to 0.2-0.6 s, so each case takes well under a second.
+Scenes run the §4.1 experiment shortened to 0.06-0.6 s (30-300 steps), so each case takes well under a second.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def sweep_file(tmp: Path, name: str = "s.yaml", **over: object) -> Path:
     """A small random sweep of the §4.1 scene (0.2 s runs, cases no_vfi and sovfi)."""
     spec: dict = {
         "sweep": "test_sweep", "base": str(BASE), "cases": ["no_vfi", "sovfi"], "samples": 20, "seed": 11,
-        "set": {"time.duration": 0.1},
+        "set": {"time.duration": 0.06},
         "vars": {"ratio": {"dist": "uniform", "low": 1.1, "high": 1.6}},
         "parameters": {
             "constraints.ee_ball.d_safe": {"dist": "uniform", "low": 0.15, "high": 0.3},
@@ -186,10 +186,10 @@ def test_sweep_of_20_samples_on_2_workers(client, tmp_path):
     row = df[(df["sample"] == 5) & (df["case"] == "sovfi")].iloc[0]
     assert row["p:constraints.ee_ball.d_safe"] == cfg["constraints"]["ee_ball"]["d_safe"]
     assert row["margin:ee_ball"] == pytest.approx(res.metrics["min_distance"]["ee_ball"] - cfg["constraints"]["ee_ball"]["d_safe"], abs=1e-9)
-    assert row["steps"] == res.metrics["steps"] == 50
+    assert row["steps"] == res.metrics["steps"] == 30
     # peak speed of the ball: |a + b w sin(2 w t)| over the time grid, in closed form
     m = cfg["obstacles"]["ball"]["motion"]
-    t = np.arange(0.0, 0.1 + 1e-3, 0.002)
+    t = np.arange(0.0, 0.06 + 1e-3, 0.002)
     assert row["speed:ball"] == pytest.approx(np.abs(m["a"] + m["b"] * m["omega"] * np.sin(2 * m["omega"] * t)).max(), rel=1e-9)
     rep = json.loads((out / "report.json").read_text())
     c = rep["cases"]["sovfi"]
@@ -209,6 +209,17 @@ def test_sample_that_raises_is_recorded_with_its_error(client, tmp_path):
     assert df["status"].tolist() == ["ok", "error"]
     assert df.loc[1, "error"].startswith("InfeasibleQPError") and "ee_ball" in df.loc[1, "error"]
     assert "InfeasibleQPError" in (tmp_path / "run" / "report.md").read_text()
+
+
+def test_existing_scheduler_by_address(client, tmp_path, capsys):
+    import io
+
+    stream = io.StringIO()
+    df = run(sweep_file(tmp_path, samples=2), scheduler=client.scheduler.address, out=tmp_path / "run", progress=stream)
+    assert len(df) == 4 and (df["status"] == "ok").all()
+    assert set(df["pid"]) <= set(client.run(os.getpid).values())  # ran on that cluster's workers
+    text = stream.getvalue()
+    assert "dashboard: http" in text and "2/2 done (0 failed)" in text
 
 
 def test_grid_sweep_heat_map(client, tmp_path):

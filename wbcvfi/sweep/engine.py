@@ -77,7 +77,9 @@ class _Progress:
         el = now - self.t0
         left = self.total - self.already - self.done
         eta = f"ETA {_hms(el / self.done * left)}" if self.done and left else ("done" if not left else "ETA ?")
-        text = (f"[{self.name}] {self.already + self.done}/{self.total} done ({self.failed} failed), "
+        n = self.already + self.done
+        fill = int(round(20 * n / max(self.total, 1)))
+        text = (f"[{self.name}] [{'#' * fill}{'.' * (20 - fill)}] {n}/{self.total} done ({self.failed} failed), "
                 f"{self.running} running, {_hms(el)} elapsed, {eta}")
         self.stream.write(("\r" + text + "   ") if self.tty else text + "\n")
         if final and self.tty:
