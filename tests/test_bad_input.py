@@ -340,3 +340,11 @@ def test_relaxation_with_an_equality(backend: str) -> None:
     res = QPSolver(2, backend=backend, relax=SlackOptions()).solve(p)
     np.testing.assert_allclose(res.x, [1.0, 0.0], atol=1e-8)
     assert list(res.relaxed) == ["q1_max"] and res.relaxed["q1_max"] == pytest.approx(0.5, abs=1e-8)
+
+
+def test_anchors_merge_keys_and_yaml_1_2_floats_are_not_errors() -> None:
+    """A key that overrides a merged one (<<: *anchor) is not a duplicate; 1e6 and 1.0e6 are numbers."""
+    from wbcvfi.runner.yaml_loader import parse_yaml
+
+    data = parse_yaml("base: &b {a: 1, b: 2}\nx:\n  <<: *b\n  a: 3\ny: [1e6, 1.0e6, -2E+2, .5e1]\n")
+    assert data["x"] == {"a": 3, "b": 2} and data["y"] == [1e6, 1e6, -200.0, 5.0]
