@@ -122,7 +122,8 @@ def _check(sim: MujocoSim, t: float) -> None:
 @contextlib.contextmanager
 def _control(sim: MujocoSim, holder: dict) -> Iterator[None]:
     """Install ``holder["law"]`` as MuJoCo's control callback (``mjcb_control``), called inside every
-    ``mj_forward``, i.e. at every RK4 stage: tau = law(time - holder["t0"], q, v), kept in holder["tau"]."""
+    ``mj_forward``, i.e. at every RK4 stage: tau = law(time - holder["t0"], q, v), kept in holder["tau"].
+    MuJoCo's callback is process-global: one simulation at a time per process (not thread-safe)."""
     def callback(m, d) -> None:  # noqa: ARG001 - MuJoCo's signature
         q, v, _ = sim.read()
         holder["tau"] = holder["law"](float(d.time) - holder["t0"], q, v)
