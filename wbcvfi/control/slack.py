@@ -38,8 +38,10 @@ import numpy as np
 
 from wbcvfi.errors import InfeasibleQPError, QPError, UnknownNameError
 
+from wbcvfi.control.problem import QPProblem, QPResult, _Raw
+
 if TYPE_CHECKING:
-    from wbcvfi.control.qp import QPProblem, QPResult, QPSolver, _Raw
+    from wbcvfi.control.qp import QPSolver
 
 __all__ = ["SlackOptions", "SafetyRelaxationWarning", "slack_problem", "widened", "recover"]
 
@@ -98,7 +100,6 @@ def slack_problem(p: QPProblem, rows: np.ndarray, opts: SlackOptions, *, scale: 
     Slack k belongs to row ``rows[k]``; the second (lower) halves of two-sided rows are appended
     after the rows of ``p``, in the order of the returned array.
     """
-    from wbcvfi.control.qp import QPProblem
 
     n, m, k = p.n, p.n_in, rows.size
     up = np.isfinite(p.u[rows])  # type: ignore[index]
@@ -124,7 +125,6 @@ def slack_problem(p: QPProblem, rows: np.ndarray, opts: SlackOptions, *, scale: 
 
 def widened(p: QPProblem, rows: np.ndarray, s: np.ndarray) -> QPProblem:
     """``p`` with row ``rows[k]`` widened on both sides by ``s[k]`` where s[k] > 1e-12."""
-    from wbcvfi.control.qp import QPProblem
 
     l, u = p.l.copy(), p.u.copy()  # type: ignore[union-attr]
     rows, s = rows[s > 1e-12], s[s > 1e-12]

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from wbcvfi.control.controllers import AccelerationController, TorqueController, VelocityController
+from wbcvfi.control.controllers import AccelerationController, VelocityController
 from wbcvfi.control.tasks import distance_task, position_task
 from wbcvfi.engine.controller import Controller
 from wbcvfi.engine.items import DistanceConstraint, DistanceTask, JointLimitCones, PositionTask, TiltCone

@@ -114,7 +114,6 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     ctrl, mode = _controller(cfg, scene)
     schedule.begin(scene, ctrl)
     plant = VelocityPlant(robot, scene.q0, dt=dt) if mode == "velocity" else TorquePlant(robot, scene.q0, dt=dt)
-    defaults = {k: cfg["controller"].get(k) for k in ("vfi_eta", "vfi_eta_d", "vfi_eta_p")}
     coll = cfg.get("collision") or {"self": True, "environment": True}
     touched = {n for n, (_, spec) in scene.obstacles.items() if not spec.get("collision", True)}
     checked = [sh for sh in scene.shapes if getattr(sh, "name", None) not in touched]  # objects to touch: not checked
