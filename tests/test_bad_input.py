@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SOVFI = yaml.safe_load((ROOT / "experiments" / "sovfi_dynamic_obstacle.yaml").read_text())
 CUP = yaml.safe_load((ROOT / "experiments" / "cup_on_table_velocity.yaml").read_text())
 TABLE = yaml.safe_load((ROOT / "experiments" / "multicontact_table.yaml").read_text())
+CDTS = yaml.safe_load((ROOT / "experiments" / "bimanual_cdts.yaml").read_text())
 
 
 def _dump(cfg: dict) -> str:
@@ -135,6 +136,8 @@ def _yaml_rows() -> list[tuple[str, str, list[str]]]:
          ["constraints.plane_1.plane.normal", "unit vector"]),
         ("non-unit tilt reference", _set("constraints.tilt.reference", [0, 0, 0.5], CUP),
          ["constraints.tilt.reference", "unit vector"]),
+        ("non-unit CDTS rotation axis", _edit(CDTS, lambda c: c["cdts"]["frames"][1]["rotation"].update(axis=[0, 0, 2])),
+         ["cdts.frames.1.rotation.axis", "unit vector"]),
         ("size: target of 2", _set("task.target", [0.4, 0.3]), ["task.target", "3 numbers", "2 items"]),
         ("size: box of 2", _set("obstacles.table_top.shape.size", [0.8, 1.2], CUP), ["obstacles.table_top.shape.size", "3 numbers"]),
         ("size: box edge 0", _set("obstacles.table_top.shape.size", [0.8, 0.0, 0.05], CUP), ["obstacles.table_top.shape.size", "> 0"]),

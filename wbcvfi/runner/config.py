@@ -195,8 +195,16 @@ CONTROLLER = Variant({
         "backend": BACKEND, "fallback": FALLBACK, "limits": LIMITS}),
 }, key="type")
 
+CDTS_FRAME = Record({
+    "frame": Field(str, doc="frame name"),
+    "offset": Field(Vector(3), None, unit="m", doc="translation of the CDTS frame in the frame's own axes"),
+    "rotation": Field(Record({
+        "axis": Field(Vector(3, unit=True), [0.0, 0.0, 1.0], unit="1", doc="rotation axis, in the frame's own axes"),
+        "angle": Field(REAL, 0.0, unit="rad", doc="rotation angle about the axis")}), None,
+        doc="rotation of the CDTS frame relative to the frame (null: none)"),
+})
 CDTS = Record({
-    "frames": Field(ListOf((str, dict), min_items=2),
+    "frames": Field(ListOf(Either((str, CDTS_FRAME)), min_items=2),
                     doc="[F1, F2]: frame names or {frame, offset, rotation: {axis, angle}}; x_rel = x2* x1"),
 })
 
