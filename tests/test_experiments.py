@@ -23,6 +23,7 @@ from wbcvfi.runner import run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 TOL = 1e-3  # discretisation tolerance on a violation (m or rad)
+pytestmark = pytest.mark.slow  # whole experiments: the quick loop (-m "not slow") skips them
 
 
 def _run(name: str, tmp_path_factory, cases: list[str] | None = None) -> dict:
