@@ -157,8 +157,6 @@ def _listed(kind: str, rows: list[tuple[str, ...]], names: list[str], pattern: s
 
 def cmd_info(args: argparse.Namespace) -> int:
     """Print a robot's summary, joints with limits, key frames, frames and collision geometry."""
-    from wbcvfi.robots import load_robot
-
     robot = _load_robot_with_options(args.robot, dict(args.option))
     model = robot.model
     print(f"{robot.name}: {robot.description}")
