@@ -17,6 +17,7 @@ nav:
   - Performance: PERFORMANCE.md
   - API reference:
       - reference/index.md
+      - reference/engine.md
       - reference/robots.md
       - reference/kinematics.md
       - reference/dq.md
