@@ -8,11 +8,14 @@ case enforces it, and, for second-order rows (torque control), the Lemma 4.1 che
 :mod:`wbcvfi.vfi.lemma` at that state. It also runs coal's collision check of the real geometry at
 q0. Nothing is simulated: no controller is stepped, no plant integrated, nothing is written.
 
-Public pieces used (and nothing else of the runner): :func:`~wbcvfi.runner.config.load_experiment`,
-:func:`~wbcvfi.runner.config.expand_cases`, :func:`~wbcvfi.runner.scene.build_scene` (its ``Scene``
-fields robot, kin, q0, constraints, shapes, obstacles, support, equality_names) with each
-``Constraint``'s ``evaluate``, ``monitor``, ``gains``, ``d_safe``, ``side`` and ``cfg``, and
-:class:`~wbcvfi.runner.phases.Schedule` for the phases' enforced sets.
+Pieces used: :func:`~wbcvfi.runner.config.load_experiment`, :func:`~wbcvfi.runner.config.expand_cases`,
+:func:`~wbcvfi.runner.scene.build_scene` (its ``Scene`` fields robot, kin, q0, constraints, shapes,
+obstacles, support, equality_names), :class:`~wbcvfi.runner.phases.Schedule` for the phases' enforced
+sets, and the run's own engine controller (``wbcvfi.runner.loop._controller``): one
+:meth:`~wbcvfi.engine.Controller.build` at (q0, v = 0, t = 0) with every constraint enforced gives each
+constraint's :class:`~wbcvfi.engine.Monitor` (``last_monitors``) and its QP rows' jets [d, ḋ, d̈₀, J]
+(``last_row_jets``), from which the Lemma 4.1 terms are formed; the constraints' ``eta_d``, ``eta_p``,
+``safe()``, ``side`` and ``kind``. The controller is built, never stepped.
 """
 
 from __future__ import annotations
