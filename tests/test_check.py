@@ -130,6 +130,7 @@ def test_violations_lemma_failures_and_collisions_at_the_start(tmp_path, capsys)
 
 @pytest.mark.parametrize("edit, needle", [
     (lambda s: s["constraints"]["ee_ball"]["robot"].update(frame="tool00"), "constraints.ee_ball"),
+    (lambda s: s["constraints"]["ee_ball"]["robot"].update(frame="tool00"), "did you mean 'tool0'"),
     (lambda s: s["constraints"]["ee_ball"].update(d_saf=0.2), "d_saf"),
     (lambda s: s["cases"]["sovfi"].update(constraints=["ee_bal"]), "ee_bal"),
     (lambda s: s.update(robot="ur55"), "ur55"),
