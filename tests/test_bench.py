@@ -72,3 +72,11 @@ def test_numba_writes_its_cache_to_the_user_cache_dir(tmp_path) -> None:
     cached = list((tmp_path / "wbcvfi" / "numba").rglob("compiled.kkt_residual-*.nbi"))
     assert cached, sorted(p.name for p in (tmp_path / "wbcvfi" / "numba").rglob("*"))
     assert set((PACKAGE / "control" / "__pycache__").glob("*.nb*")) == before
+
+
+def test_numba_imported_first_still_gets_the_cache_dir(tmp_path) -> None:
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "WBCVFI_NUMBA_CACHE_DIR")}
+    env["WBCVFI_NUMBA_CACHE_DIR"] = str(tmp_path / "c")
+    out = subprocess.run([sys.executable, "-c", "import numba, wbcvfi, numba.core.config as c; print(c.CACHE_DIR)"],
+                         env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60, check=True).stdout
+    assert out.strip() == str(tmp_path / "c")
