@@ -213,6 +213,11 @@ class PolytopeBatch:
         self.seg = np.repeat(np.arange(self.m), sizes)
         self.starts = np.r_[0, np.cumsum(sizes)[:-1]] if self.m else np.zeros(0, int)
 
+    def support_indices(self) -> list[tuple[int, ...]]:
+        """Vertex indices (local to each side) of the support sets of the last :meth:`features` call."""
+        ends = np.r_[self.starts[1:], len(self.V)].astype(int) if self.m else np.zeros(0, int)
+        return [tuple(np.flatnonzero(self.last_near[a:b]).tolist()) for a, b in zip(self.starts, ends)]
+
     def support_sets(self, R: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Extreme vertex index (m,), support mask (N,) and support values h (N,) [m] for directions S (m, 3)."""
         seg, V = self.seg, self.V
@@ -228,6 +233,7 @@ class PolytopeBatch:
         """Features of the m sides: poses R (m, 3, 3), t (m, 3), witnesses P (m, 3), directions S (m, 3)."""
         m, seg, V = self.m, self.seg, self.V
         top, near, _ = self.support_sets(R, S)
+        self.last_near = near
         multi = np.add.reduceat(near.astype(np.int64), self.starts) > 1
         core = np.einsum("kij,kj->ki", R, V[top]) + t  # vertex rows; others get the witness point
         T = np.zeros((m, 3, 2))
@@ -360,7 +366,18 @@ class PairFeatures:
         for side, gid, rows, shape in self._groups:
             f = shape.features(R[gid], t[gid], P[side][rows], S[side][rows])
             _scatter(sides[side], rows, f, np.arange(len(rows)))
+        self._last_kinds = (list(sides[0].kind), list(sides[1].kind))
         return sides[0], sides[1]
+
+    def signatures(self) -> list[tuple[tuple, tuple]]:
+        """Per pair of the last :meth:`features` call, the identity of both features: the support-set
+        vertex indices of a polytope side, the kind name otherwise (two calls give equal signatures
+        iff no feature switched in between, up to switches of a non-polytope's kind-preserving core)."""
+        sig: list[list[tuple]] = [[(kind,) for kind in side] for side in self._last_kinds]
+        if self._poly.m:
+            for (side, row), idx in zip(zip(self._poly_side, self._poly_row), self._poly.support_indices()):
+                sig[side][row] = idx
+        return list(zip(sig[0], sig[1]))
 
 
 def _scatter(dst: Features, rows: np.ndarray, src: Features, sel: np.ndarray) -> None:

@@ -55,7 +55,7 @@ from wbcvfi.vfi.geometry_names import (
     resolve_environment_pairs,
     resolve_self_pairs,
 )
-from wbcvfi.vfi.geometry_rows import BroadPhase, ContactRows
+from wbcvfi.vfi.geometry_rows import BroadPhase, ContactRows, VertexRow
 from wbcvfi.vfi.geometry_shapes import EnvironmentShape, convex_hull
 from wbcvfi.vfi.types import DistanceTerms
 
@@ -130,6 +130,7 @@ class CollisionPairs:
         row_pair: (rows,) pair index of every row.
         last_active: (rows,) bool, rows of the last :meth:`distance_terms` call that carry an exact
             row (False: skipped by the broad phase or an unused contact row; J = 0 there).
+        last_contacts: (row, :class:`~wbcvfi.vfi.geometry_rows.VertexRow`) of the contact rows in use.
         excluded: (geom 1, geom 2) -> reason, for pairs that were requested but not kept.
         n_self: rows [0, n_self) are robot–robot pairs, the others robot–environment.
         last: :class:`Witnesses` of the last query; last_features: (kind 1, kind 2) per row of the
@@ -249,6 +250,7 @@ class CollisionPairs:
         self.last: Witnesses | None = None
         self.last_features: list[tuple[str, str]] = []
         self.last_active = np.ones(len(self.names), bool)
+        self.last_contacts: list[tuple[int, VertexRow]] = []
 
     # -------------------------------------------------------------------------------- queries
     def __len__(self) -> int:
@@ -308,6 +310,7 @@ class CollisionPairs:
         P[:k, 0], P[:k, 1] = c1, c2
         d_row = np.r_[d, d[self.row_pair[k:]] + _UNUSED_ROW_OFFSET]
         plane_side = np.full(nr, -1)
+        self.last_contacts = []
         for i, first in self._slot_of.items():
             if (active is not None and not active[i]) or not d[i] < self.contact_within:
                 continue
@@ -315,6 +318,7 @@ class CollisionPairs:
                 r = first + j
                 P[r] = vr.point
                 d_row[r], plane_side[r], ok[r] = d[i] + vr.gap, 1 - vr.vertex_side, True
+                self.last_contacts.append((r, vr))
         self.last_active = ok
         pair = self.row_pair
         n_row, joints = n[pair], self._joint[pair]
@@ -336,6 +340,7 @@ class CollisionPairs:
         Jd = np.einsum("ki,kin->kn", n_row, J[:, 1] - J[:, 0])
         if nr > k:  # a contact row moving like its witness row adds nothing (and degrades the QP)
             same = np.flatnonzero(ok[k:] & (np.abs(Jd[k:] - Jd[pair[k:]]).max(axis=1) <= _SAME_ROW_TOL)) + k
+            self.last_contacts = [(r, vr) for r, vr in self.last_contacts if r not in set(same.tolist())]
             ok[same], Jd[same], d_row[same], plane_side[same] = False, 0.0, d[pair[same]] + _UNUSED_ROW_OFFSET, -1
             J[same] = 0.0
             v_pts[same], a_pts[same] = 0.0, 0.0
@@ -368,6 +373,11 @@ class CollisionPairs:
         inactive = ~ok
         acc[inactive], zeta_dot[inactive] = 0.0, 0.0
         return DistanceTerms(d_row, Jd, zeta, acc, zeta_dot, self.names)
+
+    def feature_signatures(self) -> list[tuple[tuple, tuple]]:
+        """Feature identities (support-set vertex indices, or kind) of both sides of every pair at the
+        last second-order ``"curvature"`` call: equal signatures at two states mean no feature switch."""
+        return self._features_of.signatures()
 
     def _fill_skipped(self, skip: np.ndarray, lb: np.ndarray, R: np.ndarray, pos: np.ndarray, d: np.ndarray,
                       p1: np.ndarray, n: np.ndarray) -> None:
