@@ -44,6 +44,8 @@ def test_bench_cli_runs_from_another_directory_and_passes_options(tmp_path, monk
     capsys.readouterr()
     assert main(["bench", "qp", "--stepz", "3"]) == 2  # the benchmark's own usage error
     assert "unrecognized arguments: --stepz" in capsys.readouterr().err
+    assert main(["bench"]) == 2
+    assert "give a benchmark name, one of: qp, dynamics" in capsys.readouterr().err
 
 
 def test_numba_cache_dir_precedence(tmp_path) -> None:

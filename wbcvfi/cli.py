@@ -422,14 +422,16 @@ def register_bench(subparsers: Subparsers) -> None:
         description="Benchmarks: " + "; ".join(f"{k}: {v}" for k, v in BENCHMARKS.items())
         + ". Options after NAME go to the benchmark (e.g. --out FILE, default runs/bench/NAME.json; "
         "wbcvfi bench NAME --help lists them).")
-    parser.add_argument("name", help=f"one of: {', '.join(BENCHMARKS)}")
+    parser.add_argument("name", nargs="?", help=f"one of: {', '.join(BENCHMARKS)}")
     parser.add_argument("options", nargs=argparse.REMAINDER, help="the benchmark's options (--out FILE, ...)")
     parser.set_defaults(handler=cmd_bench)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from wbcvfi.benchmarks import run_benchmark
+    from wbcvfi.benchmarks import BENCHMARKS, run_benchmark
 
+    if args.name is None:
+        raise WbcvfiError(f"bench: give a benchmark name, one of: {', '.join(BENCHMARKS)}")
     try:
         run_benchmark(args.name, args.options)
     except SystemExit as exc:  # the benchmark's own argparse: a usage error (2) or --help (0)
