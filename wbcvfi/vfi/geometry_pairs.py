@@ -1,15 +1,31 @@
 """Coal-backed distance pairs: :class:`CollisionPairs` and its :meth:`~CollisionPairs.distance_terms`.
 
-Distance and derivatives of one pair (body 1, body 2) with coal's witness points p1, p2 and
+Rows (names and count fixed at construction; the runner and the engine monitor rows by name):
+
+- rows [0, k): one witness row per pair, ``coal:<geom1>|<geom2>``, in pair order, d = coal's
+  signed distance (exactly as before issue 9);
+- then, for every pair with a side that has vertices (box, hull; a cylinder's rim points) and a
+  side that can present a face (box, hull, cylinder, halfspace, plane), ``contact_rows`` (default 2)
+  near-parallel contact rows ``coal:<geom1>|<geom2>#1`` … ``#N``: vertex-vs-plane distances of
+  the vertices nearest the other body's supporting face (:mod:`wbcvfi.vfi.geometry_rows`). One
+  witness row lets the closest rim vertex alternate from step to step when a flat body is nearly
+  parallel to a face (the command chatters and d falls below d_safe; issue 9 §2): the
+  contact rows hold the rest of the contact patch. Each is ≥ the pair's d; an unused one (no
+  such face, farther than ``contact_within``, moving like the witness row, or pair skipped) has
+  J = 0, ζ = J̇q̇ = ζ̇ = 0 and d = the pair's d + 1 m, so it can never bind.
+  ``contact_rows=0`` restores one row per pair. :attr:`CollisionPairs.last_active` flags the rows
+  in use.
+
+Distance and derivatives of one witness row (body 1, body 2) with coal's witness points p1, p2 and
 unit normal n from 1 to 2 (p2 − p1 = d n, d the signed distance in m):
 
 - first order: ḋ = nᵀ(J_c2 − J_c1) q̇ + ζ, with J_c the translation Jacobian of the body-fixed
   point at the core point c (witness point moved by the sweep radius along n, see
   :mod:`wbcvfi.vfi.geometry_features`; nᵀ J_c = nᵀ J_p) and ζ = nᵀ(v_env2 − v_env1) the
   environment's velocity term. This treats the witness points as attached to their bodies
-  (Danskin / envelope theorem): exact wherever d is differentiable — smooth strictly convex
-  shapes, and polytopes whenever the closest features are unique (it fails only where the
-  minimising pair is not unique, e.g. exactly parallel faces under rotation).
+  (Danskin / envelope theorem): exact wherever d is differentiable, i.e. away from feature
+  switches. It is exact *locally* only: for nearly parallel features the minimising feature
+  switches within one control step, which the contact rows above take care of.
 - second order: d̈ = J q̈ + J̇q̇ + ζ̇ with J̇q̇ = nᵀ(J̇_c2 − J̇_c1) q̇ + κ and
   ζ̇ = nᵀ(a_env2 − a_env1) + κ_env; κ is the normal-rate/sliding term of
   :func:`~wbcvfi.vfi.geometry_features.curvature_terms` (``second_order="curvature"``, exact
@@ -19,16 +35,26 @@ unit normal n from 1 to 2 (p2 − p1 = d n, d the signed distance in m):
   environment stood still at its current pose, so that J, J̇q̇ are exactly those of a static
   scene and ζ, ζ̇ (zero for a static scene) carry everything the environment's motion adds.
 
-Robot meshes are replaced by their convex hulls (cached) for distances: a hull contains its
-mesh, so hull distances are conservative (≤ mesh distance). Measured here (benchmarks/
-bench_geometry.py, a loaded 2-core machine): coal.distance ~5 µs a hull pair from Python vs
-~300–450 µs a mesh pair; a full ``distance_terms`` for Talos' 45 arm–torso pairs ~1.1 ms first
-order, ~3.7 ms second order with κ (≈ 1.6 ms with the attached model).
+History independence: coal's GJK is not warm-started from the previous query (``gjk_cache``
+False): warm-started, its normal moved by up to ~4e-5 rad with the call history, enough to turn
+a face into a "vertex" 1–29 cm from the witness point and J q̇ wrong by 10× in the second-order
+rows (issue 9). The feature classification also tolerates normal errors (see
+:data:`~wbcvfi.vfi.geometry_features.DEFAULT_NORMAL_TOL`) and falls back to the attached model
+where a feature is inconsistent with coal's witness point.
 
-Accuracy: with ``gjk_tolerance`` 1e-9 the separated distances are exact to ~1e-15 m for
-polytope/sphere pairs (FD checks at h = 1e-6 agree to ~1e-10 relative); in penetration coal's
-EPA is accurate to ~1e-10 m only, so FD checks there need h ≳ 1e-5. Penetration depth is a
-failure state for a VFI anyway; its Jacobian is still nᵀ(J_c2 − J_c1).
+Broad phase: ``distance_terms(..., active_within=r)`` skips the exact query of the pairs whose
+bounding-sphere lower bound exceeds r (normally d_safe + influence): their row reports that
+lower bound (≤ the true distance, > r, so no violation is hidden and none invented) with zero
+derivatives, and their contact rows are unused.
+
+Robot meshes are replaced by their convex hulls (cached) for distances: a hull contains its
+mesh, so hull distances are conservative (≤ mesh distance). coal.distance costs ~5 µs a hull pair
+from Python vs ~300–450 µs a mesh pair (:mod:`wbcvfi.benchmarks.geometry`).
+
+Accuracy: with ``gjk_tolerance`` 1e-9 the separated distances are exact to ~1e-15–5e-14 m for
+polytope/sphere pairs (FD checks: h = 1e-6 for first, ≥ 5e-4 for second derivatives); in
+penetration coal's EPA is accurate to ~1e-10 m only, so FD checks there need h ≳ 1e-5.
+Penetration depth is a failure state for a VFI anyway; its Jacobian is still nᵀ(J_c2 − J_c1).
 """
 
 from __future__ import annotations
@@ -39,7 +65,6 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any, Literal
 
-import coal
 import numpy as np
 import pinocchio as pin
 
@@ -49,6 +74,7 @@ from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics, Site, translation_jacobian, translation_jacobian_derivative
 from wbcvfi.robots.robot import Robot
 from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures, curvature_terms
+from wbcvfi.vfi.geometry_model import PairModel
 from wbcvfi.vfi.geometry_names import (
     GeometryIndex,
     PairRequest,
@@ -215,7 +241,7 @@ class CollisionPairs:
 
     def _drop_reference_collisions(self, pairs: list[tuple[str, str]]) -> list[tuple[str, str]]:
         """Exclude robot pairs whose distance geometries intersect at q0 (reported in ``excluded``)."""
-        probe = _PairModel(self.robot, {n: self._distance_geometry(n) for p in pairs for n in p}, [], pairs, self._tol,
+        probe = PairModel(self.robot, {n: self._distance_geometry(n) for p in pairs for n in p}, [], pairs, self._tol,
                            self._gjk_cache)
         data = self.robot.model.createData()
         pin.forwardKinematics(self.robot.model, data, self.robot.q0)
@@ -230,7 +256,7 @@ class CollisionPairs:
 
     def _build(self, n_self: int) -> None:
         geoms = {n: self._distance_geometry(n) for p in self.pairs for n in p if n in self._robot_geoms}
-        self._model = _PairModel(self.robot, geoms, self.environment, self.pairs, self._tol, self._gjk_cache)
+        self._model = PairModel(self.robot, geoms, self.environment, self.pairs, self._tol, self._gjk_cache)
         self.n_self = n_self  # rows [0, n_self) are robot-robot pairs, the rest robot-environment
         m = self._model
         shapes = [o.geometry for o in m.gm.geometryObjects]
@@ -437,99 +463,3 @@ class CollisionPairs:
         return {"c1": f1.core, "c2": f2.core, "T1": f1.T, "T2": f2.T, "D": w.d + f1.rho + f2.rho,
                 "face1": f1.face, "face2": f2.face, "known": f1.known & f2.known,
                 "kinds": list(zip(f1.kind, f2.kind))}
-
-
-class _PairModel:
-    """A pinocchio GeometryModel with exactly the distance geometries and pairs of a scene."""
-
-    def __init__(self, robot: Robot, robot_geoms: dict[str, Any], environment: Sequence[EnvironmentShape],
-                 pairs: Sequence[tuple[str, str]], tol: float, gjk_cache: bool = False) -> None:
-        self.robot = robot
-        self.gm = pin.GeometryModel()
-        self._index: dict[str, int] = {}
-        self._joint: dict[str, int] = {}
-        for name, geometry in robot_geoms.items():
-            src = robot.collision_model.geometryObjects[robot.collision_model.getGeometryId(name)]
-            self._add(name, int(src.parentJoint), int(src.parentFrame), src.placement, geometry)
-        self._moving: list[tuple[int, EnvironmentShape]] = []
-        for shape in environment:
-            gid = self._add(shape.name, 0, 0, shape.placement(0.0), shape.geometry)
-            if shape.moving:
-                self._moving.append((gid, shape))
-        ids = [(self._index[a], self._index[b]) for a, b in pairs]
-        for i1, i2 in ids:
-            self.gm.addCollisionPair(pin.CollisionPair(i1, i2))
-        stored = [(int(p.first), int(p.second)) for p in self.gm.collisionPairs]
-        if stored != ids:
-            raise WbcvfiError("pinocchio reordered the collision pairs; cannot keep body order")
-        self.pair_geoms = np.array(ids, dtype=int).reshape(-1, 2)
-        self.gd = pin.GeometryData(self.gm)
-        for req in self.gd.distanceRequests:
-            req.gjk_tolerance = tol
-            req.epa_tolerance = tol
-            req.epa_max_iterations = max(int(req.epa_max_iterations), 512)
-            req.enable_signed_distance = True
-            # no warm start: every query starts afresh, so a result never depends on the previous query
-            req.gjk_initial_guess = coal.GJKInitialGuess.CachedGuess if gjk_cache else coal.GJKInitialGuess.DefaultGuess
-            with warnings.catch_warnings():  # (deprecated alias, still honoured by pinocchio's copies)
-                warnings.simplefilter("ignore", DeprecationWarning)
-                req.enable_cached_gjk_guess = gjk_cache
-        self._results = list(self.gd.distanceResults)
-        self._ngeom = len(self.gm.geometryObjects)
-        self._upper = np.sort(self.pair_geoms, axis=1)  # (i < j) entries of the activation matrix
-        self._all_active = True
-        self._oMg = list(self.gd.oMg)
-        self._objects = list(self.gm.geometryObjects)
-
-    def _add(self, name: str, joint: int, frame: int, placement: pin.SE3, geometry: Any) -> int:
-        gid = self.gm.addGeometryObject(pin.GeometryObject(name, joint, frame, placement, geometry))
-        self._index[name] = int(gid)
-        self._joint[name] = joint
-        return int(gid)
-
-    def joint(self, name: str) -> int:
-        return self._joint[name]
-
-    def geometry(self, name: str) -> Any:
-        return self.gm.geometryObjects[self._index[name]].geometry
-
-    def update(self, data: pin.Data, t: float = 0.0) -> None:
-        """Geometry placements at the kinematics' configuration and time t."""
-        for gid, shape in self._moving:
-            self._objects[gid].placement = shape.placement(t)
-        pin.updateGeometryPlacements(self.robot.model, data, self.gm, self.gd)
-
-    def compute(self, data: pin.Data, t: float = 0.0, active: np.ndarray | None = None,
-                placed: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Signed distances (k,), witness points on body 1 (k, 3) and normals (k, 3) of the ``active``
-        pairs (default all; the other entries are left uninitialised). ``placed``: update() was called."""
-        if not placed:
-            self.update(data, t)
-        if active is None:
-            if not self._all_active:
-                self._activate(np.ones(len(self._results), bool))
-            rows: Any = range(len(self._results))
-        else:
-            self._activate(active)
-            rows = np.flatnonzero(active).tolist()
-        pin.computeDistances(self.gm, self.gd)
-        k = len(self._results)
-        d, p1, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
-        results = self._results
-        for i in rows:
-            r = results[i]
-            d[i] = r.min_distance
-            p1[i] = r.getNearestPoint1()
-            n[i] = r.normal
-        return d, p1, n
-
-    def _activate(self, active: np.ndarray) -> None:
-        M = np.zeros((self._ngeom, self._ngeom), bool)
-        M[self._upper[active, 0], self._upper[active, 1]] = True
-        self.gd.setActiveCollisionPairs(self.gm, M, True)
-        self._all_active = bool(active.all())
-
-    def placements(self) -> tuple[np.ndarray, np.ndarray]:
-        """World rotations (g, 3, 3) and translations (g, 3) of all geometries at the last compute."""
-        H = np.array([M.homogeneous for M in self._oMg])
-        return H[:, :3, :3], H[:, :3, 3]

@@ -1,0 +1,120 @@
+"""The pinocchio GeometryModel/GeometryData of one :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` scene.
+
+Exactly the distance geometries (robot hulls or meshes, environment shapes) and the requested
+pairs, in body order; coal requests with signed distances, the GJK/EPA tolerance, no GJK warm
+start unless asked (a warm start makes results depend on the previous query), and optional
+activation of a subset of the pairs (the broad phase: ``pinocchio.computeDistances`` skips the
+inactive ones).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from wbcvfi.errors import WbcvfiError
+from wbcvfi.robots.robot import Robot
+from wbcvfi.vfi.geometry_shapes import EnvironmentShape
+
+__all__ = ["PairModel"]
+
+
+class PairModel:
+    """A pinocchio GeometryModel with exactly the distance geometries and pairs of a scene."""
+
+    def __init__(self, robot: Robot, robot_geoms: dict[str, Any], environment: Sequence[EnvironmentShape],
+                 pairs: Sequence[tuple[str, str]], tol: float, gjk_cache: bool = False) -> None:
+        self.robot = robot
+        self.gm = pin.GeometryModel()
+        self._index: dict[str, int] = {}
+        self._joint: dict[str, int] = {}
+        for name, geometry in robot_geoms.items():
+            src = robot.collision_model.geometryObjects[robot.collision_model.getGeometryId(name)]
+            self._add(name, int(src.parentJoint), int(src.parentFrame), src.placement, geometry)
+        self._moving: list[tuple[int, EnvironmentShape]] = []
+        for shape in environment:
+            gid = self._add(shape.name, 0, 0, shape.placement(0.0), shape.geometry)
+            if shape.moving:
+                self._moving.append((gid, shape))
+        ids = [(self._index[a], self._index[b]) for a, b in pairs]
+        for i1, i2 in ids:
+            self.gm.addCollisionPair(pin.CollisionPair(i1, i2))
+        stored = [(int(p.first), int(p.second)) for p in self.gm.collisionPairs]
+        if stored != ids:
+            raise WbcvfiError("pinocchio reordered the collision pairs; cannot keep body order")
+        self.pair_geoms = np.array(ids, dtype=int).reshape(-1, 2)
+        self.gd = pin.GeometryData(self.gm)
+        for req in self.gd.distanceRequests:
+            req.gjk_tolerance = tol
+            req.epa_tolerance = tol
+            req.epa_max_iterations = max(int(req.epa_max_iterations), 512)
+            req.enable_signed_distance = True
+            # no warm start: every query starts afresh, so a result never depends on the previous query
+            req.gjk_initial_guess = coal.GJKInitialGuess.CachedGuess if gjk_cache else coal.GJKInitialGuess.DefaultGuess
+            with warnings.catch_warnings():  # (deprecated alias, still honoured by pinocchio's copies)
+                warnings.simplefilter("ignore", DeprecationWarning)
+                req.enable_cached_gjk_guess = gjk_cache
+        self._results = list(self.gd.distanceResults)
+        self._ngeom = len(self.gm.geometryObjects)
+        self._upper = np.sort(self.pair_geoms, axis=1)  # (i < j) entries of the activation matrix
+        self._all_active = True
+        self._oMg = list(self.gd.oMg)
+        self._objects = list(self.gm.geometryObjects)
+
+    def _add(self, name: str, joint: int, frame: int, placement: pin.SE3, geometry: Any) -> int:
+        gid = self.gm.addGeometryObject(pin.GeometryObject(name, joint, frame, placement, geometry))
+        self._index[name] = int(gid)
+        self._joint[name] = joint
+        return int(gid)
+
+    def joint(self, name: str) -> int:
+        return self._joint[name]
+
+    def geometry(self, name: str) -> Any:
+        return self.gm.geometryObjects[self._index[name]].geometry
+
+    def update(self, data: pin.Data, t: float = 0.0) -> None:
+        """Geometry placements at the kinematics' configuration and time t."""
+        for gid, shape in self._moving:
+            self._objects[gid].placement = shape.placement(t)
+        pin.updateGeometryPlacements(self.robot.model, data, self.gm, self.gd)
+
+    def compute(self, data: pin.Data, t: float = 0.0, active: np.ndarray | None = None,
+                placed: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Signed distances (k,), witness points on body 1 (k, 3) and normals (k, 3) of the ``active``
+        pairs (default all; the other entries are left uninitialised). ``placed``: update() was called."""
+        if not placed:
+            self.update(data, t)
+        if active is None:
+            if not self._all_active:
+                self._activate(np.ones(len(self._results), bool))
+            rows: Any = range(len(self._results))
+        else:
+            self._activate(active)
+            rows = np.flatnonzero(active).tolist()
+        pin.computeDistances(self.gm, self.gd)
+        k = len(self._results)
+        d, p1, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
+        results = self._results
+        for i in rows:
+            r = results[i]
+            d[i] = r.min_distance
+            p1[i] = r.getNearestPoint1()
+            n[i] = r.normal
+        return d, p1, n
+
+    def _activate(self, active: np.ndarray) -> None:
+        M = np.zeros((self._ngeom, self._ngeom), bool)
+        M[self._upper[active, 0], self._upper[active, 1]] = True
+        self.gd.setActiveCollisionPairs(self.gm, M, True)
+        self._all_active = bool(active.all())
+
+    def placements(self) -> tuple[np.ndarray, np.ndarray]:
+        """World rotations (g, 3, 3) and translations (g, 3) of all geometries at the last compute."""
+        H = np.array([M.homogeneous for M in self._oMg])
+        return H[:, :3, :3], H[:, :3, 3]
