@@ -62,6 +62,7 @@ class Chromium:
         self._ws = websocket.create_connection(f"ws://127.0.0.1:{port}{path}", timeout=start_timeout,
                                                suppress_origin=True)
         self._next_id = 0
+        self.last_value: object = None
 
     # ----------------------------------------------------------------------------- protocol
     def _send(self, method: str, params: dict | None = None, *, session: str | None = None,
@@ -86,26 +87,50 @@ class Chromium:
                     raise BrowserError(f"{method} failed: {reply['error']}")
                 return reply.get("result", {})
 
-    def screenshot(self, url: str, out: Path, *, size: tuple[int, int] = (960, 600), frames: int = 10,
-                   timeout: float = 240.0) -> Path:
-        """PNG of ``url`` at ``size`` (w, h) once it has loaded and drawn ``frames`` frames."""
+    def screenshot(self, url: str, out: Path | None, *, size: tuple[int, int] = (960, 600), frames: int = 10,
+                   timeout: float = 240.0, script: str | None = None, evaluate: str | None = None,
+                   errors: list[str] | None = None) -> Path | None:
+        """PNG of ``url`` at ``size`` (w, h) once it has loaded and drawn ``frames`` frames.
+
+        ``script``: JavaScript run (awaited if it returns a promise) once the page has drawn, then
+        ``frames`` more frames are drawn before the picture. ``evaluate``: an expression whose JSON
+        value is stored in :attr:`last_value` (after the picture). ``errors``: gets the page's
+        uncaught errors (``window.onerror``). ``out=None``: no picture.
+        """
         target = self._send("Target.createTarget", {"url": "about:blank"})["targetId"]
         session = self._send("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
+        wait = ("new Promise(done => { const go = () => { let n = 0; const f = () => "
+                f"(++n >= {frames} ? done(n) : requestAnimationFrame(f)); requestAnimationFrame(f); }};"
+                " if (document.readyState === 'complete') go(); else addEventListener('load', go); })")
         try:
             self._send("Emulation.setDeviceMetricsOverride", {"width": size[0], "height": size[1],
                        "deviceScaleFactor": 1, "mobile": False}, session=session)
+            self._send("Page.addScriptToEvaluateOnNewDocument", {"source": (
+                "window.__errors = []; addEventListener('error', e => window.__errors.push(String(e.message)));")},
+                session=session)
             self._send("Page.navigate", {"url": url}, session=session, timeout=timeout)
-            wait = ("new Promise(done => { const go = () => { let n = 0; const f = () => "
-                    f"(++n >= {frames} ? done(n) : requestAnimationFrame(f)); requestAnimationFrame(f); }};"
-                    " if (document.readyState === 'complete') go(); else addEventListener('load', go); })")
             self._send("Runtime.evaluate", {"expression": wait, "awaitPromise": True}, session=session,
                        timeout=timeout)
-            data = self._send("Page.captureScreenshot", {"format": "png"}, session=session, timeout=timeout)
-            out.write_bytes(base64.b64decode(data["data"]))
+            if script is not None:
+                self._eval(f"Promise.resolve((() => {{ {script} }})()).then(() => {wait})", session, timeout)
+            if out is not None:
+                data = self._send("Page.captureScreenshot", {"format": "png"}, session=session, timeout=timeout)
+                out.write_bytes(base64.b64decode(data["data"]))
+            if evaluate is not None:
+                self.last_value = self._eval(evaluate, session, timeout)
+            if errors is not None:
+                errors += self._eval("window.__errors", session, timeout) or []
             return out
         finally:
             with contextlib.suppress(Exception):
                 self._send("Target.closeTarget", {"targetId": target}, timeout=30)
+
+    def _eval(self, expression: str, session: str, timeout: float) -> object:
+        reply = self._send("Runtime.evaluate", {"expression": expression, "awaitPromise": True, "returnByValue": True},
+                           session=session, timeout=timeout)
+        if "exceptionDetails" in reply:
+            raise BrowserError(f"{expression[:80]!r} failed: {reply['exceptionDetails']}")
+        return reply.get("result", {}).get("value")
 
     def log_tail(self, chars: int = 1500) -> str:
         self._log.flush()

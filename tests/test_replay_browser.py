@@ -123,3 +123,105 @@ def test_live_viewer_renders_in_chromium(browser, tmp_path):
         shot = screenshot(browser, session.url, tmp_path / "live.png")
     robot_pixels = color_mask(shot, CASE_COLORS[0]).sum()
     assert robot_pixels > 3000, f"the live viewer shows only {robot_pixels} robot-coloured pixels"
+
+
+# ---------------------------------------------------------------- constraints, contacts, controls
+def contact_red(image: np.ndarray) -> np.ndarray:
+    """Pixels of the contact red (replay_overlays.CONTACT_RGB, shaded): strongly red, little green or blue
+    (orange seen through the pink safe-sphere wires is not)."""
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    return (r > 0.4) & (g < 0.2) & (b < 0.2) & (r > 3 * np.maximum(g, b))
+
+
+@pytest.fixture(scope="module")
+def elements_page(tmp_path_factory):
+    """Two UR5 cases; case 0 touches the ball for t in [1.0, 1.5] s; a safe sphere, a tilt cone and a wall drawn."""
+    from wbcvfi.viz.elements import constraint_elements
+
+    robot = load_robot("ur5")
+    t = np.linspace(0.0, 2.0, 201)
+    wave = np.sin(np.pi * t)[:, None] * np.array([0.6, -0.3, 0.4, 0.2, 0.3, 0.0])
+    trajs = {"touch": (t, robot.q0 + wave), "free": (t, robot.q0 - wave)}
+    obstacles = [{"name": "ball", "type": "sphere", "size": 0.08, "pose": [0.45, 0.0, 0.45]}]
+    case_cfg = {"enforced": ["near", "tilt", "wall"], "task": {},
+                "obstacles": {"ball": {"motion": {"type": "static", "position": [0.45, 0.0, 0.45]}}},
+                "constraints": {
+                    "near": {"type": "point_point", "robot": {"frame": "tool0"}, "obstacle": "ball", "d_safe": 0.2},
+                    "tilt": {"type": "tilt_cone", "frame": "tool0", "axis": "z", "reference": [0, 0, 1],
+                             "phi_safe": 0.4},
+                    "wall": {"type": "point_plane", "robot": {"frame": "tool0"},
+                             "plane": {"point": [-0.5, 0, 0], "normal": [1, 0, 0]}, "d_safe": 0.0}}}
+    elements = {c: constraint_elements(case_cfg) for c in trajs}
+    contacts = {"touch": [(float(x), "forearm_link_0", "ball") for x in t[(t >= 1.0) & (t <= 1.5)]]}
+    folder = tmp_path_factory.mktemp("elements")
+    info = write_replay_html(folder / "elements.html", robot, trajs, obstacles=obstacles, elements=elements,
+                             contacts=contacts, loop=False)
+    return folder, info
+
+
+def test_playback_controls_are_visible_and_drive_the_animation(browser, elements_page):
+    folder, info = elements_page
+    errors: list[str] = []
+    script = ("const A = viewer.animator; window.__max = 0; document.getElementById('wbcvfi-play').click();"
+              "return new Promise(done => { const t0 = performance.now(); const f = () => {"
+              " window.__max = Math.max(window.__max, A.actions[0].time);"
+              " if (window.__max > 0.7 || performance.now() - t0 > 5000) done(); else requestAnimationFrame(f); };"
+              " requestAnimationFrame(f); });")
+    state = ("(() => { const r = e => e.getBoundingClientRect(); const bar = r(document.getElementById('wbcvfi-playbar'));"
+             " const slider = document.getElementById('wbcvfi-time');"
+             " return {bar: [bar.left, bar.top, bar.right, bar.bottom], w: innerWidth, h: innerHeight,"
+             " t: viewer.animator.actions[0].time, slider: parseFloat(slider.value), max: parseFloat(slider.max),"
+             " played: window.__max, playing: viewer.animator.playing,"
+             " clock: document.getElementById('wbcvfi-clock').textContent,"
+             " boxes: [...document.querySelectorAll('[data-wbcvfi-group]')].map(b => b.parentElement.textContent.trim())};"
+             " })()")
+    browser.screenshot(info.path.as_uri() + "?t=0.5", None, script=script, evaluate=state, errors=errors)
+    s = browser.last_value
+    assert not errors, errors
+    left, top, right, bottom = s["bar"]
+    assert 0 <= left < right <= s["w"] and 0 <= top < bottom <= s["h"] and right - left > 300  # on screen at load
+    assert s["max"] == pytest.approx(info.duration, abs=0.01)
+    assert s["played"] > 0.7, s  # "play" from the paused ?t=0.5 advanced the clock
+    assert s["clock"].endswith(f"/ {info.duration:.2f} s")
+    assert s["boxes"] == ["robots", "obstacle ball", "near (d_safe 0.2 m)", "tilt (phi_safe 0.4 rad)",
+                          "tilt (axis)", "wall (plane)", "labels"]
+    browser.screenshot(info.path.as_uri() + "?t=1.2", None, evaluate=state)
+    assert browser.last_value["clock"].startswith("1.20 /") and browser.last_value["slider"] == pytest.approx(1.2)
+
+
+def test_links_and_obstacles_turn_red_in_contact(browser, elements_page):
+    folder, info = elements_page
+    before = screenshot(browser, info.path.as_uri() + "?t=0.6", folder / "before.png")
+    during = screenshot(browser, info.path.as_uri() + "?t=1.25", folder / "during.png")
+    half = SIZE[0] // 2
+    red_before, red_during = contact_red(before), contact_red(during)
+    gained = red_during[:, :half].sum() - red_before[:, :half].sum()  # (meshcat's x axis is red too)
+    assert gained > 1500, f"only {gained} more red pixels in contact"
+    assert red_during[:, half:].sum() < red_before[:, half:].sum() + 300  # the other case touches nothing
+
+
+def test_toggles_hide_constraints_and_robots(browser, elements_page):
+    folder, info = elements_page
+    shown = screenshot(browser, info.path.as_uri() + "?t=0.6", folder / "shown.png")
+    click = ("for (const b of document.querySelectorAll('[data-wbcvfi-group]'))"
+             " if (['robots', 'near (d_safe 0.2 m)'].includes(b.parentElement.textContent.trim())) b.click();")
+    out = folder / "hidden.png"
+    browser.screenshot(info.path.as_uri() + "?t=0.6", out, size=SIZE, script=click)
+    hidden = matplotlib.image.imread(out)[..., :3].astype(float)
+    scene = (slice(90, 540), slice(180, None))  # below the legend, above the playbar, right of the toggles
+    robot_shown = sum(color_mask(shown, CASE_COLORS[i])[scene].sum() for i in range(2))
+    robot_hidden = sum(color_mask(hidden, CASE_COLORS[i])[scene].sum() for i in range(2))
+    assert robot_shown > 3000 and robot_hidden < 0.05 * robot_shown, (robot_shown, robot_hidden)
+    sphere = color_mask(shown, "#f259bf", tol=0.1)[scene].sum()  # elements.COLORS["sphere"]: a pink wire cage
+    assert sphere > 500 and color_mask(hidden, "#f259bf", tol=0.1)[scene].sum() < 0.2 * sphere, sphere
+
+
+def test_camera_frames_the_scene_at_load(browser, pages):
+    folder, info = pages
+    blank = screenshot(browser, (folder / "blank.html").as_uri(), folder / "blank2.png")
+    shot = screenshot(browser, info.path.as_uri() + "?t=1.0", folder / "framed.png")
+    robots = color_mask(shot, CASE_COLORS[0]) | color_mask(shot, CASE_COLORS[1])
+    rows, cols = np.nonzero(robots & (np.abs(shot - blank).max(axis=-1) > CHANGED))
+    assert rows.size > 3000
+    assert cols.min() > 10 and cols.max() < SIZE[0] - 10 and rows.min() > 10 and rows.max() < SIZE[1] - 10
+    assert cols.max() - cols.min() > 0.3 * SIZE[0]  # not a speck in the distance

@@ -117,8 +117,87 @@ def test_replay_size_does_not_grow_with_sample_rate(ur5, tmp_path):
         sizes.append(write_replay_html(tmp_path / f"r{rate:g}.html", ur5, trajs, obstacles=obstacles).size_bytes)
     assert abs(sizes[1] - sizes[0]) < 0.01 * sizes[0]
     viewer_js = (Path(VIEWER_ROOT) / "main.min.js").stat().st_size
-    mesh_payload = 4 / 3 * mesh_bytes(ur5, "visual") * len(CASES)
+    mesh_payload = 4 / 3 * mesh_bytes(ur5, "visual")  # once: the cases share their meshes
     assert sizes[0] < viewer_js + 1.1 * mesh_payload + 200_000  # animation data is small
+
+
+def test_replay_shares_meshes_between_cases_and_stays_under_10_mb(tmp_path):
+    robot = load_robot("talos")
+    t = np.arange(0.0, 15.0, 0.01)
+    cases = ("a", "b", "c", "d")
+    trajs = {c: (t, np.tile(robot.q0, (len(t), 1)) + 0.1 * np.sin((k + 1) * t)[:, None]) for k, c in enumerate(cases)}
+    info = write_replay_html(tmp_path / "talos.html", robot, trajs)
+    assert info.geometry == "visual" and info.size_bytes <= 10_000_000, info.size_bytes
+    commands = _commands_of_replay(info.path.read_text(encoding="utf-8"))
+    geoms = [g for c in commands if c["type"] == "set_object" and "/robot/" in c["path"]
+             for g in c["object"]["geometries"] if g["type"] == "BufferGeometry"]
+    assert len(geoms) % len(cases) == 0 and len(geoms) > 20 * len(cases)
+    shared = [g for g in geoms if "wbcvfi_share" in g]
+    refs = [g for g in geoms if "wbcvfi_ref" in g]
+    assert len(shared) + len(refs) == len(geoms) and len(shared) <= robot.visual_model.ngeoms
+    assert all("data" not in g for g in refs) and {g["wbcvfi_ref"] for g in refs} <= {g["wbcvfi_share"] for g in shared}
+
+
+def _elements_replay(ur5, tmp_path):
+    from wbcvfi.viz.elements import constraint_elements
+
+    t = np.linspace(0.0, 2.0, 201)
+    trajs = {c: (t, ur5.q0 + 0.3 * np.sin((k + 1) * t)[:, None]) for k, c in enumerate(CASES)}
+    ball = np.c_[0.4 + 0 * t, 0.2 - 0.1 * t, 0.5 + 0 * t]
+    obstacles = [{"name": "ball", "type": "sphere", "size": 0.05, "trajectory": {"t": t, "pose": ball}}]
+    case_cfg = {"enforced": ["near", "tilt", "wall"], "task": {},
+                "obstacles": {"ball": {"motion": {"type": "sinusoidal_linear", "start": [0.4, 0.2, 0.5]}}},
+                "constraints": {
+                    "near": {"type": "point_point", "robot": {"frame": "tool0"}, "obstacle": "ball", "d_safe": 0.15},
+                    "tilt": {"type": "tilt_cone", "frame": "tool0", "axis": "z", "reference": [0, 0, 1], "phi_safe": 0.3},
+                    "wall": {"type": "point_plane", "robot": {"frame": "tool0"},
+                             "plane": {"point": [0.6, 0, 0], "normal": [-1, 0, 0]}, "d_safe": 0.05},
+                    "off": {"type": "point_point", "robot": {"frame": "tool0"}, "obstacle": "ball", "d_safe": 0.3}}}
+    elements = {c: constraint_elements(case_cfg) for c in CASES}
+    contacts = {CASES[0]: [(float(x), "wrist_3_link_0", "ball") for x in t[(t >= 1.0) & (t <= 1.5)]]}
+    info = write_replay_html(tmp_path / "elements.html", ur5, trajs, obstacles=obstacles, elements=elements,
+                             contacts=contacts, geometry="collision", loop=False)
+    return info, trajs, ball, t
+
+
+def test_replay_draws_enforced_constraints_and_contacts(ur5, tmp_path):
+    info, trajs, ball, t = _elements_replay(ur5, tmp_path)
+    html = info.path.read_text(encoding="utf-8")
+    commands = _commands_of_replay(html)
+    objects = {c["path"]: c["object"] for c in commands if c["type"] == "set_object"}
+    root = f"/meshcat/wbcvfi/{CASES[0]}/constraints/"
+    drawn = sorted(p[len(root):] for p in objects if p.startswith(root))
+    assert drawn == sorted(["near (d_safe 0.15 m)", "tilt (phi_safe 0.3 rad)", "tilt (axis)", "wall (plane)"])
+    assert objects[root + "near (d_safe 0.15 m)"]["geometries"][0]["radius"] == pytest.approx(0.15)
+    assert not any("off" in p for p in objects) and "off (d_safe" not in html  # not enforced: not drawn
+    (anim,) = [c for c in commands if c["type"] == "set_animation"]
+    clips = {a["path"]: {tr["name"]: tr for tr in a["clip"]["tracks"]} for a in anim["animations"]}
+    fps = info.fps
+    sphere = clips[root + "near (d_safe 0.15 m)"][".position"]["keys"]  # follows the ball
+    for key in sphere[::7]:
+        np.testing.assert_allclose(key["value"], ball[int(round(key["time"] / fps * 100))], atol=1e-5)
+    cone = clips[root + "tilt (phi_safe 0.3 rad)"]  # apex on tool0, axis fixed along the reference (world z)
+    data = ur5.model.createData()
+    fid = ur5.model.getFrameId("tool0")
+    for pos, quat in list(zip(cone[".position"]["keys"], cone[".quaternion"]["keys"]))[::9]:
+        i = int(round(pos["time"] / fps * 100))
+        pin.framesForwardKinematics(ur5.model, data, trajs[CASES[0]][1][i])
+        np.testing.assert_allclose(pos["value"], data.oMf[fid].translation, atol=1e-5)
+        np.testing.assert_allclose(pin.Quaternion(np.array(quat["value"])).matrix()[:, 2], [0, 0, 1], atol=1e-5)
+    wall = _transform(commands, root + "wall (plane)")
+    np.testing.assert_allclose(wall[:3, 2], [-1, 0, 0], atol=1e-12)
+    assert wall[0, 3] == pytest.approx(0.55)  # shifted by d_safe along the normal
+    red = [0.9, 0.08, 0.08]
+    for path in (f"/meshcat/wbcvfi/{CASES[0]}/robot/wrist_3_joint/wrist_3_link_0/<object>",
+                 f"/meshcat/wbcvfi/{CASES[0]}/env/ball/<object>"):
+        track = clips[path][".material.color"]
+        assert track["type"] == "color" and track["interpolation"] == 2300  # discrete: no blending
+        for key in track["keys"]:
+            at = key["time"] / fps
+            assert (np.allclose(key["value"], red, atol=1e-6)) == (1.0 - 0.5 / fps <= at <= 1.5 + 0.5 / fps), at
+    assert not any(p.startswith(f"/meshcat/wbcvfi/{CASES[1]}/") and "<object>" in p for p in clips)  # no contact
+    assert 'id="wbcvfi-playbar"' in html and 'id="wbcvfi-toggles"' in html
+    assert "near (d_safe 0.15 m)" in re.search(r'<div id="wbcvfi-toggles">(.*?)</div>', html, re.S).group(1)
 
 
 def test_frame_indices_subsample_to_fps():

@@ -217,10 +217,11 @@ def _joints_figures(cfg: dict[str, Any], results: dict[str, CaseResult], path: P
     for p, page in enumerate(pages):
         ncols = 3
         fig, axes = new_figure(-(-len(page) // ncols), ncols, width=11.0, row_height=2.0)
-        for ax, c in zip(axes.flat, page):
+        for i, (ax, c) in enumerate(zip(axes.flat, page)):
             series = {lab[n]: c.value(r.signals["q"]) for n, r in results.items()}
             plot_timeseries(ax, times, series, ylabel=f"q [{c.unit}]", limit=c.limits or None, title=c.name,
-                            legend=ax is axes.flat[0], events=events)
+                            legend=i == 0, events=events, event_names=i == 0,
+                            xlabel="time [s]" if i + ncols >= len(page) else "")
         for ax in list(axes.flat)[len(page):]:
             ax.set_visible(False)
         pages_note = f", page {p + 1} of {len(pages)}" if len(pages) > 1 else ""

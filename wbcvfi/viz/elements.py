@@ -34,8 +34,9 @@ PLANE_HALF = 0.3
 TABLE_HALF = 0.6  # plane obstacles (tables, walls) are drawn larger
 CONE_HEIGHT = 0.15  # m, length of a drawn tilt cone
 CUP_RADIUS = 0.035  # m
-COLORS = {"sphere": (1.0, 0.55, 0.1, 0.25), "plane": (0.2, 0.5, 0.95, 0.25), "cylinder": (0.6, 0.3, 0.9, 0.25),
-          "cone": (0.1, 0.75, 0.35, 0.35), "rod": (0.1, 0.55, 0.25, 1.0), "cup": (0.95, 0.95, 0.9, 1.0)}
+#: RGBA of the drawn elements: pink (constraints) and grey (planes), hues away from the case colours and contact red.
+COLORS = {"sphere": (0.95, 0.35, 0.75, 0.6), "plane": (0.62, 0.62, 0.65, 0.35), "cylinder": (0.95, 0.35, 0.75, 0.5),
+          "cone": (0.95, 0.45, 0.8, 0.35), "rod": (0.6, 0.1, 0.45, 1.0), "cup": (0.95, 0.95, 0.9, 1.0)}
 
 
 @dataclass
@@ -169,4 +170,25 @@ def constraint_elements(case_cfg: Mapping[str, Any], frame_position: Any = None)
                 if length > 1e-6 and abs(abs(np.dot(bottom / length, axis)) - 1) < 1e-6:
                     out.append(Element("cup", "cup", (CUP_RADIUS, length), COLORS["cup"], frame=c["frame"],
                                        placement=_pose(_frame_z_to(-bottom), 0.5 * bottom)))
+    return out
+
+
+def case_elements(case_configs: Mapping[str, Mapping[str, Any]], robot: Any,
+                  trajectories: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, list[Element]]:
+    """:func:`constraint_elements` of every case with a trajectory, planes centred near the robot
+    point at the case's first configuration."""
+    import pinocchio as pin
+
+    out = {}
+    data = robot.model.createData()
+    for case, (_, q) in trajectories.items():
+        if case not in case_configs:
+            continue
+        pin.framesForwardKinematics(robot.model, data, np.asarray(q[0], dtype=float))
+
+        def frame_position(name: str) -> np.ndarray:
+            return np.array(data.oMf[robot.model.getFrameId(name)].translation) if robot.model.existFrame(name) \
+                else np.zeros(3)
+
+        out[case] = constraint_elements(case_configs[case], frame_position)
     return out

@@ -52,8 +52,9 @@ Layout = Literal["side_by_side", "overlay"]
 
 #: Root of everything wbcvfi draws, below meshcat's own "/meshcat".
 SCENE_ROOT = "wbcvfi"
-_DEFAULT_ENV_COLORS = {"sphere": (0.85, 0.25, 0.2, 0.9), "box": (0.6, 0.45, 0.3, 1.0),
-                       "cylinder": (0.85, 0.25, 0.2, 0.9), "plane": (0.7, 0.7, 0.75, 0.5)}
+# obstacles are neutral (grey, wood); red is kept for contact (replays turn what touches red)
+_DEFAULT_ENV_COLORS = {"sphere": (0.55, 0.55, 0.57, 0.95), "box": (0.6, 0.45, 0.3, 1.0),
+                       "cylinder": (0.55, 0.55, 0.57, 0.95), "plane": (0.7, 0.7, 0.72, 0.5)}
 CAMERA_FOV = 40.0  # deg, vertical field of view (meshcat's default 75 distorts side-by-side cases)
 _PLANE_THICKNESS = 0.004  # m, visual thickness of a plane slab
 _EXT_FLOAT32, _EXT_UINT16, _EXT_UINT32 = 0x17, 0x14, 0x16  # msgpack-lite typed-array codes
@@ -170,6 +171,7 @@ class RobotNode:
         self.tint = float(tint)
         self._data = robot.model.createData()
         self.joint_ids = sorted({int(g.parentJoint) for g in self.geometry_model.geometryObjects})
+        self.colors: dict[str, np.ndarray] = {}  # geometry object name -> RGBA as drawn (after load)
         self.joint_paths = {j: node_name(robot.model.names[j]) for j in self.joint_ids}
 
     def load(self) -> None:
@@ -184,6 +186,7 @@ class RobotNode:
                 rgba[:3] = (1 - self.tint) * rgba[:3] + self.tint * self.color
             node = self.vis[self.joint_paths[int(obj.parentJoint)]][node_name(obj.name)]
             node.set_object(geom, _material(rgba))
+            self.colors[obj.name] = rgba
             node.set_transform(obj.placement.homogeneous)
 
     def joint_poses(self, q: np.ndarray) -> np.ndarray:
@@ -426,8 +429,9 @@ def camera_view(points: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np
     radius = 0.5 * float(np.linalg.norm(hi - lo)) + 0.3  # meshes reach beyond the joint origins
     half_width = float(np.max(np.abs(offsets[:, 1]))) + radius
     half_view = np.tan(np.radians(CAMERA_FOV) / 2)  # vertical; the page is wider than high
-    distance = max(1.2 * radius / half_view, 0.8 * half_width / half_view)
-    direction = np.array([0.92, -0.2, 0.35])
+    aspect = 1.6  # a typical browser window (the page is wider than high)
+    distance = max(0.95 * radius / half_view, 1.05 * half_width / (aspect * half_view))
+    direction = np.array([0.8, -0.2, 0.7])  # ~40 deg from above: tables in front do not hide the hands
     return target + distance * direction / np.linalg.norm(direction), target
 
 

@@ -17,6 +17,7 @@ command is embedded once (meshes once per case, never per frame); frames are sub
 from __future__ import annotations
 
 import base64
+import hashlib
 import json
 import math
 import os
@@ -34,8 +35,10 @@ from meshcat.servers.tree import SceneTree, find_node, walk
 from wbcvfi import dq
 from wbcvfi.errors import ConfigError
 from wbcvfi.robots import Robot, load_robot
+from wbcvfi.viz.elements import Element, case_elements, environment_specs
 from wbcvfi.viz.meshcat_scene import (GeometryKind, Layout, SceneCase, build_scene, case_color, env_object,
                                       mesh_bytes)
+from wbcvfi.viz.replay_overlays import add_elements, contact_clips, controls_html, element_poses
 
 GeometryChoice = Literal["auto", "visual", "collision"]
 Trajectories = Mapping[str, tuple[np.ndarray, np.ndarray]]
@@ -43,7 +46,7 @@ Trajectories = Mapping[str, tuple[np.ndarray, np.ndarray]]
 #: meshcat's viewer files (``main.min.js`` is inlined in every page).
 VIEWER_ROOT = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist")
 #: ``geometry="auto"`` uses visual meshes unless their embedded size (base64, all cases) exceeds this.
-MAX_MESH_BYTES = 12_000_000
+MAX_MESH_BYTES = 8_000_000
 
 
 class RecordingWindow:
@@ -54,13 +57,36 @@ class RecordingWindow:
     renders the same self-contained page as the server's ``get_scene`` (what
     ``Visualizer.static_html()`` returns): the viewer JS inlined, every command embedded as a
     base64 msgpack blob. Differences: no server is needed, floats are packed in single
-    precision (halves animation data) and the blobs are decoded synchronously, in order.
+    precision (halves animation data), the blobs are decoded synchronously, in order, and a mesh
+    sent again (the same vertices and triangles: the same link in another case) is embedded once:
+    later copies carry ``"wbcvfi_ref": id`` instead of their arrays and the page fills them in.
     """
 
     def __init__(self, float_precision: Literal["single", "double"] = "single") -> None:
         self.tree = SceneTree()
         self.float_precision = float_precision
         self.web_url = None
+
+    @staticmethod
+    def _shared(data: dict[str, Any], meshes: dict[bytes, int]) -> dict[str, Any]:
+        """``data`` with the arrays of BufferGeometries already in ``meshes`` replaced by a reference."""
+        geometries = []
+        for geom in data.get("object", {}).get("geometries", []):
+            if geom.get("type") == "BufferGeometry" and "data" in geom:
+                digest = hashlib.sha256()
+                for attr in (*geom["data"].get("attributes", {}).values(), geom["data"].get("index", {})):
+                    array = attr.get("array") if isinstance(attr, Mapping) else None
+                    digest.update(array.data if isinstance(array, umsgpack.Ext) else repr(array).encode())
+                key = digest.digest()
+                if key in meshes:
+                    geom = {k: v for k, v in geom.items() if k != "data"} | {"wbcvfi_ref": meshes[key]}
+                else:
+                    meshes[key] = len(meshes)
+                    geom = {**geom, "wbcvfi_share": meshes[key]}
+            geometries.append(geom)
+        if not geometries:
+            return data
+        return {**data, "object": {**data["object"], "geometries": geometries}}
 
     def send(self, command: Any) -> None:
         """Record one meshcat command (``SetObject``, ``SetTransform``, ...)."""
@@ -77,7 +103,7 @@ class RecordingWindow:
             return
         node = find_node(self.tree, path)
         if kind == "set_object":
-            node.object, node.properties = blob, []
+            node.object, node.properties = data, []  # packed by blobs(), which shares meshes in page order
         elif kind == "set_transform":
             node.transform = blob
         elif kind == "set_property":
@@ -91,21 +117,26 @@ class RecordingWindow:
         """The recorded commands in server order, except animations last (their clock starts
         when they load, so they must not run while the meshes are still being decoded)."""
         out: list[bytes] = []
+        meshes: dict[bytes, int] = {}
         for node in walk(self.tree):
-            out += [node.object] if node.object is not None else []
+            if node.object is not None:
+                packed = umsgpack.packb(self._shared(node.object, meshes), force_float_precision=self.float_precision)
+                out.append(packed)
             out += node.properties
             out += [node.transform] if node.transform is not None else []
         return out + [node.animation for node in walk(self.tree) if node.animation is not None]
 
-    def get_scene(self, *, title: str = "wbcvfi replay", overlay_html: str = "") -> str:
+    def get_scene(self, *, title: str = "wbcvfi replay", overlay_html: str = "", controls_html: str = "") -> str:
         """The self-contained HTML page of the recorded scene (no network, no server).
 
-        ``overlay_html`` is shown over the top-left corner of the viewer.
+        ``overlay_html`` is shown over the top-left corner of the viewer; ``controls_html`` (may
+        define ``wbcvfi_controls(viewer)``, called once the scene is loaded) goes after it.
         """
         with open(os.path.join(VIEWER_ROOT, "main.min.js"), encoding="utf-8") as f:
             viewer_js = f.read()
         commands = ",\n".join(f'"{base64.b64encode(b).decode("ascii")}"' for b in self.blobs())
-        return _HTML.format(title=_escape(title), viewer_js=viewer_js, commands=commands, overlay=overlay_html)
+        return _HTML.format(title=_escape(title), viewer_js=viewer_js, commands=commands, overlay=overlay_html,
+                            controls=controls_html)
 
 
 def recording_visualizer() -> meshcat.Visualizer:
@@ -125,15 +156,36 @@ _HTML = """<!DOCTYPE html>
   #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
   #wbcvfi-overlay {{ position: absolute; left: 8px; top: 8px; font: 13px sans-serif;
     background: rgba(255,255,255,0.8); padding: 6px 10px; border-radius: 4px; }}
+  #wbcvfi-playbar {{ position: absolute; left: 50%; bottom: 12px; transform: translateX(-50%); display: flex;
+    gap: 8px; align-items: center; font: 13px sans-serif; background: rgba(255,255,255,0.85);
+    padding: 6px 10px; border-radius: 4px; }}
+  #wbcvfi-playbar button {{ width: 56px; }}
+  #wbcvfi-time {{ width: 360px; }}
+  #wbcvfi-clock {{ white-space: nowrap; min-width: 110px; }}
+  #wbcvfi-toggles {{ position: absolute; left: 8px; bottom: 12px; font: 12px sans-serif; max-height: 45vh;
+    overflow-y: auto; background: rgba(255,255,255,0.8); padding: 6px 10px; border-radius: 4px; }}
 </style></head>
 <body>
 <div id="meshcat-pane"></div>
 {overlay}
+{controls}
 <script>
 {viewer_js}
 </script>
 <script>
 var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+// meshes embedded once (RecordingWindow): later copies of a geometry refer to the first one
+var wbcvfi_meshes = {{}};
+var wbcvfi_handle = viewer.handle_command.bind(viewer);
+viewer.handle_command = function (cmd) {{
+  if (cmd.type === "set_object" && cmd.object && cmd.object.geometries) {{
+    for (const g of cmd.object.geometries) {{
+      if (g.wbcvfi_share !== undefined) wbcvfi_meshes[g.wbcvfi_share] = g.data;
+      else if (g.wbcvfi_ref !== undefined) g.data = wbcvfi_meshes[g.wbcvfi_ref];
+    }}
+  }}
+  wbcvfi_handle(cmd);
+}};
 var wbcvfi_commands = [
 {commands}
 ];
@@ -147,6 +199,7 @@ if (wbcvfi_t !== null && viewer.animator.actions.length > 0) {{
   viewer.animator.seek(parseFloat(wbcvfi_t));
   viewer.animator.display_progress(parseFloat(wbcvfi_t));
 }}
+if (typeof wbcvfi_controls === "function") wbcvfi_controls(viewer);
 </script>
 </body>
 </html>
@@ -191,8 +244,11 @@ def _add_clip(anim: Animation, vis: meshcat.Visualizer, times: np.ndarray, poses
 
 
 def add_animation(vis: meshcat.Visualizer, scene: Sequence[SceneCase], trajectories: Trajectories, *,
-                  fps: float = 30.0, loop: bool = True) -> dict[str, int]:
-    """One meshcat animation of every case (robots and moving obstacles); keyframes per case."""
+                  fps: float = 30.0, loop: bool = True, elements: Mapping[str, Mapping[str, Element]] | None = None,
+                  contacts: Mapping[str, Sequence[tuple[float, str, str]]] | None = None) -> dict[str, int]:
+    """One meshcat animation of every case (robots, moving obstacles, drawn constraints, contact
+    colours); keyframes per case. ``elements``: case -> node name -> element drawn by
+    :func:`~wbcvfi.viz.replay_overlays.add_elements`; ``contacts``: case -> [(t, name, name)]."""
     t0 = min(float(t[0]) for t, _ in trajectories.values())
     t_end = max(float(t[-1]) for t, _ in trajectories.values())
     anim = Animation(default_framerate=fps)
@@ -207,6 +263,13 @@ def add_animation(vis: meshcat.Visualizer, scene: Sequence[SceneCase], trajector
         for obj in case.env.values():
             if obj.times is not None:
                 _add_clip(anim, case.vis["env"][obj.name], times, obj.pose_at(times + t0), fps)
+        for name, el in ((elements or {}).get(case.name) or {}).items():
+            obstacle = case.env.get(el.obstacle) if el.obstacle is not None else None
+            poses = element_poses(el, node.robot, q[idx], None if obstacle is None else obstacle.pose_at(times + t0))
+            case.vis["constraints"][name].set_transform(poses[0])
+            _add_clip(anim, case.vis["constraints"][name], times, poses, fps)
+        anim.clips.update(contact_clips(case, (contacts or {}).get(case.name) or [], times + t0,
+                                        (times * fps).tolist(), fps))
         frames[case.name] = len(times)
     vis.set_animation(anim, play=True, repetitions=math.inf if loop else 1)
     return frames
@@ -228,10 +291,11 @@ class ReplayInfo:
 
 def choose_geometry(robot: Robot, n_cases: int, geometry: GeometryChoice = "auto",
                     max_mesh_bytes: int = MAX_MESH_BYTES) -> GeometryKind:
-    """``"auto"``: visual meshes unless embedding them for ``n_cases`` exceeds ``max_mesh_bytes``."""
+    """``"auto"``: visual meshes unless embedding them (base64, once: cases share meshes) exceeds
+    ``max_mesh_bytes``. ``n_cases`` is kept for callers; the size no longer grows with it."""
     if geometry != "auto":
         return geometry
-    return "visual" if mesh_bytes(robot, "visual") * 4 / 3 * n_cases <= max_mesh_bytes else "collision"
+    return "visual" if mesh_bytes(robot, "visual") * 4 / 3 <= max_mesh_bytes else "collision"
 
 
 def _check_trajectories(robot: Robot, trajectories: Trajectories) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -254,23 +318,40 @@ def _legend(title: str, cases: Sequence[str], geometry: str, duration: float) ->
     items = "".join(f'<div><span style="display:inline-block;width:12px;height:12px;margin-right:6px;'
                     f'background:{case_color(i)}"></span>{_escape(c)}</div>' for i, c in enumerate(cases))
     return (f'<div id="wbcvfi-overlay"><b>{_escape(title)}</b> ({duration:.2f} s, {geometry} geometry){items}'
-            '<div style="color:#555">Open Controls: Animations (play, time), Scene/wbcvfi (toggle cases)</div></div>')
+            '<div style="color:#555">red: in contact; bottom: play / time and what is shown; '
+            'Open Controls: Scene/wbcvfi (each case)</div></div>')
+
+
+def _groups(scene: Sequence[SceneCase], elements: Mapping[str, Mapping[str, Element]]) -> dict[str, list[str]]:
+    """Checkbox label -> case-relative scene paths: robots, environment objects, constraints, labels."""
+    groups: dict[str, list[str]] = {"robots": ["robot"]}
+    for case in scene:
+        for name in case.env:
+            groups.setdefault(f"obstacle {name}", [f"env/{name}"])
+    for case in scene:
+        for name, el in (elements.get(case.name) or {}).items():
+            groups.setdefault(el.name, [f"constraints/{name}"])
+    groups["labels"] = ["label"]
+    return groups
 
 
 def replay_html(robot: Robot, trajectories: Trajectories, *,
                 obstacles: Sequence[Any] | Mapping[str, Sequence[Any]] | None = None, fps: float = 30.0,
                 geometry: GeometryChoice = "auto", layout: Layout = "side_by_side", spacing: float | None = None,
-                loop: bool = True, title: str = "wbcvfi replay",
-                max_mesh_bytes: int = MAX_MESH_BYTES) -> tuple[str, ReplayInfo]:
+                loop: bool = True, title: str = "wbcvfi replay", max_mesh_bytes: int = MAX_MESH_BYTES,
+                elements: Mapping[str, Sequence[Element]] | None = None,
+                contacts: Mapping[str, Sequence[tuple[float, str, str]]] | None = None) -> tuple[str, ReplayInfo]:
     """The replay page (HTML text) and its :class:`ReplayInfo`; arguments as :func:`write_replay_html`."""
     trajs = _check_trajectories(robot, trajectories)
     kind = choose_geometry(robot, len(trajs), geometry, max_mesh_bytes)
     vis = recording_visualizer()
     drawn = build_scene(vis, robot, list(trajs), configurations={c: q for c, (_, q) in trajs.items()},
                         obstacles=obstacles, geometry=kind, layout=layout, spacing=spacing)
-    frames = add_animation(vis, drawn.cases, trajs, fps=fps, loop=loop)
+    nodes = {c.name: add_elements(c, (elements or {}).get(c.name) or []) for c in drawn.cases}
+    frames = add_animation(vis, drawn.cases, trajs, fps=fps, loop=loop, elements=nodes, contacts=contacts)
     duration = max(float(t[-1]) for t, _ in trajs.values()) - min(float(t[0]) for t, _ in trajs.values())
-    html = vis.window.get_scene(title=title, overlay_html=_legend(title, list(trajs), kind, duration))
+    html = vis.window.get_scene(title=title, overlay_html=_legend(title, list(trajs), kind, duration),
+                                controls_html=controls_html(list(trajs), _groups(drawn.cases, nodes), duration))
     return html, ReplayInfo(None, len(html.encode("utf-8")), kind, layout, float(fps), duration, frames)
 
 
@@ -292,6 +373,12 @@ def write_replay_html(path: str | os.PathLike[str], robot: Robot, trajectories: 
             the motion's extent).
         loop: repeat the animation forever (default) or play once and hold the last pose.
         title: page title and legend heading.
+        elements: case -> drawn constraints (:func:`wbcvfi.viz.elements.constraint_elements`).
+        contacts: case -> ``[(t, name, name)]`` (``CaseResult.collisions``): the links (robot
+            geometry names) and obstacles named turn red while in contact.
+
+    The page has a play/pause button and time slider at the bottom, and a checkbox per drawn
+    group (robots, each obstacle, each constraint, labels) at the bottom left.
     """
     html, info = replay_html(robot, trajectories, **options)
     out = Path(path)
@@ -386,11 +473,21 @@ def _case_obstacles(arrays: Mapping[str, np.ndarray], specs: Sequence[Mapping[st
     return out
 
 
-def write_run_replay(run_dir: str | os.PathLike[str], path: str | os.PathLike[str] | None = None,
-                     **options: Any) -> ReplayInfo:
-    """``RUN_DIR/replay.html`` (or ``path``) from a run directory (format: :func:`load_run`)."""
+def write_run_replay(run_dir: str | os.PathLike[str], path: str | os.PathLike[str] | None = None, *,
+                     case_configs: Mapping[str, Mapping[str, Any]] | None = None, **options: Any) -> ReplayInfo:
+    """``RUN_DIR/replay.html`` (or ``path``) from a run directory (format: :func:`load_run`).
+
+    ``case_configs``: the expanded case configurations of the run (``wbcvfi.runner.config.expand_cases``):
+    then the enforced constraints are drawn (:func:`wbcvfi.viz.elements.case_elements`) and so are
+    the plane obstacles (tables, walls). Other options as :func:`write_replay_html`.
+    """
     run = load_run(run_dir, robot=options.pop("robot", None))
     options.setdefault("title", run.experiment)
+    if case_configs is not None:
+        for case, specs in run.obstacles.items():
+            have = {env_object(sp, i).name for i, sp in enumerate(specs)}
+            specs += [sp for sp in environment_specs(case_configs.get(case, {})) if sp["name"] not in have]
+        options.setdefault("elements", case_elements(case_configs, run.get_robot(), run.trajectories))
     options.setdefault("obstacles", run.obstacles)
     return write_replay_html(Path(run_dir) / "replay.html" if path is None else path, run.get_robot(),
                              run.trajectories, **options)
