@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from wbcvfi.errors import ConfigError
-from wbcvfi.runner.schema import Either, Field, ListOf, MapOf, Number, Record, Variant, Vector, validate
+from wbcvfi.runner.schema import Either, Enum, Field, ListOf, MapOf, Number, Record, Variant, Vector, validate
 from wbcvfi.runner.yaml_loader import read_yaml
 
 __all__ = ["EXPERIMENT_SCHEMA", "MAX_STEPS", "load_experiment", "expand_cases", "check_against_robot",
@@ -38,13 +38,14 @@ NONNEG = Number(minimum=0.0)
 REAL = Number()
 #: Largest number of control steps a case may take (duration / dt, summed over phases).
 MAX_STEPS = 10_000_000
+ALL_NONE_OR_NAMES = Either((Enum(("all", "none")), ListOf(str)))
 SIDE = Field(str, "outside", choices=("outside", "inside"), doc="keep the distance above (outside) or below (inside) d_safe")
 AXIS = Field(str, "z", choices=("x", "y", "z"), doc="the frame's own axis used")
 FRAME_OFFSET = Field(Vector(3), None, unit="m",
                      doc="a point fixed in the frame, given in the frame's own axes (local coordinates); null: the frame origin")
 
 ROBOT_POINT = Record({
-    "frame": Field((str, list), doc="frame name, or a list of frames: the closest one is used each step"),
+    "frame": Field(Either((str, ListOf(str, min_items=1))), doc="frame name, or a list of frames: the closest one is used each step"),
     "offset": FRAME_OFFSET,
 })
 ROBOT_LINE = Record({
@@ -110,7 +111,7 @@ CONSTRAINT = Variant({
     "coal": _distance({
         "environment_pairs": Field(ListOf(ListOf(str)), None,
                                    doc=f"[[robot side, obstacle name], ...]; the robot side is {PAIR_NAMES}"),
-        "self_pairs": Field((str, list), None,
+        "self_pairs": Field(Either((Enum(("all",)), ListOf(ListOf((str, list), min_items=2)))), None,
                             doc=f"all (every active pair of the robot's SRDF), or [[A, B], ...] where A and B are each {PAIR_NAMES}"),
         "d_safe": Field(NONNEG, unit="m", doc="safe distance between the real (hull) geometries"), "side": SIDE}),
 })
@@ -157,7 +158,7 @@ TASK = Variant({
         "offset": Field(Vector(3), None, unit="m", doc="the hand plane passes through this point, in the frame's own axes"),
         "plane": Field(PLANE_REF, doc="{point, normal} or a plane obstacle name (the contact surface)")}),
     "support_area": Record({}),  # the area of the top-level support polygon (4.41); maximised with eta < 0
-    "posture": Record({"q": Field((str, list), "initial", doc="initial (the run's first configuration) or a list of nq values [rad or m]")}),
+    "posture": Record({"q": Field(Either((Enum(("initial",)), ListOf(REAL))), "initial", unit="rad or m", doc="initial (the run's first configuration) or a list of nq values [rad or m]")}),
 })
 
 RELAX = Record({
@@ -229,8 +230,8 @@ PHASE = Record({
     "task": Field(TASK, doc="the phase's task"),
     "eta": Field(REAL, None, unit="1/s", doc="task gain of this phase (< 0 maximises, e.g. the SP area)"),
     "damping": Field(NONNEG, None, unit="1", doc="QP damping of this phase (default: controller.damping)"),
-    "constraints": Field((str, list), "all", doc="all, none or the constraint names enforced in this phase"),
-    "equalities": Field((str, list), "all", doc="all, none or the equality names held in this phase"),
+    "constraints": Field(ALL_NONE_OR_NAMES, "all", doc="all, none or the constraint names enforced in this phase"),
+    "equalities": Field(ALL_NONE_OR_NAMES, "all", doc="all, none or the equality names held in this phase"),
     "contacts": Field(ListOf(str), None, doc="support-polygon contacts active in this phase"),
     "until_error": Field(POS, None, unit="task unit", doc="the phase succeeds when ||e|| <= this (null: runs max_duration)"),
     "max_duration": Field(POS, unit="s", doc="the phase fails (and the case stops) after this time"),
@@ -243,7 +244,7 @@ PHASE = Record({
 CASE = Record({
     "label": Field(str, None, doc="legend label (default: the case name)"),
     "phases": Field(ListOf(str), None, doc="the phases run in order (experiments with phases; default: all, in file order)"),
-    "constraints": Field((str, list), "all", doc="all, none, or a list of constraint names to enforce (all are monitored)"),
+    "constraints": Field(ALL_NONE_OR_NAMES, "all", doc="all, none, or a list of constraint names to enforce (all are monitored)"),
     "set": Field(dict, None, doc="overrides: dotted key path -> value, e.g. {constraints.ee_ball.use_residual: false}"),
 })
 
@@ -259,7 +260,7 @@ def _time_check(t: dict[str, Any]) -> str | None:
 
 
 INITIAL = Record({
-    "q": Field((str, list), "q0", doc="a reference configuration of the robot (q0, see wbcvfi info) or a list of nq values [rad or m]"),
+    "q": Field(Either((str, ListOf(REAL))), "q0", unit="rad or m", doc="a reference configuration of the robot (q0, see wbcvfi info) or a list of nq values [rad or m]"),
     "joints": Field(MapOf(REAL), None, unit="rad or m", doc="joint name -> value, set on top of q; must lie inside the joint's limits"),
 })
 

@@ -15,8 +15,8 @@ from typing import Any, Callable
 
 from wbcvfi.errors import ConfigError
 
-__all__ = ["Field", "Record", "Variant", "ListOf", "MapOf", "Either", "Number", "Vector", "validate", "to_json_schema",
-           "MISSING"]
+__all__ = ["Field", "Record", "Variant", "ListOf", "MapOf", "Either", "Enum", "Number", "Vector", "validate",
+           "to_json_schema", "MISSING"]
 
 #: Tolerance on the norm of a unit vector (``Vector(unit=True)``): |‖v‖ − 1| <= UNIT_TOL.
 UNIT_TOL = 1e-3
@@ -100,8 +100,17 @@ class Either:
     pick: Callable[[Any], int] | None = None
 
 
+@dataclass(frozen=True)
+class Enum:
+    """One of a fixed set of values, e.g. ``Either((Enum(("all", "none")), ListOf(str)))``."""
+
+    values: tuple[Any, ...]
+
+
 def _accepts(kind: Any, value: Any) -> bool:
     """Whether ``value`` has the Python type that ``kind`` reads (its content is checked later)."""
+    if isinstance(kind, Enum):
+        return any(type(value) is type(v) for v in kind.values)
     if isinstance(kind, (Record, Variant, MapOf)):
         return isinstance(value, dict)
     if isinstance(kind, (ListOf, Vector)):
@@ -115,6 +124,8 @@ def _accepts(kind: Any, value: Any) -> bool:
 
 
 def _kind_name(kind: Any) -> str:
+    if isinstance(kind, Enum):
+        return " or ".join(map(str, kind.values))
     if isinstance(kind, (Record, Variant, MapOf)):
         return "a mapping"
     if isinstance(kind, (ListOf, Vector)):
@@ -148,6 +159,10 @@ def _check(kind: Any, value: Any, path: str, ctx: _Ctx) -> Any:
         return _record(kind, value, path, ctx)
     if isinstance(kind, Variant):
         return _variant(kind, value, path, ctx)
+    if isinstance(kind, Enum):
+        if not any(type(value) is type(v) and value == v for v in kind.values):
+            ctx.fail(path, f"invalid value {value!r}; valid choices: {', '.join(map(str, kind.values))}")
+        return value
     if isinstance(kind, Either):
         if kind.pick is not None:
             return _check(kind.options[kind.pick(value)], value, path, ctx)
@@ -299,6 +314,8 @@ def _json_kind(kind: Any) -> dict[str, Any]:
         return _json_variant(kind)
     if isinstance(kind, Either):
         return {"anyOf": [_json_kind(o) for o in kind.options]}
+    if isinstance(kind, Enum):
+        return {"enum": list(kind.values)}
     if isinstance(kind, ListOf):
         out = {"type": "array", "items": _json_kind(kind.item)}
         if kind.min_items:
