@@ -2,6 +2,10 @@ site_name: wbcvfi
 site_description: Whole-body control with vector field inequalities and dual-quaternion dynamics, on Pinocchio
 docs_dir: docs
 strict: true
+exclude_docs: |
+  _hooks/
+hooks:
+  - docs/_hooks/schema_page.py
 theme:
   name: material
   features: [navigation.sections, content.code.copy]
@@ -10,6 +14,7 @@ nav:
   - Install: install.md
   - Python API tutorial: tutorial.md
   - Writing an experiment: experiments-writing.md
+  - Schema reference: schema.md
   - Bringing your own robot: robots.md
   - The experiments: experiments.md
   - Dynamics reports: dynamics.md

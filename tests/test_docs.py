@@ -26,7 +26,7 @@ def _nav_pages(nav: list) -> list[str]:
 
 def test_every_page_is_in_the_nav() -> None:
     nav = _nav_pages(yaml.safe_load((ROOT / "mkdocs.yml").read_text())["nav"])
-    pages = sorted(str(p.relative_to(DOCS)) for p in DOCS.rglob("*.md"))
+    pages = sorted(str(p.relative_to(DOCS)) for p in DOCS.rglob("*.md") if "_hooks" not in p.parts)
     assert sorted(nav) == pages
 
 
@@ -42,6 +42,13 @@ def test_site_builds_strict(tmp_path) -> None:
     for page in ("install", "tutorial", "experiments-writing", "robots", "experiments", "dynamics", "PERFORMANCE",
                  "cli", "reference/vfi"):
         assert (site / page / "index.html").is_file(), page
+    schema = (site / "schema" / "index.html").read_text(encoding="utf-8")
+    assert "schema-table" not in schema  # the hook filled it in
+    from wbcvfi.runner.config import experiment_json_schema
+
+    for key in experiment_json_schema()["properties"]:  # every top-level key, from the runner's own schema
+        assert f"<code>{key}</code>" in schema, key
+    assert "<code>obstacles.NAME.motion.omega</code> (type: sinusoidal_linear)" in schema
     api = (site / "reference" / "kinematics" / "index.html").read_text(encoding="utf-8")
     assert "translation_jacobian" in api and "dqrobotics" in api  # generated from the docstrings
 
