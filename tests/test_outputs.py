@@ -181,3 +181,21 @@ def test_violation_at_t0_is_reported_apart(tmp_path, capsys):
     assert f"(t = 0: {1.5 - d0:.3g})" in row
     assert "not the controller" in summary
     assert f"violated at t = 0 (initial state): ee_ball: {1.5 - d0:.3g}" in stdout
+
+
+def test_leftovers_of_killed_runs_are_removed_once_stale(tmp_path):
+    """A run killed while writing leaves a hidden .NAME.partial-* folder; the next committed run of NAME removes
+    it once older than STALE_AFTER_S (a younger one may belong to a run still writing) and never touches others."""
+    from wbcvfi.runner.outputs import STALE_AFTER_S
+
+    old_partial, young_partial, other = tmp_path / ".run.partial-old", tmp_path / ".run.partial-young", tmp_path / ".x.partial-1"
+    for d in (old_partial, young_partial, other):
+        d.mkdir()
+        (d / "metrics.json").write_text('{"complete": false}')
+    past = time.time() - STALE_AFTER_S - 60.0
+    os.utime(old_partial, (past, past))
+    os.utime(other, (past, past))
+    with OutputStaging(tmp_path / "run") as staging:
+        (staging.path / "metrics.json").write_text('{"complete": true}')
+        staging.commit()
+    assert sorted(os.listdir(tmp_path)) == [".run.partial-young", ".x.partial-1", "run"]

@@ -7,7 +7,8 @@
   into; :meth:`OutputStaging.commit` renames it into place once every file is written, replacing an
   older run only then (the old folder is first moved aside, then removed), so old and new files never
   mix and an interrupted run leaves no folder that looks complete. ``metrics.json`` says
-  ``"complete": true`` only in a committed run.
+  ``"complete": true`` only in a committed run. (A run killed while writing leaves a hidden
+  ``.<name>.partial-*``; the next committed run of that name removes it once an hour old.)
 - :func:`split_violations` separates the violation a row already had at t = 0 (the initial state's,
   not the controller's) from the violation the run caused.
 - :func:`check_run_dir` reads a run folder's ``metrics.json`` with a clear error when it is corrupt or
@@ -20,6 +21,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -32,6 +34,9 @@ __all__ = ["OutputError", "check_output_dir", "OutputStaging", "split_violations
 
 #: Files whose presence marks a folder as a wbcvfi run folder (which a new run may replace).
 RUN_MARKERS = ("metrics.json", "timeseries.npz")
+#: Leftover ``.NAME.partial-*`` / ``.NAME.old-*`` siblings (a run killed while writing) older than this [s]
+#: are removed when a run of the same NAME is committed; younger ones may belong to a run still writing.
+STALE_AFTER_S = 3600.0
 
 
 class OutputError(WbcvfiError):
@@ -116,7 +121,19 @@ class OutputStaging:
                 old.unlink()
             else:
                 shutil.rmtree(old, ignore_errors=True)
+        self._remove_stale()
         return self.target
+
+    def _remove_stale(self) -> None:
+        """Remove leftovers of killed runs into the same folder (older than :data:`STALE_AFTER_S`)."""
+        now = time.time()
+        for pattern in (f".{self.target.name}.partial-*", f".{self.target.name}.old-*"):
+            for p in self.target.parent.glob(pattern):
+                try:
+                    if p.is_dir() and not p.is_symlink() and now - p.stat().st_mtime > STALE_AFTER_S:
+                        shutil.rmtree(p, ignore_errors=True)
+                except OSError:
+                    pass
 
     def discard(self) -> None:
         """Remove the staged folder (no-op after :meth:`commit`)."""
