@@ -181,7 +181,9 @@ def recover(solver: QPSolver, p: QPProblem, raw: _Raw | None, t0: float) -> QPRe
     nominal_iterations = 0 if raw is None else raw.iterations
     box = np.flatnonzero(p.lb > p.ub)  # type: ignore[operator]
     if box.size:
-        raise InfeasibleQPError(f"QP infeasible: box bounds with lb > ub at x{box.tolist()}", p, "PRIMAL_INFEASIBLE")
+        pairs = ", ".join(f"x[{i}]: lb {p.lb[i]:.6g} > ub {p.ub[i]:.6g}" for i in box[:10])  # type: ignore[index]
+        raise InfeasibleQPError(f"QP infeasible: box bounds with lb > ub at x{box.tolist()} ({pairs})", p,
+                                "PRIMAL_INFEASIBLE")
     opts = solver.relax
     if opts is not None:
         rows = opts.select(p)
