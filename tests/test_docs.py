@@ -59,7 +59,7 @@ def test_code_on_the_page_runs(page) -> None:
     blocks = re.findall(r"```python\n(.*?)```", (DOCS / page).read_text(encoding="utf-8"), re.S)
     assert blocks
     proc = subprocess.run([sys.executable, "-c", "\n".join(blocks)], cwd=ROOT, capture_output=True, text=True,
-                          timeout=120)
+                          timeout=300)  # ~7 s with numba's cache warm; a cold cache compiles the engine's kernels
     assert proc.returncode == 0, proc.stderr[-3000:]
 
 

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
 
-def run(script: str, *args: str, timeout: float = 120) -> dict:
+def run(script: str, *args: str, timeout: float = 300) -> dict:  # generous: a cold numba cache compiles
     env = {**os.environ, "PYTHONHASHSEED": "0"}
     proc = subprocess.run([sys.executable, str(EXAMPLES / script), *args, "--json"], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=timeout)

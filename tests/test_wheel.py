@@ -92,7 +92,7 @@ def test_check_bench_and_a_short_run_from_the_wheel(installed) -> None:
     assert "valid, 3 case(s)" in out and "ee_ball" in out
     _run([wbcvfi, "bench", "qp", "--steps", "40", "--out", "bench/qp.json"], work, env, 120)
     assert json.loads((work / "bench" / "qp.json").read_text())["steps"] == 40
-    _run([wbcvfi, "run", "exp.yaml", "--case", "sovfi", "--no-replay", "--no-figures"], work, env, 150)
+    _run([wbcvfi, "run", "exp.yaml", "--case", "sovfi", "--no-replay", "--no-figures"], work, env, 300)  # cold cache
     metrics = json.loads((work / "runs" / "sovfi_dynamic_obstacle" / "metrics.json").read_text())
     assert metrics["cases"]["sovfi"]["steps"] == 50
     package = installed["purelib"] / "wbcvfi"
