@@ -177,7 +177,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     print("\nKey frames")
     print(_table([(role, frame) for role, frame in robot.key_frames.items()], ("role", "frame")))
 
-    print(f"\nFrames ({model.nframes})")
+    print(f"\nFrames ({model.nframes})" + ("; their poses at q0: --frames [FILTER]" if args.frames is None else ""))
     rows = [(f.name, str(f.type).split(".")[-1], model.names[f.parentJoint]) for f in model.frames]
     if args.frames is None:
         print(_table(rows, ("frame", "type", "parent joint")))
@@ -199,7 +199,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     rows = [(g.name, model.frames[g.parentFrame].name, type(g.geometry).__name__) for g in geoms]
     print(_table(rows, ("geometry", "parent frame", "shape")))
     pairs = robot.collision_pair_names()
-    print(f"\nActive collision pairs: {len(pairs)}")
+    print(f"\nActive collision pairs: {len(pairs)}" + ("; list them: --pairs [FILTER]" if args.pairs is None else ""))
     if args.pairs is not None:
         chosen = [tuple(p) for p in pairs if _matches(args.pairs, p[0], p[1], f"{p[0]}|{p[1]}", f"{p[1]}|{p[0]}")]
         if args.pairs != "*":
