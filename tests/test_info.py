@@ -64,3 +64,9 @@ def test_pairs_filter_and_count(capsys) -> None:
     assert main(["info", "talos_upper_body", "--pairs"]) == 0  # default: at most 50 of the 754
     out = capsys.readouterr().out
     assert f"... {len(pairs) - 50} more" in out and len(out.splitlines()) < 300
+
+
+def test_count_must_be_a_non_negative_integer(capsys) -> None:
+    assert main(["info", "ur5", "--pairs", "--count", "-1"]) == 2
+    assert "expected an integer >= 0" in capsys.readouterr().err
+    assert main(["info", "ur5", "--frames", "--count", "x"]) == 2

@@ -127,9 +127,20 @@ def register_info(subparsers: Subparsers) -> None:
                         "FILTER: a glob (tool*) or a substring (gripper), case-insensitive")
     parser.add_argument("--pairs", nargs="?", const="*", metavar="FILTER",
                         help="list the active collision pairs (FILTER as for --frames, on either geometry)")
-    parser.add_argument("--count", type=int, default=50, metavar="N",
+    parser.add_argument("--count", type=_count, default=50, metavar="N",
                         help="list at most N frames / pairs with --frames / --pairs (default %(default)s; 0: all)")
     parser.set_defaults(handler=cmd_info)
+
+
+def _count(text: str) -> int:
+    """argparse type: an integer >= 0 (0: no limit)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0 (0: all), got {value}")
+    return value
 
 
 def _matches(pattern: str, *names: str) -> bool:
