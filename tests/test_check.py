@@ -48,6 +48,8 @@ def test_rows_per_case_follow_the_cases_constraints(sovfi) -> None:
     for name, case in sovfi["cases"].items():
         groups = {r["constraint"] for r in case["rows"]}
         assert groups == set(spec["constraints"])  # every constraint is monitored in every case
+        assert {(r["constraint"], r["type"]) for r in case["rows"]} == {
+            (n, c["type"]) for n, c in spec["constraints"].items()}  # the types as written in the file
         assert sum(r["constraint"] == "arm_ball" for r in case["rows"]) == n_pairs
         enforced = {r["constraint"] for r in case["rows"] if r["enforced"]}
         assert enforced == (set() if spec["cases"][name].get("constraints") == "none" else set(spec["constraints"]))

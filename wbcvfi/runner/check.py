@@ -117,6 +117,7 @@ def _check_case(cfg: dict[str, Any]) -> dict[str, Any]:
                "max_duration": p.max_duration, "until_error": p.until_error, "goal": p.goal}
               for p in schedule.phases]
     rows: list[dict[str, Any]] = []
+    types = {n: spec["type"] for n, spec in (cfg.get("constraints") or {}).items()}  # as written in the file
     for c, mon in zip(scene.constraints, engine.last_monitors):
         jets = engine.last_row_jets.get(c.name)
         enforced_in = [p.name for p in schedule.phases if c.name in p.enforced]
@@ -130,7 +131,7 @@ def _check_case(cfg: dict[str, Any]) -> dict[str, Any]:
         if len(lemma) != len(mon.names):  # a monitor that reduces its rows (the CoM's min): no per-row check
             lemma = [None] * len(mon.names)
         for i, nm in enumerate(mon.names):
-            rows.append({"constraint": c.name, "row": nm, "type": c.kind, "unit": mon.unit,
+            rows.append({"constraint": c.name, "row": nm, "type": types.get(c.name, c.kind), "unit": mon.unit,
                          "value": float(mon.value[i]), "bound": float(mon.bound[i]), "side": c.side,
                          "violation": float(mon.violation[i]), "enforced": bool(enforced_in),
                          "enforced_at_start": c.name in first.enforced,
