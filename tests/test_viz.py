@@ -441,3 +441,30 @@ def test_plot_panels_and_bars(tmp_path):
     assert [tx.get_text() for tx in ax.get_xticklabels()] == ["QP", "CQP"]
     assert sorted(tx.get_text() for tx in ax.texts) == ["0.75", "1.25"]
     assert figures.case_colors(["x", "y"]) == {"x": figures.CASE_COLORS[0], "y": figures.CASE_COLORS[1]}
+
+
+def test_elements_of_the_cup_experiment():
+    from wbcvfi.runner.config import expand_cases, load_experiment
+    from wbcvfi.viz.elements import constraint_elements, environment_specs
+
+    cfg = load_experiment(Path(__file__).resolve().parents[1] / "experiments" / "cup_on_table_velocity.yaml")
+    cases = expand_cases(cfg)
+    qp = constraint_elements(cases["qp"])
+    assert [e.name for e in qp] == ["cup"]  # nothing enforced, but the held cup is drawn
+    cqp = {e.name: e for e in constraint_elements(cases["cqp"])}
+    cup = cqp["cup"]
+    assert cup.frame == "gripper_left_base_link" and cup.size == (pytest.approx(0.035), pytest.approx(0.12))
+    np.testing.assert_allclose(cup.placement[:3, 2], [1, 0, 0])  # along the cup axis (gripper x)
+    np.testing.assert_allclose(cup.placement[:3, 3], [-0.06, 0, 0])  # from the gripper to the cup bottom
+    cone = cqp["tilt (phi_safe 0.1 rad)"]
+    assert cone.kind == "cone" and cone.size[1] == pytest.approx(0.1)
+    np.testing.assert_allclose(cone.world_rotation[:, 2], [0, 0, 1])
+    plane = cqp["plane_1 (plane)"]
+    np.testing.assert_allclose(plane.placement[:3, 2], [1, 0, 0])
+    assert plane.placement[0, 3] == pytest.approx(0.31)  # point 0.30 + d_safe 0.01 along the normal
+    line = cqp["torso_arm (d_safe 0.07 m)"]
+    assert line.kind == "cylinder" and line.frame == "torso_2_link" and line.size[0] == pytest.approx(0.07)
+    env = {s["name"]: s for s in environment_specs(cfg)}
+    assert env["table_top"]["type"] == "box" and env["table_top"]["size"] == [0.8, 1.2, 0.05]
+    table = env_object(env["table"])
+    assert table.kind == "plane" and np.allclose(table.pose[:3, 2], [0, 0, 1]) and np.allclose(table.pose[:3, 3], [0.5, 0.3, 0.75])

@@ -12,7 +12,7 @@
   tilt_cone        the cone of allowed directions (half-angle phi_safe about ``reference``),
                    apex at the frame, plus the frame axis it bounds (a thin rod)
   cup              a cup on a tilt-cone frame whose task point is offset along the cone axis
-                   (cup experiments: the bottom of the cup is the task point)
+                   (cup experiments: the bottom of the cup is the task point); in every case
   ===============  =====================================================================
 
   Elements are world-fixed (``frame is None and obstacle is None``), fixed in a robot frame
@@ -30,7 +30,7 @@ from typing import Any, Literal
 import numpy as np
 
 #: Half the edge of a drawn plane (m): planes are unbounded, drawn as a square around a point of interest.
-PLANE_HALF = 0.3
+PLANE_HALF = 0.2
 TABLE_HALF = 0.6  # plane obstacles (tables, walls) are drawn larger
 CONE_HEIGHT = 0.15  # m, length of a drawn tilt cone
 CUP_RADIUS = 0.035  # m
@@ -129,7 +129,6 @@ def constraint_elements(case_cfg: Mapping[str, Any], frame_position: Any = None)
         keep = (phases.get(phase) or {}).get("constraints", "all")
         enforced |= set(case_cfg.get("constraints") or {}) if keep == "all" else set(keep if isinstance(keep, list) else [])
     out: list[Element] = []
-    task = case_cfg.get("task") or {}
     for name, c in (case_cfg.get("constraints") or {}).items():
         if name not in enforced:
             continue
@@ -163,14 +162,23 @@ def constraint_elements(case_cfg: Mapping[str, Any], frame_position: Any = None)
                                placement=np.eye(4), world_rotation=_frame_z_to(c["reference"])))
             out.append(Element(f"{name} (axis)", "rod", (0.004, CONE_HEIGHT), COLORS["rod"], frame=c["frame"],
                                placement=_pose(_frame_z_to(axis), 0.5 * CONE_HEIGHT * axis)))
-            t_off = task.get("offset")
-            if task.get("frame") == c["frame"] and t_off is not None:  # the cup: bottom at the task point
-                bottom = np.asarray(t_off, dtype=float)
-                length = float(np.linalg.norm(bottom))
-                if length > 1e-6 and abs(abs(np.dot(bottom / length, axis)) - 1) < 1e-6:
-                    out.append(Element("cup", "cup", (CUP_RADIUS, length), COLORS["cup"], frame=c["frame"],
-                                       placement=_pose(_frame_z_to(-bottom), 0.5 * bottom)))
-    return out
+    cup = _cup(case_cfg)
+    return out + ([cup] if cup is not None else [])
+
+
+def _cup(case_cfg: Mapping[str, Any]) -> Element | None:
+    """The held cup (drawn in every case, enforced or not): on a tilt-cone frame that is also the task
+    frame, from the frame origin to the task point (the cup bottom) when that lies on the cone axis."""
+    task = case_cfg.get("task") or {}
+    for c in (case_cfg.get("constraints") or {}).values():
+        if c["type"] != "tilt_cone" or task.get("frame") != c["frame"] or task.get("offset") is None:
+            continue
+        bottom = np.asarray(task["offset"], dtype=float)
+        length = float(np.linalg.norm(bottom))
+        if length > 1e-6 and abs(abs(np.dot(bottom / length, _axis(c["axis"]))) - 1) < 1e-6:
+            return Element("cup", "cup", (CUP_RADIUS, length), COLORS["cup"], frame=c["frame"],
+                           placement=_pose(_frame_z_to(-bottom), 0.5 * bottom))
+    return None
 
 
 def case_elements(case_configs: Mapping[str, Mapping[str, Any]], robot: Any,

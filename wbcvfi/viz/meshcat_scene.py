@@ -405,12 +405,17 @@ def case_offsets(n: int, spacing: float, layout: Layout = "side_by_side") -> np.
 
 
 def scene_points(robot: Robot, qs: np.ndarray, env: Sequence[EnvObject] = ()) -> np.ndarray:
-    """Joint origins over configurations ``qs`` (N, nq) and environment positions, shape (M, 3)."""
+    """Joint and visual-geometry origins over configurations ``qs`` (N, nq) and environment positions, (M, 3).
+
+    Geometry origins matter where meshes hang on fixed frames (a locked head or legs drawn with an
+    upper-body model)."""
     data = robot.model.createData()
+    geoms = [(int(g.parentJoint), g.placement) for g in robot.visual_model.geometryObjects]
     points = []
     for q in np.atleast_2d(qs):
         pin.forwardKinematics(robot.model, data, q)
         points += [np.array(data.oMi[j].translation) for j in range(robot.model.njoints)]
+        points += [np.array((data.oMi[j] * M).translation) for j, M in geoms]
     for obj in env:
         poses = obj.poses if obj.poses is not None else obj.pose[None]
         points += list(poses[:, :3, 3])
@@ -430,7 +435,7 @@ def camera_view(points: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np
     half_width = float(np.max(np.abs(offsets[:, 1]))) + radius
     half_view = np.tan(np.radians(CAMERA_FOV) / 2)  # vertical; the page is wider than high
     aspect = 1.6  # a typical browser window (the page is wider than high)
-    distance = max(0.95 * radius / half_view, 1.05 * half_width / (aspect * half_view))
+    distance = max(1.05 * radius / half_view, 1.1 * half_width / (aspect * half_view))
     direction = np.array([0.8, -0.2, 0.7])  # ~40 deg from above: tables in front do not hide the hands
     return target + distance * direction / np.linalg.norm(direction), target
 
