@@ -212,11 +212,35 @@ class PolytopeBatch:
         self.V = np.concatenate([np.asarray(v, dtype=float) for v in vertices]) if vertices else np.zeros((0, 3))
         self.seg = np.repeat(np.arange(self.m), sizes)
         self.starts = np.r_[0, np.cumsum(sizes)[:-1]] if self.m else np.zeros(0, int)
+        self._vertices = vertices
+        self._reach = np.array([2.0 * np.sqrt(np.max(np.sum((v - v.mean(axis=0)) ** 2, axis=1))) if len(v) else 0.0
+                                for v in vertices])  # >= the largest vertex-to-vertex distance [m]
+        self._subsets: dict[bytes, tuple[np.ndarray, PolytopeBatch]] = {}
+        self.last_near = np.zeros(len(self.V), bool)
+        self._last_sub: tuple[np.ndarray, PolytopeBatch] | None = None
 
     def support_indices(self) -> list[tuple[int, ...]]:
-        """Vertex indices (local to each side) of the support sets of the last :meth:`features` call."""
+        """Vertex indices (local to each side) of the support sets of the last :meth:`features` call
+        (empty for sides left out by its ``active`` mask)."""
+        if self._last_sub is not None:
+            out: list[tuple[int, ...]] = [()] * self.m
+            for i, idx in zip(self._last_sub[0], self._last_sub[1].support_indices()):
+                out[i] = idx
+            return out
         ends = np.r_[self.starts[1:], len(self.V)].astype(int) if self.m else np.zeros(0, int)
         return [tuple(np.flatnonzero(self.last_near[a:b]).tolist()) for a, b in zip(self.starts, ends)]
+
+    def _subset(self, active: np.ndarray) -> tuple[np.ndarray, PolytopeBatch]:
+        """The batch of the ``active`` sides only (cached per mask; masks change slowly in a loop)."""
+        key = np.packbits(active).tobytes()
+        hit = self._subsets.get(key)
+        if hit is None:
+            if len(self._subsets) >= 64:
+                self._subsets.clear()
+            rows = np.flatnonzero(active)
+            hit = self._subsets[key] = (rows, PolytopeBatch([self._vertices[i] for i in rows], self.tol,
+                                                            self.normal_tol))
+        return hit
 
     def support_sets(self, R: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Extreme vertex index (m,), support mask (N,) and support values h (N,) [m] for directions S (m, 3)."""
@@ -225,12 +249,25 @@ class PolytopeBatch:
         h = np.einsum("ij,ij->i", V, s_loc[seg])
         hmax = np.maximum.reduceat(h, self.starts)
         top = _first_per_segment(h >= hmax[seg], seg, self.m)
-        lever = np.sqrt(np.einsum("ij,ij->i", V - V[top][seg], V - V[top][seg]))
-        near = h >= hmax[seg] - self.tol - self.normal_tol * lever
+        floor = hmax[seg] - self.tol
+        near = h >= floor - self.normal_tol * self._reach[seg]  # a superset: lever <= reach
+        cand = np.flatnonzero(near)
+        rel = V[cand] - V[top][seg[cand]]
+        near[cand] = h[cand] >= floor[cand] - self.normal_tol * np.sqrt(np.einsum("ij,ij->i", rel, rel))
         return top, near, h
 
-    def features(self, R: np.ndarray, t: np.ndarray, P: np.ndarray, S: np.ndarray) -> Features:
-        """Features of the m sides: poses R (m, 3, 3), t (m, 3), witnesses P (m, 3), directions S (m, 3)."""
+    def features(self, R: np.ndarray, t: np.ndarray, P: np.ndarray, S: np.ndarray,
+                 active: np.ndarray | None = None) -> Features:
+        """Features of the m sides: poses R (m, 3, 3), t (m, 3), witnesses P (m, 3), directions S (m, 3);
+        ``active`` (m,) bool: classify only those sides (the others are "unknown")."""
+        self._last_sub = None
+        if active is not None and not active.all():
+            rows, sub = self._subset(active)
+            out = Features.unknown(P)
+            if len(rows):
+                _scatter(out, rows, sub.features(R[rows], t[rows], P[rows], S[rows]), np.arange(len(rows)))
+            self._last_sub = (rows, sub)
+            return out
         m, seg, V = self.m, self.seg, self.V
         top, near, _ = self.support_sets(R, S)
         self.last_near = near
@@ -349,9 +386,10 @@ class PairFeatures:
                     self._groups.append((side, int(gid), rows, shapes[gid]))
 
     def features(self, R: np.ndarray, t: np.ndarray, p1: np.ndarray, p2: np.ndarray,
-                 n: np.ndarray) -> tuple[Features, Features]:
+                 n: np.ndarray, active: np.ndarray | None = None) -> tuple[Features, Features]:
         """Features of sides 1 and 2 given all geometry poses R (g, 3, 3), t (g, 3), witness points
-        p1, p2 (k, 3) and normals n (k, 3)."""
+        p1, p2 (k, 3) and normals n (k, 3); ``active`` (k,) bool: pairs to classify (polytope sides of
+        the others are left "unknown")."""
         P, S = (p1, p2), (n, -n)
         sides = [Features.unknown(p1), Features.unknown(p2)]
         if self._poly.m:
@@ -359,7 +397,7 @@ class PairFeatures:
             gid = self.pair_geoms[rw, sd]
             Pp = np.where((sd == 0)[:, None], p1[rw], p2[rw])
             Sp = np.where((sd == 0)[:, None], n[rw], -n[rw])
-            f = self._poly.features(R[gid], t[gid], Pp, Sp)
+            f = self._poly.features(R[gid], t[gid], Pp, Sp, None if active is None else active[rw])
             for side in (0, 1):
                 sel = np.flatnonzero(sd == side)
                 _scatter(sides[side], rw[sel], f, sel)

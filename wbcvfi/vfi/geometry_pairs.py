@@ -176,7 +176,7 @@ class CollisionPairs:
         gjk_tolerance: float = 1e-9,
         feature_tol: float = DEFAULT_FEATURE_TOL,
         contact_rows: int = DEFAULT_CONTACT_ROWS,
-        contact_margin: float = 0.01,
+        contact_margin: float = 0.005,
         contact_within: float = 0.05,
         active_within: float | None = None,
         gjk_cache: bool = False,
@@ -328,7 +328,7 @@ class CollisionPairs:
         if active is not None and not active.all():
             self._fill_skipped(~active, lb, R, pos, d, p1, n)
         w = self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
-        feats = self._features(w, R, pos) if second_order and self.second_order == "curvature" else None
+        feats = self._features(w, R, pos, active) if second_order and self.second_order == "curvature" else None
         c1, c2 = (w.p1, w.p2) if feats is None else (feats["c1"], feats["c2"])
         # rows: the k witness rows, then the contact rows (unused ones stay inactive)
         ok = np.r_[np.ones(k, bool) if active is None else active, np.zeros(nr - k, bool)]
@@ -337,9 +337,9 @@ class CollisionPairs:
         d_row = np.r_[d, d[self.row_pair[k:]] + _UNUSED_ROW_OFFSET]
         plane_side = np.full(nr, -1)
         self.last_contacts = []
-        for i, first in self._slot_of.items():
-            if (active is not None and not active[i]) or not d[i] < self.contact_within:
-                continue
+        near = np.array([i for i in self._slot_of if (active is None or active[i]) and d[i] < self.contact_within], int)
+        for i in self._contact.screen(near, R, pos, n):
+            first = self._slot_of[int(i)]
             for j, vr in enumerate(self._contact.select(i, R, pos, w.p1[i], w.p2[i], n[i])):
                 r = first + j
                 P[r] = vr.point
@@ -457,9 +457,9 @@ class CollisionPairs:
             omega[rows, 1] = om
         return v, a
 
-    def _features(self, w: Witnesses, R: np.ndarray, p: np.ndarray) -> dict[str, Any]:
-        """Local features of both sides of every pair (see :mod:`wbcvfi.vfi.geometry_features`)."""
-        f1, f2 = self._features_of.features(R, p, w.p1, w.p2, w.n)
+    def _features(self, w: Witnesses, R: np.ndarray, p: np.ndarray, active: np.ndarray | None = None) -> dict[str, Any]:
+        """Local features of both sides of every (``active``) pair (see :mod:`wbcvfi.vfi.geometry_features`)."""
+        f1, f2 = self._features_of.features(R, p, w.p1, w.p2, w.n, active)
         return {"c1": f1.core, "c2": f2.core, "T1": f1.T, "T2": f2.T, "D": w.d + f1.rho + f2.rho,
                 "face1": f1.face, "face2": f2.face, "known": f1.known & f2.known,
                 "kinds": list(zip(f1.kind, f2.kind))}

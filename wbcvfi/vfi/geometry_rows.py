@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 
-from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, DEFAULT_NORMAL_TOL, _box_corners
+from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, DEFAULT_NORMAL_TOL, PolytopeBatch, _box_corners
 
 _GAP_WEIGHT = 10.0  # in-plane distance (m) a vertex must gain per m of support gap to be preferred
 
@@ -162,6 +162,35 @@ class ContactRows:
         self.eligible = np.array([self.extra > 0 and any(
             self.vertices[a] is not None and (self.vertices[b] is not None or self.flat[b])
             for a, b in ((g1, g2), (g2, g1))) for g1, g2 in self.pair_geoms], dtype=bool)
+        # face sides of the eligible pairs (a polytope B facing a vertex side A), screened in one batch
+        combos = [(i, b) for i in np.flatnonzero(self.eligible) for b in (0, 1)
+                  if self.vertices[self.pair_geoms[i, 1 - b]] is not None and self.vertices[self.pair_geoms[i, b]] is not None]
+        self._combo = np.array(combos, dtype=int).reshape(-1, 2)
+        self._always = np.array([any(self.flat[self.pair_geoms[i, b]] and self.vertices[self.pair_geoms[i, 1 - b]] is not None
+                                     for b in (0, 1)) for i in range(len(self.pair_geoms))], dtype=bool)
+        self._screen = PolytopeBatch([self.vertices[self.pair_geoms[i, b]] for i, b in self._combo], tol, normal_tol)
+
+    def screen(self, pairs: np.ndarray, R: np.ndarray, t: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """The subset of ``pairs`` (indices) where a side may present a face (3+ support vertices, or a
+        halfspace/plane): only those can get contact rows. n: (k, 3) normals of all pairs."""
+        if len(pairs) == 0:
+            return pairs
+        keep = self._always[pairs]
+        if len(self._combo):
+            want = np.zeros(len(self.pair_geoms), bool)
+            want[pairs] = True
+            use = want[self._combo[:, 0]]
+            if use.any():
+                i, b = self._combo[use, 0], self._combo[use, 1]
+                gid = self.pair_geoms[i, b]
+                rows, sub = self._screen._subset(use) if not use.all() else (np.arange(len(use)), self._screen)
+                S = np.where((b == 1)[:, None], -n[i], n[i])  # B's outward direction towards A
+                _, near, _ = sub.support_sets(R[gid], S)
+                count = np.add.reduceat(near.astype(np.int64), sub.starts)
+                face_pairs = np.zeros(len(self.pair_geoms), bool)
+                face_pairs[i[count >= 3]] = True
+                keep |= face_pairs[pairs]
+        return pairs[keep]
 
     def _face(self, gid: int, R: np.ndarray, t: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, float] | None:
         """Centre (3,) and radius [m] of the face of geometry gid extreme along s, or None (no face;
@@ -207,11 +236,11 @@ class ContactRows:
             if V is None or not (self.flat[gb] or self.vertices[gb] is not None):
                 continue
             s_a = n if side == 0 else -n  # A's outward direction towards B
-            X = V @ R[ga].T + t[ga]
-            gap = s_a @ witness[side] - X @ s_a
-            ok = gap <= self.margin
+            gap = s_a @ (witness[side] - t[ga]) - V @ (R[ga].T @ s_a)  # (in local coordinates: one matvec)
+            near = np.flatnonzero(gap <= self.margin)
+            X, gap = V[near] @ R[ga].T + t[ga], gap[near]
             lat = (X - mid) @ B
-            ok &= np.einsum("ij,ij->i", lat, lat) > self.spacing**2  # not redundant with the witness row
+            ok = np.einsum("ij,ij->i", lat, lat) > self.spacing**2  # not redundant with the witness row
             if not ok.any():
                 continue
             face = self._face(gb, R[gb], t[gb], -s_a)
