@@ -334,3 +334,43 @@ def test_live_scene_of_a_run_draws_the_environment_and_labels(tmp_path):
         assert kinds == {"ball": "SphereGeometry", "table": "BoxGeometry", "block": "BoxGeometry"}
         label = objects[f"/meshcat/wbcvfi/{case}/label"]["textures"][0]
         assert label["text"] == f"ur5: {case}"
+
+
+def test_wbcvfi_view_streams_once_a_browser_connects_and_ends_on_sigterm(tmp_path):
+    """The reported failure: `wbcvfi view RUN_DIR` exited with code 2 10 s after a browser connected."""
+    import json
+
+    import numpy as np
+
+    run = tmp_path / "run"
+    run.mkdir()
+    t = np.linspace(0, 0.5, 51)
+    np.savez(run / "timeseries.npz", **{"x/t": t, "x/q": np.outer(t, [1.0, 0.5, 0.2])})
+    (run / "metrics.json").write_text(json.dumps({"experiment": "demo", "robot": {"name": "chain", "options": {"n": 3}}}))
+    child = subprocess.Popen([WBCVFI, "view", str(run)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, cwd=tmp_path)
+    out = b""
+    browser = None
+    try:
+        deadline = time.monotonic() + 60
+        while b"replay done" not in out:
+            assert time.monotonic() < deadline and child.poll() is None, out.decode(errors="replace")
+            if select.select([child.stdout], [], [], 0.2)[0]:
+                out += os.read(child.stdout.fileno(), 4096)
+            ports = _url_ports(out.decode(errors="replace"))
+            if ports and browser is None and b"waiting for a browser" in out:
+                browser = _Browser(ports[0], 0.0)
+        assert browser is not None
+        streamed = [p for p in _paths(browser.received) if "/wbcvfi/x/robot/" in p]
+        assert len(streamed) > 30, streamed  # the scene, then ~15 playback frames x 3 joints
+        time.sleep(0.3)
+        assert child.poll() is None  # holds the viewer after the replay
+        child.send_signal(signal.SIGTERM)
+        assert child.wait(20) != 2
+        assert all(_free(p) for p in ports)
+    finally:
+        if browser is not None:
+            browser.close()
+        if child.poll() is None:
+            child.kill()
+            child.wait(10)
