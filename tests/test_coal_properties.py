@@ -189,6 +189,24 @@ def test_issue_state_is_history_independent(ur5):
         np.testing.assert_array_equal(Jdq, results[0][2])
 
 
+def test_random_states_are_history_independent(ur5):
+    """Every row at random states is bit-identical whatever was queried before."""
+    pairs = _pairs(ur5, "box")
+    rng = np.random.default_rng(SEED + 17)
+    for _ in range(5):
+        q, v = ur5.q0 + rng.uniform(-2, 2, ur5.nq), rng.normal(size=ur5.nv)
+        out = []
+        for previous in (q, ur5.q0 + rng.uniform(-3, 3, ur5.nq), q + 1e-3):
+            pairs.distances(previous)
+            T = pairs.distance_terms(Kinematics(ur5.model).update(q, v), second_order=True)
+            out.append((T.d, T.J, T.Jdot_qdot, pairs.last_features))
+        for d, J, Jdq, kinds in out[1:]:
+            np.testing.assert_array_equal(d, out[0][0])
+            np.testing.assert_array_equal(J, out[0][1])
+            np.testing.assert_array_equal(Jdq, out[0][2])
+            assert kinds == out[0][3]
+
+
 def test_warm_started_coal_falls_back_to_the_attached_model(ur5):
     """With ``gjk_cache`` coal's normal depends on the previous query (issue 9); the classification
     then never attaches the row far from the witness point: an inconsistent side is "unknown"."""

@@ -109,6 +109,8 @@ class PairModel:
         return d, p1, n
 
     def _activate(self, active: np.ndarray) -> None:
+        if self._all_active and active.all():
+            return
         M = np.zeros((self._ngeom, self._ngeom), bool)
         M[self._upper[active, 0], self._upper[active, 1]] = True
         self.gd.setActiveCollisionPairs(self.gm, M, True)
