@@ -97,7 +97,7 @@ def test_replay_embeds_meshes_once_and_animates_every_case(ur5, ur5_replay):
     fps = info.fps
     clip = clips[f"/meshcat/wbcvfi/{CASES[1]}/robot/{moving_joints[2]}"]
     keys = {tr["name"]: tr["keys"] for tr in clip["tracks"]}
-    assert len(keys[".position"]) <= 2.0 * 30 + 2 and info.frames[CASES[1]] == len(keys[".position"])
+    assert len(keys[".position"]) <= info.frames[CASES[1]] <= 2.0 * 30 + 2
     trajs, _ = _demo(ur5)
     t, q = trajs[CASES[1]]
     data = ur5.model.createData()
@@ -192,9 +192,12 @@ def test_replay_draws_enforced_constraints_and_contacts(ur5, tmp_path):
                  f"/meshcat/wbcvfi/{CASES[0]}/env/ball/<object>"):
         track = clips[path][".material.color"]
         assert track["type"] == "color" and track["interpolation"] == 2300  # discrete: no blending
-        for key in track["keys"]:
-            at = key["time"] / fps
-            assert (np.allclose(key["value"], red, atol=1e-6)) == (1.0 - 0.5 / fps <= at <= 1.5 + 0.5 / fps), at
+        keys = track["keys"]
+        assert len(keys) == 3  # grey, red from the first contact frame, grey after the last
+        assert not np.allclose(keys[0]["value"], red) and keys[0]["time"] == 0
+        assert np.allclose(keys[1]["value"], red, atol=1e-6) and not np.allclose(keys[2]["value"], red)
+        assert 1.0 - 0.5 / fps - 1e-6 <= keys[1]["time"] / fps <= 1.0 + 0.5 / fps + 1e-6
+        assert 1.5 < keys[2]["time"] / fps <= 1.5 + 1.5 / fps + 1e-6
     assert not any(p.startswith(f"/meshcat/wbcvfi/{CASES[1]}/") and "<object>" in p for p in clips)  # no contact
     assert 'id="wbcvfi-playbar"' in html and 'id="wbcvfi-toggles"' in html
     assert "near (d_safe 0.15 m)" in re.search(r'<div id="wbcvfi-toggles">(.*?)</div>', html, re.S).group(1)
@@ -468,3 +471,17 @@ def test_elements_of_the_cup_experiment():
     assert env["table_top"]["type"] == "box" and env["table_top"]["size"] == [0.8, 1.2, 0.05]
     table = env_object(env["table"])
     assert table.kind == "plane" and np.allclose(table.pose[:3, 2], [0, 0, 1]) and np.allclose(table.pose[:3, 3], [0.5, 0.3, 0.75])
+
+
+def test_simplify_keys_keeps_what_interpolation_needs():
+    from wbcvfi.viz.replay import simplify_keys
+
+    t = np.linspace(0, 10, 301)
+    held = np.c_[np.where(t < 5, np.sin(t), np.sin(5.0)), 0 * t]  # moves, then holds its pose
+    tol = np.array([1e-3, 1e-3])
+    keep = simplify_keys(t, held, tol)
+    assert keep[0] == 0 and keep[-1] == len(t) - 1 and np.all(np.diff(keep) > 0)
+    rebuilt = np.stack([np.interp(t, t[keep], held[keep, d]) for d in range(2)], axis=1)
+    assert np.max(np.abs(rebuilt - held)) <= 1e-3
+    assert np.sum(t[keep] > 5.1) <= 1 and len(keep) < 0.25 * len(t)  # the held half costs one key
+    assert len(simplify_keys(t, np.zeros((len(t), 2)), tol)) == 2

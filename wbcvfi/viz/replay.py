@@ -230,17 +230,55 @@ def _key_samples(t: np.ndarray, t0: float, t_end: float, fps: float) -> tuple[np
     return times, idx
 
 
+#: A keyframe is dropped when interpolating its kept neighbours reproduces it this closely:
+#: 0.2 mm in position, 2e-4 in each quaternion component (~0.02 deg).
+KEY_TOLERANCE = (2e-4, 2e-4)
+
+
+def simplify_keys(times: np.ndarray, values: np.ndarray, tol: np.ndarray) -> np.ndarray:
+    """Indices of the keyframes to keep: linear interpolation (in time) between kept ones reproduces
+    every row of ``values`` (K, d) within ``tol`` (d,) (Ramer-Douglas-Peucker, max norm).
+
+    Held poses (a joint at rest for seconds, a case that ended) shrink to two keys; moving joints
+    keep what their motion needs. First and last keys are always kept.
+    """
+    K = len(values)
+    keep = np.zeros(K, dtype=bool)
+    keep[[0, K - 1]] = True
+    stack = [(0, K - 1)]
+    while stack:
+        a, b = stack.pop()
+        if b - a < 2:
+            continue
+        span = times[b] - times[a]
+        w = (times[a + 1:b] - times[a]) / span if span > 0 else np.zeros(b - a - 1)
+        interp = values[a] + w[:, None] * (values[b] - values[a])
+        err = np.max(np.abs(values[a + 1:b] - interp) / tol, axis=1)
+        i = int(np.argmax(err))
+        if err[i] > 1.0:
+            m = a + 1 + i
+            keep[m] = True
+            stack += [(a, m), (m, b)]
+    return np.flatnonzero(keep)
+
+
 def _add_clip(anim: Animation, vis: meshcat.Visualizer, times: np.ndarray, poses: np.ndarray, fps: float) -> None:
-    """Animate node ``vis`` through ``poses`` (K, 4, 4) at ``times`` (s); nothing if it does not move."""
+    """Animate node ``vis`` through ``poses`` (K, 4, 4) at ``times`` (s); nothing if it does not move.
+
+    Keyframes that interpolation reproduces within :data:`KEY_TOLERANCE` are left out.
+    """
     if np.allclose(poses, poses[0], atol=1e-9):
         return
     quat = dq.quat_from_matrix(poses[:, :3, :3])[:, [1, 2, 3, 0]]  # three.js order x, y, z, w
     flips = np.cumprod(np.r_[1.0, np.sign(np.einsum("ij,ij->i", quat[1:], quat[:-1]) + 1e-300)])
     quat *= flips[:, None]  # continuous sign
-    frames = (times * fps).tolist()
+    position = poses[:, :3, 3]
+    tol = np.r_[np.full(3, KEY_TOLERANCE[0]), np.full(4, KEY_TOLERANCE[1])]
+    keep = simplify_keys(times, np.c_[position, quat], tol)
+    frames = (times[keep] * fps).tolist()
     anim.clips[vis.path] = AnimationClip(tracks={
-        "position": AnimationTrack("position", "vector3", frames, poses[:, :3, 3].tolist()),
-        "quaternion": AnimationTrack("quaternion", "quaternion", list(frames), quat.tolist())}, fps=fps)
+        "position": AnimationTrack("position", "vector3", frames, position[keep].tolist()),
+        "quaternion": AnimationTrack("quaternion", "quaternion", list(frames), quat[keep].tolist())}, fps=fps)
 
 
 def add_animation(vis: meshcat.Visualizer, scene: Sequence[SceneCase], trajectories: Trajectories, *,

@@ -130,8 +130,9 @@ def contact_clips(case: SceneCase, contacts: Sequence[tuple[float, str, str]], k
     clips: dict[Any, AnimationClip] = {}
 
     def add(path_node: meshcat.Visualizer, base_rgb: np.ndarray, mask: np.ndarray) -> None:
-        values = [list(CONTACT_RGB) if m else [float(c) for c in base_rgb[:3]] for m in mask]
-        track = _DiscreteTrack("material.color", "color", list(frames), values)
+        change = np.flatnonzero(np.r_[True, mask[1:] != mask[:-1]])  # discrete: a key where the colour changes
+        values = [list(CONTACT_RGB) if mask[k] else [float(c) for c in base_rgb[:3]] for k in change]
+        track = _DiscreteTrack("material.color", "color", [frames[k] for k in change], values)
         clips[path_node["<object>"].path] = AnimationClip(tracks={"material.color": track}, fps=fps)
 
     for name, times in touched.items():
