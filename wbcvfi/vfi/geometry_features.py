@@ -206,15 +206,16 @@ class PolytopeBatch:
     """
 
     def __init__(self, vertices: list[np.ndarray], tol: float = DEFAULT_FEATURE_TOL,
-                 normal_tol: float = DEFAULT_NORMAL_TOL) -> None:
+                 normal_tol: float = DEFAULT_NORMAL_TOL, reach: np.ndarray | None = None) -> None:
         self.m, self.tol, self.normal_tol = len(vertices), tol, normal_tol
         sizes = np.array([len(v) for v in vertices], dtype=int)
         self.V = np.concatenate([np.asarray(v, dtype=float) for v in vertices]) if vertices else np.zeros((0, 3))
         self.seg = np.repeat(np.arange(self.m), sizes)
         self.starts = np.r_[0, np.cumsum(sizes)[:-1]] if self.m else np.zeros(0, int)
         self._vertices = vertices
-        self._reach = np.array([2.0 * np.sqrt(np.max(np.sum((v - v.mean(axis=0)) ** 2, axis=1))) if len(v) else 0.0
-                                for v in vertices])  # >= the largest vertex-to-vertex distance [m]
+        self._reach = reach if reach is not None else np.array(
+            [2.0 * np.sqrt(np.max(np.sum((v - v.mean(axis=0)) ** 2, axis=1))) if len(v) else 0.0
+             for v in vertices])  # >= the largest vertex-to-vertex distance [m]
         self._subsets: dict[bytes, tuple[np.ndarray, PolytopeBatch]] = {}
         self.last_near = np.zeros(len(self.V), bool)
         self._last_sub: tuple[np.ndarray, PolytopeBatch] | None = None
@@ -239,7 +240,7 @@ class PolytopeBatch:
                 self._subsets.clear()
             rows = np.flatnonzero(active)
             hit = self._subsets[key] = (rows, PolytopeBatch([self._vertices[i] for i in rows], self.tol,
-                                                            self.normal_tol))
+                                                            self.normal_tol, self._reach[rows]))
         return hit
 
     def support_sets(self, R: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
