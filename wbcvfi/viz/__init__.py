@@ -20,9 +20,10 @@ from typing import Any
 # meshcat 0.3.2 imports zmq.eventloop.ioloop, deprecated since pyzmq 17 (harmless, not ours to fix)
 warnings.filterwarnings("ignore", message="zmq.eventloop.ioloop is deprecated", category=DeprecationWarning)
 
-#: Case colours shared by figures and 3D scenes (matplotlib's "tab10" cycle), by case order.
-CASE_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
-               "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+#: Case colours shared by figures and 3D scenes, by case order: matplotlib's "tab10" cycle without its
+#: red, which replays keep for links and obstacles in contact (a red-tinted case would read as touching).
+CASE_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b",
+               "#17becf", "#7f7f7f", "#bcbd22", "#e377c2")
 
 
 def case_color(index: int) -> str:
