@@ -16,8 +16,8 @@ References (independent of the rows' code):
 Feature switches: d is only piecewise smooth (vertex ↔ edge ↔ face, or one vertex to another),
 and a difference quotient across a switch tests nothing. A pair-sample is skipped when the features
 of its two sides (``CollisionPairs.feature_signatures``: a polytope's support-set vertex indices,
-else the kind) at q(−h) or q(+h) differ from those at q(0) (h = 1e-3), or when coal's second difference at 1e-3 differs from that at 5e-4 by more than
-1e-3 (1 + |d̈|) (a kink makes it scale like 1/h), or when the extrapolated value differs from the
+else the kind) at q(−h) or q(+h) differ from those at q(0) (h = 1e-3), or when coal's second
+difference at 1e-3 differs from that at 5e-4 by more than 1e-3 (1 + |d̈|) (a kink makes it scale like 1/h), or when the extrapolated value differs from the
 second difference at 2e-4 by more than the comparison tolerance (a micro-kink inside both stencils:
 hull facets coplanar up to float32 rounding, merged into one face); penetrating pairs (d ≤ 0: EPA is accurate to
 ~1e-10 m only) are skipped too. Both are counted; switches must stay below 10 % of the samples.

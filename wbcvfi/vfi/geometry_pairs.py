@@ -394,7 +394,8 @@ class CollisionPairs:
             k_static = 2.0 * np.sum(np.cross(om_b, n_row[cr]) * u_robot[cr], axis=1)
             acc[cr] += k_static
             if self._moving_env:
-                k_full = 2.0 * np.sum(np.cross(omega[cr, plane_side[cr]], n_row[cr]) * (u_robot[cr] + env_v[cr]), axis=1)
+                om_full = omega[cr, plane_side[cr]]
+                k_full = 2.0 * np.sum(np.cross(om_full, n_row[cr]) * (u_robot[cr] + env_v[cr]), axis=1)
                 zeta_dot[cr] += k_full - k_static
         inactive = ~ok
         acc[inactive], zeta_dot[inactive] = 0.0, 0.0

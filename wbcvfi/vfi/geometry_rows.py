@@ -27,16 +27,23 @@ angular velocity of the plane's body (the velocity of v relative to body B, rota
 twice: once through ṅ = ω_B × n and once through the change of V_B along the moving point).
 
 Vertices are the polytope's (boxes, convex hulls), or points sampled on a cylinder's rims
-(:func:`contact_vertices`). Candidates: side B must present a face at its witness point (its support set along ∓n within
-the scaled tolerance of :class:`~wbcvfi.vfi.geometry_features.PolytopeBatch` spans a plane, or B
-is a halfspace/plane); the vertices of A within ``margin`` m of A's support value whose projection
-onto the plane lies within B's face (its support set's bounding circle, widened by ``margin``).
-Of candidates that project into the same ``spacing``-sized square of the plane only the lowest is
-kept (a prism's upper rim never shadows its lower rim); out of these, up to ``extra`` rows are
-chosen by farthest-point sampling in the plane, starting from the witness point, so that they
-surround the contact patch; the sampling maximises the in-plane distance to the rows already
-chosen minus 10 times the gap (a vertex 1 mm higher must be 1 cm farther out to be preferred). Since g_v ≥ 0, every such row is
-≥ d at the current step and the pair's minimum over its rows is coal's distance.
+(:func:`contact_vertices`). Candidates: side B must present a face at its witness point (its
+support set along ∓n within the scaled tolerance of
+:class:`~wbcvfi.vfi.geometry_features.PolytopeBatch` spans a plane, or B is a halfspace/plane;
+:meth:`ContactRows.screen` tests this for all near pairs in one batch); the vertices of A within
+``margin`` m of A's support value whose projection onto the plane lies within B's face (its
+support set's bounding circle, widened by ``margin``). Of candidates that project into the same
+``spacing``-sized square of the plane only the lowest is kept (a prism's upper rim never shadows
+its lower rim); out of these, up to ``extra`` rows are chosen by farthest-point sampling in the
+plane, starting from the witness point, so that they surround the contact patch; the sampling
+maximises the in-plane distance to the rows already chosen minus 10 times the gap (a vertex 1 mm
+higher must be 1 cm farther out to be preferred).
+
+Soundness: B lies in its supporting halfspace, so d_v ≤ the distance from v to B: holding
+d_v ≥ d_safe is conservative (the plane is unbounded; near B's face boundary it may constrain a
+little more than needed). Since g_v ≥ 0 every row is ≥ d at the current step, and the pair's
+minimum over its rows is coal's distance. The rows change vertex from step to step; the row
+*slots* (names, count) do not.
 """
 
 from __future__ import annotations
@@ -163,11 +170,12 @@ class ContactRows:
             self.vertices[a] is not None and (self.vertices[b] is not None or self.flat[b])
             for a, b in ((g1, g2), (g2, g1))) for g1, g2 in self.pair_geoms], dtype=bool)
         # face sides of the eligible pairs (a polytope B facing a vertex side A), screened in one batch
-        combos = [(i, b) for i in np.flatnonzero(self.eligible) for b in (0, 1)
-                  if self.vertices[self.pair_geoms[i, 1 - b]] is not None and self.vertices[self.pair_geoms[i, b]] is not None]
+        has_v = [v is not None for v in self.vertices]
+        pg = self.pair_geoms
+        combos = [(i, b) for i in np.flatnonzero(self.eligible) for b in (0, 1) if has_v[pg[i, 1 - b]] and has_v[pg[i, b]]]
         self._combo = np.array(combos, dtype=int).reshape(-1, 2)
-        self._always = np.array([any(self.flat[self.pair_geoms[i, b]] and self.vertices[self.pair_geoms[i, 1 - b]] is not None
-                                     for b in (0, 1)) for i in range(len(self.pair_geoms))], dtype=bool)
+        self._always = np.array([any(self.flat[pg[i, b]] and has_v[pg[i, 1 - b]] for b in (0, 1))
+                                 for i in range(len(pg))], dtype=bool)  # a vertex side against a halfspace/plane
         self._screen = PolytopeBatch([self.vertices[self.pair_geoms[i, b]] for i, b in self._combo], tol, normal_tol)
 
     def screen(self, pairs: np.ndarray, R: np.ndarray, t: np.ndarray, n: np.ndarray) -> np.ndarray:
