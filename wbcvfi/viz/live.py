@@ -1,11 +1,16 @@
 """Live meshcat viewing: :class:`LiveSession` (``wbcvfi run ... --view``) and :func:`view_run`
 (``wbcvfi view RUN_DIR``).
 
-A session starts ``meshcat-server`` on localhost (``python -m meshcat.servers.zmqserver``; ZMQ
-port 6000+, web port 7000+) or connects to a running one (``zmq_url="tcp://127.0.0.1:6000"``),
+A session starts a meshcat server (``python -m wbcvfi.viz.meshcat_server``: meshcat's own, with
+the request after ``wait`` answered and the web port bound to 127.0.0.1 too; ZMQ port 6000+, web
+port 7000+) or connects to a running one (``zmq_url="tcp://127.0.0.1:6000"``, meshcat's own works),
 draws one robot instance per case with the same scene tree as ``replay.html``
 (:mod:`wbcvfi.viz.meshcat_scene`) and streams configurations to it. Open :attr:`LiveSession.url`
 in a browser; the server keeps the scene, so a browser opened later sees the current state.
+
+A server the session started ends with it on every path: :meth:`LiveSession.close` (also at
+interpreter exit), SIGTERM (turned into ``SystemExit`` while the session is open, so ``finally``
+blocks run) and even SIGKILL of this process (the server watches its parent).
 """
 
 from __future__ import annotations
