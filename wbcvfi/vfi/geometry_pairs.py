@@ -144,7 +144,8 @@ class CollisionPairs:
         contact_rows: extra vertex-vs-plane rows per eligible pair (see the module docstring; 0: one
             witness row per pair, the behaviour before issue 9).
         contact_margin: support-gap window (m) of the contact-row candidates.
-        contact_within: pairs farther than this (m) leave their contact rows inactive.
+        contact_within: pairs farther than this (m) leave their contact rows unused (with a broad-phase
+            threshold ``active_within``, that threshold is used instead: normally d_safe + influence).
         active_within: default broad-phase threshold (m) of :meth:`distance_terms` (None: query every pair).
         gjk_cache: warm-start coal's GJK from the previous query (faster by ~1 µs a pair, but the
             result then depends on the call history: coal's normal moves by up to ~4e-5 rad).
@@ -337,7 +338,8 @@ class CollisionPairs:
         d_row = np.r_[d, d[self.row_pair[k:]] + _UNUSED_ROW_OFFSET]
         plane_side = np.full(nr, -1)
         self.last_contacts = []
-        near = np.array([i for i in self._slot_of if (active is None or active[i]) and d[i] < self.contact_within], int)
+        limit = self.contact_within if within is None else within  # the rows' influence zone when known
+        near = np.array([i for i in self._slot_of if (active is None or active[i]) and d[i] < limit], int)
         for i in self._contact.screen(near, R, pos, n):
             first = self._slot_of[int(i)]
             for j, vr in enumerate(self._contact.select(i, R, pos, w.p1[i], w.p2[i], n[i])):
