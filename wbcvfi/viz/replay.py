@@ -352,12 +352,12 @@ def _check_trajectories(robot: Robot, trajectories: Trajectories) -> dict[str, t
     return out
 
 
-def _legend(title: str, cases: Sequence[str], geometry: str, duration: float) -> str:
+def _legend(title: str, cases: Sequence[str], geometry: str, duration: float, contacts: bool) -> str:
     items = "".join(f'<div><span style="display:inline-block;width:12px;height:12px;margin-right:6px;'
                     f'background:{case_color(i)}"></span>{_escape(c)}</div>' for i, c in enumerate(cases))
     return (f'<div id="wbcvfi-overlay"><b>{_escape(title)}</b> ({duration:.2f} s, {geometry} geometry){items}'
-            '<div style="color:#555">red: in contact; bottom: play / time and what is shown; '
-            'Open Controls: Scene/wbcvfi (each case)</div></div>')
+            f'<div style="color:#555">{"red: in contact; " if contacts else "(no contact data); "}'
+            'bottom: play / time and what is shown; Open Controls: Scene/wbcvfi (each case)</div></div>')
 
 
 def _groups(scene: Sequence[SceneCase], elements: Mapping[str, Mapping[str, Element]]) -> dict[str, list[str]]:
@@ -388,7 +388,7 @@ def replay_html(robot: Robot, trajectories: Trajectories, *,
     nodes = {c.name: add_elements(c, (elements or {}).get(c.name) or []) for c in drawn.cases}
     frames = add_animation(vis, drawn.cases, trajs, fps=fps, loop=loop, elements=nodes, contacts=contacts)
     duration = max(float(t[-1]) for t, _ in trajs.values()) - min(float(t[0]) for t, _ in trajs.values())
-    html = vis.window.get_scene(title=title, overlay_html=_legend(title, list(trajs), kind, duration),
+    html = vis.window.get_scene(title=title, overlay_html=_legend(title, list(trajs), kind, duration, contacts is not None),
                                 controls_html=controls_html(list(trajs), _groups(drawn.cases, nodes), duration))
     return html, ReplayInfo(None, len(html.encode("utf-8")), kind, layout, float(fps), duration, frames)
 
