@@ -312,3 +312,18 @@ def test_broad_phase_skips_far_pairs_and_never_overstates(ur5):
                 assert not T.Jdot_qdot[: len(pairs)][~act].any()
             skipped += int((~act).sum())
     assert skipped > 0
+
+
+def test_broad_phase_exact_distances_for_monitors(ur5):
+    """``skipped_distance="exact"``: skipped pairs report coal's distance, still with zero derivatives."""
+    pairs = _pairs(ur5, "box", skipped_distance="exact")
+    rng = np.random.default_rng(12)
+    skipped = 0
+    for _ in range(5):
+        q, v = ur5.q0 + rng.uniform(-2, 2, 6), rng.normal(size=6)
+        T = pairs.distance_terms(Kinematics(ur5.model).update(q, v), second_order=True, active_within=0.1)
+        act = pairs.last_active[: len(pairs)]
+        np.testing.assert_array_equal(T.d[: len(pairs)], pairs.distances(q))
+        assert not T.J[: len(pairs)][~act].any() and not T.Jdot_qdot[: len(pairs)][~act].any()
+        skipped += int((~act).sum())
+    assert skipped > 0

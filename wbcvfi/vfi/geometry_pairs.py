@@ -44,8 +44,9 @@ where a feature is inconsistent with coal's witness point.
 
 Broad phase: ``distance_terms(..., active_within=r)`` skips the exact query of the pairs whose
 bounding-sphere lower bound exceeds r (normally d_safe + influence): their row reports that
-lower bound (≤ the true distance, > r, so no violation is hidden and none invented) with zero
-derivatives, and their contact rows are unused.
+lower bound (≤ the true distance, > r, so no violation is hidden and none invented; or coal's
+exact distance with ``skipped_distance="exact"``, which still skips features and Jacobians) with
+zero derivatives, and their contact rows are unused.
 
 Robot meshes are replaced by their convex hulls (cached) for distances: a hull contains its
 mesh, so hull distances are conservative (≤ mesh distance). coal.distance costs ~5 µs a hull pair
@@ -147,6 +148,9 @@ class CollisionPairs:
         contact_within: pairs farther than this (m) leave their contact rows unused (with a broad-phase
             threshold ``active_within``, that threshold is used instead: normally d_safe + influence).
         active_within: default broad-phase threshold (m) of :meth:`distance_terms` (None: query every pair).
+        skipped_distance: what a pair skipped by the broad phase reports: ``"bound"`` (its bounding-sphere
+            lower bound, no coal query) or ``"exact"`` (coal's distance, ~3 µs a hull pair; only the
+            features and the Jacobian are skipped), for monitors that must report true distances.
         gjk_cache: warm-start coal's GJK from the previous query (faster by ~1 µs a pair, but the
             result then depends on the call history: coal's normal moves by up to ~4e-5 rad).
 
@@ -180,6 +184,7 @@ class CollisionPairs:
         contact_margin: float = 0.005,
         contact_within: float = 0.05,
         active_within: float | None = None,
+        skipped_distance: Literal["bound", "exact"] = "bound",
         gjk_cache: bool = False,
     ) -> None:
         if second_order not in ("curvature", "attached"):
@@ -191,6 +196,9 @@ class CollisionPairs:
             raise WbcvfiError("contact_rows, contact_margin and contact_within must be >= 0")
         self.contact_rows, self.contact_margin, self.contact_within = int(contact_rows), contact_margin, contact_within
         self.active_within = active_within
+        if skipped_distance not in ("bound", "exact"):
+            raise WbcvfiError(f"skipped_distance must be 'bound' or 'exact', got {skipped_distance!r}")
+        self.skipped_distance = skipped_distance
         self._scratch: pin.Data | None = None
         cm = robot.collision_model
         objs = list(cm.geometryObjects)
@@ -302,9 +310,9 @@ class CollisionPairs:
         ``second_order`` (default: whether ``kin`` has velocities) adds J̇q̇ and ζ̇.
         ``active_within`` (m; default the constructor's, None: off) is the broad-phase threshold,
         normally d_safe + the influence distance: a pair whose bounding-sphere lower bound exceeds
-        it is not queried; its row gets d = that lower bound (≤ the true distance, > the threshold)
-        and J = 0, ζ = 0, J̇q̇ = 0, and its contact rows are unused. :attr:`last_active` flags the
-        rows that were computed exactly.
+        it is not queried; its row gets d = that lower bound (≤ the true distance, > the threshold;
+        coal's distance with ``skipped_distance="exact"``) and J = 0, ζ = 0, J̇q̇ = 0, and its contact
+        rows are unused. :attr:`last_active` flags the rows with derivatives.
         """
         if not isinstance(kin, Kinematics):
             raise ShapeError("distance_terms needs a wbcvfi.kinematics.Kinematics updated at q (and v)")
@@ -325,8 +333,9 @@ class CollisionPairs:
         if within is not None:
             lb = self._broad.lower_bounds(R, pos)
             active = ~(lb > within)
-        d, p1, n = m.compute(data, t, active, placed=True)
-        if active is not None and not active.all():
+        exact = self.skipped_distance == "exact"
+        d, p1, n = m.compute(data, t, None if exact else active, placed=True)
+        if active is not None and not active.all() and not exact:
             self._fill_skipped(~active, lb, R, pos, d, p1, n)
         w = self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
         feats = self._features(w, R, pos, active) if second_order and self.second_order == "curvature" else None
