@@ -16,6 +16,9 @@ controller's rows). Pass criteria:
 - no command chattering: at most 5 sign flips per joint between consecutive commands that both
   exceed 0.2 rad/s in magnitude (the failure alternated ±3.2 rad/s on every step).
 
+A slow variant runs the UR5 scene at acceleration level (3.3) with second-order rows (4.6): dt
+0.002 s, η_d 20 1/s, η_p 100 1/s², |q̈| ≤ 50 rad/s², a double integrator.
+
 The single-witness-row scheme (``contact_rows=0``) is run on one UR5 and one Talos scene too and
 must fail one of the criteria there, so the scenes do exercise the failure.
 """
@@ -28,14 +31,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from wbcvfi.control.controllers import VelocityController
+from wbcvfi.control.controllers import AccelerationController, VelocityController
 from wbcvfi.control.tasks import position_task
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import load_robot
 from wbcvfi.sim.plant import VelocityPlant
 from wbcvfi.vfi import geometry as geo
 from wbcvfi.vfi.geometry_rows import contact_vertices
-from wbcvfi.vfi.rows import first_order_rows
+from wbcvfi.vfi.rows import first_order_rows, second_order_rows
 
 D_SAFE = 0.01  # m
 DISCRETISATION_TOL = 5e-4  # m, see the module docstring
@@ -161,3 +164,34 @@ def test_talos_single_witness_row_fails_there(talos):
     pairs, q0, target = _talos_scene(talos, -2, contact_rows=0)
     d, u = _closed_loop(talos, q0, pairs, "gripper_left_base_link", target, steps=250)
     assert d.min() < D_SAFE - DISCRETISATION_TOL or _flips(u).max() > MAX_FLIPS
+
+
+def _acceleration_loop(robot, q0, pairs, frame, target, steps=1000, dt=0.002):
+    """Acceleration level (3.3) with second-order rows (4.6) on a double integrator (semi-implicit
+    Euler); returns (true env-pair clearance per step, commanded accelerations)."""
+    kin = Kinematics(robot.model)
+    ctrl = AccelerationController(robot.nv, kp=25.0, kd=10.0, damping=0.01)
+    q, v = q0.copy(), np.zeros(robot.nv)
+    env = np.array([b not in pairs._robot_geoms for _, b in pairs.pairs])
+    clearance, commands = [], []
+    for _ in range(steps):
+        kin.update(q, v)
+        rows = second_order_rows(pairs.distance_terms(kin, second_order=True), v, eta_d=20.0, eta_p=100.0,
+                                 d_safe=D_SAFE)
+        a = ctrl.step(position_task(kin, frame, target, second_order=True), v, rows=[rows], lower=-50.0, upper=50.0)
+        v = v + a * dt
+        q = q + v * dt
+        clearance.append(pairs.distances(q)[env].min())
+        commands.append(a)
+    return np.array(clearance), np.array(commands)
+
+
+@pytest.mark.slow
+def test_ur5_flange_over_table_acceleration_level(ur5):
+    """Second-order rows (torque/acceleration mode): the contact rows hold d_safe there too (the single
+    witness row lets d fall to ~0.7 mm in this scene); same tolerance, flips counted above 5 rad/s²."""
+    pairs, target = _ur5_scene(ur5, (1.0, 0.5))
+    d, a = _acceleration_loop(ur5, UR5_Q0, pairs, "tool0", target)
+    assert d.min() >= D_SAFE - DISCRETISATION_TOL, (d.min(), int(np.argmin(d)))
+    assert _flips(a, 5.0).max() <= MAX_FLIPS, _flips(a, 5.0)
+    assert d[-1] < D_SAFE + 2e-3
