@@ -316,3 +316,43 @@ def test_killed_worker_samples_are_retried_once_then_failed(client, tmp_path):
         r = df[df["sample"] == i].iloc[0]
         assert r["status"] == "ok" and r["pid"] not in killed
     assert (df["status"] == "ok").sum() >= 4 - len({k for _, keys in log[1:] for k in keys})
+
+
+# ------------------------------------------------ known findings of the shipped sweep (40-sample run)
+SHIPPED = ROOT / "experiments" / "sweeps" / "sovfi_random_obstacles.yaml"
+TOL = 0.001  # [m], the sweep's report.tolerance
+
+
+def _sovfi(index: int, acceleration_limit: float | None = None) -> dict:
+    """Sample ``index`` of the shipped sweep, case sovfi: the row the sweep records for it."""
+    from wbcvfi.sweep.worker import case_row
+
+    cfg = load_sweep(SHIPPED).resolve(index).configs["sovfi"]
+    if acceleration_limit is not None:
+        cfg["controller"]["acceleration_limit"] = acceleration_limit
+    return case_row(run_case(cfg, progress=None), cfg)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="finding (sample 12): the ball sweeps past the shoulder, 0.11 m high; the "
+                   "upper_arm_link|ball row is relaxed for 76 steps and its 3 cm margin is broken by 22.7 mm (no "
+                   "collision); the same with |q_ddot| <= 300 rad/s^2, so not the torque capacity")
+def test_shipped_sample_12_keeps_the_margin():
+    row = _sovfi(12)
+    assert not row["collided"] and row["max_violation:arm_ball"] <= TOL and row["max_violation:ee_ball"] <= TOL
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="finding (sample 37): |q_ddot| <= 30 rad/s^2 cannot hold the rows (126 "
+                   "relaxed steps); the arm's 3 cm margin is broken by 4.7 mm (no collision)")
+def test_shipped_sample_37_keeps_the_margin():
+    row = _sovfi(37)
+    assert not row["collided"] and row["max_violation:arm_ball"] <= TOL
+
+
+@pytest.mark.slow
+def test_shipped_sample_37_is_torque_limited():
+    """The cause of sample 37: with ten times the acceleration capacity the SOVFI keeps every margin."""
+    row = _sovfi(37, acceleration_limit=300.0)
+    assert not row["collided"]
+    assert max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL

@@ -54,6 +54,8 @@ def derive(df: pd.DataFrame, spec: SweepSpec) -> pd.DataFrame:
     viols = _columns(out, "max_violation:", names)
     out["margin"] = out[margins].astype(float).min(axis=1, skipna=True) if margins else np.nan
     out["violation"] = out[viols].astype(float).max(axis=1, skipna=True) if viols else np.nan
+    out["violation_of"] = (out[viols].astype(float).fillna(-1.0).idxmax(axis=1).str.split(":", n=1).str[1]
+                           if viols else None)
     starts = _columns(out, "initial_violation:", names)
     out["initial_violation"] = out[starts].astype(float).max(axis=1, skipna=True) if starts else np.nan
     ok = out["status"] == "ok"
@@ -95,7 +97,7 @@ def summarise(df: pd.DataFrame, spec: SweepSpec) -> dict[str, Any]:
             c["step_us_median"] = _pct(ok["step_us_median"], (50, 90, 99))
             c["step_us_p90"] = _pct(ok["step_us_p90"], (50, 90, 99))
             bad = ok[(ok["violated"] == True) | ok["collided"]].sort_values("violation", ascending=False)  # noqa: E712
-            keep = ["sample", "seed", "margin", "violation", "collided", "relaxed_steps", "collision_pair"]
+            keep = ["sample", "seed", "margin", "violation", "violation_of", "collided", "relaxed_steps", "collision_pair"]
             keep += [speed] if speed and speed in ok else []
             c["worst"] = bad[keep].head(10).to_dict("records")
         errs = d[d["status"] != "ok"]
@@ -266,8 +268,9 @@ def _markdown(s: dict[str, Any], spec: SweepSpec, figures: list[str]) -> str:
     for case, c in s["cases"].items():
         worst = c.get("worst") or []
         L.append(f"- **{case}**: " + ("none" if not worst else ", ".join(
-            f"sample {w['sample']} (violation {1e3 * w['violation']:.2f} mm, collided {w['collided']}, "
-            f"relaxed steps {w['relaxed_steps']})" for w in worst)))
+            f"sample {w['sample']} (violation {1e3 * w['violation']:.2f} mm of {w['violation_of']}, collided "
+            f"{w['collided']}{' (' + str(w['collision_pair']) + ')' if w['collided'] else ''}, relaxed steps "
+            f"{w['relaxed_steps']})" for w in worst)))
     errs = {case: c["errors"] for case, c in s["cases"].items() if c["errors"]}
     if errs:
         L += ["", "## Errors and failures", ""]
