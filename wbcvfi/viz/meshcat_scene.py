@@ -427,17 +427,31 @@ def default_spacing(points: np.ndarray, margin: float = 0.25) -> float:
     return float(max(0.8, np.ptp(points[:, 1]) + 2 * margin))
 
 
+#: Direction from the orbit target to the camera: in front, ~40 deg from above (tables in front of a
+#: robot do not hide its hands), slightly from the right.
+CAMERA_DIRECTION = np.array([0.8, -0.2, 0.7])
+ASPECT = 1.6  # width / height of a typical browser window
+MESH_MARGIN = 0.25  # m, how far meshes reach beyond the joint and geometry origins
+
+
 def camera_view(points: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Camera position and target (world) that see ``points`` repeated at every offset."""
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    target = np.array([0.0, 0.0, 0.5 * (lo[2] + hi[2])])
-    radius = 0.5 * float(np.linalg.norm(hi - lo)) + 0.3  # meshes reach beyond the joint origins
-    half_width = float(np.max(np.abs(offsets[:, 1]))) + radius
-    half_view = np.tan(np.radians(CAMERA_FOV) / 2)  # vertical; the page is wider than high
-    aspect = 1.6  # a typical browser window (the page is wider than high)
-    distance = max(1.05 * radius / half_view, 1.1 * half_width / (aspect * half_view))
-    direction = np.array([0.8, -0.2, 0.7])  # ~40 deg from above: tables in front do not hide the hands
-    return target + distance * direction / np.linalg.norm(direction), target
+    """Camera position and target (world) that see ``points`` repeated at every offset.
+
+    The target is the centre of the bounding box; the distance is the smallest at which every
+    point, grown by :data:`MESH_MARGIN`, lies inside the vertical field of view :data:`CAMERA_FOV`
+    and the horizontal one of an :data:`ASPECT` window (points nearer the camera need more room).
+    """
+    every = (points[None, :, :] + offsets[:, None, :]).reshape(-1, 3)
+    target = 0.5 * (every.min(axis=0) + every.max(axis=0))
+    d = CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
+    right = np.cross(-d, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, -d)
+    rel = every - target
+    x, y, z = np.abs(rel @ right) + MESH_MARGIN, np.abs(rel @ up) + MESH_MARGIN, rel @ d + MESH_MARGIN
+    tan_v = np.tan(np.radians(CAMERA_FOV) / 2)
+    distance = float(np.max(np.maximum(z + y / tan_v, z + x / (ASPECT * tan_v))))
+    return target + max(distance, 0.5) * d, target
 
 
 @dataclass
@@ -466,7 +480,8 @@ def build_scene(vis: meshcat.Visualizer, robot: Robot, cases: Sequence[str], *,
     envs = {c: env_objects(obstacles.get(c, []) if isinstance(obstacles, Mapping) else obstacles) for c in cases}
     points = np.vstack([scene_points(robot, qs[c][:: max(1, len(qs[c]) // 50)], envs[c]) for c in cases])
     offsets = case_offsets(len(cases), default_spacing(points) if spacing is None else spacing, layout)
-    cam, target = camera_view(points, offsets)
+    label_at = [0.0, 0.0, float(points[:, 2].max()) + 0.3]  # the case labels float here
+    cam, target = camera_view(np.vstack([points, [label_at]]) if labels else points, offsets)
     out = []
     for i, name in enumerate(cases):
         root = vis[SCENE_ROOT][node_name(name)]
@@ -478,7 +493,7 @@ def build_scene(vis: meshcat.Visualizer, robot: Robot, cases: Sequence[str], *,
             add_env_object(root["env"], obj)
         if labels and layout == "side_by_side":
             text = labels.get(name, name) if isinstance(labels, Mapping) else name
-            add_label(root["label"], text, [0.0, 0.0, float(points[:, 2].max()) + 0.3], facing=cam - target)
+            add_label(root["label"], text, label_at, facing=cam - target)
         out.append(SceneCase(name, root, node, {o.name: o for o in envs[name]}, offsets[i]))
     center_view(vis, target)
     set_camera(vis, cam - target)
