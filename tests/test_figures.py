@@ -126,6 +126,10 @@ def test_effort_units_and_title(tmp_path, experiment, mode, title, unit):
     assert [b.get_height() for b in ax.patches] == [results["a"].metrics["control_effort"],
                                                    results["bb"].metrics["control_effort"]]
     assert (tmp_path / "effort.png").is_file()
+    mobile = rf._effort_axes({"experiment": experiment, "robot": "mobile_holonomic_ur5"}, results, tmp_path / "e2.png")
+    assert mobile.get_ylabel() == unit.replace("]", "; m for translations]" if mode == "velocity" else "; N·s for forces]")
+    ur5 = rf._effort_axes({"experiment": experiment, "robot": "ur5"}, results, tmp_path / "e3.png")
+    assert ur5.get_ylabel() == unit  # revolute joints only
 
 
 def test_experiment_figures_write_every_file(tmp_path):

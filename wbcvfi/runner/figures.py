@@ -233,7 +233,15 @@ def _joints_figures(cfg: dict[str, Any], results: dict[str, CaseResult], path: P
 def _effort_axes(cfg: dict[str, Any], results: dict[str, CaseResult], path: Path) -> Any:
     """effort.png (saved) and its axes: ∫‖u‖dt per case with the unit of u; Table 6.1 only for the cup runs."""
     mode = next(iter(results.values())).mode
-    unit = "∫‖τ‖ dt [N·m·s]" if mode == "torque" else "∫‖q̇‖ dt [rad]"
+    translations = False  # prismatic joints or a moving base: their share of u is in m/s (N for torques)
+    if cfg.get("robot"):
+        from wbcvfi.robots import load_robot
+
+        translations = any(c.unit == "m" for c in joint_coordinates(load_robot(cfg["robot"]).model))
+    if mode == "torque":
+        unit = "∫‖τ‖ dt [N·m·s; N·s for forces]" if translations else "∫‖τ‖ dt [N·m·s]"
+    else:
+        unit = "∫‖q̇‖ dt [rad; m for translations]" if translations else "∫‖q̇‖ dt [rad]"
     table = " (Table 6.1)" if str(cfg["experiment"]).startswith("cup_on_table") else ""
     return plot_bars(path, {r.label: r.metrics["control_effort"] for r in results.values()},
                      ylabel=unit, title=f"control effort{table}")
