@@ -141,12 +141,16 @@ def _task_panels(cfg: dict[str, Any], results: dict[str, CaseResult]) -> list[Pa
     if "support_area" in first.signals:
         panels.append(Panel({lab[n]: r.signals["support_area"] for n, r in results.items()}, "area [m²]",
                             title="support polygon area (4.41)"))
+    mixed = _has_translations(cfg)
+    vel = "‖q̇‖ [rad/s; m/s for translations]" if mixed else "‖q̇‖ [rad/s]"
     if mode == "torque":
-        panels.append(Panel(norm("u"), "‖τ‖ [N m]", title="control input (torque)"))
-        panels.append(Panel(norm("a"), "‖q̈‖ [rad/s²]", title="joint accelerations"))
+        panels.append(Panel(norm("u"), "‖τ‖ [N m; N for forces]" if mixed else "‖τ‖ [N m]",
+                            title="control input (torque)"))
+        panels.append(Panel(norm("a"), "‖q̈‖ [rad/s²; m/s² for translations]" if mixed else "‖q̈‖ [rad/s²]",
+                            title="joint accelerations"))
     else:
-        panels.append(Panel(norm("u"), "‖q̇‖ [rad/s]", title="control input (joint velocities)"))
-    panels.append(Panel(norm("v"), "‖q̇‖ [rad/s]", title="joint velocities (measured)"))
+        panels.append(Panel(norm("u"), vel, title="control input (joint velocities)"))
+    panels.append(Panel(norm("v"), vel, title="joint velocities (measured)"))
     return panels
 
 
@@ -230,14 +234,19 @@ def _joints_figures(cfg: dict[str, Any], results: dict[str, CaseResult], path: P
     return out
 
 
+def _has_translations(cfg: dict[str, Any]) -> bool:
+    """True when the robot has prismatic joints or a moving base: part of q̇ is in m/s (of τ in N)."""
+    if not cfg.get("robot"):
+        return False
+    from wbcvfi.robots import load_robot
+
+    return any(c.unit == "m" for c in joint_coordinates(load_robot(cfg["robot"]).model))
+
+
 def _effort_axes(cfg: dict[str, Any], results: dict[str, CaseResult], path: Path) -> Any:
     """effort.png (saved) and its axes: ∫‖u‖dt per case with the unit of u; Table 6.1 only for the cup runs."""
     mode = next(iter(results.values())).mode
-    translations = False  # prismatic joints or a moving base: their share of u is in m/s (N for torques)
-    if cfg.get("robot"):
-        from wbcvfi.robots import load_robot
-
-        translations = any(c.unit == "m" for c in joint_coordinates(load_robot(cfg["robot"]).model))
+    translations = _has_translations(cfg)
     if mode == "torque":
         unit = "∫‖τ‖ dt [N·m·s; N·s for forces]" if translations else "∫‖τ‖ dt [N·m·s]"
     else:
