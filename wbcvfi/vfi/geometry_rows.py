@@ -56,6 +56,7 @@ import numpy as np
 
 from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, DEFAULT_NORMAL_TOL, PolytopeBatch, _box_corners
 
+_SCREEN_MIN = 4  # ContactRows.screen batches the face test from this many near pairs on
 _GAP_WEIGHT = 10.0  # in-plane distance (m) a vertex must gain per m of support gap to be preferred
 
 __all__ = ["BroadPhase", "ContactRows", "VertexRow", "bounding_sphere", "contact_vertices", "polytope_vertices"]
@@ -181,7 +182,7 @@ class ContactRows:
     def screen(self, pairs: np.ndarray, R: np.ndarray, t: np.ndarray, n: np.ndarray) -> np.ndarray:
         """The subset of ``pairs`` (indices) where a side may present a face (3+ support vertices, or a
         halfspace/plane): only those can get contact rows. n: (k, 3) normals of all pairs."""
-        if len(pairs) == 0:
+        if len(pairs) <= _SCREEN_MIN:  # select() tests the face itself; the batch pays off for many pairs
             return pairs
         keep = self._always[pairs]
         if len(self._combo):
