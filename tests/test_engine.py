@@ -354,3 +354,28 @@ def test_world_point_jets_match_pinocchio(name: str, frame: str) -> None:
             assert np.allclose(jets[s, :, 1], vel.linear + np.cross(vel.angular, r), atol=1e-12)
             pdd = acc.linear + np.cross(acc.angular, r) + np.cross(vel.angular, np.cross(vel.angular, r))
             assert np.allclose(jets[s, :, 2], pdd, atol=1e-11)
+
+
+def test_hierarchical_matches_the_numpy_two_level_controller() -> None:
+    """mode='hierarchical' (3.5)-(3.6) vs HierarchicalController (numpy, ProxQP) with a VFI row binding."""
+    from wbcvfi.control.controllers import HierarchicalController
+
+    ur5 = load_robot("ur5")
+    pair = [DistancePair("ee_ball", RobotPrimitive("point", "tool0"), _ball())]
+    target = np.array([0.12, 0.33, 0.45])
+    ctrl = Controller(ur5, mode="hierarchical", task=PositionTask("tool0", target), kp=16.0, kd=8.0,
+                      limits="none", hierarchy_alpha=2.0,
+                      constraints=[DistanceConstraint("ee_ball", pair, d_safe=0.22, eta_d=8.0, eta_p=4.0)])
+    oracle = HierarchicalController(6, kp=16.0, kd=8.0, alpha=2.0)
+    kin = Kinematics(ur5.model)
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        q, v, t = ur5.q0 + rng.normal(0, 0.5, 6), rng.normal(0, 1.0, 6), rng.uniform(0, 3)
+        kin.update(q, v)
+        rows = second_order_rows(distance_terms(kin, pair, t=t, second_order=True), v, eta_d=8.0, eta_p=4.0,
+                                 d_safe=SafeDistance(0.22).squared())
+        a0 = oracle.step(position_task(kin, "tool0", target, second_order=True), v, rows=[rows])
+        a = ctrl.step(q, v, t)
+        assert np.allclose(a, a0, atol=1e-6 * (1 + np.abs(a0).max()))
+    with pytest.raises(ShapeError, match="acceleration-level"):
+        Controller(ur5, mode="velocity", task=PositionTask("tool0", target), hierarchy_alpha=1.0)

@@ -11,7 +11,8 @@ enforced rows, the joint limits (:mod:`wbcvfi.engine.limits`, held unless ``limi
 and the equalities go to :class:`~wbcvfi.engine.qp.JetQP` (compiled active set, KKT-checked, ProxQP fallback
 with slack relaxation). Modes: ``velocity`` (3.1) returns q̇; ``acceleration`` (3.3) returns q̈; ``torque``
 (3.7) returns τ = M q̈ + n with (M, n) from ``dynamics`` ("pinocchio", "dqgp" or an object with
-``mass_and_bias(q, v)``).
+``mass_and_bias(q, v)``); ``hierarchical`` (3.5)–(3.6) returns q̈ of the two-level controller
+(``hierarchy_alpha`` [1/s] damps the null-space motion; given in torque mode, τ follows the two-level q̈).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from wbcvfi.vfi.compiled import RowProgram
 
 __all__ = ["Controller", "MODES"]
 
-MODES = ("velocity", "acceleration", "torque")
+MODES = ("velocity", "acceleration", "hierarchical", "torque")
 
 
 def _dynamics(spec: Any, model: Any) -> Any:
@@ -65,12 +66,18 @@ class Controller:
                  limits: JointLimits | str = "all", acceleration_limit: float | None = None,
                  velocity_limit: float | None = None, lower: Any = None, upper: Any = None,
                  backend: str = "active_set", fallback: bool = True, relax: Any = None,
-                 kinematics: Kinematics | None = None) -> None:
+                 hierarchy_alpha: float | None = None, kinematics: Kinematics | None = None) -> None:
         if mode not in MODES:
             raise ShapeError(f"unknown controller mode {mode!r}; valid choices: {', '.join(MODES)}")
         self.model = getattr(robot, "model", robot)
         self.mode, self.n = mode, self.model.nv
         self.order = 1 if mode == "velocity" else 2
+        if hierarchy_alpha is not None and mode == "velocity":
+            raise ShapeError("hierarchy_alpha: the two-level controller (3.5)-(3.6) is acceleration-level "
+                             "(mode acceleration, hierarchical or torque)")
+        self.alpha = hierarchy_alpha if hierarchy_alpha is not None else (1.0 if mode == "hierarchical" else None)
+        if self.alpha is not None and not (math.isfinite(self.alpha) and self.alpha >= 0):
+            raise ShapeError(f"hierarchy_alpha must be a finite number >= 0 [1/s], got {self.alpha}")
         self.kin = kinematics if kinematics is not None else Kinematics(self.model)
         self.program = RowProgram(self.kin)
         self.constraints = list(constraints)
@@ -99,6 +106,8 @@ class Controller:
         gains = (eta, 0.0) if self.order == 1 else (kp, kd)
         self.qp = JetQP(self.n, order=self.order, task_gains=gains, damping=damping, backend=backend,
                         fallback=fallback, relax=relax)
+        self.level2 = None if self.alpha is None else JetQP(self.n, order=2, task_gains=(1.0, 1.0), damping=0.0,
+                                                            backend=backend, fallback=fallback, relax=relax)
         self._eta, self._kp, self._kd = eta, kp, kd
         self._params: dict[str, tuple] = {}
         self.last_monitors: list[Monitor] = []
@@ -280,16 +289,29 @@ class Controller:
         s = self._assemble(q, v, t)
         u = self.qp.solve(s["jets"], s["m"], s["target"], s["rows"], lower=s["lower"], upper=s["upper"], C=s["C"],
                           c=s["c"], c_names=s["c_names"], E=s["E"], f=s["f"], off=s["off"])
+        if self.level2 is not None:
+            u = self._level2(s, v, u)
         if not math.isfinite(float(u @ u)):
             raise NonFiniteError("Controller: non-finite command")
         if self.mode != "torque":
-            self.last_acceleration = u if self.mode == "acceleration" else None
+            self.last_acceleration = u if self.order == 2 else None
             return u
         tau = s["nle"] + s["M"] @ u
         if not math.isfinite(float(tau @ tau)):
             raise NonFiniteError("Controller: non-finite torque (check the dynamics model)")
         self.last_acceleration = u
         return tau
+
+    def _level2(self, s: dict[str, Any], v: np.ndarray, u1: np.ndarray) -> np.ndarray:
+        """The second level (3.6): min ||q̈ + α q̇||² subject to J q̈ = J u₁ (the task's level-1 acceleration
+        kept) and every level-1 row, bound and equality."""
+        m, n = s["m"], self.n
+        J = s["jets"][:m, 3:]
+        jets = np.vstack([np.hstack([np.zeros((n, 2)), (self.alpha * v)[:, None], np.eye(n)]), s["jets"][m:]])
+        E = J if s["E"] is None else np.vstack([s["E"], J])
+        f = J @ u1 if s["f"] is None else np.concatenate([s["f"], J @ u1])
+        return self.level2.solve(jets, n, np.zeros(n), s["rows"], lower=s["lower"], upper=s["upper"], C=s["C"],
+                                 c=s["c"], c_names=s["c_names"], E=E, f=f, off=s["off"])
 
     def _checked(self, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray | None]:
         if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self.model.nq,)):
