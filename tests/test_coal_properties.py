@@ -32,6 +32,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from wbcvfi.errors import WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import load_robot
 from wbcvfi.vfi import geometry as geo
@@ -327,3 +328,14 @@ def test_broad_phase_exact_distances_for_monitors(ur5):
         assert not T.J[: len(pairs)][~act].any() and not T.Jdot_qdot[: len(pairs)][~act].any()
         skipped += int((~act).sum())
     assert skipped > 0
+
+
+def test_inside_rows_have_no_contact_rows(ur5):
+    """Contact rows are for keeping away: an "inside" constraint gets one row per pair."""
+    table = geo.box("table", [0.8, 0.8, 0.1], _table_pose(0.0))
+    outside = geo.CollisionPairs(ur5, environment=[table], environment_pairs=[(["wrist_3_link"], ["table"])])
+    inside = geo.CollisionPairs(ur5, environment=[table], environment_pairs=[(["wrist_3_link"], ["table"])],
+                                side="inside")
+    assert outside.n_rows == 3 and inside.n_rows == len(inside) == 1
+    with pytest.raises(WbcvfiError, match="side"):
+        geo.CollisionPairs(ur5, environment=[table], side="upwards")

@@ -13,7 +13,7 @@ Rows (names and count fixed at construction; the runner and the engine monitor r
   contact rows hold the rest of the contact patch. Each is ≥ the pair's d; an unused one (no
   such face, farther than ``contact_within``, moving like the witness row, or pair skipped) has
   J = 0, ζ = J̇q̇ = ζ̇ = 0 and d = the pair's d + 1 m, so it can never bind.
-  ``contact_rows=0`` restores one row per pair. :attr:`CollisionPairs.last_active` flags the rows
+  ``contact_rows=0`` (forced by ``side="inside"``) restores one row per pair. :attr:`CollisionPairs.last_active` flags the rows
   in use.
 
 Distance and derivatives of one witness row (body 1, body 2) with coal's witness points p1, p2 and
@@ -151,6 +151,9 @@ class CollisionPairs:
         skipped_distance: what a pair skipped by the broad phase reports: ``"bound"`` (its bounding-sphere
             lower bound, no coal query) or ``"exact"`` (coal's distance, ~3 µs a hull pair; only the
             features and the Jacobian are skipped), for monitors that must report true distances.
+        side: the side the rows will be held on (VFI (4.1)/(4.7)). Contact rows only make sense for
+            "outside" (keep away): with "inside" (stay within d_safe) they would pull the other vertices
+            towards the plane and an unused one (d + 1 m) would be infeasible, so ``contact_rows`` is 0.
         gjk_cache: warm-start coal's GJK from the previous query (faster by ~1 µs a pair, but the
             result then depends on the call history: coal's normal moves by up to ~4e-5 rad).
 
@@ -186,6 +189,7 @@ class CollisionPairs:
         active_within: float | None = None,
         skipped_distance: Literal["bound", "exact"] = "bound",
         gjk_cache: bool = False,
+        side: Literal["outside", "inside"] = "outside",
     ) -> None:
         if second_order not in ("curvature", "attached"):
             raise WbcvfiError(f"second_order must be 'curvature' or 'attached', got {second_order!r}")
@@ -194,6 +198,10 @@ class CollisionPairs:
         self._tol, self._feature_tol, self._gjk_cache = gjk_tolerance, feature_tol, gjk_cache
         if contact_rows < 0 or not (contact_margin >= 0 and contact_within >= 0):
             raise WbcvfiError("contact_rows, contact_margin and contact_within must be >= 0")
+        if side not in ("outside", "inside"):
+            raise WbcvfiError(f"side must be 'outside' or 'inside', got {side!r}")
+        if side == "inside":
+            contact_rows = 0
         self.contact_rows, self.contact_margin, self.contact_within = int(contact_rows), contact_margin, contact_within
         self.active_within = active_within
         if skipped_distance not in ("bound", "exact"):
@@ -285,6 +293,10 @@ class CollisionPairs:
         self.last: Witnesses | None = None
         self.last_features: list[tuple[str, str]] = []
         self.last_active = np.ones(len(self.names), bool)
+        # optional hook (q, v, points (s, 3), joints (s,)) -> (jets (s, 3, 3 + nv), omega (s, 3)) giving the
+        # body-fixed witness points' Jacobians, rates and accelerations at q_dd = 0 and the bodies' angular
+        # velocities in compiled code (wbcvfi.vfi.compiled.PointKinematics); None: the numpy Kinematics
+        self.point_kinematics: Any = None
         self.last_contacts: list[tuple[int, VertexRow]] = []
 
     # -------------------------------------------------------------------------------- queries
@@ -362,7 +374,12 @@ class CollisionPairs:
         robot = (joints > 0) & ok[:, None]
         J = np.zeros((nr, 2, 3, nv))
         v_pts, a_pts, omega = np.zeros((nr, 2, 3)), np.zeros((nr, 2, 3)), np.zeros((nr, 2, 3))
-        if robot.any():
+        if robot.any() and self.point_kinematics is not None:  # compiled witness-point jets (same formulas)
+            jets, om = self.point_kinematics(kin.q, kin.v if second_order else None, P[robot], joints[robot])
+            J[robot] = jets[:, :, 3:]
+            if second_order:
+                v_pts[robot], a_pts[robot], omega[robot] = jets[:, :, 1], jets[:, :, 2], om
+        elif robot.any():
             sites = self._sites(kin, P[robot], joints[robot])
             if second_order:
                 x, Jx, xd, Jxd = kin.pose_jacobian_derivatives(sites)
