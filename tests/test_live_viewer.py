@@ -32,6 +32,9 @@ import websocket  # websocket-client
 from wbcvfi.robots import load_robot
 from wbcvfi.viz.live import LiveSession, MeshcatServerError
 
+#: Every test that starts a meshcat server runs in one xdist worker (this group in test_viz.py and
+#: test_replay_browser.py too): a port checked free after a server ended is not taken by a parallel one.
+pytestmark = pytest.mark.xdist_group("meshcat")
 ROOT = Path(__file__).resolve().parents[1]
 WBCVFI = str(Path(sys.executable).with_name("wbcvfi"))
 

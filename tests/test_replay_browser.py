@@ -110,6 +110,7 @@ def test_replay_animation_moves(browser, pages):
     assert (np.abs(early - again).max(axis=-1) > CHANGED).mean() < 0.001  # seeking is deterministic
 
 
+@pytest.mark.xdist_group("meshcat")  # servers: one worker (see test_live_viewer.py)
 def test_live_viewer_renders_in_chromium(browser, tmp_path):
     from wbcvfi.viz.live import LiveSession, MeshcatServerError
 

@@ -306,6 +306,7 @@ def live(ur5):
     session.close()
 
 
+@pytest.mark.xdist_group("meshcat")  # servers: one worker (see test_live_viewer.py)
 def test_live_session_serves_the_viewer_and_accepts_display(ur5, live):
     assert live.started_server and live.url.startswith("http://127.0.0.1:")
     page = urllib.request.urlopen(live.url, timeout=10).read().decode()
@@ -332,6 +333,7 @@ def test_live_session_serves_the_viewer_and_accepts_display(ur5, live):
         live.update_obstacle("nope", [0, 0, 0])
 
 
+@pytest.mark.xdist_group("meshcat")  # servers: one worker (see test_live_viewer.py)
 def test_second_session_connects_to_running_server(ur5, live):
     from wbcvfi.viz.live import LiveSession
 
@@ -344,6 +346,7 @@ def test_second_session_connects_to_running_server(ur5, live):
     assert any(p.startswith("/meshcat/wbcvfi/other/robot/") for p in paths)
 
 
+@pytest.mark.xdist_group("meshcat")  # servers: one worker (see test_live_viewer.py)
 def test_view_run_replays_at_real_time_speed(ur5, live, tmp_path):
     from wbcvfi.viz.live import view_run
 
@@ -364,6 +367,7 @@ def test_view_run_replays_at_real_time_speed(ur5, live, tmp_path):
         view_run(run, cases=["nope"], session=live)
 
 
+@pytest.mark.xdist_group("meshcat")  # servers: one worker (see test_live_viewer.py)
 def test_live_session_reports_a_missing_server():
     from wbcvfi.viz.live import LiveSession, MeshcatServerError
 
@@ -374,6 +378,7 @@ def test_live_session_reports_a_missing_server():
         LiveSession(load_robot("chain", n=3), zmq_url=f"tcp://127.0.0.1:{port}", request_timeout=0.3, quiet=True)
 
 
+@pytest.mark.xdist_group("meshcat")  # servers: one worker (see test_live_viewer.py)
 def test_live_session_close_stops_its_server(ur5):
     from wbcvfi.viz.live import LiveSession, MeshcatServerError
 
