@@ -109,7 +109,8 @@ class Controller:
         self.level2 = None if self.alpha is None else JetQP(self.n, order=2, task_gains=(1.0, 1.0), damping=0.0,
                                                             backend=backend, fallback=fallback, relax=relax)
         self._eta, self._kp, self._kd = eta, kp, kd
-        self._params: dict[str, tuple] = {}
+        self._params: dict[tuple, tuple] = {}
+        self._layouts: dict[tuple, RowParameters] = {}
         self.last_monitors: list[Monitor] = []
         self.last_task_error = np.zeros(0)
         self.last_acceleration: np.ndarray | None = None
@@ -184,7 +185,7 @@ class Controller:
             tj = _task_jets(terms, vv)
             target = np.zeros(terms.e.shape[0])
         self.last_task_error = tj[:, 0] - target
-        monitors, row_jets, names, params, off = [], [], [], [], []
+        monitors, row_jets, names, layout, off = [], [], [], [], []
         self.last_row_jets, self.last_row_names = {}, {}
         jets0 = None
         for c in self.constraints:
@@ -217,13 +218,29 @@ class Controller:
             k = cj.shape[0]
             self.last_row_jets[c.name], self.last_row_names[c.name] = cj, rnames
             row_jets.append(cj)
-            names += rnames
-            params.append(self._row_parameters(c, k))
-            far = c.margin(cj[:, 0]) > c.influence if c.influence is not None else np.zeros(k, bool)
+            layout.append((c, k))
+            names.append(rnames)
+            far = c.margin(cj[:, 0]) > c.influence if c.influence is not None else None
             unused = c.unused()
-            off.append(far if unused is None else far | unused)
+            off.append(far if unused is None else (unused if far is None else far | unused))
         self.last_monitors = monitors
-        return tj, target, row_jets, names, params, off
+        key = tuple((c.name, k) for c, k in layout)
+        rp = self._layouts.get(key)
+        if rp is None or rp.names != [nm for part in names for nm in part]:
+            rp = self._layouts[key] = self._parameters(layout, names)
+        if any(o is not None for o in off):
+            offmask = np.concatenate([np.zeros(k, bool) if o is None else o for o, (_, k) in zip(off, layout)])
+        else:
+            offmask = None
+        return tj, target, row_jets, rp, offmask
+
+    def _parameters(self, layout: list[tuple[Constraint, int]], names: list[list[str]]) -> RowParameters:
+        """The row parameters of one layout of enforced rows (built once per layout, then reused)."""
+        if not layout:
+            return RowParameters(np.zeros(0), np.zeros(0), np.zeros((3, 0)), np.zeros(0), np.zeros(0, bool), names=[])
+        params = [self._row_parameters(c, k) for c, k in layout]
+        return RowParameters(*(np.concatenate([p[i] for p in params], axis=1 if i == 2 else 0) for i in range(5)),
+                             names=[nm for part in names for nm in part])
 
     def box(self, q: np.ndarray, v: np.ndarray | None, e: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
         """Box bounds (lower, upper) (n,) of the command at (q, v) with task error e: the user's bounds (e.g.
@@ -253,13 +270,8 @@ class Controller:
 
     def _assemble(self, q: np.ndarray, v: np.ndarray | None, t: float) -> dict[str, Any]:
         q, v = self._checked(q, v)
-        tj, target, row_jets, names, params, off = self._evaluate(q, v, t)
+        tj, target, row_jets, rp, offmask = self._evaluate(q, v, t)
         jets = np.vstack([tj] + row_jets) if row_jets else tj
-        if params:
-            rp = RowParameters(*(np.concatenate([p[i] for p in params], axis=1 if i == 2 else 0) for i in range(5)),
-                               names=names)
-        else:
-            rp = RowParameters(np.zeros(0), np.zeros(0), np.zeros((3, 0)), np.zeros(0), np.zeros(0, bool), names=[])
         lo, hi = self.box(q, v, self.last_task_error)
         C = c = cn = None
         M = nle = None
@@ -273,7 +285,6 @@ class Controller:
         if eqs:
             E = np.vstack([np.atleast_2d(np.asarray(e.A, float)) for e in eqs])
             f = np.concatenate([np.atleast_1d(np.asarray(e.b, float)) for e in eqs])
-        offmask = np.concatenate(off) if off else np.zeros(0, bool)
         return dict(jets=jets, m=tj.shape[0], target=target, rows=rp, lower=lo, upper=hi, C=C, c=c, c_names=cn,
                     E=E, f=f, off=offmask, M=M, nle=nle)
 

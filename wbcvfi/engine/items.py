@@ -237,9 +237,13 @@ class CoalConstraint(ExternalConstraint):
     """Signed distances [m] between real robot geometry and environment shapes or the robot itself (coal), one
     row per pair of :class:`~wbcvfi.vfi.geometry.CollisionPairs` (its names, ``coal:<g1>|<g2>``)."""
 
-    def __init__(self, name: str, pairs: Any, *, d_safe: float, **options: Any) -> None:
+    def __init__(self, name: str, pairs: Any, *, d_safe: float, compiled_points: bool = True, **options: Any) -> None:
         super().__init__(name, self._terms, d_safe=d_safe, kind="coal", **options)
         self.pairs = pairs
+        if compiled_points:  # witness-point Jacobians and rates from the compiled kinematics
+            from wbcvfi.vfi.compiled import PointKinematics
+
+            pairs.point_kinematics = PointKinematics(pairs.robot.model)
         self.k_pairs = len(pairs.pairs)
         self.names = list(pairs.names)[: self.k_pairs]  # monitored: one distance per pair
         self.distances = lambda kin, t: pairs.distances(kin, t)

@@ -60,7 +60,14 @@ class NumpyOracle:
                              name=c.name)
         if isinstance(c, JointLimitCones):
             return joint_limit_cones(kin, cones=c.cones, second_order=so)
-        return c.evaluate(kin, t, so)
+        hook = getattr(getattr(c, "pairs", None), "point_kinematics", None)
+        if hook is None:
+            return c.evaluate(kin, t, so)
+        c.pairs.point_kinematics = None  # coal rows: the numpy Kinematics for the witness points
+        try:
+            return c.evaluate(kin, t, so)
+        finally:
+            c.pairs.point_kinematics = hook
 
     def _rows(self, c: Any, terms: DistanceTerms, v: np.ndarray | None) -> VFIRows:
         d = self.ctrl.defaults

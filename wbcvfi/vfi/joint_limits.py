@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -175,12 +176,27 @@ def _cone_constants(cones: Sequence[JointCone]) -> tuple[list[Site], np.ndarray,
 
 
 # ------------------------------------------------------------------------------------ plain bounds
+_LIMITS: dict[int, tuple[Any, tuple]] = {}  # id(model) -> (model, tables): built once per model
+
+
 def scalar_joint_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Position limits per velocity coordinate: (idx_q (m,), idx_v (m,), lower (nv,), upper (nv,)).
 
     Only 1-DOF joints with nq == nv == 1 (revolute, prismatic) map a velocity coordinate to one
     configuration coordinate; the others (free-flyer, spherical, ...) get ±inf. ±DBL_MAX → ±inf.
+    Built once per model (the arrays are read-only; a model whose limits change needs a new model).
     """
+    hit = _LIMITS.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    out = _scalar_joint_limits(model)
+    for a in out:
+        a.flags.writeable = False
+    _LIMITS[id(model)] = (model, out)
+    return out
+
+
+def _scalar_joint_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     lo, hi = np.full(model.nv, -np.inf), np.full(model.nv, np.inf)
     iq, iv = [], []
     for jid in range(1, model.njoints):
