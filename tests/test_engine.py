@@ -222,7 +222,7 @@ def test_joint_limits_held_by_default_velocity_and_torque() -> None:
 def test_joint_limit_gains_are_validated() -> None:
     with pytest.raises(ShapeError, match="JointLimits.gain"):
         JointLimits(gain=float("nan"))
-    with pytest.raises(ShapeError, match="valid choices: velocity, acceleration, torque"):
+    with pytest.raises(ShapeError, match="valid choices: velocity, acceleration, hierarchical, torque"):
         Controller(load_robot("ur5"), mode="speed", task=PositionTask("tool0", [0.3, 0.3, 0.3]))
 
 
