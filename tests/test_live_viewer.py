@@ -57,13 +57,32 @@ def _listeners(port: int) -> list[str]:
     return found
 
 
-def _free(port: int, timeout: float = 10.0) -> bool:
+def _servers_of(parent: int) -> list[int]:
+    """Live (non-zombie) meshcat servers started by process ``parent`` (``--parent PID`` on their command line)."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+            state = (proc / "stat").read_text().split(")")[1].split()[0]
+        except OSError:
+            continue
+        if b"wbcvfi.viz.meshcat_server" in argv and b"--parent" in argv and state != "Z":
+            if argv[argv.index(b"--parent") + 1] == str(parent).encode():
+                found.append(int(proc.name))
+    return found
+
+
+def _released(ports: list[int] | tuple[int, ...], parent: int, timeout: float = 10.0) -> bool:
+    """No server of ``parent`` is left, and none of ``ports`` is held by one (other people's servers
+    may take the same port numbers at once on a shared machine: only ours count)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if not _listeners(port):
+        if not _servers_of(parent):
             return True
         time.sleep(0.1)
-    return False
+    return not any(_listeners(p) for p in ports)
 
 
 def _gone(pid: int, timeout: float = 10.0) -> bool:
@@ -202,7 +221,7 @@ def test_server_ends_when_a_session_block_raises(chain):
         with _session(chain) as s:
             proc, ports = s.server_process, _ports(s.url, s.zmq_url)
             raise RuntimeError("boom")
-    assert proc.poll() is not None and all(_free(p) for p in ports)
+    assert proc.poll() is not None and _gone(proc.pid) and ports  # the process holding the ports has ended
 
 
 _CHILD = textwrap.dedent("""
@@ -230,7 +249,7 @@ def test_no_orphan_server_on_any_exit_path(how):
             child.send_signal(how)
         child.wait(20)
         assert _gone(int(pid)), f"meshcat server {pid} outlived its parent ({how})"
-        assert all(_free(p) for p in ports), f"a port is still held after {how}"
+        assert _released(ports, child.pid), f"a server of the child still runs after {how}"
     finally:
         if child.poll() is None:
             child.kill()
@@ -253,13 +272,21 @@ cases:
 """
 
 
-def _run_view(tmp_path: Path, *, tty: bool) -> tuple[int, str]:
+def _run_view(tmp_path: Path, *, tty: bool) -> tuple[int, str, int]:
+    """(exit code, output, pid) of ``wbcvfi run tiny.yaml --view`` without or with a terminal (a pty)."""
     exp = tmp_path / "tiny.yaml"
     exp.write_text(_EXPERIMENT)
     cmd = [WBCVFI, "run", str(exp), "--view", "--no-figures", "--no-replay", "--out", str(tmp_path / "out")]
     if not tty:
-        done = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, timeout=120, cwd=tmp_path)
-        return done.returncode, done.stdout.decode() + done.stderr.decode()
+        child = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 cwd=tmp_path)
+        try:
+            text = child.communicate(timeout=120)[0].decode()
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait(10)
+        return child.returncode, text, child.pid
     import pty
 
     master, slave = pty.openpty()
@@ -295,7 +322,7 @@ def _run_view(tmp_path: Path, *, tty: bool) -> tuple[int, str]:
             child.kill()
             child.wait(10)
         os.close(master)
-    return child.returncode, out.decode(errors="replace")
+    return child.returncode, out.decode(errors="replace"), child.pid
 
 
 def _url_ports(text: str) -> list[int]:
@@ -303,18 +330,18 @@ def _url_ports(text: str) -> list[int]:
 
 
 def test_run_view_without_a_terminal_says_so_and_cleans_up(tmp_path):
-    code, text = _run_view(tmp_path, tty=False)
+    code, text, pid = _run_view(tmp_path, tty=False)
     assert code == 0, text
     assert "stdin is not a terminal: not waiting for a browser" in text
     assert "stdin is not a terminal: closing the viewer now" in text
     assert (tmp_path / "out" / "metrics.json").is_file()
-    assert _url_ports(text) and all(_free(p) for p in _url_ports(text))
+    assert _url_ports(text) and _released(_url_ports(text), pid)
 
 
 def test_run_view_on_a_terminal_waits_for_enter(tmp_path):
-    code, text = _run_view(tmp_path, tty=True)
+    code, text, pid = _run_view(tmp_path, tty=True)
     assert code == 0, text
-    assert _url_ports(text) and all(_free(p) for p in _url_ports(text))
+    assert _url_ports(text) and _released(_url_ports(text), pid)
 
 
 def test_live_scene_of_a_run_draws_the_environment_and_labels(tmp_path):
@@ -370,7 +397,7 @@ def test_wbcvfi_view_streams_once_a_browser_connects_and_ends_on_sigterm(tmp_pat
         assert child.poll() is None  # holds the viewer after the replay
         child.send_signal(signal.SIGTERM)
         assert child.wait(20) != 2
-        assert all(_free(p) for p in ports)
+        assert _released(ports, child.pid)
     finally:
         if browser is not None:
             browser.close()
