@@ -29,3 +29,13 @@ def test_bench_runner_rejects_bad_options(capsys):
     assert "--duration must be a finite number > 0" in capsys.readouterr().err
     assert main(["bench", "runner", "--experiments", "no_such_experiment"]) == 2
     assert "no_such_experiment" in capsys.readouterr().err
+
+
+def test_bench_scenes_writes_json_and_matches_the_oracle(tmp_path):
+    out = tmp_path / "scenes.json"
+    assert main(["bench", "scenes", "--steps", "12", "--warmup", "2", "--stride", "4", "--out", str(out)]) in (0, None)
+    data = json.loads(out.read_text())
+    assert set(data["scenes"]) == {"talos_upper_body_coal48", "talos_feet_hand_com"}
+    assert data["scenes"]["talos_feet_hand_com"]["nv"] == 34
+    for s in data["scenes"].values():
+        assert s["max_rel_du_vs_oracle"] < 1e-5 and set(s["step_time_us"]) == {"median", "p90", "p99", "max"}

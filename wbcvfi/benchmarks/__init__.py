@@ -25,6 +25,7 @@ BENCHMARKS: dict[str, str] = {
     "geometry": "coal mesh/hull distances and the collision checker on example-robot-data models",
     "control": "one full control step (kinematics, 15 VFI rows, verified QP) on talos_upper_body",
     "runner": "every shipped experiment's control loop on the engine, the numpy oracle timed beside it",
+    "scenes": "two heavy scenes on the engine: Talos 48 coal pairs; Talos 34 DOF feet held, hand task, CoM",
 }
 
 
