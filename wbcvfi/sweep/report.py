@@ -214,7 +214,8 @@ def _heat_figure(h: dict[str, Any], spec: SweepSpec, plt: Any) -> tuple[Any, str
     for i, y in enumerate(ys):
         for j, x in enumerate(xs):
             if not math.isnan(rate[i, j]):
-                ax.text(x, y, f"{rate[i, j]:.2f}", ha="center", va="center", fontsize=7)
+                ax.text(x, y, f"{rate[i, j]:.2f}", ha="center", va="center", fontsize=7,
+                        color="white" if rate[i, j] > 0.5 else "black")
     if spec.report["heatmap"].get("boundary") == "lemma_4_1":
         xe = np.geomspace(max(xs.min(), 1e-9) * 0.8, xs.max() * 1.2, 200) if np.all(xs > 0) else np.linspace(xs.min(), xs.max(), 200)
         if h["x"].endswith("eta_p"):  # eta_d^2 = 4 eta_p  <=>  eta_d = 2 sqrt(eta_p)
