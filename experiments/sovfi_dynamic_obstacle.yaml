@@ -15,7 +15,7 @@ controller:
   damping: 0.01
   dynamics: pinocchio
   acceleration_limit: 30.0   # actuator capacity [rad/s^2]
-  relax: {weight: 1.0e6, safety: true}   # when the VFI cannot hold, relax it and report it
+  relax: {weight: 1.0e6}   # safety rows are never relaxed for the task: if they cannot all hold, the engine brakes (task given up, violation minimised, reported)
 task: {type: position, frame: tool0, target: [0.12, 0.33, 0.45]}
 obstacles:
   ball:

@@ -379,3 +379,20 @@ def test_hierarchical_matches_the_numpy_two_level_controller() -> None:
         assert np.allclose(a, a0, atol=1e-6 * (1 + np.abs(a0).max()))
     with pytest.raises(ShapeError, match="acceleration-level"):
         Controller(ur5, mode="velocity", task=PositionTask("tool0", target), hierarchy_alpha=1.0)
+
+
+def test_safety_rows_win_over_the_task_when_the_rows_cannot_all_hold() -> None:
+    """A safety row asking q̇1 >= 2 against the box q̇1 <= 1: without relaxation of safety rows the engine
+    gives up the task, brakes within the box and reports the violated row by name."""
+    n = 2
+    jets = np.zeros((2 + 1, 3 + n))
+    jets[0, 3:], jets[1, 3:] = [1.0, 0.0], [0.0, 1.0]
+    jets[0, 0], jets[1, 0] = -5.0, 0.3  # the task pulls q̇1 down and q̇2 somewhere
+    jets[2, 3:] = [1.0, 0.0]
+    jets[2, 0] = -2.0  # d = -2, eta 1: q̇1 >= 2
+    rp = RowParameters(np.ones(1), np.zeros(1), np.zeros((3, 1)), np.ones(1), np.ones(1, bool), ["wall"])
+    qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.01, relax=SlackOptions(weight=1e3))
+    x = qp.solve(jets, 2, np.zeros(2), rp, lower=np.full(2, -1.0), upper=np.full(2, 1.0))
+    assert qp.last_braking and "wall" in qp.last_relaxed and qp.braking_count == 1
+    assert np.isclose(x[0], 1.0, atol=1e-6)  # as close to the safety row as the box allows
+    assert np.isclose(x[1], 0.0, atol=1e-6)  # the task is given up: no motion it asked for

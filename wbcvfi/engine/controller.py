@@ -109,6 +109,7 @@ class Controller:
         self.level2 = None if self.alpha is None else JetQP(self.n, order=2, task_gains=(1.0, 1.0), damping=0.0,
                                                             backend=backend, fallback=fallback, relax=relax)
         self._eta, self._kp, self._kd = eta, kp, kd
+        self.brake_gain = 10.0  # [1/s]: q̈ = −k q̇ is the braking command when the rows cannot all hold
         self._params: dict[tuple, tuple] = {}
         self._layouts: dict[tuple, RowParameters] = {}
         self.last_monitors: list[Monitor] = []
@@ -285,7 +286,7 @@ class Controller:
         if eqs:
             E = np.vstack([np.atleast_2d(np.asarray(e.A, float)) for e in eqs])
             f = np.concatenate([np.atleast_1d(np.asarray(e.b, float)) for e in eqs])
-        return dict(jets=jets, m=tj.shape[0], target=target, rows=rp, lower=lo, upper=hi, C=C, c=c, c_names=cn,
+        return dict(v=v, jets=jets, m=tj.shape[0], target=target, rows=rp, lower=lo, upper=hi, C=C, c=c, c_names=cn,
                     E=E, f=f, off=offmask, M=M, nle=nle)
 
     def build(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> QPProblem:
@@ -296,8 +297,12 @@ class Controller:
         return self.qp.problem()
 
     def step(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
-        """The command at (q, v, t): q̇ (velocity), q̈ (acceleration) or τ (torque)."""
+        """The command at (q, v, t): q̇ (velocity), q̈ (acceleration) or τ (torque).
+
+        When the constraints cannot all hold, the task is given up for that step and the command minimises
+        the safety rows' violations around braking (``qp.last_braking``; the rows in ``qp.last_relaxed``)."""
         s = self._assemble(q, v, t)
+        self.qp.brake = None if self.order == 1 else -self.brake_gain * s["v"]
         u = self.qp.solve(s["jets"], s["m"], s["target"], s["rows"], lower=s["lower"], upper=s["upper"], C=s["C"],
                           c=s["c"], c_names=s["c_names"], E=s["E"], f=s["f"], off=s["off"])
         if self.level2 is not None:

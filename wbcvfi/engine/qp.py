@@ -27,7 +27,7 @@ import numpy as np
 from wbcvfi.control.active_set import SOLVED, QPWorkspace, solve_dense_qp
 from wbcvfi.control.compiled import assemble, kkt_residual
 from wbcvfi.control.qp import QPProblem, QPSolver
-from wbcvfi.errors import NonFiniteError, ShapeError
+from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
 
 __all__ = ["JetQP", "RowParameters", "BACKENDS"]
 
@@ -88,6 +88,9 @@ class JetQP:
         self.last_kkt, self.last_iterations = 0.0, 0
         self.last_multipliers = np.zeros(0)
         self._last: tuple | None = None
+        self.brake: np.ndarray | None = None  # the braking command of :meth:`_brake` (set by the controller)
+        self._braking: QPSolver | None = None
+        self.braking_count, self.last_braking = 0, False
 
     # ------------------------------------------------------------------------------ assembly
     def _rows_buffers(self, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -211,19 +214,51 @@ class JetQP:
         self.last_kkt = kkt_residual(H, g, CqA, bqA, ws.x, ws.lam)
         if not self.last_kkt <= self.kkt_tol:
             return self._fallback()
-        self.last_backend = "active_set"
+        self.last_backend, self.last_braking = "active_set", False
         self.last_multipliers = ws.lam[: rows.k].copy()
         x = ws.x.copy() if Z is None else up + Z @ ws.x
         return x
 
     def _solve_problem(self) -> np.ndarray:
-        res = self.solver.solve(self.problem())
+        self.last_braking = False
+        try:
+            res = self.solver.solve(self.problem())
+        except InfeasibleQPError as exc:
+            return self._brake(exc)
         self.last_relaxed = dict(res.relaxed or {})
         self.last_backend = res.backend
         self.last_iterations = res.iterations
         self.last_multipliers = res.z
         if not math.isfinite(float(res.x @ res.x)):
             raise NonFiniteError("JetQP: the QP returned a non-finite command")
+        return res.x
+
+    def _brake(self, exc: InfeasibleQPError) -> np.ndarray:
+        """Safety first when the rows cannot all hold (even after relaxing the relaxable ones): the task is
+        given up and the command minimises the safety rows' violations (L1 slack, weight 1e6, plus a small
+        quadratic term) around the braking command ``brake`` (0 at velocity level, −k q̇ at acceleration
+        level), within the box bounds and equalities. The violated rows are reported in :attr:`last_relaxed`
+        and :attr:`last_braking` is set; ``exc`` is raised if even this problem has no solution."""
+        from wbcvfi.control.slack import SlackOptions
+
+        p = self.problem()
+        n = self.n
+        target = np.zeros(n) if self.brake is None else np.asarray(self.brake, float)
+        H = 2.0 * np.eye(n)
+        g = -2.0 * target
+        q = QPProblem(H=H, g=g, C=p.C if p.n_in else None, u=p.u if p.n_in else None, A=p.A if p.n_eq else None,
+                      b=p.b if p.n_eq else None, lb=p.lb if p.has_box else None, ub=p.ub if p.has_box else None,
+                      names=p.row_names() if p.n_in else None, safety=p.safety_mask() if p.n_in else None)
+        if self._braking is None:
+            self._braking = QPSolver(n, backend="proxqp", relax=SlackOptions(weight=1e6, relax_safety=True),
+                                     fallback="quadprog")
+        try:
+            res = self._braking.solve(q)
+        except QPError:
+            raise exc from None
+        self.last_relaxed = dict(res.relaxed or {})
+        self.last_backend, self.last_braking = f"{res.backend} (safety braking)", True
+        self.braking_count += 1
         return res.x
 
     def _fallback(self) -> np.ndarray:

@@ -121,6 +121,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                                self_collision=coll["self"])
     rec = Recorder()
     relaxed: dict[str, int] = {}
+    braking = 0  # steps where the rows could not all hold: the task given up, safety violations minimised
     groups: dict[str, list[str]] = {}
     lemma: dict[str, bool] = {}
     collisions: list[tuple[float, str, str]] = []
@@ -153,6 +154,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             eq_res = {f"eq:{n}": held.get(n, 0.0) for n in scene.equality_names}  # 0: not held in this phase
             for nm in ctrl.qp.last_relaxed:
                 relaxed[nm] = relaxed.get(nm, 0) + 1
+            braking += bool(ctrl.qp.last_braking)
             if k == 0:
                 groups = {c.name: list(mon.names) for c, mon in zip(scene.constraints, mons)}
             rowvals = {}
@@ -205,6 +207,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
         metrics["phases"] = schedule.outcomes
         metrics["task_done"] = schedule.succeeded
     metrics["relaxed_steps"] = relaxed
+    metrics["safety_braking_steps"] = braking
     metrics["equality_residual"] = {k[3:]: float(sig[k].max()) for k in sig if k.startswith("eq:")}
     if scene.cdts is not None:
         metrics["cdts_relative_drift"] = {"translation_m": float(sig["cdts_drift_m"].max()),
