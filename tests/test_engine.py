@@ -139,9 +139,9 @@ def test_jet_qp_matches_quadprog_with_box_rows_and_equalities() -> None:
         lo, hi = -rng.uniform(0.5, 2, n), rng.uniform(0.5, 2, n)
         C, c = rng.normal(size=(2, n)), rng.uniform(0.0, 1.0, 2)
         E, f = (rng.normal(size=(1, n)), rng.normal(size=1) * 0.1) if trial % 2 else (None, None)
-        try:
-            x = qp.solve(jets, 4, np.zeros(4), rp, lower=lo, upper=hi, C=C, c=c, c_names=["c0", "c1"], E=E, f=f)
-        except Exception:  # infeasible without relaxation: quadprog must agree
+        x = qp.solve(jets, 4, np.zeros(4), rp, lower=lo, upper=hi, C=C, c=c, c_names=["c0", "c1"], E=E, f=f)
+        assert np.all(np.isfinite(x))
+        if qp.last_braking:  # the rows cannot all hold: quadprog must agree that the QP is infeasible
             with pytest.raises(ValueError):
                 _quadprog(qp.problem())
             continue
@@ -396,3 +396,29 @@ def test_safety_rows_win_over_the_task_when_the_rows_cannot_all_hold() -> None:
     assert qp.last_braking and "wall" in qp.last_relaxed and qp.braking_count == 1
     assert np.isclose(x[0], 1.0, atol=1e-6)  # as close to the safety row as the box allows
     assert np.isclose(x[1], 0.0, atol=1e-6)  # the task is given up: no motion it asked for
+
+
+@pytest.mark.parametrize("name", ["ur5", "talos_upper_body", "talos", "mobile_diffdrive_ur5"])
+def test_joint_limit_boxes_equal_the_library_bounds(name: str) -> None:
+    """JointLimits' cached boxes vs the library's velocity_bounds / position_acceleration_bounds (4.1), (4.6)."""
+    import pinocchio as pin
+
+    from wbcvfi.vfi.joint_limits import _velocity_limit, position_acceleration_bounds, velocity_bounds
+
+    robot = load_robot(name)
+    m = robot.model
+    lim = JointLimits(gain=3.0, eta_d=9.0, eta_p=16.0, velocity_gain=40.0)
+    rng = np.random.default_rng(6)
+    for _ in range(5):
+        q = pin.randomConfiguration(m, np.maximum(m.lowerPositionLimit, -3), np.minimum(m.upperPositionLimit, 3))
+        v = rng.normal(size=m.nv)
+        lo, hi = lim.velocity_box(m, q)
+        l0, h0 = velocity_bounds(m, q, gain=3.0)
+        assert np.array_equal(np.isfinite(lo), np.isfinite(l0)) and np.allclose(lo[np.isfinite(lo)], l0[np.isfinite(l0)])
+        assert np.allclose(hi[np.isfinite(hi)], h0[np.isfinite(h0)])
+        lo, hi = lim.acceleration_box(m, q, v)
+        l0, h0 = position_acceleration_bounds(m, q, v, eta1=9.0, eta2=16.0)
+        vmax = _velocity_limit(m)
+        l0, h0 = np.maximum(l0, 40.0 * (-vmax - v)), np.minimum(h0, 40.0 * (vmax - v))
+        fin = np.isfinite(l0)
+        assert np.array_equal(np.isfinite(lo), fin) and np.allclose(lo[fin], l0[fin]) and np.allclose(hi[fin], h0[fin])

@@ -86,12 +86,19 @@ class Controller:
             raise ShapeError(f"constraint names must be unique, got {names}")
         all_tasks = list(tasks) + ([task] if task is not None else [])
         self._task_rows: dict[int, list[int]] = {}
+        self._task_slices: dict[int, Any] = {}
         for t in all_tasks:
             self._register_task(t)
         self._rows: dict[str, list[int]] = {}
         for c in self.constraints:
             if c.compiled:
                 self._rows[c.name] = c.register(self.program)
+        self._plan = []  # per constraint: (constraint, kind, its program rows (slice), its frozen rows)
+        for c in self.constraints:
+            rows = self._rows.get(c.name)
+            static = getattr(c, "static_rows", None) if c.compiled else None
+            kind = _STATIC if static is not None else (_COMPILED if c.compiled else _EXTERNAL)
+            self._plan.append((c, kind, _as_slice(rows), _as_slice(static)))
         self.task = task if task is not None else (all_tasks[0] if all_tasks else None)
         self.enforced = set(names)
         self.equalities, self.equality_names = list(equalities), list(equality_names)
@@ -126,6 +133,7 @@ class Controller:
     def _register_task(self, t: Task) -> None:
         if t.compiled and id(t) not in self._task_rows:
             self._task_rows[id(t)] = t.register(self.program)
+            self._task_slices[id(t)] = _as_slice(self._task_rows[id(t)])
 
     def set_task(self, task: Task) -> None:
         """Switch the task (a compiled task must have been given at construction, in ``tasks``)."""
@@ -179,7 +187,7 @@ class Controller:
         if task is None:
             raise ShapeError("Controller: no task")
         if task.compiled:
-            tj = jets[self._task_rows[id(task)]]
+            tj = jets[self._task_slices[id(task)]]
             target = task.target
         else:
             terms = task.evaluate(self.kin, t, self.order == 2)
@@ -189,40 +197,41 @@ class Controller:
         monitors, row_jets, names, layout, off = [], [], [], [], []
         self.last_row_jets, self.last_row_names = {}, {}
         jets0 = None
-        for c in self.constraints:
-            if c.compiled and getattr(c, "static_rows", None) is not None:  # use_residual=False (β_res = 0)
+        enforced = self.enforced
+        for c, kind, rows, static in self._plan:
+            on = c.name in enforced
+            if kind == _STATIC:  # use_residual=False (β_res = 0)
                 if vv is None:
-                    cj = jets[c.static_rows]  # ḋ at q̇ = 0 without ζ
+                    cj = jets[static]  # ḋ at q̇ = 0 without ζ
                 else:
                     if jets0 is None:
                         jets0 = self.program.jets(q, None, t).copy()  # ζ and ζ_tt (d̈₀ at q̇ = 0)
                         jets = self.program.jets(q, vv, t)
-                    cj = _without_residual(jets[self._rows[c.name]], jets[c.static_rows], jets0[self._rows[c.name]])
-            elif c.compiled:
-                cj = jets[self._rows[c.name]]
-            elif c.name not in self.enforced and c.distances is not None:  # monitored only: values, no Jacobians
-                d = c.distances(self.kin, t)
-                monitors.append(c.monitor(d, q))
+                    cj = _without_residual(jets[rows], jets[static], jets0[rows])
+            elif kind == _COMPILED:
+                cj = jets[rows]
+            elif not on and c.distances is not None:  # monitored only: values, no Jacobians
+                monitors.append(c.monitor(c.distances(self.kin, t), q))
                 continue
             else:
                 cj = terms_to_jets(c.evaluate(self.kin, t, self.order == 2), vv, c.use_residual)
             d = cj[:, 0]
             mon = c.monitor(d, q)
             monitors.append(mon)
-            if c.name not in self.enforced or cj.shape[0] == 0:
-                continue
-            if c.compiled and getattr(c, "pairs", None) is not None and cj.shape[0] > 1 and c.kind == "distance":
-                i = int(np.argmin(d))  # the closest robot point (§4.3)
-                cj, rnames = cj[i:i + 1], [c.name]
-            else:
-                rnames = c.qp_names(cj.shape[0], mon)
             k = cj.shape[0]
+            if not on or k == 0:
+                continue
+            if kind != _EXTERNAL and k > 1 and c.kind == "distance":
+                i = int(np.argmin(d))  # the closest robot point (§4.3)
+                cj, rnames, k = cj[i:i + 1], [c.name], 1
+            else:
+                rnames = c.qp_names(k, mon)
             self.last_row_jets[c.name], self.last_row_names[c.name] = cj, rnames
             row_jets.append(cj)
             layout.append((c, k))
             names.append(rnames)
             far = c.margin(cj[:, 0]) > c.influence if c.influence is not None else None
-            unused = c.unused()
+            unused = c.unused() if kind == _EXTERNAL else None
             off.append(far if unused is None else (unused if far is None else far | unused))
         self.last_monitors = monitors
         key = tuple((c.name, k) for c, k in layout)
@@ -343,6 +352,16 @@ class Controller:
             if v.shape != (self.n,) or not math.isfinite(float(v @ v)):
                 raise ShapeError(f"v must be a finite array of shape ({self.n},), got shape {v.shape}")
         return q, v
+
+
+_COMPILED, _STATIC, _EXTERNAL = 0, 1, 2
+
+
+def _as_slice(rows: list[int] | None) -> Any:
+    """Consecutive program rows as a slice (a view, no copy), else the index list."""
+    if not rows:
+        return rows
+    return slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else np.asarray(rows)
 
 
 def _without_residual(full: np.ndarray, frozen: np.ndarray, at_rest: np.ndarray) -> np.ndarray:

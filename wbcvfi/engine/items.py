@@ -16,6 +16,7 @@ CDTS absolute frame's cone, …) and :class:`ExternalTask`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -161,8 +162,10 @@ class DistanceConstraint(Constraint):
         return self.sign * (self.physical(d) - self.d_safe_m)
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
-        val = np.array([self.physical(d).min()])
-        return Monitor([self.name], val, np.array([self.d_safe_m]), np.maximum(0.0, self.sign * (self.d_safe_m - val)), "m")
+        x = float(d.min()) if d.shape[0] > 1 else float(d[0])
+        val = math.sqrt(max(x, 0.0)) if self.squared else x  # the closest point's distance [m]
+        viol = max(0.0, self.sign * (self.d_safe_m - val))
+        return Monitor([self.name], np.array([val]), np.array([self.d_safe_m]), np.array([viol]), "m")
 
 
 class TiltCone(Constraint):
@@ -182,10 +185,10 @@ class TiltCone(Constraint):
         return [program.k - 1]
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
-        f = (2.0 - 2.0 * np.cos(self.phi_safe)) - d  # f = 2 − 2 cos φ (4.29)
-        phi = np.arccos(np.clip(1.0 - f / 2.0, -1.0, 1.0))
-        return Monitor([self.name], phi, np.array([self.phi_safe]), np.maximum(0.0, phi - self.phi_safe), "rad",
-                       self.phi_safe - phi)
+        f = (2.0 - 2.0 * math.cos(self.phi_safe)) - float(d[0])  # f = 2 − 2 cos φ (4.29)
+        phi = math.acos(min(1.0, max(-1.0, 1.0 - f / 2.0)))
+        return Monitor([self.name], np.array([phi]), np.array([self.phi_safe]), np.array([max(0.0, phi - self.phi_safe)]),
+                       "rad", np.array([self.phi_safe - phi]))
 
 
 class JointLimitCones(Constraint):

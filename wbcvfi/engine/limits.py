@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wbcvfi.errors import ShapeError
-from wbcvfi.vfi.joint_limits import _velocity_limit, position_acceleration_bounds, velocity_bounds
+from wbcvfi.vfi.joint_limits import _velocity_limit, scalar_joint_limits
 
 __all__ = ["JointLimits"]
 
@@ -58,28 +58,43 @@ class JointLimits:
     def any(self) -> bool:
         return self.position or self.velocity or self.effort
 
+    def _tables(self, model: object) -> tuple:
+        """Per-model constants (built once): the limited coordinates' q/v indices and their limits, v_max."""
+        cache = self.__dict__.setdefault("_cache", {})
+        hit = cache.get(id(model))
+        if hit is None or hit[0] is not model:
+            iq, iv, lo, hi = scalar_joint_limits(model)  # type: ignore[arg-type]
+            lim = np.isfinite(lo[iv]) & np.isfinite(hi[iv]) & (np.abs(lo[iv]) < _BIG) & (np.abs(hi[iv]) < _BIG)
+            vmax = _velocity_limit(model)  # type: ignore[arg-type]
+            nv = model.nv  # type: ignore[attr-defined]
+            hit = cache[id(model)] = (model, iq[lim], iv[lim], lo[iv][lim], hi[iv][lim], vmax, np.isfinite(vmax), nv)
+        return hit[1:]
+
     def velocity_box(self, model: object, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(lower, upper) (nv,) on q̇ [rad/s, m/s]."""
-        nv = model.nv  # type: ignore[attr-defined]
+        """(lower, upper) (nv,) on q̇ [rad/s, m/s]: η (q_lo − q) ≤ q̇ ≤ η (q_hi − q) (4.1) on each limited joint's
+        distance to its limits (:func:`~wbcvfi.vfi.joint_limits.velocity_bounds`), within |q̇| ≤ v_max."""
+        iq, iv, lo_q, hi_q, vmax, vfin, nv = self._tables(model)
         lo, hi = np.full(nv, -np.inf), np.full(nv, np.inf)
         if self.position:
-            lo, hi = velocity_bounds(model, q, gain=self.gain, use_velocity_limits=self.velocity)
-        elif self.velocity:
-            vmax = _velocity_limit(model)
-            lo, hi = -vmax, vmax
-        return _finite(lo, hi)
+            qj = q[iq]
+            lo[iv], hi[iv] = self.gain * (lo_q - qj), self.gain * (hi_q - qj)
+        if self.velocity:
+            lo, hi = np.clip(lo, -vmax, vmax), np.clip(hi, -vmax, vmax)
+        return lo, hi
 
     def acceleration_box(self, model: object, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(lower, upper) (nv,) on q̈ [rad/s², m/s²]."""
-        nv = model.nv  # type: ignore[attr-defined]
+        """(lower, upper) (nv,) on q̈ [rad/s², m/s²]: −η_d q̇ − η_p (q − q_lo) ≤ q̈ ≤ −η_d q̇ + η_p (q_hi − q) (4.6)
+        (:func:`~wbcvfi.vfi.joint_limits.position_acceleration_bounds`) and k_v (∓v_max − q̇)."""
+        iq, iv, lo_q, hi_q, vmax, vfin, nv = self._tables(model)
         lo, hi = np.full(nv, -np.inf), np.full(nv, np.inf)
         if self.position:
-            lo, hi = position_acceleration_bounds(model, q, v, eta1=self.eta_d, eta2=self.eta_p)
+            qj, vj = q[iq], v[iv]
+            lo[iv] = -self.eta_d * vj - self.eta_p * (qj - lo_q)
+            hi[iv] = -self.eta_d * vj + self.eta_p * (hi_q - qj)
         if self.velocity:
-            vmax = _velocity_limit(model)
-            lo = np.maximum(lo, self.velocity_gain * (-vmax - v))
-            hi = np.minimum(hi, self.velocity_gain * (vmax - v))
-        return _finite(lo, hi)
+            lo[vfin] = np.maximum(lo[vfin], self.velocity_gain * (-vmax[vfin] - v[vfin]))
+            hi[vfin] = np.minimum(hi[vfin], self.velocity_gain * (vmax[vfin] - v[vfin]))
+        return lo, hi
 
     def effort_rows(self, model: object, M: np.ndarray, nle: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """Rows C q̈ ≤ c of |M q̈ + n| ≤ τ_max [N m, N] for the coordinates with a finite effort limit."""

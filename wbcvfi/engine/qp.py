@@ -82,6 +82,7 @@ class JetQP:
         self.H, self.g = np.zeros((self.n, self.n)), np.zeros(self.n)
         self._buffers: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._ws: dict[tuple[int, int], QPWorkspace] = {}
+        self._box_cache: dict[tuple, np.ndarray] = {}
         self.fallback_count = 0
         self.last_backend = backend
         self.last_relaxed: dict[str, float] = {}
@@ -110,25 +111,20 @@ class JetQP:
             raise NonFiniteError(f"JetQP: rows {bad} are NaN/inf at this state")
         return Cq, bq
 
-    @staticmethod
-    def _box_rows(n: int, lower: np.ndarray | None, upper: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """Box bounds as rows Cqᵀu ≥ bq (finite sides only)."""
-        cols, rhs = [], []
-        if lower is not None:
-            i = np.flatnonzero(np.isfinite(lower))
-            E = np.zeros((n, i.size))
-            E[i, np.arange(i.size)] = 1.0
-            cols.append(E)
-            rhs.append(lower[i])
-        if upper is not None:
-            i = np.flatnonzero(np.isfinite(upper))
-            E = np.zeros((n, i.size))
-            E[i, np.arange(i.size)] = -1.0
-            cols.append(E)
-            rhs.append(-upper[i])
-        if not cols:
-            return np.zeros((n, 0)), np.zeros(0)
-        return np.hstack(cols), np.concatenate(rhs)
+    def _box_rows(self, n: int, lower: np.ndarray | None, upper: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Box bounds as rows Cqᵀu ≥ bq (finite sides only; the row matrix is cached per pattern)."""
+        fl = np.isfinite(lower) if lower is not None else np.zeros(n, bool)
+        fu = np.isfinite(upper) if upper is not None else np.zeros(n, bool)
+        key = (fl.tobytes(), fu.tobytes())
+        E = self._box_cache.get(key)
+        il, iu = np.flatnonzero(fl), np.flatnonzero(fu)
+        if E is None:
+            E = np.zeros((n, il.size + iu.size))
+            E[il, np.arange(il.size)] = 1.0
+            E[iu, il.size + np.arange(iu.size)] = -1.0
+            self._box_cache[key] = E
+        rhs = np.concatenate([lower[il] if il.size else np.zeros(0), -upper[iu] if iu.size else np.zeros(0)])
+        return E, rhs
 
     def problem(self) -> QPProblem:
         """The last step's QP as a :class:`QPProblem` (rows named; box, general rows and equalities included)."""
