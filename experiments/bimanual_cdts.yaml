@@ -39,6 +39,7 @@ constraints:
     type: coal
     environment_pairs: [["gripper_left*", table_top], ["gripper_right*", table_top]]
     d_safe: 0.005
+    influence: 0.05   # broad phase: rows active within 5 cm of d_safe (farther pairs: exact distance, no derivatives)
 cases:
   qp: {label: "QP (relative pose held, no inequality rows)", constraints: none}
   cqp: {label: "CQP (relative pose held, all constraints)"}

@@ -46,6 +46,7 @@ constraints:
     type: coal
     environment_pairs: [["gripper_left*", table_top], [arm_left_7_link, table_top]]
     d_safe: 0.005
+    influence: 0.05   # broad phase: rows active within 5 cm of d_safe (farther pairs: exact distance, no derivatives)
 cases:
   qp: {label: "QP (no constraints)", constraints: none}
   cqp:

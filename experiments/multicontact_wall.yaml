@@ -47,6 +47,7 @@ constraints:
     self_pairs: [["leg_left_*", "leg_right_*"], ["arm_*_[3-7]_link", base_link], ["arm_*_[2-7]_link", torso_2_link], ["arm_*_[4-7]_link", torso_1_link], ["gripper_*", base_link], ["gripper_*", "torso_*"],
                  ["arm_*_[3-7]_link", "leg_*_[3-4]_link"], ["gripper_*_base_link", "leg_*_[3-4]_link"]]
     d_safe: 0.01
+    influence: 0.05   # broad phase: rows active within 5 cm of d_safe (farther pairs: exact distance, no derivatives)
 phases:
   contact:        # Step I: the hand flat on the wall
     task: {type: plane_plane, frame: gripper_left_base_link, offset: [0, 0, -0.16], axis: z, plane: wall}

@@ -182,8 +182,12 @@ def test_infeasible_rows_are_relaxed_and_named() -> None:
     rp = RowParameters(np.ones(2), np.zeros(2), np.zeros((3, 2)), np.ones(2), np.zeros(2, bool), ["up", "down"])
     qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.01, relax=SlackOptions(weight=1e3))
     x = qp.solve(jets, 1, np.zeros(1), rp)
-    assert np.all(np.isfinite(x)) and qp.fallback_count == 1
+    assert np.all(np.isfinite(x)) and not qp.last_braking  # relaxed in compiled code, the task kept
     assert set(qp.last_relaxed) & {"up", "down"}
+    from wbcvfi.control.qp import QPSolver
+
+    ref = QPSolver(n, relax=SlackOptions(weight=1e3)).solve(qp.problem())  # ProxQP's slack relaxation
+    assert np.allclose(x, ref.x, atol=1e-5) and set(ref.relaxed) == set(qp.last_relaxed)
 
 
 def test_joint_limits_held_by_default_velocity_and_torque() -> None:

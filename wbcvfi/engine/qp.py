@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from wbcvfi.control.active_set import SOLVED, QPWorkspace, solve_dense_qp
+from wbcvfi.control.active_set import INFEASIBLE, MAX_ITER, SOLVED, QPWorkspace, solve_dense_qp
 from wbcvfi.control.compiled import assemble, kkt_residual
 from wbcvfi.control.qp import QPProblem, QPSolver
 from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
@@ -74,6 +74,7 @@ class JetQP:
         self.task_gains = np.array(task_gains, dtype=float)
         self.lam2 = float(damping) ** 2
         self.kkt_tol, self.max_iter = float(kkt_tol), int(max_iter)
+        self.relax = relax
         if backend == "active_set":
             self.solver = QPSolver(self.n, backend="proxqp", relax=relax, fallback="quadprog" if fallback else None)
         else:
@@ -183,37 +184,89 @@ class JetQP:
             CqA, bqA = Cq, bq
         if not math.isfinite(float(bqA @ bqA)) if bqA.size else False:
             raise NonFiniteError("JetQP: a row bound is NaN or inf")
-        H, g = self.H, self.g
+        status, x, ws = self._dense(self.H, self.g, CqA, bqA, E, f)
+        if status == SOLVED:
+            self.last_backend, self.last_braking = "active_set", False
+            self.last_multipliers = ws.lam[: rows.k].copy()
+            return x
+        if status == INFEASIBLE:  # the rows cannot all hold: relax what may be relaxed, else brake
+            return self._relaxed(CqA, bqA, E, f, rows)
+        return self._fallback()
+
+    def _dense(self, H: np.ndarray, g: np.ndarray, CqA: np.ndarray, bqA: np.ndarray, E: np.ndarray | None,
+               f: np.ndarray | None) -> tuple[int, np.ndarray, Any]:
+        """min ½uᵀHu + gᵀu s.t. CqAᵀu ≥ bqA, E u = f (null-space elimination) by the compiled active set, every
+        answer KKT-checked: (status, u, workspace); a failed check is reported as MAX_ITER."""
+        n = H.shape[0]
         Z = up = None
         if E is not None and E.shape[0]:
             up, Z = _null_space(E, f)
             if Z.shape[1] == 0:  # the equalities fix u
-                x = up
-                if np.all(CqA.T @ x - bqA >= -1e-9 * (1 + np.abs(bqA))):
-                    self.last_backend, self.last_kkt = "active_set", 0.0
-                    return x.copy()
-                return self._fallback()
+                ok = np.all(CqA.T @ up - bqA >= -1e-9 * (1 + np.abs(bqA)))
+                return (SOLVED if ok else INFEASIBLE), up.copy(), None
             H, g = Z.T @ H @ Z, Z.T @ (H @ up + g)
             bqA = bqA - CqA.T @ up
             CqA = Z.T @ CqA
         nn, kk = H.shape[0], CqA.shape[1]
-        key = (nn, kk)
-        ws = self._ws.get(key)
+        ws = self._ws.get((nn, kk))
         if ws is None:
-            ws = self._ws[key] = QPWorkspace(nn, kk)
-        H = np.ascontiguousarray(H)
-        CqA = np.ascontiguousarray(CqA)
-        status, self.last_iterations = solve_dense_qp(H, np.ascontiguousarray(g), CqA, bqA, ws.x, ws.lam, ws.work,
-                                                      self.max_iter)
+            ws = self._ws[(nn, kk)] = QPWorkspace(nn, kk)
+        H, g, CqA = np.ascontiguousarray(H), np.ascontiguousarray(g), np.ascontiguousarray(CqA)
+        status, self.last_iterations = solve_dense_qp(H, g, CqA, bqA, ws.x, ws.lam, ws.work, self.max_iter)
         if status != SOLVED:
-            return self._fallback()
+            return status, np.zeros(n), ws
         self.last_kkt = kkt_residual(H, g, CqA, bqA, ws.x, ws.lam)
         if not self.last_kkt <= self.kkt_tol:
+            return MAX_ITER, np.zeros(n), ws
+        return SOLVED, (ws.x.copy() if Z is None else up + Z @ ws.x), ws
+
+    def _relaxed(self, CqA: np.ndarray, bqA: np.ndarray, E: np.ndarray | None, f: np.ndarray | None,
+                 rows: RowParameters) -> np.ndarray:
+        """Infeasible rows, in compiled code: first the relaxable (non-safety) rows get slacks s ≥ 0 with the
+        exact L1 penalty ``relax.weight`` Σ s (+ ½ Σ s²), the task kept (only if ``relax`` is configured);
+        if that is still infeasible, safety first: the task is given up (cost ||u − u_brake||²) and every VFI
+        row is relaxed, safety rows with weight 1e6 — the command minimises their violations within the box,
+        the general rows and the equalities. The relaxed rows are named in :attr:`last_relaxed`."""
+        k = rows.k
+        safety = np.asarray(rows.safety, bool)
+        if self.relax is not None:
+            idx = np.flatnonzero(~safety) if not self.relax.relax_safety else np.arange(k)
+            if idx.size:
+                w = np.full(idx.size, float(self.relax.weight))
+                out = self._slack_solve(self.H, self.g, CqA, bqA, idx, w, E, f, rows)
+                if out is not None:
+                    return out
+        n = self.n
+        target = np.zeros(n) if self.brake is None else np.asarray(self.brake, float)
+        w = np.where(safety, 1e6, 1e3)
+        out = self._slack_solve(2.0 * np.eye(n), -2.0 * target, CqA, bqA, np.arange(k), w, E, f, rows)
+        if out is None:  # the box, general rows and equalities conflict by themselves
             return self._fallback()
-        self.last_backend, self.last_braking = "active_set", False
-        self.last_multipliers = ws.lam[: rows.k].copy()
-        x = ws.x.copy() if Z is None else up + Z @ ws.x
-        return x
+        self.last_backend, self.last_braking = "active_set (safety braking)", True
+        self.braking_count += 1
+        return out
+
+    def _slack_solve(self, H: np.ndarray, g: np.ndarray, CqA: np.ndarray, bqA: np.ndarray, idx: np.ndarray,
+                     w: np.ndarray, E: np.ndarray | None, f: np.ndarray | None, rows: RowParameters) -> np.ndarray | None:
+        """The L1-penalty slack QP in [u; s] (slacks on the columns ``idx`` of CqA); None if still infeasible."""
+        n, r = self.n, idx.size
+        Hs = np.zeros((n + r, n + r))
+        Hs[:n, :n], Hs[n:, n:] = H, np.eye(r)
+        gs = np.concatenate([g, w])
+        Cs = np.zeros((n + r, CqA.shape[1] + r))
+        Cs[:n, : CqA.shape[1]] = CqA
+        Cs[n + np.arange(r), idx] = 1.0  # relaxed row i: Cq_iᵀu + s_i ≥ bq_i
+        Cs[n + np.arange(r), CqA.shape[1] + np.arange(r)] = 1.0  # s ≥ 0
+        bs = np.concatenate([bqA, np.zeros(r)])
+        Es = None if E is None else np.hstack([E, np.zeros((E.shape[0], r))])
+        status, x, _ = self._dense(Hs, gs, Cs, bs, Es, f)
+        if status != SOLVED:
+            return None
+        slack = x[n:]
+        names = rows.names
+        self.last_relaxed = {names[i]: float(slack[j]) for j, i in enumerate(idx)
+                             if slack[j] > 1e-7 * (1.0 + abs(bqA[i]))}
+        return x[:n].copy()
 
     def _solve_problem(self) -> np.ndarray:
         self.last_braking = False
