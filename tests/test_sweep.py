@@ -23,6 +23,7 @@ from wbcvfi.cli import main
 from wbcvfi.errors import ConfigError
 from wbcvfi.runner import expand_cases, load_experiment, run_case
 from wbcvfi.sweep import load_sweep, local_cluster, run, wilson_interval
+from wbcvfi.sweep.engine import preflight
 from wbcvfi.sweep.store import read_rows
 
 pytestmark = pytest.mark.xdist_group("sweep")  # one cluster, tests one after the other
@@ -142,6 +143,8 @@ BAD = [  # (change, words the message must contain)
     ({"report": {"heatmap": {"x": "constraints.ee_ball.eta_p", "y": "constraints.ee_ball.eta_d", "case": "sovfi"}}},
      ["report.heatmap.x", "not a grid parameter"]),
     ({"report": {"speed_of": "cube"}}, ["report.speed_of", "'cube'", "ball"]),
+    ({"parameters": {"task.frame": {"dist": "choice", "values": ["tool_0"]}}},  # found when the scene is built
+     ["sample 0 (case no_vfi)", "task: unknown frame 'tool_0'", "tool0"]),
 ]
 
 
@@ -150,7 +153,7 @@ def test_bad_sweep_files_name_the_key(tmp_path, capsys, change, words):
     path = sweep_file(tmp_path, **({"report": None, "vars": None} if "parameters" in change else {}), **change)
     with pytest.raises(ConfigError) as err:
         spec = load_sweep(path)
-        spec.resolve(0)
+        preflight(spec, spec.resolve(0))
     for w in words:
         assert w in str(err.value), (w, str(err.value))
     out = tmp_path / "out"
@@ -199,16 +202,14 @@ def test_sweep_of_20_samples_on_2_workers(client, tmp_path):
 
 
 def test_sample_that_raises_is_recorded_with_its_error(client, tmp_path):
-    # without slack relaxation a safe distance of 2 m (the ball starts 0.57 m away) makes the QP
-    # infeasible at the first step: run_case raises InfeasibleQPError on the worker
-    params = {"constraints.ee_ball.d_safe": {"dist": "grid", "values": [0.22, 2.0]}}
-    path = sweep_file(tmp_path, parameters=params, vars=None, report=None, cases=["sovfi"], samples=1,
-                      set={"time.duration": 0.2, "controller.relax": None, "constraints.ee_ball.eta_p": 200.0,
-                           "constraints.ee_ball.eta_d": 30.0})
+    # eta_p = 1e300 is a finite, valid gain, but eta_p * d_tilde overflows: the controller refuses the
+    # non-finite row bound (no NaN/inf leaves a controller) and run_case raises on the worker
+    params = {"constraints.ee_ball.eta_p": {"dist": "grid", "values": [4.0, 1.0e300]}}
+    path = sweep_file(tmp_path, parameters=params, vars=None, report=None, cases=["sovfi"], samples=1)
     df = run(path, client, out=tmp_path / "run", progress=None)
     assert df["status"].tolist() == ["ok", "error"]
-    assert df.loc[1, "error"].startswith("InfeasibleQPError") and "ee_ball" in df.loc[1, "error"]
-    assert "InfeasibleQPError" in (tmp_path / "run" / "report.md").read_text()
+    assert df.loc[1, "error"].startswith("NonFiniteError") and "NaN or inf" in df.loc[1, "error"]
+    assert "NonFiniteError" in (tmp_path / "run" / "report.md").read_text()
 
 
 def test_existing_scheduler_by_address(client, tmp_path, capsys):

@@ -23,18 +23,37 @@ from typing import Any
 
 import pandas as pd
 
-from wbcvfi.errors import ConfigError, WbcvfiError
+from wbcvfi.errors import ConfigError, UnknownNameError, WbcvfiError
 from wbcvfi.sweep.spec import Sample, SweepSpec, load_sweep
 from wbcvfi.sweep.store import ResultStore
 from wbcvfi.sweep.worker import error_rows, run_sample
 
-__all__ = ["run", "payload", "local_cluster"]
+__all__ = ["run", "payload", "local_cluster", "preflight"]
 
 
 def payload(spec: SweepSpec, sample: Sample) -> dict[str, Any]:
     """What a worker needs for one sample: plain data (the resolved case configurations), no files."""
     return {"index": sample.index, "seed": sample.seed, "values": sample.values,
             "parameters": list(spec.parameters), "configs": sample.configs}
+
+
+def preflight(spec: SweepSpec, sample: Sample) -> None:
+    """Build and step each case of ``sample`` once, here: names the schema cannot check (frames,
+    obstacles, geometry) fail now with a ConfigError naming the sample and case, not on every worker.
+    Anything else a sample raises is that sample's outcome and is left to the sweep to record."""
+    import copy
+
+    from wbcvfi.runner import run_case
+
+    for case, cfg in sample.configs.items():
+        one = copy.deepcopy(cfg)
+        one["time"]["duration"] = one["time"]["dt"]  # one step
+        try:
+            run_case(one, progress=None)
+        except (ConfigError, UnknownNameError) as exc:
+            raise ConfigError(f"{spec.file}: sample {sample.index} (case {case}): {exc}") from None
+        except Exception:  # noqa: BLE001 - a run-time failure of this sample, recorded when it runs
+            pass
 
 
 def local_cluster(workers: int | None = None, *, dashboard_address: str | None = ":8787") -> Any:
@@ -118,6 +137,7 @@ def run(spec: SweepSpec | str | Path, client: Any = None, *, out: str | Path | N
         spec = spec.with_samples(samples)
     out_dir = Path(out) if out is not None else Path("runs") / "sweeps" / spec.name
     resolved = [spec.resolve(i) for i in range(spec.total)]  # every sample validated before anything is written
+    preflight(spec, resolved[0])
     store = ResultStore(out_dir, spec, resume=resume)
     done = store.recorded()
     payloads = [payload(spec, s) for s in resolved if s.index not in done]
