@@ -2,7 +2,8 @@
 
 Per case, over the samples that ran (status ok): the rates of (a) a violation beyond the tolerance
 (the largest ``max_violation`` of the reported constraints' rows > ``report.tolerance``), (b) a
-collision of the real geometry, (c) at least one step with a relaxed row, each with its 95 % Wilson
+collision of the real geometry, (c) at least one step with a relaxed row, (d) at least one step of safety braking (the safety rows
+could not all hold: the engine gave up the task and minimised their violation), each with its 95 % Wilson
 score interval; the distribution of the safety margin min(d − d_safe) (the smallest over the
 reported distance constraints) and the margin against the obstacle's peak speed and the gains; the
 percentiles of the per-sample step times; and, for grid sweeps, a heat map of the violation rate.
@@ -91,6 +92,7 @@ def summarise(df: pd.DataFrame, spec: SweepSpec) -> dict[str, Any]:
             c["collision"] = _rate(ok["collided"])
             c["relaxed"] = _rate(ok["relaxed_steps"] > 0)
             c["unsafe_at_start"] = _rate(ok["initial_violation"] > spec.report["tolerance"])
+            c["braking"] = _rate(ok["braking_steps"].fillna(0) > 0) if "braking_steps" in ok else None
             c["lemma_broken"] = _rate(ok["lemma_ok"] == False) if ok["lemma_ok"].notna().any() else None  # noqa: E712
             c["margin_m"] = {"min": float(ok["margin"].min()), **_pct(ok["margin"], (1, 5, 50))}
             c["violation_max"] = float(ok["violation"].max())
@@ -98,6 +100,7 @@ def summarise(df: pd.DataFrame, spec: SweepSpec) -> dict[str, Any]:
             c["step_us_p90"] = _pct(ok["step_us_p90"], (50, 90, 99))
             bad = ok[(ok["violated"] == True) | ok["collided"]].sort_values("violation", ascending=False)  # noqa: E712
             keep = ["sample", "seed", "margin", "violation", "violation_of", "collided", "relaxed_steps", "collision_pair"]
+            keep += ["braking_steps"] if "braking_steps" in ok else []
             keep += [speed] if speed and speed in ok else []
             c["worst"] = bad[keep].head(10).to_dict("records")
         errs = d[d["status"] != "ok"]
@@ -246,11 +249,11 @@ def _markdown(s: dict[str, Any], spec: SweepSpec, figures: list[str]) -> str:
          f"Sweep file `{spec.file}`, base experiment `{spec.base_file}`, seed {spec.seed}: "
          f"{s['samples_recorded']} of {s['samples_total']} samples recorded, cases {', '.join(spec.cases)}.", "",
          f"## Rates (95 % Wilson intervals; violation: a row past its bound by more than {tol:g} m or rad)", "",
-         "| case | ran | violation > tol | collision | relaxed steps | violated at t=0 | Lemma 4.1 broken at t=0 | error | failed |",
-         "|---|---|---|---|---|---|---|---|---|"]
+         "| case | ran | violation > tol | collision | relaxed steps | safety braking | violated at t=0 | "
+         "Lemma 4.1 broken at t=0 | error | failed |", "|---|---|---|---|---|---|---|---|---|---|"]
     for case, c in s["cases"].items():
         L.append(f"| {case} | {c['ran']} | {_fmt_rate(c.get('violation'))} | {_fmt_rate(c.get('collision'))} | "
-                 f"{_fmt_rate(c.get('relaxed'))} | {_fmt_rate(c.get('unsafe_at_start'))} | "
+                 f"{_fmt_rate(c.get('relaxed'))} | {_fmt_rate(c.get('braking'))} | {_fmt_rate(c.get('unsafe_at_start'))} | "
                  f"{_fmt_rate(c.get('lemma_broken'))} | {c['error']} | {c['failed']} |")
     L += ["", "## Safety margin min(d − d_safe) [mm] and largest violation", "",
           "| case | min | p1 | p5 | median | largest violation [mm] |", "|---|---|---|---|---|---|"]
@@ -271,7 +274,7 @@ def _markdown(s: dict[str, Any], spec: SweepSpec, figures: list[str]) -> str:
         L.append(f"- **{case}**: " + ("none" if not worst else ", ".join(
             f"sample {w['sample']} (violation {1e3 * w['violation']:.2f} mm of {w['violation_of']}, collided "
             f"{w['collided']}{' (' + str(w['collision_pair']) + ')' if w['collided'] else ''}, relaxed steps "
-            f"{w['relaxed_steps']})" for w in worst)))
+            f"{w['relaxed_steps']}, braking steps {w.get('braking_steps', '–')})" for w in worst)))
     errs = {case: c["errors"] for case, c in s["cases"].items() if c["errors"]}
     if errs:
         L += ["", "## Errors and failures", ""]

@@ -61,6 +61,7 @@ def case_row(result: Any, cfg: dict[str, Any]) -> dict[str, Any]:
         "step_us_median": m["step_time_us"]["median"], "step_us_p90": m["step_time_us"]["p90"],
         "relaxed_steps": int(sum((m.get("relaxed_steps") or {}).values())),
         "relaxed_rows": ";".join(sorted(m.get("relaxed_steps") or {})) or None,
+        "braking_steps": m.get("safety_braking_steps"),  # steps where the safety rows could not all hold
         "lemma_ok": all(m["lemma_4_1_ok"].values()) if m.get("lemma_4_1_ok") else None,
         "qp_fallback_steps": (m.get("qp") or {}).get("fallback_steps"),
     }
