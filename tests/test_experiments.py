@@ -172,9 +172,11 @@ def test_multicontact_table_outcomes(multicontact):
 
     cases = multicontact["cases"]
     outcomes = {name: [p["outcome"] for p in m["phases"]] for name, m in cases.items()}
-    assert outcomes == {"task_only": ["stalled"], "contact_task": ["reached", "failed"],
+    # the attempt after the contact alone stops short and makes no progress: stalled (README: on the engine's
+    # exact QP answers it stalls before its 15 s timeout; the old ProxQP path's chattering ran into the timeout)
+    assert outcomes == {"task_only": ["stalled"], "contact_task": ["reached", "stalled"],
                         "contact_area_task": ["reached", "done", "reached"],
-                        "strategy": ["stalled", "reached", "reached", "failed", "done", "reached"]}
+                        "strategy": ["stalled", "reached", "reached", "stalled", "done", "reached"]}
     assert [m["task_done"] for m in cases.values()] == [False, False, True, True]
     assert cases["task_only"]["task_error_final"] > 0.05 and cases["contact_task"]["task_error_final"] > 0.01
     for m in cases.values():
