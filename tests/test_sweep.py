@@ -21,7 +21,7 @@ import yaml
 
 from wbcvfi.cli import main
 from wbcvfi.errors import ConfigError
-from wbcvfi.runner import expand_cases, load_experiment, run_case
+from wbcvfi.runner import run_case
 from wbcvfi.sweep import load_sweep, local_cluster, run, wilson_interval
 from wbcvfi.sweep.engine import preflight
 from wbcvfi.sweep.store import read_rows
