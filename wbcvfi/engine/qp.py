@@ -238,13 +238,32 @@ class JetQP:
                     return out
         n = self.n
         target = np.zeros(n) if self.brake is None else np.asarray(self.brake, float)
-        w = np.where(safety, 1e6, 1e3)
-        out = self._slack_solve(2.0 * np.eye(n), -2.0 * target, CqA, bqA, np.arange(k), w, E, f, rows)
-        if out is None:  # the box, general rows and equalities conflict by themselves
-            return self._fallback()
-        self.last_backend, self.last_braking = "active_set (safety braking)", True
+        self.last_braking = True
         self.braking_count += 1
-        return out
+        for scale in (1.0, 1e-2):  # a degenerate slack QP can fail the KKT check: once more, better scaled
+            w = np.where(safety, 1e4, 1e2) * scale
+            out = self._slack_solve(2.0 * np.eye(n), -2.0 * target, CqA, bqA, np.arange(k), w, E, f, rows)
+            if out is not None:
+                self.last_backend = "active_set (safety braking)"
+                return out
+        return self._last_resort(target, rows, E, f)
+
+    def _last_resort(self, target: np.ndarray, rows: RowParameters, E: np.ndarray | None,
+                     f: np.ndarray | None) -> np.ndarray:
+        """No QP answer at all (solver failures on a degenerate problem): the braking command, projected on
+        the equalities and clipped to the box, with every VFI row reported relaxed (never a silent drop)."""
+        lower, upper = self._last[5], self._last[6]
+        u = target.copy()
+        if E is not None and E.shape[0]:
+            up, Z = _null_space(E, f)
+            u = up + Z @ (Z.T @ (u - up))
+        if lower is not None:
+            u = np.maximum(u, np.where(np.isfinite(lower), lower, -np.inf))
+        if upper is not None:
+            u = np.minimum(u, np.where(np.isfinite(upper), upper, np.inf))
+        self.last_relaxed = {nm: float("nan") for nm in rows.names}
+        self.last_backend = "braking command (no QP answer)"
+        return u
 
     def _slack_solve(self, H: np.ndarray, g: np.ndarray, CqA: np.ndarray, bqA: np.ndarray, idx: np.ndarray,
                      w: np.ndarray, E: np.ndarray | None, f: np.ndarray | None, rows: RowParameters) -> np.ndarray | None:
@@ -304,7 +323,9 @@ class JetQP:
         try:
             res = self._braking.solve(q)
         except QPError:
-            raise exc from None
+            self.last_braking = True
+            self.braking_count += 1
+            return self._last_resort(target, self._last[4], p.A if p.n_eq else None, p.b if p.n_eq else None)
         self.last_relaxed = dict(res.relaxed or {})
         self.last_backend, self.last_braking = f"{res.backend} (safety braking)", True
         self.braking_count += 1

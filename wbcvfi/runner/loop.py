@@ -254,5 +254,7 @@ def _metrics(sig: dict[str, np.ndarray], names: list[str], step_us: np.ndarray, 
         "task_error_final": float(np.linalg.norm(sig["e"][-1])),
         "control_effort": float(np.linalg.norm(u, axis=1).sum() * dt),
         "step_time_us": {"median": float(np.median(step_us)), "p90": float(np.percentile(step_us, 90)),
-                         "p99": float(np.percentile(step_us, 99)), "max": float(np.max(step_us))},
+                         "p99": float(np.percentile(step_us, 99)), "max": float(np.max(step_us)),
+                         "first": float(step_us[0]),  # includes loading the compiled kernels
+                         "steps_over_100ms": int(np.count_nonzero(step_us[1:] > 1e5))},
     }
