@@ -30,7 +30,6 @@ pytestmark = pytest.mark.xdist_group("sweep")  # one cluster, tests one after th
 
 ROOT = Path(__file__).resolve().parent.parent
 BASE = ROOT / "experiments" / "sovfi_dynamic_obstacle.yaml"
-VENV_BIN = Path(sys.executable).parent
 
 
 def sweep_file(tmp: Path, name: str = "s.yaml", **over: object) -> Path:
@@ -252,7 +251,7 @@ def test_resume_after_ctrl_c_runs_only_the_missing_samples(client, tmp_path):
     out = tmp_path / "run"
     path = sweep_file(tmp_path, samples=8)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([str(VENV_BIN / "wbcvfi"), "sweep", str(path), "--out", str(out), "--workers", "1"],
+    proc = subprocess.Popen([sys.executable, "-m", "wbcvfi.cli", "sweep", str(path), "--out", str(out), "--workers", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
