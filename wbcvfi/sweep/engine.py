@@ -18,6 +18,7 @@ import os
 import sys
 import time
 import uuid
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -49,7 +50,9 @@ def preflight(spec: SweepSpec, sample: Sample) -> None:
         one = copy.deepcopy(cfg)
         one["time"]["duration"] = one["time"]["dt"]  # one step
         try:
-            run_case(one, progress=None)
+            with warnings.catch_warnings():  # Lemma 4.1 warnings etc. are the sample's, reported with it
+                warnings.simplefilter("ignore")
+                run_case(one, progress=None)
         except (ConfigError, UnknownNameError) as exc:
             raise ConfigError(f"{spec.file}: sample {sample.index} (case {case}): {exc}") from None
         except Exception:  # noqa: BLE001 - a run-time failure of this sample, recorded when it runs
