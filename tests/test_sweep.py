@@ -173,10 +173,7 @@ def test_sweep_of_20_samples_on_2_workers(client, tmp_path):
     out = tmp_path / "run"
     df = run(sweep_file(tmp_path), client, out=out, progress=None)
     assert len(df) == 40 and set(zip(df["sample"], df["case"])) == {(i, c) for i in range(20) for c in ("no_vfi", "sovfi")}
-    bad = df[df["status"] != "ok"]
-    # every row ran, but for one known engine finding (sample 8, sovfi: see test_engine_finding_sample_8)
-    assert set(zip(bad["sample"], bad["case"])) <= {(8, "sovfi")}, bad["error"].tolist()
-    assert all(e.startswith("QPError") for e in bad["error"])
+    assert (df["status"] == "ok").all(), df.loc[df["status"] != "ok", "error"].tolist()
     assert df["pid"].nunique() == 2  # both workers ran samples
     assert len(read_rows(out / "results.jsonl")) == 40
     import pandas as pd
@@ -362,9 +359,8 @@ def test_shipped_sample_37_is_torque_limited():
     assert max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL
 
 
-@pytest.mark.xfail(strict=False, reason="engine finding (5912d68): sample 8 of the test sweep, case sovfi, raises "
-                   "QPError (ProxQP MAX_ITER_REACHED, also with every row relaxed) at the first steps; "
-                   "recorded by the sweep as an error row")
-def test_engine_finding_sample_8(tmp_path):
+def test_engine_regression_sample_8(tmp_path):
+    """Found by this sweep: the engine of 5912d68 raised QPError (ProxQP MAX_ITER_REACHED, also with every
+    row relaxed) on sample 8, case sovfi, at the first steps (fixed in 7738ae5)."""
     cfg = load_sweep(sweep_file(tmp_path)).resolve(8).configs["sovfi"]
     assert run_case(cfg, progress=None).metrics["steps"] == 30
