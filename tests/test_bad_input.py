@@ -156,7 +156,6 @@ def _yaml_rows() -> list[tuple[str, str, list[str]]]:
                                                                               "a string or a list"]),
         ("unknown controller type", _set("controller.type", "magic"), ["controller.type", "valid choices: torque, velocity"]),
         ("quadprog with damping 0 (singular H)", _dump(SINGULAR), ["quadprog", "positive definite", "damping"]),
-        ("infeasible rows are named", _conflicting_planes(), ["QP infeasible", "plane_1", "plane_2"]),
     ]
 
 
@@ -356,3 +355,18 @@ def test_anchors_merge_keys_and_yaml_1_2_floats_are_not_errors() -> None:
 
     data = parse_yaml("base: &b {a: 1, b: 2}\nx:\n  <<: *b\n  a: 3\ny: [1e6, 1.0e6, -2E+2, .5e1]\n")
     assert data["x"] == {"a": 3, "b": 2} and data["y"] == [1e6, 1e6, -200.0, 5.0]
+
+
+def test_infeasible_rows_are_named_and_the_robot_brakes(tmp_path, capsys):
+    """Rows that cannot all hold (plane_1 wants x >= 0.61 m, plane_2 x <= 0.29 m) are not an error on the
+    engine: each such step gives the task up and brakes (safety first), and the rows are named in the metrics
+    (relaxed_steps), not given as row indices."""
+    import json
+
+    path = tmp_path / "conflict.yaml"
+    path.write_text(_conflicting_planes())
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--out", str(out), "--no-figures", "--no-replay"]) == 0
+    m = json.loads((out / "metrics.json").read_text())["cases"]["cqp"]
+    assert m["safety_braking_steps"] == m["steps"] == 2
+    assert {"plane_1", "plane_2"} & set(m["relaxed_steps"])
