@@ -169,6 +169,7 @@ def test_bad_expression_cycle(tmp_path):
 
 
 # ------------------------------------------------------------------------------- on the cluster
+@pytest.mark.slow  # ~36 s on 2 cores, the longest test of the quick loop (-m "not slow" stays < 2 min)
 def test_sweep_of_20_samples_on_2_workers(client, tmp_path):
     out = tmp_path / "run"
     df = run(sweep_file(tmp_path), client, out=out, progress=None)
