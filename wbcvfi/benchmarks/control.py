@@ -284,6 +284,48 @@ def _loop_compiled(scene: Scene, mode: str, warmup: int, steps: int, dt: float, 
     return out
 
 
+def engine_controller(scene: Scene, mode: str, limits: str = "none") -> Any:
+    """The same task + 15 rows as library objects on the engine (:class:`wbcvfi.engine.Controller`), the path
+    ``wbcvfi run`` takes; ``limits="all"`` adds the default joint-limit box."""
+    from wbcvfi.engine import Controller, DistanceConstraint, DistanceTask, JointLimitCones, TiltCone
+    from wbcvfi.vfi import DistancePair
+
+    opts: dict[str, Any] = {"eta": ETA_VFI} if mode == "velocity" else {"eta_d": ETA_D, "eta_p": ETA_P}
+    planes = [DistanceConstraint(p.name, [p], d_safe=D_SAFE_PLANE, **opts) for p in scene.pairs[1:5]]
+    cons = [TiltCone("tilt_cone", HAND, phi_safe=PHI_SAFE, axis="x", **opts), *planes,
+            DistanceConstraint("torso_arm", [scene.pairs[5]], d_safe=D_SAFE_TORSO, **opts),
+            JointLimitCones("joint_limit", scene.cones, scene.model, **opts)]
+    task = DistanceTask(DistancePair("task", scene.pairs[0].robot, scene.pairs[0].other), 0.0)
+    gains = {"eta": 0.36} if mode == "velocity" else {"kp": 0.3, "kd": 1.5}
+    return Controller(scene.robot, mode=mode, task=task, constraints=cons, damping=0.01, limits=limits, **gains)
+
+
+def _loop_engine(scene: Scene, mode: str, warmup: int, steps: int, dt: float, check: bool,
+                 limits: str = "none") -> dict[str, Any]:
+    """Closed loop on the engine: ``Controller.step`` (compiled rows, the one QP, KKT check [, M, n and τ]);
+    every answer is checked against quadprog on the step's QPProblem (outside the timed step)."""
+    plant, ref = _plant_and_reference(scene, mode, dt, check)
+    ctrl = engine_controller(scene, mode, limits)
+    times = np.zeros(steps)
+    du = 0.0
+    pc = time.perf_counter
+    for k, q, v in _states(plant, warmup + steps):
+        t0 = pc()
+        u = ctrl.step(q, None if mode == "velocity" else v)
+        t1 = pc()
+        if k >= warmup:
+            times[k - warmup] = (t1 - t0) * 1e6
+            if ref is not None:
+                x = u if mode == "velocity" else ctrl.last_acceleration
+                du = max(du, float(np.abs(x - ref.solve(ctrl.qp.problem()).x).max()))
+        plant.step(u)
+    out: dict[str, Any] = {"step_time_us": _stats(times), "p99_us": float(np.percentile(times, 99)),
+                           "fallbacks": ctrl.qp.fallback_count, "final_q": plant.state.q.tolist()}
+    if check:
+        out["max_abs_du_vs_quadprog"] = du
+    return out
+
+
 def _cycle(problems: list[Any], fn: Callable[[Any], Any]) -> Callable[[], Any]:
     state = {"i": 0}
 
@@ -374,6 +416,12 @@ def run(out: str | Path | None = None, *, steps: int = 600, warmup: int = 200, d
             r["backend"] = "compiled (numba rows + active-set QP, KKT-checked)"
             r["meets_target"] = r["step_time_us"]["median"] <= TARGET_US
             result["controllers"][f"{mode}/compiled"] = r
+        for mode in ("velocity", "torque"):  # the path users run: the engine, with and without joint limits
+            for limits in ("none", "all"):
+                r = _loop_engine(compiled_scene, mode, warmup, steps, dt, check, limits)
+                r["backend"] = "engine (wbcvfi.engine.Controller)" + (", joint limits held" if limits == "all" else "")
+                r["meets_target"] = r["step_time_us"]["median"] <= TARGET_US
+                result["controllers"][f"{mode}/engine" + ("+limits" if limits == "all" else "")] = r
         for backend in ("proxqp", "quadprog"):
             scene = Scene(backend)
             for mode in ("velocity", "torque"):
@@ -406,6 +454,12 @@ def _print(r: dict[str, Any]) -> None:
     print(head)
     print("  " + "-" * (len(head) - 2))
     for name, c in r["controllers"].items():
+        if "split_us" not in c:  # the engine: the whole step (no split)
+            du = f"{c['max_abs_du_vs_quadprog']:19.1e}" if "max_abs_du_vs_quadprog" in c else f"{'-':>19}"
+            print(f"  {name:<18} {c['step_time_us']['median']:7.1f} {c['step_time_us']['p90']:7.1f}  | "
+                  f"{'(whole step, p99 ' + format(c['p99_us'], '.1f') + ')':>46} | {du}  "
+                  f"{'yes' if c['meets_target'] else 'no':>6}")
+            continue
         s = {k: v["median"] for k, v in c["split_us"].items()}
         dyn = f"{s['dynamics']:7.1f}" if "dynamics" in s else f"{'-':>7}"
         du = f"{c['max_abs_du_vs_quadprog']:19.1e}" if "max_abs_du_vs_quadprog" in c else f"{'-':>19}"
