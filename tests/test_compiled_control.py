@@ -343,9 +343,11 @@ def test_control_benchmark_runs_and_writes_json(tmp_path) -> None:
     bench.run(out, steps=12, warmup=4, quiet=True)
     data = json.loads(out.read_text())
     assert set(data["controllers"]) >= {"velocity/compiled", "torque/compiled", "velocity/proxqp", "torque/proxqp"}
+    assert {"velocity/engine", "torque/engine", "velocity/engine+limits", "torque/engine+limits"} <= set(data["controllers"])
     for name, c in data["controllers"].items():
         assert c["step_time_us"]["median"] > 0 and c["step_time_us"]["p90"] >= c["step_time_us"]["median"]
-        assert {"kinematics", "rows", "qp"} <= set(c["split_us"])
+        if "/engine" not in name:  # the engine is timed as a whole step
+            assert {"kinematics", "rows", "qp"} <= set(c["split_us"])
         if "max_abs_du_vs_quadprog" in c:
             assert c["max_abs_du_vs_quadprog"] < 1e-6, name
     fast = data["controllers"]["torque/compiled"]

@@ -490,3 +490,20 @@ def test_simplify_keys_keeps_what_interpolation_needs():
     assert np.max(np.abs(rebuilt - held)) <= 1e-3
     assert np.sum(t[keep] > 5.1) <= 1 and len(keep) < 0.25 * len(t)  # the held half costs one key
     assert len(simplify_keys(t, np.zeros((len(t), 2)), tol)) == 2
+
+
+def test_replay_elements_skip_the_cdts_absolute_frame():
+    """The CDTS absolute frame is no model frame: no element (cone, cup) is attached to it (a run of
+    bimanual_cdts used to fail writing its replay)."""
+    from pathlib import Path
+
+    from wbcvfi.robots import load_robot
+    from wbcvfi.runner.config import expand_cases, load_experiment
+    from wbcvfi.viz.elements import case_elements
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "bimanual_cdts.yaml"
+    cases = expand_cases(load_experiment(path), file=str(path))
+    robot = load_robot("talos_bimanual")
+    q = robot.q0[None, :]
+    els = case_elements(cases, robot, {c: (np.zeros(1), q) for c in cases})
+    assert all(e.frame != "cdts_absolute" for lst in els.values() for e in lst)

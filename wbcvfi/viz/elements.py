@@ -171,7 +171,8 @@ def _cup(case_cfg: Mapping[str, Any]) -> Element | None:
     frame, from the frame origin to the task point (the cup bottom) when that lies on the cone axis."""
     task = case_cfg.get("task") or {}
     for c in (case_cfg.get("constraints") or {}).values():
-        if c["type"] != "tilt_cone" or task.get("frame") != c["frame"] or task.get("offset") is None:
+        if (c["type"] != "tilt_cone" or task.get("frame") != c["frame"] or task.get("offset") is None
+                or c["frame"] == "cdts_absolute"):  # the CDTS absolute frame is no model frame (not drawn)
             continue
         bottom = np.asarray(task["offset"], dtype=float)
         length = float(np.linalg.norm(bottom))
