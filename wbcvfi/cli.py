@@ -64,26 +64,22 @@ def _load_robot_with_options(name: str, options: dict[str, Any]) -> Any:
                           f"{exc}") from None
 
 
-def _positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer (>= 1), got {value}")
-    return value
+def _int_at_least(minimum: int, what: str, bound: str = "") -> Any:
+    """argparse type: an integer >= ``minimum`` (``what`` names it in the errors)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected {what}{bound}, got {value}")
+        return value
+
+    return parse
 
 
-def _nonnegative_int(text: str) -> int:
-    """argparse type: an integer >= 0 (e.g. a random seed)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
+_positive_int = _int_at_least(1, "a positive integer", " (>= 1)")  # e.g. a sample count
+_nonnegative_int = _int_at_least(0, "an integer >= 0")  # e.g. a random seed
 
 
 def _positive_float(text: str) -> float:

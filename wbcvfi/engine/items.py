@@ -29,7 +29,7 @@ from wbcvfi.vfi.distances import DistancePair
 from wbcvfi.vfi.rows import SIDES, SafeDistance
 from wbcvfi.vfi.types import DistanceTerms
 
-__all__ = ["Monitor", "Constraint", "DistanceConstraint", "TiltCone", "JointLimitCones", "CoalConstraint",
+__all__ = ["Monitor", "cone_monitor", "Constraint", "DistanceConstraint", "TiltCone", "JointLimitCones", "CoalConstraint",
            "ExternalConstraint", "Task", "PositionTask", "DistanceTask", "ExternalTask", "terms_to_jets"]
 
 
@@ -185,10 +185,16 @@ class TiltCone(Constraint):
         return [program.k - 1]
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
-        f = (2.0 - 2.0 * math.cos(self.phi_safe)) - float(d[0])  # f = 2 − 2 cos φ (4.29)
-        phi = math.acos(min(1.0, max(-1.0, 1.0 - f / 2.0)))
-        return Monitor([self.name], np.array([phi]), np.array([self.phi_safe]), np.array([max(0.0, phi - self.phi_safe)]),
-                       "rad", np.array([self.phi_safe - phi]))
+        return cone_monitor(self.name, self.phi_safe, d)
+
+
+def cone_monitor(name: str, phi_safe: float, d: np.ndarray) -> Monitor:
+    """Monitor of a cone's margin row d = f_safe − f: the angle φ [rad] from f = 2 − 2 cos φ (4.29), its
+    bound φ_safe, the violation φ − φ_safe (≥ 0) and the clearance φ_safe − φ."""
+    f = (2.0 - 2.0 * math.cos(phi_safe)) - float(d[0])
+    phi = math.acos(min(1.0, max(-1.0, 1.0 - f / 2.0)))
+    return Monitor([name], np.array([phi]), np.array([phi_safe]), np.array([max(0.0, phi - phi_safe)]), "rad",
+                   np.array([phi_safe - phi]))
 
 
 class JointLimitCones(Constraint):

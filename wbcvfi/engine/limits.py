@@ -108,12 +108,6 @@ class JointLimits:
         return C, c, names
 
 
-def _finite(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    lo = np.where(np.abs(lo) < _BIG, lo, -np.inf)
-    hi = np.where(np.abs(hi) < _BIG, hi, np.inf)
-    return lo, hi
-
-
 def merge_box(lo: np.ndarray | None, hi: np.ndarray | None, lo2: np.ndarray, hi2: np.ndarray,
               a_max: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Intersect two boxes, then clip into |u| ≤ a_max; where they cross, the nearer side of a_max wins

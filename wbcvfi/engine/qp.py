@@ -27,7 +27,7 @@ import numpy as np
 from wbcvfi.control.active_set import INFEASIBLE, MAX_ITER, SOLVED, QPWorkspace, solve_dense_qp
 from wbcvfi.control.compiled import assemble, kkt_residual
 from wbcvfi.control.qp import QPProblem, QPSolver
-from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
+from wbcvfi.errors import InfeasibleQPError, NonFiniteError, ShapeError
 
 __all__ = ["JetQP", "RowParameters", "BACKENDS"]
 
@@ -91,7 +91,6 @@ class JetQP:
         self.last_multipliers = np.zeros(0)
         self._last: tuple | None = None
         self.brake: np.ndarray | None = None  # the braking command of :meth:`_brake` (set by the controller)
-        self._braking: QPSolver | None = None
         self.braking_count, self.last_braking = 0, False
 
     # ------------------------------------------------------------------------------ assembly
@@ -173,6 +172,19 @@ class JetQP:
             return None
         if self.backend != "active_set":
             return self._solve_problem()
+        CqA, bqA = self._active_rows(Cq, bq, lower, upper, C, c)
+        status, x, ws = self._dense(self.H, self.g, CqA, bqA, E, f)
+        if status == SOLVED:
+            self.last_backend, self.last_braking = "active_set", False
+            self.last_multipliers = ws.lam[: rows.k].copy()
+            return x
+        if status == INFEASIBLE:  # the rows cannot all hold: relax what may be relaxed, else brake
+            return self._relaxed(CqA, bqA, E, f, rows)
+        return self._fallback()
+
+    def _active_rows(self, Cq: np.ndarray, bq: np.ndarray, lower: np.ndarray | None, upper: np.ndarray | None,
+                     C: np.ndarray | None, c: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Every inequality as the active set's rows CqAᵀu ≥ bqA: the VFI rows, the box, the general rows."""
         Bq, bb = self._box_rows(self.n, lower, upper)
         parts_C, parts_b = [Cq, Bq], [bq, bb]
         if C is not None and C.shape[0]:
@@ -182,16 +194,9 @@ class JetQP:
             CqA, bqA = np.hstack(parts_C), np.concatenate(parts_b)
         else:
             CqA, bqA = Cq, bq
-        if not math.isfinite(float(bqA @ bqA)) if bqA.size else False:
+        if bqA.size and not math.isfinite(float(bqA @ bqA)):
             raise NonFiniteError("JetQP: a row bound is NaN or inf")
-        status, x, ws = self._dense(self.H, self.g, CqA, bqA, E, f)
-        if status == SOLVED:
-            self.last_backend, self.last_braking = "active_set", False
-            self.last_multipliers = ws.lam[: rows.k].copy()
-            return x
-        if status == INFEASIBLE:  # the rows cannot all hold: relax what may be relaxed, else brake
-            return self._relaxed(CqA, bqA, E, f, rows)
-        return self._fallback()
+        return CqA, bqA
 
     def _dense(self, H: np.ndarray, g: np.ndarray, CqA: np.ndarray, bqA: np.ndarray, E: np.ndarray | None,
                f: np.ndarray | None) -> tuple[int, np.ndarray, Any]:
@@ -225,18 +230,23 @@ class JetQP:
         """Infeasible rows, in compiled code: first the relaxable (non-safety) rows get slacks s ≥ 0 with the
         exact L1 penalty ``relax.weight`` Σ s (+ ½ Σ s²), the task kept (only if ``relax`` is configured);
         if that is still infeasible, safety first: the task is given up (cost ||u − u_brake||²) and every VFI
-        row is relaxed, safety rows with weight 1e6 — the command minimises their violations within the box,
+        row is relaxed (safety rows weigh 1e4, the others 1e2) — the command minimises their violations within the box,
         the general rows and the equalities. The relaxed rows are named in :attr:`last_relaxed`."""
-        k = rows.k
-        safety = np.asarray(rows.safety, bool)
         if self.relax is not None:
+            k, safety = rows.k, np.asarray(rows.safety, bool)
             idx = np.flatnonzero(~safety) if not self.relax.relax_safety else np.arange(k)
             if idx.size:
                 w = np.full(idx.size, float(self.relax.weight))
                 out = self._slack_solve(self.H, self.g, CqA, bqA, idx, w, E, f, rows)
                 if out is not None:
                     return out
-        n = self.n
+        return self._brake(CqA, bqA, E, f, rows)
+
+    def _brake(self, CqA: np.ndarray, bqA: np.ndarray, E: np.ndarray | None, f: np.ndarray | None,
+               rows: RowParameters) -> np.ndarray:
+        """Safety first: the task given up, every VFI row relaxed (see :meth:`_relaxed`)."""
+        n, k = self.n, rows.k
+        safety = np.asarray(rows.safety, bool)
         target = np.zeros(n) if self.brake is None else np.asarray(self.brake, float)
         self.last_braking = True
         self.braking_count += 1
@@ -291,44 +301,16 @@ class JetQP:
         self.last_braking = False
         try:
             res = self.solver.solve(self.problem())
-        except InfeasibleQPError as exc:
-            return self._brake(exc)
+        except InfeasibleQPError:  # even after relaxing the relaxable rows: brake (compiled, as in _relaxed)
+            H, g, Cq, bq, rows, lower, upper, C, c, _, E, f, off = self._last
+            CqA, bqA = self._active_rows(Cq, bq, lower, upper, C, c)
+            return self._brake(CqA, bqA, E, f, rows)
         self.last_relaxed = dict(res.relaxed or {})
         self.last_backend = res.backend
         self.last_iterations = res.iterations
         self.last_multipliers = res.z
         if not math.isfinite(float(res.x @ res.x)):
             raise NonFiniteError("JetQP: the QP returned a non-finite command")
-        return res.x
-
-    def _brake(self, exc: InfeasibleQPError) -> np.ndarray:
-        """Safety first when the rows cannot all hold (even after relaxing the relaxable ones): the task is
-        given up and the command minimises the safety rows' violations (L1 slack, weight 1e6, plus a small
-        quadratic term) around the braking command ``brake`` (0 at velocity level, −k q̇ at acceleration
-        level), within the box bounds and equalities. The violated rows are reported in :attr:`last_relaxed`
-        and :attr:`last_braking` is set; ``exc`` is raised if even this problem has no solution."""
-        from wbcvfi.control.slack import SlackOptions
-
-        p = self.problem()
-        n = self.n
-        target = np.zeros(n) if self.brake is None else np.asarray(self.brake, float)
-        H = 2.0 * np.eye(n)
-        g = -2.0 * target
-        q = QPProblem(H=H, g=g, C=p.C if p.n_in else None, u=p.u if p.n_in else None, A=p.A if p.n_eq else None,
-                      b=p.b if p.n_eq else None, lb=p.lb if p.has_box else None, ub=p.ub if p.has_box else None,
-                      names=p.row_names() if p.n_in else None, safety=p.safety_mask() if p.n_in else None)
-        if self._braking is None:
-            self._braking = QPSolver(n, backend="proxqp", relax=SlackOptions(weight=1e6, relax_safety=True),
-                                     fallback="quadprog")
-        try:
-            res = self._braking.solve(q)
-        except QPError:
-            self.last_braking = True
-            self.braking_count += 1
-            return self._last_resort(target, self._last[4], p.A if p.n_eq else None, p.b if p.n_eq else None)
-        self.last_relaxed = dict(res.relaxed or {})
-        self.last_backend, self.last_braking = f"{res.backend} (safety braking)", True
-        self.braking_count += 1
         return res.x
 
     def _fallback(self) -> np.ndarray:

@@ -27,7 +27,6 @@ from typing import Any
 import numpy as np
 import yaml
 
-from wbcvfi.errors import UnknownNameError
 
 __all__ = ["check_experiment", "format_report", "problems"]
 
@@ -154,16 +153,9 @@ def check_experiment(path: str | Path, *, cases: list[str] | None = None) -> dic
     Values are at t = 0, q0 and v = 0. Raises :class:`~wbcvfi.errors.ConfigError` (naming the file
     and key path) or :class:`~wbcvfi.errors.UnknownNameError` for bad input, as ``wbcvfi run`` would.
     """
-    from wbcvfi.runner.config import check_against_robot, expand_cases, load_experiment
+    from wbcvfi.runner.config import load_cases
 
-    cfg = load_experiment(path)
-    expanded = expand_cases(cfg, file=str(path))
-    if cases:
-        bad = [c for c in cases if c not in expanded]
-        if bad:
-            raise UnknownNameError("case", bad[0], expanded, where=str(path))
-        expanded = {c: expanded[c] for c in cases}
-    check_against_robot(expanded, file=str(path))  # initial joints inside their limits, known joint names
+    cfg, expanded = load_cases(path, cases)  # initial joints inside their limits, known joint names
     base = copy.deepcopy({k: v for k, v in cfg.items() if not k.startswith("_")})
     report: dict[str, Any] = {"experiment": cfg["experiment"], "file": str(path), "config": base, "cases": {}}
     for name, case_cfg in expanded.items():

@@ -22,6 +22,8 @@ Every constraint is *monitored* in every case (its metrics are reported), enforc
 
 from __future__ import annotations
 
+import os
+
 import copy
 from pathlib import Path
 from typing import Any
@@ -30,7 +32,7 @@ from wbcvfi.errors import ConfigError
 from wbcvfi.runner.schema import Either, Enum, Field, ListOf, MapOf, Number, Record, Variant, Vector, validate
 from wbcvfi.runner.yaml_loader import read_yaml
 
-__all__ = ["EXPERIMENT_SCHEMA", "MAX_STEPS", "load_experiment", "expand_cases", "check_against_robot",
+__all__ = ["EXPERIMENT_SCHEMA", "MAX_STEPS", "load_experiment", "expand_cases", "check_against_robot", "load_cases",
            "experiment_json_schema"]
 
 POS = Number(minimum=0.0, exclusive_minimum=True)
@@ -427,3 +429,19 @@ def check_against_robot(cases: dict[str, dict[str, Any]], *, file: str = "<confi
         for name in ((c.get("figures") or {}).get("joints") or []):
             if name not in one_dof:
                 raise ConfigError(f"{where}: figures.joints: {UnknownNameError('1-DOF joint', name, one_dof)}")
+
+
+def load_cases(path: str | os.PathLike[str], cases: list[str] | None = None) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """(config, expanded cases) of experiment ``path``: validated, the cases named in ``cases`` (all if None,
+    an unknown one is an :class:`~wbcvfi.errors.UnknownNameError`), checked against the robot model."""
+    from wbcvfi.errors import UnknownNameError
+
+    cfg = load_experiment(path)
+    expanded = expand_cases(cfg, file=str(path))
+    if cases:
+        bad = [c for c in cases if c not in expanded]
+        if bad:
+            raise UnknownNameError("case", bad[0], expanded, where=str(path))
+        expanded = {c: expanded[c] for c in cases}
+    check_against_robot(expanded, file=str(path))
+    return cfg, expanded

@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from wbcvfi.errors import QPError, UnknownNameError
-from wbcvfi.runner.config import check_against_robot, expand_cases, load_experiment
+from wbcvfi.errors import QPError
+from wbcvfi.runner.config import load_cases
 from wbcvfi.runner.loop import CaseResult, run_case
 from wbcvfi.runner.outputs import OutputStaging, check_output_dir, split_violations
 from wbcvfi.sim import Recorder
@@ -41,14 +41,7 @@ def run_experiment(
     """
     if isinstance(progress, str) and progress == "stderr":
         progress = sys.stderr
-    cfg = load_experiment(path)
-    expanded = expand_cases(cfg, file=str(path))
-    if cases:
-        bad = [c for c in cases if c not in expanded]
-        if bad:
-            raise UnknownNameError("case", bad[0], expanded, where=str(path))
-        expanded = {c: expanded[c] for c in cases}
-    check_against_robot(expanded, file=str(path))
+    cfg, expanded = load_cases(path, cases)
     out_dir = Path(out) if out is not None else Path("runs") / cfg["experiment"]
     check_output_dir(out_dir)  # nothing is written there until write_outputs renames a complete run into place
     live = _start_live(cfg, list(expanded)) if view else None  # the viewer server ends on every exit path

@@ -31,6 +31,7 @@ from wbcvfi.engine import (
     TiltCone,
 )
 from wbcvfi.engine import Constraint as EngineConstraint
+from wbcvfi.engine.items import cone_monitor
 from wbcvfi.errors import ConfigError, UnknownNameError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import Robot, load_robot
@@ -148,15 +149,6 @@ def _distance_constraint(name: str, c: dict[str, Any], kin: Kinematics, other: A
     return DistanceConstraint(name, pairs, d_safe=float(c["d_safe"]), **_options(c))
 
 
-def _tilt_monitor(name: str, phi_safe: float) -> Callable[[np.ndarray, np.ndarray], Monitor]:
-    def monitor(d: np.ndarray, q: np.ndarray) -> Monitor:
-        f = (2.0 - 2.0 * np.cos(phi_safe)) - d  # f = 2 - 2 cos(phi) (4.29)
-        phi = np.arccos(np.clip(1.0 - f / 2.0, -1.0, 1.0))
-        return Monitor([name], phi, np.array([phi_safe]), np.maximum(0.0, phi - phi_safe), "rad", phi_safe - phi)
-
-    return monitor
-
-
 def _tilt_constraint(name: str, c: dict[str, Any], kin: Kinematics, coop: Any) -> Constraint:
     phi_safe = float(c["phi_safe"])
     opts = _options(c)
@@ -164,7 +156,7 @@ def _tilt_constraint(name: str, c: dict[str, Any], kin: Kinematics, coop: Any) -
         def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
             return cdts.absolute_tilt_terms(coop, c["axis"], c["reference"], phi_safe, second_order, name)
 
-        return ExternalConstraint(name, evaluate, monitor=_tilt_monitor(name, phi_safe), unit="rad", kind="tilt_cone",
+        return ExternalConstraint(name, evaluate, monitor=lambda d, q: cone_monitor(name, phi_safe, d), unit="rad", kind="tilt_cone",
                                   **{**opts, "side": "outside"})
     kin.site(c["frame"])
     return TiltCone(name, c["frame"], phi_safe=phi_safe, axis=c["axis"], reference=c["reference"], **opts)
