@@ -191,14 +191,19 @@ class PointKinematics:
         self._cs = CompiledSites(model, [], [])
         self._key: tuple | None = None
 
+    def forward(self, q: np.ndarray, v: np.ndarray | None) -> CompiledSites:
+        """The compiled forward pass at (q, v) (cached: repeated calls at the same state are free); its arrays
+        ``axes, T, Tdot, support`` feed :func:`world_point_jets`."""
+        key = (q.tobytes(), None if v is None else v.tobytes())
+        if key != self._key:
+            self._cs.forward(q, v)
+            self._key = key
+        return self._cs
+
     def __call__(self, q: np.ndarray, v: np.ndarray | None, points: np.ndarray,
                  joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(jets (s, 3, 3 + n), ω (s, 3)) of the points (s, 3) on ``joints`` (s,) at (q, v) (v None: at rest)."""
-        key = (q.tobytes(), None if v is None else v.tobytes())
-        cs = self._cs
-        if key != self._key:
-            cs.forward(q, v)
-            self._key = key
+        cs = self.forward(q, v)
         pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
         jnt = np.ascontiguousarray(joints, dtype=np.int64).reshape(-1)
         out = np.empty((pts.shape[0], 3, 3 + self.n))

@@ -74,6 +74,7 @@ from wbcvfi.dq.quaternion import qconj, qmul
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics, Site, translation_jacobian, translation_jacobian_derivative
 from wbcvfi.robots.robot import Robot
+from wbcvfi.vfi.geometry_compiled import KIND_NAMES, CompiledPairRows
 from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures, curvature_terms
 from wbcvfi.vfi.geometry_model import PairModel
 from wbcvfi.vfi.geometry_names import (
@@ -190,10 +191,11 @@ class CollisionPairs:
         skipped_distance: Literal["bound", "exact"] = "bound",
         gjk_cache: bool = False,
         side: Literal["outside", "inside"] = "outside",
+        compiled: bool = True,
     ) -> None:
         if second_order not in ("curvature", "attached"):
             raise WbcvfiError(f"second_order must be 'curvature' or 'attached', got {second_order!r}")
-        self.robot, self.second_order, self.hulls = robot, second_order, hulls
+        self.robot, self.second_order, self.hulls, self.compiled = robot, second_order, hulls, bool(compiled)
         self.environment = list(environment)
         self._tol, self._feature_tol, self._gjk_cache = gjk_tolerance, feature_tol, gjk_cache
         if contact_rows < 0 or not (contact_margin >= 0 and contact_within >= 0):
@@ -291,6 +293,8 @@ class CollisionPairs:
         self.names = [row_name(a, b) for a, b in self.pairs] + [
             f"{row_name(*self.pairs[i])}#{j}" for i in eligible for j in range(1, E + 1)]
         self.last: Witnesses | None = None
+        self._stage: dict[str, np.ndarray] | None = None  # the last compiled call's arrays (read lazily by last_*)
+        self._feature_stage: tuple | None = None
         self.last_features: list[tuple[str, str]] = []
         self.last_active = np.ones(len(self.names), bool)
         # optional hook (q, v, points (s, 3), joints (s,)) -> (jets (s, 3, 3 + nv), omega (s, 3)) giving the
@@ -298,6 +302,8 @@ class CollisionPairs:
         # velocities in compiled code (wbcvfi.vfi.compiled.PointKinematics); None: the numpy Kinematics
         self.point_kinematics: Any = None
         self.last_contacts: list[tuple[int, VertexRow]] = []
+        self._compiled = CompiledPairRows(shapes, m.pair_geoms, self._joint, self._contact, self._slot_of, len(self.names),
+                                          self._feature_tol)
 
     # -------------------------------------------------------------------------------- queries
     def __len__(self) -> int:
@@ -350,6 +356,8 @@ class CollisionPairs:
         if active is not None and not active.all() and not exact:
             self._fill_skipped(~active, lb, R, pos, d, p1, n)
         w = self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
+        if self.compiled:
+            return self._compiled_terms(kin, t, second_order, within, R, pos, d, p1, n, active)
         feats = self._features(w, R, pos, active) if second_order and self.second_order == "curvature" else None
         c1, c2 = (w.p1, w.p2) if feats is None else (feats["c1"], feats["c2"])
         # rows: the k witness rows, then the contact rows (unused ones stay inactive)
@@ -429,9 +437,61 @@ class CollisionPairs:
         acc[inactive], zeta_dot[inactive] = 0.0, 0.0
         return DistanceTerms(d_row, Jd, zeta, acc, zeta_dot, self.names)
 
+    def _compiled_terms(self, kin: Kinematics, t: float, second_order: bool, within: float | None, R: np.ndarray,
+                        pos: np.ndarray, d: np.ndarray, p1: np.ndarray, n: np.ndarray,
+                        active: np.ndarray | None) -> DistanceTerms:
+        """The rows from coal's results in compiled code (:mod:`wbcvfi.vfi.geometry_compiled`)."""
+        if self.point_kinematics is None:
+            from wbcvfi.vfi.compiled import PointKinematics
+
+            self.point_kinematics = PointKinematics(self.robot.model)
+        k = len(self.pairs)
+        act = np.ones(k, bool) if active is None else np.ascontiguousarray(active, dtype=bool)
+        st, (d_row, Jd, zeta, acc, zeta_dot) = self._compiled.terms(
+            self.point_kinematics, kin.q, kin.v if second_order else None, t, R, pos, d, p1, n, act,
+            features=self.second_order == "curvature", contact_limit=self.contact_within if within is None else within,
+            environment=self.environment, env_of_row=self._env_of_pair[self.row_pair], row_pair=self.row_pair,
+            unused_offset=_UNUSED_ROW_OFFSET, same_tol=_SAME_ROW_TOL)
+        self.last_active = st["ok"]
+        self._stage = st
+        if second_order and self.second_order == "curvature":
+            self._feature_stage = (st["kinds"], R, pos, act)
+        return DistanceTerms(d_row, Jd, zeta, acc, zeta_dot, self.names)
+
+    @property
+    def last_features(self) -> list[tuple[str, str]]:
+        """(kind 1, kind 2) per pair of the last second-order ``"curvature"`` call."""
+        if self._feature_stage is not None:
+            self._last_features = [(KIND_NAMES[a], KIND_NAMES[b]) for a, b in self._feature_stage[0].tolist()]
+        return self._last_features
+
+    @last_features.setter
+    def last_features(self, value: list[tuple[str, str]]) -> None:
+        self._last_features, self._feature_stage = value, None
+
+    @property
+    def last_contacts(self) -> list[tuple[int, VertexRow]]:
+        """(row, :class:`~wbcvfi.vfi.geometry_rows.VertexRow`) of the contact rows in use at the last call."""
+        if self._stage is None:
+            return self._last_contacts
+        st = self._stage
+        side = st["plane_side"]
+        return [(int(r), VertexRow(st["P"][r, 0].copy(), int(1 - side[r]), float(st["gaps"][r])))
+                for r in np.flatnonzero(side >= 0)]
+
+    @last_contacts.setter
+    def last_contacts(self, value: list[tuple[int, VertexRow]]) -> None:
+        self._last_contacts, self._stage = value, None
+
     def feature_signatures(self) -> list[tuple[tuple, tuple]]:
         """Feature identities (support-set vertex indices, or kind) of both sides of every pair at the
-        last second-order ``"curvature"`` call: equal signatures at two states mean no feature switch."""
+        last second-order ``"curvature"`` call: equal signatures at two states mean no feature switch.
+        (After a compiled call the support sets are recomputed here by the numpy classifier, which
+        ``tests/test_coal_compiled.py`` checks gives the compiled call's kinds.)"""
+        if self._feature_stage is not None:
+            R, pos, act = self._feature_stage[1:]
+            w = self.last
+            self._features_of.features(R, pos, w.p1, w.p2, w.n, None if act.all() else act)
         return self._features_of.signatures()
 
     def _fill_skipped(self, skip: np.ndarray, lb: np.ndarray, R: np.ndarray, pos: np.ndarray, d: np.ndarray,

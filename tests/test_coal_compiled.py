@@ -1,0 +1,152 @@
+"""The compiled coal rows (:mod:`wbcvfi.vfi.geometry_compiled`, the engine's path) against the numpy oracle.
+
+``CollisionPairs(..., compiled=False)`` runs the numpy modules (features, contact rows, witness-point
+kinematics of :class:`~wbcvfi.kinematics.Kinematics`), themselves checked against closed forms and central
+finite differences in ``test_vfi_geometry.py`` / ``test_coal_properties.py``. Both paths get the same coal
+results, so rows, features and contact vertices must agree to rounding, on:
+
+- UR5 self pairs + every environment shape kind (sphere, capsule, cylinder, box, halfspace), static and
+  moving (a point obstacle and a spinning box), at random states, first and second order, with and
+  without the broad phase;
+- UR5's flange against a slightly tilted box face (the near-parallel scene of ``test_coal_closed_loop``):
+  faces, edges and the contact rows;
+- talos_upper_body's self pairs and a table (the 48-pair scene of ``wbcvfi bench scenes``).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections import Counter
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from wbcvfi.kinematics import Kinematics
+from wbcvfi.robots import load_robot
+from wbcvfi.vfi import geometry as geo
+from wbcvfi.vfi.geometry_rows import contact_vertices
+from wbcvfi.vfi.geometry_shapes import DEFAULT_FD_STEP
+from wbcvfi.vfi.obstacles import SinusoidalLinearObstacle
+
+
+def _pair_of_paths(robot, **options):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", geo.PairExcludedWarning)
+        return (geo.CollisionPairs(robot, **options, compiled=True),
+                geo.CollisionPairs(robot, **options, compiled=False))
+
+
+def _compare(fast, slow, kin, t, second_order, within, fd_noise=0.0):
+    """``fd_noise`` [m/s²]: the rounding of a shape's acceleration by central differences of its pose
+    ((x₊ − 2x + x₋)/h², h = DEFAULT_FD_STEP): points equal to 1e-16 m differ there by ~eps·|x|/h²."""
+    a = fast.distance_terms(kin, t=t, second_order=second_order, active_within=within)
+    b = slow.distance_terms(kin, t=t, second_order=second_order, active_within=within)
+    np.testing.assert_array_equal(fast.last_active, slow.last_active)
+    scale = 1.0 + np.abs(b.J).max()
+    np.testing.assert_allclose(a.d, b.d, atol=1e-13, rtol=0)
+    np.testing.assert_allclose(a.J, b.J, atol=1e-12 * scale, rtol=0)
+    np.testing.assert_allclose(a.zeta, b.zeta, atol=1e-11, rtol=0)
+    if second_order:
+        big = 1.0 + np.abs(b.Jdot_qdot).max() + np.abs(b.zeta_dot).max()
+        np.testing.assert_allclose(a.Jdot_qdot, b.Jdot_qdot, atol=1e-9 * big, rtol=0)
+        np.testing.assert_allclose(a.zeta_dot, b.zeta_dot, atol=1e-9 * big + fd_noise, rtol=0)
+        assert fast.last_features == slow.last_features
+    ca, cb = fast.last_contacts, slow.last_contacts
+    assert [r for r, _ in ca] == [r for r, _ in cb]
+    for (_, va), (_, vb) in zip(ca, cb):
+        assert va.vertex_side == vb.vertex_side
+        np.testing.assert_allclose(va.point, vb.point, atol=1e-13)
+        assert va.gap == pytest.approx(vb.gap, abs=1e-13)
+    return slow
+
+
+#: eps · 1 m / h² with h = 1e-4 s, times 8 (four rounded terms, |x| < 1 m): the FD rounding of the spinner
+FD_NOISE = 8 * np.finfo(float).eps / DEFAULT_FD_STEP**2
+
+
+def _spinning(t):
+    return pin.SE3(pin.rpy.rpyToMatrix(0.2 * t, 0.1, 1.3 * t), np.array([0.45, -0.2, 0.35 + 0.05 * np.sin(2 * t)]))
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    return load_robot("ur5")
+
+
+def test_every_shape_kind_static_and_moving(ur5):
+    ball = SinusoidalLinearObstacle([0.3, 0.2, 0.7], a=0.1, b=0.2, omega=0.6, axis=[0.0, 0.3, 1.0])
+    env = [geo.sphere("ball", 0.1, ball), geo.box("spinner", [0.1, 0.2, 0.15], _spinning),
+           geo.capsule("pole", 0.04, 0.5, pin.SE3(pin.rpy.rpyToMatrix(0.3, 0.0, 0.0), np.array([0.4, 0.3, 0.3]))),
+           geo.cylinder("can", 0.05, 0.2, [0.2, -0.45, 0.2]), geo.box("block", [0.3, 0.3, 0.1], [0.5, 0.0, 0.05]),
+           geo.halfspace("floor", [0, 0, 1], 0.0, pose=[0, 0, 0.0])]
+    fast, slow = _pair_of_paths(ur5, self_pairs="all", environment=env)
+    rng = np.random.default_rng(3)
+    kin = Kinematics(ur5.model)
+    kinds = Counter()
+    for s in range(40):
+        q = ur5.q0 + rng.uniform(-1.2, 1.2, ur5.nq)
+        v = rng.uniform(-2.0, 2.0, ur5.nv)
+        t = 0.1 * s
+        kin.update(q, v)
+        for second_order, within in ((True, None), (True, 0.08), (False, None), (False, 0.08)):
+            _compare(fast, slow, kin, t, second_order, within, fd_noise=FD_NOISE)
+        fast.distance_terms(kin, t=t)
+        kinds.update(k for pair in fast.last_features for k in pair)
+    assert {"centre", "line", "vertex", "plane"} <= set(kinds), kinds
+
+
+def _tilted_box(robot, q, geoms, axis, tilt_deg, gap):
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, q)
+    X = []
+    for g in geoms:
+        obj = robot.collision_model.geometryObjects[robot.collision_model.getGeometryId(g)]
+        M = data.oMi[obj.parentJoint] * obj.placement
+        X.append(contact_vertices(geo.convex_hull(obj.geometry)) @ M.rotation.T + M.translation)
+    X = np.concatenate(X)
+    a = pin.rpy.rpyToMatrix(np.radians(tilt_deg[0]), np.radians(tilt_deg[1]), 0.0) @ axis
+    z = -a
+    x = np.cross(z, [0.0, 0.0, 1.0] if abs(z[2]) < 0.9 else [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z], axis=1)
+    return geo.box("table", [0.8, 0.8, 0.1], pin.SE3(R, X[np.argmax(X @ a)] + gap * a + 0.05 * a))
+
+
+def test_near_parallel_faces_and_contact_rows(ur5):
+    q0 = np.array([0.3, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0])
+    data = ur5.model.createData()
+    pin.framesForwardKinematics(ur5.model, data, q0)
+    axis = data.oMf[ur5.frame_id("tool0")].rotation[:, 2]
+    used, kinds = 0, Counter()
+    for tilt in ((0.0, 0.0), (0.3, -0.2), (2.0, 1.0)):
+        table = _tilted_box(ur5, q0, ["wrist_3_link_0", "ee_link_0"], axis, tilt, 0.004)
+        fast, slow = _pair_of_paths(ur5, self_pairs="all", environment=[table], environment_pairs=[
+            (["forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link", "ee_link"], ["table"])])
+        rng = np.random.default_rng(11)
+        kin = Kinematics(ur5.model)
+        for s in range(12):
+            q = q0 + (0.0 if s == 0 else 1e-3) * rng.standard_normal(ur5.nq)
+            kin.update(q, rng.uniform(-0.5, 0.5, ur5.nv))
+            for second_order, within in ((True, None), (True, 0.05), (False, 0.05)):
+                _compare(fast, slow, kin, 0.0, second_order, within)
+            fast.distance_terms(kin)
+            used += len(fast.last_contacts)
+            kinds.update(k for pair in fast.last_features for k in pair)
+    assert used > 20  # the contact rows are exercised
+    assert {"face", "vertex"} <= set(kinds), kinds
+
+
+@pytest.mark.slow
+def test_talos_upper_body_48_pairs():
+    robot = load_robot("talos_upper_body")
+    table = geo.box("table", [0.8, 1.2, 0.05], [0.55, 0.0, 0.72])
+    fast, slow = _pair_of_paths(robot, self_pairs="all", environment=[table])
+    rng = np.random.default_rng(5)
+    kin = Kinematics(robot.model)
+    for _ in range(15):
+        q = pin.randomConfiguration(robot.model, -0.5 * np.ones(robot.nq), 0.5 * np.ones(robot.nq))
+        q = np.clip(robot.q0 + 0.6 * (q - robot.q0), robot.model.lowerPositionLimit, robot.model.upperPositionLimit)
+        kin.update(q, rng.uniform(-1.0, 1.0, robot.nv))
+        for second_order, within in ((True, 0.06), (False, 0.06), (True, None)):
+            _compare(fast, slow, kin, 0.0, second_order, within)
