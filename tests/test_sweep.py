@@ -224,6 +224,26 @@ def test_existing_scheduler_by_address(client, tmp_path, capsys):
     assert "dashboard: http" in text and "2/2 done (0 failed)" in text
 
 
+def test_unreachable_scheduler_fails_fast_and_writes_nothing(tmp_path, capsys):
+    import socket
+
+    from wbcvfi.sweep.engine import CONNECT_TIMEOUT
+
+    with socket.socket() as s:  # a local port nobody listens on (connection refused until the timeout)
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "out"
+    tic = time.monotonic()
+    code = main(["sweep", str(sweep_file(tmp_path, samples=2)), "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(out)])
+    took = time.monotonic() - tic
+    err = capsys.readouterr().err
+    assert code == 2 and f"--scheduler tcp://127.0.0.1:{port}: no Dask scheduler there" in err, err
+    assert CONNECT_TIMEOUT <= took < CONNECT_TIMEOUT + 8.0, took  # the connect timeout, not distributed's 30 s
+    assert not out.exists()  # nothing written: no sweep.json, no results
+    assert main(["sweep", str(sweep_file(tmp_path, samples=2)), "--scheduler", "tcp://127.0.0.1", "--out", str(out)]) == 2
+    assert "missing port number" in capsys.readouterr().err and not out.exists()
+
+
 def test_grid_sweep_heat_map(client, tmp_path):
     params = {"constraints.ee_ball.eta_p": {"dist": "grid", "values": [4.0, 16.0]},
               "constraints.ee_ball.eta_d": {"dist": "grid", "values": [2.0, 10.0]}}

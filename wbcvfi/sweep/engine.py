@@ -29,7 +29,7 @@ from wbcvfi.sweep.spec import Sample, SweepSpec, load_sweep
 from wbcvfi.sweep.store import ResultStore
 from wbcvfi.sweep.worker import error_rows, run_sample
 
-__all__ = ["run", "payload", "local_cluster", "preflight"]
+__all__ = ["run", "payload", "local_cluster", "preflight", "connect", "CONNECT_TIMEOUT"]
 
 
 def payload(spec: SweepSpec, sample: Sample) -> dict[str, Any]:
@@ -73,6 +73,41 @@ def local_cluster(workers: int | None = None, *, dashboard_address: str | None =
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR,
                             dashboard_address=dashboard_address if _has_bokeh() else None)
+
+
+#: How long [s] ``--scheduler ADDRESS`` may take to answer before the sweep gives up (nothing written).
+CONNECT_TIMEOUT = 5.0
+
+
+def connect(address: str, timeout: float = CONNECT_TIMEOUT) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``address`` (e.g. ``tcp://host:8786``), or a
+    :class:`~wbcvfi.errors.WbcvfiError` (CLI exit code 2) naming the address if nothing answers there within
+    ``timeout`` seconds [s], or what answers is not a Dask scheduler.
+
+    The address is probed first with one comm connection (in its own thread and event loop): a
+    ``Client`` that fails to connect lingers ~10 s more in its own shutdown, this probe does not."""
+    import asyncio
+    from concurrent.futures import ThreadPoolExecutor
+
+    from distributed import Client
+    from distributed.comm import connect as comm_connect
+
+    async def probe() -> None:
+        comm = await comm_connect(address, timeout=timeout)
+        await comm.close()
+
+    def fail(exc: BaseException) -> WbcvfiError:
+        why = str(exc).strip() or type(exc).__name__
+        return WbcvfiError(f"--scheduler {address}: no Dask scheduler there ({why}; connect timeout {timeout:g} s); "
+                           "give the address of a running scheduler (e.g. tcp://host:8786), or omit --scheduler "
+                           "to run on an embedded LocalCluster")
+
+    try:
+        with ThreadPoolExecutor(1) as pool:
+            pool.submit(asyncio.run, probe()).result(timeout=timeout + 5.0)
+        return Client(address, timeout=f"{timeout}s")
+    except Exception as exc:  # noqa: BLE001 - refused, timed out, unknown scheme, not a scheduler: all the same answer
+        raise fail(exc) from None
 
 
 def _has_bokeh() -> bool:
@@ -141,24 +176,27 @@ def run(spec: SweepSpec | str | Path, client: Any = None, *, out: str | Path | N
     out_dir = Path(out) if out is not None else Path("runs") / "sweeps" / spec.name
     resolved = [spec.resolve(i) for i in range(spec.total)]  # every sample validated before anything is written
     preflight(spec, resolved[0])
-    store = ResultStore(out_dir, spec, resume=resume)
+    remote = None
+    if client is None and scheduler:  # reached (or refused) before anything is written
+        client = remote = connect(scheduler)
+    try:
+        store = ResultStore(out_dir, spec, resume=resume)
+    except BaseException:
+        if remote is not None:
+            remote.close()
+        raise
     done = store.recorded()
     payloads = [payload(spec, s) for s in resolved if s.index not in done]
     todo = [p["index"] for p in payloads]
     _say(progress, f"sweep {spec.name}: {spec.total} samples x {len(spec.cases)} cases ({', '.join(spec.cases)}); "
                    f"{len(done)} already recorded, {len(todo)} to run; results in {out_dir}/")
-    cluster = own = None
+    cluster = None
+    own = remote
     try:
         if payloads:
             if client is None:
-                if scheduler:
-                    try:
-                        client = own = Client(scheduler, timeout="20s")
-                    except (OSError, TimeoutError) as exc:
-                        raise WbcvfiError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
-                else:
-                    cluster = local_cluster(workers, dashboard_address=dashboard_address)
-                    client = own = Client(cluster)
+                cluster = local_cluster(workers, dashboard_address=dashboard_address)
+                client = own = Client(cluster)
             _say(progress, _dashboard_text(client))
             _execute(client, payloads, store, _Progress(spec.name, spec.total, len(done), progress))
     finally:
