@@ -87,10 +87,9 @@ def test_cdts_config_errors(tmp_path):
     del bad["cdts"]
     with pytest.raises(ConfigError, match=r"exp\.yaml.*task\.frame: frame 'cdts_absolute' needs a top-level 'cdts"):
         scene_of(bad)
-    bad = json.loads(json.dumps(base))
-    bad["controller"] = {"type": "torque", "kp": 1.0, "kd": 2.0}
-    with pytest.raises(ConfigError, match="velocity control only"):
-        scene_of(bad)
+    torque = json.loads(json.dumps(base))  # the absolute frame at torque level (issue 11 part 3): J_abs_dot
+    torque["controller"] = {"type": "torque", "kp": 1.0, "kd": 2.0}
+    assert scene_of(torque).equalities[0].second_order
     bad = json.loads(json.dumps(base))
     bad["cdts"]["frames"] = ["gripper_left_base_link", "gripper_right_base_link", "torso_2_link"]
     with pytest.raises(ConfigError, match="exactly two frames"):

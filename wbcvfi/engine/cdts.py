@@ -5,13 +5,32 @@ A config with ``cdts: {frames: [F1, F2]}`` may name the frame ``cdts_absolute`` 
 ``position`` task and in a ``tilt_cone`` constraint, and add ``equalities: {NAME: {type: cdts_relative_pose}}``.
 Each entry of ``frames`` is a frame name or ``{frame, offset: [x, y, z], rotation: {axis, angle}}`` (a
 site in that frame, e.g. the right gripper turned by π so both grippers' frames point alike and the
-absolute frame has a vertical axis). The terms come from :class:`~wbcvfi.kinematics.cdts.CooperativeFrames`
-(first order: velocity control only):
+absolute frame has a vertical axis). The terms come from :class:`~wbcvfi.kinematics.cdts.CooperativeFrames`:
 
 - point p of the absolute frame (with an offset): J_p = translation Jacobian of x_abs · P;
 - its signed distance to a plane: :func:`~wbcvfi.vfi.distances.point_to_plane_distance_terms`;
 - the tilt margin f_safe − ||l − l_ref||² of an axis l of x_abs: :func:`~wbcvfi.vfi.angle.line_angle_terms`;
-- the relative pose held: J_ξ,rel q̇ = 0 with the relative twist Jacobian (6 independent rows, (5.2)).
+- the relative pose held: J_ξ,rel q̇ = −g e_rel with the relative twist Jacobian (6 independent rows, (5.2)).
+
+Second order (acceleration and torque control; the thesis stayed at velocity level). With the two sites'
+x_i, J_i, ẋ_i and J̇_i (:meth:`~wbcvfi.kinematics.Kinematics.pose_jacobian_derivatives`) and ẋ_r = J_rel q̇:
+
+    J̇_rel = H+8(ẋ2*) J1 + H+8(x2*) J̇1 + H−8(ẋ1) C8 J2 + H−8(x1) C8 J̇2                          (CD.1)
+    x_r^½:  r_h = s / ρ, s = 1 + r_r, ρ = ||s||  (= exp(½ log r_r), the same branch),  p_h = p_r / 2,
+            J_rh = D J_r,  D = (I − r_h r_hᵀ) / ρ,
+            J̇_rh = Ḋ J_r + D J̇_r,  Ḋ = −(ṙ_h r_hᵀ + r_h ṙ_hᵀ) / ρ − D ρ̇ / ρ,  ṙ_h = D ṙ_r,  ρ̇ = r_hᵀ ṙ_r   (CD.2)
+            D(x_h) = ½ p_h r_h:  J_hD = ½ (H−4(r_h) J_ph + H+4(p_h) J_rh),
+            J̇_hD = ½ (H−4(ṙ_h) J_ph + H−4(r_h) J̇_ph + H+4(ṗ_h) J_rh + H+4(p_h) J̇_rh)               (CD.3)
+    J̇_abs = H−8(ẋ_h) J2 + H−8(x_h) J̇2 + H+8(ẋ2) J_h + H+8(x2) J̇_h                              (CD.4)
+
+(J_p, J_p,h the translation Jacobians of x_r and x_h; J̇_ph = ½ J̇_pr by the product rule on p = 2 D(x) P(x)*.)
+With J̇_abs every absolute-frame term gets its J̇ q̇ from the library's derivative formulas (translation,
+line, the distance and angle functions), and the relative pose is held at acceleration level,
+
+    J_ξ,rel q̈ = −J̇_ξ,rel q̇ − 2 g J_ξ,rel q̇ − g² e_rel                                             (CD.5)
+
+(J̇_ξ,rel of (5.2) differentiated; e_rel = [φ; Rᵀ Δp] of x_rel0* x_rel, g [1/s] the Baumgarte rate, critically
+damped; g = 0 at velocity level gives the thesis's J_ξ,rel q̇ = 0).
 
 Monitored: the drift of the relative pose from its initial value, translation [m] and rotation [rad].
 """
@@ -22,20 +41,28 @@ from typing import Any
 
 import numpy as np
 
+from dataclasses import dataclass
+
 from wbcvfi.control.controllers import Equality
 from wbcvfi.control.tasks import TaskTerms
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.primitives import line_from_pose
+from wbcvfi.dq.quaternion import haminus4, hamiplus4
+from wbcvfi.engine.contacts import pose_error
 from wbcvfi.errors import ConfigError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.cdts import CooperativeFrames
-from wbcvfi.kinematics.jacobians import line_jacobian, translation_jacobian
+from wbcvfi.kinematics.jacobians import (
+    line_jacobian, line_jacobian_derivative, translation_jacobian, translation_jacobian_derivative, twist_jacobian,
+    twist_jacobian_derivative,
+)
 from wbcvfi.vfi.angle import cone_bound, line_angle_terms, upper_margin
 from wbcvfi.vfi.distances import point_to_plane_distance_terms
 from wbcvfi.vfi.types import DistanceTerms
 
-__all__ = ["ABSOLUTE", "check_config", "cooperative_frames", "absolute_point", "absolute_plane_terms", "absolute_tilt_terms",
-           "relative_pose_equality", "relative_pose_drift"]
+__all__ = ["ABSOLUTE", "check_config", "cooperative_frames", "CooperativeRates", "cooperative_rates", "half_pose_rates",
+           "absolute_point", "absolute_plane_terms", "absolute_position_task", "absolute_tilt_terms",
+           "RelativePoseHold", "relative_pose_drift"]
 
 ABSOLUTE = "cdts_absolute"
 
@@ -66,69 +93,174 @@ def cooperative_frames(spec: dict[str, Any] | None, kin: Kinematics) -> Cooperat
 
 
 def check_config(cfg: dict[str, Any], coop: CooperativeFrames | None) -> None:
-    """Where the config names ``cdts_absolute``: a ``cdts`` entry must exist and control be velocity-level."""
+    """Where the config names ``cdts_absolute``, a ``cdts`` entry must exist."""
     tasks = {"task": cfg.get("task"), **{f"phases.{n}.task": p["task"] for n, p in (cfg.get("phases") or {}).items()}}
     users = [f"{where}.frame" for where, t in tasks.items() if t is not None and t.get("frame") == ABSOLUTE]
     users += [f"constraints.{n}.frame" for n, c in (cfg.get("constraints") or {}).items() if c.get("frame") == ABSOLUTE]
     for where in users:
-        if coop is None:
-            raise ConfigError(f"{where}: frame {ABSOLUTE!r} needs a top-level 'cdts: {{frames: [F1, F2]}}' entry")
-        if cfg["controller"]["type"] != "velocity":
-            raise ConfigError(f"{where}: the CDTS absolute frame is available to velocity control only (controller.type: "
-                              f"{cfg['controller']['type']}); no time derivative of its Jacobian yet")
+        _need(coop, where)
 
 
-def _need(coop: CooperativeFrames | None, second_order: bool, where: str) -> CooperativeFrames:
+def _need(coop: CooperativeFrames | None, where: str) -> CooperativeFrames:
     if coop is None:
         raise ConfigError(f"{where}: frame {ABSOLUTE!r} needs a top-level 'cdts: {{frames: [F1, F2]}}' entry")
-    if second_order:
-        raise ConfigError(f"{where}: the CDTS absolute frame is available to velocity control only "
-                          "(no time derivative of its Jacobian yet)")
     return coop
 
 
-def absolute_point(coop: CooperativeFrames, offset: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Point (4,) of the absolute frame (offset [m] in that frame) and its translation Jacobian (4, n)."""
+# ------------------------------------------------------------------------------ second order (CD.1)-(CD.4)
+def half_pose_rates(xr: np.ndarray, J_r: np.ndarray, J_r_dot: np.ndarray,
+                    v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x_h = x_r^½ (8,), its Jacobian J_h (8, n) and J̇_h (8, n) from x_r, J_rel, J̇_rel and q̇ (CD.2)-(CD.3).
+
+    The square root of the unit rotation r_r is (1 + r_r) / ||1 + r_r|| (singular only at a half turn,
+    r_r = −1, as exp(½ log r_r) is); the translation of x_r^½ is p_r / 2 (Def. A.23)."""
+    r, Jr, Jrd = xr[:4], J_r[:4], J_r_dot[:4]
+    s = r + np.array([1.0, 0.0, 0.0, 0.0])
+    rho = float(np.linalg.norm(s))
+    rh = s / rho
+    D = (np.eye(4) - np.outer(rh, rh)) / rho
+    r_dot = Jr @ v
+    rh_dot = D @ r_dot
+    rho_dot = float(rh @ r_dot)
+    D_dot = -(np.outer(rh_dot, rh) + np.outer(rh, rh_dot)) / rho - D * (rho_dot / rho)
+    J_rh, J_rh_dot = D @ Jr, D_dot @ Jr + D @ Jrd
+    x_r_dot = J_r @ v
+    ph = 0.5 * dqa.translation(xr)
+    J_ph = 0.5 * translation_jacobian(xr, J_r)
+    J_ph_dot = 0.5 * translation_jacobian_derivative(xr, J_r, x_r_dot, J_r_dot)
+    ph_dot = J_ph @ v
+    J_hD = 0.5 * (haminus4(rh) @ J_ph + hamiplus4(ph) @ J_rh)
+    J_hD_dot = 0.5 * (haminus4(rh_dot) @ J_ph + haminus4(rh) @ J_ph_dot + hamiplus4(ph_dot) @ J_rh
+                      + hamiplus4(ph) @ J_rh_dot)
+    xh = np.concatenate([rh, 0.5 * (hamiplus4(ph) @ rh)])
+    return xh, np.vstack([J_rh, J_hD]), np.vstack([J_rh_dot, J_hD_dot])
+
+
+@dataclass
+class CooperativeRates:
+    """The CDTS frames and their first and second-order terms at the last ``kin.update(q, v)``: poses
+    ``x_abs``/``x_rel`` (8,), Jacobians (8, n), their time derivatives ``J_abs_dot``/``J_rel_dot`` (8, n)
+    ((CD.1), (CD.4)) and the rates ``x_abs_dot``/``x_rel_dot`` (8,)."""
+
+    x_abs: np.ndarray
+    J_abs: np.ndarray
+    J_abs_dot: np.ndarray
+    x_rel: np.ndarray
+    J_rel: np.ndarray
+    J_rel_dot: np.ndarray
+    v: np.ndarray
+
+    @property
+    def x_abs_dot(self) -> np.ndarray:
+        return self.J_abs @ self.v
+
+    @property
+    def x_rel_dot(self) -> np.ndarray:
+        return self.J_rel @ self.v
+
+
+def cooperative_rates(coop: CooperativeFrames) -> CooperativeRates:
+    """:class:`CooperativeRates` of ``coop`` at the last ``kin.update(q, v)`` (cached per (q, v)); J_abs and
+    J_rel are those of :class:`CooperativeFrames`, J̇_rel is (CD.1) and J̇_abs (CD.4)."""
+    kin = coop.kin
+    if kin.v is None:
+        raise ConfigError("the CDTS second-order terms need the joint velocities (kin.update(q, v))")
+    key = (kin.q.tobytes(), kin.v.tobytes())
+    cached = getattr(coop, "_rates", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    coop.update()
+    v = kin.v
+    (x1, x2), (J1, J2), (xd1, xd2), (Jd1, Jd2) = kin.pose_jacobian_derivatives(coop.sites)
+    J_rel_dot = (dqa.hamiplus8(dqa.conj(xd2)) @ J1 + dqa.hamiplus8(dqa.conj(x2)) @ Jd1
+                 + dqa.haminus8(xd1) @ (dqa.C8 @ J2) + dqa.haminus8(x1) @ (dqa.C8 @ Jd2))          # (CD.1)
+    xh, J_h, J_h_dot = half_pose_rates(coop.x_rel, coop.J_rel, J_rel_dot, v)             # (CD.2)-(CD.3)
+    J_abs_dot = (dqa.haminus8(J_h @ v) @ J2 + dqa.haminus8(xh) @ Jd2 + dqa.hamiplus8(xd2) @ J_h
+                 + dqa.hamiplus8(x2) @ J_h_dot)                                                    # (CD.4)
+    out = CooperativeRates(coop.x_abs, coop.J_abs, J_abs_dot, coop.x_rel, coop.J_rel, J_rel_dot, v.copy())
+    coop._rates = (key, out)
+    return out
+
+
+# ------------------------------------------------------------------------------ terms
+def absolute_point(coop: CooperativeFrames, offset: Any, second_order: bool = False
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Point (4,) of the absolute frame (offset [m] in that frame), its translation Jacobian (4, n) and, at
+    second order, that Jacobian's time derivative (4, n)."""
+    coop.update()
     x, J = coop.x_abs, coop.J_abs
+    Jd = None
+    if second_order:
+        rates = cooperative_rates(coop)
+        Jd = rates.J_abs_dot
     if offset is not None:
         P = dqa.from_translation(np.asarray(offset, dtype=float))
-        x, J = dqa.mul(x, P), dqa.haminus8(P) @ J
-    return dqa.translation(x), translation_jacobian(x, J)
+        H = dqa.haminus8(P)
+        x, J = dqa.mul(x, P), H @ J
+        Jd = None if Jd is None else H @ Jd
+    J_p = translation_jacobian(x, J)
+    if Jd is None:
+        return dqa.translation(x), J_p, None
+    return dqa.translation(x), J_p, translation_jacobian_derivative(x, J, J @ coop.kin.v, Jd)
 
 
 def absolute_plane_terms(coop: CooperativeFrames | None, offset: Any, plane: Any, t: float, second_order: bool,
                          name: str) -> DistanceTerms:
-    """Signed distance [m] of the absolute-frame point to a (possibly moving) plane obstacle."""
-    coop = _need(coop, second_order, name).update()
-    p, J_p = absolute_point(coop, offset)
+    """Signed distance [m] of the absolute-frame point to a (possibly moving) plane obstacle (3.8)-(3.9)."""
+    coop = _need(coop, name)
+    p, J_p, J_p_dot = absolute_point(coop, offset, second_order)
     s = plane.state(t)
-    return point_to_plane_distance_terms(p, J_p, s.value, s.dot, s.ddot, names=[name])
+    extra = dict(J_r_dot=J_p_dot, q_dot=coop.kin.v) if second_order else {}
+    return point_to_plane_distance_terms(p, J_p, s.value, s.dot, s.ddot, names=[name], **extra)
 
 
 def absolute_position_task(coop: CooperativeFrames | None, offset: Any, target: np.ndarray,
                            second_order: bool) -> TaskTerms:
-    """Position task e = p − target [m] of the absolute-frame point."""
-    coop = _need(coop, second_order, "task").update()
-    p, J_p = absolute_point(coop, offset)
-    return TaskTerms(p[1:] - target, J_p[1:], name="absolute position")
+    """Position task e = p − target [m] of the absolute-frame point (ë = J q̈ + J̇ q̇ at second order)."""
+    coop = _need(coop, "task")
+    p, J_p, J_p_dot = absolute_point(coop, offset, second_order)
+    acc = None if J_p_dot is None else J_p_dot[1:] @ coop.kin.v
+    return TaskTerms(p[1:] - target, J_p[1:], None, acc, name="absolute position")
 
 
 def absolute_tilt_terms(coop: CooperativeFrames | None, axis: str, reference: Any, phi_safe: float,
                         second_order: bool, name: str) -> DistanceTerms:
-    """Tilt-cone margin f_safe − ||l − l_ref||² (≥ 0 inside) of ``axis`` of the absolute frame (§4.2)."""
-    coop = _need(coop, second_order, name).update()
+    """Tilt-cone margin f_safe − ||l − l_ref||² (≥ 0 inside) of ``axis`` of the absolute frame (§4.2,
+    (4.26)-(4.30)); at second order J̇_l from (CD.4)."""
+    coop = _need(coop, name).update()
     l = line_from_pose(coop.x_abs, axis)[:4]
     J_l = line_jacobian(coop.x_abs, coop.J_abs, axis)[:4]
     ref = np.r_[0.0, np.asarray(reference, dtype=float) / np.linalg.norm(reference)]
-    return upper_margin(line_angle_terms(l, J_l, ref, names=[name]), cone_bound(phi_safe), names=[name])
+    extra = {}
+    if second_order:
+        r = cooperative_rates(coop)
+        extra = dict(qdot=r.v, J_l_dot=line_jacobian_derivative(r.x_abs, r.J_abs, r.x_abs_dot, r.J_abs_dot, axis)[:4])
+    return upper_margin(line_angle_terms(l, J_l, ref, names=[name], **extra), cone_bound(phi_safe), names=[name])
 
 
-def relative_pose_equality(coop: CooperativeFrames | None, name: str) -> Equality:
-    """J_ξ,rel q̇ = 0 (6 rows): the relative pose of the two frames is held (ẋ_rel = 0)."""
-    if coop is None:
-        raise ConfigError(f"equalities.{name}: a cdts_relative_pose equality needs a top-level 'cdts' entry")
-    coop.update()
-    return Equality(coop.relative_twist_jacobian(), np.zeros(6), name)
+class RelativePoseHold:
+    """``cdts_relative_pose`` equality: J_ξ,rel u = b, the relative pose held at its value at the first call.
+
+    Velocity level (u = q̇): b = −g e_rel (g = 0: the thesis's J_ξ,rel q̇ = 0); acceleration level (u = q̈): (CD.5).
+    """
+
+    def __init__(self, coop: CooperativeFrames, name: str, gain: float = 0.0, second_order: bool = False) -> None:
+        self.coop, self.name, self.gain, self.second_order = coop, name, float(gain), second_order
+        self.reference: np.ndarray | None = None
+
+    def __call__(self, kin: Kinematics) -> Equality:
+        coop = self.coop.update()
+        x, J = coop.x_rel, coop.J_rel
+        if self.reference is None:
+            self.reference = x.copy()
+        e = pose_error(x, self.reference) if self.gain > 0 else np.zeros(6)
+        J_xi = twist_jacobian(x, J)
+        if not self.second_order:
+            return Equality(J_xi, -self.gain * e, self.name)
+        r = cooperative_rates(coop)
+        J_xi_dot = twist_jacobian_derivative(x, J, r.x_rel_dot, r.J_rel_dot)
+        xi = J_xi @ r.v
+        return Equality(J_xi, -J_xi_dot @ r.v - 2.0 * self.gain * xi - self.gain ** 2 * e, self.name)  # (CD.5)
 
 
 def relative_pose_drift(x_rel: np.ndarray, x_rel0: np.ndarray) -> tuple[float, float]:

@@ -15,6 +15,10 @@ as a task, CoM constraints against it, the plane-plane contact task and the cont
 - equalities: ``fixed_frame`` (J_ξ q̇ = 0, the frame's twist, (4.58)–(4.60): stationary feet, a fixed
   hand contact) and ``sliding_plane`` (J_π q̇ = 0, (4.61): the hand's plane held, sliding allowed),
   whose 4 compact plane rows have rank 3 and are reduced to an orthonormal basis of their row space.
+
+Second order (acceleration and torque control, beyond the thesis): the CoM rows get J̇ q̇ with the edges'
+motion (4.62'); the equalities are held as J u = −J̇ q̇ − 2 g J q̇ − g² e (:func:`baumgarte`); with a free-flyer
+base left unactuated, :func:`unactuated_base_map` turns M q̈ + n into joint torques and contact forces.
 """
 
 from __future__ import annotations
@@ -29,14 +33,17 @@ from wbcvfi.control.tasks import TaskTerms
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.primitives import plane_from_pose
 from wbcvfi.dq.quaternion import qlog_unit
-from wbcvfi.errors import ConfigError
+from wbcvfi.errors import ConfigError, ShapeError
 from wbcvfi.kinematics import Kinematics
-from wbcvfi.kinematics.jacobians import translation_jacobian, twist_jacobian
+from wbcvfi.kinematics.jacobians import (
+    translation_jacobian, translation_jacobian_derivative, twist_jacobian, twist_jacobian_derivative,
+)
 from wbcvfi.vfi.plane_task import plane_task
 from wbcvfi.vfi.support_polygon import support_polygon_area
 from wbcvfi.vfi.types import DistanceTerms
 
-__all__ = ["HeldFrame", "SupportPolygon", "euclidean", "fixed_frame_equality", "sliding_plane_equality", "plane_task_terms"]
+__all__ = ["ContactSet", "HeldFrame", "SlidingPlane", "SupportPolygon", "baumgarte", "euclidean", "fixed_frame_equality", "pose_error",
+           "sliding_plane_equality", "plane_task_terms", "unactuated_base_map"]
 
 
 def _hull(points: np.ndarray) -> np.ndarray:
@@ -112,22 +119,39 @@ class SupportPolygon:
         terms = support_polygon_area(self.kin, self.vertices(), name=name)
         return TaskTerms(terms.d, terms.J, name=name)
 
-    def com_terms(self, margin: float, name: str) -> DistanceTerms:
+    def com_terms(self, margin: float, name: str, second_order: bool = False) -> DistanceTerms:
         """Signed distances [m] of the CoM ground projection c to the hull edges, shrunk by ``margin``
         (≥ 0 inside), with the edges' own motion in the Jacobian (4.62) (a sliding hand moves its edges).
 
-        Edge a → b (counter-clockwise), e = b − a, w = c − a, L = ||e||:  d = (e × w) / L − margin,
-        ∂d/∂c = n = S e / L (inward normal), ∂d/∂b = ((w_y, −w_x) − (d + margin) e / L) / L, ∂d/∂a = −∂d/∂b − n,
-        J_d = ∂d/∂c J_c,xy + ∂d/∂a J_a,xy + ∂d/∂b J_b,xy (fixed corners: J = 0).
+        Edge a → b (counter-clockwise), e = b − a, w = c − a, L = ||e||, f = e × w = e_x w_y − e_y w_x:
+
+            d = f / L − margin,   ∂d/∂c = n = S e / L (inward normal),
+            ∂d/∂b = ((w_y, −w_x) − (d + margin) e / L) / L,   ∂d/∂a = −∂d/∂b − n,
+            J_d = ∂d/∂c J_c,xy + ∂d/∂a J_a,xy + ∂d/∂b J_b,xy (fixed corners: J = 0).            (4.62)
+
+        Second order (``second_order``, after ``kin.update(q, v)``; the thesis's rows are first order):
+        d̈ = J_d q̈ + J̇_d q̇ with J̇_d q̇ = d̈ at q̈ = 0. With ȧ = J_a q̇ and the drift ä₀ = J̇_a q̇ (likewise
+        b, c; ė = ḃ − ȧ, ẇ = ċ − ȧ, ë₀ = b̈₀ − ä₀, ẅ₀ = c̈₀ − ä₀):
+
+            ḟ = ė × w + e × ẇ,            f̈₀ = ë₀ × w + 2 ė × ẇ + e × ẅ₀,
+            L̇ = e·ė / L,                 L̈₀ = (ė·ė + e·ë₀) / L − (e·ė)² / L³,
+            J̇_d q̇ = f̈₀ / L − 2 ḟ L̇ / L² − f L̈₀ / L² + 2 f L̇² / L³.                          (4.62')
+
+        ζ = ζ̇ = 0: the edges move only with q (their motion is in J and J̇).
         """
         verts = self.vertices()
         m, n = len(verts), self.kin.nv
         P, J = np.zeros((m, 2)), np.zeros((m, 2, n))
+        A0 = np.zeros((m, 2))  # the vertices' drift accelerations J̇ q̇ (second order)
         sites = [i for i, v in enumerate(verts) if hasattr(v, "placement")]
         for i in set(range(m)) - set(sites):
             P[i] = np.asarray(verts[i], dtype=float)[:2]
         if sites:
-            x, Jx = self.kin.pose_jacobians([verts[i] for i in sites])
+            if second_order:
+                x, Jx, xd, Jxd = self.kin.pose_jacobian_derivatives([verts[i] for i in sites])
+                A0[sites] = translation_jacobian_derivative(x, Jx, xd, Jxd)[:, 1:3, :] @ self.kin.v
+            else:
+                x, Jx = self.kin.pose_jacobians([verts[i] for i in sites])
             P[sites] = dqa.translation(x)[:, 1:3]
             J[sites] = translation_jacobian(x, Jx)[:, 1:3, :]
         com, Jc = self.kin.com_jacobian()
@@ -136,13 +160,31 @@ class SupportPolygon:
         Ja, Jb = J, np.roll(J, -1, axis=0)
         e, w = b - a, c[None, :] - a
         L = np.linalg.norm(e, axis=1)
-        cross = e[:, 0] * w[:, 1] - e[:, 1] * w[:, 0]
-        d = cross / L
+        f = _cross2(e, w)
+        d = f / L
         nrm = np.column_stack([-e[:, 1], e[:, 0]]) / L[:, None]
         db = (np.column_stack([w[:, 1], -w[:, 0]]) - d[:, None] * e / L[:, None]) / L[:, None]
         da = -db - nrm
         Jd = nrm @ Jc + np.einsum("ki,kin->kn", da, Ja) + np.einsum("ki,kin->kn", db, Jb)
-        return DistanceTerms(d - margin, Jd, np.zeros(m), names=[f"{name}[{i}]" for i in range(m)])
+        names = [f"{name}[{i}]" for i in range(m)]
+        if not second_order:
+            return DistanceTerms(d - margin, Jd, np.zeros(m), names=names)
+        v = self.kin.v
+        va = J @ v
+        ve, vw = np.roll(va, -1, axis=0) - va, (Jc @ v)[None, :] - va
+        ae, aw = np.roll(A0, -1, axis=0) - A0, (self.kin.com_jacobian_derivative()[:2] @ v)[None, :] - A0
+        f_dot = _cross2(ve, w) + _cross2(e, vw)
+        f_dd = _cross2(ae, w) + 2.0 * _cross2(ve, vw) + _cross2(e, aw)
+        ee = np.sum(e * ve, axis=1)
+        L_dot = ee / L
+        L_dd = (np.sum(ve * ve, axis=1) + np.sum(e * ae, axis=1)) / L - ee ** 2 / L ** 3
+        acc = f_dd / L - 2.0 * f_dot * L_dot / L ** 2 - f * L_dd / L ** 2 + 2.0 * f * L_dot ** 2 / L ** 3  # (4.62')
+        return DistanceTerms(d - margin, Jd, np.zeros(m), acc, np.zeros(m), names)
+
+
+def _cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise 2-D cross product a_x b_y − a_y b_x of (m, 2) arrays."""
+    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
 
 
 def euclidean(terms: DistanceTerms, q_dot: np.ndarray | None = None) -> DistanceTerms:
@@ -159,35 +201,77 @@ def euclidean(terms: DistanceTerms, q_dot: np.ndarray | None = None) -> Distance
     return DistanceTerms(d, J, zeta, acc, np.zeros(len(d)), list(terms.names))
 
 
-def plane_task_terms(kin: Kinematics, frame: Any, axis: str, target: np.ndarray, name: str = "task") -> TaskTerms:
-    """The plane-plane contact task (4.55): e = compact rows of π(q) − π_d, J = J_π."""
-    t = plane_task(kin, frame, target, axis=axis, name=name)
-    return TaskTerms(t.d, t.J, name=name)
+def plane_task_terms(kin: Kinematics, frame: Any, axis: str, target: np.ndarray, name: str = "task",
+                     second_order: bool = False) -> TaskTerms:
+    """The plane-plane contact task (4.55): e = compact rows of π(q) − π_d, J = J_π (J̇_π q̇ at second order)."""
+    t = plane_task(kin, frame, target, axis=axis, name=name, second_order=second_order)
+    return TaskTerms(t.d, t.J, None, t.Jdot_qdot, None, name=name)
+
+
+def pose_error(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """[φ; Rᵀ(p − p_ref)] (6,) [rad, m] of a unit DQ pose x against ``reference``: φ the rotation vector of
+    r_ref* r, R the rotation of x; to first order its rate is the body twist [ω; v] of (5.2)."""
+    err = dqa.mul(dqa.conj(reference), x)  # the pose error, seen from the reference frame
+    phi = 2.0 * qlog_unit(err[:4] * np.sign(err[0] if err[0] != 0 else 1.0))[1:]
+    p_err = dqa.translation(x)[1:] - dqa.translation(reference)[1:]
+    R = dqa.to_matrix(x)[:3, :3]
+    return np.concatenate([phi, R.T @ p_err])
+
+
+def baumgarte(J: np.ndarray, J_dot_v: np.ndarray, v: np.ndarray, e: np.ndarray, gain: float) -> np.ndarray:
+    """b of J q̈ = b holding J q̇ = 0 at acceleration level with a critically damped Baumgarte term:
+    b = −J̇ q̇ − 2 g J q̇ − g² e, g [1/s] (e the held quantity's drift; g = 0: J q̈ + J̇ q̇ = 0)."""
+    return -J_dot_v - 2.0 * gain * (J @ v) - gain ** 2 * e
 
 
 def fixed_frame_equality(kin: Kinematics, frame: str, name: str, reference: np.ndarray | None = None,
-                         gain: float = 0.0) -> Equality:
-    """J_ξ q̇ = b (6 rows): the frame's body twist [ω; v] is zero (stationary foot (4.58)–(4.59), fixed contact
-    (4.60)), with b = −gain [φ; Rᵀ(p − p_ref)] pulling it back to ``reference`` (a unit DQ) so that the drift of
-    the integration does not accumulate (φ: rotation vector of r_ref* r; gain [1/s])."""
-    x, J = kin.pose_jacobians(frame)
-    b = np.zeros(6)
+                         gain: float = 0.0, second_order: bool = False) -> Equality:
+    """J_ξ u = b (6 rows): the frame's body twist [ω; v] is zero (stationary foot (4.58)–(4.59), fixed contact
+    (4.60)). Velocity level (u = q̇): b = −g e with e = :func:`pose_error` against ``reference`` (a unit DQ),
+    so that the drift of the integration does not accumulate. Acceleration level (u = q̈, after
+    ``kin.update(q, v)``): (4.60) differentiated, b = :func:`baumgarte` with J̇_ξ q̇ (the time derivative of
+    the twist Jacobian (5.2))."""
+    e = np.zeros(6)
+    if second_order:
+        x, J, xd, Jd = kin.pose_jacobian_derivatives(frame)
+    else:
+        x, J = kin.pose_jacobians(frame)
     if reference is not None and gain > 0:
-        err = dqa.mul(dqa.conj(reference), x)  # the pose error, seen from the reference frame
-        phi = 2.0 * qlog_unit(err[:4] * np.sign(err[0] if err[0] != 0 else 1.0))[1:]
-        p_err = dqa.translation(x)[1:] - dqa.translation(reference)[1:]
-        R = dqa.to_matrix(x)[:3, :3]
-        b = -gain * np.concatenate([phi, R.T @ p_err])
-    return Equality(twist_jacobian(x, J), b, name)
+        e = pose_error(x, reference)
+    J_xi = twist_jacobian(x, J)
+    if not second_order:
+        return Equality(J_xi, -gain * e, name)
+    return Equality(J_xi, baumgarte(J_xi, twist_jacobian_derivative(x, J, xd, Jd) @ kin.v, kin.v, e, gain), name)
+
+
+class ContactSet:
+    """The contact equalities (:class:`HeldFrame`, :class:`SlidingPlane`) of a scene and ``active``, those the
+    controller evaluated at its last step (each marks itself when called; a call at a new configuration starts
+    a new step): what a plant with held contacts (:class:`~wbcvfi.sim.held_contacts.HeldContacts`) holds."""
+
+    def __init__(self) -> None:
+        self.active: list[Any] = []
+        self._q: np.ndarray | None = None
+
+    def mark(self, eq: Any, q: np.ndarray) -> None:
+        if self._q is None or not np.array_equal(q, self._q):
+            self._q, self.active = np.array(q, copy=True), []
+        if eq not in self.active:
+            self.active.append(eq)
 
 
 class HeldFrame:
     """``fixed_frame`` equality of a config: the frame held at its pose when the hold began (``hold``:
     "initial", the first step of the run, e.g. the feet; or "phase", the start of each phase that holds it,
-    e.g. a hand contact made in an earlier phase), drift corrected with ``gain`` [1/s]."""
+    e.g. a hand contact made in an earlier phase), drift corrected with ``gain`` [1/s]; ``second_order``:
+    held at acceleration level (acceleration and torque control)."""
 
-    def __init__(self, frame: str, name: str, hold: str = "initial", gain: float = 1.0) -> None:
+    kind = "fixed"
+
+    def __init__(self, frame: str, name: str, hold: str = "initial", gain: float = 1.0,
+                 second_order: bool = False, contacts: ContactSet | None = None) -> None:
         self.frame, self.name, self.hold, self.gain = frame, name, hold, float(gain)
+        self.second_order, self.contacts = second_order, contacts
         self.reference: np.ndarray | None = None
 
     def phase_started(self) -> None:
@@ -195,18 +279,71 @@ class HeldFrame:
             self.reference = None
 
     def __call__(self, kin: Kinematics) -> Equality:
+        if self.contacts is not None:
+            self.contacts.mark(self, kin.q)
         if self.reference is None:
             self.reference = np.asarray(kin.poses(self.frame), dtype=float).copy()
-        return fixed_frame_equality(kin, self.frame, self.name, self.reference, self.gain)
+        return fixed_frame_equality(kin, self.frame, self.name, self.reference, self.gain, self.second_order)
 
 
-def sliding_plane_equality(kin: Kinematics, frame: str, axis: str, name: str) -> Equality:
-    """J_π q̇ = 0 (4.61) on the frame's plane: the hand stays on its contact plane and may slide in it.
+def sliding_plane_equality(kin: Kinematics, frame: str, axis: str, name: str, reference: np.ndarray | None = None,
+                           gain: float = 0.0, second_order: bool = False) -> Equality:
+    """J_π u = b (4.61) on the frame's plane: the hand stays on its contact plane and may slide in it.
 
-    The compact plane rows [n; d] have rank 3 (n stays unit); an orthonormal basis of their row space
-    (SVD, singular values above 1e-9 of the largest) gives independent rows with the same null space.
+    The compact plane rows [n; d] have rank 3 (n stays unit); with the SVD J_π = U S Vᵀ (singular values
+    above 1e-9 of the largest), the rows Vᵀ_r have the same null space. Velocity level: Vᵀ_r q̇ = 0 (−g e
+    with a ``reference`` plane). Acceleration level: J_π q̈ = b_π, b_π = :func:`baumgarte` with J̇_π q̇ and
+    e = π − π_ref, taken on the row space: Vᵀ_r q̈ = S_r⁻¹ U_rᵀ b_π.
     """
-    J = plane_task(kin, frame, plane_from_pose(kin.poses(frame), axis), axis=axis).J
-    _, s, Vt = np.linalg.svd(J, full_matrices=False)
+    t = plane_task(kin, frame, plane_from_pose(kin.poses(frame), axis) if reference is None else reference,
+                   axis=axis, second_order=second_order)
+    U, s, Vt = np.linalg.svd(t.J, full_matrices=False)
     rank = int(np.count_nonzero(s > 1e-9 * max(s.max(initial=0.0), 1e-300)))
-    return Equality(Vt[:rank], np.zeros(rank), name)
+    U, s, Vt = U[:, :rank], s[:rank], Vt[:rank]
+    e = t.d if (reference is not None and gain > 0) else np.zeros(t.d.shape[0])
+    if not second_order:
+        return Equality(Vt, -gain * (U.T @ e) / s, name)
+    b = baumgarte(t.J, t.Jdot_qdot, kin.v, e, gain)
+    return Equality(Vt, (U.T @ b) / s, name)
+
+
+class SlidingPlane:
+    """``sliding_plane`` equality of a config (4.61): the plane of ``axis`` of the frame held where each phase
+    that holds it began (sliding and turning about the normal allowed), drift corrected with ``gain`` [1/s]."""
+
+    kind = "sliding"
+
+    def __init__(self, frame: str, name: str, axis: str = "z", gain: float = 0.0, second_order: bool = False,
+                 contacts: ContactSet | None = None) -> None:
+        self.frame, self.name, self.axis, self.gain, self.second_order = frame, name, axis, float(gain), second_order
+        self.contacts = contacts
+        self.reference: np.ndarray | None = None
+
+    def phase_started(self) -> None:
+        self.reference = None
+
+    def __call__(self, kin: Kinematics) -> Equality:
+        if self.contacts is not None:
+            self.contacts.mark(self, kin.q)
+        if self.reference is None:
+            self.reference = plane_from_pose(kin.poses(self.frame), self.axis)
+        return sliding_plane_equality(kin, self.frame, self.axis, self.name, self.reference if self.gain > 0 else None,
+                                      self.gain, self.second_order)
+
+
+def unactuated_base_map(E: np.ndarray, n_base: int) -> tuple[np.ndarray, np.ndarray]:
+    """(P (n, n), F (m, n)) for a floating base of ``n_base`` unactuated coordinates held by contact rows
+    E (m, n) (the contact equalities: J_c q̈ = b).
+
+    The dynamics M q̈ + n = Sᵀ τ + Eᵀ λ with S = [0 I] (no force on the base) split: the base rows
+    (M q̈ + n)_b = E_bᵀ λ give the contact forces λ = F (M q̈ + n) with F = (E_bᵀ)⁺ S_b (least norm), and the
+    joint torques are τ = P (M q̈ + n), P = I − Eᵀ F (P's base rows vanish). Needs rank E_b = n_base (the
+    contacts can balance any base wrench); otherwise a :class:`ShapeError`."""
+    m, n = E.shape
+    Eb = E[:, :n_base]
+    if m == 0 or np.linalg.matrix_rank(Eb) < n_base:
+        raise ShapeError(f"the contact equalities ({m} rows) cannot hold the unactuated floating base: the base "
+                         f"columns have rank {np.linalg.matrix_rank(Eb) if m else 0} < {n_base}")
+    F = np.zeros((m, n))
+    F[:, :n_base] = np.linalg.pinv(Eb.T)
+    return np.eye(n) - E.T @ F, F

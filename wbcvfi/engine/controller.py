@@ -13,6 +13,8 @@ with slack relaxation). Modes: ``velocity`` (3.1) returns q̇; ``acceleration`` 
 (3.7) returns τ = M q̈ + n with (M, n) from ``dynamics`` ("pinocchio", "dqgp" or an object with
 ``mass_and_bias(q, v)``); ``hierarchical`` (3.5)–(3.6) returns q̈ of the two-level controller
 (``hierarchy_alpha`` [1/s] damps the null-space motion; given in torque mode, τ follows the two-level q̈).
+``unactuated_base`` (torque, free-flyer robots): the base gets no torque; the active equalities are the contacts
+and τ = P (M q̈ + n) with their forces λ (:func:`~wbcvfi.engine.contacts.unactuated_base_map`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 
 from wbcvfi.control.controllers import DQGPDynamics, Equality, PinocchioDynamics
 from wbcvfi.control.qp import QPProblem
+from wbcvfi.engine.contacts import unactuated_base_map
 from wbcvfi.engine.items import Constraint, Monitor, Task, terms_to_jets
 from wbcvfi.engine.limits import JointLimits, merge_box
 from wbcvfi.engine.qp import JetQP, RowParameters
@@ -66,7 +69,8 @@ class Controller:
                  limits: JointLimits | str = "all", acceleration_limit: float | None = None,
                  velocity_limit: float | None = None, lower: Any = None, upper: Any = None,
                  backend: str = "active_set", fallback: bool = True, relax: Any = None,
-                 hierarchy_alpha: float | None = None, kinematics: Kinematics | None = None) -> None:
+                 hierarchy_alpha: float | None = None, kinematics: Kinematics | None = None,
+                 unactuated_base: bool = False) -> None:
         if mode not in MODES:
             raise ShapeError(f"unknown controller mode {mode!r}; valid choices: {', '.join(MODES)}")
         self.model = getattr(robot, "model", robot)
@@ -104,6 +108,10 @@ class Controller:
         self.equalities, self.equality_names = list(equalities), list(equality_names)
         self.active_equalities = list(range(len(self.equalities)))
         self.dynamics = _dynamics(dynamics, self.model) if mode == "torque" else None
+        self.n_base = _free_flyer_nv(self.model) if unactuated_base else 0  # unactuated base coordinates
+        if unactuated_base and mode != "torque":
+            raise ShapeError("unactuated_base: only torque control has actuation (mode torque)")
+        self.last_contact_forces: np.ndarray | None = None  # λ of the contact equalities (unactuated base)
         self.defaults = {"vfi_eta": vfi_eta, "vfi_eta_d": vfi_eta_d, "vfi_eta_p": vfi_eta_p}
         self.limits = JointLimits() if limits == "all" else (JointLimits.none() if limits == "none" else limits)
         if not isinstance(self.limits, JointLimits):
@@ -283,18 +291,22 @@ class Controller:
         tj, target, row_jets, rp, offmask = self._evaluate(q, v, t)
         jets = np.vstack([tj] + row_jets) if row_jets else tj
         lo, hi = self.box(q, v, self.last_task_error)
-        C = c = cn = None
-        M = nle = None
-        if self.mode == "torque":
-            M, nle = self.dynamics.mass_and_bias(q, v)
-            if self.limits.effort:
-                C, c, cn = self.limits.effort_rows(self.model, M, nle)
         E = f = None
         eqs = [self.equalities[i](self.kin) for i in self.active_equalities]
         self.last_equalities = eqs
         if eqs:
             E = np.vstack([np.atleast_2d(np.asarray(e.A, float)) for e in eqs])
             f = np.concatenate([np.atleast_1d(np.asarray(e.b, float)) for e in eqs])
+        C = c = cn = None
+        M = nle = None
+        if self.mode == "torque":
+            M, nle = self.dynamics.mass_and_bias(q, v)
+            if self.n_base:  # the equalities are the contacts: τ = P (M q̈ + n), λ = F (M q̈ + n)
+                P, self._contact_map = unactuated_base_map(np.zeros((0, self.n)) if E is None else E, self.n_base)
+                self._contact_mn = (M, nle)
+                M, nle = P @ M, P @ nle
+            if self.limits.effort:
+                C, c, cn = self.limits.effort_rows(self.model, M, nle)
         return dict(v=v, jets=jets, m=tj.shape[0], target=target, rows=rp, lower=lo, upper=hi, C=C, c=c, c_names=cn,
                     E=E, f=f, off=offmask, M=M, nle=nle)
 
@@ -322,6 +334,10 @@ class Controller:
             self.last_acceleration = u if self.order == 2 else None
             return u
         tau = s["nle"] + s["M"] @ u
+        if self.n_base:
+            M0, n0 = self._contact_mn
+            self.last_contact_forces = self._contact_map @ (M0 @ u + n0)
+            tau[: self.n_base] = 0.0  # exactly zero (P's base rows vanish up to rounding)
         if not math.isfinite(float(tau @ tau)):
             raise NonFiniteError("Controller: non-finite torque (check the dynamics model)")
         self.last_acceleration = u
@@ -355,6 +371,13 @@ class Controller:
 
 
 _COMPILED, _STATIC, _EXTERNAL = 0, 1, 2
+
+
+def _free_flyer_nv(model: Any) -> int:
+    """6: the velocity coordinates of a free-flyer root joint (the unactuated base); else a ShapeError."""
+    if model.njoints < 2 or model.joints[1].shortname() != "JointModelFreeFlyer":
+        raise ShapeError("unactuated_base: the model's root joint is not a free-flyer")
+    return 6
 
 
 def _as_slice(rows: list[int] | None) -> Any:

@@ -195,6 +195,9 @@ CONTROLLER = Variant({
         "acceleration_limit": Field(POS, None, unit="rad/s^2", doc="box |q_ddot| <= limit (actuator capacity); null: none"),
         "relax": Field(RELAX, None, doc="slack relaxation of infeasible QPs (null: raise)"),
         "dynamics": Field(str, "pinocchio", choices=("pinocchio", "dqgp"), doc="dynamics model of the controller (the plant is always Pinocchio)"),
+        "floating_base": Field(str, "actuated", choices=("actuated", "unactuated"),
+                               doc="free-flyer robots: unactuated, the held fixed_frame/sliding_plane equalities are "
+                                   "contacts whose forces carry the base, in the controller and in the plant"),
         "backend": BACKEND, "fallback": FALLBACK, "limits": LIMITS}),
 }, key="type")
 
@@ -212,14 +215,15 @@ CDTS = Record({
 })
 
 EQUALITY = Variant({
-    "cdts_relative_pose": Record({}),
+    "cdts_relative_pose": Record({"gain": Field(NONNEG, 0.0, unit="1/s", doc="drift correction (Baumgarte rate at torque level; 0: J_rel q_dot = 0 only)")}),
     "rolling": Record({}),  # the robot's nonholonomic constraint A(q) q_dot = 0 (differential drive, (5.48))
     "fixed_frame": Record({  # the frame held at its pose (stationary foot, fixed contact)
         "frame": Field(str, doc="frame name"),
         "hold": Field(str, "initial", choices=("initial", "phase"), doc="pose held: at the run's start or each phase's"),
         "gain": Field(NONNEG, 1.0, unit="1/s", doc="drift correction (0: J q_dot = 0 only)")}),
     "sliding_plane": Record({"frame": Field(str, doc="frame name"),
-                             "axis": Field(str, "z", choices=("x", "y", "z"), doc="the frame axis kept normal to the plane (4.61)")}),
+                             "axis": Field(str, "z", choices=("x", "y", "z"), doc="the frame axis kept normal to the plane (4.61)"),
+                             "gain": Field(NONNEG, 0.0, unit="1/s", doc="drift correction of the plane (0: J_pi q_dot = 0 only)")}),
 })
 
 SUPPORT = Record({

@@ -187,9 +187,7 @@ def _com_constraint(name: str, c: dict[str, Any], support: Any) -> Constraint:
     margin = float(c["margin"])
 
     def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
-        if second_order:
-            raise ConfigError(f"constraints.{name}: com_support rows are first order (velocity control) only")
-        return support.com_terms(margin, name)
+        return support.com_terms(margin, name, second_order)
 
     def monitor(d: np.ndarray, q: np.ndarray) -> Monitor:
         dm = np.array([d.min()])  # the CoM projection's clearance to the shrunk polygon [m]
@@ -268,7 +266,8 @@ def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = No
     if spec["type"] == "plane_plane":
         surface = _other(spec["plane"], "plane", obstacles, "task.plane")
         hand = kin.site(spec["frame"], spec["offset"])
-        return ExternalTask(lambda kin, t, so: contacts.plane_task_terms(kin, hand, spec["axis"], surface.state(t).value))
+        return ExternalTask(lambda kin, t, so: contacts.plane_task_terms(kin, hand, spec["axis"], surface.state(t).value,
+                                                                         second_order=so))
     if spec["type"] == "position":
         return PositionTask(spec["frame"], spec["target"], offset=spec["offset"])
     plane = _other(spec["plane"], "plane", obstacles, "task.plane")
@@ -305,25 +304,41 @@ def build_scene(cfg: dict[str, Any]) -> Scene:
     shapes = environment_shapes(obstacles)
     cons = [at(f"constraints.{n}", lambda n=n, c=c: _constraint(n, c, kin, obstacles, robot, shapes, coop, support))
             for n, c in (cfg.get("constraints") or {}).items()]
-    eqs = [at(f"equalities.{n}", lambda n=n, e=e: _equality(n, e, robot, coop, kin))
+    so = cfg["controller"]["type"] != "velocity"  # equalities held at acceleration level
+    held = contacts.ContactSet()
+    eqs = [at(f"equalities.{n}", lambda n=n, e=e: _equality(n, e, robot, coop, kin, so, held))
            for n, e in (cfg.get("equalities") or {}).items()]
+    if so and cfg["controller"].get("floating_base") == "unactuated":  # the plant holds the same contacts
+        at("controller.floating_base", lambda: _hold_contacts(robot, held))
     return Scene(robot, kin, q0, obstacles, task, cons, shapes, coop, eqs, list(cfg.get("equalities") or {}),
                  support, phase_tasks)
 
 
-def _equality(name: str, spec: dict[str, Any], robot: Robot, coop: Any, kin: Kinematics) -> Callable[[Kinematics], Equality]:
-    """kin -> the equality rows of one step: the CDTS relative pose held, the robot's rolling constraint,
-    a frame held fixed (4.58)-(4.60) or a plane held with sliding allowed (4.61)."""
+def _hold_contacts(robot: Robot, held: Any) -> None:
+    """The plant's velocity constraint: the contacts the controller holds (free-flyer base unactuated)."""
+    from wbcvfi.sim.held_contacts import HeldContacts
+
+    if robot.model.joints[1].shortname() != "JointModelFreeFlyer" or robot.constraint is not None:
+        raise ConfigError(f"controller.floating_base: unactuated needs a free-flyer robot without a rolling "
+                          f"constraint; {robot.name!r} is not one")
+    robot.constraint = HeldContacts(robot.model, held)
+
+
+def _equality(name: str, spec: dict[str, Any], robot: Robot, coop: Any, kin: Kinematics, second_order: bool = False,
+              held: Any = None) -> Callable[[Kinematics], Equality]:
+    """kin -> the equality rows of one step (at acceleration level with ``second_order``): the CDTS relative
+    pose held, the robot's rolling constraint, a frame held fixed (4.58)-(4.60) or a plane held with sliding
+    allowed (4.61) (these two register in the contact set ``held``)."""
     if spec["type"] == "fixed_frame":
         kin.site(spec["frame"])  # unknown frames fail here
-        return contacts.HeldFrame(spec["frame"], name, spec["hold"], spec["gain"])
+        return contacts.HeldFrame(spec["frame"], name, spec["hold"], spec["gain"], second_order, held)
     if spec["type"] == "sliding_plane":
         kin.site(spec["frame"])
-        return lambda kin: contacts.sliding_plane_equality(kin, spec["frame"], spec["axis"], name)
+        return contacts.SlidingPlane(spec["frame"], name, spec["axis"], spec["gain"], second_order, held)
     if spec["type"] == "cdts_relative_pose":
         if coop is None:
             raise ConfigError(f"equalities.{name}: a cdts_relative_pose equality needs a top-level 'cdts' entry")
-        return lambda kin: cdts.relative_pose_equality(coop, name)
+        return cdts.RelativePoseHold(coop, name, spec["gain"], second_order)
     if robot.constraint is None:
         raise ConfigError(f"equalities.{name}: robot {robot.name!r} has no rolling constraint "
                           "(robots with one: mobile_diffdrive_ur5, mobile_diffdrive_talos_bimanual)")
