@@ -136,6 +136,9 @@ class Controller:
         self.updated_kinematics = False  # whether this step updated ``kin`` (external items need it)
         self._has_external = any(not c.compiled for c in self.constraints) or any(not t.compiled for t in all_tasks) \
             or bool(self.equalities)
+        # external constraints that read only Pinocchio's joint placements (coal) need no DQ poses
+        self._poses = any(getattr(c, "needs_poses", True) for c in self.constraints if not c.compiled) \
+            or any(not t.compiled for t in all_tasks) or bool(self.equalities)
 
     # ------------------------------------------------------------------------------ configuration
     def _register_task(self, t: Task) -> None:
@@ -149,6 +152,7 @@ class Controller:
             raise ShapeError("Controller.set_task: give every compiled task at construction (tasks=[...])")
         self.task = task
         self._has_external = self._has_external or not task.compiled
+        self._poses = self._poses or not task.compiled
 
     @property
     def eta(self) -> float:
@@ -188,9 +192,9 @@ class Controller:
     def _evaluate(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
         vv = v if self.order == 2 else None
         jets = self.program.jets(q, vv, t) if self.program.k else np.zeros((0, 3 + self.n))
-        self.updated_kinematics = self._has_external
+        self.updated_kinematics = self._has_external and self._poses
         if self._has_external:
-            self.kin.update(q, vv)
+            self.kin.update(q, vv, poses=self._poses)
         task = self.task
         if task is None:
             raise ShapeError("Controller: no task")

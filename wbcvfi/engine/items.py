@@ -246,6 +246,8 @@ class CoalConstraint(ExternalConstraint):
     """Signed distances [m] between real robot geometry and environment shapes or the robot itself (coal), one
     row per pair of :class:`~wbcvfi.vfi.geometry.CollisionPairs` (its names, ``coal:<g1>|<g2>``)."""
 
+    needs_poses = False  # reads only Pinocchio's joint placements and (q, v): the compiled coal rows
+
     def __init__(self, name: str, pairs: Any, *, d_safe: float, compiled_points: bool = True, **options: Any) -> None:
         super().__init__(name, self._terms, d_safe=d_safe, kind="coal", **options)
         self.pairs = pairs

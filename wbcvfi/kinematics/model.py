@@ -98,6 +98,7 @@ class Kinematics:
         self._tables: dict[tuple, _SiteTable] = {}
         self._com_sites: list[Site] | None = None
         self.q: np.ndarray | None = None
+        self.poses_current = False  # whether the DQ poses are those of q (update(..., poses=False) leaves them unset)
         self.v: np.ndarray | None = None
         self._X: np.ndarray | None = dqa.identity((nj,))
         self._X_any = self._X
@@ -177,14 +178,29 @@ class Kinematics:
         return Site(name or self.model.names[joint], int(joint), dqa.identity() if placement is None else placement)
 
     # ----------------------------------------------------------------- update
-    def update(self, q: np.ndarray, v: np.ndarray | None = None) -> "Kinematics":
-        """One forward pass at configuration q (nq,), with joint velocities v (nv,) if derivatives are needed."""
+    def update(self, q: np.ndarray, v: np.ndarray | None = None, *, poses: bool = True) -> "Kinematics":
+        """One forward pass at configuration q (nq,), with joint velocities v (nv,) if derivatives are needed.
+
+        ``poses=False``: only Pinocchio's joint placements (``data.oMi``, what coal's geometry placements need)
+        and ``q``, ``v``; the DQ poses, axes and twists are left unset (``poses_current`` False), so that
+        reading them fails instead of returning those of an older state."""
         q = np.asarray(q, dtype=float)
         if q.shape != (self.model.nq,):
             raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
         if not math.isfinite(np.vdot(q, q)) and not np.all(np.isfinite(q)):  # (vdot: one call, no warnings; exact if it overflows)
             raise ShapeError("q contains NaN or inf")
         pin.forwardKinematics(self.model, self.data, q)  # keeps self.data (oMi) current for other users
+        self.poses_current = poses
+        if not poses:
+            if v is not None:
+                v = np.asarray(v, dtype=float)
+                if v.shape != (self.nv,):
+                    raise ShapeError(f"v must have shape ({self.nv},), got {v.shape}")
+            self.q, self.v = q, v
+            self._X = self._X_any = self._Xi = self._XiS = self._XX = self._XiT = None
+            self._T = self._Xi_dot = None
+            self._cross, self._fused = {}, None
+            return self
         if self._fk is not None:
             # the products give x or -x; the sign is fixed (non-negative real part) only where poses are read:
             # the world axes and the primitives are quadratic in x

@@ -73,7 +73,7 @@ def _controller(cfg: dict[str, Any], scene: Scene) -> tuple[Controller, str]:
             upper = lambda q, v, e: acceleration_bounds(v, e, k=k34, g=g)[1]  # noqa: E731
         ctrl = Controller(scene.robot, kp=c["kp"], kd=c["kd"], vfi_eta_d=c["vfi_eta_d"], vfi_eta_p=c["vfi_eta_p"],
                           dynamics=c["dynamics"], acceleration_limit=c.get("acceleration_limit"), lower=lower,
-                          upper=upper, **common)
+                          upper=upper, unactuated_base=c.get("floating_base") == "unactuated", **common)
     return ctrl, mode
 
 
@@ -198,6 +198,8 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     sig["step_us"] = np.asarray(step_us)  # the engine's step time [µs] (timing, not a state)
     names = list(units)
     metrics = _metrics(sig, names, np.asarray(step_us), dt)
+    if mode == "torque":  # ∫‖τ − g(q)‖dt: the effort beyond holding the robot up (Table 6.1, README)
+        metrics["control_effort_without_gravity"] = _effort_without_gravity(robot.model, sig["q"], sig["u"], dt)
     first: dict[str, float] = {}
     for t_hit, g1, g2 in collisions:
         first.setdefault(f"{g1} | {g2}", float(t_hit))
@@ -241,6 +243,16 @@ def _lemma(ctrl: Controller, scene: Scene, v: np.ndarray) -> dict[str, bool]:
         chk = check_terms(terms, v, eta_d=eta_d, eta_p=eta_p, d_safe=c.safe(), side=c.side, use_residual=True)
         out.update({nm: bool(ok) for nm, ok in zip(chk.names, chk.ok)})
     return out
+
+
+def _effort_without_gravity(model: Any, q: np.ndarray, tau: np.ndarray, dt: float) -> float:
+    """∫‖τ − g(q)‖dt [N·m·s] over the logged steps (rectangle rule, as ``control_effort``), g(q) the generalized
+    gravity torque (Pinocchio's computeGeneralizedGravity at each logged q)."""
+    import pinocchio as pin
+
+    data = model.createData()
+    g = np.array([pin.computeGeneralizedGravity(model, data, qk) for qk in q]).reshape(tau.shape)
+    return float(np.linalg.norm(tau - g, axis=1).sum() * dt)
 
 
 def _metrics(sig: dict[str, np.ndarray], names: list[str], step_us: np.ndarray, dt: float) -> dict[str, Any]:

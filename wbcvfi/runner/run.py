@@ -167,6 +167,11 @@ def _summary(metrics: dict[str, Any]) -> str:
     for name, m in cases.items():
         lines.append(f"| {name} | {m['collided']} | {m['task_error_final']:.4g} | {m['control_effort']:.4g} | "
                      f"{m['step_time_us']['median']:.0f} |")
+    if any("control_effort_without_gravity" in m for m in cases.values()):  # torque control (Table 6.1, README)
+        lines += ["", "Torque control: the effort without the gravity torque g(q), ∫‖τ − g(q)‖dt (N·m·s):", "",
+                  "| case | ∫‖τ − g(q)‖dt |", "|---|---|"]
+        lines += [f"| {n} | {m['control_effort_without_gravity']:.4g} |" for n, m in cases.items()
+                  if "control_effort_without_gravity" in m]
     if any("cdts_relative_drift" in m for m in cases.values()):
         lines += ["", "Largest drift of the CDTS relative pose from its initial value (held by the equality):", "",
                   "| case | translation (m) | rotation (rad) |", "|---|---|---|"]

@@ -76,6 +76,17 @@ def _flat_table(arrays: list[np.ndarray | None]) -> tuple[np.ndarray, np.ndarray
     return np.ascontiguousarray(V), start, count
 
 
+def _reach(V: np.ndarray, start: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Per geometry, 2 × the largest distance of a vertex from the vertices' mean (≥ any vertex-to-vertex
+    distance) [m], times 1 + 1e-9 against rounding; 0 without vertices."""
+    out = np.zeros(len(start))
+    for g, (a, c) in enumerate(zip(start, count)):
+        if c > 0:
+            W = V[a:a + c]
+            out[g] = 2.0 * np.sqrt(np.max(np.sum((W - W.mean(axis=0)) ** 2, axis=1))) * (1.0 + 1e-9) + 1e-12
+    return out
+
+
 # ------------------------------------------------------------------------------------------ small kernels
 @numba.njit(inline="always", **_JIT)
 def _plane_basis(n0, n1, n2, T):  # noqa: ANN001, ANN202 - T (3, 2) = [n × a / |n × a|, n × t1], a = e_x or e_y
@@ -92,33 +103,37 @@ def _plane_basis(n0, n1, n2, T):  # noqa: ANN001, ANN202 - T (3, 2) = [n × a / 
 
 
 @numba.njit(**_JIT)
-def _support(V, R, s, tol, ntol, near):  # noqa: ANN001, ANN202
+def _support(V, R, s, tol, ntol, near, h, reach):  # noqa: ANN001, ANN202
     """Support set of vertices V (N, 3) (local) of a body at rotation R along the world direction s:
-    near[j] = h_j ≥ max h − tol − ntol·|V_j − V_top|; returns (top, count, hmax)."""
+    near[j] = h_j ≥ max h − tol − ntol·|V_j − V_top| (h: scratch (≥ N,); ``reach`` ≥ the largest
+    vertex-to-vertex distance [m]); returns (top, count, hmax)."""
     s0 = R[0, 0] * s[0] + R[1, 0] * s[1] + R[2, 0] * s[2]
     s1 = R[0, 1] * s[0] + R[1, 1] * s[1] + R[2, 1] * s[2]
     s2 = R[0, 2] * s[0] + R[1, 2] * s[1] + R[2, 2] * s[2]
     N = V.shape[0]
-    h = np.empty(N)
     top, hmax = 0, -np.inf
     for j in range(N):
         h[j] = V[j, 0] * s0 + V[j, 1] * s1 + V[j, 2] * s2
         if h[j] > hmax:
             hmax, top = h[j], j
     count = 0
+    floor = hmax - tol
+    loose = floor - ntol * reach  # a superset: the lever |V_j − V_top| is at most ``reach``
     for j in range(N):
+        near[j] = False
+        if h[j] < loose:
+            continue
         e0, e1, e2 = V[j, 0] - V[top, 0], V[j, 1] - V[top, 1], V[j, 2] - V[top, 2]
-        near[j] = h[j] >= hmax - tol - ntol * np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        near[j] = h[j] >= floor - ntol * np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         if near[j]:
             count += 1
     return top, count, hmax
 
 
 @numba.njit(**_JIT)
-def _polytope_feature(V, R, t, P, S, tol, ntol, core, T):  # noqa: ANN001, ANN202
+def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noqa: ANN001, ANN202
     """Vertex / edge / face feature of a polytope side (PolytopeBatch.features); returns (kind, face, known)."""
-    near = np.empty(V.shape[0], np.bool_)
-    top, count, _ = _support(V, R, S, tol, ntol, near)
+    top, count, _ = _support(V, R, S, tol, ntol, near, h, reach)
     T[:, :] = 0.0
     if count <= 1:  # a vertex: it must coincide with coal's witness point
         for a in range(3):
@@ -207,12 +222,11 @@ def _side_feature(gk, rad, hl, V, R, t, P, S, tol, ntol, core, T):  # noqa: ANN0
 
 
 @numba.njit(**_JIT)
-def _face(V, R, t, s, tol, ntol, centre):  # noqa: ANN001, ANN202
+def _face(V, R, t, s, tol, ntol, centre, near, h, reach):  # noqa: ANN001, ANN202
     """Radius [m] of the face of vertices V (local) extreme along s, its world centre in ``centre``;
     −1 if the support set is not a face (fewer than 3 vertices, or collinear; ContactRows._face)."""
     N = V.shape[0]
-    near = np.empty(N, np.bool_)
-    top, count, _ = _support(V, R, s, tol, ntol, near)
+    top, count, _ = _support(V, R, s, tol, ntol, near, h, reach)
     if count < 3:
         return -1.0
     f = -1
@@ -235,7 +249,9 @@ def _face(V, R, t, s, tol, ntol, centre):  # noqa: ANN001, ANN202
             E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
             pr = E0 * e0 + E1 * e1 + E2 * e2
             off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
-            c += V[j]
+            c[0] += V[j, 0]
+            c[1] += V[j, 1]
+            c[2] += V[j, 2]
     if off <= (tol + ntol * r) ** 2:  # collinear: an edge
         return -1.0
     c /= count
@@ -245,30 +261,24 @@ def _face(V, R, t, s, tol, ntol, centre):  # noqa: ANN001, ANN202
     rad2 = 0.0
     for j in range(N):
         if near[j]:
-            C = V[j] - c
-            pr = C[0] * sl[0] + C[1] * sl[1] + C[2] * sl[2]
-            rad2 = max(rad2, (C[0] - pr * sl[0]) ** 2 + (C[1] - pr * sl[1]) ** 2 + (C[2] - pr * sl[2]) ** 2)
+            C0, C1, C2 = V[j, 0] - c[0], V[j, 1] - c[1], V[j, 2] - c[2]
+            pr = C0 * sl[0] + C1 * sl[1] + C2 * sl[2]
+            rad2 = max(rad2, (C0 - pr * sl[0]) ** 2 + (C1 - pr * sl[1]) ** 2 + (C2 - pr * sl[2]) ** 2)
     for a in range(3):
         centre[a] = R[a, 0] * c[0] + R[a, 1] * c[1] + R[a, 2] * c[2] + t[a]
     return np.sqrt(rad2)
 
 
 @numba.njit(**_JIT)
-def _select(i, pg, CV, cv_start, cv_count, flat, R, pos, p1, p2, n, margin, spacing, extra, tol, ntol,
-            out_x, out_side, out_gap):  # noqa: ANN001, ANN202
-    """Up to ``extra`` contact rows of pair i (ContactRows.select): vertices, sides and gaps; returns their count."""
+def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, margin, spacing, extra, tol, ntol,
+            out_x, out_side, out_gap, X, L, G, SD, near, h):  # noqa: ANN001, ANN202
+    """Up to ``extra`` contact rows of pair i (ContactRows.select): vertices, sides and gaps; returns their count.
+    X, L, G, SD, near, h: scratch arrays (≥ the two sides' vertex counts)."""
     B = np.empty((3, 2))
     _plane_basis(n[0], n[1], n[2], B)
-    mid = 0.5 * (p1 + p2)
-    total = 0
-    for side in range(2):
-        ga = pg[i, side]
-        if cv_count[ga] >= 0:
-            total += cv_count[ga]
-    X = np.empty((total, 3))
-    L = np.empty((total, 2))
-    G = np.empty(total)
-    SD = np.empty(total, np.int64)
+    mid = np.empty(3)
+    for a in range(3):
+        mid[a] = 0.5 * (p1[a] + p2[a])
     m = 0
     centre = np.empty(3)
     s_a = np.empty(3)
@@ -292,11 +302,11 @@ def _select(i, pg, CV, cv_start, cv_count, flat, R, pos, p1, p2, n, margin, spac
             gap = base - (V[j, 0] * sl0 + V[j, 1] * sl1 + V[j, 2] * sl2)
             if gap > margin:
                 continue
-            x = np.empty(3)
-            for a in range(3):
-                x[a] = Ra[a, 0] * V[j, 0] + Ra[a, 1] * V[j, 1] + Ra[a, 2] * V[j, 2] + ta[a]
-            l0 = (x[0] - mid[0]) * B[0, 0] + (x[1] - mid[1]) * B[1, 0] + (x[2] - mid[2]) * B[2, 0]
-            l1 = (x[0] - mid[0]) * B[0, 1] + (x[1] - mid[1]) * B[1, 1] + (x[2] - mid[2]) * B[2, 1]
+            x0 = Ra[0, 0] * V[j, 0] + Ra[0, 1] * V[j, 1] + Ra[0, 2] * V[j, 2] + ta[0]
+            x1 = Ra[1, 0] * V[j, 0] + Ra[1, 1] * V[j, 1] + Ra[1, 2] * V[j, 2] + ta[1]
+            x2 = Ra[2, 0] * V[j, 0] + Ra[2, 1] * V[j, 1] + Ra[2, 2] * V[j, 2] + ta[2]
+            l0 = (x0 - mid[0]) * B[0, 0] + (x1 - mid[1]) * B[1, 0] + (x2 - mid[2]) * B[2, 0]
+            l1 = (x0 - mid[0]) * B[0, 1] + (x1 - mid[1]) * B[1, 1] + (x2 - mid[2]) * B[2, 1]
             if not (l0 * l0 + l1 * l1 > spacing * spacing):
                 continue
             if radius == -2.0:
@@ -304,7 +314,7 @@ def _select(i, pg, CV, cv_start, cv_count, flat, R, pos, p1, p2, n, margin, spac
                     radius = np.inf
                 else:
                     radius = _face(CV[cv_start[gb]:cv_start[gb] + cv_count[gb]], R[gb], pos[gb], -s_a, tol, ntol,
-                                   centre)
+                                   centre, near, h, cv_reach[gb])
                     if radius >= 0.0:
                         c0 = (centre[0] - mid[0]) * B[0, 0] + (centre[1] - mid[1]) * B[1, 0] + (centre[2] - mid[2]) * B[2, 0]
                         c1 = (centre[0] - mid[0]) * B[0, 1] + (centre[1] - mid[1]) * B[1, 1] + (centre[2] - mid[2]) * B[2, 1]
@@ -313,7 +323,7 @@ def _select(i, pg, CV, cv_start, cv_count, flat, R, pos, p1, p2, n, margin, spac
             if np.isfinite(radius):
                 if (l0 - c0) ** 2 + (l1 - c1) ** 2 > (radius + margin) ** 2:
                     continue
-            X[m] = x
+            X[m, 0], X[m, 1], X[m, 2] = x0, x1, x2
             L[m, 0], L[m, 1] = l0, l1
             G[m] = max(gap, 0.0)
             SD[m] = side
@@ -363,7 +373,7 @@ def _select(i, pg, CV, cv_start, cv_count, flat, R, pos, p1, p2, n, margin, spac
 
 
 @numba.njit(**_JIT)
-def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, CV, cv_start, cv_count, flat, eligible, slot,
+def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start, cv_count, cv_reach, flat, eligible, slot,
               R, pos, d, p1, n, active, features, contact_limit, tol, ntol, margin, spacing, extra,
               P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset):  # noqa: ANN001, ANN201
     """Features of both sides of every pair (if ``features``) and the contact rows: row points P (rows, 2, 3),
@@ -373,6 +383,17 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, CV, cv_start, cv_count,
     nr = P.shape[0]
     core = np.empty(3)
     S = np.empty(3)
+    nmax = 1
+    for g in range(gk.shape[0]):
+        nmax = max(nmax, fv_count[g], 2 * cv_count[g])
+    near = np.empty(2 * nmax, np.bool_)
+    h = np.empty(2 * nmax)
+    X = np.empty((2 * nmax, 3))
+    L = np.empty((2 * nmax, 2))
+    G = np.empty(2 * nmax)
+    SD = np.empty(2 * nmax, np.int64)
+    Pw = np.empty(3)
+    p2 = np.empty(3)
     for i in range(k):
         ok[i] = active[i]
         D[i] = d[i]
@@ -395,14 +416,15 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, CV, cv_start, cv_count,
             for a in range(3):
                 S[a] = sgn * n[i, a]
             Tm = T1[i] if side == 0 else T2[i]
-            Pw = P[i, side].copy()
-            if gk[g] == _G_POLY and not active[i]:  # polytope sides of skipped pairs are not classified
+            Pw[:] = P[i, side]
+            if not active[i] and (gk[g] == _G_POLY or np.isnan(n[i, 0])):  # (skipped pairs: no polytope
+                # features; none at all without witnesses)
                 kind, rho, fc, kk = _K_UNKNOWN, 0.0, False, False
                 core[:] = Pw
                 Tm[:, :] = 0.0
             elif gk[g] == _G_POLY:
                 kind, fc, kk = _polytope_feature(FV[fv_start[g]:fv_start[g] + fv_count[g]], R[g], pos[g], Pw, S,
-                                                 tol, ntol, core, Tm)
+                                                 tol, ntol, core, Tm, near, h, fv_reach[g])
                 rho = 0.0
             else:
                 kind, rho, fc, kk = _side_feature(gk[g], grad[g], ghl[g], FV, R[g], pos[g], Pw, S, tol, ntol,
@@ -428,8 +450,10 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, CV, cv_start, cv_count,
             d_row[first + j] = d[i] + unused_offset
         if not (active[i] and d[i] < contact_limit and eligible[i]):
             continue
-        c = _select(i, pg, CV, cv_start, cv_count, flat, R, pos, p1[i], p1[i] + d[i] * n[i], n[i], margin, spacing,
-                    extra, tol, ntol, out_x, out_side, out_gap)
+        for a in range(3):
+            p2[a] = p1[i, a] + d[i] * n[i, a]
+        c = _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1[i], p2, n[i], margin, spacing,
+                    extra, tol, ntol, out_x, out_side, out_gap, X, L, G, SD, near, h)
         for j in range(c):
             r = first + j
             P[r, 0] = out_x[j]
@@ -586,17 +610,36 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
                 zeta_dot[r] += 2.0 * _dot3(cx, uf) - ks
 
 
+@numba.njit(**_JIT)
+def _lower_bounds(R, pos, centre, radius, pg, out):  # noqa: ANN001, ANN201
+    """Bounding-sphere lower bounds |c1 − c2| − r1 − r2 (k,) of the pair distances (BroadPhase); −inf if unbounded."""
+    for i in range(pg.shape[0]):
+        a, b = pg[i, 0], pg[i, 1]
+        rs = radius[a] + radius[b]
+        if not np.isfinite(rs):
+            out[i] = -np.inf
+            continue
+        dd = 0.0
+        for x in range(3):
+            ca = R[a, x, 0] * centre[a, 0] + R[a, x, 1] * centre[a, 1] + R[a, x, 2] * centre[a, 2] + pos[a, x]
+            cb = R[b, x, 0] * centre[b, 0] + R[b, x, 1] * centre[b, 1] + R[b, x, 2] * centre[b, 2] + pos[b, x]
+            dd += (ca - cb) ** 2
+        out[i] = np.sqrt(dd) - rs
+
+
 class CompiledPairRows:
     """The compiled tables of one :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` (built once) and its query."""
 
     def __init__(self, shapes: list[Any], pair_geoms: np.ndarray, joints: np.ndarray, contact: Any,
-                 slot_of: dict[int, int], n_rows: int, feature_tol: float) -> None:
+                 slot_of: dict[int, int], n_rows: int, feature_tol: float, broad: Any) -> None:
         kinds = [_geometry_kind(g) for g in shapes]
         self.gk = np.array([c[0] for c in kinds], np.int64)
         self.grad = np.array([c[1] for c in kinds], float)
         self.ghl = np.array([c[2] for c in kinds], float)
         self.FV, self.fv_start, self.fv_count = _flat_table([c[3] for c in kinds])
         self.CV, self.cv_start, self.cv_count = _flat_table([contact_vertices(g) for g in shapes])
+        self.fv_reach = _reach(self.FV, self.fv_start, self.fv_count)
+        self.cv_reach = _reach(self.CV, self.cv_start, self.cv_count)
         self.flat = np.array([c[0] == _G_FLAT for c in kinds], np.bool_)
         self.pg = np.ascontiguousarray(pair_geoms, dtype=np.int64).reshape(-1, 2)
         self.joints = np.ascontiguousarray(joints, dtype=np.int64).reshape(-1, 2)
@@ -608,6 +651,14 @@ class CompiledPairRows:
         self.extra, self.margin, self.spacing = int(contact.extra), float(contact.margin), float(contact.spacing)
         self.tol, self.ntol = float(feature_tol), float(DEFAULT_NORMAL_TOL)
         self.n_rows = int(n_rows)
+        self._centre = np.ascontiguousarray(broad.centre, dtype=float)
+        self._radius = np.ascontiguousarray(broad.radius, dtype=float)
+
+    def lower_bounds(self, R: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """The broad phase's lower bounds (k,) [m] (:meth:`~wbcvfi.vfi.geometry_rows.BroadPhase.lower_bounds`)."""
+        out = np.empty(len(self.pg))
+        _lower_bounds(np.ascontiguousarray(R), np.ascontiguousarray(pos), self._centre, self._radius, self.pg, out)
+        return out
 
     def classify(self, R: np.ndarray, pos: np.ndarray, d: np.ndarray, p1: np.ndarray, n: np.ndarray,
                  active: np.ndarray, features: bool, contact_limit: float, unused_offset: float) -> dict[str, np.ndarray]:
@@ -617,8 +668,8 @@ class CompiledPairRows:
                "face": np.empty((k, 2), np.bool_), "known": np.empty(k, np.bool_), "kinds": np.empty((k, 2), np.int64),
                "d_row": np.empty(nr), "plane_side": np.empty(nr, np.int64), "ok": np.empty(nr, np.bool_),
                "gaps": np.zeros(nr)}
-        _classify(self.pg, self.gk, self.grad, self.ghl, self.FV, self.fv_start, self.fv_count, self.CV,
-                  self.cv_start, self.cv_count, self.flat, self.eligible, self.slot,
+        _classify(self.pg, self.gk, self.grad, self.ghl, self.FV, self.fv_start, self.fv_count, self.fv_reach,
+                  self.CV, self.cv_start, self.cv_count, self.cv_reach, self.flat, self.eligible, self.slot,
                   np.ascontiguousarray(R), np.ascontiguousarray(pos), d, p1, n, active, features,
                   float(contact_limit), self.tol, self.ntol, self.margin, self.spacing, self.extra,
                   out["P"], out["D"], out["T1"], out["T2"], out["face"], out["known"], out["kinds"], out["d_row"],

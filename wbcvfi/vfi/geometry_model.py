@@ -85,9 +85,10 @@ class PairModel:
         pin.updateGeometryPlacements(self.robot.model, data, self.gm, self.gd)
 
     def compute(self, data: pin.Data, t: float = 0.0, active: np.ndarray | None = None,
-                placed: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                placed: bool = False, witness: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Signed distances (k,), witness points on body 1 (k, 3) and normals (k, 3) of the ``active``
-        pairs (default all; the other entries are left uninitialised). ``placed``: update() was called."""
+        pairs (default all; the other entries are left uninitialised). ``placed``: update() was called.
+        ``witness`` (k,) bool: read the witness points and normals of these pairs only (the others NaN)."""
         if not placed:
             self.update(data, t)
         if active is None:
@@ -101,6 +102,16 @@ class PairModel:
         k = len(self._results)
         d, p1, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
         results = self._results
+        if witness is not None:
+            p1.fill(np.nan)
+            n.fill(np.nan)
+            for i in rows:
+                r = results[i]
+                d[i] = r.min_distance
+                if witness[i]:
+                    p1[i] = r.getNearestPoint1()
+                    n[i] = r.normal
+            return d, p1, n
         for i in rows:
             r = results[i]
             d[i] = r.min_distance

@@ -303,7 +303,7 @@ class CollisionPairs:
         self.point_kinematics: Any = None
         self.last_contacts: list[tuple[int, VertexRow]] = []
         self._compiled = CompiledPairRows(shapes, m.pair_geoms, self._joint, self._contact, self._slot_of, len(self.names),
-                                          self._feature_tol)
+                                          self._feature_tol, self._broad)
 
     # -------------------------------------------------------------------------------- queries
     def __len__(self) -> int:
@@ -349,10 +349,12 @@ class CollisionPairs:
         R, pos = m.placements()
         active = None
         if within is not None:
-            lb = self._broad.lower_bounds(R, pos)
+            lb = self._compiled.lower_bounds(R, pos) if self.compiled else self._broad.lower_bounds(R, pos)
             active = ~(lb > within)
         exact = self.skipped_distance == "exact"
-        d, p1, n = m.compute(data, t, None if exact else active, placed=True)
+        # (compiled, exact: the witnesses of the broad-phase-skipped pairs are not read; NaN in ``last``)
+        d, p1, n = m.compute(data, t, None if exact else active, placed=True,
+                             witness=active if exact and self.compiled and active is not None else None)
         if active is not None and not active.all() and not exact:
             self._fill_skipped(~active, lb, R, pos, d, p1, n)
         w = self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)

@@ -159,7 +159,14 @@ class SinusoidalLinearObstacle(Obstacle):
         return self.p0 - s * self.axis, -s_dot * self.axis, -s_ddot * self.axis
 
     def state(self, t: float) -> PrimitiveState:
-        return point_state(*self.position(t))
+        """The point state at t [s] (the last one is kept: a control step reads it several times)."""
+        t = float(t)
+        last = getattr(self, "_last", None)
+        if last is not None and last[0] == t:
+            return last[1]
+        st = point_state(*self.position(t))
+        self._last = (t, st)
+        return st
 
 
 def _pure(v: Any, name: str) -> np.ndarray:
