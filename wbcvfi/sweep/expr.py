@@ -25,7 +25,7 @@ FUNCTIONS: dict[str, Callable[..., Any]] = {
     "sqrt": np.sqrt, "abs": np.abs, "exp": np.exp, "log": np.log, "log10": np.log10,
     "sin": np.sin, "cos": np.cos, "tan": np.tan, "min": np.minimum, "max": np.maximum,
     "norm": np.linalg.norm, "unit": lambda v: np.asarray(v, float) / np.linalg.norm(v),
-    "clip": np.clip, "round": np.round,
+    "clip": np.clip, "round": np.round, "dot": np.dot, "cross": np.cross,
 }
 CONSTANTS = {"pi": math.pi, "e": math.e}
 _BINARY = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.Div: operator.truediv,
