@@ -198,7 +198,8 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     sig["step_us"] = np.asarray(step_us)  # the engine's step time [µs] (timing, not a state)
     names = list(units)
     metrics = _metrics(sig, names, np.asarray(step_us), dt)
-    if mode == "torque":  # ∫‖τ − g(q)‖dt: the effort beyond holding the robot up (Table 6.1, README)
+    if mode == "torque" and cfg["controller"].get("floating_base") != "unactuated":  # ∫‖τ − g(q)‖dt (Table 6.1,
+        # README); not with an unactuated base, where contact forces carry part of the weight and g(q) is not τ's share
         metrics["control_effort_without_gravity"] = _effort_without_gravity(robot.model, sig["q"], sig["u"], dt)
     first: dict[str, float] = {}
     for t_hit, g1, g2 in collisions:
