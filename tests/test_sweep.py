@@ -340,43 +340,200 @@ def test_killed_worker_samples_are_retried_once_then_failed(client, tmp_path):
     assert (df["status"] == "ok").sum() >= 4 - len({k for _, keys in log[1:] for k in keys})
 
 
-# ------------------------------------------------ known findings of the shipped sweep (40-sample run)
+# ------------------------------------------------------ findings of the shipped sweeps, as frozen scenes
 SHIPPED = ROOT / "experiments" / "sweeps" / "sovfi_random_obstacles.yaml"
 TOL = 0.001  # [m], the sweep's report.tolerance
+S = np.array([0.0, 0.0, 0.089159])  # the shoulder centre: shoulder_pan_joint's origin, on the base axis [m]
+KEEP_OUT = 0.212 + 0.15 + 0.03  # [m] housing radius about S + ball radius + the arm's d_safe (the sweep's description)
+ARM_PAIRS = [["upper_arm_link", "ball"], ["forearm_link", "ball"], ["wrist_1_link", "ball"], ["wrist_2_link", "ball"],
+             ["wrist_3_link", "ball"]]
+# Scenes drawn by earlier versions of the sweep files (85ccfff changed the generator), as they resolved then.
+OLD_RANDOM_12 = {  # sovfi_random_obstacles, sample 12: the ball aimed within 0.30 m of S
+    "task.target": [0.3031404199268476, 0.16312641865032382, 0.17620704146185792],
+    "obstacles.ball.motion.axis": [-0.30138839445335797, 0.8759512688768416, 0.37666219645974297],
+    "obstacles.ball.motion.start": [0.01217934587855185, 0.886013866336546, 0.4804052359760498],
+    "obstacles.ball.motion.a": 0.6401066965197498, "obstacles.ball.motion.b": 0.15115370272203416,
+    "obstacles.ball.motion.omega": 1.013759460004207, "constraints.ee_ball.d_safe": 0.16432643299937963,
+    "constraints.ee_ball.eta_p": 3.708600540498688, "constraints.ee_ball.eta_d": 7.393143212958335,
+    "constraints.arm_ball.eta_p": 3.708600540498688, "constraints.arm_ball.eta_d": 7.393143212958335}
+OLD_RANDOM_37 = {  # sovfi_random_obstacles, sample 37: clear of the keep-out (0.41 m from S)
+    "task.target": [-0.18621492894850866, 0.3063290945796437, 0.29659710446194587],
+    "obstacles.ball.motion.axis": [0.8778135640321248, 0.4455388894386352, 0.17589327673053984],
+    "obstacles.ball.motion.start": [0.3635317669397347, 0.5978838290896236, 0.3854801954835022],
+    "obstacles.ball.motion.a": 0.3973937516520372, "obstacles.ball.motion.b": 0.28988819767496216,
+    "obstacles.ball.motion.omega": 0.6536621719366527, "constraints.ee_ball.d_safe": 0.27151462346575095,
+    "constraints.ee_ball.eta_p": 2.198084418508818, "constraints.ee_ball.eta_d": 5.373648372213392,
+    "constraints.arm_ball.eta_p": 2.198084418508818, "constraints.arm_ball.eta_d": 5.373648372213392}
+OLD_GAIN_MAP_28 = {  # sovfi_gain_map, sample 28: the cell eta_p = eta_d = 16
+    "task.target": [0.32268664547474607, -0.08410801811366155, 0.36693965174677856],
+    "obstacles.ball.motion.axis": [0.3984065927776116, 0.9073500645288737, 0.13411952591171533],
+    "obstacles.ball.motion.start": [0.5275996336338579, 0.49585553874789645, 0.4371714743291685],
+    "obstacles.ball.motion.a": 0.7403837461647154, "obstacles.ball.motion.b": 0.07846953990916981,
+    "obstacles.ball.motion.omega": 0.675706712414401, "constraints.ee_ball.d_safe": 0.2637609621747064,
+    "constraints.ee_ball.eta_p": 16.0, "constraints.ee_ball.eta_d": 16.0,
+    "constraints.arm_ball.eta_p": 16.0, "constraints.arm_ball.eta_d": 16.0}
 
 
-def _sovfi(index: int, acceleration_limit: float | None = None) -> dict:
-    """Sample ``index`` of the shipped sweep, case sovfi: the row the sweep records for it."""
-    from wbcvfi.sweep.worker import case_row
-
-    cfg = load_sweep(SHIPPED).resolve(index).configs["sovfi"]
+def _frozen(tmp: Path, values: dict, acceleration_limit: float | None = None) -> dict:
+    """Case sovfi of a frozen scene: the base experiment with the shipped sweeps' fixed overrides and ``values``,
+    resolved and validated as a sweep sample."""
+    spec = {"sweep": "frozen", "base": str(BASE), "cases": ["sovfi"], "samples": 1, "seed": 0,
+            "set": {"time.duration": 2.0, "constraints.arm_ball.environment_pairs": ARM_PAIRS},
+            "parameters": {k: {"dist": "choice", "values": [v]} for k, v in values.items()}}
+    path = tmp / "frozen.yaml"
+    path.write_text(yaml.safe_dump(spec, sort_keys=False))
+    cfg = load_sweep(path).resolve(0).configs["sovfi"]
     if acceleration_limit is not None:
         cfg["controller"]["acceleration_limit"] = acceleration_limit
+    return cfg
+
+
+def _row(cfg: dict) -> dict:
+    """The row the sweep records for a case configuration."""
+    from wbcvfi.sweep.worker import case_row
+
     return case_row(run_case(cfg, progress=None), cfg)
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="finding (sample 12): the ball sweeps past the shoulder, 0.11 m high; the "
-                   "upper_arm_link|ball row cannot hold for 74 steps (safety braking) and its 3 cm margin is broken "
-                   "by 23.8 mm (no collision); the same with |q_ddot| <= 300 rad/s^2, so not the torque capacity")
-def test_shipped_sample_12_keeps_the_margin():
-    row = _sovfi(12)
-    assert not row["collided"] and row["max_violation:arm_ball"] <= TOL and row["max_violation:ee_ball"] <= TOL
+def _clearance(motion: dict, duration: float = 2.0) -> float:
+    """min over t in [0, duration] of |p_ball(t) − S| [m]: the ball moves forwards along its axis (ṡ > 0), so its
+    path is the segment from p(0) to p(duration) (read from the obstacle model), whose nearest point to S is
+    in closed form."""
+    from wbcvfi.vfi.obstacles import SinusoidalLinearObstacle
+
+    obs = SinusoidalLinearObstacle(motion["start"], a=motion["a"], b=motion["b"], omega=motion["omega"], axis=motion["axis"])
+    p0, p1 = obs.position(0.0)[0], obs.position(duration)[0]
+    seg = p1 - p0
+    lam = float(np.clip((S - p0) @ seg / (seg @ seg), 0.0, 1.0))
+    return float(np.linalg.norm(p0 + lam * seg - S))
+
+
+def test_shoulder_keep_out_radius_from_the_robot_geometry():
+    """The keep-out's 0.212 m: base_link, shoulder_link and the upper arm's joint housing (its hull's vertices
+    within 0.1 m of the shoulder_lift joint) lie within 0.212 m of S at any joint angles (Pinocchio placements,
+    coal's convex hulls), and the housing reaches 0.21 m (so 0.212 m is tight). Only shoulder_pan moves them, about
+    the base axis: they cannot get out of a ball's way, they can only rotate round ahead of it."""
+    import pinocchio as pin
+
+    from wbcvfi.robots import load_robot
+    from wbcvfi.vfi.geometry_rows import polytope_vertices
+    from wbcvfi.vfi.geometry_shapes import convex_hull
+
+    robot = load_robot("ur5")
+    model, geom = robot.model, robot.collision_model
+    data, gdata = model.createData(), geom.createData()
+    rng = np.random.default_rng(3)
+    reach = {}
+    for _ in range(20):
+        q = rng.uniform(-np.pi, np.pi, model.nq)
+        pin.forwardKinematics(model, data, q)
+        pin.updateGeometryPlacements(model, data, geom, gdata)
+        for name in ("base_link_0", "shoulder_link_0", "upper_arm_link_0"):
+            i = geom.getGeometryId(name)
+            V = polytope_vertices(convex_hull(geom.geometryObjects[i].geometry))
+            W = V @ gdata.oMg[i].rotation.T + gdata.oMg[i].translation
+            if name == "upper_arm_link_0":
+                W = W[np.linalg.norm(W - data.oMi[geom.geometryObjects[i].parentJoint].translation, axis=1) < 0.1]
+            reach[name] = max(reach.get(name, 0.0), float(np.linalg.norm(W - S, axis=1).max()))
+    assert max(reach.values()) <= 0.212 and reach["upper_arm_link_0"] >= 0.21, reach
+
+
+def test_shipped_scenes_clear_the_shoulder_and_reach_2_m_per_s():
+    """Every scene of the shipped sweep keeps the ball's centre >= KEEP_OUT from S on its whole path (old
+    sample 12 did not: 0.30 m), starts it >= 0.45 m from the point it passes, and its peak speeds span
+    0.5-2 m/s (the sweep's speed column, from the obstacle model)."""
+    from wbcvfi.sweep.worker import _peak_speeds
+    from wbcvfi.vfi.obstacles import SinusoidalLinearObstacle
+
+    spec = load_sweep(SHIPPED)
+    assert spec.total == 1000
+    speeds = []
+    for i in range(0, 1000, 10):  # 100 of the 1000 scenes
+        s = spec.resolve(i)
+        cfg = s.configs["sovfi"]
+        motion = cfg["obstacles"]["ball"]["motion"]
+        assert _clearance(motion) >= KEEP_OUT, i
+        assert s.values["approach"] >= 0.45 and 0.9 <= s.values["t_cross"] <= 1.5, i
+        passing = np.asarray(motion["start"]) - s.values["approach"] * np.asarray(motion["axis"])  # p(t_cross)
+        assert np.abs(passing - np.asarray(cfg["task"]["target"])).max() <= 0.05 + 1e-12, i  # through the target
+        speeds.append(_peak_speeds(cfg)["speed:ball"])
+        assert speeds[-1] == pytest.approx(s.values["speed"], rel=1e-3), i  # the drawn peak a + b w is reached
+    assert 0.5 <= min(speeds) < 0.65 and 1.85 < max(speeds) <= 2.0
+    old = _clearance({"start": OLD_RANDOM_12["obstacles.ball.motion.start"], "a": OLD_RANDOM_12["obstacles.ball.motion.a"],
+                      "b": OLD_RANDOM_12["obstacles.ball.motion.b"], "omega": OLD_RANDOM_12["obstacles.ball.motion.omega"],
+                      "axis": OLD_RANDOM_12["obstacles.ball.motion.axis"]})
+    assert old < 0.31 < KEEP_OUT
+    for i in range(0, 1000, 100):  # the closed-form minimum is the minimum over the run's time grid
+        m = spec.resolve(i).configs["sovfi"]["obstacles"]["ball"]["motion"]
+        obs = SinusoidalLinearObstacle(m["start"], a=m["a"], b=m["b"], omega=m["omega"], axis=m["axis"])
+        grid = min(np.linalg.norm(obs.position(float(t))[0] - S) for t in np.arange(0.0, 2.0005, 0.002))
+        assert _clearance(m) == pytest.approx(grid, abs=2e-3)
+
+
+def _without_velocity_limits(monkeypatch) -> None:
+    """The runner's controllers hold the joint position and effort limits but not the velocity limits."""
+    import functools
+
+    import wbcvfi.engine as engine
+
+    monkeypatch.setattr(engine, "JointLimits", functools.partial(engine.JointLimits, velocity=False))
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="finding (sample 37): |q_ddot| <= 30 rad/s^2 cannot hold the rows (108 "
-                   "safety-braking steps); the arm's 3 cm margin is broken by 4.6 mm (no collision)")
-def test_shipped_sample_37_keeps_the_margin():
-    row = _sovfi(37)
-    assert not row["collided"] and row["max_violation:arm_ball"] <= TOL
-
-
-@pytest.mark.slow
-def test_shipped_sample_37_is_torque_limited():
-    """The cause of sample 37: with ten times the acceleration capacity the SOVFI keeps every margin."""
-    row = _sovfi(37, acceleration_limit=300.0)
+def test_old_sample_12_keeps_the_margin_without_the_velocity_limits(tmp_path, monkeypatch):
+    """Old sample 12's cause: the joint velocity limits. Lifted (|q_ddot| <= 30 rad/s^2 kept), the SOVFI keeps every
+    margin; held, it cannot (next test): the pan joint saturates at its limit."""
+    _without_velocity_limits(monkeypatch)
+    row = _row(_frozen(tmp_path, OLD_RANDOM_12))
     assert not row["collided"]
+    assert max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL
+
+
+class MarginBroken(Exception):
+    """A safety margin broken by more than TOL: the expected failure of the findings below."""
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, raises=MarginBroken, reason="old sample 12 is infeasible under the joint velocity limits: the ball passes "
+                   "0.30 m from the shoulder centre (keep-out 0.39 m); the shoulder housing can only flee round the base "
+                   "axis ahead of it, shoulder_pan reaches its velocity limit (pi rad/s), the upper_arm_link|ball row "
+                   "cannot hold (~90 safety-braking steps) and its 3 cm margin is broken by ~22 mm (no collision); the "
+                   "shipped generator no longer draws such scenes")
+def test_old_sample_12_keeps_the_margin(tmp_path):
+    res = run_case(_frozen(tmp_path, OLD_RANDOM_12), progress=None)
+    # the premises of the reason (a plain failure if they stop holding, not the expected one)
+    assert np.abs(res.signals["v"][:, 0]).max() >= 0.99 * 3.15  # shoulder_pan at its velocity limit [rad/s]
+    assert res.metrics["relaxed_steps"].get("coal:upper_arm_link_0|ball", 0) > 0 and not res.metrics["collided"]
+    if res.metrics["max_violation"]["coal:upper_arm_link_0|ball"] > TOL:
+        raise MarginBroken(res.metrics["max_violation"]["coal:upper_arm_link_0|ball"])
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, raises=MarginBroken, reason="old sample 37 (0.41 m from the shoulder centre): |q_ddot| <= 30 rad/s^2 cannot "
+                   "hold the upper_arm_link|ball row (~105 safety-braking steps); its 3 cm margin is broken by ~2 mm "
+                   "(no collision)")
+def test_old_sample_37_keeps_the_margin(tmp_path):
+    row = _row(_frozen(tmp_path, OLD_RANDOM_37))
+    assert not row["collided"] and row["braking_steps"] > 0  # premises of the reason
+    if row["max_violation:arm_ball"] > TOL:
+        raise MarginBroken(row["max_violation:arm_ball"])
+
+
+@pytest.mark.slow
+def test_old_sample_37_is_acceleration_limited(tmp_path):
+    """The cause of old sample 37: with ten times the acceleration capacity the SOVFI keeps every margin."""
+    row = _row(_frozen(tmp_path, OLD_RANDOM_37, acceleration_limit=300.0))
+    assert not row["collided"]
+    assert max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL
+
+
+@pytest.mark.slow
+def test_gain_map_cell_16_16_regression(tmp_path):
+    """Found by the gain map (sample 28, eta_p = eta_d = 16, on the engine of edc7b17): the upper arm collided with
+    the ball after 232 safety-braking steps (94.7 mm past its margin). The braking slack QP of 7738ae5 (weights
+    1e4/1e2 instead of 1e6/1e3, a rescaled retry instead of the ProxQP fallback) fixed it: every margin is kept."""
+    row = _row(_frozen(tmp_path, OLD_GAIN_MAP_28))
+    assert not row["collided"] and row["braking_steps"] > 0  # still a hard scene: the rows cannot always hold
     assert max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL
 
 

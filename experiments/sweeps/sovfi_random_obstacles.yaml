@@ -7,7 +7,7 @@ description: >
   shoulder, which cannot get out of its way: the target is 0.5-0.75 m from the shoulder centre
   S = (0, 0, 0.089) and the motion axis is perpendicular to target - S (sideways, tilted up or down),
   so the ball's centre stays >= 0.5 - |miss| >= 0.41 m from S on its whole path. That clears the
-  keep-out 0.39 m = 0.21 m (base, shoulder link and the upper arm's joint housing lie within 0.21 m of S
+  keep-out 0.392 m = 0.212 m (base, shoulder link and the upper arm's joint housing lie within 0.212 m of S
   for every joint angle) + 0.15 m (ball radius) + 0.03 m (the arm's d_safe). An older version aimed the
   ball within 0.30 m of S (its sample 12, kept in tests/test_sweep.py): there the shoulder housing could
   only flee round the base axis ahead of the ball, the pan joint hit its velocity limit (pi rad/s) and the
