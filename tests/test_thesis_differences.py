@@ -140,3 +140,34 @@ def test_static_assumption_hits_the_forearm_first():
     assert first, "the ball hits the arm with the obstacle assumed static"
     assert min(first, key=first.get) == "forearm_link", first
     assert "wrist_1_link" in first and first["wrist_1_link"] > first["forearm_link"], first
+
+
+# ------------------------------------------------------------------------------ multicontact_wall: ±5 mm
+def _shifted(cfg: dict, obstacle: str, dx: float) -> dict:
+    """``cfg`` with the ball, or the wall (its plane and its box), moved by ``dx`` [m] along x."""
+    cfg = copy.deepcopy(cfg)
+    for name in (["ball"] if obstacle == "ball" else ["wall", "wall_box"]):
+        cfg["obstacles"][name]["motion"]["position"][0] += dx
+    return cfg
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("obstacle, dx, cases", [
+    ("ball", -0.005, ("task_only", "contact_area_task")),           # closer: the misses must stay misses
+    ("ball", 0.005, ("contact_task", "contact_area_sliding_task")),  # farther: the reaches must still reach
+    ("wall", -0.005, ("contact_task", "contact_area_task")),         # the wall contact both ways
+    ("wall", 0.005, ("contact_task", "contact_area_task"))])
+def test_wall_outcomes_hold_when_the_ball_or_the_wall_moves_5_mm(obstacle, dx, cases):
+    """multicontact_wall: the ball or the wall moved by ±5 mm along x (the reach and the wall's normal), each
+    perturbation run on the cases it could flip: task done as in the unperturbed run (the contact alone and
+    the sliding contact reach the ball; trying alone and maximising the area first miss it by more than the
+    2 mm tolerance), nothing collides, the CoM stays in the support polygon."""
+    _, expanded = load_cases(EXPERIMENTS / "multicontact_wall.yaml", list(cases))
+    expected = {"task_only": False, "contact_task": True, "contact_area_task": False, "contact_area_sliding_task": True}
+    for case in cases:
+        m = run_case(_shifted(expanded[case], obstacle, dx), progress=None).metrics
+        assert m["task_done"] is expected[case], (case, m["task_error_final"])
+        if not expected[case]:
+            assert m["task_error_final"] > 0.002, case
+        assert not m["collided"], (case, m["collision_pairs"])
+        assert m["max_violation_enforced"]["com"] <= 1e-3, case
