@@ -150,3 +150,27 @@ def test_talos_upper_body_48_pairs():
         kin.update(q, rng.uniform(-1.0, 1.0, robot.nv))
         for second_order, within in ((True, 0.06), (False, 0.06), (True, None)):
             _compare(fast, slow, kin, 0.0, second_order, within)
+
+
+def test_symmetric_pseudo_inverse_against_numpy():
+    """κ's 4×4 minimum-norm solve: the Jacobi pseudo-inverse against numpy.linalg.pinv (same cut-off), on
+    GᵀG of random tangent bases with zero-padded, parallel and generic columns."""
+    from wbcvfi.vfi.geometry_compiled import _pinv_sym
+
+    rng = np.random.default_rng(0)
+    out = np.empty((4, 4))
+    for case in range(300):
+        G = np.zeros((3, 4))
+        q1, _ = np.linalg.qr(rng.standard_normal((3, 2)))
+        q2, _ = np.linalg.qr(rng.standard_normal((3, 2)))
+        G[:, :2], G[:, 2:] = q1, q2
+        if case % 3 == 0:
+            G[:, 1] = 0.0  # an edge (one tangent column)
+        if case % 5 == 0:
+            G[:, 3] = 0.0
+        if case % 7 == 0:
+            G[:, 2] = G[:, 0]  # parallel edges
+        M = G.T @ G
+        _pinv_sym(M, 1e-10, out)
+        ref = np.linalg.pinv(M, rcond=1e-10)
+        np.testing.assert_allclose(out, ref, atol=1e-10)

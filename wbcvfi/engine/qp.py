@@ -50,6 +50,12 @@ class RowParameters:
     def k(self) -> int:
         return int(self.sign.shape[0])
 
+    def subset(self, keep: np.ndarray) -> RowParameters:
+        """The parameters of the rows ``keep`` (bool (k,) or indices)."""
+        idx = np.flatnonzero(keep) if np.asarray(keep).dtype == bool else np.asarray(keep, int)
+        return RowParameters(self.gain1[idx], self.gain2[idx], self.ds[:, idx], self.sign[idx], self.safety[idx],
+                             names=[self.names[i] for i in idx])
+
 
 class JetQP:
     """Velocity (``order=1``) or acceleration (``order=2``) QP from jets, solved and verified.
@@ -172,11 +178,20 @@ class JetQP:
             return None
         if self.backend != "active_set":
             return self._solve_problem()
+        live = None
+        if off is not None and off.any():  # switched-off rows (0 ≥ −1) always hold: the active set never sees them
+            live = np.flatnonzero(~off)
+            Cq, bq, rows = Cq[:, live], bq[live], rows.subset(live)
         CqA, bqA = self._active_rows(Cq, bq, lower, upper, C, c)
         status, x, ws = self._dense(self.H, self.g, CqA, bqA, E, f)
         if status == SOLVED:
             self.last_backend, self.last_braking = "active_set", False
-            self.last_multipliers = ws.lam[: rows.k].copy()
+            lam = ws.lam[: rows.k]
+            if live is None:
+                self.last_multipliers = lam.copy()
+            else:
+                self.last_multipliers = np.zeros(off.shape[0])
+                self.last_multipliers[live] = lam
             return x
         if status == INFEASIBLE:  # the rows cannot all hold: relax what may be relaxed, else brake
             return self._relaxed(CqA, bqA, E, f, rows)

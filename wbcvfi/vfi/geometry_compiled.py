@@ -477,6 +477,55 @@ def _dot3(a, b):  # noqa: ANN001, ANN202
 
 
 @numba.njit(**_JIT)
+def _pinv_sym(M, rcond, out):  # noqa: ANN001, ANN202
+    """Pseudo-inverse of a small symmetric positive semi-definite M (m, m) into ``out``: cyclic Jacobi
+    eigen-decomposition M = V diag(λ) Vᵀ (for such M the eigenvalues are the singular values), then
+    V diag(1/λ for λ > rcond · max λ, else 0) Vᵀ — numpy.linalg.pinv's cut-off, without a LAPACK call."""
+    m = M.shape[0]
+    A = M.copy()
+    V = np.eye(m)
+    for _ in range(60):
+        off = 0.0
+        for p in range(m):
+            for q in range(p + 1, m):
+                off += A[p, q] * A[p, q]
+        scale = 0.0
+        for p in range(m):
+            scale += A[p, p] * A[p, p]
+        if off <= 1e-32 * scale or off == 0.0:
+            break
+        for p in range(m):
+            for q in range(p + 1, m):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                sn = t * c
+                for r in range(m):  # A ← Jᵀ A J
+                    arp, arq = A[r, p], A[r, q]
+                    A[r, p], A[r, q] = c * arp - sn * arq, sn * arp + c * arq
+                for r in range(m):
+                    apr, aqr = A[p, r], A[q, r]
+                    A[p, r], A[q, r] = c * apr - sn * aqr, sn * apr + c * aqr
+                for r in range(m):
+                    vrp, vrq = V[r, p], V[r, q]
+                    V[r, p], V[r, q] = c * vrp - sn * vrq, sn * vrp + c * vrq
+    lmax = 0.0
+    for p in range(m):
+        lmax = max(lmax, abs(A[p, p]))
+    out[:, :] = 0.0
+    for p in range(m):
+        lam = A[p, p]
+        if lam > rcond * lmax and lam > 0.0:
+            inv = 1.0 / lam
+            for r in range(m):
+                for c2 in range(m):
+                    out[r, c2] += V[r, p] * inv * V[c2, p]
+
+
+@numba.njit(**_JIT)
 def _kappa(n, D, u, om1, om2, T1, T2, face1, face2):  # noqa: ANN001, ANN202
     """κ of one pair (geometry_features.curvature_terms): the minimum-norm sliding rates τ of
     GᵀG τ = −Gᵀu − [(ω1 × T1)ᵀw; (ω2 × T2)ᵀw], then κ = ṅᵀu + nᵀ(ω2 × T2σ2 − ω1 × T1σ1)."""
@@ -498,7 +547,8 @@ def _kappa(n, D, u, om1, om2, T1, T2, face1, face2):  # noqa: ANN001, ANN202
     for r in range(4):
         for c in range(4):
             M[r, c] = G[0, r] * G[0, c] + G[1, r] * G[1, c] + G[2, r] * G[2, c]
-    Mp = np.linalg.pinv(M, rcond=1e-10)
+    Mp = np.empty((4, 4))
+    _pinv_sym(M, 1e-10, Mp)
     tau = np.zeros(4)
     for r in range(4):
         for c in range(4):
