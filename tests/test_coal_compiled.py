@@ -174,3 +174,34 @@ def test_symmetric_pseudo_inverse_against_numpy():
         _pinv_sym(M, 1e-10, out)
         ref = np.linalg.pinv(M, rcond=1e-10)
         np.testing.assert_allclose(out, ref, atol=1e-10)
+
+
+def test_far_pairs_bounded_in_the_step_exact_in_the_logs():
+    """The engine monitors a coal pair beyond d_safe + influence by its bounding-sphere lower bound (flagged,
+    no exact query in the step); the runner's logs carry coal's exact distance of every pair at every step."""
+    from wbcvfi.runner.config import expand_cases, load_experiment
+    from wbcvfi.runner.loop import run_case
+    from wbcvfi.runner.scene import build_scene
+
+    path = "experiments/sovfi_dynamic_obstacle.yaml"
+    cfg = expand_cases(load_experiment(path), file=path)["sovfi"]
+    cfg["time"]["duration"] = 0.1
+    res = run_case(cfg, progress=None)
+    scene = build_scene(cfg)
+    coal_cs = [c for c in scene.constraints if hasattr(c, "exact_monitor")]
+    sig = res.signals
+    kin = Kinematics(scene.robot.model)
+    bounded = 0
+    for k in range(0, len(sig["t"]), 10):
+        q, t = sig["q"][k], float(sig["t"][k])
+        kin.update(q)
+        for c in coal_cs:
+            exact = c.pairs.distances(kin, t)
+            logged = np.array([sig[f"dist:{nm}"][k] for nm in c.names])
+            np.testing.assert_allclose(logged, exact, atol=1e-9)
+            d = c.pairs.bounded_distances(kin, t, c.d_safe + c.influence)
+            far = ~c.pairs.last_exact
+            bounded += int(far.sum())
+            assert np.all(d[far] <= exact[far] + 1e-12) and np.all(d[far] > c.d_safe + c.influence)
+            np.testing.assert_allclose(d[~far], exact[~far], atol=1e-12)
+    assert bounded > 0  # the scene has far pairs

@@ -46,6 +46,9 @@ class Monitor:
     violation: np.ndarray
     unit: str
     distance: np.ndarray | None = None
+    #: False where ``value`` is a lower bound, not the exact distance (coal pairs beyond the broad-phase
+    #: threshold d_safe + influence: no violation there, hidden or invented); None: all exact
+    exact: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.distance is None:
@@ -257,7 +260,9 @@ class CoalConstraint(ExternalConstraint):
             pairs.point_kinematics = PointKinematics(pairs.robot.model)
         self.k_pairs = len(pairs.pairs)
         self.names = list(pairs.names)[: self.k_pairs]  # monitored: one distance per pair
-        self.distances = lambda kin, t: pairs.distances(kin, t)
+        # monitor-only: exact distances within the broad-phase threshold, bounds beyond (flagged in Monitor.exact)
+        self.distances = lambda kin, t: pairs.bounded_distances(
+            kin, t, None if self.influence is None else self.d_safe + self.influence)
 
     def _terms(self, kin: Any, t: float, second_order: bool) -> DistanceTerms:
         """All rows of the pairs (witness rows, then contact rows); pairs farther than d_safe + influence
@@ -267,8 +272,18 @@ class CoalConstraint(ExternalConstraint):
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
         d = d[: self.k_pairs]  # the pairs' distances (the contact rows are QP rows only)
+        exact = self.pairs.last_exact
         return Monitor(list(self.names), d.copy(), np.full(d.shape[0], self.d_safe),
-                       np.maximum(0.0, self.sign * (self.d_safe - d)), "m")
+                       np.maximum(0.0, self.sign * (self.d_safe - d)), "m", exact=None if exact is None else exact.copy())
+
+    def exact_monitor(self, mon: Monitor, kin: Any, t: float) -> Monitor:
+        """``mon`` with its lower bounds replaced by coal's exact distances (for logs; outside the control step)."""
+        if mon.exact is None or mon.exact.all():
+            return mon
+        idx = np.flatnonzero(~mon.exact)
+        d = mon.value.copy()
+        d[idx] = self.pairs.exact_distances(kin, t, idx)
+        return Monitor(mon.names, d, mon.bound, np.maximum(0.0, self.sign * (self.d_safe - d)), mon.unit)
 
     def qp_names(self, k: int, monitor: Monitor) -> list[str]:
         return list(self.pairs.names)

@@ -118,6 +118,8 @@ def _check_case(cfg: dict[str, Any]) -> dict[str, Any]:
     rows: list[dict[str, Any]] = []
     types = {n: spec["type"] for n, spec in (cfg.get("constraints") or {}).items()}  # as written in the file
     for c, mon in zip(scene.constraints, engine.last_monitors):
+        if hasattr(c, "exact_monitor"):  # far coal pairs: coal's exact distances, not the broad-phase bounds
+            mon = c.exact_monitor(mon, scene.kin, 0.0)
         jets = engine.last_row_jets.get(c.name)
         enforced_in = [p.name for p in schedule.phases if c.name in p.enforced]
         lemma = [None] * len(mon.names)

@@ -146,7 +146,9 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             step_us.append((time.perf_counter() - tic) * 1e6)
             if not ctrl.updated_kinematics:  # the outputs below read the kinematics at this state
                 kin.update(s.q, v)
-            mons = ctrl.last_monitors
+            # the far coal pairs' exact distances for the logs (the step monitored their broad-phase bounds)
+            mons = [c.exact_monitor(mon, kin, t) if hasattr(c, "exact_monitor") else mon
+                    for c, mon in zip(scene.constraints, ctrl.last_monitors)]
             if k == 0 and mode == "torque":  # Lemma 4.1 at the initial state, for the enforced second-order rows
                 lemma.update(_lemma(ctrl, scene, s.v))
             command = u if mode == "velocity" else ctrl.last_acceleration  # the QP variable of the equalities

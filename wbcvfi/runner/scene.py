@@ -177,7 +177,7 @@ def _coal_constraint(name: str, c: dict[str, Any], robot: Robot, shapes: list[An
     if env_pairs is None and self_pairs is None:
         raise ConfigError(f"constraints.{name}: give environment_pairs and/or self_pairs")
     pairs = CollisionPairs(robot, self_pairs=self_pairs, environment=shapes if env_pairs else (),
-                           environment_pairs=env_pairs, side=c["side"], skipped_distance="exact")  # true monitors
+                           environment_pairs=env_pairs, side=c["side"])  # far pairs: bounds in the step, exact in the logs
     return CoalConstraint(name, pairs, d_safe=float(c["d_safe"]), **_options(c))
 
 

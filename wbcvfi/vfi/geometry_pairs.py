@@ -293,6 +293,7 @@ class CollisionPairs:
         self.names = [row_name(a, b) for a, b in self.pairs] + [
             f"{row_name(*self.pairs[i])}#{j}" for i in eligible for j in range(1, E + 1)]
         self.last: Witnesses | None = None
+        self.last_exact: np.ndarray | None = None  # pairs whose last distance is exact (None: all)
         self._stage: dict[str, np.ndarray] | None = None  # the last compiled call's arrays (read lazily by last_*)
         self._feature_stage: tuple | None = None
         self.last_features: list[tuple[str, str]] = []
@@ -314,7 +315,34 @@ class CollisionPairs:
         data = self._data(kin)
         d, p1, n = self._model.compute(data, t)
         self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
+        self.last_exact = None
         return d
+
+    def bounded_distances(self, kin: Kinematics | np.ndarray, t: float = 0.0, within: float | None = None) -> np.ndarray:
+        """Distances (k,) [m]: coal's exact distance where the broad-phase lower bound is ≤ ``within`` (m), the
+        bound itself elsewhere (≤ the true distance, > within); :attr:`last_exact` flags the exact entries
+        (None: all exact). What the engine monitors in a control step: far pairs cost no exact query there
+        (:meth:`exact_distances` gives theirs when a log needs them)."""
+        if within is None:
+            return self.distances(kin, t)
+        data = self._data(kin)
+        m = self._model
+        m.update(data, t)
+        lb = self._compiled.lower_bounds(*m.placements())
+        active = ~(lb > within)
+        d = m.compute(data, t, active, placed=True, witness=np.zeros(len(active), bool))[0]
+        d[~active] = lb[~active]
+        self.last_exact = active
+        return d
+
+    def exact_distances(self, kin: Kinematics | np.ndarray, t: float, pairs: np.ndarray) -> np.ndarray:
+        """coal's exact distances [m] of the pairs with indices ``pairs`` only, at the kinematics' configuration and
+        time t (the geometry placements of the last query are reused when ``kin`` is the same state)."""
+        pairs = np.asarray(pairs, dtype=int)
+        sel = np.zeros(len(self.pairs), bool)
+        sel[pairs] = True
+        d = self._model.compute(self._data(kin), t, sel, witness=np.zeros(len(sel), bool))[0]
+        return d[pairs]
 
     @property
     def n_rows(self) -> int:
@@ -356,7 +384,12 @@ class CollisionPairs:
         d, p1, n = m.compute(data, t, None if exact else active, placed=True,
                              witness=active if exact and self.compiled and active is not None else None)
         if active is not None and not active.all() and not exact:
-            self._fill_skipped(~active, lb, R, pos, d, p1, n)
+            if self.compiled:  # the bound, no witnesses (NaN in ``last``)
+                skip = ~active
+                d[skip], p1[skip], n[skip] = lb[skip], np.nan, np.nan
+            else:
+                self._fill_skipped(~active, lb, R, pos, d, p1, n)
+        self.last_exact = None if active is None or exact else active.copy()
         w = self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
         if self.compiled:
             return self._compiled_terms(kin, t, second_order, within, R, pos, d, p1, n, active)
