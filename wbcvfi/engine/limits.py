@@ -98,14 +98,20 @@ class JointLimits:
 
     def effort_rows(self, model: object, M: np.ndarray, nle: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """Rows C q̈ ≤ c of |M q̈ + n| ≤ τ_max [N m, N] for the coordinates with a finite effort limit."""
-        tmax = np.asarray(model.effortLimit, dtype=float)  # type: ignore[attr-defined]
-        idx = np.flatnonzero(np.isfinite(tmax) & (tmax > 0) & (tmax < _BIG))
+        cache = self.__dict__.setdefault("_effort", {})
+        hit = cache.get(id(model))
+        if hit is None or hit[0] is not model:  # per model: the limited coordinates, their limits, the row names
+            tmax = np.asarray(model.effortLimit, dtype=float)  # type: ignore[attr-defined]
+            idx = np.flatnonzero(np.isfinite(tmax) & (tmax > 0) & (tmax < _BIG))
+            names = [f"effort_upper:{i}" for i in idx] + [f"effort_lower:{i}" for i in idx]
+            hit = cache[id(model)] = (model, idx, tmax[idx], names)
+        _, idx, tm, names = hit
         if not self.effort or idx.size == 0:
             return np.zeros((0, M.shape[0])), np.zeros(0), []
-        C = np.vstack([M[idx], -M[idx]])
-        c = np.concatenate([tmax[idx] - nle[idx], tmax[idx] + nle[idx]])
-        names = [f"effort_upper:{i}" for i in idx] + [f"effort_lower:{i}" for i in idx]
-        return C, c, names
+        Mi, ni = M[idx], nle[idx]
+        C = np.concatenate([Mi, -Mi])
+        c = np.concatenate([tm - ni, tm + ni])
+        return C, c, list(names)
 
 
 def merge_box(lo: np.ndarray | None, hi: np.ndarray | None, lo2: np.ndarray, hi2: np.ndarray,
