@@ -171,3 +171,47 @@ def test_wall_outcomes_hold_when_the_ball_or_the_wall_moves_5_mm(obstacle, dx, c
             assert m["task_error_final"] > 0.002, case
         assert not m["collided"], (case, m["collision_pairs"])
         assert m["max_violation_enforced"]["com"] <= 1e-3, case
+
+
+# ------------------------------------------------------------------------------ multicontact_table: the chattering
+def test_task_only_chatters_as_a_limit_cycle_of_the_discrete_loop():
+    """multicontact_table task_only: while it stalls the command changes sign at nearly every step; the engine's
+    answers there equal quadprog's (not a solver fault), and the step map q -> q + dt u(q) has an eigenvalue
+    below -1 from the CoM rows (central differences of u), none without constraints (README)."""
+    from wbcvfi.control.qp import QPSolver
+    from wbcvfi.runner.loop import _controller
+    from wbcvfi.runner.phases import Schedule
+
+    _, expanded = load_cases(EXPERIMENTS / "multicontact_table.yaml", ["task_only"])
+    cfg = expanded["task_only"]
+    result = run_case(cfg, progress=None)
+    u_log, q_log, t_log = result.signals["u"], result.signals["q"], result.signals["t"]
+    last = u_log[-200:]
+    flips = ((np.sign(last[1:]) != np.sign(last[:-1])) & (np.abs(last[1:]) > 1e-6)).sum(axis=0).max()
+    assert flips >= 190 and np.linalg.norm(last, axis=1).mean() > 0.3
+    scene = build_scene(cfg)
+    schedule = Schedule(cfg, scene)
+    ctrl, _ = _controller(cfg, scene)
+    schedule.begin(scene, ctrl)
+    ctrl.set_task(schedule.phase.task)
+    ctrl.active_equalities = schedule.phase.equalities
+    ctrl.enforced = schedule.phase.enforced
+    ctrl.step(q_log[0], None, 0.0)  # the feet held where they started
+    model, dt, k = scene.robot.model, cfg["time"]["dt"], len(q_log) - 30
+    u = ctrl.step(q_log[k], None, t_log[k])
+    reference = QPSolver(model.nv, backend="quadprog").solve(ctrl.qp.problem())
+    assert np.abs(np.asarray(reference.x) - u).max() < 1e-9
+
+    def step_map_eigenvalue(enforced: set[str]) -> float:
+        ctrl.enforced = enforced
+        h, jac = 1e-6, np.zeros((model.nv, model.nv))
+        for i in range(model.nv):
+            dq = np.zeros(model.nv)
+            dq[i] = h
+            up = ctrl.step(pin.integrate(model, q_log[k], dq), None, t_log[k])
+            um = ctrl.step(pin.integrate(model, q_log[k], -dq), None, t_log[k])
+            jac[:, i] = (up - um) / (2 * h)
+        return float(np.linalg.eigvals(np.eye(model.nv) + dt * jac).real.min())
+
+    assert step_map_eigenvalue({"com"}) < -1.5
+    assert step_map_eigenvalue(set()) > -1.0
