@@ -4,6 +4,9 @@
   velocity and acceleration (an independent route to g(q)) and against a robot holding still (τ = g(q)).
 - Multi-contact: a case run alone equals the same case in the run of every case (no order-dependent state),
   on a shortened multicontact_table, each run in a fresh process as ``wbcvfi run`` does it.
+- Multi-contact: task_only's chattering is a limit cycle of the discrete loop (the engine's answers equal
+  quadprog's; the step map's eigenvalue is below -1 with the CoM rows, not without constraints).
+- multicontact_wall: the outcomes hold with the ball or the wall moved ±5 mm (slow).
 - §4.1 case II (the obstacle assumed static): the forearm is the first link the ball hits, then the wrist.
 """
 
