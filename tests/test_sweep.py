@@ -537,6 +537,36 @@ def test_gain_map_cell_16_16_regression(tmp_path):
     assert max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL
 
 
+GAIN_MAP = ROOT / "experiments" / "sweeps" / "sovfi_gain_map.yaml"
+
+
+def _gain_map_cell_2_4(influence: float) -> dict:
+    """Sample 8 of the shipped gain map (eta_p = 2, eta_d = 4, inside Lemma 4.1's gain condition; a 1.06 m/s ball),
+    with the arm_ball rows active within ``influence`` [m] of their d_safe."""
+    cfg = load_sweep(GAIN_MAP).resolve(8).configs["sovfi"]
+    assert (cfg["constraints"]["arm_ball"]["eta_p"], cfg["constraints"]["arm_ball"]["eta_d"]) == (2.0, 4.0)
+    cfg["constraints"]["arm_ball"]["influence"] = influence
+    return _row(cfg)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, raises=MarginBroken, reason="gain map cell eta_p = 2, eta_d = 4: the arm_ball rows "
+                   "become active 0.15 m from d_safe while the ball closes at ~1 m/s; Lemma 4.1's initial condition "
+                   "eta_d > 2|d_tilde_dot|/d_tilde allows 0.3 m/s there, so the margin is broken (~7 mm, no collision)")
+def test_gain_map_cell_2_4_keeps_the_margin():
+    row = _gain_map_cell_2_4(0.15)
+    assert not row["collided"]
+    if row["max_violation:arm_ball"] > TOL:
+        raise MarginBroken(row["max_violation:arm_ball"])
+
+
+@pytest.mark.slow
+def test_gain_map_cell_2_4_keeps_the_margin_with_rows_active_earlier():
+    """Its cause: active from 0.3 m on, the same rows keep every margin."""
+    row = _gain_map_cell_2_4(0.3)
+    assert not row["collided"] and max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL
+
+
 def test_engine_regression_sample_8(tmp_path):
     """Found by this sweep: the engine of 5912d68 raised QPError (ProxQP MAX_ITER_REACHED, also with every
     row relaxed) on sample 8, case sovfi, at the first steps (fixed in 7738ae5)."""
