@@ -51,7 +51,9 @@ def _compare(fast, slow, kin, t, second_order, within, fd_noise=0.0):
         big = 1.0 + np.abs(b.Jdot_qdot).max() + np.abs(b.zeta_dot).max()
         np.testing.assert_allclose(a.Jdot_qdot, b.Jdot_qdot, atol=1e-9 * big, rtol=0)
         np.testing.assert_allclose(a.zeta_dot, b.zeta_dot, atol=1e-9 * big + fd_noise, rtol=0)
-        assert fast.last_features == slow.last_features
+        k = len(fast.pairs)  # (pairs skipped by the broad phase have no witnesses on the compiled path: no features)
+        used = np.flatnonzero(slow.last_active[:k])
+        assert [fast.last_features[i] for i in used] == [slow.last_features[i] for i in used]
     ca, cb = fast.last_contacts, slow.last_contacts
     assert [r for r, _ in ca] == [r for r, _ in cb]
     for (_, va), (_, vb) in zip(ca, cb):

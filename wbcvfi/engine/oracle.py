@@ -17,6 +17,7 @@ import numpy as np
 
 from wbcvfi.control.controllers import AccelerationController, VelocityController
 from wbcvfi.control.tasks import distance_task, position_task
+from wbcvfi.engine.contacts import unactuated_base_map
 from wbcvfi.engine.controller import Controller
 from wbcvfi.engine.items import DistanceConstraint, DistanceTask, JointLimitCones, PositionTask, TiltCone
 from wbcvfi.kinematics import Kinematics
@@ -60,14 +61,16 @@ class NumpyOracle:
                              name=c.name)
         if isinstance(c, JointLimitCones):
             return joint_limit_cones(kin, cones=c.cones, second_order=so)
-        hook = getattr(getattr(c, "pairs", None), "point_kinematics", None)
-        if hook is None:
+        pairs = getattr(c, "pairs", None)
+        if pairs is None or not hasattr(pairs, "point_kinematics"):
             return c.evaluate(kin, t, so)
-        c.pairs.point_kinematics = None  # coal rows: the numpy Kinematics for the witness points
+        # coal rows: the numpy modules (features, contact rows) and the numpy Kinematics for the witness points
+        hook, compiled = pairs.point_kinematics, pairs.compiled
+        pairs.point_kinematics, pairs.compiled = None, False
         try:
             return c.evaluate(kin, t, so)
         finally:
-            c.pairs.point_kinematics = hook
+            pairs.point_kinematics, pairs.compiled = hook, compiled
 
     def _rows(self, c: Any, terms: DistanceTerms, v: np.ndarray | None) -> VFIRows:
         d = self.ctrl.defaults
@@ -101,10 +104,18 @@ class NumpyOracle:
         if not so:
             return self.inner.step(task, rows=rows, equalities=eqs, lower=lo, upper=hi)
         M, nle = ctrl.dynamics.mass_and_bias(q, v) if ctrl.mode == "torque" else (None, None)
+        if M is not None and ctrl.n_base:  # an unactuated floating base held by the contacts: τ = P (M q̈ + n)
+            E = np.vstack([np.atleast_2d(e.A) for e in eqs]) if eqs else np.zeros((0, ctrl.n))
+            P, _ = unactuated_base_map(E, ctrl.n_base)
+            M, nle = P @ M, P @ nle
         if M is not None and ctrl.limits.effort:
             C, c, names = ctrl.limits.effort_rows(ctrl.model, M, nle)
             if C.shape[0]:
                 rows.append(VFIRows(C, c, names, np.zeros(C.shape[0], bool), 2, ["outside"] * C.shape[0]))
         a = self.inner.step(task, v, rows=rows, equalities=eqs, lower=lo, upper=hi)
         self.last_acceleration = a
-        return a if M is None else nle + M @ a
+        if M is None:
+            return a
+        tau = nle + M @ a
+        tau[: ctrl.n_base] = 0.0
+        return tau
