@@ -127,6 +127,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     collisions: list[tuple[float, str, str]] = []
     units: dict[str, str] = {}
     bounds: dict[str, float] = {}
+    row_keys: dict[tuple, list[tuple[str, str, str, str]]] = {}  # the log keys of each monitor's rows (built once)
     step_us = []
     x_rel0 = None  # the CDTS relative pose at the first step
     bar = _Progress(cfg["case"], steps, progress)
@@ -162,11 +163,15 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             rowvals = {}
             for c, mon in zip(scene.constraints, mons):
                 on = c.name in phase.enforced
+                keys = row_keys.get(tuple(mon.names))
+                if keys is None:
+                    keys = row_keys[tuple(mon.names)] = [(f"row:{nm}", f"dist:{nm}", f"viol:{nm}", f"von:{nm}")
+                                                         for nm in mon.names]
+                for i, (kr, kd, kv, ko) in enumerate(keys):
+                    viol = float(mon.violation[i])
+                    rowvals[kr], rowvals[kd], rowvals[kv] = float(mon.value[i]), float(mon.distance[i]), viol
+                    rowvals[ko] = viol if on else 0.0  # while enforced
                 for i, nm in enumerate(mon.names):
-                    rowvals[f"row:{nm}"] = mon.value[i]
-                    rowvals[f"dist:{nm}"] = mon.distance[i]
-                    rowvals[f"viol:{nm}"] = mon.violation[i]
-                    rowvals[f"von:{nm}"] = mon.violation[i] if on else 0.0  # while enforced
                     units[nm] = mon.unit
                     bounds[nm] = float(mon.bound[i])
             task_e = ctrl.last_task_error

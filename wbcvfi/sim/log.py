@@ -19,16 +19,23 @@ class Recorder:
 
     def record(self, **signals: Any) -> None:
         """Append one step; every call should give the same signal names (missing ones are an error)."""
-        if self.steps and set(signals) != set(self._data):
-            missing = set(self._data) ^ set(signals)
+        data = self._data
+        if self.steps and signals.keys() != data.keys():
+            missing = set(data) ^ set(signals)
             raise KeyError(f"signals differ from earlier steps: {sorted(missing)}")
         for k, val in signals.items():
-            self._data.setdefault(k, []).append(np.array(val, dtype=float, copy=True))
+            lst = data.get(k)
+            if lst is None:
+                lst = data[k] = []
+            # scalars as Python floats (an array per scalar per step cost ~0.5 µs each), arrays copied
+            lst.append(float(val) if isinstance(val, (float, int, np.floating, np.integer)) else
+                       np.array(val, dtype=float, copy=True))
         self.steps += 1
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Signals stacked along a new first axis (T, ...)."""
-        return {k: np.stack(v) for k, v in self._data.items()}
+        return {k: np.array(v, dtype=float) if v and isinstance(v[0], float) else np.stack(v)
+                for k, v in self._data.items()}
 
     @staticmethod
     def save_npz(path: str, cases: Mapping[str, Mapping[str, np.ndarray]]) -> None:
