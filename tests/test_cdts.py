@@ -77,3 +77,33 @@ def test_log_exp_jacobians_against_fd(angle):
         e = np.r_[0.0, w]
         fd = (dq.qexp_pure(g + h * e) - dq.qexp_pure(g - h * e)) / (2 * h)
         assert np.allclose(quaternion_exp_jacobian(g) @ e, fd, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_compiled_frames_against_numpy_and_fd(bimanual, seed):
+    """CooperativeFrames (the compiled kernel of wbcvfi.kinematics.cdts_compiled) against the numpy formulas and
+    central differences of the poses, at random configurations and with the two grippers' rotations nearly equal
+    (the log's small-angle branch)."""
+    from wbcvfi.kinematics.cdts import CooperativeFrames
+    from wbcvfi.kinematics.cdts_compiled import cdts_frames
+
+    m = bimanual.model
+    kin = Kinematics(m)
+    coop = CooperativeFrames(kin, FR)
+    q = bimanual.random_configuration(np.random.default_rng(10 + seed))
+    kin.update(q)
+    coop.update()
+    x, J = kin.pose_jacobians(FR)
+    np.testing.assert_allclose(coop.x_rel, relative_pose(x[0], x[1]), atol=1e-14)
+    np.testing.assert_allclose(coop.J_rel, relative_pose_jacobian(x[0], J[0], x[1], J[1]), atol=1e-13)
+    np.testing.assert_allclose(coop.x_abs, absolute_pose(x[0], x[1]), atol=1e-14)
+    np.testing.assert_allclose(coop.J_abs, absolute_pose_jacobian(x[0], J[0], x[1], J[1]), atol=1e-13)
+    J_abs = coop.J_abs.copy()
+    fa = _fd(lambda qq: (kin.update(qq), coop.update().x_abs.copy())[1], q, m)
+    assert np.abs(J_abs - fa).max() < 1e-7
+    # nearly equal rotations: frame 2 = frame 1 turned by 1e-8 rad and moved
+    x2 = dq.mul(x[0], dq.from_rt(dq.quat_from_axis_angle([0.3, -0.2, 0.9], 1e-8), [0.1, 0.2, -0.05]))
+    out = [np.empty(8), np.empty((8, m.nv)), np.empty(8), np.empty((8, m.nv))]
+    cdts_frames(x[0], J[0], x2, J[1], *out)
+    np.testing.assert_allclose(out[2], absolute_pose(x[0], x2), atol=1e-14)
+    np.testing.assert_allclose(out[3], absolute_pose_jacobian(x[0], J[0], x2, J[1]), atol=1e-12)

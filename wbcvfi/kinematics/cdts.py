@@ -23,6 +23,7 @@ import numpy as np
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.quaternion import haminus4, hamiplus4, qlog_unit
 from wbcvfi.errors import ShapeError
+from wbcvfi.kinematics.cdts_compiled import cdts_frames
 from wbcvfi.kinematics.jacobians import rotation_jacobian, translation_jacobian, twist_jacobian
 
 __all__ = [
@@ -129,8 +130,12 @@ class CooperativeFrames:
             return self
         self._q = None if q is None else np.array(q, copy=True)
         (x1, x2), (J1, J2) = self.kin.pose_jacobians(self.sites)
-        self.x_rel, self.J_rel = relative_pose(x1, x2), relative_pose_jacobian(x1, J1, x2, J2)
-        self.x_abs, self.J_abs = absolute_pose(x1, x2), absolute_pose_jacobian(x1, J1, x2, J2)
+        n = J1.shape[-1]
+        self.x_rel, self.J_rel, self.x_abs, self.J_abs = np.empty(8), np.empty((8, n)), np.empty(8), np.empty((8, n))
+        # the formulas above in one compiled call (the numpy functions are its test oracle)
+        cdts_frames(np.ascontiguousarray(x1, dtype=float), np.ascontiguousarray(J1, dtype=float),
+                    np.ascontiguousarray(x2, dtype=float), np.ascontiguousarray(J2, dtype=float),
+                    self.x_rel, self.J_rel, self.x_abs, self.J_abs)
         return self
 
     def relative_twist_jacobian(self) -> np.ndarray:
