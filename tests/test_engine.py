@@ -426,3 +426,24 @@ def test_joint_limit_boxes_equal_the_library_bounds(name: str) -> None:
         l0, h0 = np.maximum(l0, 40.0 * (-vmax - v)), np.minimum(h0, 40.0 * (vmax - v))
         fin = np.isfinite(l0)
         assert np.array_equal(np.isfinite(lo), fin) and np.allclose(lo[fin], l0[fin]) and np.allclose(hi[fin], h0[fin])
+
+
+def test_warm_up_leaves_the_command_and_counters_unchanged():
+    """Controller.warm_up (what the runner calls before its timed loop, to load the compiled kernels): a
+    discarded step at the initial state; the next step's command is a cold controller's there, the QP's
+    fallback/braking counters untouched."""
+    from wbcvfi.runner.config import expand_cases, load_experiment
+    from wbcvfi.runner.loop import _controller
+    from wbcvfi.runner.scene import build_scene
+
+    path = "experiments/cup_on_table_torque.yaml"
+    cfg = expand_cases(load_experiment(path), file=path)["cqp"]
+    scene = build_scene(cfg)
+    cold, _ = _controller(cfg, scene)
+    warm, _ = _controller(cfg, build_scene(cfg))
+    q0, v0 = scene.q0, np.zeros(warm.n)
+    for c in (cold, warm):
+        c.enforced = {x.name for x in c.constraints}
+    warm.warm_up(q0, v0, 0.0)
+    assert warm.qp.braking_count == 0 and warm.qp.fallback_count == 0
+    np.testing.assert_allclose(warm.step(q0, v0, 0.0), cold.step(q0, v0, 0.0), rtol=0, atol=1e-12)

@@ -14,7 +14,8 @@ with slack relaxation). Modes: ``velocity`` (3.1) returns q̇; ``acceleration`` 
 ``mass_and_bias(q, v)``); ``hierarchical`` (3.5)–(3.6) returns q̈ of the two-level controller
 (``hierarchy_alpha`` [1/s] damps the null-space motion; given in torque mode, τ follows the two-level q̈).
 ``unactuated_base`` (torque, free-flyer robots): the base gets no torque; the active equalities are the contacts
-and τ = P (M q̈ + n) with their forces λ (:func:`~wbcvfi.engine.contacts.unactuated_base_map`).
+and τ = P (M q̈ + n) with their forces λ (:func:`~wbcvfi.engine.contacts.unactuated_base_map`, the forces that
+need the least joint torque relative to the effort limits).
 """
 
 from __future__ import annotations
@@ -112,6 +113,9 @@ class Controller:
         if unactuated_base and mode != "torque":
             raise ShapeError("unactuated_base: only torque control has actuation (mode torque)")
         self.last_contact_forces: np.ndarray | None = None  # λ of the contact equalities (unactuated base)
+        tmax = np.asarray(self.model.effortLimit, dtype=float)[self.n_base:]
+        self._effort_weights = np.where(np.isfinite(tmax) & (tmax > 0) & (tmax < 1e300), 1.0 / tmax, 0.0) \
+            if self.n_base else None  # contact forces that need the least torque relative to the limits
         self.defaults = {"vfi_eta": vfi_eta, "vfi_eta_d": vfi_eta_d, "vfi_eta_p": vfi_eta_p}
         self.limits = JointLimits() if limits == "all" else (JointLimits.none() if limits == "none" else limits)
         if not isinstance(self.limits, JointLimits):
@@ -306,7 +310,8 @@ class Controller:
         if self.mode == "torque":
             M, nle = self.dynamics.mass_and_bias(q, v)
             if self.n_base:  # the equalities are the contacts: τ = P (M q̈ + n), λ = F (M q̈ + n)
-                P, self._contact_map = unactuated_base_map(np.zeros((0, self.n)) if E is None else E, self.n_base)
+                P, self._contact_map = unactuated_base_map(np.zeros((0, self.n)) if E is None else E, self.n_base,
+                                                           self._effort_weights)
                 self._contact_mn = (M, nle)
                 M, nle = P @ M, P @ nle
             if self.limits.effort:
@@ -320,6 +325,15 @@ class Controller:
         self.qp.solve(s["jets"], s["m"], s["target"], s["rows"], lower=s["lower"], upper=s["upper"], C=s["C"],
                       c=s["c"], c_names=s["c_names"], E=s["E"], f=s["f"], off=s["off"], solve=False)
         return self.qp.problem()
+
+    def warm_up(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> None:
+        """One step at (q, v, t), discarded: loads the compiled kernels (the first call in a process costs
+        ~0.1–0.5 s) before a timed or real-time loop. Call it at the loop's initial state (items that record
+        a reference at their first call — held feet, relative poses — record that state); the QP's fallback
+        and braking counters are left as they were."""
+        counts = (self.qp.fallback_count, self.qp.braking_count)
+        self.step(q, v, t)
+        self.qp.fallback_count, self.qp.braking_count = counts
 
     def step(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
         """The command at (q, v, t): q̇ (velocity), q̈ (acceleration) or τ (torque).

@@ -133,6 +133,10 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     bar = _Progress(cfg["case"], steps, progress)
     with warnings.catch_warnings(), single_threaded_blas():  # relaxed safety rows: metrics["relaxed_steps"]
         warnings.simplefilter("ignore", SafetyRelaxationWarning)  # (BLAS threads only slow these small products)
+        s0, phase0 = plant.state, schedule.phase  # the compiled kernels load here, not in the first timed step
+        ctrl.set_task(phase0.task)
+        ctrl.enforced, ctrl.active_equalities = phase0.enforced, phase0.equalities
+        ctrl.warm_up(s0.q, s0.v if mode == "torque" else None, s0.t)
         for k in range(steps):
             s = plant.state
             t = s.t
@@ -275,6 +279,6 @@ def _metrics(sig: dict[str, np.ndarray], names: list[str], step_us: np.ndarray, 
         "control_effort": float(np.linalg.norm(u, axis=1).sum() * dt),
         "step_time_us": {"median": float(np.median(step_us)), "p90": float(np.percentile(step_us, 90)),
                          "p99": float(np.percentile(step_us, 99)), "max": float(np.max(step_us)),
-                         "first": float(step_us[0]),  # includes loading the compiled kernels
-                         "steps_over_100ms": int(np.count_nonzero(step_us[1:] > 1e5))},
+                         "first": float(step_us[0]),  # (the kernels were loaded by Controller.warm_up before it)
+                         "steps_over_100ms": int(np.count_nonzero(step_us > 1e5))},
     }
