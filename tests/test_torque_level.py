@@ -258,17 +258,24 @@ def test_unactuated_base_torques_on_pinocchio_contact_dynamics(talos):
     tau = P @ (M @ qdd + nle)
     assert np.abs(tau[:6]).max() < 1e-8 * np.abs(tau).max()
     assert np.allclose(M @ qdd + nle, tau + E.T @ (F @ (M @ qdd + nle)), atol=1e-8)
-    models, datas = pin.StdVec_RigidConstraintModel(), pin.StdVec_RigidConstraintData()
-    for f in feet:
-        frame = m.frames[m.getFrameId(f)]
-        models.append(pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, m, frame.parentJoint, frame.placement,
-                                               pin.LOCAL))
-        datas.append(models[-1].createData())
-    pin.initConstraintDynamics(m, d, models, datas)
-    a = pin.constraintDynamics(m, d, q, v, tau, models, datas, pin.ProximalSettings(1e-12, 1e-12, 10))
+    a = _contact_dynamics(m, q, v, tau, feet)
     assert np.allclose(a, qdd, atol=1e-6 * max(1.0, np.abs(qdd).max()))
     with pytest.raises(Exception, match="cannot hold the unactuated floating base"):
         unactuated_base_map(E[:3], 6)
+    # weighted: the forces needing the least torque relative to 1/τ_max, against an independent least squares
+    # over λ = λ_p + N z (N a basis of the base rows' null space); the torques still carry no base wrench
+    from scipy.linalg import null_space
+
+    w = 1.0 / m.effortLimit[6:]
+    h = M @ qdd + nle
+    Pw, Fw = unactuated_base_map(E, 6, w)
+    lam_p = np.linalg.lstsq(E[:, :6].T, h[:6], rcond=None)[0]
+    N = null_space(E[:, :6].T)
+    z = np.linalg.lstsq((w[:, None] * E[:, 6:].T) @ N, w * (h[6:] - E[:, 6:].T @ lam_p), rcond=None)[0]
+    assert np.allclose(Fw @ h, lam_p + N @ z, atol=1e-5 * np.abs(lam_p).max())
+    assert np.abs((Pw @ h)[:6]).max() < 1e-8 * np.abs(h).max()
+    cost = lambda tau: np.linalg.norm(w * tau[6:])  # noqa: E731
+    assert cost(Pw @ h) < cost(P @ h)
 
 
 # ------------------------------------------------------------------------------------------ experiments
@@ -311,3 +318,61 @@ def test_bimanual_cdts_torque_outcomes(tmp_path_factory):
         assert np.linalg.norm(q[-1] - q[0]) > 0.1
         drift = max(np.abs(pin.log6(relative(q[0]).inverse() * relative(qk)).vector).max() for qk in q[::20])
         assert drift < 1e-5, (case, drift)  # (CD.5) held the grasp all along
+
+
+def _contact_dynamics(model, q, v, tau, frames):
+    """q̈ of Pinocchio's rigid-contact dynamics (constraintDynamics) with 6-D contacts on ``frames``."""
+    models, datas = pin.StdVec_RigidConstraintModel(), pin.StdVec_RigidConstraintData()
+    for f in frames:
+        frame = model.frames[model.getFrameId(f)]
+        models.append(pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, frame.parentJoint, frame.placement,
+                                               pin.LOCAL))
+        datas.append(models[-1].createData())
+    d = model.createData()
+    pin.initConstraintDynamics(model, d, models, datas)
+    return pin.constraintDynamics(model, d, q, v, tau, models, datas, pin.ProximalSettings(1e-12, 1e-12, 10)).copy()
+
+
+@pytest.mark.slow
+def test_multicontact_table_torque_outcomes(tmp_path_factory):
+    """§6.2 at torque level on the ABA plant with the contacts held (free-flyer base unactuated): the base gets no
+    torque, the plant (Pinocchio's constrained dynamics) realises the QP's accelerations, the feet and the hand
+    contact stay put (Pinocchio placements), the CoM rows hold, nothing collides; the left hand reaches the
+    table, and the right hand stalls short of the ball in both cases, much closer after the contact."""
+    res = _run("multicontact_table_torque", tmp_path_factory)
+    cases = res["cases"]
+    outcomes = {name: [p["outcome"] for p in m["phases"]] for name, m in cases.items()}
+    assert outcomes["task_only"] == ["stalled"] and outcomes["contact_task"][0] == "reached"
+    assert outcomes["contact_task"][1] in ("stalled", "failed") and not any(m["task_done"] for m in cases.values())
+    assert cases["contact_task"]["task_error_final"] < 0.5 * cases["task_only"]["task_error_final"]
+    m_ = load_robot("talos").model
+    d = m_.createData()
+    z = np.load(res["_out"] / "timeseries.npz")
+
+    def placement(q, frame):
+        pin.framesForwardKinematics(m_, d, q)
+        return d.oMf[m_.getFrameId(frame)].copy()
+
+    def change(q0, q1, frame):
+        return np.abs(pin.log6(placement(q0, frame).inverse() * placement(q1, frame)).vector).max()
+
+    for case, m in cases.items():
+        assert not m["collided"], m["collision_pairs"]
+        assert m["max_violation_enforced"]["com"] <= TOL
+        assert max(m["equality_residual"].values()) < 1e-9  # the QP's q̈ holds the contact rows
+        q, v, u, a, t = (z[f"{case}/{k}"] for k in ("q", "v", "u", "a", "t"))
+        assert np.all(u[:, :6] == 0.0)  # no base wrench: the contact forces carry the robot
+        hand = np.zeros(t.shape[0], bool)
+        for p in m["phases"]:
+            if p["name"] == "try_task":
+                hand |= (t >= p["start"] - 1e-9) & (t < p["end"] - 1e-9)
+        for k in range(0, t.shape[0], 25):  # Pinocchio's contact dynamics at the logged state and torque: the QP's q̈
+            held = ["left_sole_link", "right_sole_link"] + (["gripper_left_base_link"] if hand[k] else [])
+            qdd = _contact_dynamics(m_, q[k], v[k], u[k], held)
+            assert np.allclose(qdd, a[k], atol=1e-6 * (1.0 + np.abs(a[k]).max())), (case, k)
+        for sole in ("left_sole_link", "right_sole_link"):
+            assert change(q[0], q[-1], sole) < 2e-3, (case, sole)
+        for p in m["phases"]:
+            if p["name"] == "try_task":
+                steps = np.flatnonzero((t >= p["start"] - 1e-9) & (t < p["end"] - 1e-9))
+                assert change(q[steps[0]], q[steps[-1]], "gripper_left_base_link") < 2e-3

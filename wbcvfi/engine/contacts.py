@@ -331,19 +331,33 @@ class SlidingPlane:
                                       self.gain, self.second_order)
 
 
-def unactuated_base_map(E: np.ndarray, n_base: int) -> tuple[np.ndarray, np.ndarray]:
+def unactuated_base_map(E: np.ndarray, n_base: int, weights: np.ndarray | None = None,
+                        regularization: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
     """(P (n, n), F (m, n)) for a floating base of ``n_base`` unactuated coordinates held by contact rows
     E (m, n) (the contact equalities: J_c q̈ = b).
 
-    The dynamics M q̈ + n = Sᵀ τ + Eᵀ λ with S = [0 I] (no force on the base) split: the base rows
-    (M q̈ + n)_b = E_bᵀ λ give the contact forces λ = F (M q̈ + n) with F = (E_bᵀ)⁺ S_b (least norm), and the
-    joint torques are τ = P (M q̈ + n), P = I − Eᵀ F (P's base rows vanish). Needs rank E_b = n_base (the
-    contacts can balance any base wrench); otherwise a :class:`ShapeError`."""
+    The dynamics M q̈ + n = Sᵀ τ + Eᵀ λ with S = [0 I] (no force on the base): with h = M q̈ + n, the contact
+    forces are the ones that need the least weighted joint torque,
+
+        λ = argmin ||W (h_j − E_jᵀ λ)||²  subject to  E_bᵀ λ = h_b   (the base rows: no base wrench),
+
+    W = diag(``weights``) over the joint coordinates (e.g. 1/τ_max: a weak arm does not carry the robot; None:
+    W = I), a small ``regularization`` ε ||λ||² keeping it unique. The KKT system
+    [[AᵀA + εI, E_b], [E_bᵀ, 0]] [λ; μ] = [Aᵀ W h_j; h_b], A = W E_jᵀ, is linear in h: λ = F h and the torques
+    τ = h − Eᵀ λ = P h, P = I − Eᵀ F, whose base rows vanish. Needs rank E_b = n_base (the contacts can balance
+    any base wrench); otherwise a :class:`ShapeError`."""
     m, n = E.shape
-    Eb = E[:, :n_base]
+    Eb, Ej = E[:, :n_base], E[:, n_base:]
     if m == 0 or np.linalg.matrix_rank(Eb) < n_base:
         raise ShapeError(f"the contact equalities ({m} rows) cannot hold the unactuated floating base: the base "
                          f"columns have rank {np.linalg.matrix_rank(Eb) if m else 0} < {n_base}")
-    F = np.zeros((m, n))
-    F[:, :n_base] = np.linalg.pinv(Eb.T)
+    w = np.ones(n - n_base) if weights is None else np.asarray(weights, dtype=float)
+    A = w[:, None] * Ej.T
+    K = np.zeros((m + n_base, m + n_base))
+    K[:m, :m] = A.T @ A + regularization * np.trace(A.T @ A) / m * np.eye(m)
+    K[:m, m:], K[m:, :m] = Eb, Eb.T
+    rhs = np.zeros((m + n_base, n))
+    rhs[:m, n_base:] = A.T * w[None, :]
+    rhs[m:, :n_base] = np.eye(n_base)
+    F = np.linalg.solve(K, rhs)[:m]
     return np.eye(n) - E.T @ F, F
