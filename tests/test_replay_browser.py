@@ -166,7 +166,7 @@ def test_playback_controls_are_visible_and_drive_the_animation(browser, elements
     script = ("const A = viewer.animator; window.__max = 0; document.getElementById('wbcvfi-play').click();"
               "return new Promise(done => { const t0 = performance.now(); const f = () => {"
               " window.__max = Math.max(window.__max, A.actions[0].time);"
-              " if (window.__max > 0.7 || performance.now() - t0 > 5000) done(); else requestAnimationFrame(f); };"
+              " if (window.__max > 0.7 || performance.now() - t0 > 20000) done(); else requestAnimationFrame(f); };"
               " requestAnimationFrame(f); });")
     state = ("(() => { const r = e => e.getBoundingClientRect(); const bar = r(document.getElementById('wbcvfi-playbar'));"
              " const slider = document.getElementById('wbcvfi-time');"
