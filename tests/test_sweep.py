@@ -537,6 +537,28 @@ def test_gain_map_cell_16_16_regression(tmp_path):
     assert max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL
 
 
+SAMPLE_128 = {  # sovfi_random_obstacles (85ccfff), sample 128
+    "task.target": [-0.41502897160442515, -0.16085712536589475, 0.3778566701319961],
+    "obstacles.ball.motion.axis": [0.5148876666607961, -0.806396167170174, 0.2908881439554621],
+    "obstacles.ball.motion.start": [-0.09997718451781357, -0.7367324683644935, 0.5733880895213945],
+    "obstacles.ball.motion.a": 0.7261519667559221, "obstacles.ball.motion.b": 0.006719296419515902,
+    "obstacles.ball.motion.omega": 1.4983447636090867, "constraints.ee_ball.d_safe": 0.15196149892682548,
+    "constraints.ee_ball.eta_p": 20.223216777871023, "constraints.ee_ball.eta_d": 13.876638399692139,
+    "constraints.arm_ball.eta_p": 20.223216777871023, "constraints.arm_ball.eta_d": 13.876638399692139}
+
+
+@pytest.mark.slow
+def test_engine_regression_sample_128(tmp_path):
+    """Found by the 400-sample run: at t = 0.538 s the rows are infeasible (the forearm_link|ball row asks more than
+    the box and effort rows allow), the compiled active set returned an answer failing its KKT check instead of
+    INFEASIBLE, ProxQP then hit MAX_ITER_REACHED (also with the rows relaxed) and JetQP raised QPError: the case
+    stopped. JetQP now brakes when its fallback fails, as when it is infeasible; the run ends and keeps every margin."""
+    res = run_case(_frozen(tmp_path, SAMPLE_128), progress=None)
+    m = res.metrics
+    assert m["steps"] == 1000 and m["qp"]["fallback_steps"] >= 1 and m["safety_braking_steps"] >= 1
+    assert not m["collided"] and max(m["max_violation"].values()) <= TOL
+
+
 GAIN_MAP = ROOT / "experiments" / "sweeps" / "sovfi_gain_map.yaml"
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from wbcvfi.control.active_set import INFEASIBLE, MAX_ITER, SOLVED, QPWorkspace, solve_dense_qp
 from wbcvfi.control.compiled import assemble, kkt_residual
 from wbcvfi.control.qp import QPProblem, QPSolver
-from wbcvfi.errors import InfeasibleQPError, NonFiniteError, ShapeError
+from wbcvfi.errors import NonFiniteError, QPError, ShapeError
 
 __all__ = ["JetQP", "RowParameters", "BACKENDS"]
 
@@ -316,7 +316,8 @@ class JetQP:
         self.last_braking = False
         try:
             res = self.solver.solve(self.problem())
-        except InfeasibleQPError:  # even after relaxing the relaxable rows: brake (compiled, as in _relaxed)
+        except QPError:  # infeasible even after relaxing the relaxable rows, or the fallback failed (MAX_ITER on a
+            # degenerate, infeasible QP the active set did not flag): brake (compiled, as in _relaxed)
             H, g, Cq, bq, rows, lower, upper, C, c, _, E, f, off = self._last
             CqA, bqA = self._active_rows(Cq, bq, lower, upper, C, c)
             return self._brake(CqA, bqA, E, f, rows)
