@@ -7,11 +7,12 @@ J̇ q̇), Pinocchio's frame accelerations and Pinocchio's own contact dynamics (
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
-import wbcvfi.dq as dq
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.engine import cdts
 from wbcvfi.engine.contacts import (
@@ -25,6 +26,8 @@ from wbcvfi.sim.held_contacts import HeldContacts
 from wbcvfi.vfi import StaticObstacle, plane_state
 
 EPS = 1e-6
+ROOT = Path(__file__).resolve().parents[1]
+TOL = 1e-3  # discretisation tolerance on a violation (m or rad)
 FLIP = dqa.from_axis_angle(np.array([0.0, 0.0, 1.0]), np.pi, np.zeros(3))
 
 
@@ -278,9 +281,32 @@ def test_unactuated_base_torques_on_pinocchio_contact_dynamics(talos):
     assert cost(Pw @ h) < cost(P @ h)
 
 
+def test_unactuated_base_bad_input(tmp_path, bimanual):
+    """floating_base: unactuated on a fixed-base robot names the key; the engine refuses it outside torque mode."""
+    import yaml
+
+    from wbcvfi.engine import Controller
+    from wbcvfi.errors import ConfigError, ShapeError
+    from wbcvfi.runner.config import expand_cases, load_experiment
+    from wbcvfi.runner.scene import build_scene
+
+    cfg = yaml.safe_load((ROOT / "experiments" / "bimanual_cdts_torque.yaml").read_text())
+    cfg["controller"]["floating_base"] = "unactuated"
+    path = tmp_path / "exp.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    with pytest.raises(ConfigError, match=r"exp\.yaml: controller\.floating_base: unactuated needs a free-flyer"):
+        build_scene(next(iter(expand_cases(load_experiment(path), file=str(path)).values())))
+    cfg["controller"]["floating_base"] = "floating"
+    path.write_text(yaml.safe_dump(cfg))
+    with pytest.raises(ConfigError, match=r"floating_base.*valid choices: actuated, unactuated"):
+        load_experiment(path)
+    with pytest.raises(ShapeError, match="only torque control"):
+        Controller(load_robot("talos"), mode="acceleration", unactuated_base=True)
+    with pytest.raises(ShapeError, match="not a free-flyer"):
+        Controller(bimanual, mode="torque", unactuated_base=True)
+
+
 # ------------------------------------------------------------------------------------------ experiments
-ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
-TOL = 1e-3
 
 
 def _run(name, tmp_path_factory, cases=None):
