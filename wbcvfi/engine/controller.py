@@ -114,7 +114,7 @@ class Controller:
             raise ShapeError("unactuated_base: only torque control has actuation (mode torque)")
         self.last_contact_forces: np.ndarray | None = None  # λ of the contact equalities (unactuated base)
         tmax = np.asarray(self.model.effortLimit, dtype=float)[self.n_base:]
-        self._effort_weights = np.where(np.isfinite(tmax) & (tmax > 0) & (tmax < 1e300), 1.0 / tmax, 0.0) \
+        self.contact_weights = np.where(np.isfinite(tmax) & (tmax > 0) & (tmax < 1e300), 1.0 / tmax, 0.0) \
             if self.n_base else None  # contact forces that need the least torque relative to the limits
         self.defaults = {"vfi_eta": vfi_eta, "vfi_eta_d": vfi_eta_d, "vfi_eta_p": vfi_eta_p}
         self.limits = JointLimits() if limits == "all" else (JointLimits.none() if limits == "none" else limits)
@@ -311,7 +311,7 @@ class Controller:
             M, nle = self.dynamics.mass_and_bias(q, v)
             if self.n_base:  # the equalities are the contacts: τ = P (M q̈ + n), λ = F (M q̈ + n)
                 P, self._contact_map = unactuated_base_map(np.zeros((0, self.n)) if E is None else E, self.n_base,
-                                                           self._effort_weights)
+                                                           self.contact_weights)
                 self._contact_mn = (M, nle)
                 M, nle = P @ M, P @ nle
             if self.limits.effort:

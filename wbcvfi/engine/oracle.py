@@ -106,7 +106,7 @@ class NumpyOracle:
         M, nle = ctrl.dynamics.mass_and_bias(q, v) if ctrl.mode == "torque" else (None, None)
         if M is not None and ctrl.n_base:  # an unactuated floating base held by the contacts: τ = P (M q̈ + n)
             E = np.vstack([np.atleast_2d(e.A) for e in eqs]) if eqs else np.zeros((0, ctrl.n))
-            P, _ = unactuated_base_map(E, ctrl.n_base, ctrl._effort_weights)  # the engine's force split
+            P, _ = unactuated_base_map(E, ctrl.n_base, ctrl.contact_weights)  # the engine's force split
             M, nle = P @ M, P @ nle
         if M is not None and ctrl.limits.effort:
             C, c, names = ctrl.limits.effort_rows(ctrl.model, M, nle)
