@@ -27,7 +27,7 @@ import numpy as np
 from wbcvfi.control.active_set import INFEASIBLE, MAX_ITER, SOLVED, QPWorkspace, solve_dense_qp
 from wbcvfi.control.compiled import assemble, kkt_residual
 from wbcvfi.control.qp import QPProblem, QPSolver
-from wbcvfi.errors import NonFiniteError, QPError, ShapeError
+from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
 
 __all__ = ["JetQP", "RowParameters", "BACKENDS"]
 
@@ -316,8 +316,11 @@ class JetQP:
         self.last_braking = False
         try:
             res = self.solver.solve(self.problem())
-        except QPError:  # infeasible even after relaxing the relaxable rows, or the fallback failed (MAX_ITER on a
-            # degenerate, infeasible QP the active set did not flag): brake (compiled, as in _relaxed)
+        except QPError as exc:  # infeasible even after relaxing the relaxable rows, or the fallback ran out of
+            # iterations (MAX_ITER_REACHED on an infeasible QP the active set did not flag): brake (as in _relaxed);
+            # other failures (e.g. quadprog refusing a singular H) are configuration errors and raise
+            if not (isinstance(exc, InfeasibleQPError) or exc.status == "MAX_ITER_REACHED"):
+                raise
             H, g, Cq, bq, rows, lower, upper, C, c, _, E, f, off = self._last
             CqA, bqA = self._active_rows(Cq, bq, lower, upper, C, c)
             return self._brake(CqA, bqA, E, f, rows)
