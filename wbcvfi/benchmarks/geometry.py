@@ -9,7 +9,8 @@ Prints and writes JSON (all times in µs, after a warm-up):
   statistics over the pairs of each pair's median coal distance time (``coal.distance``);
 - ``distance_terms``: {variant: {"median", "p90"}} over a smooth trajectory of ``steps``
   configurations, for talos_upper_body's arm–torso pairs (first order; second order with the
-  curvature term; the attached approximation); ``kinematics_update_only`` is the
+  curvature term; the attached approximation; ``*_numpy``: the numpy modules, ``compiled=False``, timed in
+  the same run as the baseline of the compiled rows); ``kinematics_update_only`` is the
   ``Kinematics.update(q, v)`` that precedes each call (not included), ``coal_only`` is
   pinocchio.computeDistances on the same hull pairs plus reading the witness points;
 - ``check_collisions``: the mesh collision check of all talos_upper_body self pairs per step.
@@ -98,6 +99,9 @@ def _distance_terms_times(robot: Robot, steps: int, seed: int) -> dict[str, Any]
             "first_order": (geo.CollisionPairs(robot, self_pairs=ARM_TORSO), False),
             "second_order_curvature": (geo.CollisionPairs(robot, self_pairs=ARM_TORSO), True),
             "second_order_attached": (geo.CollisionPairs(robot, self_pairs=ARM_TORSO, second_order="attached"), True),
+            # the baselines in the same run: the numpy modules the compiled rows replaced (their test oracle)
+            "first_order_numpy": (geo.CollisionPairs(robot, self_pairs=ARM_TORSO, compiled=False), False),
+            "second_order_curvature_numpy": (geo.CollisionPairs(robot, self_pairs=ARM_TORSO, compiled=False), True),
         }
     for name, (pairs, second) in variants.items():
         def call(i: int, pairs: geo.CollisionPairs = pairs, second: bool = second) -> None:
