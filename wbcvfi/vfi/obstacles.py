@@ -18,6 +18,8 @@ d = <p, n> differentiated analytically by the product rule (via :class:`wbcvfi.v
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -76,6 +78,17 @@ class PrimitiveState:
     def state(self, t: float = 0.0) -> PrimitiveState:  # noqa: ARG002 - a snapshot ignores t
         """The snapshot itself (so a state can be used wherever an obstacle is expected)."""
         return self
+
+    @classmethod
+    def _of_point(cls, p: np.ndarray, p_dot: np.ndarray, p_ddot: np.ndarray) -> PrimitiveState:
+        """A point state from finite Cartesian p, ṗ, p̈ (3,) computed by the library (no re-validation)."""
+        out = object.__new__(cls)
+        for name, x in (("value", p), ("dot", p_dot), ("ddot", p_ddot)):
+            a = np.zeros(4)
+            a[1:] = x
+            object.__setattr__(out, name, a)
+        object.__setattr__(out, "kind", "point")
+        return out
 
     def frozen(self) -> PrimitiveState:
         """Same value with zero derivatives: the "obstacle assumed static" view of §4.1."""
@@ -149,6 +162,10 @@ class SinusoidalLinearObstacle(Obstacle):
             raise ShapeError("axis must be non-zero")
         self.axis = ax / n
         self.a, self.b, self.omega = (np.asarray(x, dtype=float)[..., None] for x in (a, b, omega))
+        # one obstacle (not a batch): scalar parameters for the per-step state
+        self._scalar = None
+        if self.p0.shape == (3,) and self.axis.shape == (3,) and all(x.size == 1 for x in (self.a, self.b, self.omega)):
+            self._scalar = (float(self.a.ravel()[0]), float(self.b.ravel()[0]), float(self.omega.ravel()[0]))
 
     def position(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(p, ṗ, p̈) as 3-vectors [m, m/s, m/s²]."""
@@ -164,7 +181,13 @@ class SinusoidalLinearObstacle(Obstacle):
         last = getattr(self, "_last", None)
         if last is not None and last[0] == t:
             return last[1]
-        st = point_state(*self.position(t))
+        if self._scalar is not None and math.isfinite(t):  # the same formulas on scalars (a control step's cost)
+            a, b, w = self._scalar
+            sw, s2, c2 = math.sin(w * t), math.sin(2 * w * t), math.cos(2 * w * t)
+            s_, sd, sdd = b * sw * sw + a * t, b * w * s2 + a, 2 * b * w * w * c2
+            st = PrimitiveState._of_point(self.p0 - s_ * self.axis, -sd * self.axis, -sdd * self.axis)
+        else:
+            st = point_state(*self.position(t))
         self._last = (t, st)
         return st
 
