@@ -157,6 +157,9 @@ class CollisionPairs:
             towards the plane and an unused one (d + 1 m) would be infeasible, so ``contact_rows`` is 0.
         gjk_cache: warm-start coal's GJK from the previous query (faster by ~1 µs a pair, but the
             result then depends on the call history: coal's normal moves by up to ~4e-5 rad).
+        compiled: evaluate the rows after coal's queries in compiled code (:mod:`wbcvfi.vfi.geometry_compiled`,
+            the default; the witnesses of pairs skipped by the broad phase are then not read: NaN in
+            :attr:`last`) or with the numpy modules (``False``: the test oracle).
 
     Attributes:
         pairs: (geometry 1, geometry 2) names in row order (environment shapes are always 2nd).
@@ -170,6 +173,8 @@ class CollisionPairs:
         n_self: rows [0, n_self) are robot–robot pairs, the others robot–environment.
         last: :class:`Witnesses` of the last query; last_features: (kind 1, kind 2) per row of the
             last second-order call with ``second_order="curvature"``.
+        last_exact: (k,) bool, pairs whose last distance is coal's exact one (the others report their
+            broad-phase lower bound); None: all exact.
     """
 
     def __init__(
