@@ -22,10 +22,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from test_coal_closed_loop import _tilted_box  # the near-parallel scene of that test
+
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import load_robot
 from wbcvfi.vfi import geometry as geo
-from wbcvfi.vfi.geometry_rows import contact_vertices
 from wbcvfi.vfi.geometry_shapes import DEFAULT_FD_STEP
 from wbcvfi.vfi.obstacles import SinusoidalLinearObstacle
 
@@ -98,23 +99,6 @@ def test_every_shape_kind_static_and_moving(ur5):
     assert {"centre", "line", "vertex", "plane"} <= set(kinds), kinds
 
 
-def _tilted_box(robot, q, geoms, axis, tilt_deg, gap):
-    data = robot.model.createData()
-    pin.forwardKinematics(robot.model, data, q)
-    X = []
-    for g in geoms:
-        obj = robot.collision_model.geometryObjects[robot.collision_model.getGeometryId(g)]
-        M = data.oMi[obj.parentJoint] * obj.placement
-        X.append(contact_vertices(geo.convex_hull(obj.geometry)) @ M.rotation.T + M.translation)
-    X = np.concatenate(X)
-    a = pin.rpy.rpyToMatrix(np.radians(tilt_deg[0]), np.radians(tilt_deg[1]), 0.0) @ axis
-    z = -a
-    x = np.cross(z, [0.0, 0.0, 1.0] if abs(z[2]) < 0.9 else [1.0, 0.0, 0.0])
-    x /= np.linalg.norm(x)
-    R = np.stack([x, np.cross(z, x), z], axis=1)
-    return geo.box("table", [0.8, 0.8, 0.1], pin.SE3(R, X[np.argmax(X @ a)] + gap * a + 0.05 * a))
-
-
 def test_near_parallel_faces_and_contact_rows(ur5):
     q0 = np.array([0.3, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0])
     data = ur5.model.createData()
@@ -122,7 +106,7 @@ def test_near_parallel_faces_and_contact_rows(ur5):
     axis = data.oMf[ur5.frame_id("tool0")].rotation[:, 2]
     used, kinds = 0, Counter()
     for tilt in ((0.0, 0.0), (0.3, -0.2), (2.0, 1.0)):
-        table = _tilted_box(ur5, q0, ["wrist_3_link_0", "ee_link_0"], axis, tilt, 0.004)
+        table = _tilted_box(ur5, q0, ["wrist_3_link_0", "ee_link_0"], axis, tilt, 0.004, "table")
         fast, slow = _pair_of_paths(ur5, self_pairs="all", environment=[table], environment_pairs=[
             (["forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link", "ee_link"], ["table"])])
         rng = np.random.default_rng(11)
@@ -157,7 +141,7 @@ def test_talos_upper_body_48_pairs():
 def test_symmetric_pseudo_inverse_against_numpy():
     """κ's 4×4 minimum-norm solve: the Jacobi pseudo-inverse against numpy.linalg.pinv (same cut-off), on
     GᵀG of random tangent bases with zero-padded, parallel and generic columns."""
-    from wbcvfi.vfi.geometry_compiled import _pinv_sym
+    from wbcvfi.vfi.geometry_compiled_rows import _pinv_sym
 
     rng = np.random.default_rng(0)
     out = np.empty((4, 4))

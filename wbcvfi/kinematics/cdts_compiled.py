@@ -18,15 +18,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from wbcvfi.kinematics.compiled import _dqmul, _qmul
+
 __all__ = ["cdts_frames"]
 
 _JIT = {"cache": True, "nogil": True}
-
-
-@numba.njit(inline="always", **_JIT)
-def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):  # noqa: ANN001, ANN202 - the Hamilton product a b (A.6)
-    return (a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3, a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1, a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0)
 
 
 @numba.njit(**_JIT)
@@ -60,16 +56,6 @@ def _dq_right(x, J, out, add):  # noqa: ANN001, ANN202 - out (+)= H-8(x) J: (j_P
 
 
 @numba.njit(**_JIT)
-def _dq_mul(a, b, out):  # noqa: ANN001, ANN202 - out = a b (A.17)
-    p = _qmul(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
-    d1 = _qmul(a[0], a[1], a[2], a[3], b[4], b[5], b[6], b[7])
-    d2 = _qmul(a[4], a[5], a[6], a[7], b[0], b[1], b[2], b[3])
-    for i in range(4):
-        out[i] = p[i]
-        out[4 + i] = d1[i] + d2[i]
-
-
-@numba.njit(**_JIT)
 def cdts_frames(x1, J1, x2, J2, xr, Jr, xa, Ja):  # noqa: ANN001, ANN201
     """Relative pose xr (8,), J_rel (8, n), absolute pose xa (8,), J_abs (8, n) of poses x1, x2 (8,) with pose
     Jacobians J1, J2 (8, n) (module docstring; outputs written in place)."""
@@ -78,7 +64,7 @@ def cdts_frames(x1, J1, x2, J2, xr, Jr, xa, Ja):  # noqa: ANN001, ANN201
     x2c[0], x2c[4] = x2[0], x2[4]
     for i in (1, 2, 3):
         x2c[i], x2c[4 + i] = -x2[i], -x2[4 + i]
-    _dq_mul(x2c, x1, xr)
+    _dqmul(x2c, x1, xr)
     C8J2 = J2.copy()
     for i in (1, 2, 3, 5, 6, 7):
         for c in range(n):
@@ -151,7 +137,7 @@ def cdts_frames(x1, J1, x2, J2, xr, Jr, xa, Ja):  # noqa: ANN001, ANN201
     for i in range(4):
         for c in range(n):
             Jh[4 + i, c] = 0.5 * tmp[i, c]
-    _dq_mul(x2, xh, xa)
+    _dqmul(x2, xh, xa)
     _dq_right(xh, J2, Ja, False)
     tmp8 = np.empty((8, n))
     _dq_left(x2, Jh, tmp8)

@@ -63,20 +63,19 @@ from __future__ import annotations
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from functools import partial
 from typing import Any, Literal
 
 import numpy as np
 import pinocchio as pin
 
-from wbcvfi.dq import algebra as dqa
-from wbcvfi.dq.quaternion import qconj, qmul
 from wbcvfi.errors import ShapeError, WbcvfiError
-from wbcvfi.kinematics import Kinematics, Site, translation_jacobian, translation_jacobian_derivative
+from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots.robot import Robot
-from wbcvfi.vfi.geometry_compiled import KIND_NAMES, CompiledPairRows
-from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures, curvature_terms
+from wbcvfi.vfi.geometry_compiled import KIND_NAMES
+from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows
+from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures
 from wbcvfi.vfi.geometry_model import PairModel
+from wbcvfi.vfi.geometry_pairs_numpy import _SAME_ROW_TOL, _UNUSED_ROW_OFFSET, fill_skipped, numpy_rows
 from wbcvfi.vfi.geometry_names import (
     GeometryIndex,
     PairRequest,
@@ -91,10 +90,6 @@ __all__ = ["CollisionPairs", "DEFAULT_CONTACT_ROWS", "PairExcludedWarning", "Wit
 
 #: Extra vertex-vs-plane rows per eligible pair (issue 9 §2).
 DEFAULT_CONTACT_ROWS = 2
-#: d offset (m) of an unused contact row (J = 0): it can never bind, and never reads below the pair's d.
-_UNUSED_ROW_OFFSET = 1.0
-#: A contact row whose Jacobian differs from its witness row's by at most this (m/rad) is left unused.
-_SAME_ROW_TOL = 1e-6
 
 
 class PairExcludedWarning(UserWarning):
@@ -371,7 +366,7 @@ class CollisionPairs:
             second_order = kin.v is not None
         if second_order and kin.v is None:
             raise WbcvfiError("second-order distance terms need joint velocities: call kin.update(q, v)")
-        nv, k, nr = kin.nv, len(self.pairs), len(self.names)
+        nv, k = kin.nv, len(self.pairs)
         if k == 0:
             z = np.zeros(0)
             return DistanceTerms(z, np.zeros((0, nv)), z, z if second_order else None, z if second_order else None, [])
@@ -393,89 +388,12 @@ class CollisionPairs:
                 skip = ~active
                 d[skip], p1[skip], n[skip] = lb[skip], np.nan, np.nan
             else:
-                self._fill_skipped(~active, lb, R, pos, d, p1, n)
+                fill_skipped(self, ~active, lb, R, pos, d, p1, n)
         self.last_exact = None if active is None or exact else active.copy()
         w = self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
         if self.compiled:
             return self._compiled_terms(kin, t, second_order, within, R, pos, d, p1, n, active)
-        feats = self._features(w, R, pos, active) if second_order and self.second_order == "curvature" else None
-        c1, c2 = (w.p1, w.p2) if feats is None else (feats["c1"], feats["c2"])
-        # rows: the k witness rows, then the contact rows (unused ones stay inactive)
-        ok = np.r_[np.ones(k, bool) if active is None else active, np.zeros(nr - k, bool)]
-        P = np.zeros((nr, 2, 3))
-        P[:k, 0], P[:k, 1] = c1, c2
-        d_row = np.r_[d, d[self.row_pair[k:]] + _UNUSED_ROW_OFFSET]
-        plane_side = np.full(nr, -1)
-        self.last_contacts = []
-        limit = self.contact_within if within is None else within  # the rows' influence zone when known
-        near = np.array([i for i in self._slot_of if (active is None or active[i]) and d[i] < limit], int)
-        for i in self._contact.screen(near, R, pos, n):
-            first = self._slot_of[int(i)]
-            for j, vr in enumerate(self._contact.select(i, R, pos, w.p1[i], w.p2[i], n[i])):
-                r = first + j
-                P[r] = vr.point
-                d_row[r], plane_side[r], ok[r] = d[i] + vr.gap, 1 - vr.vertex_side, True
-                self.last_contacts.append((r, vr))
-        self.last_active = ok
-        pair = self.row_pair
-        n_row, joints = n[pair], self._joint[pair]
-        robot = (joints > 0) & ok[:, None]
-        J = np.zeros((nr, 2, 3, nv))
-        v_pts, a_pts, omega = np.zeros((nr, 2, 3)), np.zeros((nr, 2, 3)), np.zeros((nr, 2, 3))
-        if robot.any() and self.point_kinematics is not None:  # compiled witness-point jets (same formulas)
-            jets, om = self.point_kinematics(kin.q, kin.v if second_order else None, P[robot], joints[robot])
-            J[robot] = jets[:, :, 3:]
-            if second_order:
-                v_pts[robot], a_pts[robot], omega[robot] = jets[:, :, 1], jets[:, :, 2], om
-        elif robot.any():
-            sites = self._sites(kin, P[robot], joints[robot])
-            if second_order:
-                x, Jx, xd, Jxd = kin.pose_jacobian_derivatives(sites)
-                J[robot] = translation_jacobian(x, Jx)[:, 1:, :]
-                a_pts[robot] = translation_jacobian_derivative(x, Jx, xd, Jxd)[:, 1:, :] @ kin.v
-                v_pts[robot] = J[robot] @ kin.v
-                omega[robot] = kin.site_twists(sites)[:, 1:4]
-            else:
-                x, Jx = kin.pose_jacobians(sites)
-                J[robot] = translation_jacobian(x, Jx)[:, 1:, :]
-        env_v, env_a = self._environment_motion(t, P[:, 1], omega, np.where(ok, self._env_of_pair[pair], -1))
-        Jd = np.einsum("ki,kin->kn", n_row, J[:, 1] - J[:, 0])
-        if nr > k:  # a contact row moving like its witness row adds nothing (and degrades the QP)
-            same = np.flatnonzero(ok[k:] & (np.abs(Jd[k:] - Jd[pair[k:]]).max(axis=1) <= _SAME_ROW_TOL)) + k
-            self.last_contacts = [(r, vr) for r, vr in self.last_contacts if r not in set(same.tolist())]
-            ok[same], Jd[same], d_row[same], plane_side[same] = False, 0.0, d[pair[same]] + _UNUSED_ROW_OFFSET, -1
-            J[same] = 0.0
-            v_pts[same], a_pts[same] = 0.0, 0.0
-        env_v[~ok], env_a[~ok] = 0.0, 0.0
-        zeta = np.sum(n_row * env_v, axis=1)
-        if not second_order:
-            return DistanceTerms(d_row, Jd, zeta, names=self.names)
-        acc = np.sum(n_row * (a_pts[:, 1] - a_pts[:, 0]), axis=1)
-        zeta_dot = np.sum(n_row * env_a, axis=1)
-        u_robot = v_pts[:, 1] - v_pts[:, 0]
-        omega_robot = omega.copy()
-        omega_robot[self._env_of_pair[pair] >= 0, 1] = 0.0  # environment side at rest
-        if feats is not None:
-            kappa = partial(curvature_terms, n, feats["D"], T1=feats["T1"], T2=feats["T2"], face1=feats["face1"],
-                            face2=feats["face2"], known=feats["known"])
-            k_static = kappa(u_robot[:k], omega_robot[:k, 0], omega_robot[:k, 1])[0]
-            acc[:k] += k_static
-            if self._moving_env:  # the part of κ due to the environment's motion is a residual
-                zeta_dot[:k] += kappa(u_robot[:k] + env_v[:k], omega[:k, 0], omega[:k, 1])[0] - k_static
-            self.last_features = feats["kinds"]
-        # contact rows: d̈_v = nᵀ(A2 − A1) + 2 (ω_B × n)ᵀ (V2 − V1) at the vertex (geometry_rows)
-        cr = np.flatnonzero(plane_side >= 0)
-        if cr.size:
-            om_b = omega_robot[cr, plane_side[cr]]
-            k_static = 2.0 * np.sum(np.cross(om_b, n_row[cr]) * u_robot[cr], axis=1)
-            acc[cr] += k_static
-            if self._moving_env:
-                om_full = omega[cr, plane_side[cr]]
-                k_full = 2.0 * np.sum(np.cross(om_full, n_row[cr]) * (u_robot[cr] + env_v[cr]), axis=1)
-                zeta_dot[cr] += k_full - k_static
-        inactive = ~ok
-        acc[inactive], zeta_dot[inactive] = 0.0, 0.0
-        return DistanceTerms(d_row, Jd, zeta, acc, zeta_dot, self.names)
+        return numpy_rows(self, kin, t, second_order, within, R, pos, d, n, active, w)
 
     def _compiled_terms(self, kin: Kinematics, t: float, second_order: bool, within: float | None, R: np.ndarray,
                         pos: np.ndarray, d: np.ndarray, p1: np.ndarray, n: np.ndarray,
@@ -534,16 +452,6 @@ class CollisionPairs:
             self._features_of.features(R, pos, w.p1, w.p2, w.n, None if act.all() else act)
         return self._features_of.signatures()
 
-    def _fill_skipped(self, skip: np.ndarray, lb: np.ndarray, R: np.ndarray, pos: np.ndarray, d: np.ndarray,
-                      p1: np.ndarray, n: np.ndarray) -> None:
-        """Witnesses of broad-phase-skipped pairs: d = lower bound, n along the sphere centres."""
-        g = self._model.pair_geoms[skip]
-        c = np.einsum("gij,gj->gi", R, self._broad.centre) + pos
-        u = c[g[:, 1]] - c[g[:, 0]]
-        u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
-        d[skip] = lb[skip]
-        n[skip] = u
-        p1[skip] = c[g[:, 0]] + self._broad.radius[g[:, 0], None] * u
 
     # ------------------------------------------------------------------------------ helpers
     def _data(self, kin: Kinematics | np.ndarray) -> pin.Data:
@@ -561,34 +469,3 @@ class CollisionPairs:
         pin.forwardKinematics(self.robot.model, self._scratch, q)
         return self._scratch
 
-    def _sites(self, kin: Kinematics, points: np.ndarray, joints: np.ndarray) -> list[Site]:
-        """Body-fixed sites at world ``points`` (s, 3) on ``joints`` (s,)."""
-        X = kin.joint_poses()[joints]
-        r = X[:, :4]
-        rel = np.zeros((len(points), 4))
-        rel[:, 1:] = points
-        rel = rel - dqa.translation(X)
-        local = qmul(qmul(qconj(r), rel), r)[:, 1:]
-        placements = dqa.from_translation(local)
-        return [Site("coal-witness", int(j), placements[i]) for i, j in enumerate(joints)]
-
-    def _environment_motion(self, t: float, points: np.ndarray, omega: np.ndarray,
-                            env_of_row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Velocities/accelerations (rows, 3) of the environment side's material points at ``points``
-        (environment index per row in ``env_of_row``, −1: none); fills ω of side 2."""
-        k = len(points)
-        v, a = np.zeros((k, 3)), np.zeros((k, 3))
-        for e, shape in enumerate(self.environment):
-            rows = np.flatnonzero(env_of_row == e)
-            if rows.size == 0 or not shape.moving:
-                continue
-            v[rows], a[rows], om = shape.motion(t, points[rows])
-            omega[rows, 1] = om
-        return v, a
-
-    def _features(self, w: Witnesses, R: np.ndarray, p: np.ndarray, active: np.ndarray | None = None) -> dict[str, Any]:
-        """Local features of both sides of every (``active``) pair (see :mod:`wbcvfi.vfi.geometry_features`)."""
-        f1, f2 = self._features_of.features(R, p, w.p1, w.p2, w.n, active)
-        return {"c1": f1.core, "c2": f2.core, "T1": f1.T, "T2": f2.T, "D": w.d + f1.rho + f2.rho,
-                "face1": f1.face, "face2": f2.face, "known": f1.known & f2.known,
-                "kinds": list(zip(f1.kind, f2.kind))}

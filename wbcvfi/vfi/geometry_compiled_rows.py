@@ -1,0 +1,316 @@
+"""Compiled (numba) row assembly of :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` (stage 2 of
+:mod:`wbcvfi.vfi.geometry_compiled`): the jets of the body-fixed row points, ḋ = nᵀ(J_c2 − J_c1) q̇ + ζ, and at
+second order J̇q̇ = nᵀ(A2 − A1) + κ with the normal-rate/sliding term κ of
+:func:`~wbcvfi.vfi.geometry_features.curvature_terms` (its minimum-norm 4×4 solve by a Jacobi pseudo-inverse),
+ζ̇ = nᵀ(a_env2 − a_env1) + κ_env, and for a contact row d̈_v = nᵀ(A2 − A1) + 2 (ω_B × n)ᵀ(V2 − V1)
+(:mod:`wbcvfi.vfi.geometry_rows`); the compiled broad phase; :class:`CompiledPairRows`, the tables of one
+scene and its query. The numpy modules are the test oracle (``tests/test_coal_compiled.py``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba
+import numpy as np
+
+from wbcvfi.vfi.compiled import world_point_jets
+from wbcvfi.vfi.geometry_compiled import _G_FLAT, _classify, _flat_table, _geometry_kind, _reach
+from wbcvfi.vfi.geometry_features import DEFAULT_NORMAL_TOL
+from wbcvfi.vfi.geometry_rows import contact_vertices
+
+__all__ = ["CompiledPairRows"]
+
+_JIT = {"cache": True, "nogil": True}
+
+
+@numba.njit(inline="always", **_JIT)
+def _cross(a, b, out):  # noqa: ANN001, ANN202
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@numba.njit(inline="always", **_JIT)
+def _dot3(a, b):  # noqa: ANN001, ANN202
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@numba.njit(**_JIT)
+def _pinv_sym(M, rcond, out):  # noqa: ANN001, ANN202
+    """Pseudo-inverse of a small symmetric positive semi-definite M (m, m) into ``out``: cyclic Jacobi
+    eigen-decomposition M = V diag(λ) Vᵀ (for such M the eigenvalues are the singular values), then
+    V diag(1/λ for λ > rcond · max λ, else 0) Vᵀ — numpy.linalg.pinv's cut-off, without a LAPACK call."""
+    m = M.shape[0]
+    A = M.copy()
+    V = np.eye(m)
+    for _ in range(60):
+        off = 0.0
+        for p in range(m):
+            for q in range(p + 1, m):
+                off += A[p, q] * A[p, q]
+        scale = 0.0
+        for p in range(m):
+            scale += A[p, p] * A[p, p]
+        if off <= 1e-32 * scale or off == 0.0:
+            break
+        for p in range(m):
+            for q in range(p + 1, m):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                sn = t * c
+                for r in range(m):  # A ← Jᵀ A J
+                    arp, arq = A[r, p], A[r, q]
+                    A[r, p], A[r, q] = c * arp - sn * arq, sn * arp + c * arq
+                for r in range(m):
+                    apr, aqr = A[p, r], A[q, r]
+                    A[p, r], A[q, r] = c * apr - sn * aqr, sn * apr + c * aqr
+                for r in range(m):
+                    vrp, vrq = V[r, p], V[r, q]
+                    V[r, p], V[r, q] = c * vrp - sn * vrq, sn * vrp + c * vrq
+    lmax = 0.0
+    for p in range(m):
+        lmax = max(lmax, abs(A[p, p]))
+    out[:, :] = 0.0
+    for p in range(m):
+        lam = A[p, p]
+        if lam > rcond * lmax and lam > 0.0:
+            inv = 1.0 / lam
+            for r in range(m):
+                for c2 in range(m):
+                    out[r, c2] += V[r, p] * inv * V[c2, p]
+
+
+@numba.njit(**_JIT)
+def _kappa(n, D, u, om1, om2, T1, T2, face1, face2):  # noqa: ANN001, ANN202
+    """κ of one pair (geometry_features.curvature_terms): the minimum-norm sliding rates τ of
+    GᵀG τ = −Gᵀu − [(ω1 × T1)ᵀw; (ω2 × T2)ᵀw], then κ = ṅᵀu + nᵀ(ω2 × T2σ2 − ω1 × T1σ1)."""
+    G = np.zeros((3, 4))
+    for a in range(3):
+        G[a, 0], G[a, 1], G[a, 2], G[a, 3] = T1[a, 0], T1[a, 1], T2[a, 0], T2[a, 1]
+    w = np.empty(3)
+    for a in range(3):
+        w[a] = D * n[a]
+    b = np.zeros(4)
+    cx = np.empty(3)
+    col = np.empty(3)
+    for c in range(4):
+        for a in range(3):
+            col[a] = G[a, c]
+        _cross(col, w, cx)
+        b[c] = -_dot3(col, u) - (_dot3(om1, cx) if c < 2 else _dot3(om2, cx))
+    M = np.empty((4, 4))
+    for r in range(4):
+        for c in range(4):
+            M[r, c] = G[0, r] * G[0, c] + G[1, r] * G[1, c] + G[2, r] * G[2, c]
+    Mp = np.empty((4, 4))
+    _pinv_sym(M, 1e-10, Mp)
+    tau = np.zeros(4)
+    for r in range(4):
+        for c in range(4):
+            tau[r] += Mp[r, c] * b[c]
+    wd = np.empty(3)
+    s1 = np.empty(3)
+    s2 = np.empty(3)
+    for a in range(3):
+        s1[a] = G[a, 0] * tau[0] + G[a, 1] * tau[1]
+        s2[a] = G[a, 2] * tau[2] + G[a, 3] * tau[3]
+        wd[a] = u[a] + s1[a] + s2[a]
+    nd = np.zeros(3)
+    if face1:
+        _cross(om1, n, nd)
+    elif face2:
+        _cross(om2, n, nd)
+    elif abs(D) > 1e-9:
+        nw = _dot3(n, wd)
+        for a in range(3):
+            nd[a] = (wd[a] - nw * n[a]) / D
+    c1 = np.empty(3)
+    c2 = np.empty(3)
+    _cross(om2, s2, c2)
+    _cross(om1, s1, c1)
+    return _dot3(nd, u) + _dot3(n, c2) + _dot3(n, c1)
+
+
+@numba.njit(**_JIT)
+def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_rows, env_v, env_a, env_om,
+              second, curvature, moving_env, D, T1, T2, face, known, same_tol, d_row, d, unused_offset,
+              Jd, zeta, acc, zeta_dot):  # noqa: ANN001, ANN201
+    """Row Jacobians Jd (rows, nv), ζ, J̇q̇ and ζ̇ (rows,) from the row points P (rows, 2, 3) (module docstring);
+    contact rows that move like their witness row are switched off (ok, d_row, plane_side updated)."""
+    nr, nv = P.shape[0], axes.shape[0]
+    k = D.shape[0]
+    jet = np.empty((1, 3, 3 + nv))
+    pt = np.empty((1, 3))
+    jn = np.empty(1, np.int64)
+    V = np.zeros((nr, 2, 3))
+    A = np.zeros((nr, 2, 3))
+    Om = np.zeros((nr, 2, 3))
+    for r in range(nr):
+        Jd[r] = 0.0
+        if not ok[r]:
+            continue
+        i = pair[r]
+        for side in range(2):
+            j = joints[i, side]
+            if j <= 0:
+                continue
+            pt[0] = P[r, side]
+            jn[0] = j
+            world_point_jets(axes, Tw, Tdot, support, jn, pt, jet)
+            sg = 1.0 if side == 1 else -1.0
+            for c in range(nv):
+                Jd[r, c] += sg * (n[i, 0] * jet[0, 0, 3 + c] + n[i, 1] * jet[0, 1, 3 + c] + n[i, 2] * jet[0, 2, 3 + c])
+            if second:
+                for a in range(3):
+                    V[r, side, a] = jet[0, a, 1]
+                    A[r, side, a] = jet[0, a, 2]
+                    Om[r, side, a] = Tw[j, a]
+    for r in range(k, nr):  # a contact row moving like its witness row adds nothing (and degrades the QP)
+        if ok[r]:
+            dev = 0.0
+            for c in range(nv):
+                dev = max(dev, abs(Jd[r, c] - Jd[pair[r], c]))
+            if dev <= same_tol:
+                ok[r] = False
+                Jd[r] = 0.0
+                d_row[r] = d[pair[r]] + unused_offset
+                plane_side[r] = -1
+    cx = np.empty(3)
+    u = np.empty(3)
+    uf = np.empty(3)
+    for r in range(nr):
+        zeta[r] = 0.0
+        acc[r] = 0.0
+        zeta_dot[r] = 0.0
+        if not ok[r]:
+            continue
+        i = pair[r]
+        nn = n[i]
+        env = env_rows[r] >= 0
+        if env:
+            zeta[r] = _dot3(nn, env_v[r])
+        if not second:
+            continue
+        acc[r] = nn[0] * (A[r, 1, 0] - A[r, 0, 0]) + nn[1] * (A[r, 1, 1] - A[r, 0, 1]) + nn[2] * (A[r, 1, 2] - A[r, 0, 2])
+        if env:
+            zeta_dot[r] = _dot3(nn, env_a[r])
+        for a in range(3):
+            u[a] = V[r, 1, a] - V[r, 0, a]
+            uf[a] = u[a] + (env_v[r, a] if env else 0.0)
+        om1 = Om[r, 0]
+        om2 = Om[r, 1]  # the environment side at rest
+        om2_full = env_om[r] if env else Om[r, 1]
+        if r < k:
+            if curvature and known[r]:
+                ks = _kappa(nn, D[r], u, om1, om2, T1[r], T2[r], face[r, 0], face[r, 1])
+                acc[r] += ks
+                if moving_env:
+                    zeta_dot[r] += _kappa(nn, D[r], uf, om1, om2_full, T1[r], T2[r], face[r, 0], face[r, 1]) - ks
+        elif plane_side[r] >= 0:
+            _cross(om1 if plane_side[r] == 0 else om2, nn, cx)
+            ks = 2.0 * _dot3(cx, u)
+            acc[r] += ks
+            if moving_env:
+                _cross(om1 if plane_side[r] == 0 else om2_full, nn, cx)
+                zeta_dot[r] += 2.0 * _dot3(cx, uf) - ks
+
+
+@numba.njit(**_JIT)
+def _lower_bounds(R, pos, centre, radius, pg, out):  # noqa: ANN001, ANN201
+    """Bounding-sphere lower bounds |c1 − c2| − r1 − r2 (k,) of the pair distances (BroadPhase); −inf if unbounded."""
+    for i in range(pg.shape[0]):
+        a, b = pg[i, 0], pg[i, 1]
+        rs = radius[a] + radius[b]
+        if not np.isfinite(rs):
+            out[i] = -np.inf
+            continue
+        dd = 0.0
+        for x in range(3):
+            ca = R[a, x, 0] * centre[a, 0] + R[a, x, 1] * centre[a, 1] + R[a, x, 2] * centre[a, 2] + pos[a, x]
+            cb = R[b, x, 0] * centre[b, 0] + R[b, x, 1] * centre[b, 1] + R[b, x, 2] * centre[b, 2] + pos[b, x]
+            dd += (ca - cb) ** 2
+        out[i] = np.sqrt(dd) - rs
+
+
+class CompiledPairRows:
+    """The compiled tables of one :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` (built once) and its query."""
+
+    def __init__(self, shapes: list[Any], pair_geoms: np.ndarray, joints: np.ndarray, contact: Any,
+                 slot_of: dict[int, int], n_rows: int, feature_tol: float, broad: Any) -> None:
+        kinds = [_geometry_kind(g) for g in shapes]
+        self.gk = np.array([c[0] for c in kinds], np.int64)
+        self.grad = np.array([c[1] for c in kinds], float)
+        self.ghl = np.array([c[2] for c in kinds], float)
+        self.FV, self.fv_start, self.fv_count = _flat_table([c[3] for c in kinds])
+        self.CV, self.cv_start, self.cv_count = _flat_table([contact_vertices(g) for g in shapes])
+        self.fv_reach = _reach(self.FV, self.fv_start, self.fv_count)
+        self.cv_reach = _reach(self.CV, self.cv_start, self.cv_count)
+        self.flat = np.array([c[0] == _G_FLAT for c in kinds], np.bool_)
+        self.pg = np.ascontiguousarray(pair_geoms, dtype=np.int64).reshape(-1, 2)
+        self.joints = np.ascontiguousarray(joints, dtype=np.int64).reshape(-1, 2)
+        k = len(self.pg)
+        self.eligible = np.ascontiguousarray(contact.eligible, dtype=np.bool_).reshape(k)
+        self.slot = np.full(k, -1, np.int64)
+        for i, s in slot_of.items():
+            self.slot[i] = s
+        self.extra, self.margin, self.spacing = int(contact.extra), float(contact.margin), float(contact.spacing)
+        self.tol, self.ntol = float(feature_tol), float(DEFAULT_NORMAL_TOL)
+        self.n_rows = int(n_rows)
+        self._centre = np.ascontiguousarray(broad.centre, dtype=float)
+        self._radius = np.ascontiguousarray(broad.radius, dtype=float)
+
+    def lower_bounds(self, R: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """The broad phase's lower bounds (k,) [m] (:meth:`~wbcvfi.vfi.geometry_rows.BroadPhase.lower_bounds`)."""
+        out = np.empty(len(self.pg))
+        _lower_bounds(np.ascontiguousarray(R), np.ascontiguousarray(pos), self._centre, self._radius, self.pg, out)
+        return out
+
+    def classify(self, R: np.ndarray, pos: np.ndarray, d: np.ndarray, p1: np.ndarray, n: np.ndarray,
+                 active: np.ndarray, features: bool, contact_limit: float, unused_offset: float) -> dict[str, np.ndarray]:
+        """Stage 1 (:func:`_classify`): row points, features and contact rows."""
+        k, nr = len(self.pg), self.n_rows
+        out = {"P": np.empty((nr, 2, 3)), "D": np.empty(k), "T1": np.empty((k, 3, 2)), "T2": np.empty((k, 3, 2)),
+               "face": np.empty((k, 2), np.bool_), "known": np.empty(k, np.bool_), "kinds": np.empty((k, 2), np.int64),
+               "d_row": np.empty(nr), "plane_side": np.empty(nr, np.int64), "ok": np.empty(nr, np.bool_),
+               "gaps": np.zeros(nr)}
+        _classify(self.pg, self.gk, self.grad, self.ghl, self.FV, self.fv_start, self.fv_count, self.fv_reach,
+                  self.CV, self.cv_start, self.cv_count, self.cv_reach, self.flat, self.eligible, self.slot,
+                  np.ascontiguousarray(R), np.ascontiguousarray(pos), d, p1, n, active, features,
+                  float(contact_limit), self.tol, self.ntol, self.margin, self.spacing, self.extra,
+                  out["P"], out["D"], out["T1"], out["T2"], out["face"], out["known"], out["kinds"], out["d_row"],
+                  out["plane_side"], out["ok"], out["gaps"], float(unused_offset))
+        return out
+
+    def terms(self, pk: Any, q: np.ndarray, v: np.ndarray | None, t: float, R: np.ndarray, pos: np.ndarray,
+              d: np.ndarray, p1: np.ndarray, n: np.ndarray, active: np.ndarray, *, features: bool,
+              contact_limit: float, environment: list[Any], env_of_row: np.ndarray, row_pair: np.ndarray,
+              unused_offset: float, same_tol: float) -> tuple[dict[str, np.ndarray], tuple]:
+        """All rows from coal's results (d, p1, n) of the ``active`` pairs: stage 1, the environment's motion at
+        the row points (Python: one call per moving shape), stage 2. ``pk``: the
+        :class:`~wbcvfi.vfi.compiled.PointKinematics` of the robot. Returns (stage-1 arrays, (d_row, Jd, ζ, J̇q̇, ζ̇))."""
+        second = v is not None
+        st = self.classify(R, pos, d, p1, n, active, features and second, contact_limit, unused_offset)
+        nr = self.n_rows
+        ok = st["ok"]
+        env_rows = np.where(ok, env_of_row, -1)
+        env_v, env_a, env_om = np.zeros((nr, 3)), np.zeros((nr, 3)), np.zeros((nr, 3))
+        moving = False
+        for e, shape in enumerate(environment):
+            if not shape.moving:
+                continue
+            rows = np.flatnonzero(env_rows == e)
+            if rows.size:
+                moving = True
+                env_v[rows], env_a[rows], env_om[rows] = shape.motion(t, st["P"][rows, 1])
+        cs = pk.forward(q, v)
+        Jd = np.empty((nr, cs.axes.shape[0]))
+        zeta, acc, zeta_dot = np.empty(nr), np.empty(nr), np.empty(nr)
+        _assemble(cs.axes, cs.T, cs.Tdot, cs.support, self.joints, row_pair, st["P"], n, ok, st["plane_side"],
+                  env_rows, env_v, env_a, env_om, second, features, moving, st["D"], st["T1"], st["T2"], st["face"],
+                  st["known"], float(same_tol), st["d_row"], d, float(unused_offset), Jd, zeta, acc, zeta_dot)
+        return st, (st["d_row"], Jd, zeta, acc if second else None, zeta_dot if second else None)
