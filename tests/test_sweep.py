@@ -559,6 +559,41 @@ def test_engine_regression_sample_128(tmp_path):
     assert not m["collided"] and max(m["max_violation"].values()) <= TOL
 
 
+SAMPLE_354 = {  # sovfi_random_obstacles (85ccfff), sample 354: a 0.97 m/s ball past the forearm
+    "task.target": [-0.1877200964181761, -0.32538919549685297, 0.5463110759281522],
+    "obstacles.ball.motion.axis": [0.8340173421175778, -0.5495840415367639, -0.048707846752321184],
+    "obstacles.ball.motion.start": [0.59627140936456, -0.8660808568804237, 0.484238725080013],
+    "obstacles.ball.motion.a": 0.9507115639339008, "obstacles.ball.motion.b": 0.014172897089075367,
+    "obstacles.ball.motion.omega": 1.3455002006012933, "constraints.ee_ball.d_safe": 0.1669457667285552,
+    "constraints.ee_ball.eta_p": 7.310296272656312, "constraints.ee_ball.eta_d": 9.567566136919618,
+    "constraints.arm_ball.eta_p": 7.310296272656312, "constraints.arm_ball.eta_d": 9.567566136919618}
+
+
+def _sample_354(tmp: Path, influence: float) -> dict:
+    cfg = _frozen(tmp, SAMPLE_354)
+    cfg["constraints"]["arm_ball"]["influence"] = influence
+    return _row(cfg)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, raises=MarginBroken, reason="sample 354 (400-sample run): the arm_ball rows become "
+                   "active 0.15 m from d_safe while the ball closes faster than Lemma 4.1's eta_d > 2|d_tilde_dot|/"
+                   "d_tilde allows there; the forearm's 3 cm margin is broken by ~18 mm (no collision), also with "
+                   "|q_ddot| <= 300 rad/s^2")
+def test_sample_354_keeps_the_margin(tmp_path):
+    row = _sample_354(tmp_path, 0.15)
+    assert not row["collided"]
+    if row["max_violation:arm_ball"] > TOL:
+        raise MarginBroken(row["max_violation:arm_ball"])
+
+
+@pytest.mark.slow
+def test_sample_354_keeps_the_margin_with_rows_active_earlier(tmp_path):
+    """Its cause: active from 0.3 m on, the same rows keep every margin."""
+    row = _sample_354(tmp_path, 0.3)
+    assert not row["collided"] and max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL
+
+
 GAIN_MAP = ROOT / "experiments" / "sweeps" / "sovfi_gain_map.yaml"
 
 
