@@ -569,28 +569,40 @@ SAMPLE_354 = {  # sovfi_random_obstacles (85ccfff), sample 354: a 0.97 m/s ball 
     "constraints.arm_ball.eta_p": 7.310296272656312, "constraints.arm_ball.eta_d": 9.567566136919618}
 
 
-def _sample_354(tmp: Path, influence: float) -> dict:
-    cfg = _frozen(tmp, SAMPLE_354)
+SAMPLE_974 = {  # sovfi_random_obstacles (c30feac), sample 974: the upper arm collides with a 1.24 m/s ball
+    "task.target": [0.3140448212183549, 0.08075170113144987, 0.5651534564472355],
+    "obstacles.ball.motion.axis": [-0.14303320255562765, 0.9870163144462786, -0.07307734247744559],
+    "obstacles.ball.motion.start": [0.10033845076641998, 1.459079502399359, 0.48749638203915197],
+    "obstacles.ball.motion.a": 0.8683344495862002, "obstacles.ball.motion.b": 0.2559734572902724,
+    "obstacles.ball.motion.omega": 1.4435277733903964, "constraints.ee_ball.d_safe": 0.208860712252,
+    "constraints.ee_ball.eta_p": 11.918770989128255, "constraints.ee_ball.eta_d": 8.291577696068973,
+    "constraints.arm_ball.eta_p": 11.918770989128255, "constraints.arm_ball.eta_d": 8.291577696068973}
+LATE_ROWS = {"354": SAMPLE_354, "974": SAMPLE_974}
+
+
+def _late_rows(tmp: Path, sample: str, influence: float) -> dict:
+    cfg = _frozen(tmp, LATE_ROWS[sample])
     cfg["constraints"]["arm_ball"]["influence"] = influence
     return _row(cfg)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=MarginBroken, reason="sample 354 (400-sample run): the arm_ball rows become "
-                   "active 0.15 m from d_safe while the ball closes faster than Lemma 4.1's eta_d > 2|d_tilde_dot|/"
-                   "d_tilde allows there; the forearm's 3 cm margin is broken by ~18 mm (no collision), also with "
-                   "|q_ddot| <= 300 rad/s^2")
-def test_sample_354_keeps_the_margin(tmp_path):
-    row = _sample_354(tmp_path, 0.15)
-    assert not row["collided"]
+@pytest.mark.parametrize("sample", sorted(LATE_ROWS))
+@pytest.mark.xfail(strict=True, raises=MarginBroken, reason="samples 354 and 974 (1,000-sample run): the arm_ball rows "
+                   "become active 0.15 m from d_safe while the ball closes faster than Lemma 4.1's eta_d > "
+                   "2|d_tilde_dot|/d_tilde allows there; an arm link's 3 cm margin is broken by ~18 mm (354, forearm) "
+                   "and ~32 mm (974, the upper arm collides), also with |q_ddot| <= 300 rad/s^2")
+def test_late_rows_keep_the_margin(tmp_path, sample):
+    row = _late_rows(tmp_path, sample, 0.15)
     if row["max_violation:arm_ball"] > TOL:
         raise MarginBroken(row["max_violation:arm_ball"])
 
 
 @pytest.mark.slow
-def test_sample_354_keeps_the_margin_with_rows_active_earlier(tmp_path):
-    """Its cause: active from 0.3 m on, the same rows keep every margin."""
-    row = _sample_354(tmp_path, 0.3)
+@pytest.mark.parametrize("sample", sorted(LATE_ROWS))
+def test_late_rows_keep_the_margin_when_active_earlier(tmp_path, sample):
+    """Their cause: active from 0.3 m on, the same rows keep every margin."""
+    row = _late_rows(tmp_path, sample, 0.3)
     assert not row["collided"] and max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL
 
 
