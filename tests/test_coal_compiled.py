@@ -131,8 +131,8 @@ def test_talos_upper_body_48_pairs():
     rng = np.random.default_rng(5)
     kin = Kinematics(robot.model)
     for _ in range(15):
-        q = pin.randomConfiguration(robot.model, -0.5 * np.ones(robot.nq), 0.5 * np.ones(robot.nq))
-        q = np.clip(robot.q0 + 0.6 * (q - robot.q0), robot.model.lowerPositionLimit, robot.model.upperPositionLimit)
+        q = np.clip(robot.q0 + 0.6 * rng.uniform(-0.5, 0.5, robot.nq), robot.model.lowerPositionLimit,
+                    robot.model.upperPositionLimit)  # (numpy's seeded generator: the same states every run)
         kin.update(q, rng.uniform(-1.0, 1.0, robot.nv))
         for second_order, within in ((True, 0.06), (False, 0.06), (True, None)):
             _compare(fast, slow, kin, 0.0, second_order, within)
@@ -191,3 +191,38 @@ def test_far_pairs_bounded_in_the_step_exact_in_the_logs():
             assert np.all(d[far] <= exact[far] + 1e-12) and np.all(d[far] > c.d_safe + c.influence)
             np.testing.assert_allclose(d[~far], exact[~far], atol=1e-12)
     assert bounded > 0  # the scene has far pairs
+
+
+#: talos_upper_body with the left wrist's force-torque sensor deep inside the left thigh's hull: coal's GJK/EPA
+#: returns d = -1.797e308 for this pair here (found by test_talos_upper_body_48_pairs at a random state)
+COAL_FAILS_Q = [float.fromhex(x) for x in (  # exact bits: a last-bit change can let coal converge
+    "-0x1.1764cc5bc8633p-6", "-0x1.0c152382d68e2p-2", "0x1.9103365b19e82p-2", "0x0.0p+0", "0x1.5965e4a607bf4p-3",
+    "-0x1.28b42ca72d4b0p-5", "-0x1.94bb7b118fdd6p-3", "0x1.b9576eb6a5e26p-7", "0x1.da718e9cfc913p-3")]
+COAL_FAILS_PAIR = ("leg_left_3_link_0", "wrist_left_ft_tool_link_0")
+
+
+def test_failed_coal_query_gives_a_finite_named_row():
+    """A pair coal cannot measure (a failed query in deep penetration) keeps a finite, active row from the
+    bounding spheres (d = their lower bound, n along the centre line), named in a CoalQueryWarning and in
+    last_failed, flagged not exact in the monitors; both paths agree and the engine's command is finite."""
+    from wbcvfi.engine import CoalConstraint, Controller, PositionTask
+
+    robot = load_robot("talos_upper_body")
+    q, v = np.array(COAL_FAILS_Q), np.linspace(-0.5, 0.5, robot.nv)
+    fast, slow = _pair_of_paths(robot, self_pairs=[COAL_FAILS_PAIR])
+    kin = Kinematics(robot.model).update(q, v)
+    assert not abs(fast._model.compute(kin.data)[0][0]) < 1e6  # coal itself fails here (the premise)
+    with pytest.warns(geo.CoalQueryWarning, match="wrist_left_ft_tool_link_0"):
+        _compare(fast, slow, kin, 0.0, True, 0.06)
+    T = fast.distance_terms(kin, 0.0, True, 0.06)
+    assert fast.last_failed == ["coal:leg_left_3_link_0|wrist_left_ft_tool_link_0"]
+    assert np.isfinite(T.d).all() and np.isfinite(T.J).all() and np.isfinite(T.Jdot_qdot).all()
+    assert fast.last_active[0] and np.abs(T.J[0]).max() > 0.01 and T.d[0] < 0  # an active row pushing apart
+    d = fast.bounded_distances(kin, 0.0, 0.06)
+    assert np.isfinite(d).all() and not fast.last_exact[0]
+    ctrl = Controller(robot, mode="torque", task=PositionTask("gripper_left_base_link", [0.3, 0.3, 0.9]),
+                      constraints=[CoalConstraint("self", fast, d_safe=0.01, influence=0.05)], kp=10.0, kd=7.0)
+    tau = ctrl.step(q, v, 0.0)
+    assert np.isfinite(tau).all()
+    mon = ctrl.last_monitors[0]
+    assert mon.exact is not None and not mon.exact[0] and mon.violation[0] > 0  # reported, not hidden

@@ -23,7 +23,7 @@
 from wbcvfi.vfi.geometry_collisions import Collision, CollisionChecker, check_collisions
 from wbcvfi.vfi.geometry_features import Features, curvature_terms, local_shape, plane_bases
 from wbcvfi.vfi.geometry_names import InactivePairError
-from wbcvfi.vfi.geometry_pairs import CollisionPairs, PairExcludedWarning, Witnesses, row_name
+from wbcvfi.vfi.geometry_pairs import CoalQueryWarning, CollisionPairs, PairExcludedWarning, Witnesses, row_name
 from wbcvfi.vfi.geometry_shapes import (
     SHAPE_TYPES,
     EnvironmentShape,
@@ -48,6 +48,7 @@ __all__ = [
     "Features",
     "InactivePairError",
     "PairExcludedWarning",
+    "CoalQueryWarning",
     "Witnesses",
     "as_se3",
     "box",

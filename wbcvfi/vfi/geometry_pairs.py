@@ -86,7 +86,7 @@ from wbcvfi.vfi.geometry_rows import BroadPhase, ContactRows, VertexRow
 from wbcvfi.vfi.geometry_shapes import EnvironmentShape, convex_hull
 from wbcvfi.vfi.types import DistanceTerms
 
-__all__ = ["CollisionPairs", "DEFAULT_CONTACT_ROWS", "PairExcludedWarning", "Witnesses", "row_name"]
+__all__ = ["CoalQueryWarning", "CollisionPairs", "DEFAULT_CONTACT_ROWS", "PairExcludedWarning", "Witnesses", "row_name"]
 
 #: Extra vertex-vs-plane rows per eligible pair (issue 9 §2).
 DEFAULT_CONTACT_ROWS = 2
@@ -94,6 +94,15 @@ DEFAULT_CONTACT_ROWS = 2
 
 class PairExcludedWarning(UserWarning):
     """Requested pairs were excluded (inactive in the collision model, or colliding at q0)."""
+
+
+class CoalQueryWarning(UserWarning):
+    """coal returned no usable distance for a pair (a failed GJK/EPA in deep penetration: non-finite or absurd
+    values); its row uses the bounding-sphere lower bound and the centre line instead (named once per pair)."""
+
+
+#: a |distance| (m) beyond this from coal is a failed query, not a distance
+_ABSURD_DISTANCE = 1e6
 
 
 def row_name(geom1: str, geom2: str) -> str:
@@ -294,6 +303,8 @@ class CollisionPairs:
             f"{row_name(*self.pairs[i])}#{j}" for i in eligible for j in range(1, E + 1)]
         self.last: Witnesses | None = None
         self.last_exact: np.ndarray | None = None  # pairs whose last distance is exact (None: all)
+        self.last_failed: list[str] = []  # pairs whose last coal query failed (CoalQueryWarning)
+        self._warned: set[str] = set()
         self._stage: dict[str, np.ndarray] | None = None  # the last compiled call's arrays (read lazily by last_*)
         self._feature_stage: tuple | None = None
         self.last_features: list[tuple[str, str]] = []
@@ -314,8 +325,10 @@ class CollisionPairs:
         """Signed distances (k,) [m] at the kinematics' configuration (or at q (nq,)) and time t."""
         data = self._data(kin)
         d, p1, n = self._model.compute(data, t)
+        all_read = np.ones(len(d), bool)
+        failed = self._failures(d, p1, n, all_read, all_read)
         self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
-        self.last_exact = None
+        self.last_exact = ~failed if failed.any() else None
         return d
 
     def bounded_distances(self, kin: Kinematics | np.ndarray, t: float = 0.0, within: float | None = None) -> np.ndarray:
@@ -331,8 +344,9 @@ class CollisionPairs:
         lb = self._compiled.lower_bounds(*m.placements())
         active = ~(lb > within)
         d = m.compute(data, t, active, placed=True, witness=np.zeros(len(active), bool))[0]
+        failed = self._failures(d, None, None, active, None, lb)
         d[~active] = lb[~active]
-        self.last_exact = active
+        self.last_exact = active & ~failed
         return d
 
     def exact_distances(self, kin: Kinematics | np.ndarray, t: float, pairs: np.ndarray) -> np.ndarray:
@@ -342,6 +356,7 @@ class CollisionPairs:
         sel = np.zeros(len(self.pairs), bool)
         sel[pairs] = True
         d = self._model.compute(self._data(kin), t, sel, witness=np.zeros(len(sel), bool))[0]
+        self._failures(d, None, None, sel, None)
         return d[pairs]
 
     @property
@@ -383,13 +398,17 @@ class CollisionPairs:
         # (compiled, exact: the witnesses of the broad-phase-skipped pairs are not read; NaN in ``last``)
         d, p1, n = m.compute(data, t, None if exact else active, placed=True,
                              witness=active if exact and self.compiled and active is not None else None)
+        read = np.ones(len(d), bool) if active is None or exact else active.copy()
+        failed = self._failures(d, p1, n, read, read if active is None else active.copy(), None if active is None
+                                else lb)
         if active is not None and not active.all() and not exact:
             if self.compiled:  # the bound, no witnesses (NaN in ``last``)
                 skip = ~active
                 d[skip], p1[skip], n[skip] = lb[skip], np.nan, np.nan
             else:
                 fill_skipped(self, ~active, lb, R, pos, d, p1, n)
-        self.last_exact = None if active is None or exact else active.copy()
+        self.last_exact = None if (active is None or exact) and not failed.any() else (
+            (np.ones(len(d), bool) if active is None or exact else active.copy()) & ~failed)
         w = self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
         if self.compiled:
             return self._compiled_terms(kin, t, second_order, within, R, pos, d, p1, n, active)
@@ -454,6 +473,33 @@ class CollisionPairs:
 
 
     # ------------------------------------------------------------------------------ helpers
+    def _failures(self, d: np.ndarray, p1: np.ndarray | None, n: np.ndarray | None, read: np.ndarray,
+                  witness: np.ndarray | None, lb: np.ndarray | None = None) -> np.ndarray:
+        """Pairs (of those ``read``) whose coal query failed (non-finite or absurd d, or witnesses where read):
+        their d becomes the bounding-sphere lower bound (−1 m if unbounded), their witnesses (if given) the
+        sphere centre line, so that their rows still push the bodies apart; named once in a
+        :class:`CoalQueryWarning` and in :attr:`last_failed`. Returns the mask."""
+        bad = read & ~(np.abs(d) <= _ABSURD_DISTANCE)  # (NaN fails the comparison)
+        if p1 is not None and witness is not None:
+            bad |= witness & ~(np.isfinite(p1).all(axis=1) & np.isfinite(n).all(axis=1))
+        self.last_failed = [row_name(*self.pairs[i]) for i in np.flatnonzero(bad)]
+        if not bad.any():
+            return bad
+        R, pos = self._model.placements()
+        if lb is None:
+            lb = self._broad.lower_bounds(R, pos)
+        bound = np.where(np.isfinite(lb), lb, -1.0)
+        if p1 is None:
+            d[bad] = bound[bad]
+        else:
+            fill_skipped(self, bad, bound, R, pos, d, p1, n)
+        new = [nm for nm in self.last_failed if nm not in self._warned]
+        if new:
+            self._warned.update(new)
+            warnings.warn(f"coal returned no usable distance for {new} (deep penetration?): the bounding-sphere "
+                          "lower bound and the centre line are used for these rows", CoalQueryWarning, stacklevel=3)
+        return bad
+
     def _data(self, kin: Kinematics | np.ndarray) -> pin.Data:
         if isinstance(kin, Kinematics):
             if kin.q is None:
