@@ -300,25 +300,38 @@ def test_resume_after_ctrl_c_runs_only_the_missing_samples(client, tmp_path):
 
 
 def _killer(client, key_prefix: str, kills: int, log: list, stop: threading.Event) -> None:
-    """SIGKILL the worker process running the task of ``key_prefix`` (``kills`` times)."""
+    """SIGKILL the worker process running the task of ``key_prefix`` (``kills`` times). Only the worker that runs
+    it is asked for its pid (a cluster-wide ``client.run`` waits for a worker being restarted, or fails, and the
+    retried task could finish meanwhile)."""
     while len(log) < kills and not stop.is_set():
-        pids = client.run(os.getpid)
-        for addr, keys in client.processing().items():
+        try:
+            processing = client.processing()
+        except Exception:  # noqa: BLE001 - the scheduler is busy with a dead worker: poll again
+            time.sleep(0.05)
+            continue
+        for addr, keys in processing.items():
             hit = [k for k in keys if str(k).startswith(key_prefix)]
-            if hit and addr in pids:
-                time.sleep(0.3)  # let it start
-                log.append((pids[addr], sorted(str(k) for k in keys)))
-                os.kill(pids[addr], signal.SIGKILL)
-                deadline = time.monotonic() + 30
-                while addr in client.scheduler_info()["workers"] and time.monotonic() < deadline:
-                    time.sleep(0.05)  # until the scheduler has noticed
+            if not hit:
+                continue
+            try:
+                pid = client.run(os.getpid, workers=[addr])[addr]
+            except Exception:  # noqa: BLE001 - that worker is going away: poll again
                 break
+            time.sleep(0.3)  # let it start
+            log.append((pid, sorted(str(k) for k in keys)))
+            os.kill(pid, signal.SIGKILL)
+            deadline = time.monotonic() + 30
+            while addr in client.scheduler_info()["workers"] and time.monotonic() < deadline:
+                time.sleep(0.05)  # until the scheduler has noticed
+            break
         time.sleep(0.05)
 
 
 @pytest.mark.slow
 def test_killed_worker_samples_are_retried_once_then_failed(client, tmp_path):
-    path = sweep_file(tmp_path, samples=4, cases=["sovfi"], set={"time.duration": 0.6})
+    # 6 s of simulated time (~3 s of wall time a sample on the engine): long enough that the killer sees
+    # sample 0 running on its retry too (at 0.6 s the retry could finish before the poll found it: 2 of ~7 runs)
+    path = sweep_file(tmp_path, samples=4, cases=["sovfi"], set={"time.duration": 6.0})
     log: list = []
     stop = threading.Event()
     th = threading.Thread(target=_killer, args=(client, "wbcvfi-sample-0-", 2, log, stop), daemon=True)
