@@ -89,14 +89,12 @@ def cdts_frames(x1, J1, x2, J2, xr, Jr, xa, Ja):  # noqa: ANN001, ANN201
         xh[4 + i] = dh[i]
     # J_rot_half = Qexp(g) (0.5 Qlog(r)) J_r[:4]
     Ql = np.zeros((4, 4))
-    s = sn
-    theta = half
-    if s < 1e-6:
+    if sn < 1e-6:
         a = 1.0 / (r0 if abs(r0) > 0 else 1.0)
         b = -2.0 / 3.0
     else:
-        a = theta / s
-        b = (r0 * s - theta) / s**3
+        a = half / sn
+        b = (r0 * sn - half) / sn**3
     v = (r1, r2, r3)
     for i in range(3):
         Ql[1 + i, 0] = -v[i]

@@ -105,18 +105,12 @@ class PairModel:
         if witness is not None:
             p1.fill(np.nan)
             n.fill(np.nan)
-            for i in rows:
-                r = results[i]
-                d[i] = r.min_distance
-                if witness[i]:
-                    p1[i] = r.getNearestPoint1()
-                    n[i] = r.normal
-            return d, p1, n
         for i in rows:
             r = results[i]
             d[i] = r.min_distance
-            p1[i] = r.getNearestPoint1()
-            n[i] = r.normal
+            if witness is None or witness[i]:
+                p1[i] = r.getNearestPoint1()
+                n[i] = r.normal
         return d, p1, n
 
     def _activate(self, active: np.ndarray) -> None:

@@ -298,6 +298,7 @@ class CollisionPairs:
         k, E = len(self.pairs), self.contact_rows
         eligible = np.flatnonzero(self._contact.eligible)
         self.row_pair = np.r_[np.arange(k), np.repeat(eligible, E)].astype(int)
+        self._env_of_row = self._env_of_pair[self.row_pair]  # environment index of every row (−1: none)
         self._slot_of = {int(i): k + E * j for j, i in enumerate(eligible)}  # first contact row of pair i
         self.names = [row_name(a, b) for a, b in self.pairs] + [
             f"{row_name(*self.pairs[i])}#{j}" for i in eligible for j in range(1, E + 1)]
@@ -407,8 +408,8 @@ class CollisionPairs:
                 d[skip], p1[skip], n[skip] = lb[skip], np.nan, np.nan
             else:
                 fill_skipped(self, ~active, lb, R, pos, d, p1, n)
-        self.last_exact = None if (active is None or exact) and not failed.any() else (
-            (np.ones(len(d), bool) if active is None or exact else active.copy()) & ~failed)
+        measured = read & ~failed  # pairs with coal's exact distance
+        self.last_exact = None if measured.all() else measured
         w = self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
         if self.compiled:
             return self._compiled_terms(kin, t, second_order, within, R, pos, d, p1, n, active)
@@ -427,7 +428,7 @@ class CollisionPairs:
         st, (d_row, Jd, zeta, acc, zeta_dot) = self._compiled.terms(
             self.point_kinematics, kin.q, kin.v if second_order else None, t, R, pos, d, p1, n, act,
             features=self.second_order == "curvature", contact_limit=self.contact_within if within is None else within,
-            environment=self.environment, env_of_row=self._env_of_pair[self.row_pair], row_pair=self.row_pair,
+            environment=self.environment, env_of_row=self._env_of_row, row_pair=self.row_pair,
             unused_offset=_UNUSED_ROW_OFFSET, same_tol=_SAME_ROW_TOL)
         self.last_active = st["ok"]
         self._stage = st
