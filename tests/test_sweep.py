@@ -142,6 +142,9 @@ BAD = [  # (change, words the message must contain)
     ({"report": {"heatmap": {"x": "constraints.ee_ball.eta_p", "y": "constraints.ee_ball.eta_d", "case": "sovfi"}}},
      ["report.heatmap.x", "not a grid parameter"]),
     ({"report": {"speed_of": "cube"}}, ["report.speed_of", "'cube'", "ball"]),
+    ({"accept": {"lemma_4_1": "fast"}}, ["accept.lemma_4_1", "'fast'", "no_vfi, sovfi"]),
+    ({"accept": {"lemma_4_1": "sovfi", "max_draws": 0}}, ["accept.max_draws", ">= 1"]),
+    ({"accept": {"lemma_4_1": "sovfi", "tries": 3}}, ["accept.tries: unknown key", "lemma_4_1, max_draws"]),
     ({"parameters": {"task.frame": {"dist": "choice", "values": ["tool_0"]}}},  # found when the scene is built
      ["sample 0 (case no_vfi)", "task: unknown frame 'tool_0'", "tool0"]),
 ]
@@ -449,6 +452,63 @@ def test_shoulder_keep_out_radius_from_the_robot_geometry():
                 W = W[np.linalg.norm(W - data.oMi[geom.geometryObjects[i].parentJoint].translation, axis=1) < 0.1]
             reach[name] = max(reach.get(name, 0.0), float(np.linalg.norm(W - S, axis=1).max()))
     assert max(reach.values()) <= 0.212 and reach["upper_arm_link_0"] >= 0.21, reach
+
+
+def _ee_lemma_at_start(cfg: dict) -> bool:
+    """Lemma 4.1's sufficient conditions for the ee_ball row (squared distance D = |p − b|², thesis §4.1) at t = 0,
+    by hand: p = tool0 at q0 from Pinocchio's forward kinematics, the ball's p_s(0) and ṗ_s(0) = −a·axis from the
+    motion law p_s(t) = p_s(0) − (b sin²(ωt) + a t)·axis; the arm at rest. D̃ = D − d_safe², Ḋ̃ = −2 (p − p_s)·ṗ_s."""
+    import pinocchio as pin
+
+    from wbcvfi.robots import load_robot
+
+    assert cfg["initial"] is None  # the robot's reference configuration q0
+    robot = load_robot("ur5")
+    model, q0 = robot.model, robot.q0
+    data = model.createData()
+    pin.forwardKinematics(model, data, q0)
+    pin.updateFramePlacements(model, data)
+    p = data.oMf[model.getFrameId(cfg["constraints"]["ee_ball"]["robot"]["frame"])].translation
+    m = cfg["obstacles"]["ball"]["motion"]
+    r = p - np.asarray(m["start"], float)
+    D = r @ r - cfg["constraints"]["ee_ball"]["d_safe"] ** 2
+    Dd = 2.0 * m["a"] * (r @ np.asarray(m["axis"], float))
+    eta_d, eta_p = cfg["constraints"]["ee_ball"]["eta_d"], cfg["constraints"]["ee_ball"]["eta_p"]
+    return bool(D > 0 and eta_d ** 2 > 4 * eta_p and eta_d > 2 * abs(min(Dd, 0.0)) / D)
+
+
+def test_accept_redraws_the_samples_that_start_outside_lemma_4_1():
+    """The shipped sweep's accept: lemma_4_1: samples 979, 619, 849 and 285 of its first draws start with the ball at
+    the end-effector (the failures of the 1,000-sample run that start outside Lemma 4.1); they are redrawn from
+    SeedSequence([seed, i, 1]), reproducibly, and the accepted draws meet the lemma (checked by hand above); a sample
+    whose first draw meets it is unchanged by accept."""
+    spec = load_sweep(SHIPPED)
+    for i in (979, 619, 849, 285):
+        first = spec.resolve(i, accept=False)
+        assert not _ee_lemma_at_start(first.configs["sovfi"]), i
+        s = spec.resolve(i)
+        assert s.draw >= 1 and s.seed == int(np.random.SeedSequence([spec.seed, i, s.draw]).generate_state(1)[0])
+        assert _ee_lemma_at_start(s.configs["sovfi"]), i
+        assert spec.resolve(i).values == s.values  # reproducible
+    for i in range(0, 40):
+        plain = spec.resolve(i, accept=False)
+        if _ee_lemma_at_start(plain.configs["sovfi"]):
+            s = spec.resolve(i)
+            assert s.values == plain.values or s.draw > 0  # a coal row can reject a draw the ee row accepts
+            if s.draw == 0:
+                assert s.seed == spec.sample_seed(i)
+
+
+def test_accept_that_no_draw_meets_is_a_config_error(tmp_path):
+    """A d_safe larger than the end-effector's start distance to any ball start: every draw fails; ConfigError,
+    exit code 2 from the CLI, nothing written."""
+    params = {"constraints.ee_ball.d_safe": {"dist": "uniform", "low": 5.0, "high": 6.0}}
+    path = sweep_file(tmp_path, parameters=params, vars=None, report=None,
+                      accept={"lemma_4_1": "sovfi", "max_draws": 3})
+    with pytest.raises(ConfigError, match=r"sample 0: no draw of 3 meets accept.lemma_4_1 \(case sovfi\).*ee_ball"):
+        load_sweep(path).resolve(0)
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out)]) == 2 and not out.exists()
 
 
 def test_shipped_scenes_clear_the_shoulder_and_reach_2_m_per_s():

@@ -22,6 +22,14 @@ set:
   time.duration: 2.0
   constraints.arm_ball.environment_pairs:
     [[upper_arm_link, ball], [forearm_link, ball], [wrist_1_link, ball], [wrist_2_link, ball], [wrist_3_link, ball]]
+  # every row active from t = 0 (no influence distance), so that Lemma 4.1's hypotheses, checked at t = 0
+  # (accept: below), cover the whole run: a row switched on only within 0.15 m (arm) or 0.05 m (self) of its
+  # d_safe starts there with whatever closing speed the ball or the fleeing arm has, which can exceed
+  # eta_d d_tilde / 2 (the 1,000-sample run with them broke 11 margins, all kept with the rows always on)
+  constraints.arm_ball.influence: null
+  constraints.self_collision.influence: null
+accept:
+  lemma_4_1: sovfi   # a draw whose SOVFI rows start outside Lemma 4.1 (the ball at the arm at t = 0) is redrawn
 vars:
   rho: {dist: uniform, low: 0.5, high: 0.75}       # target: distance from the shoulder centre S [m]
   phi: {dist: uniform, low: -3.14159, high: 3.14159}   # target azimuth about the base axis [rad]

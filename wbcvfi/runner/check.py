@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 
 
-__all__ = ["check_experiment", "format_report", "problems"]
+__all__ = ["check_experiment", "format_report", "lemma_at_start", "problems"]
 
 _META = ("case", "label", "enforced", "phase_order", "source_file")
 
@@ -142,6 +142,16 @@ def _check_case(cfg: dict[str, Any]) -> dict[str, Any]:
             "steps": schedule.max_steps(cfg["time"]["dt"]), "phases": phases if schedule.phased else None,
             "equalities": list(scene.equality_names), "rows": rows, "collisions_at_q0": _collisions(cfg, scene),
             "q0": [float(x) for x in scene.q0]}
+
+
+def lemma_at_start(cfg: dict[str, Any]) -> list[str]:
+    """The rows of a resolved case configuration ``cfg`` (one entry of :func:`~wbcvfi.runner.expand_cases`)
+    enforced at t = 0 as second-order rows whose initial state (q0, v = 0) fails Lemma 4.1's sufficient
+    conditions (thesis §4.1: d̃(0) > 0, η_d² > 4η_p, η_d > 2|ḋ̃(0)|/d̃(0)), evaluated by the run's own controller
+    as ``wbcvfi check`` does; empty when every such row meets them (or the case has none)."""
+    entry = _check_case(cfg)
+    return [r["row"] for r in entry["rows"] if r["enforced_at_start"] and r["lemma_4_1"] is not None
+            and not r["lemma_4_1"]["ok"]]
 
 
 def check_experiment(path: str | Path, *, cases: list[str] | None = None) -> dict[str, Any]:

@@ -34,7 +34,7 @@ __all__ = ["run", "payload", "local_cluster", "preflight", "connect", "CONNECT_T
 
 def payload(spec: SweepSpec, sample: Sample) -> dict[str, Any]:
     """What a worker needs for one sample: plain data (the resolved case configurations), no files."""
-    return {"index": sample.index, "seed": sample.seed, "values": sample.values,
+    return {"index": sample.index, "seed": sample.seed, "draw": sample.draw, "values": sample.values,
             "parameters": list(spec.parameters), "configs": sample.configs}
 
 
@@ -174,6 +174,9 @@ def run(spec: SweepSpec | str | Path, client: Any = None, *, out: str | Path | N
     if samples is not None:
         spec = spec.with_samples(samples)
     out_dir = Path(out) if out is not None else Path("runs") / "sweeps" / spec.name
+    if spec.accept and spec.accept.get("lemma_4_1"):
+        _say(progress, f"sweep {spec.name}: drawing {spec.total} samples, each checked against Lemma 4.1 at t = 0 "
+                       f"(case {spec.accept['lemma_4_1']}; rejected draws are redrawn)")
     resolved = [spec.resolve(i) for i in range(spec.total)]  # every sample validated before anything is written
     preflight(spec, resolved[0])
     remote = None

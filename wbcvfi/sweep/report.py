@@ -81,6 +81,10 @@ def summarise(df: pd.DataFrame, spec: SweepSpec) -> dict[str, Any]:
     df = derive(df, spec)
     out: dict[str, Any] = {"sweep": spec.name, "file": spec.file, "tolerance": spec.report["tolerance"],
                            "samples_total": spec.total, "samples_recorded": int(df["sample"].nunique()), "cases": {}}
+    if "draw" in df:  # samples whose first draws the sweep file's accept: rejected
+        redrawn = df[df["draw"].fillna(0) > 0].groupby("sample")["draw"].first()
+        out["redrawn"] = {"samples": int(len(redrawn)), "rejected_draws": int(redrawn.sum()),
+                          "accept": dict(spec.accept) if spec.accept else None}
     speed = f"speed:{spec.report['speed_of']}" if spec.report.get("speed_of") else None
     for case in spec.cases:
         d = df[df["case"] == case]
@@ -247,7 +251,10 @@ def _markdown(s: dict[str, Any], spec: SweepSpec, figures: list[str]) -> str:
     tol = s["tolerance"]
     L = [f"# Sweep {spec.name}", "", spec.description.strip(), "",
          f"Sweep file `{spec.file}`, base experiment `{spec.base_file}`, seed {spec.seed}: "
-         f"{s['samples_recorded']} of {s['samples_total']} samples recorded, cases {', '.join(spec.cases)}.", "",
+         f"{s['samples_recorded']} of {s['samples_total']} samples recorded, cases {', '.join(spec.cases)}."
+         + (f" Accepted only if case {spec.accept['lemma_4_1']} starts inside Lemma 4.1's conditions: "
+            f"{s['redrawn']['samples']} samples redrawn ({s['redrawn']['rejected_draws']} draws rejected)."
+            if spec.accept and spec.accept.get("lemma_4_1") and "redrawn" in s else ""), "",
          f"## Rates (95 % Wilson intervals; violation: a row past its bound by more than {tol:g} m or rad)", "",
          "| case | ran | violation > tol | collision | relaxed steps | safety braking | violated at t=0 | "
          "Lemma 4.1 broken at t=0 | error | failed |", "|---|---|---|---|---|---|---|---|---|---|"]

@@ -14,6 +14,7 @@ A sweep file reads like this (see ``experiments/sweeps/``)::
       constraints.ee_ball.d_safe: {dist: uniform, low: 0.15, high: 0.3}
       constraints.ee_ball.eta_p: {dist: log_uniform, low: 2.0, high: 40.0}
       constraints.ee_ball.eta_d: {dist: derived, expr: "ratio * 2 * sqrt(constraints.ee_ball.eta_p)"}
+    accept: {lemma_4_1: sovfi}                 # redraw a sample that starts outside Lemma 4.1 (optional)
     report: {tolerance: 0.001, speed_of: ball, gains: [constraints.ee_ball.eta_p]}
 
 Distributions (``dist``): ``uniform`` (low, high; numbers or equal-length vectors), ``log_uniform``
@@ -24,6 +25,14 @@ Cartesian product; ``samples`` is then the number of samples per grid point (gri
 fastest, so the first samples cover the whole grid once). Sample ``i`` draws its random values from
 ``numpy.random.default_rng(seed_i)`` with ``seed_i`` from ``SeedSequence([seed, i])``, in file order
 (vars, then parameters): a sample is reproducible from the sweep file and its index alone.
+
+``accept`` conditions a sample on the hypotheses of a theorem, by rejection: with ``lemma_4_1: CASE``, a draw
+whose case CASE starts (t = 0, q0, v = 0) with an enforced second-order row outside Lemma 4.1's sufficient
+conditions — d̃(0) > 0 and η_d > 2|ḋ̃(0)|/d̃(0) besides the gains' η_d² > 4η_p (thesis §4.1, (4.9)–(4.19); the
+run's own check, :func:`wbcvfi.runner.check.lemma_at_start`) — is redrawn from ``SeedSequence([seed, i, k])``,
+k = 1, 2, ... (draw 0 is the plain ``seed_i`` above, so accepted first draws are unchanged), at most
+``max_draws`` times; the accepted draw's k is the sample's ``draw``. A sample that finds no accepted draw is
+a ConfigError before anything runs.
 """
 
 from __future__ import annotations
@@ -80,6 +89,12 @@ REPORT = Record({
     "heatmap": Field(HEATMAP, None, doc="violation-rate map over two grid parameters"),
 })
 
+ACCEPT = Record({
+    "lemma_4_1": Field(str, None, doc="a case: redraw a sample whose enforced second-order rows start outside "
+                                      "Lemma 4.1's conditions in that case"),
+    "max_draws": Field(Number(minimum=1, maximum=1000, integer=True), 50, doc="draws tried per sample"),
+})
+
 SWEEP_SCHEMA = Record({
     "sweep": Field(str, doc="name of the sweep"),
     "description": Field(str, ""),
@@ -90,6 +105,7 @@ SWEEP_SCHEMA = Record({
     "set": Field(dict, None, doc="fixed overrides: dotted key -> value"),
     "vars": Field(MapOf(DIST), None, doc="named random helpers used by derived expressions"),
     "parameters": Field(MapOf(DIST, min_items=1), doc="dotted key of the experiment -> distribution"),
+    "accept": Field(ACCEPT, None, doc="conditions a sample must meet at t = 0 (else it is redrawn)"),
     "report": Field(REPORT, None),
 })
 
@@ -218,6 +234,7 @@ class Sample:
     seed: int
     values: dict[str, Any]
     configs: dict[str, dict[str, Any]]
+    draw: int = 0  # the accepted draw (see ``accept``): 0 unless earlier draws were rejected
 
 
 @dataclass
@@ -236,6 +253,7 @@ class SweepSpec:
     parameters: dict[str, Dist]
     report: dict[str, Any]
     raw: dict[str, Any] = field(default_factory=dict)
+    accept: dict[str, Any] | None = None
 
     @property
     def grid(self) -> list[tuple[str, list[Any]]]:
@@ -264,15 +282,32 @@ class SweepSpec:
                           sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
-    def sample_seed(self, index: int) -> int:
-        return int(np.random.SeedSequence([self.seed, int(index)]).generate_state(1)[0])
+    def sample_seed(self, index: int, draw: int = 0) -> int:
+        key = [self.seed, int(index)] + ([int(draw)] if draw else [])
+        return int(np.random.SeedSequence(key).generate_state(1)[0])
 
-    def resolve(self, index: int) -> Sample:
-        """Draw sample ``index`` and validate each case's configuration (ConfigError names the key)."""
+    def resolve(self, index: int, *, accept: bool = True) -> Sample:
+        """Draw sample ``index`` and validate each case's configuration (ConfigError names the key). With
+        the file's ``accept`` conditions (and ``accept=True``), rejected draws are redrawn (module docstring)."""
         if not 0 <= index < self.total:
             raise ConfigError(f"{self.file}: sample {index} out of range 0..{self.total - 1}")
-        where = f"{self.file}: sample {index}"
-        seed = self.sample_seed(index)
+        if not accept or not self.accept or not self.accept.get("lemma_4_1"):
+            return self._draw(index, 0)
+        case = self.accept["lemma_4_1"]
+        failing: list[str] = []
+        for k in range(int(self.accept["max_draws"])):
+            sample = self._draw(index, k)
+            from wbcvfi.runner.check import lemma_at_start
+
+            failing = lemma_at_start(sample.configs[case])
+            if not failing:
+                return sample
+        raise ConfigError(f"{self.file}: sample {index}: no draw of {self.accept['max_draws']} meets accept.lemma_4_1 "
+                          f"(case {case}); the last fails at {', '.join(failing[:5])}")
+
+    def _draw(self, index: int, draw: int) -> Sample:
+        where = f"{self.file}: sample {index}" + (f" (draw {draw})" if draw else "")
+        seed = self.sample_seed(index, draw)
         rng = np.random.default_rng(seed)
         dists = {**{f"vars.{k}": d for k, d in self.vars.items()}, **{f"parameters.{k}": d for k, d in self.parameters.items()}}
         values: dict[str, Any] = {}
@@ -315,7 +350,7 @@ class SweepSpec:
         configs = expand_cases(cfg, file=where)
         for c in configs.values():  # plain data only: the workers need nothing but the package
             c["source_file"] = f"{self.file} sample {index}"
-        return Sample(index, seed, values, configs)
+        return Sample(index, seed, values, configs, draw)
 
 
 def _fix_header(exc: ConfigError) -> ConfigError:
@@ -360,8 +395,11 @@ def load_sweep(path: str | Path) -> SweepSpec:
         set_dotted(probe, key, get_dotted(probe, key) if _has(probe, key) else 0.0, where=f"{p}: parameters")
     report = spec["report"] or validate({}, REPORT, file=str(p))
     _check_report(report, params, vars_, base, cases, p)
+    accept = spec["accept"]
+    if accept is not None and accept["lemma_4_1"] is not None and accept["lemma_4_1"] not in cases:
+        raise ConfigError(f"{p}: accept.lemma_4_1: unknown case {accept['lemma_4_1']!r}; valid choices: {', '.join(cases)}")
     return SweepSpec(spec["sweep"], str(p), str(base_path), spec["description"], base, cases, int(spec["samples"]),
-                     int(spec["seed"]), vars_, params, report, raw=data)
+                     int(spec["seed"]), vars_, params, report, raw=data, accept=accept)
 
 
 def _has(cfg: dict[str, Any], key: str) -> bool:

@@ -1,6 +1,6 @@
 """What a Dask worker runs: the cases of one resolved sample, headless, flattened to one row per case.
 
-A row holds the sample's index, seed and drawn values (``p:KEY`` for parameters, ``v:NAME`` for
+A row holds the sample's index, seed, accepted draw (``draw``, see the sweep file's ``accept``) and drawn values (``p:KEY`` for parameters, ``v:NAME`` for
 vars), the outcome (``status`` ok / error / failed, ``error``), the metrics of ``wbcvfi run``
 (README "metrics.json") reduced per constraint — ``margin:C`` = min over C's distance rows of
 (min d − d_safe) [m] (outside rows of distance constraints only), ``max_violation:C`` [m or rad] and
@@ -27,7 +27,8 @@ DISTANCE_TYPES = ("point_point", "point_plane", "point_line", "coal")
 
 
 def _base_row(payload: dict[str, Any], case: str) -> dict[str, Any]:
-    row: dict[str, Any] = {"sample": payload["index"], "seed": payload["seed"], "case": case}
+    row: dict[str, Any] = {"sample": payload["index"], "seed": payload["seed"], "draw": payload.get("draw", 0),
+                           "case": case}
     for name, value in payload["values"].items():
         row[("p:" if name in payload["parameters"] else "v:") + name] = value
     return row
