@@ -140,9 +140,9 @@ class Controller:
         self.updated_kinematics = False  # whether this step updated ``kin`` (external items need it)
         self._has_external = any(not c.compiled for c in self.constraints) or any(not t.compiled for t in all_tasks) \
             or bool(self.equalities)
-        # external constraints that read only Pinocchio's joint placements (coal) need no DQ poses
-        self._poses = any(getattr(c, "needs_poses", True) for c in self.constraints if not c.compiled) \
-            or any(not t.compiled for t in all_tasks) or bool(self.equalities)
+        # external items that read only kin.q, kin.v or Pinocchio's joint placements (coal, the compiled contact
+        # items: ``needs_poses = False``) need no DQ poses; tasks and equalities are checked per step (_needs_poses)
+        self._poses = any(getattr(c, "needs_poses", True) for c in self.constraints if not c.compiled)
 
     # ------------------------------------------------------------------------------ configuration
     def _register_task(self, t: Task) -> None:
@@ -156,7 +156,6 @@ class Controller:
             raise ShapeError("Controller.set_task: give every compiled task at construction (tasks=[...])")
         self.task = task
         self._has_external = self._has_external or not task.compiled
-        self._poses = self._poses or not task.compiled
 
     @property
     def eta(self) -> float:
@@ -196,9 +195,10 @@ class Controller:
     def _evaluate(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
         vv = v if self.order == 2 else None
         jets = self.program.jets(q, vv, t) if self.program.k else np.zeros((0, 3 + self.n))
-        self.updated_kinematics = self._has_external and self._poses
+        poses = self._needs_poses()
+        self.updated_kinematics = self._has_external and poses
         if self._has_external:
-            self.kin.update(q, vv, poses=self._poses)
+            self.kin.update(q, vv, poses=poses)
         task = self.task
         if task is None:
             raise ShapeError("Controller: no task")
@@ -259,6 +259,13 @@ class Controller:
         else:
             offmask = None
         return tj, target, row_jets, rp, offmask
+
+    def _needs_poses(self) -> bool:
+        """Whether this step's external items read the numpy Kinematics' DQ poses (``needs_poses``, default True):
+        the external constraints, the current task if numpy, the active equalities."""
+        task = self.task
+        return self._poses or (task is not None and not task.compiled and getattr(task, "needs_poses", True)) \
+            or any(getattr(self.equalities[i], "needs_poses", True) for i in self.active_equalities)
 
     def _parameters(self, layout: list[tuple[Constraint, int]], names: list[list[str]]) -> RowParameters:
         """The row parameters of one layout of enforced rows (built once per layout, then reused)."""
