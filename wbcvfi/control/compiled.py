@@ -123,6 +123,55 @@ def assemble_and_solve(jets, m, target, order, task_gains, lam2, gain1, gain2, d
     return True, status, it, kkt_residual(H, g, Cq, bq, x, lam)
 
 
+@numba.njit(**_JIT)
+def stack_rows(Cq, bq, live, lower, upper, C, c):  # noqa: ANN001, ANN201
+    """Every inequality of one QP as the active set's rows CqAᵀu ≥ bqA (n, K), in this order: the VFI rows
+    Cq (n, k), bq (k,) where ``live`` (k,) (switched-off rows left out), the box lower ≤ u (finite entries of
+    ``lower`` (n,) or (0,): unbounded), u ≤ upper as −u ≥ −upper, and the general rows C u ≤ c (r, n) as
+    −C u ≥ −c. Returns (CqA, bqA, finite): finite is False if a kept bound is NaN or inf or so large that
+    bqAᵀbqA overflows (an infinite box side is no row)."""
+    n, k = Cq.shape
+    K = 0
+    for j in range(k):
+        if live[j]:
+            K += 1
+    for i in range(lower.shape[0]):
+        if np.isfinite(lower[i]):
+            K += 1
+    for i in range(upper.shape[0]):
+        if np.isfinite(upper[i]):
+            K += 1
+    K += C.shape[0]
+    CqA = np.zeros((n, K))
+    bqA = np.empty(K)
+    col = 0
+    for j in range(k):
+        if live[j]:
+            for i in range(n):
+                CqA[i, col] = Cq[i, j]
+            bqA[col] = bq[j]
+            col += 1
+    for i in range(lower.shape[0]):
+        if np.isfinite(lower[i]):
+            CqA[i, col] = 1.0
+            bqA[col] = lower[i]
+            col += 1
+    for i in range(upper.shape[0]):
+        if np.isfinite(upper[i]):
+            CqA[i, col] = -1.0
+            bqA[col] = -upper[i]
+            col += 1
+    for r in range(C.shape[0]):
+        for i in range(n):
+            CqA[i, col] = -C[r, i]
+        bqA[col] = -c[r]
+        col += 1
+    ss = 0.0  # finite: bqAᵀbqA is finite (as the numpy check before it: NaN, inf and |b| ≳ 1e154 fail)
+    for j in range(K):
+        ss += bqA[j] * bqA[j]
+    return CqA, bqA, np.isfinite(ss)
+
+
 def _per_row(name: str, value: Any, k: int) -> np.ndarray:
     a = np.broadcast_to(np.asarray(value, dtype=float), (k,)).copy() if np.ndim(value) <= 1 else None
     if a is None or not np.all(np.isfinite(a)):

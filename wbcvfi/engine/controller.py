@@ -104,6 +104,7 @@ class Controller:
             static = getattr(c, "static_rows", None) if c.compiled else None
             kind = _STATIC if static is not None else (_COMPILED if c.compiled else _EXTERNAL)
             self._plan.append((c, kind, _as_slice(rows), _as_slice(static)))
+        self._has_static = any(kind == _STATIC for _, kind, _, _ in self._plan)
         self.task = task if task is not None else (all_tasks[0] if all_tasks else None)
         self.enforced = set(names)
         self.equalities, self.equality_names = list(equalities), list(equality_names)
@@ -194,6 +195,9 @@ class Controller:
     # ------------------------------------------------------------------------------ one step
     def _evaluate(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
         vv = v if self.order == 2 else None
+        jets0 = None
+        if self._has_static and vv is not None:  # use_residual=False rows need ζ and ζ_tt too (d̈₀ at q̇ = 0)
+            jets0 = self.program.jets(q, None, t).copy()
         jets = self.program.jets(q, vv, t) if self.program.k else np.zeros((0, 3 + self.n))
         poses = self._needs_poses()
         self.updated_kinematics = self._has_external and poses
@@ -212,7 +216,6 @@ class Controller:
         self.last_task_error = tj[:, 0] - target
         monitors, row_jets, names, layout, off = [], [], [], [], []
         self.last_row_jets, self.last_row_names = {}, {}
-        jets0 = None
         enforced = self.enforced
         for c, kind, rows, static in self._plan:
             on = c.name in enforced
@@ -220,9 +223,6 @@ class Controller:
                 if vv is None:
                     cj = jets[static]  # ḋ at q̇ = 0 without ζ
                 else:
-                    if jets0 is None:
-                        jets0 = self.program.jets(q, None, t).copy()  # ζ and ζ_tt (d̈₀ at q̇ = 0)
-                        jets = self.program.jets(q, vv, t)
                     cj = _without_residual(jets[rows], jets[static], jets0[rows])
             elif kind == _COMPILED:
                 cj = jets[rows]
@@ -289,10 +289,8 @@ class Controller:
             else:
                 hi = b.copy()
         lim = self.velocity_limit if self.order == 1 else self.acceleration_limit
-        if self.limits.position or self.limits.velocity:
-            l2, h2 = (self.limits.velocity_box(self.model, q) if self.order == 1
-                      else self.limits.acceleration_box(self.model, q, v))
-            lo, hi = merge_box(lo, hi, l2, h2, lim)
+        if self.limits.position or self.limits.velocity:  # JointLimits.velocity_box / acceleration_box + merge_box
+            lo, hi = self.limits.box(self.model, self.order, q, v, lo, hi, lim)
         elif lim is not None:
             lo, hi = merge_box(lo, hi, np.full(self.n, -np.inf), np.full(self.n, np.inf), lim)
         if lo is not None and hi is None:

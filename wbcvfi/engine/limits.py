@@ -18,14 +18,71 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from wbcvfi.errors import ShapeError
 from wbcvfi.vfi.joint_limits import _velocity_limit, scalar_joint_limits
 
-__all__ = ["JointLimits"]
+__all__ = ["JointLimits", "merge_box"]
 
 _BIG = 1e10
+
+
+@numba.njit(inline="always", cache=True, nogil=True)
+def _nmax(a, b):  # noqa: ANN001, ANN202
+    """np.maximum of two floats (NaN propagates)."""
+    if a != a or b != b:
+        return a + b
+    return a if a >= b else b
+
+
+@numba.njit(inline="always", cache=True, nogil=True)
+def _nmin(a, b):  # noqa: ANN001, ANN202
+    """np.minimum of two floats (NaN propagates)."""
+    if a != a or b != b:
+        return a + b
+    return a if a <= b else b
+
+
+@numba.njit(cache=True, nogil=True)
+def box_kernel(order, q, v, iq, iv, lo_q, hi_q, vmax, position, velocity, gain, eta_d, eta_p, kv, lo_user, hi_user,
+               a_max, lo, hi):  # noqa: ANN001, ANN201
+    """The box of :meth:`JointLimits.velocity_box` (order 1) or :meth:`JointLimits.acceleration_box` (order 2) into
+    ``lo``, ``hi`` (nv,), intersected with the user's bounds ``lo_user``/``hi_user`` (±inf: none) and clipped into
+    |u| ≤ a_max (inf: none), crossing sides set to their midpoint: :func:`merge_box` in one call, the same
+    floating-point operations in the same order."""
+    nv = lo.shape[0]
+    for i in range(nv):
+        lo[i] = -np.inf
+        hi[i] = np.inf
+    if position:
+        for j in range(iq.shape[0]):
+            qj = q[iq[j]]
+            if order == 1:
+                lo[iv[j]] = gain * (lo_q[j] - qj)
+                hi[iv[j]] = gain * (hi_q[j] - qj)
+            else:
+                vj = v[iv[j]]
+                lo[iv[j]] = -eta_d * vj - eta_p * (qj - lo_q[j])
+                hi[iv[j]] = -eta_d * vj + eta_p * (hi_q[j] - qj)
+    if velocity:
+        for i in range(nv):
+            if order == 1:  # np.clip(x, -vmax, vmax) = min(max(x, -vmax), vmax)
+                lo[i] = _nmin(_nmax(lo[i], -vmax[i]), vmax[i])
+                hi[i] = _nmin(_nmax(hi[i], -vmax[i]), vmax[i])
+            elif np.isfinite(vmax[i]):
+                lo[i] = _nmax(lo[i], kv * (-vmax[i] - v[i]))
+                hi[i] = _nmin(hi[i], kv * (vmax[i] - v[i]))
+    for i in range(nv):
+        a, b = _nmax(lo_user[i], lo[i]), _nmin(hi_user[i], hi[i])
+        if a_max < np.inf:
+            a = _nmin(_nmax(a, -a_max), a_max)
+            b = _nmin(_nmax(b, -a_max), a_max)
+        if a > b:
+            mid = 0.5 * (a + b)
+            a, b = mid, mid
+        lo[i], hi[i] = a, b
 
 
 @dataclass
@@ -94,6 +151,22 @@ class JointLimits:
         if self.velocity:
             lo[vfin] = np.maximum(lo[vfin], self.velocity_gain * (-vmax[vfin] - v[vfin]))
             hi[vfin] = np.minimum(hi[vfin], self.velocity_gain * (vmax[vfin] - v[vfin]))
+        return lo, hi
+
+    def box(self, model: object, order: int, q: np.ndarray, v: np.ndarray | None, lower: np.ndarray | None,
+            upper: np.ndarray | None, a_max: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) (nv,) of the command: :meth:`velocity_box` (order 1) or :meth:`acceleration_box`
+        (order 2) intersected with the given bounds (None: none) and clipped into |u| ≤ a_max, as
+        :func:`merge_box` (one compiled call, :func:`box_kernel`)."""
+        iq, iv, lo_q, hi_q, vmax, vfin, nv = self._tables(model)
+        lo, hi = np.empty(nv), np.empty(nv)
+        inf = self.__dict__.get("_inf")
+        if inf is None or inf[0].shape[0] != nv:
+            inf = self.__dict__["_inf"] = (np.full(nv, -np.inf), np.full(nv, np.inf))
+        box_kernel(order, q, q[:0] if v is None else v, iq, iv, lo_q, hi_q, vmax, self.position, self.velocity,
+                   float(self.gain), float(self.eta_d), float(self.eta_p), float(self.velocity_gain),
+                   inf[0] if lower is None else lower, inf[1] if upper is None else upper,
+                   np.inf if a_max is None else float(a_max), lo, hi)
         return lo, hi
 
     def effort_rows(self, model: object, M: np.ndarray, nle: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:

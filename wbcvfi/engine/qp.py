@@ -25,13 +25,14 @@ from typing import Any
 import numpy as np
 
 from wbcvfi.control.active_set import INFEASIBLE, MAX_ITER, SOLVED, QPWorkspace, solve_dense_qp
-from wbcvfi.control.compiled import assemble, kkt_residual
+from wbcvfi.control.compiled import assemble, kkt_residual, stack_rows
 from wbcvfi.control.qp import QPProblem, QPSolver
 from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
 
 __all__ = ["JetQP", "RowParameters", "BACKENDS"]
 
 BACKENDS = ("active_set", "proxqp", "quadprog")
+_EMPTY = np.zeros(0)
 
 
 @dataclass
@@ -89,7 +90,8 @@ class JetQP:
         self.H, self.g = np.zeros((self.n, self.n)), np.zeros(self.n)
         self._buffers: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._ws: dict[tuple[int, int], QPWorkspace] = {}
-        self._box_cache: dict[tuple, np.ndarray] = {}
+        self._live: dict[int, np.ndarray] = {}  # all rows live, per row count
+        self._no_rows = np.zeros((0, self.n))
         self.fallback_count = 0
         self.last_backend = backend
         self.last_relaxed: dict[str, float] = {}
@@ -116,21 +118,6 @@ class JetQP:
             bad = [names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
             raise NonFiniteError(f"JetQP: rows {bad} are NaN/inf at this state")
         return Cq, bq
-
-    def _box_rows(self, n: int, lower: np.ndarray | None, upper: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """Box bounds as rows Cqᵀu ≥ bq (finite sides only; the row matrix is cached per pattern)."""
-        fl = np.isfinite(lower) if lower is not None else np.zeros(n, bool)
-        fu = np.isfinite(upper) if upper is not None else np.zeros(n, bool)
-        key = (fl.tobytes(), fu.tobytes())
-        E = self._box_cache.get(key)
-        il, iu = np.flatnonzero(fl), np.flatnonzero(fu)
-        if E is None:
-            E = np.zeros((n, il.size + iu.size))
-            E[il, np.arange(il.size)] = 1.0
-            E[iu, il.size + np.arange(iu.size)] = -1.0
-            self._box_cache[key] = E
-        rhs = np.concatenate([lower[il] if il.size else np.zeros(0), -upper[iu] if iu.size else np.zeros(0)])
-        return E, rhs
 
     def problem(self) -> QPProblem:
         """The last step's QP as a :class:`QPProblem` (rows named; box, general rows and equalities included)."""
@@ -166,7 +153,8 @@ class JetQP:
         equalities ``E u = f``. Rows flagged in ``off`` are switched off (0 ≤ 1). ``solve=False`` only
         assembles (see :meth:`problem`)."""
         Cq, bq = self._assemble(jets, m, target, rows)
-        if off is not None and off.any():
+        any_off = off is not None and bool(off.any())
+        if any_off:
             Cq[:, off] = 0.0
             bq[off] = -1.0
         if lower is not None and upper is not None and np.any(lower > upper):
@@ -178,38 +166,48 @@ class JetQP:
             return None
         if self.backend != "active_set":
             return self._solve_problem()
-        live = None
-        if off is not None and off.any():  # switched-off rows (0 ≥ −1) always hold: the active set never sees them
-            live = np.flatnonzero(~off)
-            Cq, bq, rows = Cq[:, live], bq[live], rows.subset(live)
-        CqA, bqA = self._active_rows(Cq, bq, lower, upper, C, c)
+        # switched-off rows (0 ≥ −1) always hold: the active set never sees them
+        live = ~off if any_off else self._all_live(rows.k)
+        CqA, bqA = self._active_rows(Cq, bq, lower, upper, C, c, live)
         status, x, ws = self._dense(self.H, self.g, CqA, bqA, E, f)
         if status == SOLVED:
             self.last_backend, self.last_braking = "active_set", False
-            lam = ws.lam[: rows.k]
-            if live is None:
+            nl = rows.k if not any_off else int(np.count_nonzero(live))
+            lam = ws.lam[:nl]
+            if not any_off:
                 self.last_multipliers = lam.copy()
             else:
                 self.last_multipliers = np.zeros(off.shape[0])
                 self.last_multipliers[live] = lam
             return x
+        if any_off:
+            rows = rows.subset(live)
         if status == INFEASIBLE:  # the rows cannot all hold: relax what may be relaxed, else brake
             return self._relaxed(CqA, bqA, E, f, rows)
         return self._fallback()
 
+    def _all_live(self, k: int) -> np.ndarray:
+        live = self._live.get(k)
+        if live is None:
+            live = self._live[k] = np.ones(k, np.bool_)
+        return live
+
     def _active_rows(self, Cq: np.ndarray, bq: np.ndarray, lower: np.ndarray | None, upper: np.ndarray | None,
-                     C: np.ndarray | None, c: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """Every inequality as the active set's rows CqAᵀu ≥ bqA: the VFI rows, the box, the general rows."""
-        Bq, bb = self._box_rows(self.n, lower, upper)
-        parts_C, parts_b = [Cq, Bq], [bq, bb]
-        if C is not None and C.shape[0]:
-            parts_C.append(-C.T)
-            parts_b.append(-np.asarray(c, float))
-        if sum(p.shape[1] for p in parts_C[1:]):
-            CqA, bqA = np.hstack(parts_C), np.concatenate(parts_b)
-        else:
-            CqA, bqA = Cq, bq
-        if bqA.size and not math.isfinite(float(bqA @ bqA)):
+                     C: np.ndarray | None, c: np.ndarray | None,
+                     live: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Every inequality as the active set's rows CqAᵀu ≥ bqA: the VFI rows (those ``live``, default all),
+        the box (finite sides), the general rows (one compiled call, :func:`~wbcvfi.control.compiled.stack_rows`)."""
+        n = self.n
+        for name, b in (("lower", lower), ("upper", upper)):
+            if b is not None and b.shape != (n,):
+                raise ShapeError(f"JetQP: {name} must have shape ({n},), got {b.shape}")
+        if C is not None and (C.ndim != 2 or C.shape[1] != n or c is None or np.shape(c) != (C.shape[0],)):
+            raise ShapeError(f"JetQP: general rows C must be (r, {n}) with c (r,), got {C.shape}, {np.shape(c)}")
+        CqA, bqA, finite = stack_rows(Cq, bq, self._all_live(Cq.shape[1]) if live is None else live,
+                                      _EMPTY if lower is None else lower, _EMPTY if upper is None else upper,
+                                      self._no_rows if C is None else np.ascontiguousarray(C, dtype=float),
+                                      _EMPTY if c is None else np.ascontiguousarray(c, dtype=float))
+        if not finite:
             raise NonFiniteError("JetQP: a row bound is NaN or inf")
         return CqA, bqA
 

@@ -19,7 +19,7 @@ from wbcvfi.vfi.geometry_compiled import _G_FLAT, _classify, _flat_table, _geome
 from wbcvfi.vfi.geometry_features import DEFAULT_NORMAL_TOL
 from wbcvfi.vfi.geometry_rows import contact_vertices
 
-__all__ = ["CompiledPairRows"]
+__all__ = ["CompiledPairRows", "failed_queries"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -235,6 +235,39 @@ def _lower_bounds(R, pos, centre, radius, pg, out):  # noqa: ANN001, ANN201
             cb = R[b, x, 0] * centre[b, 0] + R[b, x, 1] * centre[b, 1] + R[b, x, 2] * centre[b, 2] + pos[b, x]
             dd += (ca - cb) ** 2
         out[i] = np.sqrt(dd) - rs
+
+
+@numba.njit(**_JIT)
+def _failed_distances(d, read, absurd, out):  # noqa: ANN001, ANN202
+    bad = False
+    for i in range(d.shape[0]):
+        out[i] = read[i] and not (abs(d[i]) <= absurd)  # (NaN fails the comparison)
+        bad |= out[i]
+    return bad
+
+
+@numba.njit(**_JIT)
+def _failed_witnesses(d, p1, n, read, witness, absurd, out):  # noqa: ANN001, ANN202
+    bad = False
+    for i in range(d.shape[0]):
+        b = read[i] and not (abs(d[i]) <= absurd)
+        if witness[i] and not b:
+            for c in range(3):
+                if not (np.isfinite(p1[i, c]) and np.isfinite(n[i, c])):
+                    b = True
+        out[i] = b
+        bad |= b
+    return bad
+
+
+def failed_queries(d: np.ndarray, p1: np.ndarray | None, n: np.ndarray | None, read: np.ndarray,
+                   witness: np.ndarray | None, absurd: float, out: np.ndarray) -> bool:
+    """Failed coal queries into ``out`` (k,) bool: the pairs ``read`` whose distance is not a number with
+    |d| ≤ ``absurd`` [m], or (where ``witness`` and p1 are given) whose witness point p1 or normal n is not
+    finite; returns whether any failed. (Entries of d, p1, n outside ``read`` / ``witness`` are not looked at.)"""
+    if p1 is None or witness is None:
+        return bool(_failed_distances(d, read, float(absurd), out))
+    return bool(_failed_witnesses(d, p1, n, read, witness, float(absurd), out))
 
 
 class CompiledPairRows:

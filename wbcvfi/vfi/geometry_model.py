@@ -63,6 +63,7 @@ class PairModel:
         self._ngeom = len(self.gm.geometryObjects)
         self._upper = np.sort(self.pair_geoms, axis=1)  # (i < j) entries of the activation matrix
         self._all_active = True
+        self._active_key: bytes | None = None  # the activation mask last sent (None: all, as constructed)
         self._oMg = list(self.gd.oMg)
         self._objects = list(self.gm.geometryObjects)
 
@@ -114,12 +115,16 @@ class PairModel:
         return d, p1, n
 
     def _activate(self, active: np.ndarray) -> None:
-        if self._all_active and active.all():
+        """Activate exactly the pairs ``active`` (k,) bool in coal's GeometryData (unchanged masks are not re-sent)."""
+        key = np.asarray(active, bool).tobytes()
+        if key == self._active_key:
             return
-        M = np.zeros((self._ngeom, self._ngeom), bool)
-        M[self._upper[active, 0], self._upper[active, 1]] = True
-        self.gd.setActiveCollisionPairs(self.gm, M, True)
-        self._all_active = bool(active.all())
+        all_active = bool(active.all())
+        if not (self._all_active and all_active):
+            M = np.zeros((self._ngeom, self._ngeom), bool)
+            M[self._upper[active, 0], self._upper[active, 1]] = True
+            self.gd.setActiveCollisionPairs(self.gm, M, True)
+        self._all_active, self._active_key = all_active, key
 
     def placements(self) -> tuple[np.ndarray, np.ndarray]:
         """World rotations (g, 3, 3) and translations (g, 3) of all geometries at the last compute."""

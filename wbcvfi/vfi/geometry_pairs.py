@@ -72,7 +72,7 @@ from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots.robot import Robot
 from wbcvfi.vfi.geometry_compiled import KIND_NAMES
-from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows
+from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows, failed_queries
 from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures
 from wbcvfi.vfi.geometry_model import PairModel
 from wbcvfi.vfi.geometry_pairs_numpy import _SAME_ROW_TOL, _UNUSED_ROW_OFFSET, fill_skipped, numpy_rows
@@ -302,7 +302,7 @@ class CollisionPairs:
         self._slot_of = {int(i): k + E * j for j, i in enumerate(eligible)}  # first contact row of pair i
         self.names = [row_name(a, b) for a, b in self.pairs] + [
             f"{row_name(*self.pairs[i])}#{j}" for i in eligible for j in range(1, E + 1)]
-        self.last: Witnesses | None = None
+        self.last = None
         self.last_exact: np.ndarray | None = None  # pairs whose last distance is exact (None: all)
         self.last_failed: list[str] = []  # pairs whose last coal query failed (CoalQueryWarning)
         self._warned: set[str] = set()
@@ -410,10 +410,10 @@ class CollisionPairs:
                 fill_skipped(self, ~active, lb, R, pos, d, p1, n)
         measured = read & ~failed  # pairs with coal's exact distance
         self.last_exact = None if measured.all() else measured
-        w = self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
+        self._set_last(p1, d, n)
         if self.compiled:
             return self._compiled_terms(kin, t, second_order, within, R, pos, d, p1, n, active)
-        return numpy_rows(self, kin, t, second_order, within, R, pos, d, n, active, w)
+        return numpy_rows(self, kin, t, second_order, within, R, pos, d, n, active, self.last)
 
     def _compiled_terms(self, kin: Kinematics, t: float, second_order: bool, within: float | None, R: np.ndarray,
                         pos: np.ndarray, d: np.ndarray, p1: np.ndarray, n: np.ndarray,
@@ -435,6 +435,21 @@ class CollisionPairs:
         if second_order and self.second_order == "curvature":
             self._feature_stage = (st["kinds"], R, pos, act)
         return DistanceTerms(d_row, Jd, zeta, acc, zeta_dot, self.names)
+
+    @property
+    def last(self) -> Witnesses | None:
+        """:class:`Witnesses` of the last query (built on first access: p2 = p1 + d n)."""
+        if self._last_raw is not None:
+            p1, d, n = self._last_raw
+            self._last, self._last_raw = Witnesses(p1, p1 + d[:, None] * n, n, d), None
+        return self._last
+
+    @last.setter
+    def last(self, value: Witnesses | None) -> None:
+        self._last, self._last_raw = value, None
+
+    def _set_last(self, p1: np.ndarray, d: np.ndarray, n: np.ndarray) -> None:
+        self._last_raw = (p1, d, n)
 
     @property
     def last_features(self) -> list[tuple[str, str]]:
@@ -480,12 +495,11 @@ class CollisionPairs:
         their d becomes the bounding-sphere lower bound (−1 m if unbounded), their witnesses (if given) the
         sphere centre line, so that their rows still push the bodies apart; named once in a
         :class:`CoalQueryWarning` and in :attr:`last_failed`. Returns the mask."""
-        bad = read & ~(np.abs(d) <= _ABSURD_DISTANCE)  # (NaN fails the comparison)
-        if p1 is not None and witness is not None:
-            bad |= witness & ~(np.isfinite(p1).all(axis=1) & np.isfinite(n).all(axis=1))
-        self.last_failed = [row_name(*self.pairs[i]) for i in np.flatnonzero(bad)]
-        if not bad.any():
+        bad = np.empty(len(d), np.bool_)
+        if not failed_queries(d, p1, n, read, witness, _ABSURD_DISTANCE, bad):  # (NaN fails the comparison)
+            self.last_failed = []
             return bad
+        self.last_failed = [row_name(*self.pairs[i]) for i in np.flatnonzero(bad)]
         R, pos = self._model.placements()
         if lb is None:
             lb = self._broad.lower_bounds(R, pos)
