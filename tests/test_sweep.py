@@ -679,6 +679,42 @@ def test_late_rows_keep_the_margin_when_active_earlier(tmp_path, sample):
     assert not row["collided"] and max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL
 
 
+#: Samples of the shipped sweep that broke a margin with the rows switched on only within their influence distance
+#: (arm_ball 0.15 m, self_collision 0.05 m, as in the base experiment) or 0.3 m: the arm_ball rows for 728 and 197,
+#: the self-collision rows for 218, 239 and 415 (the arm fleeing a 1.8-2 m/s ball into itself).
+LATE_SHIPPED = {728: ("arm_ball", 0.3), 197: ("arm_ball", 0.3), 218: ("self_collision", 0.05),
+                239: ("self_collision", 0.05), 415: ("self_collision", 0.05)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sample", sorted(LATE_SHIPPED))
+def test_shipped_rows_active_from_the_start_keep_every_margin(sample):
+    """The shipped file enforces every arm_ball and self_collision row from t = 0: these five samples keep every
+    margin (with joint limits, |q_ddot| <= 30 rad/s^2) and none of them is redrawn by accept."""
+    s = load_sweep(SHIPPED).resolve(sample)
+    cfg = s.configs["sovfi"]
+    assert s.draw == 0 and cfg["constraints"]["arm_ball"]["influence"] is None
+    assert cfg["constraints"]["self_collision"]["influence"] is None
+    row = _row(cfg)
+    assert row["steps"] == 1000 and not row["collided"] and row["lemma_ok"]
+    assert max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL, row
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sample", [728, 218])
+@pytest.mark.xfail(strict=True, raises=MarginBroken, reason="with the row switched on only within an influence distance "
+                   "(728: arm_ball at 0.3 m, 218: self_collision at 0.05 m, the base experiment's) it starts with a "
+                   "closing speed above Lemma 4.1's eta_d d_tilde / 2 there and its margin is broken (728: ~4.7 mm of "
+                   "an arm link's 3 cm to the ball; 218: the arm hits itself, 11 mm past its 1 cm margin)")
+def test_shipped_rows_switched_on_late_break_a_margin(sample):
+    constraint, influence = LATE_SHIPPED[sample]
+    cfg = load_sweep(SHIPPED).resolve(sample).configs["sovfi"]
+    cfg["constraints"][constraint]["influence"] = influence
+    row = _row(cfg)
+    if row[f"max_violation:{constraint}"] > TOL:
+        raise MarginBroken(row[f"max_violation:{constraint}"])
+
+
 GAIN_MAP = ROOT / "experiments" / "sweeps" / "sovfi_gain_map.yaml"
 
 
