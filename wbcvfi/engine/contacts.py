@@ -12,6 +12,7 @@ as a task, CoM constraints against it, the plane-plane contact task and the cont
   its contact vertices (their motion enters the row's Jacobian: a sliding hand moves its edges; the
   thesis's (4.62) treats the planes as fixed); monitored as the smallest signed distance to the edges [m].
 - ``plane_plane`` task: π̃ = π(q) − π_d (4.55)–(4.56), compact rows [n; d].
+- ``point_point`` task (reach the ball): the Euclidean distance ||p − c|| − target [m] (:class:`PointDistanceTask`).
 - equalities: ``fixed_frame`` (J_ξ q̇ = 0, the frame's twist, (4.58)–(4.60): stationary feet, a fixed
   hand contact) and ``sliding_plane`` (J_π q̇ = 0, (4.61): the hand's plane held, sliding allowed),
   whose 4 compact plane rows have rank 3 and are reduced to an orthonormal basis of their row space.
@@ -19,10 +20,17 @@ as a task, CoM constraints against it, the plane-plane contact task and the cont
 Second order (acceleration and torque control, beyond the thesis): the CoM rows get J̇ q̇ with the edges'
 motion (4.62'); the equalities are held as J u = −J̇ q̇ − 2 g J q̇ − g² e (:func:`baumgarte`); with a free-flyer
 base left unactuated, :func:`unactuated_base_map` turns M q̈ + n into joint torques and contact forces.
+
+Evaluation: the engine runs the compiled jets of :mod:`wbcvfi.engine.contacts_compiled` (one compiled forward
+pass per step, the CoM jet, the frames' points and axes; the items read the state from ``kin.q``, ``kin.v`` and
+need no numpy DQ poses: ``needs_poses = False``). Inside :func:`numpy_path` (the
+:class:`~wbcvfi.engine.oracle.NumpyOracle`) they run the numpy oracle of :mod:`wbcvfi.engine.contacts_numpy`
+on the numpy Kinematics instead.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -32,22 +40,30 @@ from wbcvfi.control.controllers import Equality
 from wbcvfi.control.tasks import TaskTerms
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.primitives import plane_from_pose
-from wbcvfi.dq.quaternion import qlog_unit
-from wbcvfi.errors import ConfigError, ShapeError
-from wbcvfi.kinematics import Kinematics
-from wbcvfi.kinematics.jacobians import (
-    translation_jacobian, translation_jacobian_derivative, twist_jacobian, twist_jacobian_derivative,
+from wbcvfi.engine import contacts_numpy as oracle
+from wbcvfi.engine.contacts_compiled import (
+    ContactKinematics, area_jet, baumgarte, body_twist_rows, com_support_jets, convex_hull, numpy_path, plane_jets,
+    point_distance_jet, pose_error_compiled, row_space_equality, use_numpy,
 )
-from wbcvfi.vfi.plane_task import plane_task
+from wbcvfi.engine.contacts_numpy import pose_error
+from wbcvfi.engine.items import ExternalConstraint, ExternalTask, Monitor
+from wbcvfi.errors import ConfigError, ShapeError, WbcvfiError
+from wbcvfi.kinematics import Kinematics
+from wbcvfi.vfi.distances import distance_terms
+from wbcvfi.vfi.plane_task import check_plane
 from wbcvfi.vfi.support_polygon import support_polygon_area
 from wbcvfi.vfi.types import DistanceTerms
 
-__all__ = ["ContactSet", "HeldFrame", "SlidingPlane", "SupportPolygon", "baumgarte", "euclidean", "fixed_frame_equality", "pose_error",
-           "sliding_plane_equality", "plane_task_terms", "unactuated_base_map"]
+__all__ = ["ComSupport", "ContactSet", "HeldFrame", "PlaneContactTask", "PointDistanceTask", "SlidingPlane",
+           "SupportAreaTask", "SupportPolygon", "baumgarte", "euclidean", "fixed_frame_equality", "numpy_path", "plane_task_terms",
+           "pose_error", "sliding_plane_equality", "unactuated_base_map"]
+
+_PLANE_ROWS = np.array([1, 2, 3, 4])  # the compact rows [n_x, n_y, n_z, d] of a plane's vec8
 
 
 def _hull(points: np.ndarray) -> np.ndarray:
-    """Indices of the convex hull of 2-D points, counter-clockwise (monotone chain; collinear points dropped)."""
+    """Indices of the convex hull of 2-D points, counter-clockwise (monotone chain; collinear points dropped);
+    the numpy path's (the engine's: :func:`~wbcvfi.engine.contacts_compiled.convex_hull`)."""
     order = np.lexsort((points[:, 1], points[:, 0]))
 
     def half(idx: Sequence[int]) -> list[int]:
@@ -86,105 +102,154 @@ class SupportPolygon:
             raise ConfigError(f"unknown support contact(s) {bad}; valid choices: {', '.join(self.available) or '(none)'}")
         self.contacts = [self.available[n] for n in names]
 
-    def _fixed_corners(self) -> np.ndarray:
-        if self.corners is None:  # at the first call (the initial configuration): the feet are held after that
+    def _fixed_corners(self, ck: ContactKinematics | None = None) -> np.ndarray:
+        """The sole corners (8, 3) [m], taken at the first call (the initial configuration: the feet are held
+        after that), from the compiled poses ``ck`` or the numpy Kinematics."""
+        if self.corners is None:
             lx, wy = 0.5 * self.foot_size
             local = np.array([[lx, wy, 0.0], [-lx, wy, 0.0], [-lx, -wy, 0.0], [lx, -wy, 0.0]])
-            x = self.kin.poses(self.feet)
+            x = self.kin.poses(self.feet) if ck is None else [ck.pose(f) for f in self.feet]
             pts = [dqa.translation(dqa.mul(xf, dqa.from_translation(c)))[1:] for xf in x for c in local]
             self.corners = np.array(pts)
         return self.corners
 
-    def vertices(self) -> list[Any]:
-        """Hull vertices in counter-clockwise order: fixed points (3,) and contact :class:`Site` objects."""
+    def vertices(self, kin: Kinematics | None = None) -> list[Any]:
+        """Hull vertices in counter-clockwise order at the numpy Kinematics' state (default: the polygon's own):
+        fixed points (3,) and contact :class:`Site` objects."""
+        kin = self.kin if kin is None else kin
         fixed = self._fixed_corners()
-        moving = dqa.translation(self.kin.poses(self.contacts))[:, 1:] if self.contacts else np.zeros((0, 3))
+        moving = dqa.translation(kin.poses(self.contacts))[:, 1:] if self.contacts else np.zeros((0, 3))
         pts = np.vstack([fixed, moving])
         items: list[Any] = [*fixed, *self.contacts]
         return [items[i] for i in _hull(pts[:, :2])]
 
     def points(self) -> np.ndarray:
-        """Hull vertex positions (m, 3) [m], counter-clockwise."""
+        """Hull vertex positions (m, 3) [m], counter-clockwise (numpy Kinematics, for outputs)."""
         return np.array([np.asarray(v, dtype=float) if not hasattr(v, "placement") else
                          dqa.translation(self.kin.poses(v))[1:] for v in self.vertices()])
 
     def area(self) -> float:
-        """Area [m²] of the current support polygon."""
+        """Area [m²] of the current support polygon (numpy Kinematics, for outputs)."""
         from wbcvfi.vfi.support_polygon import polygon_area
 
         return float(polygon_area(self.points()))
 
-    def area_task(self, name: str = "support_area") -> TaskTerms:
-        """The area A [m²] as a task (the controller's η < 0 makes it grow); J_A from the contact sites."""
-        terms = support_polygon_area(self.kin, self.vertices(), name=name)
-        return TaskTerms(terms.d, terms.J, name=name)
-
-    def com_terms(self, margin: float, name: str, second_order: bool = False) -> DistanceTerms:
-        """Signed distances [m] of the CoM ground projection c to the hull edges, shrunk by ``margin``
-        (≥ 0 inside), with the edges' own motion in the Jacobian (4.62) (a sliding hand moves its edges).
-
-        Edge a → b (counter-clockwise), e = b − a, w = c − a, L = ||e||, f = e × w = e_x w_y − e_y w_x:
-
-            d = f / L − margin,   ∂d/∂c = n = S e / L (inward normal),
-            ∂d/∂b = ((w_y, −w_x) − (d + margin) e / L) / L,   ∂d/∂a = −∂d/∂b − n,
-            J_d = ∂d/∂c J_c,xy + ∂d/∂a J_a,xy + ∂d/∂b J_b,xy (fixed corners: J = 0).            (4.62)
-
-        Second order (``second_order``, after ``kin.update(q, v)``; the thesis's rows are first order):
-        d̈ = J_d q̈ + J̇_d q̇ with J̇_d q̇ = d̈ at q̈ = 0. With ȧ = J_a q̇ and the drift ä₀ = J̇_a q̇ (likewise
-        b, c; ė = ḃ − ȧ, ẇ = ċ − ȧ, ë₀ = b̈₀ − ä₀, ẅ₀ = c̈₀ − ä₀):
-
-            ḟ = ė × w + e × ẇ,            f̈₀ = ë₀ × w + 2 ė × ẇ + e × ẅ₀,
-            L̇ = e·ė / L,                 L̈₀ = (ė·ė + e·ë₀) / L − (e·ė)² / L³,
-            J̇_d q̇ = f̈₀ / L − 2 ḟ L̇ / L² − f L̈₀ / L² + 2 f L̇² / L³.                          (4.62')
-
-        ζ = ζ̇ = 0: the edges move only with q (their motion is in J and J̇).
-        """
-        verts = self.vertices()
-        m, n = len(verts), self.kin.nv
-        P, J = np.zeros((m, 2)), np.zeros((m, 2, n))
-        A0 = np.zeros((m, 2))  # the vertices' drift accelerations J̇ q̇ (second order)
-        sites = [i for i, v in enumerate(verts) if hasattr(v, "placement")]
-        for i in set(range(m)) - set(sites):
-            P[i] = np.asarray(verts[i], dtype=float)[:2]
-        if sites:
-            if second_order:
-                x, Jx, xd, Jxd = self.kin.pose_jacobian_derivatives([verts[i] for i in sites])
-                A0[sites] = translation_jacobian_derivative(x, Jx, xd, Jxd)[:, 1:3, :] @ self.kin.v
+    def vertex_jets(self, kin: Kinematics | None = None) -> np.ndarray:
+        """x-y jets (m, 2, W) of the hull vertices, counter-clockwise, on the compiled kinematics at ``kin``'s
+        state (q, v): value, rate, drift J̇ q̇, Jacobian (the fixed corners: value only)."""
+        ck = ContactKinematics.of(self.kin if kin is None else kin)
+        fixed = self._fixed_corners(ck)
+        nf, W = fixed.shape[0], 3 + ck.nv
+        moving = ck.point_jets(self.contacts) if self.contacts else np.zeros((0, 3, W))
+        order = convex_hull(np.vstack([fixed[:, :2], moving[:, :2, 0]]))
+        V = np.zeros((order.shape[0], 2, W))
+        for i, k in enumerate(order):
+            if k < nf:
+                V[i, :, 0] = fixed[k, :2]
             else:
-                x, Jx = self.kin.pose_jacobians([verts[i] for i in sites])
-            P[sites] = dqa.translation(x)[:, 1:3]
-            J[sites] = translation_jacobian(x, Jx)[:, 1:3, :]
-        com, Jc = self.kin.com_jacobian()
-        c, Jc = com[:2], Jc[:2]
-        a, b = P, np.roll(P, -1, axis=0)
-        Ja, Jb = J, np.roll(J, -1, axis=0)
-        e, w = b - a, c[None, :] - a
-        L = np.linalg.norm(e, axis=1)
-        f = _cross2(e, w)
-        d = f / L
-        nrm = np.column_stack([-e[:, 1], e[:, 0]]) / L[:, None]
-        db = (np.column_stack([w[:, 1], -w[:, 0]]) - d[:, None] * e / L[:, None]) / L[:, None]
-        da = -db - nrm
-        Jd = nrm @ Jc + np.einsum("ki,kin->kn", da, Ja) + np.einsum("ki,kin->kn", db, Jb)
+                V[i] = moving[k - nf, :2]
+        return V
+
+    def area_task(self, name: str = "support_area", kin: Kinematics | None = None,
+                  second_order: bool = False) -> TaskTerms:
+        """The area A [m²] (4.41) as a task (the controller's η < 0 makes it grow); J_A (4.54) from the contact
+        sites (J̇_A q̇ at second order)."""
+        if use_numpy():
+            terms = support_polygon_area(self.kin if kin is None else kin, self.vertices(kin), name=name,
+                                         second_order=second_order)
+            return TaskTerms(terms.d, terms.J, None, terms.Jdot_qdot, None, name=name)
+        A = area_jet(self.vertex_jets(kin))
+        return TaskTerms(A[0:1], A[None, 3:], None, A[2:3] if second_order else None, None, name=name)
+
+    def com_terms(self, margin: float, name: str, second_order: bool = False,
+                  kin: Kinematics | None = None) -> DistanceTerms:
+        """Signed distances [m] of the CoM ground projection to the hull edges, shrunk by ``margin`` (≥ 0 inside),
+        with the edges' own motion in the Jacobian (4.62) and in J̇ q̇ (4.62', ``second_order``):
+        :func:`~wbcvfi.engine.contacts_compiled.com_support_jets` (the numpy oracle:
+        :func:`wbcvfi.engine.contacts_numpy.com_terms`). ζ = ζ̇ = 0: the edges move only with q."""
+        kin = self.kin if kin is None else kin
+        if use_numpy():
+            return oracle.com_terms(kin, self.vertices(kin), margin, name, second_order)
+        V = self.vertex_jets(kin)
+        ck = ContactKinematics.of(kin)
+        if second_order and ck.v is None:
+            raise WbcvfiError("com_terms: second-order rows need joint velocities: call kin.update(q, v)")
+        d = com_support_jets(V, ck.com()[:2], margin)
+        m = d.shape[0]
         names = [f"{name}[{i}]" for i in range(m)]
         if not second_order:
-            return DistanceTerms(d - margin, Jd, np.zeros(m), names=names)
-        v = self.kin.v
-        va = J @ v
-        ve, vw = np.roll(va, -1, axis=0) - va, (Jc @ v)[None, :] - va
-        ae, aw = np.roll(A0, -1, axis=0) - A0, (self.kin.com_jacobian_derivative()[:2] @ v)[None, :] - A0
-        f_dot = _cross2(ve, w) + _cross2(e, vw)
-        f_dd = _cross2(ae, w) + 2.0 * _cross2(ve, vw) + _cross2(e, aw)
-        ee = np.sum(e * ve, axis=1)
-        L_dot = ee / L
-        L_dd = (np.sum(ve * ve, axis=1) + np.sum(e * ae, axis=1)) / L - ee ** 2 / L ** 3
-        acc = f_dd / L - 2.0 * f_dot * L_dot / L ** 2 - f * L_dd / L ** 2 + 2.0 * f * L_dot ** 2 / L ** 3  # (4.62')
-        return DistanceTerms(d - margin, Jd, np.zeros(m), acc, np.zeros(m), names)
+            return DistanceTerms(d[:, 0], d[:, 3:], np.zeros(m), names=names)
+        return DistanceTerms(d[:, 0], d[:, 3:], np.zeros(m), d[:, 2], np.zeros(m), names)
 
 
-def _cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise 2-D cross product a_x b_y − a_y b_x of (m, 2) arrays."""
-    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+class ComSupport(ExternalConstraint):
+    """``com_support`` constraint (4.62): the CoM ground projection inside the support polygon shrunk by
+    ``margin`` [m], one row per hull edge (:meth:`SupportPolygon.com_terms`, compiled), monitored as the smallest
+    signed distance to the edges [m]."""
+
+    needs_poses = False  # compiled kinematics at kin.q, kin.v
+
+    def __init__(self, name: str, support: SupportPolygon, margin: float, **options: Any) -> None:
+        self.support, self.margin_m = support, float(margin)
+        super().__init__(name, self._terms, monitor=self._min_monitor, kind="com_support", **options)
+
+    def _terms(self, kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
+        return self.support.com_terms(self.margin_m, self.name, second_order, kin)
+
+    def _min_monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
+        dm = np.array([d.min()])  # the CoM projection's clearance to the shrunk polygon [m]
+        return Monitor([self.name], dm, np.zeros(1), np.maximum(0.0, -dm), "m")
+
+
+class SupportAreaTask(ExternalTask):
+    """``support_area`` task: the support polygon's area (4.41) with J_A (4.54) (:meth:`SupportPolygon.area_task`)."""
+
+    needs_poses = False
+
+    def __init__(self, support: SupportPolygon, *, name: str = "task") -> None:
+        super().__init__(lambda kin, t, so: support.area_task(kin=kin, second_order=so), name=name)
+
+
+class PointDistanceTask(ExternalTask):
+    """``point_point`` task of a config: e = ||p − c|| − ``target`` [m] between the robot point of ``pair.robot``
+    and the point obstacle ``pair.other`` (moving allowed: ρ = ∂e/∂t), the Euclidean distance of :func:`euclidean`
+    (compiled: :func:`~wbcvfi.engine.contacts_compiled.point_distance_jet`; numpy oracle: :func:`euclidean` of
+    :func:`~wbcvfi.vfi.distance_terms`)."""
+
+    needs_poses = False
+
+    def __init__(self, pair: Any, target: float, *, name: str = "task") -> None:
+        if pair.robot.kind != "point" or pair.other.kind != "point":
+            raise ShapeError(f"PointDistanceTask: a point-point pair is needed, got {pair.robot.kind}-{pair.other.kind}")
+        super().__init__(self._terms, name=name)
+        self.pair, self.target, self._pairs = pair, float(target), [pair]
+
+    def _terms(self, kin: Kinematics, t: float, second_order: bool) -> TaskTerms:
+        if use_numpy():
+            terms = euclidean(distance_terms(kin, self._pairs, t=t, second_order=second_order),
+                              kin.v if second_order else None)
+            return TaskTerms(terms.d - self.target, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot, name=self.name)
+        ck = ContactKinematics.of(kin)
+        if second_order and ck.v is None:
+            raise WbcvfiError("second-order task terms need joint velocities: call kin.update(q, v)")
+        st = self.pair.other.state(t)
+        c = np.column_stack([st.value[1:4], st.dot[1:4], st.ddot[1:4]])
+        site = kin.site(self.pair.robot.frame, self.pair.robot.offset)
+        d = point_distance_jet(ck.point_jets([site])[0], c)
+        rho = d[1] - (d[3:] @ ck.v if ck.v is not None else 0.0)  # ḋ = J q̇ + ρ
+        return TaskTerms(d[0:1] - self.target, d[None, 3:], np.array([rho]),
+                         d[2:3] if second_order else None, np.zeros(1) if second_order else None, name=self.name)
+
+
+class PlaneContactTask(ExternalTask):
+    """``plane_plane`` task (4.55)–(4.56): the plane of ``axis`` of the site ``frame`` onto the plane obstacle
+    ``surface`` (its ``state(t).value``) (:func:`plane_task_terms`)."""
+
+    needs_poses = False
+
+    def __init__(self, frame: Any, axis: str, surface: Any, *, name: str = "task") -> None:
+        super().__init__(lambda kin, t, so: plane_task_terms(kin, frame, axis, surface.state(t).value,
+                                                             second_order=so), name=name)
 
 
 def euclidean(terms: DistanceTerms, q_dot: np.ndarray | None = None) -> DistanceTerms:
@@ -201,47 +266,84 @@ def euclidean(terms: DistanceTerms, q_dot: np.ndarray | None = None) -> Distance
     return DistanceTerms(d, J, zeta, acc, np.zeros(len(d)), list(terms.names))
 
 
+def _frame(kin: Kinematics, frame: Any, second_order: bool) -> tuple[ContactKinematics, Any, np.ndarray]:
+    """(compiled kinematics at kin's state, the frame's Site, its jets (4, 3, W): origin, x, y, z axes)."""
+    ck = ContactKinematics.of(kin)
+    if second_order and ck.v is None:
+        raise WbcvfiError("second-order contact rows need joint velocities: call kin.update(q, v)")
+    site = kin.site(frame)
+    return ck, site, ck.frame_jets(site)
+
+
+def _checked_plane(plane: Any, name: str) -> np.ndarray:
+    """``plane`` (8,) if it is n + ε d with a unit n (the checks of :func:`~wbcvfi.vfi.plane_task.check_plane`,
+    whose error is raised otherwise), on floats: a few µs a step."""
+    a = np.asarray(plane, dtype=float)
+    if a.shape == (8,):
+        n2 = a[1] * a[1] + a[2] * a[2] + a[3] * a[3]
+        if abs(a[0]) <= 1e-8 and abs(a[5]) <= 1e-8 and abs(a[6]) <= 1e-8 and abs(a[7]) <= 1e-8 \
+                and abs(math.sqrt(n2) - 1.0) <= 1e-8:
+            return a
+    return check_plane(a, name)
+
+
+def _plane(F: np.ndarray, axis: str) -> np.ndarray:
+    if axis not in ("x", "y", "z"):
+        raise ShapeError(f"unknown axis {axis!r}; valid choices: x, y, z")
+    return plane_jets(F[0], F[1 + "xyz".index(axis)])
+
+
 def plane_task_terms(kin: Kinematics, frame: Any, axis: str, target: np.ndarray, name: str = "task",
                      second_order: bool = False) -> TaskTerms:
-    """The plane-plane contact task (4.55): e = compact rows of π(q) − π_d, J = J_π (J̇_π q̇ at second order)."""
-    t = plane_task(kin, frame, target, axis=axis, name=name, second_order=second_order)
-    return TaskTerms(t.d, t.J, None, t.Jdot_qdot, None, name=name)
+    """The plane-plane contact task (4.55): e = compact rows [n; d] of π(q) − π_d, J = J_π (4.56) (J̇_π q̇ at
+    second order), on the compiled jets (:func:`~wbcvfi.engine.contacts_compiled.plane_jets`)."""
+    if use_numpy():
+        return oracle.plane_task_terms(kin, frame, axis, target, name, second_order)
+    target = _checked_plane(target, "target")
+    P = _plane(_frame(kin, frame, second_order)[2], axis)
+    return TaskTerms(P[:, 0] - target[_PLANE_ROWS], P[:, 3:], None, P[:, 2] if second_order else None, None, name=name)
 
 
-def pose_error(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """[φ; Rᵀ(p − p_ref)] (6,) [rad, m] of a unit DQ pose x against ``reference``: φ the rotation vector of
-    r_ref* r, R the rotation of x; to first order its rate is the body twist [ω; v] of (5.2)."""
-    err = dqa.mul(dqa.conj(reference), x)  # the pose error, seen from the reference frame
-    phi = 2.0 * qlog_unit(err[:4] * np.sign(err[0] if err[0] != 0 else 1.0))[1:]
-    p_err = dqa.translation(x)[1:] - dqa.translation(reference)[1:]
-    R = dqa.to_matrix(x)[:3, :3]
-    return np.concatenate([phi, R.T @ p_err])
-
-
-def baumgarte(J: np.ndarray, J_dot_v: np.ndarray, v: np.ndarray, e: np.ndarray, gain: float) -> np.ndarray:
-    """b of J q̈ = b holding J q̇ = 0 at acceleration level with a critically damped Baumgarte term:
-    b = −J̇ q̇ − 2 g J q̇ − g² e, g [1/s] (e the held quantity's drift; g = 0: J q̈ + J̇ q̇ = 0)."""
-    return -J_dot_v - 2.0 * gain * (J @ v) - gain ** 2 * e
-
-
-def fixed_frame_equality(kin: Kinematics, frame: str, name: str, reference: np.ndarray | None = None,
+def fixed_frame_equality(kin: Kinematics, frame: Any, name: str, reference: np.ndarray | None = None,
                          gain: float = 0.0, second_order: bool = False) -> Equality:
     """J_ξ u = b (6 rows): the frame's body twist [ω; v] is zero (stationary foot (4.58)–(4.59), fixed contact
-    (4.60)). Velocity level (u = q̇): b = −g e with e = :func:`pose_error` against ``reference`` (a unit DQ),
-    so that the drift of the integration does not accumulate. Acceleration level (u = q̈, after
-    ``kin.update(q, v)``): (4.60) differentiated, b = :func:`baumgarte` with J̇_ξ q̇ (the time derivative of
-    the twist Jacobian (5.2))."""
-    e = np.zeros(6)
-    if second_order:
-        x, J, xd, Jd = kin.pose_jacobian_derivatives(frame)
-    else:
-        x, J = kin.pose_jacobians(frame)
-    if reference is not None and gain > 0:
-        e = pose_error(x, reference)
-    J_xi = twist_jacobian(x, J)
+    (4.60)); J_ξ of (5.2) from the compiled jets (:func:`~wbcvfi.engine.contacts_compiled.body_twist_rows`).
+    Velocity level (u = q̇): b = −g e with e = [φ; Rᵀ(p − p_ref)] against ``reference`` (a unit DQ), so that the
+    drift of the integration does not accumulate. Acceleration level (u = q̈, after ``kin.update(q, v)``): (4.60)
+    differentiated, b = :func:`baumgarte` with J̇_ξ q̇."""
+    if use_numpy():
+        return oracle.fixed_frame_equality(kin, frame, name, reference, gain, second_order)
+    ck, site, F = _frame(kin, frame, second_order)
+    J, Jdq = body_twist_rows(F, ck.v if second_order else None)
+    e = pose_error_compiled(ck.pose(site), reference) if reference is not None and gain > 0 else np.zeros(6)
     if not second_order:
-        return Equality(J_xi, -gain * e, name)
-    return Equality(J_xi, baumgarte(J_xi, twist_jacobian_derivative(x, J, xd, Jd) @ kin.v, kin.v, e, gain), name)
+        return Equality(J, -gain * e, name)
+    return Equality(J, baumgarte(J, Jdq, ck.v, e, gain), name)
+
+
+def _plane_value(P: np.ndarray) -> np.ndarray:
+    """The plane n + ε d (8,) of compact plane jets (4, W)."""
+    out = np.zeros(8)
+    out[_PLANE_ROWS] = P[:, 0]
+    return out
+
+
+def sliding_plane_equality(kin: Kinematics, frame: Any, axis: str, name: str, reference: np.ndarray | None = None,
+                           gain: float = 0.0, second_order: bool = False) -> Equality:
+    """J_π u = b (4.61) on the frame's plane: the hand stays on its contact plane and may slide in it.
+
+    The compact plane rows [n; d] have rank 3 (n stays unit); they are reduced to their row space
+    (:func:`~wbcvfi.engine.contacts_compiled.row_space_equality`). Velocity level: Vᵀ_r q̇ = 0 (−g e with
+    e = π − π_ref against a ``reference`` plane). Acceleration level: J_π q̈ = b_π, b_π = :func:`baumgarte` with
+    J̇_π q̇, taken on the row space. J_π, J̇_π q̇ from the compiled jets (:func:`plane_task_terms`'s).
+    """
+    if use_numpy():
+        return oracle.sliding_plane_equality(kin, frame, axis, name, reference, gain, second_order)
+    ck, _, F = _frame(kin, frame, second_order)
+    P = _plane(F, axis)
+    e = P[:, 0] - _checked_plane(reference, "reference")[_PLANE_ROWS] if (reference is not None and gain > 0) \
+        else np.zeros(4)
+    return row_space_equality(P[:, 3:], P[:, 2], ck.v, e, gain, second_order, name)
 
 
 class ContactSet:
@@ -267,6 +369,7 @@ class HeldFrame:
     held at acceleration level (acceleration and torque control)."""
 
     kind = "fixed"
+    needs_poses = False  # compiled kinematics at kin.q, kin.v (numpy poses only inside numpy_path)
 
     def __init__(self, frame: str, name: str, hold: str = "initial", gain: float = 1.0,
                  second_order: bool = False, contacts: ContactSet | None = None) -> None:
@@ -282,29 +385,9 @@ class HeldFrame:
         if self.contacts is not None:
             self.contacts.mark(self, kin.q)
         if self.reference is None:
-            self.reference = np.asarray(kin.poses(self.frame), dtype=float).copy()
+            self.reference = (np.asarray(kin.poses(self.frame), dtype=float).copy() if use_numpy()
+                              else ContactKinematics.of(kin).pose(kin.site(self.frame)))
         return fixed_frame_equality(kin, self.frame, self.name, self.reference, self.gain, self.second_order)
-
-
-def sliding_plane_equality(kin: Kinematics, frame: str, axis: str, name: str, reference: np.ndarray | None = None,
-                           gain: float = 0.0, second_order: bool = False) -> Equality:
-    """J_π u = b (4.61) on the frame's plane: the hand stays on its contact plane and may slide in it.
-
-    The compact plane rows [n; d] have rank 3 (n stays unit); with the SVD J_π = U S Vᵀ (singular values
-    above 1e-9 of the largest), the rows Vᵀ_r have the same null space. Velocity level: Vᵀ_r q̇ = 0 (−g e
-    with a ``reference`` plane). Acceleration level: J_π q̈ = b_π, b_π = :func:`baumgarte` with J̇_π q̇ and
-    e = π − π_ref, taken on the row space: Vᵀ_r q̈ = S_r⁻¹ U_rᵀ b_π.
-    """
-    t = plane_task(kin, frame, plane_from_pose(kin.poses(frame), axis) if reference is None else reference,
-                   axis=axis, second_order=second_order)
-    U, s, Vt = np.linalg.svd(t.J, full_matrices=False)
-    rank = int(np.count_nonzero(s > 1e-9 * max(s.max(initial=0.0), 1e-300)))
-    U, s, Vt = U[:, :rank], s[:rank], Vt[:rank]
-    e = t.d if (reference is not None and gain > 0) else np.zeros(t.d.shape[0])
-    if not second_order:
-        return Equality(Vt, -gain * (U.T @ e) / s, name)
-    b = baumgarte(t.J, t.Jdot_qdot, kin.v, e, gain)
-    return Equality(Vt, (U.T @ b) / s, name)
 
 
 class SlidingPlane:
@@ -312,6 +395,7 @@ class SlidingPlane:
     that holds it began (sliding and turning about the normal allowed), drift corrected with ``gain`` [1/s]."""
 
     kind = "sliding"
+    needs_poses = False
 
     def __init__(self, frame: str, name: str, axis: str = "z", gain: float = 0.0, second_order: bool = False,
                  contacts: ContactSet | None = None) -> None:
@@ -326,7 +410,8 @@ class SlidingPlane:
         if self.contacts is not None:
             self.contacts.mark(self, kin.q)
         if self.reference is None:
-            self.reference = plane_from_pose(kin.poses(self.frame), self.axis)
+            self.reference = (plane_from_pose(kin.poses(self.frame), self.axis) if use_numpy()
+                              else _plane_value(_plane(_frame(kin, self.frame, False)[2], self.axis)))
         return sliding_plane_equality(kin, self.frame, self.axis, self.name, self.reference if self.gain > 0 else None,
                                       self.gain, self.second_order)
 
