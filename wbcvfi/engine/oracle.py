@@ -18,6 +18,7 @@ import numpy as np
 from wbcvfi.control.controllers import AccelerationController, VelocityController
 from wbcvfi.control.tasks import distance_task, position_task
 from wbcvfi.engine.contacts import unactuated_base_map
+from wbcvfi.engine.contacts_compiled import numpy_path
 from wbcvfi.engine.controller import Controller
 from wbcvfi.engine.items import DistanceConstraint, DistanceTask, JointLimitCones, PositionTask, TiltCone
 from wbcvfi.kinematics import Kinematics
@@ -88,7 +89,12 @@ class NumpyOracle:
         return rows
 
     def step(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
-        """The command (q̇, q̈ or τ as the controller's mode) on the numpy path."""
+        """The command (q̇, q̈ or τ as the controller's mode) on the numpy path (the contact items too:
+        :func:`~wbcvfi.engine.contacts_compiled.numpy_path`)."""
+        with numpy_path():
+            return self._step(q, v, t)
+
+    def _step(self, q: np.ndarray, v: np.ndarray | None, t: float) -> np.ndarray:
         ctrl = self.ctrl
         so = ctrl.order == 2
         self.kin.update(q, v if so else None)
