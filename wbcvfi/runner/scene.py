@@ -43,7 +43,6 @@ from wbcvfi.vfi import (
     RobotPrimitive,
     SinusoidalLinearObstacle,
     StaticObstacle,
-    distance_terms,
     plane_state,
     point_state,
 )
@@ -184,16 +183,7 @@ def _coal_constraint(name: str, c: dict[str, Any], robot: Robot, shapes: list[An
 def _com_constraint(name: str, c: dict[str, Any], support: Any) -> Constraint:
     if support is None:
         raise ConfigError(f"constraints.{name}: a com_support constraint needs a top-level 'support' entry")
-    margin = float(c["margin"])
-
-    def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
-        return support.com_terms(margin, name, second_order)
-
-    def monitor(d: np.ndarray, q: np.ndarray) -> Monitor:
-        dm = np.array([d.min()])  # the CoM projection's clearance to the shrunk polygon [m]
-        return Monitor([name], dm, np.zeros(1), np.maximum(0.0, -dm), "m")
-
-    return ExternalConstraint(name, evaluate, monitor=monitor, kind="com_support", **{**_options(c), "side": "outside"})
+    return contacts.ComSupport(name, support, float(c["margin"]), **{**_options(c), "side": "outside"})
 
 
 def _constraint(name: str, c: dict[str, Any], kin: Kinematics, obstacles: dict, robot: Robot, shapes: list[Any],
@@ -233,9 +223,11 @@ def _posture_task(spec: dict[str, Any], kin: Kinematics, q0: np.ndarray) -> Task
         target = full[iq]
     S = np.zeros((len(iq), m.nv))
     S[np.arange(len(iq)), iv] = 1.0
-    return ExternalTask(lambda kin, t, so: TaskTerms(kin.q[iq] - target, S, np.zeros(len(iq)),
+    task = ExternalTask(lambda kin, t, so: TaskTerms(kin.q[iq] - target, S, np.zeros(len(iq)),
                                                      np.zeros(len(iq)) if so else None, name="posture"),
                         name="posture")
+    task.needs_poses = False  # reads kin.q only: the engine skips the numpy DQ poses
+    return task
 
 
 def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = None,
@@ -246,7 +238,7 @@ def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = No
     if spec["type"] == "support_area":
         if support is None:
             raise ConfigError("task: a support_area task needs a top-level 'support: {feet, foot_size}' entry")
-        return ExternalTask(lambda kin, t, so: support.area_task())
+        return contacts.SupportAreaTask(support)
     if spec["frame"] == cdts.ABSOLUTE:  # the CDTS absolute frame (§6.1.3)
         if spec["type"] == "position":
             target = np.asarray(spec["target"], dtype=float)
@@ -258,16 +250,12 @@ def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = No
     kin.site(spec["frame"])
     if spec["type"] == "point_point":
         ball = _other(spec["obstacle"], "point", obstacles, "task.obstacle")
-        pair = [DistancePair("task", RobotPrimitive("point", spec["frame"], spec["offset"]), ball)]
-        target = float(spec["distance"])
-        return ExternalTask(lambda kin, t, so: distance_task(
-            contacts.euclidean(distance_terms(kin, pair, t=t, second_order=so), kin.v if so else None), target,
-            name="task"))
+        pair = DistancePair("task", RobotPrimitive("point", spec["frame"], spec["offset"]), ball)
+        return contacts.PointDistanceTask(pair, float(spec["distance"]))
     if spec["type"] == "plane_plane":
         surface = _other(spec["plane"], "plane", obstacles, "task.plane")
         hand = kin.site(spec["frame"], spec["offset"])
-        return ExternalTask(lambda kin, t, so: contacts.plane_task_terms(kin, hand, spec["axis"], surface.state(t).value,
-                                                                         second_order=so))
+        return contacts.PlaneContactTask(hand, spec["axis"], surface)
     if spec["type"] == "position":
         return PositionTask(spec["frame"], spec["target"], offset=spec["offset"])
     plane = _other(spec["plane"], "plane", obstacles, "task.plane")
