@@ -35,8 +35,8 @@ SCENES = ("talos_upper_body_coal48", "talos_feet_hand_com")
 
 def build_scene(name: str) -> tuple[Any, Any, np.ndarray]:
     """(robot, engine Controller, q0) of a benchmark scene."""
-    from wbcvfi.engine import CoalConstraint, Controller, ExternalConstraint, PositionTask
-    from wbcvfi.engine.contacts import HeldFrame, SupportPolygon
+    from wbcvfi.engine import CoalConstraint, Controller, PositionTask
+    from wbcvfi.engine.contacts import ComSupport, HeldFrame, SupportPolygon
     from wbcvfi.robots import load_robot
     from wbcvfi.vfi import geometry as geo
 
@@ -61,7 +61,7 @@ def build_scene(name: str) -> tuple[Any, Any, np.ndarray]:
                           eta=1.0, damping=0.05)
         support = SupportPolygon(ctrl.kin, ["left_sole_link", "right_sole_link"], [0.2, 0.12])
         ctrl.kin.update(q0)
-        com = ExternalConstraint("com", lambda kin, t, so: support.com_terms(0.02, "com"), eta=1.0, kind="com_support")
+        com = ComSupport("com", support, 0.02, eta=1.0)
         feet = [HeldFrame("left_sole_link", "left_foot"), HeldFrame("right_sole_link", "right_foot")]
         ctrl = Controller(robot, mode="velocity", task=ctrl.task, constraints=[com], equalities=feet,
                           equality_names=["left_foot", "right_foot"], eta=1.0, damping=0.05, kinematics=ctrl.kin)
