@@ -140,7 +140,13 @@ def test_talos_upper_body_48_pairs():
 
 def test_symmetric_pseudo_inverse_against_numpy():
     """κ's 4×4 minimum-norm solve: the Jacobi pseudo-inverse against numpy.linalg.pinv (same cut-off), on
-    GᵀG of random tangent bases with zero-padded, parallel and generic columns."""
+    GᵀG of random tangent bases with zero-padded, parallel and generic columns, and against the four
+    Moore-Penrose conditions (M X M = M, X M X = X, M X and X M symmetric).
+
+    Tolerance: both are rounded results of an ill-conditioned problem when parallel edges leave a small retained
+    eigenvalue (entries of M⁺ ~ 2e4 here), so they may differ by the pseudo-inverse's forward error,
+    ~ eps · cond(M) · ‖M⁺‖ with cond over the retained spectrum (a 3.7e-10 entry against an exact 0 on this
+    machine's LAPACK); the bound below is 100 times that, i.e. 1e-14 relative for well-conditioned M."""
     from wbcvfi.vfi.geometry_compiled_rows import _pinv_sym
 
     rng = np.random.default_rng(0)
@@ -159,7 +165,15 @@ def test_symmetric_pseudo_inverse_against_numpy():
         M = G.T @ G
         _pinv_sym(M, 1e-10, out)
         ref = np.linalg.pinv(M, rcond=1e-10)
-        np.testing.assert_allclose(out, ref, atol=1e-10)
+        lam = np.abs(np.linalg.eigvalsh(M))
+        kept = lam[lam > 1e-10 * lam.max()]
+        scale = np.abs(ref).max()
+        tol = 100 * np.finfo(float).eps * (kept.max() / kept.min()) * scale
+        np.testing.assert_allclose(out, ref, rtol=0, atol=tol)
+        X = out
+        for lhs, rhs, size in ((M @ X @ M, M, np.abs(M).max()), (X @ M @ X, X, scale),
+                               (M @ X, (M @ X).T, 1.0), (X @ M, (X @ M).T, 1.0)):
+            np.testing.assert_allclose(lhs, rhs, rtol=0, atol=tol / scale * size + 1e-13 * size)
 
 
 def test_far_pairs_bounded_in_the_step_exact_in_the_logs():
