@@ -250,7 +250,7 @@ def test_point_distance_task_against_the_oracle_and_finite_differences(robot, se
     from wbcvfi.vfi import DistancePair, RobotPrimitive, SinusoidalLinearObstacle, StaticObstacle, point_state
 
     q, v = _state(robot, seed)
-    ball = (SinusoidalLinearObstacle([1.2, -0.1, 0.9], a=0.2, b=0.1, omega=1.3, axis="y") if moving
+    ball = (SinusoidalLinearObstacle([1.2, -0.1, 0.9], a=0.2, b=0.1, omega=1.3, axis=[0.0, 1.0, 0.0]) if moving
             else StaticObstacle("point", point_state([1.49, -0.1, 0.9]).value))
     task = contacts.PointDistanceTask(DistancePair("t", RobotPrimitive("point", "gripper_right_base_link",
                                                                        [0.0, 0.0, -0.16]), ball), 0.04)
