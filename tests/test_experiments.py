@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from frames import FramePlacements
 
 import pinocchio as pin
 
@@ -182,16 +183,9 @@ def test_multicontact_table_outcomes(multicontact):
     for m in cases.values():
         assert not m["collided"], m["collision_pairs"]
         assert m["max_violation_enforced"]["com"] <= TOL  # the CoM projection stayed in the support polygon
-    robot = load_robot("talos")
-    model, data = robot.model, robot.model.createData()
+    frames = FramePlacements(load_robot("talos").model)
+    placement, change = frames.placement, frames.change
     z = np.load(multicontact["_out"] / "timeseries.npz")
-
-    def placement(q, frame):
-        pin.framesForwardKinematics(model, data, q)
-        return data.oMf[model.getFrameId(frame)].copy()
-
-    def change(q0, q1, frame):
-        return np.abs(pin.log6(placement(q0, frame).inverse() * placement(q1, frame)).vector).max()
 
     for case, m in cases.items():
         q, t = z[f"{case}/q"], z[f"{case}/t"]

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from frames import FramePlacements
 
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.engine import cdts
@@ -371,16 +372,9 @@ def test_multicontact_table_torque_outcomes(tmp_path_factory):
     assert outcomes["task_only"] == ["stalled"] and outcomes["contact_task"][0] == "reached"
     assert outcomes["contact_task"][1] in ("stalled", "failed") and not any(m["task_done"] for m in cases.values())
     assert cases["contact_task"]["task_error_final"] < 0.5 * cases["task_only"]["task_error_final"]
-    m_ = load_robot("talos").model
-    d = m_.createData()
+    frames = FramePlacements(load_robot("talos").model)
+    placement, change = frames.placement, frames.change
     z = np.load(res["_out"] / "timeseries.npz")
-
-    def placement(q, frame):
-        pin.framesForwardKinematics(m_, d, q)
-        return d.oMf[m_.getFrameId(frame)].copy()
-
-    def change(q0, q1, frame):
-        return np.abs(pin.log6(placement(q0, frame).inverse() * placement(q1, frame)).vector).max()
 
     for case, m in cases.items():
         assert not m["collided"], m["collision_pairs"]
