@@ -388,7 +388,7 @@ def test_multicontact_table_torque_outcomes(tmp_path_factory):
                 hand |= (t >= p["start"] - 1e-9) & (t < p["end"] - 1e-9)
         for k in range(0, t.shape[0], 25):  # Pinocchio's contact dynamics at the logged state and torque: the QP's q̈
             held = ["left_sole_link", "right_sole_link"] + (["gripper_left_base_link"] if hand[k] else [])
-            qdd = _contact_dynamics(m_, q[k], v[k], u[k], held)
+            qdd = _contact_dynamics(frames.model, q[k], v[k], u[k], held)
             assert np.allclose(qdd, a[k], atol=1e-6 * (1.0 + np.abs(a[k]).max())), (case, k)
         for sole in ("left_sole_link", "right_sole_link"):
             assert change(q[0], q[-1], sole) < 2e-3, (case, sole)
