@@ -293,12 +293,12 @@ class SweepSpec:
             raise ConfigError(f"{self.file}: sample {index} out of range 0..{self.total - 1}")
         if not accept or not self.accept or not self.accept.get("lemma_4_1"):
             return self._draw(index, 0)
+        from wbcvfi.runner.check import lemma_at_start
+
         case = self.accept["lemma_4_1"]
         failing: list[str] = []
         for k in range(int(self.accept["max_draws"])):
             sample = self._draw(index, k)
-            from wbcvfi.runner.check import lemma_at_start
-
             failing = lemma_at_start(sample.configs[case])
             if not failing:
                 return sample
