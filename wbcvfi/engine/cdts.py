@@ -5,12 +5,17 @@ A config with ``cdts: {frames: [F1, F2]}`` may name the frame ``cdts_absolute`` 
 ``position`` task and in a ``tilt_cone`` constraint, and add ``equalities: {NAME: {type: cdts_relative_pose}}``.
 Each entry of ``frames`` is a frame name or ``{frame, offset: [x, y, z], rotation: {axis, angle}}`` (a
 site in that frame, e.g. the right gripper turned by π so both grippers' frames point alike and the
-absolute frame has a vertical axis). The terms come from :class:`~wbcvfi.kinematics.cdts.CooperativeFrames`:
+absolute frame has a vertical axis). The engine's terms come from one compiled call per step,
+:func:`absolute_jets` (:mod:`wbcvfi.kinematics.cdts_jets`): the jets [x, ẋ, J̇ q̇, J] of x_rel and x_abs by
+forward-mode differentiation, then
 
-- point p of the absolute frame (with an offset): J_p = translation Jacobian of x_abs · P;
-- its signed distance to a plane: :func:`~wbcvfi.vfi.distances.point_to_plane_distance_terms`;
-- the tilt margin f_safe − ||l − l_ref||² of an axis l of x_abs: :func:`~wbcvfi.vfi.angle.line_angle_terms`;
+- point p of the absolute frame (with an offset): the jet of translation(x_abs · P);
+- its signed distance to a plane (3.8)-(3.9) (the formula of :func:`~wbcvfi.vfi.distances.point_to_plane_distance_terms`);
+- the tilt margin f_safe − ||l − l_ref||² of an axis l of x_abs (4.28) (that of :func:`~wbcvfi.vfi.angle.line_angle_terms`);
 - the relative pose held: J_ξ,rel q̇ = −g e_rel with the relative twist Jacobian (6 independent rows, (5.2)).
+
+The matrix formulas below, (CD.1)-(CD.4) (:func:`cooperative_rates`, :func:`half_pose_rates`, :func:`absolute_point`),
+stay as the numpy oracle of those jets (tests/test_cdts_jets.py, tests/test_torque_level.py).
 
 Second order (acceleration and torque control; the thesis stayed at velocity level). With the two sites'
 x_i, J_i, ẋ_i and J̇_i (:meth:`~wbcvfi.kinematics.Kinematics.pose_jacobian_derivatives`) and ẋ_r = J_rel q̇:
@@ -25,7 +30,8 @@ x_i, J_i, ẋ_i and J̇_i (:meth:`~wbcvfi.kinematics.Kinematics.pose_jacobian_de
 
 (J_p, J_p,h the translation Jacobians of x_r and x_h; J̇_ph = ½ J̇_pr by the product rule on p = 2 D(x) P(x)*.)
 With J̇_abs every absolute-frame term gets its J̇ q̇ from the library's derivative formulas (translation,
-line, the distance and angle functions), and the relative pose is held at acceleration level,
+line, the distance and angle functions) — the jets give the same J̇ q̇ directly — and the relative pose is held at
+acceleration level,
 
     J_ξ,rel q̈ = −J̇_ξ,rel q̇ − 2 g J_ξ,rel q̇ − g² e_rel                                             (CD.5)
 
@@ -46,22 +52,19 @@ from dataclasses import dataclass
 from wbcvfi.control.controllers import Equality
 from wbcvfi.control.tasks import TaskTerms
 from wbcvfi.dq import algebra as dqa
-from wbcvfi.dq.primitives import line_from_pose
+from wbcvfi.dq.primitives import AXES
 from wbcvfi.dq.quaternion import haminus4, hamiplus4
 from wbcvfi.engine.contacts import pose_error
 from wbcvfi.errors import ConfigError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.cdts import CooperativeFrames
-from wbcvfi.kinematics.jacobians import (
-    line_jacobian, line_jacobian_derivative, translation_jacobian, translation_jacobian_derivative, twist_jacobian,
-    twist_jacobian_derivative,
-)
-from wbcvfi.vfi.angle import cone_bound, line_angle_terms, upper_margin
-from wbcvfi.vfi.distances import point_to_plane_distance_terms
+from wbcvfi.kinematics.cdts_jets import cdts_jets, frame_axis_jet, frame_point_jet, site_jets, twist_jet
+from wbcvfi.kinematics.jacobians import translation_jacobian, translation_jacobian_derivative
+from wbcvfi.vfi.angle import cone_bound
 from wbcvfi.vfi.types import DistanceTerms
 
 __all__ = ["ABSOLUTE", "check_config", "cooperative_frames", "CooperativeRates", "cooperative_rates", "half_pose_rates",
-           "absolute_point", "absolute_plane_terms", "absolute_position_task", "absolute_tilt_terms",
+           "absolute_point", "absolute_jets", "absolute_plane_terms", "absolute_position_task", "absolute_tilt_terms",
            "RelativePoseHold", "relative_pose_drift"]
 
 ABSOLUTE = "cdts_absolute"
@@ -186,7 +189,8 @@ def cooperative_rates(coop: CooperativeFrames) -> CooperativeRates:
 def absolute_point(coop: CooperativeFrames, offset: Any, second_order: bool = False
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Point (4,) of the absolute frame (offset [m] in that frame), its translation Jacobian (4, n) and, at
-    second order, that Jacobian's time derivative (4, n)."""
+    second order, that Jacobian's time derivative (4, n) (matrix formulas, (CD.4); the engine's terms use
+    :func:`absolute_jets`: this is their oracle, and a user API)."""
     coop.update()
     x, J = coop.x_abs, coop.J_abs
     Jd = None
@@ -204,38 +208,75 @@ def absolute_point(coop: CooperativeFrames, offset: Any, second_order: bool = Fa
     return dqa.translation(x), J_p, translation_jacobian_derivative(x, J, J @ coop.kin.v, Jd)
 
 
+def absolute_jets(coop: CooperativeFrames) -> tuple[np.ndarray, np.ndarray]:
+    """Jets (8, 3 + n) [x, ẋ, ẍ₀ = J̇ q̇, J] of the relative and the absolute pose at the last ``kin.update(q[, v])``
+    (rates zero without v), in one compiled call (:func:`~wbcvfi.kinematics.cdts_jets.cdts_jets`; forward mode
+    on the formulas of (CD.1)-(CD.4), which :func:`cooperative_rates` gives matrix by matrix as its oracle);
+    cached per (q, v)."""
+    kin = coop.kin
+    v = kin.v
+    key = (kin.q.tobytes(), None if v is None else v.tobytes())
+    cached = getattr(coop, "_jets", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    if v is None:
+        (x1, x2), (J1, J2) = kin.pose_jacobians(coop.sites)
+        X1, X2 = site_jets(x1, J1), site_jets(x2, J2)
+    else:
+        (x1, x2), (J1, J2), _, (Jd1, Jd2) = kin.pose_jacobian_derivatives(coop.sites)
+        X1, X2 = site_jets(x1, J1, v, Jd1), site_jets(x2, J2, v, Jd2)
+    out = cdts_jets(X1, X2)
+    coop._jets = (key, out)
+    return out
+
+
+def _offset_dq(offset: Any) -> np.ndarray:
+    return dqa.from_translation(np.zeros(3) if offset is None else np.asarray(offset, dtype=float))
+
+
 def absolute_plane_terms(coop: CooperativeFrames | None, offset: Any, plane: Any, t: float, second_order: bool,
                          name: str) -> DistanceTerms:
-    """Signed distance [m] of the absolute-frame point to a (possibly moving) plane obstacle (3.8)-(3.9)."""
+    """Signed distance d = <p, n> − δ [m] of the absolute-frame point p (offset [m] in that frame) to a
+    (possibly moving) plane n + ε δ (3.8)-(3.9): J = nᵀ J_p, ζ = <p, ṅ> − δ̇ and, at second order,
+    J̇ q̇ = <J̇_p q̇, n> + <ṗ, ṅ>, ζ̇ = <ṗ, ṅ> + <p, n̈> − δ̈ (ṗ = J_p q̇), from the point's jet."""
     coop = _need(coop, name)
-    p, J_p, J_p_dot = absolute_point(coop, offset, second_order)
+    P = frame_point_jet(absolute_jets(coop)[1], _offset_dq(offset))
     s = plane.state(t)
-    extra = dict(J_r_dot=J_p_dot, q_dot=coop.kin.v) if second_order else {}
-    return point_to_plane_distance_terms(p, J_p, s.value, s.dot, s.ddot, names=[name], **extra)
+    nrm, nd = s.value[:4], s.dot[:4]
+    p, J = P[:, 0], nrm @ P[:, 3:]
+    d = np.array([p @ nrm - s.value[4]])
+    zeta = np.array([p @ nd - s.dot[4]])
+    if not second_order:
+        return DistanceTerms(d, J[None], zeta, None, None, [name])
+    pd, cross = P[:, 1], float(P[:, 1] @ nd)
+    return DistanceTerms(d, J[None], zeta, np.array([P[:, 2] @ nrm + cross]),
+                         np.array([cross + p @ s.ddot[:4] - s.ddot[4]]), [name])
 
 
 def absolute_position_task(coop: CooperativeFrames | None, offset: Any, target: np.ndarray,
                            second_order: bool) -> TaskTerms:
     """Position task e = p − target [m] of the absolute-frame point (ë = J q̈ + J̇ q̇ at second order)."""
     coop = _need(coop, "task")
-    p, J_p, J_p_dot = absolute_point(coop, offset, second_order)
-    acc = None if J_p_dot is None else J_p_dot[1:] @ coop.kin.v
-    return TaskTerms(p[1:] - target, J_p[1:], None, acc, name="absolute position")
+    P = frame_point_jet(absolute_jets(coop)[1], _offset_dq(offset))
+    return TaskTerms(P[1:, 0] - target, P[1:, 3:], None, P[1:, 2] if second_order else None,
+                     name="absolute position")
 
 
 def absolute_tilt_terms(coop: CooperativeFrames | None, axis: str, reference: Any, phi_safe: float,
                         second_order: bool, name: str) -> DistanceTerms:
-    """Tilt-cone margin f_safe − ||l − l_ref||² (≥ 0 inside) of ``axis`` of the absolute frame (§4.2,
-    (4.26)-(4.30)); at second order J̇_l from (CD.4)."""
-    coop = _need(coop, name).update()
-    l = line_from_pose(coop.x_abs, axis)[:4]
-    J_l = line_jacobian(coop.x_abs, coop.J_abs, axis)[:4]
+    """Tilt-cone margin f_safe − f, f = ||l − l_ref||² (4.28), of ``axis`` l of the absolute frame about the
+    fixed direction l_ref (§4.2, (4.26)-(4.30)): J_f = 2 (l − l_ref)ᵀ J_l and, at second order,
+    J̇_f q̇ = 2 (||l̇||² + <l − l_ref, l̈₀>) from the axis's jet (the reference is fixed: ζ = ζ̇ = 0)."""
+    coop = _need(coop, name)
+    if axis not in AXES:
+        raise ConfigError(f"{name}: unknown axis {axis!r}; valid choices: x, y, z")
+    L = frame_axis_jet(absolute_jets(coop)[1], AXES[axis])
     ref = np.r_[0.0, np.asarray(reference, dtype=float) / np.linalg.norm(reference)]
-    extra = {}
-    if second_order:
-        r = cooperative_rates(coop)
-        extra = dict(qdot=r.v, J_l_dot=line_jacobian_derivative(r.x_abs, r.J_abs, r.x_abs_dot, r.J_abs_dot, axis)[:4])
-    return upper_margin(line_angle_terms(l, J_l, ref, names=[name], **extra), cone_bound(phi_safe), names=[name])
+    e = L[:, 0] - ref
+    f_safe = float(cone_bound(phi_safe))
+    acc = np.array([-2.0 * (L[:, 1] @ L[:, 1] + e @ L[:, 2])]) if second_order else None
+    return DistanceTerms(np.array([f_safe - e @ e]), (-2.0 * (e @ L[:, 3:]))[None], np.zeros(1), acc,
+                         None if acc is None else np.zeros(1), [name])
 
 
 class RelativePoseHold:
@@ -249,18 +290,17 @@ class RelativePoseHold:
         self.reference: np.ndarray | None = None
 
     def __call__(self, kin: Kinematics) -> Equality:
-        coop = self.coop.update()
-        x, J = coop.x_rel, coop.J_rel
+        coop = self.coop
+        XR = absolute_jets(coop)[0]
+        x = XR[:, 0]
         if self.reference is None:
             self.reference = x.copy()
         e = pose_error(x, self.reference) if self.gain > 0 else np.zeros(6)
-        J_xi = twist_jacobian(x, J)
+        J_xi, acc = twist_jet(XR)  # J_ξ,rel (5.2) and J̇_ξ,rel q̇
         if not self.second_order:
             return Equality(J_xi, -self.gain * e, self.name)
-        r = cooperative_rates(coop)
-        J_xi_dot = twist_jacobian_derivative(x, J, r.x_rel_dot, r.J_rel_dot)
-        xi = J_xi @ r.v
-        return Equality(J_xi, -J_xi_dot @ r.v - 2.0 * self.gain * xi - self.gain ** 2 * e, self.name)  # (CD.5)
+        xi = J_xi @ kin.v
+        return Equality(J_xi, -acc - 2.0 * self.gain * xi - self.gain ** 2 * e, self.name)  # (CD.5)
 
 
 def relative_pose_drift(x_rel: np.ndarray, x_rel0: np.ndarray) -> tuple[float, float]:

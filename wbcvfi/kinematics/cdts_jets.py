@@ -1,0 +1,209 @@
+"""Compiled CDTS jets: the relative and absolute frames with their rates and accelerations in one call.
+
+A *jet* of a DQ x(q(t)) is the array (8, 3 + n) of columns [x, ẋ, ẍ₀, J]: the value, its rate ẋ = J q̇, its
+second derivative at q̈ = 0, ẍ₀ = J̇ q̇, and the n columns of the pose Jacobian J (vec8(ẋ) = J q̇). The CDTS
+frames (thesis §4.5.1, Adorno 2011) are products, conjugates and one normalisation of the two sites' poses,
+
+    x_r = x2* x1,   x_h = x_r^½ = r_h + ε ½ p_h r_h,   r_h = (1 + r_r)/||1 + r_r||,  p_h = p_r / 2,   x_a = x2 x_h,
+
+so their jets follow from the sites' jets by the product rule, column by column (for c = a b:
+c = a b, ċ = ȧ b + a ḃ, c̈₀ = ä₀ b + 2 ȧ ḃ + a b̈₀, ∂c = ∂a b + a ∂b) and, for the normalisation
+r_h = s/ρ (s = 1 + r_r, ρ = ||s||), D = (I − r_h r_hᵀ)/ρ on the first-order columns and
+
+    r̈_h = D s̈ − (2 ṙ_h (r_hᵀ ṡ) + r_h (ṙ_hᵀ ṡ)) / ρ                                      (d/dt of ṙ_h = D ṡ)
+
+This is forward-mode differentiation of the same formulas whose Jacobians (CD.1)–(CD.4) the numpy module
+:mod:`wbcvfi.engine.cdts` derives matrix by matrix; that module (``cooperative_rates``, ``half_pose_rates``) is
+the test oracle (tests/test_cdts_jets.py, with central finite differences and Pinocchio's site velocities).
+r_h = (1 + r_r)/||1 + r_r|| is the square root of r_r on the branch of exp(½ log r_r) (singular only at a half
+turn, r_r = −1).
+
+From x_a's jet, :func:`frame_point_jet` gives the jet (4, 3 + n) of a point of the frame (offset in the frame:
+p = 2 D(x_a P) P(x_a P)*), :func:`frame_axis_jet` that of an axis direction l = r_a k r_a*, and
+:func:`twist_jet` the body twist of x_r, ξ = 2 x_r* ẋ_r (5.2): J_ξ = 2 x_r* ∂x_r and J̇_ξ q̇ = 2 (ẋ_r* ẋ_r + x_r* ẍ_r0).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = ["site_jets", "cdts_jets", "frame_point_jet", "frame_axis_jet", "twist_jet"]
+
+_JIT = {"cache": True, "nogil": True}
+
+
+@numba.njit(**_JIT)
+def _q(A, r, c):  # noqa: ANN001, ANN202 - the quaternion in rows r..r+3 of column c
+    return A[r, c], A[r + 1, c], A[r + 2, c], A[r + 3, c]
+
+
+@numba.njit(**_JIT)
+def _qm(a, b):  # noqa: ANN001, ANN202 - Hamilton product of two quaternion tuples
+    return (a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3], a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+            a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1], a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0])
+
+
+@numba.njit(**_JIT)
+def _jet_qmul(A, ra, B, rb, C, rc, scale, add):  # noqa: ANN001, ANN202
+    """C[rc:rc+4] (+)= scale · (A[ra:ra+4] B[rb:rb+4]) as jets (the product rule on the columns)."""
+    m = A.shape[1]
+    a0, b0 = _q(A, ra, 0), _q(B, rb, 0)
+    for j in range(m):
+        if j == 0:
+            p = _qm(a0, b0)
+        elif j == 2:
+            p1, p2, p3 = _qm(_q(A, ra, 2), b0), _qm(_q(A, ra, 1), _q(B, rb, 1)), _qm(a0, _q(B, rb, 2))
+            p = (p1[0] + 2.0 * p2[0] + p3[0], p1[1] + 2.0 * p2[1] + p3[1], p1[2] + 2.0 * p2[2] + p3[2],
+                 p1[3] + 2.0 * p2[3] + p3[3])
+        else:
+            p1, p3 = _qm(_q(A, ra, j), b0), _qm(a0, _q(B, rb, j))
+            p = (p1[0] + p3[0], p1[1] + p3[1], p1[2] + p3[2], p1[3] + p3[3])
+        for i in range(4):
+            C[rc + i, j] = scale * p[i] + (C[rc + i, j] if add else 0.0)
+
+
+@numba.njit(**_JIT)
+def _jet_dqmul(A, B, C):  # noqa: ANN001, ANN202 - C = A B for DQ jets (8, m): P = Pa Pb, D = Pa Db + Da Pb
+    _jet_qmul(A, 0, B, 0, C, 0, 1.0, False)
+    _jet_qmul(A, 0, B, 4, C, 4, 1.0, False)
+    _jet_qmul(A, 4, B, 0, C, 4, 1.0, True)
+
+
+@numba.njit(**_JIT)
+def _jet_conj(A, out):  # noqa: ANN001, ANN202 - the DQ conjugate of a jet (8, m) or quaternion jet (4, m)
+    for i in range(A.shape[0]):
+        s = 1.0 if i % 4 == 0 else -1.0
+        for j in range(A.shape[1]):
+            out[i, j] = s * A[i, j]
+
+
+@numba.njit(**_JIT)
+def _cdts_jets(X1, X2, XR, XA):  # noqa: ANN001, ANN202 - see cdts_jets
+    m = X1.shape[1]
+    X2c = np.empty((8, m))
+    _jet_conj(X2, X2c)
+    _jet_dqmul(X2c, X1, XR)  # x_r = x2* x1
+    # r_h = s / ρ, s = 1 + r_r
+    XH = np.empty((8, m))
+    s0 = (XR[0, 0] + 1.0, XR[1, 0], XR[2, 0], XR[3, 0])
+    rho = np.sqrt(s0[0] ** 2 + s0[1] ** 2 + s0[2] ** 2 + s0[3] ** 2)
+    rh = (s0[0] / rho, s0[1] / rho, s0[2] / rho, s0[3] / rho)
+    for i in range(4):
+        XH[i, 0] = rh[i]
+    for j in range(1, m):
+        if j == 2:
+            continue
+        dot = rh[0] * XR[0, j] + rh[1] * XR[1, j] + rh[2] * XR[2, j] + rh[3] * XR[3, j]
+        for i in range(4):
+            XH[i, j] = (XR[i, j] - rh[i] * dot) / rho  # D s_j
+    sd_dot = rh[0] * XR[0, 1] + rh[1] * XR[1, 1] + rh[2] * XR[2, 1] + rh[3] * XR[3, 1]  # r_hᵀ ṡ
+    rd_sd = XH[0, 1] * XR[0, 1] + XH[1, 1] * XR[1, 1] + XH[2, 1] * XR[2, 1] + XH[3, 1] * XR[3, 1]  # ṙ_hᵀ ṡ
+    sdd = rh[0] * XR[0, 2] + rh[1] * XR[1, 2] + rh[2] * XR[2, 2] + rh[3] * XR[3, 2]
+    for i in range(4):
+        XH[i, 2] = (XR[i, 2] - rh[i] * sdd) / rho - (2.0 * XH[i, 1] * sd_dot + rh[i] * rd_sd) / rho
+    # p_r = 2 D(x_r) P(x_r)*;  D(x_h) = ½ p_h r_h = ¼ p_r r_h
+    Rc = np.empty((4, m))
+    _jet_conj(XR[:4], Rc)
+    Pr = np.empty((4, m))
+    _jet_qmul(XR, 4, Rc, 0, Pr, 0, 2.0, False)
+    _jet_qmul(Pr, 0, XH, 0, XH, 4, 0.25, False)
+    _jet_dqmul(X2, XH, XA)  # x_a = x2 x_h
+
+
+@numba.njit(**_JIT)
+def _point(XA, P, out):  # noqa: ANN001, ANN202 - see frame_point_jet
+    m = XA.shape[1]
+    Pj = np.zeros((8, m))
+    for i in range(8):
+        Pj[i, 0] = P[i]
+    XP = np.empty((8, m))
+    _jet_dqmul(XA, Pj, XP)
+    Rc = np.empty((4, m))
+    _jet_conj(XP[:4], Rc)
+    _jet_qmul(XP, 4, Rc, 0, out, 0, 2.0, False)
+
+
+@numba.njit(**_JIT)
+def _axis(XA, k, out):  # noqa: ANN001, ANN202 - see frame_axis_jet
+    m = XA.shape[1]
+    K = np.zeros((4, m))
+    for i in range(4):
+        K[i, 0] = k[i]
+    T = np.empty((4, m))
+    _jet_qmul(XA, 0, K, 0, T, 0, 1.0, False)
+    Rc = np.empty((4, m))
+    _jet_conj(XA[:4], Rc)
+    _jet_qmul(T, 0, Rc, 0, out, 0, 1.0, False)
+
+
+@numba.njit(**_JIT)
+def _twist(XR, J, acc):  # noqa: ANN001, ANN202 - see twist_jet
+    m = XR.shape[1]
+    xc = (XR[0, 0], -XR[1, 0], -XR[2, 0], -XR[3, 0])
+    xcd = (XR[4, 0], -XR[5, 0], -XR[6, 0], -XR[7, 0])
+    rows = (1, 2, 3, 5, 6, 7)
+    for j in range(2, m):
+        a = _qm(xc, _q(XR, 0, j))
+        b1, b2 = _qm(xc, _q(XR, 4, j)), _qm(xcd, _q(XR, 0, j))
+        v = (a[0], a[1], a[2], a[3], b1[0] + b2[0], b1[1] + b2[1], b1[2] + b2[2], b1[3] + b2[3])
+        if j == 2:  # 2 x* ẍ₀ (+ 2 ẋ* ẋ below)
+            for i in range(6):
+                acc[i] = 2.0 * v[rows[i]]
+            continue
+        for i in range(6):
+            J[i, j - 3] = 2.0 * v[rows[i]]
+    dc = (XR[0, 1], -XR[1, 1], -XR[2, 1], -XR[3, 1])
+    dcd = (XR[4, 1], -XR[5, 1], -XR[6, 1], -XR[7, 1])
+    a = _qm(dc, _q(XR, 0, 1))
+    b1, b2 = _qm(dc, _q(XR, 4, 1)), _qm(dcd, _q(XR, 0, 1))
+    v = (a[0], a[1], a[2], a[3], b1[0] + b2[0], b1[1] + b2[1], b1[2] + b2[2], b1[3] + b2[3])
+    for i in range(6):
+        acc[i] += 2.0 * v[rows[i]]
+
+
+# ------------------------------------------------------------------------------------------ Python API
+def site_jets(x: np.ndarray, J: np.ndarray, v: np.ndarray | None = None, J_dot: np.ndarray | None = None) -> np.ndarray:
+    """The jet (8, 3 + n) [x, J q̇, J̇ q̇, J] of a site pose x (8,) with pose Jacobian J (8, n) (rates 0 without v)."""
+    n = J.shape[1]
+    X = np.empty((8, 3 + n))
+    X[:, 0] = x
+    X[:, 3:] = J
+    if v is None:
+        X[:, 1:3] = 0.0
+    else:
+        X[:, 1] = J @ v
+        X[:, 2] = 0.0 if J_dot is None else J_dot @ v
+    return X
+
+
+def cdts_jets(X1: np.ndarray, X2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Jets (8, 3 + n) of the relative pose x_r = x2* x1 and the absolute pose x_a = x2 x_r^½ from the sites'
+    jets X1, X2 (8, 3 + n) (module docstring)."""
+    X1, X2 = np.ascontiguousarray(X1, dtype=float), np.ascontiguousarray(X2, dtype=float)
+    XR, XA = np.empty_like(X1), np.empty_like(X1)
+    _cdts_jets(X1, X2, XR, XA)
+    return XR, XA
+
+
+def frame_point_jet(XA: np.ndarray, offset_dq: np.ndarray) -> np.ndarray:
+    """Jet (4, 3 + n) of the point p = translation(x_a P) (pure quaternion, m) of the frame with jet XA, P the
+    unit DQ of the offset (a translation in the frame)."""
+    out = np.empty((4, XA.shape[1]))
+    _point(np.ascontiguousarray(XA), np.ascontiguousarray(offset_dq, dtype=float), out)
+    return out
+
+
+def frame_axis_jet(XA: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Jet (4, 3 + n) of the direction l = r_a k r_a* of the unit axis k (pure quaternion) of the frame."""
+    out = np.empty((4, XA.shape[1]))
+    _axis(np.ascontiguousarray(XA), np.ascontiguousarray(k, dtype=float), out)
+    return out
+
+
+def twist_jet(XR: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(J_ξ (6, n), J̇_ξ q̇ (6,)) of the body twist ξ = 2 x* ẋ (rows [ω; v], (5.2)) of the frame with jet XR."""
+    n = XR.shape[1] - 3
+    J, acc = np.empty((6, n)), np.empty(6)
+    _twist(np.ascontiguousarray(XR), J, acc)
+    return J, acc
