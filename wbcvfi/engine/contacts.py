@@ -42,8 +42,10 @@ from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.primitives import plane_from_pose
 from wbcvfi.engine import contacts_numpy as oracle
 from wbcvfi.engine.contacts_compiled import (
-    ContactKinematics, area_jet, baumgarte, body_twist_rows, com_support_jets, convex_hull, numpy_path, plane_jets,
-    point_distance_jet, pose_error_compiled, row_space_equality, use_numpy,
+    ContactKinematics, area_jet, baumgarte, numpy_path, plane_jets, point_distance_jet, use_numpy,
+)
+from wbcvfi.engine.contacts_kernels import (
+    base_map, com_support_rows, held_frame_rows, sliding_plane_rows, support_vertices,
 )
 from wbcvfi.engine.contacts_numpy import pose_error
 from wbcvfi.engine.items import ExternalConstraint, ExternalTask, Monitor
@@ -94,6 +96,7 @@ class SupportPolygon:
         self.contacts: list[Any] = []  # the active contact sites (set per phase by :meth:`activate`)
         self.foot_size = np.asarray(foot_size, dtype=float)
         self.corners: np.ndarray | None = None
+        self._names: dict[tuple[str, int], list[str]] = {}  # the CoM rows' names per (name, edge count)
 
     def activate(self, names: Sequence[str]) -> None:
         """Make the named contacts part of the polygon (the others leave it)."""
@@ -136,19 +139,19 @@ class SupportPolygon:
 
     def vertex_jets(self, kin: Kinematics | None = None) -> np.ndarray:
         """x-y jets (m, 2, W) of the hull vertices, counter-clockwise, on the compiled kinematics at ``kin``'s
-        state (q, v): value, rate, drift J̇ q̇, Jacobian (the fixed corners: value only)."""
+        state (q, v): value, rate, drift J̇ q̇, Jacobian (the fixed corners: value only)
+        (:func:`~wbcvfi.engine.contacts_kernels.support_vertices`, one compiled call)."""
+        ck, g, fixed, V = self._compiled(kin)
+        m = support_vertices(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, fixed, V)
+        return V[:m]
+
+    def _compiled(self, kin: Kinematics | None) -> tuple[ContactKinematics, Any, np.ndarray, np.ndarray]:
+        """(compiled kinematics at ``kin``'s state, the contact sites' SiteJets, the sole corners, a fresh vertex
+        buffer (f + c, 2, W))."""
         ck = ContactKinematics.of(self.kin if kin is None else kin)
         fixed = self._fixed_corners(ck)
-        nf, W = fixed.shape[0], 3 + ck.nv
-        moving = ck.point_jets(self.contacts) if self.contacts else np.zeros((0, 3, W))
-        order = convex_hull(np.vstack([fixed[:, :2], moving[:, :2, 0]]))
-        V = np.zeros((order.shape[0], 2, W))
-        for i, k in enumerate(order):
-            if k < nf:
-                V[i, :, 0] = fixed[k, :2]
-            else:
-                V[i] = moving[k - nf, :2]
-        return V
+        g = ck.point_group(self.contacts)
+        return ck, g, fixed, np.empty((fixed.shape[0] + len(self.contacts), 2, 3 + ck.nv))
 
     def area_task(self, name: str = "support_area", kin: Kinematics | None = None,
                   second_order: bool = False) -> TaskTerms:
@@ -165,18 +168,24 @@ class SupportPolygon:
                   kin: Kinematics | None = None) -> DistanceTerms:
         """Signed distances [m] of the CoM ground projection to the hull edges, shrunk by ``margin`` (≥ 0 inside),
         with the edges' own motion in the Jacobian (4.62) and in J̇ q̇ (4.62', ``second_order``):
-        :func:`~wbcvfi.engine.contacts_compiled.com_support_jets` (the numpy oracle:
+        :func:`~wbcvfi.engine.contacts_kernels.com_support_rows` (hull, CoM jet and rows in one compiled call; the
+        numpy oracle:
         :func:`wbcvfi.engine.contacts_numpy.com_terms`). ζ = ζ̇ = 0: the edges move only with q."""
         kin = self.kin if kin is None else kin
         if use_numpy():
             return oracle.com_terms(kin, self.vertices(kin), margin, name, second_order)
-        V = self.vertex_jets(kin)
-        ck = ContactKinematics.of(kin)
+        ck, g, fixed, V = self._compiled(kin)
         if second_order and ck.v is None:
             raise WbcvfiError("com_terms: second-order rows need joint velocities: call kin.update(q, v)")
-        d = com_support_jets(V, ck.com()[:2], margin)
-        m = d.shape[0]
-        names = [f"{name}[{i}]" for i in range(m)]
+        cg, w = ck.com_group
+        out = np.empty((V.shape[0], V.shape[2]))
+        m = com_support_rows(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, fixed, V,
+                             cg.joint, cg.placement, cg.kind, cg.axis, cg.out, w, ck._com, float(margin), out)
+        ck._com_step = ck.step  # com_support_rows left the CoM jet of this state in ck._com
+        d = out[:m]
+        names = self._names.get((name, m))
+        if names is None:
+            names = self._names[(name, m)] = [f"{name}[{i}]" for i in range(m)]
         if not second_order:
             return DistanceTerms(d[:, 0], d[:, 3:], np.zeros(m), names=names)
         return DistanceTerms(d[:, 0], d[:, 3:], np.zeros(m), d[:, 2], np.zeros(m), names)
@@ -266,13 +275,16 @@ def euclidean(terms: DistanceTerms, q_dot: np.ndarray | None = None) -> Distance
     return DistanceTerms(d, J, zeta, acc, np.zeros(len(d)), list(terms.names))
 
 
-def _frame(kin: Kinematics, frame: Any, second_order: bool) -> tuple[ContactKinematics, Any, np.ndarray]:
-    """(compiled kinematics at kin's state, the frame's Site, its jets (4, 3, W): origin, x, y, z axes)."""
+def _frame(kin: Kinematics, frame: Any, second_order: bool) -> tuple[ContactKinematics, Any, Any]:
+    """(compiled kinematics at kin's state, the frame's Site, its SiteJets: origin, x, y, z axes)."""
     ck = ContactKinematics.of(kin)
     if second_order and ck.v is None:
         raise WbcvfiError("second-order contact rows need joint velocities: call kin.update(q, v)")
     site = kin.site(frame)
-    return ck, site, ck.frame_jets(site)
+    return ck, site, ck.frame_group(site)
+
+
+_EMPTY = np.zeros(0)  # "no reference" for the fused kernels
 
 
 def _checked_plane(plane: Any, name: str) -> np.ndarray:
@@ -300,25 +312,27 @@ def plane_task_terms(kin: Kinematics, frame: Any, axis: str, target: np.ndarray,
     if use_numpy():
         return oracle.plane_task_terms(kin, frame, axis, target, name, second_order)
     target = _checked_plane(target, "target")
-    P = _plane(_frame(kin, frame, second_order)[2], axis)
+    P = _plane(_frame(kin, frame, second_order)[2](), axis)
     return TaskTerms(P[:, 0] - target[_PLANE_ROWS], P[:, 3:], None, P[:, 2] if second_order else None, None, name=name)
 
 
 def fixed_frame_equality(kin: Kinematics, frame: Any, name: str, reference: np.ndarray | None = None,
                          gain: float = 0.0, second_order: bool = False) -> Equality:
     """J_ξ u = b (6 rows): the frame's body twist [ω; v] is zero (stationary foot (4.58)–(4.59), fixed contact
-    (4.60)); J_ξ of (5.2) from the compiled jets (:func:`~wbcvfi.engine.contacts_compiled.body_twist_rows`).
+    (4.60)); J_ξ of (5.2) from the compiled jets, one fused call
+    (:func:`~wbcvfi.engine.contacts_kernels.held_frame_rows`; its blocks: ``contacts_compiled.body_twist_rows``,
+    ``pose_error_compiled``).
     Velocity level (u = q̇): b = −g e with e = [φ; Rᵀ(p − p_ref)] against ``reference`` (a unit DQ), so that the
     drift of the integration does not accumulate. Acceleration level (u = q̈, after ``kin.update(q, v)``): (4.60)
     differentiated, b = :func:`baumgarte` with J̇_ξ q̇."""
     if use_numpy():
         return oracle.fixed_frame_equality(kin, frame, name, reference, gain, second_order)
-    ck, site, F = _frame(kin, frame, second_order)
-    J, Jdq = body_twist_rows(F, ck.v if second_order else None)
-    e = pose_error_compiled(ck.pose(site), reference) if reference is not None and gain > 0 else np.zeros(6)
-    if not second_order:
-        return Equality(J, -gain * e, name)
-    return Equality(J, baumgarte(J, Jdq, ck.v, e, gain), name)
+    ck, _, g = _frame(kin, frame, second_order)
+    ref = np.ascontiguousarray(reference, dtype=float) if reference is not None and gain > 0 else _EMPTY
+    J, b = np.empty((6, ck.nv)), np.empty(6)
+    held_frame_rows(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, second_order,
+                    ck.v if second_order else ck.zero_v, ref, float(gain), J, b)
+    return Equality(J, b, name)
 
 
 def _plane_value(P: np.ndarray) -> np.ndarray:
@@ -333,17 +347,22 @@ def sliding_plane_equality(kin: Kinematics, frame: Any, axis: str, name: str, re
     """J_π u = b (4.61) on the frame's plane: the hand stays on its contact plane and may slide in it.
 
     The compact plane rows [n; d] have rank 3 (n stays unit); they are reduced to their row space
-    (:func:`~wbcvfi.engine.contacts_compiled.row_space_equality`). Velocity level: Vᵀ_r q̇ = 0 (−g e with
+    (pivoted Gram–Schmidt and least squares, :func:`~wbcvfi.engine.contacts_kernels.sliding_plane_rows`; the
+    oracle's: the SVD of :func:`~wbcvfi.engine.contacts_compiled.row_space_equality`). Velocity level: Vᵀ_r q̇ = 0 (−g e with
     e = π − π_ref against a ``reference`` plane). Acceleration level: J_π q̈ = b_π, b_π = :func:`baumgarte` with
     J̇_π q̇, taken on the row space. J_π, J̇_π q̇ from the compiled jets (:func:`plane_task_terms`'s).
     """
     if use_numpy():
         return oracle.sliding_plane_equality(kin, frame, axis, name, reference, gain, second_order)
-    ck, _, F = _frame(kin, frame, second_order)
-    P = _plane(F, axis)
-    e = P[:, 0] - _checked_plane(reference, "reference")[_PLANE_ROWS] if (reference is not None and gain > 0) \
-        else np.zeros(4)
-    return row_space_equality(P[:, 3:], P[:, 2], ck.v, e, gain, second_order, name)
+    if axis not in ("x", "y", "z"):
+        raise ShapeError(f"unknown axis {axis!r}; valid choices: x, y, z")
+    ck, _, g = _frame(kin, frame, second_order)
+    ref = _checked_plane(reference, "reference")[_PLANE_ROWS] if (reference is not None and gain > 0) else _EMPTY
+    A, b = np.empty((4, ck.nv)), np.empty(4)
+    r = sliding_plane_rows(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, 1 + "xyz".index(axis),
+                           second_order, ck.v if second_order else ck.zero_v, np.ascontiguousarray(ref), float(gain),
+                           A, b)
+    return Equality(A[:r], b[:r], name)
 
 
 class ContactSet:
@@ -411,7 +430,7 @@ class SlidingPlane:
             self.contacts.mark(self, kin.q)
         if self.reference is None:
             self.reference = (plane_from_pose(kin.poses(self.frame), self.axis) if use_numpy()
-                              else _plane_value(_plane(_frame(kin, self.frame, False)[2], self.axis)))
+                              else _plane_value(_plane(_frame(kin, self.frame, False)[2](), self.axis)))
         return sliding_plane_equality(kin, self.frame, self.axis, self.name, self.reference if self.gain > 0 else None,
                                       self.gain, self.second_order)
 
@@ -430,19 +449,14 @@ def unactuated_base_map(E: np.ndarray, n_base: int, weights: np.ndarray | None =
     W = I), a small ``regularization`` ε ||λ||² keeping it unique. The KKT system
     [[AᵀA + εI, E_b], [E_bᵀ, 0]] [λ; μ] = [Aᵀ W h_j; h_b], A = W E_jᵀ, is linear in h: λ = F h and the torques
     τ = h − Eᵀ λ = P h, P = I − Eᵀ F, whose base rows vanish. Needs rank E_b = n_base (the contacts can balance
-    any base wrench); otherwise a :class:`ShapeError`."""
+    any base wrench; the rank by pivoted Gram–Schmidt, remainders below 1e-9 of the largest column dropped);
+    otherwise a :class:`ShapeError`. Compiled: :func:`~wbcvfi.engine.contacts_kernels.base_map`."""
+    E = np.ascontiguousarray(E, dtype=float)
     m, n = E.shape
-    Eb, Ej = E[:, :n_base], E[:, n_base:]
-    if m == 0 or np.linalg.matrix_rank(Eb) < n_base:
+    w = np.ones(n - n_base) if weights is None else np.ascontiguousarray(weights, dtype=float)
+    P, F = np.empty((n, n)), np.empty((m, n))
+    rank = base_map(E, n_base, w, float(regularization), P, F) if m else 0  # compiled (contacts_kernels)
+    if rank < n_base:
         raise ShapeError(f"the contact equalities ({m} rows) cannot hold the unactuated floating base: the base "
-                         f"columns have rank {np.linalg.matrix_rank(Eb) if m else 0} < {n_base}")
-    w = np.ones(n - n_base) if weights is None else np.asarray(weights, dtype=float)
-    A = w[:, None] * Ej.T
-    K = np.zeros((m + n_base, m + n_base))
-    K[:m, :m] = A.T @ A + regularization * np.trace(A.T @ A) / m * np.eye(m)
-    K[:m, m:], K[m:, :m] = Eb, Eb.T
-    rhs = np.zeros((m + n_base, n))
-    rhs[:m, n_base:] = A.T * w[None, :]
-    rhs[m:, :n_base] = np.eye(n_base)
-    F = np.linalg.solve(K, rhs)[:m]
-    return np.eye(n) - E.T @ F, F
+                         f"columns have rank {rank} < {n_base}")
+    return P, F

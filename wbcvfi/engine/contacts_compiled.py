@@ -33,8 +33,7 @@ import numba
 import numpy as np
 
 from wbcvfi.control.controllers import Equality
-from wbcvfi.dq import algebra as dqa
-from wbcvfi.kinematics.compiled import POINT, DIRECTION, CompiledSites, com_sites, site_jets, weighted_jet
+from wbcvfi.kinematics.compiled import POINT, DIRECTION, CompiledSites, _dqmul, com_sites, site_jets, weighted_jet
 from wbcvfi.kinematics.model import Site
 
 __all__ = ["ContactKinematics", "SiteJets", "area_jet", "baumgarte", "body_twist_rows", "com_support_jets", "convex_hull",
@@ -365,6 +364,12 @@ class ContactKinematics:
         self._com = np.zeros((3, 3 + self.nv))
         self._q: np.ndarray | None = None
         self._v: np.ndarray | None = None
+        self._qb: bytes | None = None
+        self._vb: bytes | None = None
+        self.zero_v = np.zeros(self.nv)
+        #: the forward pass's tables, the first arguments of :func:`~wbcvfi.kinematics.compiled.site_jets` and of
+        #: the fused kernels of :mod:`wbcvfi.engine.contacts_kernels`
+        self.tables = (self.cs.X, self.cs.axes, self.cs.T, self.cs.Tdot, self.cs.support)
         self._com_step = -1
         self._groups: dict[tuple, SiteJets] = {}
         self.step = 0  # counts the forward passes (a new state)
@@ -378,13 +383,20 @@ class ContactKinematics:
         return ck.at(kin.q, kin.v)
 
     def at(self, q: np.ndarray, v: np.ndarray | None) -> ContactKinematics:
-        """Run the forward pass at (q, v) (v None: zero velocity) unless it is the last state."""
-        if (self._q is not None and np.array_equal(q, self._q)
-                and ((v is None and self._v is None) or (v is not None and self._v is not None and np.array_equal(v, self._v)))):
+        """Run the forward pass at (q, v) (v None: zero velocity) unless it is the last state (compared bytewise:
+        −0.0 against 0.0 only costs a pass)."""
+        q = np.ascontiguousarray(q, dtype=float)
+        qb = q.tobytes()
+        if v is None:
+            vb = None
+        else:
+            v = np.ascontiguousarray(v, dtype=float)
+            vb = v.tobytes()
+        if qb == self._qb and vb == self._vb and self._q is not None:
             return self
-        self.cs.forward(np.ascontiguousarray(q, dtype=float), None if v is None else np.ascontiguousarray(v, dtype=float))
-        self._q = np.array(q, dtype=float)
-        self._v = None if v is None else np.array(v, dtype=float)
+        self.cs.forward(q, v)
+        self._q, self._qb = np.array(q), qb
+        self._v, self._vb = (None, None) if v is None else (np.array(v), vb)
         self.step += 1
         return self
 
@@ -399,23 +411,38 @@ class ContactKinematics:
             self._com_step = self.step
         return self._com
 
-    def frame_jets(self, site: Site) -> np.ndarray:
-        """Jets (4, 3, W) of a frame at the current state: its origin (point) and its x, y, z axes (directions)."""
+    def frame_group(self, site: Site) -> SiteJets:
+        """The :class:`SiteJets` of a frame (made once): its origin (point) and its x, y, z axes (directions)."""
         key = ("frame", site.joint, np.asarray(site.placement).tobytes())
         g = self._groups.get(key)
         if g is None:
             g = self._groups[key] = SiteJets(self, [site] * 4, [POINT, DIRECTION, DIRECTION, DIRECTION],
                                              np.vstack([np.zeros(3), _FRAME_AXES]))
-        return g()
+        return g
 
-    def point_jets(self, sites: Sequence[Site]) -> np.ndarray:
-        """Jets (S, 3, W) of points at the sites' origins at the current state."""
+    def frame_jets(self, site: Site) -> np.ndarray:
+        """Jets (4, 3, W) of a frame at the current state: its origin (point) and its x, y, z axes (directions)."""
+        return self.frame_group(site)()
+
+    def point_group(self, sites: Sequence[Site]) -> SiteJets:
+        """The :class:`SiteJets` of points at the sites' origins (made once per list of sites)."""
         key = ("points",) + tuple((s.joint, np.asarray(s.placement).tobytes()) for s in sites)
         g = self._groups.get(key)
         if g is None:
             g = self._groups[key] = SiteJets(self, list(sites), [POINT] * len(sites))
-        return g()
+        return g
+
+    def point_jets(self, sites: Sequence[Site]) -> np.ndarray:
+        """Jets (S, 3, W) of points at the sites' origins at the current state."""
+        return self.point_group(sites)()
+
+    @property
+    def com_group(self) -> tuple[SiteJets, np.ndarray]:
+        """(the body CoM sites' :class:`SiteJets`, their weights m_i / M) of :meth:`com`."""
+        return self._com_sites, self._com_w
 
     def pose(self, site: Site) -> np.ndarray:
-        """Unit DQ pose (8,) of a site at the current state (sign as the product gives it)."""
-        return dqa.mul(self.cs.X[site.joint], site.placement)
+        """Unit DQ pose (8,) of a site at the current state (sign as the product gives it; compiled DQ product)."""
+        out = np.empty(8)
+        _dqmul(self.cs.X[site.joint], np.ascontiguousarray(site.placement, dtype=float), out)
+        return out

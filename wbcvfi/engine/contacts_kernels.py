@@ -1,0 +1,241 @@
+"""One compiled call per multi-contact item and step (thesis §4.4–§4.5, §5.2): the fused kernels the items of
+:mod:`wbcvfi.engine.contacts` run on a :class:`~wbcvfi.engine.contacts_compiled.ContactKinematics` forward pass.
+
+Each kernel chains the building blocks of :mod:`wbcvfi.engine.contacts_compiled` (site jets, body twist rows,
+plane jets, pose error, hull, CoM rows) inside one numba call, so that an item costs one dispatch instead of
+a handful of small numpy and numba calls:
+
+- :func:`held_frame_rows`: J_ξ (5.2) and b of a held frame, J_ξ u = b ((4.58)–(4.60); velocity level
+  b = −g e, acceleration level b = −J̇_ξ q̇ − 2 g J_ξ q̇ − g² e with e = [φ; Rᵀ(p − p_ref)]);
+- :func:`sliding_plane_rows`: the compact plane rows J_π (4.56) of (4.61) on an orthonormal basis of their row
+  space (pivoted Gram–Schmidt, :func:`row_space`) with the least-squares right-hand side;
+- :func:`support_vertices`: the support polygon's hull vertices as x-y jets (fixed sole corners, moving contact
+  sites), :func:`com_support_rows`: the CoM rows (4.62)/(4.62') on them in the same call;
+- :func:`base_map`: the unactuated-base torque map P and force map F of
+  :func:`~wbcvfi.engine.contacts.unactuated_base_map`.
+
+The tests hold every kernel against the numpy oracle (:mod:`wbcvfi.engine.contacts_numpy`, numpy's SVD and
+least squares), Pinocchio and central finite differences (tests/test_contacts_compiled.py,
+tests/test_contacts_kernels.py).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from wbcvfi.engine.contacts_compiled import _com_rows, _hull_kernel, _plane, _pose_error, _twist
+from wbcvfi.kinematics.compiled import _dqmul, site_jets, weighted_jet
+
+__all__ = ["base_map", "com_support_rows", "held_frame_rows", "row_space", "sliding_plane_rows", "support_vertices"]
+
+_JIT = {"cache": True, "nogil": True, "fastmath": False}
+
+
+@numba.njit(**_JIT)
+def held_frame_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, F, second, v, ref, gain, J, b):  # noqa: ANN001, ANN201
+    """J (6, n) and b (6,) of a held frame (one site on ``joint[0]``, ``placement[0]``; F (4, 3, W) its frame jets:
+    origin, x, y, z axes, filled here). ``ref`` (8,): the reference pose (e = [φ; Rᵀ(p − p_ref)] with ``gain``
+    [1/s] > 0), or an empty array (e = 0). ``second``: acceleration level, b = −J̇ q̇ − 2 g J q̇ − g² e at ``v``;
+    else b = −g e."""
+    site_jets(X, axes, T, Tdot, support, joint, placement, kind, axis, F)
+    Jdq = np.empty(6)
+    _twist(F, second, J, Jdq)
+    e = np.zeros(6)
+    if gain > 0.0 and ref.shape[0] == 8:
+        x = np.empty(8)
+        _dqmul(X[joint[0]], placement[0], x)
+        _pose_error(x, ref, e)
+    n = J.shape[1]
+    for r in range(6):
+        if second:
+            jv = 0.0
+            for k in range(n):
+                jv += J[r, k] * v[k]
+            b[r] = -Jdq[r] - 2.0 * gain * jv - gain * gain * e[r]
+        else:
+            b[r] = -gain * e[r]
+
+
+@numba.njit(**_JIT)
+def row_space(J, c, A, b):  # noqa: ANN001, ANN201
+    """Rows A[:r] u = b[:r] with the solutions of J u = c in the least-squares sense, A orthonormal; returns r.
+
+    Pivoted modified Gram–Schmidt on the rows of J (m, n): J = R Q with Q (r, n) orthonormal, rows whose
+    remainder is below 1e-9 of the largest row norm dropped (rank r); then Q u = R⁺ c, R = J Qᵀ (m, r), by the
+    normal equations RᵀR y = Rᵀ c (Cholesky): Qᵀ R⁺ = J⁺, the SVD's Vᵀ_r u = S_r⁻¹ U_rᵀ c."""
+    m, n = J.shape
+    W = J.copy()
+    norms = np.empty(m)
+    top = 0.0
+    for i in range(m):
+        s = 0.0
+        for k in range(n):
+            s += J[i, k] * J[i, k]
+        top = max(top, np.sqrt(s))
+    tol = 1e-9 * max(top, 1e-300)
+    used = np.zeros(m, dtype=np.bool_)
+    r = 0
+    for _ in range(m):
+        best, bi = -1.0, -1
+        for i in range(m):
+            if not used[i]:
+                s = 0.0
+                for k in range(n):
+                    s += W[i, k] * W[i, k]
+                norms[i] = np.sqrt(s)
+                if norms[i] > best:
+                    best, bi = norms[i], i
+        if bi < 0 or best <= tol:
+            break
+        used[bi] = True
+        for k in range(n):
+            A[r, k] = W[bi, k] / best
+        for i in range(m):
+            if not used[i]:
+                p = 0.0
+                for k in range(n):
+                    p += W[i, k] * A[r, k]
+                for k in range(n):
+                    W[i, k] -= p * A[r, k]
+        r += 1
+    R = np.zeros((m, r))
+    for i in range(m):
+        for j in range(r):
+            s = 0.0
+            for k in range(n):
+                s += J[i, k] * A[j, k]
+            R[i, j] = s
+    G, y = np.zeros((r, r)), np.zeros(r)  # RᵀR y = Rᵀ c
+    for a in range(r):
+        for i in range(m):
+            y[a] += R[i, a] * c[i]
+            for j in range(r):
+                G[a, j] += R[i, a] * R[i, j]
+    L = np.zeros((r, r))  # Cholesky G = L Lᵀ
+    for a in range(r):
+        for j in range(a + 1):
+            s = G[a, j]
+            for k in range(j):
+                s -= L[a, k] * L[j, k]
+            L[a, j] = np.sqrt(s) if a == j else s / L[j, j]
+    for a in range(r):
+        s = y[a]
+        for k in range(a):
+            s -= L[a, k] * y[k]
+        y[a] = s / L[a, a]
+    for a in range(r - 1, -1, -1):
+        s = y[a]
+        for k in range(a + 1, r):
+            s -= L[k, a] * y[k]
+        y[a] = s / L[a, a]
+    for a in range(r):
+        b[a] = y[a]
+    return r
+
+
+@numba.njit(**_JIT)
+def sliding_plane_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, F, ax, second, v, ref, gain, A, b):  # noqa: ANN001, ANN201
+    """Rows A[:r] u = b[:r] (returns r) of the sliding-plane equality (4.61): the compact plane rows [n; d] of the
+    frame axis ``ax`` (1, 2, 3: x, y, z) through the frame origin (F (4, 3, W) filled here), J_π of (4.56), on
+    their row space (:func:`row_space`). Velocity level c = −g e, acceleration level c = −J̇_π q̇ − 2 g J_π q̇ −
+    g² e, with e = π − π_ref against ``ref`` (4,) (empty: e = 0)."""
+    site_jets(X, axes, T, Tdot, support, joint, placement, kind, axis, F)
+    W = F.shape[2]
+    P = np.empty((4, W))
+    _plane(F[0], F[ax], P)
+    c = np.zeros(4)
+    for i in range(4):
+        e = P[i, 0] - ref[i] if (gain > 0.0 and ref.shape[0] == 4) else 0.0
+        if second:
+            jv = 0.0
+            for k in range(3, W):
+                jv += P[i, k] * v[k - 3]
+            c[i] = -P[i, 2] - 2.0 * gain * jv - gain * gain * e
+        else:
+            c[i] = -gain * e
+    return row_space(P[:, 3:], c, A, b)
+
+
+@numba.njit(**_JIT)
+def support_vertices(X, axes, T, Tdot, support, joint, placement, kind, axis, M, fixed, V):  # noqa: ANN001, ANN201
+    """The hull vertices' x-y jets V[:m] (m, 2, W) counter-clockwise (returns m) of the fixed points ``fixed``
+    (f, 3) (value only) and of the contact sites (``joint`` … ``axis``, their point jets into M (c, 3, W))."""
+    nf, nc = fixed.shape[0], joint.shape[0]
+    if nc:
+        site_jets(X, axes, T, Tdot, support, joint, placement, kind, axis, M)
+    pts = np.empty((nf + nc, 2))
+    for i in range(nf):
+        pts[i, 0], pts[i, 1] = fixed[i, 0], fixed[i, 1]
+    for i in range(nc):
+        pts[nf + i, 0], pts[nf + i, 1] = M[i, 0, 0], M[i, 1, 0]
+    order = np.empty(nf + nc + 1, dtype=np.int64)
+    m = _hull_kernel(pts, order)
+    for i in range(m):
+        k = order[i]
+        if k < nf:
+            V[i, :, :] = 0.0
+            V[i, 0, 0], V[i, 1, 0] = fixed[k, 0], fixed[k, 1]
+        else:
+            V[i, :, :] = M[k - nf, :2, :]
+    return m
+
+
+@numba.njit(**_JIT)
+def com_support_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, M, fixed, V,  # noqa: ANN001, ANN201
+                     cjoint, cplacement, ckind, caxis, CJ, weights, C, margin, out):
+    """The CoM rows (4.62)/(4.62') out[:m] (m, W) on the hull of :func:`support_vertices` (returns m): the CoM
+    jet C (3, W) = Σ weights_i CJ_i over the body CoM sites (``cjoint`` … ``caxis``, jets into CJ)."""
+    m = support_vertices(X, axes, T, Tdot, support, joint, placement, kind, axis, M, fixed, V)
+    site_jets(X, axes, T, Tdot, support, cjoint, cplacement, ckind, caxis, CJ)
+    weighted_jet(CJ, 0, weights, C)
+    _com_rows(V[:m], C[:2], margin, out[:m])
+    return m
+
+
+@numba.njit(**_JIT)
+def base_map(E, n_base, w, regularization, P, F):  # noqa: ANN001, ANN201
+    """P (n, n) and F (m, n) of :func:`~wbcvfi.engine.contacts.unactuated_base_map` for contact rows E (m, n),
+    weights w (n − n_base,); returns the rank of the base columns E_b (P, F unset if it is below n_base).
+
+    KKT [[AᵀA + ε tr(AᵀA)/m I, E_b], [E_bᵀ, 0]] [F; μ] = [[0, Aᵀ W], [I, 0]], A = W E_jᵀ; P = I − Eᵀ F."""
+    m, n = E.shape
+    Eb = np.ascontiguousarray(E[:, :n_base].T)  # (n_base, m): its rank by the pivoted Gram–Schmidt
+    Q, y = np.zeros((n_base, m)), np.zeros(n_base)
+    rank = row_space(Eb, np.zeros(n_base), Q, y)
+    if rank < n_base:
+        return rank
+    nj = n - n_base
+    G = np.zeros((m, m))  # AᵀA = E_j W² E_jᵀ
+    for a in range(m):
+        for c in range(a, m):
+            s = 0.0
+            for k in range(nj):
+                s += E[a, n_base + k] * E[c, n_base + k] * w[k] * w[k]
+            G[a, c] = s
+            G[c, a] = s
+    tr = 0.0
+    for a in range(m):
+        tr += G[a, a]
+    K = np.zeros((m + n_base, m + n_base))
+    K[:m, :m] = G
+    for a in range(m):
+        K[a, a] += regularization * tr / m
+        for j in range(n_base):
+            K[a, m + j] = E[a, j]
+            K[m + j, a] = E[a, j]
+    rhs = np.zeros((m + n_base, n))
+    for a in range(m):
+        for k in range(nj):
+            rhs[a, n_base + k] = E[a, n_base + k] * w[k] * w[k]
+    for j in range(n_base):
+        rhs[m + j, j] = 1.0
+    sol = np.linalg.solve(K, rhs)
+    F[:, :] = sol[:m]
+    for i in range(n):
+        for j in range(n):
+            s = 1.0 if i == j else 0.0
+            for a in range(m):
+                s -= E[a, i] * F[a, j]
+            P[i, j] = s
+    return rank
