@@ -30,7 +30,7 @@ from wbcvfi.vfi.rows import SIDES, SafeDistance
 from wbcvfi.vfi.types import DistanceTerms
 
 __all__ = ["Monitor", "cone_monitor", "Constraint", "DistanceConstraint", "TiltCone", "JointLimitCones", "CoalConstraint",
-           "ExternalConstraint", "Task", "PositionTask", "DistanceTask", "ExternalTask", "terms_to_jets"]
+           "ExternalConstraint", "Task", "PositionTask", "DistanceTask", "ExternalTask", "row_jets", "terms_to_jets"]
 
 
 @dataclass
@@ -58,19 +58,28 @@ class Monitor:
 def terms_to_jets(terms: DistanceTerms, v: np.ndarray | None, use_residual: bool = True) -> np.ndarray:
     """Jets (k, 3 + n) [d, ḋ, d̈₀, J] of numpy terms: ḋ = J q̇ + ζ, d̈₀ = J̇ q̇ + ζ̇ (ζ, ζ̇ dropped when
     ``use_residual`` is False; v None: velocity control, ḋ = ζ)."""
-    k, n = terms.J.shape
+    return row_jets(terms.d, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot, v, use_residual, terms.names)
+
+
+def row_jets(d: np.ndarray, J: np.ndarray, zeta: np.ndarray, Jdot_qdot: np.ndarray | None,
+             zeta_dot: np.ndarray | None, v: np.ndarray | None, use_residual: bool = True,
+             names: Sequence[str] = ()) -> np.ndarray:
+    """Jets (k, 3 + n) [d, ḋ, d̈₀, J] of rows given as arrays (the fields of :class:`DistanceTerms`): ḋ = J q̇ + ζ
+    (4.1)/(4.7), d̈₀ = J̇ q̇ + ζ̇ (the drift of d̈ = J q̈ + J̇ q̇ + ζ̇, (4.6)/(4.8)); ζ, ζ̇ dropped when
+    ``use_residual`` is False; v None: velocity control, ḋ = ζ and d̈₀ = 0. ``names``: for the error message."""
+    k, n = J.shape
     out = np.empty((k, 3 + n))
-    out[:, 0] = terms.d
-    out[:, 3:] = terms.J
-    zeta = terms.zeta if use_residual else 0.0
+    out[:, 0] = d
+    out[:, 3:] = J
+    z = zeta if use_residual else 0.0
     if v is None:
-        out[:, 1] = zeta
+        out[:, 1] = z
         out[:, 2] = 0.0
     else:
-        out[:, 1] = terms.J @ v + zeta
-        if terms.Jdot_qdot is None:
-            raise ShapeError(f"rows {terms.names[:3]}: second-order control needs J̇q̇ (second_order terms)")
-        out[:, 2] = terms.Jdot_qdot + (terms.zeta_dot if use_residual and terms.zeta_dot is not None else 0.0)
+        out[:, 1] = J @ v + z
+        if Jdot_qdot is None:
+            raise ShapeError(f"rows {list(names)[:3]}: second-order control needs J̇q̇ (second_order terms)")
+        out[:, 2] = Jdot_qdot + (zeta_dot if use_residual and zeta_dot is not None else 0.0)
     return out
 
 
@@ -269,6 +278,14 @@ class CoalConstraint(ExternalConstraint):
         skip the exact query (the broad phase of CollisionPairs)."""
         within = None if self.influence is None else self.d_safe + self.influence
         return self.pairs.distance_terms(kin, t=t, second_order=second_order, active_within=within)
+
+    def jets(self, kin: Any, t: float, v: np.ndarray | None) -> np.ndarray:
+        """Jets (rows, 3 + nv) [d, ḋ, d̈₀, J] of all rows at the last ``kin.update`` and time t [s] (v None: first
+        order): ``terms_to_jets(self.evaluate(kin, t, v is not None), v, self.use_residual)`` without building
+        :class:`DistanceTerms` (the engine's per-step path)."""
+        within = None if self.influence is None else self.d_safe + self.influence
+        arrays = self.pairs.terms_arrays(kin, t, v is not None, within)
+        return row_jets(*arrays, v, self.use_residual, self.pairs.names)
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
         d = d[: self.k_pairs]  # the pairs' distances (the contact rows are QP rows only)

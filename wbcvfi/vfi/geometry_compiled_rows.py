@@ -296,6 +296,7 @@ class CompiledPairRows:
         self.n_rows = int(n_rows)
         self._centre = np.ascontiguousarray(broad.centre, dtype=float)
         self._radius = np.ascontiguousarray(broad.radius, dtype=float)
+        self._stage: dict[str, np.ndarray] | None = None  # the stage-1 arrays of :meth:`terms` (reused)
 
     def lower_bounds(self, R: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """The broad phase's lower bounds (k,) [m] (:meth:`~wbcvfi.vfi.geometry_rows.BroadPhase.lower_bounds`)."""
@@ -303,14 +304,23 @@ class CompiledPairRows:
         _lower_bounds(np.ascontiguousarray(R), np.ascontiguousarray(pos), self._centre, self._radius, self.pg, out)
         return out
 
-    def classify(self, R: np.ndarray, pos: np.ndarray, d: np.ndarray, p1: np.ndarray, n: np.ndarray,
-                 active: np.ndarray, features: bool, contact_limit: float, unused_offset: float) -> dict[str, np.ndarray]:
-        """Stage 1 (:func:`_classify`): row points, features and contact rows."""
+    def stage_arrays(self) -> dict[str, np.ndarray]:
+        """Fresh (uninitialised) arrays of stage 1 (:func:`_classify`): row points P, core distances D, tangent bases
+        T1, T2, face flags, known, kinds, row distances d_row, plane sides, ok, contact gaps."""
         k, nr = len(self.pg), self.n_rows
-        out = {"P": np.empty((nr, 2, 3)), "D": np.empty(k), "T1": np.empty((k, 3, 2)), "T2": np.empty((k, 3, 2)),
-               "face": np.empty((k, 2), np.bool_), "known": np.empty(k, np.bool_), "kinds": np.empty((k, 2), np.int64),
-               "d_row": np.empty(nr), "plane_side": np.empty(nr, np.int64), "ok": np.empty(nr, np.bool_),
-               "gaps": np.zeros(nr)}
+        return {"P": np.empty((nr, 2, 3)), "D": np.empty(k), "T1": np.empty((k, 3, 2)), "T2": np.empty((k, 3, 2)),
+                "face": np.empty((k, 2), np.bool_), "known": np.empty(k, np.bool_), "kinds": np.empty((k, 2), np.int64),
+                "d_row": np.empty(nr), "plane_side": np.empty(nr, np.int64), "ok": np.empty(nr, np.bool_),
+                "gaps": np.zeros(nr)}
+
+    def classify(self, R: np.ndarray, pos: np.ndarray, d: np.ndarray, p1: np.ndarray, n: np.ndarray,
+                 active: np.ndarray, features: bool, contact_limit: float, unused_offset: float,
+                 out: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """Stage 1 (:func:`_classify`): row points, features and contact rows, into ``out`` (default: fresh
+        :meth:`stage_arrays`)."""
+        if out is None:
+            out = self.stage_arrays()
+        out["gaps"].fill(0.0)
         _classify(self.pg, self.gk, self.grad, self.ghl, self.FV, self.fv_start, self.fv_count, self.fv_reach,
                   self.CV, self.cv_start, self.cv_count, self.cv_reach, self.flat, self.eligible, self.slot,
                   np.ascontiguousarray(R), np.ascontiguousarray(pos), d, p1, n, active, features,
@@ -321,29 +331,36 @@ class CompiledPairRows:
 
     def terms(self, pk: Any, q: np.ndarray, v: np.ndarray | None, t: float, R: np.ndarray, pos: np.ndarray,
               d: np.ndarray, p1: np.ndarray, n: np.ndarray, active: np.ndarray, *, features: bool,
-              contact_limit: float, environment: list[Any], env_of_row: np.ndarray, row_pair: np.ndarray,
+              contact_limit: float, moving: list[tuple[int, Any]], env_of_row: np.ndarray, row_pair: np.ndarray,
               unused_offset: float, same_tol: float) -> tuple[dict[str, np.ndarray], tuple]:
         """All rows from coal's results (d, p1, n) of the ``active`` pairs: stage 1, the environment's motion at
-        the row points (Python: one call per moving shape), stage 2. ``pk``: the
-        :class:`~wbcvfi.vfi.compiled.PointKinematics` of the robot. Returns (stage-1 arrays, (d_row, Jd, ζ, J̇q̇, ζ̇))."""
+        the row points (``moving``: (environment index, shape) of the moving shapes; one motion per shape and
+        step), stage 2. ``pk``: the :class:`~wbcvfi.vfi.compiled.PointKinematics` of the robot. Returns (stage-1
+        arrays, reused by the next call; (d_row, Jd, ζ, J̇q̇, ζ̇), fresh)."""
         second = v is not None
-        st = self.classify(R, pos, d, p1, n, active, features and second, contact_limit, unused_offset)
+        if self._stage is None:
+            self._stage = self.stage_arrays()
+        st = self.classify(R, pos, d, p1, n, active, features and second, contact_limit, unused_offset, self._stage)
         nr = self.n_rows
         ok = st["ok"]
         env_rows = np.where(ok, env_of_row, -1)
         env_v, env_a, env_om = np.zeros((nr, 3)), np.zeros((nr, 3)), np.zeros((nr, 3))
-        moving = False
-        for e, shape in enumerate(environment):
-            if not shape.moving:
+        any_moving = False
+        for e, shape in moving:
+            rows = env_rows == e
+            if not rows.any():
                 continue
-            rows = np.flatnonzero(env_rows == e)
-            if rows.size:
-                moving = True
-                env_v[rows], env_a[rows], env_om[rows] = shape.motion(t, st["P"][rows, 1])
+            any_moving = True
+            uniform = shape.uniform_motion(t)  # (a translating point obstacle: the same for every point)
+            if uniform is not None:
+                env_v[rows], env_a[rows], env_om[rows] = uniform
+            else:
+                idx = np.flatnonzero(rows)
+                env_v[idx], env_a[idx], env_om[idx] = shape.motion(t, st["P"][idx, 1])
         cs = pk.forward(q, v)
         Jd = np.empty((nr, cs.axes.shape[0]))
         zeta, acc, zeta_dot = np.empty(nr), np.empty(nr), np.empty(nr)
         _assemble(cs.axes, cs.T, cs.Tdot, cs.support, self.joints, row_pair, st["P"], n, ok, st["plane_side"],
-                  env_rows, env_v, env_a, env_om, second, features, moving, st["D"], st["T1"], st["T2"], st["face"],
+                  env_rows, env_v, env_a, env_om, second, features, any_moving, st["D"], st["T1"], st["T2"], st["face"],
                   st["known"], float(same_tol), st["d_row"], d, float(unused_offset), Jd, zeta, acc, zeta_dot)
-        return st, (st["d_row"], Jd, zeta, acc if second else None, zeta_dot if second else None)
+        return st, (st["d_row"].copy(), Jd, zeta, acc if second else None, zeta_dot if second else None)

@@ -66,6 +66,7 @@ class PairModel:
         self._active_key: bytes | None = None  # the activation mask last sent (None: all, as constructed)
         self._oMg = list(self.gd.oMg)
         self._objects = list(self.gm.geometryObjects)
+        self._placed_t: float | None = None  # the time of the moving shapes' poses in the model
 
     def _add(self, name: str, joint: int, frame: int, placement: pin.SE3, geometry: Any) -> int:
         gid = self.gm.addGeometryObject(pin.GeometryObject(name, joint, frame, placement, geometry))
@@ -80,9 +81,12 @@ class PairModel:
         return self.gm.geometryObjects[self._index[name]].geometry
 
     def update(self, data: pin.Data, t: float = 0.0) -> None:
-        """Geometry placements at the kinematics' configuration and time t."""
-        for gid, shape in self._moving:
-            self._objects[gid].placement = shape.placement(t)
+        """Geometry placements at the kinematics' configuration and time t (the moving shapes' poses are set
+        once per t)."""
+        if self._moving and t != self._placed_t:
+            for gid, shape in self._moving:
+                self._objects[gid].placement = shape.placement(t)
+            self._placed_t = t
         pin.updateGeometryPlacements(self.robot.model, data, self.gm, self.gd)
 
     def compute(self, data: pin.Data, t: float = 0.0, active: np.ndarray | None = None,
@@ -113,6 +117,17 @@ class PairModel:
                 p1[i] = r.getNearestPoint1()
                 n[i] = r.normal
         return d, p1, n
+
+    def compute_distances(self, active: np.ndarray) -> np.ndarray:
+        """Signed distances (k,) [m] of the ``active`` pairs at the last :meth:`update` (the other entries are
+        left uninitialised); no witness point is read."""
+        self._activate(active)
+        pin.computeDistances(self.gm, self.gd)
+        d = np.empty(len(self._results))
+        results = self._results
+        for i in np.flatnonzero(active).tolist():
+            d[i] = results[i].min_distance
+        return d
 
     def _activate(self, active: np.ndarray) -> None:
         """Activate exactly the pairs ``active`` (k,) bool in coal's GeometryData (unchanged masks are not re-sent)."""

@@ -292,6 +292,9 @@ class CollisionPairs:
         self._broad = BroadPhase(shapes, m.pair_geoms)
         self._contact = ContactRows(shapes, m.pair_geoms, self.contact_rows, self.contact_margin, self._feature_tol)
         self._moving_env = any(s.moving for s in self.environment)
+        self._moving_shapes = [(e, s) for e, s in enumerate(self.environment) if s.moving]
+        self._all_pairs = np.ones(len(self.pairs), bool)  # (read only, by convention: numba types a read-only array apart)
+        self._nq = int(self.robot.nq)
         env_pos = {s.name: i for i, s in enumerate(self.environment)}
         self._env_of_pair = np.array([env_pos.get(b, -1) for _, b in self.pairs], dtype=int)
         self._joint = np.array([[m.joint(a), m.joint(b)] for a, b in self.pairs], dtype=int).reshape(-1, 2)
@@ -344,7 +347,7 @@ class CollisionPairs:
         m.update(data, t)
         lb = self._compiled.lower_bounds(*m.placements())
         active = ~(lb > within)
-        d = m.compute(data, t, active, placed=True, witness=np.zeros(len(active), bool))[0]
+        d = m.compute_distances(active)
         failed = self._failures(d, None, None, active, None, lb)
         d[~active] = lb[~active]
         self.last_exact = active & ~failed
@@ -376,6 +379,13 @@ class CollisionPairs:
         coal's distance with ``skipped_distance="exact"``) and J = 0, ζ = 0, J̇q̇ = 0, and its contact
         rows are unused. :attr:`last_active` flags the rows with derivatives.
         """
+        return DistanceTerms(*self.terms_arrays(kin, t, second_order, active_within), self.names)
+
+    def terms_arrays(self, kin: Kinematics, t: float = 0.0, second_order: bool | None = None,
+                     active_within: float | None = None) -> tuple[np.ndarray, ...]:
+        """The fields (d (rows,) [m], J (rows, nv), ζ (rows,) [m/s], J̇q̇, ζ̇ (rows,) [m/s²] or None) of
+        :meth:`distance_terms`, without :class:`DistanceTerms`' checks: the engine's per-step path
+        (:meth:`wbcvfi.engine.CoalConstraint.jets`). Fresh arrays at every call."""
         if not isinstance(kin, Kinematics):
             raise ShapeError("distance_terms needs a wbcvfi.kinematics.Kinematics updated at q (and v)")
         if second_order is None:
@@ -385,13 +395,22 @@ class CollisionPairs:
         nv, k = kin.nv, len(self.pairs)
         if k == 0:
             z = np.zeros(0)
-            return DistanceTerms(z, np.zeros((0, nv)), z, z if second_order else None, z if second_order else None, [])
+            return z, np.zeros((0, nv)), z, z if second_order else None, z if second_order else None
         within = self.active_within if active_within is None else active_within
+        R, pos, d, p1, n, active = self._query(kin, t, within)
+        if self.compiled:
+            return self._compiled_terms(kin, t, second_order, within, R, pos, d, p1, n, active)
+        terms = numpy_rows(self, kin, t, second_order, within, R, pos, d, n, active, self.last)
+        return terms.d, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot
+
+    def _query(self, kin: Kinematics, t: float, within: float | None) -> tuple:
+        """coal's queries of one step: placements, the broad phase (``within`` m, None: off), the exact queries,
+        the failure check; sets :attr:`last`, :attr:`last_exact`. Returns (R, pos, d, p1, n, active)."""
         data = self._data(kin)
         m = self._model
         m.update(data, t)
         R, pos = m.placements()
-        active = None
+        active = lb = None
         if within is not None:
             lb = self._compiled.lower_bounds(R, pos) if self.compiled else self._broad.lower_bounds(R, pos)
             active = ~(lb > within)
@@ -399,10 +418,9 @@ class CollisionPairs:
         # (compiled, exact: the witnesses of the broad-phase-skipped pairs are not read; NaN in ``last``)
         d, p1, n = m.compute(data, t, None if exact else active, placed=True,
                              witness=active if exact and self.compiled and active is not None else None)
-        read = np.ones(len(d), bool) if active is None or exact else active.copy()
-        failed = self._failures(d, p1, n, read, read if active is None else active.copy(), None if active is None
-                                else lb)
-        if active is not None and not active.all() and not exact:
+        read = self._all_pairs if active is None or exact else active
+        failed = self._failures(d, p1, n, read, read if active is None else active, lb)
+        if active is not None and not exact and not active.all():
             if self.compiled:  # the bound, no witnesses (NaN in ``last``)
                 skip = ~active
                 d[skip], p1[skip], n[skip] = lb[skip], np.nan, np.nan
@@ -411,30 +429,27 @@ class CollisionPairs:
         measured = read & ~failed  # pairs with coal's exact distance
         self.last_exact = None if measured.all() else measured
         self._set_last(p1, d, n)
-        if self.compiled:
-            return self._compiled_terms(kin, t, second_order, within, R, pos, d, p1, n, active)
-        return numpy_rows(self, kin, t, second_order, within, R, pos, d, n, active, self.last)
+        return R, pos, d, p1, n, active
 
     def _compiled_terms(self, kin: Kinematics, t: float, second_order: bool, within: float | None, R: np.ndarray,
                         pos: np.ndarray, d: np.ndarray, p1: np.ndarray, n: np.ndarray,
-                        active: np.ndarray | None) -> DistanceTerms:
-        """The rows from coal's results in compiled code (:mod:`wbcvfi.vfi.geometry_compiled`)."""
+                        active: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        """The rows' (d, J, ζ, J̇q̇, ζ̇) from coal's results in compiled code (:mod:`wbcvfi.vfi.geometry_compiled`)."""
         if self.point_kinematics is None:
             from wbcvfi.vfi.compiled import PointKinematics
 
             self.point_kinematics = PointKinematics(self.robot.model)
-        k = len(self.pairs)
-        act = np.ones(k, bool) if active is None else np.ascontiguousarray(active, dtype=bool)
-        st, (d_row, Jd, zeta, acc, zeta_dot) = self._compiled.terms(
+        act = self._all_pairs if active is None else active
+        st, rows = self._compiled.terms(
             self.point_kinematics, kin.q, kin.v if second_order else None, t, R, pos, d, p1, n, act,
             features=self.second_order == "curvature", contact_limit=self.contact_within if within is None else within,
-            environment=self.environment, env_of_row=self._env_of_row, row_pair=self.row_pair,
+            moving=self._moving_shapes, env_of_row=self._env_of_row, row_pair=self.row_pair,
             unused_offset=_UNUSED_ROW_OFFSET, same_tol=_SAME_ROW_TOL)
-        self.last_active = st["ok"]
+        self.last_active = st["ok"].copy()
         self._stage = st
         if second_order and self.second_order == "curvature":
             self._feature_stage = (st["kinds"], R, pos, act)
-        return DistanceTerms(d_row, Jd, zeta, acc, zeta_dot, self.names)
+        return rows
 
     @property
     def last(self) -> Witnesses | None:
@@ -519,8 +534,8 @@ class CollisionPairs:
         if isinstance(kin, Kinematics):
             if kin.q is None:
                 raise WbcvfiError("Kinematics.update(q) must be called before a distance query")
-            if kin.model.nq != self.robot.nq:
-                raise ShapeError(f"kinematics model has nq={kin.model.nq}, robot {self.robot.name!r} has {self.robot.nq}")
+            if kin.model.nq != self._nq:
+                raise ShapeError(f"kinematics model has nq={kin.model.nq}, robot {self.robot.name!r} has {self._nq}")
             return kin.data
         q = np.asarray(kin, dtype=float)
         if q.shape != (self.robot.nq,):

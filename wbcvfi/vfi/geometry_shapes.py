@@ -49,6 +49,8 @@ PoseLike = pin.SE3 | np.ndarray | Sequence[float] | tuple
 
 #: Default finite-difference step (s) for the velocity/acceleration of moving shapes.
 DEFAULT_FD_STEP = 1e-4
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False  # (shared zero motion of static shapes)
 
 
 def as_se3(pose: Any) -> pin.SE3:
@@ -122,6 +124,7 @@ class EnvironmentShape:
     collision_geometry: coal.CollisionGeometry | None = None
     fd_step: float = DEFAULT_FD_STEP
     _static: pin.SE3 | None = field(default=None, init=False, repr=False)
+    _last_placement: tuple[float, pin.SE3] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -145,12 +148,31 @@ class EnvironmentShape:
         return st
 
     def placement(self, t: float = 0.0) -> pin.SE3:
-        """World pose of the shape at time ``t`` (s)."""
+        """World pose of the shape at time ``t`` (s) (the last one is kept: a control step reads it several times;
+        do not modify the returned pose)."""
         if self._static is not None:
             return self._static
+        t = float(t)
+        last = self._last_placement
+        if last is not None and last[0] == t:
+            return last[1]
         if hasattr(self.pose, "state"):
-            return pin.SE3(np.eye(3), np.asarray(self._point_state(t).value, dtype=float)[1:4])
-        return as_se3(self.pose(float(t)))
+            M = pin.SE3(np.eye(3), np.asarray(self._point_state(t).value, dtype=float)[1:4])
+        else:
+            M = as_se3(self.pose(t))
+        self._last_placement = (t, M)
+        return M
+
+    def uniform_motion(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(velocity (3,) [m/s], acceleration (3,) [m/s²], angular velocity (3,) [rad/s]) shared by all the shape's
+        material points at time ``t`` (s), in the world frame: zeros for a static shape, the analytic derivatives
+        of a translating point obstacle; None for a pose function (it may rotate: see :meth:`motion`)."""
+        if not self.moving:
+            return _ZERO3, _ZERO3, _ZERO3
+        if hasattr(self.pose, "state"):  # translating point obstacle: analytic derivatives
+            st = self._point_state(t)
+            return np.asarray(st.dot)[1:4], np.asarray(st.ddot)[1:4], _ZERO3
+        return None
 
     def motion(self, t: float, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Motion of the shape's material points currently at ``points`` (k, 3) [m], at time ``t``.
@@ -160,13 +182,10 @@ class EnvironmentShape:
         by central differences of the pose function with step :attr:`fd_step`.
         """
         points = np.asarray(points, dtype=float).reshape(-1, 3)
-        if not self.moving:
-            z = np.zeros_like(points)
-            return z, z.copy(), np.zeros(3)
-        if hasattr(self.pose, "state"):  # translating point obstacle: analytic derivatives
-            st = self._point_state(t)
+        uniform = self.uniform_motion(t)
+        if uniform is not None:
             ones = np.ones((len(points), 1))
-            return ones * np.asarray(st.dot)[1:4], ones * np.asarray(st.ddot)[1:4], np.zeros(3)
+            return ones * uniform[0], ones * uniform[1], uniform[2].copy()
         h = self.fd_step
         M0, Mm, Mp = (self.placement(t + s) for s in (0.0, -h, h))
         R0, p0 = np.asarray(M0.rotation), np.asarray(M0.translation)
