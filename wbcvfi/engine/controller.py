@@ -229,6 +229,8 @@ class Controller:
             elif not on and c.distances is not None:  # monitored only: values, no Jacobians
                 monitors.append(c.monitor(c.distances(self.kin, t), q))
                 continue
+            elif hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
+                cj = c.jets(self.kin, t, vv)
             else:
                 cj = terms_to_jets(c.evaluate(self.kin, t, self.order == 2), vv, c.use_residual)
             d = cj[:, 0]
