@@ -60,7 +60,7 @@ from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.cdts import CooperativeFrames
 from wbcvfi.kinematics.cdts_jets import cdts_jets, frame_axis_jet, frame_point_jet, site_jets, twist_jet
 from wbcvfi.kinematics.jacobians import translation_jacobian, translation_jacobian_derivative
-from wbcvfi.vfi.angle import cone_bound
+from wbcvfi.vfi.angle import _cone_bound_cached
 from wbcvfi.vfi.types import DistanceTerms
 
 __all__ = ["ABSOLUTE", "check_config", "cooperative_frames", "CooperativeRates", "cooperative_rates", "half_pose_rates",
@@ -273,7 +273,7 @@ def absolute_tilt_terms(coop: CooperativeFrames | None, axis: str, reference: An
     L = frame_axis_jet(absolute_jets(coop)[1], AXES[axis])
     ref = np.r_[0.0, np.asarray(reference, dtype=float) / np.linalg.norm(reference)]
     e = L[:, 0] - ref
-    f_safe = float(cone_bound(phi_safe))
+    f_safe = _cone_bound_cached(phi_safe)
     acc = np.array([-2.0 * (L[:, 1] @ L[:, 1] + e @ L[:, 2])]) if second_order else None
     return DistanceTerms(np.array([f_safe - e @ e]), (-2.0 * (e @ L[:, 3:]))[None], np.zeros(1), acc,
                          None if acc is None else np.zeros(1), [name])
