@@ -107,3 +107,31 @@ def test_forward_pass_cache_follows_in_place_changes_of_q_and_v():
     v[10] = 1.0
     ck.at(q, v)
     assert ck.step == step + 3 and ck.v[10] == 1.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_com_support_jets_against_the_numpy_oracle_terms(seed):
+    """ComSupport.jets (the engine's per-step path, one compiled call) equals terms_to_jets of the numpy oracle's
+    DistanceTerms (contacts_numpy.com_terms on the numpy Kinematics), first and second order, hand contact in."""
+    from wbcvfi.engine import contacts
+    from wbcvfi.engine.contacts_compiled import numpy_path
+    from wbcvfi.engine.items import terms_to_jets
+
+    robot = load_robot("talos")
+    rng = np.random.default_rng(seed)
+    q0 = robot.reference_configurations["half_sitting"]
+    q = q0.copy()
+    q[7:] += rng.uniform(-0.2, 0.2, robot.model.nq - 7)
+    v = rng.normal(0.0, 0.5, robot.model.nv)
+    sp = contacts.SupportPolygon(Kinematics(robot.model).update(q0), ["left_sole_link", "right_sole_link"],
+                                 [0.2, 0.12], {"hand": "gripper_left_fingertip_1_link"})
+    sp.vertices()  # the sole corners from the numpy kinematics at q0
+    sp.activate(["hand"])
+    com = contacts.ComSupport("com", sp, 0.02)
+    for vv in (None, v):
+        kin = Kinematics(robot.model).update(q, vv)
+        got = com.jets(kin, 0.0, vv)
+        with numpy_path():
+            ref = terms_to_jets(com.evaluate(kin, 0.0, vv is not None), vv)
+        assert got.shape == ref.shape and got.shape[0] >= 4
+        assert np.allclose(got, ref, atol=1e-10)

@@ -48,7 +48,7 @@ from wbcvfi.engine.contacts_kernels import (
     base_map, com_support_rows, held_frame_rows, sliding_plane_rows, support_vertices,
 )
 from wbcvfi.engine.contacts_numpy import pose_error
-from wbcvfi.engine.items import ExternalConstraint, ExternalTask, Monitor
+from wbcvfi.engine.items import ExternalConstraint, ExternalTask, Monitor, terms_to_jets
 from wbcvfi.errors import ConfigError, ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.vfi.distances import distance_terms
@@ -174,6 +174,18 @@ class SupportPolygon:
         kin = self.kin if kin is None else kin
         if use_numpy():
             return oracle.com_terms(kin, self.vertices(kin), margin, name, second_order)
+        d = self.com_jets(margin, second_order, kin)
+        m = d.shape[0]
+        names = self._names.get((name, m))
+        if names is None:
+            names = self._names[(name, m)] = [f"{name}[{i}]" for i in range(m)]
+        if not second_order:
+            return DistanceTerms(d[:, 0], d[:, 3:], np.zeros(m), names=names)
+        return DistanceTerms(d[:, 0], d[:, 3:], np.zeros(m), d[:, 2], np.zeros(m), names)
+
+    def com_jets(self, margin: float, second_order: bool = False, kin: Kinematics | None = None) -> np.ndarray:
+        """Jets (m, 3 + n) [d, ḋ, d̈₀, J] of :meth:`com_terms`'s rows (ζ = 0: ḋ = J q̇; first order: ḋ = d̈₀ = 0),
+        one compiled call (:func:`~wbcvfi.engine.contacts_kernels.com_support_rows`: hull, CoM jet and rows)."""
         ck, g, fixed, V = self._compiled(kin)
         if second_order and ck.v is None:
             raise WbcvfiError("com_terms: second-order rows need joint velocities: call kin.update(q, v)")
@@ -183,12 +195,9 @@ class SupportPolygon:
                              cg.joint, cg.placement, cg.kind, cg.axis, cg.out, w, ck._com, float(margin), out)
         ck._com_step = ck.step  # com_support_rows left the CoM jet of this state in ck._com
         d = out[:m]
-        names = self._names.get((name, m))
-        if names is None:
-            names = self._names[(name, m)] = [f"{name}[{i}]" for i in range(m)]
         if not second_order:
-            return DistanceTerms(d[:, 0], d[:, 3:], np.zeros(m), names=names)
-        return DistanceTerms(d[:, 0], d[:, 3:], np.zeros(m), d[:, 2], np.zeros(m), names)
+            d[:, 1:3] = 0.0
+        return d
 
 
 class ComSupport(ExternalConstraint):
@@ -204,6 +213,14 @@ class ComSupport(ExternalConstraint):
 
     def _terms(self, kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
         return self.support.com_terms(self.margin_m, self.name, second_order, kin)
+
+    def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
+        """Jets (m, 3 + n) [d, ḋ, d̈₀, J] of the rows at the last ``kin.update`` (v None: first order), what
+        ``terms_to_jets(self.evaluate(kin, t, v is not None), v)`` gives, without DistanceTerms (the engine's
+        per-step path; :meth:`SupportPolygon.com_jets`); the numpy oracle's inside :func:`numpy_path`."""
+        if use_numpy():
+            return terms_to_jets(self._terms(kin, t, v is not None), v, self.use_residual)
+        return self.support.com_jets(self.margin_m, v is not None, kin)
 
     def _min_monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
         dm = np.array([d.min()])  # the CoM projection's clearance to the shrunk polygon [m]
@@ -372,11 +389,12 @@ class ContactSet:
 
     def __init__(self) -> None:
         self.active: list[Any] = []
-        self._q: np.ndarray | None = None
+        self._q: bytes | None = None  # the configuration of the last step, bytewise
 
     def mark(self, eq: Any, q: np.ndarray) -> None:
-        if self._q is None or not np.array_equal(q, self._q):
-            self._q, self.active = np.array(q, copy=True), []
+        qb = np.ascontiguousarray(q, dtype=float).tobytes()
+        if qb != self._q:
+            self._q, self.active = qb, []
         if eq not in self.active:
             self.active.append(eq)
 
