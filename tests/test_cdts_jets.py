@@ -163,3 +163,21 @@ def test_absolute_plane_tilt_task_and_hold_equal_the_library_functions(bimanual,
         want = -2.0 * e
     assert np.abs(e).max() > 0.01
     assert np.abs(eq.b - want).max() < 1e-12
+
+
+@pytest.mark.parametrize("robot_name", ["talos_bimanual", "talos"])
+def test_compiled_forward_pass_and_kinematics_routes_agree(robot_name):
+    """The sites' pose jets from the compiled forward pass (the engine's route) and from the Kinematics' poses
+    (the fallback for joints that pass does not cover) give the same CDTS jets, on a fixed base and on the
+    free-flyer Talos, and the compiled route matches the matrix oracle there too."""
+    robot = load_robot(robot_name)
+    kin, coop, q, v = _state(robot, 5)
+    kin.update(q, v)
+    assert cdts._compiled_jets(coop) is not None and not cdts.needs_poses(coop)
+    XR, XA = cdts.absolute_jets(coop)
+    coop._compiled_jets, coop._jets = None, None  # the Kinematics route
+    XR0, XA0 = cdts.absolute_jets(coop)
+    assert cdts.needs_poses(coop)
+    assert np.abs(XA - XA0).max() < 1e-12 and np.abs(XR - XR0).max() < 1e-12
+    r = cdts.cooperative_rates(coop)
+    assert np.abs(XA[:, 2] - r.J_abs_dot @ v).max() < 1e-12 and np.abs(XA[:, 3:] - r.J_abs).max() < 1e-13

@@ -55,10 +55,10 @@ from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.primitives import AXES
 from wbcvfi.dq.quaternion import haminus4, hamiplus4
 from wbcvfi.engine.contacts import pose_error
-from wbcvfi.errors import ConfigError
+from wbcvfi.errors import ConfigError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.cdts import CooperativeFrames
-from wbcvfi.kinematics.cdts_jets import cdts_jets, frame_axis_jet, frame_point_jet, site_jets, twist_jet
+from wbcvfi.kinematics.cdts_jets import CompiledCooperativeJets, cdts_jets, frame_axis_jet, frame_point_jet, site_jets, twist_jet
 from wbcvfi.kinematics.jacobians import translation_jacobian, translation_jacobian_derivative
 from wbcvfi.vfi.angle import _cone_bound_cached
 from wbcvfi.vfi.types import DistanceTerms
@@ -212,22 +212,42 @@ def absolute_jets(coop: CooperativeFrames) -> tuple[np.ndarray, np.ndarray]:
     """Jets (8, 3 + n) [x, ẋ, ẍ₀ = J̇ q̇, J] of the relative and the absolute pose at the last ``kin.update(q[, v])``
     (rates zero without v), in one compiled call (:func:`~wbcvfi.kinematics.cdts_jets.cdts_jets`; forward mode
     on the formulas of (CD.1)-(CD.4), which :func:`cooperative_rates` gives matrix by matrix as its oracle);
-    cached per (q, v)."""
+    cached per (q, v). The sites' pose jets come from the compiled forward pass
+    (:class:`~wbcvfi.kinematics.cdts_jets.CompiledCooperativeJets`, reading only q and v: no DQ poses of the
+    Kinematics needed, see :func:`needs_poses`), or from the Kinematics for joints that pass does not cover."""
     kin = coop.kin
     v = kin.v
     key = (kin.q.tobytes(), None if v is None else v.tobytes())
     cached = getattr(coop, "_jets", None)
     if cached is not None and cached[0] == key:
         return cached[1]
-    if v is None:
+    compiled = _compiled_jets(coop)
+    if compiled is not None:
+        out = compiled(kin.q, v)
+    elif v is None:
         (x1, x2), (J1, J2) = kin.pose_jacobians(coop.sites)
-        X1, X2 = site_jets(x1, J1), site_jets(x2, J2)
+        out = cdts_jets(site_jets(x1, J1), site_jets(x2, J2))
     else:
         (x1, x2), (J1, J2), _, (Jd1, Jd2) = kin.pose_jacobian_derivatives(coop.sites)
-        X1, X2 = site_jets(x1, J1, v, Jd1), site_jets(x2, J2, v, Jd2)
-    out = cdts_jets(X1, X2)
+        out = cdts_jets(site_jets(x1, J1, v, Jd1), site_jets(x2, J2, v, Jd2))
     coop._jets = (key, out)
     return out
+
+
+def _compiled_jets(coop: CooperativeFrames) -> CompiledCooperativeJets | None:
+    """The compiled CDTS jets of ``coop`` (built once), None for a model the compiled pass does not cover."""
+    if not hasattr(coop, "_compiled_jets"):
+        try:
+            coop._compiled_jets = CompiledCooperativeJets(coop.kin.model, coop.sites)
+        except WbcvfiError:  # e.g. SphericalZYX, composite or mimic joints: the Kinematics' poses instead
+            coop._compiled_jets = None
+    return coop._compiled_jets
+
+
+def needs_poses(coop: CooperativeFrames | None) -> bool:
+    """Whether the CDTS terms of ``coop`` read the Kinematics' DQ poses (False when the compiled pass covers
+    the model: the engine then skips them, ``needs_poses`` of its items)."""
+    return coop is not None and _compiled_jets(coop) is None
 
 
 def _offset_dq(offset: Any) -> np.ndarray:
@@ -288,6 +308,7 @@ class RelativePoseHold:
     def __init__(self, coop: CooperativeFrames, name: str, gain: float = 0.0, second_order: bool = False) -> None:
         self.coop, self.name, self.gain, self.second_order = coop, name, float(gain), second_order
         self.reference: np.ndarray | None = None
+        self.needs_poses = needs_poses(coop)  # the compiled CDTS jets read only (q, v)
 
     def __call__(self, kin: Kinematics) -> Equality:
         coop = self.coop

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["site_jets", "cdts_jets", "frame_point_jet", "frame_axis_jet", "twist_jet"]
+__all__ = ["site_jets", "cdts_jets", "CompiledCooperativeJets", "frame_point_jet", "frame_axis_jet", "twist_jet"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -112,6 +112,61 @@ def _cdts_jets(X1, X2, XR, XA):  # noqa: ANN001, ANN202 - see cdts_jets
 
 
 @numba.njit(**_JIT)
+def _pure_times(w0, w1, w2, u0, u1, u2, x, scale, out, c):  # noqa: ANN001, ANN202
+    """out[:, c] = scale · ξ x for the pure DQ ξ = (ω, u) = (0, w) + ε (0, u) and the DQ x (8,)."""
+    p = _qm((0.0, w0, w1, w2), (x[0], x[1], x[2], x[3]))
+    d1 = _qm((0.0, w0, w1, w2), (x[4], x[5], x[6], x[7]))
+    d2 = _qm((0.0, u0, u1, u2), (x[0], x[1], x[2], x[3]))
+    for i in range(4):
+        out[i, c] = scale * p[i]
+        out[4 + i, c] = scale * (d1[i] + d2[i])
+
+
+@numba.njit(**_JIT)
+def _site_pose_jet(X, axes, T, Tdot, support, j, P, out):  # noqa: ANN001, ANN202
+    """Jet (8, 3 + n) of the site pose x = X_j P on joint j from the compiled forward pass (world axes ξ_k and
+    twists T, Ṫ₀ as [ω; v]): ∂x/∂v_k = ½ ξ_k x (k supporting j), ẋ = ½ T_j x, ẍ₀ = ½ Ṫ₀_j x + ½ T_j ẋ. The joint
+    pose's sign is that of :class:`~wbcvfi.kinematics.Kinematics` (real part ≥ 0; x and −x are one pose, but the
+    CDTS half pose x_r^½ depends on the sign of x_r)."""
+    n = axes.shape[0]
+    x = np.empty(8)
+    xj = X[j]
+    sg = 1.0 if xj[0] >= 0.0 else -1.0
+    pq = _qm((xj[0], xj[1], xj[2], xj[3]), (P[0], P[1], P[2], P[3]))
+    d1 = _qm((xj[0], xj[1], xj[2], xj[3]), (P[4], P[5], P[6], P[7]))
+    d2 = _qm((xj[4], xj[5], xj[6], xj[7]), (P[0], P[1], P[2], P[3]))
+    for i in range(4):
+        x[i], x[4 + i] = sg * pq[i], sg * (d1[i] + d2[i])
+    for i in range(8):
+        out[i, 0] = x[i]
+    for k in range(n):
+        if support[j, k]:
+            a = axes[k]
+            _pure_times(a[0], a[1], a[2], a[3], a[4], a[5], x, 0.5, out, 3 + k)
+        else:
+            for i in range(8):
+                out[i, 3 + k] = 0.0
+    t = T[j]
+    _pure_times(t[0], t[1], t[2], t[3], t[4], t[5], x, 0.5, out, 1)
+    xd = np.empty(8)
+    for i in range(8):
+        xd[i] = out[i, 1]
+    td = Tdot[j]
+    _pure_times(td[0], td[1], td[2], td[3], td[4], td[5], x, 0.5, out, 2)
+    tmp = np.empty((8, 1))
+    _pure_times(t[0], t[1], t[2], t[3], t[4], t[5], xd, 0.5, tmp, 0)
+    for i in range(8):
+        out[i, 2] += tmp[i, 0]
+
+
+@numba.njit(**_JIT)
+def _cdts_from_tables(X, axes, T, Tdot, support, joints, placements, X1, X2, XR, XA):  # noqa: ANN001, ANN202
+    _site_pose_jet(X, axes, T, Tdot, support, joints[0], placements[0], X1)
+    _site_pose_jet(X, axes, T, Tdot, support, joints[1], placements[1], X2)
+    _cdts_jets(X1, X2, XR, XA)
+
+
+@numba.njit(**_JIT)
 def _point(XA, P, out):  # noqa: ANN001, ANN202 - see frame_point_jet
     m = XA.shape[1]
     Pj = np.zeros((8, m))
@@ -184,6 +239,29 @@ def cdts_jets(X1: np.ndarray, X2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     XR, XA = np.empty_like(X1), np.empty_like(X1)
     _cdts_jets(X1, X2, XR, XA)
     return XR, XA
+
+
+class CompiledCooperativeJets:
+    """The CDTS jets of two sites straight from the compiled forward pass
+    (:class:`~wbcvfi.kinematics.compiled.CompiledSites`): no Kinematics poses needed, one compiled pass and one
+    kernel per call. ``sites``: the two :class:`~wbcvfi.kinematics.Site` objects (joint, placement)."""
+
+    def __init__(self, model: object, sites: list) -> None:
+        from wbcvfi.kinematics.compiled import CompiledSites
+
+        self.tables = CompiledSites(model, sites, ["point", "point"])  # (kinds unused: the forward pass only)
+        self.joints = np.array([s.joint for s in sites], dtype=np.int64)
+        self.placements = np.ascontiguousarray(np.array([s.placement for s in sites], dtype=float).reshape(2, 8))
+        m = 3 + self.tables.nv
+        self._buf = tuple(np.empty((8, m)) for _ in range(4))
+
+    def __call__(self, q: np.ndarray, v: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(XR, XA) (8, 3 + n) at (q, v) (v None: rates zero); fresh arrays."""
+        tb = self.tables
+        tb.forward(q, v)
+        X1, X2, XR, XA = (np.empty_like(b) for b in self._buf)
+        _cdts_from_tables(tb.X, tb.axes, tb.T, tb.Tdot, tb.support, self.joints, self.placements, X1, X2, XR, XA)
+        return XR, XA
 
 
 def frame_point_jet(XA: np.ndarray, offset_dq: np.ndarray) -> np.ndarray:

@@ -155,8 +155,10 @@ def _tilt_constraint(name: str, c: dict[str, Any], kin: Kinematics, coop: Any) -
         def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
             return cdts.absolute_tilt_terms(coop, c["axis"], c["reference"], phi_safe, second_order, name)
 
-        return ExternalConstraint(name, evaluate, monitor=lambda d, q: cone_monitor(name, phi_safe, d), unit="rad", kind="tilt_cone",
-                                  **{**opts, "side": "outside"})
+        con = ExternalConstraint(name, evaluate, monitor=lambda d, q: cone_monitor(name, phi_safe, d), unit="rad",
+                                 kind="tilt_cone", **{**opts, "side": "outside"})
+        con.needs_poses = cdts.needs_poses(coop)  # the compiled CDTS jets read only (q, v)
+        return con
     kin.site(c["frame"])
     return TiltCone(name, c["frame"], phi_safe=phi_safe, axis=c["axis"], reference=c["reference"], **opts)
 
@@ -242,11 +244,14 @@ def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = No
     if spec["frame"] == cdts.ABSOLUTE:  # the CDTS absolute frame (§6.1.3)
         if spec["type"] == "position":
             target = np.asarray(spec["target"], dtype=float)
-            return ExternalTask(lambda kin, t, so: cdts.absolute_position_task(coop, spec["offset"], target, so))
-        plane = _other(spec["plane"], "plane", obstacles, "task.plane")
-        dist = float(spec["distance"])
-        return ExternalTask(lambda kin, t, so: distance_task(
-            cdts.absolute_plane_terms(coop, spec["offset"], plane, t, so, "task"), dist, name="task"))
+            task = ExternalTask(lambda kin, t, so: cdts.absolute_position_task(coop, spec["offset"], target, so))
+        else:
+            plane = _other(spec["plane"], "plane", obstacles, "task.plane")
+            dist = float(spec["distance"])
+            task = ExternalTask(lambda kin, t, so: distance_task(
+                cdts.absolute_plane_terms(coop, spec["offset"], plane, t, so, "task"), dist, name="task"))
+        task.needs_poses = cdts.needs_poses(coop)  # the compiled CDTS jets read only (q, v)
+        return task
     kin.site(spec["frame"])
     if spec["type"] == "point_point":
         ball = _other(spec["obstacle"], "point", obstacles, "task.obstacle")
