@@ -11,6 +11,7 @@ import pytest
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.primitives import AXES, line_from_pose
 from wbcvfi.engine import cdts
+from wbcvfi.engine.contacts_numpy import pose_error
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.cdts import CooperativeFrames
 from wbcvfi.kinematics.cdts_jets import frame_axis_jet, frame_point_jet, twist_jet
@@ -152,7 +153,7 @@ def test_absolute_plane_tilt_task_and_hold_equal_the_library_functions(bimanual,
     hold.reference = dqa.mul(coop.x_rel, dqa.from_axis_angle(np.array([1.0, 0, 0]), 0.05, np.array([0.01, 0, 0])))
     eq = hold(kin)
     J_xi = twist_jacobian(coop.x_rel, coop.J_rel)
-    e = cdts.pose_error(coop.x_rel, hold.reference)
+    e = pose_error(coop.x_rel, hold.reference)  # the numpy oracle
     assert np.abs(eq.A - J_xi).max() < 1e-13
     if second:
         r = cdts.cooperative_rates(coop)

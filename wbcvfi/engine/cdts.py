@@ -54,7 +54,7 @@ from wbcvfi.control.tasks import TaskTerms
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.primitives import AXES
 from wbcvfi.dq.quaternion import haminus4, hamiplus4
-from wbcvfi.engine.contacts import pose_error
+from wbcvfi.engine.contacts_compiled import pose_error_compiled
 from wbcvfi.errors import ConfigError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.cdts import CooperativeFrames
@@ -250,8 +250,18 @@ def needs_poses(coop: CooperativeFrames | None) -> bool:
     return coop is not None and _compiled_jets(coop) is None
 
 
+_OFFSETS: dict[tuple, np.ndarray] = {}
+
+
 def _offset_dq(offset: Any) -> np.ndarray:
-    return dqa.from_translation(np.zeros(3) if offset is None else np.asarray(offset, dtype=float))
+    """The unit DQ of a translation offset [m] (cached by value)."""
+    key = (0.0, 0.0, 0.0) if offset is None else tuple(float(o) for o in np.ravel(offset))
+    P = _OFFSETS.get(key)
+    if P is None:
+        if len(_OFFSETS) > 1024:
+            _OFFSETS.clear()
+        P = _OFFSETS[key] = dqa.from_translation(np.asarray(key, dtype=float))
+    return P
 
 
 def absolute_plane_terms(coop: CooperativeFrames | None, offset: Any, plane: Any, t: float, second_order: bool,
@@ -316,7 +326,7 @@ class RelativePoseHold:
         x = XR[:, 0]
         if self.reference is None:
             self.reference = x.copy()
-        e = pose_error(x, self.reference) if self.gain > 0 else np.zeros(6)
+        e = pose_error_compiled(x, self.reference) if self.gain > 0 else np.zeros(6)
         J_xi, acc = twist_jet(XR)  # J_ξ,rel (5.2) and J̇_ξ,rel q̇
         if not self.second_order:
             return Equality(J_xi, -self.gain * e, self.name)
