@@ -135,3 +135,33 @@ def test_com_support_jets_against_the_numpy_oracle_terms(seed):
             ref = terms_to_jets(com.evaluate(kin, 0.0, vv is not None), vv)
         assert got.shape == ref.shape and got.shape[0] >= 4
         assert np.allclose(got, ref, atol=1e-10)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("m, n, r", [(12, 34, 12), (18, 34, 15), (4, 34, 3), (3, 5, 2), (6, 6, 6), (1, 34, 1)])
+def test_equality_null_space_against_numpy_svd(seed, m, n, r):
+    """u_p = E⁺ f (numpy.linalg.pinv) and Z an orthonormal basis of ker E: Z Zᵀ = I − V_r V_rᵀ from numpy's SVD,
+    rank deficient and inconsistent f included."""
+    from wbcvfi.engine.contacts_kernels import equality_null_space
+
+    rng = np.random.default_rng(seed)
+    E = _low_rank(rng, m, n, r)
+    f = rng.normal(size=m)
+    up, Z = equality_null_space(E, f)
+    s, Vt = np.linalg.svd(E)[1:]
+    assert Z.shape == (n, n - r) and Z.flags.c_contiguous
+    assert np.allclose(Z.T @ Z, np.eye(n - r), atol=1e-13)
+    assert np.allclose(Z @ Z.T, Vt[r:].T @ Vt[r:], atol=1e-12)
+    cond = s[0] / s[r - 1]  # over the retained spectrum
+    ref = np.linalg.pinv(E, rcond=1e-10) @ f
+    assert np.allclose(up, ref, atol=1e-14 * cond**2 * (1.0 + np.abs(ref).max()))
+
+
+def test_equality_null_space_refuses_nan():
+    from wbcvfi.engine.contacts_kernels import equality_null_space
+    from wbcvfi.errors import NonFiniteError
+
+    E = np.eye(3, 5)
+    E[1, 2] = np.nan
+    with pytest.raises(NonFiniteError):
+        equality_null_space(E, np.zeros(3))

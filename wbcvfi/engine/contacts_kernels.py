@@ -21,13 +21,17 @@ tests/test_contacts_kernels.py).
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
 from wbcvfi.engine.contacts_compiled import _com_rows, _hull_kernel, _plane, _pose_error, _twist
+from wbcvfi.errors import NonFiniteError
 from wbcvfi.kinematics.compiled import _dqmul, site_jets, weighted_jet
 
-__all__ = ["base_map", "com_support_rows", "held_frame_rows", "row_space", "sliding_plane_rows", "support_vertices"]
+__all__ = ["base_map", "com_support_rows", "equality_null_space", "held_frame_rows", "row_space", "sliding_plane_rows",
+           "support_vertices"]
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False}
 
@@ -239,3 +243,125 @@ def base_map(E, n_base, w, regularization, P, F):  # noqa: ANN001, ANN201
                 s -= E[a, i] * F[a, j]
             P[i, j] = s
     return rank
+
+
+@numba.njit(**_JIT)
+def _null_space_kernel(E, f, tol, up, Zt):  # noqa: ANN001, ANN201
+    """Householder QR with column pivoting of Eᵀ (n, m): Eᵀ P = Q R; returns the rank r (pivots |R_jj| above
+    ``tol`` max(1, |R_00|)); Zt[:n − r] (rows) the orthonormal basis Q[:, r:] of ker E, up = Q_r y the least-squares
+    minimum-norm solution of E u = f (y from R_rᵀ y = P ᵀf: a triangular solve at full rank, else the normal
+    equations of the rank-r rows)."""
+    m, n = E.shape
+    A = E.copy()  # row c: column c of Eᵀ (the columns of the QR kept as contiguous rows)
+    perm = np.arange(m)
+    k = min(m, n)
+    V = np.zeros((k, n))
+    beta = np.zeros(k)
+    r = 0
+    thr = 0.0
+    for j in range(k):
+        best, bc = -1.0, j
+        for c in range(j, m):
+            s = 0.0
+            for i in range(j, n):
+                s += A[c, i] * A[c, i]
+            if s > best:
+                best, bc = s, c
+        nb = np.sqrt(best)
+        if j == 0:
+            thr = tol * max(1.0, nb)
+        if nb <= thr:
+            break
+        if bc != j:
+            for i in range(n):
+                A[j, i], A[bc, i] = A[bc, i], A[j, i]
+            perm[j], perm[bc] = perm[bc], perm[j]
+        alpha = -nb if A[j, j] >= 0.0 else nb
+        vv = 0.0
+        for i in range(j, n):
+            V[j, i] = A[j, i]
+        V[j, j] -= alpha
+        for i in range(j, n):
+            vv += V[j, i] * V[j, i]
+        beta[j] = 2.0 / vv if vv > 0.0 else 0.0
+        for c in range(j + 1, m):
+            w = 0.0
+            for i in range(j, n):
+                w += V[j, i] * A[c, i]
+            w *= beta[j]
+            for i in range(j, n):
+                A[c, i] -= w * V[j, i]
+        A[j, j] = alpha
+        for i in range(j + 1, n):
+            A[j, i] = 0.0
+        r += 1
+    # Zt[t] = Q e_{r+t} = H_0 (H_1 (… H_{r−1} e_{r+t}))
+    for t in range(n - r):
+        z = Zt[t]
+        z[:] = 0.0
+        z[r + t] = 1.0
+        for j in range(r - 1, -1, -1):
+            w = 0.0
+            for i in range(j, n):
+                w += V[j, i] * z[i]
+            w *= beta[j]
+            for i in range(j, n):
+                z[i] -= w * V[j, i]
+    # y (r,): R_rᵀ y = g, g = f[perm] (R_r (r, m) upper trapezoidal, stored transposed: R[a, c] = A[c, a])
+    y = np.zeros(n)
+    if r == m:
+        for a in range(r):
+            s = f[perm[a]]
+            for c in range(a):
+                s -= A[a, c] * y[c]
+            y[a] = s / A[a, a]
+    elif r > 0:
+        G, h = np.zeros((r, r)), np.zeros(r)  # (R_r R_rᵀ) y = R_r g
+        for a in range(r):
+            for c in range(m):
+                h[a] += A[c, a] * f[perm[c]]
+            for b in range(r):
+                for c in range(m):
+                    G[a, b] += A[c, a] * A[c, b]
+        L = np.zeros((r, r))
+        for a in range(r):
+            for b in range(a + 1):
+                s = G[a, b]
+                for c in range(b):
+                    s -= L[a, c] * L[b, c]
+                L[a, b] = np.sqrt(s) if a == b else s / L[b, b]
+        for a in range(r):
+            s = h[a]
+            for c in range(a):
+                s -= L[a, c] * h[c]
+            h[a] = s / L[a, a]
+        for a in range(r - 1, -1, -1):
+            s = h[a]
+            for c in range(a + 1, r):
+                s -= L[c, a] * h[c]
+            h[a] = s / L[a, a]
+        for a in range(r):
+            y[a] = h[a]
+    for j in range(r - 1, -1, -1):  # up = Q [y; 0]
+        w = 0.0
+        for i in range(j, n):
+            w += V[j, i] * y[i]
+        w *= beta[j]
+        for i in range(j, n):
+            y[i] -= w * V[j, i]
+    up[:] = y
+    return r
+
+
+def equality_null_space(E: np.ndarray, f: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    """(u_p (n,), Z (n, n − r)) of the equalities E u = f (m, n): the least-squares minimum-norm solution E⁺ f and
+    an orthonormal basis of ker E, for the null-space elimination of the QP's equalities (the contact rows of
+    (4.58)–(4.61)); rank r by pivots above ``tol`` max(1, the largest), one compiled Householder QR of Eᵀ
+    (:func:`_null_space_kernel`) instead of a full SVD (~50–100 µs for 12 × 34)."""
+    E, f = np.ascontiguousarray(E, dtype=float), np.ascontiguousarray(f, dtype=float)
+    if not math.isfinite(np.vdot(E, E) + np.vdot(f, f)):
+        raise NonFiniteError("equality rows E u = f contain NaN or inf")
+    n = E.shape[1]
+    up, Zt = np.empty(n), np.empty((n, n))
+    r = _null_space_kernel(E, f, float(tol), up, Zt)
+    return up, np.ascontiguousarray(Zt[: n - r].T)
