@@ -165,3 +165,44 @@ def test_equality_null_space_refuses_nan():
     E[1, 2] = np.nan
     with pytest.raises(NonFiniteError):
         equality_null_space(E, np.zeros(3))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_contact_task_jets_against_the_numpy_oracle(seed):
+    """The jets [e, ė, ë₀, J] the engine reads from the contact tasks (PlaneContactTask, PointDistanceTask with a
+    moving ball, SupportAreaTask; compiled kernels) equal the numpy oracle's TaskTerms (contacts_numpy, the DQ
+    distance terms, support_polygon_area) with ė = J q̇ + ρ, ë₀ = J̇ q̇ + ρ̇, first and second order."""
+    from wbcvfi.dq.primitives import plane_from_point_normal
+    from wbcvfi.engine import contacts
+    from wbcvfi.engine.contacts_compiled import numpy_path
+    from wbcvfi.vfi import DistancePair, RobotPrimitive, SinusoidalLinearObstacle, StaticObstacle
+
+    robot = load_robot("talos")
+    rng = np.random.default_rng(seed)
+    q0 = robot.reference_configurations["half_sitting"]
+    q = q0.copy()
+    q[7:] += rng.uniform(-0.2, 0.2, robot.model.nq - 7)
+    v = rng.normal(0.0, 0.5, robot.model.nv)
+    normal = np.array([0.1, 0.0, 1.0]) / np.linalg.norm([0.1, 0.0, 1.0])
+    table = StaticObstacle("plane", plane_from_point_normal([0.45, 0.4, 0.65], normal))
+    ball = SinusoidalLinearObstacle([1.2, -0.1, 0.9], a=0.2, b=0.1, omega=1.3, axis=[0.0, 1.0, 0.0])
+    sp = contacts.SupportPolygon(Kinematics(robot.model).update(q0), ["left_sole_link", "right_sole_link"],
+                                 [0.2, 0.12], {"hand": "gripper_left_fingertip_1_link"})
+    sp.vertices()
+    sp.activate(["hand"])
+    tasks = [contacts.PlaneContactTask("gripper_left_base_link", "z", table),
+             contacts.PointDistanceTask(DistancePair("t", RobotPrimitive("point", "gripper_right_base_link",
+                                                                         [0.0, 0.0, -0.16]), ball), 0.04),
+             contacts.SupportAreaTask(sp)]
+    t0 = 0.7
+    for task in tasks:
+        for vv in (None, v):
+            kin = Kinematics(robot.model).update(q, vv)
+            got = task.jets(kin, t0, vv)
+            with numpy_path():
+                terms = task.evaluate(kin, t0, vv is not None)
+            ref = np.empty_like(got)
+            ref[:, 0], ref[:, 3:] = terms.e, terms.J
+            ref[:, 1] = terms.rho if vv is None else terms.J @ vv + terms.rho
+            ref[:, 2] = 0.0 if vv is None else terms.Jdot_qdot + terms.rho_dot
+            assert np.allclose(got, ref, atol=1e-10), type(task).__name__

@@ -227,20 +227,45 @@ class ComSupport(ExternalConstraint):
         return Monitor([self.name], dm, np.zeros(1), np.maximum(0.0, -dm), "m")
 
 
+def _oracle_task_jets(task: ExternalTask, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
+    """The task jets [e, ė, ë₀, J] of the numpy oracle's TaskTerms (inside :func:`numpy_path`)."""
+    from wbcvfi.engine.controller import _task_jets  # the engine's TaskTerms -> jets (imported late: no cycle)
+
+    return _task_jets(task.evaluate(kin, t, v is not None), v)
+
+
+def _first_order(tj: np.ndarray, v: np.ndarray | None) -> np.ndarray:
+    """Task jets at velocity level (v None): ë₀ = 0 (ė keeps ρ, the explicit time dependence)."""
+    if v is None:
+        tj[:, 2] = 0.0
+    return tj
+
+
 class SupportAreaTask(ExternalTask):
-    """``support_area`` task: the support polygon's area (4.41) with J_A (4.54) (:meth:`SupportPolygon.area_task`)."""
+    """``support_area`` task: the support polygon's area (4.41) with J_A (4.54) (:meth:`SupportPolygon.area_task`);
+    :meth:`jets` the engine's per-step jets (no TaskTerms)."""
 
     needs_poses = False
 
     def __init__(self, support: SupportPolygon, *, name: str = "task") -> None:
         super().__init__(lambda kin, t, so: support.area_task(kin=kin, second_order=so), name=name)
+        self.support = support
+
+    def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
+        """Jets (1, 3 + n) [A, Ȧ = J_A q̇, J̇_A q̇, J_A] at the last ``kin.update`` (v None: first order, Ȧ = 0)."""
+        if use_numpy():
+            return _oracle_task_jets(self, kin, t, v)
+        A = area_jet(self.support.vertex_jets(kin))[None, :]
+        if v is None:
+            A[:, 1] = 0.0
+        return _first_order(A, v)
 
 
 class PointDistanceTask(ExternalTask):
     """``point_point`` task of a config: e = ||p − c|| − ``target`` [m] between the robot point of ``pair.robot``
     and the point obstacle ``pair.other`` (moving allowed: ρ = ∂e/∂t), the Euclidean distance of :func:`euclidean`
     (compiled: :func:`~wbcvfi.engine.contacts_compiled.point_distance_jet`; numpy oracle: :func:`euclidean` of
-    :func:`~wbcvfi.vfi.distance_terms`)."""
+    :func:`~wbcvfi.vfi.distance_terms`); :meth:`jets` the engine's per-step jets (no TaskTerms)."""
 
     needs_poses = False
 
@@ -250,32 +275,58 @@ class PointDistanceTask(ExternalTask):
         super().__init__(self._terms, name=name)
         self.pair, self.target, self._pairs = pair, float(target), [pair]
 
-    def _terms(self, kin: Kinematics, t: float, second_order: bool) -> TaskTerms:
-        if use_numpy():
-            terms = euclidean(distance_terms(kin, self._pairs, t=t, second_order=second_order),
-                              kin.v if second_order else None)
-            return TaskTerms(terms.d - self.target, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot, name=self.name)
+    def _jet(self, kin: Kinematics, t: float, second_order: bool) -> tuple[ContactKinematics, np.ndarray]:
+        """(compiled kinematics, the jet (W,) of ||p − c||: value, total rate, total drift, Jacobian)."""
         ck = ContactKinematics.of(kin)
         if second_order and ck.v is None:
             raise WbcvfiError("second-order task terms need joint velocities: call kin.update(q, v)")
         st = self.pair.other.state(t)
         c = np.column_stack([st.value[1:4], st.dot[1:4], st.ddot[1:4]])
         site = kin.site(self.pair.robot.frame, self.pair.robot.offset)
-        d = point_distance_jet(ck.point_jets([site])[0], c)
+        return ck, point_distance_jet(ck.point_jets([site])[0], c)
+
+    def _terms(self, kin: Kinematics, t: float, second_order: bool) -> TaskTerms:
+        if use_numpy():
+            terms = euclidean(distance_terms(kin, self._pairs, t=t, second_order=second_order),
+                              kin.v if second_order else None)
+            return TaskTerms(terms.d - self.target, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot, name=self.name)
+        ck, d = self._jet(kin, t, second_order)
         rho = d[1] - (d[3:] @ ck.v if ck.v is not None else 0.0)  # ḋ = J q̇ + ρ
         return TaskTerms(d[0:1] - self.target, d[None, 3:], np.array([rho]),
                          d[2:3] if second_order else None, np.zeros(1) if second_order else None, name=self.name)
 
+    def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
+        """Jets (1, 3 + n) [e, ė = J q̇ + ρ, ë₀ = J̇ q̇ + ρ̇, J] at the last ``kin.update`` and time t [s] (v None:
+        first order, ė = ρ, ë₀ = 0): the compiled jet's total rate and drift."""
+        if use_numpy():
+            return _oracle_task_jets(self, kin, t, v)
+        d = self._jet(kin, t, v is not None)[1][None, :]
+        d[0, 0] -= self.target
+        return _first_order(d, v)
+
 
 class PlaneContactTask(ExternalTask):
     """``plane_plane`` task (4.55)–(4.56): the plane of ``axis`` of the site ``frame`` onto the plane obstacle
-    ``surface`` (its ``state(t).value``) (:func:`plane_task_terms`)."""
+    ``surface`` (its ``state(t).value``) (:func:`plane_task_terms`); :meth:`jets` the engine's per-step jets."""
 
     needs_poses = False
 
     def __init__(self, frame: Any, axis: str, surface: Any, *, name: str = "task") -> None:
         super().__init__(lambda kin, t, so: plane_task_terms(kin, frame, axis, surface.state(t).value,
                                                              second_order=so), name=name)
+        self.frame, self.axis, self.surface = frame, axis, surface
+
+    def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
+        """Jets (4, 3 + n) [e, ė = J_π q̇, J̇_π q̇, J_π] of π̃ = π(q) − π_d (4.55)–(4.56) at the last ``kin.update``
+        (v None: first order, ė = 0)."""
+        if use_numpy():
+            return _oracle_task_jets(self, kin, t, v)
+        target = _checked_plane(self.surface.state(t).value, "target")
+        P = _plane(_frame(kin, self.frame, v is not None)[2](), self.axis)
+        P[:, 0] -= target[_PLANE_ROWS]
+        if v is None:
+            P[:, 1] = 0.0
+        return _first_order(P, v)
 
 
 def euclidean(terms: DistanceTerms, q_dot: np.ndarray | None = None) -> DistanceTerms:
