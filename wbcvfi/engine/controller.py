@@ -209,6 +209,9 @@ class Controller:
         if task.compiled:
             tj = jets[self._task_slices[id(task)]]
             target = task.target
+        elif hasattr(task, "jets"):  # (the contact tasks: jets straight from their compiled kernels, no TaskTerms)
+            tj = task.jets(self.kin, t, vv)
+            target = np.zeros(tj.shape[0])
         else:
             terms = task.evaluate(self.kin, t, self.order == 2)
             tj = _task_jets(terms, vv)
