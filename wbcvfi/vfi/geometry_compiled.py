@@ -23,6 +23,7 @@ modules' docstrings derive the formulas.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import coal
@@ -93,7 +94,7 @@ def _plane_basis(n0, n1, n2, T):  # noqa: ANN001, ANN202 - T (3, 2) = [n × a / 
         a0, a1, a2 = 0.0, n2, -n1
     else:
         a0, a1, a2 = -n2, 0.0, n0
-    s = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    s = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     a0, a1, a2 = a0 / s, a1 / s, a2 / s
     T[0, 0], T[1, 0], T[2, 0] = a0, a1, a2
     T[0, 1] = n1 * a2 - n2 * a1
@@ -123,7 +124,7 @@ def _support(V, R, s, tol, ntol, near, h, reach):  # noqa: ANN001, ANN202
         if h[j] < loose:
             continue
         e0, e1, e2 = V[j, 0] - V[top, 0], V[j, 1] - V[top, 1], V[j, 2] - V[top, 2]
-        near[j] = h[j] >= floor - ntol * np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        near[j] = h[j] >= floor - ntol * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         if near[j]:
             count += 1
     return top, count, hmax
@@ -139,10 +140,12 @@ def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noq
             core[a] = R[a, 0] * V[top, 0] + R[a, 1] * V[top, 1] + R[a, 2] * V[top, 2] + t[a]
         dd = (core[0] - P[0]) ** 2 + (core[1] - P[1]) ** 2 + (core[2] - P[2]) ** 2
         if dd > _CORE_TOL**2:
-            core[:] = P
+            for a in range(3):
+                core[a] = P[a]
             return _K_UNKNOWN, False, False
         return _K_VERTEX, False, True
-    core[:] = P
+    for a in range(3):
+        core[a] = P[a]
     f = -1
     for j in range(V.shape[0]):
         if near[j]:
@@ -154,7 +157,7 @@ def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noq
             sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
             if sq > sqmax:
                 sqmax, longest = sq, j
-    scale = np.sqrt(max(sqmax, 1e-300))
+    scale = math.sqrt(max(sqmax, 1e-300))
     e0, e1, e2 = ((V[longest, 0] - V[f, 0]) / scale, (V[longest, 1] - V[f, 1]) / scale,
                   (V[longest, 2] - V[f, 2]) / scale)
     off = -np.inf
@@ -163,7 +166,7 @@ def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noq
             E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
             pr = E0 * e0 + E1 * e1 + E2 * e2
             off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
-    band = tol + ntol * np.sqrt(sqmax)
+    band = tol + ntol * math.sqrt(sqmax)
     if off < band * band:  # an edge: its line must pass through coal's witness point
         for a in range(3):
             T[a, 0] = R[a, 0] * e0 + R[a, 1] * e1 + R[a, 2] * e2
@@ -187,7 +190,8 @@ def _side_feature(gk, rad, hl, V, R, t, P, S, tol, ntol, core, T):  # noqa: ANN0
     """Feature of one witness point P on a geometry of kind gk, extreme along S; returns (kind, ρ, face, known)."""
     T[:, :] = 0.0
     if gk == _G_SPHERE:
-        core[:] = t
+        for a in range(3):
+            core[a] = t[a]
         return _K_CENTRE, rad, False, True
     if gk == _G_CAPSULE:
         for a in range(3):
@@ -207,16 +211,19 @@ def _side_feature(gk, rad, hl, V, R, t, P, S, tol, ntol, core, T):  # noqa: ANN0
                 core[a] = P[a] - rad * S[a]
             T[0, 0], T[1, 0], T[2, 0] = R[0, 2], R[1, 2], R[2, 2]
             return _K_LINE, rad, False, True
-        core[:] = P
+        for a in range(3):
+            core[a] = P[a]
         if abs(s_ax) > 1.0 - 0.5 * _ANGLE_TOL**2:
             _plane_basis(S[0], S[1], S[2], T)
             return _K_FACE, 0.0, True, True
         return _K_UNKNOWN, 0.0, False, False
     if gk == _G_FLAT:
-        core[:] = P
+        for a in range(3):
+            core[a] = P[a]
         _plane_basis(S[0], S[1], S[2], T)
         return _K_PLANE, 0.0, True, True
-    core[:] = P
+    for a in range(3):
+        core[a] = P[a]
     return _K_UNKNOWN, 0.0, False, False
 
 
@@ -239,7 +246,7 @@ def _face(V, R, t, s, tol, ntol, centre, near, h, reach):  # noqa: ANN001, ANN20
             sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
             if sq > sqmax:
                 sqmax, longest = sq, j
-    r = np.sqrt(sqmax)
+    r = math.sqrt(sqmax)
     e0, e1, e2 = (V[longest, 0] - V[f, 0]) / r, (V[longest, 1] - V[f, 1]) / r, (V[longest, 2] - V[f, 2]) / r
     off = -np.inf
     c = np.zeros(3)
@@ -253,7 +260,8 @@ def _face(V, R, t, s, tol, ntol, centre, near, h, reach):  # noqa: ANN001, ANN20
             c[2] += V[j, 2]
     if off <= (tol + ntol * r) ** 2:  # collinear: an edge
         return -1.0
-    c /= count
+    for a in range(3):
+        c[a] /= count
     sl = np.empty(3)
     for a in range(3):
         sl[a] = R[0, a] * s[0] + R[1, a] * s[1] + R[2, a] * s[2]
@@ -265,7 +273,43 @@ def _face(V, R, t, s, tol, ntol, centre, near, h, reach):  # noqa: ANN001, ANN20
             rad2 = max(rad2, (C0 - pr * sl[0]) ** 2 + (C1 - pr * sl[1]) ** 2 + (C2 - pr * sl[2]) ** 2)
     for a in range(3):
         centre[a] = R[a, 0] * c[0] + R[a, 1] * c[1] + R[a, 2] * c[2] + t[a]
-    return np.sqrt(rad2)
+    return math.sqrt(rad2)
+
+
+@numba.njit(**_JIT)
+def _sort_by_key_gap(keys, gap, m, order, tmp):  # noqa: ANN001, ANN202
+    """order[:m] = indices 0..m−1 sorted by (keys, gap, index) ascending: a bottom-up stable merge sort, the
+    same order as numpy's two stable argsorts (by gap, then by key) for gaps that are not NaN (a hand-written
+    sort: numba's own argsort/sort implementations take seconds to compile)."""
+    for j in range(m):
+        order[j] = j
+    width = 1
+    while width < m:
+        lo = 0
+        while lo < m:
+            mid, hi = min(lo + width, m), min(lo + 2 * width, m)
+            i, j, o = lo, mid, lo
+            while i < mid and j < hi:
+                a, b = order[i], order[j]
+                if keys[b] < keys[a] or (keys[b] == keys[a] and gap[b] < gap[a]):
+                    tmp[o] = b
+                    j += 1
+                else:
+                    tmp[o] = a
+                    i += 1
+                o += 1
+            while i < mid:
+                tmp[o] = order[i]
+                i += 1
+                o += 1
+            while j < hi:
+                tmp[o] = order[j]
+                j += 1
+                o += 1
+            lo = hi
+        for j in range(m):
+            order[j] = tmp[j]
+        width *= 2
 
 
 @numba.njit(**_JIT)
@@ -281,6 +325,7 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
     m = 0
     centre = np.empty(3)
     s_a = np.empty(3)
+    s_b = np.empty(3)
     for side in range(2):
         ga, gb = pg[i, side], pg[i, 1 - side]
         if cv_count[ga] < 0 or not (flat[gb] or cv_count[gb] >= 0):
@@ -289,6 +334,7 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
         sgn = 1.0 if side == 0 else -1.0
         for a in range(3):
             s_a[a] = sgn * n[a]
+            s_b[a] = -s_a[a]
         w = p1 if side == 0 else p2
         Ra, ta = R[ga], pos[ga]
         sl0 = Ra[0, 0] * s_a[0] + Ra[1, 0] * s_a[1] + Ra[2, 0] * s_a[2]
@@ -312,14 +358,14 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
                 if flat[gb]:
                     radius = np.inf
                 else:
-                    radius = _face(CV[cv_start[gb]:cv_start[gb] + cv_count[gb]], R[gb], pos[gb], -s_a, tol, ntol,
+                    radius = _face(CV[cv_start[gb]:cv_start[gb] + cv_count[gb]], R[gb], pos[gb], s_b, tol, ntol,
                                    centre, near, h, cv_reach[gb])
                     if radius >= 0.0:
                         c0 = (centre[0] - mid[0]) * B[0, 0] + (centre[1] - mid[1]) * B[1, 0] + (centre[2] - mid[2]) * B[2, 0]
                         c1 = (centre[0] - mid[0]) * B[0, 1] + (centre[1] - mid[1]) * B[1, 1] + (centre[2] - mid[2]) * B[2, 1]
             if radius < 0.0:
                 break  # B shows no face on this side
-            if np.isfinite(radius):
+            if math.isfinite(radius):
                 if (l0 - c0) ** 2 + (l1 - c1) ** 2 > (radius + margin) ** 2:
                     continue
             X[m, 0], X[m, 1], X[m, 2] = x0, x1, x2
@@ -329,23 +375,22 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
             m += 1
     if m == 0:
         return 0
-    # of candidates in the same spacing cell, keep the lowest (stable by gap); then order by cell key
-    order = np.argsort(G[:m], kind="mergesort")
+    # of candidates in the same spacing cell, keep the lowest (by gap, then by index); cells in key order
     keys = np.empty(m, np.int64)
-    for r in range(m):
-        j = order[r]
-        keys[r] = np.int64(np.floor(L[j, 0] / spacing)) * (1 << 31) + np.int64(np.floor(L[j, 1] / spacing))
-    by_key = np.argsort(keys, kind="mergesort")
+    for j in range(m):
+        keys[j] = np.int64(np.floor(L[j, 0] / spacing)) * (1 << 31) + np.int64(np.floor(L[j, 1] / spacing))
+    order = np.empty(m, np.int64)
+    _sort_by_key_gap(keys, G, m, order, np.empty(m, np.int64))
     keep = np.empty(m, np.int64)
     nk = 0
     for r in range(m):
-        if r == 0 or keys[by_key[r]] != keys[by_key[r - 1]]:
-            keep[nk] = order[by_key[r]]
+        if r == 0 or keys[order[r]] != keys[order[r - 1]]:
+            keep[nk] = order[r]
             nk += 1
     dist = np.empty(nk)
     for r in range(nk):
         j = keep[r]
-        dist[r] = np.sqrt(L[j, 0] ** 2 + L[j, 1] ** 2)
+        dist[r] = math.sqrt(L[j, 0] ** 2 + L[j, 1] ** 2)
     chosen = np.empty(min(extra, nk), np.int64)
     nc = 0
     for _ in range(min(extra, nk)):
@@ -361,11 +406,17 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
         lj = keep[jb]
         for r in range(nk):
             lr = keep[r]
-            dist[r] = min(dist[r], np.sqrt((L[lr, 0] - L[lj, 0]) ** 2 + (L[lr, 1] - L[lj, 1]) ** 2))
-    chosen = np.sort(chosen[:nc])
+            dist[r] = min(dist[r], math.sqrt((L[lr, 0] - L[lj, 0]) ** 2 + (L[lr, 1] - L[lj, 1]) ** 2))
+    for c in range(1, nc):  # ascending (insertion sort: nc ≤ extra, distinct)
+        x, b = chosen[c], c
+        while b > 0 and chosen[b - 1] > x:
+            chosen[b] = chosen[b - 1]
+            b -= 1
+        chosen[b] = x
     for c in range(nc):
         j = keep[chosen[c]]
-        out_x[c] = X[j]
+        for a in range(3):
+            out_x[c, a] = X[j, a]
         out_side[c] = SD[j]
         out_gap[c] = G[j]
     return nc
@@ -401,8 +452,8 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
         kinds[i, 0] = kinds[i, 1] = _K_UNKNOWN
         T1[i] = 0.0
         T2[i] = 0.0
-        P[i, 0] = p1[i]
         for a in range(3):
+            P[i, 0, a] = p1[i, a]
             P[i, 1, a] = p1[i, a] + d[i] * n[i, a]
         d_row[i] = d[i]
         plane_side[i] = -1
@@ -415,11 +466,13 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
             for a in range(3):
                 S[a] = sgn * n[i, a]
             Tm = T1[i] if side == 0 else T2[i]
-            Pw[:] = P[i, side]
-            if not active[i] and (gk[g] == _G_POLY or np.isnan(n[i, 0])):  # (skipped pairs: no polytope
+            for a in range(3):
+                Pw[a] = P[i, side, a]
+            if not active[i] and (gk[g] == _G_POLY or math.isnan(n[i, 0])):  # (skipped pairs: no polytope
                 # features; none at all without witnesses)
                 kind, rho, fc, kk = _K_UNKNOWN, 0.0, False, False
-                core[:] = Pw
+                for a in range(3):
+                    core[a] = Pw[a]
                 Tm[:, :] = 0.0
             elif gk[g] == _G_POLY:
                 kind, fc, kk = _polytope_feature(FV[fv_start[g]:fv_start[g] + fv_count[g]], R[g], pos[g], Pw, S,
@@ -431,7 +484,8 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
             kinds[i, side], face[i, side] = kind, fc
             kn = kn and kk
             D[i] += rho
-            P[i, side] = core
+            for a in range(3):
+                P[i, side, a] = core[a]
         known[i] = kn
     for r in range(k, nr):
         ok[r] = False
@@ -455,8 +509,9 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
                     extra, tol, ntol, out_x, out_side, out_gap, X, L, G, SD, near, h)
         for j in range(c):
             r = first + j
-            P[r, 0] = out_x[j]
-            P[r, 1] = out_x[j]
+            for a in range(3):
+                P[r, 0, a] = out_x[j, a]
+                P[r, 1, a] = out_x[j, a]
             d_row[r] = d[i] + out_gap[j]
             plane_side[r] = 1 - out_side[j]
             ok[r] = True
