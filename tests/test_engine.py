@@ -447,3 +447,38 @@ def test_warm_up_leaves_the_command_and_counters_unchanged():
     warm.warm_up(q0, v0, 0.0)
     assert warm.qp.braking_count == 0 and warm.qp.fallback_count == 0
     np.testing.assert_allclose(warm.step(q0, v0, 0.0), cold.step(q0, v0, 0.0), rtol=0, atol=1e-12)
+
+
+def test_braking_with_slacks_on_the_rows_near_the_brake_equals_the_full_slack_qp() -> None:
+    """When the rows cannot all hold, JetQP first gives slacks only to the rows that the braking command
+    (nearly) violates; on infeasible QPs with many far rows its answer is quadprog's on the slack QP in
+    which every row has a slack (cost ||u − u_b||² + Σ w s + ½ Σ s², w = 1e4 for safety rows)."""
+    rng = np.random.default_rng(11)
+    n, k, checked = 6, 40, 0
+    for trial in range(60):
+        jets = np.vstack([rng.normal(size=(3, 3 + n)), np.zeros((k, 3 + n))])
+        J = rng.normal(size=(k, n))
+        jets[3:, 3:] = J
+        jets[3:, 0] = rng.uniform(0.5, 3.0, k)  # far rows: d̃ > 0, eta d̃ ≥ −J q̇ holds near q̇ = 0
+        jets[3, 3:], jets[4, 3:] = np.eye(n)[0], -np.eye(n)[0]  # q̇1 ≥ 1 and q̇1 ≤ −1: contradictory
+        jets[3, 0] = jets[4, 0] = -1.0
+        rp = RowParameters(np.ones(k), np.zeros(k), np.zeros((3, k)), np.ones(k), np.ones(k, bool),
+                           [f"r{i}" for i in range(k)])
+        qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1)
+        ub = rng.normal(size=n) * 0.1
+        qp.brake = ub
+        lo, hi = np.full(n, -2.0), np.full(n, 2.0)
+        x = qp.solve(jets, 3, np.zeros(3), rp, lower=lo, upper=hi)
+        assert qp.last_braking and {"r0", "r1"} & set(qp.last_relaxed)
+        # the full slack QP in (u, s), by quadprog
+        C, b = jets[3:, 3:], -jets[3:, 0]  # rows J q̇ ≥ −eta d̃
+        H = np.zeros((n + k, n + k))
+        H[:n, :n], H[n:, n:] = 2.0 * np.eye(n), np.eye(k)
+        g = np.concatenate([-2.0 * ub, np.full(k, 1e4)])
+        A = np.vstack([np.hstack([C, np.eye(k)]), np.hstack([np.zeros((k, n)), np.eye(k)]),
+                       np.hstack([np.eye(n), np.zeros((n, k))]), np.hstack([-np.eye(n), np.zeros((n, k))])])
+        bb = np.concatenate([b, np.zeros(k), lo, -hi])
+        ref = quadprog.solve_qp(H, -g, A.T, bb, 0)[0]
+        assert np.abs(x - ref[:n]).max() < 1e-6
+        checked += 1
+    assert checked == 60

@@ -258,19 +258,43 @@ class JetQP:
 
     def _brake(self, CqA: np.ndarray, bqA: np.ndarray, E: np.ndarray | None, f: np.ndarray | None,
                rows: RowParameters) -> np.ndarray:
-        """Safety first: the task given up, every VFI row relaxed (see :meth:`_relaxed`)."""
+        """Safety first: the task given up, the VFI rows relaxed (see :meth:`_relaxed`).
+
+        First only the rows that need a slack near the braking command u_b (:meth:`_braking_rows`) get one, the
+        others stay hard: a slack QP of n + (a few) variables instead of n + k (with k ~ 80 rows on the humanoid,
+        ~20 ms per solve). If that QP is infeasible (a hard row binds), every row gets a slack, as before."""
         n, k = self.n, rows.k
         safety = np.asarray(rows.safety, bool)
         target = np.zeros(n) if self.brake is None else np.asarray(self.brake, float)
         self.last_braking = True
         self.braking_count += 1
-        for scale in (1.0, 1e-2):  # a degenerate slack QP can fail the KKT check: once more, better scaled
-            w = np.where(safety, 1e4, 1e2) * scale
-            out = self._slack_solve(2.0 * np.eye(n), -2.0 * target, CqA, bqA, np.arange(k), w, E, f, rows)
-            if out is not None:
-                self.last_backend = "active_set (safety braking)"
-                return out
+        every = np.arange(k)
+        near = self._braking_rows(CqA, bqA, k, target, E, f)
+        for idx in ([near] if near.size < k else []) + [every]:
+            for scale in (1.0, 1e-2):  # a degenerate slack QP can fail the KKT check: once more, better scaled
+                w = np.where(safety[idx], 1e4, 1e2) * scale
+                out = self._slack_solve(2.0 * np.eye(n), -2.0 * target, CqA, bqA, idx, w, E, f, rows)
+                if out is not None:
+                    self.last_backend = "active_set (safety braking)"
+                    return out
         return self._last_resort(target, rows, E, f)
+
+    def _braking_rows(self, CqA: np.ndarray, bqA: np.ndarray, k: int, target: np.ndarray, E: np.ndarray | None,
+                      f: np.ndarray | None) -> np.ndarray:
+        """The VFI rows (of the first k columns of CqA) that are violated, or within 1 % of their bound's scale,
+        at the braking command projected on the equalities and clipped to the box: those get slacks first."""
+        u0 = target
+        if E is not None and E.shape[0]:
+            up, Z = _null_space(E, f)
+            u0 = up + Z @ (Z.T @ (u0 - up))
+        lower, upper = self._last[5], self._last[6]
+        if lower is not None:
+            u0 = np.maximum(u0, lower)
+        if upper is not None:
+            u0 = np.minimum(u0, upper)
+        b = bqA[:k]
+        gap = b - CqA[:, :k].T @ u0  # > 0: row violated at u0
+        return np.flatnonzero(~(gap < -0.01 * (1.0 + np.abs(b))))
 
     def _last_resort(self, target: np.ndarray, rows: RowParameters, E: np.ndarray | None,
                      f: np.ndarray | None) -> np.ndarray:
