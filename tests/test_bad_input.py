@@ -297,7 +297,8 @@ def test_ctrl_c_exits_130_with_one_line_and_writes_nothing(tmp_path: Path) -> No
             p.kill()
             p.wait(timeout=10)
     assert p.returncode == 130, err
-    lines = [line for line in err.splitlines() if line.strip() and "step" not in line]
+    progress = ("step", "compiling the control kernels")  # progress lines (the second: a cold numba cache)
+    lines = [line for line in err.splitlines() if line.strip() and not any(p in line for p in progress)]
     assert lines == ["wbcvfi: interrupted (Ctrl-C)"], err
     assert "Traceback" not in err
     assert sorted(os.listdir(tmp_path)) == ["exp.yaml"]  # no output folder, no partial one

@@ -248,3 +248,22 @@ def test_influence_distance_deactivates_far_rows_only(tmp_path):
     i1, i3 = p.names.index("plane_1"), p.names.index("plane_3")
     assert np.isinf(p.u[i1]) and not np.any(p.C[i1])  # present, inactive
     assert np.isfinite(p.u[i3]) and np.any(p.C[i3])
+
+
+def test_a_slow_first_step_says_the_kernels_are_compiling():
+    """A first step (Controller.warm_up) slower than the threshold (a cold numba cache) is announced on the
+    progress stream, with the cache folder; a fast one says nothing."""
+    import io
+    import time as _time
+
+    from wbcvfi import numba_cache_dir
+    from wbcvfi.runner.loop import _compile_notice
+
+    slow, fast = io.StringIO(), io.StringIO()
+    with _compile_notice(slow, after=0.1):
+        _time.sleep(0.4)
+    with _compile_notice(fast, after=0.3):
+        pass
+    _time.sleep(0.4)  # past the fast one's threshold: its timer was cancelled
+    assert "compiling the control kernels" in slow.getvalue() and str(numba_cache_dir()) in slow.getvalue()
+    assert fast.getvalue() == ""

@@ -8,8 +8,11 @@ checks the real collision geometry (robot vs environment, robot vs itself) at ev
 from __future__ import annotations
 
 import sys
+import threading
 import time
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -77,6 +80,30 @@ def _controller(cfg: dict[str, Any], scene: Scene) -> tuple[Controller, str]:
     return ctrl, mode
 
 
+@contextmanager
+def _compile_notice(stream: Any, after: float = 3.0) -> Iterator[None]:
+    """If the first step takes longer than ``after`` seconds (numba compiling the engine's kernels: once per
+    machine and package version, then loaded from its cache in a fraction of a second), say so on ``stream``."""
+    if stream is None:
+        yield
+        return
+
+    def note() -> None:
+        from wbcvfi import numba_cache_dir
+
+        stream.write(f"  compiling the control kernels (first run on this machine, ~1 min; cached in "
+                     f"{numba_cache_dir()} for later runs) ...\n")
+        stream.flush()
+
+    timer = threading.Timer(after, note)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+
+
 class _Progress:
     """One status line per case: rewritten in place on a terminal, a line every ~2 s otherwise."""
 
@@ -136,7 +163,9 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
         s0, phase0 = plant.state, schedule.phase  # the compiled kernels load here, not in the first timed step
         ctrl.set_task(phase0.task)
         ctrl.enforced, ctrl.active_equalities = phase0.enforced, phase0.equalities
-        ctrl.warm_up(s0.q, s0.v if mode == "torque" else None, s0.t)
+        with _compile_notice(progress):
+            ctrl.warm_up(s0.q, s0.v if mode == "torque" else None, s0.t)
+        bar.t0 = bar.last = time.perf_counter()  # elapsed and remaining time count the loop, not the compilation
         for k in range(steps):
             s = plant.state
             t = s.t
