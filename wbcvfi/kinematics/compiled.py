@@ -70,7 +70,7 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False}
 
 
 # ------------------------------------------------------------------------------------------ DQ scalars
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):  # noqa: ANN001, ANN202 - Hamilton product of quaternions
     return (a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3, a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
             a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1, a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0)
@@ -100,13 +100,13 @@ def _adjoint(x: np.ndarray, h: np.ndarray, tmp: np.ndarray, out6: np.ndarray) ->
     out6[3], out6[4], out6[5] = r[5], r[6], r[7]
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _cross(a0, a1, a2, b0, b1, b2):  # noqa: ANN001, ANN202 - 3-D cross product
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
 # ------------------------------------------------------------------------------------------ kernels
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _pose(r0, r1, r2, r3, p0, p1, p2, out):  # noqa: ANN001, ANN202 - out = r + eps 1/2 p r (unit r)
     d = _qmul(0.0, 0.5 * p0, 0.5 * p1, 0.5 * p2, r0, r1, r2, r3)
     out[0], out[1], out[2], out[3] = r0, r1, r2, r3

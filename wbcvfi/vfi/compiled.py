@@ -51,7 +51,7 @@ _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
 # ------------------------------------------------------------------------------------------ jet kernels
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _acc_mul(a, b, scale, out):  # noqa: ANN001, ANN202 - out += scale * (a b) on scalar jets (W,)
     a0, a1, a2, b0, b1, b2 = a[0], a[1], a[2], b[0], b[1], b[2]
     out[0] += scale * a0 * b0
@@ -79,12 +79,16 @@ def _sq_into(E, out):  # noqa: ANN001, ANN202 - out (W,) = <E, E>
 @numba.njit(**_JIT)
 def _operands(jets, world, op_src, op_a, op_b, ops):  # noqa: ANN001, ANN202
     """Operand jets ops (O, 2, 3, W): [point] / [direction] / [l, m] of a line / [n, (d, 0, 0)] of a plane."""
-    tmp = np.empty((3, jets.shape[2]))
+    W = jets.shape[2]
+    tmp = np.empty((3, W))
     for o in range(op_src.shape[0]):
         ops[o, :, :, :] = 0.0
         src = op_src[o]
         if src == _SITE:
-            ops[o, 0] = jets[op_a[o]]
+            J = jets[op_a[o]]
+            for c in range(3):
+                for t in range(W):
+                    ops[o, 0, c, t] = J[c, t]
         elif src == _WORLD:
             w = op_a[o]
             for s in range(2):
@@ -93,10 +97,14 @@ def _operands(jets, world, op_src, op_a, op_b, ops):  # noqa: ANN001, ANN202
                         ops[o, s, c, t] = world[w, s, c, t]
         else:  # robot line (l, p x l) or plane (n, <p, n>) through the site origin p = jets[op_a]
             P, L = jets[op_a[o]], jets[op_b[o]]
-            ops[o, 0] = L
+            for c in range(3):
+                for t in range(W):
+                    ops[o, 0, c, t] = L[c, t]
             if src == _LINE:
                 _cross_into(P, L, tmp)
-                ops[o, 1] = tmp
+                for c in range(3):
+                    for t in range(W):
+                        ops[o, 1, c, t] = tmp[c, t]
             else:
                 for c in range(3):
                     _acc_mul(P[c], L[c], 1.0, ops[o, 1, 0])
