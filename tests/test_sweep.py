@@ -701,11 +701,11 @@ def test_shipped_rows_active_from_the_start_keep_every_margin(sample):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("sample", [728, 218])
+@pytest.mark.parametrize("sample", [218])
 @pytest.mark.xfail(strict=True, raises=MarginBroken, reason="with the row switched on only within an influence distance "
-                   "(728: arm_ball at 0.3 m, 218: self_collision at 0.05 m, the base experiment's) it starts with a "
-                   "closing speed above Lemma 4.1's eta_d d_tilde / 2 there and its margin is broken (728: ~4.7 mm of "
-                   "an arm link's 3 cm to the ball; 218: the arm hits itself, 11 mm past its 1 cm margin)")
+                   "(218: self_collision at 0.05 m, the base experiment's) it starts with a closing speed above Lemma "
+                   "4.1's eta_d d_tilde / 2 there and its margin is broken (the arm hits itself, 11 mm past its 1 cm "
+                   "margin)")
 def test_shipped_rows_switched_on_late_break_a_margin(sample):
     constraint, influence = LATE_SHIPPED[sample]
     cfg = load_sweep(SHIPPED).resolve(sample).configs["sovfi"]
@@ -713,6 +713,19 @@ def test_shipped_rows_switched_on_late_break_a_margin(sample):
     row = _row(cfg)
     if row[f"max_violation:{constraint}"] > TOL:
         raise MarginBroken(row[f"max_violation:{constraint}"])
+
+
+@pytest.mark.slow
+def test_sample_728_keeps_its_margin_with_the_row_switched_on_late_since_braking_holds_the_far_rows():
+    """Sample 728 with arm_ball switched on at 0.3 m broke an arm link's margin (4.7 mm at a115bf7, 12.5 mm at
+    b2e3723) while every VFI row was softened in the braking QP; braking now keeps hard the rows the braking
+    command does not violate (e9ae199), and the margin holds (a strict xfail until then)."""
+    constraint, influence = LATE_SHIPPED[728]
+    cfg = load_sweep(SHIPPED).resolve(728).configs["sovfi"]
+    cfg["constraints"][constraint]["influence"] = influence
+    row = _row(cfg)
+    assert row["steps"] == 1000 and not row["collided"]
+    assert max(v for k, v in row.items() if k.startswith("max_violation:")) <= TOL, row
 
 
 GAIN_MAP = ROOT / "experiments" / "sweeps" / "sovfi_gain_map.yaml"
