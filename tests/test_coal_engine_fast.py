@@ -81,8 +81,13 @@ def test_jets_match_the_numpy_oracle(ur5):
             ref = slow.distance_terms(kin_slow, t=t, second_order=order2, active_within=within)
             for ur, c in constraints.items():
                 got = c.jets(kin, t, vv)
-                np.testing.assert_array_equal(fast.last_active, slow.last_active)
                 want = _expected_jets(ref, vv, ur)
+                # rows past d_safe + influence (switched off by the engine) carry J = 0 and are flagged unused
+                k = len(fast.pairs)
+                far = (ref.d[:k] > within)[fast.row_pair]  # the rows of the pairs whose exact distance is past it
+                np.testing.assert_array_equal(fast.last_active, slow.last_active & ~far)
+                np.testing.assert_array_equal(got[far, 1:], 0.0)
+                want[far, 1:] = 0.0
                 scale = 1.0 + np.abs(want[:, 3:]).max()
                 np.testing.assert_allclose(got[:, 0], want[:, 0], atol=1e-13, rtol=0)
                 np.testing.assert_allclose(got[:, 3:], want[:, 3:], atol=1e-12 * scale, rtol=0)

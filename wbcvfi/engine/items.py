@@ -21,6 +21,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 
 from wbcvfi.errors import ShapeError
@@ -68,19 +69,36 @@ def row_jets(d: np.ndarray, J: np.ndarray, zeta: np.ndarray, Jdot_qdot: np.ndarr
     (4.1)/(4.7), d̈₀ = J̇ q̇ + ζ̇ (the drift of d̈ = J q̈ + J̇ q̇ + ζ̇, (4.6)/(4.8)); ζ, ζ̇ dropped when
     ``use_residual`` is False; v None: velocity control, ḋ = ζ and d̈₀ = 0. ``names``: for the error message."""
     k, n = J.shape
+    if v is not None and Jdot_qdot is None:
+        raise ShapeError(f"rows {list(names)[:3]}: second-order control needs J̇q̇ (second_order terms)")
     out = np.empty((k, 3 + n))
-    out[:, 0] = d
-    out[:, 3:] = J
-    z = zeta if use_residual else 0.0
-    if v is None:
-        out[:, 1] = z
-        out[:, 2] = 0.0
-    else:
-        out[:, 1] = J @ v + z
-        if Jdot_qdot is None:
-            raise ShapeError(f"rows {list(names)[:3]}: second-order control needs J̇q̇ (second_order terms)")
-        out[:, 2] = Jdot_qdot + (zeta_dot if use_residual and zeta_dot is not None else 0.0)
+    c = np.ascontiguousarray
+    d = c(d, dtype=float)
+    _fill_jets(d, c(J, dtype=float), c(zeta, dtype=float), d if Jdot_qdot is None else c(Jdot_qdot, dtype=float),
+               d if zeta_dot is None else c(zeta_dot, dtype=float), d if v is None else c(v, dtype=float),
+               v is not None, bool(use_residual), bool(use_residual) and zeta_dot is not None, out)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill_jets(d, J, zeta, jdqd, zeta_dot, v, second, use_zeta, use_zeta_dot, out):  # noqa: ANN001, ANN202
+    """The rows of :func:`row_jets` into out (k, 3 + n) (jdqd, zeta_dot, v are read only when used)."""
+    k, n = J.shape
+    for r in range(k):
+        out[r, 0] = d[r]
+        z = zeta[r] if use_zeta else 0.0
+        s = 0.0
+        for c in range(n):
+            x = J[r, c]
+            out[r, 3 + c] = x
+            if second:
+                s += x * v[c]
+        if second:
+            out[r, 1] = s + z
+            out[r, 2] = jdqd[r] + (zeta_dot[r] if use_zeta_dot else 0.0)
+        else:
+            out[r, 1] = z
+            out[r, 2] = 0.0
 
 
 @dataclass
@@ -254,6 +272,24 @@ class ExternalConstraint(Constraint):
                        self.unit)
 
 
+_POINT_KINEMATICS: dict[int, tuple[Any, Any]] = {}
+
+
+def _shared_point_kinematics(model: Any) -> Any:
+    """One :class:`~wbcvfi.vfi.compiled.PointKinematics` per Pinocchio model (the last few kept): the coal
+    constraints of a controller share its forward pass, cached per (q, v)."""
+    from wbcvfi.vfi.compiled import PointKinematics
+
+    hit = _POINT_KINEMATICS.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    if len(_POINT_KINEMATICS) >= 8:
+        _POINT_KINEMATICS.pop(next(iter(_POINT_KINEMATICS)))
+    pk = PointKinematics(model)
+    _POINT_KINEMATICS[id(model)] = (model, pk)
+    return pk
+
+
 class CoalConstraint(ExternalConstraint):
     """Signed distances [m] between real robot geometry and environment shapes or the robot itself (coal), one
     row per pair of :class:`~wbcvfi.vfi.geometry.CollisionPairs` (its names, ``coal:<g1>|<g2>``)."""
@@ -264,10 +300,9 @@ class CoalConstraint(ExternalConstraint):
         super().__init__(name, self._terms, d_safe=d_safe, kind="coal", **options)
         self.pairs = pairs
         if compiled_points:  # witness-point Jacobians and rates from the compiled kinematics
-            from wbcvfi.vfi.compiled import PointKinematics
-
-            pairs.point_kinematics = PointKinematics(pairs.robot.model)
+            pairs.point_kinematics = _shared_point_kinematics(pairs.robot.model)
         self.k_pairs = len(pairs.pairs)
+        self._bound: np.ndarray | None = None  # the monitors' bound d_safe (k_pairs,), read only
         self.names = list(pairs.names)[: self.k_pairs]  # monitored: one distance per pair
         # monitor-only: exact distances within the broad-phase threshold, bounds beyond (flagged in Monitor.exact)
         self.distances = lambda kin, t: pairs.bounded_distances(
@@ -282,16 +317,20 @@ class CoalConstraint(ExternalConstraint):
     def jets(self, kin: Any, t: float, v: np.ndarray | None) -> np.ndarray:
         """Jets (rows, 3 + nv) [d, ḋ, d̈₀, J] of all rows at the last ``kin.update`` and time t [s] (v None: first
         order): ``terms_to_jets(self.evaluate(kin, t, v is not None), v, self.use_residual)`` without building
-        :class:`DistanceTerms` (the engine's per-step path)."""
+        :class:`DistanceTerms` (the engine's per-step path). Rows held outside d_safe whose exact distance is past
+        d_safe + influence get J = 0 and are flagged unused: the engine switches them off there anyway."""
         within = None if self.influence is None else self.d_safe + self.influence
-        arrays = self.pairs.terms_arrays(kin, t, v is not None, within)
+        arrays = self.pairs.terms_arrays(kin, t, v is not None, within, cut=self.side == "outside")
         return row_jets(*arrays, v, self.use_residual, self.pairs.names)
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
-        d = d[: self.k_pairs]  # the pairs' distances (the contact rows are QP rows only)
+        d = d[: self.k_pairs].copy()  # the pairs' distances (the contact rows are QP rows only)
         exact = self.pairs.last_exact
-        return Monitor(list(self.names), d.copy(), np.full(d.shape[0], self.d_safe),
-                       np.maximum(0.0, self.sign * (self.d_safe - d)), "m", exact=None if exact is None else exact.copy())
+        if self._bound is None or (self.k_pairs and self._bound[0] != self.d_safe):
+            self._bound = np.full(self.k_pairs, self.d_safe)
+            self._bound.flags.writeable = False  # (shared by the monitors of every step)
+        return Monitor(list(self.names), d, self._bound, np.maximum(0.0, self.sign * (self.d_safe - d)), "m",
+                       exact=None if exact is None else exact.copy())
 
     def exact_monitor(self, mon: Monitor, kin: Any, t: float) -> Monitor:
         """``mon`` with its lower bounds replaced by coal's exact distances (for logs; outside the control step)."""

@@ -19,7 +19,7 @@ from wbcvfi.vfi.geometry_compiled import _G_FLAT, _classify, _flat_table, _geome
 from wbcvfi.vfi.geometry_features import DEFAULT_NORMAL_TOL
 from wbcvfi.vfi.geometry_rows import contact_vertices
 
-__all__ = ["CompiledPairRows", "failed_queries"]
+__all__ = ["CompiledPairRows", "failed_queries", "finish_query"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -238,6 +238,43 @@ def _lower_bounds(R, pos, centre, radius, pg, out):  # noqa: ANN001, ANN201
 
 
 @numba.njit(**_JIT)
+def _broad_active(R, pos, centre, radius, pg, within, lb, active):  # noqa: ANN001, ANN201
+    """The broad phase of one step: lower bounds lb (k,) (:func:`_lower_bounds`) and active = not (lb > within)."""
+    _lower_bounds(R, pos, centre, radius, pg, lb)
+    for i in range(lb.shape[0]):
+        active[i] = not (lb[i] > within)
+
+
+@numba.njit(**_JIT)
+def _finish_query(d, p1, n, queried, read, lb, absurd, bad, measured):  # noqa: ANN001, ANN201
+    """After coal's queries of the ``queried`` pairs (witnesses ``read`` for some): failed queries into ``bad``
+    (non-finite or absurd d of a queried pair, non-finite witnesses of a read one), the other pairs' d = lb, NaN
+    witnesses where not read, ``measured`` = queried and not bad. Returns (any bad, all measured)."""
+    any_bad = False
+    all_measured = True
+    for i in range(d.shape[0]):
+        b = False
+        if queried[i]:
+            b = not (abs(d[i]) <= absurd)  # (NaN fails the comparison)
+        else:
+            d[i] = lb[i]
+        if read[i]:
+            if not b:
+                for c in range(3):
+                    if not (np.isfinite(p1[i, c]) and np.isfinite(n[i, c])):
+                        b = True
+        else:
+            for c in range(3):
+                p1[i, c] = np.nan
+                n[i, c] = np.nan
+        bad[i] = b
+        any_bad |= b
+        measured[i] = queried[i] and not b
+        all_measured &= measured[i]
+    return any_bad, all_measured
+
+
+@numba.njit(**_JIT)
 def _failed_distances(d, read, absurd, out):  # noqa: ANN001, ANN202
     bad = False
     for i in range(d.shape[0]):
@@ -270,6 +307,16 @@ def failed_queries(d: np.ndarray, p1: np.ndarray | None, n: np.ndarray | None, r
     return bool(_failed_witnesses(d, p1, n, read, witness, float(absurd), out))
 
 
+def finish_query(d: np.ndarray, p1: np.ndarray, n: np.ndarray, queried: np.ndarray, read: np.ndarray,
+                 lb: np.ndarray, absurd: float) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+    """:func:`_finish_query`: returns (bad (k,), measured (k,), any bad, all measured); d, p1, n completed in place
+    (pairs not queried: d = lb [m]; witnesses not read: NaN)."""
+    k = d.shape[0]
+    bad, measured = np.empty(k, np.bool_), np.empty(k, np.bool_)
+    any_bad, all_measured = _finish_query(d, p1, n, queried, read, lb, float(absurd), bad, measured)
+    return bad, measured, bool(any_bad), bool(all_measured)
+
+
 class CompiledPairRows:
     """The compiled tables of one :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` (built once) and its query."""
 
@@ -297,6 +344,13 @@ class CompiledPairRows:
         self._centre = np.ascontiguousarray(broad.centre, dtype=float)
         self._radius = np.ascontiguousarray(broad.radius, dtype=float)
         self._stage: dict[str, np.ndarray] | None = None  # the stage-1 arrays of :meth:`terms` (reused)
+        self._env_masks: dict[int, np.ndarray] = {}  # rows of each moving environment shape
+
+    def broad_phase(self, R: np.ndarray, pos: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray]:
+        """(lower bounds (k,) [m], active (k,) bool: bound ≤ ``within`` [m]) of the broad phase (R, pos contiguous)."""
+        lb, active = np.empty(len(self.pg)), np.empty(len(self.pg), np.bool_)
+        _broad_active(R, pos, self._centre, self._radius, self.pg, float(within), lb, active)
+        return lb, active
 
     def lower_bounds(self, R: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """The broad phase's lower bounds (k,) [m] (:meth:`~wbcvfi.vfi.geometry_rows.BroadPhase.lower_bounds`)."""
@@ -340,27 +394,26 @@ class CompiledPairRows:
         second = v is not None
         if self._stage is None:
             self._stage = self.stage_arrays()
+            self._env_motion = np.zeros((3, self.n_rows, 3))  # v, a, ω of the environment at each row's point
         st = self.classify(R, pos, d, p1, n, active, features and second, contact_limit, unused_offset, self._stage)
-        nr = self.n_rows
         ok = st["ok"]
-        env_rows = np.where(ok, env_of_row, -1)
-        env_v, env_a, env_om = np.zeros((nr, 3)), np.zeros((nr, 3)), np.zeros((nr, 3))
-        any_moving = False
+        env_v, env_a, env_om = self._env_motion  # (the rows of static shapes stay zero; rows not ok are not read)
         for e, shape in moving:
-            rows = env_rows == e
-            if not rows.any():
-                continue
-            any_moving = True
+            rows = self._env_masks.get(e)
+            if rows is None:
+                rows = self._env_masks[e] = np.flatnonzero(env_of_row == e)
             uniform = shape.uniform_motion(t)  # (a translating point obstacle: the same for every point)
             if uniform is not None:
                 env_v[rows], env_a[rows], env_om[rows] = uniform
             else:
-                idx = np.flatnonzero(rows)
+                idx = rows[ok[rows]]
                 env_v[idx], env_a[idx], env_om[idx] = shape.motion(t, st["P"][idx, 1])
         cs = pk.forward(q, v)
+        nr = self.n_rows
         Jd = np.empty((nr, cs.axes.shape[0]))
         zeta, acc, zeta_dot = np.empty(nr), np.empty(nr), np.empty(nr)
+        # (with a moving shape the split κ = κ_static + κ_env is formed on every row: exactly 0 on the others)
         _assemble(cs.axes, cs.T, cs.Tdot, cs.support, self.joints, row_pair, st["P"], n, ok, st["plane_side"],
-                  env_rows, env_v, env_a, env_om, second, features, any_moving, st["D"], st["T1"], st["T2"], st["face"],
-                  st["known"], float(same_tol), st["d_row"], d, float(unused_offset), Jd, zeta, acc, zeta_dot)
+                  env_of_row, env_v, env_a, env_om, second, features, bool(moving), st["D"], st["T1"], st["T2"],
+                  st["face"], st["known"], float(same_tol), st["d_row"], d, float(unused_offset), Jd, zeta, acc, zeta_dot)
         return st, (st["d_row"].copy(), Jd, zeta, acc if second else None, zeta_dot if second else None)

@@ -118,6 +118,35 @@ class PairModel:
                 n[i] = r.normal
         return d, p1, n
 
+    def query(self, active: np.ndarray | None, witness: np.ndarray | None = None,
+              within: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """coal's queries at the last :meth:`update`: signed distances (k,) [m] of the ``active`` pairs (None: all),
+        witness points on body 1 (k, 3) and normals (k, 3) of those in ``witness`` (None: all queried) whose
+        distance is not beyond ``within`` [m] (None: no limit; a NaN distance is read). Entries not queried / not
+        read are left uninitialised; returns (d, p1, n, read (k,) bool)."""
+        k = len(self._results)
+        if active is None:
+            if not self._all_active:
+                self._activate(np.ones(k, bool))
+            rows: Any = range(k)
+        else:
+            self._activate(active)
+            rows = np.flatnonzero(active).tolist()
+        pin.computeDistances(self.gm, self.gd)
+        d, p1, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
+        read = np.zeros(k, bool)
+        results = self._results
+        wanted = None if witness is None else witness.tolist()
+        limit = np.inf if within is None else float(within)
+        for i in rows:
+            r = results[i]
+            x = d[i] = r.min_distance
+            if (wanted is None or wanted[i]) and not x > limit:
+                read[i] = True
+                p1[i] = r.getNearestPoint1()
+                n[i] = r.normal
+        return d, p1, n, read
+
     def compute_distances(self, active: np.ndarray) -> np.ndarray:
         """Signed distances (k,) [m] of the ``active`` pairs at the last :meth:`update` (the other entries are
         left uninitialised); no witness point is read."""
@@ -144,4 +173,4 @@ class PairModel:
     def placements(self) -> tuple[np.ndarray, np.ndarray]:
         """World rotations (g, 3, 3) and translations (g, 3) of all geometries at the last compute."""
         H = np.array([M.homogeneous for M in self._oMg])
-        return H[:, :3, :3], H[:, :3, 3]
+        return np.ascontiguousarray(H[:, :3, :3]), np.ascontiguousarray(H[:, :3, 3])

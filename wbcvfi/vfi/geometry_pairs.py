@@ -72,7 +72,7 @@ from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots.robot import Robot
 from wbcvfi.vfi.geometry_compiled import KIND_NAMES
-from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows, failed_queries
+from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows, failed_queries, finish_query
 from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures
 from wbcvfi.vfi.geometry_model import PairModel
 from wbcvfi.vfi.geometry_pairs_numpy import _SAME_ROW_TOL, _UNUSED_ROW_OFFSET, fill_skipped, numpy_rows
@@ -382,10 +382,12 @@ class CollisionPairs:
         return DistanceTerms(*self.terms_arrays(kin, t, second_order, active_within), self.names)
 
     def terms_arrays(self, kin: Kinematics, t: float = 0.0, second_order: bool | None = None,
-                     active_within: float | None = None) -> tuple[np.ndarray, ...]:
+                     active_within: float | None = None, cut: bool = False) -> tuple[np.ndarray, ...]:
         """The fields (d (rows,) [m], J (rows, nv), ζ (rows,) [m/s], J̇q̇, ζ̇ (rows,) [m/s²] or None) of
         :meth:`distance_terms`, without :class:`DistanceTerms`' checks: the engine's per-step path
-        (:meth:`wbcvfi.engine.CoalConstraint.jets`). Fresh arrays at every call."""
+        (:meth:`wbcvfi.engine.CoalConstraint.jets`). Fresh arrays at every call. ``cut`` (compiled only): also
+        the pairs whose exact distance exceeds the threshold get J = 0 (unused, like the broad phase's skipped
+        ones): for rows held outside d_safe that the engine switches off beyond d_safe + influence anyway."""
         if not isinstance(kin, Kinematics):
             raise ShapeError("distance_terms needs a wbcvfi.kinematics.Kinematics updated at q (and v)")
         if second_order is None:
@@ -397,35 +399,56 @@ class CollisionPairs:
             z = np.zeros(0)
             return z, np.zeros((0, nv)), z, z if second_order else None, z if second_order else None
         within = self.active_within if active_within is None else active_within
-        R, pos, d, p1, n, active = self._query(kin, t, within)
+        R, pos, d, p1, n, active = self._query(kin, t, within, cut and within is not None)
         if self.compiled:
             return self._compiled_terms(kin, t, second_order, within, R, pos, d, p1, n, active)
         terms = numpy_rows(self, kin, t, second_order, within, R, pos, d, n, active, self.last)
         return terms.d, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot
 
-    def _query(self, kin: Kinematics, t: float, within: float | None) -> tuple:
+    def _query(self, kin: Kinematics, t: float, within: float | None, cut: bool = False) -> tuple:
         """coal's queries of one step: placements, the broad phase (``within`` m, None: off), the exact queries,
-        the failure check; sets :attr:`last`, :attr:`last_exact`. Returns (R, pos, d, p1, n, active)."""
+        the failure check; sets :attr:`last`, :attr:`last_exact`. ``cut`` (compiled only): the pairs whose exact
+        distance exceeds ``within`` get no witnesses either (their rows J = 0, as the broad phase's skipped ones).
+        Returns (R, pos, d, p1, n, rows: the pairs with rows, None: all)."""
         data = self._data(kin)
         m = self._model
         m.update(data, t)
         R, pos = m.placements()
+        if not self.compiled:
+            return self._numpy_query(data, t, within, R, pos)
         active = lb = None
         if within is not None:
-            lb = self._compiled.lower_bounds(R, pos) if self.compiled else self._broad.lower_bounds(R, pos)
+            lb, active = self._compiled.broad_phase(R, pos, within)
+        exact = self.skipped_distance == "exact"
+        queried = None if exact else active
+        d, p1, n, read = m.query(queried, active if exact else None, within if cut else None)
+        if queried is None:
+            queried = self._all_pairs
+        bad, measured, any_bad, all_measured = finish_query(d, p1, n, queried, read, d if lb is None else lb,
+                                                            _ABSURD_DISTANCE)
+        rows = read
+        if any_bad:
+            self._handle_failures(bad, lb, R, pos, d, p1, n)
+            rows = read | (bad if active is None else bad & active)
+        else:
+            self.last_failed = []
+        self.last_exact = None if all_measured else measured
+        self._set_last(p1, d, n)
+        return R, pos, d, p1, n, rows
+
+    def _numpy_query(self, data: pin.Data, t: float, within: float | None, R: np.ndarray, pos: np.ndarray) -> tuple:
+        """:meth:`_query` of the numpy oracle (``compiled=False``): skipped pairs get the centre-line witnesses."""
+        m = self._model
+        active = lb = None
+        if within is not None:
+            lb = self._broad.lower_bounds(R, pos)
             active = ~(lb > within)
         exact = self.skipped_distance == "exact"
-        # (compiled, exact: the witnesses of the broad-phase-skipped pairs are not read; NaN in ``last``)
-        d, p1, n = m.compute(data, t, None if exact else active, placed=True,
-                             witness=active if exact and self.compiled and active is not None else None)
+        d, p1, n = m.compute(data, t, None if exact else active, placed=True)
         read = self._all_pairs if active is None or exact else active
         failed = self._failures(d, p1, n, read, read if active is None else active, lb)
         if active is not None and not exact and not active.all():
-            if self.compiled:  # the bound, no witnesses (NaN in ``last``)
-                skip = ~active
-                d[skip], p1[skip], n[skip] = lb[skip], np.nan, np.nan
-            else:
-                fill_skipped(self, ~active, lb, R, pos, d, p1, n)
+            fill_skipped(self, ~active, lb, R, pos, d, p1, n)
         measured = read & ~failed  # pairs with coal's exact distance
         self.last_exact = None if measured.all() else measured
         self._set_last(p1, d, n)
@@ -514,8 +537,13 @@ class CollisionPairs:
         if not failed_queries(d, p1, n, read, witness, _ABSURD_DISTANCE, bad):  # (NaN fails the comparison)
             self.last_failed = []
             return bad
+        self._handle_failures(bad, lb, *self._model.placements(), d, p1, n)
+        return bad
+
+    def _handle_failures(self, bad: np.ndarray, lb: np.ndarray | None, R: np.ndarray, pos: np.ndarray,
+                         d: np.ndarray, p1: np.ndarray | None, n: np.ndarray | None) -> None:
+        """The failed pairs ``bad`` (see :meth:`_failures`): bounds and centre lines, names, the warning."""
         self.last_failed = [row_name(*self.pairs[i]) for i in np.flatnonzero(bad)]
-        R, pos = self._model.placements()
         if lb is None:
             lb = self._broad.lower_bounds(R, pos)
         bound = np.where(np.isfinite(lb), lb, -1.0)
@@ -527,8 +555,7 @@ class CollisionPairs:
         if new:
             self._warned.update(new)
             warnings.warn(f"coal returned no usable distance for {new} (deep penetration?): the bounding-sphere "
-                          "lower bound and the centre line are used for these rows", CoalQueryWarning, stacklevel=3)
-        return bad
+                          "lower bound and the centre line are used for these rows", CoalQueryWarning, stacklevel=4)
 
     def _data(self, kin: Kinematics | np.ndarray) -> pin.Data:
         if isinstance(kin, Kinematics):

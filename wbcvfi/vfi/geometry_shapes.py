@@ -51,6 +51,8 @@ PoseLike = pin.SE3 | np.ndarray | Sequence[float] | tuple
 DEFAULT_FD_STEP = 1e-4
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False  # (shared zero motion of static shapes)
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
 
 
 def as_se3(pose: Any) -> pin.SE3:
@@ -157,7 +159,7 @@ class EnvironmentShape:
         if last is not None and last[0] == t:
             return last[1]
         if hasattr(self.pose, "state"):
-            M = pin.SE3(np.eye(3), np.asarray(self._point_state(t).value, dtype=float)[1:4])
+            M = pin.SE3(_EYE3, self._point_state(t).value[1:4])
         else:
             M = as_se3(self.pose(t))
         self._last_placement = (t, M)

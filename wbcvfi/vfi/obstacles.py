@@ -80,14 +80,14 @@ class PrimitiveState:
         return self
 
     @classmethod
-    def _of_point(cls, p: np.ndarray, p_dot: np.ndarray, p_ddot: np.ndarray) -> PrimitiveState:
-        """A point state from finite Cartesian p, ṗ, p̈ (3,) computed by the library (no re-validation)."""
+    def _of_rows(cls, X: np.ndarray) -> PrimitiveState:
+        """A point state from the rows of X (3, 4): pure quaternions of p, ṗ, p̈ (finite, computed by the library)."""
         out = object.__new__(cls)
-        for name, x in (("value", p), ("dot", p_dot), ("ddot", p_ddot)):
-            a = np.zeros(4)
-            a[1:] = x
-            object.__setattr__(out, name, a)
-        object.__setattr__(out, "kind", "point")
+        set_ = object.__setattr__
+        set_(out, "value", X[0])
+        set_(out, "dot", X[1])
+        set_(out, "ddot", X[2])
+        set_(out, "kind", "point")
         return out
 
     def frozen(self) -> PrimitiveState:
@@ -185,7 +185,10 @@ class SinusoidalLinearObstacle(Obstacle):
             a, b, w = self._scalar
             sw, s2, c2 = math.sin(w * t), math.sin(2 * w * t), math.cos(2 * w * t)
             s_, sd, sdd = b * sw * sw + a * t, b * w * s2 + a, 2 * b * w * w * c2
-            st = PrimitiveState._of_point(self.p0 - s_ * self.axis, -sd * self.axis, -sdd * self.axis)
+            X = np.zeros((3, 4))  # rows p = p0 − s·axis, ṗ = −ṡ·axis, p̈ = −s̈·axis (−(x·y) = (−x)·y exactly)
+            X[:, 1:] = np.array([[-s_], [-sd], [-sdd]]) * self.axis
+            X[0, 1:] += self.p0
+            st = PrimitiveState._of_rows(X)
         else:
             st = point_state(*self.position(t))
         self._last = (t, st)
