@@ -115,7 +115,11 @@ def _plane_basis(n: np.ndarray) -> np.ndarray:
 
 
 class BroadPhase:
-    """Bounding-sphere lower bounds (k,) [m] of k pair distances.
+    """Lower bounds (k,) [m] of k pair distances: the bounding spheres' |c1 − c2| − r1 − r2, and where one side is
+    a box or a halfspace the signed distance of the other side's bounding sphere to it (its box SDF minus r, or
+    n·c − offset − r), which is tighter there (a robot link above a table); the larger bound is kept. Each is
+    ≤ the signed distance of the geometries, in penetration too (a body inside a sphere needs at most the sphere's
+    separating translation).
 
     Args:
         geometries: coal geometry of every geometry id.
@@ -128,13 +132,35 @@ class BroadPhase:
         self.radius = np.array([r for _, r in spheres])
         self.pair_geoms = np.asarray(pair_geoms, dtype=int).reshape(-1, 2)
         self.rsum = self.radius[self.pair_geoms].sum(axis=1)
+        # side kinds: 1 box (half extents in ``half``), 2 halfspace {x : n·x <= offset} (``plane`` = n, offset)
+        self.kind = np.array([1 if isinstance(g, coal.Box) else 2 if isinstance(g, coal.Halfspace) else 0
+                              for g in geometries], dtype=np.int64)
+        self.half = np.array([np.asarray(g.halfSide, float) if k == 1 else np.zeros(3)
+                              for g, k in zip(geometries, self.kind)]).reshape(-1, 3)
+        self.plane = np.array([np.r_[np.asarray(g.n, float), float(g.d)] if k == 2 else np.zeros(4)
+                               for g, k in zip(geometries, self.kind)]).reshape(-1, 4)
+        pg = self.pair_geoms
+        self._sides = [(s, kind, np.flatnonzero((self.kind[pg[:, s]] == kind) & np.isfinite(self.radius[pg[:, 1 - s]])))
+                       for s in (0, 1) for kind in (1, 2)]
 
     def lower_bounds(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Lower bounds of the pair distances for geometry poses R (g, 3, 3), t (g, 3); −inf if unbounded."""
         c = np.einsum("gij,gj->gi", R, self.centre) + t
         a, b = self.pair_geoms[:, 0], self.pair_geoms[:, 1]
         gap = np.sqrt(np.sum((c[a] - c[b]) ** 2, axis=1)) - self.rsum
-        return np.where(np.isfinite(self.rsum), gap, -np.inf)
+        gap = np.where(np.isfinite(self.rsum), gap, -np.inf)
+        for s, kind, i in self._sides:
+            if not i.size:
+                continue
+            gs, go = self.pair_geoms[i, s], self.pair_geoms[i, 1 - s]
+            x = np.einsum("kji,kj->ki", R[gs], c[go] - t[gs])  # the sphere's centre in the box / halfspace frame
+            if kind == 1:
+                e = np.abs(x) - self.half[gs]
+                sdf = np.sqrt(np.sum(np.maximum(e, 0.0) ** 2, axis=1)) + np.minimum(e.max(axis=1), 0.0)
+            else:
+                sdf = np.sum(x * self.plane[gs, :3], axis=1) - self.plane[gs, 3]
+            gap[i] = np.maximum(gap[i], sdf - self.radius[go])
+        return gap
 
 
 @dataclass(frozen=True)
