@@ -167,3 +167,33 @@ def test_uniform_motion_and_cached_placements():
         assert spinner.uniform_motion(t) is None  # it rotates: per-point motion
         np.testing.assert_allclose(spinner.placement(t).homogeneous, _spinning(t).homogeneous, atol=0)
         assert all(np.array_equal(z, np.zeros(3)) for z in block.uniform_motion(t))
+
+
+def test_broad_phase_bounds_boxes_and_halfspaces(ur5):
+    """The broad phase's lower bounds (numpy and compiled) are ≤ coal's signed distances, in penetration too, and
+    against a box or a halfspace tighter than the bounding spheres' (a table under the arm is skipped)."""
+    env = [geo.box("table", [0.8, 1.2, 0.05], [0.5, 0.0, -0.03]), geo.halfspace("floor", [0, 0, 1], -0.2),
+           geo.box("wall", [0.05, 1.0, 1.0], pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, 0.4), np.array([0.35, 0.1, 0.4]))),
+           geo.sphere("ball", 0.1, [0.3, 0.3, 0.5])]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", geo.PairExcludedWarning)
+        pairs = geo.CollisionPairs(ur5, self_pairs="all", environment=env)
+    rng = np.random.default_rng(12)
+    kin = Kinematics(ur5.model)
+    box_side = np.isin(np.array([b for _, b in pairs.pairs]), ["table", "wall", "floor"])
+    tighter, inside = 0, 0
+    for _ in range(30):
+        q = ur5.q0 + rng.uniform(-1.5, 1.5, ur5.nq)
+        d = pairs.distances(q)
+        kin.update(q, None, poses=False)
+        pairs._model.update(kin.data)
+        R, pos = pairs._model.placements()
+        lb = pairs._compiled.lower_bounds(R, pos)
+        np.testing.assert_allclose(lb, pairs._broad.lower_bounds(R, pos), atol=1e-12, rtol=0)
+        assert (lb <= d + 1e-9).all()
+        c = np.einsum("gij,gj->gi", R, pairs._broad.centre) + pos
+        g = pairs._model.pair_geoms
+        spheres = np.linalg.norm(c[g[:, 0]] - c[g[:, 1]], axis=1) - pairs._broad.rsum
+        tighter += int((lb[box_side] > np.where(np.isfinite(spheres), spheres, -np.inf)[box_side] + 1e-6).sum())
+        inside += int((d < 0).sum())
+    assert tighter > 100 and inside > 0  # the box / halfspace bounds were used, and penetrations checked

@@ -221,26 +221,51 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
 
 
 @numba.njit(**_JIT)
-def _lower_bounds(R, pos, centre, radius, pg, out):  # noqa: ANN001, ANN201
-    """Bounding-sphere lower bounds |c1 − c2| − r1 − r2 (k,) of the pair distances (BroadPhase); −inf if unbounded."""
+def _lower_bounds(R, pos, centre, radius, kind, half, plane, pg, out):  # noqa: ANN001, ANN201
+    """Lower bounds (k,) of the pair distances (BroadPhase): bounding spheres |c1 − c2| − r1 − r2 (−inf if
+    unbounded), raised to the signed distance of one side's sphere to the other side where that is a box (kind 1,
+    its SDF) or a halfspace (kind 2, n·x − offset) minus the sphere's radius."""
+    c = np.empty((2, 3))
+    x = np.empty(3)
     for i in range(pg.shape[0]):
-        a, b = pg[i, 0], pg[i, 1]
-        rs = radius[a] + radius[b]
-        if not np.isfinite(rs):
-            out[i] = -np.inf
-            continue
-        dd = 0.0
-        for x in range(3):
-            ca = R[a, x, 0] * centre[a, 0] + R[a, x, 1] * centre[a, 1] + R[a, x, 2] * centre[a, 2] + pos[a, x]
-            cb = R[b, x, 0] * centre[b, 0] + R[b, x, 1] * centre[b, 1] + R[b, x, 2] * centre[b, 2] + pos[b, x]
-            dd += (ca - cb) ** 2
-        out[i] = np.sqrt(dd) - rs
+        for s in range(2):
+            g = pg[i, s]
+            for a in range(3):
+                c[s, a] = R[g, a, 0] * centre[g, 0] + R[g, a, 1] * centre[g, 1] + R[g, a, 2] * centre[g, 2] + pos[g, a]
+        rs = radius[pg[i, 0]] + radius[pg[i, 1]]
+        if np.isfinite(rs):
+            dd = 0.0
+            for a in range(3):
+                dd += (c[0, a] - c[1, a]) ** 2
+            lb = np.sqrt(dd) - rs
+        else:
+            lb = -np.inf
+        for s in range(2):
+            g, o = pg[i, s], pg[i, 1 - s]
+            if kind[g] == 0 or not np.isfinite(radius[o]):
+                continue
+            for a in range(3):  # the other sphere's centre in this side's frame
+                x[a] = (R[g, 0, a] * (c[1 - s, 0] - pos[g, 0]) + R[g, 1, a] * (c[1 - s, 1] - pos[g, 1])
+                        + R[g, 2, a] * (c[1 - s, 2] - pos[g, 2]))
+            if kind[g] == 1:
+                out_sq = 0.0
+                emax = -np.inf
+                for a in range(3):
+                    e = abs(x[a]) - half[g, a]
+                    emax = max(emax, e)
+                    if e > 0.0:
+                        out_sq += e * e
+                sdf = np.sqrt(out_sq) + min(emax, 0.0)
+            else:
+                sdf = x[0] * plane[g, 0] + x[1] * plane[g, 1] + x[2] * plane[g, 2] - plane[g, 3]
+            lb = max(lb, sdf - radius[o])
+        out[i] = lb
 
 
 @numba.njit(**_JIT)
-def _broad_active(R, pos, centre, radius, pg, within, lb, active):  # noqa: ANN001, ANN201
+def _broad_active(R, pos, centre, radius, kind, half, plane, pg, within, lb, active):  # noqa: ANN001, ANN201
     """The broad phase of one step: lower bounds lb (k,) (:func:`_lower_bounds`) and active = not (lb > within)."""
-    _lower_bounds(R, pos, centre, radius, pg, lb)
+    _lower_bounds(R, pos, centre, radius, kind, half, plane, pg, lb)
     for i in range(lb.shape[0]):
         active[i] = not (lb[i] > within)
 
@@ -343,19 +368,24 @@ class CompiledPairRows:
         self.n_rows = int(n_rows)
         self._centre = np.ascontiguousarray(broad.centre, dtype=float)
         self._radius = np.ascontiguousarray(broad.radius, dtype=float)
+        self._kind = np.ascontiguousarray(broad.kind, dtype=np.int64)
+        self._half = np.ascontiguousarray(broad.half, dtype=float)
+        self._plane = np.ascontiguousarray(broad.plane, dtype=float)
         self._stage: dict[str, np.ndarray] | None = None  # the stage-1 arrays of :meth:`terms` (reused)
         self._env_masks: dict[int, np.ndarray] = {}  # rows of each moving environment shape
 
     def broad_phase(self, R: np.ndarray, pos: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray]:
         """(lower bounds (k,) [m], active (k,) bool: bound ≤ ``within`` [m]) of the broad phase (R, pos contiguous)."""
         lb, active = np.empty(len(self.pg)), np.empty(len(self.pg), np.bool_)
-        _broad_active(R, pos, self._centre, self._radius, self.pg, float(within), lb, active)
+        _broad_active(R, pos, self._centre, self._radius, self._kind, self._half, self._plane, self.pg, float(within),
+                      lb, active)
         return lb, active
 
     def lower_bounds(self, R: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """The broad phase's lower bounds (k,) [m] (:meth:`~wbcvfi.vfi.geometry_rows.BroadPhase.lower_bounds`)."""
         out = np.empty(len(self.pg))
-        _lower_bounds(np.ascontiguousarray(R), np.ascontiguousarray(pos), self._centre, self._radius, self.pg, out)
+        _lower_bounds(np.ascontiguousarray(R), np.ascontiguousarray(pos), self._centre, self._radius, self._kind,
+                      self._half, self._plane, self.pg, out)
         return out
 
     def stage_arrays(self) -> dict[str, np.ndarray]:
