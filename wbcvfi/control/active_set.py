@@ -92,7 +92,7 @@ def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN20
     vec = work[5 * n:5 * n + 5, :n]
     y, z, r, rhs, u = vec[0], vec[1], vec[2], vec[3], vec[4]
     active = np.empty(n, dtype=np.int64)
-    if not _cholesky(H, n, L):
+    if not _cholesky(H[:n, :n], n, L):  # (the 'A' layout of the other call: one specialization)
         return NOT_CONVEX, 0
     for c in range(n):  # B = H^-1 column by column
         for i in range(n):
@@ -107,11 +107,11 @@ def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN20
         x[i] = acc
     for c in range(k):
         lam[c] = 0.0
-    q = 0
+    q = np.int64(0)  # (not a literal 0: numba would compile the helpers once more for Literal[int](0))
     it = 0
     while True:
         # most violated constraint (scaled by the size of its terms)
-        p, worst, sp = -1, 0.0, 0.0
+        p, worst, sp = np.int64(-1), 0.0, 0.0
         for c in range(k):
             a, size = -bq[c], abs(bq[c])
             for i in range(n):

@@ -24,6 +24,10 @@ __all__ = ["cdts_frames"]
 
 _JIT = {"cache": True, "nogil": True}
 
+# numpy scalars, not Python constants: a constant argument is typed Literal[int] / Literal[bool], and numba
+# compiles _left, _right and _dq_right once per combination (4 + 4 + 2 specializations instead of 3)
+_I0, _I4, _FALSE, _TRUE = np.int64(0), np.int64(4), np.bool_(False), np.bool_(True)
+
 
 @numba.njit(**_JIT)
 def _left(a, M, out, r0, add):  # noqa: ANN001, ANN202 - out[r0:r0+4] (+)= H+4(a) M (columns a m)
@@ -43,16 +47,16 @@ def _right(a, M, out, r0, add):  # noqa: ANN001, ANN202 - out[r0:r0+4] (+)= H-4(
 
 @numba.njit(**_JIT)
 def _dq_left(x, J, out):  # noqa: ANN001, ANN202 - out = H+8(x) J: (x_P j_P, x_P j_D + x_D j_P)
-    _left(x[:4], J[:4], out, 0, False)
-    _left(x[:4], J[4:], out, 4, False)
-    _left(x[4:], J[:4], out, 4, True)
+    _left(x[:4], J[:4], out, _I0, _FALSE)
+    _left(x[:4], J[4:], out, _I4, _FALSE)
+    _left(x[4:], J[:4], out, _I4, _TRUE)
 
 
 @numba.njit(**_JIT)
 def _dq_right(x, J, out, add):  # noqa: ANN001, ANN202 - out (+)= H-8(x) J: (j_P x_P, j_P x_D + j_D x_P)
-    _right(x[:4], J[:4], out, 0, add)
-    _right(x[4:], J[:4], out, 4, add)
-    _right(x[:4], J[4:], out, 4, True)
+    _right(x[:4], J[:4], out, _I0, add)
+    _right(x[4:], J[:4], out, _I4, add)
+    _right(x[:4], J[4:], out, _I4, _TRUE)
 
 
 @numba.njit(**_JIT)
@@ -70,7 +74,7 @@ def cdts_frames(x1, J1, x2, J2, xr, Jr, xa, Ja):  # noqa: ANN001, ANN201
         for c in range(n):
             C8J2[i, c] = -C8J2[i, c]
     _dq_left(x2c, J1, Jr)
-    _dq_right(x1, C8J2, Jr, True)
+    _dq_right(x1, C8J2, Jr, _TRUE)
     # x_r^(1/2): g = log(r)/2 (pure), e = exp(g); dual part g_D e with g_D = p_r / 4
     r0, r1, r2, r3 = xr[0], xr[1], xr[2], xr[3]
     sn = np.sqrt(r1 * r1 + r2 * r2 + r3 * r3)
@@ -83,7 +87,8 @@ def cdts_frames(x1, J1, x2, J2, xr, Jr, xa, Ja):  # noqa: ANN001, ANN201
     pr = _qmul(xr[4], xr[5], xr[6], xr[7], r0, -r1, -r2, -r3)  # D P* = p_r / 2
     gd = (0.0, 0.5 * pr[1], 0.5 * pr[2], 0.5 * pr[3])  # the dual part of log(x_r)/2: p_r / 4
     xh = np.empty(8)
-    xh[:4] = e
+    for i in range(4):
+        xh[i] = e[i]
     dh = _qmul(gd[0], gd[1], gd[2], gd[3], e[0], e[1], e[2], e[3])
     for i in range(4):
         xh[4 + i] = dh[i]
@@ -110,7 +115,13 @@ def cdts_frames(x1, J1, x2, J2, xr, Jr, xa, Ja):  # noqa: ANN001, ANN201
         Qe[0, 1 + i] = -sinc * wv[i]
         for j in range(3):
             Qe[1 + i, 1 + j] = (sinc if i == j else 0.0) + dsinc * wv[i] * wv[j]
-    QQ = 0.5 * (Qe @ Ql)
+    QQ = np.empty((4, 4))  # 0.5 Qe Ql
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(4):
+                acc += Qe[i, k] * Ql[k, j]
+            QQ[i, j] = 0.5 * acc
     Jh = np.empty((8, n))
     for i in range(4):
         for c in range(n):
@@ -121,22 +132,22 @@ def cdts_frames(x1, J1, x2, J2, xr, Jr, xa, Ja):  # noqa: ANN001, ANN201
     # J_p_half = 0.5 J_t(x_r) = H-4(r*) J_D + H+4(D) C4 J_P
     rc = np.array([r0, -r1, -r2, -r3])
     Jp = np.empty((4, n))
-    _right(rc, Jr[4:], Jp, 0, False)
+    _right(rc, Jr[4:], Jp, _I0, _FALSE)
     C4JP = Jr[:4].copy()
     for i in (1, 2, 3):
         for c in range(n):
             C4JP[i, c] = -C4JP[i, c]
-    _left(xr[4:], C4JP, Jp, 0, True)
+    _left(xr[4:], C4JP, Jp, _I0, _TRUE)
     # J_dual = 0.5 (H-4(r_h) J_p_half + H+4(p_h) J_rot_half), p_h = p_r / 2
     ph = np.array([0.0, pr[1], pr[2], pr[3]])  # p_h = p_r / 2 = D P* (pr)
     tmp = np.empty((4, n))
-    _right(e, Jp, tmp, 0, False)
-    _left(ph, Jh[:4], tmp, 0, True)
+    _right(e, Jp, tmp, _I0, _FALSE)
+    _left(ph, Jh[:4], tmp, _I0, _TRUE)
     for i in range(4):
         for c in range(n):
             Jh[4 + i, c] = 0.5 * tmp[i, c]
     _dqmul(x2, xh, xa)
-    _dq_right(xh, J2, Ja, False)
+    _dq_right(xh, J2, Ja, _FALSE)
     tmp8 = np.empty((8, n))
     _dq_left(x2, Jh, tmp8)
     for i in range(8):

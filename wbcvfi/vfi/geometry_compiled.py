@@ -322,7 +322,7 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
     mid = np.empty(3)
     for a in range(3):
         mid[a] = 0.5 * (p1[a] + p2[a])
-    m = 0
+    m = np.int64(0)  # (not a literal 0: numba would compile _sort_by_key_gap once more for Literal[int](0))
     centre = np.empty(3)
     s_a = np.empty(3)
     s_b = np.empty(3)
