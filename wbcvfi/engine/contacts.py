@@ -23,9 +23,11 @@ base left unactuated, :func:`unactuated_base_map` turns M q̈ + n into joint tor
 
 Evaluation: the engine runs the compiled jets of :mod:`wbcvfi.engine.contacts_compiled` (one compiled forward
 pass per step, the CoM jet, the frames' points and axes; the items read the state from ``kin.q``, ``kin.v`` and
-need no numpy DQ poses: ``needs_poses = False``). Inside :func:`numpy_path` (the
-:class:`~wbcvfi.engine.oracle.NumpyOracle`) they run the numpy oracle of :mod:`wbcvfi.engine.contacts_numpy`
-on the numpy Kinematics instead.
+need no numpy DQ poses: ``needs_poses = False``); each item is one fused compiled call per step
+(:mod:`wbcvfi.engine.contacts_kernels`), and the CoM constraint and the contact tasks hand the engine their
+jets [d, ḋ, d̈₀, J] directly (``jets(kin, t, v)``: no DistanceTerms/TaskTerms per step). Inside
+:func:`numpy_path` (the :class:`~wbcvfi.engine.oracle.NumpyOracle`) they run the numpy oracle of
+:mod:`wbcvfi.engine.contacts_numpy` on the numpy Kinematics instead.
 """
 
 from __future__ import annotations
