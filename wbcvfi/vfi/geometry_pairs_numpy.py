@@ -22,7 +22,7 @@ from wbcvfi.kinematics import Kinematics, Site, translation_jacobian, translatio
 from wbcvfi.vfi.geometry_features import curvature_terms
 from wbcvfi.vfi.types import DistanceTerms
 
-__all__ = ["numpy_rows", "fill_skipped"]
+__all__ = ["numpy_query", "numpy_rows", "fill_skipped"]
 
 #: d offset (m) of an unused contact row (J = 0): it can never bind, and never reads below the pair's d.
 _UNUSED_ROW_OFFSET = 1.0
@@ -113,6 +113,26 @@ def numpy_rows(pairs: Any, kin: Kinematics, t: float, second_order: bool, within
     inactive = ~ok
     acc[inactive], zeta_dot[inactive] = 0.0, 0.0
     return DistanceTerms(d_row, Jd, zeta, acc, zeta_dot, pairs.names)
+
+
+def numpy_query(pairs: Any, data: Any, t: float, within: float | None, R: np.ndarray, pos: np.ndarray) -> tuple:
+    """``CollisionPairs._query`` of the oracle (``compiled=False``): the numpy broad phase, coal's queries, the
+    failure check; skipped pairs get the centre-line witnesses. Returns (R, pos, d, p1, n, active)."""
+    m = pairs._model
+    active = lb = None
+    if within is not None:
+        lb = pairs._broad.lower_bounds(R, pos)
+        active = ~(lb > within)
+    exact = pairs.skipped_distance == "exact"
+    d, p1, n = m.compute(data, t, None if exact else active, placed=True)
+    read = pairs._all_pairs if active is None or exact else active
+    failed = pairs._failures(d, p1, n, read, read if active is None else active, lb)
+    if active is not None and not exact and not active.all():
+        fill_skipped(pairs, ~active, lb, R, pos, d, p1, n)
+    measured = read & ~failed  # pairs with coal's exact distance
+    pairs.last_exact = None if measured.all() else measured
+    pairs._set_last(p1, d, n)
+    return R, pos, d, p1, n, active
 
 
 def fill_skipped(pairs: Any, skip: np.ndarray, lb: np.ndarray, R: np.ndarray, pos: np.ndarray, d: np.ndarray,
