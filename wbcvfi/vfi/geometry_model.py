@@ -96,26 +96,10 @@ class PairModel:
         ``witness`` (k,) bool: read the witness points and normals of these pairs only (the others NaN)."""
         if not placed:
             self.update(data, t)
-        if active is None:
-            if not self._all_active:
-                self._activate(np.ones(len(self._results), bool))
-            rows: Any = range(len(self._results))
-        else:
-            self._activate(active)
-            rows = np.flatnonzero(active).tolist()
-        pin.computeDistances(self.gm, self.gd)
-        k = len(self._results)
-        d, p1, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
-        results = self._results
+        d, p1, n, read = self.query(active, witness)
         if witness is not None:
-            p1.fill(np.nan)
-            n.fill(np.nan)
-        for i in rows:
-            r = results[i]
-            d[i] = r.min_distance
-            if witness is None or witness[i]:
-                p1[i] = r.getNearestPoint1()
-                n[i] = r.normal
+            p1[~read] = np.nan
+            n[~read] = np.nan
         return d, p1, n
 
     def query(self, active: np.ndarray | None, witness: np.ndarray | None = None,

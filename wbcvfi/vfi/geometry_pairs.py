@@ -75,7 +75,7 @@ from wbcvfi.vfi.geometry_compiled import KIND_NAMES
 from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows, failed_queries, finish_query
 from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures
 from wbcvfi.vfi.geometry_model import PairModel
-from wbcvfi.vfi.geometry_pairs_numpy import _SAME_ROW_TOL, _UNUSED_ROW_OFFSET, fill_skipped, numpy_rows
+from wbcvfi.vfi.geometry_pairs_numpy import _SAME_ROW_TOL, _UNUSED_ROW_OFFSET, fill_skipped, numpy_query, numpy_rows
 from wbcvfi.vfi.geometry_names import (
     GeometryIndex,
     PairRequest,
@@ -327,13 +327,7 @@ class CollisionPairs:
 
     def distances(self, kin: Kinematics | np.ndarray, t: float = 0.0) -> np.ndarray:
         """Signed distances (k,) [m] at the kinematics' configuration (or at q (nq,)) and time t."""
-        data = self._data(kin)
-        d, p1, n = self._model.compute(data, t)
-        all_read = np.ones(len(d), bool)
-        failed = self._failures(d, p1, n, all_read, all_read)
-        self.last = Witnesses(p1, p1 + d[:, None] * n, n, d)
-        self.last_exact = ~failed if failed.any() else None
-        return d
+        return self._query(kin, t, None)[2]
 
     def bounded_distances(self, kin: Kinematics | np.ndarray, t: float = 0.0, within: float | None = None) -> np.ndarray:
         """Distances (k,) [m]: coal's exact distance where the broad-phase lower bound is ≤ ``within`` (m), the
@@ -345,11 +339,10 @@ class CollisionPairs:
         data = self._data(kin)
         m = self._model
         m.update(data, t)
-        lb = self._compiled.lower_bounds(*m.placements())
-        active = ~(lb > within)
+        lb, active = self._compiled.broad_phase(*m.placements(), within)
         d = m.compute_distances(active)
         failed = self._failures(d, None, None, active, None, lb)
-        d[~active] = lb[~active]
+        np.copyto(d, lb, where=~active)
         self.last_exact = active & ~failed
         return d
 
@@ -415,7 +408,7 @@ class CollisionPairs:
         m.update(data, t)
         R, pos = m.placements()
         if not self.compiled:
-            return self._numpy_query(data, t, within, R, pos)
+            return numpy_query(self, data, t, within, R, pos)
         active = lb = None
         if within is not None:
             lb, active = self._compiled.broad_phase(R, pos, within)
@@ -435,24 +428,6 @@ class CollisionPairs:
         self.last_exact = None if all_measured else measured
         self._set_last(p1, d, n)
         return R, pos, d, p1, n, rows
-
-    def _numpy_query(self, data: pin.Data, t: float, within: float | None, R: np.ndarray, pos: np.ndarray) -> tuple:
-        """:meth:`_query` of the numpy oracle (``compiled=False``): skipped pairs get the centre-line witnesses."""
-        m = self._model
-        active = lb = None
-        if within is not None:
-            lb = self._broad.lower_bounds(R, pos)
-            active = ~(lb > within)
-        exact = self.skipped_distance == "exact"
-        d, p1, n = m.compute(data, t, None if exact else active, placed=True)
-        read = self._all_pairs if active is None or exact else active
-        failed = self._failures(d, p1, n, read, read if active is None else active, lb)
-        if active is not None and not exact and not active.all():
-            fill_skipped(self, ~active, lb, R, pos, d, p1, n)
-        measured = read & ~failed  # pairs with coal's exact distance
-        self.last_exact = None if measured.all() else measured
-        self._set_last(p1, d, n)
-        return R, pos, d, p1, n, active
 
     def _compiled_terms(self, kin: Kinematics, t: float, second_order: bool, within: float | None, R: np.ndarray,
                         pos: np.ndarray, d: np.ndarray, p1: np.ndarray, n: np.ndarray,
