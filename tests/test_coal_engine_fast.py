@@ -197,3 +197,24 @@ def test_broad_phase_bounds_boxes_and_halfspaces(ur5):
         tighter += int((lb[box_side] > np.where(np.isfinite(spheres), spheres, -np.inf)[box_side] + 1e-6).sum())
         inside += int((d < 0).sum())
     assert tighter > 100 and inside > 0  # the box / halfspace bounds were used, and penetrations checked
+
+
+def test_jets_with_every_pair_far(ur5):
+    """No pair within d_safe + influence: the rows' d are the oracle's (exact or bounds), J = 0, ḋ = d̈₀ = 0."""
+    fast, slow = _pairs(ur5, True), _pairs(ur5, False)
+    c = CoalConstraint("coal", fast, d_safe=0.0, influence=1e-4)
+    kin, kin_slow = Kinematics(ur5.model), Kinematics(ur5.model)
+    rng = np.random.default_rng(2)
+    far_states = 0
+    for s in range(12):
+        q, v = ur5.q0 + rng.uniform(-0.3, 0.3, ur5.nq), rng.uniform(-1.0, 1.0, ur5.nv)
+        kin.update(q, v, poses=False)
+        kin_slow.update(q, v)
+        ref = slow.distance_terms(kin_slow, t=0.2 * s, active_within=1e-4)
+        got = c.jets(kin, 0.2 * s, v)
+        if (ref.d[: len(fast.pairs)] > 1e-4).all():
+            far_states += 1
+            np.testing.assert_allclose(got[:, 0], ref.d, atol=1e-13, rtol=0)
+            np.testing.assert_array_equal(got[:, 1:], 0.0)
+            assert not fast.last_active.any()
+    assert far_states >= 3  # (the path was exercised)

@@ -427,6 +427,11 @@ class CompiledPairRows:
             self._env_motion = np.zeros((3, self.n_rows, 3))  # v, a, ω of the environment at each row's point
         st = self.classify(R, pos, d, p1, n, active, features and second, contact_limit, unused_offset, self._stage)
         ok = st["ok"]
+        nr = self.n_rows
+        if not ok.any():  # no row with derivatives (every pair far): J = 0, ζ = J̇q̇ = ζ̇ = 0
+            z = np.zeros(nr)
+            return st, (st["d_row"].copy(), np.zeros((nr, pk.n)), z, z.copy() if second else None,
+                        z.copy() if second else None)
         env_v, env_a, env_om = self._env_motion  # (the rows of static shapes stay zero; rows not ok are not read)
         for e, shape in moving:
             rows = self._env_masks.get(e)
@@ -439,7 +444,6 @@ class CompiledPairRows:
                 idx = rows[ok[rows]]
                 env_v[idx], env_a[idx], env_om[idx] = shape.motion(t, st["P"][idx, 1])
         cs = pk.forward(q, v)
-        nr = self.n_rows
         Jd = np.empty((nr, cs.axes.shape[0]))
         zeta, acc, zeta_dot = np.empty(nr), np.empty(nr), np.empty(nr)
         # (with a moving shape the split κ = κ_static + κ_env is formed on every row: exactly 0 on the others)
