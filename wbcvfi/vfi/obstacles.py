@@ -166,6 +166,7 @@ class SinusoidalLinearObstacle(Obstacle):
         self._scalar = None
         if self.p0.shape == (3,) and self.axis.shape == (3,) and all(x.size == 1 for x in (self.a, self.b, self.omega)):
             self._scalar = (float(self.a.ravel()[0]), float(self.b.ravel()[0]), float(self.omega.ravel()[0]))
+            self._scalar_p0, self._scalar_axis = tuple(map(float, self.p0)), tuple(map(float, self.axis))
 
     def position(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(p, ṗ, p̈) as 3-vectors [m, m/s, m/s²]."""
@@ -185,10 +186,10 @@ class SinusoidalLinearObstacle(Obstacle):
             a, b, w = self._scalar
             sw, s2, c2 = math.sin(w * t), math.sin(2 * w * t), math.cos(2 * w * t)
             s_, sd, sdd = b * sw * sw + a * t, b * w * s2 + a, 2 * b * w * w * c2
-            X = np.zeros((3, 4))  # rows p = p0 − s·axis, ṗ = −ṡ·axis, p̈ = −s̈·axis (−(x·y) = (−x)·y exactly)
-            X[:, 1:] = np.array([[-s_], [-sd], [-sdd]]) * self.axis
-            X[0, 1:] += self.p0
-            st = PrimitiveState._of_rows(X)
+            (px, py, pz), (ax, ay, az) = self._scalar_p0, self._scalar_axis  # (the float64 operations of numpy's)
+            st = PrimitiveState._of_rows(np.array(((0.0, px - s_ * ax, py - s_ * ay, pz - s_ * az),
+                                                   (0.0, -sd * ax, -sd * ay, -sd * az),
+                                                   (0.0, -sdd * ax, -sdd * ay, -sdd * az))))
         else:
             st = point_state(*self.position(t))
         self._last = (t, st)
