@@ -246,6 +246,24 @@ def base_map(E, n_base, w, regularization, P, F):  # noqa: ANN001, ANN201
 
 
 @numba.njit(**_JIT)
+def _reflect(v, beta, j, X):  # noqa: ANN001, ANN202
+    """X[t] ← (I − β v vᵀ) X[t] for every row t of X, v zero before index j (the products of all rows at once:
+    independent sums, no chain of dependent additions)."""
+    k, n = X.shape
+    w = np.zeros(k)
+    for i in range(j, n):
+        vi = v[i]
+        for t in range(k):
+            w[t] += vi * X[t, i]
+    for t in range(k):
+        w[t] *= beta
+    for i in range(j, n):
+        vi = v[i]
+        for t in range(k):
+            X[t, i] -= w[t] * vi
+
+
+@numba.njit(**_JIT)
 def _null_space_kernel(E, f, tol, up, Zt):  # noqa: ANN001, ANN201
     """Householder QR with column pivoting of Eᵀ (n, m): Eᵀ P = Q R; returns the rank r (pivots |R_jj| above
     ``tol`` max(1, |R_00|)); Zt[:n − r] (rows) the orthonormal basis Q[:, r:] of ker E, up = Q_r y the least-squares
@@ -284,29 +302,18 @@ def _null_space_kernel(E, f, tol, up, Zt):  # noqa: ANN001, ANN201
         for i in range(j, n):
             vv += V[j, i] * V[j, i]
         beta[j] = 2.0 / vv if vv > 0.0 else 0.0
-        for c in range(j + 1, m):
-            w = 0.0
-            for i in range(j, n):
-                w += V[j, i] * A[c, i]
-            w *= beta[j]
-            for i in range(j, n):
-                A[c, i] -= w * V[j, i]
+        _reflect(V[j], beta[j], j, A[j + 1:])
         A[j, j] = alpha
         for i in range(j + 1, n):
             A[j, i] = 0.0
         r += 1
     # Zt[t] = Q e_{r+t} = H_0 (H_1 (… H_{r−1} e_{r+t}))
+    Z = Zt[: n - r]
+    Z[:, :] = 0.0
     for t in range(n - r):
-        z = Zt[t]
-        z[:] = 0.0
-        z[r + t] = 1.0
-        for j in range(r - 1, -1, -1):
-            w = 0.0
-            for i in range(j, n):
-                w += V[j, i] * z[i]
-            w *= beta[j]
-            for i in range(j, n):
-                z[i] -= w * V[j, i]
+        Z[t, r + t] = 1.0
+    for j in range(r - 1, -1, -1):
+        _reflect(V[j], beta[j], j, Z)
     # y (r,): R_rᵀ y = g, g = f[perm] (R_r (r, m) upper trapezoidal, stored transposed: R[a, c] = A[c, a])
     y = np.zeros(n)
     if r == m:
