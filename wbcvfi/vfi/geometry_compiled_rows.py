@@ -438,8 +438,8 @@ class CompiledPairRows:
             if rows is None:
                 rows = self._env_masks[e] = np.flatnonzero(env_of_row == e)
             uniform = shape.uniform_motion(t)  # (a translating point obstacle: the same for every point)
-            if uniform is not None:
-                env_v[rows], env_a[rows], env_om[rows] = uniform
+            if uniform is not None:  # (ω = 0: these rows' env_om stays zero)
+                env_v[rows], env_a[rows] = uniform[0], uniform[1]
             else:
                 idx = rows[ok[rows]]
                 env_v[idx], env_a[idx], env_om[idx] = shape.motion(t, st["P"][idx, 1])

@@ -43,10 +43,14 @@ rows (issue 9). The feature classification also tolerates normal errors (see
 where a feature is inconsistent with coal's witness point.
 
 Broad phase: ``distance_terms(..., active_within=r)`` skips the exact query of the pairs whose
-bounding-sphere lower bound exceeds r (normally d_safe + influence): their row reports that
-lower bound (≤ the true distance, > r, so no violation is hidden and none invented; or coal's
-exact distance with ``skipped_distance="exact"``, which still skips features and Jacobians) with
-zero derivatives, and their contact rows are unused.
+lower bound exceeds r (normally d_safe + influence; bounding spheres, or a sphere against a box or
+halfspace: :class:`~wbcvfi.vfi.geometry_rows.BroadPhase`): their row reports that lower bound
+(≤ the true distance, > r, so no violation is hidden and none invented; or coal's exact distance
+with ``skipped_distance="exact"``, which still skips features and Jacobians) with zero
+derivatives, and their contact rows are unused. The engine's per-step path
+(:meth:`~wbcvfi.engine.CoalConstraint.jets`, ``terms_arrays(..., cut=True)``) also leaves the
+queried pairs whose exact distance exceeds r without witnesses and derivatives (rows held outside
+d_safe are switched off there anyway).
 
 Robot meshes are replaced by their convex hulls (cached) for distances: a hull contains its
 mesh, so hull distances are conservative (≤ mesh distance). coal.distance costs ~5 µs a hull pair
