@@ -32,6 +32,11 @@ __all__ = ["site_jets", "cdts_jets", "CompiledCooperativeJets", "frame_point_jet
 
 _JIT = {"cache": True, "nogil": True}
 
+# numpy scalars, not Python constants, as helper arguments: a constant argument is typed Literal[int] /
+# Literal[bool] and numba would compile a helper once per value (cold compile time, not run time)
+_I0, _I1, _I2, _I4, _I8 = np.int64(0), np.int64(1), np.int64(2), np.int64(4), np.int64(8)
+_FALSE, _TRUE = np.bool_(False), np.bool_(True)
+
 
 @numba.njit(**_JIT)
 def _q(A, r, c):  # noqa: ANN001, ANN202 - the quaternion in rows r..r+3 of column c
@@ -48,12 +53,12 @@ def _qm(a, b):  # noqa: ANN001, ANN202 - Hamilton product of two quaternion tupl
 def _jet_qmul(A, ra, B, rb, C, rc, scale, add):  # noqa: ANN001, ANN202
     """C[rc:rc+4] (+)= scale · (A[ra:ra+4] B[rb:rb+4]) as jets (the product rule on the columns)."""
     m = A.shape[1]
-    a0, b0 = _q(A, ra, 0), _q(B, rb, 0)
+    a0, b0 = _q(A, ra, _I0), _q(B, rb, _I0)
     for j in range(m):
         if j == 0:
             p = _qm(a0, b0)
         elif j == 2:
-            p1, p2, p3 = _qm(_q(A, ra, 2), b0), _qm(_q(A, ra, 1), _q(B, rb, 1)), _qm(a0, _q(B, rb, 2))
+            p1, p2, p3 = _qm(_q(A, ra, _I2), b0), _qm(_q(A, ra, _I1), _q(B, rb, _I1)), _qm(a0, _q(B, rb, _I2))
             p = (p1[0] + 2.0 * p2[0] + p3[0], p1[1] + 2.0 * p2[1] + p3[1], p1[2] + 2.0 * p2[2] + p3[2],
                  p1[3] + 2.0 * p2[3] + p3[3])
         else:
@@ -65,14 +70,14 @@ def _jet_qmul(A, ra, B, rb, C, rc, scale, add):  # noqa: ANN001, ANN202
 
 @numba.njit(**_JIT)
 def _jet_dqmul(A, B, C):  # noqa: ANN001, ANN202 - C = A B for DQ jets (8, m): P = Pa Pb, D = Pa Db + Da Pb
-    _jet_qmul(A, 0, B, 0, C, 0, 1.0, False)
-    _jet_qmul(A, 0, B, 4, C, 4, 1.0, False)
-    _jet_qmul(A, 4, B, 0, C, 4, 1.0, True)
+    _jet_qmul(A, _I0, B, _I0, C, _I0, 1.0, _FALSE)
+    _jet_qmul(A, _I0, B, _I4, C, _I4, 1.0, _FALSE)
+    _jet_qmul(A, _I4, B, _I0, C, _I4, 1.0, _TRUE)
 
 
 @numba.njit(**_JIT)
-def _jet_conj(A, out):  # noqa: ANN001, ANN202 - the DQ conjugate of a jet (8, m) or quaternion jet (4, m)
-    for i in range(A.shape[0]):
+def _jet_conj(A, out, rows):  # noqa: ANN001, ANN202 - conjugate of the first ``rows`` (8: a DQ, 4: a quaternion)
+    for i in range(rows):
         s = 1.0 if i % 4 == 0 else -1.0
         for j in range(A.shape[1]):
             out[i, j] = s * A[i, j]
@@ -82,7 +87,7 @@ def _jet_conj(A, out):  # noqa: ANN001, ANN202 - the DQ conjugate of a jet (8, m
 def _cdts_jets(X1, X2, XR, XA):  # noqa: ANN001, ANN202 - see cdts_jets
     m = X1.shape[1]
     X2c = np.empty((8, m))
-    _jet_conj(X2, X2c)
+    _jet_conj(X2, X2c, _I8)
     _jet_dqmul(X2c, X1, XR)  # x_r = x2* x1
     # r_h = s / ρ, s = 1 + r_r
     XH = np.empty((8, m))
@@ -104,10 +109,10 @@ def _cdts_jets(X1, X2, XR, XA):  # noqa: ANN001, ANN202 - see cdts_jets
         XH[i, 2] = (XR[i, 2] - rh[i] * sdd) / rho - (2.0 * XH[i, 1] * sd_dot + rh[i] * rd_sd) / rho
     # p_r = 2 D(x_r) P(x_r)*;  D(x_h) = ½ p_h r_h = ¼ p_r r_h
     Rc = np.empty((4, m))
-    _jet_conj(XR[:4], Rc)
+    _jet_conj(XR, Rc, _I4)
     Pr = np.empty((4, m))
-    _jet_qmul(XR, 4, Rc, 0, Pr, 0, 2.0, False)
-    _jet_qmul(Pr, 0, XH, 0, XH, 4, 0.25, False)
+    _jet_qmul(XR, _I4, Rc, _I0, Pr, _I0, 2.0, _FALSE)
+    _jet_qmul(Pr, _I0, XH, _I0, XH, _I4, 0.25, _FALSE)
     _jet_dqmul(X2, XH, XA)  # x_a = x2 x_h
 
 
@@ -142,19 +147,19 @@ def _site_pose_jet(X, axes, T, Tdot, support, j, P, out):  # noqa: ANN001, ANN20
     for k in range(n):
         if support[j, k]:
             a = axes[k]
-            _pure_times(a[0], a[1], a[2], a[3], a[4], a[5], x, 0.5, out, 3 + k)
+            _pure_times(a[0], a[1], a[2], a[3], a[4], a[5], x, 0.5, out, k + np.int64(3))
         else:
             for i in range(8):
                 out[i, 3 + k] = 0.0
     t = T[j]
-    _pure_times(t[0], t[1], t[2], t[3], t[4], t[5], x, 0.5, out, 1)
+    _pure_times(t[0], t[1], t[2], t[3], t[4], t[5], x, 0.5, out, _I1)
     xd = np.empty(8)
     for i in range(8):
         xd[i] = out[i, 1]
     td = Tdot[j]
-    _pure_times(td[0], td[1], td[2], td[3], td[4], td[5], x, 0.5, out, 2)
+    _pure_times(td[0], td[1], td[2], td[3], td[4], td[5], x, 0.5, out, _I2)
     tmp = np.empty((8, 1))
-    _pure_times(t[0], t[1], t[2], t[3], t[4], t[5], xd, 0.5, tmp, 0)
+    _pure_times(t[0], t[1], t[2], t[3], t[4], t[5], xd, 0.5, tmp, _I0)
     for i in range(8):
         out[i, 2] += tmp[i, 0]
 
@@ -175,8 +180,8 @@ def _point(XA, P, out):  # noqa: ANN001, ANN202 - see frame_point_jet
     XP = np.empty((8, m))
     _jet_dqmul(XA, Pj, XP)
     Rc = np.empty((4, m))
-    _jet_conj(XP[:4], Rc)
-    _jet_qmul(XP, 4, Rc, 0, out, 0, 2.0, False)
+    _jet_conj(XP, Rc, _I4)
+    _jet_qmul(XP, _I4, Rc, _I0, out, _I0, 2.0, _FALSE)
 
 
 @numba.njit(**_JIT)
@@ -186,10 +191,10 @@ def _axis(XA, k, out):  # noqa: ANN001, ANN202 - see frame_axis_jet
     for i in range(4):
         K[i, 0] = k[i]
     T = np.empty((4, m))
-    _jet_qmul(XA, 0, K, 0, T, 0, 1.0, False)
+    _jet_qmul(XA, _I0, K, _I0, T, _I0, 1.0, _FALSE)
     Rc = np.empty((4, m))
-    _jet_conj(XA[:4], Rc)
-    _jet_qmul(T, 0, Rc, 0, out, 0, 1.0, False)
+    _jet_conj(XA, Rc, _I4)
+    _jet_qmul(T, _I0, Rc, _I0, out, _I0, 1.0, _FALSE)
 
 
 @numba.njit(**_JIT)
@@ -199,8 +204,8 @@ def _twist(XR, J, acc):  # noqa: ANN001, ANN202 - see twist_jet
     xcd = (XR[4, 0], -XR[5, 0], -XR[6, 0], -XR[7, 0])
     rows = (1, 2, 3, 5, 6, 7)
     for j in range(2, m):
-        a = _qm(xc, _q(XR, 0, j))
-        b1, b2 = _qm(xc, _q(XR, 4, j)), _qm(xcd, _q(XR, 0, j))
+        a = _qm(xc, _q(XR, _I0, j))
+        b1, b2 = _qm(xc, _q(XR, _I4, j)), _qm(xcd, _q(XR, _I0, j))
         v = (a[0], a[1], a[2], a[3], b1[0] + b2[0], b1[1] + b2[1], b1[2] + b2[2], b1[3] + b2[3])
         if j == 2:  # 2 x* ẍ₀ (+ 2 ẋ* ẋ below)
             for i in range(6):
@@ -210,8 +215,8 @@ def _twist(XR, J, acc):  # noqa: ANN001, ANN202 - see twist_jet
             J[i, j - 3] = 2.0 * v[rows[i]]
     dc = (XR[0, 1], -XR[1, 1], -XR[2, 1], -XR[3, 1])
     dcd = (XR[4, 1], -XR[5, 1], -XR[6, 1], -XR[7, 1])
-    a = _qm(dc, _q(XR, 0, 1))
-    b1, b2 = _qm(dc, _q(XR, 4, 1)), _qm(dcd, _q(XR, 0, 1))
+    a = _qm(dc, _q(XR, _I0, _I1))
+    b1, b2 = _qm(dc, _q(XR, _I4, _I1)), _qm(dcd, _q(XR, _I0, _I1))
     v = (a[0], a[1], a[2], a[3], b1[0] + b2[0], b1[1] + b2[1], b1[2] + b2[2], b1[3] + b2[3])
     for i in range(6):
         acc[i] += 2.0 * v[rows[i]]
