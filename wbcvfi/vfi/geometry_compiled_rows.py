@@ -24,14 +24,14 @@ __all__ = ["CompiledPairRows", "failed_queries", "finish_query"]
 _JIT = {"cache": True, "nogil": True}
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _cross(a, b, out):  # noqa: ANN001, ANN202
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _dot3(a, b):  # noqa: ANN001, ANN202
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
@@ -151,7 +151,8 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
     A = np.zeros((nr, 2, 3))
     Om = np.zeros((nr, 2, 3))
     for r in range(nr):
-        Jd[r] = 0.0
+        for c in range(nv):
+            Jd[r, c] = 0.0
         if not ok[r]:
             continue
         i = pair[r]
@@ -159,7 +160,8 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
             j = joints[i, side]
             if j <= 0:
                 continue
-            pt[0] = P[r, side]
+            for a in range(3):  # (element loops, not slice copies: cheaper to compile)
+                pt[0, a] = P[r, side, a]
             jn[0] = j
             world_point_jets(axes, Tw, Tdot, support, jn, pt, jet)
             sg = 1.0 if side == 1 else -1.0
@@ -177,7 +179,8 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
                 dev = max(dev, abs(Jd[r, c] - Jd[pair[r], c]))
             if dev <= same_tol:
                 ok[r] = False
-                Jd[r] = 0.0
+                for c in range(nv):
+                    Jd[r, c] = 0.0
                 d_row[r] = d[pair[r]] + unused_offset
                 plane_side[r] = -1
     cx = np.empty(3)
