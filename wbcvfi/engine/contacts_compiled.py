@@ -63,12 +63,29 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False}
 
 
 @numba.njit(**_JIT)
+def _before(pts, i, j):  # noqa: ANN001, ANN202
+    """Whether point i sorts strictly before point j: by x, then y (each NaN last, numpy's float order)."""
+    xi, xj = pts[i, 0], pts[j, 0]
+    if xi < xj or (np.isnan(xj) and not np.isnan(xi)):
+        return True
+    if xj < xi or (np.isnan(xi) and not np.isnan(xj)):
+        return False
+    yi, yj = pts[i, 1], pts[j, 1]
+    return yi < yj or (np.isnan(yj) and not np.isnan(yi))
+
+
+@numba.njit(**_JIT)
 def _hull_kernel(pts, out):  # noqa: ANN001, ANN202
     """Monotone chain: writes the hull's point indices counter-clockwise into out (k + 1,), returns their count
     (collinear points dropped: a turn must exceed 1e-12)."""
     k = pts.shape[0]
-    order = np.argsort(pts[:, 1], kind="mergesort")
-    order = order[np.argsort(pts[order, 0], kind="mergesort")]  # by x, then y
+    order = np.empty(k, dtype=np.int64)  # by x, then y, then index: a stable insertion sort (k is a few points;
+    for t in range(k):  # the order of two stable numpy argsorts, by y then by x, without numba's sort to compile)
+        h = t
+        while h > 0 and _before(pts, t, order[h - 1]):
+            order[h] = order[h - 1]
+            h -= 1
+        order[h] = t
     chain = np.empty(2 * k + 1, dtype=np.int64)
     h = 0
     for sweep in range(2):
@@ -175,8 +192,8 @@ def area_jet(vertices: np.ndarray) -> np.ndarray:
 def _plane(p, n, out):  # noqa: ANN001, ANN202
     """out (4, W) = jets of [n; ⟨p, n⟩] from the jets p, n (3, W)."""
     W = p.shape[1]
-    out[:3] = n
-    out[3, :] = 0.0
+    for k in range(W):  # (element loops, not slice copies: cheaper to compile)
+        out[0, k], out[1, k], out[2, k], out[3, k] = n[0, k], n[1, k], n[2, k], 0.0
     for r in range(3):
         out[3, 0] += p[r, 0] * n[r, 0]
         out[3, 1] += p[r, 1] * n[r, 0] + p[r, 0] * n[r, 1]
