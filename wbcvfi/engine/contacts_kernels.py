@@ -177,11 +177,11 @@ def support_vertices(X, axes, T, Tdot, support, joint, placement, kind, axis, M,
     m = _hull_kernel(pts, order)
     for i in range(m):
         k = order[i]
+        for a in range(2):  # (element loops, not slice copies: cheaper to compile)
+            for w in range(V.shape[2]):
+                V[i, a, w] = 0.0 if k < nf else M[k - nf, a, w]
         if k < nf:
-            V[i, :, :] = 0.0
             V[i, 0, 0], V[i, 1, 0] = fixed[k, 0], fixed[k, 1]
-        else:
-            V[i, :, :] = M[k - nf, :2, :]
     return m
 
 
@@ -192,7 +192,7 @@ def com_support_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, M,
     jet C (3, W) = Σ weights_i CJ_i over the body CoM sites (``cjoint`` … ``caxis``, jets into CJ)."""
     m = support_vertices(X, axes, T, Tdot, support, joint, placement, kind, axis, M, fixed, V)
     site_jets(X, axes, T, Tdot, support, cjoint, cplacement, ckind, caxis, CJ)
-    weighted_jet(CJ, 0, weights, C)
+    weighted_jet(CJ, np.int64(0), weights, C)  # (an int64, not the literal 0: one specialization)
     _com_rows(V[:m], C[:2], margin, out[:m])
     return m
 
@@ -222,7 +222,9 @@ def base_map(E, n_base, w, regularization, P, F):  # noqa: ANN001, ANN201
     for a in range(m):
         tr += G[a, a]
     K = np.zeros((m + n_base, m + n_base))
-    K[:m, :m] = G
+    for a in range(m):
+        for c in range(m):
+            K[a, c] = G[a, c]
     for a in range(m):
         K[a, a] += regularization * tr / m
         for j in range(n_base):
@@ -235,7 +237,9 @@ def base_map(E, n_base, w, regularization, P, F):  # noqa: ANN001, ANN201
     for j in range(n_base):
         rhs[m + j, j] = 1.0
     sol = np.linalg.solve(K, rhs)
-    F[:, :] = sol[:m]
+    for a in range(m):
+        for k in range(n):
+            F[a, k] = sol[a, k]
     for i in range(n):
         for j in range(n):
             s = 1.0 if i == j else 0.0
@@ -356,7 +360,8 @@ def _null_space_kernel(E, f, tol, up, Zt):  # noqa: ANN001, ANN201
         w *= beta[j]
         for i in range(j, n):
             y[i] -= w * V[j, i]
-    up[:] = y
+    for i in range(n):
+        up[i] = y[i]
     return r
 
 
