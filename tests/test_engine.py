@@ -482,3 +482,29 @@ def test_braking_with_slacks_on_the_rows_near_the_brake_equals_the_full_slack_qp
         assert np.abs(x - ref[:n]).max() < 1e-6
         checked += 1
     assert checked == 60
+
+
+def test_switched_off_rows_never_constrain_even_after_being_on() -> None:
+    """Rows switched off (``off``) are skipped by the assembly; a row that was on (its column of Cq written) and is
+    off the next step must not constrain it: the answer is quadprog's on the problem without those rows, and the
+    inspected QP (problem()) shows them as zero rows without bound, also on the ProxQP fallback path."""
+    rng = np.random.default_rng(21)
+    n, k = 5, 8
+    jets, rp = _random_qp(rng, n, k)
+    jets[4:, 0] = -0.1  # every row asks J q̇ ≥ 0.1
+    qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1)
+    lo, hi = np.full(n, -3.0), np.full(n, 3.0)
+    qp.solve(jets, 4, np.zeros(4), rp, lower=lo, upper=hi)  # all on: every column written
+    off = np.zeros(k, bool)
+    off[::2] = True
+    for backend in ("active_set", "proxqp"):
+        qp.backend = backend
+        x = qp.solve(jets, 4, np.zeros(4), rp, lower=lo, upper=hi, off=off)
+        p = qp.problem()
+        assert np.array_equal(p.C[:k][off], np.zeros((off.sum(), n))) and np.all(np.isinf(p.u[:k][off]))
+        keep = np.r_[np.arange(4), 4 + np.flatnonzero(~off)]
+        ref_qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1)
+        ref_qp.solve(jets[keep], 4, np.zeros(4), rp.subset(~off), lower=lo, upper=hi, solve=False)
+        ref = _quadprog(ref_qp.problem())
+        assert np.abs(x - ref).max() < 1e-6, backend
+        assert (jets[4:, 3:][off] @ x < 0.1 - 1e-3).any()  # the off rows would have constrained it

@@ -41,15 +41,22 @@ from wbcvfi.vfi.rows import SIDES, SafeDistance
 __all__ = ["CompiledController", "CompiledTorqueController"]
 
 _JIT = {"cache": True, "nogil": True}
+_NO_OFF = np.zeros(0, np.bool_)  # assemble's ``off``: no row switched off
 
 
 @numba.njit(**_JIT)
-def assemble(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq):  # noqa: ANN001, ANN201
-    """H, g and quadprog's rows Cqᵀ u ≥ bq from row jets (k_all, 3 + n); returns False on NaN/inf."""
+def assemble(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq, off):  # noqa: ANN001, ANN201
+    """H, g and quadprog's rows Cqᵀ u ≥ bq from row jets (k_all, 3 + n); returns False on NaN/inf.
+
+    ``off`` (k,) bool, or (0,) for none: rows switched off this step get bq = −1 and their column of Cq is not
+    written (the active set never sees them; :meth:`wbcvfi.engine.qp.JetQP.problem` zeroes it), nor checked."""
     n = H.shape[0]
     k = jets.shape[0] - m
+    some_off = off.shape[0] > 0
     ok = True
     for c in range(jets.shape[0]):
+        if some_off and c >= m and off[c - m]:
+            continue
         for j in range(jets.shape[1]):
             if not math.isfinite(jets[c, j]):
                 ok = False
@@ -70,6 +77,9 @@ def assemble(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H
             for j in range(n):
                 H[i, j] += 2.0 * Ji * jets[t, 3 + j]
     for c in range(k):
+        if some_off and off[c]:
+            bq[c] = -1.0  # 0 ≥ −1: always holds
+            continue
         row = jets[m + c]
         dt = row[0] - ds[0, c]
         if order == 1:
@@ -115,7 +125,7 @@ def assemble_and_solve(jets, m, target, order, task_gains, lam2, gain1, gain2, d
                        work, max_iter):  # noqa: ANN001, ANN201
     """:func:`assemble`, :func:`~wbcvfi.control.active_set.solve_dense_qp` and :func:`kkt_residual` in one call:
     returns (finite, status, iterations, kkt residual)."""
-    if not assemble(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq):
+    if not assemble(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq, _NO_OFF):
         return False, -1, 0, math.inf
     status, it = solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter)
     if status != SOLVED:
@@ -251,7 +261,7 @@ class CompiledController:
             raise ShapeError("the acceleration QP needs the joint velocities v")
         jets = self.program.jets(q, v if self.order == 2 else None, t)
         if not assemble(jets, self.m, self.target, self.order, self.task_gains, self.lam2, self.gain1, self.gain2,
-                        self.ds, self.sign, self.H, self.g, self.Cq, self.bq):
+                        self.ds, self.sign, self.H, self.g, self.Cq, self.bq, _NO_OFF):
             self._checked(q, v)  # names q or v if they are not finite
             bad = [self.program.names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
             raise NonFiniteError(f"CompiledController: rows {bad} are NaN/inf at this state")

@@ -34,6 +34,7 @@ __all__ = ["JetQP", "RowParameters", "BACKENDS"]
 
 BACKENDS = ("active_set", "proxqp", "quadprog")
 _EMPTY = np.zeros(0)
+_NO_OFF = np.zeros(0, np.bool_)  # assemble's ``off``: no row switched off
 
 
 @dataclass
@@ -108,13 +109,15 @@ class JetQP:
             self._buffers[k] = (np.zeros((self.n, k)), np.zeros(k))
         return self._buffers[k]
 
-    def _assemble(self, jets: np.ndarray, m: int, target: np.ndarray, rp: RowParameters) -> tuple[np.ndarray, np.ndarray]:
+    def _assemble(self, jets: np.ndarray, m: int, target: np.ndarray, rp: RowParameters,
+                  off: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """H, g, Cq, bq from the jets; rows ``off`` get bq = −1 and an unwritten column of Cq (see ``assemble``)."""
         k = jets.shape[0] - m
         if k != rp.k:
             raise ShapeError(f"JetQP: {k} row jets but {rp.k} row parameters")
         Cq, bq = self._rows_buffers(k)
         if not assemble(jets, m, target, self.order, self.task_gains, self.lam2, rp.gain1, rp.gain2, rp.ds,
-                        rp.sign, self.H, self.g, Cq, bq):
+                        rp.sign, self.H, self.g, Cq, bq, _NO_OFF if off is None else off):
             names = [f"task[{i}]" for i in range(m)] + list(rp.names)
             bad = [names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
             raise NonFiniteError(f"JetQP: rows {bad} are NaN/inf at this state")
@@ -128,6 +131,7 @@ class JetQP:
         rows_C = -Cq.T
         bq = bq.copy()
         if off is not None and off.any():
+            rows_C[off] = 0.0  # (their columns of Cq were not written this step)
             bq[off] = -np.inf  # switched off: no bound (u = +inf)
         names = list(rp.names)
         safety = list(rp.safety)
@@ -153,11 +157,8 @@ class JetQP:
         ``jets[m:]`` with ``rows``; box ``lower ≤ u ≤ upper``; general rows ``C u ≤ c`` named ``c_names``;
         equalities ``E u = f``. Rows flagged in ``off`` are switched off (0 ≤ 1). ``solve=False`` only
         assembles (see :meth:`problem`)."""
-        Cq, bq = self._assemble(jets, m, target, rows)
         any_off = off is not None and bool(off.any())
-        if any_off:
-            Cq[:, off] = 0.0
-            bq[off] = -1.0
+        Cq, bq = self._assemble(jets, m, target, rows, np.ascontiguousarray(off, dtype=np.bool_) if any_off else None)
         if lower is not None and upper is not None and np.any(lower > upper):
             bad = np.flatnonzero(lower > upper)
             raise ShapeError(f"JetQP: box bounds with lower > upper at variables {bad.tolist()}")
@@ -345,8 +346,9 @@ class JetQP:
             if not (isinstance(exc, InfeasibleQPError) or exc.status == "MAX_ITER_REACHED"):
                 raise
             H, g, Cq, bq, rows, lower, upper, C, c, _, E, f, off = self._last
-            CqA, bqA = self._active_rows(Cq, bq, lower, upper, C, c)
-            return self._brake(CqA, bqA, E, f, rows)
+            live = None if off is None or not off.any() else ~off  # (switched-off rows: unwritten columns of Cq)
+            CqA, bqA = self._active_rows(Cq, bq, lower, upper, C, c, live)
+            return self._brake(CqA, bqA, E, f, rows if live is None else rows.subset(live))
         self.last_relaxed = dict(res.relaxed or {})
         self.last_backend = res.backend
         self.last_iterations = res.iterations
