@@ -37,6 +37,29 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False}
 
 
 @numba.njit(**_JIT)
+def _spd_solve(G, y):  # noqa: ANN001, ANN202
+    """y ← G⁻¹ y for a symmetric positive definite G (r, r) (Cholesky G = L Lᵀ, forward and back substitution)."""
+    r = y.shape[0]
+    L = np.zeros((r, r))
+    for a in range(r):
+        for j in range(a + 1):
+            s = G[a, j]
+            for k in range(j):
+                s -= L[a, k] * L[j, k]
+            L[a, j] = np.sqrt(s) if a == j else s / L[j, j]
+    for a in range(r):
+        s = y[a]
+        for k in range(a):
+            s -= L[a, k] * y[k]
+        y[a] = s / L[a, a]
+    for a in range(r - 1, -1, -1):
+        s = y[a]
+        for k in range(a + 1, r):
+            s -= L[k, a] * y[k]
+        y[a] = s / L[a, a]
+
+
+@numba.njit(**_JIT)
 def held_frame_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, F, second, v, ref, gain, J, b):  # noqa: ANN001, ANN201
     """J (6, n) and b (6,) of a held frame (one site on ``joint[0]``, ``placement[0]``; F (4, 3, W) its frame jets:
     origin, x, y, z axes, filled here). ``ref`` (8,): the reference pose (e = [φ; Rᵀ(p − p_ref)] with ``gain``
@@ -116,23 +139,7 @@ def row_space(J, c, A, b):  # noqa: ANN001, ANN201
             y[a] += R[i, a] * c[i]
             for j in range(r):
                 G[a, j] += R[i, a] * R[i, j]
-    L = np.zeros((r, r))  # Cholesky G = L Lᵀ
-    for a in range(r):
-        for j in range(a + 1):
-            s = G[a, j]
-            for k in range(j):
-                s -= L[a, k] * L[j, k]
-            L[a, j] = np.sqrt(s) if a == j else s / L[j, j]
-    for a in range(r):
-        s = y[a]
-        for k in range(a):
-            s -= L[a, k] * y[k]
-        y[a] = s / L[a, a]
-    for a in range(r - 1, -1, -1):
-        s = y[a]
-        for k in range(a + 1, r):
-            s -= L[k, a] * y[k]
-        y[a] = s / L[a, a]
+    _spd_solve(G, y)  # G y = Rᵀ c
     for a in range(r):
         b[a] = y[a]
     return r
@@ -334,23 +341,7 @@ def _null_space_kernel(E, f, tol, up, Zt):  # noqa: ANN001, ANN201
             for b in range(r):
                 for c in range(m):
                     G[a, b] += A[c, a] * A[c, b]
-        L = np.zeros((r, r))
-        for a in range(r):
-            for b in range(a + 1):
-                s = G[a, b]
-                for c in range(b):
-                    s -= L[a, c] * L[b, c]
-                L[a, b] = np.sqrt(s) if a == b else s / L[b, b]
-        for a in range(r):
-            s = h[a]
-            for c in range(a):
-                s -= L[a, c] * h[c]
-            h[a] = s / L[a, a]
-        for a in range(r - 1, -1, -1):
-            s = h[a]
-            for c in range(a + 1, r):
-                s -= L[c, a] * h[c]
-            h[a] = s / L[a, a]
+        _spd_solve(G, h)
         for a in range(r):
             y[a] = h[a]
     for j in range(r - 1, -1, -1):  # up = Q [y; 0]

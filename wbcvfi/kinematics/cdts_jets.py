@@ -108,10 +108,8 @@ def _cdts_jets(X1, X2, XR, XA):  # noqa: ANN001, ANN202 - see cdts_jets
     for i in range(4):
         XH[i, 2] = (XR[i, 2] - rh[i] * sdd) / rho - (2.0 * XH[i, 1] * sd_dot + rh[i] * rd_sd) / rho
     # p_r = 2 D(x_r) P(x_r)*;  D(x_h) = ½ p_h r_h = ¼ p_r r_h
-    Rc = np.empty((4, m))
-    _jet_conj(XR, Rc, _I4)
     Pr = np.empty((4, m))
-    _jet_qmul(XR, _I4, Rc, _I0, Pr, _I0, 2.0, _FALSE)
+    _times_rotation_conj(XR, _I4, XR, 2.0, Pr)
     _jet_qmul(Pr, _I0, XH, _I0, XH, _I4, 0.25, _FALSE)
     _jet_dqmul(X2, XH, XA)  # x_a = x2 x_h
 
@@ -172,29 +170,32 @@ def _cdts_from_tables(X, axes, T, Tdot, support, joints, placements, X1, X2, XR,
 
 
 @numba.njit(**_JIT)
-def _point(XA, P, out):  # noqa: ANN001, ANN202 - see frame_point_jet
-    m = XA.shape[1]
-    Pj = np.zeros((8, m))
-    for i in range(8):
-        Pj[i, 0] = P[i]
-    XP = np.empty((8, m))
-    _jet_dqmul(XA, Pj, XP)
-    Rc = np.empty((4, m))
-    _jet_conj(XP, Rc, _I4)
-    _jet_qmul(XP, _I4, Rc, _I0, out, _I0, 2.0, _FALSE)
+def _constant_jet(v, m):  # noqa: ANN001, ANN202 - the jet (len(v), m) of a constant: value v, no derivatives
+    C = np.zeros((v.shape[0], m))
+    for i in range(v.shape[0]):
+        C[i, 0] = v[i]
+    return C
 
 
 @numba.njit(**_JIT)
-def _axis(XA, k, out):  # noqa: ANN001, ANN202 - see frame_axis_jet
-    m = XA.shape[1]
-    K = np.zeros((4, m))
-    for i in range(4):
-        K[i, 0] = k[i]
-    T = np.empty((4, m))
-    _jet_qmul(XA, _I0, K, _I0, T, _I0, 1.0, _FALSE)
-    Rc = np.empty((4, m))
-    _jet_conj(XA, Rc, _I4)
-    _jet_qmul(T, _I0, Rc, _I0, out, _I0, 1.0, _FALSE)
+def _times_rotation_conj(Y, ry, X, scale, out):  # noqa: ANN001, ANN202 - out = scale · Y[ry:ry+4] P(X)* (jets)
+    Rc = np.empty((4, X.shape[1]))
+    _jet_conj(X, Rc, _I4)
+    _jet_qmul(Y, ry, Rc, _I0, out, _I0, scale, _FALSE)
+
+
+@numba.njit(**_JIT)
+def _point(XA, P, out):  # noqa: ANN001, ANN202 - see frame_point_jet: p = 2 D(x_a P) P(x_a P)*
+    XP = np.empty((8, XA.shape[1]))
+    _jet_dqmul(XA, _constant_jet(P, XA.shape[1]), XP)
+    _times_rotation_conj(XP, _I4, XP, 2.0, out)
+
+
+@numba.njit(**_JIT)
+def _axis(XA, k, out):  # noqa: ANN001, ANN202 - see frame_axis_jet: l = r_a k r_a*
+    T = np.empty((4, XA.shape[1]))
+    _jet_qmul(XA, _I0, _constant_jet(k, XA.shape[1]), _I0, T, _I0, 1.0, _FALSE)
+    _times_rotation_conj(T, _I0, XA, 1.0, out)
 
 
 @numba.njit(**_JIT)
