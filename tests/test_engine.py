@@ -10,6 +10,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import quadprog
@@ -47,6 +49,9 @@ from wbcvfi.vfi.joint_limits import joint_cone_sites, joint_limit_cones
 from wbcvfi.vfi.rows import first_order_rows, second_order_rows
 
 HAND = "gripper_left_base_link"
+
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _ball() -> SinusoidalLinearObstacle:
@@ -508,3 +513,32 @@ def test_switched_off_rows_never_constrain_even_after_being_on() -> None:
         ref = _quadprog(ref_qp.problem())
         assert np.abs(x - ref).max() < 1e-6, backend
         assert (jets[4:, 3:][off] @ x < 0.1 - 1e-3).any()  # the off rows would have constrained it
+
+
+def test_monitors_of_constraints_not_enforced_are_those_of_the_step_state() -> None:
+    """The monitors of external constraints not enforced are computed when read, outside the step: still at that
+    step's (q, v, t), even after the kinematics moved on, and equal to coal's own distances there."""
+    from wbcvfi.runner.config import expand_cases, load_experiment
+    from wbcvfi.runner.loop import _controller
+    from wbcvfi.runner.scene import build_scene
+
+    path = ROOT / "experiments" / "sovfi_dynamic_obstacle.yaml"
+    cfg = expand_cases(load_experiment(path), file=str(path))["no_vfi"]
+    scene = build_scene(cfg)
+    ctrl, _ = _controller(cfg, scene)
+    ctrl.enforced = set()
+    rng = np.random.default_rng(2)
+    q1, v1, t1 = scene.q0 + rng.normal(0, 0.2, 6), rng.normal(0, 0.5, 6), 0.4
+    ctrl.step(q1, v1, t1)
+    scene.kin.update(scene.q0 + 0.5, np.zeros(6))  # the kinematics moves on before the monitors are read
+    mons = {c.name: m for c, m in zip(scene.constraints, ctrl.last_monitors)}
+    coal = [c for c in scene.constraints if c.kind == "coal"]
+    assert coal
+    scene.kin.update(q1, v1)
+    for c in coal:
+        exact = c.pairs.distances(scene.kin, t1)
+        m = mons[c.name]
+        flags = np.ones(len(exact), bool) if m.exact is None else m.exact
+        assert flags.any()
+        assert np.allclose(m.value[flags], exact[flags], atol=1e-12)
+        assert np.all(m.value[~flags] <= exact[~flags] + 1e-12)  # broad-phase lower bounds where not exact

@@ -192,6 +192,21 @@ class Controller:
             self._params[key] = (np.full(k, g1), np.full(k, g2), ds, np.full(k, c.sign), np.full(k, c.safety))
         return self._params[key]
 
+    @property
+    def last_monitors(self) -> list[Monitor]:
+        """A :class:`Monitor` per constraint at the last step. Those of the constraints not enforced at that step
+        (external items: coal pairs, CoM support, CDTS cones) are evaluated on first access, outside the control
+        step, at that step's state (q, v, t): they report and do not change the command."""
+        mons = self._monitors
+        for i, mon in enumerate(mons):
+            if type(mon) is _Deferred:
+                mons[i] = mon.resolve(self)
+        return mons
+
+    @last_monitors.setter
+    def last_monitors(self, value: list[Monitor]) -> None:
+        self._monitors = value
+
     # ------------------------------------------------------------------------------ one step
     def _evaluate(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
         vv = v if self.order == 2 else None
@@ -229,8 +244,8 @@ class Controller:
                     cj = _without_residual(jets[rows], jets[static], jets0[rows])
             elif kind == _COMPILED:
                 cj = jets[rows]
-            elif not on and c.distances is not None:  # monitored only: values, no Jacobians
-                monitors.append(c.monitor(c.distances(self.kin, t), q))
+            elif not on:  # monitored only: evaluated when last_monitors is read (it reports, it does not control)
+                monitors.append(_Deferred(c, q, vv, t))
                 continue
             elif hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
                 cj = c.jets(self.kin, t, vv)
@@ -399,6 +414,30 @@ class Controller:
 
 
 _COMPILED, _STATIC, _EXTERNAL = 0, 1, 2
+
+
+class _Deferred:
+    """The monitor of an external constraint not enforced at a step, computed when it is read
+    (:attr:`Controller.last_monitors`): values only where the constraint has them (``distances``), else its rows."""
+
+    __slots__ = ("c", "q", "v", "t")
+
+    def __init__(self, c: Constraint, q: np.ndarray, v: np.ndarray | None, t: float) -> None:
+        self.c, self.q, self.v, self.t = c, q.copy(), None if v is None else v.copy(), t
+
+    def resolve(self, ctrl: Controller) -> Monitor:
+        c, kin = self.c, ctrl.kin
+        same = kin.q is not None and kin.q.tobytes() == self.q.tobytes() and (
+            self.v is None or (kin.v is not None and kin.v.tobytes() == self.v.tobytes()))
+        if not same or (getattr(c, "needs_poses", True) and not getattr(kin, "poses_current", True)):
+            kin.update(self.q, self.v)  # back to the step's state (with the DQ poses the item reads)
+        if c.distances is not None:
+            return c.monitor(c.distances(kin, self.t), self.q)
+        if hasattr(c, "jets"):
+            d = c.jets(kin, self.t, self.v)[:, 0]
+        else:
+            d = c.evaluate(kin, self.t, ctrl.order == 2).d
+        return c.monitor(d, self.q)
 
 
 def _free_flyer_nv(model: Any) -> int:
