@@ -163,16 +163,19 @@ def elements_page(tmp_path_factory):
 def test_playback_controls_are_visible_and_drive_the_animation(browser, elements_page):
     folder, info = elements_page
     errors: list[str] = []
-    script = ("const A = viewer.animator; window.__max = 0; document.getElementById('wbcvfi-play').click();"
+    script = ("const A = viewer.animator; window.__max = 0; window.__wrapped = false;"
+              " document.getElementById('wbcvfi-play').click();"
               "return new Promise(done => { const t0 = performance.now(); const f = () => {"
-              " window.__max = Math.max(window.__max, A.actions[0].time);"
-              " if (window.__max > 0.7 || performance.now() - t0 > 20000) done(); else requestAnimationFrame(f); };"
+              " const t = A.actions[0].time; window.__max = Math.max(window.__max, t);"
+              " if (t < 0.499) window.__wrapped = true;"
+              " if (window.__max > 0.7 || window.__wrapped || performance.now() - t0 > 20000) done();"
+              " else requestAnimationFrame(f); };"
               " requestAnimationFrame(f); });")
     state = ("(() => { const r = e => e.getBoundingClientRect(); const bar = r(document.getElementById('wbcvfi-playbar'));"
              " const slider = document.getElementById('wbcvfi-time');"
              " return {bar: [bar.left, bar.top, bar.right, bar.bottom], w: innerWidth, h: innerHeight,"
              " t: viewer.animator.actions[0].time, slider: parseFloat(slider.value), max: parseFloat(slider.max),"
-             " played: window.__max, playing: viewer.animator.playing,"
+             " played: window.__max, wrapped: window.__wrapped, playing: viewer.animator.playing,"
              " clock: document.getElementById('wbcvfi-clock').textContent,"
              " boxes: [...document.querySelectorAll('[data-wbcvfi-group]')].map(b => b.parentElement.textContent.trim())};"
              " })()")
@@ -182,9 +185,10 @@ def test_playback_controls_are_visible_and_drive_the_animation(browser, elements
     left, top, right, bottom = s["bar"]
     assert 0 <= left < right <= s["w"] and 0 <= top < bottom <= s["h"] and right - left > 300  # on screen at load
     assert s["max"] == pytest.approx(info.duration, abs=0.01)
-    # "play" from the paused ?t=0.5 advanced the clock (the loop waits for 0.7 s; on a loaded machine software
-    # WebGL frames can be so slow that one frame jumps from ~0.51 s past the end, where the animator resets)
-    assert s["played"] > 0.505, s
+    # "play" from the paused ?t=0.5 moved the clock: past 0.5 s, or round past the end back to the start (the loop
+    # waits for 0.7 s; on a loaded machine a software-WebGL frame can jump from ~0.502 s past the end, where the
+    # animator starts again)
+    assert s["played"] > 0.5001 or s["wrapped"], s
     assert s["clock"].endswith(f"/ {info.duration:.2f} s")
     assert s["boxes"] == ["robots", "obstacle ball", "near (d_safe 0.2 m)", "tilt (phi_safe 0.4 rad)",
                           "tilt (axis)", "wall (plane)", "labels"]
