@@ -19,6 +19,24 @@ def _low_rank(rng: np.random.Generator, m: int, n: int, r: int) -> np.ndarray:
     return rng.normal(size=(m, r)) @ rng.normal(size=(r, n))
 
 
+def _talos_with_support(seed: int) -> tuple:
+    """Talos at half sitting with its joints moved by up to 0.2 rad, random joint velocities, and the support
+    polygon of both soles (corners from the numpy kinematics at half sitting) with the left hand in contact."""
+    from wbcvfi.engine import contacts
+
+    robot = load_robot("talos")
+    rng = np.random.default_rng(seed)
+    q0 = robot.reference_configurations["half_sitting"]
+    q = q0.copy()
+    q[7:] += rng.uniform(-0.2, 0.2, robot.model.nq - 7)
+    v = rng.normal(0.0, 0.5, robot.model.nv)
+    sp = contacts.SupportPolygon(Kinematics(robot.model).update(q0), ["left_sole_link", "right_sole_link"],
+                                 [0.2, 0.12], {"hand": "gripper_left_fingertip_1_link"})
+    sp.vertices()
+    sp.activate(["hand"])
+    return robot, q, v, sp
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("m, r", [(4, 4), (4, 3), (6, 2), (3, 1)])
 def test_row_space_against_numpy_svd_and_pinv(seed, m, r):
@@ -117,16 +135,7 @@ def test_com_support_jets_against_the_numpy_oracle_terms(seed):
     from wbcvfi.engine.contacts_compiled import numpy_path
     from wbcvfi.engine.items import terms_to_jets
 
-    robot = load_robot("talos")
-    rng = np.random.default_rng(seed)
-    q0 = robot.reference_configurations["half_sitting"]
-    q = q0.copy()
-    q[7:] += rng.uniform(-0.2, 0.2, robot.model.nq - 7)
-    v = rng.normal(0.0, 0.5, robot.model.nv)
-    sp = contacts.SupportPolygon(Kinematics(robot.model).update(q0), ["left_sole_link", "right_sole_link"],
-                                 [0.2, 0.12], {"hand": "gripper_left_fingertip_1_link"})
-    sp.vertices()  # the sole corners from the numpy kinematics at q0
-    sp.activate(["hand"])
+    robot, q, v, sp = _talos_with_support(seed)
     com = contacts.ComSupport("com", sp, 0.02)
     for vv in (None, v):
         kin = Kinematics(robot.model).update(q, vv)
@@ -142,7 +151,7 @@ def test_com_support_jets_against_the_numpy_oracle_terms(seed):
 def test_equality_null_space_against_numpy_svd(seed, m, n, r):
     """u_p = E⁺ f (numpy.linalg.pinv) and Z an orthonormal basis of ker E: Z Zᵀ = I − V_r V_rᵀ from numpy's SVD,
     rank deficient and inconsistent f included."""
-    from wbcvfi.engine.contacts_kernels import equality_null_space
+    from wbcvfi.control.null_space import equality_null_space
 
     rng = np.random.default_rng(seed)
     E = _low_rank(rng, m, n, r)
@@ -158,7 +167,7 @@ def test_equality_null_space_against_numpy_svd(seed, m, n, r):
 
 
 def test_equality_null_space_refuses_nan():
-    from wbcvfi.engine.contacts_kernels import equality_null_space
+    from wbcvfi.control.null_space import equality_null_space
     from wbcvfi.errors import NonFiniteError
 
     E = np.eye(3, 5)
@@ -177,19 +186,10 @@ def test_contact_task_jets_against_the_numpy_oracle(seed):
     from wbcvfi.engine.contacts_compiled import numpy_path
     from wbcvfi.vfi import DistancePair, RobotPrimitive, SinusoidalLinearObstacle, StaticObstacle
 
-    robot = load_robot("talos")
-    rng = np.random.default_rng(seed)
-    q0 = robot.reference_configurations["half_sitting"]
-    q = q0.copy()
-    q[7:] += rng.uniform(-0.2, 0.2, robot.model.nq - 7)
-    v = rng.normal(0.0, 0.5, robot.model.nv)
+    robot, q, v, sp = _talos_with_support(seed)
     normal = np.array([0.1, 0.0, 1.0]) / np.linalg.norm([0.1, 0.0, 1.0])
     table = StaticObstacle("plane", plane_from_point_normal([0.45, 0.4, 0.65], normal))
     ball = SinusoidalLinearObstacle([1.2, -0.1, 0.9], a=0.2, b=0.1, omega=1.3, axis=[0.0, 1.0, 0.0])
-    sp = contacts.SupportPolygon(Kinematics(robot.model).update(q0), ["left_sole_link", "right_sole_link"],
-                                 [0.2, 0.12], {"hand": "gripper_left_fingertip_1_link"})
-    sp.vertices()
-    sp.activate(["hand"])
     tasks = [contacts.PlaneContactTask("gripper_left_base_link", "z", table),
              contacts.PointDistanceTask(DistancePair("t", RobotPrimitive("point", "gripper_right_base_link",
                                                                          [0.0, 0.0, -0.16]), ball), 0.04),

@@ -202,6 +202,19 @@ def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN20
             lam[active[a]] = u[a]
 
 
+@numba.njit(**_JIT)
+def spd_solve(G, y):  # noqa: ANN001, ANN201
+    """y ← G⁻¹ y for a symmetric positive definite G (r, r) (:func:`_cholesky`, :func:`_cho_solve`); y becomes NaN
+    if G is not positive definite."""
+    r = y.shape[0]
+    L = np.zeros((r, r))
+    if not _cholesky(G, r, L):
+        for i in range(r):
+            y[i] = np.nan
+        return
+    _cho_solve(L, r, y, y)
+
+
 class QPWorkspace:
     """Scratch memory of :func:`solve_dense_qp` for n variables and k rows (allocated once)."""
 

@@ -26,8 +26,8 @@ import numpy as np
 
 from wbcvfi.control.active_set import INFEASIBLE, MAX_ITER, SOLVED, QPWorkspace, solve_dense_qp
 from wbcvfi.control.compiled import assemble, kkt_residual, stack_rows
+from wbcvfi.control.null_space import equality_null_space
 from wbcvfi.control.qp import QPProblem, QPSolver
-from wbcvfi.engine.contacts_kernels import equality_null_space
 from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
 
 __all__ = ["JetQP", "RowParameters", "BACKENDS"]
@@ -366,5 +366,5 @@ class JetQP:
 
 def _null_space(E: np.ndarray, f: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
     """u_p (least-squares solution of E u = f) and an orthonormal basis Z (n, n − rank) of ker E (one compiled
-    pivoted Householder QR, :func:`~wbcvfi.engine.contacts_kernels.equality_null_space`; a full SVD cost 50–100 µs)."""
+    pivoted Householder QR, :func:`~wbcvfi.control.null_space.equality_null_space`; a full SVD cost 50–100 µs)."""
     return equality_null_space(E, f, tol)
