@@ -542,3 +542,43 @@ def test_monitors_of_constraints_not_enforced_are_those_of_the_step_state() -> N
         assert flags.any()
         assert np.allclose(m.value[flags], exact[flags], atol=1e-12)
         assert np.all(m.value[~flags] <= exact[~flags] + 1e-12)  # broad-phase lower bounds where not exact
+
+
+def test_compiled_monitors_read_after_the_step_are_those_of_the_step_state() -> None:
+    """The compiled constraints' monitors are built when read (engine/deferred.py): after the row program was
+    evaluated elsewhere and the caller's q array was overwritten, they are still the step's values: the numpy
+    oracle's distances (distance_terms), tilt angle (tilt_cone) and the joints' clearances computed from q."""
+    robot = load_robot("talos_upper_body")
+    m = robot.model
+    kin = Kinematics(m)
+    _, pairs = _talos_scene(kin)
+    cones = joint_cone_sites(m)
+    cons = [TiltCone("tilt", HAND, phi_safe=0.1, axis="x", reference=(0, 0, 1)),
+            DistanceConstraint("plane_x", pairs[:1], d_safe=0.01),
+            DistanceConstraint("torso_arm", pairs[1:], d_safe=0.07),
+            JointLimitCones("joint_limit", cones, m)]
+    ctrl = Controller(robot, mode="velocity", task=PositionTask(HAND, [0.4, 0.3, 0.9]), constraints=cons,
+                      limits="none")
+    rng = np.random.default_rng(5)
+    for enforced in ({"tilt", "plane_x", "torso_arm", "joint_limit"}, {"tilt"}, set()):
+        ctrl.enforced = enforced
+        q = robot.q0 + rng.normal(0, 0.3, m.nq)
+        q1 = q.copy()
+        ctrl.step(q)
+        q[:] = robot.q0  # the caller reuses its array, the program is evaluated at another state
+        ctrl.program.jets(robot.q0 + 0.4)
+        mons = {mo.names[0]: mo for mo in ctrl.last_monitors}
+        kin.update(q1)
+        dist = distance_terms(kin, pairs, second_order=False)
+        assert mons["plane_x"].value[0] == pytest.approx(dist.d[0], abs=1e-12)
+        assert mons["torso_arm"].value[0] == pytest.approx(np.sqrt(dist.d[1:].min()), abs=1e-12)
+        tilt = tilt_cone(kin, HAND, phi_safe=0.1, axis="x", reference=(0, 0, 1), name="tilt")
+        f = (2.0 - 2.0 * np.cos(0.1)) - tilt.d[0]  # margin row f_safe - f, f = 2 - 2 cos(phi) (4.29)
+        assert mons["tilt"].value[0] == pytest.approx(np.arccos(1.0 - f / 2.0), abs=1e-9)
+        iq = [c.idx_q for c in cones]
+        clear = np.minimum(q1[iq] - m.lowerPositionLimit[iq], m.upperPositionLimit[iq] - q1[iq])
+        jl = [mo for mo in ctrl.last_monitors if mo.names[0].startswith("joint_limit_")][0]
+        assert np.array_equal(jl.value, clear)
+        if "torso_arm" in enforced:  # the closest robot point is one QP row, named after its constraint
+            assert ctrl.last_row_names["torso_arm"] == ["torso_arm"] and ctrl.last_row_jets["torso_arm"].shape[0] == 1
+            assert ctrl.last_row_names["joint_limit"] == jl.names

@@ -29,6 +29,7 @@ import numpy as np
 from wbcvfi.control.controllers import DQGPDynamics, Equality, PinocchioDynamics
 from wbcvfi.control.qp import QPProblem
 from wbcvfi.engine.contacts import unactuated_base_map
+from wbcvfi.engine.deferred import CompiledMonitor, ExternalMonitor, Pending
 from wbcvfi.engine.items import Constraint, Monitor, Task, terms_to_jets
 from wbcvfi.engine.limits import JointLimits, merge_box
 from wbcvfi.engine.qp import JetQP, RowParameters
@@ -98,13 +99,19 @@ class Controller:
         for c in self.constraints:
             if c.compiled:
                 self._rows[c.name] = c.register(self.program)
-        self._plan = []  # per constraint: (constraint, kind, its program rows (slice), its frozen rows)
+        # per constraint: (constraint, kind, its program rows (slice), its frozen rows, the rows its monitor reads,
+        # its row count, its QP rows' names, whether the closest of several robot points is enforced (§4.3))
+        self._plan: list[tuple] = []
         for c in self.constraints:
             rows = self._rows.get(c.name)
             static = getattr(c, "static_rows", None) if c.compiled else None
             kind = _STATIC if static is not None else (_COMPILED if c.compiled else _EXTERNAL)
-            self._plan.append((c, kind, _as_slice(rows), _as_slice(static)))
-        self._has_static = any(kind == _STATIC for _, kind, _, _ in self._plan)
+            k = len(rows) if rows is not None else 0
+            closest = kind != _EXTERNAL and k > 1 and c.kind == "distance"
+            names_c = c.row_names(1 if closest else k) if kind != _EXTERNAL else None
+            mrows = static if kind == _STATIC and self.order == 1 else rows  # (β_res = 0 at first order: ḋ at q̇ = 0)
+            self._plan.append((c, kind, _as_slice(rows), _as_slice(static), _as_slice(mrows), k, names_c, closest))
+        self._has_static = any(p[1] == _STATIC for p in self._plan)
         self.task = task if task is not None else (all_tasks[0] if all_tasks else None)
         self.enforced = set(names)
         self.equalities, self.equality_names = list(equalities), list(equality_names)
@@ -131,7 +138,7 @@ class Controller:
         self._eta, self._kp, self._kd = eta, kp, kd
         self.brake_gain = 10.0  # [1/s]: q̈ = −k q̇ is the braking command when the rows cannot all hold
         self._params: dict[tuple, tuple] = {}
-        self._layouts: dict[tuple, RowParameters] = {}
+        self._layouts: dict[tuple, tuple[RowParameters, list[list[str]]]] = {}  # per layout: parameters, names
         self.last_monitors: list[Monitor] = []
         self.last_task_error = np.zeros(0)
         self.last_acceleration: np.ndarray | None = None
@@ -194,12 +201,13 @@ class Controller:
 
     @property
     def last_monitors(self) -> list[Monitor]:
-        """A :class:`Monitor` per constraint at the last step. Those of the constraints not enforced at that step
-        (external items: coal pairs, CoM support, CDTS cones) are evaluated on first access, outside the control
-        step, at that step's state (q, v, t): they report and do not change the command."""
+        """A :class:`Monitor` per constraint at the last step, built on first access, outside the control step
+        (:mod:`wbcvfi.engine.deferred`; they report and do not change the command): the compiled constraints'
+        from that step's row values, those of the external constraints not enforced at that step (coal pairs,
+        CoM support, CDTS cones) evaluated at that step's state (q, v, t)."""
         mons = self._monitors
         for i, mon in enumerate(mons):
-            if type(mon) is _Deferred:
+            if isinstance(mon, Pending):
                 mons[i] = mon.resolve(self)
         return mons
 
@@ -232,53 +240,61 @@ class Controller:
             tj = _task_jets(terms, vv)
             target = np.zeros(terms.e.shape[0])
         self.last_task_error = tj[:, 0] - target
-        monitors, row_jets, names, layout, off = [], [], [], [], []
-        self.last_row_jets, self.last_row_names = {}, {}
         enforced = self.enforced
-        for c, kind, rows, static in self._plan:
+        d_all = jets[:, 0].copy()  # the compiled rows' values: their monitors are built when read (deferred.py)
+        qc = q.copy()
+        monitors, row_jets, names, layout, off = [], [], [], [], []
+        self.last_row_jets, self.last_row_names = last_jets, last_names = {}, {}
+        any_off = False
+        for c, kind, rows, static, mrows, k, rnames, closest in self._plan:
             on = c.name in enforced
-            if kind == _STATIC:  # use_residual=False (β_res = 0)
-                if vv is None:
-                    cj = jets[static]  # ḋ at q̇ = 0 without ζ
+            if kind != _EXTERNAL:
+                monitors.append(CompiledMonitor(c, d_all, mrows, qc))
+                if not on or k == 0:
+                    continue
+                if kind == _COMPILED:
+                    cj = jets[rows]
+                elif vv is None:  # use_residual=False (β_res = 0): ḋ at q̇ = 0 without ζ
+                    cj = jets[static]
                 else:
                     cj = _without_residual(jets[rows], jets[static], jets0[rows])
-            elif kind == _COMPILED:
-                cj = jets[rows]
+                if closest:  # the closest robot point (§4.3)
+                    i = int(np.argmin(cj[:, 0]))
+                    cj, k = cj[i:i + 1], 1
+                unused = None
             elif not on:  # monitored only: evaluated when last_monitors is read (it reports, it does not control)
-                monitors.append(_Deferred(c, q, vv, t))
+                monitors.append(ExternalMonitor(c, q, vv, t))
                 continue
-            elif hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
-                cj = c.jets(self.kin, t, vv)
             else:
-                cj = terms_to_jets(c.evaluate(self.kin, t, self.order == 2), vv, c.use_residual)
-            d = cj[:, 0]
-            mon = c.monitor(d, q)
-            monitors.append(mon)
-            k = cj.shape[0]
-            if not on or k == 0:
-                continue
-            if kind != _EXTERNAL and k > 1 and c.kind == "distance":
-                i = int(np.argmin(d))  # the closest robot point (§4.3)
-                cj, rnames, k = cj[i:i + 1], [c.name], 1
-            else:
+                if hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
+                    cj = c.jets(self.kin, t, vv)
+                else:
+                    cj = terms_to_jets(c.evaluate(self.kin, t, self.order == 2), vv, c.use_residual)
+                mon = c.monitor(cj[:, 0], q)
+                monitors.append(mon)
+                k = cj.shape[0]
+                if k == 0:
+                    continue
                 rnames = c.qp_names(k, mon)
-            self.last_row_jets[c.name], self.last_row_names[c.name] = cj, rnames
+                unused = c.unused()
+            last_jets[c.name], last_names[c.name] = cj, rnames
             row_jets.append(cj)
             layout.append((c, k))
             names.append(rnames)
             far = c.margin(cj[:, 0]) > c.influence if c.influence is not None else None
-            unused = c.unused() if kind == _EXTERNAL else None
-            off.append(far if unused is None else (unused if far is None else far | unused))
+            o = far if unused is None else (unused if far is None else far | unused)
+            off.append(o)
+            any_off = any_off or o is not None
         self.last_monitors = monitors
         key = tuple((c.name, k) for c, k in layout)
-        rp = self._layouts.get(key)
-        if rp is None or rp.names != [nm for part in names for nm in part]:
-            rp = self._layouts[key] = self._parameters(layout, names)
-        if any(o is not None for o in off):
+        hit = self._layouts.get(key)
+        if hit is None or hit[1] != names:  # (names compared part by part: the compiled parts are fixed lists)
+            hit = self._layouts[key] = (self._parameters(layout, names), names)
+        if any_off:
             offmask = np.concatenate([np.zeros(k, bool) if o is None else o for o, (_, k) in zip(off, layout)])
         else:
             offmask = None
-        return tj, target, row_jets, rp, offmask
+        return tj, target, row_jets, hit[0], offmask
 
     def _needs_poses(self) -> bool:
         """Whether this step's external items read the numpy Kinematics' DQ poses (``needs_poses``, default True):
@@ -322,7 +338,7 @@ class Controller:
     def _assemble(self, q: np.ndarray, v: np.ndarray | None, t: float) -> dict[str, Any]:
         q, v = self._checked(q, v)
         tj, target, row_jets, rp, offmask = self._evaluate(q, v, t)
-        jets = np.vstack([tj] + row_jets) if row_jets else tj
+        jets = np.concatenate([tj] + row_jets) if row_jets else tj
         lo, hi = self.box(q, v, self.last_task_error)
         E = f = None
         eqs = [self.equalities[i](self.kin) for i in self.active_equalities]
@@ -414,30 +430,6 @@ class Controller:
 
 
 _COMPILED, _STATIC, _EXTERNAL = 0, 1, 2
-
-
-class _Deferred:
-    """The monitor of an external constraint not enforced at a step, computed when it is read
-    (:attr:`Controller.last_monitors`): values only where the constraint has them (``distances``), else its rows."""
-
-    __slots__ = ("c", "q", "v", "t")
-
-    def __init__(self, c: Constraint, q: np.ndarray, v: np.ndarray | None, t: float) -> None:
-        self.c, self.q, self.v, self.t = c, q.copy(), None if v is None else v.copy(), t
-
-    def resolve(self, ctrl: Controller) -> Monitor:
-        c, kin = self.c, ctrl.kin
-        same = kin.q is not None and kin.q.tobytes() == self.q.tobytes() and (
-            self.v is None or (kin.v is not None and kin.v.tobytes() == self.v.tobytes()))
-        if not same or (getattr(c, "needs_poses", True) and not getattr(kin, "poses_current", True)):
-            kin.update(self.q, self.v)  # back to the step's state (with the DQ poses the item reads)
-        if c.distances is not None:
-            return c.monitor(c.distances(kin, self.t), self.q)
-        if hasattr(c, "jets"):
-            d = c.jets(kin, self.t, self.v)[:, 0]
-        else:
-            d = c.evaluate(kin, self.t, ctrl.order == 2).d
-        return c.monitor(d, self.q)
 
 
 def _free_flyer_nv(model: Any) -> int:

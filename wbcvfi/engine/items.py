@@ -146,6 +146,11 @@ class Constraint:
         """Rows of the last evaluation that carry no constraint this step (switched off in the QP), or None."""
         return None
 
+    def row_names(self, k: int) -> list[str]:
+        """Names of the k QP rows of a compiled constraint (fixed by its rows; :meth:`qp_names` with its
+        monitor's names): its name for one row (a single row, or the closest of several robot points)."""
+        return [self.name] if k == 1 else [f"{self.name}[{i}]" for i in range(k)]
+
 
 class DistanceConstraint(Constraint):
     """Point–point / point–line (squared, m²) or point–plane (signed, m) distance rows of ``pairs`` (§3.2, §4.2).
@@ -245,6 +250,9 @@ class JointLimitCones(Constraint):
         start = program.k
         program.add_joint_cones(self.cones)
         return list(range(start, program.k))
+
+    def row_names(self, k: int) -> list[str]:
+        return list(self.names) if len(self.names) == k else super().row_names(k)
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
         qj = q[self.iq]

@@ -1,0 +1,68 @@
+"""Monitors computed when they are read, not in the control step (:attr:`Controller.last_monitors`).
+
+A :class:`~wbcvfi.engine.items.Monitor` reports; it never changes the command. The engine's step therefore
+keeps only what a monitor needs and builds it on first access of ``last_monitors``, at the step's state:
+
+- :class:`CompiledMonitor`: a compiled constraint's monitor from its rows' values d (a copy of the step's
+  compiled row values, shared by all compiled constraints of that step) and q;
+- :class:`ExternalMonitor`: an external constraint not enforced at that step (coal pairs, CoM support, CDTS
+  cones) is evaluated at the step's (q, v, t) (the kinematics is put back there if it moved since).
+
+Either gives the same :class:`Monitor` as calling ``c.monitor`` in the step.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from wbcvfi.engine.items import Constraint, Monitor
+
+__all__ = ["Pending", "CompiledMonitor", "ExternalMonitor"]
+
+
+class Pending:
+    """A monitor not built yet: :meth:`resolve` builds it (``ctrl``: the controller of that step)."""
+
+    __slots__ = ()
+
+    def resolve(self, ctrl: Any) -> Monitor:  # pragma: no cover - every kind overrides
+        raise NotImplementedError
+
+
+class CompiledMonitor(Pending):
+    """``c.monitor(d[rows], q)`` of a compiled constraint: ``d`` (the step's compiled row values, not written
+    again) and ``q`` (the step's configuration, a copy)."""
+
+    __slots__ = ("c", "d", "rows", "q")
+
+    def __init__(self, c: Constraint, d: np.ndarray, rows: Any, q: np.ndarray) -> None:
+        self.c, self.d, self.rows, self.q = c, d, rows, q
+
+    def resolve(self, ctrl: Any) -> Monitor:
+        return self.c.monitor(self.d[self.rows], self.q)
+
+
+class ExternalMonitor(Pending):
+    """The monitor of an external constraint not enforced at a step, computed when it is read: values only where
+    the constraint has them (``distances``), else its rows."""
+
+    __slots__ = ("c", "q", "v", "t")
+
+    def __init__(self, c: Constraint, q: np.ndarray, v: np.ndarray | None, t: float) -> None:
+        self.c, self.q, self.v, self.t = c, q.copy(), None if v is None else v.copy(), t
+
+    def resolve(self, ctrl: Any) -> Monitor:
+        c, kin = self.c, ctrl.kin
+        same = kin.q is not None and kin.q.tobytes() == self.q.tobytes() and (
+            self.v is None or (kin.v is not None and kin.v.tobytes() == self.v.tobytes()))
+        if not same or (getattr(c, "needs_poses", True) and not getattr(kin, "poses_current", True)):
+            kin.update(self.q, self.v)  # back to the step's state (with the DQ poses the item reads)
+        if c.distances is not None:
+            return c.monitor(c.distances(kin, self.t), self.q)
+        if hasattr(c, "jets"):
+            d = c.jets(kin, self.t, self.v)[:, 0]
+        else:
+            d = c.evaluate(kin, self.t, ctrl.order == 2).d
+        return c.monitor(d, self.q)
