@@ -115,37 +115,49 @@ def _moving_plane():
     return TrajectoryObstacle("plane", fn)
 
 
+def _expected_jet(ref, v):
+    """The jet [d, ḋ, d̈₀, J] of library terms: ḋ = J q̇ + ζ, d̈₀ = J̇ q̇ + ζ̇ (v None: ḋ = ζ, d̈₀ = 0)."""
+    if v is None:
+        return np.r_[ref.d[0], ref.zeta[0], 0.0, ref.J[0]]
+    return np.r_[ref.d[0], ref.J[0] @ v + ref.zeta[0], ref.Jdot_qdot[0] + ref.zeta_dot[0], ref.J[0]]
+
+
 @pytest.mark.parametrize("second", [False, True])
 def test_absolute_plane_tilt_task_and_hold_equal_the_library_functions(bimanual, second):
-    """The engine's CDTS terms (from the jets) against the library's functions on the oracle's matrices."""
+    """The engine's CDTS rows (AbsoluteRow: the compiled row formulas on the point's / axis's jet; the task and
+    the tilt cone of the runner) against the library's functions on the oracle's matrices; the numpy terms
+    (absolute_plane_terms, absolute_tilt_terms) are those library functions."""
     kin, coop, q, v = _state(bimanual, 3)
     kin.update(q, v if second else None)
+    vv = v if second else None
     plane, t = _moving_plane(), 0.7
-    got = cdts.absolute_plane_terms(coop, OFFSET, plane, t, second, "plane")
     p, J_p, J_p_dot = cdts.absolute_point(coop, OFFSET, second_order=second)
     s = plane.state(t)
     extra = dict(J_r_dot=J_p_dot, q_dot=v) if second else {}
     ref = point_to_plane_distance_terms(p, J_p, s.value, s.dot, s.ddot, names=["plane"], **extra)
     assert abs(ref.zeta[0]) > 0.01
-    for a, b in ((got.d, ref.d), (got.J, ref.J), (got.zeta, ref.zeta)):
-        assert np.abs(a - b).max() < 1e-13
+    got = cdts.AbsoluteRow(coop, "plane", offset=OFFSET, plane=plane).jets(t, vv)
+    assert got.shape == (1, 3 + bimanual.model.nv)
+    assert np.abs(got[0] - _expected_jet(ref, vv)).max() < 1e-12
     if second:
         assert abs(ref.zeta_dot[0]) > 0.01
-        assert np.abs(got.Jdot_qdot - ref.Jdot_qdot).max() < 1e-12
-        assert np.abs(got.zeta_dot - ref.zeta_dot).max() < 1e-12
-    else:
-        assert got.Jdot_qdot is None
+    task = cdts.AbsolutePlaneTask(coop, OFFSET, plane, 0.02)
+    assert np.array_equal(task.jets(kin, t, vv), got - np.r_[0.02, np.zeros(got.shape[1] - 1)])
+    terms = cdts.absolute_plane_terms(coop, OFFSET, plane, t, second, "plane")
+    assert np.array_equal(terms.d, ref.d) and np.array_equal(terms.J, ref.J) and (terms.Jdot_qdot is None) != second
     # tilt margin (4.28)
-    tilt = cdts.absolute_tilt_terms(coop, "x", [0.1, 0, 1], 0.3, second, "tilt")
     x, J = coop.update().x_abs, coop.J_abs
     ref_l = dict(qdot=v, J_l_dot=line_jacobian_derivative(x, J, J @ v, cdts.cooperative_rates(coop).J_abs_dot, "x")[:4]) \
         if second else {}
     ref = upper_margin(line_angle_terms(line_from_pose(x, "x")[:4], line_jacobian(x, J, "x")[:4],
                                         np.r_[0.0, np.array([0.1, 0, 1]) / np.linalg.norm([0.1, 0, 1])], **ref_l),
                        cone_bound(0.3))
+    cone = cdts.AbsoluteTiltCone("tilt", coop, axis="x", reference=[0.1, 0, 1], phi_safe=0.3)
+    got = cone.jets(kin, t, vv)
+    assert np.abs(got[0] - _expected_jet(ref, vv)).max() < 1e-12
+    tilt = cone.evaluate(kin, t, second)
     assert np.abs(tilt.d - ref.d).max() < 1e-14 and np.abs(tilt.J - ref.J).max() < 1e-13
-    if second:
-        assert np.abs(tilt.Jdot_qdot - ref.Jdot_qdot).max() < 1e-12
+    assert cone.monitor(got[:, 0], q).value[0] == pytest.approx(np.arccos(1.0 - (cone_bound(0.3) - got[0, 0]) / 2.0))
     # position task and the relative-pose hold (CD.5) with a gain
     task = cdts.absolute_position_task(coop, OFFSET, np.array([0.4, 0.1, 0.9]), second)
     assert np.abs(task.e - (p[1:] - [0.4, 0.1, 0.9])).max() < 1e-14 and np.abs(task.J - J_p[1:]).max() < 1e-13
@@ -182,3 +194,36 @@ def test_compiled_forward_pass_and_kinematics_routes_agree(robot_name):
     assert np.abs(XA - XA0).max() < 1e-12 and np.abs(XR - XR0).max() < 1e-12
     r = cdts.cooperative_rates(coop)
     assert np.abs(XA[:, 2] - r.J_abs_dot @ v).max() < 1e-12 and np.abs(XA[:, 3:] - r.J_abs).max() < 1e-13
+
+
+@pytest.mark.parametrize("kind", ["plane", "tilt"])
+def test_absolute_rows_against_central_differences(bimanual, kind):
+    """AbsoluteRow's jet, independently: J w is the central difference of d along q ⊕ h w, ḋ and d̈₀ the first
+    and second central differences of d(q ⊕ h q̇, t + h) (q̈ = 0; the moving plane's ζ, ζ̇ included)."""
+    m = bimanual.model
+    kin, coop, q, v = _state(bimanual, 13)
+    plane = _moving_plane()
+    row = (cdts.AbsoluteRow(coop, "plane", offset=OFFSET, plane=plane) if kind == "plane" else
+           cdts.AbsoluteRow(coop, "tilt", axis="z", reference=[0.2, -0.1, 1.0], phi_safe=0.4))
+    t0 = 0.4
+
+    def d(qq, t):
+        kin.update(qq)
+        return float(row.jets(t, None)[0, 0])
+
+    kin.update(q, v)
+    jet = row.jets(t0, v)[0]
+    h = 1e-4
+    w = np.random.default_rng(1).normal(size=m.nv)
+    Jw = (d(pin.integrate(m, q, h * w), t0) - d(pin.integrate(m, q, -h * w), t0)) / (2 * h)
+    assert np.isclose(jet[3:] @ w, Jw, atol=1e-7 * max(1.0, abs(Jw)))
+    dp, d0, dm = d(pin.integrate(m, q, h * v), t0 + h), d(q, t0), d(pin.integrate(m, q, -h * v), t0 - h)
+    rate, second = (dp - dm) / (2 * h), (dp - 2 * d0 + dm) / h ** 2
+    assert abs(rate) > 0.05 and abs(second) > 0.05
+    assert np.isclose(jet[1], rate, atol=1e-7 * max(1.0, abs(rate)))
+    assert np.isclose(jet[2], second, atol=1e-5 * max(1.0, abs(second)))
+    kin.update(q)
+    first = row.jets(t0, None)[0]  # first order: ḋ = ζ (the plane's motion alone), d̈₀ = 0
+    zeta = (d(q, t0 + h) - d(q, t0 - h)) / (2 * h)
+    assert first[2] == 0.0 and np.isclose(first[1], zeta, atol=1e-8)
+    assert (abs(zeta) > 0.01) == (kind == "plane")

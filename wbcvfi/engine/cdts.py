@@ -10,12 +10,15 @@ absolute frame has a vertical axis). The engine's terms come from one compiled c
 forward-mode differentiation, then
 
 - point p of the absolute frame (with an offset): the jet of translation(x_abs · P);
-- its signed distance to a plane (3.8)-(3.9) (the formula of :func:`~wbcvfi.vfi.distances.point_to_plane_distance_terms`);
-- the tilt margin f_safe − ||l − l_ref||² of an axis l of x_abs (4.28) (that of :func:`~wbcvfi.vfi.angle.line_angle_terms`);
+- its signed distance to a plane (3.8)-(3.9) and the tilt margin f_safe − ||l − l_ref||² of an axis l of x_abs
+  (4.28): one compiled call each (:class:`AbsoluteRow`, the rows' jets by the compiled row formulas of
+  :mod:`wbcvfi.vfi.compiled` on the point's or the axis's jet; :class:`AbsolutePlaneTask`, :class:`AbsoluteTiltCone`);
 - the relative pose held: J_ξ,rel q̇ = −g e_rel with the relative twist Jacobian (6 independent rows, (5.2)).
 
 The matrix formulas below, (CD.1)-(CD.4) (:func:`cooperative_rates`, :func:`half_pose_rates`, :func:`absolute_point`),
-stay as the numpy oracle of those jets (tests/test_cdts_jets.py, tests/test_torque_level.py).
+stay as the numpy oracle of those jets, and :func:`absolute_plane_terms` / :func:`absolute_tilt_terms` (the
+library's :func:`~wbcvfi.vfi.distances.point_to_plane_distance_terms` and :func:`~wbcvfi.vfi.angle.line_angle_terms`
+on those matrices) as that of the rows (tests/test_cdts_jets.py, tests/test_torque_level.py).
 
 Second order (acceleration and torque control; the thesis stayed at velocity level). With the two sites'
 x_i, J_i, ẋ_i and J̇_i (:meth:`~wbcvfi.kinematics.Kinematics.pose_jacobian_derivatives`) and ẋ_r = J_rel q̇:
@@ -43,29 +46,35 @@ Monitored: the drift of the relative pose from its initial value, translation [m
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
-from dataclasses import dataclass
-
 from wbcvfi.control.controllers import Equality
-from wbcvfi.control.tasks import TaskTerms
+from wbcvfi.control.tasks import TaskTerms, distance_task
 from wbcvfi.dq import algebra as dqa
-from wbcvfi.dq.primitives import AXES
+from wbcvfi.dq.primitives import AXES, line_from_pose
 from wbcvfi.dq.quaternion import haminus4, hamiplus4
 from wbcvfi.engine.contacts_compiled import pose_error_compiled
+from wbcvfi.engine.items import ExternalConstraint, ExternalTask, cone_monitor
 from wbcvfi.errors import ConfigError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.cdts import CooperativeFrames
-from wbcvfi.kinematics.cdts_jets import CompiledCooperativeJets, cdts_jets, frame_axis_jet, frame_point_jet, site_jets, twist_jet
-from wbcvfi.kinematics.jacobians import translation_jacobian, translation_jacobian_derivative
-from wbcvfi.vfi.angle import _cone_bound_cached
+from wbcvfi.kinematics.cdts_jets import (CompiledCooperativeJets, _axis, _point, cdts_jets, frame_point_jet, site_jets,
+                                         twist_jet)
+from wbcvfi.kinematics.jacobians import (line_jacobian, line_jacobian_derivative, translation_jacobian,
+                                         translation_jacobian_derivative)
+from wbcvfi.vfi.angle import _cone_bound_cached, line_angle_terms, upper_margin
+from wbcvfi.vfi.compiled import _ANGLE, _PPI, _rows, _world_slot  # the compiled row formulas (3.8), (4.28)
+from wbcvfi.vfi.distances import point_to_plane_distance_terms
+from wbcvfi.vfi.obstacles import PrimitiveState, StaticObstacle
 from wbcvfi.vfi.types import DistanceTerms
 
 __all__ = ["ABSOLUTE", "check_config", "cooperative_frames", "CooperativeRates", "cooperative_rates", "half_pose_rates",
            "absolute_point", "absolute_jets", "absolute_plane_terms", "absolute_position_task", "absolute_tilt_terms",
-           "RelativePoseHold", "relative_pose_drift"]
+           "AbsoluteRow", "AbsoluteTiltCone", "AbsolutePlaneTask", "RelativePoseHold", "relative_pose_drift"]
 
 ABSOLUTE = "cdts_absolute"
 
@@ -267,20 +276,14 @@ def _offset_dq(offset: Any) -> np.ndarray:
 def absolute_plane_terms(coop: CooperativeFrames | None, offset: Any, plane: Any, t: float, second_order: bool,
                          name: str) -> DistanceTerms:
     """Signed distance d = <p, n> − δ [m] of the absolute-frame point p (offset [m] in that frame) to a
-    (possibly moving) plane n + ε δ (3.8)-(3.9): J = nᵀ J_p, ζ = <p, ṅ> − δ̇ and, at second order,
-    J̇ q̇ = <J̇_p q̇, n> + <ṗ, ṅ>, ζ̇ = <ṗ, ṅ> + <p, n̈> − δ̈ (ṗ = J_p q̇), from the point's jet."""
+    (possibly moving) plane n + ε δ (3.8)-(3.9), as :class:`DistanceTerms`: the library's
+    :func:`~wbcvfi.vfi.distances.point_to_plane_distance_terms` on the matrices of :func:`absolute_point`
+    (J̇_p of (CD.4) at second order). The numpy oracle of the engine's :class:`AbsoluteRow`."""
     coop = _need(coop, name)
-    P = frame_point_jet(absolute_jets(coop)[1], _offset_dq(offset))
+    p, J_p, J_p_dot = absolute_point(coop, offset, second_order)
     s = plane.state(t)
-    nrm, nd = s.value[:4], s.dot[:4]
-    p, J = P[:, 0], nrm @ P[:, 3:]
-    d = np.array([p @ nrm - s.value[4]])
-    zeta = np.array([p @ nd - s.dot[4]])
-    if not second_order:
-        return DistanceTerms(d, J[None], zeta, None, None, [name])
-    pd, cross = P[:, 1], float(P[:, 1] @ nd)
-    return DistanceTerms(d, J[None], zeta, np.array([P[:, 2] @ nrm + cross]),
-                         np.array([cross + p @ s.ddot[:4] - s.ddot[4]]), [name])
+    extra = dict(J_r_dot=J_p_dot, q_dot=coop.kin.v) if second_order else {}
+    return point_to_plane_distance_terms(p, J_p, s.value, s.dot, s.ddot, names=[name], **extra)
 
 
 def absolute_position_task(coop: CooperativeFrames | None, offset: Any, target: np.ndarray,
@@ -295,18 +298,129 @@ def absolute_position_task(coop: CooperativeFrames | None, offset: Any, target: 
 def absolute_tilt_terms(coop: CooperativeFrames | None, axis: str, reference: Any, phi_safe: float,
                         second_order: bool, name: str) -> DistanceTerms:
     """Tilt-cone margin f_safe − f, f = ||l − l_ref||² (4.28), of ``axis`` l of the absolute frame about the
-    fixed direction l_ref (§4.2, (4.26)-(4.30)): J_f = 2 (l − l_ref)ᵀ J_l and, at second order,
-    J̇_f q̇ = 2 (||l̇||² + <l − l_ref, l̈₀>) from the axis's jet (the reference is fixed: ζ = ζ̇ = 0)."""
+    fixed direction l_ref (§4.2, (4.26)-(4.30)), as :class:`DistanceTerms`: the library's
+    :func:`~wbcvfi.vfi.angle.line_angle_terms` on the line Jacobians of x_abs (J̇_l from J̇_abs (CD.4) at
+    second order). The numpy oracle of the engine's :class:`AbsoluteRow`."""
     coop = _need(coop, name)
     if axis not in AXES:
         raise ConfigError(f"{name}: unknown axis {axis!r}; valid choices: x, y, z")
-    L = frame_axis_jet(absolute_jets(coop)[1], AXES[axis])
+    coop.update()
+    x, J = coop.x_abs, coop.J_abs
+    extra: dict[str, Any] = {}
+    if second_order:
+        v = cooperative_rates(coop).v
+        extra = dict(qdot=v, J_l_dot=line_jacobian_derivative(x, J, J @ v, cooperative_rates(coop).J_abs_dot,
+                                                              axis)[:4])
     ref = np.r_[0.0, np.asarray(reference, dtype=float) / np.linalg.norm(reference)]
-    e = L[:, 0] - ref
-    f_safe = _cone_bound_cached(phi_safe)
-    acc = np.array([-2.0 * (L[:, 1] @ L[:, 1] + e @ L[:, 2])]) if second_order else None
-    return DistanceTerms(np.array([f_safe - e @ e]), (-2.0 * (e @ L[:, 3:]))[None], np.zeros(1), acc,
-                         None if acc is None else np.zeros(1), [name])
+    terms = line_angle_terms(line_from_pose(x, axis)[:4], line_jacobian(x, J, axis)[:4], ref, **extra)
+    return upper_margin(terms, _cone_bound_cached(phi_safe), names=[name])
+
+
+# ------------------------------------------------------------------------------ the engine's rows (compiled)
+@numba.njit(cache=True, nogil=True)
+def _frame_row(XA, X, axis, world, kind, a, b, sign, offset, out):  # noqa: ANN001, ANN202
+    """Row jet out (1, 3 + n) of the frame with jet XA (8, 3 + n): its point (axis False; X the unit DQ of the
+    offset, :func:`~wbcvfi.kinematics.cdts_jets.frame_point_jet`) or axis direction (axis True; X the axis as a
+    pure quaternion, ``frame_axis_jet``) against the world operand (2, 3, 3) (a plane's slot, or the fixed
+    reference direction), by the compiled row formulas of :mod:`wbcvfi.vfi.compiled` (``_rows``)."""
+    W = XA.shape[1]
+    V = np.empty((4, W))
+    if axis:
+        _axis(XA, X, V)
+    else:
+        _point(XA, X, V)
+    ops = np.zeros((2, 2, 3, W))
+    for i in range(3):
+        for c in range(W):
+            ops[0, 0, i, c] = V[1 + i, c]
+    for s in range(2):
+        for i in range(3):
+            for c in range(3):
+                ops[1, s, i, c] = world[s, i, c]
+    _rows(ops, kind, a, b, sign, offset, out)
+
+
+class AbsoluteRow:
+    """One row of the CDTS absolute frame as a jet [d, ḋ, d̈₀, J] from the compiled CDTS jets (no numpy terms):
+    with ``plane`` the signed distance d = <p, n> − δ [m] of the frame point p (``offset`` [m] in the frame) to
+    the (possibly moving) plane (3.8)-(3.9); with ``axis`` the tilt margin f_safe − ||l − l_ref||² of that axis
+    about the fixed unit direction ``reference`` (4.28), f_safe = 2 − 2 cos φ_safe (4.29). The row formulas are
+    those of the compiled rows (:mod:`wbcvfi.vfi.compiled`), on the point's or the axis's jet; the numpy
+    oracles are :func:`absolute_plane_terms` and :func:`absolute_tilt_terms`."""
+
+    def __init__(self, coop: CooperativeFrames | None, name: str, *, offset: Any = None, plane: Any = None,
+                 axis: str | None = None, reference: Any = (0.0, 0.0, 1.0), phi_safe: float | None = None) -> None:
+        self.coop, self.name = _need(coop, name), name
+        if (plane is None) == (axis is None):
+            raise ConfigError(f"{name}: an absolute-frame row needs a plane or an axis (one of them)")
+        self.plane, self._axis = plane, np.bool_(axis is not None)
+        self._world: np.ndarray | None = np.zeros((2, 3, 3))
+        if axis is None:  # point-plane row: <p, n> - δ
+            self._x = _offset_dq(offset)
+            kind, sign, off = _PPI, 1.0, 0.0
+            static = isinstance(plane, (PrimitiveState, StaticObstacle))  # (never moves)
+            self._world = _world_slot(plane if isinstance(plane, PrimitiveState) else plane.state(0.0)) \
+                if static else None
+        else:  # the margin f_safe - ||l - l_ref||^2
+            if axis not in AXES or phi_safe is None:
+                raise ConfigError(f"{name}: a tilt row needs an axis (x, y or z) and phi_safe; got {axis!r}")
+            self._x = np.ascontiguousarray(AXES[axis], dtype=float)
+            ref = np.asarray(reference, dtype=float)
+            self._world[0, :, 0] = ref / np.linalg.norm(ref)
+            kind, sign, off = _ANGLE, -1.0, _cone_bound_cached(phi_safe)
+        self._tables = (np.array([kind], np.int64), np.zeros(1, np.int64), np.ones(1, np.int64), np.array([sign]),
+                        np.array([off]))
+
+    def jets(self, t: float, v: np.ndarray | None) -> np.ndarray:
+        """The row's jet (1, 3 + n) at the last ``kin.update(q[, v])`` and time t [s]; v None (first order):
+        ḋ = ζ (the frame's rates are zero without q̇) and d̈₀ = 0. (ζ of the plane's motion is kept: the
+        tilt's reference is fixed, ζ = ζ̇ = 0, so ``use_residual`` changes nothing there.)"""
+        XA = absolute_jets(self.coop)[1]
+        world = self._world if self._world is not None else _world_slot(self.plane.state(t))
+        out = np.empty((1, XA.shape[1]))
+        _frame_row(XA, self._x, self._axis, world, *self._tables, out)
+        if v is None:
+            out[0, 2] = 0.0
+        return out
+
+
+class AbsoluteTiltCone(ExternalConstraint):
+    """``tilt_cone`` on the CDTS absolute frame: the margin f_safe − f (4.28) of its ``axis`` about ``reference``
+    (φ ≤ ``phi_safe`` [rad]), its jets from :class:`AbsoluteRow` (the engine), its terms from
+    :func:`absolute_tilt_terms` (the numpy oracle); monitored as the angle φ (:func:`cone_monitor`)."""
+
+    def __init__(self, name: str, coop: CooperativeFrames | None, *, axis: str, reference: Any, phi_safe: float,
+                 **options: Any) -> None:
+        options.pop("side", None)  # a margin row f_safe − f ≥ 0
+        phi = float(phi_safe)
+        super().__init__(name, lambda kin, t, so: absolute_tilt_terms(coop, axis, reference, phi, so, name),
+                         monitor=lambda d, q: cone_monitor(name, phi, d), unit="rad", kind="tilt_cone",
+                         side="outside", **options)
+        self.row = AbsoluteRow(coop, name, axis=axis, reference=reference, phi_safe=phi)
+        self.needs_poses = needs_poses(coop)  # the compiled CDTS jets read only (q, v)
+
+    def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
+        """Jets (1, 3 + n) [d, ḋ, d̈₀, J] at the last ``kin.update`` (see :meth:`AbsoluteRow.jets`)."""
+        return self.row.jets(t, v)
+
+
+class AbsolutePlaneTask(ExternalTask):
+    """``point_plane`` task on the CDTS absolute frame: e = d − ``distance`` [m] of the frame point (``offset``
+    in the frame) to ``plane`` (3.8); jets from :class:`AbsoluteRow`, terms from :func:`absolute_plane_terms`."""
+
+    def __init__(self, coop: CooperativeFrames | None, offset: Any, plane: Any, distance: float, *,
+                 name: str = "task") -> None:
+        self.distance = float(distance)
+        super().__init__(lambda kin, t, so: distance_task(absolute_plane_terms(coop, offset, plane, t, so, name),
+                                                          self.distance, name=name), name=name)
+        self.row = AbsoluteRow(coop, name, offset=offset, plane=plane)
+        self.needs_poses = needs_poses(coop)  # the compiled CDTS jets read only (q, v)
+
+    def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
+        """Task jets (1, 3 + n) [e, ė, ë₀, J] at the last ``kin.update`` (ė = ζ at first order)."""
+        out = self.row.jets(t, v)
+        out[0, 0] -= self.distance
+        return out
 
 
 class RelativePoseHold:

@@ -17,12 +17,11 @@ from typing import Any, Callable
 import numpy as np
 
 from wbcvfi.control.controllers import Equality
-from wbcvfi.control.tasks import TaskTerms, distance_task
+from wbcvfi.control.tasks import TaskTerms
 from wbcvfi.engine import (
     CoalConstraint,
     DistanceConstraint,
     DistanceTask,
-    ExternalConstraint,
     ExternalTask,
     JointLimitCones,
     Monitor,
@@ -31,14 +30,12 @@ from wbcvfi.engine import (
     TiltCone,
 )
 from wbcvfi.engine import Constraint as EngineConstraint
-from wbcvfi.engine.items import cone_monitor
 from wbcvfi.errors import ConfigError, UnknownNameError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import Robot, load_robot
 from wbcvfi.engine import cdts, contacts
 from wbcvfi.vfi import (
     DistancePair,
-    DistanceTerms,
     Obstacle,
     RobotPrimitive,
     SinusoidalLinearObstacle,
@@ -152,13 +149,7 @@ def _tilt_constraint(name: str, c: dict[str, Any], kin: Kinematics, coop: Any) -
     phi_safe = float(c["phi_safe"])
     opts = _options(c)
     if c["frame"] == cdts.ABSOLUTE:  # the CDTS absolute frame (§6.1.3)
-        def evaluate(kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
-            return cdts.absolute_tilt_terms(coop, c["axis"], c["reference"], phi_safe, second_order, name)
-
-        con = ExternalConstraint(name, evaluate, monitor=lambda d, q: cone_monitor(name, phi_safe, d), unit="rad",
-                                 kind="tilt_cone", **{**opts, "side": "outside"})
-        con.needs_poses = cdts.needs_poses(coop)  # the compiled CDTS jets read only (q, v)
-        return con
+        return cdts.AbsoluteTiltCone(name, coop, axis=c["axis"], reference=c["reference"], phi_safe=phi_safe, **opts)
     kin.site(c["frame"])
     return TiltCone(name, c["frame"], phi_safe=phi_safe, axis=c["axis"], reference=c["reference"], **opts)
 
@@ -247,9 +238,7 @@ def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = No
             task = ExternalTask(lambda kin, t, so: cdts.absolute_position_task(coop, spec["offset"], target, so))
         else:
             plane = _other(spec["plane"], "plane", obstacles, "task.plane")
-            dist = float(spec["distance"])
-            task = ExternalTask(lambda kin, t, so: distance_task(
-                cdts.absolute_plane_terms(coop, spec["offset"], plane, t, so, "task"), dist, name="task"))
+            return cdts.AbsolutePlaneTask(coop, spec["offset"], plane, float(spec["distance"]))
         task.needs_poses = cdts.needs_poses(coop)  # the compiled CDTS jets read only (q, v)
         return task
     kin.site(spec["frame"])
