@@ -328,7 +328,11 @@ class CoalConstraint(ExternalConstraint):
         :class:`DistanceTerms` (the engine's per-step path). Rows held outside d_safe whose exact distance is past
         d_safe + influence get J = 0 and are flagged unused: the engine switches them off there anyway."""
         within = None if self.influence is None else self.d_safe + self.influence
-        arrays = self.pairs.terms_arrays(kin, t, v is not None, within, cut=self.side == "outside")
+        cut = self.side == "outside"
+        jets = self.pairs.step_jets(kin, t, v, within, cut, self.use_residual)
+        if jets is not None:  # (the compiled per-step path: the same jets in three compiled calls)
+            return jets
+        arrays = self.pairs.terms_arrays(kin, t, v is not None, within, cut=cut)
         return row_jets(*arrays, v, self.use_residual, self.pairs.names)
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:

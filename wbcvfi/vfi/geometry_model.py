@@ -5,6 +5,10 @@ pairs, in body order; coal requests with signed distances, the GJK/EPA tolerance
 start unless asked (a warm start makes results depend on the previous query), and optional
 activation of a subset of the pairs (the broad phase: ``pinocchio.computeDistances`` skips the
 inactive ones).
+
+Placements and results are read through zero-copy views of the GeometryData (:mod:`wbcvfi.vfi.geometry_raw`;
+the same doubles as the bindings', checked against them on the first query), falling back to the bindings
+where a view is not available.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import pinocchio as pin
 
 from wbcvfi.errors import WbcvfiError
 from wbcvfi.robots.robot import Robot
+from wbcvfi.vfi.geometry_raw import object_placement_view, placement_view, read_results, result_view, unpack_placements
 from wbcvfi.vfi.geometry_shapes import EnvironmentShape
 
 __all__ = ["PairModel"]
@@ -67,6 +72,14 @@ class PairModel:
         self._oMg = list(self.gd.oMg)
         self._objects = list(self.gm.geometryObjects)
         self._placed_t: float | None = None  # the time of the moving shapes' poses in the model
+        self._raw_oMg = placement_view(self.gd)  # (g, 12) view of gd.oMg, None: read .homogeneous
+        self._raw_oMg_checked = False
+        self._all = np.ones(len(self._results), np.bool_)
+        raw = result_view(self.gd)  # (view, columns of d, n, p1) of gd.distanceResults, None: the bindings
+        self._raw_res, self._raw_cols = (None, (0, 0, 0)) if raw is None else (raw[0], raw[1:])
+        self._raw_res_checked = False
+        self._p_scratch, self._read_scratch = np.empty((len(self._results), 3)), np.empty(len(self._results), np.bool_)
+        self._moving_views = [object_placement_view(self.gm, gid) for gid, _ in self._moving]
 
     def _add(self, name: str, joint: int, frame: int, placement: pin.SE3, geometry: Any) -> int:
         gid = self.gm.addGeometryObject(pin.GeometryObject(name, joint, frame, placement, geometry))
@@ -84,8 +97,13 @@ class PairModel:
         """Geometry placements at the kinematics' configuration and time t (the moving shapes' poses are set
         once per t)."""
         if self._moving and t != self._placed_t:
-            for gid, shape in self._moving:
-                self._objects[gid].placement = shape.placement(t)
+            for (gid, shape), view in zip(self._moving, self._moving_views):
+                if view is None:
+                    self._objects[gid].placement = shape.placement(t)
+                else:  # (the same doubles, written through the view of the object's placement)
+                    R, p = shape.pose_arrays(t)
+                    view[:9] = R.T.reshape(9)
+                    view[9:] = p
             self._placed_t = t
         pin.updateGeometryPlacements(self.robot.model, data, self.gm, self.gd)
 
@@ -108,20 +126,27 @@ class PairModel:
         witness points on body 1 (k, 3) and normals (k, 3) of those in ``witness`` (None: all queried) whose
         distance is not beyond ``within`` [m] (None: no limit; a NaN distance is read). Entries not queried / not
         read are left uninitialised; returns (d, p1, n, read (k,) bool)."""
+        self.compute_active(active)
+        return self.read(active, witness, within)
+
+    def read(self, active: np.ndarray | None, witness: np.ndarray | None = None,
+             within: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The results of the last :meth:`compute_active` (arguments and returns of :meth:`query`): through the
+        results view once it has been checked, else through the bindings (checking the view on the way)."""
         k = len(self._results)
-        if active is None:
-            if not self._all_active:
-                self._activate(np.ones(k, bool))
-            rows: Any = range(k)
-        else:
-            self._activate(active)
-            rows = np.flatnonzero(active).tolist()
-        pin.computeDistances(self.gm, self.gd)
         d, p1, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
         read = np.zeros(k, bool)
+        limit = np.inf if within is None else float(within)
+        if self._raw_res is not None:
+            read_results(self._raw_res, *self._raw_cols, self._all if active is None else active,
+                         self._all if witness is None else witness, limit, d, p1, n, read)
+            if self._raw_res_checked:
+                return d, p1, n, read
+        rows: Any = range(k) if active is None else np.flatnonzero(active).tolist()
+        if self._raw_res is not None and self._check_results(d, p1, n, read, rows):
+            return d, p1, n, read
         results = self._results
         wanted = None if witness is None else witness.tolist()
-        limit = np.inf if within is None else float(within)
         for i in rows:
             r = results[i]
             x = d[i] = r.min_distance
@@ -131,16 +156,47 @@ class PairModel:
                 n[i] = r.normal
         return d, p1, n, read
 
+    def compute_active(self, active: np.ndarray | None) -> None:
+        """coal's queries of the ``active`` pairs (k,) bool (None: all) at the last :meth:`update`, into the results."""
+        if active is None:
+            if not self._all_active:
+                self._activate(self._all)
+        else:
+            self._activate(active)
+        pin.computeDistances(self.gm, self.gd)
+
     def compute_distances(self, active: np.ndarray) -> np.ndarray:
         """Signed distances (k,) [m] of the ``active`` pairs at the last :meth:`update` (the other entries are
         left uninitialised); no witness point is read."""
-        self._activate(active)
-        pin.computeDistances(self.gm, self.gd)
+        self.compute_active(active)
         d = np.empty(len(self._results))
+        if self._raw_res_checked:
+            read_results(self._raw_res, *self._raw_cols, active, ~self._all, 0.0, d, self._p_scratch,
+                         self._p_scratch, self._read_scratch)
+            return d
         results = self._results
         for i in np.flatnonzero(active).tolist():
             d[i] = results[i].min_distance
         return d
+
+    def _check_results(self, d: np.ndarray, p1: np.ndarray, n: np.ndarray, read: np.ndarray, rows: Any) -> bool:
+        """Whether the results view gave exactly the bindings' values at the ``rows`` read (the first query that
+        reads any; a view that differs is dropped). Checked at a real query: an extra query would not do, coal's
+        results depend slightly (~1e-10 m) on the query before (GJK's support hints)."""
+        results = self._results
+        same, compared = True, 0
+        for i in rows:
+            compared += 1
+            r = results[i]
+            x = r.min_distance
+            same &= d[i] == x or (x != x and d[i] != d[i])
+            if read[i]:
+                same &= bool(np.array_equal(p1[i], r.getNearestPoint1(), equal_nan=True)
+                             and np.array_equal(n[i], r.normal, equal_nan=True))
+        self._raw_res_checked = same and compared > 0
+        if not same:
+            self._raw_res = None
+        return same
 
     def _activate(self, active: np.ndarray) -> None:
         """Activate exactly the pairs ``active`` (k,) bool in coal's GeometryData (unchanged masks are not re-sent)."""
@@ -155,6 +211,15 @@ class PairModel:
         self._all_active, self._active_key = all_active, key
 
     def placements(self) -> tuple[np.ndarray, np.ndarray]:
-        """World rotations (g, 3, 3) and translations (g, 3) of all geometries at the last compute."""
+        """World rotations (g, 3, 3) and translations (g, 3) of all geometries at the last compute (fresh)."""
+        if self._raw_oMg is not None:
+            R, pos = unpack_placements(self._raw_oMg)
+            if self._raw_oMg_checked:
+                return R, pos
+            H = np.array([M.homogeneous for M in self._oMg])  # (first call: the view must give the same)
+            self._raw_oMg_checked = bool(np.array_equal(R, H[:, :3, :3]) and np.array_equal(pos, H[:, :3, 3]))
+            if self._raw_oMg_checked:
+                return R, pos
+            self._raw_oMg = None
         H = np.array([M.homogeneous for M in self._oMg])
         return np.ascontiguousarray(H[:, :3, :3]), np.ascontiguousarray(H[:, :3, 3])

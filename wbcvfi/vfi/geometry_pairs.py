@@ -88,6 +88,7 @@ from wbcvfi.vfi.geometry_names import (
 )
 from wbcvfi.vfi.geometry_rows import BroadPhase, ContactRows, VertexRow
 from wbcvfi.vfi.geometry_shapes import EnvironmentShape, convex_hull
+from wbcvfi.vfi.geometry_step import CoalStep
 from wbcvfi.vfi.types import DistanceTerms
 
 __all__ = ["CoalQueryWarning", "CollisionPairs", "DEFAULT_CONTACT_ROWS", "PairExcludedWarning", "Witnesses", "row_name"]
@@ -322,6 +323,7 @@ class CollisionPairs:
         # velocities in compiled code (wbcvfi.vfi.compiled.PointKinematics); None: the numpy Kinematics
         self.point_kinematics: Any = None
         self.last_contacts: list[tuple[int, VertexRow]] = []
+        self._step: CoalStep | None = None  # the per-step jets' packed tables (built on first use)
         self._compiled = CompiledPairRows(shapes, m.pair_geoms, self._joint, self._contact, self._slot_of, len(self.names),
                                           self._feature_tol, self._broad)
 
@@ -401,6 +403,19 @@ class CollisionPairs:
             return self._compiled_terms(kin, t, second_order, within, R, pos, d, p1, n, active)
         terms = numpy_rows(self, kin, t, second_order, within, R, pos, d, n, active, self.last)
         return terms.d, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot
+
+    def step_jets(self, kin: Kinematics, t: float, v: np.ndarray | None, active_within: float | None = None,
+                  cut: bool = False, use_residual: bool = True) -> np.ndarray | None:
+        """Jets (rows, 3 + nv) [d, ḋ, d̈₀, J] of all rows at the last ``kin.update(q, v)`` and time t [s] (v None:
+        first order): ``row_jets(*terms_arrays(kin, t, v is not None, active_within, cut), v, use_residual)`` in
+        three compiled calls (:class:`~wbcvfi.vfi.geometry_step.CoalStep`); None where that path does not apply
+        (numpy oracle, no pairs, the first query, a failed-free path not available): then call :meth:`terms_arrays`."""
+        if not self.compiled or not isinstance(kin, Kinematics) or not len(self.pairs):
+            return None
+        if self._step is None:
+            self._step = CoalStep(self, kin.nv, _ABSURD_DISTANCE, _UNUSED_ROW_OFFSET, _SAME_ROW_TOL)
+        within = self.active_within if active_within is None else active_within
+        return self._step.jets(self, kin, t, v, within, cut and within is not None, use_residual)
 
     def _query(self, kin: Kinematics, t: float, within: float | None, cut: bool = False) -> tuple:
         """coal's queries of one step: placements, the broad phase (``within`` m, None: off), the exact queries,

@@ -127,6 +127,7 @@ class EnvironmentShape:
     fd_step: float = DEFAULT_FD_STEP
     _static: pin.SE3 | None = field(default=None, init=False, repr=False)
     _last_placement: tuple[float, pin.SE3] | None = field(default=None, init=False, repr=False)
+    _last_position: tuple[float, np.ndarray] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -164,6 +165,18 @@ class EnvironmentShape:
             M = as_se3(self.pose(t))
         self._last_placement = (t, M)
         return M
+
+    def pose_arrays(self, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(rotation (3, 3), translation (3,) [m]) of :meth:`placement` at time ``t`` (s), the same values; a
+        translating point obstacle's without building its ``pin.SE3`` (do not modify them)."""
+        if self._static is None and hasattr(self.pose, "state"):
+            t = float(t)
+            last = self._last_position
+            if last is None or last[0] != t:
+                last = self._last_position = (t, np.asarray(self._point_state(t).value[1:4], dtype=float))
+            return _EYE3, last[1]
+        M = self.placement(t)
+        return M.rotation, M.translation
 
     def uniform_motion(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(velocity (3,) [m/s], acceleration (3,) [m/s²], angular velocity (3,) [rad/s]) shared by all the shape's

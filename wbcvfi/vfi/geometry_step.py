@@ -1,0 +1,304 @@
+"""The engine's per-step coal path: the jets of every row of a :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs`
+in three compiled calls around coal's query.
+
+:meth:`CollisionPairs.terms_arrays` followed by :func:`wbcvfi.engine.items.row_jets` runs the same kernels
+(:mod:`wbcvfi.vfi.geometry_compiled`, :mod:`wbcvfi.vfi.geometry_compiled_rows`) but from Python, a call
+per stage with some forty arguments each and a dozen numpy temporaries; with a handful of pairs that glue
+costs several times the kernels and coal's queries together. Here, per step:
+
+1. :func:`_placements_broad` — the geometry placements from the zero-copy view of ``GeometryData.oMg``
+   (:mod:`wbcvfi.vfi.geometry_raw`) and the broad phase's lower bounds and active mask;
+2. ``pinocchio.computeDistances`` of the active pairs (:meth:`~wbcvfi.vfi.geometry_model.PairModel.distances`);
+3. :func:`_read_finish` — coal's results from the view of ``distanceResults`` and the failure check
+   (:func:`~wbcvfi.vfi.geometry_compiled_rows._finish_query`);
+4. :func:`_rows_jets` — the features and contact rows (``_classify``), the environment's motion at the rows
+   (translating shapes: one velocity and acceleration per shape), the rows' derivatives (``_assemble``) and
+   their jets [d, ḋ, d̈₀, J] (ḋ = J q̇ + ζ (4.1)/(4.7), d̈₀ = J̇q̇ + ζ̇ (4.6)/(4.8), the formula of
+   :func:`wbcvfi.engine.items.row_jets`), with the static tables packed once into three arrays.
+
+Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``); a failed coal
+query, a shape moving by a pose function (motion by finite differences at the row points) or a first query
+(whose views are checked against the bindings) take the general path.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba
+import numpy as np
+
+from wbcvfi.vfi.geometry_compiled import _classify
+from wbcvfi.vfi.geometry_compiled_rows import _assemble, _finish_query, _lower_bounds, finish_query
+from wbcvfi.vfi.geometry_raw import read_results
+
+__all__ = ["CoalStep"]
+
+_JIT = {"cache": True, "nogil": True}
+
+
+# ------------------------------------------------------------------------------------------ packing
+def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int) -> dict[str, list[tuple[str, tuple[int, ...]]]]:
+    """The fields of the packed arrays, in order (the numba unpackers below take them in this order)."""
+    return {
+        "I": [("pg", (k, 2)), ("gk", (g,)), ("fv_start", (g,)), ("fv_count", (g,)), ("cv_start", (g,)),
+              ("cv_count", (g,)), ("slot", (k,)), ("joints", (k, 2)), ("row_pair", (nr,)), ("env_of_row", (nr,))],
+        "F": [("grad", (g,)), ("ghl", (g,)), ("fv_reach", (g,)), ("cv_reach", (g,)), ("FV", (nf, 3)), ("CV", (nc, 3))],
+        "B": [("flat", (g,)), ("eligible", (k,))],
+        "SF": [("P", (nr, 2, 3)), ("D", (k,)), ("T1", (k, 3, 2)), ("T2", (k, 3, 2)), ("d_row", (nr,)), ("gaps", (nr,)),
+               ("env_v", (nr, 3)), ("env_a", (nr, 3)), ("env_om", (nr, 3)), ("Jd", (nr, nv)), ("zeta", (nr,)),
+               ("acc", (nr,)), ("zeta_dot", (nr,))],
+        "SI": [("kinds", (k, 2)), ("plane_side", (nr,))],
+        "SB": [("face", (k, 2)), ("known", (k,)), ("ok", (nr,))],
+    }
+
+
+def _views(buf: np.ndarray, fields: list[tuple[str, tuple[int, ...]]]) -> dict[str, np.ndarray]:
+    out, at = {}, 0
+    for name, shape in fields:
+        size = int(np.prod(shape))
+        out[name] = buf[at:at + size].reshape(shape)
+        at += size
+    return out
+
+
+def _pack(fields: list[tuple[str, tuple[int, ...]]], values: dict[str, np.ndarray], dtype: Any) -> np.ndarray:
+    return np.concatenate([np.asarray(values[name], dtype=dtype).reshape(-1) for name, _ in fields]
+                          + [np.zeros(0, dtype)])
+
+
+@numba.njit(inline="always", **_JIT)
+def _take(A, at, n):  # noqa: ANN001, ANN202
+    return A[at:at + n], at + n
+
+
+@numba.njit(**_JIT)
+def _unpack_static(I, F, B, k, g, nr, nf, nc):  # noqa: ANN001, ANN201, PLR0914
+    """The static tables (the order of :func:`_layouts`' I, F, B)."""
+    at = 0
+    pg, at = _take(I, at, 2 * k)
+    gk, at = _take(I, at, g)
+    fv_start, at = _take(I, at, g)
+    fv_count, at = _take(I, at, g)
+    cv_start, at = _take(I, at, g)
+    cv_count, at = _take(I, at, g)
+    slot, at = _take(I, at, k)
+    joints, at = _take(I, at, 2 * k)
+    row_pair, at = _take(I, at, nr)
+    env_of_row, at = _take(I, at, nr)
+    at = 0
+    grad, at = _take(F, at, g)
+    ghl, at = _take(F, at, g)
+    fv_reach, at = _take(F, at, g)
+    cv_reach, at = _take(F, at, g)
+    FV, at = _take(F, at, 3 * nf)
+    CV, at = _take(F, at, 3 * nc)
+    flat, eligible = B[:g], B[g:g + k]
+    return (pg.reshape((k, 2)), gk, fv_start, fv_count, cv_start, cv_count, slot, joints.reshape((k, 2)), row_pair,
+            env_of_row, grad, ghl, fv_reach, cv_reach, FV.reshape((nf, 3)), CV.reshape((nc, 3)), flat, eligible)
+
+
+@numba.njit(**_JIT)
+def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
+    """The per-step arrays (the order of :func:`_layouts`' SF, SI, SB)."""
+    at = 0
+    P, at = _take(SF, at, 6 * nr)
+    D, at = _take(SF, at, k)
+    T1, at = _take(SF, at, 6 * k)
+    T2, at = _take(SF, at, 6 * k)
+    d_row, at = _take(SF, at, nr)
+    gaps, at = _take(SF, at, nr)
+    env_v, at = _take(SF, at, 3 * nr)
+    env_a, at = _take(SF, at, 3 * nr)
+    env_om, at = _take(SF, at, 3 * nr)
+    Jd, at = _take(SF, at, nr * nv)
+    zeta, at = _take(SF, at, nr)
+    acc, at = _take(SF, at, nr)
+    zeta_dot, at = _take(SF, at, nr)
+    return (P.reshape((nr, 2, 3)), D, T1.reshape((k, 3, 2)), T2.reshape((k, 3, 2)), d_row, gaps,
+            env_v.reshape((nr, 3)), env_a.reshape((nr, 3)), env_om.reshape((nr, 3)), Jd.reshape((nr, nv)), zeta, acc,
+            zeta_dot, SI[:2 * k].reshape((k, 2)), SI[2 * k:2 * k + nr], SB[:2 * k].reshape((k, 2)), SB[2 * k:3 * k],
+            SB[3 * k:3 * k + nr])
+
+
+@numba.njit(**_JIT)
+def _placements_broad(raw, centre, radius, kind, half, plane, pg, within, broad):  # noqa: ANN001, ANN201
+    """(R (g, 3, 3), pos (g, 3), lower bounds (k,), active (k,)), fresh, from the placements view (g, 12)
+    (rotation column-major); without ``broad`` the bounds are not computed and every pair is active."""
+    g, k = raw.shape[0], pg.shape[0]
+    R = np.empty((g, 3, 3))
+    pos = np.empty((g, 3))
+    for i in range(g):
+        for c in range(3):
+            for r in range(3):
+                R[i, r, c] = raw[i, 3 * c + r]
+            pos[i, c] = raw[i, 9 + c]
+    lb = np.empty(k)
+    active = np.ones(k, np.bool_)
+    if broad:
+        _lower_bounds(R, pos, centre, radius, kind, half, plane, pg, lb)
+        for i in range(k):
+            active[i] = not (lb[i] > within)
+    return R, pos, lb, active
+
+
+@numba.njit(**_JIT)
+def _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd):  # noqa: ANN001, ANN201
+    """coal's results of the ``queried`` pairs from the results view (:func:`~wbcvfi.vfi.geometry_raw.read_results`,
+    witnesses of the ``wanted`` ones not beyond ``limit``) and the failure check (``_finish_query``): returns
+    (d, p1, n, read, bad, measured, any bad, all measured), fresh."""
+    k = queried.shape[0]
+    d, p1, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
+    read, bad, measured = np.empty(k, np.bool_), np.empty(k, np.bool_), np.empty(k, np.bool_)
+    read_results(raw, cd, cn, cp, queried, wanted, limit, d, p1, n, read)
+    any_bad, all_measured = _finish_query(d, p1, n, queried, read, lb, absurd, bad, measured)
+    return d, p1, n, read, bad, measured, any_bad, all_measured
+
+
+@numba.njit(**_JIT)
+def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, Tdot, support, v, second, features,
+               moving, use_residual, contact_limit, env_u, jets):  # noqa: ANN001, ANN201, PLR0913
+    """Stage 1 (``_classify``), the translating shapes' motion at the rows, stage 2 (``_assemble``) and the jets
+    [d, ḋ, d̈₀, J] (rows, 3 + nv) into ``jets``; returns whether any row has derivatives."""
+    k, g, nr, nf, nc, extra, nv = dims[0], dims[1], dims[2], dims[3], dims[4], dims[5], dims[6]
+    (pg, gk, fv_start, fv_count, cv_start, cv_count, slot, joints, row_pair, env_of_row, grad, ghl, fv_reach,
+     cv_reach, FV, CV, flat, eligible) = _unpack_static(I, F, B, k, g, nr, nf, nc)
+    (P, D, T1, T2, d_row, gaps, env_v, env_a, env_om, Jd, zeta, acc, zeta_dot, kinds, plane_side, face, known,
+     ok) = _unpack_stage(SF, SI, SB, k, nr, nv)
+    tol, ntol, margin, spacing, unused_offset, same_tol = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5]
+    for r in range(nr):
+        gaps[r] = 0.0
+    classify_features = features and second
+    _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start, cv_count,
+              cv_reach, flat, eligible, slot, R, pos, d, p1, n, act, classify_features, contact_limit, tol, ntol,
+              margin, spacing, extra, P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset)
+    any_ok = False
+    for r in range(nr):
+        any_ok |= ok[r]
+    if not any_ok:  # no row with derivatives (every pair far): J = 0, ζ = J̇q̇ = ζ̇ = 0
+        for r in range(nr):
+            jets[r, 0] = d_row[r]
+            for c in range(1, 3 + nv):
+                jets[r, c] = 0.0
+        return False
+    if moving:  # translating shapes: one (v, a) per shape (ω = 0); static shapes' rows stay zero
+        for r in range(nr):
+            e = env_of_row[r]
+            if e >= 0:
+                for a in range(3):
+                    env_v[r, a] = env_u[e, 0, a]
+                    env_a[r, a] = env_u[e, 1, a]
+    _assemble(axes, T, Tdot, support, joints, row_pair, P, n, ok, plane_side, env_of_row, env_v, env_a, env_om,
+              second, features, moving, D, T1, T2, face, known, same_tol, d_row, d, unused_offset, Jd, zeta, acc,
+              zeta_dot)
+    for r in range(nr):  # the jets of wbcvfi.engine.items.row_jets
+        jets[r, 0] = d_row[r]
+        z = zeta[r] if use_residual else 0.0
+        s = 0.0
+        for c in range(nv):
+            x = Jd[r, c]
+            jets[r, 3 + c] = x
+            if second:
+                s += x * v[c]
+        if second:
+            jets[r, 1] = s + z
+            jets[r, 2] = acc[r] + (zeta_dot[r] if use_residual else 0.0)
+        else:
+            jets[r, 1] = z
+            jets[r, 2] = 0.0
+    return True
+
+
+class CoalStep:
+    """The packed tables of one compiled :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` and its per-step jets.
+
+    Args:
+        pairs: the pairs (compiled; its ``_compiled`` tables, row maps and environment are read once here).
+        nv: the robot's velocity dimension.
+        absurd: a |distance| [m] beyond this from coal is a failed query.
+        unused_offset: an unused contact row's d − the pair's d [m].
+        same_tol: a contact row whose Jacobian is within this of its witness row's is switched off.
+    """
+
+    def __init__(self, pairs: Any, nv: int, absurd: float, unused_offset: float, same_tol: float) -> None:
+        cp = pairs._compiled
+        k, g, nr, nf, nc = len(cp.pg), len(cp.gk), int(cp.n_rows), len(cp.FV), len(cp.CV)
+        lay = _layouts(k, g, nr, nf, nc, nv)
+        tables = {"pg": cp.pg, "gk": cp.gk, "fv_start": cp.fv_start, "fv_count": cp.fv_count, "cv_start": cp.cv_start,
+                  "cv_count": cp.cv_count, "slot": cp.slot, "joints": cp.joints, "row_pair": pairs.row_pair,
+                  "env_of_row": pairs._env_of_row, "grad": cp.grad, "ghl": cp.ghl, "fv_reach": cp.fv_reach,
+                  "cv_reach": cp.cv_reach, "FV": cp.FV, "CV": cp.CV, "flat": cp.flat, "eligible": cp.eligible}
+        self._I, self._F = _pack(lay["I"], tables, np.int64), _pack(lay["F"], tables, np.float64)
+        self._B = _pack(lay["B"], tables, np.bool_)
+        sizes = {key: sum(int(np.prod(shape)) for _, shape in lay[key]) for key in ("SF", "SI", "SB")}
+        self._SF, self._SI = np.zeros(sizes["SF"]), np.zeros(sizes["SI"], np.int64)
+        self._SB = np.zeros(sizes["SB"], np.bool_)
+        self.stage = {**_views(self._SF, lay["SF"]), **_views(self._SI, lay["SI"]), **_views(self._SB, lay["SB"])}
+        self._dims = np.array([k, g, nr, nf, nc, cp.extra, nv], np.int64)
+        self._prm = np.array([cp.tol, cp.ntol, cp.margin, cp.spacing, unused_offset, same_tol], float)
+        self._env_u = np.zeros((max(len(pairs.environment), 1), 2, 3))  # (v, a) of each translating shape
+        self._zero_v = np.zeros(nv)
+        self._absurd = float(absurd)
+        self.nv, self.n_rows = nv, nr
+
+    def jets(self, pairs: Any, kin: Any, t: float, v: np.ndarray | None, within: float | None, cut: bool,
+             use_residual: bool) -> np.ndarray | None:
+        """Jets (rows, 3 + nv) [d, ḋ, d̈₀, J] of all rows at the last ``kin.update`` and time t [s] (v None: first
+        order), exactly ``row_jets(*pairs.terms_arrays(kin, t, v is not None, within, cut), v, use_residual)``
+        with the same ``last_*`` state; None where the general path must run (see the module docstring)."""
+        m = pairs._model
+        second = v is not None
+        if m._raw_oMg is None or kin.q is None or (second and kin.v is None):
+            return None
+        env_u = self._env_u
+        for e, shape in pairs._moving_shapes:
+            u = shape.uniform_motion(t)
+            if u is None:  # (a pose function: its motion differs from point to point)
+                return None
+            env_u[e, 0], env_u[e, 1] = u[0], u[1]
+        m.update(pairs._data(kin), t)
+        if not m._raw_oMg_checked:  # (the first call: the placements view against the bindings)
+            m.placements()
+            if m._raw_oMg is None:
+                return None
+        cp = pairs._compiled
+        broad = within is not None
+        R, pos, lb, active = _placements_broad(m._raw_oMg, cp._centre, cp._radius, cp._kind, cp._half, cp._plane,
+                                               cp.pg, float(within) if broad else 0.0, broad)
+        exact = pairs.skipped_distance == "exact"
+        queried = active if broad and not exact else pairs._all_pairs
+        wanted = active if exact else pairs._all_pairs
+        limit = float(within) if cut and broad else np.inf
+        m.compute_active(None if queried is pairs._all_pairs else queried)
+        if m._raw_res_checked:
+            d, p1, n, read, bad, measured, any_bad, all_measured = _read_finish(
+                m._raw_res, *m._raw_cols, queried, wanted, limit, lb, self._absurd)
+        else:  # (until a query has checked the results view: the bindings)
+            d, p1, n, read = m.read(None if queried is pairs._all_pairs else queried,
+                                    None if wanted is pairs._all_pairs else wanted, limit)
+            bad, measured, any_bad, all_measured = finish_query(d, p1, n, queried, read, lb, self._absurd)
+        rows = read
+        if any_bad:
+            pairs._handle_failures(bad, lb if broad else None, R, pos, d, p1, n)
+            rows = read | (bad & active if broad else bad)
+        else:
+            pairs.last_failed = []
+        pairs.last_exact = None if all_measured else measured
+        pairs._set_last(p1, d, n)
+        if pairs.point_kinematics is None:
+            from wbcvfi.vfi.compiled import PointKinematics
+
+            pairs.point_kinematics = PointKinematics(pairs.robot.model)
+        cs = pairs.point_kinematics.forward(kin.q, kin.v if second else None)
+        features = pairs.second_order == "curvature"
+        out = np.empty((self.n_rows, 3 + self.nv))
+        _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, R, pos, d, p1, n,
+                   rows, cs.axes, cs.T, cs.Tdot, cs.support, self._zero_v if v is None else v, second, features,
+                   bool(pairs._moving_shapes), bool(use_residual),
+                   float(pairs.contact_within if within is None else within), env_u, out)
+        st = self.stage
+        pairs.last_active = st["ok"].copy()
+        pairs._stage = st
+        if second and features:
+            pairs._feature_stage = (st["kinds"], R, pos, rows)
+        return out
