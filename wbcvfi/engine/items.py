@@ -310,6 +310,9 @@ class CoalConstraint(ExternalConstraint):
         if compiled_points:  # witness-point Jacobians and rates from the compiled kinematics
             pairs.point_kinematics = _shared_point_kinematics(pairs.robot.model)
         self.k_pairs = len(pairs.pairs)
+        from wbcvfi.vfi.geometry_step import violation_into
+
+        self._violation = violation_into
         self._bound: np.ndarray | None = None  # the monitors' bound d_safe (k_pairs,), read only
         self.names = list(pairs.names)[: self.k_pairs]  # monitored: one distance per pair
         # monitor-only: exact distances within the broad-phase threshold, bounds beyond (flagged in Monitor.exact)
@@ -336,13 +339,15 @@ class CoalConstraint(ExternalConstraint):
         return row_jets(*arrays, v, self.use_residual, self.pairs.names)
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
-        d = d[: self.k_pairs].copy()  # the pairs' distances (the contact rows are QP rows only)
+        k, d_safe = self.k_pairs, self.d_safe
+        d = d[:k].copy()  # the pairs' distances (the contact rows are QP rows only)
         exact = self.pairs.last_exact
-        if self._bound is None or (self.k_pairs and self._bound[0] != self.d_safe):
-            self._bound = np.full(self.k_pairs, self.d_safe)
+        if self._bound is None or (k and self._bound[0] != d_safe):
+            self._bound = np.full(k, d_safe)
             self._bound.flags.writeable = False  # (shared by the monitors of every step)
-        return Monitor(list(self.names), d, self._bound, np.maximum(0.0, self.sign * (self.d_safe - d)), "m",
-                       exact=None if exact is None else exact.copy())
+        violation = np.empty(k)
+        self._violation(d, float(d_safe), float(self.sign), violation)  # max(0, sign (d_safe − d)), compiled
+        return Monitor(list(self.names), d, self._bound, violation, "m", exact=None if exact is None else exact.copy())
 
     def exact_monitor(self, mon: Monitor, kin: Any, t: float) -> Monitor:
         """``mon`` with its lower bounds replaced by coal's exact distances (for logs; outside the control step)."""

@@ -69,6 +69,7 @@ class PairModel:
         self._upper = np.sort(self.pair_geoms, axis=1)  # (i < j) entries of the activation matrix
         self._all_active = True
         self._active_key: bytes | None = None  # the activation mask last sent (None: all, as constructed)
+        self.mask = np.ones(len(self._results), np.bool_)  # the pairs active in coal's GeometryData (read only)
         self._oMg = list(self.gd.oMg)
         self._objects = list(self.gm.geometryObjects)
         self._placed_t: float | None = None  # the time of the moving shapes' poses in the model
@@ -209,6 +210,7 @@ class PairModel:
             M[self._upper[active, 0], self._upper[active, 1]] = True
             self.gd.setActiveCollisionPairs(self.gm, M, True)
         self._all_active, self._active_key = all_active, key
+        self.mask[:] = active
 
     def placements(self) -> tuple[np.ndarray, np.ndarray]:
         """World rotations (g, 3, 3) and translations (g, 3) of all geometries at the last compute (fresh)."""

@@ -472,7 +472,8 @@ class CollisionPairs:
     def last(self) -> Witnesses | None:
         """:class:`Witnesses` of the last query (built on first access: p2 = p1 + d n)."""
         if self._last_raw is not None:
-            p1, d, n = self._last_raw
+            p1, d, n = self._last_raw  # (copies: the engine's per-step path rewrites its arrays at every call)
+            p1, d, n = p1.copy(), d.copy(), n.copy()
             self._last, self._last_raw = Witnesses(p1, p1 + d[:, None] * n, n, d), None
         return self._last
 

@@ -128,6 +128,7 @@ class EnvironmentShape:
     _static: pin.SE3 | None = field(default=None, init=False, repr=False)
     _last_placement: tuple[float, pin.SE3] | None = field(default=None, init=False, repr=False)
     _last_position: tuple[float, np.ndarray] | None = field(default=None, init=False, repr=False)
+    _last_state: tuple[float, Any] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -145,9 +146,14 @@ class EnvironmentShape:
         return callable(self.pose) or hasattr(self.pose, "state")
 
     def _point_state(self, t: float) -> Any:
-        st = self.pose.state(float(t))
+        t = float(t)
+        last = self._last_state
+        if last is not None and last[0] == t:  # (placement, pose_arrays and uniform_motion read it at each step)
+            return last[1]
+        st = self.pose.state(t)
         if getattr(st, "kind", None) != "point":
             raise ShapeError(f"shape {self.name!r}: an obstacle pose must be a point obstacle, got {st!r}")
+        self._last_state = (t, st)
         return st
 
     def placement(self, t: float = 0.0) -> pin.SE3:

@@ -27,14 +27,24 @@ from typing import Any
 
 import numba
 import numpy as np
+import pinocchio as pin
 
 from wbcvfi.vfi.geometry_compiled import _classify
 from wbcvfi.vfi.geometry_compiled_rows import _assemble, _finish_query, _lower_bounds, finish_query
 from wbcvfi.vfi.geometry_raw import read_results
 
-__all__ = ["CoalStep"]
+__all__ = ["CoalStep", "violation_into"]
 
 _JIT = {"cache": True, "nogil": True}
+
+
+@numba.njit(**_JIT)
+def violation_into(d, d_safe, sign, out):  # noqa: ANN001, ANN201
+    """out = max(0, sign (d_safe − d)) [m] elementwise: how far each row is past its bound (the monitors'
+    violation; numpy.maximum(0.0, ·)'s values, NaN propagated)."""
+    for i in range(d.shape[0]):
+        x = sign * (d_safe - d[i])
+        out[i] = 0.0 if 0.0 >= x else x
 
 
 # ------------------------------------------------------------------------------------------ packing
@@ -122,37 +132,32 @@ def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
 
 
 @numba.njit(**_JIT)
-def _placements_broad(raw, centre, radius, kind, half, plane, pg, within, broad):  # noqa: ANN001, ANN201
-    """(R (g, 3, 3), pos (g, 3), lower bounds (k,), active (k,)), fresh, from the placements view (g, 12)
-    (rotation column-major); without ``broad`` the bounds are not computed and every pair is active."""
+def _placements_broad(raw, centre, radius, kind, half, plane, pg, within, broad, mask, R, pos, lb, active):  # noqa: ANN001, ANN201
+    """Rotations R (g, 3, 3) and translations pos (g, 3) from the placements view (g, 12) (rotation column-major),
+    the broad phase's lower bounds lb (k,) and active (k,) (without ``broad``: every pair active, lb not
+    computed); returns whether ``active`` differs from ``mask`` (the pairs active in coal's GeometryData)."""
     g, k = raw.shape[0], pg.shape[0]
-    R = np.empty((g, 3, 3))
-    pos = np.empty((g, 3))
     for i in range(g):
         for c in range(3):
             for r in range(3):
                 R[i, r, c] = raw[i, 3 * c + r]
             pos[i, c] = raw[i, 9 + c]
-    lb = np.empty(k)
-    active = np.ones(k, np.bool_)
+    changed = False
     if broad:
         _lower_bounds(R, pos, centre, radius, kind, half, plane, pg, lb)
-        for i in range(k):
-            active[i] = not (lb[i] > within)
-    return R, pos, lb, active
+    for i in range(k):
+        active[i] = not (lb[i] > within) if broad else True
+        changed |= active[i] != mask[i]
+    return changed
 
 
 @numba.njit(**_JIT)
-def _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd):  # noqa: ANN001, ANN201
-    """coal's results of the ``queried`` pairs from the results view (:func:`~wbcvfi.vfi.geometry_raw.read_results`,
-    witnesses of the ``wanted`` ones not beyond ``limit``) and the failure check (``_finish_query``): returns
-    (d, p1, n, read, bad, measured, any bad, all measured), fresh."""
-    k = queried.shape[0]
-    d, p1, n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
-    read, bad, measured = np.empty(k, np.bool_), np.empty(k, np.bool_), np.empty(k, np.bool_)
+def _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad, measured):  # noqa: ANN001, ANN201
+    """coal's results of the ``queried`` pairs from the results view into d, p1, n, read
+    (:func:`~wbcvfi.vfi.geometry_raw.read_results`: witnesses of the ``wanted`` ones not beyond ``limit``) and the
+    failure check into bad, measured (``_finish_query``); returns (any bad, all measured)."""
     read_results(raw, cd, cn, cp, queried, wanted, limit, d, p1, n, read)
-    any_bad, all_measured = _finish_query(d, p1, n, queried, read, lb, absurd, bad, measured)
-    return d, p1, n, read, bad, measured, any_bad, all_measured
+    return _finish_query(d, p1, n, queried, read, lb, absurd, bad, measured)
 
 
 @numba.njit(**_JIT)
@@ -240,6 +245,11 @@ class CoalStep:
         self._zero_v = np.zeros(nv)
         self._absurd = float(absurd)
         self.nv, self.n_rows = nv, nr
+        # the query's arrays, rewritten at every call (CollisionPairs.last copies what it keeps)
+        self._R, self._pos = np.empty((g, 3, 3)), np.empty((g, 3))
+        self._lb, self._active = np.empty(k), np.empty(k, np.bool_)
+        self._d, self._p1, self._n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
+        self._read, self._bad, self._measured = np.empty(k, np.bool_), np.empty(k, np.bool_), np.empty(k, np.bool_)
 
     def jets(self, pairs: Any, kin: Any, t: float, v: np.ndarray | None, within: float | None, cut: bool,
              use_residual: bool) -> np.ndarray | None:
@@ -263,16 +273,24 @@ class CoalStep:
                 return None
         cp = pairs._compiled
         broad = within is not None
-        R, pos, lb, active = _placements_broad(m._raw_oMg, cp._centre, cp._radius, cp._kind, cp._half, cp._plane,
-                                               cp.pg, float(within) if broad else 0.0, broad)
+        R, pos, lb, active = self._R, self._pos, self._lb, self._active
         exact = pairs.skipped_distance == "exact"
+        changed = _placements_broad(m._raw_oMg, cp._centre, cp._radius, cp._kind, cp._half, cp._plane, cp.pg,
+                                    float(within) if broad else 0.0, broad, m.mask, R, pos, lb, active)
         queried = active if broad and not exact else pairs._all_pairs
         wanted = active if exact else pairs._all_pairs
         limit = float(within) if cut and broad else np.inf
-        m.compute_active(None if queried is pairs._all_pairs else queried)
+        if queried is pairs._all_pairs:
+            m.compute_active(None)
+        else:
+            if changed:
+                m._activate(active)
+            pin.computeDistances(m.gm, m.gd)
+        d, p1, n = self._d, self._p1, self._n
+        read, bad, measured = self._read, self._bad, self._measured
         if m._raw_res_checked:
-            d, p1, n, read, bad, measured, any_bad, all_measured = _read_finish(
-                m._raw_res, *m._raw_cols, queried, wanted, limit, lb, self._absurd)
+            any_bad, all_measured = _read_finish(m._raw_res, *m._raw_cols, queried, wanted, limit, lb, self._absurd, d,
+                                                 p1, n, read, bad, measured)
         else:  # (until a query has checked the results view: the bindings)
             d, p1, n, read = m.read(None if queried is pairs._all_pairs else queried,
                                     None if wanted is pairs._all_pairs else wanted, limit)
@@ -283,7 +301,7 @@ class CoalStep:
             rows = read | (bad & active if broad else bad)
         else:
             pairs.last_failed = []
-        pairs.last_exact = None if all_measured else measured
+        pairs.last_exact = None if all_measured else measured.copy()
         pairs._set_last(p1, d, n)
         if pairs.point_kinematics is None:
             from wbcvfi.vfi.compiled import PointKinematics
