@@ -184,6 +184,8 @@ def cooperative_rates(coop: CooperativeFrames) -> CooperativeRates:
     coop.update()
     v = kin.v
     (x1, x2), (J1, J2), (xd1, xd2), (Jd1, Jd2) = kin.pose_jacobian_derivatives(coop.sites)
+    sg = coop.sign  # site 1's sign for x_r of non-negative real part (relative_sign)
+    x1, J1, xd1, Jd1 = sg * x1, sg * J1, sg * xd1, sg * Jd1
     J_rel_dot = (dqa.hamiplus8(dqa.conj(xd2)) @ J1 + dqa.hamiplus8(dqa.conj(x2)) @ Jd1
                  + dqa.haminus8(xd1) @ (dqa.C8 @ J2) + dqa.haminus8(x1) @ (dqa.C8 @ Jd2))          # (CD.1)
     xh, J_h, J_h_dot = half_pose_rates(coop.x_rel, coop.J_rel, J_rel_dot, v)             # (CD.2)-(CD.3)

@@ -4,6 +4,8 @@ For two end-effector poses x1, x2 (unit DQs) with pose Jacobians J1, J2 (8 x n):
 
 - relative pose  x_r = x2* x1 (frame 1 seen from frame 2),
   J_rel = H+8(x2*) J1 + H-8(x1) C8 J2;
+  of the two unit DQs x_r and -x_r of that pose, the one with a non-negative real part (r2 . r1 >= 0: the
+  relative rotation's angle in [-pi, pi]) -- see :func:`relative_sign`;
 - absolute pose  x_a = x2 x_r^(1/2) (a frame "between" both end-effectors),
   J_abs = H-8(x_r^(1/2)) J2 + H+8(x2) J_half,
 
@@ -29,6 +31,7 @@ from wbcvfi.kinematics.jacobians import rotation_jacobian, translation_jacobian,
 __all__ = [
     "CooperativeFrames",
     "relative_pose",
+    "relative_sign",
     "relative_pose_jacobian",
     "absolute_pose",
     "absolute_pose_jacobian",
@@ -37,14 +40,30 @@ __all__ = [
 ]
 
 
+def relative_sign(x1: np.ndarray, x2: np.ndarray) -> np.ndarray | float:
+    """The sign s (±1; +1 on a tie) that makes x_r = x2* (s x1) the unit DQ of the relative pose with a
+    non-negative real part, r2 · (s r1) ≥ 0.
+
+    x and −x are one pose, and the sites' poses carry whatever sign their kinematics gives (here: the joint
+    frame's quaternion with a non-negative real part, which flips when that frame's world rotation angle passes
+    π -- e.g. a gripper pointing down). x_r's rotation is then the relative rotation through its angle φ or
+    φ + 2π, and the half pose x_r^(1/2) (Def. A.23) -- so the absolute frame -- differs by a half turn between the
+    two. Fixing r_r's real part ≥ 0 makes the absolute frame a function of the two poses only: the frame half
+    way along the shorter relative rotation (orientation R2 exp(½ log(R2ᵀ R1)), position (p1 + p2)/2),
+    continuous except where the relative rotation is a half turn (where "half way" has two answers)."""
+    dot = np.sum(np.asarray(x1)[..., :4] * np.asarray(x2)[..., :4], axis=-1)
+    return np.where(dot < 0.0, -1.0, 1.0)
+
+
 def relative_pose(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """x_r = x2* x1 (..., 8)."""
-    return dqa.mul(dqa.conj(x2), x1)
+    """x_r = x2* x1 (..., 8), of non-negative real part (:func:`relative_sign`)."""
+    return np.asarray(relative_sign(x1, x2))[..., None] * dqa.mul(dqa.conj(x2), x1)
 
 
 def relative_pose_jacobian(x1: np.ndarray, J1: np.ndarray, x2: np.ndarray, J2: np.ndarray) -> np.ndarray:
-    """J_rel (..., 8, n): vec8(x_r_dot) = J_rel q_dot."""
-    return dqa.hamiplus8(dqa.conj(x2)) @ J1 + dqa.haminus8(x1) @ (dqa.C8 @ J2)
+    """J_rel (..., 8, n): vec8(x_r_dot) = J_rel q_dot (x_r of :func:`relative_pose`)."""
+    s = np.asarray(relative_sign(x1, x2))[..., None, None]
+    return s * (dqa.hamiplus8(dqa.conj(x2)) @ J1 + dqa.haminus8(x1) @ (dqa.C8 @ J2))
 
 
 def absolute_pose(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
@@ -130,6 +149,7 @@ class CooperativeFrames:
             return self
         self._q = None if q is None else np.array(q, copy=True)
         (x1, x2), (J1, J2) = self.kin.pose_jacobians(self.sites)
+        self.sign = float(relative_sign(x1, x2))  # x1's sign in x_r of non-negative real part (cdts_frames' own)
         n = J1.shape[-1]
         self.x_rel, self.J_rel, self.x_abs, self.J_abs = np.empty(8), np.empty((8, n)), np.empty(8), np.empty((8, n))
         # the formulas above in one compiled call (the numpy functions are its test oracle)

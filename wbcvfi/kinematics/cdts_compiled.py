@@ -61,9 +61,12 @@ def _dq_right(x, J, out, add):  # noqa: ANN001, ANN202 - out (+)= H-8(x) J: (j_P
 
 @numba.njit(**_JIT)
 def cdts_frames(x1, J1, x2, J2, xr, Jr, xa, Ja):  # noqa: ANN001, ANN201
-    """Relative pose xr (8,), J_rel (8, n), absolute pose xa (8,), J_abs (8, n) of poses x1, x2 (8,) with pose
-    Jacobians J1, J2 (8, n) (module docstring; outputs written in place)."""
+    """Relative pose xr (8,) (of non-negative real part: :func:`~wbcvfi.kinematics.cdts.relative_sign`), J_rel
+    (8, n), absolute pose xa (8,), J_abs (8, n) of poses x1, x2 (8,) with pose Jacobians J1, J2 (8, n) (module
+    docstring; outputs written in place)."""
     n = J1.shape[1]
+    if x1[0] * x2[0] + x1[1] * x2[1] + x1[2] * x2[2] + x1[3] * x2[3] < 0.0:
+        x1, J1 = -x1, -J1  # x_r of non-negative real part (wbcvfi.kinematics.cdts.relative_sign)
     x2c = np.empty(8)
     x2c[0], x2c[4] = x2[0], x2[4]
     for i in (1, 2, 3):

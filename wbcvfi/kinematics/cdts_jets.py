@@ -86,6 +86,8 @@ def _jet_conj(A, out, rows):  # noqa: ANN001, ANN202 - conjugate of the first ``
 @numba.njit(**_JIT)
 def _cdts_jets(X1, X2, XR, XA):  # noqa: ANN001, ANN202 - see cdts_jets
     m = X1.shape[1]
+    if X1[0, 0] * X2[0, 0] + X1[1, 0] * X2[1, 0] + X1[2, 0] * X2[2, 0] + X1[3, 0] * X2[3, 0] < 0.0:
+        X1 = -X1  # x_r of non-negative real part (wbcvfi.kinematics.cdts.relative_sign)
     X2c = np.empty((8, m))
     _jet_conj(X2, X2c, _I8)
     _jet_dqmul(X2c, X1, XR)  # x_r = x2* x1
@@ -239,8 +241,9 @@ def site_jets(x: np.ndarray, J: np.ndarray, v: np.ndarray | None = None, J_dot: 
 
 
 def cdts_jets(X1: np.ndarray, X2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Jets (8, 3 + n) of the relative pose x_r = x2* x1 and the absolute pose x_a = x2 x_r^½ from the sites'
-    jets X1, X2 (8, 3 + n) (module docstring)."""
+    """Jets (8, 3 + n) of the relative pose x_r = x2* x1 (of non-negative real part:
+    :func:`~wbcvfi.kinematics.cdts.relative_sign`) and the absolute pose x_a = x2 x_r^½ from the sites' jets
+    X1, X2 (8, 3 + n) (module docstring)."""
     X1, X2 = np.ascontiguousarray(X1, dtype=float), np.ascontiguousarray(X2, dtype=float)
     XR, XA = np.empty_like(X1), np.empty_like(X1)
     _cdts_jets(X1, X2, XR, XA)
