@@ -582,3 +582,53 @@ def test_compiled_monitors_read_after_the_step_are_those_of_the_step_state() -> 
         if "torso_arm" in enforced:  # the closest robot point is one QP row, named after its constraint
             assert ctrl.last_row_names["torso_arm"] == ["torso_arm"] and ctrl.last_row_jets["torso_arm"].shape[0] == 1
             assert ctrl.last_row_names["joint_limit"] == jl.names
+
+
+def test_enforced_subsets_give_the_numpy_oracle_rows_in_constraint_order() -> None:
+    """Enforced subsets with gaps (the engine's row blocks, engine/plan.py): the QP rows are those of the enforced
+    constraints in the constraints' order, each constraint's row jets are the numpy oracle's (distance_terms,
+    tilt_cone, joint_limit_cones: d and J; the closest torso-arm point) and the command is the oracle's."""
+    robot = load_robot("talos_upper_body")
+    m = robot.model
+    kin = Kinematics(m)
+    task_pair, pairs = _talos_scene(kin)
+    wall = DistancePair("plane_y", RobotPrimitive("point", HAND), StaticObstacle("plane", plane_state(
+        [0, 0.42, 0], [0, -1, 0]).value))
+    arm = [DistancePair("torso_arm", RobotPrimitive("point", f), RobotPrimitive("line", "torso_2_link", axis="z"))
+           for f in ("arm_left_4_link", HAND)]
+    cones = joint_cone_sites(m)
+    cons = [TiltCone("tilt", HAND, phi_safe=0.1, axis="x", reference=(0, 0, 1), eta=1.0),
+            DistanceConstraint("plane_x", pairs[:1], d_safe=0.01, eta=1.0),
+            DistanceConstraint("plane_y", [wall], d_safe=0.01, eta=1.0),
+            DistanceConstraint("torso_arm", arm, d_safe=0.07, eta=1.0),
+            JointLimitCones("joint_limit", cones, m, eta=1.0)]
+    ctrl = Controller(robot, mode="velocity", task=DistanceTask(task_pair[0], 0.0), constraints=cons, eta=0.36,
+                      damping=0.01, limits="none")
+    oracle = VelocityController(m.nv, eta=0.36, damping=0.01)
+    rng = np.random.default_rng(8)
+    subsets = [{"tilt", "plane_y", "joint_limit"}, {"plane_x", "plane_y", "torso_arm"}, {"joint_limit"},
+               {"tilt", "plane_x", "plane_y", "torso_arm", "joint_limit"}, set()]
+    for i in range(15):
+        enforced = subsets[i % len(subsets)]
+        ctrl.enforced = enforced
+        q = robot.q0 + rng.normal(0, 0.3, m.nq)
+        kin.update(q)
+        d_arm = distance_terms(kin, arm)
+        terms = {"tilt": tilt_cone(kin, HAND, phi_safe=0.1, axis="x", reference=(0, 0, 1), name="tilt"),
+                 "plane_x": distance_terms(kin, pairs[:1]), "plane_y": distance_terms(kin, [wall]),
+                 "torso_arm": d_arm.select([int(np.argmin(d_arm.d))]),
+                 "joint_limit": joint_limit_cones(kin, cones=cones)}
+        safe = {"tilt": 0.0, "plane_x": 0.01, "plane_y": 0.01, "torso_arm": 0.07 ** 2, "joint_limit": 0.0}
+        order = [c.name for c in cons if c.name in enforced]
+        rows = [first_order_rows(terms[nm], eta=1.0, d_safe=safe[nm]) for nm in order]
+        u0 = oracle.step(distance_task(distance_terms(kin, task_pair), 0.0), rows=rows)
+        u = ctrl.step(q)
+        assert np.allclose(u, u0, atol=1e-6 * (1 + np.abs(u0).max()))
+        jets = ctrl.last_row_jets
+        assert list(jets) == order and list(ctrl.last_row_names) == order
+        for nm in order:
+            assert np.allclose(jets[nm][:, 0], terms[nm].d, atol=1e-12)
+            assert np.allclose(jets[nm][:, 3:], terms[nm].J, atol=1e-10)
+        names = ctrl.build(q).names or []
+        assert names == [x for nm in order for x in ctrl.last_row_names[nm]]
+        assert len(names) == sum(terms[nm].k for nm in order)

@@ -29,6 +29,7 @@ import numpy as np
 from wbcvfi.control.controllers import DQGPDynamics, Equality, PinocchioDynamics
 from wbcvfi.control.qp import QPProblem
 from wbcvfi.engine.contacts import unactuated_base_map
+from wbcvfi.engine import plan
 from wbcvfi.engine.deferred import CompiledMonitor, ExternalMonitor, Pending
 from wbcvfi.engine.items import Constraint, Monitor, Task, terms_to_jets
 from wbcvfi.engine.limits import JointLimits, merge_box
@@ -99,19 +100,12 @@ class Controller:
         for c in self.constraints:
             if c.compiled:
                 self._rows[c.name] = c.register(self.program)
-        # per constraint: (constraint, kind, its program rows (slice), its frozen rows, the rows its monitor reads,
-        # its row count, its QP rows' names, whether the closest of several robot points is enforced (§4.3))
-        self._plan: list[tuple] = []
-        for c in self.constraints:
-            rows = self._rows.get(c.name)
-            static = getattr(c, "static_rows", None) if c.compiled else None
-            kind = _STATIC if static is not None else (_COMPILED if c.compiled else _EXTERNAL)
-            k = len(rows) if rows is not None else 0
-            closest = kind != _EXTERNAL and k > 1 and c.kind == "distance"
-            names_c = c.row_names(1 if closest else k) if kind != _EXTERNAL else None
-            mrows = static if kind == _STATIC and self.order == 1 else rows  # (β_res = 0 at first order: ḋ at q̇ = 0)
-            self._plan.append((c, kind, _as_slice(rows), _as_slice(static), _as_slice(mrows), k, names_c, closest))
-        self._has_static = any(p[1] == _STATIC for p in self._plan)
+        self._plan = plan.items(self.constraints, self._rows, self.order)
+        self._has_static = any(it.kind == plan.STATIC for it in self._plan)
+        self._segments: dict[tuple[bool, ...], list[tuple]] = {}  # per enforced flags: plan.segments
+        self._monitor_slots = [CompiledMonitor(it.c, it.mrows) if it.kind != plan.EXTERNAL else None
+                               for it in self._plan]
+        self.compiled_values: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))  # the step's (d, q)
         self.task = task if task is not None else (all_tasks[0] if all_tasks else None)
         self.enforced = set(names)
         self.equalities, self.equality_names = list(equalities), list(equality_names)
@@ -143,8 +137,8 @@ class Controller:
         self.last_task_error = np.zeros(0)
         self.last_acceleration: np.ndarray | None = None
         self.last_equalities: list[Equality] = []
-        self.last_row_jets: dict[str, np.ndarray] = {}  # enforced constraint -> its QP rows' jets this step
-        self.last_row_names: dict[str, list[str]] = {}
+        self._rowmap: list[tuple] = []  # the enforced rows of the last step (last_row_jets, last_row_names)
+        self._index = {c.name: i for i, c in enumerate(self.constraints)}
         self.updated_kinematics = False  # whether this step updated ``kin`` (external items need it)
         self._has_external = any(not c.compiled for c in self.constraints) or any(not t.compiled for t in all_tasks) \
             or bool(self.equalities)
@@ -156,7 +150,7 @@ class Controller:
     def _register_task(self, t: Task) -> None:
         if t.compiled and id(t) not in self._task_rows:
             self._task_rows[id(t)] = t.register(self.program)
-            self._task_slices[id(t)] = _as_slice(self._task_rows[id(t)])
+            self._task_slices[id(t)] = plan.as_slice(self._task_rows[id(t)])
 
     def set_task(self, task: Task) -> None:
         """Switch the task (a compiled task must have been given at construction, in ``tasks``)."""
@@ -241,60 +235,92 @@ class Controller:
             target = np.zeros(terms.e.shape[0])
         self.last_task_error = tj[:, 0] - target
         enforced = self.enforced
-        d_all = jets[:, 0].copy()  # the compiled rows' values: their monitors are built when read (deferred.py)
-        qc = q.copy()
-        monitors, row_jets, names, layout, off = [], [], [], [], []
-        self.last_row_jets, self.last_row_names = last_jets, last_names = {}, {}
-        any_off = False
-        for c, kind, rows, static, mrows, k, rnames, closest in self._plan:
-            on = c.name in enforced
-            if kind != _EXTERNAL:
-                monitors.append(CompiledMonitor(c, d_all, mrows, qc))
-                if not on or k == 0:
-                    continue
-                if kind == _COMPILED:
-                    cj = jets[rows]
-                elif vv is None:  # use_residual=False (β_res = 0): ḋ at q̇ = 0 without ζ
-                    cj = jets[static]
-                else:
-                    cj = _without_residual(jets[rows], jets[static], jets0[rows])
-                if closest:  # the closest robot point (§4.3)
-                    i = int(np.argmin(cj[:, 0]))
-                    cj, k = cj[i:i + 1], 1
-                unused = None
-            elif not on:  # monitored only: evaluated when last_monitors is read (it reports, it does not control)
-                monitors.append(ExternalMonitor(c, q, vv, t))
+        on = tuple(c.name in enforced for c in self.constraints)
+        segs = self._segments.get(on)
+        if segs is None:
+            segs = self._segments[on] = plan.segments(self._plan, on)
+        # the compiled rows' values and q: their monitors are built when read (deferred.py)
+        self.compiled_values = (jets[:, 0].copy(), q.copy())
+        monitors = self._monitor_slots.copy()
+        row_jets, names, layout, masks, rowmap = [], [], [], [], []
+        n_rows = 0
+        for seg, it in segs:
+            if seg == plan.BLOCK:  # whole compiled constraints in one slice of the program's jets
+                cj = jets[it.rows]
+                layout += it.layout
+                names += it.names
+                rowmap.append((it, cj))
+                row_jets.append(cj)
+                n_rows += it.k
                 continue
+            c = it.c
+            if seg == plan.EXT_OFF:  # monitored only: evaluated when last_monitors is read (it reports, it does not control)
+                monitors[self._index[c.name]] = ExternalMonitor(c, q, vv, t)
+                continue
+            unused = None
+            if seg == plan.ONE:
+                if it.kind == plan.COMPILED:
+                    cj = jets[it.rows]
+                elif vv is None:  # use_residual=False (β_res = 0): ḋ at q̇ = 0 without ζ
+                    cj = jets[it.static]
+                else:
+                    cj = _without_residual(jets[it.rows], jets[it.static], jets0[it.rows])
+                rnames = it.names
+                if it.closest:  # the closest robot point (§4.3)
+                    i = int(cj[:, 0].argmin())
+                    cj = cj[i:i + 1]
             else:
                 if hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
                     cj = c.jets(self.kin, t, vv)
                 else:
                     cj = terms_to_jets(c.evaluate(self.kin, t, self.order == 2), vv, c.use_residual)
-                mon = c.monitor(cj[:, 0], q)
-                monitors.append(mon)
-                k = cj.shape[0]
-                if k == 0:
+                mon = monitors[self._index[c.name]] = c.monitor(cj[:, 0], q)
+                if cj.shape[0] == 0:
                     continue
-                rnames = c.qp_names(k, mon)
+                rnames = c.qp_names(cj.shape[0], mon)
                 unused = c.unused()
-            last_jets[c.name], last_names[c.name] = cj, rnames
+            k = cj.shape[0]
+            rowmap.append((c.name, cj, rnames))
             row_jets.append(cj)
             layout.append((c, k))
             names.append(rnames)
             far = c.margin(cj[:, 0]) > c.influence if c.influence is not None else None
             o = far if unused is None else (unused if far is None else far | unused)
-            off.append(o)
-            any_off = any_off or o is not None
+            if o is not None:
+                masks.append((n_rows, o))
+            n_rows += k
         self.last_monitors = monitors
+        self._rowmap = rowmap
         key = tuple((c.name, k) for c, k in layout)
         hit = self._layouts.get(key)
         if hit is None or hit[1] != names:  # (names compared part by part: the compiled parts are fixed lists)
             hit = self._layouts[key] = (self._parameters(layout, names), names)
-        if any_off:
-            offmask = np.concatenate([np.zeros(k, bool) if o is None else o for o, (_, k) in zip(off, layout)])
-        else:
-            offmask = None
+        offmask = None
+        if masks:
+            offmask = np.zeros(n_rows, bool)
+            for a, o in masks:
+                offmask[a:a + o.shape[0]] = o
         return tj, target, row_jets, hit[0], offmask
+
+    @property
+    def last_row_jets(self) -> dict[str, np.ndarray]:
+        """The enforced constraints' QP rows' jets (k, 3 + n) at the last step, by constraint name (views)."""
+        return dict(self._row_entries(1))
+
+    @property
+    def last_row_names(self) -> dict[str, list[str]]:
+        """The enforced constraints' QP rows' names at the last step, by constraint name."""
+        return dict(self._row_entries(2))
+
+    def _row_entries(self, what: int) -> list[tuple[str, Any]]:
+        out = []
+        for entry in self._rowmap:
+            if type(entry[0]) is plan.Block:
+                blk, cj = entry
+                out += [(nm, cj[a:b] if what == 1 else names) for (nm, a, b), names in zip(blk.parts, blk.names)]
+            else:
+                out.append((entry[0], entry[what]))
+        return out
 
     def _needs_poses(self) -> bool:
         """Whether this step's external items read the numpy Kinematics' DQ poses (``needs_poses``, default True):
@@ -429,21 +455,11 @@ class Controller:
         return q, v
 
 
-_COMPILED, _STATIC, _EXTERNAL = 0, 1, 2
-
-
 def _free_flyer_nv(model: Any) -> int:
     """6: the velocity coordinates of a free-flyer root joint (the unactuated base); else a ShapeError."""
     if model.njoints < 2 or model.joints[1].shortname() != "JointModelFreeFlyer":
         raise ShapeError("unactuated_base: the model's root joint is not a free-flyer")
     return 6
-
-
-def _as_slice(rows: list[int] | None) -> Any:
-    """Consecutive program rows as a slice (a view, no copy), else the index list."""
-    if not rows:
-        return rows
-    return slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else np.asarray(rows)
 
 
 def _without_residual(full: np.ndarray, frozen: np.ndarray, at_rest: np.ndarray) -> np.ndarray:

@@ -4,7 +4,7 @@ A :class:`~wbcvfi.engine.items.Monitor` reports; it never changes the command. T
 keeps only what a monitor needs and builds it on first access of ``last_monitors``, at the step's state:
 
 - :class:`CompiledMonitor`: a compiled constraint's monitor from its rows' values d (a copy of the step's
-  compiled row values, shared by all compiled constraints of that step) and q;
+  compiled row values, shared by all compiled constraints of that step) and q (a copy);
 - :class:`ExternalMonitor`: an external constraint not enforced at that step (coal pairs, CoM support, CDTS
   cones) is evaluated at the step's (q, v, t) (the kinematics is put back there if it moved since).
 
@@ -32,16 +32,18 @@ class Pending:
 
 
 class CompiledMonitor(Pending):
-    """``c.monitor(d[rows], q)`` of a compiled constraint: ``d`` (the step's compiled row values, not written
-    again) and ``q`` (the step's configuration, a copy)."""
+    """``c.monitor(d[rows], q)`` of a compiled constraint, with (d, q) = ``ctrl.compiled_values``: the step's
+    compiled row values and configuration (copies, set by each step; one slot per constraint, reused by
+    every step: the monitors of a step are resolved together, before the next step replaces them)."""
 
-    __slots__ = ("c", "d", "rows", "q")
+    __slots__ = ("c", "rows")
 
-    def __init__(self, c: Constraint, d: np.ndarray, rows: Any, q: np.ndarray) -> None:
-        self.c, self.d, self.rows, self.q = c, d, rows, q
+    def __init__(self, c: Constraint, rows: Any) -> None:
+        self.c, self.rows = c, rows
 
     def resolve(self, ctrl: Any) -> Monitor:
-        return self.c.monitor(self.d[self.rows], self.q)
+        d, q = ctrl.compiled_values
+        return self.c.monitor(d[self.rows], q)
 
 
 class ExternalMonitor(Pending):

@@ -1,0 +1,121 @@
+"""Which constraint rows reach the engine's QP at a step, planned once per set of enforced constraints.
+
+Each constraint is an :class:`Item`: compiled (rows of the controller's
+:class:`~wbcvfi.vfi.compiled.RowProgram`), compiled with ``use_residual=False`` (β_res = 0 (4.6) from a copy of
+its rows against the frozen environment) or external (numpy or compiled terms of its own). For one set of
+enforced constraints, :func:`segments` lists, in the constraints' order (the order of the QP rows):
+
+- ``BLOCK``: enforced compiled constraints whose rows are all enforced as they are and follow each other in
+  the program (no closest-point choice, no ``influence`` switch): one slice of the program's jets;
+- ``ONE``: an enforced compiled constraint evaluated on its own (closest robot point (§4.3), β_res = 0,
+  ``influence``);
+- ``EXT_ON`` / ``EXT_OFF``: an external constraint enforced / only monitored.
+
+A block's layout (its (name, k) pairs, the rows' names and where each constraint's rows lie in it) is fixed,
+so a step handles it with one slice instead of one pass per constraint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from wbcvfi.engine.items import Constraint
+
+__all__ = ["COMPILED", "STATIC", "EXTERNAL", "BLOCK", "ONE", "EXT_ON", "EXT_OFF", "Item", "Block", "as_slice", "items",
+           "segments"]
+
+COMPILED, STATIC, EXTERNAL = 0, 1, 2  # item kinds
+BLOCK, ONE, EXT_ON, EXT_OFF = 0, 1, 2, 3  # segment kinds
+
+
+@dataclass(frozen=True)
+class Item:
+    """A constraint of the controller: its ``kind``, program ``rows`` and frozen rows ``static`` (slices, or index
+    arrays if not consecutive; None for external items), the rows its monitor reads (``mrows``), its row count k,
+    its QP rows' names (compiled items) and whether only the closest of its robot points is enforced (§4.3)."""
+
+    c: Constraint
+    kind: int
+    rows: Any
+    static: Any
+    mrows: Any
+    k: int
+    names: list[str] | None
+    closest: bool
+
+
+@dataclass(frozen=True)
+class Block:
+    """Consecutive program rows ``rows`` (a slice) of whole compiled constraints: their (constraint, k) pairs,
+    (name, k) layout keys, names per constraint and (name, start, stop) of each inside the block."""
+
+    rows: slice
+    layout: tuple[tuple[Constraint, int], ...]
+    keys: tuple[tuple[str, int], ...]
+    names: tuple[list[str], ...]
+    parts: tuple[tuple[str, int, int], ...]
+    k: int
+
+
+def as_slice(rows: list[int] | None) -> Any:
+    """Consecutive program rows as a slice (a view, no copy), else the index array."""
+    if not rows:
+        return rows
+    return slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else np.asarray(rows)
+
+
+def items(constraints: list[Constraint], rows: dict[str, list[int]], order: int) -> list[Item]:
+    """The :class:`Item` of each constraint (``rows``: the compiled ones' program rows; ``order`` 1 or 2)."""
+    out = []
+    for c in constraints:
+        r = rows.get(c.name)
+        static = getattr(c, "static_rows", None) if c.compiled else None
+        kind = STATIC if static is not None else (COMPILED if c.compiled else EXTERNAL)
+        k = len(r) if r is not None else 0
+        closest = kind != EXTERNAL and k > 1 and c.kind == "distance"
+        names = c.row_names(1 if closest else k) if kind != EXTERNAL else None
+        mrows = static if kind == STATIC and order == 1 else r  # (β_res = 0 at first order: ḋ at q̇ = 0)
+        out.append(Item(c, kind, as_slice(r), as_slice(static), as_slice(mrows), k, names, closest))
+    return out
+
+
+def _plain(it: Item) -> bool:
+    """Whether the item's rows reach the QP as they are: one slice, all rows, never switched off."""
+    return it.kind == COMPILED and not it.closest and it.c.influence is None and isinstance(it.rows, slice)
+
+
+def segments(plan: list[Item], on: tuple[bool, ...]) -> list[tuple]:
+    """The step's segments (module docstring) for the enforced flags ``on`` (one per item):
+    (BLOCK, Block), (ONE, Item), (EXT_ON, Item) or (EXT_OFF, Item)."""
+    out: list[tuple] = []
+    run: list[Item] = []
+
+    def close() -> None:
+        if run:
+            rows = slice(run[0].rows.start, run[-1].rows.stop)
+            parts, a = [], 0
+            for it in run:
+                parts.append((it.c.name, a, a + it.k))
+                a += it.k
+            out.append((BLOCK, Block(rows, tuple((it.c, it.k) for it in run), tuple((it.c.name, it.k) for it in run),
+                                     tuple(it.names for it in run), tuple(parts), a)))
+            run.clear()
+
+    for it, enforced in zip(plan, on):
+        if it.kind == EXTERNAL:
+            close()
+            out.append((EXT_ON if enforced else EXT_OFF, it))
+        elif not enforced or it.k == 0:
+            continue  # (a compiled constraint not enforced only reports: its monitor reads the step's values)
+        elif _plain(it):
+            if run and run[-1].rows.stop != it.rows.start:
+                close()
+            run.append(it)
+        else:
+            close()
+            out.append((ONE, it))
+    close()
+    return out
