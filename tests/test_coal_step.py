@@ -150,3 +150,29 @@ def test_coal_constraint_uses_it_and_falls_back_for_pose_functions():
         assert a.step_jets(kin, 0.1 * s, v, 0.21, True) is None
         want = row_jets(*b.terms_arrays(kin, 0.1 * s, True, 0.21, cut=True), v, True)
         assert c.jets(kin, 0.1 * s, v).tobytes() == want.tobytes()
+
+
+def test_box_bounds_are_lower_bounds_and_tighter(robot):
+    """The broad phase with oriented bounding boxes (numpy and compiled agree) stays ≤ coal's signed distances of
+    the hulls, in penetration too, and is tighter than the bounding spheres on many self pairs."""
+    pairs = _pairs(robot, _translating_environment())
+    m, broad = pairs._model, pairs._broad
+    rng = np.random.default_rng(7)
+    kin = Kinematics(robot.model)
+    g = m.pair_geoms
+    tighter = inside = 0
+    for s in range(12):
+        q = _random_q(robot, rng, 1.2)
+        d = pairs.distances(q, 0.2 * s)
+        kin.update(q, None, poses=False)
+        m.update(kin.data, 0.2 * s)
+        R, pos = m.placements()
+        lb = pairs._compiled.lower_bounds(R, pos)
+        np.testing.assert_allclose(lb, broad.lower_bounds(R, pos), atol=1e-12, rtol=0)
+        assert (lb <= d + 1e-9).all()
+        c = np.einsum("gij,gj->gi", R, broad.centre) + pos
+        spheres = np.linalg.norm(c[g[:, 0]] - c[g[:, 1]], axis=1) - broad.rsum
+        ns = pairs.n_self  # (robot-robot pairs: hulls, where only the boxes can raise the spheres' bound)
+        tighter += int((lb[:ns] > np.where(np.isfinite(spheres), spheres, -np.inf)[:ns] + 1e-3).sum())
+        inside += int((d < 0).sum())
+    assert tighter > 50 and inside > 0

@@ -224,12 +224,39 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
 
 
 @numba.njit(**_JIT)
-def _lower_bounds(R, pos, centre, radius, kind, half, plane, pg, out):  # noqa: ANN001, ANN201
+def _box_separation(R, box_half, g1, g2, dc):  # noqa: ANN001, ANN202
+    """The largest separation of the oriented bounding boxes of geometries g1, g2 (centre line dc = c2 − c1) along the centre line and the 6 box axes (BroadPhase): |a·dc| − Σ h1_i |a·e1_i| − Σ h2_i |a·e2_i|."""
+    length = np.sqrt(dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2])
+    best = -np.inf
+    a = np.empty(3)
+    for axis in range(7):
+        if axis == 0:
+            if not length > 0.0:
+                continue
+            for m in range(3):
+                a[m] = dc[m] / length
+        else:
+            g = g1 if axis < 4 else g2
+            col = (axis - 1) % 3
+            for m in range(3):
+                a[m] = R[g, m, col]
+        sep = abs(a[0] * dc[0] + a[1] * dc[1] + a[2] * dc[2])
+        for g in (g1, g2):
+            for j in range(3):
+                sep -= box_half[g, j] * abs(a[0] * R[g, 0, j] + a[1] * R[g, 1, j] + a[2] * R[g, 2, j])
+        best = max(best, sep)
+    return best
+
+
+@numba.njit(**_JIT)
+def _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, out):  # noqa: ANN001, ANN201
     """Lower bounds (k,) of the pair distances (BroadPhase): bounding spheres |c1 − c2| − r1 − r2 (−inf if
     unbounded), raised to the signed distance of one side's sphere to the other side where that is a box (kind 1,
-    its SDF) or a halfspace (kind 2, n·x − offset) minus the sphere's radius."""
+    its SDF) or a halfspace (kind 2, n·x − offset) minus the sphere's radius, and to the separation of the two
+    oriented bounding boxes (:func:`_box_separation`) where both are bounded (box_half ≥ 0)."""
     c = np.empty((2, 3))
     x = np.empty(3)
+    dc = np.empty(3)
     for i in range(pg.shape[0]):
         for s in range(2):
             g = pg[i, s]
@@ -262,13 +289,18 @@ def _lower_bounds(R, pos, centre, radius, kind, half, plane, pg, out):  # noqa: 
             else:
                 sdf = x[0] * plane[g, 0] + x[1] * plane[g, 1] + x[2] * plane[g, 2] - plane[g, 3]
             lb = max(lb, sdf - radius[o])
+        g1, g2 = pg[i, 0], pg[i, 1]
+        if box_half[g1, 0] >= 0.0 and box_half[g2, 0] >= 0.0:
+            for a in range(3):
+                dc[a] = c[1, a] - c[0, a]
+            lb = max(lb, _box_separation(R, box_half, g1, g2, dc))
         out[i] = lb
 
 
 @numba.njit(**_JIT)
-def _broad_active(R, pos, centre, radius, kind, half, plane, pg, within, lb, active):  # noqa: ANN001, ANN201
+def _broad_active(R, pos, centre, radius, kind, half, plane, box_half, pg, within, lb, active):  # noqa: ANN001, ANN201
     """The broad phase of one step: lower bounds lb (k,) (:func:`_lower_bounds`) and active = not (lb > within)."""
-    _lower_bounds(R, pos, centre, radius, kind, half, plane, pg, lb)
+    _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
     for i in range(lb.shape[0]):
         active[i] = not (lb[i] > within)
 
@@ -374,21 +406,22 @@ class CompiledPairRows:
         self._kind = np.ascontiguousarray(broad.kind, dtype=np.int64)
         self._half = np.ascontiguousarray(broad.half, dtype=float)
         self._plane = np.ascontiguousarray(broad.plane, dtype=float)
+        self._box_half = np.ascontiguousarray(broad.box_half, dtype=float)
         self._stage: dict[str, np.ndarray] | None = None  # the stage-1 arrays of :meth:`terms` (reused)
         self._env_masks: dict[int, np.ndarray] = {}  # rows of each moving environment shape
 
     def broad_phase(self, R: np.ndarray, pos: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray]:
         """(lower bounds (k,) [m], active (k,) bool: bound ≤ ``within`` [m]) of the broad phase (R, pos contiguous)."""
         lb, active = np.empty(len(self.pg)), np.empty(len(self.pg), np.bool_)
-        _broad_active(R, pos, self._centre, self._radius, self._kind, self._half, self._plane, self.pg, float(within),
-                      lb, active)
+        _broad_active(R, pos, self._centre, self._radius, self._kind, self._half, self._plane, self._box_half, self.pg,
+                      float(within), lb, active)
         return lb, active
 
     def lower_bounds(self, R: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """The broad phase's lower bounds (k,) [m] (:meth:`~wbcvfi.vfi.geometry_rows.BroadPhase.lower_bounds`)."""
         out = np.empty(len(self.pg))
         _lower_bounds(np.ascontiguousarray(R), np.ascontiguousarray(pos), self._centre, self._radius, self._kind,
-                      self._half, self._plane, self.pg, out)
+                      self._half, self._plane, self._box_half, self.pg, out)
         return out
 
     def stage_arrays(self) -> dict[str, np.ndarray]:

@@ -103,6 +103,23 @@ def bounding_sphere(geometry: coal.CollisionGeometry) -> tuple[np.ndarray, float
     return c, float(np.sqrt(np.max(np.sum((V - c) ** 2, axis=1))) * (1.0 + 1e-12) + 1e-12)
 
 
+def bounding_box(geometry: coal.CollisionGeometry) -> np.ndarray:
+    """Half extents (3,) [m] of a box in the geometry's frame, centred at :func:`bounding_sphere`'s centre, that
+    contains the geometry (an oriented bounding box once placed); −1 (3,) if unbounded (halfspace, plane)."""
+    if isinstance(geometry, coal.Sphere):
+        return np.full(3, float(geometry.radius))
+    if isinstance(geometry, coal.Capsule):
+        r = float(geometry.radius)
+        return np.array([r, r, float(geometry.halfLength) + r])
+    if isinstance(geometry, coal.Cylinder):
+        r = float(geometry.radius)
+        return np.array([r, r, float(geometry.halfLength)])
+    V = polytope_vertices(geometry)
+    if V is None or len(V) == 0:
+        return np.full(3, -1.0)
+    return 0.5 * (V.max(axis=0) - V.min(axis=0)) * (1.0 + 1e-12) + 1e-12
+
+
 def _plane_basis(n: np.ndarray) -> np.ndarray:
     """Orthonormal basis (3, 2) of the plane orthogonal to the unit vector n."""
     if abs(n[0]) < 0.9:  # n × e_x, then n × t1
@@ -117,9 +134,12 @@ def _plane_basis(n: np.ndarray) -> np.ndarray:
 class BroadPhase:
     """Lower bounds (k,) [m] of k pair distances: the bounding spheres' |c1 − c2| − r1 − r2, and where one side is
     a box or a halfspace the signed distance of the other side's bounding sphere to it (its box SDF minus r, or
-    n·c − offset − r), which is tighter there (a robot link above a table); the larger bound is kept. Each is
-    ≤ the signed distance of the geometries, in penetration too (a body inside a sphere needs at most the sphere's
-    separating translation).
+    n·c − offset − r), which is tighter there (a robot link above a table), and where both sides are bounded the
+    separation of their oriented bounding boxes (:func:`bounding_box`) along the centre line and the six box axes,
+    a·(c2 − c1) − Σ h1_i |a·e1_i| − Σ h2_i |a·e2_i| with a the better sign (tighter for long links side by side);
+    the largest bound is kept. Each is ≤ the signed distance of the geometries, in penetration too (a body inside a
+    sphere needs at most the sphere's separating translation; the signed distance of convex bodies is the largest
+    separation along any unit axis, and a body's support along an axis is at most its box's).
 
     Args:
         geometries: coal geometry of every geometry id.
@@ -139,7 +159,9 @@ class BroadPhase:
                               for g, k in zip(geometries, self.kind)]).reshape(-1, 3)
         self.plane = np.array([np.r_[np.asarray(g.n, float), float(g.d)] if k == 2 else np.zeros(4)
                                for g, k in zip(geometries, self.kind)]).reshape(-1, 4)
+        self.box_half = np.array([bounding_box(g) for g in geometries]).reshape(-1, 3)
         pg = self.pair_geoms
+        self._boxed = np.flatnonzero((self.box_half[pg[:, 0], 0] >= 0) & (self.box_half[pg[:, 1], 0] >= 0))
         self._sides = [(s, kind, np.flatnonzero((self.kind[pg[:, s]] == kind) & np.isfinite(self.radius[pg[:, 1 - s]])))
                        for s in (0, 1) for kind in (1, 2)]
 
@@ -160,6 +182,18 @@ class BroadPhase:
             else:
                 sdf = np.sum(x * self.plane[gs, :3], axis=1) - self.plane[gs, 3]
             gap[i] = np.maximum(gap[i], sdf - self.radius[go])
+        i = self._boxed
+        if i.size:  # oriented boxes: separation along the centre line and the 6 box axes (rows of ``axes``)
+            a, b = self.pair_geoms[i, 0], self.pair_geoms[i, 1]
+            dc = c[b] - c[a]
+            length = np.sqrt(np.sum(dc**2, axis=1))
+            u = dc / np.where(length > 0.0, length, 1.0)[:, None]
+            axes = np.concatenate([u[:, None, :], np.swapaxes(R[a], 1, 2), np.swapaxes(R[b], 1, 2)], axis=1)
+            support = (np.abs(axes @ R[a]) * self.box_half[a][:, None, :]).sum(axis=2) + (
+                np.abs(axes @ R[b]) * self.box_half[b][:, None, :]).sum(axis=2)
+            sep = np.abs(np.einsum("kaj,kj->ka", axes, dc)) - support
+            sep[length == 0.0, 0] = -np.inf  # (no centre line)
+            gap[i] = np.maximum(gap[i], sep.max(axis=1))
         return gap
 
 

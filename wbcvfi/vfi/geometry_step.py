@@ -132,7 +132,7 @@ def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
 
 
 @numba.njit(**_JIT)
-def _placements_broad(raw, centre, radius, kind, half, plane, pg, within, broad, mask, R, pos, lb, active):  # noqa: ANN001, ANN201
+def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, R, pos, lb, active):  # noqa: ANN001, ANN201
     """Rotations R (g, 3, 3) and translations pos (g, 3) from the placements view (g, 12) (rotation column-major),
     the broad phase's lower bounds lb (k,) and active (k,) (without ``broad``: every pair active, lb not
     computed); returns whether ``active`` differs from ``mask`` (the pairs active in coal's GeometryData)."""
@@ -144,7 +144,7 @@ def _placements_broad(raw, centre, radius, kind, half, plane, pg, within, broad,
             pos[i, c] = raw[i, 9 + c]
     changed = False
     if broad:
-        _lower_bounds(R, pos, centre, radius, kind, half, plane, pg, lb)
+        _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
     for i in range(k):
         active[i] = not (lb[i] > within) if broad else True
         changed |= active[i] != mask[i]
@@ -275,8 +275,8 @@ class CoalStep:
         broad = within is not None
         R, pos, lb, active = self._R, self._pos, self._lb, self._active
         exact = pairs.skipped_distance == "exact"
-        changed = _placements_broad(m._raw_oMg, cp._centre, cp._radius, cp._kind, cp._half, cp._plane, cp.pg,
-                                    float(within) if broad else 0.0, broad, m.mask, R, pos, lb, active)
+        changed = _placements_broad(m._raw_oMg, cp._centre, cp._radius, cp._kind, cp._half, cp._plane, cp._box_half,
+                                    cp.pg, float(within) if broad else 0.0, broad, m.mask, R, pos, lb, active)
         queried = active if broad and not exact else pairs._all_pairs
         wanted = active if exact else pairs._all_pairs
         limit = float(within) if cut and broad else np.inf
