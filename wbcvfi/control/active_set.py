@@ -18,6 +18,13 @@ is cheaper here than the Givens updates of the original paper at these sizes). T
 KKT conditions of every answer (:func:`wbcvfi.control.compiled.kkt_residual`); the tests compare the
 solver with quadprog and the KKT conditions on thousands of random control-like QPs.
 
+:func:`dual_active_set` (steps 2–4) also runs in the variables w of u = u_p + Z w when equalities were
+eliminated (:func:`wbcvfi.control.null_space.solve_qp`): the rows stay in the full space (their violations at
+u), and a row's reduced normal Zᵀn_p is formed only when it joins the active set. The sweeps over all rows
+(:func:`row_activities`) and the inverse of the reduced Hessian (:func:`spd_inverse`) are written as independent
+contiguous updates (no chain of dependent additions: at n ~ 34 and k ~ 200 rows those chains, not the flops,
+set the time).
+
 Status codes: 0 solved, 1 infeasible, 2 H not positive definite, 3 iteration limit.
 """
 
@@ -68,56 +75,141 @@ def _cho_solve(L, n, b, out):  # noqa: ANN001, ANN202 - out = (L Lᵀ)⁻¹ b
         out[i] = s / L[i, i]
 
 
+# rows of a QPWorkspace's ``work`` (n columns): n × n blocks (leading dimension n; the reduced solve uses their
+# top-left nz × nz) and vectors
+_L, _B, _BN, _M, _LM, _NA, _T, _HR, _ZT, _Z = range(10)  # block b: rows b n … (b + 1) n
+_Y, _ZV, _R, _RHS, _U, _NP, _RHS2, _Y2, _W, _UP, _GR, _S = range(12)  # vector v: row 10 n + v
+_BLOCKS, _VECTORS = 10, 12
+
+
 @numba.njit(**_JIT)
-def _push(active, u, BN, q, p, up, y):  # noqa: ANN001, ANN202 - constraint p joins the active set (slot q)
+def _push(active, u, BN, NA, q, p, up, y, npv, nz):  # noqa: ANN001, ANN202 - constraint p joins the active set (slot q)
     active[q] = p
     u[q] = up
-    for i in range(y.shape[0]):
+    for i in range(nz):
         BN[i, q] = y[i]
+        NA[i, q] = npv[i]
     return q + 1
 
 
 @numba.njit(**_JIT)
-def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN201
-    """Solve min ½xᵀHx + gᵀx s.t. Cqᵀx ≥ bq; writes x (n,) and multipliers lam (k,) (Hx + g = Cq lam).
-
-    ``work`` is a :class:`QPWorkspace` array (see there). Returns (status, iterations).
-    """
-    n, k = Cq.shape
-    L = work[:n, :n]
-    Binv = work[n:2 * n, :n]  # B = H^-1
-    BN = work[2 * n:3 * n, :n]  # columns B n_j of the active normals
-    M = work[3 * n:4 * n, :n]
-    LM = work[4 * n:5 * n, :n]
-    vec = work[5 * n:5 * n + 5, :n]
-    y, z, r, rhs, u = vec[0], vec[1], vec[2], vec[3], vec[4]
-    active = np.empty(n, dtype=np.int64)
-    if not _cholesky(H[:n, :n], n, L):  # (the 'A' layout of the other call: one specialization)
-        return NOT_CONVEX, 0
-    for c in range(n):  # B = H^-1 column by column
+def inverse_hessian(H, n, L, B, rhs, y):  # noqa: ANN001, ANN201
+    """B[:n, :n] = H[:n, :n]⁻¹ column by column from the Cholesky factor L of H; False if H is not positive
+    definite (``rhs``, ``y``: scratch vectors)."""
+    if not _cholesky(H, n, L):
+        return False
+    for c in range(n):
         for i in range(n):
             rhs[i] = 1.0 if i == c else 0.0
         _cho_solve(L, n, rhs, y)
         for i in range(n):
-            Binv[i, c] = y[i]
+            B[i, c] = y[i]
+    return True
+
+
+@numba.njit(**_JIT)
+def spd_inverse(A, n, L, B):  # noqa: ANN001, ANN201
+    """B[:n, :n] = A[:n, :n]⁻¹ (exactly symmetric) for a symmetric positive definite A: a right-looking Cholesky
+    A = L Lᵀ (the lower triangle of A read), W = L⁻¹ by rows and B = Wᵀ W, every inner loop a contiguous
+    update of independent entries (no chain of dependent additions); False if A is not positive definite (the
+    test of :func:`_cholesky`). L (n, n) ends up holding W in its lower triangle."""
     for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc -= Binv[i, j] * g[j]
-        x[i] = acc
+        for j in range(i + 1):
+            L[i, j] = A[i, j]
+    col = B[n - 1]  # (scratch: B's last row is written last)
+    for j in range(n):
+        s = L[j, j]
+        if not s > 1e-14 * (1.0 + abs(A[j, j])):
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            L[i, j] /= d
+            col[i] = L[i, j]
+        for i in range(j + 1, n):
+            lij = col[i]
+            for c in range(j + 1, i + 1):
+                L[i, c] -= lij * col[c]
+    for i in range(n):  # W = L⁻¹ row by row, in place (row i of W needs rows < i of W and row i of L)
+        d = L[i, i]
+        for c in range(i + 1):
+            col[c] = 0.0
+        for k in range(i):
+            lik = L[i, k]
+            for c in range(k + 1):
+                col[c] -= lik * L[k, c]
+        for c in range(i):
+            L[i, c] = col[c] / d
+        L[i, i] = 1.0 / d
+    for a in range(n):
+        for b in range(n):
+            B[a, b] = 0.0
+    for c in range(n):  # B = Wᵀ W: B[a, b] = Σ_c W[c, a] W[c, b], the same products in the same order for (b, a)
+        for a in range(c + 1):
+            wca = L[c, a]
+            for b in range(c + 1):
+                B[a, b] += wca * L[c, b]
+    return True
+
+
+@numba.njit(**_JIT)
+def row_activities(Cq, bq, x, act, size):  # noqa: ANN001, ANN201
+    """act = Cqᵀx − bq and size = |bq| + Σ_i |Cq_ic x_i| (k,) for every row c at once: the rows of Cq (n, k) are
+    swept in order (each row's sum in the order i = 0 … n − 1, as a row-by-row loop would add it), the k sums
+    independent of one another (no chain of dependent additions)."""
+    n, k = Cq.shape
+    for c in range(k):
+        act[c] = -bq[c]
+        size[c] = abs(bq[c])
+    for i in range(n):
+        xi = x[i]
+        for c in range(k):
+            t = Cq[i, c] * xi
+            act[c] += t
+            size[c] += abs(t)
+
+
+@numba.njit(**_JIT)
+def _to_full(w, nz, Zt, up, reduced, x):  # noqa: ANN001, ANN202 - x = u_p + Z w[:nz] (reduced) or x = w
+    if not reduced:
+        for i in range(x.shape[0]):
+            x[i] = w[i]
+        return
+    for i in range(x.shape[0]):
+        x[i] = up[i]
+    for a in range(nz):
+        wa = w[a]
+        for i in range(x.shape[0]):
+            x[i] += wa * Zt[a, i]
+
+
+@numba.njit(**_JIT)
+def dual_active_set(nz, reduced, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN201
+    """Steps 2–4 of the module docstring from the unconstrained minimum w (``work``'s vector W) and B = H⁻¹
+    (block B, nz × nz), in the variables w of u = u_p + Z w when ``reduced`` (blocks ZT: the rows Zᵀ (nz, n), vector
+    UP: u_p; the equalities eliminated, :func:`wbcvfi.control.null_space.solve_qp`), else u = w (nz = n). The rows
+    Cqᵀu ≥ bq stay in the full space: a violation is taken at u, and the reduced normal Zᵀn_p is formed only for a
+    row that joins the active set. Writes x = u (n,) and lam (k,); returns (status, iterations)."""
+    n, k = Cq.shape
+    B, BN, M, LM, NA, Zt = (work[_B * n:(_B + 1) * n], work[_BN * n:(_BN + 1) * n], work[_M * n:(_M + 1) * n],
+                            work[_LM * n:(_LM + 1) * n], work[_NA * n:(_NA + 1) * n], work[_ZT * n:(_ZT + 1) * n])
+    v0 = _BLOCKS * n
+    y, z, r, rhs, u, npv = work[v0 + _Y], work[v0 + _ZV], work[v0 + _R], work[v0 + _RHS], work[v0 + _U], work[v0 + _NP]
+    w, up = work[v0 + _W], work[v0 + _UP]
+    active = np.empty(nz, dtype=np.int64)
     for c in range(k):
         lam[c] = 0.0
+    _to_full(w, nz, Zt, up, reduced, x)
     q = np.int64(0)  # (not a literal 0: numba would compile the helpers once more for Literal[int](0))
     it = 0
+    act, size = np.empty(k), np.empty(k)
     while True:
         # most violated constraint (scaled by the size of its terms)
+        row_activities(Cq, bq, x, act, size)
         p, worst, sp = np.int64(-1), 0.0, 0.0
         for c in range(k):
-            a, size = -bq[c], abs(bq[c])
-            for i in range(n):
-                a += Cq[i, c] * x[i]
-                size += abs(Cq[i, c] * x[i])
-            viol = -a / (1.0 + size)
+            a = act[c]
+            viol = -a / (1.0 + size[c])
             if viol > 1e-13 and viol > worst:
                 already = False
                 for j in range(q):
@@ -127,39 +219,48 @@ def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN20
                     p, worst, sp = c, viol, a
         if p < 0:
             return SOLVED, it
-        up = 0.0
+        if reduced:  # n_p = Zᵀ Cq[:, p]
+            for a in range(nz):
+                acc = 0.0
+                for i in range(n):
+                    acc += Zt[a, i] * Cq[i, p]
+                npv[a] = acc
+        else:
+            for i in range(n):
+                npv[i] = Cq[i, p]
+        up_ = 0.0
         while True:
             it += 1
             if it > max_iter:
                 return MAX_ITER, it
-            for i in range(n):  # y = B n_p
+            for i in range(nz):  # y = B n_p
                 acc = 0.0
-                for j in range(n):
-                    acc += Binv[i, j] * Cq[j, p]
+                for j in range(nz):
+                    acc += B[i, j] * npv[j]
                 y[i] = acc
             if q > 0:
                 for a in range(q):
                     for b in range(a, q):
                         acc = 0.0
-                        for i in range(n):
-                            acc += Cq[i, active[a]] * BN[i, b]
+                        for i in range(nz):
+                            acc += NA[i, a] * BN[i, b]
                         M[a, b] = acc
                         M[b, a] = acc
                     acc = 0.0
-                    for i in range(n):
-                        acc += Cq[i, active[a]] * y[i]
+                    for i in range(nz):
+                        acc += NA[i, a] * y[i]
                     rhs[a] = acc
                 if not _cholesky(M, q, LM):
                     return MAX_ITER, it  # dependent active normals: should not happen; the caller falls back
                 _cho_solve(LM, q, rhs, r)
-            for i in range(n):
+            for i in range(nz):
                 acc = y[i]
                 for a in range(q):
                     acc -= BN[i, a] * r[a]
                 z[i] = acc
             zn, znorm, ynorm = 0.0, 0.0, 0.0
-            for i in range(n):
-                zn += z[i] * Cq[i, p]
+            for i in range(nz):
+                zn += z[i] * npv[i]
                 znorm += abs(z[i])
                 ynorm += abs(y[i])
             t1, blocking = math.inf, -1
@@ -168,38 +269,70 @@ def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN20
                     ratio = u[a] / r[a]
                     if ratio < t1:
                         t1, blocking = ratio, a
-            full = q < n and znorm > 1e-12 * (1.0 + ynorm) and zn > 0.0
+            full = q < nz and znorm > 1e-12 * (1.0 + ynorm) and zn > 0.0
             t2 = -sp / zn if full else math.inf
             t = min(t1, t2)
             if t == math.inf:
                 return INFEASIBLE, it
             if full:
-                for i in range(n):
-                    x[i] += t * z[i]
+                for i in range(nz):
+                    w[i] += t * z[i]
             for a in range(q):
                 u[a] -= t * r[a]
-            up += t
+            up_ += t
             if full and t2 <= t1:  # p joins the active set
-                q = _push(active, u, BN, q, p, up, y)
+                q = _push(active, u, BN, NA, q, p, up_, y, npv, nz)
                 break
             # the blocking constraint leaves the active set (shift the later ones down)
             for a in range(blocking, q - 1):
                 active[a] = active[a + 1]
                 u[a] = u[a + 1]
-                for i in range(n):
+                for i in range(nz):
                     BN[i, a] = BN[i, a + 1]
+                    NA[i, a] = NA[i, a + 1]
             q -= 1
+            _to_full(w, nz, Zt, up, reduced, x)
             sp = -bq[p]
             for i in range(n):
                 sp += Cq[i, p] * x[i]
             if sp >= 0.0:  # satisfied after a partial step (rounding at a tie): keep it active if it carries force
-                if up > 0.0 and q < n:
-                    q = _push(active, u, BN, q, p, up, y)
+                if up_ > 0.0 and q < nz:
+                    q = _push(active, u, BN, NA, q, p, up_, y, npv, nz)
                 break
+        _to_full(w, nz, Zt, up, reduced, x)
         for c in range(k):
             lam[c] = 0.0
         for a in range(q):
             lam[active[a]] = u[a]
+
+
+@numba.njit(**_JIT)
+def unconstrained(H, g, nz, fast, work):  # noqa: ANN001, ANN201
+    """B = H⁻¹ (block B) and the unconstrained minimum w = −B g (vector W) of H (nz × nz), g (nz,); False if H is
+    not positive definite. ``fast``: by :func:`spd_inverse`, else by :func:`inverse_hessian` (n triangular solves)."""
+    n = work.shape[1]
+    v0 = _BLOCKS * n
+    L, B, w = work[_L * n:(_L + 1) * n], work[_B * n:(_B + 1) * n], work[v0 + _W]
+    if not (spd_inverse(H, nz, L, B) if fast else inverse_hessian(H, nz, L, B, work[v0 + _RHS2], work[v0 + _Y2])):
+        return False
+    for i in range(nz):
+        acc = 0.0
+        for j in range(nz):
+            acc -= B[i, j] * g[j]
+        w[i] = acc
+    return True
+
+
+@numba.njit(**_JIT)
+def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN201
+    """Solve min ½xᵀHx + gᵀx s.t. Cqᵀx ≥ bq; writes x (n,) and multipliers lam (k,) (Hx + g = Cq lam).
+
+    ``work`` is a :class:`QPWorkspace` array (see there). Returns (status, iterations).
+    """
+    n = Cq.shape[0]
+    if not unconstrained(H, g, n, n < 0, work):
+        return NOT_CONVEX, 0
+    return dual_active_set(n, n < 0, Cq, bq, x, lam, work, max_iter)
 
 
 @numba.njit(**_JIT)
@@ -216,9 +349,11 @@ def spd_solve(G, y):  # noqa: ANN001, ANN201
 
 
 class QPWorkspace:
-    """Scratch memory of :func:`solve_dense_qp` for n variables and k rows (allocated once)."""
+    """Scratch memory of :func:`solve_dense_qp` and :func:`wbcvfi.control.null_space.solve_qp` for n variables and
+    k rows (allocated once): ``work`` (10 n + 12, n) holds, by rows, ten n × n blocks (L, B = H⁻¹, the active set's
+    B n_j, NᵀBN and its factor, the active normals; for the equalities Zᵀ H, Zᵀ H Z, Zᵀ and Z) and 12 vectors."""
 
     def __init__(self, n: int, k: int) -> None:
-        self.work = np.zeros((5 * n + 5, n))
+        self.work = np.zeros((_BLOCKS * n + _VECTORS, n))
         self.x = np.zeros(n)
         self.lam = np.zeros(k)

@@ -32,7 +32,7 @@ import numba
 import numpy as np
 import quadprog
 
-from wbcvfi.control.active_set import SOLVED, QPWorkspace, solve_dense_qp
+from wbcvfi.control.active_set import SOLVED, QPWorkspace, row_activities, solve_dense_qp
 from wbcvfi.control.qp import QPProblem, QPSolver
 from wbcvfi.errors import NonFiniteError, ShapeError
 from wbcvfi.vfi.compiled import RowProgram
@@ -99,6 +99,12 @@ def kkt_residual(H, g, Cq, bq, x, lam):  # noqa: ANN001, ANN201
     each scaled by (1 + the size of its terms): stationarity Hx + g − Cq lam, primal Cqᵀx − bq ≥ 0,
     dual lam ≥ 0 and complementarity lam_i (Cqᵀx − bq)_i."""
     n, k = Cq.shape
+    carry = np.empty(k, dtype=np.int64)  # the rows with lam ≠ 0 (the others add exactly nothing to stationarity)
+    nc = 0
+    for c in range(k):
+        if lam[c] != 0.0:
+            carry[nc] = c
+            nc += 1
     worst = 0.0
     for i in range(n):
         s = g[i]
@@ -106,16 +112,15 @@ def kkt_residual(H, g, Cq, bq, x, lam):  # noqa: ANN001, ANN201
         for j in range(n):
             s += H[i, j] * x[j]
             size += abs(H[i, j] * x[j])
-        for c in range(k):
+        for t in range(nc):
+            c = carry[t]
             s -= Cq[i, c] * lam[c]
             size += abs(Cq[i, c] * lam[c])
         worst = max(worst, abs(s) / (1.0 + size))
+    act, size_c = np.empty(k), np.empty(k)
+    row_activities(Cq, bq, x, act, size_c)  # a = Cqᵀx − bq, each row summed over i in order
     for c in range(k):
-        a = -bq[c]
-        size = abs(bq[c])
-        for i in range(n):
-            a += Cq[i, c] * x[i]
-            size += abs(Cq[i, c] * x[i])
+        a, size = act[c], size_c[c]
         worst = max(worst, -a / (1.0 + size), -lam[c], abs(lam[c] * a) / (1.0 + size * (1.0 + abs(lam[c]))))
     return worst
 

@@ -2,8 +2,10 @@
 basis Z of ker E (u = u_p + Z w), by one compiled Householder QR with column pivoting of Eᵀ instead of a full SVD.
 
 The engine's QP (:mod:`wbcvfi.engine.qp`) eliminates its equalities (the contact rows of (4.58)–(4.61), the CDTS
-relative pose (CD.5)) with it; tests/test_contacts_kernels.py holds it against numpy's SVD and pinv (full rank,
-rank deficient, inconsistent f).
+relative pose (CD.5)) with it, in one compiled call with the solve (:func:`solve_qp`: QR, the reduced Hessian
+ZᵀHZ and gradient, the dual active set on the reduced variables, the KKT check); tests/test_contacts_kernels.py
+holds the null space against numpy's SVD and pinv (full rank, rank deficient, inconsistent f), tests/test_active_set.py
+solve_qp against quadprog and the full problem's KKT conditions.
 """
 
 from __future__ import annotations
@@ -13,54 +15,67 @@ import math
 import numba
 import numpy as np
 
-from wbcvfi.control.active_set import spd_solve
+from wbcvfi.control.active_set import (
+    _BLOCKS, _GR, _HR, _S, _T, _UP, _W, _Z, _ZT, INFEASIBLE, NOT_CONVEX, SOLVED, QPWorkspace, dual_active_set,
+    row_activities, solve_dense_qp, spd_solve, unconstrained,
+)
+from wbcvfi.control.compiled import kkt_residual
 from wbcvfi.errors import NonFiniteError
 
-__all__ = ["equality_null_space"]
+__all__ = ["equality_null_space", "solve_qp"]
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False}
 
 
 @numba.njit(**_JIT)
-def _reflect(v, beta, j, X):  # noqa: ANN001, ANN202
-    """X[t] ← (I − β v vᵀ) X[t] for every row t of X, v zero before index j (the products of all rows at once:
-    independent sums, no chain of dependent additions)."""
-    k, n = X.shape
-    w = np.zeros(k)
+def _reflect(v, beta, j, X, c0, k, w):  # noqa: ANN001, ANN202
+    """X[:, t] ← (I − β v vᵀ) X[:, t] for the columns c0 ≤ t < k of X (n, ·), v zero before index j (``w``:
+    scratch (k,)). The columns are swept together row by row: each column's sum in the order i = j … n − 1, the
+    sums independent of one another and contiguous (no chain of dependent additions)."""
+    n = X.shape[0]
+    for t in range(c0, k):
+        w[t] = 0.0
     for i in range(j, n):
         vi = v[i]
-        for t in range(k):
-            w[t] += vi * X[t, i]
-    for t in range(k):
+        for t in range(c0, k):
+            w[t] += vi * X[i, t]
+    for t in range(c0, k):
         w[t] *= beta
     for i in range(j, n):
         vi = v[i]
-        for t in range(k):
-            X[t, i] -= w[t] * vi
+        for t in range(c0, k):
+            X[i, t] -= w[t] * vi
 
 
 @numba.njit(**_JIT)
-def _null_space_kernel(E, f, tol, up, Zt):  # noqa: ANN001, ANN201
+def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
     """Householder QR with column pivoting of Eᵀ (n, m): Eᵀ P = Q R; returns the rank r (pivots |R_jj| above
-    ``tol`` max(1, |R_00|)); Zt[:n − r] (rows) the orthonormal basis Q[:, r:] of ker E, up = Q_r y the least-squares
-    minimum-norm solution of E u = f (y from R_rᵀ y = P ᵀf: a triangular solve at full rank, else the normal
-    equations of the rank-r rows)."""
+    ``tol`` max(1, |R_00|)); Z[:, :n − r] the orthonormal basis Q[:, r:] of ker E and Zt[:n − r] its rows (Zᵀ),
+    up = Q_r y the least-squares minimum-norm solution of E u = f (y from R_rᵀ y = P ᵀf: a triangular solve at full
+    rank, else the normal equations of the rank-r rows). Eᵀ, R and Z are stored by columns of the QR (the
+    reflections sweep all columns at once, row by row)."""
     m, n = E.shape
-    A = E.copy()  # row c: column c of Eᵀ (the columns of the QR kept as contiguous rows)
+    A = np.empty((n, m))  # Eᵀ, reduced to R in place
+    for c in range(m):
+        for i in range(n):
+            A[i, c] = E[c, i]
     perm = np.arange(m)
     k = min(m, n)
     V = np.zeros((k, n))
     beta = np.zeros(k)
+    w, norms = np.empty(max(m, n)), np.empty(m)
     r = 0
     thr = 0.0
     for j in range(k):
+        for c in range(j, m):  # the remaining columns' squared norms, each summed over i = j … n − 1 in order
+            norms[c] = 0.0
+        for i in range(j, n):
+            for c in range(j, m):
+                norms[c] += A[i, c] * A[i, c]
         best, bc = -1.0, j
         for c in range(j, m):
-            s = 0.0
-            for i in range(j, n):
-                s += A[c, i] * A[c, i]
-            if s > best:
-                best, bc = s, c
+            if norms[c] > best:
+                best, bc = norms[c], c
         nb = np.sqrt(best)
         if j == 0:
             thr = tol * max(1.0, nb)
@@ -68,54 +83,59 @@ def _null_space_kernel(E, f, tol, up, Zt):  # noqa: ANN001, ANN201
             break
         if bc != j:
             for i in range(n):
-                A[j, i], A[bc, i] = A[bc, i], A[j, i]
+                A[i, j], A[i, bc] = A[i, bc], A[i, j]
             perm[j], perm[bc] = perm[bc], perm[j]
         alpha = -nb if A[j, j] >= 0.0 else nb
         vv = 0.0
         for i in range(j, n):
-            V[j, i] = A[j, i]
+            V[j, i] = A[i, j]
         V[j, j] -= alpha
         for i in range(j, n):
             vv += V[j, i] * V[j, i]
         beta[j] = 2.0 / vv if vv > 0.0 else 0.0
-        _reflect(V[j], beta[j], j, A[j + 1:])
+        _reflect(V[j], beta[j], j, A, j + 1, m, w)
         A[j, j] = alpha
         for i in range(j + 1, n):
-            A[j, i] = 0.0
+            A[i, j] = 0.0
         r += 1
-    # Zt[t] = Q e_{r+t} = H_0 (H_1 (… H_{r−1} e_{r+t}))
-    Z = Zt[: n - r]
-    Z[:, :] = 0.0
-    for t in range(n - r):
-        Z[t, r + t] = 1.0
+    # Z[:, t] = Q e_{r+t} = H_0 (H_1 (… H_{r−1} e_{r+t}))
+    nz = n - r
+    for i in range(n):
+        for t in range(nz):
+            Z[i, t] = 0.0
+    for t in range(nz):
+        Z[r + t, t] = 1.0
     for j in range(r - 1, -1, -1):
-        _reflect(V[j], beta[j], j, Z)
-    # y (r,): R_rᵀ y = g, g = f[perm] (R_r (r, m) upper trapezoidal, stored transposed: R[a, c] = A[c, a])
+        _reflect(V[j], beta[j], j, Z, 0, nz, w)
+    for t in range(nz):
+        for i in range(n):
+            Zt[t, i] = Z[i, t]
+    # y (r,): R_rᵀ y = g, g = f[perm] (R_r (r, m) upper trapezoidal: R[a, c] = A[a, c])
     y = np.zeros(n)
     if r == m:
         for a in range(r):
             s = f[perm[a]]
             for c in range(a):
-                s -= A[a, c] * y[c]
+                s -= A[c, a] * y[c]
             y[a] = s / A[a, a]
     elif r > 0:
         G, h = np.zeros((r, r)), np.zeros(r)  # (R_r R_rᵀ) y = R_r g
         for a in range(r):
             for c in range(m):
-                h[a] += A[c, a] * f[perm[c]]
+                h[a] += A[a, c] * f[perm[c]]
             for b in range(r):
                 for c in range(m):
-                    G[a, b] += A[c, a] * A[c, b]
+                    G[a, b] += A[a, c] * A[b, c]
         spd_solve(G, h)
         for a in range(r):
             y[a] = h[a]
     for j in range(r - 1, -1, -1):  # up = Q [y; 0]
-        w = 0.0
+        s = 0.0
         for i in range(j, n):
-            w += V[j, i] * y[i]
-        w *= beta[j]
+            s += V[j, i] * y[i]
+        s *= beta[j]
         for i in range(j, n):
-            y[i] -= w * V[j, i]
+            y[i] -= s * V[j, i]
     for i in range(n):
         up[i] = y[i]
     return r
@@ -130,6 +150,120 @@ def equality_null_space(E: np.ndarray, f: np.ndarray, tol: float = 1e-10) -> tup
     if not math.isfinite(np.vdot(E, E) + np.vdot(f, f)):
         raise NonFiniteError("equality rows E u = f contain NaN or inf")
     n = E.shape[1]
-    up, Zt = np.empty(n), np.empty((n, n))
-    r = _null_space_kernel(E, f, float(tol), up, Zt)
-    return up, np.ascontiguousarray(Zt[: n - r].T)
+    up, Zt, Z = np.empty(n), np.empty((n, n)), np.empty((n, n))
+    r = _null_space_kernel(E, f, float(tol), up, Zt, Z)
+    return up, np.ascontiguousarray(Z[:, : n - r])
+
+
+@numba.njit(**_JIT)
+def _reduced_kkt(Hr, gr, w, nz, Zt, Cq, bq, x, lam, s, act, size):  # noqa: ANN001, ANN201
+    """Largest violation of the KKT conditions of the QP with its equalities eliminated (u = u_p + Z w), each
+    scaled by (1 + the size of its terms): reduced stationarity Zᵀ(H u + g − Cq lam) = Hr w + gr − Zᵀ Cq lam
+    (``s``: scratch (n,); the rows with lam = 0 add nothing), primal Cqᵀu − bq ≥ 0 at u = ``x``, dual lam ≥ 0 and
+    complementarity (as :func:`~wbcvfi.control.compiled.kkt_residual` on the full rows; ``act``, ``size``: (k,))."""
+    n, k = Cq.shape
+    for i in range(n):
+        s[i] = 0.0
+    for c in range(k):
+        lc = lam[c]
+        if lc != 0.0:
+            for i in range(n):
+                s[i] += Cq[i, c] * lc
+    worst = 0.0
+    for a in range(nz):
+        res, sz = gr[a], abs(gr[a])
+        for b in range(nz):
+            res += Hr[a, b] * w[b]
+            sz += abs(Hr[a, b] * w[b])
+        for i in range(n):
+            res -= Zt[a, i] * s[i]
+            sz += abs(Zt[a, i] * s[i])
+        worst = max(worst, abs(res) / (1.0 + sz))
+    row_activities(Cq, bq, x, act, size)
+    for c in range(k):
+        a, lc = act[c], lam[c]
+        worst = max(worst, -a / (1.0 + size[c]), -lc, abs(lc * a) / (1.0 + size[c] * (1.0 + abs(lc))))
+    return worst
+
+
+@numba.njit(**_JIT)
+def _equality_qp(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter):  # noqa: ANN001, ANN201
+    """:func:`solve_qp`'s kernel: (status, iterations, KKT residual) (residual inf unless solved)."""
+    n, k = Cq.shape
+    m = E.shape[0]
+    if m == 0:
+        status, it = solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter)
+        return status, it, (kkt_residual(H, g, Cq, bq, x, lam) if status == SOLVED else math.inf)
+    T, Hr, Zt, Z = (work[_T * n:(_T + 1) * n], work[_HR * n:(_HR + 1) * n], work[_ZT * n:(_ZT + 1) * n],
+                    work[_Z * n:(_Z + 1) * n])
+    v0 = _BLOCKS * n
+    up, gr, s = work[v0 + _UP], work[v0 + _GR], work[v0 + _S]
+    r = _null_space_kernel(E, f, tol, up, Zt, Z)
+    nz = n - r
+    for c in range(k):
+        lam[c] = 0.0
+    if nz == 0:  # the equalities fix u = u_p: solved if it meets every row
+        ok = True
+        for c in range(k):
+            a = -bq[c]
+            for i in range(n):
+                a += Cq[i, c] * up[i]
+            ok = ok and a >= -1e-9 * (1.0 + abs(bq[c]))
+        for i in range(n):
+            x[i] = up[i]
+        return (SOLVED if ok else INFEASIBLE), 0, 0.0
+    for a in range(nz):  # T = Zᵀ H (rows: contiguous axpys)
+        for j in range(n):
+            T[a, j] = 0.0
+        for i in range(n):
+            zai = Zt[a, i]
+            for j in range(n):
+                T[a, j] += zai * H[i, j]
+    for a in range(nz):  # Hr = T Z (upper triangle by rows, mirrored), gr = T u_p + Zᵀ g
+        for b in range(nz):
+            Hr[a, b] = 0.0
+        for j in range(n):
+            taj = T[a, j]
+            for b in range(a, nz):
+                Hr[a, b] += taj * Z[j, b]
+        for b in range(a):
+            Hr[a, b] = Hr[b, a]
+        acc = 0.0
+        for j in range(n):
+            acc += T[a, j] * up[j] + Zt[a, j] * g[j]
+        gr[a] = acc
+    if not unconstrained(Hr, gr, nz, m > 0, work):
+        return NOT_CONVEX, 0, math.inf
+    status, it = dual_active_set(nz, m > 0, Cq, bq, x, lam, work, max_iter)
+    if status != SOLVED:
+        return status, it, math.inf
+    return status, it, _reduced_kkt(Hr, gr, work[v0 + _W], nz, Zt, Cq, bq, x, lam, s, np.empty(k), np.empty(k))
+
+
+def solve_qp(H: np.ndarray, g: np.ndarray, Cq: np.ndarray, bq: np.ndarray, E: np.ndarray | None,
+             f: np.ndarray | None, ws: QPWorkspace, max_iter: int, tol: float = 1e-10) -> tuple[int, int, float]:
+    """min ½uᵀHu + gᵀu s.t. Cqᵀu ≥ bq (n, k) and E u = f (m, n; None: none) in one compiled call: the equalities
+    eliminated (u = u_p + Z w, :func:`_null_space_kernel`: u_p = E⁺ f, Z an orthonormal basis of ker E, rank by
+    pivots above ``tol``), the reduced QP min ½wᵀ(ZᵀHZ)w + (Zᵀ(H u_p + g))ᵀw solved by the dual active set
+    (:func:`~wbcvfi.control.active_set.dual_active_set`: the rows are projected only when they join the active
+    set; a violation is taken at u), its KKT conditions checked (:func:`_reduced_kkt`; without equalities
+    :func:`~wbcvfi.control.active_set.solve_dense_qp` and :func:`~wbcvfi.control.compiled.kkt_residual`).
+
+    Writes u into ``ws.x`` and the rows' multipliers into ``ws.lam`` (a :class:`QPWorkspace` of at least (n, k));
+    returns (status, iterations, KKT residual: inf unless solved; 0 when the equalities fix u = u_p, which is
+    solved if it meets every row to 1e-9). NaN or inf in E, f: :class:`~wbcvfi.errors.NonFiniteError`."""
+    n = H.shape[0]
+    if E is None or E.shape[0] == 0:
+        E = _NO_ROWS.get(n)
+        if E is None:
+            E = _NO_ROWS[n] = np.zeros((0, n))
+        f = _EMPTY
+    else:
+        E, f = np.ascontiguousarray(E, dtype=float), np.ascontiguousarray(f, dtype=float)
+        if not math.isfinite(np.vdot(E, E) + np.vdot(f, f)):
+            raise NonFiniteError("equality rows E u = f contain NaN or inf")
+    return _equality_qp(H, g, Cq, bq, E, f, float(tol), ws.x, ws.lam, ws.work, int(max_iter))
+
+
+_EMPTY = np.zeros(0)
+_NO_ROWS: dict[int, np.ndarray] = {}
