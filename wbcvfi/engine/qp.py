@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from wbcvfi.control.active_set import INFEASIBLE, MAX_ITER, SOLVED, QPWorkspace, solve_dense_qp
-from wbcvfi.control.compiled import assemble, kkt_residual, stack_rows
-from wbcvfi.control.null_space import equality_null_space
+from wbcvfi.control.active_set import INFEASIBLE, MAX_ITER, SOLVED, QPWorkspace
+from wbcvfi.control.compiled import assemble, stack_rows
+from wbcvfi.control.null_space import equality_null_space, solve_qp
 from wbcvfi.control.qp import QPProblem, QPSolver
 from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
 
@@ -217,28 +217,19 @@ class JetQP:
                f: np.ndarray | None) -> tuple[int, np.ndarray, Any]:
         """min ½uᵀHu + gᵀu s.t. CqAᵀu ≥ bqA, E u = f (null-space elimination) by the compiled active set, every
         answer KKT-checked: (status, u, workspace); a failed check is reported as MAX_ITER."""
-        n = H.shape[0]
-        Z = up = None
-        if E is not None and E.shape[0]:
-            up, Z = _null_space(E, f)
-            if Z.shape[1] == 0:  # the equalities fix u
-                ok = np.all(CqA.T @ up - bqA >= -1e-9 * (1 + np.abs(bqA)))
-                return (SOLVED if ok else INFEASIBLE), up.copy(), None
-            H, g = Z.T @ H @ Z, Z.T @ (H @ up + g)
-            bqA = bqA - CqA.T @ up
-            CqA = Z.T @ CqA
-        nn, kk = H.shape[0], CqA.shape[1]
-        ws = self._ws.get((nn, kk))
+        n, kk = H.shape[0], CqA.shape[1]
+        ws = self._ws.get((n, kk))
         if ws is None:
-            ws = self._ws[(nn, kk)] = QPWorkspace(nn, kk)
-        H, g, CqA = np.ascontiguousarray(H), np.ascontiguousarray(g), np.ascontiguousarray(CqA)
-        status, self.last_iterations = solve_dense_qp(H, g, CqA, bqA, ws.x, ws.lam, ws.work, self.max_iter)
+            ws = self._ws[(n, kk)] = QPWorkspace(n, kk)
+        # one compiled call: the equalities eliminated (u = u_p + Z w), the reduced QP solved, its KKT checked
+        status, self.last_iterations, kkt = solve_qp(np.ascontiguousarray(H), np.ascontiguousarray(g),
+                                                     np.ascontiguousarray(CqA), bqA, E, f, ws, self.max_iter)
         if status != SOLVED:
             return status, np.zeros(n), ws
-        self.last_kkt = kkt_residual(H, g, CqA, bqA, ws.x, ws.lam)
+        self.last_kkt = kkt
         if not self.last_kkt <= self.kkt_tol:
             return MAX_ITER, np.zeros(n), ws
-        return SOLVED, (ws.x.copy() if Z is None else up + Z @ ws.x), ws
+        return SOLVED, ws.x.copy(), ws
 
     def _relaxed(self, CqA: np.ndarray, bqA: np.ndarray, E: np.ndarray | None, f: np.ndarray | None,
                  rows: RowParameters) -> np.ndarray:
