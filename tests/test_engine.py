@@ -632,3 +632,34 @@ def test_enforced_subsets_give_the_numpy_oracle_rows_in_constraint_order() -> No
         names = ctrl.build(q).names or []
         assert names == [x for nm in order for x in ctrl.last_row_names[nm]]
         assert len(names) == sum(terms[nm].k for nm in order)
+
+
+def test_effort_rows_and_mass_matrix_against_pinocchio() -> None:
+    """JointLimits.effort_rows: C q̈ ≤ c holds exactly where |M q̈ + n| ≤ τ_max holds (both sides, each limited
+    coordinate, named), with (M, n) of PinocchioDynamics equal to Pinocchio's symmetric CRBA matrix and RNEA bias
+    (checked against pinocchio.computeAllTerms, which fills M's upper triangle, and the full RNEA)."""
+    import pinocchio as pin
+
+    from wbcvfi.engine.limits import JointLimits
+
+    talos = load_robot("talos_upper_body")
+    m = talos.model
+    dyn, data = PinocchioDynamics(m), m.createData()
+    rng = np.random.default_rng(4)
+    tmax = np.asarray(m.effortLimit)
+    lim = np.flatnonzero(np.isfinite(tmax) & (tmax > 0) & (tmax < 1e10))
+    assert lim.size == m.nv
+    for _ in range(20):
+        q, v = pin.randomConfiguration(m), rng.normal(size=m.nv)
+        M, nle = dyn.mass_and_bias(q, v)
+        pin.computeAllTerms(m, data, q, v)
+        Mu = np.triu(data.M)
+        assert np.array_equal(M, M.T) and np.allclose(M, Mu + np.triu(Mu, 1).T, rtol=0, atol=1e-12)
+        assert np.allclose(nle, data.nle, rtol=0, atol=1e-10)
+        a = rng.normal(size=m.nv) * 20.0
+        assert np.allclose(M @ a + nle, pin.rnea(m, data, q, v, a), atol=1e-9)
+        C, c, names = JointLimits().effort_rows(m, M, nle)
+        assert names == [f"effort_upper:{i}" for i in lim] + [f"effort_lower:{i}" for i in lim]
+        tau = M @ a + nle
+        assert np.array_equal(C @ a <= c, np.r_[tau[lim] <= tmax[lim], -tau[lim] <= tmax[lim]])
+        assert np.allclose(c - C @ a, np.r_[tmax[lim] - tau[lim], tmax[lim] + tau[lim]], atol=1e-9)

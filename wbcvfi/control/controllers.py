@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import numba
 import numpy as np
 
 from wbcvfi.control.qp import QPProblem, QPResult, QPSolver
@@ -221,15 +222,24 @@ class PinocchioDynamics:
 
         self._pin, self.model, self.data = pin, model, model.createData()
         self._zero = np.zeros(model.nv)
-        n = model.nv
-        lower = np.tril_indices(n, -1)  # flat indices of the strict lower triangle and of its mirror image
-        self._lower, self._upper = np.ravel_multi_index(lower, (n, n)), np.ravel_multi_index(lower[::-1], (n, n))
 
     def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M (n, n) [kg, kg m²], n = C q̇ + g (n,) [N, N m]) at (q, q̇): fresh arrays."""
         pin = self._pin
-        M = np.array(pin.crba(self.model, self.data, q), order="C")  # upper triangle filled: mirror it
-        np.put(M, self._lower, M.take(self._upper))
-        return M, pin.rnea(self.model, self.data, q, v, self._zero).copy()
+        M = pin.crba(self.model, self.data, q)  # (Pinocchio 3/4 return a copy of data.M; a view is copied)
+        if not (M.flags.owndata and M.flags.c_contiguous and M.flags.writeable):
+            M = np.array(M, order="C")
+        _mirror_upper(M)  # CRBA fills the upper triangle
+        nle = pin.rnea(self.model, self.data, q, v, self._zero)
+        return M, nle if nle.flags.owndata else nle.copy()
+
+
+@numba.njit(cache=True, nogil=True)
+def _mirror_upper(M: np.ndarray) -> None:  # pragma: no cover - compiled
+    """M[i, j] = M[j, i] below the diagonal (a symmetric matrix from its upper triangle), in place."""
+    for i in range(M.shape[0]):
+        for j in range(i):
+            M[i, j] = M[j, i]
 
 
 class DQGPDynamics:

@@ -345,7 +345,8 @@ class Controller:
             if bound is None:
                 continue
             b = bound(q, v, e) if callable(bound) else bound
-            b = np.broadcast_to(np.asarray(b, float), (self.n,))
+            if not (type(b) is np.ndarray and b.dtype == np.float64 and b.shape == (self.n,)):
+                b = np.broadcast_to(np.asarray(b, float), (self.n,))
             if is_lo:
                 lo = b.copy()
             else:
@@ -369,7 +370,9 @@ class Controller:
         E = f = None
         eqs = [self.equalities[i](self.kin) for i in self.active_equalities]
         self.last_equalities = eqs
-        if eqs:
+        if len(eqs) == 1:  # (a copy, as stacking gives)
+            E, f = np.array(eqs[0].A, dtype=float, ndmin=2, order="C"), np.array(eqs[0].b, dtype=float, ndmin=1)
+        elif eqs:
             E = np.vstack([np.atleast_2d(np.asarray(e.A, float)) for e in eqs])
             f = np.concatenate([np.atleast_1d(np.asarray(e.b, float)) for e in eqs])
         C = c = cn = None

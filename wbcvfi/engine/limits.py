@@ -181,10 +181,24 @@ class JointLimits:
         _, idx, tm, names = hit
         if not self.effort or idx.size == 0:
             return np.zeros((0, M.shape[0])), np.zeros(0), []
-        Mi, ni = M[idx], nle[idx]
-        C = np.concatenate([Mi, -Mi])
-        c = np.concatenate([tm - ni, tm + ni])
+        r, n = idx.shape[0], M.shape[1]
+        C, c = np.empty((2 * r, n)), np.empty(2 * r)
+        effort_kernel(M, nle, idx, tm, C, c)
         return C, c, list(names)
+
+
+@numba.njit(cache=True, nogil=True)
+def effort_kernel(M, nle, idx, tmax, C, c):  # noqa: ANN001, ANN201
+    """The effort rows of :meth:`JointLimits.effort_rows` into C (2r, n), c (2r,): M_i q̈ ≤ τ_max,i − n_i (upper)
+    then −M_i q̈ ≤ τ_max,i + n_i (lower) for the r coordinates ``idx`` with limits ``tmax``."""
+    r, n = idx.shape[0], M.shape[1]
+    for a in range(r):
+        i = idx[a]
+        for j in range(n):
+            C[a, j] = M[i, j]
+            C[r + a, j] = -M[i, j]
+        c[a] = tmax[a] - nle[i]
+        c[r + a] = tmax[a] + nle[i]
 
 
 def merge_box(lo: np.ndarray | None, hi: np.ndarray | None, lo2: np.ndarray, hi2: np.ndarray,
