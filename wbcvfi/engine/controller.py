@@ -216,10 +216,12 @@ class Controller:
         if self._has_static and vv is not None:  # use_residual=False rows need ζ and ζ_tt too (d̈₀ at q̇ = 0)
             jets0 = self.program.jets(q, None, t).copy()
         jets = self.program.jets(q, vv, t) if self.program.k else np.zeros((0, 3 + self.n))
-        poses = self._needs_poses()
-        self.updated_kinematics = self._has_external and poses
         if self._has_external:
+            poses = self._needs_poses()
             self.kin.update(q, vv, poses=poses)
+            self.updated_kinematics = poses
+        else:
+            self.updated_kinematics = False
         task = self.task
         if task is None:
             raise ShapeError("Controller: no task")
@@ -235,19 +237,20 @@ class Controller:
             target = np.zeros(terms.e.shape[0])
         self.last_task_error = tj[:, 0] - target
         enforced = self.enforced
-        on = tuple(c.name in enforced for c in self.constraints)
+        on = tuple([nm in enforced for nm in self._index])
         segs = self._segments.get(on)
         if segs is None:
             segs = self._segments[on] = plan.segments(self._plan, on)
         # the compiled rows' values and q: their monitors are built when read (deferred.py)
         self.compiled_values = (jets[:, 0].copy(), q.copy())
         monitors = self._monitor_slots.copy()
-        row_jets, names, layout, masks, rowmap = [], [], [], [], []
+        row_jets, names, layout, keys, masks, rowmap = [], [], [], [], [], []
         n_rows = 0
         for seg, it in segs:
             if seg == plan.BLOCK:  # whole compiled constraints in one slice of the program's jets
                 cj = jets[it.rows]
                 layout += it.layout
+                keys += it.keys
                 names += it.names
                 rowmap.append((it, cj))
                 row_jets.append(cj)
@@ -283,6 +286,7 @@ class Controller:
             rowmap.append((c.name, cj, rnames))
             row_jets.append(cj)
             layout.append((c, k))
+            keys.append((c.name, k))
             names.append(rnames)
             far = c.margin(cj[:, 0]) > c.influence if c.influence is not None else None
             o = far if unused is None else (unused if far is None else far | unused)
@@ -291,7 +295,7 @@ class Controller:
             n_rows += k
         self.last_monitors = monitors
         self._rowmap = rowmap
-        key = tuple((c.name, k) for c, k in layout)
+        key = tuple(keys)
         hit = self._layouts.get(key)
         if hit is None or hit[1] != names:  # (names compared part by part: the compiled parts are fixed lists)
             hit = self._layouts[key] = (self._parameters(layout, names), names)
@@ -327,7 +331,8 @@ class Controller:
         the external constraints, the current task if numpy, the active equalities."""
         task = self.task
         return self._poses or (task is not None and not task.compiled and getattr(task, "needs_poses", True)) \
-            or any(getattr(self.equalities[i], "needs_poses", True) for i in self.active_equalities)
+            or (bool(self.active_equalities)
+                and any(getattr(self.equalities[i], "needs_poses", True) for i in self.active_equalities))
 
     def _parameters(self, layout: list[tuple[Constraint, int]], names: list[list[str]]) -> RowParameters:
         """The row parameters of one layout of enforced rows (built once per layout, then reused)."""

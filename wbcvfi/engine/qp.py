@@ -159,7 +159,7 @@ class JetQP:
         assembles (see :meth:`problem`)."""
         any_off = off is not None and bool(off.any())
         Cq, bq = self._assemble(jets, m, target, rows, np.ascontiguousarray(off, dtype=np.bool_) if any_off else None)
-        if lower is not None and upper is not None and np.any(lower > upper):
+        if lower is not None and upper is not None and (lower > upper).any():
             bad = np.flatnonzero(lower > upper)
             raise ShapeError(f"JetQP: box bounds with lower > upper at variables {bad.tolist()}")
         self._last = (self.H, self.g, Cq, bq, rows, lower, upper, C, c, c_names or [], E, f, off)
