@@ -161,6 +161,13 @@ def test_absolute_plane_tilt_task_and_hold_equal_the_library_functions(bimanual,
     # position task and the relative-pose hold (CD.5) with a gain
     task = cdts.absolute_position_task(coop, OFFSET, np.array([0.4, 0.1, 0.9]), second)
     assert np.abs(task.e - (p[1:] - [0.4, 0.1, 0.9])).max() < 1e-14 and np.abs(task.J - J_p[1:]).max() < 1e-13
+    pj = cdts.AbsolutePositionTask(coop, OFFSET, [0.4, 0.1, 0.9]).jets(kin, t, vv)  # the engine's task jets
+    assert pj.shape == (3, 3 + bimanual.model.nv)
+    assert np.abs(pj[:, 0] - (p[1:] - [0.4, 0.1, 0.9])).max() < 1e-14 and np.abs(pj[:, 3:] - J_p[1:]).max() < 1e-13
+    if second:
+        assert np.abs(pj[:, 1] - J_p[1:] @ v).max() < 1e-13 and np.abs(pj[:, 2] - (J_p_dot @ v)[1:]).max() < 1e-12
+    else:
+        assert np.array_equal(pj[:, 1:3], np.zeros((3, 2)))
     hold = cdts.RelativePoseHold(coop, "hold", gain=2.0, second_order=second)
     hold.reference = dqa.mul(coop.x_rel, dqa.from_axis_angle(np.array([1.0, 0, 0]), 0.05, np.array([0.01, 0, 0])))
     eq = hold(kin)

@@ -74,7 +74,8 @@ from wbcvfi.vfi.types import DistanceTerms
 
 __all__ = ["ABSOLUTE", "check_config", "cooperative_frames", "CooperativeRates", "cooperative_rates", "half_pose_rates",
            "absolute_point", "absolute_jets", "absolute_plane_terms", "absolute_position_task", "absolute_tilt_terms",
-           "AbsoluteRow", "AbsoluteTiltCone", "AbsolutePlaneTask", "RelativePoseHold", "relative_pose_drift"]
+           "AbsoluteRow", "AbsoluteTiltCone", "AbsolutePositionTask", "AbsolutePlaneTask", "RelativePoseHold",
+           "relative_pose_drift"]
 
 ABSOLUTE = "cdts_absolute"
 
@@ -404,6 +405,24 @@ class AbsoluteTiltCone(ExternalConstraint):
     def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
         """Jets (1, 3 + n) [d, ḋ, d̈₀, J] at the last ``kin.update`` (see :meth:`AbsoluteRow.jets`)."""
         return self.row.jets(t, v)
+
+
+class AbsolutePositionTask(ExternalTask):
+    """``position`` task on the CDTS absolute frame: e = p − ``target`` [m] of the frame point (``offset`` [m] in
+    the frame); jets [e, ė, ë₀, J] (3, 3 + n) straight from the point's jet (ė = J q̇, ë₀ = J̇ q̇; 0 at first
+    order), terms from :func:`absolute_position_task`."""
+
+    def __init__(self, coop: CooperativeFrames | None, offset: Any, target: Any, *, name: str = "task") -> None:
+        self.target = np.asarray(target, dtype=float).reshape(3)
+        super().__init__(lambda kin, t, so: absolute_position_task(coop, offset, self.target, so), name=name)
+        self.coop, self._x = _need(coop, name), _offset_dq(offset)
+        self.needs_poses = needs_poses(coop)  # the compiled CDTS jets read only (q, v)
+
+    def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
+        """Task jets (3, 3 + n) at the last ``kin.update`` (the frame's rates are zero without q̇)."""
+        out = frame_point_jet(absolute_jets(self.coop)[1], self._x)[1:]
+        out[:, 0] -= self.target
+        return out
 
 
 class AbsolutePlaneTask(ExternalTask):

@@ -234,13 +234,9 @@ def _task(spec: dict[str, Any], kin: Kinematics, obstacles: dict, coop: Any = No
         return contacts.SupportAreaTask(support)
     if spec["frame"] == cdts.ABSOLUTE:  # the CDTS absolute frame (§6.1.3)
         if spec["type"] == "position":
-            target = np.asarray(spec["target"], dtype=float)
-            task = ExternalTask(lambda kin, t, so: cdts.absolute_position_task(coop, spec["offset"], target, so))
-        else:
-            plane = _other(spec["plane"], "plane", obstacles, "task.plane")
-            return cdts.AbsolutePlaneTask(coop, spec["offset"], plane, float(spec["distance"]))
-        task.needs_poses = cdts.needs_poses(coop)  # the compiled CDTS jets read only (q, v)
-        return task
+            return cdts.AbsolutePositionTask(coop, spec["offset"], spec["target"])
+        plane = _other(spec["plane"], "plane", obstacles, "task.plane")
+        return cdts.AbsolutePlaneTask(coop, spec["offset"], plane, float(spec["distance"]))
     kin.site(spec["frame"])
     if spec["type"] == "point_point":
         ball = _other(spec["obstacle"], "point", obstacles, "task.obstacle")
