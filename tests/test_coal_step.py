@@ -176,3 +176,16 @@ def test_box_bounds_are_lower_bounds_and_tighter(robot):
         tighter += int((lb[:ns] > np.where(np.isfinite(spheres), spheres, -np.inf)[:ns] + 1e-3).sum())
         inside += int((d < 0).sum())
     assert tighter > 50 and inside > 0
+
+
+def test_violation_matches_numpy_maximum():
+    """The monitors' compiled violation max(0, sign (d_safe − d)) gives numpy.maximum's values, NaN (propagated) and
+    infinities included (values compared: numpy's sign of a zero result depends on its SIMD path)."""
+    from wbcvfi.vfi.geometry_step import violation_into
+
+    rng = np.random.default_rng(1)
+    d = np.r_[rng.uniform(-0.1, 0.3, 200), 0.05, -0.0, 0.0, np.nan, np.inf, -np.inf]
+    for d_safe, sign in ((0.05, 1.0), (0.05, -1.0), (0.0, 1.0)):
+        out = np.empty(len(d))
+        violation_into(d, d_safe, sign, out)
+        np.testing.assert_array_equal(out, np.maximum(0.0, sign * (d_safe - d)))

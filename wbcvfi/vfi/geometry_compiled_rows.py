@@ -42,8 +42,17 @@ def _pinv_sym(M, rcond, out):  # noqa: ANN001, ANN202
     eigen-decomposition M = V diag(λ) Vᵀ (for such M the eigenvalues are the singular values), then
     V diag(1/λ for λ > rcond · max λ, else 0) Vᵀ — numpy.linalg.pinv's cut-off, without a LAPACK call."""
     m = M.shape[0]
-    A = M.copy()
-    V = np.eye(m)
+    _pinv_sym_into(M, rcond, out, np.empty((m, m)), np.empty((m, m)))
+
+
+@numba.njit(**_JIT)
+def _pinv_sym_into(M, rcond, out, A, V):  # noqa: ANN001, ANN202
+    """:func:`_pinv_sym` with its scratch A, V (m, m) given (overwritten)."""
+    m = M.shape[0]
+    for p in range(m):
+        for q in range(m):
+            A[p, q] = M[p, q]
+            V[p, q] = 1.0 if p == q else 0.0
     for _ in range(60):
         off = 0.0
         for p in range(m):
@@ -86,41 +95,35 @@ def _pinv_sym(M, rcond, out):  # noqa: ANN001, ANN202
 
 
 @numba.njit(**_JIT)
-def _kappa(n, D, u, om1, om2, T1, T2, face1, face2):  # noqa: ANN001, ANN202
+def _kappa(n, D, u, om1, om2, T1, T2, face1, face2, W):  # noqa: ANN001, ANN202
     """κ of one pair (geometry_features.curvature_terms): the minimum-norm sliding rates τ of
-    GᵀG τ = −Gᵀu − [(ω1 × T1)ᵀw; (ω2 × T2)ᵀw], then κ = ṅᵀu + nᵀ(ω2 × T2σ2 − ω1 × T1σ1)."""
-    G = np.zeros((3, 4))
+    GᵀG τ = −Gᵀu − [(ω1 × T1)ᵀw; (ω2 × T2)ᵀw], then κ = ṅᵀu + nᵀ(ω2 × T2σ2 − ω1 × T1σ1).
+    W: scratch (:func:`_kappa_scratch`), overwritten."""
+    G, w, b, cx, col, M, Mp, tau, wd, s1, s2, nd, c1, c2, A, V = W
     for a in range(3):
         G[a, 0], G[a, 1], G[a, 2], G[a, 3] = T1[a, 0], T1[a, 1], T2[a, 0], T2[a, 1]
-    w = np.empty(3)
     for a in range(3):
         w[a] = D * n[a]
-    b = np.zeros(4)
-    cx = np.empty(3)
-    col = np.empty(3)
     for c in range(4):
         for a in range(3):
             col[a] = G[a, c]
         _cross(col, w, cx)
         b[c] = -_dot3(col, u) - (_dot3(om1, cx) if c < 2 else _dot3(om2, cx))
-    M = np.empty((4, 4))
     for r in range(4):
         for c in range(4):
             M[r, c] = G[0, r] * G[0, c] + G[1, r] * G[1, c] + G[2, r] * G[2, c]
-    Mp = np.empty((4, 4))
-    _pinv_sym(M, 1e-10, Mp)
-    tau = np.zeros(4)
+    _pinv_sym_into(M, 1e-10, Mp, A, V)
+    for r in range(4):
+        tau[r] = 0.0
     for r in range(4):
         for c in range(4):
             tau[r] += Mp[r, c] * b[c]
-    wd = np.empty(3)
-    s1 = np.empty(3)
-    s2 = np.empty(3)
     for a in range(3):
         s1[a] = G[a, 0] * tau[0] + G[a, 1] * tau[1]
         s2[a] = G[a, 2] * tau[2] + G[a, 3] * tau[3]
         wd[a] = u[a] + s1[a] + s2[a]
-    nd = np.zeros(3)
+    for a in range(3):
+        nd[a] = 0.0
     if face1:
         _cross(om1, n, nd)
     elif face2:
@@ -129,11 +132,17 @@ def _kappa(n, D, u, om1, om2, T1, T2, face1, face2):  # noqa: ANN001, ANN202
         nw = _dot3(n, wd)
         for a in range(3):
             nd[a] = (wd[a] - nw * n[a]) / D
-    c1 = np.empty(3)
-    c2 = np.empty(3)
     _cross(om2, s2, c2)
     _cross(om1, s1, c1)
     return _dot3(nd, u) + _dot3(n, c2) + _dot3(n, c1)
+
+
+@numba.njit(**_JIT)
+def _kappa_scratch():  # noqa: ANN202
+    """The scratch arrays of :func:`_kappa` (allocated once per :func:`_assemble` call)."""
+    return (np.empty((3, 4)), np.empty(3), np.empty(4), np.empty(3), np.empty(3), np.empty((4, 4)), np.empty((4, 4)),
+            np.empty(4), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
+            np.empty((4, 4)), np.empty((4, 4)))
 
 
 @numba.njit(**_JIT)
@@ -186,6 +195,7 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
     cx = np.empty(3)
     u = np.empty(3)
     uf = np.empty(3)
+    W = _kappa_scratch()
     for r in range(nr):
         zeta[r] = 0.0
         acc[r] = 0.0
@@ -210,10 +220,10 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
         om2_full = env_om[r] if env else Om[r, 1]
         if r < k:
             if curvature and known[r]:
-                ks = _kappa(nn, D[r], u, om1, om2, T1[r], T2[r], face[r, 0], face[r, 1])
+                ks = _kappa(nn, D[r], u, om1, om2, T1[r], T2[r], face[r, 0], face[r, 1], W)
                 acc[r] += ks
                 if moving_env:
-                    zeta_dot[r] += _kappa(nn, D[r], uf, om1, om2_full, T1[r], T2[r], face[r, 0], face[r, 1]) - ks
+                    zeta_dot[r] += _kappa(nn, D[r], uf, om1, om2_full, T1[r], T2[r], face[r, 0], face[r, 1], W) - ks
         elif plane_side[r] >= 0:
             _cross(om1 if plane_side[r] == 0 else om2, nn, cx)
             ks = 2.0 * _dot3(cx, u)

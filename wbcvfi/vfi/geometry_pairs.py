@@ -66,7 +66,6 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -75,11 +74,10 @@ import pinocchio as pin
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots.robot import Robot
-from wbcvfi.vfi.geometry_compiled import KIND_NAMES
-from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows, failed_queries, finish_query
+from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows, finish_query
 from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures
 from wbcvfi.vfi.geometry_model import PairModel
-from wbcvfi.vfi.geometry_pairs_numpy import _SAME_ROW_TOL, _UNUSED_ROW_OFFSET, fill_skipped, numpy_query, numpy_rows
+from wbcvfi.vfi.geometry_pairs_numpy import _SAME_ROW_TOL, _UNUSED_ROW_OFFSET, numpy_query, numpy_rows
 from wbcvfi.vfi.geometry_names import (
     GeometryIndex,
     PairRequest,
@@ -88,6 +86,7 @@ from wbcvfi.vfi.geometry_names import (
 )
 from wbcvfi.vfi.geometry_rows import BroadPhase, ContactRows, VertexRow
 from wbcvfi.vfi.geometry_shapes import EnvironmentShape, convex_hull
+from wbcvfi.vfi.geometry_results import _ABSURD_DISTANCE, CoalQueryWarning, PairResults, Witnesses, row_name
 from wbcvfi.vfi.geometry_step import CoalStep
 from wbcvfi.vfi.types import DistanceTerms
 
@@ -101,30 +100,6 @@ class PairExcludedWarning(UserWarning):
     """Requested pairs were excluded (inactive in the collision model, or colliding at q0)."""
 
 
-class CoalQueryWarning(UserWarning):
-    """coal returned no usable distance for a pair (a failed GJK/EPA in deep penetration: non-finite or absurd
-    values); its row uses the bounding-sphere lower bound and the centre line instead (named once per pair)."""
-
-
-#: a |distance| (m) beyond this from coal is a failed query, not a distance
-_ABSURD_DISTANCE = 1e6
-
-
-def row_name(geom1: str, geom2: str) -> str:
-    """Row name of a coal pair: ``coal:<geom1>|<geom2>``."""
-    return f"coal:{geom1}|{geom2}"
-
-
-@dataclass(frozen=True)
-class Witnesses:
-    """Witness points p1, p2 (k, 3) [m] and unit normals n (k, 3) (from 1 to 2) of the last query."""
-
-    p1: np.ndarray
-    p2: np.ndarray
-    n: np.ndarray
-    d: np.ndarray
-
-
 def _self_requests(spec: Any) -> tuple[bool, list[PairRequest]]:
     if spec is None:
         return False, []
@@ -135,7 +110,7 @@ def _self_requests(spec: Any) -> tuple[bool, list[PairRequest]]:
     return False, list(spec)
 
 
-class CollisionPairs:
+class CollisionPairs(PairResults):
     """Distances between robot geometries and environment shapes, built once per scene.
 
     Args:
@@ -467,90 +442,6 @@ class CollisionPairs:
         if second_order and self.second_order == "curvature":
             self._feature_stage = (st["kinds"], R, pos, act)
         return rows
-
-    @property
-    def last(self) -> Witnesses | None:
-        """:class:`Witnesses` of the last query (built on first access: p2 = p1 + d n)."""
-        if self._last_raw is not None:
-            p1, d, n = self._last_raw  # (copies: the engine's per-step path rewrites its arrays at every call)
-            p1, d, n = p1.copy(), d.copy(), n.copy()
-            self._last, self._last_raw = Witnesses(p1, p1 + d[:, None] * n, n, d), None
-        return self._last
-
-    @last.setter
-    def last(self, value: Witnesses | None) -> None:
-        self._last, self._last_raw = value, None
-
-    def _set_last(self, p1: np.ndarray, d: np.ndarray, n: np.ndarray) -> None:
-        self._last_raw = (p1, d, n)
-
-    @property
-    def last_features(self) -> list[tuple[str, str]]:
-        """(kind 1, kind 2) per pair of the last second-order ``"curvature"`` call."""
-        if self._feature_stage is not None:
-            self._last_features = [(KIND_NAMES[a], KIND_NAMES[b]) for a, b in self._feature_stage[0].tolist()]
-        return self._last_features
-
-    @last_features.setter
-    def last_features(self, value: list[tuple[str, str]]) -> None:
-        self._last_features, self._feature_stage = value, None
-
-    @property
-    def last_contacts(self) -> list[tuple[int, VertexRow]]:
-        """(row, :class:`~wbcvfi.vfi.geometry_rows.VertexRow`) of the contact rows in use at the last call."""
-        if self._stage is None:
-            return self._last_contacts
-        st = self._stage
-        side = st["plane_side"]
-        return [(int(r), VertexRow(st["P"][r, 0].copy(), int(1 - side[r]), float(st["gaps"][r])))
-                for r in np.flatnonzero(side >= 0)]
-
-    @last_contacts.setter
-    def last_contacts(self, value: list[tuple[int, VertexRow]]) -> None:
-        self._last_contacts, self._stage = value, None
-
-    def feature_signatures(self) -> list[tuple[tuple, tuple]]:
-        """Feature identities (support-set vertex indices, or kind) of both sides of every pair at the
-        last second-order ``"curvature"`` call: equal signatures at two states mean no feature switch.
-        (After a compiled call the support sets are recomputed here by the numpy classifier, which
-        ``tests/test_coal_compiled.py`` checks gives the compiled call's kinds.)"""
-        if self._feature_stage is not None:
-            R, pos, act = self._feature_stage[1:]
-            w = self.last
-            self._features_of.features(R, pos, w.p1, w.p2, w.n, None if act.all() else act)
-        return self._features_of.signatures()
-
-
-    # ------------------------------------------------------------------------------ helpers
-    def _failures(self, d: np.ndarray, p1: np.ndarray | None, n: np.ndarray | None, read: np.ndarray,
-                  witness: np.ndarray | None, lb: np.ndarray | None = None) -> np.ndarray:
-        """Pairs (of those ``read``) whose coal query failed (non-finite or absurd d, or witnesses where read):
-        their d becomes the bounding-sphere lower bound (−1 m if unbounded), their witnesses (if given) the
-        sphere centre line, so that their rows still push the bodies apart; named once in a
-        :class:`CoalQueryWarning` and in :attr:`last_failed`. Returns the mask."""
-        bad = np.empty(len(d), np.bool_)
-        if not failed_queries(d, p1, n, read, witness, _ABSURD_DISTANCE, bad):  # (NaN fails the comparison)
-            self.last_failed = []
-            return bad
-        self._handle_failures(bad, lb, *self._model.placements(), d, p1, n)
-        return bad
-
-    def _handle_failures(self, bad: np.ndarray, lb: np.ndarray | None, R: np.ndarray, pos: np.ndarray,
-                         d: np.ndarray, p1: np.ndarray | None, n: np.ndarray | None) -> None:
-        """The failed pairs ``bad`` (see :meth:`_failures`): bounds and centre lines, names, the warning."""
-        self.last_failed = [row_name(*self.pairs[i]) for i in np.flatnonzero(bad)]
-        if lb is None:
-            lb = self._broad.lower_bounds(R, pos)
-        bound = np.where(np.isfinite(lb), lb, -1.0)
-        if p1 is None:
-            d[bad] = bound[bad]
-        else:
-            fill_skipped(self, bad, bound, R, pos, d, p1, n)
-        new = [nm for nm in self.last_failed if nm not in self._warned]
-        if new:
-            self._warned.update(new)
-            warnings.warn(f"coal returned no usable distance for {new} (deep penetration?): the bounding-sphere "
-                          "lower bound and the centre line are used for these rows", CoalQueryWarning, stacklevel=4)
 
     def _data(self, kin: Kinematics | np.ndarray) -> pin.Data:
         if isinstance(kin, Kinematics):

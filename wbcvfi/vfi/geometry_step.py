@@ -41,10 +41,10 @@ _JIT = {"cache": True, "nogil": True}
 @numba.njit(**_JIT)
 def violation_into(d, d_safe, sign, out):  # noqa: ANN001, ANN201
     """out = max(0, sign (d_safe − d)) [m] elementwise: how far each row is past its bound (the monitors'
-    violation; numpy.maximum(0.0, ·)'s values, NaN propagated)."""
+    violation; numpy.maximum(0.0, ·)'s values, NaN propagated, −0.0 kept as numpy's SIMD maximum does here)."""
     for i in range(d.shape[0]):
         x = sign * (d_safe - d[i])
-        out[i] = 0.0 if 0.0 >= x else x
+        out[i] = 0.0 if 0.0 > x else x
 
 
 # ------------------------------------------------------------------------------------------ packing
