@@ -15,7 +15,8 @@ as a task, CoM constraints against it, the plane-plane contact task and the cont
 - ``point_point`` task (reach the ball): the Euclidean distance ||p − c|| − target [m] (:class:`PointDistanceTask`).
 - equalities: ``fixed_frame`` (J_ξ q̇ = 0, the frame's twist, (4.58)–(4.60): stationary feet, a fixed
   hand contact) and ``sliding_plane`` (J_π q̇ = 0, (4.61): the hand's plane held, sliding allowed),
-  whose 4 compact plane rows have rank 3 and are reduced to an orthonormal basis of their row space.
+  whose 4 compact plane rows have rank 3 and are reduced to an orthonormal basis of their row space
+  (:mod:`wbcvfi.engine.contact_equalities`, with the set of held contacts and the unactuated-base map).
 
 Second order (acceleration and torque control, beyond the thesis): the CoM rows get J̇ q̇ with the edges'
 motion (4.62'); the equalities are held as J u = −J̇ q̇ − 2 g J q̇ − g² e (:func:`baumgarte`); with a free-flyer
@@ -32,38 +33,32 @@ jets [d, ḋ, d̈₀, J] directly (``jets(kin, t, v)``: no DistanceTerms/TaskTer
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from wbcvfi.control.controllers import Equality
 from wbcvfi.control.tasks import TaskTerms
 from wbcvfi.dq import algebra as dqa
-from wbcvfi.dq.primitives import plane_from_pose
+from wbcvfi.dq.primitives import plane_from_pose  # noqa: F401 (a name of this module before the equalities moved)
 from wbcvfi.engine import contacts_numpy as oracle
-from wbcvfi.engine.contacts_compiled import (
-    ContactKinematics, area_jet, baumgarte, numpy_path, plane_jets, point_distance_jet, use_numpy,
+from wbcvfi.engine.contact_equalities import (  # (the equalities live there; re-exported here)
+    _PLANE_ROWS, ContactSet, FrameItem, HeldFrame, SlidingPlane, _checked_plane, _frame, _plane, fixed_frame_equality,
+    sliding_plane_equality, unactuated_base_map,
 )
-from wbcvfi.engine.contacts_kernels import (
-    base_map, com_support_rows, held_frame_rows, sliding_plane_rows, support_vertices,
-)
+from wbcvfi.engine.contacts_compiled import ContactKinematics, area_jet, baumgarte, numpy_path, point_distance_jet, use_numpy
+from wbcvfi.engine.contacts_kernels import com_support_rows, support_vertices
 from wbcvfi.engine.contacts_numpy import pose_error
 from wbcvfi.engine.items import ExternalConstraint, ExternalTask, Monitor, terms_to_jets
 from wbcvfi.errors import ConfigError, ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.vfi.distances import distance_terms
-from wbcvfi.vfi.plane_task import check_plane
 from wbcvfi.vfi.support_polygon import support_polygon_area
 from wbcvfi.vfi.types import DistanceTerms
 
 __all__ = ["ComSupport", "ContactSet", "HeldFrame", "PlaneContactTask", "PointDistanceTask", "SlidingPlane",
            "SupportAreaTask", "SupportPolygon", "baumgarte", "euclidean", "fixed_frame_equality", "numpy_path", "plane_task_terms",
            "pose_error", "sliding_plane_equality", "unactuated_base_map"]
-
-_PLANE_ROWS = np.array([1, 2, 3, 4])  # the compact rows [n_x, n_y, n_z, d] of a plane's vec8
-
 
 def _hull(points: np.ndarray) -> np.ndarray:
     """Indices of the convex hull of 2-D points, counter-clockwise (monotone chain; collinear points dropped);
@@ -99,6 +94,7 @@ class SupportPolygon:
         self.foot_size = np.asarray(foot_size, dtype=float)
         self.corners: np.ndarray | None = None
         self._names: dict[tuple[str, int], list[str]] = {}  # the CoM rows' names per (name, edge count)
+        self._plan: tuple | None = None  # (compiled kinematics, the contact list, its point SiteJets)
 
     def activate(self, names: Sequence[str]) -> None:
         """Make the named contacts part of the polygon (the others leave it)."""
@@ -152,8 +148,10 @@ class SupportPolygon:
         buffer (f + c, 2, W))."""
         ck = ContactKinematics.of(self.kin if kin is None else kin)
         fixed = self._fixed_corners(ck)
-        g = ck.point_group(self.contacts)
-        return ck, g, fixed, np.empty((fixed.shape[0] + len(self.contacts), 2, 3 + ck.nv))
+        plan = self._plan
+        if plan is None or plan[0] is not ck or plan[1] is not self.contacts:  # (activate() sets a new list)
+            plan = self._plan = (ck, self.contacts, ck.point_group(self.contacts))
+        return ck, plan[2], fixed, np.empty((fixed.shape[0] + len(self.contacts), 2, 3 + ck.nv))
 
     def area_task(self, name: str = "support_area", kin: Kinematics | None = None,
                   second_order: bool = False) -> TaskTerms:
@@ -225,8 +223,8 @@ class ComSupport(ExternalConstraint):
         return self.support.com_jets(self.margin_m, v is not None, kin)
 
     def _min_monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
-        dm = np.array([d.min()])  # the CoM projection's clearance to the shrunk polygon [m]
-        return Monitor([self.name], dm, np.zeros(1), np.maximum(0.0, -dm), "m")
+        dm = float(d.min())  # the CoM projection's clearance to the shrunk polygon [m]
+        return Monitor([self.name], np.array([dm]), np.zeros(1), np.array([-dm if not -dm <= 0.0 else 0.0]), "m")
 
 
 def _oracle_task_jets(task: ExternalTask, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
@@ -307,7 +305,7 @@ class PointDistanceTask(ExternalTask):
         return _first_order(d, v)
 
 
-class PlaneContactTask(ExternalTask):
+class PlaneContactTask(FrameItem, ExternalTask):
     """``plane_plane`` task (4.55)–(4.56): the plane of ``axis`` of the site ``frame`` onto the plane obstacle
     ``surface`` (its ``state(t).value``) (:func:`plane_task_terms`); :meth:`jets` the engine's per-step jets."""
 
@@ -317,15 +315,20 @@ class PlaneContactTask(ExternalTask):
         super().__init__(lambda kin, t, so: plane_task_terms(kin, frame, axis, surface.state(t).value,
                                                              second_order=so), name=name)
         self.frame, self.axis, self.surface = frame, axis, surface
+        self._target_of: np.ndarray | None = None  # the last target plane (8,) and its compact rows
+        self._target_rows = np.zeros(4)
 
     def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
         """Jets (4, 3 + n) [e, ė = J_π q̇, J̇_π q̇, J_π] of π̃ = π(q) − π_d (4.55)–(4.56) at the last ``kin.update``
         (v None: first order, ė = 0)."""
         if use_numpy():
             return _oracle_task_jets(self, kin, t, v)
-        target = _checked_plane(self.surface.state(t).value, "target")
-        P = _plane(_frame(kin, self.frame, v is not None)[2](), self.axis)
-        P[:, 0] -= target[_PLANE_ROWS]
+        target = self.surface.state(t).value
+        if self._target_of is None or not np.array_equal(target, self._target_of):  # checked once per plane
+            self._target_rows = _checked_plane(target, "target")[_PLANE_ROWS]
+            self._target_of = np.array(target, dtype=float)
+        P = _plane(self._jets(kin, v is not None)[1](), self.axis)
+        P[:, 0] -= self._target_rows
         if v is None:
             P[:, 1] = 0.0
         return _first_order(P, v)
@@ -345,36 +348,6 @@ def euclidean(terms: DistanceTerms, q_dot: np.ndarray | None = None) -> Distance
     return DistanceTerms(d, J, zeta, acc, np.zeros(len(d)), list(terms.names))
 
 
-def _frame(kin: Kinematics, frame: Any, second_order: bool) -> tuple[ContactKinematics, Any, Any]:
-    """(compiled kinematics at kin's state, the frame's Site, its SiteJets: origin, x, y, z axes)."""
-    ck = ContactKinematics.of(kin)
-    if second_order and ck.v is None:
-        raise WbcvfiError("second-order contact rows need joint velocities: call kin.update(q, v)")
-    site = kin.site(frame)
-    return ck, site, ck.frame_group(site)
-
-
-_EMPTY = np.zeros(0)  # "no reference" for the fused kernels
-
-
-def _checked_plane(plane: Any, name: str) -> np.ndarray:
-    """``plane`` (8,) if it is n + ε d with a unit n (the checks of :func:`~wbcvfi.vfi.plane_task.check_plane`,
-    whose error is raised otherwise), on floats: a few µs a step."""
-    a = np.asarray(plane, dtype=float)
-    if a.shape == (8,):
-        n2 = a[1] * a[1] + a[2] * a[2] + a[3] * a[3]
-        if abs(a[0]) <= 1e-8 and abs(a[5]) <= 1e-8 and abs(a[6]) <= 1e-8 and abs(a[7]) <= 1e-8 \
-                and abs(math.sqrt(n2) - 1.0) <= 1e-8:
-            return a
-    return check_plane(a, name)
-
-
-def _plane(F: np.ndarray, axis: str) -> np.ndarray:
-    if axis not in ("x", "y", "z"):
-        raise ShapeError(f"unknown axis {axis!r}; valid choices: x, y, z")
-    return plane_jets(F[0], F[1 + "xyz".index(axis)])
-
-
 def plane_task_terms(kin: Kinematics, frame: Any, axis: str, target: np.ndarray, name: str = "task",
                      second_order: bool = False) -> TaskTerms:
     """The plane-plane contact task (4.55): e = compact rows [n; d] of π(q) − π_d, J = J_π (4.56) (J̇_π q̇ at
@@ -386,148 +359,3 @@ def plane_task_terms(kin: Kinematics, frame: Any, axis: str, target: np.ndarray,
     return TaskTerms(P[:, 0] - target[_PLANE_ROWS], P[:, 3:], None, P[:, 2] if second_order else None, None, name=name)
 
 
-def fixed_frame_equality(kin: Kinematics, frame: Any, name: str, reference: np.ndarray | None = None,
-                         gain: float = 0.0, second_order: bool = False) -> Equality:
-    """J_ξ u = b (6 rows): the frame's body twist [ω; v] is zero (stationary foot (4.58)–(4.59), fixed contact
-    (4.60)); J_ξ of (5.2) from the compiled jets, one fused call
-    (:func:`~wbcvfi.engine.contacts_kernels.held_frame_rows`; its blocks: ``contacts_compiled.body_twist_rows``,
-    ``pose_error_compiled``).
-    Velocity level (u = q̇): b = −g e with e = [φ; Rᵀ(p − p_ref)] against ``reference`` (a unit DQ), so that the
-    drift of the integration does not accumulate. Acceleration level (u = q̈, after ``kin.update(q, v)``): (4.60)
-    differentiated, b = :func:`baumgarte` with J̇_ξ q̇."""
-    if use_numpy():
-        return oracle.fixed_frame_equality(kin, frame, name, reference, gain, second_order)
-    ck, _, g = _frame(kin, frame, second_order)
-    ref = np.ascontiguousarray(reference, dtype=float) if reference is not None and gain > 0 else _EMPTY
-    J, b = np.empty((6, ck.nv)), np.empty(6)
-    held_frame_rows(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, second_order,
-                    ck.v if second_order else ck.zero_v, ref, float(gain), J, b)
-    return Equality(J, b, name)
-
-
-def _plane_value(P: np.ndarray) -> np.ndarray:
-    """The plane n + ε d (8,) of compact plane jets (4, W)."""
-    out = np.zeros(8)
-    out[_PLANE_ROWS] = P[:, 0]
-    return out
-
-
-def sliding_plane_equality(kin: Kinematics, frame: Any, axis: str, name: str, reference: np.ndarray | None = None,
-                           gain: float = 0.0, second_order: bool = False) -> Equality:
-    """J_π u = b (4.61) on the frame's plane: the hand stays on its contact plane and may slide in it.
-
-    The compact plane rows [n; d] have rank 3 (n stays unit); they are reduced to their row space
-    (pivoted Gram–Schmidt and least squares, :func:`~wbcvfi.engine.contacts_kernels.sliding_plane_rows`; the
-    oracle's: the SVD of :func:`~wbcvfi.engine.contacts_compiled.row_space_equality`). Velocity level: Vᵀ_r q̇ = 0 (−g e with
-    e = π − π_ref against a ``reference`` plane). Acceleration level: J_π q̈ = b_π, b_π = :func:`baumgarte` with
-    J̇_π q̇, taken on the row space. J_π, J̇_π q̇ from the compiled jets (:func:`plane_task_terms`'s).
-    """
-    if use_numpy():
-        return oracle.sliding_plane_equality(kin, frame, axis, name, reference, gain, second_order)
-    if axis not in ("x", "y", "z"):
-        raise ShapeError(f"unknown axis {axis!r}; valid choices: x, y, z")
-    ck, _, g = _frame(kin, frame, second_order)
-    ref = _checked_plane(reference, "reference")[_PLANE_ROWS] if (reference is not None and gain > 0) else _EMPTY
-    A, b = np.empty((4, ck.nv)), np.empty(4)
-    r = sliding_plane_rows(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, 1 + "xyz".index(axis),
-                           second_order, ck.v if second_order else ck.zero_v, np.ascontiguousarray(ref), float(gain),
-                           A, b)
-    return Equality(A[:r], b[:r], name)
-
-
-class ContactSet:
-    """The contact equalities (:class:`HeldFrame`, :class:`SlidingPlane`) of a scene and ``active``, those the
-    controller evaluated at its last step (each marks itself when called; a call at a new configuration starts
-    a new step): what a plant with held contacts (:class:`~wbcvfi.sim.held_contacts.HeldContacts`) holds."""
-
-    def __init__(self) -> None:
-        self.active: list[Any] = []
-        self._q: bytes | None = None  # the configuration of the last step, bytewise
-
-    def mark(self, eq: Any, q: np.ndarray) -> None:
-        qb = np.ascontiguousarray(q, dtype=float).tobytes()
-        if qb != self._q:
-            self._q, self.active = qb, []
-        if eq not in self.active:
-            self.active.append(eq)
-
-
-class HeldFrame:
-    """``fixed_frame`` equality of a config: the frame held at its pose when the hold began (``hold``:
-    "initial", the first step of the run, e.g. the feet; or "phase", the start of each phase that holds it,
-    e.g. a hand contact made in an earlier phase), drift corrected with ``gain`` [1/s]; ``second_order``:
-    held at acceleration level (acceleration and torque control)."""
-
-    kind = "fixed"
-    needs_poses = False  # compiled kinematics at kin.q, kin.v (numpy poses only inside numpy_path)
-
-    def __init__(self, frame: str, name: str, hold: str = "initial", gain: float = 1.0,
-                 second_order: bool = False, contacts: ContactSet | None = None) -> None:
-        self.frame, self.name, self.hold, self.gain = frame, name, hold, float(gain)
-        self.second_order, self.contacts = second_order, contacts
-        self.reference: np.ndarray | None = None
-
-    def phase_started(self) -> None:
-        if self.hold == "phase":
-            self.reference = None
-
-    def __call__(self, kin: Kinematics) -> Equality:
-        if self.contacts is not None:
-            self.contacts.mark(self, kin.q)
-        if self.reference is None:
-            self.reference = (np.asarray(kin.poses(self.frame), dtype=float).copy() if use_numpy()
-                              else ContactKinematics.of(kin).pose(kin.site(self.frame)))
-        return fixed_frame_equality(kin, self.frame, self.name, self.reference, self.gain, self.second_order)
-
-
-class SlidingPlane:
-    """``sliding_plane`` equality of a config (4.61): the plane of ``axis`` of the frame held where each phase
-    that holds it began (sliding and turning about the normal allowed), drift corrected with ``gain`` [1/s]."""
-
-    kind = "sliding"
-    needs_poses = False
-
-    def __init__(self, frame: str, name: str, axis: str = "z", gain: float = 0.0, second_order: bool = False,
-                 contacts: ContactSet | None = None) -> None:
-        self.frame, self.name, self.axis, self.gain, self.second_order = frame, name, axis, float(gain), second_order
-        self.contacts = contacts
-        self.reference: np.ndarray | None = None
-
-    def phase_started(self) -> None:
-        self.reference = None
-
-    def __call__(self, kin: Kinematics) -> Equality:
-        if self.contacts is not None:
-            self.contacts.mark(self, kin.q)
-        if self.reference is None:
-            self.reference = (plane_from_pose(kin.poses(self.frame), self.axis) if use_numpy()
-                              else _plane_value(_plane(_frame(kin, self.frame, False)[2](), self.axis)))
-        return sliding_plane_equality(kin, self.frame, self.axis, self.name, self.reference if self.gain > 0 else None,
-                                      self.gain, self.second_order)
-
-
-def unactuated_base_map(E: np.ndarray, n_base: int, weights: np.ndarray | None = None,
-                        regularization: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-    """(P (n, n), F (m, n)) for a floating base of ``n_base`` unactuated coordinates held by contact rows
-    E (m, n) (the contact equalities: J_c q̈ = b).
-
-    The dynamics M q̈ + n = Sᵀ τ + Eᵀ λ with S = [0 I] (no force on the base): with h = M q̈ + n, the contact
-    forces are the ones that need the least weighted joint torque,
-
-        λ = argmin ||W (h_j − E_jᵀ λ)||²  subject to  E_bᵀ λ = h_b   (the base rows: no base wrench),
-
-    W = diag(``weights``) over the joint coordinates (e.g. 1/τ_max: a weak arm does not carry the robot; None:
-    W = I), a small ``regularization`` ε ||λ||² keeping it unique. The KKT system
-    [[AᵀA + εI, E_b], [E_bᵀ, 0]] [λ; μ] = [Aᵀ W h_j; h_b], A = W E_jᵀ, is linear in h: λ = F h and the torques
-    τ = h − Eᵀ λ = P h, P = I − Eᵀ F, whose base rows vanish. Needs rank E_b = n_base (the contacts can balance
-    any base wrench; the rank by pivoted Gram–Schmidt, remainders below 1e-9 of the largest column dropped);
-    otherwise a :class:`ShapeError`. Compiled: :func:`~wbcvfi.engine.contacts_kernels.base_map`."""
-    E = np.ascontiguousarray(E, dtype=float)
-    m, n = E.shape
-    w = np.ones(n - n_base) if weights is None else np.ascontiguousarray(weights, dtype=float)
-    P, F = np.empty((n, n)), np.empty((m, n))
-    rank = base_map(E, n_base, w, float(regularization), P, F) if m else 0  # compiled (contacts_kernels)
-    if rank < n_base:
-        raise ShapeError(f"the contact equalities ({m} rows) cannot hold the unactuated floating base: the base "
-                         f"columns have rank {rank} < {n_base}")
-    return P, F
