@@ -43,12 +43,13 @@ def _full_kkt(H, g, Cq, bq, E, f, u, lam) -> float:
                np.abs(lam * s).max(initial=0.0) / scale)
 
 
-@pytest.mark.parametrize("rank_deficient", [False, True])
-def test_solve_qp_with_equalities_matches_quadprog(rank_deficient: bool) -> None:
+@pytest.mark.parametrize("rank_deficient, zero_columns", [(False, False), (True, False), (False, True)])
+def test_solve_qp_with_equalities_matches_quadprog(rank_deficient: bool, zero_columns: bool) -> None:
     """1,500 random QPs with m equality rows (rank r ≤ m; quadprog is given r independent rows of the same
     equalities, from numpy's SVD): the status agrees (infeasible ones included), u agrees, the full KKT
-    conditions hold."""
-    rng = np.random.default_rng(21 + rank_deficient)
+    conditions hold. ``zero_columns``: E zero on some variables (as the feet rows on the upper body: part of
+    ker E is unit vectors, the reflections leave those rows alone)."""
+    rng = np.random.default_rng(21 + rank_deficient + 2 * zero_columns)
     counts = {SOLVED: 0, INFEASIBLE: 0}
     worst = 0.0
     for trial in range(1500):
@@ -57,6 +58,11 @@ def test_solve_qp_with_equalities_matches_quadprog(rank_deficient: bool) -> None
         m = int(rng.integers(1, n))
         r = int(rng.integers(1, m + 1)) if rank_deficient else m
         E = rng.normal(size=(m, r)) @ rng.normal(size=(r, n))
+        if zero_columns:
+            E[:, rng.random(n) < 0.5] = 0.0
+            r = np.linalg.matrix_rank(E)
+            if r == 0:
+                continue
         f = E @ rng.normal(size=n) * 0.1  # consistent
         if trial % 3 == 0:
             bq = np.minimum(bq, Cq.T @ np.linalg.pinv(E) @ f - 0.1)  # feasible at u = E⁺ f

@@ -28,20 +28,19 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False}
 
 
 @numba.njit(**_JIT)
-def _reflect(v, beta, j, X, c0, k, w):  # noqa: ANN001, ANN202
-    """X[:, t] ← (I − β v vᵀ) X[:, t] for the columns c0 ≤ t < k of X (n, ·), v zero before index j (``w``:
-    scratch (k,)). The columns are swept together row by row: each column's sum in the order i = j … n − 1, the
+def _reflect(v, beta, j, hi, X, c0, k, w):  # noqa: ANN001, ANN202
+    """X[:, t] ← (I − β v vᵀ) X[:, t] for the columns c0 ≤ t < k of X (n, ·), v zero outside j … hi (``w``:
+    scratch (k,)). The columns are swept together row by row: each column's sum in the order i = j … hi, the
     sums independent of one another and contiguous (no chain of dependent additions)."""
-    n = X.shape[0]
     for t in range(c0, k):
         w[t] = 0.0
-    for i in range(j, n):
+    for i in range(j, hi + 1):
         vi = v[i]
         for t in range(c0, k):
             w[t] += vi * X[i, t]
     for t in range(c0, k):
         w[t] *= beta
-    for i in range(j, n):
+    for i in range(j, hi + 1):
         vi = v[i]
         for t in range(c0, k):
             X[i, t] -= w[t] * vi
@@ -63,6 +62,7 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
     k = min(m, n)
     V = np.zeros((k, n))
     beta = np.zeros(k)
+    vhi = np.zeros(k, dtype=np.int64)
     w, norms = np.empty(max(m, n)), np.empty(m)
     r = 0
     thr = 0.0
@@ -93,7 +93,11 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
         for i in range(j, n):
             vv += V[j, i] * V[j, i]
         beta[j] = 2.0 / vv if vv > 0.0 else 0.0
-        _reflect(V[j], beta[j], j, A, j + 1, m, w)
+        hi = n - 1  # v's last non-zero entry (the rows no equality touches stay out of the reflections)
+        while hi > j and V[j, hi] == 0.0:
+            hi -= 1
+        vhi[j] = hi
+        _reflect(V[j], beta[j], j, hi, A, j + 1, m, w)
         A[j, j] = alpha
         for i in range(j + 1, n):
             A[i, j] = 0.0
@@ -106,7 +110,7 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
     for t in range(nz):
         Z[r + t, t] = 1.0
     for j in range(r - 1, -1, -1):
-        _reflect(V[j], beta[j], j, Z, 0, nz, w)
+        _reflect(V[j], beta[j], j, vhi[j], Z, 0, nz, w)
     for t in range(nz):
         for i in range(n):
             Zt[t, i] = Z[i, t]
@@ -212,20 +216,27 @@ def _equality_qp(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter):  # noqa: ANN0
         for i in range(n):
             x[i] = up[i]
         return (SOLVED if ok else INFEASIBLE), 0, 0.0
-    for a in range(nz):  # T = Zᵀ H (rows: contiguous axpys)
+    lo, hi = np.empty(nz, dtype=np.int64), np.empty(nz, dtype=np.int64)  # Zᵀ's rows' non-zero spans
+    for a in range(nz):
+        lo[a], hi[a] = n, -1
+        for i in range(n):
+            if Zt[a, i] != 0.0:
+                lo[a] = min(lo[a], i)
+                hi[a] = i
+    for a in range(nz):  # T = Zᵀ H (rows: contiguous axpys; Z's exact zeros add nothing)
         for j in range(n):
             T[a, j] = 0.0
-        for i in range(n):
+        for i in range(lo[a], hi[a] + 1):
             zai = Zt[a, i]
-            for j in range(n):
-                T[a, j] += zai * H[i, j]
-    for a in range(nz):  # Hr = T Z (upper triangle by rows, mirrored), gr = T u_p + Zᵀ g
-        for b in range(nz):
-            Hr[a, b] = 0.0
-        for j in range(n):
-            taj = T[a, j]
-            for b in range(a, nz):
-                Hr[a, b] += taj * Z[j, b]
+            if zai != 0.0:
+                for j in range(n):
+                    T[a, j] += zai * H[i, j]
+    for a in range(nz):  # Hr = T Z over each column's span (upper triangle, mirrored), gr = T u_p + Zᵀ g
+        for b in range(a, nz):
+            acc = 0.0
+            for j in range(lo[b], hi[b] + 1):
+                acc += T[a, j] * Zt[b, j]
+            Hr[a, b] = acc
         for b in range(a):
             Hr[a, b] = Hr[b, a]
         acc = 0.0
