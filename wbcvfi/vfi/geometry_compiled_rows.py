@@ -95,10 +95,11 @@ def _pinv_sym_into(M, rcond, out, A, V):  # noqa: ANN001, ANN202
 
 
 @numba.njit(**_JIT)
-def _kappa(n, D, u, om1, om2, T1, T2, face1, face2, W):  # noqa: ANN001, ANN202
+def _kappa(n, D, u, om1, om2, T1, T2, face1, face2, W, same_pair):  # noqa: ANN001, ANN202
     """κ of one pair (geometry_features.curvature_terms): the minimum-norm sliding rates τ of
     GᵀG τ = −Gᵀu − [(ω1 × T1)ᵀw; (ω2 × T2)ᵀw], then κ = ṅᵀu + nᵀ(ω2 × T2σ2 − ω1 × T1σ1).
-    W: scratch (:func:`_kappa_scratch`), overwritten."""
+    W: scratch (:func:`_kappa_scratch`), overwritten; ``same_pair``: the last call was for the same T1, T2, so
+    (GᵀG)⁺ in W is reused (κ_static and κ with the environment's motion of one row)."""
     G, w, b, cx, col, M, Mp, tau, wd, s1, s2, nd, c1, c2, A, V = W
     for a in range(3):
         G[a, 0], G[a, 1], G[a, 2], G[a, 3] = T1[a, 0], T1[a, 1], T2[a, 0], T2[a, 1]
@@ -109,10 +110,11 @@ def _kappa(n, D, u, om1, om2, T1, T2, face1, face2, W):  # noqa: ANN001, ANN202
             col[a] = G[a, c]
         _cross(col, w, cx)
         b[c] = -_dot3(col, u) - (_dot3(om1, cx) if c < 2 else _dot3(om2, cx))
-    for r in range(4):
-        for c in range(4):
-            M[r, c] = G[0, r] * G[0, c] + G[1, r] * G[1, c] + G[2, r] * G[2, c]
-    _pinv_sym_into(M, 1e-10, Mp, A, V)
+    if not same_pair:
+        for r in range(4):
+            for c in range(4):
+                M[r, c] = G[0, r] * G[0, c] + G[1, r] * G[1, c] + G[2, r] * G[2, c]
+        _pinv_sym_into(M, 1e-10, Mp, A, V)
     for r in range(4):
         tau[r] = 0.0
     for r in range(4):
@@ -220,10 +222,11 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
         om2_full = env_om[r] if env else Om[r, 1]
         if r < k:
             if curvature and known[r]:
-                ks = _kappa(nn, D[r], u, om1, om2, T1[r], T2[r], face[r, 0], face[r, 1], W)
+                ks = _kappa(nn, D[r], u, om1, om2, T1[r], T2[r], face[r, 0], face[r, 1], W, False)
                 acc[r] += ks
                 if moving_env:
-                    zeta_dot[r] += _kappa(nn, D[r], uf, om1, om2_full, T1[r], T2[r], face[r, 0], face[r, 1], W) - ks
+                    zeta_dot[r] += _kappa(nn, D[r], uf, om1, om2_full, T1[r], T2[r], face[r, 0], face[r, 1], W,
+                                          True) - ks
         elif plane_side[r] >= 0:
             _cross(om1 if plane_side[r] == 0 else om2, nn, cx)
             ks = 2.0 * _dot3(cx, u)
