@@ -274,6 +274,7 @@ class PointDistanceTask(ExternalTask):
             raise ShapeError(f"PointDistanceTask: a point-point pair is needed, got {pair.robot.kind}-{pair.other.kind}")
         super().__init__(self._terms, name=name)
         self.pair, self.target, self._pairs = pair, float(target), [pair]
+        self._plan: tuple | None = None  # (compiled kinematics, the robot point's SiteJets)
 
     def _jet(self, kin: Kinematics, t: float, second_order: bool) -> tuple[ContactKinematics, np.ndarray]:
         """(compiled kinematics, the jet (W,) of ||p − c||: value, total rate, total drift, Jacobian)."""
@@ -281,9 +282,13 @@ class PointDistanceTask(ExternalTask):
         if second_order and ck.v is None:
             raise WbcvfiError("second-order task terms need joint velocities: call kin.update(q, v)")
         st = self.pair.other.state(t)
-        c = np.column_stack([st.value[1:4], st.dot[1:4], st.ddot[1:4]])
-        site = kin.site(self.pair.robot.frame, self.pair.robot.offset)
-        return ck, point_distance_jet(ck.point_jets([site])[0], c)
+        c = np.empty((3, 3))  # columns c, ċ, c̈ [m, m/s, m/s²]
+        c[:, 0], c[:, 1], c[:, 2] = st.value[1:4], st.dot[1:4], st.ddot[1:4]
+        plan = self._plan
+        if plan is None or plan[0] is not ck:  # the robot point's SiteJets, looked up once per compiled kinematics
+            site = kin.site(self.pair.robot.frame, self.pair.robot.offset)
+            plan = self._plan = (ck, ck.point_group([site]))
+        return ck, point_distance_jet(plan[1]()[0], c)
 
     def _terms(self, kin: Kinematics, t: float, second_order: bool) -> TaskTerms:
         if use_numpy():

@@ -222,10 +222,12 @@ def base_map(E, n_base, w, regularization, P, F):  # noqa: ANN001, ANN201
     for a in range(m):
         for k in range(n):
             F[a, k] = sol[a, k]
-    for i in range(n):
+    for i in range(n):  # P = I − Eᵀ F by rows: each entry's sum over a in order, the row's entries independent
         for j in range(n):
-            s = 1.0 if i == j else 0.0
-            for a in range(m):
-                s -= E[a, i] * F[a, j]
-            P[i, j] = s
+            P[i, j] = 0.0
+        P[i, i] = 1.0
+        for a in range(m):
+            eai = E[a, i]
+            for j in range(n):
+                P[i, j] -= eai * F[a, j]
     return rank
