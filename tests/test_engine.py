@@ -281,7 +281,8 @@ def test_non_finite_rows_are_named() -> None:
 
 @pytest.mark.parametrize("experiment, case, steps", [("cup_on_table_velocity", "cqp", 60),
                                                      ("sovfi_dynamic_obstacle", "sovfi", 40),
-                                                     ("cup_on_table_torque", "cqp", 40)])
+                                                     ("cup_on_table_torque", "cqp", 40),
+                                                     ("bimanual_cdts", "cqp", 30)])
 def test_shipped_experiments_engine_matches_the_numpy_oracle(experiment: str, case: str, steps: int) -> None:
     """Along the engine's own closed loop, every command equals the numpy oracle's at the same state
     (compiled rows vs the numpy row functions, compiled QP assembly and active set vs ProxQP)."""

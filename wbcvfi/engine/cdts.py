@@ -114,6 +114,14 @@ def check_config(cfg: dict[str, Any], coop: CooperativeFrames | None) -> None:
         _need(coop, where)
 
 
+def _with_poses(coop: CooperativeFrames) -> None:
+    """The matrix formulas read the Kinematics' DQ poses: compute them at its state if the last update skipped
+    them (``poses=False``: the engine's compiled items read only q and v)."""
+    kin = coop.kin
+    if not getattr(kin, "poses_current", True) and kin.q is not None:
+        kin.update(kin.q, kin.v)
+
+
 def _need(coop: CooperativeFrames | None, where: str) -> CooperativeFrames:
     if coop is None:
         raise ConfigError(f"{where}: frame {ABSOLUTE!r} needs a top-level 'cdts: {{frames: [F1, F2]}}' entry")
@@ -182,6 +190,7 @@ def cooperative_rates(coop: CooperativeFrames) -> CooperativeRates:
     cached = getattr(coop, "_rates", None)
     if cached is not None and cached[0] == key:
         return cached[1]
+    _with_poses(coop)
     coop.update()
     v = kin.v
     (x1, x2), (J1, J2), (xd1, xd2), (Jd1, Jd2) = kin.pose_jacobian_derivatives(coop.sites)
@@ -203,6 +212,7 @@ def absolute_point(coop: CooperativeFrames, offset: Any, second_order: bool = Fa
     """Point (4,) of the absolute frame (offset [m] in that frame), its translation Jacobian (4, n) and, at
     second order, that Jacobian's time derivative (4, n) (matrix formulas, (CD.4); the engine's terms use
     :func:`absolute_jets`: this is their oracle, and a user API)."""
+    _with_poses(coop)
     coop.update()
     x, J = coop.x_abs, coop.J_abs
     Jd = None
@@ -307,6 +317,7 @@ def absolute_tilt_terms(coop: CooperativeFrames | None, axis: str, reference: An
     coop = _need(coop, name)
     if axis not in AXES:
         raise ConfigError(f"{name}: unknown axis {axis!r}; valid choices: x, y, z")
+    _with_poses(coop)
     coop.update()
     x, J = coop.x_abs, coop.J_abs
     extra: dict[str, Any] = {}
