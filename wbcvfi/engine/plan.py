@@ -12,7 +12,9 @@ enforced constraints, :func:`segments` lists, in the constraints' order (the ord
 - ``EXT_ON`` / ``EXT_OFF``: an external constraint enforced / only monitored.
 
 A block's layout (its (name, k) pairs, the rows' names and where each constraint's rows lie in it) is fixed,
-so a step handles it with one slice instead of one pass per constraint.
+so a step handles it with one slice instead of one pass per constraint. (A compiled constraint's ``influence``
+and rows are read when a plan is made, at the first step with that set of enforced constraints: set them
+before stepping.)
 """
 
 from __future__ import annotations
