@@ -55,9 +55,12 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
     reflections sweep all columns at once, row by row)."""
     m, n = E.shape
     A = np.empty((n, m))  # Eᵀ, reduced to R in place
+    last = -1  # the last variable any row touches: the reflections never reach past it (exact zeros there)
     for c in range(m):
         for i in range(n):
             A[i, c] = E[c, i]
+            if E[c, i] != 0.0 and i > last:
+                last = i
     perm = np.arange(m)
     k = min(m, n)
     V = np.zeros((k, n))
@@ -67,9 +70,9 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
     r = 0
     thr = 0.0
     for j in range(k):
-        for c in range(j, m):  # the remaining columns' squared norms, each summed over i = j … n − 1 in order
+        for c in range(j, m):  # the remaining columns' squared norms, each summed over i = j … last in order
             norms[c] = 0.0
-        for i in range(j, n):
+        for i in range(j, last + 1):
             for c in range(j, m):
                 norms[c] += A[i, c] * A[i, c]
         best, bc = -1.0, j
@@ -87,13 +90,13 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
             perm[j], perm[bc] = perm[bc], perm[j]
         alpha = -nb if A[j, j] >= 0.0 else nb
         vv = 0.0
-        for i in range(j, n):
+        for i in range(j, last + 1):
             V[j, i] = A[i, j]
         V[j, j] -= alpha
-        for i in range(j, n):
+        for i in range(j, last + 1):
             vv += V[j, i] * V[j, i]
         beta[j] = 2.0 / vv if vv > 0.0 else 0.0
-        hi = n - 1  # v's last non-zero entry (the rows no equality touches stay out of the reflections)
+        hi = last  # v's last non-zero entry (the rows no equality touches stay out of the reflections)
         while hi > j and V[j, hi] == 0.0:
             hi -= 1
         vhi[j] = hi
