@@ -43,12 +43,13 @@ rows (issue 9). The feature classification also tolerates normal errors (see
 where a feature is inconsistent with coal's witness point.
 
 Broad phase: ``distance_terms(..., active_within=r)`` skips the exact query of the pairs whose
-lower bound exceeds r (normally d_safe + influence; bounding spheres, or a sphere against a box or
-halfspace: :class:`~wbcvfi.vfi.geometry_rows.BroadPhase`): their row reports that lower bound
+lower bound exceeds r (normally d_safe + influence; bounding spheres, a sphere against a box or
+halfspace, oriented bounding boxes: :class:`~wbcvfi.vfi.geometry_rows.BroadPhase`): their row reports that lower bound
 (≤ the true distance, > r, so no violation is hidden and none invented; or coal's exact distance
 with ``skipped_distance="exact"``, which still skips features and Jacobians) with zero
 derivatives, and their contact rows are unused. The engine's per-step path
-(:meth:`~wbcvfi.engine.CoalConstraint.jets`, ``terms_arrays(..., cut=True)``) also leaves the
+(:meth:`~wbcvfi.engine.CoalConstraint.jets`: :meth:`CollisionPairs.step_jets`, the same jets as
+``terms_arrays(..., cut=True)`` in three compiled calls, :mod:`wbcvfi.vfi.geometry_step`) also leaves the
 queried pairs whose exact distance exceeds r without witnesses and derivatives (rows held outside
 d_safe are switched off there anyway).
 
@@ -358,8 +359,8 @@ class CollisionPairs(PairResults):
     def terms_arrays(self, kin: Kinematics, t: float = 0.0, second_order: bool | None = None,
                      active_within: float | None = None, cut: bool = False) -> tuple[np.ndarray, ...]:
         """The fields (d (rows,) [m], J (rows, nv), ζ (rows,) [m/s], J̇q̇, ζ̇ (rows,) [m/s²] or None) of
-        :meth:`distance_terms`, without :class:`DistanceTerms`' checks: the engine's per-step path
-        (:meth:`wbcvfi.engine.CoalConstraint.jets`). Fresh arrays at every call. ``cut`` (compiled only): also
+        :meth:`distance_terms`, without :class:`DistanceTerms`' checks (the engine's per-step path where
+        :meth:`step_jets` does not apply). Fresh arrays at every call. ``cut`` (compiled only): also
         the pairs whose exact distance exceeds the threshold get J = 0 (unused, like the broad phase's skipped
         ones): for rows held outside d_safe that the engine switches off beyond d_safe + influence anyway."""
         if not isinstance(kin, Kinematics):
@@ -384,7 +385,8 @@ class CollisionPairs(PairResults):
         """Jets (rows, 3 + nv) [d, ḋ, d̈₀, J] of all rows at the last ``kin.update(q, v)`` and time t [s] (v None:
         first order): ``row_jets(*terms_arrays(kin, t, v is not None, active_within, cut), v, use_residual)`` in
         three compiled calls (:class:`~wbcvfi.vfi.geometry_step.CoalStep`); None where that path does not apply
-        (numpy oracle, no pairs, the first query, a failed-free path not available): then call :meth:`terms_arrays`."""
+        (numpy oracle, no pairs, a shape moving by a pose function, no placements view of this Pinocchio's
+        GeometryData): then call :meth:`terms_arrays`."""
         if not self.compiled or not isinstance(kin, Kinematics) or not len(self.pairs):
             return None
         if self._step is None:

@@ -16,9 +16,10 @@ costs several times the kernels and coal's queries together. Here, per step:
    their jets [d, ḋ, d̈₀, J] (ḋ = J q̇ + ζ (4.1)/(4.7), d̈₀ = J̇q̇ + ζ̇ (4.6)/(4.8), the formula of
    :func:`wbcvfi.engine.items.row_jets`), with the static tables packed once into three arrays.
 
-Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``); a failed coal
-query, a shape moving by a pose function (motion by finite differences at the row points) or a first query
-(whose views are checked against the bindings) take the general path.
+Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``). A failed coal
+query is handled between the calls as there (bounds and centre lines, named); until a query has checked the
+results view against the bindings, the results are read through the bindings; a shape moving by a pose function
+(motion by finite differences at the row points) takes the general path.
 """
 
 from __future__ import annotations
