@@ -189,3 +189,24 @@ def test_violation_matches_numpy_maximum():
         out = np.empty(len(d))
         violation_into(d, d_safe, sign, out)
         np.testing.assert_array_equal(out, np.maximum(0.0, sign * (d_safe - d)))
+
+
+def test_failed_query_is_handled_alike():
+    """A pair coal cannot measure (talos_upper_body's COAL_FAILS_Q, see test_coal_compiled): the fused path gives
+    the general path's jets, named failure and state (bounds and centre lines; the row kept, finite)."""
+    from test_coal_compiled import COAL_FAILS_PAIR, COAL_FAILS_Q
+
+    robot = load_robot("talos_upper_body")
+    q, v = np.array(COAL_FAILS_Q), np.linspace(-0.5, 0.5, robot.nv)
+    fast, slow = (geo.CollisionPairs(robot, self_pairs=[COAL_FAILS_PAIR]) for _ in range(2))
+    kin = Kinematics(robot.model).update(q, v)
+    for vv in (v, None):
+        with pytest.warns(geo.CoalQueryWarning):
+            got = fast.step_jets(kin, 0.0, vv, 0.06, True, True)
+        with pytest.warns(geo.CoalQueryWarning):
+            want = row_jets(*slow.terms_arrays(kin, 0.0, vv is not None, 0.06, cut=True), vv, True)
+        assert got is not None and got.tobytes() == want.tobytes() and np.isfinite(got).all()
+        assert fast.last_failed == ["coal:leg_left_3_link_0|wrist_left_ft_tool_link_0"]
+        _same_state(fast, slow)
+        assert fast.last_active[0] and fast.last_exact is not None and not fast.last_exact[0]
+        fast._warned.clear(), slow._warned.clear()
