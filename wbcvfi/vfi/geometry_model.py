@@ -81,6 +81,7 @@ class PairModel:
         self._raw_res_checked = False
         self._p_scratch, self._read_scratch = np.empty((len(self._results), 3)), np.empty(len(self._results), np.bool_)
         self._moving_views = [object_placement_view(self.gm, gid) for gid, _ in self._moving]
+        self._moving_R: dict[int, Any] = {}  # the rotation array last written through each view
 
     def _add(self, name: str, joint: int, frame: int, placement: pin.SE3, geometry: Any) -> int:
         gid = self.gm.addGeometryObject(pin.GeometryObject(name, joint, frame, placement, geometry))
@@ -103,7 +104,9 @@ class PairModel:
                     self._objects[gid].placement = shape.placement(t)
                 else:  # (the same doubles, written through the view of the object's placement)
                     R, p = shape.pose_arrays(t)
-                    view[:9] = R.T.reshape(9)
+                    if R is not self._moving_R.get(gid):  # (a point obstacle's rotation: one array, written once)
+                        view[:9] = R.T.reshape(9)
+                        self._moving_R[gid] = R
                     view[9:] = p
             self._placed_t = t
         pin.updateGeometryPlacements(self.robot.model, data, self.gm, self.gd)
