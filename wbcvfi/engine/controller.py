@@ -59,7 +59,8 @@ class Controller:
     Keyword-only options: ``eta`` [1/s] (velocity task gain), ``kp`` [1/s²], ``kd`` [1/s] (acceleration task
     gains), ``damping`` λ, default row gains ``vfi_eta`` [1/s], ``vfi_eta_d`` [1/s], ``vfi_eta_p`` [1/s²];
     ``limits``: a :class:`JointLimits`, "all" (default) or "none"; ``lower``/``upper``: extra box bounds on the
-    command (callables (q, v, task_error) -> array allowed, e.g. (3.4)); ``acceleration_limit`` [rad/s²];
+    command (callables (q, v, task_error) -> array allowed); ``bounds``: both at once, a callable (q, v,
+    task_error) -> (lower, upper) (e.g. (3.4), one evaluation a step); ``acceleration_limit`` [rad/s²];
     ``velocity_limit`` [rad/s]; ``equalities``: callables kin -> :class:`Equality`; ``backend``
     (active_set | proxqp | quadprog), ``fallback``, ``relax`` (SlackOptions).
     """
@@ -70,7 +71,7 @@ class Controller:
                  dynamics: Any = "pinocchio", eta: float = 1.0, kp: float = 1.0, kd: float = 2.0,
                  damping: float = 0.01, vfi_eta: float = 1.0, vfi_eta_d: float = 8.0, vfi_eta_p: float = 4.0,
                  limits: JointLimits | str = "all", acceleration_limit: float | None = None,
-                 velocity_limit: float | None = None, lower: Any = None, upper: Any = None,
+                 velocity_limit: float | None = None, lower: Any = None, upper: Any = None, bounds: Any = None,
                  backend: str = "active_set", fallback: bool = True, relax: Any = None,
                  hierarchy_alpha: float | None = None, kinematics: Kinematics | None = None,
                  unactuated_base: bool = False) -> None:
@@ -123,7 +124,7 @@ class Controller:
         if not isinstance(self.limits, JointLimits):
             raise ShapeError(f"limits must be 'all', 'none' or a JointLimits, got {limits!r}")
         self.acceleration_limit, self.velocity_limit = acceleration_limit, velocity_limit
-        self.lower, self.upper = lower, upper
+        self.lower, self.upper, self.bounds = lower, upper, bounds
         gains = (eta, 0.0) if self.order == 1 else (kp, kd)
         self.qp = JetQP(self.n, order=self.order, task_gains=gains, damping=damping, backend=backend,
                         fallback=fallback, relax=relax)
@@ -346,16 +347,18 @@ class Controller:
         """Box bounds (lower, upper) (n,) of the command at (q, v) with task error e: the user's bounds (e.g.
         (3.4)), the joint limits (:class:`JointLimits`) and the velocity/acceleration limit; None if unbounded."""
         lo = hi = None
-        for bound, is_lo in ((self.lower, True), (self.upper, False)):
-            if bound is None:
-                continue
-            b = bound(q, v, e) if callable(bound) else bound
-            if not (type(b) is np.ndarray and b.dtype == np.float64 and b.shape == (self.n,)):
-                b = np.broadcast_to(np.asarray(b, float), (self.n,))
-            if is_lo:
-                lo = b.copy()
-            else:
-                hi = b.copy()
+        both = self.bounds(q, v, e) if self.bounds is not None else (None, None)
+        for bound, is_lo, given in ((self.lower, True, both[0]), (self.upper, False, both[1])):
+            for b in (given, bound):
+                if b is None:
+                    continue
+                b = b(q, v, e) if callable(b) else b
+                if not (type(b) is np.ndarray and b.dtype == np.float64 and b.shape == (self.n,)):
+                    b = np.broadcast_to(np.asarray(b, float), (self.n,))
+                if is_lo:
+                    lo = b.copy() if lo is None else np.maximum(lo, b)
+                else:
+                    hi = b.copy() if hi is None else np.minimum(hi, b)
         lim = self.velocity_limit if self.order == 1 else self.acceleration_limit
         if self.limits.position or self.limits.velocity:  # JointLimits.velocity_box / acceleration_box + merge_box
             lo, hi = self.limits.box(self.model, self.order, q, v, lo, hi, lim)

@@ -68,15 +68,14 @@ def _controller(cfg: dict[str, Any], scene: Scene) -> tuple[Controller, str]:
         ctrl = Controller(scene.robot, eta=c["eta"], vfi_eta=c["vfi_eta"], velocity_limit=c.get("velocity_limit"),
                           **common)
     else:
-        lower = upper = None
-        if c.get("acceleration_bounds") is not None:  # (3.4) on the task error e (README)
+        bounds = None
+        if c.get("acceleration_bounds") is not None:  # (3.4) on the task error e (README), both bounds at once
             k34 = c["acceleration_bounds"]
             g = (lambda e: float(np.linalg.norm(e))) if c.get("acceleration_bounds_g") == "norm" else None
-            lower = lambda q, v, e: acceleration_bounds(v, e, k=k34, g=g)[0]  # noqa: E731
-            upper = lambda q, v, e: acceleration_bounds(v, e, k=k34, g=g)[1]  # noqa: E731
+            bounds = lambda q, v, e: acceleration_bounds(v, e, k=k34, g=g)  # noqa: E731
         ctrl = Controller(scene.robot, kp=c["kp"], kd=c["kd"], vfi_eta_d=c["vfi_eta_d"], vfi_eta_p=c["vfi_eta_p"],
-                          dynamics=c["dynamics"], acceleration_limit=c.get("acceleration_limit"), lower=lower,
-                          upper=upper, unactuated_base=c.get("floating_base") == "unactuated", **common)
+                          dynamics=c["dynamics"], acceleration_limit=c.get("acceleration_limit"), bounds=bounds,
+                          unactuated_base=c.get("floating_base") == "unactuated", **common)
     return ctrl, mode
 
 
