@@ -17,6 +17,7 @@ import numpy as np
 from wbcvfi.vfi.compiled import world_point_jets
 from wbcvfi.vfi.geometry_compiled import _G_FLAT, _classify, _flat_table, _geometry_kind, _reach
 from wbcvfi.vfi.geometry_features import DEFAULT_NORMAL_TOL
+from wbcvfi.vfi.geometry_results import failed_queries, finish_query  # (the failure checks; re-exported)
 from wbcvfi.vfi.geometry_rows import contact_vertices
 
 __all__ = ["CompiledPairRows", "failed_queries", "finish_query"]
@@ -316,78 +317,6 @@ def _broad_active(R, pos, centre, radius, kind, half, plane, box_half, pg, withi
     _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
     for i in range(lb.shape[0]):
         active[i] = not (lb[i] > within)
-
-
-@numba.njit(**_JIT)
-def _finish_query(d, p1, n, queried, read, lb, absurd, bad, measured):  # noqa: ANN001, ANN201
-    """After coal's queries of the ``queried`` pairs (witnesses ``read`` for some): failed queries into ``bad``
-    (non-finite or absurd d of a queried pair, non-finite witnesses of a read one), the other pairs' d = lb, NaN
-    witnesses where not read, ``measured`` = queried and not bad. Returns (any bad, all measured)."""
-    any_bad = False
-    all_measured = True
-    for i in range(d.shape[0]):
-        b = False
-        if queried[i]:
-            b = not (abs(d[i]) <= absurd)  # (NaN fails the comparison)
-        else:
-            d[i] = lb[i]
-        if read[i]:
-            if not b:
-                for c in range(3):
-                    if not (np.isfinite(p1[i, c]) and np.isfinite(n[i, c])):
-                        b = True
-        else:
-            for c in range(3):
-                p1[i, c] = np.nan
-                n[i, c] = np.nan
-        bad[i] = b
-        any_bad |= b
-        measured[i] = queried[i] and not b
-        all_measured &= measured[i]
-    return any_bad, all_measured
-
-
-@numba.njit(**_JIT)
-def _failed_distances(d, read, absurd, out):  # noqa: ANN001, ANN202
-    bad = False
-    for i in range(d.shape[0]):
-        out[i] = read[i] and not (abs(d[i]) <= absurd)  # (NaN fails the comparison)
-        bad |= out[i]
-    return bad
-
-
-@numba.njit(**_JIT)
-def _failed_witnesses(d, p1, n, read, witness, absurd, out):  # noqa: ANN001, ANN202
-    bad = False
-    for i in range(d.shape[0]):
-        b = read[i] and not (abs(d[i]) <= absurd)
-        if witness[i] and not b:
-            for c in range(3):
-                if not (np.isfinite(p1[i, c]) and np.isfinite(n[i, c])):
-                    b = True
-        out[i] = b
-        bad |= b
-    return bad
-
-
-def failed_queries(d: np.ndarray, p1: np.ndarray | None, n: np.ndarray | None, read: np.ndarray,
-                   witness: np.ndarray | None, absurd: float, out: np.ndarray) -> bool:
-    """Failed coal queries into ``out`` (k,) bool: the pairs ``read`` whose distance is not a number with
-    |d| ≤ ``absurd`` [m], or (where ``witness`` and p1 are given) whose witness point p1 or normal n is not
-    finite; returns whether any failed. (Entries of d, p1, n outside ``read`` / ``witness`` are not looked at.)"""
-    if p1 is None or witness is None:
-        return bool(_failed_distances(d, read, float(absurd), out))
-    return bool(_failed_witnesses(d, p1, n, read, witness, float(absurd), out))
-
-
-def finish_query(d: np.ndarray, p1: np.ndarray, n: np.ndarray, queried: np.ndarray, read: np.ndarray,
-                 lb: np.ndarray, absurd: float) -> tuple[np.ndarray, np.ndarray, bool, bool]:
-    """:func:`_finish_query`: returns (bad (k,), measured (k,), any bad, all measured); d, p1, n completed in place
-    (pairs not queried: d = lb [m]; witnesses not read: NaN)."""
-    k = d.shape[0]
-    bad, measured = np.empty(k, np.bool_), np.empty(k, np.bool_)
-    any_bad, all_measured = _finish_query(d, p1, n, queried, read, lb, float(absurd), bad, measured)
-    return bad, measured, bool(any_bad), bool(all_measured)
 
 
 class CompiledPairRows:

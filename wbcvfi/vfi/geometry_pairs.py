@@ -75,7 +75,7 @@ import pinocchio as pin
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots.robot import Robot
-from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows, finish_query
+from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows
 from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures
 from wbcvfi.vfi.geometry_model import PairModel
 from wbcvfi.vfi.geometry_pairs_numpy import _SAME_ROW_TOL, _UNUSED_ROW_OFFSET, numpy_query, numpy_rows
@@ -87,7 +87,14 @@ from wbcvfi.vfi.geometry_names import (
 )
 from wbcvfi.vfi.geometry_rows import BroadPhase, ContactRows, VertexRow
 from wbcvfi.vfi.geometry_shapes import EnvironmentShape, convex_hull
-from wbcvfi.vfi.geometry_results import _ABSURD_DISTANCE, CoalQueryWarning, PairResults, Witnesses, row_name
+from wbcvfi.vfi.geometry_results import (
+    _ABSURD_DISTANCE,
+    CoalQueryWarning,
+    PairResults,
+    Witnesses,
+    finish_query,
+    row_name,
+)
 from wbcvfi.vfi.geometry_step import CoalStep
 from wbcvfi.vfi.types import DistanceTerms
 

@@ -31,8 +31,9 @@ import numpy as np
 import pinocchio as pin
 
 from wbcvfi.vfi.geometry_compiled import _classify
-from wbcvfi.vfi.geometry_compiled_rows import _assemble, _finish_query, _lower_bounds, finish_query
+from wbcvfi.vfi.geometry_compiled_rows import _assemble, _lower_bounds
 from wbcvfi.vfi.geometry_raw import read_results
+from wbcvfi.vfi.geometry_results import _finish_query, finish_query
 
 __all__ = ["CoalStep", "violation_into"]
 
