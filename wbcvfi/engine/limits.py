@@ -210,8 +210,8 @@ def merge_box(lo: np.ndarray | None, hi: np.ndarray | None, lo2: np.ndarray, hi2
     if a_max is not None:
         lo, hi = np.clip(lo, -a_max, a_max), np.clip(hi, -a_max, a_max)
     cross = lo > hi
-    if cross.any():
-        mid = 0.5 * (lo + hi)
+    if cross.any():  # (the midpoint formed only where they cross: elsewhere a free coordinate's -inf + inf)
+        mid = 0.5 * (np.where(cross, lo, 0.0) + np.where(cross, hi, 0.0))
         lo, hi = np.where(cross, mid, lo), np.where(cross, mid, hi)
     return lo, hi
 
