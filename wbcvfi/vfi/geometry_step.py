@@ -252,6 +252,11 @@ class CoalStep:
         self._lb, self._active = np.empty(k), np.empty(k, np.bool_)
         self._d, self._p1, self._n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
         self._read, self._bad, self._measured = np.empty(k, np.bool_), np.empty(k, np.bool_), np.empty(k, np.bool_)
+        self._broad_tables = (cp._centre, cp._radius, cp._kind, cp._half, cp._plane, cp._box_half, cp.pg)
+        self._moving = bool(pairs._moving_shapes)
+        self._out_shape = (nr, 3 + nv)
+        self._ok, self._kinds = self.stage["ok"], self.stage["kinds"]
+        self._model_checked: Any = None  # the kinematics model whose nq was checked
 
     def jets(self, pairs: Any, kin: Any, t: float, v: np.ndarray | None, within: float | None, cut: bool,
              use_residual: bool) -> np.ndarray | None:
@@ -260,7 +265,8 @@ class CoalStep:
         with the same ``last_*`` state; None where the general path must run (see the module docstring)."""
         m = pairs._model
         second = v is not None
-        if m._raw_oMg is None or kin.q is None or (second and kin.v is None):
+        q = kin.q
+        if m._raw_oMg is None or q is None or (second and kin.v is None):
             return None
         env_u = self._env_u
         for e, shape in pairs._moving_shapes:
@@ -268,34 +274,37 @@ class CoalStep:
             if u is None:  # (a pose function: its motion differs from point to point)
                 return None
             env_u[e, 0], env_u[e, 1] = u[0], u[1]
-        m.update(pairs._data(kin), t)
+        if kin.model is not self._model_checked:
+            pairs._data(kin)  # (its checks: the model's nq, once per kinematics model)
+            self._model_checked = kin.model
+        m.update(kin.data, t)
         if not m._raw_oMg_checked:  # (the first call: the placements view against the bindings)
             m.placements()
             if m._raw_oMg is None:
                 return None
-        cp = pairs._compiled
         broad = within is not None
         R, pos, lb, active = self._R, self._pos, self._lb, self._active
+        all_pairs = pairs._all_pairs
         exact = pairs.skipped_distance == "exact"
-        changed = _placements_broad(m._raw_oMg, cp._centre, cp._radius, cp._kind, cp._half, cp._plane, cp._box_half,
-                                    cp.pg, float(within) if broad else 0.0, broad, m.mask, R, pos, lb, active)
-        queried = active if broad and not exact else pairs._all_pairs
-        wanted = active if exact else pairs._all_pairs
+        changed = _placements_broad(m._raw_oMg, *self._broad_tables, float(within) if broad else 0.0, broad, m.mask,
+                                    R, pos, lb, active)
+        queried = active if broad and not exact else all_pairs
+        wanted = active if exact else all_pairs
         limit = float(within) if cut and broad else np.inf
-        if queried is pairs._all_pairs:
-            m.compute_active(None)
-        else:
-            if changed:
-                m._activate(active)
-            pin.computeDistances(m.gm, m.gd)
+        if queried is all_pairs:
+            if not m._all_active:
+                m._activate(all_pairs)
+        elif changed:
+            m._activate(active)
+        pin.computeDistances(m.gm, m.gd)
         d, p1, n = self._d, self._p1, self._n
         read, bad, measured = self._read, self._bad, self._measured
         if m._raw_res_checked:
             any_bad, all_measured = _read_finish(m._raw_res, *m._raw_cols, queried, wanted, limit, lb, self._absurd, d,
                                                  p1, n, read, bad, measured)
         else:  # (until a query has checked the results view: the bindings)
-            d, p1, n, read = m.read(None if queried is pairs._all_pairs else queried,
-                                    None if wanted is pairs._all_pairs else wanted, limit)
+            d, p1, n, read = m.read(None if queried is all_pairs else queried, None if wanted is all_pairs else wanted,
+                                    limit)
             bad, measured, any_bad, all_measured = finish_query(d, p1, n, queried, read, lb, self._absurd)
         rows = read
         if any_bad:
@@ -304,21 +313,21 @@ class CoalStep:
         else:
             pairs.last_failed = []
         pairs.last_exact = None if all_measured else measured.copy()
-        pairs._set_last(p1, d, n)
-        if pairs.point_kinematics is None:
+        pairs._last_raw = (p1, d, n)  # (CollisionPairs._set_last)
+        pk = pairs.point_kinematics
+        if pk is None:
             from wbcvfi.vfi.compiled import PointKinematics
 
-            pairs.point_kinematics = PointKinematics(pairs.robot.model)
-        cs = pairs.point_kinematics.forward(kin.q, kin.v if second else None)
+            pk = pairs.point_kinematics = PointKinematics(pairs.robot.model)
+        cs = pk.forward(q, kin.v if second else None)
         features = pairs.second_order == "curvature"
-        out = np.empty((self.n_rows, 3 + self.nv))
+        out = np.empty(self._out_shape)
         _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, R, pos, d, p1, n,
                    rows, cs.axes, cs.T, cs.Tdot, cs.support, self._zero_v if v is None else v, second, features,
-                   bool(pairs._moving_shapes), bool(use_residual),
-                   float(pairs.contact_within if within is None else within), env_u, out)
-        st = self.stage
-        pairs.last_active = st["ok"].copy()
-        pairs._stage = st
+                   self._moving, bool(use_residual), float(pairs.contact_within if within is None else within), env_u,
+                   out)
+        pairs.last_active = self._ok.copy()
+        pairs._stage = self.stage
         if second and features:
-            pairs._feature_stage = (st["kinds"], R, pos, rows)
+            pairs._feature_stage = (self._kinds, R, pos, rows)
         return out
