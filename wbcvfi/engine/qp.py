@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 
 from wbcvfi.control.active_set import INFEASIBLE, MAX_ITER, SOLVED, QPWorkspace
@@ -35,6 +36,35 @@ __all__ = ["JetQP", "RowParameters", "BACKENDS"]
 BACKENDS = ("active_set", "proxqp", "quadprog")
 _EMPTY = np.zeros(0)
 _NO_OFF = np.zeros(0, np.bool_)  # assemble's ``off``: no row switched off
+# _prepare's outcomes
+_READY, _JETS_NOT_FINITE, _BOX_CROSSED, _BOUND_NOT_FINITE = 0, 1, 2, 3
+
+
+@numba.njit(cache=True, nogil=True)
+def _prepare(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq, off, lower, upper,
+             C, c, stack):  # noqa: ANN001, ANN201
+    """One step's QP data in one compiled call: :func:`~wbcvfi.control.compiled.assemble` (H, g, Cq, bq from the
+    jets; rows ``off`` (k,) or (0,) switched off), the box check lower ≤ upper, and with ``stack`` the active set's
+    rows (:func:`~wbcvfi.control.compiled.stack_rows` over the live rows, the box and C u ≤ c). Returns (outcome,
+    CqA, bqA, live, number of live rows); outcome _READY, _JETS_NOT_FINITE, _BOX_CROSSED or _BOUND_NOT_FINITE
+    (checked in this order; CqA, bqA are empty unless stacked)."""
+    k = Cq.shape[1]
+    live = np.ones(k, np.bool_)
+    nl = k
+    for j in range(off.shape[0]):
+        if off[j]:
+            live[j] = False
+            nl -= 1
+    if not assemble(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq, off):
+        return _JETS_NOT_FINITE, np.zeros((H.shape[0], 0)), np.zeros(0), live, nl
+    if lower.shape[0] and upper.shape[0]:
+        for i in range(lower.shape[0]):
+            if lower[i] > upper[i]:
+                return _BOX_CROSSED, np.zeros((H.shape[0], 0)), np.zeros(0), live, nl
+    if not stack:
+        return _READY, np.zeros((H.shape[0], 0)), np.zeros(0), live, nl
+    CqA, bqA, finite = stack_rows(Cq, bq, live, lower, upper, C, c)
+    return (_READY if finite else _BOUND_NOT_FINITE), CqA, bqA, live, nl
 
 
 @dataclass
@@ -109,20 +139,6 @@ class JetQP:
             self._buffers[k] = (np.zeros((self.n, k)), np.zeros(k))
         return self._buffers[k]
 
-    def _assemble(self, jets: np.ndarray, m: int, target: np.ndarray, rp: RowParameters,
-                  off: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """H, g, Cq, bq from the jets; rows ``off`` get bq = −1 and an unwritten column of Cq (see ``assemble``)."""
-        k = jets.shape[0] - m
-        if k != rp.k:
-            raise ShapeError(f"JetQP: {k} row jets but {rp.k} row parameters")
-        Cq, bq = self._rows_buffers(k)
-        if not assemble(jets, m, target, self.order, self.task_gains, self.lam2, rp.gain1, rp.gain2, rp.ds,
-                        rp.sign, self.H, self.g, Cq, bq, _NO_OFF if off is None else off):
-            names = [f"task[{i}]" for i in range(m)] + list(rp.names)
-            bad = [names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
-            raise NonFiniteError(f"JetQP: rows {bad} are NaN/inf at this state")
-        return Cq, bq
-
     def problem(self) -> QPProblem:
         """The last step's QP as a :class:`QPProblem` (rows named; box, general rows and equalities included)."""
         if self._last is None:
@@ -148,6 +164,25 @@ class JetQP:
                          names=names or None, safety=np.array(safety, bool) if rows_C.shape[0] else None)
 
     # ------------------------------------------------------------------------------ solve
+    def _check_shapes(self, jets: np.ndarray, m: int, rows: RowParameters, lower: np.ndarray | None,
+                      upper: np.ndarray | None, C: np.ndarray | None, c: Any, off: np.ndarray | None) -> None:
+        """The shapes :func:`_prepare` indexes without bounds checks (a wrong one would read past an array)."""
+        n, k = self.n, jets.shape[0] - m
+        if k != rows.k:
+            raise ShapeError(f"JetQP: {k} row jets but {rows.k} row parameters")
+        if jets.ndim != 2 or jets.shape[1] != 3 + n or not 0 <= m <= jets.shape[0]:
+            raise ShapeError(f"JetQP: jets must be (m + k, {3 + n}) with 0 <= m, got {jets.shape}, m = {m}")
+        if (rows.gain1.shape != (k,) or rows.gain2.shape != (k,) or rows.ds.shape != (3, k)
+                or rows.sign.shape != (k,)):
+            raise ShapeError(f"JetQP: row parameters must be (k,) and ds (3, k) with k = {k}")
+        if off is not None and off.shape != (k,):
+            raise ShapeError(f"JetQP: off must have shape ({k},), got {off.shape}")
+        for name, bnd in (("lower", lower), ("upper", upper)):
+            if bnd is not None and bnd.shape != (n,):
+                raise ShapeError(f"JetQP: {name} must have shape ({n},), got {bnd.shape}")
+        if C is not None and (C.ndim != 2 or C.shape[1] != n or c is None or np.shape(c) != (C.shape[0],)):
+            raise ShapeError(f"JetQP: general rows C must be (r, {n}) with c (r,), got {C.shape}, {np.shape(c)}")
+
     def solve(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters, *,
               lower: np.ndarray | None = None, upper: np.ndarray | None = None,
               C: np.ndarray | None = None, c: np.ndarray | None = None, c_names: list[str] | None = None,
@@ -156,33 +191,54 @@ class JetQP:
         """The command u (n,) of one step: task rows ``jets[:m]`` (driven to ``target``), VFI rows
         ``jets[m:]`` with ``rows``; box ``lower ≤ u ≤ upper``; general rows ``C u ≤ c`` named ``c_names``;
         equalities ``E u = f``. Rows flagged in ``off`` are switched off (0 ≤ 1). ``solve=False`` only
-        assembles (see :meth:`problem`)."""
-        any_off = off is not None and bool(off.any())
-        Cq, bq = self._assemble(jets, m, target, rows, np.ascontiguousarray(off, dtype=np.bool_) if any_off else None)
-        if lower is not None and upper is not None and (lower > upper).any():
+        assembles (see :meth:`problem`).
+
+        Two compiled calls on the active-set path: :func:`_prepare` (H, g, the rows, the box check and the
+        active set's rows) and :func:`~wbcvfi.control.null_space.solve_qp` (the QP and its KKT check)."""
+        self._check_shapes(jets, m, rows, lower, upper, C, c, off)
+        n, k = self.n, rows.k
+        Cq, bq = self._rows_buffers(k)
+        stack = solve and self.backend == "active_set"
+        out, CqA, bqA, live, nl = _prepare(
+            jets, m, np.ascontiguousarray(target, dtype=float), self.order, self.task_gains, self.lam2,
+            rows.gain1, rows.gain2, rows.ds, rows.sign, self.H, self.g, Cq, bq,
+            _NO_OFF if off is None else np.ascontiguousarray(off, dtype=np.bool_),
+            _EMPTY if lower is None else lower, _EMPTY if upper is None else upper,
+            self._no_rows if C is None else np.ascontiguousarray(C, dtype=float),
+            _EMPTY if c is None else np.ascontiguousarray(c, dtype=float), stack)
+        if out == _JETS_NOT_FINITE:
+            names = [f"task[{i}]" for i in range(m)] + list(rows.names)
+            bad = [names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
+            raise NonFiniteError(f"JetQP: rows {bad} are NaN/inf at this state")
+        if out == _BOX_CROSSED:
             bad = np.flatnonzero(lower > upper)
             raise ShapeError(f"JetQP: box bounds with lower > upper at variables {bad.tolist()}")
         self._last = (self.H, self.g, Cq, bq, rows, lower, upper, C, c, c_names or [], E, f, off)
         self.last_relaxed = {}
         if not solve:
             return None
-        if self.backend != "active_set":
+        if not stack:
             return self._solve_problem()
+        if out == _BOUND_NOT_FINITE:
+            raise NonFiniteError("JetQP: a row bound is NaN or inf")
         # switched-off rows (0 ≥ −1) always hold: the active set never sees them
-        live = ~off if any_off else self._all_live(rows.k)
-        CqA, bqA = self._active_rows(Cq, bq, lower, upper, C, c, live)
-        status, x, ws = self._dense(self.H, self.g, CqA, bqA, E, f)
+        kk = CqA.shape[1]
+        ws = self._ws.get((n, kk))
+        if ws is None:
+            ws = self._ws[(n, kk)] = QPWorkspace(n, kk)
+        status, self.last_iterations, kkt = solve_qp(self.H, self.g, CqA, bqA, E, f, ws, self.max_iter)
         if status == SOLVED:
-            self.last_backend, self.last_braking = "active_set", False
-            nl = rows.k if not any_off else int(np.count_nonzero(live))
-            lam = ws.lam[:nl]
-            if not any_off:
-                self.last_multipliers = lam.copy()
-            else:
-                self.last_multipliers = np.zeros(off.shape[0])
-                self.last_multipliers[live] = lam
-            return x
-        if any_off:
+            self.last_kkt = kkt
+            if kkt <= self.kkt_tol:
+                self.last_backend, self.last_braking = "active_set", False
+                if nl == k:
+                    self.last_multipliers = ws.lam[:k].copy()
+                else:
+                    self.last_multipliers = np.zeros(k)
+                    self.last_multipliers[live] = ws.lam[:nl]
+                return ws.x.copy()
+            status = MAX_ITER  # a failed KKT check
+        if nl < k:
             rows = rows.subset(live)
         if status == INFEASIBLE:  # the rows cannot all hold: relax what may be relaxed, else brake
             return self._relaxed(CqA, bqA, E, f, rows)

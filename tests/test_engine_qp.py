@@ -1,0 +1,123 @@
+"""JetQP's one-call step path (engine/qp.py ``_prepare`` + ``solve_qp``) against independent references.
+
+- the multipliers of switched-off rows are 0 and the live rows' multipliers satisfy stationarity
+  H u + g = Σ λ_i σ_i J_i (+ box multipliers) with H, g rebuilt in numpy from (3.1), and quadprog's command;
+- every failure of the fused kernel is reported as before: NaN jets name the row, a crossed box names the
+  variables, a non-finite bound raises, a wrong ``off``/parameter shape raises (never an out-of-bounds read);
+- ``solve=False`` assembles without checking the bounds (``problem`` gives the rows quadprog solves).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import quadprog
+
+from wbcvfi.engine import JetQP, RowParameters
+from wbcvfi.errors import NonFiniteError, ShapeError
+
+
+def _scene(rng: np.random.Generator, n: int, m: int, k: int) -> tuple[np.ndarray, RowParameters]:
+    jets = rng.normal(size=(m + k, 3 + n))
+    rp = RowParameters(rng.uniform(0.5, 2.0, k), np.zeros(k), np.zeros((3, k)), rng.choice([-1.0, 1.0], k),
+                       np.ones(k, bool), [f"r{i}" for i in range(k)])
+    return jets, rp
+
+
+def _numpy_qp(jets: np.ndarray, m: int, rp: RowParameters, eta: float, lam: float) -> tuple:
+    """(3.1) and (4.1) in numpy: H = 2(JᵀJ + λ²I), g = 2Jᵀ(ζ + η e); rows σ J_d u ≥ −σ (η_i d̃ + ζ_i)."""
+    J, e, zeta = jets[:m, 3:], jets[:m, 0], jets[:m, 1]
+    n = J.shape[1]
+    H = 2.0 * (J.T @ J + lam**2 * np.eye(n))
+    g = 2.0 * J.T @ (zeta + eta * e)
+    N = rp.sign[:, None] * jets[m:, 3:]  # row normals (k, n)
+    b = -rp.sign * (rp.gain1 * (jets[m:, 0] - rp.ds[0]) + jets[m:, 1] - rp.ds[1])
+    return H, g, N, b
+
+
+def test_multipliers_of_live_and_switched_off_rows_against_numpy_kkt_and_quadprog() -> None:
+    rng = np.random.default_rng(11)
+    n, m, k = 6, 3, 8
+    checked = 0
+    for trial in range(120):
+        jets, rp = _scene(rng, n, m, k)
+        off = rng.random(k) < 0.3
+        qp = JetQP(n, order=1, task_gains=(0.7, 0.0), damping=0.05, fallback=False)
+        x = qp.solve(jets, m, np.zeros(m), rp, off=off)
+        assert np.all(np.isfinite(x))
+        if qp.last_backend != "active_set":
+            continue
+        H, g, N, b = _numpy_qp(jets, m, rp, 0.7, 0.05)
+        live = ~off
+        lam = qp.last_multipliers
+        assert lam.shape == (k,) and np.all(lam[off] == 0.0) and np.all(lam >= 0.0)
+        assert np.allclose(H @ x + g, N[live].T @ lam[live], atol=1e-8 * (1 + np.abs(g).max()))
+        ref = quadprog.solve_qp(H, -g, N[live].T, b[live], 0)[0]
+        assert np.allclose(x, ref, atol=1e-7 * (1 + np.abs(ref).max()))
+        assert np.all(N[live] @ x - b[live] >= -1e-9)
+        checked += 1
+    assert checked > 80
+
+
+def test_all_false_off_equals_no_off() -> None:
+    """An ``off`` with nothing switched off gives the same answer as no ``off`` (and quadprog's)."""
+    rng = np.random.default_rng(2)
+    n, m, k = 5, 2, 6
+    for _ in range(40):
+        jets, rp = _scene(rng, n, m, k)
+        lo, hi = -rng.uniform(0.5, 2, n), rng.uniform(0.5, 2, n)
+        a = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1)
+        b = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1)
+        xa = a.solve(jets, m, np.zeros(m), rp, lower=lo, upper=hi)
+        xb = b.solve(jets, m, np.zeros(m), rp, lower=lo, upper=hi, off=np.zeros(k, bool))
+        assert np.array_equal(xa, xb) and np.array_equal(a.last_multipliers, b.last_multipliers)
+        if a.last_backend == "active_set":
+            H, g, N, bb = _numpy_qp(jets, m, rp, 1.0, 0.1)
+            Cm = np.vstack([N, np.eye(n), -np.eye(n)])
+            ref = quadprog.solve_qp(H, -g, Cm.T, np.concatenate([bb, lo, -hi]), 0)[0]
+            assert np.allclose(xa, ref, atol=1e-7 * (1 + np.abs(ref).max()))
+
+
+def test_failures_are_named_and_shapes_checked() -> None:
+    rng = np.random.default_rng(4)
+    n, m, k = 4, 2, 3
+    jets, rp = _scene(rng, n, m, k)
+    qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1)
+    bad = jets.copy()
+    bad[m + 1, 4] = np.nan
+    with pytest.raises(NonFiniteError, match="r1"):
+        qp.solve(bad, m, np.zeros(m), rp)
+    off = np.array([False, True, False])
+    qp.solve(bad, m, np.zeros(m), rp, off=off)  # a switched-off row is not read
+    assert qp.last_multipliers[1] == 0.0
+    lo, hi = -np.ones(n), np.ones(n)
+    lo[2] = 2.0
+    with pytest.raises(ShapeError, match=r"\[2\]"):
+        qp.solve(jets, m, np.zeros(m), rp, lower=lo, upper=hi)
+    with pytest.raises(NonFiniteError, match="row bound"):
+        qp.solve(jets, m, np.zeros(m), rp, C=np.ones((1, n)), c=np.array([np.nan]), c_names=["c"])
+    qp.solve(jets, m, np.zeros(m), rp, C=np.ones((1, n)), c=np.array([np.nan]), c_names=["c"], solve=False)
+    with pytest.raises(ShapeError, match="off"):
+        qp.solve(jets, m, np.zeros(m), rp, off=np.zeros(k + 1, bool))
+    with pytest.raises(ShapeError, match="lower"):
+        qp.solve(jets, m, np.zeros(m), rp, lower=-np.ones(n + 1))
+    short = RowParameters(rp.gain1[:2], rp.gain2, rp.ds, rp.sign, rp.safety, rp.names)
+    with pytest.raises(ShapeError, match="row parameters"):
+        qp.solve(jets, m, np.zeros(m), short)
+
+
+def test_assembled_problem_is_the_numpy_qp() -> None:
+    """``solve=False`` then ``problem()``: H, g and the live rows equal (3.1)/(4.1) built in numpy."""
+    rng = np.random.default_rng(8)
+    n, m, k = 5, 3, 7
+    jets, rp = _scene(rng, n, m, k)
+    off = np.zeros(k, bool)
+    off[[1, 4]] = True
+    qp = JetQP(n, order=1, task_gains=(0.5, 0.0), damping=0.2)
+    assert qp.solve(jets, m, np.zeros(m), rp, off=off, solve=False) is None
+    p = qp.problem()
+    H, g, N, b = _numpy_qp(jets, m, rp, 0.5, 0.2)
+    assert np.allclose(p.H, H, atol=1e-12) and np.allclose(p.g, g, atol=1e-12)
+    live = ~off
+    assert np.allclose(p.C[live], -N[live], atol=1e-12) and np.allclose(p.u[live], -b[live], atol=1e-12)
+    assert np.all(p.C[off] == 0.0) and np.all(p.u[off] == np.inf)
