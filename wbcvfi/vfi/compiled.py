@@ -220,18 +220,39 @@ class PointKinematics:
 
 
 # ------------------------------------------------------------------------------------------ the program
+_WORLD_KINDS = {"point": 0, "line": 1, "plane": 2}
+
+
+@numba.njit(**_JIT)
+def _fill_world(slot, kind, value, dot, ddot, frozen):  # noqa: ANN001, ANN202
+    """slot (2, 3, 3) = [vector part 1, part 2] x xyz x (value, rate, acc) of a world primitive (point: p; line:
+    l, m; plane: n, (d, 0, 0)) from its DQ value and derivatives (4,)/(8,); ``frozen``: rates and accelerations 0."""
+    slot[:, :, :] = 0.0
+    for t in range(1 if frozen else 3):
+        a = value if t == 0 else (dot if t == 1 else ddot)
+        for c in range(3):
+            slot[0, c, t] = a[1 + c]
+        if kind == 1:
+            for c in range(3):
+                slot[1, c, t] = a[5 + c]
+        elif kind == 2:
+            slot[1, 0, t] = a[4]
+
+
 def _world_slot(state: PrimitiveState) -> np.ndarray:
     """(2, 3, 3) operand of a world primitive state: [vector part 1, part 2] x xyz x (value, rate, acc)."""
     out = np.zeros((2, 3, 3))
-    for t, a in enumerate((state.value, state.dot, state.ddot)):
-        a = np.asarray(a, dtype=float)
-        if state.kind == "point":
-            out[0, :, t] = a[1:4]
-        elif state.kind == "line":
-            out[0, :, t], out[1, :, t] = a[1:4], a[5:8]
-        else:  # plane n + eps d
-            out[0, :, t], out[1, 0, t] = a[1:4], a[4]
+    _set_world(out, state, False)
     return out
+
+
+def _set_world(slot: np.ndarray, state: PrimitiveState, frozen: bool) -> None:
+    """Write ``state`` into a world slot (2, 3, 3) (one compiled call; ``frozen``: its rates set to 0)."""
+    value, dot, ddot = state.value, state.dot, state.ddot
+    if value.ndim != 1 or dot.ndim != 1 or ddot.ndim != 1:
+        raise ShapeError(f"RowProgram: a world primitive must be one {state.kind}, got a batch of shape {value.shape}")
+    _fill_world(slot, _WORLD_KINDS[state.kind], np.ascontiguousarray(value), np.ascontiguousarray(dot),
+                np.ascontiguousarray(ddot), frozen)
 
 
 class RowProgram:
@@ -378,9 +399,7 @@ class RowProgram:
         c = self._compiled or self._compile()
         kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, out = c
         for i in moving:
-            world[i] = _world_slot(self._world[i].state(t))
-            if self._world_static[i]:
-                world[i, :, :, 1:] = 0.0
+            _set_world(world[i], self._world[i].state(t), self._world_static[i])
         row_jets(q, self._zero_v if v is None else v, kin_tables, site_tables, world, op_tables, row_tables,
                  scratch, out)
         return out

@@ -1,0 +1,63 @@
+"""RowProgram's moving world primitives (the compiled world-slot fill, vfi/compiled.py ``_fill_world``) against
+the numpy path: a moving line and a moving plane (Plücker line l + ε m, plane n + ε d with time derivatives,
+§3.2, (4.24)), with and without the residual (use_residual=False: the obstacle frozen at its pose, β_res = 0 of
+(4.6)), at first and second order, over several times t."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wbcvfi.kinematics import Kinematics
+from wbcvfi.robots import load_robot
+from wbcvfi.vfi import DistancePair, RobotPrimitive, distance_terms
+from wbcvfi.vfi.compiled import RowProgram
+from wbcvfi.vfi.obstacles import TrajectoryObstacle, line_state, plane_state
+
+
+def _line(t: float):
+    w = 0.7
+    p = np.array([0.4 + 0.1 * np.sin(w * t), 0.2, 0.3 * t])
+    pd = np.array([0.1 * w * np.cos(w * t), 0.0, 0.3])
+    pdd = np.array([-0.1 * w * w * np.sin(w * t), 0.0, 0.0])
+    a = 0.4 * t
+    d = np.array([np.cos(a), np.sin(a), 0.0])
+    dd = 0.4 * np.array([-np.sin(a), np.cos(a), 0.0])
+    ddd = -0.16 * d
+    return line_state(p, d, pd, pdd, dd, ddd)
+
+
+def _plane(t: float):
+    p = np.array([0.0, 0.0, 0.6 + 0.05 * t * t])
+    pd, pdd = np.array([0.0, 0.0, 0.1 * t]), np.array([0.0, 0.0, 0.1])
+    a = 0.3 * t
+    nrm = np.array([np.sin(a), 0.0, np.cos(a)])
+    nd = 0.3 * np.array([np.cos(a), 0.0, -np.sin(a)])
+    return plane_state(p, nrm, pd, pdd, nd, -0.09 * nrm)
+
+
+def test_moving_line_and_plane_rows_match_numpy_with_and_without_residual() -> None:
+    robot = load_robot("ur5")
+    m = robot.model
+    kin = Kinematics(m)
+    line, plane = TrajectoryObstacle("line", _line), TrajectoryObstacle("plane", _plane)
+    pairs = [DistancePair("tool_line", RobotPrimitive("point", "tool0"), line),
+             DistancePair("wrist_plane", RobotPrimitive("point", "wrist_2_link"), plane)]
+    live = RowProgram(kin).add_pairs(pairs)
+    frozen = RowProgram(kin).add_pairs(pairs, use_residual=False)
+    rng = np.random.default_rng(1)
+    for trial in range(5):
+        q = robot.q0 + rng.uniform(-0.5, 0.5, m.nq)
+        v = rng.uniform(-1.0, 1.0, m.nv)
+        t = 0.45 * trial + 0.1
+        still = [DistancePair(p.name, p.robot, p.other.state(t).frozen()) for p in pairs]
+        for prog, ref_pairs in ((live, pairs), (frozen, still)):
+            ref = distance_terms(kin.update(q, v), ref_pairs, t=t, second_order=True)
+            got = prog.terms(q, v, t)
+            assert np.allclose(got.d, ref.d, atol=1e-12) and np.allclose(got.J, ref.J, atol=1e-12)
+            assert np.allclose(got.zeta, ref.zeta, atol=1e-12)
+            assert np.allclose(got.Jdot_qdot + got.zeta_dot, ref.Jdot_qdot + ref.zeta_dot, atol=1e-11)
+            ref1 = distance_terms(kin.update(q), ref_pairs, t=t, second_order=False)
+            first = prog.terms(q, None, t)
+            assert np.allclose(first.d, ref1.d, atol=1e-12) and np.allclose(first.zeta, ref1.zeta, atol=1e-12)
+        assert np.any(np.abs(live.terms(q, None, t).zeta) > 1e-3)  # the motion is seen (ζ ≠ 0) ...
+        assert np.all(frozen.terms(q, None, t).zeta == 0.0)  # ... and dropped when frozen
