@@ -101,9 +101,22 @@ def test_failures_are_named_and_shapes_checked() -> None:
         qp.solve(jets, m, np.zeros(m), rp, off=np.zeros(k + 1, bool))
     with pytest.raises(ShapeError, match="lower"):
         qp.solve(jets, m, np.zeros(m), rp, lower=-np.ones(n + 1))
+    with pytest.raises(ShapeError, match="off"):
+        qp.solve(jets, m, np.zeros(m), rp, off=np.zeros((k, 1), bool))
+    with pytest.raises(ShapeError, match="general rows"):
+        qp.solve(jets, m, np.zeros(m), rp, C=np.ones((2, n)), c=np.zeros(1), c_names=["a", "b"])
+    with pytest.raises(ShapeError, match="general rows"):
+        qp.solve(jets, m, np.zeros(m), rp, C=np.ones(n), c=np.zeros(1), c_names=["a"])
+    with pytest.raises(ShapeError, match="jets"):
+        qp.solve(jets[:, :-1], m, np.zeros(m), rp)
     short = RowParameters(rp.gain1[:2], rp.gain2, rp.ds, rp.sign, rp.safety, rp.names)
     with pytest.raises(ShapeError, match="row parameters"):
         qp.solve(jets, m, np.zeros(m), short)
+    flat = RowParameters(rp.gain1[:, None], rp.gain2, rp.ds, rp.sign, rp.safety, rp.names)
+    with pytest.raises(ShapeError, match="row parameters"):
+        qp.solve(jets, m, np.zeros(m), flat)
+    x = qp.solve(jets, m, np.zeros(m), rp)  # and the next well-shaped step is solved
+    assert np.all(np.isfinite(x))
 
 
 def test_assembled_problem_is_the_numpy_qp() -> None:

@@ -37,7 +37,7 @@ BACKENDS = ("active_set", "proxqp", "quadprog")
 _EMPTY = np.zeros(0)
 _NO_OFF = np.zeros(0, np.bool_)  # assemble's ``off``: no row switched off
 # _prepare's outcomes
-_READY, _JETS_NOT_FINITE, _BOX_CROSSED, _BOUND_NOT_FINITE = 0, 1, 2, 3
+_READY, _JETS_NOT_FINITE, _BOX_CROSSED, _BOUND_NOT_FINITE, _BAD_SHAPE = 0, 1, 2, 3, 4
 
 
 @numba.njit(cache=True, nogil=True)
@@ -47,9 +47,15 @@ def _prepare(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H
     jets; rows ``off`` (k,) or (0,) switched off), the box check lower ≤ upper, and with ``stack`` the active set's
     rows (:func:`~wbcvfi.control.compiled.stack_rows` over the live rows, the box and C u ≤ c). Returns (outcome,
     CqA, bqA, live, number of live rows); outcome _READY, _JETS_NOT_FINITE, _BOX_CROSSED or _BOUND_NOT_FINITE
-    (checked in this order; CqA, bqA are empty unless stacked)."""
-    k = Cq.shape[1]
+    (checked in this order; CqA, bqA are empty unless stacked), or _BAD_SHAPE before anything is read if an
+    array's length does not fit (the caller then names it: :meth:`JetQP._check_shapes`)."""
+    n, k = H.shape[0], Cq.shape[1]
     live = np.ones(k, np.bool_)
+    if (jets.shape[1] != 3 + n or m < 0 or jets.shape[0] - m != k or target.shape[0] < m or gain1.shape[0] != k
+            or gain2.shape[0] != k or ds.shape[0] != 3 or ds.shape[1] != k or sign.shape[0] != k
+            or (off.shape[0] != 0 and off.shape[0] != k) or (lower.shape[0] != 0 and lower.shape[0] != n)
+            or (upper.shape[0] != 0 and upper.shape[0] != n) or C.shape[1] != n or c.shape[0] != C.shape[0]):
+        return _BAD_SHAPE, np.zeros((n, 0)), np.zeros(0), live, k
     nl = k
     for j in range(off.shape[0]):
         if off[j]:
@@ -133,6 +139,20 @@ class JetQP:
         self.brake: np.ndarray | None = None  # the braking command of :meth:`_brake` (set by the controller)
         self.braking_count, self.last_braking = 0, False
 
+    @property
+    def last_multipliers(self) -> np.ndarray:
+        """The VFI rows' multipliers (k,) of the last step (switched-off rows: 0), or the fallback's."""
+        mult = self._multipliers
+        if isinstance(mult, tuple):
+            lam, live = mult
+            mult = self._multipliers = np.zeros(live.shape[0])
+            mult[live] = lam
+        return mult
+
+    @last_multipliers.setter
+    def last_multipliers(self, value: np.ndarray) -> None:
+        self._multipliers = value
+
     # ------------------------------------------------------------------------------ assembly
     def _rows_buffers(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         if k not in self._buffers:
@@ -164,14 +184,18 @@ class JetQP:
                          names=names or None, safety=np.array(safety, bool) if rows_C.shape[0] else None)
 
     # ------------------------------------------------------------------------------ solve
-    def _check_shapes(self, jets: np.ndarray, m: int, rows: RowParameters, lower: np.ndarray | None,
-                      upper: np.ndarray | None, C: np.ndarray | None, c: Any, off: np.ndarray | None) -> None:
-        """The shapes :func:`_prepare` indexes without bounds checks (a wrong one would read past an array)."""
+    def _check_shapes(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters,
+                      lower: np.ndarray | None, upper: np.ndarray | None, C: np.ndarray | None, c: Any,
+                      off: np.ndarray | None) -> None:
+        """Names the first wrong shape (raises ShapeError): the arrays :func:`_prepare` indexes without bounds
+        checks, called when a dimension or :func:`_prepare`'s own length check fails."""
         n, k = self.n, jets.shape[0] - m
         if k != rows.k:
             raise ShapeError(f"JetQP: {k} row jets but {rows.k} row parameters")
         if jets.ndim != 2 or jets.shape[1] != 3 + n or not 0 <= m <= jets.shape[0]:
             raise ShapeError(f"JetQP: jets must be (m + k, {3 + n}) with 0 <= m, got {jets.shape}, m = {m}")
+        if target.ndim != 1 or target.shape[0] < m:
+            raise ShapeError(f"JetQP: the task target must be ({m},), got {target.shape}")
         if (rows.gain1.shape != (k,) or rows.gain2.shape != (k,) or rows.ds.shape != (3, k)
                 or rows.sign.shape != (k,)):
             raise ShapeError(f"JetQP: row parameters must be (k,) and ds (3, k) with k = {k}")
@@ -195,17 +219,30 @@ class JetQP:
 
         Two compiled calls on the active-set path: :func:`_prepare` (H, g, the rows, the box check and the
         active set's rows) and :func:`~wbcvfi.control.null_space.solve_qp` (the QP and its KKT check)."""
-        self._check_shapes(jets, m, rows, lower, upper, C, c, off)
         n, k = self.n, rows.k
         Cq, bq = self._rows_buffers(k)
         stack = solve and self.backend == "active_set"
-        out, CqA, bqA, live, nl = _prepare(
-            jets, m, np.ascontiguousarray(target, dtype=float), self.order, self.task_gains, self.lam2,
-            rows.gain1, rows.gain2, rows.ds, rows.sign, self.H, self.g, Cq, bq,
-            _NO_OFF if off is None else np.ascontiguousarray(off, dtype=np.bool_),
-            _EMPTY if lower is None else lower, _EMPTY if upper is None else upper,
-            self._no_rows if C is None else np.ascontiguousarray(C, dtype=float),
-            _EMPTY if c is None else np.ascontiguousarray(c, dtype=float), stack)
+        tgt = np.ascontiguousarray(target, dtype=float)
+        if (jets.ndim != 2 or tgt.ndim != 1 or rows.gain1.ndim != 1 or rows.gain2.ndim != 1 or rows.ds.ndim != 2
+                or rows.sign.ndim != 1 or (off is not None and off.ndim != 1) or (lower is not None and lower.ndim != 1)
+                or (upper is not None and upper.ndim != 1) or (C is not None and C.ndim != 2)
+                or (c is not None and np.ndim(c) != 1)):
+            self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off)
+            raise ShapeError("JetQP: jets, row parameters, off, box, C or c of the wrong dimension")
+        try:  # (the kernel checks every length it reads)
+            out, CqA, bqA, live, nl = _prepare(
+                jets, m, tgt, self.order, self.task_gains, self.lam2,
+                rows.gain1, rows.gain2, rows.ds, rows.sign, self.H, self.g, Cq, bq,
+                _NO_OFF if off is None else np.ascontiguousarray(off, dtype=np.bool_),
+                _EMPTY if lower is None else lower, _EMPTY if upper is None else upper,
+                self._no_rows if C is None else np.ascontiguousarray(C, dtype=float),
+                _EMPTY if c is None else np.ascontiguousarray(c, dtype=float), stack)
+        except numba.core.errors.TypingError:
+            self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off)
+            raise
+        if out == _BAD_SHAPE:
+            self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off)
+            raise ShapeError("JetQP: inconsistent shapes")  # (_check_shapes names the array)
         if out == _JETS_NOT_FINITE:
             names = [f"task[{i}]" for i in range(m)] + list(rows.names)
             bad = [names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
@@ -233,9 +270,8 @@ class JetQP:
                 self.last_backend, self.last_braking = "active_set", False
                 if nl == k:
                     self.last_multipliers = ws.lam[:k].copy()
-                else:
-                    self.last_multipliers = np.zeros(k)
-                    self.last_multipliers[live] = ws.lam[:nl]
+                else:  # scattered to the k rows when read
+                    self._multipliers = (ws.lam[:nl].copy(), live)
                 return ws.x.copy()
             status = MAX_ITER  # a failed KKT check
         if nl < k:
