@@ -34,6 +34,7 @@ from wbcvfi.vfi.geometry_compiled import _classify
 from wbcvfi.vfi.geometry_compiled_rows import _assemble, _lower_bounds
 from wbcvfi.vfi.geometry_raw import read_results
 from wbcvfi.vfi.geometry_results import _finish_query, finish_query
+from wbcvfi.vfi.jets import fill_jets
 
 __all__ = ["CoalStep", "violation_into"]
 
@@ -198,21 +199,7 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     _assemble(axes, T, Tdot, support, joints, row_pair, P, n, ok, plane_side, env_of_row, env_v, env_a, env_om,
               second, features, moving, D, T1, T2, face, known, same_tol, d_row, d, unused_offset, Jd, zeta, acc,
               zeta_dot)
-    for r in range(nr):  # the jets of wbcvfi.engine.items.row_jets
-        jets[r, 0] = d_row[r]
-        z = zeta[r] if use_residual else 0.0
-        s = 0.0
-        for c in range(nv):
-            x = Jd[r, c]
-            jets[r, 3 + c] = x
-            if second:
-                s += x * v[c]
-        if second:
-            jets[r, 1] = s + z
-            jets[r, 2] = acc[r] + (zeta_dot[r] if use_residual else 0.0)
-        else:
-            jets[r, 1] = z
-            jets[r, 2] = 0.0
+    fill_jets(d_row, Jd, zeta, acc, zeta_dot, v, second, use_residual, use_residual, jets)  # (4.1)/(4.6)
     return True
 
 
