@@ -134,3 +134,43 @@ def test_assembled_problem_is_the_numpy_qp() -> None:
     live = ~off
     assert np.allclose(p.C[live], -N[live], atol=1e-12) and np.allclose(p.u[live], -b[live], atol=1e-12)
     assert np.all(p.C[off] == 0.0) and np.all(p.u[off] == np.inf)
+
+
+def test_warm_braking_leaves_the_results_and_the_next_braking_answer_unchanged() -> None:
+    """``warm_braking`` (called by ``Controller.warm_up``) runs the braking path once and restores every counter
+    and ``last_*`` result; a later braking step gives the answer of a JetQP that was never warmed, bit for bit,
+    and that answer minimises ||u − u_b||² plus the rows' weighted violations (checked against quadprog on the
+    same slack QP)."""
+    rng = np.random.default_rng(7)
+    n, m, k = 5, 2, 6
+    jets, rp = _scene(rng, n, m, k)
+    qp_a = JetQP(n, order=1, task_gains=(0.7, 0.0), damping=0.05, fallback=False)
+    qp_b = JetQP(n, order=1, task_gains=(0.7, 0.0), damping=0.05, fallback=False)
+    for qp in (qp_a, qp_b):
+        qp.solve(jets, m, np.zeros(m), rp)
+    before = (qp_a.braking_count, qp_a.last_braking, dict(qp_a.last_relaxed), qp_a.last_backend,
+              qp_a.last_iterations, qp_a.last_kkt)
+    qp_a.warm_braking()
+    assert (qp_a.braking_count, qp_a.last_braking, dict(qp_a.last_relaxed), qp_a.last_backend,
+            qp_a.last_iterations, qp_a.last_kkt) == before
+    # two contradicting rows on u_0 (u_0 >= 1 and -u_0 >= 1): infeasible, so the step brakes
+    bad = np.zeros((2, 3 + n))
+    bad[:, 3] = [1.0, -1.0]
+    jets2 = np.vstack([jets[:m], bad])
+    rp2 = RowParameters(np.ones(2), np.zeros(2), np.array([[1.0, 1.0], [0.0, 0.0], [0.0, 0.0]]), np.ones(2),
+                        np.ones(2, bool), ["a", "b"])
+    xa = qp_a.solve(jets2, m, np.zeros(m), rp2)
+    xb = qp_b.solve(jets2, m, np.zeros(m), rp2)
+    assert qp_a.last_braking and qp_b.last_braking and qp_a.braking_count == qp_b.braking_count == 1
+    assert np.array_equal(xa, xb) and qp_a.last_relaxed == qp_b.last_relaxed
+    assert set(qp_a.last_relaxed) <= {"a", "b"} and qp_a.last_relaxed
+    # the braking QP (u_b = 0 at first order): min ||u||² + Σ w s + ½ Σ s², rows u_0 + s_a >= 1, -u_0 + s_b >= 1
+    w = 1e4
+    Hs = np.diag([2.0] * n + [1.0, 1.0]) + 1e-12 * np.eye(n + 2)
+    gs = np.concatenate([np.zeros(n), [w, w]])
+    A = np.zeros((n + 2, 4))
+    A[0, 0], A[n, 0] = 1.0, 1.0
+    A[0, 1], A[n + 1, 1] = -1.0, 1.0
+    A[n, 2], A[n + 1, 3] = 1.0, 1.0
+    ref = quadprog.solve_qp(Hs, -gs, A, np.array([1.0, 1.0, 0.0, 0.0]), 0)[0]
+    assert np.allclose(xa, ref[:n], atol=1e-7)

@@ -411,6 +411,7 @@ class Controller:
         and braking counters are left as they were."""
         counts = (self.qp.fallback_count, self.qp.braking_count)
         self.step(q, v, t)
+        self.qp.warm_braking()  # (the braking path's kernels loaded too, not at the first braking step)
         self.qp.fallback_count, self.qp.braking_count = counts
 
     def step(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:

@@ -280,6 +280,23 @@ class JetQP:
             return self._relaxed(CqA, bqA, E, f, rows)
         return self._fallback()
 
+    def warm_braking(self) -> None:
+        """Run the braking path (:meth:`_brake`) once on the last solved problem and discard its answer: the first
+        braking step of a process otherwise loads that path's kernels (its slack QP's sizes, the equalities' null
+        space) and took 15–20 ms on the humanoid. The counters and ``last_*`` results are left as they were."""
+        if self._last is None or self.backend != "active_set":
+            return
+        keep = ("braking_count", "last_braking", "last_relaxed", "last_backend", "last_iterations", "last_kkt")
+        saved = {a: getattr(self, a) for a in keep}
+        H, g, Cq, bq, rows, lower, upper, C, c, _, E, f, off = self._last
+        live = None if off is None or not off.any() else ~off
+        try:
+            CqA, bqA = self._active_rows(Cq, bq, lower, upper, C, c, live)
+            self._brake(CqA, bqA, E, f, rows if live is None else rows.subset(live))
+        finally:
+            for a, value in saved.items():
+                setattr(self, a, value)
+
     def _all_live(self, k: int) -> np.ndarray:
         live = self._live.get(k)
         if live is None:
