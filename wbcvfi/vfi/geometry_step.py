@@ -244,6 +244,12 @@ class CoalStep:
         self._out_shape = (nr, 3 + nv)
         self._ok, self._kinds = self.stage["ok"], self.stage["kinds"]
         self._model_checked: Any = None  # the kinematics model whose nq was checked
+        m = pairs._model
+        if m._raw_res is not None:  # load the results kernel now: its first use (once a query has checked the
+            none = np.zeros(k, np.bool_)  # view) otherwise lands in a timed step (~15 ms, numba's cache load)
+            _read_finish(m._raw_res, *m._raw_cols, none, none, np.inf, np.zeros(k), self._absurd, np.empty(k),
+                         np.empty((k, 3)), np.empty((k, 3)), np.empty(k, np.bool_), np.empty(k, np.bool_),
+                         np.empty(k, np.bool_))
 
     def jets(self, pairs: Any, kin: Any, t: float, v: np.ndarray | None, within: float | None, cut: bool,
              use_residual: bool) -> np.ndarray | None:
