@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 import yaml
 
+from sigint import default_sigint
 from wbcvfi.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -281,7 +282,7 @@ def test_ctrl_c_exits_130_with_one_line_and_writes_nothing(tmp_path: Path) -> No
     (tmp_path / "exp.yaml").write_text(_edit(SOVFI, lambda c: c["time"].update(duration=30.0)))
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     p = subprocess.Popen([sys.executable, "-m", "wbcvfi.cli", "run", "exp.yaml", "--out", "out"], cwd=tmp_path,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + 120.0
         seen = ""

@@ -29,6 +29,7 @@ import pytest
 import umsgpack
 import websocket  # websocket-client
 
+from sigint import default_sigint
 from wbcvfi.robots import load_robot
 from wbcvfi.viz.live import LiveSession, MeshcatServerError
 
@@ -239,7 +240,7 @@ _CHILD = textwrap.dedent("""
 @pytest.mark.parametrize("how", ["exit", signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
 def test_no_orphan_server_on_any_exit_path(how):
     child = subprocess.Popen([sys.executable, "-c", _CHILD, "exit" if how == "exit" else "wait"],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT, preexec_fn=default_sigint)
     try:
         assert select.select([child.stdout], [], [], 60)[0], "the child did not start a session"
         pid, url, zmq_url = child.stdout.readline().decode().split()

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import yaml
 
+from sigint import default_sigint
 from wbcvfi.cli import main
 from wbcvfi.errors import ConfigError
 from wbcvfi.runner import run_case
@@ -273,7 +274,8 @@ def test_resume_after_ctrl_c_runs_only_the_missing_samples(client, tmp_path):
     path = sweep_file(tmp_path, samples=8)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "wbcvfi.cli", "sweep", str(path), "--out", str(out), "--workers", "1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                            preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and len({r["sample"] for r in read_rows(out / "results.jsonl")}) < 2:
