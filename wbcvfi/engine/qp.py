@@ -259,21 +259,14 @@ class JetQP:
         if out == _BOUND_NOT_FINITE:
             raise NonFiniteError("JetQP: a row bound is NaN or inf")
         # switched-off rows (0 ≥ −1) always hold: the active set never sees them
-        kk = CqA.shape[1]
-        ws = self._ws.get((n, kk))
-        if ws is None:
-            ws = self._ws[(n, kk)] = QPWorkspace(n, kk)
-        status, self.last_iterations, kkt = solve_qp(self.H, self.g, CqA, bqA, E, f, ws, self.max_iter)
+        status, x, ws = self._dense(self.H, self.g, CqA, bqA, E, f)
         if status == SOLVED:
-            self.last_kkt = kkt
-            if kkt <= self.kkt_tol:
-                self.last_backend, self.last_braking = "active_set", False
-                if nl == k:
-                    self.last_multipliers = ws.lam[:k].copy()
-                else:  # scattered to the k rows when read
-                    self._multipliers = (ws.lam[:nl].copy(), live)
-                return ws.x.copy()
-            status = MAX_ITER  # a failed KKT check
+            self.last_backend, self.last_braking = "active_set", False
+            if nl == k:
+                self.last_multipliers = ws.lam[:k].copy()
+            else:  # scattered to the k rows when read
+                self._multipliers = (ws.lam[:nl].copy(), live)
+            return x
         if nl < k:
             rows = rows.subset(live)
         if status == INFEASIBLE:  # the rows cannot all hold: relax what may be relaxed, else brake
@@ -307,13 +300,8 @@ class JetQP:
                      C: np.ndarray | None, c: np.ndarray | None,
                      live: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Every inequality as the active set's rows CqAᵀu ≥ bqA: the VFI rows (those ``live``, default all),
-        the box (finite sides), the general rows (one compiled call, :func:`~wbcvfi.control.compiled.stack_rows`)."""
-        n = self.n
-        for name, b in (("lower", lower), ("upper", upper)):
-            if b is not None and b.shape != (n,):
-                raise ShapeError(f"JetQP: {name} must have shape ({n},), got {b.shape}")
-        if C is not None and (C.ndim != 2 or C.shape[1] != n or c is None or np.shape(c) != (C.shape[0],)):
-            raise ShapeError(f"JetQP: general rows C must be (r, {n}) with c (r,), got {C.shape}, {np.shape(c)}")
+        the box (finite sides), the general rows (one compiled call, :func:`~wbcvfi.control.compiled.stack_rows`),
+        of the last :meth:`solve`'s problem (its shapes checked there)."""
         CqA, bqA, finite = stack_rows(Cq, bq, self._all_live(Cq.shape[1]) if live is None else live,
                                       _EMPTY if lower is None else lower, _EMPTY if upper is None else upper,
                                       self._no_rows if C is None else np.ascontiguousarray(C, dtype=float),
