@@ -25,7 +25,7 @@ import numpy as np
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.quaternion import haminus4, hamiplus4, qlog_unit
 from wbcvfi.errors import ShapeError
-from wbcvfi.kinematics.cdts_compiled import cdts_frames
+from wbcvfi.kinematics.cdts_compiled import cdts_frames, flips_relative
 from wbcvfi.kinematics.jacobians import rotation_jacobian, translation_jacobian, twist_jacobian
 
 __all__ = [
@@ -149,7 +149,7 @@ class CooperativeFrames:
             return self
         self._q = None if q is None else np.array(q, copy=True)
         (x1, x2), (J1, J2) = self.kin.pose_jacobians(self.sites)
-        self.sign = float(relative_sign(x1, x2))  # x1's sign in x_r of non-negative real part (cdts_frames' own)
+        self.sign = -1.0 if flips_relative(x1, x2) else 1.0  # x1's sign in x_r (cdts_frames applies it itself)
         n = J1.shape[-1]
         self.x_rel, self.J_rel, self.x_abs, self.J_abs = np.empty(8), np.empty((8, n)), np.empty(8), np.empty((8, n))
         # the formulas above in one compiled call (the numpy functions are its test oracle)

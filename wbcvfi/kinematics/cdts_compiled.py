@@ -20,7 +20,7 @@ import numpy as np
 
 from wbcvfi.kinematics.compiled import _dqmul, _qmul
 
-__all__ = ["cdts_frames"]
+__all__ = ["cdts_frames", "flips_relative"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -60,12 +60,19 @@ def _dq_right(x, J, out, add):  # noqa: ANN001, ANN202 - out (+)= H-8(x) J: (j_P
 
 
 @numba.njit(**_JIT)
+def flips_relative(r1, r2):  # noqa: ANN001, ANN201
+    """Whether x1 is to be negated for x_r = x2* x1 of non-negative real part: r2 · r1 < 0 on the first four
+    entries (the rotations) of x1, x2 (:func:`~wbcvfi.kinematics.cdts.relative_sign`, its numpy form)."""
+    return r1[0] * r2[0] + r1[1] * r2[1] + r1[2] * r2[2] + r1[3] * r2[3] < 0.0
+
+
+@numba.njit(**_JIT)
 def cdts_frames(x1, J1, x2, J2, xr, Jr, xa, Ja):  # noqa: ANN001, ANN201
     """Relative pose xr (8,) (of non-negative real part: :func:`~wbcvfi.kinematics.cdts.relative_sign`), J_rel
     (8, n), absolute pose xa (8,), J_abs (8, n) of poses x1, x2 (8,) with pose Jacobians J1, J2 (8, n) (module
     docstring; outputs written in place)."""
     n = J1.shape[1]
-    if x1[0] * x2[0] + x1[1] * x2[1] + x1[2] * x2[2] + x1[3] * x2[3] < 0.0:
+    if flips_relative(x1, x2):
         x1, J1 = -x1, -J1  # x_r of non-negative real part (wbcvfi.kinematics.cdts.relative_sign)
     x2c = np.empty(8)
     x2c[0], x2c[4] = x2[0], x2[4]

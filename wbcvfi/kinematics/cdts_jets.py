@@ -28,6 +28,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from wbcvfi.kinematics.cdts_compiled import flips_relative
+
 __all__ = ["site_jets", "cdts_jets", "CompiledCooperativeJets", "frame_point_jet", "frame_axis_jet", "twist_jet"]
 
 _JIT = {"cache": True, "nogil": True}
@@ -86,7 +88,7 @@ def _jet_conj(A, out, rows):  # noqa: ANN001, ANN202 - conjugate of the first ``
 @numba.njit(**_JIT)
 def _cdts_jets(X1, X2, XR, XA):  # noqa: ANN001, ANN202 - see cdts_jets
     m = X1.shape[1]
-    if X1[0, 0] * X2[0, 0] + X1[1, 0] * X2[1, 0] + X1[2, 0] * X2[2, 0] + X1[3, 0] * X2[3, 0] < 0.0:
+    if flips_relative(X1[:4, 0], X2[:4, 0]):
         X1 = -X1  # x_r of non-negative real part (wbcvfi.kinematics.cdts.relative_sign)
     X2c = np.empty((8, m))
     _jet_conj(X2, X2c, _I8)
