@@ -23,6 +23,7 @@ from wbcvfi.engine import Controller
 from wbcvfi.reports._common import single_threaded_blas
 from wbcvfi.vfi.types import DistanceTerms
 from wbcvfi.engine.cdts import relative_pose_drift
+from wbcvfi.engine.realtime import CollectBetweenSteps
 from wbcvfi.runner.phases import Schedule
 from wbcvfi.runner.scene import Scene, build_scene
 from wbcvfi.sim import Recorder, TorquePlant, VelocityPlant
@@ -157,7 +158,8 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     step_us = []
     x_rel0 = None  # the CDTS relative pose at the first step
     bar = _Progress(cfg["case"], steps, progress)
-    with warnings.catch_warnings(), single_threaded_blas():  # relaxed safety rows: metrics["relaxed_steps"]
+    # relaxed safety rows: metrics["relaxed_steps"]; Python's collector runs between steps, not inside them
+    with warnings.catch_warnings(), single_threaded_blas(), CollectBetweenSteps() as gc_steps:
         warnings.simplefilter("ignore", SafetyRelaxationWarning)  # (BLAS threads only slow these small products)
         s0, phase0 = plant.state, schedule.phase  # the compiled kernels load here, not in the first timed step
         ctrl.set_task(phase0.task)
@@ -226,6 +228,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             if on_step is not None:
                 on_step(t, s.q, scene)
             plant.step(u)
+            gc_steps.between_steps()
             bar.update(k + 1)
             running, new_phase = schedule.after_step(plant.state.t, float(np.linalg.norm(task_e)), dt)
             if new_phase:

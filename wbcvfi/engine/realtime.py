@@ -1,0 +1,71 @@
+"""Python's cyclic garbage collector kept out of the control step.
+
+CPython's collector runs when enough container objects have been allocated, inside whichever call allocates
+the next one, which in a control loop is usually :meth:`Controller.step`. On this project's machine a
+young-generation collection in the runner's loop costs ~0.05–0.6 ms and a full one ~0.1 s, so a step that
+happens to trigger one looks 2–1000× slower than the others (p90/p99 and the worst step), although the
+controller did nothing different.
+
+:class:`CollectBetweenSteps` turns the automatic collector off for a loop and collects the young
+generations between steps, where a real-time loop schedules such work:
+
+    with CollectBetweenSteps() as gc_steps:
+        for k in range(steps):
+            u = ctrl.step(q, v, t)     # never interrupted by the collector
+            ...                        # log, integrate
+            gc_steps.between_steps()   # young generations, when as many objects are pending as CPython's
+                                       # own threshold would have collected
+
+Generations 0 and 1 are collected on CPython's own schedule (its thresholds); the oldest generation is not
+collected inside the loop (its full pass is the 0.1 s one) but once on exit. Objects that only the full pass
+frees (cycles that reach the oldest generation) therefore wait until the loop ends; the shipped experiments
+create none worth counting (a full pass at the end of a run frees < 1 MB). Nothing else changes: reference
+counting frees every other object at once, as always.
+"""
+
+from __future__ import annotations
+
+import gc
+from types import TracebackType
+
+__all__ = ["CollectBetweenSteps"]
+
+
+class CollectBetweenSteps:
+    """Context manager: the automatic collector off inside, young generations collected by
+    :meth:`between_steps`, a full collection on exit, the collector's previous state restored.
+
+    Args:
+        full_on_exit: run one full collection when the loop ends (default True).
+    """
+
+    def __init__(self, *, full_on_exit: bool = True) -> None:
+        self.full_on_exit = full_on_exit
+        self.collections = [0, 0]  # young collections run by between_steps: generation 0 only, 0 and 1
+        self._was_enabled = False
+        self._t0, self._t1 = 700, 10
+
+    def __enter__(self) -> "CollectBetweenSteps":
+        self._was_enabled = gc.isenabled()
+        t0, t1, _ = gc.get_threshold()
+        self._t0, self._t1 = max(int(t0), 1), max(int(t1), 1)
+        gc.disable()
+        return self
+
+    def between_steps(self) -> int:
+        """Collect generation 0 (and 1 when its own threshold is reached) if CPython would have by now;
+        returns the generation collected, or -1 if none was due."""
+        c0, c1, _ = gc.get_count()
+        if c0 <= self._t0:
+            return -1
+        gen = 1 if c1 > self._t1 else 0  # (CPython's rule: a generation is due when its count passes its threshold)
+        gc.collect(gen)
+        self.collections[gen] += 1
+        return gen
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if self._was_enabled:
+            gc.enable()
+        if self.full_on_exit and exc_type is None:
+            gc.collect()
