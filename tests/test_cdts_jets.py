@@ -193,9 +193,9 @@ def test_compiled_forward_pass_and_kinematics_routes_agree(robot_name):
     robot = load_robot(robot_name)
     kin, coop, q, v = _state(robot, 5)
     kin.update(q, v)
-    assert cdts._compiled_jets(coop) is not None and not cdts.needs_poses(coop)
+    assert cdts.cooperative_step(coop).tables is not None and not cdts.needs_poses(coop)
     XR, XA = cdts.absolute_jets(coop)
-    coop._compiled_jets, coop._jets = None, None  # the Kinematics route
+    coop._step = cdts.CooperativeStep(coop, compiled=False)  # the Kinematics route
     XR0, XA0 = cdts.absolute_jets(coop)
     assert cdts.needs_poses(coop)
     assert np.abs(XA - XA0).max() < 1e-12 and np.abs(XR - XR0).max() < 1e-12

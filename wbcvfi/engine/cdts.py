@@ -5,20 +5,21 @@ A config with ``cdts: {frames: [F1, F2]}`` may name the frame ``cdts_absolute`` 
 ``position`` task and in a ``tilt_cone`` constraint, and add ``equalities: {NAME: {type: cdts_relative_pose}}``.
 Each entry of ``frames`` is a frame name or ``{frame, offset: [x, y, z], rotation: {axis, angle}}`` (a
 site in that frame, e.g. the right gripper turned by π so both grippers' frames point alike and the
-absolute frame has a vertical axis). The engine's terms come from one compiled call per step,
-:func:`absolute_jets` (:mod:`wbcvfi.kinematics.cdts_jets`): the jets [x, ẋ, J̇ q̇, J] of x_rel and x_abs by
-forward-mode differentiation, then
+absolute frame has a vertical axis). All the engine's terms of one pair of frames come from one compiled call
+per state (q, q̇, t), shared by the task, the tilt cone and the equality (:class:`CooperativeStep`,
+:mod:`wbcvfi.engine.cdts_rows`): the jets [x, ẋ, J̇ q̇, J] of x_rel and x_abs by forward-mode differentiation
+(:mod:`wbcvfi.kinematics.cdts_jets`, :func:`absolute_jets`), then
 
-- point p of the absolute frame (with an offset): the jet of translation(x_abs · P);
+- point p of the absolute frame (with an offset): the jet of translation(x_abs · P) (the position task);
 - its signed distance to a plane (3.8)-(3.9) and the tilt margin f_safe − ||l − l_ref||² of an axis l of x_abs
-  (4.28): one compiled call each (:class:`AbsoluteRow`, the rows' jets by the compiled row formulas of
-  :mod:`wbcvfi.vfi.compiled` on the point's or the axis's jet; :class:`AbsolutePlaneTask`, :class:`AbsoluteTiltCone`);
+  (4.28) (:class:`AbsoluteRow`, the rows' jets by the compiled row formulas of :mod:`wbcvfi.vfi.compiled` on the
+  point's or the axis's jet; :class:`AbsolutePlaneTask`, :class:`AbsoluteTiltCone`);
 - the relative pose held: J_ξ,rel q̇ = −g e_rel with the relative twist Jacobian (6 independent rows, (5.2)).
 
 The matrix formulas below, (CD.1)-(CD.4) (:func:`cooperative_rates`, :func:`half_pose_rates`, :func:`absolute_point`),
 stay as the numpy oracle of those jets, and :func:`absolute_plane_terms` / :func:`absolute_tilt_terms` (the
 library's :func:`~wbcvfi.vfi.distances.point_to_plane_distance_terms` and :func:`~wbcvfi.vfi.angle.line_angle_terms`
-on those matrices) as that of the rows (tests/test_cdts_jets.py, tests/test_torque_level.py).
+on those matrices) as that of the rows (tests/test_cdts_jets.py, tests/test_cdts_step.py, tests/test_torque_level.py).
 
 Second order (acceleration and torque control; the thesis stayed at velocity level). With the two sites'
 x_i, J_i, ẋ_i and J̇_i (:meth:`~wbcvfi.kinematics.Kinematics.pose_jacobian_derivatives`) and ẋ_r = J_rel q̇:
@@ -49,7 +50,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 
 from wbcvfi.control.controllers import Equality
@@ -58,26 +58,23 @@ from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.primitives import AXES, line_from_pose
 from wbcvfi.dq.quaternion import haminus4, hamiplus4
 from wbcvfi.engine.contacts_compiled import pose_error_compiled
-from wbcvfi.engine.items import ExternalConstraint, ExternalTask, cone_monitor
-from wbcvfi.errors import ConfigError, WbcvfiError
+from wbcvfi.engine.cdts_rows import (ABSOLUTE, FRAMES, TWIST, AbsoluteRow, CooperativeStep, cooperative_step, need,
+                                     offset_dq)
+from wbcvfi.engine.items import ExternalConstraint, ExternalTask, Monitor, cone_monitor
+from wbcvfi.errors import ConfigError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.cdts import CooperativeFrames
-from wbcvfi.kinematics.cdts_jets import (CompiledCooperativeJets, _axis, _point, cdts_jets, frame_point_jet, site_jets,
-                                         twist_jet)
+from wbcvfi.kinematics.cdts_jets import frame_point_jet
 from wbcvfi.kinematics.jacobians import (line_jacobian, line_jacobian_derivative, translation_jacobian,
                                          translation_jacobian_derivative)
 from wbcvfi.vfi.angle import _cone_bound_cached, line_angle_terms, upper_margin
-from wbcvfi.vfi.compiled import _ANGLE, _PPI, _rows, _world_slot  # the compiled row formulas (3.8), (4.28)
 from wbcvfi.vfi.distances import point_to_plane_distance_terms
-from wbcvfi.vfi.obstacles import PrimitiveState, StaticObstacle
 from wbcvfi.vfi.types import DistanceTerms
 
 __all__ = ["ABSOLUTE", "check_config", "cooperative_frames", "CooperativeRates", "cooperative_rates", "half_pose_rates",
            "absolute_point", "absolute_jets", "absolute_plane_terms", "absolute_position_task", "absolute_tilt_terms",
            "AbsoluteRow", "AbsoluteTiltCone", "AbsolutePositionTask", "AbsolutePlaneTask", "RelativePoseHold",
-           "relative_pose_drift"]
-
-ABSOLUTE = "cdts_absolute"
+           "relative_pose_drift", "CooperativeStep", "cooperative_step", "needs_poses"]
 
 
 def cooperative_frames(spec: dict[str, Any] | None, kin: Kinematics) -> CooperativeFrames | None:
@@ -111,7 +108,7 @@ def check_config(cfg: dict[str, Any], coop: CooperativeFrames | None) -> None:
     users = [f"{where}.frame" for where, t in tasks.items() if t is not None and t.get("frame") == ABSOLUTE]
     users += [f"constraints.{n}.frame" for n, c in (cfg.get("constraints") or {}).items() if c.get("frame") == ABSOLUTE]
     for where in users:
-        _need(coop, where)
+        need(coop, where)
 
 
 def _with_poses(coop: CooperativeFrames) -> None:
@@ -120,12 +117,6 @@ def _with_poses(coop: CooperativeFrames) -> None:
     kin = coop.kin
     if not getattr(kin, "poses_current", True) and kin.q is not None:
         kin.update(kin.q, kin.v)
-
-
-def _need(coop: CooperativeFrames | None, where: str) -> CooperativeFrames:
-    if coop is None:
-        raise ConfigError(f"{where}: frame {ABSOLUTE!r} needs a top-level 'cdts: {{frames: [F1, F2]}}' entry")
-    return coop
 
 
 # ------------------------------------------------------------------------------ second order (CD.1)-(CD.4)
@@ -232,58 +223,18 @@ def absolute_point(coop: CooperativeFrames, offset: Any, second_order: bool = Fa
 
 def absolute_jets(coop: CooperativeFrames) -> tuple[np.ndarray, np.ndarray]:
     """Jets (8, 3 + n) [x, ẋ, ẍ₀ = J̇ q̇, J] of the relative and the absolute pose at the last ``kin.update(q[, v])``
-    (rates zero without v), in one compiled call (:func:`~wbcvfi.kinematics.cdts_jets.cdts_jets`; forward mode
-    on the formulas of (CD.1)-(CD.4), which :func:`cooperative_rates` gives matrix by matrix as its oracle);
-    cached per (q, v). The sites' pose jets come from the compiled forward pass
-    (:class:`~wbcvfi.kinematics.cdts_jets.CompiledCooperativeJets`, reading only q and v: no DQ poses of the
-    Kinematics needed, see :func:`needs_poses`), or from the Kinematics for joints that pass does not cover."""
-    kin = coop.kin
-    v = kin.v
-    key = (kin.q.tobytes(), None if v is None else v.tobytes())
-    cached = getattr(coop, "_jets", None)
-    if cached is not None and cached[0] == key:
-        return cached[1]
-    compiled = _compiled_jets(coop)
-    if compiled is not None:
-        out = compiled(kin.q, v)
-    elif v is None:
-        (x1, x2), (J1, J2) = kin.pose_jacobians(coop.sites)
-        out = cdts_jets(site_jets(x1, J1), site_jets(x2, J2))
-    else:
-        (x1, x2), (J1, J2), _, (Jd1, Jd2) = kin.pose_jacobian_derivatives(coop.sites)
-        out = cdts_jets(site_jets(x1, J1, v, Jd1), site_jets(x2, J2, v, Jd2))
-    coop._jets = (key, out)
-    return out
-
-
-def _compiled_jets(coop: CooperativeFrames) -> CompiledCooperativeJets | None:
-    """The compiled CDTS jets of ``coop`` (built once), None for a model the compiled pass does not cover."""
-    if not hasattr(coop, "_compiled_jets"):
-        try:
-            coop._compiled_jets = CompiledCooperativeJets(coop.kin.model, coop.sites)
-        except WbcvfiError:  # e.g. SphericalZYX, composite or mimic joints: the Kinematics' poses instead
-            coop._compiled_jets = None
-    return coop._compiled_jets
+    (rates zero without v): forward mode on the formulas of (CD.1)-(CD.4) (:func:`~wbcvfi.kinematics.cdts_jets.cdts_jets`;
+    :func:`cooperative_rates` gives them matrix by matrix as its oracle), computed with every other CDTS term of
+    ``coop`` in one compiled call per state (:class:`~wbcvfi.engine.cdts_rows.CooperativeStep`; views of its block).
+    The sites' pose jets come from the compiled forward pass (reading only q and v: no DQ poses of the Kinematics
+    needed, see :func:`needs_poses`), or from the Kinematics for joints that pass does not cover."""
+    return cooperative_step(coop).frames()
 
 
 def needs_poses(coop: CooperativeFrames | None) -> bool:
     """Whether the CDTS terms of ``coop`` read the Kinematics' DQ poses (False when the compiled pass covers
     the model: the engine then skips them, ``needs_poses`` of its items)."""
-    return coop is not None and _compiled_jets(coop) is None
-
-
-_OFFSETS: dict[tuple, np.ndarray] = {}
-
-
-def _offset_dq(offset: Any) -> np.ndarray:
-    """The unit DQ of a translation offset [m] (cached by value)."""
-    key = (0.0, 0.0, 0.0) if offset is None else tuple(float(o) for o in np.ravel(offset))
-    P = _OFFSETS.get(key)
-    if P is None:
-        if len(_OFFSETS) > 1024:
-            _OFFSETS.clear()
-        P = _OFFSETS[key] = dqa.from_translation(np.asarray(key, dtype=float))
-    return P
+    return coop is not None and cooperative_step(coop).needs_poses
 
 
 def absolute_plane_terms(coop: CooperativeFrames | None, offset: Any, plane: Any, t: float, second_order: bool,
@@ -292,7 +243,7 @@ def absolute_plane_terms(coop: CooperativeFrames | None, offset: Any, plane: Any
     (possibly moving) plane n + ε δ (3.8)-(3.9), as :class:`DistanceTerms`: the library's
     :func:`~wbcvfi.vfi.distances.point_to_plane_distance_terms` on the matrices of :func:`absolute_point`
     (J̇_p of (CD.4) at second order). The numpy oracle of the engine's :class:`AbsoluteRow`."""
-    coop = _need(coop, name)
+    coop = need(coop, name)
     p, J_p, J_p_dot = absolute_point(coop, offset, second_order)
     s = plane.state(t)
     extra = dict(J_r_dot=J_p_dot, q_dot=coop.kin.v) if second_order else {}
@@ -302,8 +253,8 @@ def absolute_plane_terms(coop: CooperativeFrames | None, offset: Any, plane: Any
 def absolute_position_task(coop: CooperativeFrames | None, offset: Any, target: np.ndarray,
                            second_order: bool) -> TaskTerms:
     """Position task e = p − target [m] of the absolute-frame point (ë = J q̈ + J̇ q̇ at second order)."""
-    coop = _need(coop, "task")
-    P = frame_point_jet(absolute_jets(coop)[1], _offset_dq(offset))
+    coop = need(coop, "task")
+    P = frame_point_jet(absolute_jets(coop)[1], offset_dq(offset))
     return TaskTerms(P[1:, 0] - target, P[1:, 3:], None, P[1:, 2] if second_order else None,
                      name="absolute position")
 
@@ -314,7 +265,7 @@ def absolute_tilt_terms(coop: CooperativeFrames | None, axis: str, reference: An
     fixed direction l_ref (§4.2, (4.26)-(4.30)), as :class:`DistanceTerms`: the library's
     :func:`~wbcvfi.vfi.angle.line_angle_terms` on the line Jacobians of x_abs (J̇_l from J̇_abs (CD.4) at
     second order). The numpy oracle of the engine's :class:`AbsoluteRow`."""
-    coop = _need(coop, name)
+    coop = need(coop, name)
     if axis not in AXES:
         raise ConfigError(f"{name}: unknown axis {axis!r}; valid choices: x, y, z")
     _with_poses(coop)
@@ -330,74 +281,7 @@ def absolute_tilt_terms(coop: CooperativeFrames | None, axis: str, reference: An
     return upper_margin(terms, _cone_bound_cached(phi_safe), names=[name])
 
 
-# ------------------------------------------------------------------------------ the engine's rows (compiled)
-@numba.njit(cache=True, nogil=True)
-def _frame_row(XA, X, axis, world, kind, a, b, sign, offset, out):  # noqa: ANN001, ANN202
-    """Row jet out (1, 3 + n) of the frame with jet XA (8, 3 + n): its point (axis False; X the unit DQ of the
-    offset, :func:`~wbcvfi.kinematics.cdts_jets.frame_point_jet`) or axis direction (axis True; X the axis as a
-    pure quaternion, ``frame_axis_jet``) against the world operand (2, 3, 3) (a plane's slot, or the fixed
-    reference direction), by the compiled row formulas of :mod:`wbcvfi.vfi.compiled` (``_rows``)."""
-    W = XA.shape[1]
-    V = np.empty((4, W))
-    if axis:
-        _axis(XA, X, V)
-    else:
-        _point(XA, X, V)
-    ops = np.zeros((2, 2, 3, W))
-    for i in range(3):
-        for c in range(W):
-            ops[0, 0, i, c] = V[1 + i, c]
-    for s in range(2):
-        for i in range(3):
-            for c in range(3):
-                ops[1, s, i, c] = world[s, i, c]
-    _rows(ops, kind, a, b, sign, offset, out)
-
-
-class AbsoluteRow:
-    """One row of the CDTS absolute frame as a jet [d, ḋ, d̈₀, J] from the compiled CDTS jets (no numpy terms):
-    with ``plane`` the signed distance d = <p, n> − δ [m] of the frame point p (``offset`` [m] in the frame) to
-    the (possibly moving) plane (3.8)-(3.9); with ``axis`` the tilt margin f_safe − ||l − l_ref||² of that axis
-    about the fixed unit direction ``reference`` (4.28), f_safe = 2 − 2 cos φ_safe (4.29). The row formulas are
-    those of the compiled rows (:mod:`wbcvfi.vfi.compiled`), on the point's or the axis's jet; the numpy
-    oracles are :func:`absolute_plane_terms` and :func:`absolute_tilt_terms`."""
-
-    def __init__(self, coop: CooperativeFrames | None, name: str, *, offset: Any = None, plane: Any = None,
-                 axis: str | None = None, reference: Any = (0.0, 0.0, 1.0), phi_safe: float | None = None) -> None:
-        self.coop, self.name = _need(coop, name), name
-        if (plane is None) == (axis is None):
-            raise ConfigError(f"{name}: an absolute-frame row needs a plane or an axis (one of them)")
-        self.plane, self._axis = plane, np.bool_(axis is not None)
-        self._world: np.ndarray | None = np.zeros((2, 3, 3))
-        if axis is None:  # point-plane row: <p, n> - δ
-            self._x = _offset_dq(offset)
-            kind, sign, off = _PPI, 1.0, 0.0
-            static = isinstance(plane, (PrimitiveState, StaticObstacle))  # (never moves)
-            self._world = _world_slot(plane if isinstance(plane, PrimitiveState) else plane.state(0.0)) \
-                if static else None
-        else:  # the margin f_safe - ||l - l_ref||^2
-            if axis not in AXES or phi_safe is None:
-                raise ConfigError(f"{name}: a tilt row needs an axis (x, y or z) and phi_safe; got {axis!r}")
-            self._x = np.ascontiguousarray(AXES[axis], dtype=float)
-            ref = np.asarray(reference, dtype=float)
-            self._world[0, :, 0] = ref / np.linalg.norm(ref)
-            kind, sign, off = _ANGLE, -1.0, _cone_bound_cached(phi_safe)
-        self._tables = (np.array([kind], np.int64), np.zeros(1, np.int64), np.ones(1, np.int64), np.array([sign]),
-                        np.array([off]))
-
-    def jets(self, t: float, v: np.ndarray | None) -> np.ndarray:
-        """The row's jet (1, 3 + n) at the last ``kin.update(q[, v])`` and time t [s]; v None (first order):
-        ḋ = ζ (the frame's rates are zero without q̇) and d̈₀ = 0. (ζ of the plane's motion is kept: the
-        tilt's reference is fixed, ζ = ζ̇ = 0, so ``use_residual`` changes nothing there.)"""
-        XA = absolute_jets(self.coop)[1]
-        world = self._world if self._world is not None else _world_slot(self.plane.state(t))
-        out = np.empty((1, XA.shape[1]))
-        _frame_row(XA, self._x, self._axis, world, *self._tables, out)
-        if v is None:
-            out[0, 2] = 0.0
-        return out
-
-
+# ------------------------------------------------------------------------------ the engine's items (compiled rows)
 class AbsoluteTiltCone(ExternalConstraint):
     """``tilt_cone`` on the CDTS absolute frame: the margin f_safe − f (4.28) of its ``axis`` about ``reference``
     (φ ≤ ``phi_safe`` [rad]), its jets from :class:`AbsoluteRow` (the engine), its terms from
@@ -406,12 +290,15 @@ class AbsoluteTiltCone(ExternalConstraint):
     def __init__(self, name: str, coop: CooperativeFrames | None, *, axis: str, reference: Any, phi_safe: float,
                  **options: Any) -> None:
         options.pop("side", None)  # a margin row f_safe − f ≥ 0
-        phi = float(phi_safe)
+        phi = self.phi_safe = float(phi_safe)
         super().__init__(name, lambda kin, t, so: absolute_tilt_terms(coop, axis, reference, phi, so, name),
-                         monitor=lambda d, q: cone_monitor(name, phi, d), unit="rad", kind="tilt_cone",
-                         side="outside", **options)
+                         unit="rad", kind="tilt_cone", side="outside", **options)
         self.row = AbsoluteRow(coop, name, axis=axis, reference=reference, phi_safe=phi)
         self.needs_poses = needs_poses(coop)  # the compiled CDTS jets read only (q, v)
+
+    def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
+        """The angle φ [rad] of the margin row d against φ_safe (:func:`cone_monitor`)."""
+        return cone_monitor(self.name, self.phi_safe, d)
 
     def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
         """Jets (1, 3 + n) [d, ḋ, d̈₀, J] at the last ``kin.update`` (see :meth:`AbsoluteRow.jets`)."""
@@ -421,19 +308,28 @@ class AbsoluteTiltCone(ExternalConstraint):
 class AbsolutePositionTask(ExternalTask):
     """``position`` task on the CDTS absolute frame: e = p − ``target`` [m] of the frame point (``offset`` [m] in
     the frame); jets [e, ė, ë₀, J] (3, 3 + n) straight from the point's jet (ė = J q̇, ë₀ = J̇ q̇; 0 at first
-    order), terms from :func:`absolute_position_task`."""
+    order; rows of the shared CDTS step, :class:`AbsoluteRow`), terms from :func:`absolute_position_task`."""
 
     def __init__(self, coop: CooperativeFrames | None, offset: Any, target: Any, *, name: str = "task") -> None:
-        self.target = np.asarray(target, dtype=float).reshape(3)
+        self._target = np.asarray(target, dtype=float).reshape(3)
         super().__init__(lambda kin, t, so: absolute_position_task(coop, offset, self.target, so), name=name)
-        self.coop, self._x = _need(coop, name), _offset_dq(offset)
+        self.coop = need(coop, name)
+        self.row = AbsoluteRow(coop, name, offset=offset, target=self._target)
         self.needs_poses = needs_poses(coop)  # the compiled CDTS jets read only (q, v)
+
+    @property
+    def target(self) -> np.ndarray:
+        """The target position [m] (3,)."""
+        return self._target
+
+    @target.setter
+    def target(self, value: Any) -> None:
+        self._target = np.asarray(value, dtype=float).reshape(3)
+        self.row.retarget(self._target)
 
     def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
         """Task jets (3, 3 + n) at the last ``kin.update`` (the frame's rates are zero without q̇)."""
-        out = frame_point_jet(absolute_jets(self.coop)[1], self._x)[1:]
-        out[:, 0] -= self.target
-        return out
+        return self.row.jets(t, v)
 
 
 class AbsolutePlaneTask(ExternalTask):
@@ -445,35 +341,34 @@ class AbsolutePlaneTask(ExternalTask):
         self.distance = float(distance)
         super().__init__(lambda kin, t, so: distance_task(absolute_plane_terms(coop, offset, plane, t, so, name),
                                                           self.distance, name=name), name=name)
-        self.row = AbsoluteRow(coop, name, offset=offset, plane=plane)
+        self.row = AbsoluteRow(coop, name, offset=offset, plane=plane, distance=self.distance)
         self.needs_poses = needs_poses(coop)  # the compiled CDTS jets read only (q, v)
 
     def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
         """Task jets (1, 3 + n) [e, ė, ë₀, J] at the last ``kin.update`` (ė = ζ at first order)."""
-        out = self.row.jets(t, v)
-        out[0, 0] -= self.distance
-        return out
+        return self.row.jets(t, v)
 
 
 class RelativePoseHold:
     """``cdts_relative_pose`` equality: J_ξ,rel u = b, the relative pose held at its value at the first call.
 
     Velocity level (u = q̇): b = −g e_rel (g = 0: the thesis's J_ξ,rel q̇ = 0); acceleration level (u = q̈): (CD.5).
+    J_ξ,rel and J̇_ξ,rel q̇ (5.2) are rows of the shared CDTS step (:class:`~wbcvfi.engine.cdts_rows.CooperativeStep`).
     """
 
     def __init__(self, coop: CooperativeFrames, name: str, gain: float = 0.0, second_order: bool = False) -> None:
         self.coop, self.name, self.gain, self.second_order = coop, name, float(gain), second_order
         self.reference: np.ndarray | None = None
-        self.needs_poses = needs_poses(coop)  # the compiled CDTS jets read only (q, v)
+        self.step = cooperative_step(coop)
+        self.needs_poses = self.step.needs_poses  # the compiled CDTS jets read only (q, v)
 
     def __call__(self, kin: Kinematics) -> Equality:
-        coop = self.coop
-        XR = absolute_jets(coop)[0]
-        x = XR[:, 0]
+        out = self.step.block(None)
+        x = out[0:8, 0]  # x_rel
         if self.reference is None:
             self.reference = x.copy()
         e = pose_error_compiled(x, self.reference) if self.gain > 0 else np.zeros(6)
-        J_xi, acc = twist_jet(XR)  # J_ξ,rel (5.2) and J̇_ξ,rel q̇
+        J_xi, acc = out[FRAMES:TWIST, 3:], out[FRAMES:TWIST, 2]  # J_ξ,rel (5.2) and J̇_ξ,rel q̇
         if not self.second_order:
             return Equality(J_xi, -self.gain * e, self.name)
         xi = J_xi @ kin.v

@@ -167,13 +167,6 @@ def _site_pose_jet(X, axes, T, Tdot, support, j, P, out):  # noqa: ANN001, ANN20
 
 
 @numba.njit(**_JIT)
-def _cdts_from_tables(X, axes, T, Tdot, support, joints, placements, X1, X2, XR, XA):  # noqa: ANN001, ANN202
-    _site_pose_jet(X, axes, T, Tdot, support, joints[0], placements[0], X1)
-    _site_pose_jet(X, axes, T, Tdot, support, joints[1], placements[1], X2)
-    _cdts_jets(X1, X2, XR, XA)
-
-
-@numba.njit(**_JIT)
 def _constant_jet(v, m):  # noqa: ANN001, ANN202 - the jet (len(v), m) of a constant: value v, no derivatives
     C = np.zeros((v.shape[0], m))
     for i in range(v.shape[0]):
@@ -253,9 +246,11 @@ def cdts_jets(X1: np.ndarray, X2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class CompiledCooperativeJets:
-    """The CDTS jets of two sites straight from the compiled forward pass
-    (:class:`~wbcvfi.kinematics.compiled.CompiledSites`): no Kinematics poses needed, one compiled pass and one
-    kernel per call. ``sites``: the two :class:`~wbcvfi.kinematics.Site` objects (joint, placement)."""
+    """The tables of the compiled forward pass (:class:`~wbcvfi.kinematics.compiled.CompiledSites`) for the CDTS
+    jets of two sites, read by the engine's CDTS step (:mod:`wbcvfi.engine.cdts_rows`: forward pass,
+    :func:`_site_pose_jet` of each site and :func:`_cdts_jets` in one compiled call). ``sites``: the two
+    :class:`~wbcvfi.kinematics.Site` objects (joint, placement). Raises WbcvfiError for joints the pass does not
+    cover."""
 
     def __init__(self, model: object, sites: list) -> None:
         from wbcvfi.kinematics.compiled import CompiledSites
@@ -263,16 +258,7 @@ class CompiledCooperativeJets:
         self.tables = CompiledSites(model, sites, ["point", "point"])  # (kinds unused: the forward pass only)
         self.joints = np.array([s.joint for s in sites], dtype=np.int64)
         self.placements = np.ascontiguousarray(np.array([s.placement for s in sites], dtype=float).reshape(2, 8))
-        m = 3 + self.tables.nv
-        self._buf = tuple(np.empty((8, m)) for _ in range(4))
-
-    def __call__(self, q: np.ndarray, v: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """(XR, XA) (8, 3 + n) at (q, v) (v None: rates zero); fresh arrays."""
-        tb = self.tables
-        tb.forward(q, v)
-        X1, X2, XR, XA = (np.empty_like(b) for b in self._buf)
-        _cdts_from_tables(tb.X, tb.axes, tb.T, tb.Tdot, tb.support, self.joints, self.placements, X1, X2, XR, XA)
-        return XR, XA
+        self.nj = np.int64(self.tables.X.shape[0])  # joints of the model (the forward pass's tables)
 
 
 def frame_point_jet(XA: np.ndarray, offset_dq: np.ndarray) -> np.ndarray:
