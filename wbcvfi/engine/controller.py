@@ -30,7 +30,7 @@ from wbcvfi.control.controllers import DQGPDynamics, Equality, PinocchioDynamics
 from wbcvfi.control.qp import QPProblem
 from wbcvfi.engine.contacts import unactuated_base_map
 from wbcvfi.engine import plan
-from wbcvfi.engine.deferred import CompiledMonitor, ExternalMonitor, Pending
+from wbcvfi.engine.deferred import CompiledMonitor, ExternalMonitor, Pending, RowsMonitor
 from wbcvfi.engine.items import Constraint, Monitor, Task, terms_to_jets
 from wbcvfi.engine.limits import JointLimits, merge_box
 from wbcvfi.engine.qp import JetQP, RowParameters
@@ -243,7 +243,8 @@ class Controller:
         if segs is None:
             segs = self._segments[on] = plan.segments(self._plan, on)
         # the compiled rows' values and q: their monitors are built when read (deferred.py)
-        self.compiled_values = (jets[:, 0].copy(), q.copy())
+        qc = q.copy()
+        self.compiled_values = (jets[:, 0].copy(), qc)
         monitors = self._monitor_slots.copy()
         row_jets, names, layout, keys, masks, rowmap = [], [], [], [], [], []
         n_rows = 0
@@ -261,7 +262,6 @@ class Controller:
             if seg == plan.EXT_OFF:  # monitored only: evaluated when last_monitors is read (it reports, it does not control)
                 monitors[self._index[c.name]] = ExternalMonitor(c, q, vv, t)
                 continue
-            unused = None
             if seg == plan.ONE:
                 if it.kind == plan.COMPILED:
                     cj = jets[it.rows]
@@ -273,24 +273,30 @@ class Controller:
                 if it.closest:  # the closest robot point (§4.3)
                     i = int(cj[:, 0].argmin())
                     cj = cj[i:i + 1]
+                k = cj.shape[0]
+                o = c.margin(cj[:, 0]) > c.influence if c.influence is not None else None
             else:
                 if hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
                     cj = c.jets(self.kin, t, vv)
                 else:
                     cj = terms_to_jets(c.evaluate(self.kin, t, self.order == 2), vv, c.use_residual)
-                mon = monitors[self._index[c.name]] = c.monitor(cj[:, 0], q)
-                if cj.shape[0] == 0:
-                    continue
-                rnames = c.qp_names(cj.shape[0], mon)
-                unused = c.unused()
-            k = cj.shape[0]
+                k = cj.shape[0]
+                if c.monitor_from_rows:  # built when read, from this step's row values (deferred.py)
+                    monitors[self._index[c.name]] = RowsMonitor(c, cj[:, 0].copy(), qc, c.monitor_state())
+                    if k == 0:
+                        continue
+                    rnames = c.qp_names(k, None)
+                else:
+                    mon = monitors[self._index[c.name]] = c.monitor(cj[:, 0], q)
+                    if k == 0:
+                        continue
+                    rnames = c.qp_names(k, mon)
+                o = c.off_rows(cj[:, 0])
             rowmap.append((c.name, cj, rnames))
             row_jets.append(cj)
             layout.append((c, k))
             keys.append((c.name, k))
             names.append(rnames)
-            far = c.margin(cj[:, 0]) > c.influence if c.influence is not None else None
-            o = far if unused is None else (unused if far is None else far | unused)
             if o is not None:
                 masks.append((n_rows, o))
             n_rows += k

@@ -5,6 +5,8 @@ keeps only what a monitor needs and builds it on first access of ``last_monitors
 
 - :class:`CompiledMonitor`: a compiled constraint's monitor from its rows' values d (a copy of the step's
   compiled row values, shared by all compiled constraints of that step) and q (a copy);
+- :class:`RowsMonitor`: an enforced external constraint whose monitor is a function of its rows' values
+  (``monitor_from_rows``: coal pairs, CoM support, CDTS cones) from copies of those values and q;
 - :class:`ExternalMonitor`: an external constraint not enforced at that step (coal pairs, CoM support, CDTS
   cones) is evaluated at the step's (q, v, t) (the kinematics is put back there if it moved since).
 
@@ -19,7 +21,7 @@ import numpy as np
 
 from wbcvfi.engine.items import Constraint, Monitor
 
-__all__ = ["Pending", "CompiledMonitor", "ExternalMonitor"]
+__all__ = ["Pending", "CompiledMonitor", "RowsMonitor", "ExternalMonitor"]
 
 
 class Pending:
@@ -44,6 +46,19 @@ class CompiledMonitor(Pending):
     def resolve(self, ctrl: Any) -> Monitor:
         d, q = ctrl.compiled_values
         return self.c.monitor(d[self.rows], q)
+
+
+class RowsMonitor(Pending):
+    """``c.monitor_from(d, q, state)`` of an enforced external constraint whose monitor depends only on its rows'
+    values (``c.monitor_from_rows``): d and q copies of the step's, ``state`` its ``monitor_state()`` then."""
+
+    __slots__ = ("c", "d", "q", "state")
+
+    def __init__(self, c: Constraint, d: np.ndarray, q: np.ndarray, state: Any) -> None:
+        self.c, self.d, self.q, self.state = c, d, q, state
+
+    def resolve(self, ctrl: Any) -> Monitor:
+        return self.c.monitor_from(self.d, self.q, self.state)
 
 
 class ExternalMonitor(Pending):

@@ -99,13 +99,36 @@ class Constraint:
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:  # pragma: no cover - every kind overrides
         raise NotImplementedError
 
-    def qp_names(self, k: int, monitor: Monitor) -> list[str]:
-        """Names of this step's k QP rows (the monitored names when they match one to one)."""
+    def qp_names(self, k: int, monitor: Monitor | None) -> list[str]:
+        """Names of this step's k QP rows (the monitored names when they match one to one; without the monitor,
+        ``monitor_from_rows`` constraints: :meth:`row_names`)."""
+        if monitor is None:
+            return self.row_names(k)
         return list(monitor.names) if len(monitor.names) == k else [f"{self.name}[{i}]" for i in range(k)]
 
     def unused(self) -> np.ndarray | None:
         """Rows of the last evaluation that carry no constraint this step (switched off in the QP), or None."""
         return None
+
+    def off_rows(self, d: np.ndarray) -> np.ndarray | None:
+        """Rows (bool) the QP switches off this step, from the row values d of the last evaluation: those past
+        d_safe + ``influence`` (:meth:`margin`) and the :meth:`unused` ones; None if none can be."""
+        far = self.margin(d) > self.influence if self.influence is not None else None
+        unused = self.unused()
+        return far if unused is None else (unused if far is None else far | unused)
+
+    #: True when :meth:`monitor` depends only on the step's row values d, q and :meth:`monitor_state` (taken
+    #: at the step): the engine then builds the monitor when it is read, not in the step
+    #: (:class:`~wbcvfi.engine.deferred.RowsMonitor`), and names the rows with ``qp_names(k, None)``.
+    monitor_from_rows = False
+
+    def monitor_state(self) -> Any:
+        """What :meth:`monitor_from` needs besides (d, q), taken at the step (default None)."""
+        return None
+
+    def monitor_from(self, d: np.ndarray, q: np.ndarray, state: Any) -> Monitor:
+        """The monitor of row values d at q with the step's :meth:`monitor_state` (default: :meth:`monitor`)."""
+        return self.monitor(d, q)
 
     def row_names(self, k: int) -> list[str]:
         """Names of the k QP rows of a compiled constraint (fixed by its rows; :meth:`qp_names` with its
@@ -231,14 +254,24 @@ class ExternalConstraint(Constraint):
         self.evaluate, self._monitor, self.unit = evaluate, monitor, unit
         self.distances: Callable[..., np.ndarray] | None = None  # values only (kin, t) -> d, for monitoring
         self.names: list[str] | None = None
+        # the default monitor reads only the row values (a given ``monitor`` function may read anything)
+        self.monitor_from_rows = monitor is None and type(self).monitor is ExternalConstraint.monitor
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
         if self._monitor is not None:
             return self._monitor(d, q)
         k = d.shape[0]
-        names = self.names if self.names is not None and len(self.names) == k else [self.name] * k
+        names = self._names(k)
         return Monitor(list(names), d.copy(), np.full(k, self.d_safe), np.maximum(0.0, self.sign * (self.d_safe - d)),
                        self.unit)
+
+
+    def _names(self, k: int) -> list[str]:
+        return self.names if self.names is not None and len(self.names) == k else [self.name] * k
+
+    def row_names(self, k: int) -> list[str]:
+        """The QP rows' names: those of the default monitor (``names``, else the constraint's name per row)."""
+        return list(self._names(k)) if self._monitor is None else super().row_names(k)
 
 
 _POINT_KINEMATICS: dict[int, tuple[Any, Any]] = {}
