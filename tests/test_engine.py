@@ -23,9 +23,11 @@ from wbcvfi.engine import (
     Controller,
     DistanceConstraint,
     DistanceTask,
+    ExternalConstraint,
     JetQP,
     JointLimitCones,
     JointLimits,
+    Monitor,
     PositionTask,
     RowParameters,
     TiltCone,
@@ -583,6 +585,39 @@ def test_compiled_monitors_read_after_the_step_are_those_of_the_step_state() -> 
         if "torso_arm" in enforced:  # the closest robot point is one QP row, named after its constraint
             assert ctrl.last_row_names["torso_arm"] == ["torso_arm"] and ctrl.last_row_jets["torso_arm"].shape[0] == 1
             assert ctrl.last_row_names["joint_limit"] == jl.names
+
+
+def test_enforced_external_monitors_built_when_read_are_those_of_the_step() -> None:
+    """An enforced external constraint with the default monitor (``monitor_from_rows``) gets its monitor when
+    ``last_monitors`` is read (deferred.RowsMonitor): after the caller's q array and the kinematics moved on it
+    is still the step's, the numpy oracle's distances at the step's q; its QP rows carry the monitor's names;
+    with its own ``monitor`` function the monitor is built in the step (that function may read anything)."""
+    robot = load_robot("talos_upper_body")
+    m = robot.model
+    kin = Kinematics(m)
+    _, pairs = _talos_scene(kin)
+    terms = lambda k, t, so: distance_terms(k, pairs[1:], second_order=so)  # noqa: E731
+    ext = ExternalConstraint("arm_ext", terms, d_safe=0.07)
+    ext.names = [p.name for p in pairs[1:]]
+    calls = []
+    own = ExternalConstraint("arm_own", terms, d_safe=0.07, monitor=lambda d, q: calls.append(1) or Monitor(
+        ["arm_own"], d[:1].copy(), np.zeros(1), np.zeros(1), "m2"))
+    assert ext.monitor_from_rows and not own.monitor_from_rows
+    ctrl = Controller(robot, mode="velocity", task=PositionTask(HAND, [0.4, 0.3, 0.9]), constraints=[ext, own],
+                      limits="none", kinematics=kin)
+    rng = np.random.default_rng(11)
+    q = robot.q0 + rng.normal(0, 0.3, m.nq)
+    q1 = q.copy()
+    ctrl.step(q)
+    assert calls == [1]  # (built in the step)
+    q[:] = robot.q0
+    kin.update(robot.q0 + 0.4)
+    assert type(ctrl._monitors[0]).__name__ == "RowsMonitor"  # (not built yet)
+    mon = ctrl.last_monitors[0]
+    ref = distance_terms(Kinematics(m).update(q1), pairs[1:], second_order=False)
+    assert np.allclose(mon.value, ref.d, atol=1e-12) and mon.names == ext.names
+    assert np.allclose(mon.violation, np.maximum(0.0, 0.07 - ref.d), atol=1e-12)
+    assert ctrl.last_row_names["arm_ext"] == ext.names
 
 
 def test_enforced_subsets_give_the_numpy_oracle_rows_in_constraint_order() -> None:
