@@ -30,7 +30,7 @@ from wbcvfi.vfi.jets import row_jets
 from wbcvfi.vfi.rows import SIDES, SafeDistance
 from wbcvfi.vfi.types import DistanceTerms
 
-__all__ = ["Monitor", "cone_monitor", "Constraint", "DistanceConstraint", "TiltCone", "JointLimitCones", "CoalConstraint",
+__all__ = ["Monitor", "cone_monitor", "Constraint", "DistanceConstraint", "TiltCone", "JointLimitCones", "CoalConstraint", "CoalMonitor",
            "ExternalConstraint", "Task", "PositionTask", "DistanceTask", "ExternalTask", "row_jets", "terms_to_jets"]
 
 
@@ -308,6 +308,9 @@ class CoalConstraint(ExternalConstraint):
 
         self._violation = violation_into
         self._bound: np.ndarray | None = None  # the monitors' bound d_safe (k_pairs,), read only
+        self._mon_key: tuple | None = None  # (d_safe, side, influence) of _mon
+        self._mon = np.zeros(3)
+        self._off: np.ndarray | None = None  # off_rows of the last jets
         self.names = list(pairs.names)[: self.k_pairs]  # monitored: one distance per pair
         # monitor-only: exact distances within the broad-phase threshold, bounds beyond (flagged in Monitor.exact)
         self.distances = lambda kin, t: pairs.bounded_distances(
@@ -326,22 +329,50 @@ class CoalConstraint(ExternalConstraint):
         d_safe + influence get J = 0 and are flagged unused: the engine switches them off there anyway."""
         within = None if self.influence is None else self.d_safe + self.influence
         cut = self.side == "outside"
-        jets = self.pairs.step_jets(kin, t, v, within, cut, self.use_residual)
-        if jets is not None:  # (the compiled per-step path: the same jets in three compiled calls)
+        key = (self.d_safe, self.side, self.influence)
+        if key != self._mon_key:  # (d_safe [m], sign, influence [m] or inf: the compiled off rows, see off_rows)
+            self._mon = np.array([self.d_safe, self.sign, np.inf if self.influence is None else self.influence])
+            self._mon_key = key
+        jets = self.pairs.step_jets(kin, t, v, within, cut, self.use_residual, self._mon)
+        if jets is not None:  # (the compiled per-step path: the same jets in one compiled call around coal's query)
+            self._off = self.pairs._step.off
             return jets
         arrays = self.pairs.terms_arrays(kin, t, v is not None, within, cut=cut)
-        return row_jets(*arrays, v, self.use_residual, self.pairs.names)
+        jets = row_jets(*arrays, v, self.use_residual, self.pairs.names)
+        off = ~np.asarray(self.pairs.last_active, bool)
+        if self.influence is not None:
+            off |= self.margin(jets[:, 0]) > self.influence
+        self._off = off
+        return jets
+
+    def off_rows(self) -> np.ndarray | None:
+        """The rows of the last :meth:`jets` that the QP switches off (rows,) bool: past d_safe + influence
+        (``margin(d) > influence``) or carrying no constraint (:meth:`unused`): the controller's ``far | unused``
+        of those jets, computed with them (in the compiled call). None before the first :meth:`jets`."""
+        return self._off
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
         k, d_safe = self.k_pairs, self.d_safe
         d = d[:k].copy()  # the pairs' distances (the contact rows are QP rows only)
         exact = self.pairs.last_exact
+        return self._monitor_of(d, None if exact is None else exact.copy())
+
+    def _monitor_of(self, d: np.ndarray, exact: np.ndarray | None) -> Monitor:
+        """The Monitor of the pairs' distances d (k,) [m] (owned) and exactness flags (owned, None: all exact)."""
+        k, d_safe = self.k_pairs, self.d_safe
         if self._bound is None or (k and self._bound[0] != d_safe):
             self._bound = np.full(k, d_safe)
             self._bound.flags.writeable = False  # (shared by the monitors of every step)
         violation = np.empty(k)
         self._violation(d, float(d_safe), float(self.sign), violation)  # max(0, sign (d_safe − d)), compiled
-        return Monitor(list(self.names), d, self._bound, violation, "m", exact=None if exact is None else exact.copy())
+        return Monitor(list(self.names), d, self._bound, violation, "m", exact=exact)
+
+    def capture(self, d: np.ndarray, q: np.ndarray) -> CoalMonitor:  # noqa: ARG002 - q: the signature of monitor
+        """What :meth:`monitor` needs of this step (copies of the pairs' d [m] and ``last_exact``): its
+        :meth:`CoalMonitor.resolve` builds ``monitor(d, q)``'s Monitor later, outside the control step (call it
+        right after :meth:`jets`, with that step's d; resolve before d_safe or the side change)."""
+        exact = self.pairs.last_exact
+        return CoalMonitor(self, d[:self.k_pairs].copy(), None if exact is None else exact.copy())
 
     def exact_monitor(self, mon: Monitor, kin: Any, t: float) -> Monitor:
         """``mon`` with its lower bounds replaced by coal's exact distances (for logs; outside the control step)."""
@@ -357,6 +388,19 @@ class CoalConstraint(ExternalConstraint):
 
     def unused(self) -> np.ndarray | None:
         return ~np.asarray(self.pairs.last_active, bool)
+
+
+class CoalMonitor:
+    """A :class:`CoalConstraint`'s monitor of one step, built when read (:meth:`CoalConstraint.capture`)."""
+
+    __slots__ = ("c", "d", "exact")
+
+    def __init__(self, c: CoalConstraint, d: np.ndarray, exact: np.ndarray | None) -> None:
+        self.c, self.d, self.exact = c, d, exact
+
+    def resolve(self, ctrl: Any = None) -> Monitor:  # noqa: ARG002 - ctrl: the deferred monitors' signature
+        """``c.monitor(d, q)`` of the captured step."""
+        return self.c._monitor_of(self.d, self.exact)
 
 
 # ------------------------------------------------------------------------------------------ tasks
