@@ -30,7 +30,7 @@ from wbcvfi.vfi.jets import row_jets
 from wbcvfi.vfi.rows import SIDES, SafeDistance
 from wbcvfi.vfi.types import DistanceTerms
 
-__all__ = ["Monitor", "cone_monitor", "Constraint", "DistanceConstraint", "TiltCone", "JointLimitCones", "CoalConstraint", "CoalMonitor",
+__all__ = ["Monitor", "cone_monitor", "Constraint", "DistanceConstraint", "TiltCone", "JointLimitCones", "CoalConstraint",
            "ExternalConstraint", "Task", "PositionTask", "DistanceTask", "ExternalTask", "row_jets", "terms_to_jets"]
 
 
@@ -300,6 +300,7 @@ class CoalConstraint(ExternalConstraint):
 
     def __init__(self, name: str, pairs: Any, *, d_safe: float, compiled_points: bool = True, **options: Any) -> None:
         super().__init__(name, self._terms, d_safe=d_safe, kind="coal", **options)
+        self.monitor_from_rows = True  # (its monitor: the rows' values and monitor_state; built when read)
         self.pairs = pairs
         if compiled_points:  # witness-point Jacobians and rates from the compiled kinematics
             pairs.point_kinematics = _shared_point_kinematics(pairs.robot.model)
@@ -311,6 +312,7 @@ class CoalConstraint(ExternalConstraint):
         self._mon_key: tuple | None = None  # (d_safe, side, influence) of _mon
         self._mon = np.zeros(3)
         self._off: np.ndarray | None = None  # off_rows of the last jets
+        self._last_jets: np.ndarray | None = None
         self.names = list(pairs.names)[: self.k_pairs]  # monitored: one distance per pair
         # monitor-only: exact distances within the broad-phase threshold, bounds beyond (flagged in Monitor.exact)
         self.distances = lambda kin, t: pairs.bounded_distances(
@@ -335,44 +337,42 @@ class CoalConstraint(ExternalConstraint):
             self._mon_key = key
         jets = self.pairs.step_jets(kin, t, v, within, cut, self.use_residual, self._mon)
         if jets is not None:  # (the compiled per-step path: the same jets in one compiled call around coal's query)
-            self._off = self.pairs._step.off
+            self._off, self._last_jets = self.pairs._step.off, jets
             return jets
         arrays = self.pairs.terms_arrays(kin, t, v is not None, within, cut=cut)
         jets = row_jets(*arrays, v, self.use_residual, self.pairs.names)
         off = ~np.asarray(self.pairs.last_active, bool)
         if self.influence is not None:
             off |= self.margin(jets[:, 0]) > self.influence
-        self._off = off
+        self._off, self._last_jets = off, jets
         return jets
 
-    def off_rows(self) -> np.ndarray | None:
-        """The rows of the last :meth:`jets` that the QP switches off (rows,) bool: past d_safe + influence
-        (``margin(d) > influence``) or carrying no constraint (:meth:`unused`): the controller's ``far | unused``
-        of those jets, computed with them (in the compiled call). None before the first :meth:`jets`."""
-        return self._off
+    def off_rows(self, d: np.ndarray) -> np.ndarray | None:
+        """:meth:`Constraint.off_rows` of the last :meth:`jets` (d: their values, ``jets[:, 0]``): past d_safe +
+        influence or unused, computed with those jets (in the compiled call, or after the general path)."""
+        if self._off is not None and d.base is self._last_jets and d.shape[0] == self._off.shape[0]:
+            return self._off
+        return super().off_rows(d)
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
-        k, d_safe = self.k_pairs, self.d_safe
-        d = d[:k].copy()  # the pairs' distances (the contact rows are QP rows only)
-        exact = self.pairs.last_exact
-        return self._monitor_of(d, None if exact is None else exact.copy())
+        return self.monitor_from(d, q, self.monitor_state())
 
-    def _monitor_of(self, d: np.ndarray, exact: np.ndarray | None) -> Monitor:
-        """The Monitor of the pairs' distances d (k,) [m] (owned) and exactness flags (owned, None: all exact)."""
+    def monitor_state(self) -> np.ndarray | None:
+        """The pairs whose last distance is exact (a copy of ``pairs.last_exact``; None: all)."""
+        exact = self.pairs.last_exact
+        return None if exact is None else exact.copy()
+
+    def monitor_from(self, d: np.ndarray, q: np.ndarray, state: np.ndarray | None) -> Monitor:
+        """The Monitor of the pairs' distances d[:k_pairs] [m] (the contact rows are QP rows only) with the step's
+        exactness flags ``state`` (:meth:`monitor_state`, owned)."""
         k, d_safe = self.k_pairs, self.d_safe
+        d = d[:k].copy()
         if self._bound is None or (k and self._bound[0] != d_safe):
             self._bound = np.full(k, d_safe)
             self._bound.flags.writeable = False  # (shared by the monitors of every step)
         violation = np.empty(k)
         self._violation(d, float(d_safe), float(self.sign), violation)  # max(0, sign (d_safe − d)), compiled
-        return Monitor(list(self.names), d, self._bound, violation, "m", exact=exact)
-
-    def capture(self, d: np.ndarray, q: np.ndarray) -> CoalMonitor:  # noqa: ARG002 - q: the signature of monitor
-        """What :meth:`monitor` needs of this step (copies of the pairs' d [m] and ``last_exact``): its
-        :meth:`CoalMonitor.resolve` builds ``monitor(d, q)``'s Monitor later, outside the control step (call it
-        right after :meth:`jets`, with that step's d; resolve before d_safe or the side change)."""
-        exact = self.pairs.last_exact
-        return CoalMonitor(self, d[:self.k_pairs].copy(), None if exact is None else exact.copy())
+        return Monitor(list(self.names), d, self._bound, violation, "m", exact=state)
 
     def exact_monitor(self, mon: Monitor, kin: Any, t: float) -> Monitor:
         """``mon`` with its lower bounds replaced by coal's exact distances (for logs; outside the control step)."""
@@ -388,19 +388,6 @@ class CoalConstraint(ExternalConstraint):
 
     def unused(self) -> np.ndarray | None:
         return ~np.asarray(self.pairs.last_active, bool)
-
-
-class CoalMonitor:
-    """A :class:`CoalConstraint`'s monitor of one step, built when read (:meth:`CoalConstraint.capture`)."""
-
-    __slots__ = ("c", "d", "exact")
-
-    def __init__(self, c: CoalConstraint, d: np.ndarray, exact: np.ndarray | None) -> None:
-        self.c, self.d, self.exact = c, d, exact
-
-    def resolve(self, ctrl: Any = None) -> Monitor:  # noqa: ARG002 - ctrl: the deferred monitors' signature
-        """``c.monitor(d, q)`` of the captured step."""
-        return self.c._monitor_of(self.d, self.exact)
 
 
 # ------------------------------------------------------------------------------------------ tasks
