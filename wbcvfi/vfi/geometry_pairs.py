@@ -388,18 +388,19 @@ class CollisionPairs(PairResults):
         return terms.d, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot
 
     def step_jets(self, kin: Kinematics, t: float, v: np.ndarray | None, active_within: float | None = None,
-                  cut: bool = False, use_residual: bool = True) -> np.ndarray | None:
+                  cut: bool = False, use_residual: bool = True, monitor: np.ndarray | None = None) -> np.ndarray | None:
         """Jets (rows, 3 + nv) [d, ḋ, d̈₀, J] of all rows at the last ``kin.update(q, v)`` and time t [s] (v None:
         first order): ``row_jets(*terms_arrays(kin, t, v is not None, active_within, cut), v, use_residual)`` in
         three compiled calls (:class:`~wbcvfi.vfi.geometry_step.CoalStep`); None where that path does not apply
         (numpy oracle, no pairs, a shape moving by a pose function, no placements view of this Pinocchio's
-        GeometryData): then call :meth:`terms_arrays`."""
+        GeometryData): then call :meth:`terms_arrays`. ``monitor`` (d_safe [m], sign, influence [m] or inf): the
+        step's ``off`` rows too (:meth:`CoalStep.jets <wbcvfi.vfi.geometry_step.CoalStep.jets>`)."""
         if not self.compiled or not isinstance(kin, Kinematics) or not len(self.pairs):
             return None
         if self._step is None:
             self._step = CoalStep(self, kin.nv, _ABSURD_DISTANCE, _UNUSED_ROW_OFFSET, _SAME_ROW_TOL)
         within = self.active_within if active_within is None else active_within
-        return self._step.jets(self, kin, t, v, within, cut and within is not None, use_residual)
+        return self._step.jets(self, kin, t, v, within, cut and within is not None, use_residual, monitor)
 
     def _query(self, kin: Kinematics, t: float, within: float | None, cut: bool = False) -> tuple:
         """coal's queries of one step: placements, the broad phase (``within`` m, None: off), the exact queries,

@@ -30,6 +30,7 @@ import numba
 import numpy as np
 import pinocchio as pin
 
+from wbcvfi.kinematics.compiled import forward_pass
 from wbcvfi.vfi.geometry_compiled import _classify
 from wbcvfi.vfi.geometry_compiled_rows import _assemble, _lower_bounds
 from wbcvfi.vfi.geometry_raw import read_results
@@ -138,7 +139,8 @@ def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
 def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, R, pos, lb, active):  # noqa: ANN001, ANN201
     """Rotations R (g, 3, 3) and translations pos (g, 3) from the placements view (g, 12) (rotation column-major),
     the broad phase's lower bounds lb (k,) and active (k,) (without ``broad``: every pair active, lb not
-    computed); returns whether ``active`` differs from ``mask`` (the pairs active in coal's GeometryData)."""
+    computed); returns (whether ``active`` differs from ``mask`` (the pairs active in coal's GeometryData), the
+    number of active pairs)."""
     g, k = raw.shape[0], pg.shape[0]
     for i in range(g):
         for c in range(3):
@@ -148,10 +150,12 @@ def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, with
     changed = False
     if broad:
         _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
+    n_on = 0
     for i in range(k):
         active[i] = not (lb[i] > within) if broad else True
         changed |= active[i] != mask[i]
-    return changed
+        n_on += active[i]
+    return changed, n_on
 
 
 @numba.njit(**_JIT)
@@ -203,6 +207,39 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     return True
 
 
+@numba.njit(**_JIT)
+def _off_rows(jets, ok, mon, off):  # noqa: ANN001, ANN201
+    """The rows the QP switches off, from the jets' d = jets[:, 0] [m] and mon = (d_safe [m], sign, influence [m];
+    inf: none): off[r] = sign (d − d_safe) > influence (past d_safe + influence, the controller's use of
+    :meth:`~wbcvfi.engine.items.Constraint.margin`) or not ok[r] (no constraint this step: ``last_active``)."""
+    d_safe, sign, influence = mon[0], mon[1], mon[2]
+    for r in range(jets.shape[0]):
+        off[r] = sign * (jets[r, 0] - d_safe) > influence or not ok[r]
+
+
+@numba.njit(**_JIT)
+def _query_jets(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad, measured, forward, q, vk,
+                parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, support, I, F, B, dims, prm, SF, SI,
+                SB, R, pos, v, second, features, moving, use_residual, contact_limit, env_u, jets, mon, ok,
+                off):  # noqa: ANN001, ANN201, PLR0913
+    """One call after coal's query: the point kinematics' forward pass at (q, vk) if ``forward``
+    (:func:`~wbcvfi.kinematics.compiled.forward_pass`), :func:`_read_finish`, then (no failed query) :func:`_rows_jets`
+    with rows = read and, if mon has three entries, :func:`_off_rows`. Returns 1 if a query failed (stopped
+    after the read: the caller handles the failures and calls :func:`_rows_jets`), plus 2 if all pairs were measured."""
+    if forward:
+        forward_pass(q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot)
+    any_bad, all_measured = _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad,
+                                         measured)
+    status = 2 if all_measured else 0
+    if any_bad:
+        return status | 1
+    _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, read, axes, T, Tdot, support, v, second, features,
+               moving, use_residual, contact_limit, env_u, jets)
+    if mon.shape[0] == 3:
+        _off_rows(jets, ok, mon, off)
+    return status
+
+
 class CoalStep:
     """The packed tables of one compiled :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` and its per-step jets.
 
@@ -244,29 +281,52 @@ class CoalStep:
         self._out_shape = (nr, 3 + nv)
         self._ok, self._kinds = self.stage["ok"], self.stage["kinds"]
         self._model_checked: Any = None  # the kinematics model whose nq was checked
+        self._env_t: float | None = None  # the time of the translating shapes' motion in _env_u
+        self._no_mon, self._no_off = np.zeros(0), np.zeros(0, np.bool_)
+        #: the rows switched off at the last call with ``monitor`` given (:func:`_off_rows`; else None)
+        self.off: np.ndarray | None = None
         m = pairs._model
-        if m._raw_res is not None:  # load the results kernel now: its first use (once a query has checked the
-            none = np.zeros(k, np.bool_)  # view) otherwise lands in a timed step (~15 ms, numba's cache load)
-            _read_finish(m._raw_res, *m._raw_cols, none, none, np.inf, np.zeros(k), self._absurd, np.empty(k),
-                         np.empty((k, 3)), np.empty((k, 3)), np.empty(k, np.bool_), np.empty(k, np.bool_),
-                         np.empty(k, np.bool_))
+        if pairs.point_kinematics is None:
+            from wbcvfi.vfi.compiled import PointKinematics
+
+            pairs.point_kinematics = PointKinematics(pairs.robot.model)
+        if m._raw_res is not None:  # load the fused kernel now: its first use (once a query has checked the view, or
+            none = np.zeros(k, np.bool_)  # none is queried) otherwise lands in a timed step (numba's cache load)
+            self._query(m, none, none, np.inf, np.zeros(k), False, np.zeros(0), self._zero_v, pairs.point_kinematics,
+                        self._zero_v,
+                        False, False, False, 0.0, np.zeros(self._out_shape), self._no_mon, self._no_off)
+
+    def _query(self, m: Any, queried: np.ndarray, wanted: np.ndarray, limit: float, lb: np.ndarray, forward: bool,
+               q: np.ndarray, vk: np.ndarray, pk: Any, v: np.ndarray, second: bool, features: bool,
+               use_residual: bool, contact_limit: float, out: np.ndarray, mon: np.ndarray, off: np.ndarray) -> int:
+        """:func:`_query_jets` with this scene's tables and the forward pass's arrays of ``pk`` (PointKinematics)."""
+        cs = pk._cs
+        return int(_query_jets(m._raw_res, *m._raw_cols, queried, wanted, limit, lb, self._absurd, self._d, self._p1,
+                               self._n, self._read, self._bad, self._measured, forward, q, vk, *cs.kin_tables, cs.X,
+                               cs.axes, cs.T, cs.Tdot, cs.support, self._I, self._F, self._B, self._dims, self._prm,
+                               self._SF, self._SI, self._SB, self._R, self._pos, v, second, features, self._moving,
+                               use_residual, contact_limit, self._env_u, out, mon, self._ok, off))
 
     def jets(self, pairs: Any, kin: Any, t: float, v: np.ndarray | None, within: float | None, cut: bool,
-             use_residual: bool) -> np.ndarray | None:
+             use_residual: bool, monitor: np.ndarray | None = None) -> np.ndarray | None:
         """Jets (rows, 3 + nv) [d, ḋ, d̈₀, J] of all rows at the last ``kin.update`` and time t [s] (v None: first
         order), exactly ``row_jets(*pairs.terms_arrays(kin, t, v is not None, within, cut), v, use_residual)``
-        with the same ``last_*`` state; None where the general path must run (see the module docstring)."""
+        with the same ``last_*`` state; None where the general path must run (see the module docstring).
+        ``monitor`` (d_safe [m], sign, influence [m] or inf): also :attr:`off`, the rows the QP switches off
+        (:func:`_off_rows`)."""
         m = pairs._model
         second = v is not None
         q = kin.q
         if m._raw_oMg is None or q is None or (second and kin.v is None):
             return None
         env_u = self._env_u
-        for e, shape in pairs._moving_shapes:
-            u = shape.uniform_motion(t)
-            if u is None:  # (a pose function: its motion differs from point to point)
-                return None
-            env_u[e, 0], env_u[e, 1] = u[0], u[1]
+        if t != self._env_t:  # (the translating shapes' motion, once per t)
+            for e, shape in pairs._moving_shapes:
+                u = shape.uniform_motion(t)
+                if u is None:  # (a pose function: its motion differs from point to point)
+                    return None
+                env_u[e, 0], env_u[e, 1] = u[0], u[1]
+            self._env_t = t
         if kin.model is not self._model_checked:
             pairs._data(kin)  # (its checks: the model's nq, once per kinematics model)
             self._model_checked = kin.model
@@ -279,48 +339,64 @@ class CoalStep:
         R, pos, lb, active = self._R, self._pos, self._lb, self._active
         all_pairs = pairs._all_pairs
         exact = pairs.skipped_distance == "exact"
-        changed = _placements_broad(m._raw_oMg, *self._broad_tables, float(within) if broad else 0.0, broad, m.mask,
-                                    R, pos, lb, active)
+        changed, n_on = _placements_broad(m._raw_oMg, *self._broad_tables, float(within) if broad else 0.0, broad,
+                                          m.mask, R, pos, lb, active)
         queried = active if broad and not exact else all_pairs
         wanted = active if exact else all_pairs
         limit = float(within) if cut and broad else np.inf
+        none_queried = n_on == 0 and queried is active
         if queried is all_pairs:
             if not m._all_active:
                 m._activate(all_pairs)
-        elif changed:
+        elif changed and not none_queried:
             m._activate(active)
-        pin.computeDistances(m.gm, m.gd)
+        if not none_queried:  # (no pair queried: nothing to compute, nothing read)
+            pin.computeDistances(m.gm, m.gd)
+        pk = pairs.point_kinematics
+        if pk is None:
+            from wbcvfi.vfi.compiled import PointKinematics
+
+            pk = pairs.point_kinematics = PointKinematics(pairs.robot.model)
+        vk = kin.v if second else None
+        key = (q.tobytes(), None if vk is None else vk.tobytes())  # (PointKinematics.forward's cache)
+        forward = key != pk._key
+        pk._key = key
+        features = pairs.second_order == "curvature"
+        contact_limit = float(pairs.contact_within if within is None else within)
+        vv = self._zero_v if v is None else v
+        out = np.empty(self._out_shape)
+        mon, off = (self._no_mon, self._no_off) if monitor is None else (monitor, np.empty(self.n_rows, np.bool_))
         d, p1, n = self._d, self._p1, self._n
         read, bad, measured = self._read, self._bad, self._measured
-        if m._raw_res_checked:
-            any_bad, all_measured = _read_finish(m._raw_res, *m._raw_cols, queried, wanted, limit, lb, self._absurd, d,
-                                                 p1, n, read, bad, measured)
+        if m._raw_res_checked or (none_queried and m._raw_res is not None):  # (no pair queried: nothing to check)
+            status = self._query(m, queried, wanted, limit, lb, forward, q, self._zero_v if vk is None else vk, pk,
+                                 vv, second, features, bool(use_residual), contact_limit, out, mon, off)
+            any_bad, all_measured = bool(status & 1), bool(status & 2)
         else:  # (until a query has checked the results view: the bindings)
+            if forward:
+                pk._cs.forward(q, vk)
             d, p1, n, read = m.read(None if queried is all_pairs else queried, None if wanted is all_pairs else wanted,
                                     limit)
             bad, measured, any_bad, all_measured = finish_query(d, p1, n, queried, read, lb, self._absurd)
+            status = 1
         rows = read
         if any_bad:
             pairs._handle_failures(bad, lb if broad else None, R, pos, d, p1, n)
             rows = read | (bad & active if broad else bad)
         else:
             pairs.last_failed = []
+        if status & 1:  # (the rows after the failures' bounds, or after the bindings' read)
+            cs = pk._cs
+            _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, R, pos, d, p1,
+                       n, rows, cs.axes, cs.T, cs.Tdot, cs.support, vv, second, features, self._moving,
+                       bool(use_residual), contact_limit, env_u, out)
+            if monitor is not None:
+                _off_rows(out, self._ok, monitor, off)
         pairs.last_exact = None if all_measured else measured.copy()
         pairs._last_raw = (p1, d, n)  # (CollisionPairs._set_last)
-        pk = pairs.point_kinematics
-        if pk is None:
-            from wbcvfi.vfi.compiled import PointKinematics
-
-            pk = pairs.point_kinematics = PointKinematics(pairs.robot.model)
-        cs = pk.forward(q, kin.v if second else None)
-        features = pairs.second_order == "curvature"
-        out = np.empty(self._out_shape)
-        _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, R, pos, d, p1, n,
-                   rows, cs.axes, cs.T, cs.Tdot, cs.support, self._zero_v if v is None else v, second, features,
-                   self._moving, bool(use_residual), float(pairs.contact_within if within is None else within), env_u,
-                   out)
         pairs.last_active = self._ok.copy()
         pairs._stage = self.stage
         if second and features:
             pairs._feature_stage = (self._kinds, R, pos, rows)
+        self.off = None if monitor is None else off
         return out
