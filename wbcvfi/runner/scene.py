@@ -321,4 +321,10 @@ def _equality(name: str, spec: dict[str, Any], robot: Robot, coop: Any, kin: Kin
         raise ConfigError(f"equalities.{name}: robot {robot.name!r} has no rolling constraint "
                           "(robots with one: mobile_diffdrive_ur5, mobile_diffdrive_talos_bimanual)")
     A = robot.constraint.matrix
-    return lambda kin: Equality(A(kin.q), np.zeros(A(kin.q).shape[0]), name)
+
+    def rolling(kin: Kinematics) -> Equality:
+        M = A(kin.q)
+        return Equality(M, np.zeros(M.shape[0]), name)
+
+    rolling.needs_poses = False  # reads only kin.q: the engine skips the Kinematics' DQ poses for it
+    return rolling
