@@ -160,3 +160,30 @@ def test_kinematics_route_gives_the_same_block(bimanual, second):
     other._moving = step._moving
     other._tables()
     assert np.abs(other.block(0.3) - block).max() < 1e-12
+
+
+def test_tilt_monitor_is_the_cone_monitor_built_when_read(bimanual):
+    """The tilt cone's monitor (LazyConeMonitor) gives every field of cone_monitor (the angle φ from
+    f = 2 − 2 cos φ (4.29)) of its row's value; unresolved, it pickles and copies as a Monitor."""
+    import copy
+    import pickle
+
+    from wbcvfi.engine.items import Monitor, cone_monitor
+
+    kin, coop, plane, it = _items(bimanual)
+    tilt = it["tilt"]
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        kin.update(bimanual.random_configuration(rng))
+        d = tilt.jets(kin, 0.0, None)[:, 0]
+        mon, want = tilt.monitor(d, None), cone_monitor("tilt", 0.3, d)
+        assert isinstance(mon, Monitor) and tilt.qp_names(1, mon) == ["tilt"]
+        late = copy.deepcopy(tilt.monitor(d, None)), pickle.loads(pickle.dumps(tilt.monitor(d, None)))
+        for m in (mon, *late):
+            assert m.names == want.names and m.unit == want.unit and m.exact is None
+            for f in ("value", "bound", "violation", "distance"):
+                assert np.array_equal(getattr(m, f), getattr(want, f)), f
+        phi = np.arccos(np.clip(1.0 - (2.0 - 2.0 * np.cos(0.3) - d[0]) / 2.0, -1.0, 1.0))
+        assert mon.value[0] == pytest.approx(phi, abs=1e-12)
+    with pytest.raises(AttributeError):
+        tilt.monitor(d, None).no_such_field
