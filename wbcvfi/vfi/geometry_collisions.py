@@ -3,8 +3,15 @@
 :class:`CollisionChecker` is built once per scene and queried every step (the experiment
 runner's "collided" metric). It uses the robot's *mesh* collision model (not the hulls used
 for distances) with its SRDF-filtered active pairs, plus every robot geometry against every
-environment shape (its ``collision_geometry``: the mesh itself for mesh shapes). Cost on the
+environment shape (its ``collision_geometry``: the mesh itself for mesh shapes). Cost before the broad phase below, on the
 example-robot-data robots at q0: ~0.1 ms (UR5, 17 pairs) to ~0.9 ms (Talos, 883 pairs).
+
+A broad phase skips the pairs that cannot touch: each geometry's bounding sphere (coal's local AABB, its
+centre and the radius of the sphere around it) placed in the world; a pair whose spheres are farther apart
+than the margin is not queried (an exact skip: such a pair is not in collision). Unbounded shapes (planes,
+half-spaces) are always queried. In the runner's loop (talos_upper_body, 806 pairs, cup_on_table_velocity) a
+check went from 369 to 79 µs (median, same states), on Talos (935 pairs, multicontact_table) from 906 to 333 µs;
+the runner's control step after it also got faster, because the full query left the caches cold.
 
 Limitation: coal meshes are triangle surfaces, so a body lying entirely *inside* a link mesh
 (no triangle crossed) is not reported. ``geometry="hull"`` checks the convex hulls instead:
@@ -17,6 +24,7 @@ import warnings
 from collections.abc import Iterable, Sequence
 from typing import Literal, NamedTuple
 
+import numba
 import numpy as np
 import pinocchio as pin
 
@@ -24,6 +32,7 @@ from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots.robot import Robot
 from wbcvfi.vfi.geometry_pairs import PairExcludedWarning
+from wbcvfi.vfi.geometry_raw import placement_view
 from wbcvfi.vfi.geometry_shapes import EnvironmentShape, convex_hull
 
 __all__ = ["Collision", "CollisionChecker", "check_collisions"]
@@ -35,6 +44,41 @@ class Collision(NamedTuple):
     geom1: str
     geom2: str
     kind: str
+
+
+@numba.njit(cache=True, nogil=True)
+def _near_pairs(raw, centre, radius, first, second, margin, near):  # noqa: ANN001, ANN201
+    """near[k]: whether the bounding spheres (local ``centre`` (g, 3), ``radius`` (g,) [m]) of the geometries of
+    pair k, placed by the placements view ``raw`` (g, 12: rotation column-major, translation), are within
+    ``margin`` [m] of each other; an infinite radius is always near."""
+    g = raw.shape[0]
+    world = np.empty((g, 3))
+    for i in range(g):
+        for r in range(3):
+            world[i, r] = raw[i, 9 + r] + raw[i, r] * centre[i, 0] + raw[i, 3 + r] * centre[i, 1] \
+                + raw[i, 6 + r] * centre[i, 2]
+    for k in range(first.shape[0]):
+        a, b = first[k], second[k]
+        reach = radius[a] + radius[b] + margin
+        d2 = 0.0
+        for r in range(3):
+            x = world[a, r] - world[b, r]
+            d2 += x * x
+        near[k] = not (d2 > reach * reach) or not np.isfinite(reach)
+
+
+def _bounding_spheres(gm: pin.GeometryModel) -> tuple[np.ndarray, np.ndarray]:
+    """Local bounding sphere (centre (g, 3), radius (g,) [m]) of each geometry: coal's local AABB, the sphere
+    around it; unbounded shapes get centre 0 and an infinite radius."""
+    objs = list(gm.geometryObjects)
+    centre, radius = np.zeros((len(objs), 3)), np.full(len(objs), np.inf)
+    for i, obj in enumerate(objs):
+        geom = obj.geometry
+        geom.computeLocalAABB()
+        c, r = np.asarray(geom.aabb_center, float), float(geom.aabb_radius)
+        if np.isfinite(r) and np.all(np.isfinite(c)) and np.abs(c).max() < 1e6:
+            centre[i], radius[i] = c, r
+    return centre, radius
 
 
 class CollisionChecker:
@@ -92,6 +136,17 @@ class CollisionChecker:
         self._results = list(self.gd.collisionResults)
         self._objects = list(self.gm.geometryObjects)
         self._data = robot.model.createData()
+        self.margin = float(margin)
+        # broad phase: pair tables, local bounding spheres, the placements view (checked at the first check)
+        cps = list(self.gm.collisionPairs)
+        self._first = np.array([int(c.first) for c in cps], np.int64)
+        self._second = np.array([int(c.second) for c in cps], np.int64)
+        self._centre, self._radius = _bounding_spheres(self.gm)
+        self._view = placement_view(self.gd) if len(cps) else None
+        self._view_checked = False
+        self._active = np.ones(len(cps), bool)  # (GeometryData's pairs start active)
+        self._near = np.empty(len(cps), bool)
+        self.last_queried = len(cps)  # pairs queried by coal at the last check
 
     def _drop_reference(self, pairs: list[tuple[int, int, str]]) -> list[tuple[int, int, str]]:
         probe = CollisionChecker(self.robot, (), exclude_reference_collisions=False, geometry=self.geometry)
@@ -120,10 +175,34 @@ class CollisionChecker:
         for gid, shape in self._moving:
             self._objects[gid].placement = shape.placement(t)
         pin.updateGeometryPlacements(self.robot.model, data, self.gm, self.gd)
+        self._broad_phase()
         if not pin.computeCollisions(self.gm, self.gd, False):
             return []
-        return [Collision(a, b, kind) for (a, b), kind, r in zip(self.pairs, self._kinds, self._results)
-                if r.isCollision()]
+        active = self._active  # (the skipped pairs' results are stale: not read)
+        return [Collision(self.pairs[k][0], self.pairs[k][1], self._kinds[k]) for k in np.flatnonzero(active).tolist()
+                if self._results[k].isCollision()]
+
+    def _broad_phase(self) -> None:
+        """Activate in the GeometryData exactly the pairs whose bounding spheres are within the margin."""
+        view = self._view
+        if view is None:
+            return
+        if not self._view_checked:  # the placements view against the bindings, once
+            same = all(np.array_equal(view[i, :9].reshape(3, 3, order="F"), M.rotation)
+                       and np.array_equal(view[i, 9:], M.translation) for i, M in enumerate(self.gd.oMg))
+            self._view_checked = True
+            if not same:
+                self._view = None
+                return
+        near = self._near
+        _near_pairs(view, self._centre, self._radius, self._first, self._second, self.margin, near)
+        for k in np.flatnonzero(near != self._active).tolist():
+            if near[k]:
+                self.gd.activateCollisionPair(k)
+            else:
+                self.gd.deactivateCollisionPair(k)
+        self._active, self._near = near, self._active
+        self.last_queried = int(near.sum())
 
     def __len__(self) -> int:
         return len(self.pairs)
