@@ -3,8 +3,9 @@
 :class:`CollisionChecker` is built once per scene and queried every step (the experiment
 runner's "collided" metric). It uses the robot's *mesh* collision model (not the hulls used
 for distances) with its SRDF-filtered active pairs, plus every robot geometry against every
-environment shape (its ``collision_geometry``: the mesh itself for mesh shapes). Cost before the broad phase below, on the
-example-robot-data robots at q0: ~0.1 ms (UR5, 17 pairs) to ~0.9 ms (Talos, 883 pairs).
+environment shape (its ``collision_geometry``: the mesh itself for mesh shapes). Cost without the
+broad phase below, on the example-robot-data robots at q0: ~0.1 ms (UR5, 17 pairs) to ~0.9 ms (Talos,
+883 pairs).
 
 A broad phase skips the pairs that cannot touch: each geometry's bounding sphere (coal's local AABB, its
 centre and the radius of the sphere around it) placed in the world; a pair whose spheres are farther apart
