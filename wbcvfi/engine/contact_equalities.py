@@ -18,6 +18,7 @@ instead. :mod:`wbcvfi.engine.contacts` re-exports every name here.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -26,13 +27,13 @@ from wbcvfi.control.controllers import Equality
 from wbcvfi.dq.primitives import plane_from_pose
 from wbcvfi.engine import contacts_numpy as oracle
 from wbcvfi.engine.contacts_compiled import ContactKinematics, plane_jets, use_numpy
-from wbcvfi.engine.contacts_kernels import base_map, held_frame_rows, sliding_plane_rows
+from wbcvfi.engine.contacts_kernels import HELD, SLIDING, base_map, contact_equality_rows, held_frame_rows, sliding_plane_rows
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.vfi.plane_task import check_plane
 
-__all__ = ["ContactSet", "HeldFrame", "SlidingPlane", "fixed_frame_equality", "sliding_plane_equality",
-           "unactuated_base_map"]
+__all__ = ["ContactEquality", "ContactSet", "HeldFrame", "SlidingPlane", "fixed_frame_equality", "sliding_plane_equality",
+           "stack_equalities", "unactuated_base_map"]
 
 _PLANE_ROWS = np.array([1, 2, 3, 4])  # the compact rows [n_x, n_y, n_z, d] of a plane's vec8
 
@@ -141,12 +142,17 @@ class FrameItem:
         """(compiled kinematics at kin's state, the frame's SiteJets, its Site); second order (default
         ``self.second_order``) needs ``kin.v``."""
         ck = ContactKinematics.of(kin)
+        plan = self._jets_of(ck, kin)
+        if (self.second_order if second_order is None else second_order) and ck.v is None:
+            raise WbcvfiError("second-order contact rows need joint velocities: call kin.update(q, v)")
+        return plan
+
+    def _jets_of(self, ck: ContactKinematics, kin: Kinematics) -> tuple[ContactKinematics, Any, Any]:
+        """(``ck``, the frame's SiteJets, its Site), looked up once per compiled kinematics (``ck`` of ``kin``)."""
         plan = self._plan
         if plan is None or plan[0] is not ck:
             site = kin.site(self.frame)
             plan = self._plan = (ck, ck.frame_group(site), site)
-        if (self.second_order if second_order is None else second_order) and ck.v is None:
-            raise WbcvfiError("second-order contact rows need joint velocities: call kin.update(q, v)")
         return plan
 
 
@@ -160,21 +166,53 @@ class ContactSet:
         self._q: bytes | None = None  # the configuration of the last step, bytewise
 
     def mark(self, eq: Any, q: np.ndarray) -> None:
-        qb = np.ascontiguousarray(q, dtype=float).tobytes()
+        self._mark(eq, np.ascontiguousarray(q, dtype=float).tobytes())
+
+    def _mark(self, eq: Any, qb: bytes) -> None:
+        """:meth:`mark` with the configuration's bytes ``qb``."""
         if qb != self._q:
             self._q, self.active = qb, []
         if eq not in self.active:
             self.active.append(eq)
 
 
-class HeldFrame(FrameItem):
+class ContactEquality(FrameItem):
+    """What :class:`HeldFrame` and :class:`SlidingPlane` share: the call kin -> :class:`Equality` (compiled: one
+    :func:`stack_equalities` item; inside :func:`~wbcvfi.engine.contacts_compiled.numpy_path` the numpy oracle),
+    marking itself in its :class:`ContactSet`."""
+
+    name: str
+    gain: float
+    contacts: ContactSet | None = None
+    reference: np.ndarray | None = None
+    needs_poses = False  # compiled kinematics at kin.q, kin.v (numpy poses only inside numpy_path)
+    _spec = (0, 0)  # (kind of contacts_kernels.contact_equality_rows, plane axis 1-3)
+
+    def __call__(self, kin: Kinematics) -> Equality:
+        if not use_numpy():
+            return stack_equalities(kin, (self,))[2][0]
+        if self.contacts is not None:
+            self.contacts.mark(self, kin.q)
+        return self._oracle(kin)
+
+    def _oracle(self, kin: Kinematics) -> Equality:  # pragma: no cover - every kind overrides
+        raise NotImplementedError
+
+    def _initial_reference(self, ck: ContactKinematics, kin: Kinematics) -> np.ndarray:  # pragma: no cover - every kind overrides
+        raise NotImplementedError
+
+    def _reference_row(self, ref: np.ndarray) -> np.ndarray | None:  # pragma: no cover - every kind overrides
+        raise NotImplementedError
+
+
+class HeldFrame(ContactEquality):
     """``fixed_frame`` equality of a config: the frame held at its pose when the hold began (``hold``:
     "initial", the first step of the run, e.g. the feet; or "phase", the start of each phase that holds it,
     e.g. a hand contact made in an earlier phase), drift corrected with ``gain`` [1/s]; ``second_order``:
     held at acceleration level (acceleration and torque control)."""
 
     kind = "fixed"
-    needs_poses = False  # compiled kinematics at kin.q, kin.v (numpy poses only inside numpy_path)
+    _spec = (HELD, 0)
 
     def __init__(self, frame: str, name: str, hold: str = "initial", gain: float = 1.0,
                  second_order: bool = False, contacts: ContactSet | None = None) -> None:
@@ -186,59 +224,145 @@ class HeldFrame(FrameItem):
         if self.hold == "phase":
             self.reference = None
 
-    def __call__(self, kin: Kinematics) -> Equality:
-        if self.contacts is not None:
-            self.contacts.mark(self, kin.q)
-        if use_numpy():
-            if self.reference is None:
-                self.reference = np.asarray(kin.poses(self.frame), dtype=float).copy()
-            return oracle.fixed_frame_equality(kin, self.frame, self.name, self.reference, self.gain,
-                                               self.second_order)
-        ck, g, site = self._jets(kin)
+    def _oracle(self, kin: Kinematics) -> Equality:
         if self.reference is None:
-            self.reference = ck.pose(site)
-        ref = np.ascontiguousarray(self.reference, dtype=float) if self.gain > 0 else _EMPTY
-        return _held_rows(ck, g, ref, self.gain, self.second_order, self.name)
+            self.reference = np.asarray(kin.poses(self.frame), dtype=float).copy()
+        return oracle.fixed_frame_equality(kin, self.frame, self.name, self.reference, self.gain, self.second_order)
+
+    def _initial_reference(self, ck: ContactKinematics, kin: Kinematics) -> np.ndarray:
+        """The frame's pose (8,) now (compiled DQ product)."""
+        return ck.pose(self._jets_of(ck, kin)[2])
+
+    def _reference_row(self, ref: np.ndarray) -> np.ndarray | None:
+        """The reference pose (8,) the kernel reads (None: not a pose (8,), e = 0, as the kernel's own check)."""
+        a = np.asarray(ref, dtype=float)
+        return a if a.shape == (8,) else None
 
 
-class SlidingPlane(FrameItem):
+class SlidingPlane(ContactEquality):
     """``sliding_plane`` equality of a config (4.61): the plane of ``axis`` of the frame held where each phase
     that holds it began (sliding and turning about the normal allowed), drift corrected with ``gain`` [1/s]."""
 
     kind = "sliding"
-    needs_poses = False
 
     def __init__(self, frame: str, name: str, axis: str = "z", gain: float = 0.0, second_order: bool = False,
                  contacts: ContactSet | None = None) -> None:
         self.frame, self.name, self.axis, self.gain, self.second_order = frame, name, axis, float(gain), second_order
         self.contacts = contacts
         self.reference: np.ndarray | None = None
-        self._ref_of: np.ndarray | None = None  # the reference whose compact rows are _ref_rows
-        self._ref_rows = _EMPTY
+
+    @property
+    def _spec(self) -> tuple[int, int]:  # type: ignore[override]
+        if self.axis not in ("x", "y", "z"):
+            raise ShapeError(f"unknown axis {self.axis!r}; valid choices: x, y, z")
+        return SLIDING, 1 + "xyz".index(self.axis)
 
     def phase_started(self) -> None:
         self.reference = None
 
-    def __call__(self, kin: Kinematics) -> Equality:
-        if self.contacts is not None:
-            self.contacts.mark(self, kin.q)
-        if use_numpy():
-            if self.reference is None:
-                self.reference = plane_from_pose(kin.poses(self.frame), self.axis)
-            return oracle.sliding_plane_equality(kin, self.frame, self.axis, self.name,
-                                                 self.reference if self.gain > 0 else None, self.gain,
-                                                 self.second_order)
-        if self.axis not in ("x", "y", "z"):
-            raise ShapeError(f"unknown axis {self.axis!r}; valid choices: x, y, z")
-        ck, g, _ = self._jets(kin)
+    def _oracle(self, kin: Kinematics) -> Equality:
         if self.reference is None:
-            self.reference = _plane_value(_plane(g(), self.axis))
-        if self._ref_of is not self.reference:  # the reference's checked compact rows, once per reference
-            self._ref_rows = (np.ascontiguousarray(_checked_plane(self.reference, "reference")[_PLANE_ROWS])
-                              if self.gain > 0 else _EMPTY)
-            self._ref_of = self.reference
-        return _sliding_rows(ck, g, 1 + "xyz".index(self.axis), self._ref_rows, self.gain, self.second_order,
-                             self.name)
+            self.reference = plane_from_pose(kin.poses(self.frame), self.axis)
+        return oracle.sliding_plane_equality(kin, self.frame, self.axis, self.name,
+                                             self.reference if self.gain > 0 else None, self.gain, self.second_order)
+
+    def _initial_reference(self, ck: ContactKinematics, kin: Kinematics) -> np.ndarray:
+        """The frame's plane n + ε d (8,) now (compiled plane jets)."""
+        return _plane_value(_plane(self._jets_of(ck, kin)[1](), self.axis))
+
+    def _reference_row(self, ref: np.ndarray) -> np.ndarray | None:
+        """The reference plane's compact rows [n; d] (4,), checked (a unit normal)."""
+        return _checked_plane(ref, "reference")[_PLANE_ROWS]
+
+
+class _Stack:
+    """One list of contact equalities on one :class:`ContactKinematics`: the tables of
+    :func:`~wbcvfi.engine.contacts_kernels.contact_equality_rows` (the items' frames, 4 site primitives each), made
+    once; the references' rows refreshed when an item's reference or gain changes."""
+
+    def __init__(self, ck: ContactKinematics, kin: Kinematics, items: tuple[ContactEquality, ...]) -> None:
+        groups = [it._jets_of(ck, kin)[1] for it in items]
+        self.items, self.k = items, len(items)
+        self.joint = np.concatenate([g.joint for g in groups])
+        self.placement = np.ascontiguousarray(np.concatenate([g.placement for g in groups]))
+        self.kind = np.concatenate([g.kind for g in groups])
+        self.axis = np.ascontiguousarray(np.concatenate([g.axis for g in groups]))
+        self.F = np.zeros((4 * self.k, 3, 3 + ck.nv))
+        self.spec = np.zeros((self.k, 3), dtype=np.int64)
+        self.gains, self.refs = np.zeros(self.k), np.zeros((self.k, 8))
+        self.counts = np.zeros(self.k, dtype=np.int64)
+        self.rows = sum(6 if it._spec[0] == HELD else 4 for it in items)
+        self.second = bool(items[0].second_order)
+        self.names = [it.name for it in items]
+        self._of: list[tuple[Any, float] | None] = [None] * self.k  # (reference, gain) each row was made from
+        self.sets = [it.contacts for it in items]
+
+    def refresh(self, ck: ContactKinematics, kin: Kinematics) -> None:
+        """Each item's kind, gain and reference row (its reference taken now if it has none)."""
+        of = self._of
+        for i, it in enumerate(self.items):
+            ref = it.reference
+            if ref is None:
+                ref = it.reference = it._initial_reference(ck, kin)
+            o = of[i]
+            if o is None or o[0] is not ref or o[1] != it.gain:
+                kind, ax = it._spec
+                row = it._reference_row(ref) if it.gain > 0 else None
+                self.spec[i] = (kind, ax, row is not None)
+                if row is not None:
+                    self.refs[i, :row.shape[0]] = row
+                self.gains[i] = it.gain
+                of[i] = (ref, it.gain)
+
+    def __call__(self, ck: ContactKinematics, kin: Kinematics) -> tuple[np.ndarray, np.ndarray, list[Equality]]:
+        """(E, f, the equalities: views of their rows) at ``ck``'s state, each item marked in its ContactSet."""
+        if self.second and ck.v is None:
+            raise WbcvfiError("second-order contact rows need joint velocities: call kin.update(q, v)")
+        self.refresh(ck, kin)
+        E, f = np.empty((self.rows, ck.nv)), np.empty(self.rows)
+        m = contact_equality_rows(*ck.tables, self.joint, self.placement, self.kind, self.axis, self.F, self.spec,
+                                  self.gains, self.refs, self.second, ck.v if self.second else ck.zero_v, E, f,
+                                  self.counts)
+        qb, eqs, r = ck.q_bytes, [], 0
+        for c, name, it, cs in zip(self.counts.tolist(), self.names, self.items, self.sets):
+            eqs.append(Equality(E[r:r + c], f[r:r + c], name))
+            r += c
+            if cs is not None:
+                cs._mark(it, qb)
+        return (E, f, eqs) if m == self.rows else (E[:m], f[:m], eqs)
+
+
+_FUSED: dict[tuple, bool] = {}  # whether a list of equalities is one compiled stack (by the items' identities)
+
+
+def stack_equalities(kin: Kinematics, items: Sequence[Any]) -> tuple[np.ndarray | None, np.ndarray | None,
+                                                                     list[Equality]]:
+    """(E, f, the equalities) of a step's equalities ``items`` (callables kin -> :class:`Equality`), stacked in
+    order: E u = f, E (m, n) (None without items). Contact equalities (:class:`HeldFrame`, :class:`SlidingPlane`,
+    one order) are written by one compiled call into fresh E, f
+    (:func:`~wbcvfi.engine.contacts_kernels.contact_equality_rows`; the equalities returned are views of their
+    rows, each marked in its :class:`ContactSet`); any other list (and inside
+    :func:`~wbcvfi.engine.contacts_compiled.numpy_path`) calls each item and stacks the copies."""
+    items = tuple(items)
+    fused = _FUSED.get(items)
+    if fused is None:
+        if len(_FUSED) >= 64:
+            _FUSED.clear()
+        fused = _FUSED[items] = bool(items) and all(isinstance(it, ContactEquality) for it in items) \
+            and all(it.second_order == items[0].second_order for it in items)
+    if fused and not use_numpy():
+        ck = ContactKinematics.of(kin)
+        st = ck.plans.get(items)
+        if st is None:
+            st = ck.plans[items] = _Stack(ck, kin, items)
+        return st(ck, kin)
+    if not items:
+        return None, None, []
+    eqs = [it(kin) for it in items]
+    if len(eqs) == 1:
+        return np.array(eqs[0].A, dtype=float, ndmin=2, order="C"), np.array(eqs[0].b, dtype=float, ndmin=1), eqs
+    return (np.vstack([np.atleast_2d(np.asarray(e.A, float)) for e in eqs]),
+            np.concatenate([np.atleast_1d(np.asarray(e.b, float)) for e in eqs]), eqs)
 
 
 def unactuated_base_map(E: np.ndarray, n_base: int, weights: np.ndarray | None = None,

@@ -46,8 +46,10 @@ from wbcvfi.engine.contact_equalities import (  # (the equalities live there; re
     _PLANE_ROWS, ContactSet, FrameItem, HeldFrame, SlidingPlane, _checked_plane, _frame, _plane, fixed_frame_equality,
     sliding_plane_equality, unactuated_base_map,
 )
-from wbcvfi.engine.contacts_compiled import ContactKinematics, area_jet, baumgarte, numpy_path, point_distance_jet, use_numpy
-from wbcvfi.engine.contacts_kernels import com_support_rows, support_vertices
+from wbcvfi.engine.contacts_compiled import ContactKinematics, baumgarte, numpy_path, use_numpy
+from wbcvfi.engine.contacts_kernels import (
+    com_support_rows, plane_task_rows, point_distance_row, support_area_row, support_vertices,
+)
 from wbcvfi.engine.contacts_numpy import pose_error
 from wbcvfi.engine.items import ExternalConstraint, ExternalTask, Monitor, terms_to_jets
 from wbcvfi.errors import ConfigError, ShapeError, WbcvfiError
@@ -161,8 +163,16 @@ class SupportPolygon:
             terms = support_polygon_area(self.kin if kin is None else kin, self.vertices(kin), name=name,
                                          second_order=second_order)
             return TaskTerms(terms.d, terms.J, None, terms.Jdot_qdot, None, name=name)
-        A = area_jet(self.vertex_jets(kin))
+        A = self.area_jet(kin)
         return TaskTerms(A[0:1], A[None, 3:], None, A[2:3] if second_order else None, None, name=name)
+
+    def area_jet(self, kin: Kinematics | None = None) -> np.ndarray:
+        """The area's jet (W,) [A, Ȧ, J̇_A q̇, J_A] (4.41)/(4.54) at ``kin``'s state, one compiled call (hull and
+        shoelace sum: :func:`~wbcvfi.engine.contacts_kernels.support_area_row`)."""
+        ck, g, fixed, V = self._compiled(kin)
+        A = np.empty(V.shape[2])
+        support_area_row(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, fixed, V, A)
+        return A
 
     def com_terms(self, margin: float, name: str, second_order: bool = False,
                   kin: Kinematics | None = None) -> DistanceTerms:
@@ -176,12 +186,17 @@ class SupportPolygon:
             return oracle.com_terms(kin, self.vertices(kin), margin, name, second_order)
         d = self.com_jets(margin, second_order, kin)
         m = d.shape[0]
-        names = self._names.get((name, m))
-        if names is None:
-            names = self._names[(name, m)] = [f"{name}[{i}]" for i in range(m)]
+        names = self._row_names(name, m)
         if not second_order:
             return DistanceTerms(d[:, 0], d[:, 3:], np.zeros(m), names=names)
         return DistanceTerms(d[:, 0], d[:, 3:], np.zeros(m), d[:, 2], np.zeros(m), names)
+
+    def _row_names(self, name: str, m: int) -> list[str]:
+        """The CoM rows' names ``name[i]`` (m,), one list per (name, m)."""
+        names = self._names.get((name, m))
+        if names is None:
+            names = self._names[(name, m)] = [f"{name}[{i}]" for i in range(m)]
+        return names
 
     def com_jets(self, margin: float, second_order: bool = False, kin: Kinematics | None = None) -> np.ndarray:
         """Jets (m, 3 + n) [d, ḋ, d̈₀, J] of :meth:`com_terms`'s rows (ζ = 0: ḋ = J q̇; first order: ḋ = d̈₀ = 0),
@@ -224,7 +239,12 @@ class ComSupport(ExternalConstraint):
 
     def _min_monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
         dm = float(d.min())  # the CoM projection's clearance to the shrunk polygon [m]
-        return Monitor([self.name], np.array([dm]), np.zeros(1), np.array([-dm if not -dm <= 0.0 else 0.0]), "m")
+        a = np.array([dm, 0.0, -dm if not -dm <= 0.0 else 0.0])  # value, bound, violation (one array, three views)
+        return Monitor([self.name], a[0:1], a[1:2], a[2:3], "m")
+
+    def qp_names(self, k: int, monitor: Monitor) -> list[str]:
+        """Names of this step's k QP rows, ``name[i]`` (one list per k, made once; the monitor has one name)."""
+        return self.support._row_names(self.name, k) if k != 1 else super().qp_names(k, monitor)
 
 
 def _oracle_task_jets(task: ExternalTask, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
@@ -255,7 +275,7 @@ class SupportAreaTask(ExternalTask):
         """Jets (1, 3 + n) [A, Ȧ = J_A q̇, J̇_A q̇, J_A] at the last ``kin.update`` (v None: first order, Ȧ = 0)."""
         if use_numpy():
             return _oracle_task_jets(self, kin, t, v)
-        A = area_jet(self.support.vertex_jets(kin))[None, :]
+        A = self.support.area_jet(kin)[None, :]
         if v is None:
             A[:, 1] = 0.0
         return _first_order(A, v)
@@ -264,7 +284,7 @@ class SupportAreaTask(ExternalTask):
 class PointDistanceTask(ExternalTask):
     """``point_point`` task of a config: e = ||p − c|| − ``target`` [m] between the robot point of ``pair.robot``
     and the point obstacle ``pair.other`` (moving allowed: ρ = ∂e/∂t), the Euclidean distance of :func:`euclidean`
-    (compiled: :func:`~wbcvfi.engine.contacts_compiled.point_distance_jet`; numpy oracle: :func:`euclidean` of
+    (compiled: :func:`~wbcvfi.engine.contacts_kernels.point_distance_row`; numpy oracle: :func:`euclidean` of
     :func:`~wbcvfi.vfi.distance_terms`); :meth:`jets` the engine's per-step jets (no TaskTerms)."""
 
     needs_poses = False
@@ -277,27 +297,31 @@ class PointDistanceTask(ExternalTask):
         self._plan: tuple | None = None  # (compiled kinematics, the robot point's SiteJets)
 
     def _jet(self, kin: Kinematics, t: float, second_order: bool) -> tuple[ContactKinematics, np.ndarray]:
-        """(compiled kinematics, the jet (W,) of ||p − c||: value, total rate, total drift, Jacobian)."""
+        """(compiled kinematics, the jet (1, W) of e = ||p − c|| − target: value, total rate, total drift,
+        Jacobian), one compiled call (:func:`~wbcvfi.engine.contacts_kernels.point_distance_row`)."""
         ck = ContactKinematics.of(kin)
         if second_order and ck.v is None:
             raise WbcvfiError("second-order task terms need joint velocities: call kin.update(q, v)")
         st = self.pair.other.state(t)
-        c = np.empty((3, 3))  # columns c, ċ, c̈ [m, m/s, m/s²]
-        c[:, 0], c[:, 1], c[:, 2] = st.value[1:4], st.dot[1:4], st.ddot[1:4]
         plan = self._plan
         if plan is None or plan[0] is not ck:  # the robot point's SiteJets, looked up once per compiled kinematics
             site = kin.site(self.pair.robot.frame, self.pair.robot.offset)
             plan = self._plan = (ck, ck.point_group([site]))
-        return ck, point_distance_jet(plan[1]()[0], c)
+        g = plan[1]
+        out = np.empty((1, 3 + ck.nv))
+        point_distance_row(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, _pure(st.value), _pure(st.dot),
+                           _pure(st.ddot), self.target, out[0])
+        return ck, out
 
     def _terms(self, kin: Kinematics, t: float, second_order: bool) -> TaskTerms:
         if use_numpy():
             terms = euclidean(distance_terms(kin, self._pairs, t=t, second_order=second_order),
                               kin.v if second_order else None)
             return TaskTerms(terms.d - self.target, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot, name=self.name)
-        ck, d = self._jet(kin, t, second_order)
+        ck, e = self._jet(kin, t, second_order)
+        d = e[0]
         rho = d[1] - (d[3:] @ ck.v if ck.v is not None else 0.0)  # ḋ = J q̇ + ρ
-        return TaskTerms(d[0:1] - self.target, d[None, 3:], np.array([rho]),
+        return TaskTerms(d[0:1], d[None, 3:], np.array([rho]),
                          d[2:3] if second_order else None, np.zeros(1) if second_order else None, name=self.name)
 
     def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
@@ -305,9 +329,7 @@ class PointDistanceTask(ExternalTask):
         first order, ė = ρ, ë₀ = 0): the compiled jet's total rate and drift."""
         if use_numpy():
             return _oracle_task_jets(self, kin, t, v)
-        d = self._jet(kin, t, v is not None)[1][None, :]
-        d[0, 0] -= self.target
-        return _first_order(d, v)
+        return _first_order(self._jet(kin, t, v is not None)[1], v)
 
 
 class PlaneContactTask(FrameItem, ExternalTask):
@@ -320,7 +342,7 @@ class PlaneContactTask(FrameItem, ExternalTask):
         super().__init__(lambda kin, t, so: plane_task_terms(kin, frame, axis, surface.state(t).value,
                                                              second_order=so), name=name)
         self.frame, self.axis, self.surface = frame, axis, surface
-        self._target_of: np.ndarray | None = None  # the last target plane (8,) and its compact rows
+        self._target_of: bytes | None = None  # the last target plane (8,), bytewise, and its compact rows
         self._target_rows = np.zeros(4)
 
     def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
@@ -328,15 +350,23 @@ class PlaneContactTask(FrameItem, ExternalTask):
         (v None: first order, ė = 0)."""
         if use_numpy():
             return _oracle_task_jets(self, kin, t, v)
-        target = self.surface.state(t).value
-        if self._target_of is None or not np.array_equal(target, self._target_of):  # checked once per plane
-            self._target_rows = _checked_plane(target, "target")[_PLANE_ROWS]
-            self._target_of = np.array(target, dtype=float)
-        P = _plane(self._jets(kin, v is not None)[1](), self.axis)
-        P[:, 0] -= self._target_rows
-        if v is None:
-            P[:, 1] = 0.0
-        return _first_order(P, v)
+        target = np.asarray(self.surface.state(t).value, dtype=float)
+        tb = target.tobytes()
+        if tb != self._target_of:  # the target plane checked once per plane
+            self._target_rows = np.ascontiguousarray(_checked_plane(target, "target")[_PLANE_ROWS])
+            self._target_of = tb
+        if self.axis not in ("x", "y", "z"):
+            raise ShapeError(f"unknown axis {self.axis!r}; valid choices: x, y, z")
+        ck, g, _ = self._jets(kin, v is not None)
+        P = np.empty((4, 3 + ck.nv))
+        plane_task_rows(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, 1 + "xyz".index(self.axis),
+                        self._target_rows, v is None, P)
+        return P
+
+
+def _pure(a: Any) -> np.ndarray:
+    """A point state's pure quaternion (4,) as floats (the compiled kernels' argument)."""
+    return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=float)
 
 
 def euclidean(terms: DistanceTerms, q_dot: np.ndarray | None = None) -> DistanceTerms:

@@ -33,7 +33,7 @@ import numba
 import numpy as np
 
 from wbcvfi.control.controllers import Equality
-from wbcvfi.kinematics.compiled import POINT, DIRECTION, CompiledSites, _dqmul, com_sites, site_jets, weighted_jet
+from wbcvfi.kinematics.compiled import POINT, DIRECTION, _dqmul, com_sites, site_jets, weighted_jet
 from wbcvfi.kinematics.model import Site
 
 __all__ = ["ContactKinematics", "SiteJets", "area_jet", "baumgarte", "body_twist_rows", "com_support_jets", "convex_hull",
@@ -373,7 +373,10 @@ class ContactKinematics:
     _shared: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
     def __init__(self, model: Any) -> None:
-        self.cs = CompiledSites(model, [], [])
+        from wbcvfi.engine.items import _shared_point_kinematics  # (late: engine.items imports this package's users)
+
+        self._pk = _shared_point_kinematics(model)  # the forward pass shared with the model's coal rows
+        self.cs = self._pk._cs
         self.nv = model.nv
         sites, masses = com_sites(model)
         self._com_sites = SiteJets(self, sites, [POINT] * len(sites))
@@ -381,15 +384,16 @@ class ContactKinematics:
         self._com = np.zeros((3, 3 + self.nv))
         self._q: np.ndarray | None = None
         self._v: np.ndarray | None = None
-        self._qb: bytes | None = None
-        self._vb: bytes | None = None
+        self._key: tuple | None = None
         self.zero_v = np.zeros(self.nv)
         #: the forward pass's tables, the first arguments of :func:`~wbcvfi.kinematics.compiled.site_jets` and of
         #: the fused kernels of :mod:`wbcvfi.engine.contacts_kernels`
         self.tables = (self.cs.X, self.cs.axes, self.cs.T, self.cs.Tdot, self.cs.support)
         self._com_step = -1
         self._groups: dict[tuple, SiteJets] = {}
-        self.step = 0  # counts the forward passes (a new state)
+        #: the items' tables made once per compiled kinematics (e.g. a list of contact equalities' stack), by key
+        self.plans: dict[Any, Any] = {}
+        self.step = 0  # counts the states (a new (q, v))
 
     @classmethod
     def of(cls, kin: Any) -> ContactKinematics:
@@ -400,26 +404,30 @@ class ContactKinematics:
         return ck.at(kin.q, kin.v)
 
     def at(self, q: np.ndarray, v: np.ndarray | None) -> ContactKinematics:
-        """Run the forward pass at (q, v) (v None: zero velocity) unless it is the last state (compared bytewise:
-        −0.0 against 0.0 only costs a pass)."""
+        """Bring the forward pass to (q, v) (v None: zero velocity). The pass is the model's
+        :class:`~wbcvfi.vfi.compiled.PointKinematics` (``engine.items._shared_point_kinematics``), which the coal
+        rows of the same model read: it runs only if neither ran it at this state (compared bytewise: −0.0
+        against 0.0 only costs a pass); :attr:`step` counts this instance's new states."""
         q = np.ascontiguousarray(q, dtype=float)
-        qb = q.tobytes()
-        if v is None:
-            vb = None
-        else:
+        if v is not None:
             v = np.ascontiguousarray(v, dtype=float)
-            vb = v.tobytes()
-        if qb == self._qb and vb == self._vb and self._q is not None:
-            return self
-        self.cs.forward(q, v)
-        self._q, self._qb = np.array(q), qb
-        self._v, self._vb = (None, None) if v is None else (np.array(v), vb)
-        self.step += 1
+        self._pk.forward(q, v)
+        key = self._pk._key  # (q bytes, v bytes or None) of the pass now in self.cs
+        if key != self._key or self._q is None:
+            self._key = key
+            self._q = np.array(q)
+            self._v = None if v is None else np.array(v)
+            self.step += 1
         return self
 
     @property
     def v(self) -> np.ndarray | None:
         return self._v
+
+    @property
+    def q_bytes(self) -> bytes:
+        """The current configuration's bytes (float64, contiguous)."""
+        return self._key[0]
 
     def com(self) -> np.ndarray:
         """Centre-of-mass jet (3, W) [m, m/s, m/s², m] at the current state (mass-weighted body CoM points)."""

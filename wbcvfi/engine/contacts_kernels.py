@@ -9,8 +9,12 @@ a handful of small numpy and numba calls:
   b = −g e, acceleration level b = −J̇_ξ q̇ − 2 g J_ξ q̇ − g² e with e = [φ; Rᵀ(p − p_ref)]);
 - :func:`sliding_plane_rows`: the compact plane rows J_π (4.56) of (4.61) on an orthonormal basis of their row
   space (pivoted Gram–Schmidt, :func:`row_space`) with the least-squares right-hand side;
+- :func:`contact_equality_rows`: the rows of all of a step's held frames and sliding planes stacked into one
+  (E, f) in one call (one site-jets pass for all their frames);
 - :func:`support_vertices`: the support polygon's hull vertices as x-y jets (fixed sole corners, moving contact
   sites), :func:`com_support_rows`: the CoM rows (4.62)/(4.62') on them in the same call;
+- the tasks' jets in one call each: :func:`plane_task_rows` (4.55)–(4.56), :func:`support_area_row` (4.41)/(4.54),
+  :func:`point_distance_row` (a reach task ||p − c|| − target);
 - :func:`base_map`: the unactuated-base torque map P and force map F of
   :func:`~wbcvfi.engine.contacts.unactuated_base_map`.
 
@@ -25,10 +29,11 @@ import numba
 import numpy as np
 
 from wbcvfi.control.active_set import spd_solve
-from wbcvfi.engine.contacts_compiled import _com_rows, _hull_kernel, _plane, _pose_error, _twist
+from wbcvfi.engine.contacts_compiled import _area, _com_rows, _distance, _hull_kernel, _plane, _pose_error, _twist
 from wbcvfi.kinematics.compiled import _dqmul, site_jets, weighted_jet
 
-__all__ = ["base_map", "com_support_rows", "held_frame_rows", "row_space", "sliding_plane_rows",
+__all__ = ["HELD", "SLIDING", "base_map", "com_support_rows", "contact_equality_rows", "held_frame_rows",
+           "plane_task_rows", "point_distance_row", "support_area_row", "row_space", "sliding_plane_rows",
            "support_vertices"]
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False}
@@ -41,12 +46,18 @@ def held_frame_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, F, 
     [1/s] > 0), or an empty array (e = 0). ``second``: acceleration level, b = −J̇ q̇ − 2 g J q̇ − g² e at ``v``;
     else b = −g e."""
     site_jets(X, axes, T, Tdot, support, joint, placement, kind, axis, F)
+    _held_from_jets(X[joint[0]], placement[0], F, second, v, ref, gain, J, b)
+
+
+@numba.njit(**_JIT)
+def _held_from_jets(Xj, placement, F, second, v, ref, gain, J, b):  # noqa: ANN001, ANN202
+    """:func:`held_frame_rows` after its site jets: ``Xj`` the joint's pose, ``placement`` the site's (8,)."""
     Jdq = np.empty(6)
     _twist(F, second, J, Jdq)
     e = np.zeros(6)
     if gain > 0.0 and ref.shape[0] == 8:
         x = np.empty(8)
-        _dqmul(X[joint[0]], placement[0], x)
+        _dqmul(Xj, placement, x)
         _pose_error(x, ref, e)
     n = J.shape[1]
     for r in range(6):
@@ -127,6 +138,12 @@ def sliding_plane_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, 
     their row space (:func:`row_space`). Velocity level c = −g e, acceleration level c = −J̇_π q̇ − 2 g J_π q̇ −
     g² e, with e = π − π_ref against ``ref`` (4,) (empty: e = 0)."""
     site_jets(X, axes, T, Tdot, support, joint, placement, kind, axis, F)
+    return _sliding_from_jets(F, ax, second, v, ref, gain, A, b)
+
+
+@numba.njit(**_JIT)
+def _sliding_from_jets(F, ax, second, v, ref, gain, A, b):  # noqa: ANN001, ANN202
+    """:func:`sliding_plane_rows` after its site jets F (4, 3, W)."""
     W = F.shape[2]
     P = np.empty((4, W))
     _plane(F[0], F[ax], P)
@@ -141,6 +158,34 @@ def sliding_plane_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, 
         else:
             c[i] = -gain * e
     return row_space(P[:, 3:], c, A, b)
+
+
+HELD, SLIDING = 0, 1  # the kinds of :func:`contact_equality_rows`'s items
+
+
+@numba.njit(**_JIT)
+def contact_equality_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, F, spec, gains, refs, second, v,  # noqa: ANN001, ANN201
+                          E, f, counts):
+    """The rows of k contact equalities stacked in order into E, f (returns their total; counts (k,) each one's):
+    item i's frame jets are F[4i:4i + 4] (origin, x, y, z axes of its site, all filled by one site-jets pass);
+    ``spec[i]`` = (kind, plane axis 1–3, has a reference): :data:`HELD` → :func:`held_frame_rows`'s 6 rows
+    (reference pose refs[i] (8,)), :data:`SLIDING` → :func:`sliding_plane_rows`'s rows on the plane's row space
+    (reference compact rows refs[i, :4]); ``gains`` (k,) [1/s]. E needs 6 rows per held frame, 4 per plane."""
+    site_jets(X, axes, T, Tdot, support, joint, placement, kind, axis, F)
+    r = 0
+    for i in range(spec.shape[0]):
+        s0 = 4 * i
+        Fi = F[s0:s0 + 4]
+        if spec[i, 0] == HELD:
+            ref = refs[i, :8] if spec[i, 2] else refs[i, :0]
+            _held_from_jets(X[joint[s0]], placement[s0], Fi, second, v, ref, gains[i], E[r:r + 6], f[r:r + 6])
+            c = 6
+        else:
+            ref = refs[i, :4] if spec[i, 2] else refs[i, :0]
+            c = _sliding_from_jets(Fi, spec[i, 1], second, v, ref, gains[i], E[r:r + 4], f[r:r + 4])
+        counts[i] = c
+        r += c
+    return r
 
 
 @numba.njit(**_JIT)
@@ -177,6 +222,42 @@ def com_support_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, M,
     weighted_jet(CJ, np.int64(0), weights, C)  # (an int64, not the literal 0: one specialization)
     _com_rows(V[:m], C[:2], margin, out[:m])
     return m
+
+
+@numba.njit(**_JIT)
+def support_area_row(X, axes, T, Tdot, support, joint, placement, kind, axis, M, fixed, V, out):  # noqa: ANN001, ANN201
+    """The support-polygon area's jet out (W,) [A, Ȧ, J̇_A q̇, J_A] (the shoelace form of (4.41), J_A (4.54)) on
+    the hull of :func:`support_vertices` (V its buffer); returns the hull's vertex count."""
+    m = support_vertices(X, axes, T, Tdot, support, joint, placement, kind, axis, M, fixed, V)
+    _area(V[:m], out)
+    return m
+
+
+@numba.njit(**_JIT)
+def plane_task_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, F, ax, target, first, out):  # noqa: ANN001, ANN201
+    """The plane-plane task's jets out (4, W) [e, ė, ë₀, J]: the compact rows [n; d] of the frame axis ``ax`` (1, 2,
+    3: x, y, z) through the frame origin (F (4, 3, W) its frame jets, filled here) minus ``target`` (4,) (the
+    target plane's compact rows): π̃ = π(q) − π_d (4.55), J_π (4.56); ``first``: ė = ë₀ = 0 (velocity level)."""
+    site_jets(X, axes, T, Tdot, support, joint, placement, kind, axis, F)
+    _plane(F[0], F[ax], out)
+    for i in range(4):
+        out[i, 0] -= target[i]
+        if first:
+            out[i, 1] = 0.0
+            out[i, 2] = 0.0
+
+
+@numba.njit(**_JIT)
+def point_distance_row(X, axes, T, Tdot, support, joint, placement, kind, axis, P, value, dot, ddot, target, out):  # noqa: ANN001, ANN201
+    """The jet out (W,) of e = ||p − c|| − ``target`` [m] for the robot point of the site (P (1, 3, W) its jets,
+    filled here) and the moving point c given as pure quaternions (4,): ``value``, ``dot``, ``ddot`` (c, ċ, c̈):
+    value, total rate ė = J q̇ + ρ, total drift, J (:func:`~wbcvfi.engine.contacts_compiled.point_distance_jet`)."""
+    site_jets(X, axes, T, Tdot, support, joint, placement, kind, axis, P)
+    c = np.empty((3, 3))
+    for r in range(3):
+        c[r, 0], c[r, 1], c[r, 2] = value[1 + r], dot[1 + r], ddot[1 + r]
+    _distance(P[0], c, out)
+    out[0] -= target
 
 
 @numba.njit(**_JIT)
