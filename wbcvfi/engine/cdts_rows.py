@@ -52,18 +52,17 @@ _ROWS_OF = {POINT_ROW: 1, AXIS_ROW: 1, POSITION_ROWS: 3}
 
 
 @numba.njit(**_JIT)
-def _frame_row(XA, X, axis, world, kind, a, b, sign, offset, out):  # noqa: ANN001, ANN202
+def _frame_row(XA, X, axis, world, kind, a, b, sign, offset, V, ops, out):  # noqa: ANN001, ANN202
     """Row jet out (1, 3 + n) of the frame with jet XA (8, 3 + n): its point (axis False; X the unit DQ of the
     offset, :func:`~wbcvfi.kinematics.cdts_jets.frame_point_jet`) or axis direction (axis True; X the axis as a
     pure quaternion, ``frame_axis_jet``) against the world operand (2, 3, 3) (a plane's slot, or the fixed
-    reference direction), by the compiled row formulas of :mod:`wbcvfi.vfi.compiled` (``_rows``)."""
+    reference direction), by the compiled row formulas of :mod:`wbcvfi.vfi.compiled` (``_rows``). Scratch: V
+    (4, 3 + n) and ops (2, 2, 3, 3 + n), zero outside the entries written here."""
     W = XA.shape[1]
-    V = np.empty((4, W))
     if axis:
         _axis(XA, X, V)
     else:
         _point(XA, X, V)
-    ops = np.zeros((2, 2, 3, W))
     for i in range(3):
         for c in range(W):
             ops[0, 0, i, c] = V[1 + i, c]
@@ -92,7 +91,7 @@ def _block_from_sites(X1, X2, row_i, row_x, row_w, row_f, first, out):  # noqa: 
         out[FRAMES + i, 2] = acc[i]
     kind, a, b = np.empty(1, np.int64), np.zeros(1, np.int64), np.ones(1, np.int64)
     sign, off = np.empty(1), np.empty(1)
-    V = np.empty((4, W))
+    V, ops = np.empty((4, W)), np.zeros((2, 2, 3, W))
     for r in range(row_i.shape[0]):
         rk, start = row_i[r, 0], row_i[r, 1]
         if rk == POSITION_ROWS:  # p − target (3 rows)
@@ -103,7 +102,7 @@ def _block_from_sites(X1, X2, row_i, row_x, row_w, row_f, first, out):  # noqa: 
                 out[start + i, 0] -= row_f[r, 2 + i]
             continue
         kind[0], sign[0], off[0] = row_i[r, 2], row_f[r, 0], row_f[r, 1]
-        _frame_row(XA, row_x[r], rk == AXIS_ROW, row_w[r], kind, a, b, sign, off, out[start:start + 1])
+        _frame_row(XA, row_x[r], rk == AXIS_ROW, row_w[r], kind, a, b, sign, off, V, ops, out[start:start + 1])
         if first:
             out[start, 2] = 0.0
 

@@ -167,11 +167,14 @@ def _site_pose_jet(X, axes, T, Tdot, support, j, P, out):  # noqa: ANN001, ANN20
 
 
 @numba.njit(**_JIT)
-def _constant_jet(v, m):  # noqa: ANN001, ANN202 - the jet (len(v), m) of a constant: value v, no derivatives
-    C = np.zeros((v.shape[0], m))
-    for i in range(v.shape[0]):
-        C[i, 0] = v[i]
-    return C
+def _times_constant(A, ra, b, rb, C, rc, add):  # noqa: ANN001, ANN202
+    """C[rc:rc+4] (+)= A[ra:ra+4] b[rb:rb+4] for the jet A and a constant quaternion b: column by column (the
+    product rule's terms in the derivatives of b vanish)."""
+    bq = (b[rb], b[rb + 1], b[rb + 2], b[rb + 3])
+    for j in range(A.shape[1]):
+        p = _qm(_q(A, ra, j), bq)
+        for i in range(4):
+            C[rc + i, j] = p[i] + (C[rc + i, j] if add else 0.0)
 
 
 @numba.njit(**_JIT)
@@ -184,14 +187,16 @@ def _times_rotation_conj(Y, ry, X, scale, out):  # noqa: ANN001, ANN202 - out = 
 @numba.njit(**_JIT)
 def _point(XA, P, out):  # noqa: ANN001, ANN202 - see frame_point_jet: p = 2 D(x_a P) P(x_a P)*
     XP = np.empty((8, XA.shape[1]))
-    _jet_dqmul(XA, _constant_jet(P, XA.shape[1]), XP)
+    _times_constant(XA, _I0, P, _I0, XP, _I0, _FALSE)  # x_a P: (P_a P_P, P_a P_D + D_a P_P)
+    _times_constant(XA, _I0, P, _I4, XP, _I4, _FALSE)
+    _times_constant(XA, _I4, P, _I0, XP, _I4, _TRUE)
     _times_rotation_conj(XP, _I4, XP, 2.0, out)
 
 
 @numba.njit(**_JIT)
 def _axis(XA, k, out):  # noqa: ANN001, ANN202 - see frame_axis_jet: l = r_a k r_a*
     T = np.empty((4, XA.shape[1]))
-    _jet_qmul(XA, _I0, _constant_jet(k, XA.shape[1]), _I0, T, _I0, 1.0, _FALSE)
+    _times_constant(XA, _I0, k, _I0, T, _I0, _FALSE)
     _times_rotation_conj(T, _I0, XA, 1.0, out)
 
 
