@@ -47,7 +47,7 @@ def test_between_steps_collects_young_generations_on_cpythons_schedule(low_thres
 def test_the_collector_state_is_restored_when_it_was_off():
     gc.disable()
     try:
-        with CollectBetweenSteps():
+        with CollectBetweenSteps(full_on_exit=True):
             pass
         assert not gc.isenabled()
     finally:

@@ -1,10 +1,10 @@
 """Python's cyclic garbage collector kept out of the control step.
 
 CPython's collector runs when enough container objects have been allocated, inside whichever call allocates
-the next one, which in a control loop is usually :meth:`Controller.step`. On this project's machine a
-young-generation collection in the runner's loop costs ~0.05–0.6 ms and a full one ~0.1 s, so a step that
-happens to trigger one looks 2–1000× slower than the others (p90/p99 and the worst step), although the
-controller did nothing different.
+the next one. On this project's machine a young-generation collection in the runner's loop costs ~0.05–0.6 ms
+and a full one ~0.1 s. The engine's step frees about what it allocates, so few collections start inside it
+(2 of 1,500 sovfi steps before this module; the logging between steps triggers the rest), but a full one
+that does makes that step ~100 ms: the one thing the hard caps of the QP cannot bound.
 
 :class:`CollectBetweenSteps` turns the automatic collector off for a loop and collects the young
 generations between steps, where a real-time loop schedules such work:
@@ -17,10 +17,11 @@ generations between steps, where a real-time loop schedules such work:
                                        # own threshold would have collected
 
 Generations 0 and 1 are collected on CPython's own schedule (its thresholds); the oldest generation is not
-collected inside the loop (its full pass is the 0.1 s one) but once on exit. Objects that only the full pass
-frees (cycles that reach the oldest generation) therefore wait until the loop ends; the shipped experiments
-create none worth counting (a full pass at the end of a run frees < 1 MB). Nothing else changes: reference
-counting frees every other object at once, as always.
+collected inside the loop (its full pass is the 0.1 s one): the automatic collector, back on after the loop,
+runs it when it is due (``full_on_exit=True`` runs it at once instead). Objects that only the full pass frees
+(cycles that reach the oldest generation) therefore wait until after the loop; a full pass after a shipped run
+finds ~200–250 such objects. Nothing else changes: reference counting frees every other object at once, as
+always.
 """
 
 from __future__ import annotations
@@ -33,13 +34,14 @@ __all__ = ["CollectBetweenSteps"]
 
 class CollectBetweenSteps:
     """Context manager: the automatic collector off inside, young generations collected by
-    :meth:`between_steps`, a full collection on exit, the collector's previous state restored.
+    :meth:`between_steps`, the collector's previous state restored on exit.
 
     Args:
-        full_on_exit: run one full collection when the loop ends (default True).
+        full_on_exit: also run one full collection when the loop ends (default False: the automatic collector
+            runs it when due; a full pass costs ~0.07–0.14 s after a shipped run).
     """
 
-    def __init__(self, *, full_on_exit: bool = True) -> None:
+    def __init__(self, *, full_on_exit: bool = False) -> None:
         self.full_on_exit = full_on_exit
         self.collections = [0, 0]  # young collections run by between_steps: generation 0 only, 0 and 1
         self._was_enabled = False
