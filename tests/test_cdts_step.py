@@ -162,28 +162,34 @@ def test_kinematics_route_gives_the_same_block(bimanual, second):
     assert np.abs(other.block(0.3) - block).max() < 1e-12
 
 
-def test_tilt_monitor_is_the_cone_monitor_built_when_read(bimanual):
-    """The tilt cone's monitor (LazyConeMonitor) gives every field of cone_monitor (the angle φ from
-    f = 2 − 2 cos φ (4.29)) of its row's value; unresolved, it pickles and copies as a Monitor."""
-    import copy
-    import pickle
+def test_tilt_monitor_built_when_read_is_the_angle_of_the_oracle():
+    """bimanual_cdts cqp on the engine: the tilt cone's monitor (monitor_from_rows: built when last_monitors is
+    read, after the step) is cone_monitor of that step's row value, and its angle is that of the numpy oracle
+    absolute_tilt_terms at the step's state (φ from f = 2 − 2 cos φ (4.29))."""
+    from pathlib import Path
 
     from wbcvfi.engine.items import Monitor, cone_monitor
+    from wbcvfi.runner.config import expand_cases, load_experiment
+    from wbcvfi.runner.loop import _controller
+    from wbcvfi.runner.scene import build_scene
 
-    kin, coop, plane, it = _items(bimanual)
-    tilt = it["tilt"]
-    rng = np.random.default_rng(2)
+    path = Path(__file__).resolve().parents[1] / "experiments" / "bimanual_cdts.yaml"
+    cfg = expand_cases(load_experiment(str(path)), file=str(path))["cqp"]
+    scene = build_scene(cfg)
+    ctrl, _ = _controller(cfg, scene)
+    i = [c.name for c in scene.constraints].index("tilt")
+    tilt = scene.constraints[i]
+    assert tilt.monitor_from_rows
+    q, dt = scene.q0.copy(), cfg["time"]["dt"]
     for _ in range(3):
-        kin.update(bimanual.random_configuration(rng))
-        d = tilt.jets(kin, 0.0, None)[:, 0]
-        mon, want = tilt.monitor(d, None), cone_monitor("tilt", 0.3, d)
-        assert isinstance(mon, Monitor) and tilt.qp_names(1, mon) == ["tilt"]
-        late = copy.deepcopy(tilt.monitor(d, None)), pickle.loads(pickle.dumps(tilt.monitor(d, None)))
-        for m in (mon, *late):
-            assert m.names == want.names and m.unit == want.unit and m.exact is None
-            for f in ("value", "bound", "violation", "distance"):
-                assert np.array_equal(getattr(m, f), getattr(want, f)), f
-        phi = np.arccos(np.clip(1.0 - (2.0 - 2.0 * np.cos(0.3) - d[0]) / 2.0, -1.0, 1.0))
+        u = ctrl.step(q, None, 0.0)
+        d = ctrl.last_row_jets["tilt"][:, 0].copy()
+        mon, want = ctrl.last_monitors[i], cone_monitor("tilt", 0.3, d)
+        assert isinstance(mon, Monitor) and mon.names == ["tilt"] and mon.unit == "rad"
+        for f in ("value", "bound", "violation", "distance"):
+            assert np.array_equal(getattr(mon, f), getattr(want, f)), f
+        scene.kin.update(q)
+        ref = cdts.absolute_tilt_terms(scene.cdts, "x", [0.0, 0.0, 1.0], 0.3, False, "tilt").d[0]
+        phi = np.arccos(np.clip(1.0 - (2.0 - 2.0 * np.cos(0.3) - ref) / 2.0, -1.0, 1.0))
         assert mon.value[0] == pytest.approx(phi, abs=1e-12)
-    with pytest.raises(AttributeError):
-        tilt.monitor(d, None).no_such_field
+        q = q + dt * u

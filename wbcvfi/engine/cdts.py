@@ -47,7 +47,7 @@ Monitored: the drift of the relative pose from its initial value, translation [m
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -74,7 +74,7 @@ from wbcvfi.vfi.types import DistanceTerms
 __all__ = ["ABSOLUTE", "check_config", "cooperative_frames", "CooperativeRates", "cooperative_rates", "half_pose_rates",
            "absolute_point", "absolute_jets", "absolute_plane_terms", "absolute_position_task", "absolute_tilt_terms",
            "AbsoluteRow", "AbsoluteTiltCone", "AbsolutePositionTask", "AbsolutePlaneTask", "RelativePoseHold",
-           "relative_pose_drift", "CooperativeStep", "cooperative_step", "needs_poses", "LazyConeMonitor"]
+           "relative_pose_drift", "CooperativeStep", "cooperative_step", "needs_poses"]
 
 
 def cooperative_frames(spec: dict[str, Any] | None, kin: Kinematics) -> CooperativeFrames | None:
@@ -282,24 +282,6 @@ def absolute_tilt_terms(coop: CooperativeFrames | None, axis: str, reference: An
 
 
 # ------------------------------------------------------------------------------ the engine's items (compiled rows)
-_MONITOR_FIELDS = frozenset(f.name for f in fields(Monitor))
-
-
-class LazyConeMonitor(Monitor):
-    """The :class:`Monitor` of a cone's margin value d [rad²-like, f_safe − f] that :func:`cone_monitor` gives,
-    computed at the first read of one of its fields: the control step only records d, the monitor is built
-    when it is read, outside the step (as the engine's deferred monitors, :mod:`wbcvfi.engine.deferred`)."""
-
-    def __init__(self, name: str, phi_safe: float, d: float) -> None:  # (no dataclass fields set: see __getattr__)
-        self._args = (name, phi_safe, (d,))
-
-    def __getattr__(self, attr: str) -> Any:
-        if attr not in _MONITOR_FIELDS or "_args" not in self.__dict__:
-            raise AttributeError(attr)
-        self.__dict__.update(vars(cone_monitor(*self.__dict__.pop("_args"))))
-        return self.__dict__[attr]
-
-
 class AbsoluteTiltCone(ExternalConstraint):
     """``tilt_cone`` on the CDTS absolute frame: the margin f_safe − f (4.28) of its ``axis`` about ``reference``
     (φ ≤ ``phi_safe`` [rad]), its jets from :class:`AbsoluteRow` (the engine), its terms from
@@ -313,15 +295,12 @@ class AbsoluteTiltCone(ExternalConstraint):
                          unit="rad", kind="tilt_cone", side="outside", **options)
         self.row = AbsoluteRow(coop, name, axis=axis, reference=reference, phi_safe=phi)
         self.needs_poses = needs_poses(coop)  # the compiled CDTS jets read only (q, v)
+        self.monitor_from_rows = True  # (deferred.RowsMonitor: built from the step's row value when read)
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
-        """The angle φ [rad] of the margin row d against φ_safe (:func:`cone_monitor`, built when first read:
-        :class:`LazyConeMonitor`)."""
-        return LazyConeMonitor(self.name, self.phi_safe, float(d[0]))
-
-    def qp_names(self, k: int, monitor: Monitor) -> list[str]:
-        """The one QP row's name (the cone's; the monitor is not read)."""
-        return [self.name]
+        """The angle φ [rad] of the margin row d against φ_safe (:func:`cone_monitor`; a function of d alone:
+        ``monitor_from_rows``, the engine builds it when it is read, not in the control step)."""
+        return cone_monitor(self.name, self.phi_safe, d)
 
     def jets(self, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
         """Jets (1, 3 + n) [d, ḋ, d̈₀, J] at the last ``kin.update`` (see :meth:`AbsoluteRow.jets`)."""
