@@ -225,6 +225,7 @@ class ComSupport(ExternalConstraint):
     def __init__(self, name: str, support: SupportPolygon, margin: float, **options: Any) -> None:
         self.support, self.margin_m = support, float(margin)
         super().__init__(name, self._terms, monitor=self._min_monitor, kind="com_support", **options)
+        self.monitor_from_rows = True  # the monitor reads only the rows' values: built when read (engine.deferred)
 
     def _terms(self, kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
         return self.support.com_terms(self.margin_m, self.name, second_order, kin)
@@ -242,9 +243,9 @@ class ComSupport(ExternalConstraint):
         a = np.array([dm, 0.0, -dm if not -dm <= 0.0 else 0.0])  # value, bound, violation (one array, three views)
         return Monitor([self.name], a[0:1], a[1:2], a[2:3], "m")
 
-    def qp_names(self, k: int, monitor: Monitor) -> list[str]:
-        """Names of this step's k QP rows, ``name[i]`` (one list per k, made once; the monitor has one name)."""
-        return self.support._row_names(self.name, k) if k != 1 else super().qp_names(k, monitor)
+    def qp_names(self, k: int, monitor: Monitor | None) -> list[str]:
+        """Names of this step's k QP rows: ``name[i]`` (one list per k, made once), ``[name]`` for one row."""
+        return self.support._row_names(self.name, k) if k != 1 else [self.name]
 
 
 def _oracle_task_jets(task: ExternalTask, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
