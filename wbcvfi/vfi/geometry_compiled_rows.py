@@ -159,14 +159,17 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
     jet = np.empty((1, 3, 3 + nv))
     pt = np.empty((1, 3))
     jn = np.empty(1, np.int64)
-    V = np.zeros((nr, 2, 3))
-    A = np.zeros((nr, 2, 3))
-    Om = np.zeros((nr, 2, 3))
+    V = np.empty((nr, 2, 3))  # (the body points' velocities, accelerations, angular velocities: read at ok rows
+    A = np.empty((nr, 2, 3))  # only, zeroed there: a world side stays at rest)
+    Om = np.empty((nr, 2, 3))
     for r in range(nr):
         for c in range(nv):
             Jd[r, c] = 0.0
         if not ok[r]:
             continue
+        V[r] = 0.0
+        A[r] = 0.0
+        Om[r] = 0.0
         i = pair[r]
         for side in range(2):
             j = joints[i, side]

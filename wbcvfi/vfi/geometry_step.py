@@ -1,5 +1,5 @@
 """The engine's per-step coal path: the jets of every row of a :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs`
-in three compiled calls around coal's query.
+in two compiled calls around coal's query.
 
 :meth:`CollisionPairs.terms_arrays` followed by :func:`wbcvfi.engine.items.row_jets` runs the same kernels
 (:mod:`wbcvfi.vfi.geometry_compiled`, :mod:`wbcvfi.vfi.geometry_compiled_rows`) but from Python, a call
@@ -8,18 +8,23 @@ costs several times the kernels and coal's queries together. Here, per step:
 
 1. :func:`_placements_broad` — the geometry placements from the zero-copy view of ``GeometryData.oMg``
    (:mod:`wbcvfi.vfi.geometry_raw`) and the broad phase's lower bounds and active mask;
-2. ``pinocchio.computeDistances`` of the active pairs (:meth:`~wbcvfi.vfi.geometry_model.PairModel.distances`);
-3. :func:`_read_finish` — coal's results from the view of ``distanceResults`` and the failure check
-   (:func:`~wbcvfi.vfi.geometry_compiled_rows._finish_query`);
-4. :func:`_rows_jets` — the features and contact rows (``_classify``), the environment's motion at the rows
-   (translating shapes: one velocity and acceleration per shape), the rows' derivatives (``_assemble``) and
+2. ``pinocchio.computeDistances`` of the active pairs (skipped, with the activation, when none is active);
+3. :func:`_query_jets`, one call: the point kinematics' forward pass (when the shared
+   :class:`~wbcvfi.vfi.compiled.PointKinematics` is not at this (q, v) yet), :func:`_read_finish` (coal's results
+   from the view of ``distanceResults`` and the failure check,
+   :func:`~wbcvfi.vfi.geometry_compiled_rows._finish_query`), then :func:`_rows_jets` — the features and contact
+   rows (``_classify``), the environment's motion at the rows (translating shapes: one velocity and acceleration
+   per shape, read once per t), the rows' derivatives (``_assemble``, the Jacobians straight into the jets) and
    their jets [d, ḋ, d̈₀, J] (ḋ = J q̇ + ζ (4.1)/(4.7), d̈₀ = J̇q̇ + ζ̇ (4.6)/(4.8), the formula of
-   :func:`wbcvfi.engine.items.row_jets`), with the static tables packed once into three arrays.
+   :func:`wbcvfi.engine.items.row_jets`), with the static tables packed once into three arrays — and, for
+   :class:`~wbcvfi.engine.items.CoalConstraint`, the rows the QP switches off (:func:`_off_rows`).
 
 Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``). A failed coal
-query is handled between the calls as there (bounds and centre lines, named); until a query has checked the
-results view against the bindings, the results are read through the bindings; a shape moving by a pose function
-(motion by finite differences at the row points) takes the general path.
+query stops the call after the read and is handled in Python as there (bounds and centre lines, named), then
+:func:`_rows_jets` runs; until a query has checked the results view against the bindings, the results are read
+through the bindings (a step that queries no pair reads nothing: it takes the fused call,
+``tests/test_coal_fast_paths.py``); a shape moving by a pose function (motion by finite differences at the row
+points) takes the general path.
 """
 
 from __future__ import annotations
@@ -60,7 +65,7 @@ def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int) -> dict[str, li
         "F": [("grad", (g,)), ("ghl", (g,)), ("fv_reach", (g,)), ("cv_reach", (g,)), ("FV", (nf, 3)), ("CV", (nc, 3))],
         "B": [("flat", (g,)), ("eligible", (k,))],
         "SF": [("P", (nr, 2, 3)), ("D", (k,)), ("T1", (k, 3, 2)), ("T2", (k, 3, 2)), ("d_row", (nr,)), ("gaps", (nr,)),
-               ("env_v", (nr, 3)), ("env_a", (nr, 3)), ("env_om", (nr, 3)), ("Jd", (nr, nv)), ("zeta", (nr,)),
+               ("env_v", (nr, 3)), ("env_a", (nr, 3)), ("env_om", (nr, 3)), ("zeta", (nr,)),
                ("acc", (nr,)), ("zeta_dot", (nr,))],
         "SI": [("kinds", (k, 2)), ("plane_side", (nr,))],
         "SB": [("face", (k, 2)), ("known", (k,)), ("ok", (nr,))],
@@ -125,12 +130,11 @@ def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
     env_v, at = _take(SF, at, 3 * nr)
     env_a, at = _take(SF, at, 3 * nr)
     env_om, at = _take(SF, at, 3 * nr)
-    Jd, at = _take(SF, at, nr * nv)
     zeta, at = _take(SF, at, nr)
     acc, at = _take(SF, at, nr)
     zeta_dot, at = _take(SF, at, nr)
     return (P.reshape((nr, 2, 3)), D, T1.reshape((k, 3, 2)), T2.reshape((k, 3, 2)), d_row, gaps,
-            env_v.reshape((nr, 3)), env_a.reshape((nr, 3)), env_om.reshape((nr, 3)), Jd.reshape((nr, nv)), zeta, acc,
+            env_v.reshape((nr, 3)), env_a.reshape((nr, 3)), env_om.reshape((nr, 3)), zeta, acc,
             zeta_dot, SI[:2 * k].reshape((k, 2)), SI[2 * k:2 * k + nr], SB[:2 * k].reshape((k, 2)), SB[2 * k:3 * k],
             SB[3 * k:3 * k + nr])
 
@@ -175,7 +179,7 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     k, g, nr, nf, nc, extra, nv = dims[0], dims[1], dims[2], dims[3], dims[4], dims[5], dims[6]
     (pg, gk, fv_start, fv_count, cv_start, cv_count, slot, joints, row_pair, env_of_row, grad, ghl, fv_reach,
      cv_reach, FV, CV, flat, eligible) = _unpack_static(I, F, B, k, g, nr, nf, nc)
-    (P, D, T1, T2, d_row, gaps, env_v, env_a, env_om, Jd, zeta, acc, zeta_dot, kinds, plane_side, face, known,
+    (P, D, T1, T2, d_row, gaps, env_v, env_a, env_om, zeta, acc, zeta_dot, kinds, plane_side, face, known,
      ok) = _unpack_stage(SF, SI, SB, k, nr, nv)
     tol, ntol, margin, spacing, unused_offset, same_tol = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5]
     for r in range(nr):
@@ -200,10 +204,11 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
                 for a in range(3):
                     env_v[r, a] = env_u[e, 0, a]
                     env_a[r, a] = env_u[e, 1, a]
+    J = jets[:, 3:]  # (the rows' Jacobians assembled in place: the jets' J block)
     _assemble(axes, T, Tdot, support, joints, row_pair, P, n, ok, plane_side, env_of_row, env_v, env_a, env_om,
-              second, features, moving, D, T1, T2, face, known, same_tol, d_row, d, unused_offset, Jd, zeta, acc,
+              second, features, moving, D, T1, T2, face, known, same_tol, d_row, d, unused_offset, J, zeta, acc,
               zeta_dot)
-    fill_jets(d_row, Jd, zeta, acc, zeta_dot, v, second, use_residual, use_residual, jets)  # (4.1)/(4.6)
+    fill_jets(d_row, J, zeta, acc, zeta_dot, v, second, use_residual, use_residual, jets)  # (4.1)/(4.6)
     return True
 
 
