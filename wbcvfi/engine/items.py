@@ -358,9 +358,9 @@ class CoalConstraint(ExternalConstraint):
         return self.monitor_from(d, q, self.monitor_state())
 
     def monitor_state(self) -> np.ndarray | None:
-        """The pairs whose last distance is exact (a copy of ``pairs.last_exact``; None: all)."""
-        exact = self.pairs.last_exact
-        return None if exact is None else exact.copy()
+        """The pairs whose last distance is exact (``pairs.last_exact``, None: all; not copied: every query sets a
+        fresh array, none writes it in place)."""
+        return self.pairs.last_exact
 
     def monitor_from(self, d: np.ndarray, q: np.ndarray, state: np.ndarray | None) -> Monitor:
         """The Monitor of the pairs' distances d[:k_pairs] [m] (the contact rows are QP rows only) with the step's
