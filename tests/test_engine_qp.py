@@ -1,4 +1,4 @@
-"""JetQP's one-call step path (engine/qp.py ``_prepare`` + ``solve_qp``) against independent references.
+"""JetQP's one-call step path (engine/qp_kernel.py ``step_kernel``) against independent references.
 
 - the multipliers of switched-off rows are 0 and the live rows' multipliers satisfy stationarity
   H u + g = Σ λ_i σ_i J_i (+ box multipliers) with H, g rebuilt in numpy from (3.1), and quadprog's command;

@@ -17,6 +17,7 @@ Coordinates without finite limits (free-flyer, unbounded joints) get none.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -24,9 +25,27 @@ import numpy as np
 from wbcvfi.errors import ShapeError
 from wbcvfi.vfi.joint_limits import _velocity_limit, scalar_joint_limits
 
-__all__ = ["JointLimits", "merge_box"]
+__all__ = ["JointLimits", "LimitTables", "merge_box"]
 
 _BIG = 1e10
+
+
+class LimitTables(NamedTuple):
+    """The per-model constants of one :class:`JointLimits` in the form the engine's step kernel reads
+    (:func:`~wbcvfi.engine.qp_kernel.step_kernel`, through :meth:`~wbcvfi.engine.qp.JetQP.solve`'s ``limits``):
+    the box of :meth:`JointLimits.box` and the rows of :meth:`JointLimits.effort_rows` formed in the QP's call."""
+
+    model: object
+    idx: np.ndarray  # (2, l) int64: the limited coordinates' q and v indices
+    val: np.ndarray  # (2, l): their lower and upper position limits [rad, m]
+    vmax: np.ndarray  # (nv,): velocity limits [rad/s, m/s] (inf: none)
+    par: np.ndarray  # (6,): position, velocity (1.0/0.0), gain [1/s], η_d [1/s], η_p [1/s²], velocity_gain [1/s]
+    forms_box: bool  # position or velocity limits held
+    eidx: np.ndarray  # (r,) int64: the coordinates with an effort limit ((0,) when effort limits are off)
+    etmax: np.ndarray  # (r,): their limits τ_max [N m, N]
+    effort_names: list[str]  # the 2r effort rows' names, upper sides then lower sides
+    ints: np.ndarray  # (2 + 2l + r,) int64: l, r, then idx's rows and eidx (the step kernel's one integer table)
+    floats: np.ndarray  # (6 + 2l + nv + r,): par, val's rows, vmax, etmax (its one float table)
 
 
 @numba.njit(inline="always", cache=True, nogil=True)
@@ -107,6 +126,10 @@ class JointLimits:
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ShapeError(f"JointLimits.{name} must be a finite number > 0, got {getattr(self, name)}")
 
+    def __setattr__(self, name: str, value: object) -> None:
+        object.__setattr__(self, name, value)
+        self.__dict__.pop("_compiled", None)  # (a changed flag or gain: the tables are rebuilt)
+
     @classmethod
     def none(cls) -> JointLimits:
         return cls(position=False, velocity=False, effort=False)
@@ -126,6 +149,25 @@ class JointLimits:
             nv = model.nv  # type: ignore[attr-defined]
             hit = cache[id(model)] = (model, iq[lim], iv[lim], lo[iv][lim], hi[iv][lim], vmax, np.isfinite(vmax), nv)
         return hit[1:]
+
+    def tables(self, model: object) -> LimitTables:
+        """The :class:`LimitTables` of these limits on ``model`` (built once; rebuilt after a field changes)."""
+        hit = self.__dict__.get("_compiled")
+        if hit is not None and hit.model is model:
+            return hit
+        iq, iv, lo_q, hi_q, vmax, _, _ = self._tables(model)
+        _, eidx, etmax, names = self._effort_tables(model)
+        if not self.effort:
+            eidx, etmax, names = eidx[:0], etmax[:0], []
+        par = np.array([float(self.position), float(self.velocity), self.gain, self.eta_d, self.eta_p,
+                        self.velocity_gain], dtype=float)
+        idx, val = np.vstack([iq, iv]).astype(np.int64), np.vstack([lo_q, hi_q]).astype(float)
+        eidx, etmax, vmax = eidx.astype(np.int64), etmax.astype(float), np.asarray(vmax, dtype=float)
+        ints = np.concatenate([[idx.shape[1], eidx.shape[0]], idx.ravel(), eidx]).astype(np.int64)
+        hit = LimitTables(model, idx, val, vmax, par, bool(self.position or self.velocity), eidx, etmax, list(names),
+                          ints, np.concatenate([par, val.ravel(), vmax, etmax]))
+        self.__dict__["_compiled"] = hit
+        return hit
 
     def velocity_box(self, model: object, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) (nv,) on q̇ [rad/s, m/s]: η (q_lo − q) ≤ q̇ ≤ η (q_hi − q) (4.1) on each limited joint's
@@ -169,16 +211,20 @@ class JointLimits:
                    np.inf if a_max is None else float(a_max), lo, hi)
         return lo, hi
 
-    def effort_rows(self, model: object, M: np.ndarray, nle: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """Rows C q̈ ≤ c of |M q̈ + n| ≤ τ_max [N m, N] for the coordinates with a finite effort limit."""
+    def _effort_tables(self, model: object) -> tuple:
+        """Per model (built once): the coordinates with a finite effort limit, their limits, the rows' names."""
         cache = self.__dict__.setdefault("_effort", {})
         hit = cache.get(id(model))
-        if hit is None or hit[0] is not model:  # per model: the limited coordinates, their limits, the row names
+        if hit is None or hit[0] is not model:
             tmax = np.asarray(model.effortLimit, dtype=float)  # type: ignore[attr-defined]
             idx = np.flatnonzero(np.isfinite(tmax) & (tmax > 0) & (tmax < _BIG))
             names = [f"effort_upper:{i}" for i in idx] + [f"effort_lower:{i}" for i in idx]
             hit = cache[id(model)] = (model, idx, tmax[idx], names)
-        _, idx, tm, names = hit
+        return hit
+
+    def effort_rows(self, model: object, M: np.ndarray, nle: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """Rows C q̈ ≤ c of |M q̈ + n| ≤ τ_max [N m, N] for the coordinates with a finite effort limit."""
+        _, idx, tm, names = self._effort_tables(model)
         if not self.effort or idx.size == 0:
             return np.zeros((0, M.shape[0])), np.zeros(0), []
         r, n = idx.shape[0], M.shape[1]

@@ -8,12 +8,15 @@ residual ζ alone. :func:`wbcvfi.control.compiled.assemble` turns them into
   r = d̈₀ + k_d ḋ + k_p e (acceleration), as ½ uᵀHu + gᵀu with H = 2(JᵀJ + λ²I), g = 2Jᵀr;
 - the VFI rows (4.1)/(4.7) and (4.6)/(4.8), A u ≤ b with A = −σ J_d (σ = +1 keeps d̃ = d − d_safe ≥ 0);
 
-then :class:`JetQP` adds box bounds lo ≤ u ≤ hi, general rows C u ≤ c (e.g. effort limits) and equalities
-E u = f (eliminated exactly: u = u_p + Z w with Z a null-space basis of E), and solves with the compiled
-Goldfarb–Idnani dual active-set method (:mod:`wbcvfi.control.active_set`). Every answer's KKT conditions are
-checked in compiled code; an infeasible QP, a failed check or a solver failure goes to the fallback
-:class:`~wbcvfi.control.qp.QPSolver` (ProxQP with the settings of DESIGN.md, with slack relaxation if
-configured, which reports every relaxed row by name). No NaN or inf leaves :meth:`JetQP.solve`.
+then :class:`JetQP` adds box bounds lo ≤ u ≤ hi (given, or formed from the joint limits (4.1)/(4.6)), general
+rows C u ≤ c (e.g. the effort limits, given or formed from M, n) and equalities E u = f (eliminated exactly:
+u = u_p + Z w with Z a null-space basis of E), and solves with the compiled Goldfarb–Idnani dual active-set
+method (:mod:`wbcvfi.control.active_set`), all in one compiled call per step
+(:func:`~wbcvfi.engine.qp_kernel.step_kernel`). Every answer's KKT conditions are checked in compiled code; an
+infeasible QP goes to slack relaxation and safety braking (:mod:`wbcvfi.engine.qp_relax`, every relaxed row named),
+a failed check or a solver failure to the fallback :class:`~wbcvfi.control.qp.QPSolver` (ProxQP with the settings
+of DESIGN.md, with slack relaxation if configured, which reports every relaxed row by name). No NaN or inf leaves
+:meth:`JetQP.solve`.
 """
 
 from __future__ import annotations
@@ -26,51 +29,22 @@ import numba
 import numpy as np
 
 from wbcvfi.control.active_set import INFEASIBLE, MAX_ITER, SOLVED, QPWorkspace
-from wbcvfi.control.compiled import assemble, stack_rows
-from wbcvfi.control.null_space import equality_null_space, solve_qp
+from wbcvfi.control.compiled import stack_rows
 from wbcvfi.control.qp import QPProblem, QPSolver
+from wbcvfi.engine.limits import LimitTables
+from wbcvfi.engine.qp_kernel import (
+    BAD_SHAPE, BOUND_NOT_FINITE, BOX_CROSSED, EQUALITY_NOT_FINITE, JETS_NOT_FINITE, READY, step_kernel,
+    workspace_size, workspace_views,
+)
+from wbcvfi.engine.qp_relax import InfeasibleSteps
 from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
 
 __all__ = ["JetQP", "RowParameters", "BACKENDS"]
 
 BACKENDS = ("active_set", "proxqp", "quadprog")
 _EMPTY = np.zeros(0)
-_NO_OFF = np.zeros(0, np.bool_)  # assemble's ``off``: no row switched off
-# _prepare's outcomes
-_READY, _JETS_NOT_FINITE, _BOX_CROSSED, _BOUND_NOT_FINITE, _BAD_SHAPE = 0, 1, 2, 3, 4
-
-
-@numba.njit(cache=True, nogil=True)
-def _prepare(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq, off, lower, upper,
-             C, c, stack):  # noqa: ANN001, ANN201
-    """One step's QP data in one compiled call: :func:`~wbcvfi.control.compiled.assemble` (H, g, Cq, bq from the
-    jets; rows ``off`` (k,) or (0,) switched off), the box check lower ≤ upper, and with ``stack`` the active set's
-    rows (:func:`~wbcvfi.control.compiled.stack_rows` over the live rows, the box and C u ≤ c). Returns (outcome,
-    CqA, bqA, live, number of live rows); outcome _READY, _JETS_NOT_FINITE, _BOX_CROSSED or _BOUND_NOT_FINITE
-    (checked in this order; CqA, bqA are empty unless stacked), or _BAD_SHAPE before anything is read if an
-    array's length does not fit (the caller then names it: :meth:`JetQP._check_shapes`)."""
-    n, k = H.shape[0], Cq.shape[1]
-    live = np.ones(k, np.bool_)
-    if (jets.shape[1] != 3 + n or m < 0 or jets.shape[0] - m != k or target.shape[0] < m or gain1.shape[0] != k
-            or gain2.shape[0] != k or ds.shape[0] != 3 or ds.shape[1] != k or sign.shape[0] != k
-            or (off.shape[0] != 0 and off.shape[0] != k) or (lower.shape[0] != 0 and lower.shape[0] != n)
-            or (upper.shape[0] != 0 and upper.shape[0] != n) or C.shape[1] != n or c.shape[0] != C.shape[0]):
-        return _BAD_SHAPE, np.zeros((n, 0)), np.zeros(0), live, k
-    nl = k
-    for j in range(off.shape[0]):
-        if off[j]:
-            live[j] = False
-            nl -= 1
-    if not assemble(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq, off):
-        return _JETS_NOT_FINITE, np.zeros((H.shape[0], 0)), np.zeros(0), live, nl
-    if lower.shape[0] and upper.shape[0]:
-        for i in range(lower.shape[0]):
-            if lower[i] > upper[i]:
-                return _BOX_CROSSED, np.zeros((H.shape[0], 0)), np.zeros(0), live, nl
-    if not stack:
-        return _READY, np.zeros((H.shape[0], 0)), np.zeros(0), live, nl
-    CqA, bqA, finite = stack_rows(Cq, bq, live, lower, upper, C, c)
-    return (_READY if finite else _BOUND_NOT_FINITE), CqA, bqA, live, nl
+_NO_OFF = np.zeros(0, np.bool_)  # no row switched off
+_NO_TABLE, _NO_MATRIX = np.zeros(2, np.int64), np.zeros((0, 0))  # no limit tables (l = r = 0), no M
 
 
 @dataclass
@@ -85,9 +59,29 @@ class RowParameters:
     safety: np.ndarray  # bool: collision rows, never relaxed silently
     names: list[str] = field(default_factory=list)
 
+    def __setattr__(self, name: str, value: object) -> None:
+        object.__setattr__(self, name, value)
+        self.__dict__.pop("_pack", None)  # (a replaced array: packed again at the next solve)
+
     @property
     def k(self) -> int:
         return int(self.sign.shape[0])
+
+    def packed(self) -> np.ndarray | None:
+        """The (6, k) block (gain1, gain2, ds, sign) the step kernel reads, or None if the shapes do not fit (k,)
+        and (3, k). Built once: gain1, gain2, ds and sign become views of it, so that writing into them in place
+        still reaches the QP (replacing one of them packs again)."""
+        pack = self.__dict__.get("_pack")
+        if pack is not None:
+            return pack
+        k = self.sign.shape[0] if np.ndim(self.sign) == 1 else -1
+        if k < 0 or any(np.shape(a) != (k,) for a in (self.gain1, self.gain2)) or np.shape(self.ds) != (3, k):
+            return None
+        pack = np.empty((6, k))
+        pack[0], pack[1], pack[2:5], pack[5] = self.gain1, self.gain2, self.ds, self.sign
+        d = self.__dict__
+        d["gain1"], d["gain2"], d["ds"], d["sign"], d["_pack"] = pack[0], pack[1], pack[2:5], pack[5], pack
+        return pack
 
     def subset(self, keep: np.ndarray) -> RowParameters:
         """The parameters of the rows ``keep`` (bool (k,) or indices)."""
@@ -96,7 +90,7 @@ class RowParameters:
                              names=[self.names[i] for i in idx])
 
 
-class JetQP:
+class JetQP(InfeasibleSteps):
     """Velocity (``order=1``) or acceleration (``order=2``) QP from jets, solved and verified.
 
     ``backend``: "active_set" (compiled, KKT-checked, the default), "proxqp" or "quadprog" (through
@@ -125,9 +119,12 @@ class JetQP:
         else:
             other = "quadprog" if backend == "proxqp" else "proxqp"
             self.solver = QPSolver(self.n, backend=backend, relax=relax, fallback=other if fallback else None)
-        self.H, self.g = np.zeros((self.n, self.n)), np.zeros(self.n)
-        self._buffers: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._ws: dict[tuple[int, int], QPWorkspace] = {}
+        self._buffers: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # per row count: Cq, bq, live
+        self._ws: dict[tuple[int, int], QPWorkspace] = {}  # the slack QPs' workspaces
+        self._grow(0)  # the step's workspace (step_kernel): H, g, x, the box, the active set's scratch, effort rows
+        self._lam = np.zeros(0)  # the step's multipliers (grown to the largest row count)
+        self._active = backend == "active_set"
+        self._free = (np.full(self.n, -np.inf), np.full(self.n, np.inf))  # no user bound (read only)
         self._live: dict[int, np.ndarray] = {}  # all rows live, per row count
         self._no_rows = np.zeros((0, self.n))
         self.fallback_count = 0
@@ -154,10 +151,31 @@ class JetQP:
         self._multipliers = value
 
     # ------------------------------------------------------------------------------ assembly
-    def _rows_buffers(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        if k not in self._buffers:
-            self._buffers[k] = (np.zeros((self.n, k)), np.zeros(k))
-        return self._buffers[k]
+    def _rows_buffers(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The step's VFI rows, per row count (reused): one block (Cq (n, k) then bq (k,)), views Cq and bq, and
+        the live mask (k,)."""
+        bufs = self._buffers.get(k)
+        if bufs is None:
+            block = np.zeros((self.n + 1) * k)
+            bufs = self._buffers[k] = (block, block[:self.n * k].reshape(self.n, k), block[self.n * k:],
+                                       np.ones(k, np.bool_))
+        return bufs
+
+    def _grow(self, rows: int) -> None:
+        """A step workspace with room for ``rows`` effort rows (:func:`~wbcvfi.engine.qp_kernel.workspace_views`):
+        H, g and the others become views of it."""
+        self._wsf, self._ws_rows = np.zeros(workspace_size(self.n, rows)), rows
+        self.H, self.g, self._x, self._lo, self._hi, _, C, c = workspace_views(self._wsf, self.n, rows)
+        self._effort_views = (C, c)
+
+    @property
+    def last_bounds(self) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None, np.ndarray | None,
+                                   list[str]]:
+        """(lower, upper, C, c, c_names) of the last step: the box and general rows the QP held (with ``limits``:
+        the ones :meth:`solve` formed), None where there were none."""
+        if self._last is None:
+            raise ShapeError("JetQP.last_bounds: no step assembled yet")
+        return self._last[5], self._last[6], self._last[7], self._last[8], self._last[9]
 
     def problem(self) -> QPProblem:
         """The last step's QP as a :class:`QPProblem` (rows named; box, general rows and equalities included)."""
@@ -186,9 +204,10 @@ class JetQP:
     # ------------------------------------------------------------------------------ solve
     def _check_shapes(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters,
                       lower: np.ndarray | None, upper: np.ndarray | None, C: np.ndarray | None, c: Any,
-                      off: np.ndarray | None) -> None:
-        """Names the first wrong shape (raises ShapeError): the arrays :func:`_prepare` indexes without bounds
-        checks, called when a dimension or :func:`_prepare`'s own length check fails."""
+                      off: np.ndarray | None, E: Any = None, f: Any = None, limits: LimitTables | None = None,
+                      q: Any = None, v: Any = None, M: Any = None, nle: Any = None) -> None:
+        """Names the first wrong shape (raises ShapeError): the arrays :func:`~wbcvfi.engine.qp_kernel.step_kernel`
+        indexes without bounds checks, called when a dimension or the kernel's own length check fails."""
         n, k = self.n, jets.shape[0] - m
         if k != rows.k:
             raise ShapeError(f"JetQP: {k} row jets but {rows.k} row parameters")
@@ -206,72 +225,141 @@ class JetQP:
                 raise ShapeError(f"JetQP: {name} must have shape ({n},), got {bnd.shape}")
         if C is not None and (C.ndim != 2 or C.shape[1] != n or c is None or np.shape(c) != (C.shape[0],)):
             raise ShapeError(f"JetQP: general rows C must be (r, {n}) with c (r,), got {C.shape}, {np.shape(c)}")
+        if E is not None and (np.ndim(E) != 2 or np.shape(E)[1] != n or f is None
+                              or np.shape(f) != (np.shape(E)[0],)):
+            raise ShapeError(f"JetQP: equalities E must be (p, {n}) with f (p,), got {np.shape(E)}, {np.shape(f)}")
+        if limits is None:
+            return
+        if limits.vmax.shape != (n,):
+            raise ShapeError(f"JetQP: the limit tables are of a model with {limits.vmax.shape[0]} velocities, not {n}")
+        if q is None or np.ndim(q) != 1 or (limits.idx.shape[1] and np.shape(q)[0] <= limits.idx[0].max()):
+            raise ShapeError(f"JetQP: q must be the limits' model's configuration, got shape {np.shape(q)}")
+        if self.order == 2 and (v is None or np.shape(v) != (n,)):
+            raise ShapeError(f"JetQP: v must have shape ({n},) at acceleration level, got {np.shape(v)}")
+        if M is not None and limits.eidx.shape[0]:
+            if np.shape(M) != (n, n) or nle is None or np.shape(nle) != (n,):
+                raise ShapeError(f"JetQP: M must be ({n}, {n}) and nle ({n},), got {np.shape(M)}, {np.shape(nle)}")
+            if C is not None:
+                raise ShapeError("JetQP: general rows C given and effort rows to form from M, nle: give one of them")
 
     def solve(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters, *,
               lower: np.ndarray | None = None, upper: np.ndarray | None = None,
               C: np.ndarray | None = None, c: np.ndarray | None = None, c_names: list[str] | None = None,
               E: np.ndarray | None = None, f: np.ndarray | None = None, off: np.ndarray | None = None,
-              solve: bool = True) -> np.ndarray | None:
+              solve: bool = True, limits: LimitTables | None = None, q: np.ndarray | None = None,
+              v: np.ndarray | None = None, a_max: float | None = None, M: np.ndarray | None = None,
+              nle: np.ndarray | None = None) -> np.ndarray | None:
         """The command u (n,) of one step: task rows ``jets[:m]`` (driven to ``target``), VFI rows
         ``jets[m:]`` with ``rows``; box ``lower ≤ u ≤ upper``; general rows ``C u ≤ c`` named ``c_names``;
         equalities ``E u = f``. Rows flagged in ``off`` are switched off (0 ≤ 1). ``solve=False`` only
         assembles (see :meth:`problem`).
 
-        Two compiled calls on the active-set path: :func:`_prepare` (H, g, the rows, the box check and the
-        active set's rows) and :func:`~wbcvfi.control.null_space.solve_qp` (the QP and its KKT check)."""
-        n, k = self.n, rows.k
-        Cq, bq = self._rows_buffers(k)
-        stack = solve and self.backend == "active_set"
+        With ``limits`` (:meth:`JointLimits.tables <wbcvfi.engine.limits.JointLimits.tables>`) the box is formed in
+        the same compiled call, as :meth:`JointLimits.box <wbcvfi.engine.limits.JointLimits.box>` (model, order, q,
+        v, lower, upper, a_max) forms it ((4.1) or (4.6) and the velocity rows, within the user's bounds ``lower``,
+        ``upper`` (None: none) and |u| ≤ ``a_max``); given M (n, n), ``nle`` (n,) (torque control) also the effort
+        rows of :meth:`JointLimits.effort_rows <wbcvfi.engine.limits.JointLimits.effort_rows>` as the general rows
+        (``C`` must then be None). :attr:`last_bounds` gives the box and rows the step held.
+
+        One compiled call on the active-set path (:func:`~wbcvfi.engine.qp_kernel.step_kernel`: box and effort
+        rows, H, g, the rows, the box check, the active set's rows, the QP and its KKT residual)."""
+        n = self.n
+        rp = rows.__dict__.get("_pack")
+        if rp is None:
+            rp = rows.packed()
         tgt = np.ascontiguousarray(target, dtype=float)
-        if (jets.ndim != 2 or tgt.ndim != 1 or rows.gain1.ndim != 1 or rows.gain2.ndim != 1 or rows.ds.ndim != 2
-                or rows.sign.ndim != 1 or (off is not None and off.ndim != 1) or (lower is not None and lower.ndim != 1)
-                or (upper is not None and upper.ndim != 1) or (C is not None and C.ndim != 2)
-                or (c is not None and np.ndim(c) != 1)):
-            self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off)
-            raise ShapeError("JetQP: jets, row parameters, off, box, C or c of the wrong dimension")
+        if (rp is None or jets.ndim != 2 or tgt.ndim != 1 or (off is not None and off.ndim != 1)
+                or (lower is not None and lower.ndim != 1) or (upper is not None and upper.ndim != 1)
+                or (C is not None and C.ndim != 2) or (c is not None and np.ndim(c) != 1)
+                or (E is not None and np.ndim(E) != 2)
+                or (limits is not None and (q is None or np.ndim(q) != 1 or (v is not None and np.ndim(v) != 1)))):
+            self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
+            raise ShapeError("JetQP: jets, row parameters, off, box, C, c, E or q, v of the wrong dimension")
+        k = rp.shape[1]
+        bufs = self._buffers.get(k)
+        block, Cq, bq, live = self._rows_buffers(k) if bufs is None else bufs
+        stack = solve and self._active
+        tab_i, tab_f, qq, vv, MM, nn = _NO_TABLE, _EMPTY, _EMPTY, _EMPTY, _NO_MATRIX, _EMPTY
+        blo, bhi = lower, upper  # the box the step holds (None: none)
+        form_box = form_effort = False
+        if limits is not None:
+            tab_i = limits.ints
+            if self._ws_rows != 2 * limits.eidx.shape[0]:
+                self._grow(2 * limits.eidx.shape[0])  # (before any view of the workspace is taken)
+            if limits.forms_box or a_max is not None:  # JointLimits.box: formed into the workspace's lo, hi
+                tab_f, qq, vv, form_box = limits.floats, q, _EMPTY if v is None else v, True
+                lower = self._free[0] if lower is None else lower
+                upper = self._free[1] if upper is None else upper
+                blo, bhi = self._lo, self._hi
+            elif (lower is None) != (upper is None):  # (as Controller.box: the missing side unbounded)
+                blo = lower = np.full(n, -np.inf) if lower is None else lower
+                bhi = upper = np.full(n, np.inf) if upper is None else upper
+            if M is not None and limits.eidx.shape[0]:  # JointLimits.effort_rows: formed into the workspace's C, c
+                if C is not None:
+                    self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
+                tab_f, MM, nn, form_effort, c_names = limits.floats, M, nle, True, limits.effort_names
+                C, c = self._effort_views
+        Cg = self._no_rows if C is None else np.ascontiguousarray(C, dtype=float)
+        if self._lam.shape[0] < k + 2 * n + Cg.shape[0]:
+            self._lam = np.zeros(k + 2 * n + Cg.shape[0])
         try:  # (the kernel checks every length it reads)
-            out, CqA, bqA, live, nl = _prepare(
-                jets, m, tgt, self.order, self.task_gains, self.lam2,
-                rows.gain1, rows.gain2, rows.ds, rows.sign, self.H, self.g, Cq, bq,
-                _NO_OFF if off is None else np.ascontiguousarray(off, dtype=np.bool_),
+            out, status, it, kkt, nl = step_kernel(
+                n, jets, m, tgt, self.order, self.task_gains, self.lam2, rp,
+                _NO_OFF if off is None else np.ascontiguousarray(off, dtype=np.bool_), self._wsf, block, live,
                 _EMPTY if lower is None else lower, _EMPTY if upper is None else upper,
-                self._no_rows if C is None else np.ascontiguousarray(C, dtype=float),
-                _EMPTY if c is None else np.ascontiguousarray(c, dtype=float), stack)
+                self._no_rows if form_effort else Cg, _EMPTY if c is None or form_effort
+                else np.ascontiguousarray(c, dtype=float), form_box, form_effort, tab_i, tab_f, qq, vv,
+                math.inf if a_max is None else float(a_max), MM, nn,
+                self._no_rows if E is None else np.ascontiguousarray(E, dtype=float),
+                _EMPTY if E is None else np.ascontiguousarray(f, dtype=float), self._lam, self.max_iter, stack)
         except numba.core.errors.TypingError:
-            self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off)
+            self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
             raise
-        if out == _BAD_SHAPE:
-            self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off)
-            raise ShapeError("JetQP: inconsistent shapes")  # (_check_shapes names the array)
-        if out == _JETS_NOT_FINITE:
-            names = [f"task[{i}]" for i in range(m)] + list(rows.names)
-            bad = [names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
-            raise NonFiniteError(f"JetQP: rows {bad} are NaN/inf at this state")
-        if out == _BOX_CROSSED:
-            bad = np.flatnonzero(lower > upper)
-            raise ShapeError(f"JetQP: box bounds with lower > upper at variables {bad.tolist()}")
-        self._last = (self.H, self.g, Cq, bq, rows, lower, upper, C, c, c_names or [], E, f, off)
+        if out != READY and out != BOUND_NOT_FINITE and out != EQUALITY_NOT_FINITE:
+            self._refuse(out, jets, m, tgt, rows, blo, bhi, C, c, off, E, f, limits, q, v, M, nle)
+        self._last = (self.H, self.g, Cq, bq, rows, blo, bhi, C, c, c_names or [], E, f, off)
         self.last_relaxed = {}
         if not solve:
             return None
         if not stack:
             return self._solve_problem()
-        if out == _BOUND_NOT_FINITE:
+        if out == BOUND_NOT_FINITE:
             raise NonFiniteError("JetQP: a row bound is NaN or inf")
-        # switched-off rows (0 ≥ −1) always hold: the active set never sees them
-        status, x, ws = self._dense(self.H, self.g, CqA, bqA, E, f)
+        if out == EQUALITY_NOT_FINITE:
+            raise NonFiniteError("equality rows E u = f contain NaN or inf")
+        self.last_iterations = it
         if status == SOLVED:
-            self.last_backend, self.last_braking = "active_set", False
-            if nl == k:
-                self.last_multipliers = ws.lam[:k].copy()
-            else:  # scattered to the k rows when read
-                self._multipliers = (ws.lam[:nl].copy(), live)
-            return x
+            self.last_kkt = kkt
+            if kkt <= self.kkt_tol:
+                self.last_backend, self.last_braking = "active_set", False
+                # switched-off rows (0 ≥ −1) always hold: the active set never saw them (scattered when read)
+                lam = self._lam
+                self._multipliers = lam[:k].copy() if nl == k else (lam[:nl].copy(), live.copy())
+                return self._x.copy()
+            status = MAX_ITER  # a failed KKT check
         if nl < k:
             rows = rows.subset(live)
         if status == INFEASIBLE:  # the rows cannot all hold: relax what may be relaxed, else brake
+            CqA, bqA = self._active_rows(Cq, bq, blo, bhi, C, c, live)
             return self._relaxed(CqA, bqA, E, f, rows)
         return self._fallback()
+
+    def _refuse(self, out: int, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters,
+                lower: np.ndarray | None, upper: np.ndarray | None, C: Any, c: Any, off: Any, E: Any, f: Any,
+                limits: LimitTables | None, q: Any, v: Any, M: Any, nle: Any) -> None:
+        """Raises the error of a step the kernel refused: the wrong shape named, the NaN/inf rows named, the
+        crossed box's variables."""
+        if out == BAD_SHAPE:
+            self._check_shapes(jets, m, target, rows, lower, upper, None if limits is not None and M is not None
+                               and limits.eidx.shape[0] else C, c, off, E, f, limits, q, v, M, nle)
+            raise ShapeError("JetQP: inconsistent shapes")  # (_check_shapes names the array)
+        if out == JETS_NOT_FINITE:
+            names = [f"task[{i}]" for i in range(m)] + list(rows.names)
+            bad = [names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
+            raise NonFiniteError(f"JetQP: rows {bad} are NaN/inf at this state")
+        assert out == BOX_CROSSED, out
+        bad = np.flatnonzero(lower > upper)
+        raise ShapeError(f"JetQP: box bounds with lower > upper at variables {bad.tolist()}")
 
     def warm_braking(self) -> None:
         """Run the braking path (:meth:`_brake`) once on the last solved problem and discard its answer: the first
@@ -310,120 +398,6 @@ class JetQP:
             raise NonFiniteError("JetQP: a row bound is NaN or inf")
         return CqA, bqA
 
-    def _dense(self, H: np.ndarray, g: np.ndarray, CqA: np.ndarray, bqA: np.ndarray, E: np.ndarray | None,
-               f: np.ndarray | None) -> tuple[int, np.ndarray, Any]:
-        """min ½uᵀHu + gᵀu s.t. CqAᵀu ≥ bqA, E u = f (null-space elimination) by the compiled active set, every
-        answer KKT-checked: (status, u, workspace); a failed check is reported as MAX_ITER."""
-        n, kk = H.shape[0], CqA.shape[1]
-        ws = self._ws.get((n, kk))
-        if ws is None:
-            ws = self._ws[(n, kk)] = QPWorkspace(n, kk)
-        # one compiled call: the equalities eliminated (u = u_p + Z w), the reduced QP solved, its KKT checked
-        status, self.last_iterations, kkt = solve_qp(np.ascontiguousarray(H), np.ascontiguousarray(g),
-                                                     np.ascontiguousarray(CqA), bqA, E, f, ws, self.max_iter)
-        if status != SOLVED:
-            return status, np.zeros(n), ws
-        self.last_kkt = kkt
-        if not self.last_kkt <= self.kkt_tol:
-            return MAX_ITER, np.zeros(n), ws
-        return SOLVED, ws.x.copy(), ws
-
-    def _relaxed(self, CqA: np.ndarray, bqA: np.ndarray, E: np.ndarray | None, f: np.ndarray | None,
-                 rows: RowParameters) -> np.ndarray:
-        """Infeasible rows, in compiled code: first the relaxable (non-safety) rows get slacks s ≥ 0 with the
-        exact L1 penalty ``relax.weight`` Σ s (+ ½ Σ s²), the task kept (only if ``relax`` is configured);
-        if that is still infeasible, safety first: the task is given up (cost ||u − u_brake||²) and every VFI
-        row is relaxed (safety rows weigh 1e4, the others 1e2) — the command minimises their violations within the box,
-        the general rows and the equalities. The relaxed rows are named in :attr:`last_relaxed`."""
-        if self.relax is not None:
-            k, safety = rows.k, np.asarray(rows.safety, bool)
-            idx = np.flatnonzero(~safety) if not self.relax.relax_safety else np.arange(k)
-            if idx.size:
-                w = np.full(idx.size, float(self.relax.weight))
-                out = self._slack_solve(self.H, self.g, CqA, bqA, idx, w, E, f, rows)
-                if out is not None:
-                    return out
-        return self._brake(CqA, bqA, E, f, rows)
-
-    def _brake(self, CqA: np.ndarray, bqA: np.ndarray, E: np.ndarray | None, f: np.ndarray | None,
-               rows: RowParameters) -> np.ndarray:
-        """Safety first: the task given up, the VFI rows relaxed (see :meth:`_relaxed`).
-
-        First only the rows that need a slack near the braking command u_b (:meth:`_braking_rows`) get one, the
-        others stay hard: a slack QP of n + (a few) variables instead of n + k (with k ~ 80 rows on the humanoid,
-        ~20 ms per solve). If that QP is infeasible (a hard row binds), every row gets a slack, as before."""
-        n, k = self.n, rows.k
-        safety = np.asarray(rows.safety, bool)
-        target = np.zeros(n) if self.brake is None else np.asarray(self.brake, float)
-        self.last_braking = True
-        self.braking_count += 1
-        every = np.arange(k)
-        near = self._braking_rows(CqA, bqA, k, target, E, f)
-        for idx in ([near] if near.size < k else []) + [every]:
-            for scale in (1.0, 1e-2):  # a degenerate slack QP can fail the KKT check: once more, better scaled
-                w = np.where(safety[idx], 1e4, 1e2) * scale
-                out = self._slack_solve(2.0 * np.eye(n), -2.0 * target, CqA, bqA, idx, w, E, f, rows)
-                if out is not None:
-                    self.last_backend = "active_set (safety braking)"
-                    return out
-        return self._last_resort(target, rows, E, f)
-
-    def _braking_rows(self, CqA: np.ndarray, bqA: np.ndarray, k: int, target: np.ndarray, E: np.ndarray | None,
-                      f: np.ndarray | None) -> np.ndarray:
-        """The VFI rows (of the first k columns of CqA) that are violated, or within 1 % of their bound's scale,
-        at the braking command projected on the equalities and clipped to the box: those get slacks first."""
-        u0 = target
-        if E is not None and E.shape[0]:
-            up, Z = _null_space(E, f)
-            u0 = up + Z @ (Z.T @ (u0 - up))
-        lower, upper = self._last[5], self._last[6]
-        if lower is not None:
-            u0 = np.maximum(u0, lower)
-        if upper is not None:
-            u0 = np.minimum(u0, upper)
-        b = bqA[:k]
-        gap = b - CqA[:, :k].T @ u0  # > 0: row violated at u0
-        return np.flatnonzero(~(gap < -0.01 * (1.0 + np.abs(b))))
-
-    def _last_resort(self, target: np.ndarray, rows: RowParameters, E: np.ndarray | None,
-                     f: np.ndarray | None) -> np.ndarray:
-        """No QP answer at all (solver failures on a degenerate problem): the braking command, projected on
-        the equalities and clipped to the box, with every VFI row reported relaxed (never a silent drop)."""
-        lower, upper = self._last[5], self._last[6]
-        u = target.copy()
-        if E is not None and E.shape[0]:
-            up, Z = _null_space(E, f)
-            u = up + Z @ (Z.T @ (u - up))
-        if lower is not None:
-            u = np.maximum(u, np.where(np.isfinite(lower), lower, -np.inf))
-        if upper is not None:
-            u = np.minimum(u, np.where(np.isfinite(upper), upper, np.inf))
-        self.last_relaxed = {nm: float("nan") for nm in rows.names}
-        self.last_backend = "braking command (no QP answer)"
-        return u
-
-    def _slack_solve(self, H: np.ndarray, g: np.ndarray, CqA: np.ndarray, bqA: np.ndarray, idx: np.ndarray,
-                     w: np.ndarray, E: np.ndarray | None, f: np.ndarray | None, rows: RowParameters) -> np.ndarray | None:
-        """The L1-penalty slack QP in [u; s] (slacks on the columns ``idx`` of CqA); None if still infeasible."""
-        n, r = self.n, idx.size
-        Hs = np.zeros((n + r, n + r))
-        Hs[:n, :n], Hs[n:, n:] = H, np.eye(r)
-        gs = np.concatenate([g, w])
-        Cs = np.zeros((n + r, CqA.shape[1] + r))
-        Cs[:n, : CqA.shape[1]] = CqA
-        Cs[n + np.arange(r), idx] = 1.0  # relaxed row i: Cq_iᵀu + s_i ≥ bq_i
-        Cs[n + np.arange(r), CqA.shape[1] + np.arange(r)] = 1.0  # s ≥ 0
-        bs = np.concatenate([bqA, np.zeros(r)])
-        Es = None if E is None else np.hstack([E, np.zeros((E.shape[0], r))])
-        status, x, _ = self._dense(Hs, gs, Cs, bs, Es, f)
-        if status != SOLVED:
-            return None
-        slack = x[n:]
-        names = rows.names
-        self.last_relaxed = {names[i]: float(slack[j]) for j, i in enumerate(idx)
-                             if slack[j] > 1e-7 * (1.0 + abs(bqA[i]))}
-        return x[:n].copy()
-
     def _solve_problem(self) -> np.ndarray:
         self.last_braking = False
         try:
@@ -450,9 +424,3 @@ class JetQP:
         x = self._solve_problem()
         self.last_backend = f"{self.last_backend} (fallback after active_set)"
         return x
-
-
-def _null_space(E: np.ndarray, f: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
-    """u_p (least-squares solution of E u = f) and an orthonormal basis Z (n, n − rank) of ker E (one compiled
-    pivoted Householder QR, :func:`~wbcvfi.control.null_space.equality_null_space`; a full SVD cost 50–100 µs)."""
-    return equality_null_space(E, f, tol)
