@@ -125,6 +125,34 @@ def test_references_taken_at_the_first_call_and_the_contact_set_marks(robot):
     assert held.active == [sl, hf]
 
 
+def test_a_changed_axis_gain_or_reference_is_read_at_the_next_call(robot):
+    """The stack's reference rows, gains and plane axis follow the items between calls (the oracle's rows at each
+    setting)."""
+    q, _ = _state(robot, 1)
+    kin = Kinematics(robot.model).update(q)
+    items = _items(robot, False)
+    stack_equalities(kin, items)
+    hand = items[1]
+    hand.axis = "x"  # the axis alone
+    E, f, _ = stack_equalities(kin, items)
+    with numpy_path():
+        ref = contacts.sliding_plane_equality(kin, "gripper_left_base_link", "x", "hand", hand.reference, 1.5)
+    for a, b in zip(_affine(E[6:9], f[6:9]), _affine(ref.A, ref.b)):
+        assert np.allclose(a, b, atol=1e-10)
+    hand.gain = 0.7
+    hand.reference = contacts.plane_from_pose(kin.poses("gripper_left_base_link"), "x") + np.r_[0, 0, 0, 0, 0.01,
+                                                                                               0, 0, 0]
+    items[0].gain = 0.0
+    E, f, _ = stack_equalities(kin, items)
+    with numpy_path():
+        ref = contacts.sliding_plane_equality(kin, "gripper_left_base_link", "x", "hand", hand.reference, 0.7)
+        foot = contacts.fixed_frame_equality(kin, "left_sole_link", "foot")
+    for a, b in zip(_affine(E[6:9], f[6:9]), _affine(ref.A, ref.b)):
+        assert np.allclose(a, b, atol=1e-10)
+    assert np.allclose(E[:6], foot.A, atol=1e-12) and np.array_equal(f[:6], np.zeros(6))
+    assert not np.allclose(f[6:9], 0.0)
+
+
 def test_other_lists_are_called_and_stacked(robot):
     """A list with another equality (or with mixed orders) is called item by item and stacked as copies; no
     items: (None, None, [])."""

@@ -7,10 +7,13 @@ sliding plane (4.61), the set of those a step held, and the unactuated-base map 
 - :func:`sliding_plane_equality`: J_π u = b on the row space of the frame's compact plane rows (4.61);
   :class:`SlidingPlane` the config's ``sliding_plane`` item;
 - :class:`ContactSet`: the equalities a controller evaluated at its last step (what a plant with held contacts holds);
+- :func:`stack_equalities`: a step's list of equalities as one (E, f): the held frames and sliding planes of the
+  list written by one compiled call (:func:`~wbcvfi.engine.contacts_kernels.contact_equality_rows`), what the
+  controller stacks each step (one item called alone, ``HeldFrame(kin)``, is the same call with one item);
 - :func:`unactuated_base_map`: τ = P (M q̈ + n) with no base wrench and the contact forces λ = F (M q̈ + n).
 
-Each equality is one fused compiled call per step (:mod:`wbcvfi.engine.contacts_kernels`) on the shared compiled
-forward pass (:class:`~wbcvfi.engine.contacts_compiled.ContactKinematics`); inside
+The compiled calls run on the shared compiled forward pass
+(:class:`~wbcvfi.engine.contacts_compiled.ContactKinematics`); inside
 :func:`~wbcvfi.engine.contacts_compiled.numpy_path` the numpy oracle of :mod:`wbcvfi.engine.contacts_numpy` runs
 instead. :mod:`wbcvfi.engine.contacts` re-exports every name here.
 """
@@ -278,7 +281,8 @@ class SlidingPlane(ContactEquality):
 class _Stack:
     """One list of contact equalities on one :class:`ContactKinematics`: the tables of
     :func:`~wbcvfi.engine.contacts_kernels.contact_equality_rows` (the items' frames, 4 site primitives each), made
-    once; the references' rows refreshed when an item's reference or gain changes."""
+    once; an item's kind, axis, gain and reference row refreshed when its reference, gain or axis changes (its
+    frame and order are read once, as the items' frame jets are)."""
 
     def __init__(self, ck: ContactKinematics, kin: Kinematics, items: tuple[ContactEquality, ...]) -> None:
         groups = [it._jets_of(ck, kin)[1] for it in items]
@@ -294,7 +298,7 @@ class _Stack:
         self.rows = sum(6 if it._spec[0] == HELD else 4 for it in items)
         self.second = bool(items[0].second_order)
         self.names = [it.name for it in items]
-        self._of: list[tuple[Any, float] | None] = [None] * self.k  # (reference, gain) each row was made from
+        self._of: list[tuple | None] = [None] * self.k  # (reference, gain, kind and axis) each row was made from
         self.sets = [it.contacts for it in items]
 
     def refresh(self, ck: ContactKinematics, kin: Kinematics) -> None:
@@ -304,15 +308,14 @@ class _Stack:
             ref = it.reference
             if ref is None:
                 ref = it.reference = it._initial_reference(ck, kin)
-            o = of[i]
-            if o is None or o[0] is not ref or o[1] != it.gain:
-                kind, ax = it._spec
+            o, spec = of[i], it._spec
+            if o is None or o[0] is not ref or o[1] != it.gain or o[2] != spec:
                 row = it._reference_row(ref) if it.gain > 0 else None
-                self.spec[i] = (kind, ax, row is not None)
+                self.spec[i] = (spec[0], spec[1], row is not None)
                 if row is not None:
                     self.refs[i, :row.shape[0]] = row
                 self.gains[i] = it.gain
-                of[i] = (ref, it.gain)
+                of[i] = (ref, it.gain, spec)
 
     def __call__(self, ck: ContactKinematics, kin: Kinematics) -> tuple[np.ndarray, np.ndarray, list[Equality]]:
         """(E, f, the equalities: views of their rows) at ``ck``'s state, each item marked in its ContactSet."""
