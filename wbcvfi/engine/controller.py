@@ -28,6 +28,7 @@ import numpy as np
 
 from wbcvfi.control.controllers import DQGPDynamics, Equality, PinocchioDynamics
 from wbcvfi.control.qp import QPProblem
+from wbcvfi.engine.contact_equalities import stack_equalities
 from wbcvfi.engine.contacts import unactuated_base_map
 from wbcvfi.engine import plan
 from wbcvfi.engine.deferred import CompiledMonitor, ExternalMonitor, Pending, RowsMonitor
@@ -381,14 +382,8 @@ class Controller:
         tj, target, row_jets, rp, offmask = self._evaluate(q, v, t)
         jets = np.concatenate([tj] + row_jets) if row_jets else tj
         lo, hi = self.box(q, v, self.last_task_error)
-        E = f = None
-        eqs = [self.equalities[i](self.kin) for i in self.active_equalities]
-        self.last_equalities = eqs
-        if len(eqs) == 1:  # (a copy, as stacking gives)
-            E, f = np.array(eqs[0].A, dtype=float, ndmin=2, order="C"), np.array(eqs[0].b, dtype=float, ndmin=1)
-        elif eqs:
-            E = np.vstack([np.atleast_2d(np.asarray(e.A, float)) for e in eqs])
-            f = np.concatenate([np.atleast_1d(np.asarray(e.b, float)) for e in eqs])
+        eq = self.equalities
+        E, f, self.last_equalities = stack_equalities(self.kin, [eq[i] for i in self.active_equalities])
         C = c = cn = None
         M = nle = None
         if self.mode == "torque":
