@@ -363,7 +363,7 @@ class CoalConstraint(ExternalConstraint):
         return self.pairs.last_exact
 
     def monitor_from(self, d: np.ndarray, q: np.ndarray, state: np.ndarray | None) -> Monitor:
-        """The Monitor of the pairs' distances d[:k_pairs] [m] (the contact rows are QP rows only) with the step's
+        """The Monitor of the pairs' distances ``d[:k_pairs]`` [m] (the contact rows are QP rows only) with the step's
         exactness flags ``state`` (:meth:`monitor_state`, owned)."""
         k, d_safe = self.k_pairs, self.d_safe
         d = d[:k].copy()
