@@ -20,7 +20,8 @@ from wbcvfi.engine.items import (
 )
 from wbcvfi.engine.limits import JointLimits
 from wbcvfi.engine.qp import BACKENDS, JetQP, RowParameters
+from wbcvfi.engine.realtime import CollectBetweenSteps
 
 __all__ = ["Controller", "MODES", "Task", "PositionTask", "DistanceTask", "ExternalTask", "Constraint",
            "DistanceConstraint", "TiltCone", "JointLimitCones", "CoalConstraint", "ExternalConstraint", "Monitor",
-           "JointLimits", "JetQP", "RowParameters", "BACKENDS"]
+           "JointLimits", "JetQP", "RowParameters", "BACKENDS", "CollectBetweenSteps"]
