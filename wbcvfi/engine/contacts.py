@@ -52,6 +52,7 @@ from wbcvfi.engine.contacts_kernels import (
 )
 from wbcvfi.engine.contacts_numpy import pose_error
 from wbcvfi.engine.items import ExternalConstraint, ExternalTask, Monitor, terms_to_jets
+from wbcvfi.vfi.jets import task_jets
 from wbcvfi.errors import ConfigError, ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.vfi.distances import distance_terms
@@ -250,9 +251,7 @@ class ComSupport(ExternalConstraint):
 
 def _oracle_task_jets(task: ExternalTask, kin: Kinematics, t: float, v: np.ndarray | None) -> np.ndarray:
     """The task jets [e, ė, ë₀, J] of the numpy oracle's TaskTerms (inside :func:`numpy_path`)."""
-    from wbcvfi.engine.controller import _task_jets  # the engine's TaskTerms -> jets (imported late: no cycle)
-
-    return _task_jets(task.evaluate(kin, t, v is not None), v)
+    return task_jets(task.evaluate(kin, t, v is not None), v)
 
 
 def _first_order(tj: np.ndarray, v: np.ndarray | None) -> np.ndarray:

@@ -38,6 +38,7 @@ from wbcvfi.engine.qp import JetQP, RowParameters
 from wbcvfi.errors import NonFiniteError, ShapeError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.vfi.compiled import RowProgram
+from wbcvfi.vfi.jets import task_jets, without_residual
 
 __all__ = ["Controller", "MODES"]
 
@@ -235,7 +236,7 @@ class Controller:
             target = np.zeros(tj.shape[0])
         else:
             terms = task.evaluate(self.kin, t, self.order == 2)
-            tj = _task_jets(terms, vv)
+            tj = task_jets(terms, vv)
             target = np.zeros(terms.e.shape[0])
         self.last_task_error = tj[:, 0] - target
         enforced = self.enforced
@@ -269,7 +270,7 @@ class Controller:
                 elif vv is None:  # use_residual=False (β_res = 0): ḋ at q̇ = 0 without ζ
                     cj = jets[it.static]
                 else:
-                    cj = _without_residual(jets[it.rows], jets[it.static], jets0[it.rows])
+                    cj = without_residual(jets[it.rows], jets[it.static], jets0[it.rows])
                 rnames = it.names
                 if it.closest:  # the closest robot point (§4.3)
                     i = int(cj[:, 0].argmin())
@@ -473,30 +474,3 @@ def _free_flyer_nv(model: Any) -> int:
     if model.njoints < 2 or model.joints[1].shortname() != "JointModelFreeFlyer":
         raise ShapeError("unactuated_base: the model's root joint is not a free-flyer")
     return 6
-
-
-def _without_residual(full: np.ndarray, frozen: np.ndarray, at_rest: np.ndarray) -> np.ndarray:
-    """Jets with β_res = 0 (4.6): ḋ = J q̇ (ḋ − ζ) and d̈₀ = J̇ q̇ with the total J̇.
-
-    For d = f(q, t): d̈₀ = q̇ᵀf_qq q̇ + 2 f_qt q̇ + f_tt (``full``), J̇ q̇ = q̇ᵀf_qq q̇ + f_qt q̇ and ζ̇ = f_qt q̇ + f_tt;
-    the environment frozen at its pose gives q̇ᵀf_qq q̇ (``frozen``) and q̇ = 0 gives ζ and f_tt (``at_rest``),
-    so J̇ q̇ = (full + frozen − f_tt) / 2."""
-    out = full.copy()
-    out[:, 1] = full[:, 1] - at_rest[:, 1]
-    out[:, 2] = 0.5 * (full[:, 2] + frozen[:, 2] - at_rest[:, 2])
-    return out
-
-
-def _task_jets(terms: Any, v: np.ndarray | None) -> np.ndarray:
-    """Jets [e, ė, ë₀, J] of TaskTerms (e = y − target already): ė = J q̇ + ρ, ë₀ = J̇ q̇ + ρ̇."""
-    m = terms.e.shape[0]
-    out = np.empty((m, 3 + terms.J.shape[1]))
-    out[:, 0] = terms.e
-    out[:, 3:] = terms.J
-    if v is None:
-        out[:, 1] = terms.rho
-        out[:, 2] = 0.0
-    else:
-        out[:, 1] = terms.J @ v + terms.rho
-        out[:, 2] = terms.need_second_order() + terms.rho_dot
-    return out

@@ -5,13 +5,14 @@ d̈ = J q̈ + J̇ q̇ + ζ̇, (4.6)/(4.8)) -- the one home of that formula, for 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numba
 import numpy as np
 
 from wbcvfi.errors import ShapeError
 
-__all__ = ["fill_jets", "row_jets"]
+__all__ = ["fill_jets", "row_jets", "task_jets", "without_residual"]
 
 
 def row_jets(d: np.ndarray, J: np.ndarray, zeta: np.ndarray, Jdot_qdot: np.ndarray | None,
@@ -51,3 +52,31 @@ def fill_jets(d, J, zeta, jdqd, zeta_dot, v, second, use_zeta, use_zeta_dot, out
         else:
             out[r, 1] = z
             out[r, 2] = 0.0
+
+
+def without_residual(full: np.ndarray, frozen: np.ndarray, at_rest: np.ndarray) -> np.ndarray:
+    """Jets with β_res = 0 (4.6): ḋ = J q̇ (ḋ − ζ) and d̈₀ = J̇ q̇ with the total J̇.
+
+    For d = f(q, t): d̈₀ = q̇ᵀf_qq q̇ + 2 f_qt q̇ + f_tt (``full``), J̇ q̇ = q̇ᵀf_qq q̇ + f_qt q̇ and ζ̇ = f_qt q̇ + f_tt;
+    the environment frozen at its pose gives q̇ᵀf_qq q̇ (``frozen``) and q̇ = 0 gives ζ and f_tt (``at_rest``),
+    so J̇ q̇ = (full + frozen − f_tt) / 2."""
+    out = full.copy()
+    out[:, 1] = full[:, 1] - at_rest[:, 1]
+    out[:, 2] = 0.5 * (full[:, 2] + frozen[:, 2] - at_rest[:, 2])
+    return out
+
+
+def task_jets(terms: Any, v: np.ndarray | None) -> np.ndarray:
+    """Jets (m, 3 + n) [e, ė, ë₀, J] of :class:`~wbcvfi.control.tasks.TaskTerms` (e = y − target already):
+    ė = J q̇ + ρ, ë₀ = J̇ q̇ + ρ̇ (v None: velocity control, ė = ρ and ë₀ = 0)."""
+    m = terms.e.shape[0]
+    out = np.empty((m, 3 + terms.J.shape[1]))
+    out[:, 0] = terms.e
+    out[:, 3:] = terms.J
+    if v is None:
+        out[:, 1] = terms.rho
+        out[:, 2] = 0.0
+    else:
+        out[:, 1] = terms.J @ v + terms.rho
+        out[:, 2] = terms.need_second_order() + terms.rho_dot
+    return out
