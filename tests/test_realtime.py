@@ -54,6 +54,19 @@ def test_the_collector_state_is_restored_when_it_was_off():
         gc.enable()
 
 
+def test_interleaved_loops_restore_the_collector_when_the_last_ends():
+    """Two loops (threads of one worker) that end in the other order than they began: the collector stays off
+    until both have ended, then is on again (a per-loop saved state would leave it off for good)."""
+    assert gc.isenabled()
+    a, b = CollectBetweenSteps(), CollectBetweenSteps()
+    a.__enter__()
+    b.__enter__()
+    a.__exit__(None, None, None)
+    assert not gc.isenabled()
+    b.__exit__(None, None, None)
+    assert gc.isenabled()
+
+
 def test_no_collection_inside_a_runner_step(low_threshold):
     """With the collector due every few objects, the runner's steps (after the warm-up) run without one, and the
     collections happen between them. The engine's step frees about what it allocates, so each step here also keeps

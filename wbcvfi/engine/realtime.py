@@ -27,14 +27,21 @@ always.
 from __future__ import annotations
 
 import gc
+import threading
 from types import TracebackType
 
 __all__ = ["CollectBetweenSteps"]
 
+# the collector's switch is process-wide: loops in several threads (a multi-threaded Dask worker) share it, and
+# the state from before the first of them is restored when the last one ends, whatever order they end in
+_LOCK = threading.Lock()
+_OPEN = [0, False]  # [loops inside, the collector's state before the first]
+
 
 class CollectBetweenSteps:
     """Context manager: the automatic collector off inside, young generations collected by
-    :meth:`between_steps`, the collector's previous state restored on exit.
+    :meth:`between_steps`, the collector's previous state restored when the last open one exits (loops in
+    several threads share the process-wide switch).
 
     Args:
         full_on_exit: also run one full collection when the loop ends (default False: the automatic collector
@@ -44,14 +51,16 @@ class CollectBetweenSteps:
     def __init__(self, *, full_on_exit: bool = False) -> None:
         self.full_on_exit = full_on_exit
         self.collections = [0, 0]  # young collections run by between_steps: generation 0 only, 0 and 1
-        self._was_enabled = False
         self._t0, self._t1 = 700, 10
 
     def __enter__(self) -> "CollectBetweenSteps":
-        self._was_enabled = gc.isenabled()
         t0, t1, _ = gc.get_threshold()
         self._t0, self._t1 = max(int(t0), 1), max(int(t1), 1)
-        gc.disable()
+        with _LOCK:
+            if _OPEN[0] == 0:
+                _OPEN[1] = gc.isenabled()
+                gc.disable()
+            _OPEN[0] += 1
         return self
 
     def between_steps(self) -> int:
@@ -67,7 +76,9 @@ class CollectBetweenSteps:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        if self._was_enabled:
-            gc.enable()
+        with _LOCK:
+            _OPEN[0] -= 1
+            if _OPEN[0] == 0 and _OPEN[1]:
+                gc.enable()
         if self.full_on_exit and exc_type is None:
             gc.collect()
