@@ -313,6 +313,7 @@ class CoalConstraint(ExternalConstraint):
         self._mon = np.zeros(3)
         self._off: np.ndarray | None = None  # off_rows of the last jets
         self._last_jets: np.ndarray | None = None
+        self._qp_names: list[str] | None = None
         self.names = list(pairs.names)[: self.k_pairs]  # monitored: one distance per pair
         # monitor-only: exact distances within the broad-phase threshold, bounds beyond (flagged in Monitor.exact)
         self.distances = lambda kin, t: pairs.bounded_distances(
@@ -383,8 +384,11 @@ class CoalConstraint(ExternalConstraint):
         d[idx] = self.pairs.exact_distances(kin, t, idx)
         return Monitor(mon.names, d, mon.bound, np.maximum(0.0, self.sign * (self.d_safe - d)), mon.unit)
 
-    def qp_names(self, k: int, monitor: Monitor) -> list[str]:
-        return list(self.pairs.names)
+    def qp_names(self, k: int, monitor: Monitor | None) -> list[str]:
+        """The rows' names (``pairs.names``: one list, the same object at every step, as a compiled block's)."""
+        if self._qp_names is None or len(self._qp_names) != k:
+            self._qp_names = list(self.pairs.names)
+        return self._qp_names
 
     def unused(self) -> np.ndarray | None:
         return ~np.asarray(self.pairs.last_active, bool)
