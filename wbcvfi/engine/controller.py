@@ -351,9 +351,9 @@ class Controller:
         return RowParameters(*(np.concatenate([p[i] for p in params], axis=1 if i == 2 else 0) for i in range(5)),
                              names=[nm for part in names for nm in part])
 
-    def box(self, q: np.ndarray, v: np.ndarray | None, e: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """Box bounds (lower, upper) (n,) of the command at (q, v) with task error e: the user's bounds (e.g.
-        (3.4)), the joint limits (:class:`JointLimits`) and the velocity/acceleration limit; None if unbounded."""
+    def _user_box(self, q: np.ndarray, v: np.ndarray | None, e: np.ndarray) -> tuple[Any, Any]:
+        """The user's box bounds (lower, upper) (n,) at (q, v) with task error e (``bounds``, ``lower``,
+        ``upper``; e.g. (3.4)); None where there are none."""
         lo = hi = None
         both = self.bounds(q, v, e) if self.bounds is not None else (None, None)
         for bound, is_lo, given in ((self.lower, True, both[0]), (self.upper, False, both[1])):
@@ -367,6 +367,13 @@ class Controller:
                     lo = b.copy() if lo is None else np.maximum(lo, b)
                 else:
                     hi = b.copy() if hi is None else np.minimum(hi, b)
+        return lo, hi
+
+    def box(self, q: np.ndarray, v: np.ndarray | None, e: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Box bounds (lower, upper) (n,) of the command at (q, v) with task error e: the user's bounds (e.g.
+        (3.4)), the joint limits (:class:`JointLimits`) and the velocity/acceleration limit; None if unbounded.
+        (The step forms the same box inside the QP's compiled call: ``JetQP.solve(limits=...)``.)"""
+        lo, hi = self._user_box(q, v, e)
         lim = self.velocity_limit if self.order == 1 else self.acceleration_limit
         if self.limits.position or self.limits.velocity:  # JointLimits.velocity_box / acceleration_box + merge_box
             lo, hi = self.limits.box(self.model, self.order, q, v, lo, hi, lim)
@@ -379,13 +386,15 @@ class Controller:
         return lo, hi
 
     def _assemble(self, q: np.ndarray, v: np.ndarray | None, t: float) -> dict[str, Any]:
+        """The step's QP data: ``jets``, ``m``, ``target``, ``rows`` and ``kw``, the keywords of ``JetQP.solve``
+        (the user's box, the joint-limit tables with q, v, the velocity/acceleration limit and, in torque mode,
+        M and n for the effort rows, all formed in the QP's compiled call; the equalities and the off rows)."""
         q, v = self._checked(q, v)
         tj, target, row_jets, rp, offmask = self._evaluate(q, v, t)
         jets = np.concatenate([tj] + row_jets) if row_jets else tj
-        lo, hi = self.box(q, v, self.last_task_error)
+        lo, hi = self._user_box(q, v, self.last_task_error)
         eq = self.equalities
         E, f, self.last_equalities = stack_equalities(self.kin, [eq[i] for i in self.active_equalities])
-        C = c = cn = None
         M = nle = None
         if self.mode == "torque":
             M, nle = self.dynamics.mass_and_bias(q, v)
@@ -394,16 +403,17 @@ class Controller:
                                                            self.contact_weights)
                 self._contact_mn = (M, nle)
                 M, nle = P @ M, P @ nle
-            if self.limits.effort:
-                C, c, cn = self.limits.effort_rows(self.model, M, nle)
-        return dict(v=v, jets=jets, m=tj.shape[0], target=target, rows=rp, lower=lo, upper=hi, C=C, c=c, c_names=cn,
-                    E=E, f=f, off=offmask, M=M, nle=nle)
+        effort = M is not None and self.limits.effort
+        kw = dict(lower=lo, upper=hi, E=E, f=f, off=offmask, limits=self.limits.tables(self.model), q=q,
+                  v=v if self.order == 2 else None,
+                  a_max=self.velocity_limit if self.order == 1 else self.acceleration_limit,
+                  M=M if effort else None, nle=nle if effort else None)
+        return dict(v=v, jets=jets, m=tj.shape[0], target=target, rows=rp, kw=kw, M=M, nle=nle)
 
     def build(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> QPProblem:
         """Assemble the QP of the state (q, v) at time t [s] and return it (rows named) without solving."""
         s = self._assemble(q, v, t)
-        self.qp.solve(s["jets"], s["m"], s["target"], s["rows"], lower=s["lower"], upper=s["upper"], C=s["C"],
-                      c=s["c"], c_names=s["c_names"], E=s["E"], f=s["f"], off=s["off"], solve=False)
+        self.qp.solve(s["jets"], s["m"], s["target"], s["rows"], solve=False, **s["kw"])
         return self.qp.problem()
 
     def warm_up(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> None:
@@ -423,8 +433,7 @@ class Controller:
         the safety rows' violations around braking (``qp.last_braking``; the rows in ``qp.last_relaxed``)."""
         s = self._assemble(q, v, t)
         self.qp.brake = None if self.order == 1 else -self.brake_gain * s["v"]
-        u = self.qp.solve(s["jets"], s["m"], s["target"], s["rows"], lower=s["lower"], upper=s["upper"], C=s["C"],
-                          c=s["c"], c_names=s["c_names"], E=s["E"], f=s["f"], off=s["off"])
+        u = self.qp.solve(s["jets"], s["m"], s["target"], s["rows"], **s["kw"])
         if self.level2 is not None:
             u = self._level2(s, v, u)
         if not math.isfinite(float(u @ u)):
@@ -445,13 +454,12 @@ class Controller:
     def _level2(self, s: dict[str, Any], v: np.ndarray, u1: np.ndarray) -> np.ndarray:
         """The second level (3.6): min ||q̈ + α q̇||² subject to J q̈ = J u₁ (the task's level-1 acceleration
         kept) and every level-1 row, bound and equality."""
-        m, n = s["m"], self.n
+        m, n, kw = s["m"], self.n, s["kw"]
         J = s["jets"][:m, 3:]
         jets = np.vstack([np.hstack([np.zeros((n, 2)), (self.alpha * v)[:, None], np.eye(n)]), s["jets"][m:]])
-        E = J if s["E"] is None else np.vstack([s["E"], J])
-        f = J @ u1 if s["f"] is None else np.concatenate([s["f"], J @ u1])
-        return self.level2.solve(jets, n, np.zeros(n), s["rows"], lower=s["lower"], upper=s["upper"], C=s["C"],
-                                 c=s["c"], c_names=s["c_names"], E=E, f=f, off=s["off"])
+        E = J if kw["E"] is None else np.vstack([kw["E"], J])
+        f = J @ u1 if kw["f"] is None else np.concatenate([kw["f"], J @ u1])
+        return self.level2.solve(jets, n, np.zeros(n), s["rows"], **{**kw, "E": E, "f": f})
 
     def _checked(self, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray | None]:
         if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self.model.nq,)):
