@@ -699,3 +699,34 @@ def test_effort_rows_and_mass_matrix_against_pinocchio() -> None:
         tau = M @ a + nle
         assert np.array_equal(C @ a <= c, np.r_[tau[lim] <= tmax[lim], -tau[lim] <= tmax[lim]])
         assert np.allclose(c - C @ a, np.r_[tmax[lim] - tau[lim], tmax[lim] + tau[lim]], atol=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["velocity", "torque"])
+def test_the_step_holds_the_box_and_effort_rows_of_the_library(mode: str) -> None:
+    """The box and effort rows that the step forms inside the QP's compiled call (JetQP.solve(limits=...)) are the
+    library's: Controller.box (the user's bounds, JointLimits' (4.1)/(4.6) boxes, the velocity or acceleration
+    limit) and JointLimits.effort_rows with Pinocchio's M and n; the command holds them."""
+    import pinocchio as pin
+
+    talos = load_robot("talos_upper_body")
+    m = talos.model
+    lower = lambda q, v, e: np.full(m.nv, -0.8)  # noqa: E731 (a callable user bound)
+    kw = dict(kp=16.0, kd=8.0, acceleration_limit=25.0) if mode == "torque" else dict(velocity_limit=0.9)
+    ctrl = Controller(talos, mode=mode, task=PositionTask(HAND, [0.6, 0.5, 1.3]), lower=lower, **kw)
+    rng = np.random.default_rng(8)
+    for _ in range(4):
+        q = pin.randomConfiguration(m, np.maximum(m.lowerPositionLimit, -2), np.minimum(m.upperPositionLimit, 2))
+        v = rng.normal(size=m.nv) if mode == "torque" else None
+        u = ctrl.step(q, v)
+        u = ctrl.last_acceleration if mode == "torque" else u  # (the QP's variable: q̈, not τ)
+        lo, hi, C, c, names = ctrl.qp.last_bounds
+        lo0, hi0 = ctrl.box(q, v, ctrl.last_task_error)
+        assert np.array_equal(lo, lo0) and np.array_equal(hi, hi0)
+        assert np.all(u >= lo0 - 1e-9) and np.all(u <= hi0 + 1e-9)
+        if mode == "torque":
+            M, nle = PinocchioDynamics(m).mass_and_bias(q, v)
+            C0, c0, names0 = JointLimits().effort_rows(m, M, nle)
+            assert np.array_equal(C, C0) and np.array_equal(c, c0) and names == names0
+            assert np.all(C0 @ u <= c0 + 1e-7)
+        else:
+            assert C is None or C.shape[0] == 0
