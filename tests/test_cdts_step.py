@@ -14,6 +14,7 @@ from wbcvfi.engine import cdts, cdts_rows
 from wbcvfi.engine.contacts_numpy import pose_error
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.cdts import CooperativeFrames
+from wbcvfi.kinematics.cdts_jets import cdts_jets, site_jets
 from wbcvfi.kinematics.jacobians import twist_jacobian, twist_jacobian_derivative
 from wbcvfi.robots import load_robot
 from wbcvfi.vfi import TrajectoryObstacle, plane_state
@@ -160,6 +161,10 @@ def test_kinematics_route_gives_the_same_block(bimanual, second):
     other._moving = step._moving
     other._tables()
     assert np.abs(other.block(0.3) - block).max() < 1e-12
+    if second:  # the kinematics-level API on the same site jets
+        (x1, x2), (J1, J2), _, (Jd1, Jd2) = kin.pose_jacobian_derivatives(coop.sites)
+        XR, XA = cdts_jets(site_jets(x1, J1, v, Jd1), site_jets(x2, J2, v, Jd2))
+        assert np.abs(XR - block[:8]).max() < 1e-12 and np.abs(XA - block[8:16]).max() < 1e-12
 
 
 def test_tilt_monitor_built_when_read_is_the_angle_of_the_oracle():
