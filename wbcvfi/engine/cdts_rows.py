@@ -195,6 +195,9 @@ class CooperativeStep:
         self._row_x = np.array([e[3] for e in s], dtype=float).reshape(R, 8)
         self._row_w = np.array([e[4] for e in s], dtype=float).reshape(R, 2, 3, 3)
         self._row_f = np.array([e[5] for e in s], dtype=float).reshape(R, 5)
+        tb = self.tables  # the compiled kernel's arguments after (q, v), bound once
+        self._args = () if tb is None else (tb.tables.kin_tables, tb.tables.support, tb.nj, tb.joints, tb.placements,
+                                            self._row_i, self._row_x, self._row_w, self._row_f)
 
     def block(self, t: float | None = None) -> np.ndarray:
         """The block (k, 3 + n) at the Kinematics' last ``update(q[, v])`` and time t [s] (None: any time, for
@@ -212,10 +215,8 @@ class CooperativeStep:
             _set_world(self._row_w[r], plane.state(t), False)
         out = np.empty((self.k, 3 + self.n))
         first = v is None
-        tb = self.tables
-        if tb is not None:
-            _block(q, self._zero_v if first else v, tb.tables.kin_tables, tb.tables.support, tb.nj, tb.joints,
-                   tb.placements, self._row_i, self._row_x, self._row_w, self._row_f, first, out)
+        if self.tables is not None:
+            _block(q, self._zero_v if first else v, *self._args, first, out)
         else:
             sites = self.coop.sites
             if first:
