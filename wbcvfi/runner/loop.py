@@ -157,6 +157,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     row_keys: dict[tuple, list[tuple[str, str, str, str]]] = {}  # the log keys of each monitor's rows (built once)
     step_us = []
     x_rel0 = None  # the CDTS relative pose at the first step
+    poses_between = scene.cdts is not None or scene.support is not None or on_step is not None
     bar = _Progress(cfg["case"], steps, progress)
     # relaxed safety rows: metrics["relaxed_steps"]; Python's collector runs between steps, not inside them
     with warnings.catch_warnings(), single_threaded_blas(), CollectBetweenSteps() as gc_steps:
@@ -179,8 +180,13 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             tic = time.perf_counter()
             u = ctrl.step(s.q, v, t)
             step_us.append((time.perf_counter() - tic) * 1e6)
-            if not ctrl.updated_kinematics:  # the outputs below read the kinematics at this state
-                kin.update(s.q, v)
+            # the outputs below read the kinematics at this state: the DQ poses only for the CDTS drift, the support
+            # area and a viewer hook; Pinocchio's placements (collision checks, coal's exact distances) otherwise
+            if poses_between:
+                if not ctrl.updated_kinematics:
+                    kin.update(s.q, v)
+            elif kin.q is not s.q or kin.v is not v:  # (the step left them at (s.q, v) when it updated them)
+                kin.update(s.q, v, poses=False)
             # the far coal pairs' exact distances for the logs (the step monitored their broad-phase bounds)
             mons = [c.exact_monitor(mon, kin, t) if hasattr(c, "exact_monitor") else mon
                     for c, mon in zip(scene.constraints, ctrl.last_monitors)]
