@@ -173,3 +173,25 @@ def test_changed_limits_and_row_parameters_reach_the_next_step() -> None:
         x = qp.solve(jets, m, np.zeros(m), rp)
         ref = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1).solve(jets, m, np.zeros(m), fresh)
         assert np.array_equal(x, ref)
+
+
+def test_last_box_given_back_as_the_users_bounds() -> None:
+    """The box of the last step passed back as the user's bounds (views of the QP's workspace) gives the answer
+    of a copy of it (the kernel writes the new box while it reads the user's)."""
+    model = load_robot("ur5").model
+    n, m, k = model.nv, 1, 2
+    rng = np.random.default_rng(3)
+    q, v = _state(rng, model, past=False)
+    tables = JointLimits().tables(model)
+    jets, rp = rng.normal(size=(m + k, 3 + n)), _rows(rng, k)
+    a, b = (JetQP(n, order=2, task_gains=(10.0, 5.0), damping=0.1) for _ in range(2))
+    for qp in (a, b):
+        qp.solve(jets, m, np.zeros(m), rp, limits=tables, q=q, v=v)
+    q2, v2 = q, v + 0.5  # the new box 6 lower than the last (η_d = 12): the last one binds on both sides
+    lo, hi = a.last_bounds[:2]
+    lo_last, hi_last = lo.copy(), hi.copy()
+    xa = a.solve(jets, m, np.zeros(m), rp, lower=lo, upper=hi, limits=tables, q=q2, v=v2)
+    xb = b.solve(jets, m, np.zeros(m), rp, lower=lo.copy(), upper=hi.copy(), limits=tables, q=q2, v=v2)
+    assert np.array_equal(xa, xb) and np.array_equal(a.last_bounds[0], b.last_bounds[0])
+    ref = merge_box(lo_last, hi_last, *JointLimits().acceleration_box(model, q2, v2))
+    assert np.array_equal(a.last_bounds[0], ref[0]) and np.array_equal(a.last_bounds[1], ref[1])

@@ -288,9 +288,9 @@ class JetQP(InfeasibleSteps):
                 self._grow(2 * limits.eidx.shape[0])  # (before any view of the workspace is taken)
             if limits.forms_box or a_max is not None:  # JointLimits.box: formed into the workspace's lo, hi
                 tab_f, qq, vv, form_box = limits.floats, q, _EMPTY if v is None else v, True
-                lower = self._free[0] if lower is None else lower
-                upper = self._free[1] if upper is None else upper
-                blo, bhi = self._lo, self._hi
+                lower = self._free[0] if lower is None else (lower.copy() if lower is self._lo else lower)
+                upper = self._free[1] if upper is None else (upper.copy() if upper is self._hi else upper)
+                blo, bhi = self._lo, self._hi  # (the last step's box given back as the user's bounds: copied)
             elif (lower is None) != (upper is None):  # (as Controller.box: the missing side unbounded)
                 blo = lower = np.full(n, -np.inf) if lower is None else lower
                 bhi = upper = np.full(n, np.inf) if upper is None else upper
