@@ -354,6 +354,8 @@ class Controller:
     def _user_box(self, q: np.ndarray, v: np.ndarray | None, e: np.ndarray) -> tuple[Any, Any]:
         """The user's box bounds (lower, upper) (n,) at (q, v) with task error e (``bounds``, ``lower``,
         ``upper``; e.g. (3.4)); None where there are none."""
+        if self.bounds is None and self.lower is None and self.upper is None:
+            return None, None
         lo = hi = None
         both = self.bounds(q, v, e) if self.bounds is not None else (None, None)
         for bound, is_lo, given in ((self.lower, True, both[0]), (self.upper, False, both[1])):
