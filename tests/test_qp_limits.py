@@ -125,13 +125,18 @@ def test_infeasible_formed_box_brakes_with_the_rows_named() -> None:
     assert np.all(x >= lo - 1e-9) and np.all(x <= hi + 1e-9) and x[0] == pytest.approx(hi[0], abs=1e-7)
 
 
-def test_wrong_shapes_are_named() -> None:
+def _ur5_problem(seed: int) -> tuple:
+    """(model, n, m, q, v, tables, jets, rows) of a UR5 step: one task row, two VFI rows, random state."""
     model = load_robot("ur5").model
     n, m, k = model.nv, 1, 2
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(seed)
     q, v = _state(rng, model, past=False)
-    tables = JointLimits().tables(model)
     jets, rp = rng.normal(size=(m + k, 3 + n)), _rows(rng, k)
+    return model, n, m, q, v, JointLimits().tables(model), jets, rp
+
+
+def test_wrong_shapes_are_named() -> None:
+    model, n, m, q, v, tables, jets, rp = _ur5_problem(1)
     M = np.eye(n)
     qp = JetQP(n, order=2, task_gains=(10.0, 5.0), damping=0.1)
     with pytest.raises(ShapeError, match="q must be"):
@@ -178,12 +183,7 @@ def test_changed_limits_and_row_parameters_reach_the_next_step() -> None:
 def test_last_box_given_back_as_the_users_bounds() -> None:
     """The box of the last step passed back as the user's bounds (views of the QP's workspace) gives the answer
     of a copy of it (the kernel writes the new box while it reads the user's)."""
-    model = load_robot("ur5").model
-    n, m, k = model.nv, 1, 2
-    rng = np.random.default_rng(3)
-    q, v = _state(rng, model, past=False)
-    tables = JointLimits().tables(model)
-    jets, rp = rng.normal(size=(m + k, 3 + n)), _rows(rng, k)
+    model, n, m, q, v, tables, jets, rp = _ur5_problem(3)
     a, b = (JetQP(n, order=2, task_gains=(10.0, 5.0), damping=0.1) for _ in range(2))
     for qp in (a, b):
         qp.solve(jets, m, np.zeros(m), rp, limits=tables, q=q, v=v)
