@@ -312,8 +312,12 @@ def test_live_session_serves_the_viewer_and_accepts_display(ur5, live):
     page = urllib.request.urlopen(live.url, timeout=10).read().decode()
     assert "MeshCat.Viewer" in page and "main.min.js" in page
     q = ur5.q0 + 0.3
-    assert live.display(q, CASES[1], force=True)
-    assert not live.display(q, CASES[1])  # faster than max_fps: dropped
+    fps, live.max_fps = live.max_fps, 1.0  # (a 1 s window: under load one update alone took over 1/30 s)
+    try:
+        assert live.display(q, CASES[1], force=True)
+        assert not live.display(q, CASES[1])  # faster than max_fps: dropped
+    finally:
+        live.max_fps = fps
     live.update_obstacle("ball", [0.3, 0.2, 0.9])
     commands = _commands_of_server_html(live.static_html())
     data = ur5.model.createData()
