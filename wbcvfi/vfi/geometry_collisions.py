@@ -25,7 +25,6 @@ import warnings
 from collections.abc import Iterable, Sequence
 from typing import Literal, NamedTuple
 
-import numba
 import numpy as np
 import pinocchio as pin
 
@@ -34,6 +33,7 @@ from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots.robot import Robot
 from wbcvfi.vfi.geometry_pairs import PairExcludedWarning
 from wbcvfi.vfi.geometry_raw import placement_view
+from wbcvfi.vfi.geometry_step import _placements_broad
 from wbcvfi.vfi.geometry_shapes import EnvironmentShape, convex_hull
 
 __all__ = ["Collision", "CollisionChecker", "check_collisions"]
@@ -45,27 +45,6 @@ class Collision(NamedTuple):
     geom1: str
     geom2: str
     kind: str
-
-
-@numba.njit(cache=True, nogil=True)
-def _near_pairs(raw, centre, radius, first, second, margin, near):  # noqa: ANN001, ANN201
-    """near[k]: whether the bounding spheres (local ``centre`` (g, 3), ``radius`` (g,) [m]) of the geometries of
-    pair k, placed by the placements view ``raw`` (g, 12: rotation column-major, translation), are within
-    ``margin`` [m] of each other; an infinite radius is always near."""
-    g = raw.shape[0]
-    world = np.empty((g, 3))
-    for i in range(g):
-        for r in range(3):
-            world[i, r] = raw[i, 9 + r] + raw[i, r] * centre[i, 0] + raw[i, 3 + r] * centre[i, 1] \
-                + raw[i, 6 + r] * centre[i, 2]
-    for k in range(first.shape[0]):
-        a, b = first[k], second[k]
-        reach = radius[a] + radius[b] + margin
-        d2 = 0.0
-        for r in range(3):
-            x = world[a, r] - world[b, r]
-            d2 += x * x
-        near[k] = not (d2 > reach * reach) or not np.isfinite(reach)
 
 
 def _bounding_spheres(gm: pin.GeometryModel) -> tuple[np.ndarray, np.ndarray]:
@@ -140,14 +119,19 @@ class CollisionChecker:
         self.margin = float(margin)
         # broad phase: pair tables, local bounding spheres, the placements view (checked at the first check)
         cps = list(self.gm.collisionPairs)
-        self._first = np.array([int(c.first) for c in cps], np.int64)
-        self._second = np.array([int(c.second) for c in cps], np.int64)
-        self._centre, self._radius = _bounding_spheres(self.gm)
-        self._view = placement_view(self.gd) if len(cps) else None
+        g, k = len(self._objects), len(cps)
+        centre, radius = _bounding_spheres(self.gm)
+        # the distance pairs' lower-bound kernel (BroadPhase) on the spheres alone: kind 0 (no box or half-space
+        # refinement) and no oriented boxes (box_half < 0), so a half-space or plane is always queried
+        pg = np.array([[int(c.first), int(c.second)] for c in cps], np.int64).reshape(k, 2)
+        self._tables = (centre, radius, np.zeros(g, np.int64), np.zeros((g, 3)), np.zeros((g, 4)),
+                        np.full((g, 3), -1.0), pg)
+        self._scratch = (np.empty((g, 3, 3)), np.empty((g, 3)), np.empty(k))  # (R, pos, lower bounds)
+        self._view = placement_view(self.gd) if k else None
         self._view_checked = False
-        self._active = np.ones(len(cps), bool)  # (GeometryData's pairs start active)
-        self._near = np.empty(len(cps), bool)
-        self.last_queried = len(cps)  # pairs queried by coal at the last check
+        self._active = np.ones(k, bool)  # (GeometryData's pairs start active)
+        self._near = np.empty(k, bool)
+        self.last_queried = k  # pairs queried by coal at the last check
 
     def _drop_reference(self, pairs: list[tuple[int, int, str]]) -> list[tuple[int, int, str]]:
         probe = CollisionChecker(self.robot, (), exclude_reference_collisions=False, geometry=self.geometry)
@@ -196,14 +180,15 @@ class CollisionChecker:
                 self._view = None
                 return
         near = self._near
-        _near_pairs(view, self._centre, self._radius, self._first, self._second, self.margin, near)
-        for k in np.flatnonzero(near != self._active).tolist():
-            if near[k]:
-                self.gd.activateCollisionPair(k)
-            else:
-                self.gd.deactivateCollisionPair(k)
+        changed, n_on = _placements_broad(view, *self._tables, self.margin, True, self._active, *self._scratch, near)
+        if changed:
+            for k in np.flatnonzero(near != self._active).tolist():
+                if near[k]:
+                    self.gd.activateCollisionPair(k)
+                else:
+                    self.gd.deactivateCollisionPair(k)
         self._active, self._near = near, self._active
-        self.last_queried = int(near.sum())
+        self.last_queried = int(n_on)
 
     def __len__(self) -> int:
         return len(self.pairs)
