@@ -287,6 +287,8 @@ class AbsoluteTiltCone(ExternalConstraint):
     (φ ≤ ``phi_safe`` [rad]), its jets from :class:`AbsoluteRow` (the engine), its terms from
     :func:`absolute_tilt_terms` (the numpy oracle); monitored as the angle φ (:func:`cone_monitor`)."""
 
+    monitor_from_rows = True  # (deferred.RowsMonitor: built from the step's row value when read)
+
     def __init__(self, name: str, coop: CooperativeFrames | None, *, axis: str, reference: Any, phi_safe: float,
                  **options: Any) -> None:
         options.pop("side", None)  # a margin row f_safe − f ≥ 0
@@ -295,7 +297,6 @@ class AbsoluteTiltCone(ExternalConstraint):
                          unit="rad", kind="tilt_cone", side="outside", **options)
         self.row = AbsoluteRow(coop, name, axis=axis, reference=reference, phi_safe=phi)
         self.needs_poses = needs_poses(coop)  # the compiled CDTS jets read only (q, v)
-        self.monitor_from_rows = True  # (deferred.RowsMonitor: built from the step's row value when read)
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
         """The angle φ [rad] of the margin row d against φ_safe (:func:`cone_monitor`; a function of d alone:

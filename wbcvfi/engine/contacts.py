@@ -222,11 +222,11 @@ class ComSupport(ExternalConstraint):
     signed distance to the edges [m]."""
 
     needs_poses = False  # compiled kinematics at kin.q, kin.v
+    monitor_from_rows = True  # the monitor reads only the rows' values: built when read (engine.deferred)
 
     def __init__(self, name: str, support: SupportPolygon, margin: float, **options: Any) -> None:
         self.support, self.margin_m = support, float(margin)
         super().__init__(name, self._terms, monitor=self._min_monitor, kind="com_support", **options)
-        self.monitor_from_rows = True  # the monitor reads only the rows' values: built when read (engine.deferred)
 
     def _terms(self, kin: Kinematics, t: float, second_order: bool) -> DistanceTerms:
         return self.support.com_terms(self.margin_m, self.name, second_order, kin)

@@ -276,7 +276,7 @@ class Controller:
                     i = int(cj[:, 0].argmin())
                     cj = cj[i:i + 1]
                 k = cj.shape[0]
-                o = c.margin(cj[:, 0]) > c.influence if c.influence is not None else None
+                o = c.off_rows(cj[:, 0])
             else:
                 if hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
                     cj = c.jets(self.kin, t, vv)

@@ -248,14 +248,17 @@ class ExternalConstraint(Constraint):
     """Rows from a numpy library function ``evaluate(kin, t, second_order) -> DistanceTerms``; ``monitor(d, q)``
     gives the Monitor (default: the rows' values against d_safe, in ``unit``)."""
 
+    monitor_from_rows: bool | None = None  # None: decided per instance (the default monitor: True); subclasses say
+
     def __init__(self, name: str, evaluate: Callable[..., DistanceTerms], *, monitor: Callable[..., Monitor] | None = None,
                  unit: str = "m", kind: str = "external", **options: Any) -> None:
         super().__init__(name, kind=kind, **options)
         self.evaluate, self._monitor, self.unit = evaluate, monitor, unit
         self.distances: Callable[..., np.ndarray] | None = None  # values only (kin, t) -> d, for monitoring
         self.names: list[str] | None = None
-        # the default monitor reads only the row values (a given ``monitor`` function may read anything)
-        self.monitor_from_rows = monitor is None and type(self).monitor is ExternalConstraint.monitor
+        if type(self).monitor_from_rows is None:  # the default monitor reads only the row values (a given
+            # ``monitor`` function may read anything)
+            self.monitor_from_rows = monitor is None and type(self).monitor is ExternalConstraint.monitor
 
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
         if self._monitor is not None:
@@ -264,7 +267,6 @@ class ExternalConstraint(Constraint):
         names = self._names(k)
         return Monitor(list(names), d.copy(), np.full(k, self.d_safe), np.maximum(0.0, self.sign * (self.d_safe - d)),
                        self.unit)
-
 
     def _names(self, k: int) -> list[str]:
         return self.names if self.names is not None and len(self.names) == k else [self.name] * k
@@ -297,10 +299,10 @@ class CoalConstraint(ExternalConstraint):
     row per pair of :class:`~wbcvfi.vfi.geometry.CollisionPairs` (its names, ``coal:<g1>|<g2>``)."""
 
     needs_poses = False  # reads only Pinocchio's joint placements and (q, v): the compiled coal rows
+    monitor_from_rows = True  # its monitor: the rows' values and monitor_state(); built when read
 
     def __init__(self, name: str, pairs: Any, *, d_safe: float, compiled_points: bool = True, **options: Any) -> None:
         super().__init__(name, self._terms, d_safe=d_safe, kind="coal", **options)
-        self.monitor_from_rows = True  # (its monitor: the rows' values and monitor_state; built when read)
         self.pairs = pairs
         if compiled_points:  # witness-point Jacobians and rates from the compiled kinematics
             pairs.point_kinematics = _shared_point_kinematics(pairs.robot.model)
