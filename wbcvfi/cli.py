@@ -481,11 +481,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def register_compile(subparsers: Subparsers) -> None:
+    """``wbcvfi compile [EXPERIMENT.yaml ...]``: the engine's kernels into numba's cache (:mod:`wbcvfi.warmup`)."""
+    from wbcvfi.warmup import register
+
+    register(subparsers)
+
+
 # ------------------------------------------------------------------------------------ main
 #: Subcommand registrars, in help order. Add ``register_<name>`` functions here.
 SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     register_robots, register_info, register_check, register_schema, register_run, register_reproduce, register_view, register_reports, register_bench,
-    register_sweep,
+    register_sweep, register_compile,
 ]
 
 

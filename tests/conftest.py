@@ -1,0 +1,34 @@
+"""Suite set-up: the engine's kernels are compiled once, before the pytest-xdist workers start.
+
+Without this, each worker, each Dask worker of the sweep tests and each command-line subprocess that starts
+before a kernel is in numba's cache compiles it again (on a fresh clone the suite spent ~2.5 min of its wall
+time compiling). ``wbcvfi compile --jobs N`` (:mod:`wbcvfi.warmup`) fills the cache first: ~1.5 min on 2 cores
+when the cache is cold, ~13 s when it is warm. Only the xdist controller does it, only with 2 or more workers;
+``WBCVFI_TEST_COMPILE=0`` skips it.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+
+def pytest_sessionstart(session) -> None:  # noqa: ANN001
+    config = session.config
+    if hasattr(config, "workerinput") or os.environ.get("WBCVFI_TEST_COMPILE", "1") == "0":
+        return
+    workers = getattr(config.option, "numprocesses", None)
+    if not isinstance(workers, int) or workers < 2:
+        return
+    jobs = min(workers, os.cpu_count() or 1)
+    tic = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "wbcvfi.cli", "compile", "--jobs", str(jobs)], capture_output=True,
+                          text=True, timeout=1200)
+    reporter = config.pluginmanager.get_plugin("terminalreporter")
+    text = (f"wbcvfi compile --jobs {jobs}: {time.perf_counter() - tic:.0f} s" if proc.returncode == 0 else
+            f"wbcvfi compile --jobs {jobs} failed (exit {proc.returncode}); the tests compile what they need:\n"
+            + (proc.stdout + proc.stderr)[-2000:])
+    if reporter is not None:
+        reporter.write_line(text)
