@@ -105,7 +105,10 @@ class Controller:
                 self._rows[c.name] = c.register(self.program)
         self._plan = plan.items(self.constraints, self._rows, self.order)
         self._has_static = any(it.kind == plan.STATIC for it in self._plan)
-        self._segments: dict[tuple[bool, ...], list[tuple]] = {}  # per enforced flags: plan.segments
+        self._segments: dict[tuple[bool, ...], plan.Layout] = {}  # per enforced flags: segments, last row layout
+        self._layout = plan.Layout([])  # the last step's, and the enforced set it was planned for (and a copy)
+        self._enforced_as: tuple[Any, Any] = (None, None)
+        self._no_jets = np.zeros((0, 3 + self.n))
         self._monitor_slots = [CompiledMonitor(it.c, it.mrows) if it.kind != plan.EXTERNAL else None
                                for it in self._plan]
         self.compiled_values: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))  # the step's (d, q)
@@ -140,7 +143,8 @@ class Controller:
         self.last_task_error = np.zeros(0)
         self.last_acceleration: np.ndarray | None = None
         self.last_equalities: list[Equality] = []
-        self._rowmap: list[tuple] = []  # the enforced rows of the last step (last_row_jets, last_row_names)
+        self._rowmap: tuple[list, list] = ([], [])  # the enforced rows of the last step (last_row_jets, last_row_names)
+        self._poses_of: dict[tuple, tuple[Any, bool]] = {}  # _needs_poses per (task, active equalities)
         self._index = {c.name: i for i, c in enumerate(self.constraints)}
         self.updated_kinematics = False  # whether this step updated ``kin`` (external items need it)
         self._has_external = any(not c.compiled for c in self.constraints) or any(not t.compiled for t in all_tasks) \
@@ -215,19 +219,20 @@ class Controller:
     # ------------------------------------------------------------------------------ one step
     def _evaluate(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
         vv = v if self.order == 2 else None
+        program = self.program
         jets0 = None
         if self._has_static and vv is not None:  # use_residual=False rows need ζ and ζ_tt too (d̈₀ at q̇ = 0)
-            jets0 = self.program.jets(q, None, t).copy()
-        jets = self.program.jets(q, vv, t) if self.program.k else np.zeros((0, 3 + self.n))
+            jets0 = program.jets(q, None, t).copy()
+        jets = program.jets(q, vv, t) if program.k else self._no_jets
+        task = self.task
+        if task is None:
+            raise ShapeError("Controller: no task")
         if self._has_external:
-            poses = self._needs_poses()
+            poses = self._poses or self._needs_poses(task)
             self.kin.update(q, vv, poses=poses)
             self.updated_kinematics = poses
         else:
             self.updated_kinematics = False
-        task = self.task
-        if task is None:
-            raise ShapeError("Controller: no task")
         if task.compiled:
             tj = jets[self._task_slices[id(task)]]
             target = task.target
@@ -240,29 +245,26 @@ class Controller:
             target = np.zeros(terms.e.shape[0])
         self.last_task_error = tj[:, 0] - target
         enforced = self.enforced
-        on = tuple([nm in enforced for nm in self._index])
-        segs = self._segments.get(on)
-        if segs is None:
-            segs = self._segments[on] = plan.segments(self._plan, on)
-        # the compiled rows' values and q: their monitors are built when read (deferred.py)
+        lay = self._layout
+        if enforced is not self._enforced_as[0] or enforced != self._enforced_as[1]:  # (a new or changed set)
+            lay = self._plan_layout(enforced)
+        # the compiled rows' values and q (v): the monitors are built when read from these copies (deferred.py)
         qc = q.copy()
         self.compiled_values = (jets[:, 0].copy(), qc)
+        vc = None
         monitors = self._monitor_slots.copy()
-        row_jets, names, layout, keys, masks, rowmap = [], [], [], [], [], []
+        row_jets, dyn, masks = [], [], []
         n_rows = 0
-        for seg, it in segs:
+        for seg, it in lay.segs:
             if seg == plan.BLOCK:  # whole compiled constraints in one slice of the program's jets
-                cj = jets[it.rows]
-                layout += it.layout
-                keys += it.keys
-                names += it.names
-                rowmap.append((it, cj))
-                row_jets.append(cj)
+                row_jets.append(jets[it.rows])
                 n_rows += it.k
                 continue
             c = it.c
             if seg == plan.EXT_OFF:  # monitored only: evaluated when last_monitors is read (it reports, it does not control)
-                monitors[self._index[c.name]] = ExternalMonitor(c, q, vv, t)
+                if vc is None and vv is not None:
+                    vc = vv.copy()
+                monitors[it.index] = ExternalMonitor(c, qc, vc, t)
                 continue
             if seg == plan.ONE:
                 if it.kind == plan.COMPILED:
@@ -276,7 +278,6 @@ class Controller:
                     i = int(cj[:, 0].argmin())
                     cj = cj[i:i + 1]
                 k = cj.shape[0]
-                o = c.off_rows(cj[:, 0])
             else:
                 if hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
                     cj = c.jets(self.kin, t, vv)
@@ -284,36 +285,45 @@ class Controller:
                     cj = terms_to_jets(c.evaluate(self.kin, t, self.order == 2), vv, c.use_residual)
                 k = cj.shape[0]
                 if c.monitor_from_rows:  # built when read, from this step's row values (deferred.py)
-                    monitors[self._index[c.name]] = RowsMonitor(c, cj[:, 0].copy(), qc, c.monitor_state())
+                    monitors[it.index] = RowsMonitor(c, cj[:, 0].copy(), qc, c.monitor_state())
                     if k == 0:
                         continue
                     rnames = c.qp_names(k, None)
                 else:
-                    mon = monitors[self._index[c.name]] = c.monitor(cj[:, 0], q)
+                    mon = monitors[it.index] = c.monitor(cj[:, 0], q)
                     if k == 0:
                         continue
                     rnames = c.qp_names(k, mon)
-                o = c.off_rows(cj[:, 0])
-            rowmap.append((c.name, cj, rnames))
+            o = c.off_rows(cj[:, 0])
             row_jets.append(cj)
-            layout.append((c, k))
-            keys.append((c.name, k))
-            names.append(rnames)
+            dyn.append((it, k, rnames))
             if o is not None:
                 masks.append((n_rows, o))
             n_rows += k
         self.last_monitors = monitors
-        self._rowmap = rowmap
-        key = tuple(keys)
-        hit = self._layouts.get(key)
-        if hit is None or hit[1] != names:  # (names compared part by part: the compiled parts are fixed lists)
-            hit = self._layouts[key] = (self._parameters(layout, names), names)
+        if dyn != lay.dyn:  # (compared part by part: the same item, row count and names list as the last step's)
+            lay.update(dyn, self._layouts, self._parameters)
+        self._rowmap = (lay.meta, row_jets)
         offmask = None
         if masks:
             offmask = np.zeros(n_rows, bool)
             for a, o in masks:
                 offmask[a:a + o.shape[0]] = o
-        return tj, target, row_jets, hit[0], offmask
+        return tj, target, row_jets, lay.rows, offmask
+
+    def _plan_layout(self, enforced: Any) -> plan.Layout:
+        """The :class:`~wbcvfi.engine.plan.Layout` of the enforced set (made once per set of flags), remembered
+        with a copy of the set: a step with the same set object, unchanged, reuses it."""
+        on = tuple([nm in enforced for nm in self._index])
+        lay = self._segments.get(on)
+        if lay is None:
+            lay = self._segments[on] = plan.Layout(plan.segments(self._plan, on))
+        self._layout = lay
+        try:
+            self._enforced_as = (enforced, frozenset(enforced))
+        except TypeError:  # (unhashable names: planned again at every step)
+            self._enforced_as = (None, None)
+        return lay
 
     @property
     def last_row_jets(self) -> dict[str, np.ndarray]:
@@ -327,21 +337,27 @@ class Controller:
 
     def _row_entries(self, what: int) -> list[tuple[str, Any]]:
         out = []
-        for entry in self._rowmap:
-            if type(entry[0]) is plan.Block:
-                blk, cj = entry
-                out += [(nm, cj[a:b] if what == 1 else names) for (nm, a, b), names in zip(blk.parts, blk.names)]
+        meta, row_jets = self._rowmap
+        for part, cj in zip(meta, row_jets):
+            if type(part) is plan.Block:
+                out += [(nm, cj[a:b] if what == 1 else names) for (nm, a, b), names in zip(part.parts, part.names)]
             else:
-                out.append((entry[0], entry[what]))
+                out.append((part[0], cj if what == 1 else part[1]))
         return out
 
-    def _needs_poses(self) -> bool:
-        """Whether this step's external items read the numpy Kinematics' DQ poses (``needs_poses``, default True):
-        the external constraints, the current task if numpy, the active equalities."""
-        task = self.task
-        return self._poses or (task is not None and not task.compiled and getattr(task, "needs_poses", True)) \
-            or (bool(self.active_equalities)
-                and any(getattr(self.equalities[i], "needs_poses", True) for i in self.active_equalities))
+    def _needs_poses(self, task: Any) -> bool:
+        """Whether this step's task (if numpy) or active equalities read the numpy Kinematics' DQ poses
+        (``needs_poses``, default True; the external constraints': ``_poses``), remembered per (task, equalities)."""
+        ae = self.active_equalities
+        key = (id(task), *ae)
+        hit = self._poses_of.get(key)
+        if hit is None or hit[0] is not task:
+            eqs = self.equalities
+            if len(self._poses_of) >= 64:
+                self._poses_of.clear()
+            hit = self._poses_of[key] = (task, (not task.compiled and getattr(task, "needs_poses", True))
+                                         or any(getattr(eqs[i], "needs_poses", True) for i in ae))
+        return hit[1]
 
     def _parameters(self, layout: list[tuple[Constraint, int]], names: list[list[str]]) -> RowParameters:
         """The row parameters of one layout of enforced rows (built once per layout, then reused)."""
@@ -387,35 +403,45 @@ class Controller:
             lo = np.full(self.n, -np.inf)
         return lo, hi
 
-    def _assemble(self, q: np.ndarray, v: np.ndarray | None, t: float) -> dict[str, Any]:
-        """The step's QP data: ``jets``, ``m``, ``target``, ``rows`` and ``kw``, the keywords of ``JetQP.solve``
-        (the user's box, the joint-limit tables with q, v, the velocity/acceleration limit and, in torque mode,
-        M and n for the effort rows, all formed in the QP's compiled call; the equalities and the off rows)."""
+    def _assemble(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
+        """The step's QP data (v, jets, m, target, rows, the arguments of ``JetQP.solve_at`` after ``solve``, M, n):
+        the user's box, the joint-limit tables with q, v, the velocity/acceleration limit and, in torque mode, M and
+        n for the effort rows (all formed in the QP's compiled call), the equalities and the off rows."""
         q, v = self._checked(q, v)
         tj, target, row_jets, rp, offmask = self._evaluate(q, v, t)
         jets = np.concatenate([tj] + row_jets) if row_jets else tj
-        lo, hi = self._user_box(q, v, self.last_task_error)
-        eq = self.equalities
-        E, f, self.last_equalities = stack_equalities(self.kin, [eq[i] for i in self.active_equalities])
+        if self.bounds is None and self.lower is None and self.upper is None:
+            lo = hi = None
+        else:
+            lo, hi = self._user_box(q, v, self.last_task_error)
+        ae = self.active_equalities
+        if ae:
+            eq = self.equalities
+            E, f, self.last_equalities = stack_equalities(self.kin, [eq[i] for i in ae])
+        else:
+            E = f = None
+            self.last_equalities = []
         M = nle = None
-        if self.mode == "torque":
+        if self.dynamics is not None:  # torque
             M, nle = self.dynamics.mass_and_bias(q, v)
             if self.n_base:  # the equalities are the contacts: τ = P (M q̈ + n), λ = F (M q̈ + n)
                 P, self._contact_map = unactuated_base_map(np.zeros((0, self.n)) if E is None else E, self.n_base,
                                                            self.contact_weights)
                 self._contact_mn = (M, nle)
                 M, nle = P @ M, P @ nle
-        effort = M is not None and self.limits.effort
-        kw = dict(lower=lo, upper=hi, E=E, f=f, off=offmask, limits=self.limits.tables(self.model), q=q,
-                  v=v if self.order == 2 else None,
-                  a_max=self.velocity_limit if self.order == 1 else self.acceleration_limit,
-                  M=M if effort else None, nle=nle if effort else None)
-        return dict(v=v, jets=jets, m=tj.shape[0], target=target, rows=rp, kw=kw, M=M, nle=nle)
+        limits = self.limits
+        effort = M is not None and limits.effort
+        if self.order == 1:
+            args = (None, E, f, offmask, limits.tables(self.model), q, None, self.velocity_limit, None, None)
+        else:
+            args = (None, E, f, offmask, limits.tables(self.model), q, v, self.acceleration_limit,
+                    M if effort else None, nle if effort else None)
+        return v, jets, tj.shape[0], target, rp, lo, hi, args, M, nle
 
     def build(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> QPProblem:
         """Assemble the QP of the state (q, v) at time t [s] and return it (rows named) without solving."""
-        s = self._assemble(q, v, t)
-        self.qp.solve(s["jets"], s["m"], s["target"], s["rows"], solve=False, **s["kw"])
+        _, jets, m, target, rp, lo, hi, args, _, _ = self._assemble(q, v, t)
+        self.qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], False, *args[4:])
         return self.qp.problem()
 
     def warm_up(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> None:
@@ -433,17 +459,17 @@ class Controller:
 
         When the constraints cannot all hold, the task is given up for that step and the command minimises
         the safety rows' violations around braking (``qp.last_braking``; the rows in ``qp.last_relaxed``)."""
-        s = self._assemble(q, v, t)
-        self.qp.brake = None if self.order == 1 else -self.brake_gain * s["v"]
-        u = self.qp.solve(s["jets"], s["m"], s["target"], s["rows"], **s["kw"])
+        v, jets, m, target, rp, lo, hi, args, M, nle = self._assemble(q, v, t)
+        self.qp.brake = None if self.order == 1 else -self.brake_gain * v
+        u = self.qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], True, *args[4:])
         if self.level2 is not None:
-            u = self._level2(s, v, u)
+            u = self._level2(jets, m, rp, lo, hi, args, v, u)
         if not math.isfinite(float(u @ u)):
             raise NonFiniteError("Controller: non-finite command")
-        if self.mode != "torque":
+        if self.dynamics is None:
             self.last_acceleration = u if self.order == 2 else None
             return u
-        tau = s["nle"] + s["M"] @ u
+        tau = nle + M @ u
         if self.n_base:
             M0, n0 = self._contact_mn
             self.last_contact_forces = self._contact_map @ (M0 @ u + n0)
@@ -453,17 +479,21 @@ class Controller:
         self.last_acceleration = u
         return tau
 
-    def _level2(self, s: dict[str, Any], v: np.ndarray, u1: np.ndarray) -> np.ndarray:
+    def _level2(self, jets: np.ndarray, m: int, rp: RowParameters, lo: Any, hi: Any, args: tuple, v: np.ndarray,
+                u1: np.ndarray) -> np.ndarray:
         """The second level (3.6): min ||q̈ + α q̇||² subject to J q̈ = J u₁ (the task's level-1 acceleration
-        kept) and every level-1 row, bound and equality."""
-        m, n, kw = s["m"], self.n, s["kw"]
-        J = s["jets"][:m, 3:]
-        jets = np.vstack([np.hstack([np.zeros((n, 2)), (self.alpha * v)[:, None], np.eye(n)]), s["jets"][m:]])
-        E = J if kw["E"] is None else np.vstack([kw["E"], J])
-        f = J @ u1 if kw["f"] is None else np.concatenate([kw["f"], J @ u1])
-        return self.level2.solve(jets, n, np.zeros(n), s["rows"], **{**kw, "E": E, "f": f})
+        kept) and every level-1 row, bound and equality (``args``: level 1's, as :meth:`_assemble` gives them)."""
+        n = self.n
+        c_names, E, f, off, limits, q, vv, a_max, M, nle = args
+        J = jets[:m, 3:]
+        jets2 = np.vstack([np.hstack([np.zeros((n, 2)), (self.alpha * v)[:, None], np.eye(n)]), jets[m:]])
+        E = J if E is None else np.vstack([E, J])
+        f = J @ u1 if f is None else np.concatenate([f, J @ u1])
+        return self.level2.solve_at(jets2, n, np.zeros(n), rp, lo, hi, None, None, c_names, E, f, off, True, limits,
+                                    q, vv, a_max, M, nle)
 
     def _checked(self, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray | None]:
+        n = self.n
         if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self.model.nq,)):
             q = np.asarray(q, dtype=float)
             if q.shape != (self.model.nq,):
@@ -473,9 +503,10 @@ class Controller:
         if self.order == 2:
             if v is None:
                 raise ShapeError(f"{self.mode} control needs the joint velocities v")
-            v = np.asarray(v, dtype=float)
-            if v.shape != (self.n,) or not math.isfinite(float(v @ v)):
-                raise ShapeError(f"v must be a finite array of shape ({self.n},), got shape {v.shape}")
+            if not (type(v) is np.ndarray and v.dtype == np.float64):
+                v = np.asarray(v, dtype=float)
+            if v.shape != (n,) or not math.isfinite(float(v @ v)):
+                raise ShapeError(f"v must be a finite array of shape ({n},), got shape {v.shape}")
         return q, v
 
 

@@ -8,7 +8,8 @@ keeps only what a monitor needs and builds it on first access of ``last_monitors
 - :class:`RowsMonitor`: an enforced external constraint whose monitor is a function of its rows' values
   (``monitor_from_rows``: coal pairs, CoM support, CDTS cones) from copies of those values and q;
 - :class:`ExternalMonitor`: an external constraint not enforced at that step (coal pairs, CoM support, CDTS
-  cones) is evaluated at the step's (q, v, t) (the kinematics is put back there if it moved since).
+  cones) is evaluated at the step's (q, v, t) (the kinematics is put back there if it moved since; q and v the
+  step's copies, shared by its monitors).
 
 Either gives the same :class:`Monitor` as calling ``c.monitor`` in the step.
 """
@@ -63,12 +64,13 @@ class RowsMonitor(Pending):
 
 class ExternalMonitor(Pending):
     """The monitor of an external constraint not enforced at a step, computed when it is read: values only where
-    the constraint has them (``distances``), else its rows."""
+    the constraint has them (``distances``), else its rows. ``q``, ``v``: the step's state, owned (copies the
+    controller takes once a step and shares between that step's monitors; none writes them)."""
 
     __slots__ = ("c", "q", "v", "t")
 
     def __init__(self, c: Constraint, q: np.ndarray, v: np.ndarray | None, t: float) -> None:
-        self.c, self.q, self.v, self.t = c, q.copy(), None if v is None else v.copy(), t
+        self.c, self.q, self.v, self.t = c, q, v, t
 
     def resolve(self, ctrl: Any) -> Monitor:
         c, kin = self.c, ctrl.kin

@@ -14,11 +14,13 @@ enforced constraints, :func:`segments` lists, in the constraints' order (the ord
 A block's layout (its (name, k) pairs, the rows' names and where each constraint's rows lie in it) is fixed,
 so a step handles it with one slice instead of one pass per constraint. (A compiled constraint's ``influence``
 and rows are read when a plan is made, at the first step with that set of enforced constraints: set them
-before stepping.)
+before stepping.) A :class:`Layout` keeps one set's segments and the row layout of its last step; a step whose
+other segments give the same row counts and names (:func:`layout`) reuses it without building any list.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,8 +28,8 @@ import numpy as np
 
 from wbcvfi.engine.items import Constraint
 
-__all__ = ["COMPILED", "STATIC", "EXTERNAL", "BLOCK", "ONE", "EXT_ON", "EXT_OFF", "Item", "Block", "as_slice", "items",
-           "segments"]
+__all__ = ["COMPILED", "STATIC", "EXTERNAL", "BLOCK", "ONE", "EXT_ON", "EXT_OFF", "Item", "Block", "Layout", "as_slice",
+           "items", "layout", "segments"]
 
 COMPILED, STATIC, EXTERNAL = 0, 1, 2  # item kinds
 BLOCK, ONE, EXT_ON, EXT_OFF = 0, 1, 2, 3  # segment kinds
@@ -37,7 +39,8 @@ BLOCK, ONE, EXT_ON, EXT_OFF = 0, 1, 2, 3  # segment kinds
 class Item:
     """A constraint of the controller: its ``kind``, program ``rows`` and frozen rows ``static`` (slices, or index
     arrays if not consecutive; None for external items), the rows its monitor reads (``mrows``), its row count k,
-    its QP rows' names (compiled items) and whether only the closest of its robot points is enforced (§4.3)."""
+    its QP rows' names (compiled items), whether only the closest of its robot points is enforced (§4.3) and its
+    ``index`` in the controller's constraints (its monitor's)."""
 
     c: Constraint
     kind: int
@@ -47,6 +50,7 @@ class Item:
     k: int
     names: list[str] | None
     closest: bool
+    index: int
 
 
 @dataclass(frozen=True)
@@ -72,7 +76,7 @@ def as_slice(rows: list[int] | None) -> Any:
 def items(constraints: list[Constraint], rows: dict[str, list[int]], order: int) -> list[Item]:
     """The :class:`Item` of each constraint (``rows``: the compiled ones' program rows; ``order`` 1 or 2)."""
     out = []
-    for c in constraints:
+    for i, c in enumerate(constraints):
         r = rows.get(c.name)
         static = getattr(c, "static_rows", None) if c.compiled else None
         kind = STATIC if static is not None else (COMPILED if c.compiled else EXTERNAL)
@@ -80,7 +84,7 @@ def items(constraints: list[Constraint], rows: dict[str, list[int]], order: int)
         closest = kind != EXTERNAL and k > 1 and c.kind == "distance"
         names = c.row_names(1 if closest else k) if kind != EXTERNAL else None
         mrows = static if kind == STATIC and order == 1 else r  # (β_res = 0 at first order: ḋ at q̇ = 0)
-        out.append(Item(c, kind, as_slice(r), as_slice(static), as_slice(mrows), k, names, closest))
+        out.append(Item(c, kind, as_slice(r), as_slice(static), as_slice(mrows), k, names, closest, i))
     return out
 
 
@@ -121,3 +125,51 @@ def segments(plan: list[Item], on: tuple[bool, ...]) -> list[tuple]:
             out.append((ONE, it))
     close()
     return out
+
+
+class Layout:
+    """One set of enforced constraints: its ``segs`` (:func:`segments`) and the row layout of its last step:
+    ``dyn``, the (item, k, QP row names) of each non-block segment that gave rows; ``rows``, the
+    :class:`~wbcvfi.engine.qp.RowParameters` of that layout; ``meta``, per part of the step's rows (a block, or
+    one segment's rows) the :class:`Block` or (constraint name, row names)."""
+
+    __slots__ = ("segs", "dyn", "rows", "meta")
+
+    def __init__(self, segs: list[tuple]) -> None:
+        self.segs, self.dyn, self.rows, self.meta = segs, None, None, []
+
+    def update(self, dyn: list[tuple], cache: dict[tuple, tuple[Any, list[list[str]]]],
+               parameters: Callable[[list[tuple[Constraint, int]], list[list[str]]], Any]) -> None:
+        """This layout for a step whose non-block segments gave the rows ``dyn``: its row parameters from ``cache``
+        (per (name, k) key: (parameters, row names)), made by ``parameters(pairs, names)`` for a new key or
+        other names (compared part by part: the compiled parts are fixed lists), and its parts."""
+        pairs, key, names, meta = layout(self.segs, dyn)
+        hit = cache.get(key)
+        if hit is None or hit[1] != names:
+            hit = cache[key] = (parameters(pairs, names), names)
+        self.dyn, self.rows, self.meta = dyn, hit[0], meta
+
+
+def layout(segs: list[tuple], dyn: list[tuple]) -> tuple[list[tuple[Constraint, int]], tuple, list[list[str]], list]:
+    """(the (constraint, k) pairs, the (name, k) key, the row names per part, the parts' ``meta`` (see
+    :class:`Layout`)) of one step's rows: the blocks of ``segs`` and the non-block segments with rows ``dyn``
+    ((item, k, names), in the segments' order)."""
+    pairs: list[tuple[Constraint, int]] = []
+    keys: list[tuple[str, int]] = []
+    names: list[list[str]] = []
+    meta: list = []
+    j = 0
+    for seg, it in segs:
+        if seg == BLOCK:
+            pairs += it.layout
+            keys += it.keys
+            names += it.names
+            meta.append(it)
+        elif j < len(dyn) and dyn[j][0] is it:
+            _, k, rnames = dyn[j]
+            j += 1
+            pairs.append((it.c, k))
+            keys.append((it.c.name, k))
+            names.append(rnames)
+            meta.append((it.c.name, rnames))
+    return pairs, tuple(keys), names, meta

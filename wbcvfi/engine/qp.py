@@ -47,6 +47,11 @@ _NO_OFF = np.zeros(0, np.bool_)  # no row switched off
 _NO_TABLE, _NO_MATRIX = np.zeros(2, np.int64), np.zeros((0, 0))  # no limit tables (l = r = 0), no M
 
 
+def _ndim(a: Any) -> int:
+    """``np.ndim(a)`` (an array's ``ndim`` read directly)."""
+    return a.ndim if type(a) is np.ndarray else np.ndim(a)
+
+
 @dataclass
 class RowParameters:
     """Per-row data of the VFI rows of one step (k rows): gains, safe distance and its rates (3, k),
@@ -263,6 +268,15 @@ class JetQP(InfeasibleSteps):
 
         One compiled call on the active-set path (:func:`~wbcvfi.engine.qp_kernel.step_kernel`: box and effort
         rows, H, g, the rows, the box check, the active set's rows, the QP and its KKT residual)."""
+        return self.solve_at(jets, m, target, rows, lower, upper, C, c, c_names, E, f, off, solve, limits, q, v, a_max,
+                             M, nle)
+
+    def solve_at(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters, lower: np.ndarray | None,
+                 upper: np.ndarray | None, C: np.ndarray | None, c: np.ndarray | None, c_names: list[str] | None,
+                 E: np.ndarray | None, f: np.ndarray | None, off: np.ndarray | None, solve: bool,
+                 limits: LimitTables | None, q: np.ndarray | None, v: np.ndarray | None, a_max: float | None,
+                 M: np.ndarray | None, nle: np.ndarray | None) -> np.ndarray | None:
+        """:meth:`solve` with every argument given in its order (the controller's per-step call: no keywords)."""
         n = self.n
         rp = rows.__dict__.get("_pack")
         if rp is None:
@@ -270,9 +284,9 @@ class JetQP(InfeasibleSteps):
         tgt = np.ascontiguousarray(target, dtype=float)
         if (rp is None or jets.ndim != 2 or tgt.ndim != 1 or (off is not None and off.ndim != 1)
                 or (lower is not None and lower.ndim != 1) or (upper is not None and upper.ndim != 1)
-                or (C is not None and C.ndim != 2) or (c is not None and np.ndim(c) != 1)
-                or (E is not None and np.ndim(E) != 2)
-                or (limits is not None and (q is None or np.ndim(q) != 1 or (v is not None and np.ndim(v) != 1)))):
+                or (C is not None and C.ndim != 2) or (c is not None and _ndim(c) != 1)
+                or (E is not None and _ndim(E) != 2)
+                or (limits is not None and (q is None or _ndim(q) != 1 or (v is not None and _ndim(v) != 1)))):
             self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
             raise ShapeError("JetQP: jets, row parameters, off, box, C, c, E or q, v of the wrong dimension")
         k = rp.shape[1]
