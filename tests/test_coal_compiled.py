@@ -208,10 +208,13 @@ def test_far_pairs_bounded_in_the_step_exact_in_the_logs():
 
 
 #: talos_upper_body with the left wrist's force-torque sensor deep inside the left thigh's hull: coal's GJK/EPA
-#: returns d = -1.797e308 for this pair here (found by test_talos_upper_body_48_pairs at a random state)
+#: returns d = -1.797e308 for this pair here, with GJK's bounding-box initial guess (the project's, see
+#: geometry_model.initial_guess) and with the fixed default guess alike (a random state near the first one,
+#: found by test_talos_upper_body_48_pairs, where coal converges with the bounding-box guess)
 COAL_FAILS_Q = [float.fromhex(x) for x in (  # exact bits: a last-bit change can let coal converge
-    "-0x1.1764cc5bc8633p-6", "-0x1.0c152382d68e2p-2", "0x1.9103365b19e82p-2", "0x0.0p+0", "0x1.5965e4a607bf4p-3",
-    "-0x1.28b42ca72d4b0p-5", "-0x1.94bb7b118fdd6p-3", "0x1.b9576eb6a5e26p-7", "0x1.da718e9cfc913p-3")]
+    "0x1.53da747d7bda4p-7", "-0x1.ba320b34d79cap-3", "0x1.a793a4ce4746ap-2", "0x1.1896af0811a97p-6",
+    "0x1.89ee219321353p-3", "-0x1.96317ebc459bfp-5", "-0x1.1b0c2dc6d9e30p-3", "-0x1.0384938cc07c0p-8",
+    "0x1.44b2e0f77910ep-3")]
 COAL_FAILS_PAIR = ("leg_left_3_link_0", "wrist_left_ft_tool_link_0")
 
 
