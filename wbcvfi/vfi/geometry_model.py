@@ -2,7 +2,8 @@
 
 Exactly the distance geometries (robot hulls or meshes, environment shapes) and the requested
 pairs, in body order; coal requests with signed distances, the GJK/EPA tolerance, no GJK warm
-start unless asked (a warm start makes results depend on the previous query), and optional
+start unless asked (a warm start makes results depend on the previous query; the initial guess is the bounding
+boxes' centres where both shapes have one, :func:`initial_guess`), and optional
 activation of a subset of the pairs (the broad phase: ``pinocchio.computeDistances`` skips the
 inactive ones).
 
@@ -26,7 +27,37 @@ from wbcvfi.robots.robot import Robot
 from wbcvfi.vfi.geometry_raw import object_placement_view, placement_view, read_results, result_view, unpack_placements
 from wbcvfi.vfi.geometry_shapes import EnvironmentShape
 
-__all__ = ["PairModel"]
+__all__ = ["PairModel", "initial_guess"]
+
+
+def initial_guess(shape1: Any, shape2: Any) -> Any:
+    """coal's GJK initial guess for a pair without warm start: ``BoundingVolumeGuess`` (the difference of the two
+    local AABB centres, from the current placements) where both are shapes with a finite AABB (computed here,
+    once per shape), else ``DefaultGuess`` (the fixed direction (1, 0, 0)).
+
+    Both are functions of the current placements only: neither makes a result depend on the previous query
+    (``CachedGuess`` does; coal's support-vertex hint, kept by every query whatever the guess, only picks among
+    tied vertices). Measured (``docs/PERFORMANCE.md``, session 9) on replayed states of the convex-hull pairs of
+    Talos's ``legs`` (multicontact_table, 3,446 states, 95,667 pair queries) and UR5's self pairs (sovfi, 3,000
+    states): GJK's iterations 10.35 → 8.70 on average (the tolerance, the criteria and the accelerated variants
+    gain nothing on polytopes: 10.3–15.4), ``computeDistances`` 7–26 % faster (legs) and 34 % (UR5 self) in
+    same-process A/Bs. Against the default guess the distances differ by ≤ 1.0e-9 m and the normals by ≤ 4.0e-6
+    rad — GJK's own error at ``gjk_tolerance`` 1e-9, the default guess is as far from a 1e-13 reference (one pair,
+    the nearly parallel soles) — and the witness points move (in 1.8 % of the legs' queries, by up to 5.0 cm)
+    only where the closest features are not unique, the new points on both bodies' closest sets to 1e-9 m
+    (``tests/test_coal_query_settings.py``). Halfspace and plane pairs (closed form in coal), meshes (BVH:
+    per-triangle queries whose triangles have no AABB) and shapes of unbounded AABB keep the default guess.
+    """
+    guess = coal.GJKInitialGuess.BoundingVolumeGuess
+    for shape in (shape1, shape2):
+        if not isinstance(shape, coal.ShapeBase) or isinstance(shape, (coal.Halfspace, coal.Plane)):
+            return coal.GJKInitialGuess.DefaultGuess
+        if not shape.aabb_local.volume() >= 0:
+            shape.computeLocalAABB()
+        box = shape.aabb_local
+        if not (np.all(np.isfinite(box.min_)) and np.all(np.isfinite(box.max_)) and box.volume() >= 0):
+            return coal.GJKInitialGuess.DefaultGuess
+    return guess
 
 
 class PairModel:
@@ -54,13 +85,14 @@ class PairModel:
             raise WbcvfiError("pinocchio reordered the collision pairs; cannot keep body order")
         self.pair_geoms = np.array(ids, dtype=int).reshape(-1, 2)
         self.gd = pin.GeometryData(self.gm)
-        for req in self.gd.distanceRequests:
+        shapes = [o.geometry for o in self.gm.geometryObjects]
+        for req, (i1, i2) in zip(self.gd.distanceRequests, ids):
             req.gjk_tolerance = tol
             req.epa_tolerance = tol
             req.epa_max_iterations = max(int(req.epa_max_iterations), 512)
             req.enable_signed_distance = True
-            # no warm start: every query starts afresh, so a result never depends on the previous query
-            req.gjk_initial_guess = coal.GJKInitialGuess.CachedGuess if gjk_cache else coal.GJKInitialGuess.DefaultGuess
+            req.gjk_initial_guess = (coal.GJKInitialGuess.CachedGuess if gjk_cache
+                                     else initial_guess(shapes[i1], shapes[i2]))
             with warnings.catch_warnings():  # (deprecated alias, still honoured by pinocchio's copies)
                 warnings.simplefilter("ignore", DeprecationWarning)
                 req.enable_cached_gjk_guess = gjk_cache

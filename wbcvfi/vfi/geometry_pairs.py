@@ -36,7 +36,7 @@ unit normal n from 1 to 2 (p2 − p1 = d n, d the signed distance in m):
   scene and ζ, ζ̇ (zero for a static scene) carry everything the environment's motion adds.
 
 History independence: coal's GJK is not warm-started from the previous query (``gjk_cache``
-False): warm-started, its normal moved by up to ~4e-5 rad with the call history, enough to turn
+False; it starts from the bounding boxes' centres, :func:`~wbcvfi.vfi.geometry_model.initial_guess`): warm-started, its normal moved by up to ~4e-5 rad with the call history, enough to turn
 a face into a "vertex" 1–29 cm from the witness point and J q̇ wrong by 10× in the second-order
 rows (issue 9). The feature classification also tolerates normal errors (see
 :data:`~wbcvfi.vfi.geometry_features.DEFAULT_NORMAL_TOL`) and falls back to the attached model
@@ -57,8 +57,10 @@ Robot meshes are replaced by their convex hulls (cached) for distances: a hull c
 mesh, so hull distances are conservative (≤ mesh distance). coal.distance costs ~5 µs a hull pair
 from Python vs ~300–450 µs a mesh pair (:mod:`wbcvfi.benchmarks.geometry`).
 
-Accuracy: with ``gjk_tolerance`` 1e-9 the separated distances are exact to ~1e-15–5e-14 m for
-polytope/sphere pairs (FD checks: h = 1e-6 for first, ≥ 5e-4 for second derivatives); in
+Accuracy: with ``gjk_tolerance`` 1e-9 the separated distances are exact to ~1e-15–5e-14 m for most
+polytope/sphere pairs, to ≤ tol (1 + d) always (coal's stopping rule; ~1e-9 m and normals to ~3e-6 rad on nearly
+parallel faces, e.g. Talos's soles with the feet held: ``tests/test_coal_query_settings.py``; FD checks: h = 1e-6
+for first, ≥ 5e-4 for second derivatives); in
 penetration coal's EPA is accurate to ~1e-10 m only, so FD checks there need h ≳ 1e-5.
 Penetration depth is a failure state for a VFI anyway; its Jacobian is still nᵀ(J_c2 − J_c1).
 """
