@@ -33,7 +33,7 @@ from wbcvfi.engine.contacts import unactuated_base_map
 from wbcvfi.engine import plan
 from wbcvfi.engine.deferred import CompiledMonitor, ExternalMonitor, Pending, RowsMonitor
 from wbcvfi.engine.items import Constraint, Monitor, Task, terms_to_jets
-from wbcvfi.engine.limits import JointLimits, merge_box
+from wbcvfi.engine.limits import JointLimits, command_box, user_box
 from wbcvfi.engine.qp import JetQP, RowParameters
 from wbcvfi.errors import NonFiniteError, ShapeError
 from wbcvfi.kinematics import Kinematics
@@ -369,39 +369,16 @@ class Controller:
 
     def _user_box(self, q: np.ndarray, v: np.ndarray | None, e: np.ndarray) -> tuple[Any, Any]:
         """The user's box bounds (lower, upper) (n,) at (q, v) with task error e (``bounds``, ``lower``,
-        ``upper``; e.g. (3.4)); None where there are none."""
-        if self.bounds is None and self.lower is None and self.upper is None:
-            return None, None
-        lo = hi = None
-        both = self.bounds(q, v, e) if self.bounds is not None else (None, None)
-        for bound, is_lo, given in ((self.lower, True, both[0]), (self.upper, False, both[1])):
-            for b in (given, bound):
-                if b is None:
-                    continue
-                b = b(q, v, e) if callable(b) else b
-                if not (type(b) is np.ndarray and b.dtype == np.float64 and b.shape == (self.n,)):
-                    b = np.broadcast_to(np.asarray(b, float), (self.n,))
-                if is_lo:
-                    lo = b.copy() if lo is None else np.maximum(lo, b)
-                else:
-                    hi = b.copy() if hi is None else np.minimum(hi, b)
-        return lo, hi
+        ``upper``; e.g. (3.4)); None where there are none (:func:`~wbcvfi.engine.limits.user_box`)."""
+        return user_box(self.bounds, self.lower, self.upper, self.n, q, v, e)
 
     def box(self, q: np.ndarray, v: np.ndarray | None, e: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
         """Box bounds (lower, upper) (n,) of the command at (q, v) with task error e: the user's bounds (e.g.
-        (3.4)), the joint limits (:class:`JointLimits`) and the velocity/acceleration limit; None if unbounded.
-        (The step forms the same box inside the QP's compiled call: ``JetQP.solve(limits=...)``.)"""
-        lo, hi = self._user_box(q, v, e)
+        (3.4)), the joint limits (:class:`JointLimits`) and the velocity/acceleration limit; None if unbounded
+        (:func:`~wbcvfi.engine.limits.command_box`; the step forms the same box inside the QP's compiled call:
+        ``JetQP.solve(limits=...)``)."""
         lim = self.velocity_limit if self.order == 1 else self.acceleration_limit
-        if self.limits.position or self.limits.velocity:  # JointLimits.velocity_box / acceleration_box + merge_box
-            lo, hi = self.limits.box(self.model, self.order, q, v, lo, hi, lim)
-        elif lim is not None:
-            lo, hi = merge_box(lo, hi, np.full(self.n, -np.inf), np.full(self.n, np.inf), lim)
-        if lo is not None and hi is None:
-            hi = np.full(self.n, np.inf)
-        if hi is not None and lo is None:
-            lo = np.full(self.n, -np.inf)
-        return lo, hi
+        return command_box(self.limits, self.model, self.order, q, v, *self._user_box(q, v, e), lim)
 
     def _assemble(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
         """The step's QP data (v, jets, m, target, rows, the arguments of ``JetQP.solve_at`` after ``solve``, M, n):
@@ -410,9 +387,8 @@ class Controller:
         q, v = self._checked(q, v)
         tj, target, row_jets, rp, offmask = self._evaluate(q, v, t)
         jets = np.concatenate([tj] + row_jets) if row_jets else tj
-        if self.bounds is None and self.lower is None and self.upper is None:
-            lo = hi = None
-        else:
+        lo = hi = None
+        if self.bounds is not None or self.lower is not None or self.upper is not None:
             lo, hi = self._user_box(q, v, self.last_task_error)
         ae = self.active_equalities
         if ae:

@@ -17,7 +17,7 @@ Coordinates without finite limits (free-flyer, unbounded joints) get none.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -25,7 +25,7 @@ import numpy as np
 from wbcvfi.errors import ShapeError
 from wbcvfi.vfi.joint_limits import _velocity_limit, scalar_joint_limits
 
-__all__ = ["JointLimits", "LimitTables", "merge_box"]
+__all__ = ["JointLimits", "LimitTables", "command_box", "merge_box", "user_box"]
 
 _BIG = 1e10
 
@@ -259,6 +259,47 @@ def merge_box(lo: np.ndarray | None, hi: np.ndarray | None, lo2: np.ndarray, hi2
     if cross.any():  # (the midpoint formed only where they cross: elsewhere a free coordinate's -inf + inf)
         mid = 0.5 * (np.where(cross, lo, 0.0) + np.where(cross, hi, 0.0))
         lo, hi = np.where(cross, mid, lo), np.where(cross, mid, hi)
+    return lo, hi
+
+
+def user_box(bounds: Any, lower: Any, upper: Any, n: int, q: np.ndarray, v: np.ndarray | None,
+             e: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """A controller's own box bounds (lower, upper) (n,) at (q, v) with task error e: ``bounds`` (None or a callable
+    (q, v, e) -> (lower, upper), e.g. (3.4)), ``lower`` and ``upper`` (None, arrays, scalars or callables (q, v, e)),
+    intersected; None where there are none."""
+    if bounds is None and lower is None and upper is None:
+        return None, None
+    lo = hi = None
+    both = bounds(q, v, e) if bounds is not None else (None, None)
+    for bound, is_lo, given in ((lower, True, both[0]), (upper, False, both[1])):
+        for b in (given, bound):
+            if b is None:
+                continue
+            b = b(q, v, e) if callable(b) else b
+            if not (type(b) is np.ndarray and b.dtype == np.float64 and b.shape == (n,)):
+                b = np.broadcast_to(np.asarray(b, float), (n,))
+            if is_lo:
+                lo = b.copy() if lo is None else np.maximum(lo, b)
+            else:
+                hi = b.copy() if hi is None else np.minimum(hi, b)
+    return lo, hi
+
+
+def command_box(limits: JointLimits, model: Any, order: int, q: np.ndarray, v: np.ndarray | None,
+                lo: np.ndarray | None, hi: np.ndarray | None,
+                limit: float | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The command's box (lower, upper) (nv,) at (q, v) (``order`` 1: q̇, 2: q̈): the user's box ``lo``, ``hi``
+    (None: none, :func:`user_box`), the joint limits (:meth:`JointLimits.box`: (4.1) or (4.6) and the velocity
+    rows) and |u| ≤ ``limit`` (the velocity/acceleration limit, None: none); None if unbounded, else both sides."""
+    nv = model.nv  # type: ignore[attr-defined]
+    if limits.position or limits.velocity:  # JointLimits.velocity_box / acceleration_box + merge_box
+        lo, hi = limits.box(model, order, q, v, lo, hi, limit)
+    elif limit is not None:
+        lo, hi = merge_box(lo, hi, np.full(nv, -np.inf), np.full(nv, np.inf), limit)
+    if lo is not None and hi is None:
+        hi = np.full(nv, np.inf)
+    if hi is not None and lo is None:
+        lo = np.full(nv, -np.inf)
     return lo, hi
 
 
