@@ -392,9 +392,14 @@ def test_wbcvfi_view_streams_once_a_browser_connects_and_ends_on_sigterm(tmp_pat
             if ports and browser is None and b"waiting for a browser" in out:
                 browser = _Browser(ports[0], 0.0)
         assert browser is not None
-        streamed = [p for p in _paths(browser.received) if "/wbcvfi/x/robot/" in p]
-        assert len(streamed) > 30, streamed  # the scene, then ~15 playback frames x 3 joints
-        time.sleep(0.3)
+        # every playback update reached the browser: one transform per joint and update (~15 updates of the 0.5 s
+        # replay at 30 fps on a quiet machine, fewer under load: the count the viewer reports is the bar)
+        updates = int(re.search(rb"replay done \([0-9.]+ s, (\d+) updates\)", out).group(1))
+        time.sleep(0.3)  # (the last update in flight; then: it holds the viewer after the replay)
+        msgs = [umsgpack.unpackb(f) for f in browser.received if isinstance(f, bytes)]
+        joints = [m["path"] for m in msgs if m.get("type") == "set_transform"
+                  and re.search(r"/wbcvfi/x/robot/joint_[123]$", m.get("path", ""))]
+        assert updates >= 2 and len(joints) >= 3 * updates, (updates, joints)
         assert child.poll() is None  # holds the viewer after the replay
         child.send_signal(signal.SIGTERM)
         assert child.wait(20) != 2

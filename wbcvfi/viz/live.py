@@ -443,7 +443,7 @@ def view_run(run_dir: str | os.PathLike[str], *, speed: float = 1.0, loop: bool 
             session.wait_for_browser()
         stats = play(session, trajectories, obstacles=run.obstacles, speed=speed, loop=loop)
         if hold:
-            print(f"replay done ({stats.sim_time:.2f} s); the viewer stays at {session.url} until Ctrl-C", flush=True)
+            print(f"replay done ({stats.sim_time:.2f} s, {stats.updates} updates); the viewer stays at {session.url} until Ctrl-C", flush=True)
         while hold:
             time.sleep(0.5)
     except KeyboardInterrupt:
