@@ -1,5 +1,5 @@
-"""A wheel installed outside the checkout works: ``wbcvfi check``, a benchmark and a short main job run
-from a temporary directory, with numba's cache outside the installed package.
+"""A wheel installed outside the checkout works: ``wbcvfi compile`` (on a cold cache), ``wbcvfi check``, a
+benchmark and a short main job run from a temporary directory, with numba's cache outside the installed package.
 
 Method. The wheel is built from a copy of the sources (pyproject.toml, README.md, wbcvfi/) with
 ``pip wheel --no-deps --no-build-isolation`` (nothing fetched, nothing written into the checkout). It is
@@ -88,11 +88,17 @@ def test_check_bench_and_a_short_run_from_the_wheel(installed) -> None:
     spec = yaml.safe_load((ROOT / "experiments" / "sovfi_dynamic_obstacle.yaml").read_text())
     spec["time"]["duration"] = 0.1  # 50 steps
     (work / "exp.yaml").write_text(yaml.safe_dump(spec))
+    nofiles = subprocess.run([wbcvfi, "compile"], cwd=work, env=env, capture_output=True, text=True, timeout=120)
+    assert nofiles.returncode == 2 and "give the experiment files" in nofiles.stderr, nofiles.stderr
+    assert not (installed["cache"] / "wbcvfi" / "numba").exists()  # cold: nothing compiled yet
+    out = _run([wbcvfi, "compile", "exp.yaml"], work, env, 900).stdout  # (~1–2 min of numba on a cold cache)
+    assert "exp.yaml: 3 case(s)" in out
+    assert list((installed["cache"] / "wbcvfi" / "numba").rglob("*.nbi"))
     out = _run([wbcvfi, "check", "exp.yaml", "--no-config"], work, env, 120).stdout
     assert "valid, 3 case(s)" in out and "ee_ball" in out
     _run([wbcvfi, "bench", "qp", "--steps", "40", "--out", "bench/qp.json"], work, env, 120)
     assert json.loads((work / "bench" / "qp.json").read_text())["steps"] == 40
-    _run([wbcvfi, "run", "exp.yaml", "--case", "sovfi", "--no-replay", "--no-figures"], work, env, 300)  # cold cache
+    _run([wbcvfi, "run", "exp.yaml", "--case", "sovfi", "--no-replay", "--no-figures"], work, env, 300)
     metrics = json.loads((work / "runs" / "sovfi_dynamic_obstacle" / "metrics.json").read_text())
     assert metrics["cases"]["sovfi"]["steps"] == 50
     package = installed["purelib"] / "wbcvfi"

@@ -30,7 +30,13 @@ def shipped_experiments() -> list[Path]:
     """The shipped experiment files (``experiments/*.yaml`` of the checkout or of the installed package)."""
     from wbcvfi.benchmarks.runner import experiments_dir
 
-    return sorted(experiments_dir().glob("*.yaml"))
+    try:
+        return sorted(experiments_dir().glob("*.yaml"))
+    except FileNotFoundError:
+        from wbcvfi.errors import ConfigError
+
+        raise ConfigError("compile: no shipped experiments/ folder next to the package (installed from a wheel?): "
+                          "give the experiment files, e.g. wbcvfi compile my_experiment.yaml") from None
 
 
 def _short_cases(path: Path, steps: int) -> dict[str, dict[str, Any]]:
