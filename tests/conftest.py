@@ -10,6 +10,7 @@ when the cache is cold, ~13 s when it is warm. Only the xdist controller does it
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -24,11 +25,19 @@ def pytest_sessionstart(session) -> None:  # noqa: ANN001
         return
     jobs = min(workers, os.cpu_count() or 1)
     tic = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "wbcvfi.cli", "compile", "--jobs", str(jobs)], capture_output=True,
-                          text=True, timeout=1200)
+    proc = subprocess.Popen([sys.executable, "-m", "wbcvfi.cli", "compile", "--jobs", str(jobs)], text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=1200)
+    except subprocess.TimeoutExpired:  # (bounded: its whole process group goes, the tests compile what they need)
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate()
+    except BaseException:  # Ctrl-C: the compile's own session does not get the terminal's SIGINT
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
     reporter = config.pluginmanager.get_plugin("terminalreporter")
     text = (f"wbcvfi compile --jobs {jobs}: {time.perf_counter() - tic:.0f} s" if proc.returncode == 0 else
             f"wbcvfi compile --jobs {jobs} failed (exit {proc.returncode}); the tests compile what they need:\n"
-            + (proc.stdout + proc.stderr)[-2000:])
+            + out[-2000:])
     if reporter is not None:
         reporter.write_line(text)
