@@ -15,11 +15,12 @@ load_experiment`: a ConfigError, exit code 2 on the command line).
 from __future__ import annotations
 
 import argparse
-import subprocess
+import multiprocessing
 import sys
 import time
 import warnings
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -70,54 +71,48 @@ def compile_kernels(files: Sequence[str | Path] | None = None, *, jobs: int = 1,
         from wbcvfi.errors import ConfigError
 
         raise ConfigError(f"compile: jobs and steps must be >= 1, got jobs={jobs}, steps={steps}")
-    paths = [Path(f) for f in files] if files else shipped_experiments()
-    plans = {str(p): _short_cases(p, steps) for p in paths}  # every file validated before anything runs
+    paths = [str(f) for f in files] if files else [str(p) for p in shipped_experiments()]
+    for p in paths:  # every file validated before anything runs
+        _short_cases(Path(p), steps)
     jobs = min(jobs, len(paths))
-    if jobs > 1:
-        return _in_processes([str(p) for p in paths], jobs, steps, stream)
+    if jobs == 1:
+        return {name: sec for name, (_, sec) in _compile_files(paths, steps, stream).items()}
+    size = -(-len(paths) // jobs)  # contiguous chunks, one per process (spawned: numba's state is per process)
+    chunks = [paths[i:i + size] for i in range(0, len(paths), size)]
+    seconds: dict[str, float] = {}
+    with ProcessPoolExecutor(len(chunks), mp_context=multiprocessing.get_context("spawn")) as pool:
+        for done in [pool.submit(_compile_files, chunk, steps, None) for chunk in chunks]:
+            part = done.result()
+            if stream is not None:
+                stream.write("".join(_line(name, n, sec) for name, (n, sec) in part.items()))
+                stream.flush()
+            seconds.update({name: sec for name, (n, sec) in part.items()})
+    return seconds
+
+
+def _line(name: str, cases: int, sec: float) -> str:
+    return f"  {Path(name).name}: {cases} case(s), {sec:.1f} s\n"
+
+
+def _compile_files(paths: list[str], steps: int, stream: Any) -> dict[str, tuple[int, float]]:
+    """Run each file's short cases (:func:`_short_cases`) in this process: (number of cases, seconds) per file; a
+    line per file on ``stream`` (None: silent)."""
     from wbcvfi.reports._common import single_threaded_blas
     from wbcvfi.runner.loop import run_case
 
-    seconds: dict[str, float] = {}
+    out: dict[str, tuple[int, float]] = {}
     with single_threaded_blas(), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # (a few steps of each case: their warnings say nothing here)
-        for name, cases in plans.items():
+        for name in paths:
+            cases = _short_cases(Path(name), steps)
             tic = time.perf_counter()
             for cfg in cases.values():
                 run_case(cfg, progress=None)
-            seconds[name] = time.perf_counter() - tic
+            out[name] = (len(cases), time.perf_counter() - tic)
             if stream is not None:
-                stream.write(f"  {Path(name).name}: {len(cases)} case(s), {seconds[name]:.1f} s\n")
+                stream.write(_line(name, *out[name]))
                 stream.flush()
-    return seconds
-
-
-def _in_processes(files: list[str], jobs: int, steps: int, stream: Any) -> dict[str, float]:
-    """:func:`compile_kernels` of contiguous chunks of ``files`` in ``jobs`` subprocesses at once."""
-    size = -(-len(files) // jobs)
-    chunks = [files[i:i + size] for i in range(0, len(files), size)]
-    procs = [subprocess.Popen([sys.executable, "-m", "wbcvfi.cli", "compile", "--jobs", "1", "--steps", str(steps),
-                               *chunk], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-             for chunk in chunks]
-    seconds: dict[str, float] = {}
-    failed = []
-    for chunk, proc in zip(chunks, procs):
-        out, _ = proc.communicate()
-        if stream is not None:  # (the per-file lines; the child's own summary line is not repeated)
-            stream.write("".join(line + "\n" for line in out.splitlines() if not line.startswith("compiled ")))
-            stream.flush()
-        if proc.returncode != 0:
-            failed.append((chunk, proc.returncode, out.strip().splitlines()[-1:] or [""]))
-        for line in out.splitlines():
-            if line.startswith("  ") and line.rstrip().endswith(" s") and ": " in line:
-                name, _, rest = line.strip().partition(": ")
-                seconds[next((f for f in chunk if Path(f).name == name), name)] = float(rest.split(", ")[-1][:-2])
-    if failed:
-        from wbcvfi.errors import WbcvfiError
-
-        raise WbcvfiError("compile: " + "; ".join(f"{', '.join(Path(f).name for f in c)}: exit {rc} ({last[0]})"
-                                                  for c, rc, last in failed))
-    return seconds
+    return out
 
 
 def register(subparsers: Any) -> None:
