@@ -235,7 +235,7 @@ def format_report(report: dict[str, Any], *, config: bool = True, max_rows: int 
     A constraint with more than ``max_rows`` rows (coal pairs, joint-limit cones) is one line: its
     closest row, the number of violated rows and the worst, and the Lemma 4.1 count.
     """
-    from wbcvfi.cli import _table
+    from wbcvfi.cli_robots import _table
 
     out = [f"experiment {report['experiment']} ({report['file']}): valid, {len(report['cases'])} case(s)"]
     if config:
