@@ -41,3 +41,12 @@ def pytest_sessionstart(session) -> None:  # noqa: ANN001
             + out[-2000:])
     if reporter is not None:
         reporter.write_line(text)
+
+
+def pytest_collection_modifyitems(config, items) -> None:  # noqa: ANN001
+    """The tests marked ``slow`` first (a stable sort, so the order is otherwise the files' own).
+
+    pytest-xdist hands the tests out in this order (after the ``xdist_group`` groups): the long ones (the wheel
+    install, the sweeps, whole experiments) then start early and the short ones fill the gaps, instead of one
+    of them starting last and ending the run on one worker while the other idles."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
