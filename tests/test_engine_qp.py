@@ -174,3 +174,40 @@ def test_warm_braking_leaves_the_results_and_the_next_braking_answer_unchanged()
     A[n, 2], A[n + 1, 3] = 1.0, 1.0
     ref = quadprog.solve_qp(Hs, -gs, A, np.array([1.0, 1.0, 0.0, 0.0]), 0)[0]
     assert np.allclose(xa, ref[:n], atol=1e-7)
+
+
+def test_no_non_finite_command_leaves_any_path() -> None:
+    """The command check lives in JetQP (the controller no longer tests u·u): a solved x whose uᵀu overflows
+    raises in the compiled call (X_NOT_FINITE), and a relaxed, braking or fallback answer with NaN raises too.
+
+    Reference (closed form): no rows, J = I, λ = 0.1, e = (1e200, 0): x = −ηe / (1 + λ²) ≈ −9.9e199, finite,
+    with xᵀx ≈ 1e400 (inf), the overflow the former ``float(u @ u)`` check refused."""
+    n, m = 2, 2
+    jets = np.zeros((m, 3 + n))
+    jets[:, 3:] = np.eye(n)
+    jets[0, 0] = 1e200
+    none = RowParameters(np.zeros(0), np.zeros(0), np.zeros((3, 0)), np.zeros(0), np.zeros(0, bool), [])
+    qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1)
+    with pytest.raises(NonFiniteError, match="non-finite command"):
+        qp.solve(jets, m, np.zeros(m), none)
+    jets[0, 0] = 1e100  # x ≈ −9.9e99: xᵀx ≈ 1e200 is finite, and the answer is the closed form's
+    x = qp.solve(jets, m, np.zeros(m), none)
+    assert qp.last_backend == "active_set" and np.allclose(x, [-1e100 / 1.01, 0.0], rtol=1e-12, atol=0.0)
+    # the Python paths: a failed KKT check goes to the fallback, an infeasible step to braking
+    rng = np.random.default_rng(3)
+    jets2, rp = _scene(rng, 4, 2, 3)
+    nan = np.full(4, np.nan)
+    fb = JetQP(4, order=1, task_gains=(1.0, 0.0), damping=0.1)
+    fb.kkt_tol = -1.0  # (no KKT residual passes: every step falls back)
+    assert np.all(np.isfinite(fb.solve(jets2, 2, np.zeros(2), rp))) and fb.fallback_count == 1
+    fb._fallback = lambda: nan  # type: ignore[method-assign]
+    with pytest.raises(NonFiniteError, match="non-finite command"):
+        fb.solve(jets2, 2, np.zeros(2), rp)
+    bad = np.zeros((2, 3 + 4))
+    bad[:, 3] = [1.0, -1.0]  # u_0 >= 1 and -u_0 >= 1: infeasible
+    rp2 = RowParameters(np.ones(2), np.zeros(2), np.array([[1.0, 1.0], [0.0, 0.0], [0.0, 0.0]]), np.ones(2),
+                        np.ones(2, bool), ["a", "b"])
+    br = JetQP(4, order=1, task_gains=(1.0, 0.0), damping=0.1)
+    br._relaxed = lambda *a: nan  # type: ignore[method-assign]
+    with pytest.raises(NonFiniteError, match="non-finite command"):
+        br.solve(np.vstack([jets2[:2], bad]), 2, np.zeros(2), rp2)

@@ -43,6 +43,7 @@ from wbcvfi.vfi.jets import task_jets, without_residual
 __all__ = ["Controller", "MODES"]
 
 MODES = ("velocity", "acceleration", "hierarchical", "torque")
+_F8 = np.dtype(np.float64)  # (the native float64 dtype: ``a.dtype is _F8`` as the fast test)
 
 
 def _dynamics(spec: Any, model: Any) -> Any:
@@ -81,6 +82,7 @@ class Controller:
             raise ShapeError(f"unknown controller mode {mode!r}; valid choices: {', '.join(MODES)}")
         self.model = getattr(robot, "model", robot)
         self.mode, self.n = mode, self.model.nv
+        self._q_shape = (self.model.nq,)
         self.order = 1 if mode == "velocity" else 2
         if hierarchy_alpha is not None and mode == "velocity":
             raise ShapeError("hierarchy_alpha: the two-level controller (3.5)-(3.6) is acceleration-level "
@@ -438,10 +440,8 @@ class Controller:
         v, jets, m, target, rp, lo, hi, args, M, nle = self._assemble(q, v, t)
         self.qp.brake = None if self.order == 1 else -self.brake_gain * v
         u = self.qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], True, *args[4:])
-        if self.level2 is not None:
+        if self.level2 is not None:  # (u finite: JetQP.solve_at returns no NaN/inf, it raises NonFiniteError)
             u = self._level2(jets, m, rp, lo, hi, args, v, u)
-        if not math.isfinite(float(u @ u)):
-            raise NonFiniteError("Controller: non-finite command")
         if self.dynamics is None:
             self.last_acceleration = u if self.order == 2 else None
             return u
@@ -450,7 +450,7 @@ class Controller:
             M0, n0 = self._contact_mn
             self.last_contact_forces = self._contact_map @ (M0 @ u + n0)
             tau[: self.n_base] = 0.0  # exactly zero (P's base rows vanish up to rounding)
-        if not math.isfinite(float(tau @ tau)):
+        if not math.isfinite(tau.dot(tau)):
             raise NonFiniteError("Controller: non-finite torque (check the dynamics model)")
         self.last_acceleration = u
         return tau
@@ -469,19 +469,21 @@ class Controller:
                                     q, vv, a_max, M, nle)
 
     def _checked(self, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray | None]:
+        """(q, v) as float arrays of the model's shapes, finite (else a ShapeError naming the wrong one); v None at
+        velocity level (ignored)."""
         n = self.n
-        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self.model.nq,)):
+        if not (type(q) is np.ndarray and q.dtype is _F8 and q.shape == self._q_shape):
             q = np.asarray(q, dtype=float)
-            if q.shape != (self.model.nq,):
+            if q.shape != self._q_shape:
                 raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
-        if not math.isfinite(float(q @ q)):
+        if not math.isfinite(q.dot(q)):  # (NaN, inf and |q| ≳ 1e154 fail)
             raise ShapeError("q contains NaN or inf")
         if self.order == 2:
             if v is None:
                 raise ShapeError(f"{self.mode} control needs the joint velocities v")
-            if not (type(v) is np.ndarray and v.dtype == np.float64):
+            if not (type(v) is np.ndarray and v.dtype is _F8):
                 v = np.asarray(v, dtype=float)
-            if v.shape != (n,) or not math.isfinite(float(v @ v)):
+            if v.shape != (n,) or not math.isfinite(v.dot(v)):
                 raise ShapeError(f"v must be a finite array of shape ({n},), got shape {v.shape}")
         return q, v
 

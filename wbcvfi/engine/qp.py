@@ -33,7 +33,7 @@ from wbcvfi.control.compiled import stack_rows
 from wbcvfi.control.qp import QPProblem, QPSolver
 from wbcvfi.engine.limits import LimitTables
 from wbcvfi.engine.qp_kernel import (
-    BAD_SHAPE, BOUND_NOT_FINITE, BOX_CROSSED, EQUALITY_NOT_FINITE, JETS_NOT_FINITE, READY, step_kernel,
+    BAD_SHAPE, BOUND_NOT_FINITE, BOX_CROSSED, EQUALITY_NOT_FINITE, JETS_NOT_FINITE, X_NOT_FINITE, step_kernel,
     workspace_size, workspace_views,
 )
 from wbcvfi.engine.qp_relax import InfeasibleSteps
@@ -45,6 +45,10 @@ BACKENDS = ("active_set", "proxqp", "quadprog")
 _EMPTY = np.zeros(0)
 _NO_OFF = np.zeros(0, np.bool_)  # no row switched off
 _NO_TABLE, _NO_MATRIX = np.zeros(2, np.int64), np.zeros((0, 0))  # no limit tables (l = r = 0), no M
+_REFUSED = frozenset((BAD_SHAPE, JETS_NOT_FINITE, BOX_CROSSED))  # step_kernel's outcomes that raise before any state
+_NOT_FINITE = {BOUND_NOT_FINITE: "JetQP: a row bound is NaN or inf",
+               EQUALITY_NOT_FINITE: "equality rows E u = f contain NaN or inf",
+               X_NOT_FINITE: "JetQP: the QP returned a non-finite command"}
 
 
 def _ndim(a: Any) -> int:
@@ -329,7 +333,7 @@ class JetQP(InfeasibleSteps):
         except numba.core.errors.TypingError:
             self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
             raise
-        if out != READY and out != BOUND_NOT_FINITE and out != EQUALITY_NOT_FINITE:
+        if out and out in _REFUSED:
             self._refuse(out, jets, m, tgt, rows, blo, bhi, C, c, off, E, f, limits, q, v, M, nle)
         self._last = (self.H, self.g, Cq, bq, rows, blo, bhi, C, c, c_names or [], E, f, off)
         self.last_relaxed = {}
@@ -337,10 +341,8 @@ class JetQP(InfeasibleSteps):
             return None
         if not stack:
             return self._solve_problem()
-        if out == BOUND_NOT_FINITE:
-            raise NonFiniteError("JetQP: a row bound is NaN or inf")
-        if out == EQUALITY_NOT_FINITE:
-            raise NonFiniteError("equality rows E u = f contain NaN or inf")
+        if out:  # (the outcomes of a stacked step: BOUND_NOT_FINITE, EQUALITY_NOT_FINITE, X_NOT_FINITE)
+            raise NonFiniteError(_NOT_FINITE[out])
         self.last_iterations = it
         if status == SOLVED:
             self.last_kkt = kkt
@@ -355,8 +357,12 @@ class JetQP(InfeasibleSteps):
             rows = rows.subset(live)
         if status == INFEASIBLE:  # the rows cannot all hold: relax what may be relaxed, else brake
             CqA, bqA = self._active_rows(Cq, bq, blo, bhi, C, c, live)
-            return self._relaxed(CqA, bqA, E, f, rows)
-        return self._fallback()
+            x = self._relaxed(CqA, bqA, E, f, rows)
+        else:
+            x = self._fallback()
+        if not math.isfinite(x.dot(x)):  # (the solved path's x is checked in step_kernel: X_NOT_FINITE)
+            raise NonFiniteError("JetQP: the QP returned a non-finite command")
+        return x
 
     def _refuse(self, out: int, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters,
                 lower: np.ndarray | None, upper: np.ndarray | None, C: Any, c: Any, off: Any, E: Any, f: Any,

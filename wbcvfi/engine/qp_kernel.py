@@ -23,16 +23,16 @@ import math
 
 import numba
 
-from wbcvfi.control.active_set import _BLOCKS, _VECTORS, MAX_ITER
+from wbcvfi.control.active_set import _BLOCKS, _VECTORS, MAX_ITER, SOLVED
 from wbcvfi.control.compiled import assemble, stack_rows
 from wbcvfi.control.null_space import _equality_qp
 from wbcvfi.engine.limits import box_kernel, effort_kernel
 
 __all__ = ["step_kernel", "workspace_views", "workspace_size", "READY", "JETS_NOT_FINITE", "BOX_CROSSED",
-           "BOUND_NOT_FINITE", "BAD_SHAPE", "EQUALITY_NOT_FINITE"]
+           "BOUND_NOT_FINITE", "BAD_SHAPE", "EQUALITY_NOT_FINITE", "X_NOT_FINITE"]
 
 # step_kernel's outcomes (checked in this order after BAD_SHAPE)
-READY, JETS_NOT_FINITE, BOX_CROSSED, BOUND_NOT_FINITE, BAD_SHAPE, EQUALITY_NOT_FINITE = 0, 1, 2, 3, 4, 5
+READY, JETS_NOT_FINITE, BOX_CROSSED, BOUND_NOT_FINITE, BAD_SHAPE, EQUALITY_NOT_FINITE, X_NOT_FINITE = 0, 1, 2, 3, 4, 5, 6
 _NULL_SPACE_TOL = 1e-10  # solve_qp's default rank threshold of the equalities
 _PAR = 6  # the limit tables' leading floats: position, velocity, gain, η_d, η_p, k_v
 
@@ -114,8 +114,9 @@ def step_kernel(n, jets, m, target, order, task_gains, lam2, rp, off, ws, rows_b
       READY stops the step.
 
     Outcomes: BAD_SHAPE (before anything is read), JETS_NOT_FINITE, BOX_CROSSED, then only with ``stack``
-    BOUND_NOT_FINITE (a kept bound NaN, inf or overflowing bqAᵀbqA) and EQUALITY_NOT_FINITE (NaN/inf in E, f, or
-    EᵀE + fᵀf overflowing)."""
+    BOUND_NOT_FINITE (a kept bound NaN, inf or overflowing bqAᵀbqA), EQUALITY_NOT_FINITE (NaN/inf in E, f, or
+    EᵀE + fᵀf overflowing) and X_NOT_FINITE (a SOLVED answer x with NaN/inf, or xᵀx overflowing: the command
+    check of the caller, done here on the x the kernel has just written)."""
     k = live.shape[0]
     if not _shapes_fit(jets, m, target, rp, off, ws, n, rows_buf, live, lower, upper, C, c, form_box,
                        form_effort, tab_i, tab_f, q, v, order, M, nle, E, f, lam):
@@ -178,4 +179,10 @@ def _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live,
     if not math.isfinite(ss):
         return EQUALITY_NOT_FINITE, MAX_ITER, 0, math.inf, nl
     status, it, kkt = _equality_qp(H, g, CqA, bqA, E, f, _NULL_SPACE_TOL, x, lam, work, max_iter)
+    if status == SOLVED:
+        ss = 0.0  # (as the controller's former float(u @ u) check: NaN, inf and |x| ≳ 1e154 fail)
+        for i in range(n):
+            ss += x[i] * x[i]
+        if not math.isfinite(ss):
+            return X_NOT_FINITE, status, it, kkt, nl
     return READY, status, it, kkt, nl
