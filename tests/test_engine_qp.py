@@ -211,3 +211,34 @@ def test_no_non_finite_command_leaves_any_path() -> None:
     br._relaxed = lambda *a: nan  # type: ignore[method-assign]
     with pytest.raises(NonFiniteError, match="non-finite command"):
         br.solve(np.vstack([jets2[:2], bad]), 2, np.zeros(2), rp2)
+
+
+def test_braking_command_given_as_gain_and_velocity() -> None:
+    """``brake_at(k, v)`` (the controller's per-step call) brakes towards u_b = −k v, formed only when the step
+    brakes: the answer is quadprog's on min ||u − u_b||² + Σ w s + ½ Σ s² with rows u_0 + s_a ≥ 1, −u_0 + s_b ≥ 1
+    (w = 1e4, the safety rows' weight); ``brake = x`` then sets u_b directly again."""
+    n, m, k_gain = 4, 2, 10.0
+    rng = np.random.default_rng(5)
+    jets, _ = _scene(rng, n, m, 0)
+    bad = np.zeros((2, 3 + n))
+    bad[:, 3] = [1.0, -1.0]
+    rp = RowParameters(np.ones(2), np.zeros(2), np.array([[1.0, 1.0], [0.0, 0.0], [0.0, 0.0]]), np.ones(2),
+                       np.ones(2, bool), ["a", "b"])
+    v = np.array([0.03, -0.02, 0.05, 0.01])
+    qp = JetQP(n, order=1, task_gains=(0.7, 0.0), damping=0.05, fallback=False)
+    qp.brake_at(k_gain, v)
+    assert np.array_equal(qp.brake, -k_gain * v)
+    x = qp.solve(np.vstack([jets[:m], bad]), m, np.zeros(m), rp)
+    assert qp.last_braking
+    ub = -k_gain * v
+    w = 1e4
+    Hs = np.diag([2.0] * n + [1.0, 1.0]) + 1e-12 * np.eye(n + 2)
+    gs = np.concatenate([-2.0 * ub, [w, w]])
+    A = np.zeros((n + 2, 4))
+    A[0, 0], A[n, 0] = 1.0, 1.0
+    A[0, 1], A[n + 1, 1] = -1.0, 1.0
+    A[n, 2], A[n + 1, 3] = 1.0, 1.0
+    ref = quadprog.solve_qp(Hs, -gs, A, np.array([1.0, 1.0, 0.0, 0.0]), 0)[0]
+    assert np.allclose(x, ref[:n], atol=1e-7) and not np.allclose(x, 0.0, atol=1e-3)
+    qp.brake = None
+    assert qp.brake is None

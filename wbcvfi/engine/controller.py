@@ -302,7 +302,7 @@ class Controller:
             if o is not None:
                 masks.append((n_rows, o))
             n_rows += k
-        self.last_monitors = monitors
+        self._monitors = monitors  # (last_monitors, set without its property)
         if dyn != lay.dyn:  # (compared part by part: the same item, row count and names list as the last step's)
             lay.update(dyn, self._layouts, self._parameters)
         self._rowmap = (lay.meta, row_jets)
@@ -406,7 +406,7 @@ class Controller:
                 P, self._contact_map = unactuated_base_map(np.zeros((0, self.n)) if E is None else E, self.n_base,
                                                            self.contact_weights)
                 self._contact_mn = (M, nle)
-                M, nle = P @ M, P @ nle
+                M, nle = P.dot(M), P.dot(nle)
         limits = self.limits
         effort = M is not None and limits.effort
         if self.order == 1:
@@ -438,17 +438,20 @@ class Controller:
         When the constraints cannot all hold, the task is given up for that step and the command minimises
         the safety rows' violations around braking (``qp.last_braking``; the rows in ``qp.last_relaxed``)."""
         v, jets, m, target, rp, lo, hi, args, M, nle = self._assemble(q, v, t)
-        self.qp.brake = None if self.order == 1 else -self.brake_gain * v
+        if self.order == 1:
+            self.qp.brake = None
+        else:  # q̈ = −k q̇ (formed only if the step brakes)
+            self.qp.brake_at(self.brake_gain, v)
         u = self.qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], True, *args[4:])
         if self.level2 is not None:  # (u finite: JetQP.solve_at returns no NaN/inf, it raises NonFiniteError)
             u = self._level2(jets, m, rp, lo, hi, args, v, u)
         if self.dynamics is None:
             self.last_acceleration = u if self.order == 2 else None
             return u
-        tau = nle + M @ u
+        tau = nle + M.dot(u)
         if self.n_base:
             M0, n0 = self._contact_mn
-            self.last_contact_forces = self._contact_map @ (M0 @ u + n0)
+            self.last_contact_forces = self._contact_map.dot(M0.dot(u) + n0)
             tau[: self.n_base] = 0.0  # exactly zero (P's base rows vanish up to rounding)
         if not math.isfinite(tau.dot(tau)):
             raise NonFiniteError("Controller: non-finite torque (check the dynamics model)")

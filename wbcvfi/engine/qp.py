@@ -142,8 +142,23 @@ class JetQP(InfeasibleSteps):
         self.last_kkt, self.last_iterations = 0.0, 0
         self.last_multipliers = np.zeros(0)
         self._last: tuple | None = None
-        self.brake: np.ndarray | None = None  # the braking command of :meth:`_brake` (set by the controller)
+        self.brake = None  # the braking command of :meth:`_brake` (set by the controller)
         self.braking_count, self.last_braking = 0, False
+
+    @property
+    def brake(self) -> np.ndarray | None:
+        """The braking command u_b of :meth:`_brake` (None: u_b = 0): as set, or −k q̇ formed when read after
+        :meth:`brake_at` (k, q̇) (the controller's per-step call: only a braking step forms it)."""
+        kv = self._brake_kv
+        return self._brake_u if kv is None else -kv[0] * kv[1]
+
+    @brake.setter
+    def brake(self, value: np.ndarray | None) -> None:
+        self._brake_u, self._brake_kv = value, None
+
+    def brake_at(self, gain: float, v: np.ndarray) -> None:
+        """u_b = −``gain`` [1/s] ``v`` [rad/s], formed when :attr:`brake` is read (``v`` not copied: the step's)."""
+        self._brake_kv = (gain, v)
 
     @property
     def last_multipliers(self) -> np.ndarray:
