@@ -158,3 +158,34 @@ def test_monitors_read_after_the_callers_arrays_and_the_kinematics_moved_are_the
             d = distance_terms(ref, pairs[c.name]).d
             assert np.allclose(mon.value, d, atol=1e-12), c.name
             assert np.allclose(mon.violation, np.maximum(0.0, 0.02 - d), atol=1e-12), c.name
+
+
+class _OwnUnused(DistanceConstraint):
+    """A compiled constraint whose class says its (one, closest-point) row carries no constraint this step."""
+
+    def unused(self) -> np.ndarray:
+        return np.array([True])
+
+
+def test_a_closest_point_row_is_switched_off_by_its_own_unused_only() -> None:
+    """A compiled closest-point constraint (§4.3) without ``influence`` switches its row off only when its class
+    has its own ``unused``/``off_rows`` (the step calls off_rows only then): the QP row's bound is +inf (off) for
+    the subclass, finite for the plain constraint, and each command is the oracle's (the row held, or left out)."""
+    robot = load_robot("ur5")
+    pts = [_plane("f0", "tool0", [0, 0, 0.05], [0, 0, 1]), _plane("f1", "wrist_2_link", [0, 0, 0.05], [0, 0, 1])]
+    rng = np.random.default_rng(3)
+    q = robot.q0 + rng.normal(0, 0.2, robot.model.nq)
+    kin = Kinematics(robot.model).update(q)
+    d = distance_terms(kin, pts).d
+    closest = [pts[int(np.argmin(d))]]
+    for cls, off in ((DistanceConstraint, False), (_OwnUnused, True)):
+        ctrl = Controller(robot, mode="velocity", task=PositionTask("tool0", TARGET),
+                          constraints=[cls("floor", pts, d_safe=0.02, eta=1.0)], eta=0.5, damping=0.01, limits="none")
+        for _ in range(2):  # (the second step on the layout of the first)
+            u = ctrl.step(q)
+        p = ctrl.build(q)
+        assert p.u.shape == (1,) and bool(p.u[0] == np.inf) is off
+        rows = [] if off else [first_order_rows(distance_terms(kin, closest), eta=1.0, d_safe=0.02)]
+        u0 = VelocityController(robot.model.nv, eta=0.5, damping=0.01).step(position_task(kin, "tool0", TARGET),
+                                                                             rows=rows)
+        assert np.allclose(u, u0, atol=1e-6 * (1 + np.abs(u0).max()))

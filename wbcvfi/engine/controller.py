@@ -191,15 +191,7 @@ class Controller:
     def _row_parameters(self, c: Constraint, k: int) -> tuple:
         key = (c.name, k)
         if key not in self._params:
-            sd = c.safe()
-            if self.order == 1:
-                g1 = c.eta if c.eta is not None else self.defaults["vfi_eta"]
-                g2 = 0.0
-            else:
-                g1 = c.eta_d if c.eta_d is not None else self.defaults["vfi_eta_d"]
-                g2 = c.eta_p if c.eta_p is not None else self.defaults["vfi_eta_p"]
-            ds = np.array([[float(sd.value)], [float(sd.dot)], [float(sd.ddot)]]) * np.ones((3, k))
-            self._params[key] = (np.full(k, g1), np.full(k, g2), ds, np.full(k, c.sign), np.full(k, c.safety))
+            self._params[key] = plan.row_parameters(c, k, self.order, self.defaults)
         return self._params[key]
 
     @property
@@ -280,6 +272,7 @@ class Controller:
                     i = int(cj[:, 0].argmin())
                     cj = cj[i:i + 1]
                 k = cj.shape[0]
+                o = c.off_rows(cj[:, 0]) if it.own_off or c.influence is not None else None
             else:
                 if hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
                     cj = c.jets(self.kin, t, vv)
@@ -296,7 +289,7 @@ class Controller:
                     if k == 0:
                         continue
                     rnames = c.qp_names(k, mon)
-            o = c.off_rows(cj[:, 0])
+                o = c.off_rows(cj[:, 0])
             row_jets.append(cj)
             dyn.append((it, k, rnames))
             if o is not None:

@@ -29,7 +29,7 @@ import numpy as np
 from wbcvfi.engine.items import Constraint
 
 __all__ = ["COMPILED", "STATIC", "EXTERNAL", "BLOCK", "ONE", "EXT_ON", "EXT_OFF", "Item", "Block", "Layout", "as_slice",
-           "items", "layout", "segments"]
+           "items", "layout", "row_parameters", "segments"]
 
 COMPILED, STATIC, EXTERNAL = 0, 1, 2  # item kinds
 BLOCK, ONE, EXT_ON, EXT_OFF = 0, 1, 2, 3  # segment kinds
@@ -39,8 +39,9 @@ BLOCK, ONE, EXT_ON, EXT_OFF = 0, 1, 2, 3  # segment kinds
 class Item:
     """A constraint of the controller: its ``kind``, program ``rows`` and frozen rows ``static`` (slices, or index
     arrays if not consecutive; None for external items), the rows its monitor reads (``mrows``), its row count k,
-    its QP rows' names (compiled items), whether only the closest of its robot points is enforced (§4.3) and its
-    ``index`` in the controller's constraints (its monitor's)."""
+    its QP rows' names (compiled items), whether only the closest of its robot points is enforced (§4.3), its
+    ``index`` in the controller's constraints (its monitor's) and whether its class has its own ``off_rows`` or
+    ``unused`` (``own_off``; if not, a compiled item without ``influence`` switches no row off: not called)."""
 
     c: Constraint
     kind: int
@@ -51,6 +52,7 @@ class Item:
     names: list[str] | None
     closest: bool
     index: int
+    own_off: bool = True
 
 
 @dataclass(frozen=True)
@@ -84,8 +86,23 @@ def items(constraints: list[Constraint], rows: dict[str, list[int]], order: int)
         closest = kind != EXTERNAL and k > 1 and c.kind == "distance"
         names = c.row_names(1 if closest else k) if kind != EXTERNAL else None
         mrows = static if kind == STATIC and order == 1 else r  # (β_res = 0 at first order: ḋ at q̇ = 0)
-        out.append(Item(c, kind, as_slice(r), as_slice(static), as_slice(mrows), k, names, closest, i))
+        own_off = type(c).off_rows is not Constraint.off_rows or type(c).unused is not Constraint.unused
+        out.append(Item(c, kind, as_slice(r), as_slice(static), as_slice(mrows), k, names, closest, i, own_off))
     return out
+
+
+def row_parameters(c: Constraint, k: int, order: int, defaults: dict[str, float]) -> tuple:
+    """(gain1 (k,), gain2 (k,), (d_safe, ḋ_safe, d̈_safe) (3, k), sign (k,), safety (k,)) of k rows of ``c`` at
+    ``order`` 1 (η) or 2 (η_d, η_p; (4.6)–(4.8)), the controller's ``defaults`` where ``c`` gives none."""
+    sd = c.safe()
+    if order == 1:
+        g1 = c.eta if c.eta is not None else defaults["vfi_eta"]
+        g2 = 0.0
+    else:
+        g1 = c.eta_d if c.eta_d is not None else defaults["vfi_eta_d"]
+        g2 = c.eta_p if c.eta_p is not None else defaults["vfi_eta_p"]
+    ds = np.array([[float(sd.value)], [float(sd.dot)], [float(sd.ddot)]]) * np.ones((3, k))
+    return np.full(k, g1), np.full(k, g2), ds, np.full(k, c.sign), np.full(k, c.safety)
 
 
 def _plain(it: Item) -> bool:
