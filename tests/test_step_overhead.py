@@ -189,3 +189,28 @@ def test_a_closest_point_row_is_switched_off_by_its_own_unused_only() -> None:
         u0 = VelocityController(robot.model.nv, eta=0.5, damping=0.01).step(position_task(kin, "tool0", TARGET),
                                                                              rows=rows)
         assert np.allclose(u, u0, atol=1e-6 * (1 + np.abs(u0).max()))
+
+
+def test_q_of_other_dtypes_and_byte_orders_and_non_finite_q() -> None:
+    """q given as big-endian float64, float32 or a list is converted (the fast test takes only native float64
+    arrays of the model's shape): the command is the oracle's at that q; NaN, inf and a q whose qᵀq overflows
+    raise ShapeError, a wrong shape names it."""
+    import pytest
+
+    from wbcvfi.errors import ShapeError
+
+    robot = load_robot("ur5")
+    pairs = _pairs()
+    ctrl = _controller(robot, Kinematics(robot.model), pairs)
+    ctrl.enforced = {"floor", "wall"}
+    q = (robot.q0 + np.random.default_rng(2).normal(0, 0.3, robot.model.nq)).astype(np.float32).astype(float)
+    u0, _ = _oracle_step(robot, q, pairs, ["floor", "wall"], {})
+    for qq in (q.astype(">f8"), q.astype(np.float32), list(q)):
+        assert np.allclose(ctrl.step(qq), u0, atol=1e-6 * (1 + np.abs(u0).max()))
+    for bad in (np.nan, np.inf, 1e200):
+        qb = q.copy()
+        qb[1] = bad
+        with pytest.raises(ShapeError, match="NaN or inf"), np.errstate(over="ignore"):  # (qᵀq overflows: inf)
+            ctrl.step(qb)
+    with pytest.raises(ShapeError, match=r"q must have shape \(6,\)"):
+        ctrl.step(q[:5])
