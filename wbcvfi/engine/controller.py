@@ -43,6 +43,7 @@ from wbcvfi.vfi.jets import task_jets, without_residual
 __all__ = ["Controller", "MODES"]
 
 MODES = ("velocity", "acceleration", "hierarchical", "torque")
+_F8 = np.dtype(np.float64)  # (the native float64 dtype: ``a.dtype is _F8`` as the fast test)
 
 
 def _dynamics(spec: Any, model: Any) -> Any:
@@ -81,6 +82,7 @@ class Controller:
             raise ShapeError(f"unknown controller mode {mode!r}; valid choices: {', '.join(MODES)}")
         self.model = getattr(robot, "model", robot)
         self.mode, self.n = mode, self.model.nv
+        self._q_shape = (self.model.nq,)
         self.order = 1 if mode == "velocity" else 2
         if hierarchy_alpha is not None and mode == "velocity":
             raise ShapeError("hierarchy_alpha: the two-level controller (3.5)-(3.6) is acceleration-level "
@@ -189,15 +191,7 @@ class Controller:
     def _row_parameters(self, c: Constraint, k: int) -> tuple:
         key = (c.name, k)
         if key not in self._params:
-            sd = c.safe()
-            if self.order == 1:
-                g1 = c.eta if c.eta is not None else self.defaults["vfi_eta"]
-                g2 = 0.0
-            else:
-                g1 = c.eta_d if c.eta_d is not None else self.defaults["vfi_eta_d"]
-                g2 = c.eta_p if c.eta_p is not None else self.defaults["vfi_eta_p"]
-            ds = np.array([[float(sd.value)], [float(sd.dot)], [float(sd.ddot)]]) * np.ones((3, k))
-            self._params[key] = (np.full(k, g1), np.full(k, g2), ds, np.full(k, c.sign), np.full(k, c.safety))
+            self._params[key] = plan.row_parameters(c, k, self.order, self.defaults)
         return self._params[key]
 
     @property
@@ -278,6 +272,7 @@ class Controller:
                     i = int(cj[:, 0].argmin())
                     cj = cj[i:i + 1]
                 k = cj.shape[0]
+                o = c.off_rows(cj[:, 0]) if it.own_off or c.influence is not None else None
             else:
                 if hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
                     cj = c.jets(self.kin, t, vv)
@@ -294,13 +289,13 @@ class Controller:
                     if k == 0:
                         continue
                     rnames = c.qp_names(k, mon)
-            o = c.off_rows(cj[:, 0])
+                o = c.off_rows(cj[:, 0])
             row_jets.append(cj)
             dyn.append((it, k, rnames))
             if o is not None:
                 masks.append((n_rows, o))
             n_rows += k
-        self.last_monitors = monitors
+        self._monitors = monitors  # (last_monitors, set without its property)
         if dyn != lay.dyn:  # (compared part by part: the same item, row count and names list as the last step's)
             lay.update(dyn, self._layouts, self._parameters)
         self._rowmap = (lay.meta, row_jets)
@@ -404,7 +399,7 @@ class Controller:
                 P, self._contact_map = unactuated_base_map(np.zeros((0, self.n)) if E is None else E, self.n_base,
                                                            self.contact_weights)
                 self._contact_mn = (M, nle)
-                M, nle = P @ M, P @ nle
+                M, nle = P.dot(M), P.dot(nle)
         limits = self.limits
         effort = M is not None and limits.effort
         if self.order == 1:
@@ -436,21 +431,22 @@ class Controller:
         When the constraints cannot all hold, the task is given up for that step and the command minimises
         the safety rows' violations around braking (``qp.last_braking``; the rows in ``qp.last_relaxed``)."""
         v, jets, m, target, rp, lo, hi, args, M, nle = self._assemble(q, v, t)
-        self.qp.brake = None if self.order == 1 else -self.brake_gain * v
+        if self.order == 1:
+            self.qp.brake = None
+        else:  # q̈ = −k q̇ (formed only if the step brakes)
+            self.qp.brake_at(self.brake_gain, v)
         u = self.qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], True, *args[4:])
-        if self.level2 is not None:
+        if self.level2 is not None:  # (u finite: JetQP.solve_at returns no NaN/inf, it raises NonFiniteError)
             u = self._level2(jets, m, rp, lo, hi, args, v, u)
-        if not math.isfinite(float(u @ u)):
-            raise NonFiniteError("Controller: non-finite command")
         if self.dynamics is None:
             self.last_acceleration = u if self.order == 2 else None
             return u
-        tau = nle + M @ u
+        tau = nle + M.dot(u)
         if self.n_base:
             M0, n0 = self._contact_mn
-            self.last_contact_forces = self._contact_map @ (M0 @ u + n0)
+            self.last_contact_forces = self._contact_map.dot(M0.dot(u) + n0)
             tau[: self.n_base] = 0.0  # exactly zero (P's base rows vanish up to rounding)
-        if not math.isfinite(float(tau @ tau)):
+        if not math.isfinite(tau.dot(tau)):
             raise NonFiniteError("Controller: non-finite torque (check the dynamics model)")
         self.last_acceleration = u
         return tau
@@ -469,19 +465,21 @@ class Controller:
                                     q, vv, a_max, M, nle)
 
     def _checked(self, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray | None]:
+        """(q, v) as float arrays of the model's shapes, finite (else a ShapeError naming the wrong one); v None at
+        velocity level (ignored)."""
         n = self.n
-        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self.model.nq,)):
+        if not (type(q) is np.ndarray and q.dtype is _F8 and q.shape == self._q_shape):
             q = np.asarray(q, dtype=float)
-            if q.shape != (self.model.nq,):
+            if q.shape != self._q_shape:
                 raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
-        if not math.isfinite(float(q @ q)):
+        if not math.isfinite(q.dot(q)):  # (NaN, inf and |q| ≳ 1e154 fail)
             raise ShapeError("q contains NaN or inf")
         if self.order == 2:
             if v is None:
                 raise ShapeError(f"{self.mode} control needs the joint velocities v")
-            if not (type(v) is np.ndarray and v.dtype == np.float64):
+            if not (type(v) is np.ndarray and v.dtype is _F8):
                 v = np.asarray(v, dtype=float)
-            if v.shape != (n,) or not math.isfinite(float(v @ v)):
+            if v.shape != (n,) or not math.isfinite(v.dot(v)):
                 raise ShapeError(f"v must be a finite array of shape ({n},), got shape {v.shape}")
         return q, v
 
