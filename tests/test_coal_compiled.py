@@ -34,8 +34,22 @@ from wbcvfi.vfi.obstacles import SinusoidalLinearObstacle
 def _pair_of_paths(robot, **options):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", geo.PairExcludedWarning)
-        return (geo.CollisionPairs(robot, **options, compiled=True),
+        return (_at_pinocchio_placements(geo.CollisionPairs(robot, **options, compiled=True)),
                 geo.CollisionPairs(robot, **options, compiled=False))
+
+
+def _at_pinocchio_placements(pairs):
+    """The compiled pairs queried at Pinocchio's geometry placements, as the oracle is, so that both paths get the
+    same coal results (the compiled path's own placements, from its DQ pass, equal Pinocchio's to rounding,
+    ``test_step_placements.py``; a rounding of the witness points can flip a knife-edge feature class)."""
+    m = pairs._model
+
+    def placed(kin, t):
+        m.update(pairs._data(kin), t)
+        return m.placements()
+
+    pairs._placed = placed
+    return pairs
 
 
 def _compare(fast, slow, kin, t, second_order, within, fd_noise=0.0):

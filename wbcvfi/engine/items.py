@@ -276,22 +276,13 @@ class ExternalConstraint(Constraint):
         return list(self._names(k)) if self._monitor is None else super().row_names(k)
 
 
-_POINT_KINEMATICS: dict[int, tuple[Any, Any]] = {}
-
-
 def _shared_point_kinematics(model: Any) -> Any:
-    """One :class:`~wbcvfi.vfi.compiled.PointKinematics` per Pinocchio model (the last few kept): the coal
-    constraints of a controller share its forward pass, cached per (q, v)."""
+    """The model's shared :class:`~wbcvfi.vfi.compiled.PointKinematics` (:meth:`PointKinematics.shared
+    <wbcvfi.vfi.compiled.PointKinematics.shared>`): the coal constraints, the contact items and the controller's
+    RowProgram of a model share its forward pass, cached per (q, v)."""
     from wbcvfi.vfi.compiled import PointKinematics
 
-    hit = _POINT_KINEMATICS.get(id(model))
-    if hit is not None and hit[0] is model:
-        return hit[1]
-    if len(_POINT_KINEMATICS) >= 8:
-        _POINT_KINEMATICS.pop(next(iter(_POINT_KINEMATICS)))
-    pk = PointKinematics(model)
-    _POINT_KINEMATICS[id(model)] = (model, pk)
-    return pk
+    return PointKinematics.shared(model)
 
 
 class CoalConstraint(ExternalConstraint):

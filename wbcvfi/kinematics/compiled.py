@@ -61,7 +61,7 @@ from wbcvfi.dq import algebra as dqa
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics.model import Site
 
-__all__ = ["CompiledSites", "POINT", "DIRECTION", "com_jet", "com_sites", "weighted_jet"]
+__all__ = ["CompiledSites", "POINT", "DIRECTION", "com_jet", "com_sites", "pose_matrix", "weighted_jet"]
 
 POINT, DIRECTION = 0, 1
 # joint types of the ``jtype`` table: 1-DOF screws (local factor linear in a constant basis), then multi-DOF
@@ -103,6 +103,18 @@ def _adjoint(x: np.ndarray, h: np.ndarray, tmp: np.ndarray, out6: np.ndarray) ->
 @numba.njit(**_JIT)
 def _cross(a0, a1, a2, b0, b1, b2):  # noqa: ANN001, ANN202 - 3-D cross product
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@numba.njit(**_JIT)
+def pose_matrix(x: np.ndarray, R: np.ndarray, p: np.ndarray) -> None:
+    """Rotation matrix R (3, 3) and translation p (3,) [m] of a unit DQ x = r + eps 1/2 p r (8,): R the matrix
+    of Ad(r) u = r u r* (A.11), r = w + x i + y j + z k, and p = vec3(2 D(x) P(x)*)."""
+    w, a, b, c = x[0], x[1], x[2], x[3]
+    R[0, 0], R[0, 1], R[0, 2] = 1.0 - 2.0 * (b * b + c * c), 2.0 * (a * b - w * c), 2.0 * (a * c + w * b)
+    R[1, 0], R[1, 1], R[1, 2] = 2.0 * (a * b + w * c), 1.0 - 2.0 * (a * a + c * c), 2.0 * (b * c - w * a)
+    R[2, 0], R[2, 1], R[2, 2] = 2.0 * (a * c - w * b), 2.0 * (b * c + w * a), 1.0 - 2.0 * (a * a + b * b)
+    t = _qmul(x[4], x[5], x[6], x[7], w, -a, -b, -c)
+    p[0], p[1], p[2] = 2.0 * t[1], 2.0 * t[2], 2.0 * t[3]
 
 
 # ------------------------------------------------------------------------------------------ kernels
@@ -357,9 +369,13 @@ class CompiledSites:
         self.axes = np.zeros((self.nv, 6))
         self.jets = np.zeros((len(sites), 3, 3 + self.nv))
         self._zero_v = np.zeros(self.nv)
+        #: the state (q.tobytes(), v.tobytes() or None: zero v) that X, axes, T, Tdot hold, set by the caller that
+        #: ran the pass and knows it (PointKinematics, RowProgram.jets); None: unknown (every pass here resets it)
+        self.key: tuple | None = None
 
     def forward(self, q: np.ndarray, v: np.ndarray | None = None) -> None:
         """Joint poses, world axes and twists at (q, v) (v = None: zero velocity)."""
+        self.key = None
         forward_pass(q, self._zero_v if v is None else v, *self.kin_tables, self.X, self.axes, self.T, self.Tdot)
 
     def __call__(self, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:

@@ -1,7 +1,9 @@
 """DQ kinematics of a Pinocchio model: poses and pose Jacobians of any frame, in DQ algebra.
 
-Pinocchio supplies the model (joint placements, joint types, inertias) and one forward pass of
-joint placements per :meth:`Kinematics.update`; every Jacobian and derivative is then computed
+Pinocchio supplies the model (joint placements, joint types, inertias) and, for the readers of
+:attr:`Kinematics.data`, one forward pass of joint placements per :meth:`Kinematics.update`, run when ``data``
+is first read after the update (``placements_current``: a step whose items read only q and v, e.g. the compiled
+coal rows, runs none); every Jacobian and derivative is then computed
 in DQ algebra from the joints' world-frame motion axes (no ``pinocchio.getFrameJacobian``):
 
 - each joint DOF k has a constant motion axis xi_k^loc = omega + eps v in its joint frame
@@ -81,7 +83,7 @@ class Kinematics:
 
     def __init__(self, model: pin.Model) -> None:
         self.model = model
-        self.data = model.createData()
+        self._data = model.createData()
         self.nv = model.nv
         nj = model.njoints
         self._dof_joint = np.zeros(model.nv, dtype=int)
@@ -98,6 +100,7 @@ class Kinematics:
         self._tables: dict[tuple, _SiteTable] = {}
         self._com_sites: list[Site] | None = None
         self.q: np.ndarray | None = None
+        self.placements_current = False  # whether data (oMi) is at q (update() leaves it to the first read of data)
         self.poses_current = False  # whether the DQ poses are those of q (update(..., poses=False) leaves them unset)
         self.v: np.ndarray | None = None
         self._X: np.ndarray | None = dqa.identity((nj,))
@@ -121,7 +124,7 @@ class Kinematics:
     # ------------------------------------------------------------------ setup
     def _local_axes(self) -> None:
         """Motion axes of every DOF in its joint frame, checked constant in q."""
-        m, d = self.model, self.data
+        m, d = self.model, self._data
         qa = pin.randomConfiguration(m, -np.ones(m.nq), np.ones(m.nq)) if m.nq else np.zeros(0)
         pin.forwardKinematics(m, d, qa)
         Sa = [np.array(d.joints[i].S).reshape(6, -1) for i in range(1, m.njoints)]
@@ -178,25 +181,34 @@ class Kinematics:
         return Site(name or self.model.names[joint], int(joint), dqa.identity() if placement is None else placement)
 
     # ----------------------------------------------------------------- update
+    @property
+    def data(self) -> pin.Data:
+        """Pinocchio's Data with the joint placements ``oMi`` at the last :meth:`update`'s q: the forward pass
+        (``pinocchio.forwardKinematics``) runs here, on the first read after an update (``placements_current``)."""
+        if not self.placements_current and self.q is not None:
+            pin.forwardKinematics(self.model, self._data, self.q)
+            self.placements_current = True
+        return self._data
+
     def update(self, q: np.ndarray, v: np.ndarray | None = None, *, poses: bool = True) -> "Kinematics":
         """One forward pass at configuration q (nq,), with joint velocities v (nv,) if derivatives are needed.
 
-        ``poses=False``: only Pinocchio's joint placements (``data.oMi``, what coal's geometry placements need)
-        and ``q``, ``v``; the DQ poses, axes and twists are left unset (``poses_current`` False), so that
-        reading them fails instead of returning those of an older state."""
+        Pinocchio's joint placements (``data.oMi``) follow when :attr:`data` is next read. ``poses=False``: only
+        ``q``, ``v`` (what the compiled items read); the DQ poses, axes and twists are left unset
+        (``poses_current`` False), so that reading them fails instead of returning those of an older state."""
         q = np.asarray(q, dtype=float)
         if q.shape != (self.model.nq,):
             raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
         if not math.isfinite(np.vdot(q, q)) and not np.all(np.isfinite(q)):  # (vdot: one call, no warnings; exact if it overflows)
             raise ShapeError("q contains NaN or inf")
-        pin.forwardKinematics(self.model, self.data, q)  # keeps self.data (oMi) current for other users
+        self.q, self.placements_current = q, False  # (data's oMi: computed at q when data is next read)
         self.poses_current = poses
         if not poses:
             if v is not None:
                 v = np.asarray(v, dtype=float)
                 if v.shape != (self.nv,):
                     raise ShapeError(f"v must have shape ({self.nv},), got {v.shape}")
-            self.q, self.v = q, v
+            self.v = v
             self._X = self._X_any = self._Xi = self._XiS = self._XX = self._XiT = None
             self._T = self._Xi_dot = None
             self._cross, self._fused = {}, None
@@ -220,7 +232,6 @@ class Kinematics:
         XiS[:nv] = self._Xi
         self._XX = XiS.T
         self._XiT = self._Xi.T
-        self.q = q
         self._cross = {}
         self._expected, self._used, self._fused = self._used, {}, None
         if v is not None:

@@ -192,21 +192,44 @@ def world_point_jets(axes, T, Tdot, support, joints, points, out):  # noqa: ANN0
 class PointKinematics:
     """Compiled jets of body-fixed points given in the world, with the bodies' angular velocities: the hook
     that gives :class:`~wbcvfi.vfi.geometry.CollisionPairs` its witness-point Jacobians and rates in compiled
-    code (one forward pass per state, cached)."""
+    code (one forward pass per state, cached).
+
+    :meth:`shared` gives one instance per model, whose pass (``_cs``: X, axes, T, Tdot) the model's
+    :class:`RowProgram` s, coal rows and compiled contact items all read: whichever runs the pass at a state
+    (q, v) records it in ``_cs.key`` and the others, at that state, run none (one pass per control step)."""
+
+    _registry: dict[int, tuple[Any, PointKinematics]] = {}
 
     def __init__(self, model: Any) -> None:
         self.model, self.n = model, model.nv
         self._cs = CompiledSites(model, [], [])
-        self._key: tuple | None = None
+
+    @classmethod
+    def shared(cls, model: Any) -> PointKinematics:
+        """The instance of ``model`` (one per Pinocchio model object; the last few models kept)."""
+        hit = cls._registry.get(id(model))
+        if hit is not None and hit[0] is model:
+            return hit[1]
+        if len(cls._registry) >= 8:
+            cls._registry.pop(next(iter(cls._registry)))
+        pk = cls(model)
+        cls._registry[id(model)] = (model, pk)
+        return pk
+
+    @property
+    def _key(self) -> tuple | None:
+        """The state (q bytes, v bytes or None) of the pass now in ``_cs`` (None: unknown)."""
+        return self._cs.key
 
     def forward(self, q: np.ndarray, v: np.ndarray | None) -> CompiledSites:
         """The compiled forward pass at (q, v) (cached: repeated calls at the same state are free); its arrays
         ``axes, T, Tdot, support`` feed :func:`world_point_jets`."""
         key = (q.tobytes(), None if v is None else v.tobytes())
-        if key != self._key:
-            self._cs.forward(q, v)
-            self._key = key
-        return self._cs
+        cs = self._cs
+        if key != cs.key:
+            cs.forward(q, v)
+            cs.key = key
+        return cs
 
     def __call__(self, q: np.ndarray, v: np.ndarray | None, points: np.ndarray,
                  joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -260,7 +283,9 @@ class RowProgram:
 
     Add rows in the order they should appear (:meth:`add_pairs`, :meth:`add_tilt_cone`,
     :meth:`add_joint_cones`), then call :meth:`jets` / :meth:`terms` at each step. ``kin`` supplies the
-    model and resolves frame names into sites; its own ``update`` is not used.
+    model and resolves frame names into sites; its own ``update`` is not used. The forward pass runs in the
+    arrays of the model's shared :class:`PointKinematics` (:meth:`PointKinematics.shared`), its state recorded
+    there: the coal rows and contact items at the same (q, v) read it and run no pass of their own.
     """
 
     def __init__(self, kin: Kinematics) -> None:
@@ -276,6 +301,8 @@ class RowProgram:
         self._rows: list[tuple[int, int, int, float, float]] = []
         self.names: list[str] = []
         self._compiled: tuple | None = None
+        self._pass: CompiledSites | None = None  # the shared forward pass (set by _compile)
+        self._state: tuple | None = None  # (q bytes, v bytes or None) of the last jets call
 
     # -------------------------------------------------------------------------- building
     def _site(self, frame: Any, offset: Any, kind: str, axis: str | None) -> int:
@@ -374,7 +401,8 @@ class RowProgram:
         if not self._rows:
             raise ShapeError("RowProgram has no rows: add pairs, tilt cones or joint cones first")
         cs = CompiledSites(self.model, self._sites, self._site_kind, self._site_axis)
-        kin_tables = (*cs.kin_tables, cs.support)
+        fp = self._pass = PointKinematics.shared(self.model)._cs  # (the joint tables and pass of the model)
+        kin_tables = (*fp.kin_tables, fp.support)
         site_tables = (cs.site_joint, cs.site_placement, cs.site_kind, cs.site_axis)
         ops = np.array(self._ops, dtype=np.int64).reshape(-1, 3)
         op_tables = (ops[:, 0].copy(), ops[:, 1].copy(), ops[:, 2].copy())
@@ -383,7 +411,7 @@ class RowProgram:
                       np.array([r[2] for r in rows], np.int64), np.array([r[3] for r in rows]),
                       np.array([r[4] for r in rows]))
         W = 3 + self.n
-        scratch = (cs.X, cs.axes, cs.T, cs.Tdot, cs.jets, np.zeros((len(self._ops), 2, 3, W)))
+        scratch = (fp.X, fp.axes, fp.T, fp.Tdot, cs.jets, np.zeros((len(self._ops), 2, 3, W)))
         world = np.zeros((max(len(self._world), 1), 2, 3, 3))
         static = [isinstance(w, (PrimitiveState, StaticObstacle)) for w in self._world]  # (never moves)
         for i, w in enumerate(self._world):
@@ -400,8 +428,10 @@ class RowProgram:
         kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, out = c
         for i in moving:
             _set_world(world[i], self._world[i].state(t), self._world_static[i])
+        self._pass.key = None  # (the shared pass is rewritten: its state is known again once the call is done)
         row_jets(q, self._zero_v if v is None else v, kin_tables, site_tables, world, op_tables, row_tables,
                  scratch, out)
+        self._pass.key = self._state = (q.tobytes(), None if v is None else v.tobytes())  # (the pass now there)
         return out
 
     def point_jets(self, points: np.ndarray, joints: np.ndarray) -> np.ndarray:
@@ -412,6 +442,10 @@ class RowProgram:
         kin_tables, scratch = c[0], c[5]
         X, axes, T, Tdot = scratch[0], scratch[1], scratch[2], scratch[3]
         support = kin_tables[-1]
+        if self._state is not None and self._pass.key != self._state:  # (another user's pass since: back to ours)
+            qb, vb = self._state
+            self._pass.forward(np.frombuffer(qb), None if vb is None else np.frombuffer(vb))
+            self._pass.key = self._state
         pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
         jnt = np.ascontiguousarray(joints, dtype=np.int64).reshape(-1)
         out = np.empty((pts.shape[0], 3, 3 + self.n))

@@ -114,6 +114,11 @@ class PairModel:
         self._p_scratch, self._read_scratch = np.empty((len(self._results), 3)), np.empty(len(self._results), np.bool_)
         self._moving_views = [object_placement_view(self.gm, gid) for gid, _ in self._moving]
         self._moving_R: dict[int, Any] = {}  # the rotation array last written through each view
+        #: per geometry its parent joint (g,) and object placement M_g (g, 12) (rotation column-major, then the
+        #: translation [m]; the moving shapes' rows at the time of :meth:`place_moving`): oMg = oMi[joint] M_g
+        self.geom_joint = np.array([int(o.parentJoint) for o in self._objects], np.int64)
+        self.local = np.array([np.r_[np.asarray(o.placement.rotation).T.reshape(9), o.placement.translation]
+                               for o in self._objects]).reshape(-1, 12)
 
     def _add(self, name: str, joint: int, frame: int, placement: pin.SE3, geometry: Any) -> int:
         gid = self.gm.addGeometryObject(pin.GeometryObject(name, joint, frame, placement, geometry))
@@ -129,19 +134,27 @@ class PairModel:
 
     def update(self, data: pin.Data, t: float = 0.0) -> None:
         """Geometry placements at the kinematics' configuration and time t (the moving shapes' poses are set
-        once per t)."""
+        once per t, :meth:`place_moving`)."""
+        self.place_moving(t)
+        pin.updateGeometryPlacements(self.robot.model, data, self.gm, self.gd)
+
+    def place_moving(self, t: float) -> None:
+        """The moving shapes' object placements at time t [s] (once per t), in the GeometryModel and in
+        :attr:`local` (the robot geometries' rows there are constant)."""
         if self._moving and t != self._placed_t:
             for (gid, shape), view in zip(self._moving, self._moving_views):
                 if view is None:
-                    self._objects[gid].placement = shape.placement(t)
+                    M = shape.placement(t)
+                    self._objects[gid].placement = M
+                    self.local[gid, :9] = np.asarray(M.rotation).T.reshape(9)
+                    self.local[gid, 9:] = M.translation
                 else:  # (the same doubles, written through the view of the object's placement)
                     R, p = shape.pose_arrays(t)
                     if R is not self._moving_R.get(gid):  # (a point obstacle's rotation: one array, written once)
-                        view[:9] = R.T.reshape(9)
+                        view[:9] = self.local[gid, :9] = R.T.reshape(9)
                         self._moving_R[gid] = R
-                    view[9:] = p
+                    view[9:] = self.local[gid, 9:] = p
             self._placed_t = t
-        pin.updateGeometryPlacements(self.robot.model, data, self.gm, self.gd)
 
     def compute(self, data: pin.Data, t: float = 0.0, active: np.ndarray | None = None,
                 placed: bool = False, witness: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -77,9 +77,11 @@ import pinocchio as pin
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots.robot import Robot
+from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows
 from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures
 from wbcvfi.vfi.geometry_model import PairModel
+from wbcvfi.vfi.geometry_place import place_geometries
 from wbcvfi.vfi.geometry_pairs_numpy import _SAME_ROW_TOL, _UNUSED_ROW_OFFSET, numpy_query, numpy_rows
 from wbcvfi.vfi.geometry_names import (
     GeometryIndex,
@@ -327,10 +329,8 @@ class CollisionPairs(PairResults):
         (:meth:`exact_distances` gives theirs when a log needs them)."""
         if within is None:
             return self.distances(kin, t)
-        data = self._data(kin)
         m = self._model
-        m.update(data, t)
-        lb, active = self._compiled.broad_phase(*m.placements(), within)
+        lb, active = self._compiled.broad_phase(*self._placed(kin, t), within)
         d = m.compute_distances(active)
         failed = self._failures(d, None, None, active, None, lb)
         np.copyto(d, lb, where=~active)
@@ -343,7 +343,8 @@ class CollisionPairs(PairResults):
         pairs = np.asarray(pairs, dtype=int)
         sel = np.zeros(len(self.pairs), bool)
         sel[pairs] = True
-        d = self._model.compute(self._data(kin), t, sel, witness=np.zeros(len(sel), bool))[0]
+        self._placed(kin, t)
+        d = self._model.compute(None, t, sel, placed=True, witness=np.zeros(len(sel), bool))[0]
         self._failures(d, None, None, sel, None)
         return d[pairs]
 
@@ -409,12 +410,10 @@ class CollisionPairs(PairResults):
         the failure check; sets :attr:`last`, :attr:`last_exact`. ``cut`` (compiled only): the pairs whose exact
         distance exceeds ``within`` get no witnesses either (their rows J = 0, as the broad phase's skipped ones).
         Returns (R, pos, d, p1, n, rows: the pairs with rows, None: all)."""
-        data = self._data(kin)
         m = self._model
-        m.update(data, t)
-        R, pos = m.placements()
+        R, pos = self._placed(kin, t)
         if not self.compiled:
-            return numpy_query(self, data, t, within, R, pos)
+            return numpy_query(self, None, t, within, R, pos)
         active = lb = None
         if within is not None:
             lb, active = self._compiled.broad_phase(R, pos, within)
@@ -440,9 +439,7 @@ class CollisionPairs(PairResults):
                         active: np.ndarray | None) -> tuple[np.ndarray, ...]:
         """The rows' (d, J, ζ, J̇q̇, ζ̇) from coal's results in compiled code (:mod:`wbcvfi.vfi.geometry_compiled`)."""
         if self.point_kinematics is None:
-            from wbcvfi.vfi.compiled import PointKinematics
-
-            self.point_kinematics = PointKinematics(self.robot.model)
+            self.point_kinematics = PointKinematics.shared(self.robot.model)
         act = self._all_pairs if active is None else active
         st, rows = self._compiled.terms(
             self.point_kinematics, kin.q, kin.v if second_order else None, t, R, pos, d, p1, n, act,
@@ -455,12 +452,46 @@ class CollisionPairs(PairResults):
             self._feature_stage = (st["kinds"], R, pos, act)
         return rows
 
+    def _placed(self, kin: Kinematics | np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The geometry placements at the kinematics' configuration (or at q (nq,)) and time t [s] in coal's
+        GeometryData; returns them (R (g, 3, 3), pos (g, 3) [m], fresh). Compiled pairs on a
+        :class:`Kinematics`: from the joint poses of the shared compiled pass (no pass if it holds this q), written
+        through the checked placements view (:mod:`wbcvfi.vfi.geometry_place`, as the per-step path); else (the
+        numpy oracle, a q, no view) ``pinocchio.updateGeometryPlacements`` from Pinocchio's forward pass."""
+        m = self._model
+        if not (self.compiled and isinstance(kin, Kinematics) and kin.q is not None and m._raw_oMg is not None):
+            m.update(self._data(kin), t)
+            return m.placements()
+        if not m._raw_oMg_checked:  # (the first query: the view against the bindings)
+            m.update(self._data(kin), t)
+            m.placements()
+            if m._raw_oMg is None:
+                return m.placements()
+        self._check(kin)
+        pk = self.point_kinematics
+        if pk is None:
+            pk = self.point_kinematics = PointKinematics.shared(self.robot.model)
+        cs = pk._cs
+        if cs.key is None or cs.key[0] != kin.q.tobytes():  # (the joint poses X depend on q only)
+            pk.forward(kin.q, kin.v)
+        m.place_moving(t)
+        g = len(m.geom_joint)
+        R, pos = np.empty((g, 3, 3)), np.empty((g, 3))
+        place_geometries(cs.X, m.geom_joint, m.local, m._raw_oMg, R, pos)
+        return R, pos
+
+    def _check(self, kin: Kinematics) -> None:
+        """A Kinematics updated at a q of this robot's nq (else an error)."""
+        if kin.q is None:
+            raise WbcvfiError("Kinematics.update(q) must be called before a distance query")
+        if kin.model.nq != self._nq:
+            raise ShapeError(f"kinematics model has nq={kin.model.nq}, robot {self.robot.name!r} has {self._nq}")
+
     def _data(self, kin: Kinematics | np.ndarray) -> pin.Data:
+        """Pinocchio's Data at the kinematics' q (its placements computed on this read, ``Kinematics.data``), or
+        this scene's own at the configuration q (nq,)."""
         if isinstance(kin, Kinematics):
-            if kin.q is None:
-                raise WbcvfiError("Kinematics.update(q) must be called before a distance query")
-            if kin.model.nq != self._nq:
-                raise ShapeError(f"kinematics model has nq={kin.model.nq}, robot {self.robot.name!r} has {self._nq}")
+            self._check(kin)
             return kin.data
         q = np.asarray(kin, dtype=float)
         if q.shape != (self.robot.nq,):

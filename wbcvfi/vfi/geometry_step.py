@@ -6,11 +6,14 @@ in two compiled calls around coal's query.
 per stage with some forty arguments each and a dozen numpy temporaries; with a handful of pairs that glue
 costs several times the kernels and coal's queries together. Here, per step:
 
-1. :func:`_placements_broad` — the geometry placements from the zero-copy view of ``GeometryData.oMg``
-   (:mod:`wbcvfi.vfi.geometry_raw`) and the broad phase's lower bounds and active mask;
+1. :func:`_place_broad` — the compiled forward pass (when the model's shared
+   :class:`~wbcvfi.vfi.compiled.PointKinematics` is not at this (q, v) yet: the controller's
+   :class:`~wbcvfi.vfi.compiled.RowProgram` runs it in the same arrays), the geometry placements from its joint
+   poses written into ``GeometryData.oMg`` through its zero-copy view (:mod:`wbcvfi.vfi.geometry_place`,
+   :mod:`wbcvfi.vfi.geometry_raw`; no Pinocchio forward pass, no ``updateGeometryPlacements``) and the broad
+   phase's lower bounds and active mask;
 2. ``pinocchio.computeDistances`` of the active pairs (skipped, with the activation, when none is active);
-3. :func:`_query_jets`, one call: the point kinematics' forward pass (when the shared
-   :class:`~wbcvfi.vfi.compiled.PointKinematics` is not at this (q, v) yet), :func:`_read_finish` (coal's results
+3. :func:`_query_jets`, one call: :func:`_read_finish` (coal's results
    from the view of ``distanceResults`` and the failure check,
    :func:`~wbcvfi.vfi.geometry_compiled_rows._finish_query`), then :func:`_rows_jets` — the features and contact
    rows (``_classify``), the environment's motion at the rows (translating shapes: one velocity and acceleration
@@ -19,7 +22,8 @@ costs several times the kernels and coal's queries together. Here, per step:
    :func:`wbcvfi.engine.items.row_jets`), with the static tables packed once into three arrays — and, for
    :class:`~wbcvfi.engine.items.CoalConstraint`, the rows the QP switches off (:func:`_off_rows`).
 
-Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``). A failed coal
+Outcomes equal ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``) up to the placements' rounding
+(those of :mod:`wbcvfi.vfi.geometry_place` against ``pinocchio.updateGeometryPlacements``', ~1e-15). A failed coal
 query stops the call after the read and is handled in Python as there (bounds and centre lines, named), then
 :func:`_rows_jets` runs; until a query has checked the results view against the bindings, the results are read
 through the bindings (a step that queries no pair reads nothing: it takes the fused call,
@@ -35,9 +39,10 @@ import numba
 import numpy as np
 import pinocchio as pin
 
-from wbcvfi.kinematics.compiled import forward_pass
+from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled import _classify
 from wbcvfi.vfi.geometry_compiled_rows import _assemble, _lower_bounds
+from wbcvfi.vfi.geometry_place import forward_placements
 from wbcvfi.vfi.geometry_raw import read_results
 from wbcvfi.vfi.geometry_results import _finish_query, finish_query
 from wbcvfi.vfi.jets import fill_jets
@@ -139,27 +144,44 @@ def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
             SB[3 * k:3 * k + nr])
 
 
-@numba.njit(**_JIT)
-def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, R, pos, lb, active):  # noqa: ANN001, ANN201
-    """Rotations R (g, 3, 3) and translations pos (g, 3) from the placements view (g, 12) (rotation column-major),
-    the broad phase's lower bounds lb (k,) and active (k,) (without ``broad``: every pair active, lb not
-    computed); returns (whether ``active`` differs from ``mask`` (the pairs active in coal's GeometryData), the
-    number of active pairs)."""
-    g, k = raw.shape[0], pg.shape[0]
-    for i in range(g):
-        for c in range(3):
-            for r in range(3):
-                R[i, r, c] = raw[i, 3 * c + r]
-            pos[i, c] = raw[i, 9 + c]
+@numba.njit(inline="always", **_JIT)
+def _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active):  # noqa: ANN001, ANN202
+    """The broad phase at the placements R (g, 3, 3), pos (g, 3): lower bounds lb (k,) and active (k,) (without
+    ``broad``: every pair active, lb not computed); returns (whether ``active`` differs from ``mask`` (the pairs
+    active in coal's GeometryData), the number of active pairs)."""
     changed = False
     if broad:
         _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
     n_on = 0
-    for i in range(k):
+    for i in range(pg.shape[0]):
         active[i] = not (lb[i] > within) if broad else True
         changed |= active[i] != mask[i]
         n_on += active[i]
     return changed, n_on
+
+
+@numba.njit(**_JIT)
+def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, R, pos, lb, active):  # noqa: ANN001, ANN201
+    """Rotations R (g, 3, 3) and translations pos (g, 3) read from the placements view (g, 12) (rotation
+    column-major), then :func:`_broad` (the collision checker's broad phase)."""
+    for i in range(raw.shape[0]):
+        for c in range(3):
+            for r in range(3):
+                R[i, r, c] = raw[i, 3 * c + r]
+            pos[i, c] = raw[i, 9 + c]
+    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
+
+
+@numba.njit(**_JIT)
+def _place_broad(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, geom_joint, local,
+                 raw, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, R, pos, lb,
+                 active):  # noqa: ANN001, ANN201, PLR0913
+    """The point kinematics' forward pass at (q, vk) if ``forward``, the geometry placements from its joint poses
+    into the placements view ``raw`` (g, 12) and R (g, 3, 3), pos (g, 3)
+    (:func:`~wbcvfi.vfi.geometry_place.forward_placements`), then :func:`_broad`."""
+    forward_placements(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, geom_joint,
+                       local, raw, R, pos)
+    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
 
 
 @numba.njit(**_JIT)
@@ -223,16 +245,12 @@ def _off_rows(jets, ok, mon, off):  # noqa: ANN001, ANN201
 
 
 @numba.njit(**_JIT)
-def _query_jets(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad, measured, forward, q, vk,
-                parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, support, I, F, B, dims, prm, SF, SI,
-                SB, R, pos, v, second, features, moving, use_residual, contact_limit, env_u, jets, mon, ok,
-                off):  # noqa: ANN001, ANN201, PLR0913
-    """One call after coal's query: the point kinematics' forward pass at (q, vk) if ``forward``
-    (:func:`~wbcvfi.kinematics.compiled.forward_pass`), :func:`_read_finish`, then (no failed query) :func:`_rows_jets`
-    with rows = read and, if mon has three entries, :func:`_off_rows`. Returns 1 if a query failed (stopped
-    after the read: the caller handles the failures and calls :func:`_rows_jets`), plus 2 if all pairs were measured."""
-    if forward:
-        forward_pass(q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot)
+def _query_jets(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad, measured, axes, T, Tdot,
+                support, I, F, B, dims, prm, SF, SI, SB, R, pos, v, second, features, moving, use_residual,
+                contact_limit, env_u, jets, mon, ok, off):  # noqa: ANN001, ANN201, PLR0913
+    """One call after coal's query: :func:`_read_finish`, then (no failed query) :func:`_rows_jets` with rows =
+    read and, if mon has three entries, :func:`_off_rows`. Returns 1 if a query failed (stopped after the read:
+    the caller handles the failures and calls :func:`_rows_jets`), plus 2 if all pairs were measured."""
     any_bad, all_measured = _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad,
                                          measured)
     status = 2 if all_measured else 0
@@ -292,23 +310,19 @@ class CoalStep:
         self.off: np.ndarray | None = None
         m = pairs._model
         if pairs.point_kinematics is None:
-            from wbcvfi.vfi.compiled import PointKinematics
-
-            pairs.point_kinematics = PointKinematics(pairs.robot.model)
+            pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
         if m._raw_res is not None:  # load the fused kernel now: its first use (once a query has checked the view, or
             none = np.zeros(k, np.bool_)  # none is queried) otherwise lands in a timed step (numba's cache load)
-            self._query(m, none, none, np.inf, np.zeros(k), False, np.zeros(0), self._zero_v, pairs.point_kinematics,
-                        self._zero_v,
-                        False, False, False, 0.0, np.zeros(self._out_shape), self._no_mon, self._no_off)
+            self._query(m, none, none, np.inf, np.zeros(k), pairs.point_kinematics._cs, self._zero_v, False, False,
+                        False, 0.0, np.zeros(self._out_shape), self._no_mon, self._no_off)
 
-    def _query(self, m: Any, queried: np.ndarray, wanted: np.ndarray, limit: float, lb: np.ndarray, forward: bool,
-               q: np.ndarray, vk: np.ndarray, pk: Any, v: np.ndarray, second: bool, features: bool,
-               use_residual: bool, contact_limit: float, out: np.ndarray, mon: np.ndarray, off: np.ndarray) -> int:
-        """:func:`_query_jets` with this scene's tables and the forward pass's arrays of ``pk`` (PointKinematics)."""
-        cs = pk._cs
+    def _query(self, m: Any, queried: np.ndarray, wanted: np.ndarray, limit: float, lb: np.ndarray, cs: Any,
+               v: np.ndarray, second: bool, features: bool, use_residual: bool, contact_limit: float,
+               out: np.ndarray, mon: np.ndarray, off: np.ndarray) -> int:
+        """:func:`_query_jets` with this scene's tables and the forward pass's arrays ``cs`` (CompiledSites)."""
         return int(_query_jets(m._raw_res, *m._raw_cols, queried, wanted, limit, lb, self._absurd, self._d, self._p1,
-                               self._n, self._read, self._bad, self._measured, forward, q, vk, *cs.kin_tables, cs.X,
-                               cs.axes, cs.T, cs.Tdot, cs.support, self._I, self._F, self._B, self._dims, self._prm,
+                               self._n, self._read, self._bad, self._measured, cs.axes, cs.T, cs.Tdot, cs.support,
+                               self._I, self._F, self._B, self._dims, self._prm,
                                self._SF, self._SI, self._SB, self._R, self._pos, v, second, features, self._moving,
                                use_residual, contact_limit, self._env_u, out, mon, self._ok, off))
 
@@ -333,19 +347,30 @@ class CoalStep:
                 env_u[e, 0], env_u[e, 1] = u[0], u[1]
             self._env_t = t
         if kin.model is not self._model_checked:
-            pairs._data(kin)  # (its checks: the model's nq, once per kinematics model)
+            pairs._check(kin)  # (the model's nq, once per kinematics model)
             self._model_checked = kin.model
-        m.update(kin.data, t)
         if not m._raw_oMg_checked:  # (the first call: the placements view against the bindings)
+            m.update(kin.data, t)
             m.placements()
             if m._raw_oMg is None:
                 return None
+        m.place_moving(t)
+        pk = pairs.point_kinematics
+        if pk is None:
+            pk = pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
+        cs = pk._cs
+        vk = kin.v if second else None
+        key = (q.tobytes(), None if vk is None else vk.tobytes())  # (the shared pass's state, PointKinematics.forward)
+        forward = key != cs.key  # (no pass when the controller's RowProgram or another item ran it at this state)
+        cs.key = None
         broad = within is not None
         R, pos, lb, active = self._R, self._pos, self._lb, self._active
         all_pairs = pairs._all_pairs
         exact = pairs.skipped_distance == "exact"
-        changed, n_on = _placements_broad(m._raw_oMg, *self._broad_tables, float(within) if broad else 0.0, broad,
-                                          m.mask, R, pos, lb, active)
+        changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, *cs.kin_tables, cs.X, cs.axes, cs.T,
+                                     cs.Tdot, m.geom_joint, m.local, m._raw_oMg, *self._broad_tables,
+                                     float(within) if broad else 0.0, broad, m.mask, R, pos, lb, active)
+        cs.key = key
         queried = active if broad and not exact else all_pairs
         wanted = active if exact else all_pairs
         limit = float(within) if cut and broad else np.inf
@@ -357,15 +382,6 @@ class CoalStep:
             m._activate(active)
         if not none_queried:  # (no pair queried: nothing to compute, nothing read)
             pin.computeDistances(m.gm, m.gd)
-        pk = pairs.point_kinematics
-        if pk is None:
-            from wbcvfi.vfi.compiled import PointKinematics
-
-            pk = pairs.point_kinematics = PointKinematics(pairs.robot.model)
-        vk = kin.v if second else None
-        key = (q.tobytes(), None if vk is None else vk.tobytes())  # (PointKinematics.forward's cache)
-        forward = key != pk._key
-        pk._key = key
         features = pairs.second_order == "curvature"
         contact_limit = float(pairs.contact_within if within is None else within)
         vv = self._zero_v if v is None else v
@@ -374,12 +390,10 @@ class CoalStep:
         d, p1, n = self._d, self._p1, self._n
         read, bad, measured = self._read, self._bad, self._measured
         if m._raw_res_checked or (none_queried and m._raw_res is not None):  # (no pair queried: nothing to check)
-            status = self._query(m, queried, wanted, limit, lb, forward, q, self._zero_v if vk is None else vk, pk,
-                                 vv, second, features, bool(use_residual), contact_limit, out, mon, off)
+            status = self._query(m, queried, wanted, limit, lb, cs, vv, second, features, bool(use_residual),
+                                 contact_limit, out, mon, off)
             any_bad, all_measured = bool(status & 1), bool(status & 2)
         else:  # (until a query has checked the results view: the bindings)
-            if forward:
-                pk._cs.forward(q, vk)
             d, p1, n, read = m.read(None if queried is all_pairs else queried, None if wanted is all_pairs else wanted,
                                     limit)
             bad, measured, any_bad, all_measured = finish_query(d, p1, n, queried, read, lb, self._absurd)
@@ -391,7 +405,6 @@ class CoalStep:
         else:
             pairs.last_failed = []
         if status & 1:  # (the rows after the failures' bounds, or after the bindings' read)
-            cs = pk._cs
             _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, R, pos, d, p1,
                        n, rows, cs.axes, cs.T, cs.Tdot, cs.support, vv, second, features, self._moving,
                        bool(use_residual), contact_limit, env_u, out)

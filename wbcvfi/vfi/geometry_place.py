@@ -1,0 +1,65 @@
+"""coal's geometry placements from the compiled DQ forward pass, written straight into ``GeometryData.oMg``.
+
+``pinocchio.updateGeometryPlacements`` needs Pinocchio's own forward pass (``data.oMi``), a second pass over the
+robot per control step besides the compiled one (:func:`~wbcvfi.kinematics.compiled.forward_pass`, whose joint
+poses x_j the rows read anyway). Here the compiled pass's x_j give the placements, in the form Pinocchio uses
+(oMg = oMi[j] · M_g): for geometry g on joint j with object placement M_g = (R_g, p_g) (constant for the robot's
+geometries; a moving shape's set once per t, :meth:`~wbcvfi.vfi.geometry_model.PairModel.place_moving`),
+
+    (R_j, p_j) = the rotation matrix and translation of x_j (:func:`~wbcvfi.kinematics.compiled.pose_matrix`),
+    R = R_j R_g,   p = R_j p_g + p_j,      and on joint 0 (the world) (R, p) = (R_g, p_g) exactly.
+
+Written through the zero-copy view of ``oMg`` (:func:`~wbcvfi.vfi.geometry_raw.placement_view`: rotation
+column-major, then the translation) and into R (g, 3, 3), pos (g, 3) for the rows. They equal Pinocchio's to
+rounding (~1e-15; ``tests/test_step_placements.py``).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from wbcvfi.kinematics.compiled import forward_pass, pose_matrix
+
+__all__ = ["forward_placements", "place_geometries"]
+
+_JIT = {"cache": True, "nogil": True}
+
+
+@numba.njit(**_JIT)
+def place_geometries(X, geom_joint, local, raw, R, pos):  # noqa: ANN001, ANN201
+    """Placements of the geometries (see the module docstring) from the joint poses X (nj, 8) (unit DQs), the
+    parent joints ``geom_joint`` (g,) and the object placements ``local`` (g, 12) into the view ``raw`` (g, 12)
+    and R (g, 3, 3), pos (g, 3) [m]."""
+    Rj = np.empty((3, 3))
+    pj = np.empty(3)
+    for i in range(geom_joint.shape[0]):
+        j = geom_joint[i]
+        M = local[i]
+        if j == 0:
+            for c in range(3):
+                for r in range(3):
+                    R[i, r, c] = M[3 * c + r]
+                pos[i, c] = M[9 + c]
+        else:
+            pose_matrix(X[j], Rj, pj)
+            for r in range(3):
+                a0, a1, a2 = Rj[r, 0], Rj[r, 1], Rj[r, 2]
+                for c in range(3):
+                    R[i, r, c] = a0 * M[3 * c] + a1 * M[3 * c + 1] + a2 * M[3 * c + 2]
+                pos[i, r] = a0 * M[9] + a1 * M[10] + a2 * M[11] + pj[r]
+        out = raw[i]
+        for c in range(3):
+            for r in range(3):
+                out[3 * c + r] = R[i, r, c]
+            out[9 + c] = pos[i, c]
+
+
+@numba.njit(**_JIT)
+def forward_placements(forward, q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot,
+                       geom_joint, local, raw, R, pos):  # noqa: ANN001, ANN201, PLR0913
+    """The compiled forward pass at (q, v) into X, axes, T, Tdot if ``forward`` (else X is already at q), then
+    :func:`place_geometries`."""
+    if forward:
+        forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot)
+    place_geometries(X, geom_joint, local, raw, R, pos)
