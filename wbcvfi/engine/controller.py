@@ -229,7 +229,10 @@ class Controller:
             raise ShapeError("Controller: no task")
         if self._has_external:
             poses = self._poses or self._needs_poses(task)
-            self.kin.update(q, vv, poses=poses)
+            if poses:
+                self.kin.update(q, vv)
+            else:  # (q, v checked above: the items read only them, no pass; Pinocchio's placements when read)
+                self.kin.set_state(q, vv)
             self.updated_kinematics = poses
         else:
             self.updated_kinematics = False

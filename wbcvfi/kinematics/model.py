@@ -201,18 +201,14 @@ class Kinematics:
             raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
         if not math.isfinite(np.vdot(q, q)) and not np.all(np.isfinite(q)):  # (vdot: one call, no warnings; exact if it overflows)
             raise ShapeError("q contains NaN or inf")
-        self.q, self.placements_current = q, False  # (data's oMi: computed at q when data is next read)
-        self.poses_current = poses
         if not poses:
             if v is not None:
                 v = np.asarray(v, dtype=float)
                 if v.shape != (self.nv,):
                     raise ShapeError(f"v must have shape ({self.nv},), got {v.shape}")
-            self.v = v
-            self._X = self._X_any = self._Xi = self._XiS = self._XX = self._XiT = None
-            self._T = self._Xi_dot = None
-            self._cross, self._fused = {}, None
-            return self
+            return self.set_state(q, v)
+        self.q, self.placements_current = q, False  # (data's oMi: computed at q when data is next read)
+        self.poses_current = True
         if self._fk is not None:
             # the products give x or -x; the sign is fixed (non-negative real part) only where poses are read:
             # the world axes and the primitives are quadratic in x
@@ -247,6 +243,17 @@ class Kinematics:
             self.v = None
             self._T = None
             self._Xi_dot = None
+        return self
+
+    def set_state(self, q: np.ndarray, v: np.ndarray | None = None) -> "Kinematics":
+        """``update(q, v, poses=False)`` without its checks: q (nq,) and v (nv,) or None, float64 and finite (the
+        caller's checked arrays, e.g. the controller's), for items that read only q and v. No pass runs: the DQ
+        poses are left unset (``poses_current`` False) and Pinocchio's placements follow when :attr:`data` is read."""
+        self.q, self.v = q, v
+        self.placements_current = self.poses_current = False
+        self._X = self._X_any = self._Xi = self._XiS = self._XX = self._XiT = None
+        self._T = self._Xi_dot = None
+        self._cross, self._fused = {}, None
         return self
 
     def _need_v(self) -> None:
