@@ -81,7 +81,7 @@ from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled_rows import CompiledPairRows
 from wbcvfi.vfi.geometry_features import DEFAULT_FEATURE_TOL, PairFeatures
 from wbcvfi.vfi.geometry_model import PairModel
-from wbcvfi.vfi.geometry_place import place_geometries
+from wbcvfi.vfi.geometry_place import compiled_placements
 from wbcvfi.vfi.geometry_pairs_numpy import _SAME_ROW_TOL, _UNUSED_ROW_OFFSET, numpy_query, numpy_rows
 from wbcvfi.vfi.geometry_names import (
     GeometryIndex,
@@ -454,12 +454,12 @@ class CollisionPairs(PairResults):
 
     def _placed(self, kin: Kinematics | np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The geometry placements at the kinematics' configuration (or at q (nq,)) and time t [s] in coal's
-        GeometryData; returns them (R (g, 3, 3), pos (g, 3) [m], fresh). Compiled pairs on a
-        :class:`Kinematics`: from the joint poses of the shared compiled pass (no pass if it holds this q), written
-        through the checked placements view (:mod:`wbcvfi.vfi.geometry_place`, as the per-step path); else (the
-        numpy oracle, a q, no view) ``pinocchio.updateGeometryPlacements`` from Pinocchio's forward pass."""
+        GeometryData; returns them (R (g, 3, 3), pos (g, 3) [m], fresh). Compiled pairs: from the joint poses of the
+        shared compiled pass (no pass if it holds this q), written through the checked placements view
+        (:mod:`wbcvfi.vfi.geometry_place`, as the per-step path); the numpy oracle (or no view):
+        ``pinocchio.updateGeometryPlacements`` from Pinocchio's forward pass."""
         m = self._model
-        if not (self.compiled and isinstance(kin, Kinematics) and kin.q is not None and m._raw_oMg is not None):
+        if not (self.compiled and m._raw_oMg is not None):
             m.update(self._data(kin), t)
             return m.placements()
         if not m._raw_oMg_checked:  # (the first query: the view against the bindings)
@@ -467,21 +467,22 @@ class CollisionPairs(PairResults):
             m.placements()
             if m._raw_oMg is None:
                 return m.placements()
-        self._check(kin)
-        pk = self.point_kinematics
-        if pk is None:
-            pk = self.point_kinematics = PointKinematics.shared(self.robot.model)
-        cs = pk._cs
-        if cs.key is None or cs.key[0] != kin.q.tobytes():  # (the joint poses X depend on q only)
-            pk.forward(kin.q, kin.v)
-        m.place_moving(t)
-        g = len(m.geom_joint)
-        R, pos = np.empty((g, 3, 3)), np.empty((g, 3))
-        place_geometries(cs.X, m.geom_joint, m.local, m._raw_oMg, R, pos)
-        return R, pos
+        if isinstance(kin, Kinematics):
+            self._check(kin)
+            q, v = kin.q, kin.v
+        else:
+            q, v = self._configuration(kin), None
+        if self.point_kinematics is None:
+            self.point_kinematics = PointKinematics.shared(self.robot.model)
+        return compiled_placements(m, self.point_kinematics, q, v, t)
+
+    def _configuration(self, q: Any) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.robot.nq,):
+            raise ShapeError(f"q must have shape ({self.robot.nq},), got {q.shape}")
+        return q
 
     def _check(self, kin: Kinematics) -> None:
-        """A Kinematics updated at a q of this robot's nq (else an error)."""
         if kin.q is None:
             raise WbcvfiError("Kinematics.update(q) must be called before a distance query")
         if kin.model.nq != self._nq:
@@ -493,9 +494,7 @@ class CollisionPairs(PairResults):
         if isinstance(kin, Kinematics):
             self._check(kin)
             return kin.data
-        q = np.asarray(kin, dtype=float)
-        if q.shape != (self.robot.nq,):
-            raise ShapeError(f"q must have shape ({self.robot.nq},), got {q.shape}")
+        q = self._configuration(kin)
         if self._scratch is None:
             self._scratch = self.robot.model.createData()
         pin.forwardKinematics(self.robot.model, self._scratch, q)

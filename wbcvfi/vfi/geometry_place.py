@@ -16,12 +16,14 @@ rounding (~1e-15; ``tests/test_step_placements.py``).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba
 import numpy as np
 
 from wbcvfi.kinematics.compiled import forward_pass, pose_matrix
 
-__all__ = ["forward_placements", "place_geometries"]
+__all__ = ["compiled_placements", "forward_placements", "place_geometries"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -63,3 +65,17 @@ def forward_placements(forward, q, v, parent, jtype, qidx, vidx, jnv, basis, S_l
     if forward:
         forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot)
     place_geometries(X, geom_joint, local, raw, R, pos)
+
+
+def compiled_placements(m: Any, pk: Any, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """The placements of :class:`~wbcvfi.vfi.geometry_model.PairModel` ``m`` (its checked view) at q (nq,) and
+    time t [s] from the pass of ``pk`` (:class:`~wbcvfi.vfi.compiled.PointKinematics`; run at (q, v) unless it holds
+    this q: the joint poses depend on q only); returns (R (g, 3, 3), pos (g, 3) [m]), fresh."""
+    cs = pk._cs
+    if cs.key is None or cs.key[0] != q.tobytes():
+        pk.forward(q, v)
+    m.place_moving(t)
+    g = len(m.geom_joint)
+    R, pos = np.empty((g, 3, 3)), np.empty((g, 3))
+    place_geometries(cs.X, m.geom_joint, m.local, m._raw_oMg, R, pos)
+    return R, pos
