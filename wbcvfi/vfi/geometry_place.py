@@ -67,7 +67,8 @@ def forward_placements(forward, q, v, parent, jtype, qidx, vidx, jnv, basis, S_l
     place_geometries(X, geom_joint, local, raw, R, pos)
 
 
-def compiled_placements(m: Any, pk: Any, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple[np.ndarray, np.ndarray]:
+def compiled_placements(m: Any, pk: Any, q: np.ndarray, v: np.ndarray | None,
+                        t: float) -> tuple[np.ndarray, np.ndarray]:
     """The placements of :class:`~wbcvfi.vfi.geometry_model.PairModel` ``m`` (its checked view) at q (nq,) and
     time t [s] from the pass of ``pk`` (:class:`~wbcvfi.vfi.compiled.PointKinematics`; run at (q, v) unless it holds
     this q: the joint poses depend on q only); returns (R (g, 3, 3), pos (g, 3) [m]), fresh."""

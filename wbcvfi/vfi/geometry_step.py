@@ -22,11 +22,11 @@ costs several times the kernels and coal's queries together. Here, per step:
    :func:`wbcvfi.engine.items.row_jets`), with the static tables packed once into three arrays — and, for
    :class:`~wbcvfi.engine.items.CoalConstraint`, the rows the QP switches off (:func:`_off_rows`).
 
-Outcomes equal ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``) up to the placements' rounding
-(those of :mod:`wbcvfi.vfi.geometry_place` against ``pinocchio.updateGeometryPlacements``', ~1e-15). A failed coal
-query stops the call after the read and is handled in Python as there (bounds and centre lines, named), then
-:func:`_rows_jets` runs; until a query has checked the results view against the bindings, the results are read
-through the bindings (a step that queries no pair reads nothing: it takes the fused call,
+Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``: both place the
+geometries from the compiled pass, equal to Pinocchio's placements to ~1e-15, ``tests/test_step_placements.py``).
+A failed coal query stops the call after the read and is handled in Python as there (bounds and centre lines,
+named), then :func:`_rows_jets` runs; until a query has checked the results view against the bindings, the
+results are read through the bindings (a step that queries no pair reads nothing: it takes the fused call,
 ``tests/test_coal_fast_paths.py``); a shape moving by a pose function (motion by finite differences at the row
 points) takes the general path.
 """
@@ -360,15 +360,15 @@ class CoalStep:
             pk = pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
         cs = pk._cs
         vk = kin.v if second else None
-        key = (q.tobytes(), None if vk is None else vk.tobytes())  # (the shared pass's state, PointKinematics.forward)
+        key = (q.tobytes(), None if vk is None else vk.tobytes())  # (the shared pass's state: PointKinematics)
         forward = key != cs.key  # (no pass when the controller's RowProgram or another item ran it at this state)
         cs.key = None
         broad = within is not None
         R, pos, lb, active = self._R, self._pos, self._lb, self._active
         all_pairs = pairs._all_pairs
         exact = pairs.skipped_distance == "exact"
-        changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, *cs.kin_tables, cs.X, cs.axes, cs.T,
-                                     cs.Tdot, m.geom_joint, m.local, m._raw_oMg, *self._broad_tables,
+        changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, *cs.kin_tables, cs.X, cs.axes,
+                                     cs.T, cs.Tdot, m.geom_joint, m.local, m._raw_oMg, *self._broad_tables,
                                      float(within) if broad else 0.0, broad, m.mask, R, pos, lb, active)
         cs.key = key
         queried = active if broad and not exact else all_pairs
