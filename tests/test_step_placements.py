@@ -153,13 +153,14 @@ def test_numpy_coal_path_after_a_step_reads_current_placements() -> None:
     """The numpy oracle's coal rows (``compiled=False``: Pinocchio's placements from ``kin.data``) in a step at q2
     after one at q1 equal the rows of a fresh evaluation at q2."""
     robot = load_robot("ur5")
-    ctrl, c = _controller(robot, _pairs(robot, compiled=False))
+    ctrl, _ = _controller(robot, _pairs(robot, compiled=False))
     rng = np.random.default_rng(8)
     q1, q2 = _far_states(robot, rng)
     ctrl.step(q1, None, 0.5)
     ctrl.step(q2, None, 0.5)
     got = ctrl.last_row_jets["coal"]
     _, c2 = _controller(robot, _pairs(robot, compiled=False))
+    c2.jets(Kinematics(robot.model).update(q1, poses=False), 0.5, None)  # (the same query history)
     want = c2.jets(Kinematics(robot.model).update(q2, poses=False), 0.5, None)
     np.testing.assert_array_equal(got, want)
 
