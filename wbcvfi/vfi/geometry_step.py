@@ -66,15 +66,25 @@ def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int) -> dict[str, li
     """The fields of the packed arrays, in order (the numba unpackers below take them in this order)."""
     return {
         "I": [("pg", (k, 2)), ("gk", (g,)), ("fv_start", (g,)), ("fv_count", (g,)), ("cv_start", (g,)),
-              ("cv_count", (g,)), ("slot", (k,)), ("joints", (k, 2)), ("row_pair", (nr,)), ("env_of_row", (nr,))],
-        "F": [("grad", (g,)), ("ghl", (g,)), ("fv_reach", (g,)), ("cv_reach", (g,)), ("FV", (nf, 3)), ("CV", (nc, 3))],
+              ("cv_count", (g,)), ("slot", (k,)), ("joints", (k, 2)), ("row_pair", (nr,)), ("env_of_row", (nr,)),
+              ("kind", (g,)), ("geom_joint", (g,))],
+        "F": [("grad", (g,)), ("ghl", (g,)), ("fv_reach", (g,)), ("cv_reach", (g,)), ("FV", (nf, 3)), ("CV", (nc, 3)),
+              ("centre", (g, 3)), ("radius", (g,)), ("half", (g, 3)), ("plane", (g, 4)), ("box_half", (g, 3))],
         "B": [("flat", (g,)), ("eligible", (k,))],
         "SF": [("P", (nr, 2, 3)), ("D", (k,)), ("T1", (k, 3, 2)), ("T2", (k, 3, 2)), ("d_row", (nr,)), ("gaps", (nr,)),
                ("env_v", (nr, 3)), ("env_a", (nr, 3)), ("env_om", (nr, 3)), ("zeta", (nr,)),
                ("acc", (nr,)), ("zeta_dot", (nr,))],
         "SI": [("kinds", (k, 2)), ("plane_side", (nr,))],
         "SB": [("face", (k, 2)), ("known", (k,)), ("ok", (nr,))],
+        "QF": [("R", (g, 3, 3)), ("pos", (g, 3)), ("lb", (k,)), ("d", (k,)), ("p1", (k, 3)), ("n", (k, 3))],
+        "QB": [("active", (k,)), ("read", (k,)), ("bad", (k,)), ("measured", (k,))],
     }
+
+
+#: the entries of the packed ``dims`` (int64) after (k, g, nr, nf, nc, extra, nv): the offsets of SF, QF, prm in
+#: AF = [F | SF | QF | prm], of SI in AI = [I | SI], of SB, QB in AB = [B | SB | QB], of the broad phase's fields
+#: in F and in I, and whether shapes translate (1/0)
+_OFFSETS = ("SF", "QF", "prm", "SI", "SB", "QB", "F_broad", "I_broad", "moving")
 
 
 def _views(buf: np.ndarray, fields: list[tuple[str, tuple[int, ...]]]) -> dict[str, np.ndarray]:
@@ -145,6 +155,42 @@ def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
 
 
 @numba.njit(inline="always", **_JIT)
+def _split(AF, AI, AB, dims):  # noqa: ANN001, ANN202
+    """(F, SF, QF, prm, I, SI, B, SB, QB) of the packed arrays (the offsets in ``dims``, :data:`_OFFSETS`)."""
+    oSF, oQF, oP, oSI, oSB, oQB = dims[7], dims[8], dims[9], dims[10], dims[11], dims[12]
+    return AF[:oSF], AF[oSF:oQF], AF[oQF:oP], AF[oP:], AI[:oSI], AI[oSI:], AB[:oSB], AB[oSB:oQB], AB[oQB:]
+
+
+@numba.njit(inline="always", **_JIT)
+def _unpack_query(QF, QB, k, g):  # noqa: ANN001, ANN202
+    """The query's arrays (the order of :func:`_layouts`' QF, QB): R, pos, lb, d, p1, n, active, read, bad,
+    measured."""
+    at = 0
+    R, at = _take(QF, at, 9 * g)
+    pos, at = _take(QF, at, 3 * g)
+    lb, at = _take(QF, at, k)
+    d, at = _take(QF, at, k)
+    p1, at = _take(QF, at, 3 * k)
+    n, at = _take(QF, at, 3 * k)
+    return (R.reshape((g, 3, 3)), pos.reshape((g, 3)), lb, d, p1.reshape((k, 3)), n.reshape((k, 3)), QB[:k],
+            QB[k:2 * k], QB[2 * k:3 * k], QB[3 * k:4 * k])
+
+
+@numba.njit(inline="always", **_JIT)
+def _unpack_broad(F, I, dims):  # noqa: ANN001, ANN202
+    """The broad phase's tables (the last fields of :func:`_layouts`' F and I): centre, radius, kind, half, plane,
+    box_half, pg, and geom_joint."""
+    g, at, ai = dims[1], dims[13], dims[14]
+    centre, at = _take(F, at, 3 * g)
+    radius, at = _take(F, at, g)
+    half, at = _take(F, at, 3 * g)
+    plane, at = _take(F, at, 4 * g)
+    box_half, at = _take(F, at, 3 * g)
+    return (centre.reshape((g, 3)), radius, I[ai:ai + g], half.reshape((g, 3)), plane.reshape((g, 4)),
+            box_half.reshape((g, 3)), I[:2 * dims[0]].reshape((dims[0], 2)), I[ai + g:ai + 2 * g])
+
+
+@numba.njit(inline="always", **_JIT)
 def _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active):  # noqa: ANN001, ANN202
     """The broad phase at the placements R (g, 3, 3), pos (g, 3): lower bounds lb (k,) and active (k,) (without
     ``broad``: every pair active, lb not computed); returns (whether ``active`` differs from ``mask`` (the pairs
@@ -173,12 +219,15 @@ def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, with
 
 
 @numba.njit(**_JIT)
-def _place_broad(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, geom_joint, local,
-                 raw, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, R, pos, lb,
-                 active):  # noqa: ANN001, ANN201, PLR0913
+def _place_broad(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, local, raw, AF, AI,
+                 AB, dims, within, broad, mask):  # noqa: ANN001, ANN201, PLR0913
     """The point kinematics' forward pass at (q, vk) if ``forward``, the geometry placements from its joint poses
-    into the placements view ``raw`` (g, 12) and R (g, 3, 3), pos (g, 3)
-    (:func:`~wbcvfi.vfi.geometry_place.forward_placements`), then :func:`_broad`."""
+    into the placements view ``raw`` (g, 12) and the packed R (g, 3, 3), pos (g, 3)
+    (:func:`~wbcvfi.vfi.geometry_place.forward_placements`), then :func:`_broad` into the packed lb, active (the
+    broad phase's tables and the query's arrays packed in AF, AI, AB: :func:`_layouts`, :data:`_OFFSETS`)."""
+    F, _, QF, _, I, _, _, _, QB = _split(AF, AI, AB, dims)
+    R, pos, lb, _, _, _, active, _, _, _ = _unpack_query(QF, QB, dims[0], dims[1])
+    centre, radius, kind, half, plane, box_half, pg, geom_joint = _unpack_broad(F, I, dims)
     forward_placements(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, geom_joint,
                        local, raw, R, pos)
     return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
@@ -245,12 +294,16 @@ def _off_rows(jets, ok, mon, off):  # noqa: ANN001, ANN201
 
 
 @numba.njit(**_JIT)
-def _query_jets(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad, measured, axes, T, Tdot,
-                support, I, F, B, dims, prm, SF, SI, SB, R, pos, v, second, features, moving, use_residual,
-                contact_limit, env_u, jets, mon, ok, off):  # noqa: ANN001, ANN201, PLR0913
-    """One call after coal's query: :func:`_read_finish`, then (no failed query) :func:`_rows_jets` with rows =
-    read and, if mon has three entries, :func:`_off_rows`. Returns 1 if a query failed (stopped after the read:
-    the caller handles the failures and calls :func:`_rows_jets`), plus 2 if all pairs were measured."""
+def _query_jets(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes, T, Tdot, support, v, second,
+                features, use_residual, contact_limit, env_u, jets, mon, off):  # noqa: ANN001, ANN201, PLR0913
+    """One call after coal's query (the tables, the stage and the query's arrays packed in AF, AI, AB:
+    :func:`_layouts`, :data:`_OFFSETS`; prm[6]: the absurd |distance| [m]): :func:`_read_finish`, then (no failed
+    query) :func:`_rows_jets` with rows = read and, if mon has three entries, :func:`_off_rows`. Returns 1 if a
+    query failed (stopped after the read: the caller handles the failures and calls :func:`_rows_jets`), plus 2 if
+    all pairs were measured."""
+    F, SF, QF, prm, I, SI, B, SB, QB = _split(AF, AI, AB, dims)
+    R, pos, lb, d, p1, n, _, read, bad, measured = _unpack_query(QF, QB, dims[0], dims[1])
+    absurd, moving, ok = prm[6], dims[15] != 0, SB[3 * dims[0]:3 * dims[0] + dims[2]]
     any_bad, all_measured = _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad,
                                          measured)
     status = 2 if all_measured else 0
@@ -281,25 +334,34 @@ class CoalStep:
         tables = {"pg": cp.pg, "gk": cp.gk, "fv_start": cp.fv_start, "fv_count": cp.fv_count, "cv_start": cp.cv_start,
                   "cv_count": cp.cv_count, "slot": cp.slot, "joints": cp.joints, "row_pair": pairs.row_pair,
                   "env_of_row": pairs._env_of_row, "grad": cp.grad, "ghl": cp.ghl, "fv_reach": cp.fv_reach,
-                  "cv_reach": cp.cv_reach, "FV": cp.FV, "CV": cp.CV, "flat": cp.flat, "eligible": cp.eligible}
-        self._I, self._F = _pack(lay["I"], tables, np.int64), _pack(lay["F"], tables, np.float64)
-        self._B = _pack(lay["B"], tables, np.bool_)
-        sizes = {key: sum(int(np.prod(shape)) for _, shape in lay[key]) for key in ("SF", "SI", "SB")}
-        self._SF, self._SI = np.zeros(sizes["SF"]), np.zeros(sizes["SI"], np.int64)
-        self._SB = np.zeros(sizes["SB"], np.bool_)
+                  "cv_reach": cp.cv_reach, "FV": cp.FV, "CV": cp.CV, "flat": cp.flat, "eligible": cp.eligible,
+                  "kind": cp._kind, "geom_joint": pairs._model.geom_joint, "centre": cp._centre,
+                  "radius": cp._radius, "half": cp._half, "plane": cp._plane, "box_half": cp._box_half}
+        size = {key: sum(int(np.prod(shape)) for _, shape in lay[key]) for key in lay}
+        prm = [cp.tol, cp.ntol, cp.margin, cp.spacing, unused_offset, same_tol, float(absurd)]
+        # one array per dtype (the compiled calls' arguments): AF = [F | SF | QF | prm], AI = [I | SI], AB = [B | SB | QB]
+        self._AF = np.concatenate([_pack(lay["F"], tables, np.float64), np.zeros(size["SF"] + size["QF"]), prm])
+        self._AI = np.concatenate([_pack(lay["I"], tables, np.int64), np.zeros(size["SI"], np.int64)])
+        self._AB = np.concatenate([_pack(lay["B"], tables, np.bool_), np.zeros(size["SB"] + size["QB"], np.bool_)])
+        at = np.cumsum([size["F"], size["SF"], size["QF"], size["I"], size["B"], size["SB"]])
+        f_broad = size["F"] - 14 * g  # (the broad phase's fields close F and I: centre, radius, half, plane, box_half)
+        offsets = [at[0], at[1], at[2], size["I"], at[4] - at[3], at[5] - at[3], f_broad, size["I"] - 2 * g,
+                   int(bool(pairs._moving_shapes))]
+        self._dims = np.array([k, g, nr, nf, nc, cp.extra, nv, *offsets], np.int64)
+        o = dict(zip(_OFFSETS, offsets))
+        self._I, self._F, self._B = self._AI[:o["SI"]], self._AF[:o["SF"]], self._AB[:o["SB"]]
+        self._SF, self._SI, self._SB = self._AF[o["SF"]:o["QF"]], self._AI[o["SI"]:], self._AB[o["SB"]:o["QB"]]
+        self._prm = self._AF[o["prm"]:]
         self.stage = {**_views(self._SF, lay["SF"]), **_views(self._SI, lay["SI"]), **_views(self._SB, lay["SB"])}
-        self._dims = np.array([k, g, nr, nf, nc, cp.extra, nv], np.int64)
-        self._prm = np.array([cp.tol, cp.ntol, cp.margin, cp.spacing, unused_offset, same_tol], float)
+        query = {**_views(self._AF[o["QF"]:o["prm"]], lay["QF"]), **_views(self._AB[o["QB"]:], lay["QB"])}
         self._env_u = np.zeros((max(len(pairs.environment), 1), 2, 3))  # (v, a) of each translating shape
         self._zero_v = np.zeros(nv)
         self._absurd = float(absurd)
         self.nv, self.n_rows = nv, nr
-        # the query's arrays, rewritten at every call (CollisionPairs.last copies what it keeps)
-        self._R, self._pos = np.empty((g, 3, 3)), np.empty((g, 3))
-        self._lb, self._active = np.empty(k), np.empty(k, np.bool_)
-        self._d, self._p1, self._n = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
-        self._read, self._bad, self._measured = np.empty(k, np.bool_), np.empty(k, np.bool_), np.empty(k, np.bool_)
-        self._broad_tables = (cp._centre, cp._radius, cp._kind, cp._half, cp._plane, cp._box_half, cp.pg)
+        # the query's arrays (views of AF, AB), rewritten at every call (CollisionPairs.last copies what it keeps)
+        self._R, self._pos, self._lb = query["R"], query["pos"], query["lb"]
+        self._d, self._p1, self._n, self._active = query["d"], query["p1"], query["n"], query["active"]
+        self._read, self._bad, self._measured = query["read"], query["bad"], query["measured"]
         self._moving = bool(pairs._moving_shapes)
         self._out_shape = (nr, 3 + nv)
         self._ok, self._kinds = self.stage["ok"], self.stage["kinds"]
@@ -313,18 +375,16 @@ class CoalStep:
             pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
         if m._raw_res is not None:  # load the fused kernel now: its first use (once a query has checked the view, or
             none = np.zeros(k, np.bool_)  # none is queried) otherwise lands in a timed step (numba's cache load)
-            self._query(m, none, none, np.inf, np.zeros(k), pairs.point_kinematics._cs, self._zero_v, False, False,
+            self._query(m, none, none, np.inf, pairs.point_kinematics._cs, self._zero_v, False, False,
                         False, 0.0, np.zeros(self._out_shape), self._no_mon, self._no_off)
 
-    def _query(self, m: Any, queried: np.ndarray, wanted: np.ndarray, limit: float, lb: np.ndarray, cs: Any,
-               v: np.ndarray, second: bool, features: bool, use_residual: bool, contact_limit: float,
-               out: np.ndarray, mon: np.ndarray, off: np.ndarray) -> int:
-        """:func:`_query_jets` with this scene's tables and the forward pass's arrays ``cs`` (CompiledSites)."""
-        return int(_query_jets(m._raw_res, *m._raw_cols, queried, wanted, limit, lb, self._absurd, self._d, self._p1,
-                               self._n, self._read, self._bad, self._measured, cs.axes, cs.T, cs.Tdot, cs.support,
-                               self._I, self._F, self._B, self._dims, self._prm,
-                               self._SF, self._SI, self._SB, self._R, self._pos, v, second, features, self._moving,
-                               use_residual, contact_limit, self._env_u, out, mon, self._ok, off))
+    def _query(self, m: Any, queried: np.ndarray, wanted: np.ndarray, limit: float, cs: Any, v: np.ndarray,
+               second: bool, features: bool, use_residual: bool, contact_limit: float, out: np.ndarray,
+               mon: np.ndarray, off: np.ndarray) -> int:
+        """:func:`_query_jets` with this scene's packed arrays and the forward pass's arrays ``cs`` (CompiledSites)."""
+        return int(_query_jets(m._raw_res, *m._raw_cols, queried, wanted, limit, self._AF, self._AI, self._AB,
+                               self._dims, cs.axes, cs.T, cs.Tdot, cs.support, v, second, features, use_residual,
+                               contact_limit, self._env_u, out, mon, off))
 
     def jets(self, pairs: Any, kin: Any, t: float, v: np.ndarray | None, within: float | None, cut: bool,
              use_residual: bool, monitor: np.ndarray | None = None) -> np.ndarray | None:
@@ -368,8 +428,8 @@ class CoalStep:
         all_pairs = pairs._all_pairs
         exact = pairs.skipped_distance == "exact"
         changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, *cs.kin_tables, cs.X, cs.axes,
-                                     cs.T, cs.Tdot, m.geom_joint, m.local, m._raw_oMg, *self._broad_tables,
-                                     float(within) if broad else 0.0, broad, m.mask, R, pos, lb, active)
+                                     cs.T, cs.Tdot, m.local, m._raw_oMg, self._AF, self._AI, self._AB, self._dims,
+                                     float(within) if broad else 0.0, broad, m.mask)
         cs.key = key
         queried = active if broad and not exact else all_pairs
         wanted = active if exact else all_pairs
@@ -390,7 +450,7 @@ class CoalStep:
         d, p1, n = self._d, self._p1, self._n
         read, bad, measured = self._read, self._bad, self._measured
         if m._raw_res_checked or (none_queried and m._raw_res is not None):  # (no pair queried: nothing to check)
-            status = self._query(m, queried, wanted, limit, lb, cs, vv, second, features, bool(use_residual),
+            status = self._query(m, queried, wanted, limit, cs, vv, second, features, bool(use_residual),
                                  contact_limit, out, mon, off)
             any_bad, all_measured = bool(status & 1), bool(status & 2)
         else:  # (until a query has checked the results view: the bindings)
