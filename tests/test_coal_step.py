@@ -131,6 +131,33 @@ def test_step_jets_equal_the_general_path(robot, skipped):
     assert fused >= 40 and live > 50
 
 
+def test_last_active_is_the_latest_calls_when_read_late_and_kept_when_held(robot):
+    """``last_active`` after the fused path is copied when read (the step rewrites its array at every call): a value
+    read after several unread calls is the latest call's, equal to the general path's (``terms_arrays``, a fresh
+    array per call) on an identical scene driven by the same calls; an array read earlier keeps its values."""
+    env = _translating_environment
+    fast, slow = _pairs(robot, env()), _pairs(robot, env())
+    rng = np.random.default_rng(5)
+    kin = Kinematics(robot.model)
+    held, reads = [], []
+    for s in range(12):
+        q, v = _random_q(robot, rng, 0.9), rng.uniform(-1.5, 1.5, robot.nv)
+        kin.update(q, v, poses=False)
+        got = fast.step_jets(kin, 0.2 * s, v, 0.08, True, True)
+        slow.terms_arrays(kin, 0.2 * s, True, 0.08, cut=True)
+        if got is None:
+            fast.terms_arrays(kin, 0.2 * s, True, 0.08, cut=True)
+        if s % 3 == 2:  # (two calls not read in between)
+            a = fast.last_active
+            np.testing.assert_array_equal(a, slow.last_active)
+            assert fast.last_active is a  # (one copy per call, not one per read)
+            held.append((a, a.copy()))
+            reads.append(a.tobytes())
+    for a, was in held:
+        np.testing.assert_array_equal(a, was)
+    assert len(set(reads)) > 1  # (the rows in use changed between the reads: a stale value would differ)
+
+
 def test_coal_constraint_uses_it_and_falls_back_for_pose_functions():
     """CoalConstraint.jets: the fused path with translating shapes; a shape moving by a pose function (motion by
     finite differences at the row points) takes the general path, with the same jets."""

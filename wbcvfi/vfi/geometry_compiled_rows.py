@@ -241,11 +241,12 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
 
 
 @numba.njit(**_JIT)
-def _box_separation(R, box_half, g1, g2, dc):  # noqa: ANN001, ANN202
-    """The largest separation of the oriented bounding boxes of geometries g1, g2 (centre line dc = c2 − c1) along the centre line and the 6 box axes (BroadPhase): |a·dc| − Σ h1_i |a·e1_i| − Σ h2_i |a·e2_i|."""
+def _box_separation(R, box_half, g1, g2, dc, a):  # noqa: ANN001, ANN202
+    """The largest separation [m] of the oriented bounding boxes of geometries g1, g2 (centre line dc = c2 − c1 [m])
+    along the centre line and the 6 box axes (BroadPhase): |a·dc| − Σ h1_i |a·e1_i| − Σ h2_i |a·e2_i| (a: (3,)
+    scratch, the caller's: no allocation per pair)."""
     length = np.sqrt(dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2])
     best = -np.inf
-    a = np.empty(3)
     for axis in range(7):
         if axis == 0:
             if not length > 0.0:
@@ -274,6 +275,7 @@ def _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, out):
     c = np.empty((2, 3))
     x = np.empty(3)
     dc = np.empty(3)
+    axis = np.empty(3)
     for i in range(pg.shape[0]):
         for s in range(2):
             g = pg[i, s]
@@ -310,7 +312,7 @@ def _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, out):
         if box_half[g1, 0] >= 0.0 and box_half[g2, 0] >= 0.0:
             for a in range(3):
                 dc[a] = c[1, a] - c[0, a]
-            lb = max(lb, _box_separation(R, box_half, g1, g2, dc))
+            lb = max(lb, _box_separation(R, box_half, g1, g2, dc, axis))
         out[i] = lb
 
 

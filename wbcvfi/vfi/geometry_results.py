@@ -120,6 +120,25 @@ class PairResults:
     """The ``last_*`` results and failure handling of :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` (a mixin:
     it reads the pairs' ``_last_raw``, ``_stage``, ``_feature_stage``, ``_features_of``, ``_broad``, ``_model``)."""
 
+    _active_raw: np.ndarray | None = None  # the per-step path's rows-with-derivatives array, copied on first read
+
+    @property
+    def last_active(self) -> np.ndarray:
+        """(rows,) bool: the rows of the last call that carry an exact row (J = 0 elsewhere). After the engine's
+        per-step path (:meth:`_set_last_active`) a copy of its array, taken on the first read after that call."""
+        if self._active_raw is not None:
+            self._last_active, self._active_raw = self._active_raw.copy(), None
+        return self._last_active
+
+    @last_active.setter
+    def last_active(self, value: np.ndarray) -> None:
+        self._last_active, self._active_raw = value, None
+
+    def _set_last_active(self, ok: np.ndarray) -> None:
+        """``last_active`` = a copy of ``ok`` (rows,) bool, taken when read (the caller rewrites ``ok`` only at its
+        next call, which sets it again)."""
+        self._active_raw = ok
+
     @property
     def last(self) -> Witnesses | None:
         """:class:`Witnesses` of the last query (built on first access: p2 = p1 + d n)."""

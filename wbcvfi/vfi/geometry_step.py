@@ -414,7 +414,8 @@ class CoalStep:
             m.placements()
             if m._raw_oMg is None:
                 return None
-        m.place_moving(t)
+        if self._moving:
+            m.place_moving(t)
         pk = pairs.point_kinematics
         if pk is None:
             pk = pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
@@ -450,9 +451,10 @@ class CoalStep:
         d, p1, n = self._d, self._p1, self._n
         read, bad, measured = self._read, self._bad, self._measured
         if m._raw_res_checked or (none_queried and m._raw_res is not None):  # (no pair queried: nothing to check)
-            status = self._query(m, queried, wanted, limit, cs, vv, second, features, bool(use_residual),
-                                 contact_limit, out, mon, off)
-            any_bad, all_measured = bool(status & 1), bool(status & 2)
+            status = _query_jets(m._raw_res, *m._raw_cols, queried, wanted, limit, self._AF, self._AI, self._AB,
+                                 self._dims, cs.axes, cs.T, cs.Tdot, cs.support, vv, second, features,
+                                 bool(use_residual), contact_limit, env_u, out, mon, off)
+            any_bad, all_measured = status & 1 != 0, status & 2 != 0
         else:  # (until a query has checked the results view: the bindings)
             d, p1, n, read = m.read(None if queried is all_pairs else queried, None if wanted is all_pairs else wanted,
                                     limit)
@@ -472,7 +474,7 @@ class CoalStep:
                 _off_rows(out, self._ok, monitor, off)
         pairs.last_exact = None if all_measured else measured.copy()
         pairs._last_raw = (p1, d, n)  # (CollisionPairs._set_last)
-        pairs.last_active = self._ok.copy()
+        pairs._set_last_active(self._ok)  # (copied when read)
         pairs._stage = self.stage
         if second and features:
             pairs._feature_stage = (self._kinds, R, pos, rows)
