@@ -314,18 +314,15 @@ def _sort_by_key_gap(keys, gap, m, order, tmp):  # noqa: ANN001, ANN202
 
 @numba.njit(**_JIT)
 def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, margin, spacing, extra, tol, ntol,
-            out_x, out_side, out_gap, X, L, G, SD, near, h):  # noqa: ANN001, ANN202
+            out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, dist):  # noqa: ANN001, ANN202
     """Up to ``extra`` contact rows of pair i (ContactRows.select): vertices, sides and gaps; returns their count.
-    X, L, G, SD, near, h: scratch arrays (≥ the two sides' vertex counts)."""
-    B = np.empty((3, 2))
+    X, L, G, SD, near, h, dist: scratch arrays (≥ the two sides' vertex counts), B (3, 2), v3 (4, 3), iscr (5, ≥ that
+    and ≥ extra) int64: the caller's (no allocation per pair; dist may be h, written after the last _face)."""
     _plane_basis(n[0], n[1], n[2], B)
-    mid = np.empty(3)
+    mid, centre, s_a, s_b = v3[0], v3[1], v3[2], v3[3]
     for a in range(3):
         mid[a] = 0.5 * (p1[a] + p2[a])
     m = np.int64(0)  # (not a literal 0: numba would compile _sort_by_key_gap once more for Literal[int](0))
-    centre = np.empty(3)
-    s_a = np.empty(3)
-    s_b = np.empty(3)
     for side in range(2):
         ga, gb = pg[i, side], pg[i, 1 - side]
         if cv_count[ga] < 0 or not (flat[gb] or cv_count[gb] >= 0):
@@ -376,22 +373,18 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
     if m == 0:
         return 0
     # of candidates in the same spacing cell, keep the lowest (by gap, then by index); cells in key order
-    keys = np.empty(m, np.int64)
+    keys, order, keep, chosen = iscr[0], iscr[1], iscr[3], iscr[4]
     for j in range(m):
         keys[j] = np.int64(np.floor(L[j, 0] / spacing)) * (1 << 31) + np.int64(np.floor(L[j, 1] / spacing))
-    order = np.empty(m, np.int64)
-    _sort_by_key_gap(keys, G, m, order, np.empty(m, np.int64))
-    keep = np.empty(m, np.int64)
+    _sort_by_key_gap(keys, G, m, order, iscr[2])
     nk = 0
     for r in range(m):
         if r == 0 or keys[order[r]] != keys[order[r - 1]]:
             keep[nk] = order[r]
             nk += 1
-    dist = np.empty(nk)
     for r in range(nk):
         j = keep[r]
         dist[r] = math.sqrt(L[j, 0] ** 2 + L[j, 1] ** 2)
-    chosen = np.empty(min(extra, nk), np.int64)
     nc = 0
     for _ in range(min(extra, nk)):
         best, jb = -np.inf, -1
@@ -495,6 +488,7 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
     out_x = np.empty((max(extra, 1), 3))
     out_side = np.empty(max(extra, 1), np.int64)
     out_gap = np.empty(max(extra, 1))
+    B, v3, iscr = np.empty((3, 2)), np.empty((4, 3)), np.empty((5, max(2 * nmax, extra, 1)), np.int64)
     for i in range(k):
         first = slot[i]
         if first < 0:
@@ -506,7 +500,7 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
         for a in range(3):
             p2[a] = p1[i, a] + d[i] * n[i, a]
         c = _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1[i], p2, n[i], margin, spacing,
-                    extra, tol, ntol, out_x, out_side, out_gap, X, L, G, SD, near, h)
+                    extra, tol, ntol, out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, h)
         for j in range(c):
             r = first + j
             for a in range(3):
