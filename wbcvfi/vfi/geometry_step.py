@@ -19,8 +19,12 @@ costs several times the kernels and coal's queries together. Here, per step:
    rows (``_classify``), the environment's motion at the rows (translating shapes: one velocity and acceleration
    per shape, read once per t), the rows' derivatives (``_assemble``, the Jacobians straight into the jets) and
    their jets [d, ḋ, d̈₀, J] (ḋ = J q̇ + ζ (4.1)/(4.7), d̈₀ = J̇q̇ + ζ̇ (4.6)/(4.8), the formula of
-   :func:`wbcvfi.engine.items.row_jets`), with the static tables packed once into three arrays — and, for
+   :func:`wbcvfi.engine.items.row_jets`) — and, for
    :class:`~wbcvfi.engine.items.CoalConstraint`, the rows the QP switches off (:func:`_off_rows`).
+
+Both compiled calls take the static tables, the stage arrays and the query's arrays packed once into one array per
+dtype (AF, AI, AB: :func:`_layouts`, :data:`_OFFSETS`; numba unboxes each argument, ~0.07 µs apiece), and
+``last_active`` is copied only when read (:meth:`~wbcvfi.vfi.geometry_results.PairResults.last_active`).
 
 Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``: both place the
 geometries from the compiled pass, equal to Pinocchio's placements to ~1e-15, ``tests/test_step_placements.py``).
