@@ -195,3 +195,57 @@ def test_last_box_given_back_as_the_users_bounds() -> None:
     assert np.array_equal(xa, xb) and np.array_equal(a.last_bounds[0], b.last_bounds[0])
     ref = merge_box(lo_last, hi_last, *JointLimits().acceleration_box(model, q2, v2))
     assert np.array_equal(a.last_bounds[0], ref[0]) and np.array_equal(a.last_bounds[1], ref[1])
+
+
+def test_the_step_layout_follows_row_counts_limits_gains_and_iteration_limit() -> None:
+    """JetQP packs its per-layout constants (gains, λ², the limit tables, the row and multiplier capacity,
+    max_iter) into one float and one integer array, rebuilt only when one of them changes: a stepped QP whose
+    layout grows, whose limits change or go away, whose gains are written in place (as ``Controller.eta`` does)
+    or replaced, whose λ² and max_iter are set, gives at every step the command of a JetQP built afresh with
+    those settings (bit for bit), the numpy H, g of (3.1) and the numpy box (4.1) of those limits."""
+    model = load_robot("ur5").model
+    n, m = model.nv, 2
+    rng = np.random.default_rng(31)
+    limits = JointLimits()
+    qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1)
+    gains, lam, max_iter, tables = [1.0, 0.0], 0.1, 500, limits.tables(model)
+    for step, (k, change, rows_C) in enumerate([(2, None, 0), (6, None, 0), (3, "eta in place", 0), (3, "lam2", 0),
+                                                 (4, "gains replaced", 0), (3, "limits", 0), (6, "no limits", 4),
+                                                 (7, "no limits", 5), (1, "limits", 2), (4, "max_iter", 0)]):
+        if change == "eta in place":
+            qp.task_gains[0] = gains[0] = 2.5  # (Controller.eta's write)
+        elif change == "lam2":
+            lam = 0.3
+            qp.lam2 = lam**2
+        elif change == "gains replaced":
+            gains = [0.6, 0.0]
+            qp.task_gains = np.array(gains)
+        elif change == "limits":
+            limits.gain = 2.0 + step
+            tables = limits.tables(model)
+        elif change == "no limits":
+            tables = None
+        elif change == "max_iter":
+            max_iter = qp.max_iter = 1
+        q, _ = _state(rng, model, past=False)
+        jets, rp = rng.normal(size=(m + k, 3 + n)), _rows(rng, k)
+        C, c = (rng.normal(size=(rows_C, n)), rng.uniform(1.0, 2.0, rows_C)) if rows_C else (None, None)
+        q_arg = None if tables is None else q
+        before = qp.fallback_count
+        x = qp.solve(jets, m, np.zeros(m), rp, C=C, c=c, limits=tables, q=q_arg)
+        fresh = JetQP(n, order=1, task_gains=tuple(gains), damping=lam, max_iter=max_iter)
+        ref = fresh.solve(jets, m, np.zeros(m), rp, C=C, c=c, limits=tables, q=q_arg)
+        assert np.array_equal(x, ref), (step, change)
+        assert (qp.last_backend, qp.last_braking, qp.last_iterations) == (fresh.last_backend, fresh.last_braking,
+                                                                          fresh.last_iterations), (step, change)
+        assert qp.fallback_count - before == fresh.fallback_count, (step, change)
+        H, g, _, _ = _numpy_qp(jets, m, rp, 1, gains, lam)
+        assert np.allclose(qp.H, H, rtol=1e-13, atol=1e-13) and np.allclose(qp.g, g, rtol=1e-13, atol=1e-13)
+        lo, hi, C_held = qp.last_bounds[:3]
+        if tables is None:
+            assert lo is None and hi is None and np.array_equal(C_held, C)
+        else:
+            box = limits.velocity_box(model, q)
+            np.testing.assert_array_equal(lo, box[0])
+            np.testing.assert_array_equal(hi, box[1])
+    assert fresh.fallback_count == 1  # (max_iter = 1: the last step fell back, on the stepped QP too)

@@ -33,8 +33,8 @@ from wbcvfi.control.compiled import stack_rows
 from wbcvfi.control.qp import QPProblem, QPSolver
 from wbcvfi.engine.limits import LimitTables
 from wbcvfi.engine.qp_kernel import (
-    BAD_SHAPE, BOUND_NOT_FINITE, BOX_CROSSED, EQUALITY_NOT_FINITE, JETS_NOT_FINITE, X_NOT_FINITE, step_kernel,
-    workspace_size, workspace_views,
+    BAD_SHAPE, BOUND_NOT_FINITE, BOX_CROSSED, EQUALITY_NOT_FINITE, FORM_BOX, FORM_EFFORT, JETS_NOT_FINITE, STACK,
+    X_NOT_FINITE, layout_size, layout_views, step_kernel,
 )
 from wbcvfi.engine.qp_relax import InfeasibleSteps
 from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
@@ -45,6 +45,7 @@ BACKENDS = ("active_set", "proxqp", "quadprog")
 _EMPTY = np.zeros(0)
 _NO_OFF = np.zeros(0, np.bool_)  # no row switched off
 _NO_TABLE, _NO_MATRIX = np.zeros(2, np.int64), np.zeros((0, 0))  # no limit tables (l = r = 0), no M
+_UNSET = object()  # no layout built yet
 _REFUSED = frozenset((BAD_SHAPE, JETS_NOT_FINITE, BOX_CROSSED))  # step_kernel's outcomes that raise before any state
 _NOT_FINITE = {BOUND_NOT_FINITE: "JetQP: a row bound is NaN or inf",
                EQUALITY_NOT_FINITE: "equality rows E u = f contain NaN or inf",
@@ -119,8 +120,7 @@ class JetQP(InfeasibleSteps):
         if not damping >= 0:
             raise ShapeError(f"damping must be >= 0, got {damping}")
         self.n, self.order, self.backend = int(n), int(order), backend
-        self.task_gains = np.array(task_gains, dtype=float)
-        self.lam2 = float(damping) ** 2
+        self._par = np.array([*np.asarray(task_gains, dtype=float), float(damping) ** 2])  # (until _layout)
         self.kkt_tol, self.max_iter = float(kkt_tol), int(max_iter)
         self.relax = relax
         if backend == "active_set":
@@ -129,9 +129,9 @@ class JetQP(InfeasibleSteps):
             other = "quadprog" if backend == "proxqp" else "proxqp"
             self.solver = QPSolver(self.n, backend=backend, relax=relax, fallback=other if fallback else None)
         self._buffers: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # per row count: Cq, bq, live
+        self._lay_limits, self._lay_k, self._lay_c = _UNSET, 0, 0
         self._ws: dict[tuple[int, int], QPWorkspace] = {}  # the slack QPs' workspaces
-        self._grow(0)  # the step's workspace (step_kernel): H, g, x, the box, the active set's scratch, effort rows
-        self._lam = np.zeros(0)  # the step's multipliers (grown to the largest row count)
+        self._layout(0, None, 0)  # the step's layout (step_kernel): gains, H, g, x, the box, scratch, rows
         self._active = backend == "active_set"
         self._free = (np.full(self.n, -np.inf), np.full(self.n, np.inf))  # no user bound (read only)
         self._live: dict[int, np.ndarray] = {}  # all rows live, per row count
@@ -175,22 +175,62 @@ class JetQP(InfeasibleSteps):
         self._multipliers = value
 
     # ------------------------------------------------------------------------------ assembly
-    def _rows_buffers(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The step's VFI rows, per row count (reused): one block (Cq (n, k) then bq (k,)), views Cq and bq, and
-        the live mask (k,)."""
+    @property
+    def task_gains(self) -> np.ndarray:
+        """(η, 0) or (k_p, k_d) [1/s, 1/s²]: a view of the step layout (writing into it reaches the next step)."""
+        return self._par[:2]
+
+    @task_gains.setter
+    def task_gains(self, value: Any) -> None:
+        self._par[:2] = value
+
+    @property
+    def lam2(self) -> float:
+        """λ², the damping squared (held in the step layout)."""
+        return float(self._par[2])
+
+    @lam2.setter
+    def lam2(self, value: float) -> None:
+        self._par[2] = value
+
+    @property
+    def max_iter(self) -> int:
+        """The active set's iteration limit (held in the step layout's integers)."""
+        return self._max_iter
+
+    @max_iter.setter
+    def max_iter(self, value: int) -> None:
+        self._max_iter = int(value)
+        ints = self.__dict__.get("_ints")
+        if ints is not None:
+            ints[2] = self._max_iter
+
+    def _rows_buffers(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The step's VFI rows for k ≤ the layout's row capacity (reused until the next :meth:`_layout`): views Cq
+        (n, k) and bq (k,) of the layout, and the live mask (k,)."""
         bufs = self._buffers.get(k)
         if bufs is None:
-            block = np.zeros((self.n + 1) * k)
-            bufs = self._buffers[k] = (block, block[:self.n * k].reshape(self.n, k), block[self.n * k:],
-                                       np.ones(k, np.bool_))
+            rows = layout_views(self._wsl, self._ints, k)[11]
+            bufs = self._buffers[k] = (rows[:self.n * k].reshape(self.n, k), rows[self.n * k:], np.ones(k, np.bool_))
         return bufs
 
-    def _grow(self, rows: int) -> None:
-        """A step workspace with room for ``rows`` effort rows (:func:`~wbcvfi.engine.qp_kernel.workspace_views`):
-        H, g and the others become views of it."""
-        self._wsf, self._ws_rows = np.zeros(workspace_size(self.n, rows)), rows
-        self.H, self.g, self._x, self._lo, self._hi, _, C, c = workspace_views(self._wsf, self.n, rows)
-        self._effort_views = (C, c)
+    def _layout(self, k: int, limits: LimitTables | None, rows: int) -> None:
+        """The step layout of :func:`~wbcvfi.engine.qp_kernel.layout_views` for ≥ k VFI rows (at least the last
+        capacity), the limit tables ``limits`` (None: none) and ≥ ``rows`` given general rows: built when one of
+        them changes, so that a step passes it as two arrays. H, g, x, lo, hi, the effort rows and the
+        multipliers become views of it; the task gains and λ² are carried over."""
+        n, kk, cc = self.n, max(k, self._lay_k), max(rows, self._lay_c)
+        tab_i, tab_f = (_NO_TABLE, _EMPTY) if limits is None else (limits.ints, limits.floats)
+        r = 2 * int(tab_i[1])
+        ints = np.concatenate([np.array([n, self.order, self._max_iter, tab_f.shape[0], r, kk + 2 * n + max(r, cc),
+                                         kk], np.int64), tab_i])
+        ws = np.zeros(layout_size(ints))
+        par, tf, self.H, self.g, self._x, self._lo, self._hi, _, C, c, self._lam, _ = layout_views(ws, ints, 0)
+        par[:] = self._par
+        tf[:] = tab_f
+        self._wsl, self._ints, self._par, self._effort_views = ws, ints, par, (C, c)
+        self._lay_limits, self._lay_k, self._lay_c = limits, kk, cc
+        self._buffers.clear()
 
     @property
     def last_bounds(self) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None, np.ndarray | None,
@@ -309,18 +349,19 @@ class JetQP(InfeasibleSteps):
             self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
             raise ShapeError("JetQP: jets, row parameters, off, box, C, c, E or q, v of the wrong dimension")
         k = rp.shape[1]
+        cr = 0 if C is None else C.shape[0]
+        if limits is not self._lay_limits or k > self._lay_k or cr > self._lay_c:
+            self._layout(k, limits, cr)  # (before any view of the layout is taken)
         bufs = self._buffers.get(k)
-        block, Cq, bq, live = self._rows_buffers(k) if bufs is None else bufs
+        Cq, bq, live = self._rows_buffers(k) if bufs is None else bufs
         stack = solve and self._active
-        tab_i, tab_f, qq, vv, MM, nn = _NO_TABLE, _EMPTY, _EMPTY, _EMPTY, _NO_MATRIX, _EMPTY
+        mode = STACK if stack else 0
+        qq, vv, MM, nn = _EMPTY, _EMPTY, _NO_MATRIX, _EMPTY
         blo, bhi = lower, upper  # the box the step holds (None: none)
-        form_box = form_effort = False
+        form_effort = False
         if limits is not None:
-            tab_i = limits.ints
-            if self._ws_rows != 2 * limits.eidx.shape[0]:
-                self._grow(2 * limits.eidx.shape[0])  # (before any view of the workspace is taken)
             if limits.forms_box or a_max is not None:  # JointLimits.box: formed into the workspace's lo, hi
-                tab_f, qq, vv, form_box = limits.floats, q, _EMPTY if v is None else v, True
+                qq, vv, mode = q, _EMPTY if v is None else v, mode | FORM_BOX
                 lower = self._free[0] if lower is None else (lower.copy() if lower is self._lo else lower)
                 upper = self._free[1] if upper is None else (upper.copy() if upper is self._hi else upper)
                 blo, bhi = self._lo, self._hi  # (the last step's box given back as the user's bounds: copied)
@@ -330,21 +371,18 @@ class JetQP(InfeasibleSteps):
             if M is not None and limits.eidx.shape[0]:  # JointLimits.effort_rows: formed into the workspace's C, c
                 if C is not None:
                     self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
-                tab_f, MM, nn, form_effort, c_names = limits.floats, M, nle, True, limits.effort_names
+                MM, nn, form_effort, c_names = M, nle, True, limits.effort_names
+                mode |= FORM_EFFORT
                 C, c = self._effort_views
-        Cg = self._no_rows if C is None else np.ascontiguousarray(C, dtype=float)
-        if self._lam.shape[0] < k + 2 * n + Cg.shape[0]:
-            self._lam = np.zeros(k + 2 * n + Cg.shape[0])
         try:  # (the kernel checks every length it reads)
             out, status, it, kkt, nl = step_kernel(
-                n, jets, m, tgt, self.order, self.task_gains, self.lam2, rp,
-                _NO_OFF if off is None else np.ascontiguousarray(off, dtype=np.bool_), self._wsf, block, live,
+                jets, m, tgt, rp, _NO_OFF if off is None else np.ascontiguousarray(off, dtype=np.bool_), live,
                 _EMPTY if lower is None else lower, _EMPTY if upper is None else upper,
-                self._no_rows if form_effort else Cg, _EMPTY if c is None or form_effort
-                else np.ascontiguousarray(c, dtype=float), form_box, form_effort, tab_i, tab_f, qq, vv,
+                self._no_rows if C is None or form_effort else np.ascontiguousarray(C, dtype=float),
+                _EMPTY if c is None or form_effort else np.ascontiguousarray(c, dtype=float), qq, vv,
                 math.inf if a_max is None else float(a_max), MM, nn,
                 self._no_rows if E is None else np.ascontiguousarray(E, dtype=float),
-                _EMPTY if E is None else np.ascontiguousarray(f, dtype=float), self._lam, self.max_iter, stack)
+                _EMPTY if E is None else np.ascontiguousarray(f, dtype=float), self._wsl, self._ints, mode)
         except numba.core.errors.TypingError:
             self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
             raise

@@ -12,9 +12,12 @@
 
 It returns five scalars and writes every array into buffers the caller owns: a compiled function that returns
 arrays costs ~1.5 µs per array to box, and every array argument ~0.12 µs to type and unbox, so the step's
-buffers are packed (:func:`workspace_views`: H, g, x, the box, the active set's scratch and the effort rows in
-one array; the row parameters in one (6, k) block, the limit tables in one integer and one float array). The
-kernels it calls are the ones the separate calls ran, in the same order: the command is bit-identical.
+buffers are packed: what stays the same from step to step (n, order, max_iter, the task gains, λ², the limit
+tables, H, g, x, the box, the active set's scratch, the effort rows, the multipliers and the VFI rows' block) is one
+float and one integer array, the step's *layout* (:func:`layout_views`, built by the caller once per row capacity
+and limit tables), and the row parameters are one (6, k) block; the switches are the bits of one ``mode``. A step
+passes 17 arrays and 3 scalars (it passed 21 arrays and 9 scalars). The kernels it calls are the ones the separate
+calls ran, in the same order: the command is bit-identical.
 """
 
 from __future__ import annotations
@@ -28,13 +31,17 @@ from wbcvfi.control.compiled import assemble, stack_rows
 from wbcvfi.control.null_space import _equality_qp
 from wbcvfi.engine.limits import box_kernel, effort_kernel
 
-__all__ = ["step_kernel", "workspace_views", "workspace_size", "READY", "JETS_NOT_FINITE", "BOX_CROSSED",
+__all__ = ["step_kernel", "workspace_views", "workspace_size", "layout_views", "layout_size", "FORM_BOX",
+           "FORM_EFFORT", "STACK", "READY", "JETS_NOT_FINITE", "BOX_CROSSED",
            "BOUND_NOT_FINITE", "BAD_SHAPE", "EQUALITY_NOT_FINITE", "X_NOT_FINITE"]
 
 # step_kernel's outcomes (checked in this order after BAD_SHAPE)
 READY, JETS_NOT_FINITE, BOX_CROSSED, BOUND_NOT_FINITE, BAD_SHAPE, EQUALITY_NOT_FINITE, X_NOT_FINITE = 0, 1, 2, 3, 4, 5, 6
 _NULL_SPACE_TOL = 1e-10  # solve_qp's default rank threshold of the equalities
 _PAR = 6  # the limit tables' leading floats: position, velocity, gain, η_d, η_p, k_v
+_HEAD = 7  # the layout's leading integers: n, order, max_iter, T, R, L, K
+# mode bits of step_kernel
+FORM_BOX, FORM_EFFORT, STACK = 1, 2, 4
 
 
 @numba.njit(cache=True, nogil=True)
@@ -59,30 +66,54 @@ def workspace_views(ws, n, rows):  # noqa: ANN001, ANN201
 
 
 @numba.njit(cache=True, nogil=True)
-def _shapes_fit(jets, m, target, rp, off, ws, n, rows_buf, live, lower, upper, C, c, form_box, form_effort,
-                tab_i, tab_f, q, v, order, M, nle, E, f, lam):  # noqa: ANN001, ANN202
+def layout_size(ints):  # noqa: ANN001, ANN201
+    """The length of the float layout ``ints`` (:func:`layout_views`) describes."""
+    n, t, r, ll, kk = ints[0], ints[3], ints[4], ints[5], ints[6]
+    return 3 + t + workspace_size(n, r) + ll + (n + 1) * kk
+
+
+@numba.njit(cache=True, nogil=True)
+def layout_views(ws, ints, k):  # noqa: ANN001, ANN201
+    """The views of one step layout: ``ints`` = (n, order, max_iter, T, R, L, K, then the limit tables' integers
+    ``tab_i``) and the float array ``ws`` (:func:`layout_size` long) = (task gains (2,), λ² [same units as the
+    task rows squared], the limit tables' floats ``tab_f`` (T,), the workspace of :func:`workspace_views` with R
+    effort rows, the multipliers (L,), the VFI rows' block (n + 1) K). Returns (par (3,), tab_f, H, g, x, lo, hi,
+    work, C (R, n), c (R,), lam (L,), rows (k (n + 1),): Cq (n, k) then bq (k,), for k ≤ K rows)."""
+    n, t, r, ll = ints[0], ints[3], ints[4], ints[5]
+    a = 3 + t
+    b = a + workspace_size(n, r)
+    H, g, x, lo, hi, work, C, c = workspace_views(ws[a:b], n, r)
+    return ws[:3], ws[3:a], H, g, x, lo, hi, work, C, c, ws[b:b + ll], ws[b + ll:b + ll + (n + 1) * k]
+
+
+@numba.njit(cache=True, nogil=True)
+def _shapes_fit(jets, m, target, rp, off, ws, ints, live, lower, upper, C, c, mode, q, v, M, nle,
+                E, f):  # noqa: ANN001, ANN202
     """Every length :func:`step_kernel` indexes without bounds checks (the caller names the wrong one)."""
+    if ints.shape[0] < _HEAD + 2:
+        return False
+    n, order, t, r_ws, kk = ints[0], ints[1], ints[3], ints[4], ints[6]
     k = live.shape[0]
-    if (jets.shape[1] != 3 + n or m < 0 or jets.shape[0] - m != k or target.shape[0] < m or rp.shape[0] != 6
-            or rp.shape[1] != k or (off.shape[0] != 0 and off.shape[0] != k) or rows_buf.shape[0] != k * (n + 1)
-            or C.shape[1] != n or c.shape[0] != C.shape[0] or E.shape[1] != n or f.shape[0] != E.shape[0]
-            or tab_i.shape[0] < 2):
+    if (n < 0 or t < 0 or r_ws < 0 or ints[5] < 0 or k > kk or ws.shape[0] < layout_size(ints)
+            or jets.shape[1] != 3 + n or m < 0 or jets.shape[0] - m != k or target.shape[0] < m
+            or rp.shape[0] != 6 or rp.shape[1] != k or (off.shape[0] != 0 and off.shape[0] != k)
+            or C.shape[1] != n or c.shape[0] != C.shape[0] or E.shape[1] != n or f.shape[0] != E.shape[0]):
         return False
-    ll, r = tab_i[0], tab_i[1]
-    if (ll < 0 or r < 0 or tab_i.shape[0] != 2 + 2 * ll + r or ws.shape[0] < workspace_size(n, 2 * r)
-            or (tab_f.shape[0] != 0 and tab_f.shape[0] != _PAR + 2 * ll + n + r)):
+    ll, r = ints[_HEAD], ints[_HEAD + 1]
+    if (ll < 0 or r < 0 or ints.shape[0] != _HEAD + 2 + 2 * ll + r or (t != 0 and t != _PAR + 2 * ll + n + r)):
         return False
-    if not form_box:
+    tab_i = ints[_HEAD:]
+    if not mode & FORM_BOX:
         if (lower.shape[0] != 0 and lower.shape[0] != n) or (upper.shape[0] != 0 and upper.shape[0] != n):
             return False
-    elif (lower.shape[0] != n or upper.shape[0] != n or tab_f.shape[0] == 0 or (order == 2 and v.shape[0] != n)):
+    elif (lower.shape[0] != n or upper.shape[0] != n or t == 0 or (order == 2 and v.shape[0] != n)):
         return False
     else:
         for j in range(ll):
             if not (0 <= tab_i[2 + j] < q.shape[0] and 0 <= tab_i[2 + ll + j] < n):
                 return False
-    if form_effort:
-        if M.shape[0] != n or M.shape[1] != n or nle.shape[0] != n:
+    if mode & FORM_EFFORT:
+        if M.shape[0] != n or M.shape[1] != n or nle.shape[0] != n or t == 0 or r_ws != 2 * r:
             return False
         for a in range(r):
             if not 0 <= tab_i[2 + 2 * ll + a] < n:
@@ -91,38 +122,43 @@ def _shapes_fit(jets, m, target, rp, off, ws, n, rows_buf, live, lower, upper, C
 
 
 @numba.njit(cache=True, nogil=True)
-def step_kernel(n, jets, m, target, order, task_gains, lam2, rp, off, ws, rows_buf, live, lower, upper, C, c,
-                form_box, form_effort, tab_i, tab_f, q, v, a_max, M, nle, E, f, lam, max_iter,
-                stack):  # noqa: ANN001, ANN201
-    """One step of :meth:`~wbcvfi.engine.qp.JetQP.solve` with n variables; returns (outcome, status, iterations,
-    KKT residual, number of live rows).
+def step_kernel(jets, m, target, rp, off, live, lower, upper, C, c, q, v, a_max, M, nle, E, f, ws, ints,
+                mode):  # noqa: ANN001, ANN201
+    """One step of :meth:`~wbcvfi.engine.qp.JetQP.solve`; returns (outcome, status, iterations, KKT residual,
+    number of live rows).
 
-    - jets (m + k, 3 + n), ``target`` (≥ m,), ``order``, ``task_gains``, ``lam2``, the row parameters ``rp``
-      (6, k) = (gain1, gain2, d_safe, ḋ_safe, d̈_safe, sign) and ``off`` ((k,) or (0,)):
-      :func:`~wbcvfi.control.compiled.assemble` into H, g of ``ws`` (:func:`workspace_views`) and Cq (n, k), bq
-      (k,) of ``rows_buf`` ((n + 1) k: Cq then bq); ``live`` (k,) ← not off.
-    - The limit tables: ``tab_i`` = (l, r, the l limited coordinates' q indices, their v indices, the r
+    - The step's layout (the same from step to step, built once per row capacity and limit tables): ``ws`` and
+      ``ints`` (:func:`layout_views`): n variables, ``order``, ``max_iter``, the task gains (η, 0) or (k_p, k_d),
+      λ², the limit tables (``tab_i`` = (l, r, the l limited coordinates' q indices, their v indices, the r
       coordinates with an effort limit), ``tab_f`` = (position, velocity (1.0/0.0), gain, η_d, η_p, k_v, the l
-      lower then upper position limits, v_max (n,), the r effort limits) or (0,).
-    - The box: with ``form_box`` formed into ws's lo, hi from q, v ((n,) at order 2), |u| ≤ ``a_max`` (inf: none)
-      and ``lower``/``upper`` (n,) as the user's bounds (:meth:`~wbcvfi.engine.limits.JointLimits.box`); else
-      ``lower``/``upper`` ((n,) or (0,): none) as given.
-    - General rows C u ≤ c: with ``form_effort`` the 2r effort rows of M (n, n), ``nle`` (n,) written into ws's
-      C, c (:meth:`~wbcvfi.engine.limits.JointLimits.effort_rows`); else C, c ((0, n), (0,): none) as given.
-    - With ``stack``: the rows stacked, E u = f ((0, n), (0,): none) eliminated and the QP solved into ws's x,
-      ``lam`` (≥ k + 2n + the general rows); status is MAX_ITER without ``stack`` or when an outcome other than
-      READY stops the step.
+      lower then upper position limits, v_max (n,), the r effort limits) or (0,)), the workspace, the multipliers
+      ``lam`` and the VFI rows' block.
+    - jets (m + k, 3 + n), ``target`` (≥ m,), the row parameters ``rp`` (6, k) = (gain1, gain2, d_safe, ḋ_safe,
+      d̈_safe, sign) and ``off`` ((k,) or (0,)): :func:`~wbcvfi.control.compiled.assemble` into H, g and Cq (n, k),
+      bq (k,) of the layout; ``live`` (k,) ← not off.
+    - The box: with ``mode & FORM_BOX`` formed into the layout's lo, hi from q, v ((n,) at order 2), |u| ≤
+      ``a_max`` (inf: none) and ``lower``/``upper`` (n,) as the user's bounds
+      (:meth:`~wbcvfi.engine.limits.JointLimits.box`); else ``lower``/``upper`` ((n,) or (0,): none) as given.
+    - General rows C u ≤ c: with ``mode & FORM_EFFORT`` the 2r effort rows of M (n, n), ``nle`` (n,) written into
+      the layout's C, c (:meth:`~wbcvfi.engine.limits.JointLimits.effort_rows`); else C, c ((0, n), (0,): none)
+      as given.
+    - With ``mode & STACK``: the rows stacked, E u = f ((0, n), (0,): none) eliminated and the QP solved into the
+      layout's x and ``lam`` (≥ k + 2n + the general rows); status is MAX_ITER without STACK or when an outcome
+      other than READY stops the step.
 
-    Outcomes: BAD_SHAPE (before anything is read), JETS_NOT_FINITE, BOX_CROSSED, then only with ``stack``
+    Outcomes: BAD_SHAPE (before anything is read), JETS_NOT_FINITE, BOX_CROSSED, then only with STACK
     BOUND_NOT_FINITE (a kept bound NaN, inf or overflowing bqAᵀbqA), EQUALITY_NOT_FINITE (NaN/inf in E, f, or
     EᵀE + fᵀf overflowing) and X_NOT_FINITE (a SOLVED answer x with NaN/inf, or xᵀx overflowing: the command
     check of the caller, done here on the x the kernel has just written)."""
     k = live.shape[0]
-    if not _shapes_fit(jets, m, target, rp, off, ws, n, rows_buf, live, lower, upper, C, c, form_box,
-                       form_effort, tab_i, tab_f, q, v, order, M, nle, E, f, lam):
+    if not _shapes_fit(jets, m, target, rp, off, ws, ints, live, lower, upper, C, c, mode, q, v, M, nle, E, f):
         return BAD_SHAPE, MAX_ITER, 0, math.inf, k
+    n, order, max_iter = ints[0], ints[1], ints[2]
+    form_box, form_effort, stack = (mode & FORM_BOX) != 0, (mode & FORM_EFFORT) != 0, (mode & STACK) != 0
+    tab_i = ints[_HEAD:]
     ll, r = tab_i[0], tab_i[1]
-    H, g, x, lo, hi, work, Ce, ce = workspace_views(ws, n, 2 * r if form_effort else 0)
+    par, tab_f, H, g, x, lo, hi, work, Ce, ce, lam, rows_buf = layout_views(ws, ints, k)
+    task_gains, lam2 = par[:2], par[2]
     if form_box:
         p = _PAR + 2 * ll
         box_kernel(order, q, v, tab_i[2:2 + ll], tab_i[2 + ll:2 + 2 * ll], tab_f[_PAR:_PAR + ll],
