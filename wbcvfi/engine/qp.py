@@ -34,7 +34,7 @@ from wbcvfi.control.qp import QPProblem, QPSolver
 from wbcvfi.engine.limits import LimitTables
 from wbcvfi.engine.qp_kernel import (
     BAD_SHAPE, BOUND_NOT_FINITE, BOX_CROSSED, EQUALITY_NOT_FINITE, FORM_BOX, FORM_EFFORT, JETS_NOT_FINITE, STACK,
-    X_NOT_FINITE, layout_size, layout_views, step_kernel,
+    X_NOT_FINITE, layout_size, layout_views, step_kernel, step_kernel_lite,
 )
 from wbcvfi.engine.qp_relax import InfeasibleSteps
 from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
@@ -128,7 +128,7 @@ class JetQP(InfeasibleSteps):
         else:
             other = "quadprog" if backend == "proxqp" else "proxqp"
             self.solver = QPSolver(self.n, backend=backend, relax=relax, fallback=other if fallback else None)
-        self._buffers: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # per row count: Cq, bq, live
+        self._buffers: dict[int, tuple] = {}  # per row count: Cq, bq, live, multipliers
         self._lay_limits, self._lay_k, self._lay_c = _UNSET, 0, 0
         self._ws: dict[tuple[int, int], QPWorkspace] = {}  # the slack QPs' workspaces
         self._layout(0, None, 0)  # the step's layout (step_kernel): gains, H, g, x, the box, scratch, rows
@@ -163,12 +163,7 @@ class JetQP(InfeasibleSteps):
     @property
     def last_multipliers(self) -> np.ndarray:
         """The VFI rows' multipliers (k,) of the last step (switched-off rows: 0), or the fallback's."""
-        mult = self._multipliers
-        if isinstance(mult, tuple):
-            lam, live = mult
-            mult = self._multipliers = np.zeros(live.shape[0])
-            mult[live] = lam
-        return mult
+        return self._multipliers
 
     @last_multipliers.setter
     def last_multipliers(self, value: np.ndarray) -> None:
@@ -205,13 +200,14 @@ class JetQP(InfeasibleSteps):
         if ints is not None:
             ints[2] = self._max_iter
 
-    def _rows_buffers(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _rows_buffers(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The step's VFI rows for k ≤ the layout's row capacity (reused until the next :meth:`_layout`): views Cq
-        (n, k) and bq (k,) of the layout, and the live mask (k,)."""
+        (n, k), bq (k,) and the multipliers by row (k,) of the layout, and the live mask (k,)."""
         bufs = self._buffers.get(k)
         if bufs is None:
-            rows = layout_views(self._wsl, self._ints, k)[11]
-            bufs = self._buffers[k] = (rows[:self.n * k].reshape(self.n, k), rows[self.n * k:], np.ones(k, np.bool_))
+            rows, mult = layout_views(self._wsl, self._ints, k)[11:]
+            bufs = self._buffers[k] = (rows[:self.n * k].reshape(self.n, k), rows[self.n * k:], np.ones(k, np.bool_),
+                                       mult)
         return bufs
 
     def _layout(self, k: int, limits: LimitTables | None, rows: int) -> None:
@@ -225,7 +221,8 @@ class JetQP(InfeasibleSteps):
         ints = np.concatenate([np.array([n, self.order, self._max_iter, tab_f.shape[0], r, kk + 2 * n + max(r, cc),
                                          kk], np.int64), tab_i])
         ws = np.zeros(layout_size(ints))
-        par, tf, self.H, self.g, self._x, self._lo, self._hi, _, C, c, self._lam, _ = layout_views(ws, ints, 0)
+        ws[ws.shape[0] - 2 * n:ws.shape[0] - n], ws[ws.shape[0] - n:] = -np.inf, np.inf  # (the free box)
+        par, tf, self.H, self.g, self._x, self._lo, self._hi, _, C, c, _, _, _ = layout_views(ws, ints, 0)
         par[:] = self._par
         tf[:] = tab_f
         self._wsl, self._ints, self._par, self._effort_views = ws, ints, par, (C, c)
@@ -353,9 +350,10 @@ class JetQP(InfeasibleSteps):
         if limits is not self._lay_limits or k > self._lay_k or cr > self._lay_c:
             self._layout(k, limits, cr)  # (before any view of the layout is taken)
         bufs = self._buffers.get(k)
-        Cq, bq, live = self._rows_buffers(k) if bufs is None else bufs
+        Cq, bq, live, mult = self._rows_buffers(k) if bufs is None else bufs
         stack = solve and self._active
         mode = STACK if stack else 0
+        lite = lower is None and upper is None and C is None and c is None and E is None  # (step_kernel_lite)
         qq, vv, MM, nn = _EMPTY, _EMPTY, _NO_MATRIX, _EMPTY
         blo, bhi = lower, upper  # the box the step holds (None: none)
         form_effort = False
@@ -374,15 +372,20 @@ class JetQP(InfeasibleSteps):
                 MM, nn, form_effort, c_names = M, nle, True, limits.effort_names
                 mode |= FORM_EFFORT
                 C, c = self._effort_views
+        offa = _NO_OFF if off is None else np.ascontiguousarray(off, dtype=np.bool_)
+        amax = math.inf if a_max is None else float(a_max)
         try:  # (the kernel checks every length it reads)
-            out, status, it, kkt, nl = step_kernel(
-                jets, m, tgt, rp, _NO_OFF if off is None else np.ascontiguousarray(off, dtype=np.bool_), live,
-                _EMPTY if lower is None else lower, _EMPTY if upper is None else upper,
-                self._no_rows if C is None or form_effort else np.ascontiguousarray(C, dtype=float),
-                _EMPTY if c is None or form_effort else np.ascontiguousarray(c, dtype=float), qq, vv,
-                math.inf if a_max is None else float(a_max), MM, nn,
-                self._no_rows if E is None else np.ascontiguousarray(E, dtype=float),
-                _EMPTY if E is None else np.ascontiguousarray(f, dtype=float), self._wsl, self._ints, mode)
+            if lite:
+                out, status, it, kkt, nl = step_kernel_lite(jets, m, tgt, rp, offa, live, qq, vv, amax, MM, nn,
+                                                            self._wsl, self._ints, mode)
+            else:
+                out, status, it, kkt, nl = step_kernel(
+                    jets, m, tgt, rp, offa, live, _EMPTY if lower is None else lower,
+                    _EMPTY if upper is None else upper,
+                    self._no_rows if C is None or form_effort else np.ascontiguousarray(C, dtype=float),
+                    _EMPTY if c is None or form_effort else np.ascontiguousarray(c, dtype=float), qq, vv, amax, MM, nn,
+                    self._no_rows if E is None else np.ascontiguousarray(E, dtype=float),
+                    _EMPTY if E is None else np.ascontiguousarray(f, dtype=float), self._wsl, self._ints, mode)
         except numba.core.errors.TypingError:
             self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
             raise
@@ -401,9 +404,8 @@ class JetQP(InfeasibleSteps):
             self.last_kkt = kkt
             if kkt <= self.kkt_tol:
                 self.last_backend, self.last_braking = "active_set", False
-                # switched-off rows (0 ≥ −1) always hold: the active set never saw them (scattered when read)
-                lam = self._lam
-                self._multipliers = lam[:k].copy() if nl == k else (lam[:nl].copy(), live.copy())
+                # switched-off rows (0 ≥ −1) always hold: the active set never saw them (0 in mult, step_kernel)
+                self._multipliers = mult.copy()
                 return self._x.copy()
             status = MAX_ITER  # a failed KKT check
         if nl < k:

@@ -31,7 +31,7 @@ from wbcvfi.control.compiled import assemble, stack_rows
 from wbcvfi.control.null_space import _equality_qp
 from wbcvfi.engine.limits import box_kernel, effort_kernel
 
-__all__ = ["step_kernel", "workspace_views", "workspace_size", "layout_views", "layout_size", "FORM_BOX",
+__all__ = ["step_kernel", "step_kernel_lite", "workspace_views", "workspace_size", "layout_views", "layout_size", "FORM_BOX",
            "FORM_EFFORT", "STACK", "READY", "JETS_NOT_FINITE", "BOX_CROSSED",
            "BOUND_NOT_FINITE", "BAD_SHAPE", "EQUALITY_NOT_FINITE", "X_NOT_FINITE"]
 
@@ -69,7 +69,7 @@ def workspace_views(ws, n, rows):  # noqa: ANN001, ANN201
 def layout_size(ints):  # noqa: ANN001, ANN201
     """The length of the float layout ``ints`` (:func:`layout_views`) describes."""
     n, t, r, ll, kk = ints[0], ints[3], ints[4], ints[5], ints[6]
-    return 3 + t + workspace_size(n, r) + ll + (n + 1) * kk
+    return 3 + t + workspace_size(n, r) + ll + (n + 2) * kk + 2 * n
 
 
 @numba.njit(cache=True, nogil=True)
@@ -77,13 +77,16 @@ def layout_views(ws, ints, k):  # noqa: ANN001, ANN201
     """The views of one step layout: ``ints`` = (n, order, max_iter, T, R, L, K, then the limit tables' integers
     ``tab_i``) and the float array ``ws`` (:func:`layout_size` long) = (task gains (2,), λ² [same units as the
     task rows squared], the limit tables' floats ``tab_f`` (T,), the workspace of :func:`workspace_views` with R
-    effort rows, the multipliers (L,), the VFI rows' block (n + 1) K). Returns (par (3,), tab_f, H, g, x, lo, hi,
-    work, C (R, n), c (R,), lam (L,), rows (k (n + 1),): Cq (n, k) then bq (k,), for k ≤ K rows)."""
-    n, t, r, ll = ints[0], ints[3], ints[4], ints[5]
+    effort rows, the multipliers (L,), the VFI rows' block (n + 1) K, their multipliers by row (K,), the free box
+    (−inf (n,), +inf (n,)): :func:`step_kernel_lite`'s user bounds). Returns
+    (par (3,), tab_f, H, g, x, lo, hi, work, C (R, n), c (R,), lam (L,), rows (k (n + 1),): Cq (n, k) then bq
+    (k,), mult (k,)) for k ≤ K rows."""
+    n, t, r, ll, kk = ints[0], ints[3], ints[4], ints[5], ints[6]
     a = 3 + t
     b = a + workspace_size(n, r)
     H, g, x, lo, hi, work, C, c = workspace_views(ws[a:b], n, r)
-    return ws[:3], ws[3:a], H, g, x, lo, hi, work, C, c, ws[b:b + ll], ws[b + ll:b + ll + (n + 1) * k]
+    e = b + ll + (n + 1) * kk
+    return ws[:3], ws[3:a], H, g, x, lo, hi, work, C, c, ws[b:b + ll], ws[b + ll:b + ll + (n + 1) * k], ws[e:e + k]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -157,7 +160,7 @@ def step_kernel(jets, m, target, rp, off, live, lower, upper, C, c, q, v, a_max,
     form_box, form_effort, stack = (mode & FORM_BOX) != 0, (mode & FORM_EFFORT) != 0, (mode & STACK) != 0
     tab_i = ints[_HEAD:]
     ll, r = tab_i[0], tab_i[1]
-    par, tab_f, H, g, x, lo, hi, work, Ce, ce, lam, rows_buf = layout_views(ws, ints, k)
+    par, tab_f, H, g, x, lo, hi, work, Ce, ce, lam, rows_buf, mult = layout_views(ws, ints, k)
     task_gains, lam2 = par[:2], par[2]
     if form_box:
         p = _PAR + 2 * ll
@@ -171,20 +174,38 @@ def step_kernel(jets, m, target, rp, off, live, lower, upper, C, c, q, v, a_max,
     if form_box:
         if form_effort:
             return _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lo, hi, Ce, ce, E,
-                          f, H, g, x, lam, work, max_iter, stack)
+                          f, H, g, x, lam, mult, work, max_iter, stack)
         return _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lo, hi, C, c, E, f,
-                      H, g, x, lam, work, max_iter, stack)
+                      H, g, x, lam, mult, work, max_iter, stack)
     if form_effort:
         return _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lower, upper, Ce, ce,
-                      E, f, H, g, x, lam, work, max_iter, stack)
+                      E, f, H, g, x, lam, mult, work, max_iter, stack)
     return _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lower, upper, C, c, E, f,
-                  H, g, x, lam, work, max_iter, stack)
+                  H, g, x, lam, mult, work, max_iter, stack)
+
+
+@numba.njit(cache=True, nogil=True)
+def step_kernel_lite(jets, m, target, rp, off, live, q, v, a_max, M, nle, ws, ints, mode):  # noqa: ANN001, ANN201
+    """:func:`step_kernel` without the user's box, general rows and equalities (6 arguments fewer per call): a
+    box formed with ``mode & FORM_BOX`` is bounded by the layout's free box only, effort rows are formed or
+    there are none."""
+    n = ints[0] if ints.shape[0] else -1
+    if n < 0:
+        return BAD_SHAPE, MAX_ITER, 0, math.inf, live.shape[0]
+    e1 = ws[:0]
+    e2 = e1.reshape((0, n))
+    if mode & FORM_BOX:
+        a = layout_size(ints) - 2 * n
+        return step_kernel(jets, m, target, rp, off, live, ws[a:a + n], ws[a + n:a + 2 * n], e2, e1, q, v, a_max,
+                           M, nle, e2, e1, ws, ints, mode)
+    return step_kernel(jets, m, target, rp, off, live, e1, e1, e2, e1, q, v, a_max, M, nle, e2, e1, ws, ints, mode)
 
 
 @numba.njit(cache=True, nogil=True)
 def _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lo, hi, C, c, E, f, H, g, x, lam,
-           work, max_iter, stack):  # noqa: ANN001, ANN202
-    """Steps 2–4 of the module docstring for :func:`step_kernel` (the box lo, hi and rows C, c now fixed)."""
+           mult, work, max_iter, stack):  # noqa: ANN001, ANN202
+    """Steps 2–4 of the module docstring for :func:`step_kernel` (the box lo, hi and rows C, c now fixed); a
+    SOLVED step also scatters the live rows' multipliers lam[:nl] into ``mult`` (k,) by row (switched off: 0)."""
     k = live.shape[0]
     Cq, bq = rows_buf[:n * k].reshape((n, k)), rows_buf[n * k:]
     nl = k
@@ -216,6 +237,13 @@ def _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live,
         return EQUALITY_NOT_FINITE, MAX_ITER, 0, math.inf, nl
     status, it, kkt = _equality_qp(H, g, CqA, bqA, E, f, _NULL_SPACE_TOL, x, lam, work, max_iter)
     if status == SOLVED:
+        j = 0
+        for i in range(k):
+            if live[i]:
+                mult[i] = lam[j]
+                j += 1
+            else:
+                mult[i] = 0.0
         ss = 0.0  # (as the controller's former float(u @ u) check: NaN, inf and |x| ≳ 1e154 fail)
         for i in range(n):
             ss += x[i] * x[i]
