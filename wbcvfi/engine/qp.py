@@ -45,7 +45,6 @@ BACKENDS = ("active_set", "proxqp", "quadprog")
 _EMPTY = np.zeros(0)
 _NO_OFF = np.zeros(0, np.bool_)  # no row switched off
 _NO_TABLE, _NO_MATRIX = np.zeros(2, np.int64), np.zeros((0, 0))  # no limit tables (l = r = 0), no M
-_UNSET = object()  # no layout built yet
 _REFUSED = frozenset((BAD_SHAPE, JETS_NOT_FINITE, BOX_CROSSED))  # step_kernel's outcomes that raise before any state
 _NOT_FINITE = {BOUND_NOT_FINITE: "JetQP: a row bound is NaN or inf",
                EQUALITY_NOT_FINITE: "equality rows E u = f contain NaN or inf",
@@ -129,7 +128,7 @@ class JetQP(InfeasibleSteps):
             other = "quadprog" if backend == "proxqp" else "proxqp"
             self.solver = QPSolver(self.n, backend=backend, relax=relax, fallback=other if fallback else None)
         self._buffers: dict[int, tuple] = {}  # per row count: Cq, bq, live, multipliers
-        self._lay_limits, self._lay_k, self._lay_c = _UNSET, 0, 0
+        self._lay_limits, self._lay_k, self._lay_c = False, 0, 0  # (False: no layout built yet)
         self._ws: dict[tuple[int, int], QPWorkspace] = {}  # the slack QPs' workspaces
         self._layout(0, None, 0)  # the step's layout (step_kernel): gains, H, g, x, the box, scratch, rows
         self._active = backend == "active_set"
