@@ -131,6 +131,7 @@ def test_step_jets_equal_the_general_path(robot, skipped):
     assert fused >= 40 and live > 50
 
 
+@pytest.mark.filterwarnings("ignore::wbcvfi.vfi.geometry_results.CoalQueryWarning")  # (random states: some penetrate)
 def test_last_active_is_the_latest_calls_when_read_late_and_kept_when_held(robot):
     """``last_active`` after the fused path is copied when read (the step rewrites its array at every call): a value
     read after several unread calls is the latest call's, equal to the general path's (``terms_arrays``, a fresh
