@@ -199,3 +199,28 @@ def test_the_step_shares_one_compiled_pass(monkeypatch: pytest.MonkeyPatch) -> N
         want = c2.jets(Kinematics(robot.model).update(q, v, poses=False), 0.1 * s, v)
         assert passes == [False, True]
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("how", ["update", "update_no_poses", "set_state"])
+def test_lazy_placements_are_those_of_the_updated_q_when_the_caller_changes_it_in_place(how: str) -> None:
+    """``Kinematics.data`` is computed when first read, but at the q of the update: a caller that integrates its q
+    array in place before anything reads ``data`` (as a simulator may) does not move the placements. Reference:
+    Pinocchio's own forward pass on a fresh Data at a copy of that q."""
+    robot = load_robot("ur5")
+    model = robot.model
+    rng = np.random.default_rng(11)
+    kin = Kinematics(model)
+    for _ in range(3):
+        q = _random_q(model, rng)
+        q0 = q.copy()
+        if how == "update":
+            kin.update(q)
+        elif how == "update_no_poses":
+            kin.update(q, poses=False)
+        else:
+            kin.set_state(q, None)
+        q += 0.3  # (the caller's array moves on before data is read)
+        ref = model.createData()
+        pin.forwardKinematics(model, ref, q0)
+        for j in range(1, model.njoints):
+            np.testing.assert_array_equal(kin.data.oMi[j].homogeneous, ref.oMi[j].homogeneous)

@@ -184,9 +184,11 @@ class Kinematics:
     @property
     def data(self) -> pin.Data:
         """Pinocchio's Data with the joint placements ``oMi`` at the last :meth:`update`'s q: the forward pass
-        (``pinocchio.forwardKinematics``) runs here, on the first read after an update (``placements_current``)."""
+        (``pinocchio.forwardKinematics``) runs here, on the first read after an update (``placements_current``), at a
+        copy of that q taken by the update (a caller that changes its q array in place after the update, e.g. a
+        simulator integrating in place, does not move the placements)."""
         if not self.placements_current and self.q is not None:
-            pin.forwardKinematics(self.model, self._data, self.q)
+            pin.forwardKinematics(self.model, self._data, self._q_placed)
             self.placements_current = True
         return self._data
 
@@ -208,6 +210,7 @@ class Kinematics:
                     raise ShapeError(f"v must have shape ({self.nv},), got {v.shape}")
             return self.set_state(q, v)
         self.q, self.placements_current = q, False  # (data's oMi: computed at q when data is next read)
+        self._q_placed = q.copy()
         self.poses_current = True
         if self._fk is not None:
             # the products give x or -x; the sign is fixed (non-negative real part) only where poses are read:
@@ -250,6 +253,7 @@ class Kinematics:
         caller's checked arrays, e.g. the controller's), for items that read only q and v. No pass runs: the DQ
         poses are left unset (``poses_current`` False) and Pinocchio's placements follow when :attr:`data` is read."""
         self.q, self.v = q, v
+        self._q_placed = q.copy()  # (the placements' q: a caller may change its array in place before data is read)
         self.placements_current = self.poses_current = False
         self._X = self._X_any = self._Xi = self._XiS = self._XX = self._XiT = None
         self._T = self._Xi_dot = None
