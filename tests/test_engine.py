@@ -714,8 +714,9 @@ def test_the_step_holds_the_box_and_effort_rows_of_the_library(mode: str) -> Non
     kw = dict(kp=16.0, kd=8.0, acceleration_limit=25.0) if mode == "torque" else dict(velocity_limit=0.9)
     ctrl = Controller(talos, mode=mode, task=PositionTask(HAND, [0.6, 0.5, 1.3]), lower=lower, **kw)
     rng = np.random.default_rng(8)
-    for _ in range(4):
-        q = pin.randomConfiguration(m, np.maximum(m.lowerPositionLimit, -2), np.minimum(m.upperPositionLimit, 2))
+    held = broken = 0
+    for _ in range(40 if mode == "torque" else 4):
+        q = rng.uniform(np.maximum(m.lowerPositionLimit, -2), np.minimum(m.upperPositionLimit, 2))  # (seeded)
         v = rng.normal(size=m.nv) if mode == "torque" else None
         u = ctrl.step(q, v)
         u = ctrl.last_acceleration if mode == "torque" else u  # (the QP's variable: q̈, not τ)
@@ -727,6 +728,15 @@ def test_the_step_holds_the_box_and_effort_rows_of_the_library(mode: str) -> Non
             M, nle = PinocchioDynamics(m).mass_and_bias(q, v)
             C0, c0, names0 = JointLimits().effort_rows(m, M, nle)
             assert np.array_equal(C, C0) and np.array_equal(c, c0) and names == names0
-            assert np.all(C0 @ u <= c0 + 1e-7)
+            gap = C0 @ u - c0
+            if ctrl.qp.last_backend == "braking command (no QP answer)":  # (box and effort rows cannot both hold
+                # at this state: the box is held, every effort row the command breaks is reported by name)
+                assert {names0[i] for i in np.flatnonzero(gap > 1e-7)} <= set(ctrl.qp.last_relaxed)
+                broken += int((gap > 1e-7).any())
+            else:
+                assert np.all(gap <= 1e-7)
+                held += 1
         else:
             assert C is None or C.shape[0] == 0
+    if mode == "torque":
+        assert held >= 30 and broken >= 1  # (these draws include states where box and effort rows conflict)

@@ -6,7 +6,8 @@ s ≥ 0 with the exact L1 penalty of ``relax`` (the task kept); if that is still
 the task is given up: the command minimises ||u − u_brake||² plus the weighted violations of the VFI rows (safety
 rows weigh 1e4, the others 1e2) within the box, the general rows and the equalities. Every relaxed row is reported
 in ``last_relaxed`` (never a silent drop); with no QP answer at all the braking command is returned, projected on
-the equalities and clipped to the box, with every row reported relaxed.
+the equalities and clipped to the box, with every VFI row reported relaxed and every general row (e.g. the effort
+rows) it breaks, by how much.
 """
 
 from __future__ import annotations
@@ -113,7 +114,8 @@ class InfeasibleSteps:
     def _last_resort(self, target: np.ndarray, rows: RowParameters, E: np.ndarray | None,
                      f: np.ndarray | None) -> np.ndarray:
         """No QP answer at all (solver failures on a degenerate problem): the braking command, projected on
-        the equalities and clipped to the box, with every VFI row reported relaxed (never a silent drop)."""
+        the equalities and clipped to the box, with every VFI row reported relaxed (never a silent drop) and every
+        general row it breaks (``c_names``: by how much, C u − c)."""
         lower, upper = self._last[5], self._last[6]
         u = target.copy()
         if E is not None and E.shape[0]:
@@ -124,6 +126,11 @@ class InfeasibleSteps:
         if upper is not None:
             u = np.minimum(u, np.where(np.isfinite(upper), upper, np.inf))
         self.last_relaxed = {nm: float("nan") for nm in rows.names}
+        C, c, c_names = self._last[7], self._last[8], self._last[9]
+        if C is not None and C.shape[0]:  # the general rows (e.g. the effort rows) this command breaks: named too
+            gap = C @ u - c  # > 0: by how much the row is broken
+            for i in np.flatnonzero(~(gap <= 1e-9 * (1.0 + np.abs(c)))):
+                self.last_relaxed[c_names[i] if i < len(c_names) else f"general_row:{i}"] = float(gap[i])
         self.last_backend = "braking command (no QP answer)"
         return u
 
