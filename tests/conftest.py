@@ -15,6 +15,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 
 def pytest_sessionstart(session) -> None:  # noqa: ANN001
     config = session.config
@@ -50,3 +52,13 @@ def pytest_collection_modifyitems(config, items) -> None:  # noqa: ANN001
     install, the sweeps, whole experiments) then start early and the short ones fill the gaps, instead of one
     of them starting last and ending the run on one worker while the other idles."""
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
+@pytest.fixture(autouse=True)
+def _pinocchio_seeded() -> None:
+    """Pinocchio's own generator (``pinocchio.randomConfiguration``) seeded at the start of every test, so that a
+    test's random states are the same on every run and in every worker (numpy draws use their own seeded
+    ``default_rng``)."""
+    import pinocchio as pin
+
+    pin.seed(20261218)
