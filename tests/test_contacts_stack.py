@@ -16,7 +16,7 @@ from wbcvfi.engine import contacts
 from wbcvfi.engine.contact_equalities import stack_equalities
 from wbcvfi.engine.contacts_compiled import ContactKinematics, numpy_path
 from wbcvfi.engine.contacts_numpy import pose_error
-from wbcvfi.engine.items import _shared_point_kinematics
+from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.kinematics import Kinematics
 
 from test_contacts_compiled import SEEDS, _state, robot  # noqa: F401 (robot: the module's Talos fixture)
@@ -193,7 +193,7 @@ def test_the_forward_pass_shared_with_coal_follows_other_users(robot):
         return data.oMf[fid].homogeneous.copy()
 
     ck = ContactKinematics(model)
-    pk = _shared_point_kinematics(model)
+    pk = PointKinematics.shared(model)
     assert ck.cs is pk._cs
     x1 = ck.at(q1, None).pose(site)
     pk.forward(q2, None)  # another user (the coal rows) at another state

@@ -373,9 +373,9 @@ class ContactKinematics:
     _shared: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
     def __init__(self, model: Any) -> None:
-        from wbcvfi.engine.items import _shared_point_kinematics  # (late: engine.items imports this package's users)
+        from wbcvfi.vfi.compiled import PointKinematics
 
-        self._pk = _shared_point_kinematics(model)  # the forward pass shared with the model's coal rows
+        self._pk = PointKinematics.shared(model)  # the forward pass shared with the model's coal rows
         self.cs = self._pk._cs
         self.nv = model.nv
         sites, masses = com_sites(model)
@@ -405,7 +405,7 @@ class ContactKinematics:
 
     def at(self, q: np.ndarray, v: np.ndarray | None) -> ContactKinematics:
         """Bring the forward pass to (q, v) (v None: zero velocity). The pass is the model's
-        :class:`~wbcvfi.vfi.compiled.PointKinematics` (``engine.items._shared_point_kinematics``), which the coal
+        :class:`~wbcvfi.vfi.compiled.PointKinematics` (:meth:`~wbcvfi.vfi.compiled.PointKinematics.shared`), which the coal
         rows of the same model read: it runs only if neither ran it at this state (compared bytewise: −0.0
         against 0.0 only costs a pass); :attr:`step` counts this instance's new states."""
         q = np.ascontiguousarray(q, dtype=float)

@@ -276,15 +276,6 @@ class ExternalConstraint(Constraint):
         return list(self._names(k)) if self._monitor is None else super().row_names(k)
 
 
-def _shared_point_kinematics(model: Any) -> Any:
-    """The model's shared :class:`~wbcvfi.vfi.compiled.PointKinematics` (:meth:`PointKinematics.shared
-    <wbcvfi.vfi.compiled.PointKinematics.shared>`): the coal constraints, the contact items and the controller's
-    RowProgram of a model share its forward pass, cached per (q, v)."""
-    from wbcvfi.vfi.compiled import PointKinematics
-
-    return PointKinematics.shared(model)
-
-
 class CoalConstraint(ExternalConstraint):
     """Signed distances [m] between real robot geometry and environment shapes or the robot itself (coal), one
     row per pair of :class:`~wbcvfi.vfi.geometry.CollisionPairs` (its names, ``coal:<g1>|<g2>``)."""
@@ -295,8 +286,10 @@ class CoalConstraint(ExternalConstraint):
     def __init__(self, name: str, pairs: Any, *, d_safe: float, compiled_points: bool = True, **options: Any) -> None:
         super().__init__(name, self._terms, d_safe=d_safe, kind="coal", **options)
         self.pairs = pairs
-        if compiled_points:  # witness-point Jacobians and rates from the compiled kinematics
-            pairs.point_kinematics = _shared_point_kinematics(pairs.robot.model)
+        if compiled_points:  # witness-point Jacobians and rates from the model's shared compiled pass
+            from wbcvfi.vfi.compiled import PointKinematics
+
+            pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
         self.k_pairs = len(pairs.pairs)
         from wbcvfi.vfi.geometry_step import violation_into
 

@@ -415,7 +415,7 @@ class JetQP(InfeasibleSteps):
         else:
             x = self._fallback()
         if not math.isfinite(x.dot(x)):  # (the solved path's x is checked in step_kernel: X_NOT_FINITE)
-            raise NonFiniteError("JetQP: the QP returned a non-finite command")
+            raise NonFiniteError(_NOT_FINITE[X_NOT_FINITE])
         return x
 
     def _refuse(self, out: int, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters,

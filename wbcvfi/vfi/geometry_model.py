@@ -260,6 +260,15 @@ class PairModel:
         self._all_active, self._active_key = all_active, key
         self.mask[:] = active
 
+    def view_usable(self, data: pin.Data, t: float) -> bool:
+        """Whether the zero-copy placements view can be written and read: checked once, at the first call, against
+        the bindings after :meth:`update` (``data``: Pinocchio's at the kinematics' q); a view that differs is
+        dropped (False from then on)."""
+        if not self._raw_oMg_checked and self._raw_oMg is not None:
+            self.update(data, t)
+            self.placements()
+        return self._raw_oMg is not None
+
     def placements(self) -> tuple[np.ndarray, np.ndarray]:
         """World rotations (g, 3, 3) and translations (g, 3) of all geometries at the last compute (fresh)."""
         if self._raw_oMg is not None:

@@ -462,11 +462,8 @@ class CollisionPairs(PairResults):
         if not (self.compiled and m._raw_oMg is not None):
             m.update(self._data(kin), t)
             return m.placements()
-        if not m._raw_oMg_checked:  # (the first query: the view against the bindings)
-            m.update(self._data(kin), t)
-            m.placements()
-            if m._raw_oMg is None:
-                return m.placements()
+        if not m._raw_oMg_checked and not m.view_usable(self._data(kin), t):  # (the first query: the view checked)
+            return m.placements()
         if isinstance(kin, Kinematics):
             self._check(kin)
             q, v = kin.q, kin.v

@@ -413,11 +413,8 @@ class CoalStep:
         if kin.model is not self._model_checked:
             pairs._check(kin)  # (the model's nq, once per kinematics model)
             self._model_checked = kin.model
-        if not m._raw_oMg_checked:  # (the first call: the placements view against the bindings)
-            m.update(kin.data, t)
-            m.placements()
-            if m._raw_oMg is None:
-                return None
+        if not m._raw_oMg_checked and not m.view_usable(kin.data, t):  # (the first call: the view checked)
+            return None
         if self._moving:
             m.place_moving(t)
         pk = pairs.point_kinematics
