@@ -21,7 +21,8 @@ from wbcvfi.errors import ConfigError, UnknownNameError
 from wbcvfi.robots import load_robot
 from wbcvfi.viz import figures
 from wbcvfi.viz.meshcat_scene import env_object, mesh_bytes, pose_matrix
-from wbcvfi.viz.replay import VIEWER_ROOT, choose_geometry, frame_indices, load_run, write_replay_html, write_run_replay
+from wbcvfi.viz.replay import VIEWER_ROOT, choose_geometry, frame_indices, write_replay_html
+from wbcvfi.viz.run_files import load_run, write_run_replay
 
 CASES = ("no_vfi", "sovfi")
 

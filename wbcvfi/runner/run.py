@@ -246,7 +246,7 @@ def _obstacle_specs(cfg: dict[str, Any]) -> list[dict[str, Any]]:
 def _replay(cfg: dict[str, Any], out_dir: Path, expanded: dict[str, dict[str, Any]] | None = None,
             results: dict[str, CaseResult] | None = None) -> None:
     """replay.html: the cases with their enforced constraints drawn and contacts (``CaseResult.collisions``) red."""
-    from wbcvfi.viz.replay import write_run_replay
+    from wbcvfi.viz.run_files import write_run_replay
 
     write_run_replay(out_dir, title=cfg["experiment"], case_configs=expanded,
                      contacts={name: r.collisions for name, r in (results or {}).items()})

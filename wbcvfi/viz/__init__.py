@@ -1,7 +1,7 @@
 """Visualisation: self-contained meshcat replays, live meshcat sessions, matplotlib figures.
 
 - :mod:`wbcvfi.viz.replay`: ``write_replay_html(path, robot, {case: (t, q)}, obstacles=...)``
-  and ``write_run_replay(RUN_DIR)``: one offline HTML page animating every case.
+  (:mod:`wbcvfi.viz.run_files`: ``write_run_replay(RUN_DIR)``): one offline HTML page animating every case.
 - :mod:`wbcvfi.viz.live`: ``LiveSession(robot, cases=...)`` (a meshcat server on localhost,
   ``display(q, case)``, ``update_obstacle``, ``close``) and ``view_run(RUN_DIR, speed=, loop=)``.
 - :mod:`wbcvfi.viz.figures`: ``plot_timeseries``, ``plot_panels``, ``plot_bars``, ``save_figure``.
@@ -32,7 +32,8 @@ def case_color(index: int) -> str:
 
 
 _EXPORTS = {
-    "replay": ["ReplayInfo", "RunData", "load_run", "replay_html", "write_replay_html", "write_run_replay"],
+    "replay": ["ReplayInfo", "replay_html", "write_replay_html"],
+    "run_files": ["RunData", "load_run", "write_run_replay"],
     "live": ["LiveSession", "MeshcatServerError", "PlaybackStats", "play", "view_run"],
     "figures": ["Panel", "case_colors", "new_figure", "plot_bars", "plot_panels", "plot_timeseries",
                 "save_figure"],

@@ -39,7 +39,7 @@ from wbcvfi.robots import Robot
 from wbcvfi.viz.meshcat_server import DEFAULT_HOST
 from wbcvfi.viz.meshcat_scene import (SCENE_ROOT, GeometryKind, Layout, add_env_object, build_scene, env_object,
                                       env_objects, meshcat, pose_matrix)
-from wbcvfi.viz.replay import load_run
+from wbcvfi.viz.run_files import load_run
 
 #: How long a ZMQ request to the server may take before it counts as dead (s).
 REQUEST_TIMEOUT = 10.0
@@ -415,7 +415,7 @@ def view_run(run_dir: str | os.PathLike[str], *, speed: float = 1.0, loop: bool 
              session: LiveSession | None = None, max_fps: float = 30.0, host: str = DEFAULT_HOST) -> PlaybackStats:
     """Replay a finished run (``RUN_DIR/timeseries.npz`` + ``metrics.json``) in a live viewer.
 
-    The run-directory format is described in :func:`wbcvfi.viz.replay.load_run`. A server is
+    The run-directory format is described in :func:`wbcvfi.viz.run_files.load_run`. A server is
     started (and stopped at the end) unless ``zmq_url`` or an open ``session`` is given.
     ``wait_for_browser``: start playing once a browser shows the scene (default: unless a
     ``session`` is given); ``hold``: after playing, keep the server this call started until
