@@ -25,6 +25,7 @@ from wbcvfi.vfi.types import DistanceTerms
 from wbcvfi.engine.cdts import relative_pose_drift
 from wbcvfi.engine.realtime import CollectBetweenSteps
 from wbcvfi.runner.phases import Schedule
+from wbcvfi.runner.rowlog import RowLog
 from wbcvfi.runner.scene import Scene, build_scene
 from wbcvfi.sim import Recorder, TorquePlant, VelocityPlant
 from wbcvfi.vfi.joint_limits import acceleration_bounds
@@ -149,12 +150,9 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     rec = Recorder()
     relaxed: dict[str, int] = {}
     braking = 0  # steps where the rows could not all hold: the task given up, safety violations minimised
-    groups: dict[str, list[str]] = {}
     lemma: dict[str, bool] = {}
     collisions: list[tuple[float, str, str]] = []
-    units: dict[str, str] = {}
-    bounds: dict[str, float] = {}
-    row_keys: dict[tuple, list[tuple[str, str, str, str]]] = {}  # the log keys of each monitor's rows (built once)
+    rows_log = RowLog(scene.constraints)  # row:, dist:, viol:, von: of every monitored row (one block per step)
     step_us = []
     x_rel0 = None  # the CDTS relative pose at the first step
     poses_between = scene.cdts is not None or scene.support is not None or on_step is not None
@@ -198,22 +196,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             for nm in ctrl.qp.last_relaxed:
                 relaxed[nm] = relaxed.get(nm, 0) + 1
             braking += bool(ctrl.qp.last_braking)
-            if k == 0:
-                groups = {c.name: list(mon.names) for c, mon in zip(scene.constraints, mons)}
-            rowvals = {}
-            for c, mon in zip(scene.constraints, mons):
-                on = c.name in phase.enforced
-                keys = row_keys.get(tuple(mon.names))
-                if keys is None:
-                    keys = row_keys[tuple(mon.names)] = [(f"row:{nm}", f"dist:{nm}", f"viol:{nm}", f"von:{nm}")
-                                                         for nm in mon.names]
-                for i, (kr, kd, kv, ko) in enumerate(keys):
-                    viol = float(mon.violation[i])
-                    rowvals[kr], rowvals[kd], rowvals[kv] = float(mon.value[i]), float(mon.distance[i]), viol
-                    rowvals[ko] = viol if on else 0.0  # while enforced
-                for i, nm in enumerate(mon.names):
-                    units[nm] = mon.unit
-                    bounds[nm] = float(mon.bound[i])
+            rows_log.append(mons, phase.enforced)
             task_e = ctrl.last_task_error
             hits = checker.check(kin, t) if len(checker) else []
             for h in hits:
@@ -230,7 +213,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             if scene.support is not None:
                 obs["support_area"] = scene.support.area()
             rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=e_rec, phase=float(schedule.index), collided=float(bool(hits)),
-                       **rowvals, **obs, **eq_res)
+                       **obs, **eq_res)
             if on_step is not None:
                 on_step(t, s.q, scene)
             plant.step(u)
@@ -242,9 +225,10 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             if not running:
                 break
     bar.update(k + 1, final=True)
-    sig = rec.arrays()
+    sig = _with_rows(rec.arrays(), rows_log.signals())
     sig["step_us"] = np.asarray(step_us)  # the engine's step time [µs] (timing, not a state)
-    names = list(units)
+    names, groups = rows_log.row_names(), rows_log.groups()
+    units, bounds = rows_log.units_bounds()
     metrics = _metrics(sig, names, np.asarray(step_us), dt)
     if mode == "torque" and cfg["controller"].get("floating_base") != "unactuated":  # ∫‖τ − g(q)‖dt (Table 6.1,
         # README); not with an unactuated base, where contact forces carry part of the weight and g(q) is not τ's share
@@ -273,6 +257,17 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                      "fallback_steps": ctrl.qp.fallback_count}
     return CaseResult(cfg["case"], cfg["label"], sig, metrics, names, units, bounds, collisions,
                       groups, mode)
+
+
+def _with_rows(sig: dict[str, np.ndarray], rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The run's signals with the rows' (:class:`~wbcvfi.runner.rowlog.RowLog`) after ``collided``, where the
+    step's record had them: t, q, v, u, a, e, phase, collided, the rows, the obstacles, the equalities."""
+    out: dict[str, np.ndarray] = {}
+    for key, val in sig.items():
+        out[key] = val
+        if key == "collided":
+            out.update(rows)
+    return out
 
 
 def _lemma(ctrl: Controller, scene: Scene, v: np.ndarray) -> dict[str, bool]:

@@ -1,0 +1,81 @@
+"""The run log of the constraints' monitored rows: one block per constraint and step, expanded once at the end.
+
+Every step of a run logs, for each monitored row ``nm`` of each constraint, four signals: ``row:nm`` (the row's
+value), ``dist:nm`` (its distance [m] or [rad]), ``viol:nm`` (how far the bound is broken, ≥ 0) and ``von:nm``
+(the violation while the constraint is enforced, else 0). A humanoid scene has hundreds of such rows, and a
+dictionary entry per row and step cost more than the control step itself, between the steps (and so, through
+the caches, in them). :class:`RowLog` keeps one (3, k) array per constraint and step and one flag (enforced or
+not), and :meth:`RowLog.signals` gives the same signals, in the same order, with the same values, as the
+per-row entries did: keys in the order of the constraints and their rows, a name repeated (in a constraint or
+across two) keeping its first place and its last value.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["RowLog"]
+
+
+class RowLog:
+    """The rows' signals of one run (see the module docstring), for the monitors of ``constraints`` in order."""
+
+    def __init__(self, constraints: Sequence[Any]) -> None:
+        self._names = [c.name for c in constraints]
+        self._blocks: list[list[np.ndarray]] = [[] for _ in constraints]  # per constraint: (3, k) per step
+        self._on: list[list[bool]] = [[] for _ in constraints]  # per constraint: enforced at that step
+        self._rows: list[tuple[str, ...] | None] = [None] * len(constraints)  # each monitor's row names
+        self._last: list[Any] = [None] * len(constraints)  # the last step's monitors (units and bounds)
+
+    def append(self, monitors: Sequence[Any], enforced: Any) -> None:
+        """Log one step: ``monitors`` (one per constraint, in order: ``names``, ``value``, ``distance``,
+        ``violation``, ``bound`` (k,), ``unit``) and the names of the constraints ``enforced`` at that step."""
+        for i, mon in enumerate(monitors):
+            names = self._rows[i]
+            if names is None:
+                names = self._rows[i] = tuple(mon.names)
+            elif len(mon.names) != len(names) or tuple(mon.names) != names:
+                missing = set(names) ^ set(mon.names)
+                raise KeyError(f"signals differ from earlier steps: {sorted(missing)} (constraint {self._names[i]!r})")
+            self._blocks[i].append(np.array((mon.value, mon.distance, mon.violation), dtype=float).reshape(3, len(names)))
+            self._on[i].append(self._names[i] in enforced)
+            self._last[i] = mon
+
+    def row_names(self) -> list[str]:
+        """Every row's name, once each, in log order (the first step's)."""
+        return list(dict.fromkeys(nm for names in self._rows if names for nm in names))
+
+    def groups(self) -> dict[str, list[str]]:
+        """Constraint name → its rows' names (the first step's monitors; none before a step is logged)."""
+        if any(names is None for names in self._rows):
+            return {}
+        return {c: list(names) for c, names in zip(self._names, self._rows)}
+
+    def units_bounds(self) -> tuple[dict[str, str], dict[str, float]]:
+        """Each row's unit and bound [m or rad] (the last step's monitors; a repeated name: the last one)."""
+        units: dict[str, str] = {}
+        bounds: dict[str, float] = {}
+        for names, mon in zip(self._rows, self._last):
+            for i, nm in enumerate(names or ()):
+                units[nm] = mon.unit
+                bounds[nm] = float(mon.bound[i])
+        return units, bounds
+
+    def signals(self) -> dict[str, np.ndarray]:
+        """``row:nm``, ``dist:nm``, ``viol:nm``, ``von:nm`` (T,) of every row, in the order of the per-row log."""
+        out: dict[str, np.ndarray] = {}
+        for names, blocks, on in zip(self._rows, self._blocks, self._on):
+            if not names:
+                continue
+            B = np.stack(blocks)  # (T, 3, k)
+            held = np.asarray(on, dtype=bool)[:, None]
+            von = np.where(held, B[:, 2], 0.0)
+            for i, nm in enumerate(names):
+                out[f"row:{nm}"] = np.ascontiguousarray(B[:, 0, i])
+                out[f"dist:{nm}"] = np.ascontiguousarray(B[:, 1, i])
+                out[f"viol:{nm}"] = np.ascontiguousarray(B[:, 2, i])
+                out[f"von:{nm}"] = np.ascontiguousarray(von[:, i])
+        return out
