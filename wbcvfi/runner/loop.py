@@ -155,7 +155,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     rows_log = RowLog(scene.constraints)  # row:, dist:, viol:, von: of every monitored row (one block per step)
     step_us = []
     x_rel0 = None  # the CDTS relative pose at the first step
-    poses_between = scene.cdts is not None or scene.support is not None or on_step is not None
+    poses_between = scene.cdts is not None or on_step is not None  # (the support area: the engine's compiled jet)
     bar = _Progress(cfg["case"], steps, progress)
     # relaxed safety rows: metrics["relaxed_steps"]; Python's collector runs between steps, not inside them
     with warnings.catch_warnings(), single_threaded_blas(), CollectBetweenSteps() as gc_steps:
@@ -178,8 +178,8 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             tic = time.perf_counter()
             u = ctrl.step(s.q, v, t)
             step_us.append((time.perf_counter() - tic) * 1e6)
-            # the outputs below read the kinematics at this state: the DQ poses only for the CDTS drift, the support
-            # area and a viewer hook; Pinocchio's placements (collision checks, coal's exact distances) otherwise
+            # the outputs below read the kinematics at this state: the DQ poses only for the CDTS drift and a viewer
+            # hook; Pinocchio's placements (collision checks, coal's exact distances) otherwise
             if poses_between:
                 if not ctrl.updated_kinematics:
                     kin.update(s.q, v)
@@ -211,7 +211,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                 obs["cdts_drift_m"], obs["cdts_drift_rad"] = relative_pose_drift(x_rel, x_rel0)
             e_rec = np.array([np.linalg.norm(task_e)]) if schedule.phased else task_e  # phases: tasks differ in size
             if scene.support is not None:
-                obs["support_area"] = scene.support.area()
+                obs["support_area"] = float(scene.support.area_jet(kin)[0])  # (4.41), the engine's value at (s.q, v)
             rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=e_rec, phase=float(schedule.index), collided=float(bool(hits)),
                        **obs, **eq_res)
             if on_step is not None:
