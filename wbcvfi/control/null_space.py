@@ -112,8 +112,9 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
             Z[i, t] = 0.0
     for t in range(nz):
         Z[r + t, t] = 1.0
+    nt = max(0, min(nz, last + 1 - r))  # Q e_{r+t} = e_{r+t} past ``last``: no reflection reaches those rows
     for j in range(r - 1, -1, -1):
-        _reflect(V[j], beta[j], j, vhi[j], Z, 0, nz, w)
+        _reflect(V[j], beta[j], j, vhi[j], Z, 0, nt, w)
     for t in range(nz):
         for i in range(n):
             Zt[t, i] = Z[i, t]
