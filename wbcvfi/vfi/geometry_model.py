@@ -29,6 +29,10 @@ from wbcvfi.vfi.geometry_shapes import EnvironmentShape
 
 __all__ = ["PairModel", "initial_guess"]
 
+#: at most this many pairs whose activation changes are switched one by one (pinocchio's
+#: (de)activateCollisionPair, ~0.3 µs a call); more: the whole activation map (setActiveCollisionPairs, ~8 µs)
+_TOGGLE_MAX = 24
+
 
 def initial_guess(shape1: Any, shape2: Any) -> Any:
     """coal's GJK initial guess for a pair without warm start: ``BoundingVolumeGuess`` (the difference of the two
@@ -108,6 +112,7 @@ class PairModel:
         self._raw_oMg = placement_view(self.gd)  # (g, 12) view of gd.oMg, None: read .homogeneous
         self._raw_oMg_checked = False
         self._all = np.ones(len(self._results), np.bool_)
+        self._all_key = self._all.tobytes()
         raw = result_view(self.gd)  # (view, columns of d, n, p1) of gd.distanceResults, None: the bindings
         self._raw_res, self._raw_cols = (None, (0, 0, 0)) if raw is None else (raw[0], raw[1:])
         self._raw_res_checked = False
@@ -157,13 +162,20 @@ class PairModel:
             self._placed_t = t
 
     def compute(self, data: pin.Data, t: float = 0.0, active: np.ndarray | None = None,
-                placed: bool = False, witness: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                placed: bool = False, witness: np.ndarray | None = None,
+                keep_activation: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Signed distances (k,), witness points on body 1 (k, 3) and normals (k, 3) of the ``active``
         pairs (default all; the other entries are left uninitialised). ``placed``: update() was called.
-        ``witness`` (k,) bool: read the witness points and normals of these pairs only (the others NaN)."""
+        ``witness`` (k,) bool: read the witness points and normals of these pairs only (the others NaN).
+        ``keep_activation``: the pairs active in coal's GeometryData before the query are active again after it
+        (a query for the logs between control steps leaves the step's pairs as the step set them: the next step
+        then sends no activation)."""
         if not placed:
             self.update(data, t)
+        before = self.mask.copy() if keep_activation else None
         d, p1, n, read = self.query(active, witness)
+        if before is not None:
+            self._activate(before)
         if witness is not None:
             p1[~read] = np.nan
             n[~read] = np.nan
@@ -252,11 +264,20 @@ class PairModel:
         key = np.asarray(active, bool).tobytes()
         if key == self._active_key:
             return
-        all_active = bool(active.all())
+        all_active = key == self._all_key
         if not (self._all_active and all_active):
-            M = np.zeros((self._ngeom, self._ngeom), bool)
-            M[self._upper[active, 0], self._upper[active, 1]] = True
-            self.gd.setActiveCollisionPairs(self.gm, M, True)
+            changed = np.flatnonzero(active != self.mask)  # (mask: the pairs active in self.gd, as sent)
+            if len(changed) <= _TOGGLE_MAX:  # a few pairs: one call each (~0.3 µs) instead of the whole map (~8 µs)
+                gd = self.gd
+                for i in changed.tolist():
+                    if active[i]:
+                        gd.activateCollisionPair(i)
+                    else:
+                        gd.deactivateCollisionPair(i)
+            else:
+                M = np.zeros((self._ngeom, self._ngeom), bool)
+                M[self._upper[active, 0], self._upper[active, 1]] = True
+                self.gd.setActiveCollisionPairs(self.gm, M, True)
         self._all_active, self._active_key = all_active, key
         self.mask[:] = active
 

@@ -344,7 +344,7 @@ class CollisionPairs(PairResults):
         sel = np.zeros(len(self.pairs), bool)
         sel[pairs] = True
         self._placed(kin, t)
-        d = self._model.compute(None, t, sel, placed=True, witness=np.zeros(len(sel), bool))[0]
+        d = self._model.compute(None, t, sel, placed=True, witness=np.zeros(len(sel), bool), keep_activation=True)[0]
         self._failures(d, None, None, sel, None)
         return d[pairs]
 
