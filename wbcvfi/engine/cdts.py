@@ -57,7 +57,6 @@ from wbcvfi.control.tasks import TaskTerms, distance_task
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.primitives import AXES, line_from_pose
 from wbcvfi.dq.quaternion import haminus4, hamiplus4
-from wbcvfi.engine.contacts_compiled import pose_error_compiled
 from wbcvfi.engine.cdts_rows import (ABSOLUTE, FRAMES, TWIST, AbsoluteRow, CooperativeStep, cooperative_step, need,
                                      offset_dq)
 from wbcvfi.engine.items import ExternalConstraint, ExternalTask, Monitor, cone_monitor
@@ -366,14 +365,18 @@ class RelativePoseHold:
         self.needs_poses = self.step.needs_poses  # the compiled CDTS jets read only (q, v)
 
     def __call__(self, kin: Kinematics) -> Equality:
-        out = self.step.block(None)
-        x = out[0:8, 0]  # x_rel
+        step = self.step
         if self.reference is None:
-            self.reference = x.copy()
-        e = pose_error_compiled(x, self.reference) if self.gain > 0 else np.zeros(6)
-        J_xi, acc = out[FRAMES:TWIST, 3:], out[FRAMES:TWIST, 2]  # J_ξ,rel (5.2) and J̇_ξ,rel q̇
+            out = step.block(None)
+            self.reference = out[0:8, 0].copy()  # x_rel now
+            step.set_hold(self.reference, self.gain, out)  # (e_rel, −g e_rel filled in: this block's)
+        else:
+            step.set_hold(self.reference, self.gain)  # (e_rel, −g e_rel computed with the block)
+        out = step.block(None)
+        J_xi = out[FRAMES:TWIST, 3:]  # J_ξ,rel (5.2)
         if not self.second_order:
-            return Equality(J_xi, -self.gain * e, self.name)
+            return Equality(J_xi, out[FRAMES:TWIST, 1], self.name)  # −g e_rel
+        e, acc = out[FRAMES:TWIST, 0], out[FRAMES:TWIST, 2]  # e_rel and J̇_ξ,rel q̇
         xi = J_xi @ kin.v
         return Equality(J_xi, -acc - 2.0 * self.gain * xi - self.gain ** 2 * e, self.name)  # (CD.5)
 

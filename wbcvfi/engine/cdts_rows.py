@@ -27,12 +27,13 @@ import numpy as np
 
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.dq.primitives import AXES
+from wbcvfi.engine.contacts_compiled import _pose_error
 from wbcvfi.errors import ConfigError, WbcvfiError
 from wbcvfi.kinematics.cdts_jets import (CompiledCooperativeJets, _axis, _cdts_jets, _point, _site_pose_jet, _twist,
                                          site_jets)
 from wbcvfi.kinematics.compiled import forward_pass
 from wbcvfi.vfi.angle import _cone_bound_cached
-from wbcvfi.vfi.compiled import _ANGLE, _PPI, _rows, _set_world  # the compiled row formulas (3.8), (4.28)
+from wbcvfi.vfi.compiled import _ANGLE, _PPI, PointKinematics, _rows, _set_world  # the row formulas (3.8), (4.28)
 from wbcvfi.vfi.obstacles import PrimitiveState, StaticObstacle
 
 __all__ = ["ABSOLUTE", "CooperativeStep", "cooperative_step", "AbsoluteRow", "FRAMES", "TWIST", "POINT_ROW", "AXIS_ROW",
@@ -42,8 +43,9 @@ ABSOLUTE = "cdts_absolute"
 
 _JIT = {"cache": True, "nogil": True}
 
-#: rows of the step's block: x_r's jet (0-7), x_a's jet (8-15), the relative twist (16-21: J̇_ξ q̇ in column 2,
-#: J_ξ in the columns 3:), then the registered rows
+#: rows of the step's block: x_r's jet (0-7), x_a's jet (8-15), the relative twist (16-21: the held pose's error
+#: e_rel in column 0 and −g e_rel in column 1 (:meth:`CooperativeStep.set_hold`), J̇_ξ q̇ in column 2, J_ξ in the
+#: columns 3:), then the registered rows
 FRAMES, TWIST = 16, 22
 #: row kinds: a point of the frame against a plane (1 row), an axis of the frame against a direction (1 row),
 #: a point of the frame minus a target (3 rows)
@@ -74,11 +76,30 @@ def _frame_row(XA, X, axis, world, kind, a, b, sign, offset, V, ops, out):  # no
 
 
 @numba.njit(**_JIT)
-def _block_from_sites(X1, X2, row_i, row_x, row_w, row_f, first, out):  # noqa: ANN001, ANN202
+def _hold_columns(out, hold):  # noqa: ANN001, ANN202
+    """The twist rows' columns 0 and 1 of the block ``out``: e_rel = [φ; Rᵀ Δp] of x_rel (column 0 of rows 0-7)
+    against the held x_rel0 = ``hold[2:]`` if ``hold[0]`` (else 0), and −g e_rel, g = ``hold[1]``."""
+    e = np.zeros(6)
+    if hold[0] > 0.0:
+        x = np.empty(8)
+        for i in range(8):
+            x[i] = out[i, 0]
+        _pose_error(x, hold[2:10], e)
+    g = -hold[1]
+    for i in range(6):
+        out[FRAMES + i, 0] = e[i]
+        out[FRAMES + i, 1] = g * e[i]
+
+
+@numba.njit(**_JIT)
+def _block_from_sites(X1, X2, row_i, row_x, row_w, row_f, hold, first, out):  # noqa: ANN001, ANN202
     """The block ``out`` (22 + rows, 3 + n) from the sites' pose jets X1, X2 (8, 3 + n): the CDTS jets, the
     relative twist and the rows. ``row_i`` (R, 3): [row kind, first block row, formula kind of ``_rows``];
     ``row_x`` (R, 8): the offset's unit DQ or the axis (pure quaternion); ``row_w`` (R, 2, 3, 3): the world
-    operand; ``row_f`` (R, 5): [sign, offset, target xyz]; ``first``: zero d̈₀ of the point/axis rows."""
+    operand; ``row_f`` (R, 5): [sign, offset, target xyz]; ``first``: zero d̈₀ of the point/axis rows. ``hold``
+    (10,): [held, g, x_rel0 (8,)] of the held relative pose: the twist rows' column 0 gets its error e_rel =
+    [φ; Rᵀ Δp] of x_rel against x_rel0 (``pose_error_compiled``'s kernel; 0 if not held), column 1 −g e_rel (the
+    first-order right-hand side of :class:`~wbcvfi.engine.cdts.RelativePoseHold`)."""
     W = out.shape[1]
     XR, XA = out[0:8], out[8:FRAMES]
     _cdts_jets(X1, X2, XR, XA)
@@ -86,9 +107,8 @@ def _block_from_sites(X1, X2, row_i, row_x, row_w, row_f, first, out):  # noqa: 
     J = out[FRAMES:TWIST, 3:]
     _twist(XR, J, acc)
     for i in range(6):
-        out[FRAMES + i, 0] = 0.0
-        out[FRAMES + i, 1] = 0.0
         out[FRAMES + i, 2] = acc[i]
+    _hold_columns(out, hold)
     kind, a, b = np.empty(1, np.int64), np.zeros(1, np.int64), np.ones(1, np.int64)
     sign, off = np.empty(1), np.empty(1)
     V, ops = np.empty((4, W)), np.zeros((2, 2, 3, W))
@@ -108,17 +128,18 @@ def _block_from_sites(X1, X2, row_i, row_x, row_w, row_f, first, out):  # noqa: 
 
 
 @numba.njit(**_JIT)
-def _block(q, v, kin_tables, support, nj, joints, placements, row_i, row_x, row_w, row_f, first, out):  # noqa: ANN001, ANN202
+def _block(q, v, kin_i, basis, S_local, support, X, axes, T, Tdot, passed, joints, placements, row_i, row_x, row_w,
+           row_f, hold, first, out):  # noqa: ANN001, ANN202
     """The block of :func:`_block_from_sites` at (q, v), the sites' pose jets from the compiled forward pass
-    (:func:`~wbcvfi.kinematics.compiled.forward_pass`, ``_site_pose_jet``)."""
-    parent, jtype, qidx, vidx, jnv, basis, S_local = kin_tables
-    n, W = v.shape[0], out.shape[1]
-    X, axes, T, Tdot = np.empty((nj, 8)), np.empty((n, 6)), np.empty((nj, 6)), np.empty((nj, 6))
-    forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot)
+    (:func:`~wbcvfi.kinematics.compiled.forward_pass`, ``_site_pose_jet``) in X, axes, T, Tdot: run here unless
+    ``passed`` (the model's shared pass already holds (q, v)). ``kin_i`` (5, nj): parent, jtype, qidx, vidx, jnv."""
+    W = out.shape[1]
+    if not passed:
+        forward_pass(q, v, kin_i[0], kin_i[1], kin_i[2], kin_i[3], kin_i[4], basis, S_local, X, axes, T, Tdot)
     X1, X2 = np.empty((8, W)), np.empty((8, W))
     _site_pose_jet(X, axes, T, Tdot, support, joints[0], placements[0], X1)
     _site_pose_jet(X, axes, T, Tdot, support, joints[1], placements[1], X2)
-    _block_from_sites(X1, X2, row_i, row_x, row_w, row_f, first, out)
+    _block_from_sites(X1, X2, row_i, row_x, row_w, row_f, hold, first, out)
 
 
 class CooperativeStep:
@@ -138,10 +159,18 @@ class CooperativeStep:
             except WbcvfiError:  # e.g. SphericalZYX, composite or mimic joints: the Kinematics' poses instead
                 self.tables = None
         self.needs_poses = self.tables is None
+        self._shared = None  # the model's shared forward pass, if its tables are ours (its state reused, no pass)
+        if self.tables is not None:
+            fp, ct, nj = PointKinematics.shared(coop.kin.model)._cs, self.tables.tables, int(self.tables.nj)
+            self._own = (np.empty((nj, 8)), np.empty((coop.kin.nv, 6)), np.empty((nj, 6)), np.empty((nj, 6)))
+            if all(np.array_equal(a, b) for a, b in zip((*fp.kin_tables, fp.support), (*ct.kin_tables, ct.support))):
+                self._shared = fp
         self.n = coop.kin.nv
         self.k = TWIST  # rows of the block
         self._specs: list[tuple] = []
         self._moving: list[tuple[int, Any]] = []  # (row index, obstacle) of the planes that move
+        self._hold = np.zeros(10)  # [held, g, x_rel0] of the held relative pose (set_hold)
+        self._held: tuple | None = None  # (x_rel0 bytes, g) the table holds
         self._tables()
         self._key: tuple | None = None
         self._block: np.ndarray | None = None
@@ -188,6 +217,26 @@ class CooperativeStep:
                 return
         raise ConfigError(f"CooperativeStep.set_target: no position rows at block row {start}")
 
+    def set_hold(self, reference: np.ndarray, gain: float, block: np.ndarray | None = None) -> None:
+        """The held relative pose x_rel0 (unit DQ (8,)) and gain g [1/s] of the block's twist rows' columns 0 and 1
+        (e_rel and −g e_rel; not held, e_rel = 0, if g ≤ 0): the next block is computed with them when they change
+        (compared by value: a reference changed in place counts). The first ones set fill in the columns of
+        ``block`` if it is the last block (the caller's, at the state it reads; no hold has read them yet): that
+        block is not computed again."""
+        ref = np.ascontiguousarray(reference, dtype=float)
+        key = (ref.tobytes(), gain)
+        if key == self._held:
+            return
+        if ref.shape != (8,):
+            raise ConfigError(f"CooperativeStep.set_hold: the reference must be a pose (8,), got {ref.shape}")
+        h = self._hold
+        h[0], h[1], h[2:] = (1.0 if gain > 0 else 0.0), gain, ref
+        first, self._held = self._held is None, key
+        if first and block is not None and block is self._block:  # (as the kernel: e_rel of x_rel, then −g e_rel)
+            _hold_columns(block, h)
+        else:
+            self._key = None
+
     def _tables(self) -> None:
         s = self._specs
         R = len(s)
@@ -195,9 +244,12 @@ class CooperativeStep:
         self._row_x = np.array([e[3] for e in s], dtype=float).reshape(R, 8)
         self._row_w = np.array([e[4] for e in s], dtype=float).reshape(R, 2, 3, 3)
         self._row_f = np.array([e[5] for e in s], dtype=float).reshape(R, 5)
-        tb = self.tables  # the compiled kernel's arguments after (q, v), bound once
-        self._args = () if tb is None else (tb.tables.kin_tables, tb.tables.support, tb.nj, tb.joints, tb.placements,
-                                            self._row_i, self._row_x, self._row_w, self._row_f)
+        tb = self.tables  # the compiled kernel's arguments after (q, v, the pass's arrays, passed), bound once
+        if tb is not None:
+            ct = tb.tables
+            self._kin = (np.ascontiguousarray(np.vstack(ct.kin_tables[:5]), dtype=np.int64), *ct.kin_tables[5:],
+                         ct.support)
+            self._args = (tb.joints, tb.placements, self._row_i, self._row_x, self._row_w, self._row_f, self._hold)
 
     def block(self, t: float | None = None) -> np.ndarray:
         """The block (k, 3 + n) at the Kinematics' last ``update(q[, v])`` and time t [s] (None: any time, for
@@ -216,7 +268,12 @@ class CooperativeStep:
         out = np.empty((self.k, 3 + self.n))
         first = v is None
         if self.tables is not None:
-            _block(q, self._zero_v if first else v, *self._args, first, out)
+            fp = self._shared
+            if fp is not None and fp.key is not None and fp.key[0] == qb and fp.key[1] == vb:
+                _block(q, self._zero_v if first else v, *self._kin, fp.X, fp.axes, fp.T, fp.Tdot, True, *self._args,
+                       first, out)
+            else:  # (the pass runs in this step's own arrays: the shared one is left as it is)
+                _block(q, self._zero_v if first else v, *self._kin, *self._own, False, *self._args, first, out)
         else:
             sites = self.coop.sites
             if first:
@@ -225,7 +282,7 @@ class CooperativeStep:
             else:
                 (x1, x2), (J1, J2), _, (Jd1, Jd2) = kin.pose_jacobian_derivatives(sites)
                 X1, X2 = site_jets(x1, J1, v, Jd1), site_jets(x2, J2, v, Jd2)
-            _block_from_sites(X1, X2, self._row_i, self._row_x, self._row_w, self._row_f, first, out)
+            _block_from_sites(X1, X2, self._row_i, self._row_x, self._row_w, self._row_f, self._hold, first, out)
         self._key, self._block = (qb, vb, t), out
         return out
 

@@ -161,6 +161,19 @@ def row_jets(q, v, kin_tables, site_tables, world, op_tables, row_tables, scratc
 
 
 @numba.njit(**_JIT)
+def _row_jets_flat(q, v, kin_i, basis, S_local, support, site_i, site_placement, site_axis, world, op_i, row_i, row_f,
+                   X, axes, T, Tdot, jets, ops, out):  # noqa: ANN001, ANN202
+    """:func:`row_jets` with its tables packed (the step's call: 20 flat arrays to type and unbox instead of 30 in
+    nested tuples, ~1.3 µs less per call): ``kin_i`` (5, nj) = parent, jtype, qidx, vidx, jnv; ``site_i`` (2, S) =
+    site joint, kind; ``op_i`` (3, O) = source, a, b; ``row_i`` (3, R) = kind, a, b; ``row_f`` (2, R) = sign, offset
+    (rows of C arrays: the same kernels, on arrays of the same types)."""
+    forward_pass(q, v, kin_i[0], kin_i[1], kin_i[2], kin_i[3], kin_i[4], basis, S_local, X, axes, T, Tdot)
+    site_jets(X, axes, T, Tdot, support, site_i[0], site_placement, site_i[1], site_axis, jets)
+    _operands(jets, world, op_i[0], op_i[1], op_i[2], ops)
+    _rows(ops, row_i[0], row_i[1], row_i[2], row_f[0], row_f[1], out)
+
+
+@numba.njit(**_JIT)
 def world_point_jets(axes, T, Tdot, support, joints, points, out):  # noqa: ANN001, ANN201
     """Jets out (s, 3, 3 + n) of body-fixed points at world positions ``points`` (s, 3) [m] on ``joints`` (s,),
     after a forward pass (the point-site formulas of :mod:`wbcvfi.kinematics.compiled` with the point given in
@@ -418,21 +431,28 @@ class RowProgram:
             if static[i]:
                 world[i] = _world_slot(w if isinstance(w, PrimitiveState) else w.state(0.0))
         moving = [i for i, s in enumerate(static) if not s]
-        self._compiled = (kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, np.zeros((len(rows), W)))
+        out = np.zeros((len(rows), W))
+        self._compiled = (kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, out)
         self._zero_v = np.zeros(self.n)
+        packed = (np.ascontiguousarray(np.vstack(kin_tables[:5]), dtype=np.int64), kin_tables[5], kin_tables[6],
+                  kin_tables[7], np.ascontiguousarray(np.vstack([cs.site_joint, cs.site_kind]), dtype=np.int64),
+                  cs.site_placement, cs.site_axis, world, np.ascontiguousarray(np.vstack(op_tables), dtype=np.int64),
+                  np.ascontiguousarray(np.vstack(row_tables[:3]), dtype=np.int64),
+                  np.ascontiguousarray(np.vstack(row_tables[3:])), *scratch, out)
+        self._flat = packed  # (_row_jets_flat's arguments after (q, v))
         return self._compiled
 
     def jets(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
         """Row jets (k, 3 + n) at (q, v, t): [d, ḋ, d̈₀, J_d]; ``v = None`` gives ḋ = ζ (the array is reused)."""
         c = self._compiled or self._compile()
-        kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, out = c
+        world, moving = c[2], c[6]
         for i in moving:
             _set_world(world[i], self._world[i].state(t), self._world_static[i])
-        self._pass.key = None  # (the shared pass is rewritten: its state is known again once the call is done)
-        row_jets(q, self._zero_v if v is None else v, kin_tables, site_tables, world, op_tables, row_tables,
-                 scratch, out)
-        self._pass.key = self._state = (q.tobytes(), None if v is None else v.tobytes())  # (the pass now there)
-        return out
+        fp = self._pass
+        fp.key = None  # (the shared pass is rewritten: its state is known again once the call is done)
+        _row_jets_flat(q, self._zero_v if v is None else v, *self._flat)
+        fp.key = self._state = (q.tobytes(), None if v is None else v.tobytes())  # (the pass now there)
+        return c[7]
 
     def point_jets(self, points: np.ndarray, joints: np.ndarray) -> np.ndarray:
         """Jets (s, 3, 3 + n) of body-fixed points at world ``points`` (s, 3) [m] on ``joints`` (s,) at the state
