@@ -7,6 +7,7 @@ the numpy matrix formulas of wbcvfi.engine.cdts, a controller built afresh for t
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from wbcvfi.dq import algebra as dqa
@@ -107,3 +108,142 @@ def test_the_held_pose_error_follows_a_changed_reference_and_gain(bimanual, seco
     hold.gain = 0.0
     np.testing.assert_allclose(hold(kin).b, oracle(x_rel, 0.0), atol=1e-12)
     np.testing.assert_array_equal(eq0.b, b0)  # the first call's equality kept its rows
+
+
+# ------------------------------------------------------------------------------ the controller's per-step caches
+def _ur5_controller(robot, tasks, **options):  # noqa: ANN001, ANN202
+    from wbcvfi.engine import Controller, DistanceConstraint
+    from wbcvfi.vfi import DistancePair, RobotPrimitive, StaticObstacle, plane_state
+
+    def plane(name, frame, point, normal):  # noqa: ANN001, ANN202
+        return DistancePair(name, RobotPrimitive("point", frame), StaticObstacle("plane", plane_state(point, normal).value))
+
+    cons = [DistanceConstraint("floor", [plane("floor", "tool0", [0, 0, 0.05], [0, 0, 1]),
+                                         plane("floor_w", "wrist_3_link", [0, 0, 0.05], [0, 0, 1])], d_safe=0.02, eta=1.0),
+            DistanceConstraint("wall", [plane("wall", "tool0", [0.7, 0, 0], [-1, 0, 0])], d_safe=0.02, eta=1.0)]
+    return Controller(robot, mode="velocity", tasks=tasks, constraints=cons, eta=0.5, damping=0.01,
+                      kinematics=Kinematics(robot.model), **options)
+
+
+def _oracle_u(robot, q, frame, target, **box):  # noqa: ANN001, ANN202
+    """The numpy oracle's command: position task, the enforced rows (both constraints, closest floor point)."""
+    from wbcvfi.control.controllers import VelocityController
+    from wbcvfi.control.tasks import position_task
+    from wbcvfi.vfi import DistancePair, RobotPrimitive, StaticObstacle, distance_terms, plane_state
+    from wbcvfi.vfi.rows import first_order_rows
+
+    kin = Kinematics(robot.model).update(q)
+
+    def terms(pairs):  # noqa: ANN001, ANN202
+        return distance_terms(kin, [DistancePair(n, RobotPrimitive("point", f), StaticObstacle("plane", plane_state(p, nn).value))
+                                    for n, f, p, nn in pairs])
+
+    floor = terms([("floor", "tool0", [0, 0, 0.05], [0, 0, 1]), ("floor_w", "wrist_3_link", [0, 0, 0.05], [0, 0, 1])])
+    i = int(np.argmin(floor.d))
+    floor = type(floor)(floor.d[i:i + 1], floor.J[i:i + 1], floor.zeta[i:i + 1], names=[floor.names[i]])
+    wall = terms([("wall", "tool0", [0.7, 0, 0], [-1, 0, 0])])
+    rows = [first_order_rows(t, eta=1.0, d_safe=0.02) for t in (floor, wall)]
+    ctrl = VelocityController(robot.model.nv, eta=0.5, damping=0.01)
+    return ctrl.step(position_task(kin, frame, target), rows=rows, **box)
+
+
+def test_a_changed_target_or_task_between_steps_takes_effect() -> None:
+    """The task's rows are a view of the row program's jets made once: a target changed in place or replaced, and
+    another compiled task set between steps, give the oracle's command at each step (limits none); the task
+    errors handed out earlier do not change."""
+    from wbcvfi.engine import PositionTask
+
+    robot = load_robot("ur5")
+    a, b = PositionTask("tool0", [0.35, 0.25, 0.45]), PositionTask("wrist_3_link", [0.3, -0.2, 0.5])
+    ctrl = _ur5_controller(robot, [a, b], limits="none")
+    ctrl.set_task(a)
+    rng = np.random.default_rng(11)
+    kept = []
+    for i, change in enumerate([None, "in place", None, "task b", "replaced", "task a", None]):
+        if change == "in place":
+            a.target[:] = [0.3, 0.3, 0.4]
+        elif change == "replaced":
+            b.target = np.array([0.25, -0.25, 0.55])
+        elif change is not None:
+            ctrl.set_task(a if change == "task a" else b)
+        task = ctrl.task
+        frame = "tool0" if task is a else "wrist_3_link"
+        q = robot.q0 + rng.normal(0, 0.3, robot.model.nq)
+        u = ctrl.step(q)
+        np.testing.assert_allclose(u, _oracle_u(robot, q, frame, np.asarray(task.target)), atol=1e-6)
+        data = robot.model.createData()  # (Pinocchio's frame position: the task error's oracle)
+        pin.framesForwardKinematics(robot.model, data, q)
+        pos = data.oMf[robot.model.getFrameId(frame)].translation
+        np.testing.assert_allclose(ctrl.last_task_error, pos - task.target, atol=1e-12)
+        kept.append((ctrl.last_task_error, ctrl.last_task_error.copy(), u, u.copy()))
+    for e, e0, u, u0 in kept:
+        np.testing.assert_array_equal(e, e0)
+        np.testing.assert_array_equal(u, u0)
+
+
+def test_active_equalities_changed_in_place_change_the_kinematics_pass() -> None:
+    """The per-step answer of whether the DQ poses are needed is remembered with a copy of the active equalities'
+    list: the same list changed in place between steps (an equality that reads the poses added, then removed)
+    switches the kinematics' pass on and off (``updated_kinematics``, ``kin.poses_current``)."""
+    from wbcvfi.control.controllers import Equality
+    from wbcvfi.engine import ExternalConstraint, PositionTask
+    from wbcvfi.vfi.types import DistanceTerms
+
+    robot = load_robot("ur5")
+    nv = robot.model.nv
+    ext = ExternalConstraint("none", lambda k, t, so: DistanceTerms(np.zeros(0), np.zeros((0, nv)), np.zeros(0), names=[]))
+    ext.needs_poses = False
+
+    def hold_base(kin):  # noqa: ANN001, ANN202 - reads the DQ poses (needs_poses default True)
+        return Equality(np.eye(nv)[:1], np.zeros(1), "hold")
+
+    from wbcvfi.engine import Controller
+
+    ctrl = Controller(robot, mode="velocity", task=PositionTask("tool0", [0.35, 0.25, 0.45]), constraints=[ext],
+                      equalities=[hold_base], kinematics=Kinematics(robot.model), limits="none")
+    active: list[int] = []
+    ctrl.active_equalities = active
+    rng = np.random.default_rng(2)
+    for on in [False, False, True, True, False, True]:
+        if on and not active:
+            active.append(0)
+        elif not on and active:
+            active.clear()
+        assert ctrl.active_equalities is active
+        u = ctrl.step(robot.q0 + rng.normal(0, 0.3, robot.model.nq))
+        assert ctrl.updated_kinematics is on and ctrl.kin.poses_current is on
+        if on:  # (the equality held: u_0 = 0)
+            assert abs(u[0]) < 1e-12
+
+
+def test_a_bounds_callable_that_reuses_its_arrays() -> None:
+    """A ``bounds`` callable returning the same arrays, changed in place at each call: each step holds the box of
+    its call (the oracle: the box of that call given to the numpy oracle's QP), and the box a step held
+    (``qp.last_bounds``) does not change when the callable's arrays do."""
+    from wbcvfi.engine import PositionTask
+
+    robot = load_robot("ur5")
+    n = robot.model.nv
+    lo, hi = np.full(n, -0.2), np.full(n, 0.2)
+    calls = []
+
+    def bounds(q, v, e):  # noqa: ANN001, ANN202
+        lo[:], hi[:] = -0.05 * (len(calls) + 1), 0.05 * (len(calls) + 1)
+        calls.append(1)
+        return lo, hi
+
+    ctrl = _ur5_controller(robot, [PositionTask("tool0", [0.35, 0.25, 0.45])], limits="none", bounds=bounds)
+    rng = np.random.default_rng(4)
+    held = []
+    for i in range(4):
+        q = robot.q0 + rng.normal(0, 0.3, robot.model.nq)
+        u = ctrl.step(q)
+        w = 0.05 * (i + 1)
+        ref = _oracle_u(robot, q, "tool0", np.array([0.35, 0.25, 0.45]), lower=np.full(n, -w), upper=np.full(n, w))
+        np.testing.assert_allclose(u, ref, atol=1e-6)
+        lower, upper = ctrl.qp.last_bounds[:2]
+        assert lower is not lo and upper is not hi
+        held.append((lower, upper, w))
+    for lower, upper, w in held:
+        np.testing.assert_array_equal(lower, np.full(n, -w))
+        np.testing.assert_array_equal(upper, np.full(n, w))

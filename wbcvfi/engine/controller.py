@@ -26,10 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from wbcvfi.control.controllers import DQGPDynamics, Equality, PinocchioDynamics
+from wbcvfi.control.controllers import Equality
 from wbcvfi.control.qp import QPProblem
 from wbcvfi.engine.contact_equalities import stack_equalities
 from wbcvfi.engine.contacts import unactuated_base_map
+from wbcvfi.engine.controller_parts import dynamics_of, free_flyer_nv
 from wbcvfi.engine import plan
 from wbcvfi.engine.deferred import CompiledMonitor, ExternalMonitor, Pending, RowsMonitor
 from wbcvfi.engine.items import Constraint, Monitor, Task, terms_to_jets
@@ -44,16 +45,7 @@ __all__ = ["Controller", "MODES"]
 
 MODES = ("velocity", "acceleration", "hierarchical", "torque")
 _F8 = np.dtype(np.float64)  # (the native float64 dtype: ``a.dtype is _F8`` as the fast test)
-
-
-def _dynamics(spec: Any, model: Any) -> Any:
-    if spec is None or spec == "pinocchio":
-        return PinocchioDynamics(model)
-    if spec == "dqgp":
-        return DQGPDynamics(model)
-    if hasattr(spec, "mass_and_bias"):
-        return spec
-    raise ShapeError(f"dynamics must be 'pinocchio', 'dqgp' or an object with mass_and_bias(q, v); got {spec!r}")
+_BLOCK, _ONE, _EXT_OFF = plan.BLOCK, plan.ONE, plan.EXT_OFF
 
 
 class Controller:
@@ -111,6 +103,8 @@ class Controller:
         self._layout = plan.Layout([])  # the last step's, and the enforced set it was planned for (and a copy)
         self._enforced_as: tuple[Any, Any] = (None, None)
         self._no_jets = np.zeros((0, 3 + self.n))
+        self._views: tuple = (None, None, {})  # (the program's jets array, its values column, task -> (task, rows))
+        self._zeros: dict[int, np.ndarray] = {}  # the zero targets of the external tasks, per row count (read only)
         self._monitor_slots = [CompiledMonitor(it.c, it.mrows) if it.kind != plan.EXTERNAL else None
                                for it in self._plan]
         self.compiled_values: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))  # the step's (d, q)
@@ -118,8 +112,8 @@ class Controller:
         self.enforced = set(names)
         self.equalities, self.equality_names = list(equalities), list(equality_names)
         self.active_equalities = list(range(len(self.equalities)))
-        self.dynamics = _dynamics(dynamics, self.model) if mode == "torque" else None
-        self.n_base = _free_flyer_nv(self.model) if unactuated_base else 0  # unactuated base coordinates
+        self.dynamics = dynamics_of(dynamics, self.model) if mode == "torque" else None
+        self.n_base = free_flyer_nv(self.model) if unactuated_base else 0  # unactuated base coordinates
         if unactuated_base and mode != "torque":
             raise ShapeError("unactuated_base: only torque control has actuation (mode torque)")
         self.last_contact_forces: np.ndarray | None = None  # λ of the contact equalities (unactuated base)
@@ -147,6 +141,7 @@ class Controller:
         self.last_equalities: list[Equality] = []
         self._rowmap: tuple[list, list] = ([], [])  # the enforced rows of the last step (last_row_jets, last_row_names)
         self._poses_of: dict[tuple, tuple[Any, bool]] = {}  # _needs_poses per (task, active equalities)
+        self._poses_last: tuple = (None, None, None, False)
         self._index = {c.name: i for i, c in enumerate(self.constraints)}
         self.updated_kinematics = False  # whether this step updated ``kin`` (external items need it)
         self._has_external = any(not c.compiled for c in self.constraints) or any(not t.compiled for t in all_tasks) \
@@ -213,7 +208,7 @@ class Controller:
     # ------------------------------------------------------------------------------ one step
     def _evaluate(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
         vv = v if self.order == 2 else None
-        program = self.program
+        program, kin = self.program, self.kin
         jets0 = None
         if self._has_static and vv is not None:  # use_residual=False rows need ζ and ζ_tt too (d̈₀ at q̇ = 0)
             jets0 = program.jets(q, None, t).copy()
@@ -224,20 +219,31 @@ class Controller:
         if self._has_external:
             poses = self._poses or self._needs_poses(task)
             if poses:
-                self.kin.update(q, vv)
+                kin.update(q, vv)
             else:  # (q, v checked above: the items read only them, no pass; Pinocchio's placements when read)
-                self.kin.set_state(q, vv)
+                kin.set_state(q, vv)
             self.updated_kinematics = poses
         else:
             self.updated_kinematics = False
+        views = self._views  # (views of the program's jets array, the same at every step: made once per array)
+        if views[0] is not jets:
+            views = self._views = (jets, jets[:, 0], {})
         if task.compiled:
-            tj = jets[self._task_slices[id(task)]]
+            tj = views[2].get(id(task))
+            if tj is None or tj[0] is not task:
+                rows = self._task_slices[id(task)]
+                tj = (task, jets[rows]) if isinstance(rows, slice) else (None, jets[rows])
+                if tj[0] is not None:
+                    views[2][id(task)] = tj
+            tj = tj[1]
             target = task.target
         elif hasattr(task, "jets"):  # (the contact tasks: jets straight from their compiled kernels, no TaskTerms)
-            tj = task.jets(self.kin, t, vv)
-            target = np.zeros(tj.shape[0])
+            tj = task.jets(kin, t, vv)
+            target = self._zeros.get(tj.shape[0])
+            if target is None:
+                target = self._zeros[tj.shape[0]] = np.zeros(tj.shape[0])
         else:
-            terms = task.evaluate(self.kin, t, self.order == 2)
+            terms = task.evaluate(kin, t, self.order == 2)
             tj = task_jets(terms, vv)
             target = np.zeros(terms.e.shape[0])
         self.last_task_error = tj[:, 0] - target
@@ -247,24 +253,26 @@ class Controller:
             lay = self._plan_layout(enforced)
         # the compiled rows' values and q (v): the monitors are built when read from these copies (deferred.py)
         qc = q.copy()
-        self.compiled_values = (jets[:, 0].copy(), qc)
+        self.compiled_values = (views[1].copy(), qc)
         vc = None
         monitors = self._monitor_slots.copy()
         row_jets, dyn, masks = [], [], []
         n_rows = 0
-        for seg, it in lay.segs:
-            if seg == plan.BLOCK:  # whole compiled constraints in one slice of the program's jets
-                row_jets.append(jets[it.rows])
+        for seg, it, view, d in (lay.bound if lay.src is jets else lay.bind(jets)):
+            if seg == _BLOCK:  # whole compiled constraints in one slice of the program's jets
+                row_jets.append(view)
                 n_rows += it.k
                 continue
             c = it.c
-            if seg == plan.EXT_OFF:  # monitored only: evaluated when last_monitors is read (it reports, it does not control)
+            if seg == _EXT_OFF:  # monitored only: evaluated when last_monitors is read (it reports, it does not control)
                 if vc is None and vv is not None:
                     vc = vv.copy()
                 monitors[it.index] = ExternalMonitor(c, qc, vc, t)
                 continue
-            if seg == plan.ONE:
-                if it.kind == plan.COMPILED:
+            if seg == _ONE:
+                if view is not None:  # (compiled, consecutive rows)
+                    cj = view
+                elif it.kind == plan.COMPILED:
                     cj = jets[it.rows]
                 elif vv is None:  # use_residual=False (β_res = 0): ḋ at q̇ = 0 without ζ
                     cj = jets[it.static]
@@ -272,15 +280,15 @@ class Controller:
                     cj = without_residual(jets[it.rows], jets[it.static], jets0[it.rows])
                 rnames = it.names
                 if it.closest:  # the closest robot point (§4.3)
-                    i = int(cj[:, 0].argmin())
+                    i = int((cj[:, 0] if d is None else d).argmin())
                     cj = cj[i:i + 1]
                 k = cj.shape[0]
                 o = c.off_rows(cj[:, 0]) if it.own_off or c.influence is not None else None
             else:
                 if hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
-                    cj = c.jets(self.kin, t, vv)
+                    cj = c.jets(kin, t, vv)
                 else:
-                    cj = terms_to_jets(c.evaluate(self.kin, t, self.order == 2), vv, c.use_residual)
+                    cj = terms_to_jets(c.evaluate(kin, t, self.order == 2), vv, c.use_residual)
                 k = cj.shape[0]
                 if c.monitor_from_rows:  # built when read, from this step's row values (deferred.py)
                     monitors[it.index] = RowsMonitor(c, cj[:, 0].copy(), qc, c.monitor_state())
@@ -347,6 +355,9 @@ class Controller:
         """Whether this step's task (if numpy) or active equalities read the numpy Kinematics' DQ poses
         (``needs_poses``, default True; the external constraints': ``_poses``), remembered per (task, equalities)."""
         ae = self.active_equalities
+        last = self._poses_last  # (the last step's task, list and a copy of it: the same answer)
+        if last[0] is task and last[1] is ae and last[2] == ae:
+            return last[3]
         key = (id(task), *ae)
         hit = self._poses_of.get(key)
         if hit is None or hit[0] is not task:
@@ -355,6 +366,7 @@ class Controller:
                 self._poses_of.clear()
             hit = self._poses_of[key] = (task, (not task.compiled and getattr(task, "needs_poses", True))
                                          or any(getattr(eqs[i], "needs_poses", True) for i in ae))
+        self._poses_last = (task, ae, ae.copy(), hit[1]) if type(ae) is list else (None, None, None, False)
         return hit[1]
 
     def _parameters(self, layout: list[tuple[Constraint, int]], names: list[list[str]]) -> RowParameters:
@@ -485,10 +497,3 @@ class Controller:
             if v.shape != (n,) or not math.isfinite(v.dot(v)):
                 raise ShapeError(f"v must be a finite array of shape ({n},), got shape {v.shape}")
         return q, v
-
-
-def _free_flyer_nv(model: Any) -> int:
-    """6: the velocity coordinates of a free-flyer root joint (the unactuated base); else a ShapeError."""
-    if model.njoints < 2 or model.joints[1].shortname() != "JointModelFreeFlyer":
-        raise ShapeError("unactuated_base: the model's root joint is not a free-flyer")
-    return 6

@@ -262,6 +262,17 @@ def merge_box(lo: np.ndarray | None, hi: np.ndarray | None, lo2: np.ndarray, hi2
     return lo, hi
 
 
+def _side_copy(b: Any, n: int, q: np.ndarray, v: np.ndarray | None, e: np.ndarray) -> np.ndarray | None:
+    """One side (n,) of a user's box as a float array of its own (None stays None; a callable called at (q, v, e))."""
+    if b is None:
+        return None
+    if callable(b):
+        b = b(q, v, e)
+    if not (type(b) is np.ndarray and b.dtype == np.float64 and b.shape == (n,)):
+        b = np.broadcast_to(np.asarray(b, float), (n,))
+    return b.copy()
+
+
 def user_box(bounds: Any, lower: Any, upper: Any, n: int, q: np.ndarray, v: np.ndarray | None,
              e: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
     """A controller's own box bounds (lower, upper) (n,) at (q, v) with task error e: ``bounds`` (None or a callable
@@ -269,6 +280,9 @@ def user_box(bounds: Any, lower: Any, upper: Any, n: int, q: np.ndarray, v: np.n
     intersected; None where there are none."""
     if bounds is None and lower is None and upper is None:
         return None, None
+    if lower is None and upper is None:  # (one callable, e.g. (3.4): its two sides, copied)
+        lo, hi = bounds(q, v, e)
+        return _side_copy(lo, n, q, v, e), _side_copy(hi, n, q, v, e)
     lo = hi = None
     both = bounds(q, v, e) if bounds is not None else (None, None)
     for bound, is_lo, given in ((lower, True, both[0]), (upper, False, both[1])):

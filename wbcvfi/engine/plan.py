@@ -150,10 +150,26 @@ class Layout:
     :class:`~wbcvfi.engine.qp.RowParameters` of that layout; ``meta``, per part of the step's rows (a block, or
     one segment's rows) the :class:`Block` or (constraint name, row names)."""
 
-    __slots__ = ("segs", "dyn", "rows", "meta")
+    __slots__ = ("segs", "dyn", "rows", "meta", "src", "bound")
 
     def __init__(self, segs: list[tuple]) -> None:
         self.segs, self.dyn, self.rows, self.meta = segs, None, None, []
+        self.src, self.bound = None, []
+
+    def bind(self, jets: Any) -> list[tuple]:
+        """The segments as (kind, item, rows view, values view) on the program's jets array ``jets`` (the same
+        array at every step, written in place by :meth:`~wbcvfi.vfi.compiled.RowProgram.jets`): the views of the
+        blocks' and the compiled items' consecutive rows (None where the rows are not one slice), made once per
+        array (``src``)."""
+        if jets is not self.src:
+            out = []
+            for seg, it in self.segs:
+                view = None
+                if seg == BLOCK or (seg == ONE and it.kind == COMPILED and isinstance(it.rows, slice)):
+                    view = jets[it.rows]
+                out.append((seg, it, view, None if view is None else view[:, 0]))
+            self.src, self.bound = jets, out
+        return self.bound
 
     def update(self, dyn: list[tuple], cache: dict[tuple, tuple[Any, list[list[str]]]],
                parameters: Callable[[list[tuple[Constraint, int]], list[list[str]]], Any]) -> None:
