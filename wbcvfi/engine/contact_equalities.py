@@ -38,6 +38,7 @@ from wbcvfi.vfi.plane_task import check_plane
 __all__ = ["ContactEquality", "ContactSet", "HeldFrame", "SlidingPlane", "fixed_frame_equality", "sliding_plane_equality",
            "stack_equalities", "unactuated_base_map"]
 
+_F8 = np.dtype(np.float64)
 _PLANE_ROWS = np.array([1, 2, 3, 4])  # the compact rows [n_x, n_y, n_z, d] of a plane's vec8
 
 
@@ -362,8 +363,12 @@ def stack_equalities(kin: Kinematics, items: Sequence[Any]) -> tuple[np.ndarray 
     if not items:
         return None, None, []
     eqs = [it(kin) for it in items]
-    if len(eqs) == 1:
-        return np.array(eqs[0].A, dtype=float, ndmin=2, order="C"), np.array(eqs[0].b, dtype=float, ndmin=1), eqs
+    if len(eqs) == 1:  # (float arrays of the right dimensions copied as they are: C order, as np.array gives them)
+        A, b = eqs[0].A, eqs[0].b
+        return (A.copy() if type(A) is np.ndarray and A.dtype is _F8 and A.ndim == 2
+                else np.array(A, dtype=float, ndmin=2, order="C"),
+                b.copy() if type(b) is np.ndarray and b.dtype is _F8 and b.ndim == 1
+                else np.array(b, dtype=float, ndmin=1), eqs)
     return (np.vstack([np.atleast_2d(np.asarray(e.A, float)) for e in eqs]),
             np.concatenate([np.atleast_1d(np.asarray(e.b, float)) for e in eqs]), eqs)
 
