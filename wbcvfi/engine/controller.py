@@ -229,24 +229,25 @@ class Controller:
         if views[0] is not jets:
             views = self._views = (jets, jets[:, 0], {})
         if task.compiled:
-            tj = views[2].get(id(task))
-            if tj is None or tj[0] is not task:
+            hit = views[2].get(id(task))
+            if hit is None or hit[0] is not task:
                 rows = self._task_slices[id(task)]
-                tj = (task, jets[rows]) if isinstance(rows, slice) else (None, jets[rows])
-                if tj[0] is not None:
-                    views[2][id(task)] = tj
-            tj = tj[1]
+                tj = jets[rows]
+                hit = (task if isinstance(rows, slice) else None, tj, tj[:, 0])
+                if hit[0] is not None:
+                    views[2][id(task)] = hit
+            _, tj, e = hit
             target = task.target
         elif hasattr(task, "jets"):  # (the contact tasks: jets straight from their compiled kernels, no TaskTerms)
             tj = task.jets(kin, t, vv)
-            target = self._zeros.get(tj.shape[0])
+            e, target = tj[:, 0], self._zeros.get(tj.shape[0])
             if target is None:
                 target = self._zeros[tj.shape[0]] = np.zeros(tj.shape[0])
         else:
             terms = task.evaluate(kin, t, self.order == 2)
             tj = task_jets(terms, vv)
-            target = np.zeros(terms.e.shape[0])
-        self.last_task_error = tj[:, 0] - target
+            e, target = tj[:, 0], np.zeros(terms.e.shape[0])
+        self.last_task_error = e - target
         enforced = self.enforced
         lay = self._layout
         if enforced is not self._enforced_as[0] or enforced != self._enforced_as[1]:  # (a new or changed set)
@@ -446,11 +447,12 @@ class Controller:
         When the constraints cannot all hold, the task is given up for that step and the command minimises
         the safety rows' violations around braking (``qp.last_braking``; the rows in ``qp.last_relaxed``)."""
         v, jets, m, target, rp, lo, hi, args, M, nle = self._assemble(q, v, t)
-        if self.order == 1:
-            self.qp.brake = None
-        else:  # q̈ = −k q̇ (formed only if the step brakes)
-            self.qp.brake_at(self.brake_gain, v)
-        u = self.qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], True, *args[4:])
+        qp = self.qp
+        if self.order == 2:  # q̈ = −k q̇ (formed only if the step brakes)
+            qp.brake_at(self.brake_gain, v)
+        elif qp._brake_u is not None or qp._brake_kv is not None:
+            qp.brake = None
+        u = qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], True, *args[4:])
         if self.level2 is not None:  # (u finite: JetQP.solve_at returns no NaN/inf, it raises NonFiniteError)
             u = self._level2(jets, m, rp, lo, hi, args, v, u)
         if self.dynamics is None:

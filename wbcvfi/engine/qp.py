@@ -332,7 +332,6 @@ class JetQP(InfeasibleSteps):
                  limits: LimitTables | None, q: np.ndarray | None, v: np.ndarray | None, a_max: float | None,
                  M: np.ndarray | None, nle: np.ndarray | None) -> np.ndarray | None:
         """:meth:`solve` with every argument given in its order (the controller's per-step call: no keywords)."""
-        n = self.n
         rp = rows.__dict__.get("_pack")
         if rp is None:
             rp = rows.packed()
@@ -341,7 +340,8 @@ class JetQP(InfeasibleSteps):
                 or (lower is not None and lower.ndim != 1) or (upper is not None and upper.ndim != 1)
                 or (C is not None and C.ndim != 2) or (c is not None and _ndim(c) != 1)
                 or (E is not None and _ndim(E) != 2)
-                or (limits is not None and (q is None or _ndim(q) != 1 or (v is not None and _ndim(v) != 1)))):
+                or (limits is not None and (q is None or (q.ndim if type(q) is np.ndarray else np.ndim(q)) != 1
+                                            or (v is not None and (v.ndim if type(v) is np.ndarray else np.ndim(v)) != 1)))):
             self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
             raise ShapeError("JetQP: jets, row parameters, off, box, C, c, E or q, v of the wrong dimension")
         k = rp.shape[1]
@@ -363,8 +363,8 @@ class JetQP(InfeasibleSteps):
                 upper = self._free[1] if upper is None else (upper.copy() if upper is self._hi else upper)
                 blo, bhi = self._lo, self._hi  # (the last step's box given back as the user's bounds: copied)
             elif (lower is None) != (upper is None):  # (as Controller.box: the missing side unbounded)
-                blo = lower = np.full(n, -np.inf) if lower is None else lower
-                bhi = upper = np.full(n, np.inf) if upper is None else upper
+                blo = lower = np.full(self.n, -np.inf) if lower is None else lower
+                bhi = upper = np.full(self.n, np.inf) if upper is None else upper
             if M is not None and limits.eidx.shape[0]:  # JointLimits.effort_rows: formed into the workspace's C, c
                 if C is not None:
                     self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
