@@ -247,3 +247,31 @@ def test_a_bounds_callable_that_reuses_its_arrays() -> None:
     for lower, upper, w in held:
         np.testing.assert_array_equal(lower, np.full(n, -w))
         np.testing.assert_array_equal(upper, np.full(n, w))
+
+
+def test_the_program_picks_the_closest_row_as_argmin() -> None:
+    """RowProgram.add_closest: each call copies the row of least d of each range into ``closest_rows`` as numpy's
+    argmin picks it (overlapping ranges; the first NaN when there is one: q with a NaN in the last joint, the
+    tool's rows NaN, the forearm's finite); the rows themselves are those of the program without it."""
+    from wbcvfi.vfi import DistancePair, RobotPrimitive, StaticObstacle, plane_state
+
+    robot = load_robot("ur5")
+
+    def plane(name, frame, z):  # noqa: ANN001, ANN202
+        return DistancePair(name, RobotPrimitive("point", frame), StaticObstacle("plane", plane_state([0, 0, z], [0, 0, 1]).value))
+
+    pairs = [plane("a", "forearm_link", 0.05), plane("b", "tool0", 0.05), plane("b2", "tool0", 0.05),
+             plane("c", "wrist_1_link", 0.1), plane("d", "tool0", 0.2)]
+    prog, ref = (RowProgram(Kinematics(robot.model)).add_pairs(pairs) for _ in range(2))
+    assert prog.add_closest(0, 5) == 0 and prog.add_closest(1, 3) == 1 and prog.add_closest(3, 5) == 2
+    rng = np.random.default_rng(8)
+    for i in range(6):
+        q = robot.q0 + rng.normal(0, 0.5, robot.model.nq)
+        v = rng.normal(size=robot.model.nv) if i % 2 else None
+        if i == 5:
+            q[-1] = np.nan
+        jets = prog.jets(q, v).copy()
+        np.testing.assert_array_equal(jets, ref.jets(q, v))
+        for g, (a, b) in enumerate([(0, 5), (1, 3), (3, 5)]):
+            np.testing.assert_array_equal(prog.closest_rows[g], jets[a + int(np.argmin(jets[a:b, 0]))])
+    assert np.isnan(prog.closest_rows[0, 0]) and np.isnan(jets[1, 0]) and not np.isnan(jets[0, 0])

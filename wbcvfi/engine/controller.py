@@ -97,7 +97,7 @@ class Controller:
         for c in self.constraints:
             if c.compiled:
                 self._rows[c.name] = c.register(self.program)
-        self._plan = plan.items(self.constraints, self._rows, self.order)
+        self._plan = plan.items(self.constraints, self._rows, self.order, self.program)
         self._has_static = any(it.kind == plan.STATIC for it in self._plan)
         self._segments: dict[tuple[bool, ...], plan.Layout] = {}  # per enforced flags: segments, last row layout
         self._layout = plan.Layout([])  # the last step's, and the enforced set it was planned for (and a copy)
@@ -259,7 +259,7 @@ class Controller:
         monitors = self._monitor_slots.copy()
         row_jets, dyn, masks = [], [], []
         n_rows = 0
-        for seg, it, view, d in (lay.bound if lay.src is jets else lay.bind(jets)):
+        for seg, it, view, d in (lay.bound if lay.src is jets else lay.bind(jets, program.closest_rows)):
             if seg == _BLOCK:  # whole compiled constraints in one slice of the program's jets
                 row_jets.append(view)
                 n_rows += it.k
@@ -280,7 +280,7 @@ class Controller:
                 else:
                     cj = without_residual(jets[it.rows], jets[it.static], jets0[it.rows])
                 rnames = it.names
-                if it.closest:  # the closest robot point (§4.3)
+                if it.closest and it.pick < 0:  # the closest robot point (§4.3; else picked in the program's call)
                     i = int((cj[:, 0] if d is None else d).argmin())
                     cj = cj[i:i + 1]
                 k = cj.shape[0]

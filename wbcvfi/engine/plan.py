@@ -53,6 +53,7 @@ class Item:
     closest: bool
     index: int
     own_off: bool = True
+    pick: int = -1  # (closest, compiled, consecutive rows) its least-d row in the program's ``closest_rows``, else -1
 
 
 @dataclass(frozen=True)
@@ -75,8 +76,10 @@ def as_slice(rows: list[int] | None) -> Any:
     return slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else np.asarray(rows)
 
 
-def items(constraints: list[Constraint], rows: dict[str, list[int]], order: int) -> list[Item]:
-    """The :class:`Item` of each constraint (``rows``: the compiled ones' program rows; ``order`` 1 or 2)."""
+def items(constraints: list[Constraint], rows: dict[str, list[int]], order: int, program: Any = None) -> list[Item]:
+    """The :class:`Item` of each constraint (``rows``: the compiled ones' program rows; ``order`` 1 or 2); with
+    ``program`` (their :class:`~wbcvfi.vfi.compiled.RowProgram`) the closest row of each compiled closest-point
+    constraint on consecutive rows is picked in the program's call (``RowProgram.add_closest``)."""
     out = []
     for i, c in enumerate(constraints):
         r = rows.get(c.name)
@@ -87,7 +90,10 @@ def items(constraints: list[Constraint], rows: dict[str, list[int]], order: int)
         names = c.row_names(1 if closest else k) if kind != EXTERNAL else None
         mrows = static if kind == STATIC and order == 1 else r  # (β_res = 0 at first order: ḋ at q̇ = 0)
         own_off = type(c).off_rows is not Constraint.off_rows or type(c).unused is not Constraint.unused
-        out.append(Item(c, kind, as_slice(r), as_slice(static), as_slice(mrows), k, names, closest, i, own_off))
+        rs = as_slice(r)
+        pick = program.add_closest(rs.start, rs.stop) if (program is not None and closest and kind == COMPILED
+                                                          and isinstance(rs, slice)) else -1
+        out.append(Item(c, kind, rs, as_slice(static), as_slice(mrows), k, names, closest, i, own_off, pick))
     return out
 
 
@@ -156,15 +162,19 @@ class Layout:
         self.segs, self.dyn, self.rows, self.meta = segs, None, None, []
         self.src, self.bound = None, []
 
-    def bind(self, jets: Any) -> list[tuple]:
+    def bind(self, jets: Any, picked: Any) -> list[tuple]:
         """The segments as (kind, item, rows view, values view) on the program's jets array ``jets`` (the same
         array at every step, written in place by :meth:`~wbcvfi.vfi.compiled.RowProgram.jets`): the views of the
-        blocks' and the compiled items' consecutive rows (None where the rows are not one slice), made once per
-        array (``src``)."""
+        blocks' and the compiled items' consecutive rows (None where the rows are not one slice; a picked closest
+        row's: its row of ``picked``, the program's ``closest_rows``, values view None), made once per array
+        (``src``)."""
         if jets is not self.src:
             out = []
             for seg, it in self.segs:
                 view = None
+                if seg == ONE and it.pick >= 0:
+                    out.append((seg, it, picked[it.pick:it.pick + 1], None))
+                    continue
                 if seg == BLOCK or (seg == ONE and it.kind == COMPILED and isinstance(it.rows, slice)):
                     view = jets[it.rows]
                 out.append((seg, it, view, None if view is None else view[:, 0]))

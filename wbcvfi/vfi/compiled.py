@@ -162,15 +162,30 @@ def row_jets(q, v, kin_tables, site_tables, world, op_tables, row_tables, scratc
 
 @numba.njit(**_JIT)
 def _row_jets_flat(q, v, kin_i, basis, S_local, support, site_i, site_placement, site_axis, world, op_i, row_i, row_f,
-                   X, axes, T, Tdot, jets, ops, out):  # noqa: ANN001, ANN202
+                   X, axes, T, Tdot, jets, ops, closest, out):  # noqa: ANN001, ANN202
     """:func:`row_jets` with its tables packed (the step's call: 20 flat arrays to type and unbox instead of 30 in
     nested tuples, ~1.3 µs less per call): ``kin_i`` (5, nj) = parent, jtype, qidx, vidx, jnv; ``site_i`` (2, S) =
     site joint, kind; ``op_i`` (3, O) = source, a, b; ``row_i`` (3, R) = kind, a, b; ``row_f`` (2, R) = sign, offset
-    (rows of C arrays: the same kernels, on arrays of the same types)."""
+    (rows of C arrays: the same kernels, on arrays of the same types). ``out`` (R + G, 3 + n): the rows, then the
+    row of least d of each of the G ranges [a, b) of ``closest`` (2, G) (:meth:`RowProgram.add_closest`)."""
     forward_pass(q, v, kin_i[0], kin_i[1], kin_i[2], kin_i[3], kin_i[4], basis, S_local, X, axes, T, Tdot)
     site_jets(X, axes, T, Tdot, support, site_i[0], site_placement, site_i[1], site_axis, jets)
     _operands(jets, world, op_i[0], op_i[1], op_i[2], ops)
     _rows(ops, row_i[0], row_i[1], row_i[2], row_f[0], row_f[1], out)
+    R = row_i.shape[1]
+    for g in range(closest.shape[1]):
+        a, b = closest[0, g], closest[1, g]
+        best, bv = a, out[a, 0]
+        if not np.isnan(bv):  # (as numpy's argmin: the first least value, or the first NaN)
+            for r in range(a + 1, b):
+                x = out[r, 0]
+                if np.isnan(x):
+                    best = r
+                    break
+                if x < bv:
+                    best, bv = r, x
+        for c in range(out.shape[1]):
+            out[R + g, c] = out[best, c]
 
 
 @numba.njit(**_JIT)
@@ -314,6 +329,8 @@ class RowProgram:
         self._rows: list[tuple[int, int, int, float, float]] = []
         self.names: list[str] = []
         self._compiled: tuple | None = None
+        self._closest: list[tuple[int, int]] = []  # row ranges whose least-d row each call copies (add_closest)
+        self.closest_rows = np.zeros((0, 3 + self.n))  # those rows (G, 3 + n) at the last call (set by _compile)
         self._pass: CompiledSites | None = None  # the shared forward pass (set by _compile)
         self._state: tuple | None = None  # (q bytes, v bytes or None) of the last jets call
 
@@ -405,6 +422,15 @@ class RowProgram:
             self._add(_ANGLE, a, b, -1.0, float(cone_bound(c.phi_safe)), f"joint_limit_{c.joint}")
         return self
 
+    def add_closest(self, start: int, stop: int) -> int:
+        """Have every :meth:`jets` call also copy the row of least d among the rows ``start:stop`` (the first one,
+        or the first NaN, as ``argmin``) into ``closest_rows[g]`` (the closest robot point, §4.3); returns g."""
+        if not 0 <= start < stop <= self.k:
+            raise ShapeError(f"RowProgram.add_closest: rows {start}:{stop} outside the program's {self.k} rows")
+        self._closest.append((int(start), int(stop)))
+        self._compiled = None
+        return len(self._closest) - 1
+
     # -------------------------------------------------------------------------- evaluation
     @property
     def k(self) -> int:
@@ -431,14 +457,16 @@ class RowProgram:
             if static[i]:
                 world[i] = _world_slot(w if isinstance(w, PrimitiveState) else w.state(0.0))
         moving = [i for i, s in enumerate(static) if not s]
-        out = np.zeros((len(rows), W))
+        full = np.zeros((len(rows) + len(self._closest), W))
+        out, self.closest_rows = full[:len(rows)], full[len(rows):]
+        closest = np.array(self._closest, dtype=np.int64).reshape(-1, 2).T.copy()
         self._compiled = (kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, out)
         self._zero_v = np.zeros(self.n)
         packed = (np.ascontiguousarray(np.vstack(kin_tables[:5]), dtype=np.int64), kin_tables[5], kin_tables[6],
                   kin_tables[7], np.ascontiguousarray(np.vstack([cs.site_joint, cs.site_kind]), dtype=np.int64),
                   cs.site_placement, cs.site_axis, world, np.ascontiguousarray(np.vstack(op_tables), dtype=np.int64),
                   np.ascontiguousarray(np.vstack(row_tables[:3]), dtype=np.int64),
-                  np.ascontiguousarray(np.vstack(row_tables[3:])), *scratch, out)
+                  np.ascontiguousarray(np.vstack(row_tables[3:])), *scratch, closest, full)
         self._flat = packed  # (_row_jets_flat's arguments after (q, v))
         return self._compiled
 
