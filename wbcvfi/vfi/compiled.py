@@ -36,6 +36,7 @@ from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.compiled import CompiledSites, forward_pass, site_jets
 from wbcvfi.vfi.angle import cone_bound
+from wbcvfi.vfi.compiled_world import _fill_world, _set_world, _world_slot  # noqa: F401 (re-exported: cdts_rows)
 from wbcvfi.vfi.distances import DistancePair, RobotPrimitive
 from wbcvfi.vfi.obstacles import Obstacle, PrimitiveState, StaticObstacle
 from wbcvfi.vfi.types import DistanceTerms
@@ -271,41 +272,6 @@ class PointKinematics:
 
 
 # ------------------------------------------------------------------------------------------ the program
-_WORLD_KINDS = {"point": 0, "line": 1, "plane": 2}
-
-
-@numba.njit(**_JIT)
-def _fill_world(slot, kind, value, dot, ddot, frozen):  # noqa: ANN001, ANN202
-    """slot (2, 3, 3) = [vector part 1, part 2] x xyz x (value, rate, acc) of a world primitive (point: p; line:
-    l, m; plane: n, (d, 0, 0)) from its DQ value and derivatives (4,)/(8,); ``frozen``: rates and accelerations 0."""
-    slot[:, :, :] = 0.0
-    for t in range(1 if frozen else 3):
-        a = value if t == 0 else (dot if t == 1 else ddot)
-        for c in range(3):
-            slot[0, c, t] = a[1 + c]
-        if kind == 1:
-            for c in range(3):
-                slot[1, c, t] = a[5 + c]
-        elif kind == 2:
-            slot[1, 0, t] = a[4]
-
-
-def _world_slot(state: PrimitiveState) -> np.ndarray:
-    """(2, 3, 3) operand of a world primitive state: [vector part 1, part 2] x xyz x (value, rate, acc)."""
-    out = np.zeros((2, 3, 3))
-    _set_world(out, state, False)
-    return out
-
-
-def _set_world(slot: np.ndarray, state: PrimitiveState, frozen: bool) -> None:
-    """Write ``state`` into a world slot (2, 3, 3) (one compiled call; ``frozen``: its rates set to 0)."""
-    value, dot, ddot = state.value, state.dot, state.ddot
-    if value.ndim != 1 or dot.ndim != 1 or ddot.ndim != 1:
-        raise ShapeError(f"RowProgram: a world primitive must be one {state.kind}, got a batch of shape {value.shape}")
-    _fill_world(slot, _WORLD_KINDS[state.kind], np.ascontiguousarray(value), np.ascontiguousarray(dot),
-                np.ascontiguousarray(ddot), frozen)
-
-
 class RowProgram:
     """Distance, tilt-cone and joint-cone rows of one scene, evaluated by one compiled call.
 
