@@ -275,3 +275,46 @@ def test_the_program_picks_the_closest_row_as_argmin() -> None:
         for g, (a, b) in enumerate([(0, 5), (1, 3), (3, 5)]):
             np.testing.assert_array_equal(prog.closest_rows[g], jets[a + int(np.argmin(jets[a:b, 0]))])
     assert np.isnan(prog.closest_rows[0, 0]) and np.isnan(jets[1, 0]) and not np.isnan(jets[0, 0])
+
+
+def test_non_finite_q_or_v_found_in_the_row_programs_call() -> None:
+    """The controller tests q, v for NaN/inf in the row program's call (``checked_jets``): a non-finite q or v raises
+    the ShapeError naming it (q first, as a test before any evaluation would: with v missing or of a wrong shape
+    too), and nothing of the last step's rows, shared pass or monitors is overwritten; a q, v whose squares'
+    sum alone overflows is evaluated (``jets``)."""
+    from wbcvfi.engine import Controller, PositionTask
+    from wbcvfi.errors import ShapeError
+
+    robot = load_robot("ur5")
+    n = robot.model.nv
+    ctrl = _ur5_controller(robot, [PositionTask("tool0", [0.35, 0.25, 0.45])], limits="none")
+    acc = Controller(robot, mode="acceleration", task=PositionTask("tool0", [0.35, 0.25, 0.45]),
+                     constraints=ctrl.constraints, kinematics=Kinematics(robot.model), limits="none", kp=4.0, kd=4.0)
+    assert ctrl._finite_in_program and acc._finite_in_program
+    rng = np.random.default_rng(6)
+    q, v = robot.q0 + rng.normal(0, 0.3, robot.model.nq), rng.normal(size=n)
+    for c, vv in ((ctrl, None), (acc, v)):
+        u = c.step(q, vv)
+        rows = {k: a.copy() for k, a in c.last_row_jets.items()}
+        key, mons = c.program._pass.key, [m.value for m in c.last_monitors]
+        bad_q = q.copy()
+        bad_q[2] = np.nan
+        cases = [(bad_q, vv, "q contains NaN or inf")]
+        if vv is not None:
+            bad_v = v.copy()
+            bad_v[1] = np.inf
+            cases += [(q, bad_v, "v must be a finite"), (bad_q, None, "q contains NaN"), (bad_q, v[:3], "q contains NaN"),
+                      (q, None, "needs the joint velocities"), (q, v[:3], r"v must be a finite array of shape \(6,\)")]
+        for qq, vb, msg in cases:
+            with pytest.raises(ShapeError, match=msg):
+                c.step(qq, vb)
+            assert c.program._pass.key == key
+            for k, a in c.last_row_jets.items():
+                np.testing.assert_array_equal(a, rows[k])
+            assert all(np.array_equal(m.value, m0) for m, m0 in zip(c.last_monitors, mons))
+        np.testing.assert_array_equal(c.step(q, vv), u)
+    big = np.full(robot.model.nq, 4e153)  # qᵀq, vᵀv finite (9.6e307), their sum not
+    assert acc.program.checked_jets(big, np.full(n, 4e153)) is None
+    np.testing.assert_array_equal(acc.program.checked_jets(q, v), acc.program.jets(q, v))
+    acc._evaluate(big, np.full(n, 4e153), 0.0)  # (evaluated: no ShapeError)
+    assert acc.program._state == (big.tobytes(), np.full(n, 4e153).tobytes())

@@ -30,7 +30,7 @@ from wbcvfi.control.controllers import Equality
 from wbcvfi.control.qp import QPProblem
 from wbcvfi.engine.contact_equalities import stack_equalities
 from wbcvfi.engine.contacts import unactuated_base_map
-from wbcvfi.engine.controller_parts import dynamics_of, free_flyer_nv
+from wbcvfi.engine.controller_parts import RowReports, dynamics_of, free_flyer_nv
 from wbcvfi.engine import plan
 from wbcvfi.engine.deferred import CompiledMonitor, ExternalMonitor, Pending, RowsMonitor
 from wbcvfi.engine.items import Constraint, Monitor, Task, terms_to_jets
@@ -48,7 +48,7 @@ _F8 = np.dtype(np.float64)  # (the native float64 dtype: ``a.dtype is _F8`` as t
 _BLOCK, _ONE, _EXT_OFF = plan.BLOCK, plan.ONE, plan.EXT_OFF
 
 
-class Controller:
+class Controller(RowReports):
     """A whole-body QP controller on the compiled engine (see the module docstring).
 
     Keyword-only options: ``eta`` [1/s] (velocity task gain), ``kp`` [1/s²], ``kd`` [1/s] (acceleration task
@@ -99,6 +99,7 @@ class Controller:
                 self._rows[c.name] = c.register(self.program)
         self._plan = plan.items(self.constraints, self._rows, self.order, self.program)
         self._has_static = any(it.kind == plan.STATIC for it in self._plan)
+        self._finite_in_program = self.program.k > 0 and not self._has_static  # (q, v tested in its call)
         self._segments: dict[tuple[bool, ...], plan.Layout] = {}  # per enforced flags: segments, last row layout
         self._layout = plan.Layout([])  # the last step's, and the enforced set it was planned for (and a copy)
         self._enforced_as: tuple[Any, Any] = (None, None)
@@ -212,7 +213,11 @@ class Controller:
         jets0 = None
         if self._has_static and vv is not None:  # use_residual=False rows need ζ and ζ_tt too (d̈₀ at q̇ = 0)
             jets0 = program.jets(q, None, t).copy()
-        jets = program.jets(q, vv, t) if program.k else self._no_jets
+        jets = (program.checked_jets(q, vv, t) if self._finite_in_program else program.jets(q, vv, t)) \
+            if program.k else self._no_jets
+        if jets is None:  # (q or v not finite: raised here, nothing written; else only qᵀq + vᵀv overflowed)
+            self._finite(q, vv)
+            jets = program.jets(q, vv, t)
         task = self.task
         if task is None:
             raise ShapeError("Controller: no task")
@@ -331,26 +336,6 @@ class Controller:
         except TypeError:  # (unhashable names: planned again at every step)
             self._enforced_as = (None, None)
         return lay
-
-    @property
-    def last_row_jets(self) -> dict[str, np.ndarray]:
-        """The enforced constraints' QP rows' jets (k, 3 + n) at the last step, by constraint name (views)."""
-        return dict(self._row_entries(1))
-
-    @property
-    def last_row_names(self) -> dict[str, list[str]]:
-        """The enforced constraints' QP rows' names at the last step, by constraint name."""
-        return dict(self._row_entries(2))
-
-    def _row_entries(self, what: int) -> list[tuple[str, Any]]:
-        out = []
-        meta, row_jets = self._rowmap
-        for part, cj in zip(meta, row_jets):
-            if type(part) is plan.Block:
-                out += [(nm, cj[a:b] if what == 1 else names) for (nm, a, b), names in zip(part.parts, part.names)]
-            else:
-                out.append((part[0], cj if what == 1 else part[1]))
-        return out
 
     def _needs_poses(self, task: Any) -> bool:
         """Whether this step's task (if numpy) or active equalities read the numpy Kinematics' DQ poses
@@ -482,20 +467,32 @@ class Controller:
                                     q, vv, a_max, M, nle)
 
     def _checked(self, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray | None]:
-        """(q, v) as float arrays of the model's shapes, finite (else a ShapeError naming the wrong one); v None at
-        velocity level (ignored)."""
+        """(q, v) as float arrays of the model's shapes, finite (else a ShapeError naming the wrong one, q first); v
+        None at velocity level (ignored). Finite: tested here, or in the row program's call (``checked_jets``)."""
         n = self.n
         if not (type(q) is np.ndarray and q.dtype is _F8 and q.shape == self._q_shape):
             q = np.asarray(q, dtype=float)
             if q.shape != self._q_shape:
                 raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
-        if not math.isfinite(q.dot(q)):  # (NaN, inf and |q| ≳ 1e154 fail)
-            raise ShapeError("q contains NaN or inf")
+        later = self._finite_in_program
+        if not later:
+            self._finite(q, None)
         if self.order == 2:
             if v is None:
+                self._finite(q, None)
                 raise ShapeError(f"{self.mode} control needs the joint velocities v")
             if not (type(v) is np.ndarray and v.dtype is _F8):
                 v = np.asarray(v, dtype=float)
-            if v.shape != (n,) or not math.isfinite(v.dot(v)):
+            if v.shape != (n,):
+                self._finite(q, None)
+                raise ShapeError(f"v must be a finite array of shape ({n},), got shape {v.shape}")
+            if not (later or math.isfinite(v.dot(v))):
                 raise ShapeError(f"v must be a finite array of shape ({n},), got shape {v.shape}")
         return q, v
+
+    def _finite(self, q: np.ndarray, v: np.ndarray | None) -> None:
+        """ShapeError if q (then v, if given) is not finite (NaN, inf, or |q| ≳ 1e154: qᵀq overflows)."""
+        if not math.isfinite(q.dot(q)):
+            raise ShapeError("q contains NaN or inf")
+        if v is not None and not math.isfinite(v.dot(v)):
+            raise ShapeError(f"v must be a finite array of shape ({self.n},), got shape {v.shape}")

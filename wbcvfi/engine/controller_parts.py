@@ -5,10 +5,39 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from wbcvfi.control.controllers import DQGPDynamics, PinocchioDynamics
+from wbcvfi.engine import plan
 from wbcvfi.errors import ShapeError
 
-__all__ = ["dynamics_of", "free_flyer_nv"]
+__all__ = ["dynamics_of", "free_flyer_nv", "RowReports"]
+
+
+class RowReports:
+    """The controller's reports of its last step's enforced rows (from ``_rowmap``: the parts' layout and jets)."""
+
+    _rowmap: tuple[list, list]
+
+    @property
+    def last_row_jets(self) -> dict[str, np.ndarray]:
+        """The enforced constraints' QP rows' jets (k, 3 + n) at the last step, by constraint name (views)."""
+        return dict(self._row_entries(1))
+
+    @property
+    def last_row_names(self) -> dict[str, list[str]]:
+        """The enforced constraints' QP rows' names at the last step, by constraint name."""
+        return dict(self._row_entries(2))
+
+    def _row_entries(self, what: int) -> list[tuple[str, Any]]:
+        out = []
+        meta, row_jets = self._rowmap
+        for part, cj in zip(meta, row_jets):
+            if type(part) is plan.Block:
+                out += [(nm, cj[a:b] if what == 1 else names) for (nm, a, b), names in zip(part.parts, part.names)]
+            else:
+                out.append((part[0], cj if what == 1 else part[1]))
+        return out
 
 
 def dynamics_of(spec: Any, model: Any) -> Any:

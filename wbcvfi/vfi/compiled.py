@@ -163,12 +163,21 @@ def row_jets(q, v, kin_tables, site_tables, world, op_tables, row_tables, scratc
 
 @numba.njit(**_JIT)
 def _row_jets_flat(q, v, kin_i, basis, S_local, support, site_i, site_placement, site_axis, world, op_i, row_i, row_f,
-                   X, axes, T, Tdot, jets, ops, closest, out):  # noqa: ANN001, ANN202
+                   X, axes, T, Tdot, jets, ops, closest, check, out):  # noqa: ANN001, ANN202
     """:func:`row_jets` with its tables packed (the step's call: 20 flat arrays to type and unbox instead of 30 in
     nested tuples, ~1.3 µs less per call): ``kin_i`` (5, nj) = parent, jtype, qidx, vidx, jnv; ``site_i`` (2, S) =
     site joint, kind; ``op_i`` (3, O) = source, a, b; ``row_i`` (3, R) = kind, a, b; ``row_f`` (2, R) = sign, offset
     (rows of C arrays: the same kernels, on arrays of the same types). ``out`` (R + G, 3 + n): the rows, then the
-    row of least d of each of the G ranges [a, b) of ``closest`` (2, G) (:meth:`RowProgram.add_closest`)."""
+    row of least d of each of the G ranges [a, b) of ``closest`` (2, G) (:meth:`RowProgram.add_closest`). With
+    ``check``: False, nothing computed or written, if qᵀq + vᵀv is not finite (:meth:`RowProgram.checked_jets`)."""
+    if check:
+        s = 0.0
+        for i in range(q.shape[0]):
+            s += q[i] * q[i]
+        for i in range(v.shape[0]):
+            s += v[i] * v[i]
+        if not np.isfinite(s):
+            return False
     forward_pass(q, v, kin_i[0], kin_i[1], kin_i[2], kin_i[3], kin_i[4], basis, S_local, X, axes, T, Tdot)
     site_jets(X, axes, T, Tdot, support, site_i[0], site_placement, site_i[1], site_axis, jets)
     _operands(jets, world, op_i[0], op_i[1], op_i[2], ops)
@@ -187,6 +196,7 @@ def _row_jets_flat(q, v, kin_i, basis, S_local, support, site_i, site_placement,
                     best, bv = r, x
         for c in range(out.shape[1]):
             out[R + g, c] = out[best, c]
+    return True
 
 
 @numba.njit(**_JIT)
@@ -432,19 +442,31 @@ class RowProgram:
                   kin_tables[7], np.ascontiguousarray(np.vstack([cs.site_joint, cs.site_kind]), dtype=np.int64),
                   cs.site_placement, cs.site_axis, world, np.ascontiguousarray(np.vstack(op_tables), dtype=np.int64),
                   np.ascontiguousarray(np.vstack(row_tables[:3]), dtype=np.int64),
-                  np.ascontiguousarray(np.vstack(row_tables[3:])), *scratch, closest, full)
+                  np.ascontiguousarray(np.vstack(row_tables[3:])), *scratch, closest)
+        self._full = full
         self._flat = packed  # (_row_jets_flat's arguments after (q, v))
         return self._compiled
 
     def jets(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
         """Row jets (k, 3 + n) at (q, v, t): [d, ḋ, d̈₀, J_d]; ``v = None`` gives ḋ = ζ (the array is reused)."""
+        return self._jets(q, v, t, False)
+
+    def checked_jets(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray | None:
+        """:meth:`jets`, or None if qᵀq + vᵀv is not finite (q or v not finite, or their squares' sum overflows):
+        then nothing is computed and the rows, the shared pass and its state are left as they were (the
+        controller's finiteness test of (q, v), in the same call)."""
+        return self._jets(q, v, t, True)
+
+    def _jets(self, q: np.ndarray, v: np.ndarray | None, t: float, check: bool) -> np.ndarray | None:
         c = self._compiled or self._compile()
         world, moving = c[2], c[6]
         for i in moving:
             _set_world(world[i], self._world[i].state(t), self._world_static[i])
         fp = self._pass
-        fp.key = None  # (the shared pass is rewritten: its state is known again once the call is done)
-        _row_jets_flat(q, self._zero_v if v is None else v, *self._flat)
+        key, fp.key = fp.key, None  # (the shared pass is rewritten: its state is known again once the call is done)
+        if not _row_jets_flat(q, self._zero_v if v is None else v, *self._flat, check, self._full):
+            fp.key = key  # (nothing written)
+            return None
         fp.key = self._state = (q.tobytes(), None if v is None else v.tobytes())  # (the pass now there)
         return c[7]
 
