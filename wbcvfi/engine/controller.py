@@ -222,7 +222,10 @@ class Controller(RowReports):
         if task is None:
             raise ShapeError("Controller: no task")
         if self._has_external:
-            poses = self._poses or self._needs_poses(task)
+            last = self._poses_last  # (the last step's task, active equalities and a copy of them: its answer)
+            ae = self.active_equalities
+            poses = self._poses or (last[3] if last[0] is task and last[1] is ae and last[2] == ae
+                                    else self._needs_poses(task))
             if poses:
                 kin.update(q, vv)
             else:  # (q, v checked above: the items read only them, no pass; Pinocchio's placements when read)
@@ -341,9 +344,6 @@ class Controller(RowReports):
         """Whether this step's task (if numpy) or active equalities read the numpy Kinematics' DQ poses
         (``needs_poses``, default True; the external constraints': ``_poses``), remembered per (task, equalities)."""
         ae = self.active_equalities
-        last = self._poses_last  # (the last step's task, list and a copy of it: the same answer)
-        if last[0] is task and last[1] is ae and last[2] == ae:
-            return last[3]
         key = (id(task), *ae)
         hit = self._poses_of.get(key)
         if hit is None or hit[0] is not task:
@@ -403,10 +403,13 @@ class Controller(RowReports):
                 M, nle = P.dot(M), P.dot(nle)
         limits = self.limits
         effort = M is not None and limits.effort
+        tables = limits.__dict__.get("_compiled") if type(limits) is JointLimits else None  # (tables' own cache)
+        if tables is None or tables.model is not self.model:
+            tables = limits.tables(self.model)
         if self.order == 1:
-            args = (None, E, f, offmask, limits.tables(self.model), q, None, self.velocity_limit, None, None)
+            args = (None, E, f, offmask, tables, q, None, self.velocity_limit, None, None)
         else:
-            args = (None, E, f, offmask, limits.tables(self.model), q, v, self.acceleration_limit,
+            args = (None, E, f, offmask, tables, q, v, self.acceleration_limit,
                     M if effort else None, nle if effort else None)
         return v, jets, tj.shape[0], target, rp, lo, hi, args, M, nle
 
