@@ -36,6 +36,7 @@ from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.compiled import CompiledSites, forward_pass, site_jets
 from wbcvfi.vfi.angle import cone_bound
+from wbcvfi.vfi.compiled_world import _fill_world, _set_world, _world_slot  # noqa: F401 (re-exported: cdts_rows)
 from wbcvfi.vfi.distances import DistancePair, RobotPrimitive
 from wbcvfi.vfi.obstacles import Obstacle, PrimitiveState, StaticObstacle
 from wbcvfi.vfi.types import DistanceTerms
@@ -161,6 +162,44 @@ def row_jets(q, v, kin_tables, site_tables, world, op_tables, row_tables, scratc
 
 
 @numba.njit(**_JIT)
+def _row_jets_flat(q, v, kin_i, basis, S_local, support, site_i, site_placement, site_axis, world, op_i, row_i, row_f,
+                   X, axes, T, Tdot, jets, ops, closest, check, out):  # noqa: ANN001, ANN202
+    """:func:`row_jets` with its tables packed (the step's call: 20 flat arrays to type and unbox instead of 30 in
+    nested tuples, ~1.3 µs less per call): ``kin_i`` (5, nj) = parent, jtype, qidx, vidx, jnv; ``site_i`` (2, S) =
+    site joint, kind; ``op_i`` (3, O) = source, a, b; ``row_i`` (3, R) = kind, a, b; ``row_f`` (2, R) = sign, offset
+    (rows of C arrays: the same kernels, on arrays of the same types). ``out`` (R + G, 3 + n): the rows, then the
+    row of least d of each of the G ranges [a, b) of ``closest`` (2, G) (:meth:`RowProgram.add_closest`). With
+    ``check``: False, nothing computed or written, if qᵀq + vᵀv is not finite (:meth:`RowProgram.checked_jets`)."""
+    if check:
+        s = 0.0
+        for i in range(q.shape[0]):
+            s += q[i] * q[i]
+        for i in range(v.shape[0]):
+            s += v[i] * v[i]
+        if not np.isfinite(s):
+            return False
+    forward_pass(q, v, kin_i[0], kin_i[1], kin_i[2], kin_i[3], kin_i[4], basis, S_local, X, axes, T, Tdot)
+    site_jets(X, axes, T, Tdot, support, site_i[0], site_placement, site_i[1], site_axis, jets)
+    _operands(jets, world, op_i[0], op_i[1], op_i[2], ops)
+    _rows(ops, row_i[0], row_i[1], row_i[2], row_f[0], row_f[1], out)
+    R = row_i.shape[1]
+    for g in range(closest.shape[1]):
+        a, b = closest[0, g], closest[1, g]
+        best, bv = a, out[a, 0]
+        if not np.isnan(bv):  # (as numpy's argmin: the first least value, or the first NaN)
+            for r in range(a + 1, b):
+                x = out[r, 0]
+                if np.isnan(x):
+                    best = r
+                    break
+                if x < bv:
+                    best, bv = r, x
+        for c in range(out.shape[1]):
+            out[R + g, c] = out[best, c]
+    return True
+
+
+@numba.njit(**_JIT)
 def world_point_jets(axes, T, Tdot, support, joints, points, out):  # noqa: ANN001, ANN201
     """Jets out (s, 3, 3 + n) of body-fixed points at world positions ``points`` (s, 3) [m] on ``joints`` (s,),
     after a forward pass (the point-site formulas of :mod:`wbcvfi.kinematics.compiled` with the point given in
@@ -243,41 +282,6 @@ class PointKinematics:
 
 
 # ------------------------------------------------------------------------------------------ the program
-_WORLD_KINDS = {"point": 0, "line": 1, "plane": 2}
-
-
-@numba.njit(**_JIT)
-def _fill_world(slot, kind, value, dot, ddot, frozen):  # noqa: ANN001, ANN202
-    """slot (2, 3, 3) = [vector part 1, part 2] x xyz x (value, rate, acc) of a world primitive (point: p; line:
-    l, m; plane: n, (d, 0, 0)) from its DQ value and derivatives (4,)/(8,); ``frozen``: rates and accelerations 0."""
-    slot[:, :, :] = 0.0
-    for t in range(1 if frozen else 3):
-        a = value if t == 0 else (dot if t == 1 else ddot)
-        for c in range(3):
-            slot[0, c, t] = a[1 + c]
-        if kind == 1:
-            for c in range(3):
-                slot[1, c, t] = a[5 + c]
-        elif kind == 2:
-            slot[1, 0, t] = a[4]
-
-
-def _world_slot(state: PrimitiveState) -> np.ndarray:
-    """(2, 3, 3) operand of a world primitive state: [vector part 1, part 2] x xyz x (value, rate, acc)."""
-    out = np.zeros((2, 3, 3))
-    _set_world(out, state, False)
-    return out
-
-
-def _set_world(slot: np.ndarray, state: PrimitiveState, frozen: bool) -> None:
-    """Write ``state`` into a world slot (2, 3, 3) (one compiled call; ``frozen``: its rates set to 0)."""
-    value, dot, ddot = state.value, state.dot, state.ddot
-    if value.ndim != 1 or dot.ndim != 1 or ddot.ndim != 1:
-        raise ShapeError(f"RowProgram: a world primitive must be one {state.kind}, got a batch of shape {value.shape}")
-    _fill_world(slot, _WORLD_KINDS[state.kind], np.ascontiguousarray(value), np.ascontiguousarray(dot),
-                np.ascontiguousarray(ddot), frozen)
-
-
 class RowProgram:
     """Distance, tilt-cone and joint-cone rows of one scene, evaluated by one compiled call.
 
@@ -301,6 +305,8 @@ class RowProgram:
         self._rows: list[tuple[int, int, int, float, float]] = []
         self.names: list[str] = []
         self._compiled: tuple | None = None
+        self._closest: list[tuple[int, int]] = []  # row ranges whose least-d row each call copies (add_closest)
+        self.closest_rows = np.zeros((0, 3 + self.n))  # those rows (G, 3 + n) at the last call (set by _compile)
         self._pass: CompiledSites | None = None  # the shared forward pass (set by _compile)
         self._state: tuple | None = None  # (q bytes, v bytes or None) of the last jets call
 
@@ -392,6 +398,15 @@ class RowProgram:
             self._add(_ANGLE, a, b, -1.0, float(cone_bound(c.phi_safe)), f"joint_limit_{c.joint}")
         return self
 
+    def add_closest(self, start: int, stop: int) -> int:
+        """Have every :meth:`jets` call also copy the row of least d among the rows ``start:stop`` (the first one,
+        or the first NaN, as ``argmin``) into ``closest_rows[g]`` (the closest robot point, §4.3); returns g."""
+        if not 0 <= start < stop <= self.k:
+            raise ShapeError(f"RowProgram.add_closest: rows {start}:{stop} outside the program's {self.k} rows")
+        self._closest.append((int(start), int(stop)))
+        self._compiled = None
+        return len(self._closest) - 1
+
     # -------------------------------------------------------------------------- evaluation
     @property
     def k(self) -> int:
@@ -418,21 +433,42 @@ class RowProgram:
             if static[i]:
                 world[i] = _world_slot(w if isinstance(w, PrimitiveState) else w.state(0.0))
         moving = [i for i, s in enumerate(static) if not s]
-        self._compiled = (kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, np.zeros((len(rows), W)))
+        full = np.zeros((len(rows) + len(self._closest), W))
+        out, self.closest_rows = full[:len(rows)], full[len(rows):]
+        closest = np.array(self._closest, dtype=np.int64).reshape(-1, 2).T.copy()
+        self._compiled = (kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, out)
         self._zero_v = np.zeros(self.n)
+        packed = (np.ascontiguousarray(np.vstack(kin_tables[:5]), dtype=np.int64), kin_tables[5], kin_tables[6],
+                  kin_tables[7], np.ascontiguousarray(np.vstack([cs.site_joint, cs.site_kind]), dtype=np.int64),
+                  cs.site_placement, cs.site_axis, world, np.ascontiguousarray(np.vstack(op_tables), dtype=np.int64),
+                  np.ascontiguousarray(np.vstack(row_tables[:3]), dtype=np.int64),
+                  np.ascontiguousarray(np.vstack(row_tables[3:])), *scratch, closest)
+        self._full = full
+        self._flat = packed  # (_row_jets_flat's arguments after (q, v))
         return self._compiled
 
     def jets(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
         """Row jets (k, 3 + n) at (q, v, t): [d, ḋ, d̈₀, J_d]; ``v = None`` gives ḋ = ζ (the array is reused)."""
+        return self._jets(q, v, t, False)
+
+    def checked_jets(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray | None:
+        """:meth:`jets`, or None if qᵀq + vᵀv is not finite (q or v not finite, or their squares' sum overflows):
+        then nothing is computed and the rows, the shared pass and its state are left as they were (the
+        controller's finiteness test of (q, v), in the same call)."""
+        return self._jets(q, v, t, True)
+
+    def _jets(self, q: np.ndarray, v: np.ndarray | None, t: float, check: bool) -> np.ndarray | None:
         c = self._compiled or self._compile()
-        kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, out = c
+        world, moving = c[2], c[6]
         for i in moving:
             _set_world(world[i], self._world[i].state(t), self._world_static[i])
-        self._pass.key = None  # (the shared pass is rewritten: its state is known again once the call is done)
-        row_jets(q, self._zero_v if v is None else v, kin_tables, site_tables, world, op_tables, row_tables,
-                 scratch, out)
-        self._pass.key = self._state = (q.tobytes(), None if v is None else v.tobytes())  # (the pass now there)
-        return out
+        fp = self._pass
+        key, fp.key = fp.key, None  # (the shared pass is rewritten: its state is known again once the call is done)
+        if not _row_jets_flat(q, self._zero_v if v is None else v, *self._flat, check, self._full):
+            fp.key = key  # (nothing written)
+            return None
+        fp.key = self._state = (q.tobytes(), None if v is None else v.tobytes())  # (the pass now there)
+        return c[7]
 
     def point_jets(self, points: np.ndarray, joints: np.ndarray) -> np.ndarray:
         """Jets (s, 3, 3 + n) of body-fixed points at world ``points`` (s, 3) [m] on ``joints`` (s,) at the state
