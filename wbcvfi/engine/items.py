@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from wbcvfi.errors import ShapeError
+from wbcvfi.kinematics import Kinematics
 from wbcvfi.vfi.compiled import RowProgram
 from wbcvfi.vfi.distances import DistancePair
 from wbcvfi.vfi.jets import row_jets
@@ -297,6 +298,8 @@ class CoalConstraint(ExternalConstraint):
         self._bound: np.ndarray | None = None  # the monitors' bound d_safe (k_pairs,), read only
         self._mon_key: tuple | None = None  # (d_safe, side, influence) of _mon
         self._mon = np.zeros(3)
+        self._step_settings: tuple = (None, False, True)  # (within [m] or None, cut, use_residual) of _mon_key
+        self._step_kin: Any = None  # the Kinematics object the pairs' CoalStep was first run with
         self._off: np.ndarray | None = None  # off_rows of the last jets
         self._last_jets: np.ndarray | None = None
         self._qp_names: list[str] | None = None
@@ -315,20 +318,35 @@ class CoalConstraint(ExternalConstraint):
         """Jets (rows, 3 + nv) [d, ḋ, d̈₀, J] of all rows at the last ``kin.update`` and time t [s] (v None: first
         order): ``terms_to_jets(self.evaluate(kin, t, v is not None), v, self.use_residual)`` without building
         :class:`DistanceTerms` (the engine's per-step path). Rows held outside d_safe whose exact distance is past
-        d_safe + influence get J = 0 and are flagged unused: the engine switches them off there anyway."""
-        within = None if self.influence is None else self.d_safe + self.influence
-        cut = self.side == "outside"
-        key = (self.d_safe, self.side, self.influence)
+        d_safe + influence get J = 0 and are flagged unused: the engine switches them off there anyway.
+
+        The compiled path (:class:`~wbcvfi.vfi.geometry_step.CoalStep`, ``pairs.step_jets``) takes its settings
+        from those of (d_safe, side, influence, use_residual, the pairs' ``active_within``), made again when one
+        changes; a step is then :meth:`CoalStep.bind <wbcvfi.vfi.geometry_step.CoalStep.bind>` (a comparison)
+        and its ``run``."""
+        pairs = self.pairs
+        key = (self.d_safe, self.side, self.influence, self.use_residual, pairs.active_within)
         if key != self._mon_key:  # (d_safe [m], sign, influence [m] or inf: the compiled off rows, see off_rows)
             self._mon = np.array([self.d_safe, self.sign, np.inf if self.influence is None else self.influence])
+            within = pairs.active_within if self.influence is None else self.d_safe + self.influence
+            self._step_settings = (within, self.side == "outside" and within is not None, bool(self.use_residual))
             self._mon_key = key
-        jets = self.pairs.step_jets(kin, t, v, within, cut, self.use_residual, self._mon)
+        within, cut, residual = self._step_settings
+        step = pairs._step
+        if step is not None and kin is self._step_kin:  # (the step built, for this kinematics object)
+            step.bind(within, cut, residual, self._mon)
+            jets = step.run(kin, t, v)
+        else:
+            jets = pairs.step_jets(kin, t, v, within, cut, residual, self._mon)
+            step = pairs._step
+            if step is not None and isinstance(kin, Kinematics):
+                self._step_kin = kin
         if jets is not None:  # (the compiled per-step path: the same jets in one compiled call around coal's query)
-            self._off, self._last_jets = self.pairs._step.off, jets
+            self._off, self._last_jets = step.off, jets
             return jets
-        arrays = self.pairs.terms_arrays(kin, t, v is not None, within, cut=cut)
-        jets = row_jets(*arrays, v, self.use_residual, self.pairs.names)
-        off = ~np.asarray(self.pairs.last_active, bool)
+        arrays = pairs.terms_arrays(kin, t, v is not None, within, cut=cut)
+        jets = row_jets(*arrays, v, self.use_residual, pairs.names)
+        off = ~np.asarray(pairs.last_active, bool)
         if self.influence is not None:
             off |= self.margin(jets[:, 0]) > self.influence
         self._off, self._last_jets = off, jets

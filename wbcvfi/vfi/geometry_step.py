@@ -43,10 +43,11 @@ import numba
 import numpy as np
 import pinocchio as pin
 
+from wbcvfi.errors import ShapeError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled import _classify
 from wbcvfi.vfi.geometry_compiled_rows import _assemble, _lower_bounds
-from wbcvfi.vfi.geometry_place import forward_placements
+from wbcvfi.vfi.geometry_place import forward_placements, place_point
 from wbcvfi.vfi.geometry_raw import read_results
 from wbcvfi.vfi.geometry_results import _finish_query, finish_query
 from wbcvfi.vfi.jets import fill_jets
@@ -86,9 +87,11 @@ def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int) -> dict[str, li
 
 
 #: the entries of the packed ``dims`` (int64) after (k, g, nr, nf, nc, extra, nv): the offsets of SF, QF, prm in
-#: AF = [F | SF | QF | prm], of SI in AI = [I | SI], of SB, QB in AB = [B | SB | QB], of the broad phase's fields
-#: in F and in I, and whether shapes translate (1/0)
-_OFFSETS = ("SF", "QF", "prm", "SI", "SB", "QB", "F_broad", "I_broad", "moving")
+#: AF = [F | SF | QF | prm | KF], of SI in AI = [I | SI | KI], of SB, QB in AB = [B | SB | QB], of the broad phase's
+#: fields in F and in I, whether shapes translate (1/0), the offsets of the forward pass's static tables KI (parent,
+#: jtype, qidx, vidx, jnv) in AI and KF (basis, S_local) in AF (copies of the pass's ``kin_tables``), and the number
+#: of joints
+_OFFSETS = ("SF", "QF", "prm", "SI", "SB", "QB", "F_broad", "I_broad", "moving", "KI", "KF", "nj")
 
 
 def _views(buf: np.ndarray, fields: list[tuple[str, tuple[int, ...]]]) -> dict[str, np.ndarray]:
@@ -161,8 +164,8 @@ def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
 @numba.njit(inline="always", **_JIT)
 def _split(AF, AI, AB, dims):  # noqa: ANN001, ANN202
     """(F, SF, QF, prm, I, SI, B, SB, QB) of the packed arrays (the offsets in ``dims``, :data:`_OFFSETS`)."""
-    oSF, oQF, oP, oSI, oSB, oQB = dims[7], dims[8], dims[9], dims[10], dims[11], dims[12]
-    return AF[:oSF], AF[oSF:oQF], AF[oQF:oP], AF[oP:], AI[:oSI], AI[oSI:], AB[:oSB], AB[oSB:oQB], AB[oQB:]
+    oSF, oQF, oP, oSI, oSB, oQB, oKI, oKF = dims[7], dims[8], dims[9], dims[10], dims[11], dims[12], dims[16], dims[17]
+    return AF[:oSF], AF[oSF:oQF], AF[oQF:oP], AF[oP:oKF], AI[:oSI], AI[oSI:oKI], AB[:oSB], AB[oSB:oQB], AB[oQB:]
 
 
 @numba.njit(inline="always", **_JIT)
@@ -222,14 +225,25 @@ def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, with
     return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
 
 
+@numba.njit(inline="always", **_JIT)
+def _unpack_kin(AI, AF, dims):  # noqa: ANN001, ANN202
+    """The forward pass's static tables (parent, jtype, qidx, vidx, jnv, basis, S_local) packed in KI and KF."""
+    nv, ki, kf, nj = dims[6], dims[16], dims[17], dims[18]
+    basis = AF[kf:kf + 32 * nj].reshape((nj, 4, 8))
+    S_local = AF[kf + 32 * nj:kf + 32 * nj + 8 * nv].reshape((nv, 8))
+    return (AI[ki:ki + nj], AI[ki + nj:ki + 2 * nj], AI[ki + 2 * nj:ki + 3 * nj], AI[ki + 3 * nj:ki + 4 * nj],
+            AI[ki + 4 * nj:ki + 5 * nj], basis, S_local)
+
+
 @numba.njit(**_JIT)
-def _place_broad(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, local, raw, AF, AI,
-                 AB, dims, within, broad, mask):  # noqa: ANN001, ANN201, PLR0913
-    """The point kinematics' forward pass at (q, vk) if ``forward``, the geometry placements from its joint poses
-    into the placements view ``raw`` (g, 12) and the packed R (g, 3, 3), pos (g, 3)
-    (:func:`~wbcvfi.vfi.geometry_place.forward_placements`), then :func:`_broad` into the packed lb, active (the
-    broad phase's tables and the query's arrays packed in AF, AI, AB: :func:`_layouts`, :data:`_OFFSETS`)."""
+def _place_broad(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims, within, broad, mask):  # noqa: ANN001, ANN201, PLR0913
+    """The point kinematics' forward pass at (q, vk) if ``forward`` (its static tables packed in AI, AF), the
+    geometry placements from its joint poses into the placements view ``raw`` (g, 12) and the packed R (g, 3, 3),
+    pos (g, 3) (:func:`~wbcvfi.vfi.geometry_place.forward_placements`), then :func:`_broad` into the packed lb,
+    active (the broad phase's tables and the query's arrays packed in AF, AI, AB: :func:`_layouts`,
+    :data:`_OFFSETS`)."""
     F, _, QF, _, I, _, _, _, QB = _split(AF, AI, AB, dims)
+    parent, jtype, qidx, vidx, jnv, basis, S_local = _unpack_kin(AI, AF, dims)
     R, pos, lb, _, _, _, active, _, _, _ = _unpack_query(QF, QB, dims[0], dims[1])
     centre, radius, kind, half, plane, box_half, pg, geom_joint = _unpack_broad(F, I, dims)
     forward_placements(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, geom_joint,
@@ -298,8 +312,8 @@ def _off_rows(jets, ok, mon, off):  # noqa: ANN001, ANN201
 
 
 @numba.njit(**_JIT)
-def _query_jets(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes, T, Tdot, support, v, second,
-                features, use_residual, contact_limit, env_u, jets, mon, off):  # noqa: ANN001, ANN201, PLR0913
+def _query_jets(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes, T, Tdot, support, features,
+                use_residual, contact_limit, env_u, mon, v, second, jets, off):  # noqa: ANN001, ANN201, PLR0913
     """One call after coal's query (the tables, the stage and the query's arrays packed in AF, AI, AB:
     :func:`_layouts`, :data:`_OFFSETS`; prm[6]: the absurd |distance| [m]): :func:`_read_finish`, then (no failed
     query) :func:`_rows_jets` with rows = read and, if mon has three entries, :func:`_off_rows`. Returns 1 if a
@@ -323,6 +337,10 @@ def _query_jets(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes,
 class CoalStep:
     """The packed tables of one compiled :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` and its per-step jets.
 
+    :meth:`jets` takes the call's settings; :meth:`bind` then :meth:`run` split it for a caller whose settings
+    rarely change (:class:`~wbcvfi.engine.items.CoalConstraint`): :meth:`bind` turns them into the compiled calls'
+    argument tuples (once per change), :meth:`run` is the step.
+
     Args:
         pairs: the pairs (compiled; its ``_compiled`` tables, row maps and environment are read once here).
         nv: the robot's velocity dimension.
@@ -343,19 +361,27 @@ class CoalStep:
                   "radius": cp._radius, "half": cp._half, "plane": cp._plane, "box_half": cp._box_half}
         size = {key: sum(int(np.prod(shape)) for _, shape in lay[key]) for key in lay}
         prm = [cp.tol, cp.ntol, cp.margin, cp.spacing, unused_offset, same_tol, float(absurd)]
-        # one array per dtype (the compiled calls' arguments): AF = [F | SF | QF | prm], AI = [I | SI], AB = [B | SB | QB]
-        self._AF = np.concatenate([_pack(lay["F"], tables, np.float64), np.zeros(size["SF"] + size["QF"]), prm])
-        self._AI = np.concatenate([_pack(lay["I"], tables, np.int64), np.zeros(size["SI"], np.int64)])
+        if pairs.point_kinematics is None:
+            pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
+        kt = pairs.point_kinematics._cs.kin_tables  # (the forward pass's static tables: KI, KF, see _use_pass)
+        nj = len(kt[0])
+        ki, kf = 5 * nj, sum(a.size for a in kt[5:])
+        # one array per dtype (the compiled calls' arguments): AF = [F | SF | QF | prm | KF], AI = [I | SI | KI],
+        # AB = [B | SB | QB]
+        self._AF = np.concatenate([_pack(lay["F"], tables, np.float64), np.zeros(size["SF"] + size["QF"]), prm,
+                                   np.zeros(kf)])
+        self._AI = np.concatenate([_pack(lay["I"], tables, np.int64), np.zeros(size["SI"] + ki, np.int64)])
         self._AB = np.concatenate([_pack(lay["B"], tables, np.bool_), np.zeros(size["SB"] + size["QB"], np.bool_)])
         at = np.cumsum([size["F"], size["SF"], size["QF"], size["I"], size["B"], size["SB"]])
         f_broad = size["F"] - 14 * g  # (the broad phase's fields close F and I: centre, radius, half, plane, box_half)
         offsets = [at[0], at[1], at[2], size["I"], at[4] - at[3], at[5] - at[3], f_broad, size["I"] - 2 * g,
-                   int(bool(pairs._moving_shapes))]
+                   int(bool(pairs._moving_shapes)), size["I"] + size["SI"], at[2] + len(prm), nj]
         self._dims = np.array([k, g, nr, nf, nc, cp.extra, nv, *offsets], np.int64)
         o = dict(zip(_OFFSETS, offsets))
         self._I, self._F, self._B = self._AI[:o["SI"]], self._AF[:o["SF"]], self._AB[:o["SB"]]
-        self._SF, self._SI, self._SB = self._AF[o["SF"]:o["QF"]], self._AI[o["SI"]:], self._AB[o["SB"]:o["QB"]]
-        self._prm = self._AF[o["prm"]:]
+        self._SF, self._SI, self._SB = self._AF[o["SF"]:o["QF"]], self._AI[o["SI"]:o["KI"]], self._AB[o["SB"]:o["QB"]]
+        self._prm = self._AF[o["prm"]:o["KF"]]
+        self._KI, self._KF = self._AI[o["KI"]:], self._AF[o["KF"]:]
         self.stage = {**_views(self._SF, lay["SF"]), **_views(self._SI, lay["SI"]), **_views(self._SB, lay["SB"])}
         query = {**_views(self._AF[o["QF"]:o["prm"]], lay["QF"]), **_views(self._AB[o["QB"]:], lay["QB"])}
         self._env_u = np.zeros((max(len(pairs.environment), 1), 2, 3))  # (v, a) of each translating shape
@@ -369,26 +395,25 @@ class CoalStep:
         self._moving = bool(pairs._moving_shapes)
         self._out_shape = (nr, 3 + nv)
         self._ok, self._kinds = self.stage["ok"], self.stage["kinds"]
+        self._last_raw = (self._p1, self._d, self._n)  # (CollisionPairs._set_last: the same arrays at every call)
+        self._features_read = (self._kinds, self._R, self._pos, self._read)  # (CollisionPairs._feature_stage)
         self._model_checked: Any = None  # the kinematics model whose nq was checked
         self._env_t: float | None = None  # the time of the translating shapes' motion in _env_u
+        self._points: list | None = None  # (e, gid, shape, view) of the shapes _move writes compiled (None: not known)
         self._no_mon, self._no_off = np.zeros(0), np.zeros(0, np.bool_)
         #: the rows switched off at the last call with ``monitor`` given (:func:`_off_rows`; else None)
         self.off: np.ndarray | None = None
-        m = pairs._model
-        if pairs.point_kinematics is None:
-            pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
+        self._pairs, self._m = pairs, pairs._model
+        self._settings: tuple | None = None  # the settings of bind
+        self._monitor: np.ndarray | None = None
+        self._use_pass()
+        m = self._m
         if m._raw_res is not None:  # load the fused kernel now: its first use (once a query has checked the view, or
             none = np.zeros(k, np.bool_)  # none is queried) otherwise lands in a timed step (numba's cache load)
-            self._query(m, none, none, np.inf, pairs.point_kinematics._cs, self._zero_v, False, False,
-                        False, 0.0, np.zeros(self._out_shape), self._no_mon, self._no_off)
-
-    def _query(self, m: Any, queried: np.ndarray, wanted: np.ndarray, limit: float, cs: Any, v: np.ndarray,
-               second: bool, features: bool, use_residual: bool, contact_limit: float, out: np.ndarray,
-               mon: np.ndarray, off: np.ndarray) -> int:
-        """:func:`_query_jets` with this scene's packed arrays and the forward pass's arrays ``cs`` (CompiledSites)."""
-        return int(_query_jets(m._raw_res, *m._raw_cols, queried, wanted, limit, self._AF, self._AI, self._AB,
-                               self._dims, cs.axes, cs.T, cs.Tdot, cs.support, v, second, features, use_residual,
-                               contact_limit, self._env_u, out, mon, off))
+            cs = self._cs
+            _query_jets(m._raw_res, *m._raw_cols, none, none, np.inf, self._AF, self._AI, self._AB, self._dims,
+                        cs.axes, cs.T, cs.Tdot, cs.support, False, False, 0.0, self._env_u, self._no_mon, self._zero_v,
+                        False, np.zeros(self._out_shape), self._no_off)
 
     def jets(self, pairs: Any, kin: Any, t: float, v: np.ndarray | None, within: float | None, cut: bool,
              use_residual: bool, monitor: np.ndarray | None = None) -> np.ndarray | None:
@@ -396,88 +421,178 @@ class CoalStep:
         order), exactly ``row_jets(*pairs.terms_arrays(kin, t, v is not None, within, cut), v, use_residual)``
         with the same ``last_*`` state; None where the general path must run (see the module docstring).
         ``monitor`` (d_safe [m], sign, influence [m] or inf): also :attr:`off`, the rows the QP switches off
-        (:func:`_off_rows`)."""
-        m = pairs._model
-        second = v is not None
-        q = kin.q
-        if m._raw_oMg is None or q is None or (second and kin.v is None):
-            return None
-        env_u = self._env_u
-        if t != self._env_t:  # (the translating shapes' motion, once per t)
-            for e, shape in pairs._moving_shapes:
-                u = shape.uniform_motion(t)
-                if u is None:  # (a pose function: its motion differs from point to point)
-                    return None
-                env_u[e, 0], env_u[e, 1] = u[0], u[1]
-            self._env_t = t
-        if kin.model is not self._model_checked:
-            pairs._check(kin)  # (the model's nq, once per kinematics model)
-            self._model_checked = kin.model
-        if not m._raw_oMg_checked and not m.view_usable(kin.data, t):  # (the first call: the view checked)
-            return None
-        if self._moving:
-            m.place_moving(t)
-        pk = pairs.point_kinematics
-        if pk is None:
-            pk = pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
-        cs = pk._cs
-        vk = kin.v if second else None
-        key = (q.tobytes(), None if vk is None else vk.tobytes())  # (the shared pass's state: PointKinematics)
-        forward = key != cs.key  # (no pass when the controller's RowProgram or another item ran it at this state)
-        cs.key = None
+        (:func:`_off_rows`). :meth:`bind` (these settings), then :meth:`run`."""
+        if pairs is not self._pairs:
+            raise ValueError("CoalStep.jets: the pairs of another CoalStep")
+        self.bind(within, cut, use_residual, monitor)
+        return self.run(kin, t, v)
+
+    def bind(self, within: float | None, cut: bool, use_residual: bool, monitor: np.ndarray | None) -> None:
+        """The settings of the next :meth:`run` s (those of :meth:`jets`; with the pairs' ``skipped_distance``,
+        ``second_order``, ``contact_within`` and point kinematics, read here): the compiled calls' arguments are
+        made again only when one of them differs from the last call's (``monitor``: the same array object; its
+        entries are read at each run)."""
+        p = self._pairs
+        settings = (within, bool(cut), bool(use_residual), None if monitor is None else id(monitor),
+                    p.skipped_distance, p.second_order, p.contact_within)
+        if settings != self._settings:
+            self._settings, self._monitor, self._args = settings, monitor, None
+
+    def _arm(self) -> tuple:
+        """The compiled calls' arguments of the bound settings (once the placements view is checked)."""
+        p, m, cs = self._pairs, self._m, self._cs
+        within, cut, use_residual = self._settings[:3]
         broad = within is not None
-        R, pos, lb, active = self._R, self._pos, self._lb, self._active
-        all_pairs = pairs._all_pairs
-        exact = pairs.skipped_distance == "exact"
-        changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, *cs.kin_tables, cs.X, cs.axes,
-                                     cs.T, cs.Tdot, m.local, m._raw_oMg, self._AF, self._AI, self._AB, self._dims,
-                                     float(within) if broad else 0.0, broad, m.mask)
-        cs.key = key
+        exact = p.skipped_distance == "exact"
+        active, all_pairs = self._active, p._all_pairs
         queried = active if broad and not exact else all_pairs
         wanted = active if exact else all_pairs
         limit = float(within) if cut and broad else np.inf
-        none_queried = n_on == 0 and queried is active
-        if queried is all_pairs:
+        features = p.second_order == "curvature"
+        contact_limit = float(p.contact_within if within is None else within)
+        mon = self._no_mon if self._monitor is None else self._monitor
+        place = (cs.X, cs.axes, cs.T, cs.Tdot, m.local, m._raw_oMg, self._AF, self._AI, self._AB,
+                 self._dims, float(within) if broad else 0.0, broad, m.mask)
+        query = (queried, wanted, limit, self._AF, self._AI, self._AB, self._dims, cs.axes, cs.T, cs.Tdot, cs.support,
+                 features, use_residual, contact_limit, self._env_u, mon)
+        self._args = (place, query, queried is active, queried is all_pairs, features, broad, contact_limit)
+        return self._args
+
+    def _use_pass(self) -> None:
+        """The pairs' point kinematics (the model's shared one if None) as the pass of the compiled calls: its
+        arrays in their arguments, its static tables copied into KI, KF (:data:`_OFFSETS`)."""
+        p = self._pairs
+        if p.point_kinematics is None:
+            p.point_kinematics = PointKinematics.shared(p.robot.model)
+        self._pk, self._cs, self._args = p.point_kinematics, p.point_kinematics._cs, None
+        kt = self._cs.kin_tables
+        KI, KF = np.concatenate(kt[:5]), np.concatenate([a.reshape(-1) for a in kt[5:]])
+        if KI.shape != self._KI.shape or KF.shape != self._KF.shape:
+            raise ShapeError(f"CoalStep: point kinematics of a model with {len(kt[0])} joints, not the robot's")
+        self._KI[:], self._KF[:] = KI, KF
+
+    def _ready(self, kin: Any, t: float) -> bool:
+        """The one-time checks of the first call: the placements view checked (False: it is not usable)."""
+        m = self._m
+        return m._raw_oMg is not None and (m._raw_oMg_checked or m.view_usable(kin.data, t))
+
+    def _move(self, t: float) -> bool:
+        """The translating shapes at time t [s]: their motion in ``_env_u`` (once per t) and their placements
+        (:meth:`~wbcvfi.vfi.geometry_model.PairModel.place_moving`, once per t); False: a shape moving by a pose
+        function. Once they have been placed, translating point shapes with a placement view are written by one
+        compiled call each (:func:`~wbcvfi.vfi.geometry_place.place_point`, the same values)."""
+        m, points = self._m, self._points
+        if points:
+            if t != self._env_t or t != m._placed_t:
+                env_u, local = self._env_u, m.local
+                for e, gid, shape, view in points:
+                    st = shape._point_state(t)
+                    place_point(st.value, st.dot, st.ddot, e, gid, env_u, local, view)
+                self._env_t = m._placed_t = t
+            return True
+        if t != self._env_t and not self._motion(t):
+            return False
+        m.place_moving(t)
+        if points is None:  # (after the first placement: the shapes that place_point can write, all or none)
+            env = {id(s): e for e, s in self._pairs._moving_shapes}
+            fast = [(env[id(s)], gid, s, view) for (gid, s), view in zip(m._moving, m._moving_views)
+                    if view is not None and hasattr(s.pose, "state") and gid in m._moving_R and id(s) in env]
+            self._points = fast if len(fast) == len(m._moving) == len(env) else []
+        return True
+
+    def _motion(self, t: float) -> bool:
+        """The translating shapes' (velocity, acceleration) at t into ``_env_u`` (False: a pose function)."""
+        env_u = self._env_u
+        for e, shape in self._pairs._moving_shapes:
+            u = shape.uniform_motion(t)
+            if u is None:  # (a pose function: its motion differs from point to point)
+                return False
+            env_u[e, 0], env_u[e, 1] = u[0], u[1]
+        self._env_t = t
+        return True
+
+    def run(self, kin: Any, t: float, v: np.ndarray | None) -> np.ndarray | None:
+        """:meth:`jets` with the settings of the last :meth:`bind`."""
+        pairs, m = self._pairs, self._m
+        q = kin.q
+        second = v is not None
+        vk = kin.v if second else None
+        if q is None or (second and vk is None) or not pairs.compiled:
+            return None
+        if pairs.point_kinematics is not self._pk:  # (another pass given since: its arrays in the arguments)
+            self._use_pass()
+        if self._moving and not self._move(t):  # (the shapes' motion and placements, once per t)
+            return None
+        if kin.model is not self._model_checked:
+            pairs._check(kin)  # (the model's nq, once per kinematics model)
+            self._model_checked = kin.model
+        if not m._raw_oMg_checked and not self._ready(kin, t):  # (the first call: the view checked)
+            return None
+        place, query, query_active, query_all, features, broad, contact_limit = self._args or self._arm()
+        cs = self._cs
+        key = (q.tobytes(), None if vk is None else vk.tobytes())  # (the shared pass's state: PointKinematics)
+        forward = key != cs.key  # (no pass when the controller's RowProgram or another item ran it at this state)
+        cs.key = None
+        changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, *place)
+        cs.key = key
+        none_queried = n_on == 0 and query_active
+        if query_all:
             if not m._all_active:
-                m._activate(all_pairs)
+                m._activate(pairs._all_pairs)
         elif changed and not none_queried:
-            m._activate(active)
+            m._activate(self._active)
         if not none_queried:  # (no pair queried: nothing to compute, nothing read)
             pin.computeDistances(m.gm, m.gd)
-        features = pairs.second_order == "curvature"
-        contact_limit = float(pairs.contact_within if within is None else within)
         vv = self._zero_v if v is None else v
         out = np.empty(self._out_shape)
-        mon, off = (self._no_mon, self._no_off) if monitor is None else (monitor, np.empty(self.n_rows, np.bool_))
-        d, p1, n = self._d, self._p1, self._n
-        read, bad, measured = self._read, self._bad, self._measured
+        monitor = self._monitor
+        off = self._no_off if monitor is None else np.empty(self.n_rows, np.bool_)
         if m._raw_res_checked or (none_queried and m._raw_res is not None):  # (no pair queried: nothing to check)
-            status = _query_jets(m._raw_res, *m._raw_cols, queried, wanted, limit, self._AF, self._AI, self._AB,
-                                 self._dims, cs.axes, cs.T, cs.Tdot, cs.support, vv, second, features,
-                                 bool(use_residual), contact_limit, env_u, out, mon, off)
-            any_bad, all_measured = status & 1 != 0, status & 2 != 0
+            status = _query_jets(m._raw_res, *m._raw_cols, *query, vv, second, out, off)
+            rows = self._read
+            if status & 1:
+                rows = self._failed(broad, rows)
         else:  # (until a query has checked the results view: the bindings)
-            d, p1, n, read = m.read(None if queried is all_pairs else queried, None if wanted is all_pairs else wanted,
-                                    limit)
-            bad, measured, any_bad, all_measured = finish_query(d, p1, n, queried, read, lb, self._absurd)
-            status = 1
-        rows = read
-        if any_bad:
-            pairs._handle_failures(bad, lb if broad else None, R, pos, d, p1, n)
-            rows = read | (bad & active if broad else bad)
-        else:
-            pairs.last_failed = []
+            status, rows = self._bindings(query[0], query[1], query[2], broad)
         if status & 1:  # (the rows after the failures' bounds, or after the bindings' read)
-            _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, R, pos, d, p1,
-                       n, rows, cs.axes, cs.T, cs.Tdot, cs.support, vv, second, features, self._moving,
-                       bool(use_residual), contact_limit, env_u, out)
+            _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, self._R,
+                       self._pos, self._d, self._p1, self._n, rows, cs.axes, cs.T, cs.Tdot, cs.support, vv, second,
+                       features, self._moving, self._settings[2], contact_limit, self._env_u, out)
             if monitor is not None:
                 _off_rows(out, self._ok, monitor, off)
-        pairs.last_exact = None if all_measured else measured.copy()
-        pairs._last_raw = (p1, d, n)  # (CollisionPairs._set_last)
-        pairs._set_last_active(self._ok)  # (copied when read)
+        else:
+            if pairs.last_failed:
+                pairs.last_failed = []
+        pairs.last_exact = None if status & 2 else self._measured.copy()
+        pairs._last_raw = self._last_raw  # (CollisionPairs._set_last)
+        pairs._active_raw = self._ok  # (CollisionPairs._set_last_active: copied when read)
         pairs._stage = self.stage
         if second and features:
-            pairs._feature_stage = (self._kinds, R, pos, rows)
+            pairs._feature_stage = self._features_read if rows is self._read else (self._kinds, self._R, self._pos,
+                                                                                   rows)
         self.off = None if monitor is None else off
         return out
+
+    def _failed(self, broad: bool, rows: np.ndarray) -> np.ndarray:
+        """The failed queries of the fused call (bounds and centre lines, named: ``_handle_failures``); returns
+        the rows with derivatives."""
+        bad = self._bad
+        self._pairs._handle_failures(bad, self._lb if broad else None, self._R, self._pos, self._d, self._p1, self._n)
+        return rows | (bad & self._active if broad else bad)
+
+    def _bindings(self, queried: np.ndarray, wanted: np.ndarray, limit: float, broad: bool) -> tuple[int, np.ndarray]:
+        """coal's results through the bindings (until a query has checked the results view) into the query's
+        arrays, the failure check and the failures' handling; returns (status: 1, plus 2 if all pairs were
+        measured; the rows with derivatives)."""
+        all_pairs = self._pairs._all_pairs
+        d, p1, n, read = self._m.read(None if queried is all_pairs else queried, None if wanted is all_pairs else
+                                      wanted, limit)
+        bad, measured, any_bad, all_measured = finish_query(d, p1, n, queried, read, self._lb, self._absurd)
+        self._d[:], self._p1[:], self._n[:], self._read[:] = d, p1, n, read
+        self._bad[:], self._measured[:] = bad, measured
+        rows = self._read
+        if any_bad:
+            rows = self._failed(broad, rows)
+        else:
+            self._pairs.last_failed = []
+        return 1 | (2 if all_measured else 0), rows
