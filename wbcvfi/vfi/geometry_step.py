@@ -22,9 +22,13 @@ costs several times the kernels and coal's queries together. Here, per step:
    :func:`wbcvfi.engine.items.row_jets`) — and, for
    :class:`~wbcvfi.engine.items.CoalConstraint`, the rows the QP switches off (:func:`_off_rows`).
 
-Both compiled calls take the static tables, the stage arrays and the query's arrays packed once into one array per
-dtype (AF, AI, AB: :func:`_layouts`, :data:`_OFFSETS`; numba unboxes each argument, ~0.07 µs apiece), and
-``last_active`` is copied only when read (:meth:`~wbcvfi.vfi.geometry_results.PairResults.last_active`).
+The static tables, the stage arrays and the query's arrays are packed once into one array per dtype (AF, AI, AB:
+:func:`_layouts`, :data:`_OFFSETS`), and both compiled calls reach them, the forward pass's arrays, the placements
+view and the bound settings through one argument table (:data:`_TABLE`,
+:func:`~wbcvfi.vfi.geometry_step_args.address_table`, made once per setting by :meth:`CoalStep.bind`: numba unboxes
+each argument of a call from Python, 0.1–0.2 µs apiece); ``last_active`` is copied only when read
+(:meth:`~wbcvfi.vfi.geometry_results.PairResults.last_active`). Translating point shapes are placed and their
+motion read once per t in one compiled call each (:func:`~wbcvfi.vfi.geometry_place.place_point`).
 
 Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``: both place the
 geometries from the compiled pass, equal to Pinocchio's placements to ~1e-15, ``tests/test_step_placements.py``).
@@ -43,27 +47,26 @@ import numba
 import numpy as np
 import pinocchio as pin
 
-from wbcvfi.errors import ShapeError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled import _classify
-from wbcvfi.vfi.geometry_compiled_rows import _assemble, _lower_bounds
-from wbcvfi.vfi.geometry_place import forward_placements, place_point
-from wbcvfi.vfi.geometry_raw import read_results
-from wbcvfi.vfi.geometry_results import _finish_query, finish_query
+from wbcvfi.vfi.geometry_compiled_rows import _assemble
+from wbcvfi.vfi.geometry_place import forward_placements
+from wbcvfi.vfi.geometry_step_args import (  # noqa: F401 - _placements_broad, violation_into: imported from here
+    _broad,
+    _off_rows,
+    _placements_broad,
+    _read_finish,
+    StepSetup,
+    b1,
+    f8,
+    i8,
+    violation_into,
+)
 from wbcvfi.vfi.jets import fill_jets
 
 __all__ = ["CoalStep", "violation_into"]
 
 _JIT = {"cache": True, "nogil": True}
-
-
-@numba.njit(**_JIT)
-def violation_into(d, d_safe, sign, out):  # noqa: ANN001, ANN201
-    """out = max(0, sign (d_safe − d)) [m] elementwise: how far each row is past its bound (the monitors'
-    violation; numpy.maximum(0.0, ·)'s values, NaN propagated, −0.0 kept as numpy's SIMD maximum does here)."""
-    for i in range(d.shape[0]):
-        x = sign * (d_safe - d[i])
-        out[i] = 0.0 if 0.0 > x else x
 
 
 # ------------------------------------------------------------------------------------------ packing
@@ -198,34 +201,6 @@ def _unpack_broad(F, I, dims):  # noqa: ANN001, ANN202
 
 
 @numba.njit(inline="always", **_JIT)
-def _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active):  # noqa: ANN001, ANN202
-    """The broad phase at the placements R (g, 3, 3), pos (g, 3): lower bounds lb (k,) and active (k,) (without
-    ``broad``: every pair active, lb not computed); returns (whether ``active`` differs from ``mask`` (the pairs
-    active in coal's GeometryData), the number of active pairs)."""
-    changed = False
-    if broad:
-        _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
-    n_on = 0
-    for i in range(pg.shape[0]):
-        active[i] = not (lb[i] > within) if broad else True
-        changed |= active[i] != mask[i]
-        n_on += active[i]
-    return changed, n_on
-
-
-@numba.njit(**_JIT)
-def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, R, pos, lb, active):  # noqa: ANN001, ANN201
-    """Rotations R (g, 3, 3) and translations pos (g, 3) read from the placements view (g, 12) (rotation
-    column-major), then :func:`_broad` (the collision checker's broad phase)."""
-    for i in range(raw.shape[0]):
-        for c in range(3):
-            for r in range(3):
-                R[i, r, c] = raw[i, 3 * c + r]
-            pos[i, c] = raw[i, 9 + c]
-    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
-
-
-@numba.njit(inline="always", **_JIT)
 def _unpack_kin(AI, AF, dims):  # noqa: ANN001, ANN202
     """The forward pass's static tables (parent, jtype, qidx, vidx, jnv, basis, S_local) packed in KI and KF."""
     nv, ki, kf, nj = dims[6], dims[16], dims[17], dims[18]
@@ -235,8 +210,36 @@ def _unpack_kin(AI, AF, dims):  # noqa: ANN001, ANN202
             AI[ki + 4 * nj:ki + 5 * nj], basis, S_local)
 
 
+#: the argument table of the step's two calls (:func:`~wbcvfi.vfi.geometry_step_args.address_table`): the addresses
+#: of X (nj, 8), axes (nv, 6), T, Tdot (nj, 6), support (nj, nv) (the forward pass's arrays), local, the placements
+#: view (g, 12), AF, AI, AB, dims, the pairs active in coal (k,), env_u (ne, 2, 3), mon, queried, wanted (k,) and
+#: (within, limit, contact_limit) [m], then the sizes of AF, AI, AB, dims, ne, mon, broad, features, use_residual
+#: (1/0) and the results view's columns (cd, cn, cp)
+_TABLE = ("X", "axes", "T", "Tdot", "support", "local", "oMg", "AF", "AI", "AB", "dims", "mask", "env_u", "mon",
+          "queried", "wanted", "limits", "n_AF", "n_AI", "n_AB", "n_dims", "ne", "n_mon", "broad", "features",
+          "use_residual", "cd", "cn", "cp")
+
+
+@numba.njit(inline="always", **_JIT)
+def _table(P):  # noqa: ANN001, ANN202
+    """The arrays of an argument table :data:`_TABLE` at their shapes."""
+    dims = i8(P, 10, P[20])
+    k, g, nv, nj, ne = dims[0], dims[1], dims[6], dims[18], P[21]
+    return (f8(P, 0, 8 * nj).reshape((nj, 8)), f8(P, 1, 6 * nv).reshape((nv, 6)), f8(P, 2, 6 * nj).reshape((nj, 6)),
+            f8(P, 3, 6 * nj).reshape((nj, 6)), b1(P, 4, nj * nv).reshape((nj, nv)), f8(P, 5, 12 * g).reshape((g, 12)),
+            f8(P, 6, 12 * g).reshape((g, 12)), f8(P, 7, P[17]), i8(P, 8, P[18]), b1(P, 9, P[19]), dims, b1(P, 11, k),
+            f8(P, 12, 6 * ne).reshape((ne, 2, 3)), f8(P, 13, P[22]), b1(P, 14, k), b1(P, 15, k), f8(P, 16, 3))
+
+
 @numba.njit(**_JIT)
-def _place_broad(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims, within, broad, mask):  # noqa: ANN001, ANN201, PLR0913
+def _place_broad(forward, q, vk, P):  # noqa: ANN001, ANN201
+    """:func:`_place_arrays` with the arrays of the argument table P (:data:`_TABLE`)."""
+    X, axes, T, Tdot, _, local, raw, AF, AI, AB, dims, mask, _, _, _, _, limits = _table(P)
+    return _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims, limits[0], P[23] != 0, mask)
+
+
+@numba.njit(**_JIT)
+def _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims, within, broad, mask):  # noqa: ANN001, ANN201, PLR0913
     """The point kinematics' forward pass at (q, vk) if ``forward`` (its static tables packed in AI, AF), the
     geometry placements from its joint poses into the placements view ``raw`` (g, 12) and the packed R (g, 3, 3),
     pos (g, 3) (:func:`~wbcvfi.vfi.geometry_place.forward_placements`), then :func:`_broad` into the packed lb,
@@ -249,15 +252,6 @@ def _place_broad(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims,
     forward_placements(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, geom_joint,
                        local, raw, R, pos)
     return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
-
-
-@numba.njit(**_JIT)
-def _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad, measured):  # noqa: ANN001, ANN201
-    """coal's results of the ``queried`` pairs from the results view into d, p1, n, read
-    (:func:`~wbcvfi.vfi.geometry_raw.read_results`: witnesses of the ``wanted`` ones not beyond ``limit``) and the
-    failure check into bad, measured (``_finish_query``); returns (any bad, all measured)."""
-    read_results(raw, cd, cn, cp, queried, wanted, limit, d, p1, n, read)
-    return _finish_query(d, p1, n, queried, read, lb, absurd, bad, measured)
 
 
 @numba.njit(**_JIT)
@@ -302,18 +296,17 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
 
 
 @numba.njit(**_JIT)
-def _off_rows(jets, ok, mon, off):  # noqa: ANN001, ANN201
-    """The rows the QP switches off, from the jets' d = jets[:, 0] [m] and mon = (d_safe [m], sign, influence [m];
-    inf: none): off[r] = sign (d − d_safe) > influence (past d_safe + influence, the controller's use of
-    :meth:`~wbcvfi.engine.items.Constraint.margin`) or not ok[r] (no constraint this step: ``last_active``)."""
-    d_safe, sign, influence = mon[0], mon[1], mon[2]
-    for r in range(jets.shape[0]):
-        off[r] = sign * (jets[r, 0] - d_safe) > influence or not ok[r]
+def _query_jets(raw, v, second, jets, off, P):  # noqa: ANN001, ANN201
+    """:func:`_fused` with the results view ``raw``, v, second, the jets and off rows out, and the arrays and
+    settings of the argument table P (:data:`_TABLE`)."""
+    _, axes, T, Tdot, support, _, _, AF, AI, AB, dims, _, env_u, mon, queried, wanted, limits = _table(P)
+    return _fused(raw, P[26], P[27], P[28], queried, wanted, limits[1], AF, AI, AB, dims, axes, T, Tdot, support,
+                  P[24] != 0, P[25] != 0, limits[2], env_u, mon, v, second, jets, off)
 
 
 @numba.njit(**_JIT)
-def _query_jets(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes, T, Tdot, support, features,
-                use_residual, contact_limit, env_u, mon, v, second, jets, off):  # noqa: ANN001, ANN201, PLR0913
+def _fused(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes, T, Tdot, support, features,
+           use_residual, contact_limit, env_u, mon, v, second, jets, off):  # noqa: ANN001, ANN201, PLR0913
     """One call after coal's query (the tables, the stage and the query's arrays packed in AF, AI, AB:
     :func:`_layouts`, :data:`_OFFSETS`; prm[6]: the absurd |distance| [m]): :func:`_read_finish`, then (no failed
     query) :func:`_rows_jets` with rows = read and, if mon has three entries, :func:`_off_rows`. Returns 1 if a
@@ -334,7 +327,7 @@ def _query_jets(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes,
     return status
 
 
-class CoalStep:
+class CoalStep(StepSetup):
     """The packed tables of one compiled :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` and its per-step jets.
 
     :meth:`jets` takes the call's settings; :meth:`bind` then :meth:`run` split it for a caller whose settings
@@ -410,10 +403,8 @@ class CoalStep:
         m = self._m
         if m._raw_res is not None:  # load the fused kernel now: its first use (once a query has checked the view, or
             none = np.zeros(k, np.bool_)  # none is queried) otherwise lands in a timed step (numba's cache load)
-            cs = self._cs
-            _query_jets(m._raw_res, *m._raw_cols, none, none, np.inf, self._AF, self._AI, self._AB, self._dims,
-                        cs.axes, cs.T, cs.Tdot, cs.support, False, False, 0.0, self._env_u, self._no_mon, self._zero_v,
-                        False, np.zeros(self._out_shape), self._no_off)
+            P, keep = self._table(np.zeros((g, 12)), none, none, 0.0, np.inf, 0.0, False, False, False, self._no_mon)
+            _query_jets(m._raw_res, self._zero_v, False, np.zeros(self._out_shape), self._no_off, P)
 
     def jets(self, pairs: Any, kin: Any, t: float, v: np.ndarray | None, within: float | None, cut: bool,
              use_residual: bool, monitor: np.ndarray | None = None) -> np.ndarray | None:
@@ -438,79 +429,6 @@ class CoalStep:
         if settings != self._settings:
             self._settings, self._monitor, self._args = settings, monitor, None
 
-    def _arm(self) -> tuple:
-        """The compiled calls' arguments of the bound settings (once the placements view is checked)."""
-        p, m, cs = self._pairs, self._m, self._cs
-        within, cut, use_residual = self._settings[:3]
-        broad = within is not None
-        exact = p.skipped_distance == "exact"
-        active, all_pairs = self._active, p._all_pairs
-        queried = active if broad and not exact else all_pairs
-        wanted = active if exact else all_pairs
-        limit = float(within) if cut and broad else np.inf
-        features = p.second_order == "curvature"
-        contact_limit = float(p.contact_within if within is None else within)
-        mon = self._no_mon if self._monitor is None else self._monitor
-        place = (cs.X, cs.axes, cs.T, cs.Tdot, m.local, m._raw_oMg, self._AF, self._AI, self._AB,
-                 self._dims, float(within) if broad else 0.0, broad, m.mask)
-        query = (queried, wanted, limit, self._AF, self._AI, self._AB, self._dims, cs.axes, cs.T, cs.Tdot, cs.support,
-                 features, use_residual, contact_limit, self._env_u, mon)
-        self._args = (place, query, queried is active, queried is all_pairs, features, broad, contact_limit)
-        return self._args
-
-    def _use_pass(self) -> None:
-        """The pairs' point kinematics (the model's shared one if None) as the pass of the compiled calls: its
-        arrays in their arguments, its static tables copied into KI, KF (:data:`_OFFSETS`)."""
-        p = self._pairs
-        if p.point_kinematics is None:
-            p.point_kinematics = PointKinematics.shared(p.robot.model)
-        self._pk, self._cs, self._args = p.point_kinematics, p.point_kinematics._cs, None
-        kt = self._cs.kin_tables
-        KI, KF = np.concatenate(kt[:5]), np.concatenate([a.reshape(-1) for a in kt[5:]])
-        if KI.shape != self._KI.shape or KF.shape != self._KF.shape:
-            raise ShapeError(f"CoalStep: point kinematics of a model with {len(kt[0])} joints, not the robot's")
-        self._KI[:], self._KF[:] = KI, KF
-
-    def _ready(self, kin: Any, t: float) -> bool:
-        """The one-time checks of the first call: the placements view checked (False: it is not usable)."""
-        m = self._m
-        return m._raw_oMg is not None and (m._raw_oMg_checked or m.view_usable(kin.data, t))
-
-    def _move(self, t: float) -> bool:
-        """The translating shapes at time t [s]: their motion in ``_env_u`` (once per t) and their placements
-        (:meth:`~wbcvfi.vfi.geometry_model.PairModel.place_moving`, once per t); False: a shape moving by a pose
-        function. Once they have been placed, translating point shapes with a placement view are written by one
-        compiled call each (:func:`~wbcvfi.vfi.geometry_place.place_point`, the same values)."""
-        m, points = self._m, self._points
-        if points:
-            if t != self._env_t or t != m._placed_t:
-                env_u, local = self._env_u, m.local
-                for e, gid, shape, view in points:
-                    st = shape._point_state(t)
-                    place_point(st.value, st.dot, st.ddot, e, gid, env_u, local, view)
-                self._env_t = m._placed_t = t
-            return True
-        if t != self._env_t and not self._motion(t):
-            return False
-        m.place_moving(t)
-        if points is None:  # (after the first placement: the shapes that place_point can write, all or none)
-            env = {id(s): e for e, s in self._pairs._moving_shapes}
-            fast = [(env[id(s)], gid, s, view) for (gid, s), view in zip(m._moving, m._moving_views)
-                    if view is not None and hasattr(s.pose, "state") and gid in m._moving_R and id(s) in env]
-            self._points = fast if len(fast) == len(m._moving) == len(env) else []
-        return True
-
-    def _motion(self, t: float) -> bool:
-        """The translating shapes' (velocity, acceleration) at t into ``_env_u`` (False: a pose function)."""
-        env_u = self._env_u
-        for e, shape in self._pairs._moving_shapes:
-            u = shape.uniform_motion(t)
-            if u is None:  # (a pose function: its motion differs from point to point)
-                return False
-            env_u[e, 0], env_u[e, 1] = u[0], u[1]
-        self._env_t = t
-        return True
-
     def run(self, kin: Any, t: float, v: np.ndarray | None) -> np.ndarray | None:
         """:meth:`jets` with the settings of the last :meth:`bind`."""
         pairs, m = self._pairs, self._m
@@ -528,12 +446,12 @@ class CoalStep:
             self._model_checked = kin.model
         if not m._raw_oMg_checked and not self._ready(kin, t):  # (the first call: the view checked)
             return None
-        place, query, query_active, query_all, features, broad, contact_limit = self._args or self._arm()
+        P, _, query_active, query_all, features, broad, contact_limit, queried, wanted, limit = self._args or self._arm()
         cs = self._cs
         key = (q.tobytes(), None if vk is None else vk.tobytes())  # (the shared pass's state: PointKinematics)
         forward = key != cs.key  # (no pass when the controller's RowProgram or another item ran it at this state)
         cs.key = None
-        changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, *place)
+        changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, P)
         cs.key = key
         none_queried = n_on == 0 and query_active
         if query_all:
@@ -548,12 +466,12 @@ class CoalStep:
         monitor = self._monitor
         off = self._no_off if monitor is None else np.empty(self.n_rows, np.bool_)
         if m._raw_res_checked or (none_queried and m._raw_res is not None):  # (no pair queried: nothing to check)
-            status = _query_jets(m._raw_res, *m._raw_cols, *query, vv, second, out, off)
+            status = _query_jets(m._raw_res, vv, second, out, off, P)
             rows = self._read
             if status & 1:
                 rows = self._failed(broad, rows)
         else:  # (until a query has checked the results view: the bindings)
-            status, rows = self._bindings(query[0], query[1], query[2], broad)
+            status, rows = self._bindings(queried, wanted, limit, broad)
         if status & 1:  # (the rows after the failures' bounds, or after the bindings' read)
             _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, self._R,
                        self._pos, self._d, self._p1, self._n, rows, cs.axes, cs.T, cs.Tdot, cs.support, vv, second,
@@ -572,27 +490,3 @@ class CoalStep:
                                                                                    rows)
         self.off = None if monitor is None else off
         return out
-
-    def _failed(self, broad: bool, rows: np.ndarray) -> np.ndarray:
-        """The failed queries of the fused call (bounds and centre lines, named: ``_handle_failures``); returns
-        the rows with derivatives."""
-        bad = self._bad
-        self._pairs._handle_failures(bad, self._lb if broad else None, self._R, self._pos, self._d, self._p1, self._n)
-        return rows | (bad & self._active if broad else bad)
-
-    def _bindings(self, queried: np.ndarray, wanted: np.ndarray, limit: float, broad: bool) -> tuple[int, np.ndarray]:
-        """coal's results through the bindings (until a query has checked the results view) into the query's
-        arrays, the failure check and the failures' handling; returns (status: 1, plus 2 if all pairs were
-        measured; the rows with derivatives)."""
-        all_pairs = self._pairs._all_pairs
-        d, p1, n, read = self._m.read(None if queried is all_pairs else queried, None if wanted is all_pairs else
-                                      wanted, limit)
-        bad, measured, any_bad, all_measured = finish_query(d, p1, n, queried, read, self._lb, self._absurd)
-        self._d[:], self._p1[:], self._n[:], self._read[:] = d, p1, n, read
-        self._bad[:], self._measured[:] = bad, measured
-        rows = self._read
-        if any_bad:
-            rows = self._failed(broad, rows)
-        else:
-            self._pairs.last_failed = []
-        return 1 | (2 if all_measured else 0), rows
