@@ -107,6 +107,30 @@ def test_changed_settings_take_effect_at_the_next_step(ur5):
     assert fused >= 8 and differs >= 6
 
 
+def test_settings_bound_by_another_caller_are_replaced(ur5):
+    """A direct ``step_jets`` call with other settings between the constraint's steps: the constraint's next jets
+    are again those of its own settings (general path on an identical scene driven by the same calls)."""
+    fast, slow = _pairs(ur5), _pairs(ur5)
+    c = CoalConstraint("coal", fast, d_safe=0.02, influence=0.1)
+    kin = Kinematics(ur5.model)
+    for s, q, v, t in _states(ur5, 6, 21):
+        kin.update(q, v, poses=False)
+        got = c.jets(kin, t, v)
+        want = row_jets(*slow.terms_arrays(kin, t, True, 0.12, cut=True), v, True)
+        assert got.tobytes() == want.tobytes()
+        np.testing.assert_array_equal(c.off_rows(got[:, 0]), (c.margin(want[:, 0]) > 0.1) | ~slow.last_active)
+        other = fast.step_jets(kin, t, None, 0.5, False, False)  # (another caller: first order, other threshold)
+        ref = row_jets(*slow.terms_arrays(kin, t, False, 0.5, cut=False), None, False)
+        assert other is None or other.tobytes() == ref.tobytes()
+        # (and the same call's settings with the pairs' skipped_distance changed in between)
+        fast.skipped_distance = slow.skipped_distance = "exact" if s % 2 else "bound"
+        other = fast.step_jets(kin, t, None, 0.5, False, False)
+        ref = row_jets(*slow.terms_arrays(kin, t, False, 0.5, cut=False), None, False)
+        assert other.tobytes() == ref.tobytes()
+        assert (fast.last_exact is None) == (slow.last_exact is None)
+        fast.skipped_distance = slow.skipped_distance = "bound"
+
+
 def test_returned_arrays_keep_their_values(ur5):
     """Jets, off rows and last_exact returned at a step keep their values through later steps at other states
     (the step rewrites only its own arrays)."""

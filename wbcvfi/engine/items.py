@@ -300,6 +300,7 @@ class CoalConstraint(ExternalConstraint):
         self._mon = np.zeros(3)
         self._step_settings: tuple = (None, False, True)  # (within [m] or None, cut, use_residual) of _mon_key
         self._step_kin: Any = None  # the Kinematics object the pairs' CoalStep was first run with
+        self._bound: tuple | None = None  # the CoalStep's settings object of this constraint's last bind
         self._off: np.ndarray | None = None  # off_rows of the last jets
         self._last_jets: np.ndarray | None = None
         self._qp_names: list[str] | None = None
@@ -320,27 +321,30 @@ class CoalConstraint(ExternalConstraint):
         :class:`DistanceTerms` (the engine's per-step path). Rows held outside d_safe whose exact distance is past
         d_safe + influence get J = 0 and are flagged unused: the engine switches them off there anyway.
 
-        The compiled path (:class:`~wbcvfi.vfi.geometry_step.CoalStep`, ``pairs.step_jets``) takes its settings
-        from those of (d_safe, side, influence, use_residual, the pairs' ``active_within``), made again when one
-        changes; a step is then :meth:`CoalStep.bind <wbcvfi.vfi.geometry_step.CoalStep.bind>` (a comparison)
-        and its ``run``."""
+        The compiled path (:class:`~wbcvfi.vfi.geometry_step.CoalStep`, ``pairs.step_jets``): its settings
+        (:meth:`CoalStep.bind <wbcvfi.vfi.geometry_step.CoalStep.bind>`) are made again when d_safe, side,
+        influence, use_residual or the pairs' active_within, skipped_distance, second_order, contact_within
+        change, or when another caller bound the step since; a step is then its ``run``."""
         pairs = self.pairs
-        key = (self.d_safe, self.side, self.influence, self.use_residual, pairs.active_within)
+        key = (self.d_safe, self.side, self.influence, self.use_residual, pairs.active_within, pairs.skipped_distance,
+               pairs.second_order, pairs.contact_within)
         if key != self._mon_key:  # (d_safe [m], sign, influence [m] or inf: the compiled off rows, see off_rows)
             self._mon = np.array([self.d_safe, self.sign, np.inf if self.influence is None else self.influence])
             within = pairs.active_within if self.influence is None else self.d_safe + self.influence
             self._step_settings = (within, self.side == "outside" and within is not None, bool(self.use_residual))
-            self._mon_key = key
+            self._mon_key, self._bound = key, None
         within, cut, residual = self._step_settings
         step = pairs._step
         if step is not None and kin is self._step_kin:  # (the step built, for this kinematics object)
-            step.bind(within, cut, residual, self._mon)
+            if step._settings is not self._bound:  # (bound by another caller since, or the key changed)
+                step.bind(within, cut, residual, self._mon)
+                self._bound = step._settings
             jets = step.run(kin, t, v)
         else:
             jets = pairs.step_jets(kin, t, v, within, cut, residual, self._mon)
             step = pairs._step
             if step is not None and isinstance(kin, Kinematics):
-                self._step_kin = kin
+                self._step_kin, self._bound = kin, step._settings
         if jets is not None:  # (the compiled per-step path: the same jets in one compiled call around coal's query)
             self._off, self._last_jets = step.off, jets
             return jets

@@ -231,14 +231,14 @@ class StepSetup:
     def _bindings(self, queried: np.ndarray, wanted: np.ndarray, limit: float, broad: bool) -> tuple[int, np.ndarray]:
         """coal's results through the bindings (until a query has checked the results view) into the query's
         arrays, the failure check and the failures' handling; returns (status: 1, plus 2 if all pairs were
-        measured; the rows with derivatives)."""
+        measured; the rows with derivatives: the read's own array, as the general path's)."""
         all_pairs = self._pairs._all_pairs
         d, p1, n, read = self._m.read(None if queried is all_pairs else queried, None if wanted is all_pairs else
                                       wanted, limit)
         bad, measured, any_bad, all_measured = finish_query(d, p1, n, queried, read, self._lb, self._absurd)
         self._d[:], self._p1[:], self._n[:], self._read[:] = d, p1, n, read
         self._bad[:], self._measured[:] = bad, measured
-        rows = self._read
+        rows = read
         if any_bad:
             rows = self._failed(broad, rows)
         else:
