@@ -229,3 +229,42 @@ def test_argument_table_reads_back_its_arrays():
     ro.flags.writeable = False
     with pytest.raises(ShapeError):
         address_table([ro])
+
+
+def test_exact_distances_between_steps_leave_the_steps_activation(ur5):
+    """A log's exact distances of the skipped pairs between two steps (``CoalConstraint.exact_monitor``) leave the
+    pairs active in coal's GeometryData (the bindings' ``activeCollisionPairs``) as the step set them, so the next
+    step switches none when its set is the same; the distances and the later steps' jets equal those of an identical
+    scene whose exact query leaves its own activation (PairModel.compute, driven by the same calls)."""
+    fast, slow = _pairs(ur5), _pairs(ur5)
+    c, ref = CoalConstraint("coal", fast, d_safe=0.02, influence=0.05), CoalConstraint("c", slow, d_safe=0.02,
+                                                                                       influence=0.05)
+    kin = Kinematics(ur5.model)
+    switched = []
+    activate = fast._model._activate
+    fast._model._activate = lambda active: switched.append(1) or activate(active)
+    queried = 0
+    q0 = None
+    for s, q, v, t in _states(ur5, 8, 17):
+        if s % 2:  # (every other step at the last state: the same active set)
+            q, v = q0
+        q0 = (q, v)
+        kin.update(q, v, poses=False)
+        n = len(switched)
+        got, want = c.jets(kin, t, v), ref.jets(kin, t, v)
+        assert got.tobytes() == want.tobytes()
+        if s % 2:
+            assert len(switched) == n  # (the step's set as the last step's: no switch)
+        idx = np.flatnonzero(~fast.last_exact) if fast.last_exact is not None else np.zeros(0, int)
+        if len(idx):
+            active = list(fast._model.gd.activeCollisionPairs)
+            d = fast.exact_distances(kin, t, idx)
+            assert list(fast._model.gd.activeCollisionPairs) == active
+            np.testing.assert_array_equal(fast._model.mask, active)
+            sel = np.zeros(len(slow.pairs), bool)
+            sel[idx] = True
+            slow._placed(kin, t)
+            d_ref = slow._model.compute(None, t, sel, placed=True, witness=np.zeros(len(sel), bool))[0][idx]
+            assert d.tobytes() == d_ref.tobytes()
+            queried += len(idx)
+    assert queried > 10

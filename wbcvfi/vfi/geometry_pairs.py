@@ -339,12 +339,17 @@ class CollisionPairs(PairResults):
 
     def exact_distances(self, kin: Kinematics | np.ndarray, t: float, pairs: np.ndarray) -> np.ndarray:
         """coal's exact distances [m] of the pairs with indices ``pairs`` only, at the kinematics' configuration and
-        time t (the geometry placements of the last query are reused when ``kin`` is the same state)."""
+        time t (the geometry placements of the last query are reused when ``kin`` is the same state). The pairs
+        active in coal's GeometryData are those of the last query again afterwards (a log's query between two control
+        steps does not make the next step switch them back)."""
         pairs = np.asarray(pairs, dtype=int)
         sel = np.zeros(len(self.pairs), bool)
         sel[pairs] = True
         self._placed(kin, t)
-        d = self._model.compute(None, t, sel, placed=True, witness=np.zeros(len(sel), bool))[0]
+        m = self._model
+        before = m.mask.copy()
+        d = m.compute(None, t, sel, placed=True, witness=np.zeros(len(sel), bool))[0]
+        m._activate(before)
         self._failures(d, None, None, sel, None)
         return d[pairs]
 

@@ -47,6 +47,7 @@ import numba
 import numpy as np
 import pinocchio as pin
 
+from wbcvfi.errors import WbcvfiError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled import _classify
 from wbcvfi.vfi.geometry_compiled_rows import _assemble
@@ -331,8 +332,8 @@ class CoalStep(StepSetup):
     """The packed tables of one compiled :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` and its per-step jets.
 
     :meth:`jets` takes the call's settings; :meth:`bind` then :meth:`run` split it for a caller whose settings
-    rarely change (:class:`~wbcvfi.engine.items.CoalConstraint`): :meth:`bind` turns them into the compiled calls'
-    argument tuples (once per change), :meth:`run` is the step.
+    rarely change (:class:`~wbcvfi.engine.items.CoalConstraint`): :meth:`bind` takes them (the compiled calls'
+    argument table :data:`_TABLE` is made again at the next run when they changed), :meth:`run` is the step.
 
     Args:
         pairs: the pairs (compiled; its ``_compiled`` tables, row maps and environment are read once here).
@@ -414,7 +415,7 @@ class CoalStep(StepSetup):
         ``monitor`` (d_safe [m], sign, influence [m] or inf): also :attr:`off`, the rows the QP switches off
         (:func:`_off_rows`). :meth:`bind` (these settings), then :meth:`run`."""
         if pairs is not self._pairs:
-            raise ValueError("CoalStep.jets: the pairs of another CoalStep")
+            raise WbcvfiError("CoalStep.jets: the pairs of another CoalStep")
         self.bind(within, cut, use_residual, monitor)
         return self.run(kin, t, v)
 

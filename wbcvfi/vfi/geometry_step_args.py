@@ -138,7 +138,9 @@ class StepSetup:
     (the bindings' read before the results view is checked, failed queries)."""
 
     def _arm(self) -> tuple:
-        """The compiled calls' arguments of the bound settings (once the placements view is checked)."""
+        """The compiled calls' argument table (:data:`~wbcvfi.vfi.geometry_step._TABLE`) of the bound settings and
+        what the step reads of them: (table, its arrays, queried is active, queried is all pairs, features, broad,
+        contact_limit, queried, wanted, limit); made once the placements view is checked."""
         p, m, cs = self._pairs, self._m, self._cs
         within, cut, use_residual = self._settings[:3]
         broad = within is not None
