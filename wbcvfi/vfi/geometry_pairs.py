@@ -339,7 +339,9 @@ class CollisionPairs(PairResults):
 
     def exact_distances(self, kin: Kinematics | np.ndarray, t: float, pairs: np.ndarray) -> np.ndarray:
         """coal's exact distances [m] of the pairs with indices ``pairs`` only, at the kinematics' configuration and
-        time t (the geometry placements of the last query are reused when ``kin`` is the same state)."""
+        time t (the geometry placements of the last query are reused when ``kin`` is the same state). The pairs
+        active in coal's GeometryData are those of the last query again afterwards (a log's query between two control
+        steps does not make the next step switch them back)."""
         pairs = np.asarray(pairs, dtype=int)
         sel = np.zeros(len(self.pairs), bool)
         sel[pairs] = True

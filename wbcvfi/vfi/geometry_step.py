@@ -22,9 +22,13 @@ costs several times the kernels and coal's queries together. Here, per step:
    :func:`wbcvfi.engine.items.row_jets`) — and, for
    :class:`~wbcvfi.engine.items.CoalConstraint`, the rows the QP switches off (:func:`_off_rows`).
 
-Both compiled calls take the static tables, the stage arrays and the query's arrays packed once into one array per
-dtype (AF, AI, AB: :func:`_layouts`, :data:`_OFFSETS`; numba unboxes each argument, ~0.07 µs apiece), and
-``last_active`` is copied only when read (:meth:`~wbcvfi.vfi.geometry_results.PairResults.last_active`).
+The static tables, the stage arrays and the query's arrays are packed once into one array per dtype (AF, AI, AB:
+:func:`_layouts`, :data:`_OFFSETS`), and both compiled calls reach them, the forward pass's arrays, the placements
+view and the bound settings through one argument table (:data:`_TABLE`,
+:func:`~wbcvfi.vfi.geometry_step_args.address_table`, made once per setting by :meth:`CoalStep.bind`: numba unboxes
+each argument of a call from Python, 0.1–0.2 µs apiece); ``last_active`` is copied only when read
+(:meth:`~wbcvfi.vfi.geometry_results.PairResults.last_active`). Translating point shapes are placed and their
+motion read once per t in one compiled call each (:func:`~wbcvfi.vfi.geometry_place.place_point`).
 
 Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``: both place the
 geometries from the compiled pass, equal to Pinocchio's placements to ~1e-15, ``tests/test_step_placements.py``).
@@ -43,26 +47,27 @@ import numba
 import numpy as np
 import pinocchio as pin
 
+from wbcvfi.errors import WbcvfiError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled import _classify
-from wbcvfi.vfi.geometry_compiled_rows import _assemble, _lower_bounds
+from wbcvfi.vfi.geometry_compiled_rows import _assemble
 from wbcvfi.vfi.geometry_place import forward_placements
-from wbcvfi.vfi.geometry_raw import read_results
-from wbcvfi.vfi.geometry_results import _finish_query, finish_query
+from wbcvfi.vfi.geometry_step_args import (  # noqa: F401 - _placements_broad, violation_into: imported from here
+    _broad,
+    _off_rows,
+    _placements_broad,
+    _read_finish,
+    StepSetup,
+    b1,
+    f8,
+    i8,
+    violation_into,
+)
 from wbcvfi.vfi.jets import fill_jets
 
 __all__ = ["CoalStep", "violation_into"]
 
 _JIT = {"cache": True, "nogil": True}
-
-
-@numba.njit(**_JIT)
-def violation_into(d, d_safe, sign, out):  # noqa: ANN001, ANN201
-    """out = max(0, sign (d_safe − d)) [m] elementwise: how far each row is past its bound (the monitors'
-    violation; numpy.maximum(0.0, ·)'s values, NaN propagated, −0.0 kept as numpy's SIMD maximum does here)."""
-    for i in range(d.shape[0]):
-        x = sign * (d_safe - d[i])
-        out[i] = 0.0 if 0.0 > x else x
 
 
 # ------------------------------------------------------------------------------------------ packing
@@ -86,9 +91,11 @@ def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int) -> dict[str, li
 
 
 #: the entries of the packed ``dims`` (int64) after (k, g, nr, nf, nc, extra, nv): the offsets of SF, QF, prm in
-#: AF = [F | SF | QF | prm], of SI in AI = [I | SI], of SB, QB in AB = [B | SB | QB], of the broad phase's fields
-#: in F and in I, and whether shapes translate (1/0)
-_OFFSETS = ("SF", "QF", "prm", "SI", "SB", "QB", "F_broad", "I_broad", "moving")
+#: AF = [F | SF | QF | prm | KF], of SI in AI = [I | SI | KI], of SB, QB in AB = [B | SB | QB], of the broad phase's
+#: fields in F and in I, whether shapes translate (1/0), the offsets of the forward pass's static tables KI (parent,
+#: jtype, qidx, vidx, jnv) in AI and KF (basis, S_local) in AF (copies of the pass's ``kin_tables``), and the number
+#: of joints
+_OFFSETS = ("SF", "QF", "prm", "SI", "SB", "QB", "F_broad", "I_broad", "moving", "KI", "KF", "nj")
 
 
 def _views(buf: np.ndarray, fields: list[tuple[str, tuple[int, ...]]]) -> dict[str, np.ndarray]:
@@ -161,8 +168,8 @@ def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
 @numba.njit(inline="always", **_JIT)
 def _split(AF, AI, AB, dims):  # noqa: ANN001, ANN202
     """(F, SF, QF, prm, I, SI, B, SB, QB) of the packed arrays (the offsets in ``dims``, :data:`_OFFSETS`)."""
-    oSF, oQF, oP, oSI, oSB, oQB = dims[7], dims[8], dims[9], dims[10], dims[11], dims[12]
-    return AF[:oSF], AF[oSF:oQF], AF[oQF:oP], AF[oP:], AI[:oSI], AI[oSI:], AB[:oSB], AB[oSB:oQB], AB[oQB:]
+    oSF, oQF, oP, oSI, oSB, oQB, oKI, oKF = dims[7], dims[8], dims[9], dims[10], dims[11], dims[12], dims[16], dims[17]
+    return AF[:oSF], AF[oSF:oQF], AF[oQF:oP], AF[oP:oKF], AI[:oSI], AI[oSI:oKI], AB[:oSB], AB[oSB:oQB], AB[oQB:]
 
 
 @numba.njit(inline="always", **_JIT)
@@ -195,55 +202,57 @@ def _unpack_broad(F, I, dims):  # noqa: ANN001, ANN202
 
 
 @numba.njit(inline="always", **_JIT)
-def _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active):  # noqa: ANN001, ANN202
-    """The broad phase at the placements R (g, 3, 3), pos (g, 3): lower bounds lb (k,) and active (k,) (without
-    ``broad``: every pair active, lb not computed); returns (whether ``active`` differs from ``mask`` (the pairs
-    active in coal's GeometryData), the number of active pairs)."""
-    changed = False
-    if broad:
-        _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
-    n_on = 0
-    for i in range(pg.shape[0]):
-        active[i] = not (lb[i] > within) if broad else True
-        changed |= active[i] != mask[i]
-        n_on += active[i]
-    return changed, n_on
+def _unpack_kin(AI, AF, dims):  # noqa: ANN001, ANN202
+    """The forward pass's static tables (parent, jtype, qidx, vidx, jnv, basis, S_local) packed in KI and KF."""
+    nv, ki, kf, nj = dims[6], dims[16], dims[17], dims[18]
+    basis = AF[kf:kf + 32 * nj].reshape((nj, 4, 8))
+    S_local = AF[kf + 32 * nj:kf + 32 * nj + 8 * nv].reshape((nv, 8))
+    return (AI[ki:ki + nj], AI[ki + nj:ki + 2 * nj], AI[ki + 2 * nj:ki + 3 * nj], AI[ki + 3 * nj:ki + 4 * nj],
+            AI[ki + 4 * nj:ki + 5 * nj], basis, S_local)
+
+
+#: the argument table of the step's two calls (:func:`~wbcvfi.vfi.geometry_step_args.address_table`): the addresses
+#: of X (nj, 8), axes (nv, 6), T, Tdot (nj, 6), support (nj, nv) (the forward pass's arrays), local, the placements
+#: view (g, 12), AF, AI, AB, dims, the pairs active in coal (k,), env_u (ne, 2, 3), mon, queried, wanted (k,) and
+#: (within, limit, contact_limit) [m], then the sizes of AF, AI, AB, dims, ne, mon, broad, features, use_residual
+#: (1/0) and the results view's columns (cd, cn, cp)
+_TABLE = ("X", "axes", "T", "Tdot", "support", "local", "oMg", "AF", "AI", "AB", "dims", "mask", "env_u", "mon",
+          "queried", "wanted", "limits", "n_AF", "n_AI", "n_AB", "n_dims", "ne", "n_mon", "broad", "features",
+          "use_residual", "cd", "cn", "cp")
+
+
+@numba.njit(inline="always", **_JIT)
+def _table(P):  # noqa: ANN001, ANN202
+    """The arrays of an argument table :data:`_TABLE` at their shapes."""
+    dims = i8(P, 10, P[20])
+    k, g, nv, nj, ne = dims[0], dims[1], dims[6], dims[18], P[21]
+    return (f8(P, 0, 8 * nj).reshape((nj, 8)), f8(P, 1, 6 * nv).reshape((nv, 6)), f8(P, 2, 6 * nj).reshape((nj, 6)),
+            f8(P, 3, 6 * nj).reshape((nj, 6)), b1(P, 4, nj * nv).reshape((nj, nv)), f8(P, 5, 12 * g).reshape((g, 12)),
+            f8(P, 6, 12 * g).reshape((g, 12)), f8(P, 7, P[17]), i8(P, 8, P[18]), b1(P, 9, P[19]), dims, b1(P, 11, k),
+            f8(P, 12, 6 * ne).reshape((ne, 2, 3)), f8(P, 13, P[22]), b1(P, 14, k), b1(P, 15, k), f8(P, 16, 3))
 
 
 @numba.njit(**_JIT)
-def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, R, pos, lb, active):  # noqa: ANN001, ANN201
-    """Rotations R (g, 3, 3) and translations pos (g, 3) read from the placements view (g, 12) (rotation
-    column-major), then :func:`_broad` (the collision checker's broad phase)."""
-    for i in range(raw.shape[0]):
-        for c in range(3):
-            for r in range(3):
-                R[i, r, c] = raw[i, 3 * c + r]
-            pos[i, c] = raw[i, 9 + c]
-    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
+def _place_broad(forward, q, vk, P):  # noqa: ANN001, ANN201
+    """:func:`_place_arrays` with the arrays of the argument table P (:data:`_TABLE`)."""
+    X, axes, T, Tdot, _, local, raw, AF, AI, AB, dims, mask, _, _, _, _, limits = _table(P)
+    return _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims, limits[0], P[23] != 0, mask)
 
 
 @numba.njit(**_JIT)
-def _place_broad(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, local, raw, AF, AI,
-                 AB, dims, within, broad, mask):  # noqa: ANN001, ANN201, PLR0913
-    """The point kinematics' forward pass at (q, vk) if ``forward``, the geometry placements from its joint poses
-    into the placements view ``raw`` (g, 12) and the packed R (g, 3, 3), pos (g, 3)
-    (:func:`~wbcvfi.vfi.geometry_place.forward_placements`), then :func:`_broad` into the packed lb, active (the
-    broad phase's tables and the query's arrays packed in AF, AI, AB: :func:`_layouts`, :data:`_OFFSETS`)."""
+def _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims, within, broad, mask):  # noqa: ANN001, ANN201, PLR0913
+    """The point kinematics' forward pass at (q, vk) if ``forward`` (its static tables packed in AI, AF), the
+    geometry placements from its joint poses into the placements view ``raw`` (g, 12) and the packed R (g, 3, 3),
+    pos (g, 3) (:func:`~wbcvfi.vfi.geometry_place.forward_placements`), then :func:`_broad` into the packed lb,
+    active (the broad phase's tables and the query's arrays packed in AF, AI, AB: :func:`_layouts`,
+    :data:`_OFFSETS`)."""
     F, _, QF, _, I, _, _, _, QB = _split(AF, AI, AB, dims)
+    parent, jtype, qidx, vidx, jnv, basis, S_local = _unpack_kin(AI, AF, dims)
     R, pos, lb, _, _, _, active, _, _, _ = _unpack_query(QF, QB, dims[0], dims[1])
     centre, radius, kind, half, plane, box_half, pg, geom_joint = _unpack_broad(F, I, dims)
     forward_placements(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, geom_joint,
                        local, raw, R, pos)
     return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
-
-
-@numba.njit(**_JIT)
-def _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad, measured):  # noqa: ANN001, ANN201
-    """coal's results of the ``queried`` pairs from the results view into d, p1, n, read
-    (:func:`~wbcvfi.vfi.geometry_raw.read_results`: witnesses of the ``wanted`` ones not beyond ``limit``) and the
-    failure check into bad, measured (``_finish_query``); returns (any bad, all measured)."""
-    read_results(raw, cd, cn, cp, queried, wanted, limit, d, p1, n, read)
-    return _finish_query(d, p1, n, queried, read, lb, absurd, bad, measured)
 
 
 @numba.njit(**_JIT)
@@ -288,18 +297,17 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
 
 
 @numba.njit(**_JIT)
-def _off_rows(jets, ok, mon, off):  # noqa: ANN001, ANN201
-    """The rows the QP switches off, from the jets' d = jets[:, 0] [m] and mon = (d_safe [m], sign, influence [m];
-    inf: none): off[r] = sign (d − d_safe) > influence (past d_safe + influence, the controller's use of
-    :meth:`~wbcvfi.engine.items.Constraint.margin`) or not ok[r] (no constraint this step: ``last_active``)."""
-    d_safe, sign, influence = mon[0], mon[1], mon[2]
-    for r in range(jets.shape[0]):
-        off[r] = sign * (jets[r, 0] - d_safe) > influence or not ok[r]
+def _query_jets(raw, v, second, jets, off, P):  # noqa: ANN001, ANN201
+    """:func:`_fused` with the results view ``raw``, v, second, the jets and off rows out, and the arrays and
+    settings of the argument table P (:data:`_TABLE`)."""
+    _, axes, T, Tdot, support, _, _, AF, AI, AB, dims, _, env_u, mon, queried, wanted, limits = _table(P)
+    return _fused(raw, P[26], P[27], P[28], queried, wanted, limits[1], AF, AI, AB, dims, axes, T, Tdot, support,
+                  P[24] != 0, P[25] != 0, limits[2], env_u, mon, v, second, jets, off)
 
 
 @numba.njit(**_JIT)
-def _query_jets(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes, T, Tdot, support, v, second,
-                features, use_residual, contact_limit, env_u, jets, mon, off):  # noqa: ANN001, ANN201, PLR0913
+def _fused(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes, T, Tdot, support, features,
+           use_residual, contact_limit, env_u, mon, v, second, jets, off):  # noqa: ANN001, ANN201, PLR0913
     """One call after coal's query (the tables, the stage and the query's arrays packed in AF, AI, AB:
     :func:`_layouts`, :data:`_OFFSETS`; prm[6]: the absurd |distance| [m]): :func:`_read_finish`, then (no failed
     query) :func:`_rows_jets` with rows = read and, if mon has three entries, :func:`_off_rows`. Returns 1 if a
@@ -320,8 +328,12 @@ def _query_jets(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes,
     return status
 
 
-class CoalStep:
+class CoalStep(StepSetup):
     """The packed tables of one compiled :class:`~wbcvfi.vfi.geometry_pairs.CollisionPairs` and its per-step jets.
+
+    :meth:`jets` takes the call's settings; :meth:`bind` then :meth:`run` split it for a caller whose settings
+    rarely change (:class:`~wbcvfi.engine.items.CoalConstraint`): :meth:`bind` takes them (the compiled calls'
+    argument table :data:`_TABLE` is made again at the next run when they changed), :meth:`run` is the step.
 
     Args:
         pairs: the pairs (compiled; its ``_compiled`` tables, row maps and environment are read once here).
@@ -343,19 +355,27 @@ class CoalStep:
                   "radius": cp._radius, "half": cp._half, "plane": cp._plane, "box_half": cp._box_half}
         size = {key: sum(int(np.prod(shape)) for _, shape in lay[key]) for key in lay}
         prm = [cp.tol, cp.ntol, cp.margin, cp.spacing, unused_offset, same_tol, float(absurd)]
-        # one array per dtype (the compiled calls' arguments): AF = [F | SF | QF | prm], AI = [I | SI], AB = [B | SB | QB]
-        self._AF = np.concatenate([_pack(lay["F"], tables, np.float64), np.zeros(size["SF"] + size["QF"]), prm])
-        self._AI = np.concatenate([_pack(lay["I"], tables, np.int64), np.zeros(size["SI"], np.int64)])
+        if pairs.point_kinematics is None:
+            pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
+        kt = pairs.point_kinematics._cs.kin_tables  # (the forward pass's static tables: KI, KF, see _use_pass)
+        nj = len(kt[0])
+        ki, kf = 5 * nj, sum(a.size for a in kt[5:])
+        # one array per dtype (the compiled calls' arguments): AF = [F | SF | QF | prm | KF], AI = [I | SI | KI],
+        # AB = [B | SB | QB]
+        self._AF = np.concatenate([_pack(lay["F"], tables, np.float64), np.zeros(size["SF"] + size["QF"]), prm,
+                                   np.zeros(kf)])
+        self._AI = np.concatenate([_pack(lay["I"], tables, np.int64), np.zeros(size["SI"] + ki, np.int64)])
         self._AB = np.concatenate([_pack(lay["B"], tables, np.bool_), np.zeros(size["SB"] + size["QB"], np.bool_)])
         at = np.cumsum([size["F"], size["SF"], size["QF"], size["I"], size["B"], size["SB"]])
         f_broad = size["F"] - 14 * g  # (the broad phase's fields close F and I: centre, radius, half, plane, box_half)
         offsets = [at[0], at[1], at[2], size["I"], at[4] - at[3], at[5] - at[3], f_broad, size["I"] - 2 * g,
-                   int(bool(pairs._moving_shapes))]
+                   int(bool(pairs._moving_shapes)), size["I"] + size["SI"], at[2] + len(prm), nj]
         self._dims = np.array([k, g, nr, nf, nc, cp.extra, nv, *offsets], np.int64)
         o = dict(zip(_OFFSETS, offsets))
         self._I, self._F, self._B = self._AI[:o["SI"]], self._AF[:o["SF"]], self._AB[:o["SB"]]
-        self._SF, self._SI, self._SB = self._AF[o["SF"]:o["QF"]], self._AI[o["SI"]:], self._AB[o["SB"]:o["QB"]]
-        self._prm = self._AF[o["prm"]:]
+        self._SF, self._SI, self._SB = self._AF[o["SF"]:o["QF"]], self._AI[o["SI"]:o["KI"]], self._AB[o["SB"]:o["QB"]]
+        self._prm = self._AF[o["prm"]:o["KF"]]
+        self._KI, self._KF = self._AI[o["KI"]:], self._AF[o["KF"]:]
         self.stage = {**_views(self._SF, lay["SF"]), **_views(self._SI, lay["SI"]), **_views(self._SB, lay["SB"])}
         query = {**_views(self._AF[o["QF"]:o["prm"]], lay["QF"]), **_views(self._AB[o["QB"]:], lay["QB"])}
         self._env_u = np.zeros((max(len(pairs.environment), 1), 2, 3))  # (v, a) of each translating shape
@@ -369,26 +389,23 @@ class CoalStep:
         self._moving = bool(pairs._moving_shapes)
         self._out_shape = (nr, 3 + nv)
         self._ok, self._kinds = self.stage["ok"], self.stage["kinds"]
+        self._last_raw = (self._p1, self._d, self._n)  # (CollisionPairs._set_last: the same arrays at every call)
+        self._features_read = (self._kinds, self._R, self._pos, self._read)  # (CollisionPairs._feature_stage)
         self._model_checked: Any = None  # the kinematics model whose nq was checked
         self._env_t: float | None = None  # the time of the translating shapes' motion in _env_u
+        self._points: list | None = None  # (e, gid, shape, view) of the shapes _move writes compiled (None: not known)
         self._no_mon, self._no_off = np.zeros(0), np.zeros(0, np.bool_)
         #: the rows switched off at the last call with ``monitor`` given (:func:`_off_rows`; else None)
         self.off: np.ndarray | None = None
-        m = pairs._model
-        if pairs.point_kinematics is None:
-            pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
+        self._pairs, self._m = pairs, pairs._model
+        self._settings: tuple | None = None  # the settings of bind
+        self._monitor: np.ndarray | None = None
+        self._use_pass()
+        m = self._m
         if m._raw_res is not None:  # load the fused kernel now: its first use (once a query has checked the view, or
             none = np.zeros(k, np.bool_)  # none is queried) otherwise lands in a timed step (numba's cache load)
-            self._query(m, none, none, np.inf, pairs.point_kinematics._cs, self._zero_v, False, False,
-                        False, 0.0, np.zeros(self._out_shape), self._no_mon, self._no_off)
-
-    def _query(self, m: Any, queried: np.ndarray, wanted: np.ndarray, limit: float, cs: Any, v: np.ndarray,
-               second: bool, features: bool, use_residual: bool, contact_limit: float, out: np.ndarray,
-               mon: np.ndarray, off: np.ndarray) -> int:
-        """:func:`_query_jets` with this scene's packed arrays and the forward pass's arrays ``cs`` (CompiledSites)."""
-        return int(_query_jets(m._raw_res, *m._raw_cols, queried, wanted, limit, self._AF, self._AI, self._AB,
-                               self._dims, cs.axes, cs.T, cs.Tdot, cs.support, v, second, features, use_residual,
-                               contact_limit, self._env_u, out, mon, off))
+            P, keep = self._table(np.zeros((g, 12)), none, none, 0.0, np.inf, 0.0, False, False, False, self._no_mon)
+            _query_jets(m._raw_res, self._zero_v, False, np.zeros(self._out_shape), self._no_off, P)
 
     def jets(self, pairs: Any, kin: Any, t: float, v: np.ndarray | None, within: float | None, cut: bool,
              use_residual: bool, monitor: np.ndarray | None = None) -> np.ndarray | None:
@@ -396,88 +413,81 @@ class CoalStep:
         order), exactly ``row_jets(*pairs.terms_arrays(kin, t, v is not None, within, cut), v, use_residual)``
         with the same ``last_*`` state; None where the general path must run (see the module docstring).
         ``monitor`` (d_safe [m], sign, influence [m] or inf): also :attr:`off`, the rows the QP switches off
-        (:func:`_off_rows`)."""
-        m = pairs._model
-        second = v is not None
+        (:func:`_off_rows`). :meth:`bind` (these settings), then :meth:`run`."""
+        if pairs is not self._pairs:
+            raise WbcvfiError("CoalStep.jets: the pairs of another CoalStep")
+        self.bind(within, cut, use_residual, monitor)
+        return self.run(kin, t, v)
+
+    def bind(self, within: float | None, cut: bool, use_residual: bool, monitor: np.ndarray | None) -> None:
+        """The settings of the next :meth:`run` s (those of :meth:`jets`; with the pairs' ``skipped_distance``,
+        ``second_order``, ``contact_within`` and point kinematics, read here): the compiled calls' arguments are
+        made again only when one of them differs from the last call's (``monitor``: the same array object; its
+        entries are read at each run)."""
+        p = self._pairs
+        settings = (within, bool(cut), bool(use_residual), None if monitor is None else id(monitor),
+                    p.skipped_distance, p.second_order, p.contact_within)
+        if settings != self._settings:
+            self._settings, self._monitor, self._args = settings, monitor, None
+
+    def run(self, kin: Any, t: float, v: np.ndarray | None) -> np.ndarray | None:
+        """:meth:`jets` with the settings of the last :meth:`bind`."""
+        pairs, m = self._pairs, self._m
         q = kin.q
-        if m._raw_oMg is None or q is None or (second and kin.v is None):
+        second = v is not None
+        vk = kin.v if second else None
+        if q is None or (second and vk is None) or not pairs.compiled:
             return None
-        env_u = self._env_u
-        if t != self._env_t:  # (the translating shapes' motion, once per t)
-            for e, shape in pairs._moving_shapes:
-                u = shape.uniform_motion(t)
-                if u is None:  # (a pose function: its motion differs from point to point)
-                    return None
-                env_u[e, 0], env_u[e, 1] = u[0], u[1]
-            self._env_t = t
+        if pairs.point_kinematics is not self._pk:  # (another pass given since: its arrays in the arguments)
+            self._use_pass()
+        if self._moving and not self._move(t):  # (the shapes' motion and placements, once per t)
+            return None
         if kin.model is not self._model_checked:
             pairs._check(kin)  # (the model's nq, once per kinematics model)
             self._model_checked = kin.model
-        if not m._raw_oMg_checked and not m.view_usable(kin.data, t):  # (the first call: the view checked)
+        if not m._raw_oMg_checked and not self._ready(kin, t):  # (the first call: the view checked)
             return None
-        if self._moving:
-            m.place_moving(t)
-        pk = pairs.point_kinematics
-        if pk is None:
-            pk = pairs.point_kinematics = PointKinematics.shared(pairs.robot.model)
-        cs = pk._cs
-        vk = kin.v if second else None
+        P, _, query_active, query_all, features, broad, contact_limit, queried, wanted, limit = self._args or self._arm()
+        cs = self._cs
         key = (q.tobytes(), None if vk is None else vk.tobytes())  # (the shared pass's state: PointKinematics)
         forward = key != cs.key  # (no pass when the controller's RowProgram or another item ran it at this state)
         cs.key = None
-        broad = within is not None
-        R, pos, lb, active = self._R, self._pos, self._lb, self._active
-        all_pairs = pairs._all_pairs
-        exact = pairs.skipped_distance == "exact"
-        changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, *cs.kin_tables, cs.X, cs.axes,
-                                     cs.T, cs.Tdot, m.local, m._raw_oMg, self._AF, self._AI, self._AB, self._dims,
-                                     float(within) if broad else 0.0, broad, m.mask)
+        changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, P)
         cs.key = key
-        queried = active if broad and not exact else all_pairs
-        wanted = active if exact else all_pairs
-        limit = float(within) if cut and broad else np.inf
-        none_queried = n_on == 0 and queried is active
-        if queried is all_pairs:
+        none_queried = n_on == 0 and query_active
+        if query_all:
             if not m._all_active:
-                m._activate(all_pairs)
+                m._activate(pairs._all_pairs)
         elif changed and not none_queried:
-            m._activate(active)
+            m._activate(self._active)
         if not none_queried:  # (no pair queried: nothing to compute, nothing read)
             pin.computeDistances(m.gm, m.gd)
-        features = pairs.second_order == "curvature"
-        contact_limit = float(pairs.contact_within if within is None else within)
         vv = self._zero_v if v is None else v
         out = np.empty(self._out_shape)
-        mon, off = (self._no_mon, self._no_off) if monitor is None else (monitor, np.empty(self.n_rows, np.bool_))
-        d, p1, n = self._d, self._p1, self._n
-        read, bad, measured = self._read, self._bad, self._measured
+        monitor = self._monitor
+        off = self._no_off if monitor is None else np.empty(self.n_rows, np.bool_)
         if m._raw_res_checked or (none_queried and m._raw_res is not None):  # (no pair queried: nothing to check)
-            status = _query_jets(m._raw_res, *m._raw_cols, queried, wanted, limit, self._AF, self._AI, self._AB,
-                                 self._dims, cs.axes, cs.T, cs.Tdot, cs.support, vv, second, features,
-                                 bool(use_residual), contact_limit, env_u, out, mon, off)
-            any_bad, all_measured = status & 1 != 0, status & 2 != 0
+            status = _query_jets(m._raw_res, vv, second, out, off, P)
+            rows = self._read
+            if status & 1:
+                rows = self._failed(broad, rows)
         else:  # (until a query has checked the results view: the bindings)
-            d, p1, n, read = m.read(None if queried is all_pairs else queried, None if wanted is all_pairs else wanted,
-                                    limit)
-            bad, measured, any_bad, all_measured = finish_query(d, p1, n, queried, read, lb, self._absurd)
-            status = 1
-        rows = read
-        if any_bad:
-            pairs._handle_failures(bad, lb if broad else None, R, pos, d, p1, n)
-            rows = read | (bad & active if broad else bad)
-        else:
-            pairs.last_failed = []
+            status, rows = self._bindings(queried, wanted, limit, broad)
         if status & 1:  # (the rows after the failures' bounds, or after the bindings' read)
-            _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, R, pos, d, p1,
-                       n, rows, cs.axes, cs.T, cs.Tdot, cs.support, vv, second, features, self._moving,
-                       bool(use_residual), contact_limit, env_u, out)
+            _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, self._R,
+                       self._pos, self._d, self._p1, self._n, rows, cs.axes, cs.T, cs.Tdot, cs.support, vv, second,
+                       features, self._moving, self._settings[2], contact_limit, self._env_u, out)
             if monitor is not None:
                 _off_rows(out, self._ok, monitor, off)
-        pairs.last_exact = None if all_measured else measured.copy()
-        pairs._last_raw = (p1, d, n)  # (CollisionPairs._set_last)
-        pairs._set_last_active(self._ok)  # (copied when read)
+        else:
+            if pairs.last_failed:
+                pairs.last_failed = []
+        pairs.last_exact = None if status & 2 else self._measured.copy()
+        pairs._last_raw = self._last_raw  # (CollisionPairs._set_last)
+        pairs._active_raw = self._ok  # (CollisionPairs._set_last_active: copied when read)
         pairs._stage = self.stage
         if second and features:
-            pairs._feature_stage = (self._kinds, R, pos, rows)
+            pairs._feature_stage = self._features_read if rows is self._read else (self._kinds, self._R, self._pos,
+                                                                                   rows)
         self.off = None if monitor is None else off
         return out
