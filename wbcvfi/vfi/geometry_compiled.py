@@ -32,7 +32,6 @@ import numpy as np
 
 from wbcvfi.vfi.geometry_features import _ANGLE_TOL, _CORE_TOL, _box_corners
 from wbcvfi.vfi.geometry_rows import _GAP_WEIGHT
-from wbcvfi.vfi.hull_walk import WALK_MIN_BAND, WALK_MIN_SUPPORT, band
 
 __all__ = ["KIND_NAMES"]
 
@@ -104,34 +103,37 @@ def _plane_basis(n0, n1, n2, T):  # noqa: ANN001, ANN202 - T (3, 2) = [n × a / 
 
 
 @numba.njit(**_JIT)
-def _support(V, R, s, tol, ntol, reach, GR, o, near, h, mark, seen):  # noqa: ANN001, ANN202
+def _support(V, R, s, tol, ntol, near, h, reach):  # noqa: ANN001, ANN202
     """Support set of vertices V (N, 3) (local) of a body at rotation R along the world direction s:
-    near[:count] = the j (ascending) with h_j ≥ max h − tol − ntol·|V_j − V_top| (``reach`` ≥ the largest
-    vertex-to-vertex distance [m]; the body's walk block at GR[o], :func:`~wbcvfi.vfi.hull_walk.band`; h (≥ N,)
-    float, mark (≥ N,) int8 zero, seen (≥ N,): scratch); returns (top, count, hmax)."""
+    near[j] = h_j ≥ max h − tol − ntol·|V_j − V_top| (h: scratch (≥ N,); ``reach`` ≥ the largest
+    vertex-to-vertex distance [m]); returns (top, count, hmax)."""
     s0 = R[0, 0] * s[0] + R[1, 0] * s[1] + R[2, 0] * s[2]
     s1 = R[0, 1] * s[0] + R[1, 1] * s[1] + R[2, 1] * s[2]
     s2 = R[0, 2] * s[0] + R[1, 2] * s[1] + R[2, 2] * s[2]
-    walk = V.shape[0] > WALK_MIN_SUPPORT
-    m, top, hmax = band(V, GR, o, s0, s1, s2, -np.inf, tol + ntol * reach, reach, walk, h, mark, seen, near)
+    N = V.shape[0]
+    top, hmax = 0, -np.inf
+    for j in range(N):
+        h[j] = V[j, 0] * s0 + V[j, 1] * s1 + V[j, 2] * s2
+        if h[j] > hmax:
+            hmax, top = h[j], j
     count = 0
     floor = hmax - tol
     loose = floor - ntol * reach  # a superset: the lever |V_j − V_top| is at most ``reach``
-    for c in range(m):  # (ascending: near[count] ≤ near[c])
-        j = near[c]
+    for j in range(N):
+        near[j] = False
         if h[j] < loose:
             continue
         e0, e1, e2 = V[j, 0] - V[top, 0], V[j, 1] - V[top, 1], V[j, 2] - V[top, 2]
-        if h[j] >= floor - ntol * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2):
-            near[count] = j
+        near[j] = h[j] >= floor - ntol * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        if near[j]:
             count += 1
     return top, count, hmax
 
 
 @numba.njit(**_JIT)
-def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, reach, GR, o, near, h, mark, seen):  # noqa: ANN001, ANN202
+def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noqa: ANN001, ANN202
     """Vertex / edge / face feature of a polytope side (PolytopeBatch.features); returns (kind, face, known)."""
-    top, count, _ = _support(V, R, S, tol, ntol, reach, GR, o, near, h, mark, seen)
+    top, count, _ = _support(V, R, S, tol, ntol, near, h, reach)
     T[:, :] = 0.0
     if count <= 1:  # a vertex: it must coincide with coal's witness point
         for a in range(3):
@@ -144,22 +146,26 @@ def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, reach, GR, o, near, h, 
         return _K_VERTEX, False, True
     for a in range(3):
         core[a] = P[a]
-    f = near[0]
+    f = -1
+    for j in range(V.shape[0]):
+        if near[j]:
+            f = j
+            break
     sqmax, longest = -1.0, -1
-    for c in range(count):
-        j = near[c]
-        sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
-        if sq > sqmax:
-            sqmax, longest = sq, j
+    for j in range(V.shape[0]):
+        if near[j]:
+            sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
+            if sq > sqmax:
+                sqmax, longest = sq, j
     scale = math.sqrt(max(sqmax, 1e-300))
     e0, e1, e2 = ((V[longest, 0] - V[f, 0]) / scale, (V[longest, 1] - V[f, 1]) / scale,
                   (V[longest, 2] - V[f, 2]) / scale)
     off = -np.inf
-    for c in range(count):
-        j = near[c]
-        E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
-        pr = E0 * e0 + E1 * e1 + E2 * e2
-        off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
+    for j in range(V.shape[0]):
+        if near[j]:
+            E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
+            pr = E0 * e0 + E1 * e1 + E2 * e2
+            off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
     band = tol + ntol * math.sqrt(sqmax)
     if off < band * band:  # an edge: its line must pass through coal's witness point
         for a in range(3):
@@ -222,31 +228,36 @@ def _side_feature(gk, rad, hl, V, R, t, P, S, tol, ntol, core, T):  # noqa: ANN0
 
 
 @numba.njit(**_JIT)
-def _face(V, R, t, s, tol, ntol, centre, reach, GR, o, near, h, mark, seen):  # noqa: ANN001, ANN202
+def _face(V, R, t, s, tol, ntol, centre, near, h, reach):  # noqa: ANN001, ANN202
     """Radius [m] of the face of vertices V (local) extreme along s, its world centre in ``centre``;
     −1 if the support set is not a face (fewer than 3 vertices, or collinear; ContactRows._face)."""
-    top, count, _ = _support(V, R, s, tol, ntol, reach, GR, o, near, h, mark, seen)
+    N = V.shape[0]
+    top, count, _ = _support(V, R, s, tol, ntol, near, h, reach)
     if count < 3:
         return -1.0
-    f = near[0]
+    f = -1
+    for j in range(N):
+        if near[j]:
+            f = j
+            break
     sqmax, longest = -1.0, -1
-    for c in range(count):
-        j = near[c]
-        sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
-        if sq > sqmax:
-            sqmax, longest = sq, j
+    for j in range(N):
+        if near[j]:
+            sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
+            if sq > sqmax:
+                sqmax, longest = sq, j
     r = math.sqrt(sqmax)
     e0, e1, e2 = (V[longest, 0] - V[f, 0]) / r, (V[longest, 1] - V[f, 1]) / r, (V[longest, 2] - V[f, 2]) / r
     off = -np.inf
     c = np.zeros(3)
-    for k in range(count):
-        j = near[k]
-        E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
-        pr = E0 * e0 + E1 * e1 + E2 * e2
-        off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
-        c[0] += V[j, 0]
-        c[1] += V[j, 1]
-        c[2] += V[j, 2]
+    for j in range(N):
+        if near[j]:
+            E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
+            pr = E0 * e0 + E1 * e1 + E2 * e2
+            off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
+            c[0] += V[j, 0]
+            c[1] += V[j, 1]
+            c[2] += V[j, 2]
     if off <= (tol + ntol * r) ** 2:  # collinear: an edge
         return -1.0
     for a in range(3):
@@ -255,11 +266,11 @@ def _face(V, R, t, s, tol, ntol, centre, reach, GR, o, near, h, mark, seen):  # 
     for a in range(3):
         sl[a] = R[0, a] * s[0] + R[1, a] * s[1] + R[2, a] * s[2]
     rad2 = 0.0
-    for k in range(count):
-        j = near[k]
-        C0, C1, C2 = V[j, 0] - c[0], V[j, 1] - c[1], V[j, 2] - c[2]
-        pr = C0 * sl[0] + C1 * sl[1] + C2 * sl[2]
-        rad2 = max(rad2, (C0 - pr * sl[0]) ** 2 + (C1 - pr * sl[1]) ** 2 + (C2 - pr * sl[2]) ** 2)
+    for j in range(N):
+        if near[j]:
+            C0, C1, C2 = V[j, 0] - c[0], V[j, 1] - c[1], V[j, 2] - c[2]
+            pr = C0 * sl[0] + C1 * sl[1] + C2 * sl[2]
+            rad2 = max(rad2, (C0 - pr * sl[0]) ** 2 + (C1 - pr * sl[1]) ** 2 + (C2 - pr * sl[2]) ** 2)
     for a in range(3):
         centre[a] = R[a, 0] * c[0] + R[a, 1] * c[1] + R[a, 2] * c[2] + t[a]
     return math.sqrt(rad2)
@@ -303,14 +314,11 @@ def _sort_by_key_gap(keys, gap, m, order, tmp):  # noqa: ANN001, ANN202
 
 @numba.njit(**_JIT)
 def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, margin, spacing, extra, tol, ntol,
-            out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, dist, GR, mark, seen):  # noqa: ANN001, ANN202
+            out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, dist):  # noqa: ANN001, ANN202
     """Up to ``extra`` contact rows of pair i (ContactRows.select): vertices, sides and gaps; returns their count.
-    X, L, G, SD, near, h, dist, mark (int8, zero), seen: scratch arrays (≥ the two sides' vertex counts), B (3, 2),
-    v3 (4, 3), iscr (5, ≥ that and ≥ extra) int64: the caller's (no allocation per pair; dist may be h, written
-    after the last candidate); GR: the walk blocks (:func:`~wbcvfi.vfi.hull_walk.graph_table`; CV's after FV's).
-    A side's candidates (gap ≤ margin, in ascending index) come from :func:`~wbcvfi.vfi.hull_walk.band`, after
-    B's face (no face: no rows on that side, the contact rows' rule)."""
-    ng = cv_count.shape[0]
+    X, L, G, SD, near, h, dist: scratch arrays (≥ the two sides' vertex counts), B (3, 2), v3 (4, 3), iscr (5, ≥ that
+    and ≥ extra) int64: the caller's (no allocation per pair; dist may be h, written after the last _face). B's face
+    comes first on each side: without one the side has no rows (ContactRows.select) and A is not scanned."""
     _plane_basis(n[0], n[1], n[2], B)
     mid, centre, s_a, s_b = v3[0], v3[1], v3[2], v3[3]
     for a in range(3):
@@ -326,9 +334,10 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
             s_a[a] = sgn * n[a]
             s_b[a] = -s_a[a]
         radius, c0, c1 = np.inf, 0.0, 0.0  # B's face (a flat B: unbounded)
-        if not flat[gb]:  # (first: without a face on B this side has no rows, whatever A's candidates)
+        if not flat[gb]:  # first: without a face on B this side has no rows, whatever A's candidates (the scan
+            # stopped at its first candidate away from the witness), so A's vertices are not scanned
             radius = _face(CV[cv_start[gb]:cv_start[gb] + cv_count[gb]], R[gb], pos[gb], s_b, tol, ntol, centre,
-                           cv_reach[gb], GR, GR[ng + gb], near, h, mark, seen)
+                           near, h, cv_reach[gb])
             if radius < 0.0:
                 continue
             c0 = (centre[0] - mid[0]) * B[0, 0] + (centre[1] - mid[1]) * B[1, 0] + (centre[2] - mid[2]) * B[2, 0]
@@ -339,11 +348,8 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
         sl1 = Ra[0, 1] * s_a[0] + Ra[1, 1] * s_a[1] + Ra[2, 1] * s_a[2]
         sl2 = Ra[0, 2] * s_a[0] + Ra[1, 2] * s_a[1] + Ra[2, 2] * s_a[2]
         base = s_a[0] * (w[0] - ta[0]) + s_a[1] * (w[1] - ta[1]) + s_a[2] * (w[2] - ta[2])
-        nc_a, _, _ = band(V, GR, GR[ng + ga], sl0, sl1, sl2, base - margin, np.inf, cv_reach[ga],
-                          V.shape[0] > WALK_MIN_BAND, h, mark, seen, near)
-        for ca in range(nc_a):  # (ascending vertex index, as the scan)
-            j = near[ca]
-            gap = base - h[j]
+        for j in range(V.shape[0]):
+            gap = base - (V[j, 0] * sl0 + V[j, 1] * sl1 + V[j, 2] * sl2)
             if gap > margin:
                 continue
             x0 = Ra[0, 0] * V[j, 0] + Ra[0, 1] * V[j, 1] + Ra[0, 2] * V[j, 2] + ta[0]
@@ -409,11 +415,10 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
 @numba.njit(**_JIT)
 def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start, cv_count, cv_reach, flat, eligible, slot,
               R, pos, d, p1, n, active, features, contact_limit, tol, ntol, margin, spacing, extra,
-              P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset, GR):  # noqa: ANN001, ANN201
+              P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset):  # noqa: ANN001, ANN201
     """Features of both sides of every pair (if ``features``) and the contact rows: row points P (rows, 2, 3),
     core distances D (k,), tangent bases T1, T2 (k, 3, 2), face flags (k, 2), known (k,), kinds (k, 2), row
-    distances d_row (rows,), the plane side of each contact row (−1: none), ok (rows,) and the contact gaps
-    (GR: the walk blocks of FV and CV, :func:`~wbcvfi.vfi.hull_walk.graph_table`)."""
+    distances d_row (rows,), the plane side of each contact row (−1: none), ok (rows,) and the contact gaps."""
     k = pg.shape[0]
     nr = P.shape[0]
     core = np.empty(3)
@@ -421,7 +426,7 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
     nmax = 1
     for g in range(gk.shape[0]):
         nmax = max(nmax, fv_count[g], 2 * cv_count[g])
-    near, seen, mark = np.empty(2 * nmax, np.int64), np.empty(2 * nmax, np.int64), np.zeros(2 * nmax, np.int8)
+    near = np.empty(2 * nmax, np.bool_)
     h = np.empty(2 * nmax)
     X = np.empty((2 * nmax, 3))
     L = np.empty((2 * nmax, 2))
@@ -461,7 +466,7 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
                 Tm[:, :] = 0.0
             elif gk[g] == _G_POLY:
                 kind, fc, kk = _polytope_feature(FV[fv_start[g]:fv_start[g] + fv_count[g]], R[g], pos[g], Pw, S,
-                                                 tol, ntol, core, Tm, fv_reach[g], GR, GR[g], near, h, mark, seen)
+                                                 tol, ntol, core, Tm, near, h, fv_reach[g])
                 rho = 0.0
             else:
                 kind, rho, fc, kk = _side_feature(gk[g], grad[g], ghl[g], FV, R[g], pos[g], Pw, S, tol, ntol,
@@ -492,7 +497,7 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
         for a in range(3):
             p2[a] = p1[i, a] + d[i] * n[i, a]
         c = _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1[i], p2, n[i], margin, spacing,
-                    extra, tol, ntol, out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, h, GR, mark, seen)
+                    extra, tol, ntol, out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, h)
         for j in range(c):
             r = first + j
             for a in range(3):

@@ -19,7 +19,6 @@ from wbcvfi.vfi.geometry_compiled import _G_FLAT, _classify, _flat_table, _geome
 from wbcvfi.vfi.geometry_features import DEFAULT_NORMAL_TOL
 from wbcvfi.vfi.geometry_results import failed_queries, finish_query  # (the failure checks; re-exported)
 from wbcvfi.vfi.geometry_rows import contact_vertices
-from wbcvfi.vfi.hull_walk import graph_table
 
 __all__ = ["CompiledPairRows", "failed_queries", "finish_query"]
 
@@ -338,7 +337,6 @@ class CompiledPairRows:
         self.CV, self.cv_start, self.cv_count = _flat_table([contact_vertices(g) for g in shapes])
         self.fv_reach = _reach(self.FV, self.fv_start, self.fv_count)
         self.cv_reach = _reach(self.CV, self.cv_start, self.cv_count)
-        self.GR = graph_table((self.FV, self.fv_start, self.fv_count), (self.CV, self.cv_start, self.cv_count))
         self.flat = np.array([c[0] == _G_FLAT for c in kinds], np.bool_)
         self.pg = np.ascontiguousarray(pair_geoms, dtype=np.int64).reshape(-1, 2)
         self.joints = np.ascontiguousarray(joints, dtype=np.int64).reshape(-1, 2)
@@ -395,7 +393,7 @@ class CompiledPairRows:
                   np.ascontiguousarray(R), np.ascontiguousarray(pos), d, p1, n, active, features,
                   float(contact_limit), self.tol, self.ntol, self.margin, self.spacing, self.extra,
                   out["P"], out["D"], out["T1"], out["T2"], out["face"], out["known"], out["kinds"], out["d_row"],
-                  out["plane_side"], out["ok"], out["gaps"], float(unused_offset), self.GR)
+                  out["plane_side"], out["ok"], out["gaps"], float(unused_offset))
         return out
 
     def terms(self, pk: Any, q: np.ndarray, v: np.ndarray | None, t: float, R: np.ndarray, pos: np.ndarray,

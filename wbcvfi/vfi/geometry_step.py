@@ -66,14 +66,12 @@ def violation_into(d, d_safe, sign, out):  # noqa: ANN001, ANN201
 
 
 # ------------------------------------------------------------------------------------------ packing
-def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int,
-             ngr: int = 0) -> dict[str, list[tuple[str, tuple[int, ...]]]]:
-    """The fields of the packed arrays, in order (the numba unpackers below take them in this order; ngr: the
-    length of the hull-walk table GR, :func:`~wbcvfi.vfi.hull_walk.graph_table`)."""
+def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int) -> dict[str, list[tuple[str, tuple[int, ...]]]]:
+    """The fields of the packed arrays, in order (the numba unpackers below take them in this order)."""
     return {
         "I": [("pg", (k, 2)), ("gk", (g,)), ("fv_start", (g,)), ("fv_count", (g,)), ("cv_start", (g,)),
               ("cv_count", (g,)), ("slot", (k,)), ("joints", (k, 2)), ("row_pair", (nr,)), ("env_of_row", (nr,)),
-              ("GR", (ngr,)), ("kind", (g,)), ("geom_joint", (g,))],
+              ("kind", (g,)), ("geom_joint", (g,))],
         "F": [("grad", (g,)), ("ghl", (g,)), ("fv_reach", (g,)), ("cv_reach", (g,)), ("FV", (nf, 3)), ("CV", (nc, 3)),
               ("centre", (g, 3)), ("radius", (g,)), ("half", (g, 3)), ("plane", (g, 4)), ("box_half", (g, 3))],
         "B": [("flat", (g,)), ("eligible", (k,))],
@@ -114,8 +112,7 @@ def _take(A, at, n):  # noqa: ANN001, ANN202
 
 @numba.njit(**_JIT)
 def _unpack_static(I, F, B, k, g, nr, nf, nc):  # noqa: ANN001, ANN201, PLR0914
-    """The static tables (the order of :func:`_layouts`' I, F, B; GR: the rest of I before the broad phase's
-    2g entries)."""
+    """The static tables (the order of :func:`_layouts`' I, F, B)."""
     at = 0
     pg, at = _take(I, at, 2 * k)
     gk, at = _take(I, at, g)
@@ -127,7 +124,6 @@ def _unpack_static(I, F, B, k, g, nr, nf, nc):  # noqa: ANN001, ANN201, PLR0914
     joints, at = _take(I, at, 2 * k)
     row_pair, at = _take(I, at, nr)
     env_of_row, at = _take(I, at, nr)
-    GR = I[at:I.shape[0] - 2 * g]
     at = 0
     grad, at = _take(F, at, g)
     ghl, at = _take(F, at, g)
@@ -137,7 +133,7 @@ def _unpack_static(I, F, B, k, g, nr, nf, nc):  # noqa: ANN001, ANN201, PLR0914
     CV, at = _take(F, at, 3 * nc)
     flat, eligible = B[:g], B[g:g + k]
     return (pg.reshape((k, 2)), gk, fv_start, fv_count, cv_start, cv_count, slot, joints.reshape((k, 2)), row_pair,
-            env_of_row, grad, ghl, fv_reach, cv_reach, FV.reshape((nf, 3)), CV.reshape((nc, 3)), flat, eligible, GR)
+            env_of_row, grad, ghl, fv_reach, cv_reach, FV.reshape((nf, 3)), CV.reshape((nc, 3)), flat, eligible)
 
 
 @numba.njit(**_JIT)
@@ -257,7 +253,7 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     [d, ḋ, d̈₀, J] (rows, 3 + nv) into ``jets``; returns whether any row has derivatives."""
     k, g, nr, nf, nc, extra, nv = dims[0], dims[1], dims[2], dims[3], dims[4], dims[5], dims[6]
     (pg, gk, fv_start, fv_count, cv_start, cv_count, slot, joints, row_pair, env_of_row, grad, ghl, fv_reach,
-     cv_reach, FV, CV, flat, eligible, GR) = _unpack_static(I, F, B, k, g, nr, nf, nc)
+     cv_reach, FV, CV, flat, eligible) = _unpack_static(I, F, B, k, g, nr, nf, nc)
     (P, D, T1, T2, d_row, gaps, env_v, env_a, env_om, zeta, acc, zeta_dot, kinds, plane_side, face, known,
      ok) = _unpack_stage(SF, SI, SB, k, nr, nv)
     tol, ntol, margin, spacing, unused_offset, same_tol = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5]
@@ -266,7 +262,7 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     classify_features = features and second
     _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start, cv_count,
               cv_reach, flat, eligible, slot, R, pos, d, p1, n, act, classify_features, contact_limit, tol, ntol,
-              margin, spacing, extra, P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset, GR)
+              margin, spacing, extra, P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset)
     any_ok = False
     for r in range(nr):
         any_ok |= ok[r]
@@ -338,12 +334,12 @@ class CoalStep:
     def __init__(self, pairs: Any, nv: int, absurd: float, unused_offset: float, same_tol: float) -> None:
         cp = pairs._compiled
         k, g, nr, nf, nc = len(cp.pg), len(cp.gk), int(cp.n_rows), len(cp.FV), len(cp.CV)
-        lay = _layouts(k, g, nr, nf, nc, nv, len(cp.GR))
+        lay = _layouts(k, g, nr, nf, nc, nv)
         tables = {"pg": cp.pg, "gk": cp.gk, "fv_start": cp.fv_start, "fv_count": cp.fv_count, "cv_start": cp.cv_start,
                   "cv_count": cp.cv_count, "slot": cp.slot, "joints": cp.joints, "row_pair": pairs.row_pair,
                   "env_of_row": pairs._env_of_row, "grad": cp.grad, "ghl": cp.ghl, "fv_reach": cp.fv_reach,
                   "cv_reach": cp.cv_reach, "FV": cp.FV, "CV": cp.CV, "flat": cp.flat, "eligible": cp.eligible,
-                  "GR": cp.GR, "kind": cp._kind, "geom_joint": pairs._model.geom_joint, "centre": cp._centre,
+                  "kind": cp._kind, "geom_joint": pairs._model.geom_joint, "centre": cp._centre,
                   "radius": cp._radius, "half": cp._half, "plane": cp._plane, "box_half": cp._box_half}
         size = {key: sum(int(np.prod(shape)) for _, shape in lay[key]) for key in lay}
         prm = [cp.tol, cp.ntol, cp.margin, cp.spacing, unused_offset, same_tol, float(absurd)]
