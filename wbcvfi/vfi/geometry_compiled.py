@@ -317,7 +317,8 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
             out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, dist):  # noqa: ANN001, ANN202
     """Up to ``extra`` contact rows of pair i (ContactRows.select): vertices, sides and gaps; returns their count.
     X, L, G, SD, near, h, dist: scratch arrays (≥ the two sides' vertex counts), B (3, 2), v3 (4, 3), iscr (5, ≥ that
-    and ≥ extra) int64: the caller's (no allocation per pair; dist may be h, written after the last _face)."""
+    and ≥ extra) int64: the caller's (no allocation per pair; dist may be h, written after the last _face). B's face
+    comes first on each side: without one the side has no rows (ContactRows.select) and A is not scanned."""
     _plane_basis(n[0], n[1], n[2], B)
     mid, centre, s_a, s_b = v3[0], v3[1], v3[2], v3[3]
     for a in range(3):
@@ -332,14 +333,21 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
         for a in range(3):
             s_a[a] = sgn * n[a]
             s_b[a] = -s_a[a]
+        radius, c0, c1 = np.inf, 0.0, 0.0  # B's face (a flat B: unbounded)
+        if not flat[gb]:  # first: without a face on B this side has no rows, whatever A's candidates (the scan
+            # stopped at its first candidate away from the witness), so A's vertices are not scanned
+            radius = _face(CV[cv_start[gb]:cv_start[gb] + cv_count[gb]], R[gb], pos[gb], s_b, tol, ntol, centre,
+                           near, h, cv_reach[gb])
+            if radius < 0.0:
+                continue
+            c0 = (centre[0] - mid[0]) * B[0, 0] + (centre[1] - mid[1]) * B[1, 0] + (centre[2] - mid[2]) * B[2, 0]
+            c1 = (centre[0] - mid[0]) * B[0, 1] + (centre[1] - mid[1]) * B[1, 1] + (centre[2] - mid[2]) * B[2, 1]
         w = p1 if side == 0 else p2
         Ra, ta = R[ga], pos[ga]
         sl0 = Ra[0, 0] * s_a[0] + Ra[1, 0] * s_a[1] + Ra[2, 0] * s_a[2]
         sl1 = Ra[0, 1] * s_a[0] + Ra[1, 1] * s_a[1] + Ra[2, 1] * s_a[2]
         sl2 = Ra[0, 2] * s_a[0] + Ra[1, 2] * s_a[1] + Ra[2, 2] * s_a[2]
         base = s_a[0] * (w[0] - ta[0]) + s_a[1] * (w[1] - ta[1]) + s_a[2] * (w[2] - ta[2])
-        radius = -2.0  # B's face, computed on first need
-        c0 = c1 = 0.0
         for j in range(V.shape[0]):
             gap = base - (V[j, 0] * sl0 + V[j, 1] * sl1 + V[j, 2] * sl2)
             if gap > margin:
@@ -351,17 +359,6 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
             l1 = (x0 - mid[0]) * B[0, 1] + (x1 - mid[1]) * B[1, 1] + (x2 - mid[2]) * B[2, 1]
             if not (l0 * l0 + l1 * l1 > spacing * spacing):
                 continue
-            if radius == -2.0:
-                if flat[gb]:
-                    radius = np.inf
-                else:
-                    radius = _face(CV[cv_start[gb]:cv_start[gb] + cv_count[gb]], R[gb], pos[gb], s_b, tol, ntol,
-                                   centre, near, h, cv_reach[gb])
-                    if radius >= 0.0:
-                        c0 = (centre[0] - mid[0]) * B[0, 0] + (centre[1] - mid[1]) * B[1, 0] + (centre[2] - mid[2]) * B[2, 0]
-                        c1 = (centre[0] - mid[0]) * B[0, 1] + (centre[1] - mid[1]) * B[1, 1] + (centre[2] - mid[2]) * B[2, 1]
-            if radius < 0.0:
-                break  # B shows no face on this side
             if math.isfinite(radius):
                 if (l0 - c0) ** 2 + (l1 - c1) ** 2 > (radius + margin) ** 2:
                     continue
