@@ -5,8 +5,8 @@ one from numba's cache took 10-30 ms (issue #8: no step over 5 ms).
 Checked in a fresh interpreter (a kernel already loaded by another test would hide a late load): the count of
 loaded specializations of every wbcvfi kernel before and after each step of the run (the logging between the
 steps may load its own), on
-bimanual_cdts cqp (coal rows, CDTS) and multicontact_table_torque task_only (a 34-DOF humanoid that brakes
-at its 182nd step)."""
+sovfi_dynamic_obstacle sovfi (coal rows against a translating ball, run first), bimanual_cdts cqp (coal rows, CDTS)
+and multicontact_table_torque task_only (a 34-DOF humanoid that brakes at its 182nd step)."""
 
 from __future__ import annotations
 
@@ -57,7 +57,8 @@ SCRIPT = textwrap.dedent("""
 
     Controller.warm_up, Controller.step = warmed, timed
     late = {}
-    for experiment, case, duration in (("bimanual_cdts", "cqp", 1.0), ("multicontact_table_torque", "task_only", 2.0)):
+    for experiment, case, duration in (("sovfi_dynamic_obstacle", "sovfi", 0.5), ("bimanual_cdts", "cqp", 1.0),
+                                       ("multicontact_table_torque", "task_only", 2.0)):
         path = experiments_dir() / f"{experiment}.yaml"
         cfg = expand_cases(load_experiment(path), file=str(path))[case]
         cfg["time"]["duration"] = duration
@@ -74,6 +75,7 @@ def test_no_kernel_is_loaded_after_warm_up():
     out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     late = json.loads(out.stdout.strip().splitlines()[-1])
+    assert late["sovfi_dynamic_obstacle"] == {}, late  # (a translating ball: its compiled placement, first case run)
     assert late["bimanual_cdts"] == {}, late
     assert late["multicontact_table_torque"] == {}, late
     assert late["multicontact_table_torque:braking"] > 0  # the braking path ran in the loop
