@@ -268,3 +268,34 @@ def test_exact_distances_between_steps_leave_the_steps_activation(ur5):
             assert d.tobytes() == d_ref.tobytes()
             queried += len(idx)
     assert queried > 10
+
+
+def test_unchanged_settings_bind_once_and_the_monitors_share_one_bound(ur5):
+    """With settings unchanged, the constraint binds its CoalStep once (no bind per step) and its monitors share one
+    read-only bound array d_safe (k,) across steps, also when every step's monitor is read (as the runner's logs
+    read them): the bound and the bound settings are two attributes, not one."""
+    from wbcvfi.vfi.geometry_step import CoalStep
+
+    pairs = _pairs(ur5)
+    c = CoalConstraint("coal", pairs, d_safe=0.02, influence=0.1)
+    kin = Kinematics(ur5.model)
+    binds = []
+    bind = CoalStep.bind
+
+    def counted(self, *args, **kwargs):
+        binds.append(args)
+        return bind(self, *args, **kwargs)
+
+    bounds = []
+    CoalStep.bind = counted
+    try:
+        for s, q, v, t in _states(ur5, 8, 3):
+            kin.update(q, v, poses=False)
+            jets = c.jets(kin, t, v)
+            mon = c.monitor(jets[:, 0], q)
+            bounds.append(mon.bound)
+    finally:
+        CoalStep.bind = bind
+    assert len(binds) == 1, binds
+    assert all(b is bounds[0] for b in bounds) and not bounds[0].flags.writeable
+    np.testing.assert_array_equal(bounds[0], np.full(c.k_pairs, 0.02))

@@ -300,7 +300,7 @@ class CoalConstraint(ExternalConstraint):
         self._mon = np.zeros(3)
         self._step_settings: tuple = (None, False, True)  # (within [m] or None, cut, use_residual) of _mon_key
         self._step_kin: Any = None  # the Kinematics object the pairs' CoalStep was first run with
-        self._bound: tuple | None = None  # the CoalStep's settings object of this constraint's last bind
+        self._bound_settings: tuple | None = None  # the CoalStep's settings object of this constraint's last bind
         self._off: np.ndarray | None = None  # off_rows of the last jets
         self._last_jets: np.ndarray | None = None
         self._qp_names: list[str] | None = None
@@ -332,19 +332,19 @@ class CoalConstraint(ExternalConstraint):
             self._mon = np.array([self.d_safe, self.sign, np.inf if self.influence is None else self.influence])
             within = pairs.active_within if self.influence is None else self.d_safe + self.influence
             self._step_settings = (within, self.side == "outside" and within is not None, bool(self.use_residual))
-            self._mon_key, self._bound = key, None
+            self._mon_key, self._bound_settings = key, None
         within, cut, residual = self._step_settings
         step = pairs._step
         if step is not None and kin is self._step_kin:  # (the step built, for this kinematics object)
-            if step._settings is not self._bound:  # (bound by another caller since, or the key changed)
+            if step._settings is not self._bound_settings:  # (bound by another caller since, or the key changed)
                 step.bind(within, cut, residual, self._mon)
-                self._bound = step._settings
+                self._bound_settings = step._settings
             jets = step.run(kin, t, v)
         else:
             jets = pairs.step_jets(kin, t, v, within, cut, residual, self._mon)
             step = pairs._step
             if step is not None and isinstance(kin, Kinematics):
-                self._step_kin, self._bound = kin, step._settings
+                self._step_kin, self._bound_settings = kin, step._settings
         if jets is not None:  # (the compiled per-step path: the same jets in one compiled call around coal's query)
             self._off, self._last_jets = step.off, jets
             return jets
