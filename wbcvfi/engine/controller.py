@@ -403,9 +403,7 @@ class Controller(RowReports):
                 M, nle = P.dot(M), P.dot(nle)
         limits = self.limits
         effort = M is not None and limits.effort
-        tables = limits.__dict__.get("_compiled") if type(limits) is JointLimits else None  # (tables' own cache)
-        if tables is None or tables.model is not self.model:
-            tables = limits.tables(self.model)
+        tables = limits.tables(self.model)  # (built once per model: JointLimits' own cache)
         if self.order == 1:
             args = (None, E, f, offmask, tables, q, None, self.velocity_limit, None, None)
         else:
@@ -438,7 +436,7 @@ class Controller(RowReports):
         qp = self.qp
         if self.order == 2:  # q̈ = −k q̇ (formed only if the step brakes)
             qp.brake_at(self.brake_gain, v)
-        elif qp._brake_u is not None or qp._brake_kv is not None:
+        else:
             qp.brake = None
         u = qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], True, *args[4:])
         if self.level2 is not None:  # (u finite: JetQP.solve_at returns no NaN/inf, it raises NonFiniteError)

@@ -340,8 +340,7 @@ class JetQP(InfeasibleSteps):
                 or (lower is not None and lower.ndim != 1) or (upper is not None and upper.ndim != 1)
                 or (C is not None and C.ndim != 2) or (c is not None and _ndim(c) != 1)
                 or (E is not None and _ndim(E) != 2)
-                or (limits is not None and (q is None or (q.ndim if type(q) is np.ndarray else np.ndim(q)) != 1
-                                            or (v is not None and (v.ndim if type(v) is np.ndarray else np.ndim(v)) != 1)))):
+                or (limits is not None and (q is None or _ndim(q) != 1 or (v is not None and _ndim(v) != 1)))):
             self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
             raise ShapeError("JetQP: jets, row parameters, off, box, C, c, E or q, v of the wrong dimension")
         k = rp.shape[1]
