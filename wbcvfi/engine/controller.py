@@ -39,7 +39,7 @@ from wbcvfi.engine.qp import JetQP, RowParameters
 from wbcvfi.errors import NonFiniteError, ShapeError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.vfi.compiled import RowProgram
-from wbcvfi.vfi.jets import task_jets, without_residual
+from wbcvfi.vfi.jets import task_jets
 
 __all__ = ["Controller", "MODES"]
 
@@ -98,8 +98,7 @@ class Controller(RowReports):
             if c.compiled:
                 self._rows[c.name] = c.register(self.program)
         self._plan = plan.items(self.constraints, self._rows, self.order, self.program)
-        self._has_static = any(it.kind == plan.STATIC for it in self._plan)
-        self._finite_in_program = self.program.k > 0 and not self._has_static  # (q, v tested in its call)
+        self._finite_in_program = self.program.k > 0  # (q, v tested in its call)
         self._segments: dict[tuple[bool, ...], plan.Layout] = {}  # per enforced flags: segments, last row layout
         self._layout = plan.Layout([])  # the last step's, and the enforced set it was planned for (and a copy)
         self._enforced_as: tuple[Any, Any] = (None, None)
@@ -210,9 +209,6 @@ class Controller(RowReports):
     def _evaluate(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
         vv = v if self.order == 2 else None
         program, kin = self.program, self.kin
-        jets0 = None
-        if self._has_static and vv is not None:  # use_residual=False rows need ζ and ζ_tt too (d̈₀ at q̇ = 0)
-            jets0 = program.jets(q, None, t).copy()
         jets = (program.checked_jets(q, vv, t) if self._finite_in_program else program.jets(q, vv, t)) \
             if program.k else self._no_jets
         if jets is None:  # (q or v not finite: raised here, nothing written; else only qᵀq + vᵀv overflowed)
@@ -279,14 +275,7 @@ class Controller(RowReports):
                 monitors[it.index] = ExternalMonitor(c, qc, vc, t)
                 continue
             if seg == _ONE:
-                if view is not None:  # (compiled, consecutive rows)
-                    cj = view
-                elif it.kind == plan.COMPILED:
-                    cj = jets[it.rows]
-                elif vv is None:  # use_residual=False (β_res = 0): ḋ at q̇ = 0 without ζ
-                    cj = jets[it.static]
-                else:
-                    cj = without_residual(jets[it.rows], jets[it.static], jets0[it.rows])
+                cj = view if view is not None else jets[it.rows]  # (a view: compiled, consecutive rows)
                 rnames = it.names
                 if it.closest and it.pick < 0:  # the closest robot point (§4.3; else picked in the program's call)
                     i = int((cj[:, 0] if d is None else d).argmin())

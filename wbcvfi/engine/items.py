@@ -160,20 +160,14 @@ class DistanceConstraint(Constraint):
         return SafeDistance(self.d_safe_m).squared() if self.squared else SafeDistance(self.d_safe_m)
 
     def register(self, program: RowProgram) -> list[int]:
-        """Rows in ``program``; with ``use_residual=False`` also a copy against the environment frozen at its
-        current pose (``static_rows``), from which the engine forms β_res = 0 of (4.6) exactly: ḋ = J q̇ and
-        d̈₀ = J̇ q̇ with the *total* J̇ of the thesis (it keeps the obstacle's velocity in J̇; only ζ, ζ̇ go)."""
+        """Rows in ``program``; with ``use_residual=False`` the rows with β_res = 0 of (4.6) exactly, formed in the
+        program's call (``RowProgram.add_pairs(without_residual=True)``): ḋ = J q̇ and d̈₀ = J̇ q̇ with the *total*
+        J̇ of the thesis (it keeps the obstacle's velocity in J̇; only ζ, ζ̇ go; at first order ḋ = 0 at q̇ = 0)."""
         start = program.k
         renamed = [DistancePair(f"{self.name}@{i}" if len(self.pairs) > 1 else self.name, p.robot, p.other)
                    for i, p in enumerate(self.pairs)]
-        program.add_pairs(renamed)
-        rows = list(range(start, program.k))
-        self.static_rows: list[int] | None = None
-        if not self.use_residual:
-            s0 = program.k
-            program.add_pairs([DistancePair(f"{p.name}~frozen", p.robot, p.other) for p in renamed], use_residual=False)
-            self.static_rows = list(range(s0, program.k))
-        return rows
+        program.add_pairs(renamed, without_residual=not self.use_residual)
+        return list(range(start, program.k))
 
     def physical(self, d: np.ndarray) -> np.ndarray:
         return np.sqrt(np.maximum(d, 0.0)) if self.squared else d

@@ -1,8 +1,8 @@
 """Which constraint rows reach the engine's QP at a step, planned once per set of enforced constraints.
 
 Each constraint is an :class:`Item`: compiled (rows of the controller's
-:class:`~wbcvfi.vfi.compiled.RowProgram`), compiled with ``use_residual=False`` (β_res = 0 (4.6) from a copy of
-its rows against the frozen environment) or external (numpy or compiled terms of its own). For one set of
+:class:`~wbcvfi.vfi.compiled.RowProgram`, with ``use_residual=False`` its rows with β_res = 0 (4.6), formed in the
+program's call) or external (numpy or compiled terms of its own). For one set of
 enforced constraints, :func:`segments` lists, in the constraints' order (the order of the QP rows):
 
 - ``BLOCK``: enforced compiled constraints whose rows are all enforced as they are and follow each other in
@@ -28,17 +28,17 @@ import numpy as np
 
 from wbcvfi.engine.items import Constraint
 
-__all__ = ["COMPILED", "STATIC", "EXTERNAL", "BLOCK", "ONE", "EXT_ON", "EXT_OFF", "Item", "Block", "Layout", "as_slice",
+__all__ = ["COMPILED", "EXTERNAL", "BLOCK", "ONE", "EXT_ON", "EXT_OFF", "Item", "Block", "Layout", "as_slice",
            "items", "layout", "row_parameters", "segments"]
 
-COMPILED, STATIC, EXTERNAL = 0, 1, 2  # item kinds
+COMPILED, EXTERNAL = 0, 2  # item kinds
 BLOCK, ONE, EXT_ON, EXT_OFF = 0, 1, 2, 3  # segment kinds
 
 
 @dataclass(frozen=True)
 class Item:
-    """A constraint of the controller: its ``kind``, program ``rows`` and frozen rows ``static`` (slices, or index
-    arrays if not consecutive; None for external items), the rows its monitor reads (``mrows``), its row count k,
+    """A constraint of the controller: its ``kind``, program ``rows`` (a slice, or an index array if not
+    consecutive; None for external items), the rows its monitor reads (``mrows``), its row count k,
     its QP rows' names (compiled items), whether only the closest of its robot points is enforced (§4.3), its
     ``index`` in the controller's constraints (its monitor's) and whether its class has its own ``off_rows`` or
     ``unused`` (``own_off``; if not, a compiled item without ``influence`` switches no row off: not called)."""
@@ -46,7 +46,6 @@ class Item:
     c: Constraint
     kind: int
     rows: Any
-    static: Any
     mrows: Any
     k: int
     names: list[str] | None
@@ -83,17 +82,15 @@ def items(constraints: list[Constraint], rows: dict[str, list[int]], order: int,
     out = []
     for i, c in enumerate(constraints):
         r = rows.get(c.name)
-        static = getattr(c, "static_rows", None) if c.compiled else None
-        kind = STATIC if static is not None else (COMPILED if c.compiled else EXTERNAL)
+        kind = COMPILED if c.compiled else EXTERNAL
         k = len(r) if r is not None else 0
         closest = kind != EXTERNAL and k > 1 and c.kind == "distance"
         names = c.row_names(1 if closest else k) if kind != EXTERNAL else None
-        mrows = static if kind == STATIC and order == 1 else r  # (β_res = 0 at first order: ḋ at q̇ = 0)
         own_off = type(c).off_rows is not Constraint.off_rows or type(c).unused is not Constraint.unused
         rs = as_slice(r)
         pick = program.add_closest(rs.start, rs.stop) if (program is not None and closest and kind == COMPILED
                                                           and isinstance(rs, slice)) else -1
-        out.append(Item(c, kind, rs, as_slice(static), as_slice(mrows), k, names, closest, i, own_off, pick))
+        out.append(Item(c, kind, rs, rs, k, names, closest, i, own_off, pick))
     return out
 
 

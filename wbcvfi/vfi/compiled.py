@@ -34,9 +34,11 @@ import numpy as np
 
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
-from wbcvfi.kinematics.compiled import CompiledSites, forward_pass, site_jets
+from wbcvfi.kinematics.compiled import CompiledSites
 from wbcvfi.vfi.angle import cone_bound
 from wbcvfi.vfi.compiled_world import _fill_world, _set_world, _world_slot  # noqa: F401 (re-exported: cdts_rows)
+from wbcvfi.vfi.compiled_rows import (  # noqa: F401 (_rows, _ANGLE, _PPI re-exported: cdts_rows)
+    _ANGLE, _COORD, _LINE, _PL, _PLANE, _PP, _PPI, _SITE, _WORLD, _rows, row_jets)
 from wbcvfi.vfi.distances import DistancePair, RobotPrimitive
 from wbcvfi.vfi.obstacles import Obstacle, PrimitiveState, StaticObstacle
 from wbcvfi.vfi.types import DistanceTerms
@@ -44,159 +46,7 @@ from wbcvfi.vfi.types import DistanceTerms
 __all__ = ["RowProgram", "row_jets"]
 
 _JIT = {"cache": True, "nogil": True}
-# operand sources: a robot site primitive (or two), or a slot of the world array
-_SITE, _LINE, _PLANE, _WORLD = 0, 1, 2, 3
-# row kinds
-_PP, _PL, _PPI, _ANGLE, _COORD = 0, 1, 2, 3, 4
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
-
-
-# ------------------------------------------------------------------------------------------ jet kernels
-@numba.njit(**_JIT)
-def _acc_mul(a, b, scale, out):  # noqa: ANN001, ANN202 - out += scale * (a b) on scalar jets (W,)
-    a0, a1, a2, b0, b1, b2 = a[0], a[1], a[2], b[0], b[1], b[2]
-    out[0] += scale * a0 * b0
-    out[1] += scale * (a1 * b0 + a0 * b1)
-    out[2] += scale * (a2 * b0 + 2.0 * a1 * b1 + a0 * b2)
-    for c in range(3, out.shape[0]):
-        out[c] += scale * (a[c] * b0 + a0 * b[c])
-
-
-@numba.njit(**_JIT)
-def _cross_into(A, B, out):  # noqa: ANN001, ANN202 - out (3, W) = A x B on vector jets (3, W)
-    out[:, :] = 0.0
-    for i in range(3):
-        j, k = (i + 1) % 3, (i + 2) % 3
-        _acc_mul(A[j], B[k], 1.0, out[i])
-        _acc_mul(A[k], B[j], -1.0, out[i])
-
-
-@numba.njit(**_JIT)
-def _sq_into(E, out):  # noqa: ANN001, ANN202 - out (W,) = <E, E>
-    for i in range(3):
-        _acc_mul(E[i], E[i], 1.0, out)
-
-
-@numba.njit(**_JIT)
-def _operands(jets, world, op_src, op_a, op_b, ops):  # noqa: ANN001, ANN202
-    """Operand jets ops (O, 2, 3, W): [point] / [direction] / [l, m] of a line / [n, (d, 0, 0)] of a plane."""
-    W = jets.shape[2]
-    tmp = np.empty((3, W))
-    for o in range(op_src.shape[0]):
-        ops[o, :, :, :] = 0.0
-        src = op_src[o]
-        if src == _SITE:
-            J = jets[op_a[o]]
-            for c in range(3):
-                for t in range(W):
-                    ops[o, 0, c, t] = J[c, t]
-        elif src == _WORLD:
-            w = op_a[o]
-            for s in range(2):
-                for c in range(3):
-                    for t in range(3):
-                        ops[o, s, c, t] = world[w, s, c, t]
-        else:  # robot line (l, p x l) or plane (n, <p, n>) through the site origin p = jets[op_a]
-            P, L = jets[op_a[o]], jets[op_b[o]]
-            for c in range(3):
-                for t in range(W):
-                    ops[o, 0, c, t] = L[c, t]
-            if src == _LINE:
-                _cross_into(P, L, tmp)
-                for c in range(3):
-                    for t in range(W):
-                        ops[o, 1, c, t] = tmp[c, t]
-            else:
-                for c in range(3):
-                    _acc_mul(P[c], L[c], 1.0, ops[o, 1, 0])
-
-
-@numba.njit(**_JIT)
-def _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out):  # noqa: ANN001, ANN202
-    """Row jets out (R, W): offset + sign * f(a, b) for each row."""
-    W = ops.shape[3]
-    E = np.empty((3, W))
-    f = np.empty(W)
-    for r in range(row_kind.shape[0]):
-        kind = row_kind[r]
-        A = ops[row_a[r]]
-        B = A if kind == _COORD else ops[row_b[r]]
-        f[:] = 0.0
-        if kind == _PP or kind == _ANGLE:  # ||a - b||^2 (points, or unit directions)
-            for i in range(3):
-                for c in range(W):
-                    E[i, c] = A[0, i, c] - B[0, i, c]
-            _sq_into(E, f)
-        elif kind == _COORD:  # one world coordinate of a point (row_b is the component)
-            for c in range(W):
-                f[c] = A[0, row_b[r], c]
-        elif kind == _PL:  # ||p x l - m||^2
-            _cross_into(A[0], B[0], E)
-            for i in range(3):
-                for c in range(W):
-                    E[i, c] -= B[1, i, c]
-            _sq_into(E, f)
-        else:  # <p, n> - d
-            for c in range(3):
-                _acc_mul(A[0, c], B[0, c], 1.0, f)
-            for c in range(W):
-                f[c] -= B[1, 0, c]
-        sign = row_sign[r]
-        for c in range(W):
-            out[r, c] = sign * f[c]
-        out[r, 0] += row_offset[r]
-
-
-@numba.njit(**_JIT)
-def row_jets(q, v, kin_tables, site_tables, world, op_tables, row_tables, scratch, out):  # noqa: ANN001, ANN201
-    """One call: forward pass, site jets, operand jets and row jets out (R, 3 + n) at (q, v)."""
-    parent, jtype, qidx, vidx, jnv, basis, S_local, support = kin_tables
-    site_joint, site_placement, site_kind, site_axis = site_tables
-    X, axes, T, Tdot, jets, ops = scratch
-    forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot)
-    site_jets(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, site_axis, jets)
-    op_src, op_a, op_b = op_tables
-    _operands(jets, world, op_src, op_a, op_b, ops)
-    row_kind, row_a, row_b, row_sign, row_offset = row_tables
-    _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out)
-
-
-@numba.njit(**_JIT)
-def _row_jets_flat(q, v, kin_i, basis, S_local, support, site_i, site_placement, site_axis, world, op_i, row_i, row_f,
-                   X, axes, T, Tdot, jets, ops, closest, check, out):  # noqa: ANN001, ANN202
-    """:func:`row_jets` with its tables packed (the step's call: 20 flat arrays to type and unbox instead of 30 in
-    nested tuples, ~1.3 µs less per call): ``kin_i`` (5, nj) = parent, jtype, qidx, vidx, jnv; ``site_i`` (2, S) =
-    site joint, kind; ``op_i`` (3, O) = source, a, b; ``row_i`` (3, R) = kind, a, b; ``row_f`` (2, R) = sign, offset
-    (rows of C arrays: the same kernels, on arrays of the same types). ``out`` (R + G, 3 + n): the rows, then the
-    row of least d of each of the G ranges [a, b) of ``closest`` (2, G) (:meth:`RowProgram.add_closest`). With
-    ``check``: False, nothing computed or written, if qᵀq + vᵀv is not finite (:meth:`RowProgram.checked_jets`)."""
-    if check:
-        s = 0.0
-        for i in range(q.shape[0]):
-            s += q[i] * q[i]
-        for i in range(v.shape[0]):
-            s += v[i] * v[i]
-        if not np.isfinite(s):
-            return False
-    forward_pass(q, v, kin_i[0], kin_i[1], kin_i[2], kin_i[3], kin_i[4], basis, S_local, X, axes, T, Tdot)
-    site_jets(X, axes, T, Tdot, support, site_i[0], site_placement, site_i[1], site_axis, jets)
-    _operands(jets, world, op_i[0], op_i[1], op_i[2], ops)
-    _rows(ops, row_i[0], row_i[1], row_i[2], row_f[0], row_f[1], out)
-    R = row_i.shape[1]
-    for g in range(closest.shape[1]):
-        a, b = closest[0, g], closest[1, g]
-        best, bv = a, out[a, 0]
-        if not np.isnan(bv):  # (as numpy's argmin: the first least value, or the first NaN)
-            for r in range(a + 1, b):
-                x = out[r, 0]
-                if np.isnan(x):
-                    best = r
-                    break
-                if x < bv:
-                    best, bv = r, x
-        for c in range(out.shape[1]):
-            out[R + g, c] = out[best, c]
-    return True
 
 
 @numba.njit(**_JIT)
@@ -303,6 +153,7 @@ class RowProgram:
         self._world: list[Any] = []  # Obstacle / PrimitiveState per world slot
         self._world_static: list[bool] = []  # slot frozen at its current pose (use_residual=False)
         self._rows: list[tuple[int, int, int, float, float]] = []
+        self._nores: list[tuple[int, int]] = []  # (row, 0/1: its operand a/b is the world's) with β_res = 0 (4.6)
         self.names: list[str] = []
         self._compiled: tuple | None = None
         self._closest: list[tuple[int, int]] = []  # row ranges whose least-d row each call copies (add_closest)
@@ -351,11 +202,15 @@ class RowProgram:
         self.names.append(name)
         self._compiled = None
 
-    def add_pairs(self, pairs: Sequence[DistancePair], *, use_residual: bool = True) -> RowProgram:
+    def add_pairs(self, pairs: Sequence[DistancePair], *, use_residual: bool = True,
+                  without_residual: bool = False) -> RowProgram:
         """Distance rows of ``pairs`` (point–point, point–line, point–plane, either order).
 
         ``use_residual=False`` evaluates the environment side as if it stood still at its current pose:
-        ζ = ζ̇ = 0, the β_res = 0 of (4.6) ("obstacle assumed static", §4.1 case II)."""
+        ζ = ζ̇ = 0 and J̇ without the obstacle's velocity. ``without_residual=True`` gives the rows with β_res = 0
+        of (4.6) ("obstacle assumed static", §4.1 case II) as the thesis forms them: ḋ = J q̇ and d̈₀ = J̇ q̇ with
+        the total J̇ (the obstacle's velocity kept in J̇; only ζ, ζ̇ dropped;
+        :func:`~wbcvfi.vfi.compiled_rows._without_residual`, in the same call)."""
         kinds = {("point", "point"): _PP, ("point", "line"): _PL, ("point", "plane"): _PPI}
         for pair in pairs:
             kr, kw = pair.kinds
@@ -365,9 +220,11 @@ class RowProgram:
                                   "point-point, point-line, line-point, point-plane, plane-point "
                                   "(use wbcvfi.vfi.distance_terms for the others)")
             a = self._robot(pair.robot)
-            b = (self._robot(pair.other) if isinstance(pair.other, RobotPrimitive)
-                 else self._world_operand(pair.other, static=not use_residual))
+            world = not isinstance(pair.other, RobotPrimitive)
+            b = self._world_operand(pair.other, static=not use_residual) if world else self._robot(pair.other)
             self._add(kinds[(kw, kr) if swap else (kr, kw)], b if swap else a, a if swap else b, 1.0, 0.0, pair.name)
+            if without_residual and world:  # (a robot–robot row has no residual: ζ = ζ̇ = 0)
+                self._nores.append((self.k - 1, 0 if swap else 1))
         return self
 
     def add_point_coordinates(self, frame: Any, offset: Any = None, *, name: str = "position") -> RowProgram:
@@ -436,15 +293,19 @@ class RowProgram:
         full = np.zeros((len(rows) + len(self._closest), W))
         out, self.closest_rows = full[:len(rows)], full[len(rows):]
         closest = np.array(self._closest, dtype=np.int64).reshape(-1, 2).T.copy()
+        nores = np.array(self._nores, dtype=np.int64).reshape(-1, 2).T.copy()
         self._compiled = (kin_tables, site_tables, world, op_tables, row_tables, scratch, moving, out)
         self._zero_v = np.zeros(self.n)
         packed = (np.ascontiguousarray(np.vstack(kin_tables[:5]), dtype=np.int64), kin_tables[5], kin_tables[6],
                   kin_tables[7], np.ascontiguousarray(np.vstack([cs.site_joint, cs.site_kind]), dtype=np.int64),
                   cs.site_placement, cs.site_axis, world, np.ascontiguousarray(np.vstack(op_tables), dtype=np.int64),
                   np.ascontiguousarray(np.vstack(row_tables[:3]), dtype=np.int64),
-                  np.ascontiguousarray(np.vstack(row_tables[3:])), *scratch, closest)
-        self._full = full
-        self._flat = packed  # (_row_jets_flat's arguments after (q, v))
+                  np.ascontiguousarray(np.vstack(row_tables[3:])), nores, *scratch, closest, full)
+        from wbcvfi.vfi.compiled_table import program_table, row_jets_table  # (here: the coal step's table helpers
+        # import this module)
+        self._flat = packed  # (_row_jets_flat's arguments after (q, v) but check; kept alive with their table)
+        self._table, self._call = program_table(packed), row_jets_table
+        self._moving = [(world[i], self._world[i], self._world_static[i]) for i in moving]
         return self._compiled
 
     def jets(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
@@ -459,12 +320,11 @@ class RowProgram:
 
     def _jets(self, q: np.ndarray, v: np.ndarray | None, t: float, check: bool) -> np.ndarray | None:
         c = self._compiled or self._compile()
-        world, moving = c[2], c[6]
-        for i in moving:
-            _set_world(world[i], self._world[i].state(t), self._world_static[i])
+        for slot, w, frozen in self._moving:
+            _set_world(slot, w.state(t), frozen)
         fp = self._pass
         key, fp.key = fp.key, None  # (the shared pass is rewritten: its state is known again once the call is done)
-        if not _row_jets_flat(q, self._zero_v if v is None else v, *self._flat, check, self._full):
+        if not self._call(q, self._zero_v if v is None else v, self._table, check):
             fp.key = key  # (nothing written)
             return None
         fp.key = self._state = (q.tobytes(), None if v is None else v.tobytes())  # (the pass now there)

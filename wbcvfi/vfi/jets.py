@@ -55,11 +55,10 @@ def fill_jets(d, J, zeta, jdqd, zeta_dot, v, second, use_zeta, use_zeta_dot, out
 
 
 def without_residual(full: np.ndarray, frozen: np.ndarray, at_rest: np.ndarray) -> np.ndarray:
-    """Jets with β_res = 0 (4.6): ḋ = J q̇ (ḋ − ζ) and d̈₀ = J̇ q̇ with the total J̇.
-
-    For d = f(q, t): d̈₀ = q̇ᵀf_qq q̇ + 2 f_qt q̇ + f_tt (``full``), J̇ q̇ = q̇ᵀf_qq q̇ + f_qt q̇ and ζ̇ = f_qt q̇ + f_tt;
-    the environment frozen at its pose gives q̇ᵀf_qq q̇ (``frozen``) and q̇ = 0 gives ζ and f_tt (``at_rest``),
-    so J̇ q̇ = (full + frozen − f_tt) / 2."""
+    """Numpy oracle (tests) of the rows with β_res = 0 (4.6) that the row program forms in its call
+    (:func:`~wbcvfi.vfi.compiled_rows._without_residual`, where the equations are): from the ``full`` jets, those
+    with the environment ``frozen`` at its pose and those ``at_rest`` (q̇ = 0): ḋ = ḋ_full − ζ and
+    J̇ q̇ = (d̈₀,full + d̈₀,frozen − f_tt) / 2."""
     out = full.copy()
     out[:, 1] = full[:, 1] - at_rest[:, 1]
     out[:, 2] = 0.5 * (full[:, 2] + frozen[:, 2] - at_rest[:, 2])

@@ -1,0 +1,209 @@
+"""The compiled row formulas of :class:`~wbcvfi.vfi.compiled.RowProgram`: jet kernels (value, rate, second
+derivative at q̈ = 0, Jacobian), the operands of a row and the rows ``offset + sign · f`` of the distance functions
+of :mod:`wbcvfi.vfi.compiled` (point–point, point–line, point–plane, line angle, point coordinate), and the rows
+with β_res = 0 of (4.6) (:func:`_without_residual`)."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from wbcvfi.kinematics.compiled import forward_pass, site_jets
+
+_JIT = {"cache": True, "nogil": True}
+# operand sources: a robot site primitive (or two), or a slot of the world array
+_SITE, _LINE, _PLANE, _WORLD = 0, 1, 2, 3
+# row kinds
+_PP, _PL, _PPI, _ANGLE, _COORD = 0, 1, 2, 3, 4
+
+
+@numba.njit(**_JIT)
+def _acc_mul(a, b, scale, out):  # noqa: ANN001, ANN202 - out += scale * (a b) on scalar jets (W,)
+    a0, a1, a2, b0, b1, b2 = a[0], a[1], a[2], b[0], b[1], b[2]
+    out[0] += scale * a0 * b0
+    out[1] += scale * (a1 * b0 + a0 * b1)
+    out[2] += scale * (a2 * b0 + 2.0 * a1 * b1 + a0 * b2)
+    for c in range(3, out.shape[0]):
+        out[c] += scale * (a[c] * b0 + a0 * b[c])
+
+
+@numba.njit(**_JIT)
+def _cross_into(A, B, out):  # noqa: ANN001, ANN202 - out (3, W) = A x B on vector jets (3, W)
+    out[:, :] = 0.0
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        _acc_mul(A[j], B[k], 1.0, out[i])
+        _acc_mul(A[k], B[j], -1.0, out[i])
+
+
+@numba.njit(**_JIT)
+def _sq_into(E, out):  # noqa: ANN001, ANN202 - out (W,) = <E, E>
+    for i in range(3):
+        _acc_mul(E[i], E[i], 1.0, out)
+
+
+@numba.njit(**_JIT)
+def _operands(jets, world, op_src, op_a, op_b, ops):  # noqa: ANN001, ANN202
+    """Operand jets ops (O, 2, 3, W): [point] / [direction] / [l, m] of a line / [n, (d, 0, 0)] of a plane."""
+    W = jets.shape[2]
+    tmp = np.empty((3, W))
+    for o in range(op_src.shape[0]):
+        ops[o, :, :, :] = 0.0
+        src = op_src[o]
+        if src == _SITE:
+            J = jets[op_a[o]]
+            for c in range(3):
+                for t in range(W):
+                    ops[o, 0, c, t] = J[c, t]
+        elif src == _WORLD:
+            w = op_a[o]
+            for s in range(2):
+                for c in range(3):
+                    for t in range(3):
+                        ops[o, s, c, t] = world[w, s, c, t]
+        else:  # robot line (l, p x l) or plane (n, <p, n>) through the site origin p = jets[op_a]
+            P, L = jets[op_a[o]], jets[op_b[o]]
+            for c in range(3):
+                for t in range(W):
+                    ops[o, 0, c, t] = L[c, t]
+            if src == _LINE:
+                _cross_into(P, L, tmp)
+                for c in range(3):
+                    for t in range(W):
+                        ops[o, 1, c, t] = tmp[c, t]
+            else:
+                for c in range(3):
+                    _acc_mul(P[c], L[c], 1.0, ops[o, 1, 0])
+
+
+@numba.njit(inline="always", **_JIT)
+def _row_f(kind, A, B, comp, E, f):  # noqa: ANN001, ANN202
+    """The jet f (W,) of one row's distance function on the operand jets A, B (2, 3, W) (``comp``: the coordinate
+    of a ``_COORD`` row); E (3, W) scratch."""
+    W = f.shape[0]
+    f[:] = 0.0
+    if kind == _PP or kind == _ANGLE:  # ||a - b||^2 (points, or unit directions)
+        for i in range(3):
+            for c in range(W):
+                E[i, c] = A[0, i, c] - B[0, i, c]
+        _sq_into(E, f)
+    elif kind == _COORD:  # one world coordinate of a point
+        for c in range(W):
+            f[c] = A[0, comp, c]
+    elif kind == _PL:  # ||p x l - m||^2
+        _cross_into(A[0], B[0], E)
+        for i in range(3):
+            for c in range(W):
+                E[i, c] -= B[1, i, c]
+        _sq_into(E, f)
+    else:  # <p, n> - d
+        for c in range(3):
+            _acc_mul(A[0, c], B[0, c], 1.0, f)
+        for c in range(W):
+            f[c] -= B[1, 0, c]
+
+
+@numba.njit(**_JIT)
+def _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out):  # noqa: ANN001, ANN202
+    """Row jets out (R, W): offset + sign * f(a, b) for each row (row_b: the component of a ``_COORD`` row)."""
+    W = ops.shape[3]
+    E = np.empty((3, W))
+    f = np.empty(W)
+    for r in range(row_kind.shape[0]):
+        kind = row_kind[r]
+        A = ops[row_a[r]]
+        B = A if kind == _COORD else ops[row_b[r]]
+        _row_f(kind, A, B, row_b[r], E, f)
+        sign = row_sign[r]
+        for c in range(W):
+            out[r, c] = sign * f[c]
+        out[r, 0] += row_offset[r]
+
+
+@numba.njit(**_JIT)
+def _without_residual(ops, row_i, row_f, nores, out):  # noqa: ANN001, ANN202
+    """Jets with β_res = 0 (4.6) ("obstacle assumed static", §4.1 case II) in the rows ``nores[0]`` (S,) of out
+    (R, W), which hold their full jets (:func:`_rows`); ``nores[1]``: which operand of the row is the world's
+    (0: a, 1: b). They become ḋ = J q̇ (ḋ − ζ) and d̈₀ = J̇ q̇ with the *total* J̇ (the obstacle's velocity kept in
+    J̇; only ζ, ζ̇ dropped).
+
+    For d = f(q, t): d̈₀ = q̇ᵀf_qq q̇ + 2 f_qt q̇ + f_tt (the full row), J̇ q̇ = q̇ᵀf_qq q̇ + f_qt q̇ and
+    ζ̇ = f_qt q̇ + f_tt; the row on the world operand frozen at its pose (its rates 0) gives q̇ᵀf_qq q̇ and the
+    row on the robot operand at rest (its rates 0: the jets at q̇ = 0) gives ζ and f_tt, so
+    ḋ = ḋ_full − ζ and J̇ q̇ = (d̈₀,full + d̈₀,frozen − f_tt) / 2 (d, J: the full row's)."""
+    W = ops.shape[3]
+    E = np.empty((3, W))
+    frozen, rest = np.empty(W), np.empty(W)
+    Z = np.empty((2, 3, W))
+    for s in range(nores.shape[1]):
+        r = nores[0, s]
+        kind, comp, world_b = row_i[0, r], row_i[2, r], nores[1, s] == 1
+        A, B = ops[row_i[1, r]], ops[row_i[2, r]]
+        for k in range(2):  # k 0: the world operand frozen; 1: the robot operand at rest
+            Z[:, :, :] = B if world_b == (k == 0) else A
+            for i in range(2):
+                for c in range(3):
+                    Z[i, c, 1] = 0.0
+                    Z[i, c, 2] = 0.0
+            if world_b == (k == 0):
+                _row_f(kind, A, Z, comp, E, frozen if k == 0 else rest)
+            else:
+                _row_f(kind, Z, B, comp, E, frozen if k == 0 else rest)
+        sign = row_f[0, r]
+        out[r, 1] -= sign * rest[1]
+        out[r, 2] = 0.5 * (out[r, 2] + sign * frozen[2] - sign * rest[2])
+
+
+@numba.njit(**_JIT)
+def row_jets(q, v, kin_tables, site_tables, world, op_tables, row_tables, scratch, out):  # noqa: ANN001, ANN201
+    """One call: forward pass, site jets, operand jets and row jets out (R, 3 + n) at (q, v)."""
+    parent, jtype, qidx, vidx, jnv, basis, S_local, support = kin_tables
+    site_joint, site_placement, site_kind, site_axis = site_tables
+    X, axes, T, Tdot, jets, ops = scratch
+    forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot)
+    site_jets(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, site_axis, jets)
+    op_src, op_a, op_b = op_tables
+    _operands(jets, world, op_src, op_a, op_b, ops)
+    row_kind, row_a, row_b, row_sign, row_offset = row_tables
+    _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out)
+
+
+@numba.njit(**_JIT)
+def _row_jets_flat(q, v, kin_i, basis, S_local, support, site_i, site_placement, site_axis, world, op_i, row_i, row_f,
+                   nores, X, axes, T, Tdot, jets, ops, closest, check, out):  # noqa: ANN001, ANN202
+    """:func:`row_jets` with its tables packed, then the rows with β_res = 0 (:func:`_without_residual`, rows
+    ``nores`` (2, S)) and the closest rows: ``kin_i`` (5, nj) = parent, jtype, qidx, vidx, jnv; ``site_i`` (2, S) =
+    site joint, kind; ``op_i`` (3, O) = source, a, b; ``row_i`` (3, R) = kind, a, b; ``row_f`` (2, R) = sign, offset
+    (rows of C arrays: the same kernels, on arrays of the same types). ``out`` (R + G, 3 + n): the rows, then the
+    row of least d of each of the G ranges [a, b) of ``closest`` (2, G) (:meth:`RowProgram.add_closest`). With
+    ``check``: False, nothing computed or written, if qᵀq + vᵀv is not finite (:meth:`RowProgram.checked_jets`).
+    (The step calls it through its argument table, :func:`~wbcvfi.vfi.compiled_table.row_jets_table`.)"""
+    if check:
+        s = 0.0
+        for i in range(q.shape[0]):
+            s += q[i] * q[i]
+        for i in range(v.shape[0]):
+            s += v[i] * v[i]
+        if not np.isfinite(s):
+            return False
+    forward_pass(q, v, kin_i[0], kin_i[1], kin_i[2], kin_i[3], kin_i[4], basis, S_local, X, axes, T, Tdot)
+    site_jets(X, axes, T, Tdot, support, site_i[0], site_placement, site_i[1], site_axis, jets)
+    _operands(jets, world, op_i[0], op_i[1], op_i[2], ops)
+    _rows(ops, row_i[0], row_i[1], row_i[2], row_f[0], row_f[1], out)
+    if nores.shape[1]:
+        _without_residual(ops, row_i, row_f, nores, out)
+    R = row_i.shape[1]
+    for g in range(closest.shape[1]):
+        a, b = closest[0, g], closest[1, g]
+        best, bv = a, out[a, 0]
+        if not np.isnan(bv):  # (as numpy's argmin: the first least value, or the first NaN)
+            for r in range(a + 1, b):
+                x = out[r, 0]
+                if np.isnan(x):
+                    best = r
+                    break
+                if x < bv:
+                    best, bv = r, x
+        for c in range(out.shape[1]):
+            out[R + g, c] = out[best, c]
+    return True
