@@ -17,7 +17,7 @@ _SITE, _LINE, _PLANE, _WORLD = 0, 1, 2, 3
 _PP, _PL, _PPI, _ANGLE, _COORD = 0, 1, 2, 3, 4
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def _acc_mul(a, b, scale, out):  # noqa: ANN001, ANN202 - out += scale * (a b) on scalar jets (W,)
     a0, a1, a2, b0, b1, b2 = a[0], a[1], a[2], b[0], b[1], b[2]
     out[0] += scale * a0 * b0
@@ -27,7 +27,7 @@ def _acc_mul(a, b, scale, out):  # noqa: ANN001, ANN202 - out += scale * (a b) o
         out[c] += scale * (a[c] * b0 + a0 * b[c])
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def _cross_into(A, B, out):  # noqa: ANN001, ANN202 - out (3, W) = A x B on vector jets (3, W)
     out[:, :] = 0.0
     for i in range(3):
@@ -36,7 +36,7 @@ def _cross_into(A, B, out):  # noqa: ANN001, ANN202 - out (3, W) = A x B on vect
         _acc_mul(A[k], B[j], -1.0, out[i])
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def _sq_into(E, out):  # noqa: ANN001, ANN202 - out (W,) = <E, E>
     for i in range(3):
         _acc_mul(E[i], E[i], 1.0, out)
@@ -44,11 +44,12 @@ def _sq_into(E, out):  # noqa: ANN001, ANN202 - out (W,) = <E, E>
 
 @numba.njit(**_JIT)
 def _operands(jets, world, op_src, op_a, op_b, ops):  # noqa: ANN001, ANN202
-    """Operand jets ops (O, 2, 3, W): [point] / [direction] / [l, m] of a line / [n, (d, 0, 0)] of a plane."""
+    """Operand jets ops (O, 2, 3, W): [point] / [direction] / [l, m] of a line / [n, (d, 0, 0)] of a plane. Only the
+    entries that depend on the state are written: the others (a point's or direction's second part, a world
+    primitive's Jacobian columns, a plane's (·, 0, 0)) keep the zeros ``ops`` was made with."""
     W = jets.shape[2]
     tmp = np.empty((3, W))
     for o in range(op_src.shape[0]):
-        ops[o, :, :, :] = 0.0
         src = op_src[o]
         if src == _SITE:
             J = jets[op_a[o]]
@@ -72,6 +73,7 @@ def _operands(jets, world, op_src, op_a, op_b, ops):  # noqa: ANN001, ANN202
                     for t in range(W):
                         ops[o, 1, c, t] = tmp[c, t]
             else:
+                ops[o, 1, 0, :] = 0.0
                 for c in range(3):
                     _acc_mul(P[c], L[c], 1.0, ops[o, 1, 0])
 
