@@ -44,19 +44,17 @@ def _sq_into(E, out):  # noqa: ANN001, ANN202 - out (W,) = <E, E>
 
 @numba.njit(**_JIT)
 def _operands(jets, world, op_src, op_a, op_b, ops):  # noqa: ANN001, ANN202
-    """Operand jets ops (O, 2, 3, W): [point] / [direction] / [l, m] of a line / [n, (d, 0, 0)] of a plane. Only the
-    entries that depend on the state are written: the others (a point's or direction's second part, a world
-    primitive's Jacobian columns, a plane's (·, 0, 0)) keep the zeros ``ops`` was made with."""
+    """Operand jets ops (O, 2, 3, W): [l, m] of a line / [n, (d, 0, 0)] of a plane / a world slot (a site's operand,
+    point or direction, is read from ``jets`` itself: :func:`_part0`). Only the entries that depend on the state are
+    written: the others (a world primitive's Jacobian columns, a plane's (·, 0, 0), the sites' operands) keep the
+    zeros ``ops`` was made with."""
     W = jets.shape[2]
     tmp = np.empty((3, W))
     for o in range(op_src.shape[0]):
         src = op_src[o]
         if src == _SITE:
-            J = jets[op_a[o]]
-            for c in range(3):
-                for t in range(W):
-                    ops[o, 0, c, t] = J[c, t]
-        elif src == _WORLD:
+            continue
+        if src == _WORLD:
             w = op_a[o]
             for s in range(2):
                 for c in range(3):
@@ -79,43 +77,53 @@ def _operands(jets, world, op_src, op_a, op_b, ops):  # noqa: ANN001, ANN202
 
 
 @numba.njit(inline="always", **_JIT)
-def _row_f(kind, A, B, comp, E, f):  # noqa: ANN001, ANN202
-    """The jet f (W,) of one row's distance function on the operand jets A, B (2, 3, W) (``comp``: the coordinate
-    of a ``_COORD`` row); E (3, W) scratch."""
+def _row_f(kind, A0, B0, B1, comp, E, f):  # noqa: ANN001, ANN202
+    """The jet f (W,) of one row's distance function on the operand parts A0 (a's first), B0, B1 (b's) (3, W)
+    (``comp``: the coordinate of a ``_COORD`` row, which reads A0 only); E (3, W) scratch."""
     W = f.shape[0]
     f[:] = 0.0
     if kind == _PP or kind == _ANGLE:  # ||a - b||^2 (points, or unit directions)
         for i in range(3):
             for c in range(W):
-                E[i, c] = A[0, i, c] - B[0, i, c]
+                E[i, c] = A0[i, c] - B0[i, c]
         _sq_into(E, f)
     elif kind == _COORD:  # one world coordinate of a point
         for c in range(W):
-            f[c] = A[0, comp, c]
+            f[c] = A0[comp, c]
     elif kind == _PL:  # ||p x l - m||^2
-        _cross_into(A[0], B[0], E)
+        _cross_into(A0, B0, E)
         for i in range(3):
             for c in range(W):
-                E[i, c] -= B[1, i, c]
+                E[i, c] -= B1[i, c]
         _sq_into(E, f)
     else:  # <p, n> - d
         for c in range(3):
-            _acc_mul(A[0, c], B[0, c], 1.0, f)
+            _acc_mul(A0[c], B0[c], 1.0, f)
         for c in range(W):
-            f[c] -= B[1, 0, c]
+            f[c] -= B1[0, c]
 
 
-@numba.njit(**_JIT)
-def _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out):  # noqa: ANN001, ANN202
-    """Row jets out (R, W): offset + sign * f(a, b) for each row (row_b: the component of a ``_COORD`` row)."""
+@numba.njit(inline="always", **_JIT)
+def _part0(jets, ops, op_src, op_a, o, sites):  # noqa: ANN001, ANN202
+    """The first part (3, W) of operand o: its site's jet in ``jets`` (a ``_SITE`` operand, with ``sites``), else
+    ``ops[o, 0]``."""
+    return jets[op_a[o]] if sites and op_src[o] == _SITE else ops[o, 0]
+
+
+@numba.njit(inline="always", **_JIT)
+def _rows_of(jets, ops, op_src, op_a, sites, row_kind, row_a, row_b, row_sign, row_offset, out):  # noqa: ANN001, ANN202
+    """Row jets out (R, W): offset + sign * f(a, b) for each row (row_b: the component of a ``_COORD`` row), the
+    operands' parts by :func:`_part0`."""
     W = ops.shape[3]
     E = np.empty((3, W))
     f = np.empty(W)
     for r in range(row_kind.shape[0]):
-        kind = row_kind[r]
-        A = ops[row_a[r]]
-        B = A if kind == _COORD else ops[row_b[r]]
-        _row_f(kind, A, B, row_b[r], E, f)
+        kind, a, b = row_kind[r], row_a[r], row_b[r]
+        A0 = _part0(jets, ops, op_src, op_a, a, sites)
+        if kind == _COORD:
+            _row_f(kind, A0, A0, A0, b, E, f)
+        else:
+            _row_f(kind, A0, _part0(jets, ops, op_src, op_a, b, sites), ops[b, 1], b, E, f)
         sign = row_sign[r]
         for c in range(W):
             out[r, c] = sign * f[c]
@@ -123,7 +131,14 @@ def _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out):  # noqa: ANN0
 
 
 @numba.njit(**_JIT)
-def _without_residual(ops, row_i, row_f, nores, out):  # noqa: ANN001, ANN202
+def _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out):  # noqa: ANN001, ANN202
+    """Row jets out (R, W): offset + sign * f(a, b) for each row on the operand jets ops (O, 2, 3, W) (row_b: the
+    component of a ``_COORD`` row)."""
+    _rows_of(ops[0], ops, row_kind, row_a, False, row_kind, row_a, row_b, row_sign, row_offset, out)
+
+
+@numba.njit(**_JIT)
+def _without_residual(jets, ops, op_i, row_i, row_f, nores, out):  # noqa: ANN001, ANN202
     """Jets with β_res = 0 (4.6) ("obstacle assumed static", §4.1 case II) in the rows ``nores[0]`` (S,) of out
     (R, W), which hold their full jets (:func:`_rows`); ``nores[1]``: which operand of the row is the world's
     (0: a, 1: b). They become ḋ = J q̇ (ḋ − ζ) and d̈₀ = J̇ q̇ with the *total* J̇ (the obstacle's velocity kept in
@@ -139,18 +154,21 @@ def _without_residual(ops, row_i, row_f, nores, out):  # noqa: ANN001, ANN202
     Z = np.empty((2, 3, W))
     for s in range(nores.shape[1]):
         r = nores[0, s]
-        kind, comp, world_b = row_i[0, r], row_i[2, r], nores[1, s] == 1
-        A, B = ops[row_i[1, r]], ops[row_i[2, r]]
-        for k in range(2):  # k 0: the world operand frozen; 1: the robot operand at rest
-            Z[:, :, :] = B if world_b == (k == 0) else A
+        kind, a, b, world_b = row_i[0, r], row_i[1, r], row_i[2, r], nores[1, s] == 1
+        A0, B0, B1 = _part0(jets, ops, op_i[0], op_i[1], a, True), _part0(jets, ops, op_i[0], op_i[1], b, True), ops[b, 1]
+        for k in range(2):  # k 0: the world operand frozen; 1: the robot operand at rest (its rates set to 0 in Z)
+            on_b = world_b == (k == 0)
+            Z[0, :, :] = B0 if on_b else A0
+            Z[1, :, :] = B1
             for i in range(2):
                 for c in range(3):
                     Z[i, c, 1] = 0.0
                     Z[i, c, 2] = 0.0
-            if world_b == (k == 0):
-                _row_f(kind, A, Z, comp, E, frozen if k == 0 else rest)
+            g = frozen if k == 0 else rest
+            if on_b:
+                _row_f(kind, A0, Z[0], Z[1], b, E, g)
             else:
-                _row_f(kind, Z, B, comp, E, frozen if k == 0 else rest)
+                _row_f(kind, Z[0], B0, B1, b, E, g)
         sign = row_f[0, r]
         out[r, 1] -= sign * rest[1]
         out[r, 2] = 0.5 * (out[r, 2] + sign * frozen[2] - sign * rest[2])
@@ -167,7 +185,7 @@ def row_jets(q, v, kin_tables, site_tables, world, op_tables, row_tables, scratc
     op_src, op_a, op_b = op_tables
     _operands(jets, world, op_src, op_a, op_b, ops)
     row_kind, row_a, row_b, row_sign, row_offset = row_tables
-    _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out)
+    _rows_of(jets, ops, op_src, op_a, True, row_kind, row_a, row_b, row_sign, row_offset, out)
 
 
 @numba.njit(**_JIT)
@@ -191,9 +209,9 @@ def _row_jets_flat(q, v, kin_i, basis, S_local, support, site_i, site_placement,
     forward_pass(q, v, kin_i[0], kin_i[1], kin_i[2], kin_i[3], kin_i[4], basis, S_local, X, axes, T, Tdot)
     site_jets(X, axes, T, Tdot, support, site_i[0], site_placement, site_i[1], site_axis, jets)
     _operands(jets, world, op_i[0], op_i[1], op_i[2], ops)
-    _rows(ops, row_i[0], row_i[1], row_i[2], row_f[0], row_f[1], out)
+    _rows_of(jets, ops, op_i[0], op_i[1], True, row_i[0], row_i[1], row_i[2], row_f[0], row_f[1], out)
     if nores.shape[1]:
-        _without_residual(ops, row_i, row_f, nores, out)
+        _without_residual(jets, ops, op_i, row_i, row_f, nores, out)
     R = row_i.shape[1]
     for g in range(closest.shape[1]):
         a, b = closest[0, g], closest[1, g]
