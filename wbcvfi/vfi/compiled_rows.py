@@ -134,7 +134,8 @@ def _rows_of(jets, ops, op_src, op_a, sites, row_kind, row_a, row_b, row_sign, r
 def _rows(ops, row_kind, row_a, row_b, row_sign, row_offset, out):  # noqa: ANN001, ANN202
     """Row jets out (R, W): offset + sign * f(a, b) for each row on the operand jets ops (O, 2, 3, W) (row_b: the
     component of a ``_COORD`` row)."""
-    _rows_of(ops[0], ops, row_kind, row_a, False, row_kind, row_a, row_b, row_sign, row_offset, out)
+    _rows_of(ops[0], ops, row_kind, row_a, False, row_kind, row_a, row_b, row_sign, row_offset, out)  # (no sites:
+    # every part from ops; the jets, source and site arguments are not read)
 
 
 @numba.njit(**_JIT)
