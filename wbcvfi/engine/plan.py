@@ -38,7 +38,7 @@ BLOCK, ONE, EXT_ON, EXT_OFF = 0, 1, 2, 3  # segment kinds
 @dataclass(frozen=True)
 class Item:
     """A constraint of the controller: its ``kind``, program ``rows`` (a slice, or an index array if not
-    consecutive; None for external items), the rows its monitor reads (``mrows``), its row count k,
+    consecutive; None for external items), the rows its monitor reads (``mrows``: its ``rows``), its row count k,
     its QP rows' names (compiled items), whether only the closest of its robot points is enforced (§4.3), its
     ``index`` in the controller's constraints (its monitor's) and whether its class has its own ``off_rows`` or
     ``unused`` (``own_off``; if not, a compiled item without ``influence`` switches no row off: not called)."""
@@ -76,7 +76,8 @@ def as_slice(rows: list[int] | None) -> Any:
 
 
 def items(constraints: list[Constraint], rows: dict[str, list[int]], order: int, program: Any = None) -> list[Item]:
-    """The :class:`Item` of each constraint (``rows``: the compiled ones' program rows; ``order`` 1 or 2); with
+    """The :class:`Item` of each constraint (``rows``: the compiled ones' program rows; ``order`` 1 or 2, not read
+    since the rows with β_res = 0 are formed in the program: every item's monitor reads its own rows); with
     ``program`` (their :class:`~wbcvfi.vfi.compiled.RowProgram`) the closest row of each compiled closest-point
     constraint on consecutive rows is picked in the program's call (``RowProgram.add_closest``)."""
     out = []
