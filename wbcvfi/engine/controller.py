@@ -97,7 +97,7 @@ class Controller(RowReports):
         for c in self.constraints:
             if c.compiled:
                 self._rows[c.name] = c.register(self.program)
-        self._plan = plan.items(self.constraints, self._rows, self.order, self.program)
+        self._plan = plan.items(self.constraints, self._rows, self.program)
         self._finite_in_program = self.program.k > 0  # (q, v tested in its call)
         self._segments: dict[tuple[bool, ...], plan.Layout] = {}  # per enforced flags: segments, last row layout
         self._layout = plan.Layout([])  # the last step's, and the enforced set it was planned for (and a copy)
@@ -105,7 +105,7 @@ class Controller(RowReports):
         self._no_jets = np.zeros((0, 3 + self.n))
         self._views: tuple = (None, None, {})  # (the program's jets array, its values column, task -> (task, rows))
         self._zeros: dict[int, np.ndarray] = {}  # the zero targets of the external tasks, per row count (read only)
-        self._monitor_slots = [CompiledMonitor(it.c, it.mrows) if it.kind != plan.EXTERNAL else None
+        self._monitor_slots = [CompiledMonitor(it.c, it.rows) if it.kind != plan.EXTERNAL else None
                                for it in self._plan]
         self.compiled_values: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))  # the step's (d, q)
         self.task = task if task is not None else (all_tasks[0] if all_tasks else None)

@@ -38,15 +38,13 @@ BLOCK, ONE, EXT_ON, EXT_OFF = 0, 1, 2, 3  # segment kinds
 @dataclass(frozen=True)
 class Item:
     """A constraint of the controller: its ``kind``, program ``rows`` (a slice, or an index array if not
-    consecutive; None for external items), the rows its monitor reads (``mrows``: its ``rows``), its row count k,
-    its QP rows' names (compiled items), whether only the closest of its robot points is enforced (§4.3), its
+    consecutive; None for external items; its monitor reads these rows), its row count k, its QP rows' names (compiled items), whether only the closest of its robot points is enforced (§4.3), its
     ``index`` in the controller's constraints (its monitor's) and whether its class has its own ``off_rows`` or
     ``unused`` (``own_off``; if not, a compiled item without ``influence`` switches no row off: not called)."""
 
     c: Constraint
     kind: int
     rows: Any
-    mrows: Any
     k: int
     names: list[str] | None
     closest: bool
@@ -75,11 +73,11 @@ def as_slice(rows: list[int] | None) -> Any:
     return slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else np.asarray(rows)
 
 
-def items(constraints: list[Constraint], rows: dict[str, list[int]], order: int, program: Any = None) -> list[Item]:
-    """The :class:`Item` of each constraint (``rows``: the compiled ones' program rows; ``order`` 1 or 2, not read
-    since the rows with β_res = 0 are formed in the program: every item's monitor reads its own rows); with
-    ``program`` (their :class:`~wbcvfi.vfi.compiled.RowProgram`) the closest row of each compiled closest-point
-    constraint on consecutive rows is picked in the program's call (``RowProgram.add_closest``)."""
+def items(constraints: list[Constraint], rows: dict[str, list[int]], program: Any = None) -> list[Item]:
+    """The :class:`Item` of each constraint (``rows``: the compiled ones' program rows, the β_res = 0 rows of (4.6)
+    included: the program forms them, ``RowProgram.add_pairs``); with ``program`` (their
+    :class:`~wbcvfi.vfi.compiled.RowProgram`) the closest row of each compiled closest-point constraint on
+    consecutive rows is picked in the program's call (``RowProgram.add_closest``)."""
     out = []
     for i, c in enumerate(constraints):
         r = rows.get(c.name)
@@ -91,7 +89,7 @@ def items(constraints: list[Constraint], rows: dict[str, list[int]], order: int,
         rs = as_slice(r)
         pick = program.add_closest(rs.start, rs.stop) if (program is not None and closest and kind == COMPILED
                                                           and isinstance(rs, slice)) else -1
-        out.append(Item(c, kind, rs, rs, k, names, closest, i, own_off, pick))
+        out.append(Item(c, kind, rs, k, names, closest, i, own_off, pick))
     return out
 
 
