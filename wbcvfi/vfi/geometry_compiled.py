@@ -104,9 +104,9 @@ def _plane_basis(n0, n1, n2, T):  # noqa: ANN001, ANN202 - T (3, 2) = [n × a / 
 
 @numba.njit(**_JIT)
 def _support(V, R, s, tol, ntol, near, h, reach):  # noqa: ANN001, ANN202
-    """Support set of vertices V (N, 3) (local) of a body at rotation R along the world direction s:
-    near[j] = h_j ≥ max h − tol − ntol·|V_j − V_top| (h: scratch (≥ N,); ``reach`` ≥ the largest
-    vertex-to-vertex distance [m]); returns (top, count, hmax)."""
+    """Support set of vertices V (N, 3) (local) of a body at rotation R along the world direction s: the
+    vertices j with h_j ≥ max h − tol − ntol·|V_j − V_top|, ascending, in near[:count] (int64, ≥ N; h: scratch
+    (≥ N,); ``reach`` ≥ the largest vertex-to-vertex distance [m]); returns (top, count, hmax)."""
     s0 = R[0, 0] * s[0] + R[1, 0] * s[1] + R[2, 0] * s[2]
     s1 = R[0, 1] * s[0] + R[1, 1] * s[1] + R[2, 1] * s[2]
     s2 = R[0, 2] * s[0] + R[1, 2] * s[1] + R[2, 2] * s[2]
@@ -120,12 +120,11 @@ def _support(V, R, s, tol, ntol, near, h, reach):  # noqa: ANN001, ANN202
     floor = hmax - tol
     loose = floor - ntol * reach  # a superset: the lever |V_j − V_top| is at most ``reach``
     for j in range(N):
-        near[j] = False
         if h[j] < loose:
             continue
         e0, e1, e2 = V[j, 0] - V[top, 0], V[j, 1] - V[top, 1], V[j, 2] - V[top, 2]
-        near[j] = h[j] >= floor - ntol * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        if near[j]:
+        if h[j] >= floor - ntol * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2):
+            near[count] = j
             count += 1
     return top, count, hmax
 
@@ -146,37 +145,33 @@ def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noq
         return _K_VERTEX, False, True
     for a in range(3):
         core[a] = P[a]
-    f = -1
-    for j in range(V.shape[0]):
-        if near[j]:
-            f = j
-            break
+    f = near[0]
     sqmax, longest = -1.0, -1
-    for j in range(V.shape[0]):
-        if near[j]:
-            sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
-            if sq > sqmax:
-                sqmax, longest = sq, j
+    for c in range(count):
+        j = near[c]
+        sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
+        if sq > sqmax:
+            sqmax, longest = sq, j
     scale = math.sqrt(max(sqmax, 1e-300))
     e0, e1, e2 = ((V[longest, 0] - V[f, 0]) / scale, (V[longest, 1] - V[f, 1]) / scale,
                   (V[longest, 2] - V[f, 2]) / scale)
     off = -np.inf
-    for j in range(V.shape[0]):
-        if near[j]:
-            E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
-            pr = E0 * e0 + E1 * e1 + E2 * e2
-            off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
+    for c in range(count):
+        j = near[c]
+        E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
+        pr = E0 * e0 + E1 * e1 + E2 * e2
+        off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
     band = tol + ntol * math.sqrt(sqmax)
     if off < band * band:  # an edge: its line must pass through coal's witness point
         for a in range(3):
             T[a, 0] = R[a, 0] * e0 + R[a, 1] * e1 + R[a, 2] * e2
-        w = np.empty(3)
-        for a in range(3):
-            w[a] = P[a] - (R[a, 0] * V[f, 0] + R[a, 1] * V[f, 1] + R[a, 2] * V[f, 2] + t[a])
-        along = w[0] * T[0, 0] + w[1] * T[1, 0] + w[2] * T[2, 0]
-        perp = 0.0
-        for a in range(3):
-            perp += (w[a] - along * T[a, 0]) ** 2
+        w0 = P[0] - (R[0, 0] * V[f, 0] + R[0, 1] * V[f, 1] + R[0, 2] * V[f, 2] + t[0])
+        w1 = P[1] - (R[1, 0] * V[f, 0] + R[1, 1] * V[f, 1] + R[1, 2] * V[f, 2] + t[1])
+        w2 = P[2] - (R[2, 0] * V[f, 0] + R[2, 1] * V[f, 1] + R[2, 2] * V[f, 2] + t[2])
+        along = w0 * T[0, 0] + w1 * T[1, 0] + w2 * T[2, 0]
+        perp = (w0 - along * T[0, 0]) ** 2
+        perp += (w1 - along * T[1, 0]) ** 2
+        perp += (w2 - along * T[2, 0]) ** 2
         if perp > (_CORE_TOL + band) ** 2:
             T[:, :] = 0.0
             return _K_UNKNOWN, False, False
@@ -231,48 +226,42 @@ def _side_feature(gk, rad, hl, V, R, t, P, S, tol, ntol, core, T):  # noqa: ANN0
 def _face(V, R, t, s, tol, ntol, centre, near, h, reach):  # noqa: ANN001, ANN202
     """Radius [m] of the face of vertices V (local) extreme along s, its world centre in ``centre``;
     −1 if the support set is not a face (fewer than 3 vertices, or collinear; ContactRows._face)."""
-    N = V.shape[0]
     top, count, _ = _support(V, R, s, tol, ntol, near, h, reach)
     if count < 3:
         return -1.0
-    f = -1
-    for j in range(N):
-        if near[j]:
-            f = j
-            break
+    f = near[0]
     sqmax, longest = -1.0, -1
-    for j in range(N):
-        if near[j]:
-            sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
-            if sq > sqmax:
-                sqmax, longest = sq, j
+    for i in range(count):
+        j = near[i]
+        sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
+        if sq > sqmax:
+            sqmax, longest = sq, j
     r = math.sqrt(sqmax)
     e0, e1, e2 = (V[longest, 0] - V[f, 0]) / r, (V[longest, 1] - V[f, 1]) / r, (V[longest, 2] - V[f, 2]) / r
     off = -np.inf
-    c = np.zeros(3)
-    for j in range(N):
-        if near[j]:
-            E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
-            pr = E0 * e0 + E1 * e1 + E2 * e2
-            off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
-            c[0] += V[j, 0]
-            c[1] += V[j, 1]
-            c[2] += V[j, 2]
+    c0, c1, c2 = 0.0, 0.0, 0.0
+    for i in range(count):
+        j = near[i]
+        E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
+        pr = E0 * e0 + E1 * e1 + E2 * e2
+        off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
+        c0 += V[j, 0]
+        c1 += V[j, 1]
+        c2 += V[j, 2]
     if off <= (tol + ntol * r) ** 2:  # collinear: an edge
         return -1.0
-    for a in range(3):
-        c[a] /= count
-    sl = np.empty(3)
-    for a in range(3):
-        sl[a] = R[0, a] * s[0] + R[1, a] * s[1] + R[2, a] * s[2]
+    c0, c1, c2 = c0 / count, c1 / count, c2 / count
+    sl0 = R[0, 0] * s[0] + R[1, 0] * s[1] + R[2, 0] * s[2]
+    sl1 = R[0, 1] * s[0] + R[1, 1] * s[1] + R[2, 1] * s[2]
+    sl2 = R[0, 2] * s[0] + R[1, 2] * s[1] + R[2, 2] * s[2]
     rad2 = 0.0
-    for j in range(N):
-        if near[j]:
-            C0, C1, C2 = V[j, 0] - c[0], V[j, 1] - c[1], V[j, 2] - c[2]
-            pr = C0 * sl[0] + C1 * sl[1] + C2 * sl[2]
-            rad2 = max(rad2, (C0 - pr * sl[0]) ** 2 + (C1 - pr * sl[1]) ** 2 + (C2 - pr * sl[2]) ** 2)
+    for i in range(count):
+        j = near[i]
+        C0, C1, C2 = V[j, 0] - c0, V[j, 1] - c1, V[j, 2] - c2
+        pr = C0 * sl0 + C1 * sl1 + C2 * sl2
+        rad2 = max(rad2, (C0 - pr * sl0) ** 2 + (C1 - pr * sl1) ** 2 + (C2 - pr * sl2) ** 2)
     for a in range(3):
-        centre[a] = R[a, 0] * c[0] + R[a, 1] * c[1] + R[a, 2] * c[2] + t[a]
+        centre[a] = R[a, 0] * c0 + R[a, 1] * c1 + R[a, 2] * c2 + t[a]
     return math.sqrt(rad2)
 
 
@@ -315,10 +304,11 @@ def _sort_by_key_gap(keys, gap, m, order, tmp):  # noqa: ANN001, ANN202
 @numba.njit(**_JIT)
 def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, margin, spacing, extra, tol, ntol,
             out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, dist):  # noqa: ANN001, ANN202
-    """Up to ``extra`` contact rows of pair i (ContactRows.select): vertices, sides and gaps; returns their count.
-    X, L, G, SD, near, h, dist: scratch arrays (≥ the two sides' vertex counts), B (3, 2), v3 (4, 3), iscr (5, ≥ that
-    and ≥ extra) int64: the caller's (no allocation per pair; dist may be h, written after the last _face). B's face
-    comes first on each side: without one the side has no rows (ContactRows.select) and A is not scanned."""
+    """Up to ``extra`` contact rows of pair i (ContactRows.select): vertices out_x (3, ≥ extra; by columns), sides
+    and gaps; returns their count. X (3, m), L (2, m) (by columns), G, SD, near (int64), h, dist (m,): scratch arrays
+    (m ≥ the two sides' vertex counts), B (3, 2), v3 (4, 3), iscr (5, ≥ m and ≥ extra) int64: the caller's (no
+    allocation per pair; dist may be h, written after the last _face). B's face comes first on each side: without
+    one the side has no rows (ContactRows.select) and A is not scanned."""
     _plane_basis(n[0], n[1], n[2], B)
     mid, centre, s_a, s_b = v3[0], v3[1], v3[2], v3[3]
     for a in range(3):
@@ -362,8 +352,8 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
             if math.isfinite(radius):
                 if (l0 - c0) ** 2 + (l1 - c1) ** 2 > (radius + margin) ** 2:
                     continue
-            X[m, 0], X[m, 1], X[m, 2] = x0, x1, x2
-            L[m, 0], L[m, 1] = l0, l1
+            X[0, m], X[1, m], X[2, m] = x0, x1, x2
+            L[0, m], L[1, m] = l0, l1
             G[m] = max(gap, 0.0)
             SD[m] = side
             m += 1
@@ -372,7 +362,7 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
     # of candidates in the same spacing cell, keep the lowest (by gap, then by index); cells in key order
     keys, order, keep, chosen = iscr[0], iscr[1], iscr[3], iscr[4]
     for j in range(m):
-        keys[j] = np.int64(np.floor(L[j, 0] / spacing)) * (1 << 31) + np.int64(np.floor(L[j, 1] / spacing))
+        keys[j] = np.int64(np.floor(L[0, j] / spacing)) * (1 << 31) + np.int64(np.floor(L[1, j] / spacing))
     _sort_by_key_gap(keys, G, m, order, iscr[2])
     nk = 0
     for r in range(m):
@@ -381,7 +371,7 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
             nk += 1
     for r in range(nk):
         j = keep[r]
-        dist[r] = math.sqrt(L[j, 0] ** 2 + L[j, 1] ** 2)
+        dist[r] = math.sqrt(L[0, j] ** 2 + L[1, j] ** 2)
     nc = 0
     for _ in range(min(extra, nk)):
         best, jb = -np.inf, -1
@@ -396,7 +386,7 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
         lj = keep[jb]
         for r in range(nk):
             lr = keep[r]
-            dist[r] = min(dist[r], math.sqrt((L[lr, 0] - L[lj, 0]) ** 2 + (L[lr, 1] - L[lj, 1]) ** 2))
+            dist[r] = min(dist[r], math.sqrt((L[0, lr] - L[0, lj]) ** 2 + (L[1, lr] - L[1, lj]) ** 2))
     for c in range(1, nc):  # ascending (insertion sort: nc ≤ extra, distinct)
         x, b = chosen[c], c
         while b > 0 and chosen[b - 1] > x:
@@ -406,7 +396,7 @@ def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, ma
     for c in range(nc):
         j = keep[chosen[c]]
         for a in range(3):
-            out_x[c, a] = X[j, a]
+            out_x[a, c] = X[a, j]
         out_side[c] = SD[j]
         out_gap[c] = G[j]
     return nc
@@ -421,19 +411,18 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
     distances d_row (rows,), the plane side of each contact row (−1: none), ok (rows,) and the contact gaps."""
     k = pg.shape[0]
     nr = P.shape[0]
-    core = np.empty(3)
-    S = np.empty(3)
-    nmax = 1
+    m = max(1, extra)  # (the scratch: ≥ any side's vertex count, ≥ two sides' contact vertices, ≥ extra)
     for g in range(gk.shape[0]):
-        nmax = max(nmax, fv_count[g], 2 * cv_count[g])
-    near = np.empty(2 * nmax, np.bool_)
-    h = np.empty(2 * nmax)
-    X = np.empty((2 * nmax, 3))
-    L = np.empty((2 * nmax, 2))
-    G = np.empty(2 * nmax)
-    SD = np.empty(2 * nmax, np.int64)
-    Pw = np.empty(3)
-    p2 = np.empty(3)
+        m = max(m, fv_count[g], 2 * cv_count[g])
+    vec = np.empty((8, 3))  # (five allocations per call: one per scratch kind, views of them below)
+    core, S, Pw, p2, v3 = vec[0], vec[1], vec[2], vec[3], vec[4:8]
+    Fs = np.empty((7, m))
+    h, G, X, L = Fs[0], Fs[1], Fs[2:5], Fs[5:7]
+    iscr = np.empty((8, m), np.int64)
+    SD, near, out_side = iscr[5], iscr[6], iscr[7]
+    out = np.empty((4, max(extra, 1)))
+    out_x, out_gap = out[0:3], out[3]
+    B = np.empty((3, 2))
     for i in range(k):
         ok[i] = active[i]
         D[i] = d[i]
@@ -482,10 +471,6 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
         plane_side[r] = -1
         P[r] = 0.0
         gaps[r] = 0.0
-    out_x = np.empty((max(extra, 1), 3))
-    out_side = np.empty(max(extra, 1), np.int64)
-    out_gap = np.empty(max(extra, 1))
-    B, v3, iscr = np.empty((3, 2)), np.empty((4, 3)), np.empty((5, max(2 * nmax, extra, 1)), np.int64)
     for i in range(k):
         first = slot[i]
         if first < 0:
@@ -501,8 +486,8 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
         for j in range(c):
             r = first + j
             for a in range(3):
-                P[r, 0, a] = out_x[j, a]
-                P[r, 1, a] = out_x[j, a]
+                P[r, 0, a] = out_x[a, j]
+                P[r, 1, a] = out_x[a, j]
             d_row[r] = d[i] + out_gap[j]
             plane_side[r] = 1 - out_side[j]
             ok[r] = True

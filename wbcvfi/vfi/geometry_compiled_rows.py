@@ -142,10 +142,10 @@ def _kappa(n, D, u, om1, om2, T1, T2, face1, face2, W, same_pair):  # noqa: ANN0
 
 @numba.njit(**_JIT)
 def _kappa_scratch():  # noqa: ANN202
-    """The scratch arrays of :func:`_kappa` (allocated once per :func:`_assemble` call)."""
-    return (np.empty((3, 4)), np.empty(3), np.empty(4), np.empty(3), np.empty(3), np.empty((4, 4)), np.empty((4, 4)),
-            np.empty(4), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
-            np.empty((4, 4)), np.empty((4, 4)))
+    """The scratch arrays of :func:`_kappa` (allocated once per :func:`_assemble` call: views of four arrays)."""
+    v3, v4, m4 = np.empty((9, 3)), np.empty((2, 4)), np.empty((4, 4, 4))
+    return (np.empty((3, 4)), v3[0], v4[0], v3[1], v3[2], m4[0], m4[1], v4[1], v3[3], v3[4], v3[5], v3[6], v3[7],
+            v3[8], m4[2], m4[3])
 
 
 @numba.njit(**_JIT)
@@ -157,11 +157,11 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
     nr, nv = P.shape[0], axes.shape[0]
     k = D.shape[0]
     jet = np.empty((1, 3, 3 + nv))
-    pt = np.empty((1, 3))
+    vec = np.empty((4, 3))
+    pt, cx, u, uf = vec[0:1], vec[1], vec[2], vec[3]
     jn = np.empty(1, np.int64)
-    V = np.empty((nr, 2, 3))  # (the body points' velocities, accelerations, angular velocities: read at ok rows
-    A = np.empty((nr, 2, 3))  # only, zeroed there: a world side stays at rest)
-    Om = np.empty((nr, 2, 3))
+    VAO = np.empty((3, nr, 2, 3))  # (the body points' velocities, accelerations, angular velocities: read at ok
+    V, A, Om = VAO[0], VAO[1], VAO[2]  # rows only, zeroed there: a world side stays at rest)
     for r in range(nr):
         for c in range(nv):
             Jd[r, c] = 0.0
@@ -198,9 +198,6 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
                     Jd[r, c] = 0.0
                 d_row[r] = d[pair[r]] + unused_offset
                 plane_side[r] = -1
-    cx = np.empty(3)
-    u = np.empty(3)
-    uf = np.empty(3)
     W = _kappa_scratch()
     for r in range(nr):
         zeta[r] = 0.0

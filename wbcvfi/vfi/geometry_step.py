@@ -117,7 +117,7 @@ def _take(A, at, n):  # noqa: ANN001, ANN202
     return A[at:at + n], at + n
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def _unpack_static(I, F, B, k, g, nr, nf, nc):  # noqa: ANN001, ANN201, PLR0914
     """The static tables (the order of :func:`_layouts`' I, F, B)."""
     at = 0
@@ -143,7 +143,7 @@ def _unpack_static(I, F, B, k, g, nr, nf, nc):  # noqa: ANN001, ANN201, PLR0914
             env_of_row, grad, ghl, fv_reach, cv_reach, FV.reshape((nf, 3)), CV.reshape((nc, 3)), flat, eligible)
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
     """The per-step arrays (the order of :func:`_layouts`' SF, SI, SB)."""
     at = 0
