@@ -103,36 +103,48 @@ def _plane_basis(n0, n1, n2, T):  # noqa: ANN001, ANN202 - T (3, 2) = [n × a / 
 
 
 @numba.njit(**_JIT)
-def _support(V, R, s, tol, ntol, near, h, reach):  # noqa: ANN001, ANN202
+def _support(V, R, s, tol, ntol, near, h, reach, collect, base, margin, cand):  # noqa: ANN001, ANN202
     """Support set of vertices V (N, 3) (local) of a body at rotation R along the world direction s: the
-    vertices j with h_j ≥ max h − tol − ntol·|V_j − V_top|, ascending, in near[:count] (int64, ≥ N; h: scratch
-    (≥ N,); ``reach`` ≥ the largest vertex-to-vertex distance [m]); returns (top, count, hmax)."""
+    vertices j with h_j ≥ max h − tol − ntol·|V_j − V_top|, ascending, in near[:count] (int64, ≥ N; ``reach`` ≥
+    the largest vertex-to-vertex distance [m]), h_j = V_j · Rᵀs [m] in h (≥ N,); if ``collect``, also the
+    vertices with not (base − h_j > margin) [m], ascending, in cand[:ncand] (int64, ≥ N: the contact candidates
+    of :func:`_select`, whose gap is base − h_j). Returns (top, count, hmax, ncand).
+
+    With the list, the support set is looked for in it only when margin > 0, |base| ≤ 1e12 margin and
+    loose ≥ base − margin/4 (loose: the pre-filter bound below): a vertex off the list has fl(base − h_j) > margin,
+    so base − h_j > margin/(1 + 2⁻⁵³) > 0.99 margin, while fl(base − margin/4) ≥ base − 0.2502 margin (the bound
+    on |base|), so h_j < loose and the full scan skips it too: the same set (``tests/test_s12a_support.py``)."""
     s0 = R[0, 0] * s[0] + R[1, 0] * s[1] + R[2, 0] * s[2]
     s1 = R[0, 1] * s[0] + R[1, 1] * s[1] + R[2, 1] * s[2]
     s2 = R[0, 2] * s[0] + R[1, 2] * s[1] + R[2, 2] * s[2]
     N = V.shape[0]
-    top, hmax = 0, -np.inf
+    top, hmax, ncand = 0, -np.inf, 0
     for j in range(N):
         h[j] = V[j, 0] * s0 + V[j, 1] * s1 + V[j, 2] * s2
         if h[j] > hmax:
             hmax, top = h[j], j
+        if collect and not (base - h[j] > margin):
+            cand[ncand] = j
+            ncand += 1
     count = 0
     floor = hmax - tol
     loose = floor - ntol * reach  # a superset: the lever |V_j − V_top| is at most ``reach``
-    for j in range(N):
+    listed = collect and margin > 0.0 and abs(base) <= 1e12 * margin and loose >= base - 0.25 * margin
+    for q in range(ncand if listed else N):
+        j = cand[q] if listed else q
         if h[j] < loose:
             continue
         e0, e1, e2 = V[j, 0] - V[top, 0], V[j, 1] - V[top, 1], V[j, 2] - V[top, 2]
         if h[j] >= floor - ntol * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2):
             near[count] = j
             count += 1
-    return top, count, hmax
+    return top, count, hmax, ncand
 
 
 @numba.njit(**_JIT)
 def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noqa: ANN001, ANN202
     """Vertex / edge / face feature of a polytope side (PolytopeBatch.features); returns (kind, face, known)."""
-    top, count, _ = _support(V, R, S, tol, ntol, near, h, reach)
+    top, count, _, _ = _support(V, R, S, tol, ntol, near, h, reach, False, 0.0, 0.0, near)
     T[:, :] = 0.0
     if count <= 1:  # a vertex: it must coincide with coal's witness point
         for a in range(3):
@@ -223,12 +235,13 @@ def _side_feature(gk, rad, hl, V, R, t, P, S, tol, ntol, core, T):  # noqa: ANN0
 
 
 @numba.njit(**_JIT)
-def _face(V, R, t, s, tol, ntol, centre, near, h, reach):  # noqa: ANN001, ANN202
-    """Radius [m] of the face of vertices V (local) extreme along s, its world centre in ``centre``;
-    −1 if the support set is not a face (fewer than 3 vertices, or collinear; ContactRows._face)."""
-    top, count, _ = _support(V, R, s, tol, ntol, near, h, reach)
+def _face(V, R, t, s, tol, ntol, centre, near, h, reach, base, margin, cand):  # noqa: ANN001, ANN202
+    """(radius [m], ncand) of the face of vertices V (local) extreme along s, its world centre in ``centre``;
+    radius −1 if the support set is not a face (fewer than 3 vertices, or collinear; ContactRows._face). h, cand,
+    ncand: :func:`_support`'s with ``collect`` (the candidates below ``base`` + ``margin``)."""
+    top, count, _, ncand = _support(V, R, s, tol, ntol, near, h, reach, True, base, margin, cand)
     if count < 3:
-        return -1.0
+        return -1.0, ncand
     f = near[0]
     sqmax, longest = -1.0, -1
     for i in range(count):
@@ -249,7 +262,7 @@ def _face(V, R, t, s, tol, ntol, centre, near, h, reach):  # noqa: ANN001, ANN20
         c1 += V[j, 1]
         c2 += V[j, 2]
     if off <= (tol + ntol * r) ** 2:  # collinear: an edge
-        return -1.0
+        return -1.0, ncand
     c0, c1, c2 = c0 / count, c1 / count, c2 / count
     sl0 = R[0, 0] * s[0] + R[1, 0] * s[1] + R[2, 0] * s[2]
     sl1 = R[0, 1] * s[0] + R[1, 1] * s[1] + R[2, 1] * s[2]
@@ -262,7 +275,7 @@ def _face(V, R, t, s, tol, ntol, centre, near, h, reach):  # noqa: ANN001, ANN20
         rad2 = max(rad2, (C0 - pr * sl0) ** 2 + (C1 - pr * sl1) ** 2 + (C2 - pr * sl2) ** 2)
     for a in range(3):
         centre[a] = R[a, 0] * c0 + R[a, 1] * c1 + R[a, 2] * c2 + t[a]
-    return math.sqrt(rad2)
+    return math.sqrt(rad2), ncand
 
 
 @numba.njit(**_JIT)
@@ -303,43 +316,75 @@ def _sort_by_key_gap(keys, gap, m, order, tmp):  # noqa: ANN001, ANN202
 
 @numba.njit(**_JIT)
 def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, margin, spacing, extra, tol, ntol,
-            out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, dist):  # noqa: ANN001, ANN202
+            out_x, out_side, out_gap, X, L, G, SD, near, hh, B, v3, iscr, dist, cand, sf):  # noqa: ANN001, ANN202
     """Up to ``extra`` contact rows of pair i (ContactRows.select): vertices out_x (3, ≥ extra; by columns), sides
-    and gaps; returns their count. X (3, m), L (2, m) (by columns), G, SD, near (int64), h, dist (m,): scratch arrays
-    (m ≥ the two sides' vertex counts), B (3, 2), v3 (4, 3), iscr (5, ≥ m and ≥ extra) int64: the caller's (no
-    allocation per pair; dist may be h, written after the last _face). B's face comes first on each side: without
-    one the side has no rows (ContactRows.select) and A is not scanned."""
+    and gaps; returns their count. X (3, m), L (2, m) (by columns), G, SD, near (int64), dist (m,), hh (2, m),
+    cand (2, m) int64: scratch arrays (m ≥ the two sides' vertex counts), B (3, 2), v3 (4, 3), sf (4, 2), iscr (5,
+    ≥ m and ≥ extra) int64: the caller's (no allocation per pair; dist may be hh[0], written after the candidates).
+
+    B's faces come first: without one a side has no rows (ContactRows.select) and its A is not scanned. The scan
+    of B's vertices for side s's face is the scan of side 1 − s's A along its direction (B of one side is A of the
+    other, and s_b = −s_a of the other): it lists that side's candidates (hh[1 − s], cand[1 − s]), the same
+    vertices and gaps as a scan of A's vertices (the same expressions: bit-identical)."""
     _plane_basis(n[0], n[1], n[2], B)
     mid, centre, s_a, s_b = v3[0], v3[1], v3[2], v3[3]
     for a in range(3):
         mid[a] = 0.5 * (p1[a] + p2[a])
+    for side in range(2):  # sf[:, side]: B's face (radius, c0, c1; −1: none, inf: a flat B), the base of A's gaps
+        ga = pg[i, side]
+        w = p1 if side == 0 else p2
+        sgn = 1.0 if side == 0 else -1.0
+        for a in range(3):
+            s_a[a] = sgn * n[a]
+        ta = pos[ga]
+        sf[3, side] = s_a[0] * (w[0] - ta[0]) + s_a[1] * (w[1] - ta[1]) + s_a[2] * (w[2] - ta[2])
+    ncand0, ncand1 = np.int64(-1), np.int64(-1)  # (−1: side's A not listed by a face scan)
+    for side in range(2):
+        ga, gb = pg[i, side], pg[i, 1 - side]
+        sf[0, side], sf[1, side], sf[2, side] = np.inf, 0.0, 0.0
+        if cv_count[ga] < 0 or not (flat[gb] or cv_count[gb] >= 0) or flat[gb]:
+            continue
+        sgn = 1.0 if side == 0 else -1.0
+        for a in range(3):
+            s_a[a] = sgn * n[a]
+            s_b[a] = -s_a[a]
+        radius, nc = _face(CV[cv_start[gb]:cv_start[gb] + cv_count[gb]], R[gb], pos[gb], s_b, tol, ntol, centre,
+                           near, hh[1 - side], cv_reach[gb], sf[3, 1 - side], margin, cand[1 - side])
+        if side == 0:
+            ncand1 = nc
+        else:
+            ncand0 = nc
+        sf[0, side] = radius
+        if radius >= 0.0:
+            sf[1, side] = ((centre[0] - mid[0]) * B[0, 0] + (centre[1] - mid[1]) * B[1, 0]
+                           + (centre[2] - mid[2]) * B[2, 0])
+            sf[2, side] = ((centre[0] - mid[0]) * B[0, 1] + (centre[1] - mid[1]) * B[1, 1]
+                           + (centre[2] - mid[2]) * B[2, 1])
     m = np.int64(0)  # (not a literal 0: numba would compile _sort_by_key_gap once more for Literal[int](0))
     for side in range(2):
         ga, gb = pg[i, side], pg[i, 1 - side]
         if cv_count[ga] < 0 or not (flat[gb] or cv_count[gb] >= 0):
             continue
+        radius, c0, c1, base = sf[0, side], sf[1, side], sf[2, side], sf[3, side]
+        if radius < 0.0:
+            continue
         V = CV[cv_start[ga]:cv_start[ga] + cv_count[ga]]
         sgn = 1.0 if side == 0 else -1.0
         for a in range(3):
             s_a[a] = sgn * n[a]
-            s_b[a] = -s_a[a]
-        radius, c0, c1 = np.inf, 0.0, 0.0  # B's face (a flat B: unbounded)
-        if not flat[gb]:  # first: without a face on B this side has no rows, whatever A's candidates (the scan
-            # stopped at its first candidate away from the witness), so A's vertices are not scanned
-            radius = _face(CV[cv_start[gb]:cv_start[gb] + cv_count[gb]], R[gb], pos[gb], s_b, tol, ntol, centre,
-                           near, h, cv_reach[gb])
-            if radius < 0.0:
-                continue
-            c0 = (centre[0] - mid[0]) * B[0, 0] + (centre[1] - mid[1]) * B[1, 0] + (centre[2] - mid[2]) * B[2, 0]
-            c1 = (centre[0] - mid[0]) * B[0, 1] + (centre[1] - mid[1]) * B[1, 1] + (centre[2] - mid[2]) * B[2, 1]
-        w = p1 if side == 0 else p2
         Ra, ta = R[ga], pos[ga]
         sl0 = Ra[0, 0] * s_a[0] + Ra[1, 0] * s_a[1] + Ra[2, 0] * s_a[2]
         sl1 = Ra[0, 1] * s_a[0] + Ra[1, 1] * s_a[1] + Ra[2, 1] * s_a[2]
         sl2 = Ra[0, 2] * s_a[0] + Ra[1, 2] * s_a[1] + Ra[2, 2] * s_a[2]
-        base = s_a[0] * (w[0] - ta[0]) + s_a[1] * (w[1] - ta[1]) + s_a[2] * (w[2] - ta[2])
-        for j in range(V.shape[0]):
-            gap = base - (V[j, 0] * sl0 + V[j, 1] * sl1 + V[j, 2] * sl2)
+        listed = ncand0 if side == 0 else ncand1
+        hs, cs = hh[side], cand[side]
+        for q in range(listed if listed >= 0 else V.shape[0]):
+            if listed >= 0:  # (A's vertices scanned for the other side's face: h_j kept)
+                j = cs[q]
+                gap = base - hs[j]
+            else:
+                j = q
+                gap = base - (V[j, 0] * sl0 + V[j, 1] * sl1 + V[j, 2] * sl2)
             if gap > margin:
                 continue
             x0 = Ra[0, 0] * V[j, 0] + Ra[0, 1] * V[j, 1] + Ra[0, 2] * V[j, 2] + ta[0]
@@ -414,12 +459,14 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
     m = max(1, extra)  # (the scratch: ≥ any side's vertex count, ≥ two sides' contact vertices, ≥ extra)
     for g in range(gk.shape[0]):
         m = max(m, fv_count[g], 2 * cv_count[g])
-    vec = np.empty((8, 3))  # (five allocations per call: one per scratch kind, views of them below)
-    core, S, Pw, p2, v3 = vec[0], vec[1], vec[2], vec[3], vec[4:8]
-    Fs = np.empty((7, m))
-    h, G, X, L = Fs[0], Fs[1], Fs[2:5], Fs[5:7]
+    vec = np.empty((12, 3))  # (six allocations per call, views of them below)
+    core, S, Pw, p2, v3, sf = vec[0], vec[1], vec[2], vec[3], vec[4:8], vec[8:12, 0:2]
+    Fs = np.empty((8, m))
+    hh, G, X, L = Fs[0:2], Fs[2], Fs[3:6], Fs[6:8]
+    h = hh[0]
     iscr = np.empty((8, m), np.int64)
     SD, near, out_side = iscr[5], iscr[6], iscr[7]
+    cand = np.empty((2, m), np.int64)
     out = np.empty((4, max(extra, 1)))
     out_x, out_gap = out[0:3], out[3]
     B = np.empty((3, 2))
@@ -482,7 +529,7 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
         for a in range(3):
             p2[a] = p1[i, a] + d[i] * n[i, a]
         c = _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1[i], p2, n[i], margin, spacing,
-                    extra, tol, ntol, out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, h)
+                    extra, tol, ntol, out_x, out_side, out_gap, X, L, G, SD, near, hh, B, v3, iscr, h, cand, sf)
         for j in range(c):
             r = first + j
             for a in range(3):

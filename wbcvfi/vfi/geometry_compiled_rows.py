@@ -151,8 +151,9 @@ def _kappa_scratch():  # noqa: ANN202
 @numba.njit(**_JIT)
 def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_rows, env_v, env_a, env_om,
               second, curvature, moving_env, D, T1, T2, face, known, same_tol, d_row, d, unused_offset,
-              Jd, zeta, acc, zeta_dot):  # noqa: ANN001, ANN201
-    """Row Jacobians Jd (rows, nv), ζ, J̇q̇ and ζ̇ (rows,) from the row points P (rows, 2, 3) (module docstring);
+              Jd, jc, zeta, acc, zeta_dot):  # noqa: ANN001, ANN201
+    """Row Jacobians Jd[:, jc:jc + nv] (Jd (rows, ≥ jc + nv), C-contiguous: e.g. the jets' J block, jc = 3, written
+    in place), ζ, J̇q̇ and ζ̇ (rows,) from the row points P (rows, 2, 3) (module docstring);
     contact rows that move like their witness row are switched off (ok, d_row, plane_side updated)."""
     nr, nv = P.shape[0], axes.shape[0]
     k = D.shape[0]
@@ -164,7 +165,7 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
     V, A, Om = VAO[0], VAO[1], VAO[2]  # rows only, zeroed there: a world side stays at rest)
     for r in range(nr):
         for c in range(nv):
-            Jd[r, c] = 0.0
+            Jd[r, jc + c] = 0.0
         if not ok[r]:
             continue
         V[r] = 0.0
@@ -181,7 +182,7 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
             world_point_jets(axes, Tw, Tdot, support, jn, pt, jet)
             sg = 1.0 if side == 1 else -1.0
             for c in range(nv):
-                Jd[r, c] += sg * (n[i, 0] * jet[0, 0, 3 + c] + n[i, 1] * jet[0, 1, 3 + c] + n[i, 2] * jet[0, 2, 3 + c])
+                Jd[r, jc + c] += sg * (n[i, 0] * jet[0, 0, 3 + c] + n[i, 1] * jet[0, 1, 3 + c] + n[i, 2] * jet[0, 2, 3 + c])
             if second:
                 for a in range(3):
                     V[r, side, a] = jet[0, a, 1]
@@ -191,11 +192,11 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
         if ok[r]:
             dev = 0.0
             for c in range(nv):
-                dev = max(dev, abs(Jd[r, c] - Jd[pair[r], c]))
+                dev = max(dev, abs(Jd[r, jc + c] - Jd[pair[r], jc + c]))
             if dev <= same_tol:
                 ok[r] = False
                 for c in range(nv):
-                    Jd[r, c] = 0.0
+                    Jd[r, jc + c] = 0.0
                 d_row[r] = d[pair[r]] + unused_offset
                 plane_side[r] = -1
     W = _kappa_scratch()
@@ -429,5 +430,6 @@ class CompiledPairRows:
         # (with a moving shape the split κ = κ_static + κ_env is formed on every row: exactly 0 on the others)
         _assemble(cs.axes, cs.T, cs.Tdot, cs.support, self.joints, row_pair, st["P"], n, ok, st["plane_side"],
                   env_of_row, env_v, env_a, env_om, second, features, bool(moving), st["D"], st["T1"], st["T2"],
-                  st["face"], st["known"], float(same_tol), st["d_row"], d, float(unused_offset), Jd, zeta, acc, zeta_dot)
+                  st["face"], st["known"], float(same_tol), st["d_row"], d, float(unused_offset), Jd, 0, zeta, acc,
+                  zeta_dot)
         return st, (st["d_row"].copy(), Jd, zeta, acc if second else None, zeta_dot if second else None)

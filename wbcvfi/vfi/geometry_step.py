@@ -63,7 +63,6 @@ from wbcvfi.vfi.geometry_step_args import (  # noqa: F401 - _placements_broad, v
     i8,
     violation_into,
 )
-from wbcvfi.vfi.jets import fill_jets
 
 __all__ = ["CoalStep", "violation_into"]
 
@@ -288,11 +287,22 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
                 for a in range(3):
                     env_v[r, a] = env_u[e, 0, a]
                     env_a[r, a] = env_u[e, 1, a]
-    J = jets[:, 3:]  # (the rows' Jacobians assembled in place: the jets' J block)
+    # (the rows' Jacobians assembled in place: the jets' J block, column 3 on)
     _assemble(axes, T, Tdot, support, joints, row_pair, P, n, ok, plane_side, env_of_row, env_v, env_a, env_om,
-              second, features, moving, D, T1, T2, face, known, same_tol, d_row, d, unused_offset, J, zeta, acc,
+              second, features, moving, D, T1, T2, face, known, same_tol, d_row, d, unused_offset, jets, 3, zeta, acc,
               zeta_dot)
-    fill_jets(d_row, J, zeta, acc, zeta_dot, v, second, use_residual, use_residual, jets)  # (4.1)/(4.6)
+    for r in range(nr):  # wbcvfi.vfi.jets.fill_jets (4.1)/(4.6), J already in place (not copied onto itself)
+        jets[r, 0] = d_row[r]
+        z = zeta[r] if use_residual else 0.0
+        if second:
+            s = 0.0
+            for c in range(nv):
+                s += jets[r, 3 + c] * v[c]
+            jets[r, 1] = s + z
+            jets[r, 2] = acc[r] + (zeta_dot[r] if use_residual else 0.0)
+        else:
+            jets[r, 1] = z
+            jets[r, 2] = 0.0
     return True
 
 
