@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wbcvfi.vfi.geometry_compiled import _support
+from wbcvfi.vfi.geometry_compiled_select import _support
 
 
 def _rotation(rng: np.random.Generator) -> np.ndarray:
