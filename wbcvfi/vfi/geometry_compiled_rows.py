@@ -176,18 +176,32 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
             j = joints[i, side]
             if j <= 0:
                 continue
+            sg = 1.0 if side == 1 else -1.0
+            if not second:  # only J: world_point_jets' columns dp/dq̇_c = ω_c × p + v_c (c supported, else 0),
+                # projected on n as below (the same expressions: bit-identical), without its rates
+                n0, n1, n2 = n[i, 0], n[i, 1], n[i, 2]
+                p0, p1, p2 = P[r, side, 0], P[r, side, 1], P[r, side, 2]
+                zc = sg * (n0 * 0.0 + n1 * 0.0 + n2 * 0.0)
+                for c in range(nv):
+                    if support[j, c]:
+                        ax = axes[c]
+                        J0 = ax[1] * p2 - ax[2] * p1 + ax[3]
+                        J1 = ax[2] * p0 - ax[0] * p2 + ax[4]
+                        J2 = ax[0] * p1 - ax[1] * p0 + ax[5]
+                        Jd[r, jc + c] += sg * (n0 * J0 + n1 * J1 + n2 * J2)
+                    else:
+                        Jd[r, jc + c] += zc
+                continue
             for a in range(3):  # (element loops, not slice copies: cheaper to compile)
                 pt[0, a] = P[r, side, a]
             jn[0] = j
             world_point_jets(axes, Tw, Tdot, support, jn, pt, jet)
-            sg = 1.0 if side == 1 else -1.0
             for c in range(nv):
                 Jd[r, jc + c] += sg * (n[i, 0] * jet[0, 0, 3 + c] + n[i, 1] * jet[0, 1, 3 + c] + n[i, 2] * jet[0, 2, 3 + c])
-            if second:
-                for a in range(3):
-                    V[r, side, a] = jet[0, a, 1]
-                    A[r, side, a] = jet[0, a, 2]
-                    Om[r, side, a] = Tw[j, a]
+            for a in range(3):
+                V[r, side, a] = jet[0, a, 1]
+                A[r, side, a] = jet[0, a, 2]
+                Om[r, side, a] = Tw[j, a]
     for r in range(k, nr):  # a contact row moving like its witness row adds nothing (and degrades the QP)
         if ok[r]:
             dev = 0.0
