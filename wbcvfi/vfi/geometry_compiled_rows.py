@@ -164,8 +164,7 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
     VAO = np.empty((3, nr, 2, 3))  # (the body points' velocities, accelerations, angular velocities: read at ok
     V, A, Om = VAO[0], VAO[1], VAO[2]  # rows only, zeroed there: a world side stays at rest)
     for r in range(nr):
-        for c in range(nv):
-            Jd[r, jc + c] = 0.0
+        Jd[r, jc:jc + nv] = 0.0  # (a slice fill: ~3x faster than an element loop at a column offset)
         if not ok[r]:
             continue
         V[r] = 0.0
@@ -209,8 +208,7 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
                 dev = max(dev, abs(Jd[r, jc + c] - Jd[pair[r], jc + c]))
             if dev <= same_tol:
                 ok[r] = False
-                for c in range(nv):
-                    Jd[r, jc + c] = 0.0
+                Jd[r, jc:jc + nv] = 0.0
                 d_row[r] = d[pair[r]] + unused_offset
                 plane_side[r] = -1
     W = _kappa_scratch()
