@@ -190,7 +190,6 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
     core distances D (k,), tangent bases T1, T2 (k, 3, 2), face flags (k, 2), known (k,), kinds (k, 2), row
     distances d_row (rows,), the plane side of each contact row (−1: none), ok (rows,) and the contact gaps."""
     k = pg.shape[0]
-    nr = P.shape[0]
     m = max(1, extra)  # (the scratch: ≥ any side's vertex count, ≥ two sides' contact vertices, ≥ extra)
     for g in range(gk.shape[0]):
         m = max(m, fv_count[g], 2 * cv_count[g])
@@ -205,19 +204,22 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
     out = np.empty((4, max(extra, 1)))
     out_x, out_gap = out[0:3], out[3]
     B = np.empty((3, 2))
+    ok[:k] = active  # (whole-array fills: element loops over 2-d and 3-d arrays do not vectorize)
+    ok[k:] = False
+    D[:] = d
+    d_row[:k] = d
+    known[:] = False
+    face[:, :] = False
+    kinds[:, :] = _K_UNKNOWN
+    T1[:, :, :] = 0.0
+    T2[:, :, :] = 0.0
+    plane_side[:] = -1
+    P[k:] = 0.0
+    gaps[k:] = 0.0
     for i in range(k):
-        ok[i] = active[i]
-        D[i] = d[i]
-        known[i] = False
-        face[i, 0] = face[i, 1] = False
-        kinds[i, 0] = kinds[i, 1] = _K_UNKNOWN
-        T1[i] = 0.0
-        T2[i] = 0.0
         for a in range(3):
             P[i, 0, a] = p1[i, a]
             P[i, 1, a] = p1[i, a] + d[i] * n[i, a]
-        d_row[i] = d[i]
-        plane_side[i] = -1
         if not features:
             continue
         kn = True
@@ -248,11 +250,6 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
             for a in range(3):
                 P[i, side, a] = core[a]
         known[i] = kn
-    for r in range(k, nr):
-        ok[r] = False
-        plane_side[r] = -1
-        P[r] = 0.0
-        gaps[r] = 0.0
     for i in range(k):
         first = slot[i]
         if first < 0:

@@ -212,10 +212,10 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
                 d_row[r] = d[pair[r]] + unused_offset
                 plane_side[r] = -1
     W = _kappa_scratch()
+    zeta[:] = 0.0
+    acc[:] = 0.0
+    zeta_dot[:] = 0.0
     for r in range(nr):
-        zeta[r] = 0.0
-        acc[r] = 0.0
-        zeta_dot[r] = 0.0
         if not ok[r]:
             continue
         i = pair[r]
