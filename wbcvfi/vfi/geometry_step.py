@@ -59,6 +59,7 @@ from wbcvfi.vfi.geometry_step_args import (  # noqa: F401 - _placements_broad, v
     _read_finish,
     StepSetup,
     b1,
+    shaped,
     f8,
     i8,
     violation_into,
@@ -138,8 +139,8 @@ def _unpack_static(I, F, B, k, g, nr, nf, nc):  # noqa: ANN001, ANN201, PLR0914
     FV, at = _take(F, at, 3 * nf)
     CV, at = _take(F, at, 3 * nc)
     flat, eligible = B[:g], B[g:g + k]
-    return (pg.reshape((k, 2)), gk, fv_start, fv_count, cv_start, cv_count, slot, joints.reshape((k, 2)), row_pair,
-            env_of_row, grad, ghl, fv_reach, cv_reach, FV.reshape((nf, 3)), CV.reshape((nc, 3)), flat, eligible)
+    return (shaped(pg, (k, 2)), gk, fv_start, fv_count, cv_start, cv_count, slot, shaped(joints, (k, 2)), row_pair,
+            env_of_row, grad, ghl, fv_reach, cv_reach, shaped(FV, (nf, 3)), shaped(CV, (nc, 3)), flat, eligible)
 
 
 @numba.njit(inline="always", **_JIT)
@@ -158,9 +159,9 @@ def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
     zeta, at = _take(SF, at, nr)
     acc, at = _take(SF, at, nr)
     zeta_dot, at = _take(SF, at, nr)
-    return (P.reshape((nr, 2, 3)), D, T1.reshape((k, 3, 2)), T2.reshape((k, 3, 2)), d_row, gaps,
-            env_v.reshape((nr, 3)), env_a.reshape((nr, 3)), env_om.reshape((nr, 3)), zeta, acc,
-            zeta_dot, SI[:2 * k].reshape((k, 2)), SI[2 * k:2 * k + nr], SB[:2 * k].reshape((k, 2)), SB[2 * k:3 * k],
+    return (shaped(P, (nr, 2, 3)), D, shaped(T1, (k, 3, 2)), shaped(T2, (k, 3, 2)), d_row, gaps,
+            shaped(env_v, (nr, 3)), shaped(env_a, (nr, 3)), shaped(env_om, (nr, 3)), zeta, acc,
+            zeta_dot, shaped(SI[:2 * k], (k, 2)), SI[2 * k:2 * k + nr], shaped(SB[:2 * k], (k, 2)), SB[2 * k:3 * k],
             SB[3 * k:3 * k + nr])
 
 
@@ -182,7 +183,7 @@ def _unpack_query(QF, QB, k, g):  # noqa: ANN001, ANN202
     d, at = _take(QF, at, k)
     p1, at = _take(QF, at, 3 * k)
     n, at = _take(QF, at, 3 * k)
-    return (R.reshape((g, 3, 3)), pos.reshape((g, 3)), lb, d, p1.reshape((k, 3)), n.reshape((k, 3)), QB[:k],
+    return (shaped(R, (g, 3, 3)), shaped(pos, (g, 3)), lb, d, shaped(p1, (k, 3)), shaped(n, (k, 3)), QB[:k],
             QB[k:2 * k], QB[2 * k:3 * k], QB[3 * k:4 * k])
 
 
@@ -196,16 +197,16 @@ def _unpack_broad(F, I, dims):  # noqa: ANN001, ANN202
     half, at = _take(F, at, 3 * g)
     plane, at = _take(F, at, 4 * g)
     box_half, at = _take(F, at, 3 * g)
-    return (centre.reshape((g, 3)), radius, I[ai:ai + g], half.reshape((g, 3)), plane.reshape((g, 4)),
-            box_half.reshape((g, 3)), I[:2 * dims[0]].reshape((dims[0], 2)), I[ai + g:ai + 2 * g])
+    return (shaped(centre, (g, 3)), radius, I[ai:ai + g], shaped(half, (g, 3)), shaped(plane, (g, 4)),
+            shaped(box_half, (g, 3)), shaped(I[:2 * dims[0]], (dims[0], 2)), I[ai + g:ai + 2 * g])
 
 
 @numba.njit(inline="always", **_JIT)
 def _unpack_kin(AI, AF, dims):  # noqa: ANN001, ANN202
     """The forward pass's static tables (parent, jtype, qidx, vidx, jnv, basis, S_local) packed in KI and KF."""
     nv, ki, kf, nj = dims[6], dims[16], dims[17], dims[18]
-    basis = AF[kf:kf + 32 * nj].reshape((nj, 4, 8))
-    S_local = AF[kf + 32 * nj:kf + 32 * nj + 8 * nv].reshape((nv, 8))
+    basis = shaped(AF[kf:kf + 32 * nj], (nj, 4, 8))
+    S_local = shaped(AF[kf + 32 * nj:kf + 32 * nj + 8 * nv], (nv, 8))
     return (AI[ki:ki + nj], AI[ki + nj:ki + 2 * nj], AI[ki + 2 * nj:ki + 3 * nj], AI[ki + 3 * nj:ki + 4 * nj],
             AI[ki + 4 * nj:ki + 5 * nj], basis, S_local)
 
@@ -225,10 +226,10 @@ def _table(P):  # noqa: ANN001, ANN202
     """The arrays of an argument table :data:`_TABLE` at their shapes."""
     dims = i8(P, 10, P[20])
     k, g, nv, nj, ne = dims[0], dims[1], dims[6], dims[18], P[21]
-    return (f8(P, 0, 8 * nj).reshape((nj, 8)), f8(P, 1, 6 * nv).reshape((nv, 6)), f8(P, 2, 6 * nj).reshape((nj, 6)),
-            f8(P, 3, 6 * nj).reshape((nj, 6)), b1(P, 4, nj * nv).reshape((nj, nv)), f8(P, 5, 12 * g).reshape((g, 12)),
-            f8(P, 6, 12 * g).reshape((g, 12)), f8(P, 7, P[17]), i8(P, 8, P[18]), b1(P, 9, P[19]), dims, b1(P, 11, k),
-            f8(P, 12, 6 * ne).reshape((ne, 2, 3)), f8(P, 13, P[22]), b1(P, 14, k), b1(P, 15, k), f8(P, 16, 3))
+    return (shaped(f8(P, 0, 8 * nj), (nj, 8)), shaped(f8(P, 1, 6 * nv), (nv, 6)), shaped(f8(P, 2, 6 * nj), (nj, 6)),
+            shaped(f8(P, 3, 6 * nj), (nj, 6)), shaped(b1(P, 4, nj * nv), (nj, nv)), shaped(f8(P, 5, 12 * g), (g, 12)),
+            shaped(f8(P, 6, 12 * g), (g, 12)), f8(P, 7, P[17]), i8(P, 8, P[18]), b1(P, 9, P[19]), dims, b1(P, 11, k),
+            shaped(f8(P, 12, 6 * ne), (ne, 2, 3)), f8(P, 13, P[22]), b1(P, 14, k), b1(P, 15, k), f8(P, 16, 3))
 
 
 @numba.njit(**_JIT)

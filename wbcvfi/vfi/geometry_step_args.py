@@ -26,7 +26,7 @@ from wbcvfi.vfi.geometry_place import place_point
 from wbcvfi.vfi.geometry_raw import read_results
 from wbcvfi.vfi.geometry_results import _finish_query, finish_query
 
-__all__ = ["StepSetup", "address_table", "b1", "f8", "i8", "violation_into"]
+__all__ = ["StepSetup", "address_table", "b1", "f8", "i8", "shaped", "violation_into"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -59,6 +59,15 @@ def i8(P, i, n):  # noqa: ANN001, ANN201
 def b1(P, i, n):  # noqa: ANN001, ANN201
     """The bool array (n,) whose address is P[i]."""
     return numba.carray(_pointer(P[i]), (n,), np.bool_)
+
+
+@numba.njit(inline="always", **_JIT)
+def shaped(a, shape):  # noqa: ANN001, ANN201
+    """The C-contiguous 1-d array ``a`` (e.g. a slice of a packed table) viewed at ``shape`` (whose size must be
+    a.size: not checked), in place: ``a.reshape(shape)`` without numba's reshape helper (a C call, ~20 ns each;
+    the packed tables' unpackers make ~20 views per call). The view does not keep ``a``'s owner alive (as
+    :func:`f8`)."""
+    return numba.carray(_pointer(a.ctypes.data), shape, a.dtype)
 
 
 _DTYPES = {np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.bool_)}
