@@ -7,7 +7,8 @@ The engine's coal path. coal gives the signed distances, witness points and norm
    radius ρ, tangent basis, face flag; the table of :mod:`wbcvfi.vfi.geometry_features`) and the
    near-parallel contact rows (vertex-vs-plane rows of :mod:`wbcvfi.vfi.geometry_rows`: candidate
    vertices within the support-gap window whose projection lies in the other body's face, one per
-   ``spacing`` cell, chosen by farthest-point sampling from the witness).
+   ``spacing`` cell, chosen by farthest-point sampling from the witness: the support scans and the selection
+   in :mod:`wbcvfi.vfi.geometry_compiled_select`).
 2. :func:`~wbcvfi.vfi.geometry_compiled_rows._assemble` (in :mod:`wbcvfi.vfi.geometry_compiled_rows`) — the jets of the body-fixed row points (:func:`~wbcvfi.vfi.compiled.world_point_jets`),
    then per row ḋ = nᵀ(J_c2 − J_c1) q̇ + ζ, ζ = nᵀ(v_env2 − v_env1), and at second order
    J̇q̇ = nᵀ(A2 − A1) + κ (the normal-rate/sliding term, solved by the minimum-norm
@@ -30,8 +31,8 @@ import coal
 import numba
 import numpy as np
 
+from wbcvfi.vfi.geometry_compiled_select import _plane_basis, _select, _support
 from wbcvfi.vfi.geometry_features import _ANGLE_TOL, _CORE_TOL, _box_corners
-from wbcvfi.vfi.geometry_rows import _GAP_WEIGHT
 
 __all__ = ["KIND_NAMES"]
 
@@ -87,53 +88,11 @@ def _reach(V: np.ndarray, start: np.ndarray, count: np.ndarray) -> np.ndarray:
     return out
 
 
-# ------------------------------------------------------------------------------------------ small kernels
-@numba.njit(inline="always", **_JIT)
-def _plane_basis(n0, n1, n2, T):  # noqa: ANN001, ANN202 - T (3, 2) = [n × a / |n × a|, n × t1], a = e_x or e_y
-    if abs(n0) < 0.9:
-        a0, a1, a2 = 0.0, n2, -n1
-    else:
-        a0, a1, a2 = -n2, 0.0, n0
-    s = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    a0, a1, a2 = a0 / s, a1 / s, a2 / s
-    T[0, 0], T[1, 0], T[2, 0] = a0, a1, a2
-    T[0, 1] = n1 * a2 - n2 * a1
-    T[1, 1] = n2 * a0 - n0 * a2
-    T[2, 1] = n0 * a1 - n1 * a0
-
-
-@numba.njit(**_JIT)
-def _support(V, R, s, tol, ntol, near, h, reach):  # noqa: ANN001, ANN202
-    """Support set of vertices V (N, 3) (local) of a body at rotation R along the world direction s:
-    near[j] = h_j ≥ max h − tol − ntol·|V_j − V_top| (h: scratch (≥ N,); ``reach`` ≥ the largest
-    vertex-to-vertex distance [m]); returns (top, count, hmax)."""
-    s0 = R[0, 0] * s[0] + R[1, 0] * s[1] + R[2, 0] * s[2]
-    s1 = R[0, 1] * s[0] + R[1, 1] * s[1] + R[2, 1] * s[2]
-    s2 = R[0, 2] * s[0] + R[1, 2] * s[1] + R[2, 2] * s[2]
-    N = V.shape[0]
-    top, hmax = 0, -np.inf
-    for j in range(N):
-        h[j] = V[j, 0] * s0 + V[j, 1] * s1 + V[j, 2] * s2
-        if h[j] > hmax:
-            hmax, top = h[j], j
-    count = 0
-    floor = hmax - tol
-    loose = floor - ntol * reach  # a superset: the lever |V_j − V_top| is at most ``reach``
-    for j in range(N):
-        near[j] = False
-        if h[j] < loose:
-            continue
-        e0, e1, e2 = V[j, 0] - V[top, 0], V[j, 1] - V[top, 1], V[j, 2] - V[top, 2]
-        near[j] = h[j] >= floor - ntol * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        if near[j]:
-            count += 1
-    return top, count, hmax
-
-
+# ------------------------------------------------------------------------------------------ features
 @numba.njit(**_JIT)
 def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noqa: ANN001, ANN202
     """Vertex / edge / face feature of a polytope side (PolytopeBatch.features); returns (kind, face, known)."""
-    top, count, _ = _support(V, R, S, tol, ntol, near, h, reach)
+    top, count, _, _ = _support(V, R, S, tol, ntol, near, h, reach, False, 0.0, 0.0, near)
     T[:, :] = 0.0
     if count <= 1:  # a vertex: it must coincide with coal's witness point
         for a in range(3):
@@ -146,37 +105,33 @@ def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noq
         return _K_VERTEX, False, True
     for a in range(3):
         core[a] = P[a]
-    f = -1
-    for j in range(V.shape[0]):
-        if near[j]:
-            f = j
-            break
+    f = near[0]
     sqmax, longest = -1.0, -1
-    for j in range(V.shape[0]):
-        if near[j]:
-            sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
-            if sq > sqmax:
-                sqmax, longest = sq, j
+    for c in range(count):
+        j = near[c]
+        sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
+        if sq > sqmax:
+            sqmax, longest = sq, j
     scale = math.sqrt(max(sqmax, 1e-300))
     e0, e1, e2 = ((V[longest, 0] - V[f, 0]) / scale, (V[longest, 1] - V[f, 1]) / scale,
                   (V[longest, 2] - V[f, 2]) / scale)
     off = -np.inf
-    for j in range(V.shape[0]):
-        if near[j]:
-            E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
-            pr = E0 * e0 + E1 * e1 + E2 * e2
-            off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
+    for c in range(count):
+        j = near[c]
+        E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
+        pr = E0 * e0 + E1 * e1 + E2 * e2
+        off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
     band = tol + ntol * math.sqrt(sqmax)
     if off < band * band:  # an edge: its line must pass through coal's witness point
         for a in range(3):
             T[a, 0] = R[a, 0] * e0 + R[a, 1] * e1 + R[a, 2] * e2
-        w = np.empty(3)
-        for a in range(3):
-            w[a] = P[a] - (R[a, 0] * V[f, 0] + R[a, 1] * V[f, 1] + R[a, 2] * V[f, 2] + t[a])
-        along = w[0] * T[0, 0] + w[1] * T[1, 0] + w[2] * T[2, 0]
-        perp = 0.0
-        for a in range(3):
-            perp += (w[a] - along * T[a, 0]) ** 2
+        w0 = P[0] - (R[0, 0] * V[f, 0] + R[0, 1] * V[f, 1] + R[0, 2] * V[f, 2] + t[0])
+        w1 = P[1] - (R[1, 0] * V[f, 0] + R[1, 1] * V[f, 1] + R[1, 2] * V[f, 2] + t[1])
+        w2 = P[2] - (R[2, 0] * V[f, 0] + R[2, 1] * V[f, 1] + R[2, 2] * V[f, 2] + t[2])
+        along = w0 * T[0, 0] + w1 * T[1, 0] + w2 * T[2, 0]
+        perp = (w0 - along * T[0, 0]) ** 2
+        perp += (w1 - along * T[1, 0]) ** 2
+        perp += (w2 - along * T[2, 0]) ** 2
         if perp > (_CORE_TOL + band) ** 2:
             T[:, :] = 0.0
             return _K_UNKNOWN, False, False
@@ -228,191 +183,6 @@ def _side_feature(gk, rad, hl, V, R, t, P, S, tol, ntol, core, T):  # noqa: ANN0
 
 
 @numba.njit(**_JIT)
-def _face(V, R, t, s, tol, ntol, centre, near, h, reach):  # noqa: ANN001, ANN202
-    """Radius [m] of the face of vertices V (local) extreme along s, its world centre in ``centre``;
-    −1 if the support set is not a face (fewer than 3 vertices, or collinear; ContactRows._face)."""
-    N = V.shape[0]
-    top, count, _ = _support(V, R, s, tol, ntol, near, h, reach)
-    if count < 3:
-        return -1.0
-    f = -1
-    for j in range(N):
-        if near[j]:
-            f = j
-            break
-    sqmax, longest = -1.0, -1
-    for j in range(N):
-        if near[j]:
-            sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
-            if sq > sqmax:
-                sqmax, longest = sq, j
-    r = math.sqrt(sqmax)
-    e0, e1, e2 = (V[longest, 0] - V[f, 0]) / r, (V[longest, 1] - V[f, 1]) / r, (V[longest, 2] - V[f, 2]) / r
-    off = -np.inf
-    c = np.zeros(3)
-    for j in range(N):
-        if near[j]:
-            E0, E1, E2 = V[j, 0] - V[f, 0], V[j, 1] - V[f, 1], V[j, 2] - V[f, 2]
-            pr = E0 * e0 + E1 * e1 + E2 * e2
-            off = max(off, E0 * E0 + E1 * E1 + E2 * E2 - pr * pr)
-            c[0] += V[j, 0]
-            c[1] += V[j, 1]
-            c[2] += V[j, 2]
-    if off <= (tol + ntol * r) ** 2:  # collinear: an edge
-        return -1.0
-    for a in range(3):
-        c[a] /= count
-    sl = np.empty(3)
-    for a in range(3):
-        sl[a] = R[0, a] * s[0] + R[1, a] * s[1] + R[2, a] * s[2]
-    rad2 = 0.0
-    for j in range(N):
-        if near[j]:
-            C0, C1, C2 = V[j, 0] - c[0], V[j, 1] - c[1], V[j, 2] - c[2]
-            pr = C0 * sl[0] + C1 * sl[1] + C2 * sl[2]
-            rad2 = max(rad2, (C0 - pr * sl[0]) ** 2 + (C1 - pr * sl[1]) ** 2 + (C2 - pr * sl[2]) ** 2)
-    for a in range(3):
-        centre[a] = R[a, 0] * c[0] + R[a, 1] * c[1] + R[a, 2] * c[2] + t[a]
-    return math.sqrt(rad2)
-
-
-@numba.njit(**_JIT)
-def _sort_by_key_gap(keys, gap, m, order, tmp):  # noqa: ANN001, ANN202
-    """order[:m] = indices 0..m−1 sorted by (keys, gap, index) ascending: a bottom-up stable merge sort, the
-    same order as numpy's two stable argsorts (by gap, then by key) for gaps that are not NaN (a hand-written
-    sort: numba's own argsort/sort implementations take seconds to compile)."""
-    for j in range(m):
-        order[j] = j
-    width = 1
-    while width < m:
-        lo = 0
-        while lo < m:
-            mid, hi = min(lo + width, m), min(lo + 2 * width, m)
-            i, j, o = lo, mid, lo
-            while i < mid and j < hi:
-                a, b = order[i], order[j]
-                if keys[b] < keys[a] or (keys[b] == keys[a] and gap[b] < gap[a]):
-                    tmp[o] = b
-                    j += 1
-                else:
-                    tmp[o] = a
-                    i += 1
-                o += 1
-            while i < mid:
-                tmp[o] = order[i]
-                i += 1
-                o += 1
-            while j < hi:
-                tmp[o] = order[j]
-                j += 1
-                o += 1
-            lo = hi
-        for j in range(m):
-            order[j] = tmp[j]
-        width *= 2
-
-
-@numba.njit(**_JIT)
-def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, margin, spacing, extra, tol, ntol,
-            out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, dist):  # noqa: ANN001, ANN202
-    """Up to ``extra`` contact rows of pair i (ContactRows.select): vertices, sides and gaps; returns their count.
-    X, L, G, SD, near, h, dist: scratch arrays (≥ the two sides' vertex counts), B (3, 2), v3 (4, 3), iscr (5, ≥ that
-    and ≥ extra) int64: the caller's (no allocation per pair; dist may be h, written after the last _face). B's face
-    comes first on each side: without one the side has no rows (ContactRows.select) and A is not scanned."""
-    _plane_basis(n[0], n[1], n[2], B)
-    mid, centre, s_a, s_b = v3[0], v3[1], v3[2], v3[3]
-    for a in range(3):
-        mid[a] = 0.5 * (p1[a] + p2[a])
-    m = np.int64(0)  # (not a literal 0: numba would compile _sort_by_key_gap once more for Literal[int](0))
-    for side in range(2):
-        ga, gb = pg[i, side], pg[i, 1 - side]
-        if cv_count[ga] < 0 or not (flat[gb] or cv_count[gb] >= 0):
-            continue
-        V = CV[cv_start[ga]:cv_start[ga] + cv_count[ga]]
-        sgn = 1.0 if side == 0 else -1.0
-        for a in range(3):
-            s_a[a] = sgn * n[a]
-            s_b[a] = -s_a[a]
-        radius, c0, c1 = np.inf, 0.0, 0.0  # B's face (a flat B: unbounded)
-        if not flat[gb]:  # first: without a face on B this side has no rows, whatever A's candidates (the scan
-            # stopped at its first candidate away from the witness), so A's vertices are not scanned
-            radius = _face(CV[cv_start[gb]:cv_start[gb] + cv_count[gb]], R[gb], pos[gb], s_b, tol, ntol, centre,
-                           near, h, cv_reach[gb])
-            if radius < 0.0:
-                continue
-            c0 = (centre[0] - mid[0]) * B[0, 0] + (centre[1] - mid[1]) * B[1, 0] + (centre[2] - mid[2]) * B[2, 0]
-            c1 = (centre[0] - mid[0]) * B[0, 1] + (centre[1] - mid[1]) * B[1, 1] + (centre[2] - mid[2]) * B[2, 1]
-        w = p1 if side == 0 else p2
-        Ra, ta = R[ga], pos[ga]
-        sl0 = Ra[0, 0] * s_a[0] + Ra[1, 0] * s_a[1] + Ra[2, 0] * s_a[2]
-        sl1 = Ra[0, 1] * s_a[0] + Ra[1, 1] * s_a[1] + Ra[2, 1] * s_a[2]
-        sl2 = Ra[0, 2] * s_a[0] + Ra[1, 2] * s_a[1] + Ra[2, 2] * s_a[2]
-        base = s_a[0] * (w[0] - ta[0]) + s_a[1] * (w[1] - ta[1]) + s_a[2] * (w[2] - ta[2])
-        for j in range(V.shape[0]):
-            gap = base - (V[j, 0] * sl0 + V[j, 1] * sl1 + V[j, 2] * sl2)
-            if gap > margin:
-                continue
-            x0 = Ra[0, 0] * V[j, 0] + Ra[0, 1] * V[j, 1] + Ra[0, 2] * V[j, 2] + ta[0]
-            x1 = Ra[1, 0] * V[j, 0] + Ra[1, 1] * V[j, 1] + Ra[1, 2] * V[j, 2] + ta[1]
-            x2 = Ra[2, 0] * V[j, 0] + Ra[2, 1] * V[j, 1] + Ra[2, 2] * V[j, 2] + ta[2]
-            l0 = (x0 - mid[0]) * B[0, 0] + (x1 - mid[1]) * B[1, 0] + (x2 - mid[2]) * B[2, 0]
-            l1 = (x0 - mid[0]) * B[0, 1] + (x1 - mid[1]) * B[1, 1] + (x2 - mid[2]) * B[2, 1]
-            if not (l0 * l0 + l1 * l1 > spacing * spacing):
-                continue
-            if math.isfinite(radius):
-                if (l0 - c0) ** 2 + (l1 - c1) ** 2 > (radius + margin) ** 2:
-                    continue
-            X[m, 0], X[m, 1], X[m, 2] = x0, x1, x2
-            L[m, 0], L[m, 1] = l0, l1
-            G[m] = max(gap, 0.0)
-            SD[m] = side
-            m += 1
-    if m == 0:
-        return 0
-    # of candidates in the same spacing cell, keep the lowest (by gap, then by index); cells in key order
-    keys, order, keep, chosen = iscr[0], iscr[1], iscr[3], iscr[4]
-    for j in range(m):
-        keys[j] = np.int64(np.floor(L[j, 0] / spacing)) * (1 << 31) + np.int64(np.floor(L[j, 1] / spacing))
-    _sort_by_key_gap(keys, G, m, order, iscr[2])
-    nk = 0
-    for r in range(m):
-        if r == 0 or keys[order[r]] != keys[order[r - 1]]:
-            keep[nk] = order[r]
-            nk += 1
-    for r in range(nk):
-        j = keep[r]
-        dist[r] = math.sqrt(L[j, 0] ** 2 + L[j, 1] ** 2)
-    nc = 0
-    for _ in range(min(extra, nk)):
-        best, jb = -np.inf, -1
-        for r in range(nk):
-            val = dist[r] - _GAP_WEIGHT * G[keep[r]]
-            if val > best:
-                best, jb = val, r
-        if dist[jb] <= 1e-9:
-            break
-        chosen[nc] = jb
-        nc += 1
-        lj = keep[jb]
-        for r in range(nk):
-            lr = keep[r]
-            dist[r] = min(dist[r], math.sqrt((L[lr, 0] - L[lj, 0]) ** 2 + (L[lr, 1] - L[lj, 1]) ** 2))
-    for c in range(1, nc):  # ascending (insertion sort: nc ≤ extra, distinct)
-        x, b = chosen[c], c
-        while b > 0 and chosen[b - 1] > x:
-            chosen[b] = chosen[b - 1]
-            b -= 1
-        chosen[b] = x
-    for c in range(nc):
-        j = keep[chosen[c]]
-        for a in range(3):
-            out_x[c, a] = X[j, a]
-        out_side[c] = SD[j]
-        out_gap[c] = G[j]
-    return nc
-
-
-@numba.njit(**_JIT)
 def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start, cv_count, cv_reach, flat, eligible, slot,
               R, pos, d, p1, n, active, features, contact_limit, tol, ntol, margin, spacing, extra,
               P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset):  # noqa: ANN001, ANN201
@@ -420,33 +190,36 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
     core distances D (k,), tangent bases T1, T2 (k, 3, 2), face flags (k, 2), known (k,), kinds (k, 2), row
     distances d_row (rows,), the plane side of each contact row (−1: none), ok (rows,) and the contact gaps."""
     k = pg.shape[0]
-    nr = P.shape[0]
-    core = np.empty(3)
-    S = np.empty(3)
-    nmax = 1
+    m = max(1, extra)  # (the scratch: ≥ any side's vertex count, ≥ two sides' contact vertices, ≥ extra)
     for g in range(gk.shape[0]):
-        nmax = max(nmax, fv_count[g], 2 * cv_count[g])
-    near = np.empty(2 * nmax, np.bool_)
-    h = np.empty(2 * nmax)
-    X = np.empty((2 * nmax, 3))
-    L = np.empty((2 * nmax, 2))
-    G = np.empty(2 * nmax)
-    SD = np.empty(2 * nmax, np.int64)
-    Pw = np.empty(3)
-    p2 = np.empty(3)
+        m = max(m, fv_count[g], 2 * cv_count[g])
+    vec = np.empty((12, 3))  # (six allocations per call, views of them below)
+    core, S, Pw, p2, v3, sf = vec[0], vec[1], vec[2], vec[3], vec[4:8], vec[8:12, 0:2]
+    Fs = np.empty((8, m))
+    hh, G, X, L = Fs[0:2], Fs[2], Fs[3:6], Fs[6:8]
+    h = hh[0]
+    iscr = np.empty((8, m), np.int64)
+    SD, near, out_side = iscr[5], iscr[6], iscr[7]
+    cand = np.empty((2, m), np.int64)
+    out = np.empty((4, max(extra, 1)))
+    out_x, out_gap = out[0:3], out[3]
+    B = np.empty((3, 2))
+    ok[:k] = active  # (whole-array fills: element loops over 2-d and 3-d arrays do not vectorize)
+    ok[k:] = False
+    D[:] = d
+    d_row[:k] = d
+    known[:] = False
+    face[:, :] = False
+    kinds[:, :] = _K_UNKNOWN
+    T1[:, :, :] = 0.0
+    T2[:, :, :] = 0.0
+    plane_side[:] = -1
+    P[k:] = 0.0
+    gaps[k:] = 0.0
     for i in range(k):
-        ok[i] = active[i]
-        D[i] = d[i]
-        known[i] = False
-        face[i, 0] = face[i, 1] = False
-        kinds[i, 0] = kinds[i, 1] = _K_UNKNOWN
-        T1[i] = 0.0
-        T2[i] = 0.0
         for a in range(3):
             P[i, 0, a] = p1[i, a]
             P[i, 1, a] = p1[i, a] + d[i] * n[i, a]
-        d_row[i] = d[i]
-        plane_side[i] = -1
         if not features:
             continue
         kn = True
@@ -477,15 +250,6 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
             for a in range(3):
                 P[i, side, a] = core[a]
         known[i] = kn
-    for r in range(k, nr):
-        ok[r] = False
-        plane_side[r] = -1
-        P[r] = 0.0
-        gaps[r] = 0.0
-    out_x = np.empty((max(extra, 1), 3))
-    out_side = np.empty(max(extra, 1), np.int64)
-    out_gap = np.empty(max(extra, 1))
-    B, v3, iscr = np.empty((3, 2)), np.empty((4, 3)), np.empty((5, max(2 * nmax, extra, 1)), np.int64)
     for i in range(k):
         first = slot[i]
         if first < 0:
@@ -497,12 +261,12 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
         for a in range(3):
             p2[a] = p1[i, a] + d[i] * n[i, a]
         c = _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1[i], p2, n[i], margin, spacing,
-                    extra, tol, ntol, out_x, out_side, out_gap, X, L, G, SD, near, h, B, v3, iscr, h)
+                    extra, tol, ntol, out_x, out_side, out_gap, X, L, G, SD, near, hh, B, v3, iscr, h, cand, sf)
         for j in range(c):
             r = first + j
             for a in range(3):
-                P[r, 0, a] = out_x[j, a]
-                P[r, 1, a] = out_x[j, a]
+                P[r, 0, a] = out_x[a, j]
+                P[r, 1, a] = out_x[a, j]
             d_row[r] = d[i] + out_gap[j]
             plane_side[r] = 1 - out_side[j]
             ok[r] = True

@@ -142,29 +142,29 @@ def _kappa(n, D, u, om1, om2, T1, T2, face1, face2, W, same_pair):  # noqa: ANN0
 
 @numba.njit(**_JIT)
 def _kappa_scratch():  # noqa: ANN202
-    """The scratch arrays of :func:`_kappa` (allocated once per :func:`_assemble` call)."""
-    return (np.empty((3, 4)), np.empty(3), np.empty(4), np.empty(3), np.empty(3), np.empty((4, 4)), np.empty((4, 4)),
-            np.empty(4), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
-            np.empty((4, 4)), np.empty((4, 4)))
+    """The scratch arrays of :func:`_kappa` (allocated once per :func:`_assemble` call: views of four arrays)."""
+    v3, v4, m4 = np.empty((9, 3)), np.empty((2, 4)), np.empty((4, 4, 4))
+    return (np.empty((3, 4)), v3[0], v4[0], v3[1], v3[2], m4[0], m4[1], v4[1], v3[3], v3[4], v3[5], v3[6], v3[7],
+            v3[8], m4[2], m4[3])
 
 
 @numba.njit(**_JIT)
 def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_rows, env_v, env_a, env_om,
               second, curvature, moving_env, D, T1, T2, face, known, same_tol, d_row, d, unused_offset,
-              Jd, zeta, acc, zeta_dot):  # noqa: ANN001, ANN201
-    """Row Jacobians Jd (rows, nv), ζ, J̇q̇ and ζ̇ (rows,) from the row points P (rows, 2, 3) (module docstring);
+              Jd, jc, zeta, acc, zeta_dot):  # noqa: ANN001, ANN201
+    """Row Jacobians Jd[:, jc:jc + nv] (Jd (rows, ≥ jc + nv), C-contiguous: e.g. the jets' J block, jc = 3, written
+    in place), ζ, J̇q̇ and ζ̇ (rows,) from the row points P (rows, 2, 3) (module docstring);
     contact rows that move like their witness row are switched off (ok, d_row, plane_side updated)."""
     nr, nv = P.shape[0], axes.shape[0]
     k = D.shape[0]
     jet = np.empty((1, 3, 3 + nv))
-    pt = np.empty((1, 3))
+    vec = np.empty((4, 3))
+    pt, cx, u, uf = vec[0:1], vec[1], vec[2], vec[3]
     jn = np.empty(1, np.int64)
-    V = np.empty((nr, 2, 3))  # (the body points' velocities, accelerations, angular velocities: read at ok rows
-    A = np.empty((nr, 2, 3))  # only, zeroed there: a world side stays at rest)
-    Om = np.empty((nr, 2, 3))
+    VAO = np.empty((3, nr, 2, 3))  # (the body points' velocities, accelerations, angular velocities: read at ok
+    V, A, Om = VAO[0], VAO[1], VAO[2]  # rows only, zeroed there: a world side stays at rest)
     for r in range(nr):
-        for c in range(nv):
-            Jd[r, c] = 0.0
+        Jd[r, jc:jc + nv] = 0.0  # (a slice fill: ~3x faster than an element loop at a column offset)
         if not ok[r]:
             continue
         V[r] = 0.0
@@ -175,37 +175,47 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
             j = joints[i, side]
             if j <= 0:
                 continue
+            sg = 1.0 if side == 1 else -1.0
+            if not second:  # only J: world_point_jets' columns dp/dq̇_c = ω_c × p + v_c (c supported, else 0),
+                # projected on n as below (the same expressions: bit-identical), without its rates
+                n0, n1, n2 = n[i, 0], n[i, 1], n[i, 2]
+                p0, p1, p2 = P[r, side, 0], P[r, side, 1], P[r, side, 2]
+                zc = sg * (n0 * 0.0 + n1 * 0.0 + n2 * 0.0)
+                for c in range(nv):
+                    if support[j, c]:
+                        ax = axes[c]
+                        J0 = ax[1] * p2 - ax[2] * p1 + ax[3]
+                        J1 = ax[2] * p0 - ax[0] * p2 + ax[4]
+                        J2 = ax[0] * p1 - ax[1] * p0 + ax[5]
+                        Jd[r, jc + c] += sg * (n0 * J0 + n1 * J1 + n2 * J2)
+                    else:
+                        Jd[r, jc + c] += zc
+                continue
             for a in range(3):  # (element loops, not slice copies: cheaper to compile)
                 pt[0, a] = P[r, side, a]
             jn[0] = j
             world_point_jets(axes, Tw, Tdot, support, jn, pt, jet)
-            sg = 1.0 if side == 1 else -1.0
             for c in range(nv):
-                Jd[r, c] += sg * (n[i, 0] * jet[0, 0, 3 + c] + n[i, 1] * jet[0, 1, 3 + c] + n[i, 2] * jet[0, 2, 3 + c])
-            if second:
-                for a in range(3):
-                    V[r, side, a] = jet[0, a, 1]
-                    A[r, side, a] = jet[0, a, 2]
-                    Om[r, side, a] = Tw[j, a]
+                Jd[r, jc + c] += sg * (n[i, 0] * jet[0, 0, 3 + c] + n[i, 1] * jet[0, 1, 3 + c] + n[i, 2] * jet[0, 2, 3 + c])
+            for a in range(3):
+                V[r, side, a] = jet[0, a, 1]
+                A[r, side, a] = jet[0, a, 2]
+                Om[r, side, a] = Tw[j, a]
     for r in range(k, nr):  # a contact row moving like its witness row adds nothing (and degrades the QP)
         if ok[r]:
             dev = 0.0
             for c in range(nv):
-                dev = max(dev, abs(Jd[r, c] - Jd[pair[r], c]))
+                dev = max(dev, abs(Jd[r, jc + c] - Jd[pair[r], jc + c]))
             if dev <= same_tol:
                 ok[r] = False
-                for c in range(nv):
-                    Jd[r, c] = 0.0
+                Jd[r, jc:jc + nv] = 0.0
                 d_row[r] = d[pair[r]] + unused_offset
                 plane_side[r] = -1
-    cx = np.empty(3)
-    u = np.empty(3)
-    uf = np.empty(3)
     W = _kappa_scratch()
+    zeta[:] = 0.0
+    acc[:] = 0.0
+    zeta_dot[:] = 0.0
     for r in range(nr):
-        zeta[r] = 0.0
-        acc[r] = 0.0
-        zeta_dot[r] = 0.0
         if not ok[r]:
             continue
         i = pair[r]
@@ -432,5 +442,6 @@ class CompiledPairRows:
         # (with a moving shape the split κ = κ_static + κ_env is formed on every row: exactly 0 on the others)
         _assemble(cs.axes, cs.T, cs.Tdot, cs.support, self.joints, row_pair, st["P"], n, ok, st["plane_side"],
                   env_of_row, env_v, env_a, env_om, second, features, bool(moving), st["D"], st["T1"], st["T2"],
-                  st["face"], st["known"], float(same_tol), st["d_row"], d, float(unused_offset), Jd, zeta, acc, zeta_dot)
+                  st["face"], st["known"], float(same_tol), st["d_row"], d, float(unused_offset), Jd, 0, zeta, acc,
+                  zeta_dot)
         return st, (st["d_row"].copy(), Jd, zeta, acc if second else None, zeta_dot if second else None)
