@@ -30,7 +30,7 @@ from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import load_robot
 from wbcvfi.vfi import geometry as geo
 from wbcvfi.vfi.compiled import PointKinematics
-from wbcvfi.vfi.geometry_step_args import address_table, b1, f8, i8
+from wbcvfi.address_table import address_table, b1, f8, i8
 from wbcvfi.vfi.obstacles import SinusoidalLinearObstacle
 
 

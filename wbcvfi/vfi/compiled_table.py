@@ -2,8 +2,8 @@
 
 numba unboxes each argument of a call from Python (~0.1 µs apiece; the program's 23 arrays cost ~2 µs per call),
 so the arrays that stay the same from step to step go in one int64 table of their addresses and sizes
-(:func:`~wbcvfi.vfi.geometry_step_args.address_table`), read back in the call
-(:func:`~wbcvfi.vfi.geometry_step_args.f8`, ``i8``, ``b1``): the step passes (q, v, table, check). The program
+(:func:`~wbcvfi.address_table.address_table`), read back in the call
+(:func:`~wbcvfi.address_table.f8`, ``i8``, ``b1``): the step passes (q, v, table, check). The program
 keeps the table's arrays alive with it and makes it again whenever it makes its arrays again (``_compile``).
 """
 
@@ -14,8 +14,8 @@ from collections.abc import Sequence
 import numba
 import numpy as np
 
+from wbcvfi.address_table import address_table, b1, f8, i8
 from wbcvfi.vfi.compiled_rows import _row_jets_flat
-from wbcvfi.vfi.geometry_step_args import address_table, b1, f8, i8
 
 __all__ = ["program_table", "row_jets_table"]
 

@@ -25,7 +25,7 @@ costs several times the kernels and coal's queries together. Here, per step:
 The static tables, the stage arrays and the query's arrays are packed once into one array per dtype (AF, AI, AB:
 :func:`_layouts`, :data:`_OFFSETS`), and both compiled calls reach them, the forward pass's arrays, the placements
 view and the bound settings through one argument table (:data:`_TABLE`,
-:func:`~wbcvfi.vfi.geometry_step_args.address_table`, made once per setting by :meth:`CoalStep.bind`: numba unboxes
+:func:`~wbcvfi.address_table.address_table`, made once per setting by :meth:`CoalStep.bind`: numba unboxes
 each argument of a call from Python, 0.1–0.2 µs apiece); ``last_active`` is copied only when read
 (:meth:`~wbcvfi.vfi.geometry_results.PairResults.last_active`). Translating point shapes are placed and their
 motion read once per t in one compiled call each (:func:`~wbcvfi.vfi.geometry_place.place_point`).
@@ -47,6 +47,7 @@ import numba
 import numpy as np
 import pinocchio as pin
 
+from wbcvfi.address_table import b1, f8, i8, shaped
 from wbcvfi.errors import WbcvfiError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled import _classify
@@ -58,10 +59,6 @@ from wbcvfi.vfi.geometry_step_args import (  # noqa: F401 - _placements_broad, v
     _placements_broad,
     _read_finish,
     StepSetup,
-    b1,
-    shaped,
-    f8,
-    i8,
     violation_into,
 )
 
@@ -211,7 +208,7 @@ def _unpack_kin(AI, AF, dims):  # noqa: ANN001, ANN202
             AI[ki + 4 * nj:ki + 5 * nj], basis, S_local)
 
 
-#: the argument table of the step's two calls (:func:`~wbcvfi.vfi.geometry_step_args.address_table`): the addresses
+#: the argument table of the step's two calls (:func:`~wbcvfi.address_table.address_table`): the addresses
 #: of X (nj, 8), axes (nv, 6), T, Tdot (nj, 6), support (nj, nv) (the forward pass's arrays), local, the placements
 #: view (g, 12), AF, AI, AB, dims, the pairs active in coal (k,), env_u (ne, 2, 3), mon, queried, wanted (k,) and
 #: (within, limit, contact_limit) [m], then the sizes of AF, AI, AB, dims, ne, mon, broad, features, use_residual

@@ -1,24 +1,16 @@
-"""The coal step's argument tables, its setup and slow paths (:class:`StepSetup`) and its small compiled parts
-(:mod:`wbcvfi.vfi.geometry_step`).
-
-An argument table is one int64 array holding the addresses of the C-contiguous arrays a compiled call reads and
-writes (and a few integers): numba unboxes each argument of a call from Python (~0.1–0.2 µs apiece under load, a
-call of twenty arrays ~2–3 µs), so the step's two calls take the arrays that stay the same from step to step
-through one table, built once per setting (:func:`address_table`; :func:`f8`, :func:`i8`, :func:`b1` view the
-arrays again inside the call). The owner keeps every array of a table alive with the table (the addresses are
-those arrays' buffers, which numpy never moves) and makes the table again whenever one of them is replaced.
+"""The coal step's setup and slow paths (:class:`StepSetup`) and its small compiled parts
+(:mod:`wbcvfi.vfi.geometry_step`). The step's two calls take the arrays that stay the same from step to step
+through one argument table (:mod:`wbcvfi.address_table`), built once per setting by :class:`StepSetup`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numba
 import numpy as np
-from numba.core import cgutils, types
-from numba.extending import intrinsic
 
+from wbcvfi.address_table import address_table
 from wbcvfi.errors import ShapeError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled_rows import _lower_bounds
@@ -26,62 +18,9 @@ from wbcvfi.vfi.geometry_place import place_point
 from wbcvfi.vfi.geometry_raw import read_results
 from wbcvfi.vfi.geometry_results import _finish_query, finish_query
 
-__all__ = ["StepSetup", "address_table", "b1", "f8", "i8", "shaped", "violation_into"]
+__all__ = ["StepSetup", "violation_into"]
 
 _JIT = {"cache": True, "nogil": True}
-
-
-@intrinsic
-def _pointer(typingctx, address):  # noqa: ANN001, ANN202, ARG001
-    """The void pointer at an integer address (compiled code only)."""
-    if not isinstance(address, types.Integer):
-        return None
-
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
-        return builder.inttoptr(args[0], cgutils.voidptr_t)
-
-    return types.voidptr(address), codegen
-
-
-@numba.njit(inline="always", **_JIT)
-def f8(P, i, n):  # noqa: ANN001, ANN201
-    """The float64 array (n,) whose address is P[i]."""
-    return numba.carray(_pointer(P[i]), (n,), np.float64)
-
-
-@numba.njit(inline="always", **_JIT)
-def i8(P, i, n):  # noqa: ANN001, ANN201
-    """The int64 array (n,) whose address is P[i]."""
-    return numba.carray(_pointer(P[i]), (n,), np.int64)
-
-
-@numba.njit(inline="always", **_JIT)
-def b1(P, i, n):  # noqa: ANN001, ANN201
-    """The bool array (n,) whose address is P[i]."""
-    return numba.carray(_pointer(P[i]), (n,), np.bool_)
-
-
-@numba.njit(inline="always", **_JIT)
-def shaped(a, shape):  # noqa: ANN001, ANN201
-    """The C-contiguous 1-d array ``a`` (e.g. a slice of a packed table) viewed at ``shape`` (whose size must be
-    a.size: not checked), in place: ``a.reshape(shape)`` without numba's reshape helper (a C call, ~20 ns each;
-    the packed tables' unpackers make ~20 views per call). The view does not keep ``a``'s owner alive (as
-    :func:`f8`)."""
-    return numba.carray(_pointer(a.ctypes.data), shape, a.dtype)
-
-
-_DTYPES = {np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.bool_)}
-
-
-def address_table(arrays: Sequence[np.ndarray], values: Sequence[int] = ()) -> np.ndarray:
-    """The table (len(arrays) + len(values),) int64: the addresses of ``arrays`` (each C-contiguous, writeable,
-    float64, int64 or bool: read back with :func:`f8`, :func:`i8`, :func:`b1` at its shape), then ``values``. The
-    caller keeps the arrays alive as long as the table is used."""
-    for a in arrays:
-        if not (isinstance(a, np.ndarray) and a.flags.c_contiguous and a.flags.writeable and a.dtype in _DTYPES):
-            raise ShapeError(f"address_table: a C-contiguous writeable float64/int64/bool array, got {type(a)!r}"
-                             + (f" {a.dtype} {a.flags}" if isinstance(a, np.ndarray) else ""))
-    return np.array([a.ctypes.data for a in arrays] + [int(x) for x in values], np.int64)
 
 
 @numba.njit(**_JIT)
