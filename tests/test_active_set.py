@@ -206,6 +206,8 @@ def test_reduced_kkt_residual_against_numpy() -> None:
         sz = np.abs(bq) + np.abs(Cq * u[:, None]).sum(axis=0)
         ref = max((np.abs(res) / (1 + size)).max(), (-a / (1 + sz)).max(), (-lam).max(),
                   (np.abs(lam * a) / (1 + sz * (1 + np.abs(lam)))).max(), 0.0)
-        got = _reduced_kkt(np.ascontiguousarray(Hr), gr, w, nz, np.ascontiguousarray(Z.T), Cq, bq, u, lam,
-                           np.empty(n), np.empty(k), np.empty(k))
+        act, sz_k = np.empty(k), np.empty(k)
+        row_activities(Cq, bq, u, act, sz_k)  # (the rows at u, as the active set's last sweep leaves them)
+        got = _reduced_kkt(np.ascontiguousarray(Hr), gr, w, nz, np.ascontiguousarray(Z.T), Cq, lam, np.empty(n),
+                           act, sz_k)
         assert got == pytest.approx(ref, rel=1e-9, abs=1e-14)

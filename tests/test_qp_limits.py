@@ -202,12 +202,13 @@ def test_the_step_layout_follows_row_counts_limits_gains_and_iteration_limit() -
     max_iter) into one float and one integer array, rebuilt only when one of them changes: a stepped QP whose
     layout grows, whose limits change or go away, whose gains are written in place (as ``Controller.eta`` does)
     or replaced, whose λ² and max_iter are set, gives at every step the command of a JetQP built afresh with
-    those settings (bit for bit), the numpy H, g of (3.1) and the numpy box (4.1) of those limits."""
+    those settings (bit for bit), the numpy H, g of (3.1) and the numpy box (4.1) of those limits. (Without the
+    warm start, which carries the last step's active rows: tests/test_s12b_qp_sweeps.py compares that one.)"""
     model = load_robot("ur5").model
     n, m = model.nv, 2
     rng = np.random.default_rng(31)
     limits = JointLimits()
-    qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1)
+    qp = JetQP(n, order=1, task_gains=(1.0, 0.0), damping=0.1, warm_start=False)
     gains, lam, max_iter, tables = [1.0, 0.0], 0.1, 500, limits.tables(model)
     for step, (k, change, rows_C) in enumerate([(2, None, 0), (6, None, 0), (3, "eta in place", 0), (3, "lam2", 0),
                                                  (4, "gains replaced", 0), (3, "limits", 0), (6, "no limits", 4),

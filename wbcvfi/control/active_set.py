@@ -6,7 +6,8 @@ the same problem class and method as quadprog (which costs ~20 µs per call thro
 of it call overhead), written for the control step of :mod:`wbcvfi.control.compiled`:
 
 1. start at the unconstrained minimum x = −H⁻¹g with an empty active set A (dual feasible);
-2. pick the most violated constraint p (s_p = n_pᵀx − b_p < 0); if none, x is optimal;
+2. pick a violated constraint p (s_p = n_pᵀx − b_p < 0): a row of the last answer's active set if one is
+   violated (a warm start: any violated row is a valid choice), else the most violated; if none, x is optimal;
 3. with N the active normals and B = H⁻¹: dual direction r = (NᵀBN)⁻¹ NᵀB n_p, primal direction
    z = B n_p − BN r; full step t₂ = −s_p / zᵀn_p (∞ if z = 0: n_p depends on the active normals),
    partial step t₁ = min over active j with r_j > 0 of u_j / r_j (keeps the multipliers u ≥ 0);
@@ -35,7 +36,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["SOLVED", "INFEASIBLE", "NOT_CONVEX", "MAX_ITER", "solve_dense_qp", "QPWorkspace"]
+__all__ = ["SOLVED", "INFEASIBLE", "NOT_CONVEX", "MAX_ITER", "solve_dense_qp", "dense_qp_swept", "QPWorkspace"]
 
 SOLVED, INFEASIBLE, NOT_CONVEX, MAX_ITER = 0, 1, 2, 3
 _JIT = {"cache": True, "nogil": True}
@@ -78,8 +79,8 @@ def _cho_solve(L, n, b, out):  # noqa: ANN001, ANN202 - out = (L Lᵀ)⁻¹ b
 # rows of a QPWorkspace's ``work`` (n columns): n × n blocks (leading dimension n; the reduced solve uses their
 # top-left nz × nz) and vectors
 _L, _B, _BN, _M, _LM, _NA, _T, _HR, _ZT, _Z = range(10)  # block b: rows b n … (b + 1) n
-_Y, _ZV, _R, _RHS, _U, _NP, _RHS2, _Y2, _W, _UP, _GR, _S = range(12)  # vector v: row 10 n + v
-_BLOCKS, _VECTORS = 10, 12
+_Y, _ZV, _R, _RHS, _U, _NP, _RHS2, _Y2, _W, _UP, _GR, _S, _PA = range(13)  # vector v: row 10 n + v
+_BLOCKS, _VECTORS = 10, 13
 
 
 @numba.njit(**_JIT)
@@ -184,12 +185,19 @@ def _to_full(w, nz, Zt, up, reduced, x):  # noqa: ANN001, ANN202 - x = u_p + Z w
 
 
 @numba.njit(**_JIT)
-def dual_active_set(nz, reduced, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN201
+def dual_active_set(nz, reduced, Cq, bq, x, lam, work, max_iter, act, size):  # noqa: ANN001, ANN201
     """Steps 2–4 of the module docstring from the unconstrained minimum w (``work``'s vector W) and B = H⁻¹
     (block B, nz × nz), in the variables w of u = u_p + Z w when ``reduced`` (blocks ZT: the rows Zᵀ (nz, n), vector
     UP: u_p; the equalities eliminated, :func:`wbcvfi.control.null_space.solve_qp`), else u = w (nz = n). The rows
     Cqᵀu ≥ bq stay in the full space: a violation is taken at u, and the reduced normal Zᵀn_p is formed only for a
-    row that joins the active set. Writes x = u (n,) and lam (k,); returns (status, iterations)."""
+    row that joins the active set. Writes x = u (n,) and lam (k,); returns (status, iterations).
+
+    Step 2 takes any violated row (the dual step is valid for each, and the answer of the strictly convex QP is
+    unique): first the rows of the last SOLVED call's active set (``work``'s vector PA, kept there), in their
+    order, each tested alone, then the most violated by a sweep of all rows; SOLVED only after a sweep finds none,
+    so a warm start changes the order in which rows join (rounding), not the answer nor its check. ``act``, ``size``
+    (k,): scratch of the sweeps (:func:`row_activities`); on SOLVED they hold the sweep at the answer x (x is not
+    changed after it), which the KKT check reads instead of sweeping the rows again."""
     n, k = Cq.shape
     B, BN, M, LM, NA, Zt = (work[_B * n:(_B + 1) * n], work[_BN * n:(_BN + 1) * n], work[_M * n:(_M + 1) * n],
                             work[_LM * n:(_LM + 1) * n], work[_NA * n:(_NA + 1) * n], work[_ZT * n:(_ZT + 1) * n])
@@ -202,22 +210,40 @@ def dual_active_set(nz, reduced, Cq, bq, x, lam, work, max_iter):  # noqa: ANN00
     _to_full(w, nz, Zt, up, reduced, x)
     q = np.int64(0)  # (not a literal 0: numba would compile the helpers once more for Literal[int](0))
     it = 0
-    act, size = np.empty(k), np.empty(k)
+    warm = work[v0 + _PA]  # the last SOLVED call's active rows + 1 in their order (0 ends the list)
+    wi = 0
     while True:
-        # most violated constraint (scaled by the size of its terms)
-        row_activities(Cq, bq, x, act, size)
         p, worst, sp = np.int64(-1), 0.0, 0.0
-        for c in range(k):
-            a = act[c]
-            viol = -a / (1.0 + size[c])
-            if viol > 1e-13 and viol > worst:
-                already = False
-                for j in range(q):
-                    if active[j] == c:
-                        already = True
-                if not already:
-                    p, worst, sp = c, viol, a
+        while p < 0 and wi < nz and warm[wi] > 0.0:  # a violated row of the last answer's active set, if any
+            c = np.int64(warm[wi]) - 1
+            wi += 1
+            already = c >= k
+            for j in range(q):
+                if active[j] == c:
+                    already = True
+            if not already:
+                a, sz = -bq[c], abs(bq[c])  # (row_activities' sums for one row)
+                for i in range(n):
+                    t = Cq[i, c] * x[i]
+                    a += t
+                    sz += abs(t)
+                if -a / (1.0 + sz) > 1e-13:
+                    p, sp = c, a
+        if p < 0:  # most violated constraint (scaled by the size of its terms)
+            row_activities(Cq, bq, x, act, size)
+            for c in range(k):
+                a = act[c]
+                viol = -a / (1.0 + size[c])
+                if viol > 1e-13 and viol > worst:
+                    already = False
+                    for j in range(q):
+                        if active[j] == c:
+                            already = True
+                    if not already:
+                        p, worst, sp = c, viol, a
         if p < 0:
+            for a in range(nz):  # (the next call tries these rows first)
+                warm[a] = active[a] + 1.0 if a < q else 0.0
             return SOLVED, it
         if reduced:  # n_p = Zᵀ Cq[:, p]
             for a in range(nz):
@@ -329,10 +355,18 @@ def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN20
 
     ``work`` is a :class:`QPWorkspace` array (see there). Returns (status, iterations).
     """
+    k = Cq.shape[1]
+    return dense_qp_swept(H, g, Cq, bq, x, lam, work, max_iter, np.empty(k), np.empty(k))
+
+
+@numba.njit(**_JIT)
+def dense_qp_swept(H, g, Cq, bq, x, lam, work, max_iter, act, size):  # noqa: ANN001, ANN201
+    """:func:`solve_dense_qp` with the sweeps' scratch ``act``, ``size`` (k,) given: on SOLVED they hold the rows'
+    activities at x (:func:`dual_active_set`)."""
     n = Cq.shape[0]
     if not unconstrained(H, g, n, n < 0, work):
         return NOT_CONVEX, 0
-    return dual_active_set(n, n < 0, Cq, bq, x, lam, work, max_iter)
+    return dual_active_set(n, n < 0, Cq, bq, x, lam, work, max_iter, act, size)
 
 
 @numba.njit(**_JIT)
@@ -350,10 +384,15 @@ def spd_solve(G, y):  # noqa: ANN001, ANN201
 
 class QPWorkspace:
     """Scratch memory of :func:`solve_dense_qp` and :func:`wbcvfi.control.null_space.solve_qp` for n variables and
-    k rows (allocated once): ``work`` (10 n + 12, n) holds, by rows, ten n × n blocks (L, B = H⁻¹, the active set's
-    B n_j, NᵀBN and its factor, the active normals; for the equalities Zᵀ H, Zᵀ H Z, Zᵀ and Z) and 12 vectors."""
+    k rows (allocated once): ``work`` (10 n + 13, n) holds, by rows, ten n × n blocks (L, B = H⁻¹, the active set's
+    B n_j, NᵀBN and its factor, the active normals; for the equalities Zᵀ H, Zᵀ H Z, Zᵀ and Z) and 13 vectors (the
+    last: the last answer's active rows, :func:`dual_active_set`'s warm start)."""
 
     def __init__(self, n: int, k: int) -> None:
         self.work = np.zeros((_BLOCKS * n + _VECTORS, n))
         self.x = np.zeros(n)
         self.lam = np.zeros(k)
+
+    def forget(self) -> None:
+        """Clear the last answer's active rows: the next solve starts cold (as in a new workspace)."""
+        self.work[_BLOCKS * self.work.shape[1] + _PA] = 0.0

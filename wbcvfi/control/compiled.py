@@ -98,6 +98,16 @@ def kkt_residual(H, g, Cq, bq, x, lam):  # noqa: ANN001, ANN201
     """Largest violation of the KKT conditions of min ½xᵀHx + gᵀx s.t. Cqᵀx ≥ bq with multipliers lam,
     each scaled by (1 + the size of its terms): stationarity Hx + g − Cq lam, primal Cqᵀx − bq ≥ 0,
     dual lam ≥ 0 and complementarity lam_i (Cqᵀx − bq)_i."""
+    k = Cq.shape[1]
+    act, size_c = np.empty(k), np.empty(k)
+    row_activities(Cq, bq, x, act, size_c)  # a = Cqᵀx − bq, each row summed over i in order
+    return kkt_residual_swept(H, g, Cq, x, lam, act, size_c)
+
+
+@numba.njit(**_JIT)
+def kkt_residual_swept(H, g, Cq, x, lam, act, size_c):  # noqa: ANN001, ANN201
+    """:func:`kkt_residual` from the rows' activities act = Cqᵀx − bq and sizes (k,) at x, as
+    :func:`~wbcvfi.control.active_set.row_activities` gives them (the active set's last sweep at its answer)."""
     n, k = Cq.shape
     carry = np.empty(k, dtype=np.int64)  # the rows with lam ≠ 0 (the others add exactly nothing to stationarity)
     nc = 0
@@ -117,8 +127,6 @@ def kkt_residual(H, g, Cq, bq, x, lam):  # noqa: ANN001, ANN201
             s -= Cq[i, c] * lam[c]
             size += abs(Cq[i, c] * lam[c])
         worst = max(worst, abs(s) / (1.0 + size))
-    act, size_c = np.empty(k), np.empty(k)
-    row_activities(Cq, bq, x, act, size_c)  # a = Cqᵀx − bq, each row summed over i in order
     for c in range(k):
         a, size = act[c], size_c[c]
         worst = max(worst, -a / (1.0 + size), -lam[c], abs(lam[c] * a) / (1.0 + size * (1.0 + abs(lam[c]))))

@@ -16,10 +16,10 @@ import numba
 import numpy as np
 
 from wbcvfi.control.active_set import (
-    _BLOCKS, _GR, _HR, _S, _T, _UP, _W, _Z, _ZT, INFEASIBLE, NOT_CONVEX, SOLVED, QPWorkspace, dual_active_set,
-    row_activities, solve_dense_qp, spd_solve, unconstrained,
+    _BLOCKS, _GR, _HR, _S, _T, _UP, _W, _Z, _ZT, INFEASIBLE, NOT_CONVEX, SOLVED, QPWorkspace, dense_qp_swept,
+    dual_active_set, spd_solve, unconstrained,
 )
-from wbcvfi.control.compiled import kkt_residual
+from wbcvfi.control.compiled import kkt_residual_swept
 from wbcvfi.errors import NonFiniteError
 
 __all__ = ["equality_null_space", "solve_qp"]
@@ -164,11 +164,13 @@ def equality_null_space(E: np.ndarray, f: np.ndarray, tol: float = 1e-10) -> tup
 
 
 @numba.njit(**_JIT)
-def _reduced_kkt(Hr, gr, w, nz, Zt, Cq, bq, x, lam, s, act, size):  # noqa: ANN001, ANN201
+def _reduced_kkt(Hr, gr, w, nz, Zt, Cq, lam, s, act, size):  # noqa: ANN001, ANN201
     """Largest violation of the KKT conditions of the QP with its equalities eliminated (u = u_p + Z w), each
     scaled by (1 + the size of its terms): reduced stationarity Zᵀ(H u + g − Cq lam) = Hr w + gr − Zᵀ Cq lam
-    (``s``: scratch (n,); the rows with lam = 0 add nothing), primal Cqᵀu − bq ≥ 0 at u = ``x``, dual lam ≥ 0 and
-    complementarity (as :func:`~wbcvfi.control.compiled.kkt_residual` on the full rows; ``act``, ``size``: (k,))."""
+    (``s``: scratch (n,); the rows with lam = 0 add nothing), primal Cqᵀu − bq ≥ 0, dual lam ≥ 0 and
+    complementarity (as :func:`~wbcvfi.control.compiled.kkt_residual` on the full rows) from the rows' activities
+    ``act`` = Cqᵀu − bq and sizes ``size`` (k,) at the answer u (:func:`~wbcvfi.control.active_set.row_activities`:
+    the active set's last sweep)."""
     n, k = Cq.shape
     for i in range(n):
         s[i] = 0.0
@@ -187,7 +189,6 @@ def _reduced_kkt(Hr, gr, w, nz, Zt, Cq, bq, x, lam, s, act, size):  # noqa: ANN0
             res -= Zt[a, i] * s[i]
             sz += abs(Zt[a, i] * s[i])
         worst = max(worst, abs(res) / (1.0 + sz))
-    row_activities(Cq, bq, x, act, size)
     for c in range(k):
         a, lc = act[c], lam[c]
         worst = max(worst, -a / (1.0 + size[c]), -lc, abs(lc * a) / (1.0 + size[c] * (1.0 + abs(lc))))
@@ -199,9 +200,10 @@ def _equality_qp(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter):  # noqa: ANN0
     """:func:`solve_qp`'s kernel: (status, iterations, KKT residual) (residual inf unless solved)."""
     n, k = Cq.shape
     m = E.shape[0]
+    act, size = np.empty(k), np.empty(k)  # (the active set's sweeps: at SOLVED, the rows at the answer x)
     if m == 0:
-        status, it = solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter)
-        return status, it, (kkt_residual(H, g, Cq, bq, x, lam) if status == SOLVED else math.inf)
+        status, it = dense_qp_swept(H, g, Cq, bq, x, lam, work, max_iter, act, size)
+        return status, it, (kkt_residual_swept(H, g, Cq, x, lam, act, size) if status == SOLVED else math.inf)
     T, Hr, Zt, Z = (work[_T * n:(_T + 1) * n], work[_HR * n:(_HR + 1) * n], work[_ZT * n:(_ZT + 1) * n],
                     work[_Z * n:(_Z + 1) * n])
     v0 = _BLOCKS * n
@@ -249,10 +251,10 @@ def _equality_qp(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter):  # noqa: ANN0
         gr[a] = acc
     if not unconstrained(Hr, gr, nz, m > 0, work):
         return NOT_CONVEX, 0, math.inf
-    status, it = dual_active_set(nz, m > 0, Cq, bq, x, lam, work, max_iter)
+    status, it = dual_active_set(nz, m > 0, Cq, bq, x, lam, work, max_iter, act, size)
     if status != SOLVED:
         return status, it, math.inf
-    return status, it, _reduced_kkt(Hr, gr, work[v0 + _W], nz, Zt, Cq, bq, x, lam, s, np.empty(k), np.empty(k))
+    return status, it, _reduced_kkt(Hr, gr, work[v0 + _W], nz, Zt, Cq, lam, s, act, size)
 
 
 def solve_qp(H: np.ndarray, g: np.ndarray, Cq: np.ndarray, bq: np.ndarray, E: np.ndarray | None,

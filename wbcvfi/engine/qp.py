@@ -22,7 +22,6 @@ of DESIGN.md, with slack relaxation if configured, which reports every relaxed r
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import numba
@@ -34,8 +33,9 @@ from wbcvfi.control.qp import QPProblem, QPSolver
 from wbcvfi.engine.limits import LimitTables
 from wbcvfi.engine.qp_kernel import (
     BAD_SHAPE, BOUND_NOT_FINITE, BOX_CROSSED, EQUALITY_NOT_FINITE, FORM_BOX, FORM_EFFORT, JETS_NOT_FINITE, STACK,
-    X_NOT_FINITE, layout_size, layout_views, step_kernel, step_kernel_lite,
+    X_NOT_FINITE, layout_size, layout_views, step_kernel, step_kernel_lite, step_table, step_table_lite,
 )
+from wbcvfi.engine.qp_checks import RowParameters, ShapeChecks
 from wbcvfi.engine.qp_relax import InfeasibleSteps
 from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
 
@@ -56,62 +56,21 @@ def _ndim(a: Any) -> int:
     return a.ndim if type(a) is np.ndarray else np.ndim(a)
 
 
-@dataclass
-class RowParameters:
-    """Per-row data of the VFI rows of one step (k rows): gains, safe distance and its rates (3, k),
-    sides σ (k,), safety flags and names."""
-
-    gain1: np.ndarray  # η (first order) or η_d (second order) [1/s]
-    gain2: np.ndarray  # η_p [1/s²] (second order; unused at first order)
-    ds: np.ndarray  # (3, k): d_safe, ḋ_safe, d̈_safe in the rows' units
-    sign: np.ndarray  # +1 outside (d̃ ≥ 0), −1 inside
-    safety: np.ndarray  # bool: collision rows, never relaxed silently
-    names: list[str] = field(default_factory=list)
-
-    def __setattr__(self, name: str, value: object) -> None:
-        object.__setattr__(self, name, value)
-        self.__dict__.pop("_pack", None)  # (a replaced array: packed again at the next solve)
-
-    @property
-    def k(self) -> int:
-        return int(self.sign.shape[0])
-
-    def packed(self) -> np.ndarray | None:
-        """The (6, k) block (gain1, gain2, ds, sign) the step kernel reads, or None if the shapes do not fit (k,)
-        and (3, k). Built once: gain1, gain2, ds and sign become views of it, so that writing into them in place
-        still reaches the QP (replacing one of them packs again)."""
-        pack = self.__dict__.get("_pack")
-        if pack is not None:
-            return pack
-        k = self.sign.shape[0] if np.ndim(self.sign) == 1 else -1
-        if k < 0 or any(np.shape(a) != (k,) for a in (self.gain1, self.gain2)) or np.shape(self.ds) != (3, k):
-            return None
-        pack = np.empty((6, k))
-        pack[0], pack[1], pack[2:5], pack[5] = self.gain1, self.gain2, self.ds, self.sign
-        d = self.__dict__
-        d["gain1"], d["gain2"], d["ds"], d["sign"], d["_pack"] = pack[0], pack[1], pack[2:5], pack[5], pack
-        return pack
-
-    def subset(self, keep: np.ndarray) -> RowParameters:
-        """The parameters of the rows ``keep`` (bool (k,) or indices)."""
-        idx = np.flatnonzero(keep) if np.asarray(keep).dtype == bool else np.asarray(keep, int)
-        return RowParameters(self.gain1[idx], self.gain2[idx], self.ds[:, idx], self.sign[idx], self.safety[idx],
-                             names=[self.names[i] for i in idx])
-
-
-class JetQP(InfeasibleSteps):
+class JetQP(InfeasibleSteps, ShapeChecks):
     """Velocity (``order=1``) or acceleration (``order=2``) QP from jets, solved and verified.
 
     ``backend``: "active_set" (compiled, KKT-checked, the default), "proxqp" or "quadprog" (through
     :class:`~wbcvfi.control.qp.QPSolver`). ``fallback``: with active_set, ProxQP answers what the active-set
     method cannot (counted in :attr:`fallback_count`); with proxqp/quadprog, the other one. ``relax``: a
     :class:`~wbcvfi.control.slack.SlackOptions` for infeasible steps (relaxed rows are named in
-    :attr:`last_relaxed`). ``task_gains``: (η, 0) or (k_p, k_d); ``damping`` λ.
+    :attr:`last_relaxed`). ``task_gains``: (η, 0) or (k_p, k_d); ``damping`` λ. ``warm_start``: the active set
+    tries the last step's active rows first (:func:`~wbcvfi.control.active_set.dual_active_set`: the same answer up
+    to rounding, fewer sweeps of the rows); False: every step starts cold (bit for bit a fresh JetQP's answer).
     """
 
     def __init__(self, n: int, *, order: int, task_gains: tuple[float, float], damping: float,
                  backend: str = "active_set", fallback: bool = True, relax: Any = None, kkt_tol: float = 1e-8,
-                 max_iter: int = 500) -> None:
+                 max_iter: int = 500, warm_start: bool = True) -> None:
         if order not in (1, 2):
             raise ShapeError(f"order must be 1 (velocity) or 2 (acceleration), got {order!r}")
         if backend not in BACKENDS:
@@ -120,7 +79,7 @@ class JetQP(InfeasibleSteps):
             raise ShapeError(f"damping must be >= 0, got {damping}")
         self.n, self.order, self.backend = int(n), int(order), backend
         self._par = np.array([*np.asarray(task_gains, dtype=float), float(damping) ** 2])  # (until _layout)
-        self.kkt_tol, self.max_iter = float(kkt_tol), int(max_iter)
+        self.kkt_tol, self.max_iter, self.warm_start = float(kkt_tol), int(max_iter), bool(warm_start)
         self.relax = relax
         if backend == "active_set":
             self.solver = QPSolver(self.n, backend="proxqp", relax=relax, fallback="quadprog" if fallback else None)
@@ -141,6 +100,7 @@ class JetQP(InfeasibleSteps):
         self.last_kkt, self.last_iterations = 0.0, 0
         self.last_multipliers = np.zeros(0)
         self._last: tuple | None = None
+        self._plan: tuple | None = None  # the decisions of the last step solve_at can repeat (see there)
         self.brake = None  # the braking command of :meth:`_brake` (set by the controller)
         self.braking_count, self.last_braking = 0, False
 
@@ -199,6 +159,18 @@ class JetQP(InfeasibleSteps):
         if ints is not None:
             ints[2] = self._max_iter
 
+    @property
+    def warm_start(self) -> bool:
+        """Whether the active set starts from the last step's active rows (held in the step layout's integers)."""
+        return self._warm
+
+    @warm_start.setter
+    def warm_start(self, value: bool) -> None:
+        self._warm = bool(value)
+        ints = self.__dict__.get("_ints")
+        if ints is not None:
+            ints[7] = self._warm
+
     def _rows_buffers(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The step's VFI rows for k ≤ the layout's row capacity (reused until the next :meth:`_layout`): views Cq
         (n, k), bq (k,) and the multipliers by row (k,) of the layout, and the live mask (k,)."""
@@ -218,7 +190,7 @@ class JetQP(InfeasibleSteps):
         tab_i, tab_f = (_NO_TABLE, _EMPTY) if limits is None else (limits.ints, limits.floats)
         r = 2 * int(tab_i[1])
         ints = np.concatenate([np.array([n, self.order, self._max_iter, tab_f.shape[0], r, kk + 2 * n + max(r, cc),
-                                         kk], np.int64), tab_i])
+                                         kk, self._warm], np.int64), tab_i])
         ws = np.zeros(layout_size(ints))
         ws[ws.shape[0] - 2 * n:ws.shape[0] - n], ws[ws.shape[0] - n:] = -np.inf, np.inf  # (the free box)
         par, tf, self.H, self.g, self._x, self._lo, self._hi, _, C, c, _, _, _ = layout_views(ws, ints, 0)
@@ -262,46 +234,6 @@ class JetQP(InfeasibleSteps):
                          names=names or None, safety=np.array(safety, bool) if rows_C.shape[0] else None)
 
     # ------------------------------------------------------------------------------ solve
-    def _check_shapes(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters,
-                      lower: np.ndarray | None, upper: np.ndarray | None, C: np.ndarray | None, c: Any,
-                      off: np.ndarray | None, E: Any = None, f: Any = None, limits: LimitTables | None = None,
-                      q: Any = None, v: Any = None, M: Any = None, nle: Any = None) -> None:
-        """Names the first wrong shape (raises ShapeError): the arrays :func:`~wbcvfi.engine.qp_kernel.step_kernel`
-        indexes without bounds checks, called when a dimension or the kernel's own length check fails."""
-        n, k = self.n, jets.shape[0] - m
-        if k != rows.k:
-            raise ShapeError(f"JetQP: {k} row jets but {rows.k} row parameters")
-        if jets.ndim != 2 or jets.shape[1] != 3 + n or not 0 <= m <= jets.shape[0]:
-            raise ShapeError(f"JetQP: jets must be (m + k, {3 + n}) with 0 <= m, got {jets.shape}, m = {m}")
-        if target.ndim != 1 or target.shape[0] < m:
-            raise ShapeError(f"JetQP: the task target must be ({m},), got {target.shape}")
-        if (rows.gain1.shape != (k,) or rows.gain2.shape != (k,) or rows.ds.shape != (3, k)
-                or rows.sign.shape != (k,)):
-            raise ShapeError(f"JetQP: row parameters must be (k,) and ds (3, k) with k = {k}")
-        if off is not None and off.shape != (k,):
-            raise ShapeError(f"JetQP: off must have shape ({k},), got {off.shape}")
-        for name, bnd in (("lower", lower), ("upper", upper)):
-            if bnd is not None and bnd.shape != (n,):
-                raise ShapeError(f"JetQP: {name} must have shape ({n},), got {bnd.shape}")
-        if C is not None and (C.ndim != 2 or C.shape[1] != n or c is None or np.shape(c) != (C.shape[0],)):
-            raise ShapeError(f"JetQP: general rows C must be (r, {n}) with c (r,), got {C.shape}, {np.shape(c)}")
-        if E is not None and (np.ndim(E) != 2 or np.shape(E)[1] != n or f is None
-                              or np.shape(f) != (np.shape(E)[0],)):
-            raise ShapeError(f"JetQP: equalities E must be (p, {n}) with f (p,), got {np.shape(E)}, {np.shape(f)}")
-        if limits is None:
-            return
-        if limits.vmax.shape != (n,):
-            raise ShapeError(f"JetQP: the limit tables are of a model with {limits.vmax.shape[0]} velocities, not {n}")
-        if q is None or np.ndim(q) != 1 or (limits.idx.shape[1] and np.shape(q)[0] <= limits.idx[0].max()):
-            raise ShapeError(f"JetQP: q must be the limits' model's configuration, got shape {np.shape(q)}")
-        if self.order == 2 and (v is None or np.shape(v) != (n,)):
-            raise ShapeError(f"JetQP: v must have shape ({n},) at acceleration level, got {np.shape(v)}")
-        if M is not None and limits.eidx.shape[0]:
-            if np.shape(M) != (n, n) or nle is None or np.shape(nle) != (n,):
-                raise ShapeError(f"JetQP: M must be ({n}, {n}) and nle ({n},), got {np.shape(M)}, {np.shape(nle)}")
-            if C is not None:
-                raise ShapeError("JetQP: general rows C given and effort rows to form from M, nle: give one of them")
-
     def solve(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters, *,
               lower: np.ndarray | None = None, upper: np.ndarray | None = None,
               C: np.ndarray | None = None, c: np.ndarray | None = None, c_names: list[str] | None = None,
@@ -331,7 +263,74 @@ class JetQP(InfeasibleSteps):
                  E: np.ndarray | None, f: np.ndarray | None, off: np.ndarray | None, solve: bool,
                  limits: LimitTables | None, q: np.ndarray | None, v: np.ndarray | None, a_max: float | None,
                  M: np.ndarray | None, nle: np.ndarray | None) -> np.ndarray | None:
-        """:meth:`solve` with every argument given in its order (the controller's per-step call: no keywords)."""
+        """:meth:`solve` with every argument given in its order (the controller's per-step call: no keywords).
+
+        A step like the last one (the same ``rows``, ``target``, ``limits`` and ``a_max`` objects, no user box or
+        general rows, E, M and ``off`` given or not as then) reuses that step's decisions (:attr:`_plan`: the
+        kernel, its mode and fixed arguments); every other call takes :meth:`_solve_general`, which makes the plan."""
+        pl = self._plan
+        if (pl is None or rows is not pl[0] or target is not pl[1] or limits is not pl[2] or a_max is not pl[3]
+                or not solve or (lower is None) is not pl[8] or (upper is None) is not pl[8] or C is not None
+                or c is not None or c_names is not None or (E is None) is not pl[4] or (M is None) is not pl[5]
+                or (off is None) is not pl[6] or rows.__dict__.get("_pack") is not pl[7] or jets.ndim != 2
+                or (lower is not None and (type(lower) is not np.ndarray or lower.ndim != 1
+                                           or type(upper) is not np.ndarray or upper.ndim != 1))
+                or (limits is not None and (type(q) is not np.ndarray or q.ndim != 1
+                                            or (v is not None and _ndim(v) != 1)))):
+            return self._solve_general(jets, m, target, rows, lower, upper, C, c, c_names, E, f, off, solve, limits,
+                                       q, v, a_max, M, nle)
+        (_, _, _, _, _, _, _, rp, no_box, form_box, form_effort, amax, live, Cq, bq, mult, blo, bhi, C, c, c_names,
+         table, _) = pl
+        qq, vv = (q, _EMPTY if v is None else v) if form_box else (_EMPTY, _EMPTY)
+        MM, nn = (M, nle) if form_effort else (_NO_MATRIX, _EMPTY)
+        if off is None:
+            offa = _NO_OFF
+        elif off.ndim == 1:
+            offa = np.ascontiguousarray(off, dtype=np.bool_)
+        else:
+            return self._solve_general(jets, m, target, rows, lower, upper, None, None, None, E, f, off, solve, limits,
+                                       q, v, a_max, M, nle)
+        if no_box:
+            lo, hi = self._free if form_box else (_EMPTY, _EMPTY)
+        elif form_box:  # (the user's bounds; the last step's box given back as them: copied, as _solve_general does)
+            lo = lower.copy() if lower is self._lo else lower
+            hi = upper.copy() if upper is self._hi else upper
+        else:
+            blo, bhi = lo, hi = lower, upper
+        try:  # (the kernel checks every length it reads)
+            if E is None and no_box:
+                out, status, it, kkt, nl = step_table_lite(jets, m, target, offa, qq, vv, amax, MM, nn, table)
+            elif E is None:
+                out, status, it, kkt, nl = step_table(jets, m, target, offa, lo, hi, qq, vv, amax, MM, nn,
+                                                      self._no_rows, _EMPTY, table)
+            elif _ndim(E) != 2:
+                return self._solve_general(jets, m, target, rows, lower, upper, None, None, None, E, f, off, solve,
+                                           limits, q, v, a_max, M, nle)
+            else:
+                out, status, it, kkt, nl = step_table(jets, m, target, offa, lo, hi, qq, vv, amax, MM, nn,
+                                                      np.ascontiguousarray(E, dtype=float),
+                                                      np.ascontiguousarray(f, dtype=float), table)
+        except numba.core.errors.TypingError:
+            self._check_shapes(jets, m, target, rows, lower, upper, None, None, off, E, f, limits, q, v, M, nle)
+            raise
+        if out or status != SOLVED or not kkt <= self.kkt_tol:
+            return self._conclude(out, status, it, kkt, nl, True, jets, m, target, rows, blo, bhi, C, c, c_names, E,
+                                  f, off, limits, q, v, M, nle, Cq, bq, live, mult)
+        self._last = (self.H, self.g, Cq, bq, rows, blo, bhi, C, c, c_names, E, f, off)
+        self.last_relaxed = {}
+        self.last_iterations, self.last_kkt = it, kkt
+        self.last_backend, self.last_braking = "active_set", False
+        self._multipliers = mult.copy()
+        return self._x.copy()
+
+    def _solve_general(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters,
+                       lower: np.ndarray | None, upper: np.ndarray | None, C: np.ndarray | None, c: np.ndarray | None,
+                       c_names: list[str] | None, E: np.ndarray | None, f: np.ndarray | None, off: np.ndarray | None,
+                       solve: bool, limits: LimitTables | None, q: np.ndarray | None, v: np.ndarray | None,
+                       a_max: float | None, M: np.ndarray | None, nle: np.ndarray | None) -> np.ndarray | None:
+        """:meth:`solve_at` with every argument checked and every decision made (the plan of the next steps made
+        when this call is one :meth:`solve_at` can repeat)."""
+        self._plan = None
         rp = rows.__dict__.get("_pack")
         if rp is None:
             rp = rows.packed()
@@ -350,6 +349,9 @@ class JetQP(InfeasibleSteps):
         bufs = self._buffers.get(k)
         Cq, bq, live, mult = self._rows_buffers(k) if bufs is None else bufs
         stack = solve and self._active
+        plain = stack and (lower is None) == (upper is None) and C is None and c is None and c_names is None and (
+            tgt is target) and (limits is None or type(q) is np.ndarray)  # (a call the plan can repeat)
+        no_box = lower is None
         mode = STACK if stack else 0
         lite = lower is None and upper is None and C is None and c is None and E is None  # (step_kernel_lite)
         qq, vv, MM, nn = _EMPTY, _EMPTY, _NO_MATRIX, _EMPTY
@@ -372,14 +374,14 @@ class JetQP(InfeasibleSteps):
                 C, c = self._effort_views
         offa = _NO_OFF if off is None else np.ascontiguousarray(off, dtype=np.bool_)
         amax = math.inf if a_max is None else float(a_max)
+        lo_arg, hi_arg = _EMPTY if lower is None else lower, _EMPTY if upper is None else upper
         try:  # (the kernel checks every length it reads)
             if lite:
                 out, status, it, kkt, nl = step_kernel_lite(jets, m, tgt, rp, offa, live, qq, vv, amax, MM, nn,
                                                             self._wsl, self._ints, mode)
             else:
                 out, status, it, kkt, nl = step_kernel(
-                    jets, m, tgt, rp, offa, live, _EMPTY if lower is None else lower,
-                    _EMPTY if upper is None else upper,
+                    jets, m, tgt, rp, offa, live, lo_arg, hi_arg,
                     self._no_rows if C is None or form_effort else np.ascontiguousarray(C, dtype=float),
                     _EMPTY if c is None or form_effort else np.ascontiguousarray(c, dtype=float), qq, vv, amax, MM, nn,
                     self._no_rows if E is None else np.ascontiguousarray(E, dtype=float),
@@ -387,13 +389,30 @@ class JetQP(InfeasibleSteps):
         except numba.core.errors.TypingError:
             self._check_shapes(jets, m, tgt, rows, lower, upper, C, c, off, E, f, limits, q, v, M, nle)
             raise
+        if plain and rp.flags.c_contiguous:  # (the address table's arrays: kept alive by the plan and the layout)
+            tlo, thi = (lo_arg, hi_arg) if no_box else (_EMPTY, _EMPTY)  # (the bounds of step_table_lite)
+            table = np.array([self._wsl.ctypes.data, self._ints.ctypes.data, live.ctypes.data, rp.ctypes.data,
+                              tlo.ctypes.data, thi.ctypes.data, self._wsl.shape[0], self._ints.shape[0], k,
+                              tlo.shape[0], thi.shape[0], mode], np.int64)
+            self._plan = (rows, target, limits, a_max, E is None, M is None, off is None, rp, no_box,
+                          (mode & FORM_BOX) != 0, form_effort, amax, live, Cq, bq, mult, blo, bhi, C, c, c_names or [],
+                          table, (tlo, thi))
+        return self._conclude(out, status, it, kkt, nl, solve, jets, m, tgt, rows, blo, bhi, C, c, c_names or [], E,
+                              f, off, limits, q, v, M, nle, Cq, bq, live, mult)
+
+    def _conclude(self, out: int, status: int, it: int, kkt: float, nl: int, solve: bool, jets: np.ndarray, m: int,
+                  target: np.ndarray, rows: RowParameters, blo: Any, bhi: Any, C: Any, c: Any, c_names: list[str],
+                  E: Any, f: Any, off: Any, limits: LimitTables | None, q: Any, v: Any, M: Any, nle: Any,
+                  Cq: np.ndarray, bq: np.ndarray, live: np.ndarray, mult: np.ndarray) -> np.ndarray | None:
+        """What a step does after its kernel call: the refused step's error, the last step's record, the command
+        (the KKT-checked answer, the relaxation or braking of an infeasible step, the fallback)."""
         if out and out in _REFUSED:
-            self._refuse(out, jets, m, tgt, rows, blo, bhi, C, c, off, E, f, limits, q, v, M, nle)
-        self._last = (self.H, self.g, Cq, bq, rows, blo, bhi, C, c, c_names or [], E, f, off)
+            self._refuse(out, jets, m, target, rows, blo, bhi, C, c, off, E, f, limits, q, v, M, nle)
+        self._last = (self.H, self.g, Cq, bq, rows, blo, bhi, C, c, c_names, E, f, off)
         self.last_relaxed = {}
         if not solve:
             return None
-        if not stack:
+        if not (solve and self._active):
             return self._solve_problem()
         if out:  # (the outcomes of a stacked step: BOUND_NOT_FINITE, EQUALITY_NOT_FINITE, X_NOT_FINITE)
             raise NonFiniteError(_NOT_FINITE[out])
@@ -406,7 +425,7 @@ class JetQP(InfeasibleSteps):
                 self._multipliers = mult.copy()
                 return self._x.copy()
             status = MAX_ITER  # a failed KKT check
-        if nl < k:
+        if nl < live.shape[0]:
             rows = rows.subset(live)
         if status == INFEASIBLE:  # the rows cannot all hold: relax what may be relaxed, else brake
             CqA, bqA = self._active_rows(Cq, bq, blo, bhi, C, c, live)
@@ -416,23 +435,6 @@ class JetQP(InfeasibleSteps):
         if not math.isfinite(x.dot(x)):  # (the solved path's x is checked in step_kernel: X_NOT_FINITE)
             raise NonFiniteError(_NOT_FINITE[X_NOT_FINITE])
         return x
-
-    def _refuse(self, out: int, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters,
-                lower: np.ndarray | None, upper: np.ndarray | None, C: Any, c: Any, off: Any, E: Any, f: Any,
-                limits: LimitTables | None, q: Any, v: Any, M: Any, nle: Any) -> None:
-        """Raises the error of a step the kernel refused: the wrong shape named, the NaN/inf rows named, the
-        crossed box's variables."""
-        if out == BAD_SHAPE:
-            self._check_shapes(jets, m, target, rows, lower, upper, None if limits is not None and M is not None
-                               and limits.eidx.shape[0] else C, c, off, E, f, limits, q, v, M, nle)
-            raise ShapeError("JetQP: inconsistent shapes")  # (_check_shapes names the array)
-        if out == JETS_NOT_FINITE:
-            names = [f"task[{i}]" for i in range(m)] + list(rows.names)
-            bad = [names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
-            raise NonFiniteError(f"JetQP: rows {bad} are NaN/inf at this state")
-        assert out == BOX_CROSSED, out
-        bad = np.flatnonzero(lower > upper)
-        raise ShapeError(f"JetQP: box bounds with lower > upper at variables {bad.tolist()}")
 
     def warm_braking(self) -> None:
         """Run the braking path (:meth:`_brake`) once on the last solved problem and discard its answer: the first

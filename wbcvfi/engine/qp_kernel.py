@@ -26,12 +26,13 @@ import math
 
 import numba
 
-from wbcvfi.control.active_set import _BLOCKS, _VECTORS, MAX_ITER, SOLVED
+from wbcvfi.control.active_set import _BLOCKS, _PA, _VECTORS, MAX_ITER, SOLVED
 from wbcvfi.control.compiled import assemble, stack_rows
 from wbcvfi.control.null_space import _equality_qp
 from wbcvfi.engine.limits import box_kernel, effort_kernel
+from wbcvfi.vfi.geometry_step_args import b1, f8, i8
 
-__all__ = ["step_kernel", "step_kernel_lite", "workspace_views", "workspace_size", "layout_views", "layout_size", "FORM_BOX",
+__all__ = ["step_kernel", "step_kernel_lite", "step_table", "step_table_lite", "TABLE_SIZE", "workspace_views", "workspace_size", "layout_views", "layout_size", "FORM_BOX",
            "FORM_EFFORT", "STACK", "READY", "JETS_NOT_FINITE", "BOX_CROSSED",
            "BOUND_NOT_FINITE", "BAD_SHAPE", "EQUALITY_NOT_FINITE", "X_NOT_FINITE"]
 
@@ -39,9 +40,12 @@ __all__ = ["step_kernel", "step_kernel_lite", "workspace_views", "workspace_size
 READY, JETS_NOT_FINITE, BOX_CROSSED, BOUND_NOT_FINITE, BAD_SHAPE, EQUALITY_NOT_FINITE, X_NOT_FINITE = 0, 1, 2, 3, 4, 5, 6
 _NULL_SPACE_TOL = 1e-10  # solve_qp's default rank threshold of the equalities
 _PAR = 6  # the limit tables' leading floats: position, velocity, gain, η_d, η_p, k_v
-_HEAD = 7  # the layout's leading integers: n, order, max_iter, T, R, L, K
+_HEAD = 8  # the layout's leading integers: n, order, max_iter, T, R, L, K, warm start (1: on, 0: off)
 # mode bits of step_kernel
 FORM_BOX, FORM_EFFORT, STACK = 1, 2, 4
+# step_table's address table (int64): the addresses of ws, ints, live, rp, lower, upper (wbcvfi.vfi.geometry_step_args
+# address_table's convention, read back with f8/i8/b1), then ws's length, ints' length, k, the box's lengths, mode
+TABLE_SIZE = 12
 
 
 @numba.njit(cache=True, nogil=True)
@@ -52,7 +56,7 @@ def workspace_size(n, rows):  # noqa: ANN001, ANN201
 
 @numba.njit(cache=True, nogil=True)
 def workspace_views(ws, n, rows):  # noqa: ANN001, ANN201
-    """(H (n, n), g, x, lo, hi (n,), work (10 n + 12, n), C (rows, n), c (rows,)): the views of one flat step
+    """(H (n, n), g, x, lo, hi (n,), work (10 n + 13, n), C (rows, n), c (rows,)): the views of one flat step
     workspace ``ws`` (at least :func:`workspace_size` long; ``work`` is a
     :class:`~wbcvfi.control.active_set.QPWorkspace`'s scratch)."""
     a = n * n
@@ -74,7 +78,7 @@ def layout_size(ints):  # noqa: ANN001, ANN201
 
 @numba.njit(cache=True, nogil=True)
 def layout_views(ws, ints, k):  # noqa: ANN001, ANN201
-    """The views of one step layout: ``ints`` = (n, order, max_iter, T, R, L, K, then the limit tables' integers
+    """The views of one step layout: ``ints`` = (n, order, max_iter, T, R, L, K, warm, then the limit tables' integers
     ``tab_i``) and the float array ``ws`` (:func:`layout_size` long) = (task gains (2,), λ² [same units as the
     task rows squared], the limit tables' floats ``tab_f`` (T,), the workspace of :func:`workspace_views` with R
     effort rows, the multipliers (L,), the VFI rows' block (n + 1) K, their multipliers by row (K,), the free box
@@ -158,10 +162,14 @@ def step_kernel(jets, m, target, rp, off, live, lower, upper, C, c, q, v, a_max,
         return BAD_SHAPE, MAX_ITER, 0, math.inf, k
     n, order, max_iter = ints[0], ints[1], ints[2]
     form_box, form_effort, stack = (mode & FORM_BOX) != 0, (mode & FORM_EFFORT) != 0, (mode & STACK) != 0
+
     tab_i = ints[_HEAD:]
     ll, r = tab_i[0], tab_i[1]
     par, tab_f, H, g, x, lo, hi, work, Ce, ce, lam, rows_buf, mult = layout_views(ws, ints, k)
     task_gains, lam2 = par[:2], par[2]
+    if ints[7] == 0:  # no warm start: the active set starts from no rows (dual_active_set's vector PA cleared)
+        for i in range(n):
+            work[_BLOCKS * n + _PA, i] = 0.0
     if form_box:
         p = _PAR + 2 * ll
         box_kernel(order, q, v, tab_i[2:2 + ll], tab_i[2 + ll:2 + 2 * ll], tab_f[_PAR:_PAR + ll],
@@ -199,6 +207,29 @@ def step_kernel_lite(jets, m, target, rp, off, live, q, v, a_max, M, nle, ws, in
         return step_kernel(jets, m, target, rp, off, live, ws[a:a + n], ws[a + n:a + 2 * n], e2, e1, q, v, a_max,
                            M, nle, e2, e1, ws, ints, mode)
     return step_kernel(jets, m, target, rp, off, live, e1, e1, e2, e1, q, v, a_max, M, nle, e2, e1, ws, ints, mode)
+
+
+@numba.njit(cache=True, nogil=True)
+def step_table(jets, m, target, off, lower, upper, q, v, a_max, M, nle, E, f, P):  # noqa: ANN001, ANN201
+    """:func:`step_kernel` without general rows, with the arrays that stay the same from step to step (the layout
+    ``ws``, ``ints``, ``live``, the row parameters ``rp`` (6, k)) and ``mode`` read from the address table P
+    (:data:`TABLE_SIZE`,): P = (addresses of ws, ints, live, rp, a lower and an upper bound (n,) or (0,) for
+    :func:`step_table_lite`, then len(ws), len(ints), k, those bounds' lengths, mode). 14 arguments per call
+    instead of 20; the caller keeps every array of P alive and makes P again when one of them is replaced."""
+    k = P[8]
+    ws, ints, live, rp = f8(P, 0, P[6]), i8(P, 1, P[7]), b1(P, 2, k), f8(P, 3, 6 * k).reshape((6, k))
+    e1 = ws[:0]
+    return step_kernel(jets, m, target, rp, off, live, lower, upper, e1.reshape((0, ints[0] if ints.shape[0] else 0)),
+                       e1, q, v, a_max, M, nle, E, f, ws, ints, P[11])
+
+
+@numba.njit(cache=True, nogil=True)
+def step_table_lite(jets, m, target, off, q, v, a_max, M, nle, P):  # noqa: ANN001, ANN201
+    """:func:`step_table` without equalities and with the bounds of the table (10 arguments per call)."""
+    ints = i8(P, 1, P[7])
+    e1 = f8(P, 0, 0)
+    return step_table(jets, m, target, off, f8(P, 4, P[9]), f8(P, 5, P[10]), q, v, a_max, M, nle,
+                      e1.reshape((0, ints[0] if ints.shape[0] else 0)), e1, P)
 
 
 @numba.njit(cache=True, nogil=True)

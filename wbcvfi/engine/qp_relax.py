@@ -24,7 +24,8 @@ __all__ = ["InfeasibleSteps"]
 
 class InfeasibleSteps:
     """The slack and braking paths of :class:`~wbcvfi.engine.qp.JetQP` (a mixin: it reads the QP's n, H, g,
-    ``relax``, ``brake``, ``max_iter``, ``kkt_tol``, the last step ``_last`` and its slack workspaces ``_ws``)."""
+    ``relax``, ``brake``, ``max_iter``, ``kkt_tol``, ``warm_start``, the last step ``_last`` and its slack
+    workspaces ``_ws``)."""
 
     n: int
     H: np.ndarray
@@ -33,6 +34,7 @@ class InfeasibleSteps:
     brake: np.ndarray | None
     max_iter: int
     kkt_tol: float
+    warm_start: bool
     _last: tuple | None
     _ws: dict[tuple[int, int], QPWorkspace]
 
@@ -44,6 +46,8 @@ class InfeasibleSteps:
         ws = self._ws.get((n, kk))
         if ws is None:
             ws = self._ws[(n, kk)] = QPWorkspace(n, kk)
+        if not self.warm_start:  # (else the active set tries the last slack QP's active rows first)
+            ws.forget()
         # one compiled call: the equalities eliminated (u = u_p + Z w), the reduced QP solved, its KKT checked
         status, self.last_iterations, kkt = solve_qp(np.ascontiguousarray(H), np.ascontiguousarray(g),
                                                      np.ascontiguousarray(CqA), bqA, E, f, ws, self.max_iter)
