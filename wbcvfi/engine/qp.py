@@ -11,8 +11,9 @@ residual ζ alone. :func:`wbcvfi.control.compiled.assemble` turns them into
 then :class:`JetQP` adds box bounds lo ≤ u ≤ hi (given, or formed from the joint limits (4.1)/(4.6)), general
 rows C u ≤ c (e.g. the effort limits, given or formed from M, n) and equalities E u = f (eliminated exactly:
 u = u_p + Z w with Z a null-space basis of E), and solves with the compiled Goldfarb–Idnani dual active-set
-method (:mod:`wbcvfi.control.active_set`), all in one compiled call per step
-(:func:`~wbcvfi.engine.qp_kernel.step_kernel`). Every answer's KKT conditions are checked in compiled code; an
+method (:mod:`wbcvfi.control.active_set`, warm-started from the last step's active rows), all in one compiled call
+per step (:func:`~wbcvfi.engine.qp_kernel.step_kernel`; a step like the last one through
+:func:`~wbcvfi.engine.qp_kernel.step_table`, its fixed arrays in one address table). Every answer's KKT conditions are checked in compiled code; an
 infeasible QP goes to slack relaxation and safety braking (:mod:`wbcvfi.engine.qp_relax`, every relaxed row named),
 a failed check or a solver failure to the fallback :class:`~wbcvfi.control.qp.QPSolver` (ProxQP with the settings
 of DESIGN.md, with slack relaxation if configured, which reports every relaxed row by name). No NaN or inf leaves
@@ -177,8 +178,8 @@ class JetQP(InfeasibleSteps, ShapeChecks):
         bufs = self._buffers.get(k)
         if bufs is None:
             rows, mult = layout_views(self._wsl, self._ints, k)[11:]
-            bufs = self._buffers[k] = (rows[:self.n * k].reshape(self.n, k), rows[self.n * k:], np.ones(k, np.bool_),
-                                       mult)
+            Cq = rows[:self.n * k].reshape(k, self.n).T  # (stored as Cqᵀ: see layout_views)
+            bufs = self._buffers[k] = (Cq, rows[self.n * k:], np.ones(k, np.bool_), mult)
         return bufs
 
     def _layout(self, k: int, limits: LimitTables | None, rows: int) -> None:

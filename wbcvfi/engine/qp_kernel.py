@@ -83,7 +83,8 @@ def layout_views(ws, ints, k):  # noqa: ANN001, ANN201
     task rows squared], the limit tables' floats ``tab_f`` (T,), the workspace of :func:`workspace_views` with R
     effort rows, the multipliers (L,), the VFI rows' block (n + 1) K, their multipliers by row (K,), the free box
     (−inf (n,), +inf (n,)): :func:`step_kernel_lite`'s user bounds). Returns
-    (par (3,), tab_f, H, g, x, lo, hi, work, C (R, n), c (R,), lam (L,), rows (k (n + 1),): Cq (n, k) then bq
+    (par (3,), tab_f, H, g, x, lo, hi, work, C (R, n), c (R,), lam (L,), rows (k (n + 1),): Cq (n, k) stored as
+    Cqᵀ (k, n), so that writing a row's column of Cq (assemble) and reading it (stack_rows) are contiguous, then bq
     (k,), mult (k,)) for k ≤ K rows."""
     n, t, r, ll, kk = ints[0], ints[3], ints[4], ints[5], ints[6]
     a = 3 + t
@@ -238,7 +239,7 @@ def _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live,
     """Steps 2–4 of the module docstring for :func:`step_kernel` (the box lo, hi and rows C, c now fixed); a
     SOLVED step also scatters the live rows' multipliers lam[:nl] into ``mult`` (k,) by row (switched off: 0)."""
     k = live.shape[0]
-    Cq, bq = rows_buf[:n * k].reshape((n, k)), rows_buf[n * k:]
+    Cq, bq = rows_buf[:n * k].reshape((k, n)).T, rows_buf[n * k:]  # (Cq stored by rows of Cqᵀ: see layout_views)
     nl = k
     for j in range(k):
         live[j] = True
