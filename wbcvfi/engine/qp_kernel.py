@@ -26,11 +26,11 @@ import math
 
 import numba
 
+from wbcvfi.address_table import b1, f8, i8
 from wbcvfi.control.active_set import _BLOCKS, _PA, _VECTORS, MAX_ITER, SOLVED
 from wbcvfi.control.compiled import assemble, stack_rows
 from wbcvfi.control.null_space import _equality_qp
 from wbcvfi.engine.limits import box_kernel, effort_kernel
-from wbcvfi.vfi.geometry_step_args import b1, f8, i8
 
 __all__ = ["step_kernel", "step_kernel_lite", "step_table", "step_table_lite", "TABLE_SIZE", "workspace_views", "workspace_size", "layout_views", "layout_size", "FORM_BOX",
            "FORM_EFFORT", "STACK", "READY", "JETS_NOT_FINITE", "BOX_CROSSED",
@@ -43,7 +43,7 @@ _PAR = 6  # the limit tables' leading floats: position, velocity, gain, η_d, η
 _HEAD = 8  # the layout's leading integers: n, order, max_iter, T, R, L, K, warm start (1: on, 0: off)
 # mode bits of step_kernel
 FORM_BOX, FORM_EFFORT, STACK = 1, 2, 4
-# step_table's address table (int64): the addresses of ws, ints, live, rp, lower, upper (wbcvfi.vfi.geometry_step_args
+# step_table's address table (int64): the addresses of ws, ints, live, rp, lower, upper (wbcvfi.address_table
 # address_table's convention, read back with f8/i8/b1), then ws's length, ints' length, k, the box's lengths, mode
 TABLE_SIZE = 12
 
