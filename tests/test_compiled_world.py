@@ -6,40 +6,20 @@ the numpy path: a moving line and a moving plane (Plücker line l + ε m, plane 
 from __future__ import annotations
 
 import numpy as np
+from trajectories import moving_line, moving_plane
 
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import load_robot
 from wbcvfi.vfi import DistancePair, RobotPrimitive, distance_terms
 from wbcvfi.vfi.compiled import RowProgram
-from wbcvfi.vfi.obstacles import TrajectoryObstacle, line_state, plane_state
-
-
-def _line(t: float):
-    w = 0.7
-    p = np.array([0.4 + 0.1 * np.sin(w * t), 0.2, 0.3 * t])
-    pd = np.array([0.1 * w * np.cos(w * t), 0.0, 0.3])
-    pdd = np.array([-0.1 * w * w * np.sin(w * t), 0.0, 0.0])
-    a = 0.4 * t
-    d = np.array([np.cos(a), np.sin(a), 0.0])
-    dd = 0.4 * np.array([-np.sin(a), np.cos(a), 0.0])
-    ddd = -0.16 * d
-    return line_state(p, d, pd, pdd, dd, ddd)
-
-
-def _plane(t: float):
-    p = np.array([0.0, 0.0, 0.6 + 0.05 * t * t])
-    pd, pdd = np.array([0.0, 0.0, 0.1 * t]), np.array([0.0, 0.0, 0.1])
-    a = 0.3 * t
-    nrm = np.array([np.sin(a), 0.0, np.cos(a)])
-    nd = 0.3 * np.array([np.cos(a), 0.0, -np.sin(a)])
-    return plane_state(p, nrm, pd, pdd, nd, -0.09 * nrm)
+from wbcvfi.vfi.obstacles import TrajectoryObstacle
 
 
 def test_moving_line_and_plane_rows_match_numpy_with_and_without_residual() -> None:
     robot = load_robot("ur5")
     m = robot.model
     kin = Kinematics(m)
-    line, plane = TrajectoryObstacle("line", _line), TrajectoryObstacle("plane", _plane)
+    line, plane = TrajectoryObstacle("line", moving_line), TrajectoryObstacle("plane", moving_plane)
     pairs = [DistancePair("tool_line", RobotPrimitive("point", "tool0"), line),
              DistancePair("wrist_plane", RobotPrimitive("point", "wrist_2_link"), plane)]
     live = RowProgram(kin).add_pairs(pairs)

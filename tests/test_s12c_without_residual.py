@@ -14,47 +14,21 @@ Point–point (the sovfi ball), point–line, point–plane and the swapped plan
 from __future__ import annotations
 
 import numpy as np
+from trajectories import moving_line, moving_plane, moving_point
 
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import load_robot
 from wbcvfi.vfi import DistancePair, RobotPrimitive, SinusoidalLinearObstacle, distance_terms
 from wbcvfi.vfi.compiled import RowProgram
 from wbcvfi.vfi.jets import row_jets, without_residual
-from wbcvfi.vfi.obstacles import TrajectoryObstacle, line_state, plane_state, point_state
-
-
-def _line(t: float):
-    w = 0.7
-    p = np.array([0.4 + 0.1 * np.sin(w * t), 0.2, 0.3 * t])
-    pd = np.array([0.1 * w * np.cos(w * t), 0.0, 0.3])
-    pdd = np.array([-0.1 * w * w * np.sin(w * t), 0.0, 0.0])
-    a = 0.4 * t
-    d = np.array([np.cos(a), np.sin(a), 0.0])
-    dd = 0.4 * np.array([-np.sin(a), np.cos(a), 0.0])
-    return line_state(p, d, pd, pdd, dd, -0.16 * d)
-
-
-def _plane(t: float):
-    p = np.array([0.0, 0.0, 0.6 + 0.05 * t * t])
-    pd, pdd = np.array([0.0, 0.0, 0.1 * t]), np.array([0.0, 0.0, 0.1])
-    a = 0.3 * t
-    nrm = np.array([np.sin(a), 0.0, np.cos(a)])
-    nd = 0.3 * np.array([np.cos(a), 0.0, -np.sin(a)])
-    return plane_state(p, nrm, pd, pdd, nd, -0.09 * nrm)
-
-
-def _point(t: float):
-    w = 1.3
-    p = np.array([0.3 * np.cos(w * t), 0.3 * np.sin(w * t), 0.5 + 0.2 * t])
-    pd = np.array([-0.3 * w * np.sin(w * t), 0.3 * w * np.cos(w * t), 0.2])
-    return point_state(p, pd, -w * w * np.array([p[0], p[1], 0.0]))
+from wbcvfi.vfi.obstacles import TrajectoryObstacle
 
 
 def _scene():
     robot = load_robot("ur5")
     ball = SinusoidalLinearObstacle([0.23, 0.24, 0.8], a=0.1, b=0.2, omega=0.6, axis=[0.0, 0.6, 0.8])
-    line, plane, point = (TrajectoryObstacle("line", _line), TrajectoryObstacle("plane", _plane),
-                          TrajectoryObstacle("point", _point))
+    line, plane, point = (TrajectoryObstacle("line", moving_line), TrajectoryObstacle("plane", moving_plane),
+                          TrajectoryObstacle("point", moving_point))
     pairs = [DistancePair("tool_ball", RobotPrimitive("point", "tool0"), ball),
              DistancePair("wrist_line", RobotPrimitive("point", "wrist_2_link"), line),
              DistancePair("elbow_plane", RobotPrimitive("point", "forearm_link", [0.1, 0.0, 0.05]), plane),

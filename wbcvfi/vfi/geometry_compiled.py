@@ -31,7 +31,7 @@ import coal
 import numba
 import numpy as np
 
-from wbcvfi.vfi.geometry_compiled_select import _plane_basis, _select, _support
+from wbcvfi.vfi.geometry_compiled_select import _farthest, _plane_basis, _select, _support
 from wbcvfi.vfi.geometry_features import _ANGLE_TOL, _CORE_TOL, _box_corners
 
 __all__ = ["KIND_NAMES"]
@@ -106,12 +106,7 @@ def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noq
     for a in range(3):
         core[a] = P[a]
     f = near[0]
-    sqmax, longest = -1.0, -1
-    for c in range(count):
-        j = near[c]
-        sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
-        if sq > sqmax:
-            sqmax, longest = sq, j
+    sqmax, longest = _farthest(V, near, count)
     scale = math.sqrt(max(sqmax, 1e-300))
     e0, e1, e2 = ((V[longest, 0] - V[f, 0]) / scale, (V[longest, 1] - V[f, 1]) / scale,
                   (V[longest, 2] - V[f, 2]) / scale)

@@ -20,6 +20,20 @@ _JIT = {"cache": True, "nogil": True}
 
 
 @numba.njit(inline="always", **_JIT)
+def _farthest(V, near, count):  # noqa: ANN001, ANN202
+    """(squared distance [m²], index) of the support vertex V[near[i]], i < count, farthest from V[near[0]] (the
+    first of equal distances): the edge direction of a support set."""
+    f = near[0]
+    sqmax, longest = -1.0, -1
+    for i in range(count):
+        j = near[i]
+        sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
+        if sq > sqmax:
+            sqmax, longest = sq, j
+    return sqmax, longest
+
+
+@numba.njit(inline="always", **_JIT)
 def _plane_basis(n0, n1, n2, T):  # noqa: ANN001, ANN202 - T (3, 2) = [n × a / |n × a|, n × t1], a = e_x or e_y
     if abs(n0) < 0.9:
         a0, a1, a2 = 0.0, n2, -n1
@@ -81,12 +95,7 @@ def _face(V, R, t, s, tol, ntol, centre, near, h, reach, base, margin, cand):  #
     if count < 3:
         return -1.0, ncand
     f = near[0]
-    sqmax, longest = -1.0, -1
-    for i in range(count):
-        j = near[i]
-        sq = (V[j, 0] - V[f, 0]) ** 2 + (V[j, 1] - V[f, 1]) ** 2 + (V[j, 2] - V[f, 2]) ** 2
-        if sq > sqmax:
-            sqmax, longest = sq, j
+    sqmax, longest = _farthest(V, near, count)
     r = math.sqrt(sqmax)
     e0, e1, e2 = (V[longest, 0] - V[f, 0]) / r, (V[longest, 1] - V[f, 1]) / r, (V[longest, 2] - V[f, 2]) / r
     off = -np.inf
