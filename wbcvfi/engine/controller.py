@@ -407,11 +407,14 @@ class Controller(RowReports):
         return self.qp.problem()
 
     def warm_up(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> None:
-        """One step at (q, v, t), discarded: loads the compiled kernels (the first call in a process costs
-        ~0.1–0.5 s) before a timed or real-time loop. Call it at the loop's initial state (items that record
-        a reference at their first call — held feet, relative poses — record that state); the QP's fallback
-        and braking counters are left as they were."""
+        """Two steps at (q, v, t), discarded: loads the compiled kernels (the first call in a process costs
+        ~0.1–0.5 s; loading one from numba's cache in a timed step took 40–70 ms) before a timed or real-time
+        loop. The second step is the first one the QP can repeat (``JetQP.solve_at``'s repeated-step kernels:
+        loaded then, not at the loop's second step). Call it at the loop's initial state (items that record a
+        reference at their first call — held feet, relative poses — record that state); the QP's fallback and
+        braking counters are left as they were."""
         counts = (self.qp.fallback_count, self.qp.braking_count)
+        self.step(q, v, t)
         self.step(q, v, t)
         self.qp.warm_braking()  # (the braking path's kernels loaded too, not at the first braking step)
         self.qp.fallback_count, self.qp.braking_count = counts
