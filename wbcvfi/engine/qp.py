@@ -28,6 +28,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from wbcvfi.address_table import address_table
 from wbcvfi.control.active_set import INFEASIBLE, MAX_ITER, SOLVED, QPWorkspace
 from wbcvfi.control.compiled import stack_rows
 from wbcvfi.control.qp import QPProblem, QPSolver
@@ -392,9 +393,8 @@ class JetQP(InfeasibleSteps, ShapeChecks):
             raise
         if plain and rp.flags.c_contiguous:  # (the address table's arrays: kept alive by the plan and the layout)
             tlo, thi = (lo_arg, hi_arg) if no_box else (_EMPTY, _EMPTY)  # (the bounds of step_table_lite)
-            table = np.array([self._wsl.ctypes.data, self._ints.ctypes.data, live.ctypes.data, rp.ctypes.data,
-                              tlo.ctypes.data, thi.ctypes.data, self._wsl.shape[0], self._ints.shape[0], k,
-                              tlo.shape[0], thi.shape[0], mode], np.int64)
+            table = address_table((self._wsl, self._ints, live, rp, tlo, thi),
+                                  (self._wsl.shape[0], self._ints.shape[0], k, tlo.shape[0], thi.shape[0], mode))
             self._plan = (rows, target, limits, a_max, E is None, M is None, off is None, rp, no_box,
                           (mode & FORM_BOX) != 0, form_effort, amax, live, Cq, bq, mult, blo, bhi, C, c, c_names or [],
                           table, (tlo, thi))
