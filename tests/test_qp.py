@@ -16,7 +16,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from wbcvfi.control import QPProblem, QPResult, QPSolver, SafetyRelaxationWarning, SlackOptions
@@ -129,10 +129,19 @@ def test_duplicated_rows_and_abrupt_dimension_change() -> None:
             assert max(kkt(p, r).values()) <= 1e-6
 
 
+# ProxQP 0.8 answers PRIMAL_INFEASIBLE for some feasible one-variable problems with a row and a box (about 1 in
+# 4,000 seeds at n = m = 1 with a box; also with the box as rows, any rho, eps_primal_inf up to 1e-8, warm-started
+# from a feasible point: MAX_ITER_REACHED). QPSolver then decides feasibility by phase 1 and, the problem feasible,
+# raises QPError ("phase 1: feasible") rather than return a wrong answer; with ``fallback="quadprog"`` the step is
+# answered. Found by hypothesis (seed 20062992); kept as an explicit example so that every run checks it.
 @settings(max_examples=60, deadline=None)
+@example(seed=20062992, n=1, m=1, box=True)
+@example(seed=2567978959, n=1, m=1, box=True)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 7), m=st.integers(0, 10), box=st.booleans())
 def test_property_small_qps(seed: int, n: int, m: int, box: bool) -> None:
-    """Hypothesis: small random strictly convex QPs with a feasible point; proxqp = quadprog, KKT holds."""
+    """Hypothesis: small random strictly convex QPs with a feasible point; proxqp = quadprog, KKT holds. Where
+    ProxQP fails on such a (feasible) problem, QPSolver raises QPError naming phase 1's verdict, and the quadprog
+    fallback answers it."""
     rng = np.random.default_rng(seed)
     J = rng.standard_normal((n, n))
     H = J.T @ J + 10 ** rng.uniform(-4, 0) * np.eye(n)
@@ -144,8 +153,13 @@ def test_property_small_qps(seed: int, n: int, m: int, box: bool) -> None:
     u = np.where(kind != 1, cx + rng.exponential(0.5, m), np.inf)
     lb, ub = (x_f - rng.exponential(1, n), x_f + rng.exponential(1, n)) if box else (None, None)
     p = QPProblem(H, 3 * rng.standard_normal(n), C=C, l=l, u=u, lb=lb, ub=ub)
-    a = QPSolver(n, 0, m).solve(p)
     b = QPSolver(n, 0, m, backend="quadprog").solve(p)
+    try:
+        a = QPSolver(n, 0, m).solve(p)
+    except QPError as exc:  # (never InfeasibleQPError: the problem has the feasible point x_f)
+        assert not isinstance(exc, InfeasibleQPError) and "phase 1: feasible" in str(exc), exc
+        a = QPSolver(n, 0, m, fallback="quadprog").solve(p)
+        assert a.backend.startswith("quadprog (fallback after proxqp")
     assert np.abs(a.x - b.x).max() <= DX_TOL * max(1.0, np.abs(b.x).max()), (a.x, b.x)
     for r in (a, b):
         res = kkt(p, r)
