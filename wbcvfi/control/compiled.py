@@ -49,47 +49,64 @@ def assemble(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H
     """H, g and quadprog's rows Cqᵀ u ≥ bq from row jets (k_all, 3 + n); returns False on NaN/inf.
 
     ``off`` (k,) bool, or (0,) for none: rows switched off this step get bq = −1 and their column of Cq is not
-    written (the active set never sees them; :meth:`wbcvfi.engine.qp.JetQP.problem` zeroes it), nor checked."""
+    written (the active set never sees them; :meth:`wbcvfi.engine.qp.JetQP.problem` zeroes it), nor checked.
+    (:func:`assemble_blocks` of the one block ``jets``.)"""
+    return assemble_blocks((jets,), m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq, off)
+
+
+@numba.njit(**_JIT)
+def assemble_blocks(blocks, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq,
+                    off):  # noqa: ANN001, ANN201
+    """:func:`assemble` of the row jets given as consecutive blocks (a tuple of (k_b, 3 + n) arrays: the rows of
+    their concatenation, in order; e.g. the task's jets and each constraint's, as their producers wrote them), read
+    where they lie: no concatenated copy. The rows are visited in the concatenation's order with the same
+    operations, so H, g, Cq, bq are those of :func:`assemble` on the concatenation, bit for bit."""
     n = H.shape[0]
-    k = jets.shape[0] - m
     some_off = off.shape[0] > 0
     ok = True
-    for c in range(jets.shape[0]):
-        if some_off and c >= m and off[c - m]:
-            continue
-        for j in range(jets.shape[1]):
-            if not math.isfinite(jets[c, j]):
-                ok = False
+    c = 0  # the row's index in the concatenation
+    for b in blocks:
+        for r in range(b.shape[0]):
+            if not (some_off and c >= m and off[c - m]):
+                for j in range(b.shape[1]):
+                    if not math.isfinite(b[r, j]):
+                        ok = False
+            c += 1
     for i in range(n):
         g[i] = 0.0
         for j in range(n):
             H[i, j] = 0.0
         H[i, i] = 2.0 * lam2
-    for t in range(m):
-        e = jets[t, 0] - target[t]
-        if order == 1:
-            r = jets[t, 1] + task_gains[0] * e
-        else:
-            r = jets[t, 2] + task_gains[1] * jets[t, 1] + task_gains[0] * e
-        for i in range(n):
-            Ji = jets[t, 3 + i]
-            g[i] += 2.0 * Ji * r
-            for j in range(n):
-                H[i, j] += 2.0 * Ji * jets[t, 3 + j]
-    for c in range(k):
-        if some_off and off[c]:
-            bq[c] = -1.0  # 0 ≥ −1: always holds
-            continue
-        row = jets[m + c]
-        dt = row[0] - ds[0, c]
-        if order == 1:
-            beta = gain1[c] * dt + row[1] - ds[1, c]
-        else:
-            beta = gain1[c] * (row[1] - ds[1, c]) + (row[2] - ds[2, c]) + gain2[c] * dt
-        s = sign[c]
-        for i in range(n):
-            Cq[i, c] = s * row[3 + i]  # -A^T with A = -s J
-        bq[c] = -s * beta
+    c = 0
+    for b in blocks:
+        for r in range(b.shape[0]):
+            row = b[r]
+            if c < m:  # a task row t = c
+                e = row[0] - target[c]
+                if order == 1:
+                    res = row[1] + task_gains[0] * e
+                else:
+                    res = row[2] + task_gains[1] * row[1] + task_gains[0] * e
+                for i in range(n):
+                    Ji = row[3 + i]
+                    g[i] += 2.0 * Ji * res
+                    for j in range(n):
+                        H[i, j] += 2.0 * Ji * row[3 + j]
+            else:  # VFI row v = c − m
+                v = c - m
+                if some_off and off[v]:
+                    bq[v] = -1.0  # 0 ≥ −1: always holds
+                else:
+                    dt = row[0] - ds[0, v]
+                    if order == 1:
+                        beta = gain1[v] * dt + row[1] - ds[1, v]
+                    else:
+                        beta = gain1[v] * (row[1] - ds[1, v]) + (row[2] - ds[2, v]) + gain2[v] * dt
+                    s = sign[v]
+                    for i in range(n):
+                        Cq[i, v] = s * row[3 + i]  # -A^T with A = -s J
+                    bq[v] = -s * beta
+            c += 1
     return ok
 
 

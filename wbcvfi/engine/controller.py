@@ -371,7 +371,7 @@ class Controller(RowReports):
         n for the effort rows (all formed in the QP's compiled call), the equalities and the off rows."""
         q, v = self._checked(q, v)
         tj, target, row_jets, rp, offmask = self._evaluate(q, v, t)
-        jets = np.concatenate([tj] + row_jets) if row_jets else tj
+        jets = (tj, *row_jets) if row_jets else tj  # (the blocks: JetQP reads them where they lie, no copy)
         lo = hi = None
         if self.bounds is not None or self.lower is not None or self.upper is not None:
             lo, hi = self._user_box(q, v, self.last_task_error)
@@ -432,7 +432,7 @@ class Controller(RowReports):
             qp.brake = None
         u = qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], True, *args[4:])
         if self.level2 is not None:  # (u finite: JetQP.solve_at returns no NaN/inf, it raises NonFiniteError)
-            u = self._level2(jets, m, rp, lo, hi, args, v, u)
+            u = self._level2(np.concatenate(jets) if type(jets) is tuple else jets, m, rp, lo, hi, args, v, u)
         if self.dynamics is None:
             self.last_acceleration = u if self.order == 2 else None
             return u

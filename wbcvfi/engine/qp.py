@@ -37,7 +37,7 @@ from wbcvfi.engine.qp_kernel import (
     BAD_SHAPE, BOUND_NOT_FINITE, BOX_CROSSED, EQUALITY_NOT_FINITE, FORM_BOX, FORM_EFFORT, JETS_NOT_FINITE, STACK,
     X_NOT_FINITE, layout_size, layout_views, step_kernel, step_kernel_lite, step_table, step_table_lite,
 )
-from wbcvfi.engine.qp_checks import RowParameters, ShapeChecks
+from wbcvfi.engine.qp_checks import RowParameters, ShapeChecks, whole_jets
 from wbcvfi.engine.qp_relax import InfeasibleSteps
 from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
 
@@ -48,9 +48,21 @@ _EMPTY = np.zeros(0)
 _NO_OFF = np.zeros(0, np.bool_)  # no row switched off
 _NO_TABLE, _NO_MATRIX = np.zeros(2, np.int64), np.zeros((0, 0))  # no limit tables (l = r = 0), no M
 _REFUSED = frozenset((BAD_SHAPE, JETS_NOT_FINITE, BOX_CROSSED))  # step_kernel's outcomes that raise before any state
+_MAX_BLOCKS = 8  # the kernels' row-jet blocks: a tuple of this many (empty ones last), one type for any count
+_F8 = np.dtype(np.float64)
 _NOT_FINITE = {BOUND_NOT_FINITE: "JetQP: a row bound is NaN or inf",
                EQUALITY_NOT_FINITE: "equality rows E u = f contain NaN or inf",
                X_NOT_FINITE: "JetQP: the QP returned a non-finite command"}
+
+
+def _uniform(jets: tuple) -> bool:
+    """Whether every block of ``jets`` is a writeable C-contiguous float64 (k_b, ·) array: the blocks then make
+    one tuple type for the kernels (any other block: the jets are concatenated)."""
+    for b in jets:
+        if (type(b) is not np.ndarray or b.ndim != 2 or b.dtype != _F8 or not b.flags.c_contiguous
+                or not b.flags.writeable):
+            return False
+    return True
 
 
 def _ndim(a: Any) -> int:
@@ -96,6 +108,8 @@ class JetQP(InfeasibleSteps, ShapeChecks):
         self._free = (np.full(self.n, -np.inf), np.full(self.n, np.inf))  # no user bound (read only)
         self._live: dict[int, np.ndarray] = {}  # all rows live, per row count
         self._no_rows = np.zeros((0, self.n))
+        empty = np.zeros((0, 3 + self.n))  # (read only by the kernels: no rows)
+        self._pads = [(empty,) * (_MAX_BLOCKS - p) for p in range(_MAX_BLOCKS + 1)]
         self.fallback_count = 0
         self.last_backend = backend
         self.last_relaxed: dict[str, float] = {}
@@ -235,6 +249,18 @@ class JetQP(InfeasibleSteps, ShapeChecks):
                          lb=None if lower is None else lower.copy(), ub=None if upper is None else upper.copy(),
                          names=names or None, safety=np.array(safety, bool) if rows_C.shape[0] else None)
 
+    def _blocks(self, jets: Any) -> tuple:
+        """The kernels' ``jets`` argument: an array as the one block (jets,); a tuple of blocks (as
+        :meth:`solve_at` takes them; :func:`_uniform` checked by the caller) followed by empty blocks up to
+        :data:`_MAX_BLOCKS` (the blocks past the 7th concatenated into the 8th), so that every count of blocks
+        calls the same compiled kernel."""
+        if type(jets) is not tuple:
+            return (jets,)
+        p = len(jets)
+        if p <= _MAX_BLOCKS:
+            return jets + self._pads[p]
+        return jets[:_MAX_BLOCKS - 1] + (np.concatenate(jets[_MAX_BLOCKS - 1:]),)
+
     # ------------------------------------------------------------------------------ solve
     def solve(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters, *,
               lower: np.ndarray | None = None, upper: np.ndarray | None = None,
@@ -246,7 +272,9 @@ class JetQP(InfeasibleSteps, ShapeChecks):
         """The command u (n,) of one step: task rows ``jets[:m]`` (driven to ``target``), VFI rows
         ``jets[m:]`` with ``rows``; box ``lower ≤ u ≤ upper``; general rows ``C u ≤ c`` named ``c_names``;
         equalities ``E u = f``. Rows flagged in ``off`` are switched off (0 ≤ 1). ``solve=False`` only
-        assembles (see :meth:`problem`).
+        assembles (see :meth:`problem`). ``jets`` (m + k, 3 + n), or a tuple of its consecutive row blocks
+        (k_b, 3 + n) (e.g. the task's jets and each constraint's, as the controller has them): read where they
+        lie, never concatenated on the compiled path (the same answer, bit for bit).
 
         With ``limits`` (:meth:`JointLimits.tables <wbcvfi.engine.limits.JointLimits.tables>`) the box is formed in
         the same compiled call, as :meth:`JointLimits.box <wbcvfi.engine.limits.JointLimits.box>` (model, order, q,
@@ -274,7 +302,8 @@ class JetQP(InfeasibleSteps, ShapeChecks):
         if (pl is None or rows is not pl[0] or target is not pl[1] or limits is not pl[2] or a_max is not pl[3]
                 or not solve or (lower is None) is not pl[8] or (upper is None) is not pl[8] or C is not None
                 or c is not None or c_names is not None or (E is None) is not pl[4] or (M is None) is not pl[5]
-                or (off is None) is not pl[6] or rows.__dict__.get("_pack") is not pl[7] or jets.ndim != 2
+                or (off is None) is not pl[6] or rows.__dict__.get("_pack") is not pl[7]
+                or (type(jets) is not tuple and jets.ndim != 2)
                 or (lower is not None and (type(lower) is not np.ndarray or lower.ndim != 1
                                            or type(upper) is not np.ndarray or upper.ndim != 1))
                 or (limits is not None and (type(q) is not np.ndarray or q.ndim != 1
@@ -299,20 +328,24 @@ class JetQP(InfeasibleSteps, ShapeChecks):
             hi = upper.copy() if upper is self._hi else upper
         else:
             blo, bhi = lo, hi = lower, upper
+        bl = self._blocks(jets)
         try:  # (the kernel checks every length it reads)
             if E is None and no_box:
-                out, status, it, kkt, nl = step_table_lite(jets, m, target, offa, qq, vv, amax, MM, nn, table)
+                out, status, it, kkt, nl = step_table_lite(bl, m, target, offa, qq, vv, amax, MM, nn, table)
             elif E is None:
-                out, status, it, kkt, nl = step_table(jets, m, target, offa, lo, hi, qq, vv, amax, MM, nn,
+                out, status, it, kkt, nl = step_table(bl, m, target, offa, lo, hi, qq, vv, amax, MM, nn,
                                                       self._no_rows, _EMPTY, table)
             elif _ndim(E) != 2:
                 return self._solve_general(jets, m, target, rows, lower, upper, None, None, None, E, f, off, solve,
                                            limits, q, v, a_max, M, nle)
             else:
-                out, status, it, kkt, nl = step_table(jets, m, target, offa, lo, hi, qq, vv, amax, MM, nn,
+                out, status, it, kkt, nl = step_table(bl, m, target, offa, lo, hi, qq, vv, amax, MM, nn,
                                                       np.ascontiguousarray(E, dtype=float),
                                                       np.ascontiguousarray(f, dtype=float), table)
         except numba.core.errors.TypingError:
+            if type(jets) is tuple and not _uniform(jets):  # (blocks of other types than the plan's: one array)
+                return self._solve_general(whole_jets(jets), m, target, rows, lower, upper, None, None, None, E, f,
+                                           off, solve, limits, q, v, a_max, M, nle)
             self._check_shapes(jets, m, target, rows, lower, upper, None, None, off, E, f, limits, q, v, M, nle)
             raise
         if out or status != SOLVED or not kkt <= self.kkt_tol:
@@ -333,11 +366,14 @@ class JetQP(InfeasibleSteps, ShapeChecks):
         """:meth:`solve_at` with every argument checked and every decision made (the plan of the next steps made
         when this call is one :meth:`solve_at` can repeat)."""
         self._plan = None
+        if type(jets) is tuple and not _uniform(jets):  # (not one tuple type of blocks: one array)
+            jets = whole_jets(jets)
         rp = rows.__dict__.get("_pack")
         if rp is None:
             rp = rows.packed()
         tgt = np.ascontiguousarray(target, dtype=float)
-        if (rp is None or jets.ndim != 2 or tgt.ndim != 1 or (off is not None and off.ndim != 1)
+        if (rp is None or (type(jets) is not tuple and jets.ndim != 2) or tgt.ndim != 1
+                or (off is not None and off.ndim != 1)
                 or (lower is not None and lower.ndim != 1) or (upper is not None and upper.ndim != 1)
                 or (C is not None and C.ndim != 2) or (c is not None and _ndim(c) != 1)
                 or (E is not None and _ndim(E) != 2)
@@ -377,13 +413,14 @@ class JetQP(InfeasibleSteps, ShapeChecks):
         offa = _NO_OFF if off is None else np.ascontiguousarray(off, dtype=np.bool_)
         amax = math.inf if a_max is None else float(a_max)
         lo_arg, hi_arg = _EMPTY if lower is None else lower, _EMPTY if upper is None else upper
+        bl = self._blocks(jets)
         try:  # (the kernel checks every length it reads)
             if lite:
-                out, status, it, kkt, nl = step_kernel_lite(jets, m, tgt, rp, offa, live, qq, vv, amax, MM, nn,
+                out, status, it, kkt, nl = step_kernel_lite(bl, m, tgt, rp, offa, live, qq, vv, amax, MM, nn,
                                                             self._wsl, self._ints, mode)
             else:
                 out, status, it, kkt, nl = step_kernel(
-                    jets, m, tgt, rp, offa, live, lo_arg, hi_arg,
+                    bl, m, tgt, rp, offa, live, lo_arg, hi_arg,
                     self._no_rows if C is None or form_effort else np.ascontiguousarray(C, dtype=float),
                     _EMPTY if c is None or form_effort else np.ascontiguousarray(c, dtype=float), qq, vv, amax, MM, nn,
                     self._no_rows if E is None else np.ascontiguousarray(E, dtype=float),

@@ -12,7 +12,18 @@ from wbcvfi.engine.limits import LimitTables
 from wbcvfi.engine.qp_kernel import BAD_SHAPE, BOX_CROSSED, JETS_NOT_FINITE
 from wbcvfi.errors import NonFiniteError, ShapeError
 
-__all__ = ["RowParameters", "ShapeChecks"]
+__all__ = ["RowParameters", "ShapeChecks", "whole_jets"]
+
+
+def whole_jets(jets: Any) -> np.ndarray:
+    """The row jets as one (m + k, 3 + n) array: a tuple of consecutive row blocks concatenated (the shape checks'
+    and refusals' copy; the compiled step reads the blocks where they lie), an array as it is."""
+    if type(jets) is not tuple:
+        return jets
+    try:
+        return np.ascontiguousarray(np.concatenate(jets), dtype=float)
+    except (ValueError, TypeError) as exc:
+        raise ShapeError(f"JetQP: the row jets' blocks do not stack into one (m + k, 3 + n) array: {exc}") from None
 
 
 @dataclass
@@ -71,6 +82,7 @@ class ShapeChecks:
                       q: Any = None, v: Any = None, M: Any = None, nle: Any = None) -> None:
         """Names the first wrong shape (raises ShapeError): the arrays :func:`~wbcvfi.engine.qp_kernel.step_kernel`
         indexes without bounds checks, called when a dimension or the kernel's own length check fails."""
+        jets = whole_jets(jets)
         n, k = self.n, jets.shape[0] - m
         if k != rows.k:
             raise ShapeError(f"JetQP: {k} row jets but {rows.k} row parameters")
@@ -115,6 +127,7 @@ class ShapeChecks:
                                and limits.eidx.shape[0] else C, c, off, E, f, limits, q, v, M, nle)
             raise ShapeError("JetQP: inconsistent shapes")  # (_check_shapes names the array)
         if out == JETS_NOT_FINITE:
+            jets = whole_jets(jets)
             names = [f"task[{i}]" for i in range(m)] + list(rows.names)
             bad = [names[i] for i in np.flatnonzero(~np.isfinite(jets).all(axis=1))]
             raise NonFiniteError(f"JetQP: rows {bad} are NaN/inf at this state")

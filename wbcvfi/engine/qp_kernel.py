@@ -5,8 +5,8 @@
 1. optionally the box of the joint limits, :func:`~wbcvfi.engine.limits.box_kernel` ((4.1) at velocity level,
    (4.6) and the velocity rows at acceleration level, intersected with the user's bounds such as (3.4) and
    clipped to |u| ≤ a_max), and the effort rows |M q̈ + n| ≤ τ_max, :func:`~wbcvfi.engine.limits.effort_kernel`;
-2. the QP's data from the row jets, :func:`~wbcvfi.control.compiled.assemble` (the task cost (3.1)/(3.3), the VFI
-   rows (4.1)/(4.7) and (4.6)/(4.8)), the box check lower ≤ upper;
+2. the QP's data from the row jets, :func:`~wbcvfi.control.compiled.assemble_blocks` (the task cost (3.1)/(3.3),
+   the VFI rows (4.1)/(4.7) and (4.6)/(4.8)), the box check lower ≤ upper;
 3. the active set's rows, :func:`~wbcvfi.control.compiled.stack_rows` (live VFI rows, box, general rows);
 4. the QP with its equalities eliminated and its KKT residual, :func:`~wbcvfi.control.null_space._equality_qp`.
 
@@ -28,7 +28,7 @@ import numba
 
 from wbcvfi.address_table import b1, f8, i8
 from wbcvfi.control.active_set import _BLOCKS, _PA, _VECTORS, MAX_ITER, SOLVED
-from wbcvfi.control.compiled import assemble, stack_rows
+from wbcvfi.control.compiled import assemble_blocks, stack_rows
 from wbcvfi.control.null_space import _equality_qp
 from wbcvfi.engine.limits import box_kernel, effort_kernel
 
@@ -95,6 +95,18 @@ def layout_views(ws, ints, k):  # noqa: ANN001, ANN201
 
 
 @numba.njit(cache=True, nogil=True)
+def _blocks_fit(jets, n, rows):  # noqa: ANN001, ANN202
+    """The row jets' blocks (a tuple of (k_b, 3 + n) arrays, :func:`~wbcvfi.control.compiled.assemble_blocks`)
+    hold ``rows`` rows in all, each block with rows of 3 + n entries (an empty block: any width)."""
+    total = 0
+    for b in jets:
+        if b.shape[0] and b.shape[1] != 3 + n:
+            return False
+        total += b.shape[0]
+    return total == rows
+
+
+@numba.njit(cache=True, nogil=True)
 def _shapes_fit(jets, m, target, rp, off, ws, ints, live, lower, upper, C, c, mode, q, v, M, nle,
                 E, f):  # noqa: ANN001, ANN202
     """Every length :func:`step_kernel` indexes without bounds checks (the caller names the wrong one)."""
@@ -103,7 +115,7 @@ def _shapes_fit(jets, m, target, rp, off, ws, ints, live, lower, upper, C, c, mo
     n, order, t, r_ws, kk = ints[0], ints[1], ints[3], ints[4], ints[6]
     k = live.shape[0]
     if (n < 0 or t < 0 or r_ws < 0 or ints[5] < 0 or k > kk or ws.shape[0] < layout_size(ints)
-            or jets.shape[1] != 3 + n or m < 0 or jets.shape[0] - m != k or target.shape[0] < m
+            or not _blocks_fit(jets, n, m + k) or m < 0 or target.shape[0] < m
             or rp.shape[0] != 6 or rp.shape[1] != k or (off.shape[0] != 0 and off.shape[0] != k)
             or C.shape[1] != n or c.shape[0] != C.shape[0] or E.shape[1] != n or f.shape[0] != E.shape[0]):
         return False
@@ -141,9 +153,11 @@ def step_kernel(jets, m, target, rp, off, live, lower, upper, C, c, q, v, a_max,
       coordinates with an effort limit), ``tab_f`` = (position, velocity (1.0/0.0), gain, η_d, η_p, k_v, the l
       lower then upper position limits, v_max (n,), the r effort limits) or (0,)), the workspace, the multipliers
       ``lam`` and the VFI rows' block.
-    - jets (m + k, 3 + n), ``target`` (≥ m,), the row parameters ``rp`` (6, k) = (gain1, gain2, d_safe, ḋ_safe,
-      d̈_safe, sign) and ``off`` ((k,) or (0,)): :func:`~wbcvfi.control.compiled.assemble` into H, g and Cq (n, k),
-      bq (k,) of the layout; ``live`` (k,) ← not off.
+    - ``jets``: the row jets (m + k, 3 + n) as a tuple of consecutive blocks (k_b, 3 + n) (one block: the whole
+      array; :meth:`~wbcvfi.engine.qp.JetQP.solve_at` passes the controller's blocks as they are, with empty ones
+      after them: no concatenated copy), ``target`` (≥ m,), the row parameters ``rp`` (6, k) = (gain1, gain2,
+      d_safe, ḋ_safe, d̈_safe, sign) and ``off`` ((k,) or (0,)): :func:`~wbcvfi.control.compiled.assemble_blocks`
+      into H, g and Cq (n, k), bq (k,) of the layout; ``live`` (k,) ← not off.
     - The box: with ``mode & FORM_BOX`` formed into the layout's lo, hi from q, v ((n,) at order 2), |u| ≤
       ``a_max`` (inf: none) and ``lower``/``upper`` (n,) as the user's bounds
       (:meth:`~wbcvfi.engine.limits.JointLimits.box`); else ``lower``/``upper`` ((n,) or (0,): none) as given.
@@ -247,7 +261,8 @@ def _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live,
         if off[j]:
             live[j] = False
             nl -= 1
-    if not assemble(jets, m, target, order, task_gains, lam2, rp[0], rp[1], rp[2:5], rp[5], H, g, Cq, bq, off):
+    if not assemble_blocks(jets, m, target, order, task_gains, lam2, rp[0], rp[1], rp[2:5], rp[5], H, g, Cq, bq,
+                           off):
         return JETS_NOT_FINITE, MAX_ITER, 0, math.inf, nl
     if lo.shape[0] and hi.shape[0]:
         for i in range(lo.shape[0]):
