@@ -59,28 +59,25 @@ def assemble_blocks(blocks, m, target, order, task_gains, lam2, gain1, gain2, ds
                     off):  # noqa: ANN001, ANN201
     """:func:`assemble` of the row jets given as consecutive blocks (a tuple of (k_b, 3 + n) arrays: the rows of
     their concatenation, in order; e.g. the task's jets and each constraint's, as their producers wrote them), read
-    where they lie: no concatenated copy. The rows are visited in the concatenation's order with the same
-    operations, so H, g, Cq, bq are those of :func:`assemble` on the concatenation, bit for bit."""
+    where they lie: no concatenated copy. Each row is read once (its NaN/inf check, then its terms), in the
+    concatenation's order with the same operations, so H, g, Cq, bq are those of :func:`assemble` on the
+    concatenation, bit for bit (the check only sets the flag: every row is still assembled)."""
     n = H.shape[0]
     some_off = off.shape[0] > 0
     ok = True
-    c = 0  # the row's index in the concatenation
-    for b in blocks:
-        for r in range(b.shape[0]):
-            if not (some_off and c >= m and off[c - m]):
-                for j in range(b.shape[1]):
-                    if not math.isfinite(b[r, j]):
-                        ok = False
-            c += 1
     for i in range(n):
         g[i] = 0.0
         for j in range(n):
             H[i, j] = 0.0
         H[i, i] = 2.0 * lam2
-    c = 0
+    c = 0  # the row's index in the concatenation
     for b in blocks:
         for r in range(b.shape[0]):
             row = b[r]
+            if not (some_off and c >= m and off[c - m]):  # (a row is checked, then used, in one visit)
+                for j in range(b.shape[1]):
+                    if not math.isfinite(row[j]):
+                        ok = False
             if c < m:  # a task row t = c
                 e = row[0] - target[c]
                 if order == 1:
