@@ -57,8 +57,8 @@ def test_assemble_blocks_is_assemble_of_the_concatenation_bit_for_bit() -> None:
         n, m, k, order = int(rng.integers(1, 9)), int(rng.integers(0, 4)), int(rng.integers(0, 12)), 1 + trial % 2
         jets = rng.normal(size=(m + k, 3 + n))
         off = rng.random(k) < 0.3 if trial % 3 else np.zeros(0, bool)
-        args = (m, rng.normal(size=m), order, np.array([0.7, 1.3]), 0.01, rng.uniform(0.5, 2, k), rng.uniform(0.5, 2, k),
-                rng.normal(size=(3, k)), rng.choice([-1.0, 1.0], k))
+        args = (m, rng.normal(size=m), order, np.array([0.7, 1.3]), 0.01, rng.uniform(0.5, 2, k),
+                rng.uniform(0.5, 2, k), rng.normal(size=(3, k)), rng.choice([-1.0, 1.0], k))
         outs = []
         for blocks in (None, _split(jets, rng, 1 + trial % 5)):
             H, g, Cq, bq = np.zeros((n, n)), np.zeros(n), np.zeros((n, k)), np.zeros(k)

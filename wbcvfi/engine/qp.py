@@ -37,7 +37,7 @@ from wbcvfi.engine.qp_kernel import (
     BAD_SHAPE, BOUND_NOT_FINITE, BOX_CROSSED, EQUALITY_NOT_FINITE, FORM_BOX, FORM_EFFORT, JETS_NOT_FINITE, STACK,
     X_NOT_FINITE, layout_size, layout_views, step_kernel, step_kernel_lite, step_table, step_table_lite,
 )
-from wbcvfi.engine.qp_checks import RowParameters, ShapeChecks, whole_jets
+from wbcvfi.engine.qp_checks import RowParameters, ShapeChecks, uniform_blocks as _uniform, whole_jets
 from wbcvfi.engine.qp_relax import InfeasibleSteps
 from wbcvfi.errors import InfeasibleQPError, NonFiniteError, QPError, ShapeError
 
@@ -49,20 +49,9 @@ _NO_OFF = np.zeros(0, np.bool_)  # no row switched off
 _NO_TABLE, _NO_MATRIX = np.zeros(2, np.int64), np.zeros((0, 0))  # no limit tables (l = r = 0), no M
 _REFUSED = frozenset((BAD_SHAPE, JETS_NOT_FINITE, BOX_CROSSED))  # step_kernel's outcomes that raise before any state
 _MAX_BLOCKS = 8  # the kernels' row-jet blocks: a tuple of this many (empty ones last), one type for any count
-_F8 = np.dtype(np.float64)
 _NOT_FINITE = {BOUND_NOT_FINITE: "JetQP: a row bound is NaN or inf",
                EQUALITY_NOT_FINITE: "equality rows E u = f contain NaN or inf",
                X_NOT_FINITE: "JetQP: the QP returned a non-finite command"}
-
-
-def _uniform(jets: tuple) -> bool:
-    """Whether every block of ``jets`` is a writeable C-contiguous float64 (k_b, ·) array: the blocks then make
-    one tuple type for the kernels (any other block: the jets are concatenated)."""
-    for b in jets:
-        if (type(b) is not np.ndarray or b.ndim != 2 or b.dtype != _F8 or not b.flags.c_contiguous
-                or not b.flags.writeable):
-            return False
-    return True
 
 
 def _ndim(a: Any) -> int:
@@ -251,9 +240,9 @@ class JetQP(InfeasibleSteps, ShapeChecks):
 
     def _blocks(self, jets: Any) -> tuple:
         """The kernels' ``jets`` argument: an array as the one block (jets,); a tuple of blocks (as
-        :meth:`solve_at` takes them; :func:`_uniform` checked by the caller) followed by empty blocks up to
-        :data:`_MAX_BLOCKS` (the blocks past the 7th concatenated into the 8th), so that every count of blocks
-        calls the same compiled kernel."""
+        :meth:`solve_at` takes them; :func:`~wbcvfi.engine.qp_checks.uniform_blocks` checked by the caller)
+        followed by empty blocks up to :data:`_MAX_BLOCKS` (the blocks past the 7th concatenated into the 8th), so
+        that every count of blocks calls the same compiled kernel."""
         if type(jets) is not tuple:
             return (jets,)
         p = len(jets)
@@ -262,7 +251,7 @@ class JetQP(InfeasibleSteps, ShapeChecks):
         return jets[:_MAX_BLOCKS - 1] + (np.concatenate(jets[_MAX_BLOCKS - 1:]),)
 
     # ------------------------------------------------------------------------------ solve
-    def solve(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters, *,
+    def solve(self, jets: np.ndarray | tuple, m: int, target: np.ndarray, rows: RowParameters, *,
               lower: np.ndarray | None = None, upper: np.ndarray | None = None,
               C: np.ndarray | None = None, c: np.ndarray | None = None, c_names: list[str] | None = None,
               E: np.ndarray | None = None, f: np.ndarray | None = None, off: np.ndarray | None = None,
@@ -288,11 +277,11 @@ class JetQP(InfeasibleSteps, ShapeChecks):
         return self.solve_at(jets, m, target, rows, lower, upper, C, c, c_names, E, f, off, solve, limits, q, v, a_max,
                              M, nle)
 
-    def solve_at(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters, lower: np.ndarray | None,
-                 upper: np.ndarray | None, C: np.ndarray | None, c: np.ndarray | None, c_names: list[str] | None,
-                 E: np.ndarray | None, f: np.ndarray | None, off: np.ndarray | None, solve: bool,
-                 limits: LimitTables | None, q: np.ndarray | None, v: np.ndarray | None, a_max: float | None,
-                 M: np.ndarray | None, nle: np.ndarray | None) -> np.ndarray | None:
+    def solve_at(self, jets: np.ndarray | tuple, m: int, target: np.ndarray, rows: RowParameters,
+                 lower: np.ndarray | None, upper: np.ndarray | None, C: np.ndarray | None, c: np.ndarray | None,
+                 c_names: list[str] | None, E: np.ndarray | None, f: np.ndarray | None, off: np.ndarray | None,
+                 solve: bool, limits: LimitTables | None, q: np.ndarray | None, v: np.ndarray | None,
+                 a_max: float | None, M: np.ndarray | None, nle: np.ndarray | None) -> np.ndarray | None:
         """:meth:`solve` with every argument given in its order (the controller's per-step call: no keywords).
 
         A step like the last one (the same ``rows``, ``target``, ``limits`` and ``a_max`` objects, no user box or
@@ -358,7 +347,7 @@ class JetQP(InfeasibleSteps, ShapeChecks):
         self._multipliers = mult.copy()
         return self._x.copy()
 
-    def _solve_general(self, jets: np.ndarray, m: int, target: np.ndarray, rows: RowParameters,
+    def _solve_general(self, jets: np.ndarray | tuple, m: int, target: np.ndarray, rows: RowParameters,
                        lower: np.ndarray | None, upper: np.ndarray | None, C: np.ndarray | None, c: np.ndarray | None,
                        c_names: list[str] | None, E: np.ndarray | None, f: np.ndarray | None, off: np.ndarray | None,
                        solve: bool, limits: LimitTables | None, q: np.ndarray | None, v: np.ndarray | None,

@@ -12,7 +12,20 @@ from wbcvfi.engine.limits import LimitTables
 from wbcvfi.engine.qp_kernel import BAD_SHAPE, BOX_CROSSED, JETS_NOT_FINITE
 from wbcvfi.errors import NonFiniteError, ShapeError
 
-__all__ = ["RowParameters", "ShapeChecks", "whole_jets"]
+__all__ = ["RowParameters", "ShapeChecks", "uniform_blocks", "whole_jets"]
+
+_F8 = np.dtype(np.float64)
+
+
+def uniform_blocks(jets: tuple) -> bool:
+    """Whether every block of ``jets`` is a writeable C-contiguous float64 (k_b, ·) array: the blocks then make
+    one tuple type for the compiled step (:meth:`JetQP.solve_at <wbcvfi.engine.qp.JetQP.solve_at>`: any other
+    block and the jets are concatenated first)."""
+    for b in jets:
+        if (type(b) is not np.ndarray or b.ndim != 2 or b.dtype != _F8 or not b.flags.c_contiguous
+                or not b.flags.writeable):
+            return False
+    return True
 
 
 def whole_jets(jets: Any) -> np.ndarray:
