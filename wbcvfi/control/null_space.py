@@ -30,20 +30,52 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False}
 @numba.njit(**_JIT)
 def _reflect(v, beta, j, hi, X, c0, k, w):  # noqa: ANN001, ANN202
     """X[:, t] ← (I − β v vᵀ) X[:, t] for the columns c0 ≤ t < k of X (n, ·), v zero outside j … hi (``w``:
-    scratch (k,)). The columns are swept together row by row: each column's sum in the order i = j … hi, the
-    sums independent of one another and contiguous (no chain of dependent additions)."""
-    for t in range(c0, k):
-        w[t] = 0.0
-    for i in range(j, hi + 1):
-        vi = v[i]
-        for t in range(c0, k):
-            w[t] += vi * X[i, t]
-    for t in range(c0, k):
-        w[t] *= beta
+    scratch (k,)). Each column's vᵀX[:, t] is summed in the order i = j … hi from 0.0, four columns at a time in
+    independent scalar sums (the columns are few, ≤ 12: short vector loops cost more than they save), then the
+    columns are updated row by row (contiguous, independent entries)."""
+    t = c0
+    while t + 4 <= k:
+        s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
+        for i in range(j, hi + 1):
+            vi = v[i]
+            s0 += vi * X[i, t]
+            s1 += vi * X[i, t + 1]
+            s2 += vi * X[i, t + 2]
+            s3 += vi * X[i, t + 3]
+        w[t], w[t + 1], w[t + 2], w[t + 3] = s0 * beta, s1 * beta, s2 * beta, s3 * beta
+        t += 4
+    while t < k:
+        s0 = 0.0
+        for i in range(j, hi + 1):
+            s0 += v[i] * X[i, t]
+        w[t] = s0 * beta
+        t += 1
     for i in range(j, hi + 1):
         vi = v[i]
         for t in range(c0, k):
             X[i, t] -= w[t] * vi
+
+
+@numba.njit(**_JIT)
+def _column_norms(A, j, last, m, norms):  # noqa: ANN001, ANN202
+    """norms[c] = Σ_{i = j … last} A[i, c]² for j ≤ c < m, each summed in that order from 0.0 (four columns at a
+    time in independent scalar sums, as :func:`_reflect`)."""
+    c = j
+    while c + 4 <= m:
+        s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
+        for i in range(j, last + 1):
+            s0 += A[i, c] * A[i, c]
+            s1 += A[i, c + 1] * A[i, c + 1]
+            s2 += A[i, c + 2] * A[i, c + 2]
+            s3 += A[i, c + 3] * A[i, c + 3]
+        norms[c], norms[c + 1], norms[c + 2], norms[c + 3] = s0, s1, s2, s3
+        c += 4
+    while c < m:
+        s0 = 0.0
+        for i in range(j, last + 1):
+            s0 += A[i, c] * A[i, c]
+        norms[c] = s0
+        c += 1
 
 
 @numba.njit(**_JIT)
@@ -52,7 +84,7 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
     ``tol`` max(1, |R_00|)); Z[:, :n − r] the orthonormal basis Q[:, r:] of ker E and Zt[:n − r] its rows (Zᵀ),
     up = Q_r y the least-squares minimum-norm solution of E u = f (y from R_rᵀ y = P ᵀf: a triangular solve at full
     rank, else the normal equations of the rank-r rows). Eᵀ, R and Z are stored by columns of the QR (the
-    reflections sweep all columns at once, row by row)."""
+    reflections sum four columns at a time and update them row by row: :func:`_reflect`)."""
     m, n = E.shape
     A = np.empty((n, m))  # Eᵀ, reduced to R in place
     last = -1  # the last variable any row touches: the reflections never reach past it (exact zeros there)
@@ -70,11 +102,7 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
     r = 0
     thr = 0.0
     for j in range(k):
-        for c in range(j, m):  # the remaining columns' squared norms, each summed over i = j … last in order
-            norms[c] = 0.0
-        for i in range(j, last + 1):
-            for c in range(j, m):
-                norms[c] += A[i, c] * A[i, c]
+        _column_norms(A, j, last, m, norms)  # the remaining columns' squared norms over i = j … last
         best, bc = -1.0, j
         for c in range(j, m):
             if norms[c] > best:
