@@ -37,6 +37,7 @@ from wbcvfi.vfi.geometry_features import _ANGLE_TOL, _CORE_TOL, _box_corners
 __all__ = ["KIND_NAMES"]
 
 _JIT = {"cache": True, "nogil": True}
+_JIT_NO_RC = {**_JIT, "_nrt": False}  # (no reference counting: for kernels that allocate nothing)
 # geometry kinds
 _G_SPHERE, _G_CAPSULE, _G_CYLINDER, _G_POLY, _G_FLAT, _G_OTHER = 0, 1, 2, 3, 4, 5
 # feature kinds (index into KIND_NAMES)
@@ -89,7 +90,7 @@ def _reach(V: np.ndarray, start: np.ndarray, count: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------------ features
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noqa: ANN001, ANN202
     """Vertex / edge / face feature of a polytope side (PolytopeBatch.features); returns (kind, face, known)."""
     top, count, _, _ = _support(V, R, S, tol, ntol, near, h, reach, False, 0.0, 0.0, near)
@@ -135,7 +136,7 @@ def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noq
     return _K_FACE, True, True
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _side_feature(gk, rad, hl, V, R, t, P, S, tol, ntol, core, T):  # noqa: ANN001, ANN202
     """Feature of one witness point P on a geometry of kind gk, extreme along S; returns (kind, ρ, face, known)."""
     T[:, :] = 0.0
@@ -177,32 +178,54 @@ def _side_feature(gk, rad, hl, V, R, t, P, S, tol, ntol, core, T):  # noqa: ANN0
     return _K_UNKNOWN, 0.0, False, False
 
 
-@numba.njit(**_JIT)
-def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start, cv_count, cv_reach, flat, eligible, slot,
-              R, pos, d, p1, n, active, features, contact_limit, tol, ntol, margin, spacing, extra,
-              P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset):  # noqa: ANN001, ANN201
-    """Features of both sides of every pair (if ``features``) and the contact rows: row points P (rows, 2, 3),
-    core distances D (k,), tangent bases T1, T2 (k, 3, 2), face flags (k, 2), known (k,), kinds (k, 2), row
-    distances d_row (rows,), the plane side of each contact row (−1: none), ok (rows,) and the contact gaps."""
-    k = pg.shape[0]
-    m = max(1, extra)  # (the scratch: ≥ any side's vertex count, ≥ two sides' contact vertices, ≥ extra)
+@numba.njit(inline="always", **_JIT)
+def _scratch_columns(gk, fv_count, cv_count, extra):  # noqa: ANN001, ANN202
+    """The columns m of :func:`_classify`'s scratch: ≥ any side's vertex count, ≥ two sides' contact vertices,
+    ≥ extra, ≥ 1."""
+    m = max(1, extra)
     for g in range(gk.shape[0]):
         m = max(m, fv_count[g], 2 * cv_count[g])
-    vec = np.empty((12, 3))  # (six allocations per call, views of them below)
+    return m
+
+
+@numba.njit(inline="always", **_JIT)
+def classify_scratch_sizes(gk, fv_count, cv_count, extra):  # noqa: ANN001, ANN201
+    """(float64, int64) sizes of :func:`_classify`'s scratch arrays ``fs``, ``ks``."""
+    m = _scratch_columns(gk, fv_count, cv_count, extra)
+    return 42 + 8 * m + 4 * max(extra, 1), 10 * m
+
+
+@numba.njit(**_JIT_NO_RC)
+def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start, cv_count, cv_reach, flat, eligible, slot,
+              R, pos, d, p1, n, active, features, contact_limit, tol, ntol, margin, spacing, extra,
+              P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset, fs, ks):  # noqa: ANN001, ANN201
+    """Features of both sides of every pair (if ``features``) and the contact rows: row points P (rows, 2, 3),
+    core distances D (k,), tangent bases T1, T2 (k, 3, 2), face flags (k, 2), known (k,), kinds (k, 2), row
+    distances d_row (rows,), the plane side of each contact row (−1: none), ok (rows,) and the contact gaps.
+    fs (float64), ks (int64): the caller's scratch, 1-d, C-contiguous, at least :func:`classify_scratch_sizes`
+    (overwritten). Compiled without numba's reference counting (``_nrt=False``; nor do its callees count): it
+    allocates nothing, and the atomic increments and decrements of the scratch's views were most of its fixed
+    cost."""
+    k = pg.shape[0]
+    m = _scratch_columns(gk, fv_count, cv_count, extra)
+    me = max(extra, 1)
+    vec = fs[0:36].reshape((12, 3))  # (views of the caller's scratch: no allocation)
     core, S, Pw, p2, v3, sf = vec[0], vec[1], vec[2], vec[3], vec[4:8], vec[8:12, 0:2]
-    Fs = np.empty((8, m))
+    Fs = fs[36:36 + 8 * m].reshape((8, m))
     hh, G, X, L = Fs[0:2], Fs[2], Fs[3:6], Fs[6:8]
     h = hh[0]
-    iscr = np.empty((8, m), np.int64)
+    iscr = ks[0:8 * m].reshape((8, m))
     SD, near, out_side = iscr[5], iscr[6], iscr[7]
-    cand = np.empty((2, m), np.int64)
-    out = np.empty((4, max(extra, 1)))
+    cand = ks[8 * m:10 * m].reshape((2, m))
+    at = 36 + 8 * m
+    out = fs[at:at + 4 * me].reshape((4, me))
     out_x, out_gap = out[0:3], out[3]
-    B = np.empty((3, 2))
-    ok[:k] = active  # (whole-array fills: element loops over 2-d and 3-d arrays do not vectorize)
-    ok[k:] = False
-    D[:] = d
-    d_row[:k] = d
+    B = fs[at + 4 * me:at + 4 * me + 6].reshape((3, 2))
+    for i in range(k):  # (an array-to-array slice assignment needs numba's reference counting: loops)
+        ok[i] = active[i]
+        D[i] = d[i]
+        d_row[i] = d[i]
+    ok[k:] = False  # (whole-array fills: element loops over 2-d and 3-d arrays do not vectorize)
     known[:] = False
     face[:, :] = False
     kinds[:, :] = _K_UNKNOWN

@@ -23,16 +23,17 @@ from wbcvfi.vfi.geometry_rows import contact_vertices
 __all__ = ["CompiledPairRows", "failed_queries", "finish_query"]
 
 _JIT = {"cache": True, "nogil": True}
+_JIT_NO_RC = {**_JIT, "_nrt": False}  # (no reference counting: for kernels that allocate nothing)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _cross(a, b, out):  # noqa: ANN001, ANN202
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _dot3(a, b):  # noqa: ANN001, ANN202
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
@@ -46,7 +47,7 @@ def _pinv_sym(M, rcond, out):  # noqa: ANN001, ANN202
     _pinv_sym_into(M, rcond, out, np.empty((m, m)), np.empty((m, m)))
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _pinv_sym_into(M, rcond, out, A, V):  # noqa: ANN001, ANN202
     """:func:`_pinv_sym` with its scratch A, V (m, m) given (overwritten)."""
     m = M.shape[0]
@@ -95,7 +96,7 @@ def _pinv_sym_into(M, rcond, out, A, V):  # noqa: ANN001, ANN202
                     out[r, c2] += V[r, p] * inv * V[c2, p]
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _kappa(n, D, u, om1, om2, T1, T2, face1, face2, W, same_pair):  # noqa: ANN001, ANN202
     """κ of one pair (geometry_features.curvature_terms): the minimum-norm sliding rates τ of
     GᵀG τ = −Gᵀu − [(ω1 × T1)ᵀw; (ω2 × T2)ᵀw], then κ = ṅᵀu + nᵀ(ω2 × T2σ2 − ω1 × T1σ1).
@@ -140,29 +141,43 @@ def _kappa(n, D, u, om1, om2, T1, T2, face1, face2, W, same_pair):  # noqa: ANN0
     return _dot3(nd, u) + _dot3(n, c2) + _dot3(n, c1)
 
 
-@numba.njit(**_JIT)
-def _kappa_scratch():  # noqa: ANN202
-    """The scratch arrays of :func:`_kappa` (allocated once per :func:`_assemble` call: views of four arrays)."""
-    v3, v4, m4 = np.empty((9, 3)), np.empty((2, 4)), np.empty((4, 4, 4))
-    return (np.empty((3, 4)), v3[0], v4[0], v3[1], v3[2], m4[0], m4[1], v4[1], v3[3], v3[4], v3[5], v3[6], v3[7],
-            v3[8], m4[2], m4[3])
+#: the float64 size of :func:`_kappa_scratch`'s buffer
+KAPPA_SCRATCH = 12 + 27 + 8 + 64
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
+def _kappa_scratch(w):  # noqa: ANN001, ANN202
+    """The scratch arrays of :func:`_kappa`: views of the float64 buffer w (≥ :data:`KAPPA_SCRATCH`, 1-d)."""
+    v3, v4, m4 = w[12:39].reshape((9, 3)), w[39:47].reshape((2, 4)), w[47:111].reshape((4, 4, 4))
+    return (w[0:12].reshape((3, 4)), v3[0], v4[0], v3[1], v3[2], m4[0], m4[1], v4[1], v3[3], v3[4], v3[5], v3[6],
+            v3[7], v3[8], m4[2], m4[3])
+
+
+@numba.njit(inline="always", **_JIT)
+def assemble_scratch_size(nr, nv):  # noqa: ANN001, ANN201
+    """The float64 size of :func:`_assemble`'s scratch ``fs`` for nr rows and nv velocities (its int64 scratch: 1)."""
+    return 3 * (3 + nv) + 12 + 18 * nr + KAPPA_SCRATCH
+
+
+@numba.njit(**_JIT_NO_RC)
 def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_rows, env_v, env_a, env_om,
               second, curvature, moving_env, D, T1, T2, face, known, same_tol, d_row, d, unused_offset,
-              Jd, jc, zeta, acc, zeta_dot):  # noqa: ANN001, ANN201
+              Jd, jc, zeta, acc, zeta_dot, fs, ks):  # noqa: ANN001, ANN201
     """Row Jacobians Jd[:, jc:jc + nv] (Jd (rows, ≥ jc + nv), C-contiguous: e.g. the jets' J block, jc = 3, written
     in place), ζ, J̇q̇ and ζ̇ (rows,) from the row points P (rows, 2, 3) (module docstring);
-    contact rows that move like their witness row are switched off (ok, d_row, plane_side updated)."""
+    contact rows that move like their witness row are switched off (ok, d_row, plane_side updated).
+    fs (float64, ≥ :func:`assemble_scratch_size`), ks (int64, ≥ 1): the caller's scratch, 1-d, C-contiguous
+    (overwritten). Compiled without numba's reference counting (``_nrt=False``, as :func:`_classify`)."""
     nr, nv = P.shape[0], axes.shape[0]
     k = D.shape[0]
-    jet = np.empty((1, 3, 3 + nv))
-    vec = np.empty((4, 3))
+    nj = 3 * (3 + nv)
+    jet = fs[0:nj].reshape((1, 3, 3 + nv))  # (views of the caller's scratch: no allocation)
+    vec = fs[nj:nj + 12].reshape((4, 3))
     pt, cx, u, uf = vec[0:1], vec[1], vec[2], vec[3]
-    jn = np.empty(1, np.int64)
-    VAO = np.empty((3, nr, 2, 3))  # (the body points' velocities, accelerations, angular velocities: read at ok
-    V, A, Om = VAO[0], VAO[1], VAO[2]  # rows only, zeroed there: a world side stays at rest)
+    jn = ks[0:1]
+    VAO = fs[nj + 12:nj + 12 + 18 * nr].reshape((3, nr, 2, 3))  # (the body points' velocities, accelerations,
+    V, A, Om = VAO[0], VAO[1], VAO[2]  # angular velocities: read at ok rows only, zeroed there: a world side at rest)
+    W = _kappa_scratch(fs[nj + 12 + 18 * nr:])
     for r in range(nr):
         Jd[r, jc:jc + nv] = 0.0  # (a slice fill: ~3x faster than an element loop at a column offset)
         if not ok[r]:
@@ -211,7 +226,6 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
                 Jd[r, jc:jc + nv] = 0.0
                 d_row[r] = d[pair[r]] + unused_offset
                 plane_side[r] = -1
-    W = _kappa_scratch()
     zeta[:] = 0.0
     acc[:] = 0.0
     zeta_dot[:] = 0.0
@@ -365,7 +379,24 @@ class CompiledPairRows:
         self._plane = np.ascontiguousarray(broad.plane, dtype=float)
         self._box_half = np.ascontiguousarray(broad.box_half, dtype=float)
         self._stage: dict[str, np.ndarray] | None = None  # the stage-1 arrays of :meth:`terms` (reused)
+        self._fs_classify, self._ks = self.scratch(0)  # (the scratch of :meth:`classify`; ks also of :meth:`terms`)
+        self._fs_terms: np.ndarray | None = None  # (the float64 scratch of :meth:`terms`' _assemble)
         self._env_masks: dict[int, np.ndarray] = {}  # rows of each moving environment shape
+
+    def scratch_sizes(self, nv: int) -> tuple[int, int]:
+        """(float64, int64) sizes of the scratch of :func:`_classify` and, with nv > 0 velocities, also of
+        :func:`_assemble` (the same arrays serve both: the stages run one after the other): those of
+        ``classify_scratch_sizes`` and :func:`assemble_scratch_size`."""
+        m = max(1, self.extra, int(np.max(self.fv_count, initial=0)), 2 * int(np.max(self.cv_count, initial=0)))
+        n_fs = 42 + 8 * m + 4 * max(self.extra, 1)
+        if nv > 0:
+            n_fs = max(n_fs, 3 * (3 + nv) + 12 + 18 * self.n_rows + KAPPA_SCRATCH)
+        return n_fs, 10 * m
+
+    def scratch(self, nv: int) -> tuple[np.ndarray, np.ndarray]:
+        """Fresh scratch arrays (float64, int64) of :meth:`scratch_sizes`."""
+        n_fs, n_ks = self.scratch_sizes(nv)
+        return np.empty(n_fs), np.empty(n_ks, np.int64)
 
     def broad_phase(self, R: np.ndarray, pos: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray]:
         """(lower bounds (k,) [m], active (k,) bool: bound ≤ ``within`` [m]) of the broad phase (R, pos contiguous)."""
@@ -403,7 +434,7 @@ class CompiledPairRows:
                   np.ascontiguousarray(R), np.ascontiguousarray(pos), d, p1, n, active, features,
                   float(contact_limit), self.tol, self.ntol, self.margin, self.spacing, self.extra,
                   out["P"], out["D"], out["T1"], out["T2"], out["face"], out["known"], out["kinds"], out["d_row"],
-                  out["plane_side"], out["ok"], out["gaps"], float(unused_offset))
+                  out["plane_side"], out["ok"], out["gaps"], float(unused_offset), self._fs_classify, self._ks)
         return out
 
     def terms(self, pk: Any, q: np.ndarray, v: np.ndarray | None, t: float, R: np.ndarray, pos: np.ndarray,
@@ -437,11 +468,14 @@ class CompiledPairRows:
                 idx = rows[ok[rows]]
                 env_v[idx], env_a[idx], env_om[idx] = shape.motion(t, st["P"][idx, 1])
         cs = pk.forward(q, v)
-        Jd = np.empty((nr, cs.axes.shape[0]))
+        nv = cs.axes.shape[0]
+        if self._fs_terms is None or self._fs_terms.size < self.scratch_sizes(nv)[0]:
+            self._fs_terms = self.scratch(nv)[0]
+        Jd = np.empty((nr, nv))
         zeta, acc, zeta_dot = np.empty(nr), np.empty(nr), np.empty(nr)
         # (with a moving shape the split κ = κ_static + κ_env is formed on every row: exactly 0 on the others)
         _assemble(cs.axes, cs.T, cs.Tdot, cs.support, self.joints, row_pair, st["P"], n, ok, st["plane_side"],
                   env_of_row, env_v, env_a, env_om, second, features, bool(moving), st["D"], st["T1"], st["T2"],
                   st["face"], st["known"], float(same_tol), st["d_row"], d, float(unused_offset), Jd, 0, zeta, acc,
-                  zeta_dot)
+                  zeta_dot, self._fs_terms, self._ks)
         return st, (st["d_row"].copy(), Jd, zeta, acc if second else None, zeta_dot if second else None)

@@ -17,6 +17,7 @@ import numpy as np
 from wbcvfi.vfi.geometry_rows import _GAP_WEIGHT
 
 _JIT = {"cache": True, "nogil": True}
+_JIT_NO_RC = {**_JIT, "_nrt": False}  # (no reference counting: these allocate nothing)
 
 
 @numba.njit(inline="always", **_JIT)
@@ -47,7 +48,7 @@ def _plane_basis(n0, n1, n2, T):  # noqa: ANN001, ANN202 - T (3, 2) = [n × a / 
     T[2, 1] = n0 * a1 - n1 * a0
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _support(V, R, s, tol, ntol, near, h, reach, collect, base, margin, cand):  # noqa: ANN001, ANN202
     """Support set of vertices V (N, 3) (local) of a body at rotation R along the world direction s: the
     vertices j with h_j ≥ max h − tol − ntol·|V_j − V_top|, ascending, in near[:count] (int64, ≥ N; ``reach`` ≥
@@ -86,7 +87,7 @@ def _support(V, R, s, tol, ntol, near, h, reach, collect, base, margin, cand):  
     return top, count, hmax, ncand
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _face(V, R, t, s, tol, ntol, centre, near, h, reach, base, margin, cand):  # noqa: ANN001, ANN202
     """(radius [m], ncand) of the face of vertices V (local) extreme along s, its world centre in ``centre``;
     radius −1 if the support set is not a face (fewer than 3 vertices, or collinear; ContactRows._face). h, cand,
@@ -125,7 +126,7 @@ def _face(V, R, t, s, tol, ntol, centre, near, h, reach, base, margin, cand):  #
     return math.sqrt(rad2), ncand
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _sort_by_key_gap(keys, gap, m, order, tmp):  # noqa: ANN001, ANN202
     """order[:m] = indices 0..m−1 sorted by (keys, gap, index) ascending: a bottom-up stable merge sort, the
     same order as numpy's two stable argsorts (by gap, then by key) for gaps that are not NaN (a hand-written
@@ -161,7 +162,7 @@ def _sort_by_key_gap(keys, gap, m, order, tmp):  # noqa: ANN001, ANN202
         width *= 2
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _select(i, pg, CV, cv_start, cv_count, cv_reach, flat, R, pos, p1, p2, n, margin, spacing, extra, tol, ntol,
             out_x, out_side, out_gap, X, L, G, SD, near, hh, B, v3, iscr, dist, cand, sf):  # noqa: ANN001, ANN202
     """Up to ``extra`` contact rows of pair i (ContactRows.select): vertices out_x (3, ≥ extra; by columns), sides

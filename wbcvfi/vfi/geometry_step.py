@@ -208,6 +208,13 @@ def _unpack_kin(AI, AF, dims):  # noqa: ANN001, ANN202
             AI[ki + 4 * nj:ki + 5 * nj], basis, S_local)
 
 
+@numba.njit(inline="always", **_JIT)
+def _unpack_scratch(AF, AI, dims):  # noqa: ANN001, ANN202
+    """The scratch of :func:`_rows_jets` (float64, int64): the ends of AF and AI, after KF and KI."""
+    nv, ki, kf, nj = dims[6], dims[16], dims[17], dims[18]
+    return AF[kf + 32 * nj + 8 * nv:], AI[ki + 5 * nj:]
+
+
 #: the argument table of the step's two calls (:func:`~wbcvfi.address_table.address_table`): the addresses
 #: of X (nj, 8), axes (nv, 6), T, Tdot (nj, 6), support (nj, nv) (the forward pass's arrays), local, the placements
 #: view (g, 12), AF, AI, AB, dims, the pairs active in coal (k,), env_u (ne, 2, 3), mon, queried, wanted (k,) and
@@ -254,9 +261,11 @@ def _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims
 
 @numba.njit(**_JIT)
 def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, Tdot, support, v, second, features,
-               moving, use_residual, contact_limit, env_u, jets):  # noqa: ANN001, ANN201, PLR0913
+               moving, use_residual, contact_limit, env_u, jets, fs, ks):  # noqa: ANN001, ANN201, PLR0913
     """Stage 1 (``_classify``), the translating shapes' motion at the rows, stage 2 (``_assemble``) and the jets
-    [d, ḋ, d̈₀, J] (rows, 3 + nv) into ``jets``; returns whether any row has derivatives."""
+    [d, ḋ, d̈₀, J] (rows, 3 + nv) into ``jets``; returns whether any row has derivatives. fs, ks: the scratch of
+    both stages (float64, int64; :meth:`~wbcvfi.vfi.geometry_compiled_rows.CompiledPairRows.scratch_sizes`, packed
+    at the end of AF, AI: :func:`_unpack_scratch`)."""
     k, g, nr, nf, nc, extra, nv = dims[0], dims[1], dims[2], dims[3], dims[4], dims[5], dims[6]
     (pg, gk, fv_start, fv_count, cv_start, cv_count, slot, joints, row_pair, env_of_row, grad, ghl, fv_reach,
      cv_reach, FV, CV, flat, eligible) = _unpack_static(I, F, B, k, g, nr, nf, nc)
@@ -268,7 +277,8 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     classify_features = features and second
     _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start, cv_count,
               cv_reach, flat, eligible, slot, R, pos, d, p1, n, act, classify_features, contact_limit, tol, ntol,
-              margin, spacing, extra, P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset)
+              margin, spacing, extra, P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset,
+              fs, ks)
     any_ok = False
     for r in range(nr):
         any_ok |= ok[r]
@@ -288,7 +298,7 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     # (the rows' Jacobians assembled in place: the jets' J block, column 3 on)
     _assemble(axes, T, Tdot, support, joints, row_pair, P, n, ok, plane_side, env_of_row, env_v, env_a, env_om,
               second, features, moving, D, T1, T2, face, known, same_tol, d_row, d, unused_offset, jets, 3, zeta, acc,
-              zeta_dot)
+              zeta_dot, fs, ks)
     for r in range(nr):  # wbcvfi.vfi.jets.fill_jets (4.1)/(4.6), J already in place (not copied onto itself)
         jets[r, 0] = d_row[r]
         z = zeta[r] if use_residual else 0.0
@@ -329,8 +339,9 @@ def _fused(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes, T, T
     status = 2 if all_measured else 0
     if any_bad:
         return status | 1
+    fs, ks = _unpack_scratch(AF, AI, dims)
     _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, read, axes, T, Tdot, support, v, second, features,
-               moving, use_residual, contact_limit, env_u, jets)
+               moving, use_residual, contact_limit, env_u, jets, fs, ks)
     if mon.shape[0] == 3:
         _off_rows(jets, ok, mon, off)
     return status
@@ -368,11 +379,12 @@ class CoalStep(StepSetup):
         kt = pairs.point_kinematics._cs.kin_tables  # (the forward pass's static tables: KI, KF, see _use_pass)
         nj = len(kt[0])
         ki, kf = 5 * nj, sum(a.size for a in kt[5:])
-        # one array per dtype (the compiled calls' arguments): AF = [F | SF | QF | prm | KF], AI = [I | SI | KI],
-        # AB = [B | SB | QB]
+        n_fs, n_ks = cp.scratch_sizes(nv)
+        # one array per dtype (the compiled calls' arguments): AF = [F | SF | QF | prm | KF | scratch],
+        # AI = [I | SI | KI | scratch], AB = [B | SB | QB] (the scratch of _rows_jets: _unpack_scratch)
         self._AF = np.concatenate([_pack(lay["F"], tables, np.float64), np.zeros(size["SF"] + size["QF"]), prm,
-                                   np.zeros(kf)])
-        self._AI = np.concatenate([_pack(lay["I"], tables, np.int64), np.zeros(size["SI"] + ki, np.int64)])
+                                   np.zeros(kf + n_fs)])
+        self._AI = np.concatenate([_pack(lay["I"], tables, np.int64), np.zeros(size["SI"] + ki + n_ks, np.int64)])
         self._AB = np.concatenate([_pack(lay["B"], tables, np.bool_), np.zeros(size["SB"] + size["QB"], np.bool_)])
         at = np.cumsum([size["F"], size["SF"], size["QF"], size["I"], size["B"], size["SB"]])
         f_broad = size["F"] - 14 * g  # (the broad phase's fields close F and I: centre, radius, half, plane, box_half)
@@ -383,7 +395,8 @@ class CoalStep(StepSetup):
         self._I, self._F, self._B = self._AI[:o["SI"]], self._AF[:o["SF"]], self._AB[:o["SB"]]
         self._SF, self._SI, self._SB = self._AF[o["SF"]:o["QF"]], self._AI[o["SI"]:o["KI"]], self._AB[o["SB"]:o["QB"]]
         self._prm = self._AF[o["prm"]:o["KF"]]
-        self._KI, self._KF = self._AI[o["KI"]:], self._AF[o["KF"]:]
+        self._KI, self._KF = self._AI[o["KI"]:o["KI"] + ki], self._AF[o["KF"]:o["KF"] + kf]
+        self._fs, self._ks = self._AF[o["KF"] + kf:], self._AI[o["KI"] + ki:]  # (the scratch of _rows_jets)
         self.stage = {**_views(self._SF, lay["SF"]), **_views(self._SI, lay["SI"]), **_views(self._SB, lay["SB"])}
         query = {**_views(self._AF[o["QF"]:o["prm"]], lay["QF"]), **_views(self._AB[o["QB"]:], lay["QB"])}
         self._env_u = np.zeros((max(len(pairs.environment), 1), 2, 3))  # (v, a) of each translating shape
@@ -484,7 +497,8 @@ class CoalStep(StepSetup):
         if status & 1:  # (the rows after the failures' bounds, or after the bindings' read)
             _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, self._R,
                        self._pos, self._d, self._p1, self._n, rows, cs.axes, cs.T, cs.Tdot, cs.support, vv, second,
-                       features, self._moving, self._settings[2], contact_limit, self._env_u, out)
+                       features, self._moving, self._settings[2], contact_limit, self._env_u, out, self._fs,
+                       self._ks)
             if monitor is not None:
                 _off_rows(out, self._ok, monitor, off)
         else:
