@@ -5,7 +5,10 @@ reference counting. Their outcomes must not depend on what the scratch held befo
 written first in the same call), and they must stay inside the sizes of
 :meth:`~wbcvfi.vfi.geometry_compiled_rows.CompiledPairRows.scratch_sizes`:
 
-- the fused step with its scratch poisoned (NaN, and indices 0 / the largest one) before every call gives exactly
+- the fused step with its scratch poisoned (NaN, and indices 0 / the largest one) before every call, and the stage
+  arrays each call rewrites (row points, features' D, T1, T2, kinds, face flags, known, row distances, gaps, plane
+  sides, ok: with features, stage 1 no longer fills known, face, kinds, T1, T2 before its pair loop, which writes
+  them for every pair; the jets of rows without derivatives are set, not summed, for a finite q̇), gives exactly
   the general path's jets (``row_jets(*terms_arrays(...))``, itself checked against the numpy oracle and finite
   differences in ``test_coal_compiled.py``), with the same ``last_*`` state, on scenes with curvature features,
   contact rows, far pairs and a translating ball;
@@ -52,9 +55,17 @@ def _near_parallel(ur5):
                                                   "ee_link"], ["table"])]}
 
 
+#: the stage arrays every call of stage 1 writes in full (poisoned with these values before each call)
+STAGE_POISON = {"P": np.nan, "D": np.nan, "T1": np.nan, "T2": np.nan, "d_row": np.nan, "gaps": np.nan, "kinds": 99,
+                "plane_side": 7, "face": True, "known": True, "ok": True}
+
+
 def _poison(step, rng):
+    """The step's scratch and the stage arrays that each call rewrites, overwritten with values no call leaves."""
     step._fs[:] = np.nan
     step._ks[:] = 0 if rng.uniform() < 0.5 else step._ks.size - 1
+    for name, value in STAGE_POISON.items():
+        step.stage[name][...] = value
 
 
 @pytest.mark.parametrize("scene", ["near_parallel", "translating"])
@@ -88,6 +99,9 @@ def test_fused_step_ignores_what_its_scratch_held(ur5, scene):
                     fused += 1
                 assert got.tobytes() == want.tobytes()
                 _same_state(fast, slow)
+                if step is not None and got is not None:  # (and the stage arrays, also those no output reads)
+                    for name in STAGE_POISON:
+                        assert step.stage[name].tobytes() == slow._compiled._stage[name].tobytes(), name
                 contacts += len(fast.last_contacts)
                 if vv is not None:
                     known += sum(f[0] != "unknown" and f[1] != "unknown" for f in fast.last_features)
@@ -121,3 +135,28 @@ def test_general_path_stays_inside_its_scratch_sizes(ur5):
     assert contacts > 10
     assert (fbuf[n_fs:] == -12345.5).all() and (kbuf[n_ks:] == -777).all() and (cbuf[-pad:] == -12345.5).all()
     assert (fbuf[:n_fs] != -12345.5).any() and (kbuf[:n_ks] != -777).any() and (cbuf[:-pad] != -12345.5).any()
+
+
+def test_rows_without_derivatives_with_a_non_finite_velocity(ur5):
+    """The shortcut for the jets of rows without derivatives (ḋ = d̈₀ = 0 set, not summed) must not apply for a
+    q̇ with an inf entry: there J q̇ of a zero row is NaN (0 · inf), as on the general path."""
+    fast, slow = _pairs(ur5, _translating_environment()), _pairs(ur5, _translating_environment())
+    rng = np.random.default_rng(6)
+    kin = Kinematics(ur5.model)
+    checked = 0
+    for s in range(4):
+        q = _random_q(ur5, rng, 0.9)
+        v = rng.uniform(-1.0, 1.0, ur5.nv)
+        kin.update(q, v, poses=False)
+        fast.step_jets(kin, 0.1 * s, v, 0.08, True, True)  # (the first query checks the results view)
+        slow.terms_arrays(kin, 0.1 * s, True, 0.08, cut=True)
+        bad = v.copy()
+        bad[s % ur5.nv] = np.inf
+        got = fast.step_jets(kin, 0.1 * s, bad, 0.08, True, True)
+        want = row_jets(*slow.terms_arrays(kin, 0.1 * s, True, 0.08, cut=True), bad, True)
+        assert got is not None
+        off = ~fast.last_active
+        assert off.any() and np.isnan(want[off, 1]).all()
+        np.testing.assert_array_equal(got, want)
+        checked += 1
+    assert checked == 4

@@ -226,11 +226,12 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
         D[i] = d[i]
         d_row[i] = d[i]
     ok[k:] = False  # (whole-array fills: element loops over 2-d and 3-d arrays do not vectorize)
-    known[:] = False
-    face[:, :] = False
-    kinds[:, :] = _K_UNKNOWN
-    T1[:, :, :] = 0.0
-    T2[:, :, :] = 0.0
+    if not features:  # (with features the pair loop writes every pair's known, face, kinds, T1, T2)
+        known[:] = False
+        face[:, :] = False
+        kinds[:, :] = _K_UNKNOWN
+        T1[:, :, :] = 0.0
+        T2[:, :, :] = 0.0
     plane_side[:] = -1
     P[k:] = 0.0
     gaps[k:] = 0.0

@@ -41,6 +41,7 @@ points) takes the general path.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numba
@@ -299,10 +300,17 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     _assemble(axes, T, Tdot, support, joints, row_pair, P, n, ok, plane_side, env_of_row, env_v, env_a, env_om,
               second, features, moving, D, T1, T2, face, known, same_tol, d_row, d, unused_offset, jets, 3, zeta, acc,
               zeta_dot, fs, ks)
+    finite_v = True
+    if second:
+        for c in range(nv):
+            finite_v &= math.isfinite(v[c])
     for r in range(nr):  # wbcvfi.vfi.jets.fill_jets (4.1)/(4.6), J already in place (not copied onto itself)
         jets[r, 0] = d_row[r]
         z = zeta[r] if use_residual else 0.0
-        if second:
+        if not ok[r] and finite_v:  # (a row without derivatives: J = 0, ζ = J̇q̇ = ζ̇ = 0, so J q̇ + ζ = 0.0 and
+            jets[r, 1] = 0.0  # J̇q̇ + ζ̇ = 0.0 exactly for a finite q̇: the sum over J's zeros not formed)
+            jets[r, 2] = 0.0
+        elif second:
             s = 0.0
             for c in range(nv):
                 s += jets[r, 3 + c] * v[c]
