@@ -31,7 +31,7 @@ import coal
 import numba
 import numpy as np
 
-from wbcvfi.vfi.geometry_compiled_select import _farthest, _plane_basis, _select, _support
+from wbcvfi.vfi.geometry_compiled_select import _farthest, _plane_basis, _select, _support, cview
 from wbcvfi.vfi.geometry_features import _ANGLE_TOL, _CORE_TOL, _box_corners
 
 __all__ = ["KIND_NAMES"]
@@ -188,13 +188,6 @@ def _scratch_columns(gk, fv_count, cv_count, extra):  # noqa: ANN001, ANN202
     return m
 
 
-@numba.njit(inline="always", **_JIT)
-def classify_scratch_sizes(gk, fv_count, cv_count, extra):  # noqa: ANN001, ANN201
-    """(float64, int64) sizes of :func:`_classify`'s scratch arrays ``fs``, ``ks``."""
-    m = _scratch_columns(gk, fv_count, cv_count, extra)
-    return 42 + 8 * m + 4 * max(extra, 1), 10 * m
-
-
 @numba.njit(**_JIT_NO_RC)
 def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start, cv_count, cv_reach, flat, eligible, slot,
               R, pos, d, p1, n, active, features, contact_limit, tol, ntol, margin, spacing, extra,
@@ -202,25 +195,25 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start,
     """Features of both sides of every pair (if ``features``) and the contact rows: row points P (rows, 2, 3),
     core distances D (k,), tangent bases T1, T2 (k, 3, 2), face flags (k, 2), known (k,), kinds (k, 2), row
     distances d_row (rows,), the plane side of each contact row (−1: none), ok (rows,) and the contact gaps.
-    fs (float64), ks (int64): the caller's scratch, 1-d, C-contiguous, at least :func:`classify_scratch_sizes`
-    (overwritten). Compiled without numba's reference counting (``_nrt=False``; nor do its callees count): it
+    fs (float64), ks (int64): the caller's scratch, 1-d, C-contiguous, of at least 42 + 8 m + 4 max(extra, 1) and
+    10 m entries (m: :func:`_scratch_columns`; ``CompiledPairRows.scratch_sizes``), overwritten. Compiled without numba's reference counting (``_nrt=False``; nor do its callees count): it
     allocates nothing, and the atomic increments and decrements of the scratch's views were most of its fixed
     cost."""
     k = pg.shape[0]
     m = _scratch_columns(gk, fv_count, cv_count, extra)
     me = max(extra, 1)
-    vec = fs[0:36].reshape((12, 3))  # (views of the caller's scratch: no allocation)
+    vec = cview(fs, 0, (12, 3))  # (views of the caller's scratch: no allocation)
     core, S, Pw, p2, v3, sf = vec[0], vec[1], vec[2], vec[3], vec[4:8], vec[8:12, 0:2]
-    Fs = fs[36:36 + 8 * m].reshape((8, m))
+    Fs = cview(fs, 36, (8, m))
     hh, G, X, L = Fs[0:2], Fs[2], Fs[3:6], Fs[6:8]
     h = hh[0]
-    iscr = ks[0:8 * m].reshape((8, m))
+    iscr = cview(ks, 0, (8, m))
     SD, near, out_side = iscr[5], iscr[6], iscr[7]
-    cand = ks[8 * m:10 * m].reshape((2, m))
+    cand = cview(ks, 8 * m, (2, m))
     at = 36 + 8 * m
-    out = fs[at:at + 4 * me].reshape((4, me))
+    out = cview(fs, at, (4, me))
     out_x, out_gap = out[0:3], out[3]
-    B = fs[at + 4 * me:at + 4 * me + 6].reshape((3, 2))
+    B = cview(fs, at + 4 * me, (3, 2))
     for i in range(k):  # (an array-to-array slice assignment needs numba's reference counting: loops)
         ok[i] = active[i]
         D[i] = d[i]

@@ -16,6 +16,7 @@ import numpy as np
 
 from wbcvfi.vfi.compiled import world_point_jets
 from wbcvfi.vfi.geometry_compiled import _G_FLAT, _classify, _flat_table, _geometry_kind, _reach
+from wbcvfi.vfi.geometry_compiled_select import cview
 from wbcvfi.vfi.geometry_features import DEFAULT_NORMAL_TOL
 from wbcvfi.vfi.geometry_results import failed_queries, finish_query  # (the failure checks; re-exported)
 from wbcvfi.vfi.geometry_rows import contact_vertices
@@ -148,15 +149,9 @@ KAPPA_SCRATCH = 12 + 27 + 8 + 64
 @numba.njit(inline="always", **_JIT)
 def _kappa_scratch(w):  # noqa: ANN001, ANN202
     """The scratch arrays of :func:`_kappa`: views of the float64 buffer w (≥ :data:`KAPPA_SCRATCH`, 1-d)."""
-    v3, v4, m4 = w[12:39].reshape((9, 3)), w[39:47].reshape((2, 4)), w[47:111].reshape((4, 4, 4))
-    return (w[0:12].reshape((3, 4)), v3[0], v4[0], v3[1], v3[2], m4[0], m4[1], v4[1], v3[3], v3[4], v3[5], v3[6],
+    v3, v4, m4 = cview(w, 12, (9, 3)), cview(w, 39, (2, 4)), cview(w, 47, (4, 4, 4))
+    return (cview(w, 0, (3, 4)), v3[0], v4[0], v3[1], v3[2], m4[0], m4[1], v4[1], v3[3], v3[4], v3[5], v3[6],
             v3[7], v3[8], m4[2], m4[3])
-
-
-@numba.njit(inline="always", **_JIT)
-def assemble_scratch_size(nr, nv):  # noqa: ANN001, ANN201
-    """The float64 size of :func:`_assemble`'s scratch ``fs`` for nr rows and nv velocities (its int64 scratch: 1)."""
-    return 3 * (3 + nv) + 12 + 18 * nr + KAPPA_SCRATCH
 
 
 @numba.njit(**_JIT_NO_RC)
@@ -166,17 +161,17 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
     """Row Jacobians Jd[:, jc:jc + nv] (Jd (rows, ≥ jc + nv), C-contiguous: e.g. the jets' J block, jc = 3, written
     in place), ζ, J̇q̇ and ζ̇ (rows,) from the row points P (rows, 2, 3) (module docstring);
     contact rows that move like their witness row are switched off (ok, d_row, plane_side updated).
-    fs (float64, ≥ :func:`assemble_scratch_size`), ks (int64, ≥ 1): the caller's scratch, 1-d, C-contiguous
-    (overwritten). Compiled without numba's reference counting (``_nrt=False``, as :func:`_classify`)."""
+    fs (float64, ≥ 3 (3 + nv) + 12 + 18 rows + :data:`KAPPA_SCRATCH`), ks (int64, ≥ 1): the caller's scratch,
+    1-d, C-contiguous (:meth:`CompiledPairRows.scratch_sizes`), overwritten. Compiled without numba's reference counting (``_nrt=False``, as :func:`_classify`)."""
     nr, nv = P.shape[0], axes.shape[0]
     k = D.shape[0]
     nj = 3 * (3 + nv)
-    jet = fs[0:nj].reshape((1, 3, 3 + nv))  # (views of the caller's scratch: no allocation)
-    vec = fs[nj:nj + 12].reshape((4, 3))
+    jet = cview(fs, 0, (1, 3, 3 + nv))  # (views of the caller's scratch: no allocation)
+    vec = cview(fs, nj, (4, 3))
     pt, cx, u, uf = vec[0:1], vec[1], vec[2], vec[3]
     jn = ks[0:1]
-    VAO = fs[nj + 12:nj + 12 + 18 * nr].reshape((3, nr, 2, 3))  # (the body points' velocities, accelerations,
-    V, A, Om = VAO[0], VAO[1], VAO[2]  # angular velocities: read at ok rows only, zeroed there: a world side at rest)
+    VAO = cview(fs, nj + 12, (3, nr, 2, 3))  # (the body points' velocities, accelerations, angular velocities:
+    V, A, Om = VAO[0], VAO[1], VAO[2]  # read at ok rows only, zeroed there: a world side stays at rest)
     W = _kappa_scratch(fs[nj + 12 + 18 * nr:])
     for r in range(nr):
         Jd[r, jc:jc + nv] = 0.0  # (a slice fill: ~3x faster than an element loop at a column offset)
@@ -385,8 +380,8 @@ class CompiledPairRows:
 
     def scratch_sizes(self, nv: int) -> tuple[int, int]:
         """(float64, int64) sizes of the scratch of :func:`_classify` and, with nv > 0 velocities, also of
-        :func:`_assemble` (the same arrays serve both: the stages run one after the other): those of
-        ``classify_scratch_sizes`` and :func:`assemble_scratch_size`."""
+        :func:`_assemble` (the same arrays serve both: the stages run one after the other; their docstrings give
+        the sizes)."""
         m = max(1, self.extra, int(np.max(self.fv_count, initial=0)), 2 * int(np.max(self.cv_count, initial=0)))
         n_fs = 42 + 8 * m + 4 * max(self.extra, 1)
         if nv > 0:
