@@ -22,9 +22,27 @@ from numba.extending import intrinsic
 
 from wbcvfi.errors import ShapeError
 
-__all__ = ["address_table", "b1", "f8", "i8", "shaped"]
+__all__ = ["address_table", "b1", "f8", "i8", "shaped", "JIT_NO_REFCOUNT"]
 
 _JIT = {"cache": True, "nogil": True}
+
+
+def _no_refcount() -> dict[str, bool]:
+    """The jit options of kernels that allocate nothing and take their scratch from the caller: ``_JIT`` without
+    numba's reference counting (``_nrt=False``; no atomic increments and decrements on the views of their arrays).
+    ``_nrt`` is numba's own, undocumented option: where a numba version does not list it among its CPU target's
+    options, the kernels compile with reference counting instead, with the same results."""
+    try:
+        from numba.core.cpu import CPUTargetOptions
+
+        known = hasattr(CPUTargetOptions, "_nrt")
+    except ImportError:
+        known = False
+    return {**_JIT, "_nrt": False} if known else dict(_JIT)
+
+
+#: :func:`_no_refcount`'s options (the coal rows' kernels: ``wbcvfi.vfi.geometry_compiled*``)
+JIT_NO_REFCOUNT = _no_refcount()
 
 
 @intrinsic

@@ -31,13 +31,14 @@ import coal
 import numba
 import numpy as np
 
+from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.vfi.geometry_compiled_select import _farthest, _plane_basis, _select, _support, cview
 from wbcvfi.vfi.geometry_features import _ANGLE_TOL, _CORE_TOL, _box_corners
 
 __all__ = ["KIND_NAMES"]
 
 _JIT = {"cache": True, "nogil": True}
-_JIT_NO_RC = {**_JIT, "_nrt": False}  # (no reference counting: for kernels that allocate nothing)
+_JIT_NO_RC = JIT_NO_REFCOUNT  # (no reference counting: kernels that allocate nothing; wbcvfi.address_table)
 # geometry kinds
 _G_SPHERE, _G_CAPSULE, _G_CYLINDER, _G_POLY, _G_FLAT, _G_OTHER = 0, 1, 2, 3, 4, 5
 # feature kinds (index into KIND_NAMES)

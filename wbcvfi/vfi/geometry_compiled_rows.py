@@ -14,6 +14,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.vfi.compiled import world_point_jets
 from wbcvfi.vfi.geometry_compiled import _G_FLAT, _classify, _flat_table, _geometry_kind, _reach
 from wbcvfi.vfi.geometry_compiled_select import cview
@@ -24,7 +25,7 @@ from wbcvfi.vfi.geometry_rows import contact_vertices
 __all__ = ["CompiledPairRows", "failed_queries", "finish_query"]
 
 _JIT = {"cache": True, "nogil": True}
-_JIT_NO_RC = {**_JIT, "_nrt": False}  # (no reference counting: for kernels that allocate nothing)
+_JIT_NO_RC = JIT_NO_REFCOUNT  # (no reference counting: kernels that allocate nothing; wbcvfi.address_table)
 
 
 @numba.njit(**_JIT_NO_RC)

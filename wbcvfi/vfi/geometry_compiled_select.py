@@ -17,10 +17,11 @@ from numba.core import types
 from numba.extending import intrinsic
 from numba.np.arrayobj import make_array, populate_array
 
+from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.vfi.geometry_rows import _GAP_WEIGHT
 
 _JIT = {"cache": True, "nogil": True}
-_JIT_NO_RC = {**_JIT, "_nrt": False}  # (no reference counting: these allocate nothing)
+_JIT_NO_RC = JIT_NO_REFCOUNT  # (no reference counting: kernels that allocate nothing; wbcvfi.address_table)
 
 
 @intrinsic
