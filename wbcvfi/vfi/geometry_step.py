@@ -11,7 +11,9 @@ costs several times the kernels and coal's queries together. Here, per step:
    :class:`~wbcvfi.vfi.compiled.RowProgram` runs it in the same arrays), the geometry placements from its joint
    poses written into ``GeometryData.oMg`` through its zero-copy view (:mod:`wbcvfi.vfi.geometry_place`,
    :mod:`wbcvfi.vfi.geometry_raw`; no Pinocchio forward pass, no ``updateGeometryPlacements``) and the broad
-   phase's lower bounds and active mask;
+   phase's lower bounds and active mask (with the cut, also the temporal bound of :mod:`wbcvfi.vfi.geometry_coherence`:
+   coal's last exact distance of a pair minus how far its bodies can have moved since, stored here before the
+   placements are overwritten; :attr:`CoalStep.temporal_bound`);
 2. ``pinocchio.computeDistances`` of the active pairs (skipped, with the activation, when none is active);
 3. :func:`_query_jets`, one call: :func:`_read_finish` (coal's results
    from the view of ``distanceResults`` and the failure check,
@@ -30,7 +32,9 @@ each argument of a call from Python, 0.1–0.2 µs apiece); ``last_active`` is c
 (:meth:`~wbcvfi.vfi.geometry_results.PairResults.last_active`). Translating point shapes are placed and their
 motion read once per t in one compiled call each (:func:`~wbcvfi.vfi.geometry_place.place_point`).
 
-Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (``tests/test_coal_step.py``: both place the
+Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (the general path's broad phase has no temporal bound:
+with it, the rows are the same but for the d of the off rows of the pairs it skips, a lower bound instead of coal's
+distance beyond the threshold, ``tests/test_s13a_temporal_bound.py``; without, ``tests/test_coal_step.py``: both place the
 geometries from the compiled pass, equal to Pinocchio's placements to ~1e-15, ``tests/test_step_placements.py``).
 A failed coal query stops the call after the read and is handled in Python as there (bounds and centre lines,
 named), then :func:`_rows_jets` runs; until a query has checked the results view against the bindings, the
@@ -51,10 +55,12 @@ from wbcvfi.address_table import b1, f8, i8, shaped
 from wbcvfi.errors import WbcvfiError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled import _classify
+from wbcvfi.vfi.geometry_coherence import coherence_arrays, coherence_margin, reaches, remember
 from wbcvfi.vfi.geometry_compiled_rows import _assemble
 from wbcvfi.vfi.geometry_place import forward_placements
 from wbcvfi.vfi.geometry_step_args import (  # noqa: F401 - _placements_broad, violation_into: imported from here
     _broad,
+    _broad_coherent,
     _off_rows,
     _placements_broad,
     _read_finish,
@@ -75,14 +81,16 @@ def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int) -> dict[str, li
               ("cv_count", (g,)), ("slot", (k,)), ("joints", (k, 2)), ("row_pair", (nr,)), ("env_of_row", (nr,)),
               ("kind", (g,)), ("geom_joint", (g,))],
         "F": [("grad", (g,)), ("ghl", (g,)), ("fv_reach", (g,)), ("cv_reach", (g,)), ("FV", (nf, 3)), ("CV", (nc, 3)),
-              ("centre", (g, 3)), ("radius", (g,)), ("half", (g, 3)), ("plane", (g, 4)), ("box_half", (g, 3))],
+              ("centre", (g, 3)), ("radius", (g,)), ("half", (g, 3)), ("plane", (g, 4)), ("box_half", (g, 3)),
+              ("reach", (g,)), ("coh_margin", (2,))],
         "B": [("flat", (g,)), ("eligible", (k,))],
         "SF": [("P", (nr, 2, 3)), ("D", (k,)), ("T1", (k, 3, 2)), ("T2", (k, 3, 2)), ("d_row", (nr,)), ("gaps", (nr,)),
                ("env_v", (nr, 3)), ("env_a", (nr, 3)), ("env_om", (nr, 3)), ("zeta", (nr,)),
                ("acc", (nr,)), ("zeta_dot", (nr,))],
         "SI": [("kinds", (k, 2)), ("plane_side", (nr,))],
         "SB": [("face", (k, 2)), ("known", (k,)), ("ok", (nr,))],
-        "QF": [("R", (g, 3, 3)), ("pos", (g, 3)), ("lb", (k,)), ("d", (k,)), ("p1", (k, 3)), ("n", (k, 3))],
+        "QF": [("R", (g, 3, 3)), ("pos", (g, 3)), ("lb", (k,)), ("d", (k,)), ("p1", (k, 3)), ("n", (k, 3)),
+               ("d0", (k,)), ("M0", (k, 2, 12))],
         "QB": [("active", (k,)), ("read", (k,)), ("bad", (k,)), ("measured", (k,))],
     }
 
@@ -90,9 +98,11 @@ def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int) -> dict[str, li
 #: the entries of the packed ``dims`` (int64) after (k, g, nr, nf, nc, extra, nv): the offsets of SF, QF, prm in
 #: AF = [F | SF | QF | prm | KF], of SI in AI = [I | SI | KI], of SB, QB in AB = [B | SB | QB], of the broad phase's
 #: fields in F and in I, whether shapes translate (1/0), the offsets of the forward pass's static tables KI (parent,
-#: jtype, qidx, vidx, jnv) in AI and KF (basis, S_local) in AF (copies of the pass's ``kin_tables``), and the number
-#: of joints
-_OFFSETS = ("SF", "QF", "prm", "SI", "SB", "QB", "F_broad", "I_broad", "moving", "KI", "KF", "nj")
+#: jtype, qidx, vidx, jnv) in AI and KF (basis, S_local) in AF (copies of the pass's ``kin_tables``), the number
+#: of joints, the offsets of the temporal bound's fields in F (reach, coh_margin) and in QF (d0, M0) and whether the
+#: step uses that bound (1/0, set by ``StepSetup._arm``; :mod:`wbcvfi.vfi.geometry_coherence`)
+_OFFSETS = ("SF", "QF", "prm", "SI", "SB", "QB", "F_broad", "I_broad", "moving", "KI", "KF", "nj", "F_coh", "Q_coh",
+            "coherent")
 
 
 def _views(buf: np.ndarray, fields: list[tuple[str, tuple[int, ...]]]) -> dict[str, np.ndarray]:
@@ -245,10 +255,17 @@ def _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims
     :data:`_OFFSETS`)."""
     F, _, QF, _, I, _, _, _, QB = _split(AF, AI, AB, dims)
     parent, jtype, qidx, vidx, jnv, basis, S_local = _unpack_kin(AI, AF, dims)
-    R, pos, lb, _, _, _, active, _, _, _ = _unpack_query(QF, QB, dims[0], dims[1])
+    R, pos, lb, d, _, _, active, _, _, measured = _unpack_query(QF, QB, dims[0], dims[1])
     centre, radius, kind, half, plane, box_half, pg, geom_joint = _unpack_broad(F, I, dims)
+    reach, margin, d0, M0 = coherence_arrays(F, QF, dims[0], dims[1], dims[19], dims[20])
+    coherent = broad and dims[21] != 0
+    if coherent:  # (the last step's exact distances and their placements, before they are overwritten)
+        remember(R, pos, centre, pg, d, measured, d0, M0)
     forward_placements(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, geom_joint,
                        local, raw, R, pos)
+    if coherent:
+        return _broad_coherent(R, pos, centre, radius, kind, half, plane, box_half, pg, within, mask, lb, active,
+                               reach, margin, d0, M0)
     return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
 
 
@@ -360,7 +377,9 @@ class CoalStep(StepSetup):
                   "env_of_row": pairs._env_of_row, "grad": cp.grad, "ghl": cp.ghl, "fv_reach": cp.fv_reach,
                   "cv_reach": cp.cv_reach, "FV": cp.FV, "CV": cp.CV, "flat": cp.flat, "eligible": cp.eligible,
                   "kind": cp._kind, "geom_joint": pairs._model.geom_joint, "centre": cp._centre,
-                  "radius": cp._radius, "half": cp._half, "plane": cp._plane, "box_half": cp._box_half}
+                  "radius": cp._radius, "half": cp._half, "plane": cp._plane, "box_half": cp._box_half,
+                  "reach": reaches([o.geometry for o in pairs._model.gm.geometryObjects], cp._centre),
+                  "coh_margin": coherence_margin(pairs._tol)}
         size = {key: sum(int(np.prod(shape)) for _, shape in lay[key]) for key in lay}
         prm = [cp.tol, cp.ntol, cp.margin, cp.spacing, unused_offset, same_tol, float(absurd)]
         if pairs.point_kinematics is None:
@@ -375,10 +394,14 @@ class CoalStep(StepSetup):
         self._AI = np.concatenate([_pack(lay["I"], tables, np.int64), np.zeros(size["SI"] + ki, np.int64)])
         self._AB = np.concatenate([_pack(lay["B"], tables, np.bool_), np.zeros(size["SB"] + size["QB"], np.bool_)])
         at = np.cumsum([size["F"], size["SF"], size["QF"], size["I"], size["B"], size["SB"]])
-        f_broad = size["F"] - 14 * g  # (the broad phase's fields close F and I: centre, radius, half, plane, box_half)
+        f_broad = size["F"] - 15 * g - 2  # (the broad phase's fields: centre, radius, half, plane, box_half, then
+        # the temporal bound's reach, coh_margin close F; I closes with kind, geom_joint)
+        q_coh = size["QF"] - 25 * k  # (d0, M0 close QF)
         offsets = [at[0], at[1], at[2], size["I"], at[4] - at[3], at[5] - at[3], f_broad, size["I"] - 2 * g,
-                   int(bool(pairs._moving_shapes)), size["I"] + size["SI"], at[2] + len(prm), nj]
+                   int(bool(pairs._moving_shapes)), size["I"] + size["SI"], at[2] + len(prm), nj, f_broad + 14 * g,
+                   q_coh, 0]
         self._dims = np.array([k, g, nr, nf, nc, cp.extra, nv, *offsets], np.int64)
+        self._coherent = self._dims[21:22]  # (StepSetup._arm: whether the step uses the temporal bound)
         o = dict(zip(_OFFSETS, offsets))
         self._I, self._F, self._B = self._AI[:o["SI"]], self._AF[:o["SF"]], self._AB[:o["SB"]]
         self._SF, self._SI, self._SB = self._AF[o["SF"]:o["QF"]], self._AI[o["SI"]:o["KI"]], self._AB[o["SB"]:o["QB"]]

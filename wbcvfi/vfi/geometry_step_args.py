@@ -13,6 +13,7 @@ import numpy as np
 from wbcvfi.address_table import address_table
 from wbcvfi.errors import ShapeError
 from wbcvfi.vfi.compiled import PointKinematics
+from wbcvfi.vfi.geometry_coherence import raise_bounds
 from wbcvfi.vfi.geometry_compiled_rows import _lower_bounds
 from wbcvfi.vfi.geometry_place import place_point
 from wbcvfi.vfi.geometry_raw import read_results
@@ -33,19 +34,36 @@ def violation_into(d, d_safe, sign, out):  # noqa: ANN001, ANN201
 
 
 @numba.njit(inline="always", **_JIT)
-def _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active):  # noqa: ANN001, ANN202
-    """The broad phase at the placements R (g, 3, 3), pos (g, 3): lower bounds lb (k,) and active (k,) (without
-    ``broad``: every pair active, lb not computed); returns (whether ``active`` differs from ``mask`` (the pairs
-    active in coal's GeometryData), the number of active pairs)."""
+def _activate(lb, within, broad, mask, active):  # noqa: ANN001, ANN202
+    """active = not (lb > within) (every pair without ``broad``); returns (whether ``active`` differs from ``mask``
+    (the pairs active in coal's GeometryData), the number of active pairs)."""
     changed = False
-    if broad:
-        _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
     n_on = 0
-    for i in range(pg.shape[0]):
+    for i in range(active.shape[0]):
         active[i] = not (lb[i] > within) if broad else True
         changed |= active[i] != mask[i]
         n_on += active[i]
     return changed, n_on
+
+
+@numba.njit(inline="always", **_JIT)
+def _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active):  # noqa: ANN001, ANN202
+    """The broad phase at the placements R (g, 3, 3), pos (g, 3): lower bounds lb (k,) and active (k,) (without
+    ``broad``: every pair active, lb not computed); returns :func:`_activate`'s (changed, number active)."""
+    if broad:
+        _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
+    return _activate(lb, within, broad, mask, active)
+
+
+@numba.njit(inline="always", **_JIT)
+def _broad_coherent(R, pos, centre, radius, kind, half, plane, box_half, pg, within, mask, lb, active, reach, margin,
+                    d0, M0):  # noqa: ANN001, ANN202, PLR0913
+    """:func:`_broad` (with ``broad``) whose bounds ≤ within are raised to the pairs' temporal bounds where those
+    exceed it (:func:`~wbcvfi.vfi.geometry_coherence.raise_bounds`: coal's last exact distance d0 (k,) [m] at the
+    placements M0 (k, 2, 12), the geometries' reach (g,) [m], the margin (2,))."""
+    _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
+    raise_bounds(R, pos, centre, reach, margin, pg, within, d0, M0, lb)
+    return _activate(lb, within, True, mask, active)
 
 
 @numba.njit(**_JIT)
@@ -85,6 +103,13 @@ class StepSetup:
     argument tables of the bound settings, the pass, the one-time checks, the translating shapes and the slow paths
     (the bindings' read before the results view is checked, failed queries)."""
 
+    #: whether the step's broad phase also skips the pairs whose temporal bound (:mod:`wbcvfi.vfi.geometry_coherence`:
+    #: coal's last exact distance minus how far the two bodies can have moved since) exceeds the threshold; it is used
+    #: only with the cut and ``skipped_distance="bound"``, where a pair queried beyond the threshold gets the rows of a
+    #: skipped one (J = 0, switched off) but for d: its exact distance, here the bound. False: the sphere-only broad
+    #: phase, the general path's bit for bit (read when the settings are bound)
+    temporal_bound: bool = True
+
     def _arm(self) -> tuple:
         """The compiled calls' argument table (:data:`~wbcvfi.vfi.geometry_step._TABLE`) of the bound settings and
         what the step reads of them: (table, its arrays, queried is active, queried is all pairs, features, broad,
@@ -100,6 +125,9 @@ class StepSetup:
         features = p.second_order == "curvature"
         contact_limit = float(p.contact_within if within is None else within)
         mon = self._no_mon if self._monitor is None else np.ascontiguousarray(self._monitor, dtype=np.float64)
+        # the temporal bound (geometry_coherence) only where a queried pair beyond within gets no witnesses (cut),
+        # as a skipped one: the rows are then the same whichever of the two skips it
+        self._coherent[0] = self.temporal_bound and broad and bool(cut) and not exact
         P, arrays = self._table(m._raw_oMg, queried, wanted, float(within) if broad else 0.0, limit, contact_limit,
                                 broad, features, use_residual, mon)
         self._args = (P, arrays, queried is active, queried is all_pairs, features, broad, contact_limit, queried,
