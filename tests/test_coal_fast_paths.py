@@ -40,9 +40,13 @@ def _pairs(robot, environment, **kw):
         return geo.CollisionPairs(robot, environment=environment, environment_pairs="all", **kw)
 
 
-def test_no_pair_queried_reads_nothing_through_the_bindings(ur5):
+def test_no_pair_queried_reads_nothing_through_the_bindings(ur5, monkeypatch):
     """While the broad phase skips every pair, step_jets takes the fused path (no PairModel.read), with the general
-    path's jets; the first step with a real query checks the results view (one read), the next ones use it."""
+    path's jets; the first step with a real query checks the results view (one read), the next ones use it. (The
+    step's temporal bound off: the general path's sphere-only broad phase.)"""
+    from wbcvfi.vfi.geometry_step import CoalStep
+
+    monkeypatch.setattr(CoalStep, "temporal_bound", False)
     fast = _pairs(ur5, [geo.sphere("ball", 0.1, _approaching_ball())])
     slow = _pairs(ur5, [geo.sphere("ball", 0.1, _approaching_ball())])
     m = fast._model

@@ -104,9 +104,13 @@ def _same_state(a, b):
 
 
 @pytest.mark.parametrize("skipped", ["bound", "exact"])
-def test_step_jets_equal_the_general_path(robot, skipped):
+def test_step_jets_equal_the_general_path(robot, skipped, monkeypatch):
     """step_jets gives exactly row_jets(*terms_arrays(...)): first and second order, with and without the broad
-    phase and the cut, with and without the residual, a translating ball, a box and a halfspace."""
+    phase and the cut, with and without the residual, a translating ball, a box and a halfspace. (The step's
+    temporal bound off: the general path's sphere-only broad phase; with it, test_s13a_temporal_bound.py.)"""
+    from wbcvfi.vfi.geometry_step import CoalStep
+
+    monkeypatch.setattr(CoalStep, "temporal_bound", False)
     env = _translating_environment
     fast, slow = _pairs(robot, env(), skipped_distance=skipped), _pairs(robot, env(), skipped_distance=skipped)
     rng = np.random.default_rng(11)

@@ -231,11 +231,15 @@ def test_argument_table_reads_back_its_arrays():
         address_table([ro])
 
 
-def test_exact_distances_between_steps_leave_the_steps_activation(ur5):
+def test_exact_distances_between_steps_leave_the_steps_activation(ur5, monkeypatch):
     """A log's exact distances of the skipped pairs between two steps (``CoalConstraint.exact_monitor``) leave the
     pairs active in coal's GeometryData (the bindings' ``activeCollisionPairs``) as the step set them, so the next
     step switches none when its set is the same; the distances and the later steps' jets equal those of an identical
-    scene whose exact query leaves its own activation (PairModel.compute, driven by the same calls)."""
+    scene whose exact query leaves its own activation (PairModel.compute, driven by the same calls). (The step's
+    temporal bound off: with it a repeated state skips the pairs its last query found beyond the threshold.)"""
+    from wbcvfi.vfi.geometry_step import CoalStep
+
+    monkeypatch.setattr(CoalStep, "temporal_bound", False)
     fast, slow = _pairs(ur5), _pairs(ur5)
     c, ref = CoalConstraint("coal", fast, d_safe=0.02, influence=0.05), CoalConstraint("c", slow, d_safe=0.02,
                                                                                        influence=0.05)
