@@ -188,13 +188,15 @@ def test_bound_is_below_coal_exact_distance(scenes, scene):
 
 def test_remember_keeps_the_last_separated_query():
     """remember: a measured separated pair's d0 and placements are stored; a measured touching or NaN pair loses its
-    bound; an unmeasured pair keeps its own."""
+    bound; an unmeasured pair keeps its own; ``measured`` is cleared."""
     rng = np.random.default_rng(1)
     R, pos, centre = np.stack([_rotation(rng) for _ in range(3)]), rng.normal(size=(3, 3)), rng.normal(size=(3, 3))
     pg = np.array([[0, 1], [1, 2], [0, 2]], np.int64)
     d0, M0 = np.array([0.5, 0.5, 0.5]), np.zeros((3, 2, 12))
-    remember_all(R, pos, centre, pg, np.array([0.2, np.nan, 0.3]), np.array([True, True, False]), d0, M0)
+    measured = np.array([True, True, False])
+    remember_all(R, pos, centre, pg, np.array([0.2, np.nan, 0.3]), measured, d0, M0)
     np.testing.assert_array_equal(d0, [0.2, 0.0, 0.5])
+    assert not measured.any()  # (cleared: read once)
     np.testing.assert_array_equal(M0[0, 1, :9], R[1].reshape(-1))
     np.testing.assert_allclose(M0[0, 1, 9:], R[1] @ centre[1] + pos[1], rtol=0, atol=1e-15)
     assert not M0[2].any()

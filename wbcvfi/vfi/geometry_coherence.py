@@ -106,10 +106,13 @@ def _world_centre(R, pos, centre, g, a):  # noqa: ANN001, ANN202
 def remember(R, pos, centre, pg, d, measured, d0, M0):  # noqa: ANN001, ANN201
     """After a step's exact queries (coal's distances d (k,) [m] of the ``measured`` pairs at the placements R
     (g, 3, 3), pos (g, 3)): a measured pair's d0 = d and M0[i, s] = (R row-major (9), world centre (3)) of its
-    side s if d > 0; d0 = 0 (no bound) if not. The other pairs keep theirs (still a valid bound)."""
+    side s if d > 0; d0 = 0 (no bound) if not. The other pairs keep theirs (still a valid bound). ``measured`` is
+    cleared (the step's read sets it again after the next query: a step stopped between its placements and its
+    read cannot pair these distances with the next placements)."""
     for i in range(pg.shape[0]):
         if not measured[i]:
             continue
+        measured[i] = False
         if not (d[i] > 0.0):  # (touching, penetrating or NaN: no bound)
             d0[i] = 0.0
             continue
@@ -145,8 +148,8 @@ def temporal_bound(R, pos, centre, reach, margin, d0, M0, i, pg):  # noqa: ANN00
     """Pair i's lower bound [m] at the placements R, pos: d0 − δ_A − δ_B − margin (−∞ without a bound)."""
     if not (d0[i] > 0.0):
         return -np.inf
-    return (d0[i] - _drift(R, pos, centre, reach, pg[i, 0], M0, i, 0) - _drift(R, pos, centre, reach, pg[i, 1], M0, i, 1)
-            - (margin[0] + margin[1] * (1.0 + d0[i])))
+    drift = _drift(R, pos, centre, reach, pg[i, 0], M0, i, 0) + _drift(R, pos, centre, reach, pg[i, 1], M0, i, 1)
+    return d0[i] - drift - (margin[0] + margin[1] * (1.0 + d0[i]))
 
 
 @numba.njit(inline="always", **_JIT)
