@@ -277,11 +277,13 @@ def _box_separation(R, box_half, g1, g2, dc, a):  # noqa: ANN001, ANN202
 
 
 @numba.njit(**_JIT)
-def _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, out):  # noqa: ANN001, ANN201
+def _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, out, cutoff=np.inf):  # noqa: ANN001, ANN201
     """Lower bounds (k,) of the pair distances (BroadPhase): bounding spheres |c1 − c2| − r1 − r2 (−inf if
     unbounded), raised to the signed distance of one side's sphere to the other side where that is a box (kind 1,
     its SDF) or a halfspace (kind 2, n·x − offset) minus the sphere's radius, and to the separation of the two
-    oriented bounding boxes (:func:`_box_separation`) where both are bounded (box_half ≥ 0)."""
+    oriented bounding boxes (:func:`_box_separation`) where both are bounded (box_half ≥ 0). A pair whose spheres'
+    bound is above ``cutoff`` [m] keeps it (not raised: the coal step's broad phase, which only needs to know that
+    the bound is past its threshold)."""
     c = np.empty((2, 3))
     x = np.empty(3)
     dc = np.empty(3)
@@ -299,6 +301,9 @@ def _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, out):
             lb = np.sqrt(dd) - rs
         else:
             lb = -np.inf
+        if lb > cutoff:
+            out[i] = lb
+            continue
         for s in range(2):
             g, o = pg[i, s], pg[i, 1 - s]
             if kind[g] == 0 or not np.isfinite(radius[o]):

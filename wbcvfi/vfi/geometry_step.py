@@ -34,7 +34,8 @@ motion read once per t in one compiled call each (:func:`~wbcvfi.vfi.geometry_pl
 
 Outcomes are bit-identical to ``row_jets(*terms_arrays(...))`` (whose broad phase has no temporal bound: with it,
 the rows are the same but for the d of the off rows of the pairs it skips, a lower bound instead of coal's distance
-beyond the threshold, ``tests/test_s13a_temporal_bound.py``; without, ``tests/test_coal_step.py``: both place the
+beyond the threshold, and of the pairs whose bounding spheres are past it, the spheres' bound not raised by the
+boxes: ``tests/test_s13a_temporal_bound.py``; without, ``tests/test_coal_step.py``: both place the
 geometries from the compiled pass, equal to Pinocchio's placements to ~1e-15, ``tests/test_step_placements.py``).
 A failed coal query stops the call after the read and is handled in Python as there (bounds and centre lines,
 named), then :func:`_rows_jets` runs; until a query has checked the results view against the bindings, the

@@ -60,8 +60,9 @@ def _broad_coherent(R, pos, centre, radius, kind, half, plane, box_half, pg, wit
                     d0, M0):  # noqa: ANN001, ANN202, PLR0913
     """:func:`_broad` (with ``broad``) whose bounds ≤ within are raised to the pairs' temporal bounds where those
     exceed it (:func:`~wbcvfi.vfi.geometry_coherence.raise_bounds`: coal's last exact distance d0 (k,) [m] at the
-    placements M0 (k, 2, 12), the geometries' reach (g,) [m], the margin (2,))."""
-    _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
+    placements M0 (k, 2, 12), the geometries' reach (g,) [m], the margin (2,)); a pair whose bounding spheres are
+    already farther apart than within keeps their bound (no box or halfspace bound: the same pairs skipped)."""
+    _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb, within)
     raise_bounds(R, pos, centre, reach, margin, pg, within, d0, M0, lb)
     return _activate(lb, within, True, mask, active)
 
@@ -104,10 +105,11 @@ class StepSetup:
     (the bindings' read before the results view is checked, failed queries)."""
 
     #: whether the step's broad phase also skips the pairs whose temporal bound (:mod:`wbcvfi.vfi.geometry_coherence`:
-    #: coal's last exact distance minus how far the two bodies can have moved since) exceeds the threshold; it is used
-    #: only with the cut and ``skipped_distance="bound"``, where a pair queried beyond the threshold gets the rows of a
-    #: skipped one (J = 0, switched off) but for d: its exact distance, here the bound. False: the sphere-only broad
-    #: phase, the general path's bit for bit (read when the settings are bound)
+    #: coal's last exact distance minus how far the two bodies can have moved since) exceeds the threshold, and leaves
+    #: a pair whose bounding spheres are past the threshold at the spheres' bound (no box or halfspace bound: the same
+    #: pairs skipped); used only with the cut and ``skipped_distance="bound"``, where a pair queried beyond the
+    #: threshold gets the rows of a skipped one (J = 0, switched off) but for d: its exact distance, here a bound.
+    #: False: the general path's broad phase and bounds, bit for bit (read when the settings are bound)
     temporal_bound: bool = True
 
     def _arm(self) -> tuple:
