@@ -30,6 +30,7 @@ from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import load_robot
 from wbcvfi.vfi import geometry as geo
 from wbcvfi.vfi.compiled import PointKinematics
+from wbcvfi.vfi.geometry_step import CoalStep
 from wbcvfi.address_table import address_table, b1, f8, i8
 from wbcvfi.vfi.obstacles import SinusoidalLinearObstacle
 
@@ -69,9 +70,11 @@ _SETTINGS = [(0.02, 0.1, "outside", True, "bound"), (0.02, 0.1, "outside", True,
              (0.02, 0.1, "outside", True, "exact"), (0.02, 0.1, "outside", True, "bound")]
 
 
-def test_changed_settings_take_effect_at_the_next_step(ur5):
+def test_changed_settings_take_effect_at_the_next_step(ur5, monkeypatch):
     """The constraint's jets and off rows after each change of d_safe, influence, side, use_residual or the pairs'
-    skipped_distance equal the general path's with that step's settings (fresh thresholds, cut, residual)."""
+    skipped_distance equal the general path's with that step's settings (fresh thresholds, cut, residual). (The
+    step's own broad phase off: CoalStep.temporal_bound, the general path's bounds bit for bit.)"""
+    monkeypatch.setattr(CoalStep, "temporal_bound", False)
     fast, slow = _pairs(ur5), _pairs(ur5)
     c = CoalConstraint("coal", fast, d_safe=0.02, influence=0.1)
     kin = Kinematics(ur5.model)
@@ -107,9 +110,11 @@ def test_changed_settings_take_effect_at_the_next_step(ur5):
     assert fused >= 8 and differs >= 6
 
 
-def test_settings_bound_by_another_caller_are_replaced(ur5):
+def test_settings_bound_by_another_caller_are_replaced(ur5, monkeypatch):
     """A direct ``step_jets`` call with other settings between the constraint's steps: the constraint's next jets
-    are again those of its own settings (general path on an identical scene driven by the same calls)."""
+    are again those of its own settings (general path on an identical scene driven by the same calls; the step's
+    own broad phase off: CoalStep.temporal_bound, the general path's bounds bit for bit)."""
+    monkeypatch.setattr(CoalStep, "temporal_bound", False)
     fast, slow = _pairs(ur5), _pairs(ur5)
     c = CoalConstraint("coal", fast, d_safe=0.02, influence=0.1)
     kin = Kinematics(ur5.model)
@@ -237,8 +242,6 @@ def test_exact_distances_between_steps_leave_the_steps_activation(ur5, monkeypat
     step switches none when its set is the same; the distances and the later steps' jets equal those of an identical
     scene whose exact query leaves its own activation (PairModel.compute, driven by the same calls). (The step's
     temporal bound off: with it a repeated state skips the pairs its last query found beyond the threshold.)"""
-    from wbcvfi.vfi.geometry_step import CoalStep
-
     monkeypatch.setattr(CoalStep, "temporal_bound", False)
     fast, slow = _pairs(ur5), _pairs(ur5)
     c, ref = CoalConstraint("coal", fast, d_safe=0.02, influence=0.05), CoalConstraint("c", slow, d_safe=0.02,
