@@ -69,7 +69,13 @@ def _poison(step, rng):
 
 
 @pytest.mark.parametrize("scene", ["near_parallel", "translating"])
-def test_fused_step_ignores_what_its_scratch_held(ur5, scene):
+def test_fused_step_ignores_what_its_scratch_held(ur5, scene, monkeypatch):
+    """(The step's temporal bound off, as in test_coal_step's comparisons: the general path has the sphere-only
+    broad phase; with the bound the off rows of the pairs it skips carry another lower bound,
+    test_s13a_temporal_bound.py.)"""
+    from wbcvfi.vfi.geometry_step import CoalStep
+
+    monkeypatch.setattr(CoalStep, "temporal_bound", False)
     if scene == "near_parallel":
         q0, env, kw = _near_parallel(ur5)
         scale = 1e-3
@@ -137,9 +143,13 @@ def test_general_path_stays_inside_its_scratch_sizes(ur5):
     assert (fbuf[:n_fs] != -12345.5).any() and (kbuf[:n_ks] != -777).any() and (cbuf[:-pad] != -12345.5).any()
 
 
-def test_rows_without_derivatives_with_a_non_finite_velocity(ur5):
+def test_rows_without_derivatives_with_a_non_finite_velocity(ur5, monkeypatch):
     """The shortcut for the jets of rows without derivatives (ḋ = d̈₀ = 0 set, not summed) must not apply for a
-    q̇ with an inf entry: there J q̇ of a zero row is NaN (0 · inf), as on the general path."""
+    q̇ with an inf entry: there J q̇ of a zero row is NaN (0 · inf), as on the general path (temporal bound off, as
+    above)."""
+    from wbcvfi.vfi.geometry_step import CoalStep
+
+    monkeypatch.setattr(CoalStep, "temporal_bound", False)
     fast, slow = _pairs(ur5, _translating_environment()), _pairs(ur5, _translating_environment())
     rng = np.random.default_rng(6)
     kin = Kinematics(ur5.model)
