@@ -57,6 +57,7 @@ import numba
 import numpy as np
 import pinocchio as pin
 
+from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics.model import Site
@@ -203,23 +204,28 @@ def forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, 
         Tdot[i, 5] = Tdot[p, 5] + e2 + f2
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT_NO_REFCOUNT)
 def site_jets(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, site_axis, out):  # noqa: ANN001, ANN201
-    """Jets (S, 3, 3 + n) of the site primitives (points or directions) after :func:`forward_pass`."""
+    """Jets (S, 3, 3 + n) of the site primitives (points or directions) after :func:`forward_pass` (allocates
+    nothing: compiled without reference counting, callable from the kernels that are)."""
     n = axes.shape[0]
-    x = np.empty(8)
     for s in range(site_joint.shape[0]):
         j = site_joint[s]
-        _dqmul(X[j], site_placement[s], x)
+        xa, xb = X[j], site_placement[s]  # x = xa xb (:func:`_dqmul` on scalars): P = Pa Pb, D = Pa Db + Da Pb
+        p = _qmul(xa[0], xa[1], xa[2], xa[3], xb[0], xb[1], xb[2], xb[3])
+        d1 = _qmul(xa[0], xa[1], xa[2], xa[3], xb[4], xb[5], xb[6], xb[7])
+        d2 = _qmul(xa[4], xa[5], xa[6], xa[7], xb[0], xb[1], xb[2], xb[3])
+        x0, x1, x2, x3 = p[0], p[1], p[2], p[3]
+        x4, x5, x6, x7 = d1[0] + d2[0], d1[1] + d2[1], d1[2] + d2[2], d1[3] + d2[3]
         J = out[s]
         J[:, :] = 0.0
         if site_kind[s] == POINT:  # p = 2 D P*  (vector part)
-            t = _qmul(x[4], x[5], x[6], x[7], x[0], -x[1], -x[2], -x[3])
+            t = _qmul(x4, x5, x6, x7, x0, -x1, -x2, -x3)
             v0, v1, v2 = 2.0 * t[1], 2.0 * t[2], 2.0 * t[3]
         else:  # l = P a P*
             a0, a1, a2 = site_axis[s, 0], site_axis[s, 1], site_axis[s, 2]
-            t = _qmul(x[0], x[1], x[2], x[3], 0.0, a0, a1, a2)
-            r = _qmul(t[0], t[1], t[2], t[3], x[0], -x[1], -x[2], -x[3])
+            t = _qmul(x0, x1, x2, x3, 0.0, a0, a1, a2)
+            r = _qmul(t[0], t[1], t[2], t[3], x0, -x1, -x2, -x3)
             v0, v1, v2 = r[1], r[2], r[3]
         J[0, 0], J[1, 0], J[2, 0] = v0, v1, v2
         point = site_kind[s] == POINT
