@@ -30,7 +30,9 @@ from wbcvfi.control.controllers import Equality
 from wbcvfi.dq.primitives import plane_from_pose
 from wbcvfi.engine import contacts_numpy as oracle
 from wbcvfi.engine.contacts_compiled import ContactKinematics, plane_jets, use_numpy
-from wbcvfi.engine.contacts_kernels import HELD, SLIDING, base_map, contact_equality_rows, held_frame_rows, sliding_plane_rows
+from wbcvfi.engine.contacts_kernels import (
+    HELD, SLIDING, base_map, contact_equality_rows, equality_scratch, held_frame_rows, sliding_plane_rows,
+)
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.vfi.plane_task import check_plane
@@ -93,7 +95,7 @@ def _held_rows(ck: ContactKinematics, g: Any, ref: np.ndarray, gain: float, seco
     """:func:`fixed_frame_equality`'s compiled call on the frame jets ``g`` (``ref``: contiguous (8,) or empty)."""
     J, b = np.empty((6, ck.nv)), np.empty(6)
     held_frame_rows(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, second_order,
-                    ck.v if second_order else ck.zero_v, ref, float(gain), J, b)
+                    ck.v if second_order else ck.zero_v, ref, float(gain), J, b, equality_scratch(ck.nv))
     return Equality(J, b, name)
 
 
@@ -129,7 +131,7 @@ def _sliding_rows(ck: ContactKinematics, g: Any, axis: int, ref: np.ndarray, gai
     the reference plane's compact rows (4,), contiguous, or empty)."""
     A, b = np.empty((4, ck.nv)), np.empty(4)
     r = sliding_plane_rows(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, axis, second_order,
-                           ck.v if second_order else ck.zero_v, ref, float(gain), A, b)
+                           ck.v if second_order else ck.zero_v, ref, float(gain), A, b, equality_scratch(ck.nv))
     return Equality(A[:r], b[:r], name)
 
 
@@ -296,6 +298,7 @@ class _Stack:
         self.spec = np.zeros((self.k, 3), dtype=np.int64)
         self.gains, self.refs = np.zeros(self.k), np.zeros((self.k, 8))
         self.counts = np.zeros(self.k, dtype=np.int64)
+        self.work = equality_scratch(ck.nv)  # the kernel's scratch, reused from step to step (E, f are fresh)
         self.rows = sum(6 if it._spec[0] == HELD else 4 for it in items)
         self.second = bool(items[0].second_order)
         self.names = [it.name for it in items]
@@ -326,7 +329,7 @@ class _Stack:
         E, f = np.empty((self.rows, ck.nv)), np.empty(self.rows)
         m = contact_equality_rows(*ck.tables, self.joint, self.placement, self.kind, self.axis, self.F, self.spec,
                                   self.gains, self.refs, self.second, ck.v if self.second else ck.zero_v, E, f,
-                                  self.counts)
+                                  self.counts, self.work)
         qb, eqs, r = ck.q_bytes, [], 0
         for c, name, it, cs in zip(self.counts.tolist(), self.names, self.items, self.sets):
             eqs.append(Equality(E[r:r + c], f[r:r + c], name))

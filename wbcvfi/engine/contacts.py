@@ -48,7 +48,7 @@ from wbcvfi.engine.contact_equalities import (  # (the equalities live there; re
 )
 from wbcvfi.engine.contacts_compiled import ContactKinematics, baumgarte, numpy_path, use_numpy
 from wbcvfi.engine.contacts_kernels import (
-    com_support_rows, plane_task_rows, point_distance_row, support_area_row, support_vertices,
+    com_support_rows, plane_task_rows, point_distance_row, support_area_row, support_scratch, support_vertices,
 )
 from wbcvfi.engine.contacts_numpy import pose_error
 from wbcvfi.engine.items import ExternalConstraint, ExternalTask, Monitor, terms_to_jets
@@ -97,7 +97,8 @@ class SupportPolygon:
         self.foot_size = np.asarray(foot_size, dtype=float)
         self.corners: np.ndarray | None = None
         self._names: dict[tuple[str, int], list[str]] = {}  # the CoM rows' names per (name, edge count)
-        self._plan: tuple | None = None  # (compiled kinematics, the contact list, its point SiteJets)
+        # (compiled kinematics, the contact list, its point SiteJets, the kernels' scratch: V, float, int64)
+        self._plan: tuple | None = None
 
     def activate(self, names: Sequence[str]) -> None:
         """Make the named contacts part of the polygon (the others leave it)."""
@@ -142,19 +143,23 @@ class SupportPolygon:
         """x-y jets (m, 2, W) of the hull vertices, counter-clockwise, on the compiled kinematics at ``kin``'s
         state (q, v): value, rate, drift J̇ q̇, Jacobian (the fixed corners: value only)
         (:func:`~wbcvfi.engine.contacts_kernels.support_vertices`, one compiled call)."""
-        ck, g, fixed, V = self._compiled(kin)
-        m = support_vertices(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, fixed, V)
+        ck, g, fixed, plan = self._compiled(kin)
+        V = np.empty_like(plan[3])  # (returned: a fresh buffer)
+        m = support_vertices(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, fixed, V, plan[4], plan[5])
         return V[:m]
 
-    def _compiled(self, kin: Kinematics | None) -> tuple[ContactKinematics, Any, np.ndarray, np.ndarray]:
-        """(compiled kinematics at ``kin``'s state, the contact sites' SiteJets, the sole corners, a fresh vertex
-        buffer (f + c, 2, W))."""
+    def _compiled(self, kin: Kinematics | None) -> tuple[ContactKinematics, Any, np.ndarray, tuple]:
+        """(compiled kinematics at ``kin``'s state, the contact sites' SiteJets, the sole corners, the plan: its
+        [3:6] the kernels' scratch, a vertex buffer V (f + c, 2, W) and :func:`support_scratch`'s, made once per
+        compiled kinematics and contact list and reused from call to call)."""
         ck = ContactKinematics.of(self.kin if kin is None else kin)
         fixed = self._fixed_corners(ck)
         plan = self._plan
         if plan is None or plan[0] is not ck or plan[1] is not self.contacts:  # (activate() sets a new list)
-            plan = self._plan = (ck, self.contacts, ck.point_group(self.contacts))
-        return ck, plan[2], fixed, np.empty((fixed.shape[0] + len(self.contacts), 2, 3 + ck.nv))
+            k = fixed.shape[0] + len(self.contacts)
+            plan = self._plan = (ck, self.contacts, ck.point_group(self.contacts), np.empty((k, 2, 3 + ck.nv)),
+                                 *support_scratch(k, ck.nv))
+        return ck, plan[2], fixed, plan
 
     def area_task(self, name: str = "support_area", kin: Kinematics | None = None,
                   second_order: bool = False) -> TaskTerms:
@@ -170,9 +175,9 @@ class SupportPolygon:
     def area_jet(self, kin: Kinematics | None = None) -> np.ndarray:
         """The area's jet (W,) [A, Ȧ, J̇_A q̇, J_A] (4.41)/(4.54) at ``kin``'s state, one compiled call (hull and
         shoelace sum: :func:`~wbcvfi.engine.contacts_kernels.support_area_row`)."""
-        ck, g, fixed, V = self._compiled(kin)
-        A = np.empty(V.shape[2])
-        support_area_row(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, fixed, V, A)
+        ck, g, fixed, plan = self._compiled(kin)
+        A = np.empty(3 + ck.nv)
+        support_area_row(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, fixed, *plan[3:6], A)
         return A
 
     def com_terms(self, margin: float, name: str, second_order: bool = False,
@@ -202,12 +207,13 @@ class SupportPolygon:
     def com_jets(self, margin: float, second_order: bool = False, kin: Kinematics | None = None) -> np.ndarray:
         """Jets (m, 3 + n) [d, ḋ, d̈₀, J] of :meth:`com_terms`'s rows (ζ = 0: ḋ = J q̇; first order: ḋ = d̈₀ = 0),
         one compiled call (:func:`~wbcvfi.engine.contacts_kernels.com_support_rows`: hull, CoM jet and rows)."""
-        ck, g, fixed, V = self._compiled(kin)
+        ck, g, fixed, plan = self._compiled(kin)
         if second_order and ck.v is None:
             raise WbcvfiError("com_terms: second-order rows need joint velocities: call kin.update(q, v)")
         cg, w = ck.com_group
-        out = np.empty((V.shape[0], V.shape[2]))
-        m = com_support_rows(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, fixed, V,
+        V = plan[3]
+        out = np.empty((V.shape[0], V.shape[2]))  # (fresh: the rows are returned, a monitor may read them later)
+        m = com_support_rows(*ck.tables, g.joint, g.placement, g.kind, g.axis, g.out, fixed, V, plan[4], plan[5],
                              cg.joint, cg.placement, cg.kind, cg.axis, cg.out, w, ck._com, float(margin), out)
         ck._com_step = ck.step  # com_support_rows left the CoM jet of this state in ck._com
         d = out[:m]

@@ -32,6 +32,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.control.controllers import Equality
 from wbcvfi.kinematics.compiled import POINT, DIRECTION, _dqmul, com_sites, site_jets, weighted_jet
 from wbcvfi.kinematics.model import Site
@@ -60,9 +61,11 @@ def use_numpy() -> bool:
 
 # ------------------------------------------------------------------------------------------ rows
 _JIT = {"cache": True, "nogil": True, "fastmath": False}
+#: the kernels below that allocate nothing (their scratch from the caller): without numba's reference counting
+_JIT_NO_RC = {**JIT_NO_REFCOUNT, "fastmath": False}
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _before(pts, i, j):  # noqa: ANN001, ANN202
     """Whether point i sorts strictly before point j: by x, then y (each NaN last, numpy's float order)."""
     xi, xj = pts[i, 0], pts[j, 0]
@@ -74,19 +77,18 @@ def _before(pts, i, j):  # noqa: ANN001, ANN202
     return yi < yj or (np.isnan(yj) and not np.isnan(yi))
 
 
-@numba.njit(**_JIT)
-def _hull_kernel(pts, out):  # noqa: ANN001, ANN202
+@numba.njit(**_JIT_NO_RC)
+def _hull_kernel(pts, out, order, chain):  # noqa: ANN001, ANN202
     """Monotone chain: writes the hull's point indices counter-clockwise into out (k + 1,), returns their count
-    (collinear points dropped: a turn must exceed 1e-12)."""
+    (collinear points dropped: a turn must exceed 1e-12); ``order`` (k,), ``chain`` (2k + 1,) int64 scratch."""
     k = pts.shape[0]
-    order = np.empty(k, dtype=np.int64)  # by x, then y, then index: a stable insertion sort (k is a few points;
+    # order: by x, then y, then index: a stable insertion sort (k is a few points;
     for t in range(k):  # the order of two stable numpy argsorts, by y then by x, without numba's sort to compile)
         h = t
         while h > 0 and _before(pts, t, order[h - 1]):
             order[h] = order[h - 1]
             h -= 1
         order[h] = t
-    chain = np.empty(2 * k + 1, dtype=np.int64)
     h = 0
     for sweep in range(2):
         start = h
@@ -110,15 +112,17 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     """Indices of the convex hull of 2-D points (k, 2), counter-clockwise from the lowest-x point (compiled
     monotone chain; collinear points dropped)."""
     pts = np.ascontiguousarray(points, dtype=float)
-    out = np.empty(pts.shape[0] + 1, dtype=np.int64)
-    return out[:_hull_kernel(pts, out)]
+    k = pts.shape[0]
+    out, order, chain = np.empty(k + 1, dtype=np.int64), np.empty(k, dtype=np.int64), np.empty(2 * k + 1, dtype=np.int64)
+    return out[:_hull_kernel(pts, out, order, chain)]
 
 
-@numba.njit(**_JIT)
-def _com_rows(V, C, margin, out):  # noqa: ANN001, ANN202
-    """out (m, W): jets of d = (e × w) / ||e|| − margin per edge a → b of V (m, 2, W), e = b − a, w = c − a."""
+@numba.njit(**_JIT_NO_RC)
+def _com_rows(V, C, margin, out, tmp):  # noqa: ANN001, ANN202
+    """out (m, W): jets of d = (e × w) / ||e|| − margin per edge a → b of V (m, 2, W), e = b − a, w = c − a;
+    ``tmp`` (4, W) scratch."""
     m, W = V.shape[0], V.shape[2]
-    ex, ey, wx, wy = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
+    ex, ey, wx, wy = tmp[0], tmp[1], tmp[2], tmp[3]
     for i in range(m):
         j = (i + 1) % m
         for k in range(W):
@@ -160,11 +164,12 @@ def com_support_jets(vertices: np.ndarray, com: np.ndarray, margin: float) -> np
     g = s^(−1/2): ġ = g' ṡ, g̈₀ = g' s̈₀ + g'' ṡ², J_g = g' J_s; d̈₀ = f̈₀ g + 2 ḟ ġ + f g̈₀        (4.62')
     — the motion of both vertices of an edge enters the row (a sliding hand moves its edges)."""
     out = np.empty((vertices.shape[0], vertices.shape[2]))
-    _com_rows(np.ascontiguousarray(vertices), np.ascontiguousarray(com), float(margin), out)
+    _com_rows(np.ascontiguousarray(vertices), np.ascontiguousarray(com), float(margin), out,
+              np.empty((4, vertices.shape[2])))
     return out
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _area(V, out):  # noqa: ANN001, ANN202
     """out (W,): jet of ½ Σ_i (x_i y_{i+1} − x_{i+1} y_i) over V (m, 2, W)."""
     m, W = V.shape[0], V.shape[2]
@@ -188,7 +193,7 @@ def area_jet(vertices: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _plane(p, n, out):  # noqa: ANN001, ANN202
     """out (4, W) = jets of [n; ⟨p, n⟩] from the jets p, n (3, W)."""
     W = p.shape[1]
@@ -210,7 +215,7 @@ def plane_jets(origin: np.ndarray, normal: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _twist(F, second, J, Jdq):  # noqa: ANN001, ANN202
     """J (6, n), Jdq (6,) of the body twist from the frame jets F (4, 3, W): origin, l_x, l_y, l_z."""
     W = F.shape[2]
@@ -245,7 +250,7 @@ def body_twist_rows(frame: np.ndarray, v: np.ndarray | None) -> tuple[np.ndarray
     return J, Jdq
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _distance(p, c, out):  # noqa: ANN001, ANN202
     """out (W,): jet of ||p − c|| for the point jet p (3, W) and the moving point c (3, 3): value, rate, drift."""
     W = p.shape[1]
@@ -289,7 +294,7 @@ def _pose_error(x: np.ndarray, ref: np.ndarray, out: np.ndarray) -> None:
     sn = np.sqrt(e1 * e1 + e2 * e2 + e3 * e3)
     factor = np.arctan2(sn, w) / sn if sn > 1e-12 else 1.0 / max(w, 1e-300)
     out[0], out[1], out[2] = 2.0 * factor * e1, 2.0 * factor * e2, 2.0 * factor * e3
-    dp = np.empty(3)
+    dp0 = dp1 = dp2 = 0.0  # (scalars, no scratch array: the function allocates nothing)
     for c in range(2):  # p = 2 D P* (vector part) of x, then of ref
         y = x if c == 0 else ref
         s = 1.0 if c == 0 else -1.0
@@ -298,15 +303,15 @@ def _pose_error(x: np.ndarray, ref: np.ndarray, out: np.ndarray) -> None:
         t2 = -D0 * P2 + D1 * P3 + D2 * P0 - D3 * P1
         t3 = -D0 * P3 - D1 * P2 + D2 * P1 + D3 * P0
         if c == 0:
-            dp[0], dp[1], dp[2] = 2.0 * t1, 2.0 * t2, 2.0 * t3
+            dp0, dp1, dp2 = 2.0 * t1, 2.0 * t2, 2.0 * t3
         else:
-            dp[0], dp[1], dp[2] = dp[0] + s * 2.0 * t1, dp[1] + s * 2.0 * t2, dp[2] + s * 2.0 * t3
+            dp0, dp1, dp2 = dp0 + s * 2.0 * t1, dp1 + s * 2.0 * t2, dp2 + s * 2.0 * t3
     # Rᵀ dp = r* dp r (vector part), r = P(x)
     r0, r1, r2, r3 = x[0], x[1], x[2], x[3]
-    u0 = r1 * dp[0] + r2 * dp[1] + r3 * dp[2]  # r* dp = (u0, u)
-    u1 = r0 * dp[0] - r2 * dp[2] + r3 * dp[1]
-    u2 = r0 * dp[1] - r3 * dp[0] + r1 * dp[2]
-    u3 = r0 * dp[2] - r1 * dp[1] + r2 * dp[0]
+    u0 = r1 * dp0 + r2 * dp1 + r3 * dp2  # r* dp = (u0, u)
+    u1 = r0 * dp0 - r2 * dp2 + r3 * dp1
+    u2 = r0 * dp1 - r3 * dp0 + r1 * dp2
+    u3 = r0 * dp2 - r1 * dp1 + r2 * dp0
     out[3] = u0 * r1 + u1 * r0 + u2 * r3 - u3 * r2
     out[4] = u0 * r2 - u1 * r3 + u2 * r0 + u3 * r1
     out[5] = u0 * r3 + u1 * r2 - u2 * r1 + u3 * r0
