@@ -113,7 +113,8 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     monotone chain; collinear points dropped)."""
     pts = np.ascontiguousarray(points, dtype=float)
     k = pts.shape[0]
-    out, order, chain = np.empty(k + 1, dtype=np.int64), np.empty(k, dtype=np.int64), np.empty(2 * k + 1, dtype=np.int64)
+    out, order, chain = (np.empty(k + 1, dtype=np.int64), np.empty(k, dtype=np.int64),
+                         np.empty(2 * k + 1, dtype=np.int64))
     return out[:_hull_kernel(pts, out, order, chain)]
 
 

@@ -59,7 +59,8 @@ def support_scratch(points: int, nv: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @numba.njit(**_JIT)
-def held_frame_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, F, second, v, ref, gain, J, b, work):  # noqa: ANN001, ANN201
+def held_frame_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, F, second, v, ref, gain, J, b,  # noqa: ANN001, ANN201
+                    work):
     """J (6, n) and b (6,) of a held frame (one site on ``joint[0]``, ``placement[0]``; F (4, 3, W) its frame jets:
     origin, x, y, z axes, filled here). ``ref`` (8,): the reference pose (e = [φ; Rᵀ(p − p_ref)] with ``gain``
     [1/s] > 0), or an empty array (e = 0). ``second``: acceleration level, b = −J̇ q̇ − 2 g J q̇ − g² e at ``v``;
@@ -234,7 +235,8 @@ def contact_equality_rows(X, axes, T, Tdot, support, joint, placement, kind, axi
 
 
 @numba.njit(**_JIT)
-def support_vertices(X, axes, T, Tdot, support, joint, placement, kind, axis, M, fixed, V, fw, iw):  # noqa: ANN001, ANN201
+def support_vertices(X, axes, T, Tdot, support, joint, placement, kind, axis, M, fixed, V,  # noqa: ANN001, ANN201
+                     fw, iw):
     """The hull vertices' x-y jets V[:m] (m, 2, W) counter-clockwise (returns m) of the fixed points ``fixed``
     (f, 3) (value only) and of the contact sites (``joint`` … ``axis``, their point jets into M (c, 3, W));
     ``fw``, ``iw``: :func:`support_scratch`."""
@@ -274,7 +276,8 @@ def com_support_rows(X, axes, T, Tdot, support, joint, placement, kind, axis, M,
 
 
 @numba.njit(**_JIT)
-def support_area_row(X, axes, T, Tdot, support, joint, placement, kind, axis, M, fixed, V, fw, iw, out):  # noqa: ANN001, ANN201
+def support_area_row(X, axes, T, Tdot, support, joint, placement, kind, axis, M, fixed, V, fw, iw,  # noqa: ANN001, ANN201
+                     out):
     """The support-polygon area's jet out (W,) [A, Ȧ, J̇_A q̇, J_A] (the shoelace form of (4.41), J_A (4.54)) on
     the hull of :func:`support_vertices` (V, fw, iw its buffers); returns the hull's vertex count."""
     m = support_vertices(X, axes, T, Tdot, support, joint, placement, kind, axis, M, fixed, V, fw, iw)
