@@ -19,10 +19,11 @@ import numba
 import numpy as np
 from numba.core import cgutils, types
 from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
 
 from wbcvfi.errors import ShapeError
 
-__all__ = ["address_table", "b1", "f8", "i8", "shaped", "JIT_NO_REFCOUNT"]
+__all__ = ["address_table", "b1", "f8", "i8", "shaped", "table_view", "JIT_NO_REFCOUNT"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -82,6 +83,38 @@ def shaped(a, shape):  # noqa: ANN001, ANN201
     the packed tables' unpackers make ~20 views per call). The view does not keep ``a``'s owner alive (as
     :func:`f8`)."""
     return numba.carray(_pointer(a.ctypes.data), shape, a.dtype)
+
+
+@intrinsic
+def table_view(typingctx, P, i, at, shape, dtype):  # noqa: ANN001, ANN201, ARG001
+    """The C-contiguous array at ``shape`` (a tuple of integers) of ``dtype`` (a numpy scalar type) from element
+    ``at`` on of the array whose address is P[i] (compiled code only): :func:`f8` / :func:`shaped` in one, without
+    ``numba.carray`` (which does not compile without reference counting) and without a meminfo (the table's owner
+    keeps the array alive), for the kernels of :data:`JIT_NO_REFCOUNT`. Not checked: the owner sizes the array."""
+    if not (isinstance(P, types.Array) and P.ndim == 1 and isinstance(P.dtype, types.Integer)
+            and isinstance(i, types.Integer) and isinstance(at, types.Integer) and isinstance(shape, types.BaseTuple)
+            and all(isinstance(x, types.Integer) for x in shape) and isinstance(dtype, types.NumberClass)):
+        return None
+    nd, dt = len(shape), dtype.dtype
+    retty = types.Array(dt, nd, "C")
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+        table = make_array(signature.args[0])(context, builder, args[0])
+        address = builder.load(builder.gep(table.data, [context.cast(builder, args[1], signature.args[1], types.intp)]))
+        item = context.get_data_type(dt)
+        data = builder.gep(builder.inttoptr(address, item.as_pointer()),
+                           [context.cast(builder, args[2], signature.args[2], types.intp)])
+        dims = [context.cast(builder, builder.extract_value(args[3], k), signature.args[3][k], types.intp)
+                for k in range(nd)]
+        itemsize = context.get_constant(types.intp, context.get_abi_sizeof(item))
+        strides = [itemsize] * nd
+        for k in range(nd - 2, -1, -1):
+            strides[k] = builder.mul(strides[k + 1], dims[k + 1])
+        out = make_array(retty)(context, builder)
+        populate_array(out, data=data, shape=dims, strides=strides, itemsize=itemsize, meminfo=None)
+        return out._getvalue()
+
+    return retty(P, i, at, shape, dtype), codegen
 
 
 _DTYPES = {np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.bool_)}

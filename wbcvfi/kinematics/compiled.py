@@ -57,6 +57,7 @@ import numba
 import numpy as np
 import pinocchio as pin
 
+from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.dq import algebra as dqa
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics.model import Site
@@ -67,6 +68,9 @@ POINT, DIRECTION = 0, 1
 # joint types of the ``jtype`` table: 1-DOF screws (local factor linear in a constant basis), then multi-DOF
 REVOLUTE, PRISMATIC, HELICAL, REVOLUTE_UNBOUNDED, FREE_FLYER, PLANAR, SPHERICAL, TRANSLATION = range(8)
 _JIT = {"cache": True, "nogil": True, "fastmath": False}
+# kernels that allocate nothing (their scratch from the caller): without numba's reference counting
+# (wbcvfi.address_table.JIT_NO_REFCOUNT; the same expressions, the same results)
+_JIT_NO_RC = {**JIT_NO_REFCOUNT, "fastmath": False}
 
 
 # ------------------------------------------------------------------------------------------ DQ scalars
@@ -76,7 +80,7 @@ def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):  # noqa: ANN001, ANN202 - Hamilton pr
             a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1, a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _dqmul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """out = a b for DQs (8,): P = Pa Pb, D = Pa Db + Da Pb."""
     p = _qmul(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
@@ -87,7 +91,7 @@ def _dqmul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
         out[4 + c] = d1[c] + d2[c]
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _adjoint(x: np.ndarray, h: np.ndarray, tmp: np.ndarray, out6: np.ndarray) -> None:
     """out6 = [omega; v] of Ad(x) h = x h x* for a pure DQ h (8,); tmp (3, 8) scratch."""
     _dqmul(x, h, tmp[0])
@@ -105,7 +109,7 @@ def _cross(a0, a1, a2, b0, b1, b2):  # noqa: ANN001, ANN202 - 3-D cross product
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def pose_matrix(x: np.ndarray, R: np.ndarray, p: np.ndarray) -> None:
     """Rotation matrix R (3, 3) and translation p (3,) [m] of a unit DQ x = r + eps 1/2 p r (8,): R the matrix
     of Ad(r) u = r u r* (A.11), r = w + x i + y j + z k, and p = vec3(2 D(x) P(x)*)."""
@@ -118,14 +122,14 @@ def pose_matrix(x: np.ndarray, R: np.ndarray, p: np.ndarray) -> None:
 
 
 # ------------------------------------------------------------------------------------------ kernels
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _pose(r0, r1, r2, r3, p0, p1, p2, out):  # noqa: ANN001, ANN202 - out = r + eps 1/2 p r (unit r)
     d = _qmul(0.0, 0.5 * p0, 0.5 * p1, 0.5 * p2, r0, r1, r2, r3)
     out[0], out[1], out[2], out[3] = r0, r1, r2, r3
     out[4], out[5], out[6], out[7] = d[0], d[1], d[2], d[3]
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _multi_dof_factor(jt, q, i, out):  # noqa: ANN001, ANN202
     """Local motion M(q) (8,) of a free-flyer, planar, spherical or translation joint with q at index i."""
     if jt == TRANSLATION:
@@ -149,13 +153,20 @@ def forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, 
 
     ``basis`` (nj, 4, 8): for 1-DOF joints the factor P_i M_i(q) = c b0 + s b1 + q (c b2 + s b3); for the
     others b0 = P_i. ``S_local`` (nv, 8): the local motion-subspace columns as pure DQs [omega; v].
+    (:func:`forward_pass_into` with its scratch allocated here.)
     """
+    forward_pass_into(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, np.empty((5, 8)))
+
+
+@numba.njit(**_JIT_NO_RC)
+def forward_pass_into(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, W):  # noqa: ANN001, ANN201
+    """:func:`forward_pass` with the caller's scratch W (5, 8) (any values: rows 0-2 the adjoint's scratch, 3 the
+    factor P_i M_i, 4 M_i of a multi-DOF joint, each written before it is read); allocates nothing."""
     nj = parent.shape[0]
     X[0, :] = 0.0
     X[0, 0] = 1.0
     T[0, :] = 0.0
     Tdot[0, :] = 0.0
-    W = np.empty((5, 8))  # rows 0-2: adjoint scratch, 3: the factor P_i M_i, 4: M_i of a multi-DOF joint
     F, M, tmp = W[3], W[4], W[:3]
     for i in range(1, nj):
         jt = jtype[i]
@@ -205,9 +216,15 @@ def forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, 
 
 @numba.njit(**_JIT)
 def site_jets(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, site_axis, out):  # noqa: ANN001, ANN201
-    """Jets (S, 3, 3 + n) of the site primitives (points or directions) after :func:`forward_pass`."""
+    """Jets (S, 3, 3 + n) of the site primitives (points or directions) after :func:`forward_pass`
+    (:func:`site_jets_into` with its scratch allocated here)."""
+    site_jets_into(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, site_axis, out, np.empty(8))
+
+
+@numba.njit(**_JIT_NO_RC)
+def site_jets_into(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, site_axis, out, x):  # noqa: ANN001, ANN201
+    """:func:`site_jets` with the caller's scratch x (8,) (any values: written before it is read)."""
     n = axes.shape[0]
-    x = np.empty(8)
     for s in range(site_joint.shape[0]):
         j = site_joint[s]
         _dqmul(X[j], site_placement[s], x)

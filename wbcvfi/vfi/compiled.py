@@ -39,7 +39,7 @@ from wbcvfi.vfi.angle import cone_bound
 from wbcvfi.vfi.compiled_world import _fill_world, _set_world, _world_slot  # noqa: F401 (re-exported: cdts_rows)
 from wbcvfi.vfi.compiled_rows import (  # noqa: F401 (_rows, _ANGLE, _PPI re-exported: cdts_rows)
     _ANGLE, _COORD, _LINE, _PL, _PLANE, _PP, _PPI, _SITE, _WORLD, _rows, row_jets)
-from wbcvfi.vfi.compiled_table import program_table, row_jets_table
+from wbcvfi.vfi.compiled_table import program_table, row_jets_table, row_scratch_size
 from wbcvfi.vfi.distances import DistancePair, RobotPrimitive
 from wbcvfi.vfi.obstacles import Obstacle, PrimitiveState, StaticObstacle
 from wbcvfi.vfi.types import DistanceTerms
@@ -301,8 +301,10 @@ class RowProgram:
                   kin_tables[7], np.ascontiguousarray(np.vstack([cs.site_joint, cs.site_kind]), dtype=np.int64),
                   cs.site_placement, cs.site_axis, world, np.ascontiguousarray(np.vstack(op_tables), dtype=np.int64),
                   np.ascontiguousarray(np.vstack(row_tables[:3]), dtype=np.int64),
-                  np.ascontiguousarray(np.vstack(row_tables[3:])), nores, *scratch, closest, full)
-        self._flat = packed  # (_row_jets_flat's arguments after (q, v) but check; kept alive with their table)
+                  np.ascontiguousarray(np.vstack(row_tables[3:])), nores, *scratch, closest, full,
+                  np.full(row_scratch_size(self.n), np.nan))
+        self._flat = packed  # (_row_jets_flat's arguments after (q, v) but check, its scratch; kept alive with their
+        # table)
         self._table, self._call = program_table(packed), row_jets_table
         self._moving = [(world[i], self._world[i], self._world_static[i]) for i in moving]
         return self._compiled

@@ -2,9 +2,12 @@
 
 numba unboxes each argument of a call from Python (~0.1 µs apiece; the program's 23 arrays cost ~2 µs per call),
 so the arrays that stay the same from step to step go in one int64 table of their addresses and sizes
-(:func:`~wbcvfi.address_table.address_table`), read back in the call
-(:func:`~wbcvfi.address_table.f8`, ``i8``, ``b1``): the step passes (q, v, table, check). The program
-keeps the table's arrays alive with it and makes it again whenever it makes its arrays again (``_compile``).
+(:func:`~wbcvfi.address_table.address_table`), viewed again in the call
+(:func:`~wbcvfi.address_table.table_view`: no reshape, no meminfo): the step passes (q, v, table, check). The
+program keeps the table's arrays alive with it and makes it again whenever it makes its arrays again
+(``_compile``). The call allocates nothing (the scratch of the pass and the rows is one buffer of the program's,
+:func:`row_scratch_size`) and compiles without numba's reference counting
+(:data:`~wbcvfi.address_table.JIT_NO_REFCOUNT`), as the kernels it calls.
 """
 
 from __future__ import annotations
@@ -14,41 +17,52 @@ from collections.abc import Sequence
 import numba
 import numpy as np
 
-from wbcvfi.address_table import address_table, b1, f8, i8
+from wbcvfi.address_table import JIT_NO_REFCOUNT, address_table, table_view
 from wbcvfi.vfi.compiled_rows import _row_jets_flat
 
-__all__ = ["program_table", "row_jets_table"]
+__all__ = ["program_table", "row_jets_table", "row_scratch_size"]
 
-_JIT = {"cache": True, "nogil": True}
-_N_ARRAYS = 20  # the arrays of _row_jets_flat after (q, v), ``check`` left out; then the 8 sizes
+_N_ARRAYS = 21  # the arrays of _row_jets_flat after (q, v), ``check`` left out, then its scratch; then the 8 sizes
+
+
+def row_scratch_size(n: int) -> int:
+    """The size (float64) of the scratch buffer of :func:`row_jets_table` for n DOFs (jets of width W = 3 + n):
+    the pass's (5, 8), the sites' (8,), then E (3, W), f, frozen, rest (W,), Z (2, 3, W)."""
+    return 48 + 12 * (3 + n)
 
 
 def program_table(arrays: Sequence[np.ndarray]) -> np.ndarray:
     """The table of ``_row_jets_flat``'s 20 arrays after (q, v) without ``check`` (kin_i, basis, S_local, support,
     site_i, site_placement, site_axis, world, op_i, row_i, row_f, nores, X, axes, T, Tdot, jets, ops, closest,
-    out), then their sizes nj, n, S (sites), slots, O (operands), R (rows), G (closest ranges), rows with β_res = 0.
-    The caller keeps the arrays alive with the table."""
+    out) and the scratch buffer (:func:`row_scratch_size`), then their sizes nj, n, S (sites), slots, O (operands),
+    R (rows), G (closest ranges), rows with β_res = 0. The caller keeps the arrays alive with the table."""
     if len(arrays) != _N_ARRAYS:
         raise ValueError(f"program_table: {_N_ARRAYS} arrays, got {len(arrays)}")
     kin_i, site_i, world, op_i, row_i, closest, nores = (arrays[0], arrays[4], arrays[7], arrays[8], arrays[9],
                                                          arrays[18], arrays[11])
     sizes = (kin_i.shape[1], arrays[2].shape[0], site_i.shape[1], world.shape[0], op_i.shape[1], row_i.shape[1],
              closest.shape[1], nores.shape[1])
+    if arrays[20].shape != (row_scratch_size(sizes[1]),) or arrays[20].dtype != np.float64:
+        raise ValueError(f"program_table: a scratch buffer ({row_scratch_size(sizes[1])},) float64, got "
+                         f"{arrays[20].shape} {arrays[20].dtype}")
     return address_table(list(arrays), sizes)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT_NO_REFCOUNT)
 def row_jets_table(q, v, P, check):  # noqa: ANN001, ANN201
     """``_row_jets_flat`` at (q, v) on the arrays of the table P (:func:`program_table`); returns its answer."""
     k = _N_ARRAYS
     nj, n, S, ns, O, R, G, Sn = P[k], P[k + 1], P[k + 2], P[k + 3], P[k + 4], P[k + 5], P[k + 6], P[k + 7]
     W = 3 + n
+    f, i = np.float64, np.int64
+    ws = (table_view(P, 20, 0, (5, 8), f), table_view(P, 20, 40, (8,), f), table_view(P, 20, 48, (3, W), f),
+          table_view(P, 20, 48 + 3 * W, (W,), f), table_view(P, 20, 48 + 4 * W, (W,), f),
+          table_view(P, 20, 48 + 5 * W, (W,), f), table_view(P, 20, 48 + 6 * W, (2, 3, W), f))
     return _row_jets_flat(
-        q, v, i8(P, 0, 5 * nj).reshape((5, nj)), f8(P, 1, nj * 32).reshape((nj, 4, 8)),
-        f8(P, 2, n * 8).reshape((n, 8)), b1(P, 3, nj * n).reshape((nj, n)), i8(P, 4, 2 * S).reshape((2, S)),
-        f8(P, 5, S * 8).reshape((S, 8)), f8(P, 6, S * 3).reshape((S, 3)), f8(P, 7, ns * 18).reshape((ns, 2, 3, 3)),
-        i8(P, 8, 3 * O).reshape((3, O)), i8(P, 9, 3 * R).reshape((3, R)), f8(P, 10, 2 * R).reshape((2, R)),
-        i8(P, 11, 2 * Sn).reshape((2, Sn)), f8(P, 12, nj * 8).reshape((nj, 8)), f8(P, 13, n * 6).reshape((n, 6)),
-        f8(P, 14, nj * 6).reshape((nj, 6)), f8(P, 15, nj * 6).reshape((nj, 6)),
-        f8(P, 16, S * 3 * W).reshape((S, 3, W)), f8(P, 17, O * 6 * W).reshape((O, 2, 3, W)),
-        i8(P, 18, 2 * G).reshape((2, G)), check, f8(P, 19, (R + G) * W).reshape((R + G, W)))
+        q, v, table_view(P, 0, 0, (5, nj), i), table_view(P, 1, 0, (nj, 4, 8), f), table_view(P, 2, 0, (n, 8), f),
+        table_view(P, 3, 0, (nj, n), np.bool_), table_view(P, 4, 0, (2, S), i), table_view(P, 5, 0, (S, 8), f),
+        table_view(P, 6, 0, (S, 3), f), table_view(P, 7, 0, (ns, 2, 3, 3), f), table_view(P, 8, 0, (3, O), i),
+        table_view(P, 9, 0, (3, R), i), table_view(P, 10, 0, (2, R), f), table_view(P, 11, 0, (2, Sn), i),
+        table_view(P, 12, 0, (nj, 8), f), table_view(P, 13, 0, (n, 6), f), table_view(P, 14, 0, (nj, 6), f),
+        table_view(P, 15, 0, (nj, 6), f), table_view(P, 16, 0, (S, 3, W), f), table_view(P, 17, 0, (O, 2, 3, W), f),
+        table_view(P, 18, 0, (2, G), i), check, table_view(P, 19, 0, (R + G, W), f), ws)
