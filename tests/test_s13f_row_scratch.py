@@ -3,7 +3,7 @@ the rows with β_res = 0's) is one buffer of the program's (``RowProgram._flat[2
 viewed in the call, and the kernels compile without reference counting. Whatever the buffer holds before a call
 (NaN, ±inf, ±1e308, noise), the jets are bit for bit those of a fresh program and match the numpy path (as
 ``tests/test_s12c_without_residual.py``); the pass's and the sites' kernels with poisoned scratch equal Pinocchio's
-placements on every joint type.
+placements on every joint type; the geometry placements' joint pose as scalars (no scratch) is ``pose_matrix``'s.
 """
 
 from __future__ import annotations
@@ -15,7 +15,9 @@ from test_compiled_kinematics_joints import _all_joints_model, _random_state, _s
 from test_s12c_without_residual import _scene
 
 from wbcvfi.kinematics import Kinematics
-from wbcvfi.kinematics.compiled import CompiledSites, forward_pass, forward_pass_into, site_jets, site_jets_into
+from wbcvfi.dq import algebra as dqa
+from wbcvfi.kinematics.compiled import (CompiledSites, forward_pass, forward_pass_into, pose_entries, pose_matrix,
+                                         site_jets, site_jets_into)
 from wbcvfi.vfi import DistancePair, RobotPrimitive, StaticObstacle, distance_terms, plane_state
 from wbcvfi.vfi.compiled import RowProgram
 from wbcvfi.vfi.compiled_table import program_table, row_scratch_size
@@ -37,7 +39,8 @@ def _programs(kin: Kinematics, pairs: list) -> list[RowProgram]:
     (operands), rows with β_res = 0 and closest rows; and one on a static plane with the full residual."""
     prog = RowProgram(kin).add_pairs(pairs, without_residual=True)
     prog.add_closest(0, 3)
-    floor = DistancePair("floor", RobotPrimitive("point", "tool0"), StaticObstacle("plane", plane_state([0, 0, 0.1], [0, 0, 1]).value))
+    table = StaticObstacle("plane", plane_state([0, 0, 0.1], [0, 0, 1]).value)
+    floor = DistancePair("floor", RobotPrimitive("point", "tool0"), table)
     return [prog, RowProgram(kin).add_pairs([*pairs[1:], floor])]
 
 
@@ -124,3 +127,21 @@ def test_the_pass_and_the_sites_with_poisoned_scratch_match_pinocchio_on_every_j
                 Jp = J[:3] - pin.skew(d.oMf[f].rotation @ off) @ J[3:]
                 assert np.allclose(jets[s, :, 3:], Jp, atol=1e-11)
                 assert np.allclose(jets[s, :, 1], Jp @ v, atol=1e-11)
+
+
+def test_pose_entries_are_pose_matrix_and_match_the_numpy_oracle() -> None:
+    """The joint pose as 12 scalars (``place_geometries``'s, without scratch arrays) vs ``dqa.to_matrix``, and the
+    same doubles as ``pose_matrix``'s into poisoned arrays."""
+    rng = np.random.default_rng(23)
+    for k in range(40):
+        r = rng.normal(size=4)
+        x = dqa.from_rt(r / np.linalg.norm(r), rng.uniform(-2.0, 2.0, 3))
+        e = np.array(pose_entries(x))
+        H = dqa.to_matrix(x)
+        np.testing.assert_allclose(e[:9].reshape(3, 3), H[:3, :3], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(e[9:], H[:3, 3], rtol=0, atol=4e-16 * 8)
+        R, p = np.empty((3, 3)), np.empty(3)
+        _poison(R.reshape(-1), k % (len(POISONS) + 1), rng)
+        _poison(p, k % (len(POISONS) + 1), rng)
+        pose_matrix(x, R, p)
+        assert np.array_equal(R.reshape(-1), e[:9]) and np.array_equal(p, e[9:])

@@ -110,15 +110,25 @@ def _cross(a0, a1, a2, b0, b1, b2):  # noqa: ANN001, ANN202 - 3-D cross product
 
 
 @numba.njit(**_JIT_NO_RC)
+def pose_entries(x):  # noqa: ANN001, ANN201
+    """:func:`pose_matrix`'s R (row by row) and p as 12 scalars (no arrays: for kernels without scratch)."""
+    w, a, b, c = x[0], x[1], x[2], x[3]
+    t = _qmul(x[4], x[5], x[6], x[7], w, -a, -b, -c)
+    return (1.0 - 2.0 * (b * b + c * c), 2.0 * (a * b - w * c), 2.0 * (a * c + w * b),
+            2.0 * (a * b + w * c), 1.0 - 2.0 * (a * a + c * c), 2.0 * (b * c - w * a),
+            2.0 * (a * c - w * b), 2.0 * (b * c + w * a), 1.0 - 2.0 * (a * a + b * b),
+            2.0 * t[1], 2.0 * t[2], 2.0 * t[3])
+
+
+@numba.njit(**_JIT_NO_RC)
 def pose_matrix(x: np.ndarray, R: np.ndarray, p: np.ndarray) -> None:
     """Rotation matrix R (3, 3) and translation p (3,) [m] of a unit DQ x = r + eps 1/2 p r (8,): R the matrix
-    of Ad(r) u = r u r* (A.11), r = w + x i + y j + z k, and p = vec3(2 D(x) P(x)*)."""
-    w, a, b, c = x[0], x[1], x[2], x[3]
-    R[0, 0], R[0, 1], R[0, 2] = 1.0 - 2.0 * (b * b + c * c), 2.0 * (a * b - w * c), 2.0 * (a * c + w * b)
-    R[1, 0], R[1, 1], R[1, 2] = 2.0 * (a * b + w * c), 1.0 - 2.0 * (a * a + c * c), 2.0 * (b * c - w * a)
-    R[2, 0], R[2, 1], R[2, 2] = 2.0 * (a * c - w * b), 2.0 * (b * c + w * a), 1.0 - 2.0 * (a * a + b * b)
-    t = _qmul(x[4], x[5], x[6], x[7], w, -a, -b, -c)
-    p[0], p[1], p[2] = 2.0 * t[1], 2.0 * t[2], 2.0 * t[3]
+    of Ad(r) u = r u r* (A.11), r = w + x i + y j + z k, and p = vec3(2 D(x) P(x)*) (:func:`pose_entries`)."""
+    e = pose_entries(x)
+    R[0, 0], R[0, 1], R[0, 2] = e[0], e[1], e[2]
+    R[1, 0], R[1, 1], R[1, 2] = e[3], e[4], e[5]
+    R[2, 0], R[2, 1], R[2, 2] = e[6], e[7], e[8]
+    p[0], p[1], p[2] = e[9], e[10], e[11]
 
 
 # ------------------------------------------------------------------------------------------ kernels
@@ -159,7 +169,8 @@ def forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, 
 
 
 @numba.njit(**_JIT_NO_RC)
-def forward_pass_into(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, W):  # noqa: ANN001, ANN201
+def forward_pass_into(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot,
+                      W):  # noqa: ANN001, ANN201, PLR0913
     """:func:`forward_pass` with the caller's scratch W (5, 8) (any values: rows 0-2 the adjoint's scratch, 3 the
     factor P_i M_i, 4 M_i of a multi-DOF joint, each written before it is read); allocates nothing."""
     nj = parent.shape[0]
@@ -222,7 +233,8 @@ def site_jets(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, 
 
 
 @numba.njit(**_JIT_NO_RC)
-def site_jets_into(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, site_axis, out, x):  # noqa: ANN001, ANN201
+def site_jets_into(X, axes, T, Tdot, support, site_joint, site_placement, site_kind, site_axis, out,
+                   x):  # noqa: ANN001, ANN201, PLR0913
     """:func:`site_jets` with the caller's scratch x (8,) (any values: written before it is read)."""
     n = axes.shape[0]
     for s in range(site_joint.shape[0]):

@@ -114,7 +114,8 @@ def _part0(jets, ops, op_src, op_a, o, sites):  # noqa: ANN001, ANN202
 
 
 @numba.njit(inline="always", **_JIT)
-def _rows_of(jets, ops, op_src, op_a, sites, row_kind, row_a, row_b, row_sign, row_offset, out, E, f):  # noqa: ANN001, ANN202
+def _rows_of(jets, ops, op_src, op_a, sites, row_kind, row_a, row_b, row_sign, row_offset, out, E,
+             f):  # noqa: ANN001, ANN202, PLR0913
     """Row jets out (R, W): offset + sign * f(a, b) for each row (row_b: the component of a ``_COORD`` row), the
     operands' parts by :func:`_part0`; E (3, W), f (W,): scratch (any values)."""
     W = ops.shape[3]

@@ -21,20 +21,20 @@ from typing import Any
 import numba
 import numpy as np
 
-from wbcvfi.kinematics.compiled import forward_pass, pose_matrix
+from wbcvfi.address_table import JIT_NO_REFCOUNT
+from wbcvfi.kinematics.compiled import forward_pass, pose_entries
 
 __all__ = ["compiled_placements", "forward_placements", "place_geometries", "place_point"]
 
 _JIT = {"cache": True, "nogil": True}
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT_NO_REFCOUNT)
 def place_geometries(X, geom_joint, local, raw, R, pos):  # noqa: ANN001, ANN201
     """Placements of the geometries (see the module docstring) from the joint poses X (nj, 8) (unit DQs), the
     parent joints ``geom_joint`` (g,) and the object placements ``local`` (g, 12) into the view ``raw`` (g, 12)
-    and R (g, 3, 3), pos (g, 3) [m]."""
-    Rj = np.empty((3, 3))
-    pj = np.empty(3)
+    and R (g, 3, 3), pos (g, 3) [m]. Allocates nothing (the joint's pose as scalars,
+    :func:`~wbcvfi.kinematics.compiled.pose_entries`; no reference counting)."""
     for i in range(geom_joint.shape[0]):
         j = geom_joint[i]
         M = local[i]
@@ -44,12 +44,12 @@ def place_geometries(X, geom_joint, local, raw, R, pos):  # noqa: ANN001, ANN201
                     R[i, r, c] = M[3 * c + r]
                 pos[i, c] = M[9 + c]
         else:
-            pose_matrix(X[j], Rj, pj)
+            e = pose_entries(X[j])
             for r in range(3):
-                a0, a1, a2 = Rj[r, 0], Rj[r, 1], Rj[r, 2]
+                a0, a1, a2 = e[3 * r], e[3 * r + 1], e[3 * r + 2]
                 for c in range(3):
                     R[i, r, c] = a0 * M[3 * c] + a1 * M[3 * c + 1] + a2 * M[3 * c + 2]
-                pos[i, r] = a0 * M[9] + a1 * M[10] + a2 * M[11] + pj[r]
+                pos[i, r] = a0 * M[9] + a1 * M[10] + a2 * M[11] + e[9 + r]
         out = raw[i]
         for c in range(3):
             for r in range(3):
@@ -60,8 +60,9 @@ def place_geometries(X, geom_joint, local, raw, R, pos):  # noqa: ANN001, ANN201
 @numba.njit(**_JIT)
 def forward_placements(forward, q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot,
                        geom_joint, local, raw, R, pos):  # noqa: ANN001, ANN201, PLR0913
-    """The compiled forward pass at (q, v) into X, axes, T, Tdot if ``forward`` (else X is already at q), then
-    :func:`place_geometries`."""
+    """The compiled forward pass at (q, v) into X, axes, T, Tdot if ``forward`` (else X is already at q: nothing
+    allocated; with it, the pass's scratch), then :func:`place_geometries` (which allocates nothing and compiles without
+    reference counting; this kernel keeps it: the pass allocates its scratch when it runs)."""
     if forward:
         forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot)
     place_geometries(X, geom_joint, local, raw, R, pos)
