@@ -1,4 +1,4 @@
-"""The row program's compiled call without allocations: its scratch (the forward pass's, the sites', the rows' and
+"""The row program's compiled call without allocations: its scratch (the forward pass's, the rows' and
 the rows with β_res = 0's) is one buffer of the program's (``RowProgram._flat[20]``, :func:`row_scratch_size`),
 viewed in the call, and the kernels compile without reference counting. Whatever the buffer holds before a call
 (NaN, ±inf, ±1e308, noise), the jets are bit for bit those of a fresh program and match the numpy path (as
