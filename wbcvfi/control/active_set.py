@@ -36,13 +36,17 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["SOLVED", "INFEASIBLE", "NOT_CONVEX", "MAX_ITER", "solve_dense_qp", "dense_qp_swept", "QPWorkspace"]
+from wbcvfi.address_table import JIT_NO_REFCOUNT
+
+__all__ = ["SOLVED", "INFEASIBLE", "NOT_CONVEX", "MAX_ITER", "solve_dense_qp", "dense_qp_swept", "dense_qp_into",
+           "QPWorkspace"]
 
 SOLVED, INFEASIBLE, NOT_CONVEX, MAX_ITER = 0, 1, 2, 3
 _JIT = {"cache": True, "nogil": True}
+_JIT_NO_RC = JIT_NO_REFCOUNT  # kernels that allocate nothing: no reference counting (wbcvfi.address_table)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _cholesky(A, n, L):  # noqa: ANN001, ANN202 - L Lᵀ = A[:n, :n]; False if not positive definite
     for j in range(n):
         s = A[j, j]
@@ -62,7 +66,7 @@ def _cholesky(A, n, L):  # noqa: ANN001, ANN202 - L Lᵀ = A[:n, :n]; False if n
     return True
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _cho_solve(L, n, b, out):  # noqa: ANN001, ANN202 - out = (L Lᵀ)⁻¹ b
     for i in range(n):
         s = b[i]
@@ -83,7 +87,7 @@ _Y, _ZV, _R, _RHS, _U, _NP, _RHS2, _Y2, _W, _UP, _GR, _S, _PA = range(13)  # vec
 _BLOCKS, _VECTORS = 10, 13
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _push(active, u, BN, NA, q, p, up, y, npv, nz):  # noqa: ANN001, ANN202 - constraint p joins the active set (slot q)
     active[q] = p
     u[q] = up
@@ -93,7 +97,7 @@ def _push(active, u, BN, NA, q, p, up, y, npv, nz):  # noqa: ANN001, ANN202 - co
     return q + 1
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def inverse_hessian(H, n, L, B, rhs, y):  # noqa: ANN001, ANN201
     """B[:n, :n] = H[:n, :n]⁻¹ column by column from the Cholesky factor L of H; False if H is not positive
     definite (``rhs``, ``y``: scratch vectors)."""
@@ -108,7 +112,7 @@ def inverse_hessian(H, n, L, B, rhs, y):  # noqa: ANN001, ANN201
     return True
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def spd_inverse(A, n, L, B):  # noqa: ANN001, ANN201
     """B[:n, :n] = A[:n, :n]⁻¹ (exactly symmetric) for a symmetric positive definite A: a right-looking Cholesky
     A = L Lᵀ (the lower triangle of A read), W = L⁻¹ by rows and B = Wᵀ W, every inner loop a contiguous
@@ -153,7 +157,7 @@ def spd_inverse(A, n, L, B):  # noqa: ANN001, ANN201
     return True
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def row_activities(Cq, bq, x, act, size):  # noqa: ANN001, ANN201
     """act = Cqᵀx − bq and size = |bq| + Σ_i |Cq_ic x_i| (k,) for every row c at once: the rows of Cq (n, k) are
     swept in order (each row's sum in the order i = 0 … n − 1, as a row-by-row loop would add it), the k sums
@@ -170,7 +174,7 @@ def row_activities(Cq, bq, x, act, size):  # noqa: ANN001, ANN201
             size[c] += abs(t)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _to_full(w, nz, Zt, up, reduced, x):  # noqa: ANN001, ANN202 - x = u_p + Z w[:nz] (reduced) or x = w
     if not reduced:
         for i in range(x.shape[0]):
@@ -184,8 +188,8 @@ def _to_full(w, nz, Zt, up, reduced, x):  # noqa: ANN001, ANN202 - x = u_p + Z w
             x[i] += wa * Zt[a, i]
 
 
-@numba.njit(**_JIT)
-def dual_active_set(nz, reduced, Cq, bq, x, lam, work, max_iter, act, size):  # noqa: ANN001, ANN201
+@numba.njit(**_JIT_NO_RC)
+def dual_active_set(nz, reduced, Cq, bq, x, lam, work, max_iter, act, size, active):  # noqa: ANN001, ANN201
     """Steps 2–4 of the module docstring from the unconstrained minimum w (``work``'s vector W) and B = H⁻¹
     (block B, nz × nz), in the variables w of u = u_p + Z w when ``reduced`` (blocks ZT: the rows Zᵀ (nz, n), vector
     UP: u_p; the equalities eliminated, :func:`wbcvfi.control.null_space.solve_qp`), else u = w (nz = n). The rows
@@ -197,14 +201,14 @@ def dual_active_set(nz, reduced, Cq, bq, x, lam, work, max_iter, act, size):  # 
     order, each tested alone, then the most violated by a sweep of all rows; SOLVED only after a sweep finds none,
     so a warm start changes the order in which rows join (rounding), not the answer nor its check. ``act``, ``size``
     (k,): scratch of the sweeps (:func:`row_activities`); on SOLVED they hold the sweep at the answer x (x is not
-    changed after it), which the KKT check reads instead of sweeping the rows again."""
+    changed after it), which the KKT check reads instead of sweeping the rows again. ``active`` (≥ nz,) int64:
+    scratch of the active rows' indices (the caller's: this kernel allocates nothing)."""
     n, k = Cq.shape
     B, BN, M, LM, NA, Zt = (work[_B * n:(_B + 1) * n], work[_BN * n:(_BN + 1) * n], work[_M * n:(_M + 1) * n],
                             work[_LM * n:(_LM + 1) * n], work[_NA * n:(_NA + 1) * n], work[_ZT * n:(_ZT + 1) * n])
     v0 = _BLOCKS * n
     y, z, r, rhs, u, npv = work[v0 + _Y], work[v0 + _ZV], work[v0 + _R], work[v0 + _RHS], work[v0 + _U], work[v0 + _NP]
     w, up = work[v0 + _W], work[v0 + _UP]
-    active = np.empty(nz, dtype=np.int64)
     for c in range(k):
         lam[c] = 0.0
     _to_full(w, nz, Zt, up, reduced, x)
@@ -332,7 +336,7 @@ def dual_active_set(nz, reduced, Cq, bq, x, lam, work, max_iter, act, size):  # 
             lam[active[a]] = u[a]
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def unconstrained(H, g, nz, fast, work):  # noqa: ANN001, ANN201
     """B = H⁻¹ (block B) and the unconstrained minimum w = −B g (vector W) of H (nz × nz), g (nz,); False if H is
     not positive definite. ``fast``: by :func:`spd_inverse`, else by :func:`inverse_hessian` (n triangular solves)."""
@@ -363,10 +367,16 @@ def solve_dense_qp(H, g, Cq, bq, x, lam, work, max_iter):  # noqa: ANN001, ANN20
 def dense_qp_swept(H, g, Cq, bq, x, lam, work, max_iter, act, size):  # noqa: ANN001, ANN201
     """:func:`solve_dense_qp` with the sweeps' scratch ``act``, ``size`` (k,) given: on SOLVED they hold the rows'
     activities at x (:func:`dual_active_set`)."""
+    return dense_qp_into(H, g, Cq, bq, x, lam, work, max_iter, act, size, np.empty(Cq.shape[0], dtype=np.int64))
+
+
+@numba.njit(**_JIT_NO_RC)
+def dense_qp_into(H, g, Cq, bq, x, lam, work, max_iter, act, size, active):  # noqa: ANN001, ANN201
+    """:func:`dense_qp_swept` with the active rows' scratch ``active`` (≥ n,) int64 given too: allocates nothing."""
     n = Cq.shape[0]
     if not unconstrained(H, g, n, n < 0, work):
         return NOT_CONVEX, 0
-    return dual_active_set(n, n < 0, Cq, bq, x, lam, work, max_iter, act, size)
+    return dual_active_set(n, n < 0, Cq, bq, x, lam, work, max_iter, act, size, active)
 
 
 @numba.njit(**_JIT)

@@ -32,6 +32,7 @@ import numba
 import numpy as np
 import quadprog
 
+from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.control.active_set import SOLVED, QPWorkspace, row_activities, solve_dense_qp
 from wbcvfi.control.qp import QPProblem, QPSolver
 from wbcvfi.errors import NonFiniteError, ShapeError
@@ -41,6 +42,7 @@ from wbcvfi.vfi.rows import SIDES, SafeDistance
 __all__ = ["CompiledController", "CompiledTorqueController"]
 
 _JIT = {"cache": True, "nogil": True}
+_JIT_NO_RC = JIT_NO_REFCOUNT  # kernels that allocate nothing: no reference counting (wbcvfi.address_table)
 _NO_OFF = np.zeros(0, np.bool_)  # assemble's ``off``: no row switched off
 
 
@@ -54,7 +56,7 @@ def assemble(jets, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H
     return assemble_blocks((jets,), m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq, off)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def assemble_blocks(blocks, m, target, order, task_gains, lam2, gain1, gain2, ds, sign, H, g, Cq, bq,
                     off):  # noqa: ANN001, ANN201
     """:func:`assemble` of the row jets given as consecutive blocks (a tuple of (k_b, 3 + n) arrays: the rows of
@@ -122,9 +124,14 @@ def kkt_residual(H, g, Cq, bq, x, lam):  # noqa: ANN001, ANN201
 def kkt_residual_swept(H, g, Cq, x, lam, act, size_c):  # noqa: ANN001, ANN201
     """:func:`kkt_residual` from the rows' activities act = Cqᵀx − bq and sizes (k,) at x, as
     :func:`~wbcvfi.control.active_set.row_activities` gives them (the active set's last sweep at its answer)."""
+    return kkt_residual_into(H, g, Cq, x, lam, act, size_c, np.empty(Cq.shape[1], dtype=np.int64))
+
+
+@numba.njit(**_JIT_NO_RC)
+def kkt_residual_into(H, g, Cq, x, lam, act, size_c, carry):  # noqa: ANN001, ANN201
+    """:func:`kkt_residual_swept` with its scratch ``carry`` (≥ k,) int64 given: allocates nothing."""
     n, k = Cq.shape
-    carry = np.empty(k, dtype=np.int64)  # the rows with lam ≠ 0 (the others add exactly nothing to stationarity)
-    nc = 0
+    nc = 0  # carry: the rows with lam ≠ 0 (the others add exactly nothing to stationarity)
     for c in range(k):
         if lam[c] != 0.0:
             carry[nc] = c
@@ -166,10 +173,19 @@ def stack_rows(Cq, bq, live, lower, upper, C, c):  # noqa: ANN001, ANN201
     Cq (n, k), bq (k,) where ``live`` (k,) (switched-off rows left out), the box lower ≤ u (finite entries of
     ``lower`` (n,) or (0,): unbounded), u ≤ upper as −u ≥ −upper, and the general rows C u ≤ c (r, n) as
     −C u ≥ −c. Returns (CqA, bqA, finite): finite is False if a kept bound is NaN or inf or so large that
-    bqAᵀbqA overflows (an infinite box side is no row)."""
-    n, k = Cq.shape
+    bqAᵀbqA overflows (an infinite box side is no row). (:func:`stack_rows_into` into new arrays.)"""
+    K = stacked_count(Cq, live, lower, upper, C)
+    CqA, bqA = np.empty((Cq.shape[0], K)), np.empty(K)
+    finite = stack_rows_into(Cq, bq, live, lower, upper, C, c, K, CqA, bqA)
+    return CqA, bqA, finite
+
+
+@numba.njit(**_JIT_NO_RC)
+def stacked_count(Cq, live, lower, upper, C):  # noqa: ANN001, ANN201
+    """K, the number of rows :func:`stack_rows` stacks: the live VFI rows (of the k = Cq.shape[1]), the box's
+    finite sides, the rows of C."""
     K = 0
-    for j in range(k):
+    for j in range(Cq.shape[1]):
         if live[j]:
             K += 1
     for i in range(lower.shape[0]):
@@ -178,9 +194,17 @@ def stack_rows(Cq, bq, live, lower, upper, C, c):  # noqa: ANN001, ANN201
     for i in range(upper.shape[0]):
         if np.isfinite(upper[i]):
             K += 1
-    K += C.shape[0]
-    CqA = np.zeros((n, K))
-    bqA = np.empty(K)
+    return K + C.shape[0]
+
+
+@numba.njit(**_JIT_NO_RC)
+def stack_rows_into(Cq, bq, live, lower, upper, C, c, K, CqA, bqA):  # noqa: ANN001, ANN201
+    """:func:`stack_rows` into the caller's CqA (n, K) and bqA (K,) (K: :func:`stacked_count`; every entry
+    written); returns finite. Allocates nothing."""
+    n, k = Cq.shape
+    for i in range(n):
+        for j in range(K):
+            CqA[i, j] = 0.0
     col = 0
     for j in range(k):
         if live[j]:
@@ -206,7 +230,7 @@ def stack_rows(Cq, bq, live, lower, upper, C, c):  # noqa: ANN001, ANN201
     ss = 0.0  # finite: bqAᵀbqA is finite (as the numpy check before it: NaN, inf and |b| ≳ 1e154 fail)
     for j in range(K):
         ss += bqA[j] * bqA[j]
-    return CqA, bqA, np.isfinite(ss)
+    return np.isfinite(ss)
 
 
 def _per_row(name: str, value: Any, k: int) -> np.ndarray:

@@ -16,15 +16,17 @@ import numba
 import numpy as np
 
 from wbcvfi.control.active_set import (
-    _BLOCKS, _GR, _HR, _S, _T, _UP, _W, _Z, _ZT, INFEASIBLE, NOT_CONVEX, SOLVED, QPWorkspace, dense_qp_swept,
+    _BLOCKS, _GR, _HR, _S, _T, _UP, _W, _Z, _ZT, INFEASIBLE, NOT_CONVEX, SOLVED, QPWorkspace, dense_qp_into,
     dual_active_set, spd_solve, unconstrained,
 )
-from wbcvfi.control.compiled import kkt_residual_swept
+from wbcvfi.address_table import JIT_NO_REFCOUNT
+from wbcvfi.control.compiled import kkt_residual_into
 from wbcvfi.errors import NonFiniteError
 
 __all__ = ["equality_null_space", "solve_qp"]
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False}
+_JIT_NO_RC = {**JIT_NO_REFCOUNT, "fastmath": False}  # kernels that allocate nothing (wbcvfi.address_table)
 
 
 @numba.njit(**_JIT)
@@ -191,7 +193,7 @@ def equality_null_space(E: np.ndarray, f: np.ndarray, tol: float = 1e-10) -> tup
     return up, np.ascontiguousarray(Z[:, : n - r])
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _reduced_kkt(Hr, gr, w, nz, Zt, Cq, lam, s, act, size):  # noqa: ANN001, ANN201
     """Largest violation of the KKT conditions of the QP with its equalities eliminated (u = u_p + Z w), each
     scaled by (1 + the size of its terms): reduced stationarity Zᵀ(H u + g − Cq lam) = Hr w + gr − Zᵀ Cq lam
@@ -227,11 +229,29 @@ def _reduced_kkt(Hr, gr, w, nz, Zt, Cq, lam, s, act, size):  # noqa: ANN001, ANN
 def _equality_qp(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter):  # noqa: ANN001, ANN201
     """:func:`solve_qp`'s kernel: (status, iterations, KKT residual) (residual inf unless solved)."""
     n, k = Cq.shape
+    return _equality_qp_into(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter, np.empty(k), np.empty(k),
+                             np.empty(k + 3 * n, dtype=np.int64))
+
+
+@numba.njit(**_JIT_NO_RC)
+def dense_qp_kkt(H, g, Cq, bq, x, lam, work, max_iter, act, size, iscr):  # noqa: ANN001, ANN201
+    """:func:`_equality_qp_into` without equalities (the dense QP and its KKT check): allocates nothing."""
+    k = Cq.shape[1]
+    status, it = dense_qp_into(H, g, Cq, bq, x, lam, work, max_iter, act, size, iscr[k:k + Cq.shape[0]])
+    return status, it, (kkt_residual_into(H, g, Cq, x, lam, act, size, iscr[:k]) if status == SOLVED else math.inf)
+
+
+@numba.njit(**_JIT)
+def _equality_qp_into(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter, act, size, iscr):  # noqa: ANN001, ANN201
+    """:func:`_equality_qp` with its scratch given: ``act``, ``size`` (≥ k,) (the active set's sweeps: at SOLVED,
+    the rows at the answer x) and ``iscr`` (≥ k + 3n,) int64 (the KKT check's rows, the active rows, Zᵀ's rows'
+    spans). Without equalities :func:`dense_qp_kkt`, which allocates nothing; with them
+    :func:`_null_space_kernel` allocates."""
+    n, k = Cq.shape
     m = E.shape[0]
-    act, size = np.empty(k), np.empty(k)  # (the active set's sweeps: at SOLVED, the rows at the answer x)
     if m == 0:
-        status, it = dense_qp_swept(H, g, Cq, bq, x, lam, work, max_iter, act, size)
-        return status, it, (kkt_residual_swept(H, g, Cq, x, lam, act, size) if status == SOLVED else math.inf)
+        return dense_qp_kkt(H, g, Cq, bq, x, lam, work, max_iter, act, size, iscr)
+    active, lo, hi = iscr[k:k + n], iscr[k + n:k + 2 * n], iscr[k + 2 * n:k + 3 * n]
     T, Hr, Zt, Z = (work[_T * n:(_T + 1) * n], work[_HR * n:(_HR + 1) * n], work[_ZT * n:(_ZT + 1) * n],
                     work[_Z * n:(_Z + 1) * n])
     v0 = _BLOCKS * n
@@ -250,8 +270,7 @@ def _equality_qp(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter):  # noqa: ANN0
         for i in range(n):
             x[i] = up[i]
         return (SOLVED if ok else INFEASIBLE), 0, 0.0
-    lo, hi = np.empty(nz, dtype=np.int64), np.empty(nz, dtype=np.int64)  # Zᵀ's rows' non-zero spans
-    for a in range(nz):
+    for a in range(nz):  # Zᵀ's rows' non-zero spans lo, hi
         lo[a], hi[a] = n, -1
         for i in range(n):
             if Zt[a, i] != 0.0:
@@ -279,7 +298,7 @@ def _equality_qp(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter):  # noqa: ANN0
         gr[a] = acc
     if not unconstrained(Hr, gr, nz, m > 0, work):
         return NOT_CONVEX, 0, math.inf
-    status, it = dual_active_set(nz, m > 0, Cq, bq, x, lam, work, max_iter, act, size)
+    status, it = dual_active_set(nz, m > 0, Cq, bq, x, lam, work, max_iter, act, size, active)
     if status != SOLVED:
         return status, it, math.inf
     return status, it, _reduced_kkt(Hr, gr, work[v0 + _W], nz, Zt, Cq, lam, s, act, size)

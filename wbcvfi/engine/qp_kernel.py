@@ -7,8 +7,9 @@
    clipped to |u| ≤ a_max), and the effort rows |M q̈ + n| ≤ τ_max, :func:`~wbcvfi.engine.limits.effort_kernel`;
 2. the QP's data from the row jets, :func:`~wbcvfi.control.compiled.assemble_blocks` (the task cost (3.1)/(3.3),
    the VFI rows (4.1)/(4.7) and (4.6)/(4.8)), the box check lower ≤ upper;
-3. the active set's rows, :func:`~wbcvfi.control.compiled.stack_rows` (live VFI rows, box, general rows);
-4. the QP with its equalities eliminated and its KKT residual, :func:`~wbcvfi.control.null_space._equality_qp`.
+3. the active set's rows, :func:`~wbcvfi.control.compiled.stack_rows_into` (live VFI rows, box, general rows);
+4. the QP with its equalities eliminated and its KKT residual, :func:`~wbcvfi.control.null_space._equality_qp_into`
+   (without equalities :func:`~wbcvfi.control.null_space.dense_qp_kkt`).
 
 It returns five scalars and writes every array into buffers the caller owns: a compiled function that returns
 arrays costs ~1.5 µs per array to box, and every array argument ~0.12 µs to type and unbox, so the step's
@@ -18,6 +19,14 @@ float and one integer array, the step's *layout* (:func:`layout_views`, built by
 and limit tables), and the row parameters are one (6, k) block; the switches are the bits of one ``mode``. A step
 passes 17 arrays and 3 scalars (it passed 21 arrays and 9 scalars). The kernels it calls are the ones the separate
 calls ran, in the same order: the command is bit-identical.
+
+Steps 2–4 allocate nothing (without equalities): the stacked rows CqA, bqA, the active set's sweeps and active
+rows and the KKT check's rows live in the layout's solver scratch (:func:`_scratch_size`, overwritten before it
+is read), and :func:`_solve` and its callees compile without numba's reference counting
+(:data:`~wbcvfi.address_table.JIT_NO_REFCOUNT`; the layout's views by
+:func:`~wbcvfi.vfi.geometry_compiled_select.cview`, without meminfo). Per call that removed 6 allocations and most
+of the ~250 increments and ~700 decrements of reference counts in the step's code. With equalities the null space
+(:func:`~wbcvfi.control.null_space._null_space_kernel`) still allocates: :func:`step_kernel` solves that QP.
 """
 
 from __future__ import annotations
@@ -25,20 +34,25 @@ from __future__ import annotations
 import math
 
 import numba
+from numba.core import types
+from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
 
-from wbcvfi.address_table import b1, f8, i8
+from wbcvfi.address_table import JIT_NO_REFCOUNT, b1, f8, i8
 from wbcvfi.control.active_set import _BLOCKS, _PA, _VECTORS, MAX_ITER, SOLVED
-from wbcvfi.control.compiled import assemble_blocks, stack_rows
-from wbcvfi.control.null_space import _equality_qp
+from wbcvfi.control.compiled import assemble_blocks, stack_rows_into, stacked_count
+from wbcvfi.control.null_space import _equality_qp_into, dense_qp_kkt
 from wbcvfi.engine.limits import box_kernel, effort_kernel
+from wbcvfi.vfi.geometry_compiled_select import cview
 
-__all__ = ["step_kernel", "step_kernel_lite", "step_table", "step_table_lite", "TABLE_SIZE", "workspace_views", "workspace_size", "layout_views", "layout_size", "FORM_BOX",
+__all__ = ["step_kernel", "step_kernel_lite", "step_table", "step_table_lite", "TABLE_SIZE", "workspace_views", "workspace_size", "layout_views", "layout_size", "scratch_span", "FORM_BOX",
            "FORM_EFFORT", "STACK", "READY", "JETS_NOT_FINITE", "BOX_CROSSED",
            "BOUND_NOT_FINITE", "BAD_SHAPE", "EQUALITY_NOT_FINITE", "X_NOT_FINITE"]
 
 # step_kernel's outcomes (checked in this order after BAD_SHAPE)
 READY, JETS_NOT_FINITE, BOX_CROSSED, BOUND_NOT_FINITE, BAD_SHAPE, EQUALITY_NOT_FINITE, X_NOT_FINITE = 0, 1, 2, 3, 4, 5, 6
 _NULL_SPACE_TOL = 1e-10  # solve_qp's default rank threshold of the equalities
+_EQUALITIES = -1  # _solve's outcome of a stacked step with equalities: step_kernel solves it
 _PAR = 6  # the limit tables' leading floats: position, velocity, gain, η_d, η_p, k_v
 _HEAD = 8  # the layout's leading integers: n, order, max_iter, T, R, L, K, warm start (1: on, 0: off)
 # mode bits of step_kernel
@@ -46,9 +60,10 @@ FORM_BOX, FORM_EFFORT, STACK = 1, 2, 4
 # step_table's address table (int64): the addresses of ws, ints, live, rp, lower, upper (wbcvfi.address_table
 # address_table's convention, read back with f8/i8/b1), then ws's length, ints' length, k, the box's lengths, mode
 TABLE_SIZE = 12
+_NO_RC = JIT_NO_REFCOUNT  # the step's kernels allocate nothing: no reference counting (wbcvfi.address_table)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(**_NO_RC)
 def workspace_size(n, rows):  # noqa: ANN001, ANN201
     """The length of a step workspace of n variables with room for ``rows`` effort rows."""
     return n * n + 4 * n + (_BLOCKS * n + _VECTORS) * n + rows * (n + 1)
@@ -69,11 +84,27 @@ def workspace_views(ws, n, rows):  # noqa: ANN001, ANN201
     return H, g, x, lo, hi, work, C, c
 
 
+@numba.njit(**_NO_RC)
+def _scratch_size(n, ll):  # noqa: ANN001, ANN202
+    """The layout's solver scratch for n variables and ≤ ll stacked rows: CqA (n, ll), bqA, act, size (ll,) as
+    floats, then (ll + 3n,) int64 (:func:`~wbcvfi.control.null_space._equality_qp_into`'s ``iscr``), in floats."""
+    return (n + 3) * ll + ll + 3 * n
+
+
 @numba.njit(cache=True, nogil=True)
+def scratch_span(ints):  # noqa: ANN001, ANN201
+    """(start, stop): the solver scratch's entries in the float layout ``ints`` describes (overwritten by every
+    step before it is read: the tests poison it)."""
+    n, ll = ints[0], ints[5]
+    stop = layout_size(ints) - 2 * n
+    return stop - _scratch_size(n, ll), stop
+
+
+@numba.njit(**_NO_RC)
 def layout_size(ints):  # noqa: ANN001, ANN201
     """The length of the float layout ``ints`` (:func:`layout_views`) describes."""
     n, t, r, ll, kk = ints[0], ints[3], ints[4], ints[5], ints[6]
-    return 3 + t + workspace_size(n, r) + ll + (n + 2) * kk + 2 * n
+    return 3 + t + workspace_size(n, r) + ll + (n + 2) * kk + _scratch_size(n, ll) + 2 * n
 
 
 @numba.njit(cache=True, nogil=True)
@@ -82,7 +113,8 @@ def layout_views(ws, ints, k):  # noqa: ANN001, ANN201
     ``tab_i``) and the float array ``ws`` (:func:`layout_size` long) = (task gains (2,), λ² [same units as the
     task rows squared], the limit tables' floats ``tab_f`` (T,), the workspace of :func:`workspace_views` with R
     effort rows, the multipliers (L,), the VFI rows' block (n + 1) K, their multipliers by row (K,), the free box
-    (−inf (n,), +inf (n,)): :func:`step_kernel_lite`'s user bounds). Returns
+    (−inf (n,), +inf (n,)): :func:`step_kernel_lite`'s user bounds; before it, the solver's scratch
+    (:func:`_scratch_size`, overwritten by every step: :func:`_solve`)). Returns
     (par (3,), tab_f, H, g, x, lo, hi, work, C (R, n), c (R,), lam (L,), rows (k (n + 1),): Cq (n, k) stored as
     Cqᵀ (k, n), so that writing a row's column of Cq (assemble) and reading it (stack_rows) are contiguous, then bq
     (k,), mult (k,)) for k ≤ K rows."""
@@ -94,7 +126,49 @@ def layout_views(ws, ints, k):  # noqa: ANN001, ANN201
     return ws[:3], ws[3:a], H, g, x, lo, hi, work, C, c, ws[b:b + ll], ws[b + ll:b + ll + (n + 1) * k], ws[e:e + k]
 
 
-@numba.njit(cache=True, nogil=True)
+@intrinsic
+def _int_view(typingctx, a, at, count):  # noqa: ANN001, ANN202, ARG001
+    """The int64 array (count,) over the float64 entries a[at:at + count] of the 1-d C-contiguous float64 array a
+    (compiled code only; as :func:`~wbcvfi.vfi.geometry_compiled_select.cview`: no meminfo, not checked)."""
+    if not (isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C" and a.dtype == types.float64
+            and isinstance(at, types.Integer) and isinstance(count, types.Integer)):
+        return None
+    retty = types.Array(types.int64, 1, "C")
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+        ary = make_array(signature.args[0])(context, builder, args[0])
+        data = builder.gep(ary.data, [context.cast(builder, args[1], signature.args[1], types.intp)])
+        data = builder.bitcast(data, context.get_data_type(types.int64).as_pointer())
+        itemsize = context.get_constant(types.intp, 8)
+        out = make_array(retty)(context, builder)
+        populate_array(out, data=data, shape=[context.cast(builder, args[2], signature.args[2], types.intp)],
+                       strides=[itemsize], itemsize=itemsize, meminfo=None)
+        return out._getvalue()
+
+    return retty(a, at, count), codegen
+
+
+@numba.njit(**_NO_RC)
+def _step_views(ws, ints, k):  # noqa: ANN001, ANN202
+    """:func:`layout_views` inside the step, then the solver's scratch: its floats (:func:`_scratch_size`) and its
+    int64 part. Every view without meminfo (:func:`cview`; no reshape helper): returned from a kernel without
+    reference counting to one with it, a view that shared ws's meminfo would be released once too often."""
+    n, t, r, ll, kk = ints[0], ints[3], ints[4], ints[5], ints[6]
+    a = 3 + t
+    h = a + n * n
+    w = h + 4 * n
+    cw = w + (_BLOCKS * n + _VECTORS) * n
+    b = a + workspace_size(n, r)
+    e = b + ll + (n + 1) * kk
+    sc = e + kk
+    si = sc + (n + 3) * ll
+    return (cview(ws, 0, (3,)), cview(ws, 3, (t,)), cview(ws, a, (n, n)), cview(ws, h, (n,)), cview(ws, h + n, (n,)),
+            cview(ws, h + 2 * n, (n,)), cview(ws, h + 3 * n, (n,)), cview(ws, w, (_BLOCKS * n + _VECTORS, n)),
+            cview(ws, cw, (r, n)), cview(ws, cw + r * n, (r,)), cview(ws, b, (ll,)), cview(ws, b + ll, ((n + 1) * k,)),
+            cview(ws, e, (k,)), cview(ws, sc, ((n + 3) * ll,)), _int_view(ws, si, ll + 3 * n))
+
+
+@numba.njit(**_NO_RC)
 def _blocks_fit(jets, n, rows):  # noqa: ANN001, ANN202
     """The row jets' blocks (a tuple of (k_b, 3 + n) arrays, :func:`~wbcvfi.control.compiled.assemble_blocks`)
     hold ``rows`` rows in all, each block with rows of 3 + n entries (an empty block: any width)."""
@@ -106,7 +180,7 @@ def _blocks_fit(jets, n, rows):  # noqa: ANN001, ANN202
     return total == rows
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(**_NO_RC)
 def _shapes_fit(jets, m, target, rp, off, ws, ints, live, lower, upper, C, c, mode, q, v, M, nle,
                 E, f):  # noqa: ANN001, ANN202
     """Every length :func:`step_kernel` indexes without bounds checks (the caller names the wrong one)."""
@@ -180,7 +254,7 @@ def step_kernel(jets, m, target, rp, off, live, lower, upper, C, c, q, v, a_max,
 
     tab_i = ints[_HEAD:]
     ll, r = tab_i[0], tab_i[1]
-    par, tab_f, H, g, x, lo, hi, work, Ce, ce, lam, rows_buf, mult = layout_views(ws, ints, k)
+    par, tab_f, H, g, x, lo, hi, work, Ce, ce, lam, rows_buf, mult, scr, iscr = _step_views(ws, ints, k)
     task_gains, lam2 = par[:2], par[2]
     if ints[7] == 0:  # no warm start: the active set starts from no rows (dual_active_set's vector PA cleared)
         for i in range(n):
@@ -196,15 +270,25 @@ def step_kernel(jets, m, target, rp, off, live, lower, upper, C, c, q, v, a_max,
     # (two calls, not one with unified arrays: the caller's arrays may be typed differently from the workspace's)
     if form_box:
         if form_effort:
-            return _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lo, hi, Ce, ce, E,
-                          f, H, g, x, lam, mult, work, max_iter, stack)
-        return _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lo, hi, C, c, E, f,
-                      H, g, x, lam, mult, work, max_iter, stack)
-    if form_effort:
-        return _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lower, upper, Ce, ce,
-                      E, f, H, g, x, lam, mult, work, max_iter, stack)
-    return _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lower, upper, C, c, E, f,
-                  H, g, x, lam, mult, work, max_iter, stack)
+            res = _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lo, hi, Ce, ce, E, f,
+                         H, g, x, lam, mult, work, max_iter, stack, scr, iscr)
+        else:
+            res = _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lo, hi, C, c, E, f,
+                         H, g, x, lam, mult, work, max_iter, stack, scr, iscr)
+    elif form_effort:
+        res = _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lower, upper, Ce, ce, E,
+                     f, H, g, x, lam, mult, work, max_iter, stack, scr, iscr)
+    else:
+        res = _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lower, upper, C, c, E, f,
+                     H, g, x, lam, mult, work, max_iter, stack, scr, iscr)
+    out, status, it, kkt, nl, K = res
+    if out != _EQUALITIES:
+        return out, status, it, kkt, nl
+    ll = lam.shape[0]  # the stacked rows with equalities: their QP here (its null space allocates)
+    a = (n + 1) * ll
+    status, it, kkt = _equality_qp_into(H, g, cview(scr, 0, (n, K)), scr[n * ll:n * ll + K], E, f, _NULL_SPACE_TOL,
+                                        x, lam, work, max_iter, scr[a:a + K], scr[a + ll:a + ll + K], iscr)
+    return _finish(n, live, x, lam, mult, status, it, kkt, nl)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -216,7 +300,7 @@ def step_kernel_lite(jets, m, target, rp, off, live, q, v, a_max, M, nle, ws, in
     if n < 0:
         return BAD_SHAPE, MAX_ITER, 0, math.inf, live.shape[0]
     e1 = ws[:0]
-    e2 = e1.reshape((0, n))
+    e2 = cview(ws, 0, (0, n))
     if mode & FORM_BOX:
         a = layout_size(ints) - 2 * n
         return step_kernel(jets, m, target, rp, off, live, ws[a:a + n], ws[a + n:a + 2 * n], e2, e1, q, v, a_max,
@@ -232,10 +316,9 @@ def step_table(jets, m, target, off, lower, upper, q, v, a_max, M, nle, E, f, P)
     :func:`step_table_lite`, then len(ws), len(ints), k, those bounds' lengths, mode). 14 arguments per call
     instead of 20; the caller keeps every array of P alive and makes P again when one of them is replaced."""
     k = P[8]
-    ws, ints, live, rp = f8(P, 0, P[6]), i8(P, 1, P[7]), b1(P, 2, k), f8(P, 3, 6 * k).reshape((6, k))
-    e1 = ws[:0]
-    return step_kernel(jets, m, target, rp, off, live, lower, upper, e1.reshape((0, ints[0] if ints.shape[0] else 0)),
-                       e1, q, v, a_max, M, nle, E, f, ws, ints, P[11])
+    ws, ints, live, rp = f8(P, 0, P[6]), i8(P, 1, P[7]), b1(P, 2, k), cview(f8(P, 3, 6 * k), 0, (6, k))
+    return step_kernel(jets, m, target, rp, off, live, lower, upper, cview(ws, 0, (0, ints[0] if ints.shape[0] else 0)),
+                       ws[:0], q, v, a_max, M, nle, E, f, ws, ints, P[11])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -244,16 +327,18 @@ def step_table_lite(jets, m, target, off, q, v, a_max, M, nle, P):  # noqa: ANN0
     ints = i8(P, 1, P[7])
     e1 = f8(P, 0, 0)
     return step_table(jets, m, target, off, f8(P, 4, P[9]), f8(P, 5, P[10]), q, v, a_max, M, nle,
-                      e1.reshape((0, ints[0] if ints.shape[0] else 0)), e1, P)
+                      cview(e1, 0, (0, ints[0] if ints.shape[0] else 0)), e1, P)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(**_NO_RC)
 def _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live, lo, hi, C, c, E, f, H, g, x, lam,
-           mult, work, max_iter, stack):  # noqa: ANN001, ANN202
+           mult, work, max_iter, stack, scr, iscr):  # noqa: ANN001, ANN202
     """Steps 2–4 of the module docstring for :func:`step_kernel` (the box lo, hi and rows C, c now fixed); a
-    SOLVED step also scatters the live rows' multipliers lam[:nl] into ``mult`` (k,) by row (switched off: 0)."""
+    SOLVED step also scatters the live rows' multipliers lam[:nl] into ``mult`` (k,) by row (switched off: 0).
+    ``scr``, ``iscr``: the layout's solver scratch (:func:`_scratch_size` for ll = lam's length): the stacked rows
+    and the active set's and KKT check's scratch, so that the step allocates nothing."""
     k = live.shape[0]
-    Cq, bq = rows_buf[:n * k].reshape((k, n)).T, rows_buf[n * k:]  # (Cq stored by rows of Cqᵀ: see layout_views)
+    Cq, bq = cview(rows_buf, 0, (k, n)).T, rows_buf[n * k:]  # (Cq stored by rows of Cqᵀ: see layout_views)
     nl = k
     for j in range(k):
         live[j] = True
@@ -263,29 +348,40 @@ def _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live,
             nl -= 1
     if not assemble_blocks(jets, m, target, order, task_gains, lam2, rp[0], rp[1], rp[2:5], rp[5], H, g, Cq, bq,
                            off):
-        return JETS_NOT_FINITE, MAX_ITER, 0, math.inf, nl
+        return JETS_NOT_FINITE, MAX_ITER, 0, math.inf, nl, 0
     if lo.shape[0] and hi.shape[0]:
         for i in range(lo.shape[0]):
             if lo[i] > hi[i]:
-                return BOX_CROSSED, MAX_ITER, 0, math.inf, nl
+                return BOX_CROSSED, MAX_ITER, 0, math.inf, nl, 0
     if not stack:
-        return READY, MAX_ITER, 0, math.inf, nl
+        return READY, MAX_ITER, 0, math.inf, nl, 0
     if lam.shape[0] < nl + lo.shape[0] + hi.shape[0] + C.shape[0]:
-        return BAD_SHAPE, MAX_ITER, 0, math.inf, nl
-    CqA, bqA, finite = stack_rows(Cq, bq, live, lo, hi, C, c)
-    if not finite:
-        return BOUND_NOT_FINITE, MAX_ITER, 0, math.inf, nl
+        return BAD_SHAPE, MAX_ITER, 0, math.inf, nl, 0
+    K, ll = stacked_count(Cq, live, lo, hi, C), lam.shape[0]  # (K ≤ ll: checked above)
+    CqA, bqA = cview(scr, 0, (n, K)), scr[n * ll:n * ll + K]
+    if not stack_rows_into(Cq, bq, live, lo, hi, C, c, K, CqA, bqA):
+        return BOUND_NOT_FINITE, MAX_ITER, 0, math.inf, nl, 0
     ss = 0.0  # (as solve_qp's check: NaN, inf and |E|, |f| ≳ 1e154 fail)
     for a in range(E.shape[0]):
         for i in range(E.shape[1]):
             ss += E[a, i] * E[a, i]
         ss += f[a] * f[a]
     if not math.isfinite(ss):
-        return EQUALITY_NOT_FINITE, MAX_ITER, 0, math.inf, nl
-    status, it, kkt = _equality_qp(H, g, CqA, bqA, E, f, _NULL_SPACE_TOL, x, lam, work, max_iter)
+        return EQUALITY_NOT_FINITE, MAX_ITER, 0, math.inf, nl, 0
+    if E.shape[0]:
+        return _EQUALITIES, MAX_ITER, 0, math.inf, nl, K  # (solved by step_kernel: the null space allocates)
+    a = (n + 1) * ll
+    status, it, kkt = dense_qp_kkt(H, g, CqA, bqA, x, lam, work, max_iter, scr[a:a + K], scr[a + ll:a + ll + K], iscr)
+    return _finish(n, live, x, lam, mult, status, it, kkt, nl) + (K,)
+
+
+@numba.njit(**_NO_RC)
+def _finish(n, live, x, lam, mult, status, it, kkt, nl):  # noqa: ANN001, ANN202
+    """The end of a stacked step: a SOLVED step scatters the live rows' multipliers lam[:nl] into ``mult`` (k,) by
+    row (switched off: 0) and checks x; returns (outcome, status, iterations, KKT residual, nl)."""
     if status == SOLVED:
         j = 0
-        for i in range(k):
+        for i in range(live.shape[0]):
             if live[i]:
                 mult[i] = lam[j]
                 j += 1
