@@ -174,3 +174,32 @@ def test_the_scratch_is_read_by_the_step() -> None:
     assert np.all(np.isfinite(scr[:n * K]))
     CqA = scr[:n * K].reshape(n, K)
     assert np.array_equal(CqA[:, k:k + n], np.eye(n)) and np.array_equal(CqA[:, k + n:], -np.eye(n))
+
+
+@pytest.mark.parametrize("rank_deficient", [False, True])
+def test_null_space_with_poisoned_scratch_is_the_svd_null_space(rank_deficient: bool) -> None:
+    """The null space of the equalities from scratch the caller poisons (step_kernel passes new, unset arrays):
+    bit for bit the same for every poison, and numpy's: E Z = 0, Zᵀ Z = I, the rank, u_p = E⁺ f (pinv)."""
+    from wbcvfi.control.null_space import _null_space_into, null_space_scratch
+
+    rng = np.random.default_rng(21 + rank_deficient)
+    for _ in range(40):
+        n, m = int(rng.integers(2, 12)), int(rng.integers(1, 14))
+        E = rng.normal(size=(m, n))
+        if rank_deficient and m > 1:
+            E[-1] = E[0] - 0.5 * E[min(1, m - 1)] if m > 2 else E[0]
+        E[:, rng.random(n) < 0.2] = 0.0  # (some variables no equality touches)
+        f = rng.normal(size=m)
+        nf, ni = null_space_scratch(m, n)
+        outs = []
+        for value in _POISON:
+            up, Zt, Z = np.full(n, value), np.full((n, n), value), np.full((n, n), value)
+            ks = np.full(ni, -3 if np.isnan(value) else 1 << 50, np.int64)
+            r = _null_space_into(E, f, 1e-10, up, Zt, Z, np.full(nf, value), ks)
+            outs.append((r, up.tobytes(), Z[:, :n - r].tobytes(), Zt[:n - r].tobytes()))
+        assert all(o == outs[0] for o in outs)
+        r = outs[0][0]
+        assert r == np.linalg.matrix_rank(E, tol=1e-10 * max(1.0, np.linalg.norm(E, 2)))
+        Zn = np.frombuffer(outs[0][2]).reshape(n, n - r)
+        assert np.allclose(E @ Zn, 0.0, atol=1e-10) and np.allclose(Zn.T @ Zn, np.eye(n - r), atol=1e-10)
+        assert np.allclose(np.frombuffer(outs[0][1]), np.linalg.pinv(E, rcond=1e-10) @ f, atol=1e-8)

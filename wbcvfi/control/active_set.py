@@ -384,7 +384,13 @@ def spd_solve(G, y):  # noqa: ANN001, ANN201
     """y ← G⁻¹ y for a symmetric positive definite G (r, r) (:func:`_cholesky`, :func:`_cho_solve`); y becomes NaN
     if G is not positive definite."""
     r = y.shape[0]
-    L = np.zeros((r, r))
+    spd_solve_into(G, y, np.zeros((r, r)))
+
+
+@numba.njit(**_JIT_NO_RC)
+def spd_solve_into(G, y, L):  # noqa: ANN001, ANN201
+    """:func:`spd_solve` with the factor's scratch L (≥ (r, r)) given: allocates nothing."""
+    r = y.shape[0]
     if not _cholesky(G, r, L):
         for i in range(r):
             y[i] = np.nan

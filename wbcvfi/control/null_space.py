@@ -15,15 +15,16 @@ import math
 import numba
 import numpy as np
 
+from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.control.active_set import (
     _BLOCKS, _GR, _HR, _S, _T, _UP, _W, _Z, _ZT, INFEASIBLE, NOT_CONVEX, SOLVED, QPWorkspace, dense_qp_into,
-    dual_active_set, spd_solve, unconstrained,
+    dual_active_set, spd_solve_into, unconstrained,
 )
-from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.control.compiled import kkt_residual_into
 from wbcvfi.errors import NonFiniteError
+from wbcvfi.vfi.geometry_compiled_select import cview
 
-__all__ = ["equality_null_space", "solve_qp"]
+__all__ = ["equality_null_space", "solve_qp", "null_space_scratch"]
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False}
 _JIT_NO_RC = {**JIT_NO_REFCOUNT, "fastmath": False}  # kernels that allocate nothing (wbcvfi.address_table)
@@ -86,21 +87,50 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
     ``tol`` max(1, |R_00|)); Z[:, :n − r] the orthonormal basis Q[:, r:] of ker E and Zt[:n − r] its rows (Zᵀ),
     up = Q_r y the least-squares minimum-norm solution of E u = f (y from R_rᵀ y = P ᵀf: a triangular solve at full
     rank, else the normal equations of the rank-r rows). Eᵀ, R and Z are stored by columns of the QR (the
-    reflections sum four columns at a time and update them row by row: :func:`_reflect`)."""
+    reflections sum four columns at a time and update them row by row: :func:`_reflect`). (:func:`_null_space_into`
+    with new scratch.)"""
     m, n = E.shape
-    A = np.empty((n, m))  # Eᵀ, reduced to R in place
+    nf, ni = null_space_scratch(m, n)
+    return _null_space_into(E, f, tol, up, Zt, Z, np.empty(nf), np.empty(ni, dtype=np.int64))
+
+
+@numba.njit(**_JIT_NO_RC)
+def null_space_scratch(m, n):  # noqa: ANN001, ANN201
+    """(floats, int64s): the scratch :func:`_null_space_into` needs for m equalities in n variables."""
+    k = min(m, n)
+    return n * m + k * n + k + max(m, n) + m + n + 2 * k * k + k, m + k
+
+
+@numba.njit(**_JIT_NO_RC)
+def _null_space_into(E, f, tol, up, Zt, Z, fs, ks):  # noqa: ANN001, ANN201
+    """:func:`_null_space_kernel` with its scratch given: fs (float64) and ks (int64), 1-d, C-contiguous, at least
+    :func:`null_space_scratch` long, overwritten (what is read is written first). Allocates nothing."""
+    m, n = E.shape
+    k = min(m, n)
+    A = cview(fs, 0, (n, m))  # Eᵀ, reduced to R in place
+    o = n * m
+    V = cview(fs, o, (k, n))
+    beta = cview(fs, o + k * n, (k,))
+    o += k * n + k
+    w = cview(fs, o, (max(m, n),))
+    o += max(m, n)
+    norms = cview(fs, o, (m,))
+    y = cview(fs, o + m, (n,))
+    o += m + n  # then G, its factor (r, r) and h (r,): r ≤ k
+    perm, vhi = cview(ks, 0, (m,)), cview(ks, m, (k,))
+    for j in range(k):
+        beta[j] = 0.0
+        vhi[j] = 0
+        for i in range(n):
+            V[j, i] = 0.0
+    for c in range(m):
+        perm[c] = c
     last = -1  # the last variable any row touches: the reflections never reach past it (exact zeros there)
     for c in range(m):
         for i in range(n):
             A[i, c] = E[c, i]
             if E[c, i] != 0.0 and i > last:
                 last = i
-    perm = np.arange(m)
-    k = min(m, n)
-    V = np.zeros((k, n))
-    beta = np.zeros(k)
-    vhi = np.zeros(k, dtype=np.int64)
-    w, norms = np.empty(max(m, n)), np.empty(m)
     r = 0
     thr = 0.0
     for j in range(k):
@@ -149,7 +179,8 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
         for i in range(n):
             Zt[t, i] = Z[i, t]
     # y (r,): R_rᵀ y = g, g = f[perm] (R_r (r, m) upper trapezoidal: R[a, c] = A[a, c])
-    y = np.zeros(n)
+    for i in range(n):
+        y[i] = 0.0
     if r == m:
         for a in range(r):
             s = f[perm[a]]
@@ -157,14 +188,19 @@ def _null_space_kernel(E, f, tol, up, Zt, Z):  # noqa: ANN001, ANN201
                 s -= A[c, a] * y[c]
             y[a] = s / A[a, a]
     elif r > 0:
-        G, h = np.zeros((r, r)), np.zeros(r)  # (R_r R_rᵀ) y = R_r g
+        G, L, h = cview(fs, o, (r, r)), cview(fs, o + r * r, (r, r)), cview(fs, o + 2 * r * r, (r,))
+        for a in range(r):  # (R_r R_rᵀ) y = R_r g
+            h[a] = 0.0
+            for b in range(r):
+                G[a, b] = 0.0
+                L[a, b] = 0.0
         for a in range(r):
             for c in range(m):
                 h[a] += A[a, c] * f[perm[c]]
             for b in range(r):
                 for c in range(m):
                     G[a, b] += A[a, c] * A[b, c]
-        spd_solve(G, h)
+        spd_solve_into(G, h, L)
         for a in range(r):
             y[a] = h[a]
     for j in range(r - 1, -1, -1):  # up = Q [y; 0]
@@ -229,8 +265,9 @@ def _reduced_kkt(Hr, gr, w, nz, Zt, Cq, lam, s, act, size):  # noqa: ANN001, ANN
 def _equality_qp(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter):  # noqa: ANN001, ANN201
     """:func:`solve_qp`'s kernel: (status, iterations, KKT residual) (residual inf unless solved)."""
     n, k = Cq.shape
+    nf, ni = null_space_scratch(E.shape[0], n)
     return _equality_qp_into(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter, np.empty(k), np.empty(k),
-                             np.empty(k + 3 * n, dtype=np.int64))
+                             np.empty(k + 3 * n, dtype=np.int64), np.empty(nf), np.empty(ni, dtype=np.int64))
 
 
 @numba.njit(**_JIT_NO_RC)
@@ -241,12 +278,13 @@ def dense_qp_kkt(H, g, Cq, bq, x, lam, work, max_iter, act, size, iscr):  # noqa
     return status, it, (kkt_residual_into(H, g, Cq, x, lam, act, size, iscr[:k]) if status == SOLVED else math.inf)
 
 
-@numba.njit(**_JIT)
-def _equality_qp_into(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter, act, size, iscr):  # noqa: ANN001, ANN201
+@numba.njit(**_JIT_NO_RC)
+def _equality_qp_into(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter, act, size, iscr, fs,
+                      ks):  # noqa: ANN001, ANN201
     """:func:`_equality_qp` with its scratch given: ``act``, ``size`` (≥ k,) (the active set's sweeps: at SOLVED,
-    the rows at the answer x) and ``iscr`` (≥ k + 3n,) int64 (the KKT check's rows, the active rows, Zᵀ's rows'
-    spans). Without equalities :func:`dense_qp_kkt`, which allocates nothing; with them
-    :func:`_null_space_kernel` allocates."""
+    the rows at the answer x), ``iscr`` (≥ k + 3n,) int64 (the KKT check's rows, the active rows, Zᵀ's rows'
+    spans) and the null space's ``fs``, ``ks`` (:func:`null_space_scratch`; unread without equalities: then
+    :func:`dense_qp_kkt`). Allocates nothing."""
     n, k = Cq.shape
     m = E.shape[0]
     if m == 0:
@@ -256,7 +294,7 @@ def _equality_qp_into(H, g, Cq, bq, E, f, tol, x, lam, work, max_iter, act, size
                     work[_Z * n:(_Z + 1) * n])
     v0 = _BLOCKS * n
     up, gr, s = work[v0 + _UP], work[v0 + _GR], work[v0 + _S]
-    r = _null_space_kernel(E, f, tol, up, Zt, Z)
+    r = _null_space_into(E, f, tol, up, Zt, Z, fs, ks)
     nz = n - r
     for c in range(k):
         lam[c] = 0.0

@@ -25,8 +25,11 @@ rows and the KKT check's rows live in the layout's solver scratch (:func:`_scrat
 is read), and :func:`_solve` and its callees compile without numba's reference counting
 (:data:`~wbcvfi.address_table.JIT_NO_REFCOUNT`; the layout's views by
 :func:`~wbcvfi.vfi.geometry_compiled_select.cview`, without meminfo). Per call that removed 6 allocations and most
-of the ~250 increments and ~700 decrements of reference counts in the step's code. With equalities the null space
-(:func:`~wbcvfi.control.null_space._null_space_kernel`) still allocates: :func:`step_kernel` solves that QP.
+of the ~250 increments and ~700 decrements of reference counts in the step's code (LLVM IR of step_table_lite
+on sovfi: 19 allocation sites -> 11, 257 increments -> 89, 688 decrements -> 231). With equalities
+:func:`step_kernel` allocates the null space's scratch (two arrays,
+:func:`~wbcvfi.control.null_space.null_space_scratch`: its size depends on E) and solves that QP
+(:func:`~wbcvfi.control.null_space._equality_qp_into`, no allocation; it allocated ~10 arrays).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
 from numba.core import types
 from numba.extending import intrinsic
 from numba.np.arrayobj import make_array, populate_array
@@ -41,7 +45,7 @@ from numba.np.arrayobj import make_array, populate_array
 from wbcvfi.address_table import JIT_NO_REFCOUNT, b1, f8, i8
 from wbcvfi.control.active_set import _BLOCKS, _PA, _VECTORS, MAX_ITER, SOLVED
 from wbcvfi.control.compiled import assemble_blocks, stack_rows_into, stacked_count
-from wbcvfi.control.null_space import _equality_qp_into, dense_qp_kkt
+from wbcvfi.control.null_space import _equality_qp_into, dense_qp_kkt, null_space_scratch
 from wbcvfi.engine.limits import box_kernel, effort_kernel
 from wbcvfi.vfi.geometry_compiled_select import cview
 
@@ -52,7 +56,7 @@ __all__ = ["step_kernel", "step_kernel_lite", "step_table", "step_table_lite", "
 # step_kernel's outcomes (checked in this order after BAD_SHAPE)
 READY, JETS_NOT_FINITE, BOX_CROSSED, BOUND_NOT_FINITE, BAD_SHAPE, EQUALITY_NOT_FINITE, X_NOT_FINITE = 0, 1, 2, 3, 4, 5, 6
 _NULL_SPACE_TOL = 1e-10  # solve_qp's default rank threshold of the equalities
-_EQUALITIES = -1  # _solve's outcome of a stacked step with equalities: step_kernel solves it
+_EQUALITIES = -1  # _solve's outcome of a stacked step with equalities: step_kernel solves it (2 allocations)
 _PAR = 6  # the limit tables' leading floats: position, velocity, gain, η_d, η_p, k_v
 _HEAD = 8  # the layout's leading integers: n, order, max_iter, T, R, L, K, warm start (1: on, 0: off)
 # mode bits of step_kernel
@@ -284,10 +288,12 @@ def step_kernel(jets, m, target, rp, off, live, lower, upper, C, c, q, v, a_max,
     out, status, it, kkt, nl, K = res
     if out != _EQUALITIES:
         return out, status, it, kkt, nl
-    ll = lam.shape[0]  # the stacked rows with equalities: their QP here (its null space allocates)
+    ll = lam.shape[0]  # the stacked rows with equalities: their QP here, with the null space's scratch
     a = (n + 1) * ll
+    nf, ni = null_space_scratch(E.shape[0], n)
     status, it, kkt = _equality_qp_into(H, g, cview(scr, 0, (n, K)), scr[n * ll:n * ll + K], E, f, _NULL_SPACE_TOL,
-                                        x, lam, work, max_iter, scr[a:a + K], scr[a + ll:a + ll + K], iscr)
+                                        x, lam, work, max_iter, scr[a:a + K], scr[a + ll:a + ll + K], iscr,
+                                        np.empty(nf), np.empty(ni, dtype=np.int64))
     return _finish(n, live, x, lam, mult, status, it, kkt, nl)
 
 
@@ -369,7 +375,7 @@ def _solve(n, jets, m, target, order, task_gains, lam2, rp, off, rows_buf, live,
     if not math.isfinite(ss):
         return EQUALITY_NOT_FINITE, MAX_ITER, 0, math.inf, nl, 0
     if E.shape[0]:
-        return _EQUALITIES, MAX_ITER, 0, math.inf, nl, K  # (solved by step_kernel: the null space allocates)
+        return _EQUALITIES, MAX_ITER, 0, math.inf, nl, K  # (solved by step_kernel, with the null space scratch)
     a = (n + 1) * ll
     status, it, kkt = dense_qp_kkt(H, g, CqA, bqA, x, lam, work, max_iter, scr[a:a + K], scr[a + ll:a + ll + K], iscr)
     return _finish(n, live, x, lam, mult, status, it, kkt, nl) + (K,)
