@@ -85,6 +85,61 @@ def shaped(a, shape):  # noqa: ANN001, ANN201
     return numba.carray(_pointer(a.ctypes.data), shape, a.dtype)
 
 
+def _c_array(context, builder, retty, data, dims, item):  # noqa: ANN001, ANN202
+    """The C-contiguous array value of type ``retty`` over the pointer ``data`` with the shape ``dims`` (LLVM
+    integers) and the LLVM element type ``item``, without a meminfo (codegen of the views below)."""
+    itemsize = context.get_constant(types.intp, context.get_abi_sizeof(item))
+    strides = [itemsize] * len(dims)
+    for k in range(len(dims) - 2, -1, -1):
+        strides[k] = builder.mul(strides[k + 1], dims[k + 1])
+    out = make_array(retty)(context, builder)
+    populate_array(out, data=data, shape=dims, strides=strides, itemsize=itemsize, meminfo=None)
+    return out._getvalue()
+
+
+@intrinsic
+def cview(typingctx, a, at, shape):  # noqa: ANN001, ANN201, ARG001
+    """The C-contiguous view at ``shape`` (a tuple of integers) of the 1-d C-contiguous array a from its element
+    ``at`` on (compiled code only): a scratch array's parts in the kernels of :data:`JIT_NO_REFCOUNT`, where
+    ``reshape`` is a C call (~17 ns) and ``numba.carray`` does not compile. The view has no meminfo (the caller
+    keeps a alive; a view returned from such a kernel to one with reference counting must not share a's meminfo,
+    which would be released once too often) and is not checked: the caller sizes a."""
+    if not (isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C" and isinstance(at, types.Integer)
+            and isinstance(shape, types.BaseTuple) and all(isinstance(x, types.Integer) for x in shape)):
+        return None
+    nd = len(shape)
+    retty = types.Array(a.dtype, nd, "C")
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+        ary = make_array(signature.args[0])(context, builder, args[0])
+        data = builder.gep(ary.data, [context.cast(builder, args[1], signature.args[1], types.intp)])
+        dims = [context.cast(builder, builder.extract_value(args[2], i), signature.args[2][i], types.intp)
+                for i in range(nd)]
+        return _c_array(context, builder, retty, data, dims, context.get_data_type(a.dtype))
+
+    return retty(a, at, shape), codegen
+
+
+@intrinsic
+def int_view(typingctx, a, at, count):  # noqa: ANN001, ANN202, ARG001
+    """The int64 array (count,) over the float64 entries a[at:at + count] of the 1-d C-contiguous float64 array a
+    (compiled code only; as :func:`cview`: no meminfo, not checked)."""
+    if not (isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C" and a.dtype == types.float64
+            and isinstance(at, types.Integer) and isinstance(count, types.Integer)):
+        return None
+    retty = types.Array(types.int64, 1, "C")
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+        ary = make_array(signature.args[0])(context, builder, args[0])
+        data = builder.gep(ary.data, [context.cast(builder, args[1], signature.args[1], types.intp)])
+        item = context.get_data_type(types.int64)
+        data = builder.bitcast(data, item.as_pointer())
+        return _c_array(context, builder, retty, data, [context.cast(builder, args[2], signature.args[2], types.intp)],
+                        item)
+
+    return retty(a, at, count), codegen
+
+
 @intrinsic
 def table_view(typingctx, P, i, at, shape, dtype):  # noqa: ANN001, ANN201, ARG001
     """The C-contiguous array at ``shape`` (a tuple of integers) of ``dtype`` (a numpy scalar type) from element
@@ -106,13 +161,7 @@ def table_view(typingctx, P, i, at, shape, dtype):  # noqa: ANN001, ANN201, ARG0
                            [context.cast(builder, args[2], signature.args[2], types.intp)])
         dims = [context.cast(builder, builder.extract_value(args[3], k), signature.args[3][k], types.intp)
                 for k in range(nd)]
-        itemsize = context.get_constant(types.intp, context.get_abi_sizeof(item))
-        strides = [itemsize] * nd
-        for k in range(nd - 2, -1, -1):
-            strides[k] = builder.mul(strides[k + 1], dims[k + 1])
-        out = make_array(retty)(context, builder)
-        populate_array(out, data=data, shape=dims, strides=strides, itemsize=itemsize, meminfo=None)
-        return out._getvalue()
+        return _c_array(context, builder, retty, data, dims, item)
 
     return retty(P, i, at, shape, dtype), codegen
 

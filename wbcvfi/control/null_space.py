@@ -15,14 +15,13 @@ import math
 import numba
 import numpy as np
 
-from wbcvfi.address_table import JIT_NO_REFCOUNT
+from wbcvfi.address_table import JIT_NO_REFCOUNT, cview
 from wbcvfi.control.active_set import (
     _BLOCKS, _GR, _HR, _S, _T, _UP, _W, _Z, _ZT, INFEASIBLE, NOT_CONVEX, SOLVED, QPWorkspace, dense_qp_into,
     dual_active_set, spd_solve_into, unconstrained,
 )
 from wbcvfi.control.compiled import kkt_residual_into
 from wbcvfi.errors import NonFiniteError
-from wbcvfi.vfi.geometry_compiled_select import cview
 
 __all__ = ["equality_null_space", "solve_qp", "null_space_scratch"]
 

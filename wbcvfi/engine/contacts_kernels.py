@@ -28,11 +28,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from wbcvfi.address_table import JIT_NO_REFCOUNT
+from wbcvfi.address_table import JIT_NO_REFCOUNT, cview
 from wbcvfi.control.active_set import spd_solve
 from wbcvfi.engine.contacts_compiled import _area, _com_rows, _distance, _hull_kernel, _plane, _pose_error, _twist
 from wbcvfi.kinematics.compiled import _dqmul, site_jets, weighted_jet
-from wbcvfi.vfi.geometry_compiled_select import cview
 
 __all__ = ["HELD", "SLIDING", "base_map", "com_support_rows", "contact_equality_rows", "equality_scratch",
            "held_frame_rows", "plane_task_rows", "point_distance_row", "support_area_row", "row_space",

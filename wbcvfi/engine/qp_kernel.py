@@ -24,7 +24,7 @@ Steps 2–4 allocate nothing (without equalities): the stacked rows CqA, bqA, th
 rows and the KKT check's rows live in the layout's solver scratch (:func:`_scratch_size`, overwritten before it
 is read), and :func:`_solve` and its callees compile without numba's reference counting
 (:data:`~wbcvfi.address_table.JIT_NO_REFCOUNT`; the layout's views by
-:func:`~wbcvfi.vfi.geometry_compiled_select.cview`, without meminfo). Per call that removed 6 allocations and most
+:func:`~wbcvfi.address_table.cview`, without meminfo). Per call that removed 6 allocations and most
 of the ~250 increments and ~700 decrements of reference counts in the step's code (LLVM IR of step_table_lite
 on sovfi: 19 allocation sites -> 11, 257 increments -> 89, 688 decrements -> 231). With equalities
 :func:`step_kernel` allocates the null space's scratch (two arrays,
@@ -38,16 +38,12 @@ import math
 
 import numba
 import numpy as np
-from numba.core import types
-from numba.extending import intrinsic
-from numba.np.arrayobj import make_array, populate_array
 
-from wbcvfi.address_table import JIT_NO_REFCOUNT, b1, f8, i8
+from wbcvfi.address_table import JIT_NO_REFCOUNT, b1, cview, f8, i8, int_view
 from wbcvfi.control.active_set import _BLOCKS, _PA, _VECTORS, MAX_ITER, SOLVED
 from wbcvfi.control.compiled import assemble_blocks, stack_rows_into, stacked_count
 from wbcvfi.control.null_space import _equality_qp_into, dense_qp_kkt, null_space_scratch
 from wbcvfi.engine.limits import box_kernel, effort_kernel
-from wbcvfi.vfi.geometry_compiled_select import cview
 
 __all__ = ["step_kernel", "step_kernel_lite", "step_table", "step_table_lite", "TABLE_SIZE", "workspace_views", "workspace_size", "layout_views", "layout_size", "scratch_span", "FORM_BOX",
            "FORM_EFFORT", "STACK", "READY", "JETS_NOT_FINITE", "BOX_CROSSED",
@@ -130,28 +126,6 @@ def layout_views(ws, ints, k):  # noqa: ANN001, ANN201
     return ws[:3], ws[3:a], H, g, x, lo, hi, work, C, c, ws[b:b + ll], ws[b + ll:b + ll + (n + 1) * k], ws[e:e + k]
 
 
-@intrinsic
-def _int_view(typingctx, a, at, count):  # noqa: ANN001, ANN202, ARG001
-    """The int64 array (count,) over the float64 entries a[at:at + count] of the 1-d C-contiguous float64 array a
-    (compiled code only; as :func:`~wbcvfi.vfi.geometry_compiled_select.cview`: no meminfo, not checked)."""
-    if not (isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C" and a.dtype == types.float64
-            and isinstance(at, types.Integer) and isinstance(count, types.Integer)):
-        return None
-    retty = types.Array(types.int64, 1, "C")
-
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
-        ary = make_array(signature.args[0])(context, builder, args[0])
-        data = builder.gep(ary.data, [context.cast(builder, args[1], signature.args[1], types.intp)])
-        data = builder.bitcast(data, context.get_data_type(types.int64).as_pointer())
-        itemsize = context.get_constant(types.intp, 8)
-        out = make_array(retty)(context, builder)
-        populate_array(out, data=data, shape=[context.cast(builder, args[2], signature.args[2], types.intp)],
-                       strides=[itemsize], itemsize=itemsize, meminfo=None)
-        return out._getvalue()
-
-    return retty(a, at, count), codegen
-
-
 @numba.njit(**_NO_RC)
 def _step_views(ws, ints, k):  # noqa: ANN001, ANN202
     """:func:`layout_views` inside the step, then the solver's scratch: its floats (:func:`_scratch_size`) and its
@@ -169,7 +143,7 @@ def _step_views(ws, ints, k):  # noqa: ANN001, ANN202
     return (cview(ws, 0, (3,)), cview(ws, 3, (t,)), cview(ws, a, (n, n)), cview(ws, h, (n,)), cview(ws, h + n, (n,)),
             cview(ws, h + 2 * n, (n,)), cview(ws, h + 3 * n, (n,)), cview(ws, w, (_BLOCKS * n + _VECTORS, n)),
             cview(ws, cw, (r, n)), cview(ws, cw + r * n, (r,)), cview(ws, b, (ll,)), cview(ws, b + ll, ((n + 1) * k,)),
-            cview(ws, e, (k,)), cview(ws, sc, ((n + 3) * ll,)), _int_view(ws, si, ll + 3 * n))
+            cview(ws, e, (k,)), cview(ws, sc, ((n + 3) * ll,)), int_view(ws, si, ll + 3 * n))
 
 
 @numba.njit(**_NO_RC)

@@ -31,8 +31,8 @@ import coal
 import numba
 import numpy as np
 
-from wbcvfi.address_table import JIT_NO_REFCOUNT
-from wbcvfi.vfi.geometry_compiled_select import _farthest, _plane_basis, _select, _support, cview
+from wbcvfi.address_table import JIT_NO_REFCOUNT, cview
+from wbcvfi.vfi.geometry_compiled_select import _farthest, _plane_basis, _select, _support
 from wbcvfi.vfi.geometry_features import _ANGLE_TOL, _CORE_TOL, _box_corners
 
 __all__ = ["KIND_NAMES"]

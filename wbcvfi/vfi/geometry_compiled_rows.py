@@ -14,10 +14,9 @@ from typing import Any
 import numba
 import numpy as np
 
-from wbcvfi.address_table import JIT_NO_REFCOUNT
+from wbcvfi.address_table import JIT_NO_REFCOUNT, cview
 from wbcvfi.vfi.compiled import world_point_jets
 from wbcvfi.vfi.geometry_compiled import _G_FLAT, _classify, _flat_table, _geometry_kind, _reach
-from wbcvfi.vfi.geometry_compiled_select import cview
 from wbcvfi.vfi.geometry_features import DEFAULT_NORMAL_TOL
 from wbcvfi.vfi.geometry_results import failed_queries, finish_query  # (the failure checks; re-exported)
 from wbcvfi.vfi.geometry_rows import contact_vertices

@@ -13,43 +13,12 @@ import math
 
 import numba
 import numpy as np
-from numba.core import types
-from numba.extending import intrinsic
-from numba.np.arrayobj import make_array, populate_array
 
 from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.vfi.geometry_rows import _GAP_WEIGHT
 
 _JIT = {"cache": True, "nogil": True}
 _JIT_NO_RC = JIT_NO_REFCOUNT  # (no reference counting: kernels that allocate nothing; wbcvfi.address_table)
-
-
-@intrinsic
-def cview(typingctx, a, at, shape):  # noqa: ANN001, ANN201, ARG001
-    """The C-contiguous view at ``shape`` (a tuple of integers) of the 1-d C-contiguous array a from its element
-    ``at`` on (compiled code only): a scratch array's parts in the kernels compiled without reference counting,
-    where ``reshape`` is a C call (~17 ns) and ``numba.carray`` does not compile. The view has no meminfo (the
-    caller keeps a alive) and is not checked: the caller sizes a (e.g. ``CompiledPairRows.scratch_sizes``)."""
-    if not (isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C" and isinstance(at, types.Integer)
-            and isinstance(shape, types.BaseTuple) and all(isinstance(x, types.Integer) for x in shape)):
-        return None
-    nd = len(shape)
-    retty = types.Array(a.dtype, nd, "C")
-
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
-        ary = make_array(signature.args[0])(context, builder, args[0])
-        data = builder.gep(ary.data, [context.cast(builder, args[1], signature.args[1], types.intp)])
-        dims = [context.cast(builder, builder.extract_value(args[2], i), signature.args[2][i], types.intp)
-                for i in range(nd)]
-        itemsize = context.get_constant(types.intp, context.get_abi_sizeof(context.get_data_type(a.dtype)))
-        strides = [itemsize] * nd
-        for i in range(nd - 2, -1, -1):
-            strides[i] = builder.mul(strides[i + 1], dims[i + 1])
-        out = make_array(retty)(context, builder)
-        populate_array(out, data=data, shape=dims, strides=strides, itemsize=itemsize, meminfo=None)
-        return out._getvalue()
-
-    return retty(a, at, shape), codegen
 
 
 @numba.njit(inline="always", **_JIT)
