@@ -222,16 +222,24 @@ class PinocchioDynamics:
 
         self._pin, self.model, self.data = pin, model, model.createData()
         self._zero = np.zeros(model.nv)
+        # Whether this Pinocchio's bindings return views (copied then) or fresh arrays of their own (Pinocchio 3/4:
+        # copies of data.M and data.tau): a property of the bindings, found once here rather than every step.
+        q0 = pin.neutral(model)
+        M0 = pin.crba(model, self.data, q0)
+        n0 = pin.rnea(model, self.data, q0, self._zero, self._zero)
+        self._copy_M = not (M0.flags.owndata and M0.flags.c_contiguous and M0.flags.writeable) or (
+            M0 is pin.crba(model, self.data, q0))
+        self._copy_n = not n0.flags.owndata or n0 is pin.rnea(model, self.data, q0, self._zero, self._zero)
 
     def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(M (n, n) [kg, kg m²], n = C q̇ + g (n,) [N, N m]) at (q, q̇): fresh arrays."""
         pin = self._pin
         M = pin.crba(self.model, self.data, q)  # (Pinocchio 3/4 return a copy of data.M; a view is copied)
-        if not (M.flags.owndata and M.flags.c_contiguous and M.flags.writeable):
+        if self._copy_M:
             M = np.array(M, order="C")
         _mirror_upper(M)  # CRBA fills the upper triangle
         nle = pin.rnea(self.model, self.data, q, v, self._zero)
-        return M, nle if nle.flags.owndata else nle.copy()
+        return M, nle.copy() if self._copy_n else nle
 
 
 @numba.njit(cache=True, nogil=True)
