@@ -36,7 +36,8 @@ from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.compiled import CompiledSites
 from wbcvfi.vfi.angle import cone_bound
-from wbcvfi.vfi.compiled_world import _fill_world, _set_world, _world_slot  # noqa: F401 (re-exported: cdts_rows)
+from wbcvfi.vfi.compiled_world import (  # noqa: F401 (_fill_world re-exported: cdts_rows)
+    _fill_world, _set_world, _world_slot, fill_sinusoid)
 from wbcvfi.vfi.compiled_rows import (  # noqa: F401 (_rows, _ANGLE, _PPI re-exported: cdts_rows)
     _ANGLE, _COORD, _LINE, _PL, _PLANE, _PP, _PPI, _SITE, _WORLD, _rows, row_jets)
 from wbcvfi.vfi.compiled_table import program_table, row_jets_table, row_scratch_size
@@ -133,6 +134,13 @@ class PointKinematics:
 
 
 # ------------------------------------------------------------------------------------------ the program
+def _fill_params(w: Any) -> np.ndarray | None:
+    """The parameters of a world slot's obstacle for :func:`~wbcvfi.vfi.compiled_world.fill_sinusoid` (the §4.1
+    point: ``SinusoidalLinearObstacle.fill_params``), or None (its ``state(t)`` and ``_set_world`` at each call)."""
+    fill = getattr(w, "fill_params", None)
+    return None if fill is None else fill()
+
+
 class RowProgram:
     """Distance, tilt-cone and joint-cone rows of one scene, evaluated by one compiled call.
 
@@ -306,7 +314,9 @@ class RowProgram:
         self._flat = packed  # (_row_jets_flat's arguments after (q, v) but check, its scratch; kept alive with their
         # table)
         self._table, self._call = program_table(packed), row_jets_table
-        self._moving = [(world[i], self._world[i], self._world_static[i]) for i in moving]
+        # (slot, obstacle, frozen, the §4.1 point's parameters for fill_sinusoid or None: its state(t) each call)
+        self._moving = [(world[i], w, self._world_static[i], _fill_params(w)) for i, w in
+                        ((i, self._world[i]) for i in moving)]
         return self._compiled
 
     def jets(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
@@ -321,8 +331,9 @@ class RowProgram:
 
     def _jets(self, q: np.ndarray, v: np.ndarray | None, t: float, check: bool) -> np.ndarray | None:
         c = self._compiled or self._compile()
-        for slot, w, frozen in self._moving:
-            _set_world(slot, w.state(t), frozen)
+        for slot, w, frozen, par in self._moving:
+            if par is None or not fill_sinusoid(slot, float(t), par, frozen):  # (t or its state not finite: state(t))
+                _set_world(slot, w.state(t), frozen)
         fp = self._pass
         key, fp.key = fp.key, None  # (the shared pass is rewritten: its state is known again once the call is done)
         if not self._call(q, self._zero_v if v is None else v, self._table, check):

@@ -23,8 +23,9 @@ import numpy as np
 
 from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.kinematics.compiled import forward_pass, pose_entries
+from wbcvfi.vfi.compiled_world import sinusoid_point
 
-__all__ = ["compiled_placements", "forward_placements", "place_geometries", "place_point"]
+__all__ = ["compiled_placements", "forward_placements", "place_geometries", "place_point", "place_sinusoid"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -79,6 +80,22 @@ def place_point(value, dot, ddot, e, gid, env_u, local, view):  # noqa: ANN001, 
         env_u[e, 1, a] = ddot[1 + a]
         local[gid, 9 + a] = value[1 + a]
         view[9 + a] = value[1 + a]
+
+
+@numba.njit(**JIT_NO_REFCOUNT)
+def place_sinusoid(t, par, e, gid, env_u, local, view):  # noqa: ANN001, ANN201
+    """:func:`place_point` of the §4.1 point at time t [s] computed in the call from its parameters par (9,)
+    (:func:`~wbcvfi.vfi.compiled_world.sinusoid_point`: the values of ``SinusoidalLinearObstacle.state(t)``, bit for
+    bit), without its state's arrays. Returns False, writing nothing, if t or the state is not finite (the caller
+    then reads ``state(t)``)."""
+    ok, px, py, pz, vx, vy, vz, ux, uy, uz = sinusoid_point(t, par)
+    if not ok:
+        return False
+    env_u[e, 0, 0], env_u[e, 0, 1], env_u[e, 0, 2] = vx, vy, vz
+    env_u[e, 1, 0], env_u[e, 1, 1], env_u[e, 1, 2] = ux, uy, uz
+    local[gid, 9], local[gid, 10], local[gid, 11] = px, py, pz
+    view[9], view[10], view[11] = px, py, pz
+    return True
 
 
 def compiled_placements(m: Any, pk: Any, q: np.ndarray, v: np.ndarray | None,

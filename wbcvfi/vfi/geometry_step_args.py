@@ -15,7 +15,7 @@ from wbcvfi.errors import ShapeError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_coherence import raise_bounds
 from wbcvfi.vfi.geometry_compiled_rows import _lower_bounds
-from wbcvfi.vfi.geometry_place import place_point
+from wbcvfi.vfi.geometry_place import place_point, place_sinusoid
 from wbcvfi.vfi.geometry_raw import read_results
 from wbcvfi.vfi.geometry_results import _finish_query, finish_query
 
@@ -170,27 +170,32 @@ class StepSetup:
         """The translating shapes at time t [s]: their motion in ``_env_u`` (once per t) and their placements
         (:meth:`~wbcvfi.vfi.geometry_model.PairModel.place_moving`, once per t); False: a shape moving by a pose
         function. Once they have been placed, translating point shapes with a placement view are written by one
-        compiled call each (:func:`~wbcvfi.vfi.geometry_place.place_point`, the same values)."""
+        compiled call each (:func:`~wbcvfi.vfi.geometry_place.place_point`, the same values; the §4.1 point's from t
+        and its parameters, :func:`~wbcvfi.vfi.geometry_place.place_sinusoid`, without its state's arrays)."""
         m, points = self._m, self._points
-        if points:
-            if t != self._env_t or t != m._placed_t:
-                env_u, local = self._env_u, m.local
-                for e, gid, shape, view in points:
-                    st = shape._point_state(t)
-                    place_point(st.value, st.dot, st.ddot, e, gid, env_u, local, view)
-                self._env_t = m._placed_t = t
-            return True
-        if t != self._env_t and not self._motion(t):
-            return False
-        m.place_moving(t)
-        if points is None:  # (after the first placement: the shapes that place_point can write, all or none)
+        if not points:
+            if t != self._env_t and not self._motion(t):
+                return False
+            m.place_moving(t)
+            if points is not None:
+                return True
+            # after the first placement: the shapes that place_point can write (all or none), then written once (the
+            # same values again: the kernels load at this first call, e.g. Controller.warm_up's step, not in a timed
+            # step: ~5 ms from cache)
             env = {id(s): e for e, s in self._pairs._moving_shapes}
-            fast = [(env[id(s)], gid, s, view) for (gid, s), view in zip(m._moving, m._moving_views)
+            fast = [(env[id(s)], gid, s, view, getattr(s.pose, "fill_params", lambda: None)())
+                    for (gid, s), view in zip(m._moving, m._moving_views)
                     if view is not None and hasattr(s.pose, "state") and gid in m._moving_R and id(s) in env]
-            self._points = fast if len(fast) == len(m._moving) == len(env) else []
-            for e, gid, shape, view in self._points:  # (the same values again: place_point loads at this first call,
-                st = shape._point_state(t)  # e.g. Controller.warm_up's step, not in a timed step: ~5 ms from cache)
-                place_point(st.value, st.dot, st.ddot, e, gid, self._env_u, m.local, view)
+            points = self._points = fast if len(fast) == len(m._moving) == len(env) else []
+        elif t == self._env_t and t == m._placed_t:
+            return True
+        env_u, local = self._env_u, m.local
+        for e, gid, shape, view, par in points:  # (par None, or t or the state not finite: state(t) read)
+            if par is None or not place_sinusoid(float(t), par, e, gid, env_u, local, view):
+                st = shape._point_state(t)
+                place_point(st.value, st.dot, st.ddot, e, gid, env_u, local, view)
+        if points:
+            self._env_t = m._placed_t = t
         return True
 
     def _motion(self, t: float) -> bool:

@@ -164,9 +164,19 @@ class SinusoidalLinearObstacle(Obstacle):
         self.a, self.b, self.omega = (np.asarray(x, dtype=float)[..., None] for x in (a, b, omega))
         # one obstacle (not a batch): scalar parameters for the per-step state
         self._scalar = None
+        self._fill_params: np.ndarray | None = None
         if self.p0.shape == (3,) and self.axis.shape == (3,) and all(x.size == 1 for x in (self.a, self.b, self.omega)):
             self._scalar = (float(self.a.ravel()[0]), float(self.b.ravel()[0]), float(self.omega.ravel()[0]))
             self._scalar_p0, self._scalar_axis = tuple(map(float, self.p0)), tuple(map(float, self.axis))
+            # the same parameters for the compiled per-step fills (wbcvfi.vfi.compiled_world.sinusoid_point)
+            self._fill_params = np.array([*self._scalar, *self._scalar_p0, *self._scalar_axis])
+
+    def fill_params(self) -> np.ndarray | None:
+        """(a [m/s], b [m], ω [rad/s], p₀ (3) [m], unit axis (3)) as one array (9,) for the compiled fills that write
+        this obstacle's state at t straight into their arrays (:func:`~wbcvfi.vfi.compiled_world.fill_sinusoid`,
+        :func:`~wbcvfi.vfi.geometry_place.place_sinusoid`: the values of :meth:`state`, bit for bit); None for a
+        batch of obstacles or a subclass with its own :meth:`state` (then :meth:`state` is read)."""
+        return self._fill_params if type(self).state is SinusoidalLinearObstacle.state else None
 
     def position(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(p, ṗ, p̈) as 3-vectors [m, m/s, m/s²]."""
