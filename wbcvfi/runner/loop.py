@@ -24,6 +24,7 @@ from wbcvfi.reports._common import single_threaded_blas
 from wbcvfi.vfi.types import DistanceTerms
 from wbcvfi.engine.cdts import relative_pose_drift
 from wbcvfi.engine.realtime import CollectBetweenSteps
+from wbcvfi.runner.after_loop import AfterLoop
 from wbcvfi.runner.phases import Schedule
 from wbcvfi.runner.rowlog import RowLog
 from wbcvfi.runner.scene import Scene, build_scene
@@ -151,8 +152,8 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     relaxed: dict[str, int] = {}
     braking = 0  # steps where the rows could not all hold: the task given up, safety violations minimised
     lemma: dict[str, bool] = {}
-    collisions: list[tuple[float, str, str]] = []
     rows_log = RowLog(scene.constraints)  # row:, dist:, viol:, von: of every monitored row (one block per step)
+    after = AfterLoop(scene.constraints, kin, checker, rows_log)
     step_us = []
     x_rel0 = None  # the CDTS relative pose at the first step
     poses_between = scene.cdts is not None or on_step is not None  # (the support area: the engine's compiled jet)
@@ -178,16 +179,16 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             tic = time.perf_counter()
             u = ctrl.step(s.q, v, t)
             step_us.append((time.perf_counter() - tic) * 1e6)
-            # the outputs below read the kinematics at this state: the DQ poses only for the CDTS drift and a viewer
-            # hook; Pinocchio's placements (collision checks, coal's exact distances) otherwise
+            # the outputs below read the kinematics at this state: the DQ poses for the CDTS drift and a viewer hook,
+            # Pinocchio's placements for the support area; the far coal pairs' exact distances (the step monitored
+            # their broad-phase bounds) and the collision checks come after the loop, at the recorded states
             if poses_between:
                 if not ctrl.updated_kinematics:
                     kin.update(s.q, v)
-            elif kin.q is not s.q or kin.v is not v:  # (the step left them at (s.q, v) when it updated them)
-                kin.update(s.q, v, poses=False)
-            # the far coal pairs' exact distances for the logs (the step monitored their broad-phase bounds)
-            mons = [c.exact_monitor(mon, kin, t) if hasattr(c, "exact_monitor") else mon
-                    for c, mon in zip(scene.constraints, ctrl.last_monitors)]
+            elif scene.support is not None and (kin.q is not s.q or kin.v is not v):  # (the step left them at
+                kin.update(s.q, v, poses=False)  # (s.q, v) when it updated them)
+            mons = ctrl.last_monitors
+            after.step(s.q, v, t, mons)
             if k == 0 and mode == "torque":  # Lemma 4.1 at the initial state, for the enforced second-order rows
                 lemma.update(_lemma(ctrl, scene, s.v))
             command = u if mode == "velocity" else ctrl.last_acceleration  # the QP variable of the equalities
@@ -198,9 +199,6 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             braking += bool(ctrl.qp.last_braking)
             rows_log.append(mons, phase.enforced)
             task_e = ctrl.last_task_error
-            hits = checker.check(kin, t) if len(checker) else []
-            for h in hits:
-                collisions.append((t, h.geom1, h.geom2))
             acc = ctrl.last_acceleration if mode == "torque" else (u - s.v) / dt
             obs = {f"obstacles/{n}": o.position(t)[0] for n, (o, spec) in scene.obstacles.items()
                    if spec.get("shape") and hasattr(o, "position")}
@@ -212,7 +210,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             e_rec = np.array([np.linalg.norm(task_e)]) if schedule.phased else task_e  # phases: tasks differ in size
             if scene.support is not None:
                 obs["support_area"] = float(scene.support.area_jet(kin)[0])  # (4.41), the engine's value at (s.q, v)
-            rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=e_rec, phase=float(schedule.index), collided=float(bool(hits)),
+            rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=e_rec, phase=float(schedule.index), collided=0.0,
                        **obs, **eq_res)
             if on_step is not None:
                 on_step(t, s.q, scene)
@@ -225,7 +223,10 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             if not running:
                 break
     bar.update(k + 1, final=True)
-    sig = _with_rows(rec.arrays(), rows_log.signals())
+    collided, collisions = after.finish()  # (the logs' exact distances and the collision checks: after_loop.py)
+    sig = rec.arrays()
+    sig["collided"] = collided
+    sig = _with_rows(sig, rows_log.signals())
     sig["step_us"] = np.asarray(step_us)  # the engine's step time [µs] (timing, not a state)
     names, groups = rows_log.row_names(), rows_log.groups()
     units, bounds = rows_log.units_bounds()

@@ -44,6 +44,16 @@ class RowLog:
             self._on[i].append(self._names[i] in enforced)
             self._last[i] = mon
 
+    def replace(self, step: int, i: int, mon: Any) -> None:
+        """Log ``mon`` instead of constraint ``i``'s monitor at ``step`` (its rows' names, unit and bounds the same:
+        coal's exact distances in place of a step's broad-phase bounds, :mod:`wbcvfi.runner.after_loop`)."""
+        names = self._rows[i]
+        if names is None or tuple(mon.names) != names:
+            raise KeyError(f"replace: the rows of constraint {self._names[i]!r} differ from the logged ones")
+        self._blocks[i][step] = np.array((mon.value, mon.distance, mon.violation), dtype=float).reshape(3, len(names))
+        if step == len(self._blocks[i]) - 1:
+            self._last[i] = mon
+
     def row_names(self) -> list[str]:
         """Every row's name, once each, in log order (the first step's)."""
         return list(dict.fromkeys(nm for names in self._rows if names for nm in names))
