@@ -74,7 +74,7 @@ class Controller(RowReports):
             raise ShapeError(f"unknown controller mode {mode!r}; valid choices: {', '.join(MODES)}")
         self.model = getattr(robot, "model", robot)
         self.mode, self.n = mode, self.model.nv
-        self._q_shape = (self.model.nq,)
+        self._q_shape, self._v_shape = (self.model.nq,), (self.model.nv,)
         self.order = 1 if mode == "velocity" else 2
         if hierarchy_alpha is not None and mode == "velocity":
             raise ShapeError("hierarchy_alpha: the two-level controller (3.5)-(3.6) is acceleration-level "
@@ -105,8 +105,9 @@ class Controller(RowReports):
         self._no_jets = np.zeros((0, 3 + self.n))
         self._views: tuple = (None, None, {})  # (the program's jets array, its values column, task -> (task, rows))
         self._zeros: dict[int, np.ndarray] = {}  # the zero targets of the external tasks, per row count (read only)
-        self._monitor_slots = [CompiledMonitor(it.c, it.rows) if it.kind != plan.EXTERNAL else None
-                               for it in self._plan]
+        self._monitor_slots = [CompiledMonitor(it.c, it.rows) if it.kind != plan.EXTERNAL else RowsMonitor(it.c, i)
+                               for i, it in enumerate(self._plan)]  # (external: replaced unless monitor_from_rows)
+        self.rows_values: list[Any] = [None] * len(self._plan)  # the step's (d, q, state) of each RowsMonitor
         self.compiled_values: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))  # the step's (d, q)
         self.task = task if task is not None else (all_tasks[0] if all_tasks else None)
         self.enforced = set(names)
@@ -217,6 +218,7 @@ class Controller(RowReports):
         task = self.task
         if task is None:
             raise ShapeError("Controller: no task")
+        qc = q.copy()  # (the step's own copy of q: the monitors' and the kinematics' placements', none writes it)
         if self._has_external:
             last = self._poses_last  # (the last step's task, active equalities and a copy of them: its answer)
             ae = self.active_equalities
@@ -225,7 +227,7 @@ class Controller(RowReports):
             if poses:
                 kin.update(q, vv)
             else:  # (q, v checked above: the items read only them, no pass; Pinocchio's placements when read)
-                kin.set_state(q, vv)
+                kin.set_state(q, vv, qc)
             self.updated_kinematics = poses
         else:
             self.updated_kinematics = False
@@ -257,7 +259,6 @@ class Controller(RowReports):
         if enforced is not self._enforced_as[0] or enforced != self._enforced_as[1]:  # (a new or changed set)
             lay = self._plan_layout(enforced)
         # the compiled rows' values and q (v): the monitors are built when read from these copies (deferred.py)
-        qc = q.copy()
         self.compiled_values = (views[1].copy(), qc)
         vc = None
         monitors = self._monitor_slots.copy()
@@ -287,18 +288,18 @@ class Controller(RowReports):
                     cj = c.jets(kin, t, vv)
                 else:
                     cj = terms_to_jets(c.evaluate(kin, t, self.order == 2), vv, c.use_residual)
-                k = cj.shape[0]
+                k, dv = cj.shape[0], cj[:, 0]
                 if c.monitor_from_rows:  # built when read, from this step's row values (deferred.py)
-                    monitors[it.index] = RowsMonitor(c, cj[:, 0].copy(), qc, c.monitor_state())
+                    self.rows_values[it.index] = (dv.copy(), qc, c.monitor_state())  # (its slot: a RowsMonitor)
                     if k == 0:
                         continue
                     rnames = c.qp_names(k, None)
                 else:
-                    mon = monitors[it.index] = c.monitor(cj[:, 0], q)
+                    mon = monitors[it.index] = c.monitor(dv, q)
                     if k == 0:
                         continue
                     rnames = c.qp_names(k, mon)
-                o = c.off_rows(cj[:, 0])
+                o = c.off_rows(dv)
             row_jets.append(cj)
             dyn.append((it, k, rnames))
             if o is not None:
@@ -369,7 +370,9 @@ class Controller(RowReports):
         """The step's QP data (v, jets, m, target, rows, the arguments of ``JetQP.solve_at`` after ``solve``, M, n):
         the user's box, the joint-limit tables with q, v, the velocity/acceleration limit and, in torque mode, M and
         n for the effort rows (all formed in the QP's compiled call), the equalities and the off rows."""
-        q, v = self._checked(q, v)
+        if not (self._finite_in_program and type(q) is np.ndarray and q.dtype is _F8 and q.shape == self._q_shape
+                and (self.order == 1 or (type(v) is np.ndarray and v.dtype is _F8 and v.shape == self._v_shape))):
+            q, v = self._checked(q, v)  # (else as _checked returns them: finite tested in the program's call)
         tj, target, row_jets, rp, offmask = self._evaluate(q, v, t)
         jets = (tj, *row_jets) if row_jets else tj  # (the blocks: JetQP reads them where they lie, no copy)
         lo = hi = None

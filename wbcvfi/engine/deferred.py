@@ -51,15 +51,18 @@ class CompiledMonitor(Pending):
 
 class RowsMonitor(Pending):
     """``c.monitor_from(d, q, state)`` of an enforced external constraint whose monitor depends only on its rows'
-    values (``c.monitor_from_rows``): d and q copies of the step's, ``state`` its ``monitor_state()`` then."""
+    values (``c.monitor_from_rows``), with (d, q, state) = ``ctrl.rows_values[index]`` (``index``: the
+    constraint's): d and q copies of the step's, ``state`` its ``monitor_state()`` then (one slot per constraint,
+    reused by every step, as :class:`CompiledMonitor`; the step writes only that tuple)."""
 
-    __slots__ = ("c", "d", "q", "state")
+    __slots__ = ("c", "index")
 
-    def __init__(self, c: Constraint, d: np.ndarray, q: np.ndarray, state: Any) -> None:
-        self.c, self.d, self.q, self.state = c, d, q, state
+    def __init__(self, c: Constraint, index: int) -> None:
+        self.c, self.index = c, index
 
     def resolve(self, ctrl: Any) -> Monitor:
-        return self.c.monitor_from(self.d, self.q, self.state)
+        d, q, state = ctrl.rows_values[self.index]
+        return self.c.monitor_from(d, q, state)
 
 
 class ExternalMonitor(Pending):

@@ -241,12 +241,15 @@ class Kinematics(PrimitiveRows):
             self._Xi_dot = None
         return self
 
-    def set_state(self, q: np.ndarray, v: np.ndarray | None = None) -> "Kinematics":
+    def set_state(self, q: np.ndarray, v: np.ndarray | None = None, placed: np.ndarray | None = None) -> "Kinematics":
         """``update(q, v, poses=False)`` without its checks: q (nq,) and v (nv,) or None, float64 and finite (the
         caller's checked arrays, e.g. the controller's), for items that read only q and v. No pass runs: the DQ
-        poses are left unset (``poses_current`` False) and Pinocchio's placements follow when :attr:`data` is read."""
+        poses are left unset (``poses_current`` False) and Pinocchio's placements follow when :attr:`data` is read.
+        ``placed``: a copy of q that no one writes (the controller's own, ``compiled_values[1]``), kept as the
+        placements' q instead of a new copy."""
         self.q, self.v = q, v
-        self._q_placed = q.copy()  # (the placements' q: a caller may change its array in place before data is read)
+        # (the placements' q: a copy, as a caller may change its array in place before data is read)
+        self._q_placed = q.copy() if placed is None else placed
         self.placements_current = self.poses_current = False
         self._X = self._X_any = self._Xi = self._XiS = self._XX = self._XiT = None
         self._T = self._Xi_dot = None

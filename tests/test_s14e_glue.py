@@ -1,0 +1,132 @@
+"""The control step's glue made cheaper (session 14, helper E) against independent references:
+
+- ``Kinematics.set_state(q, v, placed)``: Pinocchio's placements at q (forwardKinematics on a fresh Data), also
+  after the caller changed its q array in place, with or without ``placed`` (the controller's own copy);
+- the deferred monitors of enforced coal constraints (``deferred.RowsMonitor`` slots, the step's values in
+  ``Controller.rows_values``): read after the caller's arrays and the kinematics moved on, they hold coal's
+  exact distances at the step's state (the pairs' numpy path) where they are flagged exact, are bit for bit the
+  monitors of a fresh controller stepped once at that state, and reading them does not change any command;
+- the step's fast input test (``_assemble``): q and v of other dtypes give bit for bit the command of their
+  float64 values; NaN/inf and wrong shapes raise ShapeError as before.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from wbcvfi.errors import ShapeError
+from wbcvfi.kinematics import Kinematics
+from wbcvfi.robots import load_robot
+
+EXP = "experiments/sovfi_dynamic_obstacle.yaml"
+
+
+def _sovfi(case: str = "static_assumption"):  # noqa: ANN202
+    """The sovfi experiment's controller, scene and plant (UR5 torque control, two coal constraints)."""
+    from wbcvfi.runner import config, loop, phases, scene as scn
+    from wbcvfi.sim import TorquePlant
+
+    cfg = config.expand_cases(config.load_experiment(EXP), file=EXP)[case]
+    scene = scn.build_scene(cfg)
+    ctrl, mode = loop._controller(cfg, scene)
+    sch = phases.Schedule(cfg, scene)
+    sch.begin(scene, ctrl)
+    ctrl.set_task(sch.phase.task)
+    ctrl.enforced, ctrl.active_equalities = sch.phase.enforced, sch.phase.equalities
+    assert mode == "torque"
+    return ctrl, scene, TorquePlant(scene.robot, scene.q0, dt=cfg["time"]["dt"])
+
+
+def _placements(model, q):  # noqa: ANN001, ANN202
+    data = model.createData()
+    pin.forwardKinematics(model, data, q)
+    return [data.oMi[i].homogeneous.copy() for i in range(model.njoints)]
+
+
+@pytest.mark.parametrize("own_copy", [False, True])
+def test_set_state_places_the_joints_at_the_given_q(own_copy):
+    """After ``set_state(q, v[, placed])`` Kinematics.data holds Pinocchio's placements at q (a fresh Data's
+    forwardKinematics), even when the caller's q array changed in place before data is read; q, v are the
+    caller's objects, the DQ poses are not current."""
+    robot = load_robot("ur5")
+    m = robot.model
+    kin = Kinematics(m)
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        q = robot.q0 + rng.normal(0, 0.4, m.nq)
+        v = rng.normal(0, 0.5, m.nv)
+        q0 = q.copy()
+        kin.set_state(q, v, q.copy() if own_copy else None)
+        assert kin.q is q and kin.v is v and not kin.poses_current
+        q[:] = robot.q0 - 0.3  # (the caller's buffer moves on before the placements are read)
+        want = _placements(m, q0)
+        got = [kin.data.oMi[i].homogeneous for i in range(m.njoints)]
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_coal_monitors_read_later_are_the_steps_and_change_no_command():
+    """sovfi (static_assumption), 40 steps: controller A reads ``last_monitors`` only after its caller's q and v
+    buffers and its kinematics moved on, B never reads them: their commands are equal bit for bit at every
+    step; A's monitors are bit for bit those of a fresh controller stepped once at that state, and the coal
+    monitors' exact entries are the pairs' own exact distances (numpy path, coal) at that state."""
+    a, scene, plant = _sovfi()
+    b, _, _ = _sovfi()
+    coal = [i for i, c in enumerate(a.constraints) if c.kind == "coal"]
+    assert len(coal) == 2 and all(c.monitor_from_rows for c in a.constraints if c.kind == "coal")
+    model = scene.robot.model
+    qbuf, vbuf = np.zeros(model.nq), np.zeros(model.nv)
+    checked = 0
+    for k in range(40):
+        s = plant.state
+        q, v, t = s.q.copy(), s.v.copy(), s.t
+        qbuf[:], vbuf[:] = q, v
+        ua = a.step(qbuf, vbuf, t)
+        ub = b.step(q.copy(), v.copy(), t)
+        np.testing.assert_array_equal(ua, ub)
+        qbuf[:], vbuf[:] = q + 0.2, -v  # (the caller's buffers and the kinematics move on)
+        a.kin.update(qbuf, vbuf)
+        if k % 8 == 3:
+            mons = a.last_monitors
+            fresh, _, _ = _sovfi()
+            fresh.step(q.copy(), v.copy(), t)
+            for ma, mf in zip(mons, fresh.last_monitors):
+                assert ma.names == mf.names
+                np.testing.assert_array_equal(ma.value, mf.value)
+                np.testing.assert_array_equal(ma.violation, mf.violation)
+                assert (ma.exact is None) == (mf.exact is None)
+                if ma.exact is not None:
+                    np.testing.assert_array_equal(ma.exact, mf.exact)
+            ref_kin = Kinematics(model).update(q, v)
+            for i in coal:
+                c, mon = a.constraints[i], mons[i]
+                exact = np.ones(len(mon.value), bool) if mon.exact is None else np.asarray(mon.exact, bool)
+                d = np.asarray(c.pairs.distances(ref_kin, t))[: len(mon.value)]
+                assert exact.any()
+                np.testing.assert_allclose(mon.value[exact], d[exact], atol=1e-9)
+                assert np.all(mon.value[~exact] <= d[~exact] + 1e-12)  # (a broad-phase bound: below the distance)
+                np.testing.assert_allclose(mon.violation, np.maximum(0.0, c.d_safe - mon.value), atol=0)
+                checked += 1
+        plant.step(ua)
+    assert checked == 10
+
+
+def test_q_and_v_of_other_dtypes_and_bad_q_v():
+    """q, v as float32, big-endian float64 or lists: bit for bit the command of their float64 values (fresh
+    controllers); NaN/inf in q or v, a missing v and wrong shapes raise ShapeError, nothing is returned."""
+    a, scene, plant = _sovfi()
+    s = plant.state
+    q, v, t = s.q.astype(np.float32).astype(float), (s.v + 0.1).astype(np.float32).astype(float), s.t
+    want = a.step(q, v, t)
+    for qq, vv in ((q.astype(np.float32), v.astype(np.float32)), (q.astype(">f8"), v.astype(">f8")),
+                   (list(q), list(v)), (q, v.astype(np.float32))):
+        c, _, _ = _sovfi()
+        np.testing.assert_array_equal(c.step(qq, vv, t), want)
+    c, _, _ = _sovfi()
+    for qq, vv in ((np.full_like(q, np.nan), v), (q, np.where(np.arange(v.size) == 2, np.inf, v)),
+                   (q[:-1], v), (q, v[:-1]), (q, None), (q.reshape(1, -1), v), (q, np.full_like(v, 1e200))):
+        with pytest.raises(ShapeError):
+            c.step(qq, vv, t)
+    np.testing.assert_array_equal(c.step(q, v, t), want)  # (the controller still steps as a fresh one)
