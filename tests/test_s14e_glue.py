@@ -130,3 +130,57 @@ def test_q_and_v_of_other_dtypes_and_bad_q_v():
         with pytest.raises(ShapeError):
             c.step(qq, vv, t)
     np.testing.assert_array_equal(c.step(q, v, t), want)  # (the controller still steps as a fresh one)
+
+
+@pytest.mark.parametrize("case", ["static_assumption", "sovfi"])
+def test_sovfi_commands_are_the_numpy_oracles(case):
+    """sovfi along the engine's closed loop (30 steps; coal rows, effort rows, the acceleration limit): every
+    command is the numpy oracle's at that state (ProxQP on the numpy rows), and ``build`` gives the QP of the
+    step (its rows' count and names those of ``last_row_names``)."""
+    from wbcvfi.engine.oracle import NumpyOracle
+
+    ctrl, _, plant = _sovfi(case)
+    oracle = NumpyOracle(ctrl)
+    worst = 0.0
+    for _ in range(30):
+        s = plant.state
+        u = ctrl.step(s.q, s.v, s.t)
+        u0 = oracle.step(s.q, s.v, s.t)
+        worst = max(worst, float(np.abs(u - u0).max() / (1.0 + np.abs(u0).max())))
+        plant.step(u)
+    assert worst < 1e-6, worst
+    s = plant.state
+    ctrl.step(s.q, s.v, s.t)
+    names = [nm for part in ctrl.last_row_names.values() for nm in part]
+    p = ctrl.build(s.q, s.v, s.t)
+    assert p.names[: len(names)] == names
+
+
+@pytest.mark.parametrize("mode", ["velocity", "acceleration", "torque"])
+def test_modes_with_a_user_box_are_the_numpy_oracles(mode):
+    """UR5 with a compiled distance row and a ``bounds`` callable (one call a step) in velocity, acceleration and
+    torque mode: the command is the numpy oracle's at each of 5 random states. (The oracle has no second level:
+    hierarchical mode's is tested against HierarchicalController in test_engine.py.)"""
+    from wbcvfi.engine import Controller, DistanceConstraint, PositionTask
+    from wbcvfi.engine.oracle import NumpyOracle
+    from wbcvfi.vfi import DistancePair, RobotPrimitive, StaticObstacle, plane_state
+
+    robot = load_robot("ur5")
+    pair = DistancePair("floor", RobotPrimitive("point", "tool0"), StaticObstacle("plane", plane_state(
+        [0, 0, -0.2], [0, 0, 1]).value))
+    calls = []
+    b = 2.0 if mode == "velocity" else 40.0  # [rad/s], [rad/s²]
+    bounds = lambda q, v, e: calls.append(1) or (-np.full(6, b), np.full(6, b))  # noqa: E731
+    ctrl = Controller(robot, mode=mode, task=PositionTask("tool0", [0.3, 0.3, 0.2]),
+                      constraints=[DistanceConstraint("floor", [pair], d_safe=0.05)], kp=16.0, kd=8.0, eta=1.0,
+                      bounds=bounds)
+    oracle = NumpyOracle(ctrl)
+    rng = np.random.default_rng(7)
+    for k in range(5):
+        q = robot.q0 + rng.normal(0, 0.3, 6)
+        v = None if mode == "velocity" else rng.normal(0, 0.3, 6)
+        n0 = len(calls)
+        u = ctrl.step(q, v, 0.01 * k)
+        assert len(calls) == n0 + 1  # (the oracle calls it too)
+        u0 = oracle.step(q, v, 0.01 * k)
+        assert np.abs(u - u0).max() <= 1e-6 * (1.0 + np.abs(u0).max())

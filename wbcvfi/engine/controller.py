@@ -367,7 +367,7 @@ class Controller(RowReports):
         return command_box(self.limits, self.model, self.order, q, v, *self._user_box(q, v, e), lim)
 
     def _assemble(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
-        """The step's QP data (v, jets, m, target, rows, the arguments of ``JetQP.solve_at`` after ``solve``, M, n):
+        """The step's QP data (v, the arguments of ``JetQP.solve_at`` in its order with ``solve`` True, M, n):
         the user's box, the joint-limit tables with q, v, the velocity/acceleration limit and, in torque mode, M and
         n for the effort rows (all formed in the QP's compiled call), the equalities and the off rows."""
         if not (self._finite_in_program and type(q) is np.ndarray and q.dtype is _F8 and q.shape == self._q_shape
@@ -394,19 +394,22 @@ class Controller(RowReports):
                 self._contact_mn = (M, nle)
                 M, nle = P.dot(M), P.dot(nle)
         limits = self.limits
-        effort = M is not None and limits.effort
         tables = limits.tables(self.model)  # (built once per model: JointLimits' own cache)
         if self.order == 1:
-            args = (None, E, f, offmask, tables, q, None, self.velocity_limit, None, None)
+            call = (jets, tj.shape[0], target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, None,
+                    self.velocity_limit, None, None)
+        elif M is not None and limits.effort:
+            call = (jets, tj.shape[0], target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, v,
+                    self.acceleration_limit, M, nle)
         else:
-            args = (None, E, f, offmask, tables, q, v, self.acceleration_limit,
-                    M if effort else None, nle if effort else None)
-        return v, jets, tj.shape[0], target, rp, lo, hi, args, M, nle
+            call = (jets, tj.shape[0], target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, v,
+                    self.acceleration_limit, None, None)
+        return v, call, M, nle
 
     def build(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> QPProblem:
         """Assemble the QP of the state (q, v) at time t [s] and return it (rows named) without solving."""
-        _, jets, m, target, rp, lo, hi, args, _, _ = self._assemble(q, v, t)
-        self.qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], False, *args[4:])
+        call = self._assemble(q, v, t)[1]
+        self.qp.solve_at(*call[:12], False, *call[13:])
         return self.qp.problem()
 
     def warm_up(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> None:
@@ -427,15 +430,15 @@ class Controller(RowReports):
 
         When the constraints cannot all hold, the task is given up for that step and the command minimises
         the safety rows' violations around braking (``qp.last_braking``; the rows in ``qp.last_relaxed``)."""
-        v, jets, m, target, rp, lo, hi, args, M, nle = self._assemble(q, v, t)
+        v, call, M, nle = self._assemble(q, v, t)
         qp = self.qp
         if self.order == 2:  # q̈ = −k q̇ (formed only if the step brakes)
             qp.brake_at(self.brake_gain, v)
         else:
             qp.brake = None
-        u = qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], True, *args[4:])
+        u = qp.solve_at(*call)
         if self.level2 is not None:  # (u finite: JetQP.solve_at returns no NaN/inf, it raises NonFiniteError)
-            u = self._level2(np.concatenate(jets) if type(jets) is tuple else jets, m, rp, lo, hi, args, v, u)
+            u = self._level2(call, v, u)
         if self.dynamics is None:
             self.last_acceleration = u if self.order == 2 else None
             return u
@@ -449,12 +452,13 @@ class Controller(RowReports):
         self.last_acceleration = u
         return tau
 
-    def _level2(self, jets: np.ndarray, m: int, rp: RowParameters, lo: Any, hi: Any, args: tuple, v: np.ndarray,
-                u1: np.ndarray) -> np.ndarray:
+    def _level2(self, call: tuple, v: np.ndarray, u1: np.ndarray) -> np.ndarray:
         """The second level (3.6): min ||q̈ + α q̇||² subject to J q̈ = J u₁ (the task's level-1 acceleration
-        kept) and every level-1 row, bound and equality (``args``: level 1's, as :meth:`_assemble` gives them)."""
+        kept) and every level-1 row, bound and equality (``call``: level 1's ``solve_at`` arguments, as
+        :meth:`_assemble` gives them)."""
         n = self.n
-        c_names, E, f, off, limits, q, vv, a_max, M, nle = args
+        jets, m, _, rp, lo, hi, _, _, c_names, E, f, off, _, limits, q, vv, a_max, M, nle = call
+        jets = np.concatenate(jets) if type(jets) is tuple else jets
         J = jets[:m, 3:]
         jets2 = np.vstack([np.hstack([np.zeros((n, 2)), (self.alpha * v)[:, None], np.eye(n)]), jets[m:]])
         E = J if E is None else np.vstack([E, J])
