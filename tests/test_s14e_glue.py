@@ -184,3 +184,22 @@ def test_modes_with_a_user_box_are_the_numpy_oracles(mode):
         assert len(calls) == n0 + 1  # (the oracle calls it too)
         u0 = oracle.step(q, v, 0.01 * k)
         assert np.abs(u - u0).max() <= 1e-6 * (1.0 + np.abs(u0).max())
+
+
+def test_torque_is_pinocchios_n_plus_m_times_the_acceleration_bit_for_bit():
+    """sovfi, 10 steps: τ is bit for bit ``n + M q̈`` in numpy with q̈ = ``last_acceleration`` and (M, n) from
+    Pinocchio's CRBA (upper triangle mirrored) and RNEA(q, v, 0) on a fresh Data; τ is a fresh array each step."""
+    ctrl, scene, plant = _sovfi()
+    model = scene.robot.model
+    data = model.createData()
+    last = None
+    for _ in range(10):
+        s = plant.state
+        tau = ctrl.step(s.q, s.v, s.t)
+        M = pin.crba(model, data, s.q).copy()
+        M = np.triu(M) + np.triu(M, 1).T
+        n = pin.rnea(model, data, s.q, s.v, np.zeros(model.nv)).copy()
+        np.testing.assert_array_equal(tau, n + M.dot(ctrl.last_acceleration))
+        assert tau is not last and tau is not ctrl.last_acceleration and tau.flags.owndata
+        last = tau
+        plant.step(tau)

@@ -222,8 +222,9 @@ class Controller(RowReports):
         if self._has_external:
             last = self._poses_last  # (the last step's task, active equalities and a copy of them: its answer)
             ae = self.active_equalities
-            poses = self._poses or (last[3] if last[0] is task and last[1] is ae and last[2] == ae
-                                    else self._needs_poses(task))
+            poses = self._poses or ((ae or not task.compiled)  # (else: no equality, a compiled task: no poses)
+                                    and (last[3] if last[0] is task and last[1] is ae and last[2] == ae
+                                         else self._needs_poses(task)))
             if poses:
                 kin.update(q, vv)
             else:  # (q, v checked above: the items read only them, no pass; Pinocchio's placements when read)
@@ -442,7 +443,8 @@ class Controller(RowReports):
         if self.dynamics is None:
             self.last_acceleration = u if self.order == 2 else None
             return u
-        tau = nle + M.dot(u)
+        tau = M.dot(u)
+        tau += nle  # (= nle + M u, bit for bit: IEEE addition commutes; no second array)
         if self.n_base:
             M0, n0 = self._contact_mn
             self.last_contact_forces = self._contact_map.dot(M0.dot(u) + n0)

@@ -251,8 +251,7 @@ class Kinematics(PrimitiveRows):
         # (the placements' q: a copy, as a caller may change its array in place before data is read)
         self._q_placed = q.copy() if placed is None else placed
         self.placements_current = self.poses_current = False
-        self._X = self._X_any = self._Xi = self._XiS = self._XX = self._XiT = None
-        self._T = self._Xi_dot = None
+        self._X = self._X_any = self._Xi = self._XiS = self._XX = self._XiT = self._T = self._Xi_dot = None
         self._cross, self._fused = {}, None
         return self
 
