@@ -74,7 +74,7 @@ class Controller(RowReports):
             raise ShapeError(f"unknown controller mode {mode!r}; valid choices: {', '.join(MODES)}")
         self.model = getattr(robot, "model", robot)
         self.mode, self.n = mode, self.model.nv
-        self._q_shape = (self.model.nq,)
+        self._q_shape, self._v_shape = (self.model.nq,), (self.model.nv,)
         self.order = 1 if mode == "velocity" else 2
         if hierarchy_alpha is not None and mode == "velocity":
             raise ShapeError("hierarchy_alpha: the two-level controller (3.5)-(3.6) is acceleration-level "
@@ -105,8 +105,9 @@ class Controller(RowReports):
         self._no_jets = np.zeros((0, 3 + self.n))
         self._views: tuple = (None, None, {})  # (the program's jets array, its values column, task -> (task, rows))
         self._zeros: dict[int, np.ndarray] = {}  # the zero targets of the external tasks, per row count (read only)
-        self._monitor_slots = [CompiledMonitor(it.c, it.rows) if it.kind != plan.EXTERNAL else None
-                               for it in self._plan]
+        self._monitor_slots = [CompiledMonitor(it.c, it.rows) if it.kind != plan.EXTERNAL else RowsMonitor(it.c, i)
+                               for i, it in enumerate(self._plan)]  # (external: replaced unless monitor_from_rows)
+        self.rows_values: list[Any] = [None] * len(self._plan)  # the step's (d, q, state) of each RowsMonitor
         self.compiled_values: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))  # the step's (d, q)
         self.task = task if task is not None else (all_tasks[0] if all_tasks else None)
         self.enforced = set(names)
@@ -217,15 +218,17 @@ class Controller(RowReports):
         task = self.task
         if task is None:
             raise ShapeError("Controller: no task")
+        qc = q.copy()  # (the step's own copy of q: the monitors' and the kinematics' placements', none writes it)
         if self._has_external:
             last = self._poses_last  # (the last step's task, active equalities and a copy of them: its answer)
             ae = self.active_equalities
-            poses = self._poses or (last[3] if last[0] is task and last[1] is ae and last[2] == ae
-                                    else self._needs_poses(task))
+            poses = self._poses or ((ae or not task.compiled)  # (else: no equality, a compiled task: no poses)
+                                    and (last[3] if last[0] is task and last[1] is ae and last[2] == ae
+                                         else self._needs_poses(task)))
             if poses:
                 kin.update(q, vv)
             else:  # (q, v checked above: the items read only them, no pass; Pinocchio's placements when read)
-                kin.set_state(q, vv)
+                kin.set_state(q, vv, qc)
             self.updated_kinematics = poses
         else:
             self.updated_kinematics = False
@@ -257,7 +260,6 @@ class Controller(RowReports):
         if enforced is not self._enforced_as[0] or enforced != self._enforced_as[1]:  # (a new or changed set)
             lay = self._plan_layout(enforced)
         # the compiled rows' values and q (v): the monitors are built when read from these copies (deferred.py)
-        qc = q.copy()
         self.compiled_values = (views[1].copy(), qc)
         vc = None
         monitors = self._monitor_slots.copy()
@@ -287,18 +289,18 @@ class Controller(RowReports):
                     cj = c.jets(kin, t, vv)
                 else:
                     cj = terms_to_jets(c.evaluate(kin, t, self.order == 2), vv, c.use_residual)
-                k = cj.shape[0]
+                k, dv = cj.shape[0], cj[:, 0]
                 if c.monitor_from_rows:  # built when read, from this step's row values (deferred.py)
-                    monitors[it.index] = RowsMonitor(c, cj[:, 0].copy(), qc, c.monitor_state())
+                    self.rows_values[it.index] = (dv.copy(), qc, c.monitor_state())  # (its slot: a RowsMonitor)
                     if k == 0:
                         continue
                     rnames = c.qp_names(k, None)
                 else:
-                    mon = monitors[it.index] = c.monitor(cj[:, 0], q)
+                    mon = monitors[it.index] = c.monitor(dv, q)
                     if k == 0:
                         continue
                     rnames = c.qp_names(k, mon)
-                o = c.off_rows(cj[:, 0])
+                o = c.off_rows(dv)
             row_jets.append(cj)
             dyn.append((it, k, rnames))
             if o is not None:
@@ -366,10 +368,12 @@ class Controller(RowReports):
         return command_box(self.limits, self.model, self.order, q, v, *self._user_box(q, v, e), lim)
 
     def _assemble(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
-        """The step's QP data (v, jets, m, target, rows, the arguments of ``JetQP.solve_at`` after ``solve``, M, n):
+        """The step's QP data (v, the arguments of ``JetQP.solve_at`` in its order with ``solve`` True, M, n):
         the user's box, the joint-limit tables with q, v, the velocity/acceleration limit and, in torque mode, M and
         n for the effort rows (all formed in the QP's compiled call), the equalities and the off rows."""
-        q, v = self._checked(q, v)
+        if not (self._finite_in_program and type(q) is np.ndarray and q.dtype is _F8 and q.shape == self._q_shape
+                and (self.order == 1 or (type(v) is np.ndarray and v.dtype is _F8 and v.shape == self._v_shape))):
+            q, v = self._checked(q, v)  # (else as _checked returns them: finite tested in the program's call)
         tj, target, row_jets, rp, offmask = self._evaluate(q, v, t)
         jets = (tj, *row_jets) if row_jets else tj  # (the blocks: JetQP reads them where they lie, no copy)
         lo = hi = None
@@ -391,19 +395,22 @@ class Controller(RowReports):
                 self._contact_mn = (M, nle)
                 M, nle = P.dot(M), P.dot(nle)
         limits = self.limits
-        effort = M is not None and limits.effort
         tables = limits.tables(self.model)  # (built once per model: JointLimits' own cache)
         if self.order == 1:
-            args = (None, E, f, offmask, tables, q, None, self.velocity_limit, None, None)
+            call = (jets, tj.shape[0], target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, None,
+                    self.velocity_limit, None, None)
+        elif M is not None and limits.effort:
+            call = (jets, tj.shape[0], target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, v,
+                    self.acceleration_limit, M, nle)
         else:
-            args = (None, E, f, offmask, tables, q, v, self.acceleration_limit,
-                    M if effort else None, nle if effort else None)
-        return v, jets, tj.shape[0], target, rp, lo, hi, args, M, nle
+            call = (jets, tj.shape[0], target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, v,
+                    self.acceleration_limit, None, None)
+        return v, call, M, nle
 
     def build(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> QPProblem:
         """Assemble the QP of the state (q, v) at time t [s] and return it (rows named) without solving."""
-        _, jets, m, target, rp, lo, hi, args, _, _ = self._assemble(q, v, t)
-        self.qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], False, *args[4:])
+        call = self._assemble(q, v, t)[1]
+        self.qp.solve_at(*call[:12], False, *call[13:])
         return self.qp.problem()
 
     def warm_up(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> None:
@@ -424,19 +431,20 @@ class Controller(RowReports):
 
         When the constraints cannot all hold, the task is given up for that step and the command minimises
         the safety rows' violations around braking (``qp.last_braking``; the rows in ``qp.last_relaxed``)."""
-        v, jets, m, target, rp, lo, hi, args, M, nle = self._assemble(q, v, t)
+        v, call, M, nle = self._assemble(q, v, t)
         qp = self.qp
         if self.order == 2:  # q̈ = −k q̇ (formed only if the step brakes)
             qp.brake_at(self.brake_gain, v)
         else:
             qp.brake = None
-        u = qp.solve_at(jets, m, target, rp, lo, hi, None, None, *args[:4], True, *args[4:])
+        u = qp.solve_at(*call)
         if self.level2 is not None:  # (u finite: JetQP.solve_at returns no NaN/inf, it raises NonFiniteError)
-            u = self._level2(np.concatenate(jets) if type(jets) is tuple else jets, m, rp, lo, hi, args, v, u)
+            u = self._level2(call, v, u)
         if self.dynamics is None:
             self.last_acceleration = u if self.order == 2 else None
             return u
-        tau = nle + M.dot(u)
+        tau = M.dot(u)
+        tau += nle  # (= nle + M u, bit for bit: IEEE addition commutes; no second array)
         if self.n_base:
             M0, n0 = self._contact_mn
             self.last_contact_forces = self._contact_map.dot(M0.dot(u) + n0)
@@ -446,12 +454,13 @@ class Controller(RowReports):
         self.last_acceleration = u
         return tau
 
-    def _level2(self, jets: np.ndarray, m: int, rp: RowParameters, lo: Any, hi: Any, args: tuple, v: np.ndarray,
-                u1: np.ndarray) -> np.ndarray:
+    def _level2(self, call: tuple, v: np.ndarray, u1: np.ndarray) -> np.ndarray:
         """The second level (3.6): min ||q̈ + α q̇||² subject to J q̈ = J u₁ (the task's level-1 acceleration
-        kept) and every level-1 row, bound and equality (``args``: level 1's, as :meth:`_assemble` gives them)."""
+        kept) and every level-1 row, bound and equality (``call``: level 1's ``solve_at`` arguments, as
+        :meth:`_assemble` gives them)."""
         n = self.n
-        c_names, E, f, off, limits, q, vv, a_max, M, nle = args
+        jets, m, _, rp, lo, hi, _, _, c_names, E, f, off, _, limits, q, vv, a_max, M, nle = call
+        jets = np.concatenate(jets) if type(jets) is tuple else jets
         J = jets[:m, 3:]
         jets2 = np.vstack([np.hstack([np.zeros((n, 2)), (self.alpha * v)[:, None], np.eye(n)]), jets[m:]])
         E = J if E is None else np.vstack([E, J])
