@@ -99,3 +99,16 @@ def test_row_log_replace_checks_the_rows():
     np.testing.assert_array_equal(sig["row:r2"], [4.0, 2.0])
     with pytest.raises(KeyError, match="differ"):
         log.replace(1, 0, Monitor(["r1", "x"], np.zeros(2), np.zeros(2), np.zeros(2), "m"))
+
+
+def test_logged_obstacle_positions_are_the_closed_form(sovfi_run):
+    """§4.1's ball p(t) = p(0) − (b sin²(ωt) + a t) axis (the YAML's values), at every logged t."""
+    cfg, res = sovfi_run
+    motion = cfg["obstacles"]["ball"]["motion"]
+    t = res.signals["t"]
+    a, b, w = motion["a"], motion["b"], motion["omega"]
+    axis = np.asarray(motion["axis"], float) / np.linalg.norm(motion["axis"])
+    expected = np.asarray(motion["start"], float) - (b * np.sin(w * t) ** 2 + a * t)[:, None] * axis
+    np.testing.assert_allclose(res.signals["obstacles/ball"], expected, rtol=0, atol=1e-15)
+    keys = list(res.signals)
+    assert keys.index("obstacles/ball") > max(i for i, k in enumerate(keys) if k.startswith("von:"))  # (after the rows)

@@ -1,9 +1,10 @@
 """The observations a run logs at every step but computes after its control loop, at the recorded states.
 
-Two of the runner's per-step observations are pure functions of the step's state (q, v, t) and do not feed back
-into the loop: coal's exact distances of the far pairs (the step monitors them by their broad-phase lower bounds,
-:meth:`~wbcvfi.engine.items.CoalConstraint.exact_monitor` gives the logs the exact ones) and the collision check of
-the real geometry (:class:`~wbcvfi.vfi.geometry.CollisionChecker`). Computed between two control steps they cost
+Some of the runner's per-step observations are pure functions of the step's state (q, v, t) and do not feed back
+into the loop: the obstacles' positions (:func:`obstacle_positions`), coal's exact distances of the far pairs (the
+step monitors them by their broad-phase lower bounds, :meth:`~wbcvfi.engine.items.CoalConstraint.exact_monitor`
+gives the logs the exact ones) and the collision check of the real geometry
+(:class:`~wbcvfi.vfi.geometry.CollisionChecker`). Computed between two control steps they cost
 the next step through the caches what they evict, as a real controller's logging would if it ran in the control
 thread (``docs/PERFORMANCE.md``, session 14: in one closed loop whose steps are followed at random by the work or
 not, the step after the far pairs' distances took +6.0 µs, after the collision check +7.0, after both +13.5 on
@@ -23,7 +24,14 @@ import numpy as np
 
 from wbcvfi.runner.rowlog import RowLog
 
-__all__ = ["AfterLoop"]
+__all__ = ["AfterLoop", "obstacle_positions"]
+
+
+def obstacle_positions(obstacles: dict[str, tuple[Any, dict[str, Any]]], t: np.ndarray) -> dict[str, np.ndarray]:
+    """``obstacles/<name>`` (T, 3) [m]: the position p(t) of every obstacle with a shape at the logged times t (T,)
+    [s] (an obstacle's state is a function of t: :class:`~wbcvfi.vfi.obstacles.Obstacle`), for the logs."""
+    return {f"obstacles/{n}": np.stack([np.array(o.position(float(tk))[0], dtype=float) for tk in t])
+            for n, (o, spec) in obstacles.items() if spec.get("shape") and hasattr(o, "position")}
 
 
 class AfterLoop:

@@ -24,7 +24,7 @@ from wbcvfi.reports._common import single_threaded_blas
 from wbcvfi.vfi.types import DistanceTerms
 from wbcvfi.engine.cdts import relative_pose_drift
 from wbcvfi.engine.realtime import CollectBetweenSteps
-from wbcvfi.runner.after_loop import AfterLoop
+from wbcvfi.runner.after_loop import AfterLoop, obstacle_positions
 from wbcvfi.runner.phases import Schedule
 from wbcvfi.runner.rowlog import RowLog
 from wbcvfi.runner.scene import Scene, build_scene
@@ -200,8 +200,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             rows_log.append(mons, phase.enforced)
             task_e = ctrl.last_task_error
             acc = ctrl.last_acceleration if mode == "torque" else (u - s.v) / dt
-            obs = {f"obstacles/{n}": o.position(t)[0] for n, (o, spec) in scene.obstacles.items()
-                   if spec.get("shape") and hasattr(o, "position")}
+            obs = {}  # (the obstacles' positions, functions of t: after the loop, obstacle_positions)
             if scene.cdts is not None:  # drift of the CDTS relative pose from its initial value
                 x_rel = scene.cdts.update().x_rel
                 if x_rel0 is None:
@@ -226,7 +225,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     collided, collisions = after.finish()  # (the logs' exact distances and the collision checks: after_loop.py)
     sig = rec.arrays()
     sig["collided"] = collided
-    sig = _with_rows(sig, rows_log.signals())
+    sig = _with_rows(sig, {**rows_log.signals(), **obstacle_positions(scene.obstacles, sig["t"])})
     sig["step_us"] = np.asarray(step_us)  # the engine's step time [µs] (timing, not a state)
     names, groups = rows_log.row_names(), rows_log.groups()
     units, bounds = rows_log.units_bounds()
@@ -261,8 +260,9 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
 
 
 def _with_rows(sig: dict[str, np.ndarray], rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The run's signals with the rows' (:class:`~wbcvfi.runner.rowlog.RowLog`) after ``collided``, where the
-    step's record had them: t, q, v, u, a, e, phase, collided, the rows, the obstacles, the equalities."""
+    """The run's signals with the rows' (:class:`~wbcvfi.runner.rowlog.RowLog`) and the obstacles' after
+    ``collided``: t, q, v, u, a, e, phase, collided, the rows, the obstacles, the CDTS drift, the support area, the
+    equalities."""
     out: dict[str, np.ndarray] = {}
     for key, val in sig.items():
         out[key] = val
