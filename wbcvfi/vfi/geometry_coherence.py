@@ -37,7 +37,7 @@ import coal
 import numba
 import numpy as np
 
-from wbcvfi.address_table import shaped
+from wbcvfi.address_table import cview
 from wbcvfi.vfi.geometry_rows import polytope_vertices
 
 __all__ = ["coherence_margin", "geometry_reach", "reaches"]
@@ -93,7 +93,7 @@ def reaches(geometries: Sequence[Any], centres: np.ndarray) -> np.ndarray:
 def coherence_arrays(F, QF, k, g, af, aq):  # noqa: ANN001, ANN201, PLR0913
     """The bound's arrays packed by :class:`~wbcvfi.vfi.geometry_step.CoalStep`: reach (g,) [m] and margin (2,) at
     offset af of F, d0 (k,) [m] and M0 (k, 2, 12) at offset aq of QF."""
-    return F[af:af + g], F[af + g:af + g + 2], QF[aq:aq + k], shaped(QF[aq + k:aq + 25 * k], (k, 2, 12))
+    return F[af:af + g], F[af + g:af + g + 2], QF[aq:aq + k], cview(QF, aq + k, (k, 2, 12))
 
 
 @numba.njit(inline="always", **_JIT)

@@ -259,7 +259,7 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
                 zeta_dot[r] += 2.0 * _dot3(cx, uf) - ks
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _box_separation(R, box_half, g1, g2, dc, a):  # noqa: ANN001, ANN202
     """The largest separation [m] of the oriented bounding boxes of geometries g1, g2 (centre line dc = c2 − c1 [m])
     along the centre line and the 6 box axes (BroadPhase): |a·dc| − Σ h1_i |a·e1_i| − Σ h2_i |a·e2_i| (a: (3,)
@@ -285,6 +285,10 @@ def _box_separation(R, box_half, g1, g2, dc, a):  # noqa: ANN001, ANN202
     return best
 
 
+#: the float64 size of :func:`_lower_bounds_into`'s scratch
+LOWER_BOUNDS_SCRATCH = 15
+
+
 @numba.njit(**_JIT)
 def _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, out, cutoff=np.inf):  # noqa: ANN001, ANN201
     """Lower bounds (k,) of the pair distances (BroadPhase): bounding spheres |c1 − c2| − r1 − r2 (−inf if
@@ -292,11 +296,17 @@ def _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, out, 
     its SDF) or a halfspace (kind 2, n·x − offset) minus the sphere's radius, and to the separation of the two
     oriented bounding boxes (:func:`_box_separation`) where both are bounded (box_half ≥ 0). A pair whose spheres'
     bound is above ``cutoff`` [m] keeps it (not raised: the coal step's broad phase, which only needs to know that
-    the bound is past its threshold)."""
-    c = np.empty((2, 3))
-    x = np.empty(3)
-    dc = np.empty(3)
-    axis = np.empty(3)
+    the bound is past its threshold). (:func:`_lower_bounds_into` with its scratch allocated here.)"""
+    _lower_bounds_into(R, pos, centre, radius, kind, half, plane, box_half, pg, out, cutoff,
+                       np.empty(LOWER_BOUNDS_SCRATCH))
+
+
+@numba.njit(**_JIT_NO_RC)
+def _lower_bounds_into(R, pos, centre, radius, kind, half, plane, box_half, pg, out, cutoff, w):  # noqa: ANN001, ANN201
+    """:func:`_lower_bounds` with the caller's scratch w (≥ :data:`LOWER_BOUNDS_SCRATCH`,) float64 (1-d,
+    C-contiguous; overwritten): allocates nothing (no reference counting)."""
+    c = cview(w, 0, (2, 3))
+    x, dc, axis = w[6:9], w[9:12], w[12:15]
     for i in range(pg.shape[0]):
         for s in range(2):
             g = pg[i, s]

@@ -22,7 +22,7 @@ import numba
 import numpy as np
 
 from wbcvfi.address_table import JIT_NO_REFCOUNT
-from wbcvfi.kinematics.compiled import forward_pass, pose_entries
+from wbcvfi.kinematics.compiled import forward_pass_into, pose_entries
 from wbcvfi.vfi.compiled_world import sinusoid_point
 
 __all__ = ["compiled_placements", "forward_placements", "place_geometries", "place_point", "place_sinusoid"]
@@ -58,14 +58,14 @@ def place_geometries(X, geom_joint, local, raw, R, pos):  # noqa: ANN001, ANN201
             out[9 + c] = pos[i, c]
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT_NO_REFCOUNT)
 def forward_placements(forward, q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot,
-                       geom_joint, local, raw, R, pos):  # noqa: ANN001, ANN201, PLR0913
-    """The compiled forward pass at (q, v) into X, axes, T, Tdot if ``forward`` (else X is already at q: nothing
-    allocated; with it, the pass's scratch), then :func:`place_geometries` (which allocates nothing and compiles without
-    reference counting; this kernel keeps it: the pass allocates its scratch when it runs)."""
+                       geom_joint, local, raw, R, pos, W):  # noqa: ANN001, ANN201, PLR0913
+    """The compiled forward pass at (q, v) into X, axes, T, Tdot if ``forward`` (else X is already at q;
+    :func:`~wbcvfi.kinematics.compiled.forward_pass_into` with the caller's scratch W (5, 8), overwritten), then
+    :func:`place_geometries`. Allocates nothing (no reference counting)."""
     if forward:
-        forward_pass(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot)
+        forward_pass_into(q, v, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, W)
     place_geometries(X, geom_joint, local, raw, R, pos)
 
 

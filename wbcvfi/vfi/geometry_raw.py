@@ -30,10 +30,13 @@ import numba
 import numpy as np
 import pinocchio as pin
 
+from wbcvfi.address_table import JIT_NO_REFCOUNT
+
 __all__ = ["object_placement_view", "placement_view", "read_results", "result_layout", "result_view",
            "unpack_placements"]
 
 _JIT = {"cache": True, "nogil": True}
+_JIT_NO_RC = JIT_NO_REFCOUNT  # (no reference counting: kernels that allocate nothing; wbcvfi.address_table)
 _F8 = 8  # bytes of a double
 
 
@@ -141,7 +144,7 @@ def result_view(gd: pin.GeometryData) -> tuple[np.ndarray, int, int, int] | None
     return view, (od - lo) // _F8, -lo // _F8, (op - lo) // _F8
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def read_results(raw, cd, cn, cp, active, wanted, limit, d, p1, n, read):  # noqa: ANN001, ANN201
     """From the results view ``raw`` (k, W): d[i] of the ``active`` pairs, and p1[i], n[i] (read[i] True) of
     those also ``wanted`` whose distance is not beyond ``limit`` [m] (a NaN distance is read); the other entries

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from wbcvfi.address_table import JIT_NO_REFCOUNT
 from wbcvfi.vfi.geometry_compiled import KIND_NAMES
 from wbcvfi.vfi.geometry_pairs_numpy import fill_skipped
 from wbcvfi.vfi.geometry_rows import VertexRow
@@ -18,6 +19,7 @@ from wbcvfi.vfi.geometry_rows import VertexRow
 __all__ = ["CoalQueryWarning", "PairResults", "Witnesses", "failed_queries", "finish_query", "row_name"]
 
 _JIT = {"cache": True, "nogil": True}
+_JIT_NO_RC = JIT_NO_REFCOUNT  # (no reference counting: kernels that allocate nothing; wbcvfi.address_table)
 
 
 class CoalQueryWarning(UserWarning):
@@ -44,7 +46,7 @@ class Witnesses:
     d: np.ndarray
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _finish_query(d, p1, n, queried, read, lb, absurd, bad, measured):  # noqa: ANN001, ANN201
     """After coal's queries of the ``queried`` pairs (witnesses ``read`` for some): failed queries into ``bad``
     (non-finite or absurd d of a queried pair, non-finite witnesses of a read one), the other pairs' d = lb, NaN

@@ -53,12 +53,12 @@ import numba
 import numpy as np
 import pinocchio as pin
 
-from wbcvfi.address_table import b1, f8, i8, shaped
+from wbcvfi.address_table import JIT_NO_REFCOUNT, cview, table_view
 from wbcvfi.errors import WbcvfiError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled import _classify
 from wbcvfi.vfi.geometry_coherence import coherence_arrays, coherence_margin, reaches, remember
-from wbcvfi.vfi.geometry_compiled_rows import _assemble
+from wbcvfi.vfi.geometry_compiled_rows import LOWER_BOUNDS_SCRATCH, _assemble
 from wbcvfi.vfi.geometry_place import forward_placements
 from wbcvfi.vfi.geometry_step_layout import (
     _OFFSETS,
@@ -86,6 +86,13 @@ from wbcvfi.vfi.geometry_step_args import (  # noqa: F401 - _placements_broad, v
 __all__ = ["CoalStep", "violation_into"]
 
 _JIT = {"cache": True, "nogil": True}
+#: the step's kernels allocate nothing (their scratch: the end of AF, AI) and compile without numba's reference
+#: counting (:data:`~wbcvfi.address_table.JIT_NO_REFCOUNT`): no atomic count on each array view and argument, and
+#: no meminfo made for each array argument from Python
+_JIT_NO_RC = JIT_NO_REFCOUNT
+#: the float64 scratch of :func:`_place_arrays` at the start of the rows' scratch: the forward pass's (5, 8), the
+#: broad phase's bounds' (:data:`~wbcvfi.vfi.geometry_compiled_rows.LOWER_BOUNDS_SCRATCH`)
+_PLACE_SCRATCH = 40 + LOWER_BOUNDS_SCRATCH
 
 
 # ------------------------------------------------------------------------------------------ packing
@@ -101,30 +108,35 @@ _TABLE = ("X", "axes", "T", "Tdot", "support", "local", "oMg", "AF", "AI", "AB",
 
 @numba.njit(inline="always", **_JIT)
 def _table(P):  # noqa: ANN001, ANN202
-    """The arrays of an argument table :data:`_TABLE` at their shapes."""
-    dims = i8(P, 10, P[20])
+    """The arrays of an argument table :data:`_TABLE` at their shapes (:func:`~wbcvfi.address_table.table_view`:
+    no meminfo)."""
+    f, i, b = np.float64, np.int64, np.bool_
+    dims = table_view(P, 10, 0, (P[20],), i)
     k, g, nv, nj, ne = dims[0], dims[1], dims[6], dims[18], P[21]
-    return (shaped(f8(P, 0, 8 * nj), (nj, 8)), shaped(f8(P, 1, 6 * nv), (nv, 6)), shaped(f8(P, 2, 6 * nj), (nj, 6)),
-            shaped(f8(P, 3, 6 * nj), (nj, 6)), shaped(b1(P, 4, nj * nv), (nj, nv)), shaped(f8(P, 5, 12 * g), (g, 12)),
-            shaped(f8(P, 6, 12 * g), (g, 12)), f8(P, 7, P[17]), i8(P, 8, P[18]), b1(P, 9, P[19]), dims, b1(P, 11, k),
-            shaped(f8(P, 12, 6 * ne), (ne, 2, 3)), f8(P, 13, P[22]), b1(P, 14, k), b1(P, 15, k), f8(P, 16, 3))
+    return (table_view(P, 0, 0, (nj, 8), f), table_view(P, 1, 0, (nv, 6), f), table_view(P, 2, 0, (nj, 6), f),
+            table_view(P, 3, 0, (nj, 6), f), table_view(P, 4, 0, (nj, nv), b), table_view(P, 5, 0, (g, 12), f),
+            table_view(P, 6, 0, (g, 12), f), table_view(P, 7, 0, (P[17],), f), table_view(P, 8, 0, (P[18],), i),
+            table_view(P, 9, 0, (P[19],), b), dims, table_view(P, 11, 0, (k,), b),
+            table_view(P, 12, 0, (ne, 2, 3), f), table_view(P, 13, 0, (P[22],), f), table_view(P, 14, 0, (k,), b),
+            table_view(P, 15, 0, (k,), b), table_view(P, 16, 0, (3,), f))
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _place_broad(forward, q, vk, P):  # noqa: ANN001, ANN201
     """:func:`_place_arrays` with the arrays of the argument table P (:data:`_TABLE`)."""
     X, axes, T, Tdot, _, local, raw, AF, AI, AB, dims, mask, _, _, _, _, limits = _table(P)
     return _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims, limits[0], P[23] != 0, mask)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims, within, broad, mask):  # noqa: ANN001, ANN201, PLR0913
     """The point kinematics' forward pass at (q, vk) if ``forward`` (its static tables packed in AI, AF), the
     geometry placements from its joint poses into the placements view ``raw`` (g, 12) and the packed R (g, 3, 3),
     pos (g, 3) (:func:`~wbcvfi.vfi.geometry_place.forward_placements`), then :func:`_broad` into the packed lb,
     active (the broad phase's tables and the query's arrays packed in AF, AI, AB: :func:`_layouts`,
-    :data:`_OFFSETS`)."""
+    :data:`_OFFSETS`; the scratch, :data:`_PLACE_SCRATCH`: the rows' at the end of AF)."""
     F, _, QF, _, I, _, _, _, QB = _split(AF, AI, AB, dims)
+    fs = _unpack_scratch(AF, AI, dims)[0]
     parent, jtype, qidx, vidx, jnv, basis, S_local = _unpack_kin(AI, AF, dims)
     R, pos, lb, d, _, _, active, _, _, measured = _unpack_query(QF, QB, dims[0], dims[1])
     centre, radius, kind, half, plane, box_half, pg, geom_joint = _unpack_broad(F, I, dims)
@@ -133,14 +145,15 @@ def _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims
     if coherent:  # (the last step's exact distances and their placements, before they are overwritten)
         remember(R, pos, centre, pg, d, measured, d0, M0)
     forward_placements(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, geom_joint,
-                       local, raw, R, pos)
+                       local, raw, R, pos, cview(fs, 0, (5, 8)))
+    w = fs[40:_PLACE_SCRATCH]
     if coherent:
         return _broad_coherent(R, pos, centre, radius, kind, half, plane, box_half, pg, within, mask, lb, active,
-                               reach, margin, d0, M0)
-    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
+                               reach, margin, d0, M0, w)
+    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active, w)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, Tdot, support, v, second, features,
                moving, use_residual, contact_limit, env_u, jets, fs, ks):  # noqa: ANN001, ANN201, PLR0913
     """Stage 1 (``_classify``), the translating shapes' motion at the rows, stage 2 (``_assemble``) and the jets
@@ -202,7 +215,7 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     return True
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _query_jets(raw, v, second, jets, off, P):  # noqa: ANN001, ANN201
     """:func:`_fused` with the results view ``raw``, v, second, the jets and off rows out, and the arrays and
     settings of the argument table P (:data:`_TABLE`)."""
@@ -211,7 +224,7 @@ def _query_jets(raw, v, second, jets, off, P):  # noqa: ANN001, ANN201
                   P[24] != 0, P[25] != 0, limits[2], env_u, mon, v, second, jets, off)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _fused(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes, T, Tdot, support, features,
            use_residual, contact_limit, env_u, mon, v, second, jets, off):  # noqa: ANN001, ANN201, PLR0913
     """One call after coal's query (the tables, the stage and the query's arrays packed in AF, AI, AB:
@@ -270,6 +283,7 @@ class CoalStep(StepSetup):
         nj = len(kt[0])
         ki, kf = 5 * nj, sum(a.size for a in kt[5:])
         n_fs, n_ks = cp.scratch_sizes(nv)
+        n_fs = max(n_fs, _PLACE_SCRATCH)  # (the rows' scratch also serves _place_arrays, which runs before them)
         # one array per dtype (the compiled calls' arguments): AF = [F | SF | QF | prm | KF | scratch],
         # AI = [I | SI | KI | scratch], AB = [B | SB | QB] (the scratch of _rows_jets: _unpack_scratch)
         self._AF = np.concatenate([_pack(lay["F"], tables, np.float64), np.zeros(size["SF"] + size["QF"]), prm,

@@ -10,11 +10,11 @@ from typing import Any
 import numba
 import numpy as np
 
-from wbcvfi.address_table import address_table
+from wbcvfi.address_table import JIT_NO_REFCOUNT, address_table
 from wbcvfi.errors import ShapeError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_coherence import raise_bounds
-from wbcvfi.vfi.geometry_compiled_rows import _lower_bounds
+from wbcvfi.vfi.geometry_compiled_rows import LOWER_BOUNDS_SCRATCH, _lower_bounds_into
 from wbcvfi.vfi.geometry_place import place_point, place_sinusoid
 from wbcvfi.vfi.geometry_raw import read_results
 from wbcvfi.vfi.geometry_results import _finish_query, finish_query
@@ -22,6 +22,7 @@ from wbcvfi.vfi.geometry_results import _finish_query, finish_query
 __all__ = ["StepSetup", "violation_into"]
 
 _JIT = {"cache": True, "nogil": True}
+_JIT_NO_RC = JIT_NO_REFCOUNT  # (no reference counting: kernels that allocate nothing; wbcvfi.address_table)
 
 
 @numba.njit(**_JIT)
@@ -47,22 +48,23 @@ def _activate(lb, within, broad, mask, active):  # noqa: ANN001, ANN202
 
 
 @numba.njit(inline="always", **_JIT)
-def _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active):  # noqa: ANN001, ANN202
+def _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active, w):  # noqa: ANN001, ANN202
     """The broad phase at the placements R (g, 3, 3), pos (g, 3): lower bounds lb (k,) and active (k,) (without
-    ``broad``: every pair active, lb not computed); returns :func:`_activate`'s (changed, number active)."""
+    ``broad``: every pair active, lb not computed); returns :func:`_activate`'s (changed, number active). w: the
+    bounds' scratch (:func:`~wbcvfi.vfi.geometry_compiled_rows._lower_bounds_into`)."""
     if broad:
-        _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
+        _lower_bounds_into(R, pos, centre, radius, kind, half, plane, box_half, pg, lb, np.inf, w)
     return _activate(lb, within, broad, mask, active)
 
 
 @numba.njit(inline="always", **_JIT)
 def _broad_coherent(R, pos, centre, radius, kind, half, plane, box_half, pg, within, mask, lb, active, reach, margin,
-                    d0, M0):  # noqa: ANN001, ANN202, PLR0913
+                    d0, M0, w):  # noqa: ANN001, ANN202, PLR0913
     """:func:`_broad` (with ``broad``) whose bounds ≤ within are raised to the pairs' temporal bounds where those
     exceed it (:func:`~wbcvfi.vfi.geometry_coherence.raise_bounds`: coal's last exact distance d0 (k,) [m] at the
     placements M0 (k, 2, 12), the geometries' reach (g,) [m], the margin (2,)); a pair whose bounding spheres are
     already farther apart than within keeps their bound (no box or halfspace bound: the same pairs skipped)."""
-    _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb, within)
+    _lower_bounds_into(R, pos, centre, radius, kind, half, plane, box_half, pg, lb, within, w)
     raise_bounds(R, pos, centre, reach, margin, pg, within, d0, M0, lb)
     return _activate(lb, within, True, mask, active)
 
@@ -76,10 +78,11 @@ def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, with
             for r in range(3):
                 R[i, r, c] = raw[i, 3 * c + r]
             pos[i, c] = raw[i, 9 + c]
-    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
+    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active,
+                  np.empty(LOWER_BOUNDS_SCRATCH))
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad, measured):  # noqa: ANN001, ANN201
     """coal's results of the ``queried`` pairs from the results view into d, p1, n, read
     (:func:`~wbcvfi.vfi.geometry_raw.read_results`: witnesses of the ``wanted`` ones not beyond ``limit``) and the
@@ -88,7 +91,7 @@ def _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, 
     return _finish_query(d, p1, n, queried, read, lb, absurd, bad, measured)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _off_rows(jets, ok, mon, off):  # noqa: ANN001, ANN201
     """The rows the QP switches off, from the jets' d = jets[:, 0] [m] and mon = (d_safe [m], sign, influence [m];
     inf: none): off[r] = sign (d − d_safe) > influence (past d_safe + influence, the controller's use of

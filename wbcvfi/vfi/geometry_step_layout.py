@@ -1,7 +1,8 @@
 """The packed tables of the coal step (:class:`~wbcvfi.vfi.geometry_step.CoalStep`): the layouts of its three
 arrays (AF float64, AI int64, AB bool: the pairs' static tables, the stages' scratch, the query's arrays, the
 parameters, the forward pass's static tables and the rows' scratch), the offsets kept in ``dims`` and the compiled
-views that unpack them (inline: no call, no copy)."""
+views that unpack them (inline: no call, no copy; :func:`~wbcvfi.address_table.cview`: no meminfo, so they also
+compile in the kernels without reference counting)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from wbcvfi.address_table import shaped
+from wbcvfi.address_table import cview
 
 __all__: list[str] = []
 
@@ -89,8 +90,8 @@ def _unpack_static(I, F, B, k, g, nr, nf, nc):  # noqa: ANN001, ANN201, PLR0914
     FV, at = _take(F, at, 3 * nf)
     CV, at = _take(F, at, 3 * nc)
     flat, eligible = B[:g], B[g:g + k]
-    return (shaped(pg, (k, 2)), gk, fv_start, fv_count, cv_start, cv_count, slot, shaped(joints, (k, 2)), row_pair,
-            env_of_row, grad, ghl, fv_reach, cv_reach, shaped(FV, (nf, 3)), shaped(CV, (nc, 3)), flat, eligible)
+    return (cview(pg, 0, (k, 2)), gk, fv_start, fv_count, cv_start, cv_count, slot, cview(joints, 0, (k, 2)), row_pair,
+            env_of_row, grad, ghl, fv_reach, cv_reach, cview(FV, 0, (nf, 3)), cview(CV, 0, (nc, 3)), flat, eligible)
 
 
 @numba.njit(inline="always", **_JIT)
@@ -109,9 +110,9 @@ def _unpack_stage(SF, SI, SB, k, nr, nv):  # noqa: ANN001, ANN201
     zeta, at = _take(SF, at, nr)
     acc, at = _take(SF, at, nr)
     zeta_dot, at = _take(SF, at, nr)
-    return (shaped(P, (nr, 2, 3)), D, shaped(T1, (k, 3, 2)), shaped(T2, (k, 3, 2)), d_row, gaps,
-            shaped(env_v, (nr, 3)), shaped(env_a, (nr, 3)), shaped(env_om, (nr, 3)), zeta, acc,
-            zeta_dot, shaped(SI[:2 * k], (k, 2)), SI[2 * k:2 * k + nr], shaped(SB[:2 * k], (k, 2)), SB[2 * k:3 * k],
+    return (cview(P, 0, (nr, 2, 3)), D, cview(T1, 0, (k, 3, 2)), cview(T2, 0, (k, 3, 2)), d_row, gaps,
+            cview(env_v, 0, (nr, 3)), cview(env_a, 0, (nr, 3)), cview(env_om, 0, (nr, 3)), zeta, acc,
+            zeta_dot, cview(SI, 0, (k, 2)), SI[2 * k:2 * k + nr], cview(SB, 0, (k, 2)), SB[2 * k:3 * k],
             SB[3 * k:3 * k + nr])
 
 
@@ -133,7 +134,7 @@ def _unpack_query(QF, QB, k, g):  # noqa: ANN001, ANN202
     d, at = _take(QF, at, k)
     p1, at = _take(QF, at, 3 * k)
     n, at = _take(QF, at, 3 * k)
-    return (shaped(R, (g, 3, 3)), shaped(pos, (g, 3)), lb, d, shaped(p1, (k, 3)), shaped(n, (k, 3)), QB[:k],
+    return (cview(R, 0, (g, 3, 3)), cview(pos, 0, (g, 3)), lb, d, cview(p1, 0, (k, 3)), cview(n, 0, (k, 3)), QB[:k],
             QB[k:2 * k], QB[2 * k:3 * k], QB[3 * k:4 * k])
 
 
@@ -147,16 +148,16 @@ def _unpack_broad(F, I, dims):  # noqa: ANN001, ANN202
     half, at = _take(F, at, 3 * g)
     plane, at = _take(F, at, 4 * g)
     box_half, at = _take(F, at, 3 * g)
-    return (shaped(centre, (g, 3)), radius, I[ai:ai + g], shaped(half, (g, 3)), shaped(plane, (g, 4)),
-            shaped(box_half, (g, 3)), shaped(I[:2 * dims[0]], (dims[0], 2)), I[ai + g:ai + 2 * g])
+    return (cview(centre, 0, (g, 3)), radius, I[ai:ai + g], cview(half, 0, (g, 3)), cview(plane, 0, (g, 4)),
+            cview(box_half, 0, (g, 3)), cview(I, 0, (dims[0], 2)), I[ai + g:ai + 2 * g])
 
 
 @numba.njit(inline="always", **_JIT)
 def _unpack_kin(AI, AF, dims):  # noqa: ANN001, ANN202
     """The forward pass's static tables (parent, jtype, qidx, vidx, jnv, basis, S_local) packed in KI and KF."""
     nv, ki, kf, nj = dims[6], dims[16], dims[17], dims[18]
-    basis = shaped(AF[kf:kf + 32 * nj], (nj, 4, 8))
-    S_local = shaped(AF[kf + 32 * nj:kf + 32 * nj + 8 * nv], (nv, 8))
+    basis = cview(AF, kf, (nj, 4, 8))
+    S_local = cview(AF, kf + 32 * nj, (nv, 8))
     return (AI[ki:ki + nj], AI[ki + nj:ki + 2 * nj], AI[ki + 2 * nj:ki + 3 * nj], AI[ki + 3 * nj:ki + 4 * nj],
             AI[ki + 4 * nj:ki + 5 * nj], basis, S_local)
 
