@@ -6,12 +6,14 @@ of AF). Against independent references:
 
 - a step allocates nothing in numba's runtime (no meminfo for an array argument, no np.empty: NRT's allocation
   counters unchanged over :meth:`CoalStep.run`), on a scene with a translating ball, self pairs, a box and a floor,
-  with and without q̇;
+  with and without q̇; nor does the collision checker's compiled broad phase
+  (:class:`~wbcvfi.vfi.geometry_collisions.CollisionChecker`, which still finds coal's collisions);
 - the placements written by the step's own forward pass (the pass's scratch poisoned with NaN before each call)
   equal Pinocchio's ``forwardKinematics`` + ``updateGeometryPlacements``;
-- the bounds with the caller's scratch (:func:`~wbcvfi.vfi.geometry_compiled_rows._lower_bounds_into`, poisoned with
-  NaN) equal the numpy broad phase (:meth:`~wbcvfi.vfi.geometry_rows.BroadPhase.lower_bounds`) where the bounding
-  spheres' bound is not above the cutoff, the spheres' bound (numpy) where it is, and stay below coal's distances.
+- the compiled bounds (:func:`~wbcvfi.vfi.geometry_compiled_rows._lower_bounds`: centres and points as scalars, no
+  scratch) equal the numpy broad phase (:meth:`~wbcvfi.vfi.geometry_rows.BroadPhase.lower_bounds`) where the
+  bounding spheres' bound is not above the cutoff, the spheres' bound (numpy) where it is, and stay below coal's
+  distances.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from numba.core.runtime import _nrt_python, rtsys
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import load_robot
 from wbcvfi.vfi import geometry as geo
-from wbcvfi.vfi.geometry_compiled_rows import LOWER_BOUNDS_SCRATCH, _lower_bounds_into
+from wbcvfi.vfi.geometry_collisions import CollisionChecker
+from wbcvfi.vfi.geometry_compiled_rows import _lower_bounds
 from wbcvfi.vfi.obstacles import SinusoidalLinearObstacle
 
 # rounding of a chain of ~10 rigid-body products of O(1 m) transforms (test_step_placements.py's bound)
@@ -81,6 +84,30 @@ def test_a_step_allocates_nothing_in_numbas_runtime(ur5):
     assert fused >= 20
 
 
+def test_the_collision_checkers_broad_phase_allocates_nothing_and_finds_coals_collisions(ur5):
+    checker = CollisionChecker(ur5, _environment(), self_collision=True)
+    full = CollisionChecker(ur5, _environment(), self_collision=True)
+    full._view = None  # (no broad phase: every pair queried by coal)
+    kin = Kinematics(ur5.model)
+    rng = np.random.default_rng(9)
+    _nrt_python.memsys_enable_stats()
+    found = 0
+    try:
+        for q, _, t in _states(ur5, rng, 30):
+            kin.update(q, None)
+            checker.check(kin, t)  # (the first call checks the placements view)
+            before = rtsys.get_allocation_stats()
+            checker._broad_phase()
+            after = rtsys.get_allocation_stats()
+            assert (after.alloc, after.mi_alloc) == (before.alloc, before.mi_alloc), (before, after)
+            got = sorted((c.geom1, c.geom2) for c in checker.check(kin, t))
+            assert got == sorted((c.geom1, c.geom2) for c in full.check(kin, t))
+            found += len(got)
+    finally:
+        _nrt_python.memsys_disable_stats()
+    assert found > 0
+
+
 def test_the_steps_own_pass_with_poisoned_scratch_places_as_pinocchio(ur5):
     pairs = _pairs(ur5)
     m = pairs._model
@@ -94,7 +121,7 @@ def test_the_steps_own_pass_with_poisoned_scratch_places_as_pinocchio(ur5):
         kin.update(q, v, poses=False)
         step = getattr(pairs, "_step", None)
         if step is not None:
-            step._fs[:] = np.nan  # (the pass's and the bounds' scratch, then the rows')
+            step._fs[:] = np.nan  # (the pass's scratch, then the rows')
             step._cs.key = None  # (the step runs the pass itself)
         if pairs.step_jets(kin, t, v, 0.1, True, True) is None:
             continue
@@ -111,13 +138,12 @@ def test_the_steps_own_pass_with_poisoned_scratch_places_as_pinocchio(ur5):
 
 
 @pytest.mark.parametrize("cutoff", [np.inf, 0.1, -np.inf])
-def test_bounds_with_caller_scratch_against_numpy_and_coal(ur5, cutoff):
+def test_bounds_against_numpy_and_coal(ur5, cutoff):
     pairs = _pairs(ur5)
     m, broad, cp = pairs._model, pairs._broad, pairs._compiled
     kin = Kinematics(ur5.model)
     g = m.pair_geoms
     rng = np.random.default_rng(5)
-    w = np.empty(LOWER_BOUNDS_SCRATCH + 8)
     above = raised = 0
     for s in range(10):
         q, t = ur5.q0 + rng.uniform(-1.2, 1.2, ur5.nq), 0.2 * s
@@ -125,10 +151,9 @@ def test_bounds_with_caller_scratch_against_numpy_and_coal(ur5, cutoff):
         kin.update(q, None, poses=False)
         m.update(kin.data, t)
         R, pos = (np.ascontiguousarray(a) for a in m.placements())
-        w[:] = np.nan
         lb = np.full(len(g), np.nan)
-        _lower_bounds_into(R, pos, cp._centre, cp._radius, cp._kind, cp._half, cp._plane, cp._box_half, cp.pg, lb,
-                           float(cutoff), w[:LOWER_BOUNDS_SCRATCH])
+        _lower_bounds(R, pos, cp._centre, cp._radius, cp._kind, cp._half, cp._plane, cp._box_half, cp.pg, lb,
+                      float(cutoff))
         c = np.einsum("gij,gj->gi", R, broad.centre) + pos
         spheres = np.linalg.norm(c[g[:, 0]] - c[g[:, 1]], axis=1) - broad.rsum
         spheres = np.where(np.isfinite(broad.rsum), spheres, -np.inf)
@@ -137,7 +162,6 @@ def test_bounds_with_caller_scratch_against_numpy_and_coal(ur5, cutoff):
         np.testing.assert_allclose(lb[~past], full[~past], atol=1e-12, rtol=0)
         np.testing.assert_allclose(lb[past], spheres[past], atol=1e-12, rtol=0)
         assert (lb <= d + 1e-9).all()
-        assert np.isnan(w[LOWER_BOUNDS_SCRATCH:]).all()  # (nothing written past the scratch)
         above += int(past.sum())
         raised += int((full[~past] > spheres[~past] + 1e-6).sum())
     if cutoff == np.inf:

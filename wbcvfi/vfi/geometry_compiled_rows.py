@@ -16,6 +16,7 @@ import numpy as np
 
 from wbcvfi.address_table import JIT_NO_REFCOUNT, cview
 from wbcvfi.vfi.compiled import world_point_jets
+from wbcvfi.vfi.geometry_coherence import _world_centre
 from wbcvfi.vfi.geometry_compiled import _G_FLAT, _classify, _flat_table, _geometry_kind, _reach
 from wbcvfi.vfi.geometry_features import DEFAULT_NORMAL_TOL
 from wbcvfi.vfi.geometry_results import failed_queries, finish_query  # (the failure checks; re-exported)
@@ -260,63 +261,56 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
 
 
 @numba.njit(**_JIT_NO_RC)
-def _box_separation(R, box_half, g1, g2, dc, a):  # noqa: ANN001, ANN202
-    """The largest separation [m] of the oriented bounding boxes of geometries g1, g2 (centre line dc = c2 − c1 [m])
-    along the centre line and the 6 box axes (BroadPhase): |a·dc| − Σ h1_i |a·e1_i| − Σ h2_i |a·e2_i| (a: (3,)
-    scratch, the caller's: no allocation per pair)."""
-    length = np.sqrt(dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2])
+def _box_separation(R, box_half, g1, g2, dc0, dc1, dc2):  # noqa: ANN001, ANN202
+    """The largest separation [m] of the oriented bounding boxes of geometries g1, g2 (centre line dc = c2 − c1 [m],
+    by components) along the centre line and the 6 box axes (BroadPhase): |a·dc| − Σ h1_i |a·e1_i| − Σ h2_i |a·e2_i|
+    (the axis a as scalars: no scratch)."""
+    length = np.sqrt(dc0 * dc0 + dc1 * dc1 + dc2 * dc2)
     best = -np.inf
     for axis in range(7):
         if axis == 0:
             if not length > 0.0:
                 continue
-            for m in range(3):
-                a[m] = dc[m] / length
+            a0, a1, a2 = dc0 / length, dc1 / length, dc2 / length
         else:
             g = g1 if axis < 4 else g2
             col = (axis - 1) % 3
-            for m in range(3):
-                a[m] = R[g, m, col]
-        sep = abs(a[0] * dc[0] + a[1] * dc[1] + a[2] * dc[2])
+            a0, a1, a2 = R[g, 0, col], R[g, 1, col], R[g, 2, col]
+        sep = abs(a0 * dc0 + a1 * dc1 + a2 * dc2)
         for g in (g1, g2):
             for j in range(3):
-                sep -= box_half[g, j] * abs(a[0] * R[g, 0, j] + a[1] * R[g, 1, j] + a[2] * R[g, 2, j])
+                sep -= box_half[g, j] * abs(a0 * R[g, 0, j] + a1 * R[g, 1, j] + a2 * R[g, 2, j])
         best = max(best, sep)
     return best
 
 
-#: the float64 size of :func:`_lower_bounds_into`'s scratch
-LOWER_BOUNDS_SCRATCH = 15
+@numba.njit(inline="always", **_JIT)
+def _in_frame(R, pos, g, a, o0, o1, o2):  # noqa: ANN001, ANN202
+    """Component a of the point o [m] in geometry g's frame: (Rᵀ (o − p))_a."""
+    return R[g, 0, a] * (o0 - pos[g, 0]) + R[g, 1, a] * (o1 - pos[g, 1]) + R[g, 2, a] * (o2 - pos[g, 2])
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, out, cutoff=np.inf):  # noqa: ANN001, ANN201
     """Lower bounds (k,) of the pair distances (BroadPhase): bounding spheres |c1 − c2| − r1 − r2 (−inf if
     unbounded), raised to the signed distance of one side's sphere to the other side where that is a box (kind 1,
     its SDF) or a halfspace (kind 2, n·x − offset) minus the sphere's radius, and to the separation of the two
     oriented bounding boxes (:func:`_box_separation`) where both are bounded (box_half ≥ 0). A pair whose spheres'
     bound is above ``cutoff`` [m] keeps it (not raised: the coal step's broad phase, which only needs to know that
-    the bound is past its threshold). (:func:`_lower_bounds_into` with its scratch allocated here.)"""
-    _lower_bounds_into(R, pos, centre, radius, kind, half, plane, box_half, pg, out, cutoff,
-                       np.empty(LOWER_BOUNDS_SCRATCH))
-
-
-@numba.njit(**_JIT_NO_RC)
-def _lower_bounds_into(R, pos, centre, radius, kind, half, plane, box_half, pg, out, cutoff, w):  # noqa: ANN001, ANN201
-    """:func:`_lower_bounds` with the caller's scratch w (≥ :data:`LOWER_BOUNDS_SCRATCH`,) float64 (1-d,
-    C-contiguous; overwritten): allocates nothing (no reference counting)."""
-    c = cview(w, 0, (2, 3))
-    x, dc, axis = w[6:9], w[9:12], w[12:15]
+    the bound is past its threshold). Allocates nothing (the centres and points as scalars; no reference
+    counting)."""
     for i in range(pg.shape[0]):
-        for s in range(2):
-            g = pg[i, s]
-            for a in range(3):
-                c[s, a] = R[g, a, 0] * centre[g, 0] + R[g, a, 1] * centre[g, 1] + R[g, a, 2] * centre[g, 2] + pos[g, a]
-        rs = radius[pg[i, 0]] + radius[pg[i, 1]]
+        g1, g2 = pg[i, 0], pg[i, 1]
+        c00, c01, c02 = (_world_centre(R, pos, centre, g1, 0), _world_centre(R, pos, centre, g1, 1),
+                         _world_centre(R, pos, centre, g1, 2))
+        c10, c11, c12 = (_world_centre(R, pos, centre, g2, 0), _world_centre(R, pos, centre, g2, 1),
+                         _world_centre(R, pos, centre, g2, 2))
+        rs = radius[g1] + radius[g2]
         if np.isfinite(rs):
             dd = 0.0
-            for a in range(3):
-                dd += (c[0, a] - c[1, a]) ** 2
+            dd += (c00 - c10) ** 2
+            dd += (c01 - c11) ** 2
+            dd += (c02 - c12) ** 2
             lb = np.sqrt(dd) - rs
         else:
             lb = -np.inf
@@ -327,30 +321,27 @@ def _lower_bounds_into(R, pos, centre, radius, kind, half, plane, box_half, pg, 
             g, o = pg[i, s], pg[i, 1 - s]
             if kind[g] == 0 or not np.isfinite(radius[o]):
                 continue
-            for a in range(3):  # the other sphere's centre in this side's frame
-                x[a] = (R[g, 0, a] * (c[1 - s, 0] - pos[g, 0]) + R[g, 1, a] * (c[1 - s, 1] - pos[g, 1])
-                        + R[g, 2, a] * (c[1 - s, 2] - pos[g, 2]))
+            o0, o1, o2 = (c10, c11, c12) if s == 0 else (c00, c01, c02)  # the other sphere's centre, in g's frame:
+            x0, x1, x2 = (_in_frame(R, pos, g, 0, o0, o1, o2), _in_frame(R, pos, g, 1, o0, o1, o2),
+                          _in_frame(R, pos, g, 2, o0, o1, o2))
             if kind[g] == 1:
                 out_sq = 0.0
                 emax = -np.inf
                 for a in range(3):
-                    e = abs(x[a]) - half[g, a]
+                    e = abs(x0 if a == 0 else (x1 if a == 1 else x2)) - half[g, a]
                     emax = max(emax, e)
                     if e > 0.0:
                         out_sq += e * e
                 sdf = np.sqrt(out_sq) + min(emax, 0.0)
             else:
-                sdf = x[0] * plane[g, 0] + x[1] * plane[g, 1] + x[2] * plane[g, 2] - plane[g, 3]
+                sdf = x0 * plane[g, 0] + x1 * plane[g, 1] + x2 * plane[g, 2] - plane[g, 3]
             lb = max(lb, sdf - radius[o])
-        g1, g2 = pg[i, 0], pg[i, 1]
         if box_half[g1, 0] >= 0.0 and box_half[g2, 0] >= 0.0:
-            for a in range(3):
-                dc[a] = c[1, a] - c[0, a]
-            lb = max(lb, _box_separation(R, box_half, g1, g2, dc, axis))
+            lb = max(lb, _box_separation(R, box_half, g1, g2, c10 - c00, c11 - c01, c12 - c02))
         out[i] = lb
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _broad_active(R, pos, centre, radius, kind, half, plane, box_half, pg, within, lb, active):  # noqa: ANN001, ANN201
     """The broad phase of one step: lower bounds lb (k,) (:func:`_lower_bounds`) and active = not (lb > within)."""
     _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)

@@ -69,12 +69,13 @@ def forward_placements(forward, q, v, parent, jtype, qidx, vidx, jnv, basis, S_l
     place_geometries(X, geom_joint, local, raw, R, pos)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT_NO_REFCOUNT)
 def place_point(value, dot, ddot, e, gid, env_u, local, view):  # noqa: ANN001, ANN201
     """A translating point shape at one time from its state (value, ṗ, p̈: pure quaternions (4,) [m, m/s, m/s²]):
     its velocity and acceleration into ``env_u[e]`` (2, 3) and its position into its object placement, the row
     ``local[gid]`` (12,) and the placement view ``view`` (12,) (translation entries 9:12; the rotation, the
-    identity, stays as written: :meth:`~wbcvfi.vfi.geometry_model.PairModel.place_moving`)."""
+    identity, stays as written: :meth:`~wbcvfi.vfi.geometry_model.PairModel.place_moving`). Allocates nothing (no
+    reference counting)."""
     for a in range(3):
         env_u[e, 0, a] = dot[1 + a]
         env_u[e, 1, a] = ddot[1 + a]

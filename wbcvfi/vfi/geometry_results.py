@@ -75,7 +75,7 @@ def _finish_query(d, p1, n, queried, read, lb, absurd, bad, measured):  # noqa: 
     return any_bad, all_measured
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _failed_distances(d, read, absurd, out):  # noqa: ANN001, ANN202
     bad = False
     for i in range(d.shape[0]):
@@ -84,7 +84,7 @@ def _failed_distances(d, read, absurd, out):  # noqa: ANN001, ANN202
     return bad
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _failed_witnesses(d, p1, n, read, witness, absurd, out):  # noqa: ANN001, ANN202
     bad = False
     for i in range(d.shape[0]):

@@ -58,7 +58,7 @@ from wbcvfi.errors import WbcvfiError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled import _classify
 from wbcvfi.vfi.geometry_coherence import coherence_arrays, coherence_margin, reaches, remember
-from wbcvfi.vfi.geometry_compiled_rows import LOWER_BOUNDS_SCRATCH, _assemble
+from wbcvfi.vfi.geometry_compiled_rows import _assemble
 from wbcvfi.vfi.geometry_place import forward_placements
 from wbcvfi.vfi.geometry_step_layout import (
     _OFFSETS,
@@ -90,9 +90,8 @@ _JIT = {"cache": True, "nogil": True}
 #: counting (:data:`~wbcvfi.address_table.JIT_NO_REFCOUNT`): no atomic count on each array view and argument, and
 #: no meminfo made for each array argument from Python
 _JIT_NO_RC = JIT_NO_REFCOUNT
-#: the float64 scratch of :func:`_place_arrays` at the start of the rows' scratch: the forward pass's (5, 8), the
-#: broad phase's bounds' (:data:`~wbcvfi.vfi.geometry_compiled_rows.LOWER_BOUNDS_SCRATCH`)
-_PLACE_SCRATCH = 40 + LOWER_BOUNDS_SCRATCH
+#: the float64 scratch of :func:`_place_arrays` at the start of the rows' scratch: the forward pass's (5, 8)
+_PLACE_SCRATCH = 40
 
 
 # ------------------------------------------------------------------------------------------ packing
@@ -146,11 +145,10 @@ def _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims
         remember(R, pos, centre, pg, d, measured, d0, M0)
     forward_placements(forward, q, vk, parent, jtype, qidx, vidx, jnv, basis, S_local, X, axes, T, Tdot, geom_joint,
                        local, raw, R, pos, cview(fs, 0, (5, 8)))
-    w = fs[40:_PLACE_SCRATCH]
     if coherent:
         return _broad_coherent(R, pos, centre, radius, kind, half, plane, box_half, pg, within, mask, lb, active,
-                               reach, margin, d0, M0, w)
-    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active, w)
+                               reach, margin, d0, M0)
+    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
 
 
 @numba.njit(**_JIT_NO_RC)

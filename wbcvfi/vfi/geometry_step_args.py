@@ -14,7 +14,7 @@ from wbcvfi.address_table import JIT_NO_REFCOUNT, address_table
 from wbcvfi.errors import ShapeError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_coherence import raise_bounds
-from wbcvfi.vfi.geometry_compiled_rows import LOWER_BOUNDS_SCRATCH, _lower_bounds_into
+from wbcvfi.vfi.geometry_compiled_rows import _lower_bounds
 from wbcvfi.vfi.geometry_place import place_point, place_sinusoid
 from wbcvfi.vfi.geometry_raw import read_results
 from wbcvfi.vfi.geometry_results import _finish_query, finish_query
@@ -25,10 +25,11 @@ _JIT = {"cache": True, "nogil": True}
 _JIT_NO_RC = JIT_NO_REFCOUNT  # (no reference counting: kernels that allocate nothing; wbcvfi.address_table)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def violation_into(d, d_safe, sign, out):  # noqa: ANN001, ANN201
     """out = max(0, sign (d_safe − d)) [m] elementwise: how far each row is past its bound (the monitors'
-    violation; numpy.maximum(0.0, ·)'s values, NaN propagated, −0.0 kept as numpy's SIMD maximum does here)."""
+    violation; numpy.maximum(0.0, ·)'s values, NaN propagated, −0.0 kept as numpy's SIMD maximum does here).
+    Allocates nothing (no reference counting: no meminfo made for its two arrays at each call from Python)."""
     for i in range(d.shape[0]):
         x = sign * (d_safe - d[i])
         out[i] = 0.0 if 0.0 > x else x
@@ -48,38 +49,37 @@ def _activate(lb, within, broad, mask, active):  # noqa: ANN001, ANN202
 
 
 @numba.njit(inline="always", **_JIT)
-def _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active, w):  # noqa: ANN001, ANN202
+def _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active):  # noqa: ANN001, ANN202
     """The broad phase at the placements R (g, 3, 3), pos (g, 3): lower bounds lb (k,) and active (k,) (without
-    ``broad``: every pair active, lb not computed); returns :func:`_activate`'s (changed, number active). w: the
-    bounds' scratch (:func:`~wbcvfi.vfi.geometry_compiled_rows._lower_bounds_into`)."""
+    ``broad``: every pair active, lb not computed); returns :func:`_activate`'s (changed, number active)."""
     if broad:
-        _lower_bounds_into(R, pos, centre, radius, kind, half, plane, box_half, pg, lb, np.inf, w)
+        _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb)
     return _activate(lb, within, broad, mask, active)
 
 
 @numba.njit(inline="always", **_JIT)
 def _broad_coherent(R, pos, centre, radius, kind, half, plane, box_half, pg, within, mask, lb, active, reach, margin,
-                    d0, M0, w):  # noqa: ANN001, ANN202, PLR0913
+                    d0, M0):  # noqa: ANN001, ANN202, PLR0913
     """:func:`_broad` (with ``broad``) whose bounds ≤ within are raised to the pairs' temporal bounds where those
     exceed it (:func:`~wbcvfi.vfi.geometry_coherence.raise_bounds`: coal's last exact distance d0 (k,) [m] at the
     placements M0 (k, 2, 12), the geometries' reach (g,) [m], the margin (2,)); a pair whose bounding spheres are
     already farther apart than within keeps their bound (no box or halfspace bound: the same pairs skipped)."""
-    _lower_bounds_into(R, pos, centre, radius, kind, half, plane, box_half, pg, lb, within, w)
+    _lower_bounds(R, pos, centre, radius, kind, half, plane, box_half, pg, lb, within)
     raise_bounds(R, pos, centre, reach, margin, pg, within, d0, M0, lb)
     return _activate(lb, within, True, mask, active)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, R, pos, lb, active):  # noqa: ANN001, ANN201
     """Rotations R (g, 3, 3) and translations pos (g, 3) read from the placements view (g, 12) (rotation
-    column-major), then :func:`_broad` (the collision checker's broad phase)."""
+    column-major), then :func:`_broad` (the collision checker's broad phase). Allocates nothing (no reference
+    counting)."""
     for i in range(raw.shape[0]):
         for c in range(3):
             for r in range(3):
                 R[i, r, c] = raw[i, 3 * c + r]
             pos[i, c] = raw[i, 9 + c]
-    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active,
-                  np.empty(LOWER_BOUNDS_SCRATCH))
+    return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
 
 
 @numba.njit(**_JIT_NO_RC)
