@@ -10,7 +10,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from wbcvfi.address_table import address_table
+from wbcvfi.address_table import JIT_NO_REFCOUNT, address_table
 from wbcvfi.errors import ShapeError
 from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_coherence import raise_bounds
@@ -22,12 +22,14 @@ from wbcvfi.vfi.geometry_results import _finish_query, finish_query
 __all__ = ["StepSetup", "violation_into"]
 
 _JIT = {"cache": True, "nogil": True}
+_JIT_NO_RC = JIT_NO_REFCOUNT  # (no reference counting: kernels that allocate nothing; wbcvfi.address_table)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def violation_into(d, d_safe, sign, out):  # noqa: ANN001, ANN201
     """out = max(0, sign (d_safe − d)) [m] elementwise: how far each row is past its bound (the monitors'
-    violation; numpy.maximum(0.0, ·)'s values, NaN propagated, −0.0 kept as numpy's SIMD maximum does here)."""
+    violation; numpy.maximum(0.0, ·)'s values, NaN propagated, −0.0 kept as numpy's SIMD maximum does here).
+    Allocates nothing (no reference counting: no meminfo made for its two arrays at each call from Python)."""
     for i in range(d.shape[0]):
         x = sign * (d_safe - d[i])
         out[i] = 0.0 if 0.0 > x else x
@@ -67,10 +69,11 @@ def _broad_coherent(R, pos, centre, radius, kind, half, plane, box_half, pg, wit
     return _activate(lb, within, True, mask, active)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, R, pos, lb, active):  # noqa: ANN001, ANN201
     """Rotations R (g, 3, 3) and translations pos (g, 3) read from the placements view (g, 12) (rotation
-    column-major), then :func:`_broad` (the collision checker's broad phase)."""
+    column-major), then :func:`_broad` (the collision checker's broad phase). Allocates nothing (no reference
+    counting)."""
     for i in range(raw.shape[0]):
         for c in range(3):
             for r in range(3):
@@ -79,7 +82,7 @@ def _placements_broad(raw, centre, radius, kind, half, plane, box_half, pg, with
     return _broad(R, pos, centre, radius, kind, half, plane, box_half, pg, within, broad, mask, lb, active)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, read, bad, measured):  # noqa: ANN001, ANN201
     """coal's results of the ``queried`` pairs from the results view into d, p1, n, read
     (:func:`~wbcvfi.vfi.geometry_raw.read_results`: witnesses of the ``wanted`` ones not beyond ``limit``) and the
@@ -88,7 +91,7 @@ def _read_finish(raw, cd, cn, cp, queried, wanted, limit, lb, absurd, d, p1, n, 
     return _finish_query(d, p1, n, queried, read, lb, absurd, bad, measured)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_NO_RC)
 def _off_rows(jets, ok, mon, off):  # noqa: ANN001, ANN201
     """The rows the QP switches off, from the jets' d = jets[:, 0] [m] and mon = (d_safe [m], sign, influence [m];
     inf: none): off[r] = sign (d − d_safe) > influence (past d_safe + influence, the controller's use of
