@@ -9,7 +9,8 @@ the next step through the caches what they evict, as a real controller's logging
 thread (``docs/PERFORMANCE.md``, session 14: in one closed loop whose steps are followed at random by the work or
 not, the step after the far pairs' distances took +6.0 µs, after the collision check +7.0, after both +13.5 on
 the SOVFI arm's ~125 µs step; about 25–30 µs on the 34-DOF humanoid's).
-:class:`AfterLoop` keeps the states and the monitors whose far pairs hold bounds, and :meth:`AfterLoop.finish`
+:class:`AfterLoop` keeps the states and the exactness flags of the coal monitors whose far pairs hold bounds
+(written into preallocated rows, :class:`~wbcvfi.sim.log.Chunks`), and :meth:`AfterLoop.finish`
 computes both at each recorded state once the loop has ended: the same queries at the same states, so the logs hold
 the same values (coal's queries do not depend on the previous one: no GJK warm start, ``PairModel``), the
 ``collided`` signal and the collisions in step order. A run interrupted inside the loop writes no outputs
@@ -22,7 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from wbcvfi.engine.items import Monitor
 from wbcvfi.runner.rowlog import RowLog
+from wbcvfi.sim.log import Chunks
 
 __all__ = ["AfterLoop", "obstacle_positions"]
 
@@ -42,23 +45,39 @@ class AfterLoop:
         kin: the scene's kinematics (put at each recorded state by :meth:`finish`).
         checker: the run's collision checker (none of its pairs: no check).
         rows_log: the run's row log; :meth:`finish` replaces the logged bounds by the exact distances.
+        nq, nv: the sizes of q and v (v: None at velocity level).
+        expect: the number of steps expected (the first preallocated block's rows, :class:`~wbcvfi.sim.log.Chunks`).
     """
 
-    def __init__(self, constraints: list[Any], kin: Any, checker: Any, rows_log: RowLog) -> None:
+    def __init__(self, constraints: list[Any], kin: Any, checker: Any, rows_log: RowLog, *, nq: int,
+                 nv: int | None, expect: int = 1024) -> None:
         self._coal = [i for i, c in enumerate(constraints) if hasattr(c, "exact_monitor")]
         self._constraints, self._kin, self._checker, self._rows_log = constraints, kin, checker, rows_log
-        self._states: list[tuple[np.ndarray, np.ndarray | None, float]] = []  # (q, v, t) of every step
-        self._bounded: dict[int, list[tuple[int, Any]]] = {}  # step -> (constraint index, monitor) with bounds
+        # every step's (q, v, t), copied into preallocated rows (no array kept per step: sim/log.py)
+        self._q, self._t = Chunks((nq,), expect=expect), Chunks((), expect=expect)
+        self._v = None if nv is None else Chunks((nv,), expect=expect)
+        self._exact: dict[int, Chunks] = {}  # coal constraint index -> its monitors' exactness flags, per step
+        self._bounded = Chunks((), bool, expect=expect)  # a step with a bound among its coal monitors' values
 
     def step(self, q: np.ndarray, v: np.ndarray | None, t: float, monitors: list[Any]) -> None:
-        """Remember a step's state and its monitors that hold broad-phase bounds (``q``, ``v``: arrays the caller
-        does not write afterwards, as the plant's state arrays, fresh at every step)."""
-        k = len(self._states)
-        self._states.append((q, v, float(t)))
+        """Remember a step's state and which of its coal monitors' values are broad-phase bounds (``monitors``: the
+        step's, logged by the row log before :meth:`finish`)."""
+        self._q.append(q)
+        if self._v is not None:
+            self._v.append(v)
+        self._t.append(t)
+        bounded = False
         for i in self._coal:
-            mon = monitors[i]
-            if mon.exact is not None and not mon.exact.all():
-                self._bounded.setdefault(k, []).append((i, mon))
+            ex = monitors[i].exact
+            if ex is not None and not ex.all():
+                rows = self._exact.get(i)
+                if rows is None:
+                    rows = self._exact[i] = Chunks((len(ex),), bool, expect=max(len(self._t), 1024))
+                while len(rows) < len(self._t) - 1:  # (steps before this one without bounds: all exact)
+                    rows.append(True)
+                rows.append(ex)
+                bounded = True
+        self._bounded.append(bounded)
 
     def finish(self) -> tuple[np.ndarray, list[tuple[float, str, str]]]:
         """At every recorded state: the logged bounds replaced by coal's exact distances, and the collision check.
@@ -66,18 +85,31 @@ class AfterLoop:
         step order."""
         kin, checker, constraints, log = self._kin, self._checker, self._constraints, self._rows_log
         check = len(checker) > 0
-        collided = np.zeros(len(self._states))
+        T = len(self._t)
+        collided = np.zeros(T)
         collisions: list[tuple[float, str, str]] = []
-        for k, (q, v, t) in enumerate(self._states):
-            bounded = self._bounded.get(k)
-            if not bounded and not check:
+        if not T:
+            return collided, collisions
+        Q, ts, bounded = self._q.array(), self._t.array(), self._bounded.array()
+        V = None if self._v is None else self._v.array()
+        for k in range(T):
+            if not bounded[k] and not check:
                 continue
-            if kin.q is not q or kin.v is not v:
-                kin.update(q, v, poses=False)
-            for i, mon in bounded or ():
-                log.replace(k, i, constraints[i].exact_monitor(mon, kin, t))
+            q, v, t = Q[k], None if V is None else V[k], float(ts[k])
+            kin.update(q, v, poses=False)
+            if bounded[k]:
+                for i, rows in self._exact.items():
+                    if k >= len(rows) or rows.row(k).all():
+                        continue
+                    log.replace(k, i, constraints[i].exact_monitor(self._logged_monitor(k, i, rows.row(k)), kin, t))
             if check:
                 hits = checker.check(kin, t)
                 collided[k] = float(bool(hits))
                 collisions.extend((t, h.geom1, h.geom2) for h in hits)
         return collided, collisions
+
+    def _logged_monitor(self, k: int, i: int, exact: np.ndarray) -> Monitor:
+        """Constraint ``i``'s monitor at step ``k`` as the row log holds it, with the step's exactness flags."""
+        value, distance, violation = self._rows_log.logged(k, i).copy()
+        last = self._rows_log.last(i)  # (names, bound and unit: those of every step's monitor of the constraint)
+        return Monitor(list(last.names), value, last.bound, violation, last.unit, distance, exact=exact.copy())

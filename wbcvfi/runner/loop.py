@@ -29,6 +29,7 @@ from wbcvfi.runner.phases import Schedule
 from wbcvfi.runner.rowlog import RowLog
 from wbcvfi.runner.scene import Scene, build_scene
 from wbcvfi.sim import Recorder, TorquePlant, VelocityPlant
+from wbcvfi.sim.log import Chunks
 from wbcvfi.vfi.joint_limits import acceleration_bounds
 
 __all__ = ["CaseResult", "run_case"]
@@ -148,13 +149,14 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     checked = [sh for sh in scene.shapes if getattr(sh, "name", None) not in touched]  # objects to touch: not checked
     checker = CollisionChecker(robot, checked if coll["environment"] else (),
                                self_collision=coll["self"])
-    rec = Recorder()
+    rec = Recorder(expect=steps)  # (the logs write into preallocated rows: no heap growth in the loop, sim/log.py)
     relaxed: dict[str, int] = {}
     braking = 0  # steps where the rows could not all hold: the task given up, safety violations minimised
     lemma: dict[str, bool] = {}
-    rows_log = RowLog(scene.constraints)  # row:, dist:, viol:, von: of every monitored row (one block per step)
-    after = AfterLoop(scene.constraints, kin, checker, rows_log)
-    step_us = []
+    rows_log = RowLog(scene.constraints, expect=steps)  # row:, dist:, viol:, von: of every monitored row
+    after = AfterLoop(scene.constraints, kin, checker, rows_log, nq=robot.model.nq,
+                      nv=robot.model.nv if mode == "torque" else None, expect=steps)
+    step_log = Chunks((), expect=steps)  # the engine's step times [µs]
     x_rel0 = None  # the CDTS relative pose at the first step
     poses_between = scene.cdts is not None or on_step is not None  # (the support area: the engine's compiled jet)
     bar = _Progress(cfg["case"], steps, progress)
@@ -178,7 +180,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             v = s.v if mode == "torque" else None
             tic = time.perf_counter()
             u = ctrl.step(s.q, v, t)
-            step_us.append((time.perf_counter() - tic) * 1e6)
+            step_log.append((time.perf_counter() - tic) * 1e6)  # (a Chunks row: written in place)
             # the outputs below read the kinematics at this state: the DQ poses for the CDTS drift and a viewer hook,
             # Pinocchio's placements for the support area; the far coal pairs' exact distances (the step monitored
             # their broad-phase bounds) and the collision checks come after the loop, at the recorded states
@@ -226,10 +228,11 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     sig = rec.arrays()
     sig["collided"] = collided
     sig = _with_rows(sig, {**rows_log.signals(), **obstacle_positions(scene.obstacles, sig["t"])})
-    sig["step_us"] = np.asarray(step_us)  # the engine's step time [µs] (timing, not a state)
+    step_us = step_log.array()
+    sig["step_us"] = step_us  # the engine's step time [µs] (timing, not a state)
     names, groups = rows_log.row_names(), rows_log.groups()
     units, bounds = rows_log.units_bounds()
-    metrics = _metrics(sig, names, np.asarray(step_us), dt)
+    metrics = _metrics(sig, names, step_us, dt)
     if mode == "torque" and cfg["controller"].get("floating_base") != "unactuated":  # ∫‖τ − g(q)‖dt (Table 6.1,
         # README); not with an unactuated base, where contact forces carry part of the weight and g(q) is not τ's share
         metrics["control_effort_without_gravity"] = _effort_without_gravity(robot.model, sig["q"], sig["u"], dt)

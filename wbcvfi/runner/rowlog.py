@@ -4,8 +4,9 @@ Every step of a run logs, for each monitored row ``nm`` of each constraint, four
 value), ``dist:nm`` (its distance [m] or [rad]), ``viol:nm`` (how far the bound is broken, ≥ 0) and ``von:nm``
 (the violation while the constraint is enforced, else 0). A humanoid scene has hundreds of such rows, and a
 dictionary entry per row and step cost more than the control step itself, between the steps (and so, through
-the caches, in them). :class:`RowLog` keeps one (3, k) array per constraint and step and one flag (enforced or
-not), and :meth:`RowLog.signals` gives the same signals, in the same order, with the same values, as the
+the caches, in them). :class:`RowLog` writes one (3, k) row per constraint and step and one flag (enforced or
+not) into preallocated blocks (:class:`~wbcvfi.sim.log.Chunks`: no array kept per step, no heap growth in the
+loop), and :meth:`RowLog.signals` gives the same signals, in the same order, with the same values, as the
 per-row entries did: keys in the order of the constraints and their rows, a name repeated (in a constraint or
 across two) keeping its first place and its last value.
 """
@@ -17,32 +18,62 @@ from typing import Any
 
 import numpy as np
 
+from wbcvfi.sim.log import Chunks
+
 __all__ = ["RowLog"]
 
 
 class RowLog:
-    """The rows' signals of one run (see the module docstring), for the monitors of ``constraints`` in order."""
+    """The rows' signals of one run (see the module docstring), for the monitors of ``constraints`` in order.
 
-    def __init__(self, constraints: Sequence[Any]) -> None:
+    Args:
+        constraints: the constraints, in the order of the controller's monitors.
+        expect: the number of steps expected (the first preallocated block's rows, :class:`~wbcvfi.sim.log.Chunks`).
+    """
+
+    def __init__(self, constraints: Sequence[Any], *, expect: int = 1024) -> None:
         self._names = [c.name for c in constraints]
-        self._blocks: list[list[np.ndarray]] = [[] for _ in constraints]  # per constraint: (3, k) per step
-        self._on: list[list[bool]] = [[] for _ in constraints]  # per constraint: enforced at that step
+        self._expect = expect
+        self._blocks: list[Chunks | None] = [None] * len(constraints)  # per constraint: (3, k) per step
+        self._on: list[Chunks] = [Chunks((), bool, expect=expect) for _ in constraints]  # enforced at that step
         self._rows: list[tuple[str, ...] | None] = [None] * len(constraints)  # each monitor's row names
+        self._lists: list[list[str] | None] = [None] * len(constraints)  # the same as a list (compared per step)
         self._last: list[Any] = [None] * len(constraints)  # the last step's monitors (units and bounds)
 
     def append(self, monitors: Sequence[Any], enforced: Any) -> None:
         """Log one step: ``monitors`` (one per constraint, in order: ``names``, ``value``, ``distance``,
         ``violation``, ``bound`` (k,), ``unit``) and the names of the constraints ``enforced`` at that step."""
         for i, mon in enumerate(monitors):
-            names = self._rows[i]
+            names = self._lists[i]
             if names is None:
-                names = self._rows[i] = tuple(mon.names)
-            elif len(mon.names) != len(names) or tuple(mon.names) != names:
+                self._rows[i] = tuple(mon.names)
+                names = self._lists[i] = list(mon.names)
+                self._blocks[i] = Chunks((3, len(names)), float, expect=self._expect)
+            elif mon.names != names and list(mon.names) != names:
                 missing = set(names) ^ set(mon.names)
                 raise KeyError(f"signals differ from earlier steps: {sorted(missing)} (constraint {self._names[i]!r})")
-            self._blocks[i].append(np.array((mon.value, mon.distance, mon.violation), dtype=float).reshape(3, len(names)))
+            if names:
+                block = self._blocks[i].next_row()  # type: ignore[union-attr]
+                block[0], block[1], block[2] = mon.value, mon.distance, mon.violation
+            else:
+                self._blocks[i].next_row()  # type: ignore[union-attr]
             self._on[i].append(self._names[i] in enforced)
             self._last[i] = mon
+
+    def __len__(self) -> int:
+        """The number of steps logged."""
+        return len(self._on[0]) if self._on else 0
+
+    def logged(self, step: int, i: int) -> np.ndarray:
+        """Constraint ``i``'s logged (value, distance, violation) (3, k) at ``step``, a view (do not write it)."""
+        block = self._blocks[i]
+        if block is None:
+            raise KeyError(f"no rows of constraint {self._names[i]!r} logged")
+        return block.row(step)
+
+    def last(self, i: int) -> Any:
+        """Constraint ``i``'s monitor at the last step logged (None before a step)."""
+        return self._last[i]
 
     def replace(self, step: int, i: int, mon: Any) -> None:
         """Log ``mon`` instead of constraint ``i``'s monitor at ``step`` (its rows' names, unit and bounds the same:
@@ -50,8 +81,10 @@ class RowLog:
         names = self._rows[i]
         if names is None or tuple(mon.names) != names:
             raise KeyError(f"replace: the rows of constraint {self._names[i]!r} differ from the logged ones")
-        self._blocks[i][step] = np.array((mon.value, mon.distance, mon.violation), dtype=float).reshape(3, len(names))
-        if step == len(self._blocks[i]) - 1:
+        if names:
+            block = self._blocks[i].row(step)  # type: ignore[union-attr]
+            block[0], block[1], block[2] = mon.value, mon.distance, mon.violation
+        if step == len(self._on[i]) - 1:
             self._last[i] = mon
 
     def row_names(self) -> list[str]:
@@ -80,8 +113,8 @@ class RowLog:
         for names, blocks, on in zip(self._rows, self._blocks, self._on):
             if not names:
                 continue
-            B = np.stack(blocks)  # (T, 3, k)
-            held = np.asarray(on, dtype=bool)[:, None]
+            B = blocks.array()  # (T, 3, k)
+            held = on.array()[:, None]
             von = np.where(held, B[:, 2], 0.0)
             for i, nm in enumerate(names):
                 out[f"row:{nm}"] = np.ascontiguousarray(B[:, 0, i])
