@@ -252,20 +252,11 @@ def test_step_equals_the_sphere_only_rows_and_queries_fewer_pairs(talos):
 def test_replayed_multicontact_queries_fewer_pairs_with_the_same_rows():
     """multicontact_table contact_area_task: the legs constraint's pairs (two identical scenes) on 80 of the
     controller's states: the same rows as the sphere-only broad phase, fewer exact queries (about 22 for 29)."""
+    from cases import first_phase
     from wbcvfi.engine.items import CoalConstraint
-    from wbcvfi.runner import config as cfgm, loop, phases as phs, scene as scn
-    from wbcvfi.sim import TorquePlant, VelocityPlant
+    from wbcvfi.runner import scene as scn
 
-    path = "experiments/multicontact_table.yaml"
-    cfg = cfgm.expand_cases(cfgm.load_experiment(path), file=path)["contact_area_task"]
-    scene = scn.build_scene(cfg)
-    ctrl, mode = loop._controller(cfg, scene)
-    sch = phs.Schedule(cfg, scene)
-    sch.begin(scene, ctrl)
-    ctrl.set_task(sch.phase.task)
-    ctrl.enforced, ctrl.active_equalities = sch.phase.enforced, sch.phase.equalities
-    dt = cfg["time"]["dt"]
-    plant = (VelocityPlant if mode == "velocity" else TorquePlant)(scene.robot, scene.q0, dt=dt)
+    cfg, _, ctrl, mode, plant = first_phase("experiments/multicontact_table.yaml", "contact_area_task")
     states = []
     for _ in range(80):
         s = plant.state

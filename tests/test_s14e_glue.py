@@ -19,24 +19,16 @@ import pytest
 from wbcvfi.errors import ShapeError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.robots import load_robot
+from cases import first_phase
 
 EXP = "experiments/sovfi_dynamic_obstacle.yaml"
 
 
 def _sovfi(case: str = "static_assumption"):  # noqa: ANN202
     """The sovfi experiment's controller, scene and plant (UR5 torque control, two coal constraints)."""
-    from wbcvfi.runner import config, loop, phases, scene as scn
-    from wbcvfi.sim import TorquePlant
-
-    cfg = config.expand_cases(config.load_experiment(EXP), file=EXP)[case]
-    scene = scn.build_scene(cfg)
-    ctrl, mode = loop._controller(cfg, scene)
-    sch = phases.Schedule(cfg, scene)
-    sch.begin(scene, ctrl)
-    ctrl.set_task(sch.phase.task)
-    ctrl.enforced, ctrl.active_equalities = sch.phase.enforced, sch.phase.equalities
+    _, scene, ctrl, mode, plant = first_phase(EXP, case)
     assert mode == "torque"
-    return ctrl, scene, TorquePlant(scene.robot, scene.q0, dt=cfg["time"]["dt"])
+    return ctrl, scene, plant
 
 
 def _placements(model, q):  # noqa: ANN001, ANN202
