@@ -372,7 +372,8 @@ class Controller(RowReports):
         the user's box, the joint-limit tables with q, v, the velocity/acceleration limit and, in torque mode, M and
         n for the effort rows (all formed in the QP's compiled call), the equalities and the off rows."""
         if not (self._finite_in_program and type(q) is np.ndarray and q.dtype is _F8 and q.shape == self._q_shape
-                and (self.order == 1 or (type(v) is np.ndarray and v.dtype is _F8 and v.shape == self._v_shape))):
+                and q.flags.carray and (self.order == 1 or (type(v) is np.ndarray and v.dtype is _F8
+                                                            and v.shape == self._v_shape and v.flags.carray))):
             q, v = self._checked(q, v)  # (else as _checked returns them: finite tested in the program's call)
         tj, target, row_jets, rp, offmask = self._evaluate(q, v, t)
         jets = (tj, *row_jets) if row_jets else tj  # (the blocks: JetQP reads them where they lie, no copy)
@@ -470,10 +471,15 @@ class Controller(RowReports):
 
     def _checked(self, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray | None]:
         """(q, v) as float arrays of the model's shapes, finite (else a ShapeError naming the wrong one, q first); v
-        None at velocity level (ignored). Finite: tested here, or in the row program's call (``checked_jets``)."""
+        None at velocity level (ignored). Finite: tested here, or in the row program's call (``checked_jets``).
+        A strided, misaligned or read-only array is copied: the compiled kernels are specialised for C-contiguous
+        writeable float64 arrays, and another layout would compile a specialisation of its own inside the step
+        (~40 s on the SOVFI arm)."""
         n = self.n
-        if not (type(q) is np.ndarray and q.dtype is _F8 and q.shape == self._q_shape):
+        if not (type(q) is np.ndarray and q.dtype is _F8 and q.shape == self._q_shape and q.flags.carray):
             q = np.asarray(q, dtype=float)
+            if not q.flags.carray:
+                q = np.array(q, dtype=float, order="C")  # (a writeable, aligned, C-contiguous copy)
             if q.shape != self._q_shape:
                 raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
         later = self._finite_in_program
@@ -483,8 +489,10 @@ class Controller(RowReports):
             if v is None:
                 self._finite(q, None)
                 raise ShapeError(f"{self.mode} control needs the joint velocities v")
-            if not (type(v) is np.ndarray and v.dtype is _F8):
+            if not (type(v) is np.ndarray and v.dtype is _F8 and v.flags.carray):
                 v = np.asarray(v, dtype=float)
+                if not v.flags.carray:
+                    v = np.array(v, dtype=float, order="C")
             if v.shape != (n,):
                 self._finite(q, None)
                 raise ShapeError(f"v must be a finite array of shape ({n},), got shape {v.shape}")

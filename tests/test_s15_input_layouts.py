@@ -1,0 +1,74 @@
+"""q and v of any memory layout: Controller.step copies a strided, read-only or misaligned float64 array into a
+C-contiguous one before its compiled kernels see it. Before, such an array made numba compile a specialisation of
+every kernel for its layout inside the step (the SOVFI arm's first strided step took ~37 s); the commands were the
+same. Checked in a fresh interpreter (a specialisation loaded by another test would hide the compilation): the
+count of loaded specialisations of every wbcvfi kernel does not change over the steps, and each command is bit
+for bit the command at the same (q, v) given as C-contiguous arrays."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+SCRIPT = textwrap.dedent("""
+    import json, sys
+    import numba, numpy as np
+    sys.path.insert(0, sys.argv[1])
+    from cases import first_phase
+
+    def loaded():
+        out = {}
+        for name, mod in list(sys.modules.items()):
+            if name.startswith("wbcvfi"):
+                for f in list(vars(mod).values()):
+                    if isinstance(f, numba.core.registry.CPUDispatcher):
+                        out[f.py_func.__module__ + "." + f.py_func.__qualname__] = len(f.overloads)
+        return out
+
+    def layouts(x):
+        col = np.zeros((x.size, 3)); col[:, 1] = x  # strided (a column of a C array)
+        ro = x.copy(); ro.flags.writeable = False  # read-only
+        buf = np.zeros(x.size * 8 + 1, np.uint8)
+        mis = np.frombuffer(buf.data, dtype=np.float64, count=x.size, offset=1)  # misaligned (and read-only)
+        mis = mis.copy() if mis.flags.aligned else mis
+        if not mis.flags.aligned:
+            m2 = np.ndarray(x.shape, np.float64, buf.data, offset=1); m2[:] = x; mis = m2
+        rev = x[::-1].copy()[::-1]  # negative stride
+        return {"strided": col[:, 1], "read-only": ro, "misaligned": mis, "reversed": rev}
+
+    results = {}
+    for path, case in (("experiments/sovfi_dynamic_obstacle.yaml", "static_assumption"),
+                       ("experiments/cup_on_table_velocity.yaml", "cqp")):
+        cfg, scene, ctrl, mode, plant = first_phase(path, case)
+        s = plant.state
+        v0 = s.v if mode == "torque" else None
+        ctrl.warm_up(s.q, v0, s.t)
+        ref = ctrl.step(s.q, v0, s.t).copy()
+        before = loaded()
+        same, flags = {}, {}
+        for name, qq in layouts(s.q).items():
+            vv = None if v0 is None else layouts(v0)[name]
+            flags[name] = [bool(qq.flags.carray), None if vv is None else bool(vv.flags.carray)]
+            assert np.array_equal(qq, s.q)
+            u = ctrl.step(qq, vv, s.t)
+            same[name] = bool(np.array_equal(u, ref))
+        after = loaded()
+        grew = {k: n - before.get(k, 0) for k, n in after.items() if n > before.get(k, 0)}
+        results[case] = {"same": same, "grew": grew, "flags": flags}
+    print(json.dumps(results))
+""")
+
+
+def test_steps_with_strided_read_only_and_misaligned_q_v_compile_nothing():
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", SCRIPT, str(root / "tests")], capture_output=True, text=True,
+                         timeout=600, cwd=root)
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    for case, r in res.items():
+        assert all(not q and (v is None or not v) for q, v in r["flags"].values()), (case, r["flags"])
+        assert r["grew"] == {}, (case, r["grew"])  # no kernel specialised for another layout inside a step
+        assert all(r["same"].values()), (case, r["same"])
