@@ -1,4 +1,4 @@
-"""q and v of any memory layout: Controller.step copies a strided, read-only or misaligned float64 array into a
+"""q, v and a task's target of any memory layout: Controller.step copies a strided, read-only or misaligned float64 array into a
 C-contiguous one before its compiled kernels see it. Before, such an array made numba compile a specialisation of
 every kernel for its layout inside the step (the SOVFI arm's first strided step took ~37 s); the commands were the
 same. Checked in a fresh interpreter (a specialisation loaded by another test would hide the compilation): the
@@ -55,20 +55,38 @@ SCRIPT = textwrap.dedent("""
             assert np.array_equal(qq, s.q)
             u = ctrl.step(qq, vv, s.t)
             same[name] = bool(np.array_equal(u, ref))
+        task, target = ctrl.task, ctrl.task.target.copy()
+        for name, tt in layouts(target).items():  # the task's target of every layout (Task.__setattr__)
+            task.target = tt
+            flags["target " + name] = [bool(tt.flags.carray), bool(task.target.flags.carray)]
+            same["target " + name] = bool(np.array_equal(ctrl.step(s.q, v0, s.t), ref))
+        mine = target.copy()
+        task.target = mine  # a C-contiguous float64 target stays the caller's array
+        shared = task.target is mine and np.shares_memory(task.target, mine)
+        mine[:] = target + 0.01
+        moved = not np.array_equal(ctrl.step(s.q, v0, s.t), ref)
+        task.target = target.tolist()
+        same["target list"] = bool(np.array_equal(ctrl.step(s.q, v0, s.t), ref))
         after = loaded()
         grew = {k: n - before.get(k, 0) for k, n in after.items() if n > before.get(k, 0)}
-        results[case] = {"same": same, "grew": grew, "flags": flags}
+        results[case] = {"same": same, "grew": grew, "flags": flags, "shared": shared, "moved": moved,
+                          "target_size": int(target.size)}
     print(json.dumps(results))
 """)
 
 
-def test_steps_with_strided_read_only_and_misaligned_q_v_compile_nothing():
+def test_steps_with_strided_read_only_and_misaligned_q_v_and_targets_compile_nothing():
     root = Path(__file__).resolve().parents[1]
     out = subprocess.run([sys.executable, "-c", SCRIPT, str(root / "tests")], capture_output=True, text=True,
                          timeout=600, cwd=root)
     assert out.returncode == 0, out.stderr[-3000:]
     res = json.loads(out.stdout.strip().splitlines()[-1])
     for case, r in res.items():
-        assert all(not q and (v is None or not v) for q, v in r["flags"].values()), (case, r["flags"])
+        for name, (given, used) in r["flags"].items():
+            if name.startswith("target"):  # (the task holds a C-contiguous copy; numpy calls a strided (1,) contiguous)
+                assert used and (not given or r["target_size"] == 1), (case, name)
+            else:
+                assert not given and (used is None or not used), (case, name)
+        assert r["shared"] and r["moved"], case
         assert r["grew"] == {}, (case, r["grew"])  # no kernel specialised for another layout inside a step
         assert all(r["same"].values()), (case, r["same"])

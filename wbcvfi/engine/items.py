@@ -404,14 +404,31 @@ class Task:
     name: str = "task"
     compiled: bool = field(default=False, init=False)
 
+    #: the shape of a compiled task's ``target`` (None: no target array): an assigned target is converted to a
+    #: float64 array of this shape, copied only when it is strided, misaligned or read-only (the compiled QP is
+    #: specialised for C-contiguous writeable arrays; another layout would compile a kernel inside the step), so
+    #: a C-contiguous float64 array given as the target stays the caller's (writing it moves the target)
+    _target_shape = None
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name == "target" and self._target_shape is not None:
+            value = np.asarray(value, dtype=float)
+            if value.shape != self._target_shape:
+                value = value.reshape(self._target_shape)
+            if not value.flags.carray:
+                value = np.array(value, dtype=float, order="C")
+        object.__setattr__(self, name, value)
+
 
 class PositionTask(Task):
     """e = p − p_target [m] of a point on ``frame`` (with ``offset`` in the frame)."""
 
+    _target_shape = (3,)
+
     def __init__(self, frame: Any, target: Any, *, offset: Any = None, name: str = "task") -> None:
         super().__init__(name)
         self.frame, self.offset = frame, offset
-        self.target = np.asarray(target, dtype=float).reshape(3)
+        self.target = target  # (a float64 (3,) array: Task.__setattr__)
         self.compiled = True
 
     def register(self, program: RowProgram) -> list[int]:
@@ -423,9 +440,11 @@ class PositionTask(Task):
 class DistanceTask(Task):
     """e = d − target of one distance pair (point–plane signed [m]; point–point/line squared [m²])."""
 
+    _target_shape = (1,)
+
     def __init__(self, pair: DistancePair, target: float = 0.0, *, name: str = "task") -> None:
         super().__init__(name)
-        self.pair, self.target = pair, np.array([float(target)])
+        self.pair, self.target = pair, np.array([float(target)])  # (an assigned float becomes (1,): Task.__setattr__)
         self.compiled = True
 
     def register(self, program: RowProgram) -> list[int]:
