@@ -90,3 +90,38 @@ def test_steps_with_strided_read_only_and_misaligned_q_v_and_targets_compile_not
         assert r["shared"] and r["moved"], case
         assert r["grew"] == {}, (case, r["grew"])  # no kernel specialised for another layout inside a step
         assert all(r["same"].values()), (case, r["same"])
+
+
+def test_row_program_converts_or_refuses_its_inputs():
+    """RowProgram.jets / checked_jets (public): a list, an int array, a strided or read-only q give the jets of the
+    float64 C-contiguous q (no specialisation of the row kernel for them); a q or v of the wrong shape raises
+    ShapeError instead of being read past its end."""
+    import numpy as np
+    import pytest
+
+    from wbcvfi.errors import ShapeError
+    from wbcvfi.kinematics import Kinematics
+    from wbcvfi.robots import load_robot
+    from wbcvfi.vfi.compiled import RowProgram
+    from wbcvfi.vfi.compiled_table import row_jets_table
+
+    robot = load_robot("ur5")
+    prog = RowProgram(Kinematics(robot.model)).add_point_coordinates("tool0", None, name="p")
+    q = np.linspace(-0.5, 0.7, robot.model.nq)
+    v = np.linspace(0.3, -0.2, robot.model.nv)
+    ref, ref_v = prog.jets(q).copy(), prog.checked_jets(q, v).copy()
+    loaded = len(row_jets_table.overloads)
+    col = np.zeros((q.size, 2))
+    col[:, 0] = q
+    ro = q.copy()
+    ro.flags.writeable = False
+    for qq in (q.tolist(), col[:, 0], ro, q[::-1].copy()[::-1]):
+        assert np.array_equal(prog.jets(qq), ref)
+        assert np.array_equal(prog.checked_jets(qq, v.tolist()), ref_v)
+    assert len(row_jets_table.overloads) == loaded
+    with pytest.raises(ShapeError, match=r"q must have shape \(6,\)"):
+        prog.jets(q[:3])
+    with pytest.raises(ShapeError, match=r"v must have shape \(6,\)"):
+        prog.checked_jets(q, v[:2])
+    ints = np.arange(robot.model.nq)
+    assert np.array_equal(prog.jets(ints), prog.jets(ints.astype(float)))

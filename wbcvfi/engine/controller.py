@@ -210,11 +210,11 @@ class Controller(RowReports):
     def _evaluate(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
         vv = v if self.order == 2 else None
         program, kin = self.program, self.kin
-        jets = (program.checked_jets(q, vv, t) if self._finite_in_program else program.jets(q, vv, t)) \
-            if program.k else self._no_jets
+        # (q, v checked by _assemble: the program's unchecked entry; its check of qᵀq + vᵀv when _finite_in_program)
+        jets = program._jets(q, vv, t, self._finite_in_program) if program.k else self._no_jets
         if jets is None:  # (q or v not finite: raised here, nothing written; else only qᵀq + vᵀv overflowed)
             self._finite(q, vv)
-            jets = program.jets(q, vv, t)
+            jets = program._jets(q, vv, t, False)
         task = self.task
         if task is None:
             raise ShapeError("Controller: no task")

@@ -320,14 +320,33 @@ class RowProgram:
         return self._compiled
 
     def jets(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
-        """Row jets (k, 3 + n) at (q, v, t): [d, ḋ, d̈₀, J_d]; ``v = None`` gives ḋ = ζ (the array is reused)."""
+        """Row jets (k, 3 + n) at (q, v, t): [d, ḋ, d̈₀, J_d]; ``v = None`` gives ḋ = ζ (the array is reused).
+        q (nq,) and v (nv,): float arrays (any layout: copied to C-contiguous float64 where they are not; a wrong
+        shape raises ShapeError)."""
+        q, v = self._inputs(q, v)
         return self._jets(q, v, t, False)
 
     def checked_jets(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray | None:
         """:meth:`jets`, or None if qᵀq + vᵀv is not finite (q or v not finite, or their squares' sum overflows):
         then nothing is computed and the rows, the shared pass and its state are left as they were (the
         controller's finiteness test of (q, v), in the same call)."""
+        q, v = self._inputs(q, v)
         return self._jets(q, v, t, True)
+
+    def _inputs(self, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray | None]:
+        """(q, v) as C-contiguous writeable float64 arrays of shapes (nq,), (nv,) — the compiled kernel's
+        specialisation: another dtype or layout would compile one of its own at the call, and a shorter q would be
+        read past its end — or a ShapeError. (The controller checks them itself and calls :meth:`_jets`.)"""
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.flags.carray):
+            q = np.array(q, dtype=float, order="C")
+        if q.shape != (self.model.nq,):
+            raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
+        if v is not None:
+            if not (type(v) is np.ndarray and v.dtype == np.float64 and v.flags.carray):
+                v = np.array(v, dtype=float, order="C")
+            if v.shape != (self.n,):
+                raise ShapeError(f"v must have shape ({self.n},), got {v.shape}")
+        return q, v
 
     def _jets(self, q: np.ndarray, v: np.ndarray | None, t: float, check: bool) -> np.ndarray | None:
         c = self._compiled or self._compile()
