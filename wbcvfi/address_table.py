@@ -8,12 +8,14 @@ reshape helper). The owner keeps every array of a table alive with the table (th
 buffers, which numpy never moves) and makes the table again whenever one of them is replaced.
 
 Used by the coal step (:mod:`wbcvfi.vfi.geometry_step`), the row program (:mod:`wbcvfi.vfi.compiled_table`) and
-the QP step (:mod:`wbcvfi.engine.qp_kernel`); it imports nothing of the package but its errors.
+the QP step (:mod:`wbcvfi.engine.qp_kernel`); it imports nothing of the package but its errors. :func:`c_array`
+gives an input the one array type the kernels are compiled for.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numba
 import numpy as np
@@ -23,9 +25,18 @@ from numba.np.arrayobj import make_array, populate_array
 
 from wbcvfi.errors import ShapeError
 
-__all__ = ["address_table", "b1", "f8", "i8", "shaped", "table_view", "JIT_NO_REFCOUNT"]
+__all__ = ["address_table", "b1", "c_array", "f8", "i8", "shaped", "table_view", "JIT_NO_REFCOUNT"]
 
 _JIT = {"cache": True, "nogil": True}
+
+
+def c_array(x: Any) -> np.ndarray:
+    """x as a C-contiguous, writeable, aligned float64 array (x itself when it already is one, else a copy): the one
+    array type the kernels are compiled for (another dtype or layout, e.g. a strided or read-only view, would make
+    numba compile a specialisation of its own at the call)."""
+    if isinstance(x, np.ndarray) and x.dtype == np.float64 and x.flags.carray:
+        return x
+    return np.array(x, dtype=np.float64, order="C")
 
 
 def _no_refcount() -> dict[str, bool]:

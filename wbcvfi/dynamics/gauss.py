@@ -43,10 +43,11 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from wbcvfi.address_table import c_array
 from wbcvfi.dynamics._batching import DEFAULT_CHUNK, as_batch, chunked, unbatch
 from wbcvfi.dynamics.bodies import BodyInertias, FixedBaseRoute, skew
 from wbcvfi.dynamics.gauss_batched import BatchedDQGP
-from wbcvfi.dynamics.gauss_compiled import CompiledDQGP, c_array
+from wbcvfi.dynamics.gauss_compiled import CompiledDQGP
 from wbcvfi.dynamics.gauss_single import SingleSampleDQGP
 from wbcvfi.errors import UnknownNameError
 from wbcvfi.kinematics.batch import inverse_adjoint6

@@ -28,7 +28,7 @@ The constant tables (:class:`CompiledDQGP`) are built once per model in Python f
 axes and CoM placements) and :class:`~wbcvfi.dynamics.bodies.BodyInertias`. No Pinocchio routine is
 called. The kernels are compiled on first use (``cache=True``: later processes load them from the
 numba cache). Inputs: q (nq,) or (N, nq) (angles of unbounded joints from (cos, sin)), q_d, q_dd (n,)
-or (N, n), C-contiguous writeable float64 (:func:`c_array`), so that one specialisation is compiled;
+or (N, n), C-contiguous writeable float64 (:func:`~wbcvfi.address_table.c_array`), so that one specialisation is compiled;
 the single-state kernel also checks that they are finite (the caller then raises).
 """
 
@@ -39,10 +39,11 @@ import math
 import numba
 import numpy as np
 
+from wbcvfi.address_table import c_array
 from wbcvfi.dynamics.bodies import BodyInertias
 from wbcvfi.kinematics.batch_factors import JointFactors
 
-__all__ = ["CompiledDQGP", "c_array"]
+__all__ = ["CompiledDQGP"]
 
 # columns of the joint table
 _PARENT, _PRISMATIC, _ROW, _QIDX, _UNBOUNDED = range(5)
@@ -209,12 +210,6 @@ def _terms_many(q, v, a, has_a, ints, floats, M, C, g, tau):
         _sample(q[i], v[i], a[row], has_a, *tables, M[i], C[i], g[i], tau[row])
 
 
-def c_array(x: np.ndarray) -> np.ndarray:
-    """x as a C-contiguous, writeable float64 array (x itself when it already is one): the one array
-    type the kernels are compiled for."""
-    return x if x.dtype == np.float64 and x.flags.carray else np.array(x, dtype=np.float64, order="C")
-
-
 class CompiledDQGP:
     """Constant tables of a fixed-base model and the compiled evaluation of M, C, g, tau (module docstring)."""
 
@@ -258,7 +253,7 @@ class CompiledDQGP:
 
     def terms(self, q: np.ndarray, v: np.ndarray, a: np.ndarray | None) -> tuple[np.ndarray, ...] | None:
         """One state: (M (n, n), C (n, n), g (n,)) and tau (n,) if ``a`` is given, as views of one
-        (2 n + 2, n) array; None if an input is not finite. q (nq,), v, a (n,) as :func:`c_array` gives
+        (2 n + 2, n) array; None if an input is not finite. q (nq,), v, a (n,) as :func:`~wbcvfi.address_table.c_array` gives
         them, of the right sizes (the kernel does not check them)."""
         n = self.n
         X = np.empty(self._out_shape)

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from wbcvfi.address_table import c_array
 from wbcvfi.control.controllers import Equality
 from wbcvfi.control.qp import QPProblem
 from wbcvfi.engine.contact_equalities import stack_equalities
@@ -477,9 +478,7 @@ class Controller(RowReports):
         (~40 s on the SOVFI arm)."""
         n = self.n
         if not (type(q) is np.ndarray and q.dtype is _F8 and q.shape == self._q_shape and q.flags.carray):
-            q = np.asarray(q, dtype=float)
-            if not q.flags.carray:
-                q = np.array(q, dtype=float, order="C")  # (a writeable, aligned, C-contiguous copy)
+            q = c_array(q)
             if q.shape != self._q_shape:
                 raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
         later = self._finite_in_program
@@ -490,9 +489,7 @@ class Controller(RowReports):
                 self._finite(q, None)
                 raise ShapeError(f"{self.mode} control needs the joint velocities v")
             if not (type(v) is np.ndarray and v.dtype is _F8 and v.flags.carray):
-                v = np.asarray(v, dtype=float)
-                if not v.flags.carray:
-                    v = np.array(v, dtype=float, order="C")
+                v = c_array(v)
             if v.shape != (n,):
                 self._finite(q, None)
                 raise ShapeError(f"v must be a finite array of shape ({n},), got shape {v.shape}")

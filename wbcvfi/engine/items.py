@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from wbcvfi.address_table import c_array
 from wbcvfi.errors import ShapeError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.vfi.compiled import RowProgram
@@ -415,8 +416,7 @@ class Task:
             value = np.asarray(value, dtype=float)
             if value.shape != self._target_shape:
                 value = value.reshape(self._target_shape)
-            if not value.flags.carray:
-                value = np.array(value, dtype=float, order="C")
+            value = c_array(value)
         object.__setattr__(self, name, value)
 
 

@@ -56,6 +56,7 @@ class AfterLoop:
         # every step's (q, v, t), copied into preallocated rows (no array kept per step: sim/log.py)
         self._q, self._t = Chunks((nq,), expect=expect), Chunks((), expect=expect)
         self._v = None if nv is None else Chunks((nv,), expect=expect)
+        self._expect = expect
         self._exact: dict[int, Chunks] = {}  # coal constraint index -> its monitors' exactness flags, per step
         self._bounded = Chunks((), bool, expect=expect)  # a step with a bound among its coal monitors' values
 
@@ -72,8 +73,8 @@ class AfterLoop:
             if ex is not None and not ex.all():
                 rows = self._exact.get(i)
                 if rows is None:
-                    rows = self._exact[i] = Chunks((len(ex),), bool, expect=max(len(self._t), 1024))
-                while len(rows) < len(self._t) - 1:  # (steps before this one without bounds: all exact)
+                    rows = self._exact[i] = Chunks((len(ex),), bool, expect=self._expect)
+                while len(rows) < len(self._t) - 1:  # (the steps since its last bounds: all exact)
                     rows.append(True)
                 rows.append(ex)
                 bounded = True

@@ -36,27 +36,22 @@ class RowLog:
         self._expect = expect
         self._blocks: list[Chunks | None] = [None] * len(constraints)  # per constraint: (3, k) per step
         self._on: list[Chunks] = [Chunks((), bool, expect=expect) for _ in constraints]  # enforced at that step
-        self._rows: list[tuple[str, ...] | None] = [None] * len(constraints)  # each monitor's row names
-        self._lists: list[list[str] | None] = [None] * len(constraints)  # the same as a list (compared per step)
+        self._rows: list[list[str] | None] = [None] * len(constraints)  # each monitor's row names
         self._last: list[Any] = [None] * len(constraints)  # the last step's monitors (units and bounds)
 
     def append(self, monitors: Sequence[Any], enforced: Any) -> None:
         """Log one step: ``monitors`` (one per constraint, in order: ``names``, ``value``, ``distance``,
         ``violation``, ``bound`` (k,), ``unit``) and the names of the constraints ``enforced`` at that step."""
         for i, mon in enumerate(monitors):
-            names = self._lists[i]
+            names = self._rows[i]
             if names is None:
-                self._rows[i] = tuple(mon.names)
-                names = self._lists[i] = list(mon.names)
+                names = self._rows[i] = list(mon.names)
                 self._blocks[i] = Chunks((3, len(names)), float, expect=self._expect)
             elif mon.names != names and list(mon.names) != names:
                 missing = set(names) ^ set(mon.names)
                 raise KeyError(f"signals differ from earlier steps: {sorted(missing)} (constraint {self._names[i]!r})")
-            if names:
-                block = self._blocks[i].next_row()  # type: ignore[union-attr]
-                block[0], block[1], block[2] = mon.value, mon.distance, mon.violation
-            else:
-                self._blocks[i].next_row()  # type: ignore[union-attr]
+            block = self._blocks[i].next_row()  # type: ignore[union-attr]
+            block[0], block[1], block[2] = mon.value, mon.distance, mon.violation
             self._on[i].append(self._names[i] in enforced)
             self._last[i] = mon
 
@@ -79,11 +74,10 @@ class RowLog:
         """Log ``mon`` instead of constraint ``i``'s monitor at ``step`` (its rows' names, unit and bounds the same:
         coal's exact distances in place of a step's broad-phase bounds, :mod:`wbcvfi.runner.after_loop`)."""
         names = self._rows[i]
-        if names is None or tuple(mon.names) != names:
+        if names is None or list(mon.names) != names:
             raise KeyError(f"replace: the rows of constraint {self._names[i]!r} differ from the logged ones")
-        if names:
-            block = self._blocks[i].row(step)  # type: ignore[union-attr]
-            block[0], block[1], block[2] = mon.value, mon.distance, mon.violation
+        block = self._blocks[i].row(step)  # type: ignore[union-attr]
+        block[0], block[1], block[2] = mon.value, mon.distance, mon.violation
         if step == len(self._on[i]) - 1:
             self._last[i] = mon
 

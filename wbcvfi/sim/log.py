@@ -78,8 +78,7 @@ class Chunks:
         """The rows appended so far, (len, *shape), a new array."""
         if not self._blocks:
             return np.empty((0, *self.shape), dtype=self.dtype)
-        out = np.concatenate(self._blocks) if len(self._blocks) > 1 else self._blocks[0].copy()
-        return out[: self.n]
+        return np.concatenate([*self._blocks[:-1], self._blocks[-1][: self._j]])  # (the last block's rows written)
 
 
 class Recorder:
@@ -91,7 +90,6 @@ class Recorder:
 
     def __init__(self, *, expect: int = 1024) -> None:
         self._data: dict[str, Chunks] = {}
-        self._shapes: dict[str, tuple[int, ...]] = {}
         self._expect = expect
         self.steps = 0
 
@@ -99,25 +97,17 @@ class Recorder:
         """Append one step; every call should give the same signal names (missing ones are an error) and each
         signal the shape of its first step (a ValueError otherwise)."""
         data = self._data
-        if self.steps:
-            if signals.keys() != data.keys():
-                missing = set(data) ^ set(signals)
-                raise KeyError(f"signals differ from earlier steps: {sorted(missing)}")
-            shapes = self._shapes
-            for k, val in signals.items():
-                if type(val) is float and not shapes[k]:
-                    data[k].append(val)
-                    continue
-                shape = () if isinstance(val, _SCALARS) else np.shape(val)
-                if shape != shapes[k]:
-                    raise ValueError(f"signal {k!r}: shape {shape}, earlier steps {shapes[k]}")
-                data[k].append(val)
-        else:
-            for k, val in signals.items():
-                shape = () if isinstance(val, _SCALARS) else np.shape(val)
-                self._shapes[k] = shape
-                data[k] = Chunks(shape, float, expect=self._expect)
-                data[k].append(val)
+        if self.steps and signals.keys() != data.keys():
+            missing = set(data) ^ set(signals)
+            raise KeyError(f"signals differ from earlier steps: {sorted(missing)}")
+        for k, val in signals.items():
+            shape = () if isinstance(val, _SCALARS) else np.shape(val)
+            rows = data.get(k)
+            if rows is None:
+                rows = data[k] = Chunks(shape, float, expect=self._expect)
+            elif shape != rows.shape:
+                raise ValueError(f"signal {k!r}: shape {shape}, earlier steps {rows.shape}")
+            rows.append(val)
         self.steps += 1
 
     def arrays(self) -> dict[str, np.ndarray]:

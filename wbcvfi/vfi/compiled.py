@@ -32,6 +32,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from wbcvfi.address_table import c_array
 from wbcvfi.errors import ShapeError, WbcvfiError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.kinematics.compiled import CompiledSites
@@ -337,13 +338,11 @@ class RowProgram:
         """(q, v) as C-contiguous writeable float64 arrays of shapes (nq,), (nv,) — the compiled kernel's
         specialisation: another dtype or layout would compile one of its own at the call, and a shorter q would be
         read past its end — or a ShapeError. (The controller checks them itself and calls :meth:`_jets`.)"""
-        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.flags.carray):
-            q = np.array(q, dtype=float, order="C")
+        q = c_array(q)
         if q.shape != (self.model.nq,):
             raise ShapeError(f"q must have shape ({self.model.nq},), got {q.shape}")
         if v is not None:
-            if not (type(v) is np.ndarray and v.dtype == np.float64 and v.flags.carray):
-                v = np.array(v, dtype=float, order="C")
+            v = c_array(v)
             if v.shape != (self.n,):
                 raise ShapeError(f"v must have shape ({self.n},), got {v.shape}")
         return q, v
