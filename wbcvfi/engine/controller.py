@@ -285,8 +285,14 @@ class Controller(RowReports):
                     cj = cj[i:i + 1]
                 k = cj.shape[0]
                 o = c.off_rows(cj[:, 0]) if it.own_off or c.influence is not None else None
+            elif it.rows_step is not None:  # (coal: the jets, a copy of d, the names, the off rows and the
+                cj, dc, rnames, o, state = it.rows_step(kin, t, vv)  # monitor's state in one call)
+                k = cj.shape[0]
+                self.rows_values[it.index] = (dc, qc, state)  # (its slot: a RowsMonitor, deferred.py)
+                if k == 0:
+                    continue
             else:
-                if hasattr(c, "jets"):  # (coal: the rows' jets straight from the compiled rows, no DistanceTerms)
+                if hasattr(c, "jets"):  # (compiled rows of their own: the jets straight from them, no DistanceTerms)
                     cj = c.jets(kin, t, vv)
                 else:
                     cj = terms_to_jets(c.evaluate(kin, t, self.order == 2), vv, c.use_residual)

@@ -314,7 +314,14 @@ class CoalConstraint(ExternalConstraint):
         """Jets (rows, 3 + nv) [d, ḋ, d̈₀, J] of all rows at the last ``kin.update`` and time t [s] (v None: first
         order): ``terms_to_jets(self.evaluate(kin, t, v is not None), v, self.use_residual)`` without building
         :class:`DistanceTerms` (the engine's per-step path). Rows held outside d_safe whose exact distance is past
-        d_safe + influence get J = 0 and are flagged unused: the engine switches them off there anyway.
+        d_safe + influence get J = 0 and are flagged unused: the engine switches them off there anyway
+        (:meth:`rows_step`'s jets)."""
+        return self.rows_step(kin, t, v)[0]
+
+    def rows_step(self, kin: Any, t: float, v: np.ndarray | None) -> tuple:
+        """The step's rows and what the controller reads of them, in one call: (the :meth:`jets`, a copy of their
+        values d (rows,) [m], the QP rows' names (:meth:`qp_names`), the rows the QP switches off (:meth:`off_rows`
+        of d) and the monitor's state (:meth:`monitor_state`)), as those calls give them one by one.
 
         The compiled path (:class:`~wbcvfi.vfi.geometry_step.CoalStep`, ``pairs.step_jets``): its settings
         (:meth:`CoalStep.bind <wbcvfi.vfi.geometry_step.CoalStep.bind>`) are made again when d_safe, side,
@@ -341,15 +348,21 @@ class CoalConstraint(ExternalConstraint):
             if step is not None and isinstance(kin, Kinematics):
                 self._step_kin, self._bound_settings = kin, step._settings
         if jets is not None:  # (the compiled per-step path: the same jets in one compiled call around coal's query)
-            self._off, self._last_jets = step.off, jets
-            return jets
-        arrays = pairs.terms_arrays(kin, t, v is not None, within, cut=cut)
-        jets = row_jets(*arrays, v, self.use_residual, pairs.names)
-        off = ~np.asarray(pairs.last_active, bool)
-        if self.influence is not None:
-            off |= self.margin(jets[:, 0]) > self.influence
+            off = step.off
+        else:
+            arrays = pairs.terms_arrays(kin, t, v is not None, within, cut=cut)
+            jets = row_jets(*arrays, v, self.use_residual, pairs.names)
+            off = ~np.asarray(pairs.last_active, bool)
+            if self.influence is not None:
+                off |= self.margin(jets[:, 0]) > self.influence
         self._off, self._last_jets = off, jets
-        return jets
+        d = jets[:, 0]
+        k = d.shape[0]
+        names = self._qp_names
+        if names is None or len(names) != k:
+            names = self.qp_names(k, None)
+        own = off is not None and d.base is jets and k == off.shape[0]  # (as off_rows(d) decides)
+        return jets, d.copy(), names, off if own else super().off_rows(d), pairs.last_exact
 
     def off_rows(self, d: np.ndarray) -> np.ndarray | None:
         """:meth:`Constraint.off_rows` of the last :meth:`jets` (d: their values, ``jets[:, 0]``): past d_safe +

@@ -51,6 +51,10 @@ class Item:
     index: int
     own_off: bool = True
     pick: int = -1  # (closest, compiled, consecutive rows) its least-d row in the program's ``closest_rows``, else -1
+    #: (external, ``monitor_from_rows``) its ``rows_step`` (bound; e.g. :meth:`CoalConstraint.rows_step
+    #: <wbcvfi.engine.items.CoalConstraint.rows_step>`): the jets, a copy of d, the QP names, the off rows and the
+    #: monitor's state of a step in one call; else None
+    rows_step: Any = None
 
 
 @dataclass(frozen=True)
@@ -89,7 +93,8 @@ def items(constraints: list[Constraint], rows: dict[str, list[int]], program: An
         rs = as_slice(r)
         pick = program.add_closest(rs.start, rs.stop) if (program is not None and closest and kind == COMPILED
                                                           and isinstance(rs, slice)) else -1
-        out.append(Item(c, kind, rs, k, names, closest, i, own_off, pick))
+        step = getattr(c, "rows_step", None) if kind == EXTERNAL and c.monitor_from_rows else None
+        out.append(Item(c, kind, rs, k, names, closest, i, own_off, pick, step))
     return out
 
 

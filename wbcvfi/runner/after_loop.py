@@ -70,7 +70,7 @@ class AfterLoop:
         bounded = False
         for i in self._coal:
             ex = monitors[i].exact
-            if ex is not None and not ex.all():
+            if ex is not None and np.count_nonzero(ex) != ex.shape[0]:  # (not all exact; no ufunc reduction)
                 rows = self._exact.get(i)
                 if rows is None:
                     rows = self._exact[i] = Chunks((len(ex),), bool, expect=self._expect)

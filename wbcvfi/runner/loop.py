@@ -7,6 +7,7 @@ checks the real collision geometry (robot vs environment, robot vs itself) at ev
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -208,7 +209,8 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                 if x_rel0 is None:
                     x_rel0 = x_rel.copy()
                 obs["cdts_drift_m"], obs["cdts_drift_rad"] = relative_pose_drift(x_rel, x_rel0)
-            e_rec = np.array([np.linalg.norm(task_e)]) if schedule.phased else task_e  # phases: tasks differ in size
+            e_norm = _norm(task_e)
+            e_rec = np.array([e_norm]) if schedule.phased else task_e  # phases: tasks differ in size
             if scene.support is not None:
                 obs["support_area"] = float(scene.support.area_jet(kin)[0])  # (4.41), the engine's value at (s.q, v)
             rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=e_rec, phase=float(schedule.index), collided=0.0,
@@ -218,7 +220,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             plant.step(u)
             gc_steps.between_steps()
             bar.update(k + 1)
-            running, new_phase = schedule.after_step(plant.state.t, float(np.linalg.norm(task_e)), dt)
+            running, new_phase = schedule.after_step(plant.state.t, e_norm, dt)
             if new_phase:
                 schedule.begin(scene, ctrl)
             if not running:
@@ -260,6 +262,15 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                      "fallback_steps": ctrl.qp.fallback_count}
     return CaseResult(cfg["case"], cfg["label"], sig, metrics, names, units, bounds, collisions,
                       groups, mode)
+
+
+def _norm(e: np.ndarray) -> float:
+    """‖e‖₂ of the task error, ``float(numpy.linalg.norm(e))`` bit for bit (numpy forms √(eᵀe) for a real vector):
+    the square root of the dot product for a float64 vector, without numpy.linalg's Python-level code between the
+    control steps."""
+    if type(e) is np.ndarray and e.ndim == 1 and e.dtype == np.float64:
+        return math.sqrt(e.dot(e))
+    return float(np.linalg.norm(e))
 
 
 def _with_rows(sig: dict[str, np.ndarray], rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

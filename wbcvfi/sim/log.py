@@ -101,7 +101,7 @@ class Recorder:
             missing = set(data) ^ set(signals)
             raise KeyError(f"signals differ from earlier steps: {sorted(missing)}")
         for k, val in signals.items():
-            shape = () if isinstance(val, _SCALARS) else np.shape(val)
+            shape = val.shape if type(val) is np.ndarray else (() if isinstance(val, _SCALARS) else np.shape(val))
             rows = data.get(k)
             if rows is None:
                 rows = data[k] = Chunks(shape, float, expect=self._expect)

@@ -12,6 +12,7 @@ Pinocchio's dynamics, never on its own model.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,11 +33,20 @@ class PlantState:
     a: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+def _finite(x: np.ndarray) -> bool:
+    """Whether every entry of the float vector x is finite: xᵀx finite implies it (a NaN or inf entry makes the sum
+    NaN or inf), and only where that sum is not (a NaN, an inf, or finite entries whose squares overflow) are the
+    entries tested one by one. (The dot product runs no ufunc: between control steps the plant's checks then touch
+    little code that the next step needs back from the caches. Entries past ~1e154 make the dot product overflow:
+    numpy then warns, as it does for the controller's own vᵀv test.)"""
+    return math.isfinite(x.dot(x)) or bool(np.all(np.isfinite(x)))
+
+
 def _check(name: str, x: np.ndarray, n: int) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     if x.shape != (n,):
         raise ShapeError(f"{name} must have shape ({n},), got {x.shape}")
-    if not np.all(np.isfinite(x)):
+    if not _finite(x):
         raise NonFiniteError(f"{name} contains NaN or inf: {x}")
     return x
 
@@ -113,7 +123,7 @@ class TorquePlant(_Plant):
         tau = _check("torque command", tau_cmd, self.model.nv)
         s = self.state
         a = self.acceleration(s.q, s.v, tau)
-        if not np.all(np.isfinite(a)):
+        if not _finite(a):
             raise NonFiniteError(f"forward dynamics returned a non-finite acceleration at t = {s.t:.4f} s")
         s.a = a
         s.v = s.v + a * self.dt
