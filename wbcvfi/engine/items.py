@@ -335,8 +335,17 @@ class CoalConstraint(ExternalConstraint):
             within = pairs.active_within if self.influence is None else self.d_safe + self.influence
             self._step_settings = (within, self.side == "outside" and within is not None, bool(self.use_residual))
             self._mon_key, self._bound_settings = key, None
-        within, cut, residual = self._step_settings
         step = pairs._step
+        if step is not None and kin is self._step_kin and step._settings is self._bound_settings:
+            jets = step.steady(kin, t, v)  # (a step like the last: its compiled calls without run's checks)
+            if jets is not None:  # (off: fresh (rows,), its d the jets' first column: off_rows(d) gives it)
+                off = self._off = step.off
+                self._last_jets = jets
+                names = self._qp_names
+                if names is None or len(names) != jets.shape[0]:
+                    names = self.qp_names(jets.shape[0], None)
+                return jets, jets[:, 0].copy(), names, off, pairs.last_exact
+        within, cut, residual = self._step_settings
         if step is not None and kin is self._step_kin:  # (the step built, for this kinematics object)
             if step._settings is not self._bound_settings:  # (bound by another caller since, or the key changed)
                 step.bind(within, cut, residual, self._mon)

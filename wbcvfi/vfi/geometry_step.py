@@ -326,6 +326,7 @@ class CoalStep(StepSetup):
         self.off: np.ndarray | None = None
         self._pairs, self._m = pairs, pairs._model
         self._settings: tuple | None = None  # the settings of bind
+        self._steady: tuple | None = None  # (argument table, point kinematics, model) of the steady path, or None
         self._monitor: np.ndarray | None = None
         self._use_pass()
         m = self._m
@@ -400,16 +401,65 @@ class CoalStep(StepSetup):
                 rows = self._failed(broad, rows)
         else:  # (until a query has checked the results view: the bindings)
             status, rows = self._bindings(queried, wanted, limit, broad)
-        if status & 1:  # (the rows after the failures' bounds, or after the bindings' read)
+        # (the steady path's conditions, met from here on: second order with features, the broad phase's pairs
+        # queried, off rows, the results view checked, this model and pass; see steady)
+        self._steady = (self._args, self._pk, kin.model) if (
+            second and features and query_active and not query_all and monitor is not None and m._raw_res_checked
+            and kin.model is self._model_checked and m._raw_oMg_checked) else None
+        return self._finish(status, rows, out, off, vv, second, features, contact_limit, monitor)
+
+    def steady(self, kin: Any, t: float, v: np.ndarray | None) -> np.ndarray | None:
+        """:meth:`run` with its one-time checks behind it: the same calls in the same order and the same outcome,
+        for a step like the last one that took every fast branch of :meth:`run` (second order with the pairs'
+        features, the broad phase's pairs queried, off rows, the results view checked: ``_steady``, made again by
+        each :meth:`run`) with the same argument table, point kinematics and model, q and v given, the pairs
+        compiled; None (nothing done) otherwise: call :meth:`run`. The controller's per-step path
+        (:meth:`CoalConstraint.rows_step <wbcvfi.engine.items.CoalConstraint.rows_step>`): about 2 µs a call less
+        interpreted work than :meth:`run`."""
+        s = self._steady
+        if s is None or v is None:
+            return None
+        pairs, m, q, vk = self._pairs, self._m, kin.q, kin.v
+        args = s[0]
+        if (self._args is not args or q is None or vk is None or pairs.point_kinematics is not s[1]
+                or kin.model is not s[2] or not pairs.compiled):
+            return None
+        if self._moving and not self._move(t):  # (the shapes' motion and placements, once per t)
+            return None
+        cs, P = self._cs, args[0]
+        key = (q.tobytes(), vk.tobytes())  # (the shared pass's state, as in run)
+        forward = key != cs.key
+        cs.key = None
+        changed, n_on = _place_broad(forward, q, vk, P)
+        cs.key = key
+        if n_on:  # (none queried: nothing computed, nothing read)
+            if changed:
+                m._activate(self._active)
+            pin.computeDistances(m.gm, m.gd)
+        out = np.empty(self._out_shape)
+        off = np.empty(self.n_rows, np.bool_)
+        status = _query_jets(m._raw_res, v, True, out, off, P)
+        rows = self._read
+        if status & 1:
+            rows = self._failed(True, rows)
+        return self._finish(status, rows, out, off, v, True, True, args[6], self._monitor)
+
+    def _finish(self, status: int, rows: np.ndarray, out: np.ndarray, off: np.ndarray, vv: np.ndarray, second: bool,
+                features: bool, contact_limit: float, monitor: np.ndarray | None) -> np.ndarray:
+        """The end of a step (:meth:`run`, :meth:`steady`): after failed queries (``status`` & 1) the rows' jets
+        and off rows (``rows``: those with derivatives after the failures' bounds or the bindings' read), then the
+        pairs' ``last_*`` state (read lazily from this step's arrays) and :attr:`off`; returns the jets ``out``."""
+        pairs = self._pairs
+        if status & 1:
+            cs = self._cs
             _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, self._R,
                        self._pos, self._d, self._p1, self._n, rows, cs.axes, cs.T, cs.Tdot, cs.support, vv, second,
                        features, self._moving, self._settings[2], contact_limit, self._env_u, out, self._fs,
                        self._ks)
             if monitor is not None:
                 _off_rows(out, self._ok, monitor, off)
-        else:
-            if pairs.last_failed:
-                pairs.last_failed = []
+        elif pairs.last_failed:
+            pairs.last_failed = []
         pairs.last_exact = None if status & 2 else self._measured.copy()
         pairs._last_raw = self._last_raw  # (CollisionPairs._set_last)
         pairs._active_raw = self._ok  # (CollisionPairs._set_last_active: copied when read)

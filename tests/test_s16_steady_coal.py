@@ -1,0 +1,92 @@
+"""The coal step's steady path (:meth:`CoalStep.steady <wbcvfi.vfi.geometry_step.CoalStep.steady>`, taken by
+:meth:`CoalConstraint.rows_step <wbcvfi.engine.items.CoalConstraint.rows_step>` once a :meth:`run` has met its
+conditions) against the full :meth:`run` it skips the checks of: the same jets (bit for bit), off rows, names and
+pairs' state (``last``, ``last_active``, ``last_exact``, ``last_failed``, contacts, features) on states where coal's
+query fails (talos_upper_body's ``COAL_FAILS_Q``) and where it does not, across a change of settings; and the cases
+where it must step aside (first order, another kinematics model's state, a change of d_safe) go through ``run``."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from wbcvfi.engine import CoalConstraint
+from wbcvfi.kinematics import Kinematics
+from wbcvfi.robots import load_robot
+from wbcvfi.vfi import geometry as geo
+from wbcvfi.vfi.geometry_step import CoalStep
+
+from test_coal_compiled import COAL_FAILS_PAIR, COAL_FAILS_Q
+from test_coal_step import _same_state
+
+PAIRS = [COAL_FAILS_PAIR, ("base_link_0", "arm_left_5_link_0"), ("leg_left_1_link_0", "arm_left_5_link_0"),
+         ("leg_left_2_link_0", "arm_left_6_link_0"), ("leg_left_2_link_0", "arm_left_7_link_0")]
+
+
+def _constraint(robot):
+    return CoalConstraint("self", geo.CollisionPairs(robot, self_pairs=PAIRS), d_safe=0.01, influence=0.05)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("talos_upper_body")
+
+
+def test_steady_path_is_run_bit_for_bit(robot, monkeypatch):
+    fast, slow = _constraint(robot), _constraint(robot)
+    kin_f, kin_s = Kinematics(robot.model), Kinematics(robot.model)
+    used = [0]
+    steady = CoalStep.steady
+
+    def spy(self, kin, t, v):
+        if self._pairs is slow.pairs:
+            return None  # (the reference: every step through run)
+        got = steady(self, kin, t, v)
+        used[0] += got is not None
+        return got
+
+    monkeypatch.setattr(CoalStep, "steady", spy)
+    rng = np.random.default_rng(7)
+    q_fail = np.array(COAL_FAILS_Q)
+    failed = 0
+    for k in range(40):
+        q = q_fail if k % 5 == 3 else q_fail + rng.normal(scale=0.15, size=robot.nq)
+        v = rng.normal(scale=0.8, size=robot.nv)
+        if k == 20:  # a change of settings: bound again through run, then steady again
+            fast.d_safe = slow.d_safe = 0.02
+        t = 0.01 * k
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", geo.CoalQueryWarning)
+            a = fast.rows_step(kin_f.update(q, v), t, v)
+            b = slow.rows_step(kin_s.update(q, v), t, v)
+        assert a[0].tobytes() == b[0].tobytes()  # jets [d, ḋ, d̈₀, J]
+        assert a[1].tobytes() == b[1].tobytes() and a[2] == b[2] and np.array_equal(a[3], b[3])
+        assert (a[4] is None) == (b[4] is None) and (a[4] is None or np.array_equal(a[4], b[4]))
+        np.testing.assert_array_equal(a[3], fast.off_rows(a[0][:, 0]))
+        assert fast.pairs.last_failed == slow.pairs.last_failed
+        failed += bool(fast.pairs.last_failed)
+        _same_state(fast.pairs, slow.pairs)
+    assert failed >= 6  # (coal's failed queries went through the steady path's failure branch)
+    assert used[0] >= 35  # (steady after the first step and after the change of settings)
+
+
+def test_steady_path_steps_aside(robot):
+    c = _constraint(robot)
+    kin = Kinematics(robot.model)
+    q, v = np.array(COAL_FAILS_Q) + 0.1, np.full(robot.nv, 0.3)
+    c.rows_step(kin.update(q, v), 0.0, v)
+    step = c.pairs._step
+    assert step._steady is not None and step.steady(kin, 0.0, v) is not None
+    assert step.steady(kin, 0.0, None) is None  # first order: run's branches
+    c.rows_step(kin.update(q, None), 0.0, None)
+    assert step._steady is None  # (a first-order run leaves no steady path)
+    c.rows_step(kin.update(q, v), 0.0, v)
+    assert step._steady is not None
+    c.d_safe = 0.03  # (rows_step binds the new settings: the table is made again by run)
+    table = step._args
+    c.rows_step(kin, 0.0, v)
+    assert step._args is not table and step._steady[0] is step._args
+    other = Kinematics(load_robot("talos_upper_body").model).update(q, v)  # (another model object)
+    assert step.steady(other, 0.0, v) is None
