@@ -3,11 +3,14 @@
 conditions) against the full :meth:`run` it skips the checks of: the same jets (bit for bit), off rows, names and
 pairs' state (``last``, ``last_active``, ``last_exact``, ``last_failed``, contacts, features) on states where coal's
 query fails (talos_upper_body's ``COAL_FAILS_Q``) and where it does not, across a change of settings; and the cases
-where it must step aside (first order, another kinematics model's state, a change of d_safe) go through ``run``."""
+where it must step aside (first order, another kinematics model's state, a change of d_safe) go through ``run``;
+the §4.1 ball placed inside the step's compiled call as ``_move`` places it, and left to ``run`` where its state is
+not finite."""
 
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,9 +21,11 @@ from wbcvfi.robots import load_robot
 from wbcvfi.vfi import geometry as geo
 from wbcvfi.vfi.geometry_step import CoalStep
 
+from cases import first_phase
 from test_coal_compiled import COAL_FAILS_PAIR, COAL_FAILS_Q
 from test_coal_step import _same_state
 
+SOVFI = str(Path(__file__).resolve().parents[1] / "experiments" / "sovfi_dynamic_obstacle.yaml")
 PAIRS = [COAL_FAILS_PAIR, ("base_link_0", "arm_left_5_link_0"), ("leg_left_1_link_0", "arm_left_5_link_0"),
          ("leg_left_2_link_0", "arm_left_6_link_0"), ("leg_left_2_link_0", "arm_left_7_link_0")]
 
@@ -90,3 +95,52 @@ def test_steady_path_steps_aside(robot):
     assert step._args is not table and step._steady[0] is step._args
     other = Kinematics(load_robot("talos_upper_body").model).update(q, v)  # (another model object)
     assert step.steady(other, 0.0, v) is None
+
+
+
+def test_point_placed_in_the_compiled_call_as_by_move(monkeypatch):
+    """The §4.1 ball placed by the coal step's compiled call (``_place_broad`` with the table's point) against the
+    same controller whose ball is placed by ``_move`` (place_sinusoid from Python): torques bit for bit along a
+    closed loop, and the ball's object placement, local row and motion the same at every step."""
+    from wbcvfi.vfi.geometry_step_args import StepSetup
+
+    runs = [first_phase(SOVFI, "static_assumption") for _ in range(2)]
+    reference = runs[1][1].constraints[1].pairs  # (arm_ball: the ball's pairs)
+    own = StepSetup._point_entries
+    monkeypatch.setattr(StepSetup, "_point_entries",
+                        lambda self, keep: [0] * 5 if self._pairs is reference else own(self, keep))
+    for cfg, scene, ctrl, mode, plant in runs:
+        ctrl.warm_up(plant.state.q, plant.state.v, 0.0)
+    for k in range(150):
+        taus, t = [], runs[0][4].state.t
+        for cfg, scene, ctrl, mode, plant in runs:
+            s = plant.state
+            taus.append(ctrl.step(s.q, s.v, s.t))
+        assert taus[0].tobytes() == taus[1].tobytes()
+        a, b = (r[1].constraints[1].pairs._step for r in runs)
+        if k == 0:
+            assert a._steady[3] and not b._steady[3]  # (placed in the call / by _move)
+        gid = a._points[0][1]
+        assert a._m.local[gid].tobytes() == b._m.local[gid].tobytes()
+        assert a._points[0][3].tobytes() == b._points[0][3].tobytes()  # (the GeometryModel's object placement)
+        assert a._env_u.tobytes() == b._env_u.tobytes() and a._m._placed_t == b._m._placed_t == t
+        for (cfg, scene, ctrl, mode, plant), tau in zip(runs, taus):
+            plant.step(tau)
+
+
+def test_point_not_finite_leaves_the_step_to_run():
+    """t not finite: the compiled call places nothing and does nothing else ((False, -1)); steady gives None with
+    the shared pass's state as it was (run then places the point from its state, as before)."""
+    from wbcvfi.vfi.geometry_step import _place_broad
+
+    cfg, scene, ctrl, mode, plant = first_phase(SOVFI, "sovfi")
+    ctrl.warm_up(plant.state.q, plant.state.v, 0.0)
+    step = scene.constraints[1].pairs._step
+    P = step._args[0]
+    assert P[29] == 1
+    before = (step._m.local.copy(), step._env_u.copy(), step._cs.key)
+    q, v = plant.state.q, plant.state.v
+    assert _place_broad(True, q, v, np.inf, P) == (False, -1)
+    assert step.steady(ctrl.kin, np.inf, v) is None
+    assert np.array_equal(step._m.local, before[0]) and np.array_equal(step._env_u, before[1])
+    assert step._cs.key == before[2]

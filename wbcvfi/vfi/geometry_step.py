@@ -6,7 +6,8 @@ in two compiled calls around coal's query.
 per stage with some forty arguments each and a dozen numpy temporaries; with a handful of pairs that glue
 costs several times the kernels and coal's queries together. Here, per step:
 
-1. :func:`_place_broad` — the compiled forward pass (when the model's shared
+1. :func:`_place_broad` — the §4.1 ball, when the step's moving shapes are that point alone and the step is steady
+   (:meth:`CoalStep.steady`; else :meth:`StepSetup._move` places it from Python, the same values), the compiled forward pass (when the model's shared
    :class:`~wbcvfi.vfi.compiled.PointKinematics` is not at this (q, v) yet: the controller's
    :class:`~wbcvfi.vfi.compiled.RowProgram` runs it in the same arrays), the geometry placements from its joint
    poses written into ``GeometryData.oMg`` through its zero-copy view (:mod:`wbcvfi.vfi.geometry_place`,
@@ -59,7 +60,7 @@ from wbcvfi.vfi.compiled import PointKinematics
 from wbcvfi.vfi.geometry_compiled import _classify
 from wbcvfi.vfi.geometry_coherence import coherence_arrays, coherence_margin, reaches, remember
 from wbcvfi.vfi.geometry_compiled_rows import _assemble
-from wbcvfi.vfi.geometry_place import forward_placements
+from wbcvfi.vfi.geometry_place import forward_placements, place_sinusoid
 from wbcvfi.vfi.geometry_step_layout import (
     _OFFSETS,
     _layouts,
@@ -102,7 +103,9 @@ _PLACE_SCRATCH = 40
 #: (1/0) and the results view's columns (cd, cn, cp)
 _TABLE = ("X", "axes", "T", "Tdot", "support", "local", "oMg", "AF", "AI", "AB", "dims", "mask", "env_u", "mon",
           "queried", "wanted", "limits", "n_AF", "n_AI", "n_AB", "n_dims", "ne", "n_mon", "broad", "features",
-          "use_residual", "cd", "cn", "cp")
+          "use_residual", "cd", "cn", "cp", "point", "point_e", "point_gid", "point_par", "point_view")
+#: (the last five: the one translating §4.1 point the step places itself (1/0; :func:`_place_broad`), its shape's
+#: index in env_u and geometry id, the addresses of its parameters (9,) and of its object placement view (12,))
 
 
 @numba.njit(inline="always", **_JIT)
@@ -121,9 +124,16 @@ def _table(P):  # noqa: ANN001, ANN202
 
 
 @numba.njit(**_JIT_NO_RC)
-def _place_broad(forward, q, vk, P):  # noqa: ANN001, ANN201
-    """:func:`_place_arrays` with the arrays of the argument table P (:data:`_TABLE`)."""
-    X, axes, T, Tdot, _, local, raw, AF, AI, AB, dims, mask, _, _, _, _, limits = _table(P)
+def _place_broad(forward, q, vk, t, P):  # noqa: ANN001, ANN201
+    """:func:`_place_arrays` with the arrays of the argument table P (:data:`_TABLE`); first, if the table has a
+    translating §4.1 point (P[29]) and t [s] is not NaN, that point placed at t
+    (:func:`~wbcvfi.vfi.geometry_place.place_sinusoid`, as :meth:`StepSetup._move` places it). Returns (False, -1),
+    nothing else done, if its state at t is not finite (the caller then places it from ``state(t)``)."""
+    X, axes, T, Tdot, _, local, raw, AF, AI, AB, dims, mask, env_u, _, _, _, limits = _table(P)
+    if P[29] != 0 and t == t:
+        if not place_sinusoid(t, table_view(P, 32, 0, (9,), np.float64), P[30], P[31], env_u, local,
+                              table_view(P, 33, 0, (12,), np.float64)):
+            return False, -1
     return _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims, limits[0], P[23] != 0, mask)
 
 
@@ -380,7 +390,7 @@ class CoalStep(StepSetup):
         key = (q.tobytes(), None if vk is None else vk.tobytes())  # (the shared pass's state: PointKinematics)
         forward = key != cs.key  # (no pass when the controller's RowProgram or another item ran it at this state)
         cs.key = None
-        changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, P)
+        changed, n_on = _place_broad(forward, q, self._zero_v if vk is None else vk, math.nan, P)
         cs.key = key
         none_queried = n_on == 0 and query_active
         if query_all:
@@ -403,7 +413,7 @@ class CoalStep(StepSetup):
             status, rows = self._bindings(queried, wanted, limit, broad)
         # (the steady path's conditions, met from here on: second order with features, the broad phase's pairs
         # queried, off rows, the results view checked, this model and pass; see steady)
-        self._steady = (self._args, self._pk, kin.model) if (
+        self._steady = (self._args, self._pk, kin.model, P[29] != 0) if (
             second and features and query_active and not query_all and monitor is not None and m._raw_res_checked
             and kin.model is self._model_checked and m._raw_oMg_checked) else None
         return self._finish(status, rows, out, off, vv, second, features, contact_limit, monitor)
@@ -424,14 +434,20 @@ class CoalStep(StepSetup):
         if (self._args is not args or q is None or vk is None or pairs.point_kinematics is not s[1]
                 or kin.model is not s[2] or not pairs.compiled):
             return None
-        if self._moving and not self._move(t):  # (the shapes' motion and placements, once per t)
+        point = s[3]  # (the §4.1 point placed in the compiled call, else by _move: the same values)
+        if self._moving and not point and not self._move(t):  # (the shapes' motion and placements, once per t)
             return None
         cs, P = self._cs, args[0]
         key = (q.tobytes(), vk.tobytes())  # (the shared pass's state, as in run)
         forward = key != cs.key
-        cs.key = None
-        changed, n_on = _place_broad(forward, q, vk, P)
+        last, cs.key = cs.key, None
+        changed, n_on = _place_broad(forward, q, vk, float(t) if point else math.nan, P)
+        if n_on < 0:  # (the point's state at t not finite: nothing done; run places it from state(t))
+            cs.key = last
+            return None
         cs.key = key
+        if point:
+            self._env_t = self._m._placed_t = t
         if n_on:  # (none queried: nothing computed, nothing read)
             if changed:
                 m._activate(self._active)

@@ -149,7 +149,23 @@ class StepSetup:
                   m.mask, self._env_u, mon, queried, wanted, np.array([within, limit, contact_limit])]
         values = [self._AF.size, self._AI.size, self._AB.size, self._dims.size, self._env_u.shape[0], mon.size,
                   broad, features, use_residual, *m._raw_cols]
-        return address_table(arrays, values), arrays
+        keep: list[np.ndarray] = []  # (the point's arrays: by address among the values, kept alive with the table)
+        values += self._point_entries(keep)
+        return address_table(arrays, values), arrays + keep
+
+    def _point_entries(self, keep: list) -> list[int]:
+        """The table's entries of the one translating §4.1 point the step's first call places itself (1, its index
+        in env_u, its geometry id, the addresses of its parameters (9,) and of its object placement view (12,),
+        both appended to ``keep``, the arrays the table keeps alive) when the step's moving shapes are that point
+        alone (:meth:`_move`'s list: one shape with ``fill_params``); else zeros (placed by :meth:`_move`)."""
+        points = self._points
+        if self._moving and points and len(points) == 1 and points[0][4] is not None:
+            e, gid, _, view, par = points[0]
+            if (view.flags.c_contiguous and view.flags.writeable and view.dtype == np.float64 and view.shape == (12,)
+                    and par.flags.c_contiguous and par.dtype == np.float64 and par.shape == (9,)):
+                keep += [par, view]
+                return [1, int(e), int(gid), par.ctypes.data, view.ctypes.data]
+        return [0, 0, 0, 0, 0]
 
     def _use_pass(self) -> None:
         """The pairs' point kinematics (the model's shared one if None) as the pass of the compiled calls: its
