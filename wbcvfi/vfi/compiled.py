@@ -26,6 +26,7 @@ with central finite differences.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -314,10 +315,15 @@ class RowProgram:
                   np.full(row_scratch_size(self.n), np.nan))
         self._flat = packed  # (_row_jets_flat's arguments after (q, v) but check, its scratch; kept alive with their
         # table)
-        self._table, self._call = program_table(packed), row_jets_table
         # (slot, obstacle, frozen, the §4.1 point's parameters for fill_sinusoid or None: its state(t) each call)
         self._moving = [(world[i], w, self._world_static[i], _fill_params(w)) for i, w in
                         ((i, self._world[i]) for i in moving)]
+        # the moving slots filled inside the call when all of them are §4.1 points (else from Python, each call)
+        self._points_in_call = bool(self._moving) and all(par is not None for *_, par in self._moving)
+        points = [(i, self._world_static[i], _fill_params(self._world[i])) for i in moving]
+        self._points = [p[2] for p in points]  # (kept alive with the table: their addresses are in it)
+        self._table = program_table(packed, points if self._points_in_call else ())
+        self._call = row_jets_table
         return self._compiled
 
     def jets(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> np.ndarray:
@@ -349,16 +355,29 @@ class RowProgram:
 
     def _jets(self, q: np.ndarray, v: np.ndarray | None, t: float, check: bool) -> np.ndarray | None:
         c = self._compiled or self._compile()
-        for slot, w, frozen, par in self._moving:
-            if par is None or not fill_sinusoid(slot, float(t), par, frozen):  # (t or its state not finite: state(t))
-                _set_world(slot, w.state(t), frozen)
+        inside = self._points_in_call and t == t  # (the §4.1 points filled in the call at t, as fill_sinusoid
+        # fills them; t NaN: from Python, where state(t) raises)
+        if not inside:
+            self._fill_moving(t)
         fp = self._pass
         key, fp.key = fp.key, None  # (the shared pass is rewritten: its state is known again once the call is done)
-        if not self._call(q, self._zero_v if v is None else v, self._table, check):
+        vv = self._zero_v if v is None else v
+        done = self._call(q, vv, float(t) if inside else math.nan, self._table, check)
+        if done < 0:  # (a point's state at t not finite: the slots from state(t), then the rows)
+            self._fill_moving(t)
+            done = self._call(q, vv, math.nan, self._table, check)
+        if not done:
             fp.key = key  # (nothing written)
             return None
         fp.key = self._state = (q.tobytes(), None if v is None else v.tobytes())  # (the pass now there)
         return c[7]
+
+    def _fill_moving(self, t: float) -> None:
+        """The moving world slots at t [s] from Python: the §4.1 points by fill_sinusoid, the others (and a point
+        whose state at t is not finite) from ``state(t)``."""
+        for slot, w, frozen, par in self._moving:
+            if par is None or not fill_sinusoid(slot, float(t), par, frozen):  # (t or its state not finite: state(t))
+                _set_world(slot, w.state(t), frozen)
 
     def point_jets(self, points: np.ndarray, joints: np.ndarray) -> np.ndarray:
         """Jets (s, 3, 3 + n) of body-fixed points at world ``points`` (s, 3) [m] on ``joints`` (s,) at the state

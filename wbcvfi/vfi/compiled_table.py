@@ -19,6 +19,7 @@ import numpy as np
 
 from wbcvfi.address_table import JIT_NO_REFCOUNT, address_table, table_view
 from wbcvfi.vfi.compiled_rows import _row_jets_flat
+from wbcvfi.vfi.compiled_world import fill_sinusoid
 
 __all__ = ["program_table", "row_jets_table", "row_scratch_size"]
 
@@ -31,11 +32,13 @@ def row_scratch_size(n: int) -> int:
     return 40 + 12 * (3 + n)
 
 
-def program_table(arrays: Sequence[np.ndarray]) -> np.ndarray:
+def program_table(arrays: Sequence[np.ndarray], points: Sequence[tuple[int, bool, np.ndarray]] = ()) -> np.ndarray:
     """The table of ``_row_jets_flat``'s 20 arrays after (q, v) without ``check`` (kin_i, basis, S_local, support,
     site_i, site_placement, site_axis, world, op_i, row_i, row_f, nores, X, axes, T, Tdot, jets, ops, closest,
     out) and the scratch buffer (:func:`row_scratch_size`), then their sizes nj, n, S (sites), slots, O (operands),
-    R (rows), G (closest ranges), rows with β_res = 0. The caller keeps the arrays alive with the table."""
+    R (rows), G (closest ranges), rows with β_res = 0, then the number of §4.1 points the call fills and, for each,
+    (its world slot, frozen 1/0, the address of its parameters (9,) float64: ``points``, (slot, frozen, params)).
+    The caller keeps the arrays (and the points' parameters) alive with the table."""
     if len(arrays) != _N_ARRAYS:
         raise ValueError(f"program_table: {_N_ARRAYS} arrays, got {len(arrays)}")
     kin_i, site_i, world, op_i, row_i, closest, nores = (arrays[0], arrays[4], arrays[7], arrays[8], arrays[9],
@@ -45,24 +48,38 @@ def program_table(arrays: Sequence[np.ndarray]) -> np.ndarray:
     if arrays[20].shape != (row_scratch_size(sizes[1]),) or arrays[20].dtype != np.float64:
         raise ValueError(f"program_table: a scratch buffer ({row_scratch_size(sizes[1])},) float64, got "
                          f"{arrays[20].shape} {arrays[20].dtype}")
-    return address_table(list(arrays), sizes)
+    for slot, _, par in points:
+        if not (0 <= slot < world.shape[0] and isinstance(par, np.ndarray) and par.dtype == np.float64
+                and par.shape == (9,) and par.flags.c_contiguous):
+            raise ValueError(f"program_table: a point's slot in [0, {world.shape[0]}) and parameters (9,) float64")
+    marks = [x for slot, frozen, par in points for x in (int(slot), int(bool(frozen)), par.ctypes.data)]
+    return address_table(list(arrays), (*sizes, len(points), *marks))
 
 
 @numba.njit(**JIT_NO_REFCOUNT)
-def row_jets_table(q, v, P, check):  # noqa: ANN001, ANN201
-    """``_row_jets_flat`` at (q, v) on the arrays of the table P (:func:`program_table`); returns its answer."""
+def row_jets_table(q, v, t, P, check):  # noqa: ANN001, ANN201
+    """``_row_jets_flat`` at (q, v) on the arrays of the table P (:func:`program_table`), after the table's §4.1
+    points are filled at t [s] (:func:`~wbcvfi.vfi.compiled_world.fill_sinusoid`; none when t is NaN): 1, or 0
+    where ``_row_jets_flat`` answers False; −1, the rows not evaluated, where a point's state at t is not finite
+    (the caller fills the world slots from ``state(t)`` and calls again with t = NaN)."""
     k = _N_ARRAYS
     nj, n, S, ns, O, R, G, Sn = P[k], P[k + 1], P[k + 2], P[k + 3], P[k + 4], P[k + 5], P[k + 6], P[k + 7]
     W = 3 + n
     f, i = np.float64, np.int64
+    if t == t:
+        world = table_view(P, 7, 0, (ns, 2, 3, 3), f)
+        for j in range(P[k + 8]):
+            at = k + 9 + 3 * j
+            if not fill_sinusoid(world[P[at]], t, table_view(P, at + 2, 0, (9,), f), P[at + 1] != 0):
+                return -1
     ws = (table_view(P, 20, 0, (5, 8), f), table_view(P, 20, 40, (3, W), f),
           table_view(P, 20, 40 + 3 * W, (W,), f), table_view(P, 20, 40 + 4 * W, (W,), f),
           table_view(P, 20, 40 + 5 * W, (W,), f), table_view(P, 20, 40 + 6 * W, (2, 3, W), f))
-    return _row_jets_flat(
+    return 1 if _row_jets_flat(
         q, v, table_view(P, 0, 0, (5, nj), i), table_view(P, 1, 0, (nj, 4, 8), f), table_view(P, 2, 0, (n, 8), f),
         table_view(P, 3, 0, (nj, n), np.bool_), table_view(P, 4, 0, (2, S), i), table_view(P, 5, 0, (S, 8), f),
         table_view(P, 6, 0, (S, 3), f), table_view(P, 7, 0, (ns, 2, 3, 3), f), table_view(P, 8, 0, (3, O), i),
         table_view(P, 9, 0, (3, R), i), table_view(P, 10, 0, (2, R), f), table_view(P, 11, 0, (2, Sn), i),
         table_view(P, 12, 0, (nj, 8), f), table_view(P, 13, 0, (n, 6), f), table_view(P, 14, 0, (nj, 6), f),
         table_view(P, 15, 0, (nj, 6), f), table_view(P, 16, 0, (S, 3, W), f), table_view(P, 17, 0, (O, 2, 3, W), f),
-        table_view(P, 18, 0, (2, G), i), check, table_view(P, 19, 0, (R + G, W), f), ws)
+        table_view(P, 18, 0, (2, G), i), check, table_view(P, 19, 0, (R + G, W), f), ws) else 0

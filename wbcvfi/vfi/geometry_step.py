@@ -434,7 +434,8 @@ class CoalStep(StepSetup):
         if (self._args is not args or q is None or vk is None or pairs.point_kinematics is not s[1]
                 or kin.model is not s[2] or not pairs.compiled):
             return None
-        point = s[3]  # (the §4.1 point placed in the compiled call, else by _move: the same values)
+        point = s[3] and t == t  # (the §4.1 point placed in the compiled call, else by _move: the same values;
+        # t NaN: by _move, where state(t) raises)
         if self._moving and not point and not self._move(t):  # (the shapes' motion and placements, once per t)
             return None
         cs, P = self._cs, args[0]
