@@ -160,6 +160,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     step_log = Chunks((), expect=steps)  # the engine's step times [µs]
     x_rel0 = None  # the CDTS relative pose at the first step
     poses_between = scene.cdts is not None or on_step is not None  # (the support area: the engine's compiled jet)
+    eq_names = list(scene.equality_names)
     bar = _Progress(cfg["case"], steps, progress)
     # relaxed safety rows: metrics["relaxed_steps"]; Python's collector runs between steps, not inside them
     with warnings.catch_warnings(), single_threaded_blas(), CollectBetweenSteps() as gc_steps:
@@ -195,8 +196,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             if k == 0 and mode == "torque":  # Lemma 4.1 at the initial state, for the enforced second-order rows
                 lemma.update(_lemma(ctrl, scene, s.v))
             command = u if mode == "velocity" else ctrl.last_acceleration  # the QP variable of the equalities
-            held = {e.name: float(np.abs(e.A @ command - e.b).max()) for e in ctrl.last_equalities}
-            eq_res = {f"eq:{n}": held.get(n, 0.0) for n in scene.equality_names}  # 0: not held in this phase
+            eq_res = _equality_residuals(ctrl.last_equalities, command, eq_names) if eq_names else _NO_SIGNALS
             for nm in ctrl.qp.last_relaxed:
                 relaxed[nm] = relaxed.get(nm, 0) + 1
             braking += bool(ctrl.qp.last_braking)
@@ -262,6 +262,16 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                      "fallback_steps": ctrl.qp.fallback_count}
     return CaseResult(cfg["case"], cfg["label"], sig, metrics, names, units, bounds, collisions,
                       groups, mode)
+
+
+_NO_SIGNALS: dict[str, float] = {}  # (a scene without equalities: no eq: signals; never written)
+
+
+def _equality_residuals(held: list[Any], command: np.ndarray, names: list[str]) -> dict[str, float]:
+    """The ``eq:<name>`` signals of a step: max |A u − b| of each equality held at that step (``held``, the
+    controller's ``last_equalities``), 0.0 for those not held in this phase."""
+    res = {e.name: float(np.abs(e.A @ command - e.b).max()) for e in held}
+    return {f"eq:{n}": res.get(n, 0.0) for n in names}
 
 
 def _norm(e: np.ndarray) -> float:
