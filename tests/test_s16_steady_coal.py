@@ -3,7 +3,8 @@
 conditions) against the full :meth:`run` it skips the checks of: the same jets (bit for bit), off rows, names and
 pairs' state (``last``, ``last_active``, ``last_exact``, ``last_failed``, contacts, features) on states where coal's
 query fails (talos_upper_body's ``COAL_FAILS_Q``) and where it does not, across a change of settings; and the cases
-where it must step aside (first order, another kinematics model's state, a change of d_safe) go through ``run``;
+where it must step aside (the other order than the last run's, another kinematics model's state, a change of d_safe)
+go through ``run``; first and second order alike;
 the §4.1 ball placed inside the step's compiled call as ``_move`` places it, and left to ``run`` where its state is
 not finite."""
 
@@ -39,7 +40,8 @@ def robot():
     return load_robot("talos_upper_body")
 
 
-def test_steady_path_is_run_bit_for_bit(robot, monkeypatch):
+@pytest.mark.parametrize("second", [True, False], ids=["second_order", "first_order"])
+def test_steady_path_is_run_bit_for_bit(robot, monkeypatch, second):
     fast, slow = _constraint(robot), _constraint(robot)
     kin_f, kin_s = Kinematics(robot.model), Kinematics(robot.model)
     used = [0]
@@ -58,7 +60,7 @@ def test_steady_path_is_run_bit_for_bit(robot, monkeypatch):
     failed = 0
     for k in range(40):
         q = q_fail if k % 5 == 3 else q_fail + rng.normal(scale=0.15, size=robot.nq)
-        v = rng.normal(scale=0.8, size=robot.nv)
+        v = rng.normal(scale=0.8, size=robot.nv) if second else None
         if k == 20:  # a change of settings: bound again through run, then steady again
             fast.d_safe = slow.d_safe = 0.02
         t = 0.01 * k
@@ -84,11 +86,12 @@ def test_steady_path_steps_aside(robot):
     c.rows_step(kin.update(q, v), 0.0, v)
     step = c.pairs._step
     assert step._steady is not None and step.steady(kin, 0.0, v) is not None
-    assert step.steady(kin, 0.0, None) is None  # first order: run's branches
+    assert step.steady(kin, 0.0, None) is None  # (the other order: run's branches)
     c.rows_step(kin.update(q, None), 0.0, None)
-    assert step._steady is None  # (a first-order run leaves no steady path)
+    assert step._steady[4] is False and step.steady(kin, 0.0, v) is None  # (a first-order run: a first-order path)
+    assert step.steady(kin, 0.0, None) is not None
     c.rows_step(kin.update(q, v), 0.0, v)
-    assert step._steady is not None
+    assert step._steady[4] is True
     c.d_safe = 0.03  # (rows_step binds the new settings: the table is made again by run)
     table = step._args
     c.rows_step(kin, 0.0, v)

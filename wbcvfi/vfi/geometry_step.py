@@ -336,7 +336,7 @@ class CoalStep(StepSetup):
         self.off: np.ndarray | None = None
         self._pairs, self._m = pairs, pairs._model
         self._settings: tuple | None = None  # the settings of bind
-        self._steady: tuple | None = None  # (argument table, point kinematics, model) of the steady path, or None
+        self._steady: tuple | None = None  # (argument table, point kinematics, model, point, order) or None
         self._monitor: np.ndarray | None = None
         self._use_pass()
         m = self._m
@@ -411,27 +411,29 @@ class CoalStep(StepSetup):
                 rows = self._failed(broad, rows)
         else:  # (until a query has checked the results view: the bindings)
             status, rows = self._bindings(queried, wanted, limit, broad)
-        # (the steady path's conditions, met from here on: second order with features, the broad phase's pairs
-        # queried, off rows, the results view checked, this model and pass; see steady)
-        self._steady = (self._args, self._pk, kin.model, P[29] != 0) if (
-            second and features and query_active and not query_all and monitor is not None and m._raw_res_checked
+        # (the steady path's conditions, met from here on: the broad phase's pairs queried, off rows, the results
+        # view checked, this model and pass, this order; see steady)
+        self._steady = (self._args, self._pk, kin.model, P[29] != 0, second) if (
+            query_active and not query_all and monitor is not None and m._raw_res_checked
             and kin.model is self._model_checked and m._raw_oMg_checked) else None
         return self._finish(status, rows, out, off, vv, second, features, contact_limit, monitor)
 
     def steady(self, kin: Any, t: float, v: np.ndarray | None) -> np.ndarray | None:
         """:meth:`run` with its one-time checks behind it: the same calls in the same order and the same outcome,
-        for a step like the last one that took every fast branch of :meth:`run` (second order with the pairs'
-        features, the broad phase's pairs queried, off rows, the results view checked: ``_steady``, made again by
-        each :meth:`run`) with the same argument table, point kinematics and model, q and v given, the pairs
-        compiled; None (nothing done) otherwise: call :meth:`run`. The controller's per-step path
-        (:meth:`CoalConstraint.rows_step <wbcvfi.engine.items.CoalConstraint.rows_step>`): about 2 µs a call less
-        interpreted work than :meth:`run`."""
+        for a step like the last one that took every fast branch of :meth:`run` (the broad phase's pairs queried,
+        off rows, the results view checked: ``_steady``, made again by each :meth:`run`) at the same order (v given
+        or not, as then) with the same argument table, point kinematics and model, q (and at second order the
+        kinematics' v) given, the pairs compiled; None (nothing done) otherwise: call :meth:`run`. The controller's
+        per-step path (:meth:`CoalConstraint.rows_step <wbcvfi.engine.items.CoalConstraint.rows_step>`): about 2 µs
+        a call less interpreted work than :meth:`run`."""
         s = self._steady
-        if s is None or v is None:
+        second = v is not None
+        if s is None or second is not s[4]:
             return None
-        pairs, m, q, vk = self._pairs, self._m, kin.q, kin.v
+        pairs, m, q = self._pairs, self._m, kin.q
+        vk = kin.v if second else None
         args = s[0]
-        if (self._args is not args or q is None or vk is None or pairs.point_kinematics is not s[1]
+        if (self._args is not args or q is None or (second and vk is None) or pairs.point_kinematics is not s[1]
                 or kin.model is not s[2] or not pairs.compiled):
             return None
         point = s[3] and t == t  # (the §4.1 point placed in the compiled call, else by _move: the same values;
@@ -439,10 +441,11 @@ class CoalStep(StepSetup):
         if self._moving and not point and not self._move(t):  # (the shapes' motion and placements, once per t)
             return None
         cs, P = self._cs, args[0]
-        key = (q.tobytes(), vk.tobytes())  # (the shared pass's state, as in run)
+        key = (q.tobytes(), vk.tobytes() if second else None)  # (the shared pass's state, as in run)
         forward = key != cs.key
         last, cs.key = cs.key, None
-        changed, n_on = _place_broad(forward, q, vk, float(t) if point else math.nan, P)
+        vv = v if second else self._zero_v
+        changed, n_on = _place_broad(forward, q, vk if second else self._zero_v, float(t) if point else math.nan, P)
         if n_on < 0:  # (the point's state at t not finite: nothing done; run places it from state(t))
             cs.key = last
             return None
@@ -455,11 +458,11 @@ class CoalStep(StepSetup):
             pin.computeDistances(m.gm, m.gd)
         out = np.empty(self._out_shape)
         off = np.empty(self.n_rows, np.bool_)
-        status = _query_jets(m._raw_res, v, True, out, off, P)
+        status = _query_jets(m._raw_res, vv, second, out, off, P)
         rows = self._read
         if status & 1:
             rows = self._failed(True, rows)
-        return self._finish(status, rows, out, off, v, True, True, args[6], self._monitor)
+        return self._finish(status, rows, out, off, vv, second, args[4], args[6], self._monitor)
 
     def _finish(self, status: int, rows: np.ndarray, out: np.ndarray, off: np.ndarray, vv: np.ndarray, second: bool,
                 features: bool, contact_limit: float, monitor: np.ndarray | None) -> np.ndarray:
