@@ -275,9 +275,9 @@ def _equality_residuals(held: list[Any], command: np.ndarray, names: list[str]) 
 
 
 def _norm(e: np.ndarray) -> float:
-    """‖e‖₂ of the task error, ``float(numpy.linalg.norm(e))`` bit for bit (numpy forms √(eᵀe) for a real vector):
-    the square root of the dot product for a float64 vector, without numpy.linalg's Python-level code between the
-    control steps."""
+    """‖e‖₂ of the task error, ``float(numpy.linalg.norm(e))`` bit for bit (numpy forms √(eᵀe) for a real
+    vector): the square root of the dot product for a float64 vector, without numpy.linalg's Python-level code
+    between the control steps."""
     if type(e) is np.ndarray and e.ndim == 1 and e.dtype == np.float64:
         return math.sqrt(e.dot(e))
     return float(np.linalg.norm(e))

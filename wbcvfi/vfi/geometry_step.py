@@ -7,7 +7,8 @@ per stage with some forty arguments each and a dozen numpy temporaries; with a h
 costs several times the kernels and coal's queries together. Here, per step:
 
 1. :func:`_place_broad` — the §4.1 ball, when the step's moving shapes are that point alone and the step is steady
-   (:meth:`CoalStep.steady`; else :meth:`StepSetup._move` places it from Python, the same values), the compiled forward pass (when the model's shared
+   (:meth:`CoalStep.steady`; else :meth:`StepSetup._move` places it from Python, the same values), the compiled
+   forward pass (when the model's shared
    :class:`~wbcvfi.vfi.compiled.PointKinematics` is not at this (q, v) yet: the controller's
    :class:`~wbcvfi.vfi.compiled.RowProgram` runs it in the same arrays), the geometry placements from its joint
    poses written into ``GeometryData.oMg`` through its zero-copy view (:mod:`wbcvfi.vfi.geometry_place`,
