@@ -9,9 +9,9 @@ the next step through the caches what they evict, as a real controller's logging
 thread (``docs/PERFORMANCE.md``, session 14: in one closed loop whose steps are followed at random by the work or
 not, the step after the far pairs' distances took +6.0 µs, after the collision check +7.0, after both +13.5 on
 the SOVFI arm's ~125 µs step; about 25–30 µs on the 34-DOF humanoid's).
-:class:`AfterLoop` keeps the states and the exactness flags of the coal monitors whose far pairs hold bounds
-(written into preallocated rows, :class:`~wbcvfi.sim.log.Chunks`), and :meth:`AfterLoop.finish`
-computes both at each recorded state once the loop has ended: the same queries at the same states, so the logs hold
+:class:`AfterLoop` keeps the exactness flags of the coal monitors whose far pairs hold bounds (written into
+preallocated rows, :class:`~wbcvfi.sim.log.Chunks`), and :meth:`AfterLoop.finish` computes both at each recorded
+state (the run's own logs of q, v, t) once the loop has ended: the same queries at the same states, so the logs hold
 the same values (coal's queries do not depend on the previous one: no GJK warm start, ``PairModel``), the
 ``collided`` signal and the collisions in step order. A run interrupted inside the loop writes no outputs
 (:mod:`wbcvfi.runner.outputs`), so no log ever holds the bounds in place of the distances.
@@ -49,64 +49,55 @@ class AfterLoop:
         expect: the number of steps expected (the first preallocated block's rows, :class:`~wbcvfi.sim.log.Chunks`).
     """
 
-    def __init__(self, constraints: list[Any], kin: Any, checker: Any, rows_log: RowLog, *, nq: int,
-                 nv: int | None, expect: int = 1024) -> None:
+    def __init__(self, constraints: list[Any], kin: Any, checker: Any, rows_log: RowLog, *,
+                 expect: int = 1024) -> None:
         self._coal = [i for i, c in enumerate(constraints) if hasattr(c, "exact_monitor")]
         self._constraints, self._kin, self._checker, self._rows_log = constraints, kin, checker, rows_log
-        # every step's (q, v, t), copied into preallocated rows (no array kept per step: sim/log.py)
-        self._q, self._t = Chunks((nq,), expect=expect), Chunks((), expect=expect)
-        self._v = None if nv is None else Chunks((nv,), expect=expect)
         self._expect = expect
+        self._n = 0  # the steps seen (their states: the run's own logs, given to finish)
         self._exact: dict[int, Chunks] = {}  # coal constraint index -> its monitors' exactness flags, per step
-        self._bounded = Chunks((), bool, expect=expect)  # a step with a bound among its coal monitors' values
 
-    def step(self, q: np.ndarray, v: np.ndarray | None, t: float, monitors: list[Any]) -> None:
-        """Remember a step's state and which of its coal monitors' values are broad-phase bounds (``monitors``: the
-        step's, logged by the row log before :meth:`finish`)."""
-        self._q.append(q)
-        if self._v is not None:
-            self._v.append(v)
-        self._t.append(t)
-        bounded = False
+    def step(self, monitors: list[Any]) -> None:
+        """Remember which of a step's coal monitors' values are broad-phase bounds (``monitors``: the step's, logged by
+        the row log before :meth:`finish`; the step's state is the run's own log of it)."""
+        k = self._n
         for i in self._coal:
             ex = monitors[i].exact
             if ex is not None and np.count_nonzero(ex) != ex.shape[0]:  # (not all exact; no ufunc reduction)
                 rows = self._exact.get(i)
                 if rows is None:
                     rows = self._exact[i] = Chunks((len(ex),), bool, expect=self._expect)
-                while len(rows) < len(self._t) - 1:  # (the steps since its last bounds: all exact)
+                while len(rows) < k:  # (the steps since its last bounds: all exact)
                     rows.append(True)
                 rows.append(ex)
-                bounded = True
-        self._bounded.append(bounded)
+        self._n = k + 1
 
-    def finish(self) -> tuple[np.ndarray, list[tuple[float, str, str]]]:
-        """At every recorded state: the logged bounds replaced by coal's exact distances, and the collision check.
+    def finish(self, q: np.ndarray, v: np.ndarray | None,
+               t: np.ndarray) -> tuple[np.ndarray, list[tuple[float, str, str]]]:
+        """At every recorded state — q (T, nq), v (T, nv) (None at velocity level) and t (T,) [s], the run's logs
+        of the T steps seen — the logged bounds replaced by coal's exact distances, and the collision check.
         Returns ``collided`` (T,) (1.0 where a pair collides) and the collisions (t [s], geometry 1, geometry 2) in
         step order."""
         kin, checker, constraints, log = self._kin, self._checker, self._constraints, self._rows_log
         check = len(checker) > 0
-        T = len(self._t)
+        T = self._n
+        if len(q) != T or len(t) != T or (v is not None and len(v) != T):
+            raise ValueError(f"AfterLoop.finish: the states of {T} steps, got {len(q)} q, {len(t)} t")
         collided = np.zeros(T)
         collisions: list[tuple[float, str, str]] = []
-        if not T:
-            return collided, collisions
-        Q, ts, bounded = self._q.array(), self._t.array(), self._bounded.array()
-        V = None if self._v is None else self._v.array()
+        flags = list(self._exact.items())
         for k in range(T):
-            if not bounded[k] and not check:
+            due = [(i, rows.row(k)) for i, rows in flags if k < len(rows) and not rows.row(k).all()]
+            if not due and not check:
                 continue
-            q, v, t = Q[k], None if V is None else V[k], float(ts[k])
-            kin.update(q, v, poses=False)
-            if bounded[k]:
-                for i, rows in self._exact.items():
-                    if k >= len(rows) or rows.row(k).all():
-                        continue
-                    log.replace(k, i, constraints[i].exact_monitor(self._logged_monitor(k, i, rows.row(k)), kin, t))
+            tk = float(t[k])
+            kin.update(q[k], None if v is None else v[k], poses=False)
+            for i, exact in due:
+                log.replace(k, i, constraints[i].exact_monitor(self._logged_monitor(k, i, exact), kin, tk))
             if check:
-                hits = checker.check(kin, t)
+                hits = checker.check(kin, tk)
                 collided[k] = float(bool(hits))
-                collisions.extend((t, h.geom1, h.geom2) for h in hits)
+                collisions.extend((tk, h.geom1, h.geom2) for h in hits)
         return collided, collisions
 
     def _logged_monitor(self, k: int, i: int, exact: np.ndarray) -> Monitor:

@@ -155,8 +155,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
     braking = 0  # steps where the rows could not all hold: the task given up, safety violations minimised
     lemma: dict[str, bool] = {}
     rows_log = RowLog(scene.constraints, expect=steps)  # row:, dist:, viol:, von: of every monitored row
-    after = AfterLoop(scene.constraints, kin, checker, rows_log, nq=robot.model.nq,
-                      nv=robot.model.nv if mode == "torque" else None, expect=steps)
+    after = AfterLoop(scene.constraints, kin, checker, rows_log, expect=steps)
     step_log = Chunks((), expect=steps)  # the engine's step times [µs]
     x_rel0 = None  # the CDTS relative pose at the first step
     poses_between = scene.cdts is not None or on_step is not None  # (the support area: the engine's compiled jet)
@@ -192,7 +191,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             elif scene.support is not None and (kin.q is not s.q or kin.v is not v):  # (the step left them at
                 kin.update(s.q, v, poses=False)  # (s.q, v) when it updated them)
             mons = ctrl.last_monitors
-            after.step(s.q, v, t, mons)
+            after.step(mons)
             if k == 0 and mode == "torque":  # Lemma 4.1 at the initial state, for the enforced second-order rows
                 lemma.update(_lemma(ctrl, scene, s.v))
             command = u if mode == "velocity" else ctrl.last_acceleration  # the QP variable of the equalities
@@ -213,8 +212,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             e_rec = np.array([e_norm]) if schedule.phased else task_e  # phases: tasks differ in size
             if scene.support is not None:
                 obs["support_area"] = float(scene.support.area_jet(kin)[0])  # (4.41), the engine's value at (s.q, v)
-            rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=e_rec, phase=float(schedule.index), collided=0.0,
-                       **obs, **eq_res)
+            rec.record(t=t, q=s.q, v=s.v, u=u, a=acc, e=e_rec, phase=float(schedule.index), **obs, **eq_res)
             if on_step is not None:
                 on_step(t, s.q, scene)
             plant.step(u)
@@ -226,10 +224,10 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             if not running:
                 break
     bar.update(k + 1, final=True)
-    collided, collisions = after.finish()  # (the logs' exact distances and the collision checks: after_loop.py)
     sig = rec.arrays()
-    sig["collided"] = collided
-    sig = _with_rows(sig, {**rows_log.signals(), **obstacle_positions(scene.obstacles, sig["t"])})
+    # (the logs' exact distances and the collision checks at the logged states: after_loop.py)
+    collided, collisions = after.finish(sig["q"], sig["v"] if mode == "torque" else None, sig["t"])
+    sig = _with_rows(sig, collided, {**rows_log.signals(), **obstacle_positions(scene.obstacles, sig["t"])})
     step_us = step_log.array()
     sig["step_us"] = step_us  # the engine's step time [µs] (timing, not a state)
     names, groups = rows_log.row_names(), rows_log.groups()
@@ -283,14 +281,16 @@ def _norm(e: np.ndarray) -> float:
     return float(np.linalg.norm(e))
 
 
-def _with_rows(sig: dict[str, np.ndarray], rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The run's signals with the rows' (:class:`~wbcvfi.runner.rowlog.RowLog`) and the obstacles' after
-    ``collided``: t, q, v, u, a, e, phase, collided, the rows, the obstacles, the CDTS drift, the support area, the
-    equalities."""
+def _with_rows(sig: dict[str, np.ndarray], collided: np.ndarray,
+               rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The run's signals with ``collided`` after ``phase`` and the rows' (:class:`~wbcvfi.runner.rowlog.RowLog`) and
+    the obstacles' after it: t, q, v, u, a, e, phase, collided, the rows, the obstacles, the CDTS drift, the support
+    area, the equalities."""
     out: dict[str, np.ndarray] = {}
     for key, val in sig.items():
         out[key] = val
-        if key == "collided":
+        if key == "phase":
+            out["collided"] = collided
             out.update(rows)
     return out
 
