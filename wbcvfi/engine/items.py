@@ -336,26 +336,21 @@ class CoalConstraint(ExternalConstraint):
             self._step_settings = (within, self.side == "outside" and within is not None, bool(self.use_residual))
             self._mon_key, self._bound_settings = key, None
         step = pairs._step
+        jets = None
         if step is not None and kin is self._step_kin and step._settings is self._bound_settings:
             jets = step.steady(kin, t, v)  # (a step like the last: its compiled calls without run's checks)
-            if jets is not None:  # (off: fresh (rows,), its d the jets' first column: off_rows(d) gives it)
-                off = self._off = step.off
-                self._last_jets = jets
-                names = self._qp_names
-                if names is None or len(names) != jets.shape[0]:
-                    names = self.qp_names(jets.shape[0], None)
-                return jets, jets[:, 0].copy(), names, off, pairs.last_exact
-        within, cut, residual = self._step_settings
-        if step is not None and kin is self._step_kin:  # (the step built, for this kinematics object)
-            if step._settings is not self._bound_settings:  # (bound by another caller since, or the key changed)
-                step.bind(within, cut, residual, self._mon)
-                self._bound_settings = step._settings
-            jets = step.run(kin, t, v)
-        else:
-            jets = pairs.step_jets(kin, t, v, within, cut, residual, self._mon)
-            step = pairs._step
-            if step is not None and isinstance(kin, Kinematics):
-                self._step_kin, self._bound_settings = kin, step._settings
+        if jets is None:
+            within, cut, residual = self._step_settings
+            if step is not None and kin is self._step_kin:  # (the step built, for this kinematics object)
+                if step._settings is not self._bound_settings:  # (bound by another caller since, or the key changed)
+                    step.bind(within, cut, residual, self._mon)
+                    self._bound_settings = step._settings
+                jets = step.run(kin, t, v)
+            else:
+                jets = pairs.step_jets(kin, t, v, within, cut, residual, self._mon)
+                step = pairs._step
+                if step is not None and isinstance(kin, Kinematics):
+                    self._step_kin, self._bound_settings = kin, step._settings
         if jets is not None:  # (the compiled per-step path: the same jets in one compiled call around coal's query)
             off = step.off
         else:

@@ -45,7 +45,6 @@ class AfterLoop:
         kin: the scene's kinematics (put at each recorded state by :meth:`finish`).
         checker: the run's collision checker (none of its pairs: no check).
         rows_log: the run's row log; :meth:`finish` replaces the logged bounds by the exact distances.
-        nq, nv: the sizes of q and v (v: None at velocity level).
         expect: the number of steps expected (the first preallocated block's rows, :class:`~wbcvfi.sim.log.Chunks`).
     """
 
@@ -87,7 +86,7 @@ class AfterLoop:
         collisions: list[tuple[float, str, str]] = []
         flags = list(self._exact.items())
         for k in range(T):
-            due = [(i, rows.row(k)) for i, rows in flags if k < len(rows) and not rows.row(k).all()]
+            due = [(i, ex) for i, rows in flags if k < len(rows) for ex in (rows.row(k),) if not ex.all()]
             if not due and not check:
                 continue
             tk = float(t[k])

@@ -320,8 +320,8 @@ class RowProgram:
                         ((i, self._world[i]) for i in moving)]
         # the moving slots filled inside the call when all of them are §4.1 points (else from Python, each call)
         self._points_in_call = bool(self._moving) and all(par is not None for *_, par in self._moving)
-        points = [(i, self._world_static[i], _fill_params(self._world[i])) for i in moving]
-        self._points = [p[2] for p in points]  # (kept alive with the table: their addresses are in it)
+        points = [(i, frozen, par) for i, (_, _, frozen, par) in zip(moving, self._moving)]
+        self._points = [par for *_, par in points]  # (their parameters: addresses in the table, kept alive here)
         self._table = program_table(packed, points if self._points_in_call else ())
         self._call = row_jets_table
         return self._compiled
