@@ -207,6 +207,15 @@ class Controller(RowReports):
     def last_monitors(self, value: list[Monitor]) -> None:
         self._monitors = value
 
+    def monitor_into(self, i: int, out: np.ndarray) -> tuple[bool, Any]:
+        """Constraint i's monitor at the last step written as its rows (value, distance, violation) into ``out``
+        (3, k), the values ``last_monitors[i]`` holds, without building it (for a log that keeps only those rows):
+        (True, its ``exact`` flags) where it is not built yet and its kind offers it
+        (:meth:`Pending.into <wbcvfi.engine.deferred.Pending.into>`); else (False, None), nothing written: read
+        :attr:`last_monitors`."""
+        mon = self._monitors[i]
+        return mon.into(self, out) if isinstance(mon, Pending) else (False, None)
+
     # ------------------------------------------------------------------------------ one step
     def _evaluate(self, q: np.ndarray, v: np.ndarray | None, t: float) -> tuple:
         vv = v if self.order == 2 else None

@@ -11,7 +11,10 @@ keeps only what a monitor needs and builds it on first access of ``last_monitors
   cones) is evaluated at the step's (q, v, t) (the kinematics is put back there if it moved since; q and v the
   step's copies, shared by its monitors).
 
-Either gives the same :class:`Monitor` as calling ``c.monitor`` in the step.
+Either gives the same :class:`Monitor` as calling ``c.monitor`` in the step. A log that keeps only a monitor's
+rows (value, distance, violation) can have them written into its own row instead (:meth:`Pending.into`,
+:meth:`Controller.monitor_into <wbcvfi.engine.controller.Controller.monitor_into>`): the same values, no
+:class:`Monitor` built, for the kinds that offer it (``Constraint.monitor_into``: names that never change).
 """
 
 from __future__ import annotations
@@ -33,6 +36,12 @@ class Pending:
     def resolve(self, ctrl: Any) -> Monitor:  # pragma: no cover - every kind overrides
         raise NotImplementedError
 
+    def into(self, ctrl: Any, out: np.ndarray) -> tuple[bool, Any]:
+        """The monitor's rows (value, distance, violation) written into ``out`` (3, k) without building it, where
+        its constraint offers that (:meth:`Constraint.monitor_into <wbcvfi.engine.items.Constraint.monitor_into>`):
+        (True, its ``exact`` flags); else (False, None), nothing written. The default offers nothing."""
+        return False, None
+
 
 class CompiledMonitor(Pending):
     """``c.monitor(d[rows], q)`` of a compiled constraint, with (d, q) = ``ctrl.compiled_values``: the step's
@@ -47,6 +56,10 @@ class CompiledMonitor(Pending):
     def resolve(self, ctrl: Any) -> Monitor:
         d, q = ctrl.compiled_values
         return self.c.monitor(d[self.rows], q)
+
+    def into(self, ctrl: Any, out: np.ndarray) -> tuple[bool, Any]:
+        d, q = ctrl.compiled_values
+        return self.c.monitor_into(d[self.rows], q, None, out)
 
 
 class RowsMonitor(Pending):
@@ -63,6 +76,10 @@ class RowsMonitor(Pending):
     def resolve(self, ctrl: Any) -> Monitor:
         d, q, state = ctrl.rows_values[self.index]
         return self.c.monitor_from(d, q, state)
+
+    def into(self, ctrl: Any, out: np.ndarray) -> tuple[bool, Any]:
+        d, q, state = ctrl.rows_values[self.index]
+        return self.c.monitor_into(d, q, state, out)
 
 
 class ExternalMonitor(Pending):

@@ -101,6 +101,13 @@ class Constraint:
     def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:  # pragma: no cover - every kind overrides
         raise NotImplementedError
 
+    def monitor_into(self, d: np.ndarray, q: np.ndarray, state: Any, out: np.ndarray) -> tuple[bool, Any]:
+        """The monitor of row values d at q (``state``: the step's :meth:`monitor_state`, or None) written as the
+        rows (value, distance, violation) of ``out`` (3, k) without building it: (True, its ``exact`` flags), for
+        a kind whose monitor's names never change and whose k is out's; (False, None), nothing written, otherwise
+        (then read the :class:`Monitor`). The default offers nothing."""
+        return False, None
+
     def qp_names(self, k: int, monitor: Monitor | None) -> list[str]:
         """Names of this step's k QP rows (the monitored names when they match one to one; without the monitor,
         ``monitor_from_rows`` constraints: :meth:`row_names`)."""
@@ -176,11 +183,25 @@ class DistanceConstraint(Constraint):
     def margin(self, d: np.ndarray) -> np.ndarray:
         return self.sign * (self.physical(d) - self.d_safe_m)
 
-    def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
+    def _closest(self, d: np.ndarray) -> tuple[float, float]:
+        """(the closest point's distance [m], its violation max(0, σ (d_safe − distance)) [m]) of row values d."""
         x = float(d.min()) if d.shape[0] > 1 else float(d[0])
-        val = math.sqrt(max(x, 0.0)) if self.squared else x  # the closest point's distance [m]
-        viol = max(0.0, self.sign * (self.d_safe_m - val))
+        val = math.sqrt(max(x, 0.0)) if self.squared else x
+        return val, max(0.0, self.sign * (self.d_safe_m - val))
+
+    def monitor(self, d: np.ndarray, q: np.ndarray) -> Monitor:
+        val, viol = self._closest(d)
         return Monitor([self.name], np.array([val]), np.array([self.d_safe_m]), np.array([viol]), "m")
+
+    def monitor_into(self, d: np.ndarray, q: np.ndarray, state: Any, out: np.ndarray) -> tuple[bool, Any]:
+        """:meth:`monitor`'s one row (its name, the constraint's) written into ``out`` (3, 1) (not offered by a
+        subclass with a monitor of its own)."""
+        if out.shape != (3, 1) or type(self).monitor is not DistanceConstraint.monitor:
+            return False, None
+        val, viol = self._closest(d)
+        out[0, 0] = out[1, 0] = val
+        out[2, 0] = viol
+        return True, None
 
 
 class TiltCone(Constraint):
@@ -394,6 +415,17 @@ class CoalConstraint(ExternalConstraint):
         violation = np.empty(k)
         self._violation(d, float(d_safe), float(self.sign), violation)  # max(0, sign (d_safe − d)), compiled
         return Monitor(list(self.names), d, self._bound, violation, "m", exact=state)
+
+    def monitor_into(self, d: np.ndarray, q: np.ndarray, state: np.ndarray | None, out: np.ndarray) -> tuple[bool, Any]:
+        """:meth:`monitor_from` (its names: the pairs', fixed) written into ``out`` (3, k_pairs): the distances
+        ``d[:k_pairs]`` as value and distance, the violation computed into the third row; returns ``state`` (not
+        offered by a subclass with a monitor of its own)."""
+        k = self.k_pairs
+        if out.shape != (3, k) or d.shape[0] < k or type(self).monitor_from is not CoalConstraint.monitor_from:
+            return False, None
+        out[0] = out[1] = d[:k]
+        self._violation(out[0], float(self.d_safe), float(self.sign), out[2])
+        return True, state
 
     def exact_monitor(self, mon: Monitor, kin: Any, t: float) -> Monitor:
         """``mon`` with its lower bounds replaced by coal's exact distances (for logs; outside the control step)."""

@@ -56,12 +56,14 @@ class AfterLoop:
         self._n = 0  # the steps seen (their states: the run's own logs, given to finish)
         self._exact: dict[int, Chunks] = {}  # coal constraint index -> its monitors' exactness flags, per step
 
-    def step(self, monitors: list[Any]) -> None:
-        """Remember which of a step's coal monitors' values are broad-phase bounds (``monitors``: the step's, logged by
-        the row log before :meth:`finish`; the step's state is the run's own log of it)."""
+    def step(self, exact: list[Any]) -> None:
+        """Remember which of a step's coal monitors' values are broad-phase bounds (``exact``: each constraint's
+        monitor's exactness flags, ``Monitor.exact``, as :meth:`RowLog.append_from
+        <wbcvfi.runner.rowlog.RowLog.append_from>` returns them; the step's rows are in the row log, its state in
+        the run's own log of it)."""
         k = self._n
         for i in self._coal:
-            ex = monitors[i].exact
+            ex = exact[i]
             if ex is not None and np.count_nonzero(ex) != ex.shape[0]:  # (not all exact; no ufunc reduction)
                 rows = self._exact.get(i)
                 if rows is None:

@@ -190,8 +190,7 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
                     kin.update(s.q, v)
             elif scene.support is not None and (kin.q is not s.q or kin.v is not v):  # (the step left them at
                 kin.update(s.q, v, poses=False)  # (s.q, v) when it updated them)
-            mons = ctrl.last_monitors
-            after.step(mons)
+            after.step(rows_log.append_from(ctrl, phase.enforced))  # (rows written into the log: no Monitor built)
             if k == 0 and mode == "torque":  # Lemma 4.1 at the initial state, for the enforced second-order rows
                 lemma.update(_lemma(ctrl, scene, s.v))
             command = u if mode == "velocity" else ctrl.last_acceleration  # the QP variable of the equalities
@@ -199,7 +198,6 @@ def run_case(cfg: dict[str, Any], *, progress: Any = sys.stderr, on_step: Callab
             for nm in ctrl.qp.last_relaxed:
                 relaxed[nm] = relaxed.get(nm, 0) + 1
             braking += bool(ctrl.qp.last_braking)
-            rows_log.append(mons, phase.enforced)
             task_e = ctrl.last_task_error
             acc = ctrl.last_acceleration if mode == "torque" else (u - s.v) / dt
             obs = {}  # (the obstacles' positions, functions of t: after the loop, obstacle_positions)

@@ -38,22 +38,53 @@ class RowLog:
         self._on: list[Chunks] = [Chunks((), bool, expect=expect) for _ in constraints]  # enforced at that step
         self._rows: list[list[str] | None] = [None] * len(constraints)  # each monitor's row names
         self._last: list[Any] = [None] * len(constraints)  # the last step's monitors (units and bounds)
+        self._source: Any = None  # the controller whose last monitors stand for the _last entries left None
+        self._exact: list[Any] = [None] * len(constraints)  # append_from's exactness flags, per constraint
 
     def append(self, monitors: Sequence[Any], enforced: Any) -> None:
         """Log one step: ``monitors`` (one per constraint, in order: ``names``, ``value``, ``distance``,
         ``violation``, ``bound`` (k,), ``unit``) and the names of the constraints ``enforced`` at that step."""
         for i, mon in enumerate(monitors):
-            names = self._rows[i]
-            if names is None:
-                names = self._rows[i] = list(mon.names)
-                self._blocks[i] = Chunks((3, len(names)), float, expect=self._expect)
-            elif mon.names != names and list(mon.names) != names:
-                missing = set(names) ^ set(mon.names)
-                raise KeyError(f"signals differ from earlier steps: {sorted(missing)} (constraint {self._names[i]!r})")
+            self._append(i, mon, enforced)
+
+    def _append(self, i: int, mon: Any, enforced: Any, block: np.ndarray | None = None) -> None:
+        """Constraint i's monitor ``mon`` logged (into ``block``, its row of this step, if taken already)."""
+        names = self._rows[i]
+        if names is None:
+            names = self._rows[i] = list(mon.names)
+            self._blocks[i] = Chunks((3, len(names)), float, expect=self._expect)
+        elif mon.names != names and list(mon.names) != names:
+            missing = set(names) ^ set(mon.names)
+            raise KeyError(f"signals differ from earlier steps: {sorted(missing)} (constraint {self._names[i]!r})")
+        if block is None:
             block = self._blocks[i].next_row()  # type: ignore[union-attr]
-            block[0], block[1], block[2] = mon.value, mon.distance, mon.violation
-            self._on[i].append(self._names[i] in enforced)
-            self._last[i] = mon
+        block[0], block[1], block[2] = mon.value, mon.distance, mon.violation
+        self._on[i].append(self._names[i] in enforced)
+        self._last[i] = mon
+
+    def append_from(self, ctrl: Any, enforced: Any) -> list[Any]:
+        """:meth:`append` of the controller's last step (``ctrl.last_monitors``, one per constraint): after the first
+        step, each monitor whose kind offers it written straight into its row of the log
+        (:meth:`Controller.monitor_into <wbcvfi.engine.controller.Controller.monitor_into>`: the same values, no
+        :class:`~wbcvfi.engine.items.Monitor` built between steps), the others built and logged as :meth:`append`
+        logs them. Returns each monitor's exactness flags (``Monitor.exact``; a list reused by the next call).
+        The monitors kept for :meth:`last` and :meth:`units_bounds` are then ``ctrl``'s last ones, read when asked
+        for: log a controller's steps until its last one."""
+        exact, mons = self._exact, None
+        for i in range(len(self._names)):
+            block = None
+            if self._rows[i] is not None:
+                block = self._blocks[i].next_row()  # type: ignore[union-attr]
+                done, ex = ctrl.monitor_into(i, block)
+                if done:
+                    self._on[i].append(self._names[i] in enforced)
+                    self._last[i], self._source, exact[i] = None, ctrl, ex
+                    continue
+            if mons is None:
+                mons = ctrl.last_monitors
+            self._append(i, mons[i], enforced, block)
+            exact[i] = mons[i].exact
+        return exact
 
     def __len__(self) -> int:
         """The number of steps logged."""
@@ -68,7 +99,10 @@ class RowLog:
 
     def last(self, i: int) -> Any:
         """Constraint ``i``'s monitor at the last step logged (None before a step)."""
-        return self._last[i]
+        mon = self._last[i]
+        if mon is None and self._source is not None and self._rows[i] is not None:  # (written by append_from)
+            mon = self._last[i] = self._source.last_monitors[i]
+        return mon
 
     def replace(self, step: int, i: int, mon: Any) -> None:
         """Log ``mon`` instead of constraint ``i``'s monitor at ``step`` (its rows' names, unit and bounds the same:
@@ -95,7 +129,8 @@ class RowLog:
         """Each row's unit and bound [m or rad] (the last step's monitors; a repeated name: the last one)."""
         units: dict[str, str] = {}
         bounds: dict[str, float] = {}
-        for names, mon in zip(self._rows, self._last):
+        for j, names in enumerate(self._rows):
+            mon = self.last(j)
             for i, nm in enumerate(names or ()):
                 units[nm] = mon.unit
                 bounds[nm] = float(mon.bound[i])
