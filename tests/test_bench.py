@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from wbcvfi import numba_cache_dir
+from wbcvfi import kernel_fingerprint, numba_cache_dir
 from wbcvfi.benchmarks import BENCHMARKS, load_benchmark
 from wbcvfi.cli import main
 from wbcvfi.errors import UnknownNameError
@@ -70,7 +70,7 @@ def test_numba_writes_its_cache_to_the_user_cache_dir(tmp_path) -> None:
     env["XDG_CACHE_HOME"] = str(tmp_path)
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path, capture_output=True, text=True,
                          timeout=120, check=True).stdout
-    assert out.strip() == str(tmp_path / "wbcvfi" / "numba")
+    assert out.strip() == str(tmp_path / "wbcvfi" / "numba" / f"src-{kernel_fingerprint()}")
     cached = list((tmp_path / "wbcvfi" / "numba").rglob("compiled.kkt_residual-*.nbi"))
     assert cached, sorted(p.name for p in (tmp_path / "wbcvfi" / "numba").rglob("*"))
     assert set((PACKAGE / "control" / "__pycache__").glob("*.nb*")) == before
@@ -79,6 +79,32 @@ def test_numba_writes_its_cache_to_the_user_cache_dir(tmp_path) -> None:
 def test_numba_imported_first_still_gets_the_cache_dir(tmp_path) -> None:
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "WBCVFI_NUMBA_CACHE_DIR")}
     env["WBCVFI_NUMBA_CACHE_DIR"] = str(tmp_path / "c")
-    out = subprocess.run([sys.executable, "-c", "import numba, wbcvfi, numba.core.config as c; print(c.CACHE_DIR)"],
-                         env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60, check=True).stdout
-    assert out.strip() == str(tmp_path / "c")
+    code = ("import numba, wbcvfi, numba.core.config as c, os, subprocess, sys; print(c.CACHE_DIR); "
+            "print(subprocess.run([sys.executable, '-c', 'import wbcvfi, os; print(os.environ[\"NUMBA_CACHE_DIR\"])'], "
+            "capture_output=True, text=True, env={**os.environ, 'WBCVFI_NUMBA_CACHE_DIR': ''}).stdout)")
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path, capture_output=True, text=True,
+                         timeout=60, check=True).stdout.split()
+    leaf = tmp_path / "c" / f"src-{kernel_fingerprint()}"
+    assert out == [str(leaf), str(leaf)]  # (a subprocess inherits the folder, not one more level of it)
+
+
+def test_each_version_of_the_kernels_sources_gets_its_own_cache_folder(tmp_path) -> None:
+    """numba checks a cached kernel against its own file's time stamp only, so a caller of an edited kernel in another
+    module would load stale machine code: the fingerprint of the cache folder changes with the content of any module
+    that uses numba (an edit, a renamed file), not with other modules nor with time stamps."""
+    import shutil
+
+    copy = tmp_path / "pkg"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    base = kernel_fingerprint(copy)
+    assert base == kernel_fingerprint(PACKAGE) and len(base) == 16
+    os.utime(copy / "vfi" / "geometry_compiled_select.py", (1, 1))  # (a time stamp alone)
+    (copy / "errors.py").write_text((copy / "errors.py").read_text() + "\n# a comment\n")  # (no numba there)
+    assert "numba" not in (copy / "errors.py").read_text()
+    assert kernel_fingerprint(copy) == base
+    sel = copy / "vfi" / "geometry_compiled_select.py"
+    sel.write_text(sel.read_text() + "\n# an edit of a module with kernels\n")
+    edited = kernel_fingerprint(copy)
+    assert edited != base
+    sel.rename(copy / "vfi" / "geometry_compiled_select2.py")
+    assert kernel_fingerprint(copy) not in (base, edited)
