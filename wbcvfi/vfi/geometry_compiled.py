@@ -32,7 +32,7 @@ import numba
 import numpy as np
 
 from wbcvfi.address_table import JIT_NO_REFCOUNT, cview
-from wbcvfi.vfi.geometry_compiled_select import _farthest, _plane_basis, _select, support_walk
+from wbcvfi.vfi.geometry_compiled_select import _farthest, _plane_basis, _select, _support
 from wbcvfi.vfi.geometry_features import _ANGLE_TOL, _CORE_TOL, _box_corners
 
 __all__ = ["KIND_NAMES"]
@@ -92,13 +92,9 @@ def _reach(V: np.ndarray, start: np.ndarray, count: np.ndarray) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------------ features
 @numba.njit(**_JIT_NO_RC)
-def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach, nb_start, nb, mark, seen, hint):  # noqa: ANN001, ANN202, PLR0913
-    """Vertex / edge / face feature of a polytope side (PolytopeBatch.features); returns (kind, face, known). Its
-    support set: :func:`~wbcvfi.vfi.geometry_compiled_select.support_walk` along the hull's edges (nb_start, nb; mark, seen,
-    hint: its scratch and start vertex), the set the scan of
-    :func:`~wbcvfi.vfi.geometry_compiled_select._support` gives."""
-    top, count, _, _ = support_walk(V, nb_start, nb, R, S, tol, ntol, near, h, reach, False, 0.0, 0.0, near, mark,
-                                    seen, hint)
+def _polytope_feature(V, R, t, P, S, tol, ntol, core, T, near, h, reach):  # noqa: ANN001, ANN202
+    """Vertex / edge / face feature of a polytope side (PolytopeBatch.features); returns (kind, face, known)."""
+    top, count, _, _ = _support(V, R, S, tol, ntol, near, h, reach, False, 0.0, 0.0, near)
     T[:, :] = 0.0
     if count <= 1:  # a vertex: it must coincide with coal's witness point
         for a in range(3):
@@ -194,18 +190,14 @@ def _scratch_columns(gk, fv_count, cv_count, extra):  # noqa: ANN001, ANN202
 
 
 @numba.njit(**_JIT_NO_RC)
-def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, fnb_start, fnb, CV, cv_start, cv_count, cv_reach,
-              flat, eligible, slot,
+def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start, cv_count, cv_reach, flat, eligible, slot,
               R, pos, d, p1, n, active, features, contact_limit, tol, ntol, margin, spacing, extra,
               P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset, fs, ks):  # noqa: ANN001, ANN201
     """Features of both sides of every pair (if ``features``) and the contact rows: row points P (rows, 2, 3),
     core distances D (k,), tangent bases T1, T2 (k, 3, 2), face flags (k, 2), known (k,), kinds (k, 2), row
     distances d_row (rows,), the plane side of each contact row (−1: none), ok (rows,) and the contact gaps.
-    fnb_start, fnb: the edge graphs of FV's polytopes (:func:`~wbcvfi.vfi.geometry_walk.adjacency_table`: the
-    features' support sets by :func:`~wbcvfi.vfi.geometry_compiled_select.support_walk`). fs (float64), ks (int64):
-    the caller's scratch, 1-d, C-contiguous, of at least 42 + 8 m + 4 max(extra, 1) and 12 m + g entries (m:
-    :func:`_scratch_columns`; ``CompiledPairRows.scratch_sizes``), overwritten (ks[12 m:12 m + g]: each geometry's
-    walk start, kept from call to call; any values give the same result). Compiled without numba's reference counting (``_nrt=False``; nor do its callees count): it
+    fs (float64), ks (int64): the caller's scratch, 1-d, C-contiguous, of at least 42 + 8 m + 4 max(extra, 1) and
+    10 m entries (m: :func:`_scratch_columns`; ``CompiledPairRows.scratch_sizes``), overwritten. Compiled without numba's reference counting (``_nrt=False``; nor do its callees count): it
     allocates nothing, and the atomic increments and decrements of the scratch's views were most of its fixed
     cost."""
     k = pg.shape[0]
@@ -219,7 +211,6 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, fnb_start, fn
     iscr = cview(ks, 0, (8, m))
     SD, near, out_side = iscr[5], iscr[6], iscr[7]
     cand = cview(ks, 8 * m, (2, m))
-    mark, seen, hints = ks[10 * m:11 * m], ks[11 * m:12 * m], ks[12 * m:12 * m + gk.shape[0]]
     at = 36 + 8 * m
     out = cview(fs, at, (4, me))
     out_x, out_gap = out[0:3], out[3]
@@ -260,10 +251,8 @@ def _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, fnb_start, fn
                     core[a] = Pw[a]
                 Tm[:, :] = 0.0
             elif gk[g] == _G_POLY:
-                f0, nf = fv_start[g], fv_count[g]
-                kind, fc, kk = _polytope_feature(FV[f0:f0 + nf], R[g], pos[g], Pw, S, tol, ntol, core, Tm, near, h,
-                                                 fv_reach[g], fnb_start[f0 + g:f0 + g + nf + 1], fnb, mark, seen,
-                                                 hints[g:g + 1])
+                kind, fc, kk = _polytope_feature(FV[fv_start[g]:fv_start[g] + fv_count[g]], R[g], pos[g], Pw, S,
+                                                 tol, ntol, core, Tm, near, h, fv_reach[g])
                 rho = 0.0
             else:
                 kind, rho, fc, kk = _side_feature(gk[g], grad[g], ghl[g], FV, R[g], pos[g], Pw, S, tol, ntol,

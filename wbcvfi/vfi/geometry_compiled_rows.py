@@ -21,7 +21,6 @@ from wbcvfi.vfi.geometry_compiled import _G_FLAT, _classify, _flat_table, _geome
 from wbcvfi.vfi.geometry_features import DEFAULT_NORMAL_TOL
 from wbcvfi.vfi.geometry_results import failed_queries, finish_query  # (the failure checks; re-exported)
 from wbcvfi.vfi.geometry_rows import contact_vertices
-from wbcvfi.vfi.geometry_walk import adjacency_table
 
 __all__ = ["CompiledPairRows", "failed_queries", "finish_query"]
 
@@ -362,7 +361,6 @@ class CompiledPairRows:
         self.FV, self.fv_start, self.fv_count = _flat_table([c[3] for c in kinds])
         self.CV, self.cv_start, self.cv_count = _flat_table([contact_vertices(g) for g in shapes])
         self.fv_reach = _reach(self.FV, self.fv_start, self.fv_count)
-        self.fnb_start, self.fnb = adjacency_table(self.FV, self.fv_start, self.fv_count)  # (the features' walk)
         self.cv_reach = _reach(self.CV, self.cv_start, self.cv_count)
         self.flat = np.array([c[0] == _G_FLAT for c in kinds], np.bool_)
         self.pg = np.ascontiguousarray(pair_geoms, dtype=np.int64).reshape(-1, 2)
@@ -394,7 +392,7 @@ class CompiledPairRows:
         n_fs = 42 + 8 * m + 4 * max(self.extra, 1)
         if nv > 0:
             n_fs = max(n_fs, 3 * (3 + nv) + 12 + 18 * self.n_rows + KAPPA_SCRATCH)
-        return n_fs, 12 * m + len(self.gk)
+        return n_fs, 10 * m
 
     def scratch(self, nv: int) -> tuple[np.ndarray, np.ndarray]:
         """Fresh scratch arrays (float64, int64) of :meth:`scratch_sizes`."""
@@ -433,7 +431,7 @@ class CompiledPairRows:
             out = self.stage_arrays()
         out["gaps"].fill(0.0)
         _classify(self.pg, self.gk, self.grad, self.ghl, self.FV, self.fv_start, self.fv_count, self.fv_reach,
-                  self.fnb_start, self.fnb, self.CV, self.cv_start, self.cv_count, self.cv_reach, self.flat, self.eligible, self.slot,
+                  self.CV, self.cv_start, self.cv_count, self.cv_reach, self.flat, self.eligible, self.slot,
                   np.ascontiguousarray(R), np.ascontiguousarray(pos), d, p1, n, active, features,
                   float(contact_limit), self.tol, self.ntol, self.margin, self.spacing, self.extra,
                   out["P"], out["D"], out["T1"], out["T2"], out["face"], out["known"], out["kinds"], out["d_row"],

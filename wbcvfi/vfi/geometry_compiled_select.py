@@ -79,123 +79,12 @@ def _support(V, R, s, tol, ntol, near, h, reach, collect, base, margin, cand):  
     listed = collect and margin > 0.0 and abs(base) <= 1e12 * margin and loose >= base - 0.25 * margin
     for q in range(ncand if listed else N):
         j = cand[q] if listed else q
-        if _in_support(V, h, j, top, floor, loose, ntol):
+        if h[j] < loose:
+            continue
+        e0, e1, e2 = V[j, 0] - V[top, 0], V[j, 1] - V[top, 1], V[j, 2] - V[top, 2]
+        if h[j] >= floor - ntol * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2):
             near[count] = j
             count += 1
-    return top, count, hmax, ncand
-
-
-@numba.njit(inline="always", **_JIT)
-def _in_support(V, h, j, top, floor, loose, ntol):  # noqa: ANN001, ANN202
-    """Whether vertex j is in the support set of :func:`_support`: h_j ≥ floor − ntol·|V_j − V_top| (tested only
-    when h_j ≥ ``loose``, the bound of that test over every lever)."""
-    if h[j] < loose:
-        return False
-    e0, e1, e2 = V[j, 0] - V[top, 0], V[j, 1] - V[top, 1], V[j, 2] - V[top, 2]
-    return h[j] >= floor - ntol * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-
-
-_EPS = 1e-9  # ε / ((1 + max |V_j|) |s|): the walk's margin over rounding (wbcvfi.vfi.geometry_walk)
-_MIN_WALK = 32  # hulls of fewer vertices are scanned (a box's 8 corners: the scan is faster)
-
-
-@numba.njit(inline="always", **_JIT)
-def _h(V, j, s0, s1, s2):  # noqa: ANN001, ANN202 - h_j = V_j · (s0, s1, s2): the scan's expression, bit for bit
-    return V[j, 0] * s0 + V[j, 1] * s1 + V[j, 2] * s2
-
-
-@numba.njit(**_JIT_NO_RC)
-def _ascending(a, n):  # noqa: ANN001, ANN202 - a[:n] sorted ascending in place (insertion sort: short lists)
-    for i in range(1, n):
-        x, b = a[i], i
-        while b > 0 and a[b - 1] > x:
-            a[b] = a[b - 1]
-            b -= 1
-        a[b] = x
-
-
-@numba.njit(**_JIT_NO_RC)
-def support_walk(V, nb_start, nb, R, s, tol, ntol, near, h, reach, collect, base, margin, cand, mark, seen,
-                 hint):  # noqa: ANN001, ANN201, PLR0913
-    """:func:`_support` (same arguments, same returns and outputs: top, count, hmax, ncand; near[:count],
-    cand[:ncand] ascending; h_j written for every vertex of those lists) by the walk of :mod:`wbcvfi.vfi.geometry_walk`
-    (where the proof is). nb_start (N + 1,), nb: the hull's edge graph (:func:`~wbcvfi.vfi.geometry_walk.adjacency_table`;
-    no edges: the scan); mark, seen (≥ N,) int64: scratch (any values: the marks are cleared first); hint (1,)
-    int64: the start vertex, set to the top on return (any value gives the same result). A walk that would visit more
-    than a quarter of the vertices stops and scans them instead (the same result), as do hulls of fewer than 32."""
-    N = V.shape[0]
-    s0 = R[0, 0] * s[0] + R[1, 0] * s[1] + R[2, 0] * s[2]
-    s1 = R[0, 1] * s[0] + R[1, 1] * s[1] + R[2, 1] * s[2]
-    s2 = R[0, 2] * s[0] + R[1, 2] * s[1] + R[2, 2] * s[2]
-    sn = abs(s0) + abs(s1) + abs(s2)
-    if (N < _MIN_WALK or nb_start[N] == nb_start[0] or not math.isfinite(sn) or not math.isfinite(reach)
-            or not math.isfinite(tol + ntol) or (collect and not math.isfinite(abs(base) + abs(margin)))):
-        return _support(V, R, s, tol, ntol, near, h, reach, collect, base, margin, cand)
-    c = hint[0] if 0 <= hint[0] < N else 0
-    hc = _h(V, c, s0, s1, s2)
-    for _ in range(N):  # climb: to the highest neighbour while one is higher
-        best, hb = -1, hc
-        for e in range(nb_start[c], nb_start[c + 1]):
-            j = nb[e]
-            hj = _h(V, j, s0, s1, s2)
-            if hj > hb:
-                best, hb = j, hj
-        if best < 0:
-            break
-        c, hc = best, hb
-    # the bound of the visit: below the scan's thresholds by more than the rounding of h_j (|V_j|_1 ≤ |V_c|_1 +
-    # √3 reach) and of the thresholds themselves
-    B = abs(V[c, 0]) + abs(V[c, 1]) + abs(V[c, 2]) + 1.7320508075688772 * reach
-    lim = hc - tol - ntol * reach
-    size = 1.0 + abs(hc) + tol + ntol * reach
-    if collect:
-        lim = min(lim, base - margin)
-        size += abs(base) + abs(margin)
-    lim -= _EPS * (1.0 + B) * sn + 1e-12 * size
-    for j in range(N):  # (a fill: ~20 times cheaper than the scan's pass)
-        mark[j] = 0
-    mark[c] = 1
-    h[c] = hc
-    seen[0] = c
-    ns, head = 1, 0
-    cap = N // 4
-    while head < ns and ns <= cap:
-        j = seen[head]
-        head += 1
-        for e in range(nb_start[j], nb_start[j + 1]):
-            i = nb[e]
-            if mark[i]:
-                continue
-            mark[i] = 1
-            hi = _h(V, i, s0, s1, s2)
-            h[i] = hi
-            if hi >= lim:
-                seen[ns] = i
-                ns += 1
-    if ns > cap:  # (a large set: the scan is cheaper)
-        return _support(V, R, s, tol, ntol, near, h, reach, collect, base, margin, cand)
-    _ascending(seen, ns)
-    top, hmax = seen[0], -np.inf
-    for r in range(ns):  # (ascending: the first of the highest, as the scan)
-        j = seen[r]
-        if h[j] > hmax:
-            hmax, top = h[j], j
-    ncand = 0
-    if collect:
-        for r in range(ns):
-            j = seen[r]
-            if not (base - h[j] > margin):
-                cand[ncand] = j
-                ncand += 1
-    count = 0
-    floor = hmax - tol
-    loose = floor - ntol * reach
-    for r in range(ns):
-        j = seen[r]
-        if _in_support(V, h, j, top, floor, loose, ntol):
-            near[count] = j
-            count += 1
-    hint[0] = top
     return top, count, hmax, ncand
 
 
@@ -203,9 +92,7 @@ def support_walk(V, nb_start, nb, R, s, tol, ntol, near, h, reach, collect, base
 def _face(V, R, t, s, tol, ntol, centre, near, h, reach, base, margin, cand):  # noqa: ANN001, ANN202
     """(radius [m], ncand) of the face of vertices V (local) extreme along s, its world centre in ``centre``;
     radius −1 if the support set is not a face (fewer than 3 vertices, or collinear; ContactRows._face). h, cand,
-    ncand: :func:`_support`'s with ``collect`` (the candidates below ``base`` + ``margin``). (The scan: walking the
-    hull, :func:`support_walk`, visited ~65 % of the vertices on the SOVFI arm's faces, whose contact candidates
-    within ``margin`` of the top are many.)"""
+    ncand: :func:`_support`'s with ``collect`` (the candidates below ``base`` + ``margin``)."""
     top, count, _, ncand = _support(V, R, s, tol, ntol, near, h, reach, True, base, margin, cand)
     if count < 3:
         return -1.0, ncand

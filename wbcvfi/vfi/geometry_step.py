@@ -171,14 +171,14 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     at the end of AF, AI: :func:`_unpack_scratch`)."""
     k, g, nr, nf, nc, extra, nv = dims[0], dims[1], dims[2], dims[3], dims[4], dims[5], dims[6]
     (pg, gk, fv_start, fv_count, cv_start, cv_count, slot, joints, row_pair, env_of_row, grad, ghl, fv_reach,
-     cv_reach, FV, CV, flat, eligible, fnb_start, fnb) = _unpack_static(I, F, B, k, g, nr, nf, nc, dims[22])
+     cv_reach, FV, CV, flat, eligible) = _unpack_static(I, F, B, k, g, nr, nf, nc)
     (P, D, T1, T2, d_row, gaps, env_v, env_a, env_om, zeta, acc, zeta_dot, kinds, plane_side, face, known,
      ok) = _unpack_stage(SF, SI, SB, k, nr, nv)
     tol, ntol, margin, spacing, unused_offset, same_tol = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5]
     for r in range(nr):
         gaps[r] = 0.0
     classify_features = features and second
-    _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, fnb_start, fnb, CV, cv_start, cv_count,
+    _classify(pg, gk, grad, ghl, FV, fv_start, fv_count, fv_reach, CV, cv_start, cv_count,
               cv_reach, flat, eligible, slot, R, pos, d, p1, n, act, classify_features, contact_limit, tol, ntol,
               margin, spacing, extra, P, D, T1, T2, face, known, kinds, d_row, plane_side, ok, gaps, unused_offset,
               fs, ks)
@@ -275,12 +275,11 @@ class CoalStep(StepSetup):
     def __init__(self, pairs: Any, nv: int, absurd: float, unused_offset: float, same_tol: float) -> None:
         cp = pairs._compiled
         k, g, nr, nf, nc = len(cp.pg), len(cp.gk), int(cp.n_rows), len(cp.FV), len(cp.CV)
-        lay = _layouts(k, g, nr, nf, nc, nv, len(cp.fnb))
+        lay = _layouts(k, g, nr, nf, nc, nv)
         tables = {"pg": cp.pg, "gk": cp.gk, "fv_start": cp.fv_start, "fv_count": cp.fv_count, "cv_start": cp.cv_start,
                   "cv_count": cp.cv_count, "slot": cp.slot, "joints": cp.joints, "row_pair": pairs.row_pair,
-                  "env_of_row": pairs._env_of_row, "fnb_start": cp.fnb_start, "fnb": cp.fnb, "grad": cp.grad,
-                  "ghl": cp.ghl, "fv_reach": cp.fv_reach, "cv_reach": cp.cv_reach, "FV": cp.FV, "CV": cp.CV,
-                  "flat": cp.flat, "eligible": cp.eligible,
+                  "env_of_row": pairs._env_of_row, "grad": cp.grad, "ghl": cp.ghl, "fv_reach": cp.fv_reach,
+                  "cv_reach": cp.cv_reach, "FV": cp.FV, "CV": cp.CV, "flat": cp.flat, "eligible": cp.eligible,
                   "kind": cp._kind, "geom_joint": pairs._model.geom_joint, "centre": cp._centre,
                   "radius": cp._radius, "half": cp._half, "plane": cp._plane, "box_half": cp._box_half,
                   "reach": reaches([o.geometry for o in pairs._model.gm.geometryObjects], cp._centre),
@@ -306,7 +305,7 @@ class CoalStep(StepSetup):
         q_coh = size["QF"] - 25 * k  # (d0, M0 close QF)
         offsets = [at[0], at[1], at[2], size["I"], at[4] - at[3], at[5] - at[3], f_broad, size["I"] - 2 * g,
                    int(bool(pairs._moving_shapes)), size["I"] + size["SI"], at[2] + len(prm), nj, f_broad + 14 * g,
-                   q_coh, 0, len(cp.fnb)]
+                   q_coh, 0]
         self._dims = np.array([k, g, nr, nf, nc, cp.extra, nv, *offsets], np.int64)
         self._coherent = self._dims[21:22]  # (StepSetup._arm: whether the step uses the temporal bound)
         o = dict(zip(_OFFSETS, offsets))

@@ -18,14 +18,12 @@ __all__: list[str] = []
 _JIT = {"cache": True, "nogil": True}
 
 
-def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int,
-             ef: int) -> dict[str, list[tuple[str, tuple[int, ...]]]]:
-    """The fields of the packed arrays, in order (the numba unpackers below take them in this order); ef: the
-    entries of the features' edge graphs (``fnb``)."""
+def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int) -> dict[str, list[tuple[str, tuple[int, ...]]]]:
+    """The fields of the packed arrays, in order (the numba unpackers below take them in this order)."""
     return {
         "I": [("pg", (k, 2)), ("gk", (g,)), ("fv_start", (g,)), ("fv_count", (g,)), ("cv_start", (g,)),
               ("cv_count", (g,)), ("slot", (k,)), ("joints", (k, 2)), ("row_pair", (nr,)), ("env_of_row", (nr,)),
-              ("fnb_start", (nf + g,)), ("fnb", (ef,)), ("kind", (g,)), ("geom_joint", (g,))],
+              ("kind", (g,)), ("geom_joint", (g,))],
         "F": [("grad", (g,)), ("ghl", (g,)), ("fv_reach", (g,)), ("cv_reach", (g,)), ("FV", (nf, 3)), ("CV", (nc, 3)),
               ("centre", (g, 3)), ("radius", (g,)), ("half", (g, 3)), ("plane", (g, 4)), ("box_half", (g, 3)),
               ("reach", (g,)), ("coh_margin", (2,))],
@@ -46,10 +44,9 @@ def _layouts(k: int, g: int, nr: int, nf: int, nc: int, nv: int,
 #: fields in F and in I, whether shapes translate (1/0), the offsets of the forward pass's static tables KI (parent,
 #: jtype, qidx, vidx, jnv) in AI and KF (basis, S_local) in AF (copies of the pass's ``kin_tables``), the number
 #: of joints, the offsets of the temporal bound's fields in F (reach, coh_margin) and in QF (d0, M0) and whether the
-#: step uses that bound (1/0, set by ``StepSetup._arm``; :mod:`wbcvfi.vfi.geometry_coherence`), then the entries of
-#: the features' edge graphs (:func:`_layouts`' ef)
+#: step uses that bound (1/0, set by ``StepSetup._arm``; :mod:`wbcvfi.vfi.geometry_coherence`)
 _OFFSETS = ("SF", "QF", "prm", "SI", "SB", "QB", "F_broad", "I_broad", "moving", "KI", "KF", "nj", "F_coh", "Q_coh",
-            "coherent", "ef")
+            "coherent")
 
 
 def _views(buf: np.ndarray, fields: list[tuple[str, tuple[int, ...]]]) -> dict[str, np.ndarray]:
@@ -72,7 +69,7 @@ def _take(A, at, n):  # noqa: ANN001, ANN202
 
 
 @numba.njit(inline="always", **_JIT)
-def _unpack_static(I, F, B, k, g, nr, nf, nc, ef):  # noqa: ANN001, ANN201, PLR0914
+def _unpack_static(I, F, B, k, g, nr, nf, nc):  # noqa: ANN001, ANN201, PLR0914
     """The static tables (the order of :func:`_layouts`' I, F, B)."""
     at = 0
     pg, at = _take(I, at, 2 * k)
@@ -85,8 +82,6 @@ def _unpack_static(I, F, B, k, g, nr, nf, nc, ef):  # noqa: ANN001, ANN201, PLR0
     joints, at = _take(I, at, 2 * k)
     row_pair, at = _take(I, at, nr)
     env_of_row, at = _take(I, at, nr)
-    fnb_start, at = _take(I, at, nf + g)
-    fnb, at = _take(I, at, ef)
     at = 0
     grad, at = _take(F, at, g)
     ghl, at = _take(F, at, g)
@@ -96,8 +91,7 @@ def _unpack_static(I, F, B, k, g, nr, nf, nc, ef):  # noqa: ANN001, ANN201, PLR0
     CV, at = _take(F, at, 3 * nc)
     flat, eligible = B[:g], B[g:g + k]
     return (cview(pg, 0, (k, 2)), gk, fv_start, fv_count, cv_start, cv_count, slot, cview(joints, 0, (k, 2)), row_pair,
-            env_of_row, grad, ghl, fv_reach, cv_reach, cview(FV, 0, (nf, 3)), cview(CV, 0, (nc, 3)), flat, eligible,
-            fnb_start, fnb)
+            env_of_row, grad, ghl, fv_reach, cv_reach, cview(FV, 0, (nf, 3)), cview(CV, 0, (nc, 3)), flat, eligible)
 
 
 @numba.njit(inline="always", **_JIT)
