@@ -24,6 +24,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from wbcvfi import kernel_fingerprint
+
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
@@ -76,10 +78,13 @@ def installed(tmp_path_factory) -> dict:
 
 def test_the_wheel_is_what_gets_imported(installed) -> None:
     out = _run([str(installed["python"]), "-c", "import wbcvfi, pinocchio, numba.core.config as c; "
-                "print(wbcvfi.__file__); print(c.CACHE_DIR)"], installed["work"], installed["env"], 60).stdout.split()
+                "print(wbcvfi.__file__); print(c.CACHE_DIR); print(wbcvfi.kernel_fingerprint())"], installed["work"],
+               installed["env"], 60).stdout.split()
     assert Path(out[0]).resolve().is_relative_to(installed["purelib"].resolve())
     assert not Path(out[0]).resolve().is_relative_to(ROOT)
-    assert out[1] == str(installed["cache"] / "wbcvfi" / "numba")
+    # (the folder of this version of the kernels' sources: the wheel's modules are the checkout's)
+    assert out[1] == str(installed["cache"] / "wbcvfi" / "numba" / f"src-{out[2]}")
+    assert out[2] == kernel_fingerprint()
 
 
 def test_check_bench_and_a_short_run_from_the_wheel(installed) -> None:
