@@ -382,12 +382,7 @@ class CoalConstraint(ExternalConstraint):
                 off |= self.margin(jets[:, 0]) > self.influence
         self._off, self._last_jets = off, jets
         d = jets[:, 0]
-        k = d.shape[0]
-        names = self._qp_names
-        if names is None or len(names) != k:
-            names = self.qp_names(k, None)
-        own = off is not None and d.base is jets and k == off.shape[0]  # (as off_rows(d) decides)
-        return jets, d.copy(), names, off if own else super().off_rows(d), pairs.last_exact
+        return jets, d.copy(), self.qp_names(d.shape[0], None), self.off_rows(d), self.monitor_state()
 
     def off_rows(self, d: np.ndarray) -> np.ndarray | None:
         """:meth:`Constraint.off_rows` of the last :meth:`jets` (d: their values, ``jets[:, 0]``): past d_safe +
