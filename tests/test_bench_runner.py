@@ -22,6 +22,9 @@ def test_bench_runner_writes_json_and_matches_the_oracle(tmp_path):
             assert case["oracle_samples"] >= 2
             assert case["max_rel_du_vs_oracle"] < 1e-5
     assert data["experiments"]["sovfi_dynamic_obstacle"]["worst_case"] in ("no_vfi", "static_assumption", "sovfi")
+    for when in ("before", "after"):  # the machine's yardstick around the run (wbcvfi.benchmarks.reference)
+        ref = data["machine"][when]["reference_us"]
+        assert set(ref) == {"python", "numpy", "numba", "pinocchio", "coal", "total"} and ref["total"] > 0
 
 
 def test_bench_runner_rejects_bad_options(capsys):

@@ -10,9 +10,13 @@ the phase the run was in), and its command is compared with the engine's at that
 
     wbcvfi bench runner [--out runs/bench/runner.json] [--experiments NAME ...] [--duration S] [--stride K]
 
-JSON: ``{"machine", "experiments": {NAME: {"target_us", "worst_case", "meets_target", "cases": {CASE:
-{"steps", "step_time_us": {"median", "p90", "p99", "max"}, "oracle_step_time_us": {...},
-"speedup_median", "max_rel_du_vs_oracle", "fallback_steps", "relaxed_steps"}}}}}``.
+The machine's state is recorded before and after the run (:func:`~wbcvfi.benchmarks.reference.machine_state`:
+the load average and the times of a fixed reference workload, a yardstick for setting runs of different hours or
+days side by side; not a correction of the figures).
+
+JSON: ``{"machine": {"cpus", "python", "platform", "before", "after"}, "experiments": {NAME: {"target_us",
+"worst_case", "meets_target", "cases": {CASE: {"steps", "step_time_us": {"median", "p90", "p99", "max"},
+"oracle_step_time_us": {...}, "speedup_median", "max_rel_du_vs_oracle", "fallback_steps", "relaxed_steps"}}}}}``.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from wbcvfi.benchmarks.reference import REFERENCE_PARTS, machine_state
 from wbcvfi.reports._common import save_report, single_threaded_blas
 
 __all__ = ["run", "main", "TARGETS_US"]
@@ -102,6 +107,8 @@ def run(out: str | Path | None = None, *, experiments: list[str] | None = None, 
     report: dict[str, Any] = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                                           "platform": platform.platform()}, "experiments": {}}
     with single_threaded_blas():
+        report["machine"]["before"] = machine_state()  # (the machine's speed now: a yardstick, reference.py)
+        _print_state("before", report["machine"]["before"])
         for name in names:
             path = folder / f"{name}.yaml"
             expanded = expand_cases(load_experiment(path), file=str(path))
@@ -128,8 +135,17 @@ def run(out: str | Path | None = None, *, experiments: list[str] | None = None, 
             report["experiments"][name] = {
                 "target_us": target, "worst_case": worst_case, "cases": cases,
                 "meets_target": None if target is None else cases[worst_case]["step_time_us"]["median"] <= target}
+        report["machine"]["after"] = machine_state()
+        _print_state("after", report["machine"]["after"])
     save_report(report, out, DEFAULT_OUT)
     return report
+
+
+def _print_state(when: str, state: dict[str, Any]) -> None:
+    ref, load = state["reference_us"], state["load_average"]
+    parts = "  ".join(f"{k} {ref[k]:.2f}" for k in REFERENCE_PARTS)
+    print(f"machine {when}: reference {ref['total']:.2f} us ({parts})"
+          + (f"  load {load[0]:.2f}" if load else ""), flush=True)
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> None:
