@@ -30,7 +30,6 @@ from typing import Any
 
 import numpy as np
 
-from wbcvfi.benchmarks.reference import REFERENCE_PARTS, machine_state
 from wbcvfi.reports._common import save_report, single_threaded_blas
 
 __all__ = ["run", "main", "TARGETS_US"]
@@ -93,7 +92,8 @@ def _oracle_times(cfg: dict[str, Any], sig: dict[str, np.ndarray], stride: int) 
 def run(out: str | Path | None = None, *, experiments: list[str] | None = None, duration: float | None = None,
         stride: int = 25) -> dict[str, Any]:
     """Run the benchmark (see the module docstring) and write its JSON."""
-    from wbcvfi.runner.config import expand_cases, load_experiment
+    from wbcvfi.benchmarks.reference import machine_state  # (here: its compiled scan's cache is made at import,
+    from wbcvfi.runner.config import expand_cases, load_experiment  # and experiments_dir's callers compile nothing)
     from wbcvfi.runner.loop import run_case
 
     folder = experiments_dir()
@@ -143,7 +143,7 @@ def run(out: str | Path | None = None, *, experiments: list[str] | None = None, 
 
 def _print_state(when: str, state: dict[str, Any]) -> None:
     ref, load = state["reference_us"], state["load_average"]
-    parts = "  ".join(f"{k} {ref[k]:.2f}" for k in REFERENCE_PARTS)
+    parts = "  ".join(f"{k} {x:.2f}" for k, x in ref.items() if k != "total")
     print(f"machine {when}: reference {ref['total']:.2f} us ({parts})"
           + (f"  load {load[0]:.2f}" if load else ""), flush=True)
 
