@@ -25,15 +25,10 @@ def test_the_workloads_compute_what_they_claim():
 
 
 def test_the_coal_workload_is_a_200_vertex_hull_against_a_ball():
-    import coal
-
     P = R.hull_points()
     axes = np.array(R.HULL_AXES)
     assert np.allclose(np.sum((P / axes) ** 2, axis=1), 1.0, rtol=0, atol=1e-12)  # on the ellipsoid's surface
-    points = coal.StdVec_Vec3s()
-    for p in P:
-        points.append(p)
-    assert coal.Convex.convexHull(points, True, "Qt").num_points == 200  # every point a vertex of the hull
+    assert R.hull().num_points == 200  # every point a vertex of the workload's hull
     d = R._workloads()["coal"]()
     # the hull lies in the box |x| <= axes and holds its vertices: the ball (centre c, radius 0.05 m) is farther
     # than the box and nearer than the nearest vertex

@@ -2,7 +2,7 @@
 
 The engine's step is a mix of interpreted Python, small numpy calls, compiled numba kernels, Pinocchio and
 coal. On a shared machine the same code runs at different speeds from one hour or day to the next: on this
-project's 2-core machine, session 18 measured every case of ``wbcvfi bench runner`` 8–25 % slower than session
+project's 2-core machine, session 18 measured every case of ``wbcvfi bench runner`` 8–27 % slower than session
 17 had, with the same engine code and the untouched numpy oracle slower by as much (``docs/PERFORMANCE.md``). A
 step time alone cannot tell a slower engine from a slower machine.
 
@@ -20,7 +20,7 @@ from typing import Any, Callable
 import numba
 import numpy as np
 
-__all__ = ["reference", "machine_state", "hull_points", "REFERENCE_PARTS", "HULL_AXES"]
+__all__ = ["reference", "machine_state", "hull", "hull_points", "REFERENCE_PARTS", "HULL_AXES"]
 
 #: the parts of :func:`reference`, in order
 REFERENCE_PARTS = ("python", "numpy", "numba", "pinocchio", "coal")
@@ -34,7 +34,7 @@ class _Item:
 
 
 def _python(items: list[_Item]) -> float:
-    """Interpreted Python as the engine's glue runs it: attribute reads, tuples, a branch, a call per item."""
+    """Interpreted Python as the engine's glue runs it: attribute reads, a tuple and a branch per item."""
     s = 0.0
     for it in items:
         pair = (it.a, it.b)
@@ -89,6 +89,17 @@ def hull_points() -> np.ndarray:
     return P / np.linalg.norm(P / axes, axis=1)[:, None]
 
 
+def hull() -> Any:
+    """The coal workload's hull: qhull's convex hull of :func:`hull_points`, triangles kept as the engine's hulls keep
+    them (so that GJK hill-climbs their vertices)."""
+    import coal
+
+    points = coal.StdVec_Vec3s()
+    for p in hull_points():
+        points.append(p)
+    return coal.Convex.convexHull(points, True, "Qt")
+
+
 def _workloads() -> dict[str, Callable[[], Any]]:
     import coal
     import pinocchio as pin
@@ -101,11 +112,7 @@ def _workloads() -> dict[str, Callable[[], Any]]:
     model = pin.buildSampleModelManipulator()  # (6 revolute joints; no model file)
     data = model.createData()
     q, dq, z = pin.neutral(model) + 0.3, np.full(model.nv, 0.2), np.zeros(model.nv)
-    points = coal.StdVec_Vec3s()
-    for p in hull_points():
-        points.append(p)
-    hull = coal.Convex.convexHull(points, True, "Qt")  # (triangles kept, as the engine's hulls: GJK hill-climbs)
-    ball = coal.Sphere(0.05)
+    shape, ball = hull(), coal.Sphere(0.05)
     T1, T2 = coal.Transform3s(), coal.Transform3s(np.eye(3), np.array([0.25, 0.05, 0.02]))
     req, res = coal.DistanceRequest(), coal.DistanceResult()
 
@@ -115,7 +122,7 @@ def _workloads() -> dict[str, Callable[[], Any]]:
 
     def coal_part() -> float:
         res.clear()
-        return coal.distance(hull, T1, ball, T2, req, res)
+        return coal.distance(shape, T1, ball, T2, req, res)
 
     return {"python": lambda: _python(items), "numpy": lambda: _numpy(v, M), "numba": lambda: _scan(V, s),
             "pinocchio": pinocchio_part, "coal": coal_part}

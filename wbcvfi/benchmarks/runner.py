@@ -92,8 +92,10 @@ def _oracle_times(cfg: dict[str, Any], sig: dict[str, np.ndarray], stride: int) 
 def run(out: str | Path | None = None, *, experiments: list[str] | None = None, duration: float | None = None,
         stride: int = 25) -> dict[str, Any]:
     """Run the benchmark (see the module docstring) and write its JSON."""
-    from wbcvfi.benchmarks.reference import machine_state  # (here: its compiled scan's cache is made at import,
-    from wbcvfi.runner.config import expand_cases, load_experiment  # and experiments_dir's callers compile nothing)
+    # (imported here, not with this module: its compiled scan makes numba's cache folder at import, and
+    # experiments_dir's callers, e.g. ``wbcvfi compile``, must not)
+    from wbcvfi.benchmarks.reference import machine_state
+    from wbcvfi.runner.config import expand_cases, load_experiment
     from wbcvfi.runner.loop import run_case
 
     folder = experiments_dir()
