@@ -75,6 +75,13 @@ def test_changed_settings_take_effect_at_the_next_step(ur5, monkeypatch):
     skipped_distance equal the general path's with that step's settings (fresh thresholds, cut, residual). (The
     step's own broad phase off: CoalStep.temporal_bound, the general path's bounds bit for bit.)"""
     monkeypatch.setattr(CoalStep, "temporal_bound", False)
+    compiled = []  # (whether the call's jets came from the compiled step: run or steady returned them)
+    for name in ("run", "steady"):
+        def spy(self, *a, _f=getattr(CoalStep, name)):  # noqa: ANN001, ANN002, ANN202
+            out = _f(self, *a)
+            compiled.append(out is not None)
+            return out
+        monkeypatch.setattr(CoalStep, name, spy)
     fast, slow = _pairs(ur5), _pairs(ur5)
     c = CoalConstraint("coal", fast, d_safe=0.02, influence=0.1)
     kin = Kinematics(ur5.model)
@@ -84,6 +91,7 @@ def test_changed_settings_take_effect_at_the_next_step(ur5, monkeypatch):
         c.d_safe, c.influence, c.side, c.use_residual = d_safe, influence, side, residual
         fast.skipped_distance = slow.skipped_distance = skipped
         kin.update(q, v, poses=False)
+        compiled.clear()
         got = c.jets(kin, t, v)
         within = None if influence is None else d_safe + influence
         cut = side == "outside" and within is not None
@@ -95,7 +103,7 @@ def test_changed_settings_take_effect_at_the_next_step(ur5, monkeypatch):
         assert (fast.last_exact is None) == (slow.last_exact is None)
         if slow.last_exact is not None:
             np.testing.assert_array_equal(fast.last_exact, slow.last_exact)
-        fused += fast._step is not None and c._off is fast._step.off
+        fused += any(compiled) and fast._step.off is not None
         if last is not None and last != (d_safe, influence, side, residual, skipped):  # (the change matters here:
             # the last step's settings at this state give other jets or other off rows)
             d0, i0, side0, r0, skipped0 = last
@@ -115,6 +123,13 @@ def test_settings_bound_by_another_caller_are_replaced(ur5, monkeypatch):
     are again those of its own settings (general path on an identical scene driven by the same calls; the step's
     own broad phase off: CoalStep.temporal_bound, the general path's bounds bit for bit)."""
     monkeypatch.setattr(CoalStep, "temporal_bound", False)
+    compiled = []  # (whether the call's jets came from the compiled step: run or steady returned them)
+    for name in ("run", "steady"):
+        def spy(self, *a, _f=getattr(CoalStep, name)):  # noqa: ANN001, ANN002, ANN202
+            out = _f(self, *a)
+            compiled.append(out is not None)
+            return out
+        monkeypatch.setattr(CoalStep, name, spy)
     fast, slow = _pairs(ur5), _pairs(ur5)
     c = CoalConstraint("coal", fast, d_safe=0.02, influence=0.1)
     kin = Kinematics(ur5.model)
@@ -243,6 +258,13 @@ def test_exact_distances_between_steps_leave_the_steps_activation(ur5, monkeypat
     scene whose exact query leaves its own activation (PairModel.compute, driven by the same calls). (The step's
     temporal bound off: with it a repeated state skips the pairs its last query found beyond the threshold.)"""
     monkeypatch.setattr(CoalStep, "temporal_bound", False)
+    compiled = []  # (whether the call's jets came from the compiled step: run or steady returned them)
+    for name in ("run", "steady"):
+        def spy(self, *a, _f=getattr(CoalStep, name)):  # noqa: ANN001, ANN002, ANN202
+            out = _f(self, *a)
+            compiled.append(out is not None)
+            return out
+        monkeypatch.setattr(CoalStep, name, spy)
     fast, slow = _pairs(ur5), _pairs(ur5)
     c, ref = CoalConstraint("coal", fast, d_safe=0.02, influence=0.05), CoalConstraint("c", slow, d_safe=0.02,
                                                                                        influence=0.05)

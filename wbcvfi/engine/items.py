@@ -336,8 +336,13 @@ class CoalConstraint(ExternalConstraint):
         order): ``terms_to_jets(self.evaluate(kin, t, v is not None), v, self.use_residual)`` without building
         :class:`DistanceTerms` (the engine's per-step path). Rows held outside d_safe whose exact distance is past
         d_safe + influence get J = 0 and are flagged unused: the engine switches them off there anyway
-        (:meth:`rows_step`'s jets)."""
-        return self.rows_step(kin, t, v)[0]
+        (:meth:`rows_step`'s jets). Fresh arrays: these jets, and the off rows :meth:`off_rows` gives for them, keep
+        their values through later calls (:meth:`rows_step`, the engine's, gives the step's own arrays)."""
+        jets = self.rows_step(kin, t, v)[0].copy()
+        if self._off is not None:
+            self._off = self._off.copy()
+        self._last_jets = jets
+        return jets
 
     def rows_step(self, kin: Any, t: float, v: np.ndarray | None) -> tuple:
         """The step's rows and what the controller reads of them, in one call: (the :meth:`jets`, a copy of their
@@ -347,7 +352,9 @@ class CoalConstraint(ExternalConstraint):
         The compiled path (:class:`~wbcvfi.vfi.geometry_step.CoalStep`, ``pairs.step_jets``): its settings
         (:meth:`CoalStep.bind <wbcvfi.vfi.geometry_step.CoalStep.bind>`) are made again when d_safe, side,
         influence, use_residual or the pairs' active_within, skipped_distance, second_order, contact_within
-        change, or when another caller bound the step since; a step is then its ``run``."""
+        change, or when another caller bound the step since; a step is then its ``run``. A step like the last is
+        its ``steady``, whose jets and off rows are the step's own arrays, rewritten at its next such call (as the
+        row program's jets are at every step: the controller's rows are views of its last step)."""
         pairs = self.pairs
         key = (self.d_safe, self.side, self.influence, self.use_residual, pairs.active_within, pairs.skipped_distance,
                pairs.second_order, pairs.contact_within)
@@ -382,6 +389,10 @@ class CoalConstraint(ExternalConstraint):
                 off |= self.margin(jets[:, 0]) > self.influence
         self._off, self._last_jets = off, jets
         d = jets[:, 0]
+        names = self._qp_names
+        if (off is not None and type(self) is CoalConstraint and names is not None and len(names) == d.shape[0]
+                and off.shape[0] == d.shape[0]):  # (what qp_names, off_rows(d) and monitor_state give here)
+            return jets, d.copy(), names, off, pairs.last_exact
         return jets, d.copy(), self.qp_names(d.shape[0], None), self.off_rows(d), self.monitor_state()
 
     def off_rows(self, d: np.ndarray) -> np.ndarray | None:

@@ -326,6 +326,9 @@ class CoalStep(StepSetup):
         self._read, self._bad, self._measured = query["read"], query["bad"], query["measured"]
         self._moving = bool(pairs._moving_shapes)
         self._out_shape = (nr, 3 + nv)
+        #: the jets and off rows that :meth:`steady` writes (the same arrays at every such call: the controller's
+        #: per-step path, whose rows are views of the last step; :meth:`run` returns fresh arrays)
+        self._out_steady, self._off_steady = np.empty(self._out_shape), np.empty(nr, np.bool_)
         self._ok, self._kinds = self.stage["ok"], self.stage["kinds"]
         self._last_raw = (self._p1, self._d, self._n)  # (CollisionPairs._set_last: the same arrays at every call)
         self._features_read = (self._kinds, self._R, self._pos, self._read)  # (CollisionPairs._feature_stage)
@@ -457,8 +460,7 @@ class CoalStep(StepSetup):
             if changed:
                 m._activate(self._active)
             pin.computeDistances(m.gm, m.gd)
-        out = np.empty(self._out_shape)
-        off = np.empty(self.n_rows, np.bool_)
+        out, off = self._out_steady, self._off_steady  # (overwritten: the last steady call's jets are the step's)
         status = _query_jets(m._raw_res, vv, second, out, off, P)
         rows = self._read
         if status & 1:
