@@ -28,6 +28,9 @@ _JIT = {"cache": True, "nogil": True}
 _JIT_NO_RC = JIT_NO_REFCOUNT  # (no reference counting: kernels that allocate nothing; wbcvfi.address_table)
 
 
+#: :func:`_assemble`'s ``clean`` for a fresh Jd: no flags, every row's J block written
+_FRESH = np.zeros(0, np.bool_)
+
 @numba.njit(**_JIT_NO_RC)
 def _cross(a, b, out):  # noqa: ANN001, ANN202
     out[0] = a[1] * b[2] - a[2] * b[1]
@@ -158,12 +161,15 @@ def _kappa_scratch(w):  # noqa: ANN001, ANN202
 @numba.njit(**_JIT_NO_RC)
 def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_rows, env_v, env_a, env_om,
               second, curvature, moving_env, D, T1, T2, face, known, same_tol, d_row, d, unused_offset,
-              Jd, jc, zeta, acc, zeta_dot, fs, ks):  # noqa: ANN001, ANN201
+              Jd, jc, zeta, acc, zeta_dot, fs, ks, clean):  # noqa: ANN001, ANN201
     """Row Jacobians Jd[:, jc:jc + nv] (Jd (rows, ≥ jc + nv), C-contiguous: e.g. the jets' J block, jc = 3, written
     in place), ζ, J̇q̇ and ζ̇ (rows,) from the row points P (rows, 2, 3) (module docstring);
     contact rows that move like their witness row are switched off (ok, d_row, plane_side updated).
     fs (float64, ≥ 3 (3 + nv) + 12 + 18 rows + :data:`KAPPA_SCRATCH`), ks (int64, ≥ 1): the caller's scratch,
-    1-d, C-contiguous (:meth:`CompiledPairRows.scratch_sizes`), overwritten. Compiled without numba's reference counting (``_nrt=False``, as :func:`_classify`)."""
+    1-d, C-contiguous (:meth:`CompiledPairRows.scratch_sizes`), overwritten. Compiled without numba's reference counting (``_nrt=False``, as :func:`_classify`).
+    ``clean`` (bool, (rows,) or empty): for a Jd that the caller keeps from call to call, whether row r's J block
+    is all zeros; such a row without derivatives is not written again (the humanoid's 522 rows x 34 columns: 142 KB
+    of zeros a step); updated here. Empty: every block written (a fresh Jd)."""
     nr, nv = P.shape[0], axes.shape[0]
     k = D.shape[0]
     nj = 3 * (3 + nv)
@@ -174,10 +180,17 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
     VAO = cview(fs, nj + 12, (3, nr, 2, 3))  # (the body points' velocities, accelerations, angular velocities:
     V, A, Om = VAO[0], VAO[1], VAO[2]  # read at ok rows only, zeroed there: a world side stays at rest)
     W = _kappa_scratch(fs[nj + 12 + 18 * nr:])
+    flags = clean.shape[0] == nr and nr > 0
     for r in range(nr):
-        Jd[r, jc:jc + nv] = 0.0  # (a slice fill: ~3x faster than an element loop at a column offset)
         if not ok[r]:
+            if not (flags and clean[r]):  # (a kept Jd's block already zero: not written again)
+                Jd[r, jc:jc + nv] = 0.0
+                if flags:
+                    clean[r] = True
             continue
+        Jd[r, jc:jc + nv] = 0.0  # (a slice fill: ~3x faster than an element loop at a column offset)
+        if flags:
+            clean[r] = False
         V[r] = 0.0
         A[r] = 0.0
         Om[r] = 0.0
@@ -220,6 +233,8 @@ def _assemble(axes, Tw, Tdot, support, joints, pair, P, n, ok, plane_side, env_r
             if dev <= same_tol:
                 ok[r] = False
                 Jd[r, jc:jc + nv] = 0.0
+                if flags:
+                    clean[r] = True
                 d_row[r] = d[pair[r]] + unused_offset
                 plane_side[r] = -1
     zeta[:] = 0.0
@@ -478,5 +493,5 @@ class CompiledPairRows:
         _assemble(cs.axes, cs.T, cs.Tdot, cs.support, self.joints, row_pair, st["P"], n, ok, st["plane_side"],
                   env_of_row, env_v, env_a, env_om, second, features, bool(moving), st["D"], st["T1"], st["T2"],
                   st["face"], st["known"], float(same_tol), st["d_row"], d, float(unused_offset), Jd, 0, zeta, acc,
-                  zeta_dot, self._fs_terms, self._ks)
+                  zeta_dot, self._fs_terms, self._ks, _FRESH)
         return st, (st["d_row"].copy(), Jd, zeta, acc if second else None, zeta_dot if second else None)

@@ -164,11 +164,12 @@ def _place_arrays(forward, q, vk, X, axes, T, Tdot, local, raw, AF, AI, AB, dims
 
 @numba.njit(**_JIT_NO_RC)
 def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, Tdot, support, v, second, features,
-               moving, use_residual, contact_limit, env_u, jets, fs, ks):  # noqa: ANN001, ANN201, PLR0913
+               moving, use_residual, contact_limit, env_u, jets, fs, ks, clean):  # noqa: ANN001, ANN201, PLR0913
     """Stage 1 (``_classify``), the translating shapes' motion at the rows, stage 2 (``_assemble``) and the jets
     [d, ḋ, d̈₀, J] (rows, 3 + nv) into ``jets``; returns whether any row has derivatives. fs, ks: the scratch of
     both stages (float64, int64; :meth:`~wbcvfi.vfi.geometry_compiled_rows.CompiledPairRows.scratch_sizes`, packed
-    at the end of AF, AI: :func:`_unpack_scratch`)."""
+    at the end of AF, AI: :func:`_unpack_scratch`). ``clean``: the rows of a kept ``jets`` whose J block is all
+    zeros, or empty for a fresh one (:func:`~wbcvfi.vfi.geometry_compiled_rows._assemble`)."""
     k, g, nr, nf, nc, extra, nv = dims[0], dims[1], dims[2], dims[3], dims[4], dims[5], dims[6]
     (pg, gk, fv_start, fv_count, cv_start, cv_count, slot, joints, row_pair, env_of_row, grad, ghl, fv_reach,
      cv_reach, FV, CV, flat, eligible) = _unpack_static(I, F, B, k, g, nr, nf, nc)
@@ -186,10 +187,16 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     for r in range(nr):
         any_ok |= ok[r]
     if not any_ok:  # no row with derivatives (every pair far): J = 0, ζ = J̇q̇ = ζ̇ = 0
+        flags = clean.shape[0] == nr and nr > 0
         for r in range(nr):
             jets[r, 0] = d_row[r]
-            for c in range(1, 3 + nv):
-                jets[r, c] = 0.0
+            jets[r, 1] = 0.0
+            jets[r, 2] = 0.0
+            if not (flags and clean[r]):  # (a kept jets' J block already zero: not written again)
+                for c in range(3, 3 + nv):
+                    jets[r, c] = 0.0
+                if flags:
+                    clean[r] = True
         return False
     if moving:  # translating shapes: one (v, a) per shape (ω = 0); static shapes' rows stay zero
         for r in range(nr):
@@ -201,7 +208,7 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
     # (the rows' Jacobians assembled in place: the jets' J block, column 3 on)
     _assemble(axes, T, Tdot, support, joints, row_pair, P, n, ok, plane_side, env_of_row, env_v, env_a, env_om,
               second, features, moving, D, T1, T2, face, known, same_tol, d_row, d, unused_offset, jets, 3, zeta, acc,
-              zeta_dot, fs, ks)
+              zeta_dot, fs, ks, clean)
     finite_v = True
     if second:
         for c in range(nv):
@@ -225,17 +232,17 @@ def _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, act, axes, T, T
 
 
 @numba.njit(**_JIT_NO_RC)
-def _query_jets(raw, v, second, jets, off, P):  # noqa: ANN001, ANN201
-    """:func:`_fused` with the results view ``raw``, v, second, the jets and off rows out, and the arrays and
-    settings of the argument table P (:data:`_TABLE`)."""
+def _query_jets(raw, v, second, jets, off, clean, P):  # noqa: ANN001, ANN201
+    """:func:`_fused` with the results view ``raw``, v, second, the jets and off rows out (``clean``: see
+    :func:`_rows_jets`), and the arrays and settings of the argument table P (:data:`_TABLE`)."""
     _, axes, T, Tdot, support, _, _, AF, AI, AB, dims, _, env_u, mon, queried, wanted, limits = _table(P)
     return _fused(raw, P[26], P[27], P[28], queried, wanted, limits[1], AF, AI, AB, dims, axes, T, Tdot, support,
-                  P[24] != 0, P[25] != 0, limits[2], env_u, mon, v, second, jets, off)
+                  P[24] != 0, P[25] != 0, limits[2], env_u, mon, v, second, jets, off, clean)
 
 
 @numba.njit(**_JIT_NO_RC)
 def _fused(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes, T, Tdot, support, features,
-           use_residual, contact_limit, env_u, mon, v, second, jets, off):  # noqa: ANN001, ANN201, PLR0913
+           use_residual, contact_limit, env_u, mon, v, second, jets, off, clean):  # noqa: ANN001, ANN201, PLR0913
     """One call after coal's query (the tables, the stage and the query's arrays packed in AF, AI, AB:
     :func:`_layouts`, :data:`_OFFSETS`; prm[6]: the absurd |distance| [m]): :func:`_read_finish`, then (no failed
     query) :func:`_rows_jets` with rows = read and, if mon has three entries, :func:`_off_rows`. Returns 1 if a
@@ -251,7 +258,7 @@ def _fused(raw, cd, cn, cp, queried, wanted, limit, AF, AI, AB, dims, axes, T, T
         return status | 1
     fs, ks = _unpack_scratch(AF, AI, dims)
     _rows_jets(I, F, B, dims, prm, SF, SI, SB, R, pos, d, p1, n, read, axes, T, Tdot, support, v, second, features,
-               moving, use_residual, contact_limit, env_u, jets, fs, ks)
+               moving, use_residual, contact_limit, env_u, jets, fs, ks, clean)
     if mon.shape[0] == 3:
         _off_rows(jets, ok, mon, off)
     return status
@@ -329,6 +336,7 @@ class CoalStep(StepSetup):
         #: the jets and off rows that :meth:`steady` writes (the same arrays at every such call: the controller's
         #: per-step path, whose rows are views of the last step; :meth:`run` returns fresh arrays)
         self._out_steady, self._off_steady = np.empty(self._out_shape), np.empty(nr, np.bool_)
+        self._clean_steady = np.zeros(nr, np.bool_)  # (its rows whose J block is all zeros: _rows_jets' clean)
         self._ok, self._kinds = self.stage["ok"], self.stage["kinds"]
         self._last_raw = (self._p1, self._d, self._n)  # (CollisionPairs._set_last: the same arrays at every call)
         self._features_read = (self._kinds, self._R, self._pos, self._read)  # (CollisionPairs._feature_stage)
@@ -347,7 +355,7 @@ class CoalStep(StepSetup):
         if m._raw_res is not None:  # load the fused kernel now: its first use (once a query has checked the view, or
             none = np.zeros(k, np.bool_)  # none is queried) otherwise lands in a timed step (numba's cache load)
             P, keep = self._table(np.zeros((g, 12)), none, none, 0.0, np.inf, 0.0, False, False, False, self._no_mon)
-            _query_jets(m._raw_res, self._zero_v, False, np.zeros(self._out_shape), self._no_off, P)
+            _query_jets(m._raw_res, self._zero_v, False, np.zeros(self._out_shape), self._no_off, self._no_off, P)
 
     def jets(self, pairs: Any, kin: Any, t: float, v: np.ndarray | None, within: float | None, cut: bool,
              use_residual: bool, monitor: np.ndarray | None = None) -> np.ndarray | None:
@@ -409,7 +417,7 @@ class CoalStep(StepSetup):
         monitor = self._monitor
         off = self._no_off if monitor is None else np.empty(self.n_rows, np.bool_)
         if m._raw_res_checked or (none_queried and m._raw_res is not None):  # (no pair queried: nothing to check)
-            status = _query_jets(m._raw_res, vv, second, out, off, P)
+            status = _query_jets(m._raw_res, vv, second, out, off, self._no_off, P)  # (a fresh out)
             rows = self._read
             if status & 1:
                 rows = self._failed(broad, rows)
@@ -461,7 +469,7 @@ class CoalStep(StepSetup):
                 m._activate(self._active)
             pin.computeDistances(m.gm, m.gd)
         out, off = self._out_steady, self._off_steady  # (overwritten: the last steady call's jets are the step's)
-        status = _query_jets(m._raw_res, vv, second, out, off, P)
+        status = _query_jets(m._raw_res, vv, second, out, off, self._clean_steady, P)
         rows = self._read
         if status & 1:
             rows = self._failed(True, rows)
@@ -478,7 +486,7 @@ class CoalStep(StepSetup):
             _rows_jets(self._I, self._F, self._B, self._dims, self._prm, self._SF, self._SI, self._SB, self._R,
                        self._pos, self._d, self._p1, self._n, rows, cs.axes, cs.T, cs.Tdot, cs.support, vv, second,
                        features, self._moving, self._settings[2], contact_limit, self._env_u, out, self._fs,
-                       self._ks)
+                       self._ks, self._clean_steady if out is self._out_steady else self._no_off)
             if monitor is not None:
                 _off_rows(out, self._ok, monitor, off)
         elif pairs.last_failed:
