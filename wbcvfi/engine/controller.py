@@ -37,6 +37,7 @@ from wbcvfi.engine.deferred import CompiledMonitor, ExternalMonitor, Pending, Ro
 from wbcvfi.engine.items import Constraint, Monitor, Task, terms_to_jets
 from wbcvfi.engine.limits import JointLimits, command_box, user_box
 from wbcvfi.engine.qp import JetQP, RowParameters
+from wbcvfi.engine.steady import SteadyStep
 from wbcvfi.errors import NonFiniteError, ShapeError
 from wbcvfi.kinematics import Kinematics
 from wbcvfi.vfi.compiled import RowProgram
@@ -151,6 +152,8 @@ class Controller(RowReports):
         # external items that read only kin.q, kin.v or Pinocchio's joint placements (coal, the compiled contact
         # items: ``needs_poses = False``) need no DQ poses; tasks and equalities are checked per step (_needs_poses)
         self._poses = any(getattr(c, "needs_poses", True) for c in self.constraints if not c.compiled)
+        self._steady_step: SteadyStep | None = None  # the armed steady step (wbcvfi.engine.steady), or None
+        self._steady_wait = 1  # general steps left before the next arming (the first step's: never armed)
 
     # ------------------------------------------------------------------------------ configuration
     def _register_task(self, t: Task) -> None:
@@ -323,15 +326,21 @@ class Controller(RowReports):
                 masks.append((n_rows, o))
             n_rows += k
         self._monitors = monitors  # (last_monitors, set without its property)
+        offmask = self._rows_done(lay, dyn, row_jets, masks, n_rows)  # (before lay.rows: it may make them)
+        return tj, target, row_jets, lay.rows, offmask
+
+    def _rows_done(self, lay: plan.Layout, dyn: list, row_jets: list, masks: list, n_rows: int) -> np.ndarray | None:
+        """The end of a step's rows: the layout made for them if they differ from the last step's, the report of
+        the enforced rows (``_rowmap``) and the rows the QP switches off (None: none)."""
         if dyn != lay.dyn:  # (compared part by part: the same item, row count and names list as the last step's)
             lay.update(dyn, self._layouts, self._parameters)
         self._rowmap = (lay.meta, row_jets)
-        offmask = None
-        if masks:
-            offmask = np.zeros(n_rows, bool)
-            for a, o in masks:
-                offmask[a:a + o.shape[0]] = o
-        return tj, target, row_jets, lay.rows, offmask
+        if not masks:
+            return None
+        offmask = np.zeros(n_rows, bool)
+        for a, o in masks:
+            offmask[a:a + o.shape[0]] = o
+        return offmask
 
     def _plan_layout(self, enforced: Any) -> plan.Layout:
         """The :class:`~wbcvfi.engine.plan.Layout` of the enforced set (made once per set of flags), remembered
@@ -411,18 +420,22 @@ class Controller(RowReports):
                                                            self.contact_weights)
                 self._contact_mn = (M, nle)
                 M, nle = P.dot(M), P.dot(nle)
+        return v, self._qp_call(jets, tj.shape[0], target, rp, lo, hi, E, f, offmask, q, v, M, nle), M, nle
+
+    def _qp_call(self, jets: Any, m: int, target: np.ndarray, rp: RowParameters, lo: Any, hi: Any, E: Any, f: Any,
+                 offmask: Any, q: np.ndarray, v: np.ndarray | None, M: Any, nle: Any) -> tuple:
+        """The arguments of ``JetQP.solve_at`` (``solve`` True) of a step: its rows, box, equalities and off rows,
+        the joint-limit tables with q, v, the velocity/acceleration limit and, with effort limits, M and n."""
         limits = self.limits
         tables = limits.tables(self.model)  # (built once per model: JointLimits' own cache)
         if self.order == 1:
-            call = (jets, tj.shape[0], target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, None,
+            return (jets, m, target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, None,
                     self.velocity_limit, None, None)
-        elif M is not None and limits.effort:
-            call = (jets, tj.shape[0], target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, v,
+        if M is not None and limits.effort:
+            return (jets, m, target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, v,
                     self.acceleration_limit, M, nle)
-        else:
-            call = (jets, tj.shape[0], target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, v,
-                    self.acceleration_limit, None, None)
-        return v, call, M, nle
+        return (jets, m, target, rp, lo, hi, None, None, None, E, f, offmask, True, tables, q, v,
+                self.acceleration_limit, None, None)
 
     def build(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> QPProblem:
         """Assemble the QP of the state (q, v) at time t [s] and return it (rows named) without solving."""
@@ -448,7 +461,25 @@ class Controller(RowReports):
 
         When the constraints cannot all hold, the task is given up for that step and the command minimises
         the safety rows' violations around braking (``qp.last_braking``; the rows in ``qp.last_relaxed``)."""
-        v, call, M, nle = self._assemble(q, v, t)
+        st = self._steady_step
+        if st is not None:  # (a step like the last: its calls behind one guard, wbcvfi.engine.steady)
+            u = st.run(q, v, t)
+            if u is not None:
+                return u
+            self._steady_step = None
+            self._steady_wait = 8  # (general steps before the next arming: no arming at every step of a changing loop)
+        u = self._command(*self._assemble(q, v, t))
+        if self._steady_wait:
+            self._steady_wait -= 1
+        elif (st := SteadyStep.arm(self)) is not None:
+            self._steady_step = st
+        else:
+            self._steady_wait = 8
+        return u
+
+    def _command(self, v: np.ndarray | None, call: tuple, M: Any, nle: Any) -> np.ndarray:
+        """The command of a step from its QP's arguments ``call`` (:meth:`_qp_call`), v and, in torque mode, M and
+        n: the QP solved (braking if its rows cannot all hold), then the second level and τ = M q̈ + n."""
         qp = self.qp
         if self.order == 2:  # q̈ = −k q̇ (formed only if the step brakes)
             qp.brake_at(self.brake_gain, v)

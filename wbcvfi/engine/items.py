@@ -387,12 +387,18 @@ class CoalConstraint(ExternalConstraint):
             off = ~np.asarray(pairs.last_active, bool)
             if self.influence is not None:
                 off |= self.margin(jets[:, 0]) > self.influence
+        return self.rows_of(jets, off)
+
+    def rows_of(self, jets: np.ndarray, off: np.ndarray | None) -> tuple:
+        """:meth:`rows_step`'s answer for this step's jets and the off rows computed with them (also the controller's
+        steady step, :mod:`wbcvfi.engine.steady`, after :meth:`CoalStep.steady_at
+        <wbcvfi.vfi.geometry_step.CoalStep.steady_at>`)."""
         self._off, self._last_jets = off, jets
         d = jets[:, 0]
         names = self._qp_names
         if (off is not None and type(self) is CoalConstraint and names is not None and len(names) == d.shape[0]
                 and off.shape[0] == d.shape[0]):  # (what qp_names, off_rows(d) and monitor_state give here)
-            return jets, d.copy(), names, off, pairs.last_exact
+            return jets, d.copy(), names, off, self.pairs.last_exact
         return jets, d.copy(), self.qp_names(d.shape[0], None), self.off_rows(d), self.monitor_state()
 
     def off_rows(self, d: np.ndarray) -> np.ndarray | None:

@@ -442,19 +442,28 @@ class CoalStep(StepSetup):
         second = v is not None
         if s is None or second is not s[4]:
             return None
-        pairs, m, q = self._pairs, self._m, kin.q
+        pairs, q = self._pairs, kin.q
         vk = kin.v if second else None
-        args = s[0]
-        if (self._args is not args or q is None or (second and vk is None) or pairs.point_kinematics is not s[1]
+        if (self._args is not s[0] or q is None or (second and vk is None) or pairs.point_kinematics is not s[1]
                 or kin.model is not s[2] or not pairs.compiled):
             return None
         point = s[3] and t == t  # (the §4.1 point placed in the compiled call, else by _move: the same values;
         # t NaN: by _move, where state(t) raises)
         if self._moving and not point and not self._move(t):  # (the shapes' motion and placements, once per t)
             return None
+        return self.steady_at(q, vk, v, t, point, (q.tobytes(), vk.tobytes() if second else None))
+
+    def steady_at(self, q: np.ndarray, vk: np.ndarray | None, v: np.ndarray | None, t: float, point: bool,
+                  key: tuple) -> np.ndarray | None:
+        """The work of :meth:`steady`, its checks passed (also the controller's steady step,
+        :mod:`wbcvfi.engine.steady`, which makes them once for the whole step): q, vk the kinematics' q and v (None
+        at first order), v the step's (None: first order), ``point`` whether the §4.1 point is placed in the call
+        (t finite), ``key`` the (q bytes, v bytes) of that state (the shared pass runs unless its key equals it).
+        None if the point's state at t is not finite (nothing done: call :meth:`run`)."""
+        second = v is not None
+        m, args = self._m, self._steady[0]
         cs, P = self._cs, args[0]
-        key = (q.tobytes(), vk.tobytes() if second else None)  # (the shared pass's state, as in run)
-        forward = key != cs.key
+        forward = key != cs.key  # (the shared pass's state, as in run)
         last, cs.key = cs.key, None
         vv = v if second else self._zero_v
         changed, n_on = _place_broad(forward, q, vk if second else self._zero_v, float(t) if point else math.nan, P)
