@@ -64,7 +64,7 @@ class SteadyStep:
     """The objects one steady controller step reads (see the module docstring); :meth:`run` is the step."""
 
     __slots__ = ("ctrl", "second", "task", "target", "enforced", "lay", "bound", "views", "jets", "tj", "e",
-                 "values", "segs", "coal", "limits", "a_max", "dynamics")
+                 "values", "segs", "coal", "limits", "a_max", "dynamics", "offmask")
 
     @classmethod
     def arm(cls, ctrl: Any) -> SteadyStep | None:
@@ -80,16 +80,27 @@ class SteadyStep:
         if hit is None or hit[0] is not task or views[0] is None or lay.src is not views[0] or lay.dyn is None:
             return None
         segs, coal = [], []
+        n_rows = 0
         for seg, it, view, _ in lay.bound:
             if seg == _BLOCK or seg == _EXT_OFF:
-                segs.append((seg, it, view, None))
+                segs.append((seg, it, view, None, 0))
+                n_rows += it.k if seg == _BLOCK else 0
                 continue
             entry = _coal_entry(ctrl, it, second)
             if entry is None:
                 return None
-            segs.append((seg, it, None, entry))
+            segs.append((seg, it, None, entry, n_rows))
             coal.append(entry)
+            n_rows += entry[2].n_rows
+        # the rows the QP switches off, written where they lie: each coal step's off rows are a view of one array of
+        # the step's rows (the blocks' stay False), given to the QP as it is (as its H, g: rewritten at each step)
+        offmask = np.zeros(n_rows, bool)
+        for seg in segs:
+            if seg[3] is not None:
+                step = seg[3][2]
+                step._off_steady = offmask[seg[4]:seg[4] + step.n_rows]
         self = cls()
+        self.offmask = offmask
         self.ctrl, self.second, self.task, self.target = ctrl, second, task, task.target
         self.enforced, self.lay, self.bound, self.views = ctrl.enforced, lay, lay.bound, views
         self.jets, self.tj, self.e, self.values = views[0], hit[1], hit[2], views[1]
@@ -149,7 +160,9 @@ class SteadyStep:
         rows_values = ctrl.rows_values
         row_jets, dyn, masks = [], [], []
         n_rows = 0
-        for seg, it, view, entry in self.segs:
+        offmask = self.offmask
+        direct = True  # (every coal step's off rows written into offmask: its own array's views)
+        for seg, it, view, entry, at in self.segs:
             if seg == _BLOCK:
                 row_jets.append(view)
                 n_rows += it.k
@@ -170,10 +183,14 @@ class SteadyStep:
             dyn.append((it, k, rnames))
             if o is not None:
                 masks.append((n_rows, o))
+                direct = direct and at == n_rows and o is entry[2]._off_steady and o.base is offmask
             n_rows += k
         ctrl._monitors = monitors
         lay = self.lay
-        offmask = ctrl._rows_done(lay, dyn, row_jets, masks, n_rows)
+        if direct and masks and n_rows == offmask.shape[0] and dyn == lay.dyn:  # (each at its offset: written)
+            ctrl._rowmap = (lay.meta, row_jets)
+        else:
+            offmask = ctrl._rows_done(lay, dyn, row_jets, masks, n_rows)
         ctrl.last_equalities = []
         M = nle = None
         if self.dynamics is not None:
