@@ -290,13 +290,8 @@ class Controller(RowReports):
                 monitors[it.index] = ExternalMonitor(c, qc, vc, t)
                 continue
             if seg == _ONE:
-                cj = view if view is not None else jets[it.rows]  # (a view: compiled, consecutive rows)
-                rnames = it.names
-                if it.closest and it.pick < 0:  # the closest robot point (§4.3; else picked in the program's call)
-                    i = int((cj[:, 0] if d is None else d).argmin())
-                    cj = cj[i:i + 1]
+                cj, rnames, o = plan.one_rows(it, view, d, jets)
                 k = cj.shape[0]
-                o = c.off_rows(cj[:, 0]) if it.own_off or c.influence is not None else None
             elif it.rows_step is not None:  # (coal: the jets, a copy of d, the names, the off rows and the
                 cj, dc, rnames, o, state = it.rows_step(kin, t, vv)  # monitor's state in one call)
                 k = cj.shape[0]

@@ -217,3 +217,15 @@ def layout(segs: list[tuple], dyn: list[tuple]) -> tuple[list[tuple[Constraint, 
             names.append(rnames)
             meta.append((it.c.name, rnames))
     return pairs, tuple(keys), names, meta
+
+
+def one_rows(it: Item, view: np.ndarray | None, d: np.ndarray | None, jets: np.ndarray) -> tuple:
+    """(jets, QP names, off rows or None) of one compiled item's rows at a step (a ``ONE`` segment: ``view`` its
+    rows' view of the program's ``jets``, or None where they are not one slice; ``d`` their values' view): the
+    closest robot point's row only, for a closest-point constraint (§4.3) not picked in the program's call."""
+    cj = view if view is not None else jets[it.rows]  # (a view: compiled, consecutive rows)
+    if it.closest and it.pick < 0:  # the closest robot point (§4.3; else picked in the program's call)
+        i = int((cj[:, 0] if d is None else d).argmin())
+        cj = cj[i:i + 1]
+    c = it.c
+    return cj, it.names, c.off_rows(cj[:, 0]) if it.own_off or c.influence is not None else None

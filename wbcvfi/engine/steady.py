@@ -34,7 +34,7 @@ from wbcvfi.engine.deferred import ExternalMonitor
 __all__ = ["SteadyStep"]
 
 _F8 = np.dtype(np.float64)
-_BLOCK, _EXT_OFF = plan.BLOCK, plan.EXT_OFF
+_BLOCK, _ONE, _EXT_OFF = plan.BLOCK, plan.ONE, plan.EXT_OFF
 
 
 def _coal_entry(ctrl: Any, it: plan.Item, second: bool) -> tuple | None:
@@ -72,7 +72,6 @@ class SteadyStep:
         task = ctrl.task
         second = ctrl.order == 2
         if (task is None or not task.compiled or ctrl.level2 is not None or ctrl.n_base or ctrl.active_equalities
-                or ctrl.bounds is not None or ctrl.lower is not None or ctrl.upper is not None
                 or not ctrl._finite_in_program or ctrl._poses or ctrl.enforced is not ctrl._enforced_as[0]):
             return None
         views, lay = ctrl._views, ctrl._layout
@@ -81,14 +80,25 @@ class SteadyStep:
             return None
         segs, coal = [], []
         n_rows = 0
-        for seg, it, view, _ in lay.bound:
+        rows_of = {id(it): k for it, k, _ in lay.dyn}  # (the last step's row count of each non-block part)
+        for seg, it, view, d in lay.bound:
             if seg == _BLOCK or seg == _EXT_OFF:
                 segs.append((seg, it, view, None, 0))
                 n_rows += it.k if seg == _BLOCK else 0
                 continue
+            if seg == _ONE:  # (a compiled item's rows, or its closest point's: the general step's own code)
+                if it.kind != plan.COMPILED:
+                    return None
+                segs.append((seg, it, view, d, -1))
+                n_rows += rows_of.get(id(it), 0)
+                continue
             entry = _coal_entry(ctrl, it, second)
-            if entry is None:
-                return None
+            if entry is None:  # (not on the coal step's steady path: its rows_step, with its own checks)
+                if it.rows_step is None:
+                    return None
+                segs.append((seg, it, None, None, -1))
+                n_rows += rows_of.get(id(it), 0)
+                continue
             segs.append((seg, it, None, entry, n_rows))
             coal.append(entry)
             n_rows += entry[2].n_rows
@@ -96,7 +106,7 @@ class SteadyStep:
         # the step's rows (the blocks' stay False), given to the QP as it is (as its H, g: rewritten at each step)
         offmask = np.zeros(n_rows, bool)
         for seg in segs:
-            if seg[3] is not None:
+            if seg[4] >= 0 and seg[3] is not None:
                 step = seg[3][2]
                 step._off_steady = offmask[seg[4]:seg[4] + step.n_rows]
         self = cls()
@@ -116,8 +126,7 @@ class SteadyStep:
         if (ctrl.task is not self.task or self.task.target is not self.target or enforced is not self.enforced
                 or ctrl._enforced_as[0] is not enforced or enforced != ctrl._enforced_as[1] or ctrl._layout is not lay
                 or lay.bound is not self.bound or lay.src is not self.jets or ctrl._views is not self.views
-                or ctrl.active_equalities or ctrl.bounds is not None or ctrl.lower is not None
-                or ctrl.upper is not None or ctrl.level2 is not None or ctrl.limits is not self.limits
+                or ctrl.active_equalities or ctrl.level2 is not None or ctrl.limits is not self.limits
                 or ctrl.dynamics is not self.dynamics
                 or (ctrl.acceleration_limit if self.second else ctrl.velocity_limit) is not self.a_max):
             return False
@@ -167,13 +176,26 @@ class SteadyStep:
                 row_jets.append(view)
                 n_rows += it.k
                 continue
-            if entry is None:  # (_EXT_OFF: monitored only, evaluated when read)
+            if seg == _EXT_OFF:  # (monitored only, evaluated when read)
                 if vc is None and vv is not None:
                     vc = vv.copy()
                 monitors[it.index] = ExternalMonitor(it.c, qc, vc, t)
                 continue
-            c, _, step, s, _, _, _ = entry
-            out = step.steady_at(qc, vv, vv, t, s[3] and t == t, key)
+            if seg == _ONE:
+                cj, rnames, o = plan.one_rows(it, view, entry, jets)  # (entry: the rows' values view)
+                k = cj.shape[0]
+                row_jets.append(cj)
+                dyn.append((it, k, rnames))
+                if o is not None:
+                    masks.append((n_rows, o))
+                    direct = False  # (a fresh array: the general step's copy)
+                n_rows += k
+                continue
+            if entry is None:  # (an external item's rows_step: the general step's call)
+                out = None
+            else:
+                c, _, step, s, _, _, _ = entry
+                out = step.steady_at(qc, vv, vv, t, s[3] and t == t, key)
             cj, dc, rnames, o, state = it.rows_step(kin, t, vv) if out is None else c.rows_of(out, step.off)
             k = cj.shape[0]
             rows_values[it.index] = (dc, qc, state)
@@ -183,7 +205,7 @@ class SteadyStep:
             dyn.append((it, k, rnames))
             if o is not None:
                 masks.append((n_rows, o))
-                direct = direct and at == n_rows and o is entry[2]._off_steady and o.base is offmask
+                direct = direct and out is not None and at == n_rows and o is step._off_steady and o.base is offmask
             n_rows += k
         ctrl._monitors = monitors
         lay = self.lay
@@ -191,12 +213,15 @@ class SteadyStep:
             ctrl._rowmap = (lay.meta, row_jets)
         else:
             offmask = ctrl._rows_done(lay, dyn, row_jets, masks, n_rows)
+        lo = hi = None
+        if ctrl.bounds is not None or ctrl.lower is not None or ctrl.upper is not None:  # (e.g. (3.4))
+            lo, hi = ctrl._user_box(q, v, ctrl.last_task_error)
         ctrl.last_equalities = []
         M = nle = None
         if self.dynamics is not None:
             M, nle = self.dynamics.mass_and_bias(q, v)
         tj = self.tj
-        call = ctrl._qp_call((tj, *row_jets) if row_jets else tj, tj.shape[0], target, lay.rows, None, None, None,
-                             None, offmask, q, v, M, nle)
+        call = ctrl._qp_call((tj, *row_jets) if row_jets else tj, tj.shape[0], target, lay.rows, lo, hi, None, None,
+                             offmask, q, v, M, nle)
         return ctrl._command(v, call, M, nle)
 
