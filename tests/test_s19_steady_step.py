@@ -81,6 +81,8 @@ def _change(k: int, ctrl, name: str) -> None:  # noqa: ANN001
         ctrl.lower, ctrl.upper = np.full(ctrl.n, -1e-3), np.full(ctrl.n, 1e-3)
     elif k == 95:
         ctrl.lower = ctrl.upper = None
+    elif k == 110:  # (the QP rows' gains: every controller's row parameters made again, items.ROW_EPOCH)
+        coal.eta, coal.eta_p = 2.0, 60.0
 
 
 @pytest.mark.parametrize("scene", sorted(_SCENES))
@@ -113,7 +115,7 @@ def test_steady_step_is_the_general_step_bit_for_bit(monkeypatch, scene) -> None
         assert _report(fast) == _report(slow), k
         took = len(runs) > n0 and runs[-1]
         taken += took
-        guarded = k in (20, 35, 50, 80, 100) or (k in (60, 70) and armed is not None and armed.coal)
+        guarded = k in (20, 35, 50, 80, 100, 110) or (k in (60, 70) and armed is not None and armed.coal)
         if guarded and armed is not None:  # (a change its guard sees (a coal constraint's settings: where the steady
             # step runs its steady path; else its rows_step sees them), armed before it: it steps aside, is dropped)
             assert not took and fast._steady_step is not armed, k
@@ -144,3 +146,27 @@ def test_steady_step_arms_only_steps_it_can_repeat() -> None:
     ctrl.active_equalities = []
     ctrl.enforced = set(ctrl.enforced)  # (a new set object, not yet planned by a step)
     assert SteadyStep.arm(ctrl) is None
+
+
+def test_row_parameters_follow_the_constraints_settings() -> None:
+    """d_safe, gains and side set between steps reach the QP's rows at the next step (general and steady step)."""
+    _, _, ctrl, _, plant = first_phase(_path("sovfi_dynamic_obstacle"), "sovfi")
+    q, v = plant.state.q, plant.state.v
+    ctrl.warm_up(q, v, 0.0)
+    for i in range(12):
+        plant.step(ctrl.step(plant.state.q, plant.state.v, 0.002 * i))
+    assert ctrl._steady_step is not None  # (armed: the change must reach it too)
+    by = {c.name: c for c in ctrl.constraints}
+    by["self_collision"].eta_p = 80.0
+    by["arm_ball"].d_safe = 0.05
+    by["ee_ball"].eta_d = 9.0
+    ctrl.step(plant.state.q, plant.state.v, 0.03)
+    rp = ctrl._layout.rows
+    names = rp.names
+    self_rows = [i for i, nm in enumerate(names) if nm.startswith("coal:") and "ball" not in nm]
+    ball_rows = [i for i, nm in enumerate(names) if nm.startswith("coal:") and nm.endswith("|ball")]
+    ee = names.index("ee_ball")
+    assert self_rows and ball_rows
+    np.testing.assert_array_equal(rp.gain2[self_rows], 80.0)
+    np.testing.assert_array_equal(rp.ds[0, ball_rows], 0.05)
+    assert rp.gain1[ee] == 9.0 and rp.gain2[ee] == 4.0

@@ -34,7 +34,7 @@ from wbcvfi.engine.contacts import unactuated_base_map
 from wbcvfi.engine.controller_parts import RowReports, dynamics_of, free_flyer_nv
 from wbcvfi.engine import plan
 from wbcvfi.engine.deferred import CompiledMonitor, ExternalMonitor, Pending, RowsMonitor
-from wbcvfi.engine.items import Constraint, Monitor, Task, terms_to_jets
+from wbcvfi.engine.items import ROW_EPOCH, Constraint, Monitor, Task, terms_to_jets
 from wbcvfi.engine.limits import JointLimits, command_box, user_box
 from wbcvfi.engine.qp import JetQP, RowParameters
 from wbcvfi.engine.steady import SteadyStep
@@ -137,6 +137,7 @@ class Controller(RowReports):
         self._eta, self._kp, self._kd = eta, kp, kd
         self.brake_gain = 10.0  # [1/s]: q̈ = −k q̇ is the braking command when the rows cannot all hold
         self._params: dict[tuple, tuple] = {}
+        self._epoch = ROW_EPOCH[0]  # (the row parameters' epoch the cached ones were made at: items.ROW_EPOCH)
         self._layouts: dict[tuple, tuple[RowParameters, list[list[str]]]] = {}  # per layout: parameters, names
         self.last_monitors: list[Monitor] = []
         self.last_task_error = np.zeros(0)
@@ -327,6 +328,13 @@ class Controller(RowReports):
     def _rows_done(self, lay: plan.Layout, dyn: list, row_jets: list, masks: list, n_rows: int) -> np.ndarray | None:
         """The end of a step's rows: the layout made for them if they differ from the last step's, the report of
         the enforced rows (``_rowmap``) and the rows the QP switches off (None: none)."""
+        if self._epoch != ROW_EPOCH[0]:  # (a constraint's d_safe, side, gains or safety set since: every layout's
+            self._epoch = ROW_EPOCH[0]  # row parameters made again, from the values now)
+            self._params.clear()
+            self._layouts.clear()
+            for other in self._segments.values():
+                other.dyn = None
+            lay.dyn = None
         if dyn != lay.dyn:  # (compared part by part: the same item, row count and names list as the last step's)
             lay.update(dyn, self._layouts, self._parameters)
         self._rowmap = (lay.meta, row_jets)

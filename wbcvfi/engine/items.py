@@ -64,6 +64,13 @@ def terms_to_jets(terms: DistanceTerms, v: np.ndarray | None, use_residual: bool
     return row_jets(terms.d, terms.J, terms.zeta, terms.Jdot_qdot, terms.zeta_dot, v, use_residual, terms.names)
 
 
+#: the row parameters' epoch: bumped whenever a constraint's d_safe, side, gains or safety is set (construction
+#: included), so that a controller makes its QP rows' parameters (:func:`~wbcvfi.engine.plan.row_parameters`) again
+#: at its next step instead of keeping those of the values it first saw
+ROW_EPOCH = [0]
+_ROW_FIELDS = frozenset({"d_safe", "d_safe_m", "side", "eta", "eta_d", "eta_p", "safety"})
+
+
 @dataclass
 class Constraint:
     """Common data of a constraint: its name, safe distance (units of its rows: m² for squared distances),
@@ -82,6 +89,11 @@ class Constraint:
     influence: float | None = None
     kind: str = "constraint"
     compiled: bool = field(default=False, init=False)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in _ROW_FIELDS:  # (the QP rows' parameters read it: ROW_EPOCH)
+            ROW_EPOCH[0] += 1
+        object.__setattr__(self, name, value)
 
     def __post_init__(self) -> None:
         if self.side not in SIDES:

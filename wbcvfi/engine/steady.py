@@ -30,6 +30,7 @@ import numpy as np
 
 from wbcvfi.engine import plan
 from wbcvfi.engine.deferred import ExternalMonitor
+from wbcvfi.engine.items import ROW_EPOCH
 
 __all__ = ["SteadyStep"]
 
@@ -123,7 +124,7 @@ class SteadyStep:
     def _unchanged(self, ctrl: Any, t: float) -> bool:
         """Whether every captured object is still the one the general step would read (checked before any work)."""
         lay, enforced = self.lay, ctrl.enforced
-        if (ctrl.task is not self.task or self.task.target is not self.target or enforced is not self.enforced
+        if (ctrl._epoch != ROW_EPOCH[0] or ctrl.task is not self.task or self.task.target is not self.target or enforced is not self.enforced
                 or ctrl._enforced_as[0] is not enforced or enforced != ctrl._enforced_as[1] or ctrl._layout is not lay
                 or lay.bound is not self.bound or lay.src is not self.jets or ctrl._views is not self.views
                 or ctrl.active_equalities or ctrl.level2 is not None or ctrl.limits is not self.limits
