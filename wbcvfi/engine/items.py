@@ -405,7 +405,8 @@ class CoalConstraint(ExternalConstraint):
         """:meth:`rows_step`'s answer for this step's jets and the off rows computed with them (also the controller's
         steady step, :mod:`wbcvfi.engine.steady`, after :meth:`CoalStep.steady_at
         <wbcvfi.vfi.geometry_step.CoalStep.steady_at>`)."""
-        self._off, self._last_jets = off, jets
+        state = self.__dict__  # (per-step state: set in the instance's dict, past Constraint.__setattr__'s check)
+        state["_off"], state["_last_jets"] = off, jets
         d = jets[:, 0]
         names = self._qp_names
         if (off is not None and type(self) is CoalConstraint and names is not None and len(names) == d.shape[0]
