@@ -70,18 +70,24 @@ _SETTINGS = [(0.02, 0.1, "outside", True, "bound"), (0.02, 0.1, "outside", True,
              (0.02, 0.1, "outside", True, "exact"), (0.02, 0.1, "outside", True, "bound")]
 
 
-def test_changed_settings_take_effect_at_the_next_step(ur5, monkeypatch):
-    """The constraint's jets and off rows after each change of d_safe, influence, side, use_residual or the pairs'
-    skipped_distance equal the general path's with that step's settings (fresh thresholds, cut, residual). (The
-    step's own broad phase off: CoalStep.temporal_bound, the general path's bounds bit for bit.)"""
-    monkeypatch.setattr(CoalStep, "temporal_bound", False)
-    compiled = []  # (whether the call's jets came from the compiled step: run or steady returned them)
+def _spy_compiled(monkeypatch) -> list:  # noqa: ANN001
+    """A list that records, per CoalStep.run or .steady call, whether it returned jets (the compiled step's)."""
+    compiled = []
     for name in ("run", "steady"):
         def spy(self, *a, _f=getattr(CoalStep, name)):  # noqa: ANN001, ANN002, ANN202
             out = _f(self, *a)
             compiled.append(out is not None)
             return out
         monkeypatch.setattr(CoalStep, name, spy)
+    return compiled
+
+
+def test_changed_settings_take_effect_at_the_next_step(ur5, monkeypatch):
+    """The constraint's jets and off rows after each change of d_safe, influence, side, use_residual or the pairs'
+    skipped_distance equal the general path's with that step's settings (fresh thresholds, cut, residual). (The
+    step's own broad phase off: CoalStep.temporal_bound, the general path's bounds bit for bit.)"""
+    monkeypatch.setattr(CoalStep, "temporal_bound", False)
+    compiled = _spy_compiled(monkeypatch)
     fast, slow = _pairs(ur5), _pairs(ur5)
     c = CoalConstraint("coal", fast, d_safe=0.02, influence=0.1)
     kin = Kinematics(ur5.model)
@@ -123,13 +129,6 @@ def test_settings_bound_by_another_caller_are_replaced(ur5, monkeypatch):
     are again those of its own settings (general path on an identical scene driven by the same calls; the step's
     own broad phase off: CoalStep.temporal_bound, the general path's bounds bit for bit)."""
     monkeypatch.setattr(CoalStep, "temporal_bound", False)
-    compiled = []  # (whether the call's jets came from the compiled step: run or steady returned them)
-    for name in ("run", "steady"):
-        def spy(self, *a, _f=getattr(CoalStep, name)):  # noqa: ANN001, ANN002, ANN202
-            out = _f(self, *a)
-            compiled.append(out is not None)
-            return out
-        monkeypatch.setattr(CoalStep, name, spy)
     fast, slow = _pairs(ur5), _pairs(ur5)
     c = CoalConstraint("coal", fast, d_safe=0.02, influence=0.1)
     kin = Kinematics(ur5.model)
@@ -258,13 +257,6 @@ def test_exact_distances_between_steps_leave_the_steps_activation(ur5, monkeypat
     scene whose exact query leaves its own activation (PairModel.compute, driven by the same calls). (The step's
     temporal bound off: with it a repeated state skips the pairs its last query found beyond the threshold.)"""
     monkeypatch.setattr(CoalStep, "temporal_bound", False)
-    compiled = []  # (whether the call's jets came from the compiled step: run or steady returned them)
-    for name in ("run", "steady"):
-        def spy(self, *a, _f=getattr(CoalStep, name)):  # noqa: ANN001, ANN002, ANN202
-            out = _f(self, *a)
-            compiled.append(out is not None)
-            return out
-        monkeypatch.setattr(CoalStep, name, spy)
     fast, slow = _pairs(ur5), _pairs(ur5)
     c, ref = CoalConstraint("coal", fast, d_safe=0.02, influence=0.05), CoalConstraint("c", slow, d_safe=0.02,
                                                                                        influence=0.05)
