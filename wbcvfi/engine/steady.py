@@ -17,9 +17,12 @@ step sets (the monitors' values, the rows' report, the kinematics' state, the pa
 ``last_*``), with the controller's own end of the rows and command (``_rows_done``, ``_qp_call``, ``_command``).
 The command and every piece of state are the general step's, bit for bit (``tests/test_s19_steady_step.py``).
 
-It covers the steps of a compiled task without equalities, user box or second level, whose enforced items are
-compiled blocks and coal constraints (monitored-only external items too); any other step, and any step whose guard
-fails (the controller then waits 8 general steps before arming again), is the general step.
+It covers the steps of a compiled task without equalities or second level (a user box included: the QP checks its
+own plan), whose enforced items are compiled (whole blocks, or a closest robot point's row: ``plan.one_rows``) or
+external items with a ``rows_step`` (a coal constraint off its steady path: its own checks), monitored-only
+external items too; on the shipped experiments, the SOVFI arm and the cup on the table. Any other step, and any
+step whose guard fails (the controller then waits 8 general steps before arming again), is the general step. A
+constraint's row parameters set between steps (``items.ROW_EPOCH``) fail the guard too.
 """
 
 from __future__ import annotations
@@ -124,8 +127,9 @@ class SteadyStep:
     def _unchanged(self, ctrl: Any, t: float) -> bool:
         """Whether every captured object is still the one the general step would read (checked before any work)."""
         lay, enforced = self.lay, ctrl.enforced
-        if (ctrl._epoch != ROW_EPOCH[0] or ctrl.task is not self.task or self.task.target is not self.target or enforced is not self.enforced
-                or ctrl._enforced_as[0] is not enforced or enforced != ctrl._enforced_as[1] or ctrl._layout is not lay
+        if (ctrl._epoch != ROW_EPOCH[0] or ctrl.task is not self.task or self.task.target is not self.target
+                or enforced is not self.enforced or ctrl._enforced_as[0] is not enforced
+                or enforced != ctrl._enforced_as[1] or ctrl._layout is not lay
                 or lay.bound is not self.bound or lay.src is not self.jets or ctrl._views is not self.views
                 or ctrl.active_equalities or ctrl.level2 is not None or ctrl.limits is not self.limits
                 or ctrl.dynamics is not self.dynamics
