@@ -33,7 +33,7 @@ import numpy as np
 
 from wbcvfi.engine import plan
 from wbcvfi.engine.deferred import ExternalMonitor
-from wbcvfi.engine.items import ROW_EPOCH
+from wbcvfi.engine.items import ROW_EPOCH, CoalConstraint
 
 __all__ = ["SteadyStep"]
 
@@ -45,8 +45,6 @@ def _coal_entry(ctrl: Any, it: plan.Item, second: bool) -> tuple | None:
     """The captured objects of one enforced coal constraint on its steady path (None: not on it): the constraint,
     its pairs and step, the step's steady record, the settings' objects its rows_step compares, its bound
     settings."""
-    from wbcvfi.engine.items import CoalConstraint
-
     c = it.c
     if type(c) is not CoalConstraint or it.rows_step is None:
         return None
@@ -186,26 +184,19 @@ class SteadyStep:
                     vc = vv.copy()
                 monitors[it.index] = ExternalMonitor(it.c, qc, vc, t)
                 continue
+            out = None  # (the coal step's own jets, on its steady path; else the off rows are a fresh array)
             if seg == _ONE:
                 cj, rnames, o = plan.one_rows(it, view, entry, jets)  # (entry: the rows' values view)
                 k = cj.shape[0]
-                row_jets.append(cj)
-                dyn.append((it, k, rnames))
-                if o is not None:
-                    masks.append((n_rows, o))
-                    direct = False  # (a fresh array: the general step's copy)
-                n_rows += k
-                continue
-            if entry is None:  # (an external item's rows_step: the general step's call)
-                out = None
             else:
-                c, _, step, s, _, _, _ = entry
-                out = step.steady_at(qc, vv, vv, t, s[3] and t == t, key)
-            cj, dc, rnames, o, state = it.rows_step(kin, t, vv) if out is None else c.rows_of(out, step.off)
-            k = cj.shape[0]
-            rows_values[it.index] = (dc, qc, state)
-            if k == 0:
-                continue
+                if entry is not None:  # (else an external item's rows_step: the general step's call)
+                    c, _, step, s, _, _, _ = entry
+                    out = step.steady_at(qc, vv, vv, t, s[3] and t == t, key)
+                cj, dc, rnames, o, state = it.rows_step(kin, t, vv) if out is None else c.rows_of(out, step.off)
+                k = cj.shape[0]
+                rows_values[it.index] = (dc, qc, state)
+                if k == 0:
+                    continue
             row_jets.append(cj)
             dyn.append((it, k, rnames))
             if o is not None:

@@ -31,6 +31,7 @@ _JIT_NO_RC = JIT_NO_REFCOUNT  # (no reference counting: kernels that allocate no
 #: :func:`_assemble`'s ``clean`` for a fresh Jd: no flags, every row's J block written
 _FRESH = np.zeros(0, np.bool_)
 
+
 @numba.njit(**_JIT_NO_RC)
 def _cross(a, b, out):  # noqa: ANN001, ANN202
     out[0] = a[1] * b[2] - a[2] * b[1]
